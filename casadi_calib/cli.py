@@ -22,7 +22,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     demo = sub.add_parser(
         "demo",
-        help="build symbolic forward kinematics of the bundled robot and check it against Pinocchio",
+        help="build forward kinematics of the bundled robot and check it against Pinocchio",
     )
     demo.add_argument("--samples", type=int, default=100, help="random configurations to check")
     demo.add_argument("--seed", type=int, default=0, help="random seed")
