@@ -1,0 +1,432 @@
+"""Symbolic forward kinematics against pinocchio.framesForwardKinematics and the UR10's DH table."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.errors import InputError, ModelError
+from casadi_calib.kinematics import (
+    evaluate_pose,
+    fk_expression,
+    forward_kinematics,
+    pinocchio_pose,
+)
+from casadi_calib.robot import (
+    bundled_urdf,
+    coordinate_names,
+    describe_joints,
+    joint_positions_to_q,
+    load_urdf,
+    load_urdf_string,
+    random_q,
+    to_pinocchio_q,
+)
+
+TOL = 1e-12
+N_CONFIGS = 100
+
+UR10_DH = {  # standard DH: T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)
+    "d": [0.1273, 0, 0, 0.163941, 0.1157, 0.0922],
+    "a": [0, -0.612, -0.5723, 0, 0, 0],
+    "alpha": [np.pi / 2, 0, 0, np.pi / 2, -np.pi / 2, 0],
+}
+
+
+def rot(axis: str, t: float) -> np.ndarray:
+    c, s = np.cos(t), np.sin(t)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    T = np.eye(4)
+    T[i, i], T[j, j], T[i, j], T[j, i] = c, c, -s, s
+    return T
+
+
+def trans(x: float, y: float, z: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def ur10_dh(theta: Sequence[float]) -> np.ndarray:
+    T = np.eye(4)
+    for th, d, a, al in zip(theta, UR10_DH["d"], UR10_DH["a"], UR10_DH["alpha"], strict=True):
+        T = T @ rot("z", th) @ trans(0, 0, d) @ trans(a, 0, 0) @ rot("x", al)
+    return T
+
+
+def random_configs(model: Any, seed: int, n: int = N_CONFIGS) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.array([random_q(model, rng) for _ in range(n)])
+
+
+def max_error(model: Any, frame: str, base: str | None = None, seed: int = 0,
+              fk: ca.Function | None = None, reference: Any = None) -> float:
+    """Max entry error of the CasADi FK against Pinocchio over random configurations."""
+    fk = fk if fk is not None else forward_kinematics(model, frame, base)
+    Q = random_configs(model, seed)
+    T = evaluate_pose(fk, Q)
+    T_ref = np.stack([pinocchio_pose(reference or model, frame, q, base) for q in Q])
+    return float(np.max(np.abs(T - T_ref)))
+
+
+def random_origin(rng: np.random.Generator) -> str:
+    xyz = " ".join(f"{v:.6f}" for v in rng.uniform(-0.5, 0.5, 3))
+    rpy = " ".join(f"{v:.6f}" for v in rng.uniform(-np.pi, np.pi, 3))
+    return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+
+def chain_urdf(joints: Sequence[tuple[str, str | None]], seed: int = 0) -> str:
+    """A serial URDF l0 - j1 - l1 - ... with random origins; joints are (type, axis)."""
+    rng = np.random.default_rng(seed)
+    parts = ['<robot name="chain">', '<link name="l0"/>']
+    for k, (kind, axis) in enumerate(joints, start=1):
+        axis_el = f'<axis xyz="{axis}"/>' if axis else ""
+        limit = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+        parts += [f'<link name="l{k}"/>',
+                  f'<joint name="j{k}" type="{kind}"><parent link="l{k - 1}"/>'
+                  f'<child link="l{k}"/>{random_origin(rng)}{axis_el}{limit}</joint>']
+    return "\n".join([*parts, "</robot>"])
+
+
+def mobile(root_joint: str = "planar") -> Any:
+    return load_urdf(bundled_urdf("mobile_ur10"), root_joint=root_joint)
+
+
+def with_origin(xml: str, joint: str, T: np.ndarray) -> str:
+    """The URDF text with ``joint``'s origin replaced by the pose T (rpy = Rz Ry Rx)."""
+    xyz = " ".join(f"{v:.17g}" for v in T[:3, 3])
+    rpy = " ".join(f"{v:.17g}" for v in pin.rpy.matrixToRpy(T[:3, :3]))
+    origin = f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+    pattern = rf'(<joint name="{joint}".*?)<origin [^>]*/>'
+    return re.sub(pattern, rf"\g<1>{origin}", xml, count=1, flags=re.S)
+
+
+def random_transform(rng: np.random.Generator) -> np.ndarray:
+    return np.array(pin.SE3.Random().homogeneous) @ trans(*rng.uniform(-0.3, 0.3, 3))
+
+
+# --- bundled models ---------------------------------------------------------------------------
+
+BUNDLED = [("ur10", None), ("arm7_prismatic", None), ("mobile_ur10", "planar"),
+           ("mobile_ur10", "xy_yaw")]
+
+
+@pytest.mark.parametrize(("name", "root_joint"), BUNDLED)
+def test_bundled_models_match_pinocchio_on_every_frame(name: str, root_joint: str | None) -> None:
+    model = load_urdf(bundled_urdf(name), root_joint=root_joint)
+    for seed, frame in enumerate(f.name for f in model.frames):
+        assert max_error(model, frame, seed=seed) <= TOL, frame
+
+
+def test_ur10_is_the_dh_product() -> None:
+    model = load_urdf(bundled_urdf("ur10"))
+    fk = forward_kinematics(model, "ee")
+    Q = random_configs(model, seed=1)
+    err = max(np.abs(evaluate_pose(fk, q) - ur10_dh(q)).max() for q in Q)
+    assert err <= TOL
+
+
+def test_mobile_arm_between_mount_and_flange_is_the_ur10_and_ignores_the_base() -> None:
+    model = mobile()
+    q = ca.SX.sym("q", model.nv)
+    T_ae = fk_expression(model, "ee", q, base="arm_base")
+    assert not ca.depends_on(T_ae, q[:3])  # the base joint is above {a}: not in the expression
+    fk = ca.Function("T_ae", [q], [T_ae])
+    Q = random_configs(model, seed=2)
+    assert max(np.abs(np.array(fk(q)) - ur10_dh(q[3:])).max() for q in Q) <= TOL
+
+
+def test_arm7_has_the_joint_types_it_claims() -> None:
+    model = load_urdf(bundled_urdf("arm7_prismatic"))
+    assert [s.shortname for s in describe_joints(model)] == [
+        "RZ", "RY", "RevoluteUnaligned", "RUBX", "RevoluteUnaligned",
+        "RevoluteUnboundedUnaligned", "RX", "PY", "PrismaticUnaligned"]
+    assert (model.nq, model.nv) == (11, 9)
+
+
+def test_urdf_planar_joint_carrying_the_arm() -> None:
+    xml = bundled_urdf("mobile_ur10").read_text()
+    xml = xml.replace('<link name="base_link"/>', '<link name="odom"/><link name="base_link"/>'
+                      '<joint name="base_joint" type="planar"><parent link="odom"/>'
+                      '<child link="base_link"/><origin xyz="0.1 -0.2 0.05" rpy="0 0 0.3"/>'
+                      '<axis xyz="0 0 1"/></joint>', 1)
+    model = load_urdf_string(xml)
+    assert describe_joints(model)[0].shortname == "Planar"
+    assert max_error(model, "tool", seed=3) <= TOL
+    assert max_error(model, "tool", base="odom", seed=4) <= TOL
+
+
+def test_planar_coordinates_are_x_y_yaw() -> None:
+    for root_joint in ("planar", "xy_yaw"):
+        model = mobile(root_joint)
+        assert coordinate_names(model)[:3] == ["base_joint/x", "base_joint/y", "base_joint/yaw"]
+        q = np.zeros(model.nv)
+        q[:3] = (1.5, -2.0, 0.7)
+        T = evaluate_pose(forward_kinematics(model, "base_link"), q)
+        np.testing.assert_allclose(T, trans(1.5, -2.0, 0) @ rot("z", 0.7), atol=TOL)
+
+
+# --- every joint type -------------------------------------------------------------------------
+
+JOINT_TYPES = [
+    ("revolute", "1 0 0", "RX"), ("revolute", "0 1 0", "RY"), ("revolute", "0 0 1", "RZ"),
+    ("revolute", "0.3 0.5 0.81", "RevoluteUnaligned"), ("revolute", "0 0 -1", "RevoluteUnaligned"),
+    ("continuous", "1 0 0", "RUBX"), ("continuous", "0 1 0", "RUBY"),
+    ("continuous", "0 0 1", "RUBZ"), ("continuous", "-0.2 0.9 0.4", "RevoluteUnboundedUnaligned"),
+    ("prismatic", "1 0 0", "PX"), ("prismatic", "0 1 0", "PY"), ("prismatic", "0 0 1", "PZ"),
+    ("prismatic", "0.3 -0.5 0.81", "PrismaticUnaligned"), ("planar", "0 0 1", "Planar"),
+]
+
+
+@pytest.mark.parametrize(("kind", "axis", "shortname"), JOINT_TYPES)
+def test_each_joint_type(kind: str, axis: str, shortname: str) -> None:
+    # the joint between two others, then a fixed joint: placements before and after it matter
+    model = load_urdf_string(chain_urdf([("revolute", "0 0 1"), (kind, axis), ("fixed", None),
+                                         ("revolute", "1 0 0")], seed=len(shortname)))
+    assert describe_joints(model)[1].shortname == shortname
+    assert max_error(model, "l4") <= TOL
+    assert max_error(model, "l3", base="l1", seed=5) <= TOL
+
+
+def composite_model() -> Any:
+    """A composite root of every kind of component, with non-trivial internal placements."""
+    rng = np.random.default_rng(7)
+    place = [pin.SE3(random_transform(rng)) for _ in range(4)]
+    inner = pin.JointModelComposite(pin.JointModelRUBZ(), place[0])
+    inner.addJoint(pin.JointModelPrismaticUnaligned(0.6, 0.0, 0.8), place[1])
+    root = pin.JointModelComposite(pin.JointModelPX())
+    root.addJoint(pin.JointModelPlanar(), place[2])
+    root.addJoint(inner, place[3])
+    root.addJoint(pin.JointModelRevoluteUnaligned(0.0, 0.6, -0.8))
+    return load_urdf(bundled_urdf("ur10"), root_joint=root)
+
+
+def test_composite_root_joint() -> None:
+    model = composite_model()
+    spec = describe_joints(model)[0]
+    assert (spec.kind, spec.nv, spec.nq) == ("composite", 7, 9)
+    assert coordinate_names(model)[:7] == [f"base_joint/{k}" for k in range(7)]
+    assert max_error(model, "ee", seed=8) <= TOL
+    assert max_error(model, "wrist_1_link", base="base_link", seed=9) <= TOL
+
+
+def test_to_pinocchio_q_stores_cos_sin() -> None:
+    model = load_urdf_string(chain_urdf([("continuous", "0 0 1"), ("planar", "0 0 1"),
+                                         ("prismatic", "1 0 0")]))
+    q_pin = to_pinocchio_q(model, [0.5, 1.0, 2.0, -0.3, 0.25])
+    expected = [np.cos(0.5), np.sin(0.5), 1.0, 2.0, np.cos(-0.3), np.sin(-0.3), 0.25]
+    np.testing.assert_allclose(q_pin, expected, atol=0)
+
+
+# --- bases, backends, MX ----------------------------------------------------------------------
+
+@pytest.mark.parametrize(("frame", "base"), [
+    ("tool", "arm_base"), ("base_link", "tool"), ("wrist_2_link", "upper_arm_link"),
+    ("universe", "ee"), ("tool", "tool")])
+def test_base_frames(frame: str, base: str) -> None:
+    assert max_error(mobile(), frame, base=base, seed=10) <= TOL
+
+
+def test_base_in_another_branch() -> None:
+    model = load_urdf(bundled_urdf("arm7_prismatic"))
+    assert max_error(model, "finger_left", base="finger_right", seed=11) <= TOL
+
+
+def test_mx_q_gives_the_same_pose() -> None:
+    model = load_urdf(bundled_urdf("arm7_prismatic"))
+    q = ca.MX.sym("q", model.nv)
+    fk_mx = ca.Function("fk", [q], [fk_expression(model, "tool", q, base="link2")])
+    assert max_error(model, "tool", base="link2", fk=fk_mx, seed=12) <= TOL
+
+
+def pinocchio_casadi_available() -> bool:
+    try:
+        import pinocchio.casadi  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(not pinocchio_casadi_available(), reason="pinocchio.casadi not installed")
+def test_backends_agree() -> None:
+    model = mobile()
+    rng = np.random.default_rng(13)
+    T_ba = random_transform(rng)
+    ours = forward_kinematics(model, "tool", "arm_base", {"tool_joint": T_ba}, backend="casadi")
+    theirs = forward_kinematics(model, "tool", "arm_base", {"tool_joint": T_ba},
+                                backend="pinocchio")
+    Q = random_configs(model, seed=14)
+    assert np.abs(evaluate_pose(ours, Q) - evaluate_pose(theirs, Q)).max() <= TOL
+
+
+@pytest.mark.skipif(pinocchio_casadi_available(), reason="pinocchio.casadi is installed")
+def test_pinocchio_backend_unavailable_is_an_error() -> None:
+    with pytest.raises(InputError, match=r"pinocchio\.casadi"):
+        forward_kinematics(mobile(), "tool", backend="pinocchio")
+
+
+# --- symbolic placements ----------------------------------------------------------------------
+
+def test_symbolic_arm_mount_matches_the_urdf_with_that_origin() -> None:
+    """T_ba replaces the fixed joint arm_mount, which Pinocchio folded into the arm's joints."""
+    model = mobile()
+    xml = bundled_urdf("mobile_ur10").read_text()
+    T_ba = ca.SX.sym("T_ba", 4, 4)
+    fk = forward_kinematics(model, "tool", placements={"arm_mount": T_ba},
+                            parameters={"T_ba": T_ba})
+    rng = np.random.default_rng(15)
+    for seed in range(3):
+        T_value = random_transform(rng)
+        reference = load_urdf_string(with_origin(xml, "arm_mount", T_value), root_joint="planar")
+        Q = random_configs(model, seed=seed)
+        T = evaluate_pose(fk, Q, T_value)
+        T_ref = np.stack([pinocchio_pose(reference, "tool", q) for q in Q])
+        assert np.abs(T - T_ref).max() <= TOL
+
+
+def test_tool_and_moving_joint_placements_against_a_modified_copy() -> None:
+    model = load_urdf(bundled_urdf("mobile_ur10"), root_joint="xy_yaw")
+    before = [np.array(M.homogeneous) for M in model.jointPlacements]
+    rng = np.random.default_rng(16)
+    T_elbow, T_et = random_transform(rng), random_transform(rng)
+    copy = pin.Model(model)
+    elbow = copy.getJointId("elbow_joint")
+    # upper_arm_link sits at shoulder_lift_joint's origin, so the URDF origin of elbow_joint is
+    # its Pinocchio joint placement and the copy can be edited directly.
+    copy.jointPlacements[elbow] = pin.SE3(T_elbow)
+    tool_frame = copy.frames[copy.getFrameId("tool")]
+    tool_frame.placement = copy.frames[copy.getFrameId("ee")].placement * pin.SE3(T_et)
+    copy.frames[copy.getFrameId("tool")] = tool_frame
+    fk = forward_kinematics(model, "tool", placements={"elbow_joint": T_elbow,
+                                                       "tool_joint": ca.DM(T_et)})
+    assert max_error(model, "tool", fk=fk, reference=copy, seed=17) <= TOL
+    after = [np.array(M.homogeneous) for M in model.jointPlacements]
+    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+def test_nominal_placements_change_nothing() -> None:
+    model = mobile()
+    mount = model.frames[model.getFrameId("arm_mount")]
+    nominal = {"arm_mount": np.array(mount.placement.homogeneous), "shoulder_pan_joint": np.eye(4)}
+    fk = forward_kinematics(model, "tool", placements=nominal)
+    assert max_error(model, "tool", fk=fk, seed=18) <= TOL
+
+
+def test_operational_frame_and_frameless_joint_placements() -> None:
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRY(), pin.SE3(trans(0, 0, 0.4)), "j1")
+    j2 = model.addJoint(j1, pin.JointModelPZ(), pin.SE3(rot("x", 0.3)), "j2")
+    model.addFrame(pin.Frame("marker", j2, pin.SE3(trans(0.1, 0, 0)), pin.FrameType.OP_FRAME))
+    rng = np.random.default_rng(19)
+    T_j2, T_m = random_transform(rng), random_transform(rng)
+    copy = pin.Model(model)
+    copy.jointPlacements[j2] = pin.SE3(T_j2)  # no frame tree: relative to the parent joint
+    marker = copy.frames[copy.getFrameId("marker")]
+    marker.placement = pin.SE3(T_m)
+    copy.frames[copy.getFrameId("marker")] = marker
+    fk = forward_kinematics(model, "marker", placements={"j2": T_j2, "marker": T_m})
+    assert max_error(model, "marker", fk=fk, reference=copy, seed=20) <= TOL
+
+
+def test_bad_placements() -> None:
+    model = mobile()
+    with pytest.raises(ModelError, match=r"'arm_base' is a link.*'arm_mount'"):
+        forward_kinematics(model, "tool", placements={"arm_base": np.eye(4)})
+    with pytest.raises(ModelError, match=r"names no joint or frame.*arm_mount"):
+        forward_kinematics(model, "tool", placements={"mount": np.eye(4)})
+    with pytest.raises(InputError, match="shape"):
+        forward_kinematics(model, "tool", placements={"arm_mount": np.eye(3)})
+    with pytest.raises(InputError, match="parameters"):
+        forward_kinematics(model, "tool", placements={"arm_mount": ca.SX.sym("T", 4, 4)})
+    with pytest.raises(InputError, match="MX"):
+        forward_kinematics(model, "tool", placements={"arm_mount": ca.MX.sym("T", 4, 4)})
+
+
+# --- JointState -------------------------------------------------------------------------------
+
+def test_joint_positions_to_q_order_extra_and_missing() -> None:
+    model = mobile()
+    names = coordinate_names(model)
+    rng = np.random.default_rng(21)
+    q = random_q(model, rng)
+    order = rng.permutation(len(names))
+    shuffled = [names[k] for k in order] + ["gripper_joint", "wheel_left"]
+    positions = [q[k] for k in order] + [0.1, 2.0]
+    np.testing.assert_array_equal(joint_positions_to_q(model, shuffled, positions), q)
+    keep = [k for k, n in enumerate(shuffled) if n not in ("elbow_joint", "base_joint/yaw")]
+    with pytest.raises(InputError, match=r"lacks joints.*: base_joint/yaw, elbow_joint$"):
+        joint_positions_to_q(model, [shuffled[k] for k in keep], [positions[k] for k in keep])
+    with pytest.raises(InputError, match="twice"):
+        joint_positions_to_q(model, [*names, "elbow_joint"], [*q, 0.0])
+    with pytest.raises(InputError, match="names but"):
+        joint_positions_to_q(model, names, q[:-1])
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+def test_missing_file(tmp_path: Any) -> None:
+    path = tmp_path / "nope.urdf"
+    with pytest.raises(ModelError, match=f"{re.escape(str(path))}: no such URDF file"):
+        load_urdf(path)
+
+
+@pytest.mark.parametrize(("text", "reason"), [
+    ("<robot name='x'><link name='a'>", "invalid XML.*line 1"),
+    ("<sdf version='1.6'/>", "root element is <sdf>"),
+    ("<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='revolute'>"
+     "<parent link='a'/><child link='b'/></joint></robot>", "does not specify limits"),
+    ("<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='planar'>"
+     "<parent link='a'/><child link='b'/><axis xyz='1 0 0'/></joint></robot>", "planar joint 'j'"),
+])
+def test_unparsable_urdf_names_file_and_reason(tmp_path: Any, text: str, reason: str) -> None:
+    path = tmp_path / "bad.urdf"
+    path.write_text(text)
+    with pytest.raises(ModelError, match=f"{re.escape(str(path))}: .*{reason}"):
+        load_urdf(path)
+
+
+def test_unknown_frame_and_base_list_the_frames() -> None:
+    model = load_urdf(bundled_urdf("ur10"))
+    with pytest.raises(ModelError, match=r"frame 'flange' is not a frame.*wrist_3_link, ee"):
+        forward_kinematics(model, "flange")
+    with pytest.raises(ModelError, match=r"base 'world'.*available frames: universe"):
+        forward_kinematics(model, "ee", base="world")
+
+
+def test_wrong_q_length_gives_the_expected_length() -> None:
+    model = load_urdf(bundled_urdf("ur10"))
+    fk = forward_kinematics(model, "ee")
+    with pytest.raises(InputError, match="expects 6 coordinates"):
+        evaluate_pose(fk, np.zeros(5))
+    with pytest.raises(InputError, match="expects 6 coordinates"):
+        evaluate_pose(fk, np.zeros((3, 7)))
+    with pytest.raises(InputError, match=r"expects 6 coordinates \(shoulder_pan_joint"):
+        to_pinocchio_q(model, np.zeros(7))
+    with pytest.raises(InputError, match="vector of 6 coordinates"):
+        fk_expression(model, "ee", ca.SX.sym("q", 7))
+    with pytest.raises(InputError, match="takes 0 parameters"):
+        evaluate_pose(fk, np.zeros(6), np.eye(4))
+
+
+def test_unsupported_joints_are_named() -> None:
+    spherical = pin.Model()
+    spherical.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "shoulder_ball")
+    spherical.addFrame(pin.Frame("tip", 1, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    with pytest.raises(ModelError, match="joint 'shoulder_ball' has type JointModelSpherical"):
+        forward_kinematics(spherical, "tip")
+    floating = load_urdf_string(chain_urdf([("floating", None)]))
+    with pytest.raises(ModelError, match="joint 'j1' has type JointModelFreeFlyer"):
+        forward_kinematics(floating, "l1")
+
+
+def test_bad_loader_arguments() -> None:
+    with pytest.raises(ModelError, match="bundled: ur10"):
+        bundled_urdf("pr2")
+    with pytest.raises(InputError, match="root_joint 'omni'"):
+        load_urdf(bundled_urdf("ur10"), root_joint="omni")
