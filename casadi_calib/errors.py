@@ -44,3 +44,7 @@ class SolveFailed(CalibError):
     def __init__(self, message: str, stats: dict[str, Any] | None = None) -> None:
         super().__init__(message)
         self.stats = stats or {}
+
+
+class IdentifiabilityWarning(UserWarning):
+    """The data cannot determine some parameter directions; the result names them."""

@@ -1,0 +1,413 @@
+"""Parameter blocks on manifolds, with a nominal value and a local perturbation.
+
+A block's value is its nominal value moved by a small perturbation ``xi`` in its tangent space:
+
+- :class:`SE3Block`: ``T = T_nominal @ exp(xi)``, ``xi = [v; w]`` (m, rad), components
+  ``x, y, z, rx, ry, rz``: translation and rotation along the axes of the block's own frame
+  (right perturbation; ``side="left"`` gives ``T = exp(xi) @ T_nominal``, axes of the parent).
+- :class:`SO3Block`: ``C = C_nominal @ exp(w)`` (or ``exp(w) @ C_nominal`` with
+  ``side="left"``), optionally restricted to a subset of the axes ``rx, ry, rz``.
+- :class:`VectorBlock`: ``p = p_nominal + xi`` in R^n.
+
+Per block, components can be held fixed (their perturbation stays 0), bounded (box bounds on the
+perturbation, in m or rad from the nominal value) and given a Gaussian prior
+``log(mean^-1 value) ~ N(0, Sigma)`` (for vectors ``value - mean ~ N(0, Sigma)``).
+The nominal value enters the optimisation problem as a parameter, so a solve can be re-centred
+(``T_nominal <- T_nominal @ exp(xi*)``) without rebuilding anything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import InputError
+
+Bounds = Mapping[str, float] | Sequence[float] | None
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Gaussian prior on a block: ``log(mean^-1 value) ~ N(0, covariance)``.
+
+    ``mean`` defaults to the block's nominal value; give either ``sigma`` (one standard deviation
+    per free-able component, m or rad; ``inf`` leaves a component without prior) or a full
+    ``covariance`` in the block's tangent coordinates."""
+
+    sigma: Sequence[float] | np.ndarray | None = None
+    covariance: np.ndarray | None = None
+    mean: np.ndarray | None = None
+
+
+class Block:
+    """Common machinery of a parameter block; subclasses say how values are built."""
+
+    kind: str = ""
+    names: tuple[str, ...] = ()
+    units: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        name: str,
+        nominal: Any,
+        *,
+        fixed: Sequence[str] = (),
+        lower: Bounds = None,
+        upper: Bounds = None,
+        prior: Prior | None = None,
+    ) -> None:
+        if not name or not name.replace("_", "").isalnum():
+            raise InputError(f"parameter block name {name!r} must be a non-empty identifier")
+        self.name = name
+        self.nominal = self._check_value(nominal, "nominal value")
+        unknown = [c for c in fixed if c not in self.names]
+        if unknown:
+            raise InputError(
+                f"block {name}: unknown fixed component(s) {unknown}; components are "
+                f"{list(self.names)}"
+            )
+        self.fixed = tuple(c for c in self.names if c in fixed)
+        self.lower = self._bounds(lower, -np.inf, "lower")
+        self.upper = self._bounds(upper, np.inf, "upper")
+        bad = [self.names[i] for i in np.flatnonzero(self.lower > self.upper)]
+        if bad:
+            raise InputError(f"block {name}: lower bound above upper bound for {bad}")
+        self.prior = prior
+        self.prior_mean, self.prior_sqrt_info = self._prior(prior)
+
+    @property
+    def dim(self) -> int:
+        """Number of perturbation components (free and fixed)."""
+        return len(self.names)
+
+    @property
+    def free(self) -> tuple[int, ...]:
+        """Indices of the components that are optimised."""
+        return tuple(i for i, c in enumerate(self.names) if c not in self.fixed)
+
+    @property
+    def nominal_size(self) -> int:
+        return int(np.asarray(self.nominal).size)
+
+    def flatten(self, value: Any) -> np.ndarray:
+        """Numeric value -> the flat vector that carries it as an NLP parameter."""
+        return np.asarray(self._check_value(value, "value"), dtype=float).ravel(order="F")
+
+    def unflatten(self, flat: Any) -> Any:
+        """Inverse of :meth:`flatten` on CasADi symbols."""
+        shape = np.asarray(self.nominal).shape
+        return ca.reshape(flat, shape[0], shape[1] if len(shape) == 2 else 1)
+
+    def value(self, nominal: Any, xi: Any) -> Any:
+        """Value at perturbation ``xi`` (all ``dim`` components) of ``nominal``."""
+        raise NotImplementedError
+
+    def local(self, nominal: Any, value: Any) -> Any:
+        """Perturbation ``xi`` with ``value(nominal, xi) = value`` (inverse of :meth:`value`)."""
+        raise NotImplementedError
+
+    def retract(self, nominal: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Numeric :meth:`value`."""
+        xs = ca.SX.sym("xi", self.dim)
+        f = ca.Function("retract", [xs], [self.value(ca.DM(nominal), xs)])
+        return np.asarray(f(np.asarray(xi, dtype=float))).reshape(np.asarray(nominal).shape)
+
+    def describe(self, value: np.ndarray) -> dict[str, Any]:
+        """Plain-data description of a value, for results and output files."""
+        return {"value": np.asarray(value).tolist()}
+
+    def _check_value(self, value: Any, what: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def _bounds(self, bounds: Bounds, default: float, what: str) -> np.ndarray:
+        out = np.full(self.dim, default)
+        if bounds is None:
+            return out
+        if isinstance(bounds, Mapping):
+            for key, val in bounds.items():
+                if key not in self.names:
+                    raise InputError(
+                        f"block {self.name}: {what} bound on unknown component {key!r}; "
+                        f"components are {list(self.names)}"
+                    )
+                out[self.names.index(key)] = float(val)
+        else:
+            arr = np.asarray(bounds, dtype=float).ravel()
+            if arr.size != self.dim:
+                raise InputError(
+                    f"block {self.name}: {what} bounds have {arr.size} entries, expected {self.dim}"
+                )
+            out = arr
+        if np.any(np.isnan(out)):
+            raise InputError(f"block {self.name}: {what} bounds contain nan")
+        return out
+
+    def _prior(self, prior: Prior | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Mean value and square-root information matrix ``L^-1`` (``Sigma = L L^T``)."""
+        if prior is None:
+            return None, None
+        mean = self.nominal if prior.mean is None else self._check_value(prior.mean, "prior mean")
+        if (prior.sigma is None) == (prior.covariance is None):
+            raise InputError(f"block {self.name}: a prior needs exactly one of sigma, covariance")
+        if prior.sigma is not None:
+            sigma = np.asarray(prior.sigma, dtype=float).ravel()
+            if sigma.size != self.dim:
+                raise InputError(
+                    f"block {self.name}: prior sigma has {sigma.size} entries, expected "
+                    f"{self.dim} ({', '.join(self.names)})"
+                )
+            if np.any(~(sigma > 0)):
+                raise InputError(f"block {self.name}: prior sigma must be > 0, got {sigma}")
+            return mean, np.diag(1.0 / sigma)
+        cov = np.asarray(prior.covariance, dtype=float)
+        if cov.shape != (self.dim, self.dim):
+            raise InputError(
+                f"block {self.name}: prior covariance has shape {cov.shape}, expected "
+                f"({self.dim}, {self.dim})"
+            )
+        return mean, _sqrt_information(cov, f"block {self.name}: prior covariance")
+
+
+def _sqrt_information(cov: np.ndarray, what: str) -> np.ndarray:
+    """``W`` with ``W^T W = cov^-1``: the inverse of the Cholesky factor."""
+    if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-10, atol=0):
+        raise InputError(f"{what} must be finite and symmetric")
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError as err:
+        raise InputError(f"{what} is not positive definite") from err
+    return np.linalg.inv(L)
+
+
+_SE3_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+class SE3Block(Block):
+    """A rigid transform ``T`` (4x4): ``T = T_nominal @ exp(xi)`` (``side="left"``: ``exp(xi) @
+    T_nominal``). Components ``x, y, z`` (m) and ``rx, ry, rz`` (rad)."""
+
+    kind = "se3"
+    names: tuple[str, ...] = _SE3_NAMES
+    units: tuple[str, ...] = ("m", "m", "m", "rad", "rad", "rad")
+
+    def __init__(
+        self,
+        name: str,
+        nominal: Any = None,
+        *,
+        side: Literal["right", "left"] = "right",
+        fixed: Sequence[str] = (),
+        lower: Bounds = None,
+        upper: Bounds = None,
+        prior: Prior | None = None,
+    ) -> None:
+        if side not in ("right", "left"):
+            raise InputError(f"block {name}: side must be 'right' or 'left', got {side!r}")
+        self.side = side
+        super().__init__(
+            name,
+            np.eye(4) if nominal is None else nominal,
+            fixed=fixed,
+            lower=lower,
+            upper=upper,
+            prior=prior,
+        )
+
+    def value(self, nominal: Any, xi: Any) -> Any:
+        step = lie.se3_exp(xi)
+        return ca.mtimes(nominal, step) if self.side == "right" else ca.mtimes(step, nominal)
+
+    def local(self, nominal: Any, value: Any) -> Any:
+        if self.side == "right":
+            return lie.se3_log(ca.mtimes(lie.se3_inverse(nominal), value))
+        return lie.se3_log(ca.mtimes(value, lie.se3_inverse(nominal)))
+
+    def describe(self, value: np.ndarray) -> dict[str, Any]:
+        return {
+            "matrix": value.tolist(),
+            "xyz": value[:3, 3].tolist(),
+            "rpy": lie.rotation_to_rpy(value[:3, :3]).tolist(),
+            "quat_xyzw": lie.rotation_to_quat_xyzw(value[:3, :3]).tolist(),
+        }
+
+    def _check_value(self, value: Any, what: str) -> np.ndarray:
+        T = np.asarray(value, dtype=float)
+        if T.shape != (4, 4):
+            raise InputError(f"block {self.name}: {what} must be a 4x4 transform, got {T.shape}")
+        lie.se3_inverse(T)  # raises InputError naming what is wrong with T
+        return T
+
+
+class SO3Block(Block):
+    """A rotation ``C`` (3x3): ``C = C_nominal @ exp(w)`` (``side="left"``: ``exp(w) @
+    C_nominal``), ``w`` restricted to ``axes`` (subset of ``rx, ry, rz``, rad)."""
+
+    kind = "so3"
+    names: tuple[str, ...] = ("rx", "ry", "rz")
+    units: tuple[str, ...] = ("rad", "rad", "rad")
+
+    def __init__(
+        self,
+        name: str,
+        nominal: Any = None,
+        *,
+        axes: Sequence[str] = ("rx", "ry", "rz"),
+        side: Literal["right", "left"] = "right",
+        fixed: Sequence[str] = (),
+        lower: Bounds = None,
+        upper: Bounds = None,
+        prior: Prior | None = None,
+    ) -> None:
+        allowed = ("rx", "ry", "rz")
+        if not axes or any(a not in allowed for a in axes) or len(set(axes)) != len(axes):
+            raise InputError(f"block {name}: axes must be a subset of {allowed}, got {list(axes)}")
+        if side not in ("right", "left"):
+            raise InputError(f"block {name}: side must be 'right' or 'left', got {side!r}")
+        self.side = side
+        self.names = tuple(a for a in allowed if a in axes)
+        self.units = ("rad",) * len(self.names)
+        self._embed = np.eye(3)[:, [allowed.index(a) for a in self.names]]
+        super().__init__(
+            name,
+            np.eye(3) if nominal is None else nominal,
+            fixed=fixed,
+            lower=lower,
+            upper=upper,
+            prior=prior,
+        )
+
+    def value(self, nominal: Any, xi: Any) -> Any:
+        step = lie.so3_exp(ca.mtimes(ca.DM(self._embed), xi))
+        return ca.mtimes(nominal, step) if self.side == "right" else ca.mtimes(step, nominal)
+
+    def local(self, nominal: Any, value: Any) -> Any:
+        rel = ca.mtimes(nominal.T, value) if self.side == "right" else ca.mtimes(value, nominal.T)
+        return ca.mtimes(ca.DM(self._embed.T), lie.so3_log(rel))
+
+    def describe(self, value: np.ndarray) -> dict[str, Any]:
+        return {
+            "matrix": value.tolist(),
+            "rpy": lie.rotation_to_rpy(value).tolist(),
+            "quat_xyzw": lie.rotation_to_quat_xyzw(value).tolist(),
+        }
+
+    def _check_value(self, value: Any, what: str) -> np.ndarray:
+        C = np.asarray(value, dtype=float)
+        if C.shape != (3, 3):
+            raise InputError(f"block {self.name}: {what} must be a 3x3 rotation, got {C.shape}")
+        lie.rotation_to_quat_xyzw(C)  # raises InputError if C is not a rotation
+        return C
+
+
+class VectorBlock(Block):
+    """A vector ``p`` in R^n: ``p = p_nominal + xi``; components named by ``names``."""
+
+    kind = "rn"
+
+    def __init__(
+        self,
+        name: str,
+        nominal: Sequence[float] | np.ndarray,
+        *,
+        names: Sequence[str] | None = None,
+        units: Sequence[str] | None = None,
+        fixed: Sequence[str] = (),
+        lower: Bounds = None,
+        upper: Bounds = None,
+        prior: Prior | None = None,
+    ) -> None:
+        n = int(np.asarray(nominal).size)
+        self.names = tuple(names) if names is not None else tuple(str(i) for i in range(n))
+        if len(self.names) != n or len(set(self.names)) != n:
+            raise InputError(f"block {name}: needs {n} distinct component names, got {names}")
+        self.units = tuple(units) if units is not None else ("",) * n
+        super().__init__(name, nominal, fixed=fixed, lower=lower, upper=upper, prior=prior)
+
+    def value(self, nominal: Any, xi: Any) -> Any:
+        return nominal + xi
+
+    def local(self, nominal: Any, value: Any) -> Any:
+        return value - nominal
+
+    def unflatten(self, flat: Any) -> Any:
+        return flat
+
+    def describe(self, value: np.ndarray) -> dict[str, Any]:
+        return {"value": dict(zip(self.names, np.asarray(value).ravel().tolist(), strict=True))}
+
+    def _check_value(self, value: Any, what: str) -> np.ndarray:
+        p = np.asarray(value, dtype=float).ravel()
+        if p.size != len(self.names) or not np.all(np.isfinite(p)):
+            raise InputError(
+                f"block {self.name}: {what} must be {len(self.names)} finite numbers, got {value}"
+            )
+        return p
+
+
+@dataclass
+class Layout:
+    """Where each block's free components and nominal value sit in the NLP's x and p."""
+
+    blocks: tuple[Block, ...]
+    x_slices: dict[str, slice] = field(default_factory=dict)
+    p_slices: dict[str, slice] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = [b.name for b in self.blocks]
+        if len(set(names)) != len(names):
+            raise InputError(f"parameter block names must be distinct, got {names}")
+        nx = npar = 0
+        for block in self.blocks:
+            self.x_slices[block.name] = slice(nx, nx + len(block.free))
+            self.p_slices[block.name] = slice(npar, npar + block.nominal_size)
+            nx += len(block.free)
+            npar += block.nominal_size
+        self.nx, self.np = nx, npar
+
+    def block(self, name: str) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise InputError(
+            f"unknown parameter block {name!r}; blocks are {[b.name for b in self.blocks]}"
+        )
+
+    def component_labels(self) -> list[str]:
+        """``block.component`` for every free component, in x order."""
+        return [f"{b.name}.{b.names[i]}" for b in self.blocks for i in b.free]
+
+    def component_units(self) -> list[str]:
+        return [b.units[i] for b in self.blocks for i in b.free]
+
+    def full_xi(self, block: Block, x: Any) -> Any:
+        """All ``dim`` perturbation components of a block from x (fixed ones are 0)."""
+        free = x[self.x_slices[block.name]]
+        parts = []
+        k = 0
+        for i in range(block.dim):
+            if i in block.free:
+                parts.append(free[k])
+                k += 1
+            else:
+                parts.append(ca.DM(0.0) if isinstance(x, ca.DM) else type(x)(0.0))
+        return ca.vertcat(*parts)
+
+    def values(self, x: Any, p_nominal: Any) -> dict[str, Any]:
+        """Block values as CasADi expressions of x and the flat nominal parameters."""
+        return {
+            b.name: b.value(b.unflatten(p_nominal[self.p_slices[b.name]]), self.full_xi(b, x))
+            for b in self.blocks
+        }
+
+    def nominal_vector(self, nominals: Mapping[str, Any] | None = None) -> np.ndarray:
+        nominals = nominals or {}
+        return (
+            np.concatenate([b.flatten(nominals.get(b.name, b.nominal)) for b in self.blocks])
+            if self.blocks
+            else np.zeros(0)
+        )

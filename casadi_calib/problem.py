@@ -1,0 +1,317 @@
+"""A calibration problem: parameter blocks, residual terms, priors and constraints as one NLP.
+
+    minimise    1/2 sum_k sum_i m_ki rho_k(|W_ki r_k(values(x), d_ki)|^2)
+                + 1/2 sum_b |L_b^-1 xi_b|^2
+    subject to  lower_b <= x_b <= upper_b,   lower_j <= g_j(values(x)) <= upper_j
+
+over the free perturbation components ``x`` (see :mod:`casadi_calib.parameters`), where ``r_k`` is
+the one-sample residual of term k, ``d_ki`` its i-th sample, ``W_ki`` the sample's whitening
+matrix, ``m_ki`` its inclusion mask, and ``xi_b = log(mean_b^-1 value_b)`` a block's prior residual.
+
+Each term's one-sample residual is built once as SX, with its Gauss-Newton pieces (cost, gradient
+``J^T W e`` and ``J^T J``, robust weights included), and mapped over the samples with
+``Function.map`` summing the outputs in the map itself: the NLP's graph does not grow with N.
+Nominal values, samples, whitening matrices and masks are NLP parameters, so a built problem is
+solved again on new data (or re-centred) without rebuilding; one IPOPT instance is kept per
+combination of sample counts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib.constraints import Constraint
+from casadi_calib.errors import InputError, ProblemError
+from casadi_calib.parameters import Block, Layout
+from casadi_calib.residuals import Observations, Residual, as_observations
+
+
+@dataclass(frozen=True)
+class _Term:
+    """The SX functions of one residual term."""
+
+    residual: Residual
+    cost_grad: ca.Function  # (x, nominal, d, W, mask) -> (cost, gradient)
+    gauss_newton: ca.Function  # (x, nominal, d, W, mask) -> J^T J (robust-weighted)
+    evaluate: ca.Function  # (x, nominal, d, W) -> (raw r, whitened e, robust weight)
+
+
+@dataclass(frozen=True)
+class Sampled:
+    """Checked samples of every term, flattened into the NLP's parameter vector."""
+
+    observations: dict[str, Observations]
+    whitening: dict[str, np.ndarray]
+    masks: dict[str, np.ndarray]
+
+    @property
+    def counts(self) -> tuple[int, ...]:
+        return tuple(o.data.shape[0] for o in self.observations.values())
+
+    def parameters(self, nominal: np.ndarray) -> np.ndarray:
+        parts = [nominal]
+        for name, obs in self.observations.items():
+            parts.append(obs.data.ravel())
+            parts.append(self.whitening[name].transpose(0, 2, 1).ravel())
+            parts.append(self.masks[name].astype(float))
+        return np.concatenate(parts)
+
+
+class Problem:
+    """Parameter blocks + residual terms + constraints, ready to be solved on data.
+
+    Example, fit a transform to noisy measurements ``T_meas`` (N, 4, 4)::
+
+        block = SE3Block("T_wb", nominal=np.eye(4))
+        fit = Residual("pose", ("T_wb",), data_size=16, size=6,
+                       function=lambda v, d: pose_error(v["T_wb"], ca.reshape(d, 4, 4)),
+                       noise=Noise(sigma=[1e-3] * 3 + [1e-2] * 3))
+        result = Problem([block], [fit]).solve({"pose": T_meas.transpose(0, 2, 1).reshape(-1, 16)})
+    """
+
+    def __init__(
+        self,
+        blocks: Sequence[Block],
+        residuals: Sequence[Residual],
+        constraints: Sequence[Constraint] = (),
+        *,
+        ipopt_options: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.layout = Layout(tuple(blocks))
+        self.residuals = tuple(residuals)
+        self.constraints = tuple(constraints)
+        self.ipopt_options = dict(ipopt_options or {})
+        names = [r.name for r in self.residuals]
+        if not names or len(set(names)) != len(names):
+            raise InputError(f"a problem needs residual terms with distinct names, got {names}")
+        for r in self.residuals:
+            for b in r.blocks:
+                self.layout.block(b)
+        self._x = ca.SX.sym("x", self.layout.nx)
+        self._nominal = ca.SX.sym("nominal", self.layout.np)
+        self._values = self.layout.values(self._x, self._nominal)
+        self._terms = {r.name: self._build_term(r) for r in self.residuals}
+        self._prior = self._build_prior()
+        self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
+        self._solvers: dict[tuple[tuple[int, ...], bool], tuple[ca.Function, ca.Function]] = {}
+
+    @property
+    def labels(self) -> list[str]:
+        """``block.component`` of every free component, in the order of covariances."""
+        return self.layout.component_labels()
+
+    def _build_term(self, residual: Residual) -> _Term:
+        x, nominal = self._x, self._nominal
+        d = ca.SX.sym("d", residual.data_size)
+        W = ca.SX.sym("W", residual.size, residual.size)
+        mask = ca.SX.sym("mask")
+        values = {b: self._values[b] for b in residual.blocks}
+        try:
+            r = ca.reshape(ca.SX(residual.function(values, d)), -1, 1)
+        except (RuntimeError, TypeError, IndexError) as err:
+            raise ProblemError(
+                f"residual {residual.name}: building the expression failed: {err}"
+            ) from err
+        if r.shape != (residual.size, 1):
+            raise ProblemError(
+                f"residual {residual.name}: the function returns {r.shape[0]} components, "
+                f"declared size {residual.size}"
+            )
+        e = ca.mtimes(W, r)
+        s = ca.dot(e, e)
+        J = ca.jacobian(e, x)
+        weight = residual.loss.weight(s)
+        args = [x, nominal, d, W, mask]
+        return _Term(
+            residual,
+            ca.Function(
+                "cost_grad",
+                args,
+                [0.5 * mask * residual.loss.rho(s), mask * weight * ca.mtimes(J.T, e)],
+            ),
+            ca.Function("gauss_newton", args, [mask * weight * ca.mtimes(J.T, J)]),
+            ca.Function("evaluate", [x, nominal, d, W], [r, e, weight]),
+        )
+
+    def _build_prior(self) -> ca.Function:
+        """(x, nominal) -> (whitened prior residual, its Jacobian)."""
+        parts = []
+        for b in self.layout.blocks:
+            if b.prior_mean is None or b.prior_sqrt_info is None:
+                continue
+            mean = ca.DM(b.prior_mean)
+            parts.append(ca.mtimes(ca.DM(b.prior_sqrt_info), b.local(mean, self._values[b.name])))
+        r = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+        return ca.Function("prior", [self._x, self._nominal], [r, ca.jacobian(r, self._x)])
+
+    def _build_constraints(self) -> tuple[ca.Function, np.ndarray, np.ndarray, np.ndarray]:
+        names = {b.name: b.names for b in self.layout.blocks}
+        exprs, lowers, uppers = [], [], []
+        for c in self.constraints:
+            expr = ca.SX(c.expression(self._values, names))
+            if not ca.depends_on(expr, self._x):
+                raise ProblemError(
+                    f"constraint {c.name}: involves only fixed components (free components are "
+                    f"{self.labels or 'none'})"
+                )
+            lo, hi = c.bounds(expr.shape[0])
+            exprs.append(expr)
+            lowers.append(lo)
+            uppers.append(hi)
+        g = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
+        lower = np.concatenate(lowers) if lowers else np.zeros(0)
+        upper = np.concatenate(uppers) if uppers else np.zeros(0)
+        lam = ca.SX.sym("lam_g", g.shape[0])
+        hess_g = (
+            ca.hessian(ca.dot(lam, g), self._x)[0]
+            if exprs
+            else ca.SX(self.layout.nx, self.layout.nx)
+        )
+        fn = ca.Function(
+            "constraints", [self._x, self._nominal, lam], [g, ca.jacobian(g, self._x), hess_g]
+        )
+        return fn, lower, upper, lower == upper
+
+    def sample(self, data: Mapping[str, Any]) -> Sampled:
+        """Check and arrange the samples of every term (arrays (N, data_size) or Observations)."""
+        unknown = sorted(set(data) - set(self._terms))
+        missing = [name for name in self._terms if name not in data]
+        if unknown or missing:
+            raise InputError(
+                f"data for residual terms: missing {missing}, unknown {unknown}; "
+                f"terms are {list(self._terms)}"
+            )
+        observations, whitening, masks = {}, {}, {}
+        for name, term in self._terms.items():
+            obs = as_observations(term.residual, data[name])
+            if obs.data.shape[0] < 1:
+                raise InputError(f"residual {name}: no samples")
+            observations[name] = obs
+            whitening[name] = obs.whitening(term.residual)
+            masks[name] = obs.included()
+        sampled = Sampled(observations, whitening, masks)
+        n_residuals = sum(int(masks[k].sum()) * t.residual.size for k, t in self._terms.items())
+        n_prior = int(self._prior.size1_out(0))
+        n_equal = int(self._equality.sum())
+        if n_residuals + n_prior + n_equal < self.layout.nx:
+            counts = ", ".join(
+                f"{k}: {int(masks[k].sum())} samples x {t.residual.size}"
+                for k, t in self._terms.items()
+            )
+            raise ProblemError(
+                f"too few samples: {counts} give {n_residuals} residuals (+{n_prior} prior, "
+                f"+{n_equal} equality constraints) for {self.layout.nx} free parameters"
+            )
+        return sampled
+
+    def functions(
+        self, counts: tuple[int, ...], exact_hessian: bool = False
+    ) -> tuple[ca.Function, ca.Function]:
+        """IPOPT solver and an evaluator ``(x, p) -> (cost, gradient, J^T J data, J^T J prior)``
+        for the given sample counts (cached)."""
+        key = (counts, exact_hessian)
+        if key not in self._solvers:
+            self._solvers[key] = self._build_nlp(counts, exact_hessian)
+        return self._solvers[key]
+
+    def split_parameters(
+        self, p: Any, counts: tuple[int, ...]
+    ) -> tuple[Any, list[tuple[Any, ...]]]:
+        """Slices of the NLP parameter vector: nominal, and per term (D, W, mask) matrices."""
+        nominal = p[0 : self.layout.np]
+        offset = self.layout.np
+        per_term = []
+        for term, n in zip(self._terms.values(), counts, strict=True):
+            d, m = term.residual.data_size, term.residual.size
+            D = ca.reshape(p[offset : offset + d * n], d, n)
+            offset += d * n
+            W = ca.reshape(p[offset : offset + m * m * n], m, m * n)
+            offset += m * m * n
+            mask = ca.reshape(p[offset : offset + n], 1, n)
+            offset += n
+            per_term.append((D, W, mask))
+        return nominal, per_term
+
+    def parameter_count(self, counts: tuple[int, ...]) -> int:
+        return self.layout.np + sum(
+            n * (t.residual.data_size + t.residual.size**2 + 1)
+            for t, n in zip(self._terms.values(), counts, strict=True)
+        )
+
+    def _build_nlp(
+        self, counts: tuple[int, ...], exact_hessian: bool
+    ) -> tuple[ca.Function, ca.Function]:
+        nx = self.layout.nx
+        X = ca.MX.sym("x", nx)
+        P = ca.MX.sym("p", self.parameter_count(counts))
+        nominal, per_term = self.split_parameters(P, counts)
+        cost = ca.MX(0)
+        grad = ca.MX(nx, 1)
+        H = ca.MX(nx, nx)
+        for term, n, (D, W, mask) in zip(self._terms.values(), counts, per_term, strict=True):
+            cg = term.cost_grad.map(f"{term.residual.name}_cost_grad", "serial", n, [0, 1], [0, 1])
+            gn = term.gauss_newton.map(f"{term.residual.name}_gn", "serial", n, [0, 1], [0])
+            c_k, g_k = cg(X, nominal, D, W, mask)
+            cost += c_k
+            grad += g_k
+            H += gn(X, nominal, D, W, mask)
+        r_p, J_p = self._prior(X, nominal)
+        H_prior = ca.mtimes(J_p.T, J_p)
+        cost_total = cost + 0.5 * ca.dot(r_p, r_p)
+        grad_total = grad + ca.mtimes(J_p.T, r_p)
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", self._g.size1_out(0))
+        g = self._g(X, nominal, ca.MX(lam_g.shape[0], 1))[0]
+        H_g = self._g(X, nominal, lam_g)[2]
+        evaluator = ca.Function("evaluator", [X, P], [cost_total, grad_total, H, H_prior])
+        options: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10,
+            "ipopt.constr_viol_tol": 1e-10,
+            "ipopt.bound_relax_factor": 0.0,
+            "ipopt.max_iter": 200,
+        }
+        if not exact_hessian:
+            options["grad_f"] = ca.Function("grad_f", [X, P], [cost_total, grad_total])
+            options["hess_lag"] = ca.Function(
+                "hess_lag", [X, P, lam_f, lam_g], [ca.triu(lam_f * (H + H_prior) + H_g)]
+            )
+        options.update(
+            {
+                k if "." in k or k in ("print_time",) else f"ipopt.{k}": v
+                for k, v in self.ipopt_options.items()
+            }
+        )
+        solver = ca.nlpsol(
+            "calibration", "ipopt", {"x": X, "p": P, "f": cost_total, "g": g}, options
+        )
+        return solver, evaluator
+
+    def residual_functions(self, counts: tuple[int, ...]) -> dict[str, ca.Function]:
+        """Per term: (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
+        return {
+            name: term.evaluate.map(n) if n > 1 else term.evaluate
+            for (name, term), n in zip(self._terms.items(), counts, strict=True)
+        }
+
+    def constraint_function(self) -> ca.Function:
+        """(x, nominal, lam_g) -> (g, dg/dx, Hessian of lam_g^T g)."""
+        return self._g
+
+    @property
+    def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._g_lower, self._g_upper
+
+    def solve(self, data: Mapping[str, Any], **options: Any) -> Any:
+        """Solve on ``data`` (per term: (N, data_size) array or Observations); see
+        :func:`casadi_calib.solve.solve` for the options and the result."""
+        from casadi_calib.solve import solve
+
+        return solve(self, data, **options)

@@ -1,0 +1,251 @@
+"""Solve a :class:`~casadi_calib.problem.Problem` with IPOPT and report what the data determined.
+
+IPOPT gets the objective's gradient ``sum_i rho'_i J_i^T e_i`` and the Gauss-Newton Hessian
+``sum_i rho'_i J_i^T J_i`` (plus the exact Hessian of the constraints) through ``grad_f`` and
+``hess_lag``; ``exact_hessian=True`` lets IPOPT differentiate the objective twice instead.
+After the solve the estimate becomes the nominal value (``T_nominal <- T_nominal @ exp(xi*)``)
+and the covariance is evaluated there, with perturbations ``xi = 0``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib.errors import (
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+    SolveFailed,
+)
+from casadi_calib.problem import Problem, Sampled
+from casadi_calib.result import BlockEstimate, Result, TermResiduals
+from casadi_calib.uncertainty import analyse
+
+_CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_ACTIVE_TOLERANCE = 1e-7
+
+
+def solve(
+    problem: Problem,
+    data: Mapping[str, Any],
+    *,
+    nominal: Mapping[str, Any] | None = None,
+    initial: Mapping[str, Any] | None = None,
+    exact_hessian: bool = False,
+    strict: bool = False,
+    rank_tolerance: float = 1e-6,
+) -> Result:
+    """Solve ``problem`` on ``data`` (per residual term: (N, data_size) array or Observations).
+
+    ``nominal`` replaces blocks' nominal values (bounds and fixed components are relative to it);
+    ``initial`` gives start values (projected onto the free components). Raises
+    :class:`~casadi_calib.errors.SolveFailed` when IPOPT does not converge and, with
+    ``strict=True``, :class:`~casadi_calib.errors.IdentifiabilityError` when the data cannot
+    determine some direction; otherwise that is a warning and infinite standard deviations."""
+    layout = problem.layout
+    sampled = problem.sample(data)
+    counts = sampled.counts
+    nominal_vec = layout.nominal_vector(nominal)
+    nominals = _split_nominal(problem, nominal_vec)
+    x0 = _start(problem, nominals, initial)
+    lbx = (
+        np.concatenate([b.lower[list(b.free)] for b in layout.blocks]) if layout.nx else np.zeros(0)
+    )
+    ubx = (
+        np.concatenate([b.upper[list(b.free)] for b in layout.blocks]) if layout.nx else np.zeros(0)
+    )
+    x0 = np.clip(x0, lbx, ubx)
+    lbg, ubg = problem.constraint_bounds
+    p = sampled.parameters(nominal_vec)
+    solver, evaluator = problem.functions(counts, exact_hessian)
+    residuals_before = _residuals(problem, sampled, x0, nominal_vec)
+    cost_initial = float(evaluator(x0, p)[0])
+
+    started = time.perf_counter()
+    try:
+        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    except RuntimeError as err:
+        raise SolveFailed(f"IPOPT stopped with an error: {err}", solver.stats()) from err
+    elapsed = time.perf_counter() - started
+    stats = dict(solver.stats())
+    status = str(stats.get("return_status", "unknown"))
+    if status not in _CONVERGED and not _stalled_at_optimum(status, evaluator, sol, p, problem):
+        raise SolveFailed(
+            f"IPOPT did not converge: {status} after {stats.get('iter_count', '?')} iterations "
+            f"(cost {cost_initial:.6g} -> {float(sol['f']):.6g})",
+            stats,
+        )
+    x_star = np.clip(np.asarray(sol["x"], dtype=float).ravel(), lbx, ubx)
+
+    values = {}
+    for b in layout.blocks:
+        xi = np.zeros(b.dim)
+        xi[list(b.free)] = x_star[layout.x_slices[b.name]]
+        values[b.name] = b.retract(nominals[b.name], xi)
+    centred = layout.nominal_vector(values)
+    p_centred = sampled.parameters(centred)
+    zero = np.zeros(layout.nx)
+    cost, _, H_data, H_prior = (np.asarray(v, dtype=float) for v in evaluator(zero, p_centred))
+    G_active = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
+    covariance, report = analyse(problem.labels, H_data, H_prior, G_active, rank_tolerance)
+    if not report.determined:
+        message = "; ".join(
+            m
+            for m, d in zip(report.messages(), report.null_directions, strict=True)
+            if not d.prior_only
+        )
+        if strict:
+            raise IdentifiabilityError(f"the data cannot determine: {message}", report)
+        warnings.warn(f"the data cannot determine: {message}", IdentifiabilityWarning, stacklevel=2)
+
+    blocks = {}
+    for b in layout.blocks:
+        sl = layout.x_slices[b.name]
+        cov = np.zeros((b.dim, b.dim))
+        free = list(b.free)
+        cov[np.ix_(free, free)] = covariance[sl, sl]
+        blocks[b.name] = BlockEstimate(
+            b.name,
+            b.kind,
+            values[b.name],
+            nominals[b.name],
+            b.names,
+            b.units,
+            b.fixed,
+            cov,
+            b.describe(values[b.name]),
+        )
+    residuals_after = _residuals(problem, sampled, zero, centred)
+    terms = {}
+    for name in sampled.observations:
+        raw_b, white_b, _ = residuals_before[name]
+        raw_a, white_a, weights = residuals_after[name]
+        terms[name] = TermResiduals(
+            problem._terms[name].residual.component_names,
+            raw_b,
+            raw_a,
+            white_b,
+            white_a,
+            weights,
+            sampled.masks[name],
+        )
+    n_obs = sum(int(sampled.masks[k].sum()) * t.residual.size for k, t in problem._terms.items())
+    dof = n_obs + int(problem._prior.size1_out(0)) + int(G_active.shape[0]) - report.rank
+    return Result(
+        blocks,
+        tuple(problem.labels),
+        covariance,
+        terms,
+        cost_initial,
+        float(cost.squeeze()),
+        int(dof),
+        int(stats.get("iter_count", -1)),
+        elapsed,
+        status,
+        report,
+        stats,
+    )
+
+
+def _split_nominal(problem: Problem, nominal_vec: np.ndarray) -> dict[str, np.ndarray]:
+    out = {}
+    for b in problem.layout.blocks:
+        flat = nominal_vec[problem.layout.p_slices[b.name]]
+        out[b.name] = flat.reshape(np.asarray(b.nominal).shape, order="F")
+    return out
+
+
+def _start(
+    problem: Problem, nominals: Mapping[str, np.ndarray], initial: Mapping[str, Any] | None
+) -> np.ndarray:
+    x0 = np.zeros(problem.layout.nx)
+    for name, value in (initial or {}).items():
+        b = problem.layout.block(name)
+        checked = b.flatten(value).reshape(np.asarray(b.nominal).shape, order="F")
+        xi = np.asarray(ca.DM(b.local(ca.DM(nominals[name]), ca.DM(checked))), dtype=float)
+        if not np.all(np.isfinite(xi)):
+            raise InputError(f"initial value of {name} cannot be reached from its nominal value")
+        x0[problem.layout.x_slices[name]] = xi.ravel()[list(b.free)]
+    return x0
+
+
+def _residuals(
+    problem: Problem, sampled: Sampled, x: np.ndarray, nominal_vec: np.ndarray
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per term: raw (N, m), whitened (N, m) and robust weights (N,)."""
+    functions = problem.residual_functions(sampled.counts)
+    out = {}
+    for name, fn in functions.items():
+        obs = sampled.observations[name]
+        W = sampled.whitening[name]
+        n, m = W.shape[0], W.shape[1]
+        W_stacked = W.transpose(1, 0, 2).reshape(m, n * m)
+        raw, white, weight = (
+            np.asarray(v, dtype=float) for v in fn(x, nominal_vec, obs.data.T, W_stacked)
+        )
+        out[name] = (raw.T.reshape(n, m), white.T.reshape(n, m), weight.ravel())
+    return out
+
+
+def _active_constraints(
+    problem: Problem,
+    x_star: np.ndarray,
+    lbx: np.ndarray,
+    ubx: np.ndarray,
+    nominal_vec: np.ndarray,
+    centred: np.ndarray,
+) -> np.ndarray:
+    """Rows of the Jacobian (at the re-centred point) of the constraints active at x*."""
+    nx = problem.layout.nx
+    rows = []
+    tol = _ACTIVE_TOLERANCE
+    at_bound = _at_bound(x_star, lbx, tol) | _at_bound(x_star, ubx, tol)
+    for i in np.flatnonzero(at_bound):
+        row = np.zeros(nx)
+        row[i] = 1.0
+        rows.append(row)
+    g_fn = problem.constraint_function()
+    lower, upper = problem.constraint_bounds
+    if lower.size:
+        lam = np.zeros(lower.size)
+        g_star = np.asarray(g_fn(x_star, nominal_vec, lam)[0], dtype=float).ravel()
+        jac = np.asarray(ca.densify(g_fn(np.zeros(nx), centred, lam)[1]), dtype=float)
+        active = _at_bound(g_star, lower, tol) | _at_bound(g_star, upper, tol)
+        rows.extend(jac[active])
+    return np.array(rows).reshape(-1, nx)
+
+
+def _at_bound(value: np.ndarray, bound: np.ndarray, tol: float) -> np.ndarray:
+    finite = np.isfinite(bound)
+    safe = np.where(finite, bound, 0.0)
+    return finite & (np.abs(value - safe) <= tol * (1 + np.abs(safe)))
+
+
+def cost_at(problem: Problem, data: Mapping[str, Any], values: Mapping[str, Any]) -> float:
+    """The objective ``1/2 sum rho(|e|^2) + prior`` with the blocks at ``values`` (e.g. the truth
+    of a simulation: ``2 cost`` is then chi-square distributed with N * size degrees of freedom)."""
+    sampled = problem.sample(data)
+    _, evaluator = problem.functions(sampled.counts)
+    p = sampled.parameters(problem.layout.nominal_vector(values))
+    return float(np.asarray(evaluator(np.zeros(problem.layout.nx), p)[0]).squeeze())
+
+
+def _stalled_at_optimum(
+    status: str, evaluator: ca.Function, sol: Mapping[str, Any], p: np.ndarray, problem: Problem
+) -> bool:
+    """IPOPT's "search direction too small" at a point where the Gauss-Newton step predicts a
+    cost decrease below 1e-9 (the cost is in units of chi-square / 2): converged in all but
+    IPOPT's tolerance bookkeeping, which robust losses' inexact Hessians can stall."""
+    if status != "Search_Direction_Becomes_Too_Small" or problem.constraint_bounds[0].size:
+        return False
+    x = np.asarray(sol["x"], dtype=float).ravel()
+    _, grad, H_data, H_prior = (np.asarray(v, dtype=float) for v in evaluator(x, p))
+    H = H_data + H_prior
+    step = np.linalg.lstsq(H, grad.ravel(), rcond=None)[0]
+    return bool(0.5 * step @ H @ step < 1e-9)

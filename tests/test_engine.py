@@ -1,0 +1,365 @@
+"""The calibration engine on synthetic problems whose answer is known."""
+
+from __future__ import annotations
+
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.constraints import Constraint
+from casadi_calib.errors import (
+    CalibError,
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+    ProblemError,
+    SolveFailed,
+)
+from casadi_calib.parameters import Prior, SE3Block, SO3Block, VectorBlock
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Noise, Observations, Residual, cauchy, huber
+from casadi_calib.solve import cost_at
+
+SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
+
+
+def flat(T: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) -> (N, 16), column-major per matrix as ca.reshape(d, 4, 4) reads it."""
+    return np.asarray(T).transpose(0, 2, 1).reshape(len(T), 16)
+
+
+def random_pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
+    return lie.se3_exp(np.r_[scale * rng.normal(size=3), rng.uniform(-2, 2, size=3)])
+
+
+def pose_fit_problem(loss: object = None, **block: object) -> Problem:
+    fit = Residual(
+        "pose",
+        ("T",),
+        16,
+        6,
+        lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)),
+        Noise(sigma=SIGMA),
+        **({"loss": loss} if loss is not None else {}),
+    )
+    return Problem([SE3Block("T", np.eye(4), **block)], [fit])  # type: ignore[arg-type]
+
+
+def noisy(rng: np.random.Generator, T: np.ndarray, n: int) -> np.ndarray:
+    return np.stack([T @ lie.se3_exp(SIGMA * rng.normal(size=6)) for _ in range(n)])
+
+
+def test_pose_fit_within_four_sigma_and_chi2_at_truth() -> None:
+    rng = np.random.default_rng(10)
+    T_true = random_pose(rng)
+    n = 40
+    data = {"pose": flat(noisy(rng, T_true, n))}
+    problem = pose_fit_problem()
+    result = problem.solve(data)
+    err = lie.pose_error(result["T"].value, T_true)
+    assert np.all(np.abs(err) < 4 * result["T"].std)
+    # Reported sigma of a mean of n samples.
+    np.testing.assert_allclose(result["T"].std, SIGMA / np.sqrt(n), rtol=1e-3)
+    dof = 6 * n
+    chi2 = 2 * cost_at(problem, data, {"T": T_true})
+    assert abs(chi2 - dof) < 4 * np.sqrt(2 * dof)
+    assert abs(2 * result.cost - (dof - 6)) < 4 * np.sqrt(2 * dof)
+    assert result.status == "Solve_Succeeded"
+    assert result.residuals["pose"].raw_after.shape == (n, 6)
+    np.testing.assert_allclose(
+        result.residuals["pose"].whitened_after, result.residuals["pose"].raw_after / SIGMA
+    )
+
+
+def chain_problem(n: int, rng: np.random.Generator) -> tuple[Problem, dict, dict]:
+    """T_wt,i = T_wb,i T_ba T_ae,i T_et with known T_wb,i and T_ae,i: estimate T_ba, T_et."""
+    T_ba, T_et = random_pose(rng, 0.5), random_pose(rng, 0.1)
+    T_wb = np.stack([random_pose(rng) for _ in range(n)])
+    T_ae = np.stack([random_pose(rng, 0.5) for _ in range(n)])
+    T_wt = np.stack(
+        [
+            T_wb[i] @ T_ba @ T_ae[i] @ T_et @ lie.se3_exp(SIGMA * rng.normal(size=6))
+            for i in range(n)
+        ]
+    )
+
+    def residual(v: dict, d: ca.SX) -> ca.SX:
+        wb, ae, wt = (ca.reshape(d[16 * k : 16 * (k + 1)], 4, 4) for k in range(3))
+        return lie.pose_error(ca.mtimes([wb, v["T_ba"], ae, v["T_et"]]), wt)
+
+    term = Residual("tool", ("T_ba", "T_et"), 48, 6, residual, Noise(sigma=SIGMA))
+    problem = Problem([SE3Block("T_ba"), SE3Block("T_et")], [term])
+    data = {"tool": np.hstack([flat(T_wb), flat(T_ae), flat(T_wt)])}
+    return problem, data, {"T_ba": T_ba, "T_et": T_et}
+
+
+def test_two_transform_chain() -> None:
+    rng = np.random.default_rng(11)
+    problem, data, truth = chain_problem(60, rng)
+    result = problem.solve(data, initial={"T_ba": truth["T_ba"] @ lie.se3_exp(0.3 * np.ones(6))})
+    for name in ("T_ba", "T_et"):
+        err = lie.pose_error(result[name].value, truth[name])
+        assert np.all(np.abs(err) < 4 * result[name].std), (name, err / result[name].std)
+    dof = 6 * 60
+    assert abs(2 * cost_at(problem, data, truth) - dof) < 4 * np.sqrt(2 * dof)
+    assert result.identifiability.rank == 12 and result.identifiability.determined
+
+
+def test_linear_gaussian_matches_closed_form() -> None:
+    """r_i = A_i x - b_i with sigma, and a prior x ~ N(mu, P): x* and Cov from normal equations."""
+    rng = np.random.default_rng(12)
+    n, sigma = 30, 0.2
+    A = rng.normal(size=(n, 2, 3))
+    b = A @ np.array([1.0, -2.0, 0.5]) + sigma * rng.normal(size=(n, 2))
+    mu = np.array([0.9, -1.5, 0.0])
+    P = np.array([[0.5, 0.1, 0.0], [0.1, 0.3, 0.05], [0.0, 0.05, 0.2]])
+    term = Residual(
+        "lin",
+        ("x",),
+        8,
+        2,
+        lambda v, d: ca.mtimes(ca.reshape(d[:6], 3, 2).T, v["x"]) - d[6:8],
+        Noise(sigma=[sigma, sigma]),
+    )
+    block = VectorBlock("x", np.zeros(3), names=("a", "b", "c"), prior=Prior(covariance=P, mean=mu))
+    data = np.hstack([A.reshape(n, 6), b])
+    result = Problem([block], [term]).solve({"lin": data})
+    info = sum(Ai.T @ Ai for Ai in A) / sigma**2 + np.linalg.inv(P)
+    x_star = np.linalg.solve(
+        info,
+        sum(Ai.T @ bi for Ai, bi in zip(A, b, strict=True)) / sigma**2 + np.linalg.solve(P, mu),
+    )
+    np.testing.assert_allclose(result["x"].value, x_star, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(result["x"].covariance, np.linalg.inv(info), rtol=0, atol=1e-9)
+
+
+def test_bounds_and_equality_constraints_hold() -> None:
+    rng = np.random.default_rng(13)
+    T_true = random_pose(rng)
+    data = {"pose": flat(noisy(rng, T_true, 20))}
+    # Bound: the x perturbation from a nominal 5 mm off (along its own x) may move at most 2 mm.
+    nominal = T_true @ lie.se3_exp(np.r_[0.005, 0, 0, 0, 0, 0])
+    fit = pose_fit_problem().residuals[0]
+    block = SE3Block("T", nominal, lower={"x": -0.002}, upper={"x": 0.002})
+    result = Problem([block], [fit]).solve(data)
+    xi = lie.pose_error(nominal, result["T"].value)
+    assert xi[0] >= -0.002 - 1e-9 and abs(xi[0] + 0.002) < 1e-9  # active at the lower bound
+    # Equality on a value: known height z, and an inequality on yaw.
+    z_known = T_true[2, 3] + 0.003
+    yaw_max = lie.rotation_to_rpy(T_true[:3, :3])[2] - 0.01
+    constraints = [
+        Constraint.named("T.z", equals=z_known),
+        Constraint.named("T.yaw", upper=yaw_max),
+    ]
+    result = Problem([SE3Block("T", np.eye(4))], [fit], constraints).solve(data)
+    assert abs(result["T"].xyz[2] - z_known) < 1e-9
+    assert result["T"].rpy[2] <= yaw_max + 1e-9 and abs(result["T"].rpy[2] - yaw_max) < 1e-6
+    # Exact Hessian and Gauss-Newton reach the same constrained optimum.
+    exact = Problem([SE3Block("T", np.eye(4))], [fit], constraints).solve(data, exact_hessian=True)
+    np.testing.assert_allclose(exact["T"].value, result["T"].value, atol=1e-8)
+
+
+def test_reported_sigma_matches_monte_carlo_spread() -> None:
+    rng = np.random.default_rng(14)
+    T_true = random_pose(rng)
+    problem = pose_fit_problem()
+    errors, stds = [], []
+    for _ in range(200):
+        result = problem.solve({"pose": flat(noisy(rng, T_true, 10))})
+        errors.append(lie.pose_error(result["T"].value, T_true))
+        stds.append(result["T"].std)
+    spread = np.std(np.array(errors), axis=0, ddof=1)
+    reported = np.mean(stds, axis=0)
+    # 200 draws estimate a standard deviation to about 1/sqrt(2 * 200) = 5% (1 sigma).
+    np.testing.assert_allclose(spread, reported, rtol=0.15)
+    assert len(problem._solvers) == 1  # solved 200 times on new data without rebuilding
+
+
+def test_unobservable_direction_is_named() -> None:
+    """A yaw offset of the world and the yaw of T_ba are indistinguishable from T_meas = Rz T_ba."""
+    rng = np.random.default_rng(15)
+    T_true = np.eye(4)  # at the origin, the world's yaw is T_ba's rz exactly
+    data = {"pose": flat(noisy(rng, T_true, 20))}
+
+    def residual(v: dict, d: ca.SX) -> ca.SX:
+        Rz = lie.transform(lie.rpy_to_rotation(ca.vertcat(0, 0, v["yaw"][0])), ca.DM.zeros(3))
+        return lie.pose_error(ca.mtimes(Rz, v["T_ba"]), ca.reshape(d, 4, 4))
+
+    term = Residual("pose", ("yaw", "T_ba"), 16, 6, residual, Noise(sigma=SIGMA))
+    blocks = [
+        VectorBlock("yaw", [0.0], names=("offset",), units=("rad",)),
+        SE3Block("T_ba", T_true),
+    ]
+    problem = Problem(blocks, [term])
+    with pytest.warns(IdentifiabilityWarning, match=r"yaw\.offset"):
+        result = problem.solve(data)
+    report = result.identifiability
+    assert report.rank == 6 and report.free_directions == 7
+    (direction,) = report.null_directions
+    names = dict(direction.components)
+    assert set(names) == {"yaw.offset", "T_ba.rz"}
+    # Opposite and equal, up to the estimate's distance from the origin (about 1e-3 rad).
+    assert names["yaw.offset"] == pytest.approx(-names["T_ba.rz"], abs=1e-3)
+    assert "move together" in direction.describe()
+    assert not direction.prior_only
+    assert np.isinf(result["yaw"].std[0])
+    with pytest.raises(IdentifiabilityError, match=r"yaw\.offset"):
+        problem.solve(data, strict=True)
+    # A prior on the offset makes it determined, by the prior only: no warning.
+    blocks[0] = VectorBlock("yaw", [0.0], names=("offset",), prior=Prior(sigma=[0.01]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        result = Problem(blocks, [term]).solve(data)
+    assert result.identifiability.null_directions[0].prior_only
+    assert np.isfinite(result["yaw"].std[0]) and abs(result["yaw"].std[0] - 0.01) < 1e-3
+
+
+@pytest.mark.parametrize("loss", [huber(), cauchy()])
+def test_robust_loss_resists_outliers(loss: object) -> None:
+    """10% gross outliers: the robust solve stays within 2x of the clean error, plain does not.
+
+    Errors are RMS whitened pose errors over 15 trials (each trial: 50 samples)."""
+    rng = np.random.default_rng(16)
+    plain, robust = pose_fit_problem(), pose_fit_problem(loss)
+    e_clean, e_plain, e_robust = [], [], []
+    scale = SIGMA / np.sqrt(50)
+    for _ in range(15):
+        T_true = random_pose(rng)
+        clean = noisy(rng, T_true, 50)
+        dirty = clean.copy()
+        for i in rng.choice(50, size=5, replace=False):
+            dirty[i] = dirty[i] @ lie.se3_exp(np.r_[rng.normal(size=3) * 0.05, rng.normal(size=3)])
+        for problem, samples, out in (
+            (plain, clean, e_clean),
+            (plain, dirty, e_plain),
+            (robust, dirty, e_robust),
+        ):
+            T_hat = problem.solve({"pose": flat(samples)}, nominal={"T": T_true})["T"].value
+            out.append(lie.pose_error(T_hat, T_true) / scale)
+    rms = {
+        k: float(np.sqrt(np.mean(np.square(v))))
+        for k, v in (("clean", e_clean), ("plain", e_plain), ("robust", e_robust))
+    }
+    assert rms["robust"] < 2 * rms["clean"], rms
+    assert rms["plain"] > 2 * rms["clean"], rms
+
+
+def test_mask_and_per_sample_noise() -> None:
+    rng = np.random.default_rng(17)
+    T_true = random_pose(rng)
+    samples = noisy(rng, T_true, 20)
+    bad = samples.copy()
+    bad[3] = bad[3] @ lie.se3_exp(np.ones(6))
+    mask = np.ones(20, dtype=bool)
+    mask[3] = False
+    problem = pose_fit_problem()
+    masked = problem.solve({"pose": Observations(flat(bad), mask=mask)})
+    dropped = problem.solve({"pose": flat(np.delete(samples, 3, axis=0))})
+    np.testing.assert_allclose(masked["T"].value, dropped["T"].value, atol=1e-9)
+    sigma = np.tile(SIGMA, (20, 1))
+    sigma[:10] *= 2
+    weighted = problem.solve({"pose": Observations(flat(samples), sigma=sigma)})
+    assert np.all(weighted["T"].std > masked["T"].std * 0.9)
+
+
+def test_fixed_components_and_restricted_so3() -> None:
+    """Force-sensor style: C = exp(w) C_nominal with w about x and y only."""
+    rng = np.random.default_rng(18)
+    C_true = lie.so3_exp(np.array([0.02, -0.03, 0.0]))
+    g = np.array([0.0, 0.0, -9.81 * 2.0])
+    forces = np.stack([C_true.T @ g + 0.05 * rng.normal(size=3) for _ in range(100)])
+    term = Residual(
+        "force",
+        ("C_bf",),
+        3,
+        3,
+        lambda v, d: ca.mtimes(v["C_bf"], d) - ca.DM(g),
+        Noise(sigma=[0.05] * 3),
+    )
+    block = SO3Block("C_bf", np.eye(3), axes=("rx", "ry"), side="left")
+    result = Problem([block], [term]).solve({"force": forces})
+    assert result["C_bf"].components == ("rx", "ry")
+    err = lie.so3_log(result["C_bf"].value @ C_true.T)[:2]
+    assert np.all(np.abs(err) < 4 * result["C_bf"].std)
+    fixed = Problem(
+        [SE3Block("T", np.eye(4), fixed=("z", "rz"))], [pose_fit_problem().residuals[0]]
+    )
+    res = fixed.solve({"pose": flat(noisy(rng, lie.se3_exp(np.r_[0.1, 0.2, 0, 0.1, 0.2, 0]), 10))})
+    assert (
+        res["T"].std[2] == 0
+        and res["T"].std[5] == 0
+        and res.labels == ("T.x", "T.y", "T.rx", "T.ry")
+    )
+
+
+def test_non_convergence_raises_with_statistics() -> None:
+    rng = np.random.default_rng(19)
+    problem = Problem(
+        [SE3Block("T")], [pose_fit_problem().residuals[0]], ipopt_options={"max_iter": 1}
+    )
+    with pytest.raises(SolveFailed, match="Maximum_Iterations_Exceeded") as info:
+        problem.solve({"pose": flat(noisy(rng, random_pose(rng), 10))})
+    assert info.value.stats["iter_count"] == 1
+
+
+def _bad_inputs() -> list[tuple[object, type[CalibError], str]]:
+    fit = pose_fit_problem().residuals[0]
+    good = flat(np.stack([np.eye(4)] * 5))
+    nan_data = good.copy()
+    nan_data[2, 5] = np.nan
+    return [
+        (lambda: Noise(sigma=[1, 1, 0, 1, 1, 1]).sqrt_information(6, "r"), InputError, "> 0"),
+        (
+            lambda: Residual("r", ("T",), 16, 6, fit.function, Noise(sigma=[-1.0] * 6)),
+            InputError,
+            "> 0",
+        ),
+        (lambda: SE3Block("T", prior=Prior(sigma=[0.1] * 5)), InputError, "5 entries, expected 6"),
+        (lambda: SE3Block("T", prior=Prior(covariance=np.eye(3))), InputError, "shape"),
+        (
+            lambda: Problem(
+                [SE3Block("T", fixed=("x", "y", "z"))], [fit], [Constraint.named("T.z", equals=1.0)]
+            ),
+            ProblemError,
+            "fixed",
+        ),
+        (lambda: pose_fit_problem().solve({"pose": nan_data}), InputError, "sample 2"),
+        (lambda: pose_fit_problem().solve({"pose": good[:0]}), InputError, "no samples"),
+        (
+            lambda: Problem(
+                [SE3Block("T")],
+                [
+                    Residual(
+                        "p", ("T",), 16, 1, lambda v, d: v["T"][0, 3] - d[12], Noise(sigma=[1.0])
+                    )
+                ],
+            ).solve({"p": good}),
+            ProblemError,
+            "too few samples",
+        ),
+        (lambda: pose_fit_problem().solve({"pose": good[:, :15]}), InputError, "shape"),
+        (lambda: pose_fit_problem().solve({"posed": good}), InputError, "unknown"),
+        (lambda: SE3Block("T", fixed=("q",)), InputError, "unknown fixed"),
+        (lambda: SE3Block("T", np.ones((4, 4))), InputError, "not homogeneous"),
+        (lambda: SE3Block("T", np.diag([1.0, 2.0, 1.0, 1.0])), InputError, "not a rotation"),
+        (lambda: Constraint.named("Tz", equals=1.0), InputError, "block.component"),
+        (
+            lambda: Problem([SE3Block("T")], [fit], [Constraint.named("T.w", equals=1.0)]),
+            InputError,
+            "components",
+        ),
+        (
+            lambda: Residual("r", ("T",), 16, 5, fit.function, Noise(sigma=SIGMA)),
+            InputError,
+            "6 entries",
+        ),
+    ]
+
+
+@pytest.mark.parametrize(("call", "kind", "message"), _bad_inputs())
+def test_bad_input_raises_one_clear_error(call: object, kind: type, message: str) -> None:
+    with pytest.raises(kind, match=message):
+        call()  # type: ignore[operator]
