@@ -1,0 +1,273 @@
+"""Force-sensor orientation from a hanging mass (note sec. 5).
+
+With a known mass ``m`` hanging from a zeroed sensor, every force sample ``f_f,i`` (N, in the
+sensor frame {f}) rotated into a gravity-aligned frame {b} should equal ``m g``. The note solves
+
+    argmin_{dC}  1/2 sum_i | dC Cbar_bf,i f_f,i - m g |^2,        C_bf = dC Cbar_bf,
+
+with ``Cbar_bf`` the nominal orientation (from forward kinematics). With one orientation only the
+tilt is observable, so ``dC = exp([wx, wy, 0])`` rotates about the horizontal axes of {b}
+(:func:`calibrate_force_tilt`).
+
+Beyond the note (:func:`calibrate_force_orientation`): with samples at several arm
+configurations the constant unknown is the sensor's mounting, a correction on the sensor side,
+``C_bf,i = Cbar_bf,i dC`` with full ``dC`` in SO(3), yaw included. Optionally a force bias
+``b`` (N, in {f}) and a scale ``s`` on the weight (equivalently an unknown mass ``s m``):
+
+    r_i = Cbar_bf,i dC (f_f,i - b) - s m g      (N, in {b}; sigma per force component).
+
+Rotations preserve isotropic noise, so ``sigma`` is the sensor's per-component force noise.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import IdentifiabilityError, IdentifiabilityWarning, InputError
+from casadi_calib.parameters import SO3Block, VectorBlock
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Loss, Noise, Residual
+from casadi_calib.result import Result
+
+GRAVITY = (0.0, 0.0, -9.81)
+"""Gravity in {b}, m/s^2, as the authors' recordings assume."""
+
+YAW_SPREAD_SIGMAS = 10.0
+"""The yaw counts as determined when the spread of gravity directions seen by the sensor moves
+the expected force by this many noise sigmas (RMS over samples)."""
+
+MAGNITUDE_TOLERANCE = 0.05
+"""Relative mismatch between mean |f| and m|g| above which a warning is issued."""
+
+
+class ForceMagnitudeWarning(UserWarning):
+    """The measured force magnitude disagrees with m|g| (sensor scale, bias, or wrong mass)."""
+
+
+@dataclass(frozen=True)
+class ForceCalibration:
+    """Result of a force-sensor calibration.
+
+    ``delta_C`` is the correction (left of the nominal in tilt mode, right of it in the
+    multi-orientation mode), ``C_bf`` the corrected orientation of the first sample.
+    ``tilt`` (rad) is the angle ``dC`` moves the vertical by, ``arccos(dC_33)``, which a yaw
+    about gravity does not change; ``magnitude_ratio`` is mean |f - b| / (m |g|)."""
+
+    result: Result
+    delta_C: np.ndarray
+    C_bf: np.ndarray
+    tilt: float
+    tilt_std: float
+    magnitude_ratio: float
+    mode: str
+    yaw_determined: bool = False
+
+    @property
+    def delta_quat_xyzw(self) -> np.ndarray:
+        return np.asarray(lie.rotation_to_quat_xyzw(self.delta_C))
+
+    @property
+    def C_bf_quat_xyzw(self) -> np.ndarray:
+        return np.asarray(lie.rotation_to_quat_xyzw(self.C_bf))
+
+    @property
+    def magnitude_mismatch(self) -> float:
+        """``magnitude_ratio - 1``: +0.10 means the sensor reads 10 % more than m|g|."""
+        return self.magnitude_ratio - 1.0
+
+
+def _check_inputs(
+    forces_f: Any, C_bf_nominal: Any, mass: float, gravity: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    f = np.asarray(forces_f, dtype=float)
+    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
+        raise InputError(f"forces_f must have shape (N, 3), got {f.shape}")
+    if not np.all(np.isfinite(f)):
+        bad = int(np.argwhere(~np.isfinite(f))[0, 0])
+        raise InputError(f"forces_f: sample {bad} is not finite")
+    C = np.asarray(C_bf_nominal, dtype=float)
+    if C.shape == (3, 3):
+        C = np.broadcast_to(C, (f.shape[0], 3, 3))
+    if C.shape != (f.shape[0], 3, 3):
+        raise InputError(
+            f"C_bf_nominal must be (3, 3) or ({f.shape[0]}, 3, 3) like forces_f, got {C.shape}"
+        )
+    lie.rotation_to_quat_xyzw(C)  # raises InputError on a non-rotation
+    if not (np.isfinite(mass) and mass > 0):
+        raise InputError(f"mass must be a positive number of kg, got {mass}")
+    g = np.asarray(gravity, dtype=float).ravel()
+    if g.size != 3 or not np.all(np.isfinite(g)) or np.linalg.norm(g) == 0:
+        raise InputError(f"gravity must be a non-zero 3-vector, got {gravity}")
+    return f, np.ascontiguousarray(C), g
+
+
+def _data(f: np.ndarray, C: np.ndarray) -> np.ndarray:
+    return np.hstack([f, C.transpose(0, 2, 1).reshape(len(f), 9)])
+
+
+def _magnitude(f: np.ndarray, bias: np.ndarray, weight: float) -> float:
+    ratio = float(np.mean(np.linalg.norm(f - bias, axis=1)) / weight)
+    return ratio
+
+
+def _warn_magnitude(ratio: float, weight: float, tolerance: float) -> None:
+    if abs(ratio - 1.0) > tolerance:
+        warnings.warn(
+            f"mean force magnitude {ratio * weight:.3f} N differs from m|g| = {weight:.3f} N by "
+            f"{100 * (ratio - 1):+.1f} % (more than {100 * tolerance:.0f} %): check the mass, the "
+            "sensor's bias and scale",
+            ForceMagnitudeWarning,
+            stacklevel=3,
+        )
+
+
+def _tilt(
+    delta_C: np.ndarray, covariance: np.ndarray, labels: tuple[str, ...]
+) -> tuple[float, float]:
+    """Tilt angle arccos(dC_33) and its standard deviation from the rx, ry covariance."""
+    tilt = float(np.arccos(np.clip(delta_C[2, 2], -1.0, 1.0)))
+    # Under a left perturbation exp(w) dC the column z = dC e_z moves by w x z, so
+    # d tilt = -d z_3 / sin(tilt) = w . (e_z x z) / sin(tilt).
+    z = delta_C[:, 2]
+    s = np.sqrt(max(1.0 - z[2] ** 2, 1e-300))
+    grad_left = np.cross(np.array([0.0, 0.0, 1.0]), z) / s
+    grad = grad_left[[("rx", "ry", "rz").index(c) for c in labels]]
+    var = float(grad @ covariance @ grad)
+    return tilt, float(np.sqrt(var)) if np.isfinite(var) else float("inf")
+
+
+@lru_cache(maxsize=8)
+def _tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
+    """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
+    weight_vec = ca.DM(mass * np.asarray(g))
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        C_nom = ca.reshape(d[3:12], 3, 3)
+        return ca.mtimes([v["dC"], C_nom, d[0:3]]) - weight_vec
+
+    term = Residual(
+        "force", ("dC",), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+    )
+    return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term])
+
+
+def _yaw_spread(C: np.ndarray, g: np.ndarray) -> float:
+    """RMS angle (rad, as sin) between each sample's gravity direction in {f} and their mean.
+
+    The nominal orientations carry no noise, so unlike the noisy Jacobian this says exactly
+    whether the data hold more than one orientation about gravity."""
+    u = np.einsum("nji,j->ni", C, g / np.linalg.norm(g))
+    mean = u.mean(axis=0)
+    mean /= np.linalg.norm(mean)
+    return float(np.sqrt(np.mean(np.sum(np.cross(u, mean) ** 2, axis=1))))
+
+
+def calibrate_force_tilt(
+    forces_f: Any,
+    C_bf_nominal: Any,
+    mass: float,
+    *,
+    gravity: Any = GRAVITY,
+    sigma: float = 0.1,
+    loss: Loss | None = None,
+    magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
+) -> ForceCalibration:
+    """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
+
+    ``forces_f`` (N, 3) N in {f}, bias removed; ``C_bf_nominal`` (3, 3) or (N, 3, 3);
+    ``mass`` kg; ``sigma`` N per force component. Residual ``r_i = dC Cbar_bf,i f_f,i - m g``.
+    Warns (:class:`ForceMagnitudeWarning`) when mean |f| differs from m|g| by more than
+    ``magnitude_tolerance``."""
+    f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
+    problem = _tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
+    weight = float(mass * np.linalg.norm(g))
+    ratio = _magnitude(f, np.zeros(3), weight)
+    _warn_magnitude(ratio, weight, magnitude_tolerance)
+    result = problem.solve({"force": _data(f, C)})
+    dC = result["dC"].value
+    tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
+    return ForceCalibration(result, dC, dC @ C[0], tilt, tilt_std, ratio, "tilt")
+
+
+def calibrate_force_orientation(
+    forces_f: Any,
+    C_bf_nominal: Any,
+    mass: float,
+    *,
+    gravity: Any = GRAVITY,
+    sigma: float = 0.1,
+    bias: bool = False,
+    scale: bool = False,
+    loss: Loss | None = None,
+    magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
+    strict: bool = False,
+) -> ForceCalibration:
+    """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
+    ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
+    several configurations; optionally a bias ``b`` (N, {f}) and a scale ``s`` of the weight.
+
+    Residual ``r_i = Cbar_bf,i dC (f_f,i - b) - s m g`` (N). With one orientation the yaw (and a
+    bias) is not determined: the engine's identifiability warning names it, or raises
+    :class:`~casadi_calib.errors.IdentifiabilityError` with ``strict=True``. The result's
+    blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for."""
+    f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
+    spread = _yaw_spread(C, g)
+    yaw_determined = spread * mass * float(np.linalg.norm(g)) > YAW_SPREAD_SIGMAS * sigma
+    if not yaw_determined:
+        message = (
+            f"the samples hold one orientation (gravity directions in {{f}} spread "
+            f"{np.degrees(spread):.2f} deg RMS): the rotation of the sensor about gravity (dC yaw)"
+            f"{' and the bias' if bias else ''} are not determined; use calibrate_force_tilt or "
+            "record at several arm configurations"
+        )
+        if strict:
+            raise IdentifiabilityError(message)
+        warnings.warn(message, IdentifiabilityWarning, stacklevel=2)
+    weight_vec = ca.DM(mass * g)
+    names = ["dC"] + (["bias"] if bias else []) + (["scale"] if scale else [])
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        C_nom = ca.reshape(d[3:12], 3, 3)
+        f_i = d[0:3] - v["bias"] if bias else d[0:3]
+        s = v["scale"][0] if scale else 1.0
+        return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
+
+    term = Residual(
+        "force",
+        tuple(names),
+        12,
+        3,
+        residual,
+        Noise(sigma=[sigma] * 3),
+        loss or Loss(),
+        ("fx", "fy", "fz"),
+    )
+    blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
+    if bias:
+        blocks.append(VectorBlock("bias", np.zeros(3), names=("fx", "fy", "fz"), units=("N",) * 3))
+    if scale:
+        blocks.append(VectorBlock("scale", [1.0], names=("s",), units=("",)))
+    result = Problem(blocks, [term]).solve({"force": _data(f, C)}, strict=strict)
+    b = result["bias"].value.ravel() if bias else np.zeros(3)
+    weight = float(mass * np.linalg.norm(g))
+    ratio = _magnitude(f, b, weight)
+    if not scale:
+        _warn_magnitude(ratio, weight, magnitude_tolerance)
+    dC = result["dC"].value
+    # The same correction on the left of the first nominal, L = C0 dC C0^T, where
+    # C0 dC exp(w) = exp(C0 dC w) C0 dC: its perturbation is (C0 dC) w.
+    left = C[0] @ dC @ C[0].T
+    J = C[0] @ dC
+    cov_left = J @ result["dC"].covariance @ J.T
+    tilt, tilt_std = _tilt(left, cov_left, ("rx", "ry", "rz"))
+    return ForceCalibration(
+        result, dC, C[0] @ dC, tilt, tilt_std, ratio, "orientation", yaw_determined
+    )
