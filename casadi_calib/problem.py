@@ -36,6 +36,7 @@ class _Term:
     """The SX functions of one residual term."""
 
     residual: Residual
+    cost: ca.Function  # (x, nominal, d, W, mask) -> cost
     cost_grad: ca.Function  # (x, nominal, d, W, mask) -> (cost, gradient)
     gauss_newton: ca.Function  # (x, nominal, d, W, mask) -> J^T J (robust-weighted)
     evaluate: ca.Function  # (x, nominal, d, W) -> (raw r, whitened e, robust weight)
@@ -126,14 +127,13 @@ class Problem:
         s = ca.dot(e, e)
         J = ca.jacobian(e, x)
         weight = residual.loss.weight(s)
+        cost = 0.5 * mask * residual.loss.rho(s)
         args = [x, nominal, d, W, mask]
+        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for the gradient.
         return _Term(
             residual,
-            ca.Function(
-                "cost_grad",
-                args,
-                [0.5 * mask * residual.loss.rho(s), mask * weight * ca.mtimes(J.T, e)],
-            ),
+            ca.Function("cost", args, [cost]),
+            ca.Function("cost_grad", args, [cost, ca.gradient(cost, x)]),
             ca.Function("gauss_newton", args, [mask * weight * ca.mtimes(J.T, J)]),
             ca.Function("evaluate", [x, nominal, d, W], [r, e, weight]),
         )
@@ -251,24 +251,34 @@ class Problem:
         P = ca.MX.sym("p", self.parameter_count(counts))
         nominal, per_term = self.split_parameters(P, counts)
         cost = ca.MX(0)
+        cost_g = ca.MX(0)
         grad = ca.MX(nx, 1)
         H = ca.MX(nx, nx)
         for term, n, (D, W, mask) in zip(self._terms.values(), counts, per_term, strict=True):
-            cg = term.cost_grad.map(f"{term.residual.name}_cost_grad", "serial", n, [0, 1], [0, 1])
-            gn = term.gauss_newton.map(f"{term.residual.name}_gn", "serial", n, [0, 1], [0])
+            name = term.residual.name
+            c = term.cost.map(f"{name}_cost", "serial", n, [0, 1], [0])
+            cg = term.cost_grad.map(f"{name}_cost_grad", "serial", n, [0, 1], [0, 1])
+            gn = term.gauss_newton.map(f"{name}_gn", "serial", n, [0, 1], [0])
+            cost += c(X, nominal, D, W, mask)
             c_k, g_k = cg(X, nominal, D, W, mask)
-            cost += c_k
+            cost_g += c_k
             grad += g_k
             H += gn(X, nominal, D, W, mask)
         r_p, J_p = self._prior(X, nominal)
         H_prior = ca.mtimes(J_p.T, J_p)
-        cost_total = cost + 0.5 * ca.dot(r_p, r_p)
+        prior_cost = 0.5 * ca.dot(r_p, r_p)
+        cost_total = cost + prior_cost
         grad_total = grad + ca.mtimes(J_p.T, r_p)
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", self._g.size1_out(0))
         g = self._g(X, nominal, ca.MX(lam_g.shape[0], 1))[0]
         H_g = self._g(X, nominal, lam_g)[2]
-        evaluator = ca.Function("evaluator", [X, P], [cost_total, grad_total, H, H_prior])
+        evaluator = ca.Function("evaluator", [X, P], [cost_g + prior_cost, grad_total, H, H_prior])
+        # The cost is about half the number of scalar residuals at the optimum; dividing by it
+        # makes IPOPT's absolute tolerance on the gradient independent of N.
+        n_residuals = sum(
+            n * t.residual.size for t, n in zip(self._terms.values(), counts, strict=True)
+        )
         options: dict[str, Any] = {
             "print_time": False,
             "ipopt.print_level": 0,
@@ -277,9 +287,10 @@ class Problem:
             "ipopt.constr_viol_tol": 1e-10,
             "ipopt.bound_relax_factor": 0.0,
             "ipopt.max_iter": 200,
+            "ipopt.obj_scaling_factor": 1.0 / max(1, n_residuals),
         }
         if not exact_hessian:
-            options["grad_f"] = ca.Function("grad_f", [X, P], [cost_total, grad_total])
+            options["grad_f"] = ca.Function("grad_f", [X, P], [cost_g + prior_cost, grad_total])
             options["hess_lag"] = ca.Function(
                 "hess_lag", [X, P, lam_f, lam_g], [ca.triu(lam_f * (H + H_prior) + H_g)]
             )
