@@ -1,7 +1,29 @@
 """casadi_calib: calibrate mobile manipulators tracked by motion capture."""
 
+from casadi_calib.constraints import Constraint
 from casadi_calib.errors import CalibError
+from casadi_calib.parameters import Prior, SE3Block, SO3Block, VectorBlock
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Noise, Observations, Residual, cauchy, huber
+from casadi_calib.result import Result
+from casadi_calib.solve import solve
 
 __version__ = "0.1.0"
 
-__all__ = ["CalibError", "__version__"]
+__all__ = [
+    "CalibError",
+    "Constraint",
+    "Noise",
+    "Observations",
+    "Prior",
+    "Problem",
+    "Residual",
+    "Result",
+    "SE3Block",
+    "SO3Block",
+    "VectorBlock",
+    "__version__",
+    "cauchy",
+    "huber",
+    "solve",
+]
