@@ -1,0 +1,54 @@
+"""Recordings in, calibration samples out: bags -> streams -> static windows -> samples."""
+
+from casadi_calib.io.averaging import ForceMeans, JointMeans, PoseMeans, se3_mean
+from casadi_calib.io.bags import JointTopic, PoseTopic, Recording, TfLookup, WrenchTopic
+from casadi_calib.io.samples import (
+    ArmSamples,
+    BaseDriveSamples,
+    BaseRotationSamples,
+    ForceSamples,
+    arm_samples,
+    base_drive_samples,
+    base_rotation_samples,
+    force_samples,
+)
+from casadi_calib.io.streams import JointStream, PoseStream, WrenchStream
+from casadi_calib.io.timing import estimate_time_offset, interpolate_joints, interpolate_poses
+from casadi_calib.io.windows import (
+    Rejected,
+    StaticConfig,
+    Window,
+    WindowSearch,
+    find_static_windows,
+)
+
+__all__ = [
+    "ArmSamples",
+    "BaseDriveSamples",
+    "BaseRotationSamples",
+    "ForceMeans",
+    "ForceSamples",
+    "JointMeans",
+    "JointStream",
+    "JointTopic",
+    "PoseMeans",
+    "PoseStream",
+    "PoseTopic",
+    "Recording",
+    "Rejected",
+    "StaticConfig",
+    "TfLookup",
+    "Window",
+    "WindowSearch",
+    "WrenchStream",
+    "WrenchTopic",
+    "arm_samples",
+    "base_drive_samples",
+    "base_rotation_samples",
+    "estimate_time_offset",
+    "find_static_windows",
+    "force_samples",
+    "interpolate_joints",
+    "interpolate_poses",
+    "se3_mean",
+]

@@ -1,0 +1,138 @@
+"""One sample per static window: means, and the spread kept as the sample's noise estimate.
+
+Poses are averaged on SE(3) (the Karcher mean with the right perturbation of the package,
+``T_i = T exp(xi_i)``, ``xi = [v; w]``): starting from the first pose,
+
+    xi_i = log(T^-1 T_i),   T <- T exp(mean_i xi_i),   until |mean_i xi_i| < tol,
+
+and the spread is the sample covariance ``S = sum_i xi_i xi_i^T / (n - 1)`` (m^2, m rad, rad^2)
+at the mean. ``S / n`` is the covariance of the mean if the per-message noise is white; Vicon
+and force-sensor noise is often correlated over a few frames, so treat it as a lower bound.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import DataError
+from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream, WrenchStream
+from casadi_calib.io.windows import Window
+
+
+def se3_mean(
+    T: FloatArray, max_iter: int = 20, tol: float = 1e-12
+) -> tuple[FloatArray, FloatArray]:
+    """SE(3) mean ``(4, 4)`` of poses ``(N, 4, 4)`` and their spread ``(6, 6)`` around it."""
+    T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
+    if T.shape[0] == 0:
+        raise DataError("cannot average zero poses")
+    mean = T[0]
+    xi = np.zeros((T.shape[0], 6))
+    for _ in range(max_iter):
+        xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
+        step = xi.mean(axis=0)
+        mean = mean @ np.asarray(lie.se3_exp(step))
+        if np.linalg.norm(step) < tol:
+            break
+    xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
+    spread = xi.T @ xi / max(T.shape[0] - 1, 1)
+    return mean, spread
+
+
+@dataclass(frozen=True)
+class PoseMeans:
+    """Per window: SE(3) mean ``T`` (W, 4, 4) of a pose stream, spread ``cov`` (W, 6, 6) of the
+    messages around it (see the module doc), message count ``n`` (W,)."""
+
+    T: FloatArray
+    cov: FloatArray
+    n: IntArray
+
+    @property
+    def cov_of_mean(self) -> FloatArray:
+        """``cov / n``: covariance of each mean under white per-message noise."""
+        return self.cov / self.n[:, None, None]
+
+
+@dataclass(frozen=True)
+class JointMeans:
+    """Per window: mean joint positions ``q`` (W, n), their standard deviation ``std`` over the
+    window's messages (W, n), and message count ``n`` (W,)."""
+
+    q: FloatArray
+    std: FloatArray
+    n: IntArray
+
+
+@dataclass(frozen=True)
+class ForceMeans:
+    """Per window: mean force ``f`` (W, 3) in N and torque ``tau`` (W, 3) in N m in the sensor
+    frame, per-message force covariance ``cov`` (W, 3, 3), standard error of the mean force
+    ``stderr = sqrt(diag(cov) / n)`` (W, 3), message count ``n`` (W,)."""
+
+    f: FloatArray
+    tau: FloatArray
+    cov: FloatArray
+    stderr: FloatArray
+    n: IntArray
+
+
+def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> IntArray:
+    t = stream.t_ns
+    lo = np.searchsorted(t, window.start_ns, side="left")
+    hi = np.searchsorted(t, window.stop_ns, side="left")
+    if hi - lo < 2:
+        raise DataError(
+            f"{stream.source}: topic {stream.topic}: {hi - lo} messages in the static window "
+            f"{window.start_ns / 1e9:.3f}-{window.stop_ns / 1e9:.3f} s; at least 2 needed"
+        )
+    return np.arange(lo, hi)
+
+
+def pose_means(poses: PoseStream, windows: Sequence[Window]) -> PoseMeans:
+    """SE(3) mean and spread of ``poses`` in each window."""
+    Ts, covs, ns = [], [], []
+    for window in windows:
+        part = poses.take(_rows(poses, window))
+        T, cov = se3_mean(part.matrices())
+        Ts.append(T)
+        covs.append(cov)
+        ns.append(len(part))
+    return PoseMeans(
+        np.array(Ts).reshape(-1, 4, 4), np.array(covs).reshape(-1, 6, 6), np.array(ns, np.int64)
+    )
+
+
+def joint_means(joints: JointStream, windows: Sequence[Window]) -> JointMeans:
+    """Mean and standard deviation of the joint positions in each window."""
+    width = len(joints.names)
+    q, std, ns = [], [], []
+    for window in windows:
+        rows = _rows(joints, window)
+        values = joints.position[rows]
+        q.append(values.mean(axis=0))
+        std.append(values.std(axis=0, ddof=1))
+        ns.append(rows.size)
+    return JointMeans(
+        np.array(q).reshape(-1, width), np.array(std).reshape(-1, width), np.array(ns, np.int64)
+    )
+
+
+def force_means(wrenches: WrenchStream, windows: Sequence[Window]) -> ForceMeans:
+    """Mean force with its standard error, and mean torque, in each window."""
+    f, tau, cov, ns = [], [], [], []
+    for window in windows:
+        rows = _rows(wrenches, window)
+        force = wrenches.force[rows]
+        f.append(force.mean(axis=0))
+        tau.append(wrenches.torque[rows].mean(axis=0))
+        cov.append(np.cov(force, rowvar=False, ddof=1))
+        ns.append(rows.size)
+    cov_a = np.array(cov).reshape(-1, 3, 3)
+    n = np.array(ns, np.int64)
+    stderr = np.sqrt(np.diagonal(cov_a, axis1=1, axis2=2) / n[:, None])
+    return ForceMeans(np.array(f).reshape(-1, 3), np.array(tau).reshape(-1, 3), cov_a, stderr, n)

@@ -1,0 +1,384 @@
+"""Reading recordings: ROS1 ``.bag`` files, ROS2 sqlite3 and mcap bags, through rosbags.
+
+One or several files make one recording (several ROS1 bags split by ``rosbag record --split``, or
+ROS2 bag directories / ``.db3`` / ``.mcap`` files); messages are merged by receive time. Only the
+requested topics are read, in one pass, a bounded batch at a time (:mod:`.collect`). Times are
+int64 nanoseconds: the header stamp by default (when the sensor saw the world), or the bag's
+receive time (``stamp="receive"``).
+
+Every problem with the input raises :class:`~casadi_calib.errors.DataError` with a one-line
+message naming the file, the topic and, where it applies, the message; rosbags' own exceptions
+are translated here with ``raise ... from err``.
+
+    with Recording(["calib.bag"]) as rec:
+        streams = rec.read({"tool": PoseTopic("/vicon/tool/tool"),
+                            "q": JointTopic("/joint_states", names=arm_joints)})
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from difflib import get_close_matches
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal, TypeVar
+
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import ReaderError as Rosbag1Error
+from rosbags.rosbag2 import ReaderError as Rosbag2Error
+from rosbags.serde import SerdeError
+from rosbags.typesys import TypesysError
+
+from casadi_calib.errors import DataError
+from casadi_calib.io.collect import (
+    Collector,
+    EdgeSeries,
+    FixedCollector,
+    JointCollector,
+    Raw,
+    TfCollector,
+)
+from casadi_calib.io.progress import Progress
+from casadi_calib.io.streams import JointStream, PoseStream, Stream, WrenchStream, where
+from casadi_calib.io.tf import lookup
+
+StampSource = Literal["header", "receive"]
+_S = TypeVar("_S", PoseStream, JointStream, WrenchStream)
+PathLike = str | Path
+
+POSE_TYPES = (
+    "geometry_msgs/msg/TransformStamped",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "nav_msgs/msg/Odometry",
+)
+_ROSBAGS_ERRORS = (
+    AnyReaderError,
+    Rosbag1Error,
+    Rosbag2Error,
+    SerdeError,
+    TypesysError,
+    struct.error,
+    OSError,
+    EOFError,
+    ValueError,
+    IndexError,
+    KeyError,
+    AssertionError,
+    RuntimeError,
+)
+"""What rosbags raises on bad files: its own errors, and plain ones (a truncated chunk ends in
+``struct.error``, a damaged index in an ``AssertionError``); all mean the input is unreadable."""
+
+
+@dataclass(frozen=True)
+class PoseTopic:
+    """A pose topic (TransformStamped, PoseStamped, PoseWithCovarianceStamped, Odometry)."""
+
+    topic: str
+
+
+@dataclass(frozen=True)
+class JointTopic:
+    """A JointState topic; ``names`` picks and orders joints (``None``: the first message's)."""
+
+    topic: str
+    names: Sequence[str] | None = None
+
+
+@dataclass(frozen=True)
+class WrenchTopic:
+    """A WrenchStamped topic."""
+
+    topic: str
+
+
+@dataclass(frozen=True)
+class TfLookup:
+    """``T_pc`` of ``frame`` {c} in ``reference`` {p} from the TF tree on ``topics``."""
+
+    frame: str
+    reference: str
+    topics: tuple[str, ...] = ("/tf", "/tf_static")
+    max_gap_s: float | None = None
+
+
+Request = PoseTopic | JointTopic | WrenchTopic | TfLookup
+
+
+def _as_paths(paths: PathLike | Sequence[PathLike]) -> list[Path]:
+    if isinstance(paths, (str, Path)):
+        return [Path(paths)]
+    return [Path(p) for p in paths]
+
+
+class Recording:
+    """One recording made of one or several bag files; use as a context manager."""
+
+    def __init__(
+        self, paths: PathLike | Sequence[PathLike], *, progress: bool | None = None
+    ) -> None:
+        self.paths = _as_paths(paths)
+        self.source = ", ".join(str(p) for p in self.paths) or "(no files)"
+        self.progress = progress
+        self._reader: AnyReader | None = None
+        if not self.paths:
+            raise DataError("no bag files given")
+        for path in self.paths:
+            if not path.exists():
+                raise DataError(f"{path}: no such file or directory")
+        ros1 = [p.suffix == ".bag" for p in self.paths]
+        if any(ros1) and not all(ros1):
+            raise DataError(
+                f"{self.source}: a recording is either ROS1 .bag files or ROS2 bags, not both"
+            )
+
+    def __enter__(self) -> Recording:
+        self.open()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Open the files and read their indexes; a corrupt or truncated file raises here."""
+        try:
+            reader = AnyReader(self.paths)
+            reader.open()
+        except _ROSBAGS_ERRORS as err:
+            raise DataError(
+                f"{self.source}: cannot read the recording (corrupt, truncated or not a bag?): "
+                f"{err}"
+            ) from err
+        self._reader = reader
+
+    def close(self) -> None:
+        if self._reader is not None:
+            reader, self._reader = self._reader, None
+            try:
+                reader.close()
+            except _ROSBAGS_ERRORS as err:
+                raise DataError(f"{self.source}: error closing the recording: {err}") from err
+
+    @property
+    def reader(self) -> AnyReader:
+        if self._reader is None:
+            raise DataError(f"{self.source}: the recording is not open (use 'with Recording')")
+        return self._reader
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic name -> message type (ROS2 spelling, e.g. ``geometry_msgs/msg/PoseStamped``)."""
+        return {name: info.msgtype or "(mixed types)" for name, info in self.reader.topics.items()}
+
+    @property
+    def is_ros2(self) -> bool:
+        return bool(self.reader.is2)
+
+    def _connections(
+        self, topic: str, allowed: Sequence[str], optional: bool = False
+    ) -> list[Connection]:
+        connections = [c for c in self.reader.connections if c.topic == topic]
+        if not connections:
+            if optional:
+                return []
+            topics = self.topics
+            if not topics:
+                raise DataError(f"{self.source}: the recording is empty (no topics, no messages)")
+            listing = ", ".join(f"{name} ({kind})" for name, kind in sorted(topics.items()))
+            close = get_close_matches(topic, list(topics), n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise DataError(f"{self.source}: no topic {topic}{hint}; the recording has: {listing}")
+        for connection in connections:
+            if connection.msgtype not in allowed:
+                raise DataError(
+                    f"{self.source}: topic {topic} has type {connection.msgtype}; expected "
+                    f"{' or '.join(allowed)}"
+                )
+        return connections
+
+    def _deserialize(self, topic: str) -> Any:
+        reader = self.reader
+
+        def deserialize(raw: Raw, msgtype: str, index: int, t_ns: int) -> Any:
+            try:
+                return reader.deserialize(bytes(raw), msgtype)
+            except _ROSBAGS_ERRORS as err:
+                raise DataError(
+                    f"{where(self.source, topic, index)} (received "
+                    f"{t_ns / 1e9:.9f} s): corrupt {msgtype} message: {err}"
+                ) from err
+
+        return deserialize
+
+    def read(
+        self,
+        requests: Mapping[str, Request],
+        *,
+        stamp: StampSource = "header",
+        start_ns: int | None = None,
+        stop_ns: int | None = None,
+    ) -> dict[str, Stream]:
+        """Read all requested streams in one pass over the files.
+
+        ``requests`` maps a name of the caller's choice to what to read; the result maps the
+        same names to :class:`PoseStream`, :class:`JointStream` or :class:`WrenchStream`.
+        ``start_ns``/``stop_ns`` bound the receive time (bag time) of the messages read."""
+        if stamp not in ("header", "receive"):
+            raise DataError(f"stamp must be 'header' or 'receive', not {stamp!r}")
+        cdr = self.is_ros2
+        by_topic: dict[str, Collector] = {}
+        tf_edges: dict[tuple[str, ...], dict[tuple[str, str], EdgeSeries]] = {}
+        connections: list[Connection] = []
+        for request in requests.values():
+            if isinstance(request, TfLookup):
+                edges = tf_edges.setdefault(request.topics, {})
+                found = []
+                for topic in request.topics:
+                    conns = self._connections(topic, ("tf2_msgs/msg/TFMessage",), optional=True)
+                    if conns and topic not in by_topic:
+                        static = topic.endswith("_static")
+                        by_topic[topic] = TfCollector(
+                            topic, cdr, self._deserialize(topic), static, edges
+                        )
+                        connections += conns
+                    found += conns
+                if not found:
+                    self._connections(request.topics[0], ("tf2_msgs/msg/TFMessage",))
+                continue
+            if request.topic in by_topic:
+                continue
+            allowed = {
+                PoseTopic: POSE_TYPES,
+                JointTopic: ("sensor_msgs/msg/JointState",),
+                WrenchTopic: ("geometry_msgs/msg/WrenchStamped",),
+            }[type(request)]
+            conns = self._connections(request.topic, allowed)
+            connections += conns
+            capacity = sum(c.msgcount for c in conns)
+            deserialize = self._deserialize(request.topic)
+            if isinstance(request, JointTopic):
+                names = None if request.names is None else tuple(request.names)
+                by_topic[request.topic] = JointCollector(
+                    request.topic, cdr, deserialize, capacity, names, self.source
+                )
+            else:
+                by_topic[request.topic] = FixedCollector(
+                    request.topic, conns[0].msgtype, cdr, deserialize, capacity
+                )
+        self._pump(connections, by_topic, start_ns, stop_ns)
+        return {
+            name: self._finish(request, by_topic, tf_edges, stamp)
+            for name, request in requests.items()
+        }
+
+    def _messages(
+        self, connections: list[Connection], start_ns: int | None, stop_ns: int | None
+    ) -> Iterator[tuple[Connection, int, Raw]]:
+        try:
+            yield from self.reader.messages(connections, start=start_ns, stop=stop_ns)
+        except _ROSBAGS_ERRORS as err:
+            raise DataError(
+                f"{self.source}: cannot read messages (corrupt or truncated file?): {err}"
+            ) from err
+
+    def _pump(
+        self,
+        connections: list[Connection],
+        by_topic: dict[str, Collector],
+        start_ns: int | None,
+        stop_ns: int | None,
+    ) -> None:
+        total = sum(c.msgcount for c in connections)
+        progress = Progress(total, f"reading {self.paths[0].name}", enabled=self.progress)
+        collectors = {id(c): by_topic[c.topic] for c in connections}
+        count = 0
+        if connections:
+            for connection, t_ns, raw in self._messages(connections, start_ns, stop_ns):
+                collectors[id(connection)].add(raw, t_ns)
+                count += 1
+                if not count & 0x3FFF:
+                    progress.update(count)
+        for collector in by_topic.values():
+            collector.flush()
+        progress.close(count)
+
+    def _finish(
+        self,
+        request: Request,
+        by_topic: dict[str, Collector],
+        tf_edges: dict[tuple[str, ...], dict[tuple[str, str], EdgeSeries]],
+        stamp: StampSource,
+    ) -> Stream:
+        if isinstance(request, TfLookup):
+            gap = None if request.max_gap_s is None else int(request.max_gap_s * 1e9)
+            return lookup(
+                tf_edges[request.topics],
+                request.frame,
+                request.reference,
+                stamp=stamp,
+                source=self.source,
+                max_gap_ns=gap,
+            )
+        collector = by_topic[request.topic]
+        empty = DataError(f"{self.source}: topic {request.topic} has no messages")
+        if isinstance(collector, JointCollector):
+            if collector.columns is None:
+                raise empty
+            cols = collector.columns.result()
+            t = cols["stamp"] if stamp == "header" else cols["recv"]
+            velocity = cols["velocity"] if collector.has_velocity else None
+            names = tuple(collector.names or ())
+            joints = JointStream(t, names, cols["position"], velocity, request.topic, self.source)
+            return joints.validated()
+        if not isinstance(collector, FixedCollector):
+            raise TypeError(f"topic {request.topic} was collected as {type(collector).__name__}")
+        cols = collector.columns.result()
+        if cols["stamp"].size == 0:
+            raise empty
+        t = cols["stamp"] if stamp == "header" else cols["recv"]
+        values, frame = cols["values"], collector.frame_id or ""
+        if isinstance(request, WrenchTopic):
+            wrench = WrenchStream(
+                t, values[:, :3], values[:, 3:], frame, request.topic, self.source
+            )
+            return wrench.validated()
+        child = collector.child_frame_id
+        pose = PoseStream(t, values[:, :3], values[:, 3:], frame, child, request.topic, self.source)
+        return pose.validated()
+
+    def _one(self, request: Request, kind: type[_S], stamp: StampSource) -> _S:
+        result = self.read({"stream": request}, stamp=stamp)["stream"]
+        if not isinstance(result, kind):
+            raise TypeError(f"expected a {kind.__name__}, read a {type(result).__name__}")
+        return result
+
+    def poses(self, topic: str, *, stamp: StampSource = "header") -> PoseStream:
+        """Shorthand for reading one pose topic."""
+        return self._one(PoseTopic(topic), PoseStream, stamp)
+
+    def joints(
+        self, topic: str, names: Sequence[str] | None = None, *, stamp: StampSource = "header"
+    ) -> JointStream:
+        """Shorthand for reading one JointState topic, mapped by name to ``names``."""
+        return self._one(JointTopic(topic, names), JointStream, stamp)
+
+    def wrenches(self, topic: str, *, stamp: StampSource = "header") -> WrenchStream:
+        """Shorthand for reading one WrenchStamped topic."""
+        return self._one(WrenchTopic(topic), WrenchStream, stamp)
+
+    def transform(
+        self,
+        frame: str,
+        reference: str,
+        *,
+        stamp: StampSource = "header",
+        topics: tuple[str, ...] = ("/tf", "/tf_static"),
+    ) -> PoseStream:
+        """``T_pc`` of ``frame`` {c} in ``reference`` {p} composed along the TF tree over time."""
+        return self._one(TfLookup(frame, reference, topics), PoseStream, stamp)

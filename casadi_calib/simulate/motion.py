@@ -1,0 +1,124 @@
+"""Motion between static poses: smooth moves, overshoot and settling, evaluated at any time.
+
+A :class:`Plan` visits targets ``x_0, x_1, ...`` (joint angles, a planar base pose, a load):
+hold ``x_0`` for ``hold_s``, move to ``x_1`` in ``move_s`` along the minimum-jerk profile
+
+    x(t) = x_i + (x_i+1 - x_i) s(u),   s(u) = 10 u^3 - 15 u^4 + 6 u^5,   u = (t - t_start) / move_s,
+
+then hold ``x_1``, and so on. Real servos overshoot and ring when they arrive; after each move the
+held value carries the damped oscillation
+
+    x(t) = x_i+1 + overshoot (x_i+1 - x_i) exp(-t' / ring_decay_s) sin(2 pi ring_hz t'),
+
+``t'`` the time since arrival, so a static window must start some settle time after the motion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MotionProfile:
+    """How the robot moves between targets and how it settles (s, Hz, fraction of the step)."""
+
+    hold_s: float = 5.0
+    move_s: float = 2.0
+    overshoot: float = 0.05
+    ring_hz: float = 3.0
+    ring_decay_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Targets ``(K, d)`` with per-move durations; holds of ``hold_s`` before, between, after."""
+
+    targets: FloatArray
+    move_s: FloatArray
+    profile: MotionProfile
+
+    @classmethod
+    def through(
+        cls,
+        targets: Sequence[Sequence[float]] | FloatArray,
+        profile: MotionProfile,
+        speed: float | None = None,
+    ) -> Plan:
+        """A plan through ``targets``; with ``speed`` (units/s), long moves take longer.
+
+        Each move lasts ``max(profile.move_s, 1.875 |dx|_inf / speed)``: 1.875 is the peak of
+        ``ds/du`` of the minimum-jerk profile, so no coordinate exceeds ``speed``."""
+        x = np.atleast_2d(np.asarray(targets, dtype=float))
+        steps = np.abs(np.diff(x, axis=0)).max(axis=1) if len(x) > 1 else np.zeros(0)
+        move = np.full(steps.shape, profile.move_s)
+        if speed is not None:
+            move = np.maximum(move, 1.875 * steps / speed)
+        return cls(x, move, profile)
+
+    @property
+    def duration_s(self) -> float:
+        return float(len(self.targets) * self.profile.hold_s + self.move_s.sum())
+
+    def hold_intervals(self) -> FloatArray:
+        """``(K, 2)`` start and end (s) of the hold at each target, ringing included."""
+        hold = self.profile.hold_s
+        starts = np.concatenate([[0.0], np.cumsum(self.move_s + hold)])[: len(self.targets)]
+        return np.stack([starts, starts + hold], axis=1)
+
+    def __call__(self, t: FloatArray) -> FloatArray:
+        """Values ``(N, d)`` at times ``t`` (s from the plan's start); clamped outside."""
+        t = np.asarray(t, dtype=float)
+        p = self.profile
+        holds = self.hold_intervals()
+        x = self.targets
+        out = np.repeat(x[:1], t.size, axis=0)
+        for i in range(len(x)):
+            start, end = holds[i]
+            inside = (t >= start) & ((t < end) if i < len(x) - 1 else np.ones_like(t, bool))
+            out[inside] = x[i]
+            if i > 0:
+                since = t[inside] - start
+                ring = np.exp(-since / p.ring_decay_s) * np.sin(2 * np.pi * p.ring_hz * since)
+                out[inside] += p.overshoot * (x[i] - x[i - 1]) * ring[:, None]
+            if i < len(x) - 1:
+                moving = (t >= end) & (t < end + self.move_s[i])
+                u = (t[moving] - end) / self.move_s[i]
+                s = u**3 * (10 - 15 * u + 6 * u**2)
+                out[moving] = x[i] + (x[i + 1] - x[i]) * s[:, None]
+        return out
+
+
+def sample_times(
+    duration_s: float, rate_hz: float, jitter_s: float, rng: np.random.Generator
+) -> FloatArray:
+    """Sample instants (s) of a periodic sensor with a small uniform jitter (never reordering)."""
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    jitter = min(jitter_s, 0.25 / rate_hz)
+    return t + rng.uniform(-jitter, jitter, t.size) if jitter > 0 else t
+
+
+def occlusions(
+    duration_s: float,
+    per_minute: float,
+    length_s: tuple[float, float],
+    rng: np.random.Generator,
+) -> list[tuple[float, float]]:
+    """Random intervals (start, end) in s during which a tracked model is not published."""
+    count = rng.poisson(per_minute * duration_s / 60.0)
+    starts = np.sort(rng.uniform(0.0, duration_s, count))
+    lengths = rng.uniform(length_s[0], length_s[1], count)
+    return [(float(s), float(s + d)) for s, d in zip(starts, lengths, strict=True)]
+
+
+def visible(t: FloatArray, hidden: Sequence[tuple[float, float]]) -> NDArray[np.bool_]:
+    """Which instants fall outside every occlusion interval."""
+    keep = np.ones(t.shape, dtype=bool)
+    for start, end in hidden:
+        keep &= (t < start) | (t >= end)
+    return keep

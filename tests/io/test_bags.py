@@ -1,0 +1,214 @@
+"""Reading streams from ROS1, ROS2 sqlite3 and mcap bags written with rosbags."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.io import (
+    PoseStream,
+    PoseTopic,
+    Recording,
+    TfLookup,
+    WrenchTopic,
+)
+from casadi_calib.io.progress import Progress
+from tests.io.conftest import Builder, Message
+
+MakeBag = Callable[[Sequence[Message]], Path]
+T0 = 1_700_000_000_000_000_000
+TS = "geometry_msgs/msg/TransformStamped"
+
+
+def unit(q: Sequence[float]) -> list[float]:
+    a = np.asarray(q, float)
+    return list(a / np.linalg.norm(a))
+
+
+def test_fixed_layout_topics(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    rng = np.random.default_rng(1)
+    p, q = rng.normal(size=(50, 3)), rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    msgs: list[Message] = []
+    for i in range(50):
+        t = T0 + i * 5_000_000
+        msgs.append(("/vicon/obj/obj", TS, t + 1_000_000, b.transform(t, p[i], q[i])))
+        msgs.append(("/pose", "geometry_msgs/msg/PoseStamped", t + 2, b.pose(t, p[i], q[i])))
+        msgs.append(("/odom", "nav_msgs/msg/Odometry", t + 3, b.odometry(t, p[i], q[i])))
+        msgs.append(("/ft", "geometry_msgs/msg/WrenchStamped", t + 4, b.wrench(t, p[i], -p[i])))
+        msgs.append(
+            ("/camera", "std_msgs/msg/String", t + 5, b.types["std_msgs/msg/String"]("x" * 100))
+        )
+    path = bag(msgs)
+    with Recording(path) as rec:
+        assert rec.topics["/camera"] == "std_msgs/msg/String"
+        s = rec.read(
+            {
+                "v": PoseTopic("/vicon/obj/obj"),
+                "p": PoseTopic("/pose"),
+                "o": PoseTopic("/odom"),
+                "f": WrenchTopic("/ft"),
+            }
+        )
+        recv = rec.poses("/vicon/obj/obj", stamp="receive")
+    for key in "vpo":
+        stream = s[key]
+        assert isinstance(stream, PoseStream)
+        np.testing.assert_array_equal(stream.t_ns, T0 + np.arange(50) * 5_000_000)
+        np.testing.assert_allclose(stream.position, p, rtol=0, atol=0)
+        np.testing.assert_allclose(stream.quat_xyzw, q, rtol=0, atol=1e-15)
+    assert s["v"].frame_id == "world" and s["v"].child_frame_id == "vicon/obj/obj"
+    assert s["o"].child_frame_id == "base_link"
+    np.testing.assert_array_equal(recv.t_ns, T0 + np.arange(50) * 5_000_000 + 1_000_000)
+    wrench = s["f"]
+    np.testing.assert_array_equal(wrench.force, p)
+    np.testing.assert_array_equal(wrench.torque, -p)
+
+
+def test_joint_states_mapped_by_name_even_when_the_order_changes(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    names = ["c", "a", "b", "gripper"]
+    msgs: list[Message] = []
+    for i in range(30):
+        order = names if i < 10 else (names[::-1] if i < 20 else names[1:] + names[:1])
+        value = {n: 10 * i + k for k, n in enumerate(names)}
+        msgs.append(
+            (
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                T0 + i,
+                b.joints(
+                    T0 + i,
+                    order,
+                    [value[n] for n in order],
+                    [-value[n] for n in order] if i != 25 else (),
+                ),
+            )
+        )
+    with Recording(bag(msgs)) as rec:
+        joints = rec.joints("/joint_states", ["a", "b"])
+        everything = rec.joints("/joint_states")
+    assert joints.names == ("a", "b")
+    np.testing.assert_array_equal(joints.position[:, 0], 10 * np.arange(30) + 1)
+    np.testing.assert_array_equal(joints.position[:, 1], 10 * np.arange(30) + 2)
+    assert joints.velocity is None  # one message came without velocities
+    assert everything.names == tuple(names)
+
+
+def test_joint_velocities_kept_when_always_present(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    msgs: list[Message] = [
+        (
+            "/js",
+            "sensor_msgs/msg/JointState",
+            T0 + i,
+            b.joints(T0 + i, ["x", "y"], [i, 2 * i], [0.5, 1.5]),
+        )
+        for i in range(5)
+    ]
+    with Recording(bag(msgs)) as rec:
+        joints = rec.joints("/js", ["y"])
+    assert joints.velocity is not None
+    np.testing.assert_array_equal(joints.velocity[:, 0], 1.5)
+
+
+def test_tf_tree_composed_over_time(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    # world -> base (dynamic, 100 Hz), base -> arm (static), arm -> tool (dynamic, 20 Hz)
+    C_ba = lie.rpy_to_rotation(np.array([0.1, -0.2, 0.3]))
+    q_ba = lie.rotation_to_quat_xyzw(C_ba)
+    msgs: list[Message] = [
+        (
+            "/tf_static",
+            "tf2_msgs/msg/TFMessage",
+            T0,
+            b.tf([b.transform(T0, [0.1, 0.2, 0.3], q_ba, "base", "arm")]),
+        )
+    ]
+    for i in range(101):
+        t = T0 + i * 10_000_000
+        yaw = 0.01 * i
+        q = [0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
+        msgs.append(
+            (
+                "/tf",
+                "tf2_msgs/msg/TFMessage",
+                t,
+                b.tf([b.transform(t, [0.01 * i, 0, 0], q, "/world", "base")]),
+            )
+        )
+        if i % 5 == 0:
+            msgs.append(
+                (
+                    "/tf",
+                    "tf2_msgs/msg/TFMessage",
+                    t + 1,
+                    b.tf([b.transform(t, [0, 0, 0.5 + 0.001 * i], [0, 0, 0, 1], "arm", "tool")]),
+                )
+            )
+    with Recording(bag(msgs)) as rec:
+        T = rec.transform("tool", "world")
+        inverse = rec.read({"x": TfLookup("world", "tool")})["x"]
+    np.testing.assert_array_equal(T.t_ns, T0 + np.arange(0, 101, 5) * 10_000_000)
+    i = np.arange(0, 101, 5)
+    yaw = 0.01 * i
+    T_wb = lie.transform(
+        lie.rpy_to_rotation(np.column_stack([0 * yaw, 0 * yaw, yaw])),
+        np.column_stack([0.01 * i, 0 * i, 0 * i]),
+    )
+    T_ba = lie.transform(C_ba, np.array([0.1, 0.2, 0.3]))
+    T_at = lie.transform(
+        np.broadcast_to(np.eye(3), (i.size, 3, 3)), np.column_stack([0 * i, 0 * i, 0.5 + 0.001 * i])
+    )
+    expected = T_wb @ T_ba @ T_at
+    np.testing.assert_allclose(T.matrices(), expected, atol=1e-12)
+    assert isinstance(inverse, PoseStream)
+    np.testing.assert_allclose(
+        inverse.matrices() @ expected, np.broadcast_to(np.eye(4), expected.shape), atol=1e-12
+    )
+
+
+def test_several_files_make_one_recording(tmp_path: Path) -> None:
+    from tests.io.conftest import write
+
+    b = Builder("ros1")
+    parts = []
+    for k in range(3):
+        msgs: list[Message] = [
+            ("/v", TS, T0 + 10 * i, b.transform(T0 + 10 * i, [i, 0, 0], [0, 0, 0, 1]))
+            for i in range(5 * k, 5 * k + 5)
+        ]
+        parts.append(write(tmp_path / f"part_{k}.bag", "ros1", msgs))
+    with Recording(parts[::-1]) as rec:
+        poses = rec.poses("/v")
+    np.testing.assert_array_equal(poses.position[:, 0], np.arange(15))
+
+
+def test_progress_bar_draws_only_after_the_delay() -> None:
+    out = io.StringIO()
+    bar = Progress(100, "reading x.bag", enabled=True, delay_s=0.0, stream=out)
+    bar.update(50)
+    bar.close(100)
+    assert "100.0%" in out.getvalue() and "reading x.bag" in out.getvalue()
+    quiet = io.StringIO()
+    late = Progress(100, "reading x.bag", enabled=True, delay_s=60.0, stream=quiet)
+    late.update(50)
+    late.close(100)
+    assert quiet.getvalue() == ""
+    assert Progress(1, "x", stream=io.StringIO()).enabled is False  # not a terminal
+
+
+def test_unit_quaternions_are_normalised(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    q = np.array([0.1, 0.2, 0.3, 0.9])
+    q = q / np.linalg.norm(q) * (1 + 5e-4)
+    with Recording(bag([("/v", TS, T0, b.transform(T0, [0, 0, 0], q))])) as rec:
+        poses = rec.poses("/v")
+    assert abs(np.linalg.norm(poses.quat_xyzw[0]) - 1) < 1e-15
+    assert pytest.approx(unit(q)) == poses.quat_xyzw[0].tolist()

@@ -1,0 +1,131 @@
+"""The recording simulator: deterministic, realistic timing, truth consistent with the model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.errors import InputError, ModelError
+from casadi_calib.io import JointTopic, PoseTopic, Recording
+from casadi_calib.simulate import KINDS, MotionProfile, SensorModel, SimConfig, simulate
+from casadi_calib.simulate.motion import Plan
+
+QUICK = MotionProfile(hold_s=3.0, move_s=1.0)
+
+
+def small_arm() -> pin.Model:
+    """Two revolute joints between frames arm_base and ee (no base_link or tool frame)."""
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.1, 0, 0.2])), "j1")
+    j2 = model.addJoint(j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0, 0, 0.4])), "j2")
+    model.lowerPositionLimit[:] = -2.0
+    model.upperPositionLimit[:] = 2.0
+    model.addFrame(pin.Frame("arm_base", 0, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    model.addFrame(
+        pin.Frame("ee", j2, 0, pin.SE3(np.eye(3), np.array([0, 0, 0.3])), pin.FrameType.OP_FRAME)
+    )
+    return model
+
+
+def test_same_seed_same_recording_other_seed_other(tmp_path: Path) -> None:
+    cfg = SimConfig(seed=4, poses=3, motion=QUICK)
+    a = simulate("arm", tmp_path / "a", config=cfg)
+    b = simulate("arm", tmp_path / "b", config=cfg)
+    c = simulate("arm", tmp_path / "c", config=SimConfig(seed=5, poses=3, motion=QUICK))
+    assert a.bag.read_bytes() == b.bag.read_bytes()
+    assert a.truth == b.truth
+    assert a.truth["static_poses"] != c.truth["static_poses"]
+    assert json.loads(a.truth_path.read_text()) == a.truth
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_kind_in_every_format(tmp_path: Path, kind: str) -> None:
+    for fmt in ("ros1", "sqlite3", "mcap"):
+        sim = simulate(kind, tmp_path, fmt=fmt, config=SimConfig(poses=2, motion=QUICK))
+        with Recording(sim.bag) as rec:
+            assert rec.topics == sim.topics
+        assert sim.truth["format"] == fmt and sim.bag.exists()
+        # a generated recording of this size stays far below what may be committed
+        size = (
+            sim.bag.stat().st_size
+            if sim.bag.is_file()
+            else sum(p.stat().st_size for p in sim.bag.iterdir())
+        )
+        assert size < 3_000_000
+
+
+def test_rates_latency_jitter_and_occlusions(tmp_path: Path) -> None:
+    sensors = SensorModel(occlusions_per_minute=0.0, extra_occlusions=(("tool", 5.0, 5.4),))
+    sim = simulate("arm", tmp_path, config=SimConfig(poses=3, motion=QUICK, sensors=sensors))
+    with Recording(sim.bag) as rec:
+        s = rec.read({"q": JointTopic("/joint_states"), "tool": PoseTopic("/vicon/tool/tool")})
+        received = rec.poses("/vicon/tool/tool", stamp="receive")
+    q, tool = s["q"], s["tool"]
+    assert np.median(np.diff(q.t_ns)) / 1e9 == pytest.approx(1 / 125, rel=0.01)
+    assert np.median(np.diff(tool.t_ns)) / 1e9 == pytest.approx(1 / 200, rel=0.01)
+    gaps = np.diff(tool.t_ns) / 1e9
+    assert gaps.max() == pytest.approx(0.4, abs=0.011)
+    assert np.sum(gaps > 0.02) == 1
+    lag = (received.t_ns - tool.t_ns) / 1e9
+    assert lag.min() >= sensors.transport_s - 1e-9
+    start = SimConfig().start_stamp_ns
+    assert (tool.t_ns[0] - start) / 1e9 == pytest.approx(sensors.vicon_latency_s, abs=1e-3)
+    assert set(q.names) == set(sim.truth["joint_names_published"])
+    assert list(q.names) != sorted(q.names) or len(q.names) < 3  # published in a shuffled order
+
+
+def test_truth_is_the_kinematic_chain_of_the_given_model(tmp_path: Path) -> None:
+    model = small_arm()
+    sim = simulate("arm", tmp_path, model=model, config=SimConfig(poses=3, motion=QUICK))
+    truth = sim.truth
+    assert truth["arm_joints"] == ["j1", "j2"]
+    data = model.createData()
+    for hold in truth["static_poses"]:
+        q = np.array([hold["joints"]["j1"], hold["joints"]["j2"]])
+        pin.framesForwardKinematics(model, data, q)
+        T_ae = (
+            data.oMf[model.getFrameId("arm_base")].inverse() * data.oMf[model.getFrameId("ee")]
+        ).homogeneous
+        T_wt = np.array(hold["T_wb"]) @ np.array(truth["T_ba"]) @ T_ae @ np.array(truth["T_et"])
+        np.testing.assert_allclose(np.array(hold["T_wt"]), T_wt, atol=1e-12)
+    # no tool frame: T_et is the configured nominal translation, perturbed by T_et_xi
+    nominal = np.array(truth["T_et_nominal"])
+    np.testing.assert_allclose(nominal[:3, 3], SimConfig().truth.tool_nominal_xyz)
+    np.testing.assert_allclose(
+        lie.se3_log(lie.se3_inverse(nominal) @ np.array(truth["T_et"])),
+        SimConfig().truth.T_et_xi,
+        atol=1e-12,
+    )
+
+
+def test_motion_overshoots_then_settles() -> None:
+    profile = MotionProfile(hold_s=2.0, move_s=1.0, overshoot=0.05, ring_hz=3.0, ring_decay_s=0.1)
+    plan = Plan.through([[0.0], [1.0]], profile)
+    t = np.linspace(0, plan.duration_s, 4001)
+    x = plan(t)[:, 0]
+    arrival = 3.0
+    assert x.max() > 1.02  # overshoot
+    assert x[t < 2.0].max() == 0.0 and abs(x[-1] - 1.0) < 1e-6  # held before, settled after
+    after = t > arrival + 1.0
+    assert np.abs(x[after] - 1.0).max() < 0.05 * np.exp(-10) * 1.01
+
+
+def test_bad_requests(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="unknown procedure"):
+        simulate("dance", tmp_path)
+    with pytest.raises(InputError, match="unknown bag format"):
+        simulate("arm", tmp_path, fmt="ros3")  # type: ignore[arg-type]
+    model = small_arm()
+    model.addFrame(pin.Frame("elsewhere", 0, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    from casadi_calib.simulate.procedures import Arm
+
+    with pytest.raises(ModelError, match="no frame 'nope'"):
+        Arm.of(model, (0.0, 0.0, 0.1), ee="nope")
+    simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
+    with pytest.raises(InputError, match="exists already"):
+        simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
