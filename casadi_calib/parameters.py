@@ -187,6 +187,17 @@ def _sqrt_information(cov: np.ndarray, what: str) -> np.ndarray:
 _SE3_NAMES = ("x", "y", "z", "rx", "ry", "rz")
 
 
+def _checked_side(name: str, side: str) -> str:
+    if side not in ("right", "left"):
+        raise InputError(f"block {name}: side must be 'right' or 'left', got {side!r}")
+    return side
+
+
+def _perturb(side: str, nominal: Any, step: Any) -> Any:
+    """``nominal @ step`` (right perturbation) or ``step @ nominal`` (left)."""
+    return ca.mtimes(nominal, step) if side == "right" else ca.mtimes(step, nominal)
+
+
 class SE3Block(Block):
     """A rigid transform ``T`` (4x4): ``T = T_nominal @ exp(xi)`` (``side="left"``: ``exp(xi) @
     T_nominal``). Components ``x, y, z`` (m) and ``rx, ry, rz`` (rad)."""
@@ -206,9 +217,7 @@ class SE3Block(Block):
         upper: Bounds = None,
         prior: Prior | None = None,
     ) -> None:
-        if side not in ("right", "left"):
-            raise InputError(f"block {name}: side must be 'right' or 'left', got {side!r}")
-        self.side = side
+        self.side = _checked_side(name, side)
         super().__init__(
             name,
             np.eye(4) if nominal is None else nominal,
@@ -219,8 +228,7 @@ class SE3Block(Block):
         )
 
     def value(self, nominal: Any, xi: Any) -> Any:
-        step = lie.se3_exp(xi)
-        return ca.mtimes(nominal, step) if self.side == "right" else ca.mtimes(step, nominal)
+        return _perturb(self.side, nominal, lie.se3_exp(xi))
 
     def local(self, nominal: Any, value: Any) -> Any:
         if self.side == "right":
@@ -266,9 +274,7 @@ class SO3Block(Block):
         allowed = ("rx", "ry", "rz")
         if not axes or any(a not in allowed for a in axes) or len(set(axes)) != len(axes):
             raise InputError(f"block {name}: axes must be a subset of {allowed}, got {list(axes)}")
-        if side not in ("right", "left"):
-            raise InputError(f"block {name}: side must be 'right' or 'left', got {side!r}")
-        self.side = side
+        self.side = _checked_side(name, side)
         self.names = tuple(a for a in allowed if a in axes)
         self.units = ("rad",) * len(self.names)
         self._embed = np.eye(3)[:, [allowed.index(a) for a in self.names]]
@@ -282,8 +288,7 @@ class SO3Block(Block):
         )
 
     def value(self, nominal: Any, xi: Any) -> Any:
-        step = lie.so3_exp(ca.mtimes(ca.DM(self._embed), xi))
-        return ca.mtimes(nominal, step) if self.side == "right" else ca.mtimes(step, nominal)
+        return _perturb(self.side, nominal, lie.so3_exp(ca.mtimes(ca.DM(self._embed), xi)))
 
     def local(self, nominal: Any, value: Any) -> Any:
         rel = ca.mtimes(nominal.T, value) if self.side == "right" else ca.mtimes(value, nominal.T)
