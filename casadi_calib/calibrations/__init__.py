@@ -1,15 +1,30 @@
 """The calibrations of the note, each a parameter set and a one-sample residual on the engine."""
 
+from casadi_calib.calibrations.base import (
+    BaseCentre,
+    BaseYaw,
+    base_zero_pose,
+    calibrate_base_centre,
+    calibrate_base_yaw,
+)
 from casadi_calib.calibrations.force import (
     ForceCalibration,
     ForceMagnitudeWarning,
     calibrate_force_orientation,
     calibrate_force_tilt,
 )
+from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
 
 __all__ = [
+    "BaseCentre",
+    "BaseYaw",
     "ForceCalibration",
     "ForceMagnitudeWarning",
+    "ZeroPose",
+    "base_zero_pose",
+    "calibrate_base_centre",
+    "calibrate_base_yaw",
     "calibrate_force_orientation",
     "calibrate_force_tilt",
+    "zero_pose",
 ]

@@ -1,0 +1,415 @@
+"""The mobile base: centre of rotation (note sec. 3.1) and forward direction (sec. 3.2).
+
+Both take measured Vicon poses ``T_wv,i`` (N, 4, 4) of the base's model {v} (recorded under
+whatever zero pose was active; use the same one for both and pass it to
+:func:`base_zero_pose`). Angles are in rad, positions in m.
+
+Centre of rotation, eq. (2). The note's linear least squares
+``min |C_wv,i r_v^bv + r_w,i^vw - C_wv,0 r_v^bv - r_w,0^vw|^2`` gives the start; the engine
+then solves the same model with the centre ``r_w^bw`` as an explicit unknown, so that sample 0
+is not privileged and each sample's residual is independent:
+
+    e_i = C_wv,i r_v^bv + r_w,i^vw - r_w^bw      (m; x, y only when planar),
+
+with covariance ``sigma_p^2 I + sigma_r^2 C_i [r]x [r]x^T C_i^T`` (position noise and the
+orientation noise seen at the lever ``r_v^bv``).
+
+Yaw, eq. (3). Each drive k is a straight line whose heading ``psi_k`` the base keeps; the
+note's angles ``dtheta_i = atan2(p_y,i, p_x,i)``, ``p_i = C_wv,0^T (r_i - r_0)``, averaged on
+the circle give the start. The engine then fits every drive's line at once:
+
+    e_i = [ n(phi_k) . r_w,i^vw - o_k ;  wrap(psi_i - psi_k) ]      (m, rad),
+
+``phi_k = psi_k + theta_vb + alpha_k`` the direction of motion in {w}, ``n(phi) = (-sin phi,
+cos phi)``, ``o_k`` the line's offset, ``psi_i`` the measured yaw, ``alpha_k`` the commanded
+direction in the body frame (0: forward). With ``frame="world"`` the controller rotates a
+world-frame command ``alpha_k`` by the measured yaw, so the base moves along
+``phi_k = alpha_k + theta_vb`` whatever its heading, and only the first row is used.
+Then ``C_bv = C_z(-theta_vb)``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
+from casadi_calib.errors import (
+    DataError,
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+)
+from casadi_calib.parameters import VectorBlock
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Loss, Noise, Observations, Residual
+from casadi_calib.result import Result
+
+SIGMA_POSITION = 5e-4
+SIGMA_ROTATION = 1e-3
+MIN_YAW_SPAN = np.radians(20.0)
+"""Below this span of yaw angles the centre of rotation is poorly determined (its error grows
+as 1 / span) and a warning is issued."""
+
+
+def _poses(T: Any, what: str, minimum: int) -> np.ndarray:
+    arr = np.asarray(T, dtype=float)
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
+        raise InputError(f"{what} must be an (N, 4, 4) array of poses, got shape {arr.shape}")
+    if arr.shape[0] < minimum:
+        raise DataError(f"{what}: needs at least {minimum} poses, got {arr.shape[0]}")
+    try:
+        lie.se3_inverse(arr)
+    except InputError as err:
+        raise InputError(f"{what}: {err}") from err
+    return arr
+
+
+def yaw_of(T: np.ndarray) -> np.ndarray:
+    """Yaw (rad) of poses or rotations, ``atan2(C_10, C_00)``."""
+    return np.arctan2(T[..., 1, 0], T[..., 0, 0])
+
+
+def wrap(angle: Any) -> Any:
+    """Angle wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle), 2 * np.pi)
+
+
+def yaw_span(yaws: np.ndarray) -> float:
+    """The smallest arc (rad) that holds all the angles."""
+    a = np.sort(np.mod(yaws, 2 * np.pi))
+    gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
+    return float(2 * np.pi - gaps.max())
+
+
+def _flat(T: np.ndarray) -> np.ndarray:
+    return T.transpose(0, 2, 1).reshape(len(T), 16)
+
+
+def _identifiability(message: str, strict: bool) -> None:
+    if strict:
+        raise IdentifiabilityError(message)
+    warnings.warn(message, IdentifiabilityWarning, stacklevel=3)
+
+
+@dataclass(frozen=True)
+class BaseCentre:
+    """Centre of rotation: ``r_v_bv`` (3,), the centre {b} in the model frame {v}, and
+    ``covariance`` (3, 3); ``r_w_bw`` the centre in {w}. ``r_v_bv_note`` is the note's eq. (2)
+    solution. ``determined`` is False when the yaw span was below the threshold."""
+
+    result: Result
+    r_v_bv: np.ndarray
+    covariance: np.ndarray
+    r_w_bw: np.ndarray
+    r_v_bv_note: np.ndarray
+    yaw_span: float
+    determined: bool
+
+    def r_b_vb(self, C_bv: np.ndarray) -> np.ndarray:
+        """``r_b^vb = -C_bv r_v^bv``: the translation of the zero pose (the note's warning)."""
+        return np.asarray(-C_bv @ self.r_v_bv)
+
+
+LEVER_SIGMAS = 10.0
+"""A direction of r_v^bv counts as determined when the orientations turn it by this many
+orientation-noise sigmas (RMS about their mean)."""
+
+
+def _weakest_lever(C: np.ndarray) -> tuple[np.ndarray, float]:
+    """Direction ``a`` of ``r_v^bv`` that the orientations move least, and the RMS of
+    ``|(C_i - mean C) a|`` (rad): only a change of orientation that moves ``C_i a`` can
+    separate ``r_v^bv`` from the centre ``r_w^bw`` along ``a``. Noise-free reasoning on the
+    measured orientations; the engine's rank test would see their noise as information."""
+    D = (C - C.mean(axis=0)).reshape(-1, 3)
+    lam, V = np.linalg.eigh(D.T @ D / len(C))
+    return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
+
+
+def centre_note(T_wv: np.ndarray, planar: bool = True) -> np.ndarray:
+    """The note's eq. (2) by linear least squares (x, y only when planar, z then 0)."""
+    A = (T_wv[1:, :3, :3] - T_wv[0, :3, :3]).reshape(-1, 3)
+    b = (T_wv[0, :3, 3] - T_wv[1:, :3, 3]).reshape(-1)
+    if planar:
+        rows = np.tile([True, True, False], len(T_wv) - 1)
+        x = np.linalg.lstsq(A[rows][:, :2], b[rows], rcond=None)[0]
+        return np.r_[x, 0.0]
+    return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0])
+
+
+@lru_cache(maxsize=8)
+def _centre_problem(planar: bool, height: float, loss: Loss) -> Problem:
+    m = 2 if planar else 3
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        T = ca.reshape(d, 4, 4)
+        e = ca.mtimes(T[0:3, 0:3], v["r_v_bv"]) + T[0:3, 3]
+        return e[0:m] - v["r_w_bw"]
+
+    names = ("x", "y", "z")
+    term = Residual(
+        "centre",
+        ("r_v_bv", "r_w_bw"),
+        16,
+        m,
+        residual,
+        Noise(sigma=[SIGMA_POSITION] * m),
+        loss,
+        names[:m],
+    )
+    blocks = [
+        VectorBlock(
+            "r_v_bv",
+            [0.0, 0.0, height],
+            names=names,
+            units=("m",) * 3,
+            fixed=("z",) if planar else (),
+        ),
+        VectorBlock("r_w_bw", np.zeros(m), names=names[:m], units=("m",) * m),
+    ]
+    return Problem(blocks, [term])
+
+
+def calibrate_base_centre(
+    T_wv: Any,
+    *,
+    planar: bool = True,
+    height: float = 0.0,
+    sigma_position: float = SIGMA_POSITION,
+    sigma_rotation: float = SIGMA_ROTATION,
+    min_yaw_span: float = MIN_YAW_SPAN,
+    loss: Loss | None = None,
+    strict: bool = False,
+) -> BaseCentre:
+    """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
+
+    ``planar``: estimate x, y with ``z = height`` (a rotation about the vertical cannot
+    determine z); otherwise all three, and the engine's identifiability report names what the
+    rotations leave undetermined. Warns (raises with ``strict``) when the yaws span less than
+    ``min_yaw_span`` rad."""
+    T = _poses(T_wv, "T_wv", 3)
+    for name, s in (("sigma_position", sigma_position), ("sigma_rotation", sigma_rotation)):
+        if not (np.isfinite(s) and s > 0):
+            raise InputError(f"{name} must be > 0, got {s}")
+    span = yaw_span(yaw_of(T))
+    determined = bool(span >= min_yaw_span)
+    if not determined:
+        _identifiability(
+            f"the base yaws span only {np.degrees(span):.1f} deg (< "
+            f"{np.degrees(min_yaw_span):.0f} deg): the centre of rotation is poorly determined; "
+            "rotate the base further",
+            strict,
+        )
+    if not planar:
+        axis, rms_angle = _weakest_lever(T[:, :3, :3])
+        if rms_angle < LEVER_SIGMAS * sigma_rotation:
+            determined = False
+            _identifiability(
+                "the rotations are all about one axis: r_v_bv along "
+                f"({axis[0]:+.3f}, {axis[1]:+.3f}, {axis[2]:+.3f}) in {{v}} (r_v_bv.z for a level "
+                f"model) is not determined (RMS tilt about it {rms_angle:.1e} rad); use "
+                "planar=True with a known height",
+                strict,
+            )
+    start = centre_note(T, planar)
+    if planar:
+        start[2] = height
+    m = 2 if planar else 3
+    lever = lie.so3_hat(start)
+    C = T[:, :3, :3]
+    cov = sigma_position**2 * np.eye(3) + sigma_rotation**2 * C @ lever @ lever.T @ C.transpose(
+        0, 2, 1
+    )
+    centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
+    problem = _centre_problem(planar, float(height), loss or Loss())
+    result = problem.solve(
+        {"centre": Observations(_flat(T), covariance=np.ascontiguousarray(cov[:, :m, :m]))},
+        nominal={"r_v_bv": start, "r_w_bw": centre_w},
+    )
+    est = result["r_v_bv"]
+    r = np.asarray(est.value).ravel()
+    return BaseCentre(
+        result,
+        r,
+        est.covariance,
+        np.asarray(result["r_w_bw"].value).ravel(),
+        start,
+        span,
+        determined,
+    )
+
+
+@dataclass(frozen=True)
+class BaseYaw:
+    """Yaw offset ``theta_vb`` (rad, the base's forward direction in {v}) and its ``std``;
+    ``C_bv = C_z(-theta_vb)``. ``theta_note`` is the note's eq. (3) (circular mean of the
+    per-sample angles); ``drive_angles`` those angles per drive."""
+
+    result: Result
+    theta_vb: float
+    std: float
+    theta_note: float
+    drive_angles: tuple[np.ndarray, ...]
+
+    @property
+    def C_bv(self) -> np.ndarray:
+        return np.asarray(lie.rpy_to_rotation(np.array([0.0, 0.0, -self.theta_vb])))
+
+    @property
+    def C_vb(self) -> np.ndarray:
+        return self.C_bv.T
+
+
+def _one_hot(k: int, n: int) -> np.ndarray:
+    out = np.zeros(n)
+    out[k] = 1.0
+    return out
+
+
+@lru_cache(maxsize=16)
+def _yaw_problem(
+    drives: int, frame: str, sigma_position: float, sigma_rotation: float, loss: Loss
+) -> Problem:
+    body = frame == "body"
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        onehot = d[4 : 4 + drives]
+        alpha = d[3]
+        phi = v["theta"][0] + alpha
+        if body:
+            heading = ca.dot(onehot, v["heading"])
+            phi = phi + heading
+        perpendicular = -ca.sin(phi) * d[0] + ca.cos(phi) * d[1] - ca.dot(onehot, v["offset"])
+        if not body:
+            return perpendicular
+        dpsi = d[2] - heading
+        return ca.vertcat(perpendicular, ca.atan2(ca.sin(dpsi), ca.cos(dpsi)))
+
+    labels = tuple(f"drive{k}" for k in range(drives))
+    blocks = [VectorBlock("theta", [0.0], names=("theta_vb",), units=("rad",))]
+    if body:
+        blocks.append(
+            VectorBlock("heading", np.zeros(drives), names=labels, units=("rad",) * drives)
+        )
+    blocks.append(VectorBlock("offset", np.zeros(drives), names=labels, units=("m",) * drives))
+    size = 2 if body else 1
+    sigma = [sigma_position, sigma_rotation][:size]
+    components = ("perpendicular", "yaw")[:size]
+    term = Residual(
+        "drive",
+        tuple(b.name for b in blocks),
+        4 + drives,
+        size,
+        residual,
+        Noise(sigma=sigma),
+        loss,
+        components,
+    )
+    return Problem(blocks, [term])
+
+
+def drive_angles(T_wv: np.ndarray, alpha: float, frame: Literal["body", "world"]) -> np.ndarray:
+    """The note's ``dtheta_i`` (i >= 1) of one drive, less the commanded direction ``alpha``.
+
+    Body frame: ``p_i = C_wv,0^T (r_i - r_0)``; world frame: ``p_i = C_z(-alpha) (r_i - r_0)``.
+    """
+    dr = T_wv[1:, :3, 3] - T_wv[0, :3, 3]
+    if frame == "body":
+        p = dr @ T_wv[0, :3, :3]
+        return np.asarray(wrap(np.arctan2(p[:, 1], p[:, 0]) - alpha))
+    return np.asarray(wrap(np.arctan2(dr[:, 1], dr[:, 0]) - alpha))
+
+
+def circular_mean(angles: np.ndarray) -> float:
+    return float(np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))))
+
+
+def calibrate_base_yaw(
+    drives: Sequence[Any] | np.ndarray,
+    *,
+    frame: Literal["body", "world"] = "body",
+    command_direction: float | Sequence[float] = 0.0,
+    sigma_position: float = SIGMA_POSITION,
+    sigma_rotation: float = SIGMA_ROTATION,
+    loss: Loss | None = None,
+) -> BaseYaw:
+    """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
+
+    ``drives``: per drive an (N_k, 4, 4) array of poses ``T_wv``, N_k >= 2, in the order driven.
+    ``frame``: the frame of the drive command, ``"body"`` (the note) or ``"world"``;
+    ``command_direction``: commanded direction of motion (rad) in that frame, one for all drives
+    or one per drive (0 = along x)."""
+    if frame not in ("body", "world"):
+        raise InputError(f"frame must be 'body' or 'world', got {frame!r}")
+    if isinstance(drives, np.ndarray) and drives.ndim == 3:
+        drives = [drives]
+    poses = [_poses(T, f"drive {k}", 2) for k, T in enumerate(drives)]
+    if not poses:
+        raise DataError("calibrate_base_yaw needs at least one drive")
+    K = len(poses)
+    alphas = (
+        np.broadcast_to(np.asarray(command_direction, dtype=float), (K,))
+        if np.ndim(command_direction) == 0
+        else np.asarray(command_direction, dtype=float)
+    )
+    if alphas.shape != (K,) or not np.all(np.isfinite(alphas)):
+        raise InputError(f"command_direction must be one angle or {K}, got {command_direction}")
+    for k, T in enumerate(poses):
+        length = float(np.linalg.norm(T[-1, :2, 3] - T[0, :2, 3]))
+        if length < 20 * sigma_position:
+            raise DataError(
+                f"drive {k} moves only {1e3 * length:.2f} mm: too short to give a direction"
+            )
+    angles = tuple(drive_angles(T, float(a), frame) for T, a in zip(poses, alphas, strict=True))
+    theta0 = circular_mean(np.concatenate(angles))
+    headings = np.array([circular_mean(yaw_of(T)) for T in poses])
+    phis = theta0 + alphas + (headings if frame == "body" else 0.0)
+    offsets = np.array(
+        [
+            np.mean(-np.sin(p) * T[:, 0, 3] + np.cos(p) * T[:, 1, 3])
+            for p, T in zip(phis, poses, strict=True)
+        ]
+    )
+    data = np.vstack(
+        [
+            np.column_stack(
+                [
+                    T[:, 0, 3],
+                    T[:, 1, 3],
+                    yaw_of(T),
+                    np.full(len(T), a),
+                    np.tile(_one_hot(k, K), (len(T), 1)),
+                ]
+            )
+            for k, (T, a) in enumerate(zip(poses, alphas, strict=True))
+        ]
+    )
+    problem = _yaw_problem(K, frame, float(sigma_position), float(sigma_rotation), loss or Loss())
+    nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
+    if frame == "body":
+        nominal["heading"] = headings
+    result = problem.solve({"drive": data}, nominal=nominal)
+    theta = float(wrap(result["theta"].value[0]))
+    return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
+
+
+def base_zero_pose(centre: BaseCentre, yaw: BaseYaw, *, active_zero_pose: Any = None) -> ZeroPose:
+    """The base's zero pose, orientation and position together: ``T_vb = [C_z(theta_vb),
+    r_v^bv]`` and ``Z = T_vb^-1 Z_0`` (so the translation is ``r_b^vb = -C_bv r_v^bv`` when
+    ``Z_0 = I``), with the centre's and the yaw's covariances (independent) propagated.
+    Both calibrations must come from poses recorded under the same ``active_zero_pose``."""
+    T_vb = lie.transform(yaw.C_vb, centre.r_v_bv)
+    cov = np.zeros((6, 6))
+    # T_vb exp(xi): a translation error dr in {v} is xi_v = C_bv dr; a yaw error is xi_w,z.
+    C_bv = yaw.C_bv
+    cov_r = np.where(np.isfinite(centre.covariance), centre.covariance, 0.0)
+    cov[:3, :3] = C_bv @ cov_r @ C_bv.T
+    cov[5, 5] = yaw.std**2
+    return zero_pose(T_vb, cov, active_zero_pose=active_zero_pose)

@@ -1,0 +1,240 @@
+"""Text users paste into robot configurations: YAML for xacro, URDF origins, vicon_bridge zero
+poses, force-sensor orientations. Every writer replaces its file atomically.
+
+Transforms. ``T_ab`` (pose of {b} in {a}) is written as
+
+    T_ab:
+      xyz: "x y z"            # m: a URDF <origin xyz>
+      rpy: "roll pitch yaw"   # rad: a URDF <origin rpy>, R = Rz(yaw) Ry(pitch) Rx(roll)
+      quat_xyzw: [x, y, z, w]
+      matrix: [[...], [...], [...], [...]]
+      std: {x: .., y: .., z: .., rx: .., ry: .., rz: ..}   # m, rad; T = T_hat exp(xi)
+
+so that xacro pastes it as the authors' robots do::
+
+    <xacro:property name="calib" value="${xacro.load_yaml('calibration.yaml')}"/>
+    <origin xyz="${calib['T_ab']['xyz']}" rpy="${calib['T_ab']['rpy']}"/>
+
+Roll-pitch-yaw has two solutions for every rotation and a continuum at pitch = +-pi/2; the one
+written is the closest to a nominal rpy (the URDF's, when given), and the quaternion is
+authoritative. YAML is written by hand (no dependency): plain numbers, strings and lists only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations.force import ForceCalibration
+from casadi_calib.calibrations.zero_pose import ZeroPose, check_transform
+from casadi_calib.errors import InputError
+from casadi_calib.result import BlockEstimate
+
+GIMBAL_MARGIN = np.radians(5.0)
+"""Within this of pitch = +-pi/2 the file says that rpy is ill-conditioned."""
+
+
+def atomic_write(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same directory and
+    ``os.replace``: readers see the old file or the new one, never a partial one."""
+    target = Path(path)
+    if not target.parent.is_dir():
+        raise InputError(f"cannot write {target}: directory {target.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return target
+
+
+def number(v: float) -> str:
+    """Shortest text that reads back as the same float."""
+    f = float(v)
+    if not np.isfinite(f):
+        return ".nan" if np.isnan(f) else (".inf" if f > 0 else "-.inf")
+    return repr(f)
+
+
+def _list(values: Sequence[float] | np.ndarray) -> str:
+    return "[" + ", ".join(number(v) for v in np.asarray(values).ravel()) + "]"
+
+
+def _name(name: str) -> str:
+    if not name or any(c in name for c in ":#{}[],&*!|>'\"%@` \n"):
+        raise InputError(f"name {name!r} must be a plain YAML key (no spaces or punctuation)")
+    return name
+
+
+def _wrap_near(angle: float, reference: float) -> float:
+    return float(reference + (angle - reference + np.pi) % (2 * np.pi) - np.pi)
+
+
+def rpy_near(C: np.ndarray, nominal_rpy: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+    """Roll, pitch, yaw of ``C`` (URDF convention) closest to ``nominal_rpy`` (rad).
+
+    Of the two solutions ``(r, p, y)`` and ``(r + pi, pi - p, y + pi)`` the nearer is taken, each
+    angle within pi of the nominal; at gimbal lock (``|cos p| < 1e-9``) roll keeps its nominal
+    value and yaw takes the rest. Without a nominal value: :func:`lie.rotation_to_rpy`."""
+    rpy = np.asarray(lie.rotation_to_rpy(np.asarray(C, dtype=float)), dtype=float)
+    if nominal_rpy is None:
+        return rpy
+    ref = np.asarray(nominal_rpy, dtype=float).ravel()
+    if ref.size != 3 or not np.all(np.isfinite(ref)):
+        raise InputError(f"nominal rpy must be 3 finite angles, got {nominal_rpy}")
+    r, p, y = rpy
+    if abs(np.cos(p)) < 1e-9:
+        # R depends on yaw - roll (pitch +pi/2) or yaw + roll (pitch -pi/2) only.
+        combo = y - r if p > 0 else y + r
+        roll = ref[0]
+        yaw = combo + roll if p > 0 else combo - roll
+        return np.array([roll, _wrap_near(p, ref[1]), _wrap_near(yaw, ref[2])])
+    candidates = [
+        np.array([_wrap_near(a, b) for a, b in zip(c, ref, strict=True)])
+        for c in ((r, p, y), (r + np.pi, np.pi - p, y + np.pi))
+    ]
+    return min(candidates, key=lambda c: float(np.sum((c - ref) ** 2)))
+
+
+def urdf_origin(T: Any, nominal_rpy: Sequence[float] | np.ndarray | None = None) -> str:
+    """``<origin xyz="x y z" rpy="roll pitch yaw"/>`` of a transform."""
+    T = check_transform(T, "transform")
+    xyz = " ".join(number(v) for v in T[:3, 3])
+    rpy = " ".join(number(v) for v in rpy_near(T[:3, :3], nominal_rpy))
+    return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+
+def transform_yaml(
+    name: str,
+    T: Any,
+    *,
+    std: Sequence[float] | np.ndarray | None = None,
+    nominal_rpy: Sequence[float] | np.ndarray | None = None,
+    description: str | None = None,
+) -> str:
+    """YAML block for one transform (module docstring); ``std`` is (x, y, z, rx, ry, rz)."""
+    T = check_transform(T, name)
+    rpy = rpy_near(T[:3, :3], nominal_rpy)
+    lines = []
+    if description:
+        lines.append(f"# {description}")
+    if abs(abs(rpy[1]) - np.pi / 2) < GIMBAL_MARGIN:
+        lines.append(
+            f"# {name}: pitch is within {np.degrees(GIMBAL_MARGIN):.0f} deg of +-90 deg: rpy is "
+            "ill-conditioned there, use quat_xyzw (authoritative)"
+        )
+    lines += [
+        f"{_name(name)}:",
+        f'  xyz: "{" ".join(number(v) for v in T[:3, 3])}"',
+        f'  rpy: "{" ".join(number(v) for v in rpy)}"',
+        f"  quat_xyzw: {_list(lie.rotation_to_quat_xyzw(T[:3, :3]))}",
+        "  matrix: [" + ", ".join(_list(row) for row in T) + "]",
+    ]
+    if std is not None:
+        s = np.asarray(std, dtype=float).ravel()
+        if s.size != 6:
+            raise InputError(f"{name}: std must have 6 entries (x, y, z, rx, ry, rz), got {s.size}")
+        labels = ("x", "y", "z", "rx", "ry", "rz")
+        lines.append(
+            "  std: {"
+            + ", ".join(f"{k}: {number(v)}" for k, v in zip(labels, s, strict=True))
+            + "}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def calibration_yaml(
+    transforms: Mapping[str, Any],
+    *,
+    nominal_rpy: Mapping[str, Sequence[float]] | None = None,
+    header: str = "casadi_calib calibration",
+) -> str:
+    """Several transforms in one file. ``transforms`` maps names to a 4x4 array, or to a
+    :class:`~casadi_calib.result.BlockEstimate` of an SE(3) block (its std is written)."""
+    parts = [
+        f"# {header}",
+        "# xyz in m, rpy in rad (URDF origin: R = Rz(yaw) Ry(pitch) Rx(roll)); quat_xyzw is",
+        "# (x, y, z, w) and authoritative where rpy is ambiguous (pitch near +-90 deg); std is of",
+        "# the right perturbation T = T_hat exp(xi), xi = (x, y, z, rx, ry, rz) in m and rad.",
+        "",
+    ]
+    for name, value in transforms.items():
+        if isinstance(value, BlockEstimate):
+            std, T = value.std, value.value
+        else:
+            std, T = None, value
+        ref = (nominal_rpy or {}).get(name)
+        parts.append(transform_yaml(name, T, std=std, nominal_rpy=ref))
+    return "\n".join(parts)
+
+
+def vicon_zero_pose_params(zero: ZeroPose, subject: str, segment: str) -> dict[str, float]:
+    """vicon_bridge's parameters ``<subject>/<segment>/zero_pose/{position,orientation}/...``."""
+    prefix = f"{_name(subject)}/{_name(segment)}/zero_pose"
+    out = {f"{prefix}/position/{k}": float(v) for k, v in zip("xyz", zero.position, strict=True)}
+    out.update(
+        {
+            f"{prefix}/orientation/{k}": float(v)
+            for k, v in zip("xyzw", zero.orientation_xyzw, strict=True)
+        }
+    )
+    return out
+
+
+def vicon_zero_pose_launch(zero: ZeroPose, subject: str, segment: str) -> str:
+    """The zero pose as ``<param .../>`` lines for vicon_bridge's node in a launch file."""
+    lines = [f"<!-- vicon_bridge zero pose of {subject}/{segment} (casadi_calib) -->"]
+    for name, value in vicon_zero_pose_params(zero, subject, segment).items():
+        lines.append(f'<param name="{name}" value="{number(value)}" type="double"/>')
+    return "\n".join(lines) + "\n"
+
+
+def vicon_zero_pose_yaml(zero: ZeroPose, subject: str, segment: str) -> str:
+    """The zero pose as YAML for ``rosparam load`` in vicon_bridge's namespace."""
+    p, q = zero.position, zero.orientation_xyzw
+    std = zero.std
+    return (
+        f"# vicon_bridge zero pose of {subject}/{segment} (casadi_calib); quaternion (x, y, z, w)\n"
+        f"# std (m, rad; right perturbation): {_list(std)}\n"
+        f"{_name(subject)}:\n"
+        f"  {_name(segment)}:\n"
+        "    zero_pose:\n"
+        "      position: {"
+        + ", ".join(f"{k}: {number(v)}" for k, v in zip("xyz", p, strict=True))
+        + "}\n"
+        "      orientation: {"
+        + ", ".join(f"{k}: {number(v)}" for k, v in zip("xyzw", q, strict=True))
+        + "}\n"
+    )
+
+
+def force_yaml(cal: ForceCalibration, name: str = "force_sensor") -> str:
+    """The force sensor's correction ``dC`` and orientation ``C_bf`` as quaternions (x, y, z, w)."""
+    rx = cal.result["dC"]
+    side = "C_bf = dC Cbar_bf" if cal.mode == "tilt" else "C_bf = Cbar_bf dC"
+    return (
+        f"# force sensor calibration (casadi_calib, {cal.mode} mode): {side};\n"
+        "# quaternions (x, y, z, w); tilt in rad; std of the perturbation of dC in rad.\n"
+        f"{_name(name)}:\n"
+        f"  delta_C_quat_xyzw: {_list(cal.delta_quat_xyzw)}\n"
+        f"  C_bf_quat_xyzw: {_list(cal.C_bf_quat_xyzw)}\n"
+        f"  tilt: {number(cal.tilt)}\n"
+        f"  tilt_std: {number(cal.tilt_std)}\n"
+        "  delta_C_std: {"
+        + ", ".join(f"{k}: {number(v)}" for k, v in zip(rx.components, rx.std, strict=True))
+        + "}\n"
+        f"  magnitude_mismatch: {number(cal.magnitude_mismatch)}\n"
+    )
