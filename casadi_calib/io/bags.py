@@ -280,8 +280,13 @@ class Recording:
     def _messages(
         self, connections: list[Connection], start_ns: int | None, stop_ns: int | None
     ) -> Iterator[tuple[Connection, int, Raw]]:
+        readers = self.reader.readers
         try:
-            yield from self.reader.messages(connections, start=start_ns, stop=stop_ns)
+            if len(readers) == 1:
+                # One file needs no merge by time: skipping AnyReader's heapq merge saves ~15%.
+                yield from readers[0].messages(connections, start=start_ns, stop=stop_ns)
+            else:
+                yield from self.reader.messages(connections, start=start_ns, stop=stop_ns)
         except _ROSBAGS_ERRORS as err:
             raise DataError(
                 f"{self.source}: cannot read messages (corrupt or truncated file?): {err}"
@@ -296,17 +301,25 @@ class Recording:
     ) -> None:
         total = sum(c.msgcount for c in connections)
         progress = Progress(total, f"reading {self.paths[0].name}", enabled=self.progress)
-        collectors = {id(c): by_topic[c.topic] for c in connections}
-        count = 0
+        slots = {id(c): (by_topic[c.topic].pending, by_topic[c.topic]) for c in connections}
+        done = 0
         if connections:
             for connection, t_ns, raw in self._messages(connections, start_ns, stop_ns):
-                collectors[id(connection)].add(raw, t_ns)
-                count += 1
-                if not count & 0x3FFF:
-                    progress.update(count)
+                try:
+                    batch, sink = slots[id(connection)]
+                except KeyError:  # a reader that yields copies of its connections
+                    sink = by_topic[connection.topic]
+                    batch = sink.pending
+                    slots[id(connection)] = (batch, sink)
+                batch.append((raw, t_ns))
+                if len(batch) >= sink.batch:
+                    done += len(batch)
+                    sink.flush()
+                    progress.update(done)
         for collector in by_topic.values():
+            done += len(collector.pending)
             collector.flush()
-        progress.close(count)
+        progress.close(done)
 
     def _finish(
         self,

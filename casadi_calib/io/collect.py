@@ -26,8 +26,8 @@ from casadi_calib.io.decode import (
 )
 from casadi_calib.io.streams import FloatArray, IntArray, where
 
-BATCH_MESSAGES = 1 << 16
-BATCH_BYTES = 16 << 20
+BATCH_MESSAGES = 1 << 14
+BATCH_BYTES = 4 << 20
 MAX_TEMPLATES = 8
 """JointState layouts remembered per topic; beyond that, messages are deserialized singly."""
 
@@ -64,28 +64,32 @@ class Columns:
 
 
 class Collector:
-    """Buffers one topic's raw messages and decodes them a batch at a time."""
+    """Buffers one topic's raw messages and decodes them a batch at a time.
+
+    The reading loop appends ``(raw, receive time)`` to ``pending`` itself and calls
+    :meth:`flush` when ``len(pending) == batch``: one list append per message is all the Python
+    work a message costs before the batch is decoded with numpy."""
 
     def __init__(self, topic: str, msgtype: str, cdr: bool, deserialize: Deserialize) -> None:
         self.topic, self.msgtype, self.cdr = topic, msgtype, cdr
         self.deserialize = deserialize
+        self.pending: list[tuple[Raw, int]] = []
         self.raws: list[Raw] = []
-        self.recv: list[int] = []
-        self.nbytes = 0
+        self.batch = 4096
         self.flushed = 0
 
-    def add(self, raw: Raw, t_ns: int) -> None:
-        self.raws.append(raw)
-        self.recv.append(t_ns)
-        self.nbytes += len(raw)
-        if self.nbytes >= BATCH_BYTES or len(self.raws) >= BATCH_MESSAGES:
-            self.flush()
-
     def flush(self) -> None:
-        if self.raws:
-            self.decode(Batch.from_raw(self.raws), np.array(self.recv, dtype=np.int64))
+        if self.pending:
+            self.raws = [raw for raw, _ in self.pending]
+            recv = np.fromiter((t for _, t in self.pending), np.int64, len(self.pending))
+            batch = Batch.from_raw(self.raws)
+            self.decode(batch, recv)
             self.flushed += len(self.raws)
-        self.raws, self.recv, self.nbytes = [], [], 0
+            # Later batches hold about BATCH_BYTES of raw data, at most BATCH_MESSAGES messages.
+            mean_size = max(float(batch.sizes.mean()), 1.0)
+            self.batch = int(min(BATCH_MESSAGES, max(1024, BATCH_BYTES // mean_size)))
+        self.pending.clear()  # the same list: the reading loop holds on to it
+        self.raws = []
 
     def decode(self, batch: Batch, recv: IntArray) -> None:
         raise NotImplementedError

@@ -202,14 +202,27 @@ def joint_template(raw: bytes | memoryview, cdr: bool) -> JointTemplate | None:
     )
 
 
+def _rows_view(batch: Batch, rows: NDArray[np.int64], size: int) -> NDArray[np.uint8]:
+    """``(len(rows), size)`` bytes of messages of equal ``size``: a view when they are adjacent
+    in the buffer (the usual case: one layout per topic), a gather otherwise."""
+    starts = batch.starts[rows]
+    if rows.size and np.all(np.diff(starts) == size):
+        first = int(starts[0])
+        return batch.buf[first : first + rows.size * size].reshape(rows.size, size)
+    return batch.buf[starts[:, None] + np.arange(size)]
+
+
 def match_template(
     batch: Batch, rows: NDArray[np.int64], template: JointTemplate
 ) -> NDArray[np.bool_]:
     """Which of ``rows`` have exactly the template's layout."""
     same_size = batch.sizes[rows] == template.size
     candidates = rows[same_size]
-    matrix = batch.buf[batch.starts[candidates, None] + np.arange(template.size)]
-    equal = (matrix[:, template.mask] == template.reference[template.mask]).all(axis=1)
+    fixed = np.flatnonzero(template.mask)
+    equal = np.ones(candidates.size, dtype=bool)
+    for chunk in range(0, candidates.size, 4096):  # bounds the gather's temporary index arrays
+        part = _rows_view(batch, candidates[chunk : chunk + 4096], template.size)
+        equal[chunk : chunk + 4096] = (part[:, fixed] == template.reference[fixed]).all(axis=1)
     result = np.zeros(rows.shape[0], dtype=bool)
     result[np.flatnonzero(same_size)[equal]] = True
     return result
