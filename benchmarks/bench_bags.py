@@ -1,6 +1,6 @@
 """Reading speed and peak memory of casadi_calib's bag reader next to rosbags on a >= 500 MB bag.
 
-Run: ``python benchmarks/bench_bags.py [--minutes 40] [--format ros1|sqlite3|mcap] [--keep]``.
+Run: ``python benchmarks/bench_bags.py [--minutes 40] [--format ros1|sqlite3|mcap] [--repeats 3]``.
 
 Generates a recording of a calibration session into a temporary directory (never the repo):
 two Vicon objects at 200 Hz (TransformStamped), joint states of 11 joints at 125 Hz, a
@@ -14,7 +14,7 @@ requests. Then, each in a fresh process so that peak memory is its own, it times
   numpy streams.
 
 Prints a table of messages/s (of the messages each method handles) and peak resident memory
-(``ru_maxrss``) above the process's memory after imports.
+(``VmHWM``) above the process's memory after imports.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,16 @@ CHUNK_S = 30.0
 
 
 def _peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+    """Peak resident memory of this process (MB).
+
+    ``VmHWM`` rather than ``ru_maxrss``: Linux carries ``ru_maxrss`` over ``exec`` from the
+    process that forked, so a child would report its parent's peak."""
+    status = Path("/proc/self/status")
+    if status.exists():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def generate(path: Path, fmt: str, minutes: float) -> int:
@@ -87,7 +97,7 @@ def generate(path: Path, fmt: str, minutes: float) -> int:
     with writer:
         conns = {t: writer.add_connection(t, k, typestore=store) for t, k in kinds.items()}
         for start in np.arange(0.0, minutes * 60.0, CHUNK_S):
-            batches = []
+            batches: list[tuple[str, Any, Any]] = []
             for topic, hz in (("/vicon/base/base", 200), ("/vicon/tool/tool", 200)):
                 t = start + np.arange(0, CHUNK_S, 1 / hz)
                 ns = T0 + (t * 1e9).astype(np.int64)
@@ -204,6 +214,8 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=40.0, help="recording length")
     parser.add_argument("--format", choices=("ros1", "sqlite3", "mcap"), default="ros1")
     parser.add_argument("--keep", action="store_true", help="keep the generated bag")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per method (best kept)")
+    parser.add_argument("--bag-in", type=Path, help="measure this existing bag instead")
     parser.add_argument("--run", choices=tuple(LABELS), help=argparse.SUPPRESS)
     parser.add_argument("--bag", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -214,7 +226,11 @@ def main() -> None:
     path = tmp / ("session.bag" if args.format == "ros1" else "session")
     try:
         t = time.perf_counter()
-        total = generate(path, args.format, args.minutes)
+        if args.bag_in:
+            path = args.bag_in
+            total = 0
+        else:
+            total = generate(path, args.format, args.minutes)
         size = (
             path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.iterdir())
         )
@@ -223,18 +239,27 @@ def main() -> None:
             f"{args.minutes:g} min of recording, in {time.perf_counter() - t:.0f} s"
         )
         for f in [path] if path.is_file() else list(path.iterdir()):
-            f.read_bytes()  # warm the page cache so that the first method is not penalised
+            with f.open("rb") as handle:  # warm the page cache: no method reads a cold disk
+                while handle.read(1 << 24):
+                    pass
+        best: dict[str, dict[str, float]] = {}
+        for _ in range(args.repeats):  # rounds interleave the methods: load changes hit all
+            for method in LABELS:
+                out = subprocess.run(
+                    [sys.executable, __file__, "--run", method, "--bag", str(path)],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                ).stdout
+                r = json.loads(out)
+                if method not in best or r["seconds"] < best[method]["seconds"]:
+                    best[method] = r
+        print(f"best of {args.repeats} runs each, in fresh processes")
         print(f"{'method':<30} {'messages':>10} {'seconds':>8} {'msg/s':>10} {'peak MB':>8}")
         for method, label in LABELS.items():
-            out = subprocess.run(
-                [sys.executable, __file__, "--run", method, "--bag", str(path)],
-                check=True,
-                capture_output=True,
-                text=True,
-            ).stdout
-            r = json.loads(out)
+            r = best[method]
             print(
-                f"{label:<30} {r['messages']:>10d} {r['seconds']:>8.2f} "
+                f"{label:<30} {r['messages']:>10.0f} {r['seconds']:>8.2f} "
                 f"{r['messages'] / r['seconds']:>10.0f} {r['peak_mb'] - r['base_mb']:>8.0f}"
             )
     finally:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from difflib import get_close_matches
 from pathlib import Path
 from types import TracebackType
@@ -32,7 +31,7 @@ from rosbags.rosbag2 import ReaderError as Rosbag2Error
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
-from casadi_calib.errors import DataError
+from casadi_calib.errors import DataError, InputError
 from casadi_calib.io.collect import (
     Collector,
     EdgeSeries,
@@ -42,6 +41,15 @@ from casadi_calib.io.collect import (
     TfCollector,
 )
 from casadi_calib.io.progress import Progress
+from casadi_calib.io.requests import (
+    POSE_TYPES,
+    JointTopic,
+    PoseTopic,
+    Request,
+    TfLookup,
+    WrenchTopic,
+    request_key,
+)
 from casadi_calib.io.streams import JointStream, PoseStream, Stream, WrenchStream, where
 from casadi_calib.io.tf import lookup
 
@@ -49,12 +57,6 @@ StampSource = Literal["header", "receive"]
 _S = TypeVar("_S", PoseStream, JointStream, WrenchStream)
 PathLike = str | Path
 
-POSE_TYPES = (
-    "geometry_msgs/msg/TransformStamped",
-    "geometry_msgs/msg/PoseStamped",
-    "geometry_msgs/msg/PoseWithCovarianceStamped",
-    "nav_msgs/msg/Odometry",
-)
 _ROSBAGS_ERRORS = (
     AnyReaderError,
     Rosbag1Error,
@@ -72,41 +74,6 @@ _ROSBAGS_ERRORS = (
 )
 """What rosbags raises on bad files: its own errors, and plain ones (a truncated chunk ends in
 ``struct.error``, a damaged index in an ``AssertionError``); all mean the input is unreadable."""
-
-
-@dataclass(frozen=True)
-class PoseTopic:
-    """A pose topic (TransformStamped, PoseStamped, PoseWithCovarianceStamped, Odometry)."""
-
-    topic: str
-
-
-@dataclass(frozen=True)
-class JointTopic:
-    """A JointState topic; ``names`` picks and orders joints (``None``: the first message's)."""
-
-    topic: str
-    names: Sequence[str] | None = None
-
-
-@dataclass(frozen=True)
-class WrenchTopic:
-    """A WrenchStamped topic."""
-
-    topic: str
-
-
-@dataclass(frozen=True)
-class TfLookup:
-    """``T_pc`` of ``frame`` {c} in ``reference`` {p} from the TF tree on ``topics``."""
-
-    frame: str
-    reference: str
-    topics: tuple[str, ...] = ("/tf", "/tf_static")
-    max_gap_s: float | None = None
-
-
-Request = PoseTopic | JointTopic | WrenchTopic | TfLookup
 
 
 def _as_paths(paths: PathLike | Sequence[PathLike]) -> list[Path]:
@@ -230,18 +197,27 @@ class Recording:
         same names to :class:`PoseStream`, :class:`JointStream` or :class:`WrenchStream`.
         ``start_ns``/``stop_ns`` bound the receive time (bag time) of the messages read."""
         if stamp not in ("header", "receive"):
-            raise DataError(f"stamp must be 'header' or 'receive', not {stamp!r}")
+            raise InputError(f"stamp must be 'header' or 'receive', not {stamp!r}")
         cdr = self.is_ros2
         by_topic: dict[str, Collector] = {}
-        tf_edges: dict[tuple[str, ...], dict[tuple[str, str], EdgeSeries]] = {}
+        asked: dict[str, tuple[object, ...]] = {}
+        tf_edges: dict[str, dict[tuple[str, str], EdgeSeries]] = {}
         connections: list[Connection] = []
         for request in requests.values():
+            topics = request.topics if isinstance(request, TfLookup) else (request.topic,)
+            for topic in topics:
+                key = request_key(request)
+                if asked.setdefault(topic, key) != key:
+                    raise InputError(
+                        f"{self.source}: topic {topic} requested twice in different ways "
+                        f"({asked[topic]} and {key}); request it once and select afterwards"
+                    )
             if isinstance(request, TfLookup):
-                edges = tf_edges.setdefault(request.topics, {})
                 found = []
                 for topic in request.topics:
                     conns = self._connections(topic, ("tf2_msgs/msg/TFMessage",), optional=True)
                     if conns and topic not in by_topic:
+                        edges = tf_edges.setdefault(topic, {})
                         static = topic.endswith("_static")
                         by_topic[topic] = TfCollector(
                             topic, cdr, self._deserialize(topic), static, edges
@@ -325,13 +301,13 @@ class Recording:
         self,
         request: Request,
         by_topic: dict[str, Collector],
-        tf_edges: dict[tuple[str, ...], dict[tuple[str, str], EdgeSeries]],
+        tf_edges: dict[str, dict[tuple[str, str], EdgeSeries]],
         stamp: StampSource,
     ) -> Stream:
         if isinstance(request, TfLookup):
             gap = None if request.max_gap_s is None else int(request.max_gap_s * 1e9)
             return lookup(
-                tf_edges[request.topics],
+                {e: s for t in request.topics for e, s in tf_edges.get(t, {}).items()},
                 request.frame,
                 request.reference,
                 stamp=stamp,
@@ -339,31 +315,9 @@ class Recording:
                 max_gap_ns=gap,
             )
         collector = by_topic[request.topic]
-        empty = DataError(f"{self.source}: topic {request.topic} has no messages")
-        if isinstance(collector, JointCollector):
-            if collector.columns is None:
-                raise empty
-            cols = collector.columns.result()
-            t = cols["stamp"] if stamp == "header" else cols["recv"]
-            velocity = cols["velocity"] if collector.has_velocity else None
-            names = tuple(collector.names or ())
-            joints = JointStream(t, names, cols["position"], velocity, request.topic, self.source)
-            return joints.validated()
-        if not isinstance(collector, FixedCollector):
+        if not isinstance(collector, (JointCollector, FixedCollector)):
             raise TypeError(f"topic {request.topic} was collected as {type(collector).__name__}")
-        cols = collector.columns.result()
-        if cols["stamp"].size == 0:
-            raise empty
-        t = cols["stamp"] if stamp == "header" else cols["recv"]
-        values, frame = cols["values"], collector.frame_id or ""
-        if isinstance(request, WrenchTopic):
-            wrench = WrenchStream(
-                t, values[:, :3], values[:, 3:], frame, request.topic, self.source
-            )
-            return wrench.validated()
-        child = collector.child_frame_id
-        pose = PoseStream(t, values[:, :3], values[:, 3:], frame, child, request.topic, self.source)
-        return pose.validated()
+        return collector.stream(stamp == "header", self.source, isinstance(request, WrenchTopic))
 
     def _one(self, request: Request, kind: type[_S], stamp: StampSource) -> _S:
         result = self.read({"stream": request}, stamp=stamp)["stream"]

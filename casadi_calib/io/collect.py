@@ -24,7 +24,14 @@ from casadi_calib.io.decode import (
     joint_template,
     match_template,
 )
-from casadi_calib.io.streams import FloatArray, IntArray, where
+from casadi_calib.io.streams import (
+    FloatArray,
+    IntArray,
+    JointStream,
+    PoseStream,
+    WrenchStream,
+    where,
+)
 
 BATCH_MESSAGES = 1 << 14
 BATCH_BYTES = 4 << 20
@@ -136,6 +143,22 @@ class FixedCollector(Collector):
                 self.frame_id, self.child_frame_id = frame, child
         self.columns.extend(stamp=stamp, recv=recv, values=values)
 
+    def stream(self, header: bool, source: str, wrench: bool) -> PoseStream | WrenchStream:
+        """The collected messages as a validated stream (header stamps or receive times)."""
+        cols = self.columns.result()
+        if cols["stamp"].size == 0:
+            raise DataError(f"{source}: topic {self.topic} has no messages")
+        t = cols["stamp"] if header else cols["recv"]
+        values, frame = cols["values"], self.frame_id or ""
+        if wrench:
+            return WrenchStream(
+                t, values[:, :3], values[:, 3:], frame, self.topic, source
+            ).validated()
+        child = self.child_frame_id
+        return PoseStream(
+            t, values[:, :3], values[:, 3:], frame, child, self.topic, source
+        ).validated()
+
 
 class JointCollector(Collector):
     """JointState positions (and velocities) mapped by name to the requested order."""
@@ -222,6 +245,16 @@ class JointCollector(Collector):
                 },
             )
         self.columns.extend(stamp=stamp, recv=recv, position=position, velocity=velocity)
+
+    def stream(self, header: bool, source: str, wrench: bool = False) -> JointStream:
+        """The collected messages as a validated stream (header stamps or receive times)."""
+        if self.columns is None:
+            raise DataError(f"{source}: topic {self.topic} has no messages")
+        cols = self.columns.result()
+        t = cols["stamp"] if header else cols["recv"]
+        velocity = cols["velocity"] if self.has_velocity else None
+        names = tuple(self.names or ())
+        return JointStream(t, names, cols["position"], velocity, self.topic, source).validated()
 
     def deserialize_one(self, row: int, t_recv: int) -> tuple[int, FloatArray, FloatArray | None]:
         index = self.flushed + row

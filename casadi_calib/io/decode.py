@@ -31,6 +31,7 @@ FIXED_LAYOUTS: dict[str, tuple[int, int, bool]] = {
     "geometry_msgs/msg/TransformStamped": (2, 7, True),
     "geometry_msgs/msg/PoseStamped": (1, 7, True),
     "geometry_msgs/msg/WrenchStamped": (1, 6, True),
+    "geometry_msgs/msg/PoseWithCovarianceStamped": (1, 7, False),
     "nav_msgs/msg/Odometry": (2, 7, False),
 }
 """Message type -> (strings before the doubles, doubles used, doubles end the message)."""
@@ -59,15 +60,32 @@ class Batch:
         return int(self.starts.shape[0])
 
 
+def _gather(buf: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """``(n, width)`` bytes starting at each offset (offsets already checked to lie in ``buf``).
+
+    Messages of one topic usually have one size, so their fields sit at evenly spaced offsets:
+    then a strided view copied once replaces a fancy-index gather (and its ``(n, width)``
+    int64 index array), about ten times faster."""
+    n = offsets.shape[0]
+    if n > 1:
+        stride = int(offsets[1] - offsets[0])
+        if stride > 0 and np.all(np.diff(offsets) == stride):
+            first = int(offsets[0])
+            view = np.lib.stride_tricks.as_strided(
+                buf[first:], shape=(n, width), strides=(stride, 1), writeable=False
+            )
+            return view.copy()
+    return buf[offsets[:, None] + np.arange(width)]
+
+
 def _u32(buf: NDArray[np.uint8], offsets: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Little-endian uint32 at each offset (offsets already checked to lie inside ``buf``)."""
-    raw = buf[offsets[:, None] + np.arange(4)]
-    return raw.view("<u4").reshape(-1).astype(np.int64)
+    """Little-endian uint32 at each offset."""
+    return _gather(buf, offsets, 4).view("<u4").reshape(-1).astype(np.int64)
 
 
 def _f64(buf: NDArray[np.uint8], offsets: NDArray[np.int64], count: int) -> NDArray[np.float64]:
-    raw = buf[offsets[:, None] + np.arange(8 * count)]
-    return raw.view("<f8").reshape(-1, count)
+    """``count`` little-endian float64 at each offset, ``(n, count)``."""
+    return _gather(buf, offsets, 8 * count).view("<f8").reshape(-1, count)
 
 
 @dataclass(frozen=True)

@@ -89,6 +89,16 @@ class Builder:
         )
         return T["geometry_msgs/msg/PoseStamped"](self.header(t_ns, frame), pose)
 
+    def pose_with_covariance(self, t_ns: int, p: Sequence[float], q: Sequence[float]) -> Any:
+        T = self.types
+        pose = T["geometry_msgs/msg/Pose"](
+            T["geometry_msgs/msg/Point"](*map(float, p)),
+            T["geometry_msgs/msg/Quaternion"](*map(float, q)),
+        )
+        return T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+            self.header(t_ns, "map"), T["geometry_msgs/msg/PoseWithCovariance"](pose, np.ones(36))
+        )
+
     def odometry(self, t_ns: int, p: Sequence[float], q: Sequence[float]) -> Any:
         T = self.types
         pose = T["geometry_msgs/msg/Pose"](

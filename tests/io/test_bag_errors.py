@@ -192,3 +192,25 @@ def test_pose_topic_with_unknown_type_in_bag_is_named(bag: MakeBag, fmt: str) ->
             return rec.read({"p": PoseTopic("/s")})
 
     one_line_error(call, "/s", "std_msgs/msg/String")
+
+
+def test_corrupt_message_bytes(tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Writer as Writer1
+
+    from tests.io.conftest import store
+
+    b = Builder("ros1")
+    good = bytes(store("ros1").serialize_ros1(b.transform(T0, [0, 0, 0], [0, 0, 0, 1]), TS))
+    broken = good[:12] + (10_000).to_bytes(4, "little") + good[16:]  # frame_id "length" 10 kB
+    path = tmp_path / "broken.bag"
+    with Writer1(path) as writer:
+        conn = writer.add_connection("/vicon/obj/obj", TS, typestore=store("ros1"))
+        for i, raw in enumerate([good, good, broken, good]):
+            writer.write(conn, T0 + i, raw)
+    one_line_error(
+        read_poses(path),
+        "broken.bag",
+        "/vicon/obj/obj",
+        "message 2",
+        "corrupt geometry_msgs/msg/TransformStamped",
+    )

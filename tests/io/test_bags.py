@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
+from casadi_calib.errors import InputError
 from casadi_calib.io import (
+    JointTopic,
     PoseStream,
     PoseTopic,
     Recording,
@@ -41,6 +43,14 @@ def test_fixed_layout_topics(bag: MakeBag, fmt: str) -> None:
         msgs.append(("/vicon/obj/obj", TS, t + 1_000_000, b.transform(t, p[i], q[i])))
         msgs.append(("/pose", "geometry_msgs/msg/PoseStamped", t + 2, b.pose(t, p[i], q[i])))
         msgs.append(("/odom", "nav_msgs/msg/Odometry", t + 3, b.odometry(t, p[i], q[i])))
+        msgs.append(
+            (
+                "/amcl",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                t + 3,
+                b.pose_with_covariance(t, p[i], q[i]),
+            )
+        )
         msgs.append(("/ft", "geometry_msgs/msg/WrenchStamped", t + 4, b.wrench(t, p[i], -p[i])))
         msgs.append(
             ("/camera", "std_msgs/msg/String", t + 5, b.types["std_msgs/msg/String"]("x" * 100))
@@ -53,11 +63,12 @@ def test_fixed_layout_topics(bag: MakeBag, fmt: str) -> None:
                 "v": PoseTopic("/vicon/obj/obj"),
                 "p": PoseTopic("/pose"),
                 "o": PoseTopic("/odom"),
+                "a": PoseTopic("/amcl"),
                 "f": WrenchTopic("/ft"),
             }
         )
         recv = rec.poses("/vicon/obj/obj", stamp="receive")
-    for key in "vpo":
+    for key in "vpoa":
         stream = s[key]
         assert isinstance(stream, PoseStream)
         np.testing.assert_array_equal(stream.t_ns, T0 + np.arange(50) * 5_000_000)
@@ -212,3 +223,15 @@ def test_unit_quaternions_are_normalised(bag: MakeBag, fmt: str) -> None:
         poses = rec.poses("/v")
     assert abs(np.linalg.norm(poses.quat_xyzw[0]) - 1) < 1e-15
     assert pytest.approx(unit(q)) == poses.quat_xyzw[0].tolist()
+
+
+def test_a_topic_is_requested_one_way(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    path = bag([("/js", "sensor_msgs/msg/JointState", T0, b.joints(T0, ["x", "y"], [1, 2]))])
+    with Recording(path) as rec:
+        same = rec.read({"a": JointTopic("/js", ["x"]), "b": JointTopic("/js", ("x",))})
+        assert same["a"].names == same["b"].names == ("x",)
+        with pytest.raises(InputError, match="requested twice"):
+            rec.read({"a": JointTopic("/js", ["x"]), "b": JointTopic("/js", ["y"])})
+        with pytest.raises(InputError, match="stamp must be"):
+            rec.read({"a": JointTopic("/js")}, stamp="bag")  # type: ignore[arg-type]

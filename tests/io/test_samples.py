@@ -76,7 +76,7 @@ def test_base_rotation_round_trip(tmp_path: Path, fmt: str) -> None:
     np.testing.assert_allclose(np.diff(yaws), 2 * np.pi / 6, atol=1e-2)
 
 
-@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+@pytest.mark.parametrize("fmt", ["ros1", "sqlite3", "mcap"])
 def test_base_drive_pairs_poses_with_joint_stamps(tmp_path: Path, fmt: str) -> None:
     sim = simulate("base_drive", tmp_path, fmt=fmt, config=config(3, seed=1))
     s = read(
