@@ -234,10 +234,13 @@ def main() -> None:
         size = (
             path.stat().st_size if path.is_file() else sum(p.stat().st_size for p in path.iterdir())
         )
-        print(
-            f"generated {path} ({args.format}): {size / 1e6:.0f} MB, {total} messages, "
-            f"{args.minutes:g} min of recording, in {time.perf_counter() - t:.0f} s"
-        )
+        if args.bag_in:
+            print(f"measuring {path}: {size / 1e6:.0f} MB")
+        else:
+            print(
+                f"generated {path} ({args.format}): {size / 1e6:.0f} MB, {total} messages, "
+                f"{args.minutes:g} min of recording, in {time.perf_counter() - t:.0f} s"
+            )
         for f in [path] if path.is_file() else list(path.iterdir()):
             with f.open("rb") as handle:  # warm the page cache: no method reads a cold disk
                 while handle.read(1 << 24):
