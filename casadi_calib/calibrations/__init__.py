@@ -1,5 +1,6 @@
 """The calibrations of the note, each a parameter set and a one-sample residual on the engine."""
 
+from casadi_calib.calibrations.arm import ArmCalibration, ArmCalibrator, calibrate_arm
 from casadi_calib.calibrations.base import (
     BaseCentre,
     BaseYaw,
@@ -16,12 +17,15 @@ from casadi_calib.calibrations.force import (
 from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
 
 __all__ = [
+    "ArmCalibration",
+    "ArmCalibrator",
     "BaseCentre",
     "BaseYaw",
     "ForceCalibration",
     "ForceMagnitudeWarning",
     "ZeroPose",
     "base_zero_pose",
+    "calibrate_arm",
     "calibrate_base_centre",
     "calibrate_base_yaw",
     "calibrate_force_orientation",

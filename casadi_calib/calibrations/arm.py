@@ -1,0 +1,358 @@
+"""Arm mount ``T_ba`` and tool ``T_et`` (note sec. 4, eqs. 1, 4, 5).
+
+Per sample i: the arm's joint coordinates ``q_i``, the measured tool pose ``T_wt,i`` and the
+base pose ``T_wb,i`` (measured by Vicon with the base zero pose applied, or from the planar base
+coordinates (x, y, yaw)). With ``T_ae(q)`` the forward kinematics of a Pinocchio model from the
+arm base {a} to the end effector {e}, the residual is the note's pose error (5) of the chain (1):
+
+    r_i = Xi(T_wb,i T_ba T_ae(q_i + dq) T_et, T_wt,i) = log(T_pred^-1 T_wt,i)   (m, rad),
+
+whitened by the mocap's position and orientation noise; ``dq`` are optional joint-angle offsets
+(beyond the note, off by default). Priors, bounds and fixed components of ``T_ba`` and ``T_et``
+are the engine's (pass an :class:`~casadi_calib.parameters.SE3Block`), and so are extra
+constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
+
+The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
+``B_i = T_ae(q_i)`` is the robot-world/hand-eye equation ``A X = Y B`` (here ``B_i X = Y A_i``
+with ``X = T_et``, ``Y = T_ba^-1``), solved linearly as in M. Shah, "Solving the robot-world/
+hand-eye calibration problem using the Kronecker product", ASME J. Mechanisms Robotics 5(3),
+2013: rotations from the null vector of the stacked ``(I kron R_B) vec R_X - (R_A^T kron I)
+vec R_Y = 0``, projected onto SO(3), then translations by linear least squares.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.constraints import Constraint
+from casadi_calib.errors import DataError, InputError
+from casadi_calib.kinematics import fk_expression, forward_kinematics
+from casadi_calib.parameters import SE3Block, VectorBlock
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Loss, Noise, Residual
+from casadi_calib.result import Result
+from casadi_calib.robot import coordinate_names
+
+Mode = Literal["both", "T_et", "T_ba"]
+SIGMA_POSITION = 5e-4
+SIGMA_ROTATION = 1e-3
+_SE3 = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def project_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation nearest to ``M`` (Frobenius norm)."""
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    return np.asarray(U @ D @ Vt)
+
+
+def mean_transform(T: np.ndarray) -> np.ndarray:
+    """Chordal mean of transforms: projected mean rotation, mean translation."""
+    return np.asarray(
+        lie.transform(project_rotation(T[:, :3, :3].sum(axis=0)), T[:, :3, 3].mean(0))
+    )
+
+
+LEVER_SIGMAS = 10.0
+"""The arm's orientations must turn every direction by this many orientation-noise sigmas
+(RMS about their mean) for the closed-form start."""
+
+
+def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
+    """Direction ``a`` that the rotations ``C_i`` (N, 3, 3) move least, and the RMS of
+    ``|(C_i - mean C) a|`` (rad). Rotations about two or more axes move every direction; about
+    one axis they leave it fixed; all equal, every direction. Computed on the noise-free
+    kinematics, where a rank test on the measured poses would take noise for information."""
+    D = (C - C.mean(axis=0)).reshape(-1, 3)
+    lam, V = np.linalg.eigh(D.T @ D / len(C))
+    return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
+
+
+def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4).
+
+    Raises :class:`DataError` when the rotations do not determine the solution."""
+    n = len(A)
+    K = np.zeros((9 * n, 18))
+    for i in range(n):
+        K[9 * i : 9 * i + 9, :9] = np.kron(np.eye(3), A[i, :3, :3])
+        K[9 * i : 9 * i + 9, 9:] = -np.kron(B[i, :3, :3].T, np.eye(3))
+    _, s, Vt = np.linalg.svd(K, full_matrices=False)
+    if n < 2 or s[-2] < 1e-6 * s[0]:
+        raise DataError(
+            "the closed-form start needs samples whose orientations differ about two axes; "
+            "pass initial values instead"
+        )
+    v = Vt[-1]
+    R_X = v[:9].reshape(3, 3, order="F")
+    R_Y = v[9:].reshape(3, 3, order="F")
+    det = np.linalg.det(R_X)
+    scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
+    R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
+    M = np.zeros((3 * n, 6))
+    rhs = np.zeros(3 * n)
+    for i in range(n):
+        M[3 * i : 3 * i + 3, :3] = A[i, :3, :3]
+        M[3 * i : 3 * i + 3, 3:] = -np.eye(3)
+        rhs[3 * i : 3 * i + 3] = R_Y @ B[i, :3, 3] - A[i, :3, 3]
+    t = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
+
+
+def planar_base(q_b: Any) -> np.ndarray:
+    """``T_wb`` (N, 4, 4) from planar base coordinates (N, 3): x, y (m), yaw (rad)."""
+    q = np.asarray(q_b, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
+        raise InputError(f"q_b must be finite (N, 3) planar coordinates x, y, yaw; got {q.shape}")
+    C = lie.rpy_to_rotation(np.column_stack([np.zeros(len(q)), np.zeros(len(q)), q[:, 2]]))
+    return np.asarray(lie.transform(C, np.column_stack([q[:, :2], np.zeros(len(q))])))
+
+
+@dataclass(frozen=True)
+class ArmCalibration:
+    """``T_ba`` and ``T_et`` (4x4) from the engine's ``result`` (blocks ``T_ba``, ``T_et`` and,
+    when asked for, ``dq``); ``start`` holds the values the solver started from."""
+
+    result: Result
+    T_ba: np.ndarray
+    T_et: np.ndarray
+    start: dict[str, np.ndarray]
+    joint_offsets: np.ndarray | None
+
+
+def _flat(T: np.ndarray) -> np.ndarray:
+    return T.transpose(0, 2, 1).reshape(len(T), 16)
+
+
+def _poses(T: Any, what: str, n: int | None = None) -> np.ndarray:
+    arr = np.asarray(T, dtype=float)
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4) or (n is not None and arr.shape[0] != n):
+        want = f"({n}, 4, 4)" if n is not None else "(N, 4, 4)"
+        raise InputError(f"{what} must have shape {want}, got {arr.shape}")
+    try:
+        lie.se3_inverse(arr)
+    except InputError as err:
+        raise InputError(f"{what}: {err}") from err
+    return arr
+
+
+def _as_block(name: str, value: Any, known: bool) -> SE3Block:
+    if isinstance(value, SE3Block):
+        if value.name != name:
+            raise InputError(f"the block for {name} must be named {name!r}, got {value.name!r}")
+        if not known:
+            return value
+        return SE3Block(name, value.nominal, fixed=_SE3)
+    if value is None:
+        if known:
+            raise InputError(f"{name} is known in this mode: give its value")
+        return SE3Block(name, np.eye(4))
+    return SE3Block(name, value, fixed=_SE3 if known else ())
+
+
+def _free_nominal(block: SE3Block) -> bool:
+    """True when the nominal value carries no information (no prior, bounds or fixed parts):
+    the closed-form start may then replace it."""
+    return (
+        block.prior is None
+        and not block.fixed
+        and not np.any(np.isfinite(block.lower))
+        and not np.any(np.isfinite(block.upper))
+    )
+
+
+class ArmCalibrator:
+    """The arm calibration problem, built once and solved on any number of data sets.
+
+    ``model``: Pinocchio model whose coordinates are the samples' ``q`` (``model.nv``); ``arm_base``
+    and ``ee`` name the frames {a} and {e}. ``mode``: estimate ``"both"`` transforms, only
+    ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
+    (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
+    components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
+    estimate. ``constraints``: engine constraints on the blocks (e.g. a known height)."""
+
+    def __init__(
+        self,
+        model: Any,
+        *,
+        arm_base: str = "arm_base",
+        ee: str = "ee",
+        mode: Mode = "both",
+        T_ba: Any = None,
+        T_et: Any = None,
+        joint_offsets: bool | Sequence[str] = False,
+        constraints: Sequence[Constraint] = (),
+        sigma_position: float = SIGMA_POSITION,
+        sigma_rotation: float = SIGMA_ROTATION,
+        loss: Loss | None = None,
+    ) -> None:
+        if mode not in ("both", "T_et", "T_ba"):
+            raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
+        self.model = model
+        self.mode = mode
+        self.sigma_rotation = float(sigma_rotation)
+        self.nv = int(model.nv)
+        self.fk = forward_kinematics(model, ee, base=arm_base)
+        self._fk_maps: dict[int, ca.Function] = {}
+        self.blocks: list[Any] = [
+            _as_block("T_ba", T_ba, known=mode == "T_et"),
+            _as_block("T_et", T_et, known=mode == "T_ba"),
+        ]
+        names = coordinate_names(model)
+        if joint_offsets is True:
+            chosen = list(names)
+        elif joint_offsets is False:
+            chosen = []
+        else:
+            chosen = list(joint_offsets)
+            unknown = [c for c in chosen if c not in names]
+            if unknown:
+                raise InputError(f"joint_offsets: unknown coordinates {unknown}; model has {names}")
+        self.offsets = bool(chosen)
+        if chosen:
+            self.blocks.append(
+                VectorBlock(
+                    "dq",
+                    np.zeros(self.nv),
+                    names=names,
+                    units=tuple("rad" for _ in names),
+                    fixed=[c for c in names if c not in chosen],
+                )
+            )
+        nv, offsets = self.nv, self.offsets
+
+        def residual(v: Mapping[str, Any], d: Any) -> Any:
+            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1)."""
+            T_wb = ca.reshape(d[0:16], 4, 4)
+            q = d[16 : 16 + nv] + (v["dq"] if offsets else 0)
+            T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
+            T_ae = fk_expression(model, ee, q, base=arm_base)
+            predicted = ca.mtimes([T_wb, v["T_ba"], T_ae, v["T_et"]])
+            return lie.pose_error(predicted, T_wt)
+
+        term = Residual(
+            "tool",
+            tuple(b.name for b in self.blocks),
+            32 + nv,
+            6,
+            residual,
+            Noise(sigma=[sigma_position] * 3 + [sigma_rotation] * 3),
+            loss or Loss(),
+            _SE3,
+        )
+        self.problem = Problem(self.blocks, [term], constraints)
+
+    def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
+        """Start values of T_ba and T_et without any prior (module docstring)."""
+        A = lie.se3_inverse(T_wb) @ T_wt
+        B = self.fk_poses(q)
+        T_ba_nom, T_et_nom = self.blocks[0].nominal, self.blocks[1].nominal
+        if self.mode == "T_et":
+            T_et = mean_transform(lie.se3_inverse(B) @ lie.se3_inverse(T_ba_nom) @ A)
+            return {"T_ba": T_ba_nom, "T_et": T_et}
+        if self.mode == "T_ba":
+            T_ba = mean_transform(A @ lie.se3_inverse(T_et_nom) @ lie.se3_inverse(B))
+            return {"T_ba": T_ba, "T_et": T_et_nom}
+        axis, rms = weakest_rotation_axis(B[:, :3, :3])
+        if rms < LEVER_SIGMAS * self.sigma_rotation:
+            raise DataError(
+                "the closed-form start needs arm orientations that differ about two axes: the "
+                f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
+                f"{{e}} (RMS {rms:.1e} rad); add samples or pass initial values"
+            )
+        X, Y = solve_ax_yb(B, A)
+        return {"T_ba": lie.se3_inverse(Y), "T_et": X}
+
+    def fk_poses(self, q: np.ndarray) -> np.ndarray:
+        """``T_ae(q)`` (N, 4, 4) of the model for coordinates ``q`` (N, nv)."""
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        if len(Q) not in self._fk_maps:
+            self._fk_maps[len(Q)] = self.fk.map(len(Q))
+        out = np.asarray(self._fk_maps[len(Q)](Q.T))
+        return out.reshape(4, len(Q), 4).transpose(1, 0, 2)
+
+    def solve(
+        self,
+        q: Any,
+        T_wt: Any,
+        *,
+        T_wb: Any = None,
+        q_b: Any = None,
+        initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
+        strict: bool = False,
+    ) -> ArmCalibration:
+        """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
+        poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
+        (N, 3); neither means the arm stands at the world origin. ``initial``: the closed-form
+        start, the blocks' nominal values, or a mapping of start values."""
+        Q = np.asarray(q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
+            raise InputError(
+                f"q must be finite (N, {self.nv}) coordinates "
+                f"({', '.join(coordinate_names(self.model))}); got shape {Q.shape}"
+            )
+        n = len(Q)
+        T_meas = _poses(T_wt, "T_wt", n)
+        if T_wb is not None and q_b is not None:
+            raise InputError("give the base as T_wb or as q_b, not both")
+        if T_wb is not None:
+            base = _poses(T_wb, "T_wb", n)
+        elif q_b is not None:
+            base = planar_base(q_b)
+            if len(base) != n:
+                raise InputError(f"q_b has {len(base)} rows for {n} samples")
+        else:
+            base = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        if isinstance(initial, Mapping):
+            start = {b.name: b.nominal for b in self.blocks[:2]}
+            start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
+        elif initial == "closed_form":
+            start = self.closed_form(Q, T_meas, base)
+        elif initial == "nominal":
+            start = {b.name: b.nominal for b in self.blocks[:2]}
+        else:
+            raise InputError(
+                f"initial must be 'closed_form', 'nominal' or a mapping, got {initial}"
+            )
+        nominal: dict[str, Any] = {}
+        init: dict[str, Any] = {}
+        for block in self.blocks[:2]:
+            value = start[block.name]
+            if block.name in ("T_ba", "T_et") and len(block.free) == 0:
+                continue
+            if _free_nominal(block):
+                nominal[block.name] = value
+            else:
+                init[block.name] = value
+        data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        result = self.problem.solve({"tool": data}, nominal=nominal, initial=init, strict=strict)
+        return ArmCalibration(
+            result,
+            result["T_ba"].value,
+            result["T_et"].value,
+            {k: np.asarray(v) for k, v in start.items()},
+            np.asarray(result["dq"].value).ravel() if self.offsets else None,
+        )
+
+
+def calibrate_arm(
+    model: Any,
+    q: Any,
+    T_wt: Any,
+    *,
+    T_wb: Any = None,
+    q_b: Any = None,
+    initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
+    strict: bool = False,
+    **options: Any,
+) -> ArmCalibration:
+    """One-shot :class:`ArmCalibrator` (``options`` are its keyword arguments) and solve."""
+    return ArmCalibrator(model, **options).solve(
+        q, T_wt, T_wb=T_wb, q_b=q_b, initial=initial, strict=strict
+    )

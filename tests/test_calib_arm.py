@@ -1,0 +1,245 @@
+"""Arm mount and tool calibration on a simulated UR10 on a planar base, with known truth."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm, planar_base, solve_ax_yb
+from casadi_calib.constraints import Constraint
+from casadi_calib.errors import DataError, IdentifiabilityWarning, InputError, ProblemError
+from casadi_calib.parameters import Prior, SE3Block
+from casadi_calib.robot import bundled_urdf, load_urdf, random_q
+
+SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
+T_BA = lie.transform(
+    lie.rpy_to_rotation(np.array([0.01, -0.02, 1.6])), np.array([0.31, -0.04, 0.72])
+)
+T_ET = lie.transform(lie.rpy_to_rotation(np.array([0.1, 0.05, -0.3])), np.array([0.01, 0.03, 0.17]))
+MIDDLE = ["shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint"]
+
+
+@pytest.fixture(scope="module")
+def model() -> Any:
+    return load_urdf(bundled_urdf("mobile_ur10"))
+
+
+@pytest.fixture(scope="module")
+def calibrator(model: Any) -> ArmCalibrator:
+    return ArmCalibrator(model)
+
+
+def simulate(
+    rng: np.random.Generator,
+    cal: ArmCalibrator,
+    n: int = 100,
+    q: np.ndarray | None = None,
+    dq: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """q (N, 6), q_b (N, 3), measured T_wt (N, 4, 4) with the mocap noise."""
+    if q is None:
+        q = np.stack([random_q(cal.model, rng) for _ in range(n)])
+    n = len(q)
+    q_b = np.column_stack([rng.uniform(-2, 2, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    T_wb = planar_base(q_b)
+    offsets = np.zeros(6) if dq is None else dq
+    T_ae = cal.fk_poses(q + offsets)
+    noise = lie.transform(lie.so3_exp(SR * rng.normal(size=(n, 3))), SP * rng.normal(size=(n, 3)))
+    return q, q_b, T_wb @ T_BA @ T_ae @ T_ET @ noise
+
+
+def within(result: Any, name: str, truth: np.ndarray, k: float = 4.0) -> np.ndarray:
+    z = lie.pose_error(result[name].value, truth) / result[name].std
+    assert np.all(np.abs(z) < k), (name, z)
+    return z
+
+
+def test_closed_form_start_needs_no_prior(calibrator: ArmCalibrator) -> None:
+    rng = np.random.default_rng(70)
+    q, q_b, T_wt = simulate(rng, calibrator)
+    T_wb = planar_base(q_b)
+    start = calibrator.closed_form(q, T_wt, T_wb)
+    # The linear start is already within a few mm / mrad of the truth.
+    assert np.all(np.abs(lie.pose_error(start["T_ba"], T_BA)) < 0.01)
+    assert np.all(np.abs(lie.pose_error(start["T_et"], T_ET)) < 0.01)
+    res = calibrator.solve(q, T_wt, q_b=q_b)
+    within(res.result, "T_ba", T_BA)
+    within(res.result, "T_et", T_ET)
+    assert res.result.identifiability.determined
+    # The measured base poses give the same answer as the planar coordinates.
+    by_pose = calibrator.solve(q, T_wt, T_wb=T_wb)
+    np.testing.assert_allclose(by_pose.T_ba, res.T_ba, atol=1e-9)
+    # Exact data: the linear solution is exact.
+    A = calibrator.fk_poses(q)
+    X, Y = solve_ax_yb(A, T_BA @ A @ T_ET)
+    np.testing.assert_allclose(X, T_ET, atol=1e-9)
+    np.testing.assert_allclose(Y, lie.se3_inverse(T_BA), atol=1e-9)
+
+
+def test_reported_sigma_matches_monte_carlo(calibrator: ArmCalibrator) -> None:
+    rng = np.random.default_rng(5)
+    errors, stds = [], []
+    runs = 150
+    for _ in range(runs):
+        q, q_b, T_wt = simulate(rng, calibrator, n=30)
+        res = calibrator.solve(q, T_wt, q_b=q_b).result
+        errors.append(
+            np.r_[lie.pose_error(res["T_ba"].value, T_BA), lie.pose_error(res["T_et"].value, T_ET)]
+        )
+        stds.append(np.r_[res["T_ba"].std, res["T_et"].std])
+    # Each run has its own configurations and sigmas: the errors in units of their own reported
+    # sigma must have unit spread. 150 draws estimate it to 1/sqrt(300) = 5.8 % (1 sigma); for
+    # 12 components allow 3.5 sigma.
+    z = np.array(errors) / np.array(stds)
+    np.testing.assert_allclose(np.std(z, axis=0, ddof=1), 1.0, rtol=0.2)
+    assert np.all(np.abs(z.mean(axis=0)) < 4 / np.sqrt(runs))  # unbiased
+
+
+@pytest.mark.parametrize("seed", [72, 73])
+def test_converges_from_starts_far_off(calibrator: ArmCalibrator, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    q, q_b, T_wt = simulate(rng, calibrator)
+
+    def off(T: np.ndarray) -> np.ndarray:
+        axis = rng.normal(size=3)
+        direction = rng.normal(size=3)
+        step = lie.transform(
+            lie.so3_exp(np.radians(45) * axis / np.linalg.norm(axis)),
+            0.25 * direction / np.linalg.norm(direction),
+        )
+        return np.asarray(T @ step)
+
+    initial = {"T_ba": off(T_BA), "T_et": off(T_ET)}
+    res = calibrator.solve(q, T_wt, q_b=q_b, initial=initial)
+    within(res.result, "T_ba", T_BA)
+    within(res.result, "T_et", T_ET)
+    reference = calibrator.solve(q, T_wt, q_b=q_b)
+    np.testing.assert_allclose(res.T_et, reference.T_et, atol=1e-8)
+
+
+def test_known_height_holds_and_pulls_consistently(model: Any) -> None:
+    rng = np.random.default_rng(74)
+    free = ArmCalibrator(model)
+    q, q_b, T_wt = simulate(rng, free)
+    unconstrained = free.solve(q, T_wt, q_b=q_b).result
+    sigma_z = float(np.sqrt(unconstrained["T_ba"].covariance[:3, :3][2] @ T_BA[2, :3] ** 2))
+    z_known = float(T_BA[2, 3] + 3 * sigma_z)
+    fixed = ArmCalibrator(model, constraints=[Constraint.named("T_ba.z", equals=z_known)])
+    constrained = fixed.solve(q, T_wt, q_b=q_b).result
+    assert abs(constrained["T_ba"].xyz[2] - z_known) < 1e-9
+    # Linear prediction: the constrained estimate moves by -Sigma g (g^T Sigma g)^-1 dz.
+    Sigma = unconstrained.covariance
+    g = np.zeros(12)
+    g[:3] = unconstrained["T_ba"].value[2, :3]  # dz / dxi_v for T = T_hat exp(xi)
+    dz = unconstrained["T_ba"].xyz[2] - z_known
+    predicted = -Sigma @ g * dz / (g @ Sigma @ g)
+    moved = np.r_[
+        lie.pose_error(unconstrained["T_ba"].value, constrained["T_ba"].value),
+        lie.pose_error(unconstrained["T_et"].value, constrained["T_et"].value),
+    ]
+    std = np.sqrt(np.diag(Sigma))
+    np.testing.assert_allclose(moved / std, predicted / std, atol=0.05)
+    # The constrained covariance has no variance left along the constraint.
+    g[:3] = constrained["T_ba"].value[2, :3]
+    assert g @ constrained.covariance @ g < 1e-12 * (g @ Sigma @ g)
+
+
+def test_single_transform_modes(model: Any) -> None:
+    rng = np.random.default_rng(75)
+    both = ArmCalibrator(model)
+    q, q_b, T_wt = simulate(rng, both)
+    ref = both.solve(q, T_wt, q_b=q_b).result
+    tool_only = ArmCalibrator(model, mode="T_et", T_ba=T_BA).solve(q, T_wt, q_b=q_b)
+    within(tool_only.result, "T_et", T_ET)
+    np.testing.assert_array_equal(tool_only.T_ba, T_BA)
+    assert np.all(tool_only.result["T_et"].std <= ref["T_et"].std * (1 + 1e-9))
+    mount_only = ArmCalibrator(model, mode="T_ba", T_et=T_ET).solve(q, T_wt, q_b=q_b)
+    within(mount_only.result, "T_ba", T_BA)
+    assert mount_only.result.labels == (
+        "T_ba.x",
+        "T_ba.y",
+        "T_ba.z",
+        "T_ba.rx",
+        "T_ba.ry",
+        "T_ba.rz",
+    )
+    with pytest.raises(InputError, match="T_ba is known"):
+        ArmCalibrator(model, mode="T_et")
+
+
+def test_prior_and_bounds_through_the_engine(model: Any) -> None:
+    rng = np.random.default_rng(76)
+    block = SE3Block("T_ba", T_BA, prior=Prior(sigma=[1e-4] * 3 + [1e-4] * 3))
+    cal = ArmCalibrator(model, T_ba=block)
+    q, q_b, T_wt = simulate(rng, cal, n=30)
+    res = cal.solve(q, T_wt, q_b=q_b)
+    within(res.result, "T_ba", T_BA)
+    within(res.result, "T_et", T_ET)
+    assert np.all(res.result["T_ba"].std < 1e-4)
+    bounded = SE3Block("T_ba", T_BA, lower={"z": -1e-4}, upper={"z": 1e-4})
+    res = ArmCalibrator(model, T_ba=bounded).solve(q, T_wt, q_b=q_b)
+    assert abs(lie.pose_error(T_BA, res.T_ba)[2]) <= 1e-4 + 1e-12
+
+
+def test_joint_offsets_identifiability(model: Any) -> None:
+    rng = np.random.default_rng(77)
+    dq = np.array([0.0, 0.004, -0.003, 0.002, 0.005, 0.0])
+    cal = ArmCalibrator(model, joint_offsets=MIDDLE)
+    q, q_b, T_wt = simulate(rng, cal, n=150, dq=dq)
+    res = cal.solve(q, T_wt, q_b=q_b)
+    est = res.result["dq"]
+    assert res.joint_offsets is not None
+    assert np.all(np.abs(res.joint_offsets - dq)[1:5] < 4 * est.std[1:5])
+    assert est.std[0] == 0 and est.std[5] == 0
+    within(res.result, "T_ba", T_BA)
+    every = ArmCalibrator(model, joint_offsets=True)
+    with pytest.warns(IdentifiabilityWarning) as record:
+        every.solve(q, T_wt, q_b=q_b)
+    text = " ".join(str(w.message) for w in record)
+    assert "dq.shoulder_pan_joint" in text and "dq.wrist_3_joint" in text
+    assert "dq.elbow_joint" not in text
+
+
+def test_wrist_that_never_rotates_is_flagged(calibrator: ArmCalibrator) -> None:
+    """Lift, elbow and wrist 1 turn about parallel axes; keeping their sum constant and the other
+    joints still, the tool translates without ever changing its orientation."""
+    rng = np.random.default_rng(78)
+    q = np.zeros((40, 6))
+    q[:, 0] = 0.3
+    q[:, 1] = rng.uniform(-1.5, -0.5, 40)
+    q[:, 2] = rng.uniform(0.5, 1.5, 40)
+    q[:, 3] = -1.0 - q[:, 1] - q[:, 2]
+    q[:, 4] = 0.7
+    _, q_b, T_wt = simulate(rng, calibrator, q=q)
+    with pytest.raises(DataError, match="closed-form start"):
+        calibrator.solve(q, T_wt, q_b=q_b)
+    with pytest.warns(IdentifiabilityWarning, match="not determined"):
+        res = calibrator.solve(q, T_wt, q_b=q_b, initial={"T_ba": T_BA, "T_et": T_ET})
+    assert not res.result.identifiability.determined
+
+
+def test_bad_input(model: Any, calibrator: ArmCalibrator) -> None:
+    rng = np.random.default_rng(79)
+    q, q_b, T_wt = simulate(rng, calibrator, n=10)
+    with pytest.raises(InputError, match=r"\(N, 6\)"):
+        calibrator.solve(q[:, :5], T_wt)
+    with pytest.raises(InputError, match="T_wt"):
+        calibrator.solve(q, T_wt[:5])
+    with pytest.raises(InputError, match="not both"):
+        calibrator.solve(q, T_wt, q_b=q_b, T_wb=planar_base(q_b))
+    with pytest.raises(InputError, match="mode"):
+        ArmCalibrator(model, mode="tool")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="unknown coordinates"):
+        ArmCalibrator(model, joint_offsets=["nope"])
+    with pytest.raises(ProblemError, match="fixed"):
+        ArmCalibrator(
+            model, mode="T_et", T_ba=T_BA, constraints=[Constraint.named("T_ba.z", equals=0.7)]
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = calibrate_arm(model, q, T_wt, q_b=q_b)
+    within(res.result, "T_et", T_ET)
