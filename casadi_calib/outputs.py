@@ -238,3 +238,49 @@ def force_yaml(cal: ForceCalibration, name: str = "force_sensor") -> str:
         + "}\n"
         f"  magnitude_mismatch: {number(cal.magnitude_mismatch)}\n"
     )
+
+
+def write_calibration_yaml(
+    path: str | os.PathLike[str],
+    transforms: Mapping[str, Any],
+    *,
+    nominal_rpy: Mapping[str, Sequence[float]] | None = None,
+) -> Path:
+    """:func:`calibration_yaml` written atomically to ``path``."""
+    return atomic_write(path, calibration_yaml(transforms, nominal_rpy=nominal_rpy))
+
+
+def write_urdf_origins(
+    path: str | os.PathLike[str],
+    transforms: Mapping[str, Any],
+    *,
+    nominal_rpy: Mapping[str, Sequence[float]] | None = None,
+) -> Path:
+    """One commented ``<origin/>`` per transform (4x4 array or SE(3) BlockEstimate), atomically."""
+    lines = ["<!-- casadi_calib: URDF origins; rpy is ambiguous near pitch +-90 deg -->"]
+    for name, value in transforms.items():
+        T = value.value if isinstance(value, BlockEstimate) else value
+        lines.append(f"<!-- {_name(name)} -->")
+        lines.append(urdf_origin(T, (nominal_rpy or {}).get(name)))
+    return atomic_write(path, "\n".join(lines) + "\n")
+
+
+def write_vicon_zero_pose(
+    path: str | os.PathLike[str], zero: ZeroPose, subject: str, segment: str
+) -> Path:
+    """The zero pose as YAML (``.yaml``/``.yml``) or launch-file ``<param>`` lines (any other
+    suffix, e.g. ``.launch`` or ``.xml``), written atomically."""
+    suffix = Path(path).suffix.lower()
+    text = (
+        vicon_zero_pose_yaml(zero, subject, segment)
+        if suffix in (".yaml", ".yml")
+        else vicon_zero_pose_launch(zero, subject, segment)
+    )
+    return atomic_write(path, text)
+
+
+def write_force_yaml(
+    path: str | os.PathLike[str], cal: ForceCalibration, name: str = "force_sensor"
+) -> Path:
+    """:func:`force_yaml` written atomically to ``path``."""
+    return atomic_write(path, force_yaml(cal, name))

@@ -24,7 +24,12 @@ from casadi_calib.outputs import (
     vicon_zero_pose_launch,
     vicon_zero_pose_params,
     vicon_zero_pose_yaml,
+    write_calibration_yaml,
+    write_force_yaml,
+    write_urdf_origins,
+    write_vicon_zero_pose,
 )
+from casadi_calib.result import BlockEstimate
 
 
 def _zero() -> object:
@@ -129,3 +134,41 @@ def test_yaml_parses_when_pyyaml_is_available() -> None:
     assert set(data["robot"]["base"]["zero_pose"]) == {"position", "orientation"}
     data = yaml.safe_load(calibration_yaml({"T_ba": np.eye(4)}))
     assert data["T_ba"]["xyz"] == "0.0 0.0 0.0"
+
+
+def test_file_writers(tmp_path: Path) -> None:
+    Z = _zero()
+    launch = write_vicon_zero_pose(tmp_path / "zero.launch", Z, "robot", "base")  # type: ignore[arg-type]
+    yaml_path = write_vicon_zero_pose(tmp_path / "zero.yaml", Z, "robot", "base")  # type: ignore[arg-type]
+    assert launch.read_text().count("<param ") == 7
+    assert "zero_pose:" in yaml_path.read_text()
+    T = lie.se3_exp(np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]))
+    calib = write_calibration_yaml(tmp_path / "calib.yaml", {"T_ba": T})
+    assert calib.read_text() == calibration_yaml({"T_ba": T})
+    origins = write_urdf_origins(tmp_path / "origins.xml", {"T_ba": T})
+    root = ET.fromstring(f"<r>{origins.read_text()}</r>")
+    assert root.find("origin") is not None
+    rng = np.random.default_rng(61)
+    f = np.array([0, 0, -9.81]) + 0.1 * rng.normal(size=(10, 3))
+    force = write_force_yaml(tmp_path / "force.yaml", calibrate_force_tilt(f, np.eye(3), 1.0))
+    assert "C_bf_quat_xyzw" in force.read_text()
+    assert sorted(os.listdir(tmp_path)) == sorted(
+        ["zero.launch", "zero.yaml", "calib.yaml", "origins.xml", "force.yaml"]
+    )
+
+
+def test_block_estimates_write_their_std() -> None:
+    T = lie.se3_exp(np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.5]))
+    est = BlockEstimate(
+        "T_et",
+        "se3",
+        T,
+        np.eye(4),
+        ("x", "y", "z", "rx", "ry", "rz"),
+        ("m",) * 3 + ("rad",) * 3,
+        (),
+        np.diag([1e-6, 4e-6, 9e-6, 1e-8, 1e-8, 1e-8]),
+        {},
+    )
+    text = calibration_yaml({"T_et": est}, nominal_rpy={"T_et": [0.0, 0.0, 0.5]})
+    assert "std: {x: 0.001, y: 0.002, z: 0.003, rx: 0.0001" in text
