@@ -66,17 +66,27 @@ def test_multi_orientation_recovers_yaw_bias_and_scale() -> None:
     dC = lie.so3_exp(np.array([0.05, -0.03, 0.4]))
     bias = np.array([0.3, -0.2, 0.5])
     scale = 0.94
-    C_nom = np.repeat(orientations(rng, 8), 20, axis=0)
-    f_true = np.einsum("nij,j->ni", (C_nom @ dC).transpose(0, 2, 1), scale * MASS * G)
-    f = f_true + bias + SIGMA_F * rng.normal(size=f_true.shape)
-    cal = calibrate_force_orientation(f, C_nom, MASS, sigma=SIGMA_F, bias=True, scale=True)
-    res = cal.result
-    err = lie.so3_log(dC.T @ cal.delta_C)
-    assert np.all(np.abs(err) < 4 * res["dC"].std), err / res["dC"].std
-    assert np.all(np.abs(res["bias"].value - bias) < 4 * res["bias"].std)
-    assert abs(res["scale"].value[0] - scale) < 4 * res["scale"].std[0]
-    assert res.identifiability.determined
+    z = []
+    runs = 150
+    for _ in range(runs):
+        C_nom = np.repeat(orientations(rng, 8), 5, axis=0)
+        f_true = np.einsum("nij,j->ni", (C_nom @ dC).transpose(0, 2, 1), scale * MASS * G)
+        f = f_true + bias + SIGMA_F * rng.normal(size=f_true.shape)
+        cal = calibrate_force_orientation(f, C_nom, MASS, sigma=SIGMA_F, bias=True, scale=True)
+        res = cal.result
+        err = np.r_[
+            lie.so3_log(dC.T @ cal.delta_C),
+            res["bias"].value - bias,
+            res["scale"].value - scale,
+        ]
+        z.append(err / np.r_[res["dC"].std, res["bias"].std, res["scale"].std])
+    assert np.all(np.abs(z[0]) < 4)
+    assert res.identifiability.determined and cal.yaw_determined
     np.testing.assert_allclose(cal.C_bf, C_nom[0] @ cal.delta_C)
+    # Errors in units of their own reported sigma have unit spread; 150 draws estimate it to
+    # 1/sqrt(300) = 5.8 % (1 sigma); 7 components: allow 3.5 sigma.
+    np.testing.assert_allclose(np.std(z, axis=0, ddof=1), 1.0, rtol=0.2)
+    assert np.all(np.abs(np.mean(z, axis=0)) < 4 / np.sqrt(runs))
 
 
 def test_single_orientation_cannot_give_yaw() -> None:

@@ -197,6 +197,31 @@ def calibrate_force_tilt(
     return ForceCalibration(result, dC, dC @ C[0], tilt, tilt_std, ratio, "tilt")
 
 
+@lru_cache(maxsize=8)
+def _orientation_problem(
+    mass: float, g: tuple[float, ...], sigma: float, bias: bool, scale: bool, loss: Loss
+) -> Problem:
+    """The multi-orientation problem, kept so that repeated calibrations reuse the solver."""
+    weight_vec = ca.DM(mass * np.asarray(g))
+    names = ["dC"] + (["bias"] if bias else []) + (["scale"] if scale else [])
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        C_nom = ca.reshape(d[3:12], 3, 3)
+        f_i = d[0:3] - v["bias"] if bias else d[0:3]
+        s = v["scale"][0] if scale else 1.0
+        return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
+
+    term = Residual(
+        "force", tuple(names), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+    )
+    blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
+    if bias:
+        blocks.append(VectorBlock("bias", np.zeros(3), names=("fx", "fy", "fz"), units=("N",) * 3))
+    if scale:
+        blocks.append(VectorBlock("scale", [1.0], names=("s",), units=("",)))
+    return Problem(blocks, [term])
+
+
 def calibrate_force_orientation(
     forces_f: Any,
     C_bf_nominal: Any,
@@ -231,31 +256,10 @@ def calibrate_force_orientation(
         if strict:
             raise IdentifiabilityError(message)
         warnings.warn(message, IdentifiabilityWarning, stacklevel=2)
-    weight_vec = ca.DM(mass * g)
-    names = ["dC"] + (["bias"] if bias else []) + (["scale"] if scale else [])
-
-    def residual(v: Mapping[str, Any], d: Any) -> Any:
-        C_nom = ca.reshape(d[3:12], 3, 3)
-        f_i = d[0:3] - v["bias"] if bias else d[0:3]
-        s = v["scale"][0] if scale else 1.0
-        return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
-
-    term = Residual(
-        "force",
-        tuple(names),
-        12,
-        3,
-        residual,
-        Noise(sigma=[sigma] * 3),
-        loss or Loss(),
-        ("fx", "fy", "fz"),
+    problem = _orientation_problem(
+        float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
-    blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
-    if bias:
-        blocks.append(VectorBlock("bias", np.zeros(3), names=("fx", "fy", "fz"), units=("N",) * 3))
-    if scale:
-        blocks.append(VectorBlock("scale", [1.0], names=("s",), units=("",)))
-    result = Problem(blocks, [term]).solve({"force": _data(f, C)}, strict=strict)
+    result = problem.solve({"force": _data(f, C)}, strict=strict)
     b = result["bias"].value.ravel() if bias else np.zeros(3)
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, b, weight)
