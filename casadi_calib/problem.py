@@ -18,6 +18,7 @@ combination of sample counts.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,10 +26,30 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from casadi_calib.codegen import compile_functions, export, find_compiler
 from casadi_calib.constraints import Constraint
 from casadi_calib.errors import InputError, ProblemError
 from casadi_calib.parameters import Block, Layout
 from casadi_calib.residuals import Observations, Residual, as_observations
+
+_notified_vm = False
+
+
+def _resolve_backend(backend: str) -> str:
+    """ "auto" -> "compiled" when a C compiler is found, else "vm" with a one-line notice."""
+    global _notified_vm
+    if backend != "auto":
+        return backend
+    if find_compiler() is not None:
+        return "compiled"
+    if not _notified_vm:
+        warnings.warn(
+            "no C compiler found (set CC): using CasADi's virtual machine, which is slower",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        _notified_vm = True
+    return "vm"
 
 
 @dataclass(frozen=True)
@@ -82,11 +103,15 @@ class Problem:
         constraints: Sequence[Constraint] = (),
         *,
         ipopt_options: Mapping[str, Any] | None = None,
+        backend: str = "auto",
     ) -> None:
+        if backend not in ("auto", "compiled", "vm"):
+            raise InputError(f"backend must be 'auto', 'compiled' or 'vm', got {backend!r}")
         self.layout = Layout(tuple(blocks))
         self.residuals = tuple(residuals)
         self.constraints = tuple(constraints)
         self.ipopt_options = dict(ipopt_options or {})
+        self.backend = _resolve_backend(backend)
         names = [r.name for r in self.residuals]
         if not names or len(set(names)) != len(names):
             raise InputError(f"a problem needs residual terms with distinct names, got {names}")
@@ -100,6 +125,7 @@ class Problem:
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
         self._solvers: dict[tuple[tuple[int, ...], bool], tuple[ca.Function, ca.Function]] = {}
+        self._mapped: dict[tuple[tuple[int, ...], bool], dict[str, tuple[ca.Function, ...]]] = {}
 
     @property
     def labels(self) -> list[str]:
@@ -254,11 +280,9 @@ class Problem:
         cost_g = ca.MX(0)
         grad = ca.MX(nx, 1)
         H = ca.MX(nx, nx)
-        for term, n, (D, W, mask) in zip(self._terms.values(), counts, per_term, strict=True):
-            name = term.residual.name
-            c = term.cost.map(f"{name}_cost", "serial", n, [0, 1], [0])
-            cg = term.cost_grad.map(f"{name}_cost_grad", "serial", n, [0, 1], [0, 1])
-            gn = term.gauss_newton.map(f"{name}_gn", "serial", n, [0, 1], [0])
+        # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
+        mapped = self.mapped_functions(counts, compiled=not exact_hessian)
+        for (D, W, mask), (c, cg, gn, _) in zip(per_term, mapped.values(), strict=True):
             cost += c(X, nominal, D, W, mask)
             c_k, g_k = cg(X, nominal, D, W, mask)
             cost_g += c_k
@@ -281,6 +305,9 @@ class Problem:
         )
         options: dict[str, Any] = {
             "print_time": False,
+            # lam_p would need derivatives of the (possibly compiled) sample functions.
+            "calc_lam_p": False,
+            "no_nlp_grad": True,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "ipopt.tol": 1e-10,
@@ -305,12 +332,98 @@ class Problem:
         )
         return solver, evaluator
 
+    def mapped_functions(
+        self, counts: tuple[int, ...], compiled: bool = True
+    ) -> dict[str, tuple[ca.Function, ...]]:
+        """Per term, mapped over its N samples (sums reduced in the map), compiled to C when
+        the backend is "compiled": cost, (cost, gradient), J^T J, and the residual evaluation
+        (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
+        compiled = compiled and self.backend == "compiled"
+        if (counts, compiled) not in self._mapped:
+            mapped: dict[str, tuple[ca.Function, ...]] = {}
+            for (name, term), n in zip(self._terms.items(), counts, strict=True):
+                mapped[name] = (
+                    term.cost.map(f"{name}_cost_{n}", "serial", n, [0, 1], [0]),
+                    term.cost_grad.map(f"{name}_cost_grad_{n}", "serial", n, [0, 1], [0, 1]),
+                    term.gauss_newton.map(f"{name}_gauss_newton_{n}", "serial", n, [0, 1], [0]),
+                    term.evaluate.map(f"{name}_evaluate_{n}", "serial", n, [0, 1], []),
+                )
+            if compiled:
+                loaded = iter(compile_functions([f for fs in mapped.values() for f in fs]))
+                mapped = {name: tuple(next(loaded) for _ in fs) for name, fs in mapped.items()}
+            self._mapped[(counts, compiled)] = mapped
+        return self._mapped[(counts, compiled)]
+
     def residual_functions(self, counts: tuple[int, ...]) -> dict[str, ca.Function]:
         """Per term: (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
-        return {
-            name: term.evaluate.map(n) if n > 1 else term.evaluate
-            for (name, term), n in zip(self._terms.items(), counts, strict=True)
-        }
+        return {name: fs[3] for name, fs in self.mapped_functions(counts).items()}
+
+    def sample_functions(self) -> list[tuple[ca.Function, str]]:
+        """Per term, the one-sample residual ``(x, nominal, d, W) -> (r, e, weight)`` and its
+        whitened Jacobian ``(x, nominal, d, W) -> de/dx``, each with a description."""
+        labels = ", ".join(self.labels)
+        blocks = ", ".join(
+            f"{b.name} ({b.kind}, {b.nominal_size} numbers)" for b in self.layout.blocks
+        )
+        common = (
+            f"x: free perturbation components [{labels}] (m, rad); nominal: the blocks' "
+            f"nominal values, each flattened column-major, in order {blocks}; d: one "
+            "sample's data vector; W: the sample's whitening matrix (W^T W = Sigma^-1)."
+        )
+        out = []
+        for name, term in self._terms.items():
+            r, e, w = term.evaluate(self._x, self._nominal, *term.evaluate.sx_in()[2:])
+            d, W = term.evaluate.sx_in()[2:]
+            ev = ca.Function(
+                f"{name}_residual",
+                [self._x, self._nominal, d, W],
+                [r, e, w],
+                ["x", "nominal", "d", "W"],
+                ["r", "e", "weight"],
+            )
+            jac = ca.Function(
+                f"{name}_jacobian",
+                [self._x, self._nominal, d, W],
+                [ca.jacobian(e, self._x)],
+                ["x", "nominal", "d", "W"],
+                ["J"],
+            )
+            comps = ", ".join(term.residual.component_names)
+            out.append(
+                (
+                    ev,
+                    f"{common} r: raw residual [{comps}]; e = W r; weight: robust "
+                    "loss weight rho'(|e|^2).",
+                )
+            )
+            out.append((jac, f"{common} J = de/dx ({term.residual.size} x {self.layout.nx})."))
+        return out
+
+    def export(
+        self, out_dir: Any, counts: tuple[int, ...] | None = None, name: str = "residuals"
+    ) -> dict[str, Any]:
+        """Write C code, header, compiled library and a description of the one-sample residual
+        and Jacobian of every term (and, given sample counts, of the mapped Gauss-Newton
+        functions the solver uses) into ``out_dir``; see :func:`casadi_calib.codegen.export`."""
+        from pathlib import Path
+
+        functions = self.sample_functions()
+        if counts is not None:
+            for fs in self.mapped_functions(counts, compiled=False).values():
+                functions.extend(
+                    (
+                        f,
+                        "mapped over the samples (inputs d, W, mask stacked side by side); "
+                        "sums reduced over the samples",
+                    )
+                    for f in fs
+                )
+        return export(
+            [f for f, _ in functions],
+            Path(out_dir),
+            name=name,
+            notes={f.name(): note for f, note in functions},
+        )
 
     def constraint_function(self) -> ca.Function:
         """(x, nominal, lam_g) -> (g, dg/dx, Hessian of lam_g^T g)."""

@@ -1,0 +1,254 @@
+"""C code for CasADi functions: generate, compile, cache, load; and export for reuse elsewhere.
+
+Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function keeps its loop
+over samples in the C), compiled with the system compiler into a shared library, and loaded with
+``casadi.external``. Libraries are cached in ``$XDG_CACHE_HOME/casadi_calib`` (default
+``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity, the
+flags and the CasADi version: a second run of the same problem compiles nothing. A library is
+compiled to a temporary file in the cache folder and renamed into place, so processes building
+the same entry concurrently never see a half-written file; an entry that fails to load or whose
+signature does not match is rebuilt. Functions are compiled in parallel, one process each.
+
+A loaded external has no derivatives: the engine only ever asks it for values, and supplies
+IPOPT's gradient and Hessian from separately compiled functions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+
+import casadi as ca
+
+from casadi_calib.errors import CalibError
+
+DEFAULT_FLAGS = ("-O2",)
+
+
+class CompileError(CalibError):
+    """The C compiler failed; the message carries the compiler's own output."""
+
+
+@dataclass
+class BuildReport:
+    """What the last :func:`compile_functions` call did, for tests and progress output."""
+
+    compiled: list[str] = field(default_factory=list)
+    loaded_from_cache: list[str] = field(default_factory=list)
+    libraries: dict[str, Path] = field(default_factory=dict)
+
+
+LAST_BUILD = BuildReport()
+
+
+def find_compiler() -> str | None:
+    """The C compiler: ``$CC`` if set, else the first of cc, gcc, clang on the PATH."""
+    env = os.environ.get("CC")
+    if env:
+        found = shutil.which(env.split()[0])
+        return found
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+@cache
+def _compiler_identity(compiler: str) -> str:
+    try:
+        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise CompileError(f"the C compiler {compiler} cannot be run: {err}") from err
+    first = (out.stdout or out.stderr).splitlines()
+    return f"{compiler}\n{first[0] if first else ''}"
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/casadi_calib`` or ``~/.cache/casadi_calib``."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "casadi_calib"
+
+
+def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, str]:
+    """The C source (and header, if asked) of one function, as text."""
+    gen = ca.CodeGenerator(f"{function.name()}.c", {"with_header": with_header})
+    gen.add(function)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen.generate(tmp + os.sep)
+        source = Path(tmp, f"{function.name()}.c").read_text()
+        header = Path(tmp, f"{function.name()}.h").read_text() if with_header else ""
+    return source, header
+
+
+def _key(source: str, compiler: str, flags: Sequence[str]) -> str:
+    digest = hashlib.sha256()
+    for part in (source, _compiler_identity(compiler), " ".join(flags), ca.CasadiMeta.version()):
+        digest.update(part.encode())
+        digest.update(b"\0")
+    return digest.hexdigest()[:24]
+
+
+def _matches(loaded: ca.Function, original: ca.Function) -> bool:
+    if loaded.n_in() != original.n_in() or loaded.n_out() != original.n_out():
+        return False
+    return all(
+        loaded.sparsity_in(i) == original.sparsity_in(i) for i in range(original.n_in())
+    ) and all(loaded.sparsity_out(i) == original.sparsity_out(i) for i in range(original.n_out()))
+
+
+def _try_load(name: str, path: Path, original: ca.Function) -> ca.Function | None:
+    if not path.is_file():
+        return None
+    try:
+        loaded = ca.external(name, str(path))
+    except RuntimeError:
+        return None
+    return loaded if _matches(loaded, original) else None
+
+
+def compile_functions(
+    functions: Sequence[ca.Function],
+    *,
+    compiler: str | None = None,
+    flags: Sequence[str] = DEFAULT_FLAGS,
+    directory: Path | None = None,
+) -> list[ca.Function]:
+    """Compiled (or cached) externals of ``functions``, in the same order."""
+    compiler = compiler or find_compiler()
+    if compiler is None:
+        raise CompileError("no C compiler found (set CC, or install cc/gcc)")
+    folder = directory or cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    report = BuildReport()
+    jobs: list[tuple[int, subprocess.Popen[str], Path, Path, Path]] = []
+    results: list[ca.Function | None] = [None] * len(functions)
+    sources: dict[int, str] = {}
+    for i, fn in enumerate(functions):
+        source, _ = generate_c(fn)
+        sources[i] = source
+        lib = folder / f"{fn.name()}-{_key(source, compiler, flags)}.so"
+        report.libraries[fn.name()] = lib
+        loaded = _try_load(fn.name(), lib, fn)
+        if loaded is not None:
+            results[i] = loaded
+            report.loaded_from_cache.append(fn.name())
+            continue
+        tmp_dir = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+        c_file = tmp_dir / f"{fn.name()}.c"
+        c_file.write_text(source)
+        tmp_lib = tmp_dir / lib.name
+        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
+        try:
+            proc = subprocess.Popen(
+                cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+            )
+        except OSError as err:
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+            raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
+        jobs.append((i, proc, tmp_dir, tmp_lib, lib))
+    failures = []
+    for i, proc, tmp_dir, tmp_lib, lib in jobs:
+        output, _ = proc.communicate()
+        if proc.returncode == 0:
+            os.replace(tmp_lib, lib)
+            loaded = _try_load(functions[i].name(), lib, functions[i])
+            if loaded is None:
+                failures.append(f"{functions[i].name()}: compiled library does not load")
+            results[i] = loaded
+            report.compiled.append(functions[i].name())
+        else:
+            failures.append(f"{functions[i].name()}: {output.strip()[-2000:]}")
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+    LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
+    LAST_BUILD.libraries = report.libraries
+    if failures:
+        raise CompileError("C compilation failed: " + "; ".join(failures))
+    return [r for r in results if r is not None]
+
+
+def describe(function: ca.Function) -> str:
+    """Plain-text signature: each input and output with its name and shape, in calling order."""
+    lines = [f"{function.name()}: {function.n_in()} inputs, {function.n_out()} outputs"]
+    for i in range(function.n_in()):
+        lines.append(
+            f"  in  {i}: {function.name_in(i)} {function.size1_in(i)}x"
+            f"{function.size2_in(i)} (dense, column-major)"
+        )
+    for i in range(function.n_out()):
+        sp = function.sparsity_out(i)
+        kind = "dense" if sp.is_dense() else f"sparse, {sp.nnz()} non-zeros"
+        lines.append(
+            f"  out {i}: {function.name_out(i)} {function.size1_out(i)}x"
+            f"{function.size2_out(i)} ({kind}, column-major)"
+        )
+    return "\n".join(lines)
+
+
+def export(
+    functions: Sequence[ca.Function],
+    out_dir: Path,
+    *,
+    name: str = "residuals",
+    notes: dict[str, str] | None = None,
+    compiler: str | None = None,
+    flags: Sequence[str] = DEFAULT_FLAGS,
+) -> dict[str, Path]:
+    """Write ``<name>.c``, ``<name>.h``, ``lib<name>.so`` and ``<name>.txt`` into ``out_dir``.
+
+    The text describes every function's inputs and outputs (order, shapes) and, from ``notes``,
+    their meaning; the library loads with ``casadi.external(fname, path)`` or from C through the
+    header. Files are written to a temporary folder and moved into ``out_dir`` together."""
+    compiler = compiler or find_compiler()
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+    for fn in functions:
+        gen.add(fn)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
+    try:
+        gen.generate(str(staging) + os.sep)
+        text = [
+            describe(fn) + ("\n  " + notes[fn.name()] if notes and fn.name() in notes else "")
+            for fn in functions
+        ]
+        (staging / f"{name}.txt").write_text(
+            "Functions generated by casadi_calib (CasADi " + ca.CasadiMeta.version() + ").\n"
+            "Call from Python: casadi.external(name, 'lib"
+            + name
+            + ".so'); from C: include "
+            + name
+            + ".h and link lib"
+            + name
+            + ".so.\n\n"
+            + "\n\n".join(text)
+            + "\n"
+        )
+        if compiler is not None:
+            cmd = [
+                compiler,
+                *flags,
+                "-shared",
+                "-fPIC",
+                "-o",
+                str(staging / f"lib{name}.so"),
+                str(staging / f"{name}.c"),
+                "-lm",
+            ]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise CompileError(f"C compilation failed: {proc.stdout}{proc.stderr}"[-2000:])
+        written = {}
+        for path in sorted(staging.iterdir()):
+            target = out_dir / path.name
+            os.replace(path, target)
+            written[path.suffix.lstrip(".") or path.name] = target
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

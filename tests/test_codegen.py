@@ -1,0 +1,153 @@
+"""Compiled residuals: agreement with the virtual machine, the cache, fallbacks, export."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_calib import codegen, lie
+from casadi_calib import problem as problem_module
+from casadi_calib.codegen import LAST_BUILD, CompileError, compile_functions
+from casadi_calib.errors import CalibError
+from casadi_calib.parameters import SE3Block
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Noise, Residual, huber
+
+pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
+
+
+def _chain_residual(v: dict, d: ca.SX) -> ca.SX:
+    wb, ae, wt = (ca.reshape(d[16 * k : 16 * (k + 1)], 4, 4) for k in range(3))
+    return lie.pose_error(ca.mtimes([wb, v["T_ba"], ae, v["T_et"]]), wt)
+
+
+def chain(backend: str = "auto", loss: object = None) -> Problem:
+    extra = {"loss": loss} if loss is not None else {}
+    term = Residual("tool", ("T_ba", "T_et"), 48, 6, _chain_residual, Noise(sigma=SIGMA), **extra)  # type: ignore[arg-type]
+    return Problem([SE3Block("T_ba"), SE3Block("T_et")], [term], backend=backend)
+
+
+def chain_data(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    T = lie.se3_exp(np.column_stack([rng.normal(size=(3 * n, 3)), rng.uniform(-2, 2, (3 * n, 3))]))
+    return T.transpose(0, 2, 1).reshape(n, 48)
+
+
+def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
+    rng = np.random.default_rng(0)
+    n = 7
+    compiled = chain("compiled", huber()).mapped_functions((n,))["tool"]
+    vm = chain("vm", huber()).mapped_functions((n,))["tool"]
+    for f_c, f_v in zip(compiled, vm, strict=True):
+        assert f_c.class_name() == "External" and f_v.class_name() != "External"
+        for _ in range(5):
+            args = [
+                rng.normal(size=f_v.size_in(i)) * (0.3 if i == 0 else 1.0)
+                for i in range(f_v.n_in())
+            ]
+            args[1] = np.concatenate(
+                [lie.se3_exp(rng.normal(size=6)).ravel(order="F") for _ in range(2)]
+            )
+            args[2] = chain_data(n, int(rng.integers(1000))).T
+            for out_c, out_v in zip(
+                f_c(*args) if f_c.n_out() > 1 else [f_c(*args)],
+                f_v(*args) if f_v.n_out() > 1 else [f_v(*args)],
+                strict=True,
+            ):
+                a, b = np.asarray(ca.densify(out_c)), np.asarray(ca.densify(out_v))
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1, np.abs(b).max()))
+
+
+def test_second_solve_hits_the_cache_and_matches_vm() -> None:
+    data = {"tool": chain_data(40, 1)}
+    first = chain("compiled").solve(data)
+    assert LAST_BUILD.compiled or LAST_BUILD.loaded_from_cache
+    second = chain("compiled").solve(data)  # a new Problem: nothing in memory is reused
+    assert LAST_BUILD.compiled == [] and len(LAST_BUILD.loaded_from_cache) == 4
+    vm = chain("vm").solve(data)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(second[name].value, first[name].value, atol=1e-12)
+        np.testing.assert_allclose(vm[name].value, first[name].value, atol=1e-9)
+        np.testing.assert_allclose(vm[name].std, first[name].std, rtol=1e-9)
+
+
+def test_corrupt_cache_entry_is_rebuilt() -> None:
+    fn = chain("vm").mapped_functions((3,))["tool"][0]
+    compile_functions([fn])
+    library = LAST_BUILD.libraries[fn.name()]
+    library.write_bytes(b"not a shared library")
+    (loaded,) = compile_functions([fn])
+    assert LAST_BUILD.compiled == [fn.name()]
+    args = [np.ones(fn.size_in(i)) for i in range(fn.n_in())]
+    assert float(loaded(*args)) == pytest.approx(float(fn(*args)), rel=1e-12)
+
+
+def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
+    script = textwrap.dedent("""
+        import sys, casadi as ca
+        from pathlib import Path
+        from casadi_calib.codegen import compile_functions
+        x = ca.SX.sym("x", 3)
+        f = ca.Function("concurrent_probe", [x], [ca.sin(x).T @ ca.exp(x)])
+        (g,) = compile_functions([f], directory=Path(sys.argv[1]))
+        print(float(g([0.1, 0.2, 0.3])))
+    """)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(tmp_path)], stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(4)
+    ]
+    outputs = [p.communicate()[0].strip() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert len(set(outputs)) == 1
+    assert len(list(tmp_path.glob("concurrent_probe-*.so"))) == 1
+    assert not list(tmp_path.glob("build-*"))  # no temporary folders left behind
+
+
+def test_no_compiler_falls_back_with_one_notice(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setattr(problem_module, "_notified_vm", False)
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        p = chain("auto")
+    assert p.backend == "vm"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert chain("auto").backend == "vm"  # the notice is said once
+    with pytest.raises(CompileError) as info:
+        chain("compiled").mapped_functions((2,))
+    assert isinstance(info.value, CalibError)
+
+
+def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
+    problem = chain("vm")
+    written = problem.export(tmp_path / "out", counts=(5,))
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["libresiduals.so", "residuals.c", "residuals.h", "residuals.txt"], names
+    text = (tmp_path / "out" / "residuals.txt").read_text()
+    assert "tool_residual" in text and "tool_jacobian" in text and "T_ba.rz" in text
+    assert "tool_gauss_newton_5" in text
+    # Load in another process and compare with the virtual machine.
+    rng = np.random.default_rng(2)
+    x = 0.1 * rng.normal(size=12)
+    nominal = np.concatenate([lie.se3_exp(rng.normal(size=6)).ravel(order="F") for _ in range(2)])
+    d = chain_data(1, 3)[0]
+    W = np.diag(1 / SIGMA)
+    jac_vm = next(f for f, _ in problem.sample_functions() if f.name() == "tool_jacobian")
+    expected = np.asarray(jac_vm(x, nominal, d, W))
+    script = textwrap.dedent(f"""
+        import casadi as ca, numpy as np, sys
+        f = ca.external("tool_jacobian", {str(written["so"])!r})
+        args = [np.array(a) for a in {[x.tolist(), nominal.tolist(), d.tolist(), W.tolist()]!r}]
+        np.save(sys.argv[1], np.asarray(f(*args)))
+    """)
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "J.npy")], check=True)
+    np.testing.assert_allclose(np.load(tmp_path / "J.npy"), expected, rtol=1e-12, atol=1e-9)
