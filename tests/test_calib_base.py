@@ -16,7 +16,12 @@ from casadi_calib.calibrations.base import (
     wrap,
     yaw_span,
 )
-from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, zero_pose
+from casadi_calib.calibrations.zero_pose import (
+    adjoint,
+    apply_zero_pose,
+    recorded_to_raw,
+    zero_pose,
+)
 from casadi_calib.errors import DataError, IdentifiabilityError, IdentifiabilityWarning, InputError
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
@@ -188,7 +193,8 @@ def test_combined_base_zero_pose_gives_the_base_frame() -> None:
     # vicon_bridge publishes T_raw Z^-1: the base frame, at every recorded pose.
     T_wb = planar(0.5, -1.0, 0.8)
     T_raw = T_wb @ lie.se3_inverse(T_vb_true)
-    published = T_raw @ lie.se3_inverse(Z.T)
+    published = apply_zero_pose(T_raw, Z)
+    np.testing.assert_allclose(published, T_raw @ lie.se3_inverse(Z.T), atol=1e-15)
     assert np.linalg.norm(published[:3, 3] - T_wb[:3, 3]) < 4 * 1e-3
     # The note's formula for the translation, r_b^vb = -C_bv r_v^bv, without an active zero pose.
     Z_raw = base_zero_pose(centre, yaw)

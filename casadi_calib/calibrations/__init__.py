@@ -14,7 +14,7 @@ from casadi_calib.calibrations.force import (
     calibrate_force_orientation,
     calibrate_force_tilt,
 )
-from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
+from casadi_calib.calibrations.zero_pose import ZeroPose, apply_zero_pose, zero_pose
 
 __all__ = [
     "ArmCalibration",
@@ -24,6 +24,7 @@ __all__ = [
     "ForceCalibration",
     "ForceMagnitudeWarning",
     "ZeroPose",
+    "apply_zero_pose",
     "base_zero_pose",
     "calibrate_arm",
     "calibrate_base_centre",

@@ -110,3 +110,14 @@ def recorded_to_raw(T_wv_recorded: Any, active_zero_pose: Any) -> np.ndarray:
     if T.shape[-2:] != (4, 4):
         raise InputError(f"recorded poses must be (4, 4) or (N, 4, 4), got {T.shape}")
     return np.asarray(T @ check_transform(active_zero_pose, "active_zero_pose"))
+
+
+def apply_zero_pose(T_raw: Any, zero: ZeroPose | Any) -> np.ndarray:
+    """What vicon_bridge publishes under a zero pose: ``T_raw Z^-1`` ((4, 4) or (N, 4, 4)).
+
+    E.g. the base poses ``T_wb`` for the arm calibration from raw Vicon poses of the base."""
+    T = np.asarray(T_raw, dtype=float)
+    if T.shape[-2:] != (4, 4):
+        raise InputError(f"raw poses must be (4, 4) or (N, 4, 4), got {T.shape}")
+    Z = zero.T if isinstance(zero, ZeroPose) else check_transform(zero, "zero pose")
+    return np.asarray(T @ lie.se3_inverse(Z))
