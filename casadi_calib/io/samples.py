@@ -88,22 +88,26 @@ def base_rotation_samples(
 
 @dataclass(frozen=True)
 class BaseDriveSamples:
-    """The base driving forward, for its yaw (eq. 3).
+    """The base driving forward between stops, for its yaw (eq. 3).
 
-    ``T_wv0`` (4, 4) is the mean pose of the first static window (``cov_wv0`` its spread);
-    ``t_ns`` (M,) are the joint-state stamps while driving between the first and last static
-    windows where the mocap pose could be interpolated, ``T_wv`` (M, 4, 4) the poses there
-    (slerp, never extrapolated, never across a gap), ``q`` (M, n) the joint positions at those
-    stamps. ``static`` holds every static window's mean pose, ``windows`` their bounds."""
+    A *leg* is the motion between two consecutive static windows. ``t_ns`` (M,) are the
+    joint-state stamps during the legs where the mocap pose could be interpolated, ``T_wv``
+    (M, 4, 4) the poses there (slerp, never extrapolated, never across a gap), ``leg`` (M,) the
+    leg of each, ``q`` (M, n) the joint positions at those stamps. ``static`` holds the mean
+    pose of every static window (``windows`` their bounds); ``T_wv0``/``cov_wv0`` are the first.
+    ``drives`` is what a yaw fit takes: per leg, the poses in the order driven, from the mean
+    pose before it, through the moving ones, to the mean pose after it."""
 
     T_wv0: FloatArray
     cov_wv0: FloatArray
     t_ns: IntArray
     T_wv: FloatArray
+    leg: IntArray
     joint_names: tuple[str, ...]
     q: FloatArray
     windows: IntArray
     static: PoseMeans
+    drives: tuple[FloatArray, ...]
     time_offset_ns: int
     rejected: tuple[Rejected, ...]
     summary: str
@@ -118,28 +122,38 @@ def base_drive_samples(
     max_gap_s: float = 0.05,
     min_windows: int = 2,
 ) -> BaseDriveSamples:
-    """Mocap poses paired with joint states during the forward drive, plus the static stops."""
+    """Mocap poses paired with joint states while driving, plus the static stops."""
     base, offset = _aligned(joints, base, time_offset_ns)
     search = find_static_windows([base, joints], config)
     search.require(min_windows, f"{base.source}: base drive on {base.topic}")
     static = pose_means(base, search.windows)
-    first, last = search.windows[0], search.windows[-1]
-    moving = joints.between(first.stop_ns, last.start_ns)
-    paired, valid = interpolate_poses(base, moving.t_ns, int(max_gap_s * 1e9))
-    if len(paired) == 0:
+    t, T, legs, q, drives = [], [], [], [], []
+    pairs = zip(search.windows[:-1], search.windows[1:], strict=True)
+    for k, (before, after) in enumerate(pairs):
+        moving = joints.between(before.stop_ns, after.start_ns)
+        paired, valid = interpolate_poses(base, moving.t_ns, int(max_gap_s * 1e9))
+        T_k = paired.matrices() if len(paired) else np.zeros((0, 4, 4))
+        t.append(paired.t_ns)
+        T.append(T_k)
+        legs.append(np.full(len(paired), k, dtype=np.int64))
+        q.append(moving.position[valid])
+        drives.append(np.concatenate([static.T[k : k + 1], T_k, static.T[k + 1 : k + 2]]))
+    if not sum(len(x) for x in t):
         raise DataError(
             f"{base.source}: base drive on {base.topic}: no mocap pose while driving between "
-            f"the first and the last static window"
+            "the static windows"
         )
     return BaseDriveSamples(
         static.T[0],
         static.cov[0],
-        paired.t_ns,
-        paired.matrices(),
+        np.concatenate(t),
+        np.concatenate(T),
+        np.concatenate(legs),
         joints.names,
-        moving.position[valid],
+        np.concatenate(q),
         _bounds(search),
         static,
+        tuple(drives),
         offset,
         search.rejected,
         search.summary,

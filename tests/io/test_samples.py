@@ -94,6 +94,11 @@ def test_base_drive_pairs_poses_with_joint_stamps(tmp_path: Path, fmt: str) -> N
     )
     assert set(samples.t_ns.tolist()) <= set(s["q"].t_ns.tolist())
     assert samples.q.shape == (samples.t_ns.size, 2)
+    assert len(samples.drives) == 2 and set(samples.leg.tolist()) == {0, 1}
+    for k, drive in enumerate(samples.drives):
+        np.testing.assert_array_equal(drive[0], samples.static.T[k])
+        np.testing.assert_array_equal(drive[-1], samples.static.T[k + 1])
+        assert drive.shape[0] == 2 + np.sum(samples.leg == k)
     # driving along x_b, seen in the Vicon model frame: direction yaw = -yaw(T_bv) (eq. 3)
     C0, r0 = samples.T_wv0[:3, :3], samples.T_wv0[:3, 3]
     p = (samples.T_wv[:, :3, 3] - r0) @ C0
