@@ -21,6 +21,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -63,25 +64,67 @@ class _Term:
     evaluate: ca.Function  # (x, nominal, d, W) -> (raw r, whitened e, robust weight)
 
 
+Shape = tuple[tuple[int, bool], ...]
+"""Per term: the number of samples, and whether all share one whitening matrix."""
+
+
 @dataclass(frozen=True)
 class Sampled:
-    """Checked samples of every term, flattened into the NLP's parameter vector."""
+    """Checked samples of every term, flattened into the NLP's parameter vector.
+
+    Converting numpy to CasADi costs about 50 ns a number, so the samples are converted once
+    per solve (:attr:`data`), and a whitening matrix shared by all samples is passed once."""
 
     observations: dict[str, Observations]
     whitening: dict[str, np.ndarray]
     masks: dict[str, np.ndarray]
+    shared: dict[str, bool]
+    nominal_size: int
 
     @property
     def counts(self) -> tuple[int, ...]:
         return tuple(o.data.shape[0] for o in self.observations.values())
 
-    def parameters(self, nominal: np.ndarray) -> np.ndarray:
-        parts = [nominal]
+    @property
+    def shape(self) -> Shape:
+        return tuple((o.data.shape[0], self.shared[k]) for k, o in self.observations.items())
+
+    @cached_property
+    def data(self) -> ca.DM:
+        """The whole parameter vector with zeros where the nominal values go."""
+        parts = [np.zeros(self.nominal_size)]
         for name, obs in self.observations.items():
             parts.append(obs.data.ravel())
-            parts.append(self.whitening[name].transpose(0, 2, 1).ravel())
+            W = self.whitening[name]
+            parts.append(
+                W[0].ravel(order="F") if self.shared[name] else W.transpose(0, 2, 1).ravel()
+            )
             parts.append(self.masks[name].astype(float))
-        return np.concatenate(parts)
+        return ca.DM(np.concatenate(parts))
+
+    def parameters(self, nominal: np.ndarray) -> ca.DM:
+        # A copy and a slice assignment: concatenating large DMs is ~50 ns a number.
+        p = ca.DM(self.data)
+        p.nz[0 : nominal.size] = nominal.tolist()
+        return p
+
+    def stacked_whitening(self, name: str) -> np.ndarray:
+        """(m, m) when shared, else (m, N m) with the samples' matrices side by side."""
+        W = self.whitening[name]
+        if self.shared[name]:
+            return W[0]
+        n, m = W.shape[0], W.shape[1]
+        return W.transpose(1, 0, 2).reshape(m, n * m)
+
+
+@dataclass(frozen=True)
+class NLPFunctions:
+    """One IPOPT instance and the functions that go with it, all of ``(x, p)``."""
+
+    solver: ca.Function
+    evaluator: ca.Function  # -> (cost, gradient, J^T J of the data, J^T J of the priors)
+    cost: ca.Function  # -> cost
+    report: ca.Function  # -> per term: raw (m, N), whitened (m, N), robust weights (1, N)
 
 
 class Problem:
@@ -124,8 +167,8 @@ class Problem:
         self._terms = {r.name: self._build_term(r) for r in self.residuals}
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
-        self._solvers: dict[tuple[tuple[int, ...], bool], tuple[ca.Function, ca.Function]] = {}
-        self._mapped: dict[tuple[tuple[int, ...], bool], dict[str, tuple[ca.Function, ...]]] = {}
+        self._solvers: dict[tuple[Shape, bool], NLPFunctions] = {}
+        self._mapped: dict[tuple[Shape, bool], dict[str, tuple[ca.Function, ...]]] = {}
 
     @property
     def labels(self) -> list[str]:
@@ -212,7 +255,7 @@ class Problem:
                 f"data for residual terms: missing {missing}, unknown {unknown}; "
                 f"terms are {list(self._terms)}"
             )
-        observations, whitening, masks = {}, {}, {}
+        observations, whitening, masks, shared = {}, {}, {}, {}
         for name, term in self._terms.items():
             obs = as_observations(term.residual, data[name])
             if obs.data.shape[0] < 1:
@@ -220,7 +263,8 @@ class Problem:
             observations[name] = obs
             whitening[name] = obs.whitening(term.residual)
             masks[name] = obs.included()
-        sampled = Sampled(observations, whitening, masks)
+            shared[name] = obs.sigma is None and obs.covariance is None
+        sampled = Sampled(observations, whitening, masks, shared, self.layout.np)
         n_residuals = sum(int(masks[k].sum()) * t.residual.size for k, t in self._terms.items())
         n_prior = int(self._prior.size1_out(0))
         n_equal = int(self._equality.sum())
@@ -235,59 +279,55 @@ class Problem:
             )
         return sampled
 
-    def functions(
-        self, counts: tuple[int, ...], exact_hessian: bool = False
-    ) -> tuple[ca.Function, ca.Function]:
-        """IPOPT solver and an evaluator ``(x, p) -> (cost, gradient, J^T J data, J^T J prior)``
-        for the given sample counts (cached)."""
-        key = (counts, exact_hessian)
+    def functions(self, shape: Shape, exact_hessian: bool = False) -> NLPFunctions:
+        """The IPOPT solver and its companion functions for samples of this shape (cached)."""
+        key = (shape, exact_hessian)
         if key not in self._solvers:
-            self._solvers[key] = self._build_nlp(counts, exact_hessian)
+            self._solvers[key] = self._build_nlp(shape, exact_hessian)
         return self._solvers[key]
 
-    def split_parameters(
-        self, p: Any, counts: tuple[int, ...]
-    ) -> tuple[Any, list[tuple[Any, ...]]]:
+    def split_parameters(self, p: Any, shape: Shape) -> tuple[Any, list[tuple[Any, ...]]]:
         """Slices of the NLP parameter vector: nominal, and per term (D, W, mask) matrices."""
         nominal = p[0 : self.layout.np]
         offset = self.layout.np
         per_term = []
-        for term, n in zip(self._terms.values(), counts, strict=True):
+        for term, (n, shared) in zip(self._terms.values(), shape, strict=True):
             d, m = term.residual.data_size, term.residual.size
             D = ca.reshape(p[offset : offset + d * n], d, n)
             offset += d * n
-            W = ca.reshape(p[offset : offset + m * m * n], m, m * n)
-            offset += m * m * n
+            nw = m * m if shared else m * m * n
+            W = ca.reshape(p[offset : offset + nw], m, nw // m)
+            offset += nw
             mask = ca.reshape(p[offset : offset + n], 1, n)
             offset += n
             per_term.append((D, W, mask))
         return nominal, per_term
 
-    def parameter_count(self, counts: tuple[int, ...]) -> int:
+    def parameter_count(self, shape: Shape) -> int:
         return self.layout.np + sum(
-            n * (t.residual.data_size + t.residual.size**2 + 1)
-            for t, n in zip(self._terms.values(), counts, strict=True)
+            n * (t.residual.data_size + 1) + t.residual.size**2 * (1 if shared else n)
+            for t, (n, shared) in zip(self._terms.values(), shape, strict=True)
         )
 
-    def _build_nlp(
-        self, counts: tuple[int, ...], exact_hessian: bool
-    ) -> tuple[ca.Function, ca.Function]:
+    def _build_nlp(self, shape: Shape, exact_hessian: bool) -> NLPFunctions:
         nx = self.layout.nx
         X = ca.MX.sym("x", nx)
-        P = ca.MX.sym("p", self.parameter_count(counts))
-        nominal, per_term = self.split_parameters(P, counts)
+        P = ca.MX.sym("p", self.parameter_count(shape))
+        nominal, per_term = self.split_parameters(P, shape)
         cost = ca.MX(0)
         cost_g = ca.MX(0)
         grad = ca.MX(nx, 1)
         H = ca.MX(nx, nx)
         # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
-        mapped = self.mapped_functions(counts, compiled=not exact_hessian)
-        for (D, W, mask), (c, cg, gn, _) in zip(per_term, mapped.values(), strict=True):
+        mapped = self.mapped_functions(shape, compiled=not exact_hessian)
+        reports: list[Any] = []
+        for (D, W, mask), (c, cg, gn, ev) in zip(per_term, mapped.values(), strict=True):
             cost += c(X, nominal, D, W, mask)
             c_k, g_k = cg(X, nominal, D, W, mask)
             cost_g += c_k
             grad += g_k
             H += gn(X, nominal, D, W, mask)
+            reports.extend(ev(X, nominal, D, W))
         r_p, J_p = self._prior(X, nominal)
         H_prior = ca.mtimes(J_p.T, J_p)
         prior_cost = 0.5 * ca.dot(r_p, r_p)
@@ -301,7 +341,7 @@ class Problem:
         # The cost is about half the number of scalar residuals at the optimum; dividing by it
         # makes IPOPT's absolute tolerance on the gradient independent of N.
         n_residuals = sum(
-            n * t.residual.size for t, n in zip(self._terms.values(), counts, strict=True)
+            n * t.residual.size for t, (n, _) in zip(self._terms.values(), shape, strict=True)
         )
         options: dict[str, Any] = {
             "print_time": False,
@@ -330,33 +370,36 @@ class Problem:
         solver = ca.nlpsol(
             "calibration", "ipopt", {"x": X, "p": P, "f": cost_total, "g": g}, options
         )
-        return solver, evaluator
+        return NLPFunctions(
+            solver,
+            evaluator,
+            ca.Function("cost", [X, P], [cost_total]),
+            ca.Function("report", [X, P], reports),
+        )
 
     def mapped_functions(
-        self, counts: tuple[int, ...], compiled: bool = True
+        self, shape: Shape, compiled: bool = True
     ) -> dict[str, tuple[ca.Function, ...]]:
         """Per term, mapped over its N samples (sums reduced in the map), compiled to C when
         the backend is "compiled": cost, (cost, gradient), J^T J, and the residual evaluation
         (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
         compiled = compiled and self.backend == "compiled"
-        if (counts, compiled) not in self._mapped:
+        if (shape, compiled) not in self._mapped:
             mapped: dict[str, tuple[ca.Function, ...]] = {}
-            for (name, term), n in zip(self._terms.items(), counts, strict=True):
+            for (name, term), (n, shared) in zip(self._terms.items(), shape, strict=True):
+                same = [0, 1, 3] if shared else [0, 1]  # inputs not widened over samples
+                tag = f"{n}{'' if shared else '_w'}"
                 mapped[name] = (
-                    term.cost.map(f"{name}_cost_{n}", "serial", n, [0, 1], [0]),
-                    term.cost_grad.map(f"{name}_cost_grad_{n}", "serial", n, [0, 1], [0, 1]),
-                    term.gauss_newton.map(f"{name}_gauss_newton_{n}", "serial", n, [0, 1], [0]),
-                    term.evaluate.map(f"{name}_evaluate_{n}", "serial", n, [0, 1], []),
+                    term.cost.map(f"{name}_cost_{tag}", "serial", n, same, [0]),
+                    term.cost_grad.map(f"{name}_cost_grad_{tag}", "serial", n, same, [0, 1]),
+                    term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", n, same, [0]),
+                    term.evaluate.map(f"{name}_evaluate_{tag}", "serial", n, same, []),
                 )
             if compiled:
                 loaded = iter(compile_functions([f for fs in mapped.values() for f in fs]))
                 mapped = {name: tuple(next(loaded) for _ in fs) for name, fs in mapped.items()}
-            self._mapped[(counts, compiled)] = mapped
-        return self._mapped[(counts, compiled)]
-
-    def residual_functions(self, counts: tuple[int, ...]) -> dict[str, ca.Function]:
-        """Per term: (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
-        return {name: fs[3] for name, fs in self.mapped_functions(counts).items()}
+            self._mapped[(shape, compiled)] = mapped
+        return self._mapped[(shape, compiled)]
 
     def sample_functions(self) -> list[tuple[ca.Function, str]]:
         """Per term, the one-sample residual ``(x, nominal, d, W) -> (r, e, weight)`` and its
@@ -409,7 +452,8 @@ class Problem:
 
         functions = self.sample_functions()
         if counts is not None:
-            for fs in self.mapped_functions(counts, compiled=False).values():
+            shape = tuple((n, True) for n in counts)
+            for fs in self.mapped_functions(shape, compiled=False).values():
                 functions.extend(
                     (
                         f,

@@ -50,7 +50,6 @@ def solve(
     determine some direction; otherwise that is a warning and infinite standard deviations."""
     layout = problem.layout
     sampled = problem.sample(data)
-    counts = sampled.counts
     nominal_vec = layout.nominal_vector(nominal)
     nominals = _split_nominal(problem, nominal_vec)
     x0 = _start(problem, nominals, initial)
@@ -63,9 +62,10 @@ def solve(
     x0 = np.clip(x0, lbx, ubx)
     lbg, ubg = problem.constraint_bounds
     p = sampled.parameters(nominal_vec)
-    solver, evaluator = problem.functions(counts, exact_hessian)
-    residuals_before = _residuals(problem, sampled, x0, nominal_vec)
-    cost_initial = float(evaluator(x0, p)[0])
+    nlp = problem.functions(sampled.shape, exact_hessian)
+    solver, evaluator = nlp.solver, nlp.evaluator
+    residuals_before = _residuals(problem, sampled, nlp.report, x0, p)
+    cost_initial = float(nlp.cost(x0, p))
 
     started = time.perf_counter()
     try:
@@ -121,7 +121,7 @@ def solve(
             cov,
             b.describe(values[b.name]),
         )
-    residuals_after = _residuals(problem, sampled, zero, centred)
+    residuals_after = _residuals(problem, sampled, nlp.report, zero, p_centred)
     terms = {}
     for name in sampled.observations:
         raw_b, white_b, _ = residuals_before[name]
@@ -176,20 +176,14 @@ def _start(
 
 
 def _residuals(
-    problem: Problem, sampled: Sampled, x: np.ndarray, nominal_vec: np.ndarray
+    problem: Problem, sampled: Sampled, report: ca.Function, x: np.ndarray, p: ca.DM
 ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per term: raw (N, m), whitened (N, m) and robust weights (N,)."""
-    functions = problem.residual_functions(sampled.counts)
+    outputs = iter(np.asarray(v, dtype=float) for v in report(x, p))
     out = {}
-    for name, fn in functions.items():
-        obs = sampled.observations[name]
-        W = sampled.whitening[name]
-        n, m = W.shape[0], W.shape[1]
-        W_stacked = W.transpose(1, 0, 2).reshape(m, n * m)
-        raw, white, weight = (
-            np.asarray(v, dtype=float) for v in fn(x, nominal_vec, obs.data.T, W_stacked)
-        )
-        out[name] = (raw.T.reshape(n, m), white.T.reshape(n, m), weight.ravel())
+    for name in sampled.observations:
+        raw, white, weight = next(outputs), next(outputs), next(outputs)
+        out[name] = (raw.T.copy(), white.T.copy(), weight.ravel())
     return out
 
 
@@ -231,13 +225,12 @@ def cost_at(problem: Problem, data: Mapping[str, Any], values: Mapping[str, Any]
     """The objective ``1/2 sum rho(|e|^2) + prior`` with the blocks at ``values`` (e.g. the truth
     of a simulation: ``2 cost`` is then chi-square distributed with N * size degrees of freedom)."""
     sampled = problem.sample(data)
-    _, evaluator = problem.functions(sampled.counts)
     p = sampled.parameters(problem.layout.nominal_vector(values))
-    return float(np.asarray(evaluator(np.zeros(problem.layout.nx), p)[0]).squeeze())
+    return float(problem.functions(sampled.shape).cost(np.zeros(problem.layout.nx), p))
 
 
 def _stalled_at_optimum(
-    status: str, evaluator: ca.Function, sol: Mapping[str, Any], p: np.ndarray, problem: Problem
+    status: str, evaluator: ca.Function, sol: Mapping[str, Any], p: ca.DM, problem: Problem
 ) -> bool:
     """IPOPT's "search direction too small" at a point where the Gauss-Newton step predicts a
     cost decrease below 1e-9 (the cost is in units of chi-square / 2): converged in all but
