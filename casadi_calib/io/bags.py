@@ -161,6 +161,11 @@ class Recording:
             close = get_close_matches(topic, list(topics), n=1)
             hint = f" (did you mean {close[0]}?)" if close else ""
             raise DataError(f"{self.source}: no topic {topic}{hint}; the recording has: {listing}")
+        kinds = sorted({c.msgtype for c in connections})
+        if len(kinds) > 1:
+            raise DataError(
+                f"{self.source}: topic {topic} carries several types: {', '.join(kinds)}"
+            )
         for connection in connections:
             if connection.msgtype not in allowed:
                 raise DataError(

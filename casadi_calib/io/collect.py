@@ -67,6 +67,11 @@ class Columns:
         self.size += n
 
     def result(self) -> dict[str, NDArray[Any]]:
+        """The filled rows; copied when they use less than half the allocation (a read
+        bounded by time fills a fraction of what the topic's message count reserved)."""
+        capacity = next(iter(self.arrays.values())).shape[0]
+        if 2 * self.size < capacity:
+            return {name: a[: self.size].copy() for name, a in self.arrays.items()}
         return {name: a[: self.size] for name, a in self.arrays.items()}
 
 

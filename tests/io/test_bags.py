@@ -235,3 +235,13 @@ def test_a_topic_is_requested_one_way(bag: MakeBag, fmt: str) -> None:
             rec.read({"a": JointTopic("/js", ["x"]), "b": JointTopic("/js", ["y"])})
         with pytest.raises(InputError, match="stamp must be"):
             rec.read({"a": JointTopic("/js")}, stamp="bag")  # type: ignore[arg-type]
+
+
+def test_receive_time_bounds(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    path = bag(
+        [("/v", TS, T0 + 10 * i, b.transform(T0 + i, [i, 0, 0], [0, 0, 0, 1])) for i in range(10)]
+    )
+    with Recording(path) as rec:
+        part = rec.read({"v": PoseTopic("/v")}, start_ns=T0 + 30, stop_ns=T0 + 70)["v"]
+    np.testing.assert_array_equal(part.t_ns, T0 + np.arange(3, 7))
