@@ -175,7 +175,8 @@ class ArmCalibrator:
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
-    estimate. ``constraints``: engine constraints on the blocks (e.g. a known height)."""
+    estimate. ``constraints``: engine constraints on the blocks (e.g. a known height).
+    ``backend``: the engine's ("auto": compiled C when a compiler is found)."""
 
     def __init__(
         self,
@@ -191,6 +192,7 @@ class ArmCalibrator:
         sigma_position: float = SIGMA_POSITION,
         sigma_rotation: float = SIGMA_ROTATION,
         loss: Loss | None = None,
+        backend: str = "auto",
     ) -> None:
         if mode not in ("both", "T_et", "T_ba"):
             raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
@@ -246,7 +248,7 @@ class ArmCalibrator:
             loss or Loss(),
             _SE3,
         )
-        self.problem = Problem(self.blocks, [term], constraints)
+        self.problem = Problem(self.blocks, [term], constraints, backend=backend)
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
@@ -286,11 +288,13 @@ class ArmCalibrator:
         q_b: Any = None,
         initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
         strict: bool = False,
+        exact_hessian: bool = False,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
         (N, 3); neither means the arm stands at the world origin. ``initial``: the closed-form
-        start, the blocks' nominal values, or a mapping of start values."""
+        start, the blocks' nominal values, or a mapping of start values. ``exact_hessian``:
+        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons)."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -331,7 +335,13 @@ class ArmCalibrator:
             else:
                 init[block.name] = value
         data = np.hstack([_flat(base), Q, _flat(T_meas)])
-        result = self.problem.solve({"tool": data}, nominal=nominal, initial=init, strict=strict)
+        result = self.problem.solve(
+            {"tool": data},
+            nominal=nominal,
+            initial=init,
+            strict=strict,
+            exact_hessian=exact_hessian,
+        )
         return ArmCalibration(
             result,
             result["T_ba"].value,

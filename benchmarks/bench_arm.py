@@ -1,0 +1,235 @@
+"""Arm calibration (T_ba, T_et) of a UR10 on a planar base: casadi_calib against the alternatives.
+
+Run: ``pip install -e '.[bench]' && python benchmarks/bench_arm.py`` (options: ``--sizes``,
+``--repeats``, ``--skip-slow N`` to leave out the exact-Hessian and scipy methods above N).
+
+All methods get the same simulated samples (bundled mobile_ur10 model; random arm
+configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and the same start
+(truth moved by 3 cm and 3 degrees on every axis of both transforms):
+
+1. casadi_calib, compiled C (warm cache): Gauss-Newton Hessian through IPOPT's hess_lag;
+2. casadi_calib, CasADi virtual machine, same formulation;
+3. the plain formulation: IPOPT with its exact Hessian of the same mapped residual (VM);
+4. scipy.optimize.least_squares(method="lm") on a residual written with Pinocchio's numeric
+   forward kinematics (computed once per sample, as a careful user would) and pinocchio.log6,
+   Jacobian by finite differences: what a user writes without this package.
+
+Printed per N and method: median wall time of the solve over the repeats, iterations, max error
+against the truth in units of casadi_calib's reported sigma, and the ratio to method 1. Then, for
+method 1: time per Gauss-Newton iteration against one compiled evaluation of the residual's
+gradient and J^T J over the N samples; the cold build (symbolic + C generation + compile) and the
+cache load time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from casadi_calib import codegen, lie
+from casadi_calib.calibrations.arm import ArmCalibrator, planar_base
+from casadi_calib.robot import bundled_urdf, load_urdf
+
+SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
+OFFSET = np.r_[0.03, 0.03, 0.03, np.radians([3.0, 3.0, 3.0])]
+
+
+def simulate(model: Any, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    T_ba = lie.se3_exp(np.r_[0.25, -0.05, 0.65, 0.02, -0.03, 1.2])
+    T_et = lie.se3_exp(np.r_[0.01, 0.02, 0.15, 0.1, -0.2, 0.3])
+    q = rng.uniform(-np.pi, np.pi, size=(n, model.nv))
+    q_b = np.column_stack([rng.uniform(-3, 3, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    data = model.createData()
+    ee = model.getFrameId("ee")
+    arm = model.getFrameId("arm_base")
+    T_ae = np.empty((n, 4, 4))
+    for i in range(n):
+        pin.framesForwardKinematics(model, data, q[i])
+        T_ae[i] = (data.oMf[arm].inverse() * data.oMf[ee]).homogeneous
+    T_wb = planar_base(q_b)
+    noise = lie.se3_exp(SIGMA * rng.normal(size=(n, 6)))
+    T_wt = T_wb @ T_ba @ T_ae @ T_et @ noise
+    return {"q": q, "q_b": q_b, "T_wb": T_wb, "T_wt": T_wt, "T_ba": T_ba, "T_et": T_et}
+
+
+def scipy_lm(
+    model: Any, sample: dict[str, np.ndarray], start: dict[str, np.ndarray]
+) -> tuple[dict[str, np.ndarray], int]:
+    """Method 4: least_squares 'lm' with numeric Pinocchio FK and log6, FD Jacobian."""
+    data = model.createData()
+    ee, arm = model.getFrameId("ee"), model.getFrameId("arm_base")
+    T_ae = []
+    for q in sample["q"]:
+        pin.framesForwardKinematics(model, data, q)
+        T_ae.append(data.oMf[arm].inverse() * data.oMf[ee])
+    T_wb = [pin.SE3(T) for T in sample["T_wb"]]
+    T_wt = [pin.SE3(T) for T in sample["T_wt"]]
+    ba0, et0 = pin.SE3(start["T_ba"]), pin.SE3(start["T_et"])
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        ba = ba0 * pin.exp6(x[:6])
+        et = et0 * pin.exp6(x[6:])
+        out = np.empty((len(T_ae), 6))
+        for i, (wb, ae, wt) in enumerate(zip(T_wb, T_ae, T_wt, strict=True)):
+            out[i] = pin.log6((wb * ba * ae * et).inverse() * wt).vector
+        return (out / SIGMA).ravel()
+
+    sol = least_squares(residual, np.zeros(12), method="lm", x_scale="jac")
+    return (
+        {
+            "T_ba": (ba0 * pin.exp6(sol.x[:6])).homogeneous,
+            "T_et": (et0 * pin.exp6(sol.x[6:])).homogeneous,
+        },
+        int(sol.nfev),
+    )
+
+
+def timed(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--skip-slow",
+        type=int,
+        default=100000,
+        help="run methods 3 and 4 only up to this N (default: all)",
+    )
+    args = parser.parse_args()
+    os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="bench-cache-"))
+    model = load_urdf(bundled_urdf("mobile_ur10"))
+    rng = np.random.default_rng(0)
+    print(f"compiler: {codegen.find_compiler()}; cache: {codegen.cache_dir()}")
+    print("iters: IPOPT iterations for 1-3, residual evaluations (nfev) for 4")
+    print(
+        f"{'N':>7} {'method':<26} {'time':>9} {'iters':>6} {'max|err|/sigma':>15} "
+        f"{'x compiled':>11}"
+    )
+    for n in args.sizes:
+        sample = simulate(model, n, rng)
+        truth = {k: sample[k] for k in ("T_ba", "T_et")}
+        start = {k: v @ lie.se3_exp(OFFSET) for k, v in truth.items()}
+        rows: list[tuple[str, float, int, float]] = []
+        sigma: dict[str, np.ndarray] = {}
+
+        def ours(backend: str, exact: bool = False) -> Any:
+            cal = ArmCalibrator(model, backend=backend)
+            cal.solve(
+                sample["q"], sample["T_wt"], q_b=sample["q_b"], initial=start, exact_hessian=exact
+            )  # builds (and compiles) outside the timing
+            return cal
+
+        for label, backend, exact in (
+            ("1 casadi_calib compiled", "compiled", False),
+            ("2 casadi_calib VM", "vm", False),
+            ("3 IPOPT exact Hessian", "vm", True),
+        ):
+            if exact and n > args.skip_slow:
+                continue
+            cal = ours(backend, exact)
+            t, out = timed(
+                lambda cal=cal, exact=exact: cal.solve(
+                    sample["q"],
+                    sample["T_wt"],
+                    q_b=sample["q_b"],
+                    initial=start,
+                    exact_hessian=exact,
+                ),
+                args.repeats,
+            )
+            if not sigma:
+                sigma = {k: out.result[k].std for k in truth}
+            err = max(
+                float(np.max(np.abs(lie.pose_error(getattr(out, k), truth[k])) / sigma[k]))
+                for k in truth
+            )
+            rows.append((label, t, out.result.iterations, err))
+            if backend == "compiled":
+                per_iteration = out.result.solve_time / max(1, out.result.iterations)
+                problem = cal.problem
+                sampled = problem.sample(
+                    {
+                        "tool": np.hstack(
+                            [
+                                sample["T_wb"].transpose(0, 2, 1).reshape(n, 16),
+                                sample["q"],
+                                sample["T_wt"].transpose(0, 2, 1).reshape(n, 16),
+                            ]
+                        )
+                    }
+                )
+                _, cg, gn, _ = problem.mapped_functions(sampled.shape)["tool"]
+                nominal, per_term = problem.split_parameters(
+                    sampled.parameters(problem.layout.nominal_vector(start)), sampled.shape
+                )
+                D, W, mask = per_term[0]
+                x0 = np.zeros(problem.layout.nx)
+                t_eval, _ = timed(
+                    lambda: (cg(x0, nominal, D, W, mask), gn(x0, nominal, D, W, mask)), 5
+                )
+        if n <= args.skip_slow:
+            t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), 1)
+            err = max(
+                float(np.max(np.abs(lie.pose_error(est[k], truth[k])) / sigma[k])) for k in truth
+            )
+            rows.append(("4 scipy lm + pinocchio FD", t, nfev, err))
+        base = rows[0][1]
+        for label, t, iters, err in rows:
+            print(f"{n:>7} {label:<26} {t:>8.4f}s {iters:>6} {err:>15.2f} {t / base:>10.1f}x")
+        print(
+            f"{n:>7}   per Gauss-Newton iteration {per_iteration * 1e3:.2f} ms; one compiled "
+            f"gradient + J^T J evaluation {t_eval * 1e3:.2f} ms "
+            f"(ratio {per_iteration / t_eval:.2f})"
+        )
+
+    # Cold build: a fresh cache, a fresh calibrator; then loading the same entries from cache.
+    n = args.sizes[0]
+    sample = simulate(model, n, rng)
+    start = {k: sample[k] for k in ("T_ba", "T_et")}
+    os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-cold-")
+    t0 = time.perf_counter()
+    cal = ArmCalibrator(model, backend="compiled")
+    sampled = cal.problem.sample(
+        {
+            "tool": np.hstack(
+                [
+                    sample["T_wb"].transpose(0, 2, 1).reshape(n, 16),
+                    sample["q"],
+                    sample["T_wt"].transpose(0, 2, 1).reshape(n, 16),
+                ]
+            )
+        }
+    )
+    cal.problem.mapped_functions(sampled.shape)
+    cold = time.perf_counter() - t0
+    fresh = ArmCalibrator(model, backend="compiled")
+    t0 = time.perf_counter()
+    fresh.problem.mapped_functions(sampled.shape)
+    load = time.perf_counter() - t0
+    print(
+        f"cold build + C generation + compile (N={n}): {cold:.2f} s; "
+        f"cache load of the same 4 functions: {load * 1e3:.1f} ms "
+        f"(compiled {len(codegen.LAST_BUILD.compiled)}, "
+        f"from cache {len(codegen.LAST_BUILD.loaded_from_cache)})"
+    )
+
+
+if __name__ == "__main__":
+    main()
