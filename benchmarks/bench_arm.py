@@ -102,6 +102,103 @@ def timed(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     return statistics.median(times), out
 
 
+def samples_matrix(sample: dict[str, np.ndarray]) -> np.ndarray:
+    n = len(sample["q"])
+    return np.hstack(
+        [
+            sample["T_wb"].transpose(0, 2, 1).reshape(n, 16),
+            sample["q"],
+            sample["T_wt"].transpose(0, 2, 1).reshape(n, 16),
+        ]
+    )
+
+
+def evaluation_time(
+    cal: ArmCalibrator, sample: dict[str, np.ndarray], start: dict[str, np.ndarray]
+) -> float:
+    """Median time of one compiled evaluation of the gradient and J^T J over all samples."""
+    problem = cal.problem
+    sampled = problem.sample({"tool": samples_matrix(sample)})
+    _, cg, gn, _ = problem.mapped_functions(sampled.shape)["tool"]
+    p = sampled.parameters(problem.layout.nominal_vector(start))
+    nominal, ((D, W, mask),) = problem.split_parameters(p, sampled.shape)
+    x0 = np.zeros(problem.layout.nx)
+    t, _ = timed(lambda: (cg(x0, nominal, D, W, mask), gn(x0, nominal, D, W, mask)), 5)
+    return t
+
+
+def run_size(model: Any, n: int, repeats: int, skip_slow: int, rng: np.random.Generator) -> None:
+    sample = simulate(model, n, rng)
+    truth = {k: sample[k] for k in ("T_ba", "T_et")}
+    start = {k: v @ lie.se3_exp(OFFSET) for k, v in truth.items()}
+    rows: list[tuple[str, float, int, float]] = []
+    sigma: dict[str, np.ndarray] = {}
+    per_iteration = t_eval = float("nan")
+
+    def solve(cal: ArmCalibrator, exact: bool) -> Any:
+        return cal.solve(
+            sample["q"], sample["T_wt"], q_b=sample["q_b"], initial=start, exact_hessian=exact
+        )
+
+    for label, backend, exact in (
+        ("1 casadi_calib compiled", "compiled", False),
+        ("2 casadi_calib VM", "vm", False),
+        ("3 IPOPT exact Hessian", "vm", True),
+    ):
+        if exact and n > skip_slow:
+            continue
+        cal = ArmCalibrator(model, backend=backend)
+        solve(cal, exact)  # builds (and compiles) outside the timing
+        t, out = timed(lambda cal=cal, exact=exact: solve(cal, exact), repeats)
+        if not sigma:
+            sigma = {k: out.result[k].std for k in truth}
+        err = max(
+            float(np.max(np.abs(lie.pose_error(getattr(out, k), truth[k])) / sigma[k]))
+            for k in truth
+        )
+        rows.append((label, t, out.result.iterations, err))
+        if backend == "compiled":
+            per_iteration = out.result.solve_time / max(1, out.result.iterations)
+            t_eval = evaluation_time(cal, sample, start)
+    if n <= skip_slow:
+        t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), 1)
+        err = max(float(np.max(np.abs(lie.pose_error(est[k], truth[k])) / sigma[k])) for k in truth)
+        rows.append(("4 scipy lm + pinocchio FD", t, nfev, err))
+    base = rows[0][1]
+    for label, t, iters, err in rows:
+        print(
+            f"{n:>7} {label:<26} {t:>8.4f}s {iters:>6} {err:>15.2f} {t / base:>10.1f}x", flush=True
+        )
+    print(
+        f"{n:>7}   per Gauss-Newton iteration {per_iteration * 1e3:.2f} ms; one compiled "
+        f"gradient + J^T J evaluation {t_eval * 1e3:.2f} ms "
+        f"(ratio {per_iteration / t_eval:.2f})",
+        flush=True,
+    )
+
+
+def cold_and_cached(model: Any, n: int, rng: np.random.Generator) -> None:
+    """A fresh cache and calibrator (symbolic build, C generation, compile), then a new
+    calibrator loading the same entries from the cache."""
+    data = {"tool": samples_matrix(simulate(model, n, rng))}
+    os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-cold-")
+    t0 = time.perf_counter()
+    cal = ArmCalibrator(model, backend="compiled")
+    cal.problem.mapped_functions(cal.problem.sample(data).shape)
+    cold = time.perf_counter() - t0
+    fresh = ArmCalibrator(model, backend="compiled")
+    shape = fresh.problem.sample(data).shape
+    t0 = time.perf_counter()
+    fresh.problem.mapped_functions(shape)
+    load = time.perf_counter() - t0
+    print(
+        f"cold build + C generation + compile (N={n}): {cold:.2f} s; "
+        f"cache load of the same 4 functions: {load * 1e3:.1f} ms "
+        f"(compiled {len(codegen.LAST_BUILD.compiled)}, "
+        f"from cache {len(codegen.LAST_BUILD.loaded_from_cache)})"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
@@ -123,112 +220,8 @@ def main() -> None:
         f"{'x compiled':>11}"
     )
     for n in args.sizes:
-        sample = simulate(model, n, rng)
-        truth = {k: sample[k] for k in ("T_ba", "T_et")}
-        start = {k: v @ lie.se3_exp(OFFSET) for k, v in truth.items()}
-        rows: list[tuple[str, float, int, float]] = []
-        sigma: dict[str, np.ndarray] = {}
-
-        def ours(backend: str, exact: bool = False) -> Any:
-            cal = ArmCalibrator(model, backend=backend)
-            cal.solve(
-                sample["q"], sample["T_wt"], q_b=sample["q_b"], initial=start, exact_hessian=exact
-            )  # builds (and compiles) outside the timing
-            return cal
-
-        for label, backend, exact in (
-            ("1 casadi_calib compiled", "compiled", False),
-            ("2 casadi_calib VM", "vm", False),
-            ("3 IPOPT exact Hessian", "vm", True),
-        ):
-            if exact and n > args.skip_slow:
-                continue
-            cal = ours(backend, exact)
-            t, out = timed(
-                lambda cal=cal, exact=exact: cal.solve(
-                    sample["q"],
-                    sample["T_wt"],
-                    q_b=sample["q_b"],
-                    initial=start,
-                    exact_hessian=exact,
-                ),
-                args.repeats,
-            )
-            if not sigma:
-                sigma = {k: out.result[k].std for k in truth}
-            err = max(
-                float(np.max(np.abs(lie.pose_error(getattr(out, k), truth[k])) / sigma[k]))
-                for k in truth
-            )
-            rows.append((label, t, out.result.iterations, err))
-            if backend == "compiled":
-                per_iteration = out.result.solve_time / max(1, out.result.iterations)
-                problem = cal.problem
-                sampled = problem.sample(
-                    {
-                        "tool": np.hstack(
-                            [
-                                sample["T_wb"].transpose(0, 2, 1).reshape(n, 16),
-                                sample["q"],
-                                sample["T_wt"].transpose(0, 2, 1).reshape(n, 16),
-                            ]
-                        )
-                    }
-                )
-                _, cg, gn, _ = problem.mapped_functions(sampled.shape)["tool"]
-                nominal, per_term = problem.split_parameters(
-                    sampled.parameters(problem.layout.nominal_vector(start)), sampled.shape
-                )
-                D, W, mask = per_term[0]
-                x0 = np.zeros(problem.layout.nx)
-                t_eval, _ = timed(
-                    lambda: (cg(x0, nominal, D, W, mask), gn(x0, nominal, D, W, mask)), 5
-                )
-        if n <= args.skip_slow:
-            t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), 1)
-            err = max(
-                float(np.max(np.abs(lie.pose_error(est[k], truth[k])) / sigma[k])) for k in truth
-            )
-            rows.append(("4 scipy lm + pinocchio FD", t, nfev, err))
-        base = rows[0][1]
-        for label, t, iters, err in rows:
-            print(f"{n:>7} {label:<26} {t:>8.4f}s {iters:>6} {err:>15.2f} {t / base:>10.1f}x")
-        print(
-            f"{n:>7}   per Gauss-Newton iteration {per_iteration * 1e3:.2f} ms; one compiled "
-            f"gradient + J^T J evaluation {t_eval * 1e3:.2f} ms "
-            f"(ratio {per_iteration / t_eval:.2f})"
-        )
-
-    # Cold build: a fresh cache, a fresh calibrator; then loading the same entries from cache.
-    n = args.sizes[0]
-    sample = simulate(model, n, rng)
-    start = {k: sample[k] for k in ("T_ba", "T_et")}
-    os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-cold-")
-    t0 = time.perf_counter()
-    cal = ArmCalibrator(model, backend="compiled")
-    sampled = cal.problem.sample(
-        {
-            "tool": np.hstack(
-                [
-                    sample["T_wb"].transpose(0, 2, 1).reshape(n, 16),
-                    sample["q"],
-                    sample["T_wt"].transpose(0, 2, 1).reshape(n, 16),
-                ]
-            )
-        }
-    )
-    cal.problem.mapped_functions(sampled.shape)
-    cold = time.perf_counter() - t0
-    fresh = ArmCalibrator(model, backend="compiled")
-    t0 = time.perf_counter()
-    fresh.problem.mapped_functions(sampled.shape)
-    load = time.perf_counter() - t0
-    print(
-        f"cold build + C generation + compile (N={n}): {cold:.2f} s; "
-        f"cache load of the same 4 functions: {load * 1e3:.1f} ms "
-        f"(compiled {len(codegen.LAST_BUILD.compiled)}, "
-        f"from cache {len(codegen.LAST_BUILD.loaded_from_cache)})"
-    )
+        run_size(model, n, args.repeats, args.skip_slow, rng)
+    cold_and_cached(model, args.sizes[0], rng)
 
 
 if __name__ == "__main__":
