@@ -198,26 +198,39 @@ def _rotation_to_quat_xyzw(C: Any) -> Any:
     # Branch by largest 4 q_i^2 - 1 in {tr, 2 C_00 - tr, 2 C_11 - tr, 2 C_22 - tr}.
     sw = 2 * ca.sqrt(ca.fmax(1 + tr, 1e-300))
     candidates.append(
-        (1 + tr, ca.vertcat((C[2, 1] - C[1, 2]) / sw, (C[0, 2] - C[2, 0]) / sw,
-                            (C[1, 0] - C[0, 1]) / sw, sw / 4))
+        (
+            1 + tr,
+            ca.vertcat(
+                (C[2, 1] - C[1, 2]) / sw, (C[0, 2] - C[2, 0]) / sw, (C[1, 0] - C[0, 1]) / sw, sw / 4
+            ),
+        )
     )
     sx = 2 * ca.sqrt(ca.fmax(1 + C[0, 0] - C[1, 1] - C[2, 2], 1e-300))
     candidates.append(
-        (1 + C[0, 0] - C[1, 1] - C[2, 2],
-         ca.vertcat(sx / 4, (C[0, 1] + C[1, 0]) / sx, (C[0, 2] + C[2, 0]) / sx,
-                    (C[2, 1] - C[1, 2]) / sx))
+        (
+            1 + C[0, 0] - C[1, 1] - C[2, 2],
+            ca.vertcat(
+                sx / 4, (C[0, 1] + C[1, 0]) / sx, (C[0, 2] + C[2, 0]) / sx, (C[2, 1] - C[1, 2]) / sx
+            ),
+        )
     )
     sy = 2 * ca.sqrt(ca.fmax(1 - C[0, 0] + C[1, 1] - C[2, 2], 1e-300))
     candidates.append(
-        (1 - C[0, 0] + C[1, 1] - C[2, 2],
-         ca.vertcat((C[0, 1] + C[1, 0]) / sy, sy / 4, (C[1, 2] + C[2, 1]) / sy,
-                    (C[0, 2] - C[2, 0]) / sy))
+        (
+            1 - C[0, 0] + C[1, 1] - C[2, 2],
+            ca.vertcat(
+                (C[0, 1] + C[1, 0]) / sy, sy / 4, (C[1, 2] + C[2, 1]) / sy, (C[0, 2] - C[2, 0]) / sy
+            ),
+        )
     )
     sz = 2 * ca.sqrt(ca.fmax(1 - C[0, 0] - C[1, 1] + C[2, 2], 1e-300))
     candidates.append(
-        (1 - C[0, 0] - C[1, 1] + C[2, 2],
-         ca.vertcat((C[0, 2] + C[2, 0]) / sz, (C[1, 2] + C[2, 1]) / sz, sz / 4,
-                    (C[1, 0] - C[0, 1]) / sz))
+        (
+            1 - C[0, 0] - C[1, 1] + C[2, 2],
+            ca.vertcat(
+                (C[0, 2] + C[2, 0]) / sz, (C[1, 2] + C[2, 1]) / sz, sz / 4, (C[1, 0] - C[0, 1]) / sz
+            ),
+        )
     )
     best_key, best_q = candidates[0]
     for key, q in candidates[1:]:
@@ -304,7 +317,7 @@ def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
         core = _numpy_core_shape(shape)
         if a.shape == (shape[0], 1) and shape[1] == 1:
             a = a[:, 0]
-        if a.ndim < len(core) or a.shape[a.ndim - len(core):] != core or a.ndim > len(core) + 1:
+        if a.ndim < len(core) or a.shape[a.ndim - len(core) :] != core or a.ndim > len(core) + 1:
             raise InputError(
                 f"{name}: expected an array of shape {core} or (N, *{core}), got {a.shape}"
             )
@@ -500,6 +513,31 @@ def rotation_to_rpy(C: Matrix) -> Matrix:
     where Pinocchio sets roll to 0 and loses up to 1e-3 rad, roll keeps its value from
     ``atan2(C_21, C_22)`` and yaw absorbs the rest, so the round trip stays exact."""
     return _dispatch("rotation_to_rpy", C)
+
+
+def as_transforms(T: Any, what: str, count: int | None = None, *, batch: bool = True) -> np.ndarray:
+    """``T`` as a checked float array of transforms, (N, 4, 4) (or (4, 4) with ``batch=False``).
+
+    Raises :class:`~casadi_calib.errors.InputError` naming ``what`` when the shape is wrong,
+    ``count`` poses were expected and another number came, or a matrix is not a rigid transform
+    (non-finite, bottom row not ``[0, 0, 0, 1]``, rotation not orthonormal)."""
+    arr = np.asarray(T, dtype=float)
+    expected = (4, 4) if not batch else (count if count is not None else "N", 4, 4)
+    if (not batch and arr.shape != (4, 4)) or (
+        batch
+        and (
+            arr.ndim != 3
+            or arr.shape[1:] != (4, 4)
+            or (count is not None and arr.shape[0] != count)
+        )
+    ):
+        raise InputError(f"{what} must have shape {expected}, got {arr.shape}")
+    try:
+        _check_finite("se3", [arr])
+        _check_transforms("se3", arr)
+    except InputError as err:
+        raise InputError(f"{what}: {str(err).removeprefix('se3: ')}") from err
+    return arr
 
 
 def transform(C: Matrix, r: Matrix) -> Matrix:

@@ -130,18 +130,6 @@ def _flat(T: np.ndarray) -> np.ndarray:
     return T.transpose(0, 2, 1).reshape(len(T), 16)
 
 
-def _poses(T: Any, what: str, n: int | None = None) -> np.ndarray:
-    arr = np.asarray(T, dtype=float)
-    if arr.ndim != 3 or arr.shape[1:] != (4, 4) or (n is not None and arr.shape[0] != n):
-        want = f"({n}, 4, 4)" if n is not None else "(N, 4, 4)"
-        raise InputError(f"{what} must have shape {want}, got {arr.shape}")
-    try:
-        lie.se3_inverse(arr)
-    except InputError as err:
-        raise InputError(f"{what}: {err}") from err
-    return arr
-
-
 def _as_block(name: str, value: Any, known: bool) -> SE3Block:
     if isinstance(value, SE3Block):
         if value.name != name:
@@ -302,11 +290,11 @@ class ArmCalibrator:
                 f"({', '.join(coordinate_names(self.model))}); got shape {Q.shape}"
             )
         n = len(Q)
-        T_meas = _poses(T_wt, "T_wt", n)
+        T_meas = lie.as_transforms(T_wt, "T_wt", n)
         if T_wb is not None and q_b is not None:
             raise InputError("give the base as T_wb or as q_b, not both")
         if T_wb is not None:
-            base = _poses(T_wb, "T_wb", n)
+            base = lie.as_transforms(T_wb, "T_wb", n)
         elif q_b is not None:
             base = planar_base(q_b)
             if len(base) != n:

@@ -60,15 +60,9 @@ as 1 / span) and a warning is issued."""
 
 
 def _poses(T: Any, what: str, minimum: int) -> np.ndarray:
-    arr = np.asarray(T, dtype=float)
-    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
-        raise InputError(f"{what} must be an (N, 4, 4) array of poses, got shape {arr.shape}")
+    arr = lie.as_transforms(T, what)
     if arr.shape[0] < minimum:
         raise DataError(f"{what}: needs at least {minimum} poses, got {arr.shape[0]}")
-    try:
-        lie.se3_inverse(arr)
-    except InputError as err:
-        raise InputError(f"{what}: {err}") from err
     return arr
 
 

@@ -39,14 +39,7 @@ def adjoint(T: np.ndarray) -> np.ndarray:
 
 def check_transform(T: Any, what: str) -> np.ndarray:
     """``T`` as a checked (4, 4) array; :class:`InputError` naming ``what`` otherwise."""
-    arr = np.asarray(T, dtype=float)
-    if arr.shape != (4, 4):
-        raise InputError(f"{what} must be a 4x4 transform, got shape {arr.shape}")
-    try:
-        lie.se3_inverse(arr)
-    except InputError as err:
-        raise InputError(f"{what}: {err}") from err
-    return arr
+    return lie.as_transforms(T, what, batch=False)
 
 
 def check_covariance(cov: Any, n: int, what: str) -> np.ndarray:
