@@ -1,8 +1,10 @@
 """casadi_calib: calibrate mobile manipulators tracked by motion capture."""
 
 from casadi_calib.constraints import Constraint
-from casadi_calib.errors import CalibError
+from casadi_calib.errors import CalibError, SpecError
+from casadi_calib.io.spec import ProblemSpec, load_problem
 from casadi_calib.parameters import Prior, SE3Block, SO3Block, VectorBlock
+from casadi_calib.pipeline import Solved, solve_problem
 from casadi_calib.problem import Problem
 from casadi_calib.residuals import Noise, Observations, Residual, cauchy, huber
 from casadi_calib.result import Result
@@ -17,13 +19,18 @@ __all__ = [
     "Observations",
     "Prior",
     "Problem",
+    "ProblemSpec",
     "Residual",
     "Result",
     "SE3Block",
     "SO3Block",
+    "Solved",
+    "SpecError",
     "VectorBlock",
     "__version__",
     "cauchy",
     "huber",
+    "load_problem",
     "solve",
+    "solve_problem",
 ]

@@ -1,16 +1,36 @@
 """The ``casadi-calib`` command.
 
-Exit codes: 0 success, 1 a calibration or its data failed, 2 usage error.
+    casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
+    casadi-calib check FILE...
+    casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib demo
+
+Exit codes: 0 success, 1 a calibration or its data failed, 2 usage error. Bad input is one line
+on stderr naming the file and key or topic at fault, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
+
+KINDS = ("base_yaw", "base_centre", "base", "arm", "force")
+
+
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
+    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -20,6 +40,32 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"casadi-calib {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    solve = sub.add_parser(
+        "solve",
+        help="solve problem files (dependencies first); one result folder per problem",
+        description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
+        "result.json. Exit code 0 when every problem solved, 1 otherwise.",
+    )
+    solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
+    solve.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+                       help="where the result folders go (default: ./results)")
+    solve.add_argument("--jobs", type=_jobs, default=1, metavar="N",
+                       help="problems solved in parallel (default 1)")
+    solve.add_argument("--json", action="store_true",
+                       help="print the outcome of every problem as JSON instead of a table")
+    check = sub.add_parser(
+        "check", help="validate problem files and open their recordings, without solving"
+    )
+    check.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
+    simulate = sub.add_parser(
+        "simulate",
+        help="simulate a recording and write the problem file that solves it, with its truth",
+    )
+    simulate.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
+    simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument("--format", default="ros1", choices=("ros1", "sqlite3", "mcap"),
+                          help="bag format (default ros1)")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -27,6 +73,45 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--samples", type=int, default=100, help="random configurations to check")
     demo.add_argument("--seed", type=int, default=0, help="random seed")
     return parser
+
+
+def _solve(args: argparse.Namespace) -> int:
+    from casadi_calib.batch import print_progress, run_batch, summary_table
+
+    outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
+    ok = all(o.status == "ok" for o in outcomes)
+    if args.json:
+        print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
+    else:
+        print(summary_table(outcomes))
+    return 0 if ok else 1
+
+
+def _check(args: argparse.Namespace) -> int:
+    from casadi_calib.batch import load_batch
+    from casadi_calib.check import check_data
+
+    specs, failed = load_batch(args.files)
+    for outcome in failed:
+        print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
+    bad = len(failed)
+    for spec in specs:
+        try:
+            print(f"{spec.path}: ok ({spec.kind}; {check_data(spec)})")
+        except CalibError as err:
+            bad += 1
+            print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from casadi_calib.scenarios import write_examples
+
+    written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format)
+    for path in written:
+        print(path)
+    print(f"solve with: casadi-calib solve {written[-1]}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -37,13 +122,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        if args.command == "solve":
+            return _solve(args)
+        if args.command == "check":
+            return _check(args)
+        if args.command == "simulate":
+            return _simulate(args)
         if args.command == "demo":
             from casadi_calib.demo import run_demo
 
             return run_demo(samples=args.samples, seed=args.seed)
     except CalibError as err:
-        print(f"casadi-calib: error: {err}", file=sys.stderr)
+        print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("casadi-calib: interrupted", file=sys.stderr)
+        return 130
     parser.error(f"unknown command {args.command!r}")
     return 2
 

@@ -48,3 +48,15 @@ class SolveFailed(CalibError):
 
 class IdentifiabilityWarning(UserWarning):
     """The data cannot determine some parameter directions; the result names them."""
+
+
+class SpecError(InputError):
+    """A problem file is invalid; ``path``, ``key`` (dotted) and ``line`` say where."""
+
+    def __init__(
+        self, message: str, *, path: Any = None, key: str | None = None, line: int | None = None
+    ) -> None:
+        super().__init__(message)
+        self.path = path
+        self.key = key
+        self.line = line

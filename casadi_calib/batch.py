@@ -1,0 +1,302 @@
+"""Batch solves: many problem files, dependencies first, one folder of results per problem.
+
+    outcomes = run_batch(["problems/arm.toml", "problems/force.toml"], out=Path("results"))
+
+Every file is validated first; a file that fails validation, whose data are bad or whose solve
+fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
+whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
+output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
+temporary name and swapped in by rename, so an existing result folder is never half-overwritten.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import multiprocessing
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from casadi_calib import __version__
+from casadi_calib.errors import CalibError
+from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.outputs import atomic_write
+from casadi_calib.pipeline import Solved, solve_problem
+
+RESULT_FORMAT = "casadi_calib.result/1"
+
+
+@dataclass
+class Outcome:
+    """What happened to one problem file: ``status`` is ``"ok"`` or ``"failed"`` (``error``
+    then says why, in one line); ``folder`` is the result folder of a solved problem."""
+
+    file: Path
+    name: str
+    kind: str
+    status: str
+    error: str = ""
+    folder: Path | None = None
+    time_s: float = 0.0
+    headline: str = ""
+    exports: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "file": str(self.file),
+            "name": self.name,
+            "kind": self.kind,
+            "status": self.status,
+            "error": self.error or None,
+            "folder": None if self.folder is None else str(self.folder),
+            "time_s": round(self.time_s, 3),
+            "headline": self.headline,
+            "warnings": self.warnings,
+        }
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
+    """``result.json``: see ``docs/problem-files.md`` for the meaning of each entry."""
+    spec = solved.spec
+    return {
+        "format": RESULT_FORMAT,
+        "casadi_calib": __version__,
+        "problem": spec.name,
+        "kind": spec.kind,
+        "file": str(spec.path),
+        "status": "ok",
+        "inputs": [
+            {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
+            for p in spec.input_files()
+        ],
+        "uses": {role: str(p) for role, p in spec.uses.items()},
+        "samples": solved.samples,
+        "estimates": solved.estimates,
+        "solves": {name: r.as_dict() for name, r in solved.results.items()},
+        "warnings": solved.warnings,
+        "outputs": list(outputs),
+        "time_s": solved.time_s,
+    }
+
+
+def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
+    """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in by rename;
+    on any error the existing folder stays as it was."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+    try:
+        fill(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        # mkdtemp and the atomic writers' temporary files are private (0700, 0600).
+        os.chmod(tmp, 0o777 & ~umask)
+        for child in tmp.iterdir():
+            os.chmod(child, 0o666 & ~umask)
+        if folder.exists():
+            old = Path(
+                tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent)
+            )
+            os.replace(folder, old / folder.name)
+            os.replace(tmp, folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder
+
+
+def headline(solved: Solved) -> str:
+    """The main estimates in one line (mm and deg) for the summary table."""
+    e = solved.estimates
+    parts = []
+    if "theta_vb" in e:
+        t = e["theta_vb"]
+        parts.append(f"theta_vb {_deg(t['value'])} ± {_deg(t['std'])} deg")
+    if "r_v_bv" in e:
+        v, s = e["r_v_bv"]["value"], e["r_v_bv"]["std"]
+        parts.append("r_v_bv x,y " + ", ".join(f"{1e3 * v[c]:+.2f}" for c in "xy")
+                     + " ± " + "/".join(_mm(s[c]) for c in "xy") + " mm")
+    for name in ("T_ba", "T_et"):
+        if name in e:
+            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e[name]["xyz"])
+            parts.append(f"{name} xyz [{xyz}] mm")
+    if "tilt" in e:
+        parts.append(f"tilt {_deg(e['tilt']['value'])} ± {_deg(e['tilt']['std'])} deg")
+    return "; ".join(parts)
+
+
+def _deg(v: float | None) -> str:
+    return "inf" if v is None else f"{57.29577951308232 * v:.4f}"
+
+
+def _mm(v: float | None) -> str:
+    return "inf" if v is None else f"{1e3 * v:.2f}"
+
+
+def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:
+    """One problem, in a worker or in-process; errors become a failed :class:`Outcome`."""
+    try:
+        solved = solve_problem(spec, uses)
+        folder = out / spec.name
+
+        def fill(tmp: Path) -> None:
+            names = solved.write(tmp)
+            text = json.dumps(result_document(solved, names), indent=1, allow_nan=False)
+            atomic_write(tmp / "result.json", text + "\n")
+
+        write_folder(folder, fill)
+    except CalibError as err:
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
+    except Exception as err:  # a bug, not bad input: still one line, and the others go on
+        message = f"internal error (please report): {type(err).__name__}: {err}"
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    return Outcome(
+        spec.path, spec.name, spec.kind, "ok", "", folder, solved.time_s, headline(solved),
+        solved.exports, solved.warnings,
+    )
+
+
+def _one_line(err: object) -> str:
+    return " ".join(str(err).split())
+
+
+def load_batch(paths: Sequence[str | Path]) -> tuple[list[ProblemSpec], list[Outcome]]:
+    """Validate ``paths`` and the problems they use: specs in dependency order, and failures."""
+    specs: dict[Path, ProblemSpec] = {}
+    failed: dict[Path, Outcome] = {}
+
+    for raw in paths:
+        path = Path(str(Path(raw).resolve()))
+        try:
+            tree = load_problems([path])
+        except CalibError as err:
+            failed[path] = Outcome(path, path.stem, "?", "failed", _one_line(err))
+            continue
+        for p, spec in tree.items():
+            specs.setdefault(p, spec)
+    names: dict[str, Path] = {}
+    for spec in list(specs.values()):
+        if spec.name in names and names[spec.name] != spec.path:
+            failed[spec.path] = Outcome(
+                spec.path, spec.name, spec.kind, "failed",
+                f"{spec.path}: name {spec.name!r} is also the name of {names[spec.name]}: "
+                "their result folders would collide",
+            )
+            del specs[spec.path]
+        names.setdefault(spec.name, spec.path)
+    return list(specs.values()), list(failed.values())
+
+
+def run_batch(
+    paths: Sequence[str | Path],
+    out: Path,
+    *,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[Outcome]:
+    """Validate, order and solve every problem; one :class:`Outcome` per problem file given or
+    used, in the order they finished validation (failures first) and solving."""
+    say = progress or (lambda _message: None)
+    specs, outcomes = load_batch(paths)
+    done: dict[Path, Outcome] = {o.file: o for o in outcomes}
+    pending = list(specs)
+    total = len(specs)
+    running: dict[Future[Outcome], ProblemSpec] = {}
+    pool = (
+        ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+        if jobs > 1 and total > 1
+        else None
+    )
+    started = 0
+    try:
+        while pending or running:
+            for spec in list(pending):
+                deps = [done.get(p) for p in spec.uses.values()]
+                if any(d is None for d in deps):
+                    continue
+                pending.remove(spec)
+                broken = [d for d in deps if d is not None and d.status != "ok"]
+                if broken:
+                    outcome = Outcome(
+                        spec.path, spec.name, spec.kind, "failed",
+                        f"{spec.path}: not solved: it uses {broken[0].name}, which failed",
+                    )
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    continue
+                uses = {role: done[p].exports for role, p in spec.uses.items()}
+                started += 1
+                say(f"[{started}/{total}] solving {spec.name} ({spec.kind}, {spec.path.name})")
+                if pool is None:
+                    outcome = _solve_and_write(spec, uses, out)
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    say(_status_line(outcome))
+                else:
+                    running[pool.submit(_solve_and_write, spec, uses, out)] = spec
+            if running:
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for future in finished:
+                    spec = running.pop(future)
+                    try:
+                        outcome = future.result()
+                    except Exception as err:  # a worker died (out of memory, killed)
+                        outcome = Outcome(spec.path, spec.name, spec.kind, "failed",
+                                          f"{spec.path}: worker failed: {err}")
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    say(_status_line(outcome))
+            elif pending and not any(all(p in done for p in s.uses.values()) for s in pending):
+                break  # load_batch rejects cycles, so this does not happen; never spin
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    return outcomes
+
+
+def _status_line(outcome: Outcome) -> str:
+    if outcome.status == "ok":
+        return f"      {outcome.name}: ok in {outcome.time_s:.1f} s"
+    return f"      {outcome.name}: FAILED"
+
+
+def summary_table(outcomes: Sequence[Outcome]) -> str:
+    """The batch as a short table, then one error line per failed problem."""
+    rows = [("problem", "kind", "status", "time", "result")]
+    for o in outcomes:
+        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if o.status == "ok" else "-",
+                     o.headline if o.status == "ok" else "see error below"))
+    widths = [max(len(r[k]) for r in rows) for k in range(4)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
+             for r in rows]
+    for o in outcomes:
+        for w in o.warnings:
+            lines.append(f"warning: {o.name}: {_one_line(w)}")
+    for o in outcomes:
+        if o.status != "ok":
+            lines.append(f"error: {o.error}")
+    return "\n".join(lines)
+
+
+def print_progress(message: str) -> None:
+    with contextlib.suppress(OSError):
+        print(f"casadi-calib: {message}", file=sys.stderr, flush=True)

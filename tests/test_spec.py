@@ -1,0 +1,183 @@
+"""Problem files: every bundled one validates; each kind of mistake is one error naming the
+file, the key, its line and what was expected."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from casadi_calib import load_problem
+from casadi_calib.errors import SpecError
+from casadi_calib.io.spec import find_line
+
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+URDF = Path(__file__).resolve().parents[1] / "casadi_calib" / "data" / "mobile_ur10.urdf"
+
+
+@pytest.fixture
+def bag(tmp_path: Path) -> Path:
+    path = tmp_path / "rec.bag"
+    path.write_bytes(b"")
+    return path
+
+
+def write(tmp_path: Path, text: str, name: str = "p.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+FORCE = """kind = "force"
+[data]
+bags = ["rec.bag"]
+wrench_topic = "/ft"
+[options]
+mass_kg = 2.0
+"""
+
+ARM = f"""kind = "arm"
+[data]
+bags = ["rec.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/tool/tool"
+[robot]
+urdf = "{URDF}"
+"""
+
+
+@pytest.mark.parametrize("path", sorted(PROBLEMS.glob("*.toml")), ids=lambda p: p.stem)
+def test_bundled_problems_validate(path: Path) -> None:
+    spec = load_problem(path)
+    assert spec.name == path.stem
+    assert all(p.is_absolute() and p.exists() for ps in spec.bags.values() for p in ps)
+
+
+def test_bundled_arm_problem_says_what_it_uses() -> None:
+    spec = load_problem(PROBLEMS / "arm.toml")
+    assert spec.uses == {"base": PROBLEMS / "base.toml"}
+    assert spec.urdf == URDF
+    (c,) = spec.constraints
+    assert c.target == "T_ba.z" and c.lower == c.upper
+
+
+def test_relative_bag_paths_resolve_against_the_file(tmp_path: Path, bag: Path) -> None:
+    (tmp_path / "sub").mkdir()
+    path = write(tmp_path / "sub", FORCE.replace('"rec.bag"', '"../rec.bag"'))
+    assert load_problem(path).bags["bags"] == (bag.resolve(),)
+
+
+def error(path: Path) -> str:
+    with pytest.raises(SpecError) as info:
+        load_problem(path)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+@pytest.mark.parametrize(
+    ("edit", "expected"),
+    [
+        (lambda t: t + "colour = 3\n", ":7: options.colour: unknown key; known keys: "),
+        (lambda t: t.replace("mass_kg = 2.0", 'mass_kg = "two"'),
+         ":6: options.mass_kg: expected a number, got string 'two'"),
+        (lambda t: t.replace("mass_kg = 2.0", "mass_kg = -1"),
+         ":6: options.mass_kg: expected a positive number, got -1.0"),
+        (lambda t: t.replace("mass_kg = 2.0\n", ""), "options.mass_kg: missing: the hanging mass"),
+        (lambda t: t.replace('"rec.bag"', '"missing.bag"'),
+         ":3: data.bags: 'missing.bag': no such file"),
+        (lambda t: t.replace('kind = "force"', 'kind = "forse"'),
+         ":1: kind: expected one of base_yaw, base_centre, base, arm, force, got 'forse'"),
+        (lambda t: t.replace('kind = "force"\n', ""), "kind: missing: one of base_yaw"),
+        (lambda t: t.replace('bags = ["rec.bag"]', 'bags = "rec.bag"'),
+         ":3: data.bags: expected a list of strings, got string 'rec.bag'"),
+        (lambda t: t + "[data.static]\ndwell = 2\n", ":8: data.static.dwell: unknown key"),
+        (lambda t: t + "[noise]\nloss = \"l1\"\n",
+         ":8: noise.loss: expected one of squared, huber, cauchy, got 'l1'"),
+        (lambda t: t + "[[constraints]]\ntarget = \"T_ba.z\"\nequals = 1\n",
+         "constraints: a force problem takes no constraints"),
+        (lambda t: t + "[outputs]\nfiles = [\"zero_pose.yaml\"]\n",
+         "outputs.files: 'zero_pose.yaml': a force problem writes force.yaml"),
+        (lambda t: t + "[uses]\nbase = \"b.toml\"\n",
+         ":8: uses.base: unknown dependency; a force problem uses none"),
+        (lambda t: t.replace("[options]", "[options\n"), "not valid TOML"),
+    ],
+)
+def test_each_mistake_is_one_error_with_file_key_and_line(
+    tmp_path: Path, bag: Path, edit: object, expected: str
+) -> None:
+    path = write(tmp_path, edit(FORCE))  # type: ignore[operator]
+    message = error(path)
+    assert message.startswith(str(path)), message
+    assert expected in message, message
+
+
+def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
+    path = write(tmp_path, ARM + 'ee = "flange"\n')
+    assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
+    path = write(tmp_path, ARM + 'joints = ["elbow"]\n')
+    assert "robot.joints: ['elbow'] not in mobile_ur10.urdf" in error(path)
+    path = write(tmp_path, ARM.replace(str(URDF), "robot.urdf"))
+    assert ":7: robot.urdf: 'robot.urdf': no such file" in error(path)
+
+
+@pytest.mark.parametrize(
+    ("constraint", "expected"),
+    [
+        ('target = "T_ba.w"\nequals = 1', "constraints.target: 'T_ba.w': expected T_ba or T_et"),
+        ('target = "T_ba.z"', "constraints.target: T_ba.z: needs equals, lower or upper"),
+        ('target = "T_ba.z"\nequals = 1\nlower = 0', "give equals, or lower and/or upper"),
+        ('target = "T_ba.z"\nlower = 2\nupper = 1', "T_ba.z: lower 2.0 is above upper 1.0"),
+        ('target = "T_ba.z"\nequal = 1', "constraints.equal: unknown key"),
+    ],
+)
+def test_constraint_mistakes(tmp_path: Path, bag: Path, constraint: str, expected: str) -> None:
+    path = write(tmp_path, ARM + f"[[constraints]]\n{constraint}\n")
+    assert expected in error(path)
+
+
+def test_parameter_mistakes(tmp_path: Path, bag: Path) -> None:
+    path = write(tmp_path, ARM + "[parameters.T_ba]\nfixed = [\"w\"]\n")
+    assert ":9: parameters.T_ba.fixed: unknown component 'w'" in error(path)
+    path = write(tmp_path, ARM + "[parameters.T_ba]\nxyz = [1, 2]\n")
+    assert "parameters.T_ba.xyz: expected a list of 3 numbers" in error(path)
+    path = write(tmp_path, ARM + "[parameters.T_ab]\nfixed = []\n")
+    assert "parameters.T_ab: unknown key; known keys: T_ba, T_et" in error(path)
+    path = write(tmp_path, ARM + "[parameters.T_et]\nprior_sigma = { x = 0 }\n")
+    assert "parameters.T_et.prior_sigma.x: expected a positive number, got integer 0" in error(path)
+
+
+def test_dependencies_are_checked(tmp_path: Path, bag: Path) -> None:
+    write(tmp_path, FORCE, "force.toml")
+    arm = write(tmp_path, ARM.replace("[data]", '[uses]\nbase = "force.toml"\n[data]'))
+    assert "data.base_topic: missing: [uses] base needs the base's Vicon topic" in error(arm)
+    arm = write(tmp_path, ARM.replace(
+        "[data]", '[uses]\nbase = "force.toml"\n[data]\nbase_topic = "/vicon/base/base"'
+    ))
+    assert f"{arm}:3: uses.base: force.toml is a force problem, expected base or base_centre" in (
+        error(arm)
+    )
+    arm = write(tmp_path, ARM.replace("[data]", '[uses]\nbase = "nope.toml"\n[data]'))
+    assert ":3: uses.base: 'nope.toml': no such file" in error(arm)
+
+
+def test_dependency_cycles_are_named(tmp_path: Path, bag: Path) -> None:
+    centre = """kind = "base_centre"
+[data]
+rotation_bags = ["rec.bag"]
+base_topic = "/b"
+[uses]
+yaw = "yaw.toml"
+"""
+    # only a base_centre uses a base_yaw, which uses nothing: a cycle is a file naming itself
+    looped = write(tmp_path, centre.replace("yaw.toml", "loop.toml"), "loop.toml")
+    assert "dependency cycle loop.toml -> loop.toml" in error(looped)
+
+
+def test_find_line() -> None:
+    text = 'kind = "arm"\n[data]\nbags = []\n[[constraints]]\ntarget = "x"\n'
+    assert find_line(text, "", "kind") == 1
+    assert find_line(text, "data", "bags") == 3
+    assert find_line(text, "constraints", "target") == 5
+    assert find_line(text, "data", "") == 2
+    assert find_line(text, "data", "nothing") is None
