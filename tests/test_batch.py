@@ -1,0 +1,88 @@
+"""The batch runner and the Python API: dependencies, parallel jobs, atomic result folders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import casadi_calib
+from casadi_calib.batch import load_batch, run_batch, write_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "problems"
+
+
+def test_load_problem_and_solve_it_in_python() -> None:
+    spec = casadi_calib.load_problem(PROBLEMS / "base_centre.toml")
+    assert spec.kind == "base_centre" and spec.uses["yaw"] == PROBLEMS / "base_yaw.toml"
+    solved = casadi_calib.solve_problem(spec)  # solves base_yaw first
+    result = solved.results["centre"]
+    assert isinstance(result, casadi_calib.Result)
+    assert result["r_v_bv"].fixed == ("z",)
+    assert "zero_pose" in solved.estimates and "zero_pose" in solved.exports
+
+
+def test_dependencies_come_first_and_a_failed_one_stops_its_dependents(tmp_path: Path) -> None:
+    specs, failed = load_batch([PROBLEMS / "arm.toml"])
+    assert [s.name for s in specs] == ["base", "arm"] and not failed
+    base = (PROBLEMS / "base.toml").read_text().replace(
+        '"recordings/', f'"{PROBLEMS}/recordings/'
+    ).replace('base_topic = "/vicon/base/base"', 'base_topic = "/vicon/nobody/nobody"')
+    (tmp_path / "base.toml").write_text(base)
+    arm = (PROBLEMS / "arm.toml").read_text().replace(
+        '"recordings/', f'"{PROBLEMS}/recordings/'
+    ).replace('"../casadi_calib', f'"{ROOT}/casadi_calib')
+    (tmp_path / "arm.toml").write_text(arm)
+    outcomes = run_batch([tmp_path / "arm.toml"], tmp_path / "out")
+    by_name = {o.name: o for o in outcomes}
+    assert by_name["base"].status == "failed" and "/vicon/nobody/nobody" in by_name["base"].error
+    assert by_name["arm"].error == (
+        f"{tmp_path / 'arm.toml'}: not solved: it uses base, which failed"
+    )
+
+
+def test_parallel_jobs_give_the_same_results(tmp_path: Path) -> None:
+    files = [PROBLEMS / "base_yaw.toml", PROBLEMS / "force.toml", PROBLEMS / "base_centre.toml"]
+    serial = run_batch(files, tmp_path / "serial")
+    parallel = run_batch(files, tmp_path / "parallel", jobs=2)
+    assert all(o.status == "ok" for o in serial + parallel), [o.error for o in parallel]
+    for name in ("base_yaw", "force", "base_centre"):
+        a = json.loads((tmp_path / "serial" / name / "result.json").read_text())["estimates"]
+        b = json.loads((tmp_path / "parallel" / name / "result.json").read_text())["estimates"]
+        assert a == b
+
+
+def test_duplicate_names_are_refused(tmp_path: Path) -> None:
+    text = (PROBLEMS / "force.toml").read_text().replace('"recordings/', f'"{PROBLEMS}/recordings/')
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "force.toml").write_text(text)
+    specs, failed = load_batch([PROBLEMS / "force.toml", tmp_path / "a" / "force.toml"])
+    assert len(specs) == 1
+    (outcome,) = failed
+    assert "name 'force' is also the name of" in outcome.error
+
+
+def test_result_folder_is_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
+    folder = tmp_path / "out" / "arm"
+
+    def fill(text: str) -> object:
+        def write(tmp: Path) -> None:
+            (tmp / "a.txt").write_text(text)
+            (tmp / "b.txt").write_text(text)
+
+        return write
+
+    write_folder(folder, fill("old"))  # type: ignore[arg-type]
+
+    def broken(tmp: Path) -> None:
+        (tmp / "a.txt").write_text("new")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_folder(folder, broken)
+    assert {p.name: p.read_text() for p in folder.iterdir()} == {"a.txt": "old", "b.txt": "old"}
+    write_folder(folder, fill("new"))  # type: ignore[arg-type]
+    assert {p.name: p.read_text() for p in folder.iterdir()} == {"a.txt": "new", "b.txt": "new"}
+    assert [p.name for p in folder.parent.iterdir()] == ["arm"]  # no temporary folders left

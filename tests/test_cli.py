@@ -1,0 +1,196 @@
+"""``casadi-calib solve | check | simulate`` as a user runs them (subprocesses).
+
+Statistical checks: every estimate of a bundled problem is within 4 reported sigma of the
+simulator's truth (per component of the perturbation ``xi = log(T_est^-1 T_true)`` for
+transforms); the engine's sigmas come from the noise model in the problem file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "problems"
+BUNDLED = sorted(PROBLEMS.glob("*.toml"))
+
+
+def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.run(
+        [sys.executable, "-m", "casadi_calib.cli", *args], capture_output=True, text=True,
+        timeout=300, check=False, cwd=cwd, env=env,
+    )
+
+
+def no_traceback(result: subprocess.CompletedProcess[str]) -> None:
+    assert "Traceback" not in result.stderr + result.stdout, result.stderr
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    out = tmp_path_factory.mktemp("results")
+    result = run_cli("solve", *map(str, BUNDLED), "--out", str(out), "--json")
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out, json.loads(result.stdout)
+
+
+def truth(name: str) -> dict[str, Any]:
+    return dict(json.loads((PROBLEMS / f"{name}.truth.json").read_text())["expected"])
+
+
+def estimates(out: Path, name: str) -> dict[str, Any]:
+    doc = json.loads((out / name / "result.json").read_text())
+    assert doc["status"] == "ok" and doc["problem"] == name
+    return dict(doc["estimates"])
+
+
+def within(value: float, expected: float, std: float | None, what: str) -> None:
+    assert std is not None and std > 0, what
+    assert abs(value - expected) < 4 * std, f"{what}: {value} vs {expected} ({std})"
+
+
+def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, report = solved
+    assert report["ok"] is True
+    names = {p["name"] for p in report["problems"]}
+    assert names == {p.stem for p in BUNDLED}
+    expected_files = {
+        "base_yaw": {"calibration.yaml"},
+        "base_centre": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
+        "base": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
+        "arm": {"calibration.yaml", "urdf_origins.xml"},
+        "force": {"force.yaml"},
+    }
+    for name, files in expected_files.items():
+        present = {p.name for p in (out / name).iterdir()}
+        assert present == files | {"result.json"}, name
+        doc = json.loads((out / name / "result.json").read_text())
+        assert set(doc["outputs"]) == files
+        assert all(len(i["sha256"]) == 64 for i in doc["inputs"])
+        assert doc["inputs"][0]["path"] == str(PROBLEMS / f"{name}.toml")
+        for solve in doc["solves"].values():
+            assert solve["status"] == "Solve_Succeeded"
+            assert solve["identifiability"]["determined"] is True
+
+
+def test_base_results_agree_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = solved
+    for name in ("base", "base_yaw"):
+        e, t = estimates(out, name), truth(name)
+        within(e["theta_vb"]["value"], t["theta_vb"], e["theta_vb"]["std"], f"{name} theta_vb")
+    for name in ("base", "base_centre"):
+        e, t = estimates(out, name), truth(name)
+        for k, c in enumerate("xy"):
+            r = e["r_v_bv"]
+            within(r["value"][c], t["r_v_bv"][k], r["std"][c], f"{name} r_v_bv.{c}")
+        # the zero pose is T_vb^-1; its translation is what vicon_bridge is given
+        zero = np.asarray(e["zero_pose"]["position"])
+        expected = lie.se3_inverse(np.asarray(t["T_vb"]))[:3, 3]
+        std = np.array([e["zero_pose"]["std"][c] for c in "xy"])
+        assert np.all(np.abs(zero[:2] - expected[:2]) < 4 * std)
+
+
+def test_arm_results_agree_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = solved
+    e, t = estimates(out, "arm"), truth("arm")
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"]))
+                                    @ np.asarray(t[name]))).ravel()
+        std = np.array([e[name]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
+        # T_ba.z is held by the constraint: its std may be ~0, the truth is met to 1e-9 m
+        assert np.all(np.abs(xi) < 4 * std + 1e-6), (name, xi / std)
+
+
+def test_known_base_height_holds_in_the_result(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = solved
+    text = (PROBLEMS / "arm.toml").read_text()
+    (line,) = [ln for ln in text.splitlines() if ln.startswith("equals")]
+    height = float(line.split("=")[1])
+    assert abs(estimates(out, "arm")["T_ba"]["xyz"][2] - height) < 1e-7
+    assert f'xyz: "{estimates(out, "arm")["T_ba"]["xyz"][0]!r}' in (
+        out / "arm" / "calibration.yaml"
+    ).read_text()
+
+
+def test_force_tilt_agrees_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = solved
+    e = estimates(out, "force")
+    within(e["tilt"]["value"], truth("force")["tilt"], e["tilt"]["std"], "tilt")
+
+
+def test_a_broken_file_does_not_stop_the_others(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.toml"
+    broken.write_text('kind = "force"\n[data]\nbags = ["missing.bag"]\nwrench_topic = "/ft"\n')
+    files = [str(PROBLEMS / "base_yaw.toml"), str(broken), str(PROBLEMS / "force.toml")]
+    result = run_cli("solve", *files, "--out", str(tmp_path / "out"))
+    no_traceback(result)
+    assert result.returncode == 1
+    errors = [ln for ln in result.stdout.splitlines() if ln.startswith("error:")]
+    assert errors == [f"error: {broken}:3: data.bags: 'missing.bag': no such file "
+                      f"({tmp_path / 'missing.bag'})"]
+    assert (tmp_path / "out" / "base_yaw" / "result.json").exists()
+    assert (tmp_path / "out" / "force" / "result.json").exists()
+    assert not (tmp_path / "out" / "broken").exists()
+
+
+def test_bad_data_fails_that_problem_in_one_line(tmp_path: Path) -> None:
+    bag = tmp_path / "rec.bag"
+    bag.write_bytes(b"#ROSBAG V2.0\nnot really")
+    problem = tmp_path / "force.toml"
+    problem.write_text('kind = "force"\n[data]\nbags = ["rec.bag"]\nwrench_topic = "/ft"\n'
+                       "[options]\nmass_kg = 2.0\n")
+    for args in (("solve", "--out", str(tmp_path / "o")), ("check",)):
+        result = run_cli(args[0], str(problem), *args[1:])
+        no_traceback(result)
+        assert result.returncode == 1
+        text = result.stdout + result.stderr
+        assert f"{bag}: cannot read the recording" in text
+
+
+def test_check_names_a_missing_topic(tmp_path: Path) -> None:
+    text = (PROBLEMS / "force.toml").read_text().replace("/ft_sensor/wrench", "/ft/wrench")
+    problem = tmp_path / "force.toml"
+    problem.write_text(text.replace('"recordings/', f'"{PROBLEMS}/recordings/'))
+    result = run_cli("check", str(problem), str(PROBLEMS / "arm.toml"))
+    no_traceback(result)
+    assert result.returncode == 1
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"casadi-calib: error: {problem}: data.wrench_topic: topic "
+                           "'/ft/wrench' is not in ")
+    assert f"{PROBLEMS / 'arm.toml'}: ok (arm;" in result.stdout
+
+
+def test_usage_errors_exit_2() -> None:
+    for args in (("solve",), ("solve", "x.toml", "--jobs", "0"), ("simulate", "robot"), ()):
+        result = run_cli(*args)
+        no_traceback(result)
+        assert result.returncode == 2, args
+
+
+def test_simulate_then_solve(tmp_path: Path) -> None:
+    result = run_cli("simulate", "force", "--out", str(tmp_path / "sim"), "--seed", "4")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "sim" / "force.toml").exists()
+    assert (tmp_path / "sim" / "force.truth.json").exists()
+    again = run_cli("simulate", "force", "--out", str(tmp_path / "sim"))
+    assert again.returncode == 1
+    assert again.stderr.strip() == (
+        f"casadi-calib: error: {tmp_path / 'sim' / 'force.toml'} exists already; not overwriting"
+    )
+    solved = run_cli("solve", str(tmp_path / "sim" / "force.toml"), "--out", str(tmp_path / "r"),
+                     "--json")
+    assert solved.returncode == 0, solved.stdout + solved.stderr
+    e = estimates(tmp_path / "r", "force")
+    t = json.loads((tmp_path / "sim" / "force.truth.json").read_text())["expected"]
+    within(e["tilt"]["value"], t["tilt"], e["tilt"]["std"], "tilt")
