@@ -9,7 +9,7 @@ import pytest
 
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
-from casadi_calib.io.spec import find_line
+from casadi_calib.io.spec import find_line, parse_problem
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 URDF = Path(__file__).resolve().parents[1] / "casadi_calib" / "data" / "mobile_ur10.urdf"
@@ -181,3 +181,12 @@ def test_find_line() -> None:
     assert find_line(text, "constraints", "target") == 5
     assert find_line(text, "data", "") == 2
     assert find_line(text, "data", "nothing") is None
+
+
+def test_the_documented_full_example_is_valid() -> None:
+    doc = (PROBLEMS.parent / "docs" / "problem-files.md").read_text()
+    example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
+    # as if it were problems/arm.toml: its relative paths resolve there
+    spec = parse_problem(PROBLEMS / "arm.toml", example)
+    assert spec.kind == "arm" and spec.static == {"dwell_s": 2.0}
+    assert spec.outputs == ("calibration.yaml", "urdf_origins.xml")
