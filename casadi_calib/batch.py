@@ -166,6 +166,9 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         write_folder(folder, fill)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
+    except OSError as err:
+        message = f"{spec.path}: cannot write the result folder {out / spec.name}: {err}"
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))

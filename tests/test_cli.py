@@ -194,3 +194,12 @@ def test_simulate_then_solve(tmp_path: Path) -> None:
     e = estimates(tmp_path / "r", "force")
     t = json.loads((tmp_path / "sim" / "force.truth.json").read_text())["expected"]
     within(e["tilt"]["value"], t["tilt"], e["tilt"]["std"], "tilt")
+
+
+def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("")
+    result = run_cli("solve", str(PROBLEMS / "base_yaw.toml"), "--out", str(tmp_path / "file"))
+    no_traceback(result)
+    assert result.returncode == 1
+    (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("error:")]
+    assert line.startswith(f"error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder")

@@ -116,7 +116,7 @@ def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
     path = write(tmp_path, ARM + 'ee = "flange"\n')
     assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM + 'joints = ["elbow"]\n')
-    assert "robot.joints: ['elbow'] not in mobile_ur10.urdf" in error(path)
+    assert "robot.joints: expected 6 names, one per coordinate of mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM.replace(str(URDF), "robot.urdf"))
     assert ":7: robot.urdf: 'robot.urdf': no such file" in error(path)
 

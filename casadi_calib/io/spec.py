@@ -347,9 +347,9 @@ def _check_model(robot: _Table, urdf: Path, frames: dict[str, str], joints: tupl
         if frame not in names:
             raise robot.fail(key, f"frame {frame!r} is not in {urdf.name}")
     coordinates = coordinate_names(model)
-    unknown = [j for j in joints if j not in coordinates]
-    if unknown:
-        raise robot.fail("joints", f"{unknown} not in {urdf.name}; it has {coordinates}")
+    if joints and len(joints) != len(coordinates):
+        raise robot.fail("joints", f"expected {len(coordinates)} names, one per coordinate of "
+                         f"{urdf.name} ({', '.join(coordinates)}), got {len(joints)}")
 
 
 def _parameters(root: _Table, kind: str) -> dict[str, ParameterSpec]:
