@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import multiprocessing
 import os
 import shutil
@@ -70,6 +71,18 @@ def sha256(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float (an undetermined std, an empty RMS) as ``None``,
+    which JSON can hold."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
@@ -160,7 +173,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
-            text = json.dumps(result_document(solved, names), indent=1, allow_nan=False)
+            document = json_safe(result_document(solved, names))
+            text = json.dumps(document, indent=1, allow_nan=False)
             atomic_write(tmp / "result.json", text + "\n")
 
         write_folder(folder, fill)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -32,7 +32,7 @@ from casadi_calib.calibrations import (
     calibrate_force_tilt,
 )
 from casadi_calib.constraints import Constraint
-from casadi_calib.errors import DataError
+from casadi_calib.errors import DataError, ProblemError
 from casadi_calib.io import (
     JointTopic,
     PoseTopic,
@@ -270,7 +270,11 @@ def _constraint(c: Any) -> Constraint:
     )
 
 
-def _solve_arm(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]]) -> Solved:
+def _solve_arm(
+    spec: ProblemSpec,
+    uses: Mapping[str, Solved | Mapping[str, Any]],
+    constraints: Sequence[Constraint],
+) -> Solved:
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import coordinate_names, load_urdf
 
@@ -308,7 +312,7 @@ def _solve_arm(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]]
         T_ba=_block(spec, "T_ba", nominal(frames["arm_base"], frames["base"])),
         T_et=_block(spec, "T_et", nominal(frames["tool"], frames["ee"])),
         joint_offsets=spec.options["joint_offsets"],
-        constraints=[_constraint(c) for c in spec.constraints],
+        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma_position=spec.noise["sigma_position"],
         sigma_rotation=spec.noise["sigma_rotation"],
         loss=_loss(spec),
@@ -356,10 +360,17 @@ def _solve_force(spec: ProblemSpec) -> Solved:
 
 
 def solve_problem(
-    spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]] | None = None
+    spec: ProblemSpec,
+    uses: Mapping[str, Solved | Mapping[str, Any]] | None = None,
+    *,
+    constraints: Sequence[Constraint] = (),
 ) -> Solved:
     """Solve one problem. ``uses`` maps each role of ``spec.uses`` to that problem's
-    :class:`Solved` (or its ``exports``); without it, the problems used are solved first."""
+    :class:`Solved` (or its ``exports``); without it, the problems used are solved first.
+    ``constraints`` are added to the file's (arm problems: any CasADi expression of the blocks
+    ``T_ba``, ``T_et``, e.g. ``Constraint("reach", lambda v: v["T_et"][2, 3], upper=0.2)``)."""
+    if constraints and spec.kind != "arm":
+        raise ProblemError(f"{spec.path}: a {spec.kind} problem takes no constraints")
     uses = dict(uses or {})
     for role, path in spec.uses.items():
         if role not in uses:
@@ -370,7 +381,7 @@ def solve_problem(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if spec.kind == "arm":
-            solved = _solve_arm(spec, uses)
+            solved = _solve_arm(spec, uses, constraints)
         elif spec.kind == "force":
             solved = _solve_force(spec)
         else:

@@ -86,3 +86,18 @@ def test_result_folder_is_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
     write_folder(folder, fill("new"))  # type: ignore[arg-type]
     assert {p.name: p.read_text() for p in folder.iterdir()} == {"a.txt": "new", "b.txt": "new"}
     assert [p.name for p in folder.parent.iterdir()] == ["arm"]  # no temporary folders left
+
+
+def test_a_scripted_casadi_constraint_joins_the_files(tmp_path: Path) -> None:
+    spec = casadi_calib.load_problem(PROBLEMS / "arm.toml")
+    free = casadi_calib.solve_problem(spec)
+    tool_length = float(free.estimates["T_et"]["xyz"][2])
+    limit = tool_length - 0.002
+    reach = casadi_calib.Constraint("tool length", lambda v: v["T_et"][2, 3], upper=limit)
+    uses = {"base": casadi_calib.solve_problem(casadi_calib.load_problem(PROBLEMS / "base.toml"))}
+    held = casadi_calib.solve_problem(spec, uses, constraints=[reach])
+    assert held.estimates["T_et"]["xyz"][2] <= limit + 1e-8
+    assert abs(held.estimates["T_ba"]["xyz"][2] - free.estimates["T_ba"]["xyz"][2]) < 1e-8
+    with pytest.raises(casadi_calib.CalibError, match="a force problem takes no constraints"):
+        casadi_calib.solve_problem(casadi_calib.load_problem(PROBLEMS / "force.toml"),
+                                   constraints=[reach])
