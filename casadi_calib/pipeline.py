@@ -31,6 +31,7 @@ from casadi_calib.calibrations import (
     calibrate_force_orientation,
     calibrate_force_tilt,
 )
+from casadi_calib.calibrations.zero_pose import recorded_to_raw
 from casadi_calib.constraints import Constraint
 from casadi_calib.errors import DataError, ProblemError
 from casadi_calib.io import (
@@ -228,7 +229,9 @@ def _solve_base(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]
                 : len(centre.r_w_bw)]
         )
         if yaw is not None:
-            zero = base_zero_pose(centre, yaw)
+            active = _active_zero_pose(spec)
+            zero = base_zero_pose(centre, yaw, active_zero_pose=active)
+            solved.exports["active_zero_pose"] = active.tolist()
             T_vb = lie.se3_inverse(zero.T)
             transforms["T_vb"] = T_vb
         else:
@@ -238,6 +241,16 @@ def _solve_base(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]
         transforms["C_vb"] = lie.transform(yaw.C_vb, np.zeros(3))
     _base_outputs(solved, zero, transforms)
     return solved
+
+
+def _active_zero_pose(spec: ProblemSpec) -> np.ndarray:
+    """The zero pose vicon_bridge applied while the base was recorded (identity: raw poses)."""
+    pose = spec.options.get("active_zero_pose")
+    if pose is None:
+        return np.eye(4)
+    xyz, quat_xyzw = pose
+    C = lie.quat_xyzw_to_rotation(np.asarray(quat_xyzw))
+    return np.asarray(lie.transform(C, np.asarray(xyz)))
 
 
 def _exports(dep: Solved | Mapping[str, Any]) -> Mapping[str, Any]:
@@ -295,7 +308,10 @@ def _solve_arm(
     )
     T_wb = samples.T_wb
     if T_wb is not None and "base" in uses:
-        T_wb = apply_zero_pose(T_wb, _zero_pose_from(_exports(uses["base"])["zero_pose"]))
+        base = _exports(uses["base"])
+        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+        raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
+        T_wb = apply_zero_pose(raw, _zero_pose_from(base["zero_pose"]))
     q0 = np.zeros(model.nv)
     frame_names = {model.frames[i].name for i in range(len(model.frames))}
 

@@ -101,3 +101,28 @@ def test_a_scripted_casadi_constraint_joins_the_files(tmp_path: Path) -> None:
     with pytest.raises(casadi_calib.CalibError, match="a force problem takes no constraints"):
         casadi_calib.solve_problem(casadi_calib.load_problem(PROBLEMS / "force.toml"),
                                    constraints=[reach])
+
+
+def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None:
+    """Poses recorded under vicon_bridge zero pose Z_0: the zero pose to set is T_vb^-1 Z_0."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from casadi_calib import lie
+
+    spec = casadi_calib.load_problem(PROBLEMS / "base.toml")
+    plain = casadi_calib.solve_problem(spec)
+    xyz, quat = (0.1, -0.2, 0.05), (0.0, 0.0, np.sin(0.15), np.cos(0.15))
+    # the recordings are raw: declaring Z_0 only changes the zero pose to set, Z -> Z Z_0
+    active = replace(spec, options={**spec.options, "active_zero_pose": (xyz, quat)})
+    composed = casadi_calib.solve_problem(active)
+    Z0 = lie.transform(lie.quat_xyzw_to_rotation(np.asarray(quat)), np.asarray(xyz))
+    Z = np.asarray(plain.exports["zero_pose"]["T"])
+    np.testing.assert_allclose(composed.exports["zero_pose"]["T"], Z @ Z0, atol=1e-12)
+    text = (PROBLEMS / "base.toml").read_text() + (
+        "[options.active_zero_pose]\nxyz = [0.1, -0.2, 0.05]\nquat_xyzw = [0, 0, 0.5, 0.5]\n"
+    )
+    (tmp_path / "z.toml").write_text(text.replace('"recordings/', f'"{PROBLEMS}/recordings/'))
+    with pytest.raises(casadi_calib.SpecError, match=r"quat_xyzw: expected a unit quaternion"):
+        casadi_calib.load_problem(tmp_path / "z.toml")

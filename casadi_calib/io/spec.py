@@ -416,11 +416,11 @@ def _constraints(file: _File, root: _Table, kind: str) -> tuple[ConstraintSpec, 
 
 def _options(root: _Table, kind: str) -> dict[str, Any]:
     t = root.table("options")
+    opts: dict[str, Any] = {}
     if kind in ("base_centre", "base"):
         opts = {"planar": t.get("planar", bool, True, "true or false"),
-                "height": t.number("height", 0.0)}
-    else:
-        opts = {}
+                "height": t.number("height", 0.0),
+                "active_zero_pose": _pose(t.table("active_zero_pose"))}
     if kind in ("base_yaw", "base"):
         opts["frame"] = t.string("frame", "body", ("body", "world"))
         opts["command_direction"] = t.number("command_direction", 0.0)
@@ -440,6 +440,19 @@ def _options(root: _Table, kind: str) -> dict[str, Any]:
             raise t.fail("bias", 'bias and scale need mode = "orientation"')
     t.finish()
     return opts
+
+
+def _pose(t: _Table) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """``{ xyz = [..], quat_xyzw = [..] }`` (m, unit quaternion x, y, z, w), or None if empty."""
+    if not t.data:
+        return None
+    xyz = t.vector("xyz", 3) or (0.0, 0.0, 0.0)
+    quat = t.vector("quat_xyzw", 4) or (0.0, 0.0, 0.0, 1.0)
+    t.finish()
+    norm = math.sqrt(sum(v * v for v in quat))
+    if abs(norm - 1.0) > 1e-3:
+        raise t.fail("quat_xyzw", f"expected a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+    return xyz, tuple(v / norm for v in quat)
 
 
 def _noise(root: _Table, kind: str) -> dict[str, Any]:
