@@ -62,6 +62,7 @@ class _Term:
     cost_grad: ca.Function  # (x, nominal, d, W, mask) -> (cost, gradient)
     gauss_newton: ca.Function  # (x, nominal, d, W, mask) -> J^T J (robust-weighted)
     evaluate: ca.Function  # (x, nominal, d, W) -> (raw r, whitened e, robust weight)
+    ideal: ca.Function | None  # (x, nominal, d) -> noise-free d
 
 
 Shape = tuple[tuple[int, bool], ...]
@@ -125,6 +126,7 @@ class NLPFunctions:
     evaluator: ca.Function  # -> (cost, gradient, J^T J of the data, J^T J of the priors)
     cost: ca.Function  # -> cost
     report: ca.Function  # -> per term: raw (m, N), whitened (m, N), robust weights (1, N)
+    ideal_gauss_newton: ca.Function | None  # -> J^T J on noise-free samples (Residual.ideal)
 
 
 class Problem:
@@ -198,6 +200,15 @@ class Problem:
         weight = residual.loss.weight(s)
         cost = 0.5 * mask * residual.loss.rho(s)
         args = [x, nominal, d, W, mask]
+        ideal = None
+        if residual.ideal is not None:
+            d_ideal = ca.reshape(ca.SX(residual.ideal(values, d)), -1, 1)
+            if d_ideal.shape != d.shape:
+                raise ProblemError(
+                    f"residual {residual.name}: ideal() returns {d_ideal.shape[0]} numbers for "
+                    f"a sample of {residual.data_size}"
+                )
+            ideal = ca.Function("ideal", [x, nominal, d], [d_ideal])
         # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for the gradient.
         return _Term(
             residual,
@@ -205,6 +216,7 @@ class Problem:
             ca.Function("cost_grad", args, [cost, ca.gradient(cost, x)]),
             ca.Function("gauss_newton", args, [mask * weight * ca.mtimes(J.T, J)]),
             ca.Function("evaluate", [x, nominal, d, W], [r, e, weight]),
+            ideal,
         )
 
     def _build_prior(self) -> ca.Function:
@@ -321,12 +333,21 @@ class Problem:
         # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
         mapped = self.mapped_functions(shape, compiled=not exact_hessian)
         reports: list[Any] = []
-        for (D, W, mask), (c, cg, gn, ev) in zip(per_term, mapped.values(), strict=True):
+        H_ideal = ca.MX(nx, nx)
+        for term, (n, _), (D, W, mask), (c, cg, gn, ev) in zip(
+            self._terms.values(), shape, per_term, mapped.values(), strict=True
+        ):
             cost += c(X, nominal, D, W, mask)
             c_k, g_k = cg(X, nominal, D, W, mask)
             cost_g += c_k
             grad += g_k
-            H += gn(X, nominal, D, W, mask)
+            H_k = gn(X, nominal, D, W, mask)
+            H += H_k
+            if term.ideal is None:
+                H_ideal += H_k
+            else:
+                D_ideal = term.ideal.map(n, [True, True, False], [False])(X, nominal, D)
+                H_ideal += gn(X, nominal, D_ideal, W, mask)
             reports.extend(ev(X, nominal, D, W))
         r_p, J_p = self._prior(X, nominal)
         H_prior = ca.mtimes(J_p.T, J_p)
@@ -375,6 +396,9 @@ class Problem:
             evaluator,
             ca.Function("cost", [X, P], [cost_total]),
             ca.Function("report", [X, P], reports),
+            ca.Function("ideal_gauss_newton", [X, P], [H_ideal])
+            if any(t.ideal is not None for t in self._terms.values())
+            else None,
         )
 
     def mapped_functions(

@@ -110,7 +110,13 @@ class Residual:
     ``function(values, sample)`` returns the raw residual ``r`` (``size`` components) of one sample
     whose data is the vector ``sample`` (``data_size`` numbers); ``blocks`` names the parameter
     blocks it reads. ``noise`` is the default noise model; per-sample noise can be given with the
-    data. ``components`` names the residual's components for reports."""
+    data. ``components`` names the residual's components for reports.
+
+    ``ideal(values, sample)``, optional, returns the sample with its measured parts replaced by
+    what the model predicts at ``values`` (same size as the sample). The engine then decides
+    identifiability on these noise-free samples: where a measurement enters the regressor (a
+    force rotated by the estimated rotation, a measured pose multiplied into the chain), its
+    noise alone would otherwise seem to determine directions the data cannot determine."""
 
     name: str
     blocks: tuple[str, ...]
@@ -120,6 +126,7 @@ class Residual:
     noise: Noise
     loss: Loss = Loss()
     components: tuple[str, ...] | None = None
+    ideal: ResidualFunction | None = None
 
     def __post_init__(self) -> None:
         if self.size < 1 or self.data_size < 0:

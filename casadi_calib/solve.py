@@ -92,8 +92,15 @@ def solve(
     p_centred = sampled.parameters(centred)
     zero = np.zeros(layout.nx)
     cost, _, H_data, H_prior = (np.asarray(v, dtype=float) for v in evaluator(zero, p_centred))
+    H_rank = (
+        None
+        if nlp.ideal_gauss_newton is None
+        else np.asarray(nlp.ideal_gauss_newton(zero, p_centred), dtype=float)
+    )
     G_active = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
-    covariance, report = analyse(problem.labels, H_data, H_prior, G_active, rank_tolerance)
+    covariance, report = analyse(
+        problem.labels, H_data, H_prior, G_active, rank_tolerance, H_rank=H_rank
+    )
     if not report.determined:
         message = "; ".join(
             m

@@ -93,17 +93,22 @@ def analyse(
     H_prior: np.ndarray,
     G_active: np.ndarray,
     rank_tolerance: float = 1e-6,
+    H_rank: np.ndarray | None = None,
 ) -> tuple[np.ndarray, Identifiability]:
     """Covariance (n, n) of the free components and the identifiability report.
+
+    ``H_rank``, when given (J^T J on noise-free samples), decides the rank and the null
+    directions instead of ``H_data``; the covariance still comes from ``H_data``.
 
     ``G_active`` (k, n) holds the Jacobians of the active constraints (bounds as unit rows).
     Components along undetermined directions get infinite variance."""
     n = H_data.shape[0]
-    diag = np.diag(H_data).copy()
+    H_decide = H_data if H_rank is None else H_rank
+    diag = np.diag(H_decide).copy()
     scale = np.where(diag > 0, 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0)), 1.0)
     S = np.diag(scale)
     Z = _null_space(G_active @ S, n)
-    Hd = Z.T @ (S @ H_data @ S) @ Z
+    Hd = Z.T @ (S @ H_decide @ S) @ Z
     Hp = Z.T @ (S @ H_prior @ S) @ Z
     lam_d, U = np.linalg.eigh(0.5 * (Hd + Hd.T))
     lam_d = np.clip(lam_d[::-1], 0.0, None)
@@ -116,10 +121,8 @@ def analyse(
         v = U[:, k]
         direction = Z @ v
         prior_curvature = float(v @ Hp @ v)
-        prior_only = (
-            (lam_max > 0
-            and prior_curvature > rank_tolerance**2 * lam_max)
-            or (lam_max == 0 and prior_curvature > 0)
+        prior_only = (lam_max > 0 and prior_curvature > rank_tolerance**2 * lam_max) or (
+            lam_max == 0 and prior_curvature > 0
         )
         weights = direction / np.abs(direction).max()
         named = tuple(
@@ -129,14 +132,19 @@ def analyse(
         )
         null_dirs.append(NullDirection(named, float(s_rel_all[k]), bool(prior_only)))
 
-    H_total = Hd + Hp
+    # Covariance from the measured data (and priors), on the directions found determined.
+    undetermined = [
+        U[:, k] for k, d in zip(range(rank, lam_d.size), null_dirs, strict=True) if not d.prior_only
+    ]
+    Q = _null_space(np.array(undetermined).reshape(-1, Z.shape[1]), Z.shape[1])
+    ZQ = Z @ Q
+    H_total = ZQ.T @ (S @ (H_data + H_prior) @ S) @ ZQ
     lam_t, V = np.linalg.eigh(0.5 * (H_total + H_total.T))
     keep = lam_t > rank_tolerance**2 * max(lam_t.max() if lam_t.size else 0.0, 1e-300)
     Vk = V[:, keep]
-    cov_y = Z @ Vk @ np.diag(1.0 / lam_t[keep]) @ Vk.T @ Z.T
+    cov_y = ZQ @ Vk @ np.diag(1.0 / lam_t[keep]) @ Vk.T @ ZQ.T
     covariance = S @ cov_y @ S
-    for v in V[:, ~keep].T:
-        direction = Z @ v
+    for direction in [Z @ u for u in undetermined] + [ZQ @ v for v in V[:, ~keep].T]:
         involved = np.abs(direction) >= _NAMING_SHARE * np.abs(direction).max()
         # Undetermined: infinite variance, undefined correlation with everything else.
         covariance[involved, :] = np.nan

@@ -363,3 +363,38 @@ def _bad_inputs() -> list[tuple[object, type[CalibError], str]]:
 def test_bad_input_raises_one_clear_error(call: object, kind: type, message: str) -> None:
     with pytest.raises(kind, match=message):
         call()  # type: ignore[operator]
+
+
+def test_noise_free_samples_decide_identifiability() -> None:
+    """A full sensor rotation from forces at ONE orientation: the rotation about gravity is not
+    determined, but the measured forces' noise makes it look determined unless the engine judges
+    on the noise-free samples that Residual.ideal gives."""
+    rng = np.random.default_rng(20)
+    C_true = lie.so3_exp(np.array([0.02, -0.03, 0.4]))
+    g = np.array([0.0, 0.0, -9.81 * 2.0])
+    forces = np.stack([C_true.T @ g + 0.05 * rng.normal(size=3) for _ in range(200)])
+
+    def residual(v: dict, d: ca.SX) -> ca.SX:
+        return ca.mtimes(v["C_bf"], d) - ca.DM(g)
+
+    def ideal(v: dict, d: ca.SX) -> ca.SX:
+        return ca.mtimes(v["C_bf"].T, ca.DM(g))  # the force the model predicts in {f}
+
+    block = SO3Block("C_bf", side="left")
+    noisy_only = Problem(
+        [block], [Residual("f", ("C_bf",), 3, 3, residual, Noise(sigma=[0.05] * 3))]
+    )
+    judged = Problem(
+        [block], [Residual("f", ("C_bf",), 3, 3, residual, Noise(sigma=[0.05] * 3), ideal=ideal)]
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        fooled = noisy_only.solve({"f": forces})  # noise alone "determines" the yaw
+    assert np.isfinite(fooled["C_bf"].std[2])
+    with pytest.warns(IdentifiabilityWarning, match=r"C_bf\.rz"):
+        result = judged.solve({"f": forces})
+    (direction,) = result.identifiability.null_directions
+    assert [name for name, _ in direction.components] == ["C_bf.rz"]
+    assert np.isinf(result["C_bf"].std[2])
+    # The tilt keeps its uncertainty: sigma / (m g sqrt(N)) per axis.
+    np.testing.assert_allclose(result["C_bf"].std[:2], 0.05 / (9.81 * 2 * np.sqrt(200)), rtol=0.05)
