@@ -1,7 +1,9 @@
 """Arm calibration (T_ba, T_et) of a UR10 on a planar base: casadi_calib against the alternatives.
 
 Run: ``pip install -e '.[bench]' && python benchmarks/bench_arm.py`` (options: ``--sizes``,
-``--repeats``, ``--skip-slow N`` to leave out the exact-Hessian and scipy methods above N).
+``--repeats``, ``--max-exact N`` and ``--max-scipy N`` to leave out methods 3 and 4 above N;
+method 3 is left out above 10,000 by default: building its exact Hessian over 100,000 samples
+took more than 14 GB of memory here).
 
 All methods get the same simulated samples (bundled mobile_ur10 model; random arm
 configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and the same start
@@ -127,7 +129,9 @@ def evaluation_time(
     return t
 
 
-def run_size(model: Any, n: int, repeats: int, skip_slow: int, rng: np.random.Generator) -> None:
+def run_size(
+    model: Any, n: int, repeats: int, max_exact: int, max_scipy: int, rng: np.random.Generator
+) -> None:
     sample = simulate(model, n, rng)
     truth = {k: sample[k] for k in ("T_ba", "T_et")}
     start = {k: v @ lie.se3_exp(OFFSET) for k, v in truth.items()}
@@ -145,7 +149,7 @@ def run_size(model: Any, n: int, repeats: int, skip_slow: int, rng: np.random.Ge
         ("2 casadi_calib VM", "vm", False),
         ("3 IPOPT exact Hessian", "vm", True),
     ):
-        if exact and n > skip_slow:
+        if exact and n > max_exact:
             continue
         cal = ArmCalibrator(model, backend=backend)
         solve(cal, exact)  # builds (and compiles) outside the timing
@@ -160,7 +164,7 @@ def run_size(model: Any, n: int, repeats: int, skip_slow: int, rng: np.random.Ge
         if backend == "compiled":
             per_iteration = out.result.solve_time / max(1, out.result.iterations)
             t_eval = evaluation_time(cal, sample, start)
-    if n <= skip_slow:
+    if n <= max_scipy:
         t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), 1)
         err = max(float(np.max(np.abs(lie.pose_error(est[k], truth[k])) / sigma[k])) for k in truth)
         rows.append(("4 scipy lm + pinocchio FD", t, nfev, err))
@@ -204,10 +208,16 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument(
-        "--skip-slow",
+        "--max-exact",
+        type=int,
+        default=10000,
+        help="largest N for method 3 (its exact Hessian took over 14 GB at N=100,000)",
+    )
+    parser.add_argument(
+        "--max-scipy",
         type=int,
         default=100000,
-        help="run methods 3 and 4 only up to this N (default: all)",
+        help="largest N for method 4",
     )
     args = parser.parse_args()
     os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="bench-cache-"))
@@ -220,7 +230,7 @@ def main() -> None:
         f"{'x compiled':>11}"
     )
     for n in args.sizes:
-        run_size(model, n, args.repeats, args.skip_slow, rng)
+        run_size(model, n, args.repeats, args.max_exact, args.max_scipy, rng)
     cold_and_cached(model, args.sizes[0], rng)
 
 
