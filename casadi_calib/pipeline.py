@@ -224,16 +224,16 @@ def _solve_base(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]
         solved.results["centre"] = centre.result
         solved.estimates["r_v_bv"] = _vector(centre.r_v_bv, np.sqrt(np.diag(centre.covariance)),
                                              "m", ("x", "y", "z"))
+        planar_names = ("x", "y", "z")[: len(centre.r_w_bw)]
         solved.estimates["r_w_bw"] = _vector(
-            centre.r_w_bw, solved.results["centre"]["r_w_bw"].std, "m", ("x", "y", "z")[
-                : len(centre.r_w_bw)]
+            centre.r_w_bw, centre.result["r_w_bw"].std, "m", planar_names
         )
         if yaw is not None:
             active = _active_zero_pose(spec)
             zero = base_zero_pose(centre, yaw, active_zero_pose=active)
             solved.exports["active_zero_pose"] = active.tolist()
-            T_vb = lie.se3_inverse(zero.T)
-            transforms["T_vb"] = T_vb
+            # {b} in the recorded model frame; the zero pose is its inverse times Z_0
+            transforms["T_vb"] = lie.transform(yaw.C_vb, centre.r_v_bv)
         else:
             # Without the yaw only the centre is known: written with an identity rotation.
             transforms["r_v_bv"] = lie.transform(np.eye(3), centre.r_v_bv)
