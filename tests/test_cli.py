@@ -203,3 +203,21 @@ def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
     assert result.returncode == 1
     (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("error:")]
     assert line.startswith(f"error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder")
+
+
+def test_simulate_arm_writes_the_base_it_uses_and_solves(tmp_path: Path) -> None:
+    result = run_cli("simulate", "arm", "--out", str(tmp_path / "sim"), "--format", "mcap",
+                     "--seed", "7")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[:2] == [str(tmp_path / "sim" / f) for f in
+                                              ("base.toml", "arm.toml")]
+    assert 'urdf = "bundled:mobile_ur10"' in (tmp_path / "sim" / "arm.toml").read_text()
+    solved = run_cli("solve", str(tmp_path / "sim" / "arm.toml"), "--out", str(tmp_path / "r"))
+    assert solved.returncode == 0, solved.stdout + solved.stderr
+    e = estimates(tmp_path / "r", "arm")
+    t = json.loads((tmp_path / "sim" / "arm.truth.json").read_text())["expected"]
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"]))
+                                    @ np.asarray(t[name]))).ravel()
+        std = np.array([e[name]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
+        assert np.all(np.abs(xi) < 4 * std + 1e-6), (name, xi / std)

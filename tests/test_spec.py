@@ -97,7 +97,9 @@ def error(path: Path) -> str:
         (lambda t: t + "[[constraints]]\ntarget = \"T_ba.z\"\nequals = 1\n",
          "constraints: a force problem takes no constraints"),
         (lambda t: t + "[outputs]\nfiles = [\"zero_pose.yaml\"]\n",
-         "outputs.files: 'zero_pose.yaml': a force problem writes force.yaml"),
+         "outputs.files: 'zero_pose.yaml': this force problem writes force.yaml"),
+        (lambda t: t.replace("[options]", "time_offset = 0.01\n[options]"),
+         ":5: data.time_offset: a force problem reads one sensor: no time offset"),
         (lambda t: t + "[uses]\nbase = \"b.toml\"\n",
          ":8: uses.base: unknown dependency; a force problem uses none"),
         (lambda t: t.replace("[options]", "[options\n"), "not valid TOML"),
@@ -190,3 +192,11 @@ def test_the_documented_full_example_is_valid() -> None:
     spec = parse_problem(PROBLEMS / "arm.toml", example)
     assert spec.kind == "arm" and spec.static == {"dwell_s": 2.0}
     assert spec.outputs == ("calibration.yaml", "urdf_origins.xml")
+
+
+def test_a_base_centre_without_yaw_writes_no_zero_pose(tmp_path: Path, bag: Path) -> None:
+    text = 'kind = "base_centre"\n[data]\nrotation_bags = ["rec.bag"]\nbase_topic = "/b"\n'
+    assert load_problem(write(tmp_path, text)).outputs == ("calibration.yaml",)
+    path = write(tmp_path, text + '[outputs]\nfiles = ["zero_pose.yaml"]\n')
+    assert "outputs.files: 'zero_pose.yaml': this base_centre problem writes calibration.yaml " \
+        "(the zero pose needs [uses] yaw)" in error(path)

@@ -285,6 +285,8 @@ def _data(file: _File, root: _Table, kind: str) -> tuple[dict, dict, Offset, dic
             raise data.fail(key, "missing: the topic name")
         if value is not None:
             topics[key] = value
+    if kind == "force" and data.has("time_offset"):
+        raise data.fail("time_offset", "a force problem reads one sensor: no time offset")
     raw_offset = data.get("time_offset", (str, int, float), "estimate" if kind == "arm" else 0,
                           '"estimate" or a number of seconds')
     offset: Offset = "estimate"
@@ -469,12 +471,18 @@ def _noise(root: _Table, kind: str) -> dict[str, Any]:
     return noise
 
 
-def _outputs(root: _Table, kind: str) -> tuple[tuple[str, ...], dict[str, str]]:
+def _outputs(
+    root: _Table, kind: str, uses: dict[str, Path]
+) -> tuple[tuple[str, ...], dict[str, str]]:
     t = root.table("outputs")
-    files = t.strings("files", OUTPUTS[kind])
+    possible = OUTPUTS[kind]
+    if kind == "base_centre" and "yaw" not in uses:
+        possible = ("calibration.yaml",)
+    files = t.strings("files", possible)
     for f in files:
-        if f not in OUTPUTS[kind]:
-            raise t.fail("files", f"{f!r}: a {kind} problem writes {', '.join(OUTPUTS[kind])}")
+        if f not in possible:
+            why = " (the zero pose needs [uses] yaw)" if f in OUTPUTS[kind] else ""
+            raise t.fail("files", f"{f!r}: this {kind} problem writes {', '.join(possible)}{why}")
     vicon = {"subject": t.string("vicon_subject", "base"),
              "segment": t.string("vicon_segment", "base")}
     t.finish()
@@ -518,7 +526,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     constraints = _constraints(file, root, kind)
     options = _options(root, kind)
     noise = _noise(root, kind)
-    outputs, vicon = _outputs(root, kind)
+    outputs, vicon = _outputs(root, kind, uses)
     root.finish()
     return ProblemSpec(path, name, kind, bags, topics, offset, static, uses, urdf, frames,
                        joints, options, parameters, constraints, noise, outputs, vicon)
