@@ -200,3 +200,10 @@ def test_a_base_centre_without_yaw_writes_no_zero_pose(tmp_path: Path, bag: Path
     path = write(tmp_path, text + '[outputs]\nfiles = ["zero_pose.yaml"]\n')
     assert "outputs.files: 'zero_pose.yaml': this base_centre problem writes calibration.yaml " \
         "(the zero pose needs [uses] yaw)" in error(path)
+
+
+def test_errors_in_a_later_constraint_name_its_line(tmp_path: Path, bag: Path) -> None:
+    text = ARM + '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.7\n\n[[constraints]]\n' \
+        'target = "T_et.q"\nupper = 0.2\n'
+    path = write(tmp_path, text)
+    assert f"{path}:13: constraints.target: 'T_et.q'" in error(path)

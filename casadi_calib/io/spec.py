@@ -111,19 +111,21 @@ class ProblemSpec:
         return files
 
 
-def find_line(text: str, table: str, key: str) -> int | None:
-    """Line (1-based) of ``key = ...`` inside ``[table]`` (``""``: the top level), if found."""
-    current = ""
+def find_line(text: str, table: str, key: str, entry: int = 0) -> int | None:
+    """Line (1-based) of ``key = ...`` inside ``[table]`` (``""``: the top level), if found;
+    ``entry`` picks the entry of an array of tables ``[[table]]``; ``key=""`` the header."""
+    current, seen = "", 0 if table == "" else -1
     pattern = re.compile(rf"^\s*(\"?){re.escape(key)}\1\s*=")
     header = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
     for number, line in enumerate(text.splitlines(), 1):
         m = header.match(line)
         if m:
             current = m.group(1).replace('"', "").replace(" ", "")
-            if not key and current == table:
+            seen += current == table
+            if not key and current == table and seen == entry:
                 return number
             continue
-        if key and current == table and pattern.match(line):
+        if key and current == table and seen == entry and pattern.match(line):
             return number
     return None
 
@@ -131,12 +133,12 @@ def find_line(text: str, table: str, key: str) -> int | None:
 class _Table:
     """One table of the file: typed access to its keys, and unknown keys reported at the end."""
 
-    def __init__(self, file: _File, name: str, data: Mapping[str, Any]) -> None:
-        self.file, self.name, self.data = file, name, dict(data)
+    def __init__(self, file: _File, name: str, data: Mapping[str, Any], entry: int = 0) -> None:
+        self.file, self.name, self.data, self.entry = file, name, dict(data), entry
         self.seen: set[str] = set()
 
     def fail(self, key: str, message: str) -> SpecError:
-        return self.file.error(self.name, key, message)
+        return self.file.error(self.name, key, message, self.entry)
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -222,11 +224,11 @@ class _File:
     def __init__(self, path: Path, text: str) -> None:
         self.path, self.text = path, text
 
-    def error(self, table: str, key: str, message: str) -> SpecError:
+    def error(self, table: str, key: str, message: str, entry: int = 0) -> SpecError:
         top = key.split(".")[0]
-        line = find_line(self.text, table, top)
+        line = find_line(self.text, table, top, entry)
         if line is None and table:
-            line = find_line(self.text, table, "")
+            line = find_line(self.text, table, "", entry)
         where = f"{self.path}:{line}" if line else str(self.path)
         full = f"{table}.{key}" if table else key
         return SpecError(f"{where}: {full}: {message}", path=self.path, key=full, line=line)
@@ -392,7 +394,7 @@ def _constraints(file: _File, root: _Table, kind: str) -> tuple[ConstraintSpec, 
     for k, entry in enumerate(raw):
         if not isinstance(entry, dict):
             raise root.fail("constraints", f"entry {k}: expected a table, got {_describe(entry)}")
-        t = _Table(file, "constraints", entry)
+        t = _Table(file, "constraints", entry, k)
         target = t.string("target", None)
         if target is None:
             raise t.fail("target", f"entry {k}: missing, e.g. target = \"T_ba.z\"")
