@@ -126,3 +126,17 @@ def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None
     (tmp_path / "z.toml").write_text(text.replace('"recordings/', f'"{PROBLEMS}/recordings/'))
     with pytest.raises(casadi_calib.SpecError, match=r"quat_xyzw: expected a unit quaternion"):
         casadi_calib.load_problem(tmp_path / "z.toml")
+
+
+def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> None:
+    from casadi_calib.scenarios import EXAMPLES, write_examples
+
+    write_examples(EXAMPLES, tmp_path, urdf="../casadi_calib/data/mobile_ur10.urdf")
+    made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    bundled = sorted(
+        p.relative_to(PROBLEMS) for p in PROBLEMS.rglob("*")
+        if p.is_file() and p.name != "generate.py" and "__pycache__" not in p.parts
+    )
+    assert made == bundled
+    stale = [str(p) for p in made if (tmp_path / p).read_bytes() != (PROBLEMS / p).read_bytes()]
+    assert not stale, f"{stale} differ: regenerate with python problems/generate.py"
