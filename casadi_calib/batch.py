@@ -297,20 +297,17 @@ def _status_line(outcome: Outcome) -> str:
 
 
 def summary_table(outcomes: Sequence[Outcome]) -> str:
-    """The batch as a short table, then one error line per failed problem."""
+    """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
     rows = [("problem", "kind", "status", "time", "result")]
     for o in outcomes:
         rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if o.status == "ok" else "-",
-                     o.headline if o.status == "ok" else "see error below"))
+                     o.headline if o.status == "ok" else "(error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
              for r in rows]
     for o in outcomes:
         for w in o.warnings:
             lines.append(f"warning: {o.name}: {_one_line(w)}")
-    for o in outcomes:
-        if o.status != "ok":
-            lines.append(f"error: {o.error}")
     return "\n".join(lines)
 
 

@@ -80,6 +80,9 @@ def _solve(args: argparse.Namespace) -> int:
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
     ok = all(o.status == "ok" for o in outcomes)
+    for o in outcomes:
+        if o.status != "ok":
+            print(f"casadi-calib: error: {o.error}", file=sys.stderr)
     if args.json:
         print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:

@@ -136,9 +136,11 @@ def test_a_broken_file_does_not_stop_the_others(tmp_path: Path) -> None:
     result = run_cli("solve", *files, "--out", str(tmp_path / "out"))
     no_traceback(result)
     assert result.returncode == 1
-    errors = [ln for ln in result.stdout.splitlines() if ln.startswith("error:")]
-    assert errors == [f"error: {broken}:3: data.bags: 'missing.bag': no such file "
+    errors = [ln for ln in result.stderr.splitlines() if "error:" in ln]
+    assert errors == [f"casadi-calib: error: {broken}:3: data.bags: 'missing.bag': no such file "
                       f"({tmp_path / 'missing.bag'})"]
+    rows = [ln.split()[:3] for ln in result.stdout.splitlines()]
+    assert ["broken", "?", "failed"] in rows and ["force", "force", "ok"] in rows
     assert (tmp_path / "out" / "base_yaw" / "result.json").exists()
     assert (tmp_path / "out" / "force" / "result.json").exists()
     assert not (tmp_path / "out" / "broken").exists()
@@ -201,8 +203,10 @@ def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
     result = run_cli("solve", str(PROBLEMS / "base_yaw.toml"), "--out", str(tmp_path / "file"))
     no_traceback(result)
     assert result.returncode == 1
-    (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("error:")]
-    assert line.startswith(f"error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder")
+    (line,) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
+    assert line.startswith(
+        f"casadi-calib: error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder"
+    )
 
 
 def test_simulate_arm_writes_the_base_it_uses_and_solves(tmp_path: Path) -> None:
