@@ -111,6 +111,19 @@ class Block:
         """Perturbation ``xi`` with ``value(nominal, xi) = value`` (inverse of :meth:`value`)."""
         raise NotImplementedError
 
+    @property
+    def tangent_dim(self) -> int:
+        """Dimension of the manifold's tangent space (3 for SO(3) even when restricted)."""
+        return self.dim
+
+    def step(self, value: Any, delta: Any) -> Any:
+        """``value`` moved by a full tangent vector ``delta``, on the block's side."""
+        return self.value(value, delta)
+
+    def step_log(self, value: Any, moved: Any) -> Any:
+        """Inverse of :meth:`step`: the full tangent vector from ``value`` to ``moved``."""
+        return self.local(value, moved)
+
     def retract(self, nominal: np.ndarray, xi: np.ndarray) -> np.ndarray:
         """Numeric :meth:`value`."""
         xs = ca.SX.sym("xi", self.dim)
@@ -294,6 +307,17 @@ class SO3Block(Block):
         rel = ca.mtimes(nominal.T, value) if self.side == "right" else ca.mtimes(value, nominal.T)
         return ca.mtimes(ca.DM(self._embed.T), lie.so3_log(rel))
 
+    @property
+    def tangent_dim(self) -> int:
+        return 3
+
+    def step(self, value: Any, delta: Any) -> Any:
+        return _perturb(self.side, value, lie.so3_exp(delta))
+
+    def step_log(self, value: Any, moved: Any) -> Any:
+        rel = ca.mtimes(value.T, moved) if self.side == "right" else ca.mtimes(moved, value.T)
+        return lie.so3_log(rel)
+
     def describe(self, value: np.ndarray) -> dict[str, Any]:
         return {
             "matrix": value.tolist(),
@@ -361,18 +385,21 @@ class Layout:
     blocks: tuple[Block, ...]
     x_slices: dict[str, slice] = field(default_factory=dict)
     p_slices: dict[str, slice] = field(default_factory=dict)
+    t_slices: dict[str, slice] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.blocks]
         if len(set(names)) != len(names):
             raise InputError(f"parameter block names must be distinct, got {names}")
-        nx = npar = 0
+        nx = npar = nt = 0
         for block in self.blocks:
             self.x_slices[block.name] = slice(nx, nx + len(block.free))
             self.p_slices[block.name] = slice(npar, npar + block.nominal_size)
+            self.t_slices[block.name] = slice(nt, nt + block.tangent_dim)
             nx += len(block.free)
             npar += block.nominal_size
-        self.nx, self.np = nx, npar
+            nt += block.tangent_dim
+        self.nx, self.np, self.nt = nx, npar, nt
 
     def block(self, name: str) -> Block:
         for b in self.blocks:
@@ -406,6 +433,19 @@ class Layout:
         """Block values as CasADi expressions of x and the flat nominal parameters."""
         return {
             b.name: b.value(b.unflatten(p_nominal[self.p_slices[b.name]]), self.full_xi(b, x))
+            for b in self.blocks
+        }
+
+    def flat_values(self, values: Mapping[str, Any]) -> Any:
+        """Block values (CasADi) flattened column-major, in the layout of the nominal vector."""
+        return ca.vertcat(*[ca.reshape(values[b.name], -1, 1) for b in self.blocks])
+
+    def stepped(self, p_values: Any, delta: Any) -> dict[str, Any]:
+        """Block values ``p_values`` (flat) each moved by its slice of the tangent ``delta``."""
+        return {
+            b.name: b.step(
+                b.unflatten(p_values[self.p_slices[b.name]]), delta[self.t_slices[b.name]]
+            )
             for b in self.blocks
         }
 

@@ -58,11 +58,13 @@ class _Term:
     """The SX functions of one residual term."""
 
     residual: Residual
-    cost: ca.Function  # (x, nominal, d, W, mask) -> cost
-    cost_grad: ca.Function  # (x, nominal, d, W, mask) -> (cost, gradient)
-    gauss_newton: ca.Function  # (x, nominal, d, W, mask) -> J^T J (robust-weighted)
-    evaluate: ca.Function  # (x, nominal, d, W) -> (raw r, whitened e, robust weight)
-    ideal: ca.Function | None  # (x, nominal, d) -> noise-free d
+    # All of the current block values V (flat) and one sample; derivatives are with respect to
+    # the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
+    cost: ca.Function  # (V, d, W, mask) -> cost
+    cost_grad: ca.Function  # (V, d, W, mask) -> (cost, gradient in delta)
+    gauss_newton: ca.Function  # (V, d, W, mask) -> J^T J in delta (robust-weighted)
+    evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
+    ideal: ca.Function | None  # (V, d) -> noise-free d
 
 
 Shape = tuple[tuple[int, bool], ...]
@@ -166,7 +168,10 @@ class Problem:
         self._x = ca.SX.sym("x", self.layout.nx)
         self._nominal = ca.SX.sym("nominal", self.layout.np)
         self._values = self.layout.values(self._x, self._nominal)
+        self._V = ca.SX.sym("V", self.layout.np)
+        self._delta = ca.SX.sym("delta", self.layout.nt)
         self._terms = {r.name: self._build_term(r) for r in self.residuals}
+        self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
         self._solvers: dict[tuple[Shape, bool], NLPFunctions] = {}
@@ -178,11 +183,18 @@ class Problem:
         return self.layout.component_labels()
 
     def _build_term(self, residual: Residual) -> _Term:
-        x, nominal = self._x, self._nominal
+        """The term's sample functions at the current values V, differentiated with respect
+        to the blocks' tangent perturbations delta at delta = 0.
+
+        Differentiating at zero perturbation lets CasADi fold the exponential maps' derivatives
+        to constants, which shortens the code; the NLP maps these derivatives to its variables
+        x with the blocks' tangent maps (:meth:`_build_tangent_map`)."""
+        V, delta = self._V, self._delta
         d = ca.SX.sym("d", residual.data_size)
         W = ca.SX.sym("W", residual.size, residual.size)
         mask = ca.SX.sym("mask")
-        values = {b: self._values[b] for b in residual.blocks}
+        stepped = self.layout.stepped(V, delta)
+        values = {b: stepped[b] for b in residual.blocks}
         try:
             r = ca.reshape(ca.SX(residual.function(values, d)), -1, 1)
         except (RuntimeError, TypeError, IndexError) as err:
@@ -196,28 +208,54 @@ class Problem:
             )
         e = ca.mtimes(W, r)
         s = ca.dot(e, e)
-        J = ca.jacobian(e, x)
+        J = ca.jacobian(e, delta)
         weight = residual.loss.weight(s)
         cost = 0.5 * mask * residual.loss.rho(s)
-        args = [x, nominal, d, W, mask]
+        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for the gradient.
+        outputs = [cost, ca.gradient(cost, delta), mask * weight * ca.mtimes(J.T, J), r, e, weight]
+        at_zero = ca.Function("at", [delta, V, d, W, mask], outputs)(
+            ca.DM.zeros(self.layout.nt), V, d, W, mask
+        )
+        c0, g0, h0, r0, e0, w0 = at_zero
+        args = [V, d, W, mask]
         ideal = None
         if residual.ideal is not None:
-            d_ideal = ca.reshape(ca.SX(residual.ideal(values, d)), -1, 1)
+            plain = {
+                b: self.layout.stepped(V, ca.DM.zeros(self.layout.nt))[b] for b in residual.blocks
+            }
+            d_ideal = ca.reshape(ca.SX(residual.ideal(plain, d)), -1, 1)
             if d_ideal.shape != d.shape:
                 raise ProblemError(
                     f"residual {residual.name}: ideal() returns {d_ideal.shape[0]} numbers for "
                     f"a sample of {residual.data_size}"
                 )
-            ideal = ca.Function("ideal", [x, nominal, d], [d_ideal])
-        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for the gradient.
+            ideal = ca.Function("ideal", [V, d], [d_ideal])
         return _Term(
             residual,
-            ca.Function("cost", args, [cost]),
-            ca.Function("cost_grad", args, [cost, ca.gradient(cost, x)]),
-            ca.Function("gauss_newton", args, [mask * weight * ca.mtimes(J.T, J)]),
-            ca.Function("evaluate", [x, nominal, d, W], [r, e, weight]),
+            ca.Function("cost", args, [c0]),
+            ca.Function("cost_grad", args, [c0, g0]),
+            ca.Function("gauss_newton", args, [h0]),
+            ca.Function("evaluate", [V, d, W], [r0, e0, w0]),
             ideal,
         )
+
+    def _build_tangent_map(self) -> ca.Function:
+        """(x, nominal) -> (V(x), M(x)): the current values and d delta / d x.
+
+        Moving x by dx moves block b from V_b = value(nominal, xi(x)) to V_b stepped by
+        delta_b = M_b dx + O(dx^2) on its tangent space (for a right-perturbed SE(3) block, M_b
+        is the right Jacobian of exp at xi); so the NLP's gradient is M^T g and its Gauss-Newton
+        Hessian M^T H M, from the sample functions' g and H in delta."""
+        x, nominal = self._x, self._nominal
+        dx = ca.SX.sym("dx", self.layout.nx)
+        values = self.layout.values(x, nominal)
+        moved = self.layout.values(x + dx, nominal)
+        rows = [b.step_log(values[b.name], moved[b.name]) for b in self.layout.blocks]
+        log = ca.vertcat(*rows) if rows else ca.SX(0, 1)
+        M = ca.Function("M", [dx, x, nominal], [ca.jacobian(log, dx)])(
+            ca.DM.zeros(self.layout.nx), x, nominal
+        )
+        return ca.Function("tangent_map", [x, nominal], [self.layout.flat_values(values), M])
 
     def _build_prior(self) -> ca.Function:
         """(x, nominal) -> (whitened prior residual, its Jacobian)."""
@@ -326,29 +364,34 @@ class Problem:
         X = ca.MX.sym("x", nx)
         P = ca.MX.sym("p", self.parameter_count(shape))
         nominal, per_term = self.split_parameters(P, shape)
+        nt = self.layout.nt
+        V, M = self._tangent_map(X, nominal)
         cost = ca.MX(0)
         cost_g = ca.MX(0)
-        grad = ca.MX(nx, 1)
-        H = ca.MX(nx, nx)
+        grad_t = ca.MX(nt, 1)
+        H_t = ca.MX(nt, nt)
         # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
         mapped = self.mapped_functions(shape, compiled=not exact_hessian)
         reports: list[Any] = []
-        H_ideal = ca.MX(nx, nx)
+        H_ideal_t = ca.MX(nt, nt)
         for term, (n, _), (D, W, mask), (c, cg, gn, ev) in zip(
             self._terms.values(), shape, per_term, mapped.values(), strict=True
         ):
-            cost += c(X, nominal, D, W, mask)
-            c_k, g_k = cg(X, nominal, D, W, mask)
+            cost += c(V, D, W, mask)
+            c_k, g_k = cg(V, D, W, mask)
             cost_g += c_k
-            grad += g_k
-            H_k = gn(X, nominal, D, W, mask)
-            H += H_k
+            grad_t += g_k
+            H_k = gn(V, D, W, mask)
+            H_t += H_k
             if term.ideal is None:
-                H_ideal += H_k
+                H_ideal_t += H_k
             else:
-                D_ideal = term.ideal.map(n, [True, True, False], [False])(X, nominal, D)
-                H_ideal += gn(X, nominal, D_ideal, W, mask)
-            reports.extend(ev(X, nominal, D, W))
+                D_ideal = term.ideal.map(n, [True, False], [False])(V, D)
+                H_ideal_t += gn(V, D_ideal, W, mask)
+            reports.extend(ev(V, D, W))
+        grad = ca.mtimes(M.T, grad_t)
+        H = ca.mtimes([M.T, H_t, M])
+        H_ideal = ca.mtimes([M.T, H_ideal_t, M])
         r_p, J_p = self._prior(X, nominal)
         H_prior = ca.mtimes(J_p.T, J_p)
         prior_cost = 0.5 * ca.dot(r_p, r_p)
@@ -405,13 +448,14 @@ class Problem:
         self, shape: Shape, compiled: bool = True
     ) -> dict[str, tuple[ca.Function, ...]]:
         """Per term, mapped over its N samples (sums reduced in the map), compiled to C when
-        the backend is "compiled": cost, (cost, gradient), J^T J, and the residual evaluation
-        (x, nominal, D, W) -> raw (m, N), whitened (m, N), robust weights (1, N)."""
+        the backend is "compiled": cost, (cost, gradient), J^T J (in the tangent
+        perturbations), and the residual evaluation (V, D, W) -> raw (m, N), whitened (m, N),
+        robust weights (1, N)."""
         compiled = compiled and self.backend == "compiled"
         if (shape, compiled) not in self._mapped:
             mapped: dict[str, tuple[ca.Function, ...]] = {}
             for (name, term), (n, shared) in zip(self._terms.items(), shape, strict=True):
-                same = [0, 1, 3] if shared else [0, 1]  # inputs not widened over samples
+                same = [0, 2] if shared else [0]  # inputs not widened over samples
                 tag = f"{n}{'' if shared else '_w'}"
                 mapped[name] = (
                     term.cost.map(f"{name}_cost_{tag}", "serial", n, same, [0]),
@@ -438,9 +482,10 @@ class Problem:
             "sample's data vector; W: the sample's whitening matrix (W^T W = Sigma^-1)."
         )
         out = []
+        V = self._tangent_map(self._x, self._nominal)[0]
         for name, term in self._terms.items():
-            r, e, w = term.evaluate(self._x, self._nominal, *term.evaluate.sx_in()[2:])
-            d, W = term.evaluate.sx_in()[2:]
+            d, W = term.evaluate.sx_in()[1:]
+            r, e, w = term.evaluate(V, d, W)
             ev = ca.Function(
                 f"{name}_residual",
                 [self._x, self._nominal, d, W],

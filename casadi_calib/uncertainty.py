@@ -105,6 +105,10 @@ def analyse(
     n = H_data.shape[0]
     H_decide = H_data if H_rank is None else H_rank
     diag = np.diag(H_decide).copy()
+    # A column below the rank threshold on its own is not magnified past it: equilibrating it
+    # to unit norm would blow its rounding noise up into couplings with the others.
+    floor = rank_tolerance**2 * max(float(diag.max()) if diag.size else 0.0, 0.0)
+    diag = np.maximum(diag, floor)
     scale = np.where(diag > 0, 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0)), 1.0)
     S = np.diag(scale)
     Z = _null_space(G_active @ S, n)

@@ -49,14 +49,12 @@ def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
     for f_c, f_v in zip(compiled, vm, strict=True):
         assert f_c.class_name() == "External" and f_v.class_name() != "External"
         for _ in range(5):
-            args = [
-                rng.normal(size=f_v.size_in(i)) * (0.3 if i == 0 else 1.0)
-                for i in range(f_v.n_in())
-            ]
-            args[1] = np.concatenate(
+            # (values of T_ba and T_et, samples, whitening[, mask])
+            args = [rng.normal(size=f_v.size_in(i)) for i in range(f_v.n_in())]
+            args[0] = np.concatenate(
                 [lie.se3_exp(rng.normal(size=6)).ravel(order="F") for _ in range(2)]
             )
-            args[2] = chain_data(n, int(rng.integers(1000))).T
+            args[1] = chain_data(n, int(rng.integers(1000))).T
             for out_c, out_v in zip(
                 f_c(*args) if f_c.n_out() > 1 else [f_c(*args)],
                 f_v(*args) if f_v.n_out() > 1 else [f_v(*args)],
