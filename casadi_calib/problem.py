@@ -36,6 +36,13 @@ from casadi_calib.residuals import Observations, Residual, as_observations
 _notified_vm = False
 
 
+def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
+    """Sum of the ``blocks`` (size x size) matrices side by side in M (size x size * blocks)."""
+    if blocks == 1:
+        return M
+    return ca.mtimes(M, ca.repmat(ca.DM.eye(size), blocks, 1))
+
+
 def _resolve_backend(backend: str) -> str:
     """ "auto" -> "compiled" when a C compiler is found, else "vm" with a one-line notice."""
     global _notified_vm
@@ -68,7 +75,23 @@ class _Term:
 
 
 Shape = tuple[tuple[int, bool], ...]
-"""Per term: the number of samples, and whether all share one whitening matrix."""
+"""Per term: the padded number of samples, and whether all share one whitening matrix."""
+
+CHUNK = 512
+"""Largest number of samples one mapped (compiled) function takes; more are evaluated in
+chunks of this size, so the generated code, and the cache entry, do not depend on N."""
+
+
+def padded_count(n: int) -> int:
+    """Samples after padding: the next power of two up to :data:`CHUNK`, then multiples of it.
+    Padding samples are masked out (mask 0)."""
+    if n <= CHUNK:
+        return 1 << max(0, (n - 1).bit_length())
+    return CHUNK * -(-n // CHUNK)
+
+
+def chunk_of(n_padded: int) -> int:
+    return min(CHUNK, n_padded)
 
 
 @dataclass(frozen=True)
@@ -90,19 +113,28 @@ class Sampled:
 
     @property
     def shape(self) -> Shape:
-        return tuple((o.data.shape[0], self.shared[k]) for k, o in self.observations.items())
+        return tuple(
+            (padded_count(o.data.shape[0]), self.shared[k]) for k, o in self.observations.items()
+        )
 
     @cached_property
     def data(self) -> ca.DM:
-        """The whole parameter vector with zeros where the nominal values go."""
+        """The whole parameter vector with zeros where the nominal values go; each term padded
+        to :func:`padded_count` samples with masked copies of its first sample."""
         parts = [np.zeros(self.nominal_size)]
         for name, obs in self.observations.items():
+            n = obs.data.shape[0]
+            pad = padded_count(n) - n
             parts.append(obs.data.ravel())
+            parts.append(np.tile(obs.data[0], pad))
             W = self.whitening[name]
-            parts.append(
-                W[0].ravel(order="F") if self.shared[name] else W.transpose(0, 2, 1).ravel()
-            )
+            if self.shared[name]:
+                parts.append(W[0].ravel(order="F"))
+            else:
+                parts.append(W.transpose(0, 2, 1).ravel())
+                parts.append(np.tile(W[0].ravel(order="F"), pad))
             parts.append(self.masks[name].astype(float))
+            parts.append(np.zeros(pad))
         return ca.DM(np.concatenate(parts))
 
     def parameters(self, nominal: np.ndarray) -> ca.DM:
@@ -110,14 +142,6 @@ class Sampled:
         p = ca.DM(self.data)
         p.nz[0 : nominal.size] = nominal.tolist()
         return p
-
-    def stacked_whitening(self, name: str) -> np.ndarray:
-        """(m, m) when shared, else (m, N m) with the samples' matrices side by side."""
-        W = self.whitening[name]
-        if self.shared[name]:
-            return W[0]
-        n, m = W.shape[0], W.shape[1]
-        return W.transpose(1, 0, 2).reshape(m, n * m)
 
 
 @dataclass(frozen=True)
@@ -377,17 +401,19 @@ class Problem:
         for term, (n, _), (D, W, mask), (c, cg, gn, ev) in zip(
             self._terms.values(), shape, per_term, mapped.values(), strict=True
         ):
-            cost += c(V, D, W, mask)
+            # Called on n = P * chunk samples, a chunk-sized map runs P times side by side.
+            blocks = n // chunk_of(n)
+            cost += ca.sum2(c(V, D, W, mask))
             c_k, g_k = cg(V, D, W, mask)
-            cost_g += c_k
-            grad_t += g_k
-            H_k = gn(V, D, W, mask)
+            cost_g += ca.sum2(c_k)
+            grad_t += ca.sum2(g_k)
+            H_k = _sum_blocks(gn(V, D, W, mask), nt, blocks)
             H_t += H_k
             if term.ideal is None:
                 H_ideal_t += H_k
             else:
-                D_ideal = term.ideal.map(n, [True, False], [False])(V, D)
-                H_ideal_t += gn(V, D_ideal, W, mask)
+                D_ideal = term.ideal.map(chunk_of(n), [True, False], [False])(V, D)
+                H_ideal_t += _sum_blocks(gn(V, D_ideal, W, mask), nt, blocks)
             reports.extend(ev(V, D, W))
         grad = ca.mtimes(M.T, grad_t)
         H = ca.mtimes([M.T, H_t, M])
@@ -456,12 +482,13 @@ class Problem:
             mapped: dict[str, tuple[ca.Function, ...]] = {}
             for (name, term), (n, shared) in zip(self._terms.items(), shape, strict=True):
                 same = [0, 2] if shared else [0]  # inputs not widened over samples
-                tag = f"{n}{'' if shared else '_w'}"
+                k = chunk_of(n)
+                tag = f"{k}{'' if shared else '_w'}"
                 mapped[name] = (
-                    term.cost.map(f"{name}_cost_{tag}", "serial", n, same, [0]),
-                    term.cost_grad.map(f"{name}_cost_grad_{tag}", "serial", n, same, [0, 1]),
-                    term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", n, same, [0]),
-                    term.evaluate.map(f"{name}_evaluate_{tag}", "serial", n, same, []),
+                    term.cost.map(f"{name}_cost_{tag}", "serial", k, same, [0]),
+                    term.cost_grad.map(f"{name}_cost_grad_{tag}", "serial", k, same, [0, 1]),
+                    term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", k, same, [0]),
+                    term.evaluate.map(f"{name}_evaluate_{tag}", "serial", k, same, []),
                 )
             if compiled:
                 loaded = iter(compile_functions([f for fs in mapped.values() for f in fs]))
@@ -521,13 +548,15 @@ class Problem:
 
         functions = self.sample_functions()
         if counts is not None:
-            shape = tuple((n, True) for n in counts)
+            shape = tuple((padded_count(n), True) for n in counts)
             for fs in self.mapped_functions(shape, compiled=False).values():
                 functions.extend(
                     (
                         f,
-                        "mapped over the samples (inputs d, W, mask stacked side by side); "
-                        "sums reduced over the samples",
+                        "the sample functions with V = values (see tool_residual's x and "
+                        "nominal), mapped over a chunk of samples (d, W, mask side by side; pad "
+                        "a short chunk with mask 0); sums reduced over the chunk; gradient and "
+                        "J^T J are in the blocks' tangent perturbations at V",
                     )
                     for f in fs
                 )

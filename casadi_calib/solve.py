@@ -188,9 +188,10 @@ def _residuals(
     """Per term: raw (N, m), whitened (N, m) and robust weights (N,)."""
     outputs = iter(np.asarray(v, dtype=float) for v in report(x, p))
     out = {}
-    for name in sampled.observations:
+    for name, obs in sampled.observations.items():
+        n = obs.data.shape[0]  # the rest is padding
         raw, white, weight = next(outputs), next(outputs), next(outputs)
-        out[name] = (raw.T.copy(), white.T.copy(), weight.ravel())
+        out[name] = (raw.T[:n].copy(), white.T[:n].copy(), weight.ravel()[:n])
     return out
 
 
