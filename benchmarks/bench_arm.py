@@ -123,9 +123,8 @@ def evaluation_time(
     sampled = problem.sample({"tool": samples_matrix(sample)})
     _, cg, gn, _ = problem.mapped_functions(sampled.shape)["tool"]
     p = sampled.parameters(problem.layout.nominal_vector(start))
-    nominal, ((D, W, mask),) = problem.split_parameters(p, sampled.shape)
-    x0 = np.zeros(problem.layout.nx)
-    t, _ = timed(lambda: (cg(x0, nominal, D, W, mask), gn(x0, nominal, D, W, mask)), 5)
+    V, ((D, W, mask),) = problem.split_parameters(p, sampled.shape)
+    t, _ = timed(lambda: (cg(V, D, W, mask), gn(V, D, W, mask)), 5)
     return t
 
 
