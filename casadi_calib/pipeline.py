@@ -405,3 +405,20 @@ def solve_problem(
     solved.warnings = list(dict.fromkeys(str(w.message) for w in caught))
     solved.time_s = time.perf_counter() - started
     return solved
+
+
+def solve(problem: Any, data: Mapping[str, Any] | None = None, **options: Any) -> Any:
+    """``casadi_calib.solve``: a loaded problem file (:class:`ProblemSpec`, from
+    ``load_problem``) is solved with :func:`solve_problem` (``options``: its keywords) and gives
+    a :class:`Solved` (``.results``: the engine's :class:`Result` per estimate); an engine
+    :class:`~casadi_calib.problem.Problem` is solved on ``data`` by
+    :func:`casadi_calib.solve.solve` and gives its :class:`Result`."""
+    if isinstance(problem, ProblemSpec):
+        if data is not None:
+            raise ProblemError(f"{problem.path}: a problem file brings its own data")
+        return solve_problem(problem, **options)
+    from casadi_calib.solve import solve as solve_engine
+
+    if data is None:
+        raise ProblemError("solving an engine Problem needs its data (per residual term)")
+    return solve_engine(problem, data, **options)

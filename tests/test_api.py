@@ -1,0 +1,46 @@
+"""The package's top-level API: casadi_calib.solve takes a problem file or an engine Problem."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import casadi_calib as cc
+from casadi_calib import lie
+from casadi_calib.errors import ProblemError
+
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+
+
+def test_solve_accepts_a_loaded_problem_file() -> None:
+    spec = cc.load_problem(PROBLEMS / "force.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        solved = cc.solve(spec)
+    assert isinstance(solved, cc.Solved)
+    assert all(isinstance(r, cc.Result) for r in solved.results.values())
+    with pytest.raises(ProblemError, match="its own data"):
+        cc.solve(spec, {"x": np.zeros(3)})
+
+
+def test_solve_accepts_an_engine_problem_and_stays_a_function() -> None:
+    import casadi_calib.solve  # noqa: F401  importing the module must not rebind the name
+
+    fit = cc.Residual(
+        "p",
+        ("T",),
+        16,
+        6,
+        lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)),
+        cc.Noise(sigma=[1e-3] * 6),
+    )
+    T = lie.se3_exp(np.r_[0.1, 0.2, 0.3, 0.1, -0.2, 0.3])
+    result = cc.solve(cc.Problem([cc.SE3Block("T")], [fit]), {"p": np.tile(T.T.ravel(), (3, 1))})
+    assert callable(cc.solve) and isinstance(result, cc.Result)
+    np.testing.assert_allclose(result["T"].value, T, atol=1e-9)
+    with pytest.raises(ProblemError, match="needs its data"):
+        cc.solve(cc.Problem([cc.SE3Block("T")], [fit]))
