@@ -47,12 +47,21 @@ def _parser() -> argparse.ArgumentParser:
         "result.json. Exit code 0 when every problem solved, 1 otherwise.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
-    solve.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
-                       help="where the result folders go (default: ./results)")
-    solve.add_argument("--jobs", type=_jobs, default=1, metavar="N",
-                       help="problems solved in parallel (default 1)")
-    solve.add_argument("--json", action="store_true",
-                       help="print the outcome of every problem as JSON instead of a table")
+    solve.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results"),
+        metavar="DIR",
+        help="where the result folders go (default: ./results)",
+    )
+    solve.add_argument(
+        "--jobs", type=_jobs, default=1, metavar="N", help="problems solved in parallel (default 1)"
+    )
+    solve.add_argument(
+        "--json",
+        action="store_true",
+        help="print the outcome of every problem as JSON instead of a table",
+    )
     check = sub.add_parser(
         "check", help="validate problem files and open their recordings, without solving"
     )
@@ -64,8 +73,20 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    simulate.add_argument("--format", default="ros1", choices=("ros1", "sqlite3", "mcap"),
-                          help="bag format (default ros1)")
+    simulate.add_argument(
+        "--format",
+        default="ros1",
+        choices=("ros1", "sqlite3", "mcap"),
+        help="bag format (default ros1)",
+    )
+    export = sub.add_parser(
+        "export",
+        help="write the C code, header, library and description of a problem's residuals",
+        description="Generate and compile a problem file's residual functions (one sample, and "
+        "mapped over a chunk of samples) into DIR: NAME.c, NAME.h, libNAME.so, NAME.txt.",
+    )
+    export.add_argument("file", metavar="FILE", help="problem file (.toml), arm or force kind")
+    export.add_argument("--out", type=Path, required=True, metavar="DIR")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -117,6 +138,16 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from casadi_calib.io.spec import load_problem
+    from casadi_calib.pipeline import export_problem
+
+    written = export_problem(load_problem(args.file), args.out)
+    for path in written.values():
+        print(path)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     parser = _parser()
@@ -131,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _check(args)
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "export":
+            return _export(args)
         if args.command == "demo":
             from casadi_calib.demo import run_demo
 

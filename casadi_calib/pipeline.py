@@ -33,7 +33,7 @@ from casadi_calib.calibrations import (
 )
 from casadi_calib.calibrations.zero_pose import recorded_to_raw
 from casadi_calib.constraints import Constraint
-from casadi_calib.errors import DataError, ProblemError
+from casadi_calib.errors import DataError, ProblemError, SpecError
 from casadi_calib.io import (
     JointTopic,
     PoseTopic,
@@ -53,6 +53,7 @@ from casadi_calib.outputs import (
     write_vicon_zero_pose,
 )
 from casadi_calib.parameters import Prior, SE3Block
+from casadi_calib.problem import Problem
 from casadi_calib.residuals import Loss
 from casadi_calib.result import Result
 
@@ -190,9 +191,7 @@ def _yaw_from(data: Mapping[str, Any]) -> BaseYaw:
 
 def _base_outputs(solved: Solved, zero: ZeroPose | None, transforms: dict[str, Any]) -> None:
     spec = solved.spec
-    solved.writers.append(
-        ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))
-    )
+    solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, transforms)))
     if zero is not None:
         subject, segment = spec.vicon["subject"], spec.vicon["segment"]
         for name in ("zero_pose.yaml", "zero_pose.launch"):
@@ -222,8 +221,9 @@ def _solve_base(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]
     if spec.kind in ("base_centre", "base"):
         centre, solved.samples["rotation"] = _centre(spec)
         solved.results["centre"] = centre.result
-        solved.estimates["r_v_bv"] = _vector(centre.r_v_bv, np.sqrt(np.diag(centre.covariance)),
-                                             "m", ("x", "y", "z"))
+        solved.estimates["r_v_bv"] = _vector(
+            centre.r_v_bv, np.sqrt(np.diag(centre.covariance)), "m", ("x", "y", "z")
+        )
         planar_names = ("x", "y", "z")[: len(centre.r_w_bw)]
         solved.estimates["r_w_bw"] = _vector(
             centre.r_w_bw, centre.result["r_w_bw"].std, "m", planar_names
@@ -283,18 +283,47 @@ def _constraint(c: Any) -> Constraint:
     )
 
 
-def _solve_arm(
-    spec: ProblemSpec,
-    uses: Mapping[str, Solved | Mapping[str, Any]],
-    constraints: Sequence[Constraint],
-) -> Solved:
+def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) -> ArmCalibrator:
+    """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved."""
     from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import coordinate_names, load_urdf
+    from casadi_calib.robot import load_urdf
 
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)
     frames = spec.frames
+    q0 = np.zeros(model.nv)
+    frame_names = {model.frames[i].name for i in range(len(model.frames))}
+
+    def nominal(frame: str, base: str) -> np.ndarray:
+        if frame in frame_names and base in frame_names:
+            return np.asarray(pinocchio_pose(model, frame, q0, base=base))
+        return np.eye(4)
+
+    return ArmCalibrator(
+        model,
+        arm_base=frames["arm_base"],
+        ee=frames["ee"],
+        mode=spec.options["mode"],
+        T_ba=_block(spec, "T_ba", nominal(frames["arm_base"], frames["base"])),
+        T_et=_block(spec, "T_et", nominal(frames["tool"], frames["ee"])),
+        joint_offsets=spec.options["joint_offsets"],
+        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
+        sigma_position=spec.noise["sigma_position"],
+        sigma_rotation=spec.noise["sigma_rotation"],
+        loss=_loss(spec),
+    )
+
+
+def _solve_arm(
+    spec: ProblemSpec,
+    uses: Mapping[str, Solved | Mapping[str, Any]],
+    constraints: Sequence[Constraint],
+) -> Solved:
+    from casadi_calib.robot import coordinate_names
+
+    calibrator = arm_calibrator(spec, constraints)
+    model = calibrator.model
     names = list(spec.joints) or coordinate_names(model)
     requests: dict[str, Any] = {
         "q": JointTopic(spec.topics["joints_topic"], names),
@@ -312,27 +341,6 @@ def _solve_arm(
         # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
         raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
         T_wb = apply_zero_pose(raw, _zero_pose_from(base["zero_pose"]))
-    q0 = np.zeros(model.nv)
-    frame_names = {model.frames[i].name for i in range(len(model.frames))}
-
-    def nominal(frame: str, base: str) -> np.ndarray:
-        if frame in frame_names and base in frame_names:
-            return np.asarray(pinocchio_pose(model, frame, q0, base=base))
-        return np.eye(4)
-
-    calibrator = ArmCalibrator(
-        model,
-        arm_base=frames["arm_base"],
-        ee=frames["ee"],
-        mode=spec.options["mode"],
-        T_ba=_block(spec, "T_ba", nominal(frames["arm_base"], frames["base"])),
-        T_et=_block(spec, "T_et", nominal(frames["tool"], frames["ee"])),
-        joint_offsets=spec.options["joint_offsets"],
-        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
-        loss=_loss(spec),
-    )
     cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
     solved = Solved(spec, {"arm": cal.result}, {}, {}, {"arm": _samples_info(samples)})
     for name in ("T_ba", "T_et"):
@@ -422,3 +430,36 @@ def solve(problem: Any, data: Mapping[str, Any] | None = None, **options: Any) -
     if data is None:
         raise ProblemError("solving an engine Problem needs its data (per residual term)")
     return solve_engine(problem, data, **options)
+
+
+def engine_problem(spec: ProblemSpec) -> Problem:
+    """The engine problem a file solves, unsolved: what ``casadi-calib export`` generates.
+
+    Arm and force problems only: the base calibrations' problems depend on their recordings
+    (the number of drives) and are small enough not to need compiling."""
+    from casadi_calib.calibrations.force import orientation_problem, tilt_problem
+
+    if spec.kind == "arm":
+        return arm_calibrator(spec).problem
+    if spec.kind == "force":
+        o = spec.options
+        g = (0.0, 0.0, -float(o["gravity"]))
+        sigma = float(spec.noise["sigma_force"])
+        if o["mode"] == "tilt":
+            return tilt_problem(float(o["mass_kg"]), g, sigma, _loss(spec))
+        return orientation_problem(
+            float(o["mass_kg"]), g, sigma, bool(o["bias"]), bool(o["scale"]), _loss(spec)
+        )
+    raise SpecError(
+        f"{spec.path}: export covers arm and force problems, not {spec.kind} (its problem "
+        "depends on the recordings and is solved quickly without compiled code)"
+    )
+
+
+def export_problem(spec: ProblemSpec, out_dir: Path) -> dict[str, Path]:
+    """C code, header, compiled library and description of a file's residuals (one sample, and
+    mapped over a chunk of samples as the solver calls them) in ``out_dir``."""
+    from casadi_calib.problem import CHUNK
+
+    problem = engine_problem(spec)
+    return problem.export(out_dir, counts=(CHUNK,), name=spec.path.stem.replace("-", "_"))

@@ -254,12 +254,13 @@ class Problem:
                     f"a sample of {residual.data_size}"
                 )
             ideal = ca.Function("ideal", [V, d], [d_ideal])
+        names = ["V", "d", "W", "mask"]
         return _Term(
             residual,
-            ca.Function("cost", args, [c0]),
-            ca.Function("cost_grad", args, [c0, g0]),
-            ca.Function("gauss_newton", args, [h0]),
-            ca.Function("evaluate", [V, d, W], [r0, e0, w0]),
+            ca.Function("cost", args, [c0], names, ["cost"]),
+            ca.Function("cost_grad", args, [c0, g0], names, ["cost", "gradient"]),
+            ca.Function("gauss_newton", args, [h0], names, ["JtJ"]),
+            ca.Function("evaluate", [V, d, W], [r0, e0, w0], names[:3], ["r", "e", "weight"]),
             ideal,
         )
 
@@ -528,14 +529,16 @@ class Problem:
                 ["J"],
             )
             comps = ", ".join(term.residual.component_names)
+            doc = " ".join((term.residual.function.__doc__ or "").split())
+            common_term = f"{common} The residual: {doc}" if doc else common
             out.append(
                 (
                     ev,
-                    f"{common} r: raw residual [{comps}]; e = W r; weight: robust "
+                    f"{common_term} r: raw residual [{comps}]; e = W r; weight: robust "
                     "loss weight rho'(|e|^2).",
                 )
             )
-            out.append((jac, f"{common} J = de/dx ({term.residual.size} x {self.layout.nx})."))
+            out.append((jac, f"{common_term} J = de/dx ({term.residual.size} x {self.layout.nx})."))
         return out
 
     def export(

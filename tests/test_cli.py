@@ -27,8 +27,13 @@ BUNDLED = sorted(PROBLEMS.glob("*.toml"))
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     return subprocess.run(
-        [sys.executable, "-m", "casadi_calib.cli", *args], capture_output=True, text=True,
-        timeout=300, check=False, cwd=cwd, env=env,
+        [sys.executable, "-m", "casadi_calib.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=cwd,
+        env=env,
     )
 
 
@@ -105,8 +110,9 @@ def test_arm_results_agree_with_the_truth(solved: tuple[Path, dict[str, Any]]) -
     out, _ = solved
     e, t = estimates(out, "arm"), truth("arm")
     for name in ("T_ba", "T_et"):
-        xi = np.asarray(lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"]))
-                                    @ np.asarray(t[name]))).ravel()
+        xi = np.asarray(
+            lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"])) @ np.asarray(t[name]))
+        ).ravel()
         std = np.array([e[name]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
         # T_ba.z is held by the constraint: its std may be ~0, the truth is met to 1e-9 m
         assert np.all(np.abs(xi) < 4 * std + 1e-6), (name, xi / std)
@@ -118,9 +124,10 @@ def test_known_base_height_holds_in_the_result(solved: tuple[Path, dict[str, Any
     (line,) = [ln for ln in text.splitlines() if ln.startswith("equals")]
     height = float(line.split("=")[1])
     assert abs(estimates(out, "arm")["T_ba"]["xyz"][2] - height) < 1e-7
-    assert f'xyz: "{estimates(out, "arm")["T_ba"]["xyz"][0]!r}' in (
-        out / "arm" / "calibration.yaml"
-    ).read_text()
+    assert (
+        f'xyz: "{estimates(out, "arm")["T_ba"]["xyz"][0]!r}'
+        in (out / "arm" / "calibration.yaml").read_text()
+    )
 
 
 def test_force_tilt_agrees_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:
@@ -137,8 +144,10 @@ def test_a_broken_file_does_not_stop_the_others(tmp_path: Path) -> None:
     no_traceback(result)
     assert result.returncode == 1
     errors = [ln for ln in result.stderr.splitlines() if "error:" in ln]
-    assert errors == [f"casadi-calib: error: {broken}:3: data.bags: 'missing.bag': no such file "
-                      f"({tmp_path / 'missing.bag'})"]
+    assert errors == [
+        f"casadi-calib: error: {broken}:3: data.bags: 'missing.bag': no such file "
+        f"({tmp_path / 'missing.bag'})"
+    ]
     rows = [ln.split()[:3] for ln in result.stdout.splitlines()]
     assert ["broken", "?", "failed"] in rows and ["force", "force", "ok"] in rows
     assert (tmp_path / "out" / "base_yaw" / "result.json").exists()
@@ -150,8 +159,10 @@ def test_bad_data_fails_that_problem_in_one_line(tmp_path: Path) -> None:
     bag = tmp_path / "rec.bag"
     bag.write_bytes(b"#ROSBAG V2.0\nnot really")
     problem = tmp_path / "force.toml"
-    problem.write_text('kind = "force"\n[data]\nbags = ["rec.bag"]\nwrench_topic = "/ft"\n'
-                       "[options]\nmass_kg = 2.0\n")
+    problem.write_text(
+        'kind = "force"\n[data]\nbags = ["rec.bag"]\nwrench_topic = "/ft"\n'
+        "[options]\nmass_kg = 2.0\n"
+    )
     for args in (("solve", "--out", str(tmp_path / "o")), ("check",)):
         result = run_cli(args[0], str(problem), *args[1:])
         no_traceback(result)
@@ -168,8 +179,9 @@ def test_check_names_a_missing_topic(tmp_path: Path) -> None:
     no_traceback(result)
     assert result.returncode == 1
     (line,) = result.stderr.strip().splitlines()
-    assert line.startswith(f"casadi-calib: error: {problem}: data.wrench_topic: topic "
-                           "'/ft/wrench' is not in ")
+    assert line.startswith(
+        f"casadi-calib: error: {problem}: data.wrench_topic: topic '/ft/wrench' is not in "
+    )
     assert f"{PROBLEMS / 'arm.toml'}: ok (arm;" in result.stdout
 
 
@@ -190,8 +202,9 @@ def test_simulate_then_solve(tmp_path: Path) -> None:
     assert again.stderr.strip() == (
         f"casadi-calib: error: {tmp_path / 'sim' / 'force.toml'} exists already; not overwriting"
     )
-    solved = run_cli("solve", str(tmp_path / "sim" / "force.toml"), "--out", str(tmp_path / "r"),
-                     "--json")
+    solved = run_cli(
+        "solve", str(tmp_path / "sim" / "force.toml"), "--out", str(tmp_path / "r"), "--json"
+    )
     assert solved.returncode == 0, solved.stdout + solved.stderr
     e = estimates(tmp_path / "r", "force")
     t = json.loads((tmp_path / "sim" / "force.truth.json").read_text())["expected"]
@@ -210,18 +223,62 @@ def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
 
 
 def test_simulate_arm_writes_the_base_it_uses_and_solves(tmp_path: Path) -> None:
-    result = run_cli("simulate", "arm", "--out", str(tmp_path / "sim"), "--format", "mcap",
-                     "--seed", "7")
+    result = run_cli(
+        "simulate", "arm", "--out", str(tmp_path / "sim"), "--format", "mcap", "--seed", "7"
+    )
     assert result.returncode == 0, result.stderr
-    assert result.stdout.splitlines()[:2] == [str(tmp_path / "sim" / f) for f in
-                                              ("base.toml", "arm.toml")]
+    assert result.stdout.splitlines()[:2] == [
+        str(tmp_path / "sim" / f) for f in ("base.toml", "arm.toml")
+    ]
     assert 'urdf = "bundled:mobile_ur10"' in (tmp_path / "sim" / "arm.toml").read_text()
     solved = run_cli("solve", str(tmp_path / "sim" / "arm.toml"), "--out", str(tmp_path / "r"))
     assert solved.returncode == 0, solved.stdout + solved.stderr
     e = estimates(tmp_path / "r", "arm")
     t = json.loads((tmp_path / "sim" / "arm.truth.json").read_text())["expected"]
     for name in ("T_ba", "T_et"):
-        xi = np.asarray(lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"]))
-                                    @ np.asarray(t[name]))).ravel()
+        xi = np.asarray(
+            lie.se3_log(lie.se3_inverse(np.asarray(e[name]["matrix"])) @ np.asarray(t[name]))
+        ).ravel()
         std = np.array([e[name]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
         assert np.all(np.abs(xi) < 4 * std + 1e-6), (name, xi / std)
+
+
+def test_export_writes_compiled_residuals_of_a_problem_file(tmp_path: Path) -> None:
+    """``casadi-calib export``: code, header, library and description of the arm residuals;
+    a base problem (whose problem depends on its recordings) is refused in one line."""
+    out = tmp_path / "exported"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "casadi_calib.cli",
+            "export",
+            str(PROBLEMS / "arm.toml"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["arm.c", "arm.h", "arm.txt", "libarm.so"]
+    text = (out / "arm.txt").read_text()
+    assert "tool_residual" in text and "T_wb (16, column-major)" in text
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "casadi_calib.cli",
+            "export",
+            str(PROBLEMS / "base.toml"),
+            "--out",
+            str(tmp_path / "base"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 1
+    assert "export covers arm and force problems" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr

@@ -218,7 +218,9 @@ class ArmCalibrator:
         nv, offsets = self.nv, self.offsets
 
         def residual(v: Mapping[str, Any], d: Any) -> Any:
-            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1)."""
+            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1); the sample is
+            d = [T_wb (16, column-major), q (the model's coordinates), T_wt (16, column-major)]
+            and the residual [x, y, z, rx, ry, rz] in m and rad."""
             T_wb = ca.reshape(d[0:16], 4, 4)
             q = d[16 : 16 + nv] + (v["dq"] if offsets else 0)
             T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)

@@ -145,7 +145,7 @@ def _tilt(
 
 
 @lru_cache(maxsize=8)
-def _tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
+def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
     """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
     weight_vec = ca.DM(mass * np.asarray(g))
 
@@ -187,7 +187,7 @@ def calibrate_force_tilt(
     Warns (:class:`ForceMagnitudeWarning`) when mean |f| differs from m|g| by more than
     ``magnitude_tolerance``."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
-    problem = _tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
+    problem = tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, np.zeros(3), weight)
     _warn_magnitude(ratio, weight, magnitude_tolerance)
@@ -198,7 +198,7 @@ def calibrate_force_tilt(
 
 
 @lru_cache(maxsize=8)
-def _orientation_problem(
+def orientation_problem(
     mass: float, g: tuple[float, ...], sigma: float, bias: bool, scale: bool, loss: Loss
 ) -> Problem:
     """The multi-orientation problem, kept so that repeated calibrations reuse the solver."""
@@ -256,7 +256,7 @@ def calibrate_force_orientation(
         if strict:
             raise IdentifiabilityError(message)
         warnings.warn(message, IdentifiabilityWarning, stacklevel=2)
-    problem = _orientation_problem(
+    problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
     result = problem.solve({"force": _data(f, C)}, strict=strict)
