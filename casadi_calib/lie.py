@@ -171,6 +171,59 @@ def _se3_log(T: Any) -> Any:
     return ca.vertcat(v, w)
 
 
+# Barfoot, "State Estimation for Robotics" (2017), eq. 7.86: the coefficients of Q(rho, phi).
+_Q2_SERIES = (1.0 / 24, -1.0 / 720, 1.0 / 40320, -1.0 / 3628800, 1.0 / 479001600)
+# (t^2 + 2 cos t - 2) / (2 t^4)
+_Q3_SERIES = (1.0 / 120, -1.0 / 2520, 1.0 / 120960, -1.0 / 9979200, 1.0 / 1245404160)
+# (2 t - 3 sin t + t cos t) / (2 t^5)
+
+
+def _se3_left_jacobian_inverse(xi: Any) -> Any:
+    """``Jl^-1`` with ``log(exp(d) exp(xi)) = xi + Jl^-1(xi) d + O(d^2)``, ``xi = [rho; phi]``:
+
+        Jl^-1 = [[J^-1, -J^-1 Q J^-1], [0, J^-1]],   J^-1 = I - phi^/2 + D phi^^2,
+        Q = rho^/2 + c1 (P R + R P + P R P) + c2 (P P R + R P P - 3 P R P)
+            + c3 (P R P P + P P R P),   P = phi^, R = rho^,
+
+    with ``c1 = (t - sin t)/t^3``, ``c2 = (t^2 + 2 cos t - 2)/(2 t^4)``,
+    ``c3 = (2 t - 3 sin t + t cos t)/(2 t^5)`` (Barfoot 2017, eqs. 7.86 and 7.95), each by its
+    Taylor series below the small-angle switch."""
+    rho, phi = xi[0:3], xi[3:6]
+    t2 = ca.dot(phi, phi)
+    small = t2 < _SMALL_ANGLE_SQ
+    t = ca.sqrt(ca.if_else(small, 1.0, t2))
+    _, _, c1 = _exp_coefficients(t2)
+    # c2 and c3 cancel to t^4 and t^5 in their closed forms: their series take over up to
+    # t^2 = 0.1, where the next terms are below 1e-16.
+    wide = t2 < 0.1
+    tw = ca.sqrt(ca.if_else(wide, 1.0, t2))
+    c2 = ca.if_else(wide, _series(t2, _Q2_SERIES), (tw * tw + 2 * ca.cos(tw) - 2) / (2 * tw**4))
+    c3 = ca.if_else(
+        wide, _series(t2, _Q3_SERIES), (2 * tw - 3 * ca.sin(tw) + tw * ca.cos(tw)) / (2 * tw**5)
+    )
+    half = ca.sin(t / 2)
+    d = ca.if_else(small, _series(t2, _D_SERIES), (1 - 0.5 * t * ca.cos(t / 2) / half) / (t * t))
+    P, R = _so3_hat(phi), _so3_hat(rho)
+    PR, RP = ca.mtimes(P, R), ca.mtimes(R, P)
+    PRP = ca.mtimes(PR, P)
+    PP = ca.mtimes(P, P)
+    Q = (
+        0.5 * R
+        + c1 * (PR + RP + PRP)
+        + c2 * (ca.mtimes(P, PR) + ca.mtimes(RP, P) - 3 * PRP)
+        + c3 * (ca.mtimes(PRP, P) + ca.mtimes(P, PRP))
+    )
+    J_inv = ca.DM.eye(3) - 0.5 * P + d * PP
+    top = ca.horzcat(J_inv, -ca.mtimes([J_inv, Q, J_inv]))
+    return ca.vertcat(top, ca.horzcat(ca.DM.zeros(3, 3), J_inv))
+
+
+def _se3_adjoint(T: Any) -> Any:
+    """``Ad(T) = [[C, r^ C], [0, C]]``: ``T exp(xi) T^-1 = exp(Ad(T) xi)`` for ``xi = [v; w]``."""
+    C, r = T[0:3, 0:3], T[0:3, 3]
+    return ca.vertcat(ca.horzcat(C, ca.mtimes(_so3_hat(r), C)), ca.horzcat(ca.DM.zeros(3, 3), C))
+
+
 def _se3_inverse(T: Any) -> Any:
     C_t = T[0:3, 0:3].T
     return ca.vertcat(ca.horzcat(C_t, -ca.mtimes(C_t, T[0:3, 3])), ca.DM([[0.0, 0.0, 0.0, 1.0]]))
@@ -408,6 +461,8 @@ _SIGNATURES: dict[str, tuple[Callable[..., Any], tuple[tuple[int, int], ...], _C
     "se3_log": (_se3_log, ((4, 4),), _check_transforms),
     "se3_inverse": (_se3_inverse, ((4, 4),), _check_transforms),
     "pose_error": (_pose_error, ((4, 4), (4, 4)), _check_transforms),
+    "se3_left_jacobian_inverse": (_se3_left_jacobian_inverse, ((6, 1),), None),
+    "se3_adjoint": (_se3_adjoint, ((4, 4),), _check_transforms),
     "quat_xyzw_to_rotation": (_quat_xyzw_to_rotation, ((4, 1),), _check_quaternions),
     "rotation_to_quat_xyzw": (_rotation_to_quat_xyzw, ((3, 3),), _check_rotations),
     "rpy_to_rotation": (_rpy_to_rotation, ((3, 1),), None),
@@ -486,6 +541,16 @@ def se3_compose(*Ts: Matrix) -> Matrix:
 def pose_error(T1: Matrix, T2: Matrix) -> Matrix:
     """The note's eq. (5): ``Xi(T1, T2) = log(T1^-1 T2)``, a 6-vector ``[v; w]`` (m, rad)."""
     return _dispatch("pose_error", T1, T2)
+
+
+def se3_left_jacobian_inverse(xi: Matrix) -> Matrix:
+    """``Jl^-1(xi)`` (6x6): ``log(exp(d) exp(xi)) = xi + Jl^-1(xi) d + O(|d|^2)``."""
+    return _dispatch("se3_left_jacobian_inverse", xi)
+
+
+def se3_adjoint(T: Matrix) -> Matrix:
+    """``Ad(T)`` (6x6) for ``[v; w]`` tangents: ``T @ exp(xi) = exp(Ad(T) xi) @ T``."""
+    return _dispatch("se3_adjoint", T)
 
 
 def quat_xyzw_to_rotation(q_xyzw: Matrix) -> Matrix:

@@ -232,15 +232,22 @@ class Problem:
             )
         e = ca.mtimes(W, r)
         s = ca.dot(e, e)
-        J = ca.jacobian(e, delta)
         weight = residual.loss.weight(s)
         cost = 0.5 * mask * residual.loss.rho(s)
-        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for the gradient.
-        outputs = [cost, ca.gradient(cost, delta), mask * weight * ca.mtimes(J.T, J), r, e, weight]
+        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for it.
+        outputs = [cost, ca.gradient(cost, delta), r, e, weight]
+        if residual.jacobian is None:
+            J = ca.jacobian(e, delta)
+            outputs.append(mask * weight * ca.mtimes(J.T, J))
         at_zero = ca.Function("at", [delta, V, d, W, mask], outputs)(
             ca.DM.zeros(self.layout.nt), V, d, W, mask
         )
-        c0, g0, h0, r0, e0, w0 = at_zero
+        c0, g0, r0, e0, w0 = at_zero[:5]
+        if residual.jacobian is None:
+            h0 = at_zero[5]
+        else:
+            J0 = ca.mtimes(W, self._closed_form_jacobian(residual, d))
+            h0 = mask * w0 * ca.mtimes(J0.T, J0)
         args = [V, d, W, mask]
         ideal = None
         if residual.ideal is not None:
@@ -263,6 +270,25 @@ class Problem:
             ca.Function("evaluate", [V, d, W], [r0, e0, w0], names[:3], ["r", "e", "weight"]),
             ideal,
         )
+
+    def _closed_form_jacobian(self, residual: Residual, d: Any) -> Any:
+        """``dr/d delta`` (size x nt) at delta = 0 from ``residual.jacobian``."""
+        plain = self.layout.stepped(self._V, ca.DM.zeros(self.layout.nt))
+        values = {b: plain[b] for b in residual.blocks}
+        J_own = ca.SX(residual.jacobian(values, d))  # type: ignore[misc]
+        widths = [self.layout.block(b).tangent_dim for b in residual.blocks]
+        if J_own.shape != (residual.size, sum(widths)):
+            raise ProblemError(
+                f"residual {residual.name}: jacobian() returns {J_own.shape[0]}x"
+                f"{J_own.shape[1]}, expected {residual.size}x{sum(widths)} (tangents of "
+                f"{', '.join(residual.blocks)})"
+            )
+        J = ca.SX(residual.size, self.layout.nt)
+        offset = 0
+        for b, width in zip(residual.blocks, widths, strict=True):
+            J[:, self.layout.t_slices[b]] = J_own[:, offset : offset + width]
+            offset += width
+        return J
 
     def _build_tangent_map(self) -> ca.Function:
         """(x, nominal) -> (V(x), M(x)): the current values and d delta / d x.

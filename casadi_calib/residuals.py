@@ -116,7 +116,13 @@ class Residual:
     what the model predicts at ``values`` (same size as the sample). The engine then decides
     identifiability on these noise-free samples: where a measurement enters the regressor (a
     force rotated by the estimated rotation, a measured pose multiplied into the chain), its
-    noise alone would otherwise seem to determine directions the data cannot determine."""
+    noise alone would otherwise seem to determine directions the data cannot determine.
+
+    ``jacobian(values, sample)``, optional, returns ``dr/d delta`` in closed form: the raw
+    residual's derivative with respect to the tangent perturbations of ``blocks`` (in their
+    order, each on its block's side, SO(3) blocks with all three axes) at ``values``; size
+    ``size x`` their total tangent dimension. Without it the engine differentiates ``function``;
+    with it the compiled code is shorter (for a pose error: ``-Jl^-1(e)`` times adjoints)."""
 
     name: str
     blocks: tuple[str, ...]
@@ -127,6 +133,7 @@ class Residual:
     loss: Loss = Loss()
     components: tuple[str, ...] | None = None
     ideal: ResidualFunction | None = None
+    jacobian: ResidualFunction | None = None
 
     def __post_init__(self) -> None:
         if self.size < 1 or self.data_size < 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import casadi as ca
@@ -398,3 +399,36 @@ def test_noise_free_samples_decide_identifiability() -> None:
     assert np.isinf(result["C_bf"].std[2])
     # The tilt keeps its uncertainty: sigma / (m g sqrt(N)) per axis.
     np.testing.assert_allclose(result["C_bf"].std[:2], 0.05 / (9.81 * 2 * np.sqrt(200)), rtol=0.05)
+
+
+def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
+    """Residual.jacobian (here -Jl^-1(e) [Ad(X^-1), I] of the chain's pose error) gives the same
+    Gauss-Newton matrix and the same solve as differentiating the residual."""
+    rng = np.random.default_rng(21)
+    problem, data, truth = chain_problem(40, rng)
+    term = problem.residuals[0]
+
+    def jacobian(v: dict, d: ca.SX) -> ca.SX:
+        wb, ae, wt = (ca.reshape(d[16 * k : 16 * (k + 1)], 4, 4) for k in range(3))
+        X = ca.mtimes(ae, v["T_et"])
+        e = lie.pose_error(ca.mtimes([wb, v["T_ba"], X]), wt)
+        J_inv = -lie.se3_left_jacobian_inverse(e)
+        return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
+
+    closed = Problem(problem.layout.blocks, [dataclasses.replace(term, jacobian=jacobian)])
+    ad, cf = problem._terms["tool"].gauss_newton, closed._terms["tool"].gauss_newton
+    assert cf.n_instructions() < ad.n_instructions()
+    for _ in range(5):
+        V = np.concatenate([random_pose(rng).ravel(order="F") for _ in range(2)])
+        d = data["tool"][int(rng.integers(40))]
+        W = np.diag(1 / SIGMA)
+        H_ad, H_cf = np.asarray(ad(V, d, W, 1.0)), np.asarray(cf(V, d, W, 1.0))
+        np.testing.assert_allclose(H_cf, H_ad, rtol=0, atol=1e-9 * np.abs(H_ad).max())
+    start = {"T_ba": truth["T_ba"] @ lie.se3_exp(0.1 * np.ones(6))}
+    a, b = problem.solve(data, initial=start), closed.solve(data, initial=start)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(b[name].value, a[name].value, atol=1e-9)
+        np.testing.assert_allclose(b[name].std, a[name].std, rtol=1e-6)
+    wrong = dataclasses.replace(term, jacobian=lambda v, d: ca.SX.zeros(6, 6))
+    with pytest.raises(ProblemError, match="expected 6x12"):
+        Problem(problem.layout.blocks, [wrong])

@@ -228,6 +228,20 @@ class ArmCalibrator:
             predicted = ca.mtimes([T_wb, v["T_ba"], T_ae, v["T_et"]])
             return lie.pose_error(predicted, T_wt)
 
+        def jacobian(v: Mapping[str, Any], d: Any) -> Any:
+            """d e / d(delta_ba, delta_et) for right perturbations: with X = T_ae T_et,
+            T_pred exp(u), u = Ad(X^-1) delta_ba + delta_et, so de = -Jl^-1(e) u."""
+            T_wb = ca.reshape(d[0:16], 4, 4)
+            T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
+            T_ae = fk_expression(model, ee, d[16 : 16 + nv], base=arm_base)
+            X = ca.mtimes(T_ae, v["T_et"])
+            e = lie.pose_error(ca.mtimes([T_wb, v["T_ba"], X]), T_wt)
+            J_inv = -lie.se3_left_jacobian_inverse(e)
+            return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
+
+        closed_form = not offsets and all(
+            getattr(b, "side", "right") == "right" for b in self.blocks[:2]
+        )
         term = Residual(
             "tool",
             tuple(b.name for b in self.blocks),
@@ -237,6 +251,7 @@ class ArmCalibrator:
             Noise(sigma=[sigma_position] * 3 + [sigma_rotation] * 3),
             loss or Loss(),
             _SE3,
+            jacobian=jacobian if closed_form else None,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend)
 
