@@ -93,7 +93,8 @@ def test_group_axioms() -> None:
         A, B, C = (random_transform(rng) for _ in range(3))
         np.testing.assert_allclose(lie.se3_compose(A, lie.se3_inverse(A)), np.eye(4), atol=1e-12)
         np.testing.assert_allclose(
-            lie.se3_compose(lie.se3_compose(A, B), C), lie.se3_compose(A, lie.se3_compose(B, C)),
+            lie.se3_compose(lie.se3_compose(A, B), C),
+            lie.se3_compose(A, lie.se3_compose(B, C)),
             atol=1e-12,
         )
         np.testing.assert_allclose(lie.se3_inverse(A), np.linalg.inv(A), atol=1e-12)
@@ -125,8 +126,9 @@ def test_conversions_round_trip_and_match_pinocchio() -> None:
     # Each Shepperd branch: rotations by pi about x, y and z and about their diagonal.
     for axis in np.eye(3).tolist() + [[1.0, 1.0, 1.0]]:
         C = pin.exp3(np.pi * np.asarray(axis) / np.linalg.norm(axis))
-        np.testing.assert_allclose(lie.quat_xyzw_to_rotation(lie.rotation_to_quat_xyzw(C)), C,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            lie.quat_xyzw_to_rotation(lie.rotation_to_quat_xyzw(C)), C, atol=1e-12
+        )
 
 
 def test_symbolic_and_numeric_kinds_agree() -> None:
@@ -187,18 +189,24 @@ def test_jacobian_and_hessian_across_branches(angle: float, where: str) -> None:
         g, H = (np.asarray(m) for m in hess(xi0, lam))
         assert np.all(np.isfinite(J)) and np.all(np.isfinite(H))
         h = 1e-6
-        J_fd = np.column_stack([
-            (np.asarray(value(xi0 + h * e)[0]) - np.asarray(value(xi0 - h * e)[0])).ravel()
-            / (2 * h)
-            for e in np.eye(6)
-        ])
+        J_fd = np.column_stack(
+            [
+                (np.asarray(value(xi0 + h * e)[0]) - np.asarray(value(xi0 - h * e)[0])).ravel()
+                / (2 * h)
+                for e in np.eye(6)
+            ]
+        )
         np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-7 * max(1, np.abs(J).max()))
         h = 1e-5
-        H_fd = np.column_stack([
-            (np.asarray(hess(xi0 + h * e, lam)[0]) - np.asarray(hess(xi0 - h * e, lam)[0])).ravel()
-            / (2 * h)
-            for e in np.eye(6)
-        ])
+        H_fd = np.column_stack(
+            [
+                (
+                    np.asarray(hess(xi0 + h * e, lam)[0]) - np.asarray(hess(xi0 - h * e, lam)[0])
+                ).ravel()
+                / (2 * h)
+                for e in np.eye(6)
+            ]
+        )
         np.testing.assert_allclose(H, H_fd, rtol=0, atol=1e-6 * max(1, np.abs(H).max()))
         np.testing.assert_allclose(g.ravel(), J.T @ lam, atol=1e-12)
 
@@ -226,8 +234,9 @@ def test_ipopt_exact_hessian_from_zero_perturbation() -> None:
         xi = ca.SX.sym("xi", 6)
         T = ca.mtimes(ca.DM(T_nominal), lie.se3_exp(xi))
         cost = sum(ca.sumsqr(lie.pose_error(T, ca.DM(Tm))) for Tm in data)
-        solver = ca.nlpsol("s", "ipopt", {"x": xi, "f": cost},
-                           {"ipopt.print_level": 0, "print_time": False})
+        solver = ca.nlpsol(
+            "s", "ipopt", {"x": xi, "f": cost}, {"ipopt.print_level": 0, "print_time": False}
+        )
         sol = solver(x0=np.zeros(6))
         assert solver.stats()["success"], solver.stats()["return_status"]
         xi_hat = np.asarray(sol["x"]).ravel()
@@ -275,3 +284,40 @@ def test_nearly_unit_quaternion_is_normalised() -> None:
     q_unit = q / np.linalg.norm(q)
     C = lie.quat_xyzw_to_rotation(q_unit * (1 + 0.5 * lie.UNIT_TOLERANCE))
     np.testing.assert_allclose(C, pin.Quaternion(q_unit[3], *q_unit[:3]).matrix(), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "angle",
+    [
+        0.0,
+        1e-8,
+        SMALL_SWITCH * (1 - 1e-7),
+        SMALL_SWITCH * (1 + 1e-7),
+        np.sqrt(0.1) * (1 - 1e-7),
+        np.sqrt(0.1) * (1 + 1e-7),
+        1.0,
+        3.0,
+    ],
+)
+def test_left_jacobian_inverse_and_adjoint(angle: float) -> None:
+    """Jl^-1(xi) = d/dd log(exp(d) exp(xi)) at d = 0 (by AD), on both sides of every switch;
+    Ad(T) xi = log(T exp(xi) T^-1)."""
+    d = ca.SX.sym("d", 6)
+    xi_sym = ca.SX.sym("xi", 6)
+    jac = ca.Function(
+        "j",
+        [d, xi_sym],
+        [ca.jacobian(lie.se3_log(ca.mtimes(lie.se3_exp(d), lie.se3_exp(xi_sym))), d)],
+    )
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        xi = np.r_[rng.normal(size=3), random_unit(rng) * angle]
+        expected = np.asarray(jac(np.zeros(6), xi))
+        np.testing.assert_allclose(lie.se3_left_jacobian_inverse(xi), expected, atol=1e-13)
+        T = random_transform(rng)
+        v = 0.3 * rng.normal(size=6)
+        np.testing.assert_allclose(
+            lie.se3_adjoint(T) @ v,
+            lie.se3_log(T @ lie.se3_exp(v) @ lie.se3_inverse(T)),
+            atol=1e-12,
+        )
