@@ -3,8 +3,9 @@
     T_wt,i = T_wb,i @ T_ba @ T_ae,i @ T_et      (T_wb,i, T_ae,i known; T_ba, T_et estimated)
 
 Run: ``python benchmarks/bench_engine.py [--sizes 1000 10000] [--repeats 5]``.
-Prints, per N, the time to build the problem (one-sample SX functions), to build the IPOPT
-instance for that N, and the median solve time over the repeats (from a start 0.1 m / 6 degrees
+Prints, per N and backend (compiled C, CasADi VM), the time to build the problem (one-sample SX
+functions), to build the IPOPT instance for that N (with compiling, or loading from the cache),
+and the median IPOPT solve time over the repeats (from a start 0.1 m / 6 degrees
 off), with IPOPT's iteration count and the error against the truth in units of the reported sigma.
 """
 
@@ -54,33 +55,36 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     print(
-        f"{'N':>7} {'build problem':>14} {'build IPOPT':>12} {'solve (median)':>15} "
-        f"{'iters':>6} {'max |err|/sigma':>16}"
+        f"{'N':>7} {'backend':>9} {'build problem':>14} {'build IPOPT':>12} "
+        f"{'solve (median)':>15} {'iters':>6} {'max |err|/sigma':>16}"
     )
     for n in args.sizes:
         data, truth = _data(n, rng)
         start = {k: v @ lie.se3_exp(np.r_[0.1, 0, 0, 0, 0, 0.1]) for k, v in truth.items()}
-        t0 = time.perf_counter()
-        term = Residual("tool", ("T_ba", "T_et"), 48, 6, _residual, Noise(sigma=SIGMA))
-        problem = Problem(
-            [SE3Block("T_ba", start["T_ba"]), SE3Block("T_et", start["T_et"])], [term]
-        )
-        t1 = time.perf_counter()
-        problem.functions((n,))
-        t2 = time.perf_counter()
-        times, result = [], None
-        for _ in range(args.repeats):
-            result = problem.solve({"tool": data})
-            times.append(result.solve_time)
-        assert result is not None
-        err = max(
-            float(np.max(np.abs(lie.pose_error(result[k].value, truth[k])) / result[k].std))
-            for k in truth
-        )
-        print(
-            f"{n:>7} {t1 - t0:>13.3f}s {t2 - t1:>11.3f}s {statistics.median(times):>14.4f}s "
-            f"{result.iterations:>6} {err:>16.2f}"
-        )
+        for backend in ("compiled", "vm"):
+            t0 = time.perf_counter()
+            term = Residual("tool", ("T_ba", "T_et"), 48, 6, _residual, Noise(sigma=SIGMA))
+            problem = Problem(
+                [SE3Block("T_ba", start["T_ba"]), SE3Block("T_et", start["T_et"])],
+                [term],
+                backend=backend,
+            )
+            t1 = time.perf_counter()
+            problem.functions(problem.sample({"tool": data}).shape)
+            t2 = time.perf_counter()
+            times, result = [], None
+            for _ in range(args.repeats):
+                result = problem.solve({"tool": data})
+                times.append(result.solve_time)
+            assert result is not None
+            err = max(
+                float(np.max(np.abs(lie.pose_error(result[k].value, truth[k])) / result[k].std))
+                for k in truth
+            )
+            print(
+                f"{n:>7} {backend:>9} {t1 - t0:>13.3f}s {t2 - t1:>11.3f}s "
+                f"{statistics.median(times):>14.4f}s {result.iterations:>6} {err:>16.2f}"
+            )
 
 
 if __name__ == "__main__":
