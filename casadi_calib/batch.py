@@ -154,6 +154,9 @@ def headline(solved: Solved) -> str:
             parts.append(f"{name} xyz [{xyz}] mm")
     if "tilt" in e:
         parts.append(f"tilt {_deg(e['tilt']['value'])} ± {_deg(e['tilt']['std'])} deg")
+    if not parts and "zero_pose" in e:
+        xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e["zero_pose"]["position"])
+        parts.append(f"zero pose xyz [{xyz}] mm")
     return "; ".join(parts)
 
 

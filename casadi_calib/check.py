@@ -18,6 +18,8 @@ EXPECTED_TYPES = {
 def check_data(spec: ProblemSpec) -> str:
     """Open every recording of ``spec`` and check that its topics are there with a usable type;
     :class:`DataError` naming the file, key and topic otherwise. Returns a one-line summary."""
+    if not spec.bags:
+        return "no recordings"
     counts = []
     for key, paths in spec.bags.items():
         with Recording(paths) as rec:

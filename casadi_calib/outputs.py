@@ -206,9 +206,14 @@ def vicon_zero_pose_yaml(zero: ZeroPose, subject: str, segment: str) -> str:
     """The zero pose as YAML for ``rosparam load`` in vicon_bridge's namespace."""
     p, q = zero.position, zero.orientation_xyzw
     std = zero.std
+    spread = (
+        f"# std (m, rad; right perturbation): {_list(std)}\n"
+        if np.all(np.isfinite(std))
+        else "# std: not known (the calibrated pose was given without an uncertainty)\n"
+    )
     return (
         f"# vicon_bridge zero pose of {subject}/{segment} (casadi_calib); quaternion (x, y, z, w)\n"
-        f"# std (m, rad; right perturbation): {_list(std)}\n"
+        f"{spread}"
         f"{_name(subject)}:\n"
         f"  {_name(segment)}:\n"
         "    zero_pose:\n"

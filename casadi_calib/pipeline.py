@@ -31,7 +31,7 @@ from casadi_calib.calibrations import (
     calibrate_force_orientation,
     calibrate_force_tilt,
 )
-from casadi_calib.calibrations.zero_pose import recorded_to_raw
+from casadi_calib.calibrations.zero_pose import recorded_to_raw, zero_pose
 from casadi_calib.constraints import Constraint
 from casadi_calib.errors import DataError, ProblemError, SpecError
 from casadi_calib.io import (
@@ -189,21 +189,40 @@ def _yaw_from(data: Mapping[str, Any]) -> BaseYaw:
     return BaseYaw(cast(Result, None), theta, std, theta, ())
 
 
+def _zero_pose_outputs(solved: Solved, zero: ZeroPose, std_known: bool = True) -> None:
+    """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
+    subject, segment = solved.spec.vicon["subject"], solved.spec.vicon["segment"]
+    for name in ("zero_pose.yaml", "zero_pose.launch"):
+        solved.writers.append((name, lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    std = [_finite(s) if std_known else None for s in zero.std]
+    solved.estimates["zero_pose"] = {
+        "position": zero.position.tolist(),
+        "orientation_xyzw": zero.orientation_xyzw.tolist(),
+        "std": dict(zip(SE3_COMPONENTS, std, strict=True)),
+    }
+    solved.exports["zero_pose"] = _zero_pose_data(zero)
+
+
 def _base_outputs(solved: Solved, zero: ZeroPose | None, transforms: dict[str, Any]) -> None:
-    spec = solved.spec
     solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, transforms)))
     if zero is not None:
-        subject, segment = spec.vicon["subject"], spec.vicon["segment"]
-        for name in ("zero_pose.yaml", "zero_pose.launch"):
-            solved.writers.append(
-                (name, lambda p: write_vicon_zero_pose(p, zero, subject, segment))
-            )
-        solved.estimates["zero_pose"] = {
-            "position": zero.position.tolist(),
-            "orientation_xyzw": zero.orientation_xyzw.tolist(),
-            "std": dict(zip(SE3_COMPONENTS, [_finite(s) for s in zero.std], strict=True)),
-        }
-        solved.exports["zero_pose"] = _zero_pose_data(zero)
+        _zero_pose_outputs(solved, zero)
+
+
+def _solve_zero_pose(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]]) -> Solved:
+    """Note sec. 2: ``T_wv^0 = T_vr^-1`` (composed with the zero pose active while recording),
+    from a given ``T_vr`` or from the base problem this one uses."""
+    solved = Solved(spec, {}, {}, {}, {})
+    if "base" in uses:
+        _zero_pose_outputs(solved, _zero_pose_from(_exports(uses["base"])["zero_pose"]))
+        return solved
+    xyz, quat = spec.options["T_vr"]
+    T_vr = lie.transform(lie.quat_xyzw_to_rotation(np.asarray(quat)), np.asarray(xyz))
+    zero = zero_pose(T_vr, active_zero_pose=_active_zero_pose(spec))
+    # A T_vr given as numbers carries no uncertainty: its sigma is unknown, not zero.
+    unknown = ZeroPose(zero.T, np.full((6, 6), np.nan))
+    _zero_pose_outputs(solved, unknown, std_known=False)
+    return solved
 
 
 def _solve_base(spec: ProblemSpec, uses: Mapping[str, Solved | Mapping[str, Any]]) -> Solved:
@@ -408,6 +427,8 @@ def solve_problem(
             solved = _solve_arm(spec, uses, constraints)
         elif spec.kind == "force":
             solved = _solve_force(spec)
+        elif spec.kind == "zero_pose":
+            solved = _solve_zero_pose(spec, uses)
         else:
             solved = _solve_base(spec, uses)
     solved.warnings = list(dict.fromkeys(str(w.message) for w in caught))

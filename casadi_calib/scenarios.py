@@ -20,13 +20,14 @@ from casadi_calib.errors import InputError
 from casadi_calib.outputs import atomic_write
 from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, Simulated, simulate
 
-EXAMPLES = ("base_yaw", "base_centre", "base", "arm", "force")
+EXAMPLES = ("base_yaw", "base_centre", "base", "arm", "force", "zero_pose")
 NEEDS = {
     "base_yaw": ("base_yaw",),
     "base_centre": ("base_yaw", "base_centre"),
     "base": ("base",),
     "arm": ("base", "arm"),
     "force": ("force",),
+    "zero_pose": ("zero_pose",),
 }
 """The problem files each example writes, dependencies first."""
 RECORDINGS = {
@@ -35,7 +36,11 @@ RECORDINGS = {
     "base": ("base_rotation", "base_drive"),
     "arm": ("arm",),
     "force": ("force",),
+    "zero_pose": (),
 }
+TOOL_T_VR = ((0.012, -0.004, 0.153), (0.0, 0.0, 0.7071067811865476, 0.7071067811865476))
+"""The zero_pose example: the tool's frame {r} in its Vicon model {v} (m; x, y, z, w), as a
+CAD drawing would give it."""
 SMALL = SensorModel(vicon_hz=50.0, joint_hz=25.0, wrench_hz=50.0, occlusions_per_minute=0.5)
 """Lower rates than a lab's (200 Hz Vicon) keep the bundled recordings at a few MB."""
 MOTION = MotionProfile(hold_s=4.0, move_s=1.5)
@@ -55,6 +60,8 @@ def _problem(kind: str, bags: dict[str, list[str]], truth: dict[str, Any], urdf:
     def paths(key: str) -> str:
         return "[" + ", ".join(json.dumps(b) for b in bags[key]) + "]"
 
+    if kind == "zero_pose":
+        return _zero_pose_problem()
     lines = [f'kind = "{kind}"', f'description = "simulated {kind} calibration (casadi-calib)"', ""]
     lines.append("[data]")
     if kind in ("base_centre", "base"):
@@ -136,7 +143,7 @@ def write_examples(
         sims = [_recording(procedure, recordings, seed, fmt) for procedure in RECORDINGS[problem]]
         for procedure, (bag, _) in zip(RECORDINGS[problem], sims, strict=True):
             bags[procedure] = [str(bag.relative_to(root))]
-        truth = sims[-1][1]
+        truth = sims[-1][1] if sims else {}
         atomic_write(target, _problem(problem, bags, truth, urdf))
         atomic_write(root / f"{problem}.truth.json", json.dumps(_truth(problem, sims), indent=1)
                      + "\n")
@@ -157,8 +164,29 @@ def _recording(procedure: str, recordings: Path, seed: int, fmt: str) -> tuple[P
     return sim.bag, sim.truth
 
 
+def _zero_pose_problem() -> str:
+    xyz, quat = TOOL_T_VR
+    return "\n".join([
+        'kind = "zero_pose"',
+        'description = "vicon_bridge zero pose of the tool model from its CAD offset"',
+        "",
+        "[options]",
+        "# the tool frame {r} in the Vicon tool model {v}: xyz (m), quat_xyzw",
+        f"T_vr = {{ xyz = {list(xyz)!r}, quat_xyzw = {list(quat)!r} }}",
+        "",
+        "[outputs]",
+        'vicon_subject = "tool"',
+        'vicon_segment = "tool"',
+    ]) + "\n"
+
+
 def _truth(problem: str, sims: list[tuple[Path, dict]]) -> dict[str, Any]:
     """What the problem should find, in the result's terms, and the simulator's own truth."""
+    if not sims:  # the zero_pose example: Z = T_vr^-1
+        xyz, quat = TOOL_T_VR
+        T_vr = lie.transform(lie.quat_xyzw_to_rotation(np.asarray(quat)), np.asarray(xyz))
+        return {"problem": problem, "expected": {"zero_pose": lie.se3_inverse(T_vr).tolist()},
+                "recordings": {}}
     t = sims[-1][1]
     T_vb = lie.se3_inverse(np.asarray(t["T_bv"]))
     C_bf = np.asarray(t["C_bf"])

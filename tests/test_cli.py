@@ -76,6 +76,7 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         "base": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
         "arm": {"calibration.yaml", "urdf_origins.xml"},
         "force": {"force.yaml"},
+        "zero_pose": {"zero_pose.yaml", "zero_pose.launch"},
     }
     for name, files in expected_files.items():
         present = {p.name for p in (out / name).iterdir()}
@@ -87,6 +88,18 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         for solve in doc["solves"].values():
             assert solve["status"] == "Solve_Succeeded"
             assert solve["identifiability"]["determined"] is True
+
+
+def test_zero_pose_problem_inverts_the_given_pose(solved: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = solved
+    e = estimates(out, "zero_pose")["zero_pose"]
+    Z = np.asarray(truth("zero_pose")["zero_pose"])
+    np.testing.assert_allclose(e["position"], Z[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(
+        lie.quat_xyzw_to_rotation(np.asarray(e["orientation_xyzw"])), Z[:3, :3], atol=1e-12
+    )
+    assert all(v is None for v in e["std"].values())  # given without an uncertainty
+    assert "not known" in (out / "zero_pose" / "zero_pose.yaml").read_text()
 
 
 def test_base_results_agree_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:

@@ -79,29 +79,49 @@ def error(path: Path) -> str:
     ("edit", "expected"),
     [
         (lambda t: t + "colour = 3\n", ":7: options.colour: unknown key; known keys: "),
-        (lambda t: t.replace("mass_kg = 2.0", 'mass_kg = "two"'),
-         ":6: options.mass_kg: expected a number, got string 'two'"),
-        (lambda t: t.replace("mass_kg = 2.0", "mass_kg = -1"),
-         ":6: options.mass_kg: expected a positive number, got -1.0"),
+        (
+            lambda t: t.replace("mass_kg = 2.0", 'mass_kg = "two"'),
+            ":6: options.mass_kg: expected a number, got string 'two'",
+        ),
+        (
+            lambda t: t.replace("mass_kg = 2.0", "mass_kg = -1"),
+            ":6: options.mass_kg: expected a positive number, got -1.0",
+        ),
         (lambda t: t.replace("mass_kg = 2.0\n", ""), "options.mass_kg: missing: the hanging mass"),
-        (lambda t: t.replace('"rec.bag"', '"missing.bag"'),
-         ":3: data.bags: 'missing.bag': no such file"),
-        (lambda t: t.replace('kind = "force"', 'kind = "forse"'),
-         ":1: kind: expected one of base_yaw, base_centre, base, arm, force, got 'forse'"),
+        (
+            lambda t: t.replace('"rec.bag"', '"missing.bag"'),
+            ":3: data.bags: 'missing.bag': no such file",
+        ),
+        (
+            lambda t: t.replace('kind = "force"', 'kind = "forse"'),
+            ":1: kind: expected one of base_yaw, base_centre, base, arm, force, zero_pose, got 'forse'",
+        ),
         (lambda t: t.replace('kind = "force"\n', ""), "kind: missing: one of base_yaw"),
-        (lambda t: t.replace('bags = ["rec.bag"]', 'bags = "rec.bag"'),
-         ":3: data.bags: expected a list of strings, got string 'rec.bag'"),
+        (
+            lambda t: t.replace('bags = ["rec.bag"]', 'bags = "rec.bag"'),
+            ":3: data.bags: expected a list of strings, got string 'rec.bag'",
+        ),
         (lambda t: t + "[data.static]\ndwell = 2\n", ":8: data.static.dwell: unknown key"),
-        (lambda t: t + "[noise]\nloss = \"l1\"\n",
-         ":8: noise.loss: expected one of squared, huber, cauchy, got 'l1'"),
-        (lambda t: t + "[[constraints]]\ntarget = \"T_ba.z\"\nequals = 1\n",
-         "constraints: a force problem takes no constraints"),
-        (lambda t: t + "[outputs]\nfiles = [\"zero_pose.yaml\"]\n",
-         "outputs.files: 'zero_pose.yaml': this force problem writes force.yaml"),
-        (lambda t: t.replace("[options]", "time_offset = 0.01\n[options]"),
-         ":5: data.time_offset: a force problem reads one sensor: no time offset"),
-        (lambda t: t + "[uses]\nbase = \"b.toml\"\n",
-         ":8: uses.base: unknown dependency; a force problem uses none"),
+        (
+            lambda t: t + '[noise]\nloss = "l1"\n',
+            ":8: noise.loss: expected one of squared, huber, cauchy, got 'l1'",
+        ),
+        (
+            lambda t: t + '[[constraints]]\ntarget = "T_ba.z"\nequals = 1\n',
+            "constraints: a force problem takes no constraints",
+        ),
+        (
+            lambda t: t + '[outputs]\nfiles = ["zero_pose.yaml"]\n',
+            "outputs.files: 'zero_pose.yaml': this force problem writes force.yaml",
+        ),
+        (
+            lambda t: t.replace("[options]", "time_offset = 0.01\n[options]"),
+            ":5: data.time_offset: a force problem reads one sensor: no time offset",
+        ),
+        (
+            lambda t: t + '[uses]\nbase = "b.toml"\n',
+            ":8: uses.base: unknown dependency; a force problem uses none",
+        ),
         (lambda t: t.replace("[options]", "[options\n"), "not valid TOML"),
     ],
 )
@@ -139,7 +159,7 @@ def test_constraint_mistakes(tmp_path: Path, bag: Path, constraint: str, expecte
 
 
 def test_parameter_mistakes(tmp_path: Path, bag: Path) -> None:
-    path = write(tmp_path, ARM + "[parameters.T_ba]\nfixed = [\"w\"]\n")
+    path = write(tmp_path, ARM + '[parameters.T_ba]\nfixed = ["w"]\n')
     assert ":9: parameters.T_ba.fixed: unknown component 'w'" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_ba]\nxyz = [1, 2]\n")
     assert "parameters.T_ba.xyz: expected a list of 3 numbers" in error(path)
@@ -153,9 +173,12 @@ def test_dependencies_are_checked(tmp_path: Path, bag: Path) -> None:
     write(tmp_path, FORCE, "force.toml")
     arm = write(tmp_path, ARM.replace("[data]", '[uses]\nbase = "force.toml"\n[data]'))
     assert "data.base_topic: missing: [uses] base needs the base's Vicon topic" in error(arm)
-    arm = write(tmp_path, ARM.replace(
-        "[data]", '[uses]\nbase = "force.toml"\n[data]\nbase_topic = "/vicon/base/base"'
-    ))
+    arm = write(
+        tmp_path,
+        ARM.replace(
+            "[data]", '[uses]\nbase = "force.toml"\n[data]\nbase_topic = "/vicon/base/base"'
+        ),
+    )
     assert f"{arm}:3: uses.base: force.toml is a force problem, expected base or base_centre" in (
         error(arm)
     )
@@ -198,12 +221,39 @@ def test_a_base_centre_without_yaw_writes_no_zero_pose(tmp_path: Path, bag: Path
     text = 'kind = "base_centre"\n[data]\nrotation_bags = ["rec.bag"]\nbase_topic = "/b"\n'
     assert load_problem(write(tmp_path, text)).outputs == ("calibration.yaml",)
     path = write(tmp_path, text + '[outputs]\nfiles = ["zero_pose.yaml"]\n')
-    assert "outputs.files: 'zero_pose.yaml': this base_centre problem writes calibration.yaml " \
+    assert (
+        "outputs.files: 'zero_pose.yaml': this base_centre problem writes calibration.yaml "
         "(the zero pose needs [uses] yaw)" in error(path)
+    )
 
 
 def test_errors_in_a_later_constraint_name_its_line(tmp_path: Path, bag: Path) -> None:
-    text = ARM + '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.7\n\n[[constraints]]\n' \
+    text = (
+        ARM + '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.7\n\n[[constraints]]\n'
         'target = "T_et.q"\nupper = 0.2\n'
+    )
     path = write(tmp_path, text)
     assert f"{path}:13: constraints.target: 'T_et.q'" in error(path)
+
+
+ZERO = """kind = "zero_pose"
+[options]
+T_vr = { xyz = [0.1, 0.0, 0.2], quat_xyzw = [0.0, 0.0, 0.0, 1.0] }
+"""
+
+
+def test_zero_pose_needs_exactly_one_source(tmp_path: Path, bag: Path) -> None:
+    spec = load_problem(write(tmp_path, ZERO))
+    assert spec.kind == "zero_pose" and spec.bags == {}
+    with pytest.raises(SpecError, match="exactly one"):
+        load_problem(write(tmp_path, 'kind = "zero_pose"\n', "none.toml"))
+    (tmp_path / "base.toml").write_text(
+        (PROBLEMS / "base.toml").read_text().replace('"recordings/', f'"{PROBLEMS}/recordings/')
+    )
+    both = ZERO + '[uses]\nbase = "base.toml"\n'
+    with pytest.raises(SpecError, match="exactly one"):
+        load_problem(write(tmp_path, both, "both.toml"))
+    with pytest.raises(SpecError, match="reads no recordings"):
+        load_problem(write(tmp_path, ZERO + '[data]\nbags = ["rec.bag"]\n', "d.toml"))
+    uses = 'kind = "zero_pose"\n[uses]\nbase = "base.toml"\n'
+    assert load_problem(write(tmp_path, uses, "u.toml")).uses

@@ -39,7 +39,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
-KINDS = ("base_yaw", "base_centre", "base", "arm", "force")
+KINDS = ("base_yaw", "base_centre", "base", "arm", "force", "zero_pose")
 SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 OUTPUTS = {
@@ -48,6 +48,7 @@ OUTPUTS = {
     "base": ("calibration.yaml", "zero_pose.yaml", "zero_pose.launch"),
     "arm": ("calibration.yaml", "urdf_origins.xml"),
     "force": ("force.yaml",),
+    "zero_pose": ("zero_pose.yaml", "zero_pose.launch"),
 }
 """Output files each kind can write (all of them unless ``[outputs] files`` picks some)."""
 BUNDLED_PREFIX = "bundled:"
@@ -250,6 +251,7 @@ _DATA_KEYS = {
     "base": (("rotation_bags", "drive_bags"), ("base_topic", "joints_topic")),
     "arm": (("bags",), ("joints_topic", "tool_topic")),
     "force": (("bags",), ("wrench_topic",)),
+    "zero_pose": ((), ()),
 }
 _OPTIONAL_TOPICS = {
     "base_yaw": (),
@@ -257,6 +259,7 @@ _OPTIONAL_TOPICS = {
     "base": (),
     "arm": ("base_topic",),
     "force": ("joints_topic",),
+    "zero_pose": (),
 }
 _STATIC_KEYS = (
     "joint_speed_max", "linear_speed_max", "angular_speed_max", "force_rate_max", "span_s",
@@ -265,11 +268,16 @@ _STATIC_KEYS = (
 _USES: dict[str, dict[str, tuple[str, ...]]] = {
     "arm": {"base": ("base", "base_centre")},
     "base_centre": {"yaw": ("base_yaw",)},
+    "zero_pose": {"base": ("base", "base_centre")},
 }
 """Which problems a kind can use, and the kinds that can provide each role."""
 
 
 def _data(file: _File, root: _Table, kind: str) -> tuple[dict, dict, Offset, dict]:
+    if kind == "zero_pose":
+        if root.has("data"):
+            raise root.fail("data", "a zero_pose problem reads no recordings")
+        return {}, {}, 0, {}
     data = root.table("data")
     bag_keys, required = _DATA_KEYS[kind]
     bags = {}
@@ -431,6 +439,9 @@ def _options(root: _Table, kind: str) -> dict[str, Any]:
     if kind == "arm":
         opts["mode"] = t.string("mode", "both", ("both", "T_et", "T_ba"))
         opts["joint_offsets"] = t.get("joint_offsets", bool, False, "true or false")
+    if kind == "zero_pose":
+        opts["T_vr"] = _pose(t.table("T_vr"))
+        opts["active_zero_pose"] = _pose(t.table("active_zero_pose"))
     if kind == "force":
         opts["mode"] = t.string("mode", "tilt", ("tilt", "orientation"))
         if not t.has("mass_kg"):
@@ -527,6 +538,13 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     parameters = _parameters(root, kind)
     constraints = _constraints(file, root, kind)
     options = _options(root, kind)
+    if kind == "zero_pose":
+        if ("base" in uses) == (options["T_vr"] is not None):
+            raise file.error("options", "T_vr", "give the model's calibrated pose [options] "
+                             "T_vr = { xyz, quat_xyzw } or [uses] base, exactly one")
+        if "base" in uses and options["active_zero_pose"] is not None:
+            raise file.error("options", "active_zero_pose",
+                             "with [uses] base, the base problem's own active zero pose applies")
     noise = _noise(root, kind)
     outputs, vicon = _outputs(root, kind, uses)
     root.finish()
