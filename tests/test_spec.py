@@ -94,7 +94,8 @@ def error(path: Path) -> str:
         ),
         (
             lambda t: t.replace('kind = "force"', 'kind = "forse"'),
-            ":1: kind: expected one of base_yaw, base_centre, base, arm, force, zero_pose, got 'forse'",
+            ":1: kind: expected one of base_yaw, base_centre, base, arm, force, zero_pose, "
+            "got 'forse'",
         ),
         (lambda t: t.replace('kind = "force"\n', ""), "kind: missing: one of base_yaw"),
         (
