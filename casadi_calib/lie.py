@@ -155,20 +155,22 @@ def _se3_exp(xi: Any) -> Any:
     return ca.vertcat(ca.horzcat(C, r), ca.DM([[0.0, 0.0, 0.0, 1.0]]))
 
 
-def _se3_log(T: Any) -> Any:
-    """``[V(w)^-1 r; w]`` with ``V^-1 = I - K / 2 + D K^2``, ``D = (1 - A / (2 B)) / t^2``."""
-    w = _so3_log(T[0:3, 0:3])
-    r = T[0:3, 3]
+def _so3_jacobian_inverse(w: Any) -> Any:
+    """``J^-1(w) = V(w)^-1 = I - K / 2 + D K^2``, ``D = (1 - A / (2 B)) / t^2``, ``K = w^``."""
     t2 = ca.dot(w, w)
     small = t2 < _SMALL_ANGLE_SQ
     t = ca.sqrt(ca.if_else(small, 1.0, t2))
-    half_sin = ca.sin(t / 2)
     # 1 - A / (2 B) = 1 - t sin t / (2 (1 - cos t)) = 1 - (t / 2) cos(t/2) / sin(t/2)
-    d_exact = (1 - 0.5 * t * ca.cos(t / 2) / half_sin) / (t * t)
+    d_exact = (1 - 0.5 * t * ca.cos(t / 2) / ca.sin(t / 2)) / (t * t)
     d = ca.if_else(small, _series(t2, _D_SERIES), d_exact)
     K = _so3_hat(w)
-    v = ca.mtimes(ca.DM.eye(3) - 0.5 * K + d * ca.mtimes(K, K), r)
-    return ca.vertcat(v, w)
+    return ca.DM.eye(3) - 0.5 * K + d * ca.mtimes(K, K)
+
+
+def _se3_log(T: Any) -> Any:
+    """``[V(w)^-1 r; w]`` with ``w = log(C)``."""
+    w = _so3_log(T[0:3, 0:3])
+    return ca.vertcat(ca.mtimes(_so3_jacobian_inverse(w), T[0:3, 3]), w)
 
 
 # Barfoot, "State Estimation for Robotics" (2017), eq. 7.86: the coefficients of Q(rho, phi).
@@ -190,8 +192,6 @@ def _se3_left_jacobian_inverse(xi: Any) -> Any:
     Taylor series below the small-angle switch."""
     rho, phi = xi[0:3], xi[3:6]
     t2 = ca.dot(phi, phi)
-    small = t2 < _SMALL_ANGLE_SQ
-    t = ca.sqrt(ca.if_else(small, 1.0, t2))
     _, _, c1 = _exp_coefficients(t2)
     # c2 and c3 cancel to t^4 and t^5 in their closed forms: their series take over up to
     # t^2 = 0.1, where the next terms are below 1e-16.
@@ -201,19 +201,16 @@ def _se3_left_jacobian_inverse(xi: Any) -> Any:
     c3 = ca.if_else(
         wide, _series(t2, _Q3_SERIES), (2 * tw - 3 * ca.sin(tw) + tw * ca.cos(tw)) / (2 * tw**5)
     )
-    half = ca.sin(t / 2)
-    d = ca.if_else(small, _series(t2, _D_SERIES), (1 - 0.5 * t * ca.cos(t / 2) / half) / (t * t))
     P, R = _so3_hat(phi), _so3_hat(rho)
     PR, RP = ca.mtimes(P, R), ca.mtimes(R, P)
     PRP = ca.mtimes(PR, P)
-    PP = ca.mtimes(P, P)
     Q = (
         0.5 * R
         + c1 * (PR + RP + PRP)
         + c2 * (ca.mtimes(P, PR) + ca.mtimes(RP, P) - 3 * PRP)
         + c3 * (ca.mtimes(PRP, P) + ca.mtimes(P, PRP))
     )
-    J_inv = ca.DM.eye(3) - 0.5 * P + d * PP
+    J_inv = _so3_jacobian_inverse(phi)
     top = ca.horzcat(J_inv, -ca.mtimes([J_inv, Q, J_inv]))
     return ca.vertcat(top, ca.horzcat(ca.DM.zeros(3, 3), J_inv))
 

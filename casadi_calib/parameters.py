@@ -413,9 +413,6 @@ class Layout:
         """``block.component`` for every free component, in x order."""
         return [f"{b.name}.{b.names[i]}" for b in self.blocks for i in b.free]
 
-    def component_units(self) -> list[str]:
-        return [b.units[i] for b in self.blocks for i in b.free]
-
     def full_xi(self, block: Block, x: Any) -> Any:
         """All ``dim`` perturbation components of a block from x (fixed ones are 0)."""
         free = x[self.x_slices[block.name]]
@@ -433,6 +430,13 @@ class Layout:
         """Block values as CasADi expressions of x and the flat nominal parameters."""
         return {
             b.name: b.value(b.unflatten(p_nominal[self.p_slices[b.name]]), self.full_xi(b, x))
+            for b in self.blocks
+        }
+
+    def split_values(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        """Inverse of :meth:`nominal_vector`: each block's numeric value from the flat vector."""
+        return {
+            b.name: flat[self.p_slices[b.name]].reshape(np.asarray(b.nominal).shape, order="F")
             for b in self.blocks
         }
 

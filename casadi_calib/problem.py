@@ -243,18 +243,18 @@ class Problem:
             ca.DM.zeros(self.layout.nt), V, d, W, mask
         )
         c0, g0, r0, e0, w0 = at_zero[:5]
+        # The block values at V (delta = 0), for the closed-form Jacobian and ideal().
+        at_V = self.layout.stepped(V, ca.DM.zeros(self.layout.nt))
+        values_at_V = {b: at_V[b] for b in residual.blocks}
         if residual.jacobian is None:
             h0 = at_zero[5]
         else:
-            J0 = ca.mtimes(W, self._closed_form_jacobian(residual, d))
+            J0 = ca.mtimes(W, self._closed_form_jacobian(residual, values_at_V, d))
             h0 = mask * w0 * ca.mtimes(J0.T, J0)
         args = [V, d, W, mask]
         ideal = None
         if residual.ideal is not None:
-            plain = {
-                b: self.layout.stepped(V, ca.DM.zeros(self.layout.nt))[b] for b in residual.blocks
-            }
-            d_ideal = ca.reshape(ca.SX(residual.ideal(plain, d)), -1, 1)
+            d_ideal = ca.reshape(ca.SX(residual.ideal(values_at_V, d)), -1, 1)
             if d_ideal.shape != d.shape:
                 raise ProblemError(
                     f"residual {residual.name}: ideal() returns {d_ideal.shape[0]} numbers for "
@@ -262,19 +262,20 @@ class Problem:
                 )
             ideal = ca.Function("ideal", [V, d], [d_ideal])
         names = ["V", "d", "W", "mask"]
+        # Common subexpressions (e.g. the pose error inside a closed-form Jacobian and in the
+        # residual) are computed once in each function and in its generated C.
+        cse = {"cse": True}
         return _Term(
             residual,
-            ca.Function("cost", args, [c0], names, ["cost"]),
-            ca.Function("cost_grad", args, [c0, g0], names, ["cost", "gradient"]),
-            ca.Function("gauss_newton", args, [h0], names, ["JtJ"]),
-            ca.Function("evaluate", [V, d, W], [r0, e0, w0], names[:3], ["r", "e", "weight"]),
+            ca.Function("cost", args, [c0], names, ["cost"], cse),
+            ca.Function("cost_grad", args, [c0, g0], names, ["cost", "gradient"], cse),
+            ca.Function("gauss_newton", args, [h0], names, ["JtJ"], cse),
+            ca.Function("evaluate", [V, d, W], [r0, e0, w0], names[:3], ["r", "e", "weight"], cse),
             ideal,
         )
 
-    def _closed_form_jacobian(self, residual: Residual, d: Any) -> Any:
+    def _closed_form_jacobian(self, residual: Residual, values: Mapping[str, Any], d: Any) -> Any:
         """``dr/d delta`` (size x nt) at delta = 0 from ``residual.jacobian``."""
-        plain = self.layout.stepped(self._V, ca.DM.zeros(self.layout.nt))
-        values = {b: plain[b] for b in residual.blocks}
         J_own = ca.SX(residual.jacobian(values, d))  # type: ignore[misc]
         widths = [self.layout.block(b).tangent_dim for b in residual.blocks]
         if J_own.shape != (residual.size, sum(widths)):

@@ -51,7 +51,7 @@ def solve(
     layout = problem.layout
     sampled = problem.sample(data)
     nominal_vec = layout.nominal_vector(nominal)
-    nominals = _split_nominal(problem, nominal_vec)
+    nominals = layout.split_values(nominal_vec)
     x0 = _start(problem, nominals, initial)
     lbx = (
         np.concatenate([b.lower[list(b.free)] for b in layout.blocks]) if layout.nx else np.zeros(0)
@@ -158,14 +158,6 @@ def solve(
         report,
         stats,
     )
-
-
-def _split_nominal(problem: Problem, nominal_vec: np.ndarray) -> dict[str, np.ndarray]:
-    out = {}
-    for b in problem.layout.blocks:
-        flat = nominal_vec[problem.layout.p_slices[b.name]]
-        out[b.name] = flat.reshape(np.asarray(b.nominal).shape, order="F")
-    return out
 
 
 def _start(
