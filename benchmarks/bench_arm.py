@@ -19,8 +19,8 @@ configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and
 Printed per N and method: median wall time of the solve over the repeats, iterations, max error
 against the truth in units of casadi_calib's reported sigma, and the ratio to method 1. Then, for
 method 1: time per Gauss-Newton iteration against one compiled evaluation of the residual's
-gradient and J^T J over the N samples; the cold build (symbolic + C generation + compile) and the
-cache load time.
+gradient and J^T J over the N samples (one pass, as the solver makes it); the cold build
+(symbolic + C generation + compile) and the cache load time.
 """
 
 from __future__ import annotations
@@ -118,13 +118,15 @@ def samples_matrix(sample: dict[str, np.ndarray]) -> np.ndarray:
 def evaluation_time(
     cal: ArmCalibrator, sample: dict[str, np.ndarray], start: dict[str, np.ndarray]
 ) -> float:
-    """Median time of one compiled evaluation of the gradient and J^T J over all samples."""
+    """Median time of one compiled pass over all samples: residual, Jacobian, cost, gradient
+    and J^T J (what one Gauss-Newton iteration needs), on the samples as the solver holds them."""
     problem = cal.problem
-    sampled = problem.sample({"tool": samples_matrix(sample)})
-    _, cg, gn, _ = problem.mapped_functions(sampled.shape)["tool"]
-    p = sampled.parameters(problem.layout.nominal_vector(start))
-    V, ((D, W, mask),) = problem.split_parameters(p, sampled.shape)
-    t, _ = timed(lambda: (cg(V, D, W, mask), gn(V, D, W, mask)), 5)
+    evaluator = problem.evaluator(problem.sample({"tool": samples_matrix(sample)}))
+    fns, arr = evaluator.terms["tool"]
+    V = np.asarray(
+        problem._tangent_map(np.zeros(problem.layout.nx), problem.layout.nominal_vector(start))[0]
+    ).ravel()
+    t, _ = timed(lambda: fns.gauss_newton(V, arr.data, arr.whitening, arr.mask), 5)
     return t
 
 
@@ -196,7 +198,8 @@ def cold_and_cached(model: Any, n: int, rng: np.random.Generator) -> None:
     load = time.perf_counter() - t0
     print(
         f"cold build + C generation + compile (N={n}): {cold:.2f} s; "
-        f"cache load of the same 4 functions: {load * 1e3:.1f} ms "
+        f"cache load of the same {len(codegen.LAST_BUILD.loaded_from_cache)} functions: "
+        f"{load * 1e3:.1f} ms "
         f"(compiled {len(codegen.LAST_BUILD.compiled)}, "
         f"from cache {len(codegen.LAST_BUILD.loaded_from_cache)})"
     )

@@ -9,11 +9,12 @@ the one-sample residual of term k, ``d_ki`` its i-th sample, ``W_ki`` the sample
 matrix, ``m_ki`` its inclusion mask, and ``xi_b = log(mean_b^-1 value_b)`` a block's prior residual.
 
 Each term's one-sample residual is built once as SX, with its Gauss-Newton pieces (cost, gradient
-``J^T W e`` and ``J^T J``, robust weights included), and mapped over the samples with
-``Function.map`` summing the outputs in the map itself: the NLP's graph does not grow with N.
-Nominal values, samples, whitening matrices and masks are NLP parameters, so a built problem is
-solved again on new data (or re-centred) without rebuilding; one IPOPT instance is kept per
-combination of sample counts.
+``J^T W e`` and ``J^T J``, robust weights included, in one function), and mapped over a chunk of
+samples with ``Function.map`` summing the outputs in the map itself; the samples stay in numpy
+arrays that the mapped (compiled) functions read in place (:mod:`casadi_calib.evaluation`).
+IPOPT sees the problem through callbacks of the free perturbations x and the nominal values
+only: one IPOPT instance serves every data set and every N, and a built problem is solved again
+on new data (or re-centred) without rebuilding.
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -30,6 +30,7 @@ import numpy as np
 from casadi_calib.codegen import compile_functions, export, find_compiler
 from casadi_calib.constraints import Constraint
 from casadi_calib.errors import InputError, ProblemError
+from casadi_calib.evaluation import Chunked, Evaluator, SolverCallback, TermArrays, TermFunctions
 from casadi_calib.parameters import Block, Layout
 from casadi_calib.residuals import Observations, Residual, as_observations
 
@@ -65,13 +66,24 @@ class _Term:
     """The SX functions of one residual term."""
 
     residual: Residual
-    # All of the current block values V (flat) and one sample; derivatives are with respect to
-    # the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
+    data_size: int  # numbers per prepared sample (Residual.prepare), = residual.data_size without
+    # All of the current block values V (flat) and one prepared sample; derivatives are with
+    # respect to the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
     cost: ca.Function  # (V, d, W, mask) -> cost
-    cost_grad: ca.Function  # (V, d, W, mask) -> (cost, gradient in delta)
-    gauss_newton: ca.Function  # (V, d, W, mask) -> J^T J in delta (robust-weighted)
+    gauss_newton: ca.Function  # (V, d, W, mask) -> (cost, gradient, J^T J), robust-weighted
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
+    prepare: ca.Function | None  # (sample) -> d
+
+
+class Mapped(NamedTuple):
+    """A term's functions mapped over one chunk of samples (sums reduced in the map)."""
+
+    cost: ca.Function  # (V, D, W, mask) -> cost; never compiled (IPOPT's exact Hessian)
+    gauss_newton: ca.Function  # (V, D, W, mask) -> (cost, gradient, J^T J)
+    evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
+    ideal: ca.Function | None  # (V, D) -> noise-free D
+    prepare: ca.Function | None  # (raw samples) -> D
 
 
 Shape = tuple[tuple[int, bool], ...]
@@ -96,10 +108,7 @@ def chunk_of(n_padded: int) -> int:
 
 @dataclass(frozen=True)
 class Sampled:
-    """Checked samples of every term, flattened into the NLP's parameter vector.
-
-    Converting numpy to CasADi costs about 50 ns a number, so the samples are converted once
-    per solve (:attr:`data`), and a whitening matrix shared by all samples is passed once."""
+    """Checked samples of every term, with their whitening matrices and masks."""
 
     observations: dict[str, Observations]
     whitening: dict[str, np.ndarray]
@@ -117,42 +126,16 @@ class Sampled:
             (padded_count(o.data.shape[0]), self.shared[k]) for k, o in self.observations.items()
         )
 
-    @cached_property
-    def data(self) -> ca.DM:
-        """The whole parameter vector with zeros where the nominal values go; each term padded
-        to :func:`padded_count` samples with masked copies of its first sample."""
-        parts = [np.zeros(self.nominal_size)]
-        for name, obs in self.observations.items():
-            n = obs.data.shape[0]
-            pad = padded_count(n) - n
-            parts.append(obs.data.ravel())
-            parts.append(np.tile(obs.data[0], pad))
-            W = self.whitening[name]
-            if self.shared[name]:
-                parts.append(W[0].ravel(order="F"))
-            else:
-                parts.append(W.transpose(0, 2, 1).ravel())
-                parts.append(np.tile(W[0].ravel(order="F"), pad))
-            parts.append(self.masks[name].astype(float))
-            parts.append(np.zeros(pad))
-        return ca.DM(np.concatenate(parts))
 
-    def parameters(self, nominal: np.ndarray) -> ca.DM:
-        # A copy and a slice assignment: concatenating large DMs is ~50 ns a number.
-        p = ca.DM(self.data)
-        p.nz[0 : nominal.size] = nominal.tolist()
-        return p
-
-
-@dataclass(frozen=True)
-class NLPFunctions:
-    """One IPOPT instance and the functions that go with it, all of ``(x, p)``."""
+class _GaussNewtonSolver(NamedTuple):
+    """IPOPT on callbacks (x, nominal) of whichever :class:`Evaluator` is in ``slot``."""
 
     solver: ca.Function
-    evaluator: ca.Function  # -> (cost, gradient, J^T J of the data, J^T J of the priors)
-    cost: ca.Function  # -> cost
-    report: ca.Function  # -> per term: raw (m, N), whitened (m, N), robust weights (1, N)
-    ideal_gauss_newton: ca.Function | None  # -> J^T J on noise-free samples (Residual.ideal)
+    callbacks: tuple[SolverCallback, ...]  # kept alive with the solver
+
+    def bind(self, evaluator: Evaluator | None) -> None:
+        for cb in self.callbacks:
+            cb.evaluator = evaluator
 
 
 class Problem:
@@ -198,8 +181,9 @@ class Problem:
         self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
-        self._solvers: dict[tuple[Shape, bool], NLPFunctions] = {}
-        self._mapped: dict[tuple[Shape, bool], dict[str, tuple[ca.Function, ...]]] = {}
+        self._gauss_newton: _GaussNewtonSolver | None = None
+        self._exact: dict[Shape, ca.Function] = {}
+        self._mapped: dict[tuple[str, int, bool, bool], Mapped] = {}
 
     @property
     def labels(self) -> list[str]:
@@ -214,7 +198,16 @@ class Problem:
         to constants, which shortens the code; the NLP maps these derivatives to its variables
         x with the blocks' tangent maps (:meth:`_build_tangent_map`)."""
         V, delta = self._V, self._delta
+        cse = {"cse": True}  # e.g. the pose error inside a closed-form Jacobian, computed once
+        prepare = None
         d = ca.SX.sym("d", residual.data_size)
+        if residual.prepare is not None:
+            try:
+                prepared = ca.reshape(ca.SX(residual.prepare(d)), -1, 1)
+            except (RuntimeError, TypeError, IndexError) as err:
+                raise ProblemError(f"residual {residual.name}: prepare() failed: {err}") from err
+            prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"], cse)
+            d = ca.SX.sym("d", prepared.shape[0])
         W = ca.SX.sym("W", residual.size, residual.size)
         mask = ca.SX.sym("mask")
         stepped = self.layout.stepped(V, delta)
@@ -232,25 +225,23 @@ class Problem:
             )
         e = ca.mtimes(W, r)
         s = ca.dot(e, e)
-        weight = residual.loss.weight(s)
-        cost = 0.5 * mask * residual.loss.rho(s)
-        # One reverse sweep gives rho'(s) J^T e, far cheaper than forming J for it.
-        outputs = [cost, ca.gradient(cost, delta), r, e, weight]
+        outputs = [0.5 * mask * residual.loss.rho(s), r, e, residual.loss.weight(s)]
         if residual.jacobian is None:
-            J = ca.jacobian(e, delta)
-            outputs.append(mask * weight * ca.mtimes(J.T, J))
+            outputs.append(ca.jacobian(e, delta))
         at_zero = ca.Function("at", [delta, V, d, W, mask], outputs)(
             ca.DM.zeros(self.layout.nt), V, d, W, mask
         )
-        c0, g0, r0, e0, w0 = at_zero[:5]
+        c0, r0, e0, w0 = at_zero[:4]
         # The block values at V (delta = 0), for the closed-form Jacobian and ideal().
         at_V = self.layout.stepped(V, ca.DM.zeros(self.layout.nt))
         values_at_V = {b: at_V[b] for b in residual.blocks}
         if residual.jacobian is None:
-            h0 = at_zero[5]
+            J0 = at_zero[4]
         else:
             J0 = ca.mtimes(W, self._closed_form_jacobian(residual, values_at_V, d))
-            h0 = mask * w0 * ca.mtimes(J0.T, J0)
+        # d/d delta of 1/2 rho(|e|^2) is rho' J^T e; rho' J^T J is the IRLS Gauss-Newton matrix.
+        g0 = mask * w0 * ca.mtimes(J0.T, e0)
+        h0 = mask * w0 * ca.mtimes(J0.T, J0)
         args = [V, d, W, mask]
         ideal = None
         if residual.ideal is not None:
@@ -258,20 +249,28 @@ class Problem:
             if d_ideal.shape != d.shape:
                 raise ProblemError(
                     f"residual {residual.name}: ideal() returns {d_ideal.shape[0]} numbers for "
-                    f"a sample of {residual.data_size}"
+                    f"a sample of {d.shape[0]}"
                 )
-            ideal = ca.Function("ideal", [V, d], [d_ideal])
+            ideal = ca.Function(
+                "ideal", [V, d], [ca.densify(d_ideal)], ["V", "d"], ["d_ideal"], cse
+            )
         names = ["V", "d", "W", "mask"]
-        # Common subexpressions (e.g. the pose error inside a closed-form Jacobian and in the
-        # residual) are computed once in each function and in its generated C.
-        cse = {"cse": True}
+        dense = [ca.densify(v) for v in (c0, g0, h0)]
         return _Term(
             residual,
+            int(d.shape[0]),
             ca.Function("cost", args, [c0], names, ["cost"], cse),
-            ca.Function("cost_grad", args, [c0, g0], names, ["cost", "gradient"], cse),
-            ca.Function("gauss_newton", args, [h0], names, ["JtJ"], cse),
-            ca.Function("evaluate", [V, d, W], [r0, e0, w0], names[:3], ["r", "e", "weight"], cse),
+            ca.Function("gauss_newton", args, dense, names, ["cost", "gradient", "JtJ"], cse),
+            ca.Function(
+                "evaluate",
+                [V, d, W],
+                [ca.densify(v) for v in (r0, e0, w0)],
+                names[:3],
+                ["r", "e", "weight"],
+                cse,
+            ),
             ideal,
+            prepare,
         )
 
     def _closed_form_jacobian(self, residual: Residual, values: Mapping[str, Any], d: Any) -> Any:
@@ -381,20 +380,151 @@ class Problem:
             )
         return sampled
 
-    def functions(self, shape: Shape, exact_hessian: bool = False) -> NLPFunctions:
-        """The IPOPT solver and its companion functions for samples of this shape (cached)."""
-        key = (shape, exact_hessian)
-        if key not in self._solvers:
-            self._solvers[key] = self._build_nlp(shape, exact_hessian)
-        return self._solvers[key]
+    def evaluator(self, sampled: Sampled) -> Evaluator:
+        """The samples arranged for the mapped functions (padded to whole chunks, prepared once)
+        and the :class:`~casadi_calib.evaluation.Evaluator` of the problem's sums on them."""
+        mapped = self.mapped_functions(sampled.shape)
+        terms = {}
+        for (name, term), (n_pad, shared) in zip(self._terms.items(), sampled.shape, strict=True):
+            fns = mapped[name]
+            k = chunk_of(n_pad)
+            obs = sampled.observations[name]
+            n = obs.data.shape[0]
+            m = term.residual.size
+            pad = n_pad - n
+            raw = np.asarray(obs.data, dtype=float)
+            if pad:
+                raw = np.concatenate([raw, np.repeat(raw[:1], pad, axis=0)])
+            data = raw if fns.prepare is None else Chunked(fns.prepare, k, [True], [False])(raw)[0]
+            W = sampled.whitening[name]
+            if shared:
+                whitening = W[0].T.reshape(1, m * m)
+            else:
+                whitening = W.transpose(0, 2, 1).reshape(n, m * m)
+                if pad:
+                    whitening = np.concatenate([whitening, np.repeat(whitening[:1], pad, axis=0)])
+            mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
+            functions = TermFunctions(
+                Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3),
+                Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3),
+                None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False]),
+            )
+            terms[name] = (functions, TermArrays(data, whitening, mask, n, shared))
+        return Evaluator(self._tangent_map, self._prior, terms)
+
+    def gauss_newton_solver(self) -> _GaussNewtonSolver:
+        """IPOPT with the Gauss-Newton Hessian, on callbacks of (x, nominal): one instance for
+        any data; ``bind`` it to an :class:`Evaluator` before solving.
+
+        Its variables are ``y = x / s``, its constraints ``c * g(x)`` and its parameters
+        ``[nominal, s, c]``: with ``s`` the standard deviations the Gauss-Newton matrix at the
+        start gives (``s_i = H_ii^-1/2``), ``c_j`` making each constraint's gradient in y a unit
+        vector (multipliers are then in standard deviations too), the cost in units of
+        chi-square / 2 and IPOPT's own scaling off, its tolerance on the gradient is a distance
+        to the optimum in standard deviations, at any N and in any units: 1e-6 of one.
+
+        Tighter is not attainable by a line search: a step of d standard deviations lowers the
+        cost by d^2 / 2, and rounding alone moves a cost of ~3N (summed over N samples, each a
+        difference of poses ~1 m apart at ~1e-3 m noise) by ~1e-12 sqrt(N), so steps below
+        ~1e-5 sigma at N = 10^5 cannot be told from noise."""
+        if self._gauss_newton is None:
+            nx, npar, ng = self.layout.nx, self.layout.np, self._g.size1_out(0)
+            Y, P = ca.MX.sym("y", nx), ca.MX.sym("p", npar + nx + ng)
+            nominal, scale, g_scale = P[:npar], P[npar : npar + nx], P[npar + nx :]
+            X = scale * Y
+            lam_f = ca.MX.sym("lam_f")
+            lam_g = ca.MX.sym("lam_g", ng)
+            objective = SolverCallback("objective", "cost", nx, npar)
+            gradient = SolverCallback("gradient", "gradient", nx, npar)
+            hessian = SolverCallback("hessian", "hessian", nx, npar)
+            g = g_scale * self._g(X, nominal, ca.MX(ng, 1))[0]
+            H_g = self._g(X, nominal, g_scale * lam_g)[2]
+            S = ca.diag(scale)
+            cost, grad = gradient(X, nominal)
+            options = self._ipopt_options()
+            options.update({"ipopt.tol": 1e-6, "ipopt.nlp_scaling_method": "none"})
+            options["grad_f"] = ca.Function("grad_f", [Y, P], [cost, scale * grad])
+            options["hess_lag"] = ca.Function(
+                "hess_lag",
+                [Y, P, lam_f, lam_g],
+                [ca.triu(ca.mtimes([S, lam_f * hessian(X, nominal) + H_g, S]))],
+            )
+            options.update(self._user_options())
+            solver = ca.nlpsol(
+                "calibration",
+                "ipopt",
+                {"x": Y, "p": P, "f": objective(X, nominal), "g": g},
+                options,
+            )
+            self._gauss_newton = _GaussNewtonSolver(solver, (objective, gradient, hessian))
+        return self._gauss_newton
+
+    def _ipopt_options(self) -> dict[str, Any]:
+        options: dict[str, Any] = {
+            "print_time": False,
+            # lam_p would need derivatives of the (possibly compiled) sample functions.
+            "calc_lam_p": False,
+            "no_nlp_grad": True,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10,
+            "ipopt.constr_viol_tol": 1e-10,
+            "ipopt.bound_relax_factor": 0.0,
+            "ipopt.max_iter": 200,
+        }
+        options.update(self._user_options())
+        return options
+
+    def _user_options(self) -> dict[str, Any]:
+        return {
+            k if "." in k or k in ("print_time",) else f"ipopt.{k}": v
+            for k, v in self.ipopt_options.items()
+        }
+
+    def exact_solver(self, shape: Shape) -> ca.Function:
+        """IPOPT differentiating the mapped cost twice itself (the plain formulation, for
+        comparisons); its parameters are :meth:`exact_parameters`. Cached per shape."""
+        if shape not in self._exact:
+            X = ca.MX.sym("x", self.layout.nx)
+            P = ca.MX.sym("p", self.parameter_count(shape))
+            nominal, per_term = self.split_parameters(P, shape)
+            V, _ = self._tangent_map(X, nominal)
+            cost = ca.MX(0)
+            # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
+            mapped = self.mapped_functions(shape, compiled=False)
+            for name, (D, W, mask) in zip(self._terms, per_term, strict=True):
+                cost += ca.sum2(mapped[name].cost(V, D, W, mask))
+            r_p, _ = self._prior(X, nominal)
+            g = self._g(X, nominal, ca.MX(self._g.size1_out(0), 1))[0]
+            n_residuals = sum(
+                n * t.residual.size for t, (n, _) in zip(self._terms.values(), shape, strict=True)
+            )
+            options = self._ipopt_options()
+            options.pop("no_nlp_grad")
+            options["ipopt.obj_scaling_factor"] = 1.0 / max(1, n_residuals)
+            self._exact[shape] = ca.nlpsol(
+                "calibration_exact",
+                "ipopt",
+                {"x": X, "p": P, "f": cost + 0.5 * ca.dot(r_p, r_p), "g": g},
+                options,
+            )
+        return self._exact[shape]
+
+    def exact_parameters(self, evaluator: Evaluator, nominal: np.ndarray) -> ca.DM:
+        """The parameter vector of :meth:`exact_solver`: nominal values, then per term the
+        prepared samples, whitening matrices and masks."""
+        parts = [np.asarray(nominal, dtype=float).ravel()]
+        for _, arr in evaluator.terms.values():
+            parts.extend([arr.data.ravel(), arr.whitening.ravel(), arr.mask])
+        return ca.DM(np.concatenate(parts))
 
     def split_parameters(self, p: Any, shape: Shape) -> tuple[Any, list[tuple[Any, ...]]]:
-        """Slices of the NLP parameter vector: nominal, and per term (D, W, mask) matrices."""
+        """Slices of the exact solver's parameter vector: nominal, and per term (D, W, mask)."""
         nominal = p[0 : self.layout.np]
         offset = self.layout.np
         per_term = []
         for term, (n, shared) in zip(self._terms.values(), shape, strict=True):
-            d, m = term.residual.data_size, term.residual.size
+            d, m = term.data_size, term.residual.size
             D = ca.reshape(p[offset : offset + d * n], d, n)
             offset += d * n
             nw = m * m if shared else m * m * n
@@ -407,122 +537,49 @@ class Problem:
 
     def parameter_count(self, shape: Shape) -> int:
         return self.layout.np + sum(
-            n * (t.residual.data_size + 1) + t.residual.size**2 * (1 if shared else n)
+            n * (t.data_size + 1) + t.residual.size**2 * (1 if shared else n)
             for t, (n, shared) in zip(self._terms.values(), shape, strict=True)
         )
 
-    def _build_nlp(self, shape: Shape, exact_hessian: bool) -> NLPFunctions:
-        nx = self.layout.nx
-        X = ca.MX.sym("x", nx)
-        P = ca.MX.sym("p", self.parameter_count(shape))
-        nominal, per_term = self.split_parameters(P, shape)
-        nt = self.layout.nt
-        V, M = self._tangent_map(X, nominal)
-        cost = ca.MX(0)
-        cost_g = ca.MX(0)
-        grad_t = ca.MX(nt, 1)
-        H_t = ca.MX(nt, nt)
-        # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
-        mapped = self.mapped_functions(shape, compiled=not exact_hessian)
-        reports: list[Any] = []
-        H_ideal_t = ca.MX(nt, nt)
-        for term, (n, _), (D, W, mask), (c, cg, gn, ev) in zip(
-            self._terms.values(), shape, per_term, mapped.values(), strict=True
-        ):
-            # Called on n = P * chunk samples, a chunk-sized map runs P times side by side.
-            blocks = n // chunk_of(n)
-            cost += ca.sum2(c(V, D, W, mask))
-            c_k, g_k = cg(V, D, W, mask)
-            cost_g += ca.sum2(c_k)
-            grad_t += ca.sum2(g_k)
-            H_k = _sum_blocks(gn(V, D, W, mask), nt, blocks)
-            H_t += H_k
-            if term.ideal is None:
-                H_ideal_t += H_k
-            else:
-                D_ideal = term.ideal.map(chunk_of(n), [True, False], [False])(V, D)
-                H_ideal_t += _sum_blocks(gn(V, D_ideal, W, mask), nt, blocks)
-            reports.extend(ev(V, D, W))
-        grad = ca.mtimes(M.T, grad_t)
-        H = ca.mtimes([M.T, H_t, M])
-        H_ideal = ca.mtimes([M.T, H_ideal_t, M])
-        r_p, J_p = self._prior(X, nominal)
-        H_prior = ca.mtimes(J_p.T, J_p)
-        prior_cost = 0.5 * ca.dot(r_p, r_p)
-        cost_total = cost + prior_cost
-        grad_total = grad + ca.mtimes(J_p.T, r_p)
-        lam_f = ca.MX.sym("lam_f")
-        lam_g = ca.MX.sym("lam_g", self._g.size1_out(0))
-        g = self._g(X, nominal, ca.MX(lam_g.shape[0], 1))[0]
-        H_g = self._g(X, nominal, lam_g)[2]
-        evaluator = ca.Function("evaluator", [X, P], [cost_g + prior_cost, grad_total, H, H_prior])
-        # The cost is about half the number of scalar residuals at the optimum; dividing by it
-        # makes IPOPT's absolute tolerance on the gradient independent of N.
-        n_residuals = sum(
-            n * t.residual.size for t, (n, _) in zip(self._terms.values(), shape, strict=True)
-        )
-        options: dict[str, Any] = {
-            "print_time": False,
-            # lam_p would need derivatives of the (possibly compiled) sample functions.
-            "calc_lam_p": False,
-            "no_nlp_grad": True,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": 1e-10,
-            "ipopt.constr_viol_tol": 1e-10,
-            "ipopt.bound_relax_factor": 0.0,
-            "ipopt.max_iter": 200,
-            "ipopt.obj_scaling_factor": 1.0 / max(1, n_residuals),
-        }
-        if not exact_hessian:
-            options["grad_f"] = ca.Function("grad_f", [X, P], [cost_g + prior_cost, grad_total])
-            options["hess_lag"] = ca.Function(
-                "hess_lag", [X, P, lam_f, lam_g], [ca.triu(lam_f * (H + H_prior) + H_g)]
-            )
-        options.update(
-            {
-                k if "." in k or k in ("print_time",) else f"ipopt.{k}": v
-                for k, v in self.ipopt_options.items()
-            }
-        )
-        solver = ca.nlpsol(
-            "calibration", "ipopt", {"x": X, "p": P, "f": cost_total, "g": g}, options
-        )
-        return NLPFunctions(
-            solver,
-            evaluator,
-            ca.Function("cost", [X, P], [cost_total]),
-            ca.Function("report", [X, P], reports),
-            ca.Function("ideal_gauss_newton", [X, P], [H_ideal])
-            if any(t.ideal is not None for t in self._terms.values())
-            else None,
-        )
-
-    def mapped_functions(
-        self, shape: Shape, compiled: bool = True
-    ) -> dict[str, tuple[ca.Function, ...]]:
-        """Per term, mapped over its N samples (sums reduced in the map), compiled to C when
-        the backend is "compiled": cost, (cost, gradient), J^T J (in the tangent
-        perturbations), and the residual evaluation (V, D, W) -> raw (m, N), whitened (m, N),
-        robust weights (1, N)."""
+    def mapped_functions(self, shape: Shape, compiled: bool = True) -> dict[str, Mapped]:
+        """Per term, its functions mapped over one chunk of its samples (:func:`chunk_of`),
+        compiled to C when the backend is "compiled" (all but ``cost``, which only IPOPT's
+        exact Hessian uses and which must keep its derivatives); see :class:`Mapped`."""
         compiled = compiled and self.backend == "compiled"
-        if (shape, compiled) not in self._mapped:
-            mapped: dict[str, tuple[ca.Function, ...]] = {}
-            for (name, term), (n, shared) in zip(self._terms.items(), shape, strict=True):
-                same = [0, 2] if shared else [0]  # inputs not widened over samples
-                k = chunk_of(n)
-                tag = f"{k}{'' if shared else '_w'}"
-                mapped[name] = (
-                    term.cost.map(f"{name}_cost_{tag}", "serial", k, same, [0]),
-                    term.cost_grad.map(f"{name}_cost_grad_{tag}", "serial", k, same, [0, 1]),
-                    term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", k, same, [0]),
-                    term.evaluate.map(f"{name}_evaluate_{tag}", "serial", k, same, []),
-                )
-            if compiled:
-                loaded = iter(compile_functions([f for fs in mapped.values() for f in fs]))
-                mapped = {name: tuple(next(loaded) for _ in fs) for name, fs in mapped.items()}
-            self._mapped[(shape, compiled)] = mapped
-        return self._mapped[(shape, compiled)]
+        keys = [
+            (name, chunk_of(n), shared, compiled)
+            for name, (n, shared) in zip(self._terms, shape, strict=True)
+        ]
+        missing = [key for key in dict.fromkeys(keys) if key not in self._mapped]
+        built: dict[tuple[str, int, bool, bool], Mapped] = {}
+        for name, k, shared, _ in missing:
+            term = self._terms[name]
+            same = [0, 2] if shared else [0]  # inputs not widened over samples
+            tag = f"{k}{'' if shared else '_w'}"
+            built[(name, k, shared, compiled)] = Mapped(
+                term.cost.map(f"{name}_cost_{tag}", "serial", k, same, [0]),
+                term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", k, same, [0, 1, 2]),
+                term.evaluate.map(f"{name}_evaluate_{tag}", "serial", k, same, []),
+                None
+                if term.ideal is None
+                else term.ideal.map(f"{name}_ideal_{k}", "serial", k, [0], []),
+                None
+                if term.prepare is None
+                else term.prepare.map(f"{name}_prepare_{k}", "serial", k, [], []),
+            )
+        if compiled and built:
+            fields = ("gauss_newton", "evaluate", "ideal", "prepare")
+            todo = [
+                (key, f, getattr(m, f))
+                for key, m in built.items()
+                for f in fields
+                if getattr(m, f) is not None
+            ]
+            loaded = compile_functions([fn for _, _, fn in todo])
+            for (key, f, _), fn in zip(todo, loaded, strict=True):
+                built[key] = built[key]._replace(**{f: fn})
+        self._mapped.update(built)
+        return {key[0]: self._mapped[key] for key in keys}
 
     def sample_functions(self) -> list[tuple[ca.Function, str]]:
         """Per term, the one-sample residual ``(x, nominal, d, W) -> (r, e, weight)`` and its
@@ -539,8 +596,9 @@ class Problem:
         out = []
         V = self._tangent_map(self._x, self._nominal)[0]
         for name, term in self._terms.items():
-            d, W = term.evaluate.sx_in()[1:]
-            r, e, w = term.evaluate(V, d, W)
+            W = term.evaluate.sx_in()[2]
+            d = ca.SX.sym("d", term.residual.data_size)
+            r, e, w = term.evaluate(V, d if term.prepare is None else term.prepare(d), W)
             ev = ca.Function(
                 f"{name}_residual",
                 [self._x, self._nominal, d, W],
@@ -586,9 +644,15 @@ class Problem:
                         "the sample functions with V = values (see tool_residual's x and "
                         "nominal), mapped over a chunk of samples (d, W, mask side by side; pad "
                         "a short chunk with mask 0); sums reduced over the chunk; gradient and "
-                        "J^T J are in the blocks' tangent perturbations at V",
+                        "J^T J are in the blocks' tangent perturbations at V"
+                        + (
+                            "; d is a prepared sample (the output of the *_prepare_* function)"
+                            if fs.prepare is not None and f is not fs.prepare
+                            else ""
+                        ),
                     )
                     for f in fs
+                    if f is not None
                 )
         return export(
             [f for f, _ in functions],

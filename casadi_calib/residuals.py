@@ -122,7 +122,12 @@ class Residual:
     residual's derivative with respect to the tangent perturbations of ``blocks`` (in their
     order, each on its block's side, SO(3) blocks with all three axes) at ``values``; size
     ``size x`` their total tangent dimension. Without it the engine differentiates ``function``;
-    with it the compiled code is shorter (for a pose error: ``-Jl^-1(e)`` times adjoints)."""
+    with it the compiled code is shorter (for a pose error: ``-Jl^-1(e)`` times adjoints).
+
+    ``prepare(sample)``, optional, maps a sample (``data_size`` numbers) to the vector that
+    ``function``, ``jacobian`` and ``ideal`` then receive instead (and ``ideal`` returns). It
+    depends on the data only, so the engine evaluates it once per solve rather than once per
+    iteration: the forward kinematics of measured joint angles, a product of measured poses."""
 
     name: str
     blocks: tuple[str, ...]
@@ -134,6 +139,7 @@ class Residual:
     components: tuple[str, ...] | None = None
     ideal: ResidualFunction | None = None
     jacobian: ResidualFunction | None = None
+    prepare: Callable[[Any], Any] | None = None
 
     def __post_init__(self) -> None:
         if self.size < 1 or self.data_size < 0:

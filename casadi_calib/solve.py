@@ -2,7 +2,10 @@
 
 IPOPT gets the objective's gradient ``sum_i rho'_i J_i^T e_i`` and the Gauss-Newton Hessian
 ``sum_i rho'_i J_i^T J_i`` (plus the exact Hessian of the constraints) through ``grad_f`` and
-``hess_lag``; ``exact_hessian=True`` lets IPOPT differentiate the objective twice instead.
+``hess_lag``, all from one pass over the samples per point
+(:class:`~casadi_calib.evaluation.Evaluator`), with its variables in standard deviations
+(:meth:`~casadi_calib.problem.Problem.gauss_newton_solver`); ``exact_hessian=True`` lets IPOPT
+differentiate the objective twice instead.
 After the solve the estimate becomes the nominal value (``T_nominal <- T_nominal @ exp(xi*)``)
 and the covariance is evaluated there, with perturbations ``xi = 0``.
 """
@@ -23,7 +26,7 @@ from casadi_calib.errors import (
     InputError,
     SolveFailed,
 )
-from casadi_calib.problem import Problem, Sampled
+from casadi_calib.problem import Problem
 from casadi_calib.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.uncertainty import analyse
 
@@ -61,27 +64,38 @@ def solve(
     )
     x0 = np.clip(x0, lbx, ubx)
     lbg, ubg = problem.constraint_bounds
-    p = sampled.parameters(nominal_vec)
-    nlp = problem.functions(sampled.shape, exact_hessian)
-    solver, evaluator = nlp.solver, nlp.evaluator
-    residuals_before = _residuals(problem, sampled, nlp.report, x0, p)
-    cost_initial = float(nlp.cost(x0, p))
+    evaluator = problem.evaluator(sampled)
+    residuals_before = evaluator.report(x0, nominal_vec)
+    cost_initial = evaluator.cost(x0, nominal_vec)
 
+    if exact_hessian:
+        solver = problem.exact_solver(sampled.shape)
+        p: Any = problem.exact_parameters(evaluator, nominal_vec)
+        scale, g_scale = np.ones(layout.nx), np.ones(lbg.size)
+    else:
+        gauss_newton = problem.gauss_newton_solver()
+        scale, g_scale = _solver_scaling(problem, evaluator, x0, nominal_vec)
+        solver, p = gauss_newton.solver, np.concatenate([nominal_vec, scale, g_scale])
+        gauss_newton.bind(evaluator)
     started = time.perf_counter()
     try:
-        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = solver(
+            x0=x0 / scale,
+            p=p,
+            lbx=lbx / scale,
+            ubx=ubx / scale,
+            lbg=lbg * g_scale,
+            ubg=ubg * g_scale,
+        )
     except RuntimeError as err:
         raise SolveFailed(f"IPOPT stopped with an error: {err}", solver.stats()) from err
+    finally:
+        if not exact_hessian:
+            gauss_newton.bind(None)
     elapsed = time.perf_counter() - started
     stats = dict(solver.stats())
     status = str(stats.get("return_status", "unknown"))
-    if status not in _CONVERGED and not _stalled_at_optimum(status, evaluator, sol, p, problem):
-        raise SolveFailed(
-            f"IPOPT did not converge: {status} after {stats.get('iter_count', '?')} iterations "
-            f"(cost {cost_initial:.6g} -> {float(sol['f']):.6g})",
-            stats,
-        )
-    x_star = np.clip(np.asarray(sol["x"], dtype=float).ravel(), lbx, ubx)
+    x_star = np.clip(scale * np.asarray(sol["x"], dtype=float).ravel(), lbx, ubx)
 
     values = {}
     for b in layout.blocks:
@@ -89,15 +103,18 @@ def solve(
         xi[list(b.free)] = x_star[layout.x_slices[b.name]]
         values[b.name] = b.retract(nominals[b.name], xi)
     centred = layout.nominal_vector(values)
-    p_centred = sampled.parameters(centred)
     zero = np.zeros(layout.nx)
-    cost, _, H_data, H_prior = (np.asarray(v, dtype=float) for v in evaluator(zero, p_centred))
-    H_rank = (
-        None
-        if nlp.ideal_gauss_newton is None
-        else np.asarray(nlp.ideal_gauss_newton(zero, p_centred), dtype=float)
-    )
+    cost, grad, H_data, H_prior = evaluator.gauss_newton(zero, centred)
     G_active = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
+    if status not in _CONVERGED and not _stalled_at_optimum(
+        status, grad, H_data + H_prior, G_active, problem, x_star, nominal_vec
+    ):
+        raise SolveFailed(
+            f"IPOPT did not converge: {status} after {stats.get('iter_count', '?')} iterations "
+            f"(cost {cost_initial:.6g} -> {cost:.6g})",
+            stats,
+        )
+    H_rank = evaluator.ideal_gauss_newton(zero, centred)
     covariance, report = analyse(
         problem.labels, H_data, H_prior, G_active, rank_tolerance, H_rank=H_rank
     )
@@ -128,7 +145,7 @@ def solve(
             cov,
             b.describe(values[b.name]),
         )
-    residuals_after = _residuals(problem, sampled, nlp.report, zero, p_centred)
+    residuals_after = evaluator.report(zero, centred)
     terms = {}
     for name in sampled.observations:
         raw_b, white_b, _ = residuals_before[name]
@@ -150,7 +167,7 @@ def solve(
         covariance,
         terms,
         cost_initial,
-        float(cost.squeeze()),
+        float(cost),
         int(dof),
         int(stats.get("iter_count", -1)),
         elapsed,
@@ -158,6 +175,24 @@ def solve(
         report,
         stats,
     )
+
+
+def _solver_scaling(
+    problem: Problem, evaluator: Any, x0: np.ndarray, nominal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Variables in standard deviations at the start, ``s_i = H_ii^-1/2`` of the Gauss-Newton
+    matrix, and constraints scaled to unit gradients in those variables (see
+    :meth:`Problem.gauss_newton_solver`); 1 where a diagonal or gradient is zero."""
+    _, _, H0 = evaluator.objective(x0, nominal)
+    diagonal = np.diag(H0)
+    positive = diagonal > 0
+    scale = np.where(positive, 1.0 / np.sqrt(np.where(positive, diagonal, 1.0)), 1.0)
+    ng = problem.constraint_bounds[0].size
+    if not ng:
+        return scale, np.ones(0)
+    jac = problem.constraint_function()(x0, nominal, np.zeros(ng))[1]
+    norms = np.linalg.norm(np.asarray(ca.densify(jac), dtype=float) * scale, axis=1)
+    return scale, np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
 
 
 def _start(
@@ -172,19 +207,6 @@ def _start(
             raise InputError(f"initial value of {name} cannot be reached from its nominal value")
         x0[problem.layout.x_slices[name]] = xi.ravel()[list(b.free)]
     return x0
-
-
-def _residuals(
-    problem: Problem, sampled: Sampled, report: ca.Function, x: np.ndarray, p: ca.DM
-) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per term: raw (N, m), whitened (N, m) and robust weights (N,)."""
-    outputs = iter(np.asarray(v, dtype=float) for v in report(x, p))
-    out = {}
-    for name, obs in sampled.observations.items():
-        n = obs.data.shape[0]  # the rest is padding
-        raw, white, weight = next(outputs), next(outputs), next(outputs)
-        out[name] = (raw.T[:n].copy(), white.T[:n].copy(), weight.ravel()[:n])
-    return out
 
 
 def _active_constraints(
@@ -224,21 +246,41 @@ def _at_bound(value: np.ndarray, bound: np.ndarray, tol: float) -> np.ndarray:
 def cost_at(problem: Problem, data: Mapping[str, Any], values: Mapping[str, Any]) -> float:
     """The objective ``1/2 sum rho(|e|^2) + prior`` with the blocks at ``values`` (e.g. the truth
     of a simulation: ``2 cost`` is then chi-square distributed with N * size degrees of freedom)."""
-    sampled = problem.sample(data)
-    p = sampled.parameters(problem.layout.nominal_vector(values))
-    return float(problem.functions(sampled.shape).cost(np.zeros(problem.layout.nx), p))
+    evaluator = problem.evaluator(problem.sample(data))
+    return evaluator.cost(np.zeros(problem.layout.nx), problem.layout.nominal_vector(values))
 
 
 def _stalled_at_optimum(
-    status: str, evaluator: ca.Function, sol: Mapping[str, Any], p: ca.DM, problem: Problem
+    status: str,
+    grad: np.ndarray,
+    H: np.ndarray,
+    G_active: np.ndarray,
+    problem: Problem,
+    x: np.ndarray,
+    nominal: np.ndarray,
 ) -> bool:
-    """IPOPT's "search direction too small" at a point where the Gauss-Newton step predicts a
-    cost decrease below 1e-9 (the cost is in units of chi-square / 2): converged in all but
-    IPOPT's tolerance bookkeeping, which robust losses' inexact Hessians can stall."""
-    if status != "Search_Direction_Becomes_Too_Small" or problem.constraint_bounds[0].size:
+    """IPOPT's "search direction too small" where the constraints hold and the Gauss-Newton
+    step within the active constraints (null space Z of their Jacobian G) predicts a cost
+    decrease ``1/2 g^T Z (Z^T H Z)^+ Z^T g`` below 1e-9 (the cost is in units of chi-square / 2,
+    so the step is below 1e-4 of a standard deviation): converged in all but IPOPT's tolerance
+    bookkeeping, which rounding (a gradient held by constraints) and robust losses' inexact
+    Hessians can stall."""
+    if status != "Search_Direction_Becomes_Too_Small":
         return False
-    x = np.asarray(sol["x"], dtype=float).ravel()
-    _, grad, H_data, H_prior = (np.asarray(v, dtype=float) for v in evaluator(x, p))
-    H = H_data + H_prior
-    step = np.linalg.lstsq(H, grad.ravel(), rcond=None)[0]
-    return bool(0.5 * step @ H @ step < 1e-9)
+    lower, upper = problem.constraint_bounds
+    if lower.size:
+        g = np.asarray(
+            problem.constraint_function()(x, nominal, np.zeros(lower.size))[0], dtype=float
+        ).ravel()
+        size = np.maximum(*(np.abs(np.where(np.isfinite(b), b, 0.0)) for b in (lower, upper)))
+        if np.any(np.maximum(lower - g, g - upper) > 1e-8 * (1 + size)):
+            return False
+    Z = np.eye(len(grad))
+    if G_active.size:
+        _, sv, Vt = np.linalg.svd(G_active)
+        rank = int(np.sum(sv > 1e-12 * max(1.0, sv.max(initial=0.0))))
+        Z = Vt[rank:].T
+    gz = Z.T @ grad
+    Hz = Z.T @ H @ Z
+    step = np.linalg.lstsq(Hz, gz, rcond=None)[0]
+    return bool(0.5 * step @ Hz @ step < 1e-9)

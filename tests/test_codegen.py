@@ -46,7 +46,9 @@ def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
     n = 7
     compiled = chain("compiled", huber()).mapped_functions(((n, True),))["tool"]
     vm = chain("vm", huber()).mapped_functions(((n, True),))["tool"]
-    for f_c, f_v in zip(compiled, vm, strict=True):
+    pairs = [(compiled.gauss_newton, vm.gauss_newton), (compiled.evaluate, vm.evaluate)]
+    assert compiled.cost.class_name() != "External"  # kept for IPOPT's exact Hessian
+    for f_c, f_v in pairs:
         assert f_c.class_name() == "External" and f_v.class_name() != "External"
         for _ in range(5):
             # (values of T_ba and T_et, samples, whitening[, mask])
@@ -55,11 +57,7 @@ def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
                 [lie.se3_exp(rng.normal(size=6)).ravel(order="F") for _ in range(2)]
             )
             args[1] = chain_data(n, int(rng.integers(1000))).T
-            for out_c, out_v in zip(
-                f_c(*args) if f_c.n_out() > 1 else [f_c(*args)],
-                f_v(*args) if f_v.n_out() > 1 else [f_v(*args)],
-                strict=True,
-            ):
+            for out_c, out_v in zip(f_c(*args), f_v(*args), strict=True):
                 a, b = np.asarray(ca.densify(out_c)), np.asarray(ca.densify(out_v))
                 np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1, np.abs(b).max()))
 
@@ -69,7 +67,8 @@ def test_second_solve_hits_the_cache_and_matches_vm() -> None:
     first = chain("compiled").solve(data)
     assert LAST_BUILD.compiled or LAST_BUILD.loaded_from_cache
     second = chain("compiled").solve(data)  # a new Problem: nothing in memory is reused
-    assert LAST_BUILD.compiled == [] and len(LAST_BUILD.loaded_from_cache) == 4
+    # the Gauss-Newton pieces and the residual evaluation, both from the cache
+    assert LAST_BUILD.compiled == [] and len(LAST_BUILD.loaded_from_cache) == 2
     vm = chain("vm").solve(data)
     for name in ("T_ba", "T_et"):
         np.testing.assert_allclose(second[name].value, first[name].value, atol=1e-12)
@@ -78,7 +77,7 @@ def test_second_solve_hits_the_cache_and_matches_vm() -> None:
 
 
 def test_corrupt_cache_entry_is_rebuilt() -> None:
-    fn = chain("vm").mapped_functions(((3, True),))["tool"][0]
+    fn = chain("vm").mapped_functions(((3, True),))["tool"].cost
     compile_functions([fn])
     library = LAST_BUILD.libraries[fn.name()]
     library.write_bytes(b"not a shared library")

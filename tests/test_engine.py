@@ -167,6 +167,7 @@ def test_reported_sigma_matches_monte_carlo_spread() -> None:
     rng = np.random.default_rng(14)
     T_true = random_pose(rng)
     problem = pose_fit_problem()
+    solver = problem.gauss_newton_solver()
     errors, stds = [], []
     for _ in range(200):
         result = problem.solve({"pose": flat(noisy(rng, T_true, 10))})
@@ -176,7 +177,9 @@ def test_reported_sigma_matches_monte_carlo_spread() -> None:
     reported = np.mean(stds, axis=0)
     # 200 draws estimate a standard deviation to about 1/sqrt(2 * 200) = 5% (1 sigma).
     np.testing.assert_allclose(spread, reported, rtol=0.15)
-    assert len(problem._solvers) == 1  # solved 200 times on new data without rebuilding
+    # solved 200 times on new data with one IPOPT instance
+    assert problem.gauss_newton_solver() is solver and not problem._exact
+    assert solver.callbacks[0].evaluator is None  # the samples are let go after each solve
 
 
 def test_unobservable_direction_is_named() -> None:
@@ -422,8 +425,10 @@ def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
         V = np.concatenate([random_pose(rng).ravel(order="F") for _ in range(2)])
         d = data["tool"][int(rng.integers(40))]
         W = np.diag(1 / SIGMA)
-        H_ad, H_cf = np.asarray(ad(V, d, W, 1.0)), np.asarray(cf(V, d, W, 1.0))
-        np.testing.assert_allclose(H_cf, H_ad, rtol=0, atol=1e-9 * np.abs(H_ad).max())
+        # (cost, gradient, J^T J): all three agree
+        for out_ad, out_cf in zip(ad(V, d, W, 1.0), cf(V, d, W, 1.0), strict=True):
+            a_, c_ = np.asarray(out_ad), np.asarray(out_cf)
+            np.testing.assert_allclose(c_, a_, rtol=0, atol=1e-9 * np.abs(a_).max())
     start = {"T_ba": truth["T_ba"] @ lie.se3_exp(0.1 * np.ones(6))}
     a, b = problem.solve(data, initial=start), closed.solve(data, initial=start)
     for name in ("T_ba", "T_et"):

@@ -1,0 +1,241 @@
+"""The problem's sums over samples, evaluated from numpy arrays that stay where they are.
+
+A solve's samples are held in C-ordered numpy arrays, (N, size) per input: row i is sample i,
+which is exactly CasADi's column-major (size, N) matrix of a mapped function's input. Each term's
+one-sample functions are mapped over a chunk of k samples (the loop is in the function, or its
+compiled C); :class:`Chunked` runs such a function chunk by chunk with ``casadi.FunctionBuffer``
+pointing into the arrays, so neither the samples nor the per-sample outputs are copied or
+converted to ``casadi.DM`` (the Python bindings convert about 100 ns a number, more than the
+residual and its Jacobian cost to evaluate).
+
+:class:`Evaluator` gives the solver what Gauss-Newton needs at the free perturbations x and the
+nominal values:
+
+    cost = 1/2 sum_ki m_ki rho_k(|e_ki|^2) + 1/2 |r_p|^2,     e_ki = W_ki r_k(V(x), d_ki)
+    grad = M^T sum_ki m_ki rho'_ki J_ki^T e_ki + J_p^T r_p
+    H    = M^T (sum_ki m_ki rho'_ki J_ki^T J_ki) M,           H_prior = J_p^T J_p
+
+with ``J_ki = de_ki / d delta`` at the current values V(x) and ``M = d delta / dx`` the blocks'
+tangent map (:meth:`casadi_calib.problem.Problem._build_tangent_map`). The last evaluation is
+kept: IPOPT asks for the objective, its gradient and the Hessian at the same point in separate
+calls, and they cost one pass over the samples.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+
+def _floats(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
+
+
+def _view(a: np.ndarray) -> Any:
+    """The numbers of a C-contiguous float array, for ``FunctionBuffer.set_arg/set_res``."""
+    return memoryview(a.reshape(-1))  # type: ignore[arg-type]
+
+
+class Chunked:
+    """A function mapped over ``chunk`` samples, run over ``n = P * chunk`` samples.
+
+    ``per_sample[i]``: input i is an (n, size) array (one row per sample), otherwise one flat
+    array given whole to every chunk. ``reduced[j]``: output j is summed over the samples in the
+    map, and here over the chunks; otherwise it is returned as an (n, size) array."""
+
+    def __init__(
+        self,
+        function: ca.Function,
+        chunk: int,
+        per_sample: Sequence[bool],
+        reduced: Sequence[bool],
+    ) -> None:
+        self.function = function
+        self.chunk = chunk
+        self.per_sample = tuple(per_sample)
+        self.reduced = tuple(reduced)
+        self._buffer, self._run = function.buffer()
+        self._in = [function.nnz_in(i) for i in range(function.n_in())]
+        self._out = [function.nnz_out(j) for j in range(function.n_out())]
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        k = self.chunk
+        arrays = [_floats(a) for a in inputs]
+        rows = {a.shape[0] for a, s in zip(arrays, self.per_sample, strict=True) if s}
+        if len(rows) != 1 or next(iter(rows)) % k:
+            raise ValueError(f"{self.function.name()}: per-sample inputs of {rows} rows")
+        n = rows.pop()
+        chunks = n // k
+        for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
+            expected = self._in[i] // k if s else self._in[i]
+            if (a[0].size if s else a.size) != expected:
+                raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
+            if not s:
+                self._buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
+        outputs = [
+            np.empty((chunks, size)) if red else np.empty((n, size // k))
+            for size, red in zip(self._out, self.reduced, strict=True)
+        ]
+        for c in range(chunks):
+            rows_c = slice(c * k, (c + 1) * k)
+            for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
+                if s:
+                    self._buffer.set_arg(i, _view(a[rows_c]))  # type: ignore[call-arg]
+            for j, (out, red) in enumerate(zip(outputs, self.reduced, strict=True)):
+                view = _view(out[c] if red else out[rows_c])
+                self._buffer.set_res(j, view)  # type: ignore[call-arg]
+            self._run()
+            if self._buffer.ret():
+                raise RuntimeError(f"{self.function.name()}: evaluation failed")
+        return [
+            out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
+        ]
+
+
+@dataclass(frozen=True)
+class TermArrays:
+    """One term's samples, padded to a whole number of chunks (padding has mask 0).
+
+    ``data`` (n, size) is the prepared sample (:attr:`Residual.prepare`), ``whitening`` (n, m*m)
+    or (1, m*m) when all samples share it, each row a column-major W; ``mask`` (n,); ``count``
+    the number of real samples."""
+
+    data: np.ndarray
+    whitening: np.ndarray
+    mask: np.ndarray
+    count: int
+    shared: bool
+
+
+@dataclass(frozen=True)
+class TermFunctions:
+    """One term's mapped functions for one chunk size (compiled or not)."""
+
+    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J), summed
+    evaluate: Chunked  # (V, d, W) -> (r, e, robust weight) per sample
+    ideal: Chunked | None  # (V, d) -> noise-free d per sample
+
+
+class Evaluator:
+    """Gauss-Newton pieces of a problem on the samples of one solve (module docstring).
+
+    ``tangent_map``: (x, nominal) -> (V, M); ``prior``: (x, nominal) -> (r_p, J_p); ``terms``:
+    each term's functions and samples."""
+
+    def __init__(
+        self,
+        tangent_map: ca.Function,
+        prior: ca.Function,
+        terms: dict[str, tuple[TermFunctions, TermArrays]],
+    ) -> None:
+        self.tangent_map = tangent_map
+        self.prior = prior
+        self.terms = terms
+        self._key: tuple[bytes, bytes] | None = None
+        self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.passes = 0  # passes over the samples, for tests and benchmarks
+
+    def _values(self, x: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        V, M = self.tangent_map(x, nominal)
+        return np.asarray(V, dtype=float).ravel(), np.asarray(ca.densify(M), dtype=float)
+
+    def gauss_newton(
+        self, x: Any, nominal: Any
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(cost, gradient, J^T J of the data, J^T J of the priors) in x."""
+        x = _floats(np.asarray(x, dtype=float).ravel())
+        nominal = _floats(np.asarray(nominal, dtype=float).ravel())
+        key = (x.tobytes(), nominal.tobytes())
+        if key == self._key and self._last is not None:
+            return self._last
+        V, M = self._values(x, nominal)
+        nt = M.shape[0]
+        cost, g_t, H_t = 0.0, np.zeros(nt), np.zeros((nt, nt))
+        for fns, arr in self.terms.values():
+            c, g, H = fns.gauss_newton(V, arr.data, arr.whitening, arr.mask)
+            cost += float(c[0])
+            g_t += g
+            H_t += H.reshape(nt, nt, order="F")
+        self.passes += 1
+        r_p, J_p = (np.asarray(ca.densify(v), dtype=float) for v in self.prior(x, nominal))
+        r_p = r_p.ravel()
+        cost += 0.5 * float(r_p @ r_p)
+        grad = M.T @ g_t + J_p.T @ r_p
+        H = M.T @ H_t @ M
+        self._key, self._last = key, (cost, grad, H, J_p.T @ J_p)
+        return self._last
+
+    def objective(self, x: Any, nominal: Any) -> tuple[float, np.ndarray, np.ndarray]:
+        """(cost, gradient, J^T J of data and priors), for the solver."""
+        cost, grad, H, H_prior = self.gauss_newton(x, nominal)
+        return cost, grad, H + H_prior
+
+    def cost(self, x: Any, nominal: Any) -> float:
+        return self.gauss_newton(x, nominal)[0]
+
+    def report(self, x: Any, nominal: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per term: raw residuals (N, m), whitened (N, m), robust weights (N,)."""
+        V, _ = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
+        out = {}
+        for name, (fns, arr) in self.terms.items():
+            r, e, w = fns.evaluate(V, arr.data, arr.whitening)
+            n = arr.count
+            out[name] = (r[:n], e[:n], w[:n, 0])
+        return out
+
+    def ideal_gauss_newton(self, x: Any, nominal: Any) -> np.ndarray | None:
+        """J^T J of the data (in x) with each term's samples replaced by their noise-free
+        versions where the term has ``Residual.ideal``; None when no term has."""
+        if all(fns.ideal is None for fns, _ in self.terms.values()):
+            return None
+        V, M = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
+        nt = M.shape[0]
+        H_t = np.zeros((nt, nt))
+        for fns, arr in self.terms.values():
+            data = arr.data if fns.ideal is None else fns.ideal(V, arr.data)[0]
+            H_t += fns.gauss_newton(V, data, arr.whitening, arr.mask)[2].reshape(nt, nt, order="F")
+        return np.asarray(M.T @ H_t @ M)
+
+
+class SolverCallback(ca.Callback):
+    """One of IPOPT's functions of (x, nominal), answered by the bound :class:`Evaluator`:
+    ``"cost"`` -> cost; ``"gradient"`` -> (cost, gradient); ``"hessian"`` -> the Gauss-Newton
+    matrix of data and priors (nx x nx)."""
+
+    def __init__(self, name: str, what: str, nx: int, n_nominal: int) -> None:
+        ca.Callback.__init__(self)
+        self.what = what
+        self.nx = nx
+        self.n_nominal = n_nominal
+        self.evaluator: Evaluator | None = None
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 2 if self.what == "gradient" else 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.nx if i == 0 else self.n_nominal, 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        if self.what == "hessian":
+            return ca.Sparsity.dense(self.nx, self.nx)
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.nx, 1)
+
+    def eval(self, arg: Sequence[Any]) -> list[Any]:
+        if self.evaluator is None:
+            raise RuntimeError(f"{self.name()}: no samples bound to the solver")
+        x = np.asarray(arg[0], dtype=float).ravel()
+        nominal = np.asarray(arg[1], dtype=float).ravel()
+        cost, grad, H = self.evaluator.objective(x, nominal)
+        if self.what == "cost":
+            return [cost]
+        if self.what == "gradient":
+            return [cost, grad]
+        return [H]
