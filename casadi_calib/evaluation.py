@@ -35,6 +35,10 @@ def _floats(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
+def _key(x: Any, nominal: Any) -> tuple[bytes, bytes]:
+    return (_floats(np.ravel(x)).tobytes(), _floats(np.ravel(nominal)).tobytes())
+
+
 def _view(a: np.ndarray) -> Any:
     """The numbers of a C-contiguous float array, for ``FunctionBuffer.set_arg/set_res``."""
     return memoryview(a.reshape(-1))  # type: ignore[arg-type]
@@ -137,6 +141,7 @@ class Evaluator:
         self.terms = terms
         self._key: tuple[bytes, bytes] | None = None
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._delta: tuple[float, np.ndarray, np.ndarray] | None = None
         self.passes = 0  # passes over the samples, for tests and benchmarks
 
     def _values(self, x: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,11 +152,10 @@ class Evaluator:
         self, x: Any, nominal: Any
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """(cost, gradient, J^T J of the data, J^T J of the priors) in x."""
-        x = _floats(np.asarray(x, dtype=float).ravel())
-        nominal = _floats(np.asarray(nominal, dtype=float).ravel())
-        key = (x.tobytes(), nominal.tobytes())
+        key = _key(x, nominal)
         if key == self._key and self._last is not None:
             return self._last
+        x, nominal = _floats(np.ravel(x)), _floats(np.ravel(nominal))
         V, M = self._values(x, nominal)
         nt = M.shape[0]
         cost, g_t, H_t = 0.0, np.zeros(nt), np.zeros((nt, nt))
@@ -161,13 +165,43 @@ class Evaluator:
             g_t += g
             H_t += H.reshape(nt, nt, order="F")
         self.passes += 1
+        self._key, self._delta = key, (cost, g_t, H_t)
+        self._last = self._in_x(cost, g_t, H_t, M, x, nominal)
+        return self._last
+
+    def _in_x(
+        self,
+        cost: float,
+        g_t: np.ndarray,
+        H_t: np.ndarray,
+        M: np.ndarray,
+        x: np.ndarray,
+        nominal: np.ndarray,
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """The data's sums in the tangent perturbations, mapped to x, with the priors."""
         r_p, J_p = (np.asarray(ca.densify(v), dtype=float) for v in self.prior(x, nominal))
         r_p = r_p.ravel()
-        cost += 0.5 * float(r_p @ r_p)
-        grad = M.T @ g_t + J_p.T @ r_p
-        H = M.T @ H_t @ M
-        self._key, self._last = key, (cost, grad, H, J_p.T @ J_p)
-        return self._last
+        return (
+            cost + 0.5 * float(r_p @ r_p),
+            M.T @ g_t + J_p.T @ r_p,
+            M.T @ H_t @ M,
+            J_p.T @ J_p,
+        )
+
+    def recentred(
+        self, x: Any, nominal: Any, centred: Any
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """``gauss_newton(0, centred)`` where ``centred`` are the values V(x) from ``nominal``.
+
+        The sample functions are evaluated at the values and differentiated in the tangent
+        perturbations there, so the last pass, when it was at (x, nominal), holds the same sums:
+        only the tangent map and the priors are evaluated anew."""
+        zero = np.zeros(np.size(x))
+        centred = _floats(np.ravel(centred))
+        if _key(x, nominal) != self._key or self._delta is None:
+            return self.gauss_newton(zero, centred)
+        _, M = self._values(zero, centred)
+        return self._in_x(*self._delta, M, zero, centred)
 
     def objective(self, x: Any, nominal: Any) -> tuple[float, np.ndarray, np.ndarray]:
         """(cost, gradient, J^T J of data and priors), for the solver."""

@@ -44,6 +44,18 @@ def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
     return ca.mtimes(M, ca.repmat(ca.DM.eye(size), blocks, 1))
 
 
+def _gram(J: Any) -> Any:
+    """``J^T J`` with each entry of the upper triangle computed once and mirrored (CasADi's
+    product computes both triangles)."""
+    n = J.shape[1]
+    columns = [J[:, i] for i in range(n)]
+    H = ca.SX.zeros(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            H[i, j] = H[j, i] = ca.dot(columns[i], columns[j])
+    return H
+
+
 def _resolve_backend(backend: str) -> str:
     """ "auto" -> "compiled" when a C compiler is found, else "vm" with a one-line notice."""
     global _notified_vm
@@ -86,8 +98,9 @@ class Mapped(NamedTuple):
     prepare: ca.Function | None  # (raw samples) -> D
 
 
-Shape = tuple[tuple[int, bool], ...]
-"""Per term: the padded number of samples, and whether all share one whitening matrix."""
+Shape = tuple[tuple[int, bool, bool], ...]
+"""Per term: the padded number of samples, whether all share one whitening matrix, and whether
+the whitening matrices are diagonal (then given as their diagonals: m numbers, not m * m)."""
 
 CHUNK = 512
 """Largest number of samples one mapped (compiled) function takes; more are evaluated in
@@ -114,6 +127,7 @@ class Sampled:
     whitening: dict[str, np.ndarray]
     masks: dict[str, np.ndarray]
     shared: dict[str, bool]
+    diagonal: dict[str, bool]
     nominal_size: int
 
     @property
@@ -123,7 +137,8 @@ class Sampled:
     @property
     def shape(self) -> Shape:
         return tuple(
-            (padded_count(o.data.shape[0]), self.shared[k]) for k, o in self.observations.items()
+            (padded_count(o.data.shape[0]), self.shared[k], self.diagonal[k])
+            for k, o in self.observations.items()
         )
 
 
@@ -178,21 +193,32 @@ class Problem:
         self._V = ca.SX.sym("V", self.layout.np)
         self._delta = ca.SX.sym("delta", self.layout.nt)
         self._terms = {r.name: self._build_term(r) for r in self.residuals}
+        self._diagonal_terms: dict[str, _Term] = {}
         self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
         self._gauss_newton: _GaussNewtonSolver | None = None
         self._exact: dict[Shape, ca.Function] = {}
-        self._mapped: dict[tuple[str, int, bool, bool], Mapped] = {}
+        self._mapped: dict[tuple[str, int, bool, bool, bool], Mapped] = {}
 
     @property
     def labels(self) -> list[str]:
         """``block.component`` of every free component, in the order of covariances."""
         return self.layout.component_labels()
 
-    def _build_term(self, residual: Residual) -> _Term:
+    def _term(self, name: str, diagonal: bool) -> _Term:
+        """The term's functions for whitening matrices given whole, or as their diagonals (a
+        diagonal W multiplies in m products, not m * m)."""
+        if not diagonal:
+            return self._terms[name]
+        if name not in self._diagonal_terms:
+            self._diagonal_terms[name] = self._build_term(self._terms[name].residual, True)
+        return self._diagonal_terms[name]
+
+    def _build_term(self, residual: Residual, diagonal: bool = False) -> _Term:
         """The term's sample functions at the current values V, differentiated with respect
-        to the blocks' tangent perturbations delta at delta = 0.
+        to the blocks' tangent perturbations delta at delta = 0; ``diagonal``: the whitening
+        input is the diagonal of W (m numbers).
 
         Differentiating at zero perturbation lets CasADi fold the exponential maps' derivatives
         to constants, which shortens the code; the NLP maps these derivatives to its variables
@@ -208,7 +234,8 @@ class Problem:
                 raise ProblemError(f"residual {residual.name}: prepare() failed: {err}") from err
             prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"], cse)
             d = ca.SX.sym("d", prepared.shape[0])
-        W = ca.SX.sym("W", residual.size, residual.size)
+        W_in = ca.SX.sym("W", residual.size, 1 if diagonal else residual.size)
+        W = ca.diag(W_in) if diagonal else W_in
         mask = ca.SX.sym("mask")
         stepped = self.layout.stepped(V, delta)
         values = {b: stepped[b] for b in residual.blocks}
@@ -228,8 +255,8 @@ class Problem:
         outputs = [0.5 * mask * residual.loss.rho(s), r, e, residual.loss.weight(s)]
         if residual.jacobian is None:
             outputs.append(ca.jacobian(e, delta))
-        at_zero = ca.Function("at", [delta, V, d, W, mask], outputs)(
-            ca.DM.zeros(self.layout.nt), V, d, W, mask
+        at_zero = ca.Function("at", [delta, V, d, W_in, mask], outputs)(
+            ca.DM.zeros(self.layout.nt), V, d, W_in, mask
         )
         c0, r0, e0, w0 = at_zero[:4]
         # The block values at V (delta = 0), for the closed-form Jacobian and ideal().
@@ -241,8 +268,8 @@ class Problem:
             J0 = ca.mtimes(W, self._closed_form_jacobian(residual, values_at_V, d))
         # d/d delta of 1/2 rho(|e|^2) is rho' J^T e; rho' J^T J is the IRLS Gauss-Newton matrix.
         g0 = mask * w0 * ca.mtimes(J0.T, e0)
-        h0 = mask * w0 * ca.mtimes(J0.T, J0)
-        args = [V, d, W, mask]
+        h0 = mask * w0 * _gram(J0)
+        args = [V, d, W_in, mask]
         ideal = None
         if residual.ideal is not None:
             d_ideal = ca.reshape(ca.SX(residual.ideal(values_at_V, d)), -1, 1)
@@ -263,7 +290,7 @@ class Problem:
             ca.Function("gauss_newton", args, dense, names, ["cost", "gradient", "JtJ"], cse),
             ca.Function(
                 "evaluate",
-                [V, d, W],
+                [V, d, W_in],
                 [ca.densify(v) for v in (r0, e0, w0)],
                 names[:3],
                 ["r", "e", "weight"],
@@ -356,7 +383,7 @@ class Problem:
                 f"data for residual terms: missing {missing}, unknown {unknown}; "
                 f"terms are {list(self._terms)}"
             )
-        observations, whitening, masks, shared = {}, {}, {}, {}
+        observations, whitening, masks, shared, diagonal = {}, {}, {}, {}, {}
         for name, term in self._terms.items():
             obs = as_observations(term.residual, data[name])
             if obs.data.shape[0] < 1:
@@ -365,7 +392,9 @@ class Problem:
             whitening[name] = obs.whitening(term.residual)
             masks[name] = obs.included()
             shared[name] = obs.sigma is None and obs.covariance is None
-        sampled = Sampled(observations, whitening, masks, shared, self.layout.np)
+            W = whitening[name][:1] if shared[name] else whitening[name]
+            diagonal[name] = not np.any(W - W * np.eye(W.shape[1]))
+        sampled = Sampled(observations, whitening, masks, shared, diagonal, self.layout.np)
         n_residuals = sum(int(masks[k].sum()) * t.residual.size for k, t in self._terms.items())
         n_prior = int(self._prior.size1_out(0))
         n_equal = int(self._equality.sum())
@@ -385,7 +414,9 @@ class Problem:
         and the :class:`~casadi_calib.evaluation.Evaluator` of the problem's sums on them."""
         mapped = self.mapped_functions(sampled.shape)
         terms = {}
-        for (name, term), (n_pad, shared) in zip(self._terms.items(), sampled.shape, strict=True):
+        for (name, term), (n_pad, shared, diagonal) in zip(
+            self._terms.items(), sampled.shape, strict=True
+        ):
             fns = mapped[name]
             k = chunk_of(n_pad)
             obs = sampled.observations[name]
@@ -396,13 +427,14 @@ class Problem:
             if pad:
                 raw = np.concatenate([raw, np.repeat(raw[:1], pad, axis=0)])
             data = raw if fns.prepare is None else Chunked(fns.prepare, k, [True], [False])(raw)[0]
-            W = sampled.whitening[name]
-            if shared:
-                whitening = W[0].T.reshape(1, m * m)
+            W = sampled.whitening[name][:1] if shared else sampled.whitening[name]
+            # Each row one W: its diagonal, or the whole matrix column-major.
+            if diagonal:
+                whitening = np.ascontiguousarray(np.diagonal(W, axis1=1, axis2=2))
             else:
-                whitening = W.transpose(0, 2, 1).reshape(n, m * m)
-                if pad:
-                    whitening = np.concatenate([whitening, np.repeat(whitening[:1], pad, axis=0)])
+                whitening = W.transpose(0, 2, 1).reshape(len(W), m * m)
+            if pad and not shared:
+                whitening = np.concatenate([whitening, np.repeat(whitening[:1], pad, axis=0)])
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
             functions = TermFunctions(
                 Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3),
@@ -497,7 +529,8 @@ class Problem:
             r_p, _ = self._prior(X, nominal)
             g = self._g(X, nominal, ca.MX(self._g.size1_out(0), 1))[0]
             n_residuals = sum(
-                n * t.residual.size for t, (n, _) in zip(self._terms.values(), shape, strict=True)
+                n * t.residual.size
+                for t, (n, _, _) in zip(self._terms.values(), shape, strict=True)
             )
             options = self._ipopt_options()
             options.pop("no_nlp_grad")
@@ -523,11 +556,11 @@ class Problem:
         nominal = p[0 : self.layout.np]
         offset = self.layout.np
         per_term = []
-        for term, (n, shared) in zip(self._terms.values(), shape, strict=True):
+        for term, (n, shared, diagonal) in zip(self._terms.values(), shape, strict=True):
             d, m = term.data_size, term.residual.size
             D = ca.reshape(p[offset : offset + d * n], d, n)
             offset += d * n
-            nw = m * m if shared else m * m * n
+            nw = (m if diagonal else m * m) * (1 if shared else n)
             W = ca.reshape(p[offset : offset + nw], m, nw // m)
             offset += nw
             mask = ca.reshape(p[offset : offset + n], 1, n)
@@ -537,8 +570,9 @@ class Problem:
 
     def parameter_count(self, shape: Shape) -> int:
         return self.layout.np + sum(
-            n * (t.data_size + 1) + t.residual.size**2 * (1 if shared else n)
-            for t, (n, shared) in zip(self._terms.values(), shape, strict=True)
+            n * (t.data_size + 1)
+            + (t.residual.size if diagonal else t.residual.size**2) * (1 if shared else n)
+            for t, (n, shared, diagonal) in zip(self._terms.values(), shape, strict=True)
         )
 
     def mapped_functions(self, shape: Shape, compiled: bool = True) -> dict[str, Mapped]:
@@ -547,16 +581,17 @@ class Problem:
         exact Hessian uses and which must keep its derivatives); see :class:`Mapped`."""
         compiled = compiled and self.backend == "compiled"
         keys = [
-            (name, chunk_of(n), shared, compiled)
-            for name, (n, shared) in zip(self._terms, shape, strict=True)
+            (name, chunk_of(n), shared, diagonal, compiled)
+            for name, (n, shared, diagonal) in zip(self._terms, shape, strict=True)
         ]
         missing = [key for key in dict.fromkeys(keys) if key not in self._mapped]
-        built: dict[tuple[str, int, bool, bool], Mapped] = {}
-        for name, k, shared, _ in missing:
-            term = self._terms[name]
+        built: dict[tuple[str, int, bool, bool, bool], Mapped] = {}
+        for key in missing:
+            name, k, shared, diagonal, _ = key
+            term = self._term(name, diagonal)
             same = [0, 2] if shared else [0]  # inputs not widened over samples
-            tag = f"{k}{'' if shared else '_w'}"
-            built[(name, k, shared, compiled)] = Mapped(
+            tag = f"{k}{'' if shared else '_w'}{'_diag' if diagonal else ''}"
+            built[key] = Mapped(
                 term.cost.map(f"{name}_cost_{tag}", "serial", k, same, [0]),
                 term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", k, same, [0, 1, 2]),
                 term.evaluate.map(f"{name}_evaluate_{tag}", "serial", k, same, []),
@@ -616,6 +651,10 @@ class Problem:
             comps = ", ".join(term.residual.component_names)
             doc = " ".join((term.residual.function.__doc__ or "").split())
             common_term = f"{common} The residual: {doc}" if doc else common
+            if term.residual.prepare is not None:
+                # d here is the raw sample; the residual's own text speaks of the prepared one.
+                prepared = " ".join((term.residual.prepare.__doc__ or "").split())
+                common_term += f" The sample d is prepared first: {prepared}" if prepared else ""
             out.append(
                 (
                     ev,
@@ -636,7 +675,7 @@ class Problem:
 
         functions = self.sample_functions()
         if counts is not None:
-            shape = tuple((padded_count(n), True) for n in counts)
+            shape = tuple((padded_count(n), True, False) for n in counts)
             for fs in self.mapped_functions(shape, compiled=False).values():
                 functions.extend(
                     (

@@ -104,7 +104,7 @@ def solve(
         values[b.name] = b.retract(nominals[b.name], xi)
     centred = layout.nominal_vector(values)
     zero = np.zeros(layout.nx)
-    cost, grad, H_data, H_prior = evaluator.gauss_newton(zero, centred)
+    cost, grad, H_data, H_prior = evaluator.recentred(x_star, nominal_vec, centred)
     G_active = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
     if status not in _CONVERGED and not _stalled_at_optimum(
         status, grad, H_data + H_prior, G_active, problem, x_star, nominal_vec
@@ -181,12 +181,15 @@ def _solver_scaling(
     problem: Problem, evaluator: Any, x0: np.ndarray, nominal: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Variables in standard deviations at the start, ``s_i = H_ii^-1/2`` of the Gauss-Newton
-    matrix, and constraints scaled to unit gradients in those variables (see
-    :meth:`Problem.gauss_newton_solver`); 1 where a diagonal or gradient is zero."""
+    matrix (rounded to powers of two), and constraints scaled to unit gradients in those
+    variables (see :meth:`Problem.gauss_newton_solver`); 1 where a diagonal or gradient is
+    zero."""
     _, _, H0 = evaluator.objective(x0, nominal)
     diagonal = np.diag(H0)
     positive = diagonal > 0
-    scale = np.where(positive, 1.0 / np.sqrt(np.where(positive, diagonal, 1.0)), 1.0)
+    sigma = np.where(positive, 1.0 / np.sqrt(np.where(positive, diagonal, 1.0)), 1.0)
+    # Powers of two: x / s * s == x exactly, so IPOPT's first point is the start evaluated.
+    scale = np.exp2(np.round(np.log2(sigma)))
     ng = problem.constraint_bounds[0].size
     if not ng:
         return scale, np.ones(0)

@@ -44,8 +44,8 @@ def chain_data(n: int, seed: int) -> np.ndarray:
 def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
     rng = np.random.default_rng(0)
     n = 7
-    compiled = chain("compiled", huber()).mapped_functions(((n, True),))["tool"]
-    vm = chain("vm", huber()).mapped_functions(((n, True),))["tool"]
+    compiled = chain("compiled", huber()).mapped_functions(((n, True, False),))["tool"]
+    vm = chain("vm", huber()).mapped_functions(((n, True, False),))["tool"]
     pairs = [(compiled.gauss_newton, vm.gauss_newton), (compiled.evaluate, vm.evaluate)]
     assert compiled.cost.class_name() != "External"  # kept for IPOPT's exact Hessian
     for f_c, f_v in pairs:
@@ -77,7 +77,7 @@ def test_second_solve_hits_the_cache_and_matches_vm() -> None:
 
 
 def test_corrupt_cache_entry_is_rebuilt() -> None:
-    fn = chain("vm").mapped_functions(((3, True),))["tool"].cost
+    fn = chain("vm").mapped_functions(((3, True, False),))["tool"].cost
     compile_functions([fn])
     library = LAST_BUILD.libraries[fn.name()]
     library.write_bytes(b"not a shared library")
@@ -120,7 +120,7 @@ def test_no_compiler_falls_back_with_one_notice(monkeypatch: pytest.MonkeyPatch)
         warnings.simplefilter("error")
         assert chain("auto").backend == "vm"  # the notice is said once
     with pytest.raises(CompileError) as info:
-        chain("compiled").mapped_functions(((2, True),))
+        chain("compiled").mapped_functions(((2, True, False),))
     assert isinstance(info.value, CalibError)
 
 

@@ -110,8 +110,12 @@ def planar_base(q_b: Any) -> np.ndarray:
     q = np.asarray(q_b, dtype=float)
     if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
         raise InputError(f"q_b must be finite (N, 3) planar coordinates x, y, yaw; got {q.shape}")
-    C = lie.rpy_to_rotation(np.column_stack([np.zeros(len(q)), np.zeros(len(q)), q[:, 2]]))
-    return np.asarray(lie.transform(C, np.column_stack([q[:, :2], np.zeros(len(q))])))
+    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+    T = np.zeros((len(q), 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    T[:, :2, 3] = q[:, :2]
+    return T
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,17 @@ class ArmCalibration:
     T_et: np.ndarray
     start: dict[str, np.ndarray]
     joint_offsets: np.ndarray | None
+
+
+def _top(T: Any) -> Any:
+    """The top 3x4 rows of a transform, column-major (12)."""
+    return ca.reshape(T[0:3, :], 12, 1)
+
+
+def _pose(v: Any) -> Any:
+    """The transform whose top 3x4 rows are ``v`` (12, column-major); the bottom row is the
+    constant [0 0 0 1], so products with it cost no more than the rotation and translation."""
+    return ca.vertcat(ca.reshape(v, 3, 4), ca.DM([[0, 0, 0, 1]]))
 
 
 def _flat(T: np.ndarray) -> np.ndarray:
@@ -217,25 +232,34 @@ class ArmCalibrator:
             )
         nv, offsets = self.nv, self.offsets
 
-        def residual(v: Mapping[str, Any], d: Any) -> Any:
-            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1); the sample is
-            d = [T_wb (16, column-major), q (the model's coordinates), T_wt (16, column-major)]
-            and the residual [x, y, z, rx, ry, rz] in m and rad."""
+        def prepare(d: Any) -> Any:
+            """From the sample d = [T_wb (16, column-major), q (the model's coordinates), T_wt
+            (16, column-major)], once per solve: [A = T_wb^-1 T_wt, then T_ae(q)] (each the
+            top 3x4 rows, column-major), or [A, q] when joint offsets are estimated."""
             T_wb = ca.reshape(d[0:16], 4, 4)
-            q = d[16 : 16 + nv] + (v["dq"] if offsets else 0)
+            q = d[16 : 16 + nv]
             T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
-            T_ae = fk_expression(model, ee, q, base=arm_base)
-            predicted = ca.mtimes([T_wb, v["T_ba"], T_ae, v["T_et"]])
-            return lie.pose_error(predicted, T_wt)
+            A = ca.mtimes(lie.se3_inverse(T_wb), T_wt)
+            B = q if offsets else _top(fk_expression(model, ee, q, base=arm_base))
+            return ca.vertcat(_top(A), B)
+
+        def residual(v: Mapping[str, Any], d: Any) -> Any:
+            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1), computed as
+            Xi(T_ba T_ae T_et, A) with A = T_wb^-1 T_wt (the same number: T_wb cancels); the
+            residual [x, y, z, rx, ry, rz] in m and rad."""
+            A = _pose(d[0:12])
+            T_ae = (
+                fk_expression(model, ee, d[12 : 12 + nv] + v["dq"], base=arm_base)
+                if offsets
+                else _pose(d[12:24])
+            )
+            return lie.pose_error(ca.mtimes([v["T_ba"], T_ae, v["T_et"]]), A)
 
         def jacobian(v: Mapping[str, Any], d: Any) -> Any:
             """d e / d(delta_ba, delta_et) for right perturbations: with X = T_ae T_et,
             T_pred exp(u), u = Ad(X^-1) delta_ba + delta_et, so de = -Jl^-1(e) u."""
-            T_wb = ca.reshape(d[0:16], 4, 4)
-            T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
-            T_ae = fk_expression(model, ee, d[16 : 16 + nv], base=arm_base)
-            X = ca.mtimes(T_ae, v["T_et"])
-            e = lie.pose_error(ca.mtimes([T_wb, v["T_ba"], X]), T_wt)
+            X = ca.mtimes(_pose(d[12:24]), v["T_et"])
+            e = lie.pose_error(ca.mtimes(v["T_ba"], X), _pose(d[0:12]))
             J_inv = -lie.se3_left_jacobian_inverse(e)
             return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
 
@@ -252,6 +276,7 @@ class ArmCalibrator:
             loss or Loss(),
             _SE3,
             jacobian=jacobian if closed_form else None,
+            prepare=prepare,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend)
 
