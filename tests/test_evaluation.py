@@ -1,0 +1,149 @@
+"""How the engine evaluates its sums: in place on numpy arrays, chunk by chunk, one pass per
+point, prepared samples, diagonal whitening."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.evaluation import Chunked, Evaluator
+from casadi_calib.problem import Problem
+from casadi_calib.residuals import Observations
+from tests.test_engine import SIGMA, chain_problem, random_pose
+
+
+def capture_evaluators(monkeypatch: pytest.MonkeyPatch) -> list[Evaluator]:
+    made: list[Evaluator] = []
+    original = Problem.evaluator
+
+    def spy(self: Problem, sampled: Any) -> Evaluator:
+        made.append(original(self, sampled))
+        return made[-1]
+
+    monkeypatch.setattr(Problem, "evaluator", spy)
+    return made
+
+
+@pytest.mark.parametrize("backend", ["vm", "compiled"])
+def test_one_pass_over_the_samples_per_point(
+    monkeypatch: pytest.MonkeyPatch, backend: str
+) -> None:
+    """IPOPT asks for cost, gradient and Hessian separately; they share one pass, and the
+    covariance at the estimate reuses the last: the start plus one pass per iteration."""
+    rng = np.random.default_rng(30)
+    problem, data, truth = chain_problem(60, rng)
+    problem = Problem(problem.layout.blocks, problem.residuals, backend=backend)
+    made = capture_evaluators(monkeypatch)
+    start = {k: v @ lie.se3_exp(0.05 * np.ones(6)) for k, v in truth.items()}
+    result = problem.solve(data, initial=start)
+    (evaluator,) = made
+    assert result.iterations >= 2
+    assert evaluator.passes == result.iterations + 1
+
+
+def test_many_chunks_compiled_and_vm_agree() -> None:
+    """1300 samples: three chunks of 512, the last padded with masked copies."""
+    rng = np.random.default_rng(31)
+    n = 1300
+    problem, data, truth = chain_problem(n, rng)
+    results = {
+        backend: Problem(problem.layout.blocks, problem.residuals, backend=backend).solve(data)
+        for backend in ("vm", "compiled")
+    }
+    for name in truth:
+        np.testing.assert_allclose(
+            results["compiled"][name].value, results["vm"][name].value, atol=1e-10
+        )
+        err = lie.pose_error(results["vm"][name].value, truth[name])
+        assert np.all(np.abs(err) < 4 * results["vm"][name].std)
+    raw = results["compiled"].residuals["tool"].raw_after
+    assert raw.shape == (n, 6)
+    np.testing.assert_allclose(raw, results["vm"].residuals["tool"].raw_after, atol=1e-12)
+    # padding is not counted: chi-square of 6 n residuals
+    assert results["vm"].degrees_of_freedom == 6 * n - 12
+
+
+def test_chunked_refuses_rows_that_are_not_whole_chunks() -> None:
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [ca.sum1(x)]).map("f4", "serial", 4, [], [0])
+    run = Chunked(f, 4, [True], [True])
+    np.testing.assert_allclose(run(np.arange(16.0).reshape(8, 2))[0], [120.0])
+    with pytest.raises(ValueError, match="rows"):
+        run(np.ones((6, 2)))
+    with pytest.raises(ValueError, match="input 0"):
+        run(np.ones((8, 3)))
+
+
+def test_prepared_samples_give_the_same_solve() -> None:
+    """Residual.prepare moves data-only work (here A = T_wb^-1 T_wt) out of the iterations;
+    the estimates, covariances and residuals are those of the unprepared residual."""
+    rng = np.random.default_rng(32)
+    problem, data, _ = chain_problem(50, rng)
+    term = problem.residuals[0]
+
+    def prepare(d: Any) -> Any:
+        wb, ae, wt = (ca.reshape(d[16 * k : 16 * (k + 1)], 4, 4) for k in range(3))
+        return ca.vertcat(ca.vec(ca.mtimes(lie.se3_inverse(wb), wt)), ca.vec(ae))
+
+    def residual(v: dict, d: Any) -> Any:
+        A, ae = ca.reshape(d[0:16], 4, 4), ca.reshape(d[16:32], 4, 4)
+        return lie.pose_error(ca.mtimes([v["T_ba"], ae, v["T_et"]]), A)
+
+    prepared = Problem(
+        problem.layout.blocks,
+        [dataclasses.replace(term, function=residual, prepare=prepare)],
+    )
+    assert prepared._terms["tool"].data_size == 32
+    a, b = problem.solve(data), prepared.solve(data)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(b[name].value, a[name].value, atol=1e-10)
+        np.testing.assert_allclose(b[name].covariance, a[name].covariance, rtol=1e-8)
+    np.testing.assert_allclose(
+        b.residuals["tool"].raw_after, a.residuals["tool"].raw_after, atol=1e-10
+    )
+    # the exact-Hessian path reads the same prepared samples
+    exact = prepared.solve(data, exact_hessian=True)
+    np.testing.assert_allclose(exact["T_ba"].value, a["T_ba"].value, atol=1e-8)
+
+
+def test_diagonal_whitening_equals_the_full_matrix() -> None:
+    """A diagonal W goes to the functions as its m diagonal entries; the results are those of
+    the full matrix. A covariance with correlations keeps the full path."""
+    rng = np.random.default_rng(33)
+    problem, data, _ = chain_problem(20, rng)
+    n = 20
+    shape_full = ((32, True, False),)
+    shape_diag = ((32, True, True),)
+    full = problem.mapped_functions(shape_full, compiled=False)["tool"].gauss_newton
+    diag = problem.mapped_functions(shape_diag, compiled=False)["tool"].gauss_newton
+    one_full, one_diag = problem._term("tool", False), problem._term("tool", True)
+    assert one_diag.gauss_newton.n_instructions() < one_full.gauss_newton.n_instructions()
+    V = np.concatenate([random_pose(rng).ravel(order="F") for _ in range(2)])
+    D = np.vstack([data["tool"], np.repeat(data["tool"][:1], 32 - n, axis=0)]).T
+    mask = np.r_[np.ones(n), np.zeros(32 - n)]
+    for out_f, out_d in zip(
+        full(V, D, np.diag(1 / SIGMA), mask), diag(V, D, 1 / SIGMA, mask), strict=True
+    ):
+        a, b = np.asarray(out_f), np.asarray(out_d)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * np.abs(a).max())
+    assert problem.sample(data).shape == shape_diag
+    cov = np.diag(SIGMA**2)
+    cov[0, 1] = cov[1, 0] = 0.5 * SIGMA[0] * SIGMA[1]
+    correlated = Observations(data["tool"], covariance=np.broadcast_to(cov, (n, 6, 6)))
+    assert problem.sample({"tool": correlated}).shape == ((32, False, False),)
+    per_sample = Observations(data["tool"], sigma=np.tile(SIGMA, (n, 1)))
+    assert problem.sample({"tool": per_sample}).shape == ((32, False, True),)
+    # the three describe the same noise: the same estimate
+    cov[0, 1] = cov[1, 0] = 0.0
+    same = Observations(data["tool"], covariance=np.broadcast_to(cov, (n, 6, 6)))
+    a = problem.solve(data)
+    for obs in (same, per_sample):
+        b = problem.solve({"tool": obs})
+        np.testing.assert_allclose(b["T_ba"].value, a["T_ba"].value, atol=1e-10)
+    # and a correlated covariance goes through the full matrix
+    assert problem.solve({"tool": correlated})["T_ba"].std.shape == (6,)
