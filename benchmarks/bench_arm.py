@@ -9,7 +9,8 @@ All methods get the same simulated samples (bundled mobile_ur10 model; random ar
 configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and the same start
 (truth moved by 3 cm and 3 degrees on every axis of both transforms):
 
-1. casadi_calib, compiled C (warm cache): Gauss-Newton Hessian through IPOPT's hess_lag;
+1. casadi_calib, compiled C (warm cache): Gauss-Newton Hessian through IPOPT's hess_lag, chunks
+   of samples on every core the process may use (the default; 1b: the same on one thread);
 2. casadi_calib, CasADi virtual machine, same formulation;
 3. the plain formulation: IPOPT with its exact Hessian of the same mapped residual (VM);
 4. scipy.optimize.least_squares(method="lm") on a residual written with Pinocchio's numeric
@@ -39,6 +40,7 @@ from scipy.optimize import least_squares
 
 from casadi_calib import codegen, lie
 from casadi_calib.calibrations.arm import ArmCalibrator, planar_base
+from casadi_calib.evaluation import available_cores
 from casadi_calib.robot import bundled_urdf, load_urdf
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
@@ -145,14 +147,16 @@ def run_size(
             sample["q"], sample["T_wt"], q_b=sample["q_b"], initial=start, exact_hessian=exact
         )
 
-    for label, backend, exact in (
-        ("1 casadi_calib compiled", "compiled", False),
-        ("2 casadi_calib VM", "vm", False),
-        ("3 IPOPT exact Hessian", "vm", True),
+    cores = available_cores()
+    for label, backend, exact, threads in (
+        (f"1 casadi_calib compiled {cores}t", "compiled", False, None),
+        ("1b compiled, 1 thread", "compiled", False, 1),
+        ("2 casadi_calib VM", "vm", False, None),
+        ("3 IPOPT exact Hessian", "vm", True, None),
     ):
         if exact and n > max_exact:
             continue
-        cal = ArmCalibrator(model, backend=backend)
+        cal = ArmCalibrator(model, backend=backend, threads=threads)
         solve(cal, exact)  # builds (and compiles) outside the timing
         t, out = timed(lambda cal=cal, exact=exact: solve(cal, exact), repeats)
         if not sigma:
@@ -162,7 +166,7 @@ def run_size(
             for k in truth
         )
         rows.append((label, t, out.result.iterations, err))
-        if backend == "compiled":
+        if backend == "compiled" and threads is None:
             per_iteration = out.result.solve_time / max(1, out.result.iterations)
             t_eval = evaluation_time(cal, sample, start)
     if n <= max_scipy:
@@ -225,7 +229,10 @@ def main() -> None:
     os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="bench-cache-"))
     model = load_urdf(bundled_urdf("mobile_ur10"))
     rng = np.random.default_rng(0)
-    print(f"compiler: {codegen.find_compiler()}; cache: {codegen.cache_dir()}")
+    print(
+        f"compiler: {codegen.find_compiler()}; cache: {codegen.cache_dir()}; "
+        f"cores: {available_cores()}"
+    )
     print("iters: IPOPT iterations for 1-3, residual evaluations (nfev) for 4")
     print(
         f"{'N':>7} {'method':<26} {'time':>9} {'iters':>6} {'max|err|/sigma':>15} "

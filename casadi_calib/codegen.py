@@ -29,7 +29,7 @@ import casadi as ca
 
 from casadi_calib.errors import CalibError
 
-DEFAULT_FLAGS = ("-O2",)
+DEFAULT_FLAGS = ("-O3",)
 
 
 class CompileError(CalibError):

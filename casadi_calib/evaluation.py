@@ -23,7 +23,9 @@ calls, and they cost one pass over the samples.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,12 +46,31 @@ def _view(a: np.ndarray) -> Any:
     return memoryview(a.reshape(-1))  # type: ignore[arg-type]
 
 
+def available_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="casadi_calib")
+    return _POOLS[threads]
+
+
 class Chunked:
     """A function mapped over ``chunk`` samples, run over ``n = P * chunk`` samples.
 
     ``per_sample[i]``: input i is an (n, size) array (one row per sample), otherwise one flat
     array given whole to every chunk. ``reduced[j]``: output j is summed over the samples in the
-    map, and here over the chunks; otherwise it is returned as an (n, size) array."""
+    map, and here over the chunks (in chunk order, so the sums do not depend on the threads);
+    otherwise it is returned as an (n, size) array. ``threads``: chunks are shared out between
+    this many threads, each with its own buffer (CasADi releases the GIL while evaluating)."""
 
     def __init__(
         self,
@@ -57,12 +78,14 @@ class Chunked:
         chunk: int,
         per_sample: Sequence[bool],
         reduced: Sequence[bool],
+        threads: int = 1,
     ) -> None:
         self.function = function
         self.chunk = chunk
         self.per_sample = tuple(per_sample)
         self.reduced = tuple(reduced)
-        self._buffer, self._run = function.buffer()
+        self.threads = max(1, int(threads))
+        self._buffers = [function.buffer() for _ in range(self.threads)]
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
 
@@ -78,26 +101,43 @@ class Chunked:
             expected = self._in[i] // k if s else self._in[i]
             if (a[0].size if s else a.size) != expected:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
-            if not s:
-                self._buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
         outputs = [
             np.empty((chunks, size)) if red else np.empty((n, size // k))
             for size, red in zip(self._out, self.reduced, strict=True)
         ]
-        for c in range(chunks):
-            rows_c = slice(c * k, (c + 1) * k)
-            for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
-                if s:
-                    self._buffer.set_arg(i, _view(a[rows_c]))  # type: ignore[call-arg]
-            for j, (out, red) in enumerate(zip(outputs, self.reduced, strict=True)):
-                view = _view(out[c] if red else out[rows_c])
-                self._buffer.set_res(j, view)  # type: ignore[call-arg]
-            self._run()
-            if self._buffer.ret():
-                raise RuntimeError(f"{self.function.name()}: evaluation failed")
+        threads = min(self.threads, chunks)
+        groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]
+        if threads == 1:
+            self._run_chunks(0, groups[0], arrays, outputs)
+        else:
+            futures = [
+                _pool(self.threads).submit(self._run_chunks, t, group, arrays, outputs)
+                for t, group in enumerate(groups)
+            ]
+            for future in futures:
+                future.result()
         return [
             out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
         ]
+
+    def _run_chunks(
+        self, t: int, group: range, arrays: list[np.ndarray], outputs: list[np.ndarray]
+    ) -> None:
+        buffer, run = self._buffers[t]
+        k = self.chunk
+        for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
+            if not s:
+                buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
+        for c in group:
+            rows_c = slice(c * k, (c + 1) * k)
+            for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
+                if s:
+                    buffer.set_arg(i, _view(a[rows_c]))  # type: ignore[call-arg]
+            for j, (out, red) in enumerate(zip(outputs, self.reduced, strict=True)):
+                buffer.set_res(j, _view(out[c] if red else out[rows_c]))  # type: ignore[call-arg]
+            run()
+            if buffer.ret():
+                raise RuntimeError(f"{self.function.name()}: evaluation failed")
 
 
 @dataclass(frozen=True)

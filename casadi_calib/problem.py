@@ -30,7 +30,14 @@ import numpy as np
 from casadi_calib.codegen import compile_functions, export, find_compiler
 from casadi_calib.constraints import Constraint
 from casadi_calib.errors import InputError, ProblemError
-from casadi_calib.evaluation import Chunked, Evaluator, SolverCallback, TermArrays, TermFunctions
+from casadi_calib.evaluation import (
+    Chunked,
+    Evaluator,
+    SolverCallback,
+    TermArrays,
+    TermFunctions,
+    available_cores,
+)
 from casadi_calib.parameters import Block, Layout
 from casadi_calib.residuals import Observations, Residual, as_observations
 
@@ -163,6 +170,10 @@ class Problem:
                        function=lambda v, d: pose_error(v["T_wb"], ca.reshape(d, 4, 4)),
                        noise=Noise(sigma=[1e-3] * 3 + [1e-2] * 3))
         result = Problem([block], [fit]).solve({"pose": T_meas.transpose(0, 2, 1).reshape(-1, 16)})
+
+    ``backend``: "compiled" (C, cached), "vm" (CasADi's virtual machine) or "auto" (compiled
+    when a C compiler is found). ``threads``: how many chunks of samples are evaluated side by
+    side (default: every core this process may use); results do not depend on it.
     """
 
     def __init__(
@@ -173,9 +184,14 @@ class Problem:
         *,
         ipopt_options: Mapping[str, Any] | None = None,
         backend: str = "auto",
+        threads: int | None = None,
     ) -> None:
         if backend not in ("auto", "compiled", "vm"):
             raise InputError(f"backend must be 'auto', 'compiled' or 'vm', got {backend!r}")
+        if threads is not None and (not isinstance(threads, int) or threads < 1):
+            raise InputError(f"threads must be a whole number >= 1 or None, got {threads!r}")
+        # Chunks of samples are evaluated side by side on this many threads.
+        self.threads = available_cores() if threads is None else threads
         self.layout = Layout(tuple(blocks))
         self.residuals = tuple(residuals)
         self.constraints = tuple(constraints)
@@ -194,6 +210,10 @@ class Problem:
         self._delta = ca.SX.sym("delta", self.layout.nt)
         self._terms = {r.name: self._build_term(r) for r in self.residuals}
         self._diagonal_terms: dict[str, _Term] = {}
+        for r in self.residuals:  # the functions its default noise model will use
+            W = r.noise.sqrt_information(r.size, f"residual {r.name}")
+            if not np.any(W - np.diag(np.diag(W))):
+                self._term(r.name, True)
         self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
@@ -426,7 +446,10 @@ class Problem:
             raw = np.asarray(obs.data, dtype=float)
             if pad:
                 raw = np.concatenate([raw, np.repeat(raw[:1], pad, axis=0)])
-            data = raw if fns.prepare is None else Chunked(fns.prepare, k, [True], [False])(raw)[0]
+            if fns.prepare is None:
+                data = raw
+            else:
+                data = Chunked(fns.prepare, k, [True], [False], self.threads)(raw)[0]
             W = sampled.whitening[name][:1] if shared else sampled.whitening[name]
             # Each row one W: its diagonal, or the whole matrix column-major.
             if diagonal:
@@ -436,10 +459,11 @@ class Problem:
             if pad and not shared:
                 whitening = np.concatenate([whitening, np.repeat(whitening[:1], pad, axis=0)])
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
+            t = self.threads
             functions = TermFunctions(
-                Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3),
-                Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3),
-                None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False]),
+                Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3, t),
+                Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3, t),
+                None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
             )
             terms[name] = (functions, TermArrays(data, whitening, mask, n, shared))
         return Evaluator(self._tangent_map, self._prior, terms)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
+from casadi_calib.errors import CalibError
 from casadi_calib.evaluation import Chunked, Evaluator
 from casadi_calib.problem import Problem
 from casadi_calib.residuals import Observations
@@ -147,3 +148,20 @@ def test_diagonal_whitening_equals_the_full_matrix() -> None:
         np.testing.assert_allclose(b["T_ba"].value, a["T_ba"].value, atol=1e-10)
     # and a correlated covariance goes through the full matrix
     assert problem.solve({"tool": correlated})["T_ba"].std.shape == (6,)
+
+
+def test_threads_do_not_change_the_numbers() -> None:
+    """Chunks evaluated on several threads are summed in chunk order: the same bits."""
+    rng = np.random.default_rng(35)
+    problem, data, _ = chain_problem(1300, rng)
+    one, three = (
+        Problem(problem.layout.blocks, problem.residuals, threads=t).solve(data) for t in (1, 3)
+    )
+    for name in ("T_ba", "T_et"):
+        assert np.array_equal(one[name].value, three[name].value)
+        assert np.array_equal(one[name].covariance, three[name].covariance)
+    assert np.array_equal(
+        one.residuals["tool"].whitened_after, three.residuals["tool"].whitened_after
+    )
+    with pytest.raises(CalibError, match="threads"):
+        Problem(problem.layout.blocks, problem.residuals, threads=0)

@@ -179,7 +179,7 @@ class ArmCalibrator:
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
     estimate. ``constraints``: engine constraints on the blocks (e.g. a known height).
-    ``backend``: the engine's ("auto": compiled C when a compiler is found)."""
+    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.problem.Problem`)."""
 
     def __init__(
         self,
@@ -196,6 +196,7 @@ class ArmCalibrator:
         sigma_rotation: float = SIGMA_ROTATION,
         loss: Loss | None = None,
         backend: str = "auto",
+        threads: int | None = None,
     ) -> None:
         if mode not in ("both", "T_et", "T_ba"):
             raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
@@ -278,7 +279,7 @@ class ArmCalibrator:
             jacobian=jacobian if closed_form else None,
             prepare=prepare,
         )
-        self.problem = Problem(self.blocks, [term], constraints, backend=backend)
+        self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
