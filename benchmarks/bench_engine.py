@@ -4,7 +4,8 @@
 
 Run: ``python benchmarks/bench_engine.py [--sizes 1000 10000] [--repeats 5]``.
 Prints, per N and backend (compiled C, CasADi VM), the time to build the problem (one-sample SX
-functions), to build the IPOPT instance for that N (with compiling, or loading from the cache),
+functions), to build the IPOPT instance (one for every N) and the mapped functions for that N
+(with compiling, or loading from the cache),
 and the median IPOPT solve time over the repeats (from a start 0.1 m / 6 degrees
 off), with IPOPT's iteration count and the error against the truth in units of the reported sigma.
 """
@@ -70,7 +71,8 @@ def main() -> None:
                 backend=backend,
             )
             t1 = time.perf_counter()
-            problem.functions(problem.sample({"tool": data}).shape)
+            problem.gauss_newton_solver()
+            problem.evaluator(problem.sample({"tool": data}))
             t2 = time.perf_counter()
             times, result = [], None
             for _ in range(args.repeats):
