@@ -55,6 +55,8 @@ def available_cores() -> int:
 
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
+if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads
+    os.register_at_fork(after_in_child=_POOLS.clear)
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:
@@ -140,6 +142,36 @@ class Chunked:
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
 
 
+class Dense:
+    """A function of a few numbers called through a ``FunctionBuffer`` (about 1 us, against
+    50-80 us for a call with numpy arguments), its outputs dense 2-D arrays."""
+
+    def __init__(self, function: ca.Function) -> None:
+        ins = function.sx_in()
+        outs = function.call(ins)
+        self.function = ca.Function(function.name(), ins, [ca.densify(o) for o in outs])
+        self._buffer, self._run = self.function.buffer()
+        self._shapes = [self.function.size_out(j) for j in range(self.function.n_out())]
+        self._sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        arrays = [_floats(np.ravel(a)) for a in inputs]
+        for i, (a, size) in enumerate(zip(arrays, self._sizes, strict=True)):
+            if a.size != size:
+                raise ValueError(f"{self.function.name()}: input {i} has {a.size} numbers")
+            self._buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
+        outputs = [np.empty(rows * cols) for rows, cols in self._shapes]
+        for j, out in enumerate(outputs):
+            self._buffer.set_res(j, _view(out))  # type: ignore[call-arg]
+        self._run()
+        if self._buffer.ret():
+            raise RuntimeError(f"{self.function.name()}: evaluation failed")
+        return [
+            out.reshape(cols, rows).T
+            for out, (rows, cols) in zip(outputs, self._shapes, strict=True)
+        ]
+
+
 @dataclass(frozen=True)
 class TermArrays:
     """One term's samples, padded to a whole number of chunks (padding has mask 0).
@@ -176,8 +208,8 @@ class Evaluator:
         prior: ca.Function,
         terms: dict[str, tuple[TermFunctions, TermArrays]],
     ) -> None:
-        self.tangent_map = tangent_map
-        self.prior = prior
+        self.tangent_map = Dense(tangent_map)
+        self.prior = Dense(prior)
         self.terms = terms
         self._key: tuple[bytes, bytes] | None = None
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -186,7 +218,7 @@ class Evaluator:
 
     def _values(self, x: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         V, M = self.tangent_map(x, nominal)
-        return np.asarray(V, dtype=float).ravel(), np.asarray(ca.densify(M), dtype=float)
+        return V.ravel(), M
 
     def gauss_newton(
         self, x: Any, nominal: Any
@@ -219,7 +251,7 @@ class Evaluator:
         nominal: np.ndarray,
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """The data's sums in the tangent perturbations, mapped to x, with the priors."""
-        r_p, J_p = (np.asarray(ca.densify(v), dtype=float) for v in self.prior(x, nominal))
+        r_p, J_p = self.prior(x, nominal)
         r_p = r_p.ravel()
         return (
             cost + 0.5 * float(r_p @ r_p),
