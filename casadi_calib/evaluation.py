@@ -107,7 +107,8 @@ class Chunked:
             np.empty((chunks, size)) if red else np.empty((n, size // k))
             for size, red in zip(self._out, self.reduced, strict=True)
         ]
-        threads = min(self.threads, chunks)
+        # At least two chunks a thread: handing out fewer costs more than it saves.
+        threads = max(1, min(self.threads, chunks // 2))
         groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]
         if threads == 1:
             self._run_chunks(0, groups[0], arrays, outputs)

@@ -151,9 +151,10 @@ def test_diagonal_whitening_equals_the_full_matrix() -> None:
 
 
 def test_threads_do_not_change_the_numbers() -> None:
-    """Chunks evaluated on several threads are summed in chunk order: the same bits."""
+    """Chunks evaluated on several threads are summed in chunk order: the same bits (2600
+    samples: six chunks, two a thread)."""
     rng = np.random.default_rng(35)
-    problem, data, _ = chain_problem(1300, rng)
+    problem, data, _ = chain_problem(2600, rng)
     one, three = (
         Problem(problem.layout.blocks, problem.residuals, threads=t).solve(data) for t in (1, 3)
     )
