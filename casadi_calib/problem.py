@@ -470,7 +470,8 @@ class Problem:
 
     def gauss_newton_solver(self) -> _GaussNewtonSolver:
         """IPOPT with the Gauss-Newton Hessian, on callbacks of (x, nominal): one instance for
-        any data; ``bind`` it to an :class:`Evaluator` before solving.
+        any data; ``bind`` it to an :class:`Evaluator` before solving (so one solve at a time
+        per Problem: solving from several threads at once needs one Problem each).
 
         Its variables are ``y = x / s``, its constraints ``c * g(x)`` and its parameters
         ``[nominal, s, c]``: with ``s`` the standard deviations the Gauss-Newton matrix at the
