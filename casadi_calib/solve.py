@@ -24,6 +24,7 @@ from casadi_calib.errors import (
     IdentifiabilityError,
     IdentifiabilityWarning,
     InputError,
+    ProblemError,
     SolveFailed,
 )
 from casadi_calib.problem import Problem
@@ -52,6 +53,11 @@ def solve(
     ``strict=True``, :class:`~casadi_calib.errors.IdentifiabilityError` when the data cannot
     determine some direction; otherwise that is a warning and infinite standard deviations."""
     layout = problem.layout
+    if layout.nx == 0:
+        raise ProblemError(
+            "nothing to estimate: every component of every block is fixed "
+            "(use cost_at to evaluate the residuals at given values)"
+        )
     sampled = problem.sample(data)
     nominal_vec = layout.nominal_vector(nominal)
     nominals = layout.split_values(nominal_vec)

@@ -330,6 +330,13 @@ def _bad_inputs() -> list[tuple[object, type[CalibError], str]]:
             ProblemError,
             "fixed",
         ),
+        (
+            lambda: Problem([SE3Block("T", fixed=("x", "y", "z", "rx", "ry", "rz"))], [fit]).solve(
+                {"pose": good}
+            ),
+            ProblemError,
+            "nothing to estimate",
+        ),
         (lambda: pose_fit_problem().solve({"pose": nan_data}), InputError, "sample 2"),
         (lambda: pose_fit_problem().solve({"pose": good[:0]}), InputError, "no samples"),
         (
