@@ -144,14 +144,14 @@ class Chunked:
 
 
 class Dense:
-    """A function of a few numbers called through a ``FunctionBuffer`` (about 1 us, against
-    50-80 us for a call with numpy arguments), its outputs dense 2-D arrays."""
+    """A function of a few numbers, with dense outputs, called through a ``FunctionBuffer``
+    (about 1 us, against 50-80 us for a call with numpy arguments); outputs as 2-D arrays."""
 
     def __init__(self, function: ca.Function) -> None:
-        ins = function.sx_in()
-        outs = function.call(ins)
-        self.function = ca.Function(function.name(), ins, [ca.densify(o) for o in outs])
-        self._buffer, self._run = self.function.buffer()
+        if not all(function.sparsity_out(j).is_dense() for j in range(function.n_out())):
+            raise ValueError(f"{function.name()}: outputs must be dense")
+        self.function = function
+        self._buffer, self._run = function.buffer()
         self._shapes = [self.function.size_out(j) for j in range(self.function.n_out())]
         self._sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
 
@@ -177,15 +177,15 @@ class Dense:
 class TermArrays:
     """One term's samples, padded to a whole number of chunks (padding has mask 0).
 
-    ``data`` (n, size) is the prepared sample (:attr:`Residual.prepare`), ``whitening`` (n, m*m)
-    or (1, m*m) when all samples share it, each row a column-major W; ``mask`` (n,); ``count``
-    the number of real samples."""
+    ``data`` (n, size) is the prepared sample (:attr:`Residual.prepare`); ``whitening`` has a
+    row per sample, or one row when all samples share it, each a column-major W (m * m numbers)
+    or, for diagonal matrices, W's diagonal (m); ``mask`` (n,); ``count`` the number of real
+    samples."""
 
     data: np.ndarray
     whitening: np.ndarray
     mask: np.ndarray
     count: int
-    shared: bool
 
 
 @dataclass(frozen=True)
@@ -200,8 +200,8 @@ class TermFunctions:
 class Evaluator:
     """Gauss-Newton pieces of a problem on the samples of one solve (module docstring).
 
-    ``tangent_map``: (x, nominal) -> (V, M); ``prior``: (x, nominal) -> (r_p, J_p); ``terms``:
-    each term's functions and samples."""
+    ``tangent_map``: (x, nominal) -> (V, M); ``prior``: (x, nominal) -> (r_p, J_p), both with
+    dense outputs; ``terms``: each term's functions and samples."""
 
     def __init__(
         self,
@@ -230,17 +230,23 @@ class Evaluator:
             return self._last
         x, nominal = _floats(np.ravel(x)), _floats(np.ravel(nominal))
         V, M = self._values(x, nominal)
-        nt = M.shape[0]
+        cost, g_t, H_t = self._sums(V, M.shape[0], ideal=False)
+        self._key, self._delta = key, (cost, g_t, H_t)
+        self._last = self._in_x(cost, g_t, H_t, M, x, nominal)
+        return self._last
+
+    def _sums(self, V: np.ndarray, nt: int, ideal: bool) -> tuple[float, np.ndarray, np.ndarray]:
+        """One pass: the data's cost, gradient and J^T J in the tangent perturbations at the
+        values V; ``ideal``: on the noise-free samples of terms that have them."""
         cost, g_t, H_t = 0.0, np.zeros(nt), np.zeros((nt, nt))
         for fns, arr in self.terms.values():
-            c, g, H = fns.gauss_newton(V, arr.data, arr.whitening, arr.mask)
+            data = fns.ideal(V, arr.data)[0] if ideal and fns.ideal is not None else arr.data
+            c, g, H = fns.gauss_newton(V, data, arr.whitening, arr.mask)
             cost += float(c[0])
             g_t += g
             H_t += H.reshape(nt, nt, order="F")
         self.passes += 1
-        self._key, self._delta = key, (cost, g_t, H_t)
-        self._last = self._in_x(cost, g_t, H_t, M, x, nominal)
-        return self._last
+        return cost, g_t, H_t
 
     def _in_x(
         self,
@@ -300,11 +306,7 @@ class Evaluator:
         if all(fns.ideal is None for fns, _ in self.terms.values()):
             return None
         V, M = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
-        nt = M.shape[0]
-        H_t = np.zeros((nt, nt))
-        for fns, arr in self.terms.values():
-            data = arr.data if fns.ideal is None else fns.ideal(V, arr.data)[0]
-            H_t += fns.gauss_newton(V, data, arr.whitening, arr.mask)[2].reshape(nt, nt, order="F")
+        H_t = self._sums(V, M.shape[0], ideal=True)[2]
         return np.asarray(M.T @ H_t @ M)
 
 

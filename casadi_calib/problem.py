@@ -51,6 +51,11 @@ def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
     return ca.mtimes(M, ca.repmat(ca.DM.eye(size), blocks, 1))
 
 
+def _pad(rows: np.ndarray, pad: int) -> np.ndarray:
+    """``rows`` followed by ``pad`` copies of its first row (padding samples are masked out)."""
+    return np.concatenate([rows, np.repeat(rows[:1], pad, axis=0)]) if pad else rows
+
+
 def _gram(J: Any) -> Any:
     """``J^T J`` with each entry of the upper triangle computed once and mirrored (CasADi's
     product computes both triangles)."""
@@ -135,7 +140,6 @@ class Sampled:
     masks: dict[str, np.ndarray]
     shared: dict[str, bool]
     diagonal: dict[str, bool]
-    nominal_size: int
 
     @property
     def counts(self) -> tuple[int, ...]:
@@ -150,7 +154,7 @@ class Sampled:
 
 
 class _GaussNewtonSolver(NamedTuple):
-    """IPOPT on callbacks (x, nominal) of whichever :class:`Evaluator` is in ``slot``."""
+    """IPOPT on callbacks of (x, nominal), answered by the :class:`Evaluator` last bound."""
 
     solver: ca.Function
     callbacks: tuple[SolverCallback, ...]  # kept alive with the solver
@@ -353,7 +357,8 @@ class Problem:
         M = ca.Function("M", [dx, x, nominal], [ca.jacobian(log, dx)])(
             ca.DM.zeros(self.layout.nx), x, nominal
         )
-        return ca.Function("tangent_map", [x, nominal], [self.layout.flat_values(values), M])
+        outputs = [ca.densify(self.layout.flat_values(values)), ca.densify(M)]
+        return ca.Function("tangent_map", [x, nominal], outputs)
 
     def _build_prior(self) -> ca.Function:
         """(x, nominal) -> (whitened prior residual, its Jacobian)."""
@@ -364,7 +369,8 @@ class Problem:
             mean = ca.DM(b.prior_mean)
             parts.append(ca.mtimes(ca.DM(b.prior_sqrt_info), b.local(mean, self._values[b.name])))
         r = ca.vertcat(*parts) if parts else ca.SX(0, 1)
-        return ca.Function("prior", [self._x, self._nominal], [r, ca.jacobian(r, self._x)])
+        outputs = [ca.densify(r), ca.densify(ca.jacobian(r, self._x))]
+        return ca.Function("prior", [self._x, self._nominal], outputs)
 
     def _build_constraints(self) -> tuple[ca.Function, np.ndarray, np.ndarray, np.ndarray]:
         names = {b.name: b.names for b in self.layout.blocks}
@@ -414,7 +420,7 @@ class Problem:
             shared[name] = obs.sigma is None and obs.covariance is None
             W = whitening[name][:1] if shared[name] else whitening[name]
             diagonal[name] = not np.any(W - W * np.eye(W.shape[1]))
-        sampled = Sampled(observations, whitening, masks, shared, diagonal, self.layout.np)
+        sampled = Sampled(observations, whitening, masks, shared, diagonal)
         n_residuals = sum(int(masks[k].sum()) * t.residual.size for k, t in self._terms.items())
         n_prior = int(self._prior.size1_out(0))
         n_equal = int(self._equality.sum())
@@ -443,9 +449,7 @@ class Problem:
             n = obs.data.shape[0]
             m = term.residual.size
             pad = n_pad - n
-            raw = np.asarray(obs.data, dtype=float)
-            if pad:
-                raw = np.concatenate([raw, np.repeat(raw[:1], pad, axis=0)])
+            raw = _pad(np.asarray(obs.data, dtype=float), pad)
             if fns.prepare is None:
                 data = raw
             else:
@@ -456,8 +460,8 @@ class Problem:
                 whitening = np.ascontiguousarray(np.diagonal(W, axis1=1, axis2=2))
             else:
                 whitening = W.transpose(0, 2, 1).reshape(len(W), m * m)
-            if pad and not shared:
-                whitening = np.concatenate([whitening, np.repeat(whitening[:1], pad, axis=0)])
+            if not shared:
+                whitening = _pad(whitening, pad)
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
             t = self.threads
             functions = TermFunctions(
@@ -465,7 +469,7 @@ class Problem:
                 Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3, t),
                 None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
             )
-            terms[name] = (functions, TermArrays(data, whitening, mask, n, shared))
+            terms[name] = (functions, TermArrays(data, whitening, mask, n))
         return Evaluator(self._tangent_map, self._prior, terms)
 
     def gauss_newton_solver(self) -> _GaussNewtonSolver:

@@ -27,6 +27,7 @@ from casadi_calib.errors import (
     ProblemError,
     SolveFailed,
 )
+from casadi_calib.evaluation import Evaluator
 from casadi_calib.problem import Problem
 from casadi_calib.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.uncertainty import analyse
@@ -184,7 +185,7 @@ def solve(
 
 
 def _solver_scaling(
-    problem: Problem, evaluator: Any, x0: np.ndarray, nominal: np.ndarray
+    problem: Problem, evaluator: Evaluator, x0: np.ndarray, nominal: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Variables in standard deviations at the start, ``s_i = H_ii^-1/2`` of the Gauss-Newton
     matrix (rounded to powers of two), and constraints scaled to unit gradients in those
