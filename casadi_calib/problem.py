@@ -212,12 +212,10 @@ class Problem:
         self._values = self.layout.values(self._x, self._nominal)
         self._V = ca.SX.sym("V", self.layout.np)
         self._delta = ca.SX.sym("delta", self.layout.nt)
-        self._terms = {r.name: self._build_term(r) for r in self.residuals}
-        self._diagonal_terms: dict[str, _Term] = {}
-        for r in self.residuals:  # the functions its default noise model will use
-            W = r.noise.sqrt_information(r.size, f"residual {r.name}")
-            if not np.any(W - np.diag(np.diag(W))):
-                self._term(r.name, True)
+        # Each term's functions for its default noise model (a diagonal W unless it has
+        # correlations); the other variant is built when data ask for it.
+        self._variants: dict[tuple[str, bool], _Term] = {}
+        self._terms = {r.name: self._default_variant(r) for r in self.residuals}
         self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
@@ -230,14 +228,19 @@ class Problem:
         """``block.component`` of every free component, in the order of covariances."""
         return self.layout.component_labels()
 
+    def _default_variant(self, residual: Residual) -> _Term:
+        W = residual.noise.sqrt_information(residual.size, f"residual {residual.name}")
+        diagonal = not np.any(W - np.diag(np.diag(W)))
+        self._variants[(residual.name, diagonal)] = self._build_term(residual, diagonal)
+        return self._variants[(residual.name, diagonal)]
+
     def _term(self, name: str, diagonal: bool) -> _Term:
         """The term's functions for whitening matrices given whole, or as their diagonals (a
         diagonal W multiplies in m products, not m * m)."""
-        if not diagonal:
-            return self._terms[name]
-        if name not in self._diagonal_terms:
-            self._diagonal_terms[name] = self._build_term(self._terms[name].residual, True)
-        return self._diagonal_terms[name]
+        if (name, diagonal) not in self._variants:
+            residual = self._terms[name].residual
+            self._variants[(name, diagonal)] = self._build_term(residual, diagonal)
+        return self._variants[(name, diagonal)]
 
     def _build_term(self, residual: Residual, diagonal: bool = False) -> _Term:
         """The term's sample functions at the current values V, differentiated with respect
@@ -659,7 +662,8 @@ class Problem:
         )
         out = []
         V = self._tangent_map(self._x, self._nominal)[0]
-        for name, term in self._terms.items():
+        for name in self._terms:
+            term = self._term(name, False)  # W given whole, whatever the default noise
             W = term.evaluate.sx_in()[2]
             d = ca.SX.sym("d", term.residual.data_size)
             r, e, w = term.evaluate(V, d if term.prepare is None else term.prepare(d), W)

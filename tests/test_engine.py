@@ -426,7 +426,8 @@ def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
         return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
 
     closed = Problem(problem.layout.blocks, [dataclasses.replace(term, jacobian=jacobian)])
-    ad, cf = problem._terms["tool"].gauss_newton, closed._terms["tool"].gauss_newton
+    # the functions that take W whole (the default noise here is diagonal)
+    ad, cf = problem._term("tool", False).gauss_newton, closed._term("tool", False).gauss_newton
     assert cf.n_instructions() < ad.n_instructions()
     for _ in range(5):
         V = np.concatenate([random_pose(rng).ravel(order="F") for _ in range(2)])
