@@ -38,9 +38,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import least_squares
 
-from casadi_calib import codegen, lie
+from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator, planar_base
-from casadi_calib.evaluation import available_cores
+from casadi_calib.engine import codegen
+from casadi_calib.engine.evaluation import available_cores
 from casadi_calib.robot import bundled_urdf, load_urdf
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])

@@ -20,9 +20,9 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.parameters import SE3Block
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Noise, Residual
+from casadi_calib.engine.parameters import SE3Block
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Noise, Residual
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
 

@@ -34,8 +34,8 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations.force import ForceCalibration
 from casadi_calib.calibrations.zero_pose import ZeroPose, check_transform
+from casadi_calib.engine.result import BlockEstimate
 from casadi_calib.errors import InputError
-from casadi_calib.result import BlockEstimate
 
 GIMBAL_MARGIN = np.radians(5.0)
 """Within this of pitch = +-pi/2 the file says that rpy is ill-conditioned."""
@@ -163,7 +163,7 @@ def calibration_yaml(
     header: str = "casadi_calib calibration",
 ) -> str:
     """Several transforms in one file. ``transforms`` maps names to a 4x4 array, or to a
-    :class:`~casadi_calib.result.BlockEstimate` of an SE(3) block (its std is written)."""
+    :class:`~casadi_calib.engine.result.BlockEstimate` of an SE(3) block (its std is written)."""
     parts = [
         f"# {header}",
         "# xyz in m, rpy in rad (URDF origin: R = Rz(yaw) Ry(pitch) Rx(roll)); quat_xyzw is",

@@ -32,7 +32,11 @@ from casadi_calib.calibrations import (
     calibrate_force_tilt,
 )
 from casadi_calib.calibrations.zero_pose import recorded_to_raw, zero_pose
-from casadi_calib.constraints import Constraint
+from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.parameters import Prior, SE3Block
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Loss
+from casadi_calib.engine.result import Result
 from casadi_calib.errors import DataError, ProblemError, SpecError
 from casadi_calib.io import (
     JointTopic,
@@ -52,10 +56,6 @@ from casadi_calib.outputs import (
     write_urdf_origins,
     write_vicon_zero_pose,
 )
-from casadi_calib.parameters import Prior, SE3Block
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Loss
-from casadi_calib.result import Result
 
 
 @dataclass
@@ -440,13 +440,13 @@ def solve(problem: Any, data: Mapping[str, Any] | None = None, **options: Any) -
     """``casadi_calib.solve``: a loaded problem file (:class:`ProblemSpec`, from
     ``load_problem``) is solved with :func:`solve_problem` (``options``: its keywords) and gives
     a :class:`Solved` (``.results``: the engine's :class:`Result` per estimate); an engine
-    :class:`~casadi_calib.problem.Problem` is solved on ``data`` by
-    :func:`casadi_calib.solve.solve` and gives its :class:`Result`."""
+    :class:`~casadi_calib.engine.problem.Problem` is solved on ``data`` by
+    :func:`casadi_calib.engine.solve.solve` and gives its :class:`Result`."""
     if isinstance(problem, ProblemSpec):
         if data is not None:
             raise ProblemError(f"{problem.path}: a problem file brings its own data")
         return solve_problem(problem, **options)
-    from casadi_calib.solve import solve as solve_engine
+    from casadi_calib.engine.solve import solve as solve_engine
 
     if data is None:
         raise ProblemError("solving an engine Problem needs its data (per residual term)")
@@ -480,7 +480,7 @@ def engine_problem(spec: ProblemSpec) -> Problem:
 def export_problem(spec: ProblemSpec, out_dir: Path) -> dict[str, Path]:
     """C code, header, compiled library and description of a file's residuals (one sample, and
     mapped over a chunk of samples as the solver calls them) in ``out_dir``."""
-    from casadi_calib.problem import CHUNK
+    from casadi_calib.engine.problem import CHUNK
 
     problem = engine_problem(spec)
     return problem.export(out_dir, counts=(CHUNK,), name=spec.path.stem.replace("-", "_"))

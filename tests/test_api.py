@@ -28,7 +28,7 @@ def test_solve_accepts_a_loaded_problem_file() -> None:
 
 
 def test_solve_accepts_an_engine_problem_and_stays_a_function() -> None:
-    import casadi_calib.solve  # noqa: F401  importing the module must not rebind the name
+    import casadi_calib.engine.solve  # noqa: F401  importing the module must not rebind the name
 
     fit = cc.Residual(
         "p",

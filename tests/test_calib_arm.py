@@ -10,9 +10,9 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm, planar_base, solve_ax_yb
-from casadi_calib.constraints import Constraint
+from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import DataError, IdentifiabilityWarning, InputError, ProblemError
-from casadi_calib.parameters import Prior, SE3Block
 from casadi_calib.robot import bundled_urdf, load_urdf, random_q
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad

@@ -13,6 +13,7 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.calibrations.force import calibrate_force_tilt
 from casadi_calib.calibrations.zero_pose import zero_pose
+from casadi_calib.engine.result import BlockEstimate
 from casadi_calib.errors import InputError
 from casadi_calib.outputs import (
     atomic_write,
@@ -29,7 +30,6 @@ from casadi_calib.outputs import (
     write_urdf_origins,
     write_vicon_zero_pose,
 )
-from casadi_calib.result import BlockEstimate
 
 
 def _zero() -> object:

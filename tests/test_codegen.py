@@ -12,13 +12,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_calib import codegen, lie
-from casadi_calib import problem as problem_module
-from casadi_calib.codegen import LAST_BUILD, CompileError, compile_functions
+from casadi_calib import lie
+from casadi_calib.engine import codegen
+from casadi_calib.engine import problem as problem_module
+from casadi_calib.engine.codegen import LAST_BUILD, CompileError, compile_functions
+from casadi_calib.engine.parameters import SE3Block
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Noise, Residual, huber
 from casadi_calib.errors import CalibError
-from casadi_calib.parameters import SE3Block
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Noise, Residual, huber
 
 pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
@@ -91,7 +92,7 @@ def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
     script = textwrap.dedent("""
         import sys, casadi as ca
         from pathlib import Path
-        from casadi_calib.codegen import compile_functions
+        from casadi_calib.engine.codegen import compile_functions
         x = ca.SX.sym("x", 3)
         f = ca.Function("concurrent_probe", [x], [ca.sin(x).T @ ca.exp(x)])
         (g,) = compile_functions([f], directory=Path(sys.argv[1]))

@@ -10,7 +10,11 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.constraints import Constraint
+from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.parameters import Prior, SE3Block, SO3Block, VectorBlock
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Noise, Observations, Residual, cauchy, huber
+from casadi_calib.engine.solve import cost_at
 from casadi_calib.errors import (
     CalibError,
     IdentifiabilityError,
@@ -19,10 +23,6 @@ from casadi_calib.errors import (
     ProblemError,
     SolveFailed,
 )
-from casadi_calib.parameters import Prior, SE3Block, SO3Block, VectorBlock
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Noise, Observations, Residual, cauchy, huber
-from casadi_calib.solve import cost_at
 
 SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
+from casadi_calib.engine.evaluation import Chunked, Evaluator
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Observations
 from casadi_calib.errors import CalibError
-from casadi_calib.evaluation import Chunked, Evaluator
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Observations
 from tests.test_engine import SIGMA, chain_problem, random_pose
 
 

@@ -9,7 +9,7 @@ arm base {a} to the end effector {e}, the residual is the note's pose error (5) 
 
 whitened by the mocap's position and orientation noise; ``dq`` are optional joint-angle offsets
 (beyond the note, off by default). Priors, bounds and fixed components of ``T_ba`` and ``T_et``
-are the engine's (pass an :class:`~casadi_calib.parameters.SE3Block`), and so are extra
+are the engine's (pass an :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra
 constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
 
 The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
@@ -30,13 +30,13 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.constraints import Constraint
+from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.parameters import SE3Block, VectorBlock
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.result import Result
 from casadi_calib.errors import DataError, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.parameters import SE3Block, VectorBlock
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Loss, Noise, Residual
-from casadi_calib.result import Result
 from casadi_calib.robot import coordinate_names
 
 Mode = Literal["both", "T_et", "T_ba"]
@@ -179,7 +179,7 @@ class ArmCalibrator:
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
     estimate. ``constraints``: engine constraints on the blocks (e.g. a known height).
-    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.problem.Problem`)."""
+    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.engine.problem.Problem`)."""
 
     def __init__(
         self,

@@ -41,16 +41,16 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
+from casadi_calib.engine.parameters import VectorBlock
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
+from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
     DataError,
     IdentifiabilityError,
     IdentifiabilityWarning,
     InputError,
 )
-from casadi_calib.parameters import VectorBlock
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Loss, Noise, Observations, Residual
-from casadi_calib.result import Result
 
 SIGMA_POSITION = 5e-4
 SIGMA_ROTATION = 1e-3

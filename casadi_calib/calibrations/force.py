@@ -31,11 +31,11 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.engine.parameters import SO3Block, VectorBlock
+from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.result import Result
 from casadi_calib.errors import IdentifiabilityError, IdentifiabilityWarning, InputError
-from casadi_calib.parameters import SO3Block, VectorBlock
-from casadi_calib.problem import Problem
-from casadi_calib.residuals import Loss, Noise, Residual
-from casadi_calib.result import Result
 
 GRAVITY = (0.0, 0.0, -9.81)
 """Gravity in {b}, m/s^2, as the authors' recordings assume."""

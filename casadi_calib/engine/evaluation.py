@@ -16,7 +16,7 @@ nominal values:
     H    = M^T (sum_ki m_ki rho'_ki J_ki^T J_ki) M,           H_prior = J_p^T J_p
 
 with ``J_ki = de_ki / d delta`` at the current values V(x) and ``M = d delta / dx`` the blocks'
-tangent map (:meth:`casadi_calib.problem.Problem._build_tangent_map`). The last evaluation is
+tangent map (:meth:`casadi_calib.engine.problem.Problem._build_tangent_map`). The last evaluation is
 kept: IPOPT asks for the objective, its gradient and the Hessian at the same point in separate
 calls, and they cost one pass over the samples.
 """

@@ -1,10 +1,10 @@
-"""Solve a :class:`~casadi_calib.problem.Problem` with IPOPT and report what the data determined.
+"""Solve a :class:`~.problem.Problem` with IPOPT and report what the data determined.
 
 IPOPT gets the objective's gradient ``sum_i rho'_i J_i^T e_i`` and the Gauss-Newton Hessian
 ``sum_i rho'_i J_i^T J_i`` (plus the exact Hessian of the constraints) through ``grad_f`` and
 ``hess_lag``, all from one pass over the samples per point
-(:class:`~casadi_calib.evaluation.Evaluator`), with its variables in standard deviations
-(:meth:`~casadi_calib.problem.Problem.gauss_newton_solver`); ``exact_hessian=True`` lets IPOPT
+(:class:`~casadi_calib.engine.evaluation.Evaluator`), with its variables in standard deviations
+(:meth:`~.problem.Problem.gauss_newton_solver`); ``exact_hessian=True`` lets IPOPT
 differentiate the objective twice instead.
 After the solve the estimate becomes the nominal value (``T_nominal <- T_nominal @ exp(xi*)``)
 and the covariance is evaluated there, with perturbations ``xi = 0``.
@@ -15,11 +15,14 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
+from casadi_calib.engine.evaluation import Evaluator
+from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
+from casadi_calib.engine.uncertainty import analyse
 from casadi_calib.errors import (
     IdentifiabilityError,
     IdentifiabilityWarning,
@@ -27,10 +30,9 @@ from casadi_calib.errors import (
     ProblemError,
     SolveFailed,
 )
-from casadi_calib.evaluation import Evaluator
-from casadi_calib.problem import Problem
-from casadi_calib.result import BlockEstimate, Result, TermResiduals
-from casadi_calib.uncertainty import analyse
+
+if TYPE_CHECKING:  # the problem calls this module (Problem.solve); no import back at run time
+    from casadi_calib.engine.problem import Problem
 
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _ACTIVE_TOLERANCE = 1e-7

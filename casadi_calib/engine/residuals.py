@@ -21,8 +21,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from casadi_calib.engine.parameters import _sqrt_information
 from casadi_calib.errors import InputError
-from casadi_calib.parameters import _sqrt_information
 
 ResidualFunction = Callable[[Mapping[str, Any], Any], Any]
 """``h(values, sample) -> r``: block values by name (CasADi SX) and one sample's data vector."""

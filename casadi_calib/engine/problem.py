@@ -4,14 +4,14 @@
                 + 1/2 sum_b |L_b^-1 xi_b|^2
     subject to  lower_b <= x_b <= upper_b,   lower_j <= g_j(values(x)) <= upper_j
 
-over the free perturbation components ``x`` (see :mod:`casadi_calib.parameters`), where ``r_k`` is
+over the free perturbation components ``x`` (see :mod:`.parameters`), where ``r_k`` is
 the one-sample residual of term k, ``d_ki`` its i-th sample, ``W_ki`` the sample's whitening
 matrix, ``m_ki`` its inclusion mask, and ``xi_b = log(mean_b^-1 value_b)`` a block's prior residual.
 
 Each term's one-sample residual is built once as SX, with its Gauss-Newton pieces (cost, gradient
 ``J^T W e`` and ``J^T J``, robust weights included, in one function), and mapped over a chunk of
 samples with ``Function.map`` summing the outputs in the map itself; the samples stay in numpy
-arrays that the mapped (compiled) functions read in place (:mod:`casadi_calib.evaluation`).
+arrays that the mapped (compiled) functions read in place (:mod:`casadi_calib.engine.evaluation`).
 IPOPT sees the problem through callbacks of the free perturbations x and the nominal values
 only: one IPOPT instance serves every data set and every N, and a built problem is solved again
 on new data (or re-centred) without rebuilding.
@@ -27,10 +27,9 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from casadi_calib.codegen import compile_functions, export, find_compiler
-from casadi_calib.constraints import Constraint
-from casadi_calib.errors import InputError, ProblemError
-from casadi_calib.evaluation import (
+from casadi_calib.engine.codegen import compile_functions, export, find_compiler
+from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.evaluation import (
     Chunked,
     Evaluator,
     SolverCallback,
@@ -38,8 +37,10 @@ from casadi_calib.evaluation import (
     TermFunctions,
     available_cores,
 )
-from casadi_calib.parameters import Block, Layout
-from casadi_calib.residuals import Observations, Residual, as_observations
+from casadi_calib.engine.parameters import Block, Layout
+from casadi_calib.engine.residuals import Observations, Residual, as_observations
+from casadi_calib.engine.solve import solve
+from casadi_calib.errors import InputError, ProblemError
 
 _notified_vm = False
 
@@ -440,7 +441,7 @@ class Problem:
 
     def evaluator(self, sampled: Sampled) -> Evaluator:
         """The samples arranged for the mapped functions (padded to whole chunks, prepared once)
-        and the :class:`~casadi_calib.evaluation.Evaluator` of the problem's sums on them."""
+        and the :class:`~casadi_calib.engine.evaluation.Evaluator` of the problem's sums on them."""
         mapped = self.mapped_functions(sampled.shape)
         terms = {}
         for (name, term), (n_pad, shared, diagonal) in zip(
@@ -703,7 +704,7 @@ class Problem:
     ) -> dict[str, Any]:
         """Write C code, header, compiled library and a description of the one-sample residual
         and Jacobian of every term (and, given sample counts, of the mapped Gauss-Newton
-        functions the solver uses) into ``out_dir``; see :func:`casadi_calib.codegen.export`."""
+        functions the solver uses) into ``out_dir``; see :func:`.codegen.export`."""
         from pathlib import Path
 
         functions = self.sample_functions()
@@ -743,7 +744,5 @@ class Problem:
 
     def solve(self, data: Mapping[str, Any], **options: Any) -> Any:
         """Solve on ``data`` (per term: (N, data_size) array or Observations); see
-        :func:`casadi_calib.solve.solve` for the options and the result."""
-        from casadi_calib.solve import solve
-
+        :func:`casadi_calib.engine.solve.solve` for the options and the result."""
         return solve(self, data, **options)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib.uncertainty import Identifiability
+from casadi_calib.engine.uncertainty import Identifiability
 
 
 @dataclass(frozen=True)
