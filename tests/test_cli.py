@@ -295,3 +295,14 @@ def test_export_writes_compiled_residuals_of_a_problem_file(tmp_path: Path) -> N
     assert proc.returncode == 1
     assert "export covers arm and force problems" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_bundled_outputs_match_their_digest(solved: tuple[Path, dict[str, Any]]) -> None:
+    """Output files byte for byte and result.json's numbers, against the checked-in digest
+    (tests/bundled_digest.py says how to renew it when the mathematics changes on purpose)."""
+    from tests.bundled_digest import DIGEST, digest
+
+    expected = json.loads(DIGEST.read_text(encoding="utf-8"))
+    got = digest(solved[0])
+    changed = sorted(k for k in expected.keys() | got.keys() if expected.get(k) != got.get(k))
+    assert not changed, f"bundled outputs changed: {changed}"
