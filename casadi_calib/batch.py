@@ -29,6 +29,7 @@ from typing import Any
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
 
@@ -138,34 +139,8 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
 
 
 def headline(solved: Solved) -> str:
-    """The main estimates in one line (mm and deg) for the summary table."""
-    e = solved.estimates
-    parts = []
-    if "theta_vb" in e:
-        t = e["theta_vb"]
-        parts.append(f"theta_vb {_deg(t['value'])} ± {_deg(t['std'])} deg")
-    if "r_v_bv" in e:
-        v, s = e["r_v_bv"]["value"], e["r_v_bv"]["std"]
-        parts.append("r_v_bv x,y " + ", ".join(f"{1e3 * v[c]:+.2f}" for c in "xy")
-                     + " ± " + "/".join(_mm(s[c]) for c in "xy") + " mm")
-    for name in ("T_ba", "T_et"):
-        if name in e:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e[name]["xyz"])
-            parts.append(f"{name} xyz [{xyz}] mm")
-    if "tilt" in e:
-        parts.append(f"tilt {_deg(e['tilt']['value'])} ± {_deg(e['tilt']['std'])} deg")
-    if not parts and "zero_pose" in e:
-        xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e["zero_pose"]["position"])
-        parts.append(f"zero pose xyz [{xyz}] mm")
-    return "; ".join(parts)
-
-
-def _deg(v: float | None) -> str:
-    return "inf" if v is None else f"{57.29577951308232 * v:.4f}"
-
-
-def _mm(v: float | None) -> str:
-    return "inf" if v is None else f"{1e3 * v:.2f}"
+    """The main estimates in one line (mm and deg) for the summary table, as the kind says."""
+    return kind_named(solved.spec.kind).headline(solved.estimates)
 
 
 def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:

@@ -4,15 +4,9 @@ from __future__ import annotations
 
 from casadi_calib.errors import DataError
 from casadi_calib.io import Recording
-from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.io.declarations import Topic
 from casadi_calib.io.spec import ProblemSpec
-
-EXPECTED_TYPES = {
-    "base_topic": POSE_TYPES,
-    "tool_topic": POSE_TYPES,
-    "joints_topic": ("sensor_msgs/msg/JointState",),
-    "wrench_topic": ("geometry_msgs/msg/WrenchStamped",),
-}
+from casadi_calib.kinds import kind_named
 
 
 def check_data(spec: ProblemSpec) -> str:
@@ -20,22 +14,27 @@ def check_data(spec: ProblemSpec) -> str:
     :class:`DataError` naming the file, key and topic otherwise. Returns a one-line summary."""
     if not spec.bags:
         return "no recordings"
+    expected = {
+        key.name: key.type.types
+        for key in kind_named(spec.kind).table_keys("data")
+        if isinstance(key.type, Topic)
+    }
     counts = []
     for key, paths in spec.bags.items():
         with Recording(paths) as rec:
             topics = rec.topics
         for role, topic in spec.topics.items():
-            if role not in EXPECTED_TYPES:
+            if role not in expected:
                 continue
             if topic not in topics:
                 raise DataError(
                     f"{spec.path}: data.{role}: topic {topic!r} is not in {rec.source} "
                     f"(data.{key}); it has {', '.join(sorted(topics))}"
                 )
-            if topics[topic] not in EXPECTED_TYPES[role]:
+            if topics[topic] not in expected[role]:
                 raise DataError(
                     f"{spec.path}: data.{role}: topic {topic} in {rec.source} has type "
-                    f"{topics[topic]}, expected {' or '.join(EXPECTED_TYPES[role])}"
+                    f"{topics[topic]}, expected {' or '.join(expected[role])}"
                 )
         counts.append(f"{len(paths)} bag{'s' if len(paths) > 1 else ''} in data.{key}")
     return ", ".join(counts) + ", topics found"

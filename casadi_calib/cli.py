@@ -20,7 +20,12 @@ from pathlib import Path
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 
-KINDS = ("base_yaw", "base_centre", "base", "arm", "force")
+
+def _simulated_kinds() -> tuple[str, ...]:
+    """The kinds whose example ``simulate`` records (a zero_pose example reads no recording)."""
+    from casadi_calib.kinds import KINDS
+
+    return tuple(n for n, k in KINDS.items() if k.example is not None and k.example.recordings)
 
 
 def _jobs(text: str) -> int:
@@ -70,7 +75,8 @@ def _parser() -> argparse.ArgumentParser:
         "simulate",
         help="simulate a recording and write the problem file that solves it, with its truth",
     )
-    simulate.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
+    kinds = _simulated_kinds()
+    simulate.add_argument("kind", choices=kinds, metavar="KIND", help=", ".join(kinds))
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument(

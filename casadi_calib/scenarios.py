@@ -17,36 +17,18 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.kinds import KINDS
+from casadi_calib.kinds.kind import Example
+from casadi_calib.kinds.zero_pose import TOOL_T_VR
 from casadi_calib.outputs import atomic_write
 from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, Simulated, simulate
 
-EXAMPLES = ("base_yaw", "base_centre", "base", "arm", "force", "zero_pose")
-NEEDS = {
-    "base_yaw": ("base_yaw",),
-    "base_centre": ("base_yaw", "base_centre"),
-    "base": ("base",),
-    "arm": ("base", "arm"),
-    "force": ("force",),
-    "zero_pose": ("zero_pose",),
-}
-"""The problem files each example writes, dependencies first."""
-RECORDINGS = {
-    "base_yaw": ("base_drive",),
-    "base_centre": ("base_rotation",),
-    "base": ("base_rotation", "base_drive"),
-    "arm": ("arm",),
-    "force": ("force",),
-    "zero_pose": (),
-}
-TOOL_T_VR = ((0.012, -0.004, 0.153), (0.0, 0.0, 0.7071067811865476, 0.7071067811865476))
-"""The zero_pose example: the tool's frame {r} in its Vicon model {v} (m; x, y, z, w), as a
-CAD drawing would give it."""
+EXAMPLES = tuple(name for name, kind in KINDS.items() if kind.example is not None)
+"""The kinds that have an example."""
 SMALL = SensorModel(vicon_hz=50.0, joint_hz=25.0, wrench_hz=50.0, occlusions_per_minute=0.5)
 """Lower rates than a lab's (200 Hz Vicon) keep the bundled recordings at a few MB."""
 MOTION = MotionProfile(hold_s=4.0, move_s=1.5)
 POSES = {"base_rotation": 6, "base_drive": 3, "arm": 8, "force": 3}
-BASE_TOPIC, TOOL_TOPIC = "/vicon/base/base", "/vicon/tool/tool"
-JOINTS_TOPIC, WRENCH_TOPIC = "/joint_states", "/ft_sensor/wrench"
 
 
 def _config(procedure: str, seed: int) -> SimConfig:
@@ -56,66 +38,18 @@ def _config(procedure: str, seed: int) -> SimConfig:
     )
 
 
-def _problem(kind: str, bags: dict[str, list[str]], truth: dict[str, Any], urdf: str) -> str:
-    def paths(key: str) -> str:
-        return "[" + ", ".join(json.dumps(b) for b in bags[key]) + "]"
+def _example(name: str) -> Example:
+    example = KINDS[name].example
+    assert example is not None
+    return example
 
-    if kind == "zero_pose":
-        return _zero_pose_problem()
-    lines = [f'kind = "{kind}"', f'description = "simulated {kind} calibration (casadi-calib)"', ""]
-    lines.append("[data]")
-    if kind in ("base_centre", "base"):
-        lines.append(f"rotation_bags = {paths('base_rotation')}")
-    if kind in ("base_yaw", "base"):
-        lines.append(f"drive_bags = {paths('base_drive')}")
-    if kind in ("arm", "force"):
-        lines.append(f"bags = {paths(kind)}")
-    if kind != "force":
-        lines.append(f'base_topic = "{BASE_TOPIC}"')
-    lines.append(f'joints_topic = "{JOINTS_TOPIC}"')
-    if kind == "arm":
-        lines += [f'tool_topic = "{TOOL_TOPIC}"', 'time_offset = "estimate"']
-    if kind == "force":
-        lines.append(f'wrench_topic = "{WRENCH_TOPIC}"')
-    if kind == "base_centre":
-        lines += ["", "[uses]", 'yaw = "base_yaw.toml"']
-    if kind == "arm":
-        lines += ["", "[uses]", 'base = "base.toml"']
-    if kind in ("base_centre", "base"):
-        T_vb = lie.se3_inverse(np.asarray(truth["T_bv"]))
-        lines += [
-            "",
-            "[options]",
-            "# height of the base frame's origin in the Vicon model frame {v} (m, measured)",
-            f"height = {float(T_vb[2, 3])!r}",
-        ]
-    if kind == "arm":
-        z = float(np.asarray(truth["T_ba"])[2, 3])
-        lines += [
-            "",
-            "[robot]",
-            f'urdf = "{urdf}"',
-            'arm_base = "arm_base"',
-            'ee = "ee"',
-            "",
-            "[parameters.T_et]",
-            "prior_sigma = { x = 0.05, y = 0.05, z = 0.05 }",
-            "",
-            "# the arm's mount height, measured: a known base height",
-            "[[constraints]]",
-            'target = "T_ba.z"',
-            f"equals = {round(z, 9)!r}",
-        ]
-    if kind == "force":
-        lines += ["", "[options]", 'mode = "tilt"', f"mass_kg = {truth['mass_kg']!r}"]
-    noise = (
-        ["sigma_force = 0.1"] if kind == "force"
-        else ["sigma_position = 0.0005", "sigma_rotation = 0.001"]
-    )
-    lines += ["", "[noise]", *noise, "", "[outputs]"]
-    if kind in ("base_centre", "base"):
-        lines += ['vicon_subject = "base"', 'vicon_segment = "base"']
-    return "\n".join(lines) + "\n"
+
+def _needs(name: str) -> list[str]:
+    """The example problems ``name`` writes, dependencies first (itself last)."""
+    out: list[str] = []
+    for need in _example(name).needs:
+        out += _needs(need)
+    return [*out, name]
 
 
 def write_examples(
@@ -129,7 +63,7 @@ def write_examples(
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
-    problems = list(dict.fromkeys(p for kind in kinds for p in NEEDS[kind]))
+    problems = list(dict.fromkeys(p for kind in kinds for p in _needs(kind)))
     root = Path(out)
     for problem in problems:
         target = root / f"{problem}.toml"
@@ -139,12 +73,13 @@ def write_examples(
     written = []
     for problem in problems:
         target = root / f"{problem}.toml"
+        example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(procedure, recordings, seed, fmt) for procedure in RECORDINGS[problem]]
-        for procedure, (bag, _) in zip(RECORDINGS[problem], sims, strict=True):
-            bags[procedure] = [str(bag.relative_to(root))]
+        sims = [_recording(p, recordings, seed, fmt) for p in example.recordings.values()]
+        for key, (bag, _) in zip(example.recordings, sims, strict=True):
+            bags[key] = [str(bag.relative_to(root))]
         truth = sims[-1][1] if sims else {}
-        atomic_write(target, _problem(problem, bags, truth, urdf))
+        atomic_write(target, example.problem(bags, truth, urdf))
         atomic_write(root / f"{problem}.truth.json", json.dumps(_truth(problem, sims), indent=1)
                      + "\n")
         written.append(target)
@@ -162,22 +97,6 @@ def _recording(procedure: str, recordings: Path, seed: int, fmt: str) -> tuple[P
         procedure, recordings, fmt=fmt, config=_config(procedure, seed)  # type: ignore[arg-type]
     )
     return sim.bag, sim.truth
-
-
-def _zero_pose_problem() -> str:
-    xyz, quat = TOOL_T_VR
-    return "\n".join([
-        'kind = "zero_pose"',
-        'description = "vicon_bridge zero pose of the tool model from its CAD offset"',
-        "",
-        "[options]",
-        "# the tool frame {r} in the Vicon tool model {v}: xyz (m), quat_xyzw",
-        f"T_vr = {{ xyz = {list(xyz)!r}, quat_xyzw = {list(quat)!r} }}",
-        "",
-        "[outputs]",
-        'vicon_subject = "tool"',
-        'vicon_segment = "tool"',
-    ]) + "\n"
 
 
 def _truth(problem: str, sims: list[tuple[Path, dict]]) -> dict[str, Any]:

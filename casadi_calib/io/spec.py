@@ -28,88 +28,67 @@ import math
 import re
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-from casadi_calib.errors import CalibError, SpecError
+from casadi_calib.errors import SpecError
+from casadi_calib.io.declarations import (
+    CONSTRAINT_COMPONENTS,
+    SE3_COMPONENTS,
+    ConstraintSpec,
+    Key,
+    ModelPath,
+    Number,
+    Offset,
+    ParameterSpec,
+    ProblemSpec,
+    Text,
+    TimeOffset,
+    Topic,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
-KINDS = ("base_yaw", "base_centre", "base", "arm", "force", "zero_pose")
-SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
-CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
-OUTPUTS = {
-    "base_yaw": ("calibration.yaml",),
-    "base_centre": ("calibration.yaml", "zero_pose.yaml", "zero_pose.launch"),
-    "base": ("calibration.yaml", "zero_pose.yaml", "zero_pose.launch"),
-    "arm": ("calibration.yaml", "urdf_origins.xml"),
-    "force": ("force.yaml",),
-    "zero_pose": ("zero_pose.yaml", "zero_pose.launch"),
-}
-"""Output files each kind can write (all of them unless ``[outputs] files`` picks some)."""
-BUNDLED_PREFIX = "bundled:"
-Offset = int | Literal["estimate"]
+__all__ = ["ConstraintSpec", "ParameterSpec", "ProblemSpec", "find_line", "load_problem",
+           "load_problems", "parse_problem", "read_problem"]
 
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """``[parameters.<block>]`` of an arm problem: nominal value (xyz m, rpy rad; ``None`` to
-    take the URDF's), fixed components, bounds and prior sigmas on the perturbation ``xi``."""
-
-    xyz: tuple[float, float, float] | None = None
-    rpy: tuple[float, float, float] | None = None
-    fixed: tuple[str, ...] = ()
-    lower: dict[str, float] = field(default_factory=dict)
-    upper: dict[str, float] = field(default_factory=dict)
-    prior_sigma: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class ConstraintSpec:
-    """One ``[[constraints]]`` entry: ``lower <= target <= upper`` (``equals`` sets both)."""
-
-    target: str
-    lower: float
-    upper: float
-
-
-@dataclass(frozen=True)
-class ProblemSpec:
-    """A validated problem file. Paths are absolute; ``uses`` maps roles (``"base"``,
-    ``"yaw"``) to the problem files solved first; ``options`` are the kind's settings with
-    their defaults filled in."""
-
-    path: Path
-    name: str
-    kind: str
-    bags: dict[str, tuple[Path, ...]]
-    topics: dict[str, str]
-    time_offset: Offset
-    static: dict[str, float]
-    uses: dict[str, Path]
-    urdf: Path | None
-    frames: dict[str, str]
-    joints: tuple[str, ...]
-    options: dict[str, Any]
-    parameters: dict[str, ParameterSpec]
-    constraints: tuple[ConstraintSpec, ...]
-    noise: dict[str, Any]
-    outputs: tuple[str, ...]
-    vicon: dict[str, str]
-
-    def input_files(self) -> list[Path]:
-        """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""
-        files = [self.path]
-        for paths in self.bags.values():
-            for p in paths:
-                files.extend(sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p])
-        if self.urdf is not None:
-            files.append(self.urdf)
-        return files
+ROOT_KEYS = (
+    Key("kind", Text(), None, "one of the kinds above", doc_default="required"),
+    Key("name", Text(), None, "the result folder's name (letters, digits, `_-.`)",
+        doc_default="the file's stem"),
+    Key("description", Text(), "", "free text"),
+)
+"""The top level of every file."""
+STAMP = Key("stamp", Text(("header", "receive")), "header", "which time stamps to use")
+STATIC_KEYS = (
+    Key("joint_speed_max", Number(positive=True), None, "joints still below this", "rad/s"),
+    Key("linear_speed_max", Number(positive=True), None, "Vicon bodies still below this", "m/s"),
+    Key("angular_speed_max", Number(positive=True), None, "Vicon bodies still below this",
+        "rad/s"),
+    Key("force_rate_max", Number(positive=True), None, "forces still below this rate", "N/s"),
+    Key("span_s", Number(positive=True), None, "the span speeds are measured over", "s"),
+    Key("settle_s", Number(positive=True), None, "time left out after motion stops", "s"),
+    Key("dwell_s", Number(positive=True), None, "shortest static window", "s"),
+    Key("max_gap_s", Number(positive=True), None, "longest gap between messages in a window",
+        "s"),
+    Key("min_fill", Number(positive=True), None, "fraction of expected messages a window needs"),
+    Key("min_messages", Number(positive=True), None, "fewest messages in a window"),
+)
+"""``[data.static]``: static-window detection (``casadi_calib.io.windows.StaticConfig``);
+absent keys take its defaults."""
+LOSS_KEYS = (
+    Key("loss", Text(("squared", "huber", "cauchy")), "squared", "robust loss of the residuals"),
+    Key("loss_scale", Number(positive=True), None, "where the robust loss bends",
+        "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
+)
+"""``[noise]`` keys of every kind, after the kind's own."""
+OUTPUT_FILES = Key("files", Text(), None, "a subset of the kind's output files",
+                   doc_default="all of them")
+TABLES = ("data", "robot", "options", "noise", "outputs")
+"""The tables whose keys the kinds declare, in the order they are read."""
 
 
 def find_line(text: str, table: str, key: str, entry: int = 0) -> int | None:
@@ -203,6 +182,9 @@ class _Table:
         value = self.get(key, dict, {}, "a table")
         return _Table(self.file, f"{self.name}.{key}" if self.name else key, value)
 
+    def resolve(self, key: str, value: str, directory: bool = True) -> Path:
+        return self.file.resolve(self, key, value, directory)
+
     def finish(self, allowed_elsewhere: tuple[str, ...] = ()) -> None:
         for key in self.data:
             if key not in self.seen:
@@ -245,133 +227,77 @@ class _File:
         return path
 
 
-_DATA_KEYS = {
-    "base_yaw": (("drive_bags",), ("base_topic", "joints_topic")),
-    "base_centre": (("rotation_bags",), ("base_topic",)),
-    "base": (("rotation_bags", "drive_bags"), ("base_topic", "joints_topic")),
-    "arm": (("bags",), ("joints_topic", "tool_topic")),
-    "force": (("bags",), ("wrench_topic",)),
-    "zero_pose": ((), ()),
-}
-_OPTIONAL_TOPICS = {
-    "base_yaw": (),
-    "base_centre": ("joints_topic",),
-    "base": (),
-    "arm": ("base_topic",),
-    "force": ("joints_topic",),
-    "zero_pose": (),
-}
-_STATIC_KEYS = (
-    "joint_speed_max", "linear_speed_max", "angular_speed_max", "force_rate_max", "span_s",
-    "settle_s", "dwell_s", "max_gap_s", "min_fill", "min_messages",
-)
-_USES: dict[str, dict[str, tuple[str, ...]]] = {
-    "arm": {"base": ("base", "base_centre")},
-    "base_centre": {"yaw": ("base_yaw",)},
-    "zero_pose": {"base": ("base", "base_centre")},
-}
-"""Which problems a kind can use, and the kinds that can provide each role."""
+def _kinds() -> Mapping[str, Any]:
+    # The kinds import this package's declarations, not this parser: no cycle at import time.
+    from casadi_calib.kinds import KINDS
+
+    return KINDS
 
 
-def _data(file: _File, root: _Table, kind: str) -> tuple[dict, dict, Offset, dict]:
-    if kind == "zero_pose":
+def _refuse(kind: Any, table: _Table, key: str, default: str) -> SpecError:
+    return table.fail(key, kind.refused.get((table.name, key), default))
+
+
+def _declared(kind: Any, table: _Table, keys: tuple[Key, ...]) -> dict[str, Any]:
+    """The kind's keys of ``table``, read in the order declared; unknown keys are refused."""
+    values = {key.name: key.read(table) for key in keys}
+    for key in table.data:
+        if key not in values and (table.name, key) in kind.refused:
+            raise _refuse(kind, table, key, "")
+    table.finish()
+    return values
+
+
+def _data(file: _File, root: _Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
+    if not kind.bags:
         if root.has("data"):
-            raise root.fail("data", "a zero_pose problem reads no recordings")
+            raise root.fail("data", f"a {kind.name} problem reads no recordings")
         return {}, {}, 0, {}
     data = root.table("data")
-    bag_keys, required = _DATA_KEYS[kind]
-    bags = {}
-    for key in bag_keys:
-        if not data.has(key):
-            raise data.fail(key, "missing: the recording's bag files (relative to this file)")
-        names = data.strings(key)
-        if not names:
-            raise data.fail(key, "expected at least one bag")
-        bags[key] = tuple(file.resolve(data, key, n) for n in names)
+    bags = {key.name: key.read(data) for key in kind.bags}
+    values = {key.name: key.read(data) for key in kind.table_keys("data")}
     topics = {}
-    for key in required + _OPTIONAL_TOPICS[kind]:
-        value = data.string(key, None)
-        if value is None and key in required:
-            raise data.fail(key, "missing: the topic name")
-        if value is not None:
-            topics[key] = value
-    if kind == "force" and data.has("time_offset"):
-        raise data.fail("time_offset", "a force problem reads one sensor: no time offset")
-    raw_offset = data.get("time_offset", (str, int, float), "estimate" if kind == "arm" else 0,
-                          '"estimate" or a number of seconds')
-    offset: Offset = "estimate"
-    if isinstance(raw_offset, str):
-        if raw_offset != "estimate":
-            raise data.fail("time_offset", f'expected "estimate" or seconds, got {raw_offset!r}')
-    else:
-        offset = round(float(raw_offset) * 1e9)
+    offset: Offset = 0
+    for key in kind.table_keys("data"):
+        value = values[key.name]
+        if isinstance(key.type, TimeOffset):
+            offset = value
+        elif isinstance(key.type, Topic) and value is not None:
+            topics[key.name] = value
     static_table = data.table("static")
     static = {}
-    for key in _STATIC_KEYS:
-        if static_table.has(key):
-            static[key] = static_table.number(key, 0.0, positive=True)
+    for key in STATIC_KEYS:
+        value = key.read(static_table)
+        if value is not None:
+            static[key.name] = value
     static_table.finish()
-    stamp = data.string("stamp", "header", ("header", "receive"))
-    topics["stamp"] = stamp
+    topics["stamp"] = STAMP.read(data)
+    for key in data.data:
+        if key not in data.seen and ("data", key) in kind.refused:
+            raise _refuse(kind, data, key, "")
     data.finish()
     return bags, topics, offset, static
 
 
-def _robot(file: _File, root: _Table, kind: str) -> tuple[Path | None, dict, tuple[str, ...]]:
-    if kind not in ("arm",):
+def _robot(root: _Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
+    keys = kind.table_keys("robot")
+    if not keys:
         if root.has("robot"):
-            raise root.fail("robot", f"a {kind} problem takes no robot model")
-        return None, {}, ()
-    robot = root.table("robot")
-    value = robot.string("urdf", None)
-    if value is None:
-        raise robot.fail("urdf", "missing: the robot's URDF (relative path, or bundled:NAME)")
-    if value.startswith(BUNDLED_PREFIX):
-        from casadi_calib.robot import bundled_urdf
-
-        try:
-            urdf = bundled_urdf(value[len(BUNDLED_PREFIX):])
-        except CalibError as err:
-            raise robot.fail("urdf", str(err)) from err
-    else:
-        urdf = file.resolve(robot, "urdf", value, directory=False)
-    frames = {
-        "arm_base": robot.string("arm_base", "arm_base"),
-        "ee": robot.string("ee", "ee"),
-        "base": robot.string("base_frame", "base_link"),
-        "tool": robot.string("tool_frame", "tool"),
-    }
-    joints = robot.strings("joints")
-    robot.finish()
-    _check_model(robot, urdf, frames, joints)
-    return urdf, frames, joints
+            raise root.fail("robot", f"a {kind.name} problem takes no robot model")
+        return None, {}
+    values = _declared(kind, root.table("robot"), keys)
+    urdf = next((values.pop(k.name) for k in keys if isinstance(k.type, ModelPath)), None)
+    return urdf, values
 
 
-def _check_model(robot: _Table, urdf: Path, frames: dict[str, str], joints: tuple) -> None:
-    from casadi_calib.robot import coordinate_names, load_urdf
-
-    try:
-        model = load_urdf(urdf)
-    except CalibError as err:
-        raise robot.fail("urdf", str(err)) from err
-    names = [model.frames[i].name for i in range(len(model.frames))]
-    for key, frame in (("arm_base", frames["arm_base"]), ("ee", frames["ee"])):
-        if frame not in names:
-            raise robot.fail(key, f"frame {frame!r} is not in {urdf.name}")
-    coordinates = coordinate_names(model)
-    if joints and len(joints) != len(coordinates):
-        raise robot.fail("joints", f"expected {len(coordinates)} names, one per coordinate of "
-                         f"{urdf.name} ({', '.join(coordinates)}), got {len(joints)}")
-
-
-def _parameters(root: _Table, kind: str) -> dict[str, ParameterSpec]:
+def _parameters(root: _Table, kind: Any) -> dict[str, ParameterSpec]:
     table = root.table("parameters")
-    if kind != "arm":
+    if not kind.blocks:
         for key in table.data:
-            raise table.fail(key, f"a {kind} problem has no parameter blocks to configure")
+            raise table.fail(key, f"a {kind.name} problem has no parameter blocks to configure")
         return {}
     out = {}
-    for block in ("T_ba", "T_et"):
+    for block in kind.blocks:
         if not table.has(block):
             table.seen.add(block)
             continue
@@ -394,10 +320,10 @@ def _parameters(root: _Table, kind: str) -> dict[str, ParameterSpec]:
     return out
 
 
-def _constraints(file: _File, root: _Table, kind: str) -> tuple[ConstraintSpec, ...]:
+def _constraints(file: _File, root: _Table, kind: Any) -> tuple[ConstraintSpec, ...]:
     raw = root.get("constraints", list, [], "an array of tables [[constraints]]")
-    if raw and kind != "arm":
-        raise root.fail("constraints", f"a {kind} problem takes no constraints")
+    if raw and not kind.blocks:
+        raise root.fail("constraints", f"a {kind.name} problem takes no constraints")
     out = []
     for k, entry in enumerate(raw):
         if not isinstance(entry, dict):
@@ -405,11 +331,12 @@ def _constraints(file: _File, root: _Table, kind: str) -> tuple[ConstraintSpec, 
         t = _Table(file, "constraints", entry, k)
         target = t.string("target", None)
         if target is None:
-            raise t.fail("target", f"entry {k}: missing, e.g. target = \"T_ba.z\"")
+            raise t.fail("target", f"entry {k}: missing, e.g. target = \"{kind.blocks[0]}.z\"")
         block, _, component = target.partition(".")
-        if block not in ("T_ba", "T_et") or component not in CONSTRAINT_COMPONENTS:
-            raise t.fail("target", f"{target!r}: expected T_ba or T_et and a component of "
-                         f"{', '.join(CONSTRAINT_COMPONENTS)}, e.g. \"T_ba.z\"")
+        if block not in kind.blocks or component not in CONSTRAINT_COMPONENTS:
+            raise t.fail("target", f"{target!r}: expected {' or '.join(kind.blocks)} and a "
+                         f"component of {', '.join(CONSTRAINT_COMPONENTS)}, e.g. "
+                         f"\"{kind.blocks[0]}.z\"")
         equals = t.get("equals", (int, float), None, "a number")
         lower = t.get("lower", (int, float), None, "a number")
         upper = t.get("upper", (int, float), None, "a number")
@@ -426,89 +353,36 @@ def _constraints(file: _File, root: _Table, kind: str) -> tuple[ConstraintSpec, 
     return tuple(out)
 
 
-def _options(root: _Table, kind: str) -> dict[str, Any]:
-    t = root.table("options")
-    opts: dict[str, Any] = {}
-    if kind in ("base_centre", "base"):
-        opts = {"planar": t.get("planar", bool, True, "true or false"),
-                "height": t.number("height", 0.0),
-                "active_zero_pose": _pose(t.table("active_zero_pose"))}
-    if kind in ("base_yaw", "base"):
-        opts["frame"] = t.string("frame", "body", ("body", "world"))
-        opts["command_direction"] = t.number("command_direction", 0.0)
-    if kind == "arm":
-        opts["mode"] = t.string("mode", "both", ("both", "T_et", "T_ba"))
-        opts["joint_offsets"] = t.get("joint_offsets", bool, False, "true or false")
-    if kind == "zero_pose":
-        opts["T_vr"] = _pose(t.table("T_vr"))
-        opts["active_zero_pose"] = _pose(t.table("active_zero_pose"))
-    if kind == "force":
-        opts["mode"] = t.string("mode", "tilt", ("tilt", "orientation"))
-        if not t.has("mass_kg"):
-            raise t.fail("mass_kg", "missing: the hanging mass in kg")
-        opts["mass_kg"] = t.number("mass_kg", 0.0, positive=True)
-        opts["gravity"] = t.number("gravity", 9.81, positive=True)
-        opts["sensor_rpy"] = t.vector("sensor_rpy", 3) or (0.0, 0.0, 0.0)
-        opts["bias"] = t.get("bias", bool, False, "true or false")
-        opts["scale"] = t.get("scale", bool, False, "true or false")
-        if opts["mode"] == "tilt" and (opts["bias"] or opts["scale"]):
-            raise t.fail("bias", 'bias and scale need mode = "orientation"')
-    t.finish()
-    return opts
-
-
-def _pose(t: _Table) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
-    """``{ xyz = [..], quat_xyzw = [..] }`` (m, unit quaternion x, y, z, w), or None if empty."""
-    if not t.data:
-        return None
-    xyz = t.vector("xyz", 3) or (0.0, 0.0, 0.0)
-    quat = t.vector("quat_xyzw", 4) or (0.0, 0.0, 0.0, 1.0)
-    t.finish()
-    norm = math.sqrt(sum(v * v for v in quat))
-    if abs(norm - 1.0) > 1e-3:
-        raise t.fail("quat_xyzw", f"expected a unit quaternion (x, y, z, w), got norm {norm:.6g}")
-    return xyz, tuple(v / norm for v in quat)
-
-
-def _noise(root: _Table, kind: str) -> dict[str, Any]:
+def _noise(root: _Table, kind: Any) -> dict[str, Any]:
     t = root.table("noise")
-    if kind == "force":
-        noise: dict[str, Any] = {"sigma_force": t.number("sigma_force", 0.1, positive=True)}
-    else:
-        noise = {"sigma_position": t.number("sigma_position", 5e-4, positive=True),
-                 "sigma_rotation": t.number("sigma_rotation", 1e-3, positive=True)}
-    noise["loss"] = t.string("loss", "squared", ("squared", "huber", "cauchy"))
-    noise["loss_scale"] = t.number("loss_scale", 1.345 if noise["loss"] == "huber" else 2.385,
-                                   positive=True)
+    noise = {key.name: key.read(t) for key in kind.table_keys("noise") + LOSS_KEYS}
+    if noise["loss_scale"] is None:
+        noise["loss_scale"] = 1.345 if noise["loss"] == "huber" else 2.385
     t.finish()
     return noise
 
 
-def _outputs(
-    root: _Table, kind: str, uses: dict[str, Path]
-) -> tuple[tuple[str, ...], dict[str, str]]:
+def _outputs(root: _Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, ...], dict]:
     t = root.table("outputs")
-    possible = OUTPUTS[kind]
-    if kind == "base_centre" and "yaw" not in uses:
-        possible = ("calibration.yaml",)
+    possible, why = kind.possible_outputs(uses)
     files = t.strings("files", possible)
     for f in files:
         if f not in possible:
-            why = " (the zero pose needs [uses] yaw)" if f in OUTPUTS[kind] else ""
-            raise t.fail("files", f"{f!r}: this {kind} problem writes {', '.join(possible)}{why}")
-    vicon = {"subject": t.string("vicon_subject", "base"),
-             "segment": t.string("vicon_segment", "base")}
-    t.finish()
-    return files, vicon
+            hint = why if f in kind.outputs else ""
+            raise t.fail("files", f"{f!r}: this {kind.name} problem writes "
+                         f"{', '.join(possible)}{hint}")
+    options = _declared(kind, t, kind.table_keys("outputs"))
+    return files, options
 
 
-def _uses(file: _File, root: _Table, kind: str) -> dict[str, Path]:
+def _uses(file: _File, root: _Table, kind: Any) -> dict[str, Path]:
     t = root.table("uses")
-    allowed = _USES.get(kind, {})
+    allowed = [u.role for u in kind.uses]
     out = {}
     for role in list(t.data):
         if role not in allowed:
-            expect = f"expected {', '.join(allowed)}" if allowed else f"a {kind} problem uses none"
+            expect = (f"expected {', '.join(allowed)}" if allowed
+                      else f"a {kind.name} problem uses none")
             raise t.fail(role, f"unknown dependency; {expect}")
         out[role] = file.resolve(t, role, t.string(role, None), directory=False)
     t.finish()
@@ -523,34 +397,28 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     except tomllib.TOMLDecodeError as err:
         raise SpecError(f"{path}: not valid TOML: {err}", path=path) from err
     root = _Table(file, "", raw)
-    kind = root.string("kind", None, KINDS)
-    if kind is None:
-        raise root.fail("kind", f"missing: one of {', '.join(KINDS)}")
-    name = root.string("name", path.stem)
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
-        raise root.fail("name", f"{name!r}: use letters, digits, '_', '-', '.' (a folder name)")
+    kinds = _kinds()
+    name = root.string("kind", None, tuple(kinds))
+    if name is None:
+        raise root.fail("kind", f"missing: one of {', '.join(kinds)}")
+    kind = kinds[name]
+    problem = root.string("name", path.stem)
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", problem) or problem.startswith("."):
+        raise root.fail("name", f"{problem!r}: use letters, digits, '_', '-', '.' (a folder name)")
     root.string("description", "")
     bags, topics, offset, static = _data(file, root, kind)
     uses = _uses(file, root, kind)
-    if kind == "arm" and "base" in uses and "base_topic" not in topics:
-        raise file.error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
-    urdf, frames, joints = _robot(file, root, kind)
+    urdf, robot = _robot(root, kind)
     parameters = _parameters(root, kind)
     constraints = _constraints(file, root, kind)
-    options = _options(root, kind)
-    if kind == "zero_pose":
-        if ("base" in uses) == (options["T_vr"] is not None):
-            raise file.error("options", "T_vr", "give the model's calibrated pose [options] "
-                             "T_vr = { xyz, quat_xyzw } or [uses] base, exactly one")
-        if "base" in uses and options["active_zero_pose"] is not None:
-            raise file.error("options", "active_zero_pose",
-                             "with [uses] base, the base problem's own active zero pose applies")
+    options = _declared(kind, root.table("options"), kind.table_keys("options"))
     noise = _noise(root, kind)
-    outputs, vicon = _outputs(root, kind, uses)
+    outputs, output_options = _outputs(root, kind, uses)
     root.finish()
-    return ProblemSpec(path, name, kind, bags, topics, offset, static, uses, urdf, frames,
-                       joints, options, parameters, constraints, noise, outputs, vicon)
-
+    spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
+                       options, parameters, constraints, noise, outputs, output_options)
+    kind.validate(spec, lambda table, key, message: file.error(table, key, message))
+    return spec
 
 def load_problem(path: str | Path) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses."""
@@ -573,14 +441,15 @@ def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...])
     if path in ordered:
         return ordered[path]
     spec = read_problem(path)
+    kinds = _kinds()
     for role, dep in spec.uses.items():
         other = _load(dep, ordered, (*stack, path))
-        kinds = _USES[spec.kind][role]
-        if other.kind not in kinds or (other.kind == "base_centre" and "yaw" not in other.uses):
+        (use,) = [u for u in kinds[spec.kind].uses if u.role == role]
+        if other.kind not in use.kinds or not kinds[other.kind].can_provide(other, role):
             text = path.read_text(encoding="utf-8")
             line = find_line(text, "uses", role)
             where = f"{path}:{line}" if line else str(path)
-            need = " or ".join(kinds) + (" (with [uses] yaw)" if "base_centre" in kinds else "")
+            need = " or ".join(use.kinds) + use.note
             raise SpecError(
                 f"{where}: uses.{role}: {dep.name} is a {other.kind} problem, expected {need}",
                 path=path, key=f"uses.{role}", line=line,

@@ -1,0 +1,301 @@
+"""What a problem file holds: the validated :class:`ProblemSpec`, and the declarations a problem
+kind makes of its keys (:class:`Key`, one per key: name, type, default, unit, meaning).
+
+The parser (:mod:`casadi_calib.io.spec`) reads the tables every file has and asks the file's
+kind (:mod:`casadi_calib.kinds`) for the keys of each table; each key's type reads and checks
+its value from the table, and the documentation's key tables are generated from the same
+declarations (:mod:`casadi_calib.kinds.docs`), so a key cannot exist without its meaning.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
+"""Components of an SE(3) block's perturbation ``xi = [v; w]`` (m, rad)."""
+CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
+"""What a ``[[constraints]]`` target may name: translation (m) or URDF roll-pitch-yaw (rad)."""
+BUNDLED_PREFIX = "bundled:"
+Offset = int | Literal["estimate"]
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+"""The default of a key that must be given."""
+
+
+class Table(Protocol):
+    """The typed access to one table of a problem file that key types read through
+    (implemented by the parser; errors name the file, line and key)."""
+
+    name: str
+
+    def fail(self, key: str, message: str) -> Exception: ...
+    def has(self, key: str) -> bool: ...
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any, what: str) -> Any: ...
+    def number(self, key: str, default: float, positive: bool = False) -> float: ...
+    def string(self, key: str, default: str | None, choices: tuple[str, ...] = ()) -> Any: ...
+    def strings(self, key: str, default: tuple[str, ...] = ()) -> tuple[str, ...]: ...
+    def vector(self, key: str, size: int) -> tuple[float, ...] | None: ...
+    def table(self, key: str) -> Table: ...
+    def finish(self, allowed_elsewhere: tuple[str, ...] = ()) -> None: ...
+    def resolve(self, key: str, value: str, directory: bool = True) -> Path: ...
+
+
+class KeyType(Protocol):
+    """How one key's value is read: ``read`` returns it (``default`` when absent) or raises the
+    table's error; ``text`` is the type column of the documentation."""
+
+    text: str
+
+    def read(self, table: Table, name: str, default: Any) -> Any: ...
+
+
+@dataclass(frozen=True)
+class Text:
+    """A string, optionally one of ``choices``."""
+
+    choices: tuple[str, ...] = ()
+
+    @property
+    def text(self) -> str:
+        return "/".join(f'`"{c}"`' for c in self.choices) if self.choices else "string"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        return table.string(name, default, self.choices)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic name; ``types`` are the message types it may carry (``casadi-calib check``)."""
+
+    types: tuple[str, ...]
+    text: str = "topic"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        return table.string(name, default)
+
+
+@dataclass(frozen=True)
+class Number:
+    """A finite number (``positive``: > 0)."""
+
+    positive: bool = False
+
+    @property
+    def text(self) -> str:
+        return "number > 0" if self.positive else "number"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        if not table.has(name):
+            table.get(name, (int, float), None, "a number")
+            return default
+        return table.number(name, 0.0, positive=self.positive)
+
+
+@dataclass(frozen=True)
+class Flag:
+    text: str = "bool"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        return table.get(name, bool, default, "true or false")
+
+
+@dataclass(frozen=True)
+class Strings:
+    text: str = "list of strings"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        return table.strings(name, default)
+
+
+@dataclass(frozen=True)
+class Vector:
+    size: int
+
+    @property
+    def text(self) -> str:
+        return f"{self.size} numbers"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        value = table.vector(name, self.size)
+        return default if value is None else value
+
+
+@dataclass(frozen=True)
+class Pose:
+    """``{ xyz = [..], quat_xyzw = [..] }`` (m, unit quaternion x, y, z, w), read as
+    ``(xyz, quat_xyzw)`` with the quaternion normalised, or ``None`` when absent or empty."""
+
+    text: str = "table `{ xyz = [3], quat_xyzw = [4] }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        t = table.table(name)
+        if not t.has("xyz") and not t.has("quat_xyzw"):
+            t.finish()
+            return default
+        xyz = t.vector("xyz", 3) or (0.0, 0.0, 0.0)
+        quat = t.vector("quat_xyzw", 4) or (0.0, 0.0, 0.0, 1.0)
+        t.finish()
+        norm = math.sqrt(sum(v * v for v in quat))
+        if abs(norm - 1.0) > 1e-3:
+            raise t.fail(
+                "quat_xyzw", f"expected a unit quaternion (x, y, z, w), got norm {norm:.6g}"
+            )
+        return xyz, tuple(v / norm for v in quat)
+
+
+@dataclass(frozen=True)
+class Bags:
+    """The bag files of one recording, relative to the problem file."""
+
+    text: str = "list of paths"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        if not table.has(name):
+            raise table.fail(name, "missing: the recording's bag files (relative to this file)")
+        names = table.strings(name)
+        if not names:
+            raise table.fail(name, "expected at least one bag")
+        return tuple(table.resolve(name, n) for n in names)
+
+
+@dataclass(frozen=True)
+class TimeOffset:
+    """``"estimate"`` or a number of seconds, read as integer nanoseconds."""
+
+    text: str = '`"estimate"` or s'
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        raw = table.get(name, (str, int, float), default, '"estimate" or a number of seconds')
+        if isinstance(raw, str):
+            if raw != "estimate":
+                raise table.fail(name, f'expected "estimate" or seconds, got {raw!r}')
+            return raw
+        return round(float(raw) * 1e9)
+
+
+@dataclass(frozen=True)
+class ModelPath:
+    """A URDF: a path relative to the problem file, or ``bundled:NAME``."""
+
+    text: str = 'path or `"bundled:NAME"`'
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        value = table.string(name, None)
+        if value is None:
+            return default
+        if value.startswith(BUNDLED_PREFIX):
+            from casadi_calib.errors import CalibError
+            from casadi_calib.robot import bundled_urdf
+
+            try:
+                return bundled_urdf(value[len(BUNDLED_PREFIX):])
+            except CalibError as err:
+                raise table.fail(name, str(err)) from err
+        return table.resolve(name, value, directory=False)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of one table: read by ``type``; ``default`` when absent (:data:`REQUIRED`: it
+    must be given, else ``missing`` says what it is); ``doc_default`` is the default as the
+    documentation shows it when the value alone does not say it."""
+
+    name: str
+    type: Any
+    default: Any = None
+    meaning: str = ""
+    unit: str = ""
+    missing: str = ""
+    doc_default: str | None = None
+
+    def read(self, table: Table) -> Any:
+        if self.default is REQUIRED:
+            if not table.has(self.name):
+                table.get(self.name, object, None, "")
+                raise table.fail(self.name, f"missing: {self.missing or self.meaning}")
+            return self.type.read(table, self.name, None)
+        return self.type.read(table, self.name, self.default)
+
+
+@dataclass(frozen=True)
+class Use:
+    """A role in ``[uses]``: the problem kinds that can fill it (``provides`` of theirs must
+    name the role) and what it is for."""
+
+    role: str
+    kinds: tuple[str, ...]
+    meaning: str
+    note: str = ""
+    """Said after the kinds in errors, e.g. ``" (with [uses] yaw)"``."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """``[parameters.<block>]``: nominal value (xyz m, rpy rad; ``None`` to take the URDF's),
+    fixed components, bounds and prior sigmas on the perturbation ``xi``."""
+
+    xyz: tuple[float, float, float] | None = None
+    rpy: tuple[float, float, float] | None = None
+    fixed: tuple[str, ...] = ()
+    lower: dict[str, float] = field(default_factory=dict)
+    upper: dict[str, float] = field(default_factory=dict)
+    prior_sigma: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """One ``[[constraints]]`` entry: ``lower <= target <= upper`` (``equals`` sets both)."""
+
+    target: str
+    lower: float
+    upper: float
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """A validated problem file. Paths are absolute; ``uses`` maps roles (``"base"``,
+    ``"yaw"``) to the problem files solved first. The kind's declared keys are read into
+    ``topics`` (``[data]`` topics and ``stamp``), ``robot`` (``[robot]`` besides ``urdf``),
+    ``options``, ``noise`` and ``output_options`` (``[outputs]`` besides ``files``), with
+    their defaults filled in."""
+
+    path: Path
+    name: str
+    kind: str
+    bags: dict[str, tuple[Path, ...]]
+    topics: dict[str, str]
+    time_offset: Offset
+    static: dict[str, float]
+    uses: dict[str, Path]
+    urdf: Path | None
+    robot: dict[str, Any]
+    options: dict[str, Any]
+    parameters: dict[str, ParameterSpec]
+    constraints: tuple[ConstraintSpec, ...]
+    noise: dict[str, Any]
+    outputs: tuple[str, ...]
+    output_options: dict[str, Any]
+
+    def input_files(self) -> list[Path]:
+        """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""
+        files = [self.path]
+        for paths in self.bags.values():
+            for p in paths:
+                files.extend(sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p])
+        if self.urdf is not None:
+            files.append(self.urdf)
+        return files
+
+
+ErrorAt = Callable[[str, str, str], Exception]
+"""``error(table, key, message)``: the parser's error naming the file, the key and its line."""

@@ -1,0 +1,235 @@
+"""``kind = "arm"``: the arm's mount ``T_ba`` and tool ``T_et`` (note sec. 4, eqs. 1, 4, 5),
+optionally with joint-angle offsets, from static windows of the arm at several configurations
+tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon poses into ``T_wb``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
+from casadi_calib.calibrations.zero_pose import recorded_to_raw
+from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
+from casadi_calib.errors import CalibError, DataError
+from casadi_calib.io import JointTopic, PoseTopic, arm_samples
+from casadi_calib.io.declarations import (
+    SE3_COMPONENTS,
+    Bags,
+    ConstraintSpec,
+    ErrorAt,
+    Flag,
+    Key,
+    ModelPath,
+    ProblemSpec,
+    Strings,
+    Text,
+    TimeOffset,
+    Use,
+)
+from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_yaw import example_data
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
+from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+
+ROBOT_KEYS = (
+    Key("urdf", ModelPath(), common.REQUIRED,
+        "the robot model (`bundled:mobile_ur10`, `bundled:ur10`)",
+        missing="the robot's URDF (relative path, or bundled:NAME)"),
+    Key("arm_base", Text(), "arm_base", "frame {a}"),
+    Key("ee", Text(), "ee", "frame {e}"),
+    Key("base_frame", Text(), "base_link",
+        "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it"),
+    Key("tool_frame", Text(), "tool",
+        "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it"),
+    Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order",
+        doc_default="the model's coordinates"),
+)
+
+
+def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
+    p = spec.parameters.get(name)
+    if p is None:
+        return SE3Block(name, nominal)
+    if p.xyz is not None or p.rpy is not None:
+        C = nominal[:3, :3] if p.rpy is None else lie.rpy_to_rotation(np.asarray(p.rpy))
+        r = nominal[:3, 3] if p.xyz is None else np.asarray(p.xyz)
+        nominal = np.asarray(lie.transform(C, r))
+    prior = None
+    if p.prior_sigma:
+        prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS])
+    return SE3Block(
+        name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
+    )
+
+
+def _constraint(c: ConstraintSpec) -> Constraint:
+    if c.lower == c.upper:
+        return Constraint.named(c.target, equals=c.lower)
+    return Constraint.named(
+        c.target,
+        lower=c.lower if np.isfinite(c.lower) else None,
+        upper=c.upper if np.isfinite(c.upper) else None,
+    )
+
+
+def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) -> ArmCalibrator:
+    """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved."""
+    from casadi_calib.kinematics import pinocchio_pose
+    from casadi_calib.robot import load_urdf
+
+    if spec.urdf is None:
+        raise DataError(f"{spec.path}: robot.urdf: missing")
+    model = load_urdf(spec.urdf)
+    robot = spec.robot
+    q0 = np.zeros(model.nv)
+    frame_names = {model.frames[i].name for i in range(len(model.frames))}
+
+    def nominal(frame: str, base: str) -> np.ndarray:
+        if frame in frame_names and base in frame_names:
+            return np.asarray(pinocchio_pose(model, frame, q0, base=base))
+        return np.eye(4)
+
+    return ArmCalibrator(
+        model,
+        arm_base=robot["arm_base"],
+        ee=robot["ee"],
+        mode=spec.options["mode"],
+        T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
+        T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
+        joint_offsets=spec.options["joint_offsets"],
+        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
+        sigma_position=spec.noise["sigma_position"],
+        sigma_rotation=spec.noise["sigma_rotation"],
+        loss=common.loss(spec),
+    )
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    z = float(np.asarray(truth["T_ba"])[2, 3])
+    lines = [
+        'kind = "arm"', 'description = "simulated arm calibration (casadi-calib)"', "",
+        *example_data(bags, ["bags"]),
+        f'base_topic = "{common.EXAMPLE_BASE_TOPIC}"',
+        f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
+        f'tool_topic = "{common.EXAMPLE_TOOL_TOPIC}"', 'time_offset = "estimate"',
+        "", "[uses]", 'base = "base.toml"',
+        "",
+        "[robot]",
+        f'urdf = "{urdf}"',
+        'arm_base = "arm_base"',
+        'ee = "ee"',
+        "",
+        "[parameters.T_et]",
+        "prior_sigma = { x = 0.05, y = 0.05, z = 0.05 }",
+        "",
+        "# the arm's mount height, measured: a known base height",
+        "[[constraints]]",
+        'target = "T_ba.z"',
+        f"equals = {round(z, 9)!r}",
+        "", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+class ArmKind(Kind):
+    name = "arm"
+    summary = "arm mount `T_ba` and tool `T_et` (sec. 4, eqs. 1, 4, 5)"
+    bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
+                missing="the recording's bag files (relative to this file)"),)
+    keys = {
+        "data": (
+            common.topic("tool_topic", POSE_TYPES, True, "the tool's Vicon pose"),
+            common.joints_topic(True),
+            common.base_topic(False, "none (required with `[uses] base`)"),
+            Key("time_offset", TimeOffset(), "estimate",
+                "mocap stamps minus joint stamps (vicon_bridge latency)", "s"),
+        ),
+        "robot": ROBOT_KEYS,
+        "options": (
+            Key("mode", Text(("both", "T_et", "T_ba")), "both",
+                "which transforms are estimated (the other is known: its nominal)"),
+            Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+        ),
+        "noise": common.POSE_NOISE,
+    }
+    uses = (Use("base", ("base", "base_centre"),
+                "the base zero pose that turns the base's Vicon poses into `T_wb`",
+                " (with [uses] yaw)"),)
+    outputs = ("calibration.yaml", "urdf_origins.xml")
+    blocks = ("T_ba", "T_et")
+    example = Example({"bags": "arm"}, ("base",), _example)
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        from casadi_calib.robot import coordinate_names, load_urdf
+
+        if "base" in spec.uses and "base_topic" not in spec.topics:
+            raise error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
+        assert spec.urdf is not None
+        try:
+            model = load_urdf(spec.urdf)
+        except CalibError as err:
+            raise error("robot", "urdf", str(err)) from err
+        names = [model.frames[i].name for i in range(len(model.frames))]
+        for key in ("arm_base", "ee"):
+            if spec.robot[key] not in names:
+                raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
+        coordinates = coordinate_names(model)
+        joints = spec.robot["joints"]
+        if joints and len(joints) != len(coordinates):
+            raise error("robot", "joints", f"expected {len(coordinates)} names, one per "
+                        f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
+                        f"{len(joints)}")
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        from casadi_calib.robot import coordinate_names
+
+        calibrator = arm_calibrator(spec, constraints)
+        names = list(spec.robot["joints"]) or coordinate_names(calibrator.model)
+        requests: dict[str, Any] = {
+            "q": JointTopic(spec.topics["joints_topic"], names),
+            "tool": PoseTopic(spec.topics["tool_topic"]),
+        }
+        if "base_topic" in spec.topics:
+            requests["base"] = PoseTopic(spec.topics["base_topic"])
+        s = common.read(spec, "bags", requests)
+        samples = arm_samples(
+            s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
+            time_offset_ns=spec.time_offset,
+        )
+        T_wb = samples.T_wb
+        if T_wb is not None and "base" in uses:
+            base = exports_of(uses["base"])
+            # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+            raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
+            T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
+        cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
+        solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        for name in ("T_ba", "T_et"):
+            solved.estimates[name] = common.transform(cal.result[name].value,
+                                                      cal.result[name].std)
+        if cal.joint_offsets is not None:
+            solved.estimates["dq"] = common.vector(
+                cal.joint_offsets, cal.result["dq"].std, "rad", tuple(cal.result["dq"].components)
+            )
+        blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        return solved
+
+    def engine_problem(self, spec: ProblemSpec) -> Problem:
+        return arm_calibrator(spec).problem
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        parts = []
+        for name in ("T_ba", "T_et"):
+            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
+            parts.append(f"{name} xyz [{xyz}] mm")
+        return "; ".join(parts)
+
+
+KIND = ArmKind()

@@ -1,0 +1,69 @@
+"""``kind = "base"``: the base's forward direction and centre of rotation together, and its
+Vicon zero pose (note secs. 2, 3.1, 3.2), from a rotation and a drive recording."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from casadi_calib.engine import Constraint
+from casadi_calib.io.declarations import ProblemSpec
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_centre import (
+    CENTRE_OPTIONS,
+    ROTATION_BAGS,
+    ZERO_POSE_FILES,
+    example_options,
+    finish_base,
+    solve_centre,
+)
+from casadi_calib.kinds.base_yaw import (
+    DRIVE_BAGS,
+    TIME_OFFSET,
+    YAW_OPTIONS,
+    example_data,
+    example_noise_and_outputs,
+    solve_yaw,
+)
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    lines = [
+        'kind = "base"', 'description = "simulated base calibration (casadi-calib)"',
+        "", *example_data(bags, ["rotation_bags", "drive_bags"]),
+        f'base_topic = "{common.EXAMPLE_BASE_TOPIC}"',
+        f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
+        *example_options(truth), *example_noise_and_outputs(True),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+class BaseKind(Kind):
+    name = "base"
+    summary = "both, and the base's Vicon zero pose (sec. 2)"
+    bags = (ROTATION_BAGS, DRIVE_BAGS)
+    keys = {
+        "data": (common.base_topic(True), common.joints_topic(True), TIME_OFFSET),
+        "options": (*CENTRE_OPTIONS, *YAW_OPTIONS),
+        "noise": common.POSE_NOISE,
+        "outputs": common.VICON_NAMES,
+    }
+    provides = ("base",)
+    outputs = ("calibration.yaml", *ZERO_POSE_FILES)
+    outputs_note = "`calibration.yaml` (`T_vb`), `zero_pose.yaml`, `zero_pose.launch`"
+    example = Example({"rotation_bags": "base_rotation", "drive_bags": "base_drive"}, (),
+                      _example)
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        solved = Solved(spec)
+        yaw = solve_yaw(spec, solved)
+        centre = solve_centre(spec, solved)
+        finish_base(spec, solved, centre, yaw)
+        return solved
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        return "; ".join(common.headline_yaw(estimates) + common.headline_centre(estimates))
+
+
+KIND = BaseKind()

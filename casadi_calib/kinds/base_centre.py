@@ -1,0 +1,151 @@
+"""``kind = "base_centre"``: the base's centre of rotation ``r_v_bv`` in its Vicon model {v}
+(note sec. 3.1, eq. 2) from poses at several headings; with ``[uses] yaw`` also the base's
+Vicon zero pose (sec. 2)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
+from casadi_calib.calibrations import calibrate_base_centre as calibrate
+from casadi_calib.engine import Constraint
+from casadi_calib.io import JointTopic, PoseTopic, base_rotation_samples
+from casadi_calib.io.declarations import Bags, Flag, Key, Number, ProblemSpec, Use
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
+from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
+from casadi_calib.outputs import write_calibration_yaml
+
+ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
+                    "the rotation recording's bag files (the base turned in place)",
+                    missing="the recording's bag files (relative to this file)")
+CENTRE_OPTIONS = (
+    Key("planar", Flag(), True, "estimate x, y of `r_v_bv` with z = `height`"),
+    Key("height", Number(), 0.0, "`r_v_bv.z`: height of the base frame's origin in {v} (a "
+        "rotation about the vertical cannot determine it)", "m"),
+    common.ACTIVE_ZERO_POSE,
+)
+ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
+
+
+def solve_centre(spec: ProblemSpec, solved: Solved) -> BaseCentre:
+    """The centre from the problem's rotation recording, into ``solved``."""
+    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
+    if "joints_topic" in spec.topics:
+        requests["q"] = JointTopic(spec.topics["joints_topic"])
+    s = common.read(spec, "rotation_bags", requests)
+    samples = base_rotation_samples(
+        s["base"], s.get("q"), config=common.static_config(spec),
+        time_offset_ns=spec.time_offset,
+    )
+    centre = calibrate(
+        samples.T_wv,
+        planar=spec.options["planar"],
+        height=spec.options["height"],
+        sigma_position=spec.noise["sigma_position"],
+        sigma_rotation=spec.noise["sigma_rotation"],
+        loss=common.loss(spec),
+    )
+    solved.samples["rotation"] = common.samples_info(samples)
+    solved.results["centre"] = centre.result
+    solved.estimates["r_v_bv"] = common.vector(
+        centre.r_v_bv, np.sqrt(np.diag(centre.covariance)), "m", ("x", "y", "z")
+    )
+    planar_names = ("x", "y", "z")[: len(centre.r_w_bw)]
+    solved.estimates["r_w_bw"] = common.vector(
+        centre.r_w_bw, centre.result["r_w_bw"].std, "m", planar_names
+    )
+    return centre
+
+
+def finish_base(
+    spec: ProblemSpec, solved: Solved, centre: BaseCentre, yaw: BaseYaw | None
+) -> None:
+    """The base's outputs from its centre and (when known) its yaw: calibration.yaml with
+    ``T_vb`` (or ``r_v_bv`` alone), and the zero pose when both are known."""
+    transforms: dict[str, Any] = {}
+    zero: ZeroPose | None = None
+    if yaw is not None:
+        active = common.active_zero_pose(spec)
+        zero = base_zero_pose(centre, yaw, active_zero_pose=active)
+        solved.exports["active_zero_pose"] = active.tolist()
+        # {b} in the recorded model frame; the zero pose is its inverse times Z_0
+        transforms["T_vb"] = lie.transform(yaw.C_vb, centre.r_v_bv)
+    else:
+        # Without the yaw only the centre is known: written with an identity rotation.
+        transforms["r_v_bv"] = lie.transform(np.eye(3), centre.r_v_bv)
+    solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, transforms)))
+    if zero is not None:
+        common.add_zero_pose(solved, zero)
+
+
+def example_options(truth: Mapping[str, Any]) -> list[str]:
+    T_vb = lie.se3_inverse(np.asarray(truth["T_bv"]))
+    return [
+        "",
+        "[options]",
+        "# height of the base frame's origin in the Vicon model frame {v} (m, measured)",
+        f"height = {float(T_vb[2, 3])!r}",
+    ]
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    lines = [
+        'kind = "base_centre"', 'description = "simulated base_centre calibration (casadi-calib)"',
+        "", *example_data(bags, ["rotation_bags"]),
+        f'base_topic = "{common.EXAMPLE_BASE_TOPIC}"',
+        f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
+        "", "[uses]", 'yaw = "base_yaw.toml"',
+        *example_options(truth), *example_noise_and_outputs(True),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+class BaseCentreKind(Kind):
+    name = "base_centre"
+    summary = ("the centre of rotation `r_v_bv` (3.1, eq. 2); with `[uses] yaw` also the Vicon "
+               "zero pose")
+    bags = (ROTATION_BAGS,)
+    keys = {
+        "data": (
+            common.base_topic(True),
+            common.joints_topic(False, "`sensor_msgs/JointState`: windows also need still "
+                                "joints"),
+            TIME_OFFSET,
+        ),
+        "options": CENTRE_OPTIONS,
+        "noise": common.POSE_NOISE,
+        "outputs": common.VICON_NAMES,
+    }
+    uses = (Use("yaw", ("base_yaw",), "the yaw, which gives the zero pose's rotation"),)
+    provides = ("base",)
+    outputs = ("calibration.yaml", *ZERO_POSE_FILES)
+    example = Example({"rotation_bags": "base_rotation"}, ("base_yaw",), _example)
+
+    def can_provide(self, spec: ProblemSpec, role: str) -> bool:
+        # a zero pose needs the yaw as well as the centre
+        return role in self.provides and "yaw" in spec.uses
+
+    def possible_outputs(self, uses: Mapping[str, Path]) -> tuple[tuple[str, ...], str]:
+        if "yaw" not in uses:
+            return ("calibration.yaml",), " (the zero pose needs [uses] yaw)"
+        return self.outputs, ""
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        solved = Solved(spec)
+        yaw = _yaw_from(exports_of(uses["yaw"])["yaw"]) if "yaw" in uses else None
+        centre = solve_centre(spec, solved)
+        finish_base(spec, solved, centre, yaw)
+        return solved
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        return "; ".join(common.headline_centre(estimates))
+
+
+KIND = BaseCentreKind()

@@ -1,0 +1,117 @@
+"""``kind = "base_yaw"``: the base's forward direction ``theta_vb`` in its Vicon model {v}
+(note sec. 3.2, eq. 3) from straight drives."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from typing import Any, cast
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
+from casadi_calib.engine import Constraint, Result
+from casadi_calib.io import JointTopic, PoseTopic, base_drive_samples
+from casadi_calib.io.declarations import Bags, Key, Number, ProblemSpec, Text, TimeOffset
+from casadi_calib.kinds import common
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.outputs import write_calibration_yaml
+
+DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
+                 missing="the recording's bag files (relative to this file)")
+TIME_OFFSET = Key("time_offset", TimeOffset(), 0,
+                  "mocap stamps minus joint stamps (vicon_bridge latency)", "s")
+YAW_OPTIONS = (
+    Key("frame", Text(("body", "world")), "body", "frame of the drive command"),
+    Key("command_direction", Number(), 0.0,
+        "commanded direction of motion in that frame (0 = along x)", "rad"),
+)
+
+
+def solve_yaw(spec: ProblemSpec, solved: Solved) -> BaseYaw:
+    """The yaw from the problem's drive recording, into ``solved`` (result, estimate, export)."""
+    requests = {
+        "base": PoseTopic(spec.topics["base_topic"]),
+        "q": JointTopic(spec.topics["joints_topic"]),
+    }
+    s = common.read(spec, "drive_bags", requests)
+    samples = base_drive_samples(
+        s["base"], s["q"], config=common.static_config(spec), time_offset_ns=spec.time_offset
+    )
+    yaw = calibrate_base_yaw(
+        list(samples.drives),
+        frame=spec.options["frame"],
+        command_direction=spec.options["command_direction"],
+        sigma_position=spec.noise["sigma_position"],
+        sigma_rotation=spec.noise["sigma_rotation"],
+        loss=common.loss(spec),
+    )
+    solved.samples["drive"] = common.samples_info(samples)
+    solved.results["yaw"] = yaw.result
+    solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
+                                    "unit": "rad"}
+    solved.exports["yaw"] = {"theta_vb": yaw.theta_vb, "std": yaw.std}
+    return yaw
+
+
+def yaw_from(data: Mapping[str, Any]) -> BaseYaw:
+    """The yaw a base_yaw problem exported, as :func:`base_zero_pose` takes it."""
+    theta, std = float(data["theta_vb"]), float(data["std"])
+    return BaseYaw(cast(Result, None), theta, std, theta, ())
+
+
+def example_data(bags: Mapping[str, list[str]], keys: Sequence[str]) -> list[str]:
+    """The ``[data]`` lines of a simulated base example: bag keys, then its topics."""
+    lines = ["[data]"] + [f"{key} = {_paths(bags[key])}" for key in keys]
+    return lines
+
+
+def _paths(bags: list[str]) -> str:
+    return "[" + ", ".join(json.dumps(b) for b in bags) + "]"
+
+
+def example_noise_and_outputs(zero_pose: bool) -> list[str]:
+    lines = ["", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]"]
+    if zero_pose:
+        lines += ['vicon_subject = "base"', 'vicon_segment = "base"']
+    return lines
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    lines = ['kind = "base_yaw"', 'description = "simulated base_yaw calibration (casadi-calib)"',
+             "", *example_data(bags, ["drive_bags"]),
+             f'base_topic = "{common.EXAMPLE_BASE_TOPIC}"',
+             f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
+             *example_noise_and_outputs(False)]
+    return "\n".join(lines) + "\n"
+
+
+class BaseYawKind(Kind):
+    name = "base_yaw"
+    summary = "the base's forward direction `theta_vb` in its Vicon model {v} (3.2, eq. 3)"
+    bags = (DRIVE_BAGS,)
+    keys = {
+        "data": (common.base_topic(True), common.joints_topic(True), TIME_OFFSET),
+        "options": YAW_OPTIONS,
+        "noise": common.POSE_NOISE,
+    }
+    provides = ("yaw",)
+    outputs = ("calibration.yaml",)
+    outputs_note = "`calibration.yaml` (`C_vb`)"
+    example = Example({"drive_bags": "base_drive"}, (), _example)
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        solved = Solved(spec)
+        yaw = solve_yaw(spec, solved)
+        transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
+        solved.writers.append(
+            ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))
+        )
+        return solved
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        return "; ".join(common.headline_yaw(estimates))
+
+
+KIND = BaseYawKind()

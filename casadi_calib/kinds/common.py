@@ -1,0 +1,191 @@
+"""What several kinds share: key declarations, reading a recording, estimates as plain data,
+zero poses passed between problems, and pieces of the summary line."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations import ZeroPose
+from casadi_calib.engine import Loss
+from casadi_calib.io import Recording, StaticConfig
+from casadi_calib.io.declarations import (
+    REQUIRED,
+    SE3_COMPONENTS,
+    Key,
+    Number,
+    Pose,
+    ProblemSpec,
+    Text,
+)
+from casadi_calib.io.declarations import Topic as TopicType
+from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.outputs import write_vicon_zero_pose
+
+JOINT_TYPES = ("sensor_msgs/msg/JointState",)
+WRENCH_TYPES = ("geometry_msgs/msg/WrenchStamped",)
+
+POSE_TYPES_TEXT = "TransformStamped, PoseStamped, PoseWithCovarianceStamped, Odometry"
+
+
+def topic(name: str, types: tuple[str, ...], required: bool, meaning: str, doc: str = "") -> Key:
+    """A ``[data]`` topic key (``doc``: the default column when optional, e.g. when it is
+    required after all)."""
+    return Key(
+        name, TopicType(types), REQUIRED if required else None, meaning,
+        missing="the topic name", doc_default=doc or (None if required else "none"),
+    )
+
+
+def base_topic(required: bool, doc: str = "") -> Key:
+    return topic("base_topic", POSE_TYPES, required, f"the base's Vicon pose ({POSE_TYPES_TEXT})",
+                 doc)
+
+
+def joints_topic(required: bool, meaning: str = "") -> Key:
+    return topic(
+        "joints_topic", JOINT_TYPES, required,
+        meaning or "`sensor_msgs/JointState`; joints must be still in static windows",
+    )
+
+
+SIGMA_POSITION = Key("sigma_position", Number(positive=True), 5e-4,
+                     "the Vicon position noise of one sample", "m")
+SIGMA_ROTATION = Key("sigma_rotation", Number(positive=True), 1e-3,
+                     "the Vicon rotation noise of one sample", "rad")
+POSE_NOISE = (SIGMA_POSITION, SIGMA_ROTATION)
+
+VICON_NAMES = (
+    Key("vicon_subject", Text(), "base", "vicon_bridge's subject name in the zero pose files"),
+    Key("vicon_segment", Text(), "base", "vicon_bridge's segment name in the zero pose files"),
+)
+
+ACTIVE_ZERO_POSE = Key(
+    "active_zero_pose", Pose(), None,
+    "the zero pose vicon_bridge applied while recording (the zero pose written is then "
+    "`T_vb^-1 Z_0`; an arm problem using this one takes its base poses as recorded under the "
+    "same `Z_0`)", "m, quaternion", doc_default="identity",
+)
+
+
+def read(spec: ProblemSpec, key: str, requests: dict[str, Any]) -> dict[str, Any]:
+    """The requested streams of one of the problem's recordings (untyped: by request)."""
+    stamp: Any = spec.topics["stamp"]
+    with Recording(spec.bags[key]) as rec:
+        return dict(rec.read(requests, stamp=stamp))
+
+
+def static_config(spec: ProblemSpec) -> StaticConfig:
+    values: dict[str, Any] = dict(spec.static)
+    if "min_messages" in values:
+        values["min_messages"] = int(values["min_messages"])
+    return StaticConfig(**values)
+
+
+def loss(spec: ProblemSpec) -> Loss:
+    return Loss(spec.noise["loss"], spec.noise["loss_scale"])
+
+
+def samples_info(samples: Any) -> dict[str, Any]:
+    return {
+        "count": len(samples.windows),
+        "summary": samples.summary,
+        "rejected": [r.reason for r in samples.rejected],
+    }
+
+
+def finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def vector(value: np.ndarray, std: np.ndarray, unit: str, names: tuple[str, ...]) -> dict:
+    return {
+        "value": dict(zip(names, np.asarray(value, float).ravel().tolist(), strict=True)),
+        "std": dict(zip(names, [finite(s) for s in np.asarray(std).ravel()], strict=True)),
+        "unit": unit,
+    }
+
+
+def transform(T: np.ndarray, std: np.ndarray) -> dict[str, Any]:
+    return {
+        "xyz": T[:3, 3].tolist(),
+        "rpy": lie.rotation_to_rpy(T[:3, :3]).tolist(),
+        "quat_xyzw": lie.rotation_to_quat_xyzw(T[:3, :3]).tolist(),
+        "matrix": T.tolist(),
+        "std": dict(zip(SE3_COMPONENTS, [finite(s) for s in std], strict=True)),
+    }
+
+
+def pose_matrix(pose: tuple[Any, Any] | None) -> np.ndarray:
+    """A declared :class:`~casadi_calib.io.declarations.Pose` value as a 4x4 (identity: none)."""
+    if pose is None:
+        return np.eye(4)
+    xyz, quat_xyzw = pose
+    C = lie.quat_xyzw_to_rotation(np.asarray(quat_xyzw))
+    return np.asarray(lie.transform(C, np.asarray(xyz)))
+
+
+def active_zero_pose(spec: ProblemSpec) -> np.ndarray:
+    """The zero pose vicon_bridge applied while the model was recorded (identity: raw poses)."""
+    return pose_matrix(spec.options.get("active_zero_pose"))
+
+
+def zero_pose_data(zero: ZeroPose) -> dict[str, Any]:
+    return {"T": zero.T.tolist(), "covariance": zero.covariance.tolist()}
+
+
+def zero_pose_from(data: Mapping[str, Any]) -> ZeroPose:
+    return ZeroPose(np.asarray(data["T"], float), np.asarray(data["covariance"], float))
+
+
+def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
+    """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
+    names = solved.spec.output_options
+    subject, segment = names["vicon_subject"], names["vicon_segment"]
+    for name in ("zero_pose.yaml", "zero_pose.launch"):
+        solved.writers.append((name, lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    std = [finite(s) if std_known else None for s in zero.std]
+    solved.estimates["zero_pose"] = {
+        "position": zero.position.tolist(),
+        "orientation_xyzw": zero.orientation_xyzw.tolist(),
+        "std": dict(zip(SE3_COMPONENTS, std, strict=True)),
+    }
+    solved.exports["zero_pose"] = zero_pose_data(zero)
+
+
+def deg(v: float | None) -> str:
+    return "inf" if v is None else f"{57.29577951308232 * v:.4f}"
+
+
+def mm(v: float | None) -> str:
+    return "inf" if v is None else f"{1e3 * v:.2f}"
+
+
+def headline_yaw(e: Mapping[str, Any]) -> list[str]:
+    if "theta_vb" not in e:
+        return []
+    t = e["theta_vb"]
+    return [f"theta_vb {deg(t['value'])} ± {deg(t['std'])} deg"]
+
+
+def headline_centre(e: Mapping[str, Any]) -> list[str]:
+    if "r_v_bv" not in e:
+        return []
+    v, s = e["r_v_bv"]["value"], e["r_v_bv"]["std"]
+    return ["r_v_bv x,y " + ", ".join(f"{1e3 * v[c]:+.2f}" for c in "xy")
+            + " ± " + "/".join(mm(s[c]) for c in "xy") + " mm"]
+
+
+def headline_zero_pose(e: Mapping[str, Any]) -> list[str]:
+    if "zero_pose" not in e:
+        return []
+    xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e["zero_pose"]["position"])
+    return [f"zero pose xyz [{xyz}] mm"]
+
+
+EXAMPLE_BASE_TOPIC, EXAMPLE_TOOL_TOPIC = "/vicon/base/base", "/vicon/tool/tool"
+EXAMPLE_JOINTS_TOPIC, EXAMPLE_WRENCH_TOPIC = "/joint_states", "/ft_sensor/wrench"
+"""The topics of the simulated examples (``casadi-calib simulate``)."""

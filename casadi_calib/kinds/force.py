@@ -1,0 +1,130 @@
+"""``kind = "force"``: the tilt of a force sensor from a hanging known mass (note sec. 5), or
+its full mounting rotation with an optional bias and scale (several arm configurations)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.calibrations import (
+    ForceCalibration,
+    calibrate_force_orientation,
+    calibrate_force_tilt,
+)
+from casadi_calib.calibrations.force import orientation_problem, tilt_problem
+from casadi_calib.engine import Constraint, Problem
+from casadi_calib.io import JointTopic, WrenchTopic, force_samples
+from casadi_calib.io.declarations import (
+    Bags,
+    ErrorAt,
+    Flag,
+    Key,
+    Number,
+    ProblemSpec,
+    Text,
+    Vector,
+)
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_yaw import example_data
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.outputs import write_force_yaml
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    lines = [
+        'kind = "force"', 'description = "simulated force calibration (casadi-calib)"', "",
+        *example_data(bags, ["bags"]),
+        f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
+        f'wrench_topic = "{common.EXAMPLE_WRENCH_TOPIC}"',
+        "", "[options]", 'mode = "tilt"', f"mass_kg = {truth['mass_kg']!r}",
+        "", "[noise]", "sigma_force = 0.1", "", "[outputs]",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+class ForceKind(Kind):
+    name = "force"
+    summary = ("force-sensor tilt (sec. 5), or its full orientation with bias and scale")
+    bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
+                missing="the recording's bag files (relative to this file)"),)
+    keys = {
+        "data": (
+            common.topic("wrench_topic", common.WRENCH_TYPES, True,
+                         "`geometry_msgs/WrenchStamped`"),
+            common.joints_topic(False, "`sensor_msgs/JointState`: windows also need still "
+                                "joints"),
+        ),
+        "options": (
+            Key("mode", Text(("tilt", "orientation")), "tilt",
+                "the note's tilt, or the full mounting rotation (several arm configurations)"),
+            Key("mass_kg", Number(positive=True), common.REQUIRED, "the hanging mass", "kg",
+                missing="the hanging mass in kg"),
+            Key("gravity", Number(positive=True), 9.81, "gravitational acceleration", "m/s^2"),
+            Key("sensor_rpy", Vector(3), (0.0, 0.0, 0.0),
+                "nominal orientation of the sensor in the gravity-aligned base frame", "rad"),
+            Key("bias", Flag(), False, "also a force bias (`mode = \"orientation\"`)"),
+            Key("scale", Flag(), False, "also a scale of the weight (`mode = \"orientation\"`)"),
+        ),
+        "noise": (
+            Key("sigma_force", Number(positive=True), 0.1,
+                "the force noise of one sample, per axis", "N"),
+        ),
+    }
+    outputs = ("force.yaml",)
+    refused = {("data", "time_offset"): "a force problem reads one sensor: no time offset"}
+    example = Example({"bags": "force"}, (), _example)
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        o = spec.options
+        if o["mode"] == "tilt" and (o["bias"] or o["scale"]):
+            raise error("options", "bias", 'bias and scale need mode = "orientation"')
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        requests: dict[str, Any] = {"f": WrenchTopic(spec.topics["wrench_topic"])}
+        if "joints_topic" in spec.topics:
+            requests["q"] = JointTopic(spec.topics["joints_topic"])
+        s = common.read(spec, "bags", requests)
+        o = spec.options
+        samples = force_samples(
+            s["f"], o["mass_kg"], s.get("q"), config=common.static_config(spec),
+            gravity=o["gravity"],
+        )
+        C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
+        g = (0.0, 0.0, -o["gravity"])
+        options = {"gravity": g, "sigma": spec.noise["sigma_force"], "loss": common.loss(spec)}
+        cal: ForceCalibration
+        if o["mode"] == "tilt":
+            cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)
+        else:
+            cal = calibrate_force_orientation(
+                samples.f_f, C_nom, o["mass_kg"], bias=o["bias"], scale=o["scale"], **options
+            )
+        solved = Solved(spec, {"force": cal.result}, samples={
+            "force": common.samples_info(samples)})
+        solved.estimates["tilt"] = {"value": cal.tilt, "std": common.finite(cal.tilt_std),
+                                    "unit": "rad"}
+        solved.estimates["C_bf_quat_xyzw"] = cal.C_bf_quat_xyzw.tolist()
+        solved.estimates["delta_C_quat_xyzw"] = cal.delta_quat_xyzw.tolist()
+        solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
+        solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
+        return solved
+
+    def engine_problem(self, spec: ProblemSpec) -> Problem:
+        o = spec.options
+        g = (0.0, 0.0, -float(o["gravity"]))
+        sigma = float(spec.noise["sigma_force"])
+        if o["mode"] == "tilt":
+            return tilt_problem(float(o["mass_kg"]), g, sigma, common.loss(spec))
+        return orientation_problem(
+            float(o["mass_kg"]), g, sigma, bool(o["bias"]), bool(o["scale"]), common.loss(spec)
+        )
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        t = estimates["tilt"]
+        return f"tilt {common.deg(t['value'])} ± {common.deg(t['std'])} deg"
+
+
+KIND = ForceKind()

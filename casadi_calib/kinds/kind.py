@@ -1,0 +1,121 @@
+"""What a problem kind is: its keys, what it reads, how it solves, what it exports and writes.
+
+A kind is one module under :mod:`casadi_calib.kinds` holding one :class:`Kind` (``KIND``): the
+parser (:mod:`casadi_calib.io.spec`) asks it for the keys of each table and its cross-key
+checks, the dispatcher (:mod:`casadi_calib.pipeline`) asks it to solve a validated file, and
+the solve returns a :class:`Solved`: the engine's results, the estimates as JSON-ready data,
+what problems that use it take from it (``exports``), and the writers of its output files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from casadi_calib.errors import SpecError
+from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, Use
+
+if TYPE_CHECKING:
+    from casadi_calib.engine import Constraint, Problem, Result
+
+Uses = Mapping[str, "Solved | Mapping[str, Any]"]
+"""The problems a problem uses, by role: solved, or just their exports."""
+
+
+@dataclass
+class Solved:
+    """A solved problem. ``results`` are the engine's, by solve (``"yaw"``, ``"centre"``,
+    ``"arm"``, ``"force"``); ``estimates`` the quantities a user copies, as JSON-ready data;
+    ``exports`` what dependent problems use (plain data); ``samples`` per recording the
+    number of samples found and why candidates were dropped."""
+
+    spec: ProblemSpec
+    results: dict[str, Result] = field(default_factory=dict)
+    estimates: dict[str, Any] = field(default_factory=dict)
+    exports: dict[str, Any] = field(default_factory=dict)
+    samples: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    time_s: float = 0.0
+    writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
+
+    def write(self, folder: Path) -> list[str]:
+        """Write the output files the problem asks for into ``folder``; their names."""
+        names = []
+        for name, writer in self.writers:
+            if name in self.spec.outputs:
+                writer(folder / name)
+                names.append(name)
+        return names
+
+
+def exports_of(dep: Solved | Mapping[str, Any]) -> Mapping[str, Any]:
+    """What a used problem gives: its exports, whether it was solved here or in a worker."""
+    return dep.exports if isinstance(dep, Solved) else dep
+
+
+@dataclass(frozen=True)
+class Example:
+    """How ``casadi-calib simulate`` makes an example of the kind: the simulated procedures
+    whose recordings it reads (by bag key), the example problems it needs first, and the text
+    of its problem file from the recordings' relative paths, the simulator's truth and the
+    URDF to name."""
+
+    recordings: Mapping[str, str]
+    """Bag key -> simulated procedure (``casadi_calib.simulate``)."""
+    needs: tuple[str, ...]
+    problem: Callable[[Mapping[str, list[str]], Mapping[str, Any], str], str]
+
+
+class Kind:
+    """One problem kind. Subclasses fill the declarations and implement :meth:`solve`.
+
+    Declarations (read by the parser and the generated documentation):
+    ``name``; ``summary`` (what it estimates, with the note's section); ``bags`` (the bag keys
+    of ``[data]``); ``keys`` by table (``data``, ``robot``, ``options``, ``noise``,
+    ``outputs``); ``uses`` (roles of ``[uses]``); ``provides`` (roles it can fill for other
+    problems); ``outputs`` (the files it can write); ``blocks`` (parameter blocks that
+    ``[parameters.<block>]`` and ``[[constraints]]`` may name; none: the kind takes neither);
+    ``refused`` (keys it does not take, with the reason said when one is given)."""
+
+    name: str = ""
+    summary: str = ""
+    bags: tuple[Key, ...] = ()
+    keys: Mapping[str, tuple[Key, ...]] = {}
+    uses: tuple[Use, ...] = ()
+    provides: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
+    outputs_note: str = ""
+    blocks: tuple[str, ...] = ()
+    refused: Mapping[tuple[str, str], str] = {}
+    example: Example | None = None
+
+    def can_provide(self, spec: ProblemSpec, role: str) -> bool:
+        """Whether the problem ``spec`` (of this kind) can fill ``role`` for another."""
+        return role in self.provides
+
+    def possible_outputs(self, uses: Mapping[str, Path]) -> tuple[tuple[str, ...], str]:
+        """The files a problem with these ``uses`` can write, and why the others cannot."""
+        return self.outputs, ""
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        """Checks across keys, after every table was read (``error(table, key, message)``)."""
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        """Read the recordings, calibrate, and return the estimates, exports and writers."""
+        raise NotImplementedError
+
+    def engine_problem(self, spec: ProblemSpec) -> Problem:
+        """The engine problem the file solves, unsolved (``casadi-calib export``)."""
+        raise SpecError(
+            f"{spec.path}: export covers arm and force problems, not {spec.kind} (its problem "
+            "depends on the recordings and is solved quickly without compiled code)"
+        )
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        """The main estimates in one line (mm and deg) for the summary table."""
+        return ""
+
+    def table_keys(self, table: str) -> tuple[Key, ...]:
+        return tuple(self.keys.get(table, ()))
