@@ -42,10 +42,12 @@ from casadi_calib.io.declarations import (
     Offset,
     ParameterSpec,
     ProblemSpec,
+    Strings,
     Text,
     TimeOffset,
     Topic,
 )
+from casadi_calib.io.windows import StaticConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -63,19 +65,25 @@ ROOT_KEYS = (
 )
 """The top level of every file."""
 STAMP = Key("stamp", Text(("header", "receive")), "header", "which time stamps to use")
+_DEFAULTS = StaticConfig()
+
+
+def _static(name: str, unit: str, meaning: str) -> Key:
+    return Key(name, Number(positive=True), None, meaning, unit,
+               doc_default=f"`{getattr(_DEFAULTS, name):g}`")
+
+
 STATIC_KEYS = (
-    Key("joint_speed_max", Number(positive=True), None, "joints still below this", "rad/s"),
-    Key("linear_speed_max", Number(positive=True), None, "Vicon bodies still below this", "m/s"),
-    Key("angular_speed_max", Number(positive=True), None, "Vicon bodies still below this",
-        "rad/s"),
-    Key("force_rate_max", Number(positive=True), None, "forces still below this rate", "N/s"),
-    Key("span_s", Number(positive=True), None, "the span speeds are measured over", "s"),
-    Key("settle_s", Number(positive=True), None, "time left out after motion stops", "s"),
-    Key("dwell_s", Number(positive=True), None, "shortest static window", "s"),
-    Key("max_gap_s", Number(positive=True), None, "longest gap between messages in a window",
-        "s"),
-    Key("min_fill", Number(positive=True), None, "fraction of expected messages a window needs"),
-    Key("min_messages", Number(positive=True), None, "fewest messages in a window"),
+    _static("joint_speed_max", "rad/s", "joints move faster than this (rad/s or m/s per joint)"),
+    _static("linear_speed_max", "m/s", "a Vicon body moves faster than this"),
+    _static("angular_speed_max", "rad/s", "a Vicon body turns faster than this"),
+    _static("force_rate_max", "N/s", "a force changes faster than this"),
+    _static("span_s", "s", "speeds are differences over at least this time (noise averages out)"),
+    _static("settle_s", "s", "left out at the start of a still stretch (ringing after arrival)"),
+    _static("dwell_s", "s", "shortest window kept after settling"),
+    _static("max_gap_s", "s", "longest gap in a stream within a window (at least 3 periods)"),
+    _static("min_fill", "-", "fraction of a stream's expected messages a window needs"),
+    _static("min_messages", "-", "fewest messages of a stream in a window"),
 )
 """``[data.static]``: static-window detection (``casadi_calib.io.windows.StaticConfig``);
 absent keys take its defaults."""
@@ -85,7 +93,7 @@ LOSS_KEYS = (
         "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
 )
 """``[noise]`` keys of every kind, after the kind's own."""
-OUTPUT_FILES = Key("files", Text(), None, "a subset of the kind's output files",
+OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output files",
                    doc_default="all of them")
 TABLES = ("data", "robot", "options", "noise", "outputs")
 """The tables whose keys the kinds declare, in the order they are read."""

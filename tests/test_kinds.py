@@ -1,0 +1,138 @@
+"""The kinds layout: the documentation's key tables are the kinds' declarations, a new kind is
+one module and a registry entry, and nothing outside ``casadi_calib/kinds`` names a kind."""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from casadi_calib import kinds
+from casadi_calib.batch import run_batch
+from casadi_calib.engine import Constraint, Noise, Problem, Residual, VectorBlock
+from casadi_calib.io.declarations import REQUIRED, Key, Number, ProblemSpec, Vector
+from casadi_calib.io.spec import load_problem
+from casadi_calib.kinds import KINDS
+from casadi_calib.kinds.docs import render
+from casadi_calib.kinds.kind import Kind, Solved, Uses
+from casadi_calib.outputs import atomic_write
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "casadi_calib"
+
+
+def test_the_documented_key_tables_are_the_declarations() -> None:
+    """docs/problem-files.md's generated parts equal what the kinds declare now (renew them
+    with ``python -m casadi_calib.kinds.docs docs/problem-files.md``)."""
+    doc = (ROOT / "docs" / "problem-files.md").read_text(encoding="utf-8")
+    assert render(doc) == doc
+    for kind in KINDS.values():
+        for keys in (kind.bags, *kind.keys.values()):
+            for key in keys:
+                assert f"| `{key.name}` |" in doc and key.meaning in doc, (kind.name, key.name)
+
+
+class MeanKind(Kind):
+    """A kind written the way CONTRIBUTING.md says: the mean of measured numbers, weighted by
+    their sigma, as an engine problem (no recordings: the numbers are in the file)."""
+
+    name = "mean"
+    summary = "the mean of measured values"
+    keys = {  # noqa: RUF012  (declarations, never mutated)
+        "options": (Key("values", Vector(3), REQUIRED, "three measurements", "m"),),
+        "noise": (Key("sigma", Number(positive=True), 0.01, "noise of one measurement", "m"),),
+    }
+    outputs = ("mean.txt",)
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        fit = Residual("m", ("mu",), 1, 1, lambda v, d: v["mu"] - d,
+                       Noise(sigma=[spec.noise["sigma"]]))
+        problem = Problem([VectorBlock("mu", [0.0], names=["mu"])], [fit])
+        result = problem.solve({"m": np.asarray(spec.options["values"]).reshape(-1, 1)})
+        mu = float(result["mu"].value[0])
+        solved = Solved(spec, {"mean": result}, {"mu": {"value": mu, "unit": "m"}})
+        solved.writers.append(("mean.txt", lambda p: atomic_write(p, f"{mu!r}\n")))
+        return solved
+
+    def headline(self, estimates: Mapping[str, Any]) -> str:
+        return f"mu {1e3 * estimates['mu']['value']:+.2f} mm"
+
+
+def test_a_new_kind_is_one_module_and_a_registry_entry(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Registered, the kind is parsed (its keys checked with file and line), solved by the
+    batch and written, with no change anywhere else."""
+    monkeypatch.setitem(kinds.KINDS, "mean", MeanKind())
+    path = tmp_path / "m.toml"
+    path.write_text('kind = "mean"\n[options]\nvalues = [0.1, 0.2, 0.3]\n[noise]\nsigma = 0.01\n')
+    spec = load_problem(path)
+    assert spec.options == {"values": (0.1, 0.2, 0.3)} and spec.outputs == ("mean.txt",)
+    (outcome,) = run_batch([path], tmp_path / "results")
+    assert outcome.status == "ok", outcome.error
+    assert float((tmp_path / "results" / "m" / "mean.txt").read_text()) == pytest.approx(0.2)
+    assert outcome.headline == "mu +200.00 mm"
+    bad = tmp_path / "b.toml"
+    bad.write_text('kind = "mean"\n[options]\nvalues = [0.1, 0.2]\n')
+    (outcome,) = run_batch([bad], tmp_path / "results")
+    assert outcome.status == "failed"
+    assert f"{bad}:3: options.values: expected a list of 3 numbers" in outcome.error
+
+
+def _kind_comparisons(path: Path) -> list[str]:
+    names = set(KINDS)
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Compare):
+            for operand in [node.left, *node.comparators]:
+                consts = operand.elts if isinstance(operand, (ast.Tuple, ast.List, ast.Set)) else [
+                    operand]
+                for c in consts:
+                    if isinstance(c, ast.Constant) and c.value in names:
+                        found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {c.value!r}")
+    return found
+
+
+def test_no_kind_name_is_compared_outside_the_kinds() -> None:
+    """Kinds are named in casadi_calib/kinds only. The simulator is left out: its procedures
+    are motions of the robot (``arm``, ``force``, ...), named like the kinds that use them."""
+    modules = [p for p in PACKAGE.rglob("*.py")
+               if not p.is_relative_to(PACKAGE / "kinds")
+               and not p.is_relative_to(PACKAGE / "simulate")]
+    assert modules
+    assert [hit for p in modules for hit in _kind_comparisons(p)] == []
+
+
+def test_the_engine_imports_nothing_of_the_application() -> None:
+    """engine/ imports the maths (lie) and the error root only, and no module of it imports
+    another that imports it back at run time."""
+    allowed = {"casadi_calib.lie", "casadi_calib.errors"}
+    graph: dict[str, set[str]] = {}
+    for path in (PACKAGE / "engine").glob("*.py"):
+        module = f"casadi_calib.engine.{path.stem}"
+        graph[module] = set()
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                node.body = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(
+                "casadi_calib"
+            ):
+                target = node.module
+                if target == "casadi_calib":
+                    target = "casadi_calib." + node.names[0].name
+                if not target.startswith("casadi_calib.engine"):
+                    assert target in allowed, f"{module} imports {target}"
+                elif target != "casadi_calib.engine":
+                    graph[module].add(target)
+
+    def reaches(a: str, b: str, seen: set[str]) -> bool:
+        return any(n == b or (n not in seen and reaches(n, b, seen | {n})) for n in graph[a])
+
+    cycles = [m for m in graph if m != "casadi_calib.engine.__init__" and reaches(m, m, set())]
+    assert cycles == []
