@@ -11,10 +11,11 @@ from hypothesis import strategies as st
 
 from casadi_calib import lie
 from casadi_calib.errors import CalibError, InputError
+from casadi_calib.lie import expressions
 
 EDGE_ANGLES = [0.0, 1e-12, 1e-8, 1e-6, 1e-4, np.pi - 1e-3, np.pi - 1e-9, np.pi]
-SMALL_SWITCH = float(np.sqrt(lie._SMALL_ANGLE_SQ))
-PI_SWITCH = float(np.arccos(lie._NEAR_PI_COS))
+SMALL_SWITCH = float(np.sqrt(expressions.SMALL_ANGLE_SQ))
+PI_SWITCH = float(np.arccos(expressions.NEAR_PI_COS))
 # Angles on either side of every switch between branches, and at 0.
 BRANCH_ANGLES = [
     0.0,

@@ -1,0 +1,191 @@
+"""Numeric inputs of :mod:`casadi_calib.lie`: shape and value checks (finite, unit quaternions,
+orthonormal rotations, homogeneous transforms), and evaluation through cached SX Functions,
+mapped over a leading batch dimension for numpy arrays."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib.errors import InputError
+from casadi_calib.lie import expressions as ex
+
+UNIT_TOLERANCE = 1e-6
+"""Accepted deviation of a numeric quaternion's norm from 1, and of ``C^T C`` from ``I``.
+
+Inputs within it are normalised (quaternions) or used as they are (rotations); beyond it the
+conversion raises :class:`~casadi_calib.errors.InputError`."""
+
+_Symbolic = (ca.SX, ca.MX)
+
+
+def is_symbolic(*args: Any) -> bool:
+    return any(isinstance(a, _Symbolic) for a in args)
+
+
+def is_dm(*args: Any) -> bool:
+    return any(isinstance(a, ca.DM) for a in args)
+
+
+
+@cache
+def _numeric_function(name: str) -> ca.Function:
+    """An SX Function of one of the private implementations, built once on first use."""
+    impl, shapes, _ = _SIGNATURES[name]
+    args = [ca.SX.sym(f"x{i}", *shape) for i, shape in enumerate(shapes)]
+    return ca.Function(name, args, [impl(*args)])
+
+
+def _as_shape(name: str, value: Any, shape: tuple[int, int]) -> Any:
+    rows, cols = value.shape if hasattr(value, "shape") and len(value.shape) == 2 else (-1, -1)
+    if (rows, cols) != shape and not (cols == shape[0] and rows == 1 and shape[1] == 1):
+        raise InputError(f"{name}: expected a {shape[0]}x{shape[1]} input, got {rows}x{cols}")
+    return value.T if (rows, cols) != shape else value
+
+
+def dispatch(name: str, *args: Any) -> Any:
+    """Symbolic inputs go through the implementation, numeric ones through a cached Function."""
+    impl, shapes, check = _SIGNATURES[name]
+    if is_symbolic(*args):
+        return impl(*(_as_shape(name, a, s) for a, s in zip(args, shapes, strict=True)))
+    if is_dm(*args):
+        dms = [_as_shape(name, ca.DM(a), s) for a, s in zip(args, shapes, strict=True)]
+        numeric = [np.asarray(d, dtype=float) for d in dms]
+        check_finite(name, numeric)
+        if check is not None:
+            check(name, *numeric)
+        return _numeric_function(name)(*dms)
+    return _call_numpy(name, args)
+
+
+def _numpy_core_shape(shape: tuple[int, int]) -> tuple[int, ...]:
+    return (shape[0],) if shape[1] == 1 else shape
+
+
+def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
+    """Evaluate on numpy arrays; a leading batch dimension is mapped in one Function call."""
+    _, shapes, check = _SIGNATURES[name]
+    arrays = [np.asarray(a, dtype=float) for a in args]
+    batch: tuple[int, ...] | None = None
+    flat: list[np.ndarray] = []
+    for a, shape in zip(arrays, shapes, strict=True):
+        core = _numpy_core_shape(shape)
+        if a.shape == (shape[0], 1) and shape[1] == 1:
+            a = a[:, 0]
+        if a.ndim < len(core) or a.shape[a.ndim - len(core) :] != core or a.ndim > len(core) + 1:
+            raise InputError(
+                f"{name}: expected an array of shape {core} or (N, *{core}), got {a.shape}"
+            )
+        this_batch = a.shape[: a.ndim - len(core)]
+        if batch is not None and this_batch != batch:
+            raise InputError(f"{name}: inputs have different batch shapes {batch} and {this_batch}")
+        batch = this_batch
+        flat.append(a.reshape((-1, *core)))
+    check_finite(name, flat)
+    if check is not None:
+        check(name, *flat)
+    n = int(flat[0].shape[0])
+    function = _numeric_function(name)
+    stacked = [_stack(a) for a in flat]
+    out = np.asarray(function.map(n)(*stacked) if n > 1 else function(*stacked))
+    out_shape = function.size_out(0)
+    result = _unstack(out, n, out_shape)
+    return result if batch else result[0]
+
+
+def _stack(a: np.ndarray) -> np.ndarray:
+    """(N, r, c) -> (r, N c) as horzcat, (N, r) -> (r, N)."""
+    if a.ndim == 2:
+        return a.T
+    n, r, c = a.shape
+    return a.transpose(1, 0, 2).reshape(r, n * c)
+
+
+def _unstack(out: np.ndarray, n: int, shape: tuple[int, int]) -> np.ndarray:
+    r, c = shape
+    if c == 1:
+        return out.reshape(r, n).T.copy()
+    return out.reshape(r, n, c).transpose(1, 0, 2).copy()
+
+
+def check_finite(name: str, arrays: Sequence[np.ndarray]) -> None:
+    for a in arrays:
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"{name}: input contains non-finite values (nan or inf)")
+
+
+def check_quaternions(name: str, q: np.ndarray) -> None:
+    norms = np.linalg.norm(q.reshape(-1, 4), axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1) > UNIT_TOLERANCE)
+    if bad.size:
+        i = int(bad[0])
+        what = "zero" if norms[i] == 0 else "non-unit"
+        raise InputError(
+            f"{name}: {what} quaternion (x, y, z, w) at index {i}: norm {norms[i]:.9g} differs "
+            f"from 1 by more than {UNIT_TOLERANCE:g}"
+        )
+
+
+def check_rotations(name: str, C: np.ndarray) -> None:
+    C = C.reshape(-1, 3, 3)
+    # Columns a, b, c: max |C^T C - I| from their six dot products, det = a . (b x c); four
+    # times faster than a batched Gram matrix and np.linalg.det.
+    a, b, c = (np.ascontiguousarray(C[:, :, k]) for k in range(3))
+
+    def dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.einsum("ni,ni->n", u, v)
+
+    err = np.abs(dot(a, a) - 1)
+    for e in (dot(b, b) - 1, dot(c, c) - 1, dot(a, b), dot(a, c), dot(b, c)):
+        np.maximum(err, np.abs(e), out=err)
+    cross = np.column_stack(
+        [
+            b[:, 1] * c[:, 2] - b[:, 2] * c[:, 1],
+            b[:, 2] * c[:, 0] - b[:, 0] * c[:, 2],
+            b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0],
+        ]
+    )
+    det = dot(a, cross)
+    bad = np.flatnonzero((err > UNIT_TOLERANCE) | (det <= 0))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(
+            f"{name}: matrix at index {i} is not a rotation (max |C^T C - I| = {err[i]:.3g}, "
+            f"det = {det[i]:.6g}; tolerance {UNIT_TOLERANCE:g})"
+        )
+
+
+def check_transforms(name: str, *Ts: np.ndarray) -> None:
+    for T in Ts:
+        T = T.reshape(-1, 4, 4)
+        bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+        bad = np.flatnonzero(bottom > UNIT_TOLERANCE)
+        if bad.size:
+            raise InputError(
+                f"{name}: matrix at index {int(bad[0])} is not homogeneous "
+                f"(bottom row {T[int(bad[0]), 3, :].tolist()} instead of [0, 0, 0, 1])"
+            )
+        check_rotations(name, T[:, :3, :3])
+
+
+_Check = Callable[..., None] | None
+_SIGNATURES: dict[str, tuple[Callable[..., Any], tuple[tuple[int, int], ...], _Check]] = {
+    "so3_hat": (ex.so3_hat, ((3, 1),), None),
+    "so3_vee": (ex.so3_vee, ((3, 3),), None),
+    "so3_exp": (ex.so3_exp, ((3, 1),), None),
+    "so3_log": (ex.so3_log, ((3, 3),), check_rotations),
+    "se3_exp": (ex.se3_exp, ((6, 1),), None),
+    "se3_log": (ex.se3_log, ((4, 4),), check_transforms),
+    "se3_inverse": (ex.se3_inverse, ((4, 4),), check_transforms),
+    "pose_error": (ex.pose_error, ((4, 4), (4, 4)), check_transforms),
+    "se3_left_jacobian_inverse": (ex.se3_left_jacobian_inverse, ((6, 1),), None),
+    "se3_adjoint": (ex.se3_adjoint, ((4, 4),), check_transforms),
+    "quat_xyzw_to_rotation": (ex.quat_xyzw_to_rotation, ((4, 1),), check_quaternions),
+    "rotation_to_quat_xyzw": (ex.rotation_to_quat_xyzw, ((3, 3),), check_rotations),
+    "rpy_to_rotation": (ex.rpy_to_rotation, ((3, 1),), None),
+    "rotation_to_rpy": (ex.rotation_to_rpy, ((3, 3),), check_rotations),
+}
