@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
+from casadi_calib.io.tables import Table
+
 SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 """Components of an SE(3) block's perturbation ``xi = [v; w]`` (m, rad)."""
 CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -30,24 +32,6 @@ class _Required:
 
 REQUIRED: Any = _Required()
 """The default of a key that must be given."""
-
-
-class Table(Protocol):
-    """The typed access to one table of a problem file that key types read through
-    (implemented by the parser; errors name the file, line and key)."""
-
-    name: str
-
-    def fail(self, key: str, message: str) -> Exception: ...
-    def has(self, key: str) -> bool: ...
-    def get(self, key: str, kind: type | tuple[type, ...], default: Any, what: str) -> Any: ...
-    def number(self, key: str, default: float, positive: bool = False) -> float: ...
-    def string(self, key: str, default: str | None, choices: tuple[str, ...] = ()) -> Any: ...
-    def strings(self, key: str, default: tuple[str, ...] = ()) -> tuple[str, ...]: ...
-    def vector(self, key: str, size: int) -> tuple[float, ...] | None: ...
-    def table(self, key: str) -> Table: ...
-    def finish(self, allowed_elsewhere: tuple[str, ...] = ()) -> None: ...
-    def resolve(self, key: str, value: str, directory: bool = True) -> Path: ...
 
 
 class KeyType(Protocol):

@@ -1,6 +1,6 @@
 """Problem files: one calibration as a TOML file you can version, check and re-run.
 
-    kind = "arm"                       # base_yaw | base_centre | base | arm | force
+    kind = "arm"                       # see casadi_calib.kinds for every kind
     [data]
     bags = ["recordings/arm.bag"]      # relative to this file
     joints_topic = "/joint_states"
@@ -16,8 +16,12 @@
     target = "T_ba.z"
     equals = 0.72
 
-The full format is in ``docs/problem-files.md``. :func:`load_problem` validates every key before
-any recording is read: an unknown key, a wrong type, a missing bag, URDF, frame or joint, a
+The parser reads the tables every file has (the top level, ``[data]``'s bags, ``stamp`` and
+``[data.static]``, ``[uses]``, ``[parameters.<block>]``, ``[[constraints]]``, the loss of
+``[noise]``, ``[outputs] files``) and asks the file's kind (:mod:`casadi_calib.kinds`) for the
+keys of each table and for its checks across keys. The full format is in
+``docs/problem-files.md``, whose key tables are generated from the same declarations.
+:func:`load_problem` validates every key before any recording is read: an unknown key, a wrong type, a missing bag, URDF, frame or joint, a
 dependency of the wrong kind or a cycle is one :class:`~casadi_calib.errors.SpecError` naming
 the file, the key, its line where it can be found, and what was expected.
 """
@@ -47,6 +51,7 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Topic,
 )
+from casadi_calib.io.tables import File, Table, describe, find_line
 from casadi_calib.io.windows import StaticConfig
 
 if sys.version_info >= (3, 11):
@@ -99,142 +104,6 @@ TABLES = ("data", "robot", "options", "noise", "outputs")
 """The tables whose keys the kinds declare, in the order they are read."""
 
 
-def find_line(text: str, table: str, key: str, entry: int = 0) -> int | None:
-    """Line (1-based) of ``key = ...`` inside ``[table]`` (``""``: the top level), if found;
-    ``entry`` picks the entry of an array of tables ``[[table]]``; ``key=""`` the header."""
-    current, seen = "", 0 if table == "" else -1
-    pattern = re.compile(rf"^\s*(\"?){re.escape(key)}\1\s*=")
-    header = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
-    for number, line in enumerate(text.splitlines(), 1):
-        m = header.match(line)
-        if m:
-            current = m.group(1).replace('"', "").replace(" ", "")
-            seen += current == table
-            if not key and current == table and seen == entry:
-                return number
-            continue
-        if key and current == table and seen == entry and pattern.match(line):
-            return number
-    return None
-
-
-class _Table:
-    """One table of the file: typed access to its keys, and unknown keys reported at the end."""
-
-    def __init__(self, file: _File, name: str, data: Mapping[str, Any], entry: int = 0) -> None:
-        self.file, self.name, self.data, self.entry = file, name, dict(data), entry
-        self.seen: set[str] = set()
-
-    def fail(self, key: str, message: str) -> SpecError:
-        return self.file.error(self.name, key, message, self.entry)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def get(self, key: str, kind: type | tuple[type, ...], default: Any, what: str) -> Any:
-        self.seen.add(key)
-        if key not in self.data:
-            return default
-        value = self.data[key]
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        ok = isinstance(value, kinds) and not (isinstance(value, bool) and bool not in kinds)
-        if not ok:
-            raise self.fail(key, f"expected {what}, got {_describe(value)}")
-        if isinstance(value, float) and not math.isfinite(value):
-            raise self.fail(key, f"expected {what}, got {value}")
-        return float(value) if kinds == (int, float) else value
-
-    def number(self, key: str, default: float, positive: bool = False) -> float:
-        value = float(self.get(key, (int, float), default, "a number"))
-        if positive and not value > 0:
-            raise self.fail(key, f"expected a positive number, got {value}")
-        return value
-
-    def string(self, key: str, default: str | None, choices: tuple[str, ...] = ()) -> Any:
-        value = self.get(key, str, default, "a string")
-        if choices and value is not None and value not in choices:
-            raise self.fail(key, f"expected one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def strings(self, key: str, default: tuple[str, ...] = ()) -> tuple[str, ...]:
-        value = self.get(key, list, None, "a list of strings")
-        if value is None:
-            return default
-        if not all(isinstance(v, str) for v in value):
-            raise self.fail(key, f"expected a list of strings, got {_describe(value)}")
-        return tuple(value)
-
-    def vector(self, key: str, size: int) -> tuple[float, ...] | None:
-        value = self.get(key, list, None, f"a list of {size} numbers")
-        if value is None:
-            return None
-        if len(value) != size or not all(_is_number(v) for v in value):
-            raise self.fail(key, f"expected a list of {size} numbers, got {_describe(value)}")
-        return tuple(float(v) for v in value)
-
-    def components(self, key: str, allowed: tuple[str, ...], positive: bool = False) -> dict:
-        value = self.get(key, dict, {}, "a table of component = number")
-        out = {}
-        for name, v in value.items():
-            if name not in allowed:
-                raise self.fail(key, f"unknown component {name!r}; expected {', '.join(allowed)}")
-            if not _is_number(v) or (positive and not v > 0):
-                raise self.fail(
-                    f"{key}.{name}", f"expected a {'positive ' if positive else ''}number, "
-                    f"got {_describe(v)}"
-                )
-            out[name] = float(v)
-        return out
-
-    def table(self, key: str) -> _Table:
-        value = self.get(key, dict, {}, "a table")
-        return _Table(self.file, f"{self.name}.{key}" if self.name else key, value)
-
-    def resolve(self, key: str, value: str, directory: bool = True) -> Path:
-        return self.file.resolve(self, key, value, directory)
-
-    def finish(self, allowed_elsewhere: tuple[str, ...] = ()) -> None:
-        for key in self.data:
-            if key not in self.seen:
-                known = sorted(self.seen | set(allowed_elsewhere))
-                hint = f"; known keys: {', '.join(known)}" if known else ""
-                raise self.fail(key, f"unknown key{hint}")
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _describe(value: Any) -> str:
-    kind = {bool: "boolean", int: "integer", float: "number", str: "string", list: "list",
-            dict: "table"}.get(type(value), type(value).__name__)
-    return f"{kind} {value!r}" if not isinstance(value, dict) else kind
-
-
-class _File:
-    def __init__(self, path: Path, text: str) -> None:
-        self.path, self.text = path, text
-
-    def error(self, table: str, key: str, message: str, entry: int = 0) -> SpecError:
-        top = key.split(".")[0]
-        line = find_line(self.text, table, top, entry)
-        if line is None and table:
-            line = find_line(self.text, table, "", entry)
-        where = f"{self.path}:{line}" if line else str(self.path)
-        full = f"{table}.{key}" if table else key
-        return SpecError(f"{where}: {full}: {message}", path=self.path, key=full, line=line)
-
-    def resolve(self, table: _Table, key: str, value: str, directory: bool = True) -> Path:
-        path = Path(value).expanduser()
-        path = path if path.is_absolute() else (self.path.parent / path)
-        path = Path(str(path.resolve()))
-        if not path.exists():
-            raise table.fail(key, f"{value!r}: no such file ({path})")
-        if not directory and path.is_dir():
-            raise table.fail(key, f"{value!r} is a directory, expected a file")
-        return path
-
-
 def _kinds() -> Mapping[str, Any]:
     # The kinds import this package's declarations, not this parser: no cycle at import time.
     from casadi_calib.kinds import KINDS
@@ -242,11 +111,11 @@ def _kinds() -> Mapping[str, Any]:
     return KINDS
 
 
-def _refuse(kind: Any, table: _Table, key: str, default: str) -> SpecError:
+def _refuse(kind: Any, table: Table, key: str, default: str) -> SpecError:
     return table.fail(key, kind.refused.get((table.name, key), default))
 
 
-def _declared(kind: Any, table: _Table, keys: tuple[Key, ...]) -> dict[str, Any]:
+def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
     """The kind's keys of ``table``, read in the order declared; unknown keys are refused."""
     values = {key.name: key.read(table) for key in keys}
     for key in table.data:
@@ -256,7 +125,7 @@ def _declared(kind: Any, table: _Table, keys: tuple[Key, ...]) -> dict[str, Any]
     return values
 
 
-def _data(file: _File, root: _Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
+def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
     if not kind.bags:
         if root.has("data"):
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
@@ -287,7 +156,7 @@ def _data(file: _File, root: _Table, kind: Any) -> tuple[dict, dict, Offset, dic
     return bags, topics, offset, static
 
 
-def _robot(root: _Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
+def _robot(root: Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
     keys = kind.table_keys("robot")
     if not keys:
         if root.has("robot"):
@@ -298,7 +167,7 @@ def _robot(root: _Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
     return urdf, values
 
 
-def _parameters(root: _Table, kind: Any) -> dict[str, ParameterSpec]:
+def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
     table = root.table("parameters")
     if not kind.blocks:
         for key in table.data:
@@ -328,15 +197,15 @@ def _parameters(root: _Table, kind: Any) -> dict[str, ParameterSpec]:
     return out
 
 
-def _constraints(file: _File, root: _Table, kind: Any) -> tuple[ConstraintSpec, ...]:
+def _constraints(file: File, root: Table, kind: Any) -> tuple[ConstraintSpec, ...]:
     raw = root.get("constraints", list, [], "an array of tables [[constraints]]")
     if raw and not kind.blocks:
         raise root.fail("constraints", f"a {kind.name} problem takes no constraints")
     out = []
     for k, entry in enumerate(raw):
         if not isinstance(entry, dict):
-            raise root.fail("constraints", f"entry {k}: expected a table, got {_describe(entry)}")
-        t = _Table(file, "constraints", entry, k)
+            raise root.fail("constraints", f"entry {k}: expected a table, got {describe(entry)}")
+        t = Table(file, "constraints", entry, k)
         target = t.string("target", None)
         if target is None:
             raise t.fail("target", f"entry {k}: missing, e.g. target = \"{kind.blocks[0]}.z\"")
@@ -361,7 +230,7 @@ def _constraints(file: _File, root: _Table, kind: Any) -> tuple[ConstraintSpec, 
     return tuple(out)
 
 
-def _noise(root: _Table, kind: Any) -> dict[str, Any]:
+def _noise(root: Table, kind: Any) -> dict[str, Any]:
     t = root.table("noise")
     noise = {key.name: key.read(t) for key in kind.table_keys("noise") + LOSS_KEYS}
     if noise["loss_scale"] is None:
@@ -370,7 +239,7 @@ def _noise(root: _Table, kind: Any) -> dict[str, Any]:
     return noise
 
 
-def _outputs(root: _Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, ...], dict]:
+def _outputs(root: Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, ...], dict]:
     t = root.table("outputs")
     possible, why = kind.possible_outputs(uses)
     files = t.strings("files", possible)
@@ -383,7 +252,7 @@ def _outputs(root: _Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str,
     return files, options
 
 
-def _uses(file: _File, root: _Table, kind: Any) -> dict[str, Path]:
+def _uses(file: File, root: Table, kind: Any) -> dict[str, Path]:
     t = root.table("uses")
     allowed = [u.role for u in kind.uses]
     out = {}
@@ -399,12 +268,12 @@ def _uses(file: _File, root: _Table, kind: Any) -> dict[str, Path]:
 
 def parse_problem(path: Path, text: str) -> ProblemSpec:
     """Validate the text of one problem file (dependencies are checked by :func:`load_problem`)."""
-    file = _File(path, text)
+    file = File(path, text)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SpecError(f"{path}: not valid TOML: {err}", path=path) from err
-    root = _Table(file, "", raw)
+    root = Table(file, "", raw)
     kinds = _kinds()
     name = root.string("kind", None, tuple(kinds))
     if name is None:
