@@ -258,3 +258,36 @@ def test_zero_pose_needs_exactly_one_source(tmp_path: Path, bag: Path) -> None:
         load_problem(write(tmp_path, ZERO + '[data]\nbags = ["rec.bag"]\n', "d.toml"))
     uses = 'kind = "zero_pose"\n[uses]\nbase = "base.toml"\n'
     assert load_problem(write(tmp_path, uses, "u.toml")).uses
+
+
+@pytest.mark.parametrize(
+    ("base", "table", "line", "expected"),
+    [
+        (ARM, "[data]\ntime_offset = 1e300", "data.time_offset", "in [-600, 600], got 1e+300"),
+        (ARM, "[data]\ntime_offset = 1e12", "data.time_offset", "in [-600, 600], got 1e+12"),
+        (ARM, "[data.static]\ndwell_s = 1e300", "data.static.dwell_s", "in [0.05, 3600]"),
+        (ARM, "[data.static]\nspan_s = 1e-300", "data.static.span_s", "in [0.001, 60]"),
+        (ARM, "[noise]\nsigma_position = 1e-300", "noise.sigma_position", "in [1e-07, 1]"),
+        (FORCE, "[noise]\nsigma_force = 1e300", "noise.sigma_force", "in [1e-06, 10000]"),
+        (FORCE.replace("mass_kg = 2.0", "mass_kg = 1e9"), "", "options.mass_kg",
+         "in (0, 10000]"),
+        (ARM, "[parameters.T_ba]\nxyz = [0, 0, 1e5]", "parameters.T_ba.xyz", "in [-100, 100]"),
+        (ARM, "[parameters.T_et]\nprior_sigma = { x = 1e9 }", "parameters.T_et.prior_sigma.x",
+         "in (0, 100]"),
+        (ARM, '[[constraints]]\ntarget = "T_ba.z"\nequals = 1e20', "constraints.equals",
+         "in [-100, 100]"),
+    ],
+)
+def test_numbers_outside_their_documented_range_are_named(
+    tmp_path: Path, bag: Path, base: str, table: str, line: str, expected: str
+) -> None:
+    """Issue 16: numbers that reached the solver as overflows or nonsense scales are refused
+    with the file, line and key (the range is the one the generated docs show)."""
+    header, _, body = table.partition("\n")
+    text = base.replace("[data]\n", "[data]\n" + body + "\n") if header == "[data]" else (
+        base + table + "\n"
+    )
+    path = write(tmp_path, text)
+    message = error(path)
+    assert message.startswith(f"{path}:") and f": {line}: expected " in message, message
+    assert expected in message, message

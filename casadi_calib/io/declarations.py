@@ -15,7 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
-from casadi_calib.io.tables import Table
+from casadi_calib.io.tables import ANY, POSITIVE, Range, Table
+
+DISTANCE = Range(-100.0, 100.0)
+"""Positions and lengths in a problem file (m): a lab is smaller than this."""
+ANGLE = Range(-7.0, 7.0)
+"""Angles in a problem file (rad): a turn and a bit either way."""
+TIME_OFFSET = Range(-600.0, 600.0)
+"""A clock offset between mocap and joints (s): ten minutes either way."""
 
 SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 """Components of an SE(3) block's perturbation ``xi = [v; w]`` (m, rad)."""
@@ -70,19 +77,24 @@ class Topic:
 
 @dataclass(frozen=True)
 class Number:
-    """A finite number (``positive``: > 0)."""
+    """A number in its documented range ``within`` (``positive`` alone: in (0, 1e6])."""
 
     positive: bool = False
+    within: Range | None = None
+
+    @property
+    def range(self) -> Range:
+        return self.within or (POSITIVE if self.positive else ANY)
 
     @property
     def text(self) -> str:
-        return "number > 0" if self.positive else "number"
+        return f"number in {self.range.text}"
 
     def read(self, table: Table, name: str, default: Any) -> Any:
         if not table.has(name):
             table.get(name, (int, float), None, "a number")
             return default
-        return table.number(name, 0.0, positive=self.positive)
+        return table.number(name, 0.0, positive=self.positive, within=self.range)
 
 
 @dataclass(frozen=True)
@@ -104,13 +116,14 @@ class Strings:
 @dataclass(frozen=True)
 class Vector:
     size: int
+    within: Range = ANY
 
     @property
     def text(self) -> str:
-        return f"{self.size} numbers"
+        return f"{self.size} numbers in {self.within.text}"
 
     def read(self, table: Table, name: str, default: Any) -> Any:
-        value = table.vector(name, self.size)
+        value = table.vector(name, self.size, self.within)
         return default if value is None else value
 
 
@@ -126,8 +139,8 @@ class Pose:
         if not t.has("xyz") and not t.has("quat_xyzw"):
             t.finish()
             return default
-        xyz = t.vector("xyz", 3) or (0.0, 0.0, 0.0)
-        quat = t.vector("quat_xyzw", 4) or (0.0, 0.0, 0.0, 1.0)
+        xyz = t.vector("xyz", 3, DISTANCE) or (0.0, 0.0, 0.0)
+        quat = t.vector("quat_xyzw", 4, Range(-2.0, 2.0)) or (0.0, 0.0, 0.0, 1.0)
         t.finish()
         norm = math.sqrt(sum(v * v for v in quat))
         if abs(norm - 1.0) > 1e-3:
@@ -156,7 +169,7 @@ class Bags:
 class TimeOffset:
     """``"estimate"`` or a number of seconds, read as integer nanoseconds."""
 
-    text: str = '`"estimate"` or s'
+    text: str = f'`"estimate"` or s in {TIME_OFFSET.text}'
 
     def read(self, table: Table, name: str, default: Any) -> Any:
         raw = table.get(name, (str, int, float), default, '"estimate" or a number of seconds')
@@ -164,6 +177,7 @@ class TimeOffset:
             if raw != "estimate":
                 raise table.fail(name, f'expected "estimate" or seconds, got {raw!r}')
             return raw
+        table.check_range(name, float(raw), TIME_OFFSET)
         return round(float(raw) * 1e9)
 
 

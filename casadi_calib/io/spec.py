@@ -21,9 +21,10 @@ The parser reads the tables every file has (the top level, ``[data]``'s bags, ``
 ``[noise]``, ``[outputs] files``) and asks the file's kind (:mod:`casadi_calib.kinds`) for the
 keys of each table and for its checks across keys. The full format is in
 ``docs/problem-files.md``, whose key tables are generated from the same declarations.
-:func:`load_problem` validates every key before any recording is read: an unknown key, a wrong type, a missing bag, URDF, frame or joint, a
-dependency of the wrong kind or a cycle is one :class:`~casadi_calib.errors.SpecError` naming
-the file, the key, its line where it can be found, and what was expected.
+:func:`load_problem` validates every key before any recording is read: an unknown key, a wrong
+type, a number outside its documented range, a missing bag, URDF, frame or joint, a dependency
+of the wrong kind or a cycle is one :class:`~casadi_calib.errors.SpecError` naming the file,
+the key, its line where it can be found, and what was expected.
 """
 
 from __future__ import annotations
@@ -37,7 +38,9 @@ from typing import Any
 
 from casadi_calib.errors import SpecError
 from casadi_calib.io.declarations import (
+    ANGLE,
     CONSTRAINT_COMPONENTS,
+    DISTANCE,
     SE3_COMPONENTS,
     ConstraintSpec,
     Key,
@@ -51,7 +54,7 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Topic,
 )
-from casadi_calib.io.tables import File, Table, describe, find_line
+from casadi_calib.io.tables import File, Range, Table, describe, find_line
 from casadi_calib.io.windows import StaticConfig
 
 if sys.version_info >= (3, 11):
@@ -73,33 +76,39 @@ STAMP = Key("stamp", Text(("header", "receive")), "header", "which time stamps t
 _DEFAULTS = StaticConfig()
 
 
-def _static(name: str, unit: str, meaning: str) -> Key:
-    return Key(name, Number(positive=True), None, meaning, unit,
+def _static(name: str, unit: str, meaning: str, low: float, high: float) -> Key:
+    within = Range(low, high, open_low=low == 0.0)
+    return Key(name, Number(positive=True, within=within), None, meaning, unit,
                doc_default=f"`{getattr(_DEFAULTS, name):g}`")
 
 
 STATIC_KEYS = (
-    _static("joint_speed_max", "rad/s", "joints move faster than this (rad/s or m/s per joint)"),
-    _static("linear_speed_max", "m/s", "a Vicon body moves faster than this"),
-    _static("angular_speed_max", "rad/s", "a Vicon body turns faster than this"),
-    _static("force_rate_max", "N/s", "a force changes faster than this"),
-    _static("span_s", "s", "speeds are differences over at least this time (noise averages out)"),
-    _static("settle_s", "s", "left out at the start of a still stretch (ringing after arrival)"),
-    _static("dwell_s", "s", "shortest window kept after settling"),
-    _static("max_gap_s", "s", "longest gap in a stream within a window (at least 3 periods)"),
-    _static("min_fill", "-", "fraction of a stream's expected messages a window needs"),
-    _static("min_messages", "-", "fewest messages of a stream in a window"),
+    _static("joint_speed_max", "rad/s", "joints move faster than this (m/s: prismatic)", 0, 10),
+    _static("linear_speed_max", "m/s", "a Vicon body moves faster than this", 0, 10),
+    _static("angular_speed_max", "rad/s", "a Vicon body turns faster than this", 0, 10),
+    _static("force_rate_max", "N/s", "a force changes faster than this", 0, 1e4),
+    _static("span_s", "s", "speeds are differences over at least this (noise averages out)",
+            1e-3, 60),
+    _static("settle_s", "s", "left out at the start of a still stretch (ringing)", 0, 60),
+    _static("dwell_s", "s", "shortest window kept after settling", 0.05, 3600),
+    _static("max_gap_s", "s", "longest gap in a stream within a window (at least 3 periods)",
+            1e-4, 60),
+    _static("min_fill", "-", "fraction of a stream's expected messages a window needs", 0, 1),
+    _static("min_messages", "-", "fewest messages of a stream in a window", 1, 1e6),
 )
 """``[data.static]``: static-window detection (``casadi_calib.io.windows.StaticConfig``);
 absent keys take its defaults."""
 LOSS_KEYS = (
     Key("loss", Text(("squared", "huber", "cauchy")), "squared", "robust loss of the residuals"),
-    Key("loss_scale", Number(positive=True), None, "where the robust loss bends",
+    Key("loss_scale", Number(positive=True, within=Range(0.1, 100.0)), None,
+        "where the robust loss bends",
         "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
 )
 """``[noise]`` keys of every kind, after the kind's own."""
 OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output files",
                    doc_default="all of them")
+PRIOR_SIGMA = Range(0.0, 100.0, open_low=True)
+"""A prior's sigma on a perturbation component (m or rad)."""
 TABLES = ("data", "robot", "options", "noise", "outputs")
 """The tables whose keys the kinds declare, in the order they are read."""
 
@@ -185,9 +194,11 @@ def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
             raise t.fail("fixed", f"unknown component {bad[0]!r}; expected "
                          f"{', '.join(SE3_COMPONENTS)}")
         out[block] = ParameterSpec(
-            t.vector("xyz", 3), t.vector("rpy", 3), fixed,  # type: ignore[arg-type]
-            t.components("lower", SE3_COMPONENTS), t.components("upper", SE3_COMPONENTS),
-            t.components("prior_sigma", SE3_COMPONENTS, positive=True),
+            t.vector("xyz", 3, DISTANCE), t.vector("rpy", 3, ANGLE),  # type: ignore[arg-type]
+            fixed,
+            t.components("lower", SE3_COMPONENTS, within=DISTANCE),
+            t.components("upper", SE3_COMPONENTS, within=DISTANCE),
+            t.components("prior_sigma", SE3_COMPONENTS, positive=True, within=PRIOR_SIGMA),
         )
         for c, lo in out[block].lower.items():
             if c in out[block].upper and lo > out[block].upper[c]:
@@ -217,6 +228,9 @@ def _constraints(file: File, root: Table, kind: Any) -> tuple[ConstraintSpec, ..
         equals = t.get("equals", (int, float), None, "a number")
         lower = t.get("lower", (int, float), None, "a number")
         upper = t.get("upper", (int, float), None, "a number")
+        for key, value in (("equals", equals), ("lower", lower), ("upper", upper)):
+            if value is not None:
+                t.check_range(key, float(value), DISTANCE)
         t.finish()
         if equals is not None and (lower is not None or upper is not None):
             raise t.fail("equals", f"{target}: give equals, or lower and/or upper, not both")

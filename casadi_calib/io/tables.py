@@ -6,10 +6,35 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import SpecError
+
+
+@dataclass(frozen=True)
+class Range:
+    """The documented range of a number in a problem file: ``low <= x <= high`` (``low < x``
+    when ``open_low``), in the key's unit. Every number has one, so that no value can reach
+    the solver as an overflow, a zero or a nonsense scale."""
+
+    low: float
+    high: float
+    open_low: bool = False
+
+    @property
+    def text(self) -> str:
+        return f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}]"
+
+    def holds(self, value: float) -> bool:
+        above = value > self.low if self.open_low else value >= self.low
+        return above and value <= self.high
+
+
+ANY = Range(-1e6, 1e6)
+"""The range of numbers with no narrower one of their own."""
+POSITIVE = Range(0.0, 1e6, open_low=True)
 
 
 def find_line(text: str, table: str, key: str, entry: int = 0) -> int | None:
@@ -57,11 +82,18 @@ class Table:
             raise self.fail(key, f"expected {what}, got {value}")
         return float(value) if kinds == (int, float) else value
 
-    def number(self, key: str, default: float, positive: bool = False) -> float:
+    def number(
+        self, key: str, default: float, positive: bool = False, within: Range | None = None
+    ) -> float:
         value = float(self.get(key, (int, float), default, "a number"))
         if positive and not value > 0:
             raise self.fail(key, f"expected a positive number, got {value}")
+        self.check_range(key, value, within or (POSITIVE if positive else ANY))
         return value
+
+    def check_range(self, key: str, value: float, within: Range) -> None:
+        if not within.holds(value):
+            raise self.fail(key, f"expected a number in {within.text}, got {value:g}")
 
     def string(self, key: str, default: str | None, choices: tuple[str, ...] = ()) -> Any:
         value = self.get(key, str, default, "a string")
@@ -77,15 +109,20 @@ class Table:
             raise self.fail(key, f"expected a list of strings, got {describe(value)}")
         return tuple(value)
 
-    def vector(self, key: str, size: int) -> tuple[float, ...] | None:
+    def vector(self, key: str, size: int, within: Range = ANY) -> tuple[float, ...] | None:
         value = self.get(key, list, None, f"a list of {size} numbers")
         if value is None:
             return None
         if len(value) != size or not all(_is_number(v) for v in value):
             raise self.fail(key, f"expected a list of {size} numbers, got {describe(value)}")
+        for v in value:
+            if not within.holds(float(v)):
+                raise self.fail(key, f"expected numbers in {within.text}, got {float(v):g}")
         return tuple(float(v) for v in value)
 
-    def components(self, key: str, allowed: tuple[str, ...], positive: bool = False) -> dict:
+    def components(
+        self, key: str, allowed: tuple[str, ...], positive: bool = False, within: Range = ANY
+    ) -> dict:
         value = self.get(key, dict, {}, "a table of component = number")
         out = {}
         for name, v in value.items():
@@ -96,6 +133,7 @@ class Table:
                     f"{key}.{name}", f"expected a {'positive ' if positive else ''}number, "
                     f"got {describe(v)}"
                 )
+            self.check_range(f"{key}.{name}", float(v), within)
             out[name] = float(v)
         return out
 

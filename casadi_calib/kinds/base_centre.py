@@ -15,7 +15,7 @@ from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_p
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
 from casadi_calib.engine import Constraint
 from casadi_calib.io import JointTopic, PoseTopic, base_rotation_samples
-from casadi_calib.io.declarations import Bags, Flag, Key, Number, ProblemSpec, Use
+from casadi_calib.io.declarations import DISTANCE, Bags, Flag, Key, Number, ProblemSpec, Use
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
 from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
@@ -27,8 +27,9 @@ ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
                     missing="the recording's bag files (relative to this file)")
 CENTRE_OPTIONS = (
     Key("planar", Flag(), True, "estimate x, y of `r_v_bv` with z = `height`"),
-    Key("height", Number(), 0.0, "`r_v_bv.z`: height of the base frame's origin in {v} (a "
-        "rotation about the vertical cannot determine it)", "m"),
+    Key("height", Number(within=DISTANCE), 0.0,
+        "`r_v_bv.z`: height of the base frame's origin in {v} (a rotation about the vertical "
+        "cannot determine it)", "m"),
     common.ACTIVE_ZERO_POSE,
 )
 ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")

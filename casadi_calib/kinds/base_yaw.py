@@ -13,7 +13,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import JointTopic, PoseTopic, base_drive_samples
-from casadi_calib.io.declarations import Bags, Key, Number, ProblemSpec, Text, TimeOffset
+from casadi_calib.io.declarations import ANGLE, Bags, Key, Number, ProblemSpec, Text, TimeOffset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
@@ -24,7 +24,7 @@ TIME_OFFSET = Key("time_offset", TimeOffset(), 0,
                   "mocap stamps minus joint stamps (vicon_bridge latency)", "s")
 YAW_OPTIONS = (
     Key("frame", Text(("body", "world")), "body", "frame of the drive command"),
-    Key("command_direction", Number(), 0.0,
+    Key("command_direction", Number(within=ANGLE), 0.0,
         "commanded direction of motion in that frame (0 = along x)", "rad"),
 )
 

@@ -19,6 +19,7 @@ from casadi_calib.io.declarations import (
     Number,
     Pose,
     ProblemSpec,
+    Range,
     Text,
 )
 from casadi_calib.io.declarations import Topic as TopicType
@@ -52,9 +53,11 @@ def joints_topic(required: bool, meaning: str = "") -> Key:
     )
 
 
-SIGMA_POSITION = Key("sigma_position", Number(positive=True), 5e-4,
+SIGMA = Number(positive=True, within=Range(1e-7, 1.0))
+"""A Vicon noise sigma (m or rad)."""
+SIGMA_POSITION = Key("sigma_position", SIGMA, 5e-4,
                      "the Vicon position noise of one sample", "m")
-SIGMA_ROTATION = Key("sigma_rotation", Number(positive=True), 1e-3,
+SIGMA_ROTATION = Key("sigma_rotation", SIGMA, 1e-3,
                      "the Vicon rotation noise of one sample", "rad")
 POSE_NOISE = (SIGMA_POSITION, SIGMA_ROTATION)
 

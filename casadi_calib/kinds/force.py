@@ -18,12 +18,14 @@ from casadi_calib.calibrations.force import orientation_problem, tilt_problem
 from casadi_calib.engine import Constraint, Problem
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
 from casadi_calib.io.declarations import (
+    ANGLE,
     Bags,
     ErrorAt,
     Flag,
     Key,
     Number,
     ProblemSpec,
+    Range,
     Text,
     Vector,
 )
@@ -60,16 +62,17 @@ class ForceKind(Kind):
         "options": (
             Key("mode", Text(("tilt", "orientation")), "tilt",
                 "the note's tilt, or the full mounting rotation (several arm configurations)"),
-            Key("mass_kg", Number(positive=True), common.REQUIRED, "the hanging mass", "kg",
-                missing="the hanging mass in kg"),
-            Key("gravity", Number(positive=True), 9.81, "gravitational acceleration", "m/s^2"),
-            Key("sensor_rpy", Vector(3), (0.0, 0.0, 0.0),
+            Key("mass_kg", Number(positive=True, within=Range(0.0, 1e4, open_low=True)),
+                common.REQUIRED, "the hanging mass", "kg", missing="the hanging mass in kg"),
+            Key("gravity", Number(positive=True, within=Range(1.0, 30.0)), 9.81,
+                "gravitational acceleration", "m/s^2"),
+            Key("sensor_rpy", Vector(3, ANGLE), (0.0, 0.0, 0.0),
                 "nominal orientation of the sensor in the gravity-aligned base frame", "rad"),
             Key("bias", Flag(), False, "also a force bias (`mode = \"orientation\"`)"),
             Key("scale", Flag(), False, "also a scale of the weight (`mode = \"orientation\"`)"),
         ),
         "noise": (
-            Key("sigma_force", Number(positive=True), 0.1,
+            Key("sigma_force", Number(positive=True, within=Range(1e-6, 1e4)), 0.1,
                 "the force noise of one sample, per axis", "N"),
         ),
     }
