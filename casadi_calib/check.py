@@ -7,11 +7,14 @@ from casadi_calib.io import Recording
 from casadi_calib.io.declarations import Topic
 from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import kind_named
+from casadi_calib.pipeline import naming
 
 
 def check_data(spec: ProblemSpec) -> str:
-    """Open every recording of ``spec`` and check that its topics are there with a usable type;
-    :class:`DataError` naming the file, key and topic otherwise. Returns a one-line summary."""
+    """Open every recording of ``spec``, check that its topics are there with a usable type,
+    and read and cut them into samples as ``solve`` does (bad messages, missing joints, too
+    few static windows are the same errors); :class:`DataError` naming the file, key and topic
+    otherwise. Returns a one-line summary with the number of samples of each recording."""
     if not spec.bags:
         return "no recordings"
     expected = {
@@ -37,4 +40,7 @@ def check_data(spec: ProblemSpec) -> str:
                     f"{topics[topic]}, expected {' or '.join(expected[role])}"
                 )
         counts.append(f"{len(paths)} bag{'s' if len(paths) > 1 else ''} in data.{key}")
-    return ", ".join(counts) + ", topics found"
+    with naming(spec):
+        samples = kind_named(spec.kind).samples(spec)
+    windows = [f"{len(s.windows)} {name} samples" for name, s in samples.items()]
+    return ", ".join(counts) + ", topics found; " + ", ".join(windows)

@@ -8,14 +8,15 @@ kind (:mod:`casadi_calib.kinds`) to read its recordings and calibrate, and retur
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from casadi_calib.engine import Constraint, Problem
-from casadi_calib.errors import ProblemError
+from casadi_calib.errors import CalibError, ProblemError
 from casadi_calib.io.spec import ProblemSpec, load_problem
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.kind import Solved
@@ -41,12 +42,25 @@ def solve_problem(
         if role not in uses:
             uses[role] = solve_problem(load_problem(path))
     started = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, naming(spec):
         warnings.simplefilter("always")
         solved = kind.solve(spec, uses, constraints)
     solved.warnings = list(dict.fromkeys(str(w.message) for w in caught))
     solved.time_s = time.perf_counter() - started
     return solved
+
+
+@contextlib.contextmanager
+def naming(spec: ProblemSpec) -> Iterator[None]:
+    """Errors raised inside name the problem file: a message that does not begin with it (the
+    solver's, a calibration's) is given the file as its first word, its type kept."""
+    try:
+        yield
+    except CalibError as err:
+        if str(err).startswith(str(spec.path)):
+            raise
+        err.args = (f"{spec.path}: {err}", *err.args[1:])
+        raise
 
 
 def solve(problem: Any, data: Mapping[str, Any] | None = None, **options: Any) -> Any:

@@ -306,3 +306,23 @@ def test_bundled_outputs_match_their_digest(solved: tuple[Path, dict[str, Any]])
     got = digest(solved[0])
     changed = sorted(k for k in expected.keys() | got.keys() if expected.get(k) != got.get(k))
     assert not changed, f"bundled outputs changed: {changed}"
+
+
+def test_check_reads_the_messages_as_solve_does(tmp_path: Path) -> None:
+    """Issue 16: check passed recordings whose messages solve refuses; now both read the
+    requested topics into samples and fail with the same line, naming the file."""
+    text = (PROBLEMS / "base_yaw.toml").read_text()
+    text = text.replace('"recordings/', f'"{PROBLEMS}/recordings/')
+    problem = tmp_path / "yaw.toml"
+    # a dwell longer than any still stretch of the recording: no static window survives
+    problem.write_text(text.replace("[data]\n", "[data]\nstatic = { dwell_s = 3000 }\n"))
+    lines = {}
+    for args in (("check",), ("solve", "--out", str(tmp_path / "o"))):
+        result = run_cli(args[0], str(problem), *args[1:])
+        no_traceback(result)
+        assert result.returncode == 1, result.stdout + result.stderr
+        (lines[args[0]],) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
+    assert lines["check"] == lines["solve"]
+    assert lines["check"].startswith(f"casadi-calib: error: {problem}: ")
+    ok = run_cli("check", str(PROBLEMS / "base.toml"))
+    assert ok.returncode == 0 and "3 drive samples, 6 rotation samples" in ok.stdout

@@ -136,3 +136,18 @@ def test_the_engine_imports_nothing_of_the_application() -> None:
 
     cycles = [m for m in graph if m != "casadi_calib.engine.__init__" and reaches(m, m, set())]
     assert cycles == []
+
+
+def test_errors_from_inside_a_solve_name_the_problem_file(tmp_path: Path) -> None:
+    """Issue 16: errors raised by a calibration or the solver ("streams do not overlap",
+    IPOPT's status) now begin with the problem file, their type kept."""
+    from casadi_calib.errors import DataError
+    from casadi_calib.pipeline import naming
+
+    spec = load_problem(ROOT / "problems" / "force.toml")
+    with pytest.raises(DataError) as info, naming(spec):
+        raise DataError("streams do not overlap")
+    assert str(info.value) == f"{spec.path}: streams do not overlap"
+    with pytest.raises(DataError) as info, naming(spec):
+        raise DataError(f"{spec.path}: already named")
+    assert str(info.value) == f"{spec.path}: already named"

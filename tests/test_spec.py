@@ -291,3 +291,15 @@ def test_numbers_outside_their_documented_range_are_named(
     message = error(path)
     assert message.startswith(f"{path}:") and f": {line}: expected " in message, message
     assert expected in message, message
+
+
+def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> None:
+    """Issue 16: an explicit tool_frame or base_frame missing from the URDF was taken silently
+    as an identity nominal."""
+    path = write(tmp_path, ARM + 'tool_frame = "gripper"\n')
+    assert f"{path}:8: robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(path)
+    path = write(tmp_path, ARM + 'base_frame = "chassis"\n')
+    assert "robot.base_frame: frame 'chassis' is not in mobile_ur10.urdf" in error(path)
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
+        "tool"
+    )

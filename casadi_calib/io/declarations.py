@@ -283,6 +283,8 @@ class ProblemSpec:
     noise: dict[str, Any]
     outputs: tuple[str, ...]
     output_options: dict[str, Any]
+    given: frozenset[str] = frozenset()
+    """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

@@ -306,8 +306,10 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     noise = _noise(root, kind)
     outputs, output_options = _outputs(root, kind, uses)
     root.finish()
+    given = frozenset(f"{table}.{key}" for table, value in raw.items() if isinstance(value, dict)
+                      for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
-                       options, parameters, constraints, noise, outputs, output_options)
+                       options, parameters, constraints, noise, outputs, output_options, given)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

@@ -15,7 +15,7 @@ from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
 from casadi_calib.calibrations.zero_pose import recorded_to_raw
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
-from casadi_calib.io import JointTopic, PoseTopic, arm_samples
+from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
     Bags,
@@ -178,6 +178,13 @@ class ArmKind(Kind):
         for key in ("arm_base", "ee"):
             if spec.robot[key] not in names:
                 raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
+        for key, block in (("base_frame", "T_ba"), ("tool_frame", "T_et")):
+            # a frame named on purpose gives the nominal; absent, the default name may be
+            # missing from the URDF and the nominal is then the identity (or [parameters])
+            if f"robot.{key}" in spec.given and spec.robot[key] not in names:
+                raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
+                            f"{spec.urdf.name}: it would give {block} an identity nominal "
+                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
         coordinates = coordinate_names(model)
         joints = spec.robot["joints"]
         if joints and len(joints) != len(coordinates):
@@ -185,11 +192,16 @@ class ArmKind(Kind):
                         f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
                         f"{len(joints)}")
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        from casadi_calib.robot import load_urdf
+
+        assert spec.urdf is not None
+        return {"arm": self._samples(spec, load_urdf(spec.urdf))}
+
+    def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
         from casadi_calib.robot import coordinate_names
 
-        calibrator = arm_calibrator(spec, constraints)
-        names = list(spec.robot["joints"]) or coordinate_names(calibrator.model)
+        names = list(spec.robot["joints"]) or coordinate_names(model)
         requests: dict[str, Any] = {
             "q": JointTopic(spec.topics["joints_topic"], names),
             "tool": PoseTopic(spec.topics["tool_topic"]),
@@ -197,10 +209,14 @@ class ArmKind(Kind):
         if "base_topic" in spec.topics:
             requests["base"] = PoseTopic(spec.topics["base_topic"])
         s = common.read(spec, "bags", requests)
-        samples = arm_samples(
+        return arm_samples(
             s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
             time_offset_ns=spec.time_offset,
         )
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        calibrator = arm_calibrator(spec, constraints)
+        samples = self._samples(spec, calibrator.model)
         T_wb = samples.T_wb
         if T_wb is not None and "base" in uses:
             base = exports_of(uses["base"])

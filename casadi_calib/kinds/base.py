@@ -15,12 +15,14 @@ from casadi_calib.kinds.base_centre import (
     ZERO_POSE_FILES,
     example_options,
     finish_base,
+    rotation_samples,
     solve_centre,
 )
 from casadi_calib.kinds.base_yaw import (
     DRIVE_BAGS,
     TIME_OFFSET,
     YAW_OPTIONS,
+    drive_samples,
     example_data,
     example_noise_and_outputs,
     solve_yaw,
@@ -55,10 +57,13 @@ class BaseKind(Kind):
     example = Example({"rotation_bags": "base_rotation", "drive_bags": "base_drive"}, (),
                       _example)
 
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        return {"drive": drive_samples(spec), "rotation": rotation_samples(spec)}
+
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
-        yaw = solve_yaw(spec, solved)
-        centre = solve_centre(spec, solved)
+        yaw = solve_yaw(spec, solved, drive_samples(spec))
+        centre = solve_centre(spec, solved, rotation_samples(spec))
         finish_base(spec, solved, centre, yaw)
         return solved
 

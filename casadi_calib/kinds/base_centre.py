@@ -14,7 +14,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
 from casadi_calib.engine import Constraint
-from casadi_calib.io import JointTopic, PoseTopic, base_rotation_samples
+from casadi_calib.io import BaseRotationSamples, JointTopic, PoseTopic, base_rotation_samples
 from casadi_calib.io.declarations import DISTANCE, Bags, Flag, Key, Number, ProblemSpec, Use
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
@@ -35,16 +35,20 @@ CENTRE_OPTIONS = (
 ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
 
 
-def solve_centre(spec: ProblemSpec, solved: Solved) -> BaseCentre:
-    """The centre from the problem's rotation recording, into ``solved``."""
+def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
+    """The base's still headings in the problem's rotation recording."""
     requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
     if "joints_topic" in spec.topics:
         requests["q"] = JointTopic(spec.topics["joints_topic"])
     s = common.read(spec, "rotation_bags", requests)
-    samples = base_rotation_samples(
+    return base_rotation_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
         time_offset_ns=spec.time_offset,
     )
+
+
+def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
+    """The centre from the problem's still headings, into ``solved``."""
     centre = calibrate(
         samples.T_wv,
         planar=spec.options["planar"],
@@ -138,10 +142,13 @@ class BaseCentreKind(Kind):
             return ("calibration.yaml",), " (the zero pose needs [uses] yaw)"
         return self.outputs, ""
 
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        return {"rotation": rotation_samples(spec)}
+
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = _yaw_from(exports_of(uses["yaw"])["yaw"]) if "yaw" in uses else None
-        centre = solve_centre(spec, solved)
+        centre = solve_centre(spec, solved, rotation_samples(spec))
         finish_base(spec, solved, centre, yaw)
         return solved
 

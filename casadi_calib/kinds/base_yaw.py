@@ -12,7 +12,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.engine import Constraint, Result
-from casadi_calib.io import JointTopic, PoseTopic, base_drive_samples
+from casadi_calib.io import BaseDriveSamples, JointTopic, PoseTopic, base_drive_samples
 from casadi_calib.io.declarations import ANGLE, Bags, Key, Number, ProblemSpec, Text, TimeOffset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
@@ -29,16 +29,20 @@ YAW_OPTIONS = (
 )
 
 
-def solve_yaw(spec: ProblemSpec, solved: Solved) -> BaseYaw:
-    """The yaw from the problem's drive recording, into ``solved`` (result, estimate, export)."""
+def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
+    """The straight drives of the problem's drive recording."""
     requests = {
         "base": PoseTopic(spec.topics["base_topic"]),
         "q": JointTopic(spec.topics["joints_topic"]),
     }
     s = common.read(spec, "drive_bags", requests)
-    samples = base_drive_samples(
+    return base_drive_samples(
         s["base"], s["q"], config=common.static_config(spec), time_offset_ns=spec.time_offset
     )
+
+
+def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
+    """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
     yaw = calibrate_base_yaw(
         list(samples.drives),
         frame=spec.options["frame"],
@@ -101,9 +105,12 @@ class BaseYawKind(Kind):
     outputs_note = "`calibration.yaml` (`C_vb`)"
     example = Example({"drive_bags": "base_drive"}, (), _example)
 
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        return {"drive": drive_samples(spec)}
+
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
-        yaw = solve_yaw(spec, solved)
+        yaw = solve_yaw(spec, solved, drive_samples(spec))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
         solved.writers.append(
             ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))

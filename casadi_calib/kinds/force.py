@@ -85,16 +85,20 @@ class ForceKind(Kind):
         if o["mode"] == "tilt" and (o["bias"] or o["scale"]):
             raise error("options", "bias", 'bias and scale need mode = "orientation"')
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         requests: dict[str, Any] = {"f": WrenchTopic(spec.topics["wrench_topic"])}
         if "joints_topic" in spec.topics:
             requests["q"] = JointTopic(spec.topics["joints_topic"])
         s = common.read(spec, "bags", requests)
         o = spec.options
-        samples = force_samples(
+        return {"force": force_samples(
             s["f"], o["mass_kg"], s.get("q"), config=common.static_config(spec),
             gravity=o["gravity"],
-        )
+        )}
+
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        samples = self.samples(spec)["force"]
+        o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
         g = (0.0, 0.0, -o["gravity"])
         options = {"gravity": g, "sigma": spec.noise["sigma_force"], "loss": common.loss(spec)}

@@ -102,6 +102,11 @@ class Kind:
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         """Checks across keys, after every table was read (``error(table, key, message)``)."""
 
+    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        """The calibration samples of each recording, by name (``"drive"``, ``"arm"``, ...), read
+        and cut as :meth:`solve` reads them: what ``casadi-calib check`` counts."""
+        return {}
+
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         """Read the recordings, calibrate, and return the estimates, exports and writers."""
         raise NotImplementedError
