@@ -1,0 +1,604 @@
+"""Monte Carlo accuracy of the calibrations against the Cramer-Rao bound (issue 12, item 6).
+
+    python benchmarks/bench_accuracy.py --draws 100 --seed 0 --kinds arm,base_centre,base_yaw,force
+
+Each draw simulates the example recordings (``casadi_calib.scenarios.write_examples``, the
+recordings and problem files ``casadi-calib simulate`` writes) with its own seed, removes the
+problem files' ``[noise]`` tables so the package's defaults apply, and solves them through the
+public pipeline (``load_problem`` + ``solve_problem``). Draw ``i`` uses seed ``S + 4 i``:
+``write_examples`` gives its four procedures the seeds ``s .. s + 3``, so no two draws share a
+recording.
+
+Per group of parameters it prints, over the draws that solved:
+
+- RMSE / sqrt(CRLB): ``sqrt(mean_d |e_d|^2) / sqrt(mean_d trace CRLB_d)``, ``e_d`` the error of
+  draw ``d`` (``log(T_hat^-1 T_true)`` for transforms), the bound computed here from the
+  simulator's true noise (``scenarios.SMALL``) and the windows the package found, never from the
+  package's solver (functions ``*_bound``);
+- MC spread / reported sigma: ``sqrt(sum_c var_d(e_dc)) / sqrt(mean_d trace P_d)`` with ``P_d``
+  the covariance the package reported;
+- NEES ``e^T P^-1 e`` averaged over the draws, against the chi2 95 % band of that mean;
+- for the arm, the same errors of OpenCV's closed-form robot-world/hand-eye and hand-eye
+  solutions on the same windows and inputs.
+
+Bounds (white noise, window means of the messages the package averaged):
+
+- arm: ``F = sum_i J_th^T (J_m Sigma_m J_m^T)^-1 J_th + priors``, ``r_i =
+  log((T_wb T_ba T_ae(q) T_et)^-1 T_wt)``, ``J_th`` wrt the right perturbations of ``T_ba``,
+  ``T_et`` and ``J_m`` wrt the simulator's noise on the tool pose, the base pose and the joints,
+  each averaged over the window's messages; central differences at the truth (numpy,
+  Pinocchio); the file's equality constraints reduce ``F`` to their null space;
+- base centre: window means of the base poses at each heading, unknowns ``r_v_bv`` (x, y;
+  z = the file's height), the centre ``r_w_bw`` and every window's orientation;
+- base yaw: every base message from the first static window to the last; one straight line of
+  heading ``psi`` and offset ``o``, the perpendicular position and the yaw of each message;
+- force: window means of the loaded windows; ``f = C_bf^T m g`` with the sensor's tilt
+  ``C_bf = exp([wx, wy, 0])``; torques are not used (the lever is unknown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import tempfile
+import warnings
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pinocchio as pin
+from scipy import stats
+
+import casadi_calib
+from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
+from casadi_calib.errors import CalibError
+from casadi_calib.io import PoseTopic, Recording
+from casadi_calib.kinds import kind_named
+from casadi_calib.scenarios import SMALL, write_examples
+from casadi_calib.simulate import default_model
+
+KINDS = ("arm", "base_centre", "base_yaw", "force")
+SEED_STRIDE = 4
+"""write_examples seeds its four procedures s, s + 1, s + 2, s + 3."""
+TRUE = SMALL
+"""The sensors of the simulated examples: the noise the bounds are computed from."""
+
+
+def exp6(xi: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.exp6(np.asarray(xi, float)).homogeneous)
+
+
+def log6(T: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
+
+
+def inv(T: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def with_noise(T: np.ndarray, n_p: np.ndarray, n_r: np.ndarray) -> np.ndarray:
+    """The simulator's Vicon noise (``SensorModel``): ``[C exp(n_r), r + n_p]``."""
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ pin.exp3(np.asarray(n_r, float))
+    out[:3, 3] = T[:3, 3] + n_p
+    return out
+
+
+def jacobian(f: Callable[[np.ndarray], np.ndarray], n: int, h: float = 1e-6) -> np.ndarray:
+    """Central differences of ``f`` at zero."""
+    cols = []
+    for k in range(n):
+        dx = np.zeros(n)
+        dx[k] = h
+        cols.append((f(dx) - f(-dx)) / (2 * h))
+    return np.column_stack(cols)
+
+
+def reduced_inverse(F: np.ndarray, A: np.ndarray | None) -> np.ndarray:
+    """``U (U^T F U)^-1 U^T``, ``U`` a basis of the null space of the constraint rows ``A``."""
+    if A is None or not len(A):
+        return np.linalg.inv(F)
+    _, s, Vt = np.linalg.svd(A)
+    U = Vt[int((s > 1e-12 * s.max()).sum()) :].T
+    return U @ np.linalg.inv(U.T @ F @ U) @ U.T
+
+
+def match(windows: np.ndarray, static: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The simulator's static pose whose hold contains each window's midpoint."""
+    out = []
+    for start, stop in windows:
+        mid = (int(start) + int(stop)) // 2
+        hits = [s for s in static if s["start_ns"] <= mid < s["stop_ns"]]
+        if len(hits) != 1:
+            raise RuntimeError(f"window {start}-{stop} ns matches {len(hits)} simulated holds")
+        out.append(hits[0])
+    return out
+
+
+def counts(stamps: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """Messages in each ``[start, stop)`` window, as the package's averaging takes them."""
+    lo = np.searchsorted(stamps, windows[:, 0], side="left")
+    hi = np.searchsorted(stamps, windows[:, 1], side="left")
+    return np.asarray(hi - lo)
+
+
+@lru_cache(maxsize=8)
+def pose_stream(path: Path, bag_key: str, topic_key: str) -> Any:
+    """One pose topic of a problem's recording, read as the package reads it."""
+    spec = casadi_calib.load_problem(path)
+    with Recording(spec.bags[bag_key]) as rec:
+        return rec.read({"p": PoseTopic(spec.topics[topic_key])}, stamp=spec.topics["stamp"])["p"]
+
+
+@lru_cache(maxsize=8)
+def samples_of(path: Path, name: str) -> Any:
+    """The calibration samples the package cuts from a problem's recording (``Kind.samples``)."""
+    spec = casadi_calib.load_problem(path)
+    return kind_named(spec.kind).samples(spec)[name]
+
+
+class ArmModel:
+    """Pinocchio's numeric forward kinematics ``T_ae(q)`` of the simulated robot."""
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.model = default_model()
+        self.data = self.model.createData()
+        self.q_index = [self.model.joints[self.model.getJointId(j)].idx_q for j in joints]
+        self.fa = self.model.getFrameId("arm_base")
+        self.fe = self.model.getFrameId("ee")
+
+    def T_ae(self, q_arm: np.ndarray) -> np.ndarray:
+        q = pin.neutral(self.model)
+        q[self.q_index] = q_arm
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.asarray((self.data.oMf[self.fa].inverse() * self.data.oMf[self.fe]).homogeneous)
+
+
+# --- Cramer-Rao bounds, from the true noise -------------------------------------------------
+
+
+def arm_bound(
+    arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
+    holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
+    n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
+) -> np.ndarray:
+    """CRLB (12, 12) of the right perturbations of ``T_ba`` and ``T_et`` (module docstring)."""
+    F = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
+    sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
+    for hold, nt, nb, nq in zip(holds, n_tool, n_base, n_joint, strict=True):
+        q = np.array([hold["joints"][j] for j in joints])
+        T_wv = np.asarray(hold["T_wv"])
+        T_wt = T_wv @ T_vb @ T_ba @ arm.T_ae(q) @ T_et
+
+        def r(th: np.ndarray, m: np.ndarray, q: np.ndarray = q, T_wv: np.ndarray = T_wv,
+              T_wt: np.ndarray = T_wt) -> np.ndarray:
+            T_wb = with_noise(T_wv, m[6:9], m[9:12]) @ T_vb
+            model = T_wb @ T_ba @ exp6(th[:6]) @ arm.T_ae(q + m[12:]) @ T_et @ exp6(th[6:])
+            return log6(inv(model) @ with_noise(T_wt, m[:3], m[3:6]))
+
+        J_th = jacobian(lambda th: r(th, np.zeros(18)), 12)
+        J_m = jacobian(lambda m: r(np.zeros(12), m), 18)
+        var_m = np.r_[[sp**2 / nt] * 3, [sr**2 / nt] * 3, [sp**2 / nb] * 3, [sr**2 / nb] * 3,
+                      [sq**2 / nq] * len(joints)]
+        F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
+    return reduced_inverse(F, A)
+
+
+def centre_bound(T_wv: Sequence[np.ndarray], n: np.ndarray, r_v_bv: np.ndarray) -> np.ndarray:
+    """CRLB (2, 2) of ``r_v_bv`` x, y; unknowns also ``r_w_bw`` and each window's rotation."""
+    W = len(T_wv)
+    P = 2 + 3 + 3 * W
+    F = np.zeros((P, P))
+    sp, sr = TRUE.position_noise_m, TRUE.rotation_noise_rad
+    for i, (T, ni) in enumerate(zip(T_wv, n, strict=True)):
+        C = T[:3, :3]
+        # r_wv,i = r_w_bw - C_i exp(d_i) r_v_bv; the window's mean rotation measures d_i.
+        J_p = np.zeros((3, P))
+        J_p[:, :2] = -C[:, :2]
+        J_p[:, 2:5] = np.eye(3)
+        J_p[:, 5 + 3 * i : 8 + 3 * i] = C @ pin.skew(r_v_bv)
+        J_r = np.zeros((3, P))
+        J_r[:, 5 + 3 * i : 8 + 3 * i] = np.eye(3)
+        F += ni * (J_p.T @ J_p / sp**2 + J_r.T @ J_r / sr**2)
+    return np.linalg.inv(F)[:2, :2]
+
+
+def yaw_bound(xy: np.ndarray, heading: float, leg: np.ndarray | None = None) -> float:
+    """CRLB of ``theta_vb`` from base messages ``xy`` on straight lines of direction
+    ``heading``: one line (``leg`` None), or one line, heading and offset per leg (``leg``:
+    each message's)."""
+    leg = np.zeros(len(xy), int) if leg is None else leg
+    L = int(leg.max()) + 1
+    s = xy @ np.array([np.cos(heading), np.sin(heading)])
+    F = np.zeros((1 + 2 * L, 1 + 2 * L))
+    for k in range(L):
+        sk = s[leg == k] - s[leg == k].mean()
+        # perpendicular n(psi_k + theta) . r - o_k: d/dtheta = d/dpsi_k = -s, d/do_k = -1;
+        # the measured yaw: d/dpsi_k = 1
+        J = np.zeros((len(sk), 1 + 2 * L))
+        J[:, 0] = J[:, 1 + k] = -sk
+        J[:, 1 + L + k] = -1.0
+        F += J.T @ J / TRUE.position_noise_m**2
+        F[1 + k, 1 + k] += len(sk) / TRUE.rotation_noise_rad**2
+    return float(np.linalg.inv(F)[0, 0])
+
+
+def legs_of(t: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """The leg of each message: the motion after window k is leg k; the first and last
+    windows belong to the first and last legs, a stop between two legs half to each."""
+    leg = np.searchsorted(windows[1:, 0], t, side="right")  # legs start at the stops
+    for k in range(1, len(windows) - 1):
+        start, stop = windows[k]
+        before = (t >= start) & (t < (start + stop) // 2)
+        leg[before] = k - 1
+    return np.minimum(leg, len(windows) - 2)
+
+
+def tilt_bound(C_bf: np.ndarray, weight_b: np.ndarray, n: np.ndarray) -> float:
+    """CRLB of the tilt ``|w|``, ``C_bf = exp([wx, wy, 0])``, from ``f = C_bf^T m g``."""
+    u = C_bf.T @ np.array([0.0, 0.0, 1.0])
+    axis = np.cross(u, [0.0, 0.0, 1.0])
+    w = np.arccos(np.clip(u[2], -1, 1)) * axis[:2] / np.linalg.norm(axis)
+
+    def f(dw: np.ndarray) -> np.ndarray:
+        return pin.exp3(np.r_[w + dw, 0.0]).T @ weight_b
+
+    J = jacobian(f, 2)
+    cov_w = np.linalg.inv(n.sum() * J.T @ J / TRUE.force_noise_n**2)
+    g = w / np.linalg.norm(w)
+    return float(g @ cov_w @ g)
+
+
+# --- one draw --------------------------------------------------------------------------------
+
+
+@dataclass
+class Draw:
+    """One calibration of one draw: errors, reported covariance and bound by group."""
+
+    error: np.ndarray
+    reported: np.ndarray
+    bound: np.ndarray
+    nees: float
+    dof: int
+    status: str
+    peers: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+ARM_GIVEN = "arm, true base zero pose given"
+SOLVED_AS = {ARM_GIVEN: "arm_given_base"}
+ARM_GROUPS = {"T_ba position": (slice(0, 3), "mm"), "T_ba rotation": (slice(3, 6), "mrad"),
+            "T_et position": (slice(6, 9), "mm"), "T_et rotation": (slice(9, 12), "mrad")}
+GROUPS = {
+    "arm": ARM_GROUPS,
+    ARM_GIVEN: ARM_GROUPS,
+    "base_centre": {"r_v_bv x, y": (slice(0, 2), "mm")},
+    "base_yaw": {"theta_vb": (slice(0, 1), "mrad"),
+                 "theta_vb, bound of per-leg lines": (slice(1, 2), "mrad")},
+    "force": {"tilt": (slice(0, 1), "mrad")},
+}
+
+
+def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
+    """The example problems of ``kinds`` with their ``[noise]`` tables removed."""
+    files = write_examples(list(kinds), root, seed=seed)
+    for path in files:
+        text = path.read_text()
+        path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
+    return files
+
+
+def solve_all(files: Sequence[Path]) -> dict[str, Any]:
+    """Every problem solved once, dependencies first (they come first in ``files``)."""
+    solved: dict[str, Any] = {}
+    for path in files:
+        spec = casadi_calib.load_problem(path)
+        uses = {role: solved[Path(p).stem] for role, p in spec.uses.items()}
+        if any(u is None for u in uses.values()):
+            solved[path.stem] = None
+            continue
+        solved[path.stem] = _solve(spec, uses)
+        if spec.kind == "arm":
+            solved["arm_given_base"] = _solve(spec, {"base": true_base(path.parent)})
+    return solved
+
+
+def _solve(spec: Any, uses: Mapping[str, Any]) -> Any:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return casadi_calib.solve_problem(spec, uses)
+    except CalibError as err:
+        print(f"  {spec.path.stem}: {type(err).__name__}: {str(err).splitlines()[0][:160]}")
+        return None
+
+
+def status(result: Any) -> str:
+    return str(getattr(result, "status", "?"))
+
+
+def nees_projected(e: np.ndarray, P: np.ndarray, A: np.ndarray | None) -> tuple[float, int]:
+    """``e^T P^-1 e`` in the directions the constraints ``A`` leave free, and their count."""
+    U = np.eye(len(e))
+    if A is not None and len(A):
+        _, s, Vt = np.linalg.svd(A)
+        U = Vt[int((s > 1e-12 * s.max()).sum()) :].T
+    eu, Pu = U.T @ e, U.T @ P @ U
+    return float(eu @ np.linalg.solve(Pu, eu)), U.shape[1]
+
+
+def constraint_rows(spec: Any, T_ba: np.ndarray, T_et: np.ndarray) -> np.ndarray | None:
+    """Rows of the equality constraints on translations, wrt the right perturbations."""
+    rows = []
+    for c in spec.constraints:
+        block, comp = c.target.split(".")
+        if c.lower != c.upper:
+            continue
+        if comp not in "xyz" or block not in ("T_ba", "T_et"):
+            raise RuntimeError(f"bench: constraint {c.target} is not handled")
+        T = T_ba if block == "T_ba" else T_et
+        row = np.zeros(12)
+        k = 0 if block == "T_ba" else 6
+        row[k : k + 3] = T[:3, :3][("xyz").index(comp)]  # d r = C v
+        rows.append(row)
+    return np.array(rows) if rows else None
+
+
+def true_base(root: Path) -> dict[str, Any]:
+    """The exports of a perfect base calibration: the zero pose ``Z = T_vb^-1 = T_bv``."""
+    T_bv = _json(root / "recordings" / "arm.truth.json")["T_bv"]
+    return {"zero_pose": {"T": T_bv, "covariance": np.zeros((6, 6)).tolist()},
+            "active_zero_pose": np.eye(4).tolist()}
+
+
+def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
+    """The arm as the files solve it, or (``given``) with the true base zero pose given."""
+    spec = casadi_calib.load_problem(root / "arm.toml")
+    s = solved["arm_given_base" if given else "arm"]
+    base = true_base(root) if given else solved["base"].exports
+    result = s.results["arm"]
+    truth = _json(root / "recordings" / "arm.truth.json")
+    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
+    T_vb = inv(np.asarray(truth["T_bv"]))
+    joints = truth["arm_joints"]
+    samples = samples_of(spec.path, "arm")
+    offset = samples.time_offset_ns
+    tool = pose_stream(spec.path, "bags", "tool_topic")
+    if not np.array_equal(counts(tool.t_ns - offset, samples.windows), samples.n_tool):
+        raise RuntimeError("bench: tool message counts differ from the package's")
+    n_base = counts(pose_stream(spec.path, "bags", "base_topic").t_ns - offset, samples.windows)
+    holds = match(samples.windows, truth["static_poses"])
+    arm = ArmModel(joints)
+    prior = np.full(12, np.inf)
+    for k, block in enumerate(("T_ba", "T_et")):
+        p = spec.parameters.get(block)
+        for c, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            if p is not None and name in p.prior_sigma:
+                prior[6 * k + c] = p.prior_sigma[name]
+    A = constraint_rows(spec, T_ba, T_et)
+    bound = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
+                      samples.n_joints, prior, A)
+    T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
+    e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
+    P = np.asarray(result.covariance)
+    nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
+    draw = Draw(e, P, bound, nees, dof, status(result))
+    draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
+    return draw
+
+
+def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.ndarray,
+              T_et: np.ndarray, joints: Sequence[str]) -> dict[str, np.ndarray]:
+    """OpenCV's closed forms on the package's windows and base poses.
+
+    Robot-world/hand-eye ``A_i X = Z B_i`` (OpenCV: ``cT_w wT_b = cT_g gT_b``) with OpenCV's
+    world = {b}, camera = {t}, robot base = {a}, gripper = {e}: ``A_i = T_tb,i =
+    (T_wb,i^-1 T_wt,i)^-1``, ``B_i = T_ea,i = T_ae(q_i)^-1``, ``X = T_ba``, ``Z = T_te``.
+    Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
+    ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
+    is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
+    zero = base["zero_pose"]
+    raw = recorded_to_raw(samples.T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
+    T_wb = apply_zero_pose(raw, np.asarray(zero["T"]))
+    names = list(samples.joint_names)
+    q = samples.q_a[:, [names.index(j) for j in joints]]
+    T_bt = [inv(b) @ t for b, t in zip(T_wb, samples.T_wt, strict=True)]
+    T_tb = [inv(T) for T in T_bt]
+    T_ae = [arm.T_ae(qi) for qi in q]
+    T_ea = [inv(T) for T in T_ae]
+    out = {}
+
+    def err(T_ba_hat: np.ndarray, T_et_hat: np.ndarray) -> np.ndarray:
+        return np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
+
+    def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, np.ravel(t)
+        return T
+
+    for name, method in (("Shah", cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH),
+                         ("Li", cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI)):
+        R_x, t_x, R_z, t_z = cv2.calibrateRobotWorldHandEye(
+            [T[:3, :3] for T in T_tb], [T[:3, 3:4].copy() for T in T_tb],
+            [T[:3, :3] for T in T_ea], [T[:3, 3:4].copy() for T in T_ea], method=method)
+        out[f"RWHE {name}"] = err(pose(R_x, t_x), inv(pose(R_z, t_z)))
+    for name, method in (("Tsai", cv2.CALIB_HAND_EYE_TSAI), ("Park", cv2.CALIB_HAND_EYE_PARK)):
+        R_c, t_c = cv2.calibrateHandEye(
+            [T[:3, :3] for T in T_ae], [T[:3, 3:4].copy() for T in T_ae],
+            [T[:3, :3] for T in T_tb], [T[:3, 3:4].copy() for T in T_tb], method=method)
+        T_et_hat = pose(R_c, t_c)
+        T_ba_hat = se3_mean([bt @ inv(T_et_hat) @ ea for bt, ea in zip(T_bt, T_ea, strict=True)])
+        out[f"HE {name}"] = err(T_ba_hat, T_et_hat)
+    return out
+
+
+def se3_mean(Ts: Sequence[np.ndarray]) -> np.ndarray:
+    mean = Ts[0]
+    for _ in range(20):
+        mean = mean @ exp6(np.mean([log6(inv(mean) @ T) for T in Ts], axis=0))
+    return mean
+
+
+def centre_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
+    spec = casadi_calib.load_problem(root / "base_centre.toml")
+    result = solved["base_centre"].results["centre"]
+    truth = _json(root / "recordings" / "base_rotation.truth.json")
+    r_true = inv(np.asarray(truth["T_bv"]))[:3, 3]
+    samples = samples_of(spec.path, "rotation")
+    holds = match(samples.windows, truth["static_poses"])
+    bound = centre_bound([np.asarray(h["T_wv"]) for h in holds], samples.n, r_true)
+    est = result["r_v_bv"]
+    e = r_true[:2] - np.asarray(est.value).ravel()[:2]
+    P = np.asarray(est.covariance)[:2, :2]
+    return Draw(e, P, bound, float(e @ np.linalg.solve(P, e)), 2, status(result))
+
+
+def yaw_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
+    spec = casadi_calib.load_problem(root / "base_yaw.toml")
+    result = solved["base_yaw"].results["yaw"]
+    truth = _json(root / "recordings" / "base_drive.truth.json")
+    T_vb = inv(np.asarray(truth["T_bv"]))
+    theta_true = float(np.arctan2(T_vb[1, 0], T_vb[0, 0]))
+    samples = samples_of(spec.path, "drive")
+    base = pose_stream(spec.path, "drive_bags", "base_topic")
+    t = base.t_ns - samples.time_offset_ns
+    inside = (t >= samples.windows[0, 0]) & (t < samples.windows[-1, 1])
+    T_wb0 = np.asarray(truth["static_poses"][0]["T_wb"])
+    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
+    xy = np.asarray(base.position)[inside, :2]
+    one = yaw_bound(xy, heading)
+    per_leg = yaw_bound(xy, heading, legs_of(t[inside], samples.windows))
+    est = result["theta"]
+    e = theta_true - float(est.value[0])
+    var = float(np.asarray(est.covariance)[0, 0])
+    # the second copy goes with the per-leg bound (GROUPS)
+    return Draw(np.array([e, e]), np.diag([var, var]), np.diag([one, per_leg]), e**2 / var, 1,
+                status(result))
+
+
+def force_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
+    spec = casadi_calib.load_problem(root / "force.toml")
+    s = solved["force"]
+    truth = _json(root / "recordings" / "force.truth.json")
+    C_bf = np.asarray(truth["C_bf"])
+    samples = samples_of(spec.path, "force")
+    weight = truth["mass_kg"] * np.asarray(truth["gravity"])
+    bound = tilt_bound(C_bf, weight, samples.n)
+    tilt_true = float(np.arccos(np.clip(C_bf[2, 2], -1, 1)))
+    est = s.estimates["tilt"]
+    e = np.array([tilt_true - est["value"]])
+    var = (est["std"] if est["std"] is not None else np.inf) ** 2
+    return Draw(e, np.array([[var]]), np.array([[bound]]), float(e[0] ** 2 / var), 1,
+                status(s.results["force"]))
+
+
+EVALUATE = {"arm": arm_draw, ARM_GIVEN: lambda root, solved: arm_draw(root, solved, True),
+            "base_centre": centre_draw, "base_yaw": yaw_draw,
+            "force": force_draw}
+
+
+def _json(path: Path) -> Any:
+    import json
+
+    return json.loads(path.read_text())
+
+
+# --- the tables ------------------------------------------------------------------------------
+
+
+def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
+    """The accuracy rows of a calibration, and (arm) the rows comparing the closed forms."""
+    rows, peer_rows = [], []
+    for group, (idx, unit) in GROUPS[kind].items():
+        e = np.array([d.error[idx] for d in draws])
+        rmse = np.sqrt(np.mean(np.sum(e**2, axis=1)))
+        bound = np.sqrt(np.mean([np.trace(d.bound[idx, idx]) for d in draws]))
+        reported = np.sqrt(np.mean([np.trace(d.reported[idx, idx]) for d in draws]))
+        spread = np.sqrt(np.sum(np.var(e, axis=0, ddof=1)))
+        rows.append(
+            f"| {kind} | {group} | {1e3 * rmse:.4f} {unit} | {1e3 * bound:.4f} {unit} | "
+            f"{rmse / bound:.3f} | {1e3 * reported:.4f} {unit} | {spread / reported:.3f} |")
+        if draws[0].peers:
+            peer = [np.sqrt(np.mean([np.sum(d.peers[name][idx] ** 2) for d in draws]))
+                    for name in draws[0].peers]
+            ahead = "yes" if all(rmse < r for r in peer) else "no"
+            variant = "base.toml" if kind == "arm" else "true zero pose"
+            peer_rows.append(f"| {variant} | {group} | {rmse / bound:.3f} | "
+                             + " | ".join(f"{r / bound:.3f}" for r in peer) + f" | {ahead} |")
+    return rows, peer_rows
+
+
+def nees_row(kind: str, draws: Sequence[Draw]) -> str:
+    dof, n = draws[0].dof, len(draws)
+    mean = float(np.mean([d.nees for d in draws]))
+    lo, hi = stats.chi2.ppf([0.025, 0.975], n * dof) / n
+    inside = "yes" if lo <= mean <= hi else "no"
+    statuses = ", ".join(f"{k} x{v}" for k, v in Counter(d.status for d in draws).items())
+    return f"| {kind} | {dof} | {n} | {mean:.2f} | {lo:.2f} - {hi:.2f} | {inside} | {statuses} |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--draws", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0, help="draw i uses seed S + 4 i")
+    parser.add_argument("--kinds", default=",".join(KINDS))
+    parser.add_argument("--keep", type=Path, help="keep each draw's recordings under this dir")
+    args = parser.parse_args()
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown:
+        parser.error(f"unknown kinds {unknown}; expected some of {', '.join(KINDS)}")
+    evaluated = [e for k in kinds for e in ([k, ARM_GIVEN] if k == "arm" else [k])]
+    results: dict[str, list[Draw]] = {k: [] for k in evaluated}
+    failed: Counter[str] = Counter()
+    for i in range(args.draws):
+        seed = args.seed + SEED_STRIDE * i
+        root = (args.keep / f"seed{seed}") if args.keep else Path(tempfile.mkdtemp(prefix="acc"))
+        try:
+            solved = solve_all(simulate_draw(seed, kinds, root))
+            for kind in evaluated:
+                if solved.get(SOLVED_AS.get(kind, kind)) is None:
+                    failed[kind] += 1
+                    continue
+                results[kind].append(EVALUATE[kind](root, solved))
+        finally:
+            pose_stream.cache_clear()
+            samples_of.cache_clear()
+            if not args.keep:
+                shutil.rmtree(root, ignore_errors=True)
+        print(f"draw {i + 1}/{args.draws} (seed {seed}) done", flush=True)
+
+    print(f"\n{args.draws} draws, seeds {args.seed} + 4 i; failed: {dict(failed) or 'none'}\n")
+    print("| kind | group | RMSE | sqrt(CRLB) | RMSE / sqrt(CRLB) | mean reported sigma | "
+          "MC spread / reported |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    peer_rows: list[str] = []
+    for kind in evaluated:
+        if results[kind]:
+            rows, peers = group_rows(kind, results[kind])
+            print("\n".join(rows))
+            peer_rows += peers
+    if peer_rows:
+        names = list(next(r[0].peers for r in results.values() if r and r[0].peers))
+        print("\n| arm | group | casadi_calib | " + " | ".join(names) + " | casadi_calib ahead |")
+        print("|---|---|---:|" + "---:|" * len(names) + "---|")
+        print("\n".join(peer_rows))
+        print("(RMSE / sqrt(CRLB) of each method on the same windows)")
+    print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | status |")
+    print("|---|---:|---:|---:|---|---|---|")
+    for kind in evaluated:
+        if results[kind]:
+            print(nees_row(kind, results[kind]))
+
+
+if __name__ == "__main__":
+    main()
