@@ -170,11 +170,19 @@ def arm_bound(
     arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
     holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
     n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
+    shared_base: bool = False,
 ) -> np.ndarray:
-    """CRLB (12, 12) of the right perturbations of ``T_ba`` and ``T_et`` (module docstring)."""
-    F = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
+    """CRLB (12, 12) of the right perturbations of ``T_ba`` and ``T_et`` (module docstring).
+
+    ``shared_base``: one unknown base pose for all windows (the base stands still), measured
+    by the base messages of every window, instead of one per window."""
+    nb = 6 if shared_base else 0
+    F = np.zeros((12 + nb, 12 + nb))
+    F[:12, :12] = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
     sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
-    for hold, nt, nb, nq in zip(holds, n_tool, n_base, n_joint, strict=True):
+    if shared_base:
+        F[12:, 12:] = np.diag([n_base.sum() / sp**2] * 3 + [n_base.sum() / sr**2] * 3)
+    for hold, nt, n_b, nq in zip(holds, n_tool, n_base, n_joint, strict=True):
         q = np.array([hold["joints"][j] for j in joints])
         T_wv = np.asarray(hold["T_wv"])
         T_wt = T_wv @ T_vb @ T_ba @ arm.T_ae(q) @ T_et
@@ -187,10 +195,15 @@ def arm_bound(
 
         J_th = jacobian(lambda th: r(th, np.zeros(18)), 12)
         J_m = jacobian(lambda m: r(np.zeros(12), m), 18)
-        var_m = np.r_[[sp**2 / nt] * 3, [sr**2 / nt] * 3, [sp**2 / nb] * 3, [sr**2 / nb] * 3,
+        var_m = np.r_[[sp**2 / nt] * 3, [sr**2 / nt] * 3, [sp**2 / n_b] * 3, [sr**2 / n_b] * 3,
                       [sq**2 / nq] * len(joints)]
+        if shared_base:
+            # the base noise variables become the shared unknown's perturbation
+            J_th = np.hstack([J_th, J_m[:, 6:12]])
+            var_m[6:12] = 0.0
         F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
-    return reduced_inverse(F, A)
+    A_full = None if A is None else np.hstack([A, np.zeros((len(A), nb))])
+    return reduced_inverse(F, A_full)[:12, :12]
 
 
 def centre_bound(T_wv: Sequence[np.ndarray], n: np.ndarray, r_v_bv: np.ndarray) -> np.ndarray:
@@ -272,6 +285,8 @@ class Draw:
     dof: int
     status: str
     peers: dict[str, np.ndarray] = field(default_factory=dict)
+    shared_bound: np.ndarray | None = None
+    """Arm: the bound with one base pose for all windows."""
 
 
 ARM_GIVEN = "arm, true base zero pose given"
@@ -387,11 +402,13 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     A = constraint_rows(spec, T_ba, T_et)
     bound = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
                       samples.n_joints, prior, A)
+    shared = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
+                       samples.n_joints, prior, A, shared_base=True)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
     P = np.asarray(result.covariance)
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
-    draw = Draw(e, P, bound, nees, dof, status(result))
+    draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared)
     draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
     return draw
 
@@ -532,8 +549,11 @@ def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
                     for name in draws[0].peers]
             ahead = "yes" if all(rmse < r for r in peer) else "no"
             variant = "base.toml" if kind == "arm" else "true zero pose"
+            shared = np.sqrt(np.mean([np.trace(d.shared_bound[idx, idx]) for d in draws
+                                      if d.shared_bound is not None]))
             peer_rows.append(f"| {variant} | {group} | {rmse / bound:.3f} | "
-                             + " | ".join(f"{r / bound:.3f}" for r in peer) + f" | {ahead} |")
+                             + " | ".join(f"{r / bound:.3f}" for r in peer) + f" | {ahead} | "
+                             f"{1e3 * shared:.4f} {unit} | {rmse / shared:.3f} |")
     return rows, peer_rows
 
 
@@ -589,10 +609,12 @@ def main() -> None:
             peer_rows += peers
     if peer_rows:
         names = list(next(r[0].peers for r in results.values() if r and r[0].peers))
-        print("\n| arm | group | casadi_calib | " + " | ".join(names) + " | casadi_calib ahead |")
-        print("|---|---|---:|" + "---:|" * len(names) + "---|")
+        print("\n| arm | group | casadi_calib | " + " | ".join(names) + " | casadi_calib ahead | "
+              "sqrt(CRLB), one T_wb | casadi_calib / it |")
+        print("|---|---|---:|" + "---:|" * len(names) + "---|---:|---:|")
         print("\n".join(peer_rows))
-        print("(RMSE / sqrt(CRLB) of each method on the same windows)")
+        print("(RMSE / sqrt(CRLB) of each method on the same windows; the last two columns: the "
+              "bound with one base pose for all windows, and casadi_calib's RMSE over it)")
     print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | status |")
     print("|---|---:|---:|---:|---|---|---|")
     for kind in evaluated:
