@@ -46,8 +46,29 @@ class SolveFailed(CalibError):
         self.stats = stats or {}
 
 
-class IdentifiabilityWarning(UserWarning):
+class CalibWarning(UserWarning):
+    """Root of casadi_calib's warnings: a result was computed but a number may not be trusted."""
+
+
+class IdentifiabilityWarning(CalibWarning):
     """The data cannot determine some parameter directions; the result names them."""
+
+
+class FitQualityWarning(CalibWarning):
+    """The weighted cost (chi-square) lies outside its 99.9 % range: the model, the frames,
+    the constraints or the noise do not agree with the data (the result's status "suspect")."""
+
+
+class WeakParameterWarning(CalibWarning):
+    """A component's standard deviation exceeds the scale at which it is useful."""
+
+
+class PlausibilityWarning(CalibWarning):
+    """An estimate is far from what a correct set-up gives (a tilt of 170 degrees, ...)."""
+
+
+class GaugeWarning(CalibWarning):
+    """Parameters that other parameters fully absorb were held at their nominal values."""
 
 
 class SpecError(InputError):

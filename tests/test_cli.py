@@ -86,7 +86,7 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         assert all(len(i["sha256"]) == 64 for i in doc["inputs"])
         assert doc["inputs"][0]["path"] == str(PROBLEMS / f"{name}.toml")
         for solve in doc["solves"].values():
-            assert solve["status"] == "Solve_Succeeded"
+            assert solve["solver_status"] == "Solve_Succeeded"
             assert solve["identifiability"]["determined"] is True
 
 

@@ -68,7 +68,7 @@ def test_pose_fit_within_four_sigma_and_chi2_at_truth() -> None:
     chi2 = 2 * cost_at(problem, data, {"T": T_true})
     assert abs(chi2 - dof) < 4 * np.sqrt(2 * dof)
     assert abs(2 * result.cost - (dof - 6)) < 4 * np.sqrt(2 * dof)
-    assert result.status == "Solve_Succeeded"
+    assert result.solver_status == "Solve_Succeeded" and result.status == "ok"
     assert result.residuals["pose"].raw_after.shape == (n, 6)
     np.testing.assert_allclose(
         result.residuals["pose"].whitened_after, result.residuals["pose"].raw_after / SIGMA
@@ -212,8 +212,14 @@ def test_unobservable_direction_is_named() -> None:
     assert np.isinf(result["yaw"].std[0])
     with pytest.raises(IdentifiabilityError, match=r"yaw\.offset"):
         problem.solve(data, strict=True)
-    # A prior on the offset makes it determined, by the prior only: no warning.
+    # A prior on the offset makes it determined, by the prior only: a warning, unless the
+    # prior is there on purpose.
     blocks[0] = VectorBlock("yaw", [0.0], names=("offset",), prior=Prior(sigma=[0.01]))
+    with pytest.warns(IdentifiabilityWarning, match=r"only a prior determines.*yaw\.offset"):
+        Problem(blocks, [term]).solve(data)
+    blocks[0] = VectorBlock(
+        "yaw", [0.0], names=("offset",), prior=Prior(sigma=[0.01], intended=True)
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error", IdentifiabilityWarning)
         result = Problem(blocks, [term]).solve(data)

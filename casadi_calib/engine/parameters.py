@@ -37,11 +37,16 @@ class Prior:
 
     ``mean`` defaults to the block's nominal value; give either ``sigma`` (one standard deviation
     per free-able component, m or rad; ``inf`` leaves a component without prior) or a full
-    ``covariance`` in the block's tangent coordinates."""
+    ``covariance`` in the block's tangent coordinates.
+
+    A direction the data leave to the prior is a warning after the solve (the data do not
+    check it); ``intended=True`` says the prior is there on purpose for such directions (a
+    datasheet value, a gauge), and silences it."""
 
     sigma: Sequence[float] | np.ndarray | None = None
     covariance: np.ndarray | None = None
     mean: np.ndarray | None = None
+    intended: bool = False
 
 
 class Block:

@@ -110,7 +110,8 @@ class Residual:
     ``function(values, sample)`` returns the raw residual ``r`` (``size`` components) of one sample
     whose data is the vector ``sample`` (``data_size`` numbers); ``blocks`` names the parameter
     blocks it reads. ``noise`` is the default noise model; per-sample noise can be given with the
-    data. ``components`` names the residual's components for reports.
+    data. ``components`` names the residual's components for reports, ``units`` gives their
+    units ("m", "rad", "N", ...; reports show mm and degrees).
 
     ``ideal(values, sample)``, optional, returns the sample with its measured parts replaced by
     what the model predicts at ``values`` (same size as the sample). The engine then decides
@@ -140,6 +141,7 @@ class Residual:
     ideal: ResidualFunction | None = None
     jacobian: ResidualFunction | None = None
     prepare: Callable[[Any], Any] | None = None
+    units: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.size < 1 or self.data_size < 0:
@@ -148,6 +150,10 @@ class Residual:
             raise InputError(
                 f"residual {self.name}: {len(self.components)} component names for a residual of "
                 f"size {self.size}"
+            )
+        if self.units is not None and len(self.units) != self.size:
+            raise InputError(
+                f"residual {self.name}: {len(self.units)} units for a residual of size {self.size}"
             )
         self.noise.sqrt_information(self.size, f"residual {self.name}")
 

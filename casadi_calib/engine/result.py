@@ -1,4 +1,5 @@
-"""What a solve returns: estimates, uncertainty, residuals, solver statistics, identifiability."""
+"""What a solve returns: estimates, uncertainty, residuals, solver statistics, identifiability,
+and the fit-quality gate (chi-square against its 99.9 % range, :mod:`.quality`)."""
 
 from __future__ import annotations
 
@@ -105,8 +106,53 @@ class TermResiduals:
 
 
 @dataclass(frozen=True)
+class WorstSample:
+    """One of the samples that fit worst: its term, index, whitened norm (sigmas) and raw
+    residual per component (in the residual's units, ``units``; "" where undeclared)."""
+
+    term: str
+    index: int
+    whitened_norm: float
+    residual: tuple[tuple[str, float], ...]
+    units: tuple[str, ...]
+
+    def describe(self) -> str:
+        parts = ", ".join(
+            _display(name, value, unit)
+            for (name, value), unit in zip(self.residual, self.units, strict=True)
+        )
+        return f"{self.term} sample {self.index} ({self.whitened_norm:.1f} sigma: {parts})"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "term": self.term,
+            "index": self.index,
+            "whitened_norm": self.whitened_norm,
+            "residual": dict(self.residual),
+            "units": list(self.units),
+        }
+
+
+def _display(name: str, value: float, unit: str) -> str:
+    if unit == "m":
+        return f"{name} {value * 1e3:+.3g} mm"
+    if unit == "rad":
+        return f"{name} {np.degrees(value):+.3g} deg"
+    return f"{name} {value:+.3g}{' ' + unit if unit else ''}"
+
+
+@dataclass(frozen=True)
 class Result:
-    """The outcome of a converged solve (a solve that does not converge raises SolveFailed)."""
+    """The outcome of a converged solve (a solve that does not converge raises SolveFailed).
+
+    ``solver_status`` is IPOPT's return status. The fit-quality gate (:mod:`.quality`): ``chi2``
+    the sum of squared whitened residuals and prior residuals at the solution (robust losses:
+    of the samples kept, see :func:`.quality.assess`), ``degrees_of_freedom`` (``dof``) the
+    residuals counted less the directions fitted, ``chi2_range`` its two-sided 99.9 % range
+    (None when dof <= 0 or the gate is off) and ``status`` "suspect" outside it, else "ok";
+    ``worst_samples`` the largest whitened residuals, ``outliers`` the samples a robust loss's
+    gate left out, ``weak`` the components whose 1-sigma exceeds the threshold asked for, and
+    ``messages`` the warnings issued."""
 
     blocks: dict[str, BlockEstimate]
     labels: tuple[str, ...]
@@ -117,9 +163,16 @@ class Result:
     degrees_of_freedom: int
     iterations: int
     solve_time: float
-    status: str
+    solver_status: str
     identifiability: Identifiability
     stats: dict[str, Any] = field(repr=False, default_factory=dict)
+    chi2: float = float("nan")
+    chi2_range: tuple[float, float] | None = None
+    status: str = "ok"
+    worst_samples: tuple[WorstSample, ...] = ()
+    outliers: int = 0
+    weak: tuple[str, ...] = ()
+    messages: tuple[str, ...] = ()
 
     def __getitem__(self, name: str) -> BlockEstimate:
         return self.blocks[name]
@@ -130,16 +183,37 @@ class Result:
         return {name: b.value for name, b in self.blocks.items()}
 
     @property
+    def dof(self) -> int:
+        return self.degrees_of_freedom
+
+    @property
     def variance_factor(self) -> float:
         """``2 cost / dof``: about 1 when the noise model matches the residuals."""
         return 2 * self.cost / self.degrees_of_freedom if self.degrees_of_freedom > 0 else np.nan
 
+    @property
+    def chi2_per_dof(self) -> float:
+        return self.chi2 / self.degrees_of_freedom if self.degrees_of_freedom > 0 else np.nan
+
+    @property
+    def scaled_std(self) -> dict[str, np.ndarray]:
+        """Per block ``std * sqrt(chi2 / dof)``: the 1-sigma with the noise scaled to what the
+        residuals show, for noise given by hand (a known shape, an unknown scale)."""
+        factor = np.sqrt(self.chi2_per_dof) if self.degrees_of_freedom > 0 else np.nan
+        return {name: b.std * factor for name, b in self.blocks.items()}
+
     def summary(self) -> str:
         """A short human-readable table of estimates and standard deviations."""
+        interval = (
+            "not checked"
+            if self.chi2_range is None
+            else f"99.9 % range [{self.chi2_range[0]:.4g}, {self.chi2_range[1]:.4g}]"
+        )
         lines = [
-            f"status {self.status}, {self.iterations} iterations, {self.solve_time:.3f} s, "
-            f"cost {self.cost_initial:.6g} -> {self.cost:.6g}, "
-            f"chi2/dof {self.variance_factor:.3f}"
+            f"status {self.status} ({self.solver_status}), {self.iterations} iterations, "
+            f"{self.solve_time:.3f} s, cost {self.cost_initial:.6g} -> {self.cost:.6g}",
+            f"chi2 {self.chi2:.6g} for {self.degrees_of_freedom} dof (chi2/dof "
+            f"{self.chi2_per_dof:.3f}, {interval})",
         ]
         for b in self.blocks.values():
             if b.kind == "se3":
@@ -156,13 +230,30 @@ class Result:
                 lines.append(f"{b.name}: {vals}")
             stds = ", ".join(f"{n} {s:.3g} {u}" for n, s, u in b.std_display() if n not in b.fixed)
             lines.append(f"    1-sigma: {stds or 'all fixed'}")
-        for message in self.identifiability.messages():
+        shown = set(self.messages)
+        for message in self.messages:
             lines.append(f"warning: {message}")
+        for message in self.identifiability.messages():
+            if not any(message in m for m in shown):
+                lines.append(f"note: {message}")
         return "\n".join(lines)
 
     def as_dict(self) -> dict[str, Any]:
+        factor = self.chi2_per_dof
         return {
             "status": self.status,
+            "solver_status": self.solver_status,
+            "chi2": _json_float(self.chi2),
+            "chi2_range": None if self.chi2_range is None else list(self.chi2_range),
+            "chi2_per_dof": _json_float(factor),
+            "worst_samples": [w.as_dict() for w in self.worst_samples],
+            "outliers": self.outliers,
+            "weak": list(self.weak),
+            "messages": list(self.messages),
+            "scaled_std": {
+                name: dict(zip(b.components, _finite_or_none(s), strict=True))
+                for (name, b), s in zip(self.blocks.items(), self.scaled_std.values(), strict=True)
+            },
             "iterations": self.iterations,
             "solve_time_s": self.solve_time,
             "cost_initial": self.cost_initial,

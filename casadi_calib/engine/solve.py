@@ -7,7 +7,10 @@ IPOPT gets the objective's gradient ``sum_i rho'_i J_i^T e_i`` and the Gauss-New
 (:meth:`~.problem.Problem.gauss_newton_solver`); ``exact_hessian=True`` lets IPOPT
 differentiate the objective twice instead.
 After the solve the estimate becomes the nominal value (``T_nominal <- T_nominal @ exp(xi*)``)
-and the covariance is evaluated there, with perturbations ``xi = 0``.
+and the covariance is evaluated there, with perturbations ``xi = 0``. Then the fit-quality gate
+(:mod:`.quality`) compares chi-square with its range, components weaker than asked (``weak=``)
+are named, and directions that only a prior determines are named unless every prior involved is
+``Prior(intended=True)``; each is a warning and in ``Result.messages``.
 """
 
 from __future__ import annotations
@@ -21,14 +24,17 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib.engine.evaluation import Evaluator
+from casadi_calib.engine.quality import Gate, TermSamples, assess
 from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
-from casadi_calib.engine.uncertainty import analyse
+from casadi_calib.engine.uncertainty import Identifiability, analyse
 from casadi_calib.errors import (
+    FitQualityWarning,
     IdentifiabilityError,
     IdentifiabilityWarning,
     InputError,
     ProblemError,
     SolveFailed,
+    WeakParameterWarning,
 )
 
 if TYPE_CHECKING:  # the problem calls this module (Problem.solve); no import back at run time
@@ -47,6 +53,8 @@ def solve(
     exact_hessian: bool = False,
     strict: bool = False,
     rank_tolerance: float = 1e-6,
+    gate: Gate = "two-sided",
+    weak: Mapping[str, Mapping[str, float]] | None = None,
 ) -> Result:
     """Solve ``problem`` on ``data`` (per residual term: (N, data_size) array or Observations).
 
@@ -54,8 +62,15 @@ def solve(
     ``initial`` gives start values (projected onto the free components). Raises
     :class:`~casadi_calib.errors.SolveFailed` when IPOPT does not converge and, with
     ``strict=True``, :class:`~casadi_calib.errors.IdentifiabilityError` when the data cannot
-    determine some direction; otherwise that is a warning and infinite standard deviations."""
+    determine some direction; otherwise that is a warning and infinite standard deviations.
+
+    ``gate``: the fit-quality gate, "two-sided" (chi2 outside its 99.9 % range makes the
+    result "suspect", with a :class:`~casadi_calib.errors.FitQualityWarning`), "upper" (only too
+    high a chi2: for noise known to be overstated) or "off". ``weak``: per block, per component
+    the largest useful 1-sigma (m, rad, or the component's unit): a finite std above it is a
+    :class:`~casadi_calib.errors.WeakParameterWarning` (see :func:`se3_thresholds`)."""
     layout = problem.layout
+    _check_weak(problem, weak)
     if layout.nx == 0:
         raise ProblemError(
             "nothing to estimate: every component of every block is fixed "
@@ -127,6 +142,7 @@ def solve(
     covariance, report = analyse(
         problem.labels, H_data, H_prior, G_active, rank_tolerance, H_rank=H_rank
     )
+    messages: list[str] = []
     if not report.determined:
         message = "; ".join(
             m
@@ -135,7 +151,17 @@ def solve(
         )
         if strict:
             raise IdentifiabilityError(f"the data cannot determine: {message}", report)
-        warnings.warn(f"the data cannot determine: {message}", IdentifiabilityWarning, stacklevel=2)
+        messages.append(f"the data cannot determine: {message}")
+        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=2)
+    prior_only = _unintended_prior_only(problem, report)
+    if prior_only:
+        messages.append(
+            "only a prior determines (the data do not check it): "
+            + "; ".join(prior_only)
+            + "; record data that move it, or mark the prior Prior(..., intended=True) when "
+            "that is on purpose"
+        )
+        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=2)
 
     blocks = {}
     for b in layout.blocks:
@@ -168,8 +194,32 @@ def solve(
             weights,
             sampled.masks[name],
         )
-    n_obs = sum(int(sampled.masks[k].sum()) * t.residual.size for k, t in problem._terms.items())
-    dof = n_obs + int(problem._prior.size1_out(0)) + int(G_active.shape[0]) - report.rank
+    r_prior, J_prior = problem._prior(zero, centred)
+    informative = np.any(np.asarray(ca.densify(J_prior), dtype=float) != 0, axis=1)
+    undetermined = sum(not d.prior_only for d in report.null_directions)
+    quality = assess(
+        {
+            name: TermSamples(
+                problem._terms[name].residual, t.raw_after, t.whitened_after, t.mask
+            )
+            for name, t in terms.items()
+        },
+        np.asarray(r_prior, dtype=float).ravel()[informative],
+        report.free_directions - undetermined,
+        gate=gate,
+        active=int(G_active.shape[0]),
+    )
+    if quality.message is not None:
+        messages.append(quality.message)
+        warnings.warn(quality.message, FitQualityWarning, stacklevel=2)
+    weak_found = _weak_components(blocks, weak or {})
+    if weak_found:
+        messages.append(
+            "weakly determined: "
+            + ", ".join(text for _, text in weak_found)
+            + "; record samples that move these components further, or constrain them"
+        )
+        warnings.warn(messages[-1], WeakParameterWarning, stacklevel=2)
     return Result(
         blocks,
         tuple(problem.labels),
@@ -177,13 +227,94 @@ def solve(
         terms,
         cost_initial,
         float(cost),
-        int(dof),
+        int(quality.dof),
         int(stats.get("iter_count", -1)),
         elapsed,
         status,
         report,
         stats,
+        quality.chi2,
+        quality.chi2_range,
+        quality.status,
+        quality.worst_samples,
+        quality.outliers,
+        tuple(label for label, _ in weak_found),
+        tuple(messages),
     )
+
+
+def se3_thresholds(translation: float, rotation: float) -> dict[str, float]:
+    """``weak=`` thresholds of an SE(3) block: ``translation`` (m) on x, y, z and ``rotation``
+    (rad) on rx, ry, rz."""
+    return {c: translation for c in ("x", "y", "z")} | {
+        c: rotation for c in ("rx", "ry", "rz")
+    }
+
+
+def _check_weak(problem: Problem, weak: Mapping[str, Mapping[str, float]] | None) -> None:
+    for name, limits in (weak or {}).items():
+        block = problem.layout.block(name)
+        for component, limit in limits.items():
+            if component not in block.names:
+                raise InputError(
+                    f"weak: block {name} has components {list(block.names)}, not {component!r}"
+                )
+            if not float(limit) > 0:
+                raise InputError(f"weak: {name}.{component} threshold must be > 0, got {limit}")
+
+
+def _weak_components(
+    blocks: Mapping[str, BlockEstimate], weak: Mapping[str, Mapping[str, float]]
+) -> list[tuple[str, str]]:
+    """(label, text) of free components whose finite std exceeds their threshold."""
+    found = []
+    for name, limits in weak.items():
+        b = blocks[name]
+        for (component, value, unit), (_, limit, _) in zip(
+            b.std_display(),
+            _as_display(b, limits),
+            strict=True,
+        ):
+            if component in b.fixed or limit is None or not np.isfinite(value):
+                continue
+            if value > limit:
+                found.append(
+                    (
+                        f"{name}.{component}",
+                        f"{name}.{component} 1-sigma {value:.3g} {unit} (> {limit:.3g} {unit})",
+                    )
+                )
+    return found
+
+
+def _as_display(
+    b: BlockEstimate, limits: Mapping[str, float]
+) -> list[tuple[str, float | None, str]]:
+    """Thresholds in the display units of :meth:`BlockEstimate.std_display` (mm, deg)."""
+    out: list[tuple[str, float | None, str]] = []
+    for component, unit in zip(b.components, b.units, strict=True):
+        limit = limits.get(component)
+        if limit is not None and unit == "m":
+            limit = 1e3 * float(limit)
+        elif limit is not None and unit == "rad":
+            limit = float(np.degrees(limit))
+        out.append((component, limit, unit))
+    return out
+
+
+def _unintended_prior_only(problem: Problem, report: Identifiability) -> list[str]:
+    """Descriptions of the directions only a prior determines, unless every prior on the blocks
+    involved is marked ``intended``."""
+    out = []
+    for d in report.null_directions:
+        if not d.prior_only:
+            continue
+        involved = {label.split(".")[0] for label, _ in d.components}
+        priors = [problem.layout.block(name).prior for name in involved]
+        if all(p.intended for p in priors if p is not None):
+            continue
+        out.append(d.describe())
+    return out
 
 
 def _solver_scaling(

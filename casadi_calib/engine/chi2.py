@@ -1,0 +1,156 @@
+"""Chi-square distribution functions without scipy: CDF, survival function and quantiles.
+
+``P(a, x)``, the regularized lower incomplete gamma function, by its power series for
+``x < a + 1`` and by the continued fraction of ``Q = 1 - P`` (modified Lentz) otherwise, both as in
+W. H. Press et al., "Numerical Recipes", 3rd ed., sec. 6.2 (``gser``/``gcf``); the chi-square CDF
+with k degrees of freedom is ``P(k / 2, x / 2)``. Quantiles start from the Wilson-Hilferty
+approximation (``chi2_k(p) ~ k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3``; E. B. Wilson, M. M. Hilferty,
+PNAS 17, 1931) and are refined by Newton steps on the exact CDF, safeguarded by bisection; beyond
+:data:`WILSON_HILFERTY_DOF` degrees of freedom the approximation alone is used (relative error
+below 1e-6 there).
+"""
+
+from __future__ import annotations
+
+import math
+
+from casadi_calib.errors import InputError
+
+WILSON_HILFERTY_DOF = 10**6
+_EPS = 1e-15
+_TINY = 1e-300
+
+
+def _check(k: float) -> None:
+    if not (math.isfinite(k) and k > 0):
+        raise InputError(f"chi-square degrees of freedom must be > 0, got {k}")
+
+
+def _series(a: float, x: float) -> float:
+    """P(a, x) by its power series (converges fast for x < a + 1)."""
+    term = total = 1.0 / a
+    ap = a
+    for _ in range(100_000):
+        ap += 1.0
+        term *= x / ap
+        total += term
+        if abs(term) < abs(total) * _EPS:
+            break
+    return total * math.exp(-x + a * math.log(x) - math.lgamma(a))
+
+
+def _continued_fraction(a: float, x: float) -> float:
+    """Q(a, x) = 1 - P(a, x) by its continued fraction (converges fast for x > a + 1)."""
+    b = x + 1.0 - a
+    c = 1.0 / _TINY
+    d = 1.0 / b
+    h = d
+    for i in range(1, 100_000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = _TINY if abs(d) < _TINY else d
+        c = b + an / c
+        c = _TINY if abs(c) < _TINY else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < _EPS:
+            break
+    return math.exp(-x + a * math.log(x) - math.lgamma(a)) * h
+
+
+def gamma_p(a: float, x: float) -> float:
+    """Regularized lower incomplete gamma function ``P(a, x)``, a > 0, x >= 0."""
+    if x <= 0.0:
+        return 0.0
+    return _series(a, x) if x < a + 1.0 else 1.0 - _continued_fraction(a, x)
+
+
+def gamma_q(a: float, x: float) -> float:
+    """``Q(a, x) = 1 - P(a, x)``, accurate in the upper tail."""
+    if x <= 0.0:
+        return 1.0
+    return 1.0 - _series(a, x) if x < a + 1.0 else _continued_fraction(a, x)
+
+
+def chi2_cdf(x: float, k: float) -> float:
+    """``Pr(X <= x)`` for X chi-square distributed with k degrees of freedom."""
+    _check(k)
+    return gamma_p(0.5 * k, 0.5 * x)
+
+
+def chi2_sf(x: float, k: float) -> float:
+    """``Pr(X > x)``, accurate far into the upper tail."""
+    _check(k)
+    return gamma_q(0.5 * k, 0.5 * x)
+
+
+def normal_quantile(p: float) -> float:
+    """Standard normal quantile by Newton steps on ``erfc`` (to double precision)."""
+    if not 0.0 < p < 1.0:
+        raise InputError(f"a probability strictly between 0 and 1 is needed, got {p}")
+    z = 0.0
+    if p != 0.5:
+        # Start: the tail approximation sqrt(-2 log p') refined below.
+        t = math.sqrt(-2.0 * math.log(min(p, 1.0 - p)))
+        z = math.copysign(t - (2.515517 + 0.802853 * t + 0.010328 * t * t)
+                          / (1.0 + 1.432788 * t + 0.189269 * t * t + 0.001308 * t**3), p - 0.5)
+    for _ in range(50):
+        cdf = 0.5 * math.erfc(-z / math.sqrt(2.0))
+        pdf = math.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+        step = (cdf - p) / pdf
+        z -= step
+        if abs(step) < 1e-14 * max(1.0, abs(z)):
+            break
+    return z
+
+
+def wilson_hilferty(p: float, k: float) -> float:
+    """The Wilson-Hilferty approximation of the chi-square quantile."""
+    _check(k)
+    c = 2.0 / (9.0 * k)
+    return k * max(1.0 - c + normal_quantile(p) * math.sqrt(c), 0.0) ** 3
+
+
+def chi2_quantile(p: float, k: float) -> float:
+    """``x`` with ``Pr(X <= x) = p`` for X chi-square with k degrees of freedom."""
+    _check(k)
+    x = wilson_hilferty(p, k)
+    if k > WILSON_HILFERTY_DOF:
+        return x
+    upper = p > 0.5
+    target = 1.0 - p if upper else p
+
+    def error(v: float) -> float:  # in the tail's own probability, for relative accuracy
+        return (chi2_sf(v, k) - target) if upper else (chi2_cdf(v, k) - target)
+
+    lo, hi = 0.0, max(2.0 * x, k + 10.0 * math.sqrt(2.0 * k) + 100.0)
+    while error(hi) * (1 if upper else -1) > 0:
+        hi *= 2.0
+    x = min(max(x, lo), hi) if x > 0 else 0.5 * hi
+    for _ in range(200):
+        f = error(x)
+        if (f > 0) == upper:
+            lo = x
+        else:
+            hi = x
+        log_pdf = (0.5 * k - 1.0) * math.log(max(x, _TINY)) - 0.5 * x
+        log_pdf -= 0.5 * k * math.log(2.0) + math.lgamma(0.5 * k)
+        slope = -math.exp(log_pdf) if upper else math.exp(log_pdf)
+        step = f / slope if slope != 0 else math.inf
+        candidate = x - step
+        if not (lo < candidate < hi):
+            candidate = 0.5 * (lo + hi)
+        if abs(candidate - x) <= 1e-13 * x or hi - lo <= 1e-15 * hi:
+            return candidate
+        x = candidate
+    return x
+
+
+def chi2_interval(k: float, coverage: float = 0.999) -> tuple[float, float]:
+    """The two-sided central interval holding ``coverage`` of chi-square(k)."""
+    if not 0.0 < coverage < 1.0:
+        raise InputError(f"coverage must be between 0 and 1, got {coverage}")
+    tail = 0.5 * (1.0 - coverage)
+    return chi2_quantile(tail, k), chi2_quantile(1.0 - tail, k)
