@@ -12,7 +12,15 @@ from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm, planar_base, solve_ax_yb
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
-from casadi_calib.errors import DataError, IdentifiabilityWarning, InputError, ProblemError
+from casadi_calib.errors import (
+    DataError,
+    FitQualityWarning,
+    GaugeWarning,
+    IdentifiabilityWarning,
+    InputError,
+    ProblemError,
+    WeakParameterWarning,
+)
 from casadi_calib.robot import bundled_urdf, load_urdf, random_q
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
@@ -196,12 +204,68 @@ def test_joint_offsets_identifiability(model: Any) -> None:
     assert np.all(np.abs(res.joint_offsets - dq)[1:5] < 4 * est.std[1:5])
     assert est.std[0] == 0 and est.std[5] == 0
     within(res.result, "T_ba", T_BA)
-    every = ArmCalibrator(model, joint_offsets=True)
+    ungauged = ArmCalibrator(model, joint_offsets=True, hold_gauge=False)
     with pytest.warns(IdentifiabilityWarning) as record:
-        every.solve(q, T_wt, q_b=q_b)
+        ungauged.solve(q, T_wt, q_b=q_b)
     text = " ".join(str(w.message) for w in record)
     assert "dq.shoulder_pan_joint" in text and "dq.wrist_3_joint" in text
     assert "dq.elbow_joint" not in text
+
+
+def test_joint_offsets_that_the_frames_absorb_are_held(model: Any) -> None:
+    """All offsets asked for: the first and last, which T_ba.rz and T_et absorb, are found from
+    the Jacobian's null space and held; the rest, T_ba and T_et are determined."""
+    rng = np.random.default_rng(77)
+    dq = np.array([0.0, 0.004, -0.003, 0.002, 0.005, 0.0])
+    every = ArmCalibrator(model, joint_offsets=True)
+    assert every.held_offsets == ("shoulder_pan_joint", "wrist_3_joint")
+    q, q_b, T_wt = simulate(rng, every, n=150, dq=dq)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = every.solve(q, T_wt, q_b=q_b)
+    assert [type(w.message) for w in caught] == [GaugeWarning], [str(w.message) for w in caught]
+    assert "dq.shoulder_pan_joint, dq.wrist_3_joint" in str(caught[0].message)
+    assert res.held_offsets == every.held_offsets and res.result.status == "ok"
+    assert res.result.identifiability.determined and not res.result.identifiability.null_directions
+    est = res.result["dq"]
+    assert est.std[0] == 0 and est.std[5] == 0 and np.all(est.std[1:5] < 1e-3)
+    assert np.all(np.abs(res.joint_offsets - dq)[1:5] < 4 * est.std[1:5])  # type: ignore[operator]
+    within(res.result, "T_ba", T_BA)
+    within(res.result, "T_et", T_ET)
+    assert np.all(res.result["T_et"].std[3:] < np.radians(0.1))
+    # With T_ba known only the last offset is a gauge.
+    tool_only = ArmCalibrator(model, mode="T_et", T_ba=T_BA, joint_offsets=True)
+    assert tool_only.held_offsets == ("wrist_3_joint",)
+
+
+def test_joints_in_the_wrong_order_are_suspect(calibrator: ArmCalibrator) -> None:
+    rng = np.random.default_rng(80)
+    q, q_b, T_wt = simulate(rng, calibrator, n=40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert calibrator.solve(q, T_wt, q_b=q_b).result.status == "ok"
+    swapped = q[:, [0, 1, 3, 2, 4, 5]]  # elbow and wrist 1 listed the other way round
+    with pytest.warns(FitQualityWarning, match="joints listed in the wrong order"):
+        res = calibrator.solve(swapped, T_wt, q_b=q_b)
+    assert res.result.status == "suspect" and res.result.chi2 > 100 * res.result.dof
+
+
+def test_weak_components_are_named(model: Any) -> None:
+    """Four samples, 50 mm of noise: T_et's components are weaker than the useful scale."""
+    rng = np.random.default_rng(81)
+    s = 5e-2  # m, rad
+    cal = ArmCalibrator(model, sigma_position=s, sigma_rotation=s)
+    q = np.stack([random_q(model, rng) for _ in range(4)])
+    q_b = np.zeros((4, 3))
+    noise = lie.transform(lie.so3_exp(s * rng.normal(size=(4, 3))), s * rng.normal(size=(4, 3)))
+    T_wt = T_BA @ cal.fk_poses(q) @ T_ET @ noise
+    with pytest.warns(WeakParameterWarning, match=r"T_et\.x 1-sigma [\d.]+ mm \(> 10 mm\)"):
+        res = cal.solve(q, T_wt, q_b=q_b, initial={"T_ba": T_BA, "T_et": T_ET})
+    assert "T_et.x" in res.result.weak
+    quiet = ArmCalibrator(model, sigma_position=s, sigma_rotation=s, weak=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", WeakParameterWarning)
+        quiet.solve(q, T_wt, q_b=q_b, initial={"T_ba": T_BA, "T_et": T_ET})
 
 
 def test_wrist_that_never_rotates_is_flagged(calibrator: ArmCalibrator) -> None:

@@ -12,6 +12,14 @@ whitened by the mocap's position and orientation noise; ``dq`` are optional join
 are the engine's (pass an :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra
 constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
 
+An offset that a frame absorbs exactly (the first joint's angle and ``T_ba``'s rotation about
+its axis, the last joint's and ``T_et``'s) is a gauge, not information: :func:`absorbed_offsets`
+finds them from the null space of the noise-free Jacobian at random configurations, and they are
+held at 0 (``ArmCalibration.held_offsets``, with a :class:`~casadi_calib.errors.GaugeWarning`),
+so the rest is determined. A component of ``T_ba`` or ``T_et`` whose 1-sigma exceeds
+``WEAK_TRANSLATION`` / ``WEAK_ROTATION`` is named in a
+:class:`~casadi_calib.errors.WeakParameterWarning`.
+
 The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
 ``B_i = T_ae(q_i)`` is the robot-world/hand-eye equation ``A X = Y B`` (here ``B_i X = Y A_i``
 with ``X = T_et``, ``Y = T_ba^-1``), solved linearly as in M. Shah, "Solving the robot-world/
@@ -22,6 +30,7 @@ vec R_Y = 0``, projected onto SO(3), then translations by linear least squares.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -35,14 +44,23 @@ from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Loss, Noise, Residual
 from casadi_calib.engine.result import Result
-from casadi_calib.errors import DataError, InputError
+from casadi_calib.engine.solve import se3_thresholds
+from casadi_calib.errors import DataError, GaugeWarning, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot import coordinate_names, random_q
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
 SIGMA_ROTATION = 1e-3
 _SE3 = ("x", "y", "z", "rx", "ry", "rz")
+WEAK_TRANSLATION = 0.01
+"""A translation of T_ba or T_et with a 1-sigma above this (m) is too weak to be used."""
+WEAK_ROTATION = float(np.radians(1.0))
+"""A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
+GAUGE_CONFIGURATIONS = 24
+GAUGE_TOLERANCE = 1e-7
+"""Relative singular value (column-equilibrated, noise-free Jacobian) below which a direction
+is exactly absorbed."""
 
 
 def project_rotation(M: np.ndarray) -> np.ndarray:
@@ -128,6 +146,7 @@ class ArmCalibration:
     T_et: np.ndarray
     start: dict[str, np.ndarray]
     joint_offsets: np.ndarray | None
+    held_offsets: tuple[str, ...] = ()
 
 
 def _top(T: Any) -> Any:
@@ -170,6 +189,75 @@ def _free_nominal(block: SE3Block) -> bool:
     )
 
 
+def absorbed_offsets(
+    model: Any,
+    blocks: Sequence[SE3Block],
+    offsets: Sequence[str],
+    *,
+    arm_base: str,
+    ee: str,
+    sigma: Sequence[float],
+    seed: int = 0,
+) -> tuple[str, ...]:
+    """The joint offsets (names among ``offsets``) that the free components of ``blocks``
+    (``T_ba``, ``T_et``) absorb exactly, to be held at 0.
+
+    The whitened pose error's Jacobian with respect to the free components and the offsets is
+    evaluated, noise-free, at :data:`GAUGE_CONFIGURATIONS` random configurations (fixed
+    ``seed``) and its columns scaled to unit norm; while it has a null direction (relative
+    singular value below :data:`GAUGE_TOLERANCE`), the offset that carries the largest share of
+    the null space is held and its column removed. Directions no offset takes part in are left
+    to the engine's identifiability report."""
+    names = coordinate_names(model)
+    nv = int(model.nv)
+    q = ca.SX.sym("q", nv)
+    columns: list[Any] = []
+    labels: list[str] = []
+    values = []
+    for b in blocks:
+        free = ca.SX.sym(b.name, len(b.free))
+        xi = ca.vertcat(*[free[b.free.index(i)] if i in b.free else 0 for i in range(6)])
+        values.append(b.value(ca.DM(b.nominal), xi))
+        columns.append(free)
+        labels.extend(f"{b.name}.{b.names[i]}" for i in b.free)
+    chosen = [names.index(c) for c in offsets]
+    d = ca.SX.sym("dq", len(chosen))
+    dq = ca.vertcat(*[d[chosen.index(i)] if i in chosen else 0 for i in range(nv)])
+    columns.append(d)
+    labels.extend(f"dq.{names[i]}" for i in chosen)
+    predicted = ca.mtimes([values[0], fk_expression(model, ee, q + dq, base=arm_base), values[1]])
+    reference = ca.mtimes(
+        [ca.DM(blocks[0].nominal), fk_expression(model, ee, q, base=arm_base),
+         ca.DM(blocks[1].nominal)]
+    )
+    e = ca.mtimes(ca.diag(1.0 / ca.DM(sigma)), lie.pose_error(predicted, reference))
+    x = ca.vertcat(*columns)
+    jac = ca.Function("gauge", [q, x], [ca.jacobian(e, x)])
+    rng = np.random.default_rng(seed)
+    Q = np.stack([random_q(model, rng) for _ in range(GAUGE_CONFIGURATIONS)])
+    J = np.vstack(
+        [np.asarray(jac(qi, np.zeros(x.shape[0])), dtype=float) for qi in Q]
+    )
+    keep = list(range(J.shape[1]))
+    held: list[str] = []
+    while True:
+        A = J[:, keep]
+        norms = np.linalg.norm(A, axis=0)
+        A = A / np.where(norms > 0, norms, 1.0)
+        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+        null = Vt[sv < GAUGE_TOLERANCE * max(sv.max(initial=0.0), 1e-300)]
+        if not null.size:
+            break
+        share = np.linalg.norm(null, axis=0)
+        candidates = [k for k, j in enumerate(keep) if labels[j].startswith("dq.")]
+        if not candidates or share[candidates].max() < 0.1:
+            break
+        best = candidates[int(np.argmax(share[candidates]))]
+        held.append(labels[keep[best]][3:])
+        del keep[best]
+    return tuple(c for c in offsets if c in held)
+
+
 class ArmCalibrator:
     """The arm calibration problem, built once and solved on any number of data sets.
 
@@ -178,8 +266,11 @@ class ArmCalibrator:
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
-    estimate. ``constraints``: engine constraints on the blocks (e.g. a known height).
-    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.engine.problem.Problem`)."""
+    estimate; those a frame absorbs are held at 0 unless ``hold_gauge=False``
+    (:func:`absorbed_offsets`, ``held_offsets``). ``constraints``: engine constraints on the
+    blocks (e.g. a known height). ``weak``: (m, rad) 1-sigma above which a component of T_ba or
+    T_et is named weak, None for no check. ``backend``, ``threads``: the engine's
+    (:class:`~casadi_calib.engine.problem.Problem`)."""
 
     def __init__(
         self,
@@ -195,6 +286,8 @@ class ArmCalibrator:
         sigma_position: float = SIGMA_POSITION,
         sigma_rotation: float = SIGMA_ROTATION,
         loss: Loss | None = None,
+        hold_gauge: bool = True,
+        weak: tuple[float, float] | None = (WEAK_TRANSLATION, WEAK_ROTATION),
         backend: str = "auto",
         threads: int | None = None,
     ) -> None:
@@ -221,6 +314,19 @@ class ArmCalibrator:
             if unknown:
                 raise InputError(f"joint_offsets: unknown coordinates {unknown}; model has {names}")
         self.offsets = bool(chosen)
+        sigma = [sigma_position] * 3 + [sigma_rotation] * 3
+        self.held_offsets: tuple[str, ...] = (
+            absorbed_offsets(model, self.blocks, chosen, arm_base=arm_base, ee=ee, sigma=sigma)
+            if chosen and hold_gauge
+            else ()
+        )
+        self.weak = (
+            None
+            if weak is None
+            else {
+                b.name: se3_thresholds(*weak) for b in self.blocks if len(b.free)
+            }
+        )
         if chosen:
             self.blocks.append(
                 VectorBlock(
@@ -228,7 +334,7 @@ class ArmCalibrator:
                     np.zeros(self.nv),
                     names=names,
                     units=tuple("rad" for _ in names),
-                    fixed=[c for c in names if c not in chosen],
+                    fixed=[c for c in names if c not in chosen or c in self.held_offsets],
                 )
             )
         nv, offsets = self.nv, self.offsets
@@ -273,11 +379,12 @@ class ArmCalibrator:
             32 + nv,
             6,
             residual,
-            Noise(sigma=[sigma_position] * 3 + [sigma_rotation] * 3),
+            Noise(sigma=sigma),
             loss or Loss(),
             _SE3,
             jacobian=jacobian if closed_form else None,
             prepare=prepare,
+            units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
 
@@ -366,12 +473,21 @@ class ArmCalibrator:
             else:
                 init[block.name] = value
         data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        if self.held_offsets:
+            warnings.warn(
+                "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
+                f"information): {', '.join('dq.' + c for c in self.held_offsets)}; the frames "
+                "carry them (T_ba for the first joint, T_et for the last)",
+                GaugeWarning,
+                stacklevel=2,
+            )
         result = self.problem.solve(
             {"tool": data},
             nominal=nominal,
             initial=init,
             strict=strict,
             exact_hessian=exact_hessian,
+            weak=self.weak,
         )
         return ArmCalibration(
             result,
@@ -379,6 +495,7 @@ class ArmCalibrator:
             result["T_et"].value,
             {k: np.asarray(v) for k, v in start.items()},
             np.asarray(result["dq"].value).ravel() if self.offsets else None,
+            self.held_offsets,
         )
 
 
