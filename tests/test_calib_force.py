@@ -14,7 +14,12 @@ from casadi_calib.calibrations.force import (
     calibrate_force_orientation,
     calibrate_force_tilt,
 )
-from casadi_calib.errors import IdentifiabilityError, IdentifiabilityWarning, InputError
+from casadi_calib.errors import (
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+    PlausibilityWarning,
+)
 
 SIGMA_F = 0.1  # N, per component
 MASS = 2.225
@@ -173,3 +178,23 @@ def test_real_duct_tape_raises_magnitude_warning() -> None:
     with pytest.warns(ForceMagnitudeWarning, match="differs from m|g|"):
         cal = calibrate_force_tilt(f, C, DUCT_TAPE)
     assert cal.magnitude_mismatch > 0.05
+
+
+def test_sensor_rpy_forgotten_is_implausible() -> None:
+    """The sensor mounted upside down (roll 172 deg) and sensor_rpy left out of the nominal:
+    the fit finds the flip, which is no mounting tolerance."""
+    rng = np.random.default_rng(48)
+    mounted = lie.rpy_to_rotation(np.array([np.radians(172.0), 0.02, 0.0]))
+    f = tilt_samples(rng, mounted, np.eye(3), 30)
+    with pytest.warns(PlausibilityWarning, match="is sensor_rpy right"):
+        cal = calibrate_force_tilt(f, np.eye(3), MASS, sigma=SIGMA_F)
+    assert cal.tilt > np.radians(150)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fine = calibrate_force_tilt(f, mounted, MASS, sigma=SIGMA_F)
+    assert fine.tilt < 4 * fine.tilt_std and fine.result.status == "ok"
+    C = orientations(rng, 6)
+    forces = np.stack([(Ci @ mounted).T @ (MASS * G) for Ci in C])
+    forces += SIGMA_F * rng.normal(size=(6, 3))
+    with pytest.warns(PlausibilityWarning, match="correction .* is sensor_rpy right"):
+        calibrate_force_orientation(forces, C, MASS, sigma=SIGMA_F)

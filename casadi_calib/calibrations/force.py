@@ -17,6 +17,10 @@ configurations the constant unknown is the sensor's mounting, a correction on th
     r_i = Cbar_bf,i dC (f_f,i - b) - s m g      (N, in {b}; sigma per force component).
 
 Rotations preserve isotropic noise, so ``sigma`` is the sensor's per-component force noise.
+
+A correction of more than :data:`MAX_CORRECTION` (30 degrees) is not a mounting tolerance but a
+wrong nominal orientation (``sensor_rpy`` forgotten or with the wrong sign): it is a
+:class:`~casadi_calib.errors.PlausibilityWarning`.
 """
 
 from __future__ import annotations
@@ -35,7 +39,12 @@ from casadi_calib.engine.parameters import SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Loss, Noise, Residual
 from casadi_calib.engine.result import Result
-from casadi_calib.errors import IdentifiabilityError, IdentifiabilityWarning, InputError
+from casadi_calib.errors import (
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+    PlausibilityWarning,
+)
 
 GRAVITY = (0.0, 0.0, -9.81)
 """Gravity in {b}, m/s^2, as the authors' recordings assume."""
@@ -43,6 +52,9 @@ GRAVITY = (0.0, 0.0, -9.81)
 YAW_SPREAD_SIGMAS = 10.0
 """The yaw counts as determined when the spread of gravity directions seen by the sensor moves
 the expected force by this many noise sigmas (RMS over samples)."""
+
+MAX_CORRECTION = float(np.radians(30.0))
+"""Largest plausible angle (rad) of the correction dC from the nominal sensor orientation."""
 
 MAGNITUDE_TOLERANCE = 0.05
 """Relative mismatch between mean |f| and m|g| above which a warning is issued."""
@@ -144,6 +156,18 @@ def _tilt(
     return tilt, float(np.sqrt(var)) if np.isfinite(var) else float("inf")
 
 
+def _warn_implausible(angle: float, what: str, limit: float) -> None:
+    if angle > limit:
+        warnings.warn(
+            f"the force sensor's {what} from its nominal orientation is {np.degrees(angle):.1f} "
+            f"deg (more than {np.degrees(limit):.0f} deg): is sensor_rpy right? The nominal "
+            "orientation C_bf (the sensor's frame in the robot model, or sensor_rpy) is likely "
+            "missing or wrong; the correction is not a mounting tolerance",
+            PlausibilityWarning,
+            stacklevel=3,
+        )
+
+
 @lru_cache(maxsize=8)
 def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
     """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
@@ -154,7 +178,15 @@ def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) ->
         return ca.mtimes([v["dC"], C_nom, d[0:3]]) - weight_vec
 
     term = Residual(
-        "force", ("dC",), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+        "force",
+        ("dC",),
+        12,
+        3,
+        residual,
+        Noise(sigma=[sigma] * 3),
+        loss,
+        ("fx", "fy", "fz"),
+        units=("N",) * 3,
     )
     return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term])
 
@@ -179,13 +211,15 @@ def calibrate_force_tilt(
     sigma: float = 0.1,
     loss: Loss | None = None,
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
+    max_correction: float = MAX_CORRECTION,
 ) -> ForceCalibration:
     """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
 
     ``forces_f`` (N, 3) N in {f}, bias removed; ``C_bf_nominal`` (3, 3) or (N, 3, 3);
     ``mass`` kg; ``sigma`` N per force component. Residual ``r_i = dC Cbar_bf,i f_f,i - m g``.
     Warns (:class:`ForceMagnitudeWarning`) when mean |f| differs from m|g| by more than
-    ``magnitude_tolerance``."""
+    ``magnitude_tolerance``, and (:class:`~casadi_calib.errors.PlausibilityWarning`) when the
+    tilt exceeds ``max_correction`` rad."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     problem = tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
     weight = float(mass * np.linalg.norm(g))
@@ -194,6 +228,7 @@ def calibrate_force_tilt(
     result = problem.solve({"force": _data(f, C)})
     dC = result["dC"].value
     tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
+    _warn_implausible(tilt, "tilt", max_correction)
     return ForceCalibration(result, dC, dC @ C[0], tilt, tilt_std, ratio, "tilt")
 
 
@@ -212,7 +247,15 @@ def orientation_problem(
         return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
 
     term = Residual(
-        "force", tuple(names), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+        "force",
+        tuple(names),
+        12,
+        3,
+        residual,
+        Noise(sigma=[sigma] * 3),
+        loss,
+        ("fx", "fy", "fz"),
+        units=("N",) * 3,
     )
     blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
     if bias:
@@ -234,6 +277,7 @@ def calibrate_force_orientation(
     loss: Loss | None = None,
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
     strict: bool = False,
+    max_correction: float = MAX_CORRECTION,
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -272,6 +316,8 @@ def calibrate_force_orientation(
     J = C[0] @ dC
     cov_left = J @ result["dC"].covariance @ J.T
     tilt, tilt_std = _tilt(left, cov_left, ("rx", "ry", "rz"))
+    angle = float(np.linalg.norm(lie.so3_log(dC))) if yaw_determined else tilt
+    _warn_implausible(angle, "correction" if yaw_determined else "tilt", max_correction)
     return ForceCalibration(
         result, dC, C[0] @ dC, tilt, tilt_std, ratio, "orientation", yaw_determined
     )
