@@ -1,0 +1,120 @@
+"""Base drives from a Vicon-only recording: split at gaps and stops, never joined; a base that
+does not drive is an error. Poses are generated in the test (100 Hz, 0.5 mm / 1 mrad noise)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.calibrations.base import calibrate_base_yaw
+from casadi_calib.errors import CalibWarning, DataError, FitQualityWarning
+from casadi_calib.io import PoseStream, base_drive_samples
+
+SP, SR = 5e-4, 1e-3
+RATE = 100.0
+THETA_VB = 0.07
+T_BV = lie.se3_inverse(
+    lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, THETA_VB])), np.array([0.1, -0.05, 0.3]))
+)
+
+
+def planar(x: float, y: float, yaw: float) -> np.ndarray:
+    return lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, yaw])), np.array([x, y, 0.0]))
+
+
+class Track:
+    """A base trajectory in pieces: holds, straight drives along the base's x, gaps."""
+
+    def __init__(self, x: float, y: float, psi: float) -> None:
+        self.x, self.y, self.psi = x, y, psi
+        self.t: list[float] = []
+        self.T: list[np.ndarray] = []
+        self.now = 0.0
+
+    def hold(self, seconds: float) -> Track:
+        for _ in range(int(seconds * RATE)):
+            self._emit()
+        return self
+
+    def drive(self, metres: float, seconds: float) -> Track:
+        x0, y0 = self.x, self.y
+        n = int(seconds * RATE)
+        for i in range(1, n + 1):
+            s = metres * (1 - np.cos(np.pi * i / n)) / 2  # smooth start and stop
+            self.x, self.y = x0 + s * np.cos(self.psi), y0 + s * np.sin(self.psi)
+            self._emit()
+        return self
+
+    def gap(self, seconds: float, dx: float, dy: float, dpsi: float = 0.0) -> Track:
+        """Nothing recorded for ``seconds``; the next run starts elsewhere."""
+        self.now += seconds
+        self.x, self.y, self.psi = self.x + dx, self.y + dy, self.psi + dpsi
+        return self
+
+    def _emit(self) -> None:
+        self.t.append(self.now)
+        self.T.append(planar(self.x, self.y, self.psi) @ T_BV)
+        self.now += 1.0 / RATE
+
+    def stream(self, rng: np.random.Generator) -> PoseStream:
+        T = np.array(self.T)
+        C = T[:, :3, :3] @ lie.so3_exp(SR * rng.normal(size=(len(T), 3)))
+        return PoseStream(
+            np.round(np.array(self.t) * 1e9).astype(np.int64),
+            T[:, :3, 3] + SP * rng.normal(size=(len(T), 3)),
+            lie.rotation_to_quat_xyzw(C),
+            topic="/vicon/base/base",
+            source="generated",
+        )
+
+
+def test_vicon_only_drives_and_a_gap_splits_the_leg() -> None:
+    rng = np.random.default_rng(90)
+    track = Track(0.0, 0.0, 0.3).hold(5).drive(1.0, 4).hold(5).drive(0.6, 3)
+    # The recording stops and a second run is appended: the base was moved 0.4 m sideways.
+    track.gap(3.0, -0.4 * np.sin(0.3), 0.4 * np.cos(0.3)).drive(0.6, 3).hold(5)
+    samples = base_drive_samples(track.stream(rng))
+    assert samples.joint_names == () and samples.q.shape == (samples.t_ns.size, 0)
+    assert len(samples.windows) == 3 and samples.drive_legs == (0, 1, 1)
+    assert "1 splits at gaps or stops" in samples.summary
+    first, before_gap, after_gap = samples.drives
+    np.testing.assert_array_equal(first[0], samples.static.T[0])
+    np.testing.assert_array_equal(before_gap[0], samples.static.T[1])
+    np.testing.assert_array_equal(after_gap[-1], samples.static.T[2])
+    # no drive spans the gap: the last pose before it and the first after it are apart
+    assert np.linalg.norm(before_gap[-1, :2, 3] - after_gap[0, :2, 3]) > 0.3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibWarning)
+        yaw = calibrate_base_yaw(list(samples.drives))
+    assert abs(yaw.theta_vb - THETA_VB) < 4 * yaw.std and yaw.result.status == "ok"
+    # Joined across the gap (what a leg between stops would give), the fit is suspect.
+    joined = [first, np.concatenate([before_gap, after_gap])]
+    with pytest.warns(FitQualityWarning):
+        assert calibrate_base_yaw(joined).result.status == "suspect"
+
+
+def test_a_short_stop_inside_a_leg_splits_it() -> None:
+    rng = np.random.default_rng(91)
+    track = Track(1.0, 2.0, -1.0).hold(5).drive(0.8, 3).hold(1.0).drive(0.8, 3).hold(5)
+    samples = base_drive_samples(track.stream(rng))
+    assert len(samples.windows) == 2 and samples.drive_legs == (0, 0)
+    a, b = samples.drives
+    np.testing.assert_array_equal(a[0], samples.static.T[0])
+    np.testing.assert_array_equal(b[-1], samples.static.T[1])
+    yaw = calibrate_base_yaw(list(samples.drives))
+    assert abs(yaw.theta_vb - THETA_VB) < 4 * yaw.std
+
+
+def test_a_base_that_does_not_drive_is_an_error() -> None:
+    rng = np.random.default_rng(92)
+    nudge = Track(0.0, 0.0, 0.0).hold(5).drive(0.008, 0.5).hold(5)  # 8 mm, quickly
+    with pytest.raises(DataError, match=r"the base does not drive: .* moves [\d.]+ mm"):
+        base_drive_samples(nudge.stream(rng))
+    track = Track(0.0, 0.0, 0.0).hold(5).drive(0.004, 2).hold(5)  # 4 mm, too slow to see
+    with pytest.raises(DataError, match=r"1 static windows found, 2 needed.*does not drive"):
+        base_drive_samples(track.stream(rng))
+    with pytest.raises(DataError, match="estimating a time offset needs a joint-state stream"):
+        base_drive_samples(track.stream(rng), time_offset_ns="estimate")
