@@ -218,3 +218,25 @@ def test_yaw_bad_input() -> None:
         warnings.simplefilter("error")
         y = calibrate_base_yaw(d[0])  # one drive as an array
     assert abs(y.theta_vb - THETA_VB) < 4 * y.std
+
+
+def test_a_base_that_does_not_rotate_or_drive_is_an_error() -> None:
+    rng = np.random.default_rng(56)
+    T_bv = lie.se3_inverse(T_vb())
+    still = rotations(rng, np.radians(np.linspace(0.0, 0.3, 6)), T_bv)  # 0.3 deg: noise
+    with pytest.raises(DataError, match=r"the base does not rotate: its yaws span 0\.\d+ deg"):
+        calibrate_base_centre(still)
+    d = drives(rng, T_bv, [0.0, 1.0])
+    d[1] = np.stack([measure(rng, d[1][0]) for _ in range(20)])  # the second drive stays put
+    with pytest.raises(DataError, match=r"drive 1 moves only .* the base does not drive"):
+        calibrate_base_yaw(d)
+
+
+def test_clean_base_fits_are_ok_without_warnings() -> None:
+    rng = np.random.default_rng(57)
+    T_bv = lie.se3_inverse(T_vb())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        centre = calibrate_base_centre(rotations(rng, np.linspace(0, 5, 8), T_bv))
+        yaw = calibrate_base_yaw(drives(rng, T_bv, [0.0, 1.0, 2.5]))
+    assert centre.result.status == "ok" and yaw.result.status == "ok"

@@ -57,6 +57,12 @@ SIGMA_ROTATION = 1e-3
 MIN_YAW_SPAN = np.radians(20.0)
 """Below this span of yaw angles the centre of rotation is poorly determined (its error grows
 as 1 / span) and a warning is issued."""
+ROTATION_SIGMAS = 10.0
+"""The base "does not rotate" (an error) when the span of its yaws is below this many standard
+deviations of a yaw difference, ``sqrt(2) sigma_rotation``: the centre would be noise over
+nothing."""
+DRIVE_SIGMAS = 20.0
+"""A drive shorter than this many position-noise sigmas gives no direction: an error."""
 
 
 def _poses(T: Any, what: str, minimum: int) -> np.ndarray:
@@ -193,6 +199,14 @@ def calibrate_base_centre(
         if not (np.isfinite(s) and s > 0):
             raise InputError(f"{name} must be > 0, got {s}")
     span = yaw_span(yaw_of(T))
+    span_sigma = float(np.sqrt(2.0) * sigma_rotation)
+    if span < ROTATION_SIGMAS * span_sigma:
+        raise DataError(
+            f"the base does not rotate: its yaws span {np.degrees(span):.3f} deg, less than "
+            f"{ROTATION_SIGMAS:g} sigma of a yaw difference ({np.degrees(span_sigma):.3f} deg): "
+            "the centre of rotation cannot be computed; record the base turned to several yaws "
+            "(at least 20 deg apart), or check that the base topic is the base's model"
+        )
     determined = bool(span >= min_yaw_span)
     if not determined:
         _identifiability(
@@ -357,9 +371,11 @@ def calibrate_base_yaw(
         raise InputError(f"command_direction must be one angle or {K}, got {command_direction}")
     for k, T in enumerate(poses):
         length = float(np.linalg.norm(T[-1, :2, 3] - T[0, :2, 3]))
-        if length < 20 * sigma_position:
+        if length < DRIVE_SIGMAS * sigma_position:
             raise DataError(
-                f"drive {k} moves only {1e3 * length:.2f} mm: too short to give a direction"
+                f"drive {k} moves only {1e3 * length:.2f} mm (< {DRIVE_SIGMAS:g} sigma of the "
+                f"position noise, {1e3 * DRIVE_SIGMAS * sigma_position:.1f} mm): the base does not "
+                "drive there, too short to give a direction; record straight drives"
             )
     angles = tuple(drive_angles(T, float(a), frame) for T, a in zip(poses, alphas, strict=True))
     theta0 = circular_mean(np.concatenate(angles))
