@@ -307,3 +307,12 @@ def test_bad_input(model: Any, calibrator: ArmCalibrator) -> None:
         warnings.simplefilter("error")
         res = calibrate_arm(model, q, T_wt, q_b=q_b)
     within(res.result, "T_et", T_ET)
+
+
+def test_arm_base_and_ee_swapped_is_suspect(model: Any, calibrator: ArmCalibrator) -> None:
+    rng = np.random.default_rng(82)
+    q, q_b, T_wt = simulate(rng, calibrator, n=40)
+    swapped = ArmCalibrator(model, arm_base="ee", ee="arm_base")
+    with pytest.warns(FitQualityWarning, match="frames swapped"):
+        res = swapped.solve(q, T_wt, q_b=q_b)
+    assert res.result.status == "suspect"

@@ -17,7 +17,7 @@ from casadi_calib.engine.parameters import Prior, SE3Block, SO3Block, VectorBloc
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual, cauchy, huber
 from casadi_calib.engine.result import Result
-from casadi_calib.engine.solve import cost_at, solve
+from casadi_calib.engine.solve import cost_at, se3_thresholds, solve
 
 __all__ = [
     "Constraint",
@@ -34,5 +34,6 @@ __all__ = [
     "cauchy",
     "cost_at",
     "huber",
+    "se3_thresholds",
     "solve",
 ]
