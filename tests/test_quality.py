@@ -91,7 +91,7 @@ def test_a_constraint_against_the_truth_is_suspect() -> None:
         result = problem(constraints=(wrong,)).solve(data)
     assert result.status == "suspect" and result.solver_status == "Solve_Succeeded"
     assert result.chi2 > result.chi2_range[1]  # type: ignore[index]
-    assert "1 constraint(s) or bound(s) active" in result.messages[0]
+    assert "active at the solution (check them against the data): T.z" in result.messages[0]
     worst = result.worst_samples[0]
     assert worst.term == "pose" and worst.whitened_norm > 3
     r = dict(worst.residual)

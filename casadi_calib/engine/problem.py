@@ -379,6 +379,7 @@ class Problem:
     def _build_constraints(self) -> tuple[ca.Function, np.ndarray, np.ndarray, np.ndarray]:
         names = {b.name: b.names for b in self.layout.blocks}
         exprs, lowers, uppers = [], [], []
+        self.constraint_rows: tuple[str, ...] = ()  # the constraint's name of each row of g
         for c in self.constraints:
             expr = ca.SX(c.expression(self._values, names))
             if not ca.depends_on(expr, self._x):
@@ -387,6 +388,7 @@ class Problem:
                     f"{self.labels or 'none'})"
                 )
             lo, hi = c.bounds(expr.shape[0])
+            self.constraint_rows += (c.name,) * expr.shape[0]
             exprs.append(expr)
             lowers.append(lo)
             uppers.append(hi)

@@ -78,11 +78,11 @@ def assess(
     *,
     gate: Gate = "two-sided",
     coverage: float = COVERAGE,
-    active: int = 0,
+    active: tuple[str, ...] = (),
 ) -> FitQuality:
     """chi2, dof and the verdict (module docstring). ``fitted``: directions determined by the
-    data or a prior; ``active``: constraints and bounds active at the solution (named in the
-    message, a usual cause)."""
+    data or a prior; ``active``: the constraints and bounds active at the solution (named in
+    the message, a usual cause)."""
     chi2 = float(np.sum(np.square(prior_residual)))
     counted = int(prior_residual.size)
     candidates: list[tuple[float, str, int]] = []
@@ -117,7 +117,7 @@ def assess(
     if high:
         text += "; worst samples: " + "; ".join(w.describe() for w in worst[:3])
         if active:
-            text += f"; {active} constraint(s) or bound(s) active at the solution"
+            text += f"; active at the solution (check them against the data): {', '.join(active)}"
         if outliers:
             text += f"; {outliers} sample(s) left out as outliers of the robust loss"
         text += "; " + CAUSES_HIGH

@@ -129,7 +129,7 @@ def solve(
     centred = layout.nominal_vector(values)
     zero = np.zeros(layout.nx)
     cost, grad, H_data, H_prior = evaluator.recentred(x_star, nominal_vec, centred)
-    G_active = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
+    G_active, active_names = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
     if status not in _CONVERGED and not _stalled_at_optimum(
         status, grad, H_data + H_prior, G_active, problem, x_star, nominal_vec
     ):
@@ -207,7 +207,7 @@ def solve(
         np.asarray(r_prior, dtype=float).ravel()[informative],
         report.free_directions - undetermined,
         gate=gate,
-        active=int(G_active.shape[0]),
+        active=tuple(dict.fromkeys(active_names)),
     )
     if quality.message is not None:
         messages.append(quality.message)
@@ -359,16 +359,19 @@ def _active_constraints(
     ubx: np.ndarray,
     nominal_vec: np.ndarray,
     centred: np.ndarray,
-) -> np.ndarray:
-    """Rows of the Jacobian (at the re-centred point) of the constraints active at x*."""
+) -> tuple[np.ndarray, list[str]]:
+    """Rows of the Jacobian (at the re-centred point) of the constraints active at x*, and
+    what each is (a constraint's name, or "bound on <label>")."""
     nx = problem.layout.nx
     rows = []
+    names: list[str] = []
     tol = _ACTIVE_TOLERANCE
     at_bound = _at_bound(x_star, lbx, tol) | _at_bound(x_star, ubx, tol)
     for i in np.flatnonzero(at_bound):
         row = np.zeros(nx)
         row[i] = 1.0
         rows.append(row)
+        names.append(f"bound on {problem.labels[i]}")
     g_fn = problem.constraint_function()
     lower, upper = problem.constraint_bounds
     if lower.size:
@@ -377,7 +380,8 @@ def _active_constraints(
         jac = np.asarray(ca.densify(g_fn(np.zeros(nx), centred, lam)[1]), dtype=float)
         active = _at_bound(g_star, lower, tol) | _at_bound(g_star, upper, tol)
         rows.extend(jac[active])
-    return np.array(rows).reshape(-1, nx)
+        names.extend(problem.constraint_rows[i] for i in np.flatnonzero(active))
+    return np.array(rows).reshape(-1, nx), names
 
 
 def _at_bound(value: np.ndarray, bound: np.ndarray, tol: float) -> np.ndarray:
