@@ -42,6 +42,7 @@ from casadi_calib import lie
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
@@ -427,12 +428,14 @@ class ArmCalibrator:
         initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
         strict: bool = False,
         exact_hessian: bool = False,
+        gate: Gate = "two-sided",
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
         (N, 3); neither means the arm stands at the world origin. ``initial``: the closed-form
         start, the blocks' nominal values, or a mapping of start values. ``exact_hessian``:
-        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons)."""
+        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons). ``gate``: the
+        engine's fit-quality gate (:func:`~casadi_calib.engine.solve.solve`)."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -488,6 +491,7 @@ class ArmCalibrator:
             strict=strict,
             exact_hessian=exact_hessian,
             weak=self.weak,
+            gate=gate,
         )
         return ArmCalibration(
             result,

@@ -26,6 +26,11 @@ direction in the body frame (0: forward). With ``frame="world"`` the controller 
 world-frame command ``alpha_k`` by the measured yaw, so the base moves along
 ``phi_k = alpha_k + theta_vb`` whatever its heading, and only the first row is used.
 Then ``C_bv = C_z(-theta_vb)``.
+
+Both solves go through the engine's fit-quality gate (``gate=``, see
+:func:`casadi_calib.engine.solve.solve`); a base that does not rotate (yaw span below
+:data:`ROTATION_SIGMAS` sigma) or does not drive (a drive below :data:`DRIVE_SIGMAS` sigma of
+the position noise) is a :class:`~casadi_calib.errors.DataError`, not a solution.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
 from casadi_calib.engine.parameters import VectorBlock
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
@@ -187,6 +193,7 @@ def calibrate_base_centre(
     min_yaw_span: float = MIN_YAW_SPAN,
     loss: Loss | None = None,
     strict: bool = False,
+    gate: Gate = "two-sided",
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
@@ -240,6 +247,7 @@ def calibrate_base_centre(
     result = problem.solve(
         {"centre": Observations(_flat(T), covariance=np.ascontiguousarray(cov[:, :m, :m]))},
         nominal={"r_v_bv": start, "r_w_bw": centre_w},
+        gate=gate,
     )
     est = result["r_v_bv"]
     r = np.asarray(est.value).ravel()
@@ -347,6 +355,7 @@ def calibrate_base_yaw(
     sigma_position: float = SIGMA_POSITION,
     sigma_rotation: float = SIGMA_ROTATION,
     loss: Loss | None = None,
+    gate: Gate = "two-sided",
 ) -> BaseYaw:
     """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
 
@@ -405,7 +414,7 @@ def calibrate_base_yaw(
     nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
     if frame == "body":
         nominal["heading"] = headings
-    result = problem.solve({"drive": data}, nominal=nominal)
+    result = problem.solve({"drive": data}, nominal=nominal, gate=gate)
     theta = float(wrap(result["theta"].value[0]))
     return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
 

@@ -20,7 +20,8 @@ Rotations preserve isotropic noise, so ``sigma`` is the sensor's per-component f
 
 A correction of more than :data:`MAX_CORRECTION` (30 degrees) is not a mounting tolerance but a
 wrong nominal orientation (``sensor_rpy`` forgotten or with the wrong sign): it is a
-:class:`~casadi_calib.errors.PlausibilityWarning`.
+:class:`~casadi_calib.errors.PlausibilityWarning`. Solves go through the engine's fit-quality
+gate (``gate=``, see :func:`casadi_calib.engine.solve.solve`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.engine.parameters import SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
@@ -212,6 +214,7 @@ def calibrate_force_tilt(
     loss: Loss | None = None,
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
     max_correction: float = MAX_CORRECTION,
+    gate: Gate = "two-sided",
 ) -> ForceCalibration:
     """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
 
@@ -225,7 +228,7 @@ def calibrate_force_tilt(
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, np.zeros(3), weight)
     _warn_magnitude(ratio, weight, magnitude_tolerance)
-    result = problem.solve({"force": _data(f, C)})
+    result = problem.solve({"force": _data(f, C)}, gate=gate)
     dC = result["dC"].value
     tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
     _warn_implausible(tilt, "tilt", max_correction)
@@ -278,6 +281,7 @@ def calibrate_force_orientation(
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
     strict: bool = False,
     max_correction: float = MAX_CORRECTION,
+    gate: Gate = "two-sided",
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -303,7 +307,7 @@ def calibrate_force_orientation(
     problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
-    result = problem.solve({"force": _data(f, C)}, strict=strict)
+    result = problem.solve({"force": _data(f, C)}, strict=strict, gate=gate)
     b = result["bias"].value.ravel() if bias else np.zeros(3)
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, b, weight)
