@@ -151,3 +151,25 @@ def test_weak_components_are_named() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)
         problem().solve(data, weak={"T": se3_thresholds(1e-2, np.radians(1))})
+
+
+def test_a_wrong_local_minimum_is_suspect() -> None:
+    """A frequency fit y_i = sin(w t_i) has a local minimum at every other w: started far off,
+    IPOPT converges (Solve_Succeeded) to one, and only the gate tells."""
+    from casadi_calib.engine.parameters import VectorBlock
+
+    rng = np.random.default_rng(9)
+    t = np.linspace(0.0, 10.0, 200)
+    y = np.sin(1.0 * t) + 0.05 * rng.normal(size=t.size)
+    term = Residual(
+        "y", ("w",), 2, 1, lambda v, d: d[1] - ca.sin(v["w"][0] * d[0]), Noise(sigma=[0.05])
+    )
+    p = Problem([VectorBlock("w", [0.0], names=("w",))], [term])
+    data = {"y": np.column_stack([t, y])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibWarning)
+        assert p.solve(data, nominal={"w": [1.02]}).status == "ok"
+    with pytest.warns(FitQualityWarning, match="wrong local minimum"):
+        wrong = p.solve(data, nominal={"w": [2.5]})
+    assert wrong.solver_status == "Solve_Succeeded" and wrong.status == "suspect"
+    assert abs(wrong["w"].value[0] - 1.0) > 0.5
