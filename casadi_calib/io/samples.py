@@ -207,8 +207,9 @@ def base_drive_samples(
             f"not drive, or never stands still: {search.summary}"
         )
     static = pose_means(base, search.windows)
-    period = float(np.median(np.diff(base.t_ns))) if len(base) > 1 else 0.0
-    gap_ns = int(max(max_gap_s * 1e9, 3 * period))
+    # A gap: longer than max_gap_s and than 3 periods of the streams the moving samples use.
+    periods = [float(np.median(np.diff(s.t_ns))) for s in streams if len(s) > 1]
+    gap_ns = int(max([max_gap_s * 1e9] + [3 * p for p in periods]))
     width = len(joints.names) if joints is not None else 0
     t: list[IntArray] = []
     T: list[FloatArray] = []

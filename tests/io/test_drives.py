@@ -11,7 +11,7 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.calibrations.base import calibrate_base_yaw
 from casadi_calib.errors import CalibWarning, DataError, FitQualityWarning
-from casadi_calib.io import PoseStream, base_drive_samples
+from casadi_calib.io import JointStream, PoseStream, base_drive_samples
 
 SP, SR = 5e-4, 1e-3
 RATE = 100.0
@@ -118,3 +118,20 @@ def test_a_base_that_does_not_drive_is_an_error() -> None:
         base_drive_samples(track.stream(rng))
     with pytest.raises(DataError, match="estimating a time offset needs a joint-state stream"):
         base_drive_samples(track.stream(rng), time_offset_ns="estimate")
+
+
+def test_wheels_turning_under_a_still_base_is_not_a_drive() -> None:
+    """The joints (wheels, 10 Hz) move between the stops, the Vicon base does not."""
+    rng = np.random.default_rng(93)
+    base = Track(0.0, 0.0, 0.0).hold(15).stream(rng)
+    t = np.arange(0, 15, 0.1)
+    wheel = np.clip(t - 5.0, 0.0, 4.0)  # turning from 5 s to 9 s
+    joints = JointStream(
+        np.round(t * 1e9).astype(np.int64), ("wheel",), wheel[:, None], topic="/joint_states"
+    )
+    with pytest.raises(DataError, match=r"the base does not drive.*check the mocap stream"):
+        base_drive_samples(base, joints)
+    # A real drive with 10 Hz joint states is one drive, not split at every joint stamp.
+    moving = Track(0.0, 0.0, 0.0).hold(5).drive(1.0, 4).hold(6)
+    samples = base_drive_samples(moving.stream(rng), joints)
+    assert len(samples.drives) == 1 and samples.q.shape[1] == 1
