@@ -26,6 +26,11 @@ direction in the body frame (0: forward). With ``frame="world"`` the controller 
 world-frame command ``alpha_k`` by the measured yaw, so the base moves along
 ``phi_k = alpha_k + theta_vb`` whatever its heading, and only the first row is used.
 Then ``C_bv = C_z(-theta_vb)``.
+
+Both solves go through the engine's fit-quality gate (``gate=``, see
+:func:`casadi_calib.engine.solve.solve`); a base that does not rotate (yaw span below
+:data:`ROTATION_SIGMAS` sigma) or does not drive (a drive below :data:`DRIVE_SIGMAS` sigma of
+the position noise) is a :class:`~casadi_calib.errors.DataError`, not a solution.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
 from casadi_calib.engine.parameters import VectorBlock
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
@@ -57,6 +63,12 @@ SIGMA_ROTATION = 1e-3
 MIN_YAW_SPAN = np.radians(20.0)
 """Below this span of yaw angles the centre of rotation is poorly determined (its error grows
 as 1 / span) and a warning is issued."""
+ROTATION_SIGMAS = 10.0
+"""The base "does not rotate" (an error) when the span of its yaws is below this many standard
+deviations of a yaw difference, ``sqrt(2) sigma_rotation``: the centre would be noise over
+nothing."""
+DRIVE_SIGMAS = 20.0
+"""A drive shorter than this many position-noise sigmas gives no direction: an error."""
 
 
 def _poses(T: Any, what: str, minimum: int) -> np.ndarray:
@@ -181,6 +193,7 @@ def calibrate_base_centre(
     min_yaw_span: float = MIN_YAW_SPAN,
     loss: Loss | None = None,
     strict: bool = False,
+    gate: Gate = "two-sided",
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
@@ -193,6 +206,14 @@ def calibrate_base_centre(
         if not (np.isfinite(s) and s > 0):
             raise InputError(f"{name} must be > 0, got {s}")
     span = yaw_span(yaw_of(T))
+    span_sigma = float(np.sqrt(2.0) * sigma_rotation)
+    if span < ROTATION_SIGMAS * span_sigma:
+        raise DataError(
+            f"the base does not rotate: its yaws span {np.degrees(span):.3f} deg, less than "
+            f"{ROTATION_SIGMAS:g} sigma of a yaw difference ({np.degrees(span_sigma):.3f} deg): "
+            "the centre of rotation cannot be computed; record the base turned to several yaws "
+            "(at least 20 deg apart), or check that the base topic is the base's model"
+        )
     determined = bool(span >= min_yaw_span)
     if not determined:
         _identifiability(
@@ -226,6 +247,7 @@ def calibrate_base_centre(
     result = problem.solve(
         {"centre": Observations(_flat(T), covariance=np.ascontiguousarray(cov[:, :m, :m]))},
         nominal={"r_v_bv": start, "r_w_bw": centre_w},
+        gate=gate,
     )
     est = result["r_v_bv"]
     r = np.asarray(est.value).ravel()
@@ -333,6 +355,7 @@ def calibrate_base_yaw(
     sigma_position: float = SIGMA_POSITION,
     sigma_rotation: float = SIGMA_ROTATION,
     loss: Loss | None = None,
+    gate: Gate = "two-sided",
 ) -> BaseYaw:
     """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
 
@@ -357,9 +380,11 @@ def calibrate_base_yaw(
         raise InputError(f"command_direction must be one angle or {K}, got {command_direction}")
     for k, T in enumerate(poses):
         length = float(np.linalg.norm(T[-1, :2, 3] - T[0, :2, 3]))
-        if length < 20 * sigma_position:
+        if length < DRIVE_SIGMAS * sigma_position:
             raise DataError(
-                f"drive {k} moves only {1e3 * length:.2f} mm: too short to give a direction"
+                f"drive {k} moves only {1e3 * length:.2f} mm (< {DRIVE_SIGMAS:g} sigma of the "
+                f"position noise, {1e3 * DRIVE_SIGMAS * sigma_position:.1f} mm): the base does not "
+                "drive there, too short to give a direction; record straight drives"
             )
     angles = tuple(drive_angles(T, float(a), frame) for T, a in zip(poses, alphas, strict=True))
     theta0 = circular_mean(np.concatenate(angles))
@@ -389,7 +414,7 @@ def calibrate_base_yaw(
     nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
     if frame == "body":
         nominal["heading"] = headings
-    result = problem.solve({"drive": data}, nominal=nominal)
+    result = problem.solve({"drive": data}, nominal=nominal, gate=gate)
     theta = float(wrap(result["theta"].value[0]))
     return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
 
