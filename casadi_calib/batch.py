@@ -38,8 +38,10 @@ RESULT_FORMAT = "casadi_calib.result/1"
 
 @dataclass
 class Outcome:
-    """What happened to one problem file: ``status`` is ``"ok"`` or ``"failed"`` (``error``
-    then says why, in one line); ``folder`` is the result folder of a solved problem."""
+    """What happened to one problem file: ``status`` is ``"ok"``, ``"suspect"`` (solved, but a
+    fit failed its quality gate or a problem it uses is suspect: the warnings say why) or
+    ``"failed"`` (``error`` then says why, in one line); ``folder`` is the result folder of a
+    solved problem."""
 
     file: Path
     name: str
@@ -95,7 +97,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "problem": spec.name,
         "kind": spec.kind,
         "file": str(spec.path),
-        "status": "ok",
+        "status": solved.status,
         "inputs": [
             {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
             for p in spec.input_files()
@@ -165,8 +167,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
-        spec.path, spec.name, spec.kind, "ok", "", folder, solved.time_s, headline(solved),
-        solved.exports, solved.warnings,
+        spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
+        headline(solved), solved.exports, solved.warnings,
     )
 
 
@@ -229,7 +231,7 @@ def run_batch(
                 if any(d is None for d in deps):
                     continue
                 pending.remove(spec)
-                broken = [d for d in deps if d is not None and d.status != "ok"]
+                broken = [d for d in deps if d is not None and d.status == "failed"]
                 if broken:
                     outcome = Outcome(
                         spec.path, spec.name, spec.kind, "failed",
@@ -269,8 +271,8 @@ def run_batch(
 
 
 def _status_line(outcome: Outcome) -> str:
-    if outcome.status == "ok":
-        return f"      {outcome.name}: ok in {outcome.time_s:.1f} s"
+    if outcome.status != "failed":
+        return f"      {outcome.name}: {outcome.status} in {outcome.time_s:.1f} s"
     return f"      {outcome.name}: FAILED"
 
 
@@ -278,8 +280,9 @@ def summary_table(outcomes: Sequence[Outcome]) -> str:
     """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
     rows = [("problem", "kind", "status", "time", "result")]
     for o in outcomes:
-        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if o.status == "ok" else "-",
-                     o.headline if o.status == "ok" else "(error on stderr)"))
+        solved = o.status != "failed"
+        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if solved else "-",
+                     o.headline if solved else "(error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
              for r in rows]

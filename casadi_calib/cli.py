@@ -5,8 +5,11 @@
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
     casadi-calib demo
 
-Exit codes: 0 success, 1 a calibration or its data failed, 2 usage error. Bad input is one line
-on stderr naming the file and key or topic at fault, never a traceback.
+Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
+failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
+are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
+the warnings say why). Bad input is one line on stderr naming the file and key or topic at
+fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -19,6 +22,11 @@ from pathlib import Path
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
+
+EXIT_FAILED = 1
+"""A problem failed (bad input, bad data, no convergence)."""
+EXIT_SUSPECT = 3
+"""Every problem solved, but one or more failed the fit-quality gate."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -49,7 +57,8 @@ def _parser() -> argparse.ArgumentParser:
         "solve",
         help="solve problem files (dependencies first); one result folder per problem",
         description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
-        "result.json. Exit code 0 when every problem solved, 1 otherwise.",
+        "result.json. Exit code 0 when every problem solved and passed its fit-quality gate, 1 "
+        "when one failed, 3 when all solved but one is suspect.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     solve.add_argument(
@@ -108,13 +117,18 @@ def _solve(args: argparse.Namespace) -> int:
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
     ok = all(o.status == "ok" for o in outcomes)
     for o in outcomes:
-        if o.status != "ok":
+        if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
+        elif o.status == "suspect":
+            print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
+                  "(see its warnings)", file=sys.stderr)
     if args.json:
         print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:
         print(summary_table(outcomes))
-    return 0 if ok else 1
+    if any(o.status == "failed" for o in outcomes):
+        return EXIT_FAILED
+    return EXIT_SUSPECT if not ok else 0
 
 
 def _check(args: argparse.Namespace) -> int:

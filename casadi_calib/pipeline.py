@@ -19,7 +19,7 @@ from casadi_calib.engine import Constraint, Problem
 from casadi_calib.errors import CalibError, ProblemError
 from casadi_calib.io.spec import ProblemSpec, load_problem
 from casadi_calib.kinds import kind_named
-from casadi_calib.kinds.kind import Solved
+from casadi_calib.kinds.kind import Solved, exports_of
 
 __all__ = ["Solved", "engine_problem", "export_problem", "solve", "solve_problem"]
 
@@ -46,6 +46,11 @@ def solve_problem(
         warnings.simplefilter("always")
         solved = kind.solve(spec, uses, constraints)
     solved.warnings = list(dict.fromkeys(str(w.message) for w in caught))
+    for role, dep in uses.items():
+        if exports_of(dep).get("status") == "suspect":
+            solved.uses_suspect = True
+            solved.warnings.append(f"it uses {spec.uses[role].name} ({role}), whose fit is suspect")
+    solved.exports["status"] = solved.status
     solved.time_s = time.perf_counter() - started
     return solved
 

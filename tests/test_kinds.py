@@ -69,9 +69,9 @@ def test_a_new_kind_is_one_module_and_a_registry_entry(
     batch and written, with no change anywhere else."""
     monkeypatch.setitem(kinds.KINDS, "mean", MeanKind())
     path = tmp_path / "m.toml"
-    path.write_text('kind = "mean"\n[options]\nvalues = [0.1, 0.2, 0.3]\n[noise]\nsigma = 0.01\n')
+    path.write_text('kind = "mean"\n[options]\nvalues = [0.19, 0.2, 0.21]\n[noise]\nsigma = 0.01\n')
     spec = load_problem(path)
-    assert spec.options == {"values": (0.1, 0.2, 0.3)} and spec.outputs == ("mean.txt",)
+    assert spec.options == {"values": (0.19, 0.2, 0.21)} and spec.outputs == ("mean.txt",)
     (outcome,) = run_batch([path], tmp_path / "results")
     assert outcome.status == "ok", outcome.error
     assert float((tmp_path / "results" / "m" / "mean.txt").read_text()) == pytest.approx(0.2)

@@ -248,6 +248,8 @@ class ParameterSpec:
     lower: dict[str, float] = field(default_factory=dict)
     upper: dict[str, float] = field(default_factory=dict)
     prior_sigma: dict[str, float] = field(default_factory=dict)
+    prior_intended: bool = False
+    """The prior is meant to fix directions the data cannot (no warning for them)."""
 
 
 @dataclass(frozen=True)

@@ -103,6 +103,9 @@ LOSS_KEYS = (
     Key("loss_scale", Number(positive=True, within=Range(0.1, 100.0)), None,
         "where the robust loss bends",
         "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
+    Key("gate", Text(("two-sided", "upper", "off")), "two-sided",
+        "the fit-quality gate: suspect outside chi2's two-sided 99.9 % range, only above it, or "
+        "never"),
 )
 """``[noise]`` keys of every kind, after the kind's own."""
 OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output files",
@@ -199,6 +202,7 @@ def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
             t.components("lower", SE3_COMPONENTS, within=DISTANCE),
             t.components("upper", SE3_COMPONENTS, within=DISTANCE),
             t.components("prior_sigma", SE3_COMPONENTS, positive=True, within=PRIOR_SIGMA),
+            t.get("prior_intended", bool, False, "true or false"),
         )
         for c, lo in out[block].lower.items():
             if c in out[block].upper and lo > out[block].upper[c]:

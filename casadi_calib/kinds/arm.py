@@ -5,6 +5,7 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -24,7 +25,9 @@ from casadi_calib.io.declarations import (
     Flag,
     Key,
     ModelPath,
+    Number,
     ProblemSpec,
+    Range,
     Strings,
     Text,
     TimeOffset,
@@ -61,7 +64,8 @@ def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
         nominal = np.asarray(lie.transform(C, r))
     prior = None
     if p.prior_sigma:
-        prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS])
+        prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS],
+                      intended=p.prior_intended)
     return SE3Block(
         name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
     )
@@ -102,6 +106,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) ->
         T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
         T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
         joint_offsets=spec.options["joint_offsets"],
+        hold_gauge=spec.options["hold_gauge"],
+        weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma_position=spec.noise["sigma_position"],
         sigma_rotation=spec.noise["sigma_rotation"],
@@ -154,6 +160,14 @@ class ArmKind(Kind):
             Key("mode", Text(("both", "T_et", "T_ba")), "both",
                 "which transforms are estimated (the other is known: its nominal)"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+            Key("hold_gauge", Flag(), True,
+                "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
+                "space; named in a warning and in `estimates.dq_held`)"),
+            Key("weak_position", Number(positive=True, within=Range(1e-6, 10.0)), 0.01,
+                "a T_ba/T_et translation 1-sigma above this is a warning", "m"),
+            Key("weak_rotation", Number(positive=True, within=Range(1e-6, 3.2)), math.radians(1.0),
+                "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
+                doc_default="`0.01745` (1 deg)"),
         ),
         "noise": common.POSE_NOISE,
     }
@@ -223,7 +237,7 @@ class ArmKind(Kind):
             # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
             raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
             T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
-        cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
+        cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"])
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
@@ -232,6 +246,7 @@ class ArmKind(Kind):
             solved.estimates["dq"] = common.vector(
                 cal.joint_offsets, cal.result["dq"].std, "rad", tuple(cal.result["dq"].components)
             )
+            solved.estimates["dq_held"] = list(cal.held_offsets)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))

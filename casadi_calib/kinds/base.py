@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from casadi_calib.engine import Constraint
-from casadi_calib.io.declarations import ProblemSpec
+from casadi_calib.io.declarations import ErrorAt, ProblemSpec
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_centre import (
     CENTRE_OPTIONS,
@@ -20,8 +20,10 @@ from casadi_calib.kinds.base_centre import (
 )
 from casadi_calib.kinds.base_yaw import (
     DRIVE_BAGS,
+    DRIVE_JOINTS,
     TIME_OFFSET,
     YAW_OPTIONS,
+    check_offset,
     drive_samples,
     example_data,
     example_noise_and_outputs,
@@ -46,7 +48,7 @@ class BaseKind(Kind):
     summary = "both, and the base's Vicon zero pose (sec. 2)"
     bags = (ROTATION_BAGS, DRIVE_BAGS)
     keys = {
-        "data": (common.base_topic(True), common.joints_topic(True), TIME_OFFSET),
+        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
         "options": (*CENTRE_OPTIONS, *YAW_OPTIONS),
         "noise": common.POSE_NOISE,
         "outputs": common.VICON_NAMES,
@@ -56,6 +58,9 @@ class BaseKind(Kind):
     outputs_note = "`calibration.yaml` (`T_vb`), `zero_pose.yaml`, `zero_pose.launch`"
     example = Example({"rotation_bags": "base_rotation", "drive_bags": "base_drive"}, (),
                       _example)
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        check_offset(spec, error)
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec), "rotation": rotation_samples(spec)}

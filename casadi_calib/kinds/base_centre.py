@@ -56,6 +56,7 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
         sigma_position=spec.noise["sigma_position"],
         sigma_rotation=spec.noise["sigma_rotation"],
         loss=common.loss(spec),
+        gate=spec.noise["gate"],
     )
     solved.samples["rotation"] = common.samples_info(samples)
     solved.results["centre"] = centre.result

@@ -13,7 +13,16 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import BaseDriveSamples, JointTopic, PoseTopic, base_drive_samples
-from casadi_calib.io.declarations import ANGLE, Bags, Key, Number, ProblemSpec, Text, TimeOffset
+from casadi_calib.io.declarations import (
+    ANGLE,
+    Bags,
+    ErrorAt,
+    Key,
+    Number,
+    ProblemSpec,
+    Text,
+    TimeOffset,
+)
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
@@ -22,6 +31,10 @@ DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's b
                  missing="the recording's bag files (relative to this file)")
 TIME_OFFSET = Key("time_offset", TimeOffset(), 0,
                   "mocap stamps minus joint stamps (vicon_bridge latency)", "s")
+DRIVE_JOINTS = common.joints_topic(
+    False, "`sensor_msgs/JointState` of the wheels: drives are where they turn (without it, the "
+    "steady Vicon segments between stops)",
+)
 YAW_OPTIONS = (
     Key("frame", Text(("body", "world")), "body", "frame of the drive command"),
     Key("command_direction", Number(within=ANGLE), 0.0,
@@ -31,13 +44,13 @@ YAW_OPTIONS = (
 
 def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     """The straight drives of the problem's drive recording."""
-    requests = {
-        "base": PoseTopic(spec.topics["base_topic"]),
-        "q": JointTopic(spec.topics["joints_topic"]),
-    }
+    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
+    if "joints_topic" in spec.topics:
+        requests["q"] = JointTopic(spec.topics["joints_topic"])
     s = common.read(spec, "drive_bags", requests)
     return base_drive_samples(
-        s["base"], s["q"], config=common.static_config(spec), time_offset_ns=spec.time_offset
+        s["base"], s.get("q"), config=common.static_config(spec),
+        time_offset_ns=spec.time_offset, sigma_position=spec.noise["sigma_position"],
     )
 
 
@@ -50,6 +63,7 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
         sigma_position=spec.noise["sigma_position"],
         sigma_rotation=spec.noise["sigma_rotation"],
         loss=common.loss(spec),
+        gate=spec.noise["gate"],
     )
     solved.samples["drive"] = common.samples_info(samples)
     solved.results["yaw"] = yaw.result
@@ -57,6 +71,13 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
                                     "unit": "rad"}
     solved.exports["yaw"] = {"theta_vb": yaw.theta_vb, "std": yaw.std}
     return yaw
+
+
+def check_offset(spec: ProblemSpec, error: ErrorAt) -> None:
+    """A clock offset is estimated from the joints' motion against the mocap's."""
+    if spec.time_offset == "estimate" and "joints_topic" not in spec.topics:
+        raise error("data", "time_offset", '"estimate" needs joints_topic (without joints, '
+                    "give the offset in seconds, e.g. 0)")
 
 
 def yaw_from(data: Mapping[str, Any]) -> BaseYaw:
@@ -96,7 +117,7 @@ class BaseYawKind(Kind):
     summary = "the base's forward direction `theta_vb` in its Vicon model {v} (3.2, eq. 3)"
     bags = (DRIVE_BAGS,)
     keys = {
-        "data": (common.base_topic(True), common.joints_topic(True), TIME_OFFSET),
+        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
         "options": YAW_OPTIONS,
         "noise": common.POSE_NOISE,
     }
@@ -104,6 +125,9 @@ class BaseYawKind(Kind):
     outputs = ("calibration.yaml",)
     outputs_note = "`calibration.yaml` (`C_vb`)"
     example = Example({"drive_bags": "base_drive"}, (), _example)
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        check_offset(spec, error)
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec)}

@@ -70,6 +70,9 @@ class ForceKind(Kind):
                 "nominal orientation of the sensor in the gravity-aligned base frame", "rad"),
             Key("bias", Flag(), False, "also a force bias (`mode = \"orientation\"`)"),
             Key("scale", Flag(), False, "also a scale of the weight (`mode = \"orientation\"`)"),
+            Key("max_correction", Number(positive=True, within=Range(1e-3, 3.2)),
+                0.5235987755982988, "a correction of the nominal `sensor_rpy` larger than this is "
+                "a warning (is `sensor_rpy` right?)", "rad", doc_default="`0.5236` (30 deg)"),
         ),
         "noise": (
             Key("sigma_force", Number(positive=True, within=Range(1e-6, 1e4)), 0.1,
@@ -101,7 +104,8 @@ class ForceKind(Kind):
         o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
         g = (0.0, 0.0, -o["gravity"])
-        options = {"gravity": g, "sigma": spec.noise["sigma_force"], "loss": common.loss(spec)}
+        options = {"gravity": g, "sigma": spec.noise["sigma_force"], "loss": common.loss(spec),
+                   "gate": spec.noise["gate"], "max_correction": o["max_correction"]}
         cal: ForceCalibration
         if o["mode"] == "tilt":
             cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)

@@ -39,6 +39,14 @@ class Solved:
     warnings: list[str] = field(default_factory=list)
     time_s: float = 0.0
     writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
+    uses_suspect: bool = False
+
+    @property
+    def status(self) -> str:
+        """``"suspect"`` when a solve failed its fit-quality gate (or a problem it uses did),
+        ``"ok"`` otherwise."""
+        suspect = any(r.status == "suspect" for r in self.results.values())
+        return "suspect" if suspect or self.uses_suspect else "ok"
 
     def write(self, folder: Path) -> list[str]:
         """Write the output files the problem asks for into ``folder``; their names."""
