@@ -7,7 +7,9 @@ Poses are averaged on SE(3) (the Karcher mean with the right perturbation of the
 
 and the spread is the sample covariance ``S = sum_i xi_i xi_i^T / (n - 1)`` (m^2, m rad, rad^2)
 at the mean. ``S / n`` is the covariance of the mean if the per-message noise is white; Vicon
-and force-sensor noise is often correlated over a few frames, so treat it as a lower bound.
+and force-sensor noise is often correlated over a few frames, so each result also carries a
+:class:`~casadi_calib.io.noise.NoiseEstimate` pooled over its windows (:mod:`.noise`), whose
+``cov_of_mean`` (per-message covariance / n_eff) is the covariance of each window's mean.
 """
 
 from __future__ import annotations
@@ -19,14 +21,25 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import DataError
+from casadi_calib.io.noise import NoiseEstimate, estimate_noise
 from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream, WrenchStream
 from casadi_calib.io.windows import Window
+
+POSE_LABELS = ("x", "y", "z", "rx", "ry", "rz")
 
 
 def se3_mean(
     T: FloatArray, max_iter: int = 20, tol: float = 1e-12
 ) -> tuple[FloatArray, FloatArray]:
     """SE(3) mean ``(4, 4)`` of poses ``(N, 4, 4)`` and their spread ``(6, 6)`` around it."""
+    mean, xi = se3_mean_deviations(T, max_iter, tol)
+    return mean, xi.T @ xi / max(xi.shape[0] - 1, 1)
+
+
+def se3_mean_deviations(
+    T: FloatArray, max_iter: int = 20, tol: float = 1e-12
+) -> tuple[FloatArray, FloatArray]:
+    """SE(3) mean ``(4, 4)`` of poses ``(N, 4, 4)`` and each pose's ``log(mean^-1 T_i)`` (N, 6)."""
     T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
     if T.shape[0] == 0:
         raise DataError("cannot average zero poses")
@@ -39,46 +52,74 @@ def se3_mean(
         if np.linalg.norm(step) < tol:
             break
     xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
-    spread = xi.T @ xi / max(T.shape[0] - 1, 1)
-    return mean, spread
+    return mean, xi
 
 
 @dataclass(frozen=True)
 class PoseMeans:
     """Per window: SE(3) mean ``T`` (W, 4, 4) of a pose stream, spread ``cov`` (W, 6, 6) of the
-    messages around it (see the module doc), message count ``n`` (W,)."""
+    messages around it (see the module doc), message count ``n`` (W,); ``noise`` the per-message
+    covariance pooled over the windows and each window's ``n_eff``."""
 
     T: FloatArray
     cov: FloatArray
     n: IntArray
+    noise: NoiseEstimate
 
     @property
     def cov_of_mean(self) -> FloatArray:
-        """``cov / n``: covariance of each mean under white per-message noise."""
-        return self.cov / self.n[:, None, None]
+        """Covariance of each mean (W, 6, 6), m^2, m rad, rad^2: pooled per-message covariance
+        / n_eff (``noise.cov_of_mean``)."""
+        return self.noise.cov_of_mean
 
 
 @dataclass(frozen=True)
 class JointMeans:
     """Per window: mean joint positions ``q`` (W, n), their standard deviation ``std`` over the
-    window's messages (W, n), and message count ``n`` (W,)."""
+    window's messages (W, n), and message count ``n`` (W,); ``noise`` the per-message
+    covariance pooled over the windows and each window's ``n_eff``."""
 
     q: FloatArray
     std: FloatArray
     n: IntArray
+    noise: NoiseEstimate
+
+    @property
+    def cov_of_mean(self) -> FloatArray:
+        """Covariance of each mean (W, n, n): pooled per-message covariance / n_eff."""
+        return self.noise.cov_of_mean
 
 
 @dataclass(frozen=True)
 class ForceMeans:
     """Per window: mean force ``f`` (W, 3) in N and torque ``tau`` (W, 3) in N m in the sensor
     frame, per-message force covariance ``cov`` (W, 3, 3), standard error of the mean force
-    ``stderr = sqrt(diag(cov) / n)`` (W, 3), message count ``n`` (W,)."""
+    ``stderr = sqrt(diag(cov) / n)`` (W, 3), message count ``n`` (W,); ``noise`` the force's
+    per-message covariance pooled over the windows and each window's ``n_eff``."""
 
     f: FloatArray
     tau: FloatArray
     cov: FloatArray
     stderr: FloatArray
     n: IntArray
+    noise: NoiseEstimate
+
+    @property
+    def cov_of_mean(self) -> FloatArray:
+        """Covariance of each mean force (W, 3, 3), N^2: pooled per-message covariance / n_eff."""
+        return self.noise.cov_of_mean
+
+
+def _no_noise(labels: tuple[str, ...]) -> NoiseEstimate:
+    """The estimate of no window: nothing measured (NaN covariance)."""
+    width = len(labels)
+    return NoiseEstimate(
+        np.full((width, width), np.nan), np.zeros(0, np.int64), np.zeros(0), np.ones(1), labels
+    )
+
+
+def _pooled(devs: list[FloatArray], labels: tuple[str, ...]) -> NoiseEstimate:
+    return estimate_noise(devs, labels) if devs else _no_noise(labels)
 
 
 def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> IntArray:
@@ -95,36 +136,44 @@ def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> In
 
 def pose_means(poses: PoseStream, windows: Sequence[Window]) -> PoseMeans:
     """SE(3) mean and spread of ``poses`` in each window."""
-    Ts, covs, ns = [], [], []
+    Ts, covs, ns, devs = [], [], [], []
     for window in windows:
         part = poses.take(_rows(poses, window))
-        T, cov = se3_mean(part.matrices())
+        T, xi = se3_mean_deviations(part.matrices())
         Ts.append(T)
-        covs.append(cov)
+        covs.append(xi.T @ xi / max(len(xi) - 1, 1))
         ns.append(len(part))
+        devs.append(xi)
     return PoseMeans(
-        np.array(Ts).reshape(-1, 4, 4), np.array(covs).reshape(-1, 6, 6), np.array(ns, np.int64)
+        np.array(Ts).reshape(-1, 4, 4),
+        np.array(covs).reshape(-1, 6, 6),
+        np.array(ns, np.int64),
+        _pooled(devs, POSE_LABELS),
     )
 
 
 def joint_means(joints: JointStream, windows: Sequence[Window]) -> JointMeans:
     """Mean and standard deviation of the joint positions in each window."""
     width = len(joints.names)
-    q, std, ns = [], [], []
+    q, std, ns, devs = [], [], [], []
     for window in windows:
         rows = _rows(joints, window)
         values = joints.position[rows]
         q.append(values.mean(axis=0))
         std.append(values.std(axis=0, ddof=1))
         ns.append(rows.size)
+        devs.append(values - q[-1])
     return JointMeans(
-        np.array(q).reshape(-1, width), np.array(std).reshape(-1, width), np.array(ns, np.int64)
+        np.array(q).reshape(-1, width),
+        np.array(std).reshape(-1, width),
+        np.array(ns, np.int64),
+        _pooled(devs, tuple(joints.names)),
     )
 
 
 def force_means(wrenches: WrenchStream, windows: Sequence[Window]) -> ForceMeans:
     """Mean force with its standard error, and mean torque, in each window."""
-    f, tau, cov, ns = [], [], [], []
+    f, tau, cov, ns, devs = [], [], [], [], []
     for window in windows:
         rows = _rows(wrenches, window)
         force = wrenches.force[rows]
@@ -132,7 +181,11 @@ def force_means(wrenches: WrenchStream, windows: Sequence[Window]) -> ForceMeans
         tau.append(wrenches.torque[rows].mean(axis=0))
         cov.append(np.cov(force, rowvar=False, ddof=1))
         ns.append(rows.size)
+        devs.append(force - f[-1])
     cov_a = np.array(cov).reshape(-1, 3, 3)
     n = np.array(ns, np.int64)
     stderr = np.sqrt(np.diagonal(cov_a, axis1=1, axis2=2) / n[:, None])
-    return ForceMeans(np.array(f).reshape(-1, 3), np.array(tau).reshape(-1, 3), cov_a, stderr, n)
+    noise = _pooled(devs, ("fx", "fy", "fz"))
+    return ForceMeans(
+        np.array(f).reshape(-1, 3), np.array(tau).reshape(-1, 3), cov_a, stderr, n, noise
+    )
