@@ -26,6 +26,7 @@ from casadi_calib.io.averaging import (
     joint_means,
     pose_means,
 )
+from casadi_calib.io.noise import NoiseEstimate
 from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream, WrenchStream
 from casadi_calib.io.timing import estimate_time_offset, interpolate_poses, shift
 from casadi_calib.io.windows import Rejected, StaticConfig, WindowSearch, find_static_windows
@@ -56,7 +57,9 @@ class BaseRotationSamples:
 
     ``windows`` (W, 2) ns; ``T_wv`` (W, 4, 4) SE(3) mean of the base model's pose per window with
     ``cov_wv`` (W, 6, 6) its per-message spread and ``n`` (W,) messages; ``yaw`` (W,) the yaw
-    of ``C_wv`` (rad), for reference."""
+    of ``C_wv`` (rad), for reference. ``cov_T_wv`` (W, 6, 6) is the covariance of each mean
+    (m^2, m rad, rad^2; right tangent at the mean), from ``noise``, the per-message covariance
+    pooled over the windows with each window's ``n_eff`` (:mod:`.noise`)."""
 
     windows: IntArray
     T_wv: FloatArray
@@ -65,6 +68,8 @@ class BaseRotationSamples:
     yaw: FloatArray
     rejected: tuple[Rejected, ...]
     summary: str
+    cov_T_wv: FloatArray
+    noise: NoiseEstimate
 
 
 def base_rotation_samples(
@@ -82,7 +87,15 @@ def base_rotation_samples(
     means = pose_means(base, search.windows)
     yaw = np.arctan2(means.T[:, 1, 0], means.T[:, 0, 0])
     return BaseRotationSamples(
-        _bounds(search), means.T, means.cov, means.n, yaw, search.rejected, search.summary
+        _bounds(search),
+        means.T,
+        means.cov,
+        means.n,
+        yaw,
+        search.rejected,
+        search.summary,
+        means.cov_of_mean,
+        means.noise,
     )
 
 
@@ -167,7 +180,11 @@ class ArmSamples:
     Per window: ``q_a`` (W, n) mean joint positions in the order of ``joint_names`` with
     ``q_std`` (W, n); ``T_wt`` (W, 4, 4) SE(3) mean tool pose with ``cov_wt`` (W, 6, 6);
     ``T_wb`` (W, 4, 4) the base model's mean pose (``T_wb`` once the base zero pose is
-    calibrated), or ``None`` without a base stream, with ``cov_wb``."""
+    calibrated), or ``None`` without a base stream, with ``cov_wb``. ``cov_wt``/``cov_wb`` are
+    each window's spread of the messages; the covariances of the means (right tangent at the
+    mean; m^2, m rad, rad^2) are ``cov_T_wt``, ``cov_T_wb`` (W, 6, 6) and ``cov_q`` (W, n, n),
+    from the per-message covariances pooled over the windows and each window's ``n_eff``,
+    ``noise["tool"]``, ``noise["base"]``, ``noise["joints"]`` (:mod:`.noise`)."""
 
     windows: IntArray
     joint_names: tuple[str, ...]
@@ -182,6 +199,14 @@ class ArmSamples:
     time_offset_ns: int
     rejected: tuple[Rejected, ...]
     summary: str
+    cov_T_wt: FloatArray
+    cov_T_wb: FloatArray | None
+    cov_q: FloatArray
+    noise: dict[str, NoiseEstimate]
+
+    def noise_summary(self) -> dict[str, dict[str, object]]:
+        """What was estimated per stream, JSON-ready (for result.json)."""
+        return {name: estimate.summary() for name, estimate in self.noise.items()}
 
 
 def arm_samples(
@@ -219,6 +244,10 @@ def arm_samples(
         offset,
         search.rejected,
         search.summary,
+        T_wt.cov_of_mean,
+        None if T_wb is None else T_wb.cov_of_mean,
+        q.cov_of_mean,
+        {"tool": T_wt.noise, "joints": q.noise, **({} if T_wb is None else {"base": T_wb.noise})},
     )
 
 
@@ -229,7 +258,9 @@ class ForceSamples:
     Per loaded window: ``f_f`` (W, 3) mean force in {f} (N) with ``f_stderr`` (W, 3) and
     per-message covariance ``f_cov`` (W, 3, 3); ``tau_f`` (W, 3) mean torque (N m); ``n`` (W,)
     messages; ``q`` (W, n) mean joint positions if joints were given. Windows whose force is
-    below ``min_load_fraction m g`` (the mass not hanging) are among ``rejected``."""
+    below ``min_load_fraction m g`` (the mass not hanging) are among ``rejected``. ``cov_f``
+    (W, 3, 3) is the covariance of each mean force (N^2), from ``noise``, the per-message force
+    covariance pooled over every static window (loaded or not) and each window's ``n_eff``."""
 
     windows: IntArray
     f_f: FloatArray
@@ -242,6 +273,8 @@ class ForceSamples:
     q: FloatArray | None
     rejected: tuple[Rejected, ...]
     summary: str
+    cov_f: FloatArray
+    noise: NoiseEstimate
 
 
 def force_samples(
@@ -293,4 +326,6 @@ def force_samples(
         q,
         kept.rejected,
         kept.summary,
+        means.cov_of_mean[loaded],
+        means.noise,
     )
