@@ -7,7 +7,15 @@ arm base {a} to the end effector {e}, the residual is the note's pose error (5) 
 
     r_i = Xi(T_wb,i T_ba T_ae(q_i + dq) T_et, T_wt,i) = log(T_pred^-1 T_wt,i)   (m, rad),
 
-whitened by the mocap's position and orientation noise; ``dq`` are optional joint-angle offsets
+whitened by the covariance of the whole chain's measurements, per sample: with the measured
+poses ``T_wt exp(n_t)``, ``T_wb exp(n_b)`` (right perturbations, covariances ``S_t``, ``S_b``
+of each window's mean) and ``A_i = T_wb,i^-1 T_wt,i``, to first order
+
+    r_i -> r_i + n_t - Ad(A_i^-1) n_b,     Cov(r_i) = S_t + Ad(A_i^-1) S_b Ad(A_i^-1)^T
+
+(:func:`residual_covariance`; the base's rotation noise times the lever from the base to the
+tool dominates it), or by fixed per-message sigmas when no covariance is given. ``dq`` are
+optional joint-angle offsets
 (beyond the note, off by default). Priors, bounds and fixed components of ``T_ba`` and ``T_et``
 are the engine's (pass an :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra
 constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
@@ -30,10 +38,11 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import DataError, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
@@ -103,6 +112,34 @@ def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rhs[3 * i : 3 * i + 3] = R_Y @ B[i, :3, 3] - A[i, :3, 3]
     t = np.linalg.lstsq(M, rhs, rcond=None)[0]
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
+
+
+def _covariances(cov: Any, n: int, what: str) -> np.ndarray:
+    arr = np.asarray(cov, dtype=float)
+    if arr.shape == (6, 6):
+        arr = np.broadcast_to(arr, (n, 6, 6))
+    if arr.shape != (n, 6, 6) or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite (6, 6) or ({n}, 6, 6); got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def residual_covariance(
+    T_wb: Any, T_wt: Any, cov_T_wt: Any, cov_T_wb: Any = None
+) -> np.ndarray:
+    """Covariance (N, 6, 6) of the arm residual ``log(T_pred^-1 T_wt)`` of each sample from the
+    covariances (N, 6, 6) or (6, 6) of the measured tool poses ``T_wt`` and, if given, base
+    poses ``T_wb`` (right tangent, [v; w]: m^2, m rad, rad^2): ``S_t + Ad(A^-1) S_b Ad(A^-1)^T``
+    with ``A = T_wb^-1 T_wt`` (module docstring; exact to first order at a zero residual)."""
+    T_t = lie.as_transforms(T_wt, "T_wt")
+    n = len(T_t)
+    cov = _covariances(cov_T_wt, n, "cov_T_wt").copy()
+    if cov_T_wb is not None:
+        T_b = lie.as_transforms(T_wb, "T_wb", n)
+        S_b = _covariances(cov_T_wb, n, "cov_T_wb")
+        A_inv = np.asarray(lie.se3_inverse(T_t)) @ T_b
+        Ad = np.stack([adjoint(a) for a in A_inv])
+        cov += Ad @ S_b @ Ad.transpose(0, 2, 1)
+    return np.asarray(0.5 * (cov + cov.transpose(0, 2, 1)))
 
 
 def planar_base(q_b: Any) -> np.ndarray:
@@ -202,6 +239,7 @@ class ArmCalibrator:
             raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
         self.model = model
         self.mode = mode
+        self.sigma_position = float(sigma_position)
         self.sigma_rotation = float(sigma_rotation)
         self.nv = int(model.nv)
         self.fk = forward_kinematics(model, ee, base=arm_base)
@@ -320,12 +358,20 @@ class ArmCalibrator:
         initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
         strict: bool = False,
         exact_hessian: bool = False,
+        cov_T_wt: Any = None,
+        cov_T_wb: Any = None,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
         (N, 3); neither means the arm stands at the world origin. ``initial``: the closed-form
         start, the blocks' nominal values, or a mapping of start values. ``exact_hessian``:
-        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons)."""
+        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons).
+
+        ``cov_T_wt``, ``cov_T_wb``: covariances (N, 6, 6) or (6, 6) of the measured poses
+        (right tangent; e.g. :attr:`~casadi_calib.io.samples.ArmSamples.cov_T_wt`, the
+        covariance of each window's mean). Given, they weight each sample by the chain's
+        covariance (:func:`residual_covariance`) instead of the calibrator's sigmas; the
+        tool's falls back to those sigmas when only ``cov_T_wb`` is given."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -365,7 +411,18 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        data: Any = np.hstack([_flat(base), Q, _flat(T_meas)])
+        if cov_T_wb is not None and T_wb is None:
+            raise InputError("cov_T_wb needs measured base poses T_wb")
+        if cov_T_wt is not None or cov_T_wb is not None:
+            tool = (
+                np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
+                if cov_T_wt is None
+                else cov_T_wt
+            )
+            data = Observations(
+                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
+            )
         result = self.problem.solve(
             {"tool": data},
             nominal=nominal,
@@ -391,9 +448,18 @@ def calibrate_arm(
     q_b: Any = None,
     initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
     strict: bool = False,
+    cov_T_wt: Any = None,
+    cov_T_wb: Any = None,
     **options: Any,
 ) -> ArmCalibration:
     """One-shot :class:`ArmCalibrator` (``options`` are its keyword arguments) and solve."""
     return ArmCalibrator(model, **options).solve(
-        q, T_wt, T_wb=T_wb, q_b=q_b, initial=initial, strict=strict
+        q,
+        T_wt,
+        T_wb=T_wb,
+        q_b=q_b,
+        initial=initial,
+        strict=strict,
+        cov_T_wt=cov_T_wt,
+        cov_T_wb=cov_T_wb,
     )

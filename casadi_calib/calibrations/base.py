@@ -12,7 +12,8 @@ is not privileged and each sample's residual is independent:
     e_i = C_wv,i r_v^bv + r_w,i^vw - r_w^bw      (m; x, y only when planar),
 
 with covariance ``sigma_p^2 I + sigma_r^2 C_i [r]x [r]x^T C_i^T`` (position noise and the
-orientation noise seen at the lever ``r_v^bv``).
+orientation noise seen at the lever ``r_v^bv``), or, given each pose's covariance ``S_i`` (of a
+window's mean; right tangent [v; w]), ``J_i S_i J_i^T`` with ``J_i = [C_i, -C_i [r]x]``.
 
 Yaw, eq. (3). Each drive k is a straight line whose heading ``psi_k`` the base keeps; the
 note's angles ``dtheta_i = atan2(p_y,i, p_x,i)``, ``p_i = C_wv,0^T (r_i - r_0)``, averaged on
@@ -25,7 +26,9 @@ cos phi)``, ``o_k`` the line's offset, ``psi_i`` the measured yaw, ``alpha_k`` t
 direction in the body frame (0: forward). With ``frame="world"`` the controller rotates a
 world-frame command ``alpha_k`` by the measured yaw, so the base moves along
 ``phi_k = alpha_k + theta_vb`` whatever its heading, and only the first row is used.
-Then ``C_bv = C_z(-theta_vb)``.
+Then ``C_bv = C_z(-theta_vb)``. The rows are whitened by ``sigma_p``, ``sigma_r``, or, given each
+pose's covariance ``S_i``, by ``J_i S_i J_i^T`` with ``J_i`` the rows' derivative with respect to
+the pose's right perturbation [v; w] (at the start's directions ``phi_k``).
 """
 
 from __future__ import annotations
@@ -85,6 +88,16 @@ def yaw_span(yaws: np.ndarray) -> float:
 
 def _flat(T: np.ndarray) -> np.ndarray:
     return T.transpose(0, 2, 1).reshape(len(T), 16)
+
+
+def _pose_covariances(cov: Any, n: int, what: str = "covariance") -> np.ndarray:
+    """(N, 6, 6) covariances of poses from (N, 6, 6) or one (6, 6)."""
+    arr = np.asarray(cov, dtype=float)
+    if arr.shape == (6, 6):
+        arr = np.broadcast_to(arr, (n, 6, 6))
+    if arr.shape != (n, 6, 6) or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite (6, 6) or ({n}, 6, 6); got shape {arr.shape}")
+    return arr
 
 
 def _identifiability(message: str, strict: bool) -> None:
@@ -181,13 +194,16 @@ def calibrate_base_centre(
     min_yaw_span: float = MIN_YAW_SPAN,
     loss: Loss | None = None,
     strict: bool = False,
+    covariance: Any = None,
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
     ``planar``: estimate x, y with ``z = height`` (a rotation about the vertical cannot
     determine z); otherwise all three, and the engine's identifiability report names what the
     rotations leave undetermined. Warns (raises with ``strict``) when the yaws span less than
-    ``min_yaw_span`` rad."""
+    ``min_yaw_span`` rad. ``covariance``: (N, 6, 6) or (6, 6) covariance of each pose (right
+    tangent, m^2, m rad, rad^2; e.g. ``BaseRotationSamples.cov_T_wv``), used instead of the
+    sigmas when given."""
     T = _poses(T_wv, "T_wv", 3)
     for name, s in (("sigma_position", sigma_position), ("sigma_rotation", sigma_rotation)):
         if not (np.isfinite(s) and s > 0):
@@ -218,9 +234,14 @@ def calibrate_base_centre(
     m = 2 if planar else 3
     lever = lie.so3_hat(start)
     C = T[:, :3, :3]
-    cov = sigma_position**2 * np.eye(3) + sigma_rotation**2 * C @ lever @ lever.T @ C.transpose(
-        0, 2, 1
-    )
+    if covariance is None:
+        cov = sigma_position**2 * np.eye(3) + sigma_rotation**2 * C @ lever @ lever.T @ (
+            C.transpose(0, 2, 1)
+        )
+    else:
+        J = np.concatenate([C, -C @ lever], axis=2)
+        S = _pose_covariances(covariance, len(T))
+        cov = J @ S @ J.transpose(0, 2, 1)
     centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
     problem = _centre_problem(planar, float(height), loss or Loss())
     result = problem.solve(
@@ -309,6 +330,26 @@ def _yaw_problem(
     return Problem(blocks, [term])
 
 
+def _drive_covariance(
+    T: np.ndarray, S: np.ndarray, phi: float, frame: Literal["body", "world"]
+) -> np.ndarray:
+    """Covariance (N, m, m) of a drive's residual rows from its poses' covariances ``S``
+    (N, 6, 6): the perpendicular ``n(phi) . r`` moves by ``n(phi) . (C v)_xy`` and the yaw
+    ``atan2(C_10, C_00)`` by its derivative along ``C [w]x`` (right perturbation [v; w])."""
+    C = T[:, :3, :3]
+    n_phi = np.array([-np.sin(phi), np.cos(phi), 0.0])
+    J = np.zeros((len(T), 2, 6))
+    J[:, 0, :3] = n_phi @ C
+    for j in range(3):
+        dC = C @ lie.so3_hat(np.eye(3)[j])
+        J[:, 1, 3 + j] = (C[:, 0, 0] * dC[:, 1, 0] - C[:, 1, 0] * dC[:, 0, 0]) / (
+            C[:, 0, 0] ** 2 + C[:, 1, 0] ** 2
+        )
+    m = 2 if frame == "body" else 1
+    J = J[:, :m]
+    return np.asarray(J @ S @ J.transpose(0, 2, 1))
+
+
 def drive_angles(T_wv: np.ndarray, alpha: float, frame: Literal["body", "world"]) -> np.ndarray:
     """The note's ``dtheta_i`` (i >= 1) of one drive, less the commanded direction ``alpha``.
 
@@ -333,13 +374,17 @@ def calibrate_base_yaw(
     sigma_position: float = SIGMA_POSITION,
     sigma_rotation: float = SIGMA_ROTATION,
     loss: Loss | None = None,
+    covariances: Sequence[Any] | None = None,
 ) -> BaseYaw:
     """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
 
     ``drives``: per drive an (N_k, 4, 4) array of poses ``T_wv``, N_k >= 2, in the order driven.
     ``frame``: the frame of the drive command, ``"body"`` (the note) or ``"world"``;
     ``command_direction``: commanded direction of motion (rad) in that frame, one for all drives
-    or one per drive (0 = along x)."""
+    or one per drive (0 = along x). ``covariances``: per drive the (N_k, 6, 6) covariances of its
+    poses (right tangent, m^2, m rad, rad^2: a static window's mean, a single message while
+    moving; e.g. :func:`~casadi_calib.io.samples.drive_covariances`), used instead of the
+    sigmas when given."""
     if frame not in ("body", "world"):
         raise InputError(f"frame must be 'body' or 'world', got {frame!r}")
     if isinstance(drives, np.ndarray) and drives.ndim == 3:
@@ -389,7 +434,18 @@ def calibrate_base_yaw(
     nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
     if frame == "body":
         nominal["heading"] = headings
-    result = problem.solve({"drive": data}, nominal=nominal)
+    observed: Any = data
+    if covariances is not None:
+        if len(covariances) != K:
+            raise InputError(f"covariances: {len(covariances)} arrays for {K} drives")
+        cov = np.concatenate(
+            [
+                _drive_covariance(T, _pose_covariances(S, len(T), f"covariances[{k}]"), p, frame)
+                for k, (T, S, p) in enumerate(zip(poses, covariances, phis, strict=True))
+            ]
+        )
+        observed = Observations(data, covariance=np.ascontiguousarray(cov))
+    result = problem.solve({"drive": observed}, nominal=nominal)
     theta = float(wrap(result["theta"].value[0]))
     return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
 
