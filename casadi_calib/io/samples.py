@@ -329,3 +329,22 @@ def force_samples(
         means.cov_of_mean[loaded],
         means.noise,
     )
+
+
+def drive_covariances(samples: BaseDriveSamples) -> tuple[FloatArray, ...]:
+    """Per drive of ``samples.drives``, the (N_k, 6, 6) covariance of each pose (right tangent;
+    m^2, m rad, rad^2), for :func:`~casadi_calib.calibrations.base.calibrate_base_yaw`: a
+    static window's mean has ``samples.static.cov_of_mean`` (pooled per-message covariance /
+    n_eff), a pose while moving the pooled per-message covariance (an interpolation between two
+    messages has at most that)."""
+    static = samples.static
+    per_message = static.noise.cov
+    out = []
+    for drive in samples.drives:
+        cov = np.broadcast_to(per_message, (len(drive), 6, 6)).copy()
+        for i in (0, len(drive) - 1):
+            match = np.flatnonzero(np.all(np.abs(static.T - drive[i]) < 1e-12, axis=(1, 2)))
+            if match.size:
+                cov[i] = static.cov_of_mean[match[0]]
+        out.append(cov)
+    return tuple(out)

@@ -19,11 +19,17 @@ class SensorModel:
     """Rates (Hz), white noise (1 sigma, per axis), clocks and occlusions of the lab's sensors.
 
     Vicon noise: position ``r + n_p`` with ``n_p ~ N(0, sigma_p^2 I)`` in {w} (m), rotation
-    ``C exp(n_r^)`` with ``n_r ~ N(0, sigma_r^2 I)`` (rad). Clocks: joint states are stamped at
-    the instant measured; vicon_bridge stamps arrive ``vicon_latency_s`` late, so the mocap header
-    stamps are that much later than the joint stamps of the same instant (the constant offset
-    :func:`casadi_calib.io.timing.estimate_time_offset` recovers). Every message reaches the bag
-    ``transport_s`` plus an exponential delay (mean ``jitter_s``) after its stamp."""
+    ``C exp(n_r^)`` with ``n_r ~ N(0, sigma_r^2 I)`` (rad), on every tracked model (base and
+    tool), ``position_noise_m`` and ``rotation_noise_rad`` unless ``object_noise`` names the
+    model. With a correlation time ``vicon_correlation_s`` (``force_correlation_s`` for the
+    force and torque) the noise is AR(1) with the same per-message sigma, correlated
+    ``rho = exp(-dt / tau)`` between messages ``dt`` apart (0: white).
+
+    Clocks: joint states are stamped at the instant measured; vicon_bridge stamps arrive
+    ``vicon_latency_s`` late, so the mocap header stamps are that much later than the joint
+    stamps of the same instant (the constant offset
+    :func:`casadi_calib.io.timing.estimate_time_offset` recovers). Every message reaches the
+    bag ``transport_s`` plus an exponential delay (mean ``jitter_s``) after its stamp."""
 
     vicon_hz: float = 200.0
     joint_hz: float = 125.0
@@ -40,6 +46,12 @@ class SensorModel:
     occlusion_s: tuple[float, float] = (0.1, 0.5)
     extra_occlusions: tuple[tuple[str, float, float], ...] = ()
     """Forced gaps ``(vicon object, start s, end s)``, times from the recording's start."""
+    object_noise: tuple[tuple[str, float, float], ...] = ()
+    """Per Vicon object ``(name, position sigma m, rotation sigma rad)``."""
+    vicon_correlation_s: float = 0.0
+    """Correlation time (s) of the Vicon noise; 0: white."""
+    force_correlation_s: float = 0.0
+    """Correlation time (s) of the force and torque noise; 0: white."""
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,21 @@ def _received(stamp_ns: IntArray, sensors: SensorModel, rng: np.random.Generator
     return np.maximum.accumulate(recv)
 
 
+def correlated(white: FloatArray, t: FloatArray, tau_s: float) -> FloatArray:
+    """AR(1) noise from white noise ``white`` (N, d) of unit-free sigma at times ``t`` (s):
+    ``x_i = rho_i x_i-1 + sqrt(1 - rho_i^2) w_i``, ``rho_i = exp(-(t_i - t_i-1) / tau_s)``,
+    so every message keeps the white noise's sigma; ``tau_s <= 0`` returns ``white``."""
+    if tau_s <= 0 or len(white) < 2:
+        return white
+    rho = np.exp(-np.diff(t) / tau_s)
+    gain = np.sqrt(1.0 - rho**2)
+    out = np.empty_like(white)
+    out[0] = white[0]
+    for i in range(1, len(white)):
+        out[i] = rho[i - 1] * out[i - 1] + gain[i - 1] * white[i]
+    return out
+
+
 def vicon(
     name: str,
     T_w: Callable[[FloatArray], FloatArray],
@@ -61,8 +76,13 @@ def vicon(
     hidden += [(s, e) for obj, s, e in sensors.extra_occlusions if obj == name]
     t = t[visible(t, hidden)]
     T = T_w(t)
-    n_p = rng.normal(0.0, sensors.position_noise_m, (t.size, 3))
-    n_r = rng.normal(0.0, sensors.rotation_noise_rad, (t.size, 3))
+    sigma_p, sigma_r = sensors.position_noise_m, sensors.rotation_noise_rad
+    for obj, p, r in sensors.object_noise:
+        if obj == name:
+            sigma_p, sigma_r = p, r
+    tau = sensors.vicon_correlation_s
+    n_p = correlated(rng.normal(0.0, sigma_p, (t.size, 3)), t, tau)
+    n_r = correlated(rng.normal(0.0, sigma_r, (t.size, 3)), t, tau)
     C = T[:, :3, :3] @ np.asarray(lie.so3_exp(n_r)).reshape(-1, 3, 3)
     quat = np.asarray(lie.rotation_to_quat_xyzw(C)).reshape(-1, 4)
     stamp = _stamps(t, start_ns, sensors.vicon_latency_s)
@@ -115,8 +135,9 @@ def wrench(
     t = sample_times(duration_s, sensors.wrench_hz, sensors.jitter_s, rng)
     f = force_f(t)
     tau = np.cross(np.broadcast_to(lever_f, f.shape), f)
-    f = f + rng.normal(0.0, sensors.force_noise_n, f.shape)
-    tau = tau + rng.normal(0.0, sensors.torque_noise_nm, tau.shape)
+    corr = sensors.force_correlation_s
+    f = f + correlated(rng.normal(0.0, sensors.force_noise_n, f.shape), t, corr)
+    tau = tau + correlated(rng.normal(0.0, sensors.torque_noise_nm, tau.shape), t, corr)
     stamp = _stamps(t, start_ns, 0.0)
     rows = encode.wrench_stamped(stamp, f, tau, frame_id, cdr)
     return Recorded(
