@@ -14,6 +14,7 @@ from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import DataError, IdentifiabilityWarning, InputError, ProblemError
 from casadi_calib.robot import bundled_urdf, load_urdf, random_q
+from tests.stats import variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
 T_BA = lie.transform(
@@ -243,3 +244,37 @@ def test_bad_input(model: Any, calibrator: ArmCalibrator) -> None:
         warnings.simplefilter("error")
         res = calibrate_arm(model, q, T_wt, q_b=q_b)
     within(res.result, "T_et", T_ET)
+
+
+def test_chain_covariance_matches_monte_carlo(model: Any, calibrator: ArmCalibrator) -> None:
+    """Window means of the tool and of the base (standing 1.6 m from the world origin, the arm
+    reaching ~1 m): each with the covariance of a mean of ~100 messages. The reported
+    covariance of T_ba and T_et against the Monte Carlo spread, through the mean of
+    e^T Sigma^-1 e / 12 over the draws (chi-square, 12 x draws dof); the base's rotation
+    noise at the lever arm dominates the tool residual."""
+    rng = np.random.default_rng(60)
+    windows, draws = 10, 150
+    q = np.stack([random_q(model, rng) for _ in range(windows)])
+    T_wb = np.broadcast_to(planar_base(np.array([[1.5, -0.6, 0.4]])), (windows, 4, 4))
+    T_wt = T_wb @ T_BA @ calibrator.fk_poses(q) @ T_ET
+    per_message = np.diag([3e-4, 3e-4, 4e-4, 1e-3, 1e-3, 1.5e-3]) ** 2
+    cov_t = np.stack([per_message / n for n in rng.uniform(60, 140, windows)])
+    cov_b = np.stack([per_message / n for n in rng.uniform(60, 140, windows)])
+
+    def perturbed(T: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        xi = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.normal(size=(len(T), 6)))
+        return np.asarray(T @ np.asarray(lie.se3_exp(xi)).reshape(-1, 4, 4))
+
+    z2 = []
+    for _ in range(draws):
+        cal = calibrator.solve(
+            q, perturbed(T_wt, cov_t), T_wb=perturbed(T_wb, cov_b), cov_T_wt=cov_t, cov_T_wb=cov_b
+        )
+        e = np.r_[lie.pose_error(T_BA, cal.T_ba), lie.pose_error(T_ET, cal.T_et)]
+        z2.append(e @ np.linalg.solve(cal.result.covariance, e))
+    lo, hi = variance_ratio_band(12 * draws)
+    assert lo < np.mean(z2) / 12 < hi, np.mean(z2) / 12
+    with pytest.raises(InputError, match="cov_T_wb needs"):
+        calibrator.solve(q, T_wt, cov_T_wb=cov_b)
+    with pytest.raises(InputError, match="cov_T_wt must be"):
+        calibrator.solve(q, T_wt, T_wb=T_wb, cov_T_wt=np.eye(5))

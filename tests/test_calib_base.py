@@ -23,6 +23,7 @@ from casadi_calib.calibrations.zero_pose import (
     zero_pose,
 )
 from casadi_calib.errors import DataError, IdentifiabilityError, IdentifiabilityWarning, InputError
+from tests.stats import variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
 THETA_VB = 0.07
@@ -218,3 +219,56 @@ def test_yaw_bad_input() -> None:
         warnings.simplefilter("error")
         y = calibrate_base_yaw(d[0])  # one drive as an array
     assert abs(y.theta_vb - THETA_VB) < 4 * y.std
+
+
+def perturbed(rng: np.random.Generator, T: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """``T_i exp(xi_i)``, ``xi_i ~ N(0, cov_i)``: poses (N, 4, 4), covariances (N, 6, 6)."""
+    xi = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.normal(size=(len(T), 6)))
+    return np.asarray(T @ np.asarray(lie.se3_exp(xi)).reshape(-1, 4, 4))
+
+
+def window_covariance(n_eff: float) -> np.ndarray:
+    """Covariance of a window's mean: 0.3 mm, 1 mrad per message (rx, rz correlated), / n_eff."""
+    S = np.diag([3e-4, 3e-4, 4e-4, 1e-3, 1e-3, 1.5e-3]) ** 2
+    S[3, 5] = S[5, 3] = 0.5 * 1e-3 * 1.5e-3
+    return S / n_eff
+
+
+def test_centre_with_window_covariances_matches_monte_carlo() -> None:
+    """Window means of ~100 messages: the centre's reported covariance against the Monte Carlo
+    spread, through the mean of e^T Sigma^-1 e / 2 over the draws (chi-square, 2 x draws dof)."""
+    rng = np.random.default_rng(55)
+    T_bv = lie.se3_inverse(T_vb())
+    T = np.stack([planar(1.0, 2.0, y) @ T_bv for y in np.linspace(-2.5, 2.5, 7)])
+    cov = np.stack([window_covariance(n) for n in rng.uniform(60, 140, len(T))])
+    draws, z2 = 200, []
+    for _ in range(draws):
+        c = calibrate_base_centre(perturbed(rng, T, cov), height=R_V_BV[2], covariance=cov)
+        e = c.r_v_bv[:2] - R_V_BV[:2]
+        z2.append(e @ np.linalg.solve(c.covariance[:2, :2], e))
+    lo, hi = variance_ratio_band(2 * draws)
+    assert lo < np.mean(z2) / 2 < hi, np.mean(z2) / 2
+
+
+def test_yaw_with_pose_covariances_matches_monte_carlo() -> None:
+    """Three legs driven forward like the simulator's, each from a static window's mean through
+    single messages to the next mean: the reported std against the Monte Carlo spread
+    (chi-square, draws dof)."""
+    rng = np.random.default_rng(56)
+    T_bv = lie.se3_inverse(T_vb())
+    psi = 0.4
+    u = np.array([np.cos(psi), np.sin(psi)])
+    legs, covs = [], []
+    for k in range(3):
+        s = 0.5 * k + np.linspace(0.0, 0.5, 22)
+        legs.append(np.stack([planar(1 + d * u[0], -1 + d * u[1], psi) @ T_bv for d in s]))
+        cov = np.stack([window_covariance(1.0)] * len(s))
+        cov[0], cov[-1] = window_covariance(90.0), window_covariance(110.0)
+        covs.append(cov)
+    draws, z2 = 200, []
+    for _ in range(draws):
+        drives = [perturbed(rng, T, c) for T, c in zip(legs, covs, strict=True)]
+        y = calibrate_base_yaw(drives, covariances=covs)
+        z2.append((wrap(y.theta_vb - THETA_VB) / y.std) ** 2)
+    lo, hi = variance_ratio_band(draws)
+    assert lo < np.mean(z2) < hi, np.mean(z2)
