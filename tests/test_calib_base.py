@@ -20,6 +20,7 @@ from casadi_calib.calibrations.zero_pose import (
     adjoint,
     apply_zero_pose,
     recorded_to_raw,
+    rezeroed_covariance,
     zero_pose,
 )
 from casadi_calib.errors import DataError, IdentifiabilityError, IdentifiabilityWarning, InputError
@@ -272,3 +273,17 @@ def test_yaw_with_pose_covariances_matches_monte_carlo() -> None:
         z2.append((wrap(y.theta_vb - THETA_VB) / y.std) ** 2)
     lo, hi = variance_ratio_band(draws)
     assert lo < np.mean(z2) < hi, np.mean(z2)
+
+
+def test_rezeroed_covariance_matches_monte_carlo() -> None:
+    rng = np.random.default_rng(57)
+    T = lie.se3_exp(rng.normal(size=6))
+    Z0, Z = lie.se3_exp(0.3 * rng.normal(size=6)), lie.se3_exp(0.3 * rng.normal(size=6))
+    S = window_covariance(1.0)
+    out = apply_zero_pose(recorded_to_raw(T, Z0), Z)
+    draws = perturbed(rng, np.broadcast_to(T, (4000, 4, 4)), np.broadcast_to(S, (4000, 6, 6)))
+    moved = apply_zero_pose(recorded_to_raw(draws, Z0), Z)
+    errs = np.asarray(lie.se3_log(lie.se3_inverse(out) @ moved)).reshape(-1, 6)
+    # whitened by the prediction, 4000 draws give the identity to 0.022 (1 sigma) per entry
+    L_inv = np.linalg.inv(np.linalg.cholesky(rezeroed_covariance(S, Z, Z0)))
+    np.testing.assert_allclose(np.cov((errs @ L_inv.T).T), np.eye(6), atol=0.1)

@@ -114,3 +114,19 @@ def apply_zero_pose(T_raw: Any, zero: ZeroPose | Any) -> np.ndarray:
         raise InputError(f"raw poses must be (4, 4) or (N, 4, 4), got {T.shape}")
     Z = zero.T if isinstance(zero, ZeroPose) else check_transform(zero, "zero pose")
     return np.asarray(T @ lie.se3_inverse(Z))
+
+
+def rezeroed_covariance(
+    cov_recorded: Any, zero: ZeroPose | Any, active_zero_pose: Any = None
+) -> np.ndarray:
+    """Covariance (N, 6, 6) of the poses ``T_recorded Z_0 Z^-1`` (:func:`recorded_to_raw` then
+    :func:`apply_zero_pose`) from that of ``T_recorded`` (N, 6, 6) or (6, 6), both in the right
+    tangent of the pose: ``T exp(xi) M = T M exp(Ad(M^-1) xi)`` with ``M = Z_0 Z^-1``. The zero
+    pose's own uncertainty is common to every pose and is not added."""
+    cov = np.asarray(cov_recorded, dtype=float)
+    if cov.shape[-2:] != (6, 6):
+        raise InputError(f"covariances must be (6, 6) or (N, 6, 6), got {cov.shape}")
+    Z0 = np.eye(4) if active_zero_pose is None else check_transform(active_zero_pose, "Z_0")
+    Z = zero.T if isinstance(zero, ZeroPose) else check_transform(zero, "zero pose")
+    Ad = adjoint(Z @ lie.se3_inverse(Z0))
+    return np.asarray(Ad @ cov @ Ad.T)
