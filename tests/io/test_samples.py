@@ -25,6 +25,7 @@ from casadi_calib.io import (
     force_samples,
 )
 from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, simulate
+from tests.stats import variance_ratio_band
 
 SENSORS = SensorModel(occlusions_per_minute=0.0)
 FAST = MotionProfile(hold_s=4.5, move_s=1.5)
@@ -133,6 +134,21 @@ def test_arm_round_trip(tmp_path: Path, fmt: str) -> None:
     assert_poses_match(np.array([h["T_wt"] for h in holds]), samples.T_wt, samples.n_tool)
     assert samples.T_wb is not None
     assert_poses_match(np.array([h["T_wv"] for h in holds]), samples.T_wb, samples.n_tool)
+    # the covariances of the means: the window means' errors whitened by them are chi-square
+    assert samples.cov_T_wb is not None and set(samples.noise) == {"tool", "base", "joints"}
+    errors = np.concatenate(
+        [
+            np.asarray(lie.pose_error(np.array([h[k] for h in holds]), T)).reshape(-1, 1, 6)
+            for k, T in (("T_wt", samples.T_wt), ("T_wv", samples.T_wb))
+        ],
+        axis=1,
+    )
+    cov = np.stack([samples.cov_T_wt, samples.cov_T_wb], axis=1)
+    z2 = np.einsum("wki,wkij,wkj->", errors, np.linalg.inv(cov), errors) / errors.size
+    lo, hi = variance_ratio_band(errors.size)
+    assert lo < z2 < hi, z2
+    assert samples.cov_q.shape == (5, len(names), len(names))
+    assert samples.noise_summary()["tool"]["messages"] == samples.n_tool.tolist()
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "sqlite3", "mcap"])
@@ -146,6 +162,14 @@ def test_force_round_trip(tmp_path: Path, fmt: str) -> None:
     sigma = SENSORS.force_noise_n / np.sqrt(samples.n)[:, None]
     assert np.all(np.abs(samples.f_f - f_true) < 4 * sigma)
     assert np.all(np.abs(samples.f_stderr / sigma - 1) < 4 / np.sqrt(2 * samples.n[:, None]))
+    z2 = (
+        np.einsum(
+            "wi,wij,wj->", samples.f_f - f_true, np.linalg.inv(samples.cov_f), samples.f_f - f_true
+        )
+        / f_true.size
+    )
+    lo, hi = variance_ratio_band(f_true.size)
+    assert lo < z2 < hi, z2
     assert samples.q is not None and samples.q.shape[0] == 3
 
 
