@@ -15,10 +15,10 @@ of each window's mean) and ``A_i = T_wb,i^-1 T_wt,i``, to first order
 
 (:func:`residual_covariance`; the base's rotation noise times the lever from the base to the
 tool dominates it), or by fixed per-message sigmas when no covariance is given. ``dq`` are
-optional joint-angle offsets
-(beyond the note, off by default). Priors, bounds and fixed components of ``T_ba`` and ``T_et``
-are the engine's (pass an :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra
-constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
+optional joint-angle offsets (beyond the note, off by default). Priors, bounds and fixed
+components of ``T_ba`` and ``T_et`` are the engine's (pass an
+:class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra constraints such as a known
+mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
 
 The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
 ``B_i = T_ae(q_i)`` is the robot-world/hand-eye equation ``A X = Y B`` (here ``B_i X = Y A_i``
@@ -380,6 +380,8 @@ class ArmCalibrator:
             )
         n = len(Q)
         T_meas = lie.as_transforms(T_wt, "T_wt", n)
+        if cov_T_wb is not None and T_wb is None:
+            raise InputError("cov_T_wb needs measured base poses T_wb")
         if T_wb is not None and q_b is not None:
             raise InputError("give the base as T_wb or as q_b, not both")
         if T_wb is not None:
@@ -412,8 +414,6 @@ class ArmCalibrator:
             else:
                 init[block.name] = value
         data: Any = np.hstack([_flat(base), Q, _flat(T_meas)])
-        if cov_T_wb is not None and T_wb is None:
-            raise InputError("cov_T_wb needs measured base poses T_wb")
         if cov_T_wt is not None or cov_T_wb is not None:
             tool = (
                 np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
