@@ -118,8 +118,13 @@ def _no_noise(labels: tuple[str, ...]) -> NoiseEstimate:
     )
 
 
-def _pooled(devs: list[FloatArray], labels: tuple[str, ...]) -> NoiseEstimate:
-    return estimate_noise(devs, labels) if devs else _no_noise(labels)
+def _pooled(
+    devs: list[FloatArray], labels: tuple[str, ...], stamps: list[IntArray]
+) -> NoiseEstimate:
+    if not devs:
+        return _no_noise(labels)
+    period = float(np.median(np.concatenate([np.diff(t) for t in stamps]))) / 1e9
+    return estimate_noise(devs, labels, period_s=period)
 
 
 def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> IntArray:
@@ -136,9 +141,10 @@ def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> In
 
 def pose_means(poses: PoseStream, windows: Sequence[Window]) -> PoseMeans:
     """SE(3) mean and spread of ``poses`` in each window."""
-    Ts, covs, ns, devs = [], [], [], []
+    Ts, covs, ns, devs, stamps = [], [], [], [], []
     for window in windows:
         part = poses.take(_rows(poses, window))
+        stamps.append(part.t_ns)
         T, xi = se3_mean_deviations(part.matrices())
         Ts.append(T)
         covs.append(xi.T @ xi / max(len(xi) - 1, 1))
@@ -148,16 +154,17 @@ def pose_means(poses: PoseStream, windows: Sequence[Window]) -> PoseMeans:
         np.array(Ts).reshape(-1, 4, 4),
         np.array(covs).reshape(-1, 6, 6),
         np.array(ns, np.int64),
-        _pooled(devs, POSE_LABELS),
+        _pooled(devs, POSE_LABELS, stamps),
     )
 
 
 def joint_means(joints: JointStream, windows: Sequence[Window]) -> JointMeans:
     """Mean and standard deviation of the joint positions in each window."""
     width = len(joints.names)
-    q, std, ns, devs = [], [], [], []
+    q, std, ns, devs, stamps = [], [], [], [], []
     for window in windows:
         rows = _rows(joints, window)
+        stamps.append(joints.t_ns[rows])
         values = joints.position[rows]
         q.append(values.mean(axis=0))
         std.append(values.std(axis=0, ddof=1))
@@ -167,15 +174,16 @@ def joint_means(joints: JointStream, windows: Sequence[Window]) -> JointMeans:
         np.array(q).reshape(-1, width),
         np.array(std).reshape(-1, width),
         np.array(ns, np.int64),
-        _pooled(devs, tuple(joints.names)),
+        _pooled(devs, tuple(joints.names), stamps),
     )
 
 
 def force_means(wrenches: WrenchStream, windows: Sequence[Window]) -> ForceMeans:
     """Mean force with its standard error, and mean torque, in each window."""
-    f, tau, cov, ns, devs = [], [], [], [], []
+    f, tau, cov, ns, devs, stamps = [], [], [], [], [], []
     for window in windows:
         rows = _rows(wrenches, window)
+        stamps.append(wrenches.t_ns[rows])
         force = wrenches.force[rows]
         f.append(force.mean(axis=0))
         tau.append(wrenches.torque[rows].mean(axis=0))
@@ -185,7 +193,7 @@ def force_means(wrenches: WrenchStream, windows: Sequence[Window]) -> ForceMeans
     cov_a = np.array(cov).reshape(-1, 3, 3)
     n = np.array(ns, np.int64)
     stderr = np.sqrt(np.diagonal(cov_a, axis1=1, axis2=2) / n[:, None])
-    noise = _pooled(devs, ("fx", "fy", "fz"))
+    noise = _pooled(devs, ("fx", "fy", "fz"), stamps)
     return ForceMeans(
         np.array(f).reshape(-1, 3), np.array(tau).reshape(-1, 3), cov_a, stderr, n, noise
     )

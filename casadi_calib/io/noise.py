@@ -41,13 +41,25 @@ class NoiseEstimate:
     """Per-message covariance ``cov`` (d, d) pooled over the windows, each window's message
     count ``n`` (W,) and effective number of independent messages ``n_eff`` (W,), and the
     autocorrelation ``rho`` (K + 1,) summed (``rho[0] = 1``; K lags). ``labels`` name the
-    components (units as the deviations': m, rad, N)."""
+    components (units as the deviations': m, rad, N); ``period_s`` is the messages' spacing
+    (s), NaN when not known."""
 
     cov: FloatArray
     n: IntArray
     n_eff: FloatArray
     rho: FloatArray
     labels: tuple[str, ...]
+    period_s: float = float("nan")
+
+    def inefficiency_at(self, spacing_s: float) -> float:
+        """``g`` of a long run of values sampled ``spacing_s`` apart from this noise (poses
+        interpolated at joint stamps while driving): ``1 + 2 sum_k rho(k spacing)``, ``rho``
+        interpolated between the message lags, 0 beyond them; 1 without a known period."""
+        if not (np.isfinite(self.period_s) and self.period_s > 0 and spacing_s > 0):
+            return 1.0
+        lags = np.arange(1, int(np.floor((self.rho.size - 1) * self.period_s / spacing_s)) + 1)
+        values = np.interp(lags * spacing_s / self.period_s, np.arange(self.rho.size), self.rho)
+        return float(max(1.0 + 2.0 * values.sum(), 1.0))
 
     @property
     def sigma(self) -> FloatArray:
@@ -72,6 +84,7 @@ class NoiseEstimate:
             "n_eff": [round(float(v), 3) for v in self.n_eff],
             "inefficiency": round(self.inefficiency, 4),
             "correlation_lags": int(self.rho.size - 1),
+            "period_s": float(self.period_s) if np.isfinite(self.period_s) else None,
         }
 
 
@@ -120,11 +133,16 @@ def _inefficiency(rho: FloatArray, n: FloatArray) -> FloatArray:
 
 
 def estimate_noise(
-    deviations: Sequence[Any], labels: Sequence[str] | None = None, *, correlated: bool = True
+    deviations: Sequence[Any],
+    labels: Sequence[str] | None = None,
+    *,
+    correlated: bool = True,
+    period_s: float = float("nan"),
 ) -> NoiseEstimate:
     """Pooled per-message covariance and per-window ``n_eff`` (module doc) from the deviations
-    of each window's messages from its mean, ``(n_w, d)`` arrays in message order. With
-    ``correlated=False`` the messages are taken as independent (``n_eff = n``)."""
+    of each window's messages from its mean, ``(n_w, d)`` arrays in message order, ``period_s``
+    apart (recorded only). With ``correlated=False`` the messages are taken as independent
+    (``n_eff = n``)."""
     d_w = [np.asarray(d, dtype=float) for d in deviations]
     if not d_w:
         raise DataError("noise estimate: no static window")
@@ -154,4 +172,4 @@ def estimate_noise(
             break
         g = g_new
     cov = scatter / max(float(np.sum(nf - g)), 1.0)
-    return NoiseEstimate(np.asarray(cov), n, np.asarray(nf / g), rho, names)
+    return NoiseEstimate(np.asarray(cov), n, np.asarray(nf / g), rho, names, float(period_s))

@@ -336,9 +336,13 @@ def drive_covariances(samples: BaseDriveSamples) -> tuple[FloatArray, ...]:
     m^2, m rad, rad^2), for :func:`~casadi_calib.calibrations.base.calibrate_base_yaw`: a
     static window's mean has ``samples.static.cov_of_mean`` (pooled per-message covariance /
     n_eff), a pose while moving the pooled per-message covariance (an interpolation between two
-    messages has at most that)."""
+    messages has at most that) times the noise's inefficiency ``g`` at the spacing of the
+    joint stamps: the engine takes the samples as independent, and a run of correlated ones
+    fits a line about as well as ``1 / g`` as many independent ones."""
     static = samples.static
-    per_message = static.noise.cov
+    steps = np.diff(samples.t_ns)[np.diff(samples.leg) == 0]
+    spacing = float(np.median(steps)) / 1e9 if steps.size else 0.0
+    per_message = static.noise.cov * static.noise.inefficiency_at(spacing)
     out = []
     for drive in samples.drives:
         cov = np.broadcast_to(per_message, (len(drive), 6, 6)).copy()

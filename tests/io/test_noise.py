@@ -42,7 +42,7 @@ def g_finite(rho: float, n: int) -> float:
 @pytest.mark.parametrize("rho", [0.0, 0.6])
 def test_pooled_covariance_and_n_eff(rho: float) -> None:
     windows, n = 10, 300
-    est = estimate_noise(series(np.random.default_rng(4), windows, n, rho))
+    est = estimate_noise(series(np.random.default_rng(4), windows, n, rho), period_s=0.005)
     g = g_finite(rho, n)
     # each variance: dof = messages / g, less a window mean each
     lo, hi = variance_ratio_band(windows * (n / g - 1))
@@ -54,6 +54,9 @@ def test_pooled_covariance_and_n_eff(rho: float) -> None:
     assert np.all(np.abs(est.n_eff / expected - 1) < rel), (est.n_eff[0], expected, rel)
     if rho > 0:  # and the asymptote n (1 - rho) / (1 + rho)
         assert abs(est.n_eff[0] / (n * (1 - rho) / (1 + rho)) - 1) < rel + 2 / n
+    # values two messages apart (poses at slower joint stamps): AR(1) of rho^2
+    assert est.inefficiency_at(0.005) == pytest.approx(est.inefficiency)
+    assert abs(est.inefficiency_at(0.010) / ((1 + rho**2) / (1 - rho**2)) - 1) < rel
     np.testing.assert_allclose(est.cov_of_mean, est.cov[None] / est.n_eff[:, None, None])
 
 
