@@ -2,6 +2,7 @@
 
 from casadi_calib.io.averaging import ForceMeans, JointMeans, PoseMeans, se3_mean
 from casadi_calib.io.bags import JointTopic, PoseTopic, Recording, TfLookup, WrenchTopic
+from casadi_calib.io.noise import NoiseEstimate, estimate_noise
 from casadi_calib.io.samples import (
     ArmSamples,
     BaseDriveSamples,
@@ -10,6 +11,7 @@ from casadi_calib.io.samples import (
     arm_samples,
     base_drive_samples,
     base_rotation_samples,
+    drive_covariances,
     force_samples,
 )
 from casadi_calib.io.streams import JointStream, PoseStream, WrenchStream
@@ -31,6 +33,7 @@ __all__ = [
     "JointMeans",
     "JointStream",
     "JointTopic",
+    "NoiseEstimate",
     "PoseMeans",
     "PoseStream",
     "PoseTopic",
@@ -45,6 +48,8 @@ __all__ = [
     "arm_samples",
     "base_drive_samples",
     "base_rotation_samples",
+    "drive_covariances",
+    "estimate_noise",
     "estimate_time_offset",
     "find_static_windows",
     "force_samples",
