@@ -104,6 +104,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         ],
         "uses": {role: str(p) for role, p in spec.uses.items()},
         "samples": solved.samples,
+        "noise": solved.noise,
         "estimates": solved.estimates,
         "solves": {name: r.as_dict() for name, r in solved.results.items()},
         "warnings": solved.warnings,

@@ -198,3 +198,35 @@ def test_sensor_rpy_forgotten_is_implausible() -> None:
     forces += SIGMA_F * rng.normal(size=(6, 3))
     with pytest.warns(PlausibilityWarning, match="correction .* is sensor_rpy right"):
         calibrate_force_orientation(forces, C, MASS, sigma=SIGMA_F)
+
+
+def test_per_sample_force_covariances_weight_the_fit_and_match_monte_carlo() -> None:
+    """Each window's mean force carries its own covariance (the package estimates it from the
+    window's messages): an isotropic sigma^2 I gives the sigma path's numbers exactly, and with
+    unequal, anisotropic covariances the reported sigma matches the Monte Carlo spread (200
+    draws estimate a std to 1/sqrt(400) = 5 %: 3.5 sigma is 18 %)."""
+    rng = np.random.default_rng(41)
+    C_nom = lie.so3_exp(np.array([0.3, -0.2, 1.0]))
+    dC = lie.so3_exp(np.array([0.05, 0.03, 0.0]))
+    f = tilt_samples(rng, dC, C_nom, 12)
+    a = calibrate_force_tilt(f, C_nom, MASS, sigma=SIGMA_F)
+    b = calibrate_force_tilt(f, C_nom, MASS, covariance=SIGMA_F**2 * np.eye(3))
+    np.testing.assert_allclose(b.delta_C, a.delta_C, atol=1e-12)
+    np.testing.assert_allclose(b.result["dC"].covariance, a.result["dC"].covariance, rtol=1e-9)
+    n = 12
+    scales = np.linspace(0.3, 3.0, n)  # windows of very different lengths
+    A = rng.normal(size=(3, 3))
+    shape = A @ A.T / 3 + 0.2 * np.eye(3)
+    cov = SIGMA_F**2 * scales[:, None, None] * shape
+    L = np.linalg.cholesky(cov)
+    f_true = (dC @ C_nom).T @ (MASS * G)
+    errors, stds = [], []
+    for _ in range(200):
+        noisy = f_true + np.einsum("nij,nj->ni", L, rng.normal(size=(n, 3)))
+        cal = calibrate_force_tilt(noisy, C_nom, MASS, covariance=cov, gate="off")
+        errors.append(lie.so3_log(cal.delta_C @ dC.T)[:2])
+        stds.append(cal.result["dC"].std)
+    spread = np.std(np.array(errors), axis=0, ddof=1)
+    np.testing.assert_allclose(spread, np.mean(stds, axis=0), rtol=0.18)
+    with pytest.raises(InputError, match="covariance must be"):
+        calibrate_force_tilt(f, C_nom, MASS, covariance=np.eye(2))

@@ -326,3 +326,49 @@ def test_check_reads_the_messages_as_solve_does(tmp_path: Path) -> None:
     assert lines["check"].startswith(f"casadi-calib: error: {problem}: ")
     ok = run_cli("check", str(PROBLEMS / "base.toml"))
     assert ok.returncode == 0 and "3 drive samples, 6 rotation samples" in ok.stdout
+
+
+def _copy(name: str, tmp_path: Path, edit: Any = None) -> Path:
+    """A bundled problem file in tmp_path (bags and uses still pointing at the bundled ones)."""
+    text = (PROBLEMS / f"{name}.toml").read_text()
+    text = text.replace('"recordings/', f'"{PROBLEMS}/recordings/')
+    text = text.replace('"base.toml"', f'"{PROBLEMS / "base.toml"}"')
+    text = text.replace('"base_yaw.toml"', f'"{PROBLEMS / "base_yaw.toml"}"')
+    text = text.replace('"../casadi_calib/', f'"{PROBLEMS.parent}/casadi_calib/')
+    path = tmp_path / f"{name}.toml"
+    path.write_text(edit(text) if edit else text)
+    return path
+
+
+def test_the_noise_comes_from_the_data_unless_the_file_gives_it(
+    solved: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    """Issue 12: by default each window is weighted by the covariance of its mean estimated
+    from its messages (result.json says so and what it found); [noise] sigmas override."""
+    doc = json.loads((solved[0] / "arm" / "result.json").read_text())
+    noise = doc["noise"]["arm"]
+    assert noise["source"] == "data" and noise["given"] == {}
+    # the simulator's tool noise, 0.3 mm and 1 mrad per message, white; ~1,100 messages pooled
+    # estimate a sigma to 1/sqrt(2 * 1100) = 2 %: 10 % is 5 of those
+    sigma = noise["estimated"]["tool"]["sigma_per_message"]
+    assert abs(sigma["x"] / 0.3e-3 - 1) < 0.1 and abs(sigma["rx"] / 1e-3 - 1) < 0.1, sigma
+    hand = _copy("arm", tmp_path,
+                 lambda t: t.replace("[noise]\n", "[noise]\nsigma_position = 5e-4\n"))
+    result = run_cli("solve", str(hand), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["noise"]["arm"]["source"] == "problem file"
+    assert doc["noise"]["arm"]["given"] == {"sigma_position": 5e-4}
+
+
+def test_a_constraint_against_the_data_is_suspect_with_exit_code_3(tmp_path: Path) -> None:
+    """Issue 12: a known height that is wrong by 2 cm solves, but the fit fails its chi2 gate:
+    status suspect in result.json and the table, exit code 3 (not 0, not 1)."""
+    path = _copy("arm", tmp_path, lambda t: t.replace("equals = 0.554000083", "equals = 0.574"))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert json.loads((tmp_path / "o" / "arm" / "result.json").read_text())["status"] == "suspect"
+    (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
+    assert row.split()[2] == "suspect"
+    assert "fit quality suspect" in result.stdout and "T_ba.z" in result.stdout

@@ -39,7 +39,7 @@ from casadi_calib import lie
 from casadi_calib.engine.parameters import SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
-from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
     IdentifiabilityError,
@@ -125,6 +125,23 @@ def _check_inputs(
 
 def _data(f: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.hstack([f, C.transpose(0, 2, 1).reshape(len(f), 9)])
+
+
+def _observed(f: np.ndarray, C: np.ndarray, covariance: Any) -> Any:
+    """The samples, weighted by each mean force's covariance (N^2, in {f}) rotated into {b}
+    by its nominal orientation, ``Cbar_i S_i Cbar_i^T``, when given (the correction dC is a
+    few degrees: its effect on the weights is second order); else by ``sigma``."""
+    data = _data(f, C)
+    if covariance is None:
+        return data
+    S = np.asarray(covariance, dtype=float)
+    if S.shape == (3, 3):
+        S = np.broadcast_to(S, (len(f), 3, 3))
+    if S.shape != (len(f), 3, 3) or not np.all(np.isfinite(S)):
+        raise InputError(f"covariance must be finite (3, 3) or ({len(f)}, 3, 3), got {S.shape}")
+    rotated = C @ S @ C.transpose(0, 2, 1)
+    symmetric = 0.5 * (rotated + rotated.transpose(0, 2, 1))
+    return Observations(data, covariance=np.ascontiguousarray(symmetric))
 
 
 def _magnitude(f: np.ndarray, bias: np.ndarray, weight: float) -> float:
@@ -215,20 +232,23 @@ def calibrate_force_tilt(
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
     max_correction: float = MAX_CORRECTION,
     gate: Gate = "two-sided",
+    covariance: Any = None,
 ) -> ForceCalibration:
     """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
 
     ``forces_f`` (N, 3) N in {f}, bias removed; ``C_bf_nominal`` (3, 3) or (N, 3, 3);
-    ``mass`` kg; ``sigma`` N per force component. Residual ``r_i = dC Cbar_bf,i f_f,i - m g``.
-    Warns (:class:`ForceMagnitudeWarning`) when mean |f| differs from m|g| by more than
-    ``magnitude_tolerance``, and (:class:`~casadi_calib.errors.PlausibilityWarning`) when the
-    tilt exceeds ``max_correction`` rad."""
+    ``mass`` kg; ``sigma`` N per force component, or ``covariance`` (N, 3, 3) N^2 of each
+    sample (e.g. :attr:`~casadi_calib.io.samples.ForceSamples.cov_f`). Residual
+    ``r_i = dC Cbar_bf,i f_f,i - m g``. Warns (:class:`ForceMagnitudeWarning`) when mean |f|
+    differs from m|g| by more than ``magnitude_tolerance``, and
+    (:class:`~casadi_calib.errors.PlausibilityWarning`) when the tilt exceeds ``max_correction``
+    rad."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     problem = tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, np.zeros(3), weight)
     _warn_magnitude(ratio, weight, magnitude_tolerance)
-    result = problem.solve({"force": _data(f, C)}, gate=gate)
+    result = problem.solve({"force": _observed(f, C, covariance)}, gate=gate)
     dC = result["dC"].value
     tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
     _warn_implausible(tilt, "tilt", max_correction)
@@ -282,6 +302,7 @@ def calibrate_force_orientation(
     strict: bool = False,
     max_correction: float = MAX_CORRECTION,
     gate: Gate = "two-sided",
+    covariance: Any = None,
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -290,10 +311,14 @@ def calibrate_force_orientation(
     Residual ``r_i = Cbar_bf,i dC (f_f,i - b) - s m g`` (N). With one orientation the yaw (and a
     bias) is not determined: the engine's identifiability warning names it, or raises
     :class:`~casadi_calib.errors.IdentifiabilityError` with ``strict=True``. The result's
-    blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for."""
+    blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for.
+    ``covariance`` as for :func:`calibrate_force_tilt`."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     spread = _yaw_spread(C, g)
-    yaw_determined = spread * mass * float(np.linalg.norm(g)) > YAW_SPREAD_SIGMAS * sigma
+    noise = sigma if covariance is None else float(
+        np.sqrt(np.mean(np.trace(np.asarray(covariance, dtype=float), axis1=-2, axis2=-1)) / 3)
+    )
+    yaw_determined = spread * mass * float(np.linalg.norm(g)) > YAW_SPREAD_SIGMAS * noise
     if not yaw_determined:
         message = (
             f"the samples hold one orientation (gravity directions in {{f}} spread "
@@ -307,7 +332,7 @@ def calibrate_force_orientation(
     problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
-    result = problem.solve({"force": _data(f, C)}, strict=strict, gate=gate)
+    result = problem.solve({"force": _observed(f, C, covariance)}, strict=strict, gate=gate)
     b = result["bias"].value.ravel() if bias else np.zeros(3)
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, b, weight)

@@ -12,7 +12,7 @@ model (the tool frame), {f} the force sensor.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -28,7 +28,7 @@ from casadi_calib.io.averaging import (
 )
 from casadi_calib.io.noise import NoiseEstimate
 from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream, WrenchStream
-from casadi_calib.io.timing import estimate_time_offset, interpolate_poses, shift
+from casadi_calib.io.timing import bracket, estimate_time_offset, interpolate_poses, shift
 from casadi_calib.io.windows import Rejected, StaticConfig, WindowSearch, find_static_windows
 
 Offset = int | Literal["estimate"]
@@ -133,6 +133,9 @@ class BaseDriveSamples:
     rejected: tuple[Rejected, ...]
     summary: str
     drive_legs: tuple[int, ...] = ()
+    u: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """(M,) where each moving pose lies between the two mocap messages it is interpolated from
+    (0: at the first; all 0 without joints, where the poses are the messages)."""
 
 
 MIN_DRIVE_SIGMAS = 20.0
@@ -226,6 +229,7 @@ def base_drive_samples(
     width = len(joints.names) if joints is not None else 0
     t: list[IntArray] = []
     T: list[FloatArray] = []
+    us: list[FloatArray] = []
     legs: list[IntArray] = []
     q: list[FloatArray] = []
     drives: list[FloatArray] = []
@@ -239,9 +243,11 @@ def base_drive_samples(
             moving = joints.between(before.stop_ns, after.start_ns)
             paired, valid = interpolate_poses(base, moving.t_ns, int(max_gap_s * 1e9))
             t_k, q_k = paired.t_ns, moving.position[valid]
+            u_k = bracket(base.t_ns, moving.t_ns, int(max_gap_s * 1e9))[1][valid]
         else:
             paired = base.between(before.stop_ns, after.start_ns)
             t_k, q_k = paired.t_ns, np.zeros((len(paired), 0))
+            u_k = np.zeros(len(paired))
         T_k = paired.matrices() if len(paired) else np.zeros((0, 4, 4))
         pieces = _pieces(t_k, _moving(t_k, T_k, config), gap_ns)
         splits += max(len(pieces) - 1, 0)
@@ -266,6 +272,7 @@ def base_drive_samples(
                 continue
             t.append(t_k[piece])
             T.append(T_k[piece])
+            us.append(u_k[piece])
             legs.append(np.full(len(piece), len(drives), dtype=np.int64))
             q.append(q_k[piece])
             drives.append(drive)
@@ -299,6 +306,7 @@ def base_drive_samples(
         tuple(rejected),
         summary,
         tuple(drive_legs),
+        np.concatenate(us),
     )
 
 
@@ -472,12 +480,23 @@ def drive_covariances(samples: BaseDriveSamples) -> tuple[FloatArray, ...]:
     steps = np.diff(samples.t_ns)[np.diff(samples.leg) == 0]
     spacing = float(np.median(steps)) / 1e9 if steps.size else 0.0
     per_message = static.noise.cov * static.noise.inefficiency_at(spacing)
+    # A pose interpolated a fraction u between two messages with lag-1 correlation rho_1 has
+    # ((1 - u)^2 + u^2 + 2 u (1 - u) rho_1) of a message's variance (2/3 on average if white).
+    rho_1 = float(static.noise.rho[1]) if static.noise.rho.size > 1 else 0.0
+    u = samples.u if samples.u.size == len(samples.t_ns) else np.zeros(len(samples.t_ns))
+    factor = (1.0 - u) ** 2 + u**2 + 2.0 * u * (1.0 - u) * rho_1
     out = []
-    for drive in samples.drives:
+    for d, drive in enumerate(samples.drives):
         cov = np.broadcast_to(per_message, (len(drive), 6, 6)).copy()
+        ends = {}
         for i in (0, len(drive) - 1):
             match = np.flatnonzero(np.all(np.abs(static.T - drive[i]) < 1e-12, axis=(1, 2)))
             if match.size:
-                cov[i] = static.cov_of_mean[match[0]]
+                ends[i] = static.cov_of_mean[match[0]]
+        rows = np.flatnonzero(samples.leg == d)
+        first = 1 if 0 in ends else 0
+        cov[first : first + len(rows)] *= factor[rows][:, None, None]
+        for i, c in ends.items():
+            cov[i] = c
         out.append(cov)
     return tuple(out)

@@ -13,7 +13,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
-from casadi_calib.calibrations.zero_pose import recorded_to_raw
+from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
@@ -109,8 +109,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) ->
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
+        sigma_position=common.pose_sigmas(spec)[0],
+        sigma_rotation=common.pose_sigmas(spec)[1],
         loss=common.loss(spec),
     )
 
@@ -137,7 +137,7 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
         "[[constraints]]",
         'target = "T_ba.z"',
         f"equals = {round(z, 9)!r}",
-        "", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]",
+        "", "[noise]", common.EXAMPLE_NOISE_NOTE, "", "[outputs]",
     ]
     return "\n".join(lines) + "\n"
 
@@ -231,14 +231,25 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
         samples = self._samples(spec, calibrator.model)
-        T_wb = samples.T_wb
+        T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
         if T_wb is not None and "base" in uses:
             base = exports_of(uses["base"])
             # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-            raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-            T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
-        cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"])
+            active = np.asarray(base.get("active_zero_pose", np.eye(4)))
+            zero = common.zero_pose_from(base["zero_pose"])
+            T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
+            if cov_T_wb is not None:
+                cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+        # the noise of every window's mean (tool and base, carried through the chain), unless
+        # the file gives sigmas by hand
+        hand = common.hand_noise(spec)
+        cal = calibrator.solve(
+            samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
+            cov_T_wt=None if hand else samples.cov_T_wt,
+            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+        )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
                                                       cal.result[name].std)

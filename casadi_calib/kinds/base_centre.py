@@ -49,15 +49,18 @@ def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
 
 def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
     """The centre from the problem's still headings, into ``solved``."""
+    sigma_p, sigma_r = common.pose_sigmas(spec)
     centre = calibrate(
         samples.T_wv,
         planar=spec.options["planar"],
         height=spec.options["height"],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
+        sigma_position=sigma_p,
+        sigma_rotation=sigma_r,
         loss=common.loss(spec),
         gate=spec.noise["gate"],
+        covariance=None if common.hand_noise(spec) else samples.cov_T_wv,
     )
+    solved.noise["rotation"] = common.noise_record(spec, {"base": samples.noise.summary()})
     solved.samples["rotation"] = common.samples_info(samples)
     solved.results["centre"] = centre.result
     solved.estimates["r_v_bv"] = common.vector(

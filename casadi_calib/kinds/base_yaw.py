@@ -23,6 +23,7 @@ from casadi_calib.io.declarations import (
     Text,
     TimeOffset,
 )
+from casadi_calib.io.samples import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
@@ -50,21 +51,24 @@ def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     s = common.read(spec, "drive_bags", requests)
     return base_drive_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
-        time_offset_ns=spec.time_offset, sigma_position=spec.noise["sigma_position"],
+        time_offset_ns=spec.time_offset, sigma_position=common.pose_sigmas(spec)[0],
     )
 
 
 def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
+    sigma_p, sigma_r = common.pose_sigmas(spec)
     yaw = calibrate_base_yaw(
         list(samples.drives),
         frame=spec.options["frame"],
         command_direction=spec.options["command_direction"],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
+        sigma_position=sigma_p,
+        sigma_rotation=sigma_r,
         loss=common.loss(spec),
         gate=spec.noise["gate"],
+        covariances=None if common.hand_noise(spec) else drive_covariances(samples),
     )
+    solved.noise["drive"] = common.noise_record(spec, {"base": samples.static.noise.summary()})
     solved.samples["drive"] = common.samples_info(samples)
     solved.results["yaw"] = yaw.result
     solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
@@ -97,7 +101,7 @@ def _paths(bags: list[str]) -> str:
 
 
 def example_noise_and_outputs(zero_pose: bool) -> list[str]:
-    lines = ["", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]"]
+    lines = ["", "[noise]", common.EXAMPLE_NOISE_NOTE, "", "[outputs]"]
     if zero_pose:
         lines += ['vicon_subject = "base"', 'vicon_segment = "base"']
     return lines

@@ -55,11 +55,46 @@ def joints_topic(required: bool, meaning: str = "") -> Key:
 
 SIGMA = Number(positive=True, within=Range(1e-7, 1.0))
 """A Vicon noise sigma (m or rad)."""
-SIGMA_POSITION = Key("sigma_position", SIGMA, 5e-4,
-                     "the Vicon position noise of one sample", "m")
-SIGMA_ROTATION = Key("sigma_rotation", SIGMA, 1e-3,
-                     "the Vicon rotation noise of one sample", "rad")
+FROM_DATA = "from the data"
+SIGMA_POSITION = Key(
+    "sigma_position", SIGMA, None,
+    "given: the Vicon position noise of one sample (window mean), instead of each window's "
+    "covariance estimated from its messages", "m", doc_default=FROM_DATA,
+)
+SIGMA_ROTATION = Key(
+    "sigma_rotation", SIGMA, None,
+    "given: the Vicon rotation noise of one sample (window mean), as `sigma_position`", "rad",
+    doc_default=FROM_DATA,
+)
 POSE_NOISE = (SIGMA_POSITION, SIGMA_ROTATION)
+FALLBACK_POSITION, FALLBACK_ROTATION = 5e-4, 1e-3
+"""Sigmas (m, rad) that stand in for a given one where a check needs a scale (the drive-length
+check of the yaw) or for the one not given when only the other is."""
+
+
+def hand_noise(spec: ProblemSpec, keys: tuple[str, ...] = ("sigma_position", "sigma_rotation")
+               ) -> bool:
+    """Whether the file gives the noise by hand (any of ``keys``): then its sigmas weight the
+    samples; otherwise each sample's covariance estimated from the recording does."""
+    return any(spec.noise.get(k) is not None for k in keys)
+
+
+def pose_sigmas(spec: ProblemSpec) -> tuple[float, float]:
+    """The file's sigma_position, sigma_rotation (m, rad), fallbacks for those not given."""
+    p, r = spec.noise.get("sigma_position"), spec.noise.get("sigma_rotation")
+    return (FALLBACK_POSITION if p is None else p, FALLBACK_ROTATION if r is None else r)
+
+
+def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, Any]:
+    """result.json's ``noise``: where the weights came from, and what the recording showed."""
+    hand = hand_noise(spec, tuple(k for k in spec.noise if k.startswith("sigma_")))
+    given = {k: v for k, v in spec.noise.items() if k.startswith("sigma_") and v is not None}
+    return {
+        "source": "problem file" if hand else "data",
+        "given": given,
+        "estimated": dict(estimated),
+        "units": "m, rad (poses); rad (joints); N (forces); per message",
+    }
 
 VICON_NAMES = (
     Key("vicon_subject", Text(), "base", "vicon_bridge's subject name in the zero pose files"),
@@ -192,3 +227,5 @@ def headline_zero_pose(e: Mapping[str, Any]) -> list[str]:
 EXAMPLE_BASE_TOPIC, EXAMPLE_TOOL_TOPIC = "/vicon/base/base", "/vicon/tool/tool"
 EXAMPLE_JOINTS_TOPIC, EXAMPLE_WRENCH_TOPIC = "/joint_states", "/ft_sensor/wrench"
 """The topics of the simulated examples (``casadi-calib simulate``)."""
+EXAMPLE_NOISE_NOTE = ("# each window's noise is estimated from its messages; sigma_position and "
+                      "sigma_rotation override")

@@ -42,9 +42,14 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
         f'joints_topic = "{common.EXAMPLE_JOINTS_TOPIC}"',
         f'wrench_topic = "{common.EXAMPLE_WRENCH_TOPIC}"',
         "", "[options]", 'mode = "tilt"', f"mass_kg = {truth['mass_kg']!r}",
-        "", "[noise]", "sigma_force = 0.1", "", "[outputs]",
+        "", "[noise]", "# each window's noise is estimated from its messages; sigma_force "
+        "overrides", "", "[outputs]",
     ]
     return "\n".join(lines) + "\n"
+
+
+FALLBACK_FORCE = 0.1
+"""N: the force sigma of an exported problem (and the scale of checks) when none is given."""
 
 
 class ForceKind(Kind):
@@ -75,8 +80,10 @@ class ForceKind(Kind):
                 "a warning (is `sensor_rpy` right?)", "rad", doc_default="`0.5236` (30 deg)"),
         ),
         "noise": (
-            Key("sigma_force", Number(positive=True, within=Range(1e-6, 1e4)), 0.1,
-                "the force noise of one sample, per axis", "N"),
+            Key("sigma_force", Number(positive=True, within=Range(1e-6, 1e4)), None,
+                "given: the force noise of one sample (window mean), per axis, instead of each "
+                "window's covariance estimated from its messages", "N",
+                doc_default=common.FROM_DATA),
         ),
     }
     outputs = ("force.yaml",)
@@ -104,8 +111,11 @@ class ForceKind(Kind):
         o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
         g = (0.0, 0.0, -o["gravity"])
-        options = {"gravity": g, "sigma": spec.noise["sigma_force"], "loss": common.loss(spec),
-                   "gate": spec.noise["gate"], "max_correction": o["max_correction"]}
+        hand = common.hand_noise(spec, ("sigma_force",))
+        sigma = spec.noise["sigma_force"] if hand else FALLBACK_FORCE
+        options = {"gravity": g, "sigma": sigma, "loss": common.loss(spec),
+                   "gate": spec.noise["gate"], "max_correction": o["max_correction"],
+                   "covariance": None if hand else samples.cov_f}
         cal: ForceCalibration
         if o["mode"] == "tilt":
             cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)
@@ -115,6 +125,7 @@ class ForceKind(Kind):
             )
         solved = Solved(spec, {"force": cal.result}, samples={
             "force": common.samples_info(samples)})
+        solved.noise["force"] = common.noise_record(spec, {"force": samples.noise.summary()})
         solved.estimates["tilt"] = {"value": cal.tilt, "std": common.finite(cal.tilt_std),
                                     "unit": "rad"}
         solved.estimates["C_bf_quat_xyzw"] = cal.C_bf_quat_xyzw.tolist()
@@ -126,7 +137,8 @@ class ForceKind(Kind):
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         o = spec.options
         g = (0.0, 0.0, -float(o["gravity"]))
-        sigma = float(spec.noise["sigma_force"])
+        given = spec.noise["sigma_force"]
+        sigma = float(FALLBACK_FORCE if given is None else given)
         if o["mode"] == "tilt":
             return tilt_problem(float(o["mass_kg"]), g, sigma, common.loss(spec))
         return orientation_problem(

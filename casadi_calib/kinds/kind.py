@@ -40,6 +40,8 @@ class Solved:
     time_s: float = 0.0
     writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
     uses_suspect: bool = False
+    noise: dict[str, Any] = field(default_factory=dict)
+    """Per recording: where the samples' weights came from and the noise estimated from it."""
 
     @property
     def status(self) -> str:
