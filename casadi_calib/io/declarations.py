@@ -285,6 +285,8 @@ class ProblemSpec:
     output_options: dict[str, Any]
     given: frozenset[str] = frozenset()
     """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
+    plan: dict[str, Any] = field(default_factory=dict)
+    """``[plan]`` (``casadi-calib plan``), when the file has the table and its kind plans."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

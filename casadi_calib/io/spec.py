@@ -135,6 +135,9 @@ def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
 
 
 def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
+    if not root.has("data") and root.has("plan") and kind.table_keys("plan"):
+        # a plan of the recording: nothing is recorded yet
+        return {}, {"stamp": STAMP.default}, 0, {}
     if not kind.bags:
         if root.has("data"):
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
@@ -305,11 +308,15 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     options = _declared(kind, root.table("options"), kind.table_keys("options"))
     noise = _noise(root, kind)
     outputs, output_options = _outputs(root, kind, uses)
+    plan = {}
+    if root.has("plan") and kind.table_keys("plan"):
+        plan = _declared(kind, root.table("plan"), kind.table_keys("plan"))
     root.finish()
     given = frozenset(f"{table}.{key}" for table, value in raw.items() if isinstance(value, dict)
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
-                       options, parameters, constraints, noise, outputs, output_options, given)
+                       options, parameters, constraints, noise, outputs, output_options, given,
+                       plan)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

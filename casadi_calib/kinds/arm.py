@@ -35,6 +35,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+from casadi_calib.plan import keys as plan_keys
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -156,6 +157,7 @@ class ArmKind(Kind):
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
         ),
         "noise": common.POSE_NOISE,
+        "plan": plan_keys.KEYS,
     }
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
@@ -167,7 +169,7 @@ class ArmKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         from casadi_calib.robot import coordinate_names, load_urdf
 
-        if "base" in spec.uses and "base_topic" not in spec.topics:
+        if "base" in spec.uses and spec.bags and "base_topic" not in spec.topics:
             raise error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
         assert spec.urdf is not None
         try:
@@ -191,6 +193,8 @@ class ArmKind(Kind):
             raise error("robot", "joints", f"expected {len(coordinates)} names, one per "
                         f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
                         f"{len(joints)}")
+        if spec.plan:
+            plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         from casadi_calib.robot import load_urdf
@@ -201,6 +205,9 @@ class ArmKind(Kind):
     def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
         from casadi_calib.robot import coordinate_names
 
+        if not spec.bags:
+            raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
+                            f"casadi-calib plan {spec.path.name} --out DIR)")
         names = list(spec.robot["joints"]) or coordinate_names(model)
         requests: dict[str, Any] = {
             "q": JointTopic(spec.topics["joints_topic"], names),

@@ -94,7 +94,7 @@ def keys_section() -> str:
     parts += ["`[data.static]`: static-window detection (`casadi_calib.io.windows."
               "StaticConfig`); an absent key takes its default there:", "",
               *_rows([(k, with_data) for k in STATIC_KEYS], False), ""]
-    for table in ("robot", "options"):
+    for table in ("robot", "options", "plan"):
         rows = _by_declaration(table, kinds)
         if rows:
             parts += [f"`[{table}]`:", "", *_rows(rows, True), ""]
