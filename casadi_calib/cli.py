@@ -3,6 +3,7 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib plan FILE --out DIR
     casadi-calib demo
 
 Exit codes: 0 success, 1 a calibration or its data failed, 2 usage error. Bad input is one line
@@ -93,6 +94,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     export.add_argument("file", metavar="FILE", help="problem file (.toml), arm or force kind")
     export.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plan = sub.add_parser(
+        "plan",
+        help="choose the configurations to record for a problem file's [plan]",
+        description="Choose the poses to record (the file's [plan]; its [data] may be absent) "
+        "that determine the file's parameters best, and write DIR/poses.yaml (joints, poses, "
+        "predicted 1-sigma, and against the number of poses), poses.csv, and the poses as "
+        "sensor_msgs/JointState messages in poses.bag (ROS1) and poses_ros2/ (ROS2).",
+    )
+    plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
+    plan.add_argument("--out", type=Path, required=True, metavar="DIR")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -154,6 +165,29 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plan(args: argparse.Namespace) -> int:
+    from casadi_calib.errors import SpecError
+    from casadi_calib.io.spec import load_problem
+    from casadi_calib.kinds import KINDS
+    from casadi_calib.plan.arm import describe, plan_arm
+    from casadi_calib.plan.write import write_plan
+
+    spec = load_problem(args.file)
+    planners = [name for name, kind in KINDS.items() if kind.table_keys("plan")]
+    if spec.kind not in planners:
+        raise SpecError(f"{spec.path}: plan: a {spec.kind} problem has no [plan] (problems "
+                        f"that do: {', '.join(planners)})", path=spec.path, key="plan")
+    plan = plan_arm(spec)
+    topic = spec.topics.get("joints_topic", "/joint_states")
+    written = write_plan(args.out, plan, spec.path.name, topic)
+    print(f"{spec.path}: {len(plan.q)} poses from {plan.candidates} candidates "
+          f"({plan.criterion}-optimal, {plan.time_s:.2f} s); predicted 1-sigma (RMS per block):")
+    print(describe(plan))
+    for path in written:
+        print(path)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     parser = _parser()
@@ -170,6 +204,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "export":
             return _export(args)
+        if args.command == "plan":
+            return _plan(args)
         if args.command == "demo":
             from casadi_calib.demo import run_demo
 
