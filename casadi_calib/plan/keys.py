@@ -112,7 +112,7 @@ KEYS = (
         "how far each coordinate may move from home (a table: the others stay at home); "
         "home +- span must lie within the URDF's limits", "rad (m)",
         missing="how far the joints may move from home (rad), a number or a table"),
-    Key("candidates", Number(within=Range(10, 1e6)), 2000,
+    Key("candidates", Number(within=Range(10, 50000)), 2000,
         "configurations sampled uniformly in home +- span, the poses are chosen from"),
     Key("tool_box", Box(), None, "the box in {b} the tool frame {t} must stay in (the mocap "
         "volume)", "m", doc_default="none"),
@@ -121,7 +121,7 @@ KEYS = (
     Key("criterion", Text(("A", "D")), "A",
         "A-optimal: the sum of the variances relative to all candidates'; D-optimal: the "
         "determinant of the covariance"),
-    Key("seed", Number(within=Range(0, 2**31 - 1)), 0, "seed of the candidates' sampling"),
+    Key("seed", Number(within=Range(0, 1e9)), 0, "seed of the candidates' sampling"),
 )
 """``[plan]``: read only when the file has the table."""
 

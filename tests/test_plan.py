@@ -1,0 +1,206 @@
+"""``casadi-calib plan``: the [plan] table, the chosen poses, their files, and the loop closed.
+
+Statistical check: the Monte Carlo spread of the arm calibration on the planned poses matches
+the predicted 1-sigma per component, within the chi-square sampling distribution of an RMS of
+``DRAWS`` errors about the known truth (``DRAWS s^2 / sigma^2 ~ chi2(DRAWS)``), two-sided at
+1e-3 overall (Bonferroni over the components).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.cli import main
+from casadi_calib.errors import DataError
+from casadi_calib.io.spec import load_problem
+from casadi_calib.kinds import KINDS
+from casadi_calib.kinds.arm import arm_calibrator
+from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
+from casadi_calib.plan.check import monte_carlo
+from casadi_calib.plan.design import path_length, path_order
+from casadi_calib.plan.keys import span_vector
+
+ROOT = Path(__file__).resolve().parents[1]
+HOME_Q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
+HOME = str(HOME_Q)
+DRAWS = 100
+
+
+def problem(tmp_path: Path, plan: str, extra: str = "", name: str = "plan.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(
+        'kind = "arm"\n[robot]\nurdf = "bundled:mobile_ur10"\n' + extra
+        + "[noise]\nsigma_position = 0.0005\nsigma_rotation = 0.001\n[plan]\n" + plan
+    )
+    return path
+
+
+def test_plan_writes_poses_yaml_csv_and_joint_state_bags(tmp_path: Path) -> None:
+    yaml = pytest.importorskip("yaml")
+    from rosbags.highlevel import AnyReader
+
+    box = "tool_box = { min = [-1.5, -1.5, 0.6], max = [1.5, 1.5, 2.0] }\n"
+    path = problem(tmp_path, f"poses = 4\nhome = {HOME}\nspan = 0.5\ncandidates = 400\n{box}"
+                   "min_distance = 0.3\n")
+    out = tmp_path / "out"
+    assert main(["plan", str(path), "--out", str(out)]) == 0
+    doc = yaml.safe_load((out / "poses.yaml").read_text())
+    joints = doc["joints"]
+    poses = np.array(doc["poses"])
+    assert joints[0] == "shoulder_pan_joint" and len(joints) == 6 and poses.shape == (4, 6)
+    with (out / "poses.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["pose", *joints]
+    np.testing.assert_array_equal(np.array(rows[1:], dtype=float)[:, 1:], poses)
+    home = np.array(HOME_Q)
+    assert np.all(np.abs(poses - home) <= 0.5)
+    d = np.linalg.norm(poses[:, None] - poses[None], axis=2)
+    assert np.all(d[~np.eye(4, dtype=bool)] >= 0.3)
+    spec = load_problem(path)
+    cal = arm_calibrator(spec)
+    for q in poses:  # the tool in the box, by Pinocchio's kinematics
+        T_bt = cal.blocks[0].nominal @ pinocchio_pose(cal.model, "ee", q, base="arm_base") \
+            @ cal.blocks[1].nominal
+        assert np.all(T_bt[:3, 3] >= [-1.5, -1.5, 0.6]) and np.all(T_bt[:3, 3] <= [1.5, 1.5, 2])
+    assert set(doc["predicted_std"]) == {f"{b}.{c}" for b in ("T_ba", "T_et")
+                                         for c in ("x", "y", "z", "rx", "ry", "rz")}
+    assert doc["predicted_std"]["T_ba.x"]["unit"] == "mm"
+    assert doc["predicted_std"]["T_et.rz"]["unit"] == "deg"
+    curve = doc["predicted_std_vs_poses"]
+    assert [c["poses"] for c in curve] == list(range(1, 9))
+    assert curve[0]["T_ba xyz"] == float("inf")
+    position = [c["T_et xyz"] for c in curve[3:]]  # the plan, then plan + more: no worse
+    assert all(b <= a * (1 + 1e-9) for a, b in itertools.pairwise(position))
+    for bag in (out / "poses.bag", out / "poses_ros2"):
+        with AnyReader([bag]) as reader:
+            messages = [reader.deserialize(raw, c.msgtype)
+                        for c, _, raw in reader.messages()]
+            assert [c.topic for c in reader.connections] == ["/joint_states"]
+        assert [list(m.name) for m in messages] == [joints] * 4
+        np.testing.assert_array_equal(np.array([m.position for m in messages]), poses)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "plan.toml"]
+
+
+@pytest.mark.parametrize(
+    ("plan", "key", "line", "says"),
+    [
+        ("poses = 6\nhome = [0.0, 1.0]\nspan = 0.5\n", "home", 9,
+         "expected 6 numbers, one per coordinate"),
+        ("poses = 6\nhome = [0.0, -1.57, 3.0, -1.57, -1.57, 0.0]\nspan = 0.5\n", "span", 10,
+         "elbow_joint: home 3 +- 0.5 leaves the URDF's limits"),
+        ("poses = 6\nhome = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]\nspan = { elbow = 0.5 }\n",
+         "span", 10, "unknown coordinate 'elbow'"),
+        (f"poses = 6\nhome = {HOME}\nspan = 0.5\n"
+         "tool_box = { min = [0, 0, 1], max = [1, 1, 1] }\n", "tool_box", 11,
+         "empty box: min is not below max in z"),
+        (f"poses = 6\nhome = {HOME}\nspan = 0.5\ncandidates = 100\n"
+         "tool_box = { min = [5, 5, 5], max = [6, 6, 6] }\n", "tool_box", 12,
+         "no candidate puts the tool inside the box"),
+        (f"home = {HOME}\nspan = 0.5\n", "poses", 7, "missing: how many poses"),
+    ],
+)
+def test_bad_plan_is_one_line_with_file_line_and_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], plan: str, key: str, line: int | None,
+    says: str,
+) -> None:
+    path = problem(tmp_path, plan)
+    assert main(["plan", str(path), "--out", str(tmp_path / "out")]) == 1
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    where = f"{path}:{line}" if line else f"{path}"
+    assert err.startswith(f"casadi-calib: error: {where}: plan.{key}: "), err
+    assert says in err
+    assert not (tmp_path / "out").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["plan.toml"]
+
+
+def test_a_file_without_plan_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = ROOT / "problems" / "arm.toml"
+    assert main(["plan", str(path), "--out", str(tmp_path / "out")]) == 1
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert err == f"casadi-calib: error: {path}: plan: missing: a [plan] table (poses, home, span)"
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_plan_file_has_nothing_to_solve_yet(tmp_path: Path) -> None:
+    spec = load_problem(problem(tmp_path, f"poses = 6\nhome = {HOME}\nspan = 0.5\n"))
+    assert spec.bags == {}
+    with pytest.raises(DataError, match="data: missing: nothing is recorded yet"):
+        KINDS[spec.kind].samples(spec)
+
+
+def _positions(labels: tuple[str, ...], units: tuple[str, ...], std: np.ndarray) -> np.ndarray:
+    rows = summary_rows(labels, units, std)
+    return np.array([rows["T_ba xyz"], rows["T_et xyz"]])
+
+
+@pytest.mark.parametrize("criterion", ["A", "D"])
+def test_planned_poses_beat_random_ones_near_home(tmp_path: Path, criterion: str) -> None:
+    path = problem(tmp_path, f'poses = 6\nhome = {HOME}\nspan = 0.5\ncandidates = 1000\n'
+                   f'criterion = "{criterion}"\n')
+    spec = load_problem(path)
+    cal = arm_calibrator(spec)
+    plan = plan_arm(spec, cal)
+    q = sample_candidates(np.array(HOME_Q), span_vector(spec.plan, list(plan.joints)),
+                          1000, 0)
+    info = information(cal, q)
+    rng = np.random.default_rng(3)
+    random = np.array([_positions(info.labels, plan.units, info.std(rng.choice(1000, 6, False)))
+                       for _ in range(50)])
+    planned = _positions(plan.labels, plan.units, plan.std)
+    assert np.all(planned <= 0.6 * np.median(random, axis=0))
+
+
+def test_poses_are_ordered_to_shorten_the_path_from_home() -> None:
+    rng = np.random.default_rng(0)
+    home = np.zeros(6)
+    for _ in range(20):
+        q = rng.uniform(-1, 1, (8, 6))
+        ordered = q[path_order(q, home)]
+        assert sorted(map(tuple, ordered)) == sorted(map(tuple, q))
+        assert path_length(ordered, home) <= path_length(q, home) + 1e-12
+        for _ in range(20):  # never worse than a random order by more than 2-opt's slack
+            assert path_length(ordered, home) <= 1.5 * path_length(q[rng.permutation(8)], home)
+
+
+def test_monte_carlo_spread_matches_the_predicted_sigma(tmp_path: Path) -> None:
+    chi2 = pytest.importorskip("scipy.stats").chi2
+    constraint = '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.55\n'  # the URDF's nominal
+    spec = load_problem(problem(tmp_path, f"poses = 6\nhome = {HOME}\nspan = 0.5\n"
+                                "candidates = 1000\n", constraint))
+    cal = arm_calibrator(spec)
+    plan = plan_arm(spec, cal)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mc = monte_carlo(cal, plan.q, DRAWS, 7, 5e-4, 1e-3)
+    predicted = dict(zip(plan.labels, plan.std, strict=True))
+    free = [i for i, label in enumerate(mc.labels) if predicted[label] > 0]
+    assert len(free) == 11  # T_ba.z is held by the constraint
+    alpha = 1e-3 / len(free)
+    low, high = (np.sqrt(chi2.ppf(p, DRAWS) / DRAWS) for p in (alpha / 2, 1 - alpha / 2))
+    for i in free:
+        ratio = mc.rms[i] / predicted[mc.labels[i]]
+        assert low < ratio < high, (mc.labels[i], ratio, low, high)
+    z = mc.labels.index("T_ba.z")
+    assert mc.rms[z] < 1e-6
+
+
+def test_tool_poses_follow_the_noise_model() -> None:
+    """The simulated tool poses scatter about the chain with the problem's sigmas."""
+    from casadi_calib.calibrations.arm import ArmCalibrator
+    from casadi_calib.plan.check import tool_poses
+    from casadi_calib.robot import bundled_urdf, load_urdf
+
+    cal = ArmCalibrator(load_urdf(bundled_urdf("mobile_ur10")))
+    q = np.tile(np.array(HOME_Q), (4000, 1))
+    T = tool_poses(cal, q[:1], 0.0, 0.0, np.random.default_rng(0))[0]
+    noisy = tool_poses(cal, q, 5e-4, 1e-3, np.random.default_rng(1))
+    xi = np.asarray(lie.se3_log(lie.se3_inverse(T) @ noisy))
+    np.testing.assert_allclose(xi.std(axis=0), [5e-4] * 3 + [1e-3] * 3, rtol=0.05)
