@@ -105,6 +105,8 @@ def test_plan_writes_poses_yaml_csv_and_joint_state_bags(tmp_path: Path) -> None
          "tool_box = { min = [5, 5, 5], max = [6, 6, 6] }\n", "tool_box", 12,
          "no candidate puts the tool inside the box"),
         (f"home = {HOME}\nspan = 0.5\n", "poses", 7, "missing: how many poses"),
+        (f"poses = 6\nhome = {HOME}\nspan = 0.05\ncandidates = 100\nmin_distance = 1.0\n",
+         "min_distance", 12, "6 poses at least 1 apart do not fit among the 100 candidates"),
     ],
 )
 def test_bad_plan_is_one_line_with_file_line_and_key(

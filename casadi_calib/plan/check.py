@@ -6,6 +6,10 @@ Pinocchio's forward kinematics (not the CasADi code the calibration uses), the t
 nominal values, the base at the world origin, and ``xi_k ~ N(0, diag(sigma_p^2 I, sigma_r^2
 I))`` the problem's Vicon noise (m, rad); the calibration starts from its closed form. The error
 of a block is ``log(T_true^-1 T_est)`` (m, rad), the right perturbation its std is reported on.
+
+Without priors the spread matches the predicted sigma; a prior centred on the truth (as here,
+at the nominal values) makes the spread ``(H + H_p)^-1 H (H + H_p)^-1``, below the predicted
+``(H + H_p)^-1``, which treats the prior's mean as uncertain.
 """
 
 from __future__ import annotations
