@@ -206,3 +206,20 @@ def test_tool_poses_follow_the_noise_model() -> None:
     noisy = tool_poses(cal, q, 5e-4, 1e-3, np.random.default_rng(1))
     xi = np.asarray(lie.se3_log(lie.se3_inverse(T) @ noisy))
     np.testing.assert_allclose(xi.std(axis=0), [5e-4] * 3 + [1e-3] * 3, rtol=0.05)
+
+
+def test_the_predicted_sigma_is_the_one_solve_reports(tmp_path: Path) -> None:
+    """On noise-free samples of the planned poses, the arm calibration's own covariance (its
+    priors and constraints included) is the plan's prediction."""
+    from casadi_calib.plan.check import tool_poses
+
+    extra = ('[parameters.T_et]\nprior_sigma = { x = 0.001, rz = 0.002 }\n'
+             '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.55\n')
+    spec = load_problem(problem(tmp_path, f"poses = 5\nhome = {HOME}\nspan = 0.5\n"
+                                "candidates = 300\n", extra))
+    cal = arm_calibrator(spec)
+    plan = plan_arm(spec, cal)
+    T_wt = tool_poses(cal, plan.q, 0.0, 0.0, np.random.default_rng(0))
+    result = cal.solve(plan.q, T_wt, initial="nominal").result
+    reported = np.concatenate([result["T_ba"].std, result["T_et"].std])
+    np.testing.assert_allclose(reported, plan.std, rtol=1e-6, atol=1e-12)
