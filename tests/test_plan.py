@@ -220,6 +220,8 @@ def test_the_predicted_sigma_is_the_one_solve_reports(tmp_path: Path) -> None:
     cal = arm_calibrator(spec)
     plan = plan_arm(spec, cal)
     T_wt = tool_poses(cal, plan.q, 0.0, 0.0, np.random.default_rng(0))
-    result = cal.solve(plan.q, T_wt, initial="nominal").result
+    with warnings.catch_warnings():  # noise-free: a fit-quality check may say chi2 is too small
+        warnings.simplefilter("ignore")
+        result = cal.solve(plan.q, T_wt, initial="nominal").result
     reported = np.concatenate([result["T_ba"].std, result["T_et"].std])
     np.testing.assert_allclose(reported, plan.std, rtol=1e-6, atol=1e-12)
