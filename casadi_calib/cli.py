@@ -3,10 +3,14 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib plan FILE --out DIR
     casadi-calib demo
 
-Exit codes: 0 success, 1 a calibration or its data failed, 2 usage error. Bad input is one line
-on stderr naming the file and key or topic at fault, never a traceback.
+Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
+failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
+are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
+the warnings say why). Bad input is one line on stderr naming the file and key or topic at
+fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -19,6 +23,11 @@ from pathlib import Path
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
+
+EXIT_FAILED = 1
+"""A problem failed (bad input, bad data, no convergence)."""
+EXIT_SUSPECT = 3
+"""Every problem solved, but one or more failed the fit-quality gate."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -49,7 +58,8 @@ def _parser() -> argparse.ArgumentParser:
         "solve",
         help="solve problem files (dependencies first); one result folder per problem",
         description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
-        "result.json. Exit code 0 when every problem solved, 1 otherwise.",
+        "result.json. Exit code 0 when every problem solved and passed its fit-quality gate, 1 "
+        "when one failed, 3 when all solved but one is suspect.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     solve.add_argument(
@@ -93,6 +103,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     export.add_argument("file", metavar="FILE", help="problem file (.toml), arm or force kind")
     export.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plan = sub.add_parser(
+        "plan",
+        help="choose the configurations to record for a problem file's [plan]",
+        description="Choose the poses to record (the file's [plan]; its [data] may be absent) "
+        "that determine the file's parameters best, and write DIR/poses.yaml (joints, poses, "
+        "predicted 1-sigma, and against the number of poses), poses.csv, and the poses as "
+        "sensor_msgs/JointState messages in poses.bag (ROS1) and poses_ros2/ (ROS2).",
+    )
+    plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
+    plan.add_argument("--out", type=Path, required=True, metavar="DIR")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -108,13 +128,18 @@ def _solve(args: argparse.Namespace) -> int:
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
     ok = all(o.status == "ok" for o in outcomes)
     for o in outcomes:
-        if o.status != "ok":
+        if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
+        elif o.status == "suspect":
+            print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
+                  "(see its warnings)", file=sys.stderr)
     if args.json:
         print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:
         print(summary_table(outcomes))
-    return 0 if ok else 1
+    if any(o.status == "failed" for o in outcomes):
+        return EXIT_FAILED
+    return EXIT_SUSPECT if not ok else 0
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -154,6 +179,29 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plan(args: argparse.Namespace) -> int:
+    from casadi_calib.errors import SpecError
+    from casadi_calib.io.spec import load_problem
+    from casadi_calib.kinds import KINDS
+    from casadi_calib.plan.arm import describe, plan_arm
+    from casadi_calib.plan.write import write_plan
+
+    spec = load_problem(args.file)
+    planners = [name for name, kind in KINDS.items() if kind.table_keys("plan")]
+    if spec.kind not in planners:
+        raise SpecError(f"{spec.path}: plan: a {spec.kind} problem has no [plan] (problems "
+                        f"that do: {', '.join(planners)})", path=spec.path, key="plan")
+    plan = plan_arm(spec)
+    topic = spec.topics.get("joints_topic", "/joint_states")
+    written = write_plan(args.out, plan, spec.path.name, topic)
+    print(f"{spec.path}: {len(plan.q)} poses from {plan.candidates} candidates "
+          f"({plan.criterion}-optimal, {plan.time_s:.2f} s); predicted 1-sigma (RMS per block):")
+    print(describe(plan))
+    for path in written:
+        print(path)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     parser = _parser()
@@ -170,6 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "export":
             return _export(args)
+        if args.command == "plan":
+            return _plan(args)
         if args.command == "demo":
             from casadi_calib.demo import run_demo
 

@@ -7,10 +7,26 @@ arm base {a} to the end effector {e}, the residual is the note's pose error (5) 
 
     r_i = Xi(T_wb,i T_ba T_ae(q_i + dq) T_et, T_wt,i) = log(T_pred^-1 T_wt,i)   (m, rad),
 
-whitened by the mocap's position and orientation noise; ``dq`` are optional joint-angle offsets
-(beyond the note, off by default). Priors, bounds and fixed components of ``T_ba`` and ``T_et``
-are the engine's (pass an :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra
-constraints such as a known mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
+whitened by the covariance of the whole chain's measurements, per sample: with the measured
+poses ``T_wt exp(n_t)``, ``T_wb exp(n_b)`` (right perturbations, covariances ``S_t``, ``S_b``
+of each window's mean) and ``A_i = T_wb,i^-1 T_wt,i``, to first order
+
+    r_i -> r_i + n_t - Ad(A_i^-1) n_b,     Cov(r_i) = S_t + Ad(A_i^-1) S_b Ad(A_i^-1)^T
+
+(:func:`residual_covariance`; the base's rotation noise times the lever from the base to the
+tool dominates it), or by fixed per-message sigmas when no covariance is given. ``dq`` are
+optional joint-angle offsets (beyond the note, off by default). Priors, bounds and fixed
+components of ``T_ba`` and ``T_et`` are the engine's (pass an
+:class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra constraints such as a known
+mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
+
+An offset that a frame absorbs exactly (the first joint's angle and ``T_ba``'s rotation about
+its axis, the last joint's and ``T_et``'s) is a gauge, not information: :func:`absorbed_offsets`
+finds them from the null space of the noise-free Jacobian at random configurations, and they are
+held at 0 (``ArmCalibration.held_offsets``, with a :class:`~casadi_calib.errors.GaugeWarning`),
+so the rest is determined. A component of ``T_ba`` or ``T_et`` whose 1-sigma exceeds
+``WEAK_TRANSLATION`` / ``WEAK_ROTATION`` is named in a
+:class:`~casadi_calib.errors.WeakParameterWarning`.
 
 The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
 ``B_i = T_ae(q_i)`` is the robot-world/hand-eye equation ``A X = Y B`` (here ``B_i X = Y A_i``
@@ -22,6 +38,7 @@ vec R_Y = 0``, projected onto SO(3), then translations by linear least squares.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -30,19 +47,30 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.quality import Gate
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
-from casadi_calib.errors import DataError, InputError
+from casadi_calib.engine.solve import se3_thresholds
+from casadi_calib.errors import DataError, GaugeWarning, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot import coordinate_names, random_q
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
 SIGMA_ROTATION = 1e-3
 _SE3 = ("x", "y", "z", "rx", "ry", "rz")
+WEAK_TRANSLATION = 0.01
+"""A translation of T_ba or T_et with a 1-sigma above this (m) is too weak to be used."""
+WEAK_ROTATION = float(np.radians(1.0))
+"""A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
+GAUGE_CONFIGURATIONS = 24
+GAUGE_TOLERANCE = 1e-7
+"""Relative singular value (column-equilibrated, noise-free Jacobian) below which a direction
+is exactly absorbed."""
 
 
 def project_rotation(M: np.ndarray) -> np.ndarray:
@@ -105,6 +133,34 @@ def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
 
 
+def _covariances(cov: Any, n: int, what: str) -> np.ndarray:
+    arr = np.asarray(cov, dtype=float)
+    if arr.shape == (6, 6):
+        arr = np.broadcast_to(arr, (n, 6, 6))
+    if arr.shape != (n, 6, 6) or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite (6, 6) or ({n}, 6, 6); got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def residual_covariance(
+    T_wb: Any, T_wt: Any, cov_T_wt: Any, cov_T_wb: Any = None
+) -> np.ndarray:
+    """Covariance (N, 6, 6) of the arm residual ``log(T_pred^-1 T_wt)`` of each sample from the
+    covariances (N, 6, 6) or (6, 6) of the measured tool poses ``T_wt`` and, if given, base
+    poses ``T_wb`` (right tangent, [v; w]: m^2, m rad, rad^2): ``S_t + Ad(A^-1) S_b Ad(A^-1)^T``
+    with ``A = T_wb^-1 T_wt`` (module docstring; exact to first order at a zero residual)."""
+    T_t = lie.as_transforms(T_wt, "T_wt")
+    n = len(T_t)
+    cov = _covariances(cov_T_wt, n, "cov_T_wt").copy()
+    if cov_T_wb is not None:
+        T_b = lie.as_transforms(T_wb, "T_wb", n)
+        S_b = _covariances(cov_T_wb, n, "cov_T_wb")
+        A_inv = np.asarray(lie.se3_inverse(T_t)) @ T_b
+        Ad = np.stack([adjoint(a) for a in A_inv])
+        cov += Ad @ S_b @ Ad.transpose(0, 2, 1)
+    return np.asarray(0.5 * (cov + cov.transpose(0, 2, 1)))
+
+
 def planar_base(q_b: Any) -> np.ndarray:
     """``T_wb`` (N, 4, 4) from planar base coordinates (N, 3): x, y (m), yaw (rad)."""
     q = np.asarray(q_b, dtype=float)
@@ -128,6 +184,7 @@ class ArmCalibration:
     T_et: np.ndarray
     start: dict[str, np.ndarray]
     joint_offsets: np.ndarray | None
+    held_offsets: tuple[str, ...] = ()
 
 
 def _top(T: Any) -> Any:
@@ -170,6 +227,75 @@ def _free_nominal(block: SE3Block) -> bool:
     )
 
 
+def absorbed_offsets(
+    model: Any,
+    blocks: Sequence[SE3Block],
+    offsets: Sequence[str],
+    *,
+    arm_base: str,
+    ee: str,
+    sigma: Sequence[float],
+    seed: int = 0,
+) -> tuple[str, ...]:
+    """The joint offsets (names among ``offsets``) that the free components of ``blocks``
+    (``T_ba``, ``T_et``) absorb exactly, to be held at 0.
+
+    The whitened pose error's Jacobian with respect to the free components and the offsets is
+    evaluated, noise-free, at :data:`GAUGE_CONFIGURATIONS` random configurations (fixed
+    ``seed``) and its columns scaled to unit norm; while it has a null direction (relative
+    singular value below :data:`GAUGE_TOLERANCE`), the offset that carries the largest share of
+    the null space is held and its column removed. Directions no offset takes part in are left
+    to the engine's identifiability report."""
+    names = coordinate_names(model)
+    nv = int(model.nv)
+    q = ca.SX.sym("q", nv)
+    columns: list[Any] = []
+    labels: list[str] = []
+    values = []
+    for b in blocks:
+        free = ca.SX.sym(b.name, len(b.free))
+        xi = ca.vertcat(*[free[b.free.index(i)] if i in b.free else 0 for i in range(6)])
+        values.append(b.value(ca.DM(b.nominal), xi))
+        columns.append(free)
+        labels.extend(f"{b.name}.{b.names[i]}" for i in b.free)
+    chosen = [names.index(c) for c in offsets]
+    d = ca.SX.sym("dq", len(chosen))
+    dq = ca.vertcat(*[d[chosen.index(i)] if i in chosen else 0 for i in range(nv)])
+    columns.append(d)
+    labels.extend(f"dq.{names[i]}" for i in chosen)
+    predicted = ca.mtimes([values[0], fk_expression(model, ee, q + dq, base=arm_base), values[1]])
+    reference = ca.mtimes(
+        [ca.DM(blocks[0].nominal), fk_expression(model, ee, q, base=arm_base),
+         ca.DM(blocks[1].nominal)]
+    )
+    e = ca.mtimes(ca.diag(1.0 / ca.DM(sigma)), lie.pose_error(predicted, reference))
+    x = ca.vertcat(*columns)
+    jac = ca.Function("gauge", [q, x], [ca.jacobian(e, x)])
+    rng = np.random.default_rng(seed)
+    Q = np.stack([random_q(model, rng) for _ in range(GAUGE_CONFIGURATIONS)])
+    J = np.vstack(
+        [np.asarray(jac(qi, np.zeros(x.shape[0])), dtype=float) for qi in Q]
+    )
+    keep = list(range(J.shape[1]))
+    held: list[str] = []
+    while True:
+        A = J[:, keep]
+        norms = np.linalg.norm(A, axis=0)
+        A = A / np.where(norms > 0, norms, 1.0)
+        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+        null = Vt[sv < GAUGE_TOLERANCE * max(sv.max(initial=0.0), 1e-300)]
+        if not null.size:
+            break
+        share = np.linalg.norm(null, axis=0)
+        candidates = [k for k, j in enumerate(keep) if labels[j].startswith("dq.")]
+        if not candidates or share[candidates].max() < 0.1:
+            break
+        best = candidates[int(np.argmax(share[candidates]))]
+        held.append(labels[keep[best]][3:])
+        del keep[best]
+    return tuple(c for c in offsets if c in held)
+
+
 class ArmCalibrator:
     """The arm calibration problem, built once and solved on any number of data sets.
 
@@ -178,8 +304,11 @@ class ArmCalibrator:
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
-    estimate. ``constraints``: engine constraints on the blocks (e.g. a known height).
-    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.engine.problem.Problem`)."""
+    estimate; those a frame absorbs are held at 0 unless ``hold_gauge=False``
+    (:func:`absorbed_offsets`, ``held_offsets``). ``constraints``: engine constraints on the
+    blocks (e.g. a known height). ``weak``: (m, rad) 1-sigma above which a component of T_ba or
+    T_et is named weak, None for no check. ``backend``, ``threads``: the engine's
+    (:class:`~casadi_calib.engine.problem.Problem`)."""
 
     def __init__(
         self,
@@ -195,6 +324,8 @@ class ArmCalibrator:
         sigma_position: float = SIGMA_POSITION,
         sigma_rotation: float = SIGMA_ROTATION,
         loss: Loss | None = None,
+        hold_gauge: bool = True,
+        weak: tuple[float, float] | None = (WEAK_TRANSLATION, WEAK_ROTATION),
         backend: str = "auto",
         threads: int | None = None,
     ) -> None:
@@ -202,6 +333,7 @@ class ArmCalibrator:
             raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
         self.model = model
         self.mode = mode
+        self.sigma_position = float(sigma_position)
         self.sigma_rotation = float(sigma_rotation)
         self.nv = int(model.nv)
         self.fk = forward_kinematics(model, ee, base=arm_base)
@@ -221,6 +353,19 @@ class ArmCalibrator:
             if unknown:
                 raise InputError(f"joint_offsets: unknown coordinates {unknown}; model has {names}")
         self.offsets = bool(chosen)
+        sigma = [sigma_position] * 3 + [sigma_rotation] * 3
+        self.held_offsets: tuple[str, ...] = (
+            absorbed_offsets(model, self.blocks, chosen, arm_base=arm_base, ee=ee, sigma=sigma)
+            if chosen and hold_gauge
+            else ()
+        )
+        self.weak = (
+            None
+            if weak is None
+            else {
+                b.name: se3_thresholds(*weak) for b in self.blocks if len(b.free)
+            }
+        )
         if chosen:
             self.blocks.append(
                 VectorBlock(
@@ -228,7 +373,7 @@ class ArmCalibrator:
                     np.zeros(self.nv),
                     names=names,
                     units=tuple("rad" for _ in names),
-                    fixed=[c for c in names if c not in chosen],
+                    fixed=[c for c in names if c not in chosen or c in self.held_offsets],
                 )
             )
         nv, offsets = self.nv, self.offsets
@@ -273,11 +418,12 @@ class ArmCalibrator:
             32 + nv,
             6,
             residual,
-            Noise(sigma=[sigma_position] * 3 + [sigma_rotation] * 3),
+            Noise(sigma=sigma),
             loss or Loss(),
             _SE3,
             jacobian=jacobian if closed_form else None,
             prepare=prepare,
+            units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
 
@@ -320,12 +466,22 @@ class ArmCalibrator:
         initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
         strict: bool = False,
         exact_hessian: bool = False,
+        gate: Gate = "two-sided",
+        cov_T_wt: Any = None,
+        cov_T_wb: Any = None,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
         (N, 3); neither means the arm stands at the world origin. ``initial``: the closed-form
         start, the blocks' nominal values, or a mapping of start values. ``exact_hessian``:
-        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons)."""
+        IPOPT's own Hessian instead of Gauss-Newton (slower; for comparisons). ``gate``: the
+        engine's fit-quality gate (:func:`~casadi_calib.engine.solve.solve`).
+
+        ``cov_T_wt``, ``cov_T_wb``: covariances (N, 6, 6) or (6, 6) of the measured poses
+        (right tangent; e.g. :attr:`~casadi_calib.io.samples.ArmSamples.cov_T_wt`, the
+        covariance of each window's mean). Given, they weight each sample by the chain's
+        covariance (:func:`residual_covariance`) instead of the calibrator's sigmas; the
+        tool's falls back to those sigmas when only ``cov_T_wb`` is given."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -334,6 +490,8 @@ class ArmCalibrator:
             )
         n = len(Q)
         T_meas = lie.as_transforms(T_wt, "T_wt", n)
+        if cov_T_wb is not None and T_wb is None:
+            raise InputError("cov_T_wb needs measured base poses T_wb")
         if T_wb is not None and q_b is not None:
             raise InputError("give the base as T_wb or as q_b, not both")
         if T_wb is not None:
@@ -365,13 +523,32 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        data: Any = np.hstack([_flat(base), Q, _flat(T_meas)])
+        if cov_T_wt is not None or cov_T_wb is not None:
+            tool = (
+                np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
+                if cov_T_wt is None
+                else cov_T_wt
+            )
+            data = Observations(
+                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
+            )
+        if self.held_offsets:
+            warnings.warn(
+                "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
+                f"information): {', '.join('dq.' + c for c in self.held_offsets)}; the frames "
+                "carry them (T_ba for the first joint, T_et for the last)",
+                GaugeWarning,
+                stacklevel=2,
+            )
         result = self.problem.solve(
             {"tool": data},
             nominal=nominal,
             initial=init,
             strict=strict,
             exact_hessian=exact_hessian,
+            weak=self.weak,
+            gate=gate,
         )
         return ArmCalibration(
             result,
@@ -379,6 +556,7 @@ class ArmCalibrator:
             result["T_et"].value,
             {k: np.asarray(v) for k, v in start.items()},
             np.asarray(result["dq"].value).ravel() if self.offsets else None,
+            self.held_offsets,
         )
 
 
@@ -391,9 +569,18 @@ def calibrate_arm(
     q_b: Any = None,
     initial: Literal["closed_form", "nominal"] | Mapping[str, Any] = "closed_form",
     strict: bool = False,
+    cov_T_wt: Any = None,
+    cov_T_wb: Any = None,
     **options: Any,
 ) -> ArmCalibration:
     """One-shot :class:`ArmCalibrator` (``options`` are its keyword arguments) and solve."""
     return ArmCalibrator(model, **options).solve(
-        q, T_wt, T_wb=T_wb, q_b=q_b, initial=initial, strict=strict
+        q,
+        T_wt,
+        T_wb=T_wb,
+        q_b=q_b,
+        initial=initial,
+        strict=strict,
+        cov_T_wt=cov_T_wt,
+        cov_T_wb=cov_T_wb,
     )

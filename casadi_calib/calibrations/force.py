@@ -17,6 +17,11 @@ configurations the constant unknown is the sensor's mounting, a correction on th
     r_i = Cbar_bf,i dC (f_f,i - b) - s m g      (N, in {b}; sigma per force component).
 
 Rotations preserve isotropic noise, so ``sigma`` is the sensor's per-component force noise.
+
+A correction of more than :data:`MAX_CORRECTION` (30 degrees) is not a mounting tolerance but a
+wrong nominal orientation (``sensor_rpy`` forgotten or with the wrong sign): it is a
+:class:`~casadi_calib.errors.PlausibilityWarning`. Solves go through the engine's fit-quality
+gate (``gate=``, see :func:`casadi_calib.engine.solve.solve`).
 """
 
 from __future__ import annotations
@@ -33,9 +38,15 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.engine.parameters import SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.residuals import Loss, Noise, Residual
+from casadi_calib.engine.quality import Gate
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
-from casadi_calib.errors import IdentifiabilityError, IdentifiabilityWarning, InputError
+from casadi_calib.errors import (
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    InputError,
+    PlausibilityWarning,
+)
 
 GRAVITY = (0.0, 0.0, -9.81)
 """Gravity in {b}, m/s^2, as the authors' recordings assume."""
@@ -43,6 +54,9 @@ GRAVITY = (0.0, 0.0, -9.81)
 YAW_SPREAD_SIGMAS = 10.0
 """The yaw counts as determined when the spread of gravity directions seen by the sensor moves
 the expected force by this many noise sigmas (RMS over samples)."""
+
+MAX_CORRECTION = float(np.radians(30.0))
+"""Largest plausible angle (rad) of the correction dC from the nominal sensor orientation."""
 
 MAGNITUDE_TOLERANCE = 0.05
 """Relative mismatch between mean |f| and m|g| above which a warning is issued."""
@@ -113,6 +127,23 @@ def _data(f: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.hstack([f, C.transpose(0, 2, 1).reshape(len(f), 9)])
 
 
+def _observed(f: np.ndarray, C: np.ndarray, covariance: Any) -> Any:
+    """The samples, weighted by each mean force's covariance (N^2, in {f}) rotated into {b}
+    by its nominal orientation, ``Cbar_i S_i Cbar_i^T``, when given (the correction dC is a
+    few degrees: its effect on the weights is second order); else by ``sigma``."""
+    data = _data(f, C)
+    if covariance is None:
+        return data
+    S = np.asarray(covariance, dtype=float)
+    if S.shape == (3, 3):
+        S = np.broadcast_to(S, (len(f), 3, 3))
+    if S.shape != (len(f), 3, 3) or not np.all(np.isfinite(S)):
+        raise InputError(f"covariance must be finite (3, 3) or ({len(f)}, 3, 3), got {S.shape}")
+    rotated = C @ S @ C.transpose(0, 2, 1)
+    symmetric = 0.5 * (rotated + rotated.transpose(0, 2, 1))
+    return Observations(data, covariance=np.ascontiguousarray(symmetric))
+
+
 def _magnitude(f: np.ndarray, bias: np.ndarray, weight: float) -> float:
     ratio = float(np.mean(np.linalg.norm(f - bias, axis=1)) / weight)
     return ratio
@@ -144,6 +175,18 @@ def _tilt(
     return tilt, float(np.sqrt(var)) if np.isfinite(var) else float("inf")
 
 
+def _warn_implausible(angle: float, what: str, limit: float) -> None:
+    if angle > limit:
+        warnings.warn(
+            f"the force sensor's {what} from its nominal orientation is {np.degrees(angle):.1f} "
+            f"deg (more than {np.degrees(limit):.0f} deg): is sensor_rpy right? The nominal "
+            "orientation C_bf (the sensor's frame in the robot model, or sensor_rpy) is likely "
+            "missing or wrong; the correction is not a mounting tolerance",
+            PlausibilityWarning,
+            stacklevel=3,
+        )
+
+
 @lru_cache(maxsize=8)
 def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
     """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
@@ -154,7 +197,15 @@ def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) ->
         return ca.mtimes([v["dC"], C_nom, d[0:3]]) - weight_vec
 
     term = Residual(
-        "force", ("dC",), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+        "force",
+        ("dC",),
+        12,
+        3,
+        residual,
+        Noise(sigma=[sigma] * 3),
+        loss,
+        ("fx", "fy", "fz"),
+        units=("N",) * 3,
     )
     return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term])
 
@@ -179,21 +230,28 @@ def calibrate_force_tilt(
     sigma: float = 0.1,
     loss: Loss | None = None,
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
+    max_correction: float = MAX_CORRECTION,
+    gate: Gate = "two-sided",
+    covariance: Any = None,
 ) -> ForceCalibration:
     """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
 
     ``forces_f`` (N, 3) N in {f}, bias removed; ``C_bf_nominal`` (3, 3) or (N, 3, 3);
-    ``mass`` kg; ``sigma`` N per force component. Residual ``r_i = dC Cbar_bf,i f_f,i - m g``.
-    Warns (:class:`ForceMagnitudeWarning`) when mean |f| differs from m|g| by more than
-    ``magnitude_tolerance``."""
+    ``mass`` kg; ``sigma`` N per force component, or ``covariance`` (N, 3, 3) N^2 of each
+    sample (e.g. :attr:`~casadi_calib.io.samples.ForceSamples.cov_f`). Residual
+    ``r_i = dC Cbar_bf,i f_f,i - m g``. Warns (:class:`ForceMagnitudeWarning`) when mean |f|
+    differs from m|g| by more than ``magnitude_tolerance``, and
+    (:class:`~casadi_calib.errors.PlausibilityWarning`) when the tilt exceeds ``max_correction``
+    rad."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     problem = tilt_problem(float(mass), tuple(g.tolist()), float(sigma), loss or Loss())
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, np.zeros(3), weight)
     _warn_magnitude(ratio, weight, magnitude_tolerance)
-    result = problem.solve({"force": _data(f, C)})
+    result = problem.solve({"force": _observed(f, C, covariance)}, gate=gate)
     dC = result["dC"].value
     tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
+    _warn_implausible(tilt, "tilt", max_correction)
     return ForceCalibration(result, dC, dC @ C[0], tilt, tilt_std, ratio, "tilt")
 
 
@@ -212,7 +270,15 @@ def orientation_problem(
         return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
 
     term = Residual(
-        "force", tuple(names), 12, 3, residual, Noise(sigma=[sigma] * 3), loss, ("fx", "fy", "fz")
+        "force",
+        tuple(names),
+        12,
+        3,
+        residual,
+        Noise(sigma=[sigma] * 3),
+        loss,
+        ("fx", "fy", "fz"),
+        units=("N",) * 3,
     )
     blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
     if bias:
@@ -234,6 +300,9 @@ def calibrate_force_orientation(
     loss: Loss | None = None,
     magnitude_tolerance: float = MAGNITUDE_TOLERANCE,
     strict: bool = False,
+    max_correction: float = MAX_CORRECTION,
+    gate: Gate = "two-sided",
+    covariance: Any = None,
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -242,10 +311,14 @@ def calibrate_force_orientation(
     Residual ``r_i = Cbar_bf,i dC (f_f,i - b) - s m g`` (N). With one orientation the yaw (and a
     bias) is not determined: the engine's identifiability warning names it, or raises
     :class:`~casadi_calib.errors.IdentifiabilityError` with ``strict=True``. The result's
-    blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for."""
+    blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for.
+    ``covariance`` as for :func:`calibrate_force_tilt`."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     spread = _yaw_spread(C, g)
-    yaw_determined = spread * mass * float(np.linalg.norm(g)) > YAW_SPREAD_SIGMAS * sigma
+    noise = sigma if covariance is None else float(
+        np.sqrt(np.mean(np.trace(np.asarray(covariance, dtype=float), axis1=-2, axis2=-1)) / 3)
+    )
+    yaw_determined = spread * mass * float(np.linalg.norm(g)) > YAW_SPREAD_SIGMAS * noise
     if not yaw_determined:
         message = (
             f"the samples hold one orientation (gravity directions in {{f}} spread "
@@ -259,7 +332,7 @@ def calibrate_force_orientation(
     problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
-    result = problem.solve({"force": _data(f, C)}, strict=strict)
+    result = problem.solve({"force": _observed(f, C, covariance)}, strict=strict, gate=gate)
     b = result["bias"].value.ravel() if bias else np.zeros(3)
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, b, weight)
@@ -272,6 +345,8 @@ def calibrate_force_orientation(
     J = C[0] @ dC
     cov_left = J @ result["dC"].covariance @ J.T
     tilt, tilt_std = _tilt(left, cov_left, ("rx", "ry", "rz"))
+    angle = float(np.linalg.norm(lie.so3_log(dC))) if yaw_determined else tilt
+    _warn_implausible(angle, "correction" if yaw_determined else "tilt", max_correction)
     return ForceCalibration(
         result, dC, C[0] @ dC, tilt, tilt_std, ratio, "orientation", yaw_determined
     )

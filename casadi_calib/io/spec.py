@@ -103,6 +103,9 @@ LOSS_KEYS = (
     Key("loss_scale", Number(positive=True, within=Range(0.1, 100.0)), None,
         "where the robust loss bends",
         "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
+    Key("gate", Text(("two-sided", "upper", "off")), "two-sided",
+        "the fit-quality gate: suspect outside chi2's two-sided 99.9 % range, only above it, or "
+        "never"),
 )
 """``[noise]`` keys of every kind, after the kind's own."""
 OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output files",
@@ -135,6 +138,9 @@ def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
 
 
 def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
+    if not root.has("data") and root.has("plan") and kind.table_keys("plan"):
+        # a plan of the recording: nothing is recorded yet
+        return {}, {"stamp": STAMP.default}, 0, {}
     if not kind.bags:
         if root.has("data"):
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
@@ -199,6 +205,7 @@ def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
             t.components("lower", SE3_COMPONENTS, within=DISTANCE),
             t.components("upper", SE3_COMPONENTS, within=DISTANCE),
             t.components("prior_sigma", SE3_COMPONENTS, positive=True, within=PRIOR_SIGMA),
+            t.get("prior_intended", bool, False, "true or false"),
         )
         for c, lo in out[block].lower.items():
             if c in out[block].upper and lo > out[block].upper[c]:
@@ -305,11 +312,15 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     options = _declared(kind, root.table("options"), kind.table_keys("options"))
     noise = _noise(root, kind)
     outputs, output_options = _outputs(root, kind, uses)
+    plan = {}
+    if root.has("plan") and kind.table_keys("plan"):
+        plan = _declared(kind, root.table("plan"), kind.table_keys("plan"))
     root.finish()
     given = frozenset(f"{table}.{key}" for table, value in raw.items() if isinstance(value, dict)
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
-                       options, parameters, constraints, noise, outputs, output_options, given)
+                       options, parameters, constraints, noise, outputs, output_options, given,
+                       plan)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

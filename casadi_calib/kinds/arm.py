@@ -5,6 +5,7 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
-from casadi_calib.calibrations.zero_pose import recorded_to_raw
+from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
@@ -24,7 +25,9 @@ from casadi_calib.io.declarations import (
     Flag,
     Key,
     ModelPath,
+    Number,
     ProblemSpec,
+    Range,
     Strings,
     Text,
     TimeOffset,
@@ -35,6 +38,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+from casadi_calib.plan import keys as plan_keys
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -61,7 +65,8 @@ def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
         nominal = np.asarray(lie.transform(C, r))
     prior = None
     if p.prior_sigma:
-        prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS])
+        prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS],
+                      intended=p.prior_intended)
     return SE3Block(
         name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
     )
@@ -102,9 +107,11 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) ->
         T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
         T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
         joint_offsets=spec.options["joint_offsets"],
+        hold_gauge=spec.options["hold_gauge"],
+        weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
+        sigma_position=common.pose_sigmas(spec)[0],
+        sigma_rotation=common.pose_sigmas(spec)[1],
         loss=common.loss(spec),
     )
 
@@ -131,7 +138,7 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
         "[[constraints]]",
         'target = "T_ba.z"',
         f"equals = {round(z, 9)!r}",
-        "", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]",
+        "", "[noise]", common.EXAMPLE_NOISE_NOTE, "", "[outputs]",
     ]
     return "\n".join(lines) + "\n"
 
@@ -154,8 +161,17 @@ class ArmKind(Kind):
             Key("mode", Text(("both", "T_et", "T_ba")), "both",
                 "which transforms are estimated (the other is known: its nominal)"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+            Key("hold_gauge", Flag(), True,
+                "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
+                "space; named in a warning and in `estimates.dq_held`)"),
+            Key("weak_position", Number(positive=True, within=Range(1e-6, 10.0)), 0.01,
+                "a T_ba/T_et translation 1-sigma above this is a warning", "m"),
+            Key("weak_rotation", Number(positive=True, within=Range(1e-6, 3.2)), math.radians(1.0),
+                "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
+                doc_default="`0.01745` (1 deg)"),
         ),
         "noise": common.POSE_NOISE,
+        "plan": plan_keys.KEYS,
     }
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
@@ -167,7 +183,7 @@ class ArmKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         from casadi_calib.robot import coordinate_names, load_urdf
 
-        if "base" in spec.uses and "base_topic" not in spec.topics:
+        if "base" in spec.uses and spec.bags and "base_topic" not in spec.topics:
             raise error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
         assert spec.urdf is not None
         try:
@@ -191,6 +207,8 @@ class ArmKind(Kind):
             raise error("robot", "joints", f"expected {len(coordinates)} names, one per "
                         f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
                         f"{len(joints)}")
+        if spec.plan:
+            plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         from casadi_calib.robot import load_urdf
@@ -201,6 +219,9 @@ class ArmKind(Kind):
     def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
         from casadi_calib.robot import coordinate_names
 
+        if not spec.bags:
+            raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
+                            f"casadi-calib plan {spec.path.name} --out DIR)")
         names = list(spec.robot["joints"]) or coordinate_names(model)
         requests: dict[str, Any] = {
             "q": JointTopic(spec.topics["joints_topic"], names),
@@ -217,14 +238,25 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
         samples = self._samples(spec, calibrator.model)
-        T_wb = samples.T_wb
+        T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
         if T_wb is not None and "base" in uses:
             base = exports_of(uses["base"])
             # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-            raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-            T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
-        cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
+            active = np.asarray(base.get("active_zero_pose", np.eye(4)))
+            zero = common.zero_pose_from(base["zero_pose"])
+            T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
+            if cov_T_wb is not None:
+                cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+        # the noise of every window's mean (tool and base, carried through the chain), unless
+        # the file gives sigmas by hand
+        hand = common.hand_noise(spec)
+        cal = calibrator.solve(
+            samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
+            cov_T_wt=None if hand else samples.cov_T_wt,
+            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+        )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
                                                       cal.result[name].std)
@@ -232,6 +264,7 @@ class ArmKind(Kind):
             solved.estimates["dq"] = common.vector(
                 cal.joint_offsets, cal.result["dq"].std, "rad", tuple(cal.result["dq"].components)
             )
+            solved.estimates["dq_held"] = list(cal.held_offsets)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))

@@ -13,7 +13,17 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import BaseDriveSamples, JointTopic, PoseTopic, base_drive_samples
-from casadi_calib.io.declarations import ANGLE, Bags, Key, Number, ProblemSpec, Text, TimeOffset
+from casadi_calib.io.declarations import (
+    ANGLE,
+    Bags,
+    ErrorAt,
+    Key,
+    Number,
+    ProblemSpec,
+    Text,
+    TimeOffset,
+)
+from casadi_calib.io.samples import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
@@ -22,6 +32,10 @@ DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's b
                  missing="the recording's bag files (relative to this file)")
 TIME_OFFSET = Key("time_offset", TimeOffset(), 0,
                   "mocap stamps minus joint stamps (vicon_bridge latency)", "s")
+DRIVE_JOINTS = common.joints_topic(
+    False, "`sensor_msgs/JointState` of the wheels: drives are where they turn (without it, the "
+    "steady Vicon segments between stops)",
+)
 YAW_OPTIONS = (
     Key("frame", Text(("body", "world")), "body", "frame of the drive command"),
     Key("command_direction", Number(within=ANGLE), 0.0,
@@ -31,32 +45,43 @@ YAW_OPTIONS = (
 
 def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     """The straight drives of the problem's drive recording."""
-    requests = {
-        "base": PoseTopic(spec.topics["base_topic"]),
-        "q": JointTopic(spec.topics["joints_topic"]),
-    }
+    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
+    if "joints_topic" in spec.topics:
+        requests["q"] = JointTopic(spec.topics["joints_topic"])
     s = common.read(spec, "drive_bags", requests)
     return base_drive_samples(
-        s["base"], s["q"], config=common.static_config(spec), time_offset_ns=spec.time_offset
+        s["base"], s.get("q"), config=common.static_config(spec),
+        time_offset_ns=spec.time_offset, sigma_position=common.pose_sigmas(spec)[0],
     )
 
 
 def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
+    sigma_p, sigma_r = common.pose_sigmas(spec)
     yaw = calibrate_base_yaw(
         list(samples.drives),
         frame=spec.options["frame"],
         command_direction=spec.options["command_direction"],
-        sigma_position=spec.noise["sigma_position"],
-        sigma_rotation=spec.noise["sigma_rotation"],
+        sigma_position=sigma_p,
+        sigma_rotation=sigma_r,
         loss=common.loss(spec),
+        gate=spec.noise["gate"],
+        covariances=None if common.hand_noise(spec) else drive_covariances(samples),
     )
+    solved.noise["drive"] = common.noise_record(spec, {"base": samples.static.noise.summary()})
     solved.samples["drive"] = common.samples_info(samples)
     solved.results["yaw"] = yaw.result
     solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
                                     "unit": "rad"}
     solved.exports["yaw"] = {"theta_vb": yaw.theta_vb, "std": yaw.std}
     return yaw
+
+
+def check_offset(spec: ProblemSpec, error: ErrorAt) -> None:
+    """A clock offset is estimated from the joints' motion against the mocap's."""
+    if spec.time_offset == "estimate" and "joints_topic" not in spec.topics:
+        raise error("data", "time_offset", '"estimate" needs joints_topic (without joints, '
+                    "give the offset in seconds, e.g. 0)")
 
 
 def yaw_from(data: Mapping[str, Any]) -> BaseYaw:
@@ -76,7 +101,7 @@ def _paths(bags: list[str]) -> str:
 
 
 def example_noise_and_outputs(zero_pose: bool) -> list[str]:
-    lines = ["", "[noise]", "sigma_position = 0.0005", "sigma_rotation = 0.001", "", "[outputs]"]
+    lines = ["", "[noise]", common.EXAMPLE_NOISE_NOTE, "", "[outputs]"]
     if zero_pose:
         lines += ['vicon_subject = "base"', 'vicon_segment = "base"']
     return lines
@@ -96,7 +121,7 @@ class BaseYawKind(Kind):
     summary = "the base's forward direction `theta_vb` in its Vicon model {v} (3.2, eq. 3)"
     bags = (DRIVE_BAGS,)
     keys = {
-        "data": (common.base_topic(True), common.joints_topic(True), TIME_OFFSET),
+        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
         "options": YAW_OPTIONS,
         "noise": common.POSE_NOISE,
     }
@@ -104,6 +129,9 @@ class BaseYawKind(Kind):
     outputs = ("calibration.yaml",)
     outputs_note = "`calibration.yaml` (`C_vb`)"
     example = Example({"drive_bags": "base_drive"}, (), _example)
+
+    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+        check_offset(spec, error)
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec)}
