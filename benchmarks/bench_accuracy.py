@@ -537,13 +537,19 @@ def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
     rows, peer_rows = [], []
     for group, (idx, unit) in GROUPS[kind].items():
         e = np.array([d.error[idx] for d in draws])
-        rmse = np.sqrt(np.mean(np.sum(e**2, axis=1)))
-        bound = np.sqrt(np.mean([np.trace(d.bound[idx, idx]) for d in draws]))
+        sq = np.sum(e**2, axis=1)
+        crlb = np.array([np.trace(d.bound[idx, idx]) for d in draws])
+        rmse, bound = np.sqrt(sq.mean()), np.sqrt(crlb.mean())
         reported = np.sqrt(np.mean([np.trace(d.reported[idx, idx]) for d in draws]))
         spread = np.sqrt(np.sum(np.var(e, axis=0, ddof=1)))
+        # 95 % interval of the ratio over the draws resampled (the effective number of degrees
+        # of freedom is what the draws show, not the group's size)
+        pick = np.random.default_rng(0).integers(0, len(draws), (2000, len(draws)))
+        lo, hi = np.percentile(np.sqrt(sq[pick].mean(1) / crlb[pick].mean(1)), [2.5, 97.5])
         rows.append(
             f"| {kind} | {group} | {1e3 * rmse:.4f} {unit} | {1e3 * bound:.4f} {unit} | "
-            f"{rmse / bound:.3f} | {1e3 * reported:.4f} {unit} | {spread / reported:.3f} |")
+            f"{rmse / bound:.3f} | {lo:.2f} - {hi:.2f} | {1e3 * reported:.4f} {unit} | "
+            f"{spread / reported:.3f} |")
         if draws[0].peers:
             peer = [np.sqrt(np.mean([np.sum(d.peers[name][idx] ** 2) for d in draws]))
                     for name in draws[0].peers]
@@ -572,6 +578,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="draw i uses seed S + 4 i")
     parser.add_argument("--kinds", default=",".join(KINDS))
     parser.add_argument("--keep", type=Path, help="keep each draw's recordings under this dir")
+    parser.add_argument("--save", type=Path, help="write every draw's errors, bounds and "
+                        "reported covariances to this .npz")
     args = parser.parse_args()
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = sorted(set(kinds) - set(KINDS))
@@ -597,10 +605,15 @@ def main() -> None:
                 shutil.rmtree(root, ignore_errors=True)
         print(f"draw {i + 1}/{args.draws} (seed {seed}) done", flush=True)
 
+    if args.save:
+        np.savez(args.save, **{
+            f"{kind}/{what}": np.array([getattr(d, what) for d in draws])
+            for kind, draws in results.items() if draws
+            for what in ("error", "bound", "reported", "nees")})
     print(f"\n{args.draws} draws, seeds {args.seed} + 4 i; failed: {dict(failed) or 'none'}\n")
-    print("| kind | group | RMSE | sqrt(CRLB) | RMSE / sqrt(CRLB) | mean reported sigma | "
-          "MC spread / reported |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| kind | group | RMSE | sqrt(CRLB) | RMSE / sqrt(CRLB) | its 95 % interval | "
+          "mean reported sigma | MC spread / reported |")
+    print("|---|---|---:|---:|---:|---|---:|---:|")
     peer_rows: list[str] = []
     for kind in evaluated:
         if results[kind]:
