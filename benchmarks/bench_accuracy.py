@@ -14,12 +14,15 @@ Per group of parameters it prints, over the draws that solved:
 - RMSE / sqrt(CRLB): ``sqrt(mean_d |e_d|^2) / sqrt(mean_d trace CRLB_d)``, ``e_d`` the error of
   draw ``d`` (``log(T_hat^-1 T_true)`` for transforms), the bound computed here from the
   simulator's true noise (``scenarios.SMALL``) and the windows the package found, never from the
-  package's solver (functions ``*_bound``);
+  package's solver (functions ``*_bound``), with a 95 % interval from the draws resampled;
 - MC spread / reported sigma: ``sqrt(sum_c var_d(e_dc)) / sqrt(mean_d trace P_d)`` with ``P_d``
   the covariance the package reported;
 - NEES ``e^T P^-1 e`` averaged over the draws, against the chi2 95 % band of that mean;
 - for the arm, the same errors of OpenCV's closed-form robot-world/hand-eye and hand-eye
-  solutions on the same windows and inputs.
+  solutions on the same windows and inputs, and the bound with one base pose for all windows.
+
+The arm is solved twice: as the files run it (``T_wb`` from ``base.toml``'s zero pose) and with
+the true zero pose passed as the ``[uses] base`` exports, which is what its bound is for.
 
 Bounds (white noise, window means of the messages the package averaged):
 
@@ -30,8 +33,9 @@ Bounds (white noise, window means of the messages the package averaged):
   Pinocchio); the file's equality constraints reduce ``F`` to their null space;
 - base centre: window means of the base poses at each heading, unknowns ``r_v_bv`` (x, y;
   z = the file's height), the centre ``r_w_bw`` and every window's orientation;
-- base yaw: every base message from the first static window to the last; one straight line of
-  heading ``psi`` and offset ``o``, the perpendicular position and the yaw of each message;
+- base yaw: every base message from the first static window to the last; the perpendicular
+  position and the yaw of each message, on one straight line of heading ``psi`` and offset
+  ``o``, or on one per leg (a stop between two legs split at its midpoint);
 - force: window means of the loaded windows; ``f = C_bf^T m g`` with the sensor's tilt
   ``C_bf = exp([wx, wy, 0])``; torques are not used (the lever is unknown).
 """
