@@ -32,6 +32,7 @@ from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
+from casadi_calib.provenance import describe
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -107,6 +108,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "warnings": solved.warnings,
         "outputs": list(outputs),
         "time_s": solved.time_s,
+        **describe(solved),
     }
 
 

@@ -34,7 +34,10 @@ from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
-from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+from casadi_calib.launch_output import write_static_transforms
+from casadi_calib.outputs import write_calibration_yaml
+from casadi_calib.urdf_output import write_arm_urdfs
+from casadi_calib.validation import validate_arm
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -160,7 +163,8 @@ class ArmKind(Kind):
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)
-    outputs = ("calibration.yaml", "urdf_origins.xml")
+    outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
+               "static_transforms.launch", "static_transforms.launch.py")
     blocks = ("T_ba", "T_et")
     example = Example({"bags": "arm"}, ("base",), _example)
 
@@ -225,6 +229,7 @@ class ArmKind(Kind):
             T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
         cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        common.record_time_offset(solved, "arm", samples)
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
                                                       cal.result[name].std)
@@ -234,8 +239,32 @@ class ArmKind(Kind):
             )
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
-        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        self._frame_writers(spec, solved, cal)
+        sigma = (spec.noise["sigma_position"], spec.noise["sigma_rotation"])
+        solved.validation = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma)
         return solved
+
+    def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
+        """The calibrated URDF, its joints' origins and the static transform launch files."""
+        assert spec.urdf is not None
+        urdf, robot = spec.urdf, spec.robot
+        transforms = {
+            "T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba),
+            "T_et": (robot["ee"], robot["tool_frame"], cal.T_et),
+        }
+        offsets = None
+        if cal.joint_offsets is not None:
+            names = cal.result["dq"].components
+            offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
+                       if v != 0.0}
+        solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
+        solved.writers.append(("robot_calibrated.urdf",
+                               lambda p: write_arm_urdfs(urdf, p, None, transforms, offsets)))
+        solved.writers.append(("urdf_origins.xml",
+                               lambda p: write_arm_urdfs(urdf, None, p, transforms, offsets)))
+        statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
+        for name in ("static_transforms.launch", "static_transforms.launch.py"):
+            solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         return arm_calibrator(spec).problem

@@ -52,6 +52,7 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
         loss=common.loss(spec),
     )
     solved.samples["drive"] = common.samples_info(samples)
+    common.record_time_offset(solved, "drive", samples)
     solved.results["yaw"] = yaw.result
     solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
                                     "unit": "rad"}

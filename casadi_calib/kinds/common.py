@@ -24,6 +24,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.declarations import Topic as TopicType
 from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.launch_output import write_vicon_zero_pose_launch
 from casadi_calib.outputs import write_vicon_zero_pose
 
 JOINT_TYPES = ("sensor_msgs/msg/JointState",)
@@ -100,6 +101,16 @@ def samples_info(samples: Any) -> dict[str, Any]:
     }
 
 
+def record_time_offset(solved: Any, name: str, samples: Any) -> None:
+    """The time offset a recording's samples were cut with (s), for result.json."""
+    given = solved.spec.time_offset
+    solved.time_offsets[name] = {
+        "value": float(samples.time_offset_ns) * 1e-9, "unit": "s",
+        "estimated": given == "estimate",
+        "meaning": "mocap stamps minus joint stamps",
+    }
+
+
 def finite(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
 
@@ -148,8 +159,10 @@ def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
     """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
     names = solved.spec.output_options
     subject, segment = names["vicon_subject"], names["vicon_segment"]
-    for name in ("zero_pose.yaml", "zero_pose.launch"):
-        solved.writers.append((name, lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    solved.writers.append(
+        ("zero_pose.yaml", lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    solved.writers.append(
+        ("zero_pose.launch", lambda p: write_vicon_zero_pose_launch(p, zero, subject, segment)))
     std = [finite(s) if std_known else None for s in zero.std]
     solved.estimates["zero_pose"] = {
         "position": zero.position.tolist(),

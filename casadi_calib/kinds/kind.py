@@ -38,6 +38,13 @@ class Solved:
     samples: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     time_s: float = 0.0
+    validation: dict[str, Any] = field(default_factory=dict)
+    """Held-out validation (:mod:`casadi_calib.validation`), by solve when several."""
+    frames: dict[str, Any] = field(default_factory=dict)
+    """Per estimated transform its parent and child frame names."""
+    time_offsets: dict[str, Any] = field(default_factory=dict)
+    """Per recording the mocap-minus-joints time offset used (s), and whether estimated."""
+    """Per estimated transform its parent and child frame names."""
     writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
 
     def write(self, folder: Path) -> list[str]:

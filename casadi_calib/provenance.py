@@ -1,0 +1,138 @@
+"""result.json's self-describing entries: versions, UTC time, relative paths, units of every
+estimate, frames, cross-covariances of the estimated blocks and the fit-quality test.
+
+Kept in one place so the fit-quality gate (``Result.status`` 'ok'/'suspect', ``chi2``,
+``dof``), when the engine gains it, changes :func:`fit_quality` only.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import __version__
+
+PACKAGES = ("casadi", "pin", "pinocchio", "rosbags", "numpy")
+CHI2_WARN_SIGMAS = 3.0
+"""chi2 further than this many of its standard deviations (sqrt(2 dof)) from dof is suspect."""
+
+
+def versions() -> dict[str, str | None]:
+    """The package's version and its dependencies' (None: not installed)."""
+    out: dict[str, str | None] = {"casadi_calib": __version__, "python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    if out.get("pinocchio") is None:
+        out["pinocchio"] = out.pop("pin", None)
+    else:
+        out.pop("pin", None)
+    return out
+
+
+def utc_now() -> str:
+    """ISO 8601 UTC time; ``SOURCE_DATE_EPOCH`` (reproducible builds) fixes it."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    now = (_dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc) if epoch and epoch.isdigit()
+           else _dt.datetime.now(_dt.timezone.utc))
+    return now.replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+
+def relative(path: Path, to: Path) -> str:
+    """``path`` relative to the folder ``to`` (POSIX separators; ``..`` where needed)."""
+    return Path(os.path.relpath(path, to)).as_posix()
+
+
+def units_of(value: Any) -> Any:
+    """The units of an estimate as result.json writes it (``common.transform``/``vector``/...)."""
+    if isinstance(value, dict):
+        if "matrix" in value and "xyz" in value:
+            return {"xyz": "m", "rpy": "rad (URDF: R = Rz(yaw) Ry(pitch) Rx(roll))",
+                    "quat_xyzw": "1 (x, y, z, w)", "matrix": "m (last column), 1 (rotation)",
+                    "std": "1 sigma of xi = (x, y, z: m; rx, ry, rz: rad), T = T_hat exp(xi)"}
+        if "position" in value and "orientation_xyzw" in value:
+            return {"position": "m", "orientation_xyzw": "1 (x, y, z, w)",
+                    "std": "1 sigma (x, y, z: m; rx, ry, rz: rad)"}
+        if "unit" in value:
+            return {"value": value["unit"], "std": f"{value['unit']} (1 sigma)"}
+    if isinstance(value, list):
+        return "1 (quaternion x, y, z, w)"
+    return "1"
+
+
+def cross_covariances(result: Any) -> dict[str, Any]:
+    """Between each pair of blocks with free components: the covariance of their perturbations
+    (rows: the first block's components, columns: the second's; m and rad)."""
+    labels = list(result.labels)
+    names = list(result.blocks)
+    out = {}
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            ra = [k for k, lab in enumerate(labels) if lab.startswith(f"{a}.")]
+            rb = [k for k, lab in enumerate(labels) if lab.startswith(f"{b}.")]
+            if not ra or not rb:
+                continue
+            M = np.asarray(result.covariance)[np.ix_(ra, rb)]
+            out[f"{a}|{b}"] = {
+                "rows": [labels[k] for k in ra], "columns": [labels[k] for k in rb],
+                "matrix": [[float(v) if np.isfinite(v) else None for v in row] for row in M],
+                "unit": "m^2, m rad, rad^2 by component",
+            }
+    return out
+
+
+def correlation(result: Any) -> tuple[list[str], np.ndarray]:
+    """The parameters' correlation matrix (NaN where a standard deviation is 0 or infinite)."""
+    C = np.asarray(result.covariance, dtype=float)
+    s = np.sqrt(np.abs(np.diag(C)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        R = C / np.outer(s, s)
+    R[~np.isfinite(R)] = np.nan
+    return list(result.labels), R
+
+
+def fit_quality(result: Any) -> dict[str, Any]:
+    """chi2 = 2 cost (whitened residuals squared), dof, chi2/dof and a status: 'suspect' when
+    chi2 is more than :data:`CHI2_WARN_SIGMAS` standard deviations from dof."""
+    status = getattr(result, "status_quality", None)
+    chi2 = float(getattr(result, "chi2", 2.0 * result.cost))
+    dof = int(getattr(result, "dof", result.degrees_of_freedom))
+    ratio = chi2 / dof if dof > 0 else None
+    if status is None:
+        if dof <= 0:
+            status = "ok"
+        else:
+            z = (chi2 - dof) / np.sqrt(2.0 * dof)
+            status = "suspect" if abs(z) > CHI2_WARN_SIGMAS else "ok"
+    return {"chi2": chi2, "dof": dof, "chi2_per_dof": ratio, "status": status,
+            "test": f"|chi2 - dof| <= {CHI2_WARN_SIGMAS:g} sqrt(2 dof)"}
+
+
+def describe(solved: Any) -> dict[str, Any]:
+    """The entries result.json adds to the existing ones (batch.result_document)."""
+    spec = solved.spec
+    folder = Path(spec.path).parent
+    return {
+        "created_utc": utc_now(),
+        "versions": versions(),
+        "file_relative": Path(spec.path).name,
+        "inputs_relative": [relative(p, folder) for p in spec.input_files()],
+        "uses_relative": {role: relative(p, folder) for role, p in spec.uses.items()},
+        "units": {
+            "estimates": {k: units_of(v) for k, v in solved.estimates.items()},
+            "si": "m, rad, N, s inside; reports in mm and deg",
+        },
+        "frames": solved.frames,
+        "time_offsets": solved.time_offsets,
+        "cross_covariance": {n: cross_covariances(r) for n, r in solved.results.items()},
+        "fit_quality": {n: fit_quality(r) for n, r in solved.results.items()},
+        "validation": solved.validation,
+    }

@@ -1,0 +1,236 @@
+"""The arm's calibration written into its URDF: ``robot_calibrated.urdf`` and ``urdf_origins.xml``.
+
+``T_ba`` (pose of {a} in {b}) goes into the joint whose child link is {a}: with ``P`` that joint's
+parent link and ``T_Pb`` the pose of {b} in ``P`` through fixed joints, its origin becomes
+``T_Pa = T_Pb T_ba``; likewise ``T_et`` into the joint whose child is {t} (``T_Pt = T_Pe T_et``).
+When the URDF has no link {t}, a link and a fixed joint ``<e>_to_<t>`` are added under {e}.
+Joint offsets ``dq`` go into the origins of the joints they belong to: a revolute joint's origin
+becomes ``origin Rot(axis, dq)`` and a prismatic one's ``origin Trans(axis dq)``, so that the
+calibrated model at ``q`` is the original at ``q + dq``. The rest of the file is kept as it was
+(comments included); origins are written with the shortest text that reads back as the same
+float, roll-pitch-yaw nearest to the joint's original ones.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import InputError
+from casadi_calib.outputs import atomic_write, number, rpy_near
+
+MOVING = ("revolute", "continuous", "prismatic", "floating", "planar")
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A calibrated transform ``T`` of ``child`` in ``parent_frame`` written as the origin
+    ``origin`` of joint ``joint`` (parent link ``parent_link``); ``added``: the joint is new."""
+
+    block: str
+    parent_frame: str
+    child: str
+    joint: str
+    parent_link: str
+    origin: np.ndarray
+    rpy: np.ndarray
+    T: np.ndarray
+    added: bool
+
+
+def _origin_of(joint: ET.Element) -> np.ndarray:
+    o = joint.find("origin")
+    xyz = np.zeros(3) if o is None else np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+    rpy = np.zeros(3) if o is None else np.array([float(v) for v in o.get("rpy", "0 0 0").split()])
+    return np.asarray(lie.transform(lie.rpy_to_rotation(rpy), xyz))
+
+
+def _set_origin(joint: ET.Element, T: np.ndarray) -> np.ndarray:
+    o = joint.find("origin")
+    if o is None:
+        o = ET.SubElement(joint, "origin")
+    nominal = [float(v) for v in o.get("rpy", "0 0 0").split()]
+    rpy = rpy_near(T[:3, :3], nominal)
+    o.set("xyz", " ".join(number(v) for v in T[:3, 3]))
+    o.set("rpy", " ".join(number(v) for v in rpy))
+    return rpy
+
+
+class _Tree:
+    def __init__(self, robot: ET.Element, source: str) -> None:
+        self.robot = robot
+        self.source = source
+        self.links = {link.get("name", "") for link in robot.findall("link")}
+        self.joints = {j.get("name", ""): j for j in robot.findall("joint")}
+        self.by_child: dict[str, ET.Element] = {}
+        for j in robot.findall("joint"):
+            child = j.find("child")
+            if child is not None:
+                self.by_child[child.get("link", "")] = j
+
+    def parent(self, joint: ET.Element) -> str:
+        p = joint.find("parent")
+        return "" if p is None else p.get("link", "")
+
+    def fixed_pose(self, link: str) -> tuple[list[str], np.ndarray]:
+        """The chain of links from the root to ``link`` and ``T_root_link`` at zero motion."""
+        chain, T = [link], np.eye(4)
+        while link in self.by_child:
+            j = self.by_child[link]
+            T = _origin_of(j) @ T
+            link = self.parent(j)
+            chain.append(link)
+        return chain[::-1], T
+
+    def relative_fixed(self, parent: str, frame: str, block: str) -> np.ndarray:
+        """``T_parent_frame`` through fixed joints only (else the calibration would be wrong away
+        from zero motion)."""
+        if parent == frame:
+            return np.eye(4)
+        chain_p, T_rp = self.fixed_pose(parent)
+        chain_f, T_rf = self.fixed_pose(frame)
+        common = 0
+        while common < min(len(chain_p), len(chain_f)) and chain_p[common] == chain_f[common]:
+            common += 1
+        for link in chain_p[common:] + chain_f[common:]:
+            j = self.by_child[link]
+            if j.get("type") in MOVING:
+                raise InputError(
+                    f"{self.source}: {block}: joint {j.get('name')!r} ({j.get('type')}) moves "
+                    f"between {parent!r} and {frame!r}: the calibrated transform cannot be "
+                    "written into a fixed origin"
+                )
+        return np.asarray(lie.se3_inverse(T_rp) @ T_rf)
+
+
+def _indent_append(parent: ET.Element, element: ET.Element) -> None:
+    children = list(parent)
+    if children:
+        element.tail = children[-1].tail
+        children[-1].tail = "\n  "
+    else:
+        element.tail = "\n"
+    parent.append(element)
+
+
+def calibrated_urdf(
+    xml: str,
+    transforms: Mapping[str, tuple[str, str, np.ndarray]],
+    joint_offsets: Mapping[str, float] | None = None,
+    source: str = "<URDF>",
+) -> tuple[str, list[Placement]]:
+    """The URDF text with ``transforms`` (block -> (parent frame, child frame, T)) written into
+    the joints that place the child frames, and ``joint_offsets`` (joint -> offset, rad or m);
+    the text and where each transform went."""
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    try:
+        robot = ET.fromstring(xml, parser=parser)
+    except ET.ParseError as err:
+        raise InputError(f"{source}: not valid XML: {err}") from err
+    tree = _Tree(robot, source)
+    placements = []
+    for block, (parent_frame, child, T) in transforms.items():
+        T = np.asarray(T, dtype=float)
+        joint = tree.by_child.get(child)
+        if joint is None:
+            if child in tree.links:
+                raise InputError(f"{source}: {block}: link {child!r} is the root: no joint "
+                                 "places it")
+            name = f"{parent_frame}_to_{child}"
+            link = ET.Element("link", {"name": child})
+            joint = ET.Element("joint", {"name": name, "type": "fixed"})
+            ET.SubElement(joint, "parent", {"link": parent_frame})
+            ET.SubElement(joint, "child", {"link": child})
+            _indent_append(robot, link)
+            _indent_append(robot, joint)
+            tree = _Tree(robot, source)
+            added = True
+        else:
+            if joint.get("type") in MOVING:
+                raise InputError(f"{source}: {block}: joint {joint.get('name')!r} placing "
+                                 f"{child!r} is {joint.get('type')}, not fixed")
+            added = False
+        parent_link = tree.parent(joint)
+        origin = T if parent_link == parent_frame else (
+            tree.relative_fixed(parent_link, parent_frame, block) @ T)
+        rpy = _set_origin(joint, origin)
+        placements.append(Placement(block, parent_frame, child, joint.get("name", ""),
+                                    parent_link, origin, rpy, T, added))
+    for name, dq in (joint_offsets or {}).items():
+        joint = tree.joints.get(name)
+        if joint is None or joint.get("type") not in ("revolute", "continuous", "prismatic"):
+            raise InputError(f"{source}: joint offset of {name!r}: no revolute, continuous or "
+                             "prismatic joint of that name")
+        axis_el = joint.find("axis")
+        axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else np.array(
+            [float(v) for v in axis_el.get("xyz", "1 0 0").split()])
+        axis = axis / np.linalg.norm(axis)
+        motion = np.eye(4)
+        if joint.get("type") == "prismatic":
+            motion[:3, 3] = axis * dq
+        else:
+            motion[:3, :3] = np.asarray(lie.so3_exp(axis * dq))
+        _set_origin(joint, _origin_of(joint) @ motion)
+    # ElementTree keeps comments inside the root only: the prologue is kept as it was
+    start = xml.find(f"<{robot.tag}")
+    prologue = xml[:start] if start >= 0 else ""
+    if not prologue.lstrip().startswith("<?xml"):
+        prologue = '<?xml version="1.0"?>\n' + prologue
+    return prologue + ET.tostring(robot, encoding="unicode") + "\n", placements
+
+
+def urdf_origins_xml(placements: list[Placement], urdf: str) -> str:
+    """Valid XML: one URDF ``<joint>`` per calibrated transform, to paste over the URDF's."""
+    root = ET.Element("calibrated_joints", {"generator": "casadi_calib", "urdf": urdf})
+    root.text = "\n  "
+    for k, p in enumerate(placements):
+        comment = ET.Comment(
+            f" {p.block}: {{{p.child}}} in {{{p.parent_frame}}} (m, rad); "
+            f"{'a new fixed joint' if p.added else 'replaces joint ' + p.joint}; "
+            "rpy is ambiguous near pitch +-90 deg "
+        )
+        comment.tail = "\n  "
+        root.append(comment)
+        joint = ET.SubElement(root, "joint", {"name": p.joint, "type": "fixed"})
+        joint.text = "\n    "
+        ET.SubElement(joint, "parent", {"link": p.parent_link}).tail = "\n    "
+        ET.SubElement(joint, "child", {"link": p.child}).tail = "\n    "
+        origin = ET.SubElement(joint, "origin")
+        origin.set("xyz", " ".join(number(v) for v in p.origin[:3, 3]))
+        origin.set("rpy", " ".join(number(v) for v in p.rpy))
+        origin.tail = "\n  "
+        joint.tail = "\n  " if k < len(placements) - 1 else "\n"
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_arm_urdfs(
+    urdf_path: Path,
+    calibrated: Path | None,
+    origins: Path | None,
+    transforms: Mapping[str, tuple[str, str, np.ndarray]],
+    joint_offsets: Mapping[str, float] | None = None,
+) -> list[Placement]:
+    """Write ``robot_calibrated.urdf`` and/or ``urdf_origins.xml`` (atomically)."""
+    text, placements = calibrated_urdf(
+        urdf_path.read_text(encoding="utf-8"), transforms, joint_offsets, str(urdf_path)
+    )
+    if calibrated is not None:
+        atomic_write(calibrated, text)
+    if origins is not None:
+        atomic_write(origins, urdf_origins_xml(placements, urdf_path.name))
+    return placements
+
+
+def frames_of(placements: list[Placement]) -> dict[str, Any]:
+    """Frame names per block, for result.json."""
+    return {
+        p.block: {"parent": p.parent_frame, "child": p.child, "urdf_joint": p.joint,
+                  "urdf_joint_parent": p.parent_link, "added": p.added}
+        for p in placements
+    }

@@ -1,0 +1,235 @@
+"""Held-out validation: each calibration re-solved without some of its samples, and its
+prediction of the left-out samples compared with what they measured and with what the noise
+model says the prediction error should be.
+
+Folds. Up to :data:`LOO_MAX_SAMPLES` samples (static windows, or drives for the yaw), each is
+left out in turn (leave-one-window-out); above it the samples are split into :data:`K_FOLDS`
+interleaved folds (sample ``i`` in fold ``i mod K``), each left out in turn (k-fold). A fold whose
+held-in samples cannot be solved (too few orientations, a failed solve) is skipped and counted.
+
+Prediction error. For a held-out sample with measurement covariance ``S`` (the noise model)
+and a prediction ``p(x)`` from parameters with held-in covariance ``P``, the error
+``e = measured - p`` has covariance ``S + J P J^T``. The arm computes ``J`` exactly (the
+adjoint of the residual's right perturbations, as its closed-form Jacobian); the other kinds
+use the least-squares average ``S (1 + n_p / n_in)`` (``n_p`` free parameters, ``n_in`` held-in
+samples). :func:`summary` gives the held-out RMS and the RMS the noise model predicts; a held-out
+RMS more than :data:`WARN_RATIO` times the predicted one is a warning (the model, the noise or a
+sample is wrong).
+
+Units in the result: the arm's position errors in mm and rotation errors in deg; centres in mm;
+the yaw's drive directions in deg; forces in N.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import CalibError
+
+LOO_MAX_SAMPLES = 30
+"""Leave-one-window-out up to this many samples; k-fold above."""
+K_FOLDS = 10
+WARN_RATIO = 2.0
+"""Held-out RMS above this multiple of the predicted RMS is a warning."""
+
+
+def chi2_per_dof(result: Any) -> float | None:
+    """The fit's chi2/dof, read where result.json's fit-quality entry reads it."""
+    from casadi_calib.provenance import fit_quality
+
+    value = fit_quality(result)["chi2_per_dof"]
+    return None if value is None else float(value)
+
+
+def folds(n: int) -> tuple[str, list[np.ndarray]]:
+    """The method's name and the held-out indices of each fold."""
+    if n <= LOO_MAX_SAMPLES:
+        return "leave-one-window-out", [np.array([i]) for i in range(n)]
+    return f"{K_FOLDS}-fold", [np.arange(k, n, K_FOLDS) for k in range(K_FOLDS)]
+
+
+def cross_validate(
+    n: int,
+    fit: Callable[[np.ndarray], Any],
+    predict: Callable[[Any, np.ndarray], tuple[np.ndarray, np.ndarray]],
+) -> tuple[str, np.ndarray, np.ndarray, int]:
+    """Fit on each fold's held-in samples, predict its held-out ones: the method, the errors
+    (n, m) and their predicted covariances (n, m, m), NaN where the fold was skipped, and the
+    number of skipped folds. ``predict(fitted, held_out) -> (errors, covariances)``."""
+    method, groups = folds(n)
+    errors: np.ndarray | None = None
+    covs: np.ndarray | None = None
+    skipped = 0
+    for out in groups:
+        held_in = np.setdiff1d(np.arange(n), out)
+        try:
+            fitted = fit(held_in)
+            e, c = predict(fitted, out)
+        except CalibError:
+            skipped += 1
+            continue
+        if errors is None or covs is None:
+            errors = np.full((n, e.shape[1]), np.nan)
+            covs = np.full((n, e.shape[1], e.shape[1]), np.nan)
+        errors[out], covs[out] = e, c
+    if errors is None or covs is None:
+        return method, np.zeros((n, 0)), np.zeros((n, 0, 0)), skipped
+    return method, errors, covs, skipped
+
+
+def _rms(values: np.ndarray) -> float | None:
+    v = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(v**2))) if v.size else None
+
+
+def summary(
+    method: str,
+    errors: np.ndarray,
+    covs: np.ndarray,
+    skipped: int,
+    groups: dict[str, tuple[Sequence[int], float, str]],
+    components: Sequence[str],
+    variance_factor: float | None = None,
+) -> dict[str, Any]:
+    """result.json's ``validation``: per group (name -> (component indices, scale, unit)) the
+    held-out RMS of the error's norm, the RMS the noise model predicts and their ratio; each
+    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`. With
+    ``variance_factor`` (the full fit's chi2/dof) also the prediction of the noise model scaled
+    to the fit's residuals."""
+    out: dict[str, Any] = {"method": method, "samples": len(errors),
+                           "skipped_folds": skipped, "warnings": []}
+    if errors.shape[1] == 0:
+        out["method"] = "none"
+        out["reason"] = "no fold of held-in samples could be solved"
+        return out
+    per_sample: list[dict[str, Any]] = [{"sample": i} for i in range(len(errors))]
+    for name, (idx, scale, unit) in groups.items():
+        ix = list(idx)
+        norm = scale * np.linalg.norm(errors[:, ix], axis=1)
+        var = scale**2 * np.trace(covs[:, ix][:, :, ix], axis1=1, axis2=2)
+        rms = _rms(norm)
+        predicted = _rms(np.sqrt(var))
+        out[f"{name}_rms_{unit}"] = rms
+        out[f"{name}_predicted_rms_{unit}"] = predicted
+        ratio = None if rms is None or not predicted else rms / predicted
+        out[f"{name}_ratio"] = ratio
+        if variance_factor is not None and predicted is not None and variance_factor > 0:
+            # the noise model rescaled by the fit's chi2/dof: what the residuals say the noise is
+            out[f"{name}_predicted_rms_{unit}_fitted_noise"] = predicted * np.sqrt(variance_factor)
+        if ratio is not None and ratio > WARN_RATIO:
+            out["warnings"].append(
+                f"held-out {name} error {rms:.3g} {unit} RMS is {ratio:.1f} times what the noise "
+                f"model predicts ({predicted:.3g} {unit}): the model, the noise sigmas or some "
+                "samples are wrong"
+            )
+        for i, s in enumerate(per_sample):
+            s[f"{name}_{unit}"] = float(norm[i]) if np.isfinite(norm[i]) else None
+    scale_unit = {k: (scale, unit) for idx, scale, unit in groups.values() for k in idx}
+    for i, s in enumerate(per_sample):
+        s["error"] = {c: (float(scale_unit[k][0] * errors[i, k])
+                          if np.isfinite(errors[i, k]) else None)
+                      for k, c in enumerate(components)}
+    out["units"] = {c: scale_unit[k][1] for k, c in enumerate(components)}
+    out["per_sample"] = per_sample
+    return out
+
+
+ARM_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
+MM, DEG = 1e3, float(np.degrees(1.0))
+
+
+def arm_groups() -> dict[str, Any]:
+    return {"position": ((0, 1, 2), MM, "mm"), "rotation": ((3, 4, 5), DEG, "deg")}
+
+
+def arm_errors(cal: Any, calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray,
+               sigma: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Measured minus predicted tool poses ``log(T_pred^-1 T_wt)`` (N, 6; m, rad) and their
+    covariances under the noise model and ``cal``'s uncertainty (N, 6, 6)."""
+    dq = cal.joint_offsets if cal.joint_offsets is not None else 0.0
+    T_ae = calibrator.fk_poses(q + dq)
+    X = T_ae @ cal.T_et
+    T_pred = T_wb @ cal.T_ba @ X
+    e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M)).ravel()
+                  for P, M in zip(T_pred, T_wt, strict=True)])
+    r = cal.result
+    labels = list(r.labels)
+    P = np.zeros((12, 12))
+    index = [labels.index(f"{b}.{c}") if f"{b}.{c}" in labels else -1
+             for b in ("T_ba", "T_et") for c in ARM_COMPONENTS]
+    for a, ia in enumerate(index):
+        for b, ib in enumerate(index):
+            if ia >= 0 and ib >= 0:
+                P[a, b] = r.covariance[ia, ib]
+    P[~np.isfinite(P)] = 0.0
+    S = np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
+    covs = np.empty((len(e), 6, 6))
+    for i, Xi in enumerate(X):
+        J = np.hstack([np.asarray(lie.se3_adjoint(lie.se3_inverse(Xi))), np.eye(6)])
+        covs[i] = S + J @ P @ J.T
+    return e, covs
+
+
+def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray | None,
+                 cal: Any, sigma: tuple[float, float],
+                 extra: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
+                 ) -> dict[str, Any]:
+    """result.json's ``validation`` of an arm calibration (module docstring); ``extra``: the
+    samples (q, T_wt, T_wb) of a separate recording, predicted by ``cal``."""
+    n = len(q)
+    base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
+
+    def fit(held_in: np.ndarray) -> Any:
+        return calibrator.solve(q[held_in], T_wt[held_in], T_wb=base[held_in])
+
+    def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return arm_errors(fitted, calibrator, q[out], T_wt[out], base[out], sigma)
+
+    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS,
+                  chi2_per_dof(cal.result))
+    if extra is not None:
+        q2, T2, B2 = extra
+        B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
+        e2, c2 = arm_errors(cal, calibrator, q2, T2, B2, sigma)
+        doc["separate_recording"] = summary("separate recording", e2, c2, 0, arm_groups(),
+                                            ARM_COMPONENTS)
+    return doc
+
+
+def generic_groups(components: Sequence[str], scale: float, unit: str, name: str,
+                   ) -> dict[str, Any]:
+    return {name: (tuple(range(len(components))), scale, unit)}
+
+
+def leverage_covariance(sigma2: np.ndarray, n_params: int, n_in: int) -> np.ndarray:
+    """The least-squares average ``S (1 + n_p / n_in)`` (module docstring); ``sigma2`` (k, m)."""
+    factor = 1.0 + n_params / max(n_in, 1)
+    return np.array([np.diag(s * factor) for s in sigma2])
+
+
+def validate_samples(
+    n: int,
+    fit: Callable[[np.ndarray], Any],
+    residual: Callable[[Any, np.ndarray], np.ndarray],
+    sigma2: Callable[[np.ndarray], np.ndarray],
+    n_params: int,
+    components: Sequence[str],
+    name: str,
+    scale: float,
+    unit: str,
+    vf: float | None = None,
+) -> dict[str, Any]:
+    """Cross-validation of a kind whose held-out error is ``residual(fitted, out)`` (k, m) with
+    measurement variances ``sigma2(out)`` (k, m); errors reported times ``scale`` in ``unit``."""
+
+    def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return residual(fitted, out), leverage_covariance(sigma2(out), n_params, n - len(out))
+
+    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    return summary(method, errors, covs, skipped, generic_groups(components, scale, unit, name),
+                   components, vf)
