@@ -134,5 +134,6 @@ def describe(solved: Any) -> dict[str, Any]:
         "time_offsets": solved.time_offsets,
         "cross_covariance": {n: cross_covariances(r) for n, r in solved.results.items()},
         "fit_quality": {n: fit_quality(r) for n, r in solved.results.items()},
-        "validation": solved.validation,
+        "validation": (next(iter(solved.validation.values())) if len(solved.validation) == 1
+                       else solved.validation),
     }

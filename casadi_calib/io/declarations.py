@@ -158,6 +158,8 @@ class Bags:
 
     def read(self, table: Table, name: str, default: Any) -> Any:
         if not table.has(name):
+            if default is None:  # an optional recording (e.g. a separate validation one)
+                return ()
             raise table.fail(name, "missing: the recording's bag files (relative to this file)")
         names = table.strings(name)
         if not names:

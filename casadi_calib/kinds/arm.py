@@ -139,11 +139,25 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
     return "\n".join(lines) + "\n"
 
 
+def _base_poses(samples: ArmSamples, uses: Uses) -> np.ndarray | None:
+    """``T_wb`` of the samples: the base's Vicon poses, through the used base's zero pose."""
+    T_wb = samples.T_wb
+    if T_wb is not None and "base" in uses:
+        base = exports_of(uses["base"])
+        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+        raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
+        T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
+    return T_wb
+
+
 class ArmKind(Kind):
     name = "arm"
     summary = "arm mount `T_ba` and tool `T_et` (sec. 4, eqs. 1, 4, 5)"
     bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),)
+                missing="the recording's bag files (relative to this file)"),
+            Key("validation_bags", Bags(), None,
+                "a separate recording (same topics) predicted by the calibration, not fitted",
+                doc_default="none"))
     keys = {
         "data": (
             common.topic("tool_topic", POSE_TYPES, True, "the tool's Vicon pose"),
@@ -202,7 +216,7 @@ class ArmKind(Kind):
         assert spec.urdf is not None
         return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
-    def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
+    def _samples(self, spec: ProblemSpec, model: Any, key: str = "bags") -> ArmSamples:
         from casadi_calib.robot import coordinate_names
 
         names = list(spec.robot["joints"]) or coordinate_names(model)
@@ -212,7 +226,7 @@ class ArmKind(Kind):
         }
         if "base_topic" in spec.topics:
             requests["base"] = PoseTopic(spec.topics["base_topic"])
-        s = common.read(spec, "bags", requests)
+        s = common.read(spec, key, requests)
         return arm_samples(
             s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
             time_offset_ns=spec.time_offset,
@@ -221,12 +235,7 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
         samples = self._samples(spec, calibrator.model)
-        T_wb = samples.T_wb
-        if T_wb is not None and "base" in uses:
-            base = exports_of(uses["base"])
-            # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-            raw = recorded_to_raw(T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-            T_wb = apply_zero_pose(raw, common.zero_pose_from(base["zero_pose"]))
+        T_wb = _base_poses(samples, uses)
         cal = calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb)
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         common.record_time_offset(solved, "arm", samples)
@@ -241,7 +250,13 @@ class ArmKind(Kind):
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         self._frame_writers(spec, solved, cal)
         sigma = (spec.noise["sigma_position"], spec.noise["sigma_rotation"])
-        solved.validation = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma)
+        extra = None
+        if spec.bags.get("validation_bags"):
+            other = self._samples(spec, calibrator.model, "validation_bags")
+            extra = (other.q_a, other.T_wt, _base_poses(other, uses))
+            solved.samples["validation"] = common.samples_info(other)
+        solved.validation = {"arm": validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal,
+                                                   sigma, extra)}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:

@@ -4,6 +4,7 @@ Vicon zero pose (sec. 2)."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise
 from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs import write_calibration_yaml
+from casadi_calib.validation import chi2_per_dof, validate_samples
 
 ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
                     "the rotation recording's bag files (the base turned in place)",
@@ -47,6 +49,35 @@ def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
     )
 
 
+def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre) -> dict[str, Any]:
+    """Held-out centre residuals (mm): ``C_wv r_v_bv + r_w_vw - r_w_bw`` of each left-out
+    heading with the centre fitted to the others, against the sample's noise (eq. 2's
+    covariance ``sigma_p^2 I + sigma_r^2 C [r]x [r]x^T C^T``)."""
+    sp, sr = spec.noise["sigma_position"], spec.noise["sigma_rotation"]
+    m = len(centre.r_w_bw)
+
+    def fit(held_in: np.ndarray) -> BaseCentre:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return calibrate(T_wv[held_in], planar=spec.options["planar"],
+                             height=spec.options["height"], sigma_position=sp,
+                             sigma_rotation=sr, loss=common.loss(spec))
+
+    def residual(c: BaseCentre, out: np.ndarray) -> np.ndarray:
+        T = T_wv[out]
+        return np.asarray((T[:, :3, :3] @ c.r_v_bv + T[:, :3, 3])[:, :m] - c.r_w_bw)
+
+    def sigma2(out: np.ndarray) -> np.ndarray:
+        C = T_wv[out, :3, :3]
+        lever = lie.so3_hat(centre.r_v_bv)
+        cov = sp**2 * np.eye(3) + sr**2 * C @ lever @ lever.T @ C.transpose(0, 2, 1)
+        return np.asarray(np.diagonal(cov, axis1=1, axis2=2)[:, :m])
+
+    return validate_samples(len(T_wv), fit, residual, sigma2, len(centre.result.labels),
+                            ("x", "y", "z")[:m], "position", 1e3, "mm",
+                            chi2_per_dof(centre.result))
+
+
 def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
     """The centre from the problem's still headings, into ``solved``."""
     centre = calibrate(
@@ -59,6 +90,7 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
     )
     solved.samples["rotation"] = common.samples_info(samples)
     solved.results["centre"] = centre.result
+    solved.validation["centre"] = held_out_centre(spec, samples.T_wv, centre)
     solved.estimates["r_v_bv"] = common.vector(
         centre.r_v_bv, np.sqrt(np.diag(centre.covariance)), "m", ("x", "y", "z")
     )

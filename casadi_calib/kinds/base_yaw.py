@@ -17,6 +17,7 @@ from casadi_calib.io.declarations import ANGLE, Bags, Key, Number, ProblemSpec, 
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
+from casadi_calib.validation import chi2_per_dof, cross_validate, summary
 
 DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")
@@ -41,6 +42,33 @@ def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     )
 
 
+def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw) -> dict[str, Any]:
+    """Leave-one-drive-out (deg): each drive's own direction ``theta_k`` (the yaw fitted to it
+    alone) less the yaw fitted to the other drives, against ``std_k^2 + std_in^2``."""
+    options = {"frame": spec.options["frame"],
+               "command_direction": spec.options["command_direction"],
+               "sigma_position": spec.noise["sigma_position"],
+               "sigma_rotation": spec.noise["sigma_rotation"], "loss": common.loss(spec)}
+    if len(drives) < 2:
+        return {"method": "none", "reason": "one drive: nothing to hold out", "warnings": []}
+
+    def fit(held_in: np.ndarray) -> BaseYaw:
+        return calibrate_base_yaw([drives[i] for i in held_in], **options)
+
+    def predict(fitted: BaseYaw, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        own = [calibrate_base_yaw([drives[i]], **options) for i in out]
+        e = np.array([[float(np.angle(np.exp(1j * (o.theta_vb - fitted.theta_vb))))]
+                      for o in own])
+        return e, np.array([[[o.std**2 + fitted.std**2]] for o in own])
+
+    method, errors, covs, skipped = cross_validate(len(drives), fit, predict)
+    if method.startswith("leave-one"):
+        method = "leave-one-drive-out"
+    return summary(method, errors, covs, skipped,
+                   {"direction": ((0,), float(np.degrees(1.0)), "deg")}, ("theta_vb",),
+                   chi2_per_dof(yaw.result))
+
+
 def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
     yaw = calibrate_base_yaw(
@@ -53,6 +81,7 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
     )
     solved.samples["drive"] = common.samples_info(samples)
     common.record_time_offset(solved, "drive", samples)
+    solved.validation["yaw"] = held_out_yaw(spec, list(samples.drives), yaw)
     solved.results["yaw"] = yaw.result
     solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
                                     "unit": "rad"}

@@ -3,6 +3,8 @@ its full mounting rotation with an optional bias and scale (several arm configur
 
 from __future__ import annotations
 
+import functools
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -33,6 +35,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_force_yaml
+from casadi_calib.validation import chi2_per_dof, validate_samples
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -45,6 +48,30 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
         "", "[noise]", "sigma_force = 0.1", "", "[outputs]",
     ]
     return "\n".join(lines) + "\n"
+
+
+def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
+             sigma: float, cal: ForceCalibration) -> dict[str, Any]:
+    """Held-out force residuals (N): the weight predicted by the calibration of the other
+    windows, ``dC Cbar f - m g`` (tilt) or ``Cbar dC (f - b) - s m g``, less the measured."""
+    weight = mass * np.asarray(g)
+
+    def residual(c: ForceCalibration, out: np.ndarray) -> np.ndarray:
+        if c.mode == "tilt":
+            return np.asarray((c.delta_C @ C_nom @ f[out].T).T - weight)
+        b = c.result["bias"].value.ravel() if "bias" in c.result.blocks else np.zeros(3)
+        s = float(c.result["scale"].value.ravel()[0]) if "scale" in c.result.blocks else 1.0
+        return np.asarray((C_nom @ c.delta_C @ (f[out] - b).T).T - s * weight)
+
+    def quiet_fit(held_in: np.ndarray) -> Any:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return fit(f[held_in], C_nom)
+
+    s2 = np.full((len(f), 3), sigma**2)
+    return validate_samples(len(f), quiet_fit, residual, lambda out: s2[out],
+                            len(cal.result.labels), ("fx", "fy", "fz"), "force", 1.0, "N",
+                            chi2_per_dof(cal.result))
 
 
 class ForceKind(Kind):
@@ -117,6 +144,12 @@ class ForceKind(Kind):
         solved.estimates["delta_C_quat_xyzw"] = cal.delta_quat_xyzw.tolist()
         solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
+        fit = functools.partial(
+            calibrate_force_tilt, mass=o["mass_kg"], **options) if o["mode"] == "tilt" else \
+            functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
+                              scale=o["scale"], **options)
+        solved.validation = {"force": held_out(samples.f_f, C_nom, fit, o["mass_kg"], g,
+                                                spec.noise["sigma_force"], cal)}
         return solved
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:

@@ -71,6 +71,9 @@ class ZeroPoseKind(Kind):
         """Note sec. 2: ``T_wv^0 = T_vr^-1`` (composed with the zero pose active while
         recording), from a given ``T_vr`` or from the base problem this one uses."""
         solved = Solved(spec)
+        solved.validation["zero_pose"] = {
+            "method": "none", "warnings": [],
+            "reason": "no recording: the zero pose follows from a given T_vr or a used problem"}
         if "base" in uses:
             common.add_zero_pose(solved, common.zero_pose_from(exports_of(uses["base"])
                                                                ["zero_pose"]))
