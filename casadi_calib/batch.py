@@ -32,7 +32,8 @@ from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
-from casadi_calib.provenance import describe
+from casadi_calib.provenance import describe, outcome_details, validation_warnings
+from casadi_calib.report import write_index, write_report
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -52,6 +53,11 @@ class Outcome:
     headline: str = ""
     exports: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    quality: str = ""
+    """``"ok"``/``"suspect"``: the chi2 test of every solve (:mod:`casadi_calib.provenance`)."""
+    chi2: str = ""
+    estimates: list[str] = field(default_factory=list)
+    summary: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -64,6 +70,8 @@ class Outcome:
             "time_s": round(self.time_s, 3),
             "headline": self.headline,
             "warnings": self.warnings,
+            "fit": self.quality or None,
+            "chi2_per_dof": self.chi2 or None,
         }
 
 
@@ -145,7 +153,9 @@ def headline(solved: Solved) -> str:
     return kind_named(solved.spec.kind).headline(solved.estimates)
 
 
-def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:
+def _solve_and_write(
+    spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path, report: bool = True
+) -> Outcome:
     """One problem, in a worker or in-process; errors become a failed :class:`Outcome`."""
     try:
         solved = solve_problem(spec, uses)
@@ -156,6 +166,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
             document = json_safe(result_document(solved, names))
             text = json.dumps(document, indent=1, allow_nan=False)
             atomic_write(tmp / "result.json", text + "\n")
+            if report:
+                write_report(tmp, solved, document)
 
         write_folder(folder, fill)
     except CalibError as err:
@@ -168,7 +180,7 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
         spec.path, spec.name, spec.kind, "ok", "", folder, solved.time_s, headline(solved),
-        solved.exports, solved.warnings,
+        solved.exports, solved.warnings + validation_warnings(solved), *outcome_details(solved),
     )
 
 
@@ -209,6 +221,7 @@ def run_batch(
     *,
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
+    report: bool = True,
 ) -> list[Outcome]:
     """Validate, order and solve every problem; one :class:`Outcome` per problem file given or
     used, in the order they finished validation (failures first) and solving."""
@@ -244,12 +257,12 @@ def run_batch(
                 started += 1
                 say(f"[{started}/{total}] solving {spec.name} ({spec.kind}, {spec.path.name})")
                 if pool is None:
-                    outcome = _solve_and_write(spec, uses, out)
+                    outcome = _solve_and_write(spec, uses, out, report)
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     say(_status_line(outcome))
                 else:
-                    running[pool.submit(_solve_and_write, spec, uses, out)] = spec
+                    running[pool.submit(_solve_and_write, spec, uses, out, report)] = spec
             if running:
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for future in finished:
@@ -267,6 +280,8 @@ def run_batch(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
+    if report and any(o.status == "ok" for o in outcomes):
+        write_index(out, outcomes)
     return outcomes
 
 
@@ -278,13 +293,19 @@ def _status_line(outcome: Outcome) -> str:
 
 def summary_table(outcomes: Sequence[Outcome]) -> str:
     """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
-    rows = [("problem", "kind", "status", "time", "result")]
+    rows = [("problem", "kind", "status", "fit", "chi2/dof", "time", "result")]
     for o in outcomes:
-        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if o.status == "ok" else "-",
-                     o.headline if o.status == "ok" else "(error on stderr)"))
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
-             for r in rows]
+        ok = o.status == "ok"
+        rows.append((o.name, o.kind, o.status, o.quality if ok else "-", o.chi2 if ok else "-",
+                     f"{o.time_s:.1f} s" if ok else "-",
+                     o.headline if ok else "(error on stderr)"))
+    widths = [max(len(r[k]) for r in rows) for k in range(6)]
+    lines = []
+    for k, r in enumerate(rows):
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r[:6], widths, strict=True)) + "  "
+                     + r[6])
+        if k and outcomes[k - 1].status == "ok":
+            lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:
             lines.append(f"warning: {o.name}: {_one_line(w)}")

@@ -1,6 +1,6 @@
 """The ``casadi-calib`` command.
 
-    casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
+    casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
     casadi-calib demo
@@ -63,6 +63,13 @@ def _parser() -> argparse.ArgumentParser:
         "--jobs", type=_jobs, default=1, metavar="N", help="problems solved in parallel (default 1)"
     )
     solve.add_argument(
+        "--no-report", action="store_true",
+        help="skip report.html per problem and the batch's index.html",
+    )
+    solve.add_argument(
+        "--verbose", action="store_true", help="also print each result's summary",
+    )
+    solve.add_argument(
         "--json",
         action="store_true",
         help="print the outcome of every problem as JSON instead of a table",
@@ -105,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
 def _solve(args: argparse.Namespace) -> int:
     from casadi_calib.batch import print_progress, run_batch, summary_table
 
-    outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
+    outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
+                         report=not args.no_report)
     ok = all(o.status == "ok" for o in outcomes)
     for o in outcomes:
         if o.status != "ok":
@@ -114,6 +122,10 @@ def _solve(args: argparse.Namespace) -> int:
         print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:
         print(summary_table(outcomes))
+        if args.verbose:
+            for o in outcomes:
+                if o.summary:
+                    print(f"\n== {o.name} ({o.kind})\n{o.summary}")
     return 0 if ok else 1
 
 

@@ -137,3 +137,49 @@ def describe(solved: Any) -> dict[str, Any]:
         "validation": (next(iter(solved.validation.values())) if len(solved.validation) == 1
                        else solved.validation),
     }
+
+
+def validation_warnings(solved: Any) -> list[str]:
+    """The held-out validation's warnings, by solve (the summary table prints them)."""
+    out = []
+    for solve, v in solved.validation.items():
+        out += [f"{solve}: {w}" for w in v.get("warnings", [])]
+        out += [f"{solve} (separate recording): {w}"
+                for w in (v.get("separate_recording") or {}).get("warnings", [])]
+    return out
+
+
+def _block_line(solve: str, b: Any) -> str:
+    std = dict(zip(b.components, b.std, strict=True))
+
+    def join(values: Any, scale: float, digits: int) -> str:
+        # a component absent from the block (not estimated) has no sigma: "-"
+        return ", ".join(f"{scale * float(v):+.{digits}f}" if not np.isnan(v) else "-"
+                         for v in values)
+
+    if b.kind in ("se3", "so3"):
+        parts = []
+        if b.kind == "se3":
+            s = [std.get(c, np.nan) for c in ("x", "y", "z")]
+            parts.append(f"xyz [{join(b.xyz, 1e3, 3)}] ± [{join(s, 1e3, 3)}] mm")
+        s = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
+        deg = float(np.degrees(1.0))
+        parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(s, deg, 4)}] deg")
+        return f"{solve}.{b.name}: " + "; ".join(parts)
+    items = []
+    for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):
+        scale = 1e3 if unit == "mm" else float(np.degrees(1.0)) if unit == "deg" else 1.0
+        items.append(f"{c} {scale * v:+.4f} ± {s:.4f} {unit}")
+    return f"{solve}.{b.name}: " + ", ".join(items)
+
+
+def outcome_details(solved: Any) -> tuple[str, str, list[str], str]:
+    """For the summary table: the fit status, chi2/dof per solve, one line per estimated block
+    (value and 1-sigma, rotations in deg) and the engine's summaries (``--verbose``)."""
+    qualities = {n: fit_quality(r) for n, r in solved.results.items()}
+    status = "suspect" if any(q["status"] == "suspect" for q in qualities.values()) else "ok"
+    chi2 = ", ".join(f"{q['chi2_per_dof']:.3g}" if q["chi2_per_dof"] is not None else "-"
+                     for q in qualities.values())
+    lines = [_block_line(n, b) for n, r in solved.results.items() for b in r.blocks.values()]
+    summary = "\n".join(f"[{n}] {r.summary()}" for n, r in solved.results.items())
+    return (status if qualities else "", chi2, lines, summary)

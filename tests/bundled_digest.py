@@ -17,12 +17,15 @@ from typing import Any
 
 DIGEST = Path(__file__).resolve().parent / "data" / "bundled_outputs.json"
 RESULT_KEYS = ("kind", "samples", "estimates", "outputs", "warnings")
+UNDIGESTED = ("report.html", "index.html")
+"""Pages that carry the time they were made (casadi_calib.report): checked by parsing them."""
 
 
 def digest(results: Path) -> dict[str, str]:
     """sha256 per output file (``<problem>/<file>``) and per result.json's numbers."""
     out: dict[str, str] = {}
-    for path in sorted(p for p in results.rglob("*") if p.is_file()):
+    for path in sorted(p for p in results.rglob("*") if p.is_file()
+                       and p.name not in UNDIGESTED):
         name = path.relative_to(results).as_posix()
         if path.name == "result.json":
             doc: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))

@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
@@ -74,13 +75,14 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         "base_yaw": {"calibration.yaml"},
         "base_centre": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
         "base": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
-        "arm": {"calibration.yaml", "urdf_origins.xml"},
+        "arm": {"calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
+                "static_transforms.launch", "static_transforms.launch.py"},
         "force": {"force.yaml"},
         "zero_pose": {"zero_pose.yaml", "zero_pose.launch"},
     }
     for name, files in expected_files.items():
         present = {p.name for p in (out / name).iterdir()}
-        assert present == files | {"result.json"}, name
+        assert present == files | {"result.json", "report.html"}, name
         doc = json.loads((out / name / "result.json").read_text())
         assert set(doc["outputs"]) == files
         assert all(len(i["sha256"]) == 64 for i in doc["inputs"])
@@ -88,6 +90,66 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         for solve in doc["solves"].values():
             assert solve["status"] == "Solve_Succeeded"
             assert solve["identifiability"]["determined"] is True
+
+
+class _Page(HTMLParser):
+    """Counts a report's inline figures and collects what it would fetch from elsewhere."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.figures = 0
+        self.titles: list[str] = []
+        self.external: list[str] = []
+        self._in_title = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.figures += tag == "svg"
+        self._in_title = tag == "title"
+        for key, value in attrs:
+            if key in ("src", "href") and value and not value.endswith("report.html"):
+                self.external.append(value)
+
+    def handle_data(self, data: str) -> None:
+        if self._in_title:
+            self.titles.append(data)
+            self._in_title = False
+
+
+def test_every_report_is_self_contained_with_its_figures(
+    solved: tuple[Path, dict[str, Any]]
+) -> None:
+    """Issue 14: report.html per problem, inline SVG only (no src/href to anywhere), with its
+    residual and held-out figures; index.html links the reports."""
+    out, report = solved
+    for p in report["problems"]:
+        page = _Page()
+        page.feed((out / p["name"] / "report.html").read_text(encoding="utf-8"))
+        assert not page.external, (p["name"], page.external)
+        doc = json.loads((out / p["name"] / "result.json").read_text())
+        if doc["solves"]:
+            residual = [t for t in page.titles if "|residual|" in t]
+            held_out = [t for t in page.titles if "held-out" in t]
+            assert residual and held_out, (p["name"], page.titles)
+            assert page.figures >= len(residual) + len(held_out) + 1
+        else:
+            assert doc["validation"]["method"] == "none"
+    index = _Page()
+    index.feed((out / "index.html").read_text(encoding="utf-8"))
+    assert not index.external and "report" in (out / "index.html").read_text()
+
+
+def test_bundled_arm_held_out_error_against_the_noise_model(
+    solved: tuple[Path, dict[str, Any]]
+) -> None:
+    """The held-out position error of the bundled arm problem, against the noise model's
+    prediction: with the sigmas of the problem file (one Vicon message each, while a sample
+    averages a window of them) it is far below; rescaled by the fit's chi2/dof, within 2x."""
+    out, _ = solved
+    v = json.loads((out / "arm" / "result.json").read_text())["validation"]
+    assert v["method"] == "leave-one-window-out" and len(v["per_sample"]) == 8
+    rms = v["position_rms_mm"]
+    assert 0.5 < rms / v["position_predicted_rms_mm_fitted_noise"] < 2.0
+    assert rms < 2.0 * v["position_predicted_rms_mm"]
 
 
 def test_zero_pose_problem_inverts_the_given_pose(solved: tuple[Path, dict[str, Any]]) -> None:

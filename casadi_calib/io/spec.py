@@ -140,7 +140,8 @@ def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
         return {}, {}, 0, {}
     data = root.table("data")
-    bags = {key.name: key.read(data) for key in kind.bags}
+    read = {key.name: key.read(data) for key in kind.bags}
+    bags = {name: paths for name, paths in read.items() if paths}  # an optional one not given
     values = {key.name: key.read(data) for key in kind.table_keys("data")}
     topics = {}
     offset: Offset = 0

@@ -1,0 +1,351 @@
+"""``results/<problem>/report.html``: one self-contained page per solved problem, and
+``results/index.html`` linking a batch's reports with their status.
+
+Built from the :class:`~casadi_calib.kinds.kind.Solved` and its ``result.json`` document, never
+from the recordings: the estimates with 1-sigma and what determined them, residuals per sample
+before and after against the noise model, histograms of the whitened residuals per axis against
+N(0, 1), the held-out errors against their prediction, the parameters' correlation matrix,
+identifiability and every warning, the chi2 test and, for a simulated recording (a
+``<problem>.truth.json`` beside the problem file), the error against the truth. Figures are
+inline SVG (:mod:`casadi_calib.svg`); the page references nothing outside itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from html import escape
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie, svg
+from casadi_calib.outputs import atomic_write
+from casadi_calib.provenance import correlation, fit_quality
+
+STYLE = """
+body{font-family:sans-serif;max-width:1180px;margin:1em auto;padding:0 1em;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;
+text-align:right;font-size:.9em}th{background:#f4f4f4}td.l,th.l{text-align:left}
+.ok{color:#1a7f37;font-weight:bold}.suspect,.failed,.warn{color:#b42318;font-weight:bold}
+figure{display:inline-block;margin:.4em}.note{color:#555;font-size:.9em}
+"""
+
+
+def _unit(component: str) -> tuple[float, str]:
+    """Display scale and unit of a residual component (SI inside)."""
+    if component in ("rx", "ry", "rz", "roll", "pitch", "yaw", "theta_vb"):
+        return float(np.degrees(1.0)), "deg"
+    if component in ("fx", "fy", "fz"):
+        return 1.0, "N"
+    return 1e3, "mm"
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    f = float(v)
+    if not math.isfinite(f):
+        return "inf" if f > 0 else ("-inf" if f < 0 else "nan")
+    return f"{f:.{digits}g}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], left: int = 1) -> str:
+    th = "".join(f'<th class="{"l" if k < left else ""}">{escape(str(h))}</th>'
+                 for k, h in enumerate(header))
+    body = "".join(
+        "<tr>" + "".join(f'<td class="{"l" if k < left else ""}">{c}</td>'
+                         for k, c in enumerate(r)) + "</tr>"
+        for r in rows
+    )
+    return f"<table><tr>{th}</tr>{body}</table>"
+
+
+def _figure(svg_text: str, caption: str) -> str:
+    return f"<figure>{svg_text}<figcaption class=\"note\">{escape(caption)}</figcaption></figure>"
+
+
+def _determined_by(solved: Any, block: Any, term_counts: Mapping[str, int]) -> str:
+    spec = solved.spec
+    parts = [f"{n} samples ({t})" for t, n in term_counts.items()]
+    p = spec.parameters.get(block.name) if hasattr(spec, "parameters") else None
+    if p is not None and p.prior_sigma:
+        parts.append("prior on " + ", ".join(sorted(p.prior_sigma)))
+    constraints = [c.target for c in getattr(spec, "constraints", ()) if
+                   c.target.startswith(f"{block.name}.")]
+    if constraints:
+        parts.append("constraint " + ", ".join(constraints))
+    if block.fixed:
+        parts.append("fixed " + ", ".join(block.fixed))
+    return escape("; ".join(parts))
+
+
+def _estimates(solved: Any) -> str:
+    rows = []
+    for solve, result in solved.results.items():
+        counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
+        for block in result.blocks.values():
+            std = dict(zip(block.components, block.std, strict=True))
+            if block.kind == "se3":
+                values = [*(block.xyz), *(block.rpy)]
+                names = ["x", "y", "z", "roll", "pitch", "yaw"]
+                stds = [std.get(c, np.nan) for c in ("x", "y", "z", "rx", "ry", "rz")]
+                units = [(1e3, "mm")] * 3 + [(float(np.degrees(1.0)), "deg")] * 3
+            elif block.kind == "so3":
+                values, names = list(block.rpy), ["roll", "pitch", "yaw"]
+                stds = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
+                units = [(float(np.degrees(1.0)), "deg")] * 3
+            else:
+                values = list(np.asarray(block.value, float).ravel())
+                names = list(block.components)
+                stds = list(block.std)
+                units = [(1e3, "mm") if u == "m" else (float(np.degrees(1.0)), "deg")
+                         if u == "rad" else (1.0, u or "1") for u in block.units]
+            text = ", ".join(f"{n} {_num(v * s, 6)} ± {_num(sd * s, 3)} {u}"
+                             for n, v, sd, (s, u) in zip(names, values, stds, units, strict=True))
+            rows.append([escape(solve), escape(block.name), text,
+                         _determined_by(solved, block, counts)])
+    return _table(["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
+                   "determined by"], rows, left=4)
+
+
+def _sigmas(r: Any) -> np.ndarray:
+    """Per sample and component the noise model's sigma, from raw / whitened residuals."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        after = np.abs(r.raw_after / r.whitened_after)
+        before = np.abs(r.raw_before / r.whitened_before)
+    s = np.where(np.isfinite(after), after, before)
+    return np.asarray(s)
+
+
+def _residual_figures(solved: Any) -> list[str]:
+    figures = []
+    for solve, result in solved.results.items():
+        for term, r in result.residuals.items():
+            groups: dict[str, list[int]] = {}
+            for k, c in enumerate(r.components):
+                groups.setdefault(_unit(c)[1], []).append(k)
+            sig = _sigmas(r)
+            x = np.arange(len(r.raw_after), dtype=float)
+            for unit, idx in groups.items():
+                scale = _unit(r.components[idx[0]])[0]
+                before = scale * np.linalg.norm(r.raw_before[:, idx], axis=1)
+                after = scale * np.linalg.norm(r.raw_after[:, idx], axis=1)
+                band = scale * np.sqrt(np.nansum(sig[:, idx] ** 2, axis=1))
+                names = "".join(r.components[k] for k in idx) if len(idx) > 1 else r.components[
+                    idx[0]]
+                figures.append(_figure(svg.scatter(
+                    [("before", x, before), ("after", x, after)],
+                    f"{solve}/{term}: |residual| ({names}) per sample", "sample",
+                    unit, band=(x, np.zeros_like(band), band, "noise model RMS")),
+                    f"Residual norm per sample before and after the solve; the band is the "
+                    f"noise model's RMS of the norm ({unit})."))
+    return figures
+
+
+def _histograms(solved: Any) -> list[str]:
+    figures = []
+
+    def normal(x: np.ndarray) -> np.ndarray:
+        return np.asarray(np.exp(-0.5 * x**2) / np.sqrt(2 * np.pi))
+
+    for solve, result in solved.results.items():
+        for term, r in result.residuals.items():
+            w = r.whitened_after[r.mask]
+            for k, c in enumerate(r.components):
+                figures.append(_figure(svg.histogram(
+                    w[:, k], f"{solve}/{term}: whitened residual {c}", "residual / sigma",
+                    normal, "N(0, 1)"), f"{c}: whitened residuals after the solve."))
+    return figures
+
+
+def _validation(solved: Any) -> tuple[str, list[str]]:
+    rows, figures = [], []
+    for solve, v in solved.validation.items():
+        if v.get("method") in (None, "none"):
+            rows.append([escape(solve), escape(str(v.get("method", "none"))), "-", "-", "-",
+                         escape(v.get("reason", ""))])
+            continue
+        for doc, label in ((v, v["method"]), (v.get("separate_recording"), "separate recording")):
+            if not doc or "per_sample" not in doc:
+                continue
+            keys = [k[: -len("_predicted_rms_" + k.split("_")[-1])]
+                    for k in doc if "_predicted_rms_" in k and not k.endswith("fitted_noise")]
+            for name in keys:
+                unit = next(k.split("_rms_")[1] for k in doc if k.startswith(f"{name}_rms_"))
+                rms = doc.get(f"{name}_rms_{unit}")
+                pred = doc.get(f"{name}_predicted_rms_{unit}")
+                fitted = doc.get(f"{name}_predicted_rms_{unit}_fitted_noise")
+                ratio = doc.get(f"{name}_ratio")
+                warn = ratio is not None and ratio > 2.0
+                rows.append([escape(solve), escape(label), f"{escape(name)} ({unit})",
+                             _num(rms), _num(pred), f'{_num(ratio, 3)}'
+                             + (' <span class="warn">(> 2)</span>' if warn else "")
+                             + f" (fitted noise: {_num(fitted)})"])
+                per = doc["per_sample"]
+                x = np.array([p["sample"] for p in per], float)
+                y = np.array([np.nan if p.get(f"{name}_{unit}") is None
+                              else p[f"{name}_{unit}"] for p in per])
+                figures.append(_figure(svg.scatter(
+                    [("held-out |error|", x, y)], f"{solve}: held-out {name} error ({label})",
+                    "sample (left out)", unit,
+                    hline=(float(pred) if pred is not None else 0.0, "noise model RMS")),
+                    f"Each sample's error when predicted by the calibration of the others "
+                    f"({label}), against the RMS the noise model predicts."))
+    table = _table(["solve", "method", "quantity", "held-out RMS", "predicted RMS",
+                    "ratio"], rows, left=3)
+    return table, figures
+
+
+def _correlations(solved: Any) -> list[str]:
+    out = []
+    for solve, result in solved.results.items():
+        labels, R = correlation(result)
+        if len(labels) > 1:
+            out.append(_figure(svg.heatmap(labels, R, f"{solve}: parameter correlation"),
+                               "Correlation of the estimated components at the solution."))
+    return out
+
+
+def _identifiability(solved: Any, document: Mapping[str, Any]) -> str:
+    rows = []
+    for solve, result in solved.results.items():
+        ident = result.identifiability
+        rel = ", ".join(_num(v, 3) for v in ident.relative_singular_values)
+        null = "; ".join(escape(m) for m in ident.messages()) or "none"
+        rows.append([escape(solve), f"{ident.rank} of {ident.free_directions}", rel, null])
+    warnings = list(solved.warnings)
+    for solve, v in solved.validation.items():
+        warnings += [f"{solve}: {w}" for w in v.get("warnings", [])]
+        sep = v.get("separate_recording") or {}
+        warnings += [f"{solve} (separate recording): {w}" for w in sep.get("warnings", [])]
+    for solve, q in document.get("fit_quality", {}).items():
+        if q.get("status") == "suspect":
+            warnings.append(f"{solve}: chi2/dof = {_num(q['chi2_per_dof'], 3)} fails the test "
+                            f"{q['test']}: the noise model does not describe the residuals")
+    items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
+    return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
+                   rows, left=1) + f"<h3>Warnings</h3><ul>{items}</ul>")
+
+
+def _chi2(solved: Any) -> str:
+    rows = []
+    for solve, result in solved.results.items():
+        q = fit_quality(result)
+        rows.append([escape(solve), _num(q["chi2"]), str(q["dof"]), _num(q["chi2_per_dof"], 3),
+                     f'<span class="{q["status"]}">{q["status"]}</span>', escape(q["test"])])
+    return _table(["solve", "chi2", "dof", "chi2/dof", "status", "test"], rows, left=1)
+
+
+def _pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    e = np.asarray(lie.se3_log(lie.se3_inverse(T_true) @ T_est)).ravel()
+    return 1e3 * float(np.linalg.norm(T_true[:3, 3] - T_est[:3, 3])), float(
+        np.degrees(np.linalg.norm(e[3:])))
+
+
+def _truth(solved: Any) -> str:
+    path = Path(solved.spec.path).with_suffix(".truth.json")
+    if not path.is_file():
+        return '<p class="note">No truth file (a simulated recording has one beside the ' \
+               "problem file).</p>"
+    try:
+        expected = json.loads(path.read_text(encoding="utf-8"))["expected"]
+    except (OSError, ValueError, KeyError):
+        return f'<p class="warn">{escape(path.name)} cannot be read.</p>'
+    rows = []
+    for key, est in solved.estimates.items():
+        if key not in expected:
+            continue
+        truth = expected[key]
+        if isinstance(est, dict) and "matrix" in est:
+            dp, dr = _pose_error(np.asarray(est["matrix"]), np.asarray(truth))
+            rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg", "-"])
+        elif isinstance(est, dict) and "position" in est:
+            T = np.asarray(lie.transform(
+                lie.quat_xyzw_to_rotation(np.asarray(est["orientation_xyzw"])),
+                np.asarray(est["position"])))
+            dp, dr = _pose_error(T, np.asarray(truth))
+            rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg", "-"])
+        elif isinstance(est, dict) and isinstance(est.get("value"), dict):
+            names = list(est["value"])
+            diff = [est["value"][n] - float(t) for n, t in zip(names, truth, strict=False)]
+            sig = [diff[k] / est["std"][n] if est["std"].get(n) else None
+                   for k, n in enumerate(names[: len(diff)])]
+            rows.append([escape(key), ", ".join(f"{n} {_num(1e3 * d, 3)} mm"
+                                                for n, d in zip(names, diff, strict=False)),
+                         ", ".join(_num(s, 3) for s in sig)])
+        elif isinstance(est, dict) and "value" in est:
+            d = float(est["value"]) - float(truth)
+            s = est.get("std")
+            scale = float(np.degrees(1.0)) if est.get("unit") == "rad" else 1.0
+            unit = "deg" if est.get("unit") == "rad" else est.get("unit", "")
+            rows.append([escape(key), f"{_num(scale * d, 3)} {unit}",
+                         _num(d / s, 3) if s else "-"])
+    if not rows:
+        return '<p class="note">The truth file names none of the estimates.</p>'
+    return (f'<p class="note">Against {escape(path.name)} (the simulator\'s truth).</p>'
+            + _table(["estimate", "error (estimate - truth)", "error / sigma"], rows, left=1))
+
+
+def build_report(solved: Any, document: Mapping[str, Any]) -> str:
+    """The page's HTML (module docstring)."""
+    spec = solved.spec
+    quality = document.get("fit_quality", {})
+    status = "suspect" if any(q.get("status") == "suspect" for q in quality.values()) else "ok"
+    validation_table, validation_figures = _validation(solved)
+    versions = ", ".join(f"{k} {v}" for k, v in document.get("versions", {}).items())
+    files = ", ".join(escape(f) for f in document.get("outputs", []))
+    sections = [
+        f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
+        f'<p>Fit: <span class="{status}">{status}</span>. Problem file '
+        f"{escape(document.get('file_relative', str(spec.path)))}; created "
+        f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        f"<p>Output files: {files}.</p>",
+        "<h2>Estimates</h2>", _estimates(solved),
+        "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
+        "<h2>Residuals per sample</h2>", *_residual_figures(solved),
+        "<h2>Residual histograms</h2>",
+        '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with the '
+        "right noise model they follow N(0, 1) (fewer degrees of freedom than samples make "
+        "them a little narrower).</p>", *_histograms(solved),
+        "<h2>Held-out validation</h2>", validation_table, *validation_figures,
+        "<h2>Parameter correlation</h2>", *_correlations(solved),
+        "<h2>Identifiability and warnings</h2>", _identifiability(solved, document),
+        "<h2>Against the truth</h2>", _truth(solved),
+    ]
+    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f"<title>{escape(spec.name)}: casadi_calib report</title><style>{STYLE}</style>"
+            "</head><body>\n" + "\n".join(sections) + "\n</body></html>\n")
+
+
+def write_report(folder: Path, solved: Any, document: Mapping[str, Any]) -> Path:
+    return atomic_write(folder / "report.html", build_report(solved, document))
+
+
+def write_index(out: Path, outcomes: Sequence[Any]) -> Path:
+    """``out/index.html``: one row per problem of the batch with its status and report link."""
+    rows = []
+    for o in outcomes:
+        link = "-"
+        if o.status == "ok" and o.folder is not None and (o.folder / "report.html").is_file():
+            link = f'<a href="{escape(o.folder.name)}/report.html">report</a>'
+        fit = getattr(o, "quality", "") or ""
+        cls = "ok" if o.status == "ok" and fit != "suspect" else (
+            "suspect" if o.status == "ok" else "failed")
+        label = o.status if o.status != "ok" else (fit or "ok")
+        rows.append([escape(o.name), escape(o.kind), f'<span class="{cls}">{escape(label)}</span>',
+                     link, escape(o.headline or o.error or "")])
+    page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f"<title>casadi_calib results</title><style>{STYLE}</style></head><body>"
+            "<h1>casadi_calib results</h1>"
+            + _table(["problem", "kind", "status", "report", "result"], rows, left=5)
+            + "</body></html>\n")
+    path = atomic_write(out / "index.html", page)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)  # the atomic writer's temporary file is private (0600)
+    return path
