@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -133,6 +134,11 @@ def test_every_report_is_self_contained_with_its_figures(
             assert page.figures >= len(residual) + len(held_out) + 1
         else:
             assert doc["validation"]["method"] == "none"
+    for path in [*out.rglob("*.launch"), *out.rglob("*.xml"), *out.rglob("*.urdf")]:
+        root = ET.parse(path).getroot()  # one root: valid XML
+        assert root.tag in ("launch", "calibrated_joints", "robot"), path
+    launch = ET.parse(out / "base" / "zero_pose.launch").getroot()
+    assert launch.find("node") is not None and launch.find("node/param") is not None
     index = _Page()
     index.feed((out / "index.html").read_text(encoding="utf-8"))
     assert not index.external and "report" in (out / "index.html").read_text()

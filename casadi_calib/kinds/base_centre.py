@@ -118,6 +118,8 @@ def finish_base(
         # Without the yaw only the centre is known: written with an identity rotation.
         transforms["r_v_bv"] = lie.transform(np.eye(3), centre.r_v_bv)
     solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, transforms)))
+    for name in transforms:
+        solved.frames[name] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
     if zero is not None:
         common.add_zero_pose(solved, zero)
 

@@ -142,6 +142,7 @@ class BaseYawKind(Kind):
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
+        solved.frames["C_vb"] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
         solved.writers.append(
             ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))
         )

@@ -170,6 +170,9 @@ def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
         "std": dict(zip(SE3_COMPONENTS, std, strict=True)),
     }
     solved.exports["zero_pose"] = zero_pose_data(zero)
+    solved.frames["zero_pose"] = {
+        "meaning": f"vicon_bridge's zero pose T_wv^0 of {subject}/{segment} (note sec. 2)",
+        "vicon_subject": subject, "vicon_segment": segment}
 
 
 def deg(v: float | None) -> str:

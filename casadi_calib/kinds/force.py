@@ -144,6 +144,7 @@ class ForceKind(Kind):
         solved.estimates["delta_C_quat_xyzw"] = cal.delta_quat_xyzw.tolist()
         solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
+        solved.frames["C_bf"] = {"parent": "gravity-aligned base {b}", "child": "sensor {f}"}
         fit = functools.partial(
             calibrate_force_tilt, mass=o["mass_kg"], **options) if o["mode"] == "tilt" else \
             functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
