@@ -152,19 +152,19 @@ def validation_warnings(solved: Any) -> list[str]:
 def _block_line(solve: str, b: Any) -> str:
     std = dict(zip(b.components, b.std, strict=True))
 
-    def join(values: Any, scale: float, digits: int) -> str:
+    def join(values: Any, scale: float, digits: int, sign: str = "+") -> str:
         # a component absent from the block (not estimated) has no sigma: "-"
-        return ", ".join(f"{scale * float(v):+.{digits}f}" if not np.isnan(v) else "-"
+        return ", ".join(f"{scale * float(v):{sign}.{digits}f}" if not np.isnan(v) else "-"
                          for v in values)
 
     if b.kind in ("se3", "so3"):
         parts = []
         if b.kind == "se3":
             s = [std.get(c, np.nan) for c in ("x", "y", "z")]
-            parts.append(f"xyz [{join(b.xyz, 1e3, 3)}] ± [{join(s, 1e3, 3)}] mm")
+            parts.append(f"xyz [{join(b.xyz, 1e3, 3)}] ± [{join(s, 1e3, 3, '')}] mm")
         s = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
         deg = float(np.degrees(1.0))
-        parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(s, deg, 4)}] deg")
+        parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(s, deg, 4, '')}] deg")
         return f"{solve}.{b.name}: " + "; ".join(parts)
     items = []
     for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):

@@ -184,8 +184,8 @@ def _validation(solved: Any) -> tuple[str, list[str]]:
                 warn = ratio is not None and ratio > 2.0
                 rows.append([escape(solve), escape(label), f"{escape(name)} ({unit})",
                              _num(rms), _num(pred), f'{_num(ratio, 3)}'
-                             + (' <span class="warn">(> 2)</span>' if warn else "")
-                             + f" (fitted noise: {_num(fitted)})"])
+                             + (' <span class="warn">(> 2)</span>' if warn else ""),
+                             _num(fitted)])
                 per = doc["per_sample"]
                 x = np.array([p["sample"] for p in per], float)
                 y = np.array([np.nan if p.get(f"{name}_{unit}") is None
@@ -197,7 +197,13 @@ def _validation(solved: Any) -> tuple[str, list[str]]:
                     f"Each sample's error when predicted by the calibration of the others "
                     f"({label}), against the RMS the noise model predicts."))
     table = _table(["solve", "method", "quantity", "held-out RMS", "predicted RMS",
-                    "ratio"], rows, left=3)
+                    "ratio", "predicted, noise rescaled by chi2/dof"], rows, left=3)
+    table += ('<p class="note">Each sample (static window; for the yaw, each drive) is left '
+              "out in turn (10 interleaved folds above 30 samples), the calibration is solved "
+              "again on the others and predicts it. The prediction's RMS is that of the noise "
+              "model plus the held-in estimate's uncertainty; a ratio above 2 is a warning. "
+              "When chi2/dof is far below 1 the noise sigmas are pessimistic (e.g. per-message "
+              "sigmas for window means) and the last column is the fairer comparison.</p>")
     return table, figures
 
 
@@ -262,8 +268,13 @@ def _truth(solved: Any) -> str:
             continue
         truth = expected[key]
         if isinstance(est, dict) and "matrix" in est:
-            dp, dr = _pose_error(np.asarray(est["matrix"]), np.asarray(truth))
-            rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg", "-"])
+            T_est, T_true = np.asarray(est["matrix"]), np.asarray(truth)
+            dp, dr = _pose_error(T_est, T_true)
+            xi = np.asarray(lie.se3_log(lie.se3_inverse(T_est) @ T_true)).ravel()
+            std = [est["std"].get(c) for c in ("x", "y", "z", "rx", "ry", "rz")]
+            z = [abs(e) / s for e, s in zip(xi, std, strict=True) if s]
+            rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg",
+                         f"largest component {_num(max(z), 3)}" if z else "-"])
         elif isinstance(est, dict) and "position" in est:
             T = np.asarray(lie.transform(
                 lie.quat_xyzw_to_rotation(np.asarray(est["orientation_xyzw"])),
