@@ -147,9 +147,10 @@ def arm_groups() -> dict[str, Any]:
 
 
 def arm_errors(cal: Any, calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray,
-               sigma: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+               noise_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Measured minus predicted tool poses ``log(T_pred^-1 T_wt)`` (N, 6; m, rad) and their
-    covariances under the noise model and ``cal``'s uncertainty (N, 6, 6)."""
+    covariances (N, 6, 6): the samples' noise variances ``noise_var`` (N, 6) plus ``cal``'s
+    uncertainty propagated."""
     dq = cal.joint_offsets if cal.joint_offsets is not None else 0.0
     T_ae = calibrator.fk_poses(q + dq)
     X = T_ae @ cal.T_et
@@ -166,12 +167,21 @@ def arm_errors(cal: Any, calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb:
             if ia >= 0 and ib >= 0:
                 P[a, b] = r.covariance[ia, ib]
     P[~np.isfinite(P)] = 0.0
-    S = np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
     covs = np.empty((len(e), 6, 6))
     for i, Xi in enumerate(X):
         J = np.hstack([np.asarray(lie.se3_adjoint(lie.se3_inverse(Xi))), np.eye(6)])
-        covs[i] = S + J @ P @ J.T
+        covs[i] = np.diag(noise_var[i]) + J @ P @ J.T
     return e, covs
+
+
+def noise_variances(result: Any, term: str, fallback: np.ndarray) -> np.ndarray:
+    """Each sample's noise variances as the solve whitened it, ``(raw / whitened)^2`` per
+    component (exact for a diagonal noise model; ``fallback`` where a residual is 0), so the
+    prediction follows the calibration's noise model, whatever weighting it uses."""
+    r = result.residuals[term]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = (np.asarray(r.raw_after) / np.asarray(r.whitened_after)) ** 2
+    return np.where(np.isfinite(var) & (var > 0), var, fallback)
 
 
 def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray | None,
@@ -186,8 +196,11 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
     def fit(held_in: np.ndarray) -> Any:
         return calibrator.solve(q[held_in], T_wt[held_in], T_wb=base[held_in])
 
+    fallback = np.array([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
+    var = noise_variances(cal.result, "tool", fallback)
+
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return arm_errors(fitted, calibrator, q[out], T_wt[out], base[out], sigma)
+        return arm_errors(fitted, calibrator, q[out], T_wt[out], base[out], var[out])
 
     method, errors, covs, skipped = cross_validate(n, fit, predict)
     doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS,
@@ -195,7 +208,8 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
     if extra is not None:
         q2, T2, B2 = extra
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
-        e2, c2 = arm_errors(cal, calibrator, q2, T2, B2, sigma)
+        e2, c2 = arm_errors(cal, calibrator, q2, T2, B2,
+                            np.broadcast_to(fallback, (len(q2), 6)))
         doc["separate_recording"] = summary("separate recording", e2, c2, 0, arm_groups(),
                                             ARM_COMPONENTS)
     return doc
