@@ -160,6 +160,7 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
+        notes: list[str] = []
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
@@ -167,7 +168,10 @@ def _solve_and_write(
             text = json.dumps(document, indent=1, allow_nan=False)
             atomic_write(tmp / "result.json", text + "\n")
             if report:
-                write_report(tmp, solved, document)
+                try:
+                    write_report(tmp, solved, document)
+                except Exception as err:  # a bug in the page must not lose the calibration
+                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
 
         write_folder(folder, fill)
     except CalibError as err:
@@ -180,7 +184,8 @@ def _solve_and_write(
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
         spec.path, spec.name, spec.kind, "ok", "", folder, solved.time_s, headline(solved),
-        solved.exports, solved.warnings + validation_warnings(solved), *outcome_details(solved),
+        solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        *outcome_details(solved),
     )
 
 

@@ -35,7 +35,13 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_force_yaml
-from casadi_calib.validation import chi2_per_dof, validate_samples
+from casadi_calib.validation import (
+    chi2_per_dof,
+    generic_groups,
+    leverage_covariance,
+    summary,
+    validate_samples,
+)
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -51,17 +57,15 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
 
 
 def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
-             sigma: float, cal: ForceCalibration) -> dict[str, Any]:
+             sigma: float, cal: ForceCalibration, other: np.ndarray | None = None,
+             ) -> dict[str, Any]:
     """Held-out force residuals (N): the weight predicted by the calibration of the other
-    windows, ``dC Cbar f - m g`` (tilt) or ``Cbar dC (f - b) - s m g``, less the measured."""
+    windows, ``dC Cbar f - m g`` (tilt) or ``Cbar dC (f - b) - s m g``, less the measured;
+    ``other``: the forces of a separate recording, predicted by ``cal``."""
     weight = mass * np.asarray(g)
 
     def residual(c: ForceCalibration, out: np.ndarray) -> np.ndarray:
-        if c.mode == "tilt":
-            return np.asarray((c.delta_C @ C_nom @ f[out].T).T - weight)
-        b = c.result["bias"].value.ravel() if "bias" in c.result.blocks else np.zeros(3)
-        s = float(c.result["scale"].value.ravel()[0]) if "scale" in c.result.blocks else 1.0
-        return np.asarray((C_nom @ c.delta_C @ (f[out] - b).T).T - s * weight)
+        return held_out_residual(c, f, C_nom, weight, out)
 
     def quiet_fit(held_in: np.ndarray) -> Any:
         with warnings.catch_warnings():
@@ -69,16 +73,39 @@ def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
             return fit(f[held_in], C_nom)
 
     s2 = np.full((len(f), 3), sigma**2)
-    return validate_samples(len(f), quiet_fit, residual, lambda out: s2[out],
-                            len(cal.result.labels), ("fx", "fy", "fz"), "force", 1.0, "N",
-                            chi2_per_dof(cal.result))
+    components = ("fx", "fy", "fz")
+    doc = validate_samples(len(f), quiet_fit, residual, lambda out: s2[out],
+                           len(cal.result.labels), components, "force", 1.0, "N",
+                           chi2_per_dof(cal.result))
+    if other is not None:
+        everything = np.arange(len(other))
+        e = held_out_residual(cal, other, C_nom, weight, everything)
+        c = leverage_covariance(np.full((len(other), 3), sigma**2), len(cal.result.labels),
+                                len(f))
+        doc["separate_recording"] = summary("separate recording", e, c, 0,
+                                            generic_groups(components, 1.0, "N", "force"),
+                                            components)
+    return doc
+
+
+def held_out_residual(c: ForceCalibration, f: np.ndarray, C_nom: np.ndarray,
+                      weight: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """The weight predicted from the forces ``f[out]`` (N, {b}) less the known weight."""
+    if c.mode == "tilt":
+        return np.asarray((c.delta_C @ C_nom @ f[out].T).T - weight)
+    b = c.result["bias"].value.ravel() if "bias" in c.result.blocks else np.zeros(3)
+    s = float(c.result["scale"].value.ravel()[0]) if "scale" in c.result.blocks else 1.0
+    return np.asarray((C_nom @ c.delta_C @ (f[out] - b).T).T - s * weight)
 
 
 class ForceKind(Kind):
     name = "force"
     summary = ("force-sensor tilt (sec. 5), or its full orientation with bias and scale")
     bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),)
+                missing="the recording's bag files (relative to this file)"),
+            Key("validation_bags", Bags(), None,
+                "a separate recording (same topics) predicted by the calibration, not fitted",
+                doc_default="none"))
     keys = {
         "data": (
             common.topic("wrench_topic", common.WRENCH_TYPES, True,
@@ -113,18 +140,22 @@ class ForceKind(Kind):
             raise error("options", "bias", 'bias and scale need mode = "orientation"')
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        return {name: self._read(spec, key) for name, key in (
+            ("force", "bags"), ("validation", "validation_bags")) if key in spec.bags}
+
+    def _read(self, spec: ProblemSpec, key: str) -> Any:
         requests: dict[str, Any] = {"f": WrenchTopic(spec.topics["wrench_topic"])}
         if "joints_topic" in spec.topics:
             requests["q"] = JointTopic(spec.topics["joints_topic"])
-        s = common.read(spec, "bags", requests)
+        s = common.read(spec, key, requests)
         o = spec.options
-        return {"force": force_samples(
+        return force_samples(
             s["f"], o["mass_kg"], s.get("q"), config=common.static_config(spec),
             gravity=o["gravity"],
-        )}
+        )
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
-        samples = self.samples(spec)["force"]
+        samples = self._read(spec, "bags")
         o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
         g = (0.0, 0.0, -o["gravity"])
@@ -149,8 +180,13 @@ class ForceKind(Kind):
             calibrate_force_tilt, mass=o["mass_kg"], **options) if o["mode"] == "tilt" else \
             functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
                               scale=o["scale"], **options)
+        other = None
+        if "validation_bags" in spec.bags:
+            extra = self._read(spec, "validation_bags")
+            solved.samples["validation"] = common.samples_info(extra)
+            other = extra.f_f
         solved.validation = {"force": held_out(samples.f_f, C_nom, fit, o["mass_kg"], g,
-                                                spec.noise["sigma_force"], cal)}
+                                                spec.noise["sigma_force"], cal, other)}
         return solved
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
