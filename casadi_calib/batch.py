@@ -32,6 +32,8 @@ from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
+from casadi_calib.provenance import describe, outcome_details, validation_warnings
+from casadi_calib.report import write_index, write_report
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -53,6 +55,10 @@ class Outcome:
     headline: str = ""
     exports: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    chi2: str = ""
+    """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
+    estimates: list[str] = field(default_factory=list)
+    summary: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -65,6 +71,7 @@ class Outcome:
             "time_s": round(self.time_s, 3),
             "headline": self.headline,
             "warnings": self.warnings,
+            "chi2_per_dof": self.chi2 or None,
         }
 
 
@@ -110,6 +117,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "warnings": solved.warnings,
         "outputs": list(outputs),
         "time_s": solved.time_s,
+        **describe(solved),
     }
 
 
@@ -146,17 +154,25 @@ def headline(solved: Solved) -> str:
     return kind_named(solved.spec.kind).headline(solved.estimates)
 
 
-def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:
+def _solve_and_write(
+    spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path, report: bool = True
+) -> Outcome:
     """One problem, in a worker or in-process; errors become a failed :class:`Outcome`."""
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
+        notes: list[str] = []
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
             document = json_safe(result_document(solved, names))
             text = json.dumps(document, indent=1, allow_nan=False)
             atomic_write(tmp / "result.json", text + "\n")
+            if report:
+                try:
+                    write_report(tmp, solved, document)
+                except Exception as err:  # a bug in the page must not lose the calibration
+                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
 
         write_folder(folder, fill)
     except CalibError as err:
@@ -169,7 +185,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
-        headline(solved), solved.exports, solved.warnings,
+        headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        *outcome_details(solved),
     )
 
 
@@ -210,6 +227,7 @@ def run_batch(
     *,
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
+    report: bool = True,
 ) -> list[Outcome]:
     """Validate, order and solve every problem; one :class:`Outcome` per problem file given or
     used, in the order they finished validation (failures first) and solving."""
@@ -245,12 +263,12 @@ def run_batch(
                 started += 1
                 say(f"[{started}/{total}] solving {spec.name} ({spec.kind}, {spec.path.name})")
                 if pool is None:
-                    outcome = _solve_and_write(spec, uses, out)
+                    outcome = _solve_and_write(spec, uses, out, report)
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     say(_status_line(outcome))
                 else:
-                    running[pool.submit(_solve_and_write, spec, uses, out)] = spec
+                    running[pool.submit(_solve_and_write, spec, uses, out, report)] = spec
             if running:
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for future in finished:
@@ -268,6 +286,8 @@ def run_batch(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
+    if report and any(o.status == "ok" for o in outcomes):
+        write_index(out, outcomes)
     return outcomes
 
 
@@ -279,14 +299,19 @@ def _status_line(outcome: Outcome) -> str:
 
 def summary_table(outcomes: Sequence[Outcome]) -> str:
     """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
-    rows = [("problem", "kind", "status", "time", "result")]
+    rows = [("problem", "kind", "status", "chi2/dof", "time", "result")]
     for o in outcomes:
         solved = o.status != "failed"
-        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if solved else "-",
+        rows.append((o.name, o.kind, o.status, o.chi2 if solved else "-",
+                     f"{o.time_s:.1f} s" if solved else "-",
                      o.headline if solved else "(error on stderr)"))
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
-             for r in rows]
+    widths = [max(len(r[k]) for r in rows) for k in range(5)]
+    lines = []
+    for k, r in enumerate(rows):
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=True)) + "  "
+                     + r[5])
+        if k and outcomes[k - 1].status != "failed":
+            lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:
             lines.append(f"warning: {o.name}: {_one_line(w)}")

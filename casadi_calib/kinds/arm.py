@@ -37,8 +37,11 @@ from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
-from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+from casadi_calib.launch_output import write_static_transforms
+from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
+from casadi_calib.urdf_output import write_arm_urdfs
+from casadi_calib.validation import validate_arm
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -143,11 +146,31 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
     return "\n".join(lines) + "\n"
 
 
+def _base_poses(
+    samples: ArmSamples, uses: Uses
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``T_wb`` of the samples, the base's Vicon poses through the used base's zero pose, and
+    the covariance of each (carried through the same re-zeroing)."""
+    T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
+    if T_wb is not None and "base" in uses:
+        base = exports_of(uses["base"])
+        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
+        zero = common.zero_pose_from(base["zero_pose"])
+        T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
+        if cov_T_wb is not None:
+            cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+    return T_wb, cov_T_wb
+
+
 class ArmKind(Kind):
     name = "arm"
     summary = "arm mount `T_ba` and tool `T_et` (sec. 4, eqs. 1, 4, 5)"
     bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),)
+                missing="the recording's bag files (relative to this file)"),
+            Key("validation_bags", Bags(), None,
+                "a separate recording (same topics) predicted by the calibration, not fitted",
+                doc_default="none"))
     keys = {
         "data": (
             common.topic("tool_topic", POSE_TYPES, True, "the tool's Vicon pose"),
@@ -176,7 +199,8 @@ class ArmKind(Kind):
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)
-    outputs = ("calibration.yaml", "urdf_origins.xml")
+    outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
+               "static_transforms.launch", "static_transforms.launch.py")
     blocks = ("T_ba", "T_et")
     example = Example({"bags": "arm"}, ("base",), _example)
 
@@ -216,7 +240,7 @@ class ArmKind(Kind):
         assert spec.urdf is not None
         return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
-    def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
+    def _samples(self, spec: ProblemSpec, model: Any, key: str = "bags") -> ArmSamples:
         from casadi_calib.robot import coordinate_names
 
         if not spec.bags:
@@ -229,7 +253,7 @@ class ArmKind(Kind):
         }
         if "base_topic" in spec.topics:
             requests["base"] = PoseTopic(spec.topics["base_topic"])
-        s = common.read(spec, "bags", requests)
+        s = common.read(spec, key, requests)
         return arm_samples(
             s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
             time_offset_ns=spec.time_offset,
@@ -238,15 +262,7 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
         samples = self._samples(spec, calibrator.model)
-        T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
-        if T_wb is not None and "base" in uses:
-            base = exports_of(uses["base"])
-            # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-            active = np.asarray(base.get("active_zero_pose", np.eye(4)))
-            zero = common.zero_pose_from(base["zero_pose"])
-            T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
-            if cov_T_wb is not None:
-                cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+        T_wb, cov_T_wb = _base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
@@ -257,6 +273,7 @@ class ArmKind(Kind):
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
+        common.record_time_offset(solved, "arm", samples)
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
                                                       cal.result[name].std)
@@ -267,8 +284,40 @@ class ArmKind(Kind):
             solved.estimates["dq_held"] = list(cal.held_offsets)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
-        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        self._frame_writers(spec, solved, cal)
+        sigma = common.pose_sigmas(spec)
+        extra = None
+        if spec.bags.get("validation_bags"):
+            other = self._samples(spec, calibrator.model, "validation_bags")
+            extra = (other.q_a, other.T_wt, _base_poses(other, uses)[0])
+            solved.samples["validation"] = common.samples_info(other)
+        solved.validation = {"arm": validate_arm(
+            calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
+            cov_T_wt=None if hand else samples.cov_T_wt, cov_T_wb=None if hand else cov_T_wb,
+        )}
         return solved
+
+    def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
+        """The calibrated URDF, its joints' origins and the static transform launch files."""
+        assert spec.urdf is not None
+        urdf, robot = spec.urdf, spec.robot
+        transforms = {
+            "T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba),
+            "T_et": (robot["ee"], robot["tool_frame"], cal.T_et),
+        }
+        offsets = None
+        if cal.joint_offsets is not None:
+            names = cal.result["dq"].components
+            offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
+                       if v != 0.0}
+        solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
+        solved.writers.append(("robot_calibrated.urdf",
+                               lambda p: write_arm_urdfs(urdf, p, None, transforms, offsets)))
+        solved.writers.append(("urdf_origins.xml",
+                               lambda p: write_arm_urdfs(urdf, None, p, transforms, offsets)))
+        statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
+        for name in ("static_transforms.launch", "static_transforms.launch.py"):
+            solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         return arm_calibrator(spec).problem
