@@ -23,7 +23,9 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.calibrations.base import calibrate_base_centre, calibrate_base_yaw, wrap
+from casadi_calib.calibrations.base_centre import calibrate_base_centre
+from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
+from casadi_calib.calibrations.planar import wrap
 from casadi_calib.calibrations.zero_pose import rezeroed_covariance
 from casadi_calib.errors import DataError
 from casadi_calib.io import (
@@ -34,7 +36,7 @@ from casadi_calib.io import (
     base_drive_samples,
     base_rotation_samples,
 )
-from casadi_calib.io.samples import drive_covariances
+from casadi_calib.io.drives import drive_covariances
 from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
 from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, simulate
 

@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.base import (
-    base_zero_pose,
-    calibrate_base_centre,
-    calibrate_base_yaw,
-    wrap,
-    yaw_span,
-)
+from casadi_calib.calibrations.base import base_zero_pose
+from casadi_calib.calibrations.base_centre import calibrate_base_centre
+from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
+from casadi_calib.calibrations.planar import wrap, yaw_span
 from casadi_calib.calibrations.zero_pose import (
     adjoint,
     apply_zero_pose,

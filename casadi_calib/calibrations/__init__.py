@@ -1,13 +1,9 @@
 """The calibrations of the note, each a parameter set and a one-sample residual on the engine."""
 
 from casadi_calib.calibrations.arm import ArmCalibration, ArmCalibrator, calibrate_arm
-from casadi_calib.calibrations.base import (
-    BaseCentre,
-    BaseYaw,
-    base_zero_pose,
-    calibrate_base_centre,
-    calibrate_base_yaw,
-)
+from casadi_calib.calibrations.base import base_zero_pose
+from casadi_calib.calibrations.base_centre import BaseCentre, calibrate_base_centre
+from casadi_calib.calibrations.base_yaw import BaseYaw, calibrate_base_yaw
 from casadi_calib.calibrations.force import (
     ForceCalibration,
     ForceMagnitudeWarning,

@@ -2,16 +2,14 @@
 
 from casadi_calib.io.averaging import ForceMeans, JointMeans, PoseMeans, se3_mean
 from casadi_calib.io.bags import JointTopic, PoseTopic, Recording, TfLookup, WrenchTopic
+from casadi_calib.io.drives import BaseDriveSamples, base_drive_samples, drive_covariances
 from casadi_calib.io.noise import NoiseEstimate, estimate_noise
 from casadi_calib.io.samples import (
     ArmSamples,
-    BaseDriveSamples,
     BaseRotationSamples,
     ForceSamples,
     arm_samples,
-    base_drive_samples,
     base_rotation_samples,
-    drive_covariances,
     force_samples,
 )
 from casadi_calib.io.streams import JointStream, PoseStream, WrenchStream

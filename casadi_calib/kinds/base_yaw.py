@@ -23,7 +23,7 @@ from casadi_calib.io.declarations import (
     Text,
     TimeOffset,
 )
-from casadi_calib.io.samples import drive_covariances
+from casadi_calib.io.drives import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.base import calibrate_base_yaw
+from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
 from casadi_calib.errors import CalibWarning, DataError, FitQualityWarning
 from casadi_calib.io import JointStream, PoseStream, base_drive_samples
 
