@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm, planar_base, solve_ax_yb
+from casadi_calib.calibrations.arm import (
+    ArmCalibrator,
+    calibrate_arm,
+    planar_base,
+    project_rotation,
+    solve_ax_yb,
+)
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import DataError, IdentifiabilityWarning, InputError, ProblemError
@@ -243,3 +249,38 @@ def test_bad_input(model: Any, calibrator: ArmCalibrator) -> None:
         warnings.simplefilter("error")
         res = calibrate_arm(model, q, T_wt, q_b=q_b)
     within(res.result, "T_et", T_ET)
+
+
+def _solve_ax_yb_stacked(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The former implementation of :func:`solve_ax_yb`: K stacked sample by sample (9N x 18),
+    its SVD, then the translations by lstsq on the stacked 3N x 6 system."""
+    n = len(A)
+    K = np.zeros((9 * n, 18))
+    M = np.zeros((3 * n, 6))
+    for i in range(n):
+        K[9 * i : 9 * i + 9, :9] = np.kron(np.eye(3), A[i, :3, :3])
+        K[9 * i : 9 * i + 9, 9:] = -np.kron(B[i, :3, :3].T, np.eye(3))
+    v = np.linalg.svd(K, full_matrices=False)[2][-1]
+    R_X, R_Y = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
+    det = np.linalg.det(R_X)
+    scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
+    R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
+    rhs = np.zeros(3 * n)
+    for i in range(n):
+        M[3 * i : 3 * i + 3, :3] = A[i, :3, :3]
+        M[3 * i : 3 * i + 3, 3:] = -np.eye(3)
+        rhs[3 * i : 3 * i + 3] = R_Y @ B[i, :3, 3] - A[i, :3, 3]
+    t = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_form_normal_equations_match_the_stacked_system(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for n, noise in ((3, 0.0), (40, 1e-3), (1500, 0.05)):
+        X = lie.se3_exp(rng.normal(size=6))
+        Y = lie.se3_exp(rng.normal(size=6))
+        A = lie.se3_exp(2.0 * rng.normal(size=(n, 6)))
+        B = lie.se3_inverse(Y) @ A @ X @ lie.se3_exp(noise * rng.normal(size=(n, 6)))
+        for new, old in zip(solve_ax_yb(A, B), _solve_ax_yb_stacked(A, B), strict=True):
+            np.testing.assert_allclose(new, old, atol=1e-9)

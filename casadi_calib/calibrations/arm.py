@@ -77,31 +77,48 @@ def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
 def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4).
 
+    The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18), is
+    solved through its normal matrix ``K^T K`` (18 x 18), summed in closed form:
+    ``[[I kron sum R_Ai^T R_Ai, -sum R_Bi^T kron R_Ai^T], [(its transpose), sum R_Bi R_Bi^T kron
+    I]]``; its
+    eigenvector of the smallest eigenvalue is K's right singular vector of the smallest singular
+    value. The translations likewise, from the 6 x 6 normal equations of
+    ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``. Linear in N, vectorised.
+
     Raises :class:`DataError` when the rotations do not determine the solution."""
     n = len(A)
-    K = np.zeros((9 * n, 18))
-    for i in range(n):
-        K[9 * i : 9 * i + 9, :9] = np.kron(np.eye(3), A[i, :3, :3])
-        K[9 * i : 9 * i + 9, 9:] = -np.kron(B[i, :3, :3].T, np.eye(3))
-    _, s, Vt = np.linalg.svd(K, full_matrices=False)
+    R_A, R_B = A[:, :3, :3], B[:, :3, :3]
+    eye = np.eye(3)
+    flat_A = R_A.transpose(0, 2, 1).reshape(n, 9)  # row n: R_Ai^T, row-major
+    flat_B = R_B.transpose(0, 2, 1).reshape(n, 9)
+    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn^T[i, j] R_An^T[k, l]
+    cross = (flat_B.T @ flat_A).reshape(3, 3, 3, 3).transpose(0, 2, 1, 3).reshape(9, 9)
+    rows_A = R_A.reshape(3 * n, 3)  # the R_Ai stacked: rows_A^T rows_A = sum R_Ai^T R_Ai
+    AtA = rows_A.T @ rows_A
+    cols_B = R_B.transpose(1, 0, 2).reshape(3, 3 * n)  # side by side: sum R_Bi R_Bi^T
+    KtK = np.empty((18, 18))
+    KtK[:9, :9] = np.kron(eye, AtA)
+    KtK[:9, 9:] = -cross
+    KtK[9:, :9] = -cross.T
+    KtK[9:, 9:] = np.kron(cols_B @ cols_B.T, eye)
+    lam, V = np.linalg.eigh(KtK)
+    s = np.sqrt(np.clip(lam[::-1], 0.0, None))
     if n < 2 or s[-2] < 1e-6 * s[0]:
         raise DataError(
             "the closed-form start needs samples whose orientations differ about two axes; "
             "pass initial values instead"
         )
-    v = Vt[-1]
+    v = V[:, 0]
     R_X = v[:9].reshape(3, 3, order="F")
     R_Y = v[9:].reshape(3, 3, order="F")
     det = np.linalg.det(R_X)
     scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
     R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    M = np.zeros((3 * n, 6))
-    rhs = np.zeros(3 * n)
-    for i in range(n):
-        M[3 * i : 3 * i + 3, :3] = A[i, :3, :3]
-        M[3 * i : 3 * i + 3, 3:] = -np.eye(3)
-        rhs[3 * i : 3 * i + 3] = R_Y @ B[i, :3, 3] - A[i, :3, 3]
-    t = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    rhs = B[:, :3, 3] @ R_Y.T - A[:, :3, 3]
+    sum_A = R_A.sum(axis=0)
+    MtM = np.block([[AtA, -sum_A.T], [-sum_A, n * eye]])
+    Mtr = np.concatenate([rows_A.T @ rhs.ravel(), -rhs.sum(axis=0)])
+    t = np.linalg.solve(MtM, Mtr)
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
 
 
@@ -139,6 +156,14 @@ def _pose(v: Any) -> Any:
     """The transform whose top 3x4 rows are ``v`` (12, column-major); the bottom row is the
     constant [0 0 0 1], so products with it cost no more than the rotation and translation."""
     return ca.vertcat(ca.reshape(v, 3, 4), ca.DM([[0, 0, 0, 1]]))
+
+
+def _poses(top: np.ndarray) -> np.ndarray:
+    """Transforms (N, 4, 4) from their top 3x4 rows, column-major (N, 12)."""
+    T = np.zeros((len(top), 4, 4))
+    T[:, :3, :] = top.reshape(-1, 4, 3).transpose(0, 2, 1)
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def _flat(T: np.ndarray) -> np.ndarray:
@@ -283,8 +308,10 @@ class ArmCalibrator:
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
-        A = lie.se3_inverse(T_wb) @ T_wt
-        B = self.fk_poses(q)
+        return self._closed_form(lie.se3_inverse(T_wb) @ T_wt, self.fk_poses(q))
+
+    def _closed_form(self, A: np.ndarray, B: np.ndarray) -> dict[str, Any]:
+        """:meth:`closed_form` from ``A_i = T_wb,i^-1 T_wt,i`` and ``B_i = T_ae(q_i)``."""
         T_ba_nom, T_et_nom = self.blocks[0].nominal, self.blocks[1].nominal
         if self.mode == "T_et":
             T_et = mean_transform(lie.se3_inverse(B) @ lie.se3_inverse(T_ba_nom) @ A)
@@ -344,11 +371,18 @@ class ArmCalibrator:
                 raise InputError(f"q_b has {len(base)} rows for {n} samples")
         else:
             base = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        sampled = self.problem.sample({"tool": data})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}
             start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
-        elif initial == "closed_form":
+        elif initial == "closed_form" and self.offsets:
             start = self.closed_form(Q, T_meas, base)
+        elif initial == "closed_form":
+            # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve;
+            # the start reads them there rather than evaluating the kinematics a second time.
+            prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
+            start = self._closed_form(_poses(prepared[:, :12]), _poses(prepared[:, 12:24]))
         elif initial == "nominal":
             start = {b.name: b.nominal for b in self.blocks[:2]}
         else:
@@ -365,9 +399,8 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        data = np.hstack([_flat(base), Q, _flat(T_meas)])
         result = self.problem.solve(
-            {"tool": data},
+            sampled,
             nominal=nominal,
             initial=init,
             strict=strict,

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import casadi as ca
@@ -141,6 +141,8 @@ class Sampled:
     masks: dict[str, np.ndarray]
     shared: dict[str, bool]
     diagonal: dict[str, bool]
+    # The Evaluator of these samples per problem (id), so preparing them happens once.
+    evaluators: dict[int, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def counts(self) -> tuple[int, ...]:
@@ -404,8 +406,11 @@ class Problem:
         )
         return fn, lower, upper, lower == upper
 
-    def sample(self, data: Mapping[str, Any]) -> Sampled:
-        """Check and arrange the samples of every term (arrays (N, data_size) or Observations)."""
+    def sample(self, data: Mapping[str, Any] | Sampled) -> Sampled:
+        """Check and arrange the samples of every term (arrays (N, data_size) or Observations);
+        samples already arranged are returned as they are."""
+        if isinstance(data, Sampled):
+            return data
         unknown = sorted(set(data) - set(self._terms))
         missing = [name for name in self._terms if name not in data]
         if unknown or missing:
@@ -441,7 +446,11 @@ class Problem:
 
     def evaluator(self, sampled: Sampled) -> Evaluator:
         """The samples arranged for the mapped functions (padded to whole chunks, prepared once)
-        and the :class:`~casadi_calib.engine.evaluation.Evaluator` of the problem's sums on them."""
+        and the :class:`~casadi_calib.engine.evaluation.Evaluator` of the problem's sums on them.
+        Built once per ``sampled`` (kept with it): a caller may read the prepared samples (the
+        arm's closed-form start) and then solve on them without preparing them again."""
+        if id(self) in sampled.evaluators:
+            return sampled.evaluators[id(self)]
         mapped = self.mapped_functions(sampled.shape)
         terms = {}
         for (name, term), (n_pad, shared, diagonal) in zip(
@@ -474,7 +483,9 @@ class Problem:
                 None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
             )
             terms[name] = (functions, TermArrays(data, whitening, mask, n))
-        return Evaluator(self._tangent_map, self._prior, terms)
+        evaluator = Evaluator(self._tangent_map, self._prior, terms)
+        sampled.evaluators[id(self)] = evaluator
+        return evaluator
 
     def gauss_newton_solver(self) -> _GaussNewtonSolver:
         """IPOPT with the Gauss-Newton Hessian, on callbacks of (x, nominal): one instance for
@@ -742,7 +753,8 @@ class Problem:
     def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._g_lower, self._g_upper
 
-    def solve(self, data: Mapping[str, Any], **options: Any) -> Any:
-        """Solve on ``data`` (per term: (N, data_size) array or Observations); see
+    def solve(self, data: Mapping[str, Any] | Sampled, **options: Any) -> Any:
+        """Solve on ``data`` (per term: (N, data_size) array or Observations, or samples
+        arranged by :meth:`sample`); see
         :func:`casadi_calib.engine.solve.solve` for the options and the result."""
         return solve(self, data, **options)

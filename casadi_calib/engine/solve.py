@@ -32,7 +32,7 @@ from casadi_calib.errors import (
 )
 
 if TYPE_CHECKING:  # the problem calls this module (Problem.solve); no import back at run time
-    from casadi_calib.engine.problem import Problem
+    from casadi_calib.engine.problem import Problem, Sampled
 
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _ACTIVE_TOLERANCE = 1e-7
@@ -40,7 +40,7 @@ _ACTIVE_TOLERANCE = 1e-7
 
 def solve(
     problem: Problem,
-    data: Mapping[str, Any],
+    data: Mapping[str, Any] | Sampled,
     *,
     nominal: Mapping[str, Any] | None = None,
     initial: Mapping[str, Any] | None = None,
