@@ -187,6 +187,12 @@ class JointCollector(Collector):
 
     def columns_for(self, present: tuple[str, ...], index: int, t_ns: int) -> NDArray[np.int64]:
         """Indices of the requested joints among a message's names, or a DataError."""
+        if len(set(present)) != len(present):
+            twice = sorted({name for name in present if present.count(name) > 1})
+            raise DataError(
+                f"{where(self.source, self.topic, index, t_ns)}: the message names joints more "
+                f"than once: {', '.join(twice)}"
+            )
         if self.names is None:
             self.names = present
         lookup = {name: i for i, name in reversed(list(enumerate(present)))}

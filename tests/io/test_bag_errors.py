@@ -164,6 +164,28 @@ def test_joint_names_missing(bag: MakeBag, fmt: str) -> None:
         rec.read({"q": JointTopic("/joint_states", ["shoulder"])})
 
 
+@pytest.mark.parametrize("requested", [["b", "a"], ["a"], None])
+def test_duplicate_joint_name(bag: MakeBag, fmt: str, requested: list[str] | None) -> None:
+    b = Builder(fmt)
+    path = bag(
+        [
+            (
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                T0 + i,
+                b.joints(T0 + i, ["a", "b"] if i != 2 else ["a", "b", "a"], [0.0] * (2 + (i == 2))),
+            )
+            for i in range(4)
+        ]
+    )
+
+    def call() -> object:
+        with Recording(path) as rec:
+            return rec.read({"q": JointTopic("/joint_states", requested)})
+
+    one_line_error(call, "/joint_states", "message 2", "names joints more than once: a")
+
+
 def test_no_static_window_says_what_excluded_the_candidates() -> None:
     t = T0 + np.arange(0, 10_000_000_000, 8_000_000)
     moving = JointStream(t, ("a",), np.sin(np.arange(t.size) / 50.0)[:, None], topic="/js")
