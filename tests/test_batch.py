@@ -140,3 +140,64 @@ def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> N
     assert made == bundled
     stale = [str(p) for p in made if (tmp_path / p).read_bytes() != (PROBLEMS / p).read_bytes()]
     assert not stale, f"{stale} differ: regenerate with python problems/generate.py"
+
+
+_KILLED_WRITER = """
+import os, sys
+from pathlib import Path
+from casadi_calib import batch
+step = sys.argv[2]
+if step == "between renames":
+    batch._exchange = lambda a, b: False  # the two-rename swap
+    calls = []
+    real = os.replace
+    def replace(a, b):
+        calls.append(a)
+        if len(calls) == 2:
+            os._exit(9)  # killed after moving the old folder aside, before the new one is in
+        real(a, b)
+    batch.os.replace = replace
+else:  # "after exchange": killed before the old folder, swapped out, is removed
+    batch.shutil.rmtree = lambda *a, **k: os._exit(9)
+batch.write_folder(Path(sys.argv[1]), lambda tmp: (tmp / "a.txt").write_text("new"))
+"""
+
+
+@pytest.mark.parametrize("step", ["between renames", "after exchange"])
+def test_a_writer_killed_mid_swap_is_recovered(tmp_path: Path, step: str) -> None:
+    import subprocess
+    import sys
+
+    from casadi_calib.batch import recover_folder
+
+    folder = tmp_path / "out" / "arm"
+    write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("old"))
+    run = subprocess.run(
+        [sys.executable, "-c", _KILLED_WRITER, str(folder), step], cwd=ROOT, capture_output=True
+    )
+    assert run.returncode == 9, run.stderr.decode()
+    left = sorted(p.name for p in folder.parent.iterdir())
+    if step == "between renames":
+        assert "arm" not in left and any(n.endswith(".old") for n in left), left
+        recover_folder(folder)  # what the next write of it does first
+        assert (folder / "a.txt").read_text() == "old"
+    else:
+        assert (folder / "a.txt").read_text() == "new" and any(n.endswith(".tmp") for n in left)
+        recover_folder(folder)
+        assert (folder / "a.txt").read_text() == "new"
+    assert [p.name for p in folder.parent.iterdir()] == ["arm"]
+
+
+def test_recovery_leaves_a_live_writers_folder_alone(tmp_path: Path) -> None:
+    from casadi_calib.batch import _locked, recover_folder
+
+    folder = tmp_path / "arm"
+    live, dead = tmp_path / ".arm.live.tmp", tmp_path / ".arm.dead.tmp"
+    live.mkdir()
+    dead.mkdir()
+    (tmp_path / ".armature.x.tmp").mkdir()  # another folder's, even when its name starts alike
+    with _locked(live):
+        recover_folder(folder)
+        write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("new"))
+        assert sorted(p.name for p in tmp_path.iterdir()) == [".arm.live.tmp", ".armature.x.tmp",
+                                                              "arm"]
