@@ -149,3 +149,61 @@ def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
     """)
     subprocess.run([sys.executable, "-c", script, str(tmp_path / "J.npy")], check=True)
     np.testing.assert_allclose(np.load(tmp_path / "J.npy"), expected, rtol=1e-12, atol=1e-9)
+
+
+def _probe(name: str) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    return ca.Function(name, [x], [ca.sin(x).T @ ca.exp(x)])
+
+
+@pytest.mark.parametrize("damage", ["truncated", "flipped byte", "no checksum", "empty"])
+def test_damaged_cache_entry_is_never_loaded_but_rebuilt(tmp_path: Path, damage: str) -> None:
+    fn = _probe("damage_probe")
+    compile_functions([fn], directory=tmp_path)
+    library = LAST_BUILD.libraries[fn.name()]
+    data = library.read_bytes()
+    if damage == "truncated":  # loading it would be a SIGBUS
+        library.write_bytes(data[: len(data) // 2])
+    elif damage == "flipped byte":
+        library.write_bytes(data[:1000] + bytes([data[1000] ^ 0xFF]) + data[1001:])
+    elif damage == "no checksum":  # an entry of an older version, or a killed build's
+        library.with_name(library.name + ".sum").unlink()
+    else:
+        library.write_bytes(b"")
+    (loaded,) = compile_functions([fn], directory=tmp_path)
+    assert LAST_BUILD.compiled == [fn.name()]
+    assert float(loaded([0.1, 0.2, 0.3])) == pytest.approx(float(fn([0.1, 0.2, 0.3])), rel=1e-14)
+    compile_functions([fn], directory=tmp_path)
+    assert LAST_BUILD.loaded_from_cache == [fn.name()]
+
+
+def test_a_cache_folder_that_is_a_file_falls_back_with_one_notice(tmp_path: Path) -> None:
+    blocked = tmp_path / "cache"
+    blocked.write_text("not a folder")
+    fn = _probe("fallback_probe")
+    with pytest.warns(RuntimeWarning, match=r"the compile cache .*cache cannot be written"):
+        (loaded,) = compile_functions([fn], directory=blocked)
+    assert float(loaded([0.1, 0.2, 0.3])) == pytest.approx(float(fn([0.1, 0.2, 0.3])))
+    assert LAST_BUILD.libraries[fn.name()].parent == codegen._fallback_cache
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # said once; the fallback's entries are reused
+        compile_functions([fn], directory=blocked)
+    assert LAST_BUILD.loaded_from_cache == [fn.name()]
+
+
+def test_folders_of_killed_builds_are_removed(tmp_path: Path) -> None:
+    import os
+
+    killed, live, recent = (tmp_path / f"build-{n}" for n in ("killed", "live", "recent"))
+    for path in (killed, live, recent):
+        path.mkdir()
+        (path / "half.c").write_text("int x")
+    for path in (killed, live):
+        os.utime(path, (0, 0))
+    fd = codegen._lock(live)  # a build still running in another process
+    try:
+        compile_functions([_probe("cleanup_probe")], directory=tmp_path)
+    finally:
+        os.close(fd)
+    left = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
+    assert left == ["build-live", "build-recent"]

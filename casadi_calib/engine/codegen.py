@@ -6,8 +6,13 @@ over samples in the C), compiled with the system compiler into a shared library,
 ``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity, the
 flags and the CasADi version: a second run of the same problem compiles nothing. A library is
 compiled to a temporary file in the cache folder and renamed into place, so processes building
-the same entry concurrently never see a half-written file; an entry that fails to load or whose
-signature does not match is rebuilt. Functions are compiled in parallel, one process each.
+the same entry concurrently never see a half-written file. Its size and content hash (BLAKE2b) are
+recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated library or one
+with flipped bytes would crash the process in the dynamic loader, so it is rebuilt instead, like
+an entry that fails to load or whose signature does not match. Functions are compiled in
+parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
+are removed by the next build. A cache folder that cannot be written (a file, no permission) is
+replaced by a private temporary one for the process, with a one-line notice.
 
 A loaded external has no derivatives: the engine only ever asks it for values, and supplies
 IPOPT's gradient and Hessian from separately compiled functions.
@@ -15,11 +20,15 @@ IPOPT's gradient and Hessian from separately compiled functions.
 
 from __future__ import annotations
 
+import atexit
+import fcntl
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
@@ -78,13 +87,19 @@ def cache_dir() -> Path:
 
 
 def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, str]:
-    """The C source (and header, if asked) of one function, as text."""
+    """The C source (and header, if asked) of one function, as text.
+
+    Without a header the code is taken from memory (``CodeGenerator.dump``, with the C++
+    guards ``generate`` adds): no files, which the cache's key and every warm load need."""
     gen = ca.CodeGenerator(f"{function.name()}.c", {"with_header": with_header})
     gen.add(function)
+    if not with_header:
+        guard = "#ifdef __cplusplus\n"
+        return f'{guard}extern "C" {{\n#endif\n\n{gen.dump()}\n{guard}}}\n#endif\n', ""
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + os.sep)
         source = Path(tmp, f"{function.name()}.c").read_text()
-        header = Path(tmp, f"{function.name()}.h").read_text() if with_header else ""
+        header = Path(tmp, f"{function.name()}.h").read_text()
     return source, header
 
 
@@ -104,14 +119,90 @@ def _matches(loaded: ca.Function, original: ca.Function) -> bool:
     ) and all(loaded.sparsity_out(i) == original.sparsity_out(i) for i in range(original.n_out()))
 
 
+def _digest(data: bytes) -> str:
+    return hashlib.blake2b(data, digest_size=16).hexdigest()
+
+
+def _seal(library: Path, sealed: Path) -> None:
+    """Record ``library``'s size and content hash in ``sealed`` (``<entry>.so.sum``), written
+    to a temporary file and renamed, before the library itself is renamed into place."""
+    data = library.read_bytes()
+    tmp = library.with_name(library.name + ".sum")
+    tmp.write_text(f"{len(data)} {_digest(data)}\n")
+    os.replace(tmp, sealed)
+
+
+def _verified(path: Path) -> bool:
+    """True when ``path`` has the size and content hash recorded when it was built: a
+    truncated library or one with flipped bytes would crash the process when loaded (SIGBUS,
+    SIGSEGV), so it is never handed to the dynamic loader."""
+    try:
+        size, digest = path.with_name(path.name + ".sum").read_text().split()
+        with path.open("rb") as fh:
+            data = fh.read(int(size) + 1)
+    except (OSError, ValueError):
+        return False
+    return len(data) == int(size) and _digest(data) == digest
+
+
 def _try_load(name: str, path: Path, original: ca.Function) -> ca.Function | None:
-    if not path.is_file():
+    if not _verified(path):
         return None
     try:
         loaded = ca.external(name, str(path))
     except RuntimeError:
         return None
     return loaded if _matches(loaded, original) else None
+
+
+_BUILD_AGE_S = 10.0
+"""A build folder left unlocked this long is a killed build's (its compiler has finished)."""
+
+
+def _clean_killed_builds(folder: Path) -> None:
+    """Remove ``build-*`` folders of killed builds: unlocked (a live build holds a ``flock``
+    on its folder) and older than :data:`_BUILD_AGE_S`."""
+    now = time.time()
+    for path in folder.glob("build-*"):
+        try:
+            if now - path.stat().st_mtime < _BUILD_AGE_S:
+                continue
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            shutil.rmtree(path, ignore_errors=True)
+        except OSError:
+            pass  # a live build's
+        finally:
+            os.close(fd)
+
+
+_fallback_cache: Path | None = None
+
+
+def _writable_cache(folder: Path) -> Path:
+    """``folder`` if a build can be written there, else this process's private temporary cache,
+    with a one-line notice naming the cache's problem (once per process)."""
+    global _fallback_cache
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+        probe.rmdir()
+        return folder
+    except OSError as err:
+        reason = err.strerror or str(err)
+    if _fallback_cache is None:
+        _fallback_cache = Path(tempfile.mkdtemp(prefix="casadi_calib-cache-"))
+        atexit.register(shutil.rmtree, _fallback_cache, ignore_errors=True)
+        warnings.warn(
+            f"the compile cache {folder} cannot be written ({reason}): compiling into "
+            f"{_fallback_cache} for this process only (set XDG_CACHE_HOME to a writable folder)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+    return _fallback_cache
 
 
 def compile_functions(
@@ -126,22 +217,32 @@ def compile_functions(
     if compiler is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
     folder = directory or cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    build: Path | None = None  # where to compile, once something must be
     report = BuildReport()
     jobs: list[tuple[int, subprocess.Popen[str], Path, Path, Path]] = []
+    locks: list[int] = []  # a flock on each build folder while it is in use
     results: list[ca.Function | None] = [None] * len(functions)
     sources: dict[int, str] = {}
     for i, fn in enumerate(functions):
         source, _ = generate_c(fn)
         sources[i] = source
-        lib = folder / f"{fn.name()}-{_key(source, compiler, flags)}.so"
-        report.libraries[fn.name()] = lib
+        entry = f"{fn.name()}-{_key(source, compiler, flags)}.so"
+        lib = folder / entry
         loaded = _try_load(fn.name(), lib, fn)
+        if loaded is None and _fallback_cache is not None:
+            lib = _fallback_cache / entry
+            loaded = _try_load(fn.name(), lib, fn)
+        report.libraries[fn.name()] = lib
         if loaded is not None:
             results[i] = loaded
             report.loaded_from_cache.append(fn.name())
             continue
-        tmp_dir = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+        if build is None:
+            build = _writable_cache(folder)
+            _clean_killed_builds(build)
+        lib = report.libraries[fn.name()] = build / entry
+        tmp_dir = Path(tempfile.mkdtemp(prefix="build-", dir=build))
+        locks.append(_lock(tmp_dir))
         c_file = tmp_dir / f"{fn.name()}.c"
         c_file.write_text(source)
         tmp_lib = tmp_dir / lib.name
@@ -152,26 +253,46 @@ def compile_functions(
             )
         except OSError as err:
             shutil.rmtree(tmp_dir, ignore_errors=True)
+            for fd in locks:
+                os.close(fd)
             raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
         jobs.append((i, proc, tmp_dir, tmp_lib, lib))
     failures = []
-    for i, proc, tmp_dir, tmp_lib, lib in jobs:
-        output, _ = proc.communicate()
-        if proc.returncode == 0:
-            os.replace(tmp_lib, lib)
-            loaded = _try_load(functions[i].name(), lib, functions[i])
-            if loaded is None:
-                failures.append(f"{functions[i].name()}: compiled library does not load")
-            results[i] = loaded
-            report.compiled.append(functions[i].name())
-        else:
-            failures.append(f"{functions[i].name()}: {output.strip()[-2000:]}")
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+    try:
+        for i, proc, tmp_dir, tmp_lib, lib in jobs:
+            output, _ = proc.communicate()
+            if proc.returncode == 0:
+                _seal(tmp_lib, lib.with_name(lib.name + ".sum"))
+                os.replace(tmp_lib, lib)
+                loaded = _try_load(functions[i].name(), lib, functions[i])
+                if loaded is None:
+                    failures.append(f"{functions[i].name()}: compiled library does not load")
+                results[i] = loaded
+                report.compiled.append(functions[i].name())
+            else:
+                failures.append(f"{functions[i].name()}: {output.strip()[-2000:]}")
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+    finally:
+        for _, proc, tmp_dir, _, _ in jobs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+        for fd in locks:
+            os.close(fd)
     LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
     LAST_BUILD.libraries = report.libraries
     if failures:
         raise CompileError("C compilation failed: " + "; ".join(failures))
     return [r for r in results if r is not None]
+
+
+def _lock(path: Path) -> int:
+    """A descriptor holding an exclusive ``flock`` on the folder ``path`` (released when closed,
+    or by the system when the process dies)."""
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
 
 
 def describe(function: ca.Function) -> str:
