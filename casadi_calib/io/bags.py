@@ -7,8 +7,9 @@ int64 nanoseconds: the header stamp by default (when the sensor saw the world), 
 receive time (``stamp="receive"``).
 
 Every problem with the input raises :class:`~casadi_calib.errors.DataError` with a one-line
-message naming the file, the topic and, where it applies, the message; rosbags' own exceptions
-are translated here with ``raise ... from err``.
+message naming the file, the topic and, where it applies, the message. Whatever the readers raise
+on a damaged file (rosbags' own errors, but also ``struct.error``, ``OverflowError``,
+``MemoryError``, ...) is translated here with ``raise ... from err``.
 
     with Recording(["calib.bag"]) as rec:
         streams = rec.read({"tool": PoseTopic("/vicon/tool/tool"),
@@ -17,21 +18,16 @@ are translated here with ``raise ... from err``.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator, Mapping, Sequence
 from difflib import get_close_matches
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, TypeVar
 
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
-from rosbags.rosbag1 import ReaderError as Rosbag1Error
-from rosbags.rosbag2 import ReaderError as Rosbag2Error
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
 
-from casadi_calib.errors import DataError, InputError
+from casadi_calib.errors import CalibError, DataError, InputError
 from casadi_calib.io.collect import (
     Collector,
     EdgeSeries,
@@ -57,23 +53,11 @@ StampSource = Literal["header", "receive"]
 _S = TypeVar("_S", PoseStream, JointStream, WrenchStream)
 PathLike = str | Path
 
-_ROSBAGS_ERRORS = (
-    AnyReaderError,
-    Rosbag1Error,
-    Rosbag2Error,
-    SerdeError,
-    TypesysError,
-    struct.error,
-    OSError,
-    EOFError,
-    ValueError,
-    IndexError,
-    KeyError,
-    AssertionError,
-    RuntimeError,
-)
-"""What rosbags raises on bad files: its own errors, and plain ones (a truncated chunk ends in
-``struct.error``, a damaged index in an ``AssertionError``); all mean the input is unreadable."""
+def _unreadable(err: BaseException) -> str:
+    """A reader's exception in one line, with its type (a damaged file gives rosbags' own
+    errors, but also ``struct.error``, ``OverflowError``, ``MemoryError``, ``KeyError``, ...)."""
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
 def _as_paths(paths: PathLike | Sequence[PathLike]) -> list[Path]:
@@ -117,10 +101,12 @@ class Recording:
         try:
             reader = AnyReader(self.paths)
             reader.open()
-        except _ROSBAGS_ERRORS as err:
+        except CalibError:
+            raise
+        except Exception as err:  # whatever a damaged file makes the reader raise
             raise DataError(
                 f"{self.source}: cannot read the recording (corrupt, truncated or not a bag?): "
-                f"{err}"
+                f"{_unreadable(err)}"
             ) from err
         self._reader = reader
 
@@ -129,8 +115,10 @@ class Recording:
             reader, self._reader = self._reader, None
             try:
                 reader.close()
-            except _ROSBAGS_ERRORS as err:
-                raise DataError(f"{self.source}: error closing the recording: {err}") from err
+            except Exception as err:  # whatever a damaged file makes the reader raise
+                raise DataError(
+                    f"{self.source}: error closing the recording: {_unreadable(err)}"
+                ) from err
 
     @property
     def reader(self) -> AnyReader:
@@ -180,10 +168,10 @@ class Recording:
         def deserialize(raw: Raw, msgtype: str, index: int, t_ns: int) -> Any:
             try:
                 return reader.deserialize(bytes(raw), msgtype)
-            except _ROSBAGS_ERRORS as err:
+            except Exception as err:  # whatever damaged bytes make the deserializer raise
                 raise DataError(
                     f"{where(self.source, topic, index)} (received "
-                    f"{t_ns / 1e9:.9f} s): corrupt {msgtype} message: {err}"
+                    f"{t_ns / 1e9:.9f} s): corrupt {msgtype} message: {_unreadable(err)}"
                 ) from err
 
         return deserialize
@@ -262,15 +250,25 @@ class Recording:
         self, connections: list[Connection], start_ns: int | None, stop_ns: int | None
     ) -> Iterator[tuple[Connection, int, Raw]]:
         readers = self.reader.readers
+        read: dict[str, int] = {}  # messages yielded per topic
+        last = ""
         try:
             if len(readers) == 1:
                 # One file needs no merge by time: skipping AnyReader's heapq merge saves ~15%.
-                yield from readers[0].messages(connections, start=start_ns, stop=stop_ns)
+                messages = readers[0].messages(connections, start=start_ns, stop=stop_ns)
             else:
-                yield from self.reader.messages(connections, start=start_ns, stop=stop_ns)
-        except _ROSBAGS_ERRORS as err:
+                messages = self.reader.messages(connections, start=start_ns, stop=stop_ns)
+            for message in messages:
+                last = message[0].topic
+                read[last] = read.get(last, 0) + 1
+                yield message
+        except CalibError:
+            raise
+        except Exception as err:  # whatever a damaged file makes the reader raise
+            after = f" after topic {last}: message {read[last] - 1}" if last else ""
             raise DataError(
-                f"{self.source}: cannot read messages (corrupt or truncated file?): {err}"
+                f"{self.source}: cannot read messages (corrupt or truncated file?){after}: "
+                f"{_unreadable(err)}"
             ) from err
 
     def _pump(
@@ -295,12 +293,26 @@ class Recording:
                 batch.append((raw, t_ns))
                 if len(batch) >= sink.batch:
                     done += len(batch)
-                    sink.flush()
+                    self._flush(sink)
                     progress.update(done)
         for collector in by_topic.values():
             done += len(collector.pending)
-            collector.flush()
+            self._flush(collector)
         progress.close(done)
+
+    def _flush(self, collector: Collector) -> None:
+        """Decode a collector's batch; a decoder tripping on damaged bytes names the batch."""
+        first, count = collector.flushed, len(collector.pending)
+        try:
+            collector.flush()
+        except CalibError:
+            raise
+        except Exception as err:  # damaged bytes that no decoder check caught
+            collector.pending.clear()
+            raise DataError(
+                f"{where(self.source, collector.topic)}: messages {first} to {first + count - 1}:"
+                f" corrupt {collector.msgtype} messages: {_unreadable(err)}"
+            ) from err
 
     def _finish(
         self,
