@@ -6,9 +6,12 @@ method 3 is left out above 10,000 by default: building its exact Hessian over 10
 took more than 14 GB of memory here).
 
 All methods get the same simulated samples (bundled mobile_ur10 model; random arm
-configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and the same start
-(truth moved by 3 cm and 3 degrees on every axis of both transforms):
+configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise; the generator seeded
+with ``(--seed, N)``, so each row can be reproduced alone) and, but for 0, the same start (truth
+moved by 3 cm and 3 degrees on every axis of both transforms):
 
+0. casadi_calib as users call it: ``ArmCalibrator(model).solve(q, T_wt, q_b=q_b)``, the
+   closed-form start included (compiled, warm cache, every core);
 1. casadi_calib, compiled C (warm cache): Gauss-Newton Hessian through IPOPT's hess_lag, chunks
    of samples on every core the process may use (the default; 1b: the same on one thread);
 2. casadi_calib, CasADi virtual machine, same formulation;
@@ -17,8 +20,10 @@ configurations and planar base poses; tool poses with 0.5 mm / 1 mrad noise) and
    forward kinematics (computed once per sample, as a careful user would) and pinocchio.log6,
    Jacobian by finite differences: what a user writes without this package.
 
-Printed per N and method: median wall time of the solve over the repeats, iterations, max error
-against the truth in units of casadi_calib's reported sigma, and the ratio to method 1. Then, for
+Printed per N and method: median wall time of the solve over the repeats (every method, scipy
+too, as often), iterations (scipy: every call of its residual, the finite differences included),
+max error against the truth in units of casadi_calib's reported sigma, and the ratio to method 0.
+Then, for
 method 1: time per Gauss-Newton iteration against one compiled evaluation of the residual's
 gradient and J^T J over the N samples (one pass, as the solver makes it); the cold build
 (symbolic + C generation + compile) and the cache load time.
@@ -27,6 +32,7 @@ gradient and J^T J over the N samples (one pass, as the solver makes it); the co
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import tempfile
@@ -79,8 +85,11 @@ def scipy_lm(
     T_wb = [pin.SE3(T) for T in sample["T_wb"]]
     T_wt = [pin.SE3(T) for T in sample["T_wt"]]
     ba0, et0 = pin.SE3(start["T_ba"]), pin.SE3(start["T_et"])
+    calls = 0
 
     def residual(x: np.ndarray) -> np.ndarray:
+        nonlocal calls
+        calls += 1
         ba = ba0 * pin.exp6(x[:6])
         et = et0 * pin.exp6(x[6:])
         out = np.empty((len(T_ae), 6))
@@ -94,7 +103,7 @@ def scipy_lm(
             "T_ba": (ba0 * pin.exp6(sol.x[:6])).homogeneous,
             "T_et": (et0 * pin.exp6(sol.x[6:])).homogeneous,
         },
-        int(sol.nfev),
+        calls,
     )
 
 
@@ -135,7 +144,8 @@ def evaluation_time(
 
 def run_size(
     model: Any, n: int, repeats: int, max_exact: int, max_scipy: int, rng: np.random.Generator
-) -> None:
+) -> dict[str, float]:
+    """The rows of one N; returns the median times by label."""
     sample = simulate(model, n, rng)
     truth = {k: sample[k] for k in ("T_ba", "T_et")}
     start = {k: v @ lie.se3_exp(OFFSET) for k, v in truth.items()}
@@ -149,6 +159,18 @@ def run_size(
         )
 
     cores = available_cores()
+    default = ArmCalibrator(model, backend="compiled")
+
+    def solve_default() -> Any:
+        return default.solve(sample["q"], sample["T_wt"], q_b=sample["q_b"])
+
+    solve_default()  # builds (and compiles) outside the timing
+    t, out = timed(solve_default, repeats)
+    sigma = {k: out.result[k].std for k in truth}
+    err = max(
+        float(np.max(np.abs(lie.pose_error(getattr(out, k), truth[k])) / sigma[k])) for k in truth
+    )
+    rows.append((f"0 default: closed-form start {cores}t", t, out.result.iterations, err))
     for label, backend, exact, threads in (
         (f"1 casadi_calib compiled {cores}t", "compiled", False, None),
         ("1b compiled, 1 thread", "compiled", False, 1),
@@ -171,13 +193,13 @@ def run_size(
             per_iteration = out.result.solve_time / max(1, out.result.iterations)
             t_eval = evaluation_time(cal, sample, start)
     if n <= max_scipy:
-        t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), 1)
+        t, (est, nfev) = timed(lambda: scipy_lm(model, sample, start), repeats)
         err = max(float(np.max(np.abs(lie.pose_error(est[k], truth[k])) / sigma[k])) for k in truth)
         rows.append(("4 scipy lm + pinocchio FD", t, nfev, err))
     base = rows[0][1]
     for label, t, iters, err in rows:
         print(
-            f"{n:>7} {label:<26} {t:>8.4f}s {iters:>6} {err:>15.2f} {t / base:>10.1f}x", flush=True
+            f"{n:>7} {label:<32} {t:>8.4f}s {iters:>6} {err:>15.2f} {t / base:>10.1f}x", flush=True
         )
     print(
         f"{n:>7}   per Gauss-Newton iteration {per_iteration * 1e3:.2f} ms; one compiled "
@@ -185,6 +207,7 @@ def run_size(
         f"(ratio {per_iteration / t_eval:.2f})",
         flush=True,
     )
+    return {label: t for label, t, _, _ in rows}
 
 
 def cold_and_cached(model: Any, n: int, rng: np.random.Generator) -> None:
@@ -214,6 +237,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0, help="samples of N: rng (seed, N)")
     parser.add_argument(
         "--max-exact",
         type=int,
@@ -229,19 +253,34 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="bench-cache-"))
     model = load_urdf(bundled_urdf("mobile_ur10"))
-    rng = np.random.default_rng(0)
     print(
         f"compiler: {codegen.find_compiler()}; cache: {codegen.cache_dir()}; "
         f"cores: {available_cores()}"
     )
     print("iters: IPOPT iterations for 1-3, residual evaluations (nfev) for 4")
     print(
-        f"{'N':>7} {'method':<26} {'time':>9} {'iters':>6} {'max|err|/sigma':>15} "
-        f"{'x compiled':>11}"
+        f"{'N':>7} {'method':<32} {'time':>9} {'iters':>6} {'max|err|/sigma':>15} "
+        f"{'x default':>11}"
     )
-    for n in args.sizes:
-        run_size(model, n, args.repeats, args.max_exact, args.max_scipy, rng)
-    cold_and_cached(model, args.sizes[0], rng)
+    times = {
+        n: run_size(
+            model, n, args.repeats, args.max_exact, args.max_scipy,
+            np.random.default_rng([args.seed, n]),
+        )
+        for n in args.sizes
+    }
+    default = next(iter(next(iter(times.values()))))
+    sizes = sorted(times)
+    for small, large in itertools.pairwise(sizes):
+        print(
+            f"default path, N = {large} against N = {small}: "
+            f"{times[large][default] / times[small][default]:.1f}x the time"
+        )
+    for n in sizes:
+        scipy = [t for label, t in times[n].items() if label.startswith("4 ")]
+        if scipy:
+            print(f"N = {n}: default path {scipy[0] / times[n][default]:.0f}x faster than scipy")
+    cold_and_cached(model, args.sizes[0], np.random.default_rng([args.seed, 0]))
 
 
 if __name__ == "__main__":
