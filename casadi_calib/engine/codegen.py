@@ -39,6 +39,18 @@ import casadi as ca
 from casadi_calib.errors import CalibError
 
 DEFAULT_FLAGS = ("-O3",)
+LARGE_FLAGS = ("-O1", "-ftree-vectorize")
+LARGE_SOURCE = 32_000
+"""Generated code longer than this (characters) is compiled with :data:`LARGE_FLAGS`: gcc's
+-O2/-O3 passes (partial redundancy elimination, scheduling) grow faster than the straight-line
+code CasADi writes, and on these functions -O1 with vectorisation ran as fast (the arm's
+Gauss-Newton pass with joint offsets: 1.9 s of compiler time instead of 2.7 s, evaluation
+within noise, same numbers to the bit)."""
+
+
+def flags_for(source: str) -> tuple[str, ...]:
+    """The default compiler flags of one function's C code (:data:`LARGE_SOURCE`)."""
+    return LARGE_FLAGS if len(source) > LARGE_SOURCE else DEFAULT_FLAGS
 
 
 class CompileError(CalibError):
@@ -209,10 +221,11 @@ def compile_functions(
     functions: Sequence[ca.Function],
     *,
     compiler: str | None = None,
-    flags: Sequence[str] = DEFAULT_FLAGS,
+    flags: Sequence[str] | None = None,
     directory: Path | None = None,
 ) -> list[ca.Function]:
-    """Compiled (or cached) externals of ``functions``, in the same order."""
+    """Compiled (or cached) externals of ``functions``, in the same order; ``flags``: the
+    compiler's optimisation flags for all (default: by code size, :func:`flags_for`)."""
     compiler = compiler or find_compiler()
     if compiler is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
@@ -226,7 +239,8 @@ def compile_functions(
     for i, fn in enumerate(functions):
         source, _ = generate_c(fn)
         sources[i] = source
-        entry = f"{fn.name()}-{_key(source, compiler, flags)}.so"
+        fn_flags = flags_for(source) if flags is None else tuple(flags)
+        entry = f"{fn.name()}-{_key(source, compiler, fn_flags)}.so"
         lib = folder / entry
         loaded = _try_load(fn.name(), lib, fn)
         if loaded is None and _fallback_cache is not None:
@@ -246,7 +260,7 @@ def compile_functions(
         c_file = tmp_dir / f"{fn.name()}.c"
         c_file.write_text(source)
         tmp_lib = tmp_dir / lib.name
-        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
+        cmd = [compiler, *fn_flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
         try:
             proc = subprocess.Popen(
                 cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
