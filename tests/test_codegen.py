@@ -207,3 +207,17 @@ def test_folders_of_killed_builds_are_removed(tmp_path: Path) -> None:
         os.close(fd)
     left = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
     assert left == ["build-live", "build-recent"]
+
+
+def test_a_cache_that_fails_mid_build_is_named(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    def full(*_: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(codegen, "_seal", full)
+    with pytest.raises(CompileError, match=r"the compile cache .*: cannot build: No space left"):
+        compile_functions([_probe("full_probe")], directory=tmp_path)
+    assert not list(tmp_path.glob("build-*"))

@@ -69,7 +69,8 @@ def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
     ``|(C_i - mean C) a|`` (rad). Rotations about two or more axes move every direction; about
     one axis they leave it fixed; all equal, every direction. Computed on the noise-free
     kinematics, where a rank test on the measured poses would take noise for information."""
-    D = (C - C.mean(axis=0)).reshape(-1, 3)
+    C = np.ascontiguousarray(C).reshape(-1, 9)
+    D = (C - C.mean(axis=0)).reshape(-1, 3)  # contiguous first: strided means are slow
     lam, V = np.linalg.eigh(D.T @ D / len(C))
     return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
 
@@ -87,20 +88,20 @@ def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Raises :class:`DataError` when the rotations do not determine the solution."""
     n = len(A)
-    R_A, R_B = A[:, :3, :3], B[:, :3, :3]
     eye = np.eye(3)
-    flat_A = R_A.transpose(0, 2, 1).reshape(n, 9)  # row n: R_Ai^T, row-major
-    flat_B = R_B.transpose(0, 2, 1).reshape(n, 9)
-    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn^T[i, j] R_An^T[k, l]
-    cross = (flat_B.T @ flat_A).reshape(3, 3, 3, 3).transpose(0, 2, 1, 3).reshape(9, 9)
-    rows_A = R_A.reshape(3 * n, 3)  # the R_Ai stacked: rows_A^T rows_A = sum R_Ai^T R_Ai
-    AtA = rows_A.T @ rows_A
-    cols_B = R_B.transpose(1, 0, 2).reshape(3, 3 * n)  # side by side: sum R_Bi R_Bi^T
+    # Every sum below is one BLAS product of contiguous (N, 9) arrays (row n: R_n row-major,
+    # entry 3r + c): numpy's strided (N, 3, 3) views and reductions are 10-50x slower.
+    R_A = np.ascontiguousarray(A[:, :3, :3]).reshape(n, 9)
+    R_B = np.ascontiguousarray(B[:, :3, :3]).reshape(n, 9)
+    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k]
+    cross = (R_B.T @ R_A).reshape(3, 3, 3, 3).transpose(1, 3, 0, 2).reshape(9, 9)
+    AtA = np.einsum("kikj->ij", (R_A.T @ R_A).reshape(3, 3, 3, 3))  # sum R_An^T R_An
+    BBt = np.einsum("ikjk->ij", (R_B.T @ R_B).reshape(3, 3, 3, 3))  # sum R_Bn R_Bn^T
     KtK = np.empty((18, 18))
     KtK[:9, :9] = np.kron(eye, AtA)
     KtK[:9, 9:] = -cross
     KtK[9:, :9] = -cross.T
-    KtK[9:, 9:] = np.kron(cols_B @ cols_B.T, eye)
+    KtK[9:, 9:] = np.kron(BBt, eye)
     lam, V = np.linalg.eigh(KtK)
     s = np.sqrt(np.clip(lam[::-1], 0.0, None))
     if n < 2 or s[-2] < 1e-6 * s[0]:
@@ -114,10 +115,12 @@ def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     det = np.linalg.det(R_X)
     scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
     R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    rhs = B[:, :3, 3] @ R_Y.T - A[:, :3, 3]
-    sum_A = R_A.sum(axis=0)
+    rhs = np.ascontiguousarray(B[:, :3, 3]) @ np.ascontiguousarray(R_Y.T)
+    rhs -= A[:, :3, 3]
+    sum_A = R_A.sum(axis=0).reshape(3, 3)
     MtM = np.block([[AtA, -sum_A.T], [-sum_A, n * eye]])
-    Mtr = np.concatenate([rows_A.T @ rhs.ravel(), -rhs.sum(axis=0)])
+    A_t_rhs = np.einsum("rcr->c", (R_A.T @ rhs).reshape(3, 3, 3))  # sum R_An^T rhs_n
+    Mtr = np.concatenate([A_t_rhs, -rhs.sum(axis=0)])
     t = np.linalg.solve(MtM, Mtr)
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
 

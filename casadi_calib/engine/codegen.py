@@ -232,73 +232,97 @@ def compile_functions(
     folder = directory or cache_dir()
     build: Path | None = None  # where to compile, once something must be
     report = BuildReport()
-    jobs: list[tuple[int, subprocess.Popen[str], Path, Path, Path]] = []
-    locks: list[int] = []  # a flock on each build folder while it is in use
+    jobs: list[_Job] = []
     results: list[ca.Function | None] = [None] * len(functions)
-    sources: dict[int, str] = {}
-    for i, fn in enumerate(functions):
-        source, _ = generate_c(fn)
-        sources[i] = source
-        fn_flags = flags_for(source) if flags is None else tuple(flags)
-        entry = f"{fn.name()}-{_key(source, compiler, fn_flags)}.so"
-        lib = folder / entry
-        loaded = _try_load(fn.name(), lib, fn)
-        if loaded is None and _fallback_cache is not None:
-            lib = _fallback_cache / entry
-            loaded = _try_load(fn.name(), lib, fn)
-        report.libraries[fn.name()] = lib
-        if loaded is not None:
-            results[i] = loaded
-            report.loaded_from_cache.append(fn.name())
-            continue
-        if build is None:
-            build = _writable_cache(folder)
-            _clean_killed_builds(build)
-        lib = report.libraries[fn.name()] = build / entry
-        tmp_dir = Path(tempfile.mkdtemp(prefix="build-", dir=build))
-        locks.append(_lock(tmp_dir))
-        c_file = tmp_dir / f"{fn.name()}.c"
-        c_file.write_text(source)
-        tmp_lib = tmp_dir / lib.name
-        cmd = [compiler, *fn_flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
-        try:
-            proc = subprocess.Popen(
-                cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-            )
-        except OSError as err:
-            shutil.rmtree(tmp_dir, ignore_errors=True)
-            for fd in locks:
-                os.close(fd)
-            raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
-        jobs.append((i, proc, tmp_dir, tmp_lib, lib))
     failures = []
     try:
-        for i, proc, tmp_dir, tmp_lib, lib in jobs:
-            output, _ = proc.communicate()
-            if proc.returncode == 0:
-                _seal(tmp_lib, lib.with_name(lib.name + ".sum"))
-                os.replace(tmp_lib, lib)
-                loaded = _try_load(functions[i].name(), lib, functions[i])
-                if loaded is None:
-                    failures.append(f"{functions[i].name()}: compiled library does not load")
+        for i, fn in enumerate(functions):
+            source, _ = generate_c(fn)
+            fn_flags = flags_for(source) if flags is None else tuple(flags)
+            entry = f"{fn.name()}-{_key(source, compiler, fn_flags)}.so"
+            lib = folder / entry
+            loaded = _try_load(fn.name(), lib, fn)
+            if loaded is None and _fallback_cache is not None:
+                lib = _fallback_cache / entry
+                loaded = _try_load(fn.name(), lib, fn)
+            report.libraries[fn.name()] = lib
+            if loaded is not None:
                 results[i] = loaded
-                report.compiled.append(functions[i].name())
+                report.loaded_from_cache.append(fn.name())
+                continue
+            if build is None:
+                build = _writable_cache(folder)
+                _clean_killed_builds(build)
+            report.libraries[fn.name()] = build / entry
+            jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))
+        for job in jobs:
+            output, _ = job.proc.communicate()
+            name = functions[job.index].name()
+            if job.proc.returncode == 0:
+                _seal(job.tmp_lib, job.lib.with_name(job.lib.name + ".sum"))
+                os.replace(job.tmp_lib, job.lib)
+                loaded = _try_load(name, job.lib, functions[job.index])
+                if loaded is None:
+                    failures.append(f"{name}: compiled library does not load")
+                results[job.index] = loaded
+                report.compiled.append(name)
             else:
-                failures.append(f"{functions[i].name()}: {output.strip()[-2000:]}")
-            shutil.rmtree(tmp_dir, ignore_errors=True)
+                failures.append(f"{name}: {output.strip()[-2000:]}")
+    except OSError as err:  # the cache's problem, not the caller's output folder's
+        raise CompileError(
+            f"the compile cache {build or folder}: cannot build: {err.strerror or err}"
+        ) from err
     finally:
-        for _, proc, tmp_dir, _, _ in jobs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            shutil.rmtree(tmp_dir, ignore_errors=True)
-        for fd in locks:
-            os.close(fd)
+        for job in jobs:
+            job.close()
     LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
     LAST_BUILD.libraries = report.libraries
     if failures:
         raise CompileError("C compilation failed: " + "; ".join(failures))
     return [r for r in results if r is not None]
+
+
+@dataclass
+class _Job:
+    """One compiler process, building ``lib`` in its own locked ``build-*`` folder."""
+
+    index: int
+    proc: subprocess.Popen[str]
+    folder: Path
+    lock: int
+    tmp_lib: Path
+    lib: Path
+
+    @classmethod
+    def start(cls, index: int, source: str, compiler: str, flags: Sequence[str], lib: Path) -> _Job:
+        folder = Path(tempfile.mkdtemp(prefix="build-", dir=lib.parent))
+        lock = _lock(folder)
+        try:
+            c_file = folder / f"{lib.stem}.c"
+            c_file.write_text(source)
+            tmp_lib = folder / lib.name
+            cmd = [compiler, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
+            try:
+                proc = subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+                )
+            except OSError as err:
+                raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            os.close(lock)
+            raise
+        return cls(index, proc, folder, lock, tmp_lib, lib)
+
+    def close(self) -> None:
+        """Stop the compiler if it still runs, remove the folder, release the lock."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+        os.close(self.lock)
 
 
 def _lock(path: Path) -> int:
