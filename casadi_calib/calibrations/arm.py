@@ -169,10 +169,6 @@ def _poses(top: np.ndarray) -> np.ndarray:
     return T
 
 
-def _flat(T: np.ndarray) -> np.ndarray:
-    return T.transpose(0, 2, 1).reshape(len(T), 16)
-
-
 def _as_block(name: str, value: Any, known: bool) -> SE3Block:
     if isinstance(value, SE3Block):
         if value.name != name:
@@ -374,7 +370,10 @@ class ArmCalibrator:
                 raise InputError(f"q_b has {len(base)} rows for {n} samples")
         else:
             base = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-        data = np.hstack([_flat(base), Q, _flat(T_meas)])
+        data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
+        data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
+        data[:, 16 : 16 + self.nv] = Q
+        data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
         sampled = self.problem.sample({"tool": data})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}
