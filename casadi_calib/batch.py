@@ -34,6 +34,7 @@ from typing import Any
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
 
@@ -42,8 +43,10 @@ RESULT_FORMAT = "casadi_calib.result/1"
 
 @dataclass
 class Outcome:
-    """What happened to one problem file: ``status`` is ``"ok"`` or ``"failed"`` (``error``
-    then says why, in one line); ``folder`` is the result folder of a solved problem."""
+    """What happened to one problem file: ``status`` is ``"ok"``, ``"suspect"`` (solved, but a
+    fit failed its quality gate or a problem it uses is suspect: the warnings say why) or
+    ``"failed"`` (``error`` then says why, in one line); ``folder`` is the result folder of a
+    solved problem."""
 
     file: Path
     name: str
@@ -99,13 +102,14 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "problem": spec.name,
         "kind": spec.kind,
         "file": str(spec.path),
-        "status": "ok",
+        "status": solved.status,
         "inputs": [
             {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
             for p in spec.input_files()
         ],
         "uses": {role: str(p) for role, p in spec.uses.items()},
         "samples": solved.samples,
+        "noise": solved.noise,
         "estimates": solved.estimates,
         "solves": {name: r.as_dict() for name, r in solved.results.items()},
         "warnings": solved.warnings,
@@ -235,34 +239,8 @@ def _libc() -> ctypes.CDLL | None:
 
 
 def headline(solved: Solved) -> str:
-    """The main estimates in one line (mm and deg) for the summary table."""
-    e = solved.estimates
-    parts = []
-    if "theta_vb" in e:
-        t = e["theta_vb"]
-        parts.append(f"theta_vb {_deg(t['value'])} ± {_deg(t['std'])} deg")
-    if "r_v_bv" in e:
-        v, s = e["r_v_bv"]["value"], e["r_v_bv"]["std"]
-        parts.append("r_v_bv x,y " + ", ".join(f"{1e3 * v[c]:+.2f}" for c in "xy")
-                     + " ± " + "/".join(_mm(s[c]) for c in "xy") + " mm")
-    for name in ("T_ba", "T_et"):
-        if name in e:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e[name]["xyz"])
-            parts.append(f"{name} xyz [{xyz}] mm")
-    if "tilt" in e:
-        parts.append(f"tilt {_deg(e['tilt']['value'])} ± {_deg(e['tilt']['std'])} deg")
-    if not parts and "zero_pose" in e:
-        xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e["zero_pose"]["position"])
-        parts.append(f"zero pose xyz [{xyz}] mm")
-    return "; ".join(parts)
-
-
-def _deg(v: float | None) -> str:
-    return "inf" if v is None else f"{57.29577951308232 * v:.4f}"
-
-
-def _mm(v: float | None) -> str:
-    return "inf" if v is None else f"{1e3 * v:.2f}"
+    """The main estimates in one line (mm and deg) for the summary table, as the kind says."""
+    return kind_named(solved.spec.kind).headline(solved.estimates)
 
 
 def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:
@@ -287,8 +265,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
-        spec.path, spec.name, spec.kind, "ok", "", folder, solved.time_s, headline(solved),
-        solved.exports, solved.warnings,
+        spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
+        headline(solved), solved.exports, solved.warnings,
     )
 
 
@@ -351,7 +329,7 @@ def run_batch(
                 if any(d is None for d in deps):
                     continue
                 pending.remove(spec)
-                broken = [d for d in deps if d is not None and d.status != "ok"]
+                broken = [d for d in deps if d is not None and d.status == "failed"]
                 if broken:
                     outcome = Outcome(
                         spec.path, spec.name, spec.kind, "failed",
@@ -391,8 +369,8 @@ def run_batch(
 
 
 def _status_line(outcome: Outcome) -> str:
-    if outcome.status == "ok":
-        return f"      {outcome.name}: ok in {outcome.time_s:.1f} s"
+    if outcome.status != "failed":
+        return f"      {outcome.name}: {outcome.status} in {outcome.time_s:.1f} s"
     return f"      {outcome.name}: FAILED"
 
 
@@ -400,8 +378,9 @@ def summary_table(outcomes: Sequence[Outcome]) -> str:
     """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
     rows = [("problem", "kind", "status", "time", "result")]
     for o in outcomes:
-        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if o.status == "ok" else "-",
-                     o.headline if o.status == "ok" else "(error on stderr)"))
+        solved = o.status != "failed"
+        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if solved else "-",
+                     o.headline if solved else "(error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
              for r in rows]

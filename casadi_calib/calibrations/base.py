@@ -12,7 +12,8 @@ is not privileged and each sample's residual is independent:
     e_i = C_wv,i r_v^bv + r_w,i^vw - r_w^bw      (m; x, y only when planar),
 
 with covariance ``sigma_p^2 I + sigma_r^2 C_i [r]x [r]x^T C_i^T`` (position noise and the
-orientation noise seen at the lever ``r_v^bv``).
+orientation noise seen at the lever ``r_v^bv``), or, given each pose's covariance ``S_i`` (of a
+window's mean; right tangent [v; w]), ``J_i S_i J_i^T`` with ``J_i = [C_i, -C_i [r]x]``.
 
 Yaw, eq. (3). Each drive k is a straight line whose heading ``psi_k`` the base keeps; the
 note's angles ``dtheta_i = atan2(p_y,i, p_x,i)``, ``p_i = C_wv,0^T (r_i - r_0)``, averaged on
@@ -25,7 +26,14 @@ cos phi)``, ``o_k`` the line's offset, ``psi_i`` the measured yaw, ``alpha_k`` t
 direction in the body frame (0: forward). With ``frame="world"`` the controller rotates a
 world-frame command ``alpha_k`` by the measured yaw, so the base moves along
 ``phi_k = alpha_k + theta_vb`` whatever its heading, and only the first row is used.
-Then ``C_bv = C_z(-theta_vb)``.
+Then ``C_bv = C_z(-theta_vb)``. The rows are whitened by ``sigma_p``, ``sigma_r``, or, given each
+pose's covariance ``S_i``, by ``J_i S_i J_i^T`` with ``J_i`` the rows' derivative with respect to
+the pose's right perturbation [v; w] (at the start's directions ``phi_k``).
+
+Both solves go through the engine's fit-quality gate (``gate=``, see
+:func:`casadi_calib.engine.solve.solve`); a base that does not rotate (yaw span below
+:data:`ROTATION_SIGMAS` sigma) or does not drive (a drive below :data:`DRIVE_SIGMAS` sigma of
+the position noise) is a :class:`~casadi_calib.errors.DataError`, not a solution.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations.zero_pose import ZeroPose, zero_pose
 from casadi_calib.engine.parameters import VectorBlock
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import (
@@ -57,6 +66,12 @@ SIGMA_ROTATION = 1e-3
 MIN_YAW_SPAN = np.radians(20.0)
 """Below this span of yaw angles the centre of rotation is poorly determined (its error grows
 as 1 / span) and a warning is issued."""
+ROTATION_SIGMAS = 10.0
+"""The base "does not rotate" (an error) when the span of its yaws is below this many standard
+deviations of a yaw difference, ``sqrt(2) sigma_rotation``: the centre would be noise over
+nothing."""
+DRIVE_SIGMAS = 20.0
+"""A drive shorter than this many position-noise sigmas gives no direction: an error."""
 
 
 def _poses(T: Any, what: str, minimum: int) -> np.ndarray:
@@ -85,6 +100,16 @@ def yaw_span(yaws: np.ndarray) -> float:
 
 def _flat(T: np.ndarray) -> np.ndarray:
     return T.transpose(0, 2, 1).reshape(len(T), 16)
+
+
+def _pose_covariances(cov: Any, n: int, what: str = "covariance") -> np.ndarray:
+    """(N, 6, 6) covariances of poses from (N, 6, 6) or one (6, 6)."""
+    arr = np.asarray(cov, dtype=float)
+    if arr.shape == (6, 6):
+        arr = np.broadcast_to(arr, (n, 6, 6))
+    if arr.shape != (n, 6, 6) or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite (6, 6) or ({n}, 6, 6); got shape {arr.shape}")
+    return arr
 
 
 def _identifiability(message: str, strict: bool) -> None:
@@ -181,18 +206,30 @@ def calibrate_base_centre(
     min_yaw_span: float = MIN_YAW_SPAN,
     loss: Loss | None = None,
     strict: bool = False,
+    gate: Gate = "two-sided",
+    covariance: Any = None,
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
     ``planar``: estimate x, y with ``z = height`` (a rotation about the vertical cannot
     determine z); otherwise all three, and the engine's identifiability report names what the
     rotations leave undetermined. Warns (raises with ``strict``) when the yaws span less than
-    ``min_yaw_span`` rad."""
+    ``min_yaw_span`` rad. ``covariance``: (N, 6, 6) or (6, 6) covariance of each pose (right
+    tangent, m^2, m rad, rad^2; e.g. ``BaseRotationSamples.cov_T_wv``), used instead of the
+    sigmas when given."""
     T = _poses(T_wv, "T_wv", 3)
     for name, s in (("sigma_position", sigma_position), ("sigma_rotation", sigma_rotation)):
         if not (np.isfinite(s) and s > 0):
             raise InputError(f"{name} must be > 0, got {s}")
     span = yaw_span(yaw_of(T))
+    span_sigma = float(np.sqrt(2.0) * sigma_rotation)
+    if span < ROTATION_SIGMAS * span_sigma:
+        raise DataError(
+            f"the base does not rotate: its yaws span {np.degrees(span):.3f} deg, less than "
+            f"{ROTATION_SIGMAS:g} sigma of a yaw difference ({np.degrees(span_sigma):.3f} deg): "
+            "the centre of rotation cannot be computed; record the base turned to several yaws "
+            "(at least 20 deg apart), or check that the base topic is the base's model"
+        )
     determined = bool(span >= min_yaw_span)
     if not determined:
         _identifiability(
@@ -218,14 +255,20 @@ def calibrate_base_centre(
     m = 2 if planar else 3
     lever = lie.so3_hat(start)
     C = T[:, :3, :3]
-    cov = sigma_position**2 * np.eye(3) + sigma_rotation**2 * C @ lever @ lever.T @ C.transpose(
-        0, 2, 1
-    )
+    if covariance is None:
+        cov = sigma_position**2 * np.eye(3) + sigma_rotation**2 * C @ lever @ lever.T @ (
+            C.transpose(0, 2, 1)
+        )
+    else:
+        J = np.concatenate([C, -C @ lever], axis=2)
+        S = _pose_covariances(covariance, len(T))
+        cov = J @ S @ J.transpose(0, 2, 1)
     centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
     problem = _centre_problem(planar, float(height), loss or Loss())
     result = problem.solve(
         {"centre": Observations(_flat(T), covariance=np.ascontiguousarray(cov[:, :m, :m]))},
         nominal={"r_v_bv": start, "r_w_bw": centre_w},
+        gate=gate,
     )
     est = result["r_v_bv"]
     r = np.asarray(est.value).ravel()
@@ -309,6 +352,26 @@ def _yaw_problem(
     return Problem(blocks, [term])
 
 
+def _drive_covariance(
+    T: np.ndarray, S: np.ndarray, phi: float, frame: Literal["body", "world"]
+) -> np.ndarray:
+    """Covariance (N, m, m) of a drive's residual rows from its poses' covariances ``S``
+    (N, 6, 6): the perpendicular ``n(phi) . r`` moves by ``n(phi) . (C v)_xy`` and the yaw
+    ``atan2(C_10, C_00)`` by its derivative along ``C [w]x`` (right perturbation [v; w])."""
+    C = T[:, :3, :3]
+    n_phi = np.array([-np.sin(phi), np.cos(phi), 0.0])
+    J = np.zeros((len(T), 2, 6))
+    J[:, 0, :3] = n_phi @ C
+    for j in range(3):
+        dC = C @ lie.so3_hat(np.eye(3)[j])
+        J[:, 1, 3 + j] = (C[:, 0, 0] * dC[:, 1, 0] - C[:, 1, 0] * dC[:, 0, 0]) / (
+            C[:, 0, 0] ** 2 + C[:, 1, 0] ** 2
+        )
+    m = 2 if frame == "body" else 1
+    J = J[:, :m]
+    return np.asarray(J @ S @ J.transpose(0, 2, 1))
+
+
 def drive_angles(T_wv: np.ndarray, alpha: float, frame: Literal["body", "world"]) -> np.ndarray:
     """The note's ``dtheta_i`` (i >= 1) of one drive, less the commanded direction ``alpha``.
 
@@ -333,13 +396,18 @@ def calibrate_base_yaw(
     sigma_position: float = SIGMA_POSITION,
     sigma_rotation: float = SIGMA_ROTATION,
     loss: Loss | None = None,
+    gate: Gate = "two-sided",
+    covariances: Sequence[Any] | None = None,
 ) -> BaseYaw:
     """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
 
     ``drives``: per drive an (N_k, 4, 4) array of poses ``T_wv``, N_k >= 2, in the order driven.
     ``frame``: the frame of the drive command, ``"body"`` (the note) or ``"world"``;
     ``command_direction``: commanded direction of motion (rad) in that frame, one for all drives
-    or one per drive (0 = along x)."""
+    or one per drive (0 = along x). ``covariances``: per drive the (N_k, 6, 6) covariances of its
+    poses (right tangent, m^2, m rad, rad^2: a static window's mean, a single message while
+    moving; e.g. :func:`~casadi_calib.io.samples.drive_covariances`), used instead of the
+    sigmas when given."""
     if frame not in ("body", "world"):
         raise InputError(f"frame must be 'body' or 'world', got {frame!r}")
     if isinstance(drives, np.ndarray) and drives.ndim == 3:
@@ -357,9 +425,11 @@ def calibrate_base_yaw(
         raise InputError(f"command_direction must be one angle or {K}, got {command_direction}")
     for k, T in enumerate(poses):
         length = float(np.linalg.norm(T[-1, :2, 3] - T[0, :2, 3]))
-        if length < 20 * sigma_position:
+        if length < DRIVE_SIGMAS * sigma_position:
             raise DataError(
-                f"drive {k} moves only {1e3 * length:.2f} mm: too short to give a direction"
+                f"drive {k} moves only {1e3 * length:.2f} mm (< {DRIVE_SIGMAS:g} sigma of the "
+                f"position noise, {1e3 * DRIVE_SIGMAS * sigma_position:.1f} mm): the base does not "
+                "drive there, too short to give a direction; record straight drives"
             )
     angles = tuple(drive_angles(T, float(a), frame) for T, a in zip(poses, alphas, strict=True))
     theta0 = circular_mean(np.concatenate(angles))
@@ -389,7 +459,18 @@ def calibrate_base_yaw(
     nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
     if frame == "body":
         nominal["heading"] = headings
-    result = problem.solve({"drive": data}, nominal=nominal)
+    observed: Any = data
+    if covariances is not None:
+        if len(covariances) != K:
+            raise InputError(f"covariances: {len(covariances)} arrays for {K} drives")
+        cov = np.concatenate(
+            [
+                _drive_covariance(T, _pose_covariances(S, len(T), f"covariances[{k}]"), p, frame)
+                for k, (T, S, p) in enumerate(zip(poses, covariances, phis, strict=True))
+            ]
+        )
+        observed = Observations(data, covariance=np.ascontiguousarray(cov))
+    result = problem.solve({"drive": observed}, nominal=nominal, gate=gate)
     theta = float(wrap(result["theta"].value[0]))
     return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
 
