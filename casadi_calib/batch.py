@@ -6,7 +6,9 @@ Every file is validated first; a file that fails validation, whose data are bad 
 fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
 whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
 output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
-temporary name and swapped in by rename, so an existing result folder is never half-overwritten.
+temporary name and swapped in by one atomic exchange where the system has it (two renames,
+recovered at the next start, otherwise), so an existing result folder is never half-overwritten
+or lost.
 """
 
 from __future__ import annotations
@@ -330,6 +332,8 @@ def run_batch(
     used, in the order they finished validation (failures first) and solving."""
     say = progress or (lambda _message: None)
     specs, outcomes = load_batch(paths)
+    for spec in specs:  # folders a killed earlier batch left aside come back first
+        recover_folder(out / spec.name)
     done: dict[Path, Outcome] = {o.file: o for o in outcomes}
     pending = list(specs)
     total = len(specs)

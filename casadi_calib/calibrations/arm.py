@@ -73,6 +73,14 @@ GAUGE_TOLERANCE = 1e-7
 is exactly absorbed."""
 
 
+START_ADVICE = (
+    "record samples that rotate the tool about two axes, or start from the nominal: give "
+    "[parameters.T_ba] and [parameters.T_et] xyz/rpy and [options] start = \"nominal\" "
+    "(in Python: initial=\"nominal\" or a mapping)"
+)
+"""What to do when the closed-form start cannot be computed (a problem file can do it)."""
+
+
 def project_rotation(M: np.ndarray) -> np.ndarray:
     """The rotation nearest to ``M`` (Frobenius norm)."""
     U, _, Vt = np.linalg.svd(M)
@@ -134,8 +142,8 @@ def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     s = np.sqrt(np.clip(lam[::-1], 0.0, None))
     if n < 2 or s[-2] < 1e-6 * s[0]:
         raise DataError(
-            "the closed-form start needs samples whose orientations differ about two axes; "
-            "pass initial values instead"
+            "the closed-form start needs samples whose orientations differ about two axes: "
+            + START_ADVICE
         )
     v = V[:, 0]
     R_X = v[:9].reshape(3, 3, order="F")
@@ -469,7 +477,7 @@ class ArmCalibrator:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
-                f"{{e}} (RMS {rms:.1e} rad); add samples or pass initial values"
+                f"{{e}} (RMS {rms:.1e} rad): " + START_ADVICE
             )
         X, Y = solve_ax_yb(B, A)
         return {"T_ba": lie.se3_inverse(Y), "T_et": X}

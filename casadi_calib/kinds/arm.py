@@ -184,6 +184,10 @@ class ArmKind(Kind):
             Key("mode", Text(("both", "T_et", "T_ba")), "both",
                 "which transforms are estimated (the other is known: its nominal)"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+            Key("start", Text(("closed_form", "nominal")), "closed_form",
+                "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
+                "rotate about two axes), or the nominal values (`[parameters]` xyz/rpy, else "
+                "the URDF's)"),
             Key("hold_gauge", Flag(), True,
                 "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
                 "space; named in a warning and in `estimates.dq_held`)"),
@@ -268,6 +272,7 @@ class ArmKind(Kind):
         hand = common.hand_noise(spec)
         cal = calibrator.solve(
             samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
+            initial=spec.options["start"],
             cov_T_wt=None if hand else samples.cov_T_wt,
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
