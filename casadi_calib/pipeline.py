@@ -94,7 +94,7 @@ def engine_problem(spec: ProblemSpec) -> Problem:
 def export_problem(spec: ProblemSpec, out_dir: Path) -> dict[str, Path]:
     """C code, header, compiled library and description of a file's residuals (one sample, and
     mapped over a chunk of samples as the solver calls them) in ``out_dir``."""
-    from casadi_calib.engine.problem import CHUNK
+    from casadi_calib.engine.chunks import CHUNK
 
     problem = engine_problem(spec)
     return problem.export(out_dir, counts=(CHUNK,), name=spec.path.stem.replace("-", "_"))

@@ -21,52 +21,30 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
 
+from casadi_calib.engine.chunks import Sampled, Shape, chunk_of, pad_rows, padded_count
 from casadi_calib.engine.codegen import compile_functions, export, find_compiler
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
     Evaluator,
-    SolverCallback,
     TermArrays,
     TermFunctions,
     available_cores,
 )
-from casadi_calib.engine.parameters import Block, Layout
-from casadi_calib.engine.residuals import Observations, Residual, as_observations
+from casadi_calib.engine.ipopt import GaussNewtonSolver, IpoptSolvers
+from casadi_calib.engine.layout import Layout
+from casadi_calib.engine.parameters import Block
+from casadi_calib.engine.residuals import Residual, as_observations
 from casadi_calib.engine.solve import solve
+from casadi_calib.engine.terms import Term, TermBuilder
 from casadi_calib.errors import InputError, ProblemError
 
 _notified_vm = False
-
-
-def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
-    """Sum of the ``blocks`` (size x size) matrices side by side in M (size x size * blocks)."""
-    if blocks == 1:
-        return M
-    return ca.mtimes(M, ca.repmat(ca.DM.eye(size), blocks, 1))
-
-
-def _pad(rows: np.ndarray, pad: int) -> np.ndarray:
-    """``rows`` followed by ``pad`` copies of its first row (padding samples are masked out)."""
-    return np.concatenate([rows, np.repeat(rows[:1], pad, axis=0)]) if pad else rows
-
-
-def _gram(J: Any) -> Any:
-    """``J^T J`` with each entry of the upper triangle computed once and mirrored (CasADi's
-    product computes both triangles)."""
-    n = J.shape[1]
-    columns = [J[:, i] for i in range(n)]
-    H = ca.SX.zeros(n, n)
-    for i in range(n):
-        for j in range(i, n):
-            H[i, j] = H[j, i] = ca.dot(columns[i], columns[j])
-    return H
 
 
 def _resolve_backend(backend: str) -> str:
@@ -86,21 +64,6 @@ def _resolve_backend(backend: str) -> str:
     return "vm"
 
 
-@dataclass(frozen=True)
-class _Term:
-    """The SX functions of one residual term."""
-
-    residual: Residual
-    data_size: int  # numbers per prepared sample (Residual.prepare), = residual.data_size without
-    # All of the current block values V (flat) and one prepared sample; derivatives are with
-    # respect to the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
-    cost: ca.Function  # (V, d, W, mask) -> cost
-    gauss_newton: ca.Function  # (V, d, W, mask) -> (cost, gradient, J^T J), robust-weighted
-    evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
-    ideal: ca.Function | None  # (V, d) -> noise-free d
-    prepare: ca.Function | None  # (sample) -> d
-
-
 class Mapped(NamedTuple):
     """A term's functions mapped over one chunk of samples (sums reduced in the map)."""
 
@@ -111,63 +74,7 @@ class Mapped(NamedTuple):
     prepare: ca.Function | None  # (raw samples) -> D
 
 
-Shape = tuple[tuple[int, bool, bool], ...]
-"""Per term: the padded number of samples, whether all share one whitening matrix, and whether
-the whitening matrices are diagonal (then given as their diagonals: m numbers, not m * m)."""
-
-CHUNK = 512
-"""Largest number of samples one mapped (compiled) function takes; more are evaluated in
-chunks of this size, so the generated code, and the cache entry, do not depend on N."""
-
-
-def padded_count(n: int) -> int:
-    """Samples after padding: the next power of two up to :data:`CHUNK`, then multiples of it.
-    Padding samples are masked out (mask 0)."""
-    if n <= CHUNK:
-        return 1 << max(0, (n - 1).bit_length())
-    return CHUNK * -(-n // CHUNK)
-
-
-def chunk_of(n_padded: int) -> int:
-    return min(CHUNK, n_padded)
-
-
-@dataclass(frozen=True)
-class Sampled:
-    """Checked samples of every term, with their whitening matrices and masks."""
-
-    observations: dict[str, Observations]
-    whitening: dict[str, np.ndarray]
-    masks: dict[str, np.ndarray]
-    shared: dict[str, bool]
-    diagonal: dict[str, bool]
-    # The Evaluator of these samples per problem (id), so preparing them happens once.
-    evaluators: dict[int, Any] = field(default_factory=dict, compare=False, repr=False)
-
-    @property
-    def counts(self) -> tuple[int, ...]:
-        return tuple(o.data.shape[0] for o in self.observations.values())
-
-    @property
-    def shape(self) -> Shape:
-        return tuple(
-            (padded_count(o.data.shape[0]), self.shared[k], self.diagonal[k])
-            for k, o in self.observations.items()
-        )
-
-
-class _GaussNewtonSolver(NamedTuple):
-    """IPOPT on callbacks of (x, nominal), answered by the :class:`Evaluator` last bound."""
-
-    solver: ca.Function
-    callbacks: tuple[SolverCallback, ...]  # kept alive with the solver
-
-    def bind(self, evaluator: Evaluator | None) -> None:
-        for cb in self.callbacks:
-            cb.evaluator = evaluator
-
-
-class Problem:
+class Problem(TermBuilder, IpoptSolvers):
     """Parameter blocks + residual terms + constraints, ready to be solved on data.
 
     Example, fit a transform to noisy measurements ``T_meas`` (N, 4, 4)::
@@ -217,12 +124,12 @@ class Problem:
         self._delta = ca.SX.sym("delta", self.layout.nt)
         # Each term's functions for its default noise model (a diagonal W unless it has
         # correlations); the other variant is built when data ask for it.
-        self._variants: dict[tuple[str, bool], _Term] = {}
+        self._variants: dict[tuple[str, bool], Term] = {}
         self._terms = {r.name: self._default_variant(r) for r in self.residuals}
         self._tangent_map = self._build_tangent_map()
         self._prior = self._build_prior()
         self._g, self._g_lower, self._g_upper, self._equality = self._build_constraints()
-        self._gauss_newton: _GaussNewtonSolver | None = None
+        self._gauss_newton: GaussNewtonSolver | None = None
         self._exact: dict[Shape, ca.Function] = {}
         self._mapped: dict[tuple[str, int, bool, bool, bool], Mapped] = {}
 
@@ -230,122 +137,6 @@ class Problem:
     def labels(self) -> list[str]:
         """``block.component`` of every free component, in the order of covariances."""
         return self.layout.component_labels()
-
-    def _default_variant(self, residual: Residual) -> _Term:
-        W = residual.noise.sqrt_information(residual.size, f"residual {residual.name}")
-        diagonal = not np.any(W - np.diag(np.diag(W)))
-        self._variants[(residual.name, diagonal)] = self._build_term(residual, diagonal)
-        return self._variants[(residual.name, diagonal)]
-
-    def _term(self, name: str, diagonal: bool) -> _Term:
-        """The term's functions for whitening matrices given whole, or as their diagonals (a
-        diagonal W multiplies in m products, not m * m)."""
-        if (name, diagonal) not in self._variants:
-            residual = self._terms[name].residual
-            self._variants[(name, diagonal)] = self._build_term(residual, diagonal)
-        return self._variants[(name, diagonal)]
-
-    def _build_term(self, residual: Residual, diagonal: bool = False) -> _Term:
-        """The term's sample functions at the current values V, differentiated with respect
-        to the blocks' tangent perturbations delta at delta = 0; ``diagonal``: the whitening
-        input is the diagonal of W (m numbers).
-
-        Differentiating at zero perturbation lets CasADi fold the exponential maps' derivatives
-        to constants, which shortens the code; the NLP maps these derivatives to its variables
-        x with the blocks' tangent maps (:meth:`_build_tangent_map`)."""
-        V, delta = self._V, self._delta
-        cse = {"cse": True}  # e.g. the pose error inside a closed-form Jacobian, computed once
-        prepare = None
-        d = ca.SX.sym("d", residual.data_size)
-        if residual.prepare is not None:
-            try:
-                prepared = ca.reshape(ca.SX(residual.prepare(d)), -1, 1)
-            except (RuntimeError, TypeError, IndexError) as err:
-                raise ProblemError(f"residual {residual.name}: prepare() failed: {err}") from err
-            prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"], cse)
-            d = ca.SX.sym("d", prepared.shape[0])
-        W_in = ca.SX.sym("W", residual.size, 1 if diagonal else residual.size)
-        W = ca.diag(W_in) if diagonal else W_in
-        mask = ca.SX.sym("mask")
-        stepped = self.layout.stepped(V, delta)
-        values = {b: stepped[b] for b in residual.blocks}
-        try:
-            r = ca.reshape(ca.SX(residual.function(values, d)), -1, 1)
-        except (RuntimeError, TypeError, IndexError) as err:
-            raise ProblemError(
-                f"residual {residual.name}: building the expression failed: {err}"
-            ) from err
-        if r.shape != (residual.size, 1):
-            raise ProblemError(
-                f"residual {residual.name}: the function returns {r.shape[0]} components, "
-                f"declared size {residual.size}"
-            )
-        e = ca.mtimes(W, r)
-        s = ca.dot(e, e)
-        outputs = [0.5 * mask * residual.loss.rho(s), r, e, residual.loss.weight(s)]
-        if residual.jacobian is None:
-            outputs.append(ca.jacobian(e, delta))
-        at_zero = ca.Function("at", [delta, V, d, W_in, mask], outputs)(
-            ca.DM.zeros(self.layout.nt), V, d, W_in, mask
-        )
-        c0, r0, e0, w0 = at_zero[:4]
-        # The block values at V (delta = 0), for the closed-form Jacobian and ideal().
-        at_V = self.layout.stepped(V, ca.DM.zeros(self.layout.nt))
-        values_at_V = {b: at_V[b] for b in residual.blocks}
-        if residual.jacobian is None:
-            J0 = at_zero[4]
-        else:
-            J0 = ca.mtimes(W, self._closed_form_jacobian(residual, values_at_V, d))
-        # d/d delta of 1/2 rho(|e|^2) is rho' J^T e; rho' J^T J is the IRLS Gauss-Newton matrix.
-        g0 = mask * w0 * ca.mtimes(J0.T, e0)
-        h0 = mask * w0 * _gram(J0)
-        args = [V, d, W_in, mask]
-        ideal = None
-        if residual.ideal is not None:
-            d_ideal = ca.reshape(ca.SX(residual.ideal(values_at_V, d)), -1, 1)
-            if d_ideal.shape != d.shape:
-                raise ProblemError(
-                    f"residual {residual.name}: ideal() returns {d_ideal.shape[0]} numbers for "
-                    f"a sample of {d.shape[0]}"
-                )
-            ideal = ca.Function(
-                "ideal", [V, d], [ca.densify(d_ideal)], ["V", "d"], ["d_ideal"], cse
-            )
-        names = ["V", "d", "W", "mask"]
-        dense = [ca.densify(v) for v in (c0, g0, h0)]
-        return _Term(
-            residual,
-            int(d.shape[0]),
-            ca.Function("cost", args, [c0], names, ["cost"], cse),
-            ca.Function("gauss_newton", args, dense, names, ["cost", "gradient", "JtJ"], cse),
-            ca.Function(
-                "evaluate",
-                [V, d, W_in],
-                [ca.densify(v) for v in (r0, e0, w0)],
-                names[:3],
-                ["r", "e", "weight"],
-                cse,
-            ),
-            ideal,
-            prepare,
-        )
-
-    def _closed_form_jacobian(self, residual: Residual, values: Mapping[str, Any], d: Any) -> Any:
-        """``dr/d delta`` (size x nt) at delta = 0 from ``residual.jacobian``."""
-        J_own = ca.SX(residual.jacobian(values, d))  # type: ignore[misc]
-        widths = [self.layout.block(b).tangent_dim for b in residual.blocks]
-        if J_own.shape != (residual.size, sum(widths)):
-            raise ProblemError(
-                f"residual {residual.name}: jacobian() returns {J_own.shape[0]}x"
-                f"{J_own.shape[1]}, expected {residual.size}x{sum(widths)} (tangents of "
-                f"{', '.join(residual.blocks)})"
-            )
-        J = ca.SX(residual.size, self.layout.nt)
-        offset = 0
-        for b, width in zip(residual.blocks, widths, strict=True):
-            J[:, self.layout.t_slices[b]] = J_own[:, offset : offset + width]
-            offset += width
-        return J
 
     def _build_tangent_map(self) -> ca.Function:
         """(x, nominal) -> (V(x), M(x)): the current values and d delta / d x.
@@ -464,7 +255,7 @@ class Problem:
             n = obs.data.shape[0]
             m = term.residual.size
             pad = n_pad - n
-            raw = _pad(np.asarray(obs.data, dtype=float), pad)
+            raw = pad_rows(np.asarray(obs.data, dtype=float), pad)
             if fns.prepare is None:
                 data = raw
             else:
@@ -476,7 +267,7 @@ class Problem:
             else:
                 whitening = W.transpose(0, 2, 1).reshape(len(W), m * m)
             if not shared:
-                whitening = _pad(whitening, pad)
+                whitening = pad_rows(whitening, pad)
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
             t = self.threads
             functions = TermFunctions(
@@ -488,138 +279,6 @@ class Problem:
         evaluator = Evaluator(self._tangent_map, self._prior, terms)
         sampled.evaluators[id(self)] = evaluator
         return evaluator
-
-    def gauss_newton_solver(self) -> _GaussNewtonSolver:
-        """IPOPT with the Gauss-Newton Hessian, on callbacks of (x, nominal): one instance for
-        any data; ``bind`` it to an :class:`Evaluator` before solving (so one solve at a time
-        per Problem: solving from several threads at once needs one Problem each).
-
-        Its variables are ``y = x / s``, its constraints ``c * g(x)`` and its parameters
-        ``[nominal, s, c]``: with ``s`` the standard deviations the Gauss-Newton matrix at the
-        start gives (``s_i = H_ii^-1/2``), ``c_j`` making each constraint's gradient in y a unit
-        vector (multipliers are then in standard deviations too), the cost in units of
-        chi-square / 2 and IPOPT's own scaling off, its tolerance on the gradient is a distance
-        to the optimum in standard deviations, at any N and in any units: 1e-6 of one.
-
-        Tighter is not attainable by a line search: a step of d standard deviations lowers the
-        cost by d^2 / 2, and rounding alone moves a cost of ~3N (summed over N samples, each a
-        difference of poses ~1 m apart at ~1e-3 m noise) by ~1e-12 sqrt(N), so steps below
-        ~1e-5 sigma at N = 10^5 cannot be told from noise."""
-        if self._gauss_newton is None:
-            nx, npar, ng = self.layout.nx, self.layout.np, self._g.size1_out(0)
-            Y, P = ca.MX.sym("y", nx), ca.MX.sym("p", npar + nx + ng)
-            nominal, scale, g_scale = P[:npar], P[npar : npar + nx], P[npar + nx :]
-            X = scale * Y
-            lam_f = ca.MX.sym("lam_f")
-            lam_g = ca.MX.sym("lam_g", ng)
-            objective = SolverCallback("objective", "cost", nx, npar)
-            gradient = SolverCallback("gradient", "gradient", nx, npar)
-            hessian = SolverCallback("hessian", "hessian", nx, npar)
-            g = g_scale * self._g(X, nominal, ca.MX(ng, 1))[0]
-            H_g = self._g(X, nominal, g_scale * lam_g)[2]
-            S = ca.diag(scale)
-            cost, grad = gradient(X, nominal)
-            options = self._ipopt_options()
-            options.update({"ipopt.tol": 1e-6, "ipopt.nlp_scaling_method": "none"})
-            options["grad_f"] = ca.Function("grad_f", [Y, P], [cost, scale * grad])
-            options["hess_lag"] = ca.Function(
-                "hess_lag",
-                [Y, P, lam_f, lam_g],
-                [ca.triu(ca.mtimes([S, lam_f * hessian(X, nominal) + H_g, S]))],
-            )
-            options.update(self._user_options())
-            solver = ca.nlpsol(
-                "calibration",
-                "ipopt",
-                {"x": Y, "p": P, "f": objective(X, nominal), "g": g},
-                options,
-            )
-            self._gauss_newton = _GaussNewtonSolver(solver, (objective, gradient, hessian))
-        return self._gauss_newton
-
-    def _ipopt_options(self) -> dict[str, Any]:
-        options: dict[str, Any] = {
-            "print_time": False,
-            # lam_p would need derivatives of the (possibly compiled) sample functions.
-            "calc_lam_p": False,
-            "no_nlp_grad": True,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": 1e-10,
-            "ipopt.constr_viol_tol": 1e-10,
-            "ipopt.bound_relax_factor": 0.0,
-            "ipopt.max_iter": 200,
-        }
-        options.update(self._user_options())
-        return options
-
-    def _user_options(self) -> dict[str, Any]:
-        return {
-            k if "." in k or k in ("print_time",) else f"ipopt.{k}": v
-            for k, v in self.ipopt_options.items()
-        }
-
-    def exact_solver(self, shape: Shape) -> ca.Function:
-        """IPOPT differentiating the mapped cost twice itself (the plain formulation, for
-        comparisons); its parameters are :meth:`exact_parameters`. Cached per shape."""
-        if shape not in self._exact:
-            X = ca.MX.sym("x", self.layout.nx)
-            P = ca.MX.sym("p", self.parameter_count(shape))
-            nominal, per_term = self.split_parameters(P, shape)
-            V, _ = self._tangent_map(X, nominal)
-            cost = ca.MX(0)
-            # IPOPT's own Hessian needs derivatives, which compiled externals do not have.
-            mapped = self.mapped_functions(shape, compiled=False)
-            for name, (D, W, mask) in zip(self._terms, per_term, strict=True):
-                cost += ca.sum2(mapped[name].cost(V, D, W, mask))
-            r_p, _ = self._prior(X, nominal)
-            g = self._g(X, nominal, ca.MX(self._g.size1_out(0), 1))[0]
-            n_residuals = sum(
-                n * t.residual.size
-                for t, (n, _, _) in zip(self._terms.values(), shape, strict=True)
-            )
-            options = self._ipopt_options()
-            options.pop("no_nlp_grad")
-            options["ipopt.obj_scaling_factor"] = 1.0 / max(1, n_residuals)
-            self._exact[shape] = ca.nlpsol(
-                "calibration_exact",
-                "ipopt",
-                {"x": X, "p": P, "f": cost + 0.5 * ca.dot(r_p, r_p), "g": g},
-                options,
-            )
-        return self._exact[shape]
-
-    def exact_parameters(self, evaluator: Evaluator, nominal: np.ndarray) -> ca.DM:
-        """The parameter vector of :meth:`exact_solver`: nominal values, then per term the
-        prepared samples, whitening matrices and masks."""
-        parts = [np.asarray(nominal, dtype=float).ravel()]
-        for _, arr in evaluator.terms.values():
-            parts.extend([arr.data.ravel(), arr.whitening.ravel(), arr.mask])
-        return ca.DM(np.concatenate(parts))
-
-    def split_parameters(self, p: Any, shape: Shape) -> tuple[Any, list[tuple[Any, ...]]]:
-        """Slices of the exact solver's parameter vector: nominal, and per term (D, W, mask)."""
-        nominal = p[0 : self.layout.np]
-        offset = self.layout.np
-        per_term = []
-        for term, (n, shared, diagonal) in zip(self._terms.values(), shape, strict=True):
-            d, m = term.data_size, term.residual.size
-            D = ca.reshape(p[offset : offset + d * n], d, n)
-            offset += d * n
-            nw = (m if diagonal else m * m) * (1 if shared else n)
-            W = ca.reshape(p[offset : offset + nw], m, nw // m)
-            offset += nw
-            mask = ca.reshape(p[offset : offset + n], 1, n)
-            offset += n
-            per_term.append((D, W, mask))
-        return nominal, per_term
-
-    def parameter_count(self, shape: Shape) -> int:
-        return self.layout.np + sum(
-            n * (t.data_size + 1)
-            + (t.residual.size if diagonal else t.residual.size**2) * (1 if shared else n)
-            for t, (n, shared, diagonal) in zip(self._terms.values(), shape, strict=True)
-        )
 
     def mapped_functions(self, shape: Shape, compiled: bool = True) -> dict[str, Mapped]:
         """Per term, its functions mapped over one chunk of its samples (:func:`chunk_of`),

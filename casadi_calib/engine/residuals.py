@@ -21,7 +21,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from casadi_calib.engine.parameters import _sqrt_information
+from casadi_calib.engine.parameters import sqrt_information
 from casadi_calib.errors import InputError
 
 ResidualFunction = Callable[[Mapping[str, Any], Any], Any]
@@ -55,7 +55,7 @@ class Noise:
             raise InputError(
                 f"{what}: noise covariance has shape {cov.shape}, expected ({size}, {size})"
             )
-        return _sqrt_information(cov, f"{what}: noise covariance")
+        return sqrt_information(cov, f"{what}: noise covariance")
 
 
 @dataclass(frozen=True)
@@ -196,7 +196,7 @@ class Observations:
                     f"{what}: per-sample covariance has shape {cov.shape}, expected ({n}, {m}, {m})"
                 )
             return np.stack(
-                [_sqrt_information(c, f"{what}: sample {i} covariance") for i, c in enumerate(cov)]
+                [sqrt_information(c, f"{what}: sample {i} covariance") for i, c in enumerate(cov)]
             )
         W = residual.noise.sqrt_information(m, what)
         return np.broadcast_to(W, (n, m, m))

@@ -38,7 +38,8 @@ from casadi_calib.errors import (
 )
 
 if TYPE_CHECKING:  # the problem calls this module (Problem.solve); no import back at run time
-    from casadi_calib.engine.problem import Problem, Sampled
+    from casadi_calib.engine.chunks import Sampled
+    from casadi_calib.engine.problem import Problem
 
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _ACTIVE_TOLERANCE = 1e-7
