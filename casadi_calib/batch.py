@@ -14,20 +14,12 @@ or lost.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import errno as _errno
-import fcntl
-import functools
-import glob
 import hashlib
 import json
 import math
 import multiprocessing
-import os
-import shutil
 import sys
-import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +27,7 @@ from typing import Any
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
+from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs import atomic_write
@@ -126,126 +119,6 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "time_s": solved.time_s,
         **describe(solved),
     }
-
-
-def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
-    """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in; on any error
-    the existing folder stays as it was.
-
-    The swap is one atomic exchange of the two folders where the system has it (Linux
-    ``renameat2(RENAME_EXCHANGE)``); elsewhere two renames, the old folder first moved to a
-    hidden ``.<name>.*.old`` sibling. A process killed between those renames leaves no folder:
-    the next call for it (or :func:`recover_folder`) moves the old one back. Each temporary
-    folder is locked (``flock``) while its writer lives, so leftovers of killed writers,
-    ``.<name>.*.tmp`` and ``.<name>.*.old``, are told from a concurrent writer's and removed."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    recover_folder(folder)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
-    with _locked(tmp):
-        try:
-            fill(tmp)
-            umask = os.umask(0)
-            os.umask(umask)
-            # mkdtemp and the atomic writers' temporary files are private (0700, 0600).
-            os.chmod(tmp, 0o777 & ~umask)
-            for child in tmp.iterdir():
-                os.chmod(child, 0o666 & ~umask)
-            if not folder.exists():
-                os.replace(tmp, folder)
-            elif _exchange(tmp, folder):
-                shutil.rmtree(tmp, ignore_errors=True)  # the old folder, now at tmp's path
-            else:
-                old = Path(
-                    tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent)
-                )
-                with _locked(old):
-                    os.replace(folder, old / folder.name)
-                    os.replace(tmp, folder)
-                    shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-    return folder
-
-
-def recover_folder(folder: Path) -> None:
-    """Undo what a writer of ``folder`` killed mid-way left: the previous folder moved back
-    when the killed writer had moved it aside (:func:`write_folder`), then its unlocked
-    temporary siblings removed. Live writers' folders are left alone."""
-    if not folder.parent.is_dir():
-        return
-    stray = sorted(
-        (p for p in folder.parent.glob(f".{glob.escape(folder.name)}.*")
-         if p.suffix in (".tmp", ".old") and p.is_dir() and not p.is_symlink()),
-        key=lambda p: p.stat().st_mtime,
-        reverse=True,
-    )
-    for path in stray:
-        fd = _try_lock(path)
-        if fd is None:
-            continue  # a live writer's
-        try:
-            moved = path / folder.name
-            if path.suffix == ".old" and moved.is_dir() and not folder.exists():
-                with contextlib.suppress(OSError):
-                    os.replace(moved, folder)
-            shutil.rmtree(path, ignore_errors=True)
-        finally:
-            os.close(fd)
-
-
-@contextlib.contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    """An exclusive ``flock`` on the folder ``path`` for the ``with`` block (released by the
-    system if the process dies)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        os.close(fd)
-
-
-def _try_lock(path: Path) -> int | None:
-    """A descriptor of ``path`` holding its exclusive lock, or None if another process holds
-    it (or it vanished)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return None
-    return fd
-
-
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap the paths ``a`` and ``b`` atomically; False where the system cannot (not Linux,
-    an old kernel or C library, a file system without it)."""
-    renameat2 = getattr(_libc(), "renameat2", None) if sys.platform == "linux" else None
-    if renameat2 is None:
-        return False
-    done = renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
-    if done == 0:
-        return True
-    errno = ctypes.get_errno()
-    if errno in (_errno.EINVAL, _errno.ENOSYS, _errno.ENOTSUP, _errno.EXDEV):
-        return False
-    raise OSError(errno, os.strerror(errno), str(b))
-
-
-@functools.cache
-def _libc() -> ctypes.CDLL | None:
-    try:
-        return ctypes.CDLL(None, use_errno=True)
-    except OSError:
-        return None
 
 
 def headline(solved: Solved) -> str:

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 import casadi_calib
-from casadi_calib.batch import load_batch, run_batch, write_folder
+from casadi_calib.batch import load_batch, run_batch
+from casadi_calib.folders import write_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -145,10 +146,10 @@ def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> N
 _KILLED_WRITER = """
 import os, sys
 from pathlib import Path
-from casadi_calib import batch
+from casadi_calib import folders
 step = sys.argv[2]
 if step == "between renames":
-    batch._exchange = lambda a, b: False  # the two-rename swap
+    folders._exchange = lambda a, b: False  # the two-rename swap
     calls = []
     real = os.replace
     def replace(a, b):
@@ -156,10 +157,10 @@ if step == "between renames":
         if len(calls) == 2:
             os._exit(9)  # killed after moving the old folder aside, before the new one is in
         real(a, b)
-    batch.os.replace = replace
+    folders.os.replace = replace
 else:  # "after exchange": killed before the old folder, swapped out, is removed
-    batch.shutil.rmtree = lambda *a, **k: os._exit(9)
-batch.write_folder(Path(sys.argv[1]), lambda tmp: (tmp / "a.txt").write_text("new"))
+    folders.shutil.rmtree = lambda *a, **k: os._exit(9)
+folders.write_folder(Path(sys.argv[1]), lambda tmp: (tmp / "a.txt").write_text("new"))
 """
 
 
@@ -168,7 +169,7 @@ def test_a_writer_killed_mid_swap_is_recovered(tmp_path: Path, step: str) -> Non
     import subprocess
     import sys
 
-    from casadi_calib.batch import recover_folder
+    from casadi_calib.folders import recover_folder
 
     folder = tmp_path / "out" / "arm"
     write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("old"))
@@ -189,7 +190,7 @@ def test_a_writer_killed_mid_swap_is_recovered(tmp_path: Path, step: str) -> Non
 
 
 def test_recovery_leaves_a_live_writers_folder_alone(tmp_path: Path) -> None:
-    from casadi_calib.batch import _locked, recover_folder
+    from casadi_calib.folders import _locked, recover_folder
 
     folder = tmp_path / "arm"
     live, dead = tmp_path / ".arm.live.tmp", tmp_path / ".arm.dead.tmp"
