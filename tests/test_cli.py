@@ -440,3 +440,30 @@ def test_a_constraint_against_the_data_is_suspect_with_exit_code_3(tmp_path: Pat
     (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
     assert row.split()[2] == "suspect"
     assert "fit quality suspect" in result.stdout and "T_ba.z" in result.stdout
+
+
+def test_joints_in_the_wrong_order_are_suspect(tmp_path: Path) -> None:
+    """Issue 12: joint names listed in the wrong order gave a wrong T_ba/T_et with exit 0; the
+    fit-quality gate makes it suspect (exit 3) and names the worst samples."""
+    order = ["shoulder_pan_joint", "shoulder_lift_joint", "wrist_1_joint", "elbow_joint",
+             "wrist_2_joint", "wrist_3_joint"]  # elbow and wrist_1 swapped
+    listed = "joints = [" + ", ".join(f'"{j}"' for j in order) + "]\n"
+    path = _copy("arm", tmp_path, lambda t: t.replace('ee = "ee"\n', 'ee = "ee"\n' + listed))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 3, result.stdout + result.stderr
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["status"] == "suspect" and doc["solves"]["arm"]["status"] == "suspect"
+    assert doc["solves"]["arm"]["chi2"] > doc["solves"]["arm"]["chi2_range"][1]
+
+
+def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:
+    """Issue 12: base_yaw without a joints topic takes the drives from the mocap alone (the
+    steady segments between stops) and finds the same yaw within its sigma."""
+    path = _copy("base_yaw", tmp_path,
+                 lambda t: t.replace('joints_topic = "/joint_states"\n', ""))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    e = estimates(tmp_path / "o", "base_yaw")["theta_vb"]
+    within(e["value"], truth("base_yaw")["theta_vb"], e["std"], "theta_vb")
