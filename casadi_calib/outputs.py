@@ -4,16 +4,21 @@ poses, force-sensor orientations. Every writer replaces its file atomically.
 Transforms. ``T_ab`` (pose of {b} in {a}) is written as
 
     T_ab:
-      xyz: "x y z"            # m: a URDF <origin xyz>
-      rpy: "roll pitch yaw"   # rad: a URDF <origin rpy>, R = Rz(yaw) Ry(pitch) Rx(roll)
+      xyz: [x, y, z]                  # m: a URDF <origin xyz>
+      rpy: [roll, pitch, yaw]         # rad: R = Rz(yaw) Ry(pitch) Rx(roll)
+      origin: {xyz: "x y z", rpy: "roll pitch yaw"}   # the same, as URDF attribute strings
       quat_xyzw: [x, y, z, w]
       matrix: [[...], [...], [...], [...]]
       std: {x: .., y: .., z: .., rx: .., ry: .., rz: ..}   # m, rad; T = T_hat exp(xi)
 
-so that xacro pastes it as the authors' robots do::
+under a name of the caller's choice (``names``: the robot's own key, e.g.
+``base_to_arm_transform``), so that xacro pastes it by component or whole::
 
     <xacro:property name="calib" value="${xacro.load_yaml('calibration.yaml')}"/>
-    <origin xyz="${calib['T_ab']['xyz']}" rpy="${calib['T_ab']['rpy']}"/>
+    <xacro:property name="T" value="${calib['T_ab']}"/>
+    <origin xyz="${T['xyz'][0]} ${T['xyz'][1]} ${T['xyz'][2]}"
+            rpy="${T['rpy'][0]} ${T['rpy'][1]} ${T['rpy'][2]}"/>
+    <origin xyz="${T['origin']['xyz']}" rpy="${T['origin']['rpy']}"/>
 
 Roll-pitch-yaw has two solutions for every rotation and a continuum at pitch = +-pi/2; the one
 written is the closest to a nominal rpy (the URDF's, when given), and the quaternion is
@@ -136,10 +141,12 @@ def transform_yaml(
             f"# {name}: pitch is within {np.degrees(GIMBAL_MARGIN):.0f} deg of +-90 deg: rpy is "
             "ill-conditioned there, use quat_xyzw (authoritative)"
         )
+    xyz_text, rpy_text = (" ".join(number(v) for v in values) for values in (T[:3, 3], rpy))
     lines += [
         f"{_name(name)}:",
-        f'  xyz: "{" ".join(number(v) for v in T[:3, 3])}"',
-        f'  rpy: "{" ".join(number(v) for v in rpy)}"',
+        f"  xyz: {_list(T[:3, 3])}",
+        f"  rpy: {_list(rpy)}",
+        f'  origin: {{xyz: "{xyz_text}", rpy: "{rpy_text}"}}',
         f"  quat_xyzw: {_list(lie.rotation_to_quat_xyzw(T[:3, :3]))}",
         "  matrix: [" + ", ".join(_list(row) for row in T) + "]",
     ]
@@ -156,19 +163,41 @@ def transform_yaml(
     return "\n".join(lines) + "\n"
 
 
+def entry_names(transforms: Mapping[str, Any], names: Mapping[str, str] | None) -> dict[str, str]:
+    """The file's key for each transform: ``names[key]`` where given, else the key itself."""
+    chosen = dict(names or {})
+    unknown = sorted(set(chosen) - set(transforms))
+    if unknown:
+        raise InputError(
+            f"names for unknown transforms {unknown}; the transforms are {list(transforms)}"
+        )
+    out = {key: _name(chosen.get(key, key)) for key in transforms}
+    seen: dict[str, str] = {}
+    for key, name in out.items():
+        if name in seen:
+            raise InputError(f"transforms {seen[name]!r} and {key!r} are both named {name!r}")
+        seen[name] = key
+    return out
+
+
 def calibration_yaml(
     transforms: Mapping[str, Any],
     *,
     nominal_rpy: Mapping[str, Sequence[float]] | None = None,
+    names: Mapping[str, str] | None = None,
     header: str = "casadi_calib calibration",
 ) -> str:
     """Several transforms in one file. ``transforms`` maps names to a 4x4 array, or to a
-    :class:`~casadi_calib.engine.result.BlockEstimate` of an SE(3) block (its std is written)."""
+    :class:`~casadi_calib.engine.result.BlockEstimate` of an SE(3) block (its std is written).
+    ``names`` maps some of those names to the keys written (the robot's own, e.g.
+    ``{"T_ba": "base_to_arm_transform"}``); ``nominal_rpy`` is keyed like ``transforms``."""
+    keys = entry_names(transforms, names)
     parts = [
         f"# {header}",
-        "# xyz in m, rpy in rad (URDF origin: R = Rz(yaw) Ry(pitch) Rx(roll)); quat_xyzw is",
-        "# (x, y, z, w) and authoritative where rpy is ambiguous (pitch near +-90 deg); std is of",
-        "# the right perturbation T = T_hat exp(xi), xi = (x, y, z, rx, ry, rz) in m and rad.",
+        "# xyz in m, rpy in rad (URDF origin: R = Rz(yaw) Ry(pitch) Rx(roll)), as lists and as",
+        "# origin strings; quat_xyzw is (x, y, z, w) and authoritative where rpy is ambiguous",
+        "# (pitch near +-90 deg); std is of the right perturbation T = T_hat exp(xi),",
+        "# xi = (x, y, z, rx, ry, rz) in m and rad.",
         "",
     ]
     for name, value in transforms.items():
@@ -177,7 +206,7 @@ def calibration_yaml(
         else:
             std, T = None, value
         ref = (nominal_rpy or {}).get(name)
-        parts.append(transform_yaml(name, T, std=std, nominal_rpy=ref))
+        parts.append(transform_yaml(keys[name], T, std=std, nominal_rpy=ref))
     return "\n".join(parts)
 
 
@@ -250,9 +279,10 @@ def write_calibration_yaml(
     transforms: Mapping[str, Any],
     *,
     nominal_rpy: Mapping[str, Sequence[float]] | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> Path:
     """:func:`calibration_yaml` written atomically to ``path``."""
-    return atomic_write(path, calibration_yaml(transforms, nominal_rpy=nominal_rpy))
+    return atomic_write(path, calibration_yaml(transforms, nominal_rpy=nominal_rpy, names=names))
 
 
 def write_urdf_origins(

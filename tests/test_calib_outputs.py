@@ -133,7 +133,8 @@ def test_yaml_parses_when_pyyaml_is_available() -> None:
     data = yaml.safe_load(vicon_zero_pose_yaml(Z, "robot", "base"))  # type: ignore[arg-type]
     assert set(data["robot"]["base"]["zero_pose"]) == {"position", "orientation"}
     data = yaml.safe_load(calibration_yaml({"T_ba": np.eye(4)}))
-    assert data["T_ba"]["xyz"] == "0.0 0.0 0.0"
+    assert data["T_ba"]["xyz"] == [0.0, 0.0, 0.0]
+    assert data["T_ba"]["origin"]["xyz"] == "0.0 0.0 0.0"
 
 
 def test_file_writers(tmp_path: Path) -> None:
