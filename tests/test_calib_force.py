@@ -138,23 +138,7 @@ FIVE_POUND = 2.225  # kg (5 lb); the README's masses
 DUCT_TAPE = 0.481
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "force_data_5lb_2023-10-30_14-58-21",
-        "force_data_5lb_2024-04-10_10-43-55",
-        "force_data_5lb_2024-04-10_10-48-46",
-        "force_data_5lb_2024-04-10_10-51-48",
-    ],
-)
-def test_real_five_pound_tilts(name: str) -> None:
-    f, C = _recording(name)
-    with warnings.catch_warnings():
-        # These recordings read 5-8 % low (README): the magnitude warning is expected here.
-        warnings.simplefilter("ignore", ForceMagnitudeWarning)
-        cal = calibrate_force_tilt(f, C, FIVE_POUND)
-    assert 10.0 < np.degrees(cal.tilt) < 17.0
-    assert -0.09 < cal.magnitude_mismatch < -0.04
+# Each recording's tilt pinned to its closed form: tests/test_calib_force_pinned.py.
 
 
 def test_real_data_matches_authors_reference_tilt() -> None:
