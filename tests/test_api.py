@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 
@@ -22,7 +23,15 @@ def test_solve_accepts_a_loaded_problem_file() -> None:
         warnings.simplefilter("ignore")
         solved = cc.solve(spec)
     assert isinstance(solved, cc.Solved)
-    assert all(isinstance(r, cc.Result) for r in solved.results.values())
+    (result,) = solved.results.values()
+    # the simulated recording's tilt (problems/force.truth.json), within 4 sigma
+    truth = json.loads((PROBLEMS / "force.truth.json").read_text())["expected"]["tilt"]
+    dC = result["dC"].value
+    tilt = float(np.arccos(dC[2, 2]))
+    assert abs(tilt - truth) < 4 * solved.estimates["tilt"]["std"]
+    assert solved.estimates["tilt"]["value"] == pytest.approx(tilt, abs=1e-12)
+    # a tilt correction: a rotation about a horizontal axis
+    assert abs(lie.so3_log(dC)[2]) < 1e-12
     with pytest.raises(ProblemError, match="its own data"):
         cc.solve(spec, {"x": np.zeros(3)})
 
@@ -42,5 +51,7 @@ def test_solve_accepts_an_engine_problem_and_stays_a_function() -> None:
     result = cc.solve(cc.Problem([cc.SE3Block("T")], [fit]), {"p": np.tile(T.T.ravel(), (3, 1))})
     assert callable(cc.solve) and isinstance(result, cc.Result)
     np.testing.assert_allclose(result["T"].value, T, atol=1e-9)
+    # three identical samples of sigma 1e-3: each component's std is 1e-3 / sqrt(3)
+    np.testing.assert_allclose(result["T"].std, 1e-3 / np.sqrt(3), rtol=1e-6)
     with pytest.raises(ProblemError, match="needs its data"):
         cc.solve(cc.Problem([cc.SE3Block("T")], [fit]))

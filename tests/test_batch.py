@@ -21,6 +21,11 @@ def test_load_problem_and_solve_it_in_python() -> None:
     result = solved.results["centre"]
     assert isinstance(result, casadi_calib.Result)
     assert result["r_v_bv"].fixed == ("z",)
+    # the simulated centre (problems/base_centre.truth.json), x and y within 4 sigma
+    truth = json.loads((PROBLEMS / "base_centre.truth.json").read_text())["expected"]["r_v_bv"]
+    r = result["r_v_bv"]
+    assert all(abs(r.value.ravel()[k] - truth[k]) < 4 * r.std[k] for k in (0, 1))
+    assert r.value.ravel()[2] == truth[2]  # the file's height, held fixed
     assert "zero_pose" in solved.estimates and "zero_pose" in solved.exports
 
 

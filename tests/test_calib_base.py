@@ -173,7 +173,10 @@ def test_yaw_within_four_sigma_and_matches_monte_carlo(theta: float, world: bool
     assert -np.pi < y.theta_vb <= np.pi
     assert abs(wrap(y.theta_note - theta)) < 0.01
     np.testing.assert_allclose(np.std(e, ddof=1), s.mean(), rtol=0.2)
-    np.testing.assert_allclose(y.C_bv @ y.C_vb, np.eye(3), atol=1e-12)
+    # C_bv = C_z(-theta_vb), written out by hand (C_vb = C_bv^T cannot test C_bv)
+    cos, sin = np.cos(y.theta_vb), np.sin(y.theta_vb)
+    np.testing.assert_allclose(y.C_bv, [[cos, sin, 0], [-sin, cos, 0], [0, 0, 1]], atol=1e-15)
+    np.testing.assert_allclose(y.C_vb, [[cos, -sin, 0], [sin, cos, 0], [0, 0, 1]], atol=1e-15)
 
 
 def test_combined_base_zero_pose_gives_the_base_frame() -> None:
