@@ -1,0 +1,146 @@
+"""Mutation score per module: mutmut on a scratch copy of the repository, one module at a time,
+with only the tests that exercise that module.
+
+    python tools/mutation.py                      # every module below
+    python tools/mutation.py lie io/windows       # some of them
+    python tools/mutation.py --list               # modules and their tests
+    python tools/mutation.py --sample 200 lie     # a seeded random sample of the mutants
+    nice -n 19 python tools/mutation.py ... &     # it takes long: in the background
+
+Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
+never modified: each module gets ``.mutation/<module>/`` (a copy of casadi_calib/, tests/,
+problems/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
+``module: killed/total = score`` and writes the surviving mutants' diffs to
+``.mutation/<module>/survivors.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRATCH = ROOT / ".mutation"
+
+MODULES: dict[str, tuple[str, ...]] = {
+    "lie": ("tests/test_lie.py",),
+    "calibrations/force": ("tests/test_calib_force.py", "tests/test_calib_force_pinned.py"),
+    "calibrations/base": ("tests/test_calib_base.py",),
+    "calibrations/zero_pose": ("tests/test_calib_base.py",),
+    "calibrations/arm": ("tests/test_calib_arm.py",),
+    "io/windows": ("tests/io/test_windows.py", "tests/io/test_window_thresholds.py"),
+    "io/samples": ("tests/io/test_samples.py",),
+    "outputs": ("tests/test_calib_outputs.py", "tests/test_outputs_files.py"),
+    "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
+}
+
+
+def prepare(module: str, tests: tuple[str, ...]) -> Path:
+    """A fresh scratch copy configured to mutate ``casadi_calib/<module>.py`` only."""
+    work = SCRATCH / module.replace("/", "_")
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache")
+    for name in ("casadi_calib", "tests", "problems"):
+        shutil.copytree(ROOT / name, work / name, ignore=ignore)
+    # tests find the shared recordings at <repo>/../shared; mutmut runs them from <work>/mutants
+    shared = ROOT.parent / "shared"
+    if shared.is_dir():
+        (work / "shared").symlink_to(shared)
+    selection = ", ".join(f'"{t}"' for t in tests if (ROOT / t).is_file())
+    config = (
+        "\n[tool.mutmut]\n"
+        'source_paths = ["casadi_calib"]\n'
+        f'only_mutate = ["casadi_calib/{module}.py"]\n'
+        'also_copy = ["problems"]\n'
+        f"pytest_add_cli_args_test_selection = [{selection}]\n"
+        'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-x"]\n'
+        # The package caches CasADi Functions built from its own code (lru_cache): a worker
+        # forked from a process that ran the tests would evaluate the unmutated cached
+        # Functions. Workers come from a server that imported only the third-party modules.
+        'process_isolation = "forkserver"\n'
+        'forkserver_warmup = "import"\n'
+        'preload_modules = ["numpy", "casadi", "pinocchio", "yaml", "pytest", "hypothesis"]\n'
+    )
+    (work / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + config)
+    return work
+
+
+def score(work: Path, only: set[str] | None = None) -> tuple[int, int, list[str]]:
+    """(killed, total, survivor names) from ``mutmut results --all true``."""
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"],
+        cwd=work, capture_output=True, text=True, check=False,
+    ).stdout
+    status = dict(re.findall(r"^\s*(\S+): (\S.*)$", out, flags=re.M))
+    if only is not None:
+        status = {k: v for k, v in status.items() if k in only}
+    survivors = [name for name, s in status.items() if s.strip() in ("survived", "no tests")]
+    killed = sum(s.strip() in ("killed", "timeout", "segfault") for s in status.values())
+    total = sum(s.strip() not in ("skipped", "not checked") for s in status.values())
+    return killed, total, survivors
+
+
+def mutant_names(work: Path, module: str) -> list[str]:
+    """Every mutant generated for the module (from mutmut's metadata)."""
+    meta = work / "mutants" / "casadi_calib" / f"{module}.py.meta"
+    return sorted(json.loads(meta.read_text())["exit_code_by_key"])
+
+
+def run(module: str, max_children: int, sample: int | None, seed: int) -> str:
+    work = prepare(module, MODULES[module])
+    mutmut = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
+    quiet: dict[str, Any] = {"cwd": work, "check": False, "stdout": subprocess.DEVNULL,
+                             "stderr": subprocess.STDOUT}
+    chosen: list[str] = []
+    if sample is not None:
+        # generate the mutants and the test statistics only (a filter matching nothing stops
+        # mutmut after both), then test a seeded random sample of them
+        subprocess.run([*mutmut, "casadi_calib.no_such_mutant"], **quiet)
+        every = mutant_names(work, module)
+        chosen = sorted(random.Random(seed).sample(every, min(sample, len(every))))
+    subprocess.run([*mutmut, *chosen], **quiet)
+    killed, total, survivors = score(work, set(chosen) or None)
+    diffs = [
+        subprocess.run(
+            [sys.executable, "-m", "mutmut", "show", name],
+            cwd=work, capture_output=True, text=True, check=False,
+        ).stdout
+        for name in survivors
+    ]
+    (work / "survivors.txt").write_text("\n".join(diffs))
+    pct = 100.0 * killed / total if total else float("nan")
+    of = f" (random sample of {len(chosen)}, seed {seed})" if chosen else ""
+    return f"{module}: {killed}/{total} killed = {pct:.1f} %{of}, {len(survivors)} survivors"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"of {', '.join(MODULES)} (default: all)")
+    parser.add_argument("--list", action="store_true", help="print the modules and their tests")
+    parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (cores)")
+    parser.add_argument("--sample", type=int, help="test only this many mutants, drawn at random")
+    parser.add_argument("--seed", type=int, default=0, help="of the random sample")
+    args = parser.parse_args(argv)
+    if args.list:
+        for module, tests in MODULES.items():
+            print(f"{module}: {' '.join(tests)}")
+        return 0
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        parser.error(f"unknown modules {unknown}; choose from {list(MODULES)}")
+    for module in args.modules or list(MODULES):
+        print(run(module, args.max_children, args.sample, args.seed), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
