@@ -35,7 +35,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     "calibrations/base": ("tests/test_calib_base.py",),
     "calibrations/zero_pose": ("tests/test_calib_base.py",),
     "calibrations/arm": ("tests/test_calib_arm.py",),
-    "io/windows": ("tests/io/test_windows.py", "tests/io/test_window_thresholds.py"),
+    "io/windows": (
+        "tests/io/test_windows.py",
+        "tests/io/test_window_thresholds.py",
+        "tests/io/test_window_edges.py",
+    ),
     "io/samples": ("tests/io/test_samples.py",),
     "outputs": ("tests/test_calib_outputs.py", "tests/test_outputs_files.py"),
     "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
