@@ -41,7 +41,11 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/io/test_window_edges.py",
     ),
     "io/samples": ("tests/io/test_samples.py",),
-    "outputs": ("tests/test_calib_outputs.py", "tests/test_outputs_files.py"),
+    "outputs": (
+        "tests/test_calib_outputs.py",
+        "tests/test_outputs_files.py",
+        "tests/test_outputs_edges.py",
+    ),
     "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
 }
 
