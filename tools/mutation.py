@@ -103,6 +103,25 @@ def mutant_names(work: Path, module: str) -> list[str]:
     return sorted(json.loads(meta.read_text())["exit_code_by_key"])
 
 
+_DIFFS = """
+import sys
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+for name in sys.argv[2:]:
+    print(f"# {name}")
+    print(get_diff_for_mutant(name, path=sys.argv[1]))
+"""
+
+
+def diffs(work: Path, module: str, names: list[str]) -> str:
+    """The diff of each named mutant (one process: ``mutmut show`` per mutant is slow)."""
+    if not names:
+        return ""
+    return subprocess.run(
+        [sys.executable, "-c", _DIFFS, f"casadi_calib/{module}.py", *names],
+        cwd=work, capture_output=True, text=True, check=False,
+    ).stdout
+
+
 def run(module: str, max_children: int, sample: int | None, seed: int) -> str:
     work = prepare(module, MODULES[module])
     mutmut = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
@@ -117,14 +136,7 @@ def run(module: str, max_children: int, sample: int | None, seed: int) -> str:
         chosen = sorted(random.Random(seed).sample(every, min(sample, len(every))))
     subprocess.run([*mutmut, *chosen], **quiet)
     killed, total, survivors = score(work, set(chosen) or None)
-    diffs = [
-        subprocess.run(
-            [sys.executable, "-m", "mutmut", "show", name],
-            cwd=work, capture_output=True, text=True, check=False,
-        ).stdout
-        for name in survivors
-    ]
-    (work / "survivors.txt").write_text("\n".join(diffs))
+    (work / "survivors.txt").write_text(diffs(work, module, survivors))
     pct = 100.0 * killed / total if total else float("nan")
     of = f" (random sample of {len(chosen)}, seed {seed})" if chosen else ""
     return f"{module}: {killed}/{total} killed = {pct:.1f} %{of}, {len(survivors)} survivors"
