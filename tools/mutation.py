@@ -45,6 +45,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_calib_outputs.py",
         "tests/test_outputs_files.py",
         "tests/test_outputs_edges.py",
+        "tests/test_outputs_text.py",
     ),
     "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
 }
