@@ -31,7 +31,11 @@ SCRATCH = ROOT / ".mutation"
 
 MODULES: dict[str, tuple[str, ...]] = {
     "lie": ("tests/test_lie.py",),
-    "calibrations/force": ("tests/test_calib_force.py", "tests/test_calib_force_pinned.py"),
+    "calibrations/force": (
+        "tests/test_calib_force.py",
+        "tests/test_calib_force_pinned.py",
+        "tests/test_calib_force_edges.py",
+    ),
     "calibrations/base": ("tests/test_calib_base.py",),
     "calibrations/zero_pose": ("tests/test_calib_base.py",),
     "calibrations/arm": ("tests/test_calib_arm.py",),
