@@ -221,3 +221,60 @@ def test_small_weights_are_not_named() -> None:
     one = np.eye(4)[[1, 2, 3]]
     _, single = analyse(LABELS, one.T @ one, np.zeros((4, 4)), np.zeros((0, 4)))
     assert single.null_directions[0].describe().startswith("a (+1.00) is not determined")
+
+
+def test_low_rank_information_reports_finite_relative_singular_values() -> None:
+    """Rank 2 of 4 (eigenvalues of the null space come out as +-1e-17): the relative singular
+    values are 1, s, 0, 0 (never NaN), two null directions; rank 1: only the first is non-zero."""
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        J = rng.normal(size=(2, 4))
+        _, report = analyse(LABELS, J.T @ J, np.zeros((4, 4)), np.zeros((0, 4)))
+        rel = report.relative_singular_values
+        assert np.all(np.isfinite(rel)) and np.all(rel >= 0), rel
+        assert report.rank == 2 and len(report.null_directions) == 2
+        np.testing.assert_allclose(rel[2:], 0.0, atol=1e-7)
+    one = np.outer([1.0, 2.0, 0.5, 0.0], [1.0, 2.0, 0.5, 0.0]) + np.diag([0, 0, 0, 3.0])
+    _, report = analyse(LABELS, one, np.zeros((4, 4)), np.zeros((0, 4)))
+    assert report.rank == 2 and report.relative_singular_values[0] == 1.0
+    rank_one = np.outer([1.0, 2.0, 0.5, 0.3], [1.0, 2.0, 0.5, 0.3])
+    _, report = analyse(LABELS, rank_one, np.zeros((4, 4)), np.zeros((0, 4)))
+    assert report.rank == 1 and len(report.null_directions) == 3
+    # exactly one informed component: the others are exact zeros, named one by one
+    _, report = analyse(LABELS, np.diag([2.0, 0.0, 0.0, 0.0]), np.zeros((4, 4)), np.zeros((0, 4)))
+    assert report.rank == 1
+    np.testing.assert_array_equal(report.relative_singular_values, [1.0, 0.0, 0.0, 0.0])
+    assert sorted(d.components[0][0] for d in report.null_directions) == ["b", "c", "d"]
+
+
+def test_tiny_information_is_still_equilibrated() -> None:
+    """Information of 1e-16 .. 1e-13 (sigmas of metres on micro-signals): the floor that keeps
+    near-zero columns from being magnified is relative, so every column is still scaled to
+    unit norm and the relative singular values are those of the equilibrated matrix."""
+    rng = np.random.default_rng(179)
+    H = spd(rng, scales=np.array([1e-8, 3e-8, 1e-7, 3e-7]))
+    _, report = analyse(LABELS, H, np.zeros((4, 4)), np.zeros((0, 4)))
+    d = np.sqrt(np.diag(H))
+    lam = np.linalg.eigvalsh(H / np.outer(d, d))[::-1]
+    np.testing.assert_allclose(report.relative_singular_values, np.sqrt(lam / lam[0]), rtol=1e-9)
+
+
+def test_descriptions_and_the_report_dictionary() -> None:
+    from casadi_calib.engine.uncertainty import NullDirection
+
+    three = NullDirection((("a", 1.0), ("b", -0.5), ("c", 0.25)), 3e-9, False)
+    assert three.describe() == (
+        "a (+1.00), b (-0.50) and c (+0.25) move together and are not determined by the data "
+        "(relative singular value 3.0e-09)"
+    )
+    two = NullDirection((("a", 1.0), ("b", -1.0)), 0.0, True)
+    assert two.describe() == (
+        "a (+1.00) and b (-1.00) move together and are determined by the prior only "
+        "(relative singular value 0.0e+00)"
+    )
+    _, report = analyse(LABELS, deficient(np.random.default_rng(175), 0.0), np.zeros((4, 4)),
+                        np.zeros((0, 4)))
+    (entry,) = report.as_dict()["null_directions"]  # type: ignore[misc]
+    assert set(entry) == {"components", "prior_only", "relative_singular_value", "text"}
+    assert set(entry["components"]) == {"a", "b"}
+    assert entry["relative_singular_value"] == report.null_directions[0].relative_singular_value
