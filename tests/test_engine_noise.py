@@ -278,3 +278,41 @@ def test_descriptions_and_the_report_dictionary() -> None:
     assert set(entry) == {"components", "prior_only", "relative_singular_value", "text"}
     assert set(entry["components"]) == {"a", "b"}
     assert entry["relative_singular_value"] == report.null_directions[0].relative_singular_value
+
+
+def test_no_information_at_all() -> None:
+    cov, report = analyse(LABELS, np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((0, 4)))
+    assert report.rank == 0 and len(report.null_directions) == 4
+    np.testing.assert_array_equal(report.relative_singular_values, np.zeros(4))
+    assert np.all(np.isinf(np.diag(cov)))
+
+
+def test_data_too_weak_for_the_covariance_though_noise_free_samples_determine_it() -> None:
+    """H_rank (noise-free samples) says every direction is determined, the measured H_data has
+    an (a - b) direction 1e-16 times weaker than its strongest: that direction's variance is
+    not computed from it (infinite), the others are."""
+    rng = np.random.default_rng(185)
+    weak = deficient(rng, 3e-7)
+    cov, report = analyse(LABELS, weak, np.zeros((4, 4)), np.zeros((0, 4)), H_rank=spd(rng))
+    assert report.determined and report.rank == 4
+    assert np.isinf(cov[0, 0]) and np.isinf(cov[1, 1])
+    assert np.isfinite(cov[2, 2]) and np.isfinite(cov[3, 3])
+
+
+def test_every_component_of_an_undetermined_direction_gets_infinite_variance() -> None:
+    """Components carrying at least 10 % of the (equilibrated) direction's largest weight are
+    undetermined; the share is computed by hand here: c at ~12 % is, d is not."""
+    rng = np.random.default_rng(186)
+    y = np.array([1.0, -1.0, 0.075, 0.0])
+    J = rng.normal(size=(12, 4))
+    J /= np.linalg.norm(J, axis=0)
+    J -= np.outer(J @ y, y) / (y @ y)
+    H = J.T @ J
+    d = np.sqrt(np.diag(H))
+    _, vectors = np.linalg.eigh(H / np.outer(d, d))
+    v = vectors[:, 0]
+    involved = np.abs(v) >= 0.1 * np.abs(v).max()
+    assert list(involved) == [True, True, True, False]  # the construction did what it says
+    cov, report = analyse(LABELS, H, np.zeros((4, 4)), np.zeros((0, 4)))
+    np.testing.assert_array_equal(np.isinf(np.diag(cov)), involved)
+    assert set(dict(report.null_directions[0].components)) == {"a", "b", "c"}
