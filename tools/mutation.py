@@ -43,6 +43,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/io/test_windows.py",
         "tests/io/test_window_thresholds.py",
         "tests/io/test_window_edges.py",
+        "tests/io/test_window_summary.py",
     ),
     "io/samples": ("tests/io/test_samples.py",),
     "outputs": (

@@ -1,0 +1,117 @@
+"""Static windows from several streams: nested and out-of-range motions, stretches too short,
+and the summary's counts (mutmut survivors of io/windows.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casadi_calib.errors import DataError
+from casadi_calib.io import JointStream, PoseStream, StaticConfig, WrenchStream, find_static_windows
+
+T0 = 1_700_000_000_000_000_000
+RATE = 100
+
+
+def stamps(start_s: float, stop_s: float) -> np.ndarray:
+    n = round((stop_s - start_s) * RATE)
+    return T0 + round(start_s * 1e9) + (10**9 // RATE) * np.arange(n, dtype=np.int64)
+
+
+def seconds(t: np.ndarray) -> np.ndarray:
+    return (t - T0) / 1e9
+
+
+def ramps(t: np.ndarray, moves: list[tuple[float, float]]) -> np.ndarray:
+    x = np.zeros(t.size)
+    for a, b in moves:
+        x += np.clip((seconds(t) - a) / (b - a), 0.0, 1.0)
+    return x
+
+
+def joints(start: float, stop: float, moves: list[tuple[float, float]]) -> JointStream:
+    t = stamps(start, stop)
+    return JointStream(t, ("a",), ramps(t, moves)[:, None], topic="/js")
+
+
+def poses(start: float, stop: float, moves: list[tuple[float, float]]) -> PoseStream:
+    t = stamps(start, stop)
+    position = np.column_stack([ramps(t, moves), np.zeros(t.size), np.zeros(t.size)])
+    return PoseStream(t, position, np.tile([0.0, 0, 0, 1], (t.size, 1)), topic="/m")
+
+
+def spans(search: object) -> list[tuple[float, float]]:
+    return [((w.start_ns - T0) / 1e9, (w.stop_ns - T0) / 1e9) for w in search.windows]  # type: ignore[attr-defined]
+
+
+def test_a_motion_inside_another_one_from_another_stream() -> None:
+    """Joints move 2-3 s and 10-20 s, the mocap 12-13 s (inside the joints' long move): no
+    window between 13 and 20 s (the union of nested intervals keeps the outer one)."""
+    found = spans(find_static_windows([joints(0, 30, [(2, 3), (10, 20)]),
+                                       poses(0, 30, [(12, 13)])]))
+    assert len(found) == 2  # 0-2 s is shorter than settle + dwell
+    (a, b), (c, d) = found
+    assert 3.0 < a < 4.0 and 9.0 < b < 10.0
+    assert 20.0 < c < 21.0 and d == pytest.approx(30 - 1 / RATE)
+
+
+def test_motions_outside_the_common_time_do_not_move_the_windows() -> None:
+    """The joints are recorded 0-30 s and move at 1-2 s and 26-27 s, the mocap only 5-22 s: the
+    one window is the mocap's span less the settle time, not stretched to the motions."""
+    search = find_static_windows([joints(0, 30, [(1, 2), (26, 27)]), poses(5, 22, [])])
+    (window,) = spans(search)
+    assert window[0] == pytest.approx(5.0 + 0.5)
+    assert window[1] == pytest.approx(22.0 - 1 / RATE)
+
+
+def test_a_short_stretch_before_a_long_one_and_the_summary_counts() -> None:
+    """Moves at 1-2 s, 3.6-4 s and 4.9-5.2 s: the stretches before them are too short, the one
+    after is kept. The longest short one, 2-3.6 s, runs from 2 + span - span u / v1 to
+    3.6 - span + span u / v2 (v1 = 1, v2 = 2.5 rad/s): 0.3056 s after settling."""
+    search = find_static_windows([joints(0, 20, [(1, 2), (3.6, 4), (4.9, 5.2)])])
+    (window,) = spans(search)
+    assert window[0] == pytest.approx(5.2 + 0.4 - 0.4 * 0.01 / (1 / 0.3) + 0.5, abs=0.011)
+    s = search.summary
+    head, tail = s.split(" (longest ")
+    assert head == "4 still stretches between motions; 3 shorter than dwell 2 s after settle 0.5 s"
+    longest, rest = tail.split(" s); ", 1)
+    assert float(longest) == pytest.approx(0.3056, abs=0.015)
+    assert rest.startswith(
+        "0 dropped for gaps or missing messages; 1 kept. Motion flags: /js joint speed > 0.01 "
+        "rad/s for "
+    ), s
+
+
+def test_a_motion_at_the_start_leaves_no_empty_stretch() -> None:
+    search = find_static_windows([joints(0, 20, [(0, 1)])])
+    assert search.summary.startswith(
+        "1 still stretches between motions; 0 shorter than dwell 2 s after settle 0.5 s; "
+    ), search.summary
+    assert len(search.windows) == 1
+
+
+def test_reasons_of_several_streams_and_the_flags_are_listed() -> None:
+    t = stamps(0, 10)
+    gap = np.delete(t, np.arange(500, 530))
+    js = JointStream(gap, ("a",), np.zeros((gap.size, 1)), topic="/js")
+    ft = WrenchStream(gap, np.zeros((gap.size, 3)), np.zeros((gap.size, 3)), topic="/ft")
+    search = find_static_windows([js, ft])
+    (rejected,) = search.rejected
+    first, second = rejected.reason.split("; ")
+    assert first.startswith("gap of 0.310 s") and " in /js at " in first
+    assert second.startswith("gap of 0.310 s") and " in /ft at " in second
+    assert search.summary.endswith(
+        "Motion flags: /js joint speed > 0.01 rad/s for 0%, /ft force rate > 2 N/s for 0%"
+    )
+
+
+def test_streams_that_only_touch_do_not_overlap() -> None:
+    a = joints(0, 5, [])
+    b = poses(5 - 1 / RATE, 10, [])  # its first stamp is a's last
+    assert a.t_ns[-1] == b.t_ns[0]
+    with pytest.raises(DataError, match="do not overlap in time"):
+        find_static_windows([a, b])
+    with pytest.raises(DataError) as info:
+        find_static_windows([joints(0, 0, [])])
+    assert str(info.value) == "static-window search: no messages in the given streams"
+    assert StaticConfig().settle_s == 0.5
