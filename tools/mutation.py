@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRATCH = ROOT / ".mutation"
 
 MODULES: dict[str, tuple[str, ...]] = {
-    "lie": ("tests/test_lie.py",),
+    "lie": ("tests/test_lie.py", "tests/test_lie_checks.py"),
     "calibrations/force": (
         "tests/test_calib_force.py",
         "tests/test_calib_force_pinned.py",

@@ -1,0 +1,59 @@
+"""Input checks of lie's numeric entry points: every defect of a rotation or transform is
+refused with the caller's name for it (mutmut survivors of lie.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.errors import InputError
+
+
+def skewed(k: int) -> np.ndarray:
+    """Unit columns with det > 0 but one pair 80 deg apart (k: which pair), or one column
+    of length 1.1 (k = 3, 4)."""
+    C = np.eye(3)
+    t = np.radians(80.0)
+    if k == 0:
+        C[:, 1] = [np.cos(t), np.sin(t), 0.0]  # a . b = cos 80
+    elif k == 1:
+        C[:, 2] = [np.cos(t), 0.0, np.sin(t)]  # a . c
+    elif k == 2:
+        C[:, 2] = [0.0, np.cos(t), np.sin(t)]  # b . c
+    else:
+        C[:, k - 2] *= 1.1  # |b| or |c|
+    return C
+
+
+@pytest.mark.parametrize("k", range(5))
+def test_every_orthonormality_defect_is_refused(k: int) -> None:
+    C = skewed(k)
+    assert np.linalg.det(C) > 0
+    with pytest.raises(InputError, match=r"matrix at index 0 is not a rotation"):
+        lie.rotation_to_quat_xyzw(C)
+    T = lie.transform(np.eye(3), np.zeros(3))
+    T[:3, :3] = C
+    with pytest.raises(InputError, match=r"^T_ba: matrix at index 0 is not a rotation"):
+        lie.as_transforms(T, "T_ba", batch=False)
+    with pytest.raises(InputError, match=r"^se3_inverse: matrix at index 0 is not a rotation"):
+        lie.se3_inverse(T)
+
+
+def test_as_transforms_names_non_finite_and_non_rigid_input() -> None:
+    T = np.eye(4)
+    T[0, 3] = np.nan
+    with pytest.raises(InputError, match=r"^T_et: ") as info:
+        lie.as_transforms(T, "T_et", batch=False)
+    assert "finite" in str(info.value)
+    bottom = np.eye(4)
+    bottom[3, 0] = 0.5
+    with pytest.raises(InputError, match=r"^T_et: "):
+        lie.as_transforms(bottom[None], "T_et")
+    np.testing.assert_array_equal(lie.as_transforms(np.eye(4)[None], "T"), np.eye(4)[None])
+
+
+def test_transform_takes_integer_rotations() -> None:
+    T = lie.transform(np.eye(3, dtype=int), [1, 2, 3])
+    assert T.dtype == float
+    np.testing.assert_array_equal(T, [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]])
