@@ -45,7 +45,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/io/test_window_edges.py",
         "tests/io/test_window_summary.py",
     ),
-    "io/samples": ("tests/io/test_samples.py",),
+    "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_edges.py"),
     "outputs": (
         "tests/test_calib_outputs.py",
         "tests/test_outputs_files.py",
