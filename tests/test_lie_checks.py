@@ -57,3 +57,12 @@ def test_transform_takes_integer_rotations() -> None:
     T = lie.transform(np.eye(3, dtype=int), [1, 2, 3])
     assert T.dtype == float
     np.testing.assert_array_equal(T, [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]])
+
+
+def test_a_symbolic_input_of_the_wrong_shape_is_named() -> None:
+    import casadi as ca
+
+    with pytest.raises(InputError, match=r"^so3_exp: expected a 3x1 input, got 2x1$"):
+        lie.so3_exp(ca.SX.sym("w", 2))
+    with pytest.raises(InputError, match=r"^se3_log: expected a 4x4 input, got 3x3$"):
+        lie.se3_log(ca.MX.sym("T", 3, 3))
