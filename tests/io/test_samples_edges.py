@@ -67,3 +67,17 @@ def test_base_rotation_windows_need_still_joints_and_three_windows() -> None:
     assert len(base_rotation_samples(three).windows) == 3  # the default minimum is three
     with pytest.raises(DataError, match="2 windows found, 3 needed"):
         base_rotation_samples(base_turns(stamps(10), [0.0, 1.0]))
+
+
+def test_arm_samples_use_the_given_config() -> None:
+    from casadi_calib.io.samples import arm_samples
+
+    t = stamps(20)
+    q = levels(t, [0.0, 0.5, 1.0, 1.5])
+    joints = JointStream(t, ("j1",), q[:, None], topic="/joint_states")
+    tool = PoseStream(t, np.column_stack([q, 0 * q, 0 * q]), np.tile([0.0, 0, 0, 1], (t.size, 1)),
+                      topic="/vicon/tool/tool")
+    assert len(arm_samples(joints, tool).windows) == 4
+    # stops of about 4 s: a dwell of 4.5 s keeps none of them
+    with pytest.raises(DataError, match="no static window found, 3 needed"):
+        arm_samples(joints, tool, config=StaticConfig(dwell_s=4.5))
