@@ -467,3 +467,31 @@ def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     e = estimates(tmp_path / "o", "base_yaw")["theta_vb"]
     within(e["value"], truth("base_yaw")["theta_vb"], e["std"], "theta_vb")
+
+
+def test_calibration_yaml_under_the_robot_s_names_with_joint_offsets(tmp_path: Path) -> None:
+    """Issues 19 and 12: [outputs] names chooses calibration.yaml's keys, whose xyz/rpy are lists
+    of numbers equal to result.json's transforms; with joint offsets the file carries them,
+    the offsets a frame absorbs held at 0 with std 0."""
+    import yaml
+
+    def edit(text: str) -> str:
+        text = text.replace("[outputs]\n", '[outputs]\nnames = { T_ba = "base_to_arm_transform", '
+                            'T_et = "gripped_object_transform" }\n')
+        return text.replace("[parameters.T_et]", "[options]\njoint_offsets = true\n\n"
+                            "[parameters.T_et]")
+
+    path = _copy("arm", tmp_path, edit)
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode in (0, 3), result.stdout + result.stderr
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    written = yaml.safe_load((tmp_path / "o" / "arm" / "calibration.yaml").read_text())
+    for block, key in (("T_ba", "base_to_arm_transform"), ("T_et", "gripped_object_transform")):
+        np.testing.assert_allclose(written[key]["xyz"], doc["estimates"][block]["xyz"], atol=0)
+        np.testing.assert_allclose(written[key]["rpy"], doc["estimates"][block]["rpy"], atol=0)
+    offsets = written["joint_offsets"]
+    held = doc["estimates"]["dq_held"]
+    assert held and all(offsets[j] == {"offset": 0.0, "std": 0.0} for j in held)
+    for joint, value in doc["estimates"]["dq"]["value"].items():
+        assert offsets[joint]["offset"] == value

@@ -10,6 +10,7 @@ declarations (:mod:`casadi_calib.kinds.docs`), so a key cannot exist without its
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,6 +203,33 @@ class ModelPath:
             except CalibError as err:
                 raise table.fail(name, str(err)) from err
         return table.resolve(name, value, directory=False)
+
+
+@dataclass(frozen=True)
+class Names:
+    """A table renaming some of ``allowed`` (the transforms a kind writes) to the keys a lab's
+    robot description reads, e.g. ``{ T_ba = "base_to_arm_transform" }``: plain YAML keys."""
+
+    allowed: tuple[str, ...]
+
+    @property
+    def text(self) -> str:
+        return "table `{ " + ", ".join(f'{a} = "..."' for a in self.allowed) + " }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        t = table.table(name)
+        out = {}
+        for key in self.allowed:
+            value = t.string(key, None)
+            if value is None:
+                continue
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value):
+                raise t.fail(key, f"{value!r}: a YAML key of letters, digits, '_', '-', '.', '/'")
+            out[key] = value
+        t.finish()
+        if len(set(out.values())) != len(out):
+            raise table.fail(name, f"two transforms would get the same name: {out}")
+        return out
 
 
 @dataclass(frozen=True)

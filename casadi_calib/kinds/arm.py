@@ -198,6 +198,7 @@ class ArmKind(Kind):
                 doc_default="`0.01745` (1 deg)"),
         ),
         "noise": common.POSE_NOISE,
+        "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
     uses = (Use("base", ("base", "base_centre"),
@@ -288,7 +289,15 @@ class ArmKind(Kind):
             )
             solved.estimates["dq_held"] = list(cal.held_offsets)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
-        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        names = spec.output_options["names"]
+        offsets = None
+        if cal.joint_offsets is not None:
+            dq = cal.result["dq"]
+            offsets = {c: (float(v), float(s) if np.isfinite(s) else None)
+                       for c, v, s in zip(dq.components, np.ravel(dq.value), dq.std, strict=True)}
+            offsets.update({c: (0.0, 0.0) for c in cal.held_offsets})
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
+            p, blocks, names=names, joint_offsets=offsets)))
         self._frame_writers(spec, solved, cal)
         sigma = common.pose_sigmas(spec)
         extra = None

@@ -51,7 +51,7 @@ class BaseKind(Kind):
         "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
         "options": (*CENTRE_OPTIONS, *YAW_OPTIONS),
         "noise": common.POSE_NOISE,
-        "outputs": common.VICON_NAMES,
+        "outputs": (common.output_names(("T_vb",)), *common.VICON_NAMES),
     }
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)

@@ -130,7 +130,9 @@ def finish_base(
     else:
         # Without the yaw only the centre is known: written with an identity rotation.
         transforms["r_v_bv"] = lie.transform(np.eye(3), centre.r_v_bv)
-    solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, transforms)))
+    names = spec.output_options["names"]
+    solved.writers.append(("calibration.yaml",
+                           lambda p: write_calibration_yaml(p, transforms, names=names)))
     for name in transforms:
         solved.frames[name] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
     if zero is not None:
@@ -173,7 +175,7 @@ class BaseCentreKind(Kind):
         ),
         "options": CENTRE_OPTIONS,
         "noise": common.POSE_NOISE,
-        "outputs": common.VICON_NAMES,
+        "outputs": (common.output_names(("T_vb", "r_v_bv")), *common.VICON_NAMES),
     }
     uses = (Use("yaw", ("base_yaw",), "the yaw, which gives the zero pose's rotation"),)
     provides = ("base",)

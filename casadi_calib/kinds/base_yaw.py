@@ -162,6 +162,7 @@ class BaseYawKind(Kind):
         "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
         "options": YAW_OPTIONS,
         "noise": common.POSE_NOISE,
+        "outputs": (common.output_names(("C_vb",)),),
     }
     provides = ("yaw",)
     outputs = ("calibration.yaml",)
@@ -180,7 +181,8 @@ class BaseYawKind(Kind):
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
         solved.frames["C_vb"] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
         solved.writers.append(
-            ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))
+            ("calibration.yaml", lambda p: write_calibration_yaml(
+                p, transforms, names=spec.output_options["names"]))
         )
         return solved
 

@@ -16,6 +16,7 @@ from casadi_calib.io.declarations import (
     REQUIRED,
     SE3_COMPONENTS,
     Key,
+    Names,
     Number,
     Pose,
     ProblemSpec,
@@ -96,6 +97,13 @@ def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, A
         "estimated": dict(estimated),
         "units": "m, rad (poses); rad (joints); N (forces); per message",
     }
+
+def output_names(allowed: tuple[str, ...]) -> Key:
+    """``[outputs] names``: the keys calibration.yaml writes the transforms under."""
+    return Key("names", Names(allowed), {},
+               "calibration.yaml's key for each transform, as the robot's xacro reads it "
+               "(`xacro.load_yaml`, `${T['xyz'][0]}`)", doc_default="the transforms' own")
+
 
 VICON_NAMES = (
     Key("vicon_subject", Text(), "base", "vicon_bridge's subject name in the zero pose files"),
