@@ -30,6 +30,7 @@ from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.common import residual_rms
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
 
@@ -105,8 +106,10 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "uses": {role: str(p) for role, p in spec.uses.items()},
         "samples": solved.samples,
         "noise": solved.noise,
+        "sampling": solved.sampling,
         "estimates": solved.estimates,
-        "solves": {name: r.as_dict() for name, r in solved.results.items()},
+        "solves": {name: {**r.as_dict(), **residual_rms(r)}
+                   for name, r in solved.results.items()},
         "warnings": solved.warnings,
         "outputs": list(outputs),
         "time_s": solved.time_s,

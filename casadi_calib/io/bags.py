@@ -92,6 +92,8 @@ class Recording:
         self.source = ", ".join(str(p) for p in self.paths) or "(no files)"
         self.progress = progress
         self._reader: AnyReader | None = None
+        self.notes: list[str] = []
+        """What ``read(..., stamps="repair")`` dropped, one line per topic or TF edge."""
         if not self.paths:
             raise DataError("no bag files given")
         for path in self.paths:
@@ -195,12 +197,15 @@ class Recording:
         stamp: StampSource = "header",
         start_ns: int | None = None,
         stop_ns: int | None = None,
+        stamps: Literal["strict", "repair"] = "strict",
     ) -> dict[str, Stream]:
         """Read all requested streams in one pass over the files.
 
         ``requests`` maps a name of the caller's choice to what to read; the result maps the
         same names to :class:`PoseStream`, :class:`JointStream` or :class:`WrenchStream`.
-        ``start_ns``/``stop_ns`` bound the receive time (bag time) of the messages read."""
+        ``start_ns``/``stop_ns`` bound the receive time (bag time) of the messages read.
+        ``stamps="repair"`` drops messages whose stamp does not increase instead of refusing
+        the topic, and says so in :attr:`notes` (one line per topic)."""
         if stamp not in ("header", "receive"):
             raise InputError(f"stamp must be 'header' or 'receive', not {stamp!r}")
         cdr = self.is_ros2
@@ -253,8 +258,9 @@ class Recording:
                     request.topic, conns[0].msgtype, cdr, deserialize, capacity
                 )
         self._pump(connections, by_topic, start_ns, stop_ns)
+        notes = self.notes if stamps == "repair" else None
         return {
-            name: self._finish(request, by_topic, tf_edges, stamp)
+            name: self._finish(request, by_topic, tf_edges, stamp, notes)
             for name, request in requests.items()
         }
 
@@ -308,6 +314,7 @@ class Recording:
         by_topic: dict[str, Collector],
         tf_edges: dict[str, dict[tuple[str, str], EdgeSeries]],
         stamp: StampSource,
+        notes: list[str] | None = None,
     ) -> Stream:
         if isinstance(request, TfLookup):
             gap = None if request.max_gap_s is None else int(request.max_gap_s * 1e9)
@@ -318,11 +325,13 @@ class Recording:
                 stamp=stamp,
                 source=self.source,
                 max_gap_ns=gap,
+                notes=notes,
             )
         collector = by_topic[request.topic]
         if not isinstance(collector, (JointCollector, FixedCollector)):
             raise TypeError(f"topic {request.topic} was collected as {type(collector).__name__}")
-        return collector.stream(stamp == "header", self.source, isinstance(request, WrenchTopic))
+        wrench = isinstance(request, WrenchTopic)
+        return collector.stream(stamp == "header", self.source, wrench, notes)
 
     def _one(self, request: Request, kind: type[_S], stamp: StampSource) -> _S:
         result = self.read({"stream": request}, stamp=stamp)["stream"]

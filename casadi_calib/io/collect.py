@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,18 @@ MAX_TEMPLATES = 8
 Raw = bytes | memoryview
 Deserialize = Callable[[Raw, str, int, int], Any]
 """``(raw, msgtype, index in topic, receive time) -> message``; raises DataError when corrupt."""
+
+
+_Stream = TypeVar("_Stream", PoseStream, JointStream, WrenchStream)
+
+
+def _checked(stream: _Stream, notes: list[str] | None) -> _Stream:
+    """``stream.validated()``, after dropping out-of-order stamps when ``notes`` is given."""
+    if notes is not None:
+        stream, note = stream.repaired()
+        if note:
+            notes.append(note)
+    return stream.validated()
 
 
 class Columns:
@@ -148,21 +160,24 @@ class FixedCollector(Collector):
                 self.frame_id, self.child_frame_id = frame, child
         self.columns.extend(stamp=stamp, recv=recv, values=values)
 
-    def stream(self, header: bool, source: str, wrench: bool) -> PoseStream | WrenchStream:
-        """The collected messages as a validated stream (header stamps or receive times)."""
+    def stream(
+        self, header: bool, source: str, wrench: bool, notes: list[str] | None = None
+    ) -> PoseStream | WrenchStream:
+        """The collected messages as a validated stream (header stamps or receive times);
+        with ``notes`` (``stamps = "repair"``) out-of-order stamps are dropped and noted."""
         cols = self.columns.result()
         if cols["stamp"].size == 0:
             raise DataError(f"{source}: topic {self.topic} has no messages")
         t = cols["stamp"] if header else cols["recv"]
         values, frame = cols["values"], self.frame_id or ""
         if wrench:
-            return WrenchStream(
-                t, values[:, :3], values[:, 3:], frame, self.topic, source
-            ).validated()
+            return _checked(
+                WrenchStream(t, values[:, :3], values[:, 3:], frame, self.topic, source), notes
+            )
         child = self.child_frame_id
-        return PoseStream(
-            t, values[:, :3], values[:, 3:], frame, child, self.topic, source
-        ).validated()
+        return _checked(
+            PoseStream(t, values[:, :3], values[:, 3:], frame, child, self.topic, source), notes
+        )
 
 
 class JointCollector(Collector):
@@ -251,7 +266,9 @@ class JointCollector(Collector):
             )
         self.columns.extend(stamp=stamp, recv=recv, position=position, velocity=velocity)
 
-    def stream(self, header: bool, source: str, wrench: bool = False) -> JointStream:
+    def stream(
+        self, header: bool, source: str, wrench: bool = False, notes: list[str] | None = None
+    ) -> JointStream:
         """The collected messages as a validated stream (header stamps or receive times)."""
         if self.columns is None:
             raise DataError(f"{source}: topic {self.topic} has no messages")
@@ -259,7 +276,8 @@ class JointCollector(Collector):
         t = cols["stamp"] if header else cols["recv"]
         velocity = cols["velocity"] if self.has_velocity else None
         names = tuple(self.names or ())
-        return JointStream(t, names, cols["position"], velocity, self.topic, source).validated()
+        return _checked(JointStream(t, names, cols["position"], velocity, self.topic, source),
+                        notes)
 
     def deserialize_one(self, row: int, t_recv: int) -> tuple[int, FloatArray, FloatArray | None]:
         index = self.flushed + row

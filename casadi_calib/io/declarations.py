@@ -151,6 +151,50 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class NumberTable:
+    """``{ name = number, ... }``: numbers by name (e.g. joint values), each in ``within``."""
+
+    within: Range = ANY
+    text: str = "table `{ name = number }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        value = table.get(name, dict, None, "a table of name = number")
+        if value is None:
+            return default
+        out = {}
+        for key, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise table.fail(f"{name}.{key}", f"expected a number, got {v!r}")
+            table.check_range(f"{name}.{key}", float(v), self.within)
+            out[str(key)] = float(v)
+        return out
+
+
+@dataclass(frozen=True)
+class TfSource:
+    """``{ frame = "...", reference = "...", topics = [...] }``: the pose of ``frame`` in
+    ``reference`` composed along the TF tree of ``topics`` (default ``/tf`` and ``/tf_static``);
+    read as ``(frame, reference, topics)``, leading slashes dropped, or ``None`` when absent."""
+
+    text: str = "table `{ frame, reference, topics }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        if not table.has(name):
+            table.seen.add(name)
+            return default
+        t = table.table(name)
+        frame, reference = t.string("frame", None), t.string("reference", None)
+        for key, value in (("frame", frame), ("reference", reference)):
+            if not value or not value.strip("/"):
+                raise t.fail(key, "missing: a TF frame name")
+        topics = t.strings("topics", ("/tf", "/tf_static"))
+        if not topics:
+            raise t.fail("topics", "expected at least one TF topic")
+        t.finish()
+        return str(frame).lstrip("/"), str(reference).lstrip("/"), tuple(topics)
+
+
+@dataclass(frozen=True)
 class Bags:
     """The bag files of one recording, relative to the problem file."""
 
@@ -289,6 +333,8 @@ class ProblemSpec:
     """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
     plan: dict[str, Any] = field(default_factory=dict)
     """``[plan]`` (``casadi-calib plan``), when the file has the table and its kind plans."""
+    data: dict[str, Any] = field(default_factory=dict)
+    """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

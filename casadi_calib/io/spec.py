@@ -137,25 +137,29 @@ def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
     return values
 
 
-def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]:
+def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict, dict]:
     if not root.has("data") and root.has("plan") and kind.table_keys("plan"):
         # a plan of the recording: nothing is recorded yet
-        return {}, {"stamp": STAMP.default}, 0, {}
+        return {}, {"stamp": STAMP.default}, 0, {}, {}
     if not kind.bags:
         if root.has("data"):
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
-        return {}, {}, 0, {}
+        return {}, {}, 0, {}, {}
     data = root.table("data")
     bags = {key.name: key.read(data) for key in kind.bags}
     values = {key.name: key.read(data) for key in kind.table_keys("data")}
     topics = {}
+    other = {}
     offset: Offset = 0
     for key in kind.table_keys("data"):
         value = values[key.name]
         if isinstance(key.type, TimeOffset):
             offset = value
-        elif isinstance(key.type, Topic) and value is not None:
-            topics[key.name] = value
+        elif isinstance(key.type, Topic):
+            if value is not None:
+                topics[key.name] = value
+        else:
+            other[key.name] = value
     static_table = data.table("static")
     static = {}
     for key in STATIC_KEYS:
@@ -168,7 +172,7 @@ def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict]
         if key not in data.seen and ("data", key) in kind.refused:
             raise _refuse(kind, data, key, "")
     data.finish()
-    return bags, topics, offset, static
+    return bags, topics, offset, static, other
 
 
 def _robot(root: Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
@@ -304,7 +308,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", problem) or problem.startswith("."):
         raise root.fail("name", f"{problem!r}: use letters, digits, '_', '-', '.' (a folder name)")
     root.string("description", "")
-    bags, topics, offset, static = _data(file, root, kind)
+    bags, topics, offset, static, data = _data(file, root, kind)
     uses = _uses(file, root, kind)
     urdf, robot = _robot(root, kind)
     parameters = _parameters(root, kind)
@@ -320,7 +324,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
                        options, parameters, constraints, noise, outputs, output_options, given,
-                       plan)
+                       plan, data)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

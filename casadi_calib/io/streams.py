@@ -78,6 +78,26 @@ class TimedStream:
         hi = len(self) if stop_ns is None else int(np.searchsorted(self.t_ns, stop_ns, "left"))
         return self.take(slice(lo, hi))
 
+    def repaired(self: _T) -> tuple[_T, str | None]:
+        """The stream without the messages whose stamp does not exceed every earlier one (a
+        duplicate or a step back in time), and a one-line note counting them (``None``: none
+        dropped). For ``[data] stamps = "repair"``; :meth:`validated` then checks the rest."""
+        if len(self) < 2:
+            return self, None
+        earlier = np.maximum.accumulate(self.t_ns)
+        bad = np.r_[False, self.t_ns[1:] <= earlier[:-1]]
+        if not bad.any():
+            return self, None
+        i = int(np.flatnonzero(bad)[0])
+        duplicate = int((self.t_ns[1:][bad[1:]] == earlier[:-1][bad[1:]]).sum())
+        source, topic = getattr(self, "source", ""), getattr(self, "topic", "")
+        note = (
+            f"{where(source, topic, i, int(self.t_ns[i]))}: stamps repaired: dropped "
+            f"{int(bad.sum())} of {len(self)} messages ({duplicate} duplicate, "
+            f"{int(bad.sum()) - duplicate} decreasing stamps; the first at message {i})"
+        )
+        return self.take(np.flatnonzero(~bad)), note
+
     def validated(self: _T) -> _T:
         """Check a freshly read stream; a :class:`PoseStream` comes back with unit quaternions.
 

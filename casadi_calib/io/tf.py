@@ -70,7 +70,9 @@ def tf_path(edges: Edges, frame: str, reference: str, source: str) -> tuple[list
     return down(up_reference), down(up_frame)
 
 
-def _edge_stream(series: EdgeSeries, stamp: str, name: str, source: str) -> PoseStream:
+def _edge_stream(
+    series: EdgeSeries, stamp: str, name: str, source: str, notes: list[str] | None = None
+) -> PoseStream:
     t = np.array(series.stamp if stamp == "header" else series.recv, dtype=np.int64)
     values = np.array(series.values, dtype=float).reshape(-1, 7)
     order = np.argsort(t, kind="stable")
@@ -80,7 +82,12 @@ def _edge_stream(series: EdgeSeries, stamp: str, name: str, source: str) -> Pose
         t, values = t[-1:], values[-1:]
     parent, child = name.split("->")
     topic = "/tf_static" if series.static else "/tf"
-    return PoseStream(t, values[:, :3], values[:, 3:], parent, child, topic, source).validated()
+    stream = PoseStream(t, values[:, :3], values[:, 3:], parent, child, topic, source)
+    if notes is not None:
+        stream, note = stream.repaired()
+        if note:
+            notes.append(f"{note} (TF edge {name})")
+    return stream.validated()
 
 
 def lookup(
@@ -91,12 +98,17 @@ def lookup(
     stamp: str = "header",
     source: str = "",
     max_gap_ns: int | None = None,
+    notes: list[str] | None = None,
 ) -> PoseStream:
-    """``T_pc`` with {c} = ``frame`` and {p} = ``reference``, over time (see the module doc)."""
+    """``T_pc`` with {c} = ``frame`` and {p} = ``reference``, over time (see the module doc).
+    With ``notes`` (``stamps = "repair"``), an edge's out-of-order stamps are dropped and noted.
+    A path of static edges only gives one pose (at its latest stamp): it holds throughout."""
     frame, reference = frame.lstrip("/"), reference.lstrip("/")
     to_reference, to_frame = tf_path(edges, frame, reference, source)
     path = to_reference + to_frame
-    streams = {e: _edge_stream(edges[e], stamp, f"{e[0]}->{e[1]}", source) for e in path}
+    streams = {
+        e: _edge_stream(edges[e], stamp, f"{e[0]}->{e[1]}", source, notes) for e in path
+    }
     dynamic = [e for e in path if not edges[e].static]
     if dynamic:
         t = streams[min(dynamic, key=lambda e: len(streams[e]))].t_ns

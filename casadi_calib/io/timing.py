@@ -126,8 +126,9 @@ def estimate_time_offset(
     signals = []
     for stream in (joints, poses):
         t, speed = motion_speed(stream)
-        # Still most of the time, moving some of it: the top percentile stands out of the noise.
-        if t.size < 3 or not np.quantile(speed, 0.99) > 5 * np.median(speed) + 1e-12:
+        # Motion stands out of the still noise: the top percentile of the speed above five
+        # times its 5th percentile (still some of the time, whether mostly still or moving).
+        if t.size < 3 or not np.quantile(speed, 0.99) > 5 * np.quantile(speed, 0.05) + 1e-12:
             raise DataError(
                 f"{stream.source}: topic {stream.topic}: no motion to align clocks with"
             )
@@ -164,3 +165,32 @@ def estimate_time_offset(
         denominator = y0 - 2 * y1 + y2
         refine = 0.5 * (y0 - y2) / denominator if denominator != 0 else 0.0
     return round((lags[i] + refine) * grid_s * 1e9)
+
+
+def time_offset_std(
+    joints: JointStream,
+    poses: PoseStream,
+    max_offset_s: float = 0.5,
+    segments: int = 4,
+) -> float | None:
+    """Standard error (s) of :func:`estimate_time_offset`, from its spread over disjoint
+    segments of the overlap: ``std(offset_i) / sqrt(K)`` over the K segments (at most
+    ``segments``, each at least ``5 max_offset_s`` long) that have motion in both streams;
+    ``None`` when fewer than two do."""
+    start = max(int(joints.t_ns[0]), int(poses.t_ns[0]))
+    stop = min(int(joints.t_ns[-1]), int(poses.t_ns[-1]))
+    count = min(segments, int((stop - start) / 1e9 // (5 * max_offset_s)))
+    offsets = []
+    for i in range(count):
+        lo = start + (stop - start) * i // count
+        hi = start + (stop - start) * (i + 1) // count
+        margin = int(max_offset_s * 1e9)
+        try:
+            offsets.append(estimate_time_offset(
+                joints.between(lo, hi), poses.between(lo - margin, hi + margin), max_offset_s
+            ))
+        except DataError:
+            continue
+    if len(offsets) < 2:
+        return None
+    return float(np.std(offsets, ddof=1) / np.sqrt(len(offsets)) / 1e9)

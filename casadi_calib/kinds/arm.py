@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -18,6 +19,7 @@ from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.declarations import (
+    ANGLE,
     SE3_COMPONENTS,
     Bags,
     ConstraintSpec,
@@ -26,14 +28,18 @@ from casadi_calib.io.declarations import (
     Key,
     ModelPath,
     Number,
+    NumberTable,
     ProblemSpec,
     Range,
     Strings,
     Text,
+    TfSource,
     TimeOffset,
     Use,
 )
-from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.io.requests import POSE_TYPES, TfLookup
+from casadi_calib.io.sampling import message_samples, motion_samples
+from casadi_calib.io.timing import estimate_time_offset, time_offset_std
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
@@ -50,9 +56,16 @@ ROBOT_KEYS = (
         "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it"),
     Key("tool_frame", Text(), "tool",
         "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it"),
-    Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order",
-        doc_default="the model's coordinates"),
+    Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order "
+        "(those of `fixed_joints` left out)", doc_default="the model's coordinates"),
+    Key("fixed_joints", NumberTable(ANGLE), {},
+        "model coordinates held at a value, not read from the messages (e.g. "
+        "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
+        "error otherwise", "rad (m)", doc_default="none"),
 )
+SAMPLING = ("static", "motion", "messages")
+TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_static` (static "
+           "edges hold for the whole recording; `topics = [...]` for others)")
 
 
 def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
@@ -150,11 +163,21 @@ class ArmKind(Kind):
                 missing="the recording's bag files (relative to this file)"),)
     keys = {
         "data": (
-            common.topic("tool_topic", POSE_TYPES, True, "the tool's Vicon pose"),
+            common.topic("tool_topic", POSE_TYPES, False, "the tool's Vicon pose",
+                         "required (or `tool_tf`)"),
             common.joints_topic(True),
             common.base_topic(False, "none (required with `[uses] base`)"),
             Key("time_offset", TimeOffset(), "estimate",
                 "mocap stamps minus joint stamps (vicon_bridge latency)", "s"),
+            Key("tool_tf", TfSource(), None, f"instead of `tool_topic`: {TF_TEXT}",
+                doc_default="none"),
+            Key("base_tf", TfSource(), None, "instead of `base_topic`: as `tool_tf`",
+                doc_default="none"),
+            Key("sampling", Text(SAMPLING), "static",
+                "samples: one per static window, one per mocap message while the arm moves "
+                "(joints interpolated at its stamp), or one per joint-state message (snapshot "
+                "bags; the mocap averaged over `dwell_s` about it)"),
+            common.STAMPS,
         ),
         "robot": ROBOT_KEYS,
         "options": (
@@ -183,8 +206,23 @@ class ArmKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         from casadi_calib.robot import coordinate_names, load_urdf
 
-        if "base" in spec.uses and spec.bags and "base_topic" not in spec.topics:
-            raise error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
+        data = spec.data
+        if spec.bags:
+            for name in ("tool", "base"):
+                topic, tf = spec.topics.get(f"{name}_topic"), data.get(f"{name}_tf")
+                if topic is not None and tf is not None:
+                    raise error("data", f"{name}_tf", f"give {name}_topic or {name}_tf, not both")
+                if topic is not None and topic.strip("/") in ("tf", "tf_static"):
+                    raise error("data", f"{name}_topic", f"{topic} is the TF tree, not a pose "
+                                f'topic: use {name}_tf = {{ frame = "...", reference = '
+                                '"world" }')
+            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+                raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
+                            "tool_tf, its TF frame)")
+            if ("base" in spec.uses and "base_topic" not in spec.topics
+                    and data.get("base_tf") is None):
+                raise error("data", "base_topic",
+                            "missing: [uses] base needs the base's Vicon topic")
         assert spec.urdf is not None
         try:
             model = load_urdf(spec.urdf)
@@ -202,11 +240,21 @@ class ArmKind(Kind):
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
                             f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
         coordinates = coordinate_names(model)
+        fixed = spec.robot["fixed_joints"]
+        unknown = [name for name in fixed if name not in coordinates]
+        if unknown:
+            raise error("robot", "fixed_joints", f"{unknown[0]!r} is not a coordinate of "
+                        f"{spec.urdf.name} ({', '.join(coordinates)})")
+        free = [c for c in coordinates if c not in fixed]
         joints = spec.robot["joints"]
-        if joints and len(joints) != len(coordinates):
-            raise error("robot", "joints", f"expected {len(coordinates)} names, one per "
-                        f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
-                        f"{len(joints)}")
+        if joints and len(joints) != len(free):
+            held = " besides fixed_joints" if fixed else ""
+            rest = free[len(joints):]
+            hint = (f"; hold the others at a value with fixed_joints = {{ {rest[0]} = ... }}"
+                    if rest else "")
+            raise error("robot", "joints", f"expected {len(free)} names, one per "
+                        f"coordinate of {spec.urdf.name}{held} ({', '.join(free)}), got "
+                        f"{len(joints)}{hint}")
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
@@ -216,28 +264,78 @@ class ArmKind(Kind):
         assert spec.urdf is not None
         return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
-    def _samples(self, spec: ProblemSpec, model: Any) -> ArmSamples:
+    def _samples(self, spec: ProblemSpec, model: Any,
+                 record: dict[str, Any] | None = None) -> ArmSamples:
+        """The file's samples (``[data] sampling``), the model's full coordinates in ``q_a``;
+        ``record`` gets what result.json says of them and the notes of repaired stamps."""
         from casadi_calib.robot import coordinate_names
 
         if not spec.bags:
             raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
                             f"casadi-calib plan {spec.path.name} --out DIR)")
-        names = list(spec.robot["joints"]) or coordinate_names(model)
-        requests: dict[str, Any] = {
-            "q": JointTopic(spec.topics["joints_topic"], names),
-            "tool": PoseTopic(spec.topics["tool_topic"]),
-        }
-        if "base_topic" in spec.topics:
-            requests["base"] = PoseTopic(spec.topics["base_topic"])
-        s = common.read(spec, "bags", requests)
-        return arm_samples(
-            s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
-            time_offset_ns=spec.time_offset,
-        )
+        coordinates = coordinate_names(model)
+        fixed = spec.robot["fixed_joints"]
+        names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
+        requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
+        for name in ("tool", "base"):
+            tf = spec.data.get(f"{name}_tf")
+            if tf is not None:
+                requests[name] = TfLookup(tf[0], tf[1], tf[2])
+            elif f"{name}_topic" in spec.topics:
+                requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
+        notes: list[str] = []
+        s = common.read(spec, "bags", requests, notes)
+        base, T_base = s.get("base"), None
+        if base is not None and len(base) == 1:
+            # a static TF path (/tf_static): the one pose holds for the whole recording
+            T_base, base = base.matrices()[0], None
+        config = common.static_config(spec)
+        mode = spec.data.get("sampling", "static")
+        offset, std = spec.time_offset, None
+        if offset == "estimate":
+            std = time_offset_std(s["q"], s["tool"])
+            if mode != "static":
+                offset = estimate_time_offset(s["q"], s["tool"])
+        if mode == "motion":
+            samples = motion_samples(s["q"], s["tool"], base, int(offset), config)
+        elif mode == "messages":
+            samples = message_samples(s["q"], s["tool"], base, int(offset), config)
+        else:
+            samples = arm_samples(s["q"], s["tool"], base, config=config, time_offset_ns=offset)
+        changes: dict[str, Any] = {}
+        if T_base is not None:
+            count = len(samples.q_a)
+            changes.update(T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
+                           cov_T_wb=np.zeros((count, 6, 6)))
+        if fixed or names != coordinates:
+            q = np.empty((len(samples.q_a), len(coordinates)))
+            read = iter(range(len(names)))
+            for j, c in enumerate(coordinates):
+                q[:, j] = fixed[c] if c in fixed else samples.q_a[:, next(read)]
+            changes["q_a"] = q
+        if changes:
+            samples = replace(samples, **changes)
+        if record is not None:
+            record["notes"] = notes
+            sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
+            if "base" in s:
+                sources["base"] = len(s["base"])
+            explicit = spec.time_offset != "estimate"
+            record["sampling"] = {
+                "mode": mode,
+                "samples": len(samples.q_a),
+                "messages_per_source": sources,
+                "time_offset_s": samples.time_offset_ns / 1e9,
+                "time_offset_std_s": std,
+                "time_offset_source": "problem file" if explicit else "estimated",
+                "summary": samples.summary,
+            }
+        return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
-        samples = self._samples(spec, calibrator.model)
+        record: dict[str, Any] = {}
+        samples = self._samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
         if T_wb is not None and "base" in uses:
             base = exports_of(uses["base"])
@@ -256,6 +354,8 @@ class ArmKind(Kind):
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.warnings.extend(record["notes"])
+        solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,

@@ -109,11 +109,24 @@ ACTIVE_ZERO_POSE = Key(
 )
 
 
-def read(spec: ProblemSpec, key: str, requests: dict[str, Any]) -> dict[str, Any]:
-    """The requested streams of one of the problem's recordings (untyped: by request)."""
+def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
+         notes: list[str] | None = None) -> dict[str, Any]:
+    """The requested streams of one of the problem's recordings (untyped: by request); with
+    ``[data] stamps = "repair"`` what was dropped is added to ``notes``."""
     stamp: Any = spec.topics["stamp"]
+    stamps: Any = spec.data.get("stamps", "strict")
     with Recording(spec.bags[key]) as rec:
-        return dict(rec.read(requests, stamp=stamp))
+        streams = dict(rec.read(requests, stamp=stamp, stamps=stamps))
+        if notes is not None:
+            notes.extend(rec.notes)
+        return streams
+
+
+STAMPS = Key(
+    "stamps", Text(("strict", "repair")), "strict",
+    "duplicate or decreasing stamps: refuse the topic, or drop those messages with a counted "
+    "warning (per topic, the first offending message)",
+)
 
 
 def static_config(spec: ProblemSpec) -> StaticConfig:
@@ -229,3 +242,25 @@ EXAMPLE_JOINTS_TOPIC, EXAMPLE_WRENCH_TOPIC = "/joint_states", "/ft_sensor/wrench
 """The topics of the simulated examples (``casadi-calib simulate``)."""
 EXAMPLE_NOISE_NOTE = ("# each window's noise is estimated from its messages; sigma_position and "
                       "sigma_rotation override")
+
+
+POSITION_COMPONENTS, ROTATION_COMPONENTS = ("x", "y", "z"), ("rx", "ry", "rz")
+
+
+def residual_rms(result: Any) -> dict[str, float | None]:
+    """result.json's ``residual_rms_mm`` / ``residual_rms_deg`` of one solve: the root mean
+    square, over the included samples of every term, of the norm of the position (x, y, z;
+    m, shown in mm) and rotation (rx, ry, rz; rad, shown in degrees) residual after the solve;
+    ``None`` when no term has such components."""
+    out: dict[str, float | None] = {}
+    for key, names, scale in (("residual_rms_mm", POSITION_COMPONENTS, 1e3),
+                              ("residual_rms_deg", ROTATION_COMPONENTS, 57.29577951308232)):
+        squares = []
+        for term in result.residuals.values():
+            columns = [term.components.index(c) for c in names if c in term.components]
+            if columns:
+                values = np.asarray(term.raw_after)[np.asarray(term.mask, bool)][:, columns]
+                squares.append(np.sum(values**2, axis=1))
+        total = np.concatenate(squares) if squares else np.zeros(0)
+        out[key] = scale * float(np.sqrt(np.mean(total))) if total.size else None
+    return out

@@ -42,6 +42,8 @@ class Solved:
     uses_suspect: bool = False
     noise: dict[str, Any] = field(default_factory=dict)
     """Per recording: where the samples' weights came from and the noise estimated from it."""
+    sampling: dict[str, Any] = field(default_factory=dict)
+    """Per recording: the sampling mode, messages per source, samples and the time offset."""
 
     @property
     def status(self) -> str:

@@ -1,0 +1,230 @@
+"""Arm samples without static windows: one per joint-state message, or one per mocap message.
+
+``[data] sampling`` chooses how an arm recording becomes samples:
+
+- ``"static"`` (:func:`~casadi_calib.io.samples.arm_samples`): one per static window.
+- ``"messages"`` (:func:`message_samples`): one per joint-state message (a snapshot bag, one
+  message per pose); the mocap poses within ``dwell_s / 2`` of the message's stamp (after the
+  time offset) are averaged as a static window's are (:func:`~.averaging.pose_means`, noise
+  pooled over the samples). A snapshot whose mocap moves more than ``linear_speed_max *
+  dwell_s`` (or turns more than ``angular_speed_max * dwell_s``) about its mean, or has fewer
+  than ``min_messages`` mocap messages, is dropped.
+- ``"motion"`` (:func:`motion_samples`): every mocap message is a sample, the joints linearly
+  interpolated at its stamp (after the time offset). Rules, in this order:
+
+  1. no joint value: the stamp is outside the joint messages, or between two more than
+     ``max_gap_s`` apart;
+  2. the joints accelerate: linear interpolation between joint messages k and k+1 is off by
+     at most ``max |q''| dt^2 / 8``, estimated as ``|q_k-1 - 2 q_k + q_k+1| / 8`` (the larger
+     at k and k+1, per joint); above :data:`MAX_INTERPOLATION_ERROR` (rad or m) the sample is
+     dropped;
+  3. the mocap jumps: ``d_k = (log(T_k^-1 T_k-1) + log(T_k^-1 T_k+1)) / 2``, the distance of
+     message k from its neighbours' midpoint, exceeds ``JUMP_SIGMAS`` robust sigmas of ``d``
+     (1.4826 MAD per component) or at least :data:`JUMP_FLOOR` (m, rad).
+
+  The noise of one message is estimated from the same ``d``: for white noise of sigma ``s``
+  and a smooth motion, ``Var(d) = 1.5 s^2``, so ``s = 1.4826 MAD(d) / sqrt(1.5)`` per tangent
+  component, at least :data:`SIGMA_FLOOR`. Samples are weighted as independent messages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import DataError
+from casadi_calib.io.averaging import POSE_LABELS, pose_means
+from casadi_calib.io.noise import NoiseEstimate
+from casadi_calib.io.samples import ArmSamples
+from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream
+from casadi_calib.io.timing import BoolArray, bracket, interpolate_poses
+from casadi_calib.io.windows import StaticConfig, Window
+
+MAX_INTERPOLATION_ERROR = 1e-4
+"""rad (m for prismatic joints): the largest error of a joint's linear interpolation kept."""
+JUMP_SIGMAS = 8.0
+JUMP_FLOOR = (1e-4, 1e-4)
+"""m, rad: a mocap message this far from its neighbours' midpoint is a jump at any noise."""
+SIGMA_FLOOR = (1e-6, 1e-6)
+"""m, rad: the per-message sigma never goes below (noise-free TF)."""
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """How many candidate samples each rule of the module docstring dropped."""
+
+    no_joints: int = 0
+    accelerating: int = 0
+    jumps: int = 0
+    moving: int = 0
+    few_messages: int = 0
+
+    def text(self) -> str:
+        parts = [f"{v} {k.replace('_', ' ')}" for k, v in vars(self).items() if v]
+        return ", ".join(parts) or "none"
+
+
+def midpoint_deviation(poses: PoseStream) -> FloatArray:
+    """``d_k`` (N, 6) of the module docstring (m, rad); zero at the first and last message."""
+    T = poses.matrices()
+    d = np.zeros((len(T), 6))
+    if len(T) >= 3:
+        inv = np.asarray(lie.se3_inverse(T[1:-1]))
+        before = np.asarray(lie.se3_log(inv @ T[:-2])).reshape(-1, 6)
+        after = np.asarray(lie.se3_log(inv @ T[2:])).reshape(-1, 6)
+        d[1:-1] = 0.5 * (before + after)
+    return d
+
+
+def _mad(values: FloatArray) -> FloatArray:
+    return np.asarray(1.4826 * np.median(np.abs(values - np.median(values, axis=0)), axis=0))
+
+
+def message_noise(poses: PoseStream) -> tuple[FloatArray, BoolArray]:
+    """Per-message sigma (6,) (m, rad) from the midpoint deviations, and the jump mask (N,)."""
+    d = midpoint_deviation(poses)
+    inner = d[1:-1] if len(d) >= 3 else d
+    scale = _mad(inner) if len(inner) else np.zeros(6)
+    floor = np.repeat(np.asarray(SIGMA_FLOOR), 3)
+    sigma = np.maximum(scale / np.sqrt(1.5), floor)
+    limit = np.maximum(JUMP_SIGMAS * scale, np.repeat(np.asarray(JUMP_FLOOR), 3))
+    return sigma, (np.abs(d) > limit).any(axis=1)
+
+
+def _noise(sigma: FloatArray, n: int, period_s: float) -> NoiseEstimate:
+    return NoiseEstimate(np.diag(sigma**2), np.ones(n, np.int64), np.ones(n), np.ones(1),
+                         POSE_LABELS, period_s)
+
+
+def _period(stream: PoseStream) -> float:
+    return float(np.median(np.diff(stream.t_ns))) / 1e9 if len(stream) > 1 else float("nan")
+
+
+def _at(
+    base: PoseStream | None, t_ns: IntArray, gap_ns: int
+) -> tuple[FloatArray | None, FloatArray | None, BoolArray | None]:
+    """The base's interpolated poses at ``t_ns`` (N, 4, 4), their per-message covariance and
+    the validity mask; ``None``s without a base."""
+    if base is None:
+        return None, None, None
+    sigma, _ = message_noise(base)
+    moved, ok = interpolate_poses(base, t_ns, gap_ns)
+    T = np.full((t_ns.size, 4, 4), np.nan)
+    T[ok] = moved.matrices()
+    cov = np.broadcast_to(np.diag(sigma**2), (t_ns.size, 6, 6)).copy()
+    return T, cov, ok
+
+
+def motion_samples(
+    joints: JointStream, tool: PoseStream, base: PoseStream | None, offset_ns: int,
+    config: StaticConfig | None = None,
+) -> ArmSamples:
+    """One sample per mocap message of ``tool`` (see the module docstring); ``tool`` and
+    ``base`` are on the mocap clock, moved to the joints' by ``offset_ns``."""
+    config = config or StaticConfig()
+    gap_ns = int(config.max_gap_s * 1e9)
+    t = tool.t_ns - np.int64(offset_ns)
+    k, u, valid = bracket(joints.t_ns, t, gap_ns)
+    no_joints = int((~valid).sum())
+    q = joints.position
+    n = len(joints)
+    hi = np.minimum(k + 1, n - 1)
+    q_t = (1.0 - u)[:, None] * q[k] + u[:, None] * q[hi]
+    second = np.zeros_like(q)
+    if n >= 3:
+        second[1:-1] = np.abs(q[:-2] - 2.0 * q[1:-1] + q[2:]) / 8.0
+    exact = (u == 0.0) | (u == 1.0)
+    bound = np.maximum(second[k], second[hi]).max(axis=1, initial=0.0)
+    accelerating = valid & ~exact & (bound > MAX_INTERPOLATION_ERROR)
+    sigma, jumps = message_noise(tool)
+    jumps &= valid & ~accelerating
+    keep = valid & ~accelerating & ~jumps
+    T_b, cov_b, ok_b = _at(base, t, gap_ns)
+    if ok_b is not None:
+        no_joints += int((keep & ~ok_b).sum())
+        keep &= ok_b
+    dropped = Dropped(no_joints, int(accelerating.sum()), int(jumps.sum()))
+    count = int(keep.sum())
+    if count == 0:
+        raise DataError(
+            f"{tool.source}: topic {tool.topic}: no mocap message has a joint value "
+            f"(dropped: {dropped.text()}); do the joint and mocap stamps overlap?"
+        )
+    T_wt = tool.matrices()[keep]
+    cov = np.broadcast_to(np.diag(sigma**2), (count, 6, 6)).copy()
+    noise = {"tool": _noise(sigma, count, _period(tool))}
+    T_wb = cov_wb = None
+    if T_b is not None and cov_b is not None and base is not None:
+        T_wb, cov_wb = T_b[keep], cov_b[keep]
+        noise["base"] = _noise(np.sqrt(np.diag(cov_b[0])), count, _period(base))
+    t_kept = t[keep]
+    summary = (f"motion: {count} of {len(tool)} mocap messages are samples (dropped: "
+               f"{dropped.text()})")
+    return ArmSamples(
+        np.stack([t_kept, t_kept], axis=1), joints.names, q_t[keep],
+        np.zeros((count, q.shape[1])), T_wt, cov, T_wb, cov_wb, np.ones(count, np.int64),
+        np.ones(count, np.int64), int(offset_ns), (), summary, cov, cov_wb,
+        np.zeros((count, q.shape[1], q.shape[1])), noise,
+    )
+
+
+def message_samples(
+    joints: JointStream, tool: PoseStream, base: PoseStream | None, offset_ns: int,
+    config: StaticConfig | None = None,
+) -> ArmSamples:
+    """One sample per joint-state message (see the module docstring)."""
+    config = config or StaticConfig()
+    half = int(0.5 * config.dwell_s * 1e9)
+    tool = _shifted(tool, offset_ns)
+    base = None if base is None else _shifted(base, offset_ns)
+    keep, windows = [], []
+    moving = few = 0
+    for i, t_j in enumerate(joints.t_ns):
+        window = Window(int(t_j) - half, int(t_j) + half + 1)
+        ok = True
+        for stream in (tool,) if base is None else (tool, base):
+            part = stream.between(window.start_ns, window.stop_ns)
+            if len(part) < max(config.min_messages, 2):
+                few += ok
+                ok = False
+                break
+            T = part.matrices()
+            xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(T[0])) @ T)).reshape(-1, 6)
+            if (np.ptp(np.linalg.norm(xi[:, :3], axis=1)) > config.linear_speed_max
+                    * config.dwell_s or np.linalg.norm(xi[:, 3:], axis=1).max()
+                    > config.angular_speed_max * config.dwell_s):
+                moving += ok
+                ok = False
+                break
+        if ok:
+            keep.append(i)
+            windows.append(window)
+    dropped = Dropped(moving=moving, few_messages=few)
+    if not keep:
+        raise DataError(
+            f"{tool.source}: topic {tool.topic}: no joint-state message of {joints.topic} has "
+            f"still mocap within {config.dwell_s / 2:g} s (dropped: {dropped.text()})"
+        )
+    rows = np.asarray(keep)
+    T_wt = pose_means(tool, windows)
+    T_wb = pose_means(base, windows) if base is not None else None
+    count = rows.size
+    width = joints.position.shape[1]
+    summary = (f"messages: {count} of {len(joints)} joint-state messages are samples "
+               f"(dropped: {dropped.text()})")
+    return ArmSamples(
+        np.array([[w.start_ns, w.stop_ns] for w in windows], np.int64), joints.names,
+        joints.position[rows], np.zeros((count, width)), T_wt.T, T_wt.cov,
+        None if T_wb is None else T_wb.T, None if T_wb is None else T_wb.cov,
+        np.ones(count, np.int64), T_wt.n, int(offset_ns), (), summary, T_wt.cov_of_mean,
+        None if T_wb is None else T_wb.cov_of_mean, np.zeros((count, width, width)),
+        {"tool": T_wt.noise, **({} if T_wb is None else {"base": T_wb.noise})},
+    )
+
+
+def _shifted(stream: PoseStream, offset_ns: int) -> PoseStream:
+    from dataclasses import replace
+
+    return replace(stream, t_ns=stream.t_ns - np.int64(offset_ns))
