@@ -30,6 +30,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -228,3 +229,31 @@ def _shifted(stream: PoseStream, offset_ns: int) -> PoseStream:
     from dataclasses import replace
 
     return replace(stream, t_ns=stream.t_ns - np.int64(offset_ns))
+
+
+def rotation_offset(
+    fk_ae: PoseStream, tool: PoseStream, base: PoseStream | None = None,
+    max_offset_s: float = 0.5,
+) -> tuple[int, float | None]:
+    """Clock offset (ns, mocap minus joints) and its standard error (s) for a moving arm,
+    from the turning speed alone: the end effector's ``|w|`` from the forward kinematics of
+    the joints (``fk_ae``, ``T_ae(q)`` at the joint stamps) and the tool's from the mocap
+    (relative to the base's, when given) are the same signal whatever ``T_ba`` and ``T_et``
+    are, since ``C_bt = C_ba C_ae C_et`` with constant ends turns as ``C_ae`` does. Their
+    cross-correlation (:func:`~.timing.estimate_time_offset`) is then unbiased, whether the arm
+    is mostly still or mostly moving (the translation speeds, which depend on the lever arms,
+    are left out)."""
+    from dataclasses import replace
+
+    from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+
+    measured = tool
+    if base is not None:
+        on_tool, ok = interpolate_poses(base, tool.t_ns)
+        T = np.asarray(lie.se3_inverse(on_tool.matrices())) @ tool.matrices()[ok]
+        quat = np.asarray(lie.rotation_to_quat_xyzw(T[:, :3, :3])).reshape(-1, 4)
+        measured = replace(tool, t_ns=tool.t_ns[ok], position=T[:, :3, 3], quat_xyzw=quat)
+    turning = [replace(s, position=np.zeros_like(s.position)) for s in (fk_ae, measured)]
+    first: Any = turning[0]
+    offset = estimate_time_offset(first, turning[1], max_offset_s, grid_s=2e-4)
+    return offset, time_offset_std(first, turning[1], max_offset_s, grid_s=2e-4)

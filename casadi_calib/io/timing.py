@@ -172,6 +172,7 @@ def time_offset_std(
     poses: PoseStream,
     max_offset_s: float = 0.5,
     segments: int = 4,
+    grid_s: float = 0.001,
 ) -> float | None:
     """Standard error (s) of :func:`estimate_time_offset`, from its spread over disjoint
     segments of the overlap: ``std(offset_i) / sqrt(K)`` over the K segments (at most
@@ -187,7 +188,8 @@ def time_offset_std(
         margin = int(max_offset_s * 1e9)
         try:
             offsets.append(estimate_time_offset(
-                joints.between(lo, hi), poses.between(lo - margin, hi + margin), max_offset_s
+                joints.between(lo, hi), poses.between(lo - margin, hi + margin), max_offset_s,
+                grid_s,
             ))
         except DataError:
             continue

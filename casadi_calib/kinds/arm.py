@@ -6,7 +6,8 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -16,7 +17,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
 from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
-from casadi_calib.errors import CalibError, DataError
+from casadi_calib.errors import CalibError, CalibWarning, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.declarations import (
     ANGLE,
@@ -38,7 +39,8 @@ from casadi_calib.io.declarations import (
     Use,
 )
 from casadi_calib.io.requests import POSE_TYPES, TfLookup
-from casadi_calib.io.sampling import message_samples, motion_samples
+from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
+from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import estimate_time_offset, time_offset_std
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
@@ -264,8 +266,8 @@ class ArmKind(Kind):
         assert spec.urdf is not None
         return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
-    def _samples(self, spec: ProblemSpec, model: Any,
-                 record: dict[str, Any] | None = None) -> ArmSamples:
+    def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
+                 fk: Callable[[np.ndarray], np.ndarray] | None = None) -> ArmSamples:
         """The file's samples (``[data] sampling``), the model's full coordinates in ``q_a``;
         ``record`` gets what result.json says of them and the notes of repaired stamps."""
         from casadi_calib.robot import coordinate_names
@@ -285,6 +287,21 @@ class ArmKind(Kind):
                 requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
         notes: list[str] = []
         s = common.read(spec, "bags", requests, notes)
+        for note in notes:
+            warnings.warn(note, CalibWarning, stacklevel=2)
+        joints = s["q"]
+        if fixed:
+            # the held coordinates join the read ones, in the model's order, standing still
+            free = [c for c in coordinates if c not in fixed]
+            read = [free.index(c) if c in free else -1 for c in coordinates]
+            q = np.array([fixed.get(c, 0.0) for c in coordinates]) * np.ones((len(joints), 1))
+            v = None if joints.velocity is None else np.zeros_like(q)
+            for j, i in enumerate(read):
+                if i >= 0:
+                    q[:, j] = joints.position[:, i]
+                    if v is not None and joints.velocity is not None:
+                        v[:, j] = joints.velocity[:, i]
+            joints = replace(joints, names=tuple(coordinates), position=q, velocity=v)
         base, T_base = s.get("base"), None
         if base is not None and len(base) == 1:
             # a static TF path (/tf_static): the one pose holds for the whole recording
@@ -292,29 +309,26 @@ class ArmKind(Kind):
         config = common.static_config(spec)
         mode = spec.data.get("sampling", "static")
         offset, std = spec.time_offset, None
-        if offset == "estimate":
-            std = time_offset_std(s["q"], s["tool"])
+        if offset == "estimate" and mode != "static" and fk is not None:
+            # a moving arm: the turning speed of T_ae(q) against the tool's (unbiased)
+            fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
+                lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
+                topic=joints.topic, source=joints.source)
+            offset, std = rotation_offset(fk_ae, s["tool"], base)
+        elif offset == "estimate":
+            std = time_offset_std(joints, s["tool"])
             if mode != "static":
-                offset = estimate_time_offset(s["q"], s["tool"])
+                offset = estimate_time_offset(joints, s["tool"])
         if mode == "motion":
-            samples = motion_samples(s["q"], s["tool"], base, int(offset), config)
+            samples = motion_samples(joints, s["tool"], base, int(offset), config)
         elif mode == "messages":
-            samples = message_samples(s["q"], s["tool"], base, int(offset), config)
+            samples = message_samples(joints, s["tool"], base, int(offset), config)
         else:
-            samples = arm_samples(s["q"], s["tool"], base, config=config, time_offset_ns=offset)
-        changes: dict[str, Any] = {}
+            samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
         if T_base is not None:
             count = len(samples.q_a)
-            changes.update(T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
-                           cov_T_wb=np.zeros((count, 6, 6)))
-        if fixed or names != coordinates:
-            q = np.empty((len(samples.q_a), len(coordinates)))
-            read = iter(range(len(names)))
-            for j, c in enumerate(coordinates):
-                q[:, j] = fixed[c] if c in fixed else samples.q_a[:, next(read)]
-            changes["q_a"] = q
-        if changes:
-            samples = replace(samples, **changes)
+            samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
+                              cov_T_wb=np.zeros((count, 6, 6)))
         if record is not None:
             record["notes"] = notes
             sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
@@ -335,7 +349,7 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         calibrator = arm_calibrator(spec, constraints)
         record: dict[str, Any] = {}
-        samples = self._samples(spec, calibrator.model, record)
+        samples = self._samples(spec, calibrator.model, record, calibrator.fk_poses)
         T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
         if T_wb is not None and "base" in uses:
             base = exports_of(uses["base"])
@@ -354,7 +368,6 @@ class ArmKind(Kind):
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
-        solved.warnings.extend(record["notes"])
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         for name in ("T_ba", "T_et"):

@@ -1,0 +1,303 @@
+"""Recordings laid out as real labs record them, each with the problem file that reads it.
+
+``casadi-calib simulate arm --layout NAME --out DIR`` (or :func:`write_layout`):
+
+- ``tf``: a ``rosbag record`` of a Panda-like arm (``panda.urdf``, 7 joints from the published
+  modified DH parameters, a hand and two finger joints): the joint states (arm and fingers) at
+  100 Hz, the arm moving continuously for 11 s (still 1 s at the start and the end); poses only
+  on ``/tf`` (world -> panda_hand, at the joint states' stamps, noise-free) and ``/tf_static``
+  (world -> panda_link0, latched 7 minutes before the recording). Read with ``tool_tf``,
+  ``base_tf``, ``fixed_joints`` and ``sampling = "motion"``; the truth is the URDF's own
+  ``T_et`` (panda_link8 -> panda_hand) and ``T_ba`` = identity.
+- ``snapshot``: one JointState message per pose of the bundled UR10 (``bundled:ur10``), the
+  arm still for 3 s about each, and the tool's Vicon pose at 100 Hz throughout (noise 0.2 mm,
+  0.5 mrad): ``sampling = "messages"``.
+- ``repair``: the ``snapshot`` recording whose Vicon topic repeats and reorders some stamps:
+  ``stamps = "repair"``.
+- ``markers``: an arm carrying one unlabelled Vicon marker (:mod:`.markers`).
+
+Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
+transforms the problem should find).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.errors import InputError
+
+FloatArray = np.ndarray
+LAYOUTS = ("tf", "snapshot", "repair", "markers")
+T0_NS = 1_700_000_000 * 10**9
+"""The recording's first stamp (ns)."""
+
+_PANDA_DH = (  # Craig's modified DH of the Franka Panda: a (m), d (m), alpha (rad) of joint i
+    (0.0, 0.333, 0.0), (0.0, 0.0, -math.pi / 2), (0.0, 0.316, math.pi / 2),
+    (0.0825, 0.0, math.pi / 2), (-0.0825, 0.384, -math.pi / 2), (0.0, 0.0, math.pi / 2),
+    (0.088, 0.0, math.pi / 2),
+)
+PANDA_ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
+PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+def panda_urdf() -> str:
+    """A kinematic Panda: joint origins ``RotX(alpha) TransX(a) TransZ(d)`` (modified DH),
+    panda_link8 0.107 m along z of link 7, the hand turned -45 deg about z, two fingers."""
+    links = [f"panda_link{i}" for i in range(9)] + ["panda_hand", "panda_leftfinger",
+                                                     "panda_rightfinger"]
+    out = ['<?xml version="1.0"?>', '<robot name="panda">']
+    out += [f'  <link name="{name}"/>' for name in links]
+    for i, (a, d, alpha) in enumerate(_PANDA_DH, start=1):
+        xyz = f"{a:.6g} {-math.sin(alpha) * d:.6g} {math.cos(alpha) * d:.6g}"
+        out.append(
+            f'  <joint name="panda_joint{i}" type="revolute"><parent link="panda_link{i - 1}"/>'
+            f'<child link="panda_link{i}"/><origin xyz="{xyz}" rpy="{alpha:.17g} 0 0"/>'
+            '<axis xyz="0 0 1"/><limit lower="-3.0" upper="3.0" effort="87" velocity="2.6"/>'
+            "</joint>"
+        )
+    out += [
+        '  <joint name="panda_joint8" type="fixed"><parent link="panda_link7"/>'
+        '<child link="panda_link8"/><origin xyz="0 0 0.107" rpy="0 0 0"/></joint>',
+        '  <joint name="panda_hand_joint" type="fixed"><parent link="panda_link8"/>'
+        '<child link="panda_hand"/><origin xyz="0 0 0" rpy="0 0 -0.785398163397"/></joint>',
+    ]
+    for name, link, axis in (("panda_finger_joint1", "panda_leftfinger", "0 1 0"),
+                             ("panda_finger_joint2", "panda_rightfinger", "0 -1 0")):
+        out.append(
+            f'  <joint name="{name}" type="prismatic"><parent link="panda_hand"/>'
+            f'<child link="{link}"/><origin xyz="0 0 0.0584" rpy="0 0 0"/>'
+            f'<axis xyz="{axis}"/><limit lower="0" upper="0.04" effort="20" velocity="0.2"/>'
+            "</joint>"
+        )
+    out.append("</robot>")
+    return "\n".join(out) + "\n"
+
+
+def _smooth_step(t: FloatArray, t0: float, t1: float) -> FloatArray:
+    """0 before ``t0``, 1 after ``t1``, C2-smooth between (a quintic)."""
+    s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    return np.asarray(s**3 * (10 - 15 * s + 6 * s**2))
+
+
+def panda_motion(t: FloatArray) -> FloatArray:
+    """Joint angles (N, 7) of the continuous motion: sines of several frequencies about home,
+    faded in over 1-2 s and out over 10-11 s (still before 1 s and after 11 s)."""
+    fade = _smooth_step(t, 1.0, 2.0) * (1.0 - _smooth_step(t, 10.0, 11.0))
+    freq = np.array([0.31, 0.23, 0.37, 0.29, 0.41, 0.33, 0.27])
+    amp = np.array([0.6, 0.4, 0.6, 0.5, 0.8, 0.5, 0.9])
+    phase = np.arange(7) * 0.7
+    return np.asarray(PANDA_HOME + fade[:, None] * amp * np.sin(
+        2 * np.pi * freq * (t[:, None] - 1.0) + phase) - fade[:, None] * amp * np.sin(phase))
+
+
+def _typestore() -> Any:
+    """ROS1 Noetic's types, with tf2_msgs/TFMessage (which rosbags' Noetic store lacks)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                      "tf2_msgs/msg/TFMessage"))
+    return store
+
+
+def _write(path: Path, messages: Sequence[tuple[str, str, int, Any]], store: Any) -> None:
+    """``(topic, msgtype, receive ns, message)`` into a new ROS1 bag, by receive time."""
+    from rosbags.rosbag1 import Writer
+
+    if path.exists():
+        raise InputError(f"{path} exists already; the simulator does not overwrite recordings")
+    connections: dict[str, Any] = {}
+    with Writer(path) as writer:
+        for topic, msgtype, recv, msg in sorted(messages, key=lambda m: m[2]):
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(connections[topic], recv, store.serialize_ros1(msg, msgtype))
+
+
+def _header(store: Any, t_ns: int, frame: str) -> Any:
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    return Header(seq=0, stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame)
+
+
+def _transform(store: Any, t_ns: int, parent: str, child: str, T: FloatArray) -> Any:
+    ts = store.types
+    q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
+    return ts["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, t_ns, parent), child_frame_id=child,
+        transform=ts["geometry_msgs/msg/Transform"](
+            translation=ts["geometry_msgs/msg/Vector3"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+            rotation=ts["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
+    )
+
+
+def joint_state(store: Any, t_ns: int, names: Sequence[str], q: FloatArray) -> Any:
+    return store.types["sensor_msgs/msg/JointState"](
+        header=_header(store, t_ns, ""), name=list(names), position=np.asarray(q, float),
+        velocity=np.zeros(0), effort=np.zeros(0))
+
+
+def _fk(model: Any, frame: str, base: str) -> Callable[[FloatArray], FloatArray]:
+    from casadi_calib.kinematics import pinocchio_pose
+
+    return lambda q: np.asarray(pinocchio_pose(model, frame, q, base=base))
+
+
+def write_tf(out: Path) -> Path:
+    """The ``tf`` layout (module docstring); returns the problem file."""
+    from casadi_calib.robot import load_urdf_string
+
+    store = _typestore()
+    (out / "panda.urdf").write_text(panda_urdf())
+    model = load_urdf_string(panda_urdf())
+    T_wb = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, 0.5])),
+                                    np.array([1.2, -0.4, 0.75])))
+    fk_hand = _fk(model, "panda_hand", "panda_link0")
+    fk_link8 = _fk(model, "panda_link8", "panda_link0")
+    t = np.arange(0.0, 12.0, 0.01)
+    q_arm = panda_motion(t)
+    fingers = np.full((t.size, 2), 0.04)
+    stamps = T0_NS + np.round(t * 1e9).astype(np.int64)
+    TFMessage = store.types["tf2_msgs/msg/TFMessage"]
+    messages: list[tuple[str, str, int, Any]] = []
+    for k, t_ns in enumerate(stamps):
+        q = np.concatenate([q_arm[k], fingers[k]])
+        recv = int(t_ns) + 2_000_000
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", recv,
+                         joint_state(store, int(t_ns), (*PANDA_ARM, *PANDA_FINGERS), q)))
+        T_wt = T_wb @ fk_hand(q)
+        messages.append(("/tf", "tf2_msgs/msg/TFMessage", recv + 1000, TFMessage(
+            transforms=[_transform(store, int(t_ns), "world", "panda_hand", T_wt)])))
+    latched = T0_NS - 420 * 10**9
+    messages.append(("/tf_static", "tf2_msgs/msg/TFMessage", int(stamps[0]), TFMessage(
+        transforms=[_transform(store, latched, "/world", "panda_link0", T_wb)])))
+    _write(out / "tf.bag", messages, store)
+    q0 = np.concatenate([PANDA_HOME, [0.04, 0.04]])
+    T_et = np.linalg.inv(fk_link8(q0)) @ fk_hand(q0)
+    _truth(out / "tf.truth.json", {"T_ba": np.eye(4), "T_et": T_et, "T_wb": T_wb})
+    fixed = ", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)
+    return _problem(out / "tf.toml", f"""kind = "arm"
+description = "Panda recorded with rosbag record: poses on /tf and /tf_static only"
+
+[data]
+bags = ["tf.bag"]
+joints_topic = "/joint_states"
+tool_tf = {{ frame = "panda_hand", reference = "world" }}
+base_tf = {{ frame = "panda_link0", reference = "/world" }}
+sampling = "motion"
+# the TF of the hand is published at the joint states' own stamps: one clock
+time_offset = 0
+
+[robot]
+urdf = "panda.urdf"
+arm_base = "panda_link0"
+base_frame = "panda_link0"
+ee = "panda_link8"
+tool_frame = "panda_hand"
+joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
+fixed_joints = {{ {fixed} }}
+
+[noise]
+# noise-free TF: residuals far below any Vicon noise; only a too large chi2 is suspect
+gate = "upper"
+""")
+
+
+UR10_HOME = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+
+
+def snapshot_poses(count: int, rng: np.random.Generator) -> FloatArray:
+    return np.asarray(UR10_HOME + rng.uniform(-0.8, 0.8, (count, 6)))
+
+
+def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
+                   seed: int = 0) -> Path:
+    """The ``snapshot`` (``repair``) layout (module docstring); returns the problem file."""
+    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+
+    rng = np.random.default_rng(seed)
+    store = _typestore()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    frames = {model.frames[i].name for i in range(len(model.frames))}
+    ee, base = "ee", "arm_base" if "arm_base" in frames else model.frames[1].name
+    fk = _fk(model, ee, base)
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.02, 0.4])),
+                                    np.array([0.3, 0.1, 0.55])))
+    T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.2, 0.1, -0.3])),
+                                    np.array([0.02, -0.03, 0.12])))
+    poses = snapshot_poses(12, rng)
+    dwell, travel = 3.0, 2.0
+    messages: list[tuple[str, str, int, Any]] = []
+    t_vicon = np.arange(0.0, len(poses) * (dwell + travel), 0.01)
+    for i, q in enumerate(poses):
+        t_ns = T0_NS + int(((dwell + travel) * i + travel + dwell / 2) * 1e9)
+        messages.append(("/calibration_joint_states", "sensor_msgs/msg/JointState", t_ns,
+                         joint_state(store, t_ns, names, q)))
+    for t in t_vicon:
+        i = int(t // (dwell + travel))
+        u = (t - (dwell + travel) * i) / travel
+        q = poses[i] if u >= 1.0 else (poses[i - 1] if i else poses[0]) * (1 - u) + poses[i] * u
+        T = T_ba @ fk(q) @ T_et
+        noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped",
+                         t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/tool/tool",
+                                                      T @ noise)))
+    if repair:
+        vicon = [m for m in messages if m[0] == "/vicon/tool/tool"]
+        for j, k in enumerate(range(50, len(vicon), 97)):
+            # every other one a repeated stamp, the others a step back
+            vicon[k][3].header.stamp = vicon[k - 1 - j % 2][3].header.stamp
+    _write(out / f"{name}.bag", messages, store)
+    _truth(out / f"{name}.truth.json", {"T_ba": T_ba, "T_et": T_et})
+    return _problem(out / f"{name}.toml", f"""kind = "arm"
+description = "one JointState message per pose (a snapshot bag), Vicon throughout"
+
+[data]
+bags = ["{name}.bag"]
+joints_topic = "/calibration_joint_states"
+tool_topic = "/vicon/tool/tool"
+sampling = "messages"
+time_offset = 0
+{'stamps = "repair"' if repair else ''}
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "{base}"
+ee = "{ee}"
+""")
+
+
+def _truth(path: Path, truth: dict[str, Any]) -> None:
+    path.write_text(json.dumps({k: np.asarray(v).tolist() for k, v in truth.items()}, indent=1)
+                    + "\n")
+
+
+def _problem(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
+    """Write one layout's recording, truth and problem file into ``out``; the problem file."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if layout == "tf":
+        return write_tf(out)
+    if layout == "snapshot":
+        return write_snapshot(out, seed=seed)
+    if layout == "repair":
+        return write_snapshot(out, "repair", repair=True, seed=seed)
+    if layout == "markers":
+        from casadi_calib.simulate.markers import write_markers
+
+        return write_markers(out, seed=seed)
+    raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")
