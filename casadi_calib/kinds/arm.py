@@ -15,10 +15,12 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
+from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
+from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
     ANGLE,
     SE3_COMPONENTS,
@@ -38,6 +40,7 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Use,
 )
+from casadi_calib.io.markers import POINT_TYPES, read_points
 from casadi_calib.io.requests import POSE_TYPES, TfLookup
 from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
 from casadi_calib.io.streams import PoseStream
@@ -165,7 +168,8 @@ class ArmKind(Kind):
                 missing="the recording's bag files (relative to this file)"),)
     keys = {
         "data": (
-            common.topic("tool_topic", POSE_TYPES, False, "the tool's Vicon pose",
+            common.topic("tool_topic", POSE_TYPES + POINT_TYPES, False,
+                         "the tool's Vicon pose (or point: `[options] measurement`)",
                          "required (or `tool_tf`)"),
             common.joints_topic(True),
             common.base_topic(False, "none (required with `[uses] base`)"),
@@ -180,11 +184,19 @@ class ArmKind(Kind):
                 "(joints interpolated at its stamp), or one per joint-state message (snapshot "
                 "bags; the mocap averaged over `dwell_s` about it)"),
             common.STAMPS,
+            Key("tool_marker", Text(), None,
+                "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
+                "marker's `marker_name` (or `subject/marker`)",
+                doc_default="the only unlabelled, unoccluded marker"),
         ),
         "robot": ROBOT_KEYS,
         "options": (
             Key("mode", Text(("both", "T_et", "T_ba")), "both",
                 "which transforms are estimated (the other is known: its nominal)"),
+            Key("measurement", Text(("pose", "point")), "pose",
+                "what the tool topic measures: a pose (`T_ba`, `T_et`), or a point "
+                "(`geometry_msgs/PointStamped` in m, `vicon_bridge/msg/Markers` in mm: `T_ba` "
+                "and the marker `r_e_me` in {e})"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
             Key("hold_gauge", Flag(), True,
                 "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
@@ -218,6 +230,20 @@ class ArmKind(Kind):
                     raise error("data", f"{name}_topic", f"{topic} is the TF tree, not a pose "
                                 f'topic: use {name}_tf = {{ frame = "...", reference = '
                                 '"world" }')
+            point = spec.options["measurement"] == "point"
+            if point and data.get("tool_tf") is not None:
+                raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
+                            "give tool_topic")
+            if not point and data.get("tool_marker") is not None:
+                raise error("data", "tool_marker", 'needs [options] measurement = "point"')
+            if point and (spec.options["mode"] != "both" or spec.options["joint_offsets"]):
+                key = "mode" if spec.options["mode"] != "both" else "joint_offsets"
+                raise error("options", key, 'not with measurement = "point" (it estimates '
+                            "T_ba and the marker position)")
+            if point and ("T_et" in spec.parameters
+                          or any(c.target.startswith("T_et.") for c in spec.constraints)):
+                raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
+                            "marker is a point r_e_me in {e})")
             if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
                 raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
                             "tool_tf, its TF frame)")
@@ -279,7 +305,8 @@ class ArmKind(Kind):
         fixed = spec.robot["fixed_joints"]
         names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
         requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
-        for name in ("tool", "base"):
+        point = spec.options["measurement"] == "point"
+        for name in ("base",) if point else ("tool", "base"):
             tf = spec.data.get(f"{name}_tf")
             if tf is not None:
                 requests[name] = TfLookup(tf[0], tf[1], tf[2])
@@ -287,6 +314,11 @@ class ArmKind(Kind):
                 requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
         notes: list[str] = []
         s = common.read(spec, "bags", requests, notes)
+        if point:
+            with Recording(spec.bags["bags"]) as rec:
+                s["tool"] = read_points(
+                    rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
+                    stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=notes)
         for note in notes:
             warnings.warn(note, CalibWarning, stacklevel=2)
         joints = s["q"]
@@ -309,7 +341,7 @@ class ArmKind(Kind):
         config = common.static_config(spec)
         mode = spec.data.get("sampling", "static")
         offset, std = spec.time_offset, None
-        if offset == "estimate" and mode != "static" and fk is not None:
+        if offset == "estimate" and mode != "static" and fk is not None and not point:
             # a moving arm: the turning speed of T_ae(q) against the tool's (unbiased)
             fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
                 lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
@@ -347,18 +379,12 @@ class ArmKind(Kind):
         return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        if spec.options["measurement"] == "point":
+            return self._solve_point(spec, uses, constraints)
         calibrator = arm_calibrator(spec, constraints)
         record: dict[str, Any] = {}
         samples = self._samples(spec, calibrator.model, record, calibrator.fk_poses)
-        T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
-        if T_wb is not None and "base" in uses:
-            base = exports_of(uses["base"])
-            # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-            active = np.asarray(base.get("active_zero_pose", np.eye(4)))
-            zero = common.zero_pose_from(base["zero_pose"])
-            T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
-            if cov_T_wb is not None:
-                cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+        T_wb, cov_T_wb = _base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
@@ -383,15 +409,81 @@ class ArmKind(Kind):
         solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
         return solved
 
+    def _solve_point(self, spec: ProblemSpec, uses: Uses,
+                     constraints: Sequence[Constraint]) -> Solved:
+        calibrator = point_calibrator(spec, constraints)
+        record: dict[str, Any] = {}
+        samples = self._samples(spec, calibrator.model, record)
+        T_wb, cov_T_wb = _base_poses(samples, uses)
+        hand = common.hand_noise(spec)
+        cal = calibrator.solve(
+            samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
+            cov_m=None if hand else samples.cov_T_wt[:, :3, :3],
+            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+        )
+        solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.sampling["arm"] = record["sampling"]
+        solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
+        solved.estimates["T_ba"] = common.transform(cal.result["T_ba"].value,
+                                                    cal.result["T_ba"].std)
+        solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
+                                                   ("x", "y", "z"))
+        blocks = {"T_ba": cal.result["T_ba"]}
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        return solved
+
     def engine_problem(self, spec: ProblemSpec) -> Problem:
+        if spec.options["measurement"] == "point":
+            return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         parts = []
         for name in ("T_ba", "T_et"):
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
-            parts.append(f"{name} xyz [{xyz}] mm")
+            if name in estimates:
+                xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
+                parts.append(f"{name} xyz [{xyz}] mm")
+        if "r_e_me" in estimates:
+            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
+            parts.append(f"marker r_e_me [{xyz}] mm")
         return "; ".join(parts)
+
+
+def _base_poses(samples: ArmSamples, uses: Uses) -> tuple[Any, Any]:
+    """``T_wb`` and its covariance: the base's Vicon poses, re-zeroed with ``[uses] base``."""
+    T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
+    if T_wb is not None and "base" in uses:
+        base = exports_of(uses["base"])
+        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
+        zero = common.zero_pose_from(base["zero_pose"])
+        T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
+        if cov_T_wb is not None:
+            cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+    return T_wb, cov_T_wb
+
+
+def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
+                     ) -> PointCalibrator:
+    """The point problem of a file (``[options] measurement = "point"``), unsolved."""
+    from casadi_calib.kinematics import pinocchio_pose
+    from casadi_calib.robot import load_urdf
+
+    if spec.urdf is None:
+        raise DataError(f"{spec.path}: robot.urdf: missing")
+    model = load_urdf(spec.urdf)
+    robot = spec.robot
+    names = {model.frames[i].name for i in range(len(model.frames))}
+    nominal = np.eye(4)
+    if robot["arm_base"] in names and robot["base_frame"] in names:
+        nominal = np.asarray(pinocchio_pose(model, robot["arm_base"], np.zeros(model.nv),
+                                            base=robot["base_frame"]))
+    return PointCalibrator(
+        model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
+        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
+        sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
+    )
 
 
 KIND = ArmKind()

@@ -1,0 +1,165 @@
+"""A marker-only recording: an arm carrying one unlabelled Vicon marker, translating only.
+
+The bundled UR10 (``bundled:ur10``) moves its end effector continuously along a 3-D Lissajous
+path (amplitudes 0.15, 0.10, 0.08 m) at a constant orientation (damped least-squares inverse
+kinematics), still for 1 s at the start and the end. vicon_bridge's ``/vicon/markers``
+(``vicon_bridge/msg/Markers``, positions in MILLIMETRES) at 100 Hz holds the tool's marker,
+unlabelled, with 0.2 mm noise per axis, a labelled marker of another subject, and an occluded
+unlabelled one; ``/joint_states`` at 125 Hz on the same clock. The ROS1 bag carries the
+Markers definition in its connection header, as ``rosbag record`` writes it.
+
+Translation only: ``r_e_me`` and ``T_ba``'s translation trade along three directions, which the
+solve names; ``T_ba``'s rotation is determined.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.simulate.layouts import (
+    T0_NS,
+    UR10_HOME,
+    _header,
+    _problem,
+    _truth,
+    _typestore,
+    _write,
+    joint_state,
+)
+
+MARKERS_MSG = """std_msgs/Header header
+uint32 frame_number
+vicon_bridge/Marker[] markers
+"""
+MARKER_MSG = """string marker_name
+string subject_name
+string segment_name
+geometry_msgs/Point translation
+bool occluded
+"""
+SIGMA_MARKER = 2e-4
+"""m: the marker's noise per axis."""
+
+
+def _store() -> Any:
+    from rosbags.typesys import get_types_from_msg
+
+    store = _typestore()
+    types = get_types_from_msg(MARKER_MSG, "vicon_bridge/msg/Marker")
+    types.update(get_types_from_msg(MARKERS_MSG, "vicon_bridge/msg/Markers"))
+    store.register(types)
+    return store
+
+
+def translation_path(t: np.ndarray) -> np.ndarray:
+    """The end effector's offset (N, 3) (m) from its home position."""
+    from casadi_calib.simulate.layouts import _smooth_step
+
+    fade = _smooth_step(t, 1.0, 2.0) * (1.0 - _smooth_step(t, 13.0, 14.0))
+    w = 2 * np.pi * np.array([0.13, 0.21, 0.17])
+    return np.asarray(fade[:, None] * np.array([0.15, 0.10, 0.08]) * np.sin(w * (t[:, None] - 1)))
+
+
+def inverse_kinematics(model: Any, ee: str, targets: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """Joint angles (N, nv) reaching each target pose (N, 4, 4) of ``ee`` in the model's root,
+    by damped least squares from the previous solution (5 steps each)."""
+    import pinocchio as pin
+
+    data = model.createData()
+    fid = model.getFrameId(ee)
+    q = q0.copy()
+    out = np.empty((len(targets), model.nv))
+    for i, T in enumerate(targets):
+        for _ in range(8):
+            pin.framesForwardKinematics(model, data, q)
+            err = pin.log6(data.oMf[fid].actInv(pin.SE3(T[:3, :3], T[:3, 3]))).vector
+            if np.linalg.norm(err) < 1e-12:
+                break
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
+            q = q + J.T @ np.linalg.solve(J @ J.T + 1e-12 * np.eye(6), err)
+        out[i] = q
+    return out
+
+
+def write_markers(out: Path, seed: int = 0) -> Path:
+    """The ``markers`` layout; returns the problem file."""
+    import pinocchio as pin
+
+    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+
+    rng = np.random.default_rng(seed)
+    store = _store()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, UR10_HOME)
+    fid = model.getFrameId("ee")
+    home = data.oMf[fid].homogeneous
+    base = data.oMf[model.getFrameId("base_link")].homogeneous
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.015, 0.6])),
+                                    np.array([0.4, -0.2, 0.3])))
+    r_e_me = np.array([0.012, -0.034, 0.165])
+    t_joints = np.arange(0.0, 15.0, 0.008)
+    targets = np.broadcast_to(home, (t_joints.size, 4, 4)).copy()
+    targets[:, :3, 3] += translation_path(t_joints)
+    q = inverse_kinematics(model, "ee", targets, UR10_HOME.copy())
+    messages: list[tuple[str, str, int, Any]] = []
+    for k, t in enumerate(t_joints):
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, names, q[k])))
+    t_vicon = np.arange(0.0, 15.0, 0.01) + 0.0043
+    t_vicon = t_vicon[t_vicon < t_joints[-1]]
+    ee = np.empty((t_vicon.size, 3))
+    T_root_ee = np.empty((t_vicon.size, 4, 4))
+    for i, t in enumerate(t_vicon):
+        k = min(int(np.searchsorted(t_joints, t)), len(q) - 1)
+        u = (t - t_joints[k - 1]) / (t_joints[k] - t_joints[k - 1]) if k else 0.0
+        qi = (1 - u) * q[k - 1] + u * q[k] if k else q[0]
+        pin.framesForwardKinematics(model, data, qi)
+        T_root_ee[i] = data.oMf[fid].homogeneous
+    T_ae = np.linalg.inv(base) @ T_root_ee
+    ee = (T_ba @ T_ae)[:, :3, :3] @ r_e_me + (T_ba @ T_ae)[:, :3, 3]
+    measured = ee + rng.normal(0.0, SIGMA_MARKER, ee.shape)
+    ts = store.types
+    Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
+    for i, t in enumerate(t_vicon):
+        t_ns = T0_NS + round(t * 1e9)
+        mm = 1e3 * measured[i]
+        markers = [
+            Marker(marker_name="", subject_name="", segment_name="",
+                   translation=Point(x=mm[0], y=mm[1], z=mm[2]), occluded=False),
+            Marker(marker_name="wand1", subject_name="wand", segment_name="wand",
+                   translation=Point(x=2100.0, y=-400.0, z=12.0), occluded=False),
+            Marker(marker_name="", subject_name="", segment_name="",
+                   translation=Point(x=0.0, y=0.0, z=0.0), occluded=True),
+        ]
+        messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
+                         ts["vicon_bridge/msg/Markers"](header=_header(store, t_ns, "world"),
+                                                        frame_number=i, markers=markers)))
+    _write(out / "markers.bag", messages, store)
+    _truth(out / "markers.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
+                                        "sigma_marker": SIGMA_MARKER})
+    return _problem(out / "markers.toml", """kind = "arm"
+description = "one unlabelled Vicon marker on the tool (vicon_bridge Markers, mm), translating"
+
+[data]
+bags = ["markers.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/markers"
+sampling = "motion"
+# the Vicon PC and the robot share one clock (PTP)
+time_offset = 0
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "base_link"
+ee = "ee"
+
+[options]
+measurement = "point"
+""")
