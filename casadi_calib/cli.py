@@ -3,6 +3,7 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib simulate --layout tf|snapshot|repair|markers --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
 
@@ -86,7 +87,14 @@ def _parser() -> argparse.ArgumentParser:
         help="simulate a recording and write the problem file that solves it, with its truth",
     )
     kinds = _simulated_kinds()
-    simulate.add_argument("kind", choices=kinds, metavar="KIND", help=", ".join(kinds))
+    simulate.add_argument("kind", choices=kinds, metavar="KIND", help=", ".join(kinds),
+                          nargs="?")
+    simulate.add_argument(
+        "--layout", default=None, metavar="NAME",
+        help="instead of a KIND's example: a recording laid out as labs record them "
+        "(tf: poses only on /tf and /tf_static; snapshot: one JointState per pose; repair: "
+        "out-of-order stamps; markers: one unlabelled Vicon marker), with its problem file",
+    )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument(
@@ -162,6 +170,14 @@ def _check(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     from casadi_calib.scenarios import write_examples
 
+    if args.layout is not None:
+        from casadi_calib.simulate.layouts import write_layout
+
+        problem = write_layout(args.layout, args.out, seed=args.seed)
+        print(problem)
+        print(f"solve with: casadi-calib solve {problem}")
+        return 0
+
     written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format)
     for path in written:
         print(path)
@@ -209,6 +225,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    if args.command == "simulate" and (args.kind is None) == (args.layout is None):
+        parser.error("simulate: give a KIND or --layout NAME, one of them")
     try:
         if args.command == "solve":
             return _solve(args)

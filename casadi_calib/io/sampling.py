@@ -20,7 +20,8 @@
      dropped;
   3. the mocap jumps: ``d_k = (log(T_k^-1 T_k-1) + log(T_k^-1 T_k+1)) / 2``, the distance of
      message k from its neighbours' midpoint, exceeds ``JUMP_SIGMAS`` robust sigmas of ``d``
-     (1.4826 MAD per component) or at least :data:`JUMP_FLOOR` (m, rad).
+     (1.4826 MAD per component) or at least :data:`JUMP_FLOOR` (m, rad), and is the
+     largest of its neighbours' (a jump moves their midpoints by half as much).
 
   The noise of one message is estimated from the same ``d``: for white noise of sigma ``s``
   and a smooth motion, ``Var(d) = 1.5 s^2``, so ``s = 1.4826 MAD(d) / sqrt(1.5)`` per tangent
@@ -91,7 +92,11 @@ def message_noise(poses: PoseStream) -> tuple[FloatArray, BoolArray]:
     floor = np.repeat(np.asarray(SIGMA_FLOOR), 3)
     sigma = np.maximum(scale / np.sqrt(1.5), floor)
     limit = np.maximum(JUMP_SIGMAS * scale, np.repeat(np.asarray(JUMP_FLOOR), 3))
-    return sigma, (np.abs(d) > limit).any(axis=1)
+    score = (np.abs(d) / limit).max(axis=1)
+    # a jump at k moves its neighbours' midpoints by half as much: only the peak is the jump
+    padded = np.r_[0.0, score, 0.0]
+    peak = (score >= padded[:-2]) & (score >= padded[2:])
+    return sigma, (score > 1.0) & peak
 
 
 def _noise(sigma: FloatArray, n: int, period_s: float) -> NoiseEstimate:

@@ -1,0 +1,89 @@
+"""io/sampling.py and the clock offset of a moving arm: motion samples and their drop rules,
+snapshot samples, the offset from the turning speed and its standard error."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.errors import DataError
+from casadi_calib.io.sampling import (
+    MAX_INTERPOLATION_ERROR,
+    message_noise,
+    motion_samples,
+    rotation_offset,
+)
+from casadi_calib.io.streams import JointStream, PoseStream
+from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+
+T0 = 1_000_000_000_000
+
+
+def _turning(t_s: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) of a motion that turns 80 % of the time, still at both ends."""
+    fade = np.clip(t_s - 1.0, 0, 1) * np.clip(11.0 - t_s, 0, 1)
+    return np.stack([0.5 * np.sin(0.9 * t_s), 0.3 * np.sin(1.7 * t_s + 1), 0.4 * np.sin(
+        0.5 * t_s + 2)], axis=1) * fade[:, None]
+
+
+def _poses(t_ns: np.ndarray, rotvec: np.ndarray, sigma: float, rng: np.random.Generator,
+           position: np.ndarray | None = None) -> PoseStream:
+    C = np.asarray(lie.so3_exp(rotvec + rng.normal(0, sigma, rotvec.shape))).reshape(-1, 3, 3)
+    quat = np.asarray(lie.rotation_to_quat_xyzw(C)).reshape(-1, 4)
+    p = np.zeros((len(t_ns), 3)) if position is None else position
+    return PoseStream(t_ns, p + rng.normal(0, sigma, p.shape), quat, "w", "t", "/mocap", "sim")
+
+
+@pytest.mark.parametrize("true_offset_ms", [0.0, 7.3, -21.0])
+def test_rotation_offset_of_a_mostly_moving_arm(true_offset_ms: float) -> None:
+    rng = np.random.default_rng(1)
+    t_j = np.arange(0.0, 12.0, 0.004)
+    fk = _poses(T0 + np.round(t_j * 1e9).astype(np.int64), _turning(t_j), 0.0, rng)
+    t_m = np.arange(0.0, 12.0, 0.01) + 0.0031
+    # the mocap sees the world true_offset_ms later than the joints' clock says
+    stamps = T0 + np.round((t_m + true_offset_ms / 1e3) * 1e9).astype(np.int64)
+    tool = _poses(stamps, _turning(t_m), 5e-4, rng)
+    offset, std = rotation_offset(fk, tool)
+    assert std is not None and std < 2e-3
+    assert abs(offset / 1e9 - true_offset_ms / 1e3) < max(4 * std, 2e-4)
+
+
+def test_motion_check_passes_a_mostly_moving_stream() -> None:
+    """The old test (99th percentile above 5x the median) refused an arm moving 80 % of the
+    time; the 5th percentile is the still noise as long as it is still some of the time."""
+    rng = np.random.default_rng(2)
+    t = np.arange(0.0, 12.0, 0.01)
+    stamps = T0 + np.round(t * 1e9).astype(np.int64)
+    poses = _poses(stamps, _turning(t), 1e-4, rng)
+    joints = JointStream(stamps, ("j",), _turning(t)[:, :1], None, "/joint_states", "sim")
+    assert abs(estimate_time_offset(joints, poses)) < 0.05e9
+    assert time_offset_std(joints, poses) is not None
+    still = _poses(stamps, np.zeros((t.size, 3)), 1e-4, rng)
+    with pytest.raises(DataError, match="no motion to align clocks with"):
+        estimate_time_offset(joints, still)
+
+
+def test_motion_samples_drop_accelerations_and_jumps() -> None:
+    rng = np.random.default_rng(3)
+    t_j = np.arange(0.0, 4.0, 0.01)
+    q = np.zeros((t_j.size, 1))
+    q[t_j >= 2.0, 0] = 0.5 * (t_j[t_j >= 2.0] - 2.0) ** 2 * 30.0  # a hard start at 2 s
+    joints = JointStream(T0 + np.round(t_j * 1e9).astype(np.int64), ("j",), q, None,
+                         "/joint_states", "sim")
+    t_m = np.arange(0.0, 3.0, 0.01) + 0.005
+    pos = rng.normal(0, 2e-4, (t_m.size, 3))
+    pos[100] += 0.02  # a 20 mm jump (a swapped marker)
+    tool = _poses(T0 + np.round(t_m * 1e9).astype(np.int64), np.zeros((t_m.size, 3)), 0.0,
+                  rng, pos)
+    samples = motion_samples(joints, tool, None, 0)
+    assert "1 jumps" in samples.summary and "accelerating" in samples.summary
+    kept = samples.windows[:, 0]
+    assert T0 + int(t_m[100] * 1e9) not in kept
+    # near 2 s the joint's second difference (30 rad/s^2 * dt^2 / 8) is above the limit
+    assert 30.0 * 0.01**2 / 8 > MAX_INTERPOLATION_ERROR
+    sigma, _ = message_noise(tool)
+    assert np.allclose(sigma[:3], 2e-4, rtol=0.2)
+    assert np.allclose(samples.cov_T_wt[0, :3, :3], np.diag(sigma[:3] ** 2))
+    with pytest.raises(DataError, match="no mocap message has a joint value"):
+        motion_samples(joints, tool, None, int(100e9))

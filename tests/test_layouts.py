@@ -1,0 +1,176 @@
+"""Real recordings' layouts (simulate/layouts.py, simulate/markers.py) through problem files:
+TF-only with continuous motion and finger joints, one unlabelled marker, snapshot JointState
+bags, repaired stamps, and the shared real JointState bag in ``messages`` mode."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.batch import result_document
+from casadi_calib.cli import main
+from casadi_calib.errors import CalibError, DataError, SpecError
+from casadi_calib.io import JointTopic, Recording
+from casadi_calib.io.sampling import message_samples
+from casadi_calib.io.spec import load_problem
+from casadi_calib.io.streams import PoseStream
+from casadi_calib.pipeline import solve_problem
+from casadi_calib.simulate.layouts import write_layout
+from casadi_calib.simulate.markers import SIGMA_MARKER
+
+REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag")
+
+
+@pytest.fixture(scope="module")
+def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("layouts")
+    for name in ("tf", "snapshot", "repair", "markers"):
+        write_layout(name, out)
+    return out
+
+
+def _errors(result: Any, truth: dict[str, Any], name: str) -> tuple[float, float]:
+    """Position (mm) and rotation (deg) error of an estimated transform against the truth."""
+    xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                @ np.asarray(result[name].value))).ravel()
+    return 1e3 * float(np.linalg.norm(xi[:3])), float(np.degrees(np.linalg.norm(xi[3:])))
+
+
+def _rewrite(src: Path, dst: Path, old: str, new: str) -> Path:
+    text = src.read_text()
+    assert old in text
+    dst.write_text(text.replace(old, new))
+    return dst
+
+
+@pytest.mark.parametrize("offset", ["0", '"estimate"'])
+def test_tf_only_recording_calibrates_back_to_the_urdf(layouts: Path, offset: str) -> None:
+    path = _rewrite(layouts / "tf.toml", layouts / f"tf_{len(offset)}.toml",
+                    "time_offset = 0", f"time_offset = {offset}")
+    solved = solve_problem(load_problem(path))
+    truth = json.loads((layouts / "tf.truth.json").read_text())
+    for name in ("T_ba", "T_et"):
+        mm, deg = _errors(solved.results["arm"], truth, name)
+        assert mm < 0.01 and deg < 0.001, (name, mm, deg)
+    sampling = solved.sampling["arm"]
+    assert sampling["mode"] == "motion"
+    assert sampling["messages_per_source"]["base"] == 1  # /tf_static, held throughout
+    assert sampling["samples"] > 1000
+    if offset != "0":
+        assert abs(sampling["time_offset_s"]) < 1e-5
+        assert sampling["time_offset_std_s"] is not None and sampling["time_offset_std_s"] < 1e-4
+
+
+def test_tf_layout_needs_the_fingers_held(layouts: Path, tmp_path: Path) -> None:
+    text = (layouts / "tf.toml").read_text()
+    no_fingers = re.sub(r"fixed_joints = .*\n", "", text)
+    path = tmp_path / "tf.toml"
+    path.write_text(no_fingers)
+    (tmp_path / "tf.bag").symlink_to(layouts / "tf.bag")
+    (tmp_path / "panda.urdf").symlink_to(layouts / "panda.urdf")
+    with pytest.raises(SpecError, match=r"tf.toml:\d+: robot.joints: expected 9 names.*"
+                                        r"fixed_joints = \{ panda_finger_joint1 = \.\.\. \}"):
+        load_problem(path)
+    path.write_text(text.replace("panda_finger_joint2 = 0.04", "panda_thumb = 0.04"))
+    with pytest.raises(SpecError, match=r"robot.fixed_joints: 'panda_thumb' is not a coordinate"):
+        load_problem(path)
+    path.write_text(text.replace('tool_tf = { frame = "panda_hand", reference = "world" }',
+                                 'tool_topic = "/tf"'))
+    with pytest.raises(SpecError, match=r"data.tool_topic: /tf is the TF tree.*use tool_tf"):
+        load_problem(path)
+
+
+def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
+    solved = solve_problem(load_problem(layouts / "markers.toml"))
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "markers.truth.json").read_text())
+    figures = result_document(solved, [])["solves"]["arm"]
+    # the 3-D residual's RMS norm at sqrt(3) sigma (minus the few fitted directions)
+    expected = 1e3 * np.sqrt(3) * SIGMA_MARKER
+    assert abs(figures["residual_rms_mm"] - expected) < 0.05 * expected
+    # translation only: T_ba's rotation is determined, its translation trades with r_e_me
+    C = np.asarray(result["T_ba"].value)[:3, :3].T @ np.asarray(truth["T_ba"])[:3, :3]
+    assert np.degrees(np.linalg.norm(np.asarray(lie.so3_log(C)))) < 0.05
+    text = " ".join(solved.warnings)
+    for pair in (("r_e_me.z", "T_ba.z"), ("r_e_me.x", "T_ba.y"), ("r_e_me.y", "T_ba.x")):
+        assert all(p in text for p in pair)
+    assert "determined by the prior only" in text
+    assert solved.sampling["arm"]["mode"] == "motion"
+
+
+def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
+    solved = solve_problem(load_problem(layouts / "snapshot.toml"))
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "snapshot.truth.json").read_text())
+    assert solved.sampling["arm"]["samples"] == 12
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        std = np.asarray(result[name].std)
+        assert np.all(np.abs(xi) < 5 * std + 1e-9), (name, xi, std)
+
+
+def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path: Path) -> None:
+    solved = solve_problem(load_problem(layouts / "repair.toml"))
+    (note,) = [w for w in solved.warnings if "stamps repaired" in w]
+    assert re.search(r"topic /vicon/tool/tool: message 50 .*dropped 62 of 6000 messages "
+                     r"\(31 duplicate, 31 decreasing", note)
+    strict = _rewrite(layouts / "repair.toml", layouts / "strict.toml", 'stamps = "repair"', "")
+    with pytest.raises(DataError, match=r"repair.bag: topic /vicon/tool/tool: message 50 .*"
+                                        r"duplicate stamp .*\(62 such messages\)") as err:
+        solve_problem(load_problem(strict))
+    assert "\n" not in str(err.value)
+
+
+def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                        ) -> None:
+    assert main(["simulate", "--layout", "snapshot", "--out", str(tmp_path)]) == 0
+    assert main(["solve", str(tmp_path / "snapshot.toml"), "--out", str(tmp_path / "r")]) == 0
+    doc = json.loads((tmp_path / "r" / "snapshot" / "result.json").read_text())
+    assert doc["sampling"]["arm"]["mode"] == "messages"
+    assert doc["solves"]["arm"]["residual_rms_mm"] > 0
+    assert doc["solves"]["arm"]["residual_rms_deg"] > 0
+    with pytest.raises(SystemExit):
+        main(["simulate", "--out", str(tmp_path)])
+    assert main(["simulate", "--layout", "nope", "--out", str(tmp_path)]) == 1
+    assert "unknown layout 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not REAL_BAG.exists(), reason="the shared real bag is not here")
+def test_real_jointstate_bag_in_messages_mode() -> None:
+    names = ["shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint",
+             "elbow_flex_joint", "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint"]
+    with Recording(REAL_BAG) as rec:
+        joints = rec.read({"q": JointTopic("calibration_joint_states", names)})["q"]
+    assert len(joints) == 61 and joints.names == tuple(names)
+    # a still tool pose seen at 100 Hz for 2 s about each message, minutes apart
+    rng = np.random.default_rng(0)
+    t = np.concatenate([np.arange(-100, 101) * 10_000_000 + s for s in joints.t_ns])
+    xyz = np.repeat(joints.position[:, :3], 201, axis=0) + rng.normal(0, 2e-4, (t.size, 3))
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (t.size, 1))
+    tool = PoseStream(t.astype(np.int64), xyz, quat, "world", "tool", "/vicon/tool/tool", "sim")
+    samples = message_samples(joints, tool, None, 0)
+    assert len(samples.q_a) == 61
+    assert np.array_equal(samples.q_a, joints.position)
+    assert np.allclose(samples.T_wt[:, :3, 3], joints.position[:, :3], atol=1e-4)
+    assert "61 of 61 joint-state messages" in samples.summary
+
+
+def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
+    path = _rewrite(layouts / "markers.toml", layouts / "named.toml", 'sampling = "motion"',
+                    'sampling = "motion"\ntool_marker = "tip"')
+    with pytest.raises(CalibError, match=r"markers.bag: topic /vicon/markers: no message with "
+                                         r"marker 'tip'") as err:
+        solve_problem(load_problem(path))
+    assert "\n" not in str(err.value)
+    wrong = _rewrite(layouts / "markers.toml", layouts / "wrong.toml", 'measurement = "point"',
+                     'measurement = "pose"')
+    with pytest.raises(CalibError, match=r"topic /vicon/markers has type "
+                                         r"vicon_bridge/msg/Markers; expected"):
+        solve_problem(load_problem(wrong))
