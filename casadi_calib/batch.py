@@ -30,7 +30,7 @@ from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
-from casadi_calib.kinds.common import residual_rms
+from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
 
@@ -146,7 +146,8 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
 
 def headline(solved: Solved) -> str:
     """The main estimates in one line (mm and deg) for the summary table, as the kind says."""
-    return kind_named(solved.spec.kind).headline(solved.estimates)
+    line = kind_named(solved.spec.kind).headline(solved.estimates)
+    return "; ".join([line, *sampling_headline(solved.sampling)]) if line else line
 
 
 def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:

@@ -264,3 +264,17 @@ def residual_rms(result: Any) -> dict[str, float | None]:
         total = np.concatenate(squares) if squares else np.zeros(0)
         out[key] = scale * float(np.sqrt(np.mean(total))) if total.size else None
     return out
+
+
+def sampling_headline(sampling: Mapping[str, Any]) -> list[str]:
+    """The summary line's part of result.json's ``sampling``: the estimated clock offset with
+    its 1-sigma, and the mode when not ``static``."""
+    parts = []
+    for record in sampling.values():
+        if record.get("mode", "static") != "static":
+            parts.append(f"{record['mode']}: {record['samples']} samples")
+        if record.get("time_offset_source") == "estimated":
+            std = record.get("time_offset_std_s")
+            text = f"clock {1e3 * record['time_offset_s']:+.2f}"
+            parts.append(text + (f" ± {1e3 * std:.2f} ms" if std is not None else " ms"))
+    return parts
