@@ -290,7 +290,9 @@ class ArmKind(Kind):
         from casadi_calib.robot import load_urdf
 
         assert spec.urdf is not None
-        return {"arm": self._samples(spec, load_urdf(spec.urdf))}
+        with warnings.catch_warnings():  # a check counts samples; solve reports repairs
+            warnings.simplefilter("ignore", CalibWarning)
+            return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
     def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None) -> ArmSamples:

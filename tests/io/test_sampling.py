@@ -81,7 +81,7 @@ def test_motion_samples_drop_accelerations_and_jumps() -> None:
     kept = samples.windows[:, 0]
     assert T0 + int(t_m[100] * 1e9) not in kept
     # near 2 s the joint's second difference (30 rad/s^2 * dt^2 / 8) is above the limit
-    assert 30.0 * 0.01**2 / 8 > MAX_INTERPOLATION_ERROR
+    assert MAX_INTERPOLATION_ERROR < 30.0 * 0.01**2 / 8
     sigma, _ = message_noise(tool)
     assert np.allclose(sigma[:3], 2e-4, rtol=0.2)
     assert np.allclose(samples.cov_T_wt[0, :3, :3], np.diag(sigma[:3] ** 2))
