@@ -6,7 +6,9 @@ Every file is validated first; a file that fails validation, whose data are bad 
 fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
 whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
 output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
-temporary name and swapped in by rename, so an existing result folder is never half-overwritten.
+temporary name and swapped in by one atomic exchange where the system has it (two renames,
+recovered at the next start, otherwise), so an existing result folder is never half-overwritten
+or lost.
 """
 
 from __future__ import annotations
@@ -16,10 +18,7 @@ import hashlib
 import json
 import math
 import multiprocessing
-import os
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -28,11 +27,14 @@ from typing import Any
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
+from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
+from casadi_calib.provenance import describe, outcome_details, validation_warnings
+from casadi_calib.report import write_index, write_report
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -54,6 +56,10 @@ class Outcome:
     headline: str = ""
     exports: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    chi2: str = ""
+    """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
+    estimates: list[str] = field(default_factory=list)
+    summary: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -66,6 +72,7 @@ class Outcome:
             "time_s": round(self.time_s, 3),
             "headline": self.headline,
             "warnings": self.warnings,
+            "chi2_per_dof": self.chi2 or None,
         }
 
 
@@ -113,35 +120,8 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "warnings": solved.warnings,
         "outputs": list(outputs),
         "time_s": solved.time_s,
+        **describe(solved),
     }
-
-
-def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
-    """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in by rename;
-    on any error the existing folder stays as it was."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
-    try:
-        fill(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        # mkdtemp and the atomic writers' temporary files are private (0700, 0600).
-        os.chmod(tmp, 0o777 & ~umask)
-        for child in tmp.iterdir():
-            os.chmod(child, 0o666 & ~umask)
-        if folder.exists():
-            old = Path(
-                tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent)
-            )
-            os.replace(folder, old / folder.name)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return folder
 
 
 def headline(solved: Solved) -> str:
@@ -150,17 +130,25 @@ def headline(solved: Solved) -> str:
     return "; ".join([line, *sampling_headline(solved.sampling)]) if line else line
 
 
-def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path) -> Outcome:
+def _solve_and_write(
+    spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path, report: bool = True
+) -> Outcome:
     """One problem, in a worker or in-process; errors become a failed :class:`Outcome`."""
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
+        notes: list[str] = []
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
             document = json_safe(result_document(solved, names))
             text = json.dumps(document, indent=1, allow_nan=False)
             atomic_write(tmp / "result.json", text + "\n")
+            if report:
+                try:
+                    write_report(tmp, solved, document)
+                except Exception as err:  # a bug in the page must not lose the calibration
+                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
 
         write_folder(folder, fill)
     except CalibError as err:
@@ -173,7 +161,8 @@ def _solve_and_write(spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Pa
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
     return Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
-        headline(solved), solved.exports, solved.warnings,
+        headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        *outcome_details(solved),
     )
 
 
@@ -214,11 +203,14 @@ def run_batch(
     *,
     jobs: int = 1,
     progress: Callable[[str], None] | None = None,
+    report: bool = True,
 ) -> list[Outcome]:
     """Validate, order and solve every problem; one :class:`Outcome` per problem file given or
     used, in the order they finished validation (failures first) and solving."""
     say = progress or (lambda _message: None)
     specs, outcomes = load_batch(paths)
+    for spec in specs:  # folders a killed earlier batch left aside come back first
+        recover_folder(out / spec.name)
     done: dict[Path, Outcome] = {o.file: o for o in outcomes}
     pending = list(specs)
     total = len(specs)
@@ -249,12 +241,12 @@ def run_batch(
                 started += 1
                 say(f"[{started}/{total}] solving {spec.name} ({spec.kind}, {spec.path.name})")
                 if pool is None:
-                    outcome = _solve_and_write(spec, uses, out)
+                    outcome = _solve_and_write(spec, uses, out, report)
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     say(_status_line(outcome))
                 else:
-                    running[pool.submit(_solve_and_write, spec, uses, out)] = spec
+                    running[pool.submit(_solve_and_write, spec, uses, out, report)] = spec
             if running:
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for future in finished:
@@ -272,6 +264,8 @@ def run_batch(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
+    if report and any(o.status == "ok" for o in outcomes):
+        write_index(out, outcomes)
     return outcomes
 
 
@@ -283,14 +277,19 @@ def _status_line(outcome: Outcome) -> str:
 
 def summary_table(outcomes: Sequence[Outcome]) -> str:
     """The batch as a short table, then its warnings (errors go to stderr, see the CLI)."""
-    rows = [("problem", "kind", "status", "time", "result")]
+    rows = [("problem", "kind", "status", "chi2/dof", "time", "result")]
     for o in outcomes:
         solved = o.status != "failed"
-        rows.append((o.name, o.kind, o.status, f"{o.time_s:.1f} s" if solved else "-",
+        rows.append((o.name, o.kind, o.status, o.chi2 if solved else "-",
+                     f"{o.time_s:.1f} s" if solved else "-",
                      o.headline if solved else "(error on stderr)"))
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
-             for r in rows]
+    widths = [max(len(r[k]) for r in rows) for k in range(5)]
+    lines = []
+    for k, r in enumerate(rows):
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=True)) + "  "
+                     + r[5])
+        if k and outcomes[k - 1].status != "failed":
+            lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:
             lines.append(f"warning: {o.name}: {_one_line(w)}")

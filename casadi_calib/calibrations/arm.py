@@ -73,6 +73,14 @@ GAUGE_TOLERANCE = 1e-7
 is exactly absorbed."""
 
 
+START_ADVICE = (
+    "record samples that rotate the tool about two axes, or start from the nominal: give "
+    "[parameters.T_ba] and [parameters.T_et] xyz/rpy and [options] start = \"nominal\" "
+    "(in Python: initial=\"nominal\" or a mapping)"
+)
+"""What to do when the closed-form start cannot be computed (a problem file can do it)."""
+
+
 def project_rotation(M: np.ndarray) -> np.ndarray:
     """The rotation nearest to ``M`` (Frobenius norm)."""
     U, _, Vt = np.linalg.svd(M)
@@ -97,7 +105,8 @@ def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
     ``|(C_i - mean C) a|`` (rad). Rotations about two or more axes move every direction; about
     one axis they leave it fixed; all equal, every direction. Computed on the noise-free
     kinematics, where a rank test on the measured poses would take noise for information."""
-    D = (C - C.mean(axis=0)).reshape(-1, 3)
+    C = np.ascontiguousarray(C).reshape(-1, 9)
+    D = (C - C.mean(axis=0)).reshape(-1, 3)  # contiguous first: strided means are slow
     lam, V = np.linalg.eigh(D.T @ D / len(C))
     return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
 
@@ -105,31 +114,50 @@ def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
 def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4).
 
+    The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18), is
+    solved through its normal matrix ``K^T K`` (18 x 18), summed in closed form:
+    ``[[I kron sum R_Ai^T R_Ai, -sum R_Bi^T kron R_Ai^T], [(its transpose), sum R_Bi R_Bi^T kron
+    I]]``; its
+    eigenvector of the smallest eigenvalue is K's right singular vector of the smallest singular
+    value. The translations likewise, from the 6 x 6 normal equations of
+    ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``. Linear in N, vectorised.
+
     Raises :class:`DataError` when the rotations do not determine the solution."""
     n = len(A)
-    K = np.zeros((9 * n, 18))
-    for i in range(n):
-        K[9 * i : 9 * i + 9, :9] = np.kron(np.eye(3), A[i, :3, :3])
-        K[9 * i : 9 * i + 9, 9:] = -np.kron(B[i, :3, :3].T, np.eye(3))
-    _, s, Vt = np.linalg.svd(K, full_matrices=False)
+    eye = np.eye(3)
+    # Every sum below is one BLAS product of contiguous (N, 9) arrays (row n: R_n row-major,
+    # entry 3r + c): numpy's strided (N, 3, 3) views and reductions are 10-50x slower.
+    R_A = np.ascontiguousarray(A[:, :3, :3]).reshape(n, 9)
+    R_B = np.ascontiguousarray(B[:, :3, :3]).reshape(n, 9)
+    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k]
+    cross = (R_B.T @ R_A).reshape(3, 3, 3, 3).transpose(1, 3, 0, 2).reshape(9, 9)
+    AtA = np.einsum("kikj->ij", (R_A.T @ R_A).reshape(3, 3, 3, 3))  # sum R_An^T R_An
+    BBt = np.einsum("ikjk->ij", (R_B.T @ R_B).reshape(3, 3, 3, 3))  # sum R_Bn R_Bn^T
+    KtK = np.empty((18, 18))
+    KtK[:9, :9] = np.kron(eye, AtA)
+    KtK[:9, 9:] = -cross
+    KtK[9:, :9] = -cross.T
+    KtK[9:, 9:] = np.kron(BBt, eye)
+    lam, V = np.linalg.eigh(KtK)
+    s = np.sqrt(np.clip(lam[::-1], 0.0, None))
     if n < 2 or s[-2] < 1e-6 * s[0]:
         raise DataError(
-            "the closed-form start needs samples whose orientations differ about two axes; "
-            "pass initial values instead"
+            "the closed-form start needs samples whose orientations differ about two axes: "
+            + START_ADVICE
         )
-    v = Vt[-1]
+    v = V[:, 0]
     R_X = v[:9].reshape(3, 3, order="F")
     R_Y = v[9:].reshape(3, 3, order="F")
     det = np.linalg.det(R_X)
     scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
     R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    M = np.zeros((3 * n, 6))
-    rhs = np.zeros(3 * n)
-    for i in range(n):
-        M[3 * i : 3 * i + 3, :3] = A[i, :3, :3]
-        M[3 * i : 3 * i + 3, 3:] = -np.eye(3)
-        rhs[3 * i : 3 * i + 3] = R_Y @ B[i, :3, 3] - A[i, :3, 3]
-    t = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    rhs = np.ascontiguousarray(B[:, :3, 3]) @ np.ascontiguousarray(R_Y.T)
+    rhs -= A[:, :3, 3]
+    sum_A = R_A.sum(axis=0).reshape(3, 3)
+    MtM = np.block([[AtA, -sum_A.T], [-sum_A, n * eye]])
+    A_t_rhs = np.einsum("rcr->c", (R_A.T @ rhs).reshape(3, 3, 3))  # sum R_An^T rhs_n
+    Mtr = np.concatenate([A_t_rhs, -rhs.sum(axis=0)])
+    t = np.linalg.solve(MtM, Mtr)
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
 
 
@@ -198,8 +226,12 @@ def _pose(v: Any) -> Any:
     return ca.vertcat(ca.reshape(v, 3, 4), ca.DM([[0, 0, 0, 1]]))
 
 
-def _flat(T: np.ndarray) -> np.ndarray:
-    return T.transpose(0, 2, 1).reshape(len(T), 16)
+def _poses(top: np.ndarray) -> np.ndarray:
+    """Transforms (N, 4, 4) from their top 3x4 rows, column-major (N, 12)."""
+    T = np.zeros((len(top), 4, 4))
+    T[:, :3, :] = top.reshape(-1, 4, 3).transpose(0, 2, 1)
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def _as_block(name: str, value: Any, known: bool) -> SE3Block:
@@ -429,8 +461,10 @@ class ArmCalibrator:
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
-        A = lie.se3_inverse(T_wb) @ T_wt
-        B = self.fk_poses(q)
+        return self._closed_form(lie.se3_inverse(T_wb) @ T_wt, self.fk_poses(q))
+
+    def _closed_form(self, A: np.ndarray, B: np.ndarray) -> dict[str, Any]:
+        """:meth:`closed_form` from ``A_i = T_wb,i^-1 T_wt,i`` and ``B_i = T_ae(q_i)``."""
         T_ba_nom, T_et_nom = self.blocks[0].nominal, self.blocks[1].nominal
         if self.mode == "T_et":
             T_et = mean_transform(lie.se3_inverse(B) @ lie.se3_inverse(T_ba_nom) @ A)
@@ -443,7 +477,7 @@ class ArmCalibrator:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
-                f"{{e}} (RMS {rms:.1e} rad); add samples or pass initial values"
+                f"{{e}} (RMS {rms:.1e} rad): " + START_ADVICE
             )
         X, Y = solve_ax_yb(B, A)
         return {"T_ba": lie.se3_inverse(Y), "T_et": X}
@@ -502,11 +536,31 @@ class ArmCalibrator:
                 raise InputError(f"q_b has {len(base)} rows for {n} samples")
         else:
             base = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
+        data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
+        data[:, 16 : 16 + self.nv] = Q
+        data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
+        samples: Any = data
+        if cov_T_wt is not None or cov_T_wb is not None:
+            tool = (
+                np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
+                if cov_T_wt is None
+                else cov_T_wt
+            )
+            samples = Observations(
+                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
+            )
+        sampled = self.problem.sample({"tool": samples})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}
             start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
-        elif initial == "closed_form":
+        elif initial == "closed_form" and self.offsets:
             start = self.closed_form(Q, T_meas, base)
+        elif initial == "closed_form":
+            # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve;
+            # the start reads them there rather than evaluating the kinematics a second time.
+            prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
+            start = self._closed_form(_poses(prepared[:, :12]), _poses(prepared[:, 12:24]))
         elif initial == "nominal":
             start = {b.name: b.nominal for b in self.blocks[:2]}
         else:
@@ -523,16 +577,6 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        data: Any = np.hstack([_flat(base), Q, _flat(T_meas)])
-        if cov_T_wt is not None or cov_T_wb is not None:
-            tool = (
-                np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
-                if cov_T_wt is None
-                else cov_T_wt
-            )
-            data = Observations(
-                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
-            )
         if self.held_offsets:
             warnings.warn(
                 "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
@@ -542,7 +586,7 @@ class ArmCalibrator:
                 stacklevel=2,
             )
         result = self.problem.solve(
-            {"tool": data},
+            sampled,
             nominal=nominal,
             initial=init,
             strict=strict,

@@ -6,8 +6,13 @@ over samples in the C), compiled with the system compiler into a shared library,
 ``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity, the
 flags and the CasADi version: a second run of the same problem compiles nothing. A library is
 compiled to a temporary file in the cache folder and renamed into place, so processes building
-the same entry concurrently never see a half-written file; an entry that fails to load or whose
-signature does not match is rebuilt. Functions are compiled in parallel, one process each.
+the same entry concurrently never see a half-written file. Its size and content hash (BLAKE2b) are
+recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated library or one
+with flipped bytes would crash the process in the dynamic loader, so it is rebuilt instead, like
+an entry that fails to load or whose signature does not match. Functions are compiled in
+parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
+are removed by the next build. A cache folder that cannot be written (a file, no permission) is
+replaced by a private temporary one for the process, with a one-line notice.
 
 A loaded external has no derivatives: the engine only ever asks it for values, and supplies
 IPOPT's gradient and Hessian from separately compiled functions.
@@ -15,11 +20,15 @@ IPOPT's gradient and Hessian from separately compiled functions.
 
 from __future__ import annotations
 
+import atexit
+import fcntl
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
@@ -30,6 +39,18 @@ import casadi as ca
 from casadi_calib.errors import CalibError
 
 DEFAULT_FLAGS = ("-O3",)
+LARGE_FLAGS = ("-O1", "-ftree-vectorize")
+LARGE_SOURCE = 32_000
+"""Generated code longer than this (characters) is compiled with :data:`LARGE_FLAGS`: gcc's
+-O2/-O3 passes (partial redundancy elimination, scheduling) grow faster than the straight-line
+code CasADi writes, and on these functions -O1 with vectorisation ran as fast (the arm's
+Gauss-Newton pass with joint offsets: 1.9 s of compiler time instead of 2.7 s, evaluation
+within noise, same numbers to the bit)."""
+
+
+def flags_for(source: str) -> tuple[str, ...]:
+    """The default compiler flags of one function's C code (:data:`LARGE_SOURCE`)."""
+    return LARGE_FLAGS if len(source) > LARGE_SOURCE else DEFAULT_FLAGS
 
 
 class CompileError(CalibError):
@@ -78,13 +99,19 @@ def cache_dir() -> Path:
 
 
 def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, str]:
-    """The C source (and header, if asked) of one function, as text."""
+    """The C source (and header, if asked) of one function, as text.
+
+    Without a header the code is taken from memory (``CodeGenerator.dump``, with the C++
+    guards ``generate`` adds): no files, which the cache's key and every warm load need."""
     gen = ca.CodeGenerator(f"{function.name()}.c", {"with_header": with_header})
     gen.add(function)
+    if not with_header:
+        guard = "#ifdef __cplusplus\n"
+        return f'{guard}extern "C" {{\n#endif\n\n{gen.dump()}\n{guard}}}\n#endif\n', ""
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + os.sep)
         source = Path(tmp, f"{function.name()}.c").read_text()
-        header = Path(tmp, f"{function.name()}.h").read_text() if with_header else ""
+        header = Path(tmp, f"{function.name()}.h").read_text()
     return source, header
 
 
@@ -104,8 +131,34 @@ def _matches(loaded: ca.Function, original: ca.Function) -> bool:
     ) and all(loaded.sparsity_out(i) == original.sparsity_out(i) for i in range(original.n_out()))
 
 
+def _digest(data: bytes) -> str:
+    return hashlib.blake2b(data, digest_size=16).hexdigest()
+
+
+def _seal(library: Path, sealed: Path) -> None:
+    """Record ``library``'s size and content hash in ``sealed`` (``<entry>.so.sum``), written
+    to a temporary file and renamed, before the library itself is renamed into place."""
+    data = library.read_bytes()
+    tmp = library.with_name(library.name + ".sum")
+    tmp.write_text(f"{len(data)} {_digest(data)}\n")
+    os.replace(tmp, sealed)
+
+
+def _verified(path: Path) -> bool:
+    """True when ``path`` has the size and content hash recorded when it was built: a
+    truncated library or one with flipped bytes would crash the process when loaded (SIGBUS,
+    SIGSEGV), so it is never handed to the dynamic loader."""
+    try:
+        size, digest = path.with_name(path.name + ".sum").read_text().split()
+        with path.open("rb") as fh:
+            data = fh.read(int(size) + 1)
+    except (OSError, ValueError):
+        return False
+    return len(data) == int(size) and _digest(data) == digest
+
+
 def _try_load(name: str, path: Path, original: ca.Function) -> ca.Function | None:
-    if not path.is_file():
+    if not _verified(path):
         return None
     try:
         loaded = ca.external(name, str(path))
@@ -114,64 +167,170 @@ def _try_load(name: str, path: Path, original: ca.Function) -> ca.Function | Non
     return loaded if _matches(loaded, original) else None
 
 
+_BUILD_AGE_S = 10.0
+"""A build folder left unlocked this long is a killed build's (its compiler has finished)."""
+
+
+def _clean_killed_builds(folder: Path) -> None:
+    """Remove ``build-*`` folders of killed builds: unlocked (a live build holds a ``flock``
+    on its folder) and older than :data:`_BUILD_AGE_S`."""
+    now = time.time()
+    for path in folder.glob("build-*"):
+        try:
+            if now - path.stat().st_mtime < _BUILD_AGE_S:
+                continue
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            shutil.rmtree(path, ignore_errors=True)
+        except OSError:
+            pass  # a live build's
+        finally:
+            os.close(fd)
+
+
+_fallback_cache: Path | None = None
+
+
+def _writable_cache(folder: Path) -> Path:
+    """``folder`` if a build can be written there, else this process's private temporary cache,
+    with a one-line notice naming the cache's problem (once per process)."""
+    global _fallback_cache
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+        probe.rmdir()
+        return folder
+    except OSError as err:
+        reason = err.strerror or str(err)
+    if _fallback_cache is None:
+        _fallback_cache = Path(tempfile.mkdtemp(prefix="casadi_calib-cache-"))
+        atexit.register(shutil.rmtree, _fallback_cache, ignore_errors=True)
+        warnings.warn(
+            f"the compile cache {folder} cannot be written ({reason}): compiling into "
+            f"{_fallback_cache} for this process only (set XDG_CACHE_HOME to a writable folder)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+    return _fallback_cache
+
+
 def compile_functions(
     functions: Sequence[ca.Function],
     *,
     compiler: str | None = None,
-    flags: Sequence[str] = DEFAULT_FLAGS,
+    flags: Sequence[str] | None = None,
     directory: Path | None = None,
 ) -> list[ca.Function]:
-    """Compiled (or cached) externals of ``functions``, in the same order."""
+    """Compiled (or cached) externals of ``functions``, in the same order; ``flags``: the
+    compiler's optimisation flags for all (default: by code size, :func:`flags_for`)."""
     compiler = compiler or find_compiler()
     if compiler is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
     folder = directory or cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    build: Path | None = None  # where to compile, once something must be
     report = BuildReport()
-    jobs: list[tuple[int, subprocess.Popen[str], Path, Path, Path]] = []
+    jobs: list[_Job] = []
     results: list[ca.Function | None] = [None] * len(functions)
-    sources: dict[int, str] = {}
-    for i, fn in enumerate(functions):
-        source, _ = generate_c(fn)
-        sources[i] = source
-        lib = folder / f"{fn.name()}-{_key(source, compiler, flags)}.so"
-        report.libraries[fn.name()] = lib
-        loaded = _try_load(fn.name(), lib, fn)
-        if loaded is not None:
-            results[i] = loaded
-            report.loaded_from_cache.append(fn.name())
-            continue
-        tmp_dir = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
-        c_file = tmp_dir / f"{fn.name()}.c"
-        c_file.write_text(source)
-        tmp_lib = tmp_dir / lib.name
-        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
-        try:
-            proc = subprocess.Popen(
-                cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-            )
-        except OSError as err:
-            shutil.rmtree(tmp_dir, ignore_errors=True)
-            raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
-        jobs.append((i, proc, tmp_dir, tmp_lib, lib))
     failures = []
-    for i, proc, tmp_dir, tmp_lib, lib in jobs:
-        output, _ = proc.communicate()
-        if proc.returncode == 0:
-            os.replace(tmp_lib, lib)
-            loaded = _try_load(functions[i].name(), lib, functions[i])
-            if loaded is None:
-                failures.append(f"{functions[i].name()}: compiled library does not load")
-            results[i] = loaded
-            report.compiled.append(functions[i].name())
-        else:
-            failures.append(f"{functions[i].name()}: {output.strip()[-2000:]}")
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+    try:
+        for i, fn in enumerate(functions):
+            source, _ = generate_c(fn)
+            fn_flags = flags_for(source) if flags is None else tuple(flags)
+            entry = f"{fn.name()}-{_key(source, compiler, fn_flags)}.so"
+            lib = folder / entry
+            loaded = _try_load(fn.name(), lib, fn)
+            if loaded is None and _fallback_cache is not None:
+                lib = _fallback_cache / entry
+                loaded = _try_load(fn.name(), lib, fn)
+            report.libraries[fn.name()] = lib
+            if loaded is not None:
+                results[i] = loaded
+                report.loaded_from_cache.append(fn.name())
+                continue
+            if build is None:
+                build = _writable_cache(folder)
+                _clean_killed_builds(build)
+            report.libraries[fn.name()] = build / entry
+            jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))
+        for job in jobs:
+            output, _ = job.proc.communicate()
+            name = functions[job.index].name()
+            if job.proc.returncode == 0:
+                _seal(job.tmp_lib, job.lib.with_name(job.lib.name + ".sum"))
+                os.replace(job.tmp_lib, job.lib)
+                loaded = _try_load(name, job.lib, functions[job.index])
+                if loaded is None:
+                    failures.append(f"{name}: compiled library does not load")
+                results[job.index] = loaded
+                report.compiled.append(name)
+            else:
+                failures.append(f"{name}: {output.strip()[-2000:]}")
+    except OSError as err:  # the cache's problem, not the caller's output folder's
+        raise CompileError(
+            f"the compile cache {build or folder}: cannot build: {err.strerror or err}"
+        ) from err
+    finally:
+        for job in jobs:
+            job.close()
     LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
     LAST_BUILD.libraries = report.libraries
     if failures:
         raise CompileError("C compilation failed: " + "; ".join(failures))
     return [r for r in results if r is not None]
+
+
+@dataclass
+class _Job:
+    """One compiler process, building ``lib`` in its own locked ``build-*`` folder."""
+
+    index: int
+    proc: subprocess.Popen[str]
+    folder: Path
+    lock: int
+    tmp_lib: Path
+    lib: Path
+
+    @classmethod
+    def start(cls, index: int, source: str, compiler: str, flags: Sequence[str], lib: Path) -> _Job:
+        folder = Path(tempfile.mkdtemp(prefix="build-", dir=lib.parent))
+        lock = _lock(folder)
+        try:
+            c_file = folder / f"{lib.stem}.c"
+            c_file.write_text(source)
+            tmp_lib = folder / lib.name
+            cmd = [compiler, *flags, "-shared", "-fPIC", "-o", str(tmp_lib), str(c_file), "-lm"]
+            try:
+                proc = subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+                )
+            except OSError as err:
+                raise CompileError(f"cannot run the C compiler {compiler}: {err}") from err
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            os.close(lock)
+            raise
+        return cls(index, proc, folder, lock, tmp_lib, lib)
+
+    def close(self) -> None:
+        """Stop the compiler if it still runs, remove the folder, release the lock."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+        os.close(self.lock)
+
+
+def _lock(path: Path) -> int:
+    """A descriptor holding an exclusive ``flock`` on the folder ``path`` (released when closed,
+    or by the system when the process dies)."""
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
 
 
 def describe(function: ca.Function) -> str:

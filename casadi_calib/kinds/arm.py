@@ -48,8 +48,11 @@ from casadi_calib.io.timing import estimate_time_offset, time_offset_std
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
-from casadi_calib.outputs import write_calibration_yaml, write_urdf_origins
+from casadi_calib.launch_output import write_static_transforms
+from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
+from casadi_calib.urdf_output import write_arm_urdfs
+from casadi_calib.validation import validate_arm
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -161,11 +164,31 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
     return "\n".join(lines) + "\n"
 
 
+def _base_poses(
+    samples: ArmSamples, uses: Uses
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``T_wb`` of the samples, the base's Vicon poses through the used base's zero pose, and
+    the covariance of each (carried through the same re-zeroing)."""
+    T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
+    if T_wb is not None and "base" in uses:
+        base = exports_of(uses["base"])
+        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
+        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
+        zero = common.zero_pose_from(base["zero_pose"])
+        T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
+        if cov_T_wb is not None:
+            cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
+    return T_wb, cov_T_wb
+
+
 class ArmKind(Kind):
     name = "arm"
     summary = "arm mount `T_ba` and tool `T_et` (sec. 4, eqs. 1, 4, 5)"
     bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),)
+                missing="the recording's bag files (relative to this file)"),
+            Key("validation_bags", Bags(), None,
+                "a separate recording (same topics) predicted by the calibration, not fitted",
+                doc_default="none"))
     keys = {
         "data": (
             common.topic("tool_topic", POSE_TYPES + POINT_TYPES, False,
@@ -198,6 +221,10 @@ class ArmKind(Kind):
                 "(`geometry_msgs/PointStamped` in m, `vicon_bridge/msg/Markers` in mm: `T_ba` "
                 "and the marker `r_e_me` in {e})"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+            Key("start", Text(("closed_form", "nominal")), "closed_form",
+                "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
+                "rotate about two axes), or the nominal values (`[parameters]` xyz/rpy, else "
+                "the URDF's)"),
             Key("hold_gauge", Flag(), True,
                 "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
                 "space; named in a warning and in `estimates.dq_held`)"),
@@ -213,7 +240,8 @@ class ArmKind(Kind):
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)
-    outputs = ("calibration.yaml", "urdf_origins.xml")
+    outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
+               "static_transforms.launch", "static_transforms.launch.py")
     blocks = ("T_ba", "T_et")
     example = Example({"bags": "arm"}, ("base",), _example)
 
@@ -295,9 +323,10 @@ class ArmKind(Kind):
             return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
     def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
-                 fk: Callable[[np.ndarray], np.ndarray] | None = None) -> ArmSamples:
-        """The file's samples (``[data] sampling``), the model's full coordinates in ``q_a``;
-        ``record`` gets what result.json says of them and the notes of repaired stamps."""
+                 fk: Callable[[np.ndarray], np.ndarray] | None = None,
+                 key: str = "bags") -> ArmSamples:
+        """The file's samples (``[data] sampling``) of recording ``key``, the model's full
+        coordinates in ``q_a``; ``record`` gets what result.json says of them."""
         from casadi_calib.robot import coordinate_names
 
         if not spec.bags:
@@ -315,9 +344,9 @@ class ArmKind(Kind):
             elif f"{name}_topic" in spec.topics:
                 requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
         notes: list[str] = []
-        s = common.read(spec, "bags", requests, notes)
+        s = common.read(spec, key, requests, notes)
         if point:
-            with Recording(spec.bags["bags"]) as rec:
+            with Recording(spec.bags[key]) as rec:
                 s["tool"] = read_points(
                     rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
                     stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=notes)
@@ -392,12 +421,14 @@ class ArmKind(Kind):
         hand = common.hand_noise(spec)
         cal = calibrator.solve(
             samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
+            initial=spec.options["start"],
             cov_T_wt=None if hand else samples.cov_T_wt,
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
+        common.record_time_offset(solved, "arm", samples)
         for name in ("T_ba", "T_et"):
             solved.estimates[name] = common.transform(cal.result[name].value,
                                                       cal.result[name].std)
@@ -408,7 +439,17 @@ class ArmKind(Kind):
             solved.estimates["dq_held"] = list(cal.held_offsets)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
-        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        self._frame_writers(spec, solved, cal)
+        sigma = common.pose_sigmas(spec)
+        extra = None
+        if spec.bags.get("validation_bags"):
+            other = self._samples(spec, calibrator.model, key="validation_bags")
+            extra = (other.q_a, other.T_wt, _base_poses(other, uses)[0])
+            solved.samples["validation"] = common.samples_info(other)
+        solved.validation = {"arm": validate_arm(
+            calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
+            cov_T_wt=None if hand else samples.cov_T_wt, cov_T_wb=None if hand else cov_T_wb,
+        )}
         return solved
 
     def _solve_point(self, spec: ProblemSpec, uses: Uses,
@@ -430,10 +471,32 @@ class ArmKind(Kind):
                                                     cal.result["T_ba"].std)
         solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
                                                    ("x", "y", "z"))
+        common.record_time_offset(solved, "arm", samples)
         blocks = {"T_ba": cal.result["T_ba"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
-        solved.writers.append(("urdf_origins.xml", lambda p: write_urdf_origins(p, blocks)))
+        self._frame_writers(spec, solved, cal)
         return solved
+
+    def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
+        """The calibrated URDF, its joints' origins and the static transform launch files."""
+        assert spec.urdf is not None
+        urdf, robot = spec.urdf, spec.robot
+        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba)}
+        if getattr(cal, "T_et", None) is not None:  # a point measurement has no T_et
+            transforms["T_et"] = (robot["ee"], robot["tool_frame"], cal.T_et)
+        offsets = None
+        if getattr(cal, "joint_offsets", None) is not None:
+            names = cal.result["dq"].components
+            offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
+                       if v != 0.0}
+        solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
+        solved.writers.append(("robot_calibrated.urdf",
+                               lambda p: write_arm_urdfs(urdf, p, None, transforms, offsets)))
+        solved.writers.append(("urdf_origins.xml",
+                               lambda p: write_arm_urdfs(urdf, None, p, transforms, offsets)))
+        statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
+        for name in ("static_transforms.launch", "static_transforms.launch.py"):
+            solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         if spec.options["measurement"] == "point":
@@ -450,20 +513,6 @@ class ArmKind(Kind):
             xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
             parts.append(f"marker r_e_me [{xyz}] mm")
         return "; ".join(parts)
-
-
-def _base_poses(samples: ArmSamples, uses: Uses) -> tuple[Any, Any]:
-    """``T_wb`` and its covariance: the base's Vicon poses, re-zeroed with ``[uses] base``."""
-    T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
-    if T_wb is not None and "base" in uses:
-        base = exports_of(uses["base"])
-        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
-        zero = common.zero_pose_from(base["zero_pose"])
-        T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
-        if cov_T_wb is not None:
-            cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
-    return T_wb, cov_T_wb
 
 
 def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()

@@ -23,10 +23,11 @@ from casadi_calib.io.declarations import (
     Text,
     TimeOffset,
 )
-from casadi_calib.io.samples import drive_covariances
+from casadi_calib.io.drives import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_calibration_yaml
+from casadi_calib.validation import chi2_per_dof, cross_validate, summary
 
 DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")
@@ -55,9 +56,44 @@ def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     )
 
 
+def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
+                 covariances: Sequence[np.ndarray] | None = None) -> dict[str, Any]:
+    """Leave-one-drive-out (deg): each drive's own direction ``theta_k`` (the yaw fitted to it
+    alone) less the yaw fitted to the other drives, against ``std_k^2 + std_in^2``; the fits
+    weighted as the full one (``covariances`` per drive, or the file's sigmas)."""
+    sigma_p, sigma_r = common.pose_sigmas(spec)
+    options = {"frame": spec.options["frame"],
+               "command_direction": spec.options["command_direction"],
+               "sigma_position": sigma_p, "sigma_rotation": sigma_r, "loss": common.loss(spec),
+               "gate": "off"}
+    if len(drives) < 2:
+        return {"method": "none", "reason": "one drive: nothing to hold out", "warnings": []}
+
+    def cov(indices: Any) -> list[np.ndarray] | None:
+        return None if covariances is None else [covariances[i] for i in indices]
+
+    def fit(held_in: np.ndarray) -> BaseYaw:
+        return calibrate_base_yaw([drives[i] for i in held_in], covariances=cov(held_in),
+                                  **options)
+
+    def predict(fitted: BaseYaw, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        own = [calibrate_base_yaw([drives[i]], covariances=cov([i]), **options) for i in out]
+        e = np.array([[float(np.angle(np.exp(1j * (o.theta_vb - fitted.theta_vb))))]
+                      for o in own])
+        return e, np.array([[[o.std**2 + fitted.std**2]] for o in own])
+
+    method, errors, covs, skipped = cross_validate(len(drives), fit, predict)
+    if method.startswith("leave-one"):
+        method = "leave-one-drive-out"
+    return summary(method, errors, covs, skipped,
+                   {"direction": ((0,), float(np.degrees(1.0)), "deg")}, ("theta_vb",),
+                   chi2_per_dof(yaw.result))
+
+
 def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
+    covariances = None if common.hand_noise(spec) else drive_covariances(samples)
     yaw = calibrate_base_yaw(
         list(samples.drives),
         frame=spec.options["frame"],
@@ -66,10 +102,12 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
         sigma_rotation=sigma_r,
         loss=common.loss(spec),
         gate=spec.noise["gate"],
-        covariances=None if common.hand_noise(spec) else drive_covariances(samples),
+        covariances=covariances,
     )
     solved.noise["drive"] = common.noise_record(spec, {"base": samples.static.noise.summary()})
     solved.samples["drive"] = common.samples_info(samples)
+    common.record_time_offset(solved, "drive", samples)
+    solved.validation["yaw"] = held_out_yaw(spec, list(samples.drives), yaw, covariances)
     solved.results["yaw"] = yaw.result
     solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
                                     "unit": "rad"}
@@ -140,6 +178,7 @@ class BaseYawKind(Kind):
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
+        solved.frames["C_vb"] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
         solved.writers.append(
             ("calibration.yaml", lambda p: write_calibration_yaml(p, transforms))
         )

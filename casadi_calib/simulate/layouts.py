@@ -207,6 +207,10 @@ fixed_joints = {{ {fixed} }}
 [noise]
 # noise-free TF: residuals far below any Vicon noise; only a too large chi2 is suspect
 gate = "upper"
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
 """)
 
 
@@ -273,6 +277,10 @@ time_offset = 0
 urdf = "bundled:ur10"
 arm_base = "{base}"
 ee = "{ee}"
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
 """)
 
 

@@ -162,4 +162,8 @@ ee = "ee"
 
 [options]
 measurement = "point"
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
 """)
