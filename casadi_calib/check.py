@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from casadi_calib.errors import DataError
+import warnings
+
+from casadi_calib.errors import CalibWarning, DataError
 from casadi_calib.io import Recording
 from casadi_calib.io.declarations import Topic
 from casadi_calib.io.spec import ProblemSpec
@@ -40,7 +42,10 @@ def check_data(spec: ProblemSpec) -> str:
                     f"{topics[topic]}, expected {' or '.join(expected[role])}"
                 )
         counts.append(f"{len(paths)} bag{'s' if len(paths) > 1 else ''} in data.{key}")
-    with naming(spec):
+    with naming(spec), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CalibWarning)
         samples = kind_named(spec.kind).samples(spec)
     windows = [f"{len(s.windows)} {name} samples" for name, s in samples.items()]
-    return ", ".join(counts) + ", topics found; " + ", ".join(windows)
+    repaired = sum("stamps repaired" in str(w.message) for w in caught)
+    note = f" (stamps repaired on {repaired} topics: see solve)" if repaired else ""
+    return ", ".join(counts) + ", topics found; " + ", ".join(windows) + note

@@ -318,9 +318,7 @@ class ArmKind(Kind):
         from casadi_calib.robot import load_urdf
 
         assert spec.urdf is not None
-        with warnings.catch_warnings():  # a check counts samples; solve reports repairs
-            warnings.simplefilter("ignore", CalibWarning)
-            return {"arm": self._samples(spec, load_urdf(spec.urdf))}
+        return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
     def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
@@ -346,12 +344,14 @@ class ArmKind(Kind):
         notes: list[str] = []
         s = common.read(spec, key, requests, notes)
         if point:
+            marker_notes: list[str] = []
             with Recording(spec.bags[key]) as rec:
                 s["tool"] = read_points(
                     rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
-                    stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=notes)
-        for note in notes:
-            warnings.warn(note, CalibWarning, stacklevel=2)
+                    stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
+            for note in marker_notes:
+                warnings.warn(note, CalibWarning, stacklevel=2)
+            notes += marker_notes
         joints = s["q"]
         if fixed:
             # the held coordinates join the read ones, in the model's order, standing still

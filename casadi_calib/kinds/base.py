@@ -48,7 +48,7 @@ class BaseKind(Kind):
     summary = "both, and the base's Vicon zero pose (sec. 2)"
     bags = (ROTATION_BAGS, DRIVE_BAGS)
     keys = {
-        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
+        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET, common.STAMPS),
         "options": (*CENTRE_OPTIONS, *YAW_OPTIONS),
         "noise": common.POSE_NOISE,
         "outputs": common.VICON_NAMES,

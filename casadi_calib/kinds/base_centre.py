@@ -170,6 +170,7 @@ class BaseCentreKind(Kind):
             common.joints_topic(False, "`sensor_msgs/JointState`: windows also need still "
                                 "joints"),
             TIME_OFFSET,
+            common.STAMPS,
         ),
         "options": CENTRE_OPTIONS,
         "noise": common.POSE_NOISE,

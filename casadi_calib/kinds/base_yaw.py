@@ -159,7 +159,7 @@ class BaseYawKind(Kind):
     summary = "the base's forward direction `theta_vb` in its Vicon model {v} (3.2, eq. 3)"
     bags = (DRIVE_BAGS,)
     keys = {
-        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET),
+        "data": (common.base_topic(True), DRIVE_JOINTS, TIME_OFFSET, common.STAMPS),
         "options": YAW_OPTIONS,
         "noise": common.POSE_NOISE,
     }

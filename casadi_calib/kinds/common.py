@@ -3,6 +3,7 @@ zero poses passed between problems, and pieces of the summary line."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -11,6 +12,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss
+from casadi_calib.errors import CalibWarning
 from casadi_calib.io import Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
@@ -113,14 +115,16 @@ ACTIVE_ZERO_POSE = Key(
 def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
          notes: list[str] | None = None) -> dict[str, Any]:
     """The requested streams of one of the problem's recordings (untyped: by request); with
-    ``[data] stamps = "repair"`` what was dropped is added to ``notes``."""
+    ``[data] stamps = "repair"`` what was dropped is a warning (and added to ``notes``)."""
     stamp: Any = spec.topics["stamp"]
     stamps: Any = spec.data.get("stamps", "strict")
     with Recording(spec.bags[key]) as rec:
         streams = dict(rec.read(requests, stamp=stamp, stamps=stamps))
-        if notes is not None:
-            notes.extend(rec.notes)
-        return streams
+    for note in rec.notes:
+        warnings.warn(note, CalibWarning, stacklevel=2)
+    if notes is not None:
+        notes.extend(rec.notes)
+    return streams
 
 
 STAMPS = Key(

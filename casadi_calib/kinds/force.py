@@ -123,6 +123,7 @@ class ForceKind(Kind):
                          "`geometry_msgs/WrenchStamped`"),
             common.joints_topic(False, "`sensor_msgs/JointState`: windows also need still "
                                 "joints"),
+            common.STAMPS,
         ),
         "options": (
             Key("mode", Text(("tilt", "orientation")), "tilt",
