@@ -174,3 +174,28 @@ def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
     with pytest.raises(CalibError, match=r"topic /vicon/markers has type "
                                          r"vicon_bridge/msg/Markers; expected"):
         solve_problem(load_problem(wrong))
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ('tool_tf = { frame = "panda_hand", reference = "world" }', 'tool_tf = { reference = "w" }',
+     r"tf.toml:7: data.tool_tf.frame: missing: a TF frame name"),
+    ('reference = "world" }', 'reference = "world", topic = "/tf" }',
+     r"tf.toml:7: data.tool_tf.topic: unknown key; known keys: frame, reference, topics"),
+    ("panda_finger_joint1 = 0.04", 'panda_finger_joint1 = "open"',
+     r"tf.toml:\d+: robot.fixed_joints.panda_finger_joint1: expected a number, got 'open'"),
+    ('sampling = "motion"', 'sampling = "moving"',
+     r"tf.toml:\d+: data.sampling: expected one of static, motion, messages, got 'moving'"),
+    ('sampling = "motion"', 'sampling = "motion"\ntool_topic = "/vicon/x"',
+     r"tf.toml:\d+: data.tool_tf: give tool_topic or tool_tf, not both"),
+    ("[noise]", '[options]\nmeasurement = "point"\n[noise]',
+     r"tf.toml:\d+: data.tool_tf: measurement = \"point\" reads a point topic"),
+])
+def test_bad_new_keys_are_one_line_with_file_line_key(
+    layouts: Path, tmp_path: Path, old: str, new: str, message: str
+) -> None:
+    for name in ("tf.bag", "panda.urdf"):
+        (tmp_path / name).symlink_to(layouts / name)
+    path = _rewrite(layouts / "tf.toml", tmp_path / "tf.toml", old, new)
+    with pytest.raises(SpecError, match=message) as err:
+        load_problem(path)
+    assert "\n" not in str(err.value)

@@ -171,6 +171,9 @@ class File:
         line = find_line(self.text, table, top, entry)
         if line is None and table:
             line = find_line(self.text, table, "", entry)
+        if line is None and "." in table:  # an inline table: the line of its key
+            parent, name = table.rsplit(".", 1)
+            line = find_line(self.text, parent, name, entry)
         where = f"{self.path}:{line}" if line else str(self.path)
         full = f"{table}.{key}" if table else key
         return SpecError(f"{where}: {full}: {message}", path=self.path, key=full, line=line)
