@@ -3,7 +3,7 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
-    casadi-calib simulate --layout tf|snapshot|repair|markers --out DIR [--seed N]
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
 
@@ -99,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--layout", default=None, metavar="NAME",
         help="instead of a KIND's example: a recording laid out as labs record them "
-        "(tf: poses only on /tf and /tf_static; snapshot: one JointState per pose; repair: "
+        "(tf: poses only on /tf and /tf_static; vicon: a continuously moving arm seen by "
+        "Vicon; snapshot: one JointState per pose; repair: "
         "out-of-order stamps; markers: one unlabelled Vicon marker), with its problem file",
     )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")

@@ -30,7 +30,7 @@ REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag"
 @pytest.fixture(scope="module")
 def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "snapshot", "repair", "markers"):
+    for name in ("tf", "vicon", "snapshot", "repair", "markers"):
         write_layout(name, out)
     return out
 
@@ -65,6 +65,23 @@ def test_tf_only_recording_calibrates_back_to_the_urdf(layouts: Path, offset: st
     if offset != "0":
         assert abs(sampling["time_offset_s"]) < 1e-5
         assert sampling["time_offset_std_s"] is not None and sampling["time_offset_std_s"] < 1e-4
+
+
+def test_continuously_moving_arm_seen_by_vicon(layouts: Path) -> None:
+    """Motion sampling with Vicon noise and a clock offset: the offset from the turning speed
+    within 4 of its sigmas, the transforms within 5 of theirs, chi2 in its range."""
+    solved = solve_problem(load_problem(layouts / "vicon.toml"))
+    truth = json.loads((layouts / "vicon.truth.json").read_text())
+    sampling = solved.sampling["arm"]
+    std = sampling["time_offset_std_s"]
+    assert std is not None and std < 1e-3
+    assert abs(sampling["time_offset_s"] - truth["time_offset_s"]) < 4 * std
+    result = solved.results["arm"]
+    assert result.status == "ok"
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        assert np.all(np.abs(xi) < 5 * np.asarray(result[name].std)), (name, xi)
 
 
 def test_tf_layout_needs_the_fingers_held(layouts: Path, tmp_path: Path) -> None:

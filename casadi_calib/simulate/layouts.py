@@ -9,6 +9,8 @@
   (world -> panda_link0, latched 7 minutes before the recording). Read with ``tool_tf``,
   ``base_tf``, ``fixed_joints`` and ``sampling = "motion"``; the truth is the URDF's own
   ``T_et`` (panda_link8 -> panda_hand) and ``T_ba`` = identity.
+- ``vicon``: the same Panda and motion with the hand tracked by Vicon (noise, a 12.3 ms clock
+  offset, joints at 250 Hz): ``sampling = "motion"`` with ``time_offset = "estimate"``.
 - ``snapshot``: one JointState message per pose of the bundled UR10 (``bundled:ur10``), the
   arm still for 3 s about each, and the tool's Vicon pose at 100 Hz throughout (noise 0.2 mm,
   0.5 mrad): ``sampling = "messages"``.
@@ -34,8 +36,9 @@ from casadi_calib import lie
 from casadi_calib.errors import InputError
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "snapshot", "repair", "markers")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
 T0_NS = 1_700_000_000 * 10**9
+VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
 
 _PANDA_DH = (  # Craig's modified DH of the Franka Panda: a (m), d (m), alpha (rad) of joint i
@@ -214,6 +217,65 @@ files = ["calibration.yaml"]
 """)
 
 
+def write_vicon(out: Path, seed: int = 0) -> Path:
+    """The ``vicon`` layout: the ``tf`` layout's Panda and motion, seen by Vicon instead (the
+    hand's model on ``/vicon/hand/hand`` at 100 Hz, 0.2 mm and 0.5 mrad white noise, its
+    stamps ``VICON_LATENCY_S`` later than the joints' for the same instant), joints at 250 Hz;
+    ``sampling = "motion"`` with the clock offset estimated."""
+    from casadi_calib.robot import load_urdf_string
+
+    rng = np.random.default_rng(seed)
+    store = _typestore()
+    (out / "panda.urdf").write_text(panda_urdf())
+    model = load_urdf_string(panda_urdf())
+    T_wa = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.02, 0.5])),
+                                    np.array([1.2, -0.4, 0.75])))
+    T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.1, -0.2, 0.3])),
+                                    np.array([0.03, -0.02, 0.11])))
+    fk = _fk(model, "panda_link8", "panda_link0")
+    fingers = np.array([0.04, 0.04])
+    messages: list[tuple[str, str, int, Any]] = []
+    for t in np.arange(0.0, 12.0, 0.004):
+        t_ns = T0_NS + round(t * 1e9)
+        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, (*PANDA_ARM, *PANDA_FINGERS), q)))
+    for t in np.arange(0.0, 12.0, 0.01) + 0.0017:
+        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+        noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
+        T = T_wa @ fk(q) @ T_et @ noise
+        t_ns = T0_NS + round((t + VICON_LATENCY_S) * 1e9)
+        messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
+                         t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
+                                                      T)))
+    _write(out / "vicon.bag", messages, store)
+    _truth(out / "vicon.truth.json", {"T_ba": T_wa, "T_et": T_et,
+                                      "time_offset_s": VICON_LATENCY_S})
+    return _problem(out / "vicon.toml", f"""kind = "arm"
+description = "Panda moving continuously, its hand tracked by Vicon"
+
+[data]
+bags = ["vicon.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/hand/hand"
+sampling = "motion"
+time_offset = "estimate"
+
+[robot]
+urdf = "panda.urdf"
+arm_base = "panda_link0"
+base_frame = "panda_link0"
+ee = "panda_link8"
+tool_frame = "panda_link8"
+joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
+fixed_joints = {{ {", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)} }}
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
+""")
+
+
 UR10_HOME = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
 
 
@@ -300,6 +362,8 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     if layout == "tf":
         return write_tf(out)
+    if layout == "vicon":
+        return write_vicon(out, seed=seed)
     if layout == "snapshot":
         return write_snapshot(out, seed=seed)
     if layout == "repair":
