@@ -110,6 +110,41 @@ def motion_speed(
     return 0.5 * (t[step:] + t[:-step]), delta / dt
 
 
+def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
+    """The speed (as :func:`motion_speed`'s) that the measurement noise alone gives: per
+    component ``s = 1.4826 MAD(x_k-1 - 2 x_k + x_k+1) / sqrt(6)`` (white noise; smooth motion
+    adds little), then ``sqrt(2 sum s^2) / (step dt)`` (poses: translation plus 0.5 m times
+    the rotation, from twice the quaternion's vector part)."""
+    if len(stream) < 5:
+        return 0.0
+    period = float(np.median(np.diff(stream.t_ns))) / 1e9
+    step = max(round(span_s / period), 1)
+    if isinstance(stream, JointStream):
+        parts = [stream.position]
+    else:
+        q = stream.quat_xyzw.copy()
+        flip = np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]
+        q[np.logical_xor.accumulate(flip)] *= -1.0
+        parts = [stream.position, 0.5 * 2.0 * q[:, :3]]
+    floor = 0.0
+    for values in parts:
+        d2 = values[2:] - 2.0 * values[1:-1] + values[:-2]
+        sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+        floor += float(np.sqrt(2.0 * np.sum(sigma**2))) / (step * period)
+    return floor
+
+
+def _has_motion(stream: JointStream | PoseStream, speed: FloatArray) -> bool:
+    """Whether ``speed`` (:func:`motion_speed`) shows motion to align clocks with: its 99th
+    percentile above 5 times its median (still most of the time, moving some of it), or, for a
+    robot moving most of the time, above 5 times its 5th percentile (still at times) and above
+    5 times the speed of the noise alone (:func:`noise_speed`)."""
+    top = float(np.quantile(speed, 0.99))
+    if top > 5 * float(np.median(speed)) + 1e-12:
+        return True
+    return top > 5 * float(np.quantile(speed, 0.05)) + 1e-12 and top > 5 * noise_speed(stream)
+
+
 def estimate_time_offset(
     joints: JointStream,
     poses: PoseStream,
@@ -121,14 +156,12 @@ def estimate_time_offset(
     Maximises the cross-correlation of the two streams' motion-speed signals (both vanish when
     the robot stands still and rise together when it moves) on a ``grid_s`` grid within
     ``+-max_offset_s``, refined by a parabola through the peak and its neighbours. Needs motion
-    in both streams; raises :class:`DataError` if either has none."""
+    in both streams (:func:`_has_motion`); raises :class:`DataError` if either has none."""
     t0 = min(int(joints.t_ns[0]), int(poses.t_ns[0])) if len(joints) and len(poses) else 0
     signals = []
     for stream in (joints, poses):
         t, speed = motion_speed(stream)
-        # Motion stands out of the still noise: the top percentile of the speed above five
-        # times its 5th percentile (still some of the time, whether mostly still or moving).
-        if t.size < 3 or not np.quantile(speed, 0.99) > 5 * np.quantile(speed, 0.05) + 1e-12:
+        if t.size < 3 or not _has_motion(stream, speed):
             raise DataError(
                 f"{stream.source}: topic {stream.topic}: no motion to align clocks with"
             )

@@ -62,6 +62,10 @@ def test_motion_check_passes_a_mostly_moving_stream() -> None:
     still = _poses(stamps, np.zeros((t.size, 3)), 1e-4, rng)
     with pytest.raises(DataError, match="no motion to align clocks with"):
         estimate_time_offset(joints, still)
+    # one still joint's noise: |N(0, 1)| has q99 / q05 ~ 41, yet it is no motion
+    noise = JointStream(stamps, ("j",), rng.normal(0, 1e-4, (t.size, 1)), None, "/j", "sim")
+    with pytest.raises(DataError, match="topic /j: no motion to align clocks with"):
+        estimate_time_offset(noise, poses)
 
 
 def test_motion_samples_drop_accelerations_and_jumps() -> None:
