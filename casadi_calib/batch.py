@@ -30,6 +30,7 @@ from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
 from casadi_calib.provenance import describe, outcome_details, validation_warnings
@@ -112,8 +113,10 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "uses": {role: str(p) for role, p in spec.uses.items()},
         "samples": solved.samples,
         "noise": solved.noise,
+        "sampling": solved.sampling,
         "estimates": solved.estimates,
-        "solves": {name: r.as_dict() for name, r in solved.results.items()},
+        "solves": {name: {**r.as_dict(), **residual_rms(r)}
+                   for name, r in solved.results.items()},
         "warnings": solved.warnings,
         "outputs": list(outputs),
         "time_s": solved.time_s,
@@ -123,7 +126,8 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
 
 def headline(solved: Solved) -> str:
     """The main estimates in one line (mm and deg) for the summary table, as the kind says."""
-    return kind_named(solved.spec.kind).headline(solved.estimates)
+    line = kind_named(solved.spec.kind).headline(solved.estimates)
+    return "; ".join([line, *sampling_headline(solved.sampling)]) if line else line
 
 
 def _solve_and_write(

@@ -6,18 +6,23 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
+from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
-from casadi_calib.errors import CalibError, DataError
+from casadi_calib.errors import CalibError, CalibWarning, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
+from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
+    ANGLE,
     SE3_COMPONENTS,
     Bags,
     ConstraintSpec,
@@ -26,14 +31,20 @@ from casadi_calib.io.declarations import (
     Key,
     ModelPath,
     Number,
+    NumberTable,
     ProblemSpec,
     Range,
     Strings,
     Text,
+    TfSource,
     TimeOffset,
     Use,
 )
-from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.io.markers import POINT_TYPES, read_points
+from casadi_calib.io.requests import POSE_TYPES, TfLookup
+from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
+from casadi_calib.io.streams import PoseStream
+from casadi_calib.io.timing import estimate_time_offset, time_offset_std
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
@@ -53,9 +64,16 @@ ROBOT_KEYS = (
         "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it"),
     Key("tool_frame", Text(), "tool",
         "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it"),
-    Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order",
-        doc_default="the model's coordinates"),
+    Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order "
+        "(those of `fixed_joints` left out)", doc_default="the model's coordinates"),
+    Key("fixed_joints", NumberTable(ANGLE), {},
+        "model coordinates held at a value, not read from the messages (e.g. "
+        "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
+        "error otherwise", "rad (m)", doc_default="none"),
 )
+SAMPLING = ("static", "motion", "messages")
+TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_static` (static "
+           "edges hold for the whole recording; `topics = [...]` for others)")
 
 
 def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
@@ -173,16 +191,35 @@ class ArmKind(Kind):
                 doc_default="none"))
     keys = {
         "data": (
-            common.topic("tool_topic", POSE_TYPES, True, "the tool's Vicon pose"),
+            common.topic("tool_topic", POSE_TYPES + POINT_TYPES, False,
+                         "the tool's Vicon pose (or point: `[options] measurement`)",
+                         "required (or `tool_tf`)"),
             common.joints_topic(True),
             common.base_topic(False, "none (required with `[uses] base`)"),
             Key("time_offset", TimeOffset(), "estimate",
                 "mocap stamps minus joint stamps (vicon_bridge latency)", "s"),
+            Key("tool_tf", TfSource(), None, f"instead of `tool_topic`: {TF_TEXT}",
+                doc_default="none"),
+            Key("base_tf", TfSource(), None, "instead of `base_topic`: as `tool_tf`",
+                doc_default="none"),
+            Key("sampling", Text(SAMPLING), "static",
+                "samples: one per static window, one per mocap message while the arm moves "
+                "(joints interpolated at its stamp), or one per joint-state message (snapshot "
+                "bags; the mocap averaged over `dwell_s` about it)"),
+            common.STAMPS,
+            Key("tool_marker", Text(), None,
+                "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
+                "marker's `marker_name` (or `subject/marker`)",
+                doc_default="the only unlabelled, unoccluded marker"),
         ),
         "robot": ROBOT_KEYS,
         "options": (
             Key("mode", Text(("both", "T_et", "T_ba")), "both",
                 "which transforms are estimated (the other is known: its nominal)"),
+            Key("measurement", Text(("pose", "point")), "pose",
+                "what the tool topic measures: a pose (`T_ba`, `T_et`), or a point "
+                "(`geometry_msgs/PointStamped` in m, `vicon_bridge/msg/Markers` in mm: `T_ba` "
+                "and the marker `r_e_me` in {e})"),
             Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
             Key("start", Text(("closed_form", "nominal")), "closed_form",
                 "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
@@ -212,8 +249,37 @@ class ArmKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         from casadi_calib.robot import coordinate_names, load_urdf
 
-        if "base" in spec.uses and spec.bags and "base_topic" not in spec.topics:
-            raise error("data", "base_topic", "missing: [uses] base needs the base's Vicon topic")
+        data = spec.data
+        if spec.bags:
+            for name in ("tool", "base"):
+                topic, tf = spec.topics.get(f"{name}_topic"), data.get(f"{name}_tf")
+                if topic is not None and tf is not None:
+                    raise error("data", f"{name}_tf", f"give {name}_topic or {name}_tf, not both")
+                if topic is not None and topic.strip("/") in ("tf", "tf_static"):
+                    raise error("data", f"{name}_topic", f"{topic} is the TF tree, not a pose "
+                                f'topic: use {name}_tf = {{ frame = "...", reference = '
+                                '"world" }')
+            point = spec.options["measurement"] == "point"
+            if point and data.get("tool_tf") is not None:
+                raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
+                            "give tool_topic")
+            if not point and data.get("tool_marker") is not None:
+                raise error("data", "tool_marker", 'needs [options] measurement = "point"')
+            if point and (spec.options["mode"] != "both" or spec.options["joint_offsets"]):
+                key = "mode" if spec.options["mode"] != "both" else "joint_offsets"
+                raise error("options", key, 'not with measurement = "point" (it estimates '
+                            "T_ba and the marker position)")
+            if point and ("T_et" in spec.parameters
+                          or any(c.target.startswith("T_et.") for c in spec.constraints)):
+                raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
+                            "marker is a point r_e_me in {e})")
+            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+                raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
+                            "tool_tf, its TF frame)")
+            if ("base" in spec.uses and "base_topic" not in spec.topics
+                    and data.get("base_tf") is None):
+                raise error("data", "base_topic",
+                            "missing: [uses] base needs the base's Vicon topic")
         assert spec.urdf is not None
         try:
             model = load_urdf(spec.urdf)
@@ -231,11 +297,21 @@ class ArmKind(Kind):
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
                             f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
         coordinates = coordinate_names(model)
+        fixed = spec.robot["fixed_joints"]
+        unknown = [name for name in fixed if name not in coordinates]
+        if unknown:
+            raise error("robot", "fixed_joints", f"{unknown[0]!r} is not a coordinate of "
+                        f"{spec.urdf.name} ({', '.join(coordinates)})")
+        free = [c for c in coordinates if c not in fixed]
         joints = spec.robot["joints"]
-        if joints and len(joints) != len(coordinates):
-            raise error("robot", "joints", f"expected {len(coordinates)} names, one per "
-                        f"coordinate of {spec.urdf.name} ({', '.join(coordinates)}), got "
-                        f"{len(joints)}")
+        if joints and len(joints) != len(free):
+            held = " besides fixed_joints" if fixed else ""
+            rest = free[len(joints):]
+            hint = (f"; hold the others at a value with fixed_joints = {{ {rest[0]} = ... }}"
+                    if rest else "")
+            raise error("robot", "joints", f"expected {len(free)} names, one per "
+                        f"coordinate of {spec.urdf.name}{held} ({', '.join(free)}), got "
+                        f"{len(joints)}{hint}")
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
@@ -245,28 +321,101 @@ class ArmKind(Kind):
         assert spec.urdf is not None
         return {"arm": self._samples(spec, load_urdf(spec.urdf))}
 
-    def _samples(self, spec: ProblemSpec, model: Any, key: str = "bags") -> ArmSamples:
+    def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
+                 fk: Callable[[np.ndarray], np.ndarray] | None = None,
+                 key: str = "bags") -> ArmSamples:
+        """The file's samples (``[data] sampling``) of recording ``key``, the model's full
+        coordinates in ``q_a``; ``record`` gets what result.json says of them."""
         from casadi_calib.robot import coordinate_names
 
         if not spec.bags:
             raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
                             f"casadi-calib plan {spec.path.name} --out DIR)")
-        names = list(spec.robot["joints"]) or coordinate_names(model)
-        requests: dict[str, Any] = {
-            "q": JointTopic(spec.topics["joints_topic"], names),
-            "tool": PoseTopic(spec.topics["tool_topic"]),
-        }
-        if "base_topic" in spec.topics:
-            requests["base"] = PoseTopic(spec.topics["base_topic"])
-        s = common.read(spec, key, requests)
-        return arm_samples(
-            s["q"], s["tool"], s.get("base"), config=common.static_config(spec),
-            time_offset_ns=spec.time_offset,
-        )
+        coordinates = coordinate_names(model)
+        fixed = spec.robot["fixed_joints"]
+        names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
+        requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
+        point = spec.options["measurement"] == "point"
+        for name in ("base",) if point else ("tool", "base"):
+            tf = spec.data.get(f"{name}_tf")
+            if tf is not None:
+                requests[name] = TfLookup(tf[0], tf[1], tf[2])
+            elif f"{name}_topic" in spec.topics:
+                requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
+        notes: list[str] = []
+        s = common.read(spec, key, requests, notes)
+        if point:
+            marker_notes: list[str] = []
+            with Recording(spec.bags[key]) as rec:
+                s["tool"] = read_points(
+                    rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
+                    stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
+            for note in marker_notes:
+                warnings.warn(note, CalibWarning, stacklevel=2)
+            notes += marker_notes
+        joints = s["q"]
+        if fixed:
+            # the held coordinates join the read ones, in the model's order, standing still
+            free = [c for c in coordinates if c not in fixed]
+            read = [free.index(c) if c in free else -1 for c in coordinates]
+            q = np.array([fixed.get(c, 0.0) for c in coordinates]) * np.ones((len(joints), 1))
+            v = None if joints.velocity is None else np.zeros_like(q)
+            for j, i in enumerate(read):
+                if i >= 0:
+                    q[:, j] = joints.position[:, i]
+                    if v is not None and joints.velocity is not None:
+                        v[:, j] = joints.velocity[:, i]
+            joints = replace(joints, names=tuple(coordinates), position=q, velocity=v)
+        base, T_base = s.get("base"), None
+        if base is not None and len(base) == 1:
+            # a static TF path (/tf_static): the one pose holds for the whole recording
+            T_base, base = base.matrices()[0], None
+        config = common.static_config(spec)
+        mode = spec.data.get("sampling", "static")
+        offset, std = spec.time_offset, None
+        if offset == "estimate" and mode != "static" and fk is not None and not point:
+            # a moving arm: the turning speed of T_ae(q) against the tool's (unbiased)
+            fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
+                lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
+                topic=joints.topic, source=joints.source)
+            offset, std = rotation_offset(fk_ae, s["tool"], base)
+        elif offset == "estimate":
+            std = time_offset_std(joints, s["tool"])
+            if mode != "static":
+                offset = estimate_time_offset(joints, s["tool"])
+        if mode == "motion":
+            samples = motion_samples(joints, s["tool"], base, int(offset), config)
+        elif mode == "messages":
+            samples = message_samples(joints, s["tool"], base, int(offset), config)
+        else:
+            samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
+        if T_base is not None:
+            count = len(samples.q_a)
+            samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
+                              cov_T_wb=np.zeros((count, 6, 6)))
+        if record is not None:
+            record["notes"] = notes
+            sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
+            if "base" in s:
+                sources["base"] = len(s["base"])
+            explicit = spec.time_offset != "estimate"
+            record["sampling"] = {
+                "mode": mode,
+                "samples": len(samples.q_a),
+                "messages_per_source": sources,
+                "time_offset_s": samples.time_offset_ns / 1e9,
+                "time_offset_std_s": std,
+                "time_offset_source": "problem file" if explicit else "estimated",
+                "summary": samples.summary,
+            }
+        return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        if spec.options["measurement"] == "point":
+            return self._solve_point(spec, uses, constraints)
         calibrator = arm_calibrator(spec, constraints)
-        samples = self._samples(spec, calibrator.model)
+        record: dict[str, Any] = {}
+        samples = self._samples(spec, calibrator.model, record, calibrator.fk_poses)
         T_wb, cov_T_wb = _base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
@@ -278,6 +427,7 @@ class ArmKind(Kind):
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         common.record_time_offset(solved, "arm", samples)
         for name in ("T_ba", "T_et"):
@@ -302,7 +452,7 @@ class ArmKind(Kind):
         sigma = common.pose_sigmas(spec)
         extra = None
         if spec.bags.get("validation_bags"):
-            other = self._samples(spec, calibrator.model, "validation_bags")
+            other = self._samples(spec, calibrator.model, key="validation_bags")
             extra = (other.q_a, other.T_wt, _base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         solved.validation = {"arm": validate_arm(
@@ -311,16 +461,40 @@ class ArmKind(Kind):
         )}
         return solved
 
+    def _solve_point(self, spec: ProblemSpec, uses: Uses,
+                     constraints: Sequence[Constraint]) -> Solved:
+        calibrator = point_calibrator(spec, constraints)
+        record: dict[str, Any] = {}
+        samples = self._samples(spec, calibrator.model, record)
+        T_wb, cov_T_wb = _base_poses(samples, uses)
+        hand = common.hand_noise(spec)
+        cal = calibrator.solve(
+            samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
+            cov_m=None if hand else samples.cov_T_wt[:, :3, :3],
+            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+        )
+        solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.sampling["arm"] = record["sampling"]
+        solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
+        solved.estimates["T_ba"] = common.transform(cal.result["T_ba"].value,
+                                                    cal.result["T_ba"].std)
+        solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
+                                                   ("x", "y", "z"))
+        common.record_time_offset(solved, "arm", samples)
+        blocks = {"T_ba": cal.result["T_ba"]}
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        self._frame_writers(spec, solved, cal)
+        return solved
+
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
         """The calibrated URDF, its joints' origins and the static transform launch files."""
         assert spec.urdf is not None
         urdf, robot = spec.urdf, spec.robot
-        transforms = {
-            "T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba),
-            "T_et": (robot["ee"], robot["tool_frame"], cal.T_et),
-        }
+        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba)}
+        if getattr(cal, "T_et", None) is not None:  # a point measurement has no T_et
+            transforms["T_et"] = (robot["ee"], robot["tool_frame"], cal.T_et)
         offsets = None
-        if cal.joint_offsets is not None:
+        if getattr(cal, "joint_offsets", None) is not None:
             names = cal.result["dq"].components
             offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
                        if v != 0.0}
@@ -334,14 +508,42 @@ class ArmKind(Kind):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
+        if spec.options["measurement"] == "point":
+            return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         parts = []
         for name in ("T_ba", "T_et"):
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
-            parts.append(f"{name} xyz [{xyz}] mm")
+            if name in estimates:
+                xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
+                parts.append(f"{name} xyz [{xyz}] mm")
+        if "r_e_me" in estimates:
+            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
+            parts.append(f"marker r_e_me [{xyz}] mm")
         return "; ".join(parts)
+
+
+def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
+                     ) -> PointCalibrator:
+    """The point problem of a file (``[options] measurement = "point"``), unsolved."""
+    from casadi_calib.kinematics import pinocchio_pose
+    from casadi_calib.robot import load_urdf
+
+    if spec.urdf is None:
+        raise DataError(f"{spec.path}: robot.urdf: missing")
+    model = load_urdf(spec.urdf)
+    robot = spec.robot
+    names = {model.frames[i].name for i in range(len(model.frames))}
+    nominal = np.eye(4)
+    if robot["arm_base"] in names and robot["base_frame"] in names:
+        nominal = np.asarray(pinocchio_pose(model, robot["arm_base"], np.zeros(model.nv),
+                                            base=robot["base_frame"]))
+    return PointCalibrator(
+        model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
+        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
+        sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
+    )
 
 
 KIND = ArmKind()
