@@ -10,9 +10,9 @@ least ``span_s``, when its rate of change over that interval exceeds a threshold
 Differences over a span, not neighbouring samples, keep noise from looking like motion (a
 0.3 mm Vicon jitter is 60 mm/s between frames 5 ms apart but 1.5 mm/s over 0.4 s). Every span
 overlapping a motion is flagged, so the static stretches between moving intervals begin a span
-after a motion ends and end a span before the next begins; each that follows a motion then
-loses ``settle_s`` at its start (ringing after arrival; the stretch the recording starts in
-follows none) and is kept if ``dwell_s`` remain. A kept candidate is then
+after a motion ends and end a span before the next begins; each then loses ``settle_s`` at its
+start (ringing after arrival; the recording's first stretch too, since a recording may start
+just after the robot arrived) and is kept if ``dwell_s`` remain. A kept candidate is then
 dropped, with its reason, if a stream has a gap longer than ``max(max_gap_s, 3 periods)`` in
 it (vicon_bridge stops publishing an occluded model) or fewer than ``min_fill`` of its expected
 messages.
@@ -199,7 +199,8 @@ def find_static_windows(
     longest = 0.0
     settle, dwell = int(config.settle_s * 1e9), int(config.dwell_s * 1e9)
     for start, stop in stretches:
-        begin = start + settle if start > lo else start
+        # a recording may start just after an arrival: its first stretch settles too
+        begin = start + settle
         if stop - begin < dwell:
             too_short += 1
             longest = max(longest, (stop - begin) / 1e9)

@@ -31,8 +31,8 @@ def test_windows_between_moves_start_after_settling() -> None:
     # time after the move ends and stop a span before the next one starts
     np.testing.assert_allclose(starts[1:], [6.9, 13.9], atol=0.02)
     np.testing.assert_allclose(stops[:2], [4.6, 11.6], atol=0.02)
-    # the recording starts still: nothing before it rings, so no settle time is lost
-    assert starts[0] == 0.0
+    # the recording may start just after an arrival: its first stretch settles too
+    assert starts[0] == 0.5
 
 
 def test_every_stream_must_be_still() -> None:
