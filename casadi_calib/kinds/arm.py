@@ -24,7 +24,6 @@ from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
     ANGLE,
     SE3_COMPONENTS,
-    Bags,
     ConstraintSpec,
     ErrorAt,
     Flag,
@@ -184,11 +183,7 @@ def _base_poses(
 class ArmKind(Kind):
     name = "arm"
     summary = "arm mount `T_ba` and tool `T_et` (sec. 4, eqs. 1, 4, 5)"
-    bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),
-            Key("validation_bags", Bags(), None,
-                "a separate recording (same topics) predicted by the calibration, not fitted",
-                doc_default="none"))
+    bags = common.BAGS_WITH_VALIDATION
     keys = {
         "data": (
             common.topic("tool_topic", POSE_TYPES + POINT_TYPES, False,

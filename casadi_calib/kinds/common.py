@@ -17,6 +17,7 @@ from casadi_calib.io import Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
     SE3_COMPONENTS,
+    Bags,
     Key,
     Names,
     Number,
@@ -57,6 +58,14 @@ def joints_topic(required: bool, meaning: str = "") -> Key:
     )
 
 
+BAGS_WITH_VALIDATION = (
+    Key("bags", Bags(), REQUIRED, "the recording's bag files",
+        missing="the recording's bag files (relative to this file)"),
+    Key("validation_bags", Bags(), None,
+        "a separate recording (same topics) predicted by the calibration, not fitted",
+        doc_default="none"),
+)
+"""``[data]`` bags of a kind with one recording and an optional held-out one."""
 SIGMA = Number(positive=True, within=Range(1e-7, 1.0))
 """A Vicon noise sigma (m or rad)."""
 FROM_DATA = "from the data"

@@ -21,7 +21,6 @@ from casadi_calib.engine import Constraint, Problem
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
 from casadi_calib.io.declarations import (
     ANGLE,
-    Bags,
     ErrorAt,
     Flag,
     Key,
@@ -112,11 +111,7 @@ def held_out_residual(c: ForceCalibration, f: np.ndarray, C_nom: np.ndarray,
 class ForceKind(Kind):
     name = "force"
     summary = ("force-sensor tilt (sec. 5), or its full orientation with bias and scale")
-    bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),
-            Key("validation_bags", Bags(), None,
-                "a separate recording (same topics) predicted by the calibration, not fitted",
-                doc_default="none"))
+    bags = common.BAGS_WITH_VALIDATION
     keys = {
         "data": (
             common.topic("wrench_topic", common.WRENCH_TYPES, True,
