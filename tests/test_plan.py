@@ -173,7 +173,7 @@ def test_poses_are_ordered_to_shorten_the_path_from_home() -> None:
 
 
 def test_monte_carlo_spread_matches_the_predicted_sigma(tmp_path: Path) -> None:
-    chi2 = pytest.importorskip("scipy.stats").chi2
+    from scipy.stats import chi2  # the test extra
     constraint = '[[constraints]]\ntarget = "T_ba.z"\nequals = 0.55\n'  # the URDF's nominal
     spec = load_problem(problem(tmp_path, f"poses = 6\nhome = {HOME}\nspan = 0.5\n"
                                 "candidates = 1000\n", constraint))
