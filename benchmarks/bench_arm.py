@@ -45,7 +45,8 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import ArmCalibrator, planar_base
+from casadi_calib.calibrations.arm import ArmCalibrator
+from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine import codegen
 from casadi_calib.engine.evaluation import available_cores
 from casadi_calib.robot import bundled_urdf, load_urdf

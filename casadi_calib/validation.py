@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import residual_covariance
+from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.errors import CalibError
 
 LOO_MAX_SAMPLES = 30

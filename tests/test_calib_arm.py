@@ -9,13 +9,9 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import (
-    ArmCalibrator,
-    calibrate_arm,
-    planar_base,
-    project_rotation,
-    solve_ax_yb,
-)
+from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm
+from casadi_calib.calibrations.chain import planar_base
+from casadi_calib.calibrations.hand_eye import project_rotation, solve_ax_yb
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import (

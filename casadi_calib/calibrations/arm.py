@@ -47,7 +47,15 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations.zero_pose import adjoint
+from casadi_calib.calibrations.chain import planar_base, residual_covariance
+from casadi_calib.calibrations.gauge import absorbed_offsets
+from casadi_calib.calibrations.hand_eye import (
+    LEVER_SIGMAS,
+    START_ADVICE,
+    mean_transform,
+    solve_ax_yb,
+    weakest_rotation_axis,
+)
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
@@ -57,7 +65,7 @@ from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
 from casadi_calib.errors import DataError, GaugeWarning, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names, random_q
+from casadi_calib.robot import coordinate_names
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
@@ -67,141 +75,6 @@ WEAK_TRANSLATION = 0.01
 """A translation of T_ba or T_et with a 1-sigma above this (m) is too weak to be used."""
 WEAK_ROTATION = float(np.radians(1.0))
 """A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
-GAUGE_CONFIGURATIONS = 24
-GAUGE_TOLERANCE = 1e-7
-"""Relative singular value (column-equilibrated, noise-free Jacobian) below which a direction
-is exactly absorbed."""
-
-
-START_ADVICE = (
-    "record samples that rotate the tool about two axes, or start from the nominal: give "
-    "[parameters.T_ba] and [parameters.T_et] xyz/rpy and [options] start = \"nominal\" "
-    "(in Python: initial=\"nominal\" or a mapping)"
-)
-"""What to do when the closed-form start cannot be computed (a problem file can do it)."""
-
-
-def project_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation nearest to ``M`` (Frobenius norm)."""
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
-    return np.asarray(U @ D @ Vt)
-
-
-def mean_transform(T: np.ndarray) -> np.ndarray:
-    """Chordal mean of transforms: projected mean rotation, mean translation."""
-    return np.asarray(
-        lie.transform(project_rotation(T[:, :3, :3].sum(axis=0)), T[:, :3, 3].mean(0))
-    )
-
-
-LEVER_SIGMAS = 10.0
-"""The arm's orientations must turn every direction by this many orientation-noise sigmas
-(RMS about their mean) for the closed-form start."""
-
-
-def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
-    """Direction ``a`` that the rotations ``C_i`` (N, 3, 3) move least, and the RMS of
-    ``|(C_i - mean C) a|`` (rad). Rotations about two or more axes move every direction; about
-    one axis they leave it fixed; all equal, every direction. Computed on the noise-free
-    kinematics, where a rank test on the measured poses would take noise for information."""
-    C = np.ascontiguousarray(C).reshape(-1, 9)
-    D = (C - C.mean(axis=0)).reshape(-1, 3)  # contiguous first: strided means are slow
-    lam, V = np.linalg.eigh(D.T @ D / len(C))
-    return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
-
-
-def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4).
-
-    The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18), is
-    solved through its normal matrix ``K^T K`` (18 x 18), summed in closed form:
-    ``[[I kron sum R_Ai^T R_Ai, -sum R_Bi^T kron R_Ai^T], [(its transpose), sum R_Bi R_Bi^T kron
-    I]]``; its
-    eigenvector of the smallest eigenvalue is K's right singular vector of the smallest singular
-    value. The translations likewise, from the 6 x 6 normal equations of
-    ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``. Linear in N, vectorised.
-
-    Raises :class:`DataError` when the rotations do not determine the solution."""
-    n = len(A)
-    eye = np.eye(3)
-    # Every sum below is one BLAS product of contiguous (N, 9) arrays (row n: R_n row-major,
-    # entry 3r + c): numpy's strided (N, 3, 3) views and reductions are 10-50x slower.
-    R_A = np.ascontiguousarray(A[:, :3, :3]).reshape(n, 9)
-    R_B = np.ascontiguousarray(B[:, :3, :3]).reshape(n, 9)
-    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k]
-    cross = (R_B.T @ R_A).reshape(3, 3, 3, 3).transpose(1, 3, 0, 2).reshape(9, 9)
-    AtA = np.einsum("kikj->ij", (R_A.T @ R_A).reshape(3, 3, 3, 3))  # sum R_An^T R_An
-    BBt = np.einsum("ikjk->ij", (R_B.T @ R_B).reshape(3, 3, 3, 3))  # sum R_Bn R_Bn^T
-    KtK = np.empty((18, 18))
-    KtK[:9, :9] = np.kron(eye, AtA)
-    KtK[:9, 9:] = -cross
-    KtK[9:, :9] = -cross.T
-    KtK[9:, 9:] = np.kron(BBt, eye)
-    lam, V = np.linalg.eigh(KtK)
-    s = np.sqrt(np.clip(lam[::-1], 0.0, None))
-    if n < 2 or s[-2] < 1e-6 * s[0]:
-        raise DataError(
-            "the closed-form start needs samples whose orientations differ about two axes: "
-            + START_ADVICE
-        )
-    v = V[:, 0]
-    R_X = v[:9].reshape(3, 3, order="F")
-    R_Y = v[9:].reshape(3, 3, order="F")
-    det = np.linalg.det(R_X)
-    scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
-    R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    rhs = np.ascontiguousarray(B[:, :3, 3]) @ np.ascontiguousarray(R_Y.T)
-    rhs -= A[:, :3, 3]
-    sum_A = R_A.sum(axis=0).reshape(3, 3)
-    MtM = np.block([[AtA, -sum_A.T], [-sum_A, n * eye]])
-    A_t_rhs = np.einsum("rcr->c", (R_A.T @ rhs).reshape(3, 3, 3))  # sum R_An^T rhs_n
-    Mtr = np.concatenate([A_t_rhs, -rhs.sum(axis=0)])
-    t = np.linalg.solve(MtM, Mtr)
-    return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
-
-
-def _covariances(cov: Any, n: int, what: str) -> np.ndarray:
-    arr = np.asarray(cov, dtype=float)
-    if arr.shape == (6, 6):
-        arr = np.broadcast_to(arr, (n, 6, 6))
-    if arr.shape != (n, 6, 6) or not np.all(np.isfinite(arr)):
-        raise InputError(f"{what} must be finite (6, 6) or ({n}, 6, 6); got shape {arr.shape}")
-    return np.ascontiguousarray(arr)
-
-
-def residual_covariance(
-    T_wb: Any, T_wt: Any, cov_T_wt: Any, cov_T_wb: Any = None
-) -> np.ndarray:
-    """Covariance (N, 6, 6) of the arm residual ``log(T_pred^-1 T_wt)`` of each sample from the
-    covariances (N, 6, 6) or (6, 6) of the measured tool poses ``T_wt`` and, if given, base
-    poses ``T_wb`` (right tangent, [v; w]: m^2, m rad, rad^2): ``S_t + Ad(A^-1) S_b Ad(A^-1)^T``
-    with ``A = T_wb^-1 T_wt`` (module docstring; exact to first order at a zero residual)."""
-    T_t = lie.as_transforms(T_wt, "T_wt")
-    n = len(T_t)
-    cov = _covariances(cov_T_wt, n, "cov_T_wt").copy()
-    if cov_T_wb is not None:
-        T_b = lie.as_transforms(T_wb, "T_wb", n)
-        S_b = _covariances(cov_T_wb, n, "cov_T_wb")
-        A_inv = np.asarray(lie.se3_inverse(T_t)) @ T_b
-        Ad = np.stack([adjoint(a) for a in A_inv])
-        cov += Ad @ S_b @ Ad.transpose(0, 2, 1)
-    return np.asarray(0.5 * (cov + cov.transpose(0, 2, 1)))
-
-
-def planar_base(q_b: Any) -> np.ndarray:
-    """``T_wb`` (N, 4, 4) from planar base coordinates (N, 3): x, y (m), yaw (rad)."""
-    q = np.asarray(q_b, dtype=float)
-    if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
-        raise InputError(f"q_b must be finite (N, 3) planar coordinates x, y, yaw; got {q.shape}")
-    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
-    T = np.zeros((len(q), 4, 4))
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
-    T[:, 2, 2] = T[:, 3, 3] = 1.0
-    T[:, :2, 3] = q[:, :2]
-    return T
-
-
 @dataclass(frozen=True)
 class ArmCalibration:
     """``T_ba`` and ``T_et`` (4x4) from the engine's ``result`` (blocks ``T_ba``, ``T_et`` and,
@@ -257,75 +130,6 @@ def _free_nominal(block: SE3Block) -> bool:
         and not np.any(np.isfinite(block.lower))
         and not np.any(np.isfinite(block.upper))
     )
-
-
-def absorbed_offsets(
-    model: Any,
-    blocks: Sequence[SE3Block],
-    offsets: Sequence[str],
-    *,
-    arm_base: str,
-    ee: str,
-    sigma: Sequence[float],
-    seed: int = 0,
-) -> tuple[str, ...]:
-    """The joint offsets (names among ``offsets``) that the free components of ``blocks``
-    (``T_ba``, ``T_et``) absorb exactly, to be held at 0.
-
-    The whitened pose error's Jacobian with respect to the free components and the offsets is
-    evaluated, noise-free, at :data:`GAUGE_CONFIGURATIONS` random configurations (fixed
-    ``seed``) and its columns scaled to unit norm; while it has a null direction (relative
-    singular value below :data:`GAUGE_TOLERANCE`), the offset that carries the largest share of
-    the null space is held and its column removed. Directions no offset takes part in are left
-    to the engine's identifiability report."""
-    names = coordinate_names(model)
-    nv = int(model.nv)
-    q = ca.SX.sym("q", nv)
-    columns: list[Any] = []
-    labels: list[str] = []
-    values = []
-    for b in blocks:
-        free = ca.SX.sym(b.name, len(b.free))
-        xi = ca.vertcat(*[free[b.free.index(i)] if i in b.free else 0 for i in range(6)])
-        values.append(b.value(ca.DM(b.nominal), xi))
-        columns.append(free)
-        labels.extend(f"{b.name}.{b.names[i]}" for i in b.free)
-    chosen = [names.index(c) for c in offsets]
-    d = ca.SX.sym("dq", len(chosen))
-    dq = ca.vertcat(*[d[chosen.index(i)] if i in chosen else 0 for i in range(nv)])
-    columns.append(d)
-    labels.extend(f"dq.{names[i]}" for i in chosen)
-    predicted = ca.mtimes([values[0], fk_expression(model, ee, q + dq, base=arm_base), values[1]])
-    reference = ca.mtimes(
-        [ca.DM(blocks[0].nominal), fk_expression(model, ee, q, base=arm_base),
-         ca.DM(blocks[1].nominal)]
-    )
-    e = ca.mtimes(ca.diag(1.0 / ca.DM(sigma)), lie.pose_error(predicted, reference))
-    x = ca.vertcat(*columns)
-    jac = ca.Function("gauge", [q, x], [ca.jacobian(e, x)])
-    rng = np.random.default_rng(seed)
-    Q = np.stack([random_q(model, rng) for _ in range(GAUGE_CONFIGURATIONS)])
-    J = np.vstack(
-        [np.asarray(jac(qi, np.zeros(x.shape[0])), dtype=float) for qi in Q]
-    )
-    keep = list(range(J.shape[1]))
-    held: list[str] = []
-    while True:
-        A = J[:, keep]
-        norms = np.linalg.norm(A, axis=0)
-        A = A / np.where(norms > 0, norms, 1.0)
-        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
-        null = Vt[sv < GAUGE_TOLERANCE * max(sv.max(initial=0.0), 1e-300)]
-        if not null.size:
-            break
-        share = np.linalg.norm(null, axis=0)
-        candidates = [k for k, j in enumerate(keep) if labels[j].startswith("dq.")]
-        if not candidates or share[candidates].max() < 0.1:
-            break
-        best = candidates[int(np.argmax(share[candidates]))]
-        held.append(labels[keep[best]][3:])
-        del keep[best]
-    return tuple(c for c in offsets if c in held)
 
 
 class ArmCalibrator:

@@ -34,7 +34,8 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import _free_nominal, project_rotation
+from casadi_calib.calibrations.arm import _free_nominal
+from casadi_calib.calibrations.hand_eye import project_rotation
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
