@@ -6,21 +6,16 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import replace
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations import ArmCalibrator, apply_zero_pose
+from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.calibrations.arm_point import PointCalibrator
-from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
-from casadi_calib.errors import CalibError, CalibWarning, DataError
-from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
-from casadi_calib.io.bags import Recording
+from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io.declarations import (
     ANGLE,
     SE3_COMPONENTS,
@@ -39,14 +34,12 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Use,
 )
-from casadi_calib.io.markers import POINT_TYPES, read_points
-from casadi_calib.io.requests import POSE_TYPES, TfLookup
-from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
-from casadi_calib.io.streams import PoseStream
-from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+from casadi_calib.io.markers import POINT_TYPES
+from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_samples import base_poses, read_samples
 from casadi_calib.kinds.base_yaw import example_data
-from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
@@ -161,23 +154,6 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
         "", "[noise]", common.EXAMPLE_NOISE_NOTE, "", "[outputs]",
     ]
     return "\n".join(lines) + "\n"
-
-
-def _base_poses(
-    samples: ArmSamples, uses: Uses
-) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """``T_wb`` of the samples, the base's Vicon poses through the used base's zero pose, and
-    the covariance of each (carried through the same re-zeroing)."""
-    T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
-    if T_wb is not None and "base" in uses:
-        base = exports_of(uses["base"])
-        # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
-        zero = common.zero_pose_from(base["zero_pose"])
-        T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
-        if cov_T_wb is not None:
-            cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
-    return T_wb, cov_T_wb
 
 
 class ArmKind(Kind):
@@ -314,104 +290,15 @@ class ArmKind(Kind):
         from casadi_calib.robot import load_urdf
 
         assert spec.urdf is not None
-        return {"arm": self._samples(spec, load_urdf(spec.urdf))}
-
-    def _samples(self, spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
-                 fk: Callable[[np.ndarray], np.ndarray] | None = None,
-                 key: str = "bags") -> ArmSamples:
-        """The file's samples (``[data] sampling``) of recording ``key``, the model's full
-        coordinates in ``q_a``; ``record`` gets what result.json says of them."""
-        from casadi_calib.robot import coordinate_names
-
-        if not spec.bags:
-            raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
-                            f"casadi-calib plan {spec.path.name} --out DIR)")
-        coordinates = coordinate_names(model)
-        fixed = spec.robot["fixed_joints"]
-        names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
-        requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
-        point = spec.options["measurement"] == "point"
-        for name in ("base",) if point else ("tool", "base"):
-            tf = spec.data.get(f"{name}_tf")
-            if tf is not None:
-                requests[name] = TfLookup(tf[0], tf[1], tf[2])
-            elif f"{name}_topic" in spec.topics:
-                requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
-        notes: list[str] = []
-        s = common.read(spec, key, requests, notes)
-        if point:
-            marker_notes: list[str] = []
-            with Recording(spec.bags[key]) as rec:
-                s["tool"] = read_points(
-                    rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
-                    stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
-            for note in marker_notes:
-                warnings.warn(note, CalibWarning, stacklevel=2)
-            notes += marker_notes
-        joints = s["q"]
-        if fixed:
-            # the held coordinates join the read ones, in the model's order, standing still
-            free = [c for c in coordinates if c not in fixed]
-            read = [free.index(c) if c in free else -1 for c in coordinates]
-            q = np.array([fixed.get(c, 0.0) for c in coordinates]) * np.ones((len(joints), 1))
-            v = None if joints.velocity is None else np.zeros_like(q)
-            for j, i in enumerate(read):
-                if i >= 0:
-                    q[:, j] = joints.position[:, i]
-                    if v is not None and joints.velocity is not None:
-                        v[:, j] = joints.velocity[:, i]
-            joints = replace(joints, names=tuple(coordinates), position=q, velocity=v)
-        base, T_base = s.get("base"), None
-        if base is not None and len(base) == 1:
-            # a static TF path (/tf_static): the one pose holds for the whole recording
-            T_base, base = base.matrices()[0], None
-        config = common.static_config(spec)
-        mode = spec.data.get("sampling", "static")
-        offset, std = spec.time_offset, None
-        if offset == "estimate" and mode != "static" and fk is not None and not point:
-            # a moving arm: the turning speed of T_ae(q) against the tool's (unbiased)
-            fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
-                lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
-                topic=joints.topic, source=joints.source)
-            offset, std = rotation_offset(fk_ae, s["tool"], base)
-        elif offset == "estimate":
-            std = time_offset_std(joints, s["tool"])
-            if mode != "static":
-                offset = estimate_time_offset(joints, s["tool"])
-        if mode == "motion":
-            samples = motion_samples(joints, s["tool"], base, int(offset), config)
-        elif mode == "messages":
-            samples = message_samples(joints, s["tool"], base, int(offset), config)
-        else:
-            samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
-        if T_base is not None:
-            count = len(samples.q_a)
-            samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
-                              cov_T_wb=np.zeros((count, 6, 6)))
-        if record is not None:
-            record["notes"] = notes
-            sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
-            if "base" in s:
-                sources["base"] = len(s["base"])
-            explicit = spec.time_offset != "estimate"
-            record["sampling"] = {
-                "mode": mode,
-                "samples": len(samples.q_a),
-                "messages_per_source": sources,
-                "time_offset_s": samples.time_offset_ns / 1e9,
-                "time_offset_std_s": std,
-                "time_offset_source": "problem file" if explicit else "estimated",
-                "summary": samples.summary,
-            }
-        return samples
+        return {"arm": read_samples(spec, load_urdf(spec.urdf))}
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
             return self._solve_point(spec, uses, constraints)
         calibrator = arm_calibrator(spec, constraints)
         record: dict[str, Any] = {}
-        samples = self._samples(spec, calibrator.model, record, calibrator.fk_poses)
-        T_wb, cov_T_wb = _base_poses(samples, uses)
+        samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        T_wb, cov_T_wb = base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
@@ -447,8 +334,8 @@ class ArmKind(Kind):
         sigma = common.pose_sigmas(spec)
         extra = None
         if spec.bags.get("validation_bags"):
-            other = self._samples(spec, calibrator.model, key="validation_bags")
-            extra = (other.q_a, other.T_wt, _base_poses(other, uses)[0])
+            other = read_samples(spec, calibrator.model, key="validation_bags")
+            extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         solved.validation = {"arm": validate_arm(
             calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
@@ -460,8 +347,8 @@ class ArmKind(Kind):
                      constraints: Sequence[Constraint]) -> Solved:
         calibrator = point_calibrator(spec, constraints)
         record: dict[str, Any] = {}
-        samples = self._samples(spec, calibrator.model, record)
-        T_wb, cov_T_wb = _base_poses(samples, uses)
+        samples = read_samples(spec, calibrator.model, record)
+        T_wb, cov_T_wb = base_poses(samples, uses)
         hand = common.hand_noise(spec)
         cal = calibrator.solve(
             samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
