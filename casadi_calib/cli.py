@@ -1,8 +1,9 @@
 """The ``casadi-calib`` command.
 
-    casadi-calib solve FILE... [--out DIR] [--jobs N] [--json]
+    casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
 
@@ -73,6 +74,13 @@ def _parser() -> argparse.ArgumentParser:
         "--jobs", type=_jobs, default=1, metavar="N", help="problems solved in parallel (default 1)"
     )
     solve.add_argument(
+        "--no-report", action="store_true",
+        help="skip report.html per problem and the batch's index.html",
+    )
+    solve.add_argument(
+        "--verbose", action="store_true", help="also print each result's summary",
+    )
+    solve.add_argument(
         "--json",
         action="store_true",
         help="print the outcome of every problem as JSON instead of a table",
@@ -86,7 +94,15 @@ def _parser() -> argparse.ArgumentParser:
         help="simulate a recording and write the problem file that solves it, with its truth",
     )
     kinds = _simulated_kinds()
-    simulate.add_argument("kind", choices=kinds, metavar="KIND", help=", ".join(kinds))
+    simulate.add_argument("kind", choices=kinds, metavar="KIND", help=", ".join(kinds),
+                          nargs="?")
+    simulate.add_argument(
+        "--layout", default=None, metavar="NAME",
+        help="instead of a KIND's example: a recording laid out as labs record them "
+        "(tf: poses only on /tf and /tf_static; vicon: a continuously moving arm seen by "
+        "Vicon; snapshot: one JointState per pose; repair: "
+        "out-of-order stamps; markers: one unlabelled Vicon marker), with its problem file",
+    )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument(
@@ -125,7 +141,8 @@ def _parser() -> argparse.ArgumentParser:
 def _solve(args: argparse.Namespace) -> int:
     from casadi_calib.batch import print_progress, run_batch, summary_table
 
-    outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress)
+    outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
+                         report=not args.no_report)
     ok = all(o.status == "ok" for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
@@ -137,6 +154,10 @@ def _solve(args: argparse.Namespace) -> int:
         print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:
         print(summary_table(outcomes))
+        if args.verbose:
+            for o in outcomes:
+                if o.summary:
+                    print(f"\n== {o.name} ({o.kind})\n{o.summary}")
     if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
     return EXIT_SUSPECT if not ok else 0
@@ -161,6 +182,14 @@ def _check(args: argparse.Namespace) -> int:
 
 def _simulate(args: argparse.Namespace) -> int:
     from casadi_calib.scenarios import write_examples
+
+    if args.layout is not None:
+        from casadi_calib.simulate.layouts import write_layout
+
+        problem = write_layout(args.layout, args.out, seed=args.seed)
+        print(problem)
+        print(f"solve with: casadi-calib solve {problem}")
+        return 0
 
     written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format)
     for path in written:
@@ -209,6 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    if args.command == "simulate" and (args.kind is None) == (args.layout is None):
+        parser.error("simulate: give a KIND or --layout NAME, one of them")
     try:
         if args.command == "solve":
             return _solve(args)

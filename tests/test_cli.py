@@ -11,6 +11,8 @@ import json
 import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
@@ -74,13 +76,14 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         "base_yaw": {"calibration.yaml"},
         "base_centre": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
         "base": {"calibration.yaml", "zero_pose.yaml", "zero_pose.launch"},
-        "arm": {"calibration.yaml", "urdf_origins.xml"},
+        "arm": {"calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
+                "static_transforms.launch", "static_transforms.launch.py"},
         "force": {"force.yaml"},
         "zero_pose": {"zero_pose.yaml", "zero_pose.launch"},
     }
     for name, files in expected_files.items():
         present = {p.name for p in (out / name).iterdir()}
-        assert present == files | {"result.json"}, name
+        assert present == files | {"result.json", "report.html"}, name
         doc = json.loads((out / name / "result.json").read_text())
         assert set(doc["outputs"]) == files
         assert all(len(i["sha256"]) == 64 for i in doc["inputs"])
@@ -88,6 +91,71 @@ def test_every_bundled_problem_solves(solved: tuple[Path, dict[str, Any]]) -> No
         for solve in doc["solves"].values():
             assert solve["solver_status"] == "Solve_Succeeded"
             assert solve["identifiability"]["determined"] is True
+
+
+class _Page(HTMLParser):
+    """Counts a report's inline figures and collects what it would fetch from elsewhere."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.figures = 0
+        self.titles: list[str] = []
+        self.external: list[str] = []
+        self._in_title = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.figures += tag == "svg"
+        self._in_title = tag == "title"
+        for key, value in attrs:
+            if key in ("src", "href") and value and not value.endswith("report.html"):
+                self.external.append(value)
+
+    def handle_data(self, data: str) -> None:
+        if self._in_title:
+            self.titles.append(data)
+            self._in_title = False
+
+
+def test_every_report_is_self_contained_with_its_figures(
+    solved: tuple[Path, dict[str, Any]]
+) -> None:
+    """Issue 14: report.html per problem, inline SVG only (no src/href to anywhere), with its
+    residual and held-out figures; index.html links the reports."""
+    out, report = solved
+    for p in report["problems"]:
+        page = _Page()
+        page.feed((out / p["name"] / "report.html").read_text(encoding="utf-8"))
+        assert not page.external, (p["name"], page.external)
+        doc = json.loads((out / p["name"] / "result.json").read_text())
+        if doc["solves"]:
+            residual = [t for t in page.titles if "|residual|" in t]
+            held_out = [t for t in page.titles if "held-out" in t]
+            assert residual and held_out, (p["name"], page.titles)
+            assert page.figures >= len(residual) + len(held_out) + 1
+        else:
+            assert doc["validation"]["method"] == "none"
+    for path in [*out.rglob("*.launch"), *out.rglob("*.xml"), *out.rglob("*.urdf")]:
+        root = ET.parse(path).getroot()  # one root: valid XML
+        assert root.tag in ("launch", "calibrated_joints", "robot"), path
+    launch = ET.parse(out / "base" / "zero_pose.launch").getroot()
+    assert launch.find("node") is not None and launch.find("node/param") is not None
+    index = _Page()
+    index.feed((out / "index.html").read_text(encoding="utf-8"))
+    assert not index.external and "report" in (out / "index.html").read_text()
+
+
+def test_bundled_arm_held_out_error_against_the_noise_model(
+    solved: tuple[Path, dict[str, Any]]
+) -> None:
+    """The held-out position error of the bundled arm problem, against the noise model's
+    prediction: with the sigmas of the problem file (one Vicon message each, while a sample
+    averages a window of them) it is far below; rescaled by the fit's chi2/dof, within 2x."""
+    out, _ = solved
+    v = json.loads((out / "arm" / "result.json").read_text())["validation"]
+    assert v["method"] == "leave-one-window-out" and len(v["per_sample"]) == 8
+    rms = v["position_rms_mm"]
+    assert 0.5 < rms / v["position_predicted_rms_mm_fitted_noise"] < 2.0
+    assert rms < 2.0 * v["position_predicted_rms_mm"]
 
 
 def test_zero_pose_problem_inverts_the_given_pose(solved: tuple[Path, dict[str, Any]]) -> None:
@@ -372,3 +440,58 @@ def test_a_constraint_against_the_data_is_suspect_with_exit_code_3(tmp_path: Pat
     (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
     assert row.split()[2] == "suspect"
     assert "fit quality suspect" in result.stdout and "T_ba.z" in result.stdout
+
+
+def test_joints_in_the_wrong_order_are_suspect(tmp_path: Path) -> None:
+    """Issue 12: joint names listed in the wrong order gave a wrong T_ba/T_et with exit 0; the
+    fit-quality gate makes it suspect (exit 3) and names the worst samples."""
+    order = ["shoulder_pan_joint", "shoulder_lift_joint", "wrist_1_joint", "elbow_joint",
+             "wrist_2_joint", "wrist_3_joint"]  # elbow and wrist_1 swapped
+    listed = "joints = [" + ", ".join(f'"{j}"' for j in order) + "]\n"
+    path = _copy("arm", tmp_path, lambda t: t.replace('ee = "ee"\n', 'ee = "ee"\n' + listed))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 3, result.stdout + result.stderr
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["status"] == "suspect" and doc["solves"]["arm"]["status"] == "suspect"
+    assert doc["solves"]["arm"]["chi2"] > doc["solves"]["arm"]["chi2_range"][1]
+
+
+def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:
+    """Issue 12: base_yaw without a joints topic takes the drives from the mocap alone (the
+    steady segments between stops) and finds the same yaw within its sigma."""
+    path = _copy("base_yaw", tmp_path,
+                 lambda t: t.replace('joints_topic = "/joint_states"\n', ""))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    e = estimates(tmp_path / "o", "base_yaw")["theta_vb"]
+    within(e["value"], truth("base_yaw")["theta_vb"], e["std"], "theta_vb")
+
+
+def test_calibration_yaml_under_the_robot_s_names_with_joint_offsets(tmp_path: Path) -> None:
+    """Issues 19 and 12: [outputs] names chooses calibration.yaml's keys, whose xyz/rpy are lists
+    of numbers equal to result.json's transforms; with joint offsets the file carries them,
+    the offsets a frame absorbs held at 0 with std 0."""
+    import yaml
+
+    def edit(text: str) -> str:
+        text = text.replace("[outputs]\n", '[outputs]\nnames = { T_ba = "base_to_arm_transform", '
+                            'T_et = "gripped_object_transform" }\n')
+        return text.replace("[parameters.T_et]", "[options]\njoint_offsets = true\n\n"
+                            "[parameters.T_et]")
+
+    path = _copy("arm", tmp_path, edit)
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode in (0, 3), result.stdout + result.stderr
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    written = yaml.safe_load((tmp_path / "o" / "arm" / "calibration.yaml").read_text())
+    for block, key in (("T_ba", "base_to_arm_transform"), ("T_et", "gripped_object_transform")):
+        np.testing.assert_allclose(written[key]["xyz"], doc["estimates"][block]["xyz"], atol=0)
+        np.testing.assert_allclose(written[key]["rpy"], doc["estimates"][block]["rpy"], atol=0)
+    offsets = written["joint_offsets"]
+    held = doc["estimates"]["dq_held"]
+    assert held and all(offsets[j] == {"offset": 0.0, "std": 0.0} for j in held)
+    for joint, value in doc["estimates"]["dq"]["value"].items():
+        assert offsets[joint]["offset"] == value

@@ -10,6 +10,7 @@ declarations (:mod:`casadi_calib.kinds.docs`), so a key cannot exist without its
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,6 +152,50 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class NumberTable:
+    """``{ name = number, ... }``: numbers by name (e.g. joint values), each in ``within``."""
+
+    within: Range = ANY
+    text: str = "table `{ name = number }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        value = table.get(name, dict, None, "a table of name = number")
+        if value is None:
+            return default
+        out = {}
+        for key, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise table.fail(f"{name}.{key}", f"expected a number, got {v!r}")
+            table.check_range(f"{name}.{key}", float(v), self.within)
+            out[str(key)] = float(v)
+        return out
+
+
+@dataclass(frozen=True)
+class TfSource:
+    """``{ frame = "...", reference = "...", topics = [...] }``: the pose of ``frame`` in
+    ``reference`` composed along the TF tree of ``topics`` (default ``/tf`` and ``/tf_static``);
+    read as ``(frame, reference, topics)``, leading slashes dropped, or ``None`` when absent."""
+
+    text: str = "table `{ frame, reference, topics }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        if not table.has(name):
+            table.seen.add(name)
+            return default
+        t = table.table(name)
+        frame, reference = t.string("frame", None), t.string("reference", None)
+        for key, value in (("frame", frame), ("reference", reference)):
+            if not value or not value.strip("/"):
+                raise t.fail(key, "missing: a TF frame name")
+        topics = t.strings("topics", ("/tf", "/tf_static"))
+        if not topics:
+            raise t.fail("topics", "expected at least one TF topic")
+        t.finish()
+        return str(frame).lstrip("/"), str(reference).lstrip("/"), tuple(topics)
+
+
+@dataclass(frozen=True)
 class Bags:
     """The bag files of one recording, relative to the problem file."""
 
@@ -158,6 +203,8 @@ class Bags:
 
     def read(self, table: Table, name: str, default: Any) -> Any:
         if not table.has(name):
+            if default is None:  # an optional recording (e.g. a separate validation one)
+                return ()
             raise table.fail(name, "missing: the recording's bag files (relative to this file)")
         names = table.strings(name)
         if not names:
@@ -200,6 +247,33 @@ class ModelPath:
             except CalibError as err:
                 raise table.fail(name, str(err)) from err
         return table.resolve(name, value, directory=False)
+
+
+@dataclass(frozen=True)
+class Names:
+    """A table renaming some of ``allowed`` (the transforms a kind writes) to the keys a lab's
+    robot description reads, e.g. ``{ T_ba = "base_to_arm_transform" }``: plain YAML keys."""
+
+    allowed: tuple[str, ...]
+
+    @property
+    def text(self) -> str:
+        return "table `{ " + ", ".join(f'{a} = "..."' for a in self.allowed) + " }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        t = table.table(name)
+        out = {}
+        for key in self.allowed:
+            value = t.string(key, None)
+            if value is None:
+                continue
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value):
+                raise t.fail(key, f"{value!r}: a YAML key of letters, digits, '_', '-', '.', '/'")
+            out[key] = value
+        t.finish()
+        if len(set(out.values())) != len(out):
+            raise table.fail(name, f"two transforms would get the same name: {out}")
+        return out
 
 
 @dataclass(frozen=True)
@@ -289,6 +363,8 @@ class ProblemSpec:
     """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
     plan: dict[str, Any] = field(default_factory=dict)
     """``[plan]`` (``casadi-calib plan``), when the file has the table and its kind plans."""
+    data: dict[str, Any] = field(default_factory=dict)
+    """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

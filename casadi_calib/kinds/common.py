@@ -3,6 +3,7 @@ zero poses passed between problems, and pieces of the summary line."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -11,11 +12,14 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss
+from casadi_calib.errors import CalibWarning
 from casadi_calib.io import Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
     SE3_COMPONENTS,
+    Bags,
     Key,
+    Names,
     Number,
     Pose,
     ProblemSpec,
@@ -24,6 +28,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.declarations import Topic as TopicType
 from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.launch_output import write_vicon_zero_pose_launch
 from casadi_calib.outputs import write_vicon_zero_pose
 
 JOINT_TYPES = ("sensor_msgs/msg/JointState",)
@@ -53,6 +58,14 @@ def joints_topic(required: bool, meaning: str = "") -> Key:
     )
 
 
+BAGS_WITH_VALIDATION = (
+    Key("bags", Bags(), REQUIRED, "the recording's bag files",
+        missing="the recording's bag files (relative to this file)"),
+    Key("validation_bags", Bags(), None,
+        "a separate recording (same topics) predicted by the calibration, not fitted",
+        doc_default="none"),
+)
+"""``[data]`` bags of a kind with one recording and an optional held-out one."""
 SIGMA = Number(positive=True, within=Range(1e-7, 1.0))
 """A Vicon noise sigma (m or rad)."""
 FROM_DATA = "from the data"
@@ -96,6 +109,13 @@ def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, A
         "units": "m, rad (poses); rad (joints); N (forces); per message",
     }
 
+def output_names(allowed: tuple[str, ...]) -> Key:
+    """``[outputs] names``: the keys calibration.yaml writes the transforms under."""
+    return Key("names", Names(allowed), {},
+               "calibration.yaml's key for each transform, as the robot's xacro reads it "
+               "(`xacro.load_yaml`, `${T['xyz'][0]}`)", doc_default="the transforms' own")
+
+
 VICON_NAMES = (
     Key("vicon_subject", Text(), "base", "vicon_bridge's subject name in the zero pose files"),
     Key("vicon_segment", Text(), "base", "vicon_bridge's segment name in the zero pose files"),
@@ -109,11 +129,26 @@ ACTIVE_ZERO_POSE = Key(
 )
 
 
-def read(spec: ProblemSpec, key: str, requests: dict[str, Any]) -> dict[str, Any]:
-    """The requested streams of one of the problem's recordings (untyped: by request)."""
+def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
+         notes: list[str] | None = None) -> dict[str, Any]:
+    """The requested streams of one of the problem's recordings (untyped: by request); with
+    ``[data] stamps = "repair"`` what was dropped is a warning (and added to ``notes``)."""
     stamp: Any = spec.topics["stamp"]
+    stamps: Any = spec.data.get("stamps", "strict")
     with Recording(spec.bags[key]) as rec:
-        return dict(rec.read(requests, stamp=stamp))
+        streams = dict(rec.read(requests, stamp=stamp, stamps=stamps))
+    for note in rec.notes:
+        warnings.warn(note, CalibWarning, stacklevel=2)
+    if notes is not None:
+        notes.extend(rec.notes)
+    return streams
+
+
+STAMPS = Key(
+    "stamps", Text(("strict", "repair")), "strict",
+    "duplicate or decreasing stamps: refuse the topic, or drop those messages with a counted "
+    "warning (per topic, the first offending message)",
+)
 
 
 def static_config(spec: ProblemSpec) -> StaticConfig:
@@ -132,6 +167,16 @@ def samples_info(samples: Any) -> dict[str, Any]:
         "count": len(samples.windows),
         "summary": samples.summary,
         "rejected": [r.reason for r in samples.rejected],
+    }
+
+
+def record_time_offset(solved: Any, name: str, samples: Any) -> None:
+    """The time offset a recording's samples were cut with (s), for result.json."""
+    given = solved.spec.time_offset
+    solved.time_offsets[name] = {
+        "value": float(samples.time_offset_ns) * 1e-9, "unit": "s",
+        "estimated": given == "estimate",
+        "meaning": "mocap stamps minus joint stamps",
     }
 
 
@@ -183,8 +228,10 @@ def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
     """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
     names = solved.spec.output_options
     subject, segment = names["vicon_subject"], names["vicon_segment"]
-    for name in ("zero_pose.yaml", "zero_pose.launch"):
-        solved.writers.append((name, lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    solved.writers.append(
+        ("zero_pose.yaml", lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
+    solved.writers.append(
+        ("zero_pose.launch", lambda p: write_vicon_zero_pose_launch(p, zero, subject, segment)))
     std = [finite(s) if std_known else None for s in zero.std]
     solved.estimates["zero_pose"] = {
         "position": zero.position.tolist(),
@@ -192,6 +239,9 @@ def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
         "std": dict(zip(SE3_COMPONENTS, std, strict=True)),
     }
     solved.exports["zero_pose"] = zero_pose_data(zero)
+    solved.frames["zero_pose"] = {
+        "meaning": f"vicon_bridge's zero pose T_wv^0 of {subject}/{segment} (note sec. 2)",
+        "vicon_subject": subject, "vicon_segment": segment}
 
 
 def deg(v: float | None) -> str:
@@ -229,3 +279,39 @@ EXAMPLE_JOINTS_TOPIC, EXAMPLE_WRENCH_TOPIC = "/joint_states", "/ft_sensor/wrench
 """The topics of the simulated examples (``casadi-calib simulate``)."""
 EXAMPLE_NOISE_NOTE = ("# each window's noise is estimated from its messages; sigma_position and "
                       "sigma_rotation override")
+
+
+POSITION_COMPONENTS, ROTATION_COMPONENTS = ("x", "y", "z"), ("rx", "ry", "rz")
+
+
+def residual_rms(result: Any) -> dict[str, float | None]:
+    """result.json's ``residual_rms_mm`` / ``residual_rms_deg`` of one solve: the root mean
+    square, over the included samples of every term, of the norm of the position (x, y, z;
+    m, shown in mm) and rotation (rx, ry, rz; rad, shown in degrees) residual after the solve;
+    ``None`` when no term has such components."""
+    out: dict[str, float | None] = {}
+    for key, names, scale in (("residual_rms_mm", POSITION_COMPONENTS, 1e3),
+                              ("residual_rms_deg", ROTATION_COMPONENTS, 57.29577951308232)):
+        squares = []
+        for term in result.residuals.values():
+            columns = [term.components.index(c) for c in names if c in term.components]
+            if columns:
+                values = np.asarray(term.raw_after)[np.asarray(term.mask, bool)][:, columns]
+                squares.append(np.sum(values**2, axis=1))
+        total = np.concatenate(squares) if squares else np.zeros(0)
+        out[key] = scale * float(np.sqrt(np.mean(total))) if total.size else None
+    return out
+
+
+def sampling_headline(sampling: Mapping[str, Any]) -> list[str]:
+    """The summary line's part of result.json's ``sampling``: the estimated clock offset with
+    its 1-sigma, and the mode when not ``static``."""
+    parts = []
+    for record in sampling.values():
+        if record.get("mode", "static") != "static":
+            parts.append(f"{record['mode']}: {record['samples']} samples")
+        if record.get("time_offset_source") == "estimated":
+            std = record.get("time_offset_std_s")
+            text = f"clock {1e3 * record['time_offset_s']:+.2f}"
+            parts.append(text + (f" ± {1e3 * std:.2f} ms" if std is not None else " ms"))
+    return parts

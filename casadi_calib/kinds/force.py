@@ -3,6 +3,8 @@ its full mounting rotation with an optional bias and scale (several arm configur
 
 from __future__ import annotations
 
+import functools
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,7 +21,6 @@ from casadi_calib.engine import Constraint, Problem
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
 from casadi_calib.io.declarations import (
     ANGLE,
-    Bags,
     ErrorAt,
     Flag,
     Key,
@@ -33,6 +34,13 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs import write_force_yaml
+from casadi_calib.validation import (
+    chi2_per_dof,
+    generic_groups,
+    leverage_covariance,
+    summary,
+    validate_samples,
+)
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -52,17 +60,65 @@ FALLBACK_FORCE = 0.1
 """N: the force sigma of an exported problem (and the scale of checks) when none is given."""
 
 
+def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
+             sigma: float, cal: ForceCalibration, other: np.ndarray | None = None,
+             covariance: np.ndarray | None = None) -> dict[str, Any]:
+    """Held-out force residuals (N): the weight predicted by the calibration of the other
+    windows, ``dC Cbar f - m g`` (tilt) or ``Cbar dC (f - b) - s m g``, less the measured;
+    ``other``: the forces of a separate recording, predicted by ``cal``. ``covariance``
+    (N, 3, 3) N^2 in {f}: each window's, which the held-in fits are weighted with and the
+    predictions use (else ``sigma`` per component)."""
+    weight = mass * np.asarray(g)
+
+    def residual(c: ForceCalibration, out: np.ndarray) -> np.ndarray:
+        return held_out_residual(c, f, C_nom, weight, out)
+
+    def quiet_fit(held_in: np.ndarray) -> Any:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cov = None if covariance is None else covariance[held_in]
+            return fit(f[held_in], C_nom, covariance=cov, gate="off")
+
+    if covariance is None:
+        s2 = np.full((len(f), 3), sigma**2)
+    else:  # the variances in {b}, where the residual is
+        s2 = np.einsum("ij,njk,ik->ni", C_nom, covariance, C_nom)
+    components = ("fx", "fy", "fz")
+    doc = validate_samples(len(f), quiet_fit, residual, lambda out: s2[out],
+                           len(cal.result.labels), components, "force", 1.0, "N",
+                           chi2_per_dof(cal.result))
+    if other is not None:
+        everything = np.arange(len(other))
+        e = held_out_residual(cal, other, C_nom, weight, everything)
+        per = np.full((len(other), 3), float(np.mean(s2)) if covariance is not None else sigma**2)
+        c = leverage_covariance(per, len(cal.result.labels), len(f))
+        doc["separate_recording"] = summary("separate recording", e, c, 0,
+                                            generic_groups(components, 1.0, "N", "force"),
+                                            components)
+    return doc
+
+
+def held_out_residual(c: ForceCalibration, f: np.ndarray, C_nom: np.ndarray,
+                      weight: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """The weight predicted from the forces ``f[out]`` (N, {b}) less the known weight."""
+    if c.mode == "tilt":
+        return np.asarray((c.delta_C @ C_nom @ f[out].T).T - weight)
+    b = c.result["bias"].value.ravel() if "bias" in c.result.blocks else np.zeros(3)
+    s = float(c.result["scale"].value.ravel()[0]) if "scale" in c.result.blocks else 1.0
+    return np.asarray((C_nom @ c.delta_C @ (f[out] - b).T).T - s * weight)
+
+
 class ForceKind(Kind):
     name = "force"
     summary = ("force-sensor tilt (sec. 5), or its full orientation with bias and scale")
-    bags = (Key("bags", Bags(), common.REQUIRED, "the recording's bag files",
-                missing="the recording's bag files (relative to this file)"),)
+    bags = common.BAGS_WITH_VALIDATION
     keys = {
         "data": (
             common.topic("wrench_topic", common.WRENCH_TYPES, True,
                          "`geometry_msgs/WrenchStamped`"),
             common.joints_topic(False, "`sensor_msgs/JointState`: windows also need still "
                                 "joints"),
+            common.STAMPS,
         ),
         "options": (
             Key("mode", Text(("tilt", "orientation")), "tilt",
@@ -96,18 +152,22 @@ class ForceKind(Kind):
             raise error("options", "bias", 'bias and scale need mode = "orientation"')
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+        return {name: self._read(spec, key) for name, key in (
+            ("force", "bags"), ("validation", "validation_bags")) if key in spec.bags}
+
+    def _read(self, spec: ProblemSpec, key: str) -> Any:
         requests: dict[str, Any] = {"f": WrenchTopic(spec.topics["wrench_topic"])}
         if "joints_topic" in spec.topics:
             requests["q"] = JointTopic(spec.topics["joints_topic"])
-        s = common.read(spec, "bags", requests)
+        s = common.read(spec, key, requests)
         o = spec.options
-        return {"force": force_samples(
+        return force_samples(
             s["f"], o["mass_kg"], s.get("q"), config=common.static_config(spec),
             gravity=o["gravity"],
-        )}
+        )
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
-        samples = self.samples(spec)["force"]
+        samples = self._read(spec, "bags")
         o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
         g = (0.0, 0.0, -o["gravity"])
@@ -132,6 +192,20 @@ class ForceKind(Kind):
         solved.estimates["delta_C_quat_xyzw"] = cal.delta_quat_xyzw.tolist()
         solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
+        solved.frames["C_bf"] = {"parent": "gravity-aligned base {b}", "child": "sensor {f}"}
+        folds = {k: v for k, v in options.items() if k not in ("covariance", "gate")}
+        fit = functools.partial(
+            calibrate_force_tilt, mass=o["mass_kg"], **folds) if o["mode"] == "tilt" else \
+            functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
+                              scale=o["scale"], **folds)
+        other = None
+        if "validation_bags" in spec.bags:
+            extra = self._read(spec, "validation_bags")
+            solved.samples["validation"] = common.samples_info(extra)
+            other = extra.f_f
+        solved.validation = {"force": held_out(samples.f_f, C_nom, fit, o["mass_kg"], g,
+                                                sigma, cal, other,
+                                                None if hand else samples.cov_f)}
         return solved
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:

@@ -38,10 +38,19 @@ class Solved:
     samples: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     time_s: float = 0.0
+    validation: dict[str, Any] = field(default_factory=dict)
+    """Held-out validation (:mod:`casadi_calib.validation`), by solve when several."""
+    frames: dict[str, Any] = field(default_factory=dict)
+    """Per estimated transform its parent and child frame names."""
+    time_offsets: dict[str, Any] = field(default_factory=dict)
+    """Per recording the mocap-minus-joints time offset used (s), and whether estimated."""
+    """Per estimated transform its parent and child frame names."""
     writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
     uses_suspect: bool = False
     noise: dict[str, Any] = field(default_factory=dict)
     """Per recording: where the samples' weights came from and the noise estimated from it."""
+    sampling: dict[str, Any] = field(default_factory=dict)
+    """Per recording: the sampling mode, messages per source, samples and the time offset."""
 
     @property
     def status(self) -> str:
