@@ -3,7 +3,7 @@ and the fit-quality gate (chi-square against its 99.9 % range, :mod:`.quality`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -173,6 +173,36 @@ class Result:
     outliers: int = 0
     weak: tuple[str, ...] = ()
     messages: tuple[str, ...] = ()
+    information: np.ndarray | None = field(default=None, repr=False)
+    """The data's Gauss-Newton information ``J^T W J`` at the solution (free components, in the
+    order of ``labels``; priors not included), for :meth:`with_systematic`."""
+
+    def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
+        """This result with the covariance of a systematic error added: an error ``d`` common to
+        every sample (``Cov(d) = S``, k x k) that shifts the residuals as the parameters moving
+        by ``E d`` would (``E``: len(labels) x k). The constrained least squares answers with
+        ``dx = P H E d`` (``P`` the covariance, ``H`` the data's information), so the
+        covariance becomes ``P + (P H E) S (P H E)^T``. E.g. a zero pose's error, which every
+        base pose carries, into the arm's T_ba."""
+        if self.information is None:
+            raise ValueError("this result keeps no information matrix")
+        P = np.asarray(self.covariance, dtype=float)
+        finite = np.all(np.isfinite(P), axis=1)
+        K = np.zeros((len(P), np.shape(E)[1]))
+        K[finite] = P[np.ix_(finite, finite)] @ self.information[finite] @ np.asarray(E)
+        extra = K @ np.asarray(S, dtype=float) @ K.T
+        covariance = P + np.where(np.isfinite(P), extra, 0.0)
+        blocks = {}
+        for name, b in self.blocks.items():
+            rows = [self.labels.index(f"{name}.{c}") if f"{name}.{c}" in self.labels else -1
+                    for c in b.components]
+            cov = np.array(b.covariance, dtype=float)
+            for a, ra in enumerate(rows):
+                for c, rc in enumerate(rows):
+                    if ra >= 0 and rc >= 0:
+                        cov[a, c] = covariance[ra, rc]
+            blocks[name] = replace(b, covariance=cov)
+        return replace(self, covariance=covariance, blocks=blocks)
 
     def __getitem__(self, name: str) -> BlockEstimate:
         return self.blocks[name]

@@ -241,6 +241,7 @@ def solve(
         quality.outliers,
         tuple(label for label, _ in weak_found),
         tuple(messages),
+        np.asarray(H_data, dtype=float),
     )
 
 

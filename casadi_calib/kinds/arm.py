@@ -5,6 +5,7 @@ tracked by Vicon; with ``[uses] base`` the base's zero pose turns its Vicon pose
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -37,7 +38,7 @@ from casadi_calib.io.declarations import (
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
-from casadi_calib.kinds.arm_samples import base_poses, read_samples
+from casadi_calib.kinds.arm_samples import base_poses, read_samples, with_zero_pose_error
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
@@ -308,6 +309,8 @@ class ArmKind(Kind):
             cov_T_wt=None if hand else samples.cov_T_wt,
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
         )
+        if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
+            cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())

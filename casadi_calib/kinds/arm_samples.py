@@ -14,11 +14,13 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import apply_zero_pose
-from casadi_calib.calibrations.zero_pose import recorded_to_raw, rezeroed_covariance
+from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
+from casadi_calib.engine import Result
 from casadi_calib.errors import CalibWarning, DataError
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
+    SE3_COMPONENTS,
     ProblemSpec,
 )
 from casadi_calib.io.markers import read_points
@@ -135,3 +137,27 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "summary": samples.summary,
         }
     return samples
+
+
+def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:
+    """The arm's result with the used base's zero-pose error added to its covariance. Every
+    base pose ``T_wb = T_recorded Z_0 Z^-1`` carries the same error of ``Z``: with
+    ``Z = Z_hat exp(d)``, ``T_wb = T_wb_hat exp(-Ad(Z) d)``, which the residuals see as
+    ``T_ba`` moved by ``exp(Ad(T_ba^-1 Z) d)`` on its right; the fit's answer to it (all of it
+    into ``T_ba`` when ``T_ba`` is free, less along a constrained component) is added
+    (:meth:`~casadi_calib.engine.result.Result.with_systematic`). Unchanged without a used
+    base or when the zero pose's covariance is unknown."""
+    if "base" not in uses:
+        return result
+    zero = common.zero_pose_from(exports_of(uses["base"])["zero_pose"])
+    S = np.asarray(zero.covariance, dtype=float)
+    if not np.all(np.isfinite(S)) or not np.any(S):
+        return result
+    J = adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T)
+    E = np.zeros((len(result.labels), 6))
+    for row, component in enumerate(SE3_COMPONENTS):
+        label = f"T_ba.{component}"
+        if label in result.labels:
+            E[result.labels.index(label)] = J[row]
+    return result.with_systematic(E, S)
+
