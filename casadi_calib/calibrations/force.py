@@ -187,6 +187,13 @@ def _warn_implausible(angle: float, what: str, limit: float) -> None:
         )
 
 
+def _force_term(blocks: tuple[str, ...], residual: Any, sigma: float, loss: Loss) -> Residual:
+    """The one-sample force residual (N, in {b}) of a sample ``[f_f (3), Cbar_bf (9,
+    column-major)]``, with ``sigma`` per component."""
+    return Residual("force", blocks, 12, 3, residual, Noise(sigma=[sigma] * 3), loss,
+                    ("fx", "fy", "fz"), units=("N",) * 3)
+
+
 @lru_cache(maxsize=8)
 def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
     """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
@@ -196,17 +203,7 @@ def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) ->
         C_nom = ca.reshape(d[3:12], 3, 3)
         return ca.mtimes([v["dC"], C_nom, d[0:3]]) - weight_vec
 
-    term = Residual(
-        "force",
-        ("dC",),
-        12,
-        3,
-        residual,
-        Noise(sigma=[sigma] * 3),
-        loss,
-        ("fx", "fy", "fz"),
-        units=("N",) * 3,
-    )
+    term = _force_term(("dC",), residual, sigma, loss)
     return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term])
 
 
@@ -269,17 +266,7 @@ def orientation_problem(
         s = v["scale"][0] if scale else 1.0
         return ca.mtimes([C_nom, v["dC"], f_i]) - s * weight_vec
 
-    term = Residual(
-        "force",
-        tuple(names),
-        12,
-        3,
-        residual,
-        Noise(sigma=[sigma] * 3),
-        loss,
-        ("fx", "fy", "fz"),
-        units=("N",) * 3,
-    )
+    term = _force_term(tuple(names), residual, sigma, loss)
     blocks: list[Any] = [SO3Block("dC", np.eye(3), side="right")]
     if bias:
         blocks.append(VectorBlock("bias", np.zeros(3), names=("fx", "fy", "fz"), units=("N",) * 3))

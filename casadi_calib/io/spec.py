@@ -112,9 +112,6 @@ OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output file
                    doc_default="all of them")
 PRIOR_SIGMA = Range(0.0, 100.0, open_low=True)
 """A prior's sigma on a perturbation component (m or rad)."""
-TABLES = ("data", "robot", "options", "noise", "outputs")
-"""The tables whose keys the kinds declare, in the order they are read."""
-
 
 def _kinds() -> Mapping[str, Any]:
     # The kinds import this package's declarations, not this parser: no cycle at import time.
