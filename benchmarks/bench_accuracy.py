@@ -43,6 +43,7 @@ Bounds (white noise, window means of the messages the package averaged):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import shutil
 import tempfile
@@ -309,7 +310,7 @@ GROUPS = {
 
 def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
     """The example problems of ``kinds`` with their ``[noise]`` tables removed."""
-    files = write_examples(list(kinds), root, seed=seed)
+    files = write_examples(list(kinds), root, seed=seed, sensors=TRUE)
     for path in files:
         text = path.read_text()
         path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
@@ -584,7 +585,17 @@ def main() -> None:
     parser.add_argument("--keep", type=Path, help="keep each draw's recordings under this dir")
     parser.add_argument("--save", type=Path, help="write every draw's errors, bounds and "
                         "reported covariances to this .npz")
+    parser.add_argument("--vicon-hz", type=float, default=SMALL.vicon_hz,
+                        help="vary the simulated lab: Vicon rate (Hz)")
+    parser.add_argument("--position-noise-mm", type=float, default=1e3 * SMALL.position_noise_m)
+    parser.add_argument("--rotation-noise-mrad", type=float,
+                        default=1e3 * SMALL.rotation_noise_rad)
+    parser.add_argument("--force-noise", type=float, default=SMALL.force_noise_n, help="N")
     args = parser.parse_args()
+    global TRUE
+    TRUE = dataclasses.replace(
+        SMALL, vicon_hz=args.vicon_hz, position_noise_m=1e-3 * args.position_noise_mm,
+        rotation_noise_rad=1e-3 * args.rotation_noise_mrad, force_noise_n=args.force_noise)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown:

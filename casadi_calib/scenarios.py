@@ -31,10 +31,10 @@ MOTION = MotionProfile(hold_s=4.0, move_s=1.5)
 POSES = {"base_rotation": 6, "base_drive": 3, "arm": 8, "force": 3}
 
 
-def _config(procedure: str, seed: int) -> SimConfig:
+def _config(procedure: str, seed: int, sensors: SensorModel = SMALL) -> SimConfig:
     return SimConfig(
         seed=seed + sorted(POSES).index(procedure), poses=POSES[procedure], motion=MOTION,
-        sensors=SMALL,
+        sensors=sensors,
     )
 
 
@@ -54,12 +54,13 @@ def _needs(name: str) -> list[str]:
 
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
-    fmt: str = "ros1",
+    fmt: str = "ros1", sensors: SensorModel = SMALL,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
     first. ``urdf`` is written into the arm problem (a path relative to ``out``, or
-    ``bundled:NAME``). Existing problem files are never overwritten."""
+    ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`).
+    Existing problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -75,7 +76,7 @@ def write_examples(
         target = root / f"{problem}.toml"
         example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(p, recordings, seed, fmt) for p in example.recordings.values()]
+        sims = [_recording(p, recordings, seed, fmt, sensors) for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
             bags[key] = [str(bag.relative_to(root))]
         truth = sims[-1][1] if sims else {}
@@ -86,7 +87,9 @@ def write_examples(
     return written
 
 
-def _recording(procedure: str, recordings: Path, seed: int, fmt: str) -> tuple[Path, dict]:
+def _recording(
+    procedure: str, recordings: Path, seed: int, fmt: str, sensors: SensorModel = SMALL
+) -> tuple[Path, dict]:
     """The bag of one procedure and its truth: simulated, or the one an earlier problem of the
     same example set simulated (problems share recordings)."""
     truth_path = recordings / f"{procedure}.truth.json"
@@ -94,7 +97,7 @@ def _recording(procedure: str, recordings: Path, seed: int, fmt: str) -> tuple[P
         truth = json.loads(truth_path.read_text(encoding="utf-8"))
         return recordings / truth["bag"], truth
     sim: Simulated = simulate(
-        procedure, recordings, fmt=fmt, config=_config(procedure, seed)  # type: ignore[arg-type]
+        procedure, recordings, fmt=fmt, config=_config(procedure, seed, sensors)  # type: ignore[arg-type]
     )
     return sim.bag, sim.truth
 

@@ -8,7 +8,11 @@ least ``span_s``, when its rate of change over that interval exceeds a threshold
     force   |f_j - f_k| / dt > force_rate_max               (N/s)
 
 Differences over a span, not neighbouring samples, keep noise from looking like motion (a
-0.3 mm Vicon jitter is 60 mm/s between frames 5 ms apart but 1.5 mm/s over 0.4 s). Every span
+0.3 mm Vicon jitter is 60 mm/s between frames 5 ms apart but 1.5 mm/s over 0.4 s). Where a
+stream's noise alone reaches a threshold (a noisier sensor than the defaults assume), its
+threshold is raised to ``NOISE_SIGMAS sqrt(2) sigma / span_s``, sigma the per-message noise
+from the stream's second differences, and the summary says so: motion slower than that
+cannot be told from the noise. Every span
 overlapping a motion is flagged, so the static stretches between moving intervals begin a span
 after a motion ends and end a span before the next begins; each then loses ``settle_s`` at its
 start (ringing after arrival; the recording's first stretch too, since a recording may start
@@ -91,6 +95,46 @@ class WindowSearch:
 
 def _label(stream: Stream) -> str:
     return stream.topic or type(stream).__name__
+
+
+NOISE_SIGMAS = 5.0
+"""A rate the noise alone reaches: this many sigmas of a difference of two messages over the
+span (``NOISE_SIGMAS sqrt(2) sigma / span_s``, sigma per component)."""
+
+
+def _sigma(x: FloatArray) -> float:
+    """Per-message noise (largest over components) from the second differences of consecutive
+    messages, ``x_{i+1} - 2 x_i + x_{i-1}`` (6 sigma^2 for white noise; constant-velocity
+    motion cancels), by their median absolute value, robust to the moves between windows."""
+    if len(x) < 3:
+        return 0.0
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    return float(np.max(1.4826 * np.median(np.abs(d2), axis=0)) / np.sqrt(6.0))
+
+
+def _turns(quat_xyzw: FloatArray) -> FloatArray:
+    """Rotation vectors ``log(C_i^T C_{i+1})`` between consecutive messages, summed up: a
+    signal whose second differences are the orientation noise's (rad)."""
+    q = np.asarray(quat_xyzw, dtype=float)
+    a, b = q[:-1], q[1:]
+    # C_a^T C_b as a quaternion conj(a) * b, sign chosen with a positive real part
+    w = a[:, 3] * b[:, 3] + np.sum(a[:, :3] * b[:, :3], axis=1)
+    v = (a[:, 3:4] * b[:, :3] - b[:, 3:4] * a[:, :3]) - np.cross(a[:, :3], b[:, :3])
+    v = np.where(w[:, None] < 0, -v, v)
+    step = 2.0 * v  # small angles: log = 2 v
+    return np.vstack([np.zeros((1, 3)), np.cumsum(step, axis=0)])
+
+
+def _noise_floor(stream: Stream, span_s: float) -> list[float]:
+    """Per criterion of :func:`_rates`, the rate its noise alone reaches over the span."""
+    scale = NOISE_SIGMAS * np.sqrt(2.0) / span_s
+    if isinstance(stream, JointStream):
+        return [scale * _sigma(stream.position)]
+    if isinstance(stream, PoseStream):
+        return [scale * _sigma(stream.position), scale * _sigma(_turns(stream.quat_xyzw))]
+    if isinstance(stream, WrenchStream):
+        return [scale * _sigma(stream.force)]
+    raise TypeError(f"cannot detect motion in a {type(stream).__name__}")
 
 
 def _rates(stream: Stream, span_s: float) -> list[tuple[str, float, FloatArray, IntArray]]:
@@ -182,12 +226,18 @@ def find_static_windows(
     moving_parts: list[IntArray] = []
     notes = []
     for stream in streams:
-        for what, _, rate, bounds in _rates(stream, config.span_s):
+        floors = _noise_floor(stream, config.span_s)
+        for (what, _, rate, bounds), floor in zip(_rates(stream, config.span_s), floors,
+                                                   strict=True):
             limit, unit = _threshold(what, config)
+            noisy = floor > limit  # the noise alone reaches the threshold: it cannot resolve
+            limit = max(limit, floor)
             flagged = bounds[rate > limit]
             moving_parts.append(flagged)
             share = float(np.mean(rate > limit)) if rate.size else 0.0
-            notes.append(f"{_label(stream)} {what} > {limit:g} {unit} for {100 * share:.0f}%")
+            raised = " (raised to the noise's own rate)" if noisy else ""
+            notes.append(f"{_label(stream)} {what} > {limit:g} {unit}{raised} for "
+                         f"{100 * share:.0f}%")
     moving = _union(moving_parts)
     cuts = np.clip(moving, lo, hi)
     starts = np.r_[lo, cuts[:, 1]]
