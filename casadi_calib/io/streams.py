@@ -194,3 +194,24 @@ class WrenchStream(TimedStream):
 
 
 Stream = PoseStream | JointStream | WrenchStream
+
+
+def message_sigma(values: FloatArray) -> FloatArray:
+    """Per-component noise of one message, ``1.4826 MAD(x_k-1 - 2 x_k + x_k+1) / sqrt(6)``
+    (white noise: a second difference has 6 sigma^2; smooth motion adds little, the moves
+    between still stretches are outvoted by the median)."""
+    if len(values) < 3:
+        return np.zeros(np.shape(values)[1:])
+    d2 = values[2:] - 2.0 * values[1:-1] + values[:-2]
+    return np.asarray(1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+                      / np.sqrt(6.0))
+
+
+def rotation_signal(quat_xyzw: FloatArray) -> FloatArray:
+    """Twice the vector part of the quaternions made sign-continuous: near any one orientation
+    a rotation vector (rad), whose differences are the orientation's changes."""
+    q = np.array(quat_xyzw, dtype=float)
+    flip = np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]
+    q[np.logical_xor.accumulate(flip)] *= -1.0
+    return 2.0 * q[:, :3]
+

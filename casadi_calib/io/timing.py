@@ -18,7 +18,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from casadi_calib.errors import DataError
-from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream, Stream
+from casadi_calib.io.streams import (
+    FloatArray,
+    IntArray,
+    JointStream,
+    PoseStream,
+    Stream,
+    message_sigma,
+    rotation_signal,
+)
 
 BoolArray = NDArray[np.bool_]
 
@@ -122,14 +130,10 @@ def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
     if isinstance(stream, JointStream):
         parts = [stream.position]
     else:
-        q = stream.quat_xyzw.copy()
-        flip = np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]
-        q[np.logical_xor.accumulate(flip)] *= -1.0
-        parts = [stream.position, 0.5 * 2.0 * q[:, :3]]
+        parts = [stream.position, 0.5 * rotation_signal(stream.quat_xyzw)]
     floor = 0.0
     for values in parts:
-        d2 = values[2:] - 2.0 * values[1:-1] + values[:-2]
-        sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+        sigma = message_sigma(values)
         floor += float(np.sqrt(2.0 * np.sum(sigma**2))) / (step * period)
     return floor
 

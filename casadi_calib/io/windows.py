@@ -38,6 +38,8 @@ from casadi_calib.io.streams import (
     Stream,
     WrenchStream,
     format_stamp,
+    message_sigma,
+    rotation_signal,
 )
 
 
@@ -102,38 +104,20 @@ NOISE_SIGMAS = 5.0
 span (``NOISE_SIGMAS sqrt(2) sigma / span_s``, sigma per component)."""
 
 
-def _sigma(x: FloatArray) -> float:
-    """Per-message noise (largest over components) from the second differences of consecutive
-    messages, ``x_{i+1} - 2 x_i + x_{i-1}`` (6 sigma^2 for white noise; constant-velocity
-    motion cancels), by their median absolute value, robust to the moves between windows."""
-    if len(x) < 3:
-        return 0.0
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    return float(np.max(1.4826 * np.median(np.abs(d2), axis=0)) / np.sqrt(6.0))
-
-
-def _turns(quat_xyzw: FloatArray) -> FloatArray:
-    """Rotation vectors ``log(C_i^T C_{i+1})`` between consecutive messages, summed up: a
-    signal whose second differences are the orientation noise's (rad)."""
-    q = np.asarray(quat_xyzw, dtype=float)
-    a, b = q[:-1], q[1:]
-    # C_a^T C_b as a quaternion conj(a) * b, sign chosen with a positive real part
-    w = a[:, 3] * b[:, 3] + np.sum(a[:, :3] * b[:, :3], axis=1)
-    v = (a[:, 3:4] * b[:, :3] - b[:, 3:4] * a[:, :3]) - np.cross(a[:, :3], b[:, :3])
-    v = np.where(w[:, None] < 0, -v, v)
-    step = 2.0 * v  # small angles: log = 2 v
-    return np.vstack([np.zeros((1, 3)), np.cumsum(step, axis=0)])
-
-
 def _noise_floor(stream: Stream, span_s: float) -> list[float]:
     """Per criterion of :func:`_rates`, the rate its noise alone reaches over the span."""
     scale = NOISE_SIGMAS * np.sqrt(2.0) / span_s
+
+    def largest(values: FloatArray) -> float:
+        sigma = message_sigma(values)
+        return scale * float(sigma.max()) if sigma.size else 0.0
+
     if isinstance(stream, JointStream):
-        return [scale * _sigma(stream.position)]
+        return [largest(stream.position)]
     if isinstance(stream, PoseStream):
-        return [scale * _sigma(stream.position), scale * _sigma(_turns(stream.quat_xyzw))]
+        return [largest(stream.position), largest(rotation_signal(stream.quat_xyzw))]
     if isinstance(stream, WrenchStream):
-        return [scale * _sigma(stream.force)]
+        return [largest(stream.force)]
     raise TypeError(f"cannot detect motion in a {type(stream).__name__}")
 
 
