@@ -76,3 +76,39 @@ def test_noise_alone_is_not_motion() -> None:
     poses = PoseStream(t.astype(np.int64), rng.normal(0, 3e-4, (t.size, 3)), q)
     search = find_static_windows([poses])
     assert len(search.windows) == 1 and search.windows[0].duration_s > 9
+
+
+def _still_poses(rng: np.random.Generator, sigma_p: float, sigma_r: float, hz: float,
+                 seconds: float, drift: float = 0.0) -> PoseStream:
+    """A still body seen by a noisy Vicon (white noise sigma_p m, sigma_r rad per axis), or one
+    sliding at ``drift`` m/s."""
+    t = np.arange(0, seconds, 1 / hz)
+    n = t.size
+    rot = rng.normal(0, sigma_r, (n, 3))
+    q = np.c_[0.5 * rot, np.ones(n)]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    r = rng.normal(0, sigma_p, (n, 3)) + np.outer(drift * t, [1.0, 0.0, 0.0])
+    return PoseStream((T0 + t * 1e9).astype(np.int64), r, q, topic="/vicon/base")
+
+
+def test_a_noisier_vicon_than_the_defaults_assume_still_finds_its_windows() -> None:
+    """0.5 mm / 2 mrad per message at 100 Hz: the noise alone turns at ~25 mrad/s over the
+    0.4 s span, above the default 20 mrad/s, so every span looked like motion (0 windows). The
+    threshold is raised to the noise's own rate and the summary says so."""
+    rng = np.random.default_rng(12)
+    search = find_static_windows([_still_poses(rng, 5e-4, 2e-3, 100.0, 10.0)])
+    assert len(search.windows) == 1 and search.windows[0].duration_s > 9, search.summary
+    assert "angular speed" in search.summary and "raised to the noise's own rate" in (
+        search.summary
+    )
+
+
+def test_the_noise_floor_does_not_hide_motion_above_it() -> None:
+    """The raised threshold is the noise's rate, not more: a slide at 30 mm/s (6x the 0.5 mm
+    noise's ~9 mm/s over the span, 3x the default 10 mm/s) is still motion, while the defaults
+    stand where the noise is below them (0.3 mm / 1 mrad)."""
+    rng = np.random.default_rng(13)
+    moving = find_static_windows([_still_poses(rng, 5e-4, 2e-3, 100.0, 10.0, drift=0.03)])
+    assert len(moving.windows) == 0
+    quiet = find_static_windows([_still_poses(rng, 3e-4, 1e-3, 100.0, 10.0)])
+    assert len(quiet.windows) == 1 and "raised" not in quiet.summary
