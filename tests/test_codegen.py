@@ -221,3 +221,66 @@ def test_a_cache_that_fails_mid_build_is_named(
     with pytest.raises(CompileError, match=r"the compile cache .*: cannot build: No space left"):
         compile_functions([_probe("full_probe")], directory=tmp_path)
     assert not list(tmp_path.glob("build-*"))
+
+
+def test_a_warm_load_of_a_map_neither_maps_nor_generates_code(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A MapSpec's entry is found by the one-sample function's serialization: once compiled,
+    loading it builds no map and generates no C, and the loaded library computes what the built
+    map computes, with the signature the spec predicts without building it."""
+    x, c, s = ca.SX.sym("x", 3), ca.SX.sym("c", 2, 2), ca.SX.sym("s", 2)
+    one = ca.Function("warm_probe", [x, c, s], [ca.sin(x).T @ ca.exp(x) * s, ca.dot(c @ s, s)])
+    spec = codegen.MapSpec(one, "warm_probe_4", 4, same=(1,), reduced=(1,))
+    built = spec.build()
+    assert codegen._signature(spec) == codegen._signature(built)
+    compile_functions([spec], directory=tmp_path)
+    assert LAST_BUILD.compiled == ["warm_probe_4"]
+
+    def refused(*_: object) -> None:
+        raise AssertionError("a warm load built the map or generated its code")
+
+    monkeypatch.setattr(codegen.MapSpec, "build", refused)
+    monkeypatch.setattr(codegen, "generate_c", refused)
+    (loaded,) = compile_functions([spec], directory=tmp_path)
+    assert LAST_BUILD.loaded_from_cache == ["warm_probe_4"] and LAST_BUILD.compiled == []
+    rng = np.random.default_rng(3)
+    args = [rng.normal(size=built.size_in(i)) for i in range(built.n_in())]
+    for out_l, out_b in zip(loaded(*args), built(*args), strict=True):
+        np.testing.assert_allclose(np.asarray(out_l), np.asarray(out_b), rtol=1e-14)
+    # another map of the same function (other n or reduction) is another entry
+    other = codegen.MapSpec(one, "warm_probe_4", 4, same=(1,), reduced=())
+    monkeypatch.undo()
+    compile_functions([other], directory=tmp_path)
+    assert LAST_BUILD.compiled == ["warm_probe_4"]
+
+
+def test_another_compiler_binary_is_another_cache_entry(tmp_path: Path) -> None:
+    """The compiler's identity (resolved path, size, modification time) is in the key: the
+    same compiler at another path, or changed in place, compiles anew."""
+    real = codegen.find_compiler()
+    assert real is not None
+    wrapper = tmp_path / "bin" / "mycc"
+    wrapper.parent.mkdir()
+    wrapper.write_text(f'#!/bin/sh\nexec {real} "$@"\n')
+    wrapper.chmod(0o755)
+    fn = _probe("compiler_probe")
+    compile_functions([fn], directory=tmp_path, compiler=real)
+    compile_functions([fn], directory=tmp_path, compiler=str(wrapper))
+    assert LAST_BUILD.compiled == [fn.name()]
+    compile_functions([fn], directory=tmp_path, compiler=str(wrapper))
+    assert LAST_BUILD.loaded_from_cache == [fn.name()]
+    codegen._compiler_identity.cache_clear()  # a new process would see the change
+    import os
+
+    os.utime(wrapper, ns=(0, 10**9))
+    compile_functions([fn], directory=tmp_path, compiler=str(wrapper))
+    assert LAST_BUILD.compiled == [fn.name()]
+
+
+def test_the_cost_map_is_built_only_when_asked_for() -> None:
+    problem = chain("compiled")
+    (mapped,) = problem.mapped_functions(((8, True, False),)).values()
+    assert "cost" not in vars(mapped)  # not built for a Gauss-Newton solve
+    args = [np.ones(mapped.cost.size_in(i)) for i in range(mapped.cost.n_in())]
+    assert mapped.cost.class_name() != "External" and np.isfinite(float(mapped.cost(*args)))

@@ -451,3 +451,31 @@ def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
     wrong = dataclasses.replace(term, jacobian=lambda v, d: ca.SX.zeros(6, 6))
     with pytest.raises(ProblemError, match="expected 6x12"):
         Problem(problem.layout.blocks, [wrong])
+
+
+def test_retract_gives_the_numbers_of_the_expression_built_anew() -> None:
+    """Block.retract reuses the symbolic exponential of its block; the numbers are those of
+    value() built with the nominal as constants, bit for bit, on every kind and side."""
+    from casadi_calib.engine.parameters import SO3Block, VectorBlock
+
+    rng = np.random.default_rng(12)
+    blocks = [
+        SE3Block("a"),
+        SE3Block("b", side="left"),
+        SO3Block("c"),
+        SO3Block("d", axes=("rx", "rz"), side="left"),
+        VectorBlock("e", np.zeros(3)),
+    ]
+    for block in blocks:
+        for scale in (1e-9, 1e-3, 1.0, 3.0):
+            nominal = np.asarray(
+                block.retract(np.asarray(block.nominal), rng.normal(size=block.dim))
+            )
+            xi = scale * rng.normal(size=block.dim)
+            xs = ca.SX.sym("xi", block.dim)
+            anew = ca.Function("anew", [xs], [block.value(ca.DM(nominal), xs)])
+            expected = np.asarray(anew(xi)).reshape(nominal.shape)
+            got = block.retract(nominal, xi)
+            assert np.array_equal(got, expected) and np.array_equal(
+                np.signbit(got), np.signbit(expected)
+            )

@@ -166,3 +166,36 @@ def test_threads_do_not_change_the_numbers() -> None:
     )
     with pytest.raises(CalibError, match="threads"):
         Problem(problem.layout.blocks, problem.residuals, threads=0)
+
+
+def test_prepare_reads_whole_chunks_in_place_with_the_numbers_of_a_padded_copy() -> None:
+    """1300 samples, chunks of 512: two whole chunks read in place, the last from a copy padded
+    with the first sample, as the padded copy of all samples gives them (bit for bit)."""
+    from casadi_calib.engine.chunks import pad_rows, padded_count
+    from casadi_calib.engine.problem import _prepared
+
+    x = ca.SX.sym("x", 3)
+    one = ca.Function("prep", [x], [ca.vertcat(ca.sin(x), ca.dot(x, x))])
+    rng = np.random.default_rng(33)
+    for n in (1300, 1024, 300, 1):
+        n_pad = padded_count(n)
+        k = min(512, n_pad)
+        run = Chunked(one.map("prep_k", "serial", k, [], []), k, [True], [False], threads=2)
+        raw = rng.normal(size=(n, 3))
+        expected = run(pad_rows(raw, n_pad - n))[0]
+        got = _prepared(run, raw, n_pad)
+        assert got.shape == (n_pad, 4)
+        assert np.array_equal(got, expected)
+
+
+def test_chunked_out_must_fit() -> None:
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("g", [x], [2 * x]).map("g4", "serial", 4, [], [])
+    run = Chunked(f, 4, [True], [False])
+    out = np.empty((8, 2))
+    (written,) = run(np.arange(16.0).reshape(8, 2), out=[out])
+    assert written is out and np.array_equal(out, 2 * np.arange(16.0).reshape(8, 2))
+    with pytest.raises(ValueError, match="out must be"):
+        run(np.ones((8, 2)), out=[np.empty((8, 3))])
+    with pytest.raises(ValueError, match="out must be"):
+        run(np.ones((8, 2)), out=[np.empty((2, 8)).T])

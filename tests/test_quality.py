@@ -173,3 +173,25 @@ def test_a_wrong_local_minimum_is_suspect() -> None:
         wrong = p.solve(data, nominal={"w": [2.5]})
     assert wrong.solver_status == "Solve_Succeeded" and wrong.status == "suspect"
     assert abs(wrong["w"].value[0] - 1.0) > 0.5
+
+
+def test_worst_samples_are_those_of_a_full_sort_ties_included() -> None:
+    """The gate picks its worst samples from the few that can be among them; over random
+    norms with ties (rounded) and several terms, the same as sorting every sample."""
+    from casadi_calib.engine.quality import WORST_SAMPLES, _top_candidates
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        terms = {
+            name: np.round(rng.exponential(size=int(rng.integers(1, 40))), int(rng.integers(0, 3)))
+            for name in ("a", "b", "c")[: 1 + trial % 3]
+        }
+        full = sorted(
+            ((float(v), name, i) for name, s in terms.items() for i, v in enumerate(s)),
+            reverse=True,
+        )[:WORST_SAMPLES]
+        kept = []
+        for name, s in terms.items():
+            top = _top_candidates(s)
+            kept.extend((float(v), name, int(i)) for v, i in zip(s[top], top, strict=True))
+        assert sorted(kept, reverse=True)[:WORST_SAMPLES] == full

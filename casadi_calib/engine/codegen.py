@@ -3,8 +3,14 @@
 Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function keeps its loop
 over samples in the C), compiled with the system compiler into a shared library, and loaded with
 ``casadi.external``. Libraries are cached in ``$XDG_CACHE_HOME/casadi_calib`` (default
-``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity, the
-flags and the CasADi version: a second run of the same problem compiles nothing. A library is
+``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity (its
+resolved path, size and modification time), the flags and the CasADi version: a second run of
+the same problem compiles nothing. A function to be mapped over samples can be given as a
+:class:`MapSpec` (the one-sample function and the map's arguments): its key is then taken from
+the one-sample function's serialization, which fixes the generated code for one CasADi version,
+and the map is built and its C generated only when the entry must be compiled (a warm load
+neither maps nor generates code: mapping and code generation were most of a warm load's time). A
+library is
 compiled to a temporary file in the cache folder and renamed into place, so processes building
 the same entry concurrently never see a half-written file. Its size and content hash (BLAKE2b) are
 recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated library or one
@@ -84,12 +90,15 @@ def find_compiler() -> str | None:
 
 @cache
 def _compiler_identity(compiler: str) -> str:
+    """The compiler's resolved path, size and modification time (ns): another compiler, or the
+    same one upgraded, is another identity. A ``stat`` rather than running ``--version``, which
+    cost a process start (3-10 ms) on every warm load."""
+    path = os.path.realpath(compiler)
     try:
-        out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired) as err:
+        st = os.stat(path)
+    except OSError as err:
         raise CompileError(f"the C compiler {compiler} cannot be run: {err}") from err
-    first = (out.stdout or out.stderr).splitlines()
-    return f"{compiler}\n{first[0] if first else ''}"
+    return f"{path}\n{st.st_size}\n{st.st_mtime_ns}"
 
 
 def cache_dir() -> Path:
@@ -115,6 +124,61 @@ def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, s
     return source, header
 
 
+@dataclass(frozen=True)
+class MapSpec:
+    """``function.map(name, "serial", n, same, reduced)``, built only when compiled: ``same``
+    the inputs given whole to every sample, ``reduced`` the outputs summed over the samples."""
+
+    function: ca.Function
+    name: str
+    n: int
+    same: tuple[int, ...] = ()
+    reduced: tuple[int, ...] = ()
+
+    def build(self) -> ca.Function:
+        return self.function.map(self.name, "serial", self.n, list(self.same), list(self.reduced))
+
+    def identity(self) -> str:
+        """What fixes the generated code (with the CasADi version, in the cache key): the
+        one-sample function's serialization and the map's arguments."""
+        return (
+            f"{self.function.serialize()}\nmap {self.name} serial {self.n} "
+            f"{list(self.same)} {list(self.reduced)}"
+        )
+
+    def signature(self) -> Signature:
+        """The mapped function's input and output sparsities, without building it."""
+        f, n = self.function, self.n
+        ins = [
+            f.sparsity_in(i) if i in self.same else _side_by_side(f.sparsity_in(i), n)
+            for i in range(f.n_in())
+        ]
+        outs = [
+            f.sparsity_out(j) if j in self.reduced else _side_by_side(f.sparsity_out(j), n)
+            for j in range(f.n_out())
+        ]
+        return ins, outs
+
+
+def _side_by_side(sp: ca.Sparsity, n: int) -> ca.Sparsity:
+    """``n`` copies of ``sp`` side by side (``repmat(sp, 1, n)``, slower for dense ones)."""
+    if sp.is_dense():
+        return ca.Sparsity.dense(sp.size1(), sp.size2() * n)
+    return ca.repmat(sp, 1, n)
+
+
+Signature = tuple[list[ca.Sparsity], list[ca.Sparsity]]
+
+
+def _signature(function: ca.Function | MapSpec) -> Signature:
+    if isinstance(function, MapSpec):
+        return function.signature()
+    return (
+        [function.sparsity_in(i) for i in range(function.n_in())],
+        [function.sparsity_out(j) for j in range(function.n_out())],
+    )
+
+
 def _key(source: str, compiler: str, flags: Sequence[str]) -> str:
     digest = hashlib.sha256()
     for part in (source, _compiler_identity(compiler), " ".join(flags), ca.CasadiMeta.version()):
@@ -123,12 +187,13 @@ def _key(source: str, compiler: str, flags: Sequence[str]) -> str:
     return digest.hexdigest()[:24]
 
 
-def _matches(loaded: ca.Function, original: ca.Function) -> bool:
-    if loaded.n_in() != original.n_in() or loaded.n_out() != original.n_out():
+def _matches(loaded: ca.Function, expected: Signature) -> bool:
+    ins, outs = expected
+    if loaded.n_in() != len(ins) or loaded.n_out() != len(outs):
         return False
-    return all(
-        loaded.sparsity_in(i) == original.sparsity_in(i) for i in range(original.n_in())
-    ) and all(loaded.sparsity_out(i) == original.sparsity_out(i) for i in range(original.n_out()))
+    return all(loaded.sparsity_in(i) == sp for i, sp in enumerate(ins)) and all(
+        loaded.sparsity_out(j) == sp for j, sp in enumerate(outs)
+    )
 
 
 def _digest(data: bytes) -> str:
@@ -157,14 +222,14 @@ def _verified(path: Path) -> bool:
     return len(data) == int(size) and _digest(data) == digest
 
 
-def _try_load(name: str, path: Path, original: ca.Function) -> ca.Function | None:
+def _try_load(name: str, path: Path, expected: Signature) -> ca.Function | None:
     if not _verified(path):
         return None
     try:
         loaded = ca.external(name, str(path))
     except RuntimeError:
         return None
-    return loaded if _matches(loaded, original) else None
+    return loaded if _matches(loaded, expected) else None
 
 
 _BUILD_AGE_S = 10.0
@@ -217,15 +282,25 @@ def _writable_cache(folder: Path) -> Path:
     return _fallback_cache
 
 
+AUTO_FLAGS = "auto"
+"""The flags of a :class:`MapSpec`'s key when they are chosen by code size (:func:`flags_for`):
+the code, and so the choice, follows from its identity."""
+
+
+def _name(function: ca.Function | MapSpec) -> str:
+    return function.name if isinstance(function, MapSpec) else function.name()
+
+
 def compile_functions(
-    functions: Sequence[ca.Function],
+    functions: Sequence[ca.Function | MapSpec],
     *,
     compiler: str | None = None,
     flags: Sequence[str] | None = None,
     directory: Path | None = None,
 ) -> list[ca.Function]:
-    """Compiled (or cached) externals of ``functions``, in the same order; ``flags``: the
-    compiler's optimisation flags for all (default: by code size, :func:`flags_for`)."""
+    """Compiled (or cached) externals of ``functions`` (functions, or maps to build only when
+    compiled), in the same order; ``flags``: the compiler's optimisation flags for all
+    (default: by code size, :func:`flags_for`)."""
     compiler = compiler or find_compiler()
     if compiler is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
@@ -237,31 +312,39 @@ def compile_functions(
     failures = []
     try:
         for i, fn in enumerate(functions):
-            source, _ = generate_c(fn)
-            fn_flags = flags_for(source) if flags is None else tuple(flags)
-            entry = f"{fn.name()}-{_key(source, compiler, fn_flags)}.so"
+            name, expected = _name(fn), _signature(fn)
+            source: str | None = None
+            if isinstance(fn, MapSpec):
+                key = _key(fn.identity(), compiler, (AUTO_FLAGS,) if flags is None else flags)
+            else:
+                source, _ = generate_c(fn)
+                key = _key(source, compiler, flags_for(source) if flags is None else flags)
+            entry = f"{name}-{key}.so"
             lib = folder / entry
-            loaded = _try_load(fn.name(), lib, fn)
+            loaded = _try_load(name, lib, expected)
             if loaded is None and _fallback_cache is not None:
                 lib = _fallback_cache / entry
-                loaded = _try_load(fn.name(), lib, fn)
-            report.libraries[fn.name()] = lib
+                loaded = _try_load(name, lib, expected)
+            report.libraries[name] = lib
             if loaded is not None:
                 results[i] = loaded
-                report.loaded_from_cache.append(fn.name())
+                report.loaded_from_cache.append(name)
                 continue
             if build is None:
                 build = _writable_cache(folder)
                 _clean_killed_builds(build)
-            report.libraries[fn.name()] = build / entry
+            if source is None:
+                source, _ = generate_c(fn.build())  # type: ignore[union-attr]
+            fn_flags = flags_for(source) if flags is None else tuple(flags)
+            report.libraries[name] = build / entry
             jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))
         for job in jobs:
             output, _ = job.proc.communicate()
-            name = functions[job.index].name()
+            name = _name(functions[job.index])
             if job.proc.returncode == 0:
                 _seal(job.tmp_lib, job.lib.with_name(job.lib.name + ".sum"))
                 os.replace(job.tmp_lib, job.lib)
-                loaded = _try_load(name, job.lib, functions[job.index])
+                loaded = _try_load(name, job.lib, _signature(functions[job.index]))
                 if loaded is None:
                     failures.append(f"{name}: compiled library does not load")
                 results[job.index] = loaded

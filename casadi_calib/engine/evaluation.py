@@ -91,7 +91,11 @@ class Chunked:
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
 
-    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+    def __call__(
+        self, *inputs: np.ndarray, out: Sequence[np.ndarray] | None = None
+    ) -> list[np.ndarray]:
+        """The outputs, summed or per sample; ``out``: C-contiguous (n, size) arrays to write
+        the per-sample outputs into (a function without summed outputs), returned."""
         k = self.chunk
         arrays = [_floats(a) for a in inputs]
         rows = {a.shape[0] for a, s in zip(arrays, self.per_sample, strict=True) if s}
@@ -103,10 +107,25 @@ class Chunked:
             expected = self._in[i] // k if s else self._in[i]
             if (a[0].size if s else a.size) != expected:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
-        outputs = [
-            np.empty((chunks, size)) if red else np.empty((n, size // k))
-            for size, red in zip(self._out, self.reduced, strict=True)
-        ]
+        outputs = (
+            [
+                np.empty((chunks, size)) if red else np.empty((n, size // k))
+                for size, red in zip(self._out, self.reduced, strict=True)
+            ]
+            if out is None
+            else list(out)
+        )
+        if out is not None and (
+            any(self.reduced)
+            or len(outputs) != len(self._out)
+            or any(
+                o.shape != (n, size // k) or not o.flags.c_contiguous or o.dtype != float
+                for o, size in zip(outputs, self._out, strict=True)
+            )
+        ):
+            raise ValueError(
+                f"{self.function.name()}: out must be {len(self._out)} (n, size) arrays"
+            )
         # At least two chunks a thread: handing out fewer costs more than it saves.
         threads = max(1, min(self.threads, chunks // 2))
         groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]

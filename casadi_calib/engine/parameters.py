@@ -18,6 +18,7 @@ The nominal value enters the optimisation problem as a parameter, so a solve can
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -130,10 +131,26 @@ class Block:
         return self.local(value, moved)
 
     def retract(self, nominal: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        """Numeric :meth:`value`."""
-        xs = ca.SX.sym("xi", self.dim)
-        f = ca.Function("retract", [xs], [self.value(ca.DM(nominal), xs)])
+        """Numeric :meth:`value`: the expression of :meth:`value` with ``nominal`` as constants
+        (CasADi folds them), evaluated at ``xi``."""
+        xs, step = self._symbolic_step
+        f = ca.Function("retract", [xs], [self.combine(ca.DM(nominal), xs, step)])
         return np.asarray(f(np.asarray(xi, dtype=float))).reshape(np.asarray(nominal).shape)
+
+    def step_expression(self, xi: Any) -> Any:
+        """The part of :meth:`value` that depends on ``xi`` only (an exponential map), or None:
+        built once per block for :meth:`retract` (its symbolic construction costs more than the
+        evaluation)."""
+        return None
+
+    def combine(self, nominal: Any, xi: Any, step: Any) -> Any:
+        """:meth:`value` from ``nominal``, ``xi`` and ``step = step_expression(xi)``."""
+        return self.value(nominal, xi)
+
+    @functools.cached_property
+    def _symbolic_step(self) -> tuple[Any, Any]:
+        xs = ca.SX.sym("xi", self.dim)
+        return xs, self.step_expression(xs)
 
     def describe(self, value: np.ndarray) -> dict[str, Any]:
         """Plain-data description of a value, for results and output files."""
@@ -248,6 +265,12 @@ class SE3Block(Block):
     def value(self, nominal: Any, xi: Any) -> Any:
         return _perturb(self.side, nominal, lie.se3_exp(xi))
 
+    def step_expression(self, xi: Any) -> Any:
+        return lie.se3_exp(xi)
+
+    def combine(self, nominal: Any, xi: Any, step: Any) -> Any:
+        return _perturb(self.side, nominal, step)
+
     def local(self, nominal: Any, value: Any) -> Any:
         if self.side == "right":
             return lie.se3_log(ca.mtimes(lie.se3_inverse(nominal), value))
@@ -306,7 +329,13 @@ class SO3Block(Block):
         )
 
     def value(self, nominal: Any, xi: Any) -> Any:
-        return _perturb(self.side, nominal, lie.so3_exp(ca.mtimes(ca.DM(self._embed), xi)))
+        return _perturb(self.side, nominal, self.step_expression(xi))
+
+    def step_expression(self, xi: Any) -> Any:
+        return lie.so3_exp(ca.mtimes(ca.DM(self._embed), xi))
+
+    def combine(self, nominal: Any, xi: Any, step: Any) -> Any:
+        return _perturb(self.side, nominal, step)
 
     def local(self, nominal: Any, value: Any) -> Any:
         rel = ca.mtimes(nominal.T, value) if self.side == "right" else ca.mtimes(value, nominal.T)

@@ -19,15 +19,17 @@ on new data (or re-centred) without rebuilding.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from casadi_calib.engine.chunks import Sampled, Shape, chunk_of, pad_rows, padded_count
-from casadi_calib.engine.codegen import compile_functions, export, find_compiler
+from casadi_calib.engine.codegen import MapSpec, compile_functions, export, find_compiler
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
@@ -64,14 +66,41 @@ def _resolve_backend(backend: str) -> str:
     return "vm"
 
 
-class Mapped(NamedTuple):
+@dataclass
+class Mapped:
     """A term's functions mapped over one chunk of samples (sums reduced in the map)."""
 
-    cost: ca.Function  # (V, D, W, mask) -> cost; never compiled (IPOPT's exact Hessian)
+    cost_map: MapSpec  # built on first use of ``cost``, which only IPOPT's exact Hessian needs
     gauss_newton: ca.Function  # (V, D, W, mask) -> (cost, gradient, J^T J)
     evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
     ideal: ca.Function | None  # (V, D) -> noise-free D
     prepare: ca.Function | None  # (raw samples) -> D
+
+    @functools.cached_property
+    def cost(self) -> ca.Function:
+        """(V, D, W, mask) -> cost; never compiled (IPOPT's exact Hessian differentiates it)."""
+        return self.cost_map.build()
+
+    def functions(self) -> tuple[ca.Function | None, ...]:
+        """cost, gauss_newton, evaluate, ideal, prepare."""
+        return (self.cost, self.gauss_newton, self.evaluate, self.ideal, self.prepare)
+
+
+def _prepared(prepare: Chunked, raw: np.ndarray, n_pad: int) -> np.ndarray:
+    """``prepare`` of the samples ``raw`` (n, size) padded to ``n_pad`` rows with copies of the
+    first sample (as :func:`pad_rows`), without copying ``raw``: its whole chunks are read in
+    place, only the last, short chunk from a padded copy."""
+    k, n = prepare.chunk, len(raw)
+    whole = n - n % k
+    if whole == n_pad:
+        return prepare(raw)[0]
+    size = prepare.function.nnz_out(0) // k
+    data = np.empty((n_pad, size))
+    if whole:
+        prepare(raw[:whole], out=[data[:whole]])
+    tail = np.concatenate([raw[whole:], np.repeat(raw[:1], n_pad - n, axis=0)])
+    prepare(tail, out=[data[whole:]])
+    return data
 
 
 class Problem(TermBuilder, IpoptSolvers):
@@ -255,11 +284,11 @@ class Problem(TermBuilder, IpoptSolvers):
             n = obs.data.shape[0]
             m = term.residual.size
             pad = n_pad - n
-            raw = pad_rows(np.asarray(obs.data, dtype=float), pad)
+            raw = np.asarray(obs.data, dtype=float)
             if fns.prepare is None:
-                data = raw
+                data = pad_rows(raw, pad)
             else:
-                data = Chunked(fns.prepare, k, [True], [False], self.threads)(raw)[0]
+                data = _prepared(Chunked(fns.prepare, k, [True], [False], self.threads), raw, n_pad)
             W = sampled.whitening[name][:1] if shared else sampled.whitening[name]
             # Each row one W: its diagonal, or the whole matrix column-major.
             if diagonal:
@@ -290,34 +319,52 @@ class Problem(TermBuilder, IpoptSolvers):
             for name, (n, shared, diagonal) in zip(self._terms, shape, strict=True)
         ]
         missing = [key for key in dict.fromkeys(keys) if key not in self._mapped]
-        built: dict[tuple[str, int, bool, bool, bool], Mapped] = {}
+        specs: dict[tuple[str, int, bool, bool, bool], dict[str, MapSpec | None]] = {}
+        costs: dict[tuple[str, int, bool, bool, bool], MapSpec] = {}
         for key in missing:
             name, k, shared, diagonal, _ = key
             term = self._term(name, diagonal)
-            same = [0, 2] if shared else [0]  # inputs not widened over samples
+            same = (0, 2) if shared else (0,)  # inputs not widened over samples
             tag = f"{k}{'' if shared else '_w'}{'_diag' if diagonal else ''}"
-            built[key] = Mapped(
-                term.cost.map(f"{name}_cost_{tag}", "serial", k, same, [0]),
-                term.gauss_newton.map(f"{name}_gauss_newton_{tag}", "serial", k, same, [0, 1, 2]),
-                term.evaluate.map(f"{name}_evaluate_{tag}", "serial", k, same, []),
-                None
+            costs[key] = MapSpec(term.cost, f"{name}_cost_{tag}", k, same, (0,))
+            specs[key] = {
+                "gauss_newton": MapSpec(
+                    term.gauss_newton, f"{name}_gauss_newton_{tag}", k, same, (0, 1, 2)
+                ),
+                "evaluate": MapSpec(term.evaluate, f"{name}_evaluate_{tag}", k, same),
+                "ideal": None
                 if term.ideal is None
-                else term.ideal.map(f"{name}_ideal_{k}", "serial", k, [0], []),
-                None
+                else MapSpec(term.ideal, f"{name}_ideal_{k}", k, (0,)),
+                "prepare": None
                 if term.prepare is None
-                else term.prepare.map(f"{name}_prepare_{k}", "serial", k, [], []),
+                else MapSpec(term.prepare, f"{name}_prepare_{k}", k),
+            }
+        todo = [
+            (key, f, spec)
+            for key, by_field in specs.items()
+            for f, spec in by_field.items()
+            if spec is not None
+        ]
+        # Compiled, a map is built only for an entry not in the cache (codegen.MapSpec).
+        made = dict(
+            zip(
+                [(key, f) for key, f, _ in todo],
+                compile_functions([spec for _, _, spec in todo])
+                if compiled and todo
+                else [spec.build() for _, _, spec in todo],
+                strict=True,
             )
-        if compiled and built:
-            fields = ("gauss_newton", "evaluate", "ideal", "prepare")
-            todo = [
-                (key, f, getattr(m, f))
-                for key, m in built.items()
-                for f in fields
-                if getattr(m, f) is not None
-            ]
-            loaded = compile_functions([fn for _, _, fn in todo])
-            for (key, f, _), fn in zip(todo, loaded, strict=True):
-                built[key] = built[key]._replace(**{f: fn})
+        )
+        built = {
+            key: Mapped(
+                costs[key],
+                made[(key, "gauss_newton")],
+                made[(key, "evaluate")],
+                made.get((key, "ideal")),
+                made.get((key, "prepare")),
+            )
+            for key in specs
+        }
         self._mapped.update(built)
         return {key[0]: self._mapped[key] for key in keys}
 
@@ -396,7 +443,7 @@ class Problem(TermBuilder, IpoptSolvers):
                             else ""
                         ),
                     )
-                    for f in fs
+                    for f in fs.functions()
                     if f is not None
                 )
         return export(

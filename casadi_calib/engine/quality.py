@@ -97,7 +97,11 @@ def assess(
             outliers += int((~keep).sum())
         chi2 += float(s[keep].sum())
         counted += int(keep.sum()) * t.residual.size
-        candidates.extend((float(np.sqrt(v)), name, int(i)) for v, i in zip(s, index, strict=True))
+        norms = np.sqrt(s)
+        top = _top_candidates(norms)
+        candidates.extend(
+            (float(v), name, int(i)) for v, i in zip(norms[top], index[top], strict=True)
+        )
     dof = counted - int(fitted)
     candidates.sort(reverse=True)
     worst = tuple(
@@ -124,6 +128,17 @@ def assess(
     else:
         text += ": " + CAUSES_LOW
     return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text)
+
+
+def _top_candidates(norms: np.ndarray) -> np.ndarray:
+    """Indices of the samples that can be among the :data:`WORST_SAMPLES` largest ``norms``:
+    every sample at or above the ``WORST_SAMPLES``-th largest (ties kept, so sorting these
+    ``(norm, term, sample)`` gives the same worst samples as sorting all); all of them when
+    fewer, or when a norm is not finite. Linear in N, no Python object per sample."""
+    if norms.size <= WORST_SAMPLES or not np.all(np.isfinite(norms)):
+        return np.arange(norms.size)
+    kth = np.partition(norms, norms.size - WORST_SAMPLES)[norms.size - WORST_SAMPLES]
+    return np.flatnonzero(norms >= kth)
 
 
 def _worst(t: TermSamples, name: str, i: int, norm: float) -> WorstSample:

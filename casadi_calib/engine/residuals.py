@@ -222,9 +222,9 @@ def as_observations(residual: Residual, data: Any) -> Observations:
             f"residual {residual.name}: data has shape {arr.shape}, expected (N, "
             f"{residual.data_size})"
         )
-    bad = np.argwhere(~np.isfinite(arr))
-    if bad.size:
-        i, j = bad[0]
+    finite = np.isfinite(arr)
+    if not finite.all():  # the position of the first bad value only when there is one
+        i, j = np.argwhere(~finite)[0]
         raise InputError(
             f"residual {residual.name}: sample {i} has a non-finite value ({arr[i, j]}) in "
             f"column {j}"

@@ -162,7 +162,12 @@ def check_rotations(name: str, C: np.ndarray) -> None:
 def check_transforms(name: str, *Ts: np.ndarray) -> None:
     for T in Ts:
         T = T.reshape(-1, 4, 4)
-        bottom = np.abs(T[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+        # max |bottom row - [0, 0, 0, 1]| column by column: a reduction over the strided (N, 4)
+        # row itself is ten times slower.
+        bottom = np.abs(T[:, 3, 0])
+        np.maximum(bottom, np.abs(T[:, 3, 1]), out=bottom)
+        np.maximum(bottom, np.abs(T[:, 3, 2]), out=bottom)
+        np.maximum(bottom, np.abs(T[:, 3, 3] - 1.0), out=bottom)
         bad = np.flatnonzero(bottom > UNIT_TOLERANCE)
         if bad.size:
             raise InputError(
