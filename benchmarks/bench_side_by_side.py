@@ -9,8 +9,9 @@ load: the process loads the compiled functions of the arm problem from its warm 
 ``$XDG_CACHE_HOME``, filled by a first process that is not counted) and then solves the default
 path as a user calls it, ``ArmCalibrator(model).solve(q, T_wt, q_b=q_b)`` (closed-form start
 included), once untimed and ``--solves`` times timed, on the samples of ``bench_arm.simulate``
-(seed ``(0, N)``). Printed: the median over all rounds of each version's solve time and cache
-load, their ratio, and the load average before and after.
+(seed ``(0, N)``). Printed: the median over all rounds of each version's solve time (wall, and
+the process's CPU time over all threads, which a loaded machine inflates less) and cache load,
+their ratios, and the load average before and after.
 """
 
 from __future__ import annotations
@@ -41,12 +42,13 @@ t0 = time.perf_counter()
 cal.problem.mapped_functions(shape)
 load = time.perf_counter() - t0
 cal.solve(sample["q"], sample["T_wt"], q_b=sample["q_b"])
-times = []
+times, cpu = [], []
 for _ in range(solves):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = cal.solve(sample["q"], sample["T_wt"], q_b=sample["q_b"])
     times.append(time.perf_counter() - t0)
-print(json.dumps({"load": load, "solves": times, "iterations": out.result.iterations}))
+    cpu.append(time.process_time() - c0)
+print(json.dumps({"load": load, "solves": times, "cpu": cpu, "iterations": out.result.iterations}))
 """
 
 
@@ -55,7 +57,11 @@ def run(package: Path, cache: Path, n: int, solves: int) -> dict[str, object]:
     bench = Path(__file__).resolve().parent
     out = subprocess.run(
         [sys.executable, "-c", CHILD, str(n), str(solves), str(bench)],
-        env=env, capture_output=True, text=True, check=True, cwd=tempfile.gettempdir(),
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tempfile.gettempdir(),
     )
     result: dict[str, object] = json.loads(out.stdout.strip().splitlines()[-1])
     return result
@@ -82,24 +88,35 @@ def main() -> None:
         run(package, caches[k], args.n, 1)
     start = loadavg()
     solves: dict[str, list[float]] = {k: [] for k in versions}
+    cpu: dict[str, list[float]] = {k: [] for k in versions}
     loads: dict[str, list[float]] = {k: [] for k in versions}
     for r in range(args.rounds):
         order = list(versions) if r % 2 == 0 else list(versions)[::-1]
         for k in order:
             out = run(versions[k], caches[k], args.n, args.solves)
             solves[k].extend(out["solves"])  # type: ignore[arg-type]
+            cpu[k].extend(out["cpu"])  # type: ignore[arg-type]
             loads[k].append(out["load"])  # type: ignore[arg-type]
         print(f"round {r + 1}: load average {loadavg()}", flush=True)
     med = {k: statistics.median(v) for k, v in solves.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     med_load = {k: statistics.median(v) for k, v in loads.items()}
-    print(f"N = {args.n}, {args.rounds} rounds x {args.solves} solves; load average {start} "
-          f"at the start, {loadavg()} at the end")
+    print(
+        f"N = {args.n}, {args.rounds} rounds x {args.solves} solves; load average {start} "
+        f"at the start, {loadavg()} at the end"
+    )
     for k in versions:
-        print(f"{k:>6}: default path median {med[k] * 1e3:.1f} ms "
-              f"(min {min(solves[k]) * 1e3:.1f}), cache load median {med_load[k] * 1e3:.1f} ms "
-              f"(min {min(loads[k]) * 1e3:.1f})")
-    print(f"after / before: default path {med['after'] / med['before']:.2f}, "
-          f"cache load {med_load['after'] / med_load['before']:.2f}")
+        print(
+            f"{k:>6}: default path median {med[k] * 1e3:.1f} ms "
+            f"(min {min(solves[k]) * 1e3:.1f}; CPU, all threads, {med_cpu[k] * 1e3:.1f}), "
+            f"cache load median {med_load[k] * 1e3:.1f} ms "
+            f"(min {min(loads[k]) * 1e3:.1f})"
+        )
+    print(
+        f"after / before: default path {med['after'] / med['before']:.2f} "
+        f"(CPU {med_cpu['after'] / med_cpu['before']:.2f}), "
+        f"cache load {med_load['after'] / med_load['before']:.2f}"
+    )
 
 
 if __name__ == "__main__":

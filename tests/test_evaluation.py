@@ -199,3 +199,28 @@ def test_chunked_out_must_fit() -> None:
         run(np.ones((8, 2)), out=[np.empty((8, 3))])
     with pytest.raises(ValueError, match="out must be"):
         run(np.ones((8, 2)), out=[np.empty((2, 8)).T])
+
+
+@pytest.mark.parametrize("backend", ["vm", "compiled"])
+def test_gauss_newton_matrix_from_its_upper_triangle(backend: str) -> None:
+    """The mapped functions sum J^T J's upper triangle only; the evaluator's matrix is the
+    symmetric J^T J of the per-sample Jacobians (computed here one sample at a time)."""
+    rng = np.random.default_rng(36)
+    n = 700  # two chunks, the second padded
+    base, data, truth = chain_problem(n, rng)
+    problem = Problem(base.layout.blocks, base.residuals, backend=backend)
+    (fns,) = problem.mapped_functions(problem.sample(data).shape).values()
+    assert fns.gauss_newton.sparsity_out(2).is_triu()
+    assert fns.gauss_newton.nnz_out(2) == 12 * 13 // 2
+    nominal = problem.layout.nominal_vector(truth)
+    x = 0.01 * rng.normal(size=problem.layout.nx)
+    evaluator = problem.evaluator(problem.sample(data))
+    _, _, H, _ = evaluator.gauss_newton(x, nominal)
+    V, M = evaluator._values(x, nominal)
+    H_delta = evaluator._sums(V, M.shape[0], ideal=False)[2]  # in the tangent perturbations
+    assert np.array_equal(H_delta, H_delta.T)
+    jacobian = {f.name(): f for f, _ in problem.sample_functions()}["tool_jacobian"]
+    W = np.diag(1 / SIGMA)
+    J = np.stack([np.asarray(jacobian(x, nominal, d, W)) for d in data["tool"]])
+    expected = np.einsum("nij,nik->jk", J, J)
+    np.testing.assert_allclose(H, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())

@@ -162,6 +162,21 @@ class Chunked:
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
 
 
+def _symmetric(values: np.ndarray, upper: ca.Sparsity) -> np.ndarray:
+    """The symmetric matrix whose upper triangle (sparsity ``upper``) has the non-zeros
+    ``values`` (column-major), mirrored."""
+    rows, cols = _triplet(upper)
+    out = np.zeros(upper.shape)
+    out[rows, cols] = values
+    out[cols, rows] = values
+    return out
+
+
+def _triplet(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = sp.get_triplet()
+    return np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
+
+
 class Dense:
     """A function of a few numbers, with dense outputs, called through a ``FunctionBuffer``
     (about 1 us, against 50-80 us for a call with numpy arguments); outputs as 2-D arrays."""
@@ -211,7 +226,7 @@ class TermArrays:
 class TermFunctions:
     """One term's mapped functions for one chunk size (compiled or not)."""
 
-    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J), summed
+    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J's upper triangle), summed
     evaluate: Chunked  # (V, d, W) -> (r, e, robust weight) per sample
     ideal: Chunked | None  # (V, d) -> noise-free d per sample
 
@@ -263,7 +278,7 @@ class Evaluator:
             c, g, H = fns.gauss_newton(V, data, arr.whitening, arr.mask)
             cost += float(c[0])
             g_t += g
-            H_t += H.reshape(nt, nt, order="F")
+            H_t += _symmetric(H, fns.gauss_newton.function.sparsity_out(2))
         self.passes += 1
         return cost, g_t, H_t
 

@@ -71,7 +71,7 @@ class Mapped:
     """A term's functions mapped over one chunk of samples (sums reduced in the map)."""
 
     cost_map: MapSpec  # built on first use of ``cost``, which only IPOPT's exact Hessian needs
-    gauss_newton: ca.Function  # (V, D, W, mask) -> (cost, gradient, J^T J)
+    gauss_newton: ca.Function  # (V, D, W, mask) -> (cost, gradient, upper triangle of J^T J)
     evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
     ideal: ca.Function | None  # (V, D) -> noise-free D
     prepare: ca.Function | None  # (raw samples) -> D
@@ -436,7 +436,8 @@ class Problem(TermBuilder, IpoptSolvers):
                         "the sample functions with V = values (see tool_residual's x and "
                         "nominal), mapped over a chunk of samples (d, W, mask side by side; pad "
                         "a short chunk with mask 0); sums reduced over the chunk; gradient and "
-                        "J^T J are in the blocks' tangent perturbations at V"
+                        "J^T J are in the blocks' tangent perturbations at V; J^T J is given "
+                        "as its upper triangle (the matrix is symmetric)"
                         + (
                             "; d is a prepared sample (the output of the *_prepare_* function)"
                             if fs.prepare is not None and f is not fs.prepare

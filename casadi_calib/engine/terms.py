@@ -46,7 +46,8 @@ class Term:
     # All of the current block values V (flat) and one prepared sample; derivatives are with
     # respect to the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
     cost: ca.Function  # (V, d, W, mask) -> cost
-    gauss_newton: ca.Function  # (V, d, W, mask) -> (cost, gradient, J^T J), robust-weighted
+    # (V, d, W, mask) -> (cost, gradient, J^T J's upper triangle), robust-weighted
+    gauss_newton: ca.Function
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
     prepare: ca.Function | None  # (sample) -> d
@@ -142,7 +143,9 @@ class TermBuilder:
                 "ideal", [V, d], [ca.densify(d_ideal)], ["V", "d"], ["d_ideal"], cse
             )
         names = ["V", "d", "W", "mask"]
-        dense = [ca.densify(v) for v in (c0, g0, h0)]
+        # J^T J as its upper triangle: the map sums 78 numbers a sample instead of 144 (nt = 12),
+        # and the solver mirrors the sums (the same numbers: each entry is summed once either way).
+        dense = [ca.densify(c0), ca.densify(g0), ca.triu(ca.densify(h0))]
         return Term(
             residual,
             int(d.shape[0]),
