@@ -132,12 +132,18 @@ class Chunked:
         if threads == 1:
             self._run_chunks(0, groups[0], arrays, outputs)
         else:
+            # The calling thread takes the first group itself rather than waiting idle for the
+            # pool (one thread handed work fewer; on a loaded machine a woken thread may wait).
             futures = [
                 _pool(self.threads).submit(self._run_chunks, t, group, arrays, outputs)
                 for t, group in enumerate(groups)
+                if t > 0
             ]
-            for future in futures:
-                future.result()
+            try:
+                self._run_chunks(0, groups[0], arrays, outputs)
+            finally:
+                for future in futures:
+                    future.result()
         return [
             out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
         ]
