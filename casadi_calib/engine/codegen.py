@@ -91,8 +91,9 @@ def find_compiler() -> str | None:
 @cache
 def _compiler_identity(compiler: str) -> str:
     """The compiler's resolved path, size and modification time (ns): another compiler, or the
-    same one upgraded, is another identity. A ``stat`` rather than running ``--version``, which
-    cost a process start (3-10 ms) on every warm load."""
+    same one upgraded, is another identity (a wrapper script is identified by itself: clear the
+    cache when what it calls changes). A ``stat`` rather than running ``--version``, which cost a
+    process start (3-10 ms) on every warm load."""
     path = os.path.realpath(compiler)
     try:
         st = os.stat(path)
