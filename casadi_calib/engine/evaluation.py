@@ -195,6 +195,7 @@ class TermFunctions:
     gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J), summed
     evaluate: Chunked  # (V, d, W) -> (r, e, robust weight) per sample
     ideal: Chunked | None  # (V, d) -> noise-free d per sample
+    sandwich: Chunked | None = None  # robust losses: (V, d, W, mask) -> g g^T, curvature, J^T J
 
 
 class Evaluator:
@@ -299,6 +300,26 @@ class Evaluator:
             n = arr.count
             out[name] = (r[:n], e[:n], w[:n, 0])
         return out
+
+    def sandwich(self, x: Any, nominal: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """For robust losses, the pieces of the sandwich covariance ``A^-1 B A^-1`` in x: the
+        correction ``sum 2 rho'' (J^T e)(J^T e)^T`` that turns the data's robust-weighted
+        ``J^T J`` into the loss's Hessian A, and ``B - J^T J``, B being the sum of the samples'
+        gradient outer products ``g g^T`` for robust terms and ``J^T J`` for squared ones (their
+        expectation under the noise model). None when every term's loss is squared."""
+        robust = [(fns.sandwich, arr) for fns, arr in self.terms.values()
+                  if fns.sandwich is not None]
+        if not robust:
+            return None
+        V, M = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
+        nt = M.shape[0]
+        curvature, outer = np.zeros((nt, nt)), np.zeros((nt, nt))
+        for function, arr in robust:
+            G, C, H = (a.reshape(nt, nt, order="F")
+                       for a in function(V, arr.data, arr.whitening, arr.mask))
+            curvature += C
+            outer += G - H
+        return M.T @ curvature @ M, M.T @ outer @ M
 
     def ideal_gauss_newton(self, x: Any, nominal: Any) -> np.ndarray | None:
         """J^T J of the data (in x) with each term's samples replaced by their noise-free

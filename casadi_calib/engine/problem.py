@@ -72,6 +72,7 @@ class Mapped(NamedTuple):
     evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
     ideal: ca.Function | None  # (V, D) -> noise-free D
     prepare: ca.Function | None  # (raw samples) -> D
+    sandwich: ca.Function | None = None  # robust losses: (V, D, W, mask) -> sums, Term.sandwich
 
 
 class Problem(TermBuilder, IpoptSolvers):
@@ -274,6 +275,9 @@ class Problem(TermBuilder, IpoptSolvers):
                 Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3, t),
                 Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3, t),
                 None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
+                None
+                if fns.sandwich is None
+                else Chunked(fns.sandwich, k, [False, True, not shared, True], [True] * 3, t),
             )
             terms[name] = (functions, TermArrays(data, whitening, mask, n))
         evaluator = Evaluator(self._tangent_map, self._prior, terms)
@@ -306,9 +310,12 @@ class Problem(TermBuilder, IpoptSolvers):
                 None
                 if term.prepare is None
                 else term.prepare.map(f"{name}_prepare_{k}", "serial", k, [], []),
+                None
+                if term.sandwich is None
+                else term.sandwich.map(f"{name}_sandwich_{tag}", "serial", k, same, [0, 1, 2]),
             )
         if compiled and built:
-            fields = ("gauss_newton", "evaluate", "ideal", "prepare")
+            fields = ("gauss_newton", "evaluate", "ideal", "prepare", "sandwich")
             todo = [
                 (key, f, getattr(m, f))
                 for key, m in built.items()

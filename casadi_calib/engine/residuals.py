@@ -92,9 +92,24 @@ class Loss:
             return 1.0 / (1.0 + s / c2)
         return ca.DM(1.0) if isinstance(s, ca.DM) else 1.0 + 0 * s
 
+    def curvature(self, s: Any) -> Any:
+        """``rho''(s)``: with the weight, the robust loss's own Hessian ``rho' J^T J +
+        2 rho'' (J^T e)(J^T e)^T`` of ``rho(|e|^2) / 2`` (Gauss-Newton in e), for the sandwich
+        covariance (:mod:`~casadi_calib.engine.uncertainty`). Huber: 0 inside,
+        ``-c / (2 s^1.5)`` outside; Cauchy: ``-1 / (c^2 (1 + s / c^2)^2)``."""
+        c2 = self.scale**2
+        if self.kind == "huber":
+            inside = s <= c2
+            return ca.if_else(inside, 0.0, -self.scale / (2 * ca.if_else(inside, c2, s) ** 1.5))
+        if self.kind == "cauchy":
+            return -1.0 / (c2 * (1.0 + s / c2) ** 2)
+        return 0 * s
+
 
 def huber(scale: float = 1.345) -> Loss:
-    """Huber loss; the default scale gives 95% efficiency on Gaussian data."""
+    """Huber loss of the whitened residual's norm ``|e|``; the default scale gives 95 %
+    efficiency on Gaussian data for a scalar residual (about 90 % for a 6-vector, whose norm
+    is mostly above 1.345: most clean samples are then down-weighted a little)."""
     return Loss("huber", scale)
 
 

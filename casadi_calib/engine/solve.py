@@ -140,8 +140,9 @@ def solve(
             stats,
         )
     H_rank = evaluator.ideal_gauss_newton(zero, centred)
+    H_loss, B_data = _robust_sandwich(evaluator, zero, centred, H_data, H_prior)
     covariance, report = analyse(
-        problem.labels, H_data, H_prior, G_active, rank_tolerance, H_rank=H_rank
+        problem.labels, H_loss, H_prior, G_active, rank_tolerance, H_rank=H_rank, B_data=B_data
     )
     messages: list[str] = []
     if not report.determined:
@@ -243,6 +244,28 @@ def solve(
         tuple(messages),
         np.asarray(H_data, dtype=float),
     )
+
+
+def _robust_sandwich(
+    evaluator: Evaluator, x: np.ndarray, nominal: np.ndarray, H_data: np.ndarray,
+    H_prior: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(A_data, B_data) of the sandwich covariance for robust losses, else (H_data, None).
+
+    ``A_data = H_data + sum 2 rho'' (J^T e)(J^T e)^T`` is the robust cost's Gauss-Newton
+    Hessian; where it is not positive definite with the priors (a redescending loss with many
+    samples past its peak) the robust-weighted ``J^T J`` stands for it, as IRLS uses it."""
+    pieces = evaluator.sandwich(x, nominal)
+    if pieces is None:
+        return H_data, None
+    curvature, outer = pieces
+    A = H_data + curvature
+    total = A + H_prior
+    try:
+        np.linalg.cholesky(total + 1e-12 * np.abs(np.diag(total)).max() * np.eye(len(A)))
+    except np.linalg.LinAlgError:
+        A = H_data
+    return A, H_data + outer
 
 
 def se3_thresholds(translation: float, rotation: float) -> dict[str, float]:

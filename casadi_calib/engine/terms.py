@@ -50,6 +50,9 @@ class Term:
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
     prepare: ca.Function | None  # (sample) -> d
+    # robust losses only: (V, d, W, mask) -> (sum g g^T, sum 2 rho'' (J^T e)(J^T e)^T,
+    # J^T J robust-weighted), g = rho' J^T e the sample's gradient (the sandwich covariance)
+    sandwich: ca.Function | None = None
 
 
 class TermBuilder:
@@ -143,6 +146,20 @@ class TermBuilder:
             )
         names = ["V", "d", "W", "mask"]
         dense = [ca.densify(v) for v in (c0, g0, h0)]
+        sandwich = None
+        if residual.loss.kind != "squared":
+            s0 = ca.dot(e0, e0)
+            Jte = ca.mtimes(J0.T, e0)
+            curvature = 2 * mask * residual.loss.curvature(s0)
+            sandwich = ca.Function(
+                "sandwich",
+                args,
+                # g0 carries the mask (0 or 1) already
+                [ca.densify(v) for v in (_gram(g0.T), curvature * _gram(Jte.T), h0)],
+                names,
+                ["gradients", "curvature", "JtJ"],
+                cse,
+            )
         return Term(
             residual,
             int(d.shape[0]),
@@ -158,6 +175,7 @@ class TermBuilder:
             ),
             ideal,
             prepare,
+            sandwich,
         )
 
     def _closed_form_jacobian(self, residual: Residual, values: Mapping[str, Any], d: Any) -> Any:

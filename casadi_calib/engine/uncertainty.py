@@ -94,11 +94,18 @@ def analyse(
     G_active: np.ndarray,
     rank_tolerance: float = 1e-6,
     H_rank: np.ndarray | None = None,
+    B_data: np.ndarray | None = None,
 ) -> tuple[np.ndarray, Identifiability]:
     """Covariance (n, n) of the free components and the identifiability report.
 
     ``H_rank``, when given (J^T J on noise-free samples), decides the rank and the null
     directions instead of ``H_data``; the covariance still comes from ``H_data``.
+
+    ``B_data``, when given (a robust loss: the sum of the samples' gradient outer products),
+    makes the covariance the M-estimator's sandwich ``A^-1 B A^-1`` (Huber 1967), with
+    ``A = H_data + H_prior`` the loss's Hessian and ``B = B_data + H_prior``; without it
+    ``B = A`` and the covariance is ``A^-1``. (Inverting the robust-weighted ``J^T J`` alone
+    overstates a Huber fit's spread on clean 6-D residuals by about 25 %.)
 
     ``G_active`` (k, n) holds the Jacobians of the active constraints (bounds as unit rows).
     Components along undetermined directions get infinite variance."""
@@ -147,6 +154,9 @@ def analyse(
     keep = lam_t > rank_tolerance**2 * max(lam_t.max() if lam_t.size else 0.0, 1e-300)
     Vk = V[:, keep]
     cov_y = ZQ @ Vk @ np.diag(1.0 / lam_t[keep]) @ Vk.T @ ZQ.T
+    if B_data is not None:
+        cov_y = cov_y @ (S @ (B_data + H_prior) @ S) @ cov_y
+        cov_y = 0.5 * (cov_y + cov_y.T)
     covariance = S @ cov_y @ S
     for direction in [Z @ u for u in undetermined] + [ZQ @ v for v in V[:, ~keep].T]:
         involved = np.abs(direction) >= _NAMING_SHARE * np.abs(direction).max()
