@@ -37,12 +37,22 @@ Example, the arm mount T_ba of a mobile manipulator as the nominal mount perturb
     T_ba = casadi.mtimes(T_ba_nominal, lie.se3_exp(xi))
     fk = forward_kinematics(model, "tool", placements={"arm_mount": T_ba}, parameters={"xi": xi})
     T_wt = evaluate_pose(fk, q, numpy.zeros(6))     # fk(q, xi) -> T_universe,tool
+
+The chain's joint frames
+------------------------
+:func:`chain_expression` walks the same recursion from the frame back to the base and keeps, for
+each joint j on the way (base to frame), the pose of {f} in the frame right after its placement
+``P_j`` (before its motion) and right after its motion ``M_j``: the levers of a perturbation of
+``P_j`` (``T_bf exp(Ad(S_j^-1) xi)`` for ``P_j exp(xi)``) and of an angle offset. The products
+run from the frame backwards, so each joint adds two 4x4 products, not a chain of its own.
+:func:`joint_origin` is the URDF ``<origin>`` of a joint (the nominal of a replaced placement).
 """
 
 from __future__ import annotations
 
 import re
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import casadi as ca
@@ -320,6 +330,95 @@ def fk_expression(model: Any, frame: str, q: Any, base: str | None = None,
         T_kb = _mul(tree.chain(jb, k, q), tree.frame_in_joint(bid)[0])
         T = _mul(_inverse(T_kb), T_kf)
     return type(q)(ca.DM(T)) if isinstance(T, np.ndarray) else T
+
+
+@dataclass(frozen=True)
+class ChainJoint:
+    """One joint j on the path from the base {b} to the frame {f} (:func:`chain_expression`).
+
+    ``T_jf_placed``: pose of {f} in the frame right after the joint's placement ``P_j`` (before
+    its motion); ``T_jf_moved``: in the joint's frame after its motion, ``M_j(q_j) T_jf_moved =
+    T_jf_placed``."""
+
+    name: str
+    spec: JointSpec
+    T_jf_placed: Transform
+    T_jf_moved: Transform
+
+
+@dataclass(frozen=True)
+class Chain:
+    """``T_bf`` and the joints between {b} and {f}, in order from the base."""
+
+    T_bf: Transform
+    joints: tuple[ChainJoint, ...]
+
+
+def chain_joints(model: Any, frame: str, base: str) -> tuple[list[str], list[str]]:
+    """Names of the joints between ``base`` and ``frame``: those on the frame's side of the
+    deepest joint both hang from (in order from the base), and those on the base's side."""
+    fid = _frame_id(model, frame, "frame")
+    bid = _frame_id(model, base, "base")
+    tree = _Tree(model, {})
+    jf = _parent_joint(model.frames[fid])
+    jb = _parent_joint(model.frames[bid])
+    base_side = tree.ancestors(jb)
+    k = next(j for j in tree.ancestors(jf) if j in set(base_side))
+    frame_side = tree.ancestors(jf)
+    names = list(model.names)
+    return ([names[j] for j in reversed(frame_side[: frame_side.index(k)])],
+            [names[j] for j in base_side[: base_side.index(k)]])
+
+
+def chain_expression(model: Any, frame: str, q: Any, base: str,
+                     placements: Mapping[str, Any] | None = None) -> Chain:
+    """``T_bf(q)`` as :func:`fk_expression` (its own recursion, SX or MX ``q``) together with
+    the poses of {f} in each joint's frames (module docstring, "The chain's joint frames").
+
+    ``base`` must hang above every joint of the path (no joint between the deepest common joint
+    and the base: :func:`chain_joints`' second list empty); :class:`ModelError` otherwise."""
+    if not isinstance(q, ca.SX | ca.MX) or not q.is_vector() or q.numel() != model.nv:
+        raise InputError(f"q must be an SX or MX vector of {model.nv} coordinates")
+    q = ca.vec(q)
+    _, below_base = chain_joints(model, frame, base)
+    if below_base:
+        raise ModelError(f"base {base!r} hangs below joint(s) {', '.join(below_base)} that do "
+                         f"not carry {frame!r}: the chain from {base!r} to {frame!r} has no "
+                         "single path of joints")
+    fid = _frame_id(model, frame, "frame")
+    bid = _frame_id(model, base, "base")
+    tree = _Tree(model, placements or {})
+    k = _parent_joint(model.frames[bid])
+    j = _parent_joint(model.frames[fid])
+    T: Transform = tree.frame_in_joint(fid)[0]
+    joints: list[ChainJoint] = []
+    while j != k:
+        spec = tree.specs[j - 1]
+        placed = _mul(_motion(spec, q[spec.idx_v:spec.idx_v + spec.nv]), T)
+        joints.append(ChainJoint(str(model.names[j]), spec, placed, T))
+        T = _mul(tree.joint_placement(j)[0], placed)
+        j = int(model.parents[j])
+    T_bf = _mul(_inverse(tree.frame_in_joint(bid)[0]), T)
+    if isinstance(T_bf, np.ndarray):
+        T_bf = type(q)(ca.DM(T_bf))
+    return Chain(T_bf, tuple(reversed(joints)))
+
+
+def joint_origin(model: Any, joint: str) -> np.ndarray:
+    """The URDF ``<origin>`` of ``joint``: the pose of its frame (at zero motion) in its parent
+    link, T_parent,child (4x4), the value :func:`fk_expression`'s ``placements`` replace."""
+    names = list(model.names)
+    if joint not in names[1:]:
+        raise ModelError(f"{joint!r} is not a moving joint of model {model.name!r}; joints: "
+                         f"{', '.join(names[1:])}")
+    j = names.index(joint)
+    tree = _Tree(model, {})
+    P = np.array(model.jointPlacements[j].homogeneous)
+    fid = tree.joint_frame.get(j)
+    p = None if fid is None else tree._in_parent(fid, int(model.parents[j]))
+    if p is None:
+        return P
+    return np.asarray(_inverse(np.asarray(tree.frame_in_joint(p)[0])) @ P)
 
 
 def _identifier(name: str) -> str:

@@ -1,6 +1,7 @@
 """The calibrations of the note, each a parameter set and a one-sample residual on the engine."""
 
 from casadi_calib.calibrations.arm import ArmCalibration, ArmCalibrator, calibrate_arm
+from casadi_calib.calibrations.arm_kinematics import JointFreedom
 from casadi_calib.calibrations.base import base_zero_pose
 from casadi_calib.calibrations.base_centre import BaseCentre, calibrate_base_centre
 from casadi_calib.calibrations.base_yaw import BaseYaw, calibrate_base_yaw
@@ -19,6 +20,7 @@ __all__ = [
     "BaseYaw",
     "ForceCalibration",
     "ForceMagnitudeWarning",
+    "JointFreedom",
     "ZeroPose",
     "apply_zero_pose",
     "base_zero_pose",

@@ -14,19 +14,25 @@ of each window's mean) and ``A_i = T_wb,i^-1 T_wt,i``, to first order
     r_i -> r_i + n_t - Ad(A_i^-1) n_b,     Cov(r_i) = S_t + Ad(A_i^-1) S_b Ad(A_i^-1)^T
 
 (:func:`residual_covariance`; the base's rotation noise times the lever from the base to the
-tool dominates it), or by fixed per-message sigmas when no covariance is given. ``dq`` are
-optional joint-angle offsets (beyond the note, off by default). Priors, bounds and fixed
+tool dominates it), or by fixed per-message sigmas when no covariance is given.
+
+The arm's own geometry (beyond the note, off by default; ``kinematics``): ``"offsets"`` adds
+joint-angle offsets ``dq``, ``"placements"`` also each moving joint's URDF origin ``P_j``
+perturbed on the right, ``T_ae(q + dq; P)`` (:mod:`~casadi_calib.calibrations.arm_kinematics`,
+which also gives the residual's closed-form Jacobian). Priors, bounds and fixed
 components of ``T_ba`` and ``T_et`` are the engine's (pass an
 :class:`~casadi_calib.engine.parameters.SE3Block`), and so are extra constraints such as a known
 mount height, ``Constraint.named("T_ba.z", equals=0.72)``.
 
-An offset that a frame absorbs exactly (the first joint's angle and ``T_ba``'s rotation about
-its axis, the last joint's and ``T_et``'s) is a gauge, not information: :func:`absorbed_offsets`
-finds them from the null space of the noise-free Jacobian at random configurations, and they are
-held at 0 (``ArmCalibration.held_offsets``, with a :class:`~casadi_calib.errors.GaugeWarning`),
-so the rest is determined. A component of ``T_ba`` or ``T_et`` whose 1-sigma exceeds
-``WEAK_TRANSLATION`` / ``WEAK_ROTATION`` is named in a
-:class:`~casadi_calib.errors.WeakParameterWarning`.
+Of these, what the frames and the other parameters absorb exactly (the first joint's offset and
+``T_ba``'s rotation about its axis, the first joint's whole placement and ``T_ba``, ...) is not
+information: the base-parameter reduction (:mod:`~casadi_calib.calibrations.identifiable`) holds
+it at nominal, at random configurations, before any data (``ArmCalibration.reduction``; held
+offsets also in ``held_offsets`` and, with ``"offsets"``, a
+:class:`~casadi_calib.errors.GaugeWarning`), and at the recorded configurations it names what
+those data leave undetermined (an :class:`~casadi_calib.errors.IdentifiabilityWarning`). A
+component of ``T_ba`` or ``T_et`` whose 1-sigma exceeds ``WEAK_TRANSLATION`` /
+``WEAK_ROTATION`` is named in a :class:`~casadi_calib.errors.WeakParameterWarning`.
 
 The start needs no prior: ``T_ba B_i T_et = A_i`` with ``A_i = T_wb,i^-1 T_wt,i`` and
 ``B_i = T_ae(q_i)`` is the robot-world/hand-eye equation ``A X = Y B`` (here ``B_i X = Y A_i``
@@ -38,23 +44,32 @@ vec R_Y = 0``, projected onto SO(3), then translations by linear least squares.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations import arm_kinematics as kin
+from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics
 from casadi_calib.calibrations.chain import planar_base, residual_covariance
-from casadi_calib.calibrations.gauge import absorbed_offsets
 from casadi_calib.calibrations.hand_eye import (
     LEVER_SIGMAS,
     START_ADVICE,
     mean_transform,
     solve_ax_yb,
     weakest_rotation_axis,
+)
+from casadi_calib.calibrations.identifiable import (
+    CONFIGURATIONS,
+    POOR_TOLERANCE,
+    Reduction,
+    reduce,
+    undetermined,
 )
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
@@ -63,9 +78,9 @@ from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import DataError, GaugeWarning, InputError
+from casadi_calib.errors import DataError, GaugeWarning, IdentifiabilityWarning, InputError
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot import coordinate_names, random_q
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
@@ -78,7 +93,11 @@ WEAK_ROTATION = float(np.radians(1.0))
 @dataclass(frozen=True)
 class ArmCalibration:
     """``T_ba`` and ``T_et`` (4x4) from the engine's ``result`` (blocks ``T_ba``, ``T_et`` and,
-    when asked for, ``dq``); ``start`` holds the values the solver started from."""
+    when asked for, ``dq`` and ``P_<joint>``); ``start`` holds the values the solver started
+    from. ``joint_offsets``: per coordinate (rad or m, ``q_model = q_measured + offset``);
+    ``placements``: joint -> its calibrated URDF origin T_parent,child (4x4), with
+    ``kinematics="placements"`` only; ``reduction``: the base-parameter reduction (retained,
+    held, poor at these data, and the combinations the retained stand for)."""
 
     result: Result
     T_ba: np.ndarray
@@ -86,6 +105,8 @@ class ArmCalibration:
     start: dict[str, np.ndarray]
     joint_offsets: np.ndarray | None
     held_offsets: tuple[str, ...] = ()
+    placements: dict[str, np.ndarray] = field(default_factory=dict)
+    reduction: Reduction = field(default_factory=Reduction)
 
 
 def _top(T: Any) -> Any:
@@ -132,6 +153,60 @@ def _free_nominal(block: SE3Block) -> bool:
     )
 
 
+def _kinematics(
+    model: Any,
+    arm_base: str,
+    ee: str,
+    kinematics: Kinematics | None,
+    joint_offsets: bool | Sequence[str],
+) -> tuple[Kinematics, list[str]]:
+    """The kinematics asked for and the coordinates given an offset."""
+    names = coordinate_names(model)
+    if kinematics is not None and kinematics not in kin.KINEMATICS:
+        raise InputError(
+            f"kinematics must be one of {', '.join(kin.KINEMATICS)}, got {kinematics!r}"
+        )
+    if joint_offsets is False:
+        chosen: list[str] = []
+    elif joint_offsets is True:
+        chosen = list(names)
+    else:
+        chosen = list(joint_offsets)
+        unknown = [c for c in chosen if c not in names]
+        if unknown:
+            raise InputError(f"joint_offsets: unknown coordinates {unknown}; model has {names}")
+    if kinematics is None:
+        return ("offsets" if chosen else "none"), chosen
+    if chosen and kinematics != "offsets":
+        raise InputError(
+            f"joint_offsets is the spelling of kinematics 'offsets', not {kinematics!r}: give one"
+        )
+    if kinematics == "offsets":
+        return kinematics, chosen or list(names)
+    if kinematics == "placements":
+        return kinematics, kin.moving_joints(model, arm_base, ee)
+    return kinematics, []
+
+
+def _free_labels(blocks: Sequence[Any]) -> list[str]:
+    return [f"{b.name}.{b.names[i]}" for b in blocks for i in b.free]
+
+
+def _with_fixed(block: Any, labels: Sequence[str]) -> Any:
+    """``block`` with the components named by ``labels`` (``"<block>.<component>"``) fixed."""
+    extra = [c.split(".", 1)[1] for c in labels]
+    if not extra:
+        return block
+    fixed = [c for c in block.names if c in block.fixed or c in extra]
+    if isinstance(block, SE3Block):
+        side = "left" if block.side == "left" else "right"
+        return SE3Block(block.name, block.nominal, side=side, fixed=fixed,
+                        lower=list(block.lower), upper=list(block.upper), prior=block.prior)
+    return VectorBlock(block.name, block.nominal, names=block.names, units=block.units,
+                       fixed=fixed, lower=list(block.lower), upper=list(block.upper),
+                       prior=block.prior)
+
+
 class ArmCalibrator:
     """The arm calibration problem, built once and solved on any number of data sets.
 
@@ -139,9 +214,12 @@ class ArmCalibrator:
     and ``ee`` name the frames {a} and {e}. ``mode``: estimate ``"both"`` transforms, only
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
-    components. ``joint_offsets``: False, True (all coordinates) or the coordinate names to
-    estimate; those a frame absorbs are held at 0 unless ``hold_gauge=False``
-    (:func:`absorbed_offsets`, ``held_offsets``). ``constraints``: engine constraints on the
+    components. ``kinematics``: ``"none"``, ``"offsets"`` (an angle offset per coordinate) or
+    ``"placements"`` (per joint between {a} and {e}: its origin, block ``P_<joint>``, and its
+    offset); ``joint_offsets``: True is ``"offsets"``, a list of coordinate names a subset.
+    ``joints``: joint name -> :class:`JointFreedom` (components held fixed, priors). What the
+    frames and the others absorb is held at nominal unless ``hold_gauge=False``
+    (:mod:`~casadi_calib.calibrations.identifiable`). ``constraints``: engine constraints on the
     blocks (e.g. a known height). ``weak``: (m, rad) 1-sigma above which a component of T_ba or
     T_et is named weak, None for no check. ``backend``, ``threads``: the engine's
     (:class:`~casadi_calib.engine.problem.Problem`)."""
@@ -156,6 +234,8 @@ class ArmCalibrator:
         T_ba: Any = None,
         T_et: Any = None,
         joint_offsets: bool | Sequence[str] = False,
+        kinematics: Kinematics | None = None,
+        joints: Mapping[str, JointFreedom] | None = None,
         constraints: Sequence[Constraint] = (),
         sigma_position: float = SIGMA_POSITION,
         sigma_rotation: float = SIGMA_ROTATION,
@@ -179,45 +259,65 @@ class ArmCalibrator:
             _as_block("T_et", T_et, known=mode == "T_ba"),
         ]
         names = coordinate_names(model)
-        if joint_offsets is True:
-            chosen = list(names)
-        elif joint_offsets is False:
-            chosen = []
-        else:
-            chosen = list(joint_offsets)
-            unknown = [c for c in chosen if c not in names]
-            if unknown:
-                raise InputError(f"joint_offsets: unknown coordinates {unknown}; model has {names}")
-        self.offsets = bool(chosen)
+        self.kinematics, chosen = _kinematics(model, arm_base, ee, kinematics, joint_offsets)
+        self.offsets = self.kinematics != "none"
+        self.placed = (
+            kin.moving_joints(model, arm_base, ee) if self.kinematics == "placements" else []
+        )
+        dq_block, placement_blocks = kin.parameter_blocks(
+            model, arm_base, ee, self.kinematics, chosen, joints
+        )
+        if dq_block is not None:
+            self.blocks.append(dq_block)
+        self.blocks.extend(placement_blocks)
         sigma = [sigma_position] * 3 + [sigma_rotation] * 3
-        self.held_offsets: tuple[str, ...] = (
-            absorbed_offsets(model, self.blocks, chosen, arm_base=arm_base, ee=ee, sigma=sigma)
-            if chosen and hold_gauge
-            else ()
+        self.sigma = np.array(sigma)
+        use_chain = self.offsets and kin.closed_form_supported(model, arm_base, ee)
+        closed = all(getattr(b, "side", "right") == "right" for b in self.blocks[:2]) and (
+            use_chain or not self.offsets
+        )
+        block_names = tuple(b.name for b in self.blocks)
+        placed = self.placed
+
+        def predict(v: Mapping[str, Any], q: Any) -> Any:
+            """T_ba T_ae(q; P) T_et, ``q`` with the offsets added."""
+            if use_chain:
+                return kin.tool_pose(model, arm_base, ee, v, q, placed)
+            T_ae = fk_expression(model, ee, q, base=arm_base)
+            return ca.mtimes([v["T_ba"], T_ae, v["T_et"]])
+
+        def chain_columns(v: Mapping[str, Any], q: Any) -> tuple[Any, Any]:
+            return kin.columns(model, arm_base, ee, v, q, block_names, placed)
+
+        self._predict_expression = predict
+        self._nominal_jacobian: ca.Function | None = None
+        self.reduction = Reduction(tuple(_free_labels(self.blocks[:2])))
+        if self.offsets:
+            self._nominal_jacobian = kin.nominal_jacobian(
+                self.blocks, self.nv, predict, chain_columns if closed else None
+            )
+            if hold_gauge:
+                self.reduction = self._reduce()
+                self.blocks = [
+                    _with_fixed(b, [c for c in self.reduction.held if c.startswith(b.name + ".")])
+                    for b in self.blocks
+                ]
+        self.held_offsets: tuple[str, ...] = tuple(
+            c for c in names if f"dq.{c}" in self.reduction.held
         )
         self.weak = (
             None
             if weak is None
             else {
-                b.name: se3_thresholds(*weak) for b in self.blocks if len(b.free)
+                b.name: se3_thresholds(*weak) for b in self.blocks[:2] if len(b.free)
             }
         )
-        if chosen:
-            self.blocks.append(
-                VectorBlock(
-                    "dq",
-                    np.zeros(self.nv),
-                    names=names,
-                    units=tuple("rad" for _ in names),
-                    fixed=[c for c in names if c not in chosen or c in self.held_offsets],
-                )
-            )
         nv, offsets = self.nv, self.offsets
 
         def prepare(d: Any) -> Any:
             """From the sample d = [T_wb (16, column-major), q (the model's coordinates), T_wt
             (16, column-major)], once per solve: [A = T_wb^-1 T_wt, then T_ae(q)] (each the
-            top 3x4 rows, column-major), or [A, q] when joint offsets are estimated."""
+            top 3x4 rows, column-major), or [A, q] when the kinematics are estimated."""
             T_wb = ca.reshape(d[0:16], 4, 4)
             q = d[16 : 16 + nv]
             T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
@@ -226,28 +326,27 @@ class ArmCalibrator:
             return ca.vertcat(_top(A), B)
 
         def residual(v: Mapping[str, Any], d: Any) -> Any:
-            """Xi(T_wb T_ba T_ae(q + dq) T_et, T_wt), eq. (5) of the chain (1), computed as
+            """Xi(T_wb T_ba T_ae(q + dq; P) T_et, T_wt), eq. (5) of the chain (1), computed as
             Xi(T_ba T_ae T_et, A) with A = T_wb^-1 T_wt (the same number: T_wb cancels); the
             residual [x, y, z, rx, ry, rz] in m and rad."""
             A = _pose(d[0:12])
-            T_ae = (
-                fk_expression(model, ee, d[12 : 12 + nv] + v["dq"], base=arm_base)
-                if offsets
-                else _pose(d[12:24])
-            )
-            return lie.pose_error(ca.mtimes([v["T_ba"], T_ae, v["T_et"]]), A)
+            if offsets:
+                return lie.pose_error(predict(v, d[12 : 12 + nv] + v["dq"]), A)
+            return lie.pose_error(ca.mtimes([v["T_ba"], _pose(d[12:24]), v["T_et"]]), A)
 
         def jacobian(v: Mapping[str, Any], d: Any) -> Any:
-            """d e / d(delta_ba, delta_et) for right perturbations: with X = T_ae T_et,
-            T_pred exp(u), u = Ad(X^-1) delta_ba + delta_et, so de = -Jl^-1(e) u."""
+            """d e / d(delta_ba, delta_et[, delta_dq, delta_P...]) for right perturbations:
+            T_pred exp(u) with u = Ad(X^-1) delta_ba + delta_et (X = T_ae T_et) and the joints'
+            columns (:mod:`~casadi_calib.calibrations.arm_kinematics`), so de = -Jl^-1(e) u."""
+            A = _pose(d[0:12])
+            if offsets:
+                T_pred, du = chain_columns(v, d[12 : 12 + nv] + v["dq"])
+                return ca.mtimes(-lie.se3_left_jacobian_inverse(lie.pose_error(T_pred, A)), du)
             X = ca.mtimes(_pose(d[12:24]), v["T_et"])
-            e = lie.pose_error(ca.mtimes(v["T_ba"], X), _pose(d[0:12]))
+            e = lie.pose_error(ca.mtimes(v["T_ba"], X), A)
             J_inv = -lie.se3_left_jacobian_inverse(e)
             return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
 
-        closed_form = not offsets and all(
-            getattr(b, "side", "right") == "right" for b in self.blocks[:2]
-        )
         term = Residual(
             "tool",
             tuple(b.name for b in self.blocks),
@@ -257,11 +356,81 @@ class ArmCalibrator:
             Noise(sigma=sigma),
             loss or Loss(),
             _SE3,
-            jacobian=jacobian if closed_form else None,
+            jacobian=jacobian if closed else None,
             prepare=prepare,
             units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
+
+    def _whitened(self, q: np.ndarray) -> np.ndarray:
+        """The whitened, noise-free Jacobian ``W de/d delta`` of all free components (columns,
+        :meth:`_labels` order) at the blocks' nominal values, rows 6 per configuration."""
+        assert self._nominal_jacobian is not None
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        J = np.asarray(self._nominal_jacobian.map(len(Q))(Q.T))  # 6 x (N * nt)
+        nt = J.shape[1] // len(Q)
+        J = J.reshape(6, len(Q), nt).transpose(1, 0, 2).reshape(-1, nt)
+        J = J / np.tile(self.sigma, len(Q))[:, None]
+        return J[:, self._free_columns()]
+
+    def _free_columns(self) -> list[int]:
+        out: list[int] = []
+        offset = 0
+        for b in self.blocks:
+            out.extend(offset + i for i in b.free)
+            offset += b.tangent_dim
+        return out
+
+    def _labels(self) -> list[str]:
+        return _free_labels(self.blocks)
+
+    def _prior_rows(self, labels: Sequence[str]) -> dict[str, float]:
+        """label -> 1/sigma of the free components with a prior (the diagonal of its square-root
+        information)."""
+        rows: dict[str, float] = {}
+        for b in self.blocks:
+            if b.prior_sqrt_info is None:
+                continue
+            for i in b.free:
+                w = float(np.asarray(b.prior_sqrt_info)[i, i])
+                if w > 0 and f"{b.name}.{b.names[i]}" in labels:
+                    rows[f"{b.name}.{b.names[i]}"] = w
+        return rows
+
+    def _reduce(self) -> Reduction:
+        """The base set at :data:`~casadi_calib.calibrations.identifiable.CONFIGURATIONS`
+        random configurations (seed 0): frames first, offsets before placements on ties."""
+        rng = np.random.default_rng(0)
+        Q = np.stack([random_q(self.model, rng) for _ in range(CONFIGURATIONS)])
+        labels = self._labels()
+        frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
+        rank = {c: 0 if c.startswith("dq.") else 1 for c in labels}
+        return reduce(self._whitened(Q), labels, frames, self._prior_rows(labels), rank)
+
+    def poorly_determined(self, q: np.ndarray) -> tuple[str, ...]:
+        """The free components (labels) that the configurations ``q`` (N, nv) leave
+        undetermined (:func:`~casadi_calib.calibrations.identifiable.undetermined`)."""
+        if self._nominal_jacobian is None:
+            return ()
+        labels = self._labels()
+        frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
+        return undetermined(self._whitened(q), labels, frames, self._prior_rows(labels))
+
+    def tool_poses(self, cal: ArmCalibration, q: np.ndarray) -> np.ndarray:
+        """``T_bt = T_ba T_ae(q + dq; P) T_et`` (N, 4, 4) predicted by ``cal`` for
+        coordinates ``q`` (N, nv): multiply by ``T_wb`` for the tool in the world."""
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        dq = cal.joint_offsets if cal.joint_offsets is not None else np.zeros(self.nv)
+        names = [b.name for b in self.blocks[2:] if b.name != "dq"]
+        values = {"T_ba": cal.T_ba, "T_et": cal.T_et}
+        values.update({b: np.asarray(cal.result[b].value) for b in names})
+        if self.offsets:
+            syms = {b.name: ca.SX.sym(b.name, 4, 4) for b in self.blocks if b.name != "dq"}
+            qs = ca.SX.sym("q", self.nv)
+            f = ca.Function("tool", [qs, *syms.values()], [self._predict_expression(syms, qs)])
+            args = [values[k] for k in syms]
+            return np.stack([np.asarray(f(row + dq, *args)) for row in Q])
+        return cal.T_ba @ self.fk_poses(Q) @ cal.T_et
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
@@ -381,7 +550,17 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        if self.held_offsets:
+        poor = self.poorly_determined(Q)
+        if poor:
+            warnings.warn(
+                "the recorded configurations do not determine "
+                f"{', '.join(poor)} (relative pivot below "
+                f"{POOR_TOLERANCE:g}): record more varied poses (`casadi-calib plan`), or fix "
+                "them or give them priors",
+                IdentifiabilityWarning,
+                stacklevel=2,
+            )
+        if self.held_offsets and self.kinematics == "offsets":
             warnings.warn(
                 "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
                 f"information): {', '.join('dq.' + c for c in self.held_offsets)}; the frames "
@@ -405,6 +584,8 @@ class ArmCalibrator:
             {k: np.asarray(v) for k, v in start.items()},
             np.asarray(result["dq"].value).ravel() if self.offsets else None,
             self.held_offsets,
+            {j: np.asarray(result[kin.placement_block(j)].value) for j in self.placed},
+            dataclasses.replace(self.reduction, poor=poor),
         )
 
 

@@ -1,0 +1,218 @@
+"""The arm's own geometry as parameters: joint-angle offsets and joint placements, and the
+closed-form Jacobian of the arm's pose error with respect to them and the frames.
+
+With ``T_pred = T_ba T_ae(q + dq; P) T_et`` and the pose error ``e = log(T_pred^-1 A)``
+(:mod:`casadi_calib.calibrations.arm`), every parameter moves the predicted tool pose by a right
+perturbation ``T_pred exp(u)``, and to first order ``de = -Jl^-1(e) u``:
+
+- ``T_ba exp(xi)``: ``u = Ad(X^-1) xi``, ``X = T_ae T_et``;
+- ``T_et exp(xi)``: ``u = xi``;
+- ``P_j exp(xi)``, joint j's URDF origin (T_parent,child) perturbed on the right:
+  ``u = Ad(S_j^-1) xi``, ``S_j`` the pose of the tool {t} in the frame right after ``P_j``;
+- ``q_j + dq_j``: ``M_j(q_j + dq_j) = M_j(q_j) exp(s_j dq_j)`` with ``s_j`` the joint's unit
+  screw (``[0; axis]`` revolute, ``[axis; 0]`` prismatic), so ``u = Ad(S'_j^-1) s_j dq_j``,
+  ``S'_j`` the pose of {t} in the joint's frame after its motion.
+
+``S_j``, ``S'_j`` come from :func:`casadi_calib.kinematics.chain_expression` (one backward pass
+over the chain). Which joints and components are free, and their priors, is a
+:class:`JointFreedom` per joint.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from casadi_calib import lie
+from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
+from casadi_calib.errors import InputError, ModelError
+from casadi_calib.kinematics import chain_expression, chain_joints, joint_origin
+from casadi_calib.robot import coordinate_names, describe_joints
+
+Kinematics = Literal["none", "offsets", "placements"]
+KINEMATICS = ("none", "offsets", "placements")
+PLACEMENT = ("x", "y", "z", "rx", "ry", "rz")
+COMPONENTS = (*PLACEMENT, "dq")
+"""A joint's components: its origin's right perturbation (m, rad) and its offset (rad or m)."""
+
+
+@dataclass(frozen=True)
+class JointFreedom:
+    """Which of a joint's components are estimated: ``fixed`` ones are held at nominal (the URDF
+    origin, offset 0); ``prior_sigma`` gives a Gaussian prior (m or rad, e.g. the manufacturer's
+    tolerances) to some, which the base-parameter reduction then never holds. Components:
+    ``x y z rx ry rz`` (the origin's right perturbation, in the joint frame) and ``dq``."""
+
+    fixed: tuple[str, ...] = ()
+    prior_sigma: Mapping[str, float] = field(default_factory=dict)
+
+    def check(self, joint: str, allowed: Sequence[str]) -> None:
+        """:class:`InputError` naming the joint for unknown components or bad sigmas."""
+        unknown = [c for c in (*self.fixed, *self.prior_sigma) if c not in allowed]
+        if unknown:
+            raise InputError(f"joints.{joint}: unknown component(s) {unknown}; components are "
+                             f"{', '.join(allowed)}")
+        for c, s in self.prior_sigma.items():
+            if not (np.isfinite(s) and s > 0):
+                raise InputError(f"joints.{joint}.prior_sigma.{c}: must be finite and > 0, "
+                                 f"got {s}")
+        both = [c for c in self.fixed if c in self.prior_sigma]
+        if both:
+            raise InputError(f"joints.{joint}: {both} both fixed and given a prior")
+
+
+def placement_block(joint: str) -> str:
+    """The engine block name of a joint's placement: ``P_<joint>``, non-identifier chars -> _."""
+    return "P_" + re.sub(r"\W", "_", joint)
+
+
+def moving_joints(model: Any, arm_base: str, ee: str) -> list[str]:
+    """The joints between {a} and {e}, in order from {a}."""
+    frame_side, base_side = chain_joints(model, ee, arm_base)
+    return [*base_side, *frame_side]
+
+
+def closed_form_supported(model: Any, arm_base: str, ee: str) -> bool:
+    """True when :func:`columns` applies: no joint below {a} off the path to {e}, and every
+    joint on it revolute or prismatic (planar and composite joints go through AD)."""
+    frame_side, base_side = chain_joints(model, ee, arm_base)
+    kinds = {s.name: s.kind for s in describe_joints(model)}
+    return not base_side and all(kinds[j] in ("revolute", "prismatic") for j in frame_side)
+
+
+def parameter_blocks(
+    model: Any,
+    arm_base: str,
+    ee: str,
+    kinematics: Kinematics,
+    offsets: Sequence[str],
+    joints: Mapping[str, JointFreedom] | None,
+) -> tuple[VectorBlock | None, list[SE3Block]]:
+    """The ``dq`` block (all coordinates; those not in ``offsets`` or fixed by ``joints`` held
+    at 0) and, for ``"placements"``, one :class:`SE3Block` per moving joint (nominal its URDF
+    origin, right perturbation), with the fixed components and priors of ``joints``."""
+    names = coordinate_names(model)
+    chain = moving_joints(model, arm_base, ee)
+    joints = dict(joints or {})
+    allowed = COMPONENTS if kinematics == "placements" else ("dq",)
+    for name, freedom in joints.items():
+        if not isinstance(freedom, JointFreedom):
+            raise InputError(
+                f"joints.{name}: expected a JointFreedom, got {type(freedom).__name__}"
+            )
+        where = chain if kinematics == "placements" else list(offsets)
+        if name not in where:
+            raise InputError(f"joints.{name}: not a joint whose parameters are estimated; "
+                             f"those are {', '.join(where) or 'none'}")
+        freedom.check(name, allowed)
+    if kinematics == "none":
+        return None, []
+    if kinematics == "placements":
+        kinds = {s.name: s.kind for s in describe_joints(model)}
+        bad = [j for j in chain if kinds[j] not in ("revolute", "prismatic")]
+        if bad:
+            raise ModelError(f"kinematics 'placements' needs revolute or prismatic joints between "
+                             f"{arm_base!r} and {ee!r}; {', '.join(bad)} are not")
+    free = [c for c in offsets if "dq" not in joints.get(c, JointFreedom()).fixed]
+    sigma = [joints.get(c, JointFreedom()).prior_sigma.get("dq", np.inf) for c in names]
+    dq = VectorBlock(
+        "dq",
+        np.zeros(len(names)),
+        names=names,
+        units=tuple("m" if k == "prismatic" else "rad" for k in _coordinate_kinds(model)),
+        fixed=[c for c in names if c not in free],
+        prior=Prior(sigma=sigma, intended=True) if np.isfinite(sigma).any() else None,
+    )
+    placements = []
+    if kinematics == "placements":
+        for j in chain:
+            freedom = joints.get(j, JointFreedom())
+            s = [freedom.prior_sigma.get(c, np.inf) for c in PLACEMENT]
+            placements.append(SE3Block(
+                placement_block(j),
+                joint_origin(model, j),
+                fixed=[c for c in freedom.fixed if c in PLACEMENT],
+                prior=Prior(sigma=s, intended=True) if np.isfinite(s).any() else None,
+            ))
+    return dq, placements
+
+
+def _coordinate_kinds(model: Any) -> list[str]:
+    out: list[str] = []
+    for spec in describe_joints(model):
+        out.extend([spec.kind] * spec.nv)
+    return out
+
+
+def tool_pose(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: Any,
+              placed: Sequence[str]) -> Any:
+    """``T_ba T_ae(q; P) T_et`` (symbolic), ``P`` the blocks of the joints in ``placed``."""
+    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed))
+    return ca.mtimes([values["T_ba"], chain.T_bf, values["T_et"]])
+
+
+def _placements(values: Mapping[str, Any], placed: Sequence[str]) -> dict[str, Any]:
+    return {j: values[placement_block(j)] for j in placed}
+
+
+def columns(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: Any,
+            blocks: Sequence[str], placed: Sequence[str]) -> tuple[Any, Any]:
+    """``T_pred`` and ``du / d delta`` (6 x the tangent dims of ``blocks``, in their order):
+    the right perturbation ``u`` of the predicted tool pose per parameter perturbation (module
+    docstring); ``q`` the coordinates with the offsets added. ``de = -Jl^-1(e) du``."""
+    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed))
+    T_et = values["T_et"]
+    X = ca.mtimes(chain.T_bf, T_et)
+    by_joint = {j.name: j for j in chain.joints}
+    names = coordinate_names(model)
+    specs = {s.name: s for s in describe_joints(model)}
+    out = []
+    for b in blocks:
+        if b == "T_ba":
+            out.append(lie.se3_adjoint(lie.se3_inverse(X)))
+        elif b == "T_et":
+            out.append(ca.DM.eye(6))
+        elif b == "dq":
+            cols = []
+            for c in names:
+                if c in by_joint:
+                    spec = specs[c]
+                    axis = ca.DM(spec.axis)
+                    s = ca.vertcat(axis, ca.DM.zeros(3)) if spec.kind == "prismatic" else \
+                        ca.vertcat(ca.DM.zeros(3), axis)
+                    S = ca.mtimes(by_joint[c].T_jf_moved, T_et)
+                    cols.append(ca.mtimes(lie.se3_adjoint(lie.se3_inverse(S)), s))
+                else:
+                    cols.append(ca.DM.zeros(6, 1))
+            out.append(ca.horzcat(*cols))
+        else:
+            joint = next(j for j in placed if placement_block(j) == b)
+            S = ca.mtimes(by_joint[joint].T_jf_placed, T_et)
+            out.append(lie.se3_adjoint(lie.se3_inverse(S)))
+    return ca.mtimes([values["T_ba"], X]), ca.horzcat(*out)
+
+
+def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any | None
+                     ) -> ca.Function:
+    """``(q) -> d e / d delta`` (6 x total tangent dim) of the noise-free pose error at the
+    blocks' nominal values: ``-du/d delta`` from ``closed(values, q)`` (:func:`columns`), or by
+    AD of ``log(T_pred(delta)^-1 T_pred(0))`` from ``predict(values, q)`` (``T_pred``)."""
+    q = ca.SX.sym("q", nv)
+    values = {b.name: ca.DM(b.nominal) for b in blocks}
+    if closed is not None:
+        return ca.Function("nominal_jacobian", [q], [-closed(values, q)[1]])
+    widths = [b.tangent_dim for b in blocks]
+    delta = ca.SX.sym("delta", int(np.sum(widths)))
+    stepped = {}
+    k = 0
+    for b, w in zip(blocks, widths, strict=True):
+        stepped[b.name] = b.step(ca.DM(b.nominal), delta[k:k + w])
+        k += w
+    e = lie.pose_error(predict(stepped, q), predict(values, q))
+    J = ca.substitute(ca.jacobian(e, delta), delta, ca.DM.zeros(delta.shape[0]))
+    return ca.Function("nominal_jacobian", [q], [J])

@@ -1,0 +1,170 @@
+"""The base-parameter reduction: which of the candidate parameters the data can determine, which
+are held at their nominal values, and which combination each retained one stands for.
+
+From the whitened Jacobian ``J`` (rows: residual components over configurations, and the
+whitened prior rows ``1/sigma`` of the parameters that have a prior; columns: the candidate
+parameters) a Householder QR with column pivoting picks a base set (Golub & Van Loan, "Matrix
+Computations", 4th ed., sec. 5.4.2). Columns are first scaled to unit norm, so the pivot
+``|R_kk|`` of a column is its *relative pivot*: the sine of its angle to the span of the columns
+taken before it (a column's 1-sigma is at least ``1 / (|J_k| |R_kk|)``). The order:
+
+1. the ``first`` columns (the frames ``T_ba``, ``T_et``), pivoted among themselves, all kept;
+2. the others by largest relative pivot, ties (within :data:`TIE`) to the lower ``rank`` (joint
+   offsets before placements), while the largest is at least ``tolerance``;
+3. the columns left that carry a prior are kept anyway (their prior rows determine them).
+
+The rest are held. Each held column ``J_h`` is, to the tolerance, a combination of the retained
+ones, ``J_h = sum_i c_ih J_i`` (least squares on the data rows), so the data determine
+``beta_i = theta_i + sum_h c_ih theta_h``: :attr:`Reduction.combinations` lists the ``c_ih``
+above :data:`COEFFICIENT` (units of ``theta_i`` per unit of ``theta_h``).
+
+At random configurations (noise-free, :data:`CONFIGURATIONS` of them, seeded) the held columns are
+the structural dependencies of the model (:data:`STRUCTURAL_TOLERANCE`); at the recorded
+configurations the same QR of the retained columns finds what those data leave undetermined
+(:data:`POOR_TOLERANCE`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CONFIGURATIONS = 48
+"""Random configurations the structural reduction evaluates the Jacobian at."""
+STRUCTURAL_TOLERANCE = 1e-6
+"""Relative pivot below which a column is a combination of the others at random configurations
+(exact dependencies give ~1e-13, the weakest independent columns of the bundled arms ~1e-2)."""
+POOR_TOLERANCE = 1e-3
+"""Relative pivot below which recorded configurations leave a retained parameter undetermined:
+its 1-sigma is then over 1000 times what the data would give it alone."""
+TIE = 1e-6
+"""Relative pivots within this (relative) of the largest count as a tie."""
+COEFFICIENT = 1e-6
+"""Combination coefficients at or below this (absolute) are left out of the report."""
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """The outcome of the reduction, by label (``"T_ba.rz"``, ``"dq.elbow_joint"``,
+    ``"P_shoulder_lift_joint.x"``): ``retained`` (estimated), ``held`` (structurally absorbed,
+    fixed at nominal on purpose), ``poor`` (retained but undetermined by the recorded
+    configurations), ``combinations``: retained label -> {held label -> c_ih}."""
+
+    retained: tuple[str, ...] = ()
+    held: tuple[str, ...] = ()
+    poor: tuple[str, ...] = ()
+    combinations: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+
+
+def pivoted_qr(
+    J: np.ndarray,
+    first: Sequence[int] = (),
+    rank: Sequence[int] | None = None,
+    tolerance: float = STRUCTURAL_TOLERANCE,
+    keep: Sequence[int] = (),
+) -> tuple[list[int], np.ndarray]:
+    """Columns of ``J`` taken by the pivoted QR (module docstring), in order, and their
+    relative pivots. ``first``: columns taken first, all of them; ``rank``: per column, lower
+    wins a tie; ``keep``: columns taken (last) even below ``tolerance``."""
+    m, n = J.shape
+    norms = np.linalg.norm(J, axis=0)
+    A = J / np.where(norms > 0, norms, 1.0)
+    ranks = np.zeros(n) if rank is None else np.asarray(rank, dtype=float)
+    left = list(range(n))
+    taken: list[int] = []
+    pivots: list[float] = []
+    forced = [c for c in first]
+    k = 0
+    while left and k < m:
+        residual = np.linalg.norm(A[k:, left], axis=0)
+        pool = [i for i, c in enumerate(left) if c in forced] if forced else list(range(len(left)))
+        best = max(residual[i] for i in pool)
+        if not forced and best < tolerance:
+            pool = [i for i, c in enumerate(left) if c in keep]
+            if not pool:
+                break
+            best = max(residual[i] for i in pool)
+        ties = [i for i in pool if residual[i] >= best * (1 - TIE)]
+        pick = min(ties, key=lambda i: (ranks[left[i]], left[i]))
+        c = left.pop(pick)
+        if c in forced:
+            forced.remove(c)
+        taken.append(c)
+        pivots.append(float(residual[pick]))
+        # Householder reflection zeroing column c below row k, applied to all columns left.
+        x = A[k:, c].copy()
+        alpha = -np.copysign(np.linalg.norm(x), x[0] if x[0] != 0 else 1.0)
+        v = x
+        v[0] -= alpha
+        vn = float(v @ v)
+        if vn > 0:
+            A[k:, :] -= np.outer(v, (2.0 / vn) * (v @ A[k:, :]))
+        k += 1
+    return taken, np.array(pivots)
+
+
+def reduce(
+    J: np.ndarray,
+    labels: Sequence[str],
+    first: Sequence[str],
+    prior_rows: Mapping[str, float] | None = None,
+    rank: Mapping[str, int] | None = None,
+    tolerance: float = STRUCTURAL_TOLERANCE,
+) -> Reduction:
+    """The base set of the whitened Jacobian ``J`` (rows: data, columns: ``labels``):
+    ``first`` labels kept first, ``prior_rows`` label -> 1/sigma (a whitened prior row, and
+    the label is never held), ``rank`` label -> tie priority (lower first)."""
+    labels = list(labels)
+    prior_rows = dict(prior_rows or {})
+    rows = [J]
+    for label, w in prior_rows.items():
+        row = np.zeros((1, len(labels)))
+        row[0, labels.index(label)] = w
+        rows.append(row)
+    taken, _ = pivoted_qr(
+        np.vstack(rows),
+        first=[labels.index(c) for c in first],
+        rank=[(rank or {}).get(c, 0) for c in labels],
+        tolerance=tolerance,
+        keep=[labels.index(c) for c in prior_rows],
+    )
+    retained = sorted(taken)
+    held = [c for c in range(len(labels)) if c not in taken]
+    combinations: dict[str, dict[str, float]] = {labels[i]: {} for i in retained}
+    if held and retained:
+        coef, *_ = np.linalg.lstsq(J[:, retained], J[:, held], rcond=None)
+        for a, i in enumerate(retained):
+            for b, h in enumerate(held):
+                if abs(coef[a, b]) > COEFFICIENT:
+                    combinations[labels[i]][labels[h]] = float(coef[a, b])
+    return Reduction(
+        tuple(labels[i] for i in retained),
+        tuple(labels[h] for h in held),
+        (),
+        {k: v for k, v in combinations.items() if v},
+    )
+
+
+def undetermined(
+    J: np.ndarray,
+    labels: Sequence[str],
+    first: Sequence[str],
+    prior_rows: Mapping[str, float] | None = None,
+    tolerance: float = POOR_TOLERANCE,
+) -> tuple[str, ...]:
+    """The labels (columns of ``J``, the retained set at the recorded configurations) whose
+    relative pivot in the same QR falls below ``tolerance``: the data do not determine them."""
+    labels = list(labels)
+    prior_rows = dict(prior_rows or {})
+    rows = [J]
+    for label, w in prior_rows.items():
+        row = np.zeros((1, len(labels)))
+        row[0, labels.index(label)] = w
+        rows.append(row)
+    A = np.vstack(rows)
+    taken, pivots = pivoted_qr(A, first=[labels.index(c) for c in first], tolerance=0.0)
+    poor = {taken[k] for k in range(len(taken)) if pivots[k] < tolerance}
+    poor |= set(range(len(labels))) - set(taken)
+    return tuple(labels[c] for c in sorted(poor))

@@ -1,0 +1,276 @@
+"""Kinematic calibration (joint placements and offsets) against theory and a simulated robot:
+the base-parameter count 4R + 2P + 6 (Everett & Hollerbach), the closed-form Jacobian against
+AD, recovery of the retained combinations within their sigma, and sigma against a Monte Carlo."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.calibrations import ArmCalibrator, JointFreedom
+from casadi_calib.calibrations.arm_kinematics import placement_block
+from casadi_calib.calibrations.identifiable import pivoted_qr, reduce
+from casadi_calib.errors import IdentifiabilityWarning, InputError
+from casadi_calib.kinematics import fk_expression, joint_origin, pinocchio_pose
+from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string, random_q
+from casadi_calib.simulate.layouts import panda_urdf
+from tests.stats import chi2_quantile, variance_ratio_band
+
+SP, SR = 5e-4, 1e-3  # mocap noise per pose: m, rad
+T_BA = lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.02, 1.6])),
+                     np.array([0.31, -0.04, 0.72]))
+T_ET = lie.transform(lie.rpy_to_rotation(np.array([0.1, 0.05, -0.3])),
+                     np.array([0.01, 0.03, 0.17]))
+
+
+@pytest.fixture(scope="module")
+def ur10() -> Any:
+    return load_urdf(bundled_urdf("ur10"))
+
+
+@pytest.fixture(scope="module")
+def placements(ur10: Any) -> ArmCalibrator:
+    return ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
+                         T_ba=T_BA, T_et=T_ET, backend="vm")
+
+
+@pytest.mark.parametrize(("model", "base", "ee", "revolute", "prismatic"), [
+    ("ur10", "base_link", "ee", 6, 0),
+    ("panda", "panda_link0", "panda_link8", 7, 0),
+    # arm7_prismatic: joints 1-7 revolute (3 and 6 about oblique axes, 4 and 6 continuous),
+    # then the prismatic finger_right (oblique axis) up to its finger.
+    ("arm7_prismatic", "base_link", "finger_right", 7, 1),
+])
+def test_base_parameter_count_is_4r_2p_6(model: str, base: str, ee: str, revolute: int,
+                                        prismatic: int) -> None:
+    m = load_urdf_string(panda_urdf()) if model == "panda" else load_urdf(bundled_urdf(model))
+    cal = ArmCalibrator(m, arm_base=base, ee=ee, kinematics="placements", backend="vm")
+    red = cal.reduction
+    assert len(red.retained) == 4 * revolute + 2 * prismatic + 6
+    n = revolute + prismatic
+    assert len(red.retained) + len(red.held) == 12 + 7 * n
+    assert all(c in red.retained for c in cal.reduction.retained if c.startswith("T_"))
+    assert sum(c.startswith("T_") for c in red.retained) == 12  # frames kept first
+    # Every held column is a combination of the retained ones; the first joint's whole
+    # placement is T_ba's.
+    assert {f"{placement_block(cal.placed[0])}.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")} \
+        <= set(red.held)
+    for h in red.held:
+        assert any(h in combo for combo in red.combinations.values()), h
+
+
+def test_offsets_alone_hold_what_the_frames_absorb(ur10: Any) -> None:
+    cal = ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="offsets", backend="vm")
+    assert cal.held_offsets == ("shoulder_pan_joint", "wrist_3_joint")
+    assert cal.reduction.combinations["T_ba.rz"] == pytest.approx({"dq.shoulder_pan_joint": 1.0})
+    assert cal.reduction.combinations["T_et.rz"] == pytest.approx({"dq.wrist_3_joint": 1.0})
+
+
+def test_a_prior_is_never_held(ur10: Any) -> None:
+    joints = {"shoulder_pan_joint": JointFreedom(prior_sigma={"dq": 1e-3, "x": 2e-4}),
+              "elbow_joint": JointFreedom(fixed=("rx", "ry"))}
+    cal = ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
+                        joints=joints, backend="vm")
+    red = cal.reduction
+    assert "dq.shoulder_pan_joint" in red.retained
+    assert "P_shoulder_pan_joint.x" in red.retained
+    assert "P_elbow_joint.rx" not in red.retained + red.held  # fixed by the user, no candidate
+    with pytest.raises(InputError, match=r"joints\.elbow_joint"):
+        ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
+                      joints={"elbow_joint": JointFreedom(fixed=("roll",))}, backend="vm")
+    with pytest.raises(InputError, match="joint_offsets"):
+        ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
+                      joint_offsets=True, backend="vm")
+
+
+def test_pivoted_qr_takes_first_columns_and_breaks_ties_by_rank() -> None:
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(20, 3))
+    J = np.column_stack([A, A[:, 0] + A[:, 1], 2 * A[:, 2], 3 * A[:, 2]])
+    taken, pivots = pivoted_qr(J, first=[3], rank=[1, 1, 1, 1, 1, 0])
+    assert taken[0] == 3 and 5 in taken and 4 not in taken and 2 not in taken
+    assert len(taken) == 3 and np.all(pivots > 1e-6)
+    red = reduce(J, list("abcdef"), first=["d"], rank={"f": 0, "e": 1, "c": 1})
+    assert red.held == ("b", "c", "e") or red.held == ("a", "c", "e")
+    assert red.combinations["f"]["e"] == pytest.approx(2 / 3)
+
+
+@pytest.mark.parametrize(("model", "ee"), [("ur10", "ee"), ("arm7_prismatic", "finger_right")])
+def test_closed_form_jacobian_equals_ad(model: str, ee: str) -> None:
+    """At random q, random parameters (frames, offsets, placements) and a random measured pose
+    (a large error e, so Jl^-1(e) matters), the residual's closed-form Jacobian equals CasADi's."""
+    m = load_urdf(bundled_urdf(model))
+    cal = ArmCalibrator(m, arm_base="base_link", ee=ee, kinematics="placements",
+                        hold_gauge=False, backend="vm")
+    term = cal.problem.residuals[0]
+    assert term.jacobian is not None
+    rng = np.random.default_rng(3)
+    widths = [b.tangent_dim for b in cal.blocks]
+    delta = ca.SX.sym("delta", sum(widths))
+    values: dict[str, Any] = {}
+    stepped: dict[str, Any] = {}
+    offset = 0
+    for b, w in zip(cal.blocks, widths, strict=True):
+        if b.name == "dq":
+            values[b.name] = ca.DM(rng.normal(0, 0.05, b.dim))
+        else:
+            values[b.name] = ca.DM(b.nominal @ lie.se3_exp(rng.normal(0, 0.3, 6)))
+        stepped[b.name] = b.step(values[b.name], delta[offset:offset + w])
+        offset += w
+    d = ca.SX.sym("d", 12 + m.nv)
+    ad = ca.substitute(ca.jacobian(term.function(stepped, d), delta), delta,
+                       ca.DM.zeros(delta.shape[0]))
+    both = ca.Function("both", [d], [ad, term.jacobian(values, d)])
+    for _ in range(10):
+        A = lie.transform(lie.so3_exp(rng.normal(size=3)), rng.normal(size=3))
+        J_ad, J_cf = (np.asarray(x) for x in both(np.concatenate([A[:3].T.ravel(),
+                                                                   random_q(m, rng)])))
+        assert np.abs(J_ad - J_cf).max() < 1e-9
+
+
+def test_joint_origin_is_the_urdf_origin(ur10: Any) -> None:
+    origin = joint_origin(ur10, "shoulder_lift_joint")
+    assert origin == pytest.approx(lie.transform(lie.rpy_to_rotation(np.array([np.pi / 2, 0, 0])),
+                                                 np.array([0, 0, 0.1273])), abs=1e-15)
+    q = random_q(ur10, np.random.default_rng(1))
+    nominal = {j: joint_origin(ur10, j) for j in ("elbow_joint", "wrist_2_joint")}
+    T = fk_expression(ur10, "ee", ca.SX(q), base="base_link", placements=nominal)
+    assert np.asarray(ca.DM(T)) == pytest.approx(pinocchio_pose(ur10, "ee", q, base="base_link"),
+                                                 abs=1e-12)
+
+
+class Robot:
+    """The true UR10: its URDF with placement errors (0.3 mm / 0.3 mrad per component) and
+    joint offsets (1 mrad), seen by mocap with 0.5 mm / 1 mrad pose noise."""
+
+    def __init__(self, model: Any, joints: list[str], rng: np.random.Generator) -> None:
+        self.model = model
+        self.xi = {j: rng.normal(0, 3e-4, 6) for j in joints}
+        self.dq = rng.normal(0, 1e-3, model.nv)
+        true = {j: joint_origin(model, j) @ lie.se3_exp(self.xi[j]) for j in joints}
+        q = ca.SX.sym("q", model.nv)
+        self.fk = ca.Function("fk", [q], [fk_expression(model, "ee", q, base="base_link",
+                                                        placements=true, backend="casadi")])
+
+    def poses(self, q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        T = np.asarray(self.fk.map(len(q))((q + self.dq).T)).reshape(4, len(q), 4)
+        n = len(q)
+        noise = lie.transform(lie.so3_exp(SR * rng.normal(size=(n, 3))),
+                              SP * rng.normal(size=(n, 3)))
+        return T_BA @ T.transpose(1, 0, 2) @ T_ET @ noise
+
+    def truth(self, label: str) -> float:
+        """theta of a label relative to the calibrator's nominal (frames nominal = true)."""
+        block, comp = label.split(".")
+        if block in ("T_ba", "T_et"):
+            return 0.0
+        names = ("x", "y", "z", "rx", "ry", "rz")
+        if block == "dq":
+            from casadi_calib.robot import coordinate_names
+            return float(self.dq[coordinate_names(self.model).index(comp)])
+        joint = next(j for j in self.xi if placement_block(j) == block)
+        return float(self.xi[joint][names.index(comp)])
+
+
+def _estimate(cal: ArmCalibrator, res: Any, labels: tuple[str, ...]) -> np.ndarray:
+    """theta of the retained labels relative to the calibrator's nominal values."""
+    out = []
+    nominal = {b.name: b.nominal for b in cal.blocks}
+    nominal["T_ba"], nominal["T_et"] = T_BA, T_ET
+    for label in labels:
+        block, comp = label.split(".")
+        est = res.result[block]
+        if block == "dq":
+            out.append(float(np.asarray(est.value)[list(est.components).index(comp)]))
+        else:
+            xi = lie.pose_error(nominal[block], np.asarray(est.value))
+            out.append(float(xi[("x", "y", "z", "rx", "ry", "rz").index(comp)]))
+    return np.array(out)
+
+
+def _beta(cal: ArmCalibrator, robot: Robot) -> np.ndarray:
+    red = cal.reduction
+    return np.array([robot.truth(r) + sum(c * robot.truth(h)
+                                          for h, c in red.combinations.get(r, {}).items())
+                     for r in red.retained])
+
+
+def _solve(cal: ArmCalibrator, q: np.ndarray, T: np.ndarray) -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        return cal.solve(q, T)
+
+
+def test_placements_fit_to_the_noise_and_recover_the_base_parameters(
+        ur10: Any, placements: ArmCalibrator) -> None:
+    rng = np.random.default_rng(5)
+    robot = Robot(ur10, placements.placed, rng)
+    q = np.stack([random_q(ur10, rng) for _ in range(300)])
+    res = _solve(placements, q, robot.poses(q, rng))
+    r = res.result
+    assert len(r.labels) == 30 and res.reduction.poor == ()
+    assert chi2_quantile(5e-4, r.degrees_of_freedom) < r.chi2 < chi2_quantile(1 - 5e-4,
+                                                                             r.degrees_of_freedom)
+    # Held-out poses: at the noise with placements, far above it with the frames only.
+    q_out = np.stack([random_q(ur10, rng) for _ in range(200)])
+    T_out = robot.poses(q_out, rng)
+    e = lie.pose_error(placements.tool_poses(res, q_out), T_out)
+    frames = ArmCalibrator(ur10, arm_base="base_link", ee="ee", T_ba=T_BA, T_et=T_ET,
+                           backend="vm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        only = frames.solve(q, robot.poses(q, rng))
+    e0 = lie.pose_error(frames.tool_poses(only, q_out), T_out)
+    lo, hi = variance_ratio_band(e[:, :3].size)
+    # The fitted parameters add their own variance, about p / N = 10 % of the noise's.
+    assert lo < np.mean(e[:, :3] ** 2) / SP**2 < 1.1 * hi
+    assert lo < np.mean(e[:, 3:] ** 2) / SR**2 < 1.1 * hi
+    assert np.sqrt(np.mean(e0[:, :3] ** 2)) > 2 * SP
+    # The retained parameters are the combinations beta, each within 4.5 sigma.
+    labels = res.reduction.retained
+    sigma = np.array([r[c.split(".")[0]].std[list(r[c.split(".")[0]].components)
+                                             .index(c.split(".")[1])] for c in labels])
+    z = (_estimate(placements, res, labels) - _beta(placements, robot)) / sigma
+    assert np.all(np.abs(z) < 4.5), dict(zip(labels, np.round(z, 1), strict=True))
+    assert res.placements.keys() == set(placements.placed)
+    held = [c for c in res.reduction.held if c.startswith("P_wrist_3_joint.")]
+    assert held and all(np.asarray(r["P_wrist_3_joint"].std)[
+        ("x", "y", "z", "rx", "ry", "rz").index(c.split(".")[1])] == 0 for c in held)
+
+
+def test_sigma_matches_the_monte_carlo_spread(ur10: Any, placements: ArmCalibrator) -> None:
+    """Same configurations, fresh noise: the whitened error of the 30 retained parameters,
+    (est - beta)^T C^-1 (est - beta), is chi2(30) per draw; over 30 draws the mean of it / 30
+    is within its band (chi2(900) / 900; MC standard error 4.7 %)."""
+    rng = np.random.default_rng(11)
+    robot = Robot(ur10, placements.placed, rng)
+    q = np.stack([random_q(ur10, rng) for _ in range(100)])
+    beta = _beta(placements, robot)
+    draws = 30
+    total = 0.0
+    for _ in range(draws):
+        res = _solve(placements, q, robot.poses(q, rng))
+        labels = res.reduction.retained
+        index = [list(res.result.labels).index(c) for c in labels]
+        C = res.result.covariance[np.ix_(index, index)]
+        d = _estimate(placements, res, labels) - beta
+        total += float(d @ np.linalg.solve(C, d))
+    lo, hi = variance_ratio_band(draws * len(beta))
+    assert lo < total / (draws * len(beta)) < hi
+
+
+def test_configurations_that_leave_a_parameter_undetermined_are_named(
+        ur10: Any, placements: ArmCalibrator) -> None:
+    rng = np.random.default_rng(2)
+    robot = Robot(ur10, placements.placed, rng)
+    q = np.stack([random_q(ur10, rng) for _ in range(100)])
+    q[:, 3] = 0.3  # wrist 1 never moves
+    with pytest.warns(IdentifiabilityWarning, match="casadi-calib plan") as record:
+        res = placements.solve(q, robot.poses(q, rng))
+    assert res.reduction.poor
+    assert any(", ".join(res.reduction.poor) in str(w.message) for w in record)
