@@ -451,3 +451,34 @@ def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
     wrong = dataclasses.replace(term, jacobian=lambda v, d: ca.SX.zeros(6, 6))
     with pytest.raises(ProblemError, match="expected 6x12"):
         Problem(problem.layout.blocks, [wrong])
+
+
+def test_many_columns_give_the_same_gauss_newton_sums_through_the_looped_product(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Beyond UNROLLED_GRAM tangent columns J^T J is one dense product instead of an expression
+    per entry: the same cost, gradient and J^T J (robust weights and masks included)."""
+    from casadi_calib.engine import terms
+
+    rng = np.random.default_rng(4)
+    blocks = [SE3Block(f"T{k}", lie.se3_exp(rng.normal(0, 0.3, 6))) for k in range(7)]
+
+    def chain(v: dict, d: object) -> object:
+        T = ca.DM.eye(4)
+        for b in blocks:
+            T = ca.mtimes(T, v[b.name])
+        return lie.pose_error(T, ca.reshape(d, 4, 4))
+
+    term = Residual("pose", tuple(b.name for b in blocks), 16, 6, chain,
+                    Noise(sigma=[1e-3] * 3 + [1e-2] * 3), huber(1.0))
+    assert 6 * len(blocks) > terms.UNROLLED_GRAM
+    looped = Problem(blocks, [term], backend="vm")._terms["pose"].gauss_newton
+    monkeypatch.setattr(terms, "UNROLLED_GRAM", 10_000)
+    unrolled = Problem(blocks, [term], backend="vm")._terms["pose"].gauss_newton
+    assert looped.is_a("MXFunction") and not unrolled.is_a("MXFunction")
+    V = np.concatenate([b.flatten(b.retract(b.nominal, rng.normal(0, 0.1, 6))) for b in blocks])
+    for mask in (0.0, 1.0):
+        d = lie.se3_exp(rng.normal(0, 0.5, 6)).T.ravel()
+        W = np.array([1e3] * 3 + [1e2] * 3)
+        for a, b in zip(looped(V, d, W, mask), unrolled(V, d, W, mask), strict=True):
+            assert np.allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-9)

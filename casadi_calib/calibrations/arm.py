@@ -199,7 +199,7 @@ def _with_fixed(block: Any, labels: Sequence[str]) -> Any:
         return block
     fixed = [c for c in block.names if c in block.fixed or c in extra]
     if isinstance(block, SE3Block):
-        side = "left" if block.side == "left" else "right"
+        side: Literal["right", "left"] = "left" if block.side == "left" else "right"
         return SE3Block(block.name, block.nominal, side=side, fixed=fixed,
                         lower=list(block.lower), upper=list(block.upper), prior=block.prior)
     return VectorBlock(block.name, block.nominal, names=block.names, units=block.units,

@@ -18,6 +18,23 @@ from casadi_calib.engine.residuals import Residual
 from casadi_calib.errors import ProblemError
 
 
+UNROLLED_GRAM = 36
+"""Up to this many tangent columns a sample's ``J^T J`` is written out entry by entry (each of
+the upper triangle once); beyond, the compiled code holds ``J`` and multiplies it in a loop
+(:func:`_looped_gauss_newton`): the written-out product grows as the square of the columns
+(the arm with every joint's placement, 72 columns: 520 kB of C and 15 s of compiler time)."""
+
+
+def _looped_gauss_newton(parts: ca.Function) -> ca.Function:
+    """``(V, d, W, mask) -> (cost, gradient, J^T J)`` from ``parts``, the same inputs to
+    ``(cost, gradient, sqrt(mask w) J)``: an MX function whose ``J^T J`` is one dense product
+    (a loop in the generated code), not an expression per entry."""
+    inputs = [ca.MX.sym(parts.name_in(i), parts.size_in(i)) for i in range(parts.n_in())]
+    c, g, J = parts(*inputs)
+    return ca.Function("gauss_newton", inputs, [c, g, ca.mtimes(J.T, J)],
+                       parts.name_in(), ["cost", "gradient", "JtJ"])
+
+
 def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
     """Sum of the ``blocks`` (size x size) matrices side by side in M (size x size * blocks)."""
     if blocks == 1:
@@ -128,8 +145,18 @@ class TermBuilder:
             J0 = ca.mtimes(W, self._closed_form_jacobian(residual, values_at_V, d))
         # d/d delta of 1/2 rho(|e|^2) is rho' J^T e; rho' J^T J is the IRLS Gauss-Newton matrix.
         g0 = mask * w0 * ca.mtimes(J0.T, e0)
-        h0 = mask * w0 * _gram(J0)
         args = [V, d, W_in, mask]
+        names = ["V", "d", "W", "mask"]
+        if J0.shape[1] > UNROLLED_GRAM:
+            scaled = ca.densify(ca.sqrt(mask * w0) * J0)  # w0 > 0, mask 0 or 1
+            parts = ca.Function("gauss_newton_parts", args,
+                                [ca.densify(c0), ca.densify(g0), scaled], names,
+                                ["cost", "gradient", "J"], cse)
+            gauss_newton = _looped_gauss_newton(parts)
+        else:
+            dense = [ca.densify(v) for v in (c0, g0, mask * w0 * _gram(J0))]
+            gauss_newton = ca.Function("gauss_newton", args, dense, names,
+                                       ["cost", "gradient", "JtJ"], cse)
         ideal = None
         if residual.ideal is not None:
             d_ideal = ca.reshape(ca.SX(residual.ideal(values_at_V, d)), -1, 1)
@@ -141,13 +168,11 @@ class TermBuilder:
             ideal = ca.Function(
                 "ideal", [V, d], [ca.densify(d_ideal)], ["V", "d"], ["d_ideal"], cse
             )
-        names = ["V", "d", "W", "mask"]
-        dense = [ca.densify(v) for v in (c0, g0, h0)]
         return Term(
             residual,
             int(d.shape[0]),
             ca.Function("cost", args, [c0], names, ["cost"], cse),
-            ca.Function("gauss_newton", args, dense, names, ["cost", "gradient", "JtJ"], cse),
+            gauss_newton,
             ca.Function(
                 "evaluate",
                 [V, d, W_in],
