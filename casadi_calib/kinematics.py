@@ -371,9 +371,10 @@ def chain_joints(model: Any, frame: str, base: str) -> tuple[list[str], list[str
 
 
 def chain_expression(model: Any, frame: str, q: Any, base: str,
-                     placements: Mapping[str, Any] | None = None) -> Chain:
+                     placements: Mapping[str, Any] | None = None, tool: Any = None) -> Chain:
     """``T_bf(q)`` as :func:`fk_expression` (its own recursion, SX or MX ``q``) together with
     the poses of {f} in each joint's frames (module docstring, "The chain's joint frames").
+    ``tool``: a pose ``T_ft`` of a further frame {t} in {f}; all poses are then {t}'s.
 
     ``base`` must hang above every joint of the path (no joint between the deepest common joint
     and the base: :func:`chain_joints`' second list empty); :class:`ModelError` otherwise."""
@@ -391,6 +392,8 @@ def chain_expression(model: Any, frame: str, q: Any, base: str,
     k = _parent_joint(model.frames[bid])
     j = _parent_joint(model.frames[fid])
     T: Transform = tree.frame_in_joint(fid)[0]
+    if tool is not None:
+        T = _mul(T, tool)
     joints: list[ChainJoint] = []
     while j != k:
         spec = tree.specs[j - 1]

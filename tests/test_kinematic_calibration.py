@@ -274,3 +274,7 @@ def test_configurations_that_leave_a_parameter_undetermined_are_named(
         res = placements.solve(q, robot.poses(q, rng))
     assert res.reduction.poor
     assert any(", ".join(res.reduction.poor) in str(w.message) for w in record)
+    # The same check from the configurations alone (what a plan can call before recording).
+    assert placements.poorly_determined(q)
+    q_good = np.stack([random_q(ur10, rng) for _ in range(100)])
+    assert placements.poorly_determined(q_good) == ()

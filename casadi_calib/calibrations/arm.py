@@ -69,6 +69,7 @@ from casadi_calib.calibrations.identifiable import (
     POOR_TOLERANCE,
     Reduction,
     reduce,
+    square_root,
     undetermined,
 )
 from casadi_calib.engine.constraints import Constraint
@@ -90,6 +91,8 @@ WEAK_TRANSLATION = 0.01
 """A translation of T_ba or T_et with a 1-sigma above this (m) is too weak to be used."""
 WEAK_ROTATION = float(np.radians(1.0))
 """A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
+DATA_CONFIGURATIONS = 5000
+"""At most this many recorded configurations are checked for what they leave undetermined."""
 @dataclass(frozen=True)
 class ArmCalibration:
     """``T_ba`` and ``T_et`` (4x4) from the engine's ``result`` (blocks ``T_ba``, ``T_et`` and,
@@ -409,12 +412,32 @@ class ArmCalibrator:
 
     def poorly_determined(self, q: np.ndarray) -> tuple[str, ...]:
         """The free components (labels) that the configurations ``q`` (N, nv) leave
-        undetermined (:func:`~casadi_calib.calibrations.identifiable.undetermined`)."""
+        undetermined (:func:`~casadi_calib.calibrations.identifiable.undetermined`), at the
+        blocks' nominal values. The relative pivots do not grow with N, so at most
+        :data:`DATA_CONFIGURATIONS` evenly spaced configurations are used."""
         if self._nominal_jacobian is None:
             return ()
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        if len(Q) > DATA_CONFIGURATIONS:
+            Q = Q[np.linspace(0, len(Q) - 1, DATA_CONFIGURATIONS).round().astype(int)]
         labels = self._labels()
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
-        return undetermined(self._whitened(q), labels, frames, self._prior_rows(labels))
+        return undetermined(self._whitened(Q), labels, frames, self._prior_rows(labels))
+
+    def _undetermined(self, result: Result) -> tuple[str, ...]:
+        """:meth:`poorly_determined` from the data's information at the solution (the same
+        pivoted QR: :func:`~casadi_calib.calibrations.identifiable.square_root`)."""
+        if not self.offsets or result.information is None:
+            return ()
+        labels = list(result.labels)
+        H = np.array(result.information, dtype=float)
+        if H.shape != (len(labels), len(labels)) or not np.all(np.isfinite(H)):
+            return ()
+        priors = self._prior_rows(labels)
+        for c, w in priors.items():
+            H[labels.index(c), labels.index(c)] += w**2
+        frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
+        return undetermined(square_root(H), labels, frames)
 
     def tool_poses(self, cal: ArmCalibration, q: np.ndarray) -> np.ndarray:
         """``T_bt = T_ba T_ae(q + dq; P) T_et`` (N, 4, 4) predicted by ``cal`` for
@@ -550,16 +573,6 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
-        poor = self.poorly_determined(Q)
-        if poor:
-            warnings.warn(
-                "the recorded configurations do not determine "
-                f"{', '.join(poor)} (relative pivot below "
-                f"{POOR_TOLERANCE:g}): record more varied poses (`casadi-calib plan`), or fix "
-                "them or give them priors",
-                IdentifiabilityWarning,
-                stacklevel=2,
-            )
         if self.held_offsets and self.kinematics == "offsets":
             warnings.warn(
                 "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
@@ -577,6 +590,16 @@ class ArmCalibrator:
             weak=self.weak,
             gate=gate,
         )
+        poor = self._undetermined(result)
+        if poor:
+            warnings.warn(
+                "the recorded configurations do not determine "
+                f"{', '.join(poor)} (relative pivot below "
+                f"{POOR_TOLERANCE:g}): record more varied poses (`casadi-calib plan`), or fix "
+                "them or give them priors",
+                IdentifiabilityWarning,
+                stacklevel=2,
+            )
         return ArmCalibration(
             result,
             result["T_ba"].value,

@@ -152,8 +152,8 @@ def _coordinate_kinds(model: Any) -> list[str]:
 def tool_pose(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: Any,
               placed: Sequence[str]) -> Any:
     """``T_ba T_ae(q; P) T_et`` (symbolic), ``P`` the blocks of the joints in ``placed``."""
-    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed))
-    return ca.mtimes([values["T_ba"], chain.T_bf, values["T_et"]])
+    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed), values["T_et"])
+    return ca.mtimes(values["T_ba"], chain.T_bf)
 
 
 def _placements(values: Mapping[str, Any], placed: Sequence[str]) -> dict[str, Any]:
@@ -165,9 +165,8 @@ def columns(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: An
     """``T_pred`` and ``du / d delta`` (6 x the tangent dims of ``blocks``, in their order):
     the right perturbation ``u`` of the predicted tool pose per parameter perturbation (module
     docstring); ``q`` the coordinates with the offsets added. ``de = -Jl^-1(e) du``."""
-    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed))
-    T_et = values["T_et"]
-    X = ca.mtimes(chain.T_bf, T_et)
+    chain = chain_expression(model, ee, q, arm_base, _placements(values, placed), values["T_et"])
+    X = chain.T_bf
     by_joint = {j.name: j for j in chain.joints}
     names = coordinate_names(model)
     specs = {s.name: s for s in describe_joints(model)}
@@ -181,20 +180,24 @@ def columns(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: An
             cols = []
             for c in names:
                 if c in by_joint:
-                    spec = specs[c]
-                    axis = ca.DM(spec.axis)
-                    s = ca.vertcat(axis, ca.DM.zeros(3)) if spec.kind == "prismatic" else \
-                        ca.vertcat(ca.DM.zeros(3), axis)
-                    S = ca.mtimes(by_joint[c].T_jf_moved, T_et)
-                    cols.append(ca.mtimes(lie.se3_adjoint(lie.se3_inverse(S)), s))
+                    cols.append(_screw_column(by_joint[c].T_jf_moved, specs[c]))
                 else:
                     cols.append(ca.DM.zeros(6, 1))
             out.append(ca.horzcat(*cols))
         else:
             joint = next(j for j in placed if placement_block(j) == b)
-            S = ca.mtimes(by_joint[joint].T_jf_placed, T_et)
-            out.append(lie.se3_adjoint(lie.se3_inverse(S)))
+            out.append(lie.se3_adjoint(lie.se3_inverse(by_joint[joint].T_jf_placed)))
     return ca.mtimes([values["T_ba"], X]), ca.horzcat(*out)
+
+
+def _screw_column(S: Any, spec: Any) -> Any:
+    """``Ad(S^-1) s`` for the joint's unit screw s, written out: with S = (R, p),
+    ``Ad(S^-1) [v; w] = [R^T (v - p x w); R^T w]``."""
+    Rt = S[0:3, 0:3].T
+    axis = ca.DM(spec.axis)
+    if spec.kind == "prismatic":
+        return ca.vertcat(ca.mtimes(Rt, axis), ca.DM.zeros(3))
+    return ca.vertcat(-ca.mtimes(Rt, ca.cross(S[0:3, 3], axis)), ca.mtimes(Rt, axis))
 
 
 def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any | None

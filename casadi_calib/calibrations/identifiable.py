@@ -147,6 +147,15 @@ def reduce(
     )
 
 
+def square_root(information: np.ndarray) -> np.ndarray:
+    """``B`` (n x n) with ``B^T B = information`` (symmetric, positive semi-definite): the
+    pivoted QR of ``B`` is that of any ``J`` with ``J^T J = information`` (it depends on the
+    columns' inner products only), so an information matrix summed over any number of samples
+    stands for their Jacobian."""
+    w, V = np.linalg.eigh(0.5 * (information + information.T))
+    return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T
+
+
 def undetermined(
     J: np.ndarray,
     labels: Sequence[str],

@@ -17,7 +17,6 @@ from casadi_calib.engine.layout import Layout
 from casadi_calib.engine.residuals import Residual
 from casadi_calib.errors import ProblemError
 
-
 UNROLLED_GRAM = 36
 """Up to this many tangent columns a sample's ``J^T J`` is written out entry by entry (each of
 the upper triangle once); beyond, the compiled code holds ``J`` and multiplies it in a loop
