@@ -2,7 +2,7 @@
 
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
-    casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap]
+    casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
     casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
@@ -106,6 +106,12 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument(
+        "--joint-errors", action="store_true",
+        help="the true arm's joint origins and encoder offsets differ from the URDF by a few "
+        "tenths of a mm and mrad (drawn from the seed, written into the truth files; the "
+        "problem file written does not estimate them)",
+    )
+    simulate.add_argument(
         "--format",
         default="ros1",
         choices=("ros1", "sqlite3", "mcap"),
@@ -191,7 +197,8 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"solve with: casadi-calib solve {problem}")
         return 0
 
-    written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format)
+    written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format,
+                             joint_errors=args.joint_errors)
     for path in written:
         print(path)
     print(f"solve with: casadi-calib solve {written[-1]}")
@@ -240,6 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.command == "simulate" and (args.kind is None) == (args.layout is None):
         parser.error("simulate: give a KIND or --layout NAME, one of them")
+    if args.command == "simulate" and args.layout is not None and args.joint_errors:
+        parser.error("simulate: --joint-errors applies to a KIND's example, not to --layout")
     try:
         if args.command == "solve":
             return _solve(args)

@@ -21,7 +21,17 @@ from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.kind import Example
 from casadi_calib.kinds.zero_pose import TOOL_T_VR
 from casadi_calib.outputs import atomic_write
-from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, Simulated, simulate
+from casadi_calib.simulate import (
+    MotionProfile,
+    RobotTruth,
+    SensorModel,
+    SimConfig,
+    Simulated,
+    default_model,
+    random_joint_errors,
+    simulate,
+)
+from casadi_calib.simulate.procedures import Arm
 
 EXAMPLES = tuple(name for name, kind in KINDS.items() if kind.example is not None)
 """The kinds that have an example."""
@@ -31,11 +41,23 @@ MOTION = MotionProfile(hold_s=4.0, move_s=1.5)
 POSES = {"base_rotation": 6, "base_drive": 3, "arm": 8, "force": 3}
 
 
-def _config(procedure: str, seed: int, sensors: SensorModel = SMALL) -> SimConfig:
+def _config(
+    procedure: str, seed: int, sensors: SensorModel = SMALL, truth: RobotTruth | None = None
+) -> SimConfig:
     return SimConfig(
         seed=seed + sorted(POSES).index(procedure), poses=POSES[procedure], motion=MOTION,
-        sensors=sensors,
+        sensors=sensors, truth=RobotTruth() if truth is None else truth,
     )
+
+
+def joint_error_truth(seed: int) -> RobotTruth:
+    """The default truth with the bundled arm's joint placements and encoder offsets off their
+    URDF values by a few tenths of a mm and mrad, drawn from ``seed``
+    (:func:`~casadi_calib.simulate.random_joint_errors`)."""
+    model = default_model()
+    arm = Arm.of(model, RobotTruth().tool_nominal_xyz)
+    xi, dq = random_joint_errors(model, arm.names, np.random.default_rng([seed, 17]))
+    return RobotTruth(joint_placement_xi=xi, joint_offsets=dq)
 
 
 def _example(name: str) -> Example:
@@ -54,13 +76,15 @@ def _needs(name: str) -> list[str]:
 
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
-    fmt: str = "ros1", sensors: SensorModel = SMALL,
+    fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
     first. ``urdf`` is written into the arm problem (a path relative to ``out``, or
-    ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`).
-    Existing problem files are never overwritten."""
+    ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
+    ``joint_errors``: the true arm's joint geometry differs from the URDF
+    (:func:`joint_error_truth`, in every recording's truth file). Existing problem files are
+    never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -71,12 +95,14 @@ def write_examples(
         if target.exists():
             raise InputError(f"{target} exists already; not overwriting")
     recordings = root / "recordings"
+    truth_cfg = joint_error_truth(seed) if joint_errors else None
     written = []
     for problem in problems:
         target = root / f"{problem}.toml"
         example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(p, recordings, seed, fmt, sensors) for p in example.recordings.values()]
+        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg)
+                for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
             bags[key] = [str(bag.relative_to(root))]
         truth = sims[-1][1] if sims else {}
@@ -88,7 +114,8 @@ def write_examples(
 
 
 def _recording(
-    procedure: str, recordings: Path, seed: int, fmt: str, sensors: SensorModel = SMALL
+    procedure: str, recordings: Path, seed: int, fmt: str, sensors: SensorModel = SMALL,
+    truth_cfg: RobotTruth | None = None,
 ) -> tuple[Path, dict]:
     """The bag of one procedure and its truth: simulated, or the one an earlier problem of the
     same example set simulated (problems share recordings)."""
@@ -97,7 +124,7 @@ def _recording(
         truth = json.loads(truth_path.read_text(encoding="utf-8"))
         return recordings / truth["bag"], truth
     sim: Simulated = simulate(
-        procedure, recordings, fmt=fmt, config=_config(procedure, seed, sensors)  # type: ignore[arg-type]
+        procedure, recordings, fmt=fmt, config=_config(procedure, seed, sensors, truth_cfg),  # type: ignore[arg-type]
     )
     return sim.bag, sim.truth
 

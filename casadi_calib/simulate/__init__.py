@@ -4,7 +4,8 @@
     rec.bag, rec.truth_path, rec.truth["T_ba"]
 
 writes ``out/arm_mcap/`` (a ROS2 bag) and ``out/arm_mcap.truth.json``; see :mod:`.procedures` for
-what each procedure does and :mod:`.config` for the sensor and ground-truth parameters.
+what each procedure does, :mod:`.config` for the sensor and ground-truth parameters and
+:mod:`.joint_errors` for a true arm whose joint geometry differs from its model.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 from casadi_calib.errors import InputError
 from casadi_calib.simulate.config import RobotTruth, SensorModel, SimConfig
+from casadi_calib.simulate.joint_errors import random_joint_errors
 from casadi_calib.simulate.motion import MotionProfile
 from casadi_calib.simulate.procedures import KINDS, generate
 from casadi_calib.simulate.write import FORMATS, Format, bag_path, write_bag, write_truth
@@ -29,6 +31,7 @@ __all__ = [
     "SimConfig",
     "Simulated",
     "default_model",
+    "random_joint_errors",
     "simulate",
 ]
 

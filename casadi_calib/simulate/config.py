@@ -62,7 +62,9 @@ class RobotTruth:
     reports ``T_wv = T_wb T_bv`` (the zero-pose error the base calibration finds). ``T_ba`` and
     ``T_et`` are the robot model's nominal mount and tool poses right-perturbed by
     ``exp(xi)``, ``xi = [v; w]``. ``C_bf``: force sensor orientation in the gravity-aligned base
-    frame; the sensor then reads ``f_f = C_bf^T m g`` with ``g = [0, 0, -gravity]``."""
+    frame; the sensor then reads ``f_f = C_bf^T m g`` with ``g = [0, 0, -gravity]``. The arm's
+    joint geometry is the model's unless ``joint_placement_xi`` or ``joint_offsets`` say
+    otherwise (:func:`~casadi_calib.simulate.joint_errors.random_joint_errors` draws both)."""
 
     base_xy_yaw: Vector3 = (1.5, -0.8, 0.4)
     T_bv_xyz: Vector3 = (0.04, -0.025, 0.32)
@@ -76,6 +78,11 @@ class RobotTruth:
     gravity: float = 9.81
     lever_f: Vector3 = (0.0, 0.0, 0.06)
     """Where the mass hangs, in the sensor frame (m): torque ``r x f``."""
+    joint_placement_xi: tuple[tuple[str, Vector6], ...] = ()
+    """Per moving arm joint ``(name, xi)``: its true placement (URDF origin) is the model's
+    ``P_j exp(xi)``, ``xi = [v; w]`` (m, rad) (:mod:`~casadi_calib.simulate.joint_errors`)."""
+    joint_offsets: tuple[tuple[str, float], ...] = ()
+    """Per moving arm joint ``(name, dq)`` (rad, or m): its encoder reads ``q_true - dq``."""
 
 
 @dataclass(frozen=True)

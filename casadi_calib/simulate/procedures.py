@@ -5,7 +5,9 @@
 - ``base_drive``: the base drives forward in ``poses - 1`` legs, stopping between them (sec. 3.2).
 - ``arm``: the base stands still while the arm visits ``poses`` random configurations; Vicon
   tracks base and tool, ``T_wt = T_wb T_ba T_ae(q_a) T_et`` (sec. 4, eq. 1), with ``T_ae`` from
-  Pinocchio's numeric forward kinematics of the given model.
+  Pinocchio's numeric forward kinematics of the given model, or of the true robot when its joint
+  geometry differs (``RobotTruth.joint_placement_xi``, ``joint_offsets``: the joint states then
+  carry ``q_a - dq`` and the truth's ``static_poses`` what the encoders read, noise-free).
 - ``force``: the arm holds still and a mass is hung on the sensor ``poses`` times (sec. 5).
 
 Joint states always carry the arm joints, four wheel joints and a gripper joint, in a shuffled
@@ -25,6 +27,7 @@ from casadi_calib import lie
 from casadi_calib.errors import InputError, ModelError
 from casadi_calib.simulate import sensors as sim
 from casadi_calib.simulate.config import SimConfig
+from casadi_calib.simulate.joint_errors import offsets_by_index, perturbed_model
 from casadi_calib.simulate.motion import Plan
 from casadi_calib.simulate.sensors import FloatArray, Recorded
 
@@ -147,6 +150,13 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
     rng = np.random.default_rng(config.seed)
     truth_cfg, sensors, start = config.truth, config.sensors, config.start_stamp_ns
     arm = Arm.of(model, truth_cfg.tool_nominal_xyz)
+    # the true arm: the model's joint placements perturbed, its encoders offset (joint_errors)
+    true_arm = (
+        replace(arm, model=perturbed_model(model, truth_cfg.joint_placement_xi, arm.names))
+        if truth_cfg.joint_placement_xi
+        else arm
+    )
+    dq_arm = offsets_by_index(truth_cfg.joint_offsets, arm.names)
     T_ba = arm.T_ba_nominal @ lie.se3_exp(np.asarray(truth_cfg.T_ba_xi))
     T_et = arm.T_et_nominal @ lie.se3_exp(np.asarray(truth_cfg.T_et_xi))
     T_bv = lie.transform(
@@ -203,7 +213,7 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
         turn = WHEEL_LEVER_M * (pose[:, 2] - base0[2])
         wheels = np.column_stack([travel - turn, travel + turn, travel - turn, travel + turn])
         gripper = np.full((t.size, 1), 0.04)
-        return np.hstack([arm_q(t), wheels / WHEEL_RADIUS_M, gripper])
+        return np.hstack([arm_q(t) - dq_arm, wheels / WHEEL_RADIUS_M, gripper])
 
     names = [*arm.names, *WHEELS, "gripper_finger_joint"]
     order = rng.permutation(len(names))
@@ -215,7 +225,7 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
         return _planar(base_pose(t)) @ T_bv
 
     def T_wt(t: FloatArray) -> FloatArray:
-        return _planar(base_pose(t)) @ T_ba @ arm.T_ae(arm_q(t)) @ T_et
+        return _planar(base_pose(t)) @ T_ba @ true_arm.T_ae(arm_q(t)) @ T_et
 
     g_b = np.array([0.0, 0.0, -truth_cfg.gravity])
 
@@ -256,7 +266,7 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
             entry["f_f"] = force_f(mid)[0].tolist()
             entry["loaded"] = bool(load_plan.targets[i, 0] > 0.5)
         static.append(entry)
-    truth = {
+    truth: dict[str, Any] = {
         "kind": kind,
         "seed": config.seed,
         "arm_joints": list(arm.names),
@@ -275,4 +285,8 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
         "static_poses": static,
         "topics": {r.topic: r.msgtype for r in topics},
     }
+    if truth_cfg.joint_placement_xi:
+        truth["joint_placement_xi"] = {n: list(xi) for n, xi in truth_cfg.joint_placement_xi}
+    if truth_cfg.joint_offsets:
+        truth["joint_offsets"] = dict(truth_cfg.joint_offsets)
     return Scenario(kind, topics, truth)
