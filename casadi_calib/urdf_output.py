@@ -4,15 +4,22 @@
 parent link and ``T_Pb`` the pose of {b} in ``P`` through fixed joints, its origin becomes
 ``T_Pa = T_Pb T_ba``; likewise ``T_et`` into the joint whose child is {t} (``T_Pt = T_Pe T_et``).
 When the URDF has no link {t}, a link and a fixed joint ``<e>_to_<t>`` are added under {e}.
-Joint offsets ``dq`` go into the origins of the joints they belong to: a revolute joint's origin
-becomes ``origin Rot(axis, dq)`` and a prismatic one's ``origin Trans(axis dq)``, so that the
-calibrated model at ``q`` is the original at ``q + dq``. The rest of the file is kept as it was
+Calibrated joint placements ``P_j`` (a kinematic calibration's joint origins, T_parent,child:
+the pose of the joint frame at zero motion in its parent link) replace the ``<origin>`` of the
+moving joints they belong to. Joint offsets ``dq`` are folded into the same origins, composed
+after the placement: a revolute joint's origin becomes ``P_j Rot(axis, dq)`` and a prismatic
+one's ``P_j Trans(axis dq)`` (``P_j`` the URDF's own origin when only the offset was
+calibrated), so that the calibrated URDF at ``q`` is the calibrated model at ``q + dq``: no
+``<calibration>`` element, which URDF parsers read but do not apply to the kinematics. The
+joints with a calibrated placement are also written, whole and with the same origin, into
+``urdf_origins.xml``. The rest of the file is kept as it was
 (comments included); origins are written with the shortest text that reads back as the same
 float, roll-pitch-yaw nearest to the joint's original ones.
 """
 
 from __future__ import annotations
 
+import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -31,7 +38,9 @@ MOVING = ("revolute", "continuous", "prismatic", "floating", "planar")
 @dataclass(frozen=True)
 class Placement:
     """A calibrated transform ``T`` of ``child`` in ``parent_frame`` written as the origin
-    ``origin`` of joint ``joint`` (parent link ``parent_link``); ``added``: the joint is new."""
+    ``origin`` of joint ``joint`` (parent link ``parent_link``); ``added``: the joint is new.
+    For a moving joint's calibrated placement (block ``P_<joint>``) ``T`` is the placement and
+    ``origin`` the placement with the joint's offset folded in."""
 
     block: str
     parent_frame: str
@@ -42,6 +51,8 @@ class Placement:
     rpy: np.ndarray
     T: np.ndarray
     added: bool
+    element: ET.Element | None = None
+    """For a moving joint's calibrated placement: the joint as written (type, axis, limits)."""
 
 
 def _origin_of(joint: ET.Element) -> np.ndarray:
@@ -119,22 +130,38 @@ def _indent_append(parent: ET.Element, element: ET.Element) -> None:
     parent.append(element)
 
 
+def _placement_matrix(name: str, T: Any, source: str) -> np.ndarray:
+    M = np.asarray(T, dtype=float)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise InputError(f"{source}: placement of joint {name!r}: a finite 4x4 transform, got "
+                         f"shape {M.shape}")
+    R = M[:3, :3]
+    if (not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0
+            or not np.allclose(M[3], [0, 0, 0, 1], atol=1e-12)):
+        raise InputError(f"{source}: placement of joint {name!r}: not a rigid transform "
+                         "(rotation not orthonormal, or bottom row not 0 0 0 1)")
+    return M
+
+
 def calibrated_urdf(
     xml: str,
     transforms: Mapping[str, tuple[str, str, np.ndarray]],
     joint_offsets: Mapping[str, float] | None = None,
     source: str = "<URDF>",
+    placements: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[str, list[Placement]]:
     """The URDF text with ``transforms`` (block -> (parent frame, child frame, T)) written into
-    the joints that place the child frames, and ``joint_offsets`` (joint -> offset, rad or m);
-    the text and where each transform went."""
+    the joints that place the child frames, ``placements`` (moving joint -> its calibrated
+    origin T_parent,child, 4x4) and ``joint_offsets`` (joint -> offset, rad or m) into the
+    moving joints' origins (``P Rot(axis, dq)``, module docstring); the text and where each
+    transform and placement went."""
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
     try:
         robot = ET.fromstring(xml, parser=parser)
     except ET.ParseError as err:
         raise InputError(f"{source}: not valid XML: {err}") from err
     tree = _Tree(robot, source)
-    placements = []
+    written = []
     for block, (parent_frame, child, T) in transforms.items():
         T = np.asarray(T, dtype=float)
         joint = tree.by_child.get(child)
@@ -160,36 +187,72 @@ def calibrated_urdf(
         origin = T if parent_link == parent_frame else (
             tree.relative_fixed(parent_link, parent_frame, block) @ T)
         rpy = _set_origin(joint, origin)
-        placements.append(Placement(block, parent_frame, child, joint.get("name", ""),
-                                    parent_link, origin, rpy, T, added))
-    for name, dq in (joint_offsets or {}).items():
+        written.append(Placement(block, parent_frame, child, joint.get("name", ""),
+                                 parent_link, origin, rpy, T, added))
+    calibrated = dict(placements or {})
+    offsets = dict(joint_offsets or {})
+    for name in [*calibrated, *(n for n in offsets if n not in calibrated)]:
         joint = tree.joints.get(name)
         if joint is None or joint.get("type") not in ("revolute", "continuous", "prismatic"):
-            raise InputError(f"{source}: joint offset of {name!r}: no revolute, continuous or "
+            what = "placement of joint" if name in calibrated else "joint offset of"
+            raise InputError(f"{source}: {what} {name!r}: no revolute, continuous or "
                              "prismatic joint of that name")
-        axis_el = joint.find("axis")
-        axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else np.array(
-            [float(v) for v in axis_el.get("xyz", "1 0 0").split()])
-        axis = axis / np.linalg.norm(axis)
-        motion = np.eye(4)
-        if joint.get("type") == "prismatic":
-            motion[:3, 3] = axis * dq
-        else:
-            motion[:3, :3] = np.asarray(lie.so3_exp(axis * dq))
-        _set_origin(joint, _origin_of(joint) @ motion)
+        P = (_placement_matrix(name, calibrated[name], source) if name in calibrated
+             else _origin_of(joint))
+        origin = P @ _offset_motion(joint, offsets.get(name, 0.0))
+        rpy = _set_origin(joint, origin)
+        if name in calibrated:
+            child_el = joint.find("child")
+            written.append(Placement(f"P_{name}", tree.parent(joint),
+                                     "" if child_el is None else child_el.get("link", ""),
+                                     name, tree.parent(joint), origin, rpy, P, False, joint))
     # ElementTree keeps comments inside the root only: the prologue is kept as it was
     start = xml.find(f"<{robot.tag}")
     prologue = xml[:start] if start >= 0 else ""
     if not prologue.lstrip().startswith("<?xml"):
         prologue = '<?xml version="1.0"?>\n' + prologue
-    return prologue + ET.tostring(robot, encoding="unicode") + "\n", placements
+    return prologue + ET.tostring(robot, encoding="unicode") + "\n", written
+
+
+def _offset_motion(joint: ET.Element, dq: float) -> np.ndarray:
+    """The joint's motion at ``dq``: ``Rot(axis, dq)`` (revolute, continuous) or
+    ``Trans(axis dq)`` (prismatic), the axis in the joint frame (URDF default x)."""
+    axis_el = joint.find("axis")
+    axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else np.array(
+        [float(v) for v in axis_el.get("xyz", "1 0 0").split()])
+    axis = axis / np.linalg.norm(axis)
+    motion = np.eye(4)
+    if joint.get("type") == "prismatic":
+        motion[:3, 3] = axis * dq
+    else:
+        motion[:3, :3] = np.asarray(lie.so3_exp(axis * dq))
+    return motion
 
 
 def urdf_origins_xml(placements: list[Placement], urdf: str) -> str:
-    """Valid XML: one URDF ``<joint>`` per calibrated transform, to paste over the URDF's."""
+    """Valid XML: one URDF ``<joint>`` per calibrated transform and per calibrated joint
+    placement (the whole joint, its offset folded in, as in the calibrated URDF), to paste over
+    the URDF's."""
     root = ET.Element("calibrated_joints", {"generator": "casadi_calib", "urdf": urdf})
     root.text = "\n  "
     for k, p in enumerate(placements):
+        if p.element is not None:
+            comment = ET.Comment(
+                f" {p.block}: joint {p.joint}'s calibrated origin, {{{p.child}}} in "
+                f"{{{p.parent_link}}} at zero motion (m, rad), its offset folded in "
+                "(origin Rot(axis, dq)); replaces the joint; rpy is ambiguous near pitch "
+                "+-90 deg "
+            )
+            comment.tail = "\n  "
+            root.append(comment)
+            joint = copy.deepcopy(p.element)
+            joint.text = "\n    "
+            children = list(joint)
+            for i, child in enumerate(children):
+                child.tail = "\n    " if i < len(children) - 1 else "\n  "
+            joint.tail = "\n  " if k < len(placements) - 1 else "\n"
+            root.append(joint)
+            continue
         comment = ET.Comment(
             f" {p.block}: {{{p.child}}} in {{{p.parent_frame}}} (m, rad); "
             f"{'a new fixed joint' if p.added else 'replaces joint ' + p.joint}; "
@@ -215,16 +278,20 @@ def write_arm_urdfs(
     origins: Path | None,
     transforms: Mapping[str, tuple[str, str, np.ndarray]],
     joint_offsets: Mapping[str, float] | None = None,
+    placements: Mapping[str, np.ndarray] | None = None,
 ) -> list[Placement]:
-    """Write ``robot_calibrated.urdf`` and/or ``urdf_origins.xml`` (atomically)."""
-    text, placements = calibrated_urdf(
-        urdf_path.read_text(encoding="utf-8"), transforms, joint_offsets, str(urdf_path)
+    """Write ``robot_calibrated.urdf`` and/or ``urdf_origins.xml`` (atomically): the
+    ``transforms``, the moving joints' calibrated ``placements`` (joint -> origin
+    T_parent,child, 4x4) and ``joint_offsets`` as :func:`calibrated_urdf` writes them."""
+    text, written = calibrated_urdf(
+        urdf_path.read_text(encoding="utf-8"), transforms, joint_offsets, str(urdf_path),
+        placements,
     )
     if calibrated is not None:
         atomic_write(calibrated, text)
     if origins is not None:
-        atomic_write(origins, urdf_origins_xml(placements, urdf_path.name))
-    return placements
+        atomic_write(origins, urdf_origins_xml(written, urdf_path.name))
+    return written
 
 
 def frames_of(placements: list[Placement]) -> dict[str, Any]:
