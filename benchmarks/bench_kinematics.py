@@ -81,12 +81,14 @@ ARM_BASE, EE = "base_link", "ee"
 
 @dataclass(frozen=True)
 class Truth:
-    """The true robot: Pinocchio model with the perturbed origins, offsets (nv), frames."""
+    """The true robot: Pinocchio model with the perturbed origins (``placement_xi``), offsets
+    (nv), frames."""
 
     model: Any
     dq: np.ndarray
     T_ba: np.ndarray
     T_et: np.ndarray
+    placement_xi: tuple[tuple[str, tuple[float, ...]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,7 @@ def make_truth(model: Any, rng: np.random.Generator) -> Truth:
         offsets_by_index(offsets, joints),
         np.asarray(lie.se3_exp(np.array(default.T_ba_xi))),
         TOOL_NOMINAL @ lie.se3_exp(np.array(default.T_et_xi)),
+        xi,
     )
 
 
