@@ -350,10 +350,11 @@ def monte_carlo(cal: ArmCalibrator, truth: Truth, q: np.ndarray, draws: int,
     ratio = sigma / spread
     band = 1.0 / np.sqrt(2.0 * (draws - 1))  # relative standard error of a std of `draws`
     worst = int(np.argmax(np.abs(ratio - 1)))
+    within = int(np.sum(np.abs(ratio - 1) <= 0.10))
     print(f"Monte Carlo, {draws} noise draws: reported sigma / spread over {len(labels)} free "
           f"parameters: median {np.median(ratio):.3f}, range {ratio.min():.3f}-"
-          f"{ratio.max():.3f} (worst {labels[worst]}); the spread's own relative standard "
-          f"error is {band:.3f}")
+          f"{ratio.max():.3f} (worst {labels[worst]}), {within} within 10 %; the spread's own "
+          f"relative standard error is {band:.3f}")
     verdict = "met" if np.all(np.abs(ratio - 1) <= 0.10 + 3 * band) else "missed"
     print(f"  target sigma within 10 % of the Monte Carlo spread (+- 3 standard errors of "
           f"the spread): {verdict}")
