@@ -154,29 +154,17 @@ def arm_errors(cal: Any, calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb:
                noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Measured minus predicted tool poses ``log(T_pred^-1 T_wt)`` (N, 6; m, rad) and their
     covariances (N, 6, 6): the samples' noise ``noise`` (N, 6) variances or (N, 6, 6)
-    covariances (the chain's: tool and base) plus ``cal``'s uncertainty propagated."""
-    dq = cal.joint_offsets if cal.joint_offsets is not None else 0.0
-    T_ae = calibrator.fk_poses(q + dq)
-    X = T_ae @ cal.T_et
-    T_pred = T_wb @ cal.T_ba @ X
+    covariances (the chain's: tool and base) plus ``cal``'s uncertainty propagated,
+    ``J P J^T`` with ``J`` the predicted pose's right perturbation per free component (frames,
+    offsets and joint placements alike: ``ArmCalibrator.prediction``)."""
+    T_bt, J = calibrator.prediction(cal, q)
+    T_pred = T_wb @ T_bt
     e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M)).ravel()
                   for P, M in zip(T_pred, T_wt, strict=True)])
-    r = cal.result
-    labels = list(r.labels)
-    P = np.zeros((12, 12))
-    index = [labels.index(f"{b}.{c}") if f"{b}.{c}" in labels else -1
-             for b in ("T_ba", "T_et") for c in ARM_COMPONENTS]
-    for a, ia in enumerate(index):
-        for b, ib in enumerate(index):
-            if ia >= 0 and ib >= 0:
-                P[a, b] = r.covariance[ia, ib]
+    P = np.array(cal.result.covariance, dtype=float)
     P[~np.isfinite(P)] = 0.0
-    covs = np.empty((len(e), 6, 6))
-    for i, Xi in enumerate(X):
-        J = np.hstack([np.asarray(lie.se3_adjoint(lie.se3_inverse(Xi))), np.eye(6)])
-        S = noise[i] if noise.ndim == 3 else np.diag(noise[i])
-        covs[i] = S + J @ P @ J.T
-    return e, covs
+    S = noise if noise.ndim == 3 else np.einsum("ni,ij->nij", noise, np.eye(6))
+    return e, S + J @ P @ J.transpose(0, 2, 1)
 
 
 def noise_variances(result: Any, term: str, fallback: np.ndarray) -> np.ndarray:

@@ -293,6 +293,7 @@ class ArmCalibrator:
             return kin.columns(model, arm_base, ee, v, q, block_names, placed)
 
         self._predict_expression = predict
+        self._prediction: ca.Function | None = None
         self._nominal_jacobian: ca.Function | None = None
         self.reduction = Reduction(tuple(_free_labels(self.blocks[:2])))
         if self.offsets:
@@ -454,6 +455,34 @@ class ArmCalibrator:
             args = [values[k] for k in syms]
             return np.stack([np.asarray(f(row + dq, *args)) for row in Q])
         return cal.T_ba @ self.fk_poses(Q) @ cal.T_et
+
+    def prediction(self, cal: ArmCalibration, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``T_bt`` predicted by ``cal`` at coordinates ``q`` (N, 4, 4), and ``du/d delta``
+        (N, 6, free components in ``cal.result.labels`` order): the right perturbation ``u``
+        of the predicted pose, ``T_bt exp(u)``, per free component's perturbation, at
+        ``cal``'s values; ``J P J^T`` is then the prediction's covariance (``P`` the result's).
+        """
+        if self._prediction is None:
+            qs = ca.SX.sym("q", self.nv)
+            syms = {b.name: ca.SX.sym(b.name, *np.shape(b.nominal)) for b in self.blocks}
+            widths = [b.tangent_dim for b in self.blocks]
+            delta = ca.SX.sym("delta", int(np.sum(widths)))
+            stepped, k = {}, 0
+            for b, w in zip(self.blocks, widths, strict=True):
+                stepped[b.name] = b.step(syms[b.name], delta[k:k + w])
+                k += w
+            dq = (lambda v: v["dq"]) if "dq" in syms else (lambda v: 0)
+            T0 = self._predict_expression(syms, qs + dq(syms))
+            T1 = self._predict_expression(stepped, qs + dq(stepped))
+            u = ca.jacobian(lie.se3_log(ca.mtimes(lie.se3_inverse(T0), T1)), delta)
+            u = ca.substitute(u, delta, ca.DM.zeros(delta.shape[0]))
+            self._prediction = ca.Function("prediction", [qs, *syms.values()], [T0, u])
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        values = [np.asarray(cal.result[b.name].value, dtype=float) for b in self.blocks]
+        T0, U = self._prediction.map(len(Q))(Q.T, *[ca.DM(v) for v in values])
+        T = np.asarray(T0).reshape(4, len(Q), 4).transpose(1, 0, 2)
+        J = np.asarray(U).reshape(6, len(Q), -1).transpose(1, 0, 2)
+        return T, J[:, :, self._free_columns()]
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""

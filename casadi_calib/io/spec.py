@@ -353,7 +353,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
                        options, parameters, constraints, noise, outputs, output_options, given,
-                       plan, data, joints)
+                       plan, data=data, joints=joints)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -14,6 +15,12 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
+from casadi_calib.calibrations.arm_kinematics import (
+    KINEMATICS,
+    JointFreedom,
+    moving_joints,
+    placement_block,
+)
 from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
@@ -96,14 +103,24 @@ def _constraint(c: ConstraintSpec) -> Constraint:
     )
 
 
-def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) -> ArmCalibrator:
-    """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved."""
+def kinematics_of(spec: ProblemSpec) -> str:
+    """``[options] kinematics``, with ``joint_offsets = true`` its old spelling of "offsets"."""
+    if spec.options["joint_offsets"] and "options.kinematics" not in spec.given:
+        return "offsets"
+    return str(spec.options["kinematics"])
+
+
+def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
+                   kinematics: str | None = None, model: Any = None) -> ArmCalibrator:
+    """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
+    ``kinematics`` overrides the file's (e.g. "none" for the frames-only comparison),
+    ``model`` is the file's robot when already loaded."""
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import load_urdf
 
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
-    model = load_urdf(spec.urdf)
+    model = load_urdf(spec.urdf) if model is None else model
     robot = spec.robot
     q0 = np.zeros(model.nv)
     frame_names = {model.frames[i].name for i in range(len(model.frames))}
@@ -120,7 +137,9 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()) ->
         mode=spec.options["mode"],
         T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
         T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
-        joint_offsets=spec.options["joint_offsets"],
+        kinematics=kinematics_of(spec) if kinematics is None else kinematics,  # type: ignore[arg-type]
+        joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
+        if (kinematics or kinematics_of(spec)) != "none" else None,
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
@@ -192,14 +211,21 @@ class ArmKind(Kind):
                 "what the tool topic measures: a pose (`T_ba`, `T_et`), or a point "
                 "(`geometry_msgs/PointStamped` in m, `vicon_bridge/msg/Markers` in mm: `T_ba` "
                 "and the marker `r_e_me` in {e})"),
-            Key("joint_offsets", Flag(), False, "also estimate joint-angle offsets `dq`"),
+            Key("kinematics", Text(KINEMATICS), "none",
+                "the arm's own geometry estimated too: joint-angle offsets `dq`, or offsets and "
+                "every moving joint's URDF origin (`P_<joint>`, right perturbation), reduced to "
+                "the parameters the data can determine (the others held at nominal, named in "
+                "`estimates.reduction`); `[parameters.joints.<joint>]` holds or gives priors "
+                "to components"),
+            Key("joint_offsets", Flag(), False, 'the old spelling of `kinematics = "offsets"`'),
             Key("start", Text(("closed_form", "nominal")), "closed_form",
                 "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
                 "rotate about two axes), or the nominal values (`[parameters]` xyz/rpy, else "
                 "the URDF's)"),
             Key("hold_gauge", Flag(), True,
-                "hold at 0 the joint offsets a frame absorbs (found from the Jacobian's null "
-                "space; named in a warning and in `estimates.dq_held`)"),
+                "hold at nominal what the frames and the other parameters absorb exactly (the "
+                "base-parameter reduction: a pivoted QR of the whitened Jacobian at random "
+                "configurations; named in `estimates.reduction` and `estimates.dq_held`)"),
             Key("weak_position", Number(positive=True, within=Range(1e-6, 10.0)), 0.01,
                 "a T_ba/T_et translation 1-sigma above this is a warning", "m"),
             Key("weak_rotation", Number(positive=True, within=Range(1e-6, 3.2)), math.radians(1.0),
@@ -216,6 +242,7 @@ class ArmKind(Kind):
     outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
                "static_transforms.launch", "static_transforms.launch.py")
     blocks = ("T_ba", "T_et")
+    joint_parameters = True
     example = Example({"bags": "arm"}, ("base",), _example)
 
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
@@ -237,8 +264,9 @@ class ArmKind(Kind):
                             "give tool_topic")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
-            if point and (spec.options["mode"] != "both" or spec.options["joint_offsets"]):
-                key = "mode" if spec.options["mode"] != "both" else "joint_offsets"
+            if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
+                key = ("mode" if spec.options["mode"] != "both" else
+                       "kinematics" if "options.kinematics" in spec.given else "joint_offsets")
                 raise error("options", key, 'not with measurement = "point" (it estimates '
                             "T_ba and the marker position)")
             if point and ("T_et" in spec.parameters
@@ -284,8 +312,38 @@ class ArmKind(Kind):
             raise error("robot", "joints", f"expected {len(free)} names, one per "
                         f"coordinate of {spec.urdf.name}{held} ({', '.join(free)}), got "
                         f"{len(joints)}{hint}")
+        self._validate_kinematics(spec, model, error)
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
+
+    def _validate_kinematics(self, spec: ProblemSpec, model: Any, error: ErrorAt) -> None:
+        """``kinematics`` against ``joint_offsets``, and ``[parameters.joints.<joint>]``
+        against the robot: moving joints between {a} and {e}, origins only with placements."""
+        kinematics = kinematics_of(spec)
+        if (spec.options["joint_offsets"] and "options.kinematics" in spec.given
+                and kinematics != "offsets"):
+            raise error("options", "joint_offsets", 'is the old spelling of kinematics = '
+                        f'"offsets"; with kinematics = "{kinematics}" leave it out')
+        if not spec.joints:
+            return
+        if kinematics == "none":
+            name = next(iter(spec.joints))
+            raise error(f"parameters.joints.{name}", "fixed" if spec.joints[name].fixed
+                        else "prior_sigma", 'needs [options] kinematics = "offsets" or '
+                        '"placements"')
+        chain = moving_joints(model, spec.robot["arm_base"], spec.robot["ee"])
+        for name, p in spec.joints.items():
+            key = "fixed" if p.fixed else "prior_sigma"
+            if name not in chain:
+                raise error(f"parameters.joints.{name}", key,
+                            f"{name!r} is not a moving joint between {spec.robot['arm_base']} "
+                            f"and {spec.robot['ee']} in {spec.urdf.name if spec.urdf else ''} "
+                            f"({', '.join(chain)})")
+            origin = [c for c in (*p.fixed, *p.prior_sigma) if c != "dq"]
+            if origin and kinematics != "placements":
+                raise error(f"parameters.joints.{name}", key, f"{origin[0]}: a component of "
+                            'the joint\'s origin, estimated with kinematics = "placements" '
+                            "only")
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         from casadi_calib.robot import load_urdf
@@ -296,7 +354,11 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
             return self._solve_point(spec, uses, constraints)
-        calibrator = arm_calibrator(spec, constraints)
+        from casadi_calib.robot import load_urdf
+
+        assert spec.urdf is not None
+        model = load_urdf(spec.urdf)
+        calibrator = arm_calibrator(spec, constraints, model=model)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
         T_wb, cov_T_wb = base_poses(samples, uses)
@@ -323,6 +385,14 @@ class ArmKind(Kind):
                 cal.joint_offsets, cal.result["dq"].std, "rad", tuple(cal.result["dq"].components)
             )
             solved.estimates["dq_held"] = list(cal.held_offsets)
+        if calibrator.kinematics != "none":
+            solved.estimates["reduction"] = _reduction_record(cal.reduction)
+        if cal.placements:
+            solved.estimates["placements"] = {
+                joint: {**common.transform(T, cal.result[placement_block(joint)].std),
+                        "urdf_origin": True}
+                for joint, T in cal.placements.items()
+            }
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         names = spec.output_options["names"]
         offsets = None
@@ -340,10 +410,24 @@ class ArmKind(Kind):
             other = read_samples(spec, calibrator.model, key="validation_bags")
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
-        solved.validation = {"arm": validate_arm(
-            calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
-            cov_T_wt=None if hand else samples.cov_T_wt, cov_T_wb=None if hand else cov_T_wb,
-        )}
+        weights = {"cov_T_wt": None if hand else samples.cov_T_wt,
+                   "cov_T_wb": None if hand else cov_T_wb}
+        doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
+                           **weights)
+        if calibrator.kinematics != "none":
+            # what the arm's geometry bought: the frames alone on the same samples and folds
+            frames = arm_calibrator(spec, constraints, kinematics="none", model=model)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                frames_cal = frames.solve(
+                    samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
+                    initial=spec.options["start"],
+                    cov_T_wt=None if hand else samples.cov_T_wt,
+                    cov_T_wb=None if hand or T_wb is None else cov_T_wb)
+                doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
+                                                  frames_cal, sigma, extra, **weights)
+            doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
+        solved.validation = {"arm": doc}
         return solved
 
     def _solve_point(self, spec: ProblemSpec, uses: Uses,
@@ -383,11 +467,12 @@ class ArmKind(Kind):
             names = cal.result["dq"].components
             offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
                        if v != 0.0}
+        placements = getattr(cal, "placements", None) or None
         solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
-        solved.writers.append(("robot_calibrated.urdf",
-                               lambda p: write_arm_urdfs(urdf, p, None, transforms, offsets)))
-        solved.writers.append(("urdf_origins.xml",
-                               lambda p: write_arm_urdfs(urdf, None, p, transforms, offsets)))
+        solved.writers.append(("robot_calibrated.urdf", lambda p: write_arm_urdfs(
+            urdf, p, None, transforms, offsets, placements)))
+        solved.writers.append(("urdf_origins.xml", lambda p: write_arm_urdfs(
+            urdf, None, p, transforms, offsets, placements)))
         statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
@@ -407,6 +492,19 @@ class ArmKind(Kind):
             xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
             parts.append(f"marker r_e_me [{xyz}] mm")
         return "; ".join(parts)
+
+
+def _reduction_record(reduction: Any) -> dict[str, Any]:
+    """result.json's ``estimates.reduction``: what is estimated, what is held at nominal
+    because the others absorb it exactly, what the recorded configurations leave undetermined,
+    and which combination each retained parameter stands for (``beta_i = theta_i +
+    sum_h c_ih theta_h`` over the held h)."""
+    return {
+        "retained": list(reduction.retained),
+        "held": list(reduction.held),
+        "undetermined_by_data": list(reduction.poor),
+        "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
+    }
 
 
 def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()

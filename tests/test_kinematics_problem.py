@@ -1,0 +1,104 @@
+"""``[options] kinematics`` from a problem file: a simulated recording of an arm whose joint
+origins and encoders are off their URDF values, solved as a user runs it.
+
+Checks the plumbing of issue 17 end to end against the noise model: with the arm's geometry
+estimated the fit passes its chi2 test and its held-out errors are those the noise model
+predicts, while the frames alone, on the same samples and folds, miss by several times that
+(so the comparison in ``validation.frames_only`` shows what the extra parameters bought); the
+base-parameter reduction keeps 4R + 6 = 30 parameters for the 6R arm; the calibrated URDF
+carries the new joint origins, and the problem file's mistakes are one line each.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from casadi_calib.errors import SpecError
+from casadi_calib.io.spec import load_problem
+from casadi_calib.scenarios import MOTION, SMALL, joint_error_truth
+from casadi_calib.simulate import SimConfig, simulate
+
+PROBLEM = """kind = "arm"
+[data]
+bags = ["{bag}"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/tool/tool"
+time_offset = "estimate"
+[robot]
+urdf = "bundled:mobile_ur10"
+arm_base = "arm_base"
+ee = "ee"
+[options]
+kinematics = "placements"
+{extra}
+[outputs]
+"""
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("kinematics")
+    config = SimConfig(seed=5, poses=40, motion=MOTION, sensors=SMALL,
+                       truth=joint_error_truth(5))
+    sim = simulate("arm", out / "recordings", config=config)
+    return sim.bag
+
+
+def _problem(tmp_path: Path, bag: Path, extra: str = "") -> Path:
+    path = tmp_path / "arm.toml"
+    path.write_text(PROBLEM.format(bag=bag, extra=extra))
+    return path
+
+
+def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None:
+    from casadi_calib.batch import run_batch
+
+    path = _problem(tmp_path, recording)
+    outcomes = run_batch([path], tmp_path / "results")
+    assert [o.status for o in outcomes] == ["ok"], [o.message for o in outcomes]
+    folder = tmp_path / "results" / "arm"
+    doc = json.loads((folder / "result.json").read_text())
+    reduction = doc["estimates"]["reduction"]
+    assert len(reduction["retained"]) == 30           # 4R + 2P + 6 for the 6R UR10
+    assert not reduction["undetermined_by_data"]
+    assert set(doc["estimates"]["placements"]) == {
+        "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+        "wrist_2_joint", "wrist_3_joint"}
+    v = doc["validation"]
+    # with the geometry: the held-out errors are what the noise model predicts (the
+    # validation's own warning is at 2x); the frames alone cannot follow the joint errors
+    assert v["position_ratio"] < 2.0 and v["rotation_ratio"] < 2.0, v
+    assert v["frames_only"]["position_ratio"] > 2.0 * v["position_ratio"], v["frames_only"]
+    assert v["frames_only"]["position_rms_mm"] > 2.0 * v["position_rms_mm"]
+    urdf = (folder / "robot_calibrated.urdf").read_text()
+    assert "shoulder_lift_joint" in urdf
+
+
+@pytest.mark.parametrize("extra, key, words", [
+    ('[parameters.joints.arm_mount]\nfixed = ["x"]', "parameters.joints.arm_mount",
+     "not a moving joint"),
+    ('[parameters.joints.elbow_joint]\nfixed = ["q"]', "parameters.joints.elbow_joint.fixed",
+     "unknown component 'q'"),
+    ('[parameters.joints.elbow_joint]\nfixed = ["x"]\nprior_sigma = { x = 0.001 }',
+     "parameters.joints.elbow_joint.prior_sigma", "fixed and given a prior"),
+])
+def test_joint_table_mistakes_are_one_line(recording: Path, tmp_path: Path, extra: str,
+                                           key: str, words: str) -> None:
+    path = _problem(tmp_path, recording, extra)
+    with pytest.raises(SpecError) as err:
+        load_problem(path)
+    message = str(err.value)
+    assert "\n" not in message and str(path) in message and key in message and words in message
+
+
+def test_origin_components_need_placements(recording: Path, tmp_path: Path) -> None:
+    path = _problem(tmp_path, recording, '[parameters.joints.elbow_joint]\nfixed = ["x"]')
+    path.write_text(path.read_text().replace('"placements"', '"offsets"'))
+    with pytest.raises(SpecError, match='kinematics = "placements" only'):
+        load_problem(path)
+    path.write_text(path.read_text().replace('kinematics = "offsets"', "joint_offsets = true")
+                    .replace('fixed = ["x"]', 'fixed = ["dq"]'))
+    assert load_problem(path).joints["elbow_joint"].fixed == ("dq",)
