@@ -170,7 +170,8 @@ def _validation(solved: Any) -> tuple[str, list[str]]:
             rows.append([escape(solve), escape(str(v.get("method", "none"))), "-", "-", "-",
                          escape(v.get("reason", ""))])
             continue
-        for doc, label in ((v, v["method"]), (v.get("separate_recording"), "separate recording")):
+        for doc, label in ((v, v["method"]), (v.get("separate_recording"), "separate recording"),
+                           (v.get("frames_only"), f"{v['method']}, frames only")):
             if not doc or "per_sample" not in doc:
                 continue
             keys = [k[: -len("_predicted_rms_" + k.split("_")[-1])]
@@ -203,7 +204,9 @@ def _validation(solved: Any) -> tuple[str, list[str]]:
               "again on the others and predicts it. The prediction's RMS is that of the noise "
               "model plus the held-in estimate's uncertainty; a ratio above 2 is a warning. "
               "When chi2/dof is far below 1 the noise sigmas are pessimistic (e.g. per-message "
-              "sigmas for window means) and the last column is the fairer comparison.</p>")
+              "sigmas for window means) and the last column is the fairer comparison. With the "
+              "arm's geometry calibrated (kinematics), the rows \"frames only\" solve the same "
+              "folds with T_ba and T_et alone: what the extra parameters bought.</p>")
     return table, figures
 
 
@@ -235,7 +238,29 @@ def _identifiability(solved: Any, document: Mapping[str, Any]) -> str:
                             f"{q['test']}: the noise model does not describe the residuals")
     items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
     return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
-                   rows, left=1) + f"<h3>Warnings</h3><ul>{items}</ul>")
+                   rows, left=1) + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>")
+
+
+def _reduction(solved: Any) -> str:
+    """The base-parameter reduction of a kinematic calibration: what was estimated, what was
+    held at the URDF's values because the others absorb it, and what each estimate stands for."""
+    reduction = solved.estimates.get("reduction")
+    if not reduction:
+        return ""
+    rows = []
+    for label in reduction["retained"]:
+        combo = reduction["combinations"].get(label, {})
+        rows.append([escape(label), "estimated" + (" (the data leave it undetermined)"
+                                                    if label in reduction["undetermined_by_data"]
+                                                    else ""),
+                     escape(" + ".join([label] + [f"{c:+.3g} {h}" for h, c in combo.items()]))])
+    rows += [[escape(label), "held at nominal", "-"] for label in reduction["held"]]
+    return ("<h3>Kinematic parameters (base-parameter reduction)</h3>"
+            + _table(["parameter", "", "stands for"], rows, left=3)
+            + f'<p class="note">{len(reduction["retained"])} parameters estimated, '
+            f'{len(reduction["held"])} held: a pivoted QR of the whitened Jacobian at random '
+            "configurations finds what the frames and the other parameters absorb exactly; "
+            "each estimate then stands for itself plus the held ones it absorbs.</p>")
 
 
 def _chi2(solved: Any) -> str:

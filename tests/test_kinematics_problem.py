@@ -102,3 +102,23 @@ def test_origin_components_need_placements(recording: Path, tmp_path: Path) -> N
     path.write_text(path.read_text().replace('kinematics = "offsets"', "joint_offsets = true")
                     .replace('fixed = ["x"]', 'fixed = ["dq"]'))
     assert load_problem(path).joints["elbow_joint"].fixed == ("dq",)
+
+
+def test_plan_covers_the_kinematic_parameters(recording: Path, tmp_path: Path) -> None:
+    """``casadi-calib plan`` uses the problem's information, joint geometry included: every
+    retained parameter gets a finite predicted sigma, and more poses never predict worse."""
+    import numpy as np
+
+    from casadi_calib.plan.arm import plan_arm
+
+    plan = ('[plan]\nposes = 36\nhome = [0.0, -1.2, 1.2, -1.5, -1.5, 0.0]\nspan = 1.2\n'
+            'candidates = 300\n')
+    path = _problem(tmp_path, recording, "")
+    path.write_text(path.read_text() + plan)
+    result = plan_arm(load_problem(path))
+    placed = [c for c in result.labels if c.startswith("P_")]
+    assert len(result.labels) == 30 and len(placed) == 30 - 12 - 2   # frames 12, offsets 2
+    assert np.all(np.isfinite(result.std)) and result.q.shape == (36, 6)
+    sizes = sorted(k for k in result.curve if k >= 36)
+    worst = [float(np.max(result.curve[k])) for k in sizes]
+    assert all(b <= a * (1 + 1e-12) for a, b in zip(worst, worst[1:], strict=False))
