@@ -430,3 +430,48 @@ def test_bad_loader_arguments() -> None:
         bundled_urdf("pr2")
     with pytest.raises(InputError, match="root_joint 'omni'"):
         load_urdf(bundled_urdf("ur10"), root_joint="omni")
+
+
+@pytest.mark.parametrize(("name", "base", "frame"), [
+    ("ur10", "base_link", "ee"),
+    ("arm7_prismatic", "link2", "finger_right"),
+    ("mobile_ur10", "arm_base", "tool"),
+])
+def test_chain_expression_poses_of_the_frame_in_each_joint(name: str, base: str,
+                                                           frame: str) -> None:
+    """T_bf as Pinocchio's; per joint j, T_bf = T_b,j- T_jf_placed with T_b,j- the pose of the
+    frame right after P_j (Pinocchio's joint frame times M_j^-1), and T_jf_placed =
+    M_j(q_j) T_jf_moved with T_jf_moved the frame in Pinocchio's joint frame."""
+    from casadi_calib.kinematics import chain_expression, chain_joints
+
+    model = load_urdf(bundled_urdf(name))
+    q = ca.SX.sym("q", model.nv)
+    chain = chain_expression(model, frame, q, base)
+    assert [j.name for j in chain.joints] == chain_joints(model, frame, base)[0]
+    n = len(chain.joints)
+    f = ca.Function("f", [q], [chain.T_bf, *[j.T_jf_moved for j in chain.joints],
+                               *[j.T_jf_placed for j in chain.joints]])
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        qv = random_q(model, rng)
+        out = [np.asarray(x) for x in f(qv)]
+        T_bf = pinocchio_pose(model, frame, qv, base=base)
+        assert np.abs(out[0] - T_bf).max() < TOL
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, to_pinocchio_q(model, qv))
+        T_0f = np.asarray(data.oMf[model.getFrameId(frame, pin.FrameType.BODY)].homogeneous)
+        for k, joint in enumerate(chain.joints):
+            j = model.getJointId(joint.name)
+            T_0j = np.asarray(data.oMi[j].homogeneous)
+            T_0placed = (np.asarray(data.oMi[model.parents[j]].homogeneous)
+                         @ np.asarray(model.jointPlacements[j].homogeneous))
+            assert np.abs(out[1 + k] - np.linalg.inv(T_0j) @ T_0f).max() < 1e-10
+            assert np.abs(out[1 + n + k] - np.linalg.inv(T_0placed) @ T_0f).max() < 1e-10
+
+
+def test_chain_expression_refuses_a_base_off_the_path() -> None:
+    from casadi_calib.kinematics import chain_expression
+
+    model = load_urdf(bundled_urdf("arm7_prismatic"))
+    with pytest.raises(ModelError, match="finger_left"):
+        chain_expression(model, "finger_right", ca.SX.sym("q", model.nv), "finger_left")
