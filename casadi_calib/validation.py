@@ -158,6 +158,8 @@ def arm_errors(cal: Any, calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb:
     dq = cal.joint_offsets if cal.joint_offsets is not None else 0.0
     T_ae = calibrator.fk_poses(q + dq)
     X = T_ae @ cal.T_et
+    if getattr(cal, "placements", None):  # the calibrated joint origins, not the URDF's
+        X = lie.se3_inverse(cal.T_ba) @ calibrator.tool_poses(cal, q)
     T_pred = T_wb @ cal.T_ba @ X
     e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M)).ravel()
                   for P, M in zip(T_pred, T_wt, strict=True)])

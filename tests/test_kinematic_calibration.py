@@ -19,6 +19,7 @@ from casadi_calib.errors import IdentifiabilityWarning, InputError
 from casadi_calib.kinematics import fk_expression, joint_origin, pinocchio_pose
 from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string, random_q
 from casadi_calib.simulate.layouts import panda_urdf
+from casadi_calib.validation import arm_errors
 from tests.stats import chi2_quantile, variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per pose: m, rad
@@ -220,6 +221,11 @@ def test_placements_fit_to_the_noise_and_recover_the_base_parameters(
     q_out = np.stack([random_q(ur10, rng) for _ in range(200)])
     T_out = robot.poses(q_out, rng)
     e = lie.pose_error(placements.tool_poses(res, q_out), T_out)
+    # The held-out validation reads the calibrated placements too.
+    T_wb = np.broadcast_to(np.eye(4), (len(q_out), 4, 4))
+    noise = np.tile([SP**2] * 3 + [SR**2] * 3, (len(q_out), 1))
+    assert np.allclose(arm_errors(res, placements, q_out, T_out, T_wb, noise)[0], e,
+                       rtol=0, atol=1e-12)
     frames = ArmCalibrator(ur10, arm_base="base_link", ee="ee", T_ba=T_BA, T_et=T_ET,
                            backend="vm")
     with warnings.catch_warnings():

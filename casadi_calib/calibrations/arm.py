@@ -293,6 +293,7 @@ class ArmCalibrator:
             return kin.columns(model, arm_base, ee, v, q, block_names, placed)
 
         self._predict_expression = predict
+        self._tool_function: ca.Function | None = None
         self._nominal_jacobian: ca.Function | None = None
         self.reduction = Reduction(tuple(_free_labels(self.blocks[:2])))
         if self.offsets:
@@ -443,17 +444,20 @@ class ArmCalibrator:
         """``T_bt = T_ba T_ae(q + dq; P) T_et`` (N, 4, 4) predicted by ``cal`` for
         coordinates ``q`` (N, nv): multiply by ``T_wb`` for the tool in the world."""
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
-        dq = cal.joint_offsets if cal.joint_offsets is not None else np.zeros(self.nv)
-        names = [b.name for b in self.blocks[2:] if b.name != "dq"]
-        values = {"T_ba": cal.T_ba, "T_et": cal.T_et}
-        values.update({b: np.asarray(cal.result[b].value) for b in names})
-        if self.offsets:
-            syms = {b.name: ca.SX.sym(b.name, 4, 4) for b in self.blocks if b.name != "dq"}
+        if not self.offsets:
+            return cal.T_ba @ self.fk_poses(Q) @ cal.T_et
+        names = [b.name for b in self.blocks if b.name != "dq"]
+        if self._tool_function is None:
+            syms = {name: ca.SX.sym(name, 4, 4) for name in names}
             qs = ca.SX.sym("q", self.nv)
-            f = ca.Function("tool", [qs, *syms.values()], [self._predict_expression(syms, qs)])
-            args = [values[k] for k in syms]
-            return np.stack([np.asarray(f(row + dq, *args)) for row in Q])
-        return cal.T_ba @ self.fk_poses(Q) @ cal.T_et
+            self._tool_function = ca.Function(
+                "tool", [qs, *syms.values()], [self._predict_expression(syms, qs)]
+            )
+        values = {"T_ba": cal.T_ba, "T_et": cal.T_et}
+        values.update({n: np.asarray(cal.result[n].value) for n in names[2:]})
+        dq = cal.joint_offsets if cal.joint_offsets is not None else np.zeros(self.nv)
+        out = self._tool_function.map(len(Q))((Q + dq).T, *[values[n] for n in names])
+        return np.asarray(out).reshape(4, len(Q), 4).transpose(1, 0, 2)
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
