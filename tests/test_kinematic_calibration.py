@@ -15,7 +15,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, JointFreedom
 from casadi_calib.calibrations.arm_kinematics import placement_block
 from casadi_calib.calibrations.identifiable import pivoted_qr, reduce
-from casadi_calib.errors import IdentifiabilityWarning, InputError
+from casadi_calib.errors import IdentifiabilityWarning, InputError, ModelError
 from casadi_calib.kinematics import fk_expression, joint_origin, pinocchio_pose
 from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string, random_q
 from casadi_calib.simulate.layouts import panda_urdf
@@ -84,6 +84,10 @@ def test_a_prior_is_never_held(ur10: Any) -> None:
     with pytest.raises(InputError, match=r"joints\.elbow_joint"):
         ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
                       joints={"elbow_joint": JointFreedom(fixed=("roll",))}, backend="vm")
+    arm7 = load_urdf(bundled_urdf("arm7_prismatic"))
+    with pytest.raises(ModelError, match="one path of joints"):
+        ArmCalibrator(arm7, arm_base="finger_left", ee="finger_right", kinematics="placements",
+                      backend="vm")
     with pytest.raises(InputError, match="joint_offsets"):
         ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
                       joint_offsets=True, backend="vm")

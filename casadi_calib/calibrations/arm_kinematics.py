@@ -113,6 +113,9 @@ def parameter_blocks(
     if kinematics == "none":
         return None, []
     if kinematics == "placements":
+        if chain_joints(model, ee, arm_base)[1]:
+            raise ModelError(f"kinematics 'placements' needs {arm_base!r} above every joint "
+                             f"between it and {ee!r} (one path of joints from it)")
         kinds = {s.name: s.kind for s in describe_joints(model)}
         bad = [j for j in chain if kinds[j] not in ("revolute", "prismatic")]
         if bad:
