@@ -15,10 +15,11 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, JointFreedom
 from casadi_calib.calibrations.arm_kinematics import placement_block
 from casadi_calib.calibrations.identifiable import pivoted_qr, reduce
-from casadi_calib.errors import IdentifiabilityWarning, InputError
+from casadi_calib.errors import IdentifiabilityWarning, InputError, ModelError
 from casadi_calib.kinematics import fk_expression, joint_origin, pinocchio_pose
 from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string, random_q
 from casadi_calib.simulate.layouts import panda_urdf
+from casadi_calib.validation import arm_errors
 from tests.stats import chi2_quantile, variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per pose: m, rad
@@ -83,6 +84,10 @@ def test_a_prior_is_never_held(ur10: Any) -> None:
     with pytest.raises(InputError, match=r"joints\.elbow_joint"):
         ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
                       joints={"elbow_joint": JointFreedom(fixed=("roll",))}, backend="vm")
+    arm7 = load_urdf(bundled_urdf("arm7_prismatic"))
+    with pytest.raises(ModelError, match="one path of joints"):
+        ArmCalibrator(arm7, arm_base="finger_left", ee="finger_right", kinematics="placements",
+                      backend="vm")
     with pytest.raises(InputError, match="joint_offsets"):
         ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics="placements",
                       joint_offsets=True, backend="vm")
@@ -220,6 +225,11 @@ def test_placements_fit_to_the_noise_and_recover_the_base_parameters(
     q_out = np.stack([random_q(ur10, rng) for _ in range(200)])
     T_out = robot.poses(q_out, rng)
     e = lie.pose_error(placements.tool_poses(res, q_out), T_out)
+    # The held-out validation reads the calibrated placements too.
+    T_wb = np.broadcast_to(np.eye(4), (len(q_out), 4, 4))
+    noise = np.tile([SP**2] * 3 + [SR**2] * 3, (len(q_out), 1))
+    assert np.allclose(arm_errors(res, placements, q_out, T_out, T_wb, noise)[0], e,
+                       rtol=0, atol=1e-12)
     frames = ArmCalibrator(ur10, arm_base="base_link", ee="ee", T_ba=T_BA, T_et=T_ET,
                            backend="vm")
     with warnings.catch_warnings():

@@ -11,6 +11,7 @@ carries the new joint origins, and the problem file's mistakes are one line each
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -121,4 +122,4 @@ def test_plan_covers_the_kinematic_parameters(recording: Path, tmp_path: Path) -
     assert np.all(np.isfinite(result.std)) and result.q.shape == (36, 6)
     sizes = sorted(k for k in result.curve if k >= 36)
     worst = [float(np.max(result.curve[k])) for k in sizes]
-    assert all(b <= a * (1 + 1e-12) for a, b in zip(worst, worst[1:], strict=False))
+    assert all(b <= a * (1 + 1e-12) for a, b in itertools.pairwise(worst))
