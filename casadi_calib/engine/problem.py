@@ -75,6 +75,7 @@ class Mapped:
     evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
     ideal: ca.Function | None  # (V, D) -> noise-free D
     prepare: ca.Function | None  # (raw samples) -> D
+    sandwich: ca.Function | None = None  # robust losses: (V, D, W, mask) -> sums, Term.sandwich
 
     @functools.cached_property
     def cost(self) -> ca.Function:
@@ -82,8 +83,10 @@ class Mapped:
         return self.cost_map.build()
 
     def functions(self) -> tuple[ca.Function | None, ...]:
-        """cost, gauss_newton, evaluate, ideal, prepare."""
-        return (self.cost, self.gauss_newton, self.evaluate, self.ideal, self.prepare)
+        """cost, gauss_newton, evaluate, ideal, prepare, sandwich."""
+        return (
+            self.cost, self.gauss_newton, self.evaluate, self.ideal, self.prepare, self.sandwich
+        )
 
 
 def _prepared(prepare: Chunked, raw: np.ndarray, n_pad: int) -> np.ndarray:
@@ -303,6 +306,9 @@ class Problem(TermBuilder, IpoptSolvers):
                 Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3, t),
                 Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3, t),
                 None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
+                None
+                if fns.sandwich is None
+                else Chunked(fns.sandwich, k, [False, True, not shared, True], [True] * 3, t),
             )
             terms[name] = (functions, TermArrays(data, whitening, mask, n))
         evaluator = Evaluator(self._tangent_map, self._prior, terms)
@@ -338,6 +344,9 @@ class Problem(TermBuilder, IpoptSolvers):
                 "prepare": None
                 if term.prepare is None
                 else MapSpec(term.prepare, f"{name}_prepare_{k}", k),
+                "sandwich": None
+                if term.sandwich is None
+                else MapSpec(term.sandwich, f"{name}_sandwich_{tag}", k, same, (0, 1, 2)),
             }
         todo = [
             (key, f, spec)
@@ -362,6 +371,7 @@ class Problem(TermBuilder, IpoptSolvers):
                 made[(key, "evaluate")],
                 made.get((key, "ideal")),
                 made.get((key, "prepare")),
+                made.get((key, "sandwich")),
             )
             for key in specs
         }

@@ -26,6 +26,9 @@ TIME_OFFSET = Range(-600.0, 600.0)
 """A clock offset between mocap and joints (s): ten minutes either way."""
 
 SE3_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
+JOINT_COMPONENTS = (*SE3_COMPONENTS, "dq")
+"""A joint's calibrated components: its origin's right perturbation (m, rad) and its angle
+offset (rad; m for a prismatic joint)."""
 """Components of an SE(3) block's perturbation ``xi = [v; w]`` (m, rad)."""
 CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 """What a ``[[constraints]]`` target may name: translation (m) or URDF roll-pitch-yaw (rad)."""
@@ -363,6 +366,9 @@ class ProblemSpec:
     """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
     plan: dict[str, Any] = field(default_factory=dict)
     """``[plan]`` (``casadi-calib plan``), when the file has the table and its kind plans."""
+    joints: dict[str, ParameterSpec] = field(default_factory=dict)
+    """``[parameters.joints.<joint>]``: per URDF joint, the components of
+    :data:`JOINT_COMPONENTS` held fixed and their prior sigmas (kinds with joint parameters)."""
     data: dict[str, Any] = field(default_factory=dict)
     """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
 

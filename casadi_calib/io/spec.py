@@ -41,6 +41,7 @@ from casadi_calib.io.declarations import (
     ANGLE,
     CONSTRAINT_COMPONENTS,
     DISTANCE,
+    JOINT_COMPONENTS,
     SE3_COMPONENTS,
     ConstraintSpec,
     Key,
@@ -184,12 +185,42 @@ def _robot(root: Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
     return urdf, values
 
 
-def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
+def _joint_parameters(table: Table, kind: Any) -> dict[str, ParameterSpec]:
+    """``[parameters.joints.<joint>]``: ``fixed`` components and ``prior_sigma`` (m, rad) of
+    each named joint (the joints themselves are checked against the URDF by the kind)."""
+    if not table.has("joints"):
+        table.seen.add("joints")
+        return {}
+    if not kind.joint_parameters:
+        raise table.fail("joints", f"a {kind.name} problem has no joint parameters")
+    joints = table.table("joints")
+    out = {}
+    for name in list(joints.data):
+        t = joints.table(name)
+        fixed = t.strings("fixed")
+        bad = [c for c in fixed if c not in JOINT_COMPONENTS]
+        if bad:
+            raise t.fail("fixed", f"unknown component {bad[0]!r}; expected "
+                         f"{', '.join(JOINT_COMPONENTS)}")
+        prior = t.components("prior_sigma", JOINT_COMPONENTS, positive=True, within=PRIOR_SIGMA)
+        both = [c for c in fixed if c in prior]
+        if both:
+            raise t.fail("prior_sigma", f"{both[0]}: fixed and given a prior; choose one")
+        out[name] = ParameterSpec(fixed=fixed, prior_sigma=prior)
+        t.finish()
+    joints.finish(tuple(out))
+    return out
+
+
+def _parameters(root: Table, kind: Any
+                ) -> tuple[dict[str, ParameterSpec], dict[str, ParameterSpec]]:
+    """``[parameters.<block>]`` of the kind's blocks, and ``[parameters.joints.<joint>]``."""
     table = root.table("parameters")
     if not kind.blocks:
         for key in table.data:
             raise table.fail(key, f"a {kind.name} problem has no parameter blocks to configure")
-        return {}
+        return {}, {}
+    joints = _joint_parameters(table, kind)
     out = {}
     for block in kind.blocks:
         if not table.has(block):
@@ -214,7 +245,7 @@ def _parameters(root: Table, kind: Any) -> dict[str, ParameterSpec]:
                 raise t.fail("lower", f"{c}: lower {lo} is above upper {out[block].upper[c]}")
         t.finish()
     table.finish()
-    return out
+    return out, joints
 
 
 def _constraints(file: File, root: Table, kind: Any) -> tuple[ConstraintSpec, ...]:
@@ -309,7 +340,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     bags, topics, offset, static, data = _data(file, root, kind)
     uses = _uses(file, root, kind)
     urdf, robot = _robot(root, kind)
-    parameters = _parameters(root, kind)
+    parameters, joints = _parameters(root, kind)
     constraints = _constraints(file, root, kind)
     options = _declared(kind, root.table("options"), kind.table_keys("options"))
     noise = _noise(root, kind)
@@ -322,7 +353,7 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
                        options, parameters, constraints, noise, outputs, output_options, given,
-                       plan, data)
+                       plan, data=data, joints=joints)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

@@ -107,6 +107,8 @@ class Kind:
     outputs: tuple[str, ...] = ()
     outputs_note: str = ""
     blocks: tuple[str, ...] = ()
+    joint_parameters: bool = False
+    """Whether ``[parameters.joints.<joint>]`` configures the robot's joints (the arm)."""
     refused: Mapping[tuple[str, str], str] = {}
     example: Example | None = None
 
