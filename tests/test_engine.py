@@ -453,6 +453,34 @@ def test_closed_form_jacobian_matches_automatic_differentiation() -> None:
         Problem(problem.layout.blocks, [wrong])
 
 
+def test_retract_gives_the_numbers_of_the_expression_built_anew() -> None:
+    """Block.retract reuses the symbolic exponential of its block; the numbers are those of
+    value() built with the nominal as constants, bit for bit, on every kind and side."""
+    from casadi_calib.engine.parameters import SO3Block, VectorBlock
+
+    rng = np.random.default_rng(12)
+    blocks = [
+        SE3Block("a"),
+        SE3Block("b", side="left"),
+        SO3Block("c"),
+        SO3Block("d", axes=("rx", "rz"), side="left"),
+        VectorBlock("e", np.zeros(3)),
+    ]
+    for block in blocks:
+        for scale in (1e-9, 1e-3, 1.0, 3.0):
+            nominal = np.asarray(
+                block.retract(np.asarray(block.nominal), rng.normal(size=block.dim))
+            )
+            xi = scale * rng.normal(size=block.dim)
+            xs = ca.SX.sym("xi", block.dim)
+            anew = ca.Function("anew", [xs], [block.value(ca.DM(nominal), xs)])
+            expected = np.asarray(anew(xi)).reshape(nominal.shape)
+            got = block.retract(nominal, xi)
+            assert np.array_equal(got, expected) and np.array_equal(
+                np.signbit(got), np.signbit(expected)
+            )
+
+
 def test_many_columns_give_the_same_gauss_newton_sums_through_the_looped_product(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -480,5 +508,10 @@ def test_many_columns_give_the_same_gauss_newton_sums_through_the_looped_product
     for mask in (0.0, 1.0):
         d = lie.se3_exp(rng.normal(0, 0.5, 6)).T.ravel()
         W = np.array([1e3] * 3 + [1e2] * 3)
-        for a, b in zip(looped(V, d, W, mask), unrolled(V, d, W, mask), strict=True):
-            assert np.allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-9)
+        for i, (a, b) in enumerate(zip(looped(V, d, W, mask), unrolled(V, d, W, mask),
+                                       strict=True)):
+            a, b = np.asarray(a), np.asarray(b)
+            if i == 2:  # J^T J: the unrolled function gives its upper triangle
+                a, b = np.triu(a), np.triu(b)
+                assert unrolled.sparsity_out(2).is_triu()
+            assert np.allclose(a, b, rtol=1e-12, atol=1e-9)

@@ -166,3 +166,61 @@ def test_threads_do_not_change_the_numbers() -> None:
     )
     with pytest.raises(CalibError, match="threads"):
         Problem(problem.layout.blocks, problem.residuals, threads=0)
+
+
+def test_prepare_reads_whole_chunks_in_place_with_the_numbers_of_a_padded_copy() -> None:
+    """1300 samples, chunks of 512: two whole chunks read in place, the last from a copy padded
+    with the first sample, as the padded copy of all samples gives them (bit for bit)."""
+    from casadi_calib.engine.chunks import pad_rows, padded_count
+    from casadi_calib.engine.problem import _prepared
+
+    x = ca.SX.sym("x", 3)
+    one = ca.Function("prep", [x], [ca.vertcat(ca.sin(x), ca.dot(x, x))])
+    rng = np.random.default_rng(33)
+    for n in (1300, 1024, 300, 1):
+        n_pad = padded_count(n)
+        k = min(512, n_pad)
+        run = Chunked(one.map("prep_k", "serial", k, [], []), k, [True], [False], threads=2)
+        raw = rng.normal(size=(n, 3))
+        expected = run(pad_rows(raw, n_pad - n))[0]
+        got = _prepared(run, raw, n_pad)
+        assert got.shape == (n_pad, 4)
+        assert np.array_equal(got, expected)
+
+
+def test_chunked_out_must_fit() -> None:
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("g", [x], [2 * x]).map("g4", "serial", 4, [], [])
+    run = Chunked(f, 4, [True], [False])
+    out = np.empty((8, 2))
+    (written,) = run(np.arange(16.0).reshape(8, 2), out=[out])
+    assert written is out and np.array_equal(out, 2 * np.arange(16.0).reshape(8, 2))
+    with pytest.raises(ValueError, match="out must be"):
+        run(np.ones((8, 2)), out=[np.empty((8, 3))])
+    with pytest.raises(ValueError, match="out must be"):
+        run(np.ones((8, 2)), out=[np.empty((2, 8)).T])
+
+
+@pytest.mark.parametrize("backend", ["vm", "compiled"])
+def test_gauss_newton_matrix_from_its_upper_triangle(backend: str) -> None:
+    """The mapped functions sum J^T J's upper triangle only; the evaluator's matrix is the
+    symmetric J^T J of the per-sample Jacobians (computed here one sample at a time)."""
+    rng = np.random.default_rng(36)
+    n = 700  # two chunks, the second padded
+    base, data, truth = chain_problem(n, rng)
+    problem = Problem(base.layout.blocks, base.residuals, backend=backend)
+    (fns,) = problem.mapped_functions(problem.sample(data).shape).values()
+    assert fns.gauss_newton.sparsity_out(2).is_triu()
+    assert fns.gauss_newton.nnz_out(2) == 12 * 13 // 2
+    nominal = problem.layout.nominal_vector(truth)
+    x = 0.01 * rng.normal(size=problem.layout.nx)
+    evaluator = problem.evaluator(problem.sample(data))
+    _, _, H, _ = evaluator.gauss_newton(x, nominal)
+    V, M = evaluator._values(x, nominal)
+    H_delta = evaluator._sums(V, M.shape[0], ideal=False)[2]  # in the tangent perturbations
+    assert np.array_equal(H_delta, H_delta.T)
+    jacobian = {f.name(): f for f, _ in problem.sample_functions()}["tool_jacobian"]
+    W = np.diag(1 / SIGMA)
+    J = np.stack([np.asarray(jacobian(x, nominal, d, W)) for d in data["tool"]])
+    expected = np.einsum("nij,nik->jk", J, J)
+    np.testing.assert_allclose(H, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())

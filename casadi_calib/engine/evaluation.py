@@ -91,7 +91,11 @@ class Chunked:
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
 
-    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+    def __call__(
+        self, *inputs: np.ndarray, out: Sequence[np.ndarray] | None = None
+    ) -> list[np.ndarray]:
+        """The outputs, summed or per sample; ``out``: C-contiguous (n, size) arrays to write
+        the per-sample outputs into (a function without summed outputs), returned."""
         k = self.chunk
         arrays = [_floats(a) for a in inputs]
         rows = {a.shape[0] for a, s in zip(arrays, self.per_sample, strict=True) if s}
@@ -103,22 +107,43 @@ class Chunked:
             expected = self._in[i] // k if s else self._in[i]
             if (a[0].size if s else a.size) != expected:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
-        outputs = [
-            np.empty((chunks, size)) if red else np.empty((n, size // k))
-            for size, red in zip(self._out, self.reduced, strict=True)
-        ]
+        outputs = (
+            [
+                np.empty((chunks, size)) if red else np.empty((n, size // k))
+                for size, red in zip(self._out, self.reduced, strict=True)
+            ]
+            if out is None
+            else list(out)
+        )
+        if out is not None and (
+            any(self.reduced)
+            or len(outputs) != len(self._out)
+            or any(
+                o.shape != (n, size // k) or not o.flags.c_contiguous or o.dtype != float
+                for o, size in zip(outputs, self._out, strict=True)
+            )
+        ):
+            raise ValueError(
+                f"{self.function.name()}: out must be {len(self._out)} (n, size) arrays"
+            )
         # At least two chunks a thread: handing out fewer costs more than it saves.
         threads = max(1, min(self.threads, chunks // 2))
         groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]
         if threads == 1:
             self._run_chunks(0, groups[0], arrays, outputs)
         else:
+            # The calling thread takes the first group itself rather than waiting idle for the
+            # pool (one thread handed work fewer; on a loaded machine a woken thread may wait).
             futures = [
                 _pool(self.threads).submit(self._run_chunks, t, group, arrays, outputs)
                 for t, group in enumerate(groups)
+                if t > 0
             ]
-            for future in futures:
-                future.result()
+            try:
+                self._run_chunks(0, groups[0], arrays, outputs)
+            finally:
+                for future in futures:
+                    future.result()
         return [
             out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
         ]
@@ -141,6 +166,23 @@ class Chunked:
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
+
+
+def _symmetric(values: np.ndarray, upper: ca.Sparsity) -> np.ndarray:
+    """The symmetric matrix whose upper triangle (sparsity ``upper``) has the non-zeros
+    ``values`` (column-major), mirrored; a dense ``upper`` is the whole matrix."""
+    if upper.is_dense():
+        return values.reshape(upper.shape, order="F")
+    rows, cols = _triplet(upper)
+    out = np.zeros(upper.shape)
+    out[rows, cols] = values
+    out[cols, rows] = values
+    return out
+
+
+def _triplet(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = sp.get_triplet()
+    return np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
 
 
 class Dense:
@@ -192,7 +234,7 @@ class TermArrays:
 class TermFunctions:
     """One term's mapped functions for one chunk size (compiled or not)."""
 
-    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J), summed
+    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J's upper triangle), summed
     evaluate: Chunked  # (V, d, W) -> (r, e, robust weight) per sample
     ideal: Chunked | None  # (V, d) -> noise-free d per sample
     sandwich: Chunked | None = None  # robust losses: (V, d, W, mask) -> g g^T, curvature, J^T J
@@ -245,7 +287,7 @@ class Evaluator:
             c, g, H = fns.gauss_newton(V, data, arr.whitening, arr.mask)
             cost += float(c[0])
             g_t += g
-            H_t += H.reshape(nt, nt, order="F")
+            H_t += _symmetric(H, fns.gauss_newton.function.sparsity_out(2))
         self.passes += 1
         return cost, g_t, H_t
 

@@ -62,7 +62,9 @@ class Term:
     # All of the current block values V (flat) and one prepared sample; derivatives are with
     # respect to the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
     cost: ca.Function  # (V, d, W, mask) -> cost
-    gauss_newton: ca.Function  # (V, d, W, mask) -> (cost, gradient, J^T J), robust-weighted
+    # (V, d, W, mask) -> (cost, gradient, J^T J: its upper triangle up to UNROLLED_GRAM
+    # columns, else dense), robust-weighted
+    gauss_newton: ca.Function
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
     prepare: ca.Function | None  # (sample) -> d
@@ -156,7 +158,10 @@ class TermBuilder:
                                 ["cost", "gradient", "J"], cse)
             gauss_newton = _looped_gauss_newton(parts)
         else:
-            dense = [ca.densify(v) for v in (c0, g0, mask * w0 * _gram(J0))]
+            # J^T J as its upper triangle: the map sums 78 numbers a sample instead of 144 (12
+            # columns), and the evaluator mirrors the sums (the same numbers: each entry is
+            # summed once either way).
+            dense = [ca.densify(c0), ca.densify(g0), ca.triu(ca.densify(mask * w0 * _gram(J0)))]
             gauss_newton = ca.Function("gauss_newton", args, dense, names,
                                        ["cost", "gradient", "JtJ"], cse)
         sandwich = None
