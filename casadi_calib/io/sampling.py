@@ -250,7 +250,7 @@ def rotation_offset(
     are left out)."""
     from dataclasses import replace
 
-    from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+    from casadi_calib.io.timing import time_offset
 
     measured = tool
     if base is not None:
@@ -260,5 +260,4 @@ def rotation_offset(
         measured = replace(tool, t_ns=tool.t_ns[ok], position=T[:, :3, 3], quat_xyzw=quat)
     turning = [replace(s, position=np.zeros_like(s.position)) for s in (fk_ae, measured)]
     first: Any = turning[0]
-    offset = estimate_time_offset(first, turning[1], max_offset_s, grid_s=2e-4)
-    return offset, time_offset_std(first, turning[1], max_offset_s, grid_s=2e-4)
+    return time_offset(first, turning[1], max_offset_s, grid_s=2e-4)

@@ -138,6 +138,51 @@ def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
     return floor
 
 
+def _cubic(t_ns: IntArray, values: FloatArray, query_ns: IntArray) -> FloatArray:
+    """Cubic Hermite interpolation (N, d) -> (Q, d) with the tangents of the neighbours'
+    differences (Catmull-Rom on uneven stamps): exact for quadratics, so that a servo's ringing
+    sampled at a few tens of Hz keeps its shape (linear interpolation flattens its peaks by
+    ``(omega dt)^2 / 8``). Queries outside are held at the ends."""
+    t = (t_ns - t_ns[0]) / 1e9
+    x = np.clip((query_ns - t_ns[0]) / 1e9, 0.0, t[-1])
+    if t.size < 3:
+        return np.stack([np.interp(x, t, v) for v in values.T], axis=1)
+    k = np.clip(np.searchsorted(t, x, side="right") - 1, 0, t.size - 2)
+    slope = np.empty_like(values)
+    slope[1:-1] = (values[2:] - values[:-2]) / (t[2:] - t[:-2])[:, None]
+    slope[0] = (values[1] - values[0]) / (t[1] - t[0])
+    slope[-1] = (values[-1] - values[-2]) / (t[-1] - t[-2])
+    h = (t[k + 1] - t[k])[:, None]
+    u = (x - t[k])[:, None] / h
+    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+    return np.asarray(h00 * values[k] + h10 * h * slope[k] + h01 * values[k + 1]
+                      + h11 * h * slope[k + 1])
+
+
+def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) -> FloatArray:
+    """:func:`motion_speed`'s speed at the times ``t_ns``, from the stream interpolated
+    (:func:`_cubic`; quaternions on one hemisphere, normalised) at ``t -+ span_s / 2``: the same
+    difference in time for every stream whatever its rate, so that two streams of one motion
+    give one signal (differences over a number of messages are spans of different lengths
+    at different rates, which weight a servo's ringing after a move differently and move a
+    correlation's peak by ms)."""
+    half = round(span_s * 5e8)
+    if isinstance(stream, JointStream):
+        q0, q1 = (_cubic(stream.t_ns, stream.position, t_ns + sign * half) for sign in (-1, 1))
+        return np.asarray(np.linalg.norm(q1 - q0, axis=1) / span_s)
+    quat = stream.quat_xyzw.copy()
+    flip = np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0))
+    quat[1:] *= flip[:, None]
+    values = np.column_stack([stream.position, quat])
+    v0, v1 = (_cubic(stream.t_ns, values, t_ns + sign * half) for sign in (-1, 1))
+    move = np.linalg.norm(v1[:, :3] - v0[:, :3], axis=1)
+    q0 = v0[:, 3:] / np.linalg.norm(v0[:, 3:], axis=1, keepdims=True)
+    q1 = v1[:, 3:] / np.linalg.norm(v1[:, 3:], axis=1, keepdims=True)
+    dot = np.abs(np.sum(q0 * q1, axis=1))
+    return np.asarray((move + 0.5 * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))) / span_s)
+
+
 def _has_motion(stream: JointStream | PoseStream, speed: FloatArray) -> bool:
     """Whether ``speed`` (:func:`motion_speed`) shows motion to align clocks with: its 99th
     percentile above 5 times its median (still most of the time, moving some of it), or, for a
@@ -149,27 +194,60 @@ def _has_motion(stream: JointStream | PoseStream, speed: FloatArray) -> bool:
     return top > 5 * float(np.quantile(speed, 0.05)) + 1e-12 and top > 5 * noise_speed(stream)
 
 
-def estimate_time_offset(
+SPEED_SPAN_S = 0.1
+"""s: the span of :func:`motion_speed`'s differences in the clock alignment."""
+
+
+STILL_FRACTION = 0.01
+"""The joints stand still where their speed is below this fraction of its peak: the moves
+between such stretches are the clock offset's independent pieces (:func:`time_offset`)."""
+BLOCK_S = 2.0
+"""s: a move longer than this is cut into pieces this long (:func:`time_offset`), each far
+longer than the noise's reach (:data:`SPEED_SPAN_S` plus two message periods)."""
+
+
+def time_offset(
     joints: JointStream,
     poses: PoseStream,
     max_offset_s: float = 0.5,
     grid_s: float = 0.001,
-) -> int:
-    """Constant offset (ns) of the mocap clock: ``t_pose - offset ~ t_joint`` for one instant.
+) -> tuple[int, float | None]:
+    """Constant offset (ns) of the mocap clock, ``t_pose - offset ~ t_joint`` for one instant,
+    and its standard error (s; ``None`` without enough motion to say).
 
-    Maximises the cross-correlation of the two streams' motion-speed signals (both vanish when
-    the robot stands still and rise together when it moves) on a ``grid_s`` grid within
-    ``+-max_offset_s``, refined by a parabola through the peak and its neighbours. Needs motion
-    in both streams (:func:`_has_motion`); raises :class:`DataError` if either has none."""
+    The two streams' motion-speed signals (:func:`motion_speed`: both vanish when the robot
+    stands still and rise together when it moves), on a ``grid_s`` grid, joints ``a(t)``
+    (the interior, fixed), poses ``b(t + tau)`` within ``+-max_offset_s``: ``tau`` maximises
+    their Pearson correlation (refined by a parabola through the peak and its neighbours),
+    which is the least-squares shift of the regression ``a ~ beta_0 + beta_1 b(t + tau)``
+    (its residual sum is ``S_aa (1 - rho^2)``). Needs motion in both streams
+    (:func:`_has_motion`); raises :class:`DataError` if either has none.
+
+    Standard error, to first order in the pose signal's noise ``n = b(t + tau) - (a -
+    beta_0) / beta_1`` (the joints' noise is negligible) and with ``d = a' / beta_1`` the
+    noise-free slope of ``b``: ``dtau = -sum_i d_i n_i / sum_i d_i^2``, so
+
+        Var(tau) = sum_k R(k) D(k) / (sum_i d_i^2)^2,
+
+    ``R(k)`` the residual's autocovariance at lag k (estimated, with its mean removed) and
+    ``D(k) = sum_i d_i d_i+k``, over ``|k|`` up to :data:`SPEED_SPAN_S` plus two message
+    periods (the speed's differences share messages that far apart; beyond, the noise is
+    independent). Without a parabola's refinement (the peak at an end of the range) it is
+    ``None``. This holds when the two signals are the same function of the motion up to
+    scale and offset (as the turning speeds of :func:`~.sampling.rotation_offset` are): a
+    joint speed against a tool's translation speed differ in shape along a move, which moves
+    the peak by a bias no noise-based error accounts for."""
     t0 = min(int(joints.t_ns[0]), int(poses.t_ns[0])) if len(joints) and len(poses) else 0
     signals = []
+    periods = []
     for stream in (joints, poses):
-        t, speed = motion_speed(stream)
+        t, speed = motion_speed(stream, SPEED_SPAN_S)
         if t.size < 3 or not _has_motion(stream, speed):
             raise DataError(
                 f"{stream.source}: topic {stream.topic}: no motion to align clocks with"
             )
         signals.append(((stream.t_ns[0] - t0) / 1e9 + t, speed))
+        periods.append(float(np.median(np.diff(stream.t_ns))) / 1e9)
     start = max(s[0][0] for s in signals)
     stop = min(s[0][-1] for s in signals)
     if stop - start < 4 * max_offset_s:
@@ -178,7 +256,8 @@ def estimate_time_offset(
             f"{max(stop - start, 0):.3f} s, too short to estimate a clock offset"
         )
     grid = np.arange(start, stop, grid_s)
-    a, b = (np.interp(grid, t, s) for t, s in signals)
+    a, b = (grid_speed(stream, t0 + np.round(grid * 1e9).astype(np.int64), SPEED_SPAN_S)
+            for stream in (joints, poses))
     max_lag = round(max_offset_s / grid_s)
     # Pearson correlation per lag of the joint signal's interior (fixed) with the pose signal
     # shifted by the lag: a plain correlation sum is biased by how much of the pose signal's
@@ -196,40 +275,50 @@ def estimate_time_offset(
     spread = np.sqrt(np.maximum(s2 - s1 * s1 / m, 1e-300))
     values = corr[lags % size] / spread
     i = int(np.argmax(values))
-    refine = 0.0
-    if 0 < i < values.size - 1:
-        y0, y1, y2 = values[i - 1], values[i], values[i + 1]
-        denominator = y0 - 2 * y1 + y2
-        refine = 0.5 * (y0 - y2) / denominator if denominator != 0 else 0.0
-    return round((lags[i] + refine) * grid_s * 1e9)
+    if not 0 < i < values.size - 1:
+        return round(lags[i] * grid_s * 1e9), None
+    y0, y1, y2 = values[i - 1], values[i], values[i + 1]
+    denominator = y0 - 2 * y1 + y2
+    refine = 0.5 * (y0 - y2) / denominator if denominator != 0 else 0.0
+    tau = (lags[i] + refine) * grid_s
+    # the standard error at tau (module docstring of this function)
+    a_core = a[core]
+    b_tau = np.interp(grid[core] + tau, grid, b)
+    beta_1, beta_0 = np.polyfit(b_tau, a_core, 1)
+    if not beta_1 > 0:
+        return round(tau * 1e9), None
+    n = b_tau - (a_core - beta_0) / beta_1
+    d = np.gradient(a_core, grid_s) / beta_1
+    moving = a_core > STILL_FRACTION * float(a_core.max())
+    # pieces: each move from rest to rest, in blocks of at most BLOCK_S (a mostly moving arm)
+    starts = np.r_[moving[0], moving[1:] & ~moving[:-1]]
+    move = np.cumsum(starts) - 1
+    since = np.arange(m) - np.flatnonzero(starts)[np.maximum(move, 0)]
+    block = move * (int(since.max() * grid_s / BLOCK_S) + 1) + (since * grid_s // BLOCK_S)
+    _, piece = np.unique(block[moving], return_inverse=True)
+    G = np.bincount(piece, weights=(d * n)[moving])
+    information = float(np.sum(d * d))
+    if G.size < 2 or not information > 0:
+        return round(tau * 1e9), None
+    return round(tau * 1e9), float(np.sqrt(G.size / (G.size - 1) * np.sum(G**2)) / information)
+
+
+def estimate_time_offset(
+    joints: JointStream,
+    poses: PoseStream,
+    max_offset_s: float = 0.5,
+    grid_s: float = 0.001,
+) -> int:
+    """Constant offset (ns) of the mocap clock, ``t_pose - offset ~ t_joint`` for one instant
+    (:func:`time_offset`)."""
+    return time_offset(joints, poses, max_offset_s, grid_s)[0]
 
 
 def time_offset_std(
     joints: JointStream,
     poses: PoseStream,
     max_offset_s: float = 0.5,
-    segments: int = 4,
     grid_s: float = 0.001,
 ) -> float | None:
-    """Standard error (s) of :func:`estimate_time_offset`, from its spread over disjoint
-    segments of the overlap: ``std(offset_i) / sqrt(K)`` over the K segments (at most
-    ``segments``, each at least ``5 max_offset_s`` long) that have motion in both streams;
-    ``None`` when fewer than two do."""
-    start = max(int(joints.t_ns[0]), int(poses.t_ns[0]))
-    stop = min(int(joints.t_ns[-1]), int(poses.t_ns[-1]))
-    count = min(segments, int((stop - start) / 1e9 // (5 * max_offset_s)))
-    offsets = []
-    for i in range(count):
-        lo = start + (stop - start) * i // count
-        hi = start + (stop - start) * (i + 1) // count
-        margin = int(max_offset_s * 1e9)
-        try:
-            offsets.append(estimate_time_offset(
-                joints.between(lo, hi), poses.between(lo - margin, hi + margin), max_offset_s,
-                grid_s,
-            ))
-        except DataError:
-            continue
-    if len(offsets) < 2:
-        return None
-    return float(np.std(offsets, ddof=1) / np.sqrt(len(offsets)) / 1e9)
+    """Standard error (s) of :func:`estimate_time_offset` (:func:`time_offset`)."""
+    return time_offset(joints, poses, max_offset_s, grid_s)[1]

@@ -27,7 +27,7 @@ from casadi_calib.io.markers import read_points
 from casadi_calib.io.requests import TfLookup
 from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
 from casadi_calib.io.streams import PoseStream
-from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+from casadi_calib.io.timing import time_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Uses, exports_of
 
@@ -101,16 +101,16 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     config = common.static_config(spec)
     mode = spec.data.get("sampling", "static")
     offset, std = spec.time_offset, None
-    if offset == "estimate" and mode != "static" and fk is not None and not point:
-        # a moving arm: the turning speed of T_ae(q) against the tool's (unbiased)
+    if offset == "estimate" and fk is not None and not point:
+        # the turning speed of T_ae(q) against the tool's: the same signal, whatever T_ba and
+        # T_et (a joint speed against the tool's speed differ in shape along each move, which
+        # moved the bundled arm's offset by 2.6 ms, 2.7 of its reported sigma)
         fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
             lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
             topic=joints.topic, source=joints.source)
         offset, std = rotation_offset(fk_ae, s["tool"], base)
     elif offset == "estimate":
-        std = time_offset_std(joints, s["tool"])
-        if mode != "static":
-            offset = estimate_time_offset(joints, s["tool"])
+        offset, std = time_offset(joints, s["tool"])
     if mode == "motion":
         samples = motion_samples(joints, s["tool"], base, int(offset), config)
     elif mode == "messages":
