@@ -223,20 +223,24 @@ def time_offset(
     (its residual sum is ``S_aa (1 - rho^2)``). Needs motion in both streams
     (:func:`_has_motion`); raises :class:`DataError` if either has none.
 
-    Standard error, to first order in the pose signal's noise ``n = b(t + tau) - (a -
-    beta_0) / beta_1`` (the joints' noise is negligible) and with ``d = a' / beta_1`` the
-    noise-free slope of ``b``: ``dtau = -sum_i d_i n_i / sum_i d_i^2``, so
+    Standard error, to first order in the pose signal's error ``n = b(t + tau) - (a -
+    beta_0) / beta_1`` (the joints' noise is negligible) with ``d = a' / beta_1`` the
+    noise-free slope of ``b``: ``dtau = -sum_i d_i n_i / sum_i d_i^2``. The sum is split into
+    pieces ``G_j = sum_{i in j} d_i n_i``: each move between stills of the joints (speed
+    below :data:`STILL_FRACTION` of its peak), cut into :data:`BLOCK_S` blocks when longer;
+    the pieces are taken as independent (a move's noise reaches :data:`SPEED_SPAN_S` plus two
+    message periods; the error of sampling a move's fast parts, a servo's ringing, differs
+    per move), so, cluster-robust with K pieces,
 
-        Var(tau) = sum_k R(k) D(k) / (sum_i d_i^2)^2,
+        Var(tau) = K / (K - 1) sum_j G_j^2 / (sum_i d_i^2)^2,
 
-    ``R(k)`` the residual's autocovariance at lag k (estimated, with its mean removed) and
-    ``D(k) = sum_i d_i d_i+k``, over ``|k|`` up to :data:`SPEED_SPAN_S` plus two message
-    periods (the speed's differences share messages that far apart; beyond, the noise is
-    independent). Without a parabola's refinement (the peak at an end of the range) it is
-    ``None``. This holds when the two signals are the same function of the motion up to
+    ``None`` with fewer than two pieces or without a parabola's refinement (the peak at an end
+    of the range). It holds when the two signals are the same function of the motion up to
     scale and offset (as the turning speeds of :func:`~.sampling.rotation_offset` are): a
     joint speed against a tool's translation speed differ in shape along a move, which moves
-    the peak by a bias no noise-based error accounts for."""
+    the peak by a bias no noise-based error accounts for. With K ~ 7 moves the std has ~6
+    dof; at 25 Hz joints the ringing's sampling error shares its sign across a recording's
+    moves in part (benchmarks/README.md: 2-sigma coverage 84 %)."""
     t0 = min(int(joints.t_ns[0]), int(poses.t_ns[0])) if len(joints) and len(poses) else 0
     signals = []
     periods = []
