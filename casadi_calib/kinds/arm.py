@@ -407,7 +407,8 @@ class ArmKind(Kind):
         sigma = common.pose_sigmas(spec)
         extra = None
         if spec.bags.get("validation_bags"):
-            other = read_samples(spec, calibrator.model, key="validation_bags")
+            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
+                                 key="validation_bags")
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": None if hand else samples.cov_T_wt,

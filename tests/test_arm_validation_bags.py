@@ -1,0 +1,54 @@
+"""``[data] validation_bags`` of an arm problem: a second recording, read as the first (its own
+clock offset from the forward kinematics' turning speed), predicted by the calibration of the
+first. Both recordings are simulated from the same robot, so the separate recording's errors
+must be those the noise model predicts (ratio well below the validation's warning at 2), and a
+recording of another robot (the tool moved by 5 mm) must be flagged."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from casadi_calib.batch import run_batch
+from casadi_calib.scenarios import MOTION, SMALL
+from casadi_calib.simulate import RobotTruth, SimConfig, simulate
+
+PROBLEM = """kind = "arm"
+[data]
+bags = ["{bag}"]
+validation_bags = ["{other}"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/tool/tool"
+time_offset = "estimate"
+[robot]
+urdf = "bundled:mobile_ur10"
+[outputs]
+files = ["calibration.yaml"]
+"""
+
+
+def _recording(out: Path, seed: int, truth: RobotTruth) -> Path:
+    config = SimConfig(seed=seed, poses=10, motion=MOTION, sensors=SMALL, truth=truth)
+    return simulate("arm", out, config=config, name=f"arm{seed}").bag
+
+
+@pytest.mark.parametrize("tool_shift, flagged", [(0.0, False), (0.005, True)])
+def test_a_separate_recording_is_predicted(tmp_path: Path, tool_shift: float,
+                                           flagged: bool) -> None:
+    truth = RobotTruth()
+    moved = RobotTruth(T_et_xi=(truth.T_et_xi[0] + tool_shift, *truth.T_et_xi[1:]))
+    bag = _recording(tmp_path / "rec", 1, truth)
+    other = _recording(tmp_path / "rec", 2, moved)
+    path = tmp_path / "arm.toml"
+    path.write_text(PROBLEM.format(bag=bag, other=other))
+    outcomes = run_batch([path], tmp_path / "results")
+    assert [o.status for o in outcomes] == ["ok"], [o.message for o in outcomes]
+    doc = json.loads((tmp_path / "results" / "arm" / "result.json").read_text())
+    separate = doc["validation"]["separate_recording"]
+    assert separate["samples"] == 10
+    if flagged:   # 5 mm against a predicted RMS well below 1 mm
+        assert separate["position_ratio"] > 2.0 and separate["warnings"], separate
+    else:
+        assert separate["position_ratio"] < 2.0 and not separate["warnings"], separate
