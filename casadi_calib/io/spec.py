@@ -185,6 +185,15 @@ def _robot(root: Table, kind: Any) -> tuple[Path | None, dict[str, Any]]:
     return urdf, values
 
 
+def _fixed(t: Table, components: tuple[str, ...]) -> tuple[str, ...]:
+    """A table's ``fixed = [...]``, each one of ``components``."""
+    fixed = t.strings("fixed")
+    bad = [c for c in fixed if c not in components]
+    if bad:
+        raise t.fail("fixed", f"unknown component {bad[0]!r}; expected {', '.join(components)}")
+    return fixed
+
+
 def _joint_parameters(table: Table, kind: Any) -> dict[str, ParameterSpec]:
     """``[parameters.joints.<joint>]``: ``fixed`` components and ``prior_sigma`` (m, rad) of
     each named joint (the joints themselves are checked against the URDF by the kind)."""
@@ -197,11 +206,7 @@ def _joint_parameters(table: Table, kind: Any) -> dict[str, ParameterSpec]:
     out = {}
     for name in list(joints.data):
         t = joints.table(name)
-        fixed = t.strings("fixed")
-        bad = [c for c in fixed if c not in JOINT_COMPONENTS]
-        if bad:
-            raise t.fail("fixed", f"unknown component {bad[0]!r}; expected "
-                         f"{', '.join(JOINT_COMPONENTS)}")
+        fixed = _fixed(t, JOINT_COMPONENTS)
         prior = t.components("prior_sigma", JOINT_COMPONENTS, positive=True, within=PRIOR_SIGMA)
         both = [c for c in fixed if c in prior]
         if both:
@@ -227,11 +232,7 @@ def _parameters(root: Table, kind: Any
             table.seen.add(block)
             continue
         t = table.table(block)
-        fixed = t.strings("fixed")
-        bad = [c for c in fixed if c not in SE3_COMPONENTS]
-        if bad:
-            raise t.fail("fixed", f"unknown component {bad[0]!r}; expected "
-                         f"{', '.join(SE3_COMPONENTS)}")
+        fixed = _fixed(t, SE3_COMPONENTS)
         out[block] = ParameterSpec(
             t.vector("xyz", 3, DISTANCE), t.vector("rpy", 3, ANGLE),  # type: ignore[arg-type]
             fixed,
