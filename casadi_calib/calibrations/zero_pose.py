@@ -44,11 +44,14 @@ def check_transform(T: Any, what: str) -> np.ndarray:
 
 def check_covariance(cov: Any, n: int, what: str) -> np.ndarray:
     arr = np.asarray(cov, dtype=float)
-    if arr.shape != (n, n) or not np.allclose(arr, arr.T, rtol=1e-9, atol=0):
+    if arr.shape != (n, n):
         raise InputError(f"{what} must be a symmetric ({n}, {n}) matrix, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.min(np.linalg.eigvalsh(arr)) < -1e-12 * max(
-        1.0, float(np.abs(arr).max())
-    ):
+    # finite first: NaN is unequal to itself and would be reported as an asymmetric matrix
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite and positive semi-definite")
+    if not np.allclose(arr, arr.T, rtol=1e-9, atol=0):
+        raise InputError(f"{what} must be symmetric")
+    if np.min(np.linalg.eigvalsh(arr)) < -1e-12 * max(1.0, float(np.abs(arr).max())):
         raise InputError(f"{what} must be finite and positive semi-definite")
     return arr
 
