@@ -24,7 +24,7 @@ def test_the_noise_defaults_and_thresholds_are_the_documented_numbers() -> None:
     """Vicon noise 0.5 mm / 1 mrad; a 20 deg span; 10 and 20 sigma (module docstrings)."""
     assert planar.SIGMA_POSITION == 0.0005
     assert planar.SIGMA_ROTATION == 0.001
-    assert planar.MIN_YAW_SPAN == pytest.approx(20 * np.pi / 180, rel=1e-15)
+    assert pytest.approx(20 * np.pi / 180, rel=1e-15) == planar.MIN_YAW_SPAN
     assert planar.ROTATION_SIGMAS == 10.0
     assert planar.DRIVE_SIGMAS == 20.0
 

@@ -20,9 +20,9 @@ from casadi_calib.calibrations.zero_pose import (
     adjoint,
     apply_zero_pose,
     check_covariance,
+    recorded_to_raw,
     rezeroed_covariance,
     zero_pose,
-    recorded_to_raw,
 )
 from casadi_calib.errors import InputError
 
@@ -209,3 +209,21 @@ def test_base_zero_pose_from_centre_and_yaw(active: bool) -> None:
     Sigma[:2, :2], Sigma[2, 2] = cov_r[:2, :2], std**2
     np.testing.assert_allclose(Z.covariance, J @ Sigma @ J.T, rtol=1e-6, atol=1e-13)
     assert np.all(np.isfinite(Z.covariance))
+
+
+def test_zero_pose_errors_name_their_argument() -> None:
+    rng = np.random.default_rng(7)
+    T = _T(rng)
+    with pytest.raises(InputError, match=r"^T_vr must have shape \(4, 4\), got \(2, 4, 4\)$"):
+        zero_pose(np.stack([T, T]))  # one pose, not a batch
+    with pytest.raises(InputError, match=r"^active_zero_pose must have shape \(4, 4\), got "
+                                         r"\(3, 3\)$"):
+        zero_pose(T, active_zero_pose=np.eye(3))
+    with pytest.raises(InputError, match=r"^covariance of T_vr must be a symmetric \(6, 6\) "):
+        zero_pose(T, np.eye(5))
+    with pytest.raises(InputError, match=r"^active_zero_pose must have shape"):
+        recorded_to_raw(T, np.eye(3))
+    with pytest.raises(InputError, match=r"^Z_0 must have shape"):
+        rezeroed_covariance(np.eye(6), T, np.eye(3))
+    with pytest.raises(InputError, match=r"^zero pose must have shape"):
+        apply_zero_pose(T, np.eye(3))

@@ -1,0 +1,226 @@
+"""calibrations/arm_point.py on noise-free marker positions of small URDF arms (cheap): the
+truth is recovered exactly, the covariance is Gauss-Newton's ``(sum J^T S^-1 J + P)^-1`` with
+``J`` the central-difference Jacobian of ``T_ba exp(xi) T_ae(q) r_e_me - T_wb^-1 r_w_mw`` and
+``P`` the marker prior, and the forward kinematics are Pinocchio's."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.calibrations import arm_point as ap
+from casadi_calib.engine.parameters import Prior, SE3Block
+from casadi_calib.engine.residuals import Loss
+from casadi_calib.errors import FitQualityWarning, IdentifiabilityWarning, InputError
+from casadi_calib.robot import load_urdf_string
+
+H = 1e-6
+SIGMA = 5e-4
+
+
+def _urdf(joints: list[tuple[str, str, str]]) -> str:
+    """A chain base_link -> ... -> ee; each joint (type, axis, origin xyz)."""
+    links = ["base_link", *(f"l{k}" for k in range(len(joints))), "ee"]
+    parts = [f'<link name="{n}"/>' for n in links]
+    for k, (kind, axis, xyz) in enumerate(joints):
+        limit = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+        parts.append(f'<joint name="j{k}" type="{kind}"><parent link="{links[k]}"/>'
+                     f'<child link="{links[k + 1]}"/><origin xyz="{xyz}" rpy="0 0 0"/>'
+                     f'<axis xyz="{axis}"/>{limit}</joint>')
+    parts.append(f'<joint name="ee_joint" type="fixed"><parent link="{links[-2]}"/>'
+                 '<child link="ee"/><origin xyz="0.1 0 0.05" rpy="0 0 0"/></joint>')
+    return f'<robot name="t">{"".join(parts)}</robot>'
+
+
+ROTATING = _urdf([("revolute", "0 0 1", "0 0 0.1"), ("revolute", "0 1 0", "0 0 0.3"),
+                  ("revolute", "1 0 0", "0.2 0 0")])
+TRANSLATING = _urdf([("prismatic", "1 0 0", "0 0 0"), ("prismatic", "0 1 0", "0 0 0"),
+                     ("prismatic", "0 0 1", "0 0 0")])
+
+
+def _exp(xi: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.exp6(pin.Motion(np.asarray(xi, float))).homogeneous)
+
+
+T_BA = _exp(np.array([0.3, -0.1, 0.7, 0.1, -0.2, 1.2]))
+R_E_ME = np.array([0.02, -0.03, 0.11])
+
+
+def _fk(model: Any, q: np.ndarray) -> np.ndarray:
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    f = model.getFrameId("ee")
+    return np.asarray(data.oMf[f].homogeneous)
+
+
+def _samples(model: Any, n: int, seed: int, base: bool) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-1.2, 1.2, (n, model.nv))
+    T_wb = (np.stack([_exp(np.r_[rng.uniform(-2, 2, 2), 0, 0, 0, rng.uniform(-3, 3)])
+                      for _ in range(n)]) if base else np.broadcast_to(np.eye(4), (n, 4, 4)))
+    r_w = np.stack([(T_wb[i] @ T_BA @ _fk(model, q[i]) @ np.r_[R_E_ME, 1.0])[:3]
+                    for i in range(n)])
+    return q, T_wb, r_w
+
+
+@pytest.fixture(scope="module")
+def rotating() -> Any:
+    return load_urdf_string(ROTATING)
+
+
+def _solve(cal: ap.PointCalibrator, *args: Any, **kwargs: Any) -> ap.PointCalibration:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FitQualityWarning)  # noise-free: chi2 = 0
+        return cal.solve(*args, **kwargs)
+
+
+def _gauss_newton(model: Any, q: np.ndarray, T_wb: np.ndarray, r_w: np.ndarray,
+                  cov: np.ndarray) -> np.ndarray:
+    """(9, 9) covariance of (xi_ba [v; w], r_e_me), marker prior 1 m on r_e_me."""
+    info = np.diag([0.0] * 6 + [1.0] * 3)
+    for i in range(len(q)):
+        T_ae = _fk(model, q[i])
+        p = (np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1.0])[:3]
+
+        def r(x: np.ndarray, T_ae: np.ndarray = T_ae, p: np.ndarray = p) -> np.ndarray:
+            return (T_BA @ _exp(x[:6]) @ T_ae @ np.r_[R_E_ME + x[6:], 1.0])[:3] - p
+
+        J = np.column_stack([(r(H * e) - r(-H * e)) / (2 * H) for e in np.eye(9)])
+        info += J.T @ np.linalg.inv(cov[i]) @ J
+    return np.asarray(np.linalg.inv(info))
+
+
+def test_point_covariance_is_the_jacobian_of_the_measured_point() -> None:
+    """p = T_wb^-1 r_w_mw: d p / d r_w_mw = C_wb^T and d p / d xi_b by central differences."""
+    rng = np.random.default_rng(0)
+    n = 3
+    T_wb = np.stack([_exp(rng.normal(size=6)) for _ in range(n)])
+    r_w = rng.normal(size=(n, 3))
+    p_b = np.stack([(np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1.0])[:3] for i in range(n)])
+    A = rng.normal(size=(n, 3, 3)) * 1e-3
+    S_m = A @ A.transpose(0, 2, 1)
+    B = rng.normal(size=(n, 6, 6)) * 1e-3
+    S_b = B @ B.transpose(0, 2, 1)
+    expected = []
+    for i in range(n):
+        def p(xi: np.ndarray, i: int = i) -> np.ndarray:
+            return (np.linalg.inv(T_wb[i] @ _exp(xi)) @ np.r_[r_w[i], 1.0])[:3]
+
+        J_b = np.column_stack([(p(H * e) - p(-H * e)) / (2 * H) for e in np.eye(6)])
+        C = T_wb[i, :3, :3]
+        expected.append(C.T @ S_m[i] @ C + J_b @ S_b[i] @ J_b.T)
+    out = ap.point_covariance(T_wb, p_b, S_m, S_b)
+    np.testing.assert_allclose(out, np.stack(expected), rtol=1e-6, atol=1e-15)
+    alone = ap.point_covariance(T_wb, p_b, S_m, None)
+    np.testing.assert_allclose(alone, T_wb[:, :3, :3].transpose(0, 2, 1) @ S_m @ T_wb[:, :3, :3],
+                               rtol=1e-12, atol=1e-20)
+
+
+def test_fk_poses_are_pinocchios(rotating: Any) -> None:
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee")
+    q = np.array([[0.1, -0.5, 0.9], [1.0, 0.2, -0.3]])
+    out = cal.fk_poses(q)
+    for i in range(2):
+        np.testing.assert_allclose(out[i], _fk(rotating, q[i]), atol=1e-12)
+    np.testing.assert_allclose(cal.fk_poses(q[0]), _fk(rotating, q[0])[None], atol=1e-12)
+
+
+@pytest.mark.parametrize("base", [False, True])
+def test_point_calibration_is_exact_and_its_covariance_gauss_newton(rotating: Any,
+                                                                    base: bool) -> None:
+    q, T_wb, r_w = _samples(rotating, 25, 1, base)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee")
+    start = cal.start(q, np.stack([(np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1])[:3]
+                                   for i in range(len(q))]))
+    # a start: the alternation converges (to 2e-5 here after START_ROUNDS), not exactly
+    np.testing.assert_allclose(start["T_ba"], T_BA, atol=1e-3)
+    np.testing.assert_allclose(start["r_e_me"], R_E_ME, atol=1e-3)
+    out = _solve(cal, q, r_w, T_wb=T_wb if base else None)
+    # exact but for the prior's pull towards r_e_me = 0: about |r_e_me| sigma^2 / (N 1 m^2)
+    # = 1e-9 m
+    np.testing.assert_allclose(out.T_ba, T_BA, atol=1e-7)
+    np.testing.assert_allclose(out.r_e_me, R_E_ME, atol=1e-7)
+    expected = _gauss_newton(rotating, q, T_wb, r_w, np.broadcast_to(SIGMA**2 * np.eye(3),
+                                                                     (len(q), 3, 3)))
+    np.testing.assert_allclose(out.result["T_ba"].covariance, expected[:6, :6], rtol=1e-4,
+                               atol=1e-6 * SIGMA**2)
+    np.testing.assert_allclose(out.result["r_e_me"].covariance, expected[6:, 6:], rtol=1e-4,
+                               atol=1e-6 * SIGMA**2)
+    # a given marker covariance (and the base's) replaces the sigma
+    rng = np.random.default_rng(2)
+    S_m = np.stack([np.diag(rng.uniform(0.5, 2.0, 3)) * 1e-6 for _ in q])
+    S_b = np.stack([np.diag(rng.uniform(0.5, 2.0, 6)) * 1e-6 for _ in q])
+    given = _solve(cal, q, r_w, T_wb=T_wb, cov_m=S_m, cov_T_wb=S_b if base else None)
+    p_b = np.stack([(np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1])[:3] for i in range(len(q))])
+    cov = ap.point_covariance(T_wb, p_b, S_m, S_b if base else None)  # checked above
+    expected = _gauss_newton(rotating, q, T_wb, r_w, cov)
+    np.testing.assert_allclose(given.result["r_e_me"].covariance, expected[6:, 6:], rtol=1e-4,
+                               atol=1e-6 * SIGMA**2)
+
+
+def test_sigma_nominal_block_and_loss(rotating: Any) -> None:
+    q, _, r_w = _samples(rotating, 20, 3, False)
+    base = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee"), q, r_w)
+    double = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", sigma=2 * SIGMA),
+                    q, r_w)
+    # the 1 m prior is negligible beside 0.5 mm per sample: the std doubles
+    np.testing.assert_allclose(double.result["T_ba"].std, 2 * base.result["T_ba"].std, rtol=1e-4)
+    # a block with a prior keeps its nominal (the start is only the initial value)
+    block = SE3Block("T_ba", T_BA, prior=Prior(sigma=[1e-3] * 6))
+    held = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", T_ba=block), q, r_w)
+    np.testing.assert_allclose(held.T_ba, T_BA, atol=1e-7)
+    assert np.all(held.result["T_ba"].std < base.result["T_ba"].std)
+    # a plain 4x4 nominal is a free block: the closed-form start replaces it
+    far = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee",
+                                    T_ba=_exp(np.r_[1.0, 1.0, 1.0, 2.0, 0.0, 0.0])), q, r_w)
+    np.testing.assert_allclose(far.T_ba, T_BA, atol=1e-7)
+    # an outlier: a robust loss keeps the others' answer
+    bad = r_w.copy()
+    bad[4] += [0.05, 0.0, 0.0]
+    plain = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee"), q, bad,
+                   gate="off")
+    robust = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee",
+                                       loss=Loss("huber", 1.0)), q, bad, gate="off")
+    assert (np.linalg.norm(robust.r_e_me - R_E_ME)
+            < 0.2 * np.linalg.norm(plain.r_e_me - R_E_ME))
+
+
+def test_the_default_gate_is_two_sided(rotating: Any) -> None:
+    q, _, r_w = _samples(rotating, 12, 4, False)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee")
+    with pytest.warns(FitQualityWarning, match="below its 99.9 % range"):
+        cal.solve(q, r_w)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FitQualityWarning)
+        cal.solve(q, r_w, gate="upper")
+
+
+def test_a_translating_tool_leaves_the_marker_to_its_prior() -> None:
+    """C_ae constant: r_e_me trades with r_ba along three directions, so its std is the
+    prior's, MARKER_PRIOR = 1 m, and the engine names it."""
+    model = load_urdf_string(TRANSLATING)
+    q, _, r_w = _samples(model, 12, 5, False)
+    cal = ap.PointCalibrator(model, arm_base="base_link", ee="ee")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = cal.solve(q, r_w)
+    assert any(w.category is IdentifiabilityWarning and "r_e_me" in str(w.message)
+               for w in caught)
+    np.testing.assert_allclose(out.result["r_e_me"].std, 1.0, rtol=1e-6)
+    np.testing.assert_allclose(out.T_ba[:3, :3] @ out.r_e_me + out.T_ba[:3, 3],
+                               T_BA[:3, :3] @ R_E_ME + T_BA[:3, 3], atol=1e-7)
+
+
+def test_bad_shapes_name_the_coordinates(rotating: Any) -> None:
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee")
+    with pytest.raises(InputError, match=r"^q must be \(N, 3\) \(j0, j1, j2\) and r_w_mw \(N, 3\); "
+                                         r"got \(4, 2\) and \(4, 3\)$"):
+        cal.solve(np.zeros((4, 2)), np.zeros((4, 3)))
+    with pytest.raises(InputError, match=r"got \(4, 3\) and \(3, 3\)"):
+        cal.solve(np.zeros((4, 3)), np.zeros((3, 3)))
+    with pytest.raises(InputError, match=r"got \(3,\) and \(1, 3\)"):
+        cal.solve(np.zeros(3), np.zeros((1, 3)))
