@@ -5,10 +5,12 @@ with only the tests that exercise that module.
     python tools/mutation.py lie io/windows       # some of them
     python tools/mutation.py --list               # modules and their tests
     python tools/mutation.py --sample 200 lie     # a seeded random sample of the mutants
+    python tools/mutation.py --tests tests/test_calib_base.py calibrations/planar   # other tests
     nice -n 19 python tools/mutation.py ... &     # it takes long: in the background
 
 Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
-never modified: each module gets ``.mutation/<module>/`` (a copy of casadi_calib/, tests/,
+never modified: each module gets ``.mutation/<module>/`` (``<module>-other-tests/`` with
+``--tests``; a copy of casadi_calib/, tests/,
 problems/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
 ``module: killed/total = score`` and writes the surviving mutants' diffs to
 ``.mutation/<module>/survivors.txt``.
@@ -36,8 +38,16 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_calib_force_pinned.py",
         "tests/test_calib_force_edges.py",
     ),
-    "calibrations/base": ("tests/test_calib_base.py",),
-    "calibrations/zero_pose": ("tests/test_calib_base.py",),
+    # cheap targeted tests (no Monte Carlo, one small solve per case): seconds per mutant
+    "calibrations/base": ("tests/test_calib_zero_pose.py",),
+    "calibrations/base_centre": ("tests/test_calib_base_fits.py",),
+    "calibrations/base_yaw": ("tests/test_calib_base_fits.py",),
+    "calibrations/planar": ("tests/test_calib_planar.py", "tests/test_calib_base_fits.py"),
+    "calibrations/zero_pose": ("tests/test_calib_zero_pose.py",),
+    "calibrations/chain": ("tests/test_calib_chain.py",),
+    "calibrations/hand_eye": ("tests/test_calib_chain.py", "tests/test_calib_arm_point.py"),
+    "calibrations/arm_point": ("tests/test_calib_arm_point.py",),
+    # calibrations/arm and calibrations/gauge: being rewritten on another branch; not run
     "calibrations/arm": ("tests/test_calib_arm.py",),
     "io/windows": (
         "tests/io/test_windows.py",
@@ -56,9 +66,9 @@ MODULES: dict[str, tuple[str, ...]] = {
 }
 
 
-def prepare(module: str, tests: tuple[str, ...]) -> Path:
+def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
     """A fresh scratch copy configured to mutate ``casadi_calib/<module>.py`` only."""
-    work = SCRATCH / module.replace("/", "_")
+    work = SCRATCH / (module.replace("/", "_") + suffix)
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
@@ -128,8 +138,10 @@ def diffs(work: Path, module: str, names: list[str]) -> str:
     ).stdout
 
 
-def run(module: str, max_children: int, sample: int | None, seed: int) -> str:
-    work = prepare(module, MODULES[module])
+def run(module: str, max_children: int, sample: int | None, seed: int,
+        tests: tuple[str, ...] | None = None) -> str:
+    # other tests get their own scratch copy: a run with the listed ones may be under way
+    work = prepare(module, tests or MODULES[module], "-other-tests" if tests else "")
     mutmut = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)]
     quiet: dict[str, Any] = {"cwd": work, "check": False, "stdout": subprocess.DEVNULL,
                              "stderr": subprocess.STDOUT}
@@ -155,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutants (cores)")
     parser.add_argument("--sample", type=int, help="test only this many mutants, drawn at random")
     parser.add_argument("--seed", type=int, default=0, help="of the random sample")
+    parser.add_argument("--tests", action="append", help="a test file to run instead of the "
+                        "listed ones (repeatable; e.g. a module's older tests, for 'before')")
     args = parser.parse_args(argv)
     if args.list:
         for module, tests in MODULES.items():
@@ -164,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown modules {unknown}; choose from {list(MODULES)}")
     for module in args.modules or list(MODULES):
-        print(run(module, args.max_children, args.sample, args.seed), flush=True)
+        other = tuple(args.tests) if args.tests else None
+        print(run(module, args.max_children, args.sample, args.seed, other), flush=True)
     return 0
 
 
