@@ -96,8 +96,14 @@ def test_residual_covariance_refuses_bad_shapes() -> None:
         residual_covariance(T, T, np.zeros((3, 6, 6)))
     with pytest.raises(InputError, match=r"^cov_T_wb must be finite"):
         residual_covariance(T, T, np.eye(6), np.full((6, 6), np.nan))
-    with pytest.raises(InputError, match="T_wb"):
+    with pytest.raises(InputError, match=r"^T_wb must have shape \(2, 4, 4\), got \(1, 4, 4\)$"):
         residual_covariance(T[:1], T, np.eye(6), np.eye(6))
+    with pytest.raises(InputError, match=r"^T_wt must have shape \('?N'?, 4, 4\), got \(4, 4\)$"):
+        residual_covariance(T, T[0], np.eye(6))
+    # integer covariances are read as floats (the base's term is added to the tool's)
+    eye = np.eye(6, dtype=int)
+    out = residual_covariance(T, T, eye, eye)
+    np.testing.assert_allclose(out, np.broadcast_to(2 * np.eye(6), (2, 6, 6)), atol=1e-15)
 
 
 def test_planar_base_is_a_yaw_and_a_position() -> None:

@@ -106,5 +106,7 @@ def test_report_unidentifiable_warns_at_the_callers_caller_or_raises() -> None:
     assert len(caught) == 1
     assert caught[0].category is IdentifiabilityWarning
     assert str(caught[0].message) == "the base cannot say"
-    # stacklevel 3: the user's call of the calibration, not the calibration's own line
-    assert (caught[0].filename, caught[0].lineno) == (__file__, line)
+    # stacklevel 3: the user's call of the calibration, not the calibration's own line (under
+    # tools/mutation.py a mutmut trampoline frame sits in between: not checkable there)
+    if "mutmut" not in caught[0].filename:
+        assert (caught[0].filename, caught[0].lineno) == (__file__, line)

@@ -155,7 +155,10 @@ def run(module: str, max_children: int, sample: int | None, seed: int,
     subprocess.run([*mutmut, *chosen], **quiet)
     killed, total, survivors = score(work, set(chosen) or None)
     (work / "survivors.txt").write_text(diffs(work, module, survivors))
-    pct = 100.0 * killed / total if total else float("nan")
+    if not total:
+        return (f"{module}: no mutant tested: do its tests pass on the unmutated copy? (run "
+                f"`python -m mutmut run` in {work.relative_to(ROOT)} to see)")
+    pct = 100.0 * killed / total
     of = f" (random sample of {len(chosen)}, seed {seed})" if chosen else ""
     return f"{module}: {killed}/{total} killed = {pct:.1f} %{of}, {len(survivors)} survivors"
 
