@@ -23,9 +23,12 @@ SIGMA = 5e-4
 
 
 def _urdf(joints: list[tuple[str, str, str]]) -> str:
-    """A chain base_link -> ... -> ee; each joint (type, axis, origin xyz)."""
+    """A chain root -> base_link -> ... -> ee; each joint (type, axis, origin xyz). The arm's
+    base {a} is base_link, 0.4 m and 0.3 rad away from the model's root."""
     links = ["base_link", *(f"l{k}" for k in range(len(joints))), "ee"]
-    parts = [f'<link name="{n}"/>' for n in links]
+    parts = ['<link name="root"/>', *(f'<link name="{n}"/>' for n in links)]
+    parts.append('<joint name="mount" type="fixed"><parent link="root"/><child link="base_link"/>'
+                 '<origin xyz="0.4 0 0.1" rpy="0 0 0.3"/></joint>')
     for k, (kind, axis, xyz) in enumerate(joints):
         limit = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
         parts.append(f'<joint name="j{k}" type="{kind}"><parent link="{links[k]}"/>'
@@ -51,10 +54,11 @@ R_E_ME = np.array([0.02, -0.03, 0.11])
 
 
 def _fk(model: Any, q: np.ndarray) -> np.ndarray:
+    """T_ae(q): ee in base_link."""
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
-    f = model.getFrameId("ee")
-    return np.asarray(data.oMf[f].homogeneous)
+    a, e = data.oMf[model.getFrameId("base_link")], data.oMf[model.getFrameId("ee")]
+    return np.asarray((a.inverse() * e).homogeneous)
 
 
 def _samples(model: Any, n: int, seed: int, base: bool) -> tuple[np.ndarray, ...]:
@@ -185,6 +189,9 @@ def test_sigma_nominal_block_and_loss(rotating: Any) -> None:
                    gate="off")
     robust = _solve(ap.PointCalibrator(rotating, arm_base="base_link", ee="ee",
                                        loss=Loss("huber", 1.0)), q, bad, gate="off")
+    worst = plain.result.worst_samples[0]
+    assert worst.index == 4 and worst.units == ("m", "m", "m")
+    assert [name for name, _ in worst.residual] == ["x", "y", "z"]
     assert (np.linalg.norm(robust.r_e_me - R_E_ME)
             < 0.2 * np.linalg.norm(plain.r_e_me - R_E_ME))
 
