@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from casadi_calib.calibrations import base_centre as bc
@@ -140,12 +141,18 @@ def test_centre_in_3d_from_tilted_poses() -> None:
     np.testing.assert_allclose(c.r_w_bw, [1.0, 2.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(c.r_v_bv_note, R_V_BV, atol=1e-9)
     assert c.determined
-    assert np.all(np.isfinite(c.covariance)) and c.covariance[2, 2] > 0
+    # Gauss-Newton on x = (r (3), c (3)), each sample's noise at the lever r_v_bv
+    J = np.stack([_fd(lambda x, Ti=Ti: Ti[:3, :3] @ x[:3] + Ti[:3, 3] - x[3:],
+                      np.r_[R_V_BV, 1.0, 2.0, 0.0]) for Ti in T])
+    rows = np.stack([_pose_jacobian(Ti, lambda U: U[:3, :3] @ R_V_BV + U[:3, 3]) for Ti in T])
+    S = np.diag([SP**2] * 3 + [SR**2] * 3)
+    expected = _gauss_newton_cov(J, rows @ S @ rows.transpose(0, 2, 1))
+    np.testing.assert_allclose(c.covariance, expected[:3, :3], rtol=1e-5)
 
 
 def test_centre_in_3d_about_one_axis_names_the_axis() -> None:
     T = _turns(np.array([0.0, 0.5, 1.0, 1.5]))
-    axis = (r"the rotations are all about one axis: r_v_bv along "
+    axis = (r"^the rotations are all about one axis: r_v_bv along "
             r"\([+-]0\.000, [+-]0\.000, [+-]1\.000\)")
     with pytest.warns(IdentifiabilityWarning, match=axis):
         c = _quiet(bc.calibrate_base_centre, T, planar=False)
@@ -153,6 +160,13 @@ def test_centre_in_3d_about_one_axis_names_the_axis() -> None:
     with pytest.raises(IdentifiabilityError, match="about one axis"):
         _quiet(bc.calibrate_base_centre, T, planar=False, strict=True)
     assert bc.LEVER_SIGMAS == 10.0
+    # about a tilted axis (0.6, 0, 0.8): the axis is named in {v}, each component its own
+    a = np.array([0.6, 0.0, 0.8])
+    T = np.stack([np.eye(4)] * 4)
+    T[:, :3, :3] = Rotation.from_rotvec(np.outer([0.0, 0.5, 1.0, 1.5], a)).as_matrix()
+    with pytest.warns(IdentifiabilityWarning, match=r"along \((\+0\.600, [+-]0\.000, \+0\.800|"
+                                                    r"-0\.600, [+-]0\.000, -0\.800)\) in \{v\}"):
+        _quiet(bc.calibrate_base_centre, T, planar=False)
 
 
 def test_centre_lever_threshold_counts_tilts_in_orientation_sigmas() -> None:
@@ -169,8 +183,22 @@ def test_centre_lever_threshold_counts_tilts_in_orientation_sigmas() -> None:
 
 
 def test_centre_note_is_the_linear_least_squares_of_eq_2() -> None:
-    T = _turns(np.array([0.0, 1.0, 2.0]))
-    np.testing.assert_allclose(bc.centre_note(T), [R_V_BV[0], R_V_BV[1], 0.0], atol=1e-12)
+    """Eq. (2), min sum_i |C_i r + r_i - C_0 r - r_0|^2 (x, y rows and r_z = 0 when planar),
+    minimised by scipy's least_squares on noisy tilted poses (where x-only rows or the 3D
+    solution would differ)."""
+    rng = np.random.default_rng(3)
+    T = _turns(np.array([0.0, 0.7, 1.4, 2.1]), [(0.0, 0.0), (0.1, 0.0), (0.0, -0.1), (0.1, 0.1)])
+    T[:, :3, 3] += 1e-3 * rng.normal(size=(4, 3))
+
+    def eq2(r: np.ndarray, rows: slice) -> np.ndarray:
+        p = T[:, :3, :3] @ r + T[:, :3, 3]
+        return (p[1:] - p[0])[:, rows].ravel()
+
+    planar = least_squares(lambda x: eq2(np.r_[x, 0.0], slice(0, 2)), np.zeros(2)).x
+    full = least_squares(lambda x: eq2(x, slice(0, 3)), np.zeros(3)).x
+    np.testing.assert_allclose(bc.centre_note(T), np.r_[planar, 0.0], atol=1e-9)
+    np.testing.assert_allclose(bc.centre_note(T, planar=False), full, atol=1e-9)
+    assert np.linalg.norm(planar - full[:2]) > 1e-3  # the two differ here
 
 
 def test_centre_refuses_bad_sigmas_and_a_base_that_does_not_turn() -> None:
@@ -188,7 +216,8 @@ def test_centre_refuses_bad_sigmas_and_a_base_that_does_not_turn() -> None:
         if refused:
             with pytest.raises(DataError, match=r"^the base does not rotate: its yaws span "
                                                 r"0\.786 deg, less than 10 sigma of a yaw "
-                                                r"difference \(0\.081 deg\)"):
+                                                r"difference \(0\.081 deg\): .* or check that "
+                                                r"the base topic is the base's model$"):
                 bc.calibrate_base_centre(Ts)
         else:
             with warnings.catch_warnings():
