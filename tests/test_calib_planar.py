@@ -80,7 +80,7 @@ def test_pose_covariances_broadcast_or_refuse() -> None:
     np.testing.assert_array_equal(out[2], S)
     many = np.stack([S, 2 * S])
     np.testing.assert_array_equal(planar.pose_covariances(many, 2), many)
-    assert planar.pose_covariances([[0.0] * 6] * 6, 1).dtype == float
+    assert planar.pose_covariances([[0] * 6] * 6, 1).dtype == float  # integers read as floats
     with pytest.raises(InputError, match=r"^cov_x must be finite \(6, 6\) or \(3, 6, 6\); got "
                                          r"shape \(2, 6, 6\)$"):
         planar.pose_covariances(many, 3, "cov_x")
