@@ -66,3 +66,17 @@ def test_a_symbolic_input_of_the_wrong_shape_is_named() -> None:
         lie.so3_exp(ca.SX.sym("w", 2))
     with pytest.raises(InputError, match=r"^se3_log: expected a 4x4 input, got 3x3$"):
         lie.se3_log(ca.MX.sym("T", 3, 3))
+
+
+def test_as_transforms_names_the_expected_shape() -> None:
+    """The shape in the message reads as a shape, not a tuple's repr ('N', 4, 4)."""
+    import numpy as np
+    import pytest
+
+    from casadi_calib import lie
+    from casadi_calib.errors import InputError
+
+    with pytest.raises(InputError, match=r"^T_wt must have shape \(N, 4, 4\), got \(3, 4\)$"):
+        lie.as_transforms(np.zeros((3, 4)), "T_wt")
+    with pytest.raises(InputError, match=r"must have shape \(5, 4, 4\)"):
+        lie.as_transforms(np.zeros((2, 4, 4)), "T_wt", 5)

@@ -163,7 +163,7 @@ def as_transforms(T: Any, what: str, count: int | None = None, *, batch: bool = 
     ``count`` poses were expected and another number came, or a matrix is not a rigid transform
     (non-finite, bottom row not ``[0, 0, 0, 1]``, rotation not orthonormal)."""
     arr = np.asarray(T, dtype=float)
-    expected = (4, 4) if not batch else (count if count is not None else "N", 4, 4)
+    expected = "(4, 4)" if not batch else f"({count if count is not None else 'N'}, 4, 4)"
     if (not batch and arr.shape != (4, 4)) or (
         batch
         and (
