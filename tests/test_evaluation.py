@@ -224,3 +224,42 @@ def test_gauss_newton_matrix_from_its_upper_triangle(backend: str) -> None:
     J = np.stack([np.asarray(jacobian(x, nominal, d, W)) for d in data["tool"]])
     expected = np.einsum("nij,nik->jk", J, J)
     np.testing.assert_allclose(H, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
+
+
+def test_one_chunk_sums_are_the_same_to_the_bit_at_any_padded_size() -> None:
+    """Up to one chunk, the sums run sample by sample and padding adds masked zeros at the end
+    (chunks.padded_count): 300 samples mapped over 320 and over 512 give the same bits."""
+    from casadi_calib.engine.chunks import pad_rows, padded_count
+
+    assert [padded_count(n) for n in (1, 3, 64, 65, 300, 512, 513)] == [
+        1, 4, 64, 128, 320, 512, 1024]
+    d, m = ca.SX.sym("d", 3), ca.SX.sym("m")
+    term = ca.Function("t", [d, m], [m * ca.sin(d) * ca.exp(d[0]), m * ca.mtimes(d, d.T)])
+    rng = np.random.default_rng(41)
+    raw = rng.normal(size=(300, 3))
+    sums = []
+    for k in (320, 512):
+        run = Chunked(term.map(f"t{k}", "serial", k, [], [0, 1]), k, [True, True], [True, True])
+        mask = np.concatenate([np.ones(300), np.zeros(k - 300)])[:, None]
+        sums.append(run(pad_rows(raw, k - 300), mask))
+    for a, b in zip(*sums, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_buffers_are_kept_across_solves_and_a_concurrent_call_gets_its_own() -> None:
+    rng = np.random.default_rng(42)
+    problem, data, _ = chain_problem(40, rng)
+    one = problem.evaluator(problem.sample(data))
+    two = problem.evaluator(problem.sample(data))
+    assert one is not two
+    fns = [f for f, _ in one.terms.values()]
+    assert all(a.gauss_newton is b.gauss_newton for a, (b, _) in
+               zip(fns, two.terms.values(), strict=True))
+    assert one.tangent_map is two.tangent_map
+    x, nominal = np.zeros(problem.layout.nx), problem.layout.nominal_vector()
+    expected = one.gauss_newton(x, nominal)
+    gn = fns[0].gauss_newton
+    with gn._busy, one.tangent_map._busy:  # as while another thread evaluates them
+        busy = two.gauss_newton(x, nominal)
+    for a, b in zip(expected, busy, strict=True):
+        assert np.array_equal(a, b)

@@ -45,7 +45,11 @@ vec R_Y = 0``, projected onto SO(3), then translations by linear least squares.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import pickle
+import threading
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -72,6 +76,7 @@ from casadi_calib.calibrations.identifiable import (
     square_root,
     undetermined,
 )
+from casadi_calib.engine import blas
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
@@ -584,12 +589,14 @@ class ArmCalibrator:
             start = {b.name: b.nominal for b in self.blocks[:2]}
             start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
         elif initial == "closed_form" and self.offsets:
-            start = self.closed_form(Q, T_meas, base)
+            with blas.one_thread():
+                start = self.closed_form(Q, T_meas, base)
         elif initial == "closed_form":
             # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve;
             # the start reads them there rather than evaluating the kinematics a second time.
             prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
-            start = self._closed_form(_poses(prepared[:, :12]), _poses(prepared[:, 12:24]))
+            with blas.one_thread():
+                start = self._closed_form(_poses(prepared[:, :12]), _poses(prepared[:, 12:24]))
         elif initial == "nominal":
             start = {b.name: b.nominal for b in self.blocks[:2]}
         else:
@@ -623,7 +630,8 @@ class ArmCalibrator:
             weak=self.weak,
             gate=gate,
         )
-        poor = self._undetermined(result)
+        with blas.one_thread():
+            poor = self._undetermined(result)
         if poor:
             warnings.warn(
                 "the recorded configurations do not determine "
@@ -658,14 +666,57 @@ def calibrate_arm(
     cov_T_wb: Any = None,
     **options: Any,
 ) -> ArmCalibration:
-    """One-shot :class:`ArmCalibrator` (``options`` are its keyword arguments) and solve."""
-    return ArmCalibrator(model, **options).solve(
-        q,
-        T_wt,
-        T_wb=T_wb,
-        q_b=q_b,
-        initial=initial,
-        strict=strict,
-        cov_T_wt=cov_T_wt,
-        cov_T_wb=cov_T_wb,
-    )
+    """``ArmCalibrator(model, **options).solve(...)``. The calibrator of a model and options
+    seen before in this process (equal content: the model's serialization, the options'
+    pickle) is reused, for the last :data:`KEPT_CALIBRATORS` of them: building one (the
+    symbolic problem, the identifiable set, the compiled functions from the cache) costs
+    0.1-0.5 s, more than solving at N = 10,000. A call while another thread solves with the
+    same calibrator builds its own."""
+    calibrator, lock = _calibrator(model, options)
+    try:
+        return calibrator.solve(
+            q,
+            T_wt,
+            T_wb=T_wb,
+            q_b=q_b,
+            initial=initial,
+            strict=strict,
+            cov_T_wt=cov_T_wt,
+            cov_T_wb=cov_T_wb,
+        )
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+KEPT_CALIBRATORS = 4
+"""How many calibrators :func:`calibrate_arm` keeps (least recently used dropped first)."""
+
+_KEPT: OrderedDict[bytes, tuple[ArmCalibrator, threading.Lock]] = OrderedDict()
+_KEPT_LOCK = threading.Lock()
+
+
+def _calibrator(model: Any, options: dict[str, Any]) -> tuple[ArmCalibrator, threading.Lock | None]:
+    """A calibrator for ``model`` and ``options`` and the lock the caller holds while solving
+    with it (None: a calibrator of its own, not kept)."""
+    try:
+        key = hashlib.blake2b(
+            pickle.dumps((model, sorted(options.items())), protocol=5), digest_size=32
+        ).digest()
+    except Exception:  # an option that cannot be pickled: nothing to key on
+        return ArmCalibrator(model, **options), None
+    with _KEPT_LOCK:
+        kept = _KEPT.get(key)
+        if kept is not None:
+            _KEPT.move_to_end(key)
+    if kept is not None:
+        if kept[1].acquire(blocking=False):
+            return kept
+        return ArmCalibrator(model, **options), None
+    calibrator, lock = ArmCalibrator(model, **options), threading.Lock()
+    lock.acquire()
+    with _KEPT_LOCK:
+        _KEPT[key] = (calibrator, lock)
+        while len(_KEPT) > KEPT_CALIBRATORS:
+            _KEPT.popitem(last=False)
+    return calibrator, lock

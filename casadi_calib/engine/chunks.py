@@ -1,5 +1,5 @@
 """How samples are laid out for the mapped functions: chunks of at most :data:`CHUNK`
-samples, padded to a power of two (then whole chunks) with masked-out samples, and the checked
+samples, padded (:func:`padded_count`) with masked-out samples, and the checked
 samples of every term (:class:`Sampled`)."""
 
 from __future__ import annotations
@@ -20,11 +20,22 @@ CHUNK = 512
 chunks of this size, so the generated code, and the cache entry, do not depend on N."""
 
 
+STEP = 64
+"""Up to :data:`CHUNK` samples are padded to a multiple of this (fewer: to a power of two)."""
+
+
 def padded_count(n: int) -> int:
-    """Samples after padding: the next power of two up to :data:`CHUNK`, then multiples of it.
-    Padding samples are masked out (mask 0)."""
-    if n <= CHUNK:
+    """Samples after padding: the next power of two up to :data:`STEP`, the next multiple of
+    it up to :data:`CHUNK`, then multiples of that. Padding samples are masked out (mask 0).
+
+    Up to :data:`CHUNK` samples are one chunk whose sums run sample by sample, so the padding
+    only adds masked zeros at the end: the sums are the same to the bit at any padded size,
+    and the finer step saves evaluating up to half a chunk of padding (300 samples: 320
+    evaluated, not 512), for at most 8 mapped sizes between :data:`STEP` and :data:`CHUNK`."""
+    if n <= STEP:
         return 1 << max(0, (n - 1).bit_length())
+    if n <= CHUNK:
+        return STEP * -(-n // STEP)
     return CHUNK * -(-n // CHUNK)
 
 

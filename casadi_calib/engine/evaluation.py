@@ -24,8 +24,10 @@ calls, and they cost one pass over the samples.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,7 +74,11 @@ class Chunked:
     array given whole to every chunk. ``reduced[j]``: output j is summed over the samples in the
     map, and here over the chunks (in chunk order, so the sums do not depend on the threads);
     otherwise it is returned as an (n, size) array. ``threads``: chunks are shared out between
-    this many threads, each with its own buffer (CasADi releases the GIL while evaluating)."""
+    this many threads, each with its own buffer (CasADi releases the GIL while evaluating).
+
+    The buffers are made once and kept (making one costs about 1 ms for a large function), so a
+    problem keeps its Chunked functions across solves (:meth:`.problem.Problem.evaluator`); a
+    call made while another is running on the same object gets buffers of its own."""
 
     def __init__(
         self,
@@ -88,6 +94,7 @@ class Chunked:
         self.reduced = tuple(reduced)
         self.threads = max(1, int(threads))
         self._buffers = [function.buffer() for _ in range(self.threads)]
+        self._busy = threading.Lock()
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
 
@@ -129,40 +136,54 @@ class Chunked:
         # At least two chunks a thread: handing out fewer costs more than it saves.
         threads = max(1, min(self.threads, chunks // 2))
         groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]
-        if threads == 1:
-            self._run_chunks(0, groups[0], arrays, outputs)
-        else:
-            # The calling thread takes the first group itself rather than waiting idle for the
-            # pool (one thread handed work fewer; on a loaded machine a woken thread may wait).
-            futures = [
-                _pool(self.threads).submit(self._run_chunks, t, group, arrays, outputs)
-                for t, group in enumerate(groups)
-                if t > 0
-            ]
-            try:
-                self._run_chunks(0, groups[0], arrays, outputs)
-            finally:
-                for future in futures:
-                    future.result()
+        with self._own_buffers() as buffers:
+            if threads == 1:
+                self._run_chunks(buffers[0], groups[0], arrays, outputs)
+            else:
+                # The calling thread takes the first group itself rather than waiting idle for
+                # the pool (one thread handed work fewer; on a loaded machine a woken thread may
+                # wait).
+                futures = [
+                    _pool(self.threads).submit(
+                        self._run_chunks, buffers[t], group, arrays, outputs
+                    )
+                    for t, group in enumerate(groups)
+                    if t > 0
+                ]
+                try:
+                    self._run_chunks(buffers[0], groups[0], arrays, outputs)
+                finally:
+                    for future in futures:
+                        future.result()
         return [
             out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
         ]
 
+    @contextmanager
+    def _own_buffers(self) -> Iterator[list[Any]]:
+        if not self._busy.acquire(blocking=False):
+            yield [self.function.buffer() for _ in range(self.threads)]
+            return
+        try:
+            yield self._buffers
+        finally:
+            self._busy.release()
+
     def _run_chunks(
-        self, t: int, group: range, arrays: list[np.ndarray], outputs: list[np.ndarray]
+        self, buffers: Any, group: range, arrays: list[np.ndarray], outputs: list[np.ndarray]
     ) -> None:
-        buffer, run = self._buffers[t]
+        buffer, run = buffers
         k = self.chunk
         for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
             if not s:
-                buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
+                buffer.set_arg(i, _view(a))
         for c in group:
             rows_c = slice(c * k, (c + 1) * k)
             for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
                 if s:
-                    buffer.set_arg(i, _view(a[rows_c]))  # type: ignore[call-arg]
+                    buffer.set_arg(i, _view(a[rows_c]))
             for j, (out, red) in enumerate(zip(outputs, self.reduced, strict=True)):
-                buffer.set_res(j, _view(out[c] if red else out[rows_c]))  # type: ignore[call-arg]
+                buffer.set_res(j, _view(out[c] if red else out[rows_c]))
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
@@ -194,6 +215,7 @@ class Dense:
             raise ValueError(f"{function.name()}: outputs must be dense")
         self.function = function
         self._buffer, self._run = function.buffer()
+        self._busy = threading.Lock()
         self._shapes = [self.function.size_out(j) for j in range(self.function.n_out())]
         self._sizes = [self.function.nnz_in(i) for i in range(self.function.n_in())]
 
@@ -202,12 +224,21 @@ class Dense:
         for i, (a, size) in enumerate(zip(arrays, self._sizes, strict=True)):
             if a.size != size:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.size} numbers")
-            self._buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
         outputs = [np.empty(rows * cols) for rows, cols in self._shapes]
-        for j, out in enumerate(outputs):
-            self._buffer.set_res(j, _view(out))  # type: ignore[call-arg]
-        self._run()
-        if self._buffer.ret():
+        # Kept across calls (and solves); a concurrent call gets a buffer of its own.
+        own = self._busy.acquire(blocking=False)
+        buffer, run = (self._buffer, self._run) if own else self.function.buffer()
+        try:
+            for i, a in enumerate(arrays):
+                buffer.set_arg(i, _view(a))  # type: ignore[call-arg]
+            for j, out in enumerate(outputs):
+                buffer.set_res(j, _view(out))  # type: ignore[call-arg]
+            run()
+            failed = buffer.ret()
+        finally:
+            if own:
+                self._busy.release()
+        if failed:
             raise RuntimeError(f"{self.function.name()}: evaluation failed")
         return [
             out.reshape(cols, rows).T
@@ -243,17 +274,17 @@ class TermFunctions:
 class Evaluator:
     """Gauss-Newton pieces of a problem on the samples of one solve (module docstring).
 
-    ``tangent_map``: (x, nominal) -> (V, M); ``prior``: (x, nominal) -> (r_p, J_p), both with
-    dense outputs; ``terms``: each term's functions and samples."""
+    ``tangent_map``: (x, nominal) -> (V, M); ``prior``: (x, nominal) -> (r_p, J_p), both
+    :class:`Dense`; ``terms``: each term's functions and samples."""
 
     def __init__(
         self,
-        tangent_map: ca.Function,
-        prior: ca.Function,
+        tangent_map: Dense,
+        prior: Dense,
         terms: dict[str, tuple[TermFunctions, TermArrays]],
     ) -> None:
-        self.tangent_map = Dense(tangent_map)
-        self.prior = Dense(prior)
+        self.tangent_map = tangent_map
+        self.prior = prior
         self.terms = terms
         self._key: tuple[bytes, bytes] | None = None
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None

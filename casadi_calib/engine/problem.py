@@ -33,6 +33,7 @@ from casadi_calib.engine.codegen import MapSpec, compile_functions, export, find
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
+    Dense,
     Evaluator,
     TermArrays,
     TermFunctions,
@@ -164,6 +165,8 @@ class Problem(TermBuilder, IpoptSolvers):
         self._gauss_newton: GaussNewtonSolver | None = None
         self._exact: dict[Shape, ca.Function] = {}
         self._mapped: dict[tuple[str, int, bool, bool, bool], Mapped] = {}
+        self._chunked_functions: dict[tuple[Any, ...], Chunked] = {}
+        self._dense: tuple[Dense, Dense] | None = None
 
     @property
     def labels(self) -> list[str]:
@@ -291,7 +294,7 @@ class Problem(TermBuilder, IpoptSolvers):
             if fns.prepare is None:
                 data = pad_rows(raw, pad)
             else:
-                data = _prepared(Chunked(fns.prepare, k, [True], [False], self.threads), raw, n_pad)
+                data = _prepared(self._chunked(fns.prepare, k, [True], [False]), raw, n_pad)
             W = sampled.whitening[name][:1] if shared else sampled.whitening[name]
             # Each row one W: its diagonal, or the whole matrix column-major.
             if diagonal:
@@ -301,19 +304,32 @@ class Problem(TermBuilder, IpoptSolvers):
             if not shared:
                 whitening = pad_rows(whitening, pad)
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
-            t = self.threads
             functions = TermFunctions(
-                Chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3, t),
-                Chunked(fns.evaluate, k, [False, True, not shared], [False] * 3, t),
-                None if fns.ideal is None else Chunked(fns.ideal, k, [False, True], [False], t),
+                self._chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3),
+                self._chunked(fns.evaluate, k, [False, True, not shared], [False] * 3),
+                None if fns.ideal is None else self._chunked(fns.ideal, k, [False, True], [False]),
                 None
                 if fns.sandwich is None
-                else Chunked(fns.sandwich, k, [False, True, not shared, True], [True] * 3, t),
+                else self._chunked(fns.sandwich, k, [False, True, not shared, True], [True] * 3),
             )
             terms[name] = (functions, TermArrays(data, whitening, mask, n))
-        evaluator = Evaluator(self._tangent_map, self._prior, terms)
+        if self._dense is None:
+            self._dense = (Dense(self._tangent_map), Dense(self._prior))
+        evaluator = Evaluator(*self._dense, terms)
         sampled.evaluators[id(self)] = evaluator
         return evaluator
+
+    def _chunked(
+        self, function: ca.Function, k: int, per_sample: list[bool], reduced: list[bool]
+    ) -> Chunked:
+        """``Chunked(function, ...)`` on :attr:`threads` threads, made once per problem and
+        kept: its buffers then serve every solve."""
+        key = (id(function), k, tuple(per_sample), tuple(reduced), self.threads)
+        found = self._chunked_functions.get(key)
+        if found is None or found.function is not function:
+            found = Chunked(function, k, per_sample, reduced, self.threads)
+            self._chunked_functions[key] = found
+        return found
 
     def mapped_functions(self, shape: Shape, compiled: bool = True) -> dict[str, Mapped]:
         """Per term, its functions mapped over one chunk of its samples (:func:`chunk_of`),

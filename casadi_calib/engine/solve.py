@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from casadi_calib.engine import blas
 from casadi_calib.engine.evaluation import Evaluator
 from casadi_calib.engine.quality import Gate, TermSamples, assess
 from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
@@ -70,6 +71,24 @@ def solve(
     high a chi2: for noise known to be overstated) or "off". ``weak``: per block, per component
     the largest useful 1-sigma (m, rad, or the component's unit): a finite std above it is a
     :class:`~casadi_calib.errors.WeakParameterWarning` (see :func:`se3_thresholds`)."""
+    with blas.one_thread():
+        return _solve(problem, data, nominal=nominal, initial=initial,
+                      exact_hessian=exact_hessian, strict=strict, rank_tolerance=rank_tolerance,
+                      gate=gate, weak=weak)
+
+
+def _solve(
+    problem: Problem,
+    data: Mapping[str, Any] | Sampled,
+    *,
+    nominal: Mapping[str, Any] | None = None,
+    initial: Mapping[str, Any] | None = None,
+    exact_hessian: bool = False,
+    strict: bool = False,
+    rank_tolerance: float = 1e-6,
+    gate: Gate = "two-sided",
+    weak: Mapping[str, Mapping[str, float]] | None = None,
+) -> Result:
     layout = problem.layout
     _check_weak(problem, weak)
     if layout.nx == 0:
@@ -154,7 +173,7 @@ def solve(
         if strict:
             raise IdentifiabilityError(f"the data cannot determine: {message}", report)
         messages.append(f"the data cannot determine: {message}")
-        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=2)
+        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
     prior_only = _unintended_prior_only(problem, report)
     if prior_only:
         messages.append(
@@ -163,7 +182,7 @@ def solve(
             + "; record data that move it, or mark the prior Prior(..., intended=True) when "
             "that is on purpose"
         )
-        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=2)
+        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
 
     blocks = {}
     for b in layout.blocks:
@@ -213,7 +232,7 @@ def solve(
     )
     if quality.message is not None:
         messages.append(quality.message)
-        warnings.warn(quality.message, FitQualityWarning, stacklevel=2)
+        warnings.warn(quality.message, FitQualityWarning, stacklevel=3)
     weak_found = _weak_components(blocks, weak or {})
     if weak_found:
         messages.append(
@@ -221,7 +240,7 @@ def solve(
             + ", ".join(text for _, text in weak_found)
             + "; record samples that move these components further, or constrain them"
         )
-        warnings.warn(messages[-1], WeakParameterWarning, stacklevel=2)
+        warnings.warn(messages[-1], WeakParameterWarning, stacklevel=3)
     return Result(
         blocks,
         tuple(problem.labels),
