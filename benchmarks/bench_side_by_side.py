@@ -9,9 +9,11 @@ load: the process loads the compiled functions of the arm problem from its warm 
 ``$XDG_CACHE_HOME``, filled by a first process that is not counted) and then solves the default
 path as a user calls it, ``ArmCalibrator(model).solve(q, T_wt, q_b=q_b)`` (closed-form start
 included), once untimed and ``--solves`` times timed, on the samples of ``bench_arm.simulate``
-(seed ``(0, N)``). Printed: the median over all rounds of each version's solve time (wall, and
-the process's CPU time over all threads, which a loaded machine inflates less) and cache load,
-their ratios, and the load average before and after.
+(seed ``(0, N)``), then ``calibrate_arm`` twice on the same samples, the second call timed
+(a user calling the one-shot function repeatedly). Printed: the median over all rounds of
+each version's solve time (wall, and the process's CPU time over all threads, which a loaded
+machine inflates less), cache load and second ``calibrate_arm``, their ratios, and the load
+average before and after.
 """
 
 from __future__ import annotations
@@ -48,7 +50,14 @@ for _ in range(solves):
     out = cal.solve(sample["q"], sample["T_wt"], q_b=sample["q_b"])
     times.append(time.perf_counter() - t0)
     cpu.append(time.process_time() - c0)
-print(json.dumps({"load": load, "solves": times, "cpu": cpu, "iterations": out.result.iterations}))
+from casadi_calib.calibrations.arm import calibrate_arm
+args = (sample["q"], sample["T_wt"])
+calibrate_arm(model, *args, q_b=sample["q_b"], backend="compiled")
+t0 = time.perf_counter()
+calibrate_arm(model, *args, q_b=sample["q_b"], backend="compiled")
+again = time.perf_counter() - t0
+print(json.dumps({"load": load, "solves": times, "cpu": cpu, "iterations": out.result.iterations,
+                  "again": again}))
 """
 
 
@@ -90,6 +99,7 @@ def main() -> None:
     solves: dict[str, list[float]] = {k: [] for k in versions}
     cpu: dict[str, list[float]] = {k: [] for k in versions}
     loads: dict[str, list[float]] = {k: [] for k in versions}
+    again: dict[str, list[float]] = {k: [] for k in versions}
     for r in range(args.rounds):
         order = list(versions) if r % 2 == 0 else list(versions)[::-1]
         for k in order:
@@ -97,10 +107,12 @@ def main() -> None:
             solves[k].extend(out["solves"])  # type: ignore[arg-type]
             cpu[k].extend(out["cpu"])  # type: ignore[arg-type]
             loads[k].append(out["load"])  # type: ignore[arg-type]
+            again[k].append(out["again"])  # type: ignore[arg-type]
         print(f"round {r + 1}: load average {loadavg()}", flush=True)
     med = {k: statistics.median(v) for k, v in solves.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     med_load = {k: statistics.median(v) for k, v in loads.items()}
+    med_again = {k: statistics.median(v) for k, v in again.items()}
     print(
         f"N = {args.n}, {args.rounds} rounds x {args.solves} solves; load average {start} "
         f"at the start, {loadavg()} at the end"
@@ -110,12 +122,14 @@ def main() -> None:
             f"{k:>6}: default path median {med[k] * 1e3:.1f} ms "
             f"(min {min(solves[k]) * 1e3:.1f}; CPU, all threads, {med_cpu[k] * 1e3:.1f}), "
             f"cache load median {med_load[k] * 1e3:.1f} ms "
-            f"(min {min(loads[k]) * 1e3:.1f})"
+            f"(min {min(loads[k]) * 1e3:.1f}), calibrate_arm called again median "
+            f"{med_again[k] * 1e3:.1f} ms"
         )
     print(
         f"after / before: default path {med['after'] / med['before']:.2f} "
         f"(CPU {med_cpu['after'] / med_cpu['before']:.2f}), "
-        f"cache load {med_load['after'] / med_load['before']:.2f}"
+        f"cache load {med_load['after'] / med_load['before']:.2f}, "
+        f"calibrate_arm again {med_again['after'] / med_again['before']:.2f}"
     )
 
 

@@ -24,16 +24,16 @@ def test_the_same_model_and_options_reuse_one_calibrator(
     model: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(arm, "_KEPT", type(arm._KEPT)())
-    first, lock = arm._calibrator(model, {"sigma_position": 1e-3})
+    first, lock = arm._calibrator(model, {"sigma_position": 1e-3, "backend": "vm"})
     assert lock is not None and lock.locked()
     # In use: another caller gets a calibrator of its own, not kept.
-    busy, none = arm._calibrator(model, {"sigma_position": 1e-3})
+    busy, none = arm._calibrator(model, {"sigma_position": 1e-3, "backend": "vm"})
     assert busy is not first and none is None
     lock.release()
-    again, lock = arm._calibrator(copy.deepcopy(model), {"sigma_position": 1e-3})
+    again, lock = arm._calibrator(copy.deepcopy(model), {"sigma_position": 1e-3, "backend": "vm"})
     assert again is first and lock is not None
     lock.release()
-    other, lock = arm._calibrator(model, {"sigma_position": 2e-3})
+    other, lock = arm._calibrator(model, {"sigma_position": 2e-3, "backend": "vm"})
     assert other is not first and lock is not None
     lock.release()
     moved = copy.deepcopy(model)
@@ -41,7 +41,7 @@ def test_the_same_model_and_options_reuse_one_calibrator(
     moved.jointPlacements[joint] = moved.jointPlacements[joint] * pin.SE3(
         np.eye(3), np.array([1e-3, 0.0, 0.0])
     )
-    changed, lock = arm._calibrator(moved, {"sigma_position": 1e-3})
+    changed, lock = arm._calibrator(moved, {"sigma_position": 1e-3, "backend": "vm"})
     assert changed is not first and lock is not None
     lock.release()
     assert len(arm._KEPT) == 3
@@ -52,9 +52,9 @@ def test_calibrate_arm_twice_gives_the_same_numbers(
 ) -> None:
     monkeypatch.setattr(arm, "_KEPT", type(arm._KEPT)())
     rng = np.random.default_rng(5)
-    q, q_b, T_wt = simulate(rng, arm.ArmCalibrator(model), n=40)
-    one = arm.calibrate_arm(model, q, T_wt, q_b=q_b)
-    two = arm.calibrate_arm(model, q, T_wt, q_b=q_b)
+    q, q_b, T_wt = simulate(rng, arm.ArmCalibrator(model, backend="vm"), n=40)
+    one = arm.calibrate_arm(model, q, T_wt, q_b=q_b, backend="vm")
+    two = arm.calibrate_arm(model, q, T_wt, q_b=q_b, backend="vm")
     assert len(arm._KEPT) == 1 and not next(iter(arm._KEPT.values()))[1].locked()
     within(two.result, "T_et", T_ET)
     assert np.array_equal(one.T_et, two.T_et) and np.array_equal(one.T_ba, two.T_ba)
