@@ -1,0 +1,23 @@
+"""engine/blas.one_thread really limits numpy's BLAS (threadpoolctl before 3.5 does not find the
+OpenBLAS numpy 2 ships, scipy_openblas, and the limit silently did nothing: the floor is 3.5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import threadpoolctl
+
+from casadi_calib.engine.blas import one_thread
+
+
+def test_one_thread_limits_the_blas_numpy_uses() -> None:
+    np.linalg.eigh(np.eye(40))  # numpy's BLAS loaded
+    blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+    if not blas:
+        pytest.skip("numpy links no BLAS that threadpoolctl can see")
+    with one_thread():
+        inside = [i["num_threads"] for i in threadpoolctl.threadpool_info()
+                  if i["user_api"] == "blas"]
+    assert inside and all(n == 1 for n in inside)
+    after = [i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+    assert after == [i["num_threads"] for i in blas]   # restored
