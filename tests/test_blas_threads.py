@@ -13,8 +13,10 @@ from casadi_calib.engine.blas import one_thread
 def test_one_thread_limits_the_blas_numpy_uses() -> None:
     np.linalg.eigh(np.eye(40))  # numpy's BLAS loaded
     blas = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
-    if not blas:
-        pytest.skip("numpy links no BLAS that threadpoolctl can see")
+    name = str(np.__config__.CONFIG.get("Build Dependencies", {}).get("blas", {}).get("name"))
+    if "openblas" not in name:
+        pytest.skip(f"numpy links {name}, not OpenBLAS")
+    assert blas, f"threadpoolctl {threadpoolctl.__version__} does not see numpy's {name}"
     with one_thread():
         inside = [i["num_threads"] for i in threadpoolctl.threadpool_info()
                   if i["user_api"] == "blas"]
