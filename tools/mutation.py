@@ -39,6 +39,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "calibrations/base": ("tests/test_calib_base.py",),
     "calibrations/zero_pose": ("tests/test_calib_base.py",),
     "calibrations/arm": ("tests/test_calib_arm.py",),
+    "calibrations/identifiable": ("tests/test_kinematic_calibration.py",),
+    "calibrations/arm_kinematics": ("tests/test_kinematic_calibration.py",),
     "io/windows": (
         "tests/io/test_windows.py",
         "tests/io/test_window_thresholds.py",
