@@ -207,7 +207,8 @@ def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any |
                      ) -> ca.Function:
     """``(q) -> d e / d delta`` (6 x total tangent dim) of the noise-free pose error at the
     blocks' nominal values: ``-du/d delta`` from ``closed(values, q)`` (:func:`columns`), or by
-    AD of ``log(T_pred(delta)^-1 T_pred(0))`` from ``predict(values, q)`` (``T_pred``)."""
+    AD of ``log(T_pred(delta)^-1 T_pred(0))`` from ``predict(values, q + dq)`` (``T_pred``;
+    ``predict`` takes the coordinates with the offsets added, as the residual calls it)."""
     q = ca.SX.sym("q", nv)
     values = {b.name: ca.DM(b.nominal) for b in blocks}
     if closed is not None:
@@ -219,6 +220,9 @@ def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any |
     for b, w in zip(blocks, widths, strict=True):
         stepped[b.name] = b.step(ca.DM(b.nominal), delta[k:k + w])
         k += w
-    e = lie.pose_error(predict(stepped, q), predict(values, q))
+    if "dq" in stepped:
+        e = lie.pose_error(predict(stepped, q + stepped["dq"]), predict(values, q + values["dq"]))
+    else:
+        e = lie.pose_error(predict(stepped, q), predict(values, q))
     J = ca.substitute(ca.jacobian(e, delta), delta, ca.DM.zeros(delta.shape[0]))
     return ca.Function("nominal_jacobian", [q], [J])
