@@ -259,6 +259,8 @@ def test_blocks_are_the_urdf_origins_with_the_freedoms(arm: tuple[Any, str, str,
     expected = np.full(len(names), np.inf)
     expected[names.index(last)] = 2e-3
     np.testing.assert_array_equal(dq.prior.sigma, expected)
+    # the user's priors are meant to carry what the data leave (no "prior only" warning)
+    assert dq.prior.intended
     assert [b.name for b in placed] == [placement_block(j) for j in chain]
     # the nominal is the joint's <origin> in the URDF text (rpy: extrinsic x, y, z)
     origins = {}
@@ -275,6 +277,7 @@ def test_blocks_are_the_urdf_origins_with_the_freedoms(arm: tuple[Any, str, str,
     assert placed[0].fixed == ("x",)
     assert placed[0].prior is not None
     np.testing.assert_array_equal(placed[0].prior.sigma, [np.inf] * 5 + [1e-3])
+    assert placed[0].prior.intended
     assert all(b.fixed == () and b.prior is None for b in placed[1:])
     # offsets only: no placements, the dq of the chosen coordinates free
     dq, placed = parameter_blocks(model, base, ee, "offsets", names[:2], None)

@@ -232,3 +232,39 @@ def test_undetermined_names_columns_below_the_tolerance() -> None:
     assert undetermined(J2, ["x", "y", "z"], ["x", "z"]) == ("z",)
     wide = rng.normal(size=(2, 3))
     assert len(undetermined(wide, ["x", "y", "z"], [])) == 1
+
+
+def test_a_zero_column_is_held_and_named_not_nan() -> None:
+    """A parameter the data do not see at all (a zero column: its norm is not divided by)."""
+    rng = np.random.default_rng(12)
+    a, b = rng.normal(size=(6, 2)).T
+    J = np.column_stack([a, np.zeros(6), b])
+    taken, pivots = pivoted_qr(J)
+    assert sorted(taken) == [0, 2] and np.all(np.isfinite(pivots))
+    red = reduce(J, list("abc"), first=[])
+    assert red.held == ("b",) and red.combinations == {}
+    assert undetermined(J, list("abc"), ["a"]) == ("b",)
+
+
+def test_a_label_without_rank_ranks_zero() -> None:
+    """``rank`` gives some labels a priority; the others rank 0 (first on a tie)."""
+    rng = np.random.default_rng(13)
+    a, b = rng.normal(size=(10, 2)).T
+    J = np.column_stack([a, b, -b])
+    assert reduce(J, list("abc"), first=["a"], rank={"b": 1}).held == ("b",)
+    assert reduce(J, list("abc"), first=["a"], rank={"c": 1}).held == ("c",)
+    assert reduce(J, list("abc"), first=["a"], rank={"b": -1}).held == ("c",)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_column_along_the_first_row_keeps_full_accuracy(seed: int) -> None:
+    """The reflection's sign (``alpha = -sign(x0) |x|``) avoids the cancellation in
+    ``v0 = x0 - alpha`` when a column is nearly along e1 (angle 1e-8 here): the pivots then
+    keep the accuracy of scipy's (LAPACK) QR, 1e-12 relative for these well-conditioned
+    matrices (the opposite sign loses ~1e-9)."""
+    rng = np.random.default_rng(40 + seed)
+    J = rng.normal(size=(8, 5))
+    J[:, 0] = np.r_[1.0, 1e-8 * rng.normal(size=7)]
+    taken, pivots = pivoted_qr(J, first=[0])
+    R = scipy.linalg.qr(_unit(J)[:, taken], mode="r")[0]
+    np.testing.assert_allclose(pivots, np.abs(np.diag(R)), rtol=1e-12)

@@ -38,9 +38,20 @@ MODULES: dict[str, tuple[str, ...]] = {
     ),
     "calibrations/base": ("tests/test_calib_base.py",),
     "calibrations/zero_pose": ("tests/test_calib_base.py",),
-    "calibrations/arm": ("tests/test_calib_arm.py",),
-    "calibrations/identifiable": ("tests/test_kinematic_calibration.py",),
-    "calibrations/arm_kinematics": ("tests/test_kinematic_calibration.py",),
+    "calibrations/arm": ("tests/test_calib_arm.py", "tests/test_kinematic_calibration.py"),
+    "calibrations/identifiable": (
+        "tests/test_identifiable_reference.py",
+        "tests/test_kinematic_calibration.py",
+    ),
+    "calibrations/arm_kinematics": (
+        "tests/test_arm_kinematics_reference.py",
+        "tests/test_kinematic_calibration.py",
+    ),
+    "urdf_output": (
+        "tests/test_urdf_output.py",
+        "tests/test_urdf_placements.py",
+        "tests/test_kinematic_urdf.py",
+    ),
     "io/windows": (
         "tests/io/test_windows.py",
         "tests/io/test_window_thresholds.py",
