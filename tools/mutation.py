@@ -38,7 +38,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     ),
     "calibrations/base": ("tests/test_calib_base.py",),
     "calibrations/zero_pose": ("tests/test_calib_base.py",),
-    "calibrations/arm": ("tests/test_calib_arm.py", "tests/test_kinematic_calibration.py"),
+    "calibrations/arm": (
+        "tests/test_calib_arm.py",
+        "tests/test_kinematic_calibration.py",
+        "tests/test_arm_reduction.py",
+    ),
     "calibrations/identifiable": (
         "tests/test_identifiable_reference.py",
         "tests/test_kinematic_calibration.py",
