@@ -55,6 +55,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_urdf_output.py",
         "tests/test_urdf_placements.py",
         "tests/test_kinematic_urdf.py",
+        "tests/test_urdf_output_edges.py",
     ),
     "io/windows": (
         "tests/io/test_windows.py",
