@@ -42,6 +42,8 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_calib_arm.py",
         "tests/test_kinematic_calibration.py",
         "tests/test_arm_reduction.py",
+        "tests/test_arm_calibrator_edges.py",
+        "tests/test_arm_kinematics_reference.py",
     ),
     "calibrations/identifiable": (
         "tests/test_identifiable_reference.py",
