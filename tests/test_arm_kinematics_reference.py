@@ -381,3 +381,32 @@ def test_offsets_through_ad_hold_only_what_the_frames_absorb(case: str) -> None:
     assert all(h.startswith("dq.") for h in cal.reduction.held)
     for h in cal.reduction.held:
         assert any(h in combo for combo in cal.reduction.combinations.values()), h
+
+
+def test_placements_without_offsets_accept_every_joint_on_the_chain() -> None:
+    """With ``"placements"`` the joints that may be given freedoms are the chain's, whatever
+    coordinates carry an offset (here none: every dq held at 0)."""
+    ur10 = load_urdf(bundled_urdf("ur10"))
+    chain = moving_joints(ur10, "base_link", "ee")
+    dq, placed = parameter_blocks(ur10, "base_link", "ee", "placements", [],
+                                  {"elbow_joint": JointFreedom(fixed=("x",))})
+    assert dq is not None and set(dq.fixed) == set(coordinate_names(ur10))
+    assert [b.fixed for b in placed] == [("x",) if j == "elbow_joint" else () for j in chain]
+
+
+def test_nominal_jacobian_of_the_frames_alone(arm: tuple[Any, str, str, str]) -> None:
+    """Without a dq block (frames only) the AD path equals the closed form's -du/d delta:
+    T_ba's columns -Ad(X^-1), T_et's -I (X = T_ae T_et, Pinocchio)."""
+    model, base, ee, _ = arm
+    rng = np.random.default_rng(14)
+    T_ba, T_et = _random_pose(rng), _random_pose(rng, 0.3)
+    blocks = [SE3Block("T_ba", T_ba), SE3Block("T_et", T_et)]
+
+    def predict(v: Any, q: Any) -> Any:
+        return tool_pose(model, base, ee, v, q, [])
+
+    J = nominal_jacobian(blocks, model.nv, predict, None)
+    qi = random_q(model, rng)
+    X = _se3(np.linalg.solve(T_ba, _pin_tool(model, base, ee, qi, {}, T_ba, T_et)))
+    np.testing.assert_allclose(np.asarray(J(qi)),
+                               -np.hstack([X.inverse().action, np.eye(6)]), atol=1e-12)
