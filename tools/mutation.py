@@ -47,8 +47,27 @@ MODULES: dict[str, tuple[str, ...]] = {
     "calibrations/chain": ("tests/test_calib_chain.py",),
     "calibrations/hand_eye": ("tests/test_calib_chain.py", "tests/test_calib_arm_point.py"),
     "calibrations/arm_point": ("tests/test_calib_arm_point.py",),
-    # calibrations/arm and calibrations/gauge: being rewritten on another branch; not run
-    "calibrations/arm": ("tests/test_calib_arm.py",),
+    "calibrations/arm": (
+        "tests/test_calib_arm.py",
+        "tests/test_kinematic_calibration.py",
+        "tests/test_arm_reduction.py",
+        "tests/test_arm_calibrator_edges.py",
+        "tests/test_arm_kinematics_reference.py",
+    ),
+    "calibrations/identifiable": (
+        "tests/test_identifiable_reference.py",
+        "tests/test_kinematic_calibration.py",
+    ),
+    "calibrations/arm_kinematics": (
+        "tests/test_arm_kinematics_reference.py",
+        "tests/test_kinematic_calibration.py",
+    ),
+    "urdf_output": (
+        "tests/test_urdf_output.py",
+        "tests/test_urdf_placements.py",
+        "tests/test_kinematic_urdf.py",
+        "tests/test_urdf_output_edges.py",
+    ),
     "io/windows": (
         "tests/io/test_windows.py",
         "tests/io/test_window_thresholds.py",
