@@ -4,7 +4,6 @@ scipy (cheap: no solve)."""
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from scipy.linalg import polar
 from scipy.spatial.transform import Rotation
@@ -19,24 +18,14 @@ from casadi_calib.calibrations.hand_eye import (
     weakest_rotation_axis,
 )
 from casadi_calib.errors import DataError, InputError
+from tests.pinocchio_reference import exp6 as _exp
+from tests.pinocchio_reference import inverse as _inv
+from tests.pinocchio_reference import log6 as _log
+from tests.pinocchio_reference import random_pose
 
 H = 1e-6
 
 
-def _T(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return np.asarray(pin.exp6(pin.Motion(scale * rng.normal(size=6))).homogeneous)
-
-
-def _exp(xi: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.exp6(pin.Motion(np.asarray(xi, float))).homogeneous)
-
-
-def _log(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.SE3(T[:3, :3], T[:3, 3]).inverse().homogeneous)
 
 
 def _cov(rng: np.random.Generator, scale: float = 1e-3) -> np.ndarray:
@@ -49,8 +38,8 @@ def test_residual_covariance_is_the_residuals_jacobian() -> None:
     Jacobians in the right perturbations of T_wt and T_wb by central differences."""
     rng = np.random.default_rng(0)
     n = 3
-    T_wb = np.stack([_T(rng) for _ in range(n)])
-    T_wt = np.stack([_T(rng) for _ in range(n)])
+    T_wb = np.stack([random_pose(rng) for _ in range(n)])
+    T_wt = np.stack([random_pose(rng) for _ in range(n)])
     S_t = np.stack([_cov(rng) for _ in range(n)])
     S_b = np.stack([_cov(rng) for _ in range(n)])
     S_t_before = S_t.copy()
@@ -178,8 +167,8 @@ def test_weakest_rotation_axis_against_a_search_over_the_sphere() -> None:
 
 
 def _ax_yb(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
-    X, Y = _T(rng), _T(rng)
-    A = np.stack([_T(rng) for _ in range(n)])
+    X, Y = random_pose(rng), random_pose(rng)
+    A = np.stack([random_pose(rng) for _ in range(n)])
     B = np.stack([_inv(Y) @ a @ X for a in A])  # A X = Y B
     return X, Y, A, B
 
@@ -194,7 +183,7 @@ def test_solve_ax_yb_recovers_exact_transforms(n: int) -> None:
 
 def test_solve_ax_yb_refuses_one_axis() -> None:
     rng = np.random.default_rng(6)
-    X, Y = _T(rng), _T(rng)
+    X, Y = random_pose(rng), random_pose(rng)
     A = np.stack([np.eye(4)] * 5)
     A[:, :3, :3] = Rotation.from_rotvec(np.outer(np.linspace(0, 1, 5), [0, 0, 1])).as_matrix()
     A[:, :3, 3] = rng.normal(size=(5, 3))

@@ -25,24 +25,14 @@ from casadi_calib.calibrations.zero_pose import (
     zero_pose,
 )
 from casadi_calib.errors import InputError
+from tests.pinocchio_reference import exp6 as _exp
+from tests.pinocchio_reference import inverse as _inv
+from tests.pinocchio_reference import log6 as _log
+from tests.pinocchio_reference import random_pose
 
 H = 1e-6
 
 
-def _T(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return np.asarray(pin.exp6(pin.Motion(scale * rng.normal(size=6))).homogeneous)
-
-
-def _exp(xi: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.exp6(pin.Motion(np.asarray(xi, float))).homogeneous)
-
-
-def _log(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
-
-
-def _inv(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.SE3(T[:3, :3], T[:3, 3]).inverse().homogeneous)
 
 
 def _jacobian(f: Callable[[np.ndarray], np.ndarray], n: int) -> np.ndarray:
@@ -63,14 +53,14 @@ def _random_cov(rng: np.random.Generator, n: int = 6, scale: float = 1e-4) -> np
 
 def test_adjoint_is_pinocchios_action_matrix() -> None:
     rng = np.random.default_rng(0)
-    T = _T(rng)
+    T = random_pose(rng)
     expected = pin.SE3(T[:3, :3], T[:3, 3]).action  # motion [v; w]
     np.testing.assert_allclose(adjoint(T), expected, atol=1e-14)
 
 
 def test_zero_pose_is_the_inverse_times_the_active_one_and_its_covariance() -> None:
     rng = np.random.default_rng(1)
-    T_vr, Z0 = _T(rng), _T(rng, 0.5)
+    T_vr, Z0 = random_pose(rng), random_pose(rng, 0.5)
     Z = zero_pose(T_vr, active_zero_pose=Z0)
     np.testing.assert_allclose(Z.T, _inv(T_vr) @ Z0, atol=1e-12)
     np.testing.assert_array_equal(Z.covariance, np.zeros((6, 6)))
@@ -84,7 +74,7 @@ def test_zero_pose_is_the_inverse_times_the_active_one_and_its_covariance() -> N
 
 def test_zero_pose_properties_are_pinocchio_and_scipy_values() -> None:
     rng = np.random.default_rng(2)
-    T = _T(rng)
+    T = random_pose(rng)
     cov = np.diag([4e-6, 9e-6, 1e-6, -1e-20, 2.5e-5, 1e-4])  # a rounding-negative variance
     Z = ZeroPose(T, cov)
     position = Z.position
@@ -131,8 +121,8 @@ def test_covariance_checks_name_the_fault() -> None:
 
 def test_raw_and_published_poses() -> None:
     rng = np.random.default_rng(4)
-    T = np.stack([_T(rng) for _ in range(3)])
-    Z0, Z = _T(rng, 0.3), _T(rng, 0.3)
+    T = np.stack([random_pose(rng) for _ in range(3)])
+    Z0, Z = random_pose(rng, 0.3), random_pose(rng, 0.3)
     np.testing.assert_allclose(recorded_to_raw(T, Z0), T @ Z0, atol=1e-12)
     np.testing.assert_allclose(recorded_to_raw(T[0], Z0), T[0] @ Z0, atol=1e-12)
     np.testing.assert_allclose(apply_zero_pose(T, Z), T @ _inv(Z), atol=1e-12)
@@ -153,9 +143,9 @@ def test_raw_and_published_poses() -> None:
 @pytest.mark.parametrize("active", [False, True])
 def test_rezeroed_covariance_is_the_jacobian_of_the_rezeroing(active: bool) -> None:
     rng = np.random.default_rng(5)
-    T = _T(rng)
-    Z0 = _T(rng, 0.4) if active else None
-    Z = _T(rng, 0.4)
+    T = random_pose(rng)
+    Z0 = random_pose(rng, 0.4) if active else None
+    Z = random_pose(rng, 0.4)
     M = (np.eye(4) if Z0 is None else Z0) @ _inv(Z)
     J = _jacobian(lambda x: T @ _exp(x) @ M, 6)
     S = np.stack([_random_cov(rng), _random_cov(rng)])
@@ -194,7 +184,7 @@ def test_base_zero_pose_from_centre_and_yaw(active: bool) -> None:
     (infinite) height of the centre contributes nothing."""
     rng = np.random.default_rng(6)
     r, theta = np.array([0.12, -0.07, 0.3]), 0.4
-    Z0 = _T(rng, 0.3) if active else None
+    Z0 = random_pose(rng, 0.3) if active else None
     cov_r = np.array([[4e-6, 1e-6, 0.0], [1e-6, 9e-6, 0.0], [0.0, 0.0, np.inf]])
     std = 2e-3
     Z = base_zero_pose(_centre(r, cov_r), _yaw(theta, std), active_zero_pose=Z0)
@@ -213,7 +203,7 @@ def test_base_zero_pose_from_centre_and_yaw(active: bool) -> None:
 
 def test_zero_pose_errors_name_their_argument() -> None:
     rng = np.random.default_rng(7)
-    T = _T(rng)
+    T = random_pose(rng)
     with pytest.raises(InputError, match=r"^T_vr must have shape \(4, 4\), got \(2, 4, 4\)$"):
         zero_pose(np.stack([T, T]))  # one pose, not a batch
     with pytest.raises(InputError, match=r"^active_zero_pose must have shape \(4, 4\), got "

@@ -118,13 +118,8 @@ def reduce(
     the label is never held), ``rank`` label -> tie priority (lower first)."""
     labels = list(labels)
     prior_rows = dict(prior_rows or {})
-    rows = [J]
-    for label, w in prior_rows.items():
-        row = np.zeros((1, len(labels)))
-        row[0, labels.index(label)] = w
-        rows.append(row)
     taken, _ = pivoted_qr(
-        np.vstack(rows),
+        with_prior_rows(J, labels, prior_rows),
         first=[labels.index(c) for c in first],
         rank=[(rank or {}).get(c, 0) for c in labels],
         tolerance=tolerance,
@@ -147,6 +142,16 @@ def reduce(
     )
 
 
+def with_prior_rows(J: np.ndarray, labels: Sequence[str], prior_rows: Mapping[str, float]
+                    ) -> np.ndarray:
+    """``J`` with one whitened prior row ``1/sigma`` (on its own column) per ``prior_rows``
+    label below it."""
+    rows = np.zeros((len(prior_rows), len(labels)))
+    for k, (label, w) in enumerate(prior_rows.items()):
+        rows[k, list(labels).index(label)] = w
+    return np.vstack([J, rows])
+
+
 def square_root(information: np.ndarray) -> np.ndarray:
     """``B`` (n x n) with ``B^T B = information`` (symmetric, positive semi-definite): the
     pivoted QR of ``B`` is that of any ``J`` with ``J^T J = information`` (it depends on the
@@ -166,13 +171,7 @@ def undetermined(
     """The labels (columns of ``J``, the retained set at the recorded configurations) whose
     relative pivot in the same QR falls below ``tolerance``: the data do not determine them."""
     labels = list(labels)
-    prior_rows = dict(prior_rows or {})
-    rows = [J]
-    for label, w in prior_rows.items():
-        row = np.zeros((1, len(labels)))
-        row[0, labels.index(label)] = w
-        rows.append(row)
-    A = np.vstack(rows)
+    A = with_prior_rows(J, labels, dict(prior_rows or {}))
     taken, pivots = pivoted_qr(A, first=[labels.index(c) for c in first], tolerance=0.0)
     poor = {taken[k] for k in range(len(taken)) if pivots[k] < tolerance}
     poor |= set(range(len(labels))) - set(taken)

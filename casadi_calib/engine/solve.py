@@ -46,6 +46,7 @@ _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _ACTIVE_TOLERANCE = 1e-7
 
 
+@blas.one_thread()  # the small dense algebra after the passes (engine/blas.py)
 def solve(
     problem: Problem,
     data: Mapping[str, Any] | Sampled,
@@ -71,24 +72,6 @@ def solve(
     high a chi2: for noise known to be overstated) or "off". ``weak``: per block, per component
     the largest useful 1-sigma (m, rad, or the component's unit): a finite std above it is a
     :class:`~casadi_calib.errors.WeakParameterWarning` (see :func:`se3_thresholds`)."""
-    with blas.one_thread():
-        return _solve(problem, data, nominal=nominal, initial=initial,
-                      exact_hessian=exact_hessian, strict=strict, rank_tolerance=rank_tolerance,
-                      gate=gate, weak=weak)
-
-
-def _solve(
-    problem: Problem,
-    data: Mapping[str, Any] | Sampled,
-    *,
-    nominal: Mapping[str, Any] | None = None,
-    initial: Mapping[str, Any] | None = None,
-    exact_hessian: bool = False,
-    strict: bool = False,
-    rank_tolerance: float = 1e-6,
-    gate: Gate = "two-sided",
-    weak: Mapping[str, Mapping[str, float]] | None = None,
-) -> Result:
     layout = problem.layout
     _check_weak(problem, weak)
     if layout.nx == 0:
