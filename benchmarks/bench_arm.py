@@ -232,6 +232,13 @@ def cold_and_cached(model: Any, n: int, rng: np.random.Generator) -> None:
         f"(compiled {len(codegen.LAST_BUILD.compiled)}, "
         f"from cache {len(codegen.LAST_BUILD.loaded_from_cache)})"
     )
+    for kinematics in ("offsets", "placements"):  # issue 16: <= 2 s with offsets; 17: <= 3 s
+        os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-cold-")
+        t0 = time.perf_counter()
+        cal = ArmCalibrator(model, backend="compiled", kinematics=kinematics)  # type: ignore[arg-type]
+        cal.problem.mapped_functions(cal.problem.sample(data).shape)
+        print(f"cold build + C generation + compile, kinematics={kinematics!r} (N={n}): "
+              f"{time.perf_counter() - t0:.2f} s", flush=True)
 
 
 def main() -> None:

@@ -82,6 +82,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_outputs_text.py",
     ),
     "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
+    "launch_output": ("tests/test_urdf_output.py", "tests/test_launch_output.py"),
 }
 
 
