@@ -187,13 +187,18 @@ def calibration_yaml(
     names: Mapping[str, str] | None = None,
     header: str = "casadi_calib calibration",
     joint_offsets: Mapping[str, tuple[float, float | None]] | None = None,
+    joint_origins: Mapping[str, Any] | None = None,
 ) -> str:
     """Several transforms in one file. ``transforms`` maps names to a 4x4 array, or to a
     :class:`~casadi_calib.engine.result.BlockEstimate` of an SE(3) block (its std is written).
     ``names`` maps some of those names to the keys written (the robot's own, e.g.
     ``{"T_ba": "base_to_arm_transform"}``); ``nominal_rpy`` is keyed like ``transforms``.
     ``joint_offsets``: joint name -> (offset, std) in rad, written as ``joint_offsets``
-    (``q_model = q_measured + offset``; a joint held by the gauge has std 0)."""
+    (``q_model = q_measured + offset``; a joint held by the gauge has std 0).
+    ``joint_origins``: joint name -> its calibrated URDF origin (4x4, or the
+    :class:`~casadi_calib.engine.result.BlockEstimate` of its ``P_<joint>`` block), written
+    under ``joint_origins`` like the transforms (a component held at the URDF's value has
+    std 0)."""
     keys = entry_names(transforms, names)
     parts = [
         f"# {header}",
@@ -210,6 +215,16 @@ def calibration_yaml(
             std, T = None, value
         ref = (nominal_rpy or {}).get(name)
         parts.append(transform_yaml(keys[name], T, std=std, nominal_rpy=ref))
+    if joint_origins:
+        parts.append("# the joints' calibrated <origin> (pose of the joint frame in its parent "
+                     "link), the offsets below not folded in")
+        parts.append("joint_origins:")
+        for joint, value in joint_origins.items():
+            std, T = ((value.std, value.value) if isinstance(value, BlockEstimate)
+                      else (None, value))
+            text = transform_yaml(_name(joint), T, std=std)
+            parts.append("\n".join("  " + line if line else line
+                                   for line in text.split("\n")))
     if joint_offsets:
         parts.append("# rad: the model's joint angle is the measured one plus the offset")
         parts.append("joint_offsets:")
@@ -292,10 +307,12 @@ def write_calibration_yaml(
     nominal_rpy: Mapping[str, Sequence[float]] | None = None,
     names: Mapping[str, str] | None = None,
     joint_offsets: Mapping[str, tuple[float, float | None]] | None = None,
+    joint_origins: Mapping[str, Any] | None = None,
 ) -> Path:
     """:func:`calibration_yaml` written atomically to ``path``."""
     return atomic_write(path, calibration_yaml(transforms, nominal_rpy=nominal_rpy, names=names,
-                                               joint_offsets=joint_offsets))
+                                               joint_offsets=joint_offsets,
+                                               joint_origins=joint_origins))
 
 
 def write_urdf_origins(

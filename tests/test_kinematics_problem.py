@@ -22,6 +22,8 @@ from casadi_calib.io.spec import load_problem
 from casadi_calib.scenarios import MOTION, SMALL, joint_error_truth
 from casadi_calib.simulate import SimConfig, simulate
 
+PLACED = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+          "wrist_2_joint", "wrist_3_joint")
 PROBLEM = """kind = "arm"
 [data]
 bags = ["{bag}"]
@@ -65,17 +67,40 @@ def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None
     reduction = doc["estimates"]["reduction"]
     assert len(reduction["retained"]) == 30           # 4R + 2P + 6 for the 6R UR10
     assert not reduction["undetermined_by_data"]
-    assert set(doc["estimates"]["placements"]) == {
-        "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-        "wrist_2_joint", "wrist_3_joint"}
+    assert set(doc["estimates"]["placements"]) == set(PLACED)
     v = doc["validation"]
     # with the geometry: the held-out errors are what the noise model predicts (the
     # validation's own warning is at 2x); the frames alone cannot follow the joint errors
     assert v["position_ratio"] < 2.0 and v["rotation_ratio"] < 2.0, v
     assert v["frames_only"]["position_ratio"] > 2.0 * v["position_ratio"], v["frames_only"]
     assert v["frames_only"]["position_rms_mm"] > 2.0 * v["position_rms_mm"]
-    urdf = (folder / "robot_calibrated.urdf").read_text()
-    assert "shoulder_lift_joint" in urdf
+    _yaml_origins_match_the_urdf(folder)
+
+
+def _yaml_origins_match_the_urdf(folder: Path) -> None:
+    """calibration.yaml's joint_origins (offsets not folded in) against the calibrated URDF's
+    <origin> elements, read with ElementTree and scipy (URDF rpy: R = Rz Ry Rx, extrinsic
+    x-y-z), the offsets folded in after the origin, P Rot(axis, dq): the same translation, and
+    rotations that differ by Rot(z, dq) with the YAML's offset."""
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+    import yaml
+    from scipy.spatial.transform import Rotation
+
+    doc = yaml.safe_load((folder / "calibration.yaml").read_text())
+    joints = {j.get("name"): j for j in ET.parse(folder / "robot_calibrated.urdf").iter("joint")}
+    assert set(doc["joint_origins"]) == set(PLACED)
+    for joint in PLACED:
+        P = np.asarray(doc["joint_origins"][joint]["matrix"])
+        dq = doc["joint_offsets"][joint]["offset"]
+        origin = joints[joint].find("origin")
+        assert origin is not None and joints[joint].find("axis").get("xyz") == "0 0 1"
+        xyz = [float(v) for v in origin.get("xyz", "").split()]
+        R = Rotation.from_euler("xyz", [float(v) for v in origin.get("rpy", "").split()])
+        assert np.allclose(xyz, P[:3, 3], rtol=0, atol=1e-12)
+        turn = Rotation.from_matrix(P[:3, :3].T @ R.as_matrix()).as_rotvec()
+        assert np.allclose(turn, [0.0, 0.0, dq], rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("extra, key, words", [

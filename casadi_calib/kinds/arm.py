@@ -401,8 +401,9 @@ class ArmKind(Kind):
             offsets = {c: (float(v), float(s) if np.isfinite(s) else None)
                        for c, v, s in zip(dq.components, np.ravel(dq.value), dq.std, strict=True)}
             offsets.update({c: (0.0, 0.0) for c in cal.held_offsets})
+        origins = {joint: cal.result[placement_block(joint)] for joint in cal.placements}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
-            p, blocks, names=names, joint_offsets=offsets)))
+            p, blocks, names=names, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
         sigma = common.pose_sigmas(spec)
         extra = None
