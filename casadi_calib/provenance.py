@@ -141,18 +141,19 @@ def validation_warnings(solved: Any) -> list[str]:
 
 
 def _block_line(solve: str, b: Any) -> str:
-    """One block's value and 1-sigma; components held fixed show "held" for their sigma (a
-    held joint component stays at the URDF's value: the others absorb it)."""
+    """One block's value and 1-sigma; fixed components (given, or held by the base-parameter
+    reduction at the URDF's value) show "fixed" for their sigma."""
     held = set(b.fixed)
     if held and len(held) == len(b.components) and b.name.startswith("P_"):
         return f"{solve}.{b.name}: held at the URDF's origin (the other parameters absorb it)"
-    std = {c: (np.inf if c in held else s) for c, s in zip(b.components, b.std, strict=True)}
+    std: dict[str, Any] = {c: ("fixed" if c in held else s)
+                           for c, s in zip(b.components, b.std, strict=True)}
 
     def join(values: Any, scale: float, digits: int, sign: str = "+") -> str:
-        # a component absent from the block (not estimated) has no sigma: "-"; a held one
-        # "held"
-        return ", ".join("held" if np.isinf(v) else f"{scale * float(v):{sign}.{digits}f}"
-                         if not np.isnan(v) else "-" for v in values)
+        # a component absent from the block (not estimated) has no sigma: "-"; a fixed one
+        # "fixed"; an undetermined one "inf"
+        return ", ".join(v if isinstance(v, str) else "-" if np.isnan(v)
+                         else f"{scale * float(v):{sign}.{digits}f}" for v in values)
 
     if b.kind in ("se3", "so3"):
         parts = []
@@ -166,7 +167,7 @@ def _block_line(solve: str, b: Any) -> str:
     items = []
     for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):
         scale = 1e3 if unit == "mm" else float(np.degrees(1.0)) if unit == "deg" else 1.0
-        items.append(f"{c} {scale * v:+.4f} {unit} (held)" if c in held
+        items.append(f"{c} {scale * v:+.4f} {unit} (fixed)" if c in held
                      else f"{c} {scale * v:+.4f} ± {s:.4f} {unit}")
     return f"{solve}.{b.name}: " + ", ".join(items)
 
