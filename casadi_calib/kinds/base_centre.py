@@ -15,7 +15,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
 from casadi_calib.engine import Constraint
-from casadi_calib.io import BaseRotationSamples, JointTopic, PoseTopic, base_rotation_samples
+from casadi_calib.io import BaseRotationSamples, base_rotation_samples
 from casadi_calib.io.declarations import DISTANCE, Bags, Flag, Key, Number, ProblemSpec, Use
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
@@ -39,10 +39,7 @@ ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
 
 def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
     """The base's still headings in the problem's rotation recording."""
-    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
-    if "joints_topic" in spec.topics:
-        requests["q"] = JointTopic(spec.topics["joints_topic"])
-    s = common.read(spec, "rotation_bags", requests)
+    s = common.read_base(spec, "rotation_bags")
     return base_rotation_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
         time_offset_ns=spec.time_offset,

@@ -12,7 +12,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.engine import Constraint, Result
-from casadi_calib.io import BaseDriveSamples, JointTopic, PoseTopic, base_drive_samples
+from casadi_calib.io import BaseDriveSamples, base_drive_samples
 from casadi_calib.io.declarations import (
     ANGLE,
     Bags,
@@ -46,10 +46,7 @@ YAW_OPTIONS = (
 
 def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     """The straight drives of the problem's drive recording."""
-    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
-    if "joints_topic" in spec.topics:
-        requests["q"] = JointTopic(spec.topics["joints_topic"])
-    s = common.read(spec, "drive_bags", requests)
+    s = common.read_base(spec, "drive_bags")
     return base_drive_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
         time_offset_ns=spec.time_offset, sigma_position=common.pose_sigmas(spec)[0],

@@ -13,7 +13,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss
 from casadi_calib.errors import CalibWarning
-from casadi_calib.io import Recording, StaticConfig
+from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
     SE3_COMPONENTS,
@@ -127,6 +127,15 @@ ACTIVE_ZERO_POSE = Key(
     "`T_vb^-1 Z_0`; an arm problem using this one takes its base poses as recorded under the "
     "same `Z_0`)", "m, quaternion", doc_default="identity",
 )
+
+
+def read_base(spec: ProblemSpec, key: str) -> dict[str, Any]:
+    """The base's Vicon poses (``"base"``) and, when the file names a joints topic, its
+    joints (``"q"``) from recording ``key``: what the base problems read."""
+    requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
+    if "joints_topic" in spec.topics:
+        requests["q"] = JointTopic(spec.topics["joints_topic"])
+    return read(spec, key, requests)
 
 
 def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
