@@ -91,6 +91,28 @@ def test_closed_form_start_needs_no_prior(calibrator: ArmCalibrator) -> None:
     np.testing.assert_allclose(Y, lie.se3_inverse(T_BA), atol=1e-9)
 
 
+def test_default_solve_passes_over_the_samples(
+    calibrator: ArmCalibrator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The default path (closed-form start) prepares the samples once and then makes one
+    Gauss-Newton pass per point of IPOPT (the start and each iterate); the residual reports
+    before and after come with the first and the last pass, the covariance with the last."""
+    from casadi_calib.engine.evaluation import Chunked
+
+    called: list[str] = []
+    original = Chunked.__call__
+
+    def spy(self: Chunked, *args: Any, **kwargs: Any) -> Any:
+        called.append(self.function.name().split("_")[1])
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Chunked, "__call__", spy)
+    q, q_b, T_wt = simulate(np.random.default_rng(71), calibrator)
+    result = calibrator.solve(q, T_wt, q_b=q_b).result
+    assert result.iterations >= 1
+    assert called == ["prepare"] + ["gauss"] * (result.iterations + 1)
+
+
 def test_reported_sigma_matches_monte_carlo(calibrator: ArmCalibrator) -> None:
     rng = np.random.default_rng(5)
     errors, stds = [], []

@@ -47,7 +47,8 @@ def test_compiled_and_virtual_machine_agree_to_1e12() -> None:
     n = 7
     compiled = chain("compiled", huber()).mapped_functions(((n, True, False),))["tool"]
     vm = chain("vm", huber()).mapped_functions(((n, True, False),))["tool"]
-    pairs = [(compiled.gauss_newton, vm.gauss_newton), (compiled.evaluate, vm.evaluate)]
+    # the Gauss-Newton sums with the per-sample residual report; the robust sandwich
+    pairs = [(compiled.gauss_newton, vm.gauss_newton), (compiled.sandwich, vm.sandwich)]
     assert compiled.cost.class_name() != "External"  # kept for IPOPT's exact Hessian
     for f_c, f_v in pairs:
         assert f_c.class_name() == "External" and f_v.class_name() != "External"
@@ -68,8 +69,8 @@ def test_second_solve_hits_the_cache_and_matches_vm() -> None:
     first = chain("compiled").solve(data)
     assert LAST_BUILD.compiled or LAST_BUILD.loaded_from_cache
     second = chain("compiled").solve(data)  # a new Problem: nothing in memory is reused
-    # the Gauss-Newton pieces and the residual evaluation, both from the cache
-    assert LAST_BUILD.compiled == [] and len(LAST_BUILD.loaded_from_cache) == 2
+    # the Gauss-Newton pieces (with the residual report), from the cache
+    assert LAST_BUILD.compiled == [] and len(LAST_BUILD.loaded_from_cache) == 1
     vm = chain("vm").solve(data)
     for name in ("T_ba", "T_et"):
         np.testing.assert_allclose(second[name].value, first[name].value, atol=1e-12)

@@ -13,7 +13,7 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.engine.evaluation import Chunked, Evaluator
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.residuals import Observations
+from casadi_calib.engine.residuals import Loss, Observations
 from casadi_calib.errors import CalibError
 from tests.test_engine import SIGMA, chain_problem, random_pose
 
@@ -263,3 +263,68 @@ def test_buffers_are_kept_across_solves_and_a_concurrent_call_gets_its_own() -> 
         busy = two.gauss_newton(x, nominal)
     for a, b in zip(expected, busy, strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("backend", ["vm", "compiled"])
+def test_the_passes_report_the_residuals_of_the_evaluate_function_to_the_bit(
+    monkeypatch: pytest.MonkeyPatch, backend: str
+) -> None:
+    """The Gauss-Newton pass gives each sample's (r, e, weight) at its point: the reports of
+    the start and of the estimate are the term's one-sample ``evaluate`` (mapped, on the
+    virtual machine) at the first and the last pass's values, to the bit, with no pass of
+    their own; a report at a new point makes one pass, which gauss_newton there reuses (a
+    robust loss, 700 samples: two chunks, the second padded)."""
+    rng = np.random.default_rng(43)
+    n = 700
+    base, data, truth = chain_problem(n, rng)
+    term = dataclasses.replace(base.residuals[0], loss=Loss("huber", 1.0))
+    problem = Problem(base.layout.blocks, [term], backend=backend)
+    made = capture_evaluators(monkeypatch)
+    values: list[np.ndarray] = []
+    sums = Evaluator._sums
+
+    def spy(self: Evaluator, V: np.ndarray, nt: int, ideal: bool) -> Any:
+        values.append(V.copy())
+        return sums(self, V, nt, ideal)
+
+    monkeypatch.setattr(Evaluator, "_sums", spy)
+    start = {k: v @ lie.se3_exp(0.02 * np.ones(6)) for k, v in truth.items()}
+    result = problem.solve(data, initial=start)
+    (evaluator,) = made
+    assert evaluator.passes == result.iterations + 1 == len(values)
+    one = problem._term("tool", True).evaluate.map(n)  # the virtual machine's, sample by sample
+
+    def evaluated(V: np.ndarray) -> list[np.ndarray]:
+        r, e, w = (np.asarray(a).T for a in one(V, data["tool"].T, 1 / SIGMA))
+        return [r, e, w[:, 0]]
+
+    estimate = problem.layout.nominal_vector({k: result[k].value for k in truth})
+    assert np.array_equal(values[-1], estimate)
+    got = result.residuals["tool"]
+    for have, want in zip(
+        (got.raw_before, got.whitened_before, got.raw_after, got.whitened_after, got.weights),
+        evaluated(values[0])[:2] + evaluated(values[-1]),
+        strict=True,
+    ):
+        assert np.array_equal(have, want)
+    assert np.any(got.weights < 1)  # the loss's weights, not all ones
+    x, nominal = 0.01 * rng.normal(size=problem.layout.nx), problem.layout.nominal_vector()
+    report = evaluator.report(x, nominal)["tool"]
+    assert evaluator.passes == result.iterations + 2
+    for have, want in zip(report, evaluated(evaluator._values(x, nominal)[0]), strict=True):
+        assert np.array_equal(have, want)
+    evaluator.gauss_newton(x, nominal)
+    evaluator.report(x, nominal)
+    assert evaluator.passes == result.iterations + 2
+
+
+def test_chunked_sums_only_keeps_the_sums() -> None:
+    """``sums_only``: the per-sample outputs go to a scratch chunk, the sums are the same."""
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("h", [x], [ca.sum1(x), 3 * x]).map("h4", "serial", 4, [], [0])
+    run = Chunked(f, 4, [True], [True, False], threads=2)
+    rows = np.arange(32.0).reshape(16, 2)
+    total, each = run(rows)
+    assert np.array_equal(each, 3 * rows) and total[0] == rows.sum()
+    total_only, kept = run(rows, sums_only=True)
+    assert np.array_equal(total_only, total) and kept is None

@@ -18,7 +18,9 @@ nominal values:
 with ``J_ki = de_ki / d delta`` at the current values V(x) and ``M = d delta / dx`` the blocks'
 tangent map (:meth:`casadi_calib.engine.problem.Problem._build_tangent_map`). The last evaluation is
 kept: IPOPT asks for the objective, its gradient and the Hessian at the same point in separate
-calls, and they cost one pass over the samples.
+calls, and they cost one pass over the samples. The same pass gives each sample's raw and
+whitened residual and robust weight, so the residual report of the start and of the estimate
+(the solver's first and last points) cost no pass of their own.
 """
 
 from __future__ import annotations
@@ -73,8 +75,10 @@ class Chunked:
     ``per_sample[i]``: input i is an (n, size) array (one row per sample), otherwise one flat
     array given whole to every chunk. ``reduced[j]``: output j is summed over the samples in the
     map, and here over the chunks (in chunk order, so the sums do not depend on the threads);
-    otherwise it is returned as an (n, size) array. ``threads``: chunks are shared out between
-    this many threads, each with its own buffer (CasADi releases the GIL while evaluating).
+    otherwise it is returned as an (n, size) array (or, called with ``sums_only=True``, written
+    to one chunk's scratch per thread and returned as None). ``threads``: chunks are shared out
+    between this many threads, each with its own buffer (CasADi releases the GIL while
+    evaluating).
 
     The buffers are made once and kept (making one costs about 1 ms for a large function), so a
     problem keeps its Chunked functions across solves (:meth:`.problem.Problem.evaluator`); a
@@ -99,10 +103,14 @@ class Chunked:
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
 
     def __call__(
-        self, *inputs: np.ndarray, out: Sequence[np.ndarray] | None = None
-    ) -> list[np.ndarray]:
+        self,
+        *inputs: np.ndarray,
+        out: Sequence[np.ndarray] | None = None,
+        sums_only: bool = False,
+    ) -> list[Any]:
         """The outputs, summed or per sample; ``out``: C-contiguous (n, size) arrays to write
-        the per-sample outputs into (a function without summed outputs), returned."""
+        the per-sample outputs into (a function without summed outputs), returned;
+        ``sums_only``: the per-sample outputs are not kept (None)."""
         k = self.chunk
         arrays = [_floats(a) for a in inputs]
         rows = {a.shape[0] for a, s in zip(arrays, self.per_sample, strict=True) if s}
@@ -114,9 +122,9 @@ class Chunked:
             expected = self._in[i] // k if s else self._in[i]
             if (a[0].size if s else a.size) != expected:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
-        outputs = (
+        outputs: list[Any] = (
             [
-                np.empty((chunks, size)) if red else np.empty((n, size // k))
+                np.empty((chunks, size)) if red else None if sums_only else np.empty((n, size // k))
                 for size, red in zip(self._out, self.reduced, strict=True)
             ]
             if out is None
@@ -156,7 +164,7 @@ class Chunked:
                     for future in futures:
                         future.result()
         return [
-            out.sum(axis=0) if red else out for out, red in zip(outputs, self.reduced, strict=True)
+            o.sum(axis=0) if red else o for o, red in zip(outputs, self.reduced, strict=True)
         ]
 
     @contextmanager
@@ -170,20 +178,25 @@ class Chunked:
             self._busy.release()
 
     def _run_chunks(
-        self, buffers: Any, group: range, arrays: list[np.ndarray], outputs: list[np.ndarray]
+        self, buffers: Any, group: range, arrays: list[np.ndarray], outputs: list[Any]
     ) -> None:
         buffer, run = buffers
         k = self.chunk
         for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
             if not s:
                 buffer.set_arg(i, _view(a))
+        # Outputs not kept: every chunk of this thread writes the same scratch (cache-warm).
+        scratch = [np.empty(size) for size, o in zip(self._out, outputs, strict=True) if o is None]
+        for j, view in zip((j for j, o in enumerate(outputs) if o is None), scratch, strict=True):
+            buffer.set_res(j, _view(view))
         for c in group:
             rows_c = slice(c * k, (c + 1) * k)
             for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
                 if s:
                     buffer.set_arg(i, _view(a[rows_c]))
-            for j, (out, red) in enumerate(zip(outputs, self.reduced, strict=True)):
-                buffer.set_res(j, _view(out[c] if red else out[rows_c]))
+            for j, (o, red) in enumerate(zip(outputs, self.reduced, strict=True)):
+                if o is not None:
+                    buffer.set_res(j, _view(o[c] if red else o[rows_c]))
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
@@ -265,10 +278,15 @@ class TermArrays:
 class TermFunctions:
     """One term's mapped functions for one chunk size (compiled or not)."""
 
-    gauss_newton: Chunked  # (V, d, W, mask) -> (cost, gradient, J^T J's upper triangle), summed
-    evaluate: Chunked  # (V, d, W) -> (r, e, robust weight) per sample
+    # (V, d, W, mask) -> (cost, gradient, J^T J's upper triangle) summed, (r, e, robust
+    # weight) per sample
+    gauss_newton: Chunked
     ideal: Chunked | None  # (V, d) -> noise-free d per sample
     sandwich: Chunked | None = None  # robust losses: (V, d, W, mask) -> g g^T, curvature, J^T J
+
+
+Report = dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""Per term: raw residuals (N, m), whitened (N, m), robust weights (N,)."""
 
 
 class Evaluator:
@@ -289,6 +307,8 @@ class Evaluator:
         self._key: tuple[bytes, bytes] | None = None
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delta: tuple[float, np.ndarray, np.ndarray] | None = None
+        # The residual reports of the first pass and of the latest, by the values V (bytes).
+        self._reports: dict[bytes, Report] = {}
         self.passes = 0  # passes over the samples, for tests and benchmarks
 
     def _values(self, x: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -311,14 +331,24 @@ class Evaluator:
 
     def _sums(self, V: np.ndarray, nt: int, ideal: bool) -> tuple[float, np.ndarray, np.ndarray]:
         """One pass: the data's cost, gradient and J^T J in the tangent perturbations at the
-        values V; ``ideal``: on the noise-free samples of terms that have them."""
+        values V; ``ideal``: on the noise-free samples of terms that have them. A pass on the
+        samples themselves keeps its residual report (:meth:`report`), replacing the latest
+        unless that is the first pass's."""
         cost, g_t, H_t = 0.0, np.zeros(nt), np.zeros((nt, nt))
-        for fns, arr in self.terms.values():
+        if not ideal:
+            while len(self._reports) > 1:  # dropped first: a report is N * (2 m + 1) numbers
+                self._reports.popitem()
+        report: Report = {}
+        for name, (fns, arr) in self.terms.items():
             data = fns.ideal(V, arr.data)[0] if ideal and fns.ideal is not None else arr.data
-            c, g, H = fns.gauss_newton(V, data, arr.whitening, arr.mask)
+            c, g, H, r, e, w = fns.gauss_newton(V, data, arr.whitening, arr.mask, sums_only=ideal)
             cost += float(c[0])
             g_t += g
             H_t += _symmetric(H, fns.gauss_newton.function.sparsity_out(2))
+            if not ideal:
+                report[name] = (r[: arr.count], e[: arr.count], w[: arr.count, 0])
+        if not ideal:
+            self._reports[V.tobytes()] = report
         self.passes += 1
         return cost, g_t, H_t
 
@@ -364,15 +394,16 @@ class Evaluator:
     def cost(self, x: Any, nominal: Any) -> float:
         return self.gauss_newton(x, nominal)[0]
 
-    def report(self, x: Any, nominal: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per term: raw residuals (N, m), whitened (N, m), robust weights (N,)."""
-        V, _ = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
-        out = {}
-        for name, (fns, arr) in self.terms.items():
-            r, e, w = fns.evaluate(V, arr.data, arr.whitening)
-            n = arr.count
-            out[name] = (r[:n], e[:n], w[:n, 0])
-        return out
+    def report(self, x: Any, nominal: Any) -> Report:
+        """Per term: raw residuals (N, m), whitened (N, m), robust weights (N,), at the values
+        V(x, nominal): kept from the first or the latest pass at the same values (the same
+        numbers, to the bit), otherwise from a pass made here."""
+        x, nominal = _floats(np.ravel(x)), _floats(np.ravel(nominal))
+        V, _ = self._values(x, nominal)
+        if V.tobytes() not in self._reports:
+            # A pass at (x, nominal) kept by gauss_newton is the latest, whose report is kept.
+            self.gauss_newton(x, nominal)
+        return dict(self._reports[V.tobytes()])
 
     def sandwich(self, x: Any, nominal: Any) -> tuple[np.ndarray, np.ndarray] | None:
         """For robust losses, the pieces of the sandwich covariance ``A^-1 B A^-1`` in x: the

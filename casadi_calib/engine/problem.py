@@ -72,8 +72,9 @@ class Mapped:
     """A term's functions mapped over one chunk of samples (sums reduced in the map)."""
 
     cost_map: MapSpec  # built on first use of ``cost``, which only IPOPT's exact Hessian needs
-    gauss_newton: ca.Function  # (V, D, W, mask) -> (cost, gradient, upper triangle of J^T J)
-    evaluate: ca.Function  # (V, D, W) -> (r (m, k), e (m, k), weight (1, k))
+    # (V, D, W, mask) -> (cost, gradient, upper triangle of J^T J; r (m, k), e (m, k),
+    # weight (1, k))
+    gauss_newton: ca.Function
     ideal: ca.Function | None  # (V, D) -> noise-free D
     prepare: ca.Function | None  # (raw samples) -> D
     sandwich: ca.Function | None = None  # robust losses: (V, D, W, mask) -> sums, Term.sandwich
@@ -84,10 +85,8 @@ class Mapped:
         return self.cost_map.build()
 
     def functions(self) -> tuple[ca.Function | None, ...]:
-        """cost, gauss_newton, evaluate, ideal, prepare, sandwich."""
-        return (
-            self.cost, self.gauss_newton, self.evaluate, self.ideal, self.prepare, self.sandwich
-        )
+        """cost, gauss_newton, ideal, prepare, sandwich."""
+        return self.cost, self.gauss_newton, self.ideal, self.prepare, self.sandwich
 
 
 def _prepared(prepare: Chunked, raw: np.ndarray, n_pad: int) -> np.ndarray:
@@ -305,8 +304,9 @@ class Problem(TermBuilder, IpoptSolvers):
                 whitening = pad_rows(whitening, pad)
             mask = np.concatenate([sampled.masks[name].astype(float), np.zeros(pad)])
             functions = TermFunctions(
-                self._chunked(fns.gauss_newton, k, [False, True, not shared, True], [True] * 3),
-                self._chunked(fns.evaluate, k, [False, True, not shared], [False] * 3),
+                self._chunked(
+                    fns.gauss_newton, k, [False, True, not shared, True], [True] * 3 + [False] * 3
+                ),
                 None if fns.ideal is None else self._chunked(fns.ideal, k, [False, True], [False]),
                 None
                 if fns.sandwich is None
@@ -353,7 +353,6 @@ class Problem(TermBuilder, IpoptSolvers):
                 "gauss_newton": MapSpec(
                     term.gauss_newton, f"{name}_gauss_newton_{tag}", k, same, (0, 1, 2)
                 ),
-                "evaluate": MapSpec(term.evaluate, f"{name}_evaluate_{tag}", k, same),
                 "ideal": None
                 if term.ideal is None
                 else MapSpec(term.ideal, f"{name}_ideal_{k}", k, (0,)),
@@ -384,7 +383,6 @@ class Problem(TermBuilder, IpoptSolvers):
             key: Mapped(
                 costs[key],
                 made[(key, "gauss_newton")],
-                made[(key, "evaluate")],
                 made.get((key, "ideal")),
                 made.get((key, "prepare")),
                 made.get((key, "sandwich")),
@@ -461,9 +459,10 @@ class Problem(TermBuilder, IpoptSolvers):
                         f,
                         "the sample functions with V = values (see tool_residual's x and "
                         "nominal), mapped over a chunk of samples (d, W, mask side by side; pad "
-                        "a short chunk with mask 0); sums reduced over the chunk; gradient and "
-                        "J^T J are in the blocks' tangent perturbations at V; J^T J is given "
-                        "as its upper triangle (the matrix is symmetric)"
+                        "a short chunk with mask 0); cost, gradient and J^T J summed over "
+                        "the chunk, r, e and weight (the residual function's) per sample; "
+                        "gradient and J^T J are in the blocks' tangent perturbations at V; "
+                        "J^T J is given as its upper triangle (the matrix is symmetric)"
                         + (
                             "; d is a prepared sample (the output of the *_prepare_* function)"
                             if fs.prepare is not None and f is not fs.prepare

@@ -1,6 +1,7 @@
 """The symbolic functions of one residual term, built once per term as SX: its cost, its
-Gauss-Newton pieces (cost, gradient ``J^T W e`` and ``J^T J``, robust weights included, in one
-function), its raw and whitened residual, and the optional noise-free and prepared samples;
+Gauss-Newton pieces (cost, gradient ``J^T W e`` and ``J^T J``, robust weights included, and the
+per-sample raw and whitened residuals and robust weights at the same point, in one function),
+its raw and whitened residual alone, and the optional noise-free and prepared samples;
 derivatives are with respect to the blocks' tangent perturbations at the current values V. A
 mixin of :class:`~casadi_calib.engine.problem.Problem` (its layout and symbols)."""
 
@@ -24,14 +25,19 @@ the upper triangle once); beyond, the compiled code holds ``J`` and multiplies i
 (the arm with every joint's placement, 72 columns: 520 kB of C and 15 s of compiler time)."""
 
 
+GAUSS_NEWTON_OUT = ("cost", "gradient", "JtJ", "r", "e", "weight")
+"""The outputs of :attr:`Term.gauss_newton`: the first three summed over the samples by the
+map, the last three (the residual report of :attr:`Term.evaluate`) one per sample."""
+
+
 def _looped_gauss_newton(parts: ca.Function) -> ca.Function:
-    """``(V, d, W, mask) -> (cost, gradient, J^T J)`` from ``parts``, the same inputs to
-    ``(cost, gradient, sqrt(mask w) J)``: an MX function whose ``J^T J`` is one dense product
-    (a loop in the generated code), not an expression per entry."""
+    """``(V, d, W, mask) -> (cost, gradient, J^T J, r, e, weight)`` from ``parts``, the same
+    inputs to ``(cost, gradient, sqrt(mask w) J, r, e, weight)``: an MX function whose ``J^T J``
+    is one dense product (a loop in the generated code), not an expression per entry."""
     inputs = [ca.MX.sym(parts.name_in(i), parts.size_in(i)) for i in range(parts.n_in())]
-    c, g, J = parts(*inputs)
-    return ca.Function("gauss_newton", inputs, [c, g, ca.mtimes(J.T, J)],
-                       parts.name_in(), ["cost", "gradient", "JtJ"])
+    c, g, J, r, e, w = parts(*inputs)
+    return ca.Function("gauss_newton", inputs, [c, g, ca.mtimes(J.T, J), r, e, w],
+                       parts.name_in(), list(GAUSS_NEWTON_OUT))
 
 
 def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
@@ -63,7 +69,8 @@ class Term:
     # respect to the blocks' tangent perturbations at V (delta = 0), see Problem._build_term.
     cost: ca.Function  # (V, d, W, mask) -> cost
     # (V, d, W, mask) -> (cost, gradient, J^T J: its upper triangle up to UNROLLED_GRAM
-    # columns, else dense), robust-weighted
+    # columns, else dense), robust-weighted, and evaluate's (r, e, weight) of the sample: the
+    # solver's passes give the residual report of their point at no extra pass
     gauss_newton: ca.Function
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
@@ -151,19 +158,20 @@ class TermBuilder:
         g0 = mask * w0 * ca.mtimes(J0.T, e0)
         args = [V, d, W_in, mask]
         names = ["V", "d", "W", "mask"]
+        report = [ca.densify(v) for v in (r0, e0, w0)]
         if J0.shape[1] > UNROLLED_GRAM:
             scaled = ca.densify(ca.sqrt(mask * w0) * J0)  # w0 > 0, mask 0 or 1
             parts = ca.Function("gauss_newton_parts", args,
-                                [ca.densify(c0), ca.densify(g0), scaled], names,
-                                ["cost", "gradient", "J"], cse)
+                                [ca.densify(c0), ca.densify(g0), scaled, *report], names,
+                                ["cost", "gradient", "J", *GAUSS_NEWTON_OUT[3:]], cse)
             gauss_newton = _looped_gauss_newton(parts)
         else:
             # J^T J as its upper triangle: the map sums 78 numbers a sample instead of 144 (12
             # columns), and the evaluator mirrors the sums (the same numbers: each entry is
             # summed once either way).
             dense = [ca.densify(c0), ca.densify(g0), ca.triu(ca.densify(mask * w0 * _gram(J0)))]
-            gauss_newton = ca.Function("gauss_newton", args, dense, names,
-                                       ["cost", "gradient", "JtJ"], cse)
+            gauss_newton = ca.Function("gauss_newton", args, dense + report, names,
+                                       list(GAUSS_NEWTON_OUT), cse)
         sandwich = None
         if residual.loss.kind != "squared":
             Jte = ca.mtimes(J0.T, e0)
@@ -198,7 +206,7 @@ class TermBuilder:
             ca.Function(
                 "evaluate",
                 [V, d, W_in],
-                [ca.densify(v) for v in (r0, e0, w0)],
+                report,
                 names[:3],
                 ["r", "e", "weight"],
                 cse,
