@@ -8,12 +8,13 @@ import pytest
 from scipy.linalg import polar
 from scipy.spatial.transform import Rotation
 
-from casadi_calib.calibrations.chain import planar_base, residual_covariance
+from casadi_calib.calibrations.chain import planar_base, planar_base_columns, residual_covariance
 from casadi_calib.calibrations.hand_eye import (
     LEVER_SIGMAS,
     START_ADVICE,
     mean_transform,
     project_rotation,
+    rotation_rows,
     solve_ax_yb,
     weakest_rotation_axis,
 )
@@ -195,3 +196,25 @@ def test_solve_ax_yb_refuses_one_axis() -> None:
     with pytest.raises(DataError, match="two axes"):
         solve_ax_yb(A1, B1)
     assert START_ADVICE.startswith("record samples that rotate the tool about two axes")
+
+
+def test_planar_base_columns_are_the_planar_poses_column_major() -> None:
+    rng = np.random.default_rng(8)
+    q_b = np.column_stack([rng.uniform(-2, 2, (50, 2)), rng.uniform(-np.pi, np.pi, 50)])
+    T = planar_base(q_b)
+    assert np.array_equal(planar_base_columns(q_b), T.transpose(0, 2, 1).reshape(50, 16))
+    with pytest.raises(InputError, match="q_b must be finite"):
+        planar_base_columns(q_b[:, :2])
+
+
+def test_rotation_rows_from_the_top_rows_without_the_transforms() -> None:
+    """The arm's closed-form start reads the prepared samples' top 3x4 rows (column-major)
+    directly: the same rows as from the (N, 4, 4) transforms, to the bit."""
+    from casadi_calib.calibrations.arm import _poses, _rows
+
+    T = np.stack([random_pose(np.random.default_rng(i)) for i in range(20)])
+    top = T[:, :3, :].transpose(0, 2, 1).reshape(20, 12)
+    assert np.array_equal(_poses(top), T)
+    for a, b in zip(_rows(top), rotation_rows(T), strict=True):
+        assert a.flags.c_contiguous and np.array_equal(a, b)
+    assert np.array_equal(rotation_rows(T)[0].reshape(20, 3, 3), T[:, :3, :3])

@@ -17,7 +17,7 @@ from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Residual, huber
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import CalibWarning, FitQualityWarning, WeakParameterWarning
+from casadi_calib.errors import CalibError, CalibWarning, FitQualityWarning, WeakParameterWarning
 
 SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
 
@@ -55,6 +55,21 @@ def test_chi2_functions_match_scipy(k: float) -> None:
             assert chi2_sf(x, k) == pytest.approx(1 - p, rel=1e-9)
     lo, hi = chi2_interval(k)
     assert (lo, hi) == pytest.approx(stats.chi2.ppf([5e-4, 1 - 5e-4], k), rel=2e-6)
+
+
+def test_chi2_quantiles_are_kept_per_probability_and_dof() -> None:
+    """A second solve with as many residuals asks the same quantiles: answered from the cache,
+    the number computed the first time; a bad dof is refused every time."""
+    chi2_quantile.cache_clear()
+    first = chi2_interval(59988)
+    assert chi2_quantile.cache_info().misses == 2 and chi2_quantile.cache_info().hits == 0
+    assert chi2_interval(59988) == first
+    assert chi2_quantile.cache_info().hits == 2
+    assert first == (chi2_quantile.__wrapped__(5e-4, 59988), chi2_quantile.__wrapped__(
+        1 - 5e-4, 59988))
+    for _ in range(2):
+        with pytest.raises(CalibError, match="degrees of freedom"):
+            chi2_quantile(0.5, 0)
 
 
 def test_chi2_of_a_correctly_weighted_fit_lies_in_range_with_mean_dof() -> None:

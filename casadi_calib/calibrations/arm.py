@@ -60,12 +60,13 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import arm_kinematics as kin
 from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics
-from casadi_calib.calibrations.chain import planar_base, residual_covariance
+from casadi_calib.calibrations.chain import planar_base, planar_base_columns, residual_covariance
 from casadi_calib.calibrations.hand_eye import (
     LEVER_SIGMAS,
     START_ADVICE,
     mean_transform,
-    solve_ax_yb,
+    rotation_rows,
+    solve_ax_yb_rows,
     weakest_rotation_axis,
 )
 from casadi_calib.calibrations.identifiable import (
@@ -134,6 +135,29 @@ def _poses(top: np.ndarray) -> np.ndarray:
     T[:, :3, :] = top.reshape(-1, 4, 3).transpose(0, 2, 1)
     T[:, 3, 3] = 1.0
     return T
+
+
+_ROW_MAJOR = [0, 3, 6, 1, 4, 7, 2, 5, 8]
+"""Positions, in a transform's top 3x4 rows column-major, of its rotation's entries row-major."""
+
+
+def _rows(top: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (N, 9) row-major and translations (N, 3), each contiguous, of transforms given
+    by their top 3x4 rows column-major (N, 12): :func:`.hand_eye.rotation_rows` without making
+    the (N, 4, 4) transforms."""
+    # np.take, not top[:, _ROW_MAJOR]: that is Fortran-ordered, and BLAS would see its
+    # transpose (other sums in the last bits)
+    return np.take(top, _ROW_MAJOR, axis=1), np.ascontiguousarray(top[:, 9:12])
+
+
+def _base_poses(T_wb: np.ndarray | None, q_b: Any, n: int) -> np.ndarray:
+    """The base poses (N, 4, 4): ``T_wb`` when measured, else from ``q_b``, else the
+    identity."""
+    if T_wb is not None:
+        return T_wb
+    if q_b is not None:
+        return planar_base(q_b)
+    return np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
 
 
 def _as_block(name: str, value: Any, known: bool) -> SE3Block:
@@ -506,14 +530,21 @@ class ArmCalibrator:
         if self.mode == "T_ba":
             T_ba = mean_transform(A @ lie.se3_inverse(T_et_nom) @ lie.se3_inverse(B))
             return {"T_ba": T_ba, "T_et": T_et_nom}
-        axis, rms = weakest_rotation_axis(B[:, :3, :3])
+        return self._hand_eye(rotation_rows(A), rotation_rows(B))
+
+    def _hand_eye(
+        self, A: tuple[np.ndarray, np.ndarray], B: tuple[np.ndarray, np.ndarray]
+    ) -> dict[str, Any]:
+        """:meth:`_closed_form` of both transforms from the rotations (N, 9) and translations
+        (N, 3) of ``A_i`` and ``B_i`` (:func:`.hand_eye.rotation_rows`)."""
+        axis, rms = weakest_rotation_axis(B[0])
         if rms < LEVER_SIGMAS * self.sigma_rotation:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
                 f"{{e}} (RMS {rms:.1e} rad): " + START_ADVICE
             )
-        X, Y = solve_ax_yb(B, A)
+        X, Y = solve_ax_yb_rows(*B, *A)
         return {"T_ba": lie.se3_inverse(Y), "T_et": X}
 
     def fk_poses(self, q: np.ndarray) -> np.ndarray:
@@ -562,16 +593,18 @@ class ArmCalibrator:
             raise InputError("cov_T_wb needs measured base poses T_wb")
         if T_wb is not None and q_b is not None:
             raise InputError("give the base as T_wb or as q_b, not both")
+        data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
+        base: np.ndarray | None = None  # T_wb (N, 4, 4), made from q_b only when needed
         if T_wb is not None:
             base = lie.as_transforms(T_wb, "T_wb", n)
+            data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
         elif q_b is not None:
-            base = planar_base(q_b)
-            if len(base) != n:
-                raise InputError(f"q_b has {len(base)} rows for {n} samples")
+            columns = planar_base_columns(q_b)
+            if len(columns) != n:
+                raise InputError(f"q_b has {len(columns)} rows for {n} samples")
+            data[:, :16] = columns
         else:
-            base = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-        data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
-        data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
+            data[:, :16] = np.eye(4).ravel()
         data[:, 16 : 16 + self.nv] = Q
         data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
         samples: Any = data
@@ -581,22 +614,26 @@ class ArmCalibrator:
                 if cov_T_wt is None
                 else cov_T_wt
             )
-            samples = Observations(
-                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
-            )
+            chain = residual_covariance(_base_poses(base, q_b, n), T_meas, tool, cov_T_wb)
+            samples = Observations(data, covariance=chain)
         sampled = self.problem.sample({"tool": samples})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}
             start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
         elif initial == "closed_form" and self.offsets:
             with blas.one_thread():
-                start = self.closed_form(Q, T_meas, base)
+                start = self.closed_form(Q, T_meas, _base_poses(base, q_b, n))
         elif initial == "closed_form":
             # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve;
             # the start reads them there rather than evaluating the kinematics a second time.
             prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
             with blas.one_thread():
-                start = self._closed_form(_poses(prepared[:, :12]), _poses(prepared[:, 12:24]))
+                if self.mode == "both":
+                    start = self._hand_eye(_rows(prepared[:, :12]), _rows(prepared[:, 12:24]))
+                else:
+                    start = self._closed_form(
+                        _poses(prepared[:, :12]), _poses(prepared[:, 12:24])
+                    )
         elif initial == "nominal":
             start = {b.name: b.nominal for b in self.blocks[:2]}
         else:

@@ -41,14 +41,31 @@ def residual_covariance(
     return np.asarray(0.5 * (cov + cov.transpose(0, 2, 1)))
 
 
-def planar_base(q_b: Any) -> np.ndarray:
-    """``T_wb`` (N, 4, 4) from planar base coordinates (N, 3): x, y (m), yaw (rad)."""
+def _planar(q_b: Any) -> np.ndarray:
     q = np.asarray(q_b, dtype=float)
     if q.ndim != 2 or q.shape[1] != 3 or not np.all(np.isfinite(q)):
         raise InputError(f"q_b must be finite (N, 3) planar coordinates x, y, yaw; got {q.shape}")
+    return q
+
+
+def planar_base(q_b: Any) -> np.ndarray:
+    """``T_wb`` (N, 4, 4) from planar base coordinates (N, 3): x, y (m), yaw (rad)."""
+    q = _planar(q_b)
     c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
     T = np.zeros((len(q), 4, 4))
     T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
     T[:, 2, 2] = T[:, 3, 3] = 1.0
     T[:, :2, 3] = q[:, :2]
+    return T
+
+
+def planar_base_columns(q_b: Any) -> np.ndarray:
+    """:func:`planar_base` flattened column-major, (N, 16) (the same numbers): entry ``4 c + r``
+    of row i is ``T_wb,i[r, c]``."""
+    q = _planar(q_b)
+    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+    T = np.zeros((len(q), 16))
+    T[:, 0], T[:, 1], T[:, 4], T[:, 5] = c, s, -s, c
+    T[:, 10] = T[:, 15] = 1.0
+    T[:, 12:14] = q[:, :2]
     return T

@@ -12,6 +12,7 @@ below 1e-6 there).
 
 from __future__ import annotations
 
+import functools
 import math
 
 from casadi_calib.errors import InputError
@@ -113,8 +114,12 @@ def wilson_hilferty(p: float, k: float) -> float:
     return k * max(1.0 - c + normal_quantile(p) * math.sqrt(c), 0.0) ** 3
 
 
+@functools.lru_cache(maxsize=256)
 def chi2_quantile(p: float, k: float) -> float:
-    """``x`` with ``Pr(X <= x) = p`` for X chi-square with k degrees of freedom."""
+    """``x`` with ``Pr(X <= x) = p`` for X chi-square with k degrees of freedom.
+
+    Kept for the last 256 (p, k) asked (each costs 5-10 evaluations of the CDF, 0.1-0.2 ms at
+    k = 60,000): a problem solved again with as many residuals asks for the same quantiles."""
     _check(k)
     x = wilson_hilferty(p, k)
     if k > WILSON_HILFERTY_DOF:

@@ -315,6 +315,11 @@ class Evaluator:
         V, M = self.tangent_map(x, nominal)
         return V.ravel(), M
 
+    def values(self, x: Any, nominal: Any) -> np.ndarray:
+        """The blocks' values V(x, nominal), flat as the nominal vector: the point at which the
+        sample functions are evaluated (each block's ``Block.retract(nominal, xi)``)."""
+        return self._values(_floats(np.ravel(x)), _floats(np.ravel(nominal)))[0]
+
     def gauss_newton(
         self, x: Any, nominal: Any
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:

@@ -124,12 +124,10 @@ def solve(
     status = str(stats.get("return_status", "unknown"))
     x_star = np.clip(scale * np.asarray(sol["x"], dtype=float).ravel(), lbx, ubx)
 
-    values = {}
-    for b in layout.blocks:
-        xi = np.zeros(b.dim)
-        xi[list(b.free)] = x_star[layout.x_slices[b.name]]
-        values[b.name] = b.retract(nominals[b.name], xi)
-    centred = layout.nominal_vector(values)
+    # The values at x* as the last pass evaluated them (Block.retract's numbers, from the
+    # tangent map): the pass's sums and residual report then serve the estimate.
+    centred = evaluator.values(x_star, nominal_vec)
+    values = {name: v.copy() for name, v in layout.split_values(centred).items()}
     zero = np.zeros(layout.nx)
     cost, grad, H_data, H_prior = evaluator.recentred(x_star, nominal_vec, centred)
     G_active, active_names = _active_constraints(problem, x_star, lbx, ubx, nominal_vec, centred)
