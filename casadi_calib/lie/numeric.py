@@ -130,26 +130,24 @@ def check_quaternions(name: str, q: np.ndarray) -> None:
         )
 
 
-def check_rotations(name: str, C: np.ndarray) -> None:
-    C = C.reshape(-1, 3, 3)
-    # Columns a, b, c: max |C^T C - I| from their six dot products, det = a . (b x c); four
-    # times faster than a batched Gram matrix and np.linalg.det.
-    a, b, c = (np.ascontiguousarray(C[:, :, k]) for k in range(3))
+def _rotation_errors(X: np.ndarray, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """``max |C^T C - I|`` and ``det C`` per matrix, from ``X[row * r + c]``, the (N,)
+    contiguous array of every matrix's ``C[r, c]``: with columns a, b, c, from their six dot
+    products and ``det = a . (b x c)``, each an operation on whole contiguous arrays (products
+    of strided (N, 3) columns, a batched Gram matrix or ``np.linalg.det`` are slower)."""
+    a, b, c = ([X[row * r + k] for r in range(3)] for k in range(3))
 
-    def dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return np.einsum("ni,ni->n", u, v)
+    def dot(u: list[np.ndarray], v: list[np.ndarray]) -> np.ndarray:
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
     err = np.abs(dot(a, a) - 1)
     for e in (dot(b, b) - 1, dot(c, c) - 1, dot(a, b), dot(a, c), dot(b, c)):
         np.maximum(err, np.abs(e), out=err)
-    cross = np.column_stack(
-        [
-            b[:, 1] * c[:, 2] - b[:, 2] * c[:, 1],
-            b[:, 2] * c[:, 0] - b[:, 0] * c[:, 2],
-            b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0],
-        ]
-    )
-    det = dot(a, cross)
+    cross = [b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0]]
+    return err, dot(a, cross)
+
+
+def _raise_unless_rotations(name: str, err: np.ndarray, det: np.ndarray) -> None:
     bad = np.flatnonzero((err > UNIT_TOLERANCE) | (det <= 0))
     if bad.size:
         i = int(bad[0])
@@ -159,22 +157,26 @@ def check_rotations(name: str, C: np.ndarray) -> None:
         )
 
 
+def check_rotations(name: str, C: np.ndarray) -> None:
+    X = np.ascontiguousarray(C.reshape(-1, 9).T)  # X[3 r + c]: every matrix's C[r, c]
+    _raise_unless_rotations(name, *_rotation_errors(X, 3))
+
+
 def check_transforms(name: str, *Ts: np.ndarray) -> None:
     for T in Ts:
-        T = T.reshape(-1, 4, 4)
-        # max |bottom row - [0, 0, 0, 1]| column by column: a reduction over the strided (N, 4)
-        # row itself is ten times slower.
-        bottom = np.abs(T[:, 3, 0])
-        np.maximum(bottom, np.abs(T[:, 3, 1]), out=bottom)
-        np.maximum(bottom, np.abs(T[:, 3, 2]), out=bottom)
-        np.maximum(bottom, np.abs(T[:, 3, 3] - 1.0), out=bottom)
+        X = np.ascontiguousarray(T.reshape(-1, 16).T)  # X[4 r + c]: every matrix's T[r, c]
+        bottom = np.abs(X[12])
+        np.maximum(bottom, np.abs(X[13]), out=bottom)
+        np.maximum(bottom, np.abs(X[14]), out=bottom)
+        np.maximum(bottom, np.abs(X[15] - 1.0), out=bottom)
         bad = np.flatnonzero(bottom > UNIT_TOLERANCE)
         if bad.size:
+            i = int(bad[0])
             raise InputError(
-                f"{name}: matrix at index {int(bad[0])} is not homogeneous "
-                f"(bottom row {T[int(bad[0]), 3, :].tolist()} instead of [0, 0, 0, 1])"
+                f"{name}: matrix at index {i} is not homogeneous "
+                f"(bottom row {T.reshape(-1, 4, 4)[i, 3, :].tolist()} instead of [0, 0, 0, 1])"
             )
-        check_rotations(name, T[:, :3, :3])
+        _raise_unless_rotations(name, *_rotation_errors(X, 4))
 
 
 _Check = Callable[..., None] | None
