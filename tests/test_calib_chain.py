@@ -203,8 +203,13 @@ def test_planar_base_columns_are_the_planar_poses_column_major() -> None:
     q_b = np.column_stack([rng.uniform(-2, 2, (50, 2)), rng.uniform(-np.pi, np.pi, 50)])
     T = planar_base(q_b)
     assert np.array_equal(planar_base_columns(q_b), T.transpose(0, 2, 1).reshape(50, 16))
+    out = np.full((50, 16), np.nan)
+    assert planar_base_columns(q_b, out=out) is out and np.array_equal(out, T.transpose(
+        0, 2, 1).reshape(50, 16))
     with pytest.raises(InputError, match="q_b must be finite"):
         planar_base_columns(q_b[:, :2])
+    with pytest.raises(InputError, match="q_b has 50 rows for 49 samples"):
+        planar_base_columns(q_b, out=np.empty((49, 16)))
 
 
 def test_rotation_rows_from_the_top_rows_without_the_transforms() -> None:

@@ -137,17 +137,14 @@ def _poses(top: np.ndarray) -> np.ndarray:
     return T
 
 
-_ROW_MAJOR = [0, 3, 6, 1, 4, 7, 2, 5, 8]
-"""Positions, in a transform's top 3x4 rows column-major, of its rotation's entries row-major."""
-
-
 def _rows(top: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotations (N, 9) row-major and translations (N, 3), each contiguous, of transforms given
-    by their top 3x4 rows column-major (N, 12): :func:`.hand_eye.rotation_rows` without making
-    the (N, 4, 4) transforms."""
-    # np.take, not top[:, _ROW_MAJOR]: that is Fortran-ordered, and BLAS would see its
-    # transpose (other sums in the last bits)
-    return np.take(top, _ROW_MAJOR, axis=1), np.ascontiguousarray(top[:, 9:12])
+    """Rotations (N, 9) row-major and translations (N, 3), each C-contiguous (BLAS then sums
+    them as :func:`.hand_eye.rotation_rows`' own, to the bit), of transforms given by their top
+    3x4 rows column-major (N, 12), without making the (N, 4, 4) transforms: the first nine
+    numbers are C^T row-major."""
+    n = len(top)
+    C = top[:, :9].reshape(n, 3, 3).transpose(0, 2, 1).reshape(n, 9)  # a copy, C-ordered
+    return C, np.ascontiguousarray(top[:, 9:12])
 
 
 def _base_poses(T_wb: np.ndarray | None, q_b: Any, n: int) -> np.ndarray:
@@ -599,10 +596,7 @@ class ArmCalibrator:
             base = lie.as_transforms(T_wb, "T_wb", n)
             data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
         elif q_b is not None:
-            columns = planar_base_columns(q_b)
-            if len(columns) != n:
-                raise InputError(f"q_b has {len(columns)} rows for {n} samples")
-            data[:, :16] = columns
+            planar_base_columns(q_b, out=data[:, :16])
         else:
             data[:, :16] = np.eye(4).ravel()
         data[:, 16 : 16 + self.nv] = Q

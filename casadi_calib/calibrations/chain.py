@@ -59,12 +59,18 @@ def planar_base(q_b: Any) -> np.ndarray:
     return T
 
 
-def planar_base_columns(q_b: Any) -> np.ndarray:
+def planar_base_columns(q_b: Any, out: np.ndarray | None = None) -> np.ndarray:
     """:func:`planar_base` flattened column-major, (N, 16) (the same numbers): entry ``4 c + r``
-    of row i is ``T_wb,i[r, c]``."""
+    of row i is ``T_wb,i[r, c]``; written into ``out`` (N, 16) when given (rows checked)."""
     q = _planar(q_b)
+    if out is None:
+        T = np.zeros((len(q), 16))
+    elif out.shape != (len(q), 16):
+        raise InputError(f"q_b has {len(q)} rows for {len(out)} samples")
+    else:
+        T = out
+        T[:] = 0.0
     c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
-    T = np.zeros((len(q), 16))
     T[:, 0], T[:, 1], T[:, 4], T[:, 5] = c, s, -s, c
     T[:, 10] = T[:, 15] = 1.0
     T[:, 12:14] = q[:, :2]
