@@ -97,7 +97,8 @@ def test_default_solve_passes_over_the_samples(
     """The default path (closed-form start) prepares the samples once and then makes one
     Gauss-Newton pass per point of IPOPT (the start and each iterate); the residual reports
     before and after come with the first and the last pass, the covariance with the last."""
-    from casadi_calib.engine.evaluation import Chunked
+    from casadi_calib.engine.evaluation import Chunked, Evaluator
+    from casadi_calib.engine.problem import Problem
 
     called: list[str] = []
     original = Chunked.__call__
@@ -106,11 +107,21 @@ def test_default_solve_passes_over_the_samples(
         called.append(self.function.name().split("_")[1])
         return original(self, *args, **kwargs)
 
+    made: list[Evaluator] = []
+    evaluator = Problem.evaluator
+
+    def keep(self: Problem, sampled: Any) -> Evaluator:
+        made.append(evaluator(self, sampled))
+        return made[-1]
+
     monkeypatch.setattr(Chunked, "__call__", spy)
+    monkeypatch.setattr(Problem, "evaluator", keep)
     q, q_b, T_wt = simulate(np.random.default_rng(71), calibrator)
     result = calibrator.solve(q, T_wt, q_b=q_b).result
     assert result.iterations >= 1
     assert called == ["prepare"] + ["gauss"] * (result.iterations + 1)
+    assert {id(e) for e in made} == {id(made[0])}  # the start's evaluator is the solve's
+    assert made[0].passes == result.iterations + 1
 
 
 def test_reported_sigma_matches_monte_carlo(calibrator: ArmCalibrator) -> None:
