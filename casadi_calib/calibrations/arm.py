@@ -128,6 +128,12 @@ def _pose(v: Any) -> Any:
     return ca.vertcat(ca.reshape(v, 3, 4), ca.DM([[0, 0, 0, 1]]))
 
 
+def _rigid(T: Any) -> Any:
+    """``T`` (4x4) with its bottom row the constant [0 0 0 1]: a block's value holds it as
+    symbols (its numbers are exactly 0 and 1, so the products are the same without them)."""
+    return _pose(_top(T))
+
+
 def _poses(top: np.ndarray) -> np.ndarray:
     """Transforms (N, 4, 4) from their top 3x4 rows, column-major (N, 12)."""
     T = np.zeros((len(top), 4, 4))
@@ -342,7 +348,8 @@ class ArmCalibrator:
             A = _pose(d[0:12])
             if offsets:
                 return lie.pose_error(predict(v, d[12 : 12 + nv] + v["dq"]), A)
-            return lie.pose_error(ca.mtimes([v["T_ba"], _pose(d[12:24]), v["T_et"]]), A)
+            X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))  # as jacobian(): one log for both
+            return lie.pose_error(ca.mtimes(_rigid(v["T_ba"]), X), A)
 
         def jacobian(v: Mapping[str, Any], d: Any) -> Any:
             """d e / d(delta_ba, delta_et[, delta_dq, delta_P...]) for right perturbations:
@@ -351,10 +358,11 @@ class ArmCalibrator:
             A = _pose(d[0:12])
             if offsets:
                 T_pred, du = chain_columns(v, d[12 : 12 + nv] + v["dq"])
-                return ca.mtimes(-lie.se3_left_jacobian_inverse(lie.pose_error(T_pred, A)), du)
-            X = ca.mtimes(_pose(d[12:24]), v["T_et"])
-            e = lie.pose_error(ca.mtimes(v["T_ba"], X), A)
-            J_inv = -lie.se3_left_jacobian_inverse(e)
+                _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(T_pred, A)
+                return ca.mtimes(-Jl_inv, du)
+            X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))
+            _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(ca.mtimes(_rigid(v["T_ba"]), X), A)
+            J_inv = -Jl_inv
             return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
 
         term = Residual(

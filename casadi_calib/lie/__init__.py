@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib.errors import InputError
+from casadi_calib.lie import expressions
 from casadi_calib.lie.numeric import (  # noqa: F401  UNIT_TOLERANCE is part of the API
     UNIT_TOLERANCE,
     check_finite,
@@ -122,6 +123,23 @@ def pose_error(T1: Matrix, T2: Matrix) -> Matrix:
 def se3_left_jacobian_inverse(xi: Matrix) -> Matrix:
     """``Jl^-1(xi)`` (6x6): ``log(exp(d) exp(xi)) = xi + Jl^-1(xi) d + O(|d|^2)``."""
     return dispatch("se3_left_jacobian_inverse", xi)
+
+
+def pose_error_and_left_jacobian_inverse(T1: Matrix, T2: Matrix) -> tuple[Matrix, Matrix]:
+    """``(e, Jl^-1(e))`` with ``e = pose_error(T1, T2)``: what a closed-form Jacobian of a pose
+    residual needs (``d e = -Jl^-1(e) u`` for ``T1 exp(u)``). Symbolic inputs share the
+    rotation angle's sine and cosine between the log and ``Jl^-1`` (no further square root,
+    sine or cosine); the numbers equal those of the two functions to rounding."""
+    if is_symbolic(T1, T2):
+        for T in (T1, T2):
+            if T.shape != (4, 4):
+                raise InputError(
+                    "pose_error_and_left_jacobian_inverse: expected 4x4 inputs, got "
+                    f"{T.shape[0]}x{T.shape[1]}"
+                )
+        return expressions.pose_error_and_left_jacobian_inverse(T1, T2)
+    e = pose_error(T1, T2)
+    return e, se3_left_jacobian_inverse(e)
 
 
 def se3_adjoint(T: Matrix) -> Matrix:

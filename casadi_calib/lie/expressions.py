@@ -67,6 +67,38 @@ def so3_exp(w: Any) -> Any:
     return ca.DM.eye(3) + a * K + b * ca.mtimes(K, K)
 
 
+def _so3_log_angle(C: Any) -> tuple[Any, tuple[Any, Any, Any, Any]]:
+    """``w = log(C)^vee`` and its angle ``(small, t, sin t, cos t)`` (:func:`so3_log`): where
+    ``small`` is false, ``t`` is the signed angle with ``w = t a`` for a unit axis ``a`` (``|t|``
+    the rotation angle), ``sin t`` and ``cos t`` its sine and cosine; where ``small`` is true
+    they are harmless numbers (``t`` in ``[pi/4, pi/2]``, ``sin t = 1``) for the unused closed
+    forms of :func:`_jacobian_coefficients`.
+
+    One square root and one ``atan2`` serve both branches (in SX code both branches are
+    computed): the regular branch's ``|s|`` or the near-pi branch's column norm ``|c|``, and
+    ``atan2`` of the selected signed sine."""
+    s = 0.5 * ca.vertcat(C[2, 1] - C[1, 2], C[0, 2] - C[2, 0], C[1, 0] - C[0, 1])
+    cos_t = 0.5 * (C[0, 0] + C[1, 1] + C[2, 2] - 1)
+    x = ca.dot(s, s)
+    near_pi = cos_t < NEAR_PI_COS
+    small = ca.logic_and(x < SMALL_ANGLE_SQ, cos_t > 0)
+    sym = 0.5 * (C + C.T) - cos_t * ca.DM.eye(3)
+    d0, d1, d2 = sym[0, 0], sym[1, 1], sym[2, 2]
+    column = ca.if_else(
+        ca.logic_and(d0 >= d1, d0 >= d2),
+        sym[:, 0],
+        ca.if_else(d1 >= d2, sym[:, 1], sym[:, 2]),
+    )
+    # Regular: u = s = sin(t) a, r = |s| = sin t. Near pi: u = c = (1 - cos t) a_c a_c^T column,
+    # r = |c|, a = c / r and sin t = s . a (signed: a_c is known up to sign only).
+    u = ca.if_else(near_pi, column, s)
+    r = ca.sqrt(ca.if_else(near_pi, ca.dot(column, column), ca.if_else(small, 1.0, x)))
+    sin_t = ca.if_else(near_pi, ca.dot(s, column) / r, r)
+    t = ca.atan2(sin_t, cos_t)
+    factor = ca.if_else(small, _series(x, _ASIN_SERIES), t / r)
+    return factor * u, (small, t, sin_t, cos_t)
+
+
 def so3_log(C: Any) -> Any:
     """``log(C)^vee = t * axis`` with ``t`` in ``[0, pi]``.
 
@@ -75,27 +107,7 @@ def so3_log(C: Any) -> Any:
     Near ``pi``: ``(C + C^T) / 2 - cos(t) I = (1 - cos t) axis axis^T`` gives the axis ``a`` up to
     sign from its largest column; then ``w = atan2(s . a, cos t) a`` fixes the sign.
     """
-    s = 0.5 * ca.vertcat(C[2, 1] - C[1, 2], C[0, 2] - C[2, 0], C[1, 0] - C[0, 1])
-    cos_t = 0.5 * (C[0, 0] + C[1, 1] + C[2, 2] - 1)
-    x = ca.dot(s, s)
-    near_pi = cos_t < NEAR_PI_COS
-    small = ca.logic_and(x < SMALL_ANGLE_SQ, cos_t > 0)
-    x_safe = ca.if_else(ca.logic_or(small, near_pi), 1.0, x)
-    sin_t = ca.sqrt(x_safe)
-    factor = ca.if_else(small, _series(x, _ASIN_SERIES), ca.atan2(sin_t, cos_t) / sin_t)
-    w_regular = factor * s
-
-    sym = 0.5 * (C + C.T) - cos_t * ca.DM.eye(3)
-    d0, d1, d2 = sym[0, 0], sym[1, 1], sym[2, 2]
-    column = ca.if_else(
-        ca.logic_and(d0 >= d1, d0 >= d2),
-        sym[:, 0],
-        ca.if_else(d1 >= d2, sym[:, 1], sym[:, 2]),
-    )
-    column = ca.if_else(near_pi, column, ca.DM([1.0, 0.0, 0.0]))
-    axis = column / ca.sqrt(ca.dot(column, column))
-    w_near_pi = ca.atan2(ca.dot(s, axis), cos_t) * axis
-    return ca.if_else(near_pi, w_near_pi, w_regular)
+    return _so3_log_angle(C)[0]
 
 
 def se3_exp(xi: Any) -> Any:
@@ -108,22 +120,44 @@ def se3_exp(xi: Any) -> Any:
     return ca.vertcat(ca.horzcat(C, r), ca.DM([[0.0, 0.0, 0.0, 1.0]]))
 
 
-def _so3_jacobian_inverse(w: Any) -> Any:
-    """``J^-1(w) = V(w)^-1 = I - K / 2 + D K^2``, ``D = (1 - A / (2 B)) / t^2``, ``K = w^``."""
-    t2 = ca.dot(w, w)
+def _angle_of(t2: Any) -> tuple[Any, Any, Any, Any]:
+    """``(small, t, sin t, cos t)`` of a rotation angle given by ``t^2`` (``t = 1`` where
+    ``small``), as :func:`_so3_log_angle` gives them."""
     small = t2 < SMALL_ANGLE_SQ
     t = ca.sqrt(ca.if_else(small, 1.0, t2))
-    # 1 - A / (2 B) = 1 - t sin t / (2 (1 - cos t)) = 1 - (t / 2) cos(t/2) / sin(t/2)
-    d_exact = (1 - 0.5 * t * ca.cos(t / 2) / ca.sin(t / 2)) / (t * t)
-    d = ca.if_else(small, _series(t2, _D_SERIES), d_exact)
+    return small, t, ca.sin(t), ca.cos(t)
+
+
+def _d_coefficient(t2: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
+    """``D = (1 - A / (2 B)) / t^2 = (1 - (t / 2) cot(t / 2)) / t^2`` of :func:`_so3_jacobian_inverse`.
+
+    ``cot(t/2) = (1 + cos t) / sin t = sin t / (1 - cos t)``: the first for ``cos t >= 0`` (no
+    cancellation near 0, where ``1 - cos t`` loses digits), the second below (no 0 / 0 near pi)."""
+    small, t, sin_t, cos_t = angle
+    upper = cos_t >= 0
+    cot_half = ca.if_else(upper, 1 + cos_t, sin_t) / ca.if_else(upper, sin_t, 1 - cos_t)
+    d_exact = (1 - 0.5 * t * cot_half) / (t * t)
+    return ca.if_else(small, _series(t2, _D_SERIES), d_exact)
+
+
+def _so3_jacobian_inverse(w: Any, angle: tuple[Any, Any, Any, Any] | None = None) -> Any:
+    """``J^-1(w) = V(w)^-1 = I - K / 2 + D K^2``, ``D = (1 - A / (2 B)) / t^2``, ``K = w^``;
+    ``angle``: ``w``'s ``(small, t, sin t, cos t)`` when known (:func:`_so3_log_angle`)."""
+    t2 = ca.dot(w, w)
+    d = _d_coefficient(t2, _angle_of(t2) if angle is None else angle)
     K = so3_hat(w)
     return ca.DM.eye(3) - 0.5 * K + d * ca.mtimes(K, K)
 
 
+def _se3_log_angle(T: Any) -> tuple[Any, tuple[Any, Any, Any, Any]]:
+    """:func:`se3_log` and the angle of its rotation (:func:`_so3_log_angle`)."""
+    w, angle = _so3_log_angle(T[0:3, 0:3])
+    return ca.vertcat(ca.mtimes(_so3_jacobian_inverse(w, angle), T[0:3, 3]), w), angle
+
+
 def se3_log(T: Any) -> Any:
     """``[V(w)^-1 r; w]`` with ``w = log(C)``."""
-    w = so3_log(T[0:3, 0:3])
-    return ca.vertcat(ca.mtimes(_so3_jacobian_inverse(w), T[0:3, 3]), w)
+    return _se3_log_angle(T)[0]
 
 
 # Barfoot, "State Estimation for Robotics" (2017), eq. 7.86: the coefficients of Q(rho, phi).
@@ -131,6 +165,41 @@ _Q2_SERIES = (1.0 / 24, -1.0 / 720, 1.0 / 40320, -1.0 / 3628800, 1.0 / 479001600
 # (t^2 + 2 cos t - 2) / (2 t^4)
 _Q3_SERIES = (1.0 / 120, -1.0 / 2520, 1.0 / 120960, -1.0 / 9979200, 1.0 / 1245404160)
 # (2 t - 3 sin t + t cos t) / (2 t^5)
+Q_SERIES_SQ = 0.1
+"""``c2`` and ``c3`` cancel to ``t^4`` and ``t^5`` in their closed forms: their series take over
+up to ``t^2 = 0.1``, where the next terms are below 1e-16."""
+
+
+def _left_jacobian_inverse(xi: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
+    """``Jl^-1(xi)`` (:func:`se3_left_jacobian_inverse`) from the rotation's angle."""
+    rho, phi = xi[0:3], xi[3:6]
+    t2 = ca.dot(phi, phi)
+    small, t, sin_t, cos_t = angle
+    c1 = ca.if_else(small, _series(t2, _C_SERIES), (1 - sin_t / t) / (t * t))
+    wide = t2 < Q_SERIES_SQ
+    tt = t * t
+    c2 = ca.if_else(wide, _series(t2, _Q2_SERIES), (tt + 2 * cos_t - 2) / (2 * tt * tt))
+    c3 = ca.if_else(
+        wide, _series(t2, _Q3_SERIES), (2 * t - 3 * sin_t + t * cos_t) / (2 * tt * tt * t)
+    )
+    # Barfoot's products of P = phi^ and R = rho^ in vector form, with a^ b^ = b a^T - (a.b) I:
+    # P R + R P + P R P = rho phi^T + phi rho^T - 2 (phi.rho) I - (phi.rho) P,
+    # P P R + R P P - 3 P R P = (phi x (phi x rho))^ + (phi.rho) P,
+    # P R P P + P P R P = -2 (phi.rho) P P,  P P = phi phi^T - t^2 I.
+    P = so3_hat(phi)
+    pr = ca.dot(phi, rho)
+    outer = ca.mtimes(rho, phi.T)
+    PP = ca.mtimes(phi, phi.T) - t2 * ca.DM.eye(3)
+    Q = (
+        0.5 * so3_hat(rho)
+        + c1 * (outer + outer.T - 2 * pr * ca.DM.eye(3))
+        + (c2 - c1) * pr * P
+        + c2 * so3_hat(ca.cross(phi, ca.cross(phi, rho)))
+        - 2 * c3 * pr * PP
+    )
+    J_inv = ca.DM.eye(3) - 0.5 * P + _d_coefficient(t2, angle) * PP
+    top = ca.horzcat(J_inv, -ca.mtimes([J_inv, Q, J_inv]))
+    return ca.vertcat(top, ca.horzcat(ca.DM.zeros(3, 3), J_inv))
 
 
 def se3_left_jacobian_inverse(xi: Any) -> Any:
@@ -142,30 +211,16 @@ def se3_left_jacobian_inverse(xi: Any) -> Any:
 
     with ``c1 = (t - sin t)/t^3``, ``c2 = (t^2 + 2 cos t - 2)/(2 t^4)``,
     ``c3 = (2 t - 3 sin t + t cos t)/(2 t^5)`` (Barfoot 2017, eqs. 7.86 and 7.95), each by its
-    Taylor series below the small-angle switch."""
-    rho, phi = xi[0:3], xi[3:6]
-    t2 = ca.dot(phi, phi)
-    _, _, c1 = _exp_coefficients(t2)
-    # c2 and c3 cancel to t^4 and t^5 in their closed forms: their series take over up to
-    # t^2 = 0.1, where the next terms are below 1e-16.
-    wide = t2 < 0.1
-    tw = ca.sqrt(ca.if_else(wide, 1.0, t2))
-    c2 = ca.if_else(wide, _series(t2, _Q2_SERIES), (tw * tw + 2 * ca.cos(tw) - 2) / (2 * tw**4))
-    c3 = ca.if_else(
-        wide, _series(t2, _Q3_SERIES), (2 * tw - 3 * ca.sin(tw) + tw * ca.cos(tw)) / (2 * tw**5)
-    )
-    P, R = so3_hat(phi), so3_hat(rho)
-    PR, RP = ca.mtimes(P, R), ca.mtimes(R, P)
-    PRP = ca.mtimes(PR, P)
-    Q = (
-        0.5 * R
-        + c1 * (PR + RP + PRP)
-        + c2 * (ca.mtimes(P, PR) + ca.mtimes(RP, P) - 3 * PRP)
-        + c3 * (ca.mtimes(PRP, P) + ca.mtimes(P, PRP))
-    )
-    J_inv = _so3_jacobian_inverse(phi)
-    top = ca.horzcat(J_inv, -ca.mtimes([J_inv, Q, J_inv]))
-    return ca.vertcat(top, ca.horzcat(ca.DM.zeros(3, 3), J_inv))
+    Taylor series below the small-angle switch (``c2``, ``c3``: below :data:`Q_SERIES_SQ`); the
+    products of ``P`` and ``R`` are written with vectors (:func:`_left_jacobian_inverse`)."""
+    return _left_jacobian_inverse(xi, _angle_of(ca.dot(xi[3:6], xi[3:6])))
+
+
+def pose_error_and_left_jacobian_inverse(T1: Any, T2: Any) -> tuple[Any, Any]:
+    """``(e, Jl^-1(e))``, ``e = pose_error(T1, T2)``, sharing the angle's ``t``, ``sin t`` and
+    ``cos t`` between the log and the coefficients (the same functions: equal to rounding)."""
+    e, angle = _se3_log_angle(ca.mtimes(se3_inverse(T1), T2))
+    return e, _left_jacobian_inverse(e, angle)
 
 
 def se3_adjoint(T: Any) -> Any:
