@@ -42,6 +42,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from casadi_calib.engine import maploop
 from casadi_calib.errors import CalibError
 
 DEFAULT_FLAGS = ("-O3",)
@@ -116,13 +117,18 @@ def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, s
     gen = ca.CodeGenerator(f"{function.name()}.c", {"with_header": with_header})
     gen.add(function)
     if not with_header:
-        guard = "#ifdef __cplusplus\n"
-        return f'{guard}extern "C" {{\n#endif\n\n{gen.dump()}\n{guard}}}\n#endif\n', ""
+        return _guarded(gen.dump()), ""
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + os.sep)
         source = Path(tmp, f"{function.name()}.c").read_text()
         header = Path(tmp, f"{function.name()}.h").read_text()
     return source, header
+
+
+def _guarded(code: str) -> str:
+    """``code`` with the C++ guards ``CodeGenerator.generate`` adds."""
+    guard = "#ifdef __cplusplus\n"
+    return f'{guard}extern "C" {{\n#endif\n\n{code}\n{guard}}}\n#endif\n'
 
 
 @dataclass(frozen=True)
@@ -139,12 +145,25 @@ class MapSpec:
     def build(self) -> ca.Function:
         return self.function.map(self.name, "serial", self.n, list(self.same), list(self.reduced))
 
+    def source(self) -> str:
+        """The C compiled for the map: the one-sample function's code and a plain loop over
+        the samples (:mod:`~casadi_calib.engine.maploop`: the same numbers as :meth:`build`'s
+        map without its copies), or, should CasADi's code not have the expected shape, the
+        map's own code."""
+        gen = ca.CodeGenerator(f"{self.name}.c")
+        gen.add(self.function)
+        looped = maploop.loop_source(
+            gen.dump(), self.function, self.name, self.n, self.same, self.reduced,
+            self.signature(),
+        )
+        return generate_c(self.build())[0] if looped is None else _guarded(looped)
+
     def identity(self) -> str:
         """What fixes the generated code (with the CasADi version, in the cache key): the
         one-sample function's serialization and the map's arguments."""
         return (
             f"{self.function.serialize()}\nmap {self.name} serial {self.n} "
-            f"{list(self.same)} {list(self.reduced)}"
+            f"{list(self.same)} {list(self.reduced)} {maploop.VERSION}"
         )
 
     def signature(self) -> Signature:
@@ -335,7 +354,7 @@ def compile_functions(
                 build = _writable_cache(folder)
                 _clean_killed_builds(build)
             if source is None:
-                source, _ = generate_c(fn.build())  # type: ignore[union-attr]
+                source = fn.source()  # type: ignore[union-attr]
             fn_flags = flags_for(source) if flags is None else tuple(flags)
             report.libraries[name] = build / entry
             jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))

@@ -129,7 +129,7 @@ def _angle_of(t2: Any) -> tuple[Any, Any, Any, Any]:
 
 
 def _d_coefficient(t2: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
-    """``D = (1 - A / (2 B)) / t^2 = (1 - (t / 2) cot(t / 2)) / t^2`` of :func:`_so3_jacobian_inverse`.
+    """``D = (1 - A / (2 B)) / t^2 = (1 - (t / 2) cot(t / 2)) / t^2`` of ``J^-1``.
 
     ``cot(t/2) = (1 + cos t) / sin t = sin t / (1 - cos t)``: the first for ``cos t >= 0`` (no
     cancellation near 0, where ``1 - cos t`` loses digits), the second below (no 0 / 0 near pi)."""

@@ -1,0 +1,164 @@
+"""C of a function mapped over samples as one plain loop, in place of the code CasADi writes for
+``Function.map(name, "serial", n, same, reduced)``.
+
+CasADi's map gives its ``same`` inputs to the samples by copying them once per sample
+(``repmat``), and sums its ``reduced`` outputs after the loop from a work array holding every
+sample's (``repsum``): for the arm's Gauss-Newton function, 129 numbers a sample written and read
+back (1 MB a 512-sample chunk, more than the core's fast caches hold). Here every sample gets
+the same input's pointer, and its summed outputs are added into one accumulator as soon as they
+are made, in sample order from 0 as ``repsum`` adds them: the same numbers to the bit.
+
+The one-sample function's own code is CasADi's (:func:`loop_source` takes it as generated); the
+loop calls its static entry (``casadi_f0``) and exports what ``casadi.external`` loads under the
+mapped name: the call, ``_n_in/_n_out``, ``_name_in/_name_out``, ``_sparsity_in/_sparsity_out``
+(the map's), ``_work``/``_work_bytes``, ``_checkout/_release/_incref/_decref`` and
+``_default_in``."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+
+import casadi as ca
+
+VERSION = "loop 1"
+"""Part of a map's cache key (:meth:`~casadi_calib.engine.codegen.MapSpec.identity`): a change
+of the loop's code is a new entry."""
+
+_WORK = re.compile(
+    r"int (?P<name>\w+)_work\(casadi_int \*sz_arg, casadi_int\* sz_res, casadi_int \*sz_iw, "
+    r"casadi_int \*sz_w\) \{\n"
+    r"  if \(sz_arg\) \*sz_arg = (?P<arg>\d+);\n  if \(sz_res\) \*sz_res = (?P<res>\d+);\n"
+    r"  if \(sz_iw\) \*sz_iw = (?P<iw>\d+);\n  if \(sz_w\) \*sz_w = (?P<w>\d+);\n"
+)
+
+
+def _work_sizes(source: str, name: str) -> tuple[int, int, int, int] | None:
+    """The work sizes (arg, res, iw, w) that CasADi's code for ``name`` declares."""
+    for match in _WORK.finditer(source):
+        if match["name"] == name:
+            return int(match["arg"]), int(match["res"]), int(match["iw"]), int(match["w"])
+    return None
+
+
+def _array(values: Sequence[int]) -> str:
+    return "{" + ", ".join(str(v) for v in values) + "}"
+
+
+def _switch(items: Sequence[str], default: str) -> str:
+    cases = "".join(f"    case {i}: return {item};\n" for i, item in enumerate(items))
+    return f"  switch (i) {{\n{cases}    default: return {default};\n  }}\n"
+
+
+def loop_source(
+    one_sample: str,
+    function: ca.Function,
+    name: str,
+    n: int,
+    same: Sequence[int],
+    reduced: Sequence[int],
+    signature: tuple[list[ca.Sparsity], list[ca.Sparsity]],
+) -> str | None:
+    """C (without the C++ guards) of ``function`` mapped over ``n`` samples under ``name``, from
+    ``one_sample``, CasADi's code of ``function`` (``CodeGenerator.dump``), and the map's
+    input and output sparsities; None when that code does not have the shape this relies on
+    (its exported call forwarding to ``casadi_f0``, and its work sizes)."""
+    fname = function.name()
+    forward = (
+        f"int {fname}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
+        f"casadi_real* w, int mem){{\n  return casadi_f0(arg, res, iw, w, mem);\n}}"
+    )
+    sizes = _work_sizes(one_sample, fname)
+    if name == fname or forward not in one_sample or sizes is None:
+        return None
+    sz_arg, sz_res, sz_iw, sz_w = sizes
+    n_in, n_out = function.n_in(), function.n_out()
+    nnz_in = [function.nnz_in(i) for i in range(n_in)]
+    nnz_out = [function.nnz_out(j) for j in range(n_out)]
+    offsets, acc = {}, 0
+    for j in reduced:
+        offsets[j] = acc
+        acc += nnz_out[j]
+    ins, outs = signature
+    lines = [f"/* {name}: {fname} over {n} samples (casadi_calib.engine.maploop) */"]
+    for i, sp in enumerate(ins):
+        lines.append(f"static const casadi_int {name}_in{i}[] = {_array(sp.compress())};")
+    for j, sp in enumerate(outs):
+        lines.append(f"static const casadi_int {name}_out{j}[] = {_array(sp.compress())};")
+    step = []
+    for i in range(n_in):
+        if i in same:
+            step.append(f"    arg1[{i}] = arg[{i}];")
+        else:
+            step.append(f"    arg1[{i}] = arg[{i}] ? arg[{i}] + i * {nnz_in[i]} : 0;")
+    for j in range(n_out):
+        if j in offsets:
+            step.append(f"    res1[{j}] = one + {offsets[j]};")
+        else:
+            step.append(f"    res1[{j}] = res[{j}] ? res[{j}] + i * {nnz_out[j]} : 0;")
+    copy_out = [
+        f"  if (res[{j}]) for (k = 0; k < {nnz_out[j]}; ++k) res[{j}][k] = sum[{offsets[j]} + k];"
+        for j in reduced
+    ]
+    accumulate = [f"    for (k = 0; k < {acc}; ++k) sum[k] += one[k];"] if acc else []
+    sig = "const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem"
+    work = "casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w"
+    names_in = [f'"{function.name_in(i)}"' for i in range(n_in)]
+    names_out = [f'"{function.name_out(j)}"' for j in range(n_out)]
+    lines += [
+        f"CASADI_SYMBOL_EXPORT int {name}({sig}) {{",
+        f"  const casadi_real** arg1 = arg + {n_in};",
+        f"  casadi_real** res1 = res + {n_out};",
+        f"  casadi_real* sum = w + {sz_w};",
+        f"  casadi_real* one = sum + {acc};",
+        "  casadi_int i, k;",
+        "  (void)k; (void)one; (void)mem;",
+        f"  for (k = 0; k < {acc}; ++k) sum[k] = 0;",
+        f"  for (i = 0; i < {n}; ++i) {{",
+        *step,
+        "    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;",
+        *accumulate,
+        "  }",
+        *copy_out,
+        "  return 0;",
+        "}",
+        f"CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}",
+        f"CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ (void)mem; }}",
+        f"CASADI_SYMBOL_EXPORT void {name}_incref(void) {{}}",
+        f"CASADI_SYMBOL_EXPORT void {name}_decref(void) {{}}",
+        f"CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return {n_in}; }}",
+        f"CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return {n_out}; }}",
+        f"CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{",
+        "  (void)i;\n  return 0;\n}",
+        f"CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{",
+        _switch(names_in, "0") + "}",
+        f"CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{",
+        _switch(names_out, "0") + "}",
+        f"CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{",
+        _switch([f"{name}_in{i}" for i in range(n_in)], "0") + "}",
+        f"CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{",
+        _switch([f"{name}_out{j}" for j in range(n_out)], "0") + "}",
+    ]
+    totals = (n_in + sz_arg, n_out + sz_res, sz_iw, sz_w + 2 * acc)
+    for suffix, units in (
+        ("work", ("", "", "", "")),
+        (
+            "work_bytes",
+            (
+                "*sizeof(const casadi_real*)",
+                "*sizeof(casadi_real*)",
+                "*sizeof(casadi_int)",
+                "*sizeof(casadi_real)",
+            ),
+        ),
+    ):
+        lines += [
+            f"CASADI_SYMBOL_EXPORT int {name}_{suffix}({work}) {{",
+            f"  if (sz_arg) *sz_arg = {totals[0]}{units[0]};",
+            f"  if (sz_res) *sz_res = {totals[1]}{units[1]};",
+            f"  if (sz_iw) *sz_iw = {totals[2]}{units[2]};",
+            f"  if (sz_w) *sz_w = {totals[3]}{units[3]};",
+            "  return 0;",
+            "}",
+        ]
+    return one_sample + "\n" + "\n".join(lines) + "\n"

@@ -1,0 +1,94 @@
+"""The compiled loop of a mapped function (engine/maploop.py): the numbers of CasADi's own map to
+the bit, with work that does not grow with the samples, for SX and MX functions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_calib.engine import codegen, maploop
+from casadi_calib.engine.codegen import LAST_BUILD, compile_functions
+
+pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+def _sx_function() -> ca.Function:
+    """Inputs: V (same), d (per sample), W (same or not), mask; outputs: a scalar, a vector, an
+    upper triangle (sparse) and a per-sample vector; sums with rounding that depends on order."""
+    V, d, W, m = ca.SX.sym("V", 3), ca.SX.sym("d", 4), ca.SX.sym("W", 2), ca.SX.sym("mask")
+    r = ca.vertcat(ca.sin(V[0] * d[0]) + d[1] / W[0], ca.atan2(d[2], W[1]) * V[1] + d[3] * V[2])
+    J = ca.jacobian(r, V)
+    return ca.Function(
+        "probe_one",
+        [V, d, W, m],
+        [m * ca.dot(r, r), m * ca.mtimes(J.T, r), ca.triu(m * ca.mtimes(J.T, J)), r],
+        ["V", "d", "W", "mask"],
+        ["cost", "gradient", "JtJ", "r"],
+    )
+
+
+def _mx_function() -> ca.Function:
+    """An MX function calling an SX one: its code uses arg/res slots beyond its inputs."""
+    inner = _sx_function()
+    args = [ca.MX.sym(inner.name_in(i), inner.sparsity_in(i)) for i in range(inner.n_in())]
+    c, g, H, r = inner(*args)
+    return ca.Function("probe_mx", args, [c, g, ca.mtimes(H.T, H), 2 * r],
+                       inner.name_in(), ["cost", "gradient", "HtH", "r2"])
+
+
+def _inputs(built: ca.Function, rng: np.random.Generator) -> list[np.ndarray]:
+    args = [rng.normal(size=built.size_in(i)) for i in range(built.n_in())]
+    args[-1] = (rng.uniform(size=built.size_in(3)) < 0.8).astype(float)  # masks of 0 and 1
+    return args
+
+
+@pytest.mark.parametrize("make", [_sx_function, _mx_function])
+@pytest.mark.parametrize(("n", "same"), [(1, (0, 2)), (37, (0, 2)), (64, (0,))])
+def test_loop_computes_the_maps_numbers_to_the_bit(
+    tmp_path: Path, make: object, n: int, same: tuple[int, ...]
+) -> None:
+    one = make()  # type: ignore[operator]
+    spec = codegen.MapSpec(one, f"{one.name()}_{n}_{len(same)}", n, same, (0, 1, 2))
+    built = spec.build()
+    assert "casadi_calib.engine.maploop" in spec.source()
+    (loaded,) = compile_functions([spec], directory=tmp_path)
+    assert LAST_BUILD.compiled == [spec.name]
+    assert codegen._signature(loaded) == codegen._signature(built)
+    assert [loaded.name_in(i) for i in range(4)] == [built.name_in(i) for i in range(4)]
+    rng = np.random.default_rng(n)
+    for _ in range(3):
+        args = _inputs(built, rng)
+        for out_l, out_b in zip(loaded(*args), built(*args), strict=True):
+            assert np.array_equal(np.asarray(out_l), np.asarray(out_b))
+
+
+def test_loop_work_does_not_grow_with_the_samples(tmp_path: Path) -> None:
+    """CasADi's map holds a copy of each shared input and every sample's summed outputs
+    (its work grows with n); the loop holds one sample's and the sums."""
+    one = _sx_function()
+    loops = compile_functions(
+        [codegen.MapSpec(one, f"probe_work_{n}", n, (0, 2), (0, 1, 2)) for n in (8, 512)],
+        directory=tmp_path,
+    )
+    assert loops[0].sz_w() == loops[1].sz_w()
+    assert loops[1].sz_w() < codegen.MapSpec(one, "m", 512, (0, 2), (0, 1, 2)).build().sz_w() / 50
+
+
+def test_unexpected_code_falls_back_to_the_map() -> None:
+    """Without the shape the loop relies on (the exported call forwarding to casadi_f0, its
+    work sizes) the map's own code is compiled."""
+    one = _sx_function()
+    gen = ca.CodeGenerator("x.c")
+    gen.add(one)
+    code = gen.dump()
+    signature = codegen._signature(codegen.MapSpec(one, "m", 4, (0,), (0,)))
+    assert maploop.loop_source(code, one, "m", 4, (0,), (0,), signature) is not None
+    broken = code.replace("return casadi_f0(arg, res, iw, w, mem);", "return 1;")
+    assert maploop.loop_source(broken, one, "m", 4, (0,), (0,), signature) is None
+    assert maploop.loop_source(code, one, one.name(), 4, (0,), (0,), signature) is None
+    same_name = codegen.MapSpec(one, one.name(), 4, (0,), (0,))
+    assert "casadi_calib.engine.maploop" not in same_name.source()
+    assert "repmat" in same_name.source()
