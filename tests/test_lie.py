@@ -21,6 +21,8 @@ BRANCH_ANGLES = [
     0.0,
     SMALL_SWITCH * (1 - 1e-7),
     SMALL_SWITCH * (1 + 1e-7),
+    np.pi / 2 - 1e-7,  # V^-1's cot(t/2): (1 + cos t)/sin t above, sin t/(1 - cos t) below
+    np.pi / 2 + 1e-7,
     PI_SWITCH - 1e-7,
     PI_SWITCH + 1e-7,
     np.pi - 1e-4,

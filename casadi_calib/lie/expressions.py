@@ -170,10 +170,9 @@ Q_SERIES_SQ = 0.1
 up to ``t^2 = 0.1``, where the next terms are below 1e-16."""
 
 
-def _left_jacobian_inverse(xi: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
-    """``Jl^-1(xi)`` (:func:`se3_left_jacobian_inverse`) from the rotation's angle."""
-    rho, phi = xi[0:3], xi[3:6]
-    t2 = ca.dot(phi, phi)
+def _q_coefficients(t2: Any, angle: tuple[Any, Any, Any, Any]) -> tuple[Any, Any, Any]:
+    """``c1 = (t - sin t)/t^3``, ``c2 = (t^2 + 2 cos t - 2)/(2 t^4)``,
+    ``c3 = (2 t - 3 sin t + t cos t)/(2 t^5)`` of :func:`se3_left_jacobian_inverse`."""
     small, t, sin_t, cos_t = angle
     c1 = ca.if_else(small, _series(t2, _C_SERIES), (1 - sin_t / t) / (t * t))
     wide = t2 < Q_SERIES_SQ
@@ -182,6 +181,14 @@ def _left_jacobian_inverse(xi: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
     c3 = ca.if_else(
         wide, _series(t2, _Q3_SERIES), (2 * t - 3 * sin_t + t * cos_t) / (2 * tt * tt * t)
     )
+    return c1, c2, c3
+
+
+def _left_jacobian_inverse(xi: Any, angle: tuple[Any, Any, Any, Any]) -> Any:
+    """``Jl^-1(xi)`` (:func:`se3_left_jacobian_inverse`) from the rotation's angle."""
+    rho, phi = xi[0:3], xi[3:6]
+    t2 = ca.dot(phi, phi)
+    c1, c2, c3 = _q_coefficients(t2, angle)
     # Barfoot's products of P = phi^ and R = rho^ in vector form, with a^ b^ = b a^T - (a.b) I:
     # P R + R P + P R P = rho phi^T + phi rho^T - 2 (phi.rho) I - (phi.rho) P,
     # P P R + R P P - 3 P R P = (phi x (phi x rho))^ + (phi.rho) P,
