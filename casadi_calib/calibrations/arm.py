@@ -362,8 +362,16 @@ class ArmCalibrator:
                 return ca.mtimes(-Jl_inv, du)
             X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))
             _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(ca.mtimes(_rigid(v["T_ba"]), X), A)
+            # -Jl^-1 = [[G, N], [0, G]] and Ad(X^-1) = [[C^T, u^ C^T], [0, C^T]], u = -C^T r:
+            # their product [[G C^T, (G u^ + N) C^T], [0, G C^T]] in three 3x3 products.
             J_inv = -Jl_inv
-            return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
+            G, N = J_inv[0:3, 0:3], J_inv[0:3, 3:6]
+            C_t = X[0:3, 0:3].T
+            GC = ca.mtimes(G, C_t)
+            GuN = ca.mtimes(G, lie.so3_hat(-ca.mtimes(C_t, X[0:3, 3]))) + N
+            zero = ca.DM.zeros(3, 3)
+            J_ba = ca.vertcat(ca.horzcat(GC, ca.mtimes(GuN, C_t)), ca.horzcat(zero, GC))
+            return ca.horzcat(J_ba, J_inv)
 
         term = Residual(
             "tool",

@@ -45,6 +45,11 @@ def _array(values: Sequence[int]) -> str:
     return "{" + ", ".join(str(v) for v in values) + "}"
 
 
+def _sparsity(sp: ca.Sparsity) -> list[int]:
+    """CasADi's compressed form, ``{rows, columns, 1}`` when dense (as its own code writes)."""
+    return [sp.size1(), sp.size2(), 1] if sp.is_dense() else list(sp.compress())
+
+
 def _switch(items: Sequence[str], default: str) -> str:
     cases = "".join(f"    case {i}: return {item};\n" for i, item in enumerate(items))
     return f"  switch (i) {{\n{cases}    default: return {default};\n  }}\n"
@@ -82,9 +87,9 @@ def loop_source(
     ins, outs = signature
     lines = [f"/* {name}: {fname} over {n} samples (casadi_calib.engine.maploop) */"]
     for i, sp in enumerate(ins):
-        lines.append(f"static const casadi_int {name}_in{i}[] = {_array(sp.compress())};")
+        lines.append(f"static const casadi_int {name}_in{i}[] = {_array(_sparsity(sp))};")
     for j, sp in enumerate(outs):
-        lines.append(f"static const casadi_int {name}_out{j}[] = {_array(sp.compress())};")
+        lines.append(f"static const casadi_int {name}_out{j}[] = {_array(_sparsity(sp))};")
     step = []
     for i in range(n_in):
         if i in same:
