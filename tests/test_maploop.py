@@ -53,7 +53,9 @@ def test_loop_computes_the_maps_numbers_to_the_bit(
     one = make()  # type: ignore[operator]
     spec = codegen.MapSpec(one, f"{one.name()}_{n}_{len(same)}", n, same, (0, 1, 2))
     built = spec.build()
-    assert "casadi_calib.engine.maploop" in spec.source()
+    source = spec.source()
+    assert "casadi_calib.engine.maploop" in source
+    assert "\nstatic casadi_real casadi_sq(casadi_real x)" in source  # inlined at -O1
     (loaded,) = compile_functions([spec], directory=tmp_path)
     assert LAST_BUILD.compiled == [spec.name]
     assert codegen._signature(loaded) == codegen._signature(built)

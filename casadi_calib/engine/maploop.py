@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import casadi as ca
 
-VERSION = "loop 1"
+VERSION = "loop 2"
 """Part of a map's cache key (:meth:`~casadi_calib.engine.codegen.MapSpec.identity`): a change
 of the loop's code is a new entry."""
 
@@ -31,6 +31,12 @@ _WORK = re.compile(
     r"  if \(sz_arg\) \*sz_arg = (?P<arg>\d+);\n  if \(sz_res\) \*sz_res = (?P<res>\d+);\n"
     r"  if \(sz_iw\) \*sz_iw = (?P<iw>\d+);\n  if \(sz_w\) \*sz_w = (?P<w>\d+);\n"
 )
+
+
+_SQ = "\ncasadi_real casadi_sq(casadi_real x) { return x*x;}\n"
+"""CasADi's square, which its code calls for every ``x^2``: with external linkage gcc -O1 does
+not inline it, and each call spills the live floating-point registers (the arm's Gauss-Newton
+function: 570 instructions a sample of 4,290). Made static, it is inlined; the same ``x*x``."""
 
 
 def _work_sizes(source: str, name: str) -> tuple[int, int, int, int] | None:
@@ -77,6 +83,7 @@ def loop_source(
     if name == fname or forward not in one_sample or sizes is None:
         return None
     sz_arg, sz_res, sz_iw, sz_w = sizes
+    one_sample = one_sample.replace(_SQ, "\nstatic " + _SQ.lstrip("\n"), 1)
     n_in, n_out = function.n_in(), function.n_out()
     nnz_in = [function.nnz_in(i) for i in range(n_in)]
     nnz_out = [function.nnz_out(j) for j in range(n_out)]
