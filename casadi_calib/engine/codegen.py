@@ -1,22 +1,21 @@
 """C code for CasADi functions: generate, compile, cache, load; and export for reuse elsewhere.
 
-Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function keeps its loop
-over samples in the C), compiled with the system compiler into a shared library, and loaded with
-``casadi.external``. Libraries are cached in ``$XDG_CACHE_HOME/casadi_calib`` (default
-``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity (its
-resolved path, size and modification time), the flags and the CasADi version: a second run of
-the same problem compiles nothing. A function to be mapped over samples can be given as a
-:class:`MapSpec` (the one-sample function and the map's arguments): its key is then taken from
-the one-sample function's serialization, which fixes the generated code for one CasADi version,
-and the map is built and its C generated only when the entry must be compiled (a warm load
+Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function is a plain C loop
+over its samples around the one-sample function's code, :mod:`.maploop`), compiled with the system
+compiler into a shared library, and loaded with ``casadi.external``. Libraries are cached in
+``$XDG_CACHE_HOME/casadi_calib`` (default ``~/.cache/casadi_calib``) under a SHA-256 of the
+generated code, the compiler's identity (its resolved path, size and modification time), the flags
+and the CasADi version: a second run of the same problem compiles nothing. A function to be mapped
+over samples can be given as a :class:`MapSpec` (the one-sample function and the map's arguments):
+its key is then taken from the one-sample function's serialization, which fixes the generated code
+for one CasADi version, and its C is generated only when the entry must be compiled (a warm load
 neither maps nor generates code: mapping and code generation were most of a warm load's time). A
-library is
-compiled to a temporary file in the cache folder and renamed into place, so processes building
-the same entry concurrently never see a half-written file. Its size and content hash (BLAKE2b) are
-recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated library or one
-with flipped bytes would crash the process in the dynamic loader, so it is rebuilt instead, like
-an entry that fails to load or whose signature does not match. Functions are compiled in
-parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
+library is compiled to a temporary file in the cache folder and renamed into place, so processes
+building the same entry concurrently never see a half-written file. Its size and content hash
+(BLAKE2b) are recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated
+library or one with flipped bytes would crash the process in the dynamic loader, so it is rebuilt
+instead, like an entry that fails to load or whose signature does not match. Functions are compiled
+in parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
 are removed by the next build. A cache folder that cannot be written (a file, no permission) is
 replaced by a private temporary one for the process, with a one-line notice.
 

@@ -72,7 +72,7 @@ def _so3_log_angle(C: Any) -> tuple[Any, tuple[Any, Any, Any, Any]]:
     ``small`` is false, ``t`` is the signed angle with ``w = t a`` for a unit axis ``a`` (``|t|``
     the rotation angle), ``sin t`` and ``cos t`` its sine and cosine; where ``small`` is true
     they are harmless numbers (``t`` in ``[pi/4, pi/2]``, ``sin t = 1``) for the unused closed
-    forms of :func:`_jacobian_coefficients`.
+    forms of :func:`_d_coefficient` and :func:`_q_coefficients`.
 
     One square root and one ``atan2`` serve both branches (in SX code both branches are
     computed): the regular branch's ``|s|`` or the near-pi branch's column norm ``|c|``, and
@@ -89,8 +89,9 @@ def _so3_log_angle(C: Any) -> tuple[Any, tuple[Any, Any, Any, Any]]:
         sym[:, 0],
         ca.if_else(d1 >= d2, sym[:, 1], sym[:, 2]),
     )
-    # Regular: u = s = sin(t) a, r = |s| = sin t. Near pi: u = c = (1 - cos t) a_c a_c^T column,
-    # r = |c|, a = c / r and sin t = s . a (signed: a_c is known up to sign only).
+    # Regular: u = s = sin(t) a, r = |s| = sin t. Near pi: u = c, the largest column of
+    # (1 - cos t) a a^T (a multiple of a), r = |c|, a = c / r up to sign, sin t = s . c / r
+    # (signed: t = atan2(sin t, cos t) and w = (t / r) c then have the right sign).
     u = ca.if_else(near_pi, column, s)
     r = ca.sqrt(ca.if_else(near_pi, ca.dot(column, column), ca.if_else(small, 1.0, x)))
     sin_t = ca.if_else(near_pi, ca.dot(s, column) / r, r)
