@@ -129,6 +129,12 @@ def _pose(v: Any) -> Any:
     return ca.vertcat(ca.reshape(v, 3, 4), ca.DM([[0, 0, 0, 1]]))
 
 
+def _rigid(T: Any) -> Any:
+    """``T`` (4x4) with its bottom row the constant [0 0 0 1]: a block's value holds it as
+    symbols (its numbers are exactly 0 and 1, so the products are the same without them)."""
+    return _pose(_top(T))
+
+
 def _poses(top: np.ndarray) -> np.ndarray:
     """Transforms (N, 4, 4) from their top 3x4 rows, column-major (N, 12)."""
     T = np.zeros((len(top), 4, 4))
@@ -363,7 +369,8 @@ class ArmCalibrator:
             A = _pose(d[0:12])
             if offsets:
                 return lie.pose_error(predict(v, d[12 : 12 + nv] + v["dq"]), A)
-            return lie.pose_error(ca.mtimes([v["T_ba"], _pose(d[12:24]), v["T_et"]]), A)
+            X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))  # as jacobian(): one log for both
+            return lie.pose_error(ca.mtimes(_rigid(v["T_ba"]), X), A)
 
         def jacobian(v: Mapping[str, Any], d: Any) -> Any:
             """d e / d(delta_ba, delta_et[, delta_dq, delta_P...]) for right perturbations:
@@ -372,11 +379,20 @@ class ArmCalibrator:
             A = _pose(d[0:12])
             if offsets:
                 T_pred, du = chain_columns(v, d[12 : 12 + nv] + v["dq"])
-                return ca.mtimes(-lie.se3_left_jacobian_inverse(lie.pose_error(T_pred, A)), du)
-            X = ca.mtimes(_pose(d[12:24]), v["T_et"])
-            e = lie.pose_error(ca.mtimes(v["T_ba"], X), A)
-            J_inv = -lie.se3_left_jacobian_inverse(e)
-            return ca.horzcat(ca.mtimes(J_inv, lie.se3_adjoint(lie.se3_inverse(X))), J_inv)
+                _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(T_pred, A)
+                return ca.mtimes(-Jl_inv, du)
+            X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))
+            _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(ca.mtimes(_rigid(v["T_ba"]), X), A)
+            # -Jl^-1 = [[G, N], [0, G]] and Ad(X^-1) = [[C^T, u^ C^T], [0, C^T]], u = -C^T r:
+            # their product [[G C^T, (G u^ + N) C^T], [0, G C^T]] in three 3x3 products.
+            J_inv = -Jl_inv
+            G, N = J_inv[0:3, 0:3], J_inv[0:3, 3:6]
+            C_t = X[0:3, 0:3].T
+            GC = ca.mtimes(G, C_t)
+            GuN = ca.mtimes(G, lie.so3_hat(-ca.mtimes(C_t, X[0:3, 3]))) + N
+            zero = ca.DM.zeros(3, 3)
+            J_ba = ca.vertcat(ca.horzcat(GC, ca.mtimes(GuN, C_t)), ca.horzcat(zero, GC))
+            return ca.horzcat(J_ba, J_inv)
 
         term = Residual(
             "tool",

@@ -1,22 +1,21 @@
 """C code for CasADi functions: generate, compile, cache, load; and export for reuse elsewhere.
 
-Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function keeps its loop
-over samples in the C), compiled with the system compiler into a shared library, and loaded with
-``casadi.external``. Libraries are cached in ``$XDG_CACHE_HOME/casadi_calib`` (default
-``~/.cache/casadi_calib``) under a SHA-256 of the generated code, the compiler's identity (its
-resolved path, size and modification time), the flags and the CasADi version: a second run of
-the same problem compiles nothing. A function to be mapped over samples can be given as a
-:class:`MapSpec` (the one-sample function and the map's arguments): its key is then taken from
-the one-sample function's serialization, which fixes the generated code for one CasADi version,
-and the map is built and its C generated only when the entry must be compiled (a warm load
+Each function is generated to C with ``casadi.CodeGenerator`` (a mapped function is a plain C loop
+over its samples around the one-sample function's code, :mod:`.maploop`), compiled with the system
+compiler into a shared library, and loaded with ``casadi.external``. Libraries are cached in
+``$XDG_CACHE_HOME/casadi_calib`` (default ``~/.cache/casadi_calib``) under a SHA-256 of the
+generated code, the compiler's identity (its resolved path, size and modification time), the flags
+and the CasADi version: a second run of the same problem compiles nothing. A function to be mapped
+over samples can be given as a :class:`MapSpec` (the one-sample function and the map's arguments):
+its key is then taken from the one-sample function's serialization, which fixes the generated code
+for one CasADi version, and its C is generated only when the entry must be compiled (a warm load
 neither maps nor generates code: mapping and code generation were most of a warm load's time). A
-library is
-compiled to a temporary file in the cache folder and renamed into place, so processes building
-the same entry concurrently never see a half-written file. Its size and content hash (BLAKE2b) are
-recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated library or one
-with flipped bytes would crash the process in the dynamic loader, so it is rebuilt instead, like
-an entry that fails to load or whose signature does not match. Functions are compiled in
-parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
+library is compiled to a temporary file in the cache folder and renamed into place, so processes
+building the same entry concurrently never see a half-written file. Its size and content hash
+(BLAKE2b) are recorded beside it (``<entry>.so.sum``) and checked before it is loaded: a truncated
+library or one with flipped bytes would crash the process in the dynamic loader, so it is rebuilt
+instead, like an entry that fails to load or whose signature does not match. Functions are compiled
+in parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
 are removed by the next build. A cache folder that cannot be written (a file, no permission) is
 replaced by a private temporary one for the process, with a one-line notice.
 
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from casadi_calib.engine import maploop
 from casadi_calib.errors import CalibError
 
 DEFAULT_FLAGS = ("-O3",)
@@ -116,13 +116,18 @@ def generate_c(function: ca.Function, with_header: bool = False) -> tuple[str, s
     gen = ca.CodeGenerator(f"{function.name()}.c", {"with_header": with_header})
     gen.add(function)
     if not with_header:
-        guard = "#ifdef __cplusplus\n"
-        return f'{guard}extern "C" {{\n#endif\n\n{gen.dump()}\n{guard}}}\n#endif\n', ""
+        return _guarded(gen.dump()), ""
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + os.sep)
         source = Path(tmp, f"{function.name()}.c").read_text()
         header = Path(tmp, f"{function.name()}.h").read_text()
     return source, header
+
+
+def _guarded(code: str) -> str:
+    """``code`` with the C++ guards ``CodeGenerator.generate`` adds."""
+    guard = "#ifdef __cplusplus\n"
+    return f'{guard}extern "C" {{\n#endif\n\n{code}\n{guard}}}\n#endif\n'
 
 
 @dataclass(frozen=True)
@@ -139,12 +144,25 @@ class MapSpec:
     def build(self) -> ca.Function:
         return self.function.map(self.name, "serial", self.n, list(self.same), list(self.reduced))
 
+    def source(self) -> str:
+        """The C compiled for the map: the one-sample function's code and a plain loop over
+        the samples (:mod:`~casadi_calib.engine.maploop`: the same numbers as :meth:`build`'s
+        map without its copies), or, should CasADi's code not have the expected shape, the
+        map's own code."""
+        gen = ca.CodeGenerator(f"{self.name}.c")
+        gen.add(self.function)
+        looped = maploop.loop_source(
+            gen.dump(), self.function, self.name, self.n, self.same, self.reduced,
+            self.signature(),
+        )
+        return generate_c(self.build())[0] if looped is None else _guarded(looped)
+
     def identity(self) -> str:
         """What fixes the generated code (with the CasADi version, in the cache key): the
         one-sample function's serialization and the map's arguments."""
         return (
             f"{self.function.serialize()}\nmap {self.name} serial {self.n} "
-            f"{list(self.same)} {list(self.reduced)}"
+            f"{list(self.same)} {list(self.reduced)} {maploop.VERSION}"
         )
 
     def signature(self) -> Signature:
@@ -335,7 +353,7 @@ def compile_functions(
                 build = _writable_cache(folder)
                 _clean_killed_builds(build)
             if source is None:
-                source, _ = generate_c(fn.build())  # type: ignore[union-attr]
+                source = fn.source()  # type: ignore[union-attr]
             fn_flags = flags_for(source) if flags is None else tuple(flags)
             report.libraries[name] = build / entry
             jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))
