@@ -9,7 +9,9 @@ noise-from-the-data applies, and solves it through ``load_problem`` + ``solve_pr
 - the gate's false alarms (``suspect``) against the 0.1 % a chi-square at its dof gives, with
   the binomial probability of seeing at least that many;
 - the fraction of ``chi2`` beyond the chi-square(dof) 5 % and 95 % quantiles (each 5 % if the
-  statistic is chi-square distributed; binomial standard error ``sqrt(0.05 0.95 / N)``);
+  statistic is chi-square distributed; binomial standard error ``sqrt(0.05 0.95 / N)``), and
+  beyond those of the distribution the gate uses (``dof F(dof / kappa, nu)`` with the noise's
+  degrees of freedom ``nu``, ``engine/quality.py``; chi-square(dof) when the noise is given);
 - the mean chi2/dof (1 +- sqrt(2 / dof) / sqrt(N) expected);
 - the Monte Carlo spread of ``theta_vb`` over the mean reported sigma, and the mean NEES
   ``e^2 / sigma^2`` (1 expected, 95 % band ``chi2(N) / N``).
@@ -60,6 +62,8 @@ def draw(seed: int, root: Path, sensors: object) -> dict[str, float] | None:
         "dof": float(result.dof),
         "suspect": float(result.status != "ok"),
         "n_eff": float(sum(solved.noise["drive"]["estimated"]["base"]["n_eff"])),
+        "nu": float(getattr(result, "gate_noise_dof", np.inf)),
+        "kappa": float(getattr(result, "gate_correlation", 1.0)),
     }
 
 
@@ -94,6 +98,15 @@ def main() -> None:
     low = float(np.mean(chi2 < stats.chi2.ppf(0.05, dof)))
     high = float(np.mean(chi2 > stats.chi2.ppf(0.95, dof)))
     se = float(np.sqrt(0.05 * 0.95 / n))
+    nu, kappa = (np.array([r[k] for r in rows]) for k in ("nu", "kappa"))
+
+    def gate_quantile(p: float) -> np.ndarray:
+        known = np.isinf(nu)
+        f = stats.f.ppf(p, dof / kappa, np.where(known, 1.0, nu)) * dof
+        return np.where(known, kappa * stats.chi2.ppf(p, dof / kappa), f)
+
+    gate_low = float(np.mean(chi2 < gate_quantile(0.05)))
+    gate_high = float(np.mean(chi2 > gate_quantile(0.95)))
     nees = e**2 / std**2
     band = stats.chi2.ppf([0.025, 0.975], n) / n
     print(f"draws solved: {n} of {args.draws} (seeds {args.seed} + 4 i)")
@@ -102,6 +115,9 @@ def main() -> None:
           f"P(>= {alarms} | 0.1 %) = {p_tail:.2g})")
     print(f"chi2 below its 5 % quantile: {100 * low:.1f} %, above its 95 %: {100 * high:.1f} % "
           f"(5 +- {100 * se:.1f} % each)")
+    print(f"chi2 below the gate's distribution's 5 % quantile: {100 * gate_low:.1f} %, above its "
+          f"95 %: {100 * gate_high:.1f} % (noise dof {np.nanmin(nu):.0f}-{np.nanmax(nu):.0f}, "
+          f"kappa {kappa.min():.3g}-{kappa.max():.3g})")
     print(f"mean chi2/dof: {np.mean(chi2 / dof):.4f} "
           f"(1 +- {np.sqrt(2 / dof.mean()) / np.sqrt(n):.4f})")
     print(f"theta_vb: MC spread {1e3 * e.std(ddof=1):.4f} mrad, RMSE "

@@ -99,12 +99,22 @@ def correlation(result: Any) -> tuple[list[str], np.ndarray]:
 
 def fit_quality(result: Any) -> dict[str, Any]:
     """The engine's fit-quality gate of one solve: chi2 (whitened residuals and priors
-    squared), its degrees of freedom, chi2/dof, the two-sided 99.9 % range and the status."""
+    squared), its degrees of freedom, chi2/dof, the two-sided 99.9 % range as used, the
+    distribution it is of (chi-square(dof) for noise given by hand; ``dof F(dof / kappa, nu)``
+    with ``noise_dof`` nu for noise estimated from the data, engine/quality.py) and the status."""
     dof = int(result.dof)
+    nu = float(getattr(result, "gate_noise_dof", np.inf))
+    kappa = float(getattr(result, "gate_correlation", 1.0))
+    if np.isinf(nu):
+        law = "chi-square(dof)" if kappa == 1.0 else f"{kappa:.4g} chi-square(dof / {kappa:.4g})"
+    else:
+        law = f"dof F(dof / {kappa:.4g}, {nu:.4g})" if kappa != 1.0 else f"dof F(dof, {nu:.4g})"
     return {"chi2": float(result.chi2), "dof": dof,
             "chi2_per_dof": float(result.chi2) / dof if dof > 0 else None,
             "range": None if result.chi2_range is None else list(result.chi2_range),
-            "status": result.status, "test": "chi2 inside its two-sided 99.9 % range"}
+            "noise_dof": nu if np.isfinite(nu) else None, "correlation": kappa,
+            "distribution": law,
+            "status": result.status, "test": f"chi2 inside the two-sided 99.9 % range of {law}"}
 
 
 def describe(solved: Any) -> dict[str, Any]:
@@ -172,12 +182,22 @@ def _block_line(solve: str, b: Any) -> str:
     return f"{solve}.{b.name}: " + ", ".join(items)
 
 
+def _chi2_cell(q: dict[str, Any]) -> str:
+    """``chi2/dof [lo/dof-hi/dof]``, or ``-`` without degrees of freedom."""
+    if q["chi2_per_dof"] is None:
+        return "-"
+    if q["range"] is None:
+        return f"{q['chi2_per_dof']:.3g}"
+    lo, hi = (v / q["dof"] for v in q["range"])
+    return f"{q['chi2_per_dof']:.3g} [{lo:.2f}-{hi:.2f}]"
+
+
 def outcome_details(solved: Any) -> tuple[str, list[str], str]:
-    """For the summary table: chi2/dof per solve, one line per estimated block (value and
-    1-sigma, rotations in deg) and the engine's summaries (``--verbose``)."""
+    """For the summary table: chi2/dof per solve with the gate's range as used (over dof),
+    one line per estimated block (value and 1-sigma, rotations in deg) and the engine's
+    summaries (``--verbose``)."""
     qualities = {n: fit_quality(r) for n, r in solved.results.items()}
-    chi2 = ", ".join(f"{q['chi2_per_dof']:.3g}" if q["chi2_per_dof"] is not None else "-"
-                     for q in qualities.values())
+    chi2 = ", ".join(_chi2_cell(q) for q in qualities.values())
     lines = [_block_line(n, b) for n, r in solved.results.items() for b in r.blocks.values()]
     summary = "\n".join(f"[{n}] {r.summary()}" for n, r in solved.results.items())
     return chi2, lines, summary

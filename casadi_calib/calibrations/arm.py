@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import pickle
 import threading
 import warnings
@@ -537,6 +538,7 @@ class ArmCalibrator:
         gate: Gate = "two-sided",
         cov_T_wt: Any = None,
         cov_T_wb: Any = None,
+        noise_dof: float = math.inf,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
@@ -549,7 +551,11 @@ class ArmCalibrator:
         (right tangent; e.g. :attr:`~casadi_calib.io.samples.ArmSamples.cov_T_wt`, the
         covariance of each window's mean). Given, they weight each sample by the chain's
         covariance (:func:`residual_covariance`) instead of the calibrator's sigmas; the
-        tool's falls back to those sigmas when only ``cov_T_wb`` is given."""
+        tool's falls back to those sigmas when only ``cov_T_wb`` is given. ``noise_dof``: the
+        degrees of freedom they were estimated with, the smaller of the two estimates' (a sum of
+        two independently estimated covariances is known at least that well: Satterthwaite's
+        ``(a + b)^2 / (a^2 / nu_a + b^2 / nu_b) >= min(nu_a, nu_b)``), for the fit-quality
+        gate's range; ``inf`` (known exactly) by default."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -582,7 +588,8 @@ class ArmCalibrator:
                 else cov_T_wt
             )
             samples = Observations(
-                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
+                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb),
+                noise_dof=noise_dof, noise_source="pose",
             )
         sampled = self.problem.sample({"tool": samples})
         if isinstance(initial, Mapping):
@@ -664,6 +671,7 @@ def calibrate_arm(
     strict: bool = False,
     cov_T_wt: Any = None,
     cov_T_wb: Any = None,
+    noise_dof: float = math.inf,
     **options: Any,
 ) -> ArmCalibration:
     """``ArmCalibrator(model, **options).solve(...)``. The calibrator of a model and options
@@ -683,6 +691,7 @@ def calibrate_arm(
             strict=strict,
             cov_T_wt=cov_T_wt,
             cov_T_wb=cov_T_wb,
+            noise_dof=noise_dof,
         )
     finally:
         if lock is not None:

@@ -26,6 +26,7 @@ determined by the prior only.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -138,10 +139,13 @@ class PointCalibrator:
         return {"T_ba": np.asarray(lie.transform(C_ba, r_ba)), "r_e_me": r_e}
 
     def solve(self, q: Any, r_w_mw: Any, *, T_wb: Any = None, cov_m: Any = None,
-              cov_T_wb: Any = None, gate: Gate = "two-sided") -> PointCalibration:
+              cov_T_wb: Any = None, gate: Gate = "two-sided",
+              noise_dof: float = math.inf) -> PointCalibration:
         """Calibrate on ``q`` (N, nv), marker positions ``r_w_mw`` (N, 3) (m), base poses
         ``T_wb`` (N, 4, 4) (identity: none) and the covariances of the marker (N, 3, 3) and of
-        the base (N, 6, 6), if known."""
+        the base (N, 6, 6), if known; ``noise_dof`` the degrees of freedom these were estimated
+        with (the smaller of the two, as :meth:`ArmCalibrator.solve`'s), for the fit-quality
+        gate's range."""
         Q = np.asarray(q, float)
         P = np.asarray(r_w_mw, float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or P.shape != (len(Q), 3):
@@ -157,7 +161,8 @@ class PointCalibrator:
         data: Any = np.hstack([flat, Q, P])
         if cov_m is not None:
             data = Observations(data, covariance=point_covariance(
-                base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb))
+                base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb),
+                noise_dof=noise_dof, noise_source="pose")
         block = self.blocks[0]
         nominal: dict[str, Any] = {}
         initial: dict[str, Any] = {}

@@ -20,6 +20,7 @@ the position noise) is a :class:`~casadi_calib.errors.DataError`, not a solution
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -142,6 +143,7 @@ def calibrate_base_centre(
     strict: bool = False,
     gate: Gate = "two-sided",
     covariance: Any = None,
+    noise_dof: float = math.inf,
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
@@ -150,7 +152,9 @@ def calibrate_base_centre(
     rotations leave undetermined. Warns (raises with ``strict``) when the yaws span less than
     ``min_yaw_span`` rad. ``covariance``: (N, 6, 6) or (6, 6) covariance of each pose (right
     tangent, m^2, m rad, rad^2; e.g. ``BaseRotationSamples.cov_T_wv``), used instead of the
-    sigmas when given."""
+    sigmas when given; ``noise_dof``: the degrees of freedom it was estimated with
+    (:attr:`~casadi_calib.io.noise.NoiseEstimate.dof`), for the fit-quality gate's range
+    (``inf``: known exactly)."""
     T = checked_poses(T_wv, "T_wv", 3)
     for name, s in (("sigma_position", sigma_position), ("sigma_rotation", sigma_rotation)):
         if not (np.isfinite(s) and s > 0):
@@ -200,7 +204,9 @@ def calibrate_base_centre(
     centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
     problem = _centre_problem(planar, float(height), loss or Loss())
     result = problem.solve(
-        {"centre": Observations(flat_poses(T), covariance=np.ascontiguousarray(cov[:, :m, :m]))},
+        {"centre": Observations(flat_poses(T), covariance=np.ascontiguousarray(cov[:, :m, :m]),
+                                noise_dof=math.inf if covariance is None else noise_dof,
+                                noise_source="pose")},
         nominal={"r_v_bv": start, "r_w_bw": centre_w},
         gate=gate,
     )

@@ -36,6 +36,7 @@ the position noise) is a :class:`~casadi_calib.errors.DataError`, not a solution
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -264,6 +265,7 @@ def calibrate_base_yaw(
     loss: Loss | None = None,
     gate: Gate = "two-sided",
     covariances: Sequence[Any] | None = None,
+    noise_dof: float = math.inf,
 ) -> BaseYaw:
     """Yaw offset ``theta_vb`` from one or more straight drives (module docstring).
 
@@ -273,7 +275,9 @@ def calibrate_base_yaw(
     or one per drive (0 = along x). ``covariances``: per drive the (N_k, 6, 6) covariances of its
     poses (right tangent, m^2, m rad, rad^2: a static window's mean, a single message while
     moving; e.g. :func:`~casadi_calib.io.samples.drive_covariances`), used instead of the
-    sigmas when given."""
+    sigmas when given; ``noise_dof``: the degrees of freedom they were estimated with (one
+    estimate: :attr:`~casadi_calib.io.noise.NoiseEstimate.dof`), for the fit-quality gate's
+    range (``inf``: known exactly)."""
     if frame not in ("body", "world"):
         raise InputError(f"frame must be 'body' or 'world', got {frame!r}")
     if isinstance(drives, np.ndarray) and drives.ndim == 3:
@@ -361,13 +365,17 @@ def calibrate_base_yaw(
     if body:
         nominal["heading"] = headings
     data = np.vstack(rows)
+    # Both terms' noise is one estimate (the static windows' pose covariance): one source.
+    dof = noise_dof if covariances is not None else math.inf
     observed: dict[str, Any] = {
-        "drive": Observations(data, covariance=np.ascontiguousarray(np.concatenate(cov)))
+        "drive": Observations(data, covariance=np.ascontiguousarray(np.concatenate(cov)),
+                              noise_dof=dof, noise_source="pose")
         if covariances is not None else data
     }
     if stop_rows:
         observed["stop"] = Observations(np.array(stop_rows),
-                                        covariance=np.ascontiguousarray(np.array(stop_cov)))
+                                        covariance=np.ascontiguousarray(np.array(stop_cov)),
+                                        noise_dof=dof, noise_source="pose")
     result = problem.solve(observed, nominal=nominal, gate=gate)
     theta = float(wrap(result["theta"].value[0]))
     return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)

@@ -26,6 +26,7 @@ gate (``gate=``, see :func:`casadi_calib.engine.solve.solve`).
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -127,10 +128,11 @@ def _data(f: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.hstack([f, C.transpose(0, 2, 1).reshape(len(f), 9)])
 
 
-def _observed(f: np.ndarray, C: np.ndarray, covariance: Any) -> Any:
+def _observed(f: np.ndarray, C: np.ndarray, covariance: Any, noise_dof: float) -> Any:
     """The samples, weighted by each mean force's covariance (N^2, in {f}) rotated into {b}
     by its nominal orientation, ``Cbar_i S_i Cbar_i^T``, when given (the correction dC is a
-    few degrees: its effect on the weights is second order); else by ``sigma``."""
+    few degrees: its effect on the weights is second order), estimated with ``noise_dof``
+    degrees of freedom; else by ``sigma``."""
     data = _data(f, C)
     if covariance is None:
         return data
@@ -141,7 +143,8 @@ def _observed(f: np.ndarray, C: np.ndarray, covariance: Any) -> Any:
         raise InputError(f"covariance must be finite (3, 3) or ({len(f)}, 3, 3), got {S.shape}")
     rotated = C @ S @ C.transpose(0, 2, 1)
     symmetric = 0.5 * (rotated + rotated.transpose(0, 2, 1))
-    return Observations(data, covariance=np.ascontiguousarray(symmetric))
+    return Observations(data, covariance=np.ascontiguousarray(symmetric), noise_dof=noise_dof,
+                        noise_source="force")
 
 
 def _magnitude(f: np.ndarray, bias: np.ndarray, weight: float) -> float:
@@ -230,12 +233,15 @@ def calibrate_force_tilt(
     max_correction: float = MAX_CORRECTION,
     gate: Gate = "two-sided",
     covariance: Any = None,
+    noise_dof: float = math.inf,
 ) -> ForceCalibration:
     """The note's calibration: ``dC`` about the x and y axes of {b} (left of ``Cbar_bf``).
 
     ``forces_f`` (N, 3) N in {f}, bias removed; ``C_bf_nominal`` (3, 3) or (N, 3, 3);
     ``mass`` kg; ``sigma`` N per force component, or ``covariance`` (N, 3, 3) N^2 of each
-    sample (e.g. :attr:`~casadi_calib.io.samples.ForceSamples.cov_f`). Residual
+    sample (e.g. :attr:`~casadi_calib.io.samples.ForceSamples.cov_f`), estimated with
+    ``noise_dof`` degrees of freedom (:attr:`~casadi_calib.io.noise.NoiseEstimate.dof`; ``inf``:
+    known exactly), for the fit-quality gate's range. Residual
     ``r_i = dC Cbar_bf,i f_f,i - m g``. Warns (:class:`ForceMagnitudeWarning`) when mean |f|
     differs from m|g| by more than ``magnitude_tolerance``, and
     (:class:`~casadi_calib.errors.PlausibilityWarning`) when the tilt exceeds ``max_correction``
@@ -245,7 +251,7 @@ def calibrate_force_tilt(
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, np.zeros(3), weight)
     _warn_magnitude(ratio, weight, magnitude_tolerance)
-    result = problem.solve({"force": _observed(f, C, covariance)}, gate=gate)
+    result = problem.solve({"force": _observed(f, C, covariance, noise_dof)}, gate=gate)
     dC = result["dC"].value
     tilt, tilt_std = _tilt(dC, result["dC"].covariance, result["dC"].components)
     _warn_implausible(tilt, "tilt", max_correction)
@@ -290,6 +296,7 @@ def calibrate_force_orientation(
     max_correction: float = MAX_CORRECTION,
     gate: Gate = "two-sided",
     covariance: Any = None,
+    noise_dof: float = math.inf,
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -299,7 +306,7 @@ def calibrate_force_orientation(
     bias) is not determined: the engine's identifiability warning names it, or raises
     :class:`~casadi_calib.errors.IdentifiabilityError` with ``strict=True``. The result's
     blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for.
-    ``covariance`` as for :func:`calibrate_force_tilt`."""
+    ``covariance`` and ``noise_dof`` as for :func:`calibrate_force_tilt`."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     spread = _yaw_spread(C, g)
     noise = sigma if covariance is None else float(
@@ -319,7 +326,8 @@ def calibrate_force_orientation(
     problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )
-    result = problem.solve({"force": _observed(f, C, covariance)}, strict=strict, gate=gate)
+    result = problem.solve({"force": _observed(f, C, covariance, noise_dof)}, strict=strict,
+                           gate=gate)
     b = result["bias"].value.ravel() if bias else np.zeros(3)
     weight = float(mass * np.linalg.norm(g))
     ratio = _magnitude(f, b, weight)

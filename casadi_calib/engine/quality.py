@@ -7,12 +7,46 @@ theirs, a correct model at its least-squares solution gives
     dof  = (residual components counted) + (prior rows) - (directions fitted),
 
 the directions fitted being the free directions the data or a prior determine (active
-constraints and bounds remove theirs). Outside the two-sided 99.9 % range of chi-square(dof) the
-result is "suspect": too high, the model does not fit (joints in the wrong order, frames swapped,
-a constraint, a bound or a fixed component against the data, a wrong local minimum, noise
-sigmas set too small); too low, the noise is overstated (the reported 1-sigma are too large;
-``Result.scaled_std`` rescales them) or the samples are not independent. On correctly weighted
-data the gate raises a false alarm in 0.1 % of the fits, by construction.
+constraints and bounds remove theirs), when the noise is known. Outside the two-sided 99.9 %
+range of chi2's distribution (below) the result is "suspect": too high, the model does not
+fit (joints in the wrong order, frames swapped, a constraint, a bound or a fixed component
+against the data, a wrong local minimum, noise sigmas set too small); too low, the noise is
+overstated (the reported 1-sigma are too large; ``Result.scaled_std`` rescales them) or the
+samples are not independent. On correctly weighted data the gate raises a false alarm in
+0.1 % of the fits, by construction.
+
+Noise estimated from the data. When the whitening used a variance estimated with ``nu`` degrees
+of freedom (``s^2 = sigma^2 X / nu``, ``X ~ chi-square(nu)``, independent of the residuals: the
+static windows' spread about their own means), the statistic is
+
+    chi2 = chi2_true / (X / nu)  ~  dof F(dof, nu)                          (one shared scale)
+
+exactly (the ratio of independent chi-squares over their dof). Its variance, to first order in
+``1 / nu``, is ``2 dof + 2 dof^2 / nu``: the gate that takes ``s^2`` as exact (chi-square(dof),
+variance ``2 dof``) raises false alarms far above 0.1 % once ``dof / nu`` is not small (base_yaw:
+``dof / nu ~ 0.9``, 1.5 % alarms). With a covariance ``S`` estimated as Wishart(nu) and
+residuals loading on its directions by ``G = sum_i P_i`` (P_i the projection of sample i's
+whitened residual onto the measurement space), the extra variance is ``2 tr(G^2) / nu``
+(first-order delta method, ``Cov(D_ab, D_cd) = (d_ac d_bd + d_ad d_bc) / nu`` for
+``S^-1/2 S_hat S^-1/2 = I + D``), at most the one-scale ``2 dof^2 / nu`` (``tr(G^2) <= tr(G)^2``):
+the gate uses that bound, so its false-alarm rate is at most the nominal one whatever the
+residuals' loading. Serially correlated samples (``kappa = 1 + 2 sum_k rho_k^2``: ``Var(chi2_true)
+= 2 dof kappa``, a scaled chi-square ``kappa chi-square(dof / kappa)`` matching mean and
+variance) and several terms combine by their moments: per term t its share of the dof
+``d_t = m_t dof / M`` (``m_t`` components counted of ``M``; priors: ``nu = inf``, ``kappa = 1``),
+
+    kappa = sum_t d_t kappa_t / dof,
+    V     = sum_sources (sqrt(2) sum_{t in source} d_t / sqrt(nu_t))^2,     nu_eff = 2 dof^2 / V,
+
+terms of one noise source (``Observations.noise_source``: one estimate, the same scale error)
+adding their standard deviations (Cauchy-Schwarz: exact for one shared scale, an upper bound
+otherwise), independent sources their variances. The range is then the two-sided ``coverage``
+range of ``dof F(dof / kappa, nu_eff)`` (mean ``dof nu_eff / (nu_eff - 2)``, variance
+``2 dof kappa + 2 dof^2 / nu_eff`` to first order), ``kappa chi-square(dof / kappa)`` when
+every noise is known (``nu_eff = inf``), and exactly chi-square(dof)'s when also ``kappa = 1``.
+Source: the F ratio of independent chi-squares (e.g. A. M. Mood, F. A. Graybill, D. C. Boes,
+"Introduction to the Theory of Statistics", 3rd ed., 1974, sec. VI.4.3) and Satterthwaite's
+moment matching (F. E. Satterthwaite, Biometrics Bull. 2(6), 1946).
 
 Robust losses (Huber, Cauchy) are chosen because some samples are expected to be outliers, which
 a plain chi-square would always flag. For a term with a robust loss the gate therefore uses the
@@ -24,15 +58,16 @@ reported as an outlier. The robust cost itself is not chi-square distributed and
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from casadi_calib.engine.chi2 import chi2_interval, chi2_quantile
+from casadi_calib.engine.chi2 import chi2_interval, chi2_quantile, f_quantile
 from casadi_calib.engine.residuals import Residual
-from casadi_calib.engine.result import WorstSample
+from casadi_calib.engine.result import WorstSample, describe_range
 
 Gate = Literal["two-sided", "upper", "off"]
 COVERAGE = 0.999
@@ -48,10 +83,18 @@ CAUSES_LOW = (
     "reported 1-sigma are then too large; Result.scaled_std = std * sqrt(chi2 / dof) rescales "
     "them) or the samples are not independent"
 )
+CAUSES_LOW_ESTIMATED = (
+    "; the noise estimated from the static windows is larger than the fit's residuals show, "
+    "beyond what that estimate's own uncertainty (in the range) allows: the windows noisier than "
+    "the samples fitted (vibration while standing, a window not quite still)"
+)
 
 
 @dataclass(frozen=True)
 class FitQuality:
+    """The verdict; ``noise_dof`` (``nu_eff``) and ``correlation`` (``kappa``) the range's
+    parameters (module doc; ``inf`` and 1 for known, independent noise: chi-square(dof))."""
+
     chi2: float
     dof: int
     chi2_range: tuple[float, float] | None
@@ -59,16 +102,58 @@ class FitQuality:
     worst_samples: tuple[WorstSample, ...]
     outliers: int
     message: str | None
+    noise_dof: float = math.inf
+    correlation: float = 1.0
 
 
 @dataclass(frozen=True)
 class TermSamples:
-    """What the gate needs of one term at the solution."""
+    """What the gate needs of one term at the solution; ``noise_dof``, ``noise_source`` and
+    ``correlation`` as :class:`~casadi_calib.engine.residuals.Observations`'."""
 
     residual: Residual
     raw: np.ndarray  # (N, size), the residual's units
     whitened: np.ndarray  # (N, size)
     mask: np.ndarray  # (N,) bool
+    noise_dof: float = math.inf
+    noise_source: str = ""
+    correlation: float = 1.0
+
+
+def gate_range(
+    dof: float, coverage: float = COVERAGE, noise_dof: float = math.inf, correlation: float = 1.0
+) -> tuple[float, float]:
+    """The two-sided ``coverage`` range of ``dof F(dof / kappa, nu)`` (``nu = noise_dof``,
+    ``kappa = correlation``; module doc): ``kappa chi-square(dof / kappa)``'s for ``nu = inf``,
+    chi-square(dof)'s (:func:`~casadi_calib.engine.chi2.chi2_interval`) when also ``kappa = 1``."""
+    if not (noise_dof > 0 and math.isfinite(correlation) and correlation > 0):
+        raise ValueError(f"gate range: noise_dof {noise_dof}, correlation {correlation}")
+    if math.isinf(noise_dof) and correlation == 1.0:
+        return chi2_interval(dof, coverage)
+    k = dof / correlation
+    tail = 0.5 * (1.0 - coverage)
+    if math.isinf(noise_dof):
+        lo, hi = chi2_interval(k, coverage)
+        return correlation * lo, correlation * hi
+    return dof * f_quantile(tail, k, noise_dof), dof * f_quantile(1.0 - tail, k, noise_dof)
+
+
+def range_parameters(
+    shares: list[tuple[float, float, str, float]], dof: float
+) -> tuple[float, float]:
+    """``(nu_eff, kappa)`` of the module doc from per term ``(m_t, nu_t, source_t, kappa_t)``
+    (``m_t`` components counted; the priors' rows as a term of ``nu = inf``, ``kappa = 1``)."""
+    total = sum(m for m, _, _, _ in shares)
+    if dof <= 0 or total <= 0:
+        return math.inf, 1.0
+    d = [(m * dof / total, nu, source, kappa) for m, nu, source, kappa in shares]
+    kappa = sum(dt * kt for dt, _, _, kt in d) / dof
+    sd: dict[str, float] = {}
+    for dt, nu, source, _ in d:
+        if math.isfinite(nu) and dt > 0:
+            sd[source] = sd.get(source, 0.0) + math.sqrt(2.0) * dt / math.sqrt(nu)
+    extra = sum(v * v for v in sd.values())
+    return (2.0 * dof * dof / extra if extra > 0 else math.inf), kappa
 
 
 def assess(
@@ -85,6 +170,7 @@ def assess(
     the message, a usual cause)."""
     chi2 = float(np.sum(np.square(prior_residual)))
     counted = int(prior_residual.size)
+    shares = [(float(counted), math.inf, "", 1.0)]
     candidates: list[tuple[float, str, int]] = []
     outliers = 0
     for name, t in terms.items():
@@ -97,6 +183,8 @@ def assess(
             outliers += int((~keep).sum())
         chi2 += float(s[keep].sum())
         counted += int(keep.sum()) * t.residual.size
+        shares.append((float(keep.sum() * t.residual.size), t.noise_dof, t.noise_source,
+                       t.correlation))
         norms = np.sqrt(s)
         top = _top_candidates(norms)
         candidates.extend(
@@ -107,16 +195,18 @@ def assess(
     worst = tuple(
         _worst(terms[name], name, i, norm) for norm, name, i in candidates[:WORST_SAMPLES]
     )
+    nu, kappa = range_parameters(shares, dof)
     if gate == "off" or dof <= 0:
-        return FitQuality(chi2, dof, None, "ok", worst, outliers, None)
-    lo, hi = chi2_interval(dof, coverage)
+        return FitQuality(chi2, dof, None, "ok", worst, outliers, None, nu, kappa)
+    lo, hi = gate_range(dof, coverage, nu, kappa)
     high, low = chi2 > hi, chi2 < lo and gate == "two-sided"
     if not (high or low):
-        return FitQuality(chi2, dof, (lo, hi), "ok", worst, outliers, None)
+        return FitQuality(chi2, dof, (lo, hi), "ok", worst, outliers, None, nu, kappa)
     where = "above" if high else "below"
     text = (
         f"fit quality suspect: chi2 {chi2:.4g} for {dof} degrees of freedom (chi2/dof "
         f"{chi2 / dof:.3g}) is {where} its {100 * coverage:g} % range [{lo:.4g}, {hi:.4g}]"
+        + describe_range(nu, kappa)
     )
     if high:
         text += "; worst samples: " + "; ".join(w.describe() for w in worst[:3])
@@ -126,8 +216,8 @@ def assess(
             text += f"; {outliers} sample(s) left out as outliers of the robust loss"
         text += "; " + CAUSES_HIGH
     else:
-        text += ": " + CAUSES_LOW
-    return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text)
+        text += ": " + CAUSES_LOW + (CAUSES_LOW_ESTIMATED if math.isfinite(nu) else "")
+    return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text, nu, kappa)
 
 
 def _top_candidates(norms: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ Robust losses ``rho(s)`` of the squared whitened norm ``s`` (``c`` is the scale,
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -180,12 +181,36 @@ class Residual:
 @dataclass
 class Observations:
     """The samples of one residual term: ``data`` (N, data_size), and optionally per-sample
-    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)) and an inclusion ``mask`` (N,)."""
+    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)) and an inclusion ``mask`` (N,).
+
+    What the fit-quality gate (:mod:`~casadi_calib.engine.quality`) needs to know of the noise:
+
+    - ``noise_dof``: the degrees of freedom ``nu`` of the variance the noise (given or
+      default) was estimated with, ``Var(s^2) / sigma^4 = 2 / nu`` (e.g. the static windows'
+      pooled per-message covariance, :attr:`casadi_calib.io.noise.NoiseEstimate.dof`); ``inf``
+      (the default) for noise known exactly, given by hand or by a sensor's data sheet.
+    - ``noise_source``: terms whose noise comes from ONE estimate (the same windows) share it:
+      their scale errors are the same, not independent (``""``: all unlabelled terms with a
+      finite ``noise_dof`` are taken as one source, the conservative choice).
+    - ``correlation``: ``kappa = Var(chi2_term) / (2 m)`` of its m whitened components, 1 for
+      independent samples; ``1 + 2 sum_k rho_k^2`` for samples serially correlated with
+      autocorrelation ``rho_k`` (k samples apart)."""
 
     data: np.ndarray
     sigma: np.ndarray | None = None
     covariance: np.ndarray | None = None
     mask: np.ndarray | None = None
+    noise_dof: float = math.inf
+    noise_source: str = ""
+    correlation: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.noise_dof > 0):  # inf allowed, NaN refused
+            raise InputError(f"noise_dof must be > 0 (inf: the noise is known), "
+                             f"got {self.noise_dof}")
+        if not (math.isfinite(self.correlation) and self.correlation >= 1.0):
+            raise InputError(f"correlation (kappa = 1 + 2 sum rho_k^2) must be finite and >= 1, "
+                             f"got {self.correlation}")
 
     def whitening(self, residual: Residual) -> np.ndarray:
         """Per-sample whitening matrices, (N, size, size)."""
@@ -244,4 +269,5 @@ def as_observations(residual: Residual, data: Any) -> Observations:
             f"residual {residual.name}: sample {i} has a non-finite value ({arr[i, j]}) in "
             f"column {j}"
         )
-    return Observations(arr, obs.sigma, obs.covariance, obs.mask)
+    return Observations(arr, obs.sigma, obs.covariance, obs.mask, obs.noise_dof,
+                        obs.noise_source, obs.correlation)

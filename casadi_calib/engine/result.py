@@ -149,7 +149,10 @@ class Result:
     the sum of squared whitened residuals and prior residuals at the solution (robust losses:
     of the samples kept, see :func:`.quality.assess`), ``degrees_of_freedom`` (``dof``) the
     residuals counted less the directions fitted, ``chi2_range`` its two-sided 99.9 % range
-    (None when dof <= 0 or the gate is off) and ``status`` "suspect" outside it, else "ok";
+    (None when dof <= 0 or the gate is off): chi-square(dof)'s for known noise, else that of
+    ``dof F(dof / kappa, nu)`` with ``gate_noise_dof`` (nu: the degrees of freedom of noise
+    estimated from the data) and ``gate_correlation`` (kappa), and ``status`` "suspect" outside
+    it, else "ok";
     ``worst_samples`` the largest whitened residuals, ``outliers`` the samples a robust loss's
     gate left out, ``weak`` the components whose 1-sigma exceeds the threshold asked for, and
     ``messages`` the warnings issued."""
@@ -176,6 +179,8 @@ class Result:
     information: np.ndarray | None = field(default=None, repr=False)
     """The data's Gauss-Newton information ``J^T W J`` at the solution (free components, in the
     order of ``labels``; priors not included), for :meth:`with_systematic`."""
+    gate_noise_dof: float = float("inf")
+    gate_correlation: float = 1.0
 
     def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance of a systematic error added: an error ``d`` common to
@@ -228,7 +233,10 @@ class Result:
     @property
     def scaled_std(self) -> dict[str, np.ndarray]:
         """Per block ``std * sqrt(chi2 / dof)``: the 1-sigma with the noise scaled to what the
-        residuals show, for noise given by hand (a known shape, an unknown scale)."""
+        residuals show, for noise given by hand (a known shape, an unknown scale). With noise
+        estimated from the data, ``std`` already carries that estimate's scale; this replaces it
+        by the fit's own (known to ``sqrt(1 / (2 dof))`` relative, against the estimate's
+        ``sqrt(1 / (2 nu))``), and ``chi2 / dof`` averages ``nu / (nu - 2)``, not 1."""
         factor = np.sqrt(self.chi2_per_dof) if self.degrees_of_freedom > 0 else np.nan
         return {name: b.std * factor for name, b in self.blocks.items()}
 
@@ -238,6 +246,7 @@ class Result:
             "not checked"
             if self.chi2_range is None
             else f"99.9 % range [{self.chi2_range[0]:.4g}, {self.chi2_range[1]:.4g}]"
+            + describe_range(self.gate_noise_dof, self.gate_correlation)
         )
         lines = [
             f"status {self.status} ({self.solver_status}), {self.iterations} iterations, "
@@ -275,6 +284,8 @@ class Result:
             "solver_status": self.solver_status,
             "chi2": _json_float(self.chi2),
             "chi2_range": None if self.chi2_range is None else list(self.chi2_range),
+            "chi2_range_noise_dof": _json_float(self.gate_noise_dof),
+            "chi2_range_correlation": self.gate_correlation,
             "chi2_per_dof": _json_float(factor),
             "worst_samples": [w.as_dict() for w in self.worst_samples],
             "outliers": self.outliers,
@@ -295,6 +306,16 @@ class Result:
             "residuals": {name: r.as_dict() for name, r in self.residuals.items()},
             "identifiability": self.identifiability.as_dict(),
         }
+
+
+def describe_range(noise_dof: float, correlation: float) -> str:
+    """What the range is of, for messages: ``""`` for chi-square(dof)."""
+    parts = []
+    if np.isfinite(noise_dof):
+        parts.append(f"the noise estimated with {noise_dof:.4g} degrees of freedom")
+    if correlation != 1.0:
+        parts.append(f"serially correlated samples (kappa {correlation:.3g})")
+    return f" (range for {' and '.join(parts)})" if parts else ""
 
 
 def _json_float(v: float) -> float | None:

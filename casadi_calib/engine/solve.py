@@ -204,7 +204,9 @@ def solve(
     quality = assess(
         {
             name: TermSamples(
-                problem._terms[name].residual, t.raw_after, t.whitened_after, t.mask
+                problem._terms[name].residual, t.raw_after, t.whitened_after, t.mask,
+                sampled.observations[name].noise_dof, sampled.observations[name].noise_source,
+                sampled.observations[name].correlation,
             )
             for name, t in terms.items()
         },
@@ -245,6 +247,8 @@ def solve(
         tuple(label for label, _ in weak_found),
         tuple(messages),
         np.asarray(H_data, dtype=float),
+        gate_noise_dof=quality.noise_dof,
+        gate_correlation=quality.correlation,
     )
 
 

@@ -17,6 +17,24 @@ Geyer's initial positive sequence (pairs ``rho_2m + rho_2m+1`` while positive: C
 ``g`` depend on each other and are iterated. White noise gives ``g = 1``; AR(1) noise of
 lag-one correlation ``rho``, ``g -> (1 + rho) / (1 - rho)``.
 
+How well ``S`` is known: its degrees of freedom ``nu`` (``Var(S_jj) = 2 S_jj^2 / nu``, as a
+Wishart(nu) / nu), by Satterthwaite's moment match of the Gaussian scatter per component (the
+windows independent; F. E. Satterthwaite, Biometrics Bull. 2(6), 1946),
+
+    E[sum_i d_wi^2] = S tr(P R_w) = S (n_w - g_w),
+    Var(sum_i d_wi^2) = 2 S^2 tr(P R_w P R_w),
+    tr(P R P R) = tr(R^2) - 2 |R 1|^2 / n + g^2,   tr(R^2) = n + 2 sum_k (n - k) rho_k^2,
+    nu = (sum_w (n_w - g_w))^2 / sum_w tr(P R_w P R_w),
+
+with ``R_w`` the window's (n_w, n_w) autocorrelation matrix (``rho_|i-j|``) and ``P = I - 1 1^T
+/ n_w`` the removal of its mean: ``nu = sum_w (n_w - 1)`` for white noise; for AR(1) noise of
+lag-one correlation ``rho`` and long windows ``nu -> sum_w n_w (1 - rho^2) / (1 + rho^2)``,
+larger than the windows' summed ``n_eff = n (1 - rho) / (1 + rho)``: a variance is averaged
+by the squared correlations, a mean by the correlations themselves. The uncertainty of
+``rho`` itself is not counted (``nu`` is a little optimistic for strongly correlated noise:
+Monte Carlo, three windows of 120-210 messages, 1000 draws: ``rho = 0.5`` 305 against 302
+seen, ``rho = 0.8`` 113 against 90).
+
 Messages must be evenly spaced (lags count messages); the static-window search rejects windows
 with gaps. Pooling assumes the noise is the same in every window in the tangent space at each
 window's mean (for poses: position noise and rotation noise in the body frame).
@@ -42,7 +60,9 @@ class NoiseEstimate:
     count ``n`` (W,) and effective number of independent messages ``n_eff`` (W,), and the
     autocorrelation ``rho`` (K + 1,) summed (``rho[0] = 1``; K lags). ``labels`` name the
     components (units as the deviations': m, rad, N); ``period_s`` is the messages' spacing
-    (s), NaN when not known."""
+    (s), NaN when not known; ``dof`` the degrees of freedom ``nu`` of ``cov`` (module doc;
+    :func:`estimate_noise` sets it, ``inf`` means not known, the covariance then taken as
+    exact by the fit-quality gate)."""
 
     cov: FloatArray
     n: IntArray
@@ -50,6 +70,7 @@ class NoiseEstimate:
     rho: FloatArray
     labels: tuple[str, ...]
     period_s: float = float("nan")
+    dof: float = float("inf")
 
     def inefficiency_at(self, spacing_s: float) -> float:
         """``g`` of a long run of values sampled ``spacing_s`` apart from this noise (poses
@@ -85,6 +106,7 @@ class NoiseEstimate:
             "inefficiency": round(self.inefficiency, 4),
             "correlation_lags": int(self.rho.size - 1),
             "period_s": float(self.period_s) if np.isfinite(self.period_s) else None,
+            "dof": round(float(self.dof), 1) if np.isfinite(self.dof) else None,
         }
 
 
@@ -132,6 +154,22 @@ def _inefficiency(rho: FloatArray, n: FloatArray) -> FloatArray:
     return np.asarray(np.clip(g, 1.0 / n, n))
 
 
+def noise_dof(rho: FloatArray, n: FloatArray) -> float:
+    """Satterthwaite's degrees of freedom ``nu`` of the pooled covariance (module doc) of
+    windows of ``n`` messages with the autocorrelation ``rho`` (rho[0] = 1)."""
+    expected, variance = 0.0, 0.0
+    for n_w in np.asarray(n, dtype=float):
+        m = int(n_w)
+        r = np.asarray(rho[1:min(rho.size, m)], dtype=float)  # lags 1 .. min(K, n - 1)
+        k = np.arange(1, r.size + 1)
+        g = float(np.clip(1.0 + 2.0 * np.sum((1.0 - k / m) * r), 1.0 / m, m))
+        row_sums = np.convolve(np.ones(m), np.r_[r[::-1], 1.0, r])[r.size: r.size + m]
+        trace_r2 = m + 2.0 * float(np.sum((m - k) * r * r))
+        expected += m - g
+        variance += max(trace_r2 - 2.0 * float(row_sums @ row_sums) / m + g * g, 0.0)
+    return expected * expected / variance if variance > 0 else float("inf")
+
+
 def estimate_noise(
     deviations: Sequence[Any],
     labels: Sequence[str] | None = None,
@@ -172,4 +210,5 @@ def estimate_noise(
             break
         g = g_new
     cov = scatter / max(float(np.sum(nf - g)), 1.0)
-    return NoiseEstimate(np.asarray(cov), n, np.asarray(nf / g), rho, names, float(period_s))
+    return NoiseEstimate(np.asarray(cov), n, np.asarray(nf / g), rho, names, float(period_s),
+                         noise_dof(rho, nf))

@@ -45,7 +45,12 @@ from casadi_calib.io.declarations import (
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
-from casadi_calib.kinds.arm_samples import base_poses, read_samples, with_zero_pose_error
+from casadi_calib.kinds.arm_samples import (
+    base_poses,
+    pose_noise_dof,
+    read_samples,
+    with_zero_pose_error,
+)
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
@@ -370,6 +375,7 @@ class ArmKind(Kind):
             initial=spec.options["start"],
             cov_T_wt=None if hand else samples.cov_T_wt,
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+            noise_dof=pose_noise_dof(samples, T_wb is not None),
         )
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
@@ -443,6 +449,7 @@ class ArmKind(Kind):
             samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
             cov_m=None if hand else samples.cov_T_wt[:, :3, :3],
             cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+            noise_dof=pose_noise_dof(samples, T_wb is not None),
         )
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]

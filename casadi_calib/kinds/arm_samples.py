@@ -5,6 +5,7 @@ message) after the clock offset, and the base's poses through the used base's ze
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 from dataclasses import replace
@@ -47,6 +48,17 @@ def base_poses(
         if cov_T_wb is not None:
             cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
     return T_wb, cov_T_wb
+
+
+def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
+    """The degrees of freedom of the pose noise weighting the arm's samples: the tool's
+    estimate's, or the smaller of the tool's and the base's when the base poses are weighted
+    too (:meth:`~casadi_calib.calibrations.arm.ArmCalibrator.solve`); ``inf`` for samples
+    whose noise was not estimated from static windows."""
+    dofs = [samples.noise["tool"].dof] if "tool" in samples.noise else []
+    if with_base and "base" in samples.noise:
+        dofs.append(samples.noise["base"].dof)
+    return float(min(dofs)) if dofs else math.inf
 
 
 def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,

@@ -94,6 +94,7 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
         loss=common.loss(spec),
         gate=spec.noise["gate"],
         covariance=None if common.hand_noise(spec) else samples.cov_T_wv,
+        noise_dof=samples.noise.dof,
     )
     solved.noise["rotation"] = common.noise_record(spec, {"base": samples.noise.summary()})
     solved.samples["rotation"] = common.samples_info(samples)

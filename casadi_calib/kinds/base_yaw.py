@@ -100,6 +100,7 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
         loss=common.loss(spec),
         gate=spec.noise["gate"],
         covariances=covariances,
+        noise_dof=samples.static.noise.dof,
     )
     solved.noise["drive"] = common.noise_record(spec, {"base": samples.static.noise.summary()})
     solved.samples["drive"] = common.samples_info(samples)

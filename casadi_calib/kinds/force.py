@@ -175,7 +175,8 @@ class ForceKind(Kind):
         sigma = spec.noise["sigma_force"] if hand else FALLBACK_FORCE
         options = {"gravity": g, "sigma": sigma, "loss": common.loss(spec),
                    "gate": spec.noise["gate"], "max_correction": o["max_correction"],
-                   "covariance": None if hand else samples.cov_f}
+                   "covariance": None if hand else samples.cov_f,
+                   "noise_dof": samples.noise.dof}
         cal: ForceCalibration
         if o["mode"] == "tilt":
             cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)
@@ -193,7 +194,7 @@ class ForceKind(Kind):
         solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
         solved.frames["C_bf"] = {"parent": "gravity-aligned base {b}", "child": "sensor {f}"}
-        folds = {k: v for k, v in options.items() if k not in ("covariance", "gate")}
+        folds = {k: v for k, v in options.items() if k not in ("covariance", "gate", "noise_dof")}
         fit = functools.partial(
             calibrate_force_tilt, mass=o["mass_kg"], **folds) if o["mode"] == "tilt" else \
             functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
