@@ -86,7 +86,8 @@ CAUSES_LOW = (
 CAUSES_LOW_ESTIMATED = (
     "; the noise estimated from the static windows is larger than the fit's residuals show, "
     "beyond what that estimate's own uncertainty (in the range) allows: the windows noisier than "
-    "the samples fitted (vibration while standing, a window not quite still)"
+    "the samples fitted (vibration while standing, a window not quite still), or a correlation "
+    "in time found in the windows' noise that the samples do not have (n_eff too small)"
 )
 
 
