@@ -71,6 +71,9 @@ def test_range_parameters_by_hand() -> None:
     assert nu == pytest.approx(600.0)
     nu, kappa = range_parameters([(100.0, math.inf, "", 1.0), (100.0, 300.0, "", 3.0)], 90)
     assert nu == pytest.approx(1200.0) and kappa == pytest.approx(2.0)
+    # known, independent noise: exactly (inf, 1), whatever the shares' rounding
+    assert range_parameters([(7.0, math.inf, "", 1.0), (13.0, math.inf, "a", 1.0)], 17) == (
+        math.inf, 1.0)
     q = assess({"r": _term(np.ones((10, 2)), noise_dof=50.0)}, np.zeros(0), 2)
     assert q.noise_dof == pytest.approx(50.0)
     assert q.chi2_range == gate_range(18, 0.999, q.noise_dof, 1.0)

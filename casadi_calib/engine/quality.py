@@ -29,11 +29,16 @@ residuals loading on its directions by ``G = sum_i P_i`` (P_i the projection of 
 whitened residual onto the measurement space), the extra variance is ``2 tr(G^2) / nu``
 (first-order delta method, ``Cov(D_ab, D_cd) = (d_ac d_bd + d_ad d_bc) / nu`` for
 ``S^-1/2 S_hat S^-1/2 = I + D``), at most the one-scale ``2 dof^2 / nu`` (``tr(G^2) <= tr(G)^2``):
-the gate uses that bound, so its false-alarm rate is at most the nominal one whatever the
-residuals' loading. Serially correlated samples (``kappa = 1 + 2 sum_k rho_k^2``: ``Var(chi2_true)
-= 2 dof kappa``, a scaled chi-square ``kappa chi-square(dof / kappa)`` matching mean and
-variance) and several terms combine by their moments: per term t its share of the dof
-``d_t = m_t dof / M`` (``m_t`` components counted of ``M``; priors: ``nu = inf``, ``kappa = 1``),
+the gate uses that bound, so its range is wide enough (to the second moment) whatever the
+residuals' loading, and exact for one shared scale; several variance components estimated
+from the same windows count as one source (tests/test_gate_estimated_noise.py: two separately
+estimated variances, alarms at most the nominal 0.1 %).
+
+Serially correlated samples (``kappa = 1 + 2 sum_k rho_k^2``: ``Var(chi2_true) = 2 dof kappa``,
+a scaled chi-square ``kappa chi-square(dof / kappa)`` matching mean and variance; set per term
+by ``Observations.correlation``) and several terms combine by their moments: per term t its
+share of the dof ``d_t = m_t dof / M`` (``m_t`` components counted of ``M``; priors: ``nu =
+inf``, ``kappa = 1``),
 
     kappa = sum_t d_t kappa_t / dof,
     V     = sum_sources (sqrt(2) sum_{t in source} d_t / sqrt(nu_t))^2,     nu_eff = 2 dof^2 / V,
@@ -148,7 +153,9 @@ def range_parameters(
     if dof <= 0 or total <= 0:
         return math.inf, 1.0
     d = [(m * dof / total, nu, source, kappa) for m, nu, source, kappa in shares]
-    kappa = sum(dt * kt for dt, _, _, kt in d) / dof
+    # exactly 1 when every term's is (the chi-square(dof) range, not a rounded kappa's)
+    kappa = (1.0 if all(kt == 1.0 for _, _, _, kt in d)
+             else sum(dt * kt for dt, _, _, kt in d) / dof)
     sd: dict[str, float] = {}
     for dt, nu, source, _ in d:
         if math.isfinite(nu) and dt > 0:
