@@ -68,14 +68,19 @@ def test_tf_only_recording_calibrates_back_to_the_urdf(layouts: Path, offset: st
 
 
 def test_continuously_moving_arm_seen_by_vicon(layouts: Path) -> None:
-    """Motion sampling with Vicon noise and a clock offset: the offset from the turning speed
-    within 4 of its sigmas, the transforms within 5 of theirs, chi2 in its range."""
+    """Motion sampling with Vicon noise and a clock offset: the offset from the turning speed,
+    refined by the fit (calibrations/clock.py) to a sigma below the speeds' correlation's, within
+    4 of its sigmas, and result.json's time_offsets the same; the transforms within 5 of theirs,
+    chi2 in its range."""
     solved = solve_problem(load_problem(layouts / "vicon.toml"))
     truth = json.loads((layouts / "vicon.truth.json").read_text())
     sampling = solved.sampling["arm"]
     std = sampling["time_offset_std_s"]
     assert std is not None and std < 1e-3
+    assert sampling["time_offset_method"].startswith("fit")
+    assert std < sampling["time_offset_from_speeds_std_s"]
     assert abs(sampling["time_offset_s"] - truth["time_offset_s"]) < 4 * std
+    assert solved.time_offsets["arm"]["value"] == sampling["time_offset_s"]
     result = solved.results["arm"]
     assert result.status == "ok"
     for name in ("T_ba", "T_et"):

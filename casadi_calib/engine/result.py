@@ -190,7 +190,16 @@ class Result:
         finite = np.all(np.isfinite(P), axis=1)
         K = np.zeros((len(P), np.shape(E)[1]))
         K[finite] = P[np.ix_(finite, finite)] @ self.information[finite] @ np.asarray(E)
-        extra = K @ np.asarray(S, dtype=float) @ K.T
+        return self.with_response(K, S)
+
+    def with_response(self, K: np.ndarray, S: np.ndarray) -> Result:
+        """This result with the covariance ``K S K^T`` added: the estimates answer an error
+        ``d`` (``Cov(d) = S``, k x k) they were not fitted to by moving ``K d`` (``K``:
+        len(labels) x k), e.g. ``dx*/d tau`` of a clock offset estimated beside the fit
+        (:mod:`casadi_calib.calibrations.clock`). Infinite variances stay infinite."""
+        P = np.asarray(self.covariance, dtype=float)
+        K = np.asarray(K, dtype=float).reshape(len(P), -1)
+        extra = K @ np.asarray(S, dtype=float).reshape(K.shape[1], K.shape[1]) @ K.T
         covariance = P + np.where(np.isfinite(P), extra, 0.0)
         blocks = {}
         for name, b in self.blocks.items():

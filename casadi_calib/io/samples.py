@@ -128,6 +128,10 @@ class ArmSamples:
     cov_T_wb: FloatArray | None
     cov_q: FloatArray
     noise: dict[str, NoiseEstimate]
+    q_rate: FloatArray | None = None
+    """(W, n) joint velocities at the samples (rad/s or m/s): the slope of the joint messages
+    each motion sample was interpolated between (``sampling = "motion"`` only), for the clock
+    offset's refinement (:mod:`casadi_calib.calibrations.clock`)."""
 
     def noise_summary(self) -> dict[str, dict[str, object]]:
         """What was estimated per stream, JSON-ready (for result.json)."""

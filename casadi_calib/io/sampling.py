@@ -147,7 +147,8 @@ def motion_samples(
     sigma, jumps = message_noise(tool)
     jumps &= valid & ~accelerating
     keep = valid & ~accelerating & ~jumps
-    T_b, cov_b, ok_b = _at(base, t, gap_ns)
+    # the base is on the mocap clock, as the tool: at the tool's own stamps
+    T_b, cov_b, ok_b = _at(base, tool.t_ns, gap_ns)
     if ok_b is not None:
         no_joints += int((keep & ~ok_b).sum())
         keep &= ok_b
@@ -166,13 +167,16 @@ def motion_samples(
         T_wb, cov_wb = T_b[keep], cov_b[keep]
         noise["base"] = _noise(np.sqrt(np.diag(cov_b[0])), count, _period(base))
     t_kept = t[keep]
+    span_s = (joints.t_ns[hi] - joints.t_ns[k]).astype(float) / 1e9
+    rate = np.divide(q[hi] - q[k], span_s[:, None], out=np.zeros((len(t), q.shape[1])),
+                     where=span_s[:, None] > 0)
     summary = (f"motion: {count} of {len(tool)} mocap messages are samples (dropped: "
                f"{dropped.text()})")
     return ArmSamples(
         np.stack([t_kept, t_kept], axis=1), joints.names, q_t[keep],
         np.zeros((count, q.shape[1])), T_wt, cov, T_wb, cov_wb, np.ones(count, np.int64),
         np.ones(count, np.int64), int(offset_ns), (), summary, cov, cov_wb,
-        np.zeros((count, q.shape[1], q.shape[1])), noise,
+        np.zeros((count, q.shape[1], q.shape[1])), noise, rate[keep],
     )
 
 

@@ -22,6 +22,7 @@ from casadi_calib.calibrations.arm_kinematics import (
     placement_block,
 )
 from casadi_calib.calibrations.arm_point import PointCalibrator
+from casadi_calib.calibrations.clock import ClockFit, refine_arm
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io.declarations import (
@@ -101,6 +102,25 @@ def _constraint(c: ConstraintSpec) -> Constraint:
         lower=c.lower if np.isfinite(c.lower) else None,
         upper=c.upper if np.isfinite(c.upper) else None,
     )
+
+
+def _with_clock(samples: Any, clock: ClockFit, record: dict[str, Any]) -> Any:
+    """The motion samples at the clock offset the fit found (``q - q' delta``), and what
+    result.json's ``sampling`` says of it (the speeds' correlation kept beside it)."""
+    record["time_offset_from_speeds_s"] = record["time_offset_s"]
+    record["time_offset_from_speeds_std_s"] = record["time_offset_std_s"]
+    if clock.std_s is None:
+        record["time_offset_method"] = ("speeds' correlation (the fit's cost does not curve "
+                                        "with the offset: too little motion)")
+        return samples
+    offset_ns = samples.time_offset_ns + round(clock.delta_s * 1e9)
+    record["time_offset_s"] = offset_ns / 1e9
+    record["time_offset_std_s"] = clock.std_s
+    record["time_offset_method"] = (f"fit: the arm's cost profiled over the offset "
+                                    f"({clock.solves} solves), started from the speeds' "
+                                    "correlation")
+    return dataclasses.replace(samples, q_a=samples.q_a - samples.q_rate * clock.delta_s,
+                               time_offset_ns=offset_ns)
 
 
 def kinematics_of(spec: ProblemSpec) -> str:
@@ -365,12 +385,28 @@ class ArmKind(Kind):
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
-        cal = calibrator.solve(
-            samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"],
-            cov_T_wt=None if hand else samples.cov_T_wt,
-            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
-        )
+
+        def solve_arm(q: np.ndarray, initial: Any, gate: str = "off") -> Any:
+            return calibrator.solve(
+                q, samples.T_wt, T_wb=T_wb, gate=gate, initial=initial,
+                cov_T_wt=None if hand else samples.cov_T_wt,
+                cov_T_wb=None if hand or T_wb is None else cov_T_wb,
+            )
+
+        clock = None
+        if (samples.q_rate is not None and spec.time_offset == "estimate"
+                and record["sampling"].get("time_offset_std_s") is not None):
+            # motion samples: the clock offset from the fit itself (calibrations/clock.py)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
+                                   record["sampling"]["time_offset_std_s"], solve_arm)
+            samples = _with_clock(samples, clock, record["sampling"])
+        cal = solve_arm(samples.q_a, spec.options["start"], spec.noise["gate"])
+        if clock is not None and clock.std_s is not None:
+            s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
+            cal = dataclasses.replace(
+                cal, result=cal.result.with_response(s[:, None], np.array([[clock.std_s**2]])))
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
