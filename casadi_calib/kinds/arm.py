@@ -386,7 +386,7 @@ class ArmKind(Kind):
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
 
-        def solve_arm(q: np.ndarray, initial: Any, gate: str = "off") -> Any:
+        def solve_arm(q: np.ndarray, initial: Any, gate: Any = "off") -> Any:
             return calibrator.solve(
                 q, samples.T_wt, T_wb=T_wb, gate=gate, initial=initial,
                 cov_T_wt=None if hand else samples.cov_T_wt,
