@@ -537,6 +537,7 @@ class ArmCalibrator:
         gate: Gate = "two-sided",
         cov_T_wt: Any = None,
         cov_T_wb: Any = None,
+        stamps: Any = None,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
@@ -549,7 +550,10 @@ class ArmCalibrator:
         (right tangent; e.g. :attr:`~casadi_calib.io.samples.ArmSamples.cov_T_wt`, the
         covariance of each window's mean). Given, they weight each sample by the chain's
         covariance (:func:`residual_covariance`) instead of the calibrator's sigmas; the
-        tool's falls back to those sigmas when only ``cov_T_wb`` is given."""
+        tool's falls back to those sigmas when only ``cov_T_wb`` is given. ``stamps`` (N,) (s,
+        increasing): the samples are messages of a moving arm whose noise is correlated in
+        time; the covariance then allows for it (:mod:`casadi_calib.engine.correlation`,
+        ``result.correlation["tool"]``)."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -582,8 +586,10 @@ class ArmCalibrator:
                 else cov_T_wt
             )
             samples = Observations(
-                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb)
+                data, covariance=residual_covariance(base, T_meas, tool, cov_T_wb), stamps=stamps
             )
+        elif stamps is not None:
+            samples = Observations(data, stamps=stamps)
         sampled = self.problem.sample({"tool": samples})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}

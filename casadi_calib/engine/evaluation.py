@@ -374,24 +374,42 @@ class Evaluator:
             out[name] = (r[:n], e[:n], w[:n, 0])
         return out
 
-    def sandwich(self, x: Any, nominal: Any) -> tuple[np.ndarray, np.ndarray] | None:
-        """For robust losses, the pieces of the sandwich covariance ``A^-1 B A^-1`` in x: the
-        correction ``sum 2 rho'' (J^T e)(J^T e)^T`` that turns the data's robust-weighted
-        ``J^T J`` into the loss's Hessian A, and ``B - J^T J``, B being the sum of the samples'
+    def sandwich(
+        self, x: Any, nominal: Any, inflation: dict[str, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The pieces of the sandwich covariance ``A^-1 B A^-1`` in x: the correction
+        ``sum 2 rho'' (J^T e)(J^T e)^T`` that turns the data's robust-weighted ``J^T J`` into
+        the loss's Hessian A (robust losses), and ``B - J^T J``, B being the sum of the samples'
         gradient outer products ``g g^T`` for robust terms and ``J^T J`` for squared ones (their
-        expectation under the noise model). None when every term's loss is squared."""
-        robust = [(fns.sandwich, arr) for fns, arr in self.terms.values()
+        expectation under the noise model). ``inflation``: per term, each sample's ``g_i`` (N,)
+        of noise correlated in time (:mod:`.correlation`), which counts the sample ``g_i``
+        times in B (``sum g_i J^T J``; robust: ``sum g_i g g^T``). None when every term's loss
+        is squared and none is inflated."""
+        inflation = inflation or {}
+        robust = [(name, fns.sandwich, arr) for name, (fns, arr) in self.terms.items()
                   if fns.sandwich is not None]
-        if not robust:
+        if not robust and not inflation:
             return None
         V, M = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
         nt = M.shape[0]
         curvature, outer = np.zeros((nt, nt)), np.zeros((nt, nt))
-        for function, arr in robust:
+        for name, function, arr in robust:
             G, C, H = (a.reshape(nt, nt, order="F")
                        for a in function(V, arr.data, arr.whitening, arr.mask))
+            if name in inflation:
+                # g g^T carries the mask squared: sqrt(g_i) weighs it by g_i
+                G = function(V, arr.data, arr.whitening, arr.mask * _padded_root(
+                    inflation[name], arr))[0].reshape(nt, nt, order="F")
             curvature += C
             outer += G - H
+        for name, g in inflation.items():
+            fns, arr = self.terms[name]
+            if fns.sandwich is not None:
+                continue
+            # sum (g_i - 1) J^T J in one pass: the mask weighs each sample's J^T J
+            weights = arr.mask * _padded(np.asarray(g, dtype=float) - 1.0, arr)
+            H = fns.gauss_newton(V, arr.data, arr.whitening, weights)[2]
+            outer += _symmetric(H, fns.gauss_newton.function.sparsity_out(2))
         return M.T @ curvature @ M, M.T @ outer @ M
 
     def ideal_gauss_newton(self, x: Any, nominal: Any) -> np.ndarray | None:
@@ -402,6 +420,17 @@ class Evaluator:
         V, M = self._values(np.asarray(x, dtype=float), np.asarray(nominal, dtype=float))
         H_t = self._sums(V, M.shape[0], ideal=True)[2]
         return np.asarray(M.T @ H_t @ M)
+
+
+def _padded(values: np.ndarray, arr: TermArrays) -> np.ndarray:
+    """Per-sample ``values`` (count,) padded with zeros to the term's padded rows."""
+    out = np.zeros(arr.mask.size)
+    out[: arr.count] = values
+    return out
+
+
+def _padded_root(values: np.ndarray, arr: TermArrays) -> np.ndarray:
+    return np.sqrt(np.clip(_padded(np.asarray(values, dtype=float), arr), 0.0, None))
 
 
 class SolverCallback(ca.Callback):

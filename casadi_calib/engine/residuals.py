@@ -180,12 +180,15 @@ class Residual:
 @dataclass
 class Observations:
     """The samples of one residual term: ``data`` (N, data_size), and optionally per-sample
-    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)) and an inclusion ``mask`` (N,)."""
+    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)), an inclusion ``mask`` (N,)
+    and ``stamps`` (N,) (s, increasing): given, the samples' noise is taken as correlated in
+    time and the covariance and the gate allow for it (:mod:`.correlation`)."""
 
     data: np.ndarray
     sigma: np.ndarray | None = None
     covariance: np.ndarray | None = None
     mask: np.ndarray | None = None
+    stamps: np.ndarray | None = None
 
     def whitening(self, residual: Residual) -> np.ndarray:
         """Per-sample whitening matrices, (N, size, size)."""
@@ -244,4 +247,14 @@ def as_observations(residual: Residual, data: Any) -> Observations:
             f"residual {residual.name}: sample {i} has a non-finite value ({arr[i, j]}) in "
             f"column {j}"
         )
-    return Observations(arr, obs.sigma, obs.covariance, obs.mask)
+    stamps = None
+    if obs.stamps is not None:
+        stamps = np.asarray(obs.stamps, dtype=float).ravel()
+        if stamps.size != arr.shape[0] or not np.all(np.isfinite(stamps)):
+            raise InputError(
+                f"residual {residual.name}: stamps must be {arr.shape[0]} finite times (s), "
+                f"got {stamps.size}"
+            )
+        if np.any(np.diff(stamps) <= 0):
+            raise InputError(f"residual {residual.name}: stamps must increase")
+    return Observations(arr, obs.sigma, obs.covariance, obs.mask, stamps)

@@ -176,6 +176,10 @@ class Result:
     information: np.ndarray | None = field(default=None, repr=False)
     """The data's Gauss-Newton information ``J^T W J`` at the solution (free components, in the
     order of ``labels``; priors not included), for :meth:`with_systematic`."""
+    correlation: dict[str, Any] = field(default_factory=dict)
+    """Per term whose samples have stamps, the autocorrelation of its whitened residuals
+    (:class:`~casadi_calib.engine.correlation.SampleCorrelation`: ``g``, ``kappa``, the lag
+    window), by which the covariance allows for noise correlated in time."""
 
     def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance of a systematic error added: an error ``d`` common to
@@ -294,6 +298,8 @@ class Result:
             "labels": list(self.labels),
             "residuals": {name: r.as_dict() for name, r in self.residuals.items()},
             "identifiability": self.identifiability.as_dict(),
+            **({"correlation": {name: c.summary() for name, c in self.correlation.items()}}
+               if self.correlation else {}),
         }
 
 

@@ -15,6 +15,7 @@ are named, and directions that only a prior determines are named unless every pr
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Mapping
@@ -23,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from casadi_calib.engine import blas
+from casadi_calib.engine import blas, correlation
+from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.evaluation import Evaluator
 from casadi_calib.engine.quality import Gate, TermSamples, assess
 from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
@@ -142,7 +144,14 @@ def solve(
             stats,
         )
     H_rank = evaluator.ideal_gauss_newton(zero, centred)
-    H_loss, B_data = _robust_sandwich(evaluator, zero, centred, H_data, H_prior)
+    residuals_after = evaluator.report(zero, centred)
+    correlations = _correlations(sampled, residuals_after)
+    inflation = {
+        name: _per_sample(c, sampled.observations[name].stamps, sampled.masks[name])
+        for name, c in correlations.items()
+        if c.rho.size > 1
+    }
+    H_loss, B_data = _robust_sandwich(evaluator, zero, centred, H_data, H_prior, inflation)
     covariance, report = analyse(
         problem.labels, H_loss, H_prior, G_active, rank_tolerance, H_rank=H_rank, B_data=B_data
     )
@@ -184,7 +193,6 @@ def solve(
             cov,
             b.describe(values[b.name]),
         )
-    residuals_after = evaluator.report(zero, centred)
     terms = {}
     for name in sampled.observations:
         raw_b, white_b, _ = residuals_before[name]
@@ -203,8 +211,9 @@ def solve(
     undetermined = sum(not d.prior_only for d in report.null_directions)
     quality = assess(
         {
-            name: TermSamples(
-                problem._terms[name].residual, t.raw_after, t.whitened_after, t.mask
+            name: _term_samples(
+                problem._terms[name].residual, t,
+                correlations[name].kappa if name in correlations else 1.0,
             )
             for name, t in terms.items()
         },
@@ -245,19 +254,53 @@ def solve(
         tuple(label for label, _ in weak_found),
         tuple(messages),
         np.asarray(H_data, dtype=float),
+        correlations,
     )
+
+
+def _correlations(
+    sampled: Sampled, residuals: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> dict[str, SampleCorrelation]:
+    """Per term with stamps, the autocorrelation of its whitened residuals at the solution
+    (the samples included, in time order; :mod:`.correlation`)."""
+    out = {}
+    for name, obs in sampled.observations.items():
+        if obs.stamps is None:
+            continue
+        keep = sampled.masks[name]
+        out[name] = correlation.estimate(residuals[name][1][keep], obs.stamps[keep])
+    return out
+
+
+def _per_sample(c: SampleCorrelation, stamps: np.ndarray | None, mask: np.ndarray) -> np.ndarray:
+    """``g_i`` (N,) of the included samples (0 for the others)."""
+    g = np.zeros(mask.size)
+    if stamps is not None:
+        g[mask] = c.per_sample(stamps[mask])
+    return g
+
+
+def _term_samples(residual: Any, t: TermResiduals, kappa: float) -> TermSamples:
+    """The gate's view of one term; ``kappa`` (``Var(chi2) = 2 dof kappa``, 1 for independent
+    samples) goes into ``TermSamples.correlation`` where the gate has that input."""
+    samples = TermSamples(residual, t.raw_after, t.whitened_after, t.mask)
+    if kappa != 1.0 and "correlation" in {f.name for f in dataclasses.fields(TermSamples)}:
+        samples = dataclasses.replace(samples, correlation=kappa)  # type: ignore[call-arg]
+    return samples
 
 
 def _robust_sandwich(
     evaluator: Evaluator, x: np.ndarray, nominal: np.ndarray, H_data: np.ndarray,
-    H_prior: np.ndarray
+    H_prior: np.ndarray, inflation: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """(A_data, B_data) of the sandwich covariance for robust losses, else (H_data, None).
+    """(A_data, B_data) of the sandwich covariance for robust losses or samples correlated in
+    time (``inflation``: per term the samples' ``g_i``, :mod:`.correlation`), else
+    (H_data, None).
 
     ``A_data = H_data + sum 2 rho'' (J^T e)(J^T e)^T`` is the robust cost's Gauss-Newton
     Hessian; where it is not positive definite with the priors (a redescending loss with many
     samples past its peak) the robust-weighted ``J^T J`` stands for it, as IRLS uses it."""
-    pieces = evaluator.sandwich(x, nominal)
+    pieces = evaluator.sandwich(x, nominal, inflation)
     if pieces is None:
         return H_data, None
     curvature, outer = pieces

@@ -23,9 +23,25 @@
      (1.4826 MAD per component) or at least :data:`JUMP_FLOOR` (m, rad), and is the
      largest of its neighbours' (a jump moves their midpoints by half as much).
 
-  The noise of one message is estimated from the same ``d``: for white noise of sigma ``s``
-  and a smooth motion, ``Var(d) = 1.5 s^2``, so ``s = 1.4826 MAD(d) / sqrt(1.5)`` per tangent
-  component, at least :data:`SIGMA_FLOOR`. Samples are weighted as independent messages.
+  The noise of one message is estimated from the fourth difference ``u_k = d_k - (d_k-1 +
+  d_k+1) / 2`` (the stencil :data:`STENCIL` on messages k-2..k+2): for white noise of sigma
+  ``s``, ``Var(u) = 4.375 s^2``, so ``s = 1.4826 MAD(u) / sqrt(4.375)`` per tangent component,
+  at least :data:`SIGMA_FLOOR`. ``d`` itself holds the motion's second difference ``a dt^2 /
+  2`` besides the noise (the Panda's 3 m/s^2 at 100 Hz: 0.15 mm against 0.2 mm of noise, which
+  overstated the variance by 5 %); ``u`` only its fourth (``~ a omega^2 dt^4``, 1e-4 of it).
+
+  Noise correlated in time (``rho_k`` between messages k apart) changes both. ``u`` is a
+  high-pass filter, blind to the slow part of the noise: ``Var(u) = s^2 c^T R c`` with ``c`` the
+  stencil and ``R_ij = rho_|i-j|`` (AR(1) of lag-one correlation ``phi = 0.875``, 250 Hz and a
+  30 ms correlation time: 0.05 of the white value), so the white formula underestimates ``s``
+  (:func:`noise_scale` corrects it); and neighbouring samples' errors are correlated, so the
+  samples are not independent messages. No function of the mocap stream alone can tell slow
+  noise from motion (``d``'s autocorrelation at lag one moves only from -2/3 to -1/2 over all
+  ``phi``), so ``rho`` comes from the residuals at the solution, in time order
+  (:mod:`casadi_calib.engine.correlation`: the samples carry their stamps, the covariance is the
+  sandwich of correlated residuals, and chi2's variance grows by ``kappa``). Residuals still
+  correlated at the end of the engine's lag window are a model error along the motion, not
+  noise: then ``s`` is left as ``u`` gives it and the kind warns.
 """
 
 from __future__ import annotations
@@ -49,6 +65,8 @@ MAX_INTERPOLATION_ERROR = 1e-4
 JUMP_SIGMAS = 8.0
 JUMP_FLOOR = (1e-4, 1e-4)
 """m, rad: a mocap message this far from its neighbours' midpoint is a jump at any noise."""
+STENCIL = (-0.25, 1.0, -1.5, 1.0, -0.25)
+"""The fourth difference ``u_k`` on messages k-2..k+2 whose spread gives the noise."""
 SIGMA_FLOOR = (1e-6, 1e-6)
 """m, rad: the per-message sigma never goes below (noise-free TF)."""
 
@@ -80,17 +98,34 @@ def midpoint_deviation(poses: PoseStream) -> FloatArray:
     return d
 
 
+def noise_scale(rho: FloatArray) -> float:
+    """``f = s^2 / s_white^2 = c^T c / c^T R c`` (module docstring, ``c`` the
+    :data:`STENCIL`): the factor by which the white formula's per-message variance falls short
+    when the messages' noise has the autocorrelation ``rho`` (``rho[0] = 1``, lags in
+    messages; missing lags 0); at most 1000 (a denominator near 0 is not noise)."""
+    c = np.asarray(STENCIL)
+    r = np.zeros(c.size)
+    r[: min(c.size, np.size(rho))] = np.asarray(rho, dtype=float)[: c.size]
+    lags = np.abs(np.subtract.outer(np.arange(c.size), np.arange(c.size)))
+    white = float(c @ c)
+    return float(white / max(float(c @ r[lags] @ c), 1e-3 * white))
+
+
 def _mad(values: FloatArray) -> FloatArray:
     return np.asarray(1.4826 * np.median(np.abs(values - np.median(values, axis=0)), axis=0))
 
 
 def message_noise(poses: PoseStream) -> tuple[FloatArray, BoolArray]:
-    """Per-message sigma (6,) (m, rad) from the midpoint deviations, and the jump mask (N,)."""
+    """Per-message sigma (6,) (m, rad) from the fourth differences of the messages, and the
+    jump mask (N,) from their midpoint deviations (module docstring)."""
     d = midpoint_deviation(poses)
     inner = d[1:-1] if len(d) >= 3 else d
     scale = _mad(inner) if len(inner) else np.zeros(6)
     floor = np.repeat(np.asarray(SIGMA_FLOOR), 3)
-    sigma = np.maximum(scale / np.sqrt(1.5), floor)
+    u = inner[1:-1] - 0.5 * (inner[:-2] + inner[2:])
+    c = np.asarray(STENCIL)
+    spread = _mad(u) / np.sqrt(c @ c) if len(u) >= 3 else scale / np.sqrt(1.5)
+    sigma = np.maximum(spread, floor)
     limit = np.maximum(JUMP_SIGMAS * scale, np.repeat(np.asarray(JUMP_FLOOR), 3))
     score = (np.abs(d) / limit).max(axis=1)
     # a jump at k moves its neighbours' midpoints by half as much: only the peak is the jump

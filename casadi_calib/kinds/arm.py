@@ -45,7 +45,12 @@ from casadi_calib.io.declarations import (
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
-from casadi_calib.kinds.arm_samples import base_poses, read_samples, with_zero_pose_error
+from casadi_calib.kinds.arm_samples import (
+    base_poses,
+    calibrate,
+    read_samples,
+    with_zero_pose_error,
+)
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
@@ -365,12 +370,12 @@ class ArmKind(Kind):
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
-        cal = calibrator.solve(
-            samples.q_a, samples.T_wt, T_wb=T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"],
-            cov_T_wt=None if hand else samples.cov_T_wt,
-            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
-        )
+        motion = record["sampling"]["mode"] == "motion"
+        cal, cov_wt, cov_wb, correlation = calibrate(
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            initial=spec.options["start"], hand=hand, motion=motion)
+        if correlation is not None:
+            record["sampling"]["correlation"] = correlation
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
@@ -412,8 +417,7 @@ class ArmKind(Kind):
                                  key="validation_bags")
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
-        weights = {"cov_T_wt": None if hand else samples.cov_T_wt,
-                   "cov_T_wb": None if hand else cov_T_wb}
+        weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
                            **weights)
         if calibrator.kinematics != "none":
@@ -424,8 +428,7 @@ class ArmKind(Kind):
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
-                    cov_T_wt=None if hand else samples.cov_T_wt,
-                    cov_T_wb=None if hand or T_wb is None else cov_T_wb)
+                    cov_T_wt=cov_wt, cov_T_wb=cov_wb)
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                                   frames_cal, sigma, extra, **weights)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check

@@ -25,7 +25,12 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import read_points
 from casadi_calib.io.requests import TfLookup
-from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
+from casadi_calib.io.sampling import (
+    message_samples,
+    motion_samples,
+    noise_scale,
+    rotation_offset,
+)
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import time_offset
 from casadi_calib.kinds import common
@@ -137,6 +142,56 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "summary": samples.summary,
         }
     return samples
+
+
+def calibrate(
+    calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
+    *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
+    motion: bool = False,
+) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
+    """Solve the arm on its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``,
+    the covariances as weighted (None: the calibrator's sigmas, ``hand``).
+
+    ``motion`` (``sampling = "motion"``): the samples are consecutive mocap messages, whose
+    noise may be correlated in time. They are solved with their stamps, so the engine estimates
+    the residuals' autocorrelation ``rho`` and the covariance allows for it
+    (:mod:`casadi_calib.engine.correlation`); with the noise from the data, a first solve finds
+    ``rho``, the per-message covariances of tool and base (one Vicon system) are multiplied by
+    :func:`~casadi_calib.io.sampling.noise_scale` (the white ``d`` formula's shortfall), and the
+    second solve is the result. Residuals correlated beyond the engine's window are a model
+    error, not noise: the sigmas then keep ``d``'s scale and a warning says so. The record (for
+    result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale applied."""
+    cov_wt = None if hand else samples.cov_T_wt
+    cov_wb = None if hand or T_wb is None else cov_T_wb
+    options = {"T_wb": T_wb, "initial": initial}
+    if not motion:
+        cal = calibrator.solve(samples.q_a, samples.T_wt, gate=gate, cov_T_wt=cov_wt,
+                               cov_T_wb=cov_wb, **options)
+        return cal, cov_wt, cov_wb, None
+    stamps = (samples.windows[:, 0] - samples.windows[0, 0]) / 1e9
+    scale = 1.0
+    if not hand:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            first = calibrator.solve(samples.q_a, samples.T_wt, gate="off", cov_T_wt=cov_wt,
+                                     cov_T_wb=cov_wb, stamps=stamps, **options)
+        found = first.result.correlation["tool"]
+        if not found.saturated:
+            scale = noise_scale(found.rho)
+            cov_wt = None if cov_wt is None else cov_wt * scale
+            cov_wb = None if cov_wb is None else cov_wb * scale
+    cal = calibrator.solve(samples.q_a, samples.T_wt, gate=gate, cov_T_wt=cov_wt,
+                           cov_T_wb=cov_wb, stamps=stamps, **options)
+    correlation = cal.result.correlation["tool"]
+    record = {**correlation.summary(), "noise_scale": round(scale, 4),
+              "source": "residuals at the solution, in time order"}
+    if correlation.saturated:
+        warnings.warn(
+            f"the residuals stay correlated to the end of the {correlation.window_s:g} s lag "
+            "window: a model error along the motion, not Vicon noise (check the joints, the "
+            "clock offset, the kinematics); the 1-sigma allow for the correlation but the "
+            "noise scale is the messages' own", CalibWarning, stacklevel=2)
+    return cal, cov_wt, cov_wb, record
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:

@@ -314,11 +314,17 @@ def residual_rms(result: Any) -> dict[str, float | None]:
 
 def sampling_headline(sampling: Mapping[str, Any]) -> list[str]:
     """The summary line's part of result.json's ``sampling``: the estimated clock offset with
-    its 1-sigma, and the mode when not ``static``."""
+    its 1-sigma, the mode when not ``static``, and the samples' correlation in time when the
+    sigmas allow for it (``g``: the variance factor, over the lag window)."""
     parts = []
     for record in sampling.values():
         if record.get("mode", "static") != "static":
             parts.append(f"{record['mode']}: {record['samples']} samples")
+        c = record.get("correlation")
+        if c is not None and c["lags"]:
+            parts.append(f"noise correlated over {1e3 * c['window_s']:.0f} ms: g "
+                         f"{c['inefficiency_g']:.3g} (1-sigma x{c['sigma_factor']:.3g}), "
+                         f"kappa {c['kappa']:.3g}")
         if record.get("time_offset_source") == "estimated":
             std = record.get("time_offset_std_s")
             text = f"clock {1e3 * record['time_offset_s']:+.2f}"
