@@ -34,6 +34,7 @@ from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.engine.chi2 import chi2_interval
 from casadi_calib.io.sampling import motion_samples
 from casadi_calib.io.streams import JointStream, PoseStream
+
 try:
     from casadi_calib.kinds.arm_samples import calibrate
 except ImportError:  # an older checkout: "before" only (PYTHONPATH=/work/main)

@@ -25,8 +25,9 @@
 
   The noise of one message is estimated from the fourth difference ``u_k = d_k - (d_k-1 +
   d_k+1) / 2`` (the stencil :data:`STENCIL` on messages k-2..k+2): for white noise of sigma
-  ``s``, ``Var(u) = 4.375 s^2``, so ``s = 1.4826 MAD(u) / sqrt(4.375)`` per tangent component,
-  at least :data:`SIGMA_FLOOR`. ``d`` itself holds the motion's second difference ``a dt^2 /
+  ``s``, ``Var(u) = 4.375 s^2``, so ``s = rms(u) / sqrt(4.375)`` per tangent component, the
+  RMS over the messages within :data:`CLIP` robust sigmas (1.4826 MAD) of u, at least
+  :data:`SIGMA_FLOOR`. ``d`` itself holds the motion's second difference ``a dt^2 /
   2`` besides the noise (the Panda's 3 m/s^2 at 100 Hz: 0.15 mm against 0.2 mm of noise, which
   overstated the variance by 5 %); ``u`` only its fourth (``~ a omega^2 dt^4``, 1e-4 of it).
 
@@ -67,6 +68,8 @@ JUMP_FLOOR = (1e-4, 1e-4)
 """m, rad: a mocap message this far from its neighbours' midpoint is a jump at any noise."""
 STENCIL = (-0.25, 1.0, -1.5, 1.0, -0.25)
 """The fourth difference ``u_k`` on messages k-2..k+2 whose spread gives the noise."""
+CLIP = 5.0
+"""Robust sigmas of ``u`` beyond which a message is left out of the noise's RMS."""
 SIGMA_FLOOR = (1e-6, 1e-6)
 """m, rad: the per-message sigma never goes below (noise-free TF)."""
 
@@ -124,7 +127,15 @@ def message_noise(poses: PoseStream) -> tuple[FloatArray, BoolArray]:
     floor = np.repeat(np.asarray(SIGMA_FLOOR), 3)
     u = inner[1:-1] - 0.5 * (inner[:-2] + inner[2:])
     c = np.asarray(STENCIL)
-    spread = _mad(u) / np.sqrt(c @ c) if len(u) >= 3 else scale / np.sqrt(1.5)
+    if len(u) >= 3:
+        # the RMS of u within CLIP robust sigmas: as efficient as the variance on Gaussian
+        # noise (the MAD holds 37 % of its information), a jump's few messages left out
+        robust = _mad(u)
+        inside = np.abs(u) <= CLIP * np.maximum(robust, 1e-300)
+        spread = np.sqrt(np.sum(np.where(inside, u * u, 0.0), axis=0)
+                         / np.maximum(inside.sum(axis=0), 1)) / np.sqrt(c @ c)
+    else:
+        spread = scale / np.sqrt(1.5)
     sigma = np.maximum(spread, floor)
     limit = np.maximum(JUMP_SIGMAS * scale, np.repeat(np.asarray(JUMP_FLOOR), 3))
     score = (np.abs(d) / limit).max(axis=1)

@@ -1,0 +1,94 @@
+"""engine/correlation.py against a known AR(1): the autocorrelation estimated from a series,
+g, kappa and the per-sample weights; io/sampling.noise_scale against the AR(1) closed form;
+the engine's covariance with and without stamps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casadi_calib.engine import correlation
+from casadi_calib.engine.correlation import SampleCorrelation
+from casadi_calib.io.sampling import STENCIL, noise_scale
+from casadi_calib.simulate.sensors import correlated
+
+
+def _ar1(n: int, m: int, phi: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    period = 0.004
+    t = np.arange(n) * period
+    tau = -period / np.log(phi) if phi > 0 else 0.0
+    return correlated(rng.normal(size=(n, m)), t, tau), t
+
+
+@pytest.mark.parametrize("phi", [0.3, 0.7, 0.9])
+def test_rho_g_and_kappa_of_a_known_ar1(phi: float) -> None:
+    """rho_k = phi^k; g = (1 + phi) / (1 - phi) and kappa = (1 + phi^2) / (1 - phi^2) for a
+    long run. Tolerances: rho_1's standard error (1 - phi^2) / sqrt(n m) (Bartlett), 4 of
+    them; g's relative error over the Geyer window ~ sqrt(2 (2K + 1) / (n m)) g-weighted, and
+    its truncation bias (phi^K / (1 - phi) of the tail left out), bounded by 10 %."""
+    rng = np.random.default_rng(7)
+    n, m = 6000, 6
+    e, t = _ar1(n, m, phi, rng)
+    c = correlation.estimate(e, t)
+    assert abs(c.rho[1] - phi) < 4 * (1 - phi**2) / np.sqrt(n * m)
+    assert not c.saturated
+    g, kappa = (1 + phi) / (1 - phi), (1 + phi**2) / (1 - phi**2)
+    assert c.inefficiency == pytest.approx(g, rel=0.1)
+    assert c.kappa == pytest.approx(kappa, rel=0.1)
+    assert c.period_s == pytest.approx(0.004)
+
+
+def test_white_residuals_are_white() -> None:
+    """Independent residuals: rho_1 is below 3 standard errors (in 99.9 % of series), so
+    rho = [1], g = kappa = 1 and no lag window."""
+    rng = np.random.default_rng(3)
+    c = correlation.estimate(rng.normal(size=(3000, 6)), np.arange(3000) * 0.01)
+    assert c.rho.tolist() == [1.0]
+    assert (c.inefficiency, c.kappa, c.window_s) == (1.0, 1.0, 0.0)
+
+
+def test_a_slow_model_error_saturates_the_window() -> None:
+    """A residual that varies slowly along the motion (a 0.2 Hz sine, larger than the noise)
+    stays correlated to the end of the 0.25 s window: not noise."""
+    rng = np.random.default_rng(4)
+    t = np.arange(3000) * 0.004
+    e = rng.normal(size=(3000, 6)) + 2.0 * np.sin(2 * np.pi * 0.2 * t)[:, None]
+    c = correlation.estimate(e, t)
+    assert c.saturated
+    assert c.window_s == pytest.approx(correlation.MAX_WINDOW_S, abs=0.008)
+
+
+def test_gaps_give_lags_in_time_not_in_index() -> None:
+    """Every other message of an AR(1) series dropped: the pairs one sample apart are two
+    periods apart, so rho at one period is estimated from the pairs left (the series' own
+    period), and a sample's g counts its neighbours at their true lags."""
+    rng = np.random.default_rng(5)
+    phi = 0.8
+    e, t = _ar1(8000, 6, phi, rng)
+    keep = np.ones(t.size, bool)
+    keep[1000:2000:2] = False  # a stretch at half the rate: lags of two periods there
+    c = correlation.estimate(e[keep], t[keep])
+    assert abs(c.rho[1] - phi) < 4 * (1 - phi**2) / np.sqrt(6 * keep.sum())
+    rho = SampleCorrelation(np.array([1.0, 0.5, 0.25]), 0.01)
+    g = rho.per_sample(np.array([0.0, 0.01, 0.02, 0.04, 0.10]))
+    # at 0.00: itself 1, 0.01 away 0.5, 0.02 away 0.25, 0.04 away 0 (beyond 2 lags); at 0.02:
+    # 1 + 0.5 (0.01) + 0.25 (0.00) + 0.25 (0.04); at 0.04: 1 + 0.25 (0.02); 0.10 alone
+    assert g.tolist() == pytest.approx([1.75, 2.0, 2.0, 1.25, 1.0])
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.37, 0.72, 0.875])
+def test_noise_scale_is_the_fourth_differences_shortfall(phi: float) -> None:
+    """f = Var_white(u) / Var(u) for u the stencil applied to AR(1) noise of unit variance,
+    against the variance of u measured on a long simulated series (0.5 % of the sample's
+    relative standard error ~ sqrt(2 * 9 / n))."""
+    rng = np.random.default_rng(6)
+    n = 400_000
+    x = correlated(rng.normal(size=(n, 1)), np.arange(n) * 1.0, -1.0 / np.log(phi)
+                   if phi > 0 else 0.0)[:, 0]
+    c = np.asarray(STENCIL)
+    u = np.convolve(x, c[::-1], mode="valid")
+    measured = float(c @ c) / float(np.var(u))
+    f = noise_scale(phi ** np.arange(5))
+    assert f == pytest.approx(measured, rel=4 * np.sqrt(2 * 9 / n) * 2)
+    if phi == 0:
+        assert f == 1.0
