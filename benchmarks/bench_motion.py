@@ -1,12 +1,13 @@
 """Motion sampling with Vicon noise correlated in time: reported 1-sigma against the spread.
 
-    python benchmarks/bench_motion.py [RECORDINGS] [SECONDS]
+    python benchmarks/bench_motion.py [RECORDINGS] [SECONDS] [FIRST_SEED]
 
 Each recording is a Panda (the ``vicon`` layout's model and motion, :mod:`casadi_calib.
 simulate.layouts`) moving continuously for SECONDS (default 8), its joints at 250 Hz and its
 hand tracked by Vicon at 100 or 250 Hz with AR(1) noise (0.2 mm, 0.5 mrad per message,
-correlation time 0, 10 or 30 ms: ``simulate.sensors.correlated``), seeds 0..RECORDINGS-1
-(default 50). It becomes samples by ``sampling = "motion"`` (``io.sampling.motion_samples``:
+correlation time 0, 10 or 30 ms: ``simulate.sensors.correlated``), seeds FIRST_SEED (0) on,
+RECORDINGS (50) of them; every setting filters the same white draws, so the rows of one run
+are not independent. It becomes samples by ``sampling = "motion"`` (``io.sampling.motion_samples``:
 every message a sample, the per-message noise from the midpoint deviations) and is calibrated
 (T_ba, T_et) twice on the same samples: "before", weighted as independent messages, and
 "after", by the arm kind's path (``kinds.arm_samples.calibrate``: stamps, the residuals'
@@ -17,7 +18,9 @@ standard error is given), the reported sigma's shortfall ``rms(error / sigma)`` 
 recordings (min-max over the 12 components; 1 when honest, +-10 % at 50 recordings), the
 share of fits the engine's gate calls suspect, the share a gate with ``Var(chi2) = 2 dof kappa``
 would (chi2 / kappa against chi-square(dof / kappa)'s 99.9 % range, the gate helper's input),
-and the means of chi2/dof, g, kappa and the noise scale applied.
+and the means of chi2/dof, g, kappa and the noise scale applied. Then, on one recording per
+correlated setting, the engine's per-sample inflation against the exact model-based sandwich
+(the double sum over sample pairs, :func:`exact_sandwich`).
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ def kappa_suspect(chi2: float, dof: int, kappa: float) -> bool:
     return not lo <= chi2 / kappa <= hi
 
 
-def run(arm: ArmCalibrator, seeds: int, seconds: float) -> None:
+def run(arm: ArmCalibrator, seeds: int, seconds: float, first: int = 0) -> None:
     print(f"{'Hz':>4} {'tau ms':>6} {'N':>5} | {'NEES':>13} {'spread/sigma':>11} {'suspect':>7} "
           f"{'chi2/dof':>8} | {'NEES':>13} {'spread/sigma':>11} {'suspect':>7} {'kappa gate':>10} "
           f"{'chi2/dof':>8} {'g':>6} {'kappa':>6} {'scale':>6}")
@@ -94,7 +97,7 @@ def run(arm: ArmCalibrator, seeds: int, seconds: float) -> None:
     for hz, tau in SETTINGS:
         rows: dict[str, list[Any]] = {"before": [], "after": []}
         n = 0
-        for seed in range(seeds):
+        for seed in range(first, first + seeds):
             s = recording(arm, seed, hz, tau, seconds)
             n = len(s.q_a)
             with warnings.catch_warnings():
@@ -131,12 +134,58 @@ def run(arm: ArmCalibrator, seeds: int, seconds: float) -> None:
         print(line, flush=True)
 
 
+def exact_sandwich(arm: ArmCalibrator, cal: Any, samples: Any, cov_T_wt: np.ndarray) -> Any:
+    """The model-based sandwich with the double sum ``B = sum_{i,k} rho_ik J_i^T J_k`` (per-sample
+    whitened Jacobians from ``Problem.sample_functions``) against which the engine's per-sample
+    inflation ``sum_i g_i J_i^T J_i`` is checked: ``(reported 1-sigma, exact 1-sigma)``."""
+    jac = arm.problem.sample_functions()[1][0]
+    n = len(samples.q_a)
+    data = np.empty((n, 32 + arm.nv))
+    data[:, :16].reshape(n, 4, 4)[:] = np.eye(4)
+    data[:, 16:16 + arm.nv] = samples.q_a
+    data[:, 16 + arm.nv:].reshape(n, 4, 4)[:] = samples.T_wt.transpose(0, 2, 1)
+    nominal = arm.problem.layout.nominal_vector({"T_ba": cal.T_ba, "T_et": cal.T_et})
+    W = np.linalg.cholesky(np.linalg.inv(cov_T_wt)).transpose(0, 2, 1)
+    nx = arm.problem.layout.nx
+    J = np.stack([np.asarray(jac(np.zeros(nx), nominal, data[i], W[i])) for i in range(n)])
+    c = cal.result.correlation["tool"]
+    t = (samples.windows[:, 0] - samples.windows[0, 0]) / 1e9
+    H = np.einsum("nij,nik->jk", J, J)
+    B = H.copy()
+    K = c.rho.size - 1
+    for offset in range(1, K + 1):
+        lag = (t[offset:] - t[:-offset]) / c.period_s
+        w = np.where(lag > K, 0.0, np.interp(lag, np.arange(K + 1), c.rho, right=0.0))
+        X = np.einsum("n,nij,nik->jk", w, J[:-offset], J[offset:])
+        B += X + X.T
+    H_inv = np.linalg.inv(H)
+    return (np.sqrt(np.diag(cal.result.covariance)),
+            np.sqrt(np.diag(H_inv @ B @ H_inv)))
+
+
+def exactness(arm: ArmCalibrator, seconds: float) -> None:
+    print("per-sample inflation against the double-sum B (seed 0): max |sigma / exact - 1|")
+    for hz, tau in SETTINGS:
+        if tau == 0.0 or calibrate is None:
+            continue
+        s = recording(arm, 0, hz, tau, seconds)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal, cov_T_wt, _, _ = calibrate(arm, s, None, None, motion=True)
+        reported, exact = exact_sandwich(arm, cal, s, cov_T_wt)
+        print(f"{hz:4.0f} Hz {1e3 * tau:3.0f} ms: {np.max(np.abs(reported / exact - 1)):.2%}")
+
+
 def main() -> None:
     seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 50
     seconds = float(sys.argv[2]) if len(sys.argv) > 2 else 8.0
+    first = int(sys.argv[3]) if len(sys.argv) > 3 else 0
     started = time.perf_counter()
-    run(calibrator(), seeds, seconds)
-    print(f"{seeds} recordings of {seconds:g} s per setting; {time.perf_counter() - started:.0f} s")
+    arm = calibrator()
+    run(arm, seeds, seconds, first)
+    exactness(arm, seconds)
+    print(f"{seeds} recordings of {seconds:g} s per setting (seeds {first}..{first + seeds - 1}); "
+          f"{time.perf_counter() - started:.0f} s")
 
 
 if __name__ == "__main__":

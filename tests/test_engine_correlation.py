@@ -92,3 +92,43 @@ def test_noise_scale_is_the_fourth_differences_shortfall(phi: float) -> None:
     assert f == pytest.approx(measured, rel=4 * np.sqrt(2 * 9 / n) * 2)
     if phi == 0:
         assert f == 1.0
+
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_stamped_samples_get_the_correlated_covariance(robust: bool) -> None:
+    """A pose estimated from N = 400 AR(1) samples (phi = 0.8) with their stamps: the reported
+    1-sigma against the Monte Carlo spread over D = 80 draws (a standard deviation's relative
+    standard error 1 / sqrt(2 (D - 1)), 1 / sqrt(12 (D - 1)) = 3.2 % for the mean over the six
+    components; 3.5 of it), squared and Huber (the sandwich's outer products weighted by g_i).
+    Without stamps the squared loss reports sigma / sqrt(N), sqrt(g) = 3 times too small."""
+    import warnings
+
+    import casadi as ca
+
+    from casadi_calib import lie
+    from casadi_calib.engine import Loss, Noise, Observations, Problem, Residual, SE3Block, huber
+
+    sigma = np.array([5e-4] * 3 + [1e-3] * 3)
+    fit = Residual("pose", ("T",), 16, 6,
+                   lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)), Noise(sigma=sigma),
+                   huber(3.0) if robust else Loss())
+    problem = Problem([SE3Block("T")], [fit])
+    rng = np.random.default_rng(11 + robust)
+    draws, n, phi = 80, 400, 0.8
+    errors, stds, independent = [], [], []
+    for _ in range(draws):
+        xi, t = _ar1(n, 6, phi, rng)
+        T = np.asarray(lie.se3_exp(xi * sigma)).reshape(-1, 4, 4)
+        data = T.transpose(0, 2, 1).reshape(-1, 16)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = problem.solve({"pose": Observations(data, stamps=t)}, gate="off")
+            if not robust:
+                independent.append(problem.solve({"pose": data}, gate="off")["T"].std)
+        errors.append(np.ravel(lie.se3_log(result["T"].value)))
+        stds.append(result["T"].std)
+    ratio = np.mean(stds, axis=0) / np.asarray(errors).std(axis=0)
+    assert abs(ratio.mean() - 1.0) < 3.5 / np.sqrt(12 * (draws - 1)), ratio
+    if not robust:
+        ratio_old = np.mean(independent, axis=0) / np.asarray(errors).std(axis=0)
+        assert abs(ratio_old.mean() - 1.0) > 0.5, ratio_old

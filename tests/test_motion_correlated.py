@@ -1,7 +1,8 @@
 """Motion sampling with Vicon noise correlated in time (AR(1), 10 ms at 250 Hz: phi = 0.67,
 g = 5, the fourth differences' shortfall 4.5): a seeded Monte Carlo of the arm kind's path
-(kinds.arm_samples.calibrate), whose NEES of T_ba and T_et and chi2 / dof must be those of
-honest sigmas, where the samples weighted as independent messages are off by g * 4.5."""
+(kinds.arm_samples.calibrate), whose NEES of T_ba and T_et must be that of honest sigmas and
+whose chi2 must lie in the range of a gate that knows kappa, where the samples weighted as
+independent messages are off by g * 4.5 (NEES ~ 270, chi2/dof ~ 4.5)."""
 
 from __future__ import annotations
 
@@ -83,13 +84,13 @@ def test_correlated_noise_gives_honest_sigmas_and_chi2(arm: ArmCalibrator) -> No
     # NEES of 12 components: mean 12 for honest sigmas
     assert _within(after, 12.0), np.mean(after)
     assert not _within(before, 12.0) and np.mean(before) > 50, np.mean(before)
-    # chi2/dof: mean 1, spread sqrt(2 kappa / dof) (the gate's kappa), not sqrt(2 / dof)
-    assert _within(chi2, 1.0), np.mean(chi2)
-    assert not _within(chi2_before, 1.0)
+    # chi2/dof inside the 99.9 % range of a gate with Var(chi2) = 2 dof kappa, every
+    # recording (a normal approximation, 3.29 sigma: dof > 4000); independent weighting is
+    # outside it in every one (chi2/dof ~ 4.5)
     dof = len(s.q_a) * 6
-    spread = np.std(chi2, ddof=1) / np.sqrt(2 * np.mean(kappas) / dof)
-    # the sample sd's ratio to the truth: chi-square(15) / 15 in sd, within about +-60 % at 4 SE
-    assert 0.4 < spread < 1.7, spread
+    half = 3.29 * np.sqrt(2 * np.asarray(kappas) / dof)
+    assert np.all(np.abs(np.asarray(chi2) - 1.0) < half), (chi2, half)
+    assert np.all(np.abs(np.asarray(chi2_before) - 1.0) > half), chi2_before
 
 
 def test_white_noise_keeps_the_independent_weighting(arm: ArmCalibrator) -> None:
@@ -115,3 +116,22 @@ def test_a_model_error_is_not_taken_for_noise(arm: ArmCalibrator) -> None:
         cal, _, _, record = calibrate(arm, s, None, None, motion=True)
     assert record is not None and record["saturated"] and record["noise_scale"] == 1.0
     assert cal.result.status == "suspect"
+
+
+def test_the_per_sample_inflation_is_the_double_sum(arm: ArmCalibrator) -> None:
+    """The engine's ``B = sum_i g_i J_i^T J_i`` against the model-based double sum
+    ``sum_{i,k} rho_ik J_i^T J_k`` over the same estimated rho (per-sample Jacobians from
+    ``Problem.sample_functions``): they differ by ``-1/2 sum rho_ik (J_i - J_k)^T (J_i - J_k)``,
+    second order in how much J turns within the 30 ms window, 0.2 % of the 1-sigma here (the
+    bench's 100 Hz: 0.8 %); counting each pair once would make them sqrt((1 + g) / 2g), 27 %
+    smaller at g = 14."""
+    from benchmarks.bench_motion import exact_sandwich
+
+    s = _samples(arm, 2, 0.03)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal, cov_T_wt, _, record = calibrate(arm, s, None, None, motion=True)
+    assert record is not None and record["inefficiency_g"] > 8
+    assert cov_T_wt is not None
+    reported, exact = exact_sandwich(arm, cal, s, cov_T_wt)
+    assert np.max(np.abs(reported / exact - 1.0)) < 0.01

@@ -138,10 +138,12 @@ class PointCalibrator:
         return {"T_ba": np.asarray(lie.transform(C_ba, r_ba)), "r_e_me": r_e}
 
     def solve(self, q: Any, r_w_mw: Any, *, T_wb: Any = None, cov_m: Any = None,
-              cov_T_wb: Any = None, gate: Gate = "two-sided") -> PointCalibration:
+              cov_T_wb: Any = None, gate: Gate = "two-sided",
+              stamps: Any = None) -> PointCalibration:
         """Calibrate on ``q`` (N, nv), marker positions ``r_w_mw`` (N, 3) (m), base poses
         ``T_wb`` (N, 4, 4) (identity: none) and the covariances of the marker (N, 3, 3) and of
-        the base (N, 6, 6), if known."""
+        the base (N, 6, 6), if known; ``stamps`` (N,) (s): samples of a moving arm whose noise
+        is correlated in time (:mod:`casadi_calib.engine.correlation`)."""
         Q = np.asarray(q, float)
         P = np.asarray(r_w_mw, float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or P.shape != (len(Q), 3):
@@ -157,7 +159,9 @@ class PointCalibrator:
         data: Any = np.hstack([flat, Q, P])
         if cov_m is not None:
             data = Observations(data, covariance=point_covariance(
-                base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb))
+                base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb), stamps=stamps)
+        elif stamps is not None:
+            data = Observations(data, stamps=stamps)
         block = self.blocks[0]
         nominal: dict[str, Any] = {}
         initial: dict[str, Any] = {}

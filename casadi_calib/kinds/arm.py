@@ -441,12 +441,11 @@ class ArmKind(Kind):
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = base_poses(samples, uses)
-        hand = common.hand_noise(spec)
-        cal = calibrator.solve(
-            samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
-            cov_m=None if hand else samples.cov_T_wt[:, :3, :3],
-            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
-        )
+        cal, _, _, correlation = calibrate(
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion")
+        if correlation is not None:
+            record["sampling"]["correlation"] = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())

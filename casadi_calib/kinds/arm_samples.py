@@ -14,6 +14,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import apply_zero_pose
+from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
 from casadi_calib.errors import CalibWarning, DataError
@@ -149,40 +150,46 @@ def calibrate(
     *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
     motion: bool = False,
 ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
-    """Solve the arm on its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``,
-    the covariances as weighted (None: the calibrator's sigmas, ``hand``).
+    """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
+    its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
+    weighted (None: the calibrator's sigmas, ``hand``).
 
     ``motion`` (``sampling = "motion"``): the samples are consecutive mocap messages, whose
     noise may be correlated in time. They are solved with their stamps, so the engine estimates
     the residuals' autocorrelation ``rho`` and the covariance allows for it
     (:mod:`casadi_calib.engine.correlation`); with the noise from the data, a first solve finds
     ``rho``, the per-message covariances of tool and base (one Vicon system) are multiplied by
-    :func:`~casadi_calib.io.sampling.noise_scale` (the white ``d`` formula's shortfall), and the
+    :func:`~casadi_calib.io.sampling.noise_scale` (the white formula's shortfall), and the
     second solve is the result. Residuals correlated beyond the engine's window are a model
-    error, not noise: the sigmas then keep ``d``'s scale and a warning says so. The record (for
-    result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale applied."""
+    error, not noise: the sigmas then keep the white scale and a warning says so. The record
+    (for result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale."""
     cov_wt = None if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
-    options = {"T_wb": T_wb, "initial": initial}
+    point = isinstance(calibrator, PointCalibrator)
+
+    def solve(cov_wt: Any, cov_wb: Any, gate: Any, stamps: Any) -> Any:
+        if point:
+            return calibrator.solve(samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb,
+                                    cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
+                                    cov_T_wb=cov_wb, gate=gate, stamps=stamps)
+        return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
+                                gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps)
+
     if not motion:
-        cal = calibrator.solve(samples.q_a, samples.T_wt, gate=gate, cov_T_wt=cov_wt,
-                               cov_T_wb=cov_wb, **options)
-        return cal, cov_wt, cov_wb, None
+        return solve(cov_wt, cov_wb, gate, None), cov_wt, cov_wb, None
     stamps = (samples.windows[:, 0] - samples.windows[0, 0]) / 1e9
     scale = 1.0
     if not hand:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            first = calibrator.solve(samples.q_a, samples.T_wt, gate="off", cov_T_wt=cov_wt,
-                                     cov_T_wb=cov_wb, stamps=stamps, **options)
-        found = first.result.correlation["tool"]
+            first = solve(cov_wt, cov_wb, "off", stamps)
+        found = next(iter(first.result.correlation.values()))
         if not found.saturated:
             scale = noise_scale(found.rho)
             cov_wt = None if cov_wt is None else cov_wt * scale
             cov_wb = None if cov_wb is None else cov_wb * scale
-    cal = calibrator.solve(samples.q_a, samples.T_wt, gate=gate, cov_T_wt=cov_wt,
-                           cov_T_wb=cov_wb, stamps=stamps, **options)
-    correlation = cal.result.correlation["tool"]
+    cal = solve(cov_wt, cov_wb, gate, stamps)
+    correlation = next(iter(cal.result.correlation.values()))
     record = {**correlation.summary(), "noise_scale": round(scale, 4),
               "source": "residuals at the solution, in time order"}
     if correlation.saturated:
