@@ -7,7 +7,10 @@ IPOPT gets the objective's gradient ``sum_i rho'_i J_i^T e_i`` and the Gauss-New
 (:meth:`~.problem.Problem.gauss_newton_solver`); ``exact_hessian=True`` lets IPOPT
 differentiate the objective twice instead.
 After the solve the estimate becomes the nominal value (``T_nominal <- T_nominal @ exp(xi*)``)
-and the covariance is evaluated there, with perturbations ``xi = 0``. Then the fit-quality gate
+and the covariance is evaluated there, with perturbations ``xi = 0``: the inverse of the
+Gauss-Newton matrix, or a sandwich ``A^-1 B A^-1`` for robust losses and for terms whose samples
+carry stamps (noise correlated in time: the residuals' autocorrelation at the solution, each
+sample counted ``g_i`` times in B, :mod:`.correlation`). Then the fit-quality gate
 (:mod:`.quality`) compares chi-square with its range, components weaker than asked (``weak=``)
 are named, and directions that only a prior determines are named unless every prior involved is
 ``Prior(intended=True)``; each is a warning and in ``Result.messages``.
