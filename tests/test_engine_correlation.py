@@ -24,8 +24,9 @@ def _ar1(n: int, m: int, phi: float, rng: np.random.Generator) -> tuple[np.ndarr
 def test_rho_g_and_kappa_of_a_known_ar1(phi: float) -> None:
     """rho_k = phi^k; g = (1 + phi) / (1 - phi) and kappa = (1 + phi^2) / (1 - phi^2) for a
     long run. Tolerances: rho_1's standard error (1 - phi^2) / sqrt(n m) (Bartlett), 4 of
-    them; g's relative error over the Geyer window ~ sqrt(2 (2K + 1) / (n m)) g-weighted, and
-    its truncation bias (phi^K / (1 - phi) of the tail left out), bounded by 10 %."""
+    them; g's relative standard error over a window of K lags, sqrt(2 (2K + 1) / (n m)) (the
+    rectangular-kernel long-run variance), 4 of them, plus the tail the window leaves out,
+    ``2 phi^(K+1) / (1 - phi) / g``; kappa's the same (its sum has fewer effective terms)."""
     rng = np.random.default_rng(7)
     n, m = 6000, 6
     e, t = _ar1(n, m, phi, rng)
@@ -33,8 +34,10 @@ def test_rho_g_and_kappa_of_a_known_ar1(phi: float) -> None:
     assert abs(c.rho[1] - phi) < 4 * (1 - phi**2) / np.sqrt(n * m)
     assert not c.saturated
     g, kappa = (1 + phi) / (1 - phi), (1 + phi**2) / (1 - phi**2)
-    assert c.inefficiency == pytest.approx(g, rel=0.1)
-    assert c.kappa == pytest.approx(kappa, rel=0.1)
+    K = c.rho.size - 1
+    tolerance = 4 * np.sqrt(2 * (2 * K + 1) / (n * m)) + 2 * phi ** (K + 1) / (1 - phi) / g
+    assert c.inefficiency == pytest.approx(g, rel=tolerance)
+    assert c.kappa == pytest.approx(kappa, rel=tolerance)
     assert c.period_s == pytest.approx(0.004)
 
 
@@ -79,17 +82,22 @@ def test_gaps_give_lags_in_time_not_in_index() -> None:
 @pytest.mark.parametrize("phi", [0.0, 0.37, 0.72, 0.875])
 def test_noise_scale_is_the_fourth_differences_shortfall(phi: float) -> None:
     """f = Var_white(u) / Var(u) for u the stencil applied to AR(1) noise of unit variance,
-    against the variance of u measured on a long simulated series (0.5 % of the sample's
-    relative standard error ~ sqrt(2 * 9 / n))."""
+    against the variance of u measured on a long simulated series: 4 standard errors of that
+    variance, ``sqrt(2 sum_m rho_u(m)^2 / n)`` with u's own autocorrelation from the stencil
+    and ``rho_k = phi^k`` (``gamma_u(m) = sum_ij c_i c_j phi^|m + i - j|``)."""
     rng = np.random.default_rng(6)
-    n = 400_000
+    n = 100_000
     x = correlated(rng.normal(size=(n, 1)), np.arange(n) * 1.0, -1.0 / np.log(phi)
                    if phi > 0 else 0.0)[:, 0]
     c = np.asarray(STENCIL)
     u = np.convolve(x, c[::-1], mode="valid")
     measured = float(c @ c) / float(np.var(u))
     f = noise_scale(phi ** np.arange(5))
-    assert f == pytest.approx(measured, rel=4 * np.sqrt(2 * 9 / n) * 2)
+    offsets = np.subtract.outer(np.arange(c.size), np.arange(c.size))
+    gamma = np.array([c @ (phi ** np.abs(m + offsets)) @ c for m in range(-400, 401)])
+    se = np.sqrt(2.0 * np.sum((gamma / gamma[400]) ** 2) / n)
+    assert f == pytest.approx(float(c @ c) / gamma[400], rel=1e-9)
+    assert f == pytest.approx(measured, rel=4 * se)
     if phi == 0:
         assert f == 1.0
 
