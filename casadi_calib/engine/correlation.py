@@ -31,8 +31,12 @@ while positive; C. J. Geyer, Statistical Science 7(4), 1992, sec. 3.3) and at mo
 :data:`MAX_WINDOW_S` long. Noise decorrelates well within that; residuals still correlated at
 the end of the window are not noise but a model error that varies slowly along the motion:
 :attr:`SampleCorrelation.saturated` says so when the sequence reaches the window's end with its
-last lags' mean above :data:`SATURATED_RHO` (noise has decayed to 0 +- a few 0.01 there; a model
-error holds 0.3-1), and the caller should not read it as noise.
+last lags' mean above :data:`SATURATED_RHO` (noise has decayed to 0 there, within its standard
+error ``sqrt(kappa / pairs)`` (Bartlett): 0.025 for 8 s at 100 Hz and a 30 ms correlation
+time, whose largest fluctuation in 100 recordings was 0.094; a slow model error holds about
+its share of the residual variance, 0.27 for one that doubles chi2), and the caller should not
+read it as noise. A slow model error of less than about 20 % of the residual variance passes
+as correlated noise: it then widens the 1-sigma rather than failing the gate.
 """
 
 from __future__ import annotations
@@ -48,8 +52,11 @@ WHITE_SIGMAS = 3.0
 """The residuals are white unless their lag-one correlation exceeds this many of its standard
 errors under white noise (``1 / sqrt(pairs)``): noise in the estimate of ``rho`` then adds
 neither sigma inflation nor chi-square spread to uncorrelated samples."""
-SATURATED_RHO = 0.05
-"""The mean of the window's last lags above which the residuals' correlation is a model error."""
+SATURATED_RHO = 0.15
+"""The mean of the window's last lags above which the residuals' correlation is a model error
+(and above :data:`SATURATED_SIGMAS` white-noise standard errors ``1 / sqrt(pairs)``, for short
+recordings)."""
+SATURATED_SIGMAS = 6.0
 
 
 @dataclass(frozen=True)
@@ -157,7 +164,8 @@ def estimate(whitened: Any, stamps_s: Any, max_window_s: float = MAX_WINDOW_S
     m, saturated = 1, False
     while True:
         if 2 * m + 1 > K:
-            saturated = float(np.mean(values[-4:])) > SATURATED_RHO
+            limit = max(SATURATED_RHO, SATURATED_SIGMAS / np.sqrt(max(counts[K], 1.0)))
+            saturated = float(np.mean(values[-4:])) > limit
             break
         a, b = r[2 * m], r[2 * m + 1]
         if not (np.isfinite(a) and np.isfinite(b)) or a + b <= 0:
