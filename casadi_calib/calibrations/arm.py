@@ -583,6 +583,7 @@ class ArmCalibrator:
         cov_T_wt: Any = None,
         cov_T_wb: Any = None,
         noise_dof: float = math.inf,
+        stamps: Any = None,
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
@@ -599,7 +600,10 @@ class ArmCalibrator:
         degrees of freedom they were estimated with, the smaller of the two estimates' (a sum of
         two independently estimated covariances is known at least that well: Satterthwaite's
         ``(a + b)^2 / (a^2 / nu_a + b^2 / nu_b) >= min(nu_a, nu_b)``), for the fit-quality
-        gate's range; ``inf`` (known exactly) by default."""
+        gate's range; ``inf`` (known exactly) by default. ``stamps`` (N,) (s,
+        increasing): the samples are messages of a moving arm whose noise is correlated in
+        time; the covariance then allows for it (:mod:`casadi_calib.engine.correlation`,
+        ``result.correlation["tool"]``)."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
             raise InputError(
@@ -632,7 +636,9 @@ class ArmCalibrator:
             )
             chain = residual_covariance(_base_poses(base, q_b, n), T_meas, tool, cov_T_wb)
             samples = Observations(data, covariance=chain, noise_dof=noise_dof,
-                                   noise_source="pose")
+                                   noise_source="pose", stamps=stamps)
+        elif stamps is not None:
+            samples = Observations(data, stamps=stamps)
         sampled = self.problem.sample({"tool": samples})
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}

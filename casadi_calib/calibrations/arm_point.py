@@ -140,12 +140,13 @@ class PointCalibrator:
 
     def solve(self, q: Any, r_w_mw: Any, *, T_wb: Any = None, cov_m: Any = None,
               cov_T_wb: Any = None, gate: Gate = "two-sided",
-              noise_dof: float = math.inf) -> PointCalibration:
+              noise_dof: float = math.inf, stamps: Any = None) -> PointCalibration:
         """Calibrate on ``q`` (N, nv), marker positions ``r_w_mw`` (N, 3) (m), base poses
         ``T_wb`` (N, 4, 4) (identity: none) and the covariances of the marker (N, 3, 3) and of
         the base (N, 6, 6), if known; ``noise_dof`` the degrees of freedom these were estimated
         with (the smaller of the two, as :meth:`ArmCalibrator.solve`'s), for the fit-quality
-        gate's range."""
+        gate's range; ``stamps`` (N,) (s): samples of a moving arm whose noise is correlated in
+        time (:mod:`casadi_calib.engine.correlation`)."""
         Q = np.asarray(q, float)
         P = np.asarray(r_w_mw, float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or P.shape != (len(Q), 3):
@@ -162,7 +163,9 @@ class PointCalibrator:
         if cov_m is not None:
             data = Observations(data, covariance=point_covariance(
                 base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb),
-                noise_dof=noise_dof, noise_source="pose")
+                noise_dof=noise_dof, noise_source="pose", stamps=stamps)
+        elif stamps is not None:
+            data = Observations(data, stamps=stamps)
         block = self.blocks[0]
         nominal: dict[str, Any] = {}
         initial: dict[str, Any] = {}

@@ -181,7 +181,9 @@ class Residual:
 @dataclass
 class Observations:
     """The samples of one residual term: ``data`` (N, data_size), and optionally per-sample
-    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)) and an inclusion ``mask`` (N,).
+    noise (``sigma`` (N, size) or ``covariance`` (N, size, size)), an inclusion ``mask`` (N,)
+    and ``stamps`` (N,) (s, increasing): given, the samples' noise is taken as correlated in
+    time and the covariance and the gate allow for it (:mod:`.correlation`).
 
     What the fit-quality gate (:mod:`~casadi_calib.engine.quality`) needs to know of the noise:
 
@@ -203,6 +205,7 @@ class Observations:
     noise_dof: float = math.inf
     noise_source: str = ""
     correlation: float = 1.0
+    stamps: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not (self.noise_dof > 0):  # inf allowed, NaN refused
@@ -269,5 +272,15 @@ def as_observations(residual: Residual, data: Any) -> Observations:
             f"residual {residual.name}: sample {i} has a non-finite value ({arr[i, j]}) in "
             f"column {j}"
         )
+    stamps = None
+    if obs.stamps is not None:
+        stamps = np.asarray(obs.stamps, dtype=float).ravel()
+        if stamps.size != arr.shape[0] or not np.all(np.isfinite(stamps)):
+            raise InputError(
+                f"residual {residual.name}: stamps must be {arr.shape[0]} finite times (s), "
+                f"got {stamps.size}"
+            )
+        if np.any(np.diff(stamps) <= 0):
+            raise InputError(f"residual {residual.name}: stamps must increase")
     return Observations(arr, obs.sigma, obs.covariance, obs.mask, obs.noise_dof,
-                        obs.noise_source, obs.correlation)
+                        obs.noise_source, obs.correlation, stamps)

@@ -181,6 +181,10 @@ class Result:
     order of ``labels``; priors not included), for :meth:`with_systematic`."""
     gate_noise_dof: float = float("inf")
     gate_correlation: float = 1.0
+    correlation: dict[str, Any] = field(default_factory=dict)
+    """Per term whose samples have stamps, the autocorrelation of its whitened residuals
+    (:class:`~casadi_calib.engine.correlation.SampleCorrelation`: ``g``, ``kappa``, the lag
+    window), by which the covariance allows for noise correlated in time."""
 
     def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance of a systematic error added: an error ``d`` common to
@@ -314,6 +318,8 @@ class Result:
             "labels": list(self.labels),
             "residuals": {name: r.as_dict() for name, r in self.residuals.items()},
             "identifiability": self.identifiability.as_dict(),
+            **({"correlation": {name: c.summary() for name, c in self.correlation.items()}}
+               if self.correlation else {}),
         }
 
 

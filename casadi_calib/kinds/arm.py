@@ -48,6 +48,7 @@ from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
+    calibrate,
     pose_noise_dof,
     read_samples,
     with_zero_pose_error,
@@ -390,29 +391,42 @@ class ArmKind(Kind):
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
-
-        def solve_arm(q: np.ndarray, initial: Any, gate: Any = "off") -> Any:
-            return calibrator.solve(
-                q, samples.T_wt, T_wb=T_wb, gate=gate, initial=initial,
-                cov_T_wt=None if hand else samples.cov_T_wt,
-                cov_T_wb=None if hand or T_wb is None else cov_T_wb,
-                noise_dof=pose_noise_dof(samples, T_wb is not None),
-            )
-
+        motion = record["sampling"]["mode"] == "motion"
+        noise_dof = pose_noise_dof(samples, T_wb is not None)
         clock = None
         if (samples.q_rate is not None and spec.time_offset == "estimate"
                 and record["sampling"].get("time_offset_std_s") is not None):
-            # motion samples: the clock offset from the fit itself (calibrations/clock.py)
+            # motion samples: the clock offset from the fit itself (calibrations/clock.py),
+            # weighted as the first of calibrate's solves (the offset does not depend on the
+            # noise's scale; its variance does: below)
+
+            def solve_q(q: np.ndarray, initial: Any) -> Any:
+                return calibrator.solve(
+                    q, samples.T_wt, T_wb=T_wb, gate="off", initial=initial,
+                    cov_T_wt=None if hand else samples.cov_T_wt,
+                    cov_T_wb=None if hand or T_wb is None else cov_T_wb)
+
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
-                                   record["sampling"]["time_offset_std_s"], solve_arm)
+                                   record["sampling"]["time_offset_std_s"], solve_q)
             samples = _with_clock(samples, clock, record["sampling"])
-        cal = solve_arm(samples.q_a, spec.options["start"], spec.noise["gate"])
+        cal, cov_wt, cov_wb, correlation = calibrate(
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
+        if correlation is not None:
+            record["sampling"]["correlation"] = correlation
         if clock is not None and clock.std_s is not None:
+            # 1 / cost'' at the white weights of the first solve: times the noise scale the
+            # residuals' correlation gave and its inefficiency g (as the engine's sandwich)
+            found = cal.result.correlation.get("tool")
+            inflation = (1.0 if correlation is None or found is None
+                         else float(correlation["noise_scale"]) * max(found.inefficiency, 1.0))
+            variance = clock.std_s**2 * inflation
+            record["sampling"]["time_offset_std_s"] = math.sqrt(variance)
             s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
             cal = dataclasses.replace(
-                cal, result=cal.result.with_response(s[:, None], np.array([[clock.std_s**2]])))
+                cal, result=cal.result.with_response(s[:, None], np.array([[variance]])))
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
@@ -454,8 +468,7 @@ class ArmKind(Kind):
                                  key="validation_bags")
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
-        weights = {"cov_T_wt": None if hand else samples.cov_T_wt,
-                   "cov_T_wb": None if hand else cov_T_wb}
+        weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
                            **weights)
         if calibrator.kinematics != "none":
@@ -466,8 +479,7 @@ class ArmKind(Kind):
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
-                    cov_T_wt=None if hand else samples.cov_T_wt,
-                    cov_T_wb=None if hand or T_wb is None else cov_T_wb)
+                    cov_T_wt=cov_wt, cov_T_wb=cov_wb)
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                                   frames_cal, sigma, extra, **weights)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
@@ -480,13 +492,12 @@ class ArmKind(Kind):
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = base_poses(samples, uses)
-        hand = common.hand_noise(spec)
-        cal = calibrator.solve(
-            samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, gate=spec.noise["gate"],
-            cov_m=None if hand else samples.cov_T_wt[:, :3, :3],
-            cov_T_wb=None if hand or T_wb is None else cov_T_wb,
-            noise_dof=pose_noise_dof(samples, T_wb is not None),
-        )
+        cal, _, _, correlation = calibrate(
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
+            noise_dof=pose_noise_dof(samples, T_wb is not None))
+        if correlation is not None:
+            record["sampling"]["correlation"] = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())

@@ -15,6 +15,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import apply_zero_pose
+from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
 from casadi_calib.errors import CalibWarning, DataError
@@ -26,7 +27,12 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import read_points
 from casadi_calib.io.requests import TfLookup
-from casadi_calib.io.sampling import message_samples, motion_samples, rotation_offset
+from casadi_calib.io.sampling import (
+    message_samples,
+    motion_samples,
+    noise_scale,
+    rotation_offset,
+)
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import time_offset
 from casadi_calib.kinds import common
@@ -149,6 +155,66 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "summary": samples.summary,
         }
     return samples
+
+
+def calibrate(
+    calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
+    *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
+    motion: bool = False, noise_dof: float = math.inf,
+) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
+    """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
+    its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
+    weighted (None: the calibrator's sigmas, ``hand``).
+
+    ``motion`` (``sampling = "motion"``): the samples are consecutive mocap messages, whose
+    noise may be correlated in time. They are solved with their stamps, so the engine estimates
+    the residuals' autocorrelation ``rho`` and the covariance allows for it
+    (:mod:`casadi_calib.engine.correlation`); with the noise from the data, a first solve finds
+    ``rho``, the per-message covariances of tool and base (one Vicon system) are multiplied by
+    :func:`~casadi_calib.io.sampling.noise_scale` (the white formula's shortfall), and the
+    second solve is the result. Residuals correlated beyond the engine's window are a model
+    error, not noise: the sigmas then keep the white scale and a warning says so. The record
+    (for result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale.
+    ``noise_dof``: the noise estimate's degrees of freedom, for the gate
+    (:func:`pose_noise_dof`)."""
+    cov_wt = None if hand else samples.cov_T_wt
+    cov_wb = None if hand or T_wb is None else cov_T_wb
+    point = isinstance(calibrator, PointCalibrator)
+
+    def solve(cov_wt: Any, cov_wb: Any, gate: Any, stamps: Any) -> Any:
+        if point:
+            return calibrator.solve(samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb,
+                                    cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
+                                    cov_T_wb=cov_wb, gate=gate, stamps=stamps,
+                                    noise_dof=noise_dof)
+        return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
+                                gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps,
+                                noise_dof=noise_dof)
+
+    if not motion:
+        return solve(cov_wt, cov_wb, gate, None), cov_wt, cov_wb, None
+    stamps = (samples.windows[:, 0] - samples.windows[0, 0]) / 1e9
+    scale = 1.0
+    if not hand:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            first = solve(cov_wt, cov_wb, "off", stamps)
+        found = next(iter(first.result.correlation.values()))
+        if not found.saturated:
+            scale = noise_scale(found.rho)
+            cov_wt = None if cov_wt is None else cov_wt * scale
+            cov_wb = None if cov_wb is None else cov_wb * scale
+    cal = solve(cov_wt, cov_wb, gate, stamps)
+    correlation = next(iter(cal.result.correlation.values()))
+    record = {**correlation.summary(), "noise_scale": round(scale, 4),
+              "source": "residuals at the solution, in time order"}
+    if correlation.saturated:
+        warnings.warn(
+            f"the residuals stay correlated to the end of the {correlation.window_s:g} s lag "
+            "window: a model error along the motion, not Vicon noise (check the joints, the "
+            "clock offset, the kinematics); the 1-sigma allow for the correlation but the "
+            "noise scale is the messages' own", CalibWarning, stacklevel=2)
+    return cal, cov_wt, cov_wb, record
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:
