@@ -145,9 +145,12 @@ def message_noise(poses: PoseStream) -> tuple[FloatArray, BoolArray]:
     return sigma, (score > 1.0) & peak
 
 
-def _noise(sigma: FloatArray, n: int, period_s: float) -> NoiseEstimate:
-    return NoiseEstimate(np.diag(sigma**2), np.ones(n, np.int64), np.ones(n), np.ones(1),
-                         POSE_LABELS, period_s)
+def _noise(sigma: FloatArray, messages: int, period_s: float) -> NoiseEstimate:
+    """The per-message noise of a stream's ``messages`` as one pool (result.json's
+    ``noise.estimated``: one entry, the messages the sigma came from; not a list of ones, one
+    per sample)."""
+    return NoiseEstimate(np.diag(sigma**2), np.array([messages], np.int64),
+                         np.array([float(messages)]), np.ones(1), POSE_LABELS, period_s)
 
 
 def _period(stream: PoseStream) -> float:
@@ -207,11 +210,11 @@ def motion_samples(
         )
     T_wt = tool.matrices()[keep]
     cov = np.broadcast_to(np.diag(sigma**2), (count, 6, 6)).copy()
-    noise = {"tool": _noise(sigma, count, _period(tool))}
+    noise = {"tool": _noise(sigma, len(tool), _period(tool))}
     T_wb = cov_wb = None
     if T_b is not None and cov_b is not None and base is not None:
         T_wb, cov_wb = T_b[keep], cov_b[keep]
-        noise["base"] = _noise(np.sqrt(np.diag(cov_b[0])), count, _period(base))
+        noise["base"] = _noise(np.sqrt(np.diag(cov_b[0])), len(base), _period(base))
     t_kept = t[keep]
     span_s = (joints.t_ns[hi] - joints.t_ns[k]).astype(float) / 1e9
     rate = np.divide(q[hi] - q[k], span_s[:, None], out=np.zeros((len(t), q.shape[1])),

@@ -89,5 +89,35 @@ def test_motion_samples_drop_accelerations_and_jumps() -> None:
     sigma, _ = message_noise(tool)
     assert np.allclose(sigma[:3], 2e-4, rtol=0.2)
     assert np.allclose(samples.cov_T_wt[0, :3, :3], np.diag(sigma[:3] ** 2))
+    # the joints' rate at each sample: the slope of the two messages it lies between
+    t_s = (kept - T0) / 1e9
+    k = np.floor(t_s / 0.01 + 1e-9).astype(int)
+    slope = (q[k + 1, 0] - q[k, 0]) / 0.01
+    assert samples.q_rate is not None
+    assert np.allclose(samples.q_rate[:, 0], slope, rtol=1e-6, atol=1e-9)
+    # the noise was estimated from every tool message: one pool, not a list of ones
+    summary = samples.noise_summary()["tool"]
+    assert summary["messages"] == [len(tool)] and summary["n_eff"] == [float(len(tool))]
     with pytest.raises(DataError, match="no mocap message has a joint value"):
         motion_samples(joints, tool, None, int(100e9))
+
+
+def test_motion_samples_read_the_base_at_the_mocap_stamps() -> None:
+    """The base is tracked by the same mocap as the tool: each sample's base pose is the one at
+    the tool message's own stamp, whatever the clock offset to the joints (it was read one
+    offset early)."""
+    rng = np.random.default_rng(5)
+    t_j = np.arange(0.0, 3.0, 0.004)
+    joints = JointStream(T0 + np.round(t_j * 1e9).astype(np.int64), ("j",),
+                         np.sin(t_j)[:, None], None, "/joint_states", "sim")
+    t_m = np.arange(0.2, 2.8, 0.01)
+    stamps = T0 + np.round(t_m * 1e9).astype(np.int64)
+    tool = _poses(stamps, np.zeros((t_m.size, 3)), 0.0, rng, np.zeros((t_m.size, 3)))
+    drive = np.stack([0.5 * t_m, np.zeros_like(t_m), np.zeros_like(t_m)], axis=1)  # 0.5 m/s
+    base = _poses(stamps, np.zeros((t_m.size, 3)), 0.0, rng, drive)
+    offset_ns = 50_000_000
+    samples = motion_samples(joints, tool, base, offset_ns)
+    assert samples.T_wb is not None
+    # the sample's stamp is on the joints' clock: the tool message's stamp minus the offset
+    x_expected = 0.5 * ((samples.windows[:, 0] + offset_ns - T0) / 1e9)
+    assert np.allclose(samples.T_wb[:, 0, 3], x_expected, atol=1e-9)
