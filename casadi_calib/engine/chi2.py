@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 from casadi_calib.errors import InputError
 
@@ -138,7 +139,20 @@ def chi2_quantile(p: float, k: float) -> float:
     def error(v: float) -> float:  # in the tail's own probability, for relative accuracy
         return (chi2_sf(v, k) - target) if upper else (chi2_cdf(v, k) - target)
 
-    lo, hi = 0.0, max(2.0 * x, k + 10.0 * math.sqrt(2.0 * k) + 100.0)
+    def log_pdf(v: float) -> float:
+        out = (0.5 * k - 1.0) * math.log(max(v, _TINY)) - 0.5 * v
+        return out - (0.5 * k * math.log(2.0) + math.lgamma(0.5 * k))
+
+    hi = max(2.0 * x, k + 10.0 * math.sqrt(2.0 * k) + 100.0)
+    return _tail_root(error, log_pdf, x, hi, upper)
+
+
+def _tail_root(error: Any, log_pdf: Any, x: float, hi: float, upper: bool) -> float:
+    """The root of ``error`` (a tail probability minus its target: decreasing in x for the
+    upper tail, increasing for the lower) by Newton's steps on the density ``exp(log_pdf)``,
+    kept inside a bracket [0, hi] (hi doubled until it brackets) and bisected when a step
+    leaves it; ``x`` the start (an approximation)."""
+    lo = 0.0
     while error(hi) * (1 if upper else -1) > 0:
         hi *= 2.0
     x = min(max(x, lo), hi) if x > 0 else 0.5 * hi
@@ -148,9 +162,9 @@ def chi2_quantile(p: float, k: float) -> float:
             lo = x
         else:
             hi = x
-        log_pdf = (0.5 * k - 1.0) * math.log(max(x, _TINY)) - 0.5 * x
-        log_pdf -= 0.5 * k * math.log(2.0) + math.lgamma(0.5 * k)
-        slope = -math.exp(log_pdf) if upper else math.exp(log_pdf)
+        log_p = log_pdf(x)
+        pdf = math.exp(log_p) if log_p > -700 else 0.0
+        slope = -pdf if upper else pdf
         step = f / slope if slope != 0 else math.inf
         candidate = x - step
         if not (lo < candidate < hi):
@@ -272,28 +286,12 @@ def f_quantile(p: float, d1: float, d2: float) -> float:
     def error(v: float) -> float:  # in the tail's own probability, for relative accuracy
         return (f_sf(v, d1, d2) - target) if upper else (f_cdf(v, d1, d2) - target)
 
-    lo, hi = 0.0, max(2.0 * x, 2.0)
-    while error(hi) * (1 if upper else -1) > 0:
-        hi *= 2.0
-    x = min(max(x, lo), hi) if x > 0 else 0.5 * hi
     a, b = 0.5 * d1, 0.5 * d2
-    for _ in range(200):
-        f = error(x)
-        if (f > 0) == upper:
-            lo = x
-        else:
-            hi = x
-        y, yc = _f_y(x, d1, d2)
+
+    def log_pdf(v: float) -> float:
         # pdf of F: y^(a-1) (1-y)^(b-1) / B(a, b) * dy/df, dy/df = y (1 - y) / f
-        log_pdf = (_beta_log_front(a, b, y, yc) - math.log(max(x, _TINY))
-                   if y > 0 and yc > 0 else -math.inf)
-        pdf = math.exp(log_pdf) if log_pdf > -700 else 0.0
-        slope = -pdf if upper else pdf
-        step = f / slope if slope != 0 else math.inf
-        candidate = x - step
-        if not (lo < candidate < hi):
-            candidate = 0.5 * (lo + hi)
-        if abs(candidate - x) <= 1e-13 * x or hi - lo <= 1e-15 * hi:
-            return candidate
-        x = candidate
-    return x
+        y, yc = _f_y(v, d1, d2)
+        return (_beta_log_front(a, b, y, yc) - math.log(max(v, _TINY))
+                if y > 0 and yc > 0 else -math.inf)
+
+    return _tail_root(error, log_pdf, x, max(2.0 * x, 2.0), upper)
