@@ -80,7 +80,8 @@ def test_continuously_moving_arm_seen_by_vicon(layouts: Path) -> None:
     assert sampling["time_offset_method"].startswith("fit")
     assert std < sampling["time_offset_from_speeds_std_s"]
     assert abs(sampling["time_offset_s"] - truth["time_offset_s"]) < 4 * std
-    assert solved.time_offsets["arm"]["value"] == pytest.approx(sampling["time_offset_s"], abs=1e-15)
+    assert solved.time_offsets["arm"]["value"] == pytest.approx(sampling["time_offset_s"],
+                                                                abs=1e-15)
     result = solved.results["arm"]
     assert result.status == "ok"
     for name in ("T_ba", "T_et"):
