@@ -328,3 +328,44 @@ def test_chunked_sums_only_keeps_the_sums() -> None:
     assert np.array_equal(each, 3 * rows) and total[0] == rows.sum()
     total_only, kept = run(rows, sums_only=True)
     assert np.array_equal(total_only, total) and kept is None
+
+
+def test_a_stalled_thread_leaves_its_chunks_to_the_others() -> None:
+    """Chunks are claimed one at a time: when the pool's thread is held up (here: it waits
+    before its first claim), the calling thread evaluates the rest, every chunk exactly once,
+    and the sums are the bits of a one-thread run."""
+    import threading
+
+    from casadi_calib.engine import evaluation
+
+    x = ca.SX.sym("x", 3)
+    one = ca.Function("sq", [x], [ca.dot(x, x), x])
+    mapped = one.map("sq_8", "serial", 8, [], [0])
+    rng = np.random.default_rng(7)
+    data = rng.normal(size=(8 * 40, 3))
+    single = Chunked(mapped, 8, [True], [True, False], threads=1)(data)
+    release = threading.Event()
+    claimed: dict[str, list[int]] = {}
+    original = evaluation._claimed
+
+    def claiming(counter: Any, chunks: int) -> Any:
+        def gen() -> Any:
+            name = threading.current_thread().name
+            if name.startswith("casadi_calib"):
+                release.wait(5.0)
+            for c in original(counter, chunks):
+                claimed.setdefault(name, []).append(c)
+                yield c
+            release.set()
+        return gen()
+
+    evaluation._claimed = claiming  # type: ignore[assignment]
+    try:
+        both = Chunked(mapped, 8, [True], [True, False], threads=2)(data)
+    finally:
+        evaluation._claimed = original  # type: ignore[assignment]
+    chunks = sorted(c for cs in claimed.values() for c in cs)
+    assert chunks == list(range(40))
+    main = [cs for name, cs in claimed.items() if not name.startswith("casadi_calib")]
+    assert len(main) == 1 and len(main[0]) == 40  # the stalled thread found nothing left
+    assert np.array_equal(both[0], single[0]) and np.array_equal(both[1], single[1])

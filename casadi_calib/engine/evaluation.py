@@ -25,9 +25,10 @@ whitened residual and robust weight, so the residual report of the start and of 
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -143,23 +144,24 @@ class Chunked:
             )
         # At least two chunks a thread: handing out fewer costs more than it saves.
         threads = max(1, min(self.threads, chunks // 2))
-        groups = [range(t * chunks // threads, (t + 1) * chunks // threads) for t in range(threads)]
+        # Chunks are claimed one at a time from a shared counter (itertools.count's next is
+        # atomic under the GIL), so a thread whose core is taken by another process does fewer
+        # of them instead of holding the pass up; each chunk's sums go to its own row, summed
+        # in chunk order below, so the numbers do not depend on who ran which chunk.
+        counter = itertools.count()
         with self._own_buffers() as buffers:
             if threads == 1:
-                self._run_chunks(buffers[0], groups[0], arrays, outputs)
+                self._run_chunks(buffers[0], range(chunks), arrays, outputs)
             else:
-                # The calling thread takes the first group itself rather than waiting idle for
-                # the pool (one thread handed work fewer; on a loaded machine a woken thread may
-                # wait).
+                # The calling thread works too rather than waiting idle for the pool.
                 futures = [
                     _pool(self.threads).submit(
-                        self._run_chunks, buffers[t], group, arrays, outputs
+                        self._run_chunks, buffers[t], _claimed(counter, chunks), arrays, outputs
                     )
-                    for t, group in enumerate(groups)
-                    if t > 0
+                    for t in range(1, threads)
                 ]
                 try:
-                    self._run_chunks(buffers[0], groups[0], arrays, outputs)
+                    self._run_chunks(buffers[0], _claimed(counter, chunks), arrays, outputs)
                 finally:
                     for future in futures:
                         future.result()
@@ -178,7 +180,7 @@ class Chunked:
             self._busy.release()
 
     def _run_chunks(
-        self, buffers: Any, group: range, arrays: list[np.ndarray], outputs: list[Any]
+        self, buffers: Any, group: Iterable[int], arrays: list[np.ndarray], outputs: list[Any]
     ) -> None:
         buffer, run = buffers
         k = self.chunk
@@ -200,6 +202,14 @@ class Chunked:
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
+
+
+def _claimed(counter: Iterator[int], chunks: int) -> Iterator[int]:
+    """The chunk indices below ``chunks`` this thread claims from the shared ``counter``."""
+    for c in counter:
+        if c >= chunks:
+            return
+        yield c
 
 
 def _symmetric(values: np.ndarray, upper: ca.Sparsity) -> np.ndarray:
