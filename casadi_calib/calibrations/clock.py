@@ -118,19 +118,19 @@ def refine_arm(
     step_s: float,
     solve: Callable[[np.ndarray, Any], Any],
 ) -> ClockFit:
-    """:func:`refine` for an :class:`~casadi_calib.calibrations.arm.ArmCalibrator`: the
+    """:func:`refine` for an arm calibrator (:class:`~casadi_calib.calibrations.arm.
+    ArmCalibrator` or :class:`~casadi_calib.calibrations.arm_point.PointCalibrator`): the
     samples' coordinates ``q`` (N, nv) with their rates ``q_rate`` (N, nv; rad/s or m/s),
-    ``solve(q, initial)`` an :class:`~casadi_calib.calibrations.arm.ArmCalibration` of
-    coordinates ``q`` started from ``initial`` ("closed_form" or a mapping of T_ba, T_et).
-    After the first solve each starts from its values."""
+    ``solve(q, previous)`` a calibration (with a ``result``) of coordinates ``q``, ``previous``
+    the first solve's calibration to start from (``None`` for the first)."""
     q = np.asarray(q, dtype=float)
     q_rate = np.asarray(q_rate, dtype=float)
-    start: dict[str, Any] = {}
+    first: list[Any] = []
 
     def solve_at(delta: float) -> Any:
-        cal = solve(q - q_rate * delta, start or "closed_form")
-        if not start:
-            start.update(T_ba=cal.T_ba, T_et=cal.T_et)
+        cal = solve(q - q_rate * delta, first[0] if first else None)
+        if not first:
+            first.append(cal)
         return cal.result
 
     def sensitivity(at: Any, plus: Any, minus: Any, h: float) -> dict[str, float]:

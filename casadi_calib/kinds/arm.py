@@ -22,7 +22,6 @@ from casadi_calib.calibrations.arm_kinematics import (
     placement_block,
 )
 from casadi_calib.calibrations.arm_point import PointCalibrator
-from casadi_calib.calibrations.clock import ClockFit, refine_arm
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io.declarations import (
@@ -51,6 +50,8 @@ from casadi_calib.kinds.arm_samples import (
     calibrate,
     pose_noise_dof,
     read_samples,
+    refine_clock,
+    with_clock_uncertainty,
     with_zero_pose_error,
 )
 from casadi_calib.kinds.base_yaw import example_data
@@ -108,25 +109,6 @@ def _constraint(c: ConstraintSpec) -> Constraint:
         lower=c.lower if np.isfinite(c.lower) else None,
         upper=c.upper if np.isfinite(c.upper) else None,
     )
-
-
-def _with_clock(samples: Any, clock: ClockFit, record: dict[str, Any]) -> Any:
-    """The motion samples at the clock offset the fit found (``q - q' delta``), and what
-    result.json's ``sampling`` says of it (the speeds' correlation kept beside it)."""
-    record["time_offset_from_speeds_s"] = record["time_offset_s"]
-    record["time_offset_from_speeds_std_s"] = record["time_offset_std_s"]
-    if clock.std_s is None:
-        record["time_offset_method"] = ("speeds' correlation (the fit's cost does not curve "
-                                        "with the offset: too little motion)")
-        return samples
-    offset_ns = samples.time_offset_ns + round(clock.delta_s * 1e9)
-    record["time_offset_s"] = offset_ns / 1e9
-    record["time_offset_std_s"] = clock.std_s
-    record["time_offset_method"] = (f"fit: the arm's cost profiled over the offset "
-                                    f"({clock.solves} solves), started from the speeds' "
-                                    "correlation")
-    return dataclasses.replace(samples, q_a=samples.q_a - samples.q_rate * clock.delta_s,
-                               time_offset_ns=offset_ns)
 
 
 def kinematics_of(spec: ProblemSpec) -> str:
@@ -393,40 +375,14 @@ class ArmKind(Kind):
         hand = common.hand_noise(spec)
         motion = record["sampling"]["mode"] == "motion"
         noise_dof = pose_noise_dof(samples, T_wb is not None)
-        clock = None
-        if (samples.q_rate is not None and spec.time_offset == "estimate"
-                and record["sampling"].get("time_offset_std_s") is not None):
-            # motion samples: the clock offset from the fit itself (calibrations/clock.py),
-            # weighted as the first of calibrate's solves (the offset does not depend on the
-            # noise's scale; its variance does: below)
-
-            def solve_q(q: np.ndarray, initial: Any) -> Any:
-                return calibrator.solve(
-                    q, samples.T_wt, T_wb=T_wb, gate="off", initial=initial,
-                    cov_T_wt=None if hand else samples.cov_T_wt,
-                    cov_T_wb=None if hand or T_wb is None else cov_T_wb)
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
-                                   record["sampling"]["time_offset_std_s"], solve_q)
-            samples = _with_clock(samples, clock, record["sampling"])
+        samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
+                                      hand=hand)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
             initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
-        if clock is not None and clock.std_s is not None:
-            # 1 / cost'' at the white weights of the first solve: times the noise scale the
-            # residuals' correlation gave and its inefficiency g (as the engine's sandwich)
-            found = cal.result.correlation.get("tool")
-            inflation = (1.0 if correlation is None or found is None
-                         else float(correlation["noise_scale"]) * max(found.inefficiency, 1.0))
-            variance = clock.std_s**2 * inflation
-            record["sampling"]["time_offset_std_s"] = math.sqrt(variance)
-            s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
-            cal = dataclasses.replace(
-                cal, result=cal.result.with_response(s[:, None], np.array([[variance]])))
+        cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
@@ -492,12 +448,16 @@ class ArmKind(Kind):
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = base_poses(samples, uses)
+        hand = common.hand_noise(spec)
+        samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
+                                      hand=hand)
         cal, _, _, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
+            hand=hand, motion=record["sampling"]["mode"] == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
+        cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())

@@ -16,6 +16,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import apply_zero_pose
 from casadi_calib.calibrations.arm_point import PointCalibrator
+from casadi_calib.calibrations.clock import ClockFit, refine_arm
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
 from casadi_calib.errors import CalibWarning, DataError
@@ -215,6 +216,74 @@ def calibrate(
             "clock offset, the kinematics); the 1-sigma allow for the correlation but the "
             "noise scale is the messages' own", CalibWarning, stacklevel=2)
     return cal, cov_wt, cov_wb, record
+
+
+def refine_clock(
+    calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
+    record: dict[str, Any], *, hand: bool = False,
+) -> tuple[ArmSamples, ClockFit | None]:
+    """Motion samples whose clock offset was estimated from the speeds' correlation: the
+    offset the arm's fit prefers (:mod:`casadi_calib.calibrations.clock`), solved at the
+    white weights of :func:`calibrate`'s first solve (the offset does not depend on the noise's
+    scale; its variance does: :func:`with_clock_uncertainty`). Returns the samples at that
+    offset (``q - q' delta``) and the fit; unchanged samples and ``None`` for other samples
+    (static windows, snapshots, an offset given in the file or not determined). ``record``
+    (result.json's ``sampling``) gets the fit's offset and keeps the correlation's beside it."""
+    if (samples.q_rate is None or record.get("time_offset_source") != "estimated"
+            or record.get("time_offset_std_s") is None):
+        return samples, None
+    cov_wt = None if hand else samples.cov_T_wt
+    cov_wb = None if hand or T_wb is None else cov_T_wb
+    point = isinstance(calibrator, PointCalibrator)
+
+    def solve(q: np.ndarray, previous: Any) -> Any:
+        if point:
+            return calibrator.solve(q, samples.T_wt[:, :3, 3], T_wb=T_wb, gate="off",
+                                    cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
+                                    cov_T_wb=cov_wb)
+        initial = ("closed_form" if previous is None
+                   else {"T_ba": previous.T_ba, "T_et": previous.T_et})
+        return calibrator.solve(q, samples.T_wt, T_wb=T_wb, gate="off", initial=initial,
+                                cov_T_wt=cov_wt, cov_T_wb=cov_wb)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
+                           record["time_offset_std_s"], solve)
+    record["time_offset_from_speeds_s"] = record["time_offset_s"]
+    record["time_offset_from_speeds_std_s"] = record["time_offset_std_s"]
+    if clock.std_s is None:
+        record["time_offset_method"] = ("speeds' correlation (the fit's cost does not curve "
+                                        "with the offset: too little motion)")
+        return samples, None
+    offset_ns = samples.time_offset_ns + round(clock.delta_s * 1e9)
+    record["time_offset_s"] = offset_ns / 1e9
+    record["time_offset_std_s"] = clock.std_s
+    record["time_offset_method"] = (f"fit: the arm's cost profiled over the offset "
+                                    f"({clock.solves} solves), started from the speeds' "
+                                    "correlation")
+    return replace(samples, q_a=samples.q_a - samples.q_rate * clock.delta_s,
+                   time_offset_ns=offset_ns), clock
+
+
+def with_clock_uncertainty(cal: Any, clock: ClockFit | None,
+                           correlation: dict[str, Any] | None,
+                           record: dict[str, Any]) -> Any:
+    """The calibration with the refined clock offset's uncertainty in its covariance
+    (``s s^T Var(dtau)``, ``s = dx/dtau``: :meth:`~casadi_calib.engine.result.Result.
+    with_response`): ``Var = f g / cost''``, ``cost''`` at the white weights of the profile's
+    solves times the noise scale ``f`` and the inefficiency ``g`` that :func:`calibrate` found
+    (the engine's sandwich does the same to the other parameters); ``record`` gets the
+    offset's sigma."""
+    if clock is None or clock.std_s is None:
+        return cal
+    found = next(iter(cal.result.correlation.values()), None)
+    inflation = (1.0 if correlation is None or found is None
+                 else float(correlation["noise_scale"]) * max(found.inefficiency, 1.0))
+    variance = clock.std_s**2 * inflation
+    record["time_offset_std_s"] = float(np.sqrt(variance))
+    s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
+    return replace(cal, result=cal.result.with_response(s[:, None], np.array([[variance]])))
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:
