@@ -118,8 +118,7 @@ def refine_arm(
     step_s: float,
     solve: Callable[[np.ndarray, Any], Any],
 ) -> ClockFit:
-    """:func:`refine` for an arm calibrator (:class:`~casadi_calib.calibrations.arm.
-    ArmCalibrator` or :class:`~casadi_calib.calibrations.arm_point.PointCalibrator`): the
+    """:func:`refine` for an :class:`~casadi_calib.calibrations.arm.ArmCalibrator`: the
     samples' coordinates ``q`` (N, nv) with their rates ``q_rate`` (N, nv; rad/s or m/s),
     ``solve(q, previous)`` a calibration (with a ``result``) of coordinates ``q``, ``previous``
     the first solve's calibration to start from (``None`` for the first)."""

@@ -448,16 +448,15 @@ class ArmKind(Kind):
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = base_poses(samples, uses)
-        hand = common.hand_noise(spec)
-        samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
-                                      hand=hand)
+        # the clock offset stays the speeds' correlation's: refine_clock is not used here (no
+        # recording of a marker on a moving arm with an estimated offset solves yet, the
+        # markers layout's translations leave T_ba and the marker's offset to the prior)
         cal, _, _, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=hand, motion=record["sampling"]["mode"] == "motion",
+            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
-        cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())

@@ -222,7 +222,8 @@ def refine_clock(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
     record: dict[str, Any], *, hand: bool = False,
 ) -> tuple[ArmSamples, ClockFit | None]:
-    """Motion samples whose clock offset was estimated from the speeds' correlation: the
+    """Motion samples of an :class:`~casadi_calib.calibrations.arm.ArmCalibrator` (pose
+    measurements) whose clock offset was estimated from the speeds' correlation: the
     offset the arm's fit prefers (:mod:`casadi_calib.calibrations.clock`), solved at the
     white weights of :func:`calibrate`'s first solve (the offset does not depend on the noise's
     scale; its variance does: :func:`with_clock_uncertainty`). Returns the samples at that
@@ -234,13 +235,8 @@ def refine_clock(
         return samples, None
     cov_wt = None if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
-    point = isinstance(calibrator, PointCalibrator)
 
     def solve(q: np.ndarray, previous: Any) -> Any:
-        if point:
-            return calibrator.solve(q, samples.T_wt[:, :3, 3], T_wb=T_wb, gate="off",
-                                    cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
-                                    cov_T_wb=cov_wb)
         initial = ("closed_form" if previous is None
                    else {"T_ba": previous.T_ba, "T_et": previous.T_et})
         return calibrator.solve(q, samples.T_wt, T_wb=T_wb, gate="off", initial=initial,
