@@ -448,9 +448,10 @@ class ArmKind(Kind):
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
         T_wb, cov_T_wb = base_poses(samples, uses)
-        # the clock offset stays the speeds' correlation's: refine_clock is not used here (no
-        # recording of a marker on a moving arm with an estimated offset solves yet, the
-        # markers layout's translations leave T_ba and the marker's offset to the prior)
+        # the clock offset stays the speeds' correlation's: refine_clock is not used here (the
+        # one recording of a marker on a moving arm, the markers layout, does not converge at
+        # the correlation's offset, -4.6 +- 5.0 ms against 0: its translations leave T_ba and
+        # the marker's offset to the prior; nothing to test a refinement on)
         cal, _, _, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
             hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
