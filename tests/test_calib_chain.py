@@ -14,8 +14,8 @@ from casadi_calib.calibrations.hand_eye import (
     START_ADVICE,
     mean_transform,
     project_rotation,
-    rotation_rows,
     solve_ax_yb,
+    top_rows,
     weakest_rotation_axis,
 )
 from casadi_calib.errors import DataError, InputError
@@ -212,14 +212,14 @@ def test_planar_base_columns_are_the_planar_poses_column_major() -> None:
         planar_base_columns(q_b, out=np.empty((49, 16)))
 
 
-def test_rotation_rows_from_the_top_rows_without_the_transforms() -> None:
-    """The arm's closed-form start reads the prepared samples' top 3x4 rows (column-major)
-    directly: the same rows as from the (N, 4, 4) transforms, to the bit."""
-    from casadi_calib.calibrations.arm import _poses, _rows
+def test_top_rows_are_the_prepared_samples_layout() -> None:
+    """The arm's closed-form start reads the prepared samples' top 3x4 rows (column-major) in
+    place: :func:`top_rows` makes the same rows from (N, 4, 4) transforms, and ``_poses``
+    turns them back, to the bit."""
+    from casadi_calib.calibrations.arm import _poses
 
     T = np.stack([random_pose(np.random.default_rng(i)) for i in range(20)])
-    top = T[:, :3, :].transpose(0, 2, 1).reshape(20, 12)
-    assert np.array_equal(_poses(top), T)
-    for a, b in zip(_rows(top), rotation_rows(T), strict=True):
-        assert a.flags.c_contiguous and np.array_equal(a, b)
-    assert np.array_equal(rotation_rows(T)[0].reshape(20, 3, 3), T[:, :3, :3])
+    top = top_rows(T)
+    assert top.shape == (20, 12) and np.array_equal(_poses(top), T)
+    assert np.array_equal(top[:, :9].reshape(20, 3, 3).transpose(0, 2, 1), T[:, :3, :3])
+    assert np.array_equal(top[:, 9:], T[:, :3, 3])

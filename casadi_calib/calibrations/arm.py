@@ -66,9 +66,9 @@ from casadi_calib.calibrations.hand_eye import (
     LEVER_SIGMAS,
     START_ADVICE,
     mean_transform,
-    rotation_rows,
-    solve_ax_yb_rows,
-    weakest_rotation_axis,
+    solve_ax_yb_top,
+    top_rows,
+    weakest_axis,
 )
 from casadi_calib.calibrations.identifiable import (
     CONFIGURATIONS,
@@ -142,16 +142,6 @@ def _poses(top: np.ndarray) -> np.ndarray:
     T[:, :3, :] = top.reshape(-1, 4, 3).transpose(0, 2, 1)
     T[:, 3, 3] = 1.0
     return T
-
-
-def _rows(top: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotations (N, 9) row-major and translations (N, 3), each C-contiguous (BLAS then sums
-    them as :func:`.hand_eye.rotation_rows`' own, to the bit), of transforms given by their top
-    3x4 rows column-major (N, 12), without making the (N, 4, 4) transforms: the first nine
-    numbers are C^T row-major."""
-    n = len(top)
-    C = top[:, :9].reshape(n, 3, 3).transpose(0, 2, 1).reshape(n, 9)  # a copy, C-ordered
-    return C, np.ascontiguousarray(top[:, 9:12])
 
 
 def _base_poses(T_wb: np.ndarray | None, q_b: Any, n: int) -> np.ndarray:
@@ -544,21 +534,19 @@ class ArmCalibrator:
         if self.mode == "T_ba":
             T_ba = mean_transform(A @ lie.se3_inverse(T_et_nom) @ lie.se3_inverse(B))
             return {"T_ba": T_ba, "T_et": T_et_nom}
-        return self._hand_eye(rotation_rows(A), rotation_rows(B))
+        return self._hand_eye(top_rows(A), top_rows(B))
 
-    def _hand_eye(
-        self, A: tuple[np.ndarray, np.ndarray], B: tuple[np.ndarray, np.ndarray]
-    ) -> dict[str, Any]:
-        """:meth:`_closed_form` of both transforms from the rotations (N, 9) and translations
-        (N, 3) of ``A_i`` and ``B_i`` (:func:`.hand_eye.rotation_rows`)."""
-        axis, rms = weakest_rotation_axis(B[0])
+    def _hand_eye(self, A: np.ndarray, B: np.ndarray) -> dict[str, Any]:
+        """:meth:`_closed_form` of both transforms from the top rows (N, 12) of ``A_i`` and
+        ``B_i`` (:func:`.hand_eye.top_rows`, any row stride)."""
+        axis, rms = weakest_axis((np.ones(len(B)) @ B[:, :9]).reshape(3, 3, order="F") / len(B))
         if rms < LEVER_SIGMAS * self.sigma_rotation:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
                 f"{{e}} (RMS {rms:.1e} rad): " + START_ADVICE
             )
-        X, Y = solve_ax_yb_rows(*B, *A)
+        X, Y = solve_ax_yb_top(B, A)
         return {"T_ba": lie.se3_inverse(Y), "T_et": X}
 
     def fk_poses(self, q: np.ndarray) -> np.ndarray:
@@ -652,7 +640,7 @@ class ArmCalibrator:
             prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
             with blas.one_thread():
                 if self.mode == "both":
-                    start = self._hand_eye(_rows(prepared[:, :12]), _rows(prepared[:, 12:24]))
+                    start = self._hand_eye(prepared[:, :12], prepared[:, 12:24])
                 else:
                     start = self._closed_form(
                         _poses(prepared[:, :12]), _poses(prepared[:, 12:24])

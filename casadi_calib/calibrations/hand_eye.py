@@ -36,67 +36,70 @@ LEVER_SIGMAS = 10.0
 (RMS about their mean) for the closed-form start."""
 
 
-def rotation_rows(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The rotations of transforms ``T`` (N, 4, 4) as contiguous rows (N, 9), row-major
-    (entry ``3 r + c`` of row n is ``C_n[r, c]``), and their translations (N, 3) (m)."""
-    n = len(T)
-    return np.ascontiguousarray(T[:, :3, :3]).reshape(n, 9), np.ascontiguousarray(T[:, :3, 3])
+def top_rows(T: np.ndarray) -> np.ndarray:
+    """The top 3x4 rows of transforms ``T`` (N, 4, 4), column-major, as rows (N, 12): entry
+    ``3 c + r`` of row n is ``C_n[r, c]`` (c < 3), entries 9-11 the translation (m). The
+    compiled samples of the arm hold their poses so (:mod:`.arm`)."""
+    return np.ascontiguousarray(T[:, :3, :].transpose(0, 2, 1)).reshape(len(T), 12)
 
 
-def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
-    """Direction ``a`` that the rotations ``C_i`` (N, 3, 3, or rows (N, 9) as
-    :func:`rotation_rows`) move least, and the RMS of ``|(C_i - mean C) a|`` (rad). Rotations
-    about two or more axes move every direction; about one axis they leave it fixed; all
-    equal, every direction. Computed on the noise-free kinematics, where a rank test on the
-    measured poses would take noise for information.
+def weakest_axis(mean: np.ndarray) -> tuple[np.ndarray, float]:
+    """Direction ``a`` that rotations with mean ``M`` (3 x 3, their entrywise mean) move
+    least, and the RMS of ``|(C_i - M) a|`` (rad). Rotations about two or more axes move every
+    direction; about one axis they leave it fixed; all equal, every direction. Computed on the
+    noise-free kinematics, where a rank test on the measured poses would take noise for
+    information.
 
     ``a`` is the eigenvector of the smallest eigenvalue of ``S = mean_i (C_i - M)^T (C_i - M)
-    = mean_i C_i^T C_i - M^T M`` (M the mean rotation), the sums read off one 9 x 9 product of
-    the rows (a BLAS call; strided (N, 3, 3) reductions are 10-50x slower); the RMS is the
-    square root of that eigenvalue."""
-    rows = np.ascontiguousarray(C).reshape(-1, 9)
-    n = len(rows)
-    mean = (np.ones(n) @ rows / n).reshape(3, 3)
-    gram = (rows.T @ rows).reshape(3, 3, 3, 3)  # [r, c, r', c']: sum_n C_n[r, c] C_n[r', c']
-    S = np.einsum("kikj->ij", gram) / n - mean.T @ mean
+    = I - M^T M`` (``C_i^T C_i = I`` for rotations); the RMS is the square root of that
+    eigenvalue."""
+    S = np.eye(3) - mean.T @ mean
     lam, V = np.linalg.eigh(0.5 * (S + S.T))
     return V[:, 0], float(np.sqrt(max(lam[0], 0.0)))
 
 
+def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`weakest_axis` of rotations ``C`` (N, 3, 3)."""
+    return weakest_axis(np.asarray(C, dtype=float).mean(axis=0))
+
+
 def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4)
-    (:func:`solve_ax_yb_rows`)."""
-    return solve_ax_yb_rows(*rotation_rows(A), *rotation_rows(B))
+    (:func:`solve_ax_yb_top`)."""
+    return solve_ax_yb_top(top_rows(A), top_rows(B))
 
 
-def solve_ax_yb_rows(
-    R_A: np.ndarray, t_A: np.ndarray, R_B: np.ndarray, t_B: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y (4 x 4), from the rotations
-    of A and B as contiguous rows (N, 9) and their translations (N, 3) (:func:`rotation_rows`).
+def solve_ax_yb_top(top_A: np.ndarray, top_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y (4 x 4), from the top rows
+    (N, 12) of A and B (:func:`top_rows`; any row stride: the arm passes two halves of its
+    compiled samples, read in place).
 
-    The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18), is
-    solved through its normal matrix ``K^T K`` (18 x 18), summed in closed form:
-    ``[[I kron sum R_Ai^T R_Ai, -sum R_Bi^T kron R_Ai^T], [(its transpose), sum R_Bi R_Bi^T kron
-    I]]``; its
-    eigenvector of the smallest eigenvalue is K's right singular vector of the smallest singular
-    value. The translations likewise, from the 6 x 6 normal equations of
-    ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``. Linear in N, vectorised.
+    The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18),
+    ``v = [vec R_X, vec R_Y]`` (column-major), is solved through its normal matrix ``K^T K``
+    (18 x 18), summed in closed form. For rotations ``R^T R = R R^T = I``, so it is
+    ``[[N I, -S], [-S^T, N I]]`` with ``S = sum R_Bi^T kron R_Ai^T``; its eigenvector of the
+    smallest eigenvalue is K's right singular vector of the smallest singular value. The
+    translations likewise, from the 6 x 6 normal equations of ``R_Ai t_X - t_Y = R_Y t_Bi -
+    t_Ai``: ``[[N I, -sum R_Ai^T], [-sum R_Ai, N I]] [t_X, t_Y] = [sum R_Ai^T (R_Y t_Bi - t_Ai),
+    -(R_Y sum t_Bi - sum t_Ai)]``. Every sum over the samples is read off one product of A's
+    rotations with B's rows and A's translations (two BLAS calls; sums of products of the
+    entries, ``sum_i a_i[p] b_i[q]``) and the rows' column sums. Linear in N.
 
     Raises :class:`DataError` when the rotations do not determine the solution."""
-    n = len(R_A)
+    n = len(top_A)
     eye = np.eye(3)
-    # Every sum below is one BLAS product of contiguous (N, 9) arrays (row n: R_n row-major,
-    # entry 3r + c): numpy's strided (N, 3, 3) views and reductions are 10-50x slower.
-    # sum_n kron(R_Bn^T, R_An^T)[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k]
-    cross = (R_B.T @ R_A).reshape(3, 3, 3, 3).transpose(1, 3, 0, 2).reshape(9, 9)
-    AtA = np.einsum("kikj->ij", (R_A.T @ R_A).reshape(3, 3, 3, 3))  # sum R_An^T R_An
-    BBt = np.einsum("ikjk->ij", (R_B.T @ R_B).reshape(3, 3, 3, 3))  # sum R_Bn R_Bn^T
+    R_A = top_A[:, :9]
+    # P[p, q] = sum_i vecR_Ai[p] top_Bi[q]; Q[p, j] = sum_i vecR_Ai[p] t_Ai[j]; p = 3 c + r.
+    P = R_A.T @ top_B
+    Q = R_A.T @ top_A[:, 9:12]
+    ones = np.ones(n)
+    sum_A, sum_B = ones @ top_A, ones @ top_B
+    # S[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k] = P[3k + l, 3i + j]
+    S = P[:, :9].reshape(3, 3, 3, 3).transpose(2, 0, 3, 1).reshape(9, 9)
     KtK = np.empty((18, 18))
-    KtK[:9, :9] = np.kron(eye, AtA)
-    KtK[:9, 9:] = -cross
-    KtK[9:, :9] = -cross.T
-    KtK[9:, 9:] = np.kron(BBt, eye)
+    KtK[:9, :9] = KtK[9:, 9:] = n * np.eye(9)
+    KtK[:9, 9:] = -S
+    KtK[9:, :9] = -S.T
     lam, V = np.linalg.eigh(KtK)
     s = np.sqrt(np.clip(lam[::-1], 0.0, None))
     if n < 2 or s[-2] < 1e-6 * s[0]:
@@ -110,11 +113,11 @@ def solve_ax_yb_rows(
     det = np.linalg.det(R_X)
     scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
     R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    rhs = t_B @ np.ascontiguousarray(R_Y.T)
-    rhs -= t_A
-    sum_A = R_A.sum(axis=0).reshape(3, 3)
-    MtM = np.block([[AtA, -sum_A.T], [-sum_A, n * eye]])
-    A_t_rhs = np.einsum("rcr->c", (R_A.T @ rhs).reshape(3, 3, 3))  # sum R_An^T rhs_n
-    Mtr = np.concatenate([A_t_rhs, -rhs.sum(axis=0)])
+    # (sum R_An^T R_Y t_Bn)[c] = sum_{r, j} R_Y[r, j] P[3c + r, 9 + j]
+    A_t_rhs = np.einsum("rj,crj->c", R_Y, P[:, 9:12].reshape(3, 3, 3))
+    A_t_rhs -= np.einsum("crr->c", Q.reshape(3, 3, 3))  # sum R_An^T t_An
+    sum_R_A = sum_A[:9].reshape(3, 3, order="F")
+    MtM = np.block([[n * eye, -sum_R_A.T], [-sum_R_A, n * eye]])
+    Mtr = np.concatenate([A_t_rhs, sum_A[9:12] - R_Y @ sum_B[9:12]])
     t = np.linalg.solve(MtM, Mtr)
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))
