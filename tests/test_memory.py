@@ -1,0 +1,82 @@
+"""engine/memory: a solve's freed arrays are kept for the next solve (glibc), not faulted in
+again at every solve."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import subprocess
+import sys
+
+import pytest
+
+SOLVES = r"""
+import ctypes, ctypes.util, resource
+# glibc's thresholds at a process's start (128 KiB each), before its dynamic rule raises them
+# by what the process happens to free: the state in which a solve's arrays are faulted in anew.
+libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+assert libc.mallopt(-3, 128 * 1024) == 1 and libc.mallopt(-1, 128 * 1024) == 1
+import numpy as np
+from casadi_calib import lie
+from casadi_calib.calibrations.arm import ArmCalibrator
+from casadi_calib.calibrations.chain import planar_base
+from casadi_calib.engine.memory import keep_freed_memory
+from casadi_calib.robot import bundled_urdf, load_urdf
+
+model = load_urdf(bundled_urdf("mobile_ur10"))
+cal = ArmCalibrator(model)
+rng = np.random.default_rng(3)
+n = 10000
+q = rng.uniform(-np.pi, np.pi, (n, model.nv))
+q_b = np.column_stack([rng.uniform(-3, 3, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+T_ba = lie.se3_exp(np.r_[0.25, -0.05, 0.65, 0.02, -0.03, 1.2])
+T_et = lie.se3_exp(np.r_[0.01, 0.02, 0.15, 0.1, -0.2, 0.3])
+noise = lie.se3_exp(1e-3 * rng.normal(size=(n, 6)))
+T_wt = planar_base(q_b) @ T_ba @ cal.fk_poses(q) @ T_et @ noise
+for _ in range(2):
+    cal.solve(q, T_wt, q_b=q_b)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(3):
+    cal.solve(q, T_wt, q_b=q_b)
+print(keep_freed_memory(), (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 3)
+"""
+
+
+def _glibc() -> bool:
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return False
+    return hasattr(libc, "gnu_get_libc_version")
+
+
+def _run(code: str, **env: str) -> str:
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    environ.pop("CASADI_CALIB_KEEP_MEMORY", None)
+    environ.update(env)
+    out = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True,
+                         text=True, timeout=300, check=True)
+    return out.stdout.split("\n")[-2]
+
+
+@pytest.mark.skipif(not _glibc(), reason="glibc's malloc only")
+def test_repeated_solves_fault_in_no_new_pages() -> None:
+    """The arm's default solve at N = 10,000, repeated, from glibc's starting thresholds: its
+    arrays are mapped and faulted in anew at every solve (bench_arm's process, in which glibc
+    had raised its thresholds, faulted in 1,046 pages, 4.2 MB, a solve), unless the package
+    sets them; then they reuse the heap: a few pages at most."""
+    kept, faults = _run(SOLVES).split()
+    assert kept == "True"
+    assert float(faults) < 50, faults
+    kept, faults = _run(SOLVES, CASADI_CALIB_KEEP_MEMORY="0").split()
+    assert kept == "False"
+    assert float(faults) > 500, faults
+
+
+@pytest.mark.skipif(not _glibc(), reason="glibc's malloc only")
+def test_the_environment_or_the_opt_out_leaves_malloc_alone() -> None:
+    code = "from casadi_calib.engine.memory import keep_freed_memory as k; print(k(), k())"
+    assert _run(code) == "True True"
+    assert _run(code, CASADI_CALIB_KEEP_MEMORY="0") == "False False"
+    assert _run(code, MALLOC_TRIM_THRESHOLD_="1000000") == "False False"
