@@ -80,3 +80,29 @@ def test_as_transforms_names_the_expected_shape() -> None:
         lie.as_transforms(np.zeros((3, 4)), "T_wt")
     with pytest.raises(InputError, match=r"must have shape \(5, 4, 4\)"):
         lie.as_transforms(np.zeros((2, 4, 4)), "T_wt", 5)
+
+
+def test_one_matrix_takes_the_single_path_with_the_batch_numbers_and_checks() -> None:
+    """A single input is evaluated through a kept FunctionBuffer and checked by its own small
+    formulas: the same numbers as in a batch, the same errors."""
+    from casadi_calib.lie import numeric
+
+    rng = np.random.default_rng(11)
+    T, U = lie.se3_exp(rng.normal(size=6)), lie.se3_exp(rng.normal(size=6))
+    cases = (("rotation_to_rpy", (T[:3, :3],)), ("rotation_to_quat_xyzw", (T[:3, :3],)),
+             ("se3_inverse", (T,)), ("pose_error", (T, U)), ("se3_exp", (rng.normal(size=6),)))
+    for name, args in cases:
+        one = numeric._call_numpy(name, args)
+        two = numeric._call_numpy(name, [np.stack([a, a]) for a in args])
+        assert np.array_equal(one, two[0]) and np.array_equal(one, two[1]), name
+        assert np.array_equal(numeric._call_numpy(name, [a[None] for a in args]), two[:1]), name
+    for C in (T[:3, :3] * (1 + 2e-6), T[:3, :3] @ np.diag([1.0, 1.0, -1.0])):
+        X = np.ascontiguousarray(C.reshape(-1, 9).T)
+        for a, b in zip(numeric._rotation_error(C), numeric._rotation_errors(X, 3), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+        with pytest.raises(InputError, match="matrix at index 0 is not a rotation"):
+            lie.rotation_to_rpy(C)
+    bad = T.copy()
+    bad[3, 0] = 1e-3
+    with pytest.raises(InputError, match=r"matrix at index 0 is not homogeneous \(bottom row"):
+        lie.se3_inverse(bad)

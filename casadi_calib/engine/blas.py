@@ -10,11 +10,13 @@ compiled functions, on the engine's own threads), so nothing parallel is lost.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
 _CONTROLLER: list[Any] = []
+_depth = threading.local()  # blocks open in this thread
 
 
 def _controller() -> Any:
@@ -28,6 +30,17 @@ def _controller() -> Any:
 
 @contextmanager
 def one_thread() -> Iterator[None]:
-    """Within the block, the BLAS libraries loaded in the process use one thread each."""
-    with _controller().limit(limits=1, user_api="blas"):
-        yield
+    """Within the block, the BLAS libraries loaded in the process use one thread each. A block
+    nested in another of the same thread costs nothing (setting the limit costs about 0.1 ms,
+    and a solve opens several); each thread's outermost block sets and restores it (OpenBLAS's
+    count is restored only from the thread that set it)."""
+    depth = getattr(_depth, "n", 0)
+    _depth.n = depth + 1
+    try:
+        if depth:
+            yield
+        else:
+            with _controller().limit(limits=1, user_api="blas"):
+                yield
+    finally:
+        _depth.n = depth

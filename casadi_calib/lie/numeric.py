@@ -4,6 +4,7 @@ mapped over a leading batch dimension for numpy arrays."""
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from functools import cache
 from typing import Any
@@ -89,12 +90,39 @@ def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
     if check is not None:
         check(name, *flat)
     n = int(flat[0].shape[0])
+    if n == 1:
+        single = _single(name, [a[0] for a in flat])
+        return single[None] if batch else single
     function = _numeric_function(name)
     stacked = [_stack(a) for a in flat]
     out = np.asarray(function.map(n)(*stacked) if n > 1 else function(*stacked))
     out_shape = function.size_out(0)
     result = _unstack(out, n, out_shape)
     return result if batch else result[0]
+
+
+_buffers = threading.local()
+
+
+def _single(name: str, args: Sequence[np.ndarray]) -> np.ndarray:
+    """The cached Function of ``name`` on one set of inputs (each its core shape), through a
+    ``casadi.FunctionBuffer`` kept per thread: about 2 us a call instead of 50-80 us for a call
+    with numpy arguments, and the same numbers (the same evaluation)."""
+    held: dict[str, Any] = _buffers.__dict__.setdefault("held", {})
+    function = _numeric_function(name)
+    if name not in held:
+        held[name] = function.buffer()
+    buffer, run = held[name]
+    columns = [np.ascontiguousarray(a.T if a.ndim == 2 else a).reshape(-1) for a in args]
+    for i, x in enumerate(columns):
+        buffer.set_arg(i, memoryview(x))  # type: ignore[arg-type]
+    rows, cols = function.size_out(0)
+    out = np.empty(rows * cols)
+    buffer.set_res(0, memoryview(out))  # type: ignore[arg-type]
+    run()
+    if buffer.ret():
+        raise RuntimeError(f"{name}: evaluation failed")
+    return out if cols == 1 else out.reshape(cols, rows).T.copy()
 
 
 def _stack(a: np.ndarray) -> np.ndarray:
@@ -157,13 +185,35 @@ def _raise_unless_rotations(name: str, err: np.ndarray, det: np.ndarray) -> None
         )
 
 
+def _rotation_error(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_rotation_errors` of one matrix C (3 x 3), from ``C^T C`` and its determinant
+    (a handful of small numpy calls instead of some thirty on arrays of one number)."""
+    err = np.abs(C.T @ C - np.eye(3)).max()
+    det = (C[0, 0] * (C[1, 1] * C[2, 2] - C[1, 2] * C[2, 1])
+           - C[0, 1] * (C[1, 0] * C[2, 2] - C[1, 2] * C[2, 0])
+           + C[0, 2] * (C[1, 0] * C[2, 1] - C[1, 1] * C[2, 0]))
+    return np.array([err]), np.array([det])
+
+
 def check_rotations(name: str, C: np.ndarray) -> None:
+    if C.size == 9:
+        _raise_unless_rotations(name, *_rotation_error(C.reshape(3, 3)))
+        return
     X = np.ascontiguousarray(C.reshape(-1, 9).T)  # X[3 r + c]: every matrix's C[r, c]
     _raise_unless_rotations(name, *_rotation_errors(X, 3))
 
 
 def check_transforms(name: str, *Ts: np.ndarray) -> None:
     for T in Ts:
+        if T.size == 16:
+            one = T.reshape(4, 4)
+            if np.abs(one[3] - (0.0, 0.0, 0.0, 1.0)).max() > UNIT_TOLERANCE:
+                raise InputError(
+                    f"{name}: matrix at index 0 is not homogeneous "
+                    f"(bottom row {one[3].tolist()} instead of [0, 0, 0, 1])"
+                )
+            _raise_unless_rotations(name, *_rotation_error(one[:3, :3]))
+            continue
         X = np.ascontiguousarray(T.reshape(-1, 16).T)  # X[4 r + c]: every matrix's T[r, c]
         bottom = np.abs(X[12])
         np.maximum(bottom, np.abs(X[13]), out=bottom)
