@@ -285,3 +285,51 @@ def test_the_cost_map_is_built_only_when_asked_for() -> None:
     assert "cost" not in vars(mapped)  # not built for a Gauss-Newton solve
     args = [np.ones(mapped.cost.size_in(i)) for i in range(mapped.cost.n_in())]
     assert mapped.cost.class_name() != "External" and np.isfinite(float(mapped.cost(*args)))
+
+
+def test_isa_flags_follow_the_cpu_and_key_the_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """-mavx2 -mfma only where /proc/cpuinfo lists avx2 and fma, in the key of every entry
+    compiled with them (a library built with them is never loaded on a CPU without them)."""
+    cached = codegen.isa_flags
+    cached.cache_clear()
+    try:
+        cpu = Path("/proc/cpuinfo")
+        if codegen.platform.machine().lower() in ("x86_64", "amd64") and cpu.exists():
+            listed = {"avx2", "fma"} <= set(next(
+                line for line in cpu.read_text().splitlines() if line.startswith("flags")
+            ).partition(":")[2].split())
+            assert codegen.isa_flags() == (codegen.ISA_FLAGS if listed else ())
+        else:
+            assert codegen.isa_flags() == ()
+        fn = _probe("isa_probe")
+        monkeypatch.setattr(codegen, "isa_flags", lambda: ("-mavx2", "-mfma"))
+        compile_functions([fn], directory=tmp_path)
+        with_isa = LAST_BUILD.libraries[fn.name()]
+        monkeypatch.setattr(codegen, "isa_flags", lambda: ())
+        compile_functions([fn], directory=tmp_path)
+        assert LAST_BUILD.compiled == [fn.name()]  # another key, compiled anew
+        assert LAST_BUILD.libraries[fn.name()] != with_isa
+        assert codegen.flags_for("x" * (codegen.LARGE_SOURCE + 1)) == codegen.LARGE_FLAGS
+    finally:
+        cached.cache_clear()
+
+
+def test_a_compiler_that_refuses_the_isa_flags_builds_without_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = codegen.find_compiler()
+    assert real is not None
+    wrapper = tmp_path / "bin" / "plaincc"
+    wrapper.parent.mkdir()
+    wrapper.write_text(
+        '#!/bin/sh\nfor a in "$@"; do [ "$a" = -mfma ] && { echo "unknown -mfma" >&2; exit 1; }; '
+        f'done\nexec {real} "$@"\n'
+    )
+    wrapper.chmod(0o755)
+    monkeypatch.setattr(codegen, "isa_flags", lambda: codegen.ISA_FLAGS)
+    fn = _probe("plain_probe")
+    (loaded,) = compile_functions([fn], directory=tmp_path, compiler=str(wrapper))
+    assert LAST_BUILD.compiled == [fn.name()]
+    np.testing.assert_array_equal(np.asarray(loaded(2.0)), np.asarray(fn(2.0)))

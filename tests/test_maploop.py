@@ -56,15 +56,19 @@ def test_loop_computes_the_maps_numbers_to_the_bit(
     source = spec.source()
     assert "casadi_calib.engine.maploop" in source
     assert "\nstatic casadi_real casadi_sq(casadi_real x)" in source  # inlined at -O1
-    (loaded,) = compile_functions([spec], directory=tmp_path)
+    # Without the ISA flags: fused multiply-adds round differently from CasADi's VM.
+    (loaded,) = compile_functions([spec], directory=tmp_path, flags=codegen.DEFAULT_FLAGS)
     assert LAST_BUILD.compiled == [spec.name]
     assert codegen._signature(loaded) == codegen._signature(built)
     assert [loaded.name_in(i) for i in range(4)] == [built.name_in(i) for i in range(4)]
+    (fused,) = compile_functions([spec], directory=tmp_path)  # the default flags
     rng = np.random.default_rng(n)
     for _ in range(3):
         args = _inputs(built, rng)
-        for out_l, out_b in zip(loaded(*args), built(*args), strict=True):
+        for out_l, out_b, out_f in zip(loaded(*args), built(*args), fused(*args), strict=True):
             assert np.array_equal(np.asarray(out_l), np.asarray(out_b))
+            np.testing.assert_allclose(np.asarray(out_f), np.asarray(out_b), rtol=1e-13,
+                                       atol=1e-13)
 
 
 def test_loop_work_does_not_grow_with_the_samples(tmp_path: Path) -> None:

@@ -29,6 +29,7 @@ import atexit
 import fcntl
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -54,9 +55,37 @@ Gauss-Newton pass with joint offsets: 1.9 s of compiler time instead of 2.7 s, e
 within noise, same numbers to the bit)."""
 
 
+ISA_FLAGS = ("-mavx2", "-mfma")
+"""Added to :data:`DEFAULT_FLAGS` on an x86-64 CPU that has AVX2 and FMA (:func:`isa_flags`):
+fused multiply-adds and AVX2 vectorisation made the arm's Gauss-Newton pass 17 % faster and its
+prepare pass 10 % (one thread, interleaved runs), and a whole default solve at N = 10,000 15 %
+(alternating processes). The numbers change in their last bits, as the C library's sin, cos and
+atan2 and OpenBLAS's kernels, chosen by the CPU too, already make them. Not with
+:data:`LARGE_FLAGS`: at -O1 they made the joint-offset pass 30 % slower."""
+
+
+@cache
+def isa_flags() -> tuple[str, ...]:
+    """:data:`ISA_FLAGS` when this machine's CPU has AVX2 and FMA (``/proc/cpuinfo``), else
+    none (other CPUs and systems): they are part of the cache's key, so a library built with
+    them is never loaded on a CPU without them."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return ()
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    have = set(line.partition(":")[2].split())
+                    return ISA_FLAGS if {"avx2", "fma"} <= have else ()
+    except OSError:
+        pass
+    return ()
+
+
 def flags_for(source: str) -> tuple[str, ...]:
-    """The default compiler flags of one function's C code (:data:`LARGE_SOURCE`)."""
-    return LARGE_FLAGS if len(source) > LARGE_SOURCE else DEFAULT_FLAGS
+    """The default compiler flags of one function's C code (:data:`LARGE_SOURCE`,
+    :func:`isa_flags`)."""
+    return LARGE_FLAGS if len(source) > LARGE_SOURCE else DEFAULT_FLAGS + isa_flags()
 
 
 class CompileError(CalibError):
@@ -303,7 +332,7 @@ def _writable_cache(folder: Path) -> Path:
 
 AUTO_FLAGS = "auto"
 """The flags of a :class:`MapSpec`'s key when they are chosen by code size (:func:`flags_for`):
-the code, and so the choice, follows from its identity."""
+the code, and so the choice, follows from its identity (with :func:`isa_flags`, which do not)."""
 
 
 def _name(function: ca.Function | MapSpec) -> str:
@@ -334,7 +363,8 @@ def compile_functions(
             name, expected = _name(fn), _signature(fn)
             source: str | None = None
             if isinstance(fn, MapSpec):
-                key = _key(fn.identity(), compiler, (AUTO_FLAGS,) if flags is None else flags)
+                key = _key(fn.identity(), compiler,
+                           (AUTO_FLAGS, *isa_flags()) if flags is None else flags)
             else:
                 source, _ = generate_c(fn)
                 key = _key(source, compiler, flags_for(source) if flags is None else flags)
@@ -368,6 +398,8 @@ def compile_functions(
                     failures.append(f"{name}: compiled library does not load")
                 results[job.index] = loaded
                 report.compiled.append(name)
+            elif job.retry is not None:  # a compiler that does not take ISA_FLAGS
+                jobs.append(_Job.start(job.index, job.retry[0], compiler, job.retry[1], job.lib))
             else:
                 failures.append(f"{name}: {output.strip()[-2000:]}")
     except OSError as err:  # the cache's problem, not the caller's output folder's
@@ -394,6 +426,7 @@ class _Job:
     lock: int
     tmp_lib: Path
     lib: Path
+    retry: tuple[str, tuple[str, ...]] | None = None  # (source, flags) without ISA_FLAGS
 
     @classmethod
     def start(cls, index: int, source: str, compiler: str, flags: Sequence[str], lib: Path) -> _Job:
@@ -414,7 +447,9 @@ class _Job:
             shutil.rmtree(folder, ignore_errors=True)
             os.close(lock)
             raise
-        return cls(index, proc, folder, lock, tmp_lib, lib)
+        isa = tuple(flags[-len(ISA_FLAGS):]) == ISA_FLAGS
+        retry = (source, tuple(flags[: -len(ISA_FLAGS)])) if isa else None
+        return cls(index, proc, folder, lock, tmp_lib, lib, retry)
 
     def close(self) -> None:
         """Stop the compiler if it still runs, remove the folder, release the lock."""
