@@ -183,7 +183,9 @@ def assess(
     outliers = 0
     for name, t in terms.items():
         index = np.flatnonzero(t.mask)
-        s = np.sum(np.square(t.whitened[index]), axis=1)
+        # All samples included (the usual case): the residuals as they are, not a copy.
+        included = t.whitened if index.size == len(t.whitened) else t.whitened[index]
+        s = np.sum(np.square(included), axis=1)
         keep = np.ones(index.size, dtype=bool)
         if t.residual.loss.kind != "squared" and index.size:
             cut = chi2_quantile(1.0 - (1.0 - coverage) / index.size, t.residual.size)
