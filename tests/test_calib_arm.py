@@ -421,3 +421,54 @@ def test_closed_form_normal_equations_match_the_stacked_system(seed: int) -> Non
         B = lie.se3_inverse(Y) @ A @ X @ lie.se3_exp(noise * rng.normal(size=(n, 6)))
         for new, old in zip(solve_ax_yb(A, B), _solve_ax_yb_stacked(A, B), strict=True):
             np.testing.assert_allclose(new, old, atol=1e-9)
+
+
+def test_closed_form_summed_in_the_prepare_pass_is_the_closed_form(
+    calibrator: ArmCalibrator,
+) -> None:
+    """The default start reads the closed form's sums off the compiled prepare pass (padding
+    excluded: 1300 samples are 3 chunks, the last short): the same start as the closed form on
+    the (N, 4, 4) poses, to the rounding of another order of summation."""
+    rng = np.random.default_rng(71)
+    q, q_b, T_wt = simulate(rng, calibrator, n=1300)
+    expected = calibrator.closed_form(q, T_wt, planar_base(q_b))
+    cal = calibrator.solve(q, T_wt, q_b=q_b)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(cal.start[name], expected[name], rtol=0, atol=1e-12)
+    # measured base poses: the same
+    cal_wb = calibrator.solve(q, T_wt, T_wb=planar_base(q_b))
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(cal_wb.start[name], expected[name], rtol=0, atol=1e-12)
+
+
+def test_a_pose_that_is_not_rigid_is_named_after_the_prepare_pass(
+    calibrator: ArmCalibrator,
+) -> None:
+    """The poses' rigidity is summed in the compiled prepare pass; a sum above the tolerance
+    has every matrix checked, naming the first bad one; near the tolerance but within it (each
+    entry within 1e-6, the sum above 1e-12) none is refused."""
+    rng = np.random.default_rng(72)
+    q, q_b, T_wt = simulate(rng, calibrator, n=700)
+    T_wb = planar_base(q_b)
+    cases = []
+    bad = T_wt.copy()
+    bad[417, :3, :3] *= 1 + 1e-4
+    cases.append((bad, T_wb, r"T_wt: matrix at index 417 is not a rotation"))
+    bad = T_wt.copy()
+    bad[5, 3, 3] = 2.0
+    cases.append((bad, T_wb, r"T_wt: matrix at index 5 is not homogeneous"))
+    bad = T_wt.copy()
+    bad[650, :3, :3] = bad[650, :3, :3] @ np.diag([1.0, 1.0, -1.0])  # a reflection
+    cases.append((bad, T_wb, r"T_wt: matrix at index 650 is not a rotation .*det = -1"))
+    bad_b = T_wb.copy()
+    bad_b[33, :3, :3] *= 1.01
+    cases.append((T_wt, bad_b, r"T_wb: matrix at index 33 is not a rotation"))
+    for T_meas, base, message in cases:
+        with pytest.raises(InputError, match=message):
+            calibrator.solve(q, T_meas, T_wb=base)
+    # each rotation scaled by 1 + 4e-7: |C^T C - I| entries 8e-7 (within 1e-6), their summed
+    # squares 3 x 700 x 6.4e-13 = 1.3e-9 above 1e-12: checked one by one, and accepted
+    near = T_wt.copy()
+    near[:, :3, :3] *= 1 + 4e-7
+    cal = calibrator.solve(q, near, T_wb=T_wb)
+    assert cal.result.status == "ok"

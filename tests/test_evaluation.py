@@ -183,9 +183,43 @@ def test_prepare_reads_whole_chunks_in_place_with_the_numbers_of_a_padded_copy()
         run = Chunked(one.map("prep_k", "serial", k, [], []), k, [True], [False], threads=2)
         raw = rng.normal(size=(n, 3))
         expected = run(pad_rows(raw, n_pad - n))[0]
-        got = _prepared(run, raw, n_pad)
-        assert got.shape == (n_pad, 4)
+        got, sums = _prepared(run, raw, n_pad)
+        assert got.shape == (n_pad, 4) and sums is None
         assert np.array_equal(got, expected)
+
+
+def test_prepare_with_a_summary_sums_the_real_samples_only() -> None:
+    """A prepare of (sample, weight) -> (d, weight * summary), summed over the chunks: the
+    prepared rows are those without the summary, the sums those of the n samples (the padding,
+    copies of the first sample, weighs 0), to the rounding of another order of summation."""
+    from casadi_calib.engine.chunks import pad_rows, padded_count
+    from casadi_calib.engine.problem import _prepared
+
+    x, w = ca.SX.sym("x", 3), ca.SX.sym("w")
+    d = ca.vertcat(ca.sin(x), ca.dot(x, x))
+    plain = ca.Function("prep", [x], [d])
+    summed = ca.Function("prep_s", [x, w], [d, w * ca.vertcat(x[0] * d[3], 1.0)])
+    rng = np.random.default_rng(34)
+    for n in (1300, 1024, 300, 1):
+        n_pad = padded_count(n)
+        k = min(512, n_pad)
+        run = Chunked(plain.map("p_k", "serial", k, [], []), k, [True], [False], threads=2)
+        run_s = Chunked(summed.map("s_k", "serial", k, [], [1]), k, [True, True], [False, True],
+                        threads=2)
+        raw = rng.normal(size=(n, 3))
+        got, sums = _prepared(run_s, raw, n_pad)
+        assert np.array_equal(got, run(pad_rows(raw, n_pad - n))[0])
+        assert sums is not None and sums[1] == n  # a count: exact
+        expected = float(np.sum(raw[:, 0] * np.sum(raw**2, axis=1)))
+        assert sums[0] == pytest.approx(expected, rel=1e-12, abs=1e-12 * n)
+
+
+def test_a_summary_needs_prepare() -> None:
+    from casadi_calib.engine.residuals import Noise, Residual
+    from casadi_calib.errors import InputError
+
+    with pytest.raises(InputError, match="residual r: a summary needs prepare"):
+        Residual("r", (), 1, 1, lambda v, d: d, Noise(sigma=[1.0]), summary=lambda d, p: d)
 
 
 def test_chunked_out_must_fit() -> None:
@@ -199,6 +233,14 @@ def test_chunked_out_must_fit() -> None:
         run(np.ones((8, 2)), out=[np.empty((8, 3))])
     with pytest.raises(ValueError, match="out must be"):
         run(np.ones((8, 2)), out=[np.empty((2, 8)).T])
+    # a summed output's place is None
+    y = ca.SX.sym("y", 2)
+    both = Chunked(ca.Function("h", [y], [2 * y, ca.sum1(y)]).map("h4", "serial", 4, [], [1]), 4,
+                   [True], [False, True])
+    written, total = both(np.arange(16.0).reshape(8, 2), out=[out, None])
+    assert written is out and total[0] == np.arange(16.0).sum()
+    with pytest.raises(ValueError, match="None for the summed outputs"):
+        both(np.ones((8, 2)), out=[out, np.empty((8, 1))])
 
 
 @pytest.mark.parametrize("backend", ["vm", "compiled"])

@@ -65,8 +65,10 @@ from casadi_calib.calibrations.chain import planar_base, planar_base_columns, re
 from casadi_calib.calibrations.hand_eye import (
     LEVER_SIGMAS,
     START_ADVICE,
+    PairSums,
     mean_transform,
-    solve_ax_yb_top,
+    pair_sums,
+    solve_ax_yb_sums,
     top_rows,
     weakest_axis,
 )
@@ -142,6 +144,23 @@ def _poses(top: np.ndarray) -> np.ndarray:
     T[:, :3, :] = top.reshape(-1, 4, 3).transpose(0, 2, 1)
     T[:, 3, 3] = 1.0
     return T
+
+
+def _rigidity_defect(T: Any) -> Any:
+    """``|C^T C - I|^2 + |T[3, :] - [0, 0, 0, 1]|^2`` (Frobenius), plus 1 when ``det C <= 0``,
+    of a symbolic transform T (4 x 4): 0 for a rigid transform, and summed over samples at most
+    ``UNIT_TOLERANCE^2`` only if every entry of every sample's ``C^T C - I`` and bottom row is
+    within ``UNIT_TOLERANCE`` (what :func:`casadi_calib.lie.as_transforms` checks, which
+    names the first that is not when the sum is larger)."""
+    C = T[0:3, 0:3]
+    E = ca.mtimes(C.T, C) - ca.DM.eye(3)
+    bottom = T[3, :] - ca.DM([[0, 0, 0, 1]])
+    return ca.sumsqr(E) + ca.sumsqr(bottom) + ca.if_else(ca.det(C) > 0, 0, 1)
+
+
+RIGIDITY_TOLERANCE = lie.UNIT_TOLERANCE**2
+"""The summed :func:`_rigidity_defect` of the samples' T_wb and T_wt above which their
+matrices are checked one by one (:func:`casadi_calib.lie.as_transforms`)."""
 
 
 def _base_poses(T_wb: np.ndarray | None, q_b: Any, n: int) -> np.ndarray:
@@ -353,6 +372,20 @@ class ArmCalibrator:
             B = q if offsets else _top(fk_expression(model, ee, q, base=arm_base))
             return ca.vertcat(_top(A), B)
 
+        def summary(d: Any, prepared: Any) -> Any:
+            """Summed over the samples as they are prepared: the closed-form start's
+            :class:`.hand_eye.PairSums` of ``T_ae,i X = Y A_i`` (``P`` column-major, then the
+            sums of the top rows of A and of T_ae), unless the kinematics are estimated, and
+            the poses' rigidity defect (:func:`_rigidity_defect`) of T_wb and T_wt."""
+            defect = _rigidity_defect(ca.reshape(d[0:16], 4, 4)) + _rigidity_defect(
+                ca.reshape(d[16 + nv : 32 + nv], 4, 4)
+            )
+            if offsets:
+                return defect
+            top_A, top_B = prepared[12:24], prepared[0:12]  # hand-eye: A = T_ae, B = A here
+            P = ca.mtimes(top_A[0:9], ca.vertcat(top_A[9:12], top_B).T)
+            return ca.vertcat(ca.reshape(P, -1, 1), top_B, top_A, defect)
+
         def residual(v: Mapping[str, Any], d: Any) -> Any:
             """Xi(T_wb T_ba T_ae(q + dq; P) T_et, T_wt), eq. (5) of the chain (1), computed as
             Xi(T_ba T_ae T_et, A) with A = T_wb^-1 T_wt (the same number: T_wb cancels); the
@@ -396,6 +429,7 @@ class ArmCalibrator:
             _SE3,
             jacobian=jacobian if closed else None,
             prepare=prepare,
+            summary=summary,
             units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
@@ -534,19 +568,19 @@ class ArmCalibrator:
         if self.mode == "T_ba":
             T_ba = mean_transform(A @ lie.se3_inverse(T_et_nom) @ lie.se3_inverse(B))
             return {"T_ba": T_ba, "T_et": T_et_nom}
-        return self._hand_eye(top_rows(A), top_rows(B))
+        return self._hand_eye(pair_sums(top_rows(B), top_rows(A)))
 
-    def _hand_eye(self, A: np.ndarray, B: np.ndarray) -> dict[str, Any]:
-        """:meth:`_closed_form` of both transforms from the top rows (N, 12) of ``A_i`` and
-        ``B_i`` (:func:`.hand_eye.top_rows`, any row stride)."""
-        axis, rms = weakest_axis((np.ones(len(B)) @ B[:, :9]).reshape(3, 3, order="F") / len(B))
+    def _hand_eye(self, sums: PairSums) -> dict[str, Any]:
+        """:meth:`_closed_form` of both transforms from the :class:`.hand_eye.PairSums` of
+        ``B_i X = Y A_i`` (``B_i = T_ae(q_i)``, ``A_i = T_wb,i^-1 T_wt,i``)."""
+        axis, rms = weakest_axis(sums.sum_A[:9].reshape(3, 3, order="F") / sums.n)
         if rms < LEVER_SIGMAS * self.sigma_rotation:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "
                 f"{{e}} (RMS {rms:.1e} rad): " + START_ADVICE
             )
-        X, Y = solve_ax_yb_top(B, A)
+        X, Y = solve_ax_yb_sums(sums)
         return {"T_ba": lie.se3_inverse(Y), "T_et": X}
 
     def fk_poses(self, q: np.ndarray) -> np.ndarray:
@@ -599,7 +633,10 @@ class ArmCalibrator:
                 f"({', '.join(coordinate_names(self.model))}); got shape {Q.shape}"
             )
         n = len(Q)
-        T_meas = lie.as_transforms(T_wt, "T_wt", n)
+        covariances = cov_T_wt is not None or cov_T_wb is not None
+        # The matrices' rigidity is checked as they are prepared (summary()), unless the
+        # covariances need them first.
+        T_meas = lie.as_transforms(T_wt, "T_wt", n, rigid=covariances)
         if cov_T_wb is not None and T_wb is None:
             raise InputError("cov_T_wb needs measured base poses T_wb")
         if T_wb is not None and q_b is not None:
@@ -607,7 +644,7 @@ class ArmCalibrator:
         data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
         base: np.ndarray | None = None  # T_wb (N, 4, 4), made from q_b only when needed
         if T_wb is not None:
-            base = lie.as_transforms(T_wb, "T_wb", n)
+            base = lie.as_transforms(T_wb, "T_wb", n, rigid=covariances)
             data[:, :16].reshape(n, 4, 4)[:] = base.transpose(0, 2, 1)
         elif q_b is not None:
             planar_base_columns(q_b, out=data[:, :16])
@@ -616,7 +653,7 @@ class ArmCalibrator:
         data[:, 16 : 16 + self.nv] = Q
         data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
         samples: Any = data
-        if cov_T_wt is not None or cov_T_wb is not None:
+        if covariances:
             tool = (
                 np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
                 if cov_T_wt is None
@@ -628,6 +665,13 @@ class ArmCalibrator:
         elif stamps is not None:
             samples = Observations(data, stamps=stamps)
         sampled = self.problem.sample({"tool": samples})
+        # The samples prepared for the solve, with their summary (kept with sampled).
+        arrays = self.problem.evaluator(sampled).terms["tool"][1]
+        assert arrays.summary is not None
+        if not arrays.summary[-1] <= RIGIDITY_TOLERANCE:  # which matrix, if any: one by one
+            lie.as_transforms(T_meas, "T_wt", n)
+            if base is not None:
+                lie.as_transforms(base, "T_wb", n)
         if isinstance(initial, Mapping):
             start = {b.name: b.nominal for b in self.blocks[:2]}
             start.update({k: np.asarray(v, dtype=float) for k, v in initial.items()})
@@ -635,12 +679,15 @@ class ArmCalibrator:
             with blas.one_thread():
                 start = self.closed_form(Q, T_meas, _base_poses(base, q_b, n))
         elif initial == "closed_form":
-            # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve;
-            # the start reads them there rather than evaluating the kinematics a second time.
-            prepared = self.problem.evaluator(sampled).terms["tool"][1].data[:n]
+            # The engine prepares [A, T_ae(q)] per sample (compiled, in chunks) for the solve and
+            # sums the closed form's products as it does (summary()); the start reads them
+            # there rather than evaluating the kinematics a second time.
+            prepared = arrays.data[:n]
             with blas.one_thread():
                 if self.mode == "both":
-                    start = self._hand_eye(prepared[:, :12], prepared[:, 12:24])
+                    sums = arrays.summary
+                    start = self._hand_eye(PairSums(n, sums[:135].reshape(9, 15, order="F"),
+                                                    sums[147:159], sums[135:147]))
                 else:
                     start = self._closed_form(
                         _poses(prepared[:, :12]), _poses(prepared[:, 12:24])

@@ -4,6 +4,8 @@ samples rotate about two axes (the start is undetermined otherwise)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from casadi_calib import lie
@@ -65,14 +67,39 @@ def weakest_rotation_axis(C: np.ndarray) -> tuple[np.ndarray, float]:
 
 def solve_ax_yb(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y; A, B are (N, 4, 4)
-    (:func:`solve_ax_yb_top`)."""
-    return solve_ax_yb_top(top_rows(A), top_rows(B))
+    (:func:`solve_ax_yb_sums`)."""
+    return solve_ax_yb_sums(pair_sums(top_rows(A), top_rows(B)))
 
 
-def solve_ax_yb_top(top_A: np.ndarray, top_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y (4 x 4), from the top rows
-    (N, 12) of A and B (:func:`top_rows`; any row stride: the arm passes two halves of its
-    compiled samples, read in place).
+@dataclass(frozen=True)
+class PairSums:
+    """What the closed form of ``A_i X = Y B_i`` needs of the samples: their number ``n``;
+    ``P`` (9, 15), ``P[p, q] = sum_i vecR_Ai[p] [t_Ai, top_Bi][q]`` (``vecR`` column-major,
+    ``p = 3 c + r``; :func:`top_rows`); ``sum_A``, ``sum_B`` (12) the sums of the top rows.
+    Sums of products of the entries, so they can be summed anywhere the samples pass (the
+    arm's compiled prepare pass, :attr:`.arm.ArmCalibrator`)."""
+
+    n: int
+    P: np.ndarray
+    sum_A: np.ndarray
+    sum_B: np.ndarray
+
+
+def pair_sums(top_A: np.ndarray, top_B: np.ndarray) -> PairSums:
+    """:class:`PairSums` of the top rows (N, 12) of A and B (any row stride), in two BLAS
+    products and the rows' column sums."""
+    n = len(top_A)
+    R_A = top_A[:, :9]
+    P = np.empty((9, 15))
+    P[:, :3] = R_A.T @ top_A[:, 9:12]
+    P[:, 3:] = R_A.T @ top_B
+    ones = np.ones(n)
+    return PairSums(n, P, ones @ top_A, ones @ top_B)
+
+
+def solve_ax_yb_sums(sums: PairSums) -> tuple[np.ndarray, np.ndarray]:
+    """Linear solution (Shah 2013) of ``A_i X = Y B_i`` for X, Y (4 x 4) from the samples'
+    :class:`PairSums`.
 
     The stacked system ``K v = 0``, ``K_i = [I kron R_Ai, -(R_Bi^T kron I)]`` (9N x 18),
     ``v = [vec R_X, vec R_Y]`` (column-major), is solved through its normal matrix ``K^T K``
@@ -81,21 +108,13 @@ def solve_ax_yb_top(top_A: np.ndarray, top_B: np.ndarray) -> tuple[np.ndarray, n
     smallest eigenvalue is K's right singular vector of the smallest singular value. The
     translations likewise, from the 6 x 6 normal equations of ``R_Ai t_X - t_Y = R_Y t_Bi -
     t_Ai``: ``[[N I, -sum R_Ai^T], [-sum R_Ai, N I]] [t_X, t_Y] = [sum R_Ai^T (R_Y t_Bi - t_Ai),
-    -(R_Y sum t_Bi - sum t_Ai)]``. Every sum over the samples is read off one product of A's
-    rotations with B's rows and A's translations (two BLAS calls; sums of products of the
-    entries, ``sum_i a_i[p] b_i[q]``) and the rows' column sums. Linear in N.
+    -(R_Y sum t_Bi - sum t_Ai)]``, every sum read off P and the rows' sums. Linear in N.
 
     Raises :class:`DataError` when the rotations do not determine the solution."""
-    n = len(top_A)
+    n, P = sums.n, sums.P
     eye = np.eye(3)
-    R_A = top_A[:, :9]
-    # P[p, q] = sum_i vecR_Ai[p] top_Bi[q]; Q[p, j] = sum_i vecR_Ai[p] t_Ai[j]; p = 3 c + r.
-    P = R_A.T @ top_B
-    Q = R_A.T @ top_A[:, 9:12]
-    ones = np.ones(n)
-    sum_A, sum_B = ones @ top_A, ones @ top_B
-    # S[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k] = P[3k + l, 3i + j]
-    S = P[:, :9].reshape(3, 3, 3, 3).transpose(2, 0, 3, 1).reshape(9, 9)
+    # S[3i + k, 3j + l] = sum_n R_Bn[j, i] R_An[l, k] = P[3k + l, 3 + 3i + j]
+    S = P[:, 3:12].reshape(3, 3, 3, 3).transpose(2, 0, 3, 1).reshape(9, 9)
     KtK = np.empty((18, 18))
     KtK[:9, :9] = KtK[9:, 9:] = n * np.eye(9)
     KtK[:9, 9:] = -S
@@ -113,11 +132,11 @@ def solve_ax_yb_top(top_A: np.ndarray, top_B: np.ndarray) -> tuple[np.ndarray, n
     det = np.linalg.det(R_X)
     scale = np.sign(det) * abs(det) ** (1.0 / 3.0)
     R_X, R_Y = project_rotation(R_X / scale), project_rotation(R_Y / scale)
-    # (sum R_An^T R_Y t_Bn)[c] = sum_{r, j} R_Y[r, j] P[3c + r, 9 + j]
-    A_t_rhs = np.einsum("rj,crj->c", R_Y, P[:, 9:12].reshape(3, 3, 3))
-    A_t_rhs -= np.einsum("crr->c", Q.reshape(3, 3, 3))  # sum R_An^T t_An
-    sum_R_A = sum_A[:9].reshape(3, 3, order="F")
+    # (sum R_An^T R_Y t_Bn)[c] = sum_{r, j} R_Y[r, j] P[3c + r, 12 + j]
+    A_t_rhs = np.einsum("rj,crj->c", R_Y, P[:, 12:15].reshape(3, 3, 3))
+    A_t_rhs -= np.einsum("crr->c", P[:, :3].reshape(3, 3, 3))  # sum R_An^T t_An
+    sum_R_A = sums.sum_A[:9].reshape(3, 3, order="F")
     MtM = np.block([[n * eye, -sum_R_A.T], [-sum_R_A, n * eye]])
-    Mtr = np.concatenate([A_t_rhs, sum_A[9:12] - R_Y @ sum_B[9:12]])
+    Mtr = np.concatenate([A_t_rhs, sums.sum_A[9:12] - R_Y @ sums.sum_B[9:12]])
     t = np.linalg.solve(MtM, Mtr)
     return np.asarray(lie.transform(R_X, t[:3])), np.asarray(lie.transform(R_Y, t[3:]))

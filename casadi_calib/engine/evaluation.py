@@ -106,11 +106,11 @@ class Chunked:
     def __call__(
         self,
         *inputs: np.ndarray,
-        out: Sequence[np.ndarray] | None = None,
+        out: Sequence[np.ndarray | None] | None = None,
         sums_only: bool = False,
     ) -> list[Any]:
         """The outputs, summed or per sample; ``out``: C-contiguous (n, size) arrays to write
-        the per-sample outputs into (a function without summed outputs), returned;
+        the per-sample outputs into, returned (None in the places of the summed outputs);
         ``sums_only``: the per-sample outputs are not kept (None)."""
         k = self.chunk
         arrays = [_floats(a) for a in inputs]
@@ -123,25 +123,26 @@ class Chunked:
             expected = self._in[i] // k if s else self._in[i]
             if (a[0].size if s else a.size) != expected:
                 raise ValueError(f"{self.function.name()}: input {i} has {a.shape}")
-        outputs: list[Any] = (
-            [
-                np.empty((chunks, size)) if red else None if sums_only else np.empty((n, size // k))
-                for size, red in zip(self._out, self.reduced, strict=True)
-            ]
-            if out is None
-            else list(out)
-        )
         if out is not None and (
-            any(self.reduced)
-            or len(outputs) != len(self._out)
+            len(out) != len(self._out)
             or any(
-                o.shape != (n, size // k) or not o.flags.c_contiguous or o.dtype != float
-                for o, size in zip(outputs, self._out, strict=True)
+                (o is not None) if red else (
+                    o is None or o.shape != (n, size // k) or not o.flags.c_contiguous
+                    or o.dtype != float)
+                for o, size, red in zip(out, self._out, self.reduced, strict=True)
             )
         ):
             raise ValueError(
-                f"{self.function.name()}: out must be {len(self._out)} (n, size) arrays"
+                f"{self.function.name()}: out must be {len(self._out)} (n, size) arrays, None "
+                "for the summed outputs"
             )
+        outputs: list[Any] = [
+            np.empty((chunks, size)) if red
+            else out[j] if out is not None
+            else None if sums_only
+            else np.empty((n, size // k))
+            for j, (size, red) in enumerate(zip(self._out, self.reduced, strict=True))
+        ]
         # At least two chunks a thread: handing out fewer costs more than it saves.
         threads = max(1, min(self.threads, chunks // 2))
         # Chunks are claimed one at a time from a shared counter (itertools.count's next is
@@ -276,12 +277,14 @@ class TermArrays:
     ``data`` (n, size) is the prepared sample (:attr:`Residual.prepare`); ``whitening`` has a
     row per sample, or one row when all samples share it, each a column-major W (m * m numbers)
     or, for diagonal matrices, W's diagonal (m); ``mask`` (n,); ``count`` the number of real
-    samples."""
+    samples; ``summary`` the sums of :attr:`Residual.summary` over the real samples (None
+    without one)."""
 
     data: np.ndarray
     whitening: np.ndarray
     mask: np.ndarray
     count: int
+    summary: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

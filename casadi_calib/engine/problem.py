@@ -90,21 +90,33 @@ class Mapped:
         return self.cost, self.gauss_newton, self.ideal, self.prepare, self.sandwich
 
 
-def _prepared(prepare: Chunked, raw: np.ndarray, n_pad: int) -> np.ndarray:
+def _prepared(prepare: Chunked, raw: np.ndarray, n_pad: int) -> tuple[np.ndarray, Any]:
     """``prepare`` of the samples ``raw`` (n, size) padded to ``n_pad`` rows with copies of the
     first sample (as :func:`pad_rows`), without copying ``raw``: its whole chunks are read in
-    place, only the last, short chunk from a padded copy."""
+    place, only the last, short chunk from a padded copy. With a summary (``prepare`` of
+    (sample, weight)), also the summary's sums over the n samples (the padding weighs 0),
+    else None."""
     k, n = prepare.chunk, len(raw)
     whole = n - n % k
-    if whole == n_pad:
-        return prepare(raw)[0]
+    summed = prepare.function.n_in() == 2
+    if whole == n_pad and not summed:
+        return prepare(raw)[0], None
     size = prepare.function.nnz_out(0) // k
     data = np.empty((n_pad, size))
+    parts = []
     if whole:
-        prepare(raw[:whole], out=[data[:whole]])
-    tail = np.concatenate([raw[whole:], np.repeat(raw[:1], n_pad - n, axis=0)])
-    prepare(tail, out=[data[whole:]])
-    return data
+        parts.append((raw[:whole], data[:whole], np.ones((whole, 1))))
+    if whole < n_pad:
+        tail = np.concatenate([raw[whole:], np.repeat(raw[:1], n_pad - n, axis=0)])
+        parts.append((tail, data[whole:], (np.arange(k) < n - whole).astype(float)[:, None]))
+    sums = None
+    for rows, out, weight in parts:
+        if not summed:
+            prepare(rows, out=[out])
+            continue
+        part = prepare(rows, weight, out=[out, None])[1]
+        sums = part if sums is None else sums + part
+    return data, sums
 
 
 class Problem(TermBuilder, IpoptSolvers):
@@ -292,10 +304,13 @@ class Problem(TermBuilder, IpoptSolvers):
             m = term.residual.size
             pad = n_pad - n
             raw = np.asarray(obs.data, dtype=float)
+            summary = None
             if fns.prepare is None:
                 data = pad_rows(raw, pad)
             else:
-                data = _prepared(self._chunked(fns.prepare, k, [True], [False]), raw, n_pad)
+                ins = fns.prepare.n_in()  # 2 with a summary: (sample, weight) -> (d, sums)
+                chunked = self._chunked(fns.prepare, k, [True] * ins, [False, True][:ins])
+                data, summary = _prepared(chunked, raw, n_pad)
             W = sampled.whitening[name][:1] if shared else sampled.whitening[name]
             # Each row one W: its diagonal, or the whole matrix column-major.
             if diagonal:
@@ -314,7 +329,7 @@ class Problem(TermBuilder, IpoptSolvers):
                 if fns.sandwich is None
                 else self._chunked(fns.sandwich, k, [False, True, not shared, True], [True] * 3),
             )
-            terms[name] = (functions, TermArrays(data, whitening, mask, n))
+            terms[name] = (functions, TermArrays(data, whitening, mask, n, summary))
         if self._dense is None:
             self._dense = (Dense(self._tangent_map), Dense(self._prior))
         evaluator = Evaluator(*self._dense, terms)
@@ -360,7 +375,8 @@ class Problem(TermBuilder, IpoptSolvers):
                 else MapSpec(term.ideal, f"{name}_ideal_{k}", k, (0,)),
                 "prepare": None
                 if term.prepare is None
-                else MapSpec(term.prepare, f"{name}_prepare_{k}", k),
+                else MapSpec(term.prepare, f"{name}_prepare_{k}", k, (),
+                             (1,) if term.prepare.n_out() == 2 else ()),
                 "sandwich": None
                 if term.sandwich is None
                 else MapSpec(term.sandwich, f"{name}_sandwich_{tag}", k, same, (0, 1, 2)),
@@ -412,7 +428,10 @@ class Problem(TermBuilder, IpoptSolvers):
             term = self._term(name, False)  # W given whole, whatever the default noise
             W = term.evaluate.sx_in()[2]
             d = ca.SX.sym("d", term.residual.data_size)
-            r, e, w = term.evaluate(V, d if term.prepare is None else term.prepare(d), W)
+            # With a summary, prepare is (sample, weight) -> (d, sums).
+            d_prep = d if term.prepare is None else term.prepare.call(
+                [d, ca.SX(1.0)][: term.prepare.n_in()])[0]
+            r, e, w = term.evaluate(V, d_prep, W)
             ev = ca.Function(
                 f"{name}_residual",
                 [self._x, self._nominal, d, W],

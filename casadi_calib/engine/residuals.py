@@ -144,7 +144,13 @@ class Residual:
     ``prepare(sample)``, optional, maps a sample (``data_size`` numbers) to the vector that
     ``function``, ``jacobian`` and ``ideal`` then receive instead (and ``ideal`` returns). It
     depends on the data only, so the engine evaluates it once per solve rather than once per
-    iteration: the forward kinematics of measured joint angles, a product of measured poses."""
+    iteration: the forward kinematics of measured joint angles, a product of measured poses.
+
+    ``summary(sample, prepared)``, optional (with ``prepare``), returns numbers of one sample
+    that the engine sums over the term's samples in the same pass that prepares them (the
+    padding excluded): statistics and checks of the data at no pass of their own (the arm's
+    closed-form start and its pose checks). The sums are
+    :attr:`~casadi_calib.engine.evaluation.TermArrays.summary`."""
 
     name: str
     blocks: tuple[str, ...]
@@ -158,6 +164,7 @@ class Residual:
     jacobian: ResidualFunction | None = None
     prepare: Callable[[Any], Any] | None = None
     units: tuple[str, ...] | None = None
+    summary: Callable[[Any, Any], Any] | None = None
 
     def __post_init__(self) -> None:
         if self.size < 1 or self.data_size < 0:
@@ -171,6 +178,8 @@ class Residual:
             raise InputError(
                 f"residual {self.name}: {len(self.units)} units for a residual of size {self.size}"
             )
+        if self.summary is not None and self.prepare is None:
+            raise InputError(f"residual {self.name}: a summary needs prepare")
         self.noise.sqrt_information(self.size, f"residual {self.name}")
 
     @property

@@ -74,7 +74,8 @@ class Term:
     gauss_newton: ca.Function
     evaluate: ca.Function  # (V, d, W) -> (raw r, whitened e, robust weight)
     ideal: ca.Function | None  # (V, d) -> noise-free d
-    prepare: ca.Function | None  # (sample) -> d
+    # (sample) -> d; with Residual.summary (sample, weight) -> (d, weight * summary)
+    prepare: ca.Function | None
     # robust losses only: (V, d, W, mask) -> (sum g g^T, sum 2 rho'' (J^T e)(J^T e)^T,
     # J^T J robust-weighted), g = rho' J^T e the sample's gradient (the sandwich covariance)
     sandwich: ca.Function | None = None
@@ -120,7 +121,20 @@ class TermBuilder:
                 prepared = ca.reshape(ca.SX(residual.prepare(d)), -1, 1)
             except (RuntimeError, TypeError, IndexError) as err:
                 raise ProblemError(f"residual {residual.name}: prepare() failed: {err}") from err
-            prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"], cse)
+            if residual.summary is None:
+                prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"],
+                                      cse)
+            else:
+                try:
+                    summary = ca.reshape(ca.SX(residual.summary(d, prepared)), -1, 1)
+                except (RuntimeError, TypeError, IndexError) as err:
+                    raise ProblemError(
+                        f"residual {residual.name}: summary() failed: {err}"
+                    ) from err
+                weight = ca.SX.sym("weight")
+                prepare = ca.Function("prepare", [d, weight],
+                                      [ca.densify(prepared), ca.densify(weight * summary)],
+                                      ["sample", "weight"], ["d", "sums"], cse)
             d = ca.SX.sym("d", prepared.shape[0])
         W_in = ca.SX.sym("W", residual.size, 1 if diagonal else residual.size)
         W = ca.diag(W_in) if diagonal else W_in

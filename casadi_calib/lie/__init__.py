@@ -174,12 +174,16 @@ def rotation_to_rpy(C: Matrix) -> Matrix:
     return dispatch("rotation_to_rpy", C)
 
 
-def as_transforms(T: Any, what: str, count: int | None = None, *, batch: bool = True) -> np.ndarray:
+def as_transforms(
+    T: Any, what: str, count: int | None = None, *, batch: bool = True, rigid: bool = True
+) -> np.ndarray:
     """``T`` as a checked float array of transforms, (N, 4, 4) (or (4, 4) with ``batch=False``).
 
     Raises :class:`~casadi_calib.errors.InputError` naming ``what`` when the shape is wrong,
     ``count`` poses were expected and another number came, or a matrix is not a rigid transform
-    (non-finite, bottom row not ``[0, 0, 0, 1]``, rotation not orthonormal)."""
+    (non-finite, bottom row not ``[0, 0, 0, 1]``, rotation not orthonormal; with
+    ``rigid=False`` only the shape and finiteness are checked here, for a caller that checks
+    the rest itself and calls this again to name what is wrong)."""
     arr = np.asarray(T, dtype=float)
     expected = "(4, 4)" if not batch else f"({count if count is not None else 'N'}, 4, 4)"
     if (not batch and arr.shape != (4, 4)) or (
@@ -193,7 +197,8 @@ def as_transforms(T: Any, what: str, count: int | None = None, *, batch: bool = 
         raise InputError(f"{what} must have shape {expected}, got {arr.shape}")
     try:
         check_finite("se3", [arr])
-        check_transforms("se3", arr)
+        if rigid:
+            check_transforms("se3", arr)
     except InputError as err:
         raise InputError(f"{what}: {str(err).removeprefix('se3: ')}") from err
     return arr
