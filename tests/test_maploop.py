@@ -98,3 +98,45 @@ def test_unexpected_code_falls_back_to_the_map() -> None:
     same_name = codegen.MapSpec(one, one.name(), 4, (0,), (0,))
     assert "casadi_calib.engine.maploop" not in same_name.source()
     assert "repmat" in same_name.source()
+
+
+def test_a_pass_runs_its_chunks_in_one_native_call_with_the_same_numbers(tmp_path: Path) -> None:
+    """A map compiled here has a ``_chunks`` entry: Chunked runs each thread's chunks in one
+    call; the outputs are those of the chunk-by-chunk loop through FunctionBuffers, to the bit,
+    kept or not, with one thread or two, and two calls at once each get their own work."""
+    import threading
+
+    from casadi_calib.engine.evaluation import Chunked
+
+    one = _sx_function()
+    spec = codegen.MapSpec(one, "native_probe_16", 16, (0, 2), (0, 1, 2))
+    (loaded,) = compile_functions([spec], directory=tmp_path)
+    assert codegen.chunks_entry(loaded) is not None
+    assert codegen.chunks_entry(spec.build()) is None  # not compiled here: the loop
+    rng = np.random.default_rng(5)
+    n = 16 * 37
+    args = [rng.normal(size=loaded.nnz_in(0)), rng.normal(size=(n, loaded.nnz_in(1) // 16)),
+            rng.normal(size=loaded.nnz_in(2)), (rng.uniform(size=(n, 1)) < 0.8).astype(float)]
+    per_sample, reduced = [False, True, False, True], [True] * 3 + [False] * (loaded.n_out() - 3)
+    plain = Chunked(loaded, 16, per_sample, reduced, threads=1)
+    plain._native = None
+    plain._buffers = [plain._work()]
+    expected = plain(*args)
+    for threads in (1, 2):
+        native = Chunked(loaded, 16, per_sample, reduced, threads=threads)
+        assert native._native is not None
+        for got, want in zip(native(*args), expected, strict=True):
+            assert np.array_equal(got, want)
+        sums = native(*args, sums_only=True)
+        assert all(np.array_equal(a, b) for a, b in zip(sums[:3], expected[:3], strict=True))
+        assert all(x is None for x in sums[3:])
+    results: list[list[np.ndarray]] = []
+    native = Chunked(loaded, 16, per_sample, reduced, threads=2)
+    workers = [threading.Thread(target=lambda: results.append(native(*args))) for _ in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert len(results) == 4
+    for result in results:
+        assert all(np.array_equal(a, b) for a, b in zip(result, expected, strict=True))

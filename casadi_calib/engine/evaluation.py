@@ -25,10 +25,11 @@ whitened residual and robust weight, so the residual report of the start and of 
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import os
 import threading
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -36,6 +37,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+
+from casadi_calib.engine import codegen
 
 
 def _floats(a: np.ndarray) -> np.ndarray:
@@ -98,10 +101,18 @@ class Chunked:
         self.per_sample = tuple(per_sample)
         self.reduced = tuple(reduced)
         self.threads = max(1, int(threads))
-        self._buffers = [function.buffer() for _ in range(self.threads)]
+        # A map compiled by codegen runs a thread's chunks in one call (maploop's _chunks).
+        self._native = codegen.chunks_entry(function)
         self._busy = threading.Lock()
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
+        self._buffers = [self._work() for _ in range(self.threads)]
+
+    def _work(self) -> Any:
+        """One thread's buffers: a ``FunctionBuffer`` or, natively, :class:`_NativeWork`."""
+        if self._native is None:
+            return self.function.buffer()
+        return _NativeWork(self.function)
 
     def __call__(
         self,
@@ -149,20 +160,20 @@ class Chunked:
         # atomic under the GIL), so a thread whose core is taken by another process does fewer
         # of them instead of holding the pass up; each chunk's sums go to its own row, summed
         # in chunk order below, so the numbers do not depend on who ran which chunk.
-        counter = itertools.count()
+        # Natively the counter is a number the compiled code takes atomically.
+        counter: Any = np.zeros(1, dtype=np.int64) if self._native else itertools.count()
+        run = self._run_native if self._native else self._run_chunks
         with self._own_buffers() as buffers:
             if threads == 1:
-                self._run_chunks(buffers[0], range(chunks), arrays, outputs)
+                run(buffers[0], counter, chunks, arrays, outputs)
             else:
                 # The calling thread works too rather than waiting idle for the pool.
                 futures = [
-                    _pool(self.threads).submit(
-                        self._run_chunks, buffers[t], _claimed(counter, chunks), arrays, outputs
-                    )
+                    _pool(self.threads).submit(run, buffers[t], counter, chunks, arrays, outputs)
                     for t in range(1, threads)
                 ]
                 try:
-                    self._run_chunks(buffers[0], _claimed(counter, chunks), arrays, outputs)
+                    run(buffers[0], counter, chunks, arrays, outputs)
                 finally:
                     for future in futures:
                         future.result()
@@ -173,17 +184,41 @@ class Chunked:
     @contextmanager
     def _own_buffers(self) -> Iterator[list[Any]]:
         if not self._busy.acquire(blocking=False):
-            yield [self.function.buffer() for _ in range(self.threads)]
+            yield [self._work() for _ in range(self.threads)]
             return
         try:
             yield self._buffers
         finally:
             self._busy.release()
 
+    def _run_native(
+        self, work: _NativeWork, counter: np.ndarray, chunks: int, arrays: list[np.ndarray],
+        outputs: list[Any],
+    ) -> None:
+        """This thread's chunks in one call of the compiled ``_chunks`` entry (the GIL
+        released): every input and output at its chunk 0, stepped a chunk at a time (shared
+        inputs and outputs not kept by 0: their scratch is this thread's)."""
+        for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
+            work.arg[i] = a.ctypes.data
+            work.arg_step[i] = self._in[i] if s else 0
+        for j, (o, size) in enumerate(zip(outputs, self._out, strict=True)):
+            if o is None:  # not kept: one chunk's scratch, written over by every chunk
+                work.res[j] = work.scratch(j, size)
+                work.res_step[j] = 0
+            else:
+                work.res[j] = o.ctypes.data
+                work.res_step[j] = size
+        failed = self._native(work.arg, work.res, work.iw.ctypes.data, work.w.ctypes.data,
+                              work.arg_step, work.res_step, counter.ctypes.data, chunks)
+        if failed:
+            raise RuntimeError(f"{self.function.name()}: evaluation failed")
+
     def _run_chunks(
-        self, buffers: Any, group: Iterable[int], arrays: list[np.ndarray], outputs: list[Any]
+        self, buffers: Any, counter: Iterator[int], chunks: int, arrays: list[np.ndarray],
+        outputs: list[Any],
     ) -> None:
         buffer, run = buffers
+        group = _claimed(counter, chunks)
         k = self.chunk
         for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
             if not s:
@@ -203,6 +238,26 @@ class Chunked:
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
+
+
+class _NativeWork:
+    """One thread's arrays for a compiled ``_chunks`` call (:data:`.maploop.CHUNKS_SIGNATURE`):
+    the map's argument and result pointers (its work parts included), integer and real work,
+    the steps, and scratch for outputs not kept."""
+
+    def __init__(self, function: ca.Function) -> None:
+        self.arg = (ctypes.c_void_p * function.sz_arg())()
+        self.res = (ctypes.c_void_p * function.sz_res())()
+        self.iw = np.zeros(max(1, function.sz_iw()), dtype=np.int64)
+        self.w = np.zeros(max(1, function.sz_w()))
+        self.arg_step = (ctypes.c_longlong * max(1, function.n_in()))()
+        self.res_step = (ctypes.c_longlong * max(1, function.n_out()))()
+        self._scratch: dict[int, np.ndarray] = {}
+
+    def scratch(self, j: int, size: int) -> int:
+        if j not in self._scratch:
+            self._scratch[j] = np.empty(size)
+        return int(self._scratch[j].ctypes.data)
 
 
 def _claimed(counter: Iterator[int], chunks: int) -> Iterator[int]:

@@ -12,7 +12,10 @@ The one-sample function's own code is CasADi's (:func:`loop_source` takes it as 
 loop calls its static entry (``casadi_f0``) and exports what ``casadi.external`` loads under the
 mapped name: the call, ``_n_in/_n_out``, ``_name_in/_name_out``, ``_sparsity_in/_sparsity_out``
 (the map's), ``_work``/``_work_bytes``, ``_checkout/_release/_incref/_decref`` and
-``_default_in``."""
+``_default_in``; and ``<name>_chunks`` (:data:`CHUNKS_SIGNATURE`), which runs the map over the
+chunks of a whole pass in one call, claiming them one at a time from a shared counter, so that
+a pass costs one call a thread instead of one a chunk (each about 25 us of Python:
+:class:`~casadi_calib.engine.evaluation.Chunked`)."""
 
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from collections.abc import Sequence
 
 import casadi as ca
 
-VERSION = "loop 2"
+VERSION = "loop 3"
 """Part of a map's cache key (:meth:`~casadi_calib.engine.codegen.MapSpec.identity`): a change
 of the loop's code is a new entry."""
 
@@ -37,6 +40,39 @@ _SQ = "\ncasadi_real casadi_sq(casadi_real x) { return x*x;}\n"
 """CasADi's square, which its code calls for every ``x^2``: with external linkage gcc -O1 does
 not inline it, and each call spills the live floating-point registers (the arm's Gauss-Newton
 function: 570 instructions a sample of 4,290). Made static, it is inlined; the same ``x*x``."""
+
+
+CHUNKS_SIGNATURE = (
+    "const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+    "const long long* arg_step, const long long* res_step, long long* next, long long chunks"
+)
+"""``<name>_chunks``: ``arg``, ``res``, ``iw``, ``w`` as for the map (its work sizes), the map's
+own inputs and outputs pointing at chunk 0; while the counter ``*next`` (taken atomically) is
+below ``chunks``, chunk c is mapped with input i at ``arg[i] + c * arg_step[i]`` and output j at
+``res[j] + c * res_step[j]`` (a step 0: the same numbers, or scratch, for every chunk). Returns
+1 if a chunk failed, else 0."""
+
+
+def _chunks_source(name: str, n_in: int, n_out: int) -> list[str]:
+    """C of ``<name>_chunks`` (:data:`CHUNKS_SIGNATURE`), where the compiler has atomics."""
+    return [
+        "#if defined(__GNUC__) || defined(__clang__)",
+        f"CASADI_SYMBOL_EXPORT int {name}_chunks({CHUNKS_SIGNATURE}) {{",
+        f"  const casadi_real* in0[{n_in}];",
+        f"  casadi_real* out0[{max(n_out, 1)}];",
+        "  long long c;",
+        "  casadi_int i;",
+        f"  for (i = 0; i < {n_in}; ++i) in0[i] = arg[i];",
+        f"  for (i = 0; i < {n_out}; ++i) out0[i] = res[i];",
+        "  while ((c = __atomic_fetch_add(next, 1, __ATOMIC_RELAXED)) < chunks) {",
+        f"    for (i = 0; i < {n_in}; ++i) arg[i] = in0[i] ? in0[i] + c * arg_step[i] : 0;",
+        f"    for (i = 0; i < {n_out}; ++i) res[i] = out0[i] ? out0[i] + c * res_step[i] : 0;",
+        f"    if ({name}(arg, res, iw, w, 0)) return 1;",
+        "  }",
+        "  return 0;",
+        "}",
+        "#endif",
+    ]
 
 
 def _work_sizes(source: str, name: str) -> tuple[int, int, int, int] | None:
@@ -151,6 +187,7 @@ def loop_source(
         f"CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{",
         _switch([f"{name}_out{j}" for j in range(n_out)], "0") + "}",
     ]
+    lines += _chunks_source(name, n_in, n_out)
     totals = (n_in + sz_arg, n_out + sz_res, sz_iw, sz_w + 2 * acc)
     for suffix, units in (
         ("work", ("", "", "", "")),
