@@ -106,3 +106,19 @@ def test_one_matrix_takes_the_single_path_with_the_batch_numbers_and_checks() ->
     bad[3, 0] = 1e-3
     with pytest.raises(InputError, match=r"matrix at index 0 is not homogeneous \(bottom row"):
         lie.se3_inverse(bad)
+
+
+def test_all_finite_from_the_sum_and_one_by_one_when_it_overflows() -> None:
+    from casadi_calib.lie.numeric import all_finite
+
+    a = np.ones((100, 3))
+    assert all_finite(a)
+    for bad in (np.nan, np.inf, -np.inf):
+        b = a.copy()
+        b[57, 2] = bad
+        assert not all_finite(b)
+    huge = np.full(10, 1e308)  # finite numbers whose sum overflows
+    assert all_finite(huge)
+    huge[3] = -np.inf
+    assert not all_finite(huge)
+    assert not all_finite(np.array([np.inf, -np.inf]))  # a NaN sum

@@ -627,7 +627,7 @@ class ArmCalibrator:
         time; the covariance then allows for it (:mod:`casadi_calib.engine.correlation`,
         ``result.correlation["tool"]``)."""
         Q = np.asarray(q, dtype=float)
-        if Q.ndim != 2 or Q.shape[1] != self.nv or not np.all(np.isfinite(Q)):
+        if Q.ndim != 2 or Q.shape[1] != self.nv or not lie.all_finite(Q):
             raise InputError(
                 f"q must be finite (N, {self.nv}) coordinates "
                 f"({', '.join(coordinate_names(self.model))}); got shape {Q.shape}"

@@ -24,6 +24,7 @@ import numpy as np
 
 from casadi_calib.engine.parameters import sqrt_information
 from casadi_calib.errors import InputError
+from casadi_calib.lie import all_finite
 
 ResidualFunction = Callable[[Mapping[str, Any], Any], Any]
 """``h(values, sample) -> r``: block values by name (CasADi SX) and one sample's data vector."""
@@ -274,9 +275,8 @@ def as_observations(residual: Residual, data: Any) -> Observations:
             f"residual {residual.name}: data has shape {arr.shape}, expected (N, "
             f"{residual.data_size})"
         )
-    finite = np.isfinite(arr)
-    if not finite.all():  # the position of the first bad value only when there is one
-        i, j = np.argwhere(~finite)[0]
+    if not all_finite(arr):  # the position of the first bad value only when there is one
+        i, j = np.argwhere(~np.isfinite(arr))[0]
         raise InputError(
             f"residual {residual.name}: sample {i} has a non-finite value ({arr[i, j]}) in "
             f"column {j}"

@@ -35,8 +35,9 @@ import numpy as np
 
 from casadi_calib.errors import InputError
 from casadi_calib.lie import expressions
-from casadi_calib.lie.numeric import (  # noqa: F401  UNIT_TOLERANCE is part of the API
+from casadi_calib.lie.numeric import (  # noqa: F401  UNIT_TOLERANCE, all_finite: the API
     UNIT_TOLERANCE,
+    all_finite,
     check_finite,
     check_transforms,
     dispatch,

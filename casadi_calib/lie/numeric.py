@@ -140,9 +140,19 @@ def _unstack(out: np.ndarray, n: int, shape: tuple[int, int]) -> np.ndarray:
     return out.reshape(r, n, c).transpose(1, 0, 2).copy()
 
 
+def all_finite(a: Any) -> bool:
+    """Whether every number of ``a`` is finite, from its sum when that is finite (a NaN or an
+    infinity makes the sum NaN or infinite; finite numbers make an infinite sum only by
+    overflowing, and are then checked one by one): one pass, no mask as large as ``a``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(np.sum(a)):
+            return True
+    return bool(np.all(np.isfinite(a)))
+
+
 def check_finite(name: str, arrays: Sequence[np.ndarray]) -> None:
     for a in arrays:
-        if not np.all(np.isfinite(a)):
+        if not all_finite(a):
             raise InputError(f"{name}: input contains non-finite values (nan or inf)")
 
 
