@@ -7,7 +7,7 @@ mixin of :class:`~casadi_calib.engine.problem.Problem` (its layout and symbols).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,6 +57,15 @@ def _gram(J: Any) -> Any:
         for j in range(i, n):
             H[i, j] = H[j, i] = ca.dot(columns[i], columns[j])
     return H
+
+
+def _column(residual: Residual, what: str, build: Callable[[], Any]) -> Any:
+    """``build()``, one of the residual's own functions, as a column SX; what it raises as a
+    :class:`ProblemError` naming the residual and ``what``."""
+    try:
+        return ca.reshape(ca.SX(build()), -1, 1)
+    except (RuntimeError, TypeError, IndexError) as err:
+        raise ProblemError(f"residual {residual.name}: {what} failed: {err}") from err
 
 
 @dataclass(frozen=True)
@@ -117,20 +126,13 @@ class TermBuilder:
         prepare = None
         d = ca.SX.sym("d", residual.data_size)
         if residual.prepare is not None:
-            try:
-                prepared = ca.reshape(ca.SX(residual.prepare(d)), -1, 1)
-            except (RuntimeError, TypeError, IndexError) as err:
-                raise ProblemError(f"residual {residual.name}: prepare() failed: {err}") from err
+            prepared = _column(residual, "prepare()", lambda: residual.prepare(d))  # type: ignore[misc]
             if residual.summary is None:
                 prepare = ca.Function("prepare", [d], [ca.densify(prepared)], ["sample"], ["d"],
                                       cse)
             else:
-                try:
-                    summary = ca.reshape(ca.SX(residual.summary(d, prepared)), -1, 1)
-                except (RuntimeError, TypeError, IndexError) as err:
-                    raise ProblemError(
-                        f"residual {residual.name}: summary() failed: {err}"
-                    ) from err
+                summary = _column(residual, "summary()",
+                                  lambda: residual.summary(d, prepared))  # type: ignore[misc]
                 weight = ca.SX.sym("weight")
                 prepare = ca.Function("prepare", [d, weight],
                                       [ca.densify(prepared), ca.densify(weight * summary)],
@@ -141,12 +143,7 @@ class TermBuilder:
         mask = ca.SX.sym("mask")
         stepped = self.layout.stepped(V, delta)
         values = {b: stepped[b] for b in residual.blocks}
-        try:
-            r = ca.reshape(ca.SX(residual.function(values, d)), -1, 1)
-        except (RuntimeError, TypeError, IndexError) as err:
-            raise ProblemError(
-                f"residual {residual.name}: building the expression failed: {err}"
-            ) from err
+        r = _column(residual, "building the expression", lambda: residual.function(values, d))
         if r.shape != (residual.size, 1):
             raise ProblemError(
                 f"residual {residual.name}: the function returns {r.shape[0]} components, "
