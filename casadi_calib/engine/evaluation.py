@@ -161,8 +161,9 @@ class Chunked:
         # of them instead of holding the pass up; each chunk's sums go to its own row, summed
         # in chunk order below, so the numbers do not depend on who ran which chunk.
         # Natively the counter is a number the compiled code takes atomically.
-        counter: Any = np.zeros(1, dtype=np.int64) if self._native else itertools.count()
-        run = self._run_native if self._native else self._run_chunks
+        native = self._native is not None
+        counter: Any = np.zeros(1, dtype=np.int64) if native else itertools.count()
+        run = self._run_native if native else self._run_chunks
         with self._own_buffers() as buffers:
             if threads == 1:
                 run(buffers[0], counter, chunks, arrays, outputs)
