@@ -64,14 +64,18 @@ def planar_base_columns(q_b: Any, out: np.ndarray | None = None) -> np.ndarray:
     of row i is ``T_wb,i[r, c]``; written into ``out`` (N, 16) when given (rows checked)."""
     q = _planar(q_b)
     if out is None:
-        T = np.zeros((len(q), 16))
+        T = np.empty((len(q), 16))
     elif out.shape != (len(q), 16):
         raise InputError(f"q_b has {len(q)} rows for {len(out)} samples")
     else:
         T = out
-        T[:] = 0.0
-    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
-    T[:, 0], T[:, 1], T[:, 4], T[:, 5] = c, s, -s, c
+    # Each column written once, in place (out is usually a strided view of the samples).
+    np.cos(q[:, 2], out=T[:, 0])
+    np.sin(q[:, 2], out=T[:, 1])
+    np.negative(T[:, 1], out=T[:, 4])
+    T[:, 5] = T[:, 0]
+    T[:, 2:4] = T[:, 6:10] = 0.0
+    T[:, 11] = T[:, 14] = 0.0
     T[:, 10] = T[:, 15] = 1.0
     T[:, 12:14] = q[:, :2]
     return T
