@@ -24,7 +24,9 @@ from collections.abc import Sequence
 
 import casadi as ca
 
-VERSION = "loop 3"
+from casadi_calib.engine import simd
+
+VERSION = "loop 4"
 """Part of a map's cache key (:meth:`~casadi_calib.engine.codegen.MapSpec.identity`): a change
 of the loop's code is a new entry."""
 
@@ -71,6 +73,49 @@ def _chunks_source(name: str, n_in: int, n_out: int) -> list[str]:
         "  }",
         "  return 0;",
         "}",
+        "#endif",
+    ]
+
+
+def _lanes(
+    name: str, n: int, n_in: int, n_out: int, nnz_in: Sequence[int], nnz_out: Sequence[int],
+    same: Sequence[int], offsets: dict[int, int], acc: int,
+) -> list[str]:
+    """The map's loop over the samples four at a time through ``casadi_f0_v4``
+    (:mod:`.simd`), before the scalar loop takes the rest: each lane's inputs and outputs as
+    the scalar loop's for its sample (absent inputs read zeros), its summed outputs added into
+    the sums lane by lane, in sample order, as the scalar loop adds them."""
+    lanes = simd.LANES
+    step = []
+    for i in range(n_in):
+        if i in same:
+            step.append(f"        argv[l][{i}] = arg[{i}] ? arg[{i}] : {name}_zeros;")
+        else:
+            step.append(f"        argv[l][{i}] = arg[{i}] ? arg[{i}] + (i + l) * {nnz_in[i]} "
+                        f": {name}_zeros;")
+    for j in range(n_out):
+        if j in offsets:
+            step.append(f"        resv[l][{j}] = onev[l] + {offsets[j]};")
+        else:
+            step.append(f"        resv[l][{j}] = res[{j}] ? res[{j}] + (i + l) * {nnz_out[j]} "
+                        ": 0;")
+    add = [f"      for (l = 0; l < {lanes}; ++l) for (k = 0; k < {acc}; ++k) "
+           "sum[k] += onev[l][k];"] if acc else []
+    return [
+        "#ifdef CASADI_CALIB_SIMD",
+        "  {",
+        f"    const casadi_real* argv[{lanes}][{max(n_in, 1)}];",
+        f"    casadi_real* resv[{lanes}][{max(n_out, 1)}];",
+        f"    casadi_real onev[{lanes}][{max(acc, 1)}];",
+        "    casadi_int l;",
+        f"    for (; i + {lanes} <= {n}; i += {lanes}) {{",
+        f"      for (l = 0; l < {lanes}; ++l) {{",
+        *step,
+        "      }",
+        "      if (casadi_f0_v4(argv, resv)) return 1;",
+        *add,
+        "    }",
+        "  }",
         "#endif",
     ]
 
@@ -128,7 +173,12 @@ def loop_source(
         offsets[j] = acc
         acc += nnz_out[j]
     ins, outs = signature
+    vector = simd.vector_source(one_sample, n_in, n_out)
+    lanes = _lanes(name, n, n_in, n_out, nnz_in, nnz_out, same, offsets, acc) if vector else []
     lines = [f"/* {name}: {fname} over {n} samples (casadi_calib.engine.maploop) */"]
+    if vector:
+        lines.append(vector)
+        lines.append(f"static const casadi_real {name}_zeros[{max([*nnz_in, 1])}] = {{0}};")
     for i, sp in enumerate(ins):
         lines.append(f"static const casadi_int {name}_in{i}[] = {_array(_sparsity(sp))};")
     for j, sp in enumerate(outs):
@@ -162,7 +212,9 @@ def loop_source(
         "  casadi_int i, k;",
         "  (void)k; (void)one; (void)mem;",
         f"  for (k = 0; k < {acc}; ++k) sum[k] = 0;",
-        f"  for (i = 0; i < {n}; ++i) {{",
+        "  i = 0;",
+        *lanes,
+        f"  for (; i < {n}; ++i) {{",
         *step,
         "    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;",
         *accumulate,
