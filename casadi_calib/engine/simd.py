@@ -73,6 +73,8 @@ _RULES: list[tuple[re.Pattern[str], str]] = [
      r"if (res[0][\g<j>]!=0) ST(\g<j>,\g<k>,\g<b>);"),
     (re.compile(r"return 0;"), r"return 0;"),
 ]
+"""Each line shape of CasADi's code and its rewrite (a line of no shape here: no rewrite)."""
+
 
 def _prelude(lanes: int) -> str:
     """The vector type, ``lanes`` doubles, and the macros the rewritten lines use."""
