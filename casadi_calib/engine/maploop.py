@@ -15,7 +15,10 @@ mapped name: the call, ``_n_in/_n_out``, ``_name_in/_name_out``, ``_sparsity_in/
 ``_default_in``; and ``<name>_chunks`` (:data:`CHUNKS_SIGNATURE`), which runs the map over the
 chunks of a whole pass in one call, claiming them one at a time from a shared counter, so that
 a pass costs one call a thread instead of one a chunk (each about 25 us of Python:
-:class:`~casadi_calib.engine.evaluation.Chunked`)."""
+:class:`~casadi_calib.engine.evaluation.Chunked`). Where :mod:`.simd` can rewrite the
+one-sample code for lanes of samples, the loop runs the samples that many at a time through it
+and the rest through ``casadi_f0``, adding every sample's summed outputs in sample order all
+the same."""
 
 from __future__ import annotations
 
@@ -60,7 +63,7 @@ def _chunks_source(name: str, n_in: int, n_out: int) -> list[str]:
     return [
         "#if defined(__GNUC__) || defined(__clang__)",
         f"CASADI_SYMBOL_EXPORT int {name}_chunks({CHUNKS_SIGNATURE}) {{",
-        f"  const casadi_real* in0[{n_in}];",
+        f"  const casadi_real* in0[{max(n_in, 1)}];",
         f"  casadi_real* out0[{max(n_out, 1)}];",
         "  long long c;",
         "  casadi_int i;",
@@ -81,7 +84,7 @@ def _lanes(
     name: str, n: int, n_in: int, n_out: int, nnz_in: Sequence[int], nnz_out: Sequence[int],
     same: Sequence[int], offsets: dict[int, int], acc: int,
 ) -> list[str]:
-    """The map's loop over the samples four at a time through ``casadi_f0_v4``
+    """The map's loop over the samples :data:`.simd.LANES` at a time through ``casadi_f0_v4``
     (:mod:`.simd`), before the scalar loop takes the rest: each lane's inputs and outputs as
     the scalar loop's for its sample (absent inputs read zeros), its summed outputs added into
     the sums lane by lane, in sample order, as the scalar loop adds them."""
