@@ -365,15 +365,30 @@ def test_export_writes_compiled_residuals_of_a_problem_file(tmp_path: Path) -> N
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
 
 
-def test_bundled_outputs_match_their_digest(solved: tuple[Path, dict[str, Any]]) -> None:
-    """Output files byte for byte and result.json's numbers, against the checked-in digest
-    (tests/bundled_digest.py says how to renew it when the mathematics changes on purpose)."""
-    from tests.bundled_digest import DIGEST, digest
+def test_bundled_outputs_match_their_reference(solved: tuple[Path, dict[str, Any]]) -> None:
+    """Every output file's text and numbers against the checked-in reference, each number
+    within the tolerance tests/bundled_reference.py derives (it says how to renew it when the
+    mathematics changes on purpose); a failure names each number that moved and by how much."""
+    from tests.bundled_reference import differences, load, read
 
-    expected = json.loads(DIGEST.read_text(encoding="utf-8"))
-    got = digest(solved[0])
-    changed = sorted(k for k in expected.keys() | got.keys() if expected.get(k) != got.get(k))
-    assert not changed, f"bundled outputs changed: {changed}"
+    moved = differences(load(), read(solved[0]))
+    assert not moved, "bundled outputs changed:\n" + "\n".join(moved[:40])
+
+
+def test_the_reference_check_names_a_moved_number(tmp_path: Path) -> None:
+    """The check itself: a number moved beyond the tolerance is named with its line and
+    amount, one moved by 5e-16 (a BLAS kernel's last bits) is not, and changed text is."""
+    from tests.bundled_reference import differences, read
+
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "a.yaml").write_text("x: 0.25\ny: [1.0, -0.003]\n")
+    ref = read(tmp_path)
+    (tmp_path / "p" / "a.yaml").write_text("x: 0.25\ny: [1.0000000000000004, -0.0031]\n")
+    assert differences(ref, read(tmp_path)) == [
+        "p/a.yaml line 2: -0.003 -> -0.0031 (moved by -0.0001)"]
+    (tmp_path / "p" / "a.yaml").write_text("x: 0.25\nz: [1.0, -0.003]\n")
+    assert differences(ref, read(tmp_path)) == [
+        "p/a.yaml: text changed at line 2: 'y: [{}, {}]' -> 'z: [{}, {}]'"]
 
 
 def test_check_reads_the_messages_as_solve_does(tmp_path: Path) -> None:

@@ -1,5 +1,5 @@
 """The largest relative change of any number in the result.json files of two ``solve`` folders
-(the part ``tests/bundled_digest.py`` digests): what a commit renewing the digest reports.
+(the part ``tests/bundled_reference.py`` checks): what a commit renewing the reference reports.
 
     python -m casadi_calib.cli solve problems/*.toml --out /tmp/before    # on the old version
     python -m casadi_calib.cli solve problems/*.toml --out /tmp/after     # on the new one
