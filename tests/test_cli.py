@@ -43,13 +43,10 @@ def no_traceback(result: subprocess.CompletedProcess[str]) -> None:
     assert "Traceback" not in result.stderr + result.stdout, result.stderr
 
 
-@pytest.fixture(scope="module")
-def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    out = tmp_path_factory.mktemp("results")
-    result = run_cli("solve", *map(str, BUNDLED), "--out", str(out), "--json")
-    no_traceback(result)
-    assert result.returncode == 0, result.stdout + result.stderr
-    return out, json.loads(result.stdout)
+@pytest.fixture
+def solved(bundled_solved: tuple[Path, dict[str, Any]]) -> tuple[Path, dict[str, Any]]:
+    """The bundled problems solved once per test run (tests/conftest.py)."""
+    return bundled_solved
 
 
 def truth(name: str) -> dict[str, Any]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -83,15 +84,12 @@ def test_static_transform_publisher_arguments() -> None:
     assert a[15] == "base_link" and a[17] == "arm_base"
 
 
-def test_bundled_arm_result_matches_its_calibrated_urdf(tmp_path: Path) -> None:
+def test_bundled_arm_result_matches_its_calibrated_urdf(
+    bundled_solved: tuple[Path, dict[str, Any]],
+) -> None:
     import json
 
-    from casadi_calib.batch import run_batch
-
-    problems = Path(__file__).resolve().parents[1] / "problems"
-    (outcome,) = [o for o in run_batch([problems / "arm.toml"], tmp_path) if o.name == "arm"]
-    assert outcome.status == "ok", outcome.error
-    folder = tmp_path / "arm"
+    folder = bundled_solved[0] / "arm"
     doc = json.loads((folder / "result.json").read_text())
     model = load_urdf(folder / "robot_calibrated.urdf")
     q = np.zeros(model.nv)
