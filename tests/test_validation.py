@@ -4,11 +4,20 @@ the noise model's prediction on simulated samples whose noise the model describe
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.robot import bundled_urdf, load_urdf
-from casadi_calib.validation import K_FOLDS, LOO_MAX_SAMPLES, folds, validate_arm
+from casadi_calib.validation import (
+    K_FOLDS,
+    LOO_MAX_SAMPLES,
+    arm_errors,
+    folds,
+    leverage_covariance,
+    validate_arm,
+    validate_samples,
+)
 
 
 def test_folds_leave_one_out_then_k_fold() -> None:
@@ -42,3 +51,101 @@ def test_arm_held_out_error_matches_the_noise_model() -> None:
     for name in ("position", "rotation"):
         assert abs(v[f"{name}_ratio"] - 1.0) < band + 0.05, (name, v[f"{name}_ratio"])
     assert not v["warnings"]
+
+
+def _mean_fit(x: np.ndarray, sigma: float, n_params: int = 1) -> dict:
+    """The mean of scalar samples, cross-validated: the held-out error of sample i is
+    ``x_i - mean(x_held_in)``."""
+    return validate_samples(
+        len(x), lambda held_in: float(np.mean(x[held_in])),
+        lambda fitted, out: (x[out] - fitted)[:, None],
+        lambda out: np.full((len(out), 1), sigma**2), n_params, ("v",), "value", 1.0, "m")
+
+
+def test_held_out_errors_are_predicted_by_the_fit_of_the_other_samples() -> None:
+    """Each held-out error is the sample minus the mean of the OTHER samples (numpy, by hand:
+    leave-one-out at n = 12, and the folds ``i mod 10`` at n = 43); a held-out sample left in
+    its training fold would give ``x_i - mean(all)``, 1 / (n - 1) of it smaller."""
+    rng = np.random.default_rng(11)
+    for n in (12, 43):
+        x = rng.normal(2.0, 0.3, n)
+        v = _mean_fit(x, 0.3)
+        got = np.array([s["error"]["v"] for s in v["per_sample"]])
+        if n <= LOO_MAX_SAMPLES:
+            expected = np.array([x[i] - np.mean(np.delete(x, i)) for i in range(n)])
+        else:
+            fold = np.arange(n) % K_FOLDS
+            expected = np.array([x[i] - np.mean(x[fold != fold[i]]) for i in range(n)])
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-14)
+        assert v["value_rms_m"] == pytest.approx(np.sqrt(np.mean(expected**2)), rel=1e-12)
+
+
+def test_held_out_prediction_includes_the_estimate_leverage() -> None:
+    """The held-out error of a mean of ``n_in`` samples has variance
+    ``sigma^2 (1 + 1 / n_in)`` (the sample's own noise plus the mean's, independent): the
+    predicted RMS is that, exactly, for leave-one-out (n_in = 11) and 10-fold (n_in = 36 or
+    37 at n = 41); the leverage of a 3-parameter fit is ``1 + 3 / n_in``."""
+    sigma = 0.3
+    x = np.random.default_rng(5).normal(0.0, sigma, 41)
+    v = _mean_fit(x[:12], sigma)
+    assert v["value_predicted_rms_m"] == pytest.approx(sigma * np.sqrt(1 + 1 / 11), rel=1e-12)
+    v = _mean_fit(x, sigma)
+    n_in = np.array([41 - len(np.arange(i % K_FOLDS, 41, K_FOLDS)) for i in range(41)])
+    expected = sigma * np.sqrt(np.mean(1 + 1 / n_in))
+    assert v["value_predicted_rms_m"] == pytest.approx(expected, rel=1e-12)
+    cov = leverage_covariance(np.full((2, 2), sigma**2), 3, 20)
+    np.testing.assert_allclose(cov, np.broadcast_to(np.eye(2) * sigma**2 * (1 + 3 / 20),
+                                                    (2, 2, 2)), rtol=1e-14)
+
+
+def test_the_arm_prediction_carries_the_estimate_uncertainty() -> None:
+    """``arm_errors``' covariance of a held-out pose is ``S + J P J^T`` with, by hand, for
+    ``T_wt = T_wb T_ba exp(d_ba) T_ae(q) T_et exp(d_et)`` and the right perturbation ``u`` of the
+    prediction: ``du/dd_et = I``, ``du/dd_ba = Ad((T_ae T_et)^-1)`` (Pinocchio's ``action``,
+    ``[v; w]``), and the error ``log6(T_pred^-1 T_wt)`` with Pinocchio's FK. Few samples (8)
+    make ``J P J^T`` comparable to ``S``: here it adds 34-52 % to the position variance and
+    17-19 % to the rotation's (without it the predicted RMS is 14-19 % low)."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(8)
+    model = load_urdf(bundled_urdf("ur10"))
+    data = model.createData()
+    sp, sr = 5e-4, 1e-3
+    T_ba = np.asarray(lie.se3_exp(np.array([0.3, -0.05, 0.55, 0.01, -0.02, 1.5])))
+    T_et = np.asarray(lie.se3_exp(np.array([0.0, 0.02, 0.18, 0.01, 0.0, 0.02])))
+    calibrator = ArmCalibrator(model, arm_base="base_link", ee="ee", sigma_position=sp,
+                               sigma_rotation=sr)
+
+    def fk(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, q)
+        a, e = model.getFrameId("base_link"), model.getFrameId("ee")
+        return np.asarray((data.oMf[a].inverse() * data.oMf[e]).homogeneous)
+
+    q = rng.uniform(-2.0, 2.0, (8, model.nv))
+    noise = rng.normal(size=(8, 6)) * np.array([sp] * 3 + [sr] * 3)
+    T_wt = np.array([T_ba @ fk(qi) @ T_et @ np.asarray(pin.exp6(e).homogeneous)
+                     for qi, e in zip(q, noise, strict=True)])
+    cal = calibrator.solve(q, T_wt)
+    P = np.array(cal.result.covariance, dtype=float)
+    labels = list(cal.result.labels)
+    cols = {b: [labels.index(f"{b}.{c}") for c in ("x", "y", "z", "rx", "ry", "rz")]
+            for b in ("T_ba", "T_et")}
+    T_ba_hat = np.asarray(cal.result["T_ba"].value)
+    T_et_hat = np.asarray(cal.result["T_et"].value)
+    q_out = rng.uniform(-2.0, 2.0, (3, model.nv))
+    T_out = np.array([T_ba @ fk(qi) @ T_et for qi in q_out])
+    T_wb = np.broadcast_to(np.eye(4), (3, 4, 4))
+    S = np.broadcast_to(np.array([sp**2] * 3 + [sr**2] * 3), (3, 6))
+    e, cov = arm_errors(cal, calibrator, q_out, T_out, T_wb, np.array(S))
+    for k, qi in enumerate(q_out):
+        T_pred = T_ba_hat @ fk(qi) @ T_et_hat
+        J = np.zeros((6, len(labels)))
+        J[:, cols["T_ba"]] = pin.SE3(np.linalg.inv(fk(qi) @ T_et_hat)).action
+        J[:, cols["T_et"]] = np.eye(6)
+        expected = np.diag(S[k]) + J @ P @ J.T
+        np.testing.assert_allclose(cov[k], expected, rtol=1e-8, atol=1e-20)
+        log = pin.log6(pin.SE3(np.linalg.inv(T_pred) @ T_out[k])).vector
+        np.testing.assert_allclose(e[k], log, rtol=1e-8, atol=1e-13)
+    # the estimate's share is not negligible here: "S alone" is far outside the tolerance
+    assert np.trace(cov[:, :3, :3], axis1=1, axis2=2).min() > 1.3 * 3 * sp**2
+    assert np.trace(cov[:, 3:, 3:], axis1=1, axis2=2).min() > 1.15 * 3 * sr**2
