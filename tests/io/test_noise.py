@@ -94,3 +94,37 @@ def test_correlated_vicon_noise_from_a_recording(tmp_path: Path) -> None:
     z2 = np.einsum("wi,wij,wj->w", errors, np.linalg.inv(samples.cov_T_wv), errors)
     lo, hi = variance_ratio_band(errors.size)
     assert lo < z2.sum() / errors.size < hi, z2.sum() / errors.size
+
+
+def test_pooled_covariance_counts_each_window_mean_as_a_lost_degree_of_freedom() -> None:
+    """Independent messages (``correlated=False``): the pooled covariance is numpy's
+    ``sum_w sum_i d_wi d_wi^T / sum_w (n_w - 1)`` (the windows' unbiased scatter, pooled), with
+    ``nu = sum_w (n_w - 1)``; short windows (3-8 messages) make ``sum_w n_w`` 20 % off."""
+    rng = np.random.default_rng(12)
+    windows = []
+    for n in (3, 5, 8, 4, 6, 3, 7):
+        x = rng.normal(size=(n, 6)) * SIGMA
+        windows.append(x - x.mean(axis=0))
+    est = estimate_noise(windows, correlated=False)
+    scatter = sum(np.cov(d, rowvar=False, ddof=0) * len(d) for d in windows)
+    dof = sum(len(d) - 1 for d in windows)
+    np.testing.assert_allclose(est.cov, scatter / dof, rtol=1e-12, atol=1e-24)
+    np.testing.assert_array_equal(est.n_eff, [len(d) for d in windows])
+    assert est.dof == pytest.approx(dof, rel=1e-12)
+
+
+def test_pooled_covariance_of_short_windows_is_unbiased() -> None:
+    """White noise in 300 windows of 6 messages, with the correlation estimated: the mean of
+    the six variance ratios is 1 within 4 of its standard errors (chi-square, 6 x 1500 dof,
+    ``sqrt(2 / 9000)``) plus the estimated ``g``'s spread (``sqrt(2 (2 K + 1) / N)``, K = 3
+    lags, N = 10,800 values, over ``n - g`` = 5: 0.7 %). Dividing by ``sum n`` instead of
+    ``sum (n - g)`` would give 5 / 6."""
+    rng = np.random.default_rng(7)
+    windows = []
+    for _ in range(300):
+        x = rng.normal(size=(6, 6)) * SIGMA
+        windows.append(x - x.mean(axis=0))
+    est = estimate_noise(windows)
+    ratio = float(np.mean(np.diag(est.cov) / SIGMA**2))
+    tol = 4 * np.sqrt(2 / 9000) + 4 * np.sqrt(2 * 7 / 10_800) / 5
+    assert abs(ratio - 1) < tol, (ratio, tol)
