@@ -210,3 +210,26 @@ def test_worst_samples_are_those_of_a_full_sort_ties_included() -> None:
             top = _top_candidates(s)
             kept.extend((float(v), name, int(i)) for v, i in zip(s[top], top, strict=True))
         assert sorted(kept, reverse=True)[:WORST_SAMPLES] == full
+
+
+def test_robust_loss_outlier_cut_is_bonferroni_over_the_samples() -> None:
+    """A robust term's sample is an outlier when its squared whitened norm exceeds scipy's
+    chi-square(6) quantile at ``1 - 0.001 / N`` (N = 200: 34.67; without the ``/ N`` it would be
+    22.46): norms^2 of 30 and 34 stay in, 36 and 60 are cut, and chi2 and dof count the rest."""
+    from casadi_calib.engine.quality import COVERAGE, TermSamples, assess
+
+    n, size = 200, 6
+    cut = stats.chi2.ppf(1 - (1 - COVERAGE) / n, size)
+    assert stats.chi2.ppf(COVERAGE, size) < 30 < 34 < cut < 36
+    rng = np.random.default_rng(21)
+    w = rng.normal(size=(n, size)) * 0.5  # squared norms far below either cut
+    for i, s2 in zip((3, 50, 120, 199), (30.0, 34.0, 36.0, 60.0), strict=True):
+        w[i] *= np.sqrt(s2 / np.sum(w[i] ** 2))
+    fit = problem(loss=huber()).residuals[0]
+    term = TermSamples(fit, w * SIGMA, w, np.ones(n, dtype=bool))
+    q = assess({"pose": term}, np.zeros(0), 6)
+    s2 = np.sum(w**2, axis=1)
+    keep = s2 <= cut
+    assert q.outliers == 2 and not keep[120] and not keep[199]
+    assert q.chi2 == pytest.approx(float(np.sum(s2[keep])), rel=1e-12)
+    assert q.dof == int(keep.sum()) * size - 6
