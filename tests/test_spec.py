@@ -303,3 +303,13 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
         "tool"
     )
+
+
+@pytest.mark.parametrize(("given", "ns"), [("0.0125", 12_500_000), ("-3e-3", -3_000_000),
+                                          ("2", 2_000_000_000), ("0.000001", 1_000)])
+def test_a_given_time_offset_in_seconds_is_read_as_nanoseconds(
+    tmp_path: Path, bag: Path, given: str, ns: int
+) -> None:
+    """``time_offset`` is seconds (12.5 ms = 12,500,000 ns, by hand); read as an integer."""
+    spec = load_problem(write(tmp_path, ARM.replace("[robot]", f"time_offset = {given}\n[robot]")))
+    assert spec.time_offset == ns and isinstance(spec.time_offset, int)
