@@ -14,6 +14,7 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.io import (
+    JointStream,
     JointTopic,
     PoseStream,
     PoseTopic,
@@ -192,3 +193,27 @@ def test_occluded_window_is_dropped_with_its_reason(tmp_path: Path) -> None:
     assert "gap of 0.3" in rejected.reason and "/vicon/tool/tool" in rejected.reason
     assert rejected.start_ns < hold["stop_ns"] and rejected.stop_ns > hold["start_ns"]
     assert isinstance(s["tool"], PoseStream)
+
+
+def test_a_given_clock_offset_moves_the_mocap_to_the_joints_clock() -> None:
+    """``time_offset_ns`` is mocap minus joints: a tool pose stamped ``t + offset`` on the mocap
+    clock was seen at joint time ``t``. Joints hold 0, 0.3, ... 1.5 rad for 3.5 s each (0.5 s
+    ramps, 100 Hz); the tool's x is the joint value it was recorded at (so each sample pairs
+    ``q`` with ``x = q`` by construction), stamped 2 s late. Read with the opposite sign the
+    mocap would be 4 s (one hold and ramp) off and pair each ``q`` with the previous hold's x."""
+    rng = np.random.default_rng(31)
+    t0, rate, offset_ns = 1_700_000_000_000_000_000, 100, 2_000_000_000
+    t = t0 + (10**9 // rate) * np.arange(24 * rate, dtype=np.int64)
+    s = (t - t0) / 1e9
+    q = np.zeros(s.size)
+    for k in range(1, 6):
+        q += 0.3 * np.clip((s - 4.0 * k + 0.5) / 0.5, 0.0, 1.0)
+    joints = JointStream(t, ("j1",), (q + 1e-6 * rng.normal(size=s.size))[:, None],
+                         topic="/joint_states")
+    position = np.column_stack([q, 0 * q + 0.2, 0 * q + 1.0]) + 1e-5 * rng.normal(size=(s.size, 3))
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (s.size, 1))
+    tool = PoseStream(t + offset_ns, position, quat, topic="/vicon/tool/tool")
+    samples = arm_samples(joints, tool, time_offset_ns=offset_ns)
+    assert samples.time_offset_ns == offset_ns
+    np.testing.assert_allclose(samples.T_wt[:, 0, 3], samples.q_a[:, 0], atol=1e-5)
+    np.testing.assert_allclose(samples.q_a[:, 0], 0.3 * np.arange(6), atol=1e-6)
