@@ -225,3 +225,68 @@ def test_the_predicted_sigma_is_the_one_solve_reports(tmp_path: Path) -> None:
         result = cal.solve(plan.q, T_wt, initial="nominal").result
     reported = np.concatenate([result["T_ba"].std, result["T_et"].std])
     np.testing.assert_allclose(reported, plan.std, rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [9, 21])
+def test_each_criterion_picks_its_own_optimum(seed: int) -> None:
+    """10 candidates of 3 parameters (m = 2 rows each, columns scaled 1 : 5 : 0.2 so A and D
+    disagree), 3 to choose: by exhaustion over the 120 sets (numpy), the A-optimal set minimises
+    ``sum_j Sigma_jj(S) / Sigma_jj(all)`` and the D-optimal ``log det Sigma(S)``; they differ
+    here (seeds where greedy + exchange reaches both optima: it is not guaranteed to), and
+    ``select`` returns each for its criterion, so swapping A and D picks the other's set. The
+    exchange step's criterion (``Selector.value``) is that A value over n (the reference is
+    ``Sigma_jj(all)`` scaled to one sample) and the D value up to a constant (the scaling),
+    to the ridge's 1e-8."""
+    from casadi_calib.plan.design import Information, Selector, select
+
+    rng = np.random.default_rng(seed)
+    n, k = 10, 3
+    J = rng.normal(size=(n, 2, 3)) * np.array([1.0, 5.0, 0.2]) * rng.uniform(0.3, 2, (n, 1, 1))
+    var_all = np.diag(np.linalg.inv(np.einsum("kmi,kmj->ij", J, J)))
+    sets = list(itertools.combinations(range(n), k))
+
+    def sigma(chosen: tuple[int, ...]) -> np.ndarray:
+        Js = J[list(chosen)]
+        return np.asarray(np.linalg.inv(np.einsum("kmi,kmj->ij", Js, Js)))
+
+    a_value = [float(np.sum(np.diag(sigma(s)) / var_all)) for s in sets]
+    d_value = [float(np.linalg.slogdet(sigma(s))[1]) for s in sets]
+    a_best, d_best = sets[int(np.argmin(a_value))], sets[int(np.argmin(d_value))]
+    assert a_best != d_best
+    info = Information(("a", "b", "c"), J, np.zeros((3, 3)), np.zeros((0, 3)))
+    q = np.zeros((n, 1))
+    assert tuple(sorted(select(info, k, q, criterion="A").by_count[k])) == a_best
+    assert tuple(sorted(select(info, k, q, criterion="D").by_count[k])) == d_best
+    a, d = Selector(info, "A"), Selector(info, "D")
+    got_a = [a.value(a.information(list(s))) for s in sets]
+    np.testing.assert_allclose(got_a, np.array(a_value) / n, rtol=1e-6)
+    got_d = np.array([d.value(d.information(list(s))) for s in sets])
+    np.testing.assert_allclose(got_d - got_d[0], np.array(d_value) - d_value[0], atol=1e-6)
+
+
+def test_the_tool_box_keeps_only_candidates_inside_on_every_axis(tmp_path: Path) -> None:
+    """The candidates, drawn as documented (``home + span U(-1, 1)``, numpy's generator of the
+    seed), their tool positions in {b} by Pinocchio at the nominal frames, and a box of each
+    axis' 20-80 % quantiles: the plan counts exactly the candidates inside on all three axes
+    (some 20 % of them; inside on any axis would keep nearly all), and every planned pose is."""
+    spec0 = load_problem(problem(tmp_path, f"poses = 4\nhome = {HOME}\nspan = 0.5\n"
+                                 "candidates = 300\n", name="free.toml"))
+    cal = arm_calibrator(spec0)
+    T_ba, T_et = cal.blocks[0].nominal, cal.blocks[1].nominal
+
+    def tool(q: np.ndarray) -> np.ndarray:
+        return np.asarray(T_ba @ pinocchio_pose(cal.model, "ee", q, base="arm_base") @ T_et)[:3, 3]
+
+    q = np.array(HOME_Q) + 0.5 * np.random.default_rng(0).uniform(-1.0, 1.0, (300, 6))
+    r = np.array([tool(qi) for qi in q])
+    low, high = np.quantile(r, 0.2, axis=0), np.quantile(r, 0.8, axis=0)
+    inside = np.all((r >= low) & (r <= high), axis=1)
+    assert 20 <= inside.sum() <= 150 and np.any((r >= low) & (r <= high), axis=1).sum() > 250
+    box = (f"tool_box = {{ min = [{', '.join(map(repr, low.tolist()))}], "
+           f"max = [{', '.join(map(repr, high.tolist()))}] }}\n")
+    spec = load_problem(problem(tmp_path, f"poses = 4\nhome = {HOME}\nspan = 0.5\n"
+                                f"candidates = 300\n{box}"))
+    plan = plan_arm(spec, cal)
+    assert plan.candidates == int(inside.sum())
+    for qi in plan.q:
+        assert np.all(tool(qi) >= low - 1e-12) and np.all(tool(qi) <= high + 1e-12), tool(qi)
