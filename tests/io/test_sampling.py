@@ -11,6 +11,7 @@ from casadi_calib.errors import DataError
 from casadi_calib.io.sampling import (
     MAX_INTERPOLATION_ERROR,
     message_noise,
+    message_samples,
     motion_samples,
     rotation_offset,
 )
@@ -121,3 +122,25 @@ def test_motion_samples_read_the_base_at_the_mocap_stamps() -> None:
     # the sample's stamp is on the joints' clock: the tool message's stamp minus the offset
     x_expected = 0.5 * ((samples.windows[:, 0] + offset_ns - T0) / 1e9)
     assert np.allclose(samples.T_wb[:, 0, 3], x_expected, atol=1e-9)
+
+
+def test_message_samples_move_the_mocap_to_the_joints_clock() -> None:
+    """``offset_ns`` is mocap minus joints: one joint-state message per pose (at 2, 6, ... 18 s,
+    q = 0.3 k) and a tool whose x is the pose's q for 1.5 s either side of it (1 s ramps),
+    stamped 2 s late on the mocap clock. Each sample pairs its q with x = q (by construction);
+    the opposite sign would look 4 s (one pose) away."""
+    rng = np.random.default_rng(9)
+    offset_ns = 2_000_000_000
+    t_q = 2.0 + 4.0 * np.arange(5)
+    joints = JointStream(T0 + np.round(t_q * 1e9).astype(np.int64), ("j",),
+                         0.3 * np.arange(5)[:, None], None, "/joint_states", "sim")
+    t_m = np.arange(0.0, 22.0, 0.01)
+    x = np.zeros(t_m.size)
+    for k in range(1, 5):
+        x += 0.3 * np.clip((t_m - (t_q[k] - 2.5)), 0.0, 1.0)
+    position = np.column_stack([x, 0 * x, 0 * x])
+    tool = _poses(T0 + offset_ns + np.round(t_m * 1e9).astype(np.int64),
+                  np.zeros((t_m.size, 3)), 1e-5, rng, position)
+    samples = message_samples(joints, tool, None, offset_ns)
+    np.testing.assert_allclose(samples.T_wt[:, 0, 3], samples.q_a[:, 0], atol=1e-5)
+    np.testing.assert_allclose(samples.q_a[:, 0], 0.3 * np.arange(5))
