@@ -8,16 +8,25 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
+from casadi_calib.errors import CalibError
 from casadi_calib.robot import bundled_urdf, load_urdf
 from casadi_calib.validation import (
+    ARM_COMPONENTS,
     K_FOLDS,
     LOO_MAX_SAMPLES,
+    WARN_RATIO,
     arm_errors,
+    arm_groups,
+    cross_validate,
     folds,
     leverage_covariance,
+    noise_variances,
+    summary,
     validate_arm,
     validate_samples,
 )
+
+DEG = 180.0 / np.pi
 
 
 def test_folds_leave_one_out_then_k_fold() -> None:
@@ -137,6 +146,7 @@ def test_the_arm_prediction_carries_the_estimate_uncertainty() -> None:
     T_wb = np.broadcast_to(np.eye(4), (3, 4, 4))
     S = np.broadcast_to(np.array([sp**2] * 3 + [sr**2] * 3), (3, 6))
     e, cov = arm_errors(cal, calibrator, q_out, T_out, T_wb, np.array(S))
+    expected_cov, expected_e = [], []
     for k, qi in enumerate(q_out):
         T_pred = T_ba_hat @ fk(qi) @ T_et_hat
         J = np.zeros((6, len(labels)))
@@ -146,6 +156,105 @@ def test_the_arm_prediction_carries_the_estimate_uncertainty() -> None:
         np.testing.assert_allclose(cov[k], expected, rtol=1e-8, atol=1e-20)
         log = pin.log6(pin.SE3(np.linalg.inv(T_pred) @ T_out[k])).vector
         np.testing.assert_allclose(e[k], log, rtol=1e-8, atol=1e-13)
+        expected_cov.append(expected)
+        expected_e.append(log)
     # the estimate's share is not negligible here: "S alone" is far outside the tolerance
     assert np.trace(cov[:, :3, :3], axis1=1, axis2=2).min() > 1.3 * 3 * sp**2
     assert np.trace(cov[:, 3:, 3:], axis1=1, axis2=2).min() > 1.15 * 3 * sr**2
+    # the same poses as a separate recording, predicted by the full fit with the sigmas given;
+    # the held-out rows' noise rescaled by the fit's chi2/dof (the engine's)
+    doc = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr), extra=(q_out, T_out, None))
+    sep = doc["separate_recording"]
+    C, E = np.array(expected_cov), np.array(expected_e)
+    for g, idx, scale in (("position_", slice(0, 3), 1e3), ("rotation_", slice(3, 6), DEG)):
+        unit = "mm" if g == "position_" else "deg"
+        assert sep[f"{g}rms_{unit}"] == pytest.approx(
+            scale * np.sqrt(np.mean(np.sum(E[:, idx] ** 2, axis=1))), rel=1e-8)
+        assert sep[f"{g}predicted_rms_{unit}"] == pytest.approx(
+            scale * np.sqrt(np.mean(np.trace(C[:, idx, idx], axis1=1, axis2=2))), rel=1e-8)
+        assert doc[f"{g}predicted_rms_{unit}_fitted_noise"] == pytest.approx(
+            doc[f"{g}predicted_rms_{unit}"] * np.sqrt(cal.result.chi2 / cal.result.dof),
+            rel=1e-12)
+    assert [s["sample"] for s in sep["per_sample"]] == [0, 1, 2]
+
+
+def test_summary_numbers_per_sample_and_warning() -> None:
+    """``summary`` of hand-made errors (mm-sized positions, a skipped fold as NaN) against
+    numpy: the RMS of each sample's norm x 1e3, the predicted RMS ``sqrt(mean tr S)`` x 1e3,
+    their ratio, the noise rescaled by ``sqrt(chi2/dof)``, each sample's norm and components
+    (None where skipped), and the warning when the ratio exceeds 2."""
+    rng = np.random.default_rng(2)
+    n = 7
+    errors = rng.normal(size=(n, 6)) * np.array([1e-3] * 3 + [2e-3] * 3)
+    errors[4] = np.nan  # its fold was skipped
+    covs = np.array([np.diag(rng.uniform(0.5, 2.0, 6)) * 1e-7 for _ in range(n)])
+    doc = summary("leave-one-window-out", errors, covs, 1, arm_groups(), ARM_COMPONENTS, 4.0)
+    ok = np.arange(n) != 4
+    pos = 1e3 * np.linalg.norm(errors[:, :3], axis=1)
+    rms = np.sqrt(np.mean(pos[ok] ** 2))
+    predicted = 1e3 * np.sqrt(np.mean(np.trace(covs[:, :3, :3], axis1=1, axis2=2)))
+    assert doc["method"] == "leave-one-window-out" and doc["samples"] == n
+    assert doc["skipped_folds"] == 1
+    assert doc["position_rms_mm"] == pytest.approx(rms, rel=1e-12)
+    assert doc["position_predicted_rms_mm"] == pytest.approx(predicted, rel=1e-12)
+    assert doc["position_ratio"] == pytest.approx(rms / predicted, rel=1e-12)
+    assert doc["position_predicted_rms_mm_fitted_noise"] == pytest.approx(2 * predicted, rel=1e-12)
+    deg = np.degrees(np.linalg.norm(errors[:, 3:], axis=1))
+    assert doc["rotation_rms_deg"] == pytest.approx(np.sqrt(np.mean(deg[ok] ** 2)), rel=1e-12)
+    assert doc["units"] == {"x": "mm", "y": "mm", "z": "mm", "rx": "deg", "ry": "deg",
+                            "rz": "deg"}
+    for i, s in enumerate(doc["per_sample"]):
+        assert s["sample"] == i
+        if i == 4:
+            assert s["position_mm"] is None and s["rotation_deg"] is None
+            assert all(v is None for v in s["error"].values())
+            continue
+        assert s["position_mm"] == pytest.approx(pos[i], rel=1e-12)
+        assert s["error"]["y"] == pytest.approx(1e3 * errors[i, 1], rel=1e-12)
+        assert s["error"]["rz"] == pytest.approx(np.degrees(errors[i, 5]), rel=1e-12)
+    # position 1.13 mm against 0.60 mm predicted (ratio 1.87), rotation 0.193 deg against
+    # 0.036 deg (5.4): one warning, the rotation's, with both numbers
+    assert doc["position_ratio"] < WARN_RATIO < doc["rotation_ratio"]
+    (warning,) = doc["warnings"]
+    assert warning.startswith(f"held-out rotation error {doc['rotation_rms_deg']:.3g} deg RMS "
+                              f"is {doc['rotation_ratio']:.1f} times")
+    quiet = summary("x", errors, covs * 1e6, 0, arm_groups(), ARM_COMPONENTS)
+    assert not quiet["warnings"] and "position_predicted_rms_mm_fitted_noise" not in quiet
+
+
+def test_summary_without_a_solved_fold_or_without_noise() -> None:
+    """No fold solved: the method is "none" with the reason; zero predicted variance: no
+    ratio (rather than a division by zero) and no warning."""
+    method, errors, covs, skipped = cross_validate(
+        5, lambda held_in: (_ for _ in ()).throw(CalibError("too few")), lambda f, o: (o, o))
+    assert skipped == 5 and errors.shape == (5, 0)
+    doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS)
+    assert doc["method"] == "none" and doc["reason"] == "no fold of held-in samples could be solved"
+    e = np.full((3, 6), 1e-3)
+    doc = summary("x", e, np.zeros((3, 6, 6)), 0, arm_groups(), ARM_COMPONENTS)
+    assert doc["position_ratio"] is None and doc["position_predicted_rms_mm"] == 0.0
+    assert not doc["warnings"]
+
+
+def test_validate_samples_rescales_by_the_fit_variance_factor() -> None:
+    """The mean's held-out prediction with the noise rescaled by chi2/dof = 2.25: 1.5 times."""
+    sigma = 0.3
+    x = np.random.default_rng(5).normal(0.0, sigma, 12)
+    v = validate_samples(
+        12, lambda held_in: float(np.mean(x[held_in])),
+        lambda fitted, out: (x[out] - fitted)[:, None],
+        lambda out: np.full((len(out), 1), sigma**2), 1, ("v",), "value", 1.0, "m", 2.25)
+    assert v["value_predicted_rms_m_fitted_noise"] == pytest.approx(
+        1.5 * sigma * np.sqrt(1 + 1 / 11), rel=1e-12)
+
+
+def test_noise_variances_are_raw_over_whitened_squared() -> None:
+    """Each sample's variance as the solve whitened it, ``(raw / whitened)^2``: 1e-3 m
+    whitened to 2 is a sigma of 0.5 mm; a residual of exactly 0 (0 / 0) takes the fallback."""
+    from types import SimpleNamespace
+
+    r = SimpleNamespace(raw_after=np.array([[1e-3, 0.0], [-3e-3, 2e-3]]),
+                        whitened_after=np.array([[2.0, 0.0], [-1.0, 4.0]]))
+    result = SimpleNamespace(residuals={"tool": r})
+    var = noise_variances(result, "tool", np.array([7e-6, 8e-6]))
+    np.testing.assert_allclose(var, [[0.25e-6, 8e-6], [9e-6, 0.25e-6]], rtol=1e-12)
