@@ -233,3 +233,96 @@ def test_robust_loss_outlier_cut_is_bonferroni_over_the_samples() -> None:
     assert q.outliers == 2 and not keep[120] and not keep[199]
     assert q.chi2 == pytest.approx(float(np.sum(s2[keep])), rel=1e-12)
     assert q.dof == int(keep.sum()) * size - 6
+
+
+def _term(name: str, size: int, w: np.ndarray, **kw: object) -> object:
+    """TermSamples of whitened residuals ``w`` (N, size) of a squared-loss term."""
+    from casadi_calib.engine.quality import TermSamples
+
+    fit = Residual(name, ("T",), 16, size,
+                   lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4))[:size],
+                   Noise(sigma=SIGMA[:size]), components=("x", "y", "z", "rx", "ry", "rz")[:size],
+                   units=(("m",) * 3 + ("rad",) * 3)[:size])
+    return TermSamples(fit, w * SIGMA[:size], w, np.ones(len(w), dtype=bool), **kw)
+
+
+def test_terms_combine_by_their_counted_components() -> None:
+    """Two terms (50 samples of 6 components with kappa 2; 40 of 3 with noise estimated with
+    nu = 200) and 4 prior rows, 6 fitted: dof = 418; by hand (module doc) ``d_t = m_t dof / M``,
+    ``kappa = (4 + 2 300 + 120) / 424``, ``nu_eff = 2 dof^2 / (sqrt(2) d_2 / sqrt(200))^2``, and
+    the range ``dof F(dof / kappa, nu_eff)``'s by scipy."""
+    from casadi_calib.engine.quality import assess, gate_range
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(50, 6)), rng.normal(size=(40, 3))
+    prior = rng.normal(size=4)
+    q = assess({"a": _term("a", 6, a, correlation=2.0),
+                "b": _term("b", 3, b, noise_dof=200.0, noise_source="windows")}, prior, 6)
+    dof, M = 418, 424
+    kappa = (4 + 2 * 300 + 120) / M
+    d_b = 120 * dof / M
+    nu = 2 * dof**2 / (np.sqrt(2) * d_b / np.sqrt(200)) ** 2
+    assert q.dof == dof and q.correlation == pytest.approx(kappa, rel=1e-12)
+    assert q.noise_dof == pytest.approx(nu, rel=1e-12)
+    assert q.chi2 == pytest.approx(np.sum(a**2) + np.sum(b**2) + np.sum(prior**2), rel=1e-12)
+    lo, hi = (dof * stats.f.ppf(p, dof / kappa, nu) for p in (0.0005, 0.9995))
+    assert q.chi2_range == pytest.approx((lo, hi), rel=1e-6)
+    assert q.status == ("ok" if lo < q.chi2 < hi else "suspect")
+    # known noise, correlated samples, another coverage: kappa chi-square(dof / kappa)
+    lo, hi = gate_range(60, 0.95, correlation=2.0)
+    assert (lo, hi) == pytest.approx(tuple(2 * stats.chi2.ppf([0.025, 0.975], 30)), rel=1e-6)
+
+
+def test_kappa_is_exactly_one_when_every_term_is_independent() -> None:
+    """1 prior row, terms of 12 and 6 components, 3 fitted (dof 16): the shares' sum over dof
+    rounds to 0.9999999999999999, but independent terms give kappa 1 exactly, so the range is
+    chi-square(16)'s (scipy) and a message names no correlation."""
+    from casadi_calib.engine.quality import assess
+
+    rng = np.random.default_rng(1)
+    q = assess({"a": _term("a", 6, rng.normal(size=(2, 6))),
+                "b": _term("b", 3, rng.normal(size=(2, 3)))}, rng.normal(size=1), 3)
+    assert q.dof == 16 and q.correlation == 1.0
+    assert q.chi2_range == pytest.approx(tuple(stats.chi2.ppf([0.0005, 0.9995], 16)), rel=1e-6)
+
+
+def test_gate_off_still_reports_chi2_worst_samples_and_outliers() -> None:
+    """``gate="off"``: no range and "ok", with chi2, the five largest norms (numpy's argsort)
+    and a robust term's outliers (a norm^2 of 400 beyond the Bonferroni cut) counted."""
+    from casadi_calib.engine.quality import TermSamples, assess
+
+    rng = np.random.default_rng(6)
+    w = rng.normal(size=(30, 6))
+    w[11] *= 20 / np.linalg.norm(w[11])
+    fit = problem(loss=huber()).residuals[0]
+    q = assess({"pose": TermSamples(fit, w * SIGMA, w, np.ones(30, dtype=bool))},
+               np.zeros(0), 6, gate="off")
+    s2 = np.sum(w**2, axis=1)
+    assert q.status == "ok" and q.chi2_range is None and q.message is None
+    assert q.outliers == 1 and q.chi2 == pytest.approx(np.sum(np.delete(s2, 11)), rel=1e-12)
+    assert [x.index for x in q.worst_samples] == list(np.argsort(-s2)[:5])
+    assert q.worst_samples[0].whitened_norm == pytest.approx(20.0, rel=1e-12)
+
+
+def test_suspect_messages_name_the_three_worst_and_the_causes() -> None:
+    """Too high (residuals 3 sigma): the message gives the three worst samples, no fourth, and
+    ends with the usual causes; too low (0.2 sigma, noise known): it ends with the low causes
+    alone; with the noise estimated (nu = 500), with the estimate's causes after them."""
+    from casadi_calib.engine import quality
+    from casadi_calib.engine.quality import assess
+
+    rng = np.random.default_rng(9)
+    w = rng.normal(size=(40, 6))
+    high = assess({"pose": _term("pose", 6, 3 * w)}, np.zeros(0), 6)
+    order = np.argsort(-np.sum(w**2, axis=1))
+    assert high.status == "suspect" and high.message is not None
+    assert [x.index for x in high.worst_samples[:4]] == list(order[:4])
+    worst = "; ".join(x.describe() for x in high.worst_samples[:3])
+    assert high.message.endswith(f"; worst samples: {worst}; {quality.CAUSES_HIGH}")
+    assert high.worst_samples[3].describe() not in high.message
+    low = assess({"pose": _term("pose", 6, 0.2 * w)}, np.zeros(0), 6)
+    assert low.status == "suspect" and low.message is not None
+    assert low.message.endswith("]: " + quality.CAUSES_LOW)  # no range description either
+    low = assess({"pose": _term("pose", 6, 0.2 * w, noise_dof=500.0)}, np.zeros(0), 6)
+    assert low.message is not None and low.message.endswith(
+        ": " + quality.CAUSES_LOW + quality.CAUSES_LOW_ESTIMATED)

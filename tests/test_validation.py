@@ -3,6 +3,8 @@ the noise model's prediction on simulated samples whose noise the model describe
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -258,3 +260,47 @@ def test_noise_variances_are_raw_over_whitened_squared() -> None:
     result = SimpleNamespace(residuals={"tool": r})
     var = noise_variances(result, "tool", np.array([7e-6, 8e-6]))
     np.testing.assert_allclose(var, [[0.25e-6, 8e-6], [9e-6, 0.25e-6]], rtol=1e-12)
+
+
+def test_the_held_out_prediction_carries_the_base_noise() -> None:
+    """Base poses measured with 2 mrad of rotation noise (2 mm and more at the tool, over a
+    lever of 1 m and more) and a tool with 0.1 mm: each held-out pose's predicted variance is at
+    least the chain's, ``S_t + Ad(A^-1) S_b Ad(A^-1)^T`` (``A = T_wb^-1 T_wt``, Pinocchio's
+    adjoint), so the predicted RMS is at least that mean's root; the estimate's own share
+    (``J P J^T``, about 12 / 36 of it in 10 folds of 40) comes on top. Without the base's noise
+    the prediction is 0.61 mm against a bound of 3.47 mm."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(14)
+    model = load_urdf(bundled_urdf("ur10"))
+    calibrator = ArmCalibrator(model, arm_base="base_link", ee="ee")
+    n = 40
+    T_ba = np.asarray(lie.se3_exp(np.array([0.3, -0.05, 0.55, 0.01, -0.02, 1.5])))
+    T_et = np.asarray(lie.se3_exp(np.array([0.0, 0.02, 0.18, 0.01, 0.0, 0.02])))
+    q = rng.uniform(-2.0, 2.0, (n, model.nv))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    T_wb = np.array([np.asarray(pin.exp6(np.array([x, y, 0.0, 0.0, 0.0, a])).homogeneous)
+                     for x, y, a in zip(rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), yaw,
+                                        strict=True)])
+    S_t = np.diag([1e-4**2] * 3 + [1e-4**2] * 3)
+    S_b = np.diag([1e-4**2] * 3 + [2e-3**2] * 3)
+    T_wt = T_wb @ T_ba @ calibrator.fk_poses(q) @ T_et
+    d_t = rng.multivariate_normal(np.zeros(6), S_t, n)
+    d_b = rng.multivariate_normal(np.zeros(6), S_b, n)
+    T_wt = np.array([T @ np.asarray(pin.exp6(d).homogeneous) for T, d in zip(T_wt, d_t,
+                                                                              strict=True)])
+    T_wb = np.array([T @ np.asarray(pin.exp6(d).homogeneous) for T, d in zip(T_wb, d_b,
+                                                                              strict=True)])
+    cov_t, cov_b = np.broadcast_to(S_t, (n, 6, 6)), np.broadcast_to(S_b, (n, 6, 6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cal = calibrator.solve(q, T_wt, T_wb=T_wb, cov_T_wt=cov_t, cov_T_wb=cov_b)
+    doc = validate_arm(calibrator, q, T_wt, T_wb, cal, (1e-4, 1e-4), cov_T_wt=cov_t,
+                       cov_T_wb=cov_b)
+    chain = []
+    for B, T in zip(T_wb, T_wt, strict=True):
+        Ad = pin.SE3(np.linalg.inv(np.linalg.inv(B) @ T)).action
+        chain.append(S_t + Ad @ S_b @ Ad.T)
+    bound = 1e3 * np.sqrt(np.mean(np.trace(np.array(chain)[:, :3, :3], axis1=1, axis2=2)))
+    assert doc["method"] == f"{K_FOLDS}-fold" and doc["skipped_folds"] == 0
+    assert bound < doc["position_predicted_rms_mm"] < 1.5 * bound, (doc, bound)
