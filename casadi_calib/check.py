@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 
-from casadi_calib.errors import CalibWarning, DataError
+from casadi_calib.errors import CalibWarning, DataError, collecting
 from casadi_calib.io import Recording
 from casadi_calib.io.declarations import Topic
 from casadi_calib.io.spec import ProblemSpec
@@ -42,10 +42,12 @@ def check_data(spec: ProblemSpec) -> str:
                     f"{topics[topic]}, expected {' or '.join(expected[role])}"
                 )
         counts.append(f"{len(paths)} bag{'s' if len(paths) > 1 else ''} in data.{key}")
-    with naming(spec), warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", CalibWarning)
+    with naming(spec), collecting() as caught:
         samples = kind_named(spec.kind).samples(spec)
+    for notice in caught:  # the package's other warnings (no compiler, ...) reach the host
+        if not issubclass(notice.category, CalibWarning):
+            warnings.warn(notice.message, notice.category, stacklevel=2)
     windows = [f"{len(s.windows)} {name} samples" for name, s in samples.items()]
-    repaired = sum("stamps repaired" in str(w.message) for w in caught)
+    repaired = sum("stamps repaired" in n.message for n in caught)
     note = f" (stamps repaired on {repaired} topics: see solve)" if repaired else ""
     return ", ".join(counts) + ", topics found; " + ", ".join(windows) + note

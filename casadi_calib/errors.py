@@ -1,12 +1,24 @@
-"""The package's exceptions: one root, subclasses that say what kind of input was wrong.
+"""The package's exceptions and warnings: one root each, subclasses that say what was wrong.
 
 Every error a user can cause derives from :class:`CalibError`; the command-line tool catches
 exactly that root, prints one line and exits non-zero. Third-party errors are translated at the
 boundary with ``raise ... from err``.
+
+The package's warnings go through :func:`warn`: inside :func:`collecting` (a solve of a problem
+file collects its warnings for its result) they are appended to the innermost collector of the
+running context (a :class:`contextvars.ContextVar`: per thread and per asyncio task), and never
+touch the process's warnings filters, so another thread's warnings during a solve still reach
+the host and none of them lands in the calibration's; outside it they are ordinary
+:func:`warnings.warn` calls, which the host's filters govern.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 
@@ -81,3 +93,50 @@ class SpecError(InputError):
         self.path = path
         self.key = key
         self.line = line
+
+
+@dataclass(frozen=True)
+class Notice:
+    """One warning collected by :func:`collecting`: its category and message."""
+
+    category: type[Warning]
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+
+_COLLECTOR: contextvars.ContextVar[list[Notice] | None] = contextvars.ContextVar(
+    "casadi_calib_collector", default=None
+)
+
+
+def warn(message: str, category: type[Warning] = CalibWarning, stacklevel: int = 1) -> None:
+    """Issue one of the package's warnings: appended to the running context's collector
+    (:func:`collecting`) if there is one, else :func:`warnings.warn` with ``stacklevel``
+    counted from the caller, as if it had called :func:`warnings.warn` itself."""
+    sink = _COLLECTOR.get()
+    if sink is None:
+        warnings.warn(message, category, stacklevel=stacklevel + 1)
+    else:
+        sink.append(Notice(category, str(message)))
+
+
+@contextlib.contextmanager
+def collecting() -> Iterator[list[Notice]]:
+    """The package's warnings issued in this context inside the ``with`` block, in order,
+    instead of issued to the host (other threads' and third-party warnings are untouched)."""
+    sink: list[Notice] = []
+    token = _COLLECTOR.set(sink)
+    try:
+        yield sink
+    finally:
+        _COLLECTOR.reset(token)
+
+
+@contextlib.contextmanager
+def silenced() -> Iterator[None]:
+    """The package's warnings issued in this context inside the ``with`` block dropped (a
+    comparison fit's, a fold's: not the result's)."""
+    with collecting():
+        yield

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import contextlib
 import time
-import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from casadi_calib.engine import Constraint, Problem
-from casadi_calib.errors import CalibError, ProblemError
+from casadi_calib.errors import CalibError, ProblemError, collecting
 from casadi_calib.io.spec import ProblemSpec, load_problem
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.kind import Solved, exports_of
@@ -42,10 +41,9 @@ def solve_problem(
         if role not in uses:
             uses[role] = solve_problem(load_problem(path))
     started = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught, naming(spec):
-        warnings.simplefilter("always")
+    with collecting() as caught, naming(spec):  # context-local: the host's filters untouched
         solved = kind.solve(spec, uses, constraints)
-    solved.warnings = list(dict.fromkeys(str(w.message) for w in caught))
+    solved.warnings = list(dict.fromkeys(n.message for n in caught))
     for role, dep in uses.items():
         if exports_of(dep).get("status") == "suspect":
             solved.uses_suspect = True

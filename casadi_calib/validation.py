@@ -22,7 +22,6 @@ the yaw's drive directions in deg; forces in N.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -30,7 +29,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.chain import residual_covariance
-from casadi_calib.errors import CalibError
+from casadi_calib.errors import CalibError, silenced
 
 LOO_MAX_SAMPLES = 30
 """Leave-one-window-out up to this many samples; k-fold above."""
@@ -69,8 +68,7 @@ def cross_validate(
     for out in groups:
         held_in = np.setdiff1d(np.arange(n), out)
         try:
-            with warnings.catch_warnings():  # the folds' own warnings are not the result's
-                warnings.simplefilter("ignore")
+            with silenced():  # the folds' own warnings are not the result's
                 fitted = fit(held_in)
             e, c = predict(fitted, out)
         except CalibError:

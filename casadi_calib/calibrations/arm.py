@@ -49,7 +49,6 @@ import hashlib
 import math
 import pickle
 import threading
-import warnings
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -88,7 +87,7 @@ from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import DataError, GaugeWarning, IdentifiabilityWarning, InputError
+from casadi_calib.errors import DataError, GaugeWarning, IdentifiabilityWarning, InputError, warn
 from casadi_calib.kinematics import fk_expression, forward_kinematics
 from casadi_calib.robot import coordinate_names, random_q
 
@@ -709,7 +708,7 @@ class ArmCalibrator:
             else:
                 init[block.name] = value
         if self.held_offsets and self.kinematics == "offsets":
-            warnings.warn(
+            warn(
                 "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
                 f"information): {', '.join('dq.' + c for c in self.held_offsets)}; the frames "
                 "carry them (T_ba for the first joint, T_et for the last)",
@@ -728,7 +727,7 @@ class ArmCalibrator:
         with blas.one_thread():
             poor = self._undetermined(result)
         if poor:
-            warnings.warn(
+            warn(
                 "the recorded configurations do not determine "
                 f"{', '.join(poor)} (relative pivot below "
                 f"{POOR_TOLERANCE:g}): record more varied poses (`casadi-calib plan`), or fix "

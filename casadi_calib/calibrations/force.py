@@ -27,7 +27,6 @@ gate (``gate=``, see :func:`casadi_calib.engine.solve.solve`).
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -47,6 +46,7 @@ from casadi_calib.errors import (
     IdentifiabilityWarning,
     InputError,
     PlausibilityWarning,
+    warn,
 )
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -154,7 +154,7 @@ def _magnitude(f: np.ndarray, bias: np.ndarray, weight: float) -> float:
 
 def _warn_magnitude(ratio: float, weight: float, tolerance: float) -> None:
     if abs(ratio - 1.0) > tolerance:
-        warnings.warn(
+        warn(
             f"mean force magnitude {ratio * weight:.3f} N differs from m|g| = {weight:.3f} N by "
             f"{100 * (ratio - 1):+.1f} % (more than {100 * tolerance:.0f} %): check the mass, the "
             "sensor's bias and scale",
@@ -180,7 +180,7 @@ def _tilt(
 
 def _warn_implausible(angle: float, what: str, limit: float) -> None:
     if angle > limit:
-        warnings.warn(
+        warn(
             f"the force sensor's {what} from its nominal orientation is {np.degrees(angle):.1f} "
             f"deg (more than {np.degrees(limit):.0f} deg): is sensor_rpy right? The nominal "
             "orientation C_bf (the sensor's frame in the robot model, or sensor_rpy) is likely "
@@ -322,7 +322,7 @@ def calibrate_force_orientation(
         )
         if strict:
             raise IdentifiabilityError(message)
-        warnings.warn(message, IdentifiabilityWarning, stacklevel=2)
+        warn(message, IdentifiabilityWarning, stacklevel=2)
     problem = orientation_problem(
         float(mass), tuple(g.tolist()), float(sigma), bias, scale, loss or Loss()
     )

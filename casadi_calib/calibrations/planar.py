@@ -3,7 +3,6 @@ that say a recording cannot determine the base (note sec. 3). Angles in rad, pos
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -14,6 +13,7 @@ from casadi_calib.errors import (
     IdentifiabilityError,
     IdentifiabilityWarning,
     InputError,
+    warn,
 )
 
 SIGMA_POSITION = 5e-4
@@ -70,4 +70,4 @@ def pose_covariances(cov: Any, n: int, what: str = "covariance") -> np.ndarray:
 def report_unidentifiable(message: str, strict: bool) -> None:
     if strict:
         raise IdentifiabilityError(message)
-    warnings.warn(message, IdentifiabilityWarning, stacklevel=3)
+    warn(message, IdentifiabilityWarning, stacklevel=3)

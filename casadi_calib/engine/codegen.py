@@ -35,7 +35,6 @@ import shutil
 import subprocess
 import tempfile
 import time
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
@@ -45,7 +44,7 @@ from typing import Any
 import casadi as ca
 
 from casadi_calib.engine import maploop
-from casadi_calib.errors import CalibError
+from casadi_calib.errors import CalibError, warn
 
 DEFAULT_FLAGS = ("-O3",)
 LARGE_FLAGS = ("-O1", "-ftree-vectorize")
@@ -343,7 +342,7 @@ def _writable_cache(folder: Path) -> Path:
     if _fallback_cache is None:
         _fallback_cache = Path(tempfile.mkdtemp(prefix="casadi_calib-cache-"))
         atexit.register(shutil.rmtree, _fallback_cache, ignore_errors=True)
-        warnings.warn(
+        warn(
             f"the compile cache {folder} cannot be written ({reason}): compiling into "
             f"{_fallback_cache} for this process only (set XDG_CACHE_HOME to a writable folder)",
             RuntimeWarning,

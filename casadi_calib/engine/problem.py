@@ -20,7 +20,6 @@ on new data (or re-centred) without rebuilding.
 from __future__ import annotations
 
 import functools
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,7 +45,7 @@ from casadi_calib.engine.parameters import Block
 from casadi_calib.engine.residuals import Residual, as_observations
 from casadi_calib.engine.solve import solve
 from casadi_calib.engine.terms import Term, TermBuilder
-from casadi_calib.errors import InputError, ProblemError
+from casadi_calib.errors import InputError, ProblemError, warn
 
 _notified_vm = False
 
@@ -59,7 +58,7 @@ def _resolve_backend(backend: str) -> str:
     if find_compiler() is not None:
         return "compiled"
     if not _notified_vm:
-        warnings.warn(
+        warn(
             "no C compiler found (set CC): using CasADi's virtual machine, which is slower",
             RuntimeWarning,
             stacklevel=3,

@@ -19,7 +19,6 @@ are named, and directions that only a prior determines are named unless every pr
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -40,6 +39,7 @@ from casadi_calib.errors import (
     ProblemError,
     SolveFailed,
     WeakParameterWarning,
+    warn,
 )
 
 if TYPE_CHECKING:  # the problem calls this module (Problem.solve); no import back at run time
@@ -165,7 +165,7 @@ def solve(
         if strict:
             raise IdentifiabilityError(f"the data cannot determine: {message}", report)
         messages.append(f"the data cannot determine: {message}")
-        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
+        warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
     prior_only = _unintended_prior_only(problem, report)
     if prior_only:
         messages.append(
@@ -174,7 +174,7 @@ def solve(
             + "; record data that move it, or mark the prior Prior(..., intended=True) when "
             "that is on purpose"
         )
-        warnings.warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
+        warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
 
     blocks = {}
     for b in layout.blocks:
@@ -224,7 +224,7 @@ def solve(
     )
     if quality.message is not None:
         messages.append(quality.message)
-        warnings.warn(quality.message, FitQualityWarning, stacklevel=3)
+        warn(quality.message, FitQualityWarning, stacklevel=3)
     weak_found = _weak_components(blocks, weak or {})
     if weak_found:
         messages.append(
@@ -232,7 +232,7 @@ def solve(
             + ", ".join(text for _, text in weak_found)
             + "; record samples that move these components further, or constrain them"
         )
-        warnings.warn(messages[-1], WeakParameterWarning, stacklevel=3)
+        warn(messages[-1], WeakParameterWarning, stacklevel=3)
     return Result(
         blocks,
         tuple(problem.labels),

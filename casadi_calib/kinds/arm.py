@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -23,7 +22,7 @@ from casadi_calib.calibrations.arm_kinematics import (
 )
 from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
-from casadi_calib.errors import CalibError, DataError
+from casadi_calib.errors import CalibError, DataError, silenced
 from casadi_calib.io.declarations import (
     ANGLE,
     SE3_COMPONENTS,
@@ -430,8 +429,7 @@ class ArmKind(Kind):
         if calibrator.kinematics != "none":
             # what the arm's geometry bought: the frames alone on the same samples and folds
             frames = arm_calibrator(spec, constraints, kinematics="none", model=model)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            with silenced():
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],

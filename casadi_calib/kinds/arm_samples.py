@@ -6,7 +6,6 @@ message) after the clock offset, and the base's poses through the used base's ze
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -19,7 +18,7 @@ from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.clock import ClockFit, refine_arm
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
-from casadi_calib.errors import CalibWarning, DataError
+from casadi_calib.errors import CalibWarning, DataError, silenced, warn
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
@@ -98,7 +97,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
                 rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
                 stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
         for note in marker_notes:
-            warnings.warn(note, CalibWarning, stacklevel=2)
+            warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
     joints = s["q"]
     if fixed:
@@ -197,8 +196,7 @@ def calibrate(
     stamps = (samples.windows[:, 0] - samples.windows[0, 0]) / 1e9
     scale = 1.0
     if not hand:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with silenced():
             first = solve(cov_wt, cov_wb, "off", stamps)
         found = next(iter(first.result.correlation.values()))
         if not found.saturated:
@@ -210,7 +208,7 @@ def calibrate(
     record = {**correlation.summary(), "noise_scale": round(scale, 4),
               "source": "residuals at the solution, in time order"}
     if correlation.saturated:
-        warnings.warn(
+        warn(
             f"the residuals stay correlated to the end of the {correlation.window_s:g} s lag "
             "window: a model error along the motion, not Vicon noise (check the joints, the "
             "clock offset, the kinematics); the 1-sigma allow for the correlation but the "
@@ -242,8 +240,7 @@ def refine_clock(
         return calibrator.solve(q, samples.T_wt, T_wb=T_wb, gate="off", initial=initial,
                                 cov_T_wt=cov_wt, cov_T_wb=cov_wb)
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with silenced():
         clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
                            record["time_offset_std_s"], solve)
     record["time_offset_from_speeds_s"] = record["time_offset_s"]

@@ -4,7 +4,6 @@ Vicon zero pose (sec. 2)."""
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
 from casadi_calib.engine import Constraint
+from casadi_calib.errors import silenced
 from casadi_calib.io import BaseRotationSamples, base_rotation_samples
 from casadi_calib.io.declarations import DISTANCE, Bags, Flag, Key, Number, ProblemSpec, Use
 from casadi_calib.kinds import common
@@ -56,8 +56,7 @@ def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
     m = len(centre.r_w_bw)
 
     def fit(held_in: np.ndarray) -> BaseCentre:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with silenced():
             return calibrate(T_wv[held_in], planar=spec.options["planar"],
                              height=spec.options["height"], sigma_position=sp,
                              sigma_rotation=sr, loss=common.loss(spec), gate="off",

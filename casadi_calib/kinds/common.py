@@ -3,7 +3,6 @@ zero poses passed between problems, and pieces of the summary line."""
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -12,7 +11,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss
-from casadi_calib.errors import CalibWarning
+from casadi_calib.errors import CalibWarning, warn
 from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
@@ -147,7 +146,7 @@ def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
     with Recording(spec.bags[key]) as rec:
         streams = dict(rec.read(requests, stamp=stamp, stamps=stamps))
     for note in rec.notes:
-        warnings.warn(note, CalibWarning, stacklevel=2)
+        warn(note, CalibWarning, stacklevel=2)
     if notes is not None:
         notes.extend(rec.notes)
     return streams

@@ -4,7 +4,6 @@ its full mounting rotation with an optional bias and scale (several arm configur
 from __future__ import annotations
 
 import functools
-import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,6 +17,7 @@ from casadi_calib.calibrations import (
 )
 from casadi_calib.calibrations.force import orientation_problem, tilt_problem
 from casadi_calib.engine import Constraint, Problem
+from casadi_calib.errors import silenced
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
 from casadi_calib.io.declarations import (
     ANGLE,
@@ -74,8 +74,7 @@ def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
         return held_out_residual(c, f, C_nom, weight, out)
 
     def quiet_fit(held_in: np.ndarray) -> Any:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with silenced():
             cov = None if covariance is None else covariance[held_in]
             return fit(f[held_in], C_nom, covariance=cov, gate="off")
 
