@@ -36,8 +36,7 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
     with _locked(tmp):
         try:
             fill(tmp)
-            umask = os.umask(0)
-            os.umask(umask)
+            umask = process_umask()
             # mkdtemp and the atomic writers' temporary files are private (0700, 0600).
             os.chmod(tmp, 0o777 & ~umask)
             for child in tmp.iterdir():
@@ -58,6 +57,21 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     return folder
+
+
+def process_umask() -> int:
+    """The process's file-mode creation mask, read without setting it (``os.umask`` can only
+    be read by setting it, and another thread creating a file meanwhile would get the
+    temporary mask): Linux's ``/proc/self/status`` ``Umask:`` line (kernel >= 4.7), elsewhere
+    ``0o777 & ~mode`` of a file created with mode 0o777 in a private temporary folder."""
+    with contextlib.suppress(OSError, ValueError), open("/proc/self/status", "rb") as fh:
+        for line in fh:
+            if line.startswith(b"Umask:"):
+                return int(line.split()[1], 8)
+    with tempfile.TemporaryDirectory(prefix="casadi_calib-umask-") as folder:
+        probe = os.path.join(folder, "probe")
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o777))
+        return 0o777 & ~os.stat(probe).st_mode
 
 
 def recover_folder(folder: Path) -> None:

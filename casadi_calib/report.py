@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie, svg
+from casadi_calib.folders import process_umask
 from casadi_calib.outputs import atomic_write
 from casadi_calib.provenance import correlation, fit_quality
 
@@ -381,7 +382,5 @@ def write_index(out: Path, outcomes: Sequence[Any]) -> Path:
             + _table(["problem", "kind", "status", "report", "result"], rows, left=5)
             + "</body></html>\n")
     path = atomic_write(out / "index.html", page)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)  # the atomic writer's temporary file is private (0600)
+    os.chmod(path, 0o666 & ~process_umask())  # the atomic writer's temporary file is private (0600)
     return path

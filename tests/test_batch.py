@@ -207,3 +207,75 @@ def test_recovery_leaves_a_live_writers_folder_alone(tmp_path: Path) -> None:
         write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("new"))
         assert sorted(p.name for p in tmp_path.iterdir()) == [".arm.live.tmp", ".armature.x.tmp",
                                                               "arm"]
+
+
+def test_a_folder_write_never_changes_the_process_umask(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A host thread creating a file while a result folder is written gets the host's umask:
+    the write reads the mask without setting it. The race is made certain: should the write
+    set the mask (``os.umask``), the second thread creates its file right then."""
+    import os
+    import stat
+    import threading
+
+    from casadi_calib.folders import process_umask
+
+    real_umask = os.umask
+    set_to: list[int] = []
+    changed, created = threading.Event(), threading.Event()
+
+    def spying_umask(mask: int) -> int:
+        old = real_umask(mask)
+        set_to.append(mask)
+        if len(set_to) == 1:
+            changed.set()
+            created.wait(5)
+        return old
+
+    def host_thread() -> None:
+        changed.wait(2)  # the write's umask call if there is one, else after it
+        os.close(os.open(tmp_path / "host.txt", os.O_WRONLY | os.O_CREAT, 0o666))
+        created.set()
+
+    def fill(tmp: Path) -> None:
+        (tmp / "a.txt").write_text("a")
+
+    previous = real_umask(0o027)
+    try:
+        assert process_umask() == 0o027
+        monkeypatch.setattr(os, "umask", spying_umask)
+        thread = threading.Thread(target=host_thread)
+        thread.start()
+        folder = write_folder(tmp_path / "out" / "arm", fill)
+        thread.join()
+        monkeypatch.undo()
+    finally:
+        real_umask(previous)
+    assert stat.S_IMODE((tmp_path / "host.txt").stat().st_mode) == 0o640
+    assert set_to == []
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o750
+    assert stat.S_IMODE((folder / "a.txt").stat().st_mode) == 0o640
+
+
+def test_the_umask_is_read_without_proc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where /proc is missing, the mask comes from a probe file's mode (and still unchanged)."""
+    import builtins
+    import os
+
+    from casadi_calib.folders import process_umask
+
+    real_open = builtins.open
+
+    def no_proc(file: object, *args: object, **kwargs: object) -> object:
+        if str(file).startswith("/proc/"):
+            raise FileNotFoundError(2, "No such file or directory", str(file))
+        return real_open(file, *args, **kwargs)  # type: ignore[call-overload]
+
+    previous = os.umask(0o077)
+    try:
+        monkeypatch.setattr(builtins, "open", no_proc)
+        assert process_umask() == 0o077
+        monkeypatch.undo()
+        assert os.umask(0o077) == 0o077
+    finally:
+        os.umask(previous)

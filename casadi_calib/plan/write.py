@@ -22,6 +22,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from casadi_calib.errors import InputError
+from casadi_calib.folders import process_umask
 from casadi_calib.outputs import number
 from casadi_calib.plan.arm import Plan, summary_rows
 
@@ -119,9 +120,7 @@ def write_plan(out: Path, plan: Plan, source: str, topic: str) -> list[Path]:
     if out.exists() and not out.is_dir():
         raise InputError(f"cannot write into {out}: it is a file")
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would outlive the rename
+    os.chmod(tmp, 0o777 & ~process_umask())  # mkdtemp's 0700 would outlive the rename
     try:
         (tmp / "poses.yaml").write_text(plan_yaml(plan, source), encoding="utf-8")
         (tmp / "poses.csv").write_text(plan_csv(plan), encoding="utf-8")
