@@ -49,6 +49,7 @@ from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine import codegen
 from casadi_calib.engine.evaluation import available_cores
+from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.robot import bundled_urdf, load_urdf
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
@@ -242,6 +243,7 @@ def cold_and_cached(model: Any, n: int, rng: np.random.Generator) -> None:
 
 
 def main() -> None:
+    keep_freed_memory()  # as the command does: repeated solves keep their freed arrays
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--repeats", type=int, default=3)

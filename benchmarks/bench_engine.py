@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.engine.parameters import SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Residual
@@ -50,6 +51,7 @@ def _residual(v: dict, d: ca.SX) -> ca.SX:
 
 
 def main() -> None:
+    keep_freed_memory()  # as the command does: repeated solves keep their freed arrays
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000])
     parser.add_argument("--repeats", type=int, default=5)

@@ -34,6 +34,11 @@ import numpy as np
 import bench_arm
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.robot import bundled_urdf, load_urdf
+try:  # both versions with the allocator the command sets (older ones set it on their own)
+    from casadi_calib.engine.memory import keep_freed_memory
+    keep_freed_memory()
+except ImportError:
+    pass
 n, solves = int(sys.argv[1]), int(sys.argv[2])
 model = load_urdf(bundled_urdf("mobile_ur10"))
 sample = bench_arm.simulate(model, n, np.random.default_rng([0, n]))

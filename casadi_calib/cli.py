@@ -249,6 +249,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("simulate: give a KIND or --layout NAME, one of them")
     if args.command == "simulate" and args.layout is not None and args.joint_errors:
         parser.error("simulate: --joint-errors applies to a KIND's example, not to --layout")
+    from casadi_calib.engine.memory import keep_freed_memory
+
+    keep_freed_memory()  # the allocator is the application's to tune (engine/memory.py)
     try:
         if args.command == "solve":
             return _solve(args)

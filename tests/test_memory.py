@@ -24,6 +24,9 @@ from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.robot import bundled_urdf, load_urdf
 
+import os
+if os.environ.get("KEEP") == "1":
+    keep_freed_memory()  # as the command does; the library leaves the allocator alone
 model = load_urdf(bundled_urdf("mobile_ur10"))
 cal = ArmCalibrator(model)
 rng = np.random.default_rng(3)
@@ -65,11 +68,12 @@ def test_repeated_solves_fault_in_no_new_pages() -> None:
     """The arm's default solve at N = 10,000, repeated, from glibc's starting thresholds: its
     arrays are mapped and faulted in anew at every solve (bench_arm's process, in which glibc
     had raised its thresholds, faulted in 1,046 pages, 4.2 MB, a solve), unless the package
-    sets them; then they reuse the heap: a few pages at most."""
-    kept, faults = _run(SOLVES).split()
+    sets them (``keep_freed_memory``, which the command calls); then they reuse the heap: a
+    few pages at most."""
+    kept, faults = _run(SOLVES, KEEP="1").split()
     assert kept == "True"
     assert float(faults) < 50, faults
-    kept, faults = _run(SOLVES, CASADI_CALIB_KEEP_MEMORY="0").split()
+    kept, faults = _run(SOLVES, KEEP="1", CASADI_CALIB_KEEP_MEMORY="0").split()
     assert kept == "False"
     assert float(faults) > 500, faults
 
@@ -80,3 +84,66 @@ def test_the_environment_or_the_opt_out_leaves_malloc_alone() -> None:
     assert _run(code) == "True True"
     assert _run(code, CASADI_CALIB_KEEP_MEMORY="0") == "False False"
     assert _run(code, MALLOC_TRIM_THRESHOLD_="1000000") == "False False"
+
+
+MAPPED = r"""
+import ctypes, ctypes.util, sys
+libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+# glibc's starting thresholds, pinned (a mallopt call ends its dynamic rule): 1 MiB is mapped
+assert libc.mallopt(-3, 128 * 1024) == 1 and libc.mallopt(-1, 128 * 1024) == 1
+
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]
+
+
+libc.mallinfo2.restype = MallInfo2
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+
+
+def mapped(size):
+    # whether a block of size bytes is mapped on its own (above M_MMAP_THRESHOLD)
+    before = libc.mallinfo2().hblks
+    block = libc.malloc(size)
+    now = libc.mallinfo2().hblks
+    libc.free(block)
+    return now > before
+
+
+import numpy as np
+import casadi_calib
+from casadi_calib.engine import keep_freed_memory
+fit = casadi_calib.Residual("x", ("x",), data_size=1, size=1, function=lambda v, d: v["x"] - d,
+                            noise=casadi_calib.Noise(sigma=[0.1]))
+problem = casadi_calib.Problem([casadi_calib.VectorBlock("x", [0.0])], [fit], backend="vm")
+problem.solve({"x": np.random.default_rng(0).normal(1.0, 0.1, (20, 1))})
+print(mapped(1 << 20), end=" ")
+if sys.argv[1:] == ["cli"]:
+    from casadi_calib.cli import main
+    main(["check", "/nonexistent/problem.toml"])  # any command: it tunes malloc first
+else:
+    keep_freed_memory()
+print(mapped(1 << 20))
+"""
+
+
+def _has_mallinfo2() -> bool:
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    return hasattr(libc, "mallinfo2")
+
+
+@pytest.mark.skipif(not _glibc() or not _has_mallinfo2(), reason="glibc >= 2.33's malloc only")
+def test_a_library_solve_leaves_the_allocator_alone() -> None:
+    """A Problem built and solved leaves glibc's thresholds as the host set them (a 1 MiB block
+    still mapped on its own); ``keep_freed_memory``, the application's call (the command makes
+    it at its start), raises them (the block then comes from the heap)."""
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    environ.pop("CASADI_CALIB_KEEP_MEMORY", None)
+    for how in ("call", "cli"):
+        out = subprocess.run([sys.executable, "-c", MAPPED, how], env=environ,
+                             capture_output=True, text=True, timeout=300, check=True)
+        assert out.stdout.split()[0] == "True", out.stdout
+        assert out.stdout.split()[-1] == "False", out.stdout

@@ -13,6 +13,7 @@ given without importing :mod:`~casadi_calib.engine.problem` (only for type check
 """
 
 from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.engine.parameters import Prior, SE3Block, SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual, cauchy, huber
@@ -34,6 +35,7 @@ __all__ = [
     "cauchy",
     "cost_at",
     "huber",
+    "keep_freed_memory",
     "se3_thresholds",
     "solve",
 ]

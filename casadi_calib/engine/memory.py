@@ -11,9 +11,11 @@ motion problem).
 in a process that has freed a 32 MiB block (``M_MMAP_THRESHOLD`` 32 MiB, its ceiling on 64-bit
 systems, and ``M_TRIM_THRESHOLD`` twice that): blocks below 32 MiB come from the heap and up to
 64 MiB of free heap is kept. Larger blocks (a million samples) are mapped and unmapped as
-before. Once per process, when the first problem is built; nothing on other C libraries, and
-nothing when the environment sets either threshold itself (``MALLOC_MMAP_THRESHOLD_``,
-``MALLOC_TRIM_THRESHOLD_``) or ``CASADI_CALIB_KEEP_MEMORY=0``.
+before. The allocator is the whole process's, so tuning it is the application's choice: the
+library never calls it by itself; the ``casadi-calib`` command does, at its start, and a program
+that solves many problems may (``casadi_calib.engine.keep_freed_memory()``). Nothing on other C
+libraries, and nothing when the environment sets either threshold itself
+(``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_``) or ``CASADI_CALIB_KEEP_MEMORY=0``.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ _state: dict[str, bool] = {}
 
 
 def keep_freed_memory() -> bool:
-    """Set glibc's thresholds (module docstring) once; True if they are set (now or before)."""
+    """Set glibc's thresholds (module docstring) for the whole process, once; True if they are
+    set (now or before). An application's choice: nothing in the package calls it but the CLI."""
     with _lock:
         if "set" not in _state:
             _state["set"] = _set_thresholds()

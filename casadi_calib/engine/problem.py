@@ -40,7 +40,6 @@ from casadi_calib.engine.evaluation import (
 )
 from casadi_calib.engine.ipopt import GaussNewtonSolver, IpoptSolvers
 from casadi_calib.engine.layout import Layout
-from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.engine.parameters import Block
 from casadi_calib.engine.residuals import Residual, as_observations
 from casadi_calib.engine.solve import solve
@@ -150,7 +149,6 @@ class Problem(TermBuilder, IpoptSolvers):
             raise InputError(f"threads must be a whole number >= 1 or None, got {threads!r}")
         # Chunks of samples are evaluated side by side on this many threads.
         self.threads = available_cores() if threads is None else threads
-        keep_freed_memory()  # a solve's arrays are not faulted in anew at every solve
         self.layout = Layout(tuple(blocks))
         self.residuals = tuple(residuals)
         self.constraints = tuple(constraints)
