@@ -17,10 +17,9 @@ import contextlib
 import hashlib
 import json
 import math
-import multiprocessing
 import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -215,11 +214,14 @@ def run_batch(
     pending = list(specs)
     total = len(specs)
     running: dict[Future[Outcome], ProblemSpec] = {}
-    pool = (
-        ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        if jobs > 1 and total > 1
-        else None
-    )
+    pool = None
+    if jobs > 1 and total > 1:
+        # imported here: multiprocessing adds an atexit handler (joining its workers) to the
+        # process that imports it, which an in-process batch has no need of
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     started = 0
     try:
         while pending or running:

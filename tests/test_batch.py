@@ -279,3 +279,28 @@ def test_the_umask_is_read_without_proc(monkeypatch: pytest.MonkeyPatch) -> None
         assert os.umask(0o077) == 0o077
     finally:
         os.umask(previous)
+
+
+ATEXIT = r"""
+import atexit, sys, tempfile
+from pathlib import Path
+import casadi_calib
+before = atexit._ncallbacks()
+from casadi_calib.batch import run_batch
+(outcome,) = run_batch([sys.argv[1]], Path(tempfile.mkdtemp()), report=False)
+print(outcome.status, atexit._ncallbacks() - before)
+"""
+
+
+def test_an_in_process_batch_adds_no_atexit_handler(tmp_path: Path) -> None:
+    """Importing and running a batch in one process registers nothing to run at the host's
+    exit (multiprocessing, which registers its handler, is imported for jobs > 1 only)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", ATEXIT, str(PROBLEMS / "zero_pose.toml")],
+                         capture_output=True, text=True, timeout=300, check=True, env=env,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.split() == ["ok", "0"], out.stdout + out.stderr

@@ -62,6 +62,8 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+# One pool per thread count, kept for the next solve (starting threads costs more than a small
+# solve); idle between solves, joined by Python at exit.
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads
     os.register_at_fork(after_in_child=_POOLS.clear)

@@ -81,6 +81,10 @@ class IpoptSolvers:
                 [ca.triu(ca.mtimes([S, lam_f * hessian(X, nominal) + H_g, S]))],
             )
             options.update(self._user_options())
+            # IPOPT's first solve starts CasADi's bundled OpenBLAS's worker thread (its linear
+            # solver MUMPS calls BLAS); it stays, idle, as that library's pool does. Left alone:
+            # stopping it means setting that library's thread count, the whole process's
+            # (OPENBLAS_NUM_THREADS=1 before import starts none).
             solver = ca.nlpsol(
                 "calibration",
                 "ipopt",
