@@ -275,6 +275,10 @@ def _check_xml(xml: str, source: str) -> None:
         raise ModelError(f"{source}: not a URDF: invalid XML: {err}") from err
     if root.tag != "robot":
         raise ModelError(f"{source}: not a URDF: the root element is <{root.tag}>, not <robot>")
+    _check_tree(root, source)
+    for joint in root.findall("joint"):
+        if joint.get("type") in ("revolute", "continuous", "prismatic"):
+            _check_axis(joint, source)
     for joint in root.iter("joint"):
         if joint.get("type") != "planar":
             continue
@@ -292,6 +296,54 @@ def _check_xml(xml: str, source: str) -> None:
                 f"{source}: planar joint {joint.get('name')!r} has axis {text!r}; only the plane "
                 "normal '0 0 1' is supported (Pinocchio ignores the axis): rotate the joint origin"
             )
+
+
+def _check_tree(root: ET.Element, source: str) -> None:
+    """The joints make a tree of links (Pinocchio crashes, SIGSEGV, on a loop): each joint
+    has a parent and a child link, different ones; no link is the child of two joints; and
+    following parents from any link never comes back to it."""
+    parent_of: dict[str, tuple[str, str]] = {}  # child link -> (parent link, joint)
+    for joint in root.findall("joint"):
+        name = joint.get("name", "?")
+        parent_el, child_el = joint.find("parent"), joint.find("child")
+        parent = None if parent_el is None else parent_el.get("link")
+        child = None if child_el is None else child_el.get("link")
+        if parent is None or child is None:
+            raise ModelError(f"{source}: joint {name!r} has no <parent link=...> or "
+                             "<child link=...>")
+        if parent == child:
+            raise ModelError(f"{source}: joint {name!r}: its parent and its child are the "
+                             f"same link {parent!r}; a URDF's joints make a tree")
+        if child in parent_of:
+            raise ModelError(
+                f"{source}: link {child!r} is the child of two joints, "
+                f"{parent_of[child][1]!r} and {name!r}: a URDF's joints make a tree (a "
+                "kinematic loop cannot be described; remove the joint that closes it)")
+        parent_of[child] = (parent, name)
+    for start in parent_of:
+        chain, link = [start], start
+        while link in parent_of:
+            link = parent_of[link][0]
+            if link in chain:
+                joints = [parent_of[c][1] for c in chain[chain.index(link):]]
+                raise ModelError(f"{source}: joints {', '.join(map(repr, joints))} form a "
+                                 f"loop through link {link!r}: a URDF's joints make a tree")
+            chain.append(link)
+
+
+def _check_axis(joint: ET.Element, source: str) -> None:
+    """A moving joint's ``<axis xyz>`` is three numbers, not all zero (URDF's default 1 0 0
+    when absent)."""
+    axis_el = joint.find("axis")
+    text = "1 0 0" if axis_el is None else axis_el.get("xyz", "1 0 0")
+    try:
+        axis = np.array([float(v) for v in text.split()])
+        ok = axis.shape == (3,) and bool(np.all(np.isfinite(axis))) and np.linalg.norm(axis) > 0
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ModelError(f"{source}: joint {joint.get('name')!r} has axis xyz={text!r}: "
+                         "expected three numbers, not all zero (its direction, e.g. '0 0 1')")
 
 
 def load_urdf_string(xml: str, root_joint: str | Any | None = None,

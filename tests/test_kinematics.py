@@ -475,3 +475,58 @@ def test_chain_expression_refuses_a_base_off_the_path() -> None:
     model = load_urdf(bundled_urdf("arm7_prismatic"))
     with pytest.raises(ModelError, match="finger_left"):
         chain_expression(model, "finger_right", ca.SX.sym("q", model.nv), "finger_left")
+
+
+BAD_TREES = r"""
+import sys
+from casadi_calib.errors import ModelError
+from casadi_calib.robot import load_urdf_string
+
+LINKS = '<link name="a"/><link name="b"/><link name="c"/>'
+
+
+def joint(name, parent, child, kind="fixed", axis=None):
+    ax = "" if axis is None else f'<axis xyz="{axis}"/>'
+    limit = '<limit lower="-1" upper="1" effort="1" velocity="1"/>' if kind == "revolute" else ""
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/>'
+            f'<child link="{child}"/>{ax}{limit}</joint>')
+
+
+cases = {
+    "closing": LINKS + joint("j1", "a", "b", "revolute", "0 0 1") + joint("j2", "b", "c")
+    + joint("closing", "c", "b"),
+    "self": LINKS + joint("j1", "a", "b") + joint("selfie", "c", "c"),
+    "cycle": LINKS + joint("j1", "a", "b") + joint("j2", "b", "c") + joint("j3", "c", "b"),
+    "ring": LINKS + joint("j1", "a", "b") + joint("j2", "b", "a"),
+    "axis": LINKS + joint("j1", "a", "b", "revolute", "0 0 0") + joint("j2", "b", "c"),
+}
+for name, body in cases.items():
+    try:
+        load_urdf_string(f'<robot name="r">{body}</robot>', source="r.urdf")
+        print(name, "loaded")
+    except ModelError as err:
+        print(name, err)
+"""
+
+
+def test_a_urdf_that_is_not_a_tree_is_refused_before_pinocchio_parses_it() -> None:
+    """A kinematic loop (a link that is the child of two joints, joints in a ring) or a joint
+    whose parent is its child: one ModelError naming the URDF and the joints (Pinocchio itself
+    crashes with SIGSEGV: run in a child process so that a regression fails this test only);
+    a revolute joint with axis 0 0 0 is named with its URDF too."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", BAD_TREES], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
+    lines = dict(line.split(" ", 1) for line in out.stdout.splitlines())
+    assert lines["closing"] == ("r.urdf: link 'b' is the child of two joints, 'j1' and "
+                                "'closing': a URDF's joints make a tree (a kinematic loop cannot "
+                                "be described; remove the joint that closes it)")
+    assert lines["self"].startswith("r.urdf: joint 'selfie': its parent and its child are the "
+                                    "same link 'c'")
+    assert lines["cycle"].startswith("r.urdf: link 'b' is the child of two joints, 'j1' and 'j3'")
+    assert lines["ring"].startswith("r.urdf: joints 'j1', 'j2' form a loop through link")
+    assert lines["axis"].startswith("r.urdf: joint 'j1' has axis xyz='0 0 0': expected three "
+                                    "numbers, not all zero")
