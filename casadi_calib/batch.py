@@ -27,6 +27,7 @@ from typing import Any
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
+from casadi_calib.io.paths import resolved
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
@@ -175,7 +176,12 @@ def load_batch(paths: Sequence[str | Path]) -> tuple[list[ProblemSpec], list[Out
     failed: dict[Path, Outcome] = {}
 
     for raw in paths:
-        path = Path(str(Path(raw).resolve()))
+        try:
+            path = resolved(Path(raw))
+        except OSError as err:
+            message = f"{raw}: cannot read: {err.strerror or err}"
+            failed[Path(raw)] = Outcome(Path(raw), Path(raw).stem, "?", "failed", message)
+            continue
         try:
             tree = load_problems([path])
         except CalibError as err:

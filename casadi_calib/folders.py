@@ -19,6 +19,25 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from casadi_calib.errors import InputError
+
+
+def output_folder(path: str | os.PathLike[str]) -> Path:
+    """The folder ``path``, created with its parents if missing; :class:`InputError` naming it
+    when it, or one of its parents, is an existing file (or cannot be created)."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as err:
+        raise InputError(f"cannot write into {folder}: it is a file, not a folder; give a "
+                         "folder's name") from err
+    except NotADirectoryError as err:
+        raise InputError(f"cannot write into {folder}: a parent of it is a file, not a "
+                         "folder") from err
+    except OSError as err:
+        raise InputError(f"cannot create the folder {folder}: {err.strerror or err}") from err
+    return folder
+
 
 def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
     """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in; on any error

@@ -90,6 +90,9 @@ def write_examples(
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
     problems = list(dict.fromkeys(p for kind in kinds for p in _needs(kind)))
     root = Path(out)
+    if root.exists() and not root.is_dir():
+        raise InputError(f"cannot write into {root}: it is a file, not a folder; give a "
+                         "folder's name")
     for problem in problems:
         target = root / f"{problem}.toml"
         if target.exists():

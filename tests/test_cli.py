@@ -495,3 +495,38 @@ def test_calibration_yaml_under_the_robot_s_names_with_joint_offsets(tmp_path: P
     assert held and all(offsets[j] == {"offset": 0.0, "std": 0.0} for j in held)
     for joint, value in doc["estimates"]["dq"]["value"].items():
         assert offsets[joint]["offset"] == value
+
+
+def test_a_problem_file_that_is_a_symlink_loop_is_one_line(tmp_path: Path) -> None:
+    """``solve`` and ``check`` of a symbolic-link loop: one line naming it, exit 1."""
+    (tmp_path / "loop.toml").symlink_to(tmp_path / "loop.toml")
+    for args in (("solve", "--out", str(tmp_path / "out")), ("check",)):
+        result = run_cli(*args, str(tmp_path / "loop.toml"))
+        no_traceback(result)
+        assert result.returncode == 1
+        assert (f"casadi-calib: error: {tmp_path / 'loop.toml'}: cannot read: Too many levels "
+                "of symbolic links") in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path: Path) -> None:
+    """``export --out`` and ``simulate --out`` naming an existing file (or a folder under one):
+    one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder."""
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    commands = [("export", str(PROBLEMS / "force.toml"), "--out", str(afile)),
+                ("export", str(PROBLEMS / "force.toml"), "--out", str(afile / "sub")),
+                ("simulate", "force", "--out", str(afile)),
+                ("simulate", "--layout", "tf", "--out", str(afile))]
+    for args in commands:
+        result = run_cli(*args)
+        no_traceback(result)
+        assert result.returncode == 1, args
+        (line,) = result.stderr.splitlines()
+        assert line.startswith(f"casadi-calib: error: cannot write into {args[-1]}: "), line
+    assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == "mine"
+    result = run_cli("simulate", "--layout", "nope", "--out", str(tmp_path / "nope"))
+    assert result.returncode == 1
+    assert result.stderr == ("casadi-calib: error: unknown layout 'nope'; expected one of tf, "
+                             "vicon, snapshot, repair, markers\n")
+    assert not (tmp_path / "nope").exists()

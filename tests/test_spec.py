@@ -303,3 +303,37 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
         "tool"
     )
+
+
+def test_symlink_loops_are_named_with_their_key_and_line(tmp_path: Path, bag: Path) -> None:
+    """A problem file, bag, [uses] file or URDF that is a symbolic-link loop: one SpecError
+    with the key and line that name it (Path.resolve raised RuntimeError)."""
+    for name in ("loop.toml", "loop.bag", "loop.urdf"):
+        (tmp_path / name).symlink_to(tmp_path / name)
+    loops = "Too many levels of symbolic links"
+    assert error(tmp_path / "loop.toml") == f"{tmp_path / 'loop.toml'}: cannot read: {loops}"
+    path = write(tmp_path, FORCE.replace('"rec.bag"', '"loop.bag"'))
+    assert error(path) == f"{path}:3: data.bags: 'loop.bag': {loops}"
+    path = write(tmp_path, ARM.replace(f'"{URDF}"', '"loop.urdf"'))
+    assert error(path) == f"{path}:7: robot.urdf: 'loop.urdf': {loops}"
+    path = write(tmp_path, ARM.replace("[data]", '[uses]\nbase = "loop.toml"\n[data]'))
+    assert error(path) == f"{path}:3: uses.base: 'loop.toml': {loops}"
+
+
+def test_a_name_too_long_and_a_fifo_are_refused_unopened(tmp_path: Path, bag: Path) -> None:
+    """A bag path longer than the file system allows, and a FIFO given as a bag (opening it
+    would block for ever): one error each, naming the key and line."""
+    import os
+
+    long_name = "x" * 300 + ".bag"
+    path = write(tmp_path, FORCE.replace('"rec.bag"', f'"{long_name}"'))
+    assert error(path) == f"{path}:3: data.bags: {long_name!r}: File name too long"
+    deep = "/".join(["d" * 200] * 25) + "/rec.bag"  # each part allowed, the whole too long
+    path = write(tmp_path, FORCE.replace('"rec.bag"', f'"{deep}"'))
+    assert error(path) == f"{path}:3: data.bags: {deep!r}: File name too long"
+    os.mkfifo(tmp_path / "fifo.bag")
+    path = write(tmp_path, FORCE.replace('"rec.bag"', '"fifo.bag"'))
+    assert error(path) == f"{path}:3: data.bags: 'fifo.bag' is a FIFO, not a regular file"
+    os.mkfifo(tmp_path / "fifo.toml")
+    assert error(tmp_path / "fifo.toml") == (f"{tmp_path / 'fifo.toml'}: cannot read: it is a "
+                                             "FIFO, not a regular file")

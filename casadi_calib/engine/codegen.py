@@ -44,7 +44,7 @@ from typing import Any
 import casadi as ca
 
 from casadi_calib.engine import maploop
-from casadi_calib.errors import CalibError, warn
+from casadi_calib.errors import CalibError, InputError, warn
 
 DEFAULT_FLAGS = ("-O3",)
 LARGE_FLAGS = ("-O1", "-ftree-vectorize")
@@ -527,7 +527,12 @@ def export(
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": True})
     for fn in functions:
         gen.add(fn)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # a file of that name, or a parent that is one
+        what = "it is a file, not a folder" if isinstance(err, FileExistsError) else (
+            err.strerror or str(err))
+        raise InputError(f"cannot write into {out_dir}: {what}") from err
     staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=out_dir))
     try:
         gen.generate(str(staging) + os.sep)

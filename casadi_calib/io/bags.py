@@ -36,6 +36,7 @@ from casadi_calib.io.collect import (
     Raw,
     TfCollector,
 )
+from casadi_calib.io.paths import unreadable
 from casadi_calib.io.progress import Progress
 from casadi_calib.io.requests import (
     POSE_TYPES,
@@ -81,8 +82,12 @@ class Recording:
         if not self.paths:
             raise DataError("no bag files given")
         for path in self.paths:
-            if not path.exists():
+            reason = unreadable(path)
+            if reason == "no such file":
                 raise DataError(f"{path}: no such file or directory")
+            if reason is not None:  # a FIFO would block the reader for ever
+                raise DataError(f"{path}: cannot read the recording: "
+                                f"{'it ' if reason.startswith('is ') else ''}{reason}")
         ros1 = [p.suffix == ".bag" for p in self.paths]
         if any(ros1) and not all(ros1):
             raise DataError(

@@ -55,6 +55,7 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Topic,
 )
+from casadi_calib.io.paths import resolved, unreadable
 from casadi_calib.io.tables import File, Range, Table, describe, find_line
 from casadi_calib.io.windows import StaticConfig
 
@@ -361,15 +362,22 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
 def load_problem(path: str | Path) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses."""
     specs = load_problems([path])
-    return specs[Path(str(Path(path).resolve()))]
+    return specs[_problem_path(path)]
 
 
 def load_problems(paths: list[str | Path] | list[Path]) -> dict[Path, ProblemSpec]:
     """Every file and the problems they use, validated, in an order where uses come first."""
     ordered: dict[Path, ProblemSpec] = {}
     for p in paths:
-        _load(Path(str(Path(p).resolve())), ordered, ())
+        _load(_problem_path(p), ordered, ())
     return ordered
+
+
+def _problem_path(path: str | Path) -> Path:
+    try:
+        return resolved(Path(path))
+    except OSError as err:
+        raise SpecError(f"{path}: cannot read: {err.strerror or err}", path=Path(path)) from err
 
 
 def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...]) -> ProblemSpec:
@@ -400,6 +408,12 @@ def read_problem(path: Path) -> ProblemSpec:
     """Read one file from disk and :func:`parse_problem` it."""
     if path.suffix != ".toml":
         raise SpecError(f"{path}: a problem file ends in .toml", path=path)
+    reason = unreadable(path, directory=False)
+    if reason == "no such file":
+        raise SpecError(f"{path}: no such problem file", path=path)
+    if reason is not None:
+        raise SpecError(f"{path}: cannot read: it {reason}" if reason.startswith("is ")
+                        else f"{path}: cannot read: {reason}", path=path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as err:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import SpecError
+from casadi_calib.io.paths import resolved, unreadable
 
 
 @dataclass(frozen=True)
@@ -181,9 +182,14 @@ class File:
     def resolve(self, table: Table, key: str, value: str, directory: bool = True) -> Path:
         path = Path(value).expanduser()
         path = path if path.is_absolute() else (self.path.parent / path)
-        path = Path(str(path.resolve()))
-        if not path.exists():
+        try:
+            path = resolved(path)
+        except OSError as err:
+            raise table.fail(key, f"{value!r}: {err.strerror or err}") from err
+        reason = unreadable(path, directory)
+        if reason == "no such file":
             raise table.fail(key, f"{value!r}: no such file ({path})")
-        if not directory and path.is_dir():
-            raise table.fail(key, f"{value!r} is a directory, expected a file")
+        if reason is not None:
+            raise table.fail(key, f"{value!r} {reason}" if reason.startswith("is ")
+                             else f"{value!r}: {reason}")
         return path

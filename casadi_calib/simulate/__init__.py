@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import InputError
+from casadi_calib.folders import output_folder
 from casadi_calib.simulate.config import RobotTruth, SensorModel, SimConfig
 from casadi_calib.simulate.joint_errors import random_joint_errors
 from casadi_calib.simulate.motion import MotionProfile
@@ -72,8 +73,7 @@ def simulate(
     ``base_link``, ``tool`` for the nominal mount and tool poses); the default is
     :func:`default_model`. ``name`` defaults to ``kind``."""
     config = SimConfig() if config is None else config
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(out_dir)
     name = kind if name is None else name
     path = bag_path(out, name, fmt)
     if (out / f"{path.stem}.truth.json").exists():

@@ -34,6 +34,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.folders import output_folder
 
 FloatArray = np.ndarray
 LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
@@ -358,8 +359,9 @@ def _problem(path: Path, text: str) -> Path:
 
 def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     """Write one layout's recording, truth and problem file into ``out``; the problem file."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if layout not in LAYOUTS:  # before the folder is made: nothing on disk for a typo
+        raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")
+    out = output_folder(out)
     if layout == "tf":
         return write_tf(out)
     if layout == "vicon":

@@ -236,3 +236,18 @@ def test_corrupt_message_bytes(tmp_path: Path) -> None:
         "message 2",
         "corrupt geometry_msgs/msg/TransformStamped",
     )
+
+
+def test_a_fifo_or_a_symlink_loop_is_refused_before_it_is_opened(tmp_path: Path) -> None:
+    """A FIFO given as a bag would block the reader for ever: refused by its type, unopened;
+    a symbolic-link loop is named too."""
+    os.mkfifo(tmp_path / "fifo.bag")
+    with pytest.raises(DataError) as info:
+        Recording(tmp_path / "fifo.bag")
+    assert str(info.value) == (f"{tmp_path / 'fifo.bag'}: cannot read the recording: it is a "
+                               "FIFO, not a regular file")
+    (tmp_path / "loop.bag").symlink_to(tmp_path / "loop.bag")
+    with pytest.raises(DataError) as info:
+        Recording(tmp_path / "loop.bag")
+    assert str(info.value) == (f"{tmp_path / 'loop.bag'}: cannot read the recording: Too many "
+                               "levels of symbolic links")
