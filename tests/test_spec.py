@@ -337,3 +337,38 @@ def test_a_name_too_long_and_a_fifo_are_refused_unopened(tmp_path: Path, bag: Pa
     os.mkfifo(tmp_path / "fifo.toml")
     assert error(tmp_path / "fifo.toml") == (f"{tmp_path / 'fifo.toml'}: cannot read: it is a "
                                              "FIFO, not a regular file")
+
+
+def test_a_byte_order_mark_is_named(tmp_path: Path, bag: Path) -> None:
+    path = tmp_path / "p.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + FORCE.encode())
+    assert error(path) == (f"{path}:1: the file begins with a UTF-8 byte-order mark (BOM), which "
+                           "TOML does not allow: save it as UTF-8 without a BOM")
+
+
+def test_one_topic_for_two_roles_is_named(tmp_path: Path, bag: Path) -> None:
+    """tool_topic naming the joints' topic was "requested twice in different ways"; naming the
+    base's topic reached the solver ("IPOPT did not converge")."""
+    arm = ARM.replace("[data]", '[data]\nbase_topic = "/vicon/base/base"')
+    path = write(tmp_path, arm.replace('tool_topic = "/vicon/tool/tool"',
+                                       'tool_topic = "/joint_states"'))
+    assert error(path) == (f"{path}:6: data.tool_topic: '/joint_states' is also "
+                           "data.joints_topic: each role reads its own topic (the tool's and "
+                           "the base's poses, the joints are different streams)")
+    path = write(tmp_path, arm.replace('tool_topic = "/vicon/tool/tool"',
+                                       'tool_topic = "/vicon/base/base"'))
+    assert error(path).startswith(f"{path}:6: data.tool_topic: '/vicon/base/base' is also "
+                                  "data.base_topic: ")
+
+
+def test_an_ee_off_the_arms_end_is_named_with_its_key(tmp_path: Path, bag: Path) -> None:
+    """[robot] ee where joints move between it and the tool frame (the solve failed at the
+    end, naming the URDF), or that no joint moves (it failed aligning clocks): robot.ee."""
+    path = write(tmp_path, ARM + 'ee = "upper_arm_link"\n')
+    assert error(path) == (f"{path}:8: robot.ee: joint 'elbow_joint' of mobile_ur10.urdf moves "
+                           "between ee 'upper_arm_link' and tool_frame 'tool': T_et is a fixed "
+                           "transform (name the link 'tool' is fixed to)")
+    path = write(tmp_path, ARM + 'ee = "base_link"\n')
+    assert error(path) == (f"{path}:8: robot.ee: no joint of mobile_ur10.urdf moves 'base_link' "
+                           "relative to arm_base 'arm_base': ee is the link at the end of the "
+                           "arm (its flange)")

@@ -160,6 +160,13 @@ def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict,
                 topics[key.name] = value
         else:
             other[key.name] = value
+    first: dict[str, str] = {}  # topic -> the role naming it first in the file
+    for role in sorted(topics, key=lambda r: find_line(file.text, "data", r) or 0):
+        if topics[role] in first:  # read as two streams, it is neither
+            raise data.fail(role, f"{topics[role]!r} is also data.{first[topics[role]]}: each "
+                            "role reads its own topic (the tool's and the base's poses, the "
+                            "joints are different streams)")
+        first[topics[role]] = role
     static_table = data.table("static")
     static = {}
     for key in STATIC_KEYS:
@@ -325,6 +332,9 @@ def _uses(file: File, root: Table, kind: Any) -> dict[str, Path]:
 def parse_problem(path: Path, text: str) -> ProblemSpec:
     """Validate the text of one problem file (dependencies are checked by :func:`load_problem`)."""
     file = File(path, text)
+    if text.startswith("\ufeff"):  # tomllib: "Invalid statement (at line 1, column 1)"
+        raise SpecError(f"{path}:1: the file begins with a UTF-8 byte-order mark (BOM), which "
+                        "TOML does not allow: save it as UTF-8 without a BOM", path=path, line=1)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

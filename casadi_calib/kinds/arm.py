@@ -303,6 +303,7 @@ class ArmKind(Kind):
                 raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
                             f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
+        self._validate_chain(spec, model, names, error)
         coordinates = coordinate_names(model)
         fixed = spec.robot["fixed_joints"]
         unknown = [name for name in fixed if name not in coordinates]
@@ -322,6 +323,29 @@ class ArmKind(Kind):
         self._validate_kinematics(spec, model, error)
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
+
+    def _validate_chain(self, spec: ProblemSpec, model: Any, names: list[str],
+                        error: ErrorAt) -> None:
+        """Joints move {e} relative to {a}; none moves between base_frame and arm_base, or
+        between ee and tool_frame (T_ba and T_et are written into fixed origins): else the
+        solve fails late, naming the URDF, or fits a chain that does not move."""
+        assert spec.urdf is not None
+        robot, urdf = spec.robot, spec.urdf.name
+        if not moving_joints(model, robot["arm_base"], robot["ee"]):
+            raise error("robot", "ee", f"no joint of {urdf} moves {robot['ee']!r} relative to "
+                        f"arm_base {robot['arm_base']!r}: ee is the link at the end of the arm "
+                        "(its flange)")
+        pairs = [("arm_base", "base_frame", "T_ba")]
+        if spec.options["measurement"] != "point":  # a point measurement has no T_et
+            pairs.append(("ee", "tool_frame", "T_et"))
+        for key, other, block in pairs:
+            if robot[other] not in names:
+                continue  # the identity nominal (validate)
+            between = moving_joints(model, robot[key], robot[other])
+            if between:
+                raise error("robot", key, f"joint {between[0]!r} of {urdf} moves between "
+                            f"{key} {robot[key]!r} and {other} {robot[other]!r}: {block} is a "
+                            f"fixed transform (name the link {robot[other]!r} is fixed to)")
 
     def _validate_kinematics(self, spec: ProblemSpec, model: Any, error: ErrorAt) -> None:
         """``kinematics`` against ``joint_offsets``, and ``[parameters.joints.<joint>]``
