@@ -122,3 +122,11 @@ def test_all_finite_from_the_sum_and_one_by_one_when_it_overflows() -> None:
     huge[3] = -np.inf
     assert not all_finite(huge)
     assert not all_finite(np.array([np.inf, -np.inf]))  # a NaN sum
+
+
+def test_an_empty_batch_gives_an_empty_batch() -> None:
+    """(0, 4) quaternions are (0, 3, 3) rotations (CasADi evaluated once on empty inputs and
+    the reshape failed: "cannot reshape array of size 9 into shape (3,0,3)")."""
+    assert lie.quat_xyzw_to_rotation(np.zeros((0, 4))).shape == (0, 3, 3)
+    assert np.asarray(lie.rotation_to_quat_xyzw(np.zeros((0, 3, 3)))).shape == (0, 4)
+    assert np.asarray(lie.se3_inverse(np.zeros((0, 4, 4)))).shape == (0, 4, 4)

@@ -308,6 +308,11 @@ def rotation_offset(
     measured = tool
     if base is not None:
         on_tool, ok = interpolate_poses(base, tool.t_ns)
+        if np.count_nonzero(ok) < 3:
+            raise DataError(
+                f"{tool.source}: topic {tool.topic}: {np.count_nonzero(ok)} of its {len(tool)} "
+                f"messages within the base's ({base.topic}) to align clocks with (at least 3, "
+                "and motion, are needed; a recording of the arm has hundreds)")
         T = np.asarray(lie.se3_inverse(on_tool.matrices())) @ tool.matrices()[ok]
         quat = np.asarray(lie.rotation_to_quat_xyzw(T[:, :3, :3])).reshape(-1, 4)
         measured = replace(tool, t_ns=tool.t_ns[ok], position=T[:, :3, 3], quat_xyzw=quat)

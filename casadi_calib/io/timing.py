@@ -245,8 +245,14 @@ def time_offset(
     signals = []
     periods = []
     for stream in (joints, poses):
+        if len(stream) < 3:  # one message of the tool (or none within the base's span)
+            raise DataError(
+                f"{stream.source}: topic {stream.topic}: {len(stream)} message"
+                f"{'' if len(stream) == 1 else 's'} to align clocks with (at least 3, and "
+                "motion, are needed; a recording of the arm has hundreds)"
+            )
         t, speed = motion_speed(stream, SPEED_SPAN_S)
-        if t.size < 3 or not _has_motion(stream, speed):
+        if not _has_motion(stream, speed):
             raise DataError(
                 f"{stream.source}: topic {stream.topic}: no motion to align clocks with"
             )

@@ -90,6 +90,8 @@ def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
     if check is not None:
         check(name, *flat)
     n = int(flat[0].shape[0])
+    if n == 0:  # an empty batch: CasADi would evaluate once, on empty inputs
+        return np.zeros((0, *_numpy_core_shape(_numeric_function(name).size_out(0))))
     if n == 1:
         single = _single(name, [a[0] for a in flat])
         return single[None] if batch else single

@@ -88,3 +88,23 @@ def test_se3_mean_of_noisy_poses_is_within_its_standard_error() -> None:
     # the spread estimates the per-message covariance: each variance within ~4 of its
     # standard error sqrt(2 / (n - 1)) relative
     np.testing.assert_allclose(np.sqrt(np.diag(spread)), sigma, rtol=4 * np.sqrt(0.5 / n))
+
+
+def test_a_pose_stream_of_one_message_is_named_not_an_index_error() -> None:
+    """One tool message (the issue's "cannot reshape array of size 9 into shape (3,0,3)", then
+    an IndexError): a DataError naming the topic and the count, directly and relative to the
+    base (whose span the one message misses)."""
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.sampling import rotation_offset
+
+    t = T0 + (np.arange(0, 10, 0.01) * 1e9).astype(np.int64)
+    joints = JointStream(t, ("a",), np.sin(np.arange(t.size) / 50.0)[:, None])
+    one = PoseStream(t[-1:] + 10**9, np.zeros((1, 3)), yaw_quat(np.zeros(1)), topic="/tool")
+    with pytest.raises(DataError, match=r"topic /tool: 1 message to align clocks with "
+                                        r"\(at least 3, and motion"):
+        estimate_time_offset(joints, one)
+    fk = PoseStream(t, np.zeros((t.size, 3)), yaw_quat(np.sin(np.arange(t.size) / 50.0)))
+    base = PoseStream(t, np.zeros((t.size, 3)), yaw_quat(np.zeros(t.size)), topic="/base")
+    with pytest.raises(DataError, match=r"topic /tool: 0 of its 1 messages within the base's "
+                                        r"\(/base\) to align clocks with"):
+        rotation_offset(fk, one, base)
