@@ -17,10 +17,13 @@ fault, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
@@ -252,6 +255,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     from casadi_calib.engine.memory import keep_freed_memory
 
     keep_freed_memory()  # the allocator is the application's to tune (engine/memory.py)
+    with warnings.catch_warnings():  # the command's own process: warnings as one line each
+        warnings.showwarning = _one_line_warning
+        return _run(parser, args)
+
+
+def _one_line_warning(message: Warning | str, category: type[Warning], filename: str,
+                      lineno: int, file: TextIO | None = None, line: str | None = None) -> None:
+    """A warning as ``casadi-calib: warning: MESSAGE`` on stderr, without Python's source
+    line (a package's notice, not a program's)."""
+    with contextlib.suppress(OSError):
+        print(f"casadi-calib: warning: {' '.join(str(message).split())}",
+              file=file or sys.stderr)
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     try:
         if args.command == "solve":
             return _solve(args)

@@ -93,6 +93,10 @@ def export_problem(spec: ProblemSpec, out_dir: Path) -> dict[str, Path]:
     """C code, header, compiled library and description of a file's residuals (one sample, and
     mapped over a chunk of samples as the solver calls them) in ``out_dir``."""
     from casadi_calib.engine.chunks import CHUNK
+    from casadi_calib.engine.codegen import CompileError, find_compiler, no_compiler_reason
 
+    if find_compiler() is None:  # before the problem is built (its "using the VM" notice)
+        stem = spec.path.stem.replace("-", "_")
+        raise CompileError(f"{spec.path}: cannot export lib{stem}.so: {no_compiler_reason()}")
     problem = engine_problem(spec)
     return problem.export(out_dir, counts=(CHUNK,), name=spec.path.stem.replace("-", "_"))

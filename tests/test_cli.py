@@ -530,3 +530,25 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path:
     assert result.stderr == ("casadi-calib: error: unknown layout 'nope'; expected one of tf, "
                              "vicon, snapshot, repair, markers\n")
     assert not (tmp_path / "nope").exists()
+
+
+def test_the_command_prints_a_warning_as_one_line(monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A warning reaching the command (a package notice, a third-party warning) is one line
+    ``casadi-calib: warning: ...`` without Python's source line; the host's display is back
+    afterwards."""
+    import warnings
+
+    from casadi_calib import cli
+
+    def warns(_args: object) -> int:
+        warnings.warn("no C compiler found\n  (details)", RuntimeWarning, stacklevel=1)
+        return 0
+
+    monkeypatch.setattr(cli, "_check", warns)
+    before = warnings.showwarning
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert cli.main(["check", "any.toml"]) == 0
+    assert capsys.readouterr().err == "casadi-calib: warning: no C compiler found (details)\n"
+    assert warnings.showwarning is before

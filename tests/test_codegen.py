@@ -115,7 +115,10 @@ def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
 def test_no_compiler_falls_back_with_one_notice(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CC", "/nonexistent/cc")
     monkeypatch.setattr(problem_module, "_notified_vm", False)
-    with pytest.warns(RuntimeWarning, match="no C compiler"):
+    # the notice names CC, which is what is wrong (it said "no C compiler found (set CC)")
+    with pytest.warns(RuntimeWarning, match=r"CC='/nonexistent/cc' is not a program on the "
+                                            r"PATH \(set CC to an installed C compiler, or "
+                                            r"unset it"):
         p = chain("auto")
     assert p.backend == "vm"
     with warnings.catch_warnings():
@@ -210,18 +213,70 @@ def test_folders_of_killed_builds_are_removed(tmp_path: Path) -> None:
     assert left == ["build-live", "build-recent"]
 
 
-def test_a_cache_that_fails_mid_build_is_named(
+def test_a_full_cache_falls_back_to_a_private_one_with_a_notice(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """A write under the cache failing with ENOSPC mid-build: the build is redone in this
+    process's private cache, with one notice (it failed the solve); failing there too is
+    one CompileError naming the cache."""
     import errno
+
+    real_seal = codegen._seal
+
+    def full_under_cache(library: Path, sealed: Path) -> None:
+        if library.is_relative_to(tmp_path):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_seal(library, sealed)
+
+    monkeypatch.setattr(codegen, "_seal", full_under_cache)
+    monkeypatch.setattr(codegen, "_fallback_cache", None)
+    fn = _probe("full_probe")
+    with pytest.warns(RuntimeWarning, match=r"the compile cache .* cannot be written \(No space "
+                                            r"left on device\): compiling into "):
+        (loaded,) = compile_functions([fn], directory=tmp_path / "cache")
+    assert float(loaded([0.1, 0.2, 0.3])) == pytest.approx(float(fn([0.1, 0.2, 0.3])), rel=1e-14)
+    assert LAST_BUILD.libraries[fn.name()].parent == codegen._fallback_cache
+    assert not list((tmp_path / "cache").glob("build-*"))
 
     def full(*_: object) -> None:
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(codegen, "_seal", full)
     with pytest.raises(CompileError, match=r"the compile cache .*: cannot build: No space left"):
-        compile_functions([_probe("full_probe")], directory=tmp_path)
-    assert not list(tmp_path.glob("build-*"))
+        compile_functions([_probe("full_probe_2")], directory=tmp_path / "cache")
+    assert not list((tmp_path / "cache").glob("build-*"))
+
+
+def test_a_cache_entry_replaced_by_a_folder_is_rebuilt(tmp_path: Path) -> None:
+    """A folder where a cached library was: rebuilt (every solve failed until it was removed
+    by hand)."""
+    fn = _probe("folder_probe")
+    compile_functions([fn], directory=tmp_path)
+    library = LAST_BUILD.libraries[fn.name()]
+    library.unlink()
+    library.mkdir()
+    (library / "something").write_text("x")
+    (loaded,) = compile_functions([fn], directory=tmp_path)
+    assert LAST_BUILD.compiled == [fn.name()] and library.is_file()
+    assert float(loaded([0.1, 0.2, 0.3])) == pytest.approx(float(fn([0.1, 0.2, 0.3])), rel=1e-14)
+
+
+def test_export_without_a_compiler_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``export`` with no compiler: one CompileError naming CC, nothing on disk (it wrote the
+    C code without the library, exit 0, with Python's raw RuntimeWarning)."""
+    from casadi_calib import load_problem
+    from casadi_calib.pipeline import export_problem
+
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    spec = load_problem(Path(__file__).resolve().parents[1] / "problems" / "force.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no notice besides the error
+        with pytest.raises(CompileError, match=r"force.toml: cannot export libforce.so: "
+                                               r"CC='/nonexistent/cc' is not a program"):
+            export_problem(spec, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_warm_load_of_a_map_neither_maps_nor_generates_code(

@@ -105,6 +105,15 @@ class BuildReport:
 LAST_BUILD = BuildReport()
 
 
+def no_compiler_reason() -> str:
+    """Why :func:`find_compiler` found none, and what to do, in a few words."""
+    env = os.environ.get("CC")
+    if env:
+        return (f"CC={env!r} is not a program on the PATH (set CC to an installed C compiler, "
+                "or unset it to use cc, gcc or clang)")
+    return "no C compiler found (install cc, gcc or clang, or set CC)"
+
+
 def find_compiler() -> str | None:
     """The C compiler: ``$CC`` if set, else the first of cc, gcc, clang on the PATH."""
     env = os.environ.get("CC")
@@ -338,7 +347,14 @@ def _writable_cache(folder: Path) -> Path:
         probe.rmdir()
         return folder
     except OSError as err:
-        reason = err.strerror or str(err)
+        return _use_fallback(folder, err.strerror or str(err))
+
+
+def _use_fallback(folder: Path, reason: str) -> Path:
+    """This process's private temporary cache, made at its first use with a one-line notice
+    naming ``folder``'s problem (``reason``). It is removed at exit (an ``atexit`` handler,
+    registered only then: the process's own temporary files, which nothing else removes)."""
+    global _fallback_cache
     if _fallback_cache is None:
         _fallback_cache = Path(tempfile.mkdtemp(prefix="casadi_calib-cache-"))
         atexit.register(shutil.rmtree, _fallback_cache, ignore_errors=True)
@@ -346,7 +362,7 @@ def _writable_cache(folder: Path) -> Path:
             f"the compile cache {folder} cannot be written ({reason}): compiling into "
             f"{_fallback_cache} for this process only (set XDG_CACHE_HOME to a writable folder)",
             RuntimeWarning,
-            stacklevel=4,
+            stacklevel=5,
         )
     return _fallback_cache
 
@@ -372,7 +388,7 @@ def compile_functions(
     (default: by code size, :func:`flags_for`)."""
     compiler = compiler or find_compiler()
     if compiler is None:
-        raise CompileError("no C compiler found (set CC, or install cc/gcc)")
+        raise CompileError(no_compiler_reason())
     folder = directory or cache_dir()
     build: Path | None = None  # where to compile, once something must be
     report = BuildReport()
@@ -403,6 +419,8 @@ def compile_functions(
             if build is None:
                 build = _writable_cache(folder)
                 _clean_killed_builds(build)
+            if (build / entry).is_dir() and not (build / entry).is_symlink():
+                shutil.rmtree(build / entry, ignore_errors=True)  # not a library: rebuilt
             if source is None:
                 source = fn.source()  # type: ignore[union-attr]
             fn_flags = flags_for(source) if flags is None else tuple(flags)
@@ -423,13 +441,19 @@ def compile_functions(
                 jobs.append(_Job.start(job.index, job.retry[0], compiler, job.retry[1], job.lib))
             else:
                 failures.append(f"{name}: {output.strip()[-2000:]}")
-    except OSError as err:  # the cache's problem, not the caller's output folder's
-        raise CompileError(
-            f"the compile cache {build or folder}: cannot build: {err.strerror or err}"
-        ) from err
+    except OSError as err:  # the cache's problem (a full disk, ...), not the caller's
+        if build is None or build == _fallback_cache:
+            raise CompileError(
+                f"the compile cache {build or folder}: cannot build: {err.strerror or err}"
+            ) from err
+        retry_in: Path | None = _use_fallback(build, err.strerror or str(err))
+    else:
+        retry_in = None
     finally:
         for job in jobs:
             job.close()
+    if retry_in is not None:
+        return compile_functions(functions, compiler=compiler, flags=flags, directory=retry_in)
     LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
     LAST_BUILD.libraries = report.libraries
     if failures:
@@ -524,6 +548,8 @@ def export(
     their meaning; the library loads with ``casadi.external(fname, path)`` or from C through the
     header. Files are written to a temporary folder and moved into ``out_dir`` together."""
     compiler = compiler or find_compiler()
+    if compiler is None:  # before anything is written: the library is what is asked for
+        raise CompileError(f"cannot export lib{name}.so: {no_compiler_reason()}")
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": True})
     for fn in functions:
         gen.add(fn)
@@ -552,20 +578,19 @@ def export(
             + "\n\n".join(text)
             + "\n"
         )
-        if compiler is not None:
-            cmd = [
-                compiler,
-                *flags,
-                "-shared",
-                "-fPIC",
-                "-o",
-                str(staging / f"lib{name}.so"),
-                str(staging / f"{name}.c"),
-                "-lm",
-            ]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise CompileError(f"C compilation failed: {proc.stdout}{proc.stderr}"[-2000:])
+        cmd = [
+            compiler,
+            *flags,
+            "-shared",
+            "-fPIC",
+            "-o",
+            str(staging / f"lib{name}.so"),
+            str(staging / f"{name}.c"),
+            "-lm",
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise CompileError(f"C compilation failed: {proc.stdout}{proc.stderr}"[-2000:])
         written = {}
         for path in sorted(staging.iterdir()):
             target = out_dir / path.name

@@ -28,7 +28,13 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib.engine.chunks import Sampled, Shape, chunk_of, pad_rows, padded_count
-from casadi_calib.engine.codegen import MapSpec, compile_functions, export, find_compiler
+from casadi_calib.engine.codegen import (
+    MapSpec,
+    compile_functions,
+    export,
+    find_compiler,
+    no_compiler_reason,
+)
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
@@ -58,7 +64,7 @@ def _resolve_backend(backend: str) -> str:
         return "compiled"
     if not _notified_vm:
         warn(
-            "no C compiler found (set CC): using CasADi's virtual machine, which is slower",
+            f"{no_compiler_reason()}: using CasADi's virtual machine, which is slower",
             RuntimeWarning,
             stacklevel=3,
         )
