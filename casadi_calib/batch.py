@@ -17,6 +17,7 @@ import contextlib
 import hashlib
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -60,6 +61,9 @@ class Outcome:
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
+    unwritten: list[str] = field(default_factory=list)
+    """Outputs of a solved problem that could not be written (a full disk): the command then
+    exits non-zero; the calibration's other files are in ``folder``."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -73,6 +77,7 @@ class Outcome:
             "headline": self.headline,
             "warnings": self.warnings,
             "chi2_per_dof": self.chi2 or None,
+            "unwritten": self.unwritten,
         }
 
 
@@ -137,7 +142,7 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
-        notes: list[str] = []
+        unwritten: list[str] = []
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
@@ -147,10 +152,14 @@ def _solve_and_write(
             if report:
                 try:
                     write_report(tmp, solved, document)
+                except OSError as err:  # a full disk: the calibration is kept, not "ok"
+                    unwritten.append(f"{folder / 'report.html'} not written: "
+                                     f"{err.strerror or err}")
                 except Exception as err:  # a bug in the page must not lose the calibration
-                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
+                    unwritten.append(f"{folder / 'report.html'} not written: "
+                                     f"{type(err).__name__}: {err}")
 
-        write_folder(folder, fill)
+        write_folder(folder, fill, ours=is_result_folder)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
     except OSError as err:
@@ -159,11 +168,35 @@ def _solve_and_write(
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
-    return Outcome(
+    outcome = Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
-        headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        headline(solved), solved.exports, solved.warnings + validation_warnings(solved),
         *outcome_details(solved),
     )
+    outcome.unwritten = unwritten
+    return outcome
+
+
+def is_result_folder(folder: Path) -> bool:
+    """True when ``folder`` is a result folder this package wrote (its ``result.json`` says
+    so), which a new solve of the problem may replace; a user's file or folder is not."""
+    try:
+        document = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(document, dict) and document.get("format") == RESULT_FORMAT
+
+
+def _not_ours(folder: Path) -> str | None:
+    """Why the result folder ``folder`` cannot be written (something that is not a result
+    folder of ours is in its place), or None."""
+    if not os.path.lexists(folder) or (folder.is_dir() and not folder.is_symlink()
+                                        and is_result_folder(folder)):
+        return None
+    what = ("a symbolic link" if folder.is_symlink() else "a folder" if folder.is_dir()
+            else "a file")
+    return (f"{folder} is {what} that is not a casadi_calib result folder: not replaced "
+            "(move it, or give another --out)")
 
 
 def _one_line(err: object) -> str:
@@ -245,6 +278,13 @@ def run_batch(
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     continue
+                blocked = _not_ours(out / spec.name)
+                if blocked is not None:  # refused before solving: no solve is lost
+                    outcome = Outcome(spec.path, spec.name, spec.kind, "failed",
+                                      f"{spec.path}: {blocked}")
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    continue
                 uses = {role: done[p].exports for role, p in spec.uses.items()}
                 started += 1
                 say(f"[{started}/{total}] solving {spec.name} ({spec.kind}, {spec.path.name})")
@@ -273,7 +313,12 @@ def run_batch(
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     if report and any(o.status == "ok" for o in outcomes):
-        write_index(out, outcomes)
+        try:
+            write_index(out, outcomes)
+        except OSError as err:  # the result folders are written: said, not raised
+            solved = [o for o in outcomes if o.status != "failed"]
+            solved[-1].unwritten.append(f"{out / 'index.html'} not written: "
+                                        f"{err.strerror or err}")
     return outcomes
 
 

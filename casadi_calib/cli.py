@@ -8,10 +8,11 @@
     casadi-calib demo
 
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
-failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
-are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
-the warnings say why). Bad input is one line on stderr naming the file and key or topic at
-fault, never a traceback.
+failed, or an output of a solved problem could not be written (a full disk: its other files
+are kept and the error names the missing one); 2 usage error; 3 every problem solved but at
+least one is suspect (its weighted residuals are outside the 99.9 % range of their chi-square
+distribution, or it uses a suspect problem: the warnings say why). Bad input is one line on
+stderr naming the file and key or topic at fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -153,21 +154,26 @@ def _solve(args: argparse.Namespace) -> int:
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
     ok = all(o.status == "ok" for o in outcomes)
+    unwritten = [m for o in outcomes for m in o.unwritten]
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
         elif o.status == "suspect":
             print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
                   "(see its warnings)", file=sys.stderr)
+    for message in unwritten:  # solved and kept, but not every file is there: not "ok"
+        print(f"casadi-calib: error: {message} (the calibration's other files are written)",
+              file=sys.stderr)
     if args.json:
-        print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
+        print(json.dumps({"ok": ok and not unwritten,
+                          "problems": [o.as_dict() for o in outcomes]}, indent=1))
     else:
         print(summary_table(outcomes))
         if args.verbose:
             for o in outcomes:
                 if o.summary:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
-    if any(o.status == "failed" for o in outcomes):
+    if unwritten or any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
     return EXIT_SUSPECT if not ok else 0
 

@@ -39,7 +39,8 @@ def output_folder(path: str | os.PathLike[str]) -> Path:
     return folder
 
 
-def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
+def write_folder(folder: Path, fill: Callable[[Path], None],
+                 ours: Callable[[Path], bool] | None = None) -> Path:
     """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in; on any error
     the existing folder stays as it was.
 
@@ -48,9 +49,12 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
     hidden ``.<name>.*.old`` sibling. A process killed between those renames leaves no folder:
     the next call for it (or :func:`recover_folder`) moves the old one back. Each temporary
     folder is locked (``flock``) while its writer lives, so leftovers of killed writers,
-    ``.<name>.*.tmp`` and ``.<name>.*.old``, are told from a concurrent writer's and removed."""
+    ``.<name>.*.tmp`` and ``.<name>.*.old``, are told from a concurrent writer's and removed.
+    A file or symbolic link at ``folder``, or a folder ``ours(folder)`` refuses, is never
+    replaced: :class:`InputError`."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     recover_folder(folder)
+    _refuse_foreign(folder, ours)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     with _locked(tmp):
         try:
@@ -60,6 +64,7 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
             os.chmod(tmp, 0o777 & ~umask)
             for child in tmp.iterdir():
                 os.chmod(child, 0o666 & ~umask)
+            _refuse_foreign(folder, ours)  # again: it may have appeared while filling
             if not folder.exists():
                 os.replace(tmp, folder)
             elif _exchange(tmp, folder):
@@ -91,6 +96,20 @@ def process_umask() -> int:
         probe = os.path.join(folder, "probe")
         os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o777))
         return 0o777 & ~os.stat(probe).st_mode
+
+
+def _refuse_foreign(folder: Path, ours: Callable[[Path], bool] | None) -> None:
+    """:class:`InputError` when something that is not a folder to replace is at ``folder``: a
+    file or a symbolic link (never a result folder), or a folder ``ours`` does not accept."""
+    if not os.path.lexists(folder):
+        return
+    if folder.is_symlink() or not folder.is_dir():
+        what = "a symbolic link" if folder.is_symlink() else "a file"
+    elif ours is not None and not ours(folder):
+        what = "a folder that is not a casadi_calib result folder"
+    else:
+        return
+    raise InputError(f"{folder} is {what}: not replaced (move it, or write elsewhere)")
 
 
 def recover_folder(folder: Path) -> None:

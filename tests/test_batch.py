@@ -304,3 +304,84 @@ def test_an_in_process_batch_adds_no_atexit_handler(tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=300, check=True, env=env,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.split() == ["ok", "0"], out.stdout + out.stderr
+
+
+def test_a_full_disk_under_the_report_is_an_error_not_ok(tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """report.html failing with ENOSPC: the calibration is kept (result.json and the outputs),
+    the outcome names the missing file, and the command exits 1 with one error line (it was
+    exit 0, status "ok", a warning only)."""
+    import errno
+
+    from casadi_calib import batch, cli
+
+    def full(*_: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(batch, "write_report", full)
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
+    folder = tmp_path / "out" / "zero_pose"
+    assert outcome.status == "ok" and outcome.folder == folder
+    assert outcome.unwritten == [f"{folder / 'report.html'} not written: No space left on device"]
+    assert (folder / "result.json").is_file() and not (folder / "report.html").exists()
+    assert json.loads((folder / "result.json").read_text())["status"] == "ok"
+    assert cli.main(["solve", "--out", str(tmp_path / "again"),
+                     str(PROBLEMS / "zero_pose.toml")]) == 1
+
+
+def test_a_full_disk_under_the_index_is_named(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from casadi_calib import batch
+
+    def full(*_: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(batch, "write_index", full)
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
+    assert outcome.unwritten == [f"{tmp_path / 'out' / 'index.html'} not written: No space "
+                                 "left on device"]
+
+
+@pytest.mark.parametrize("what", ["file", "folder", "symlink"])
+def test_what_is_not_a_result_folder_of_ours_is_never_replaced(tmp_path: Path, what: str) -> None:
+    """A user's file, folder or symbolic link where a result folder goes: the problem fails
+    unsolved with one line, the thing is untouched and nothing hidden is left (a file was
+    moved to a hidden .force.*.tmp and never cleaned up); a result folder of ours is
+    replaced."""
+    out = tmp_path / "out"
+    out.mkdir()
+    target = out / "zero_pose"
+    if what == "file":
+        target.write_text("mine")
+    elif what == "folder":
+        target.mkdir()
+        (target / "notes.txt").write_text("mine")
+    else:
+        (tmp_path / "elsewhere").mkdir()
+        target.symlink_to(tmp_path / "elsewhere")
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], out)
+    assert outcome.status == "failed"
+    kind = {"file": "a file", "folder": "a folder", "symlink": "a symbolic link"}[what]
+    assert outcome.error == (f"{PROBLEMS / 'zero_pose.toml'}: {target} is {kind} that is not a "
+                             "casadi_calib result folder: not replaced (move it, or give "
+                             "another --out)")
+    assert sorted(p.name for p in out.iterdir()) == ["zero_pose"]
+    if what == "file":
+        assert target.read_text() == "mine"
+    elif what == "folder":
+        assert [p.name for p in target.iterdir()] == ["notes.txt"]
+    else:
+        assert target.is_symlink() and not list((tmp_path / "elsewhere").iterdir())
+    with pytest.raises(casadi_calib.errors.InputError, match="is a file: not replaced"):
+        (out / "x").write_text("mine")
+        write_folder(out / "x", lambda tmp: None)
+    assert (out / "x").read_text() == "mine"
+
+
+def test_a_result_folder_of_ours_is_replaced(tmp_path: Path) -> None:
+    (first,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path)
+    (second,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path)
+    assert first.status == second.status == "ok"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["index.html", "zero_pose"]
