@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from casadi_calib.errors import DataError
+from casadi_calib.errors import CalibWarning, DataError, warn
 from casadi_calib.io.streams import (
     FloatArray,
     IntArray,
@@ -191,6 +191,28 @@ def _check_window(stream: Stream, lo: int, hi: int, config: StaticConfig) -> str
     return None
 
 
+def _shared_gap(streams: Sequence[Stream], lo: int, hi: int,
+                config: StaticConfig) -> tuple[int, int] | None:
+    """The interval ``(start, stop)`` (ns) in which every one of two or more streams has a gap
+    longer than its limit inside ``[lo, hi)`` (the recording's clock jumped, or it paused),
+    or None."""
+    if len(streams) < 2:
+        return None
+    start, stop = lo, hi
+    for stream in streams:
+        t = stream.t_ns
+        period = float(np.median(np.diff(t))) / 1e9 if t.size > 1 else 1.0
+        edges = np.concatenate([[lo], t[(t >= lo) & (t < hi)], [hi]])
+        long = np.flatnonzero(np.diff(edges) / 1e9 > max(config.max_gap_s, 3 * period))
+        if not long.size:
+            return None
+        worst = long[np.argmax(np.diff(edges)[long])]
+        start, stop = max(start, int(edges[worst])), min(stop, int(edges[worst + 1]))
+        if stop <= start:
+            return None
+    return start, stop
+
+
 def find_static_windows(
     streams: Sequence[Stream], config: StaticConfig | None = None
 ) -> WindowSearch:
@@ -229,6 +251,7 @@ def find_static_windows(
     keep = stops > starts
     stretches = list(zip(starts[keep].tolist(), stops[keep].tolist(), strict=True))
     windows, rejected = [], []
+    jumps: list[tuple[int, int]] = []
     too_short = 0
     longest = 0.0
     settle, dwell = int(config.settle_s * 1e9), int(config.dwell_s * 1e9)
@@ -242,6 +265,9 @@ def find_static_windows(
         reasons = [r for s in streams if (r := _check_window(s, begin, stop, config)) is not None]
         if reasons:
             rejected.append(Rejected(begin, stop, "; ".join(reasons)))
+            shared = _shared_gap(streams, begin, stop, config)
+            if shared is not None:
+                jumps.append(shared)
         else:
             windows.append(Window(begin, stop))
     summary = (
@@ -252,4 +278,11 @@ def find_static_windows(
         + "Motion flags: "
         + ", ".join(notes)
     )
+    if jumps:  # a gap of one stream is an occlusion; of every stream at once, the clock's
+        start, stop = max(jumps, key=lambda j: j[1] - j[0])
+        count = f"{len(jumps)} static window{'s' if len(jumps) > 1 else ''}"
+        warn(f"{count} dropped for a gap that every stream ({', '.join(map(_label, streams))}) "
+             f"has at the same time, the longest {(stop - start) / 1e9:.3f} s at "
+             f"{format_stamp(start)}: the recording's clock jumped or the recording paused "
+             "(check its time; the windows across it are not used)", CalibWarning, stacklevel=2)
     return WindowSearch(tuple(windows), tuple(rejected), summary)

@@ -115,3 +115,40 @@ def test_streams_that_only_touch_do_not_overlap() -> None:
         find_static_windows([joints(0, 0, [])])
     assert str(info.value) == "static-window search: no messages in the given streams"
     assert StaticConfig().settle_s == 0.5
+
+
+def _jumped(stream: JointStream | PoseStream, at_s: float,
+            jump_s: float) -> JointStream | PoseStream:
+    from dataclasses import replace
+
+    t = stream.t_ns.copy()
+    t[seconds(t) >= at_s] += round(jump_s * 1e9)
+    return replace(stream, t_ns=t)
+
+
+def test_a_clock_jump_in_every_stream_is_a_warning() -> None:
+    """Every stream's stamps jump +100 s at 15 s, inside a still stretch: its window is dropped
+    (a gap) and a CalibWarning says the clock jumped (it was dropped silently); one stream's
+    gap alone (an occluded Vicon model) is a dropped window only."""
+    import warnings
+
+    from casadi_calib.errors import CalibWarning
+
+    streams = [_jumped(joints(0, 30, [(2, 3), (20, 21)]), 15, 100),
+               _jumped(poses(0, 30, [(2, 3), (20, 21)]), 15, 100)]
+    with pytest.warns(CalibWarning) as caught:
+        search = find_static_windows(streams)
+    (warning,) = caught
+    assert str(warning.message) == (
+        "1 static window dropped for a gap that every stream (/js, /m) has at the same time, "
+        "the longest 100.010 s at 1700000014.990000000 s: the recording's clock jumped or the "
+        "recording paused (check its time; the windows across it are not used)")
+    assert len(search.rejected) == 1 and "gap of 100.010 s" in search.rejected[0].reason
+    occluded = poses(0, 30, [(2, 3), (20, 21)])
+    keep = (seconds(occluded.t_ns) < 14) | (seconds(occluded.t_ns) >= 16)
+    occluded = PoseStream(occluded.t_ns[keep], occluded.position[keep],
+                          occluded.quat_xyzw[keep], topic="/m")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        search = find_static_windows([joints(0, 30, [(2, 3), (20, 21)]), occluded])
+    assert len(search.rejected) == 1 and "gap of 2.010 s" in search.rejected[0].reason
