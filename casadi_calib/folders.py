@@ -19,8 +19,28 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from casadi_calib.errors import InputError
 
-def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
+
+def output_folder(path: str | os.PathLike[str]) -> Path:
+    """The folder ``path``, created with its parents if missing; :class:`InputError` naming it
+    when it, or one of its parents, is an existing file (or cannot be created)."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as err:
+        raise InputError(f"cannot write into {folder}: it is a file, not a folder; give a "
+                         "folder's name") from err
+    except NotADirectoryError as err:
+        raise InputError(f"cannot write into {folder}: a parent of it is a file, not a "
+                         "folder") from err
+    except OSError as err:
+        raise InputError(f"cannot create the folder {folder}: {err.strerror or err}") from err
+    return folder
+
+
+def write_folder(folder: Path, fill: Callable[[Path], None],
+                 ours: Callable[[Path], bool] | None = None) -> Path:
     """Build ``folder`` with ``fill(tmp)`` in a temporary sibling, then swap it in; on any error
     the existing folder stays as it was.
 
@@ -29,19 +49,22 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
     hidden ``.<name>.*.old`` sibling. A process killed between those renames leaves no folder:
     the next call for it (or :func:`recover_folder`) moves the old one back. Each temporary
     folder is locked (``flock``) while its writer lives, so leftovers of killed writers,
-    ``.<name>.*.tmp`` and ``.<name>.*.old``, are told from a concurrent writer's and removed."""
+    ``.<name>.*.tmp`` and ``.<name>.*.old``, are told from a concurrent writer's and removed.
+    A file or symbolic link at ``folder``, or a folder ``ours(folder)`` refuses, is never
+    replaced: :class:`InputError`."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     recover_folder(folder)
+    _refuse_foreign(folder, ours)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     with _locked(tmp):
         try:
             fill(tmp)
-            umask = os.umask(0)
-            os.umask(umask)
+            umask = process_umask()
             # mkdtemp and the atomic writers' temporary files are private (0700, 0600).
             os.chmod(tmp, 0o777 & ~umask)
             for child in tmp.iterdir():
                 os.chmod(child, 0o666 & ~umask)
+            _refuse_foreign(folder, ours)  # again: it may have appeared while filling
             if not folder.exists():
                 os.replace(tmp, folder)
             elif _exchange(tmp, folder):
@@ -58,6 +81,35 @@ def write_folder(folder: Path, fill: Callable[[Path], None]) -> Path:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     return folder
+
+
+def process_umask() -> int:
+    """The process's file-mode creation mask, read without setting it (``os.umask`` can only
+    be read by setting it, and another thread creating a file meanwhile would get the
+    temporary mask): Linux's ``/proc/self/status`` ``Umask:`` line (kernel >= 4.7), elsewhere
+    ``0o777 & ~mode`` of a file created with mode 0o777 in a private temporary folder."""
+    with contextlib.suppress(OSError, ValueError), open("/proc/self/status", "rb") as fh:
+        for line in fh:
+            if line.startswith(b"Umask:"):
+                return int(line.split()[1], 8)
+    with tempfile.TemporaryDirectory(prefix="casadi_calib-umask-") as folder:
+        probe = os.path.join(folder, "probe")
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o777))
+        return 0o777 & ~os.stat(probe).st_mode
+
+
+def _refuse_foreign(folder: Path, ours: Callable[[Path], bool] | None) -> None:
+    """:class:`InputError` when something that is not a folder to replace is at ``folder``: a
+    file or a symbolic link (never a result folder), or a folder ``ours`` does not accept."""
+    if not os.path.lexists(folder):
+        return
+    if folder.is_symlink() or not folder.is_dir():
+        what = "a symbolic link" if folder.is_symlink() else "a file"
+    elif ours is not None and not ours(folder):
+        what = "a folder that is not a casadi_calib result folder"
+    else:
+        return
+    raise InputError(f"{folder} is {what}: not replaced (move it, or write elsewhere)")
 
 
 def recover_folder(folder: Path) -> None:
