@@ -4,6 +4,11 @@
 parent link and ``T_Pb`` the pose of {b} in ``P`` through fixed joints, its origin becomes
 ``T_Pa = T_Pb T_ba``; likewise ``T_et`` into the joint whose child is {t} (``T_Pt = T_Pe T_et``).
 When the URDF has no link {t}, a link and a fixed joint ``<e>_to_<t>`` are added under {e}.
+When {a} is the URDF's root (``panda_link0``, an arm-only URDF's ``base_link``), no joint places
+it: a new root link {b} is added, named ``[robot] base_frame`` or, when that is {a}'s own name
+(the tracked frame named as the arm's base), :data:`DEFAULT_ROOT`, with a fixed joint
+``<root>_to_<a>`` whose origin is ``T_ba``; the calibrated URDF's FK from the new root is then
+``T_ba T_ae(q) T_et``.
 Calibrated joint placements ``P_j`` (a kinematic calibration's joint origins, T_parent,child:
 the pose of the joint frame at zero motion in its parent link) replace the ``<origin>`` of the
 moving joints they belong to. Joint offsets ``dq`` are folded into the same origins, composed
@@ -33,6 +38,8 @@ from casadi_calib.errors import InputError
 from casadi_calib.outputs import atomic_write, number, rpy_near
 
 MOVING = ("revolute", "continuous", "prismatic", "floating", "planar")
+DEFAULT_ROOT = "calibration_base"
+"""The new root link's name when {a} is the URDF's root and ``base_frame`` is {a}'s own name."""
 
 
 @dataclass(frozen=True)
@@ -166,18 +173,25 @@ def calibrated_urdf(
         T = np.asarray(T, dtype=float)
         joint = tree.by_child.get(child)
         if joint is None:
-            if child in tree.links:
-                raise InputError(f"{source}: {block}: link {child!r} is the root: no joint "
-                                 "places it")
-            name = f"{parent_frame}_to_{child}"
-            link = ET.Element("link", {"name": child})
-            joint = ET.Element("joint", {"name": name, "type": "fixed"})
-            ET.SubElement(joint, "parent", {"link": parent_frame})
+            root = child in tree.links
+            if root:
+                parent_link = _new_root(tree, block, parent_frame, child)
+                link = ET.Element("link", {"name": parent_link})
+            else:
+                parent_link = parent_frame
+                link = ET.Element("link", {"name": child})
+            joint = ET.Element("joint", {"name": f"{parent_link}_to_{child}", "type": "fixed"})
+            ET.SubElement(joint, "parent", {"link": parent_link})
             ET.SubElement(joint, "child", {"link": child})
             _indent_append(robot, link)
             _indent_append(robot, joint)
             tree = _Tree(robot, source)
             added = True
+            if root:  # T is {a} in the new root {b}: the origin as it is
+                rpy = _set_origin(joint, T)
+                written.append(Placement(block, parent_frame, child, joint.get("name", ""),
+                                         parent_link, T, rpy, T, added))
+                continue
         else:
             if joint.get("type") in MOVING:
                 raise InputError(f"{source}: {block}: joint {joint.get('name')!r} placing "
@@ -212,6 +226,21 @@ def calibrated_urdf(
     if not prologue.lstrip().startswith("<?xml"):
         prologue = '<?xml version="1.0"?>\n' + prologue
     return prologue + ET.tostring(robot, encoding="unicode") + "\n", written
+
+
+def _new_root(tree: _Tree, block: str, parent_frame: str, child: str) -> str:
+    """The name of the root link added above the root ``child``: ``parent_frame``, or
+    :data:`DEFAULT_ROOT` when ``parent_frame`` is ``child`` itself; any other link of the URDF
+    lies below the root and cannot carry it (a loop)."""
+    name = DEFAULT_ROOT if parent_frame == child else parent_frame
+    if name in tree.links:
+        hint = (f"{name!r} is a link of the URDF already" if name == DEFAULT_ROOT else
+                f"its parent frame {name!r} is a link below it in the URDF: a joint from it to "
+                "the root would close a loop (name the frame T_ba is in with [robot] "
+                "base_frame, a name the URDF does not have)")
+        raise InputError(f"{tree.source}: {block}: link {child!r} is the root, and the new root "
+                         f"above it cannot be added: {hint}")
+    return name
 
 
 def _offset_motion(joint: ET.Element, dq: float) -> np.ndarray:

@@ -16,7 +16,7 @@ from casadi_calib.errors import InputError
 from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.launch_output import ros1_static_transforms, ros2_static_transforms
 from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string
-from casadi_calib.urdf_output import calibrated_urdf, urdf_origins_xml
+from casadi_calib.urdf_output import DEFAULT_ROOT, calibrated_urdf, urdf_origins_xml
 
 URDF = bundled_urdf("mobile_ur10")
 
@@ -61,6 +61,43 @@ def test_a_missing_tool_frame_becomes_a_fixed_joint() -> None:
 def test_a_moving_joint_cannot_take_a_fixed_transform() -> None:
     with pytest.raises(InputError, match="not fixed"):
         calibrated_urdf(URDF.read_text(), {"T_ba": ("arm_base", "shoulder_link", np.eye(4))})
+
+
+ARM_ONLY = bundled_urdf("ur10")  # an arm-only URDF whose root is the arm's base, base_link
+
+
+@pytest.mark.parametrize(("base_frame", "root"), [("mount", "mount"),
+                                                  ("base_link", DEFAULT_ROOT)])
+def test_an_arm_base_at_the_root_gets_a_new_root_carrying_T_ba(base_frame: str, root: str
+                                                               ) -> None:
+    """The arm's base is the URDF's root: a new root link {b} (``base_frame``, or the default
+    when that is the root's own name) and a fixed joint carrying T_ba; Pinocchio's FK of the
+    written URDF from the new root is T_ba T_ae(q) T_et at random configurations."""
+    rng = np.random.default_rng(7)
+    T_ba, T_et = _random_pose(rng), _random_pose(rng)
+    text, placements = calibrated_urdf(
+        ARM_ONLY.read_text(), {"T_ba": (base_frame, "base_link", T_ba),
+                               "T_et": ("ee", "tool", T_et)}, source="ur10.urdf")
+    model, original = load_urdf_string(text), load_urdf(ARM_ONLY)
+    assert model.frames[1].name == root  # the first frame after the universe: the root link
+    assert placements[0].added and placements[0].joint == f"{root}_to_base_link"
+    assert placements[0].parent_link == root and placements[0].parent_frame == base_frame
+    assert model.nv == original.nv
+    for _ in range(5):
+        q = rng.uniform(-2, 2, model.nv)
+        expected = T_ba @ pinocchio_pose(original, "ee", q, base="base_link") @ T_et
+        assert np.abs(pinocchio_pose(model, "tool", q, base=root) - expected).max() < 1e-9
+    xml = ET.fromstring(urdf_origins_xml(placements, "ur10.urdf"))
+    joint = xml.findall("joint")[0]
+    assert joint.find("parent").get("link") == root  # type: ignore[union-attr]
+    assert joint.find("child").get("link") == "base_link"  # type: ignore[union-attr]
+
+
+def test_a_new_root_cannot_hang_from_a_link_below_the_root() -> None:
+    with pytest.raises(InputError, match=r"ur10.urdf: T_ba: link 'base_link' is the root.*"
+                       r"'wrist_1_link' is a link below it.*base_frame"):
+        calibrated_urdf(ARM_ONLY.read_text(), {"T_ba": ("wrist_1_link", "base_link",
+                                                        np.eye(4))}, source="ur10.urdf")
 
 
 def test_static_transform_publisher_arguments() -> None:
