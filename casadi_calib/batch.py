@@ -5,21 +5,21 @@
 Every file is validated first; a file that fails validation, whose data are bad or whose solve
 fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
 whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
-output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
-temporary name and swapped in by one atomic exchange where the system has it (two renames,
-recovered at the next start, otherwise), so an existing result folder is never half-overwritten
-or lost.
+output files and ``result.json`` (:func:`result_document`); an output file that cannot be
+written (a URDF the transform cannot be placed in, a full disk) is a warning naming it and why,
+and the others and ``result.json`` are still written (:attr:`Outcome.unwritten`). The folder
+is assembled under a temporary name and swapped in by one atomic exchange where the system has
+it (two renames, recovered at the next start, otherwise), so an existing result folder is never
+half-overwritten or lost.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
-import math
 import multiprocessing
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +29,7 @@ from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.json_output import dumps, plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
@@ -60,6 +61,8 @@ class Outcome:
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
+    unwritten: dict[str, str] = field(default_factory=dict)
+    """Per output file of a solved problem that could not be written, why (one line)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -73,6 +76,7 @@ class Outcome:
             "headline": self.headline,
             "warnings": self.warnings,
             "chi2_per_dof": self.chi2 or None,
+            "not_written": self.unwritten,
         }
 
 
@@ -84,22 +88,13 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def json_safe(value: Any) -> Any:
-    """``value`` with every non-finite float (an undetermined std, an empty RMS) as ``None``,
-    which JSON can hold."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
-
-
-def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
-    """``result.json``: see ``docs/problem-files.md`` for the meaning of each entry."""
+def result_document(solved: Solved, outputs: Sequence[str],
+                    unwritten: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """``result.json``, as plain JSON data (:func:`casadi_calib.json_output.plain`): see
+    ``docs/problem-files.md`` for the meaning of each entry; ``unwritten``: per output file
+    asked for but not written, why."""
     spec = solved.spec
-    return {
+    return plain({
         "format": RESULT_FORMAT,
         "casadi_calib": __version__,
         "problem": spec.name,
@@ -119,9 +114,10 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
                    for name, r in solved.results.items()},
         "warnings": solved.warnings,
         "outputs": list(outputs),
+        "outputs_not_written": dict(unwritten or {}),
         "time_s": solved.time_s,
         **describe(solved),
-    }
+    })
 
 
 def headline(solved: Solved) -> str:
@@ -137,18 +133,22 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
-        notes: list[str] = []
+        unwritten: dict[str, str] = {}
 
         def fill(tmp: Path) -> None:
-            names = solved.write(tmp)
-            document = json_safe(result_document(solved, names))
-            text = json.dumps(document, indent=1, allow_nan=False)
-            atomic_write(tmp / "result.json", text + "\n")
+            unwritten.clear()  # fill runs once; cleared so that it says what this run left out
+            names, failed = solved.write(tmp)
+            unwritten.update(failed)
+            document = result_document(solved, names, unwritten)
+            atomic_write(tmp / "result.json", dumps(document) + "\n")
             if report:
                 try:
                     write_report(tmp, solved, document)
                 except Exception as err:  # a bug in the page must not lose the calibration
-                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
+                    unwritten["report.html"] = (f"{type(err).__name__}: "
+                                                + _one_line(err))
+                    document = result_document(solved, names, unwritten)
+                    atomic_write(tmp / "result.json", dumps(document) + "\n")
 
         write_folder(folder, fill)
     except CalibError as err:
@@ -159,10 +159,11 @@ def _solve_and_write(
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    notes = [f"{name} not written: {why}" for name, why in unwritten.items()]
     return Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
         headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
-        *outcome_details(solved),
+        *outcome_details(solved), unwritten=dict(unwritten),
     )
 
 

@@ -10,14 +10,15 @@
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
 failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
 are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
-the warnings say why). Bad input is one line on stderr naming the file and key or topic at
+the warnings say why); 5 every problem solved but some output file of one could not be written
+(a warning names each and why; result.json and the other files are written; 5 is said before
+3, 1 before both). Bad input is one line on stderr naming the file and key or topic at
 fault, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +30,9 @@ EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
 EXIT_SUSPECT = 3
 """Every problem solved, but one or more failed the fit-quality gate."""
+EXIT_NOT_WRITTEN = 5
+"""Every problem solved, but an output file of one or more could not be written (its
+result.json and other files were); said before :data:`EXIT_SUSPECT`."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -60,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
         help="solve problem files (dependencies first); one result folder per problem",
         description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
         "result.json. Exit code 0 when every problem solved and passed its fit-quality gate, 1 "
-        "when one failed, 3 when all solved but one is suspect.",
+        "when one failed, 5 when all solved but an output file of one could not be written, 3 "
+        "when all solved but one is suspect.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     solve.add_argument(
@@ -146,6 +151,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _solve(args: argparse.Namespace) -> int:
     from casadi_calib.batch import print_progress, run_batch, summary_table
+    from casadi_calib.json_output import dumps
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
@@ -156,8 +162,11 @@ def _solve(args: argparse.Namespace) -> int:
         elif o.status == "suspect":
             print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
                   "(see its warnings)", file=sys.stderr)
+        for name, why in o.unwritten.items():
+            print(f"casadi-calib: warning: {o.file}: {o.name} solved, but {name} was not "
+                  f"written: {why}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
+        print(dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}))
     else:
         print(summary_table(outcomes))
         if args.verbose:
@@ -166,6 +175,8 @@ def _solve(args: argparse.Namespace) -> int:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
     if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
+    if any(o.unwritten for o in outcomes):
+        return EXIT_NOT_WRITTEN
     return EXIT_SUSPECT if not ok else 0
 
 

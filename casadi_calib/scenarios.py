@@ -17,6 +17,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.json_output import dumps
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.kind import Example
 from casadi_calib.kinds.zero_pose import TOOL_T_VR
@@ -107,8 +108,7 @@ def write_examples(
             bags[key] = [str(bag.relative_to(root))]
         truth = sims[-1][1] if sims else {}
         atomic_write(target, example.problem(bags, truth, urdf))
-        atomic_write(root / f"{problem}.truth.json", json.dumps(_truth(problem, sims), indent=1)
-                     + "\n")
+        atomic_write(root / f"{problem}.truth.json", dumps(_truth(problem, sims)) + "\n")
         written.append(target)
     return written
 

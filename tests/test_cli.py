@@ -507,3 +507,60 @@ def test_calibration_yaml_under_the_robot_s_names_with_joint_offsets(tmp_path: P
     assert held and all(offsets[j] == {"offset": 0.0, "std": 0.0} for j in held)
     for joint, value in doc["estimates"]["dq"]["value"].items():
         assert offsets[joint]["offset"] == value
+
+
+def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(tmp_path: Path
+                                                                         ) -> None:
+    """Issue 27: the arm base is the URDF's root and ``base_frame`` names a link below it, so
+    no new root can carry T_ba: robot_calibrated.urdf and urdf_origins.xml are each a warning
+    naming the file and why, result.json and the other files are written, exit code 5."""
+    from casadi_calib.simulate.layouts import write_layout
+
+    problem = write_layout("tf", tmp_path)
+    text = problem.read_text()
+    assert 'base_frame = "panda_link0"' in text
+    problem.write_text(text.replace('base_frame = "panda_link0"', 'base_frame = "panda_link3"'))
+    result = run_cli("solve", str(problem), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 5, result.stdout + result.stderr
+    folder = tmp_path / "o" / "tf"
+    doc = json.loads((folder / "result.json").read_text())
+    lost = ("robot_calibrated.urdf", "urdf_origins.xml")
+    assert sorted(doc["outputs_not_written"]) == sorted(lost)
+    assert doc["outputs"] == ["calibration.yaml", "static_transforms.launch",
+                              "static_transforms.launch.py"]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        [*doc["outputs"], "result.json", "report.html"])
+    assert np.abs(np.asarray(doc["estimates"]["T_ba"]["matrix"]) - np.eye(4)).max() < 1e-6
+    for name in lost:
+        (line,) = [ln for ln in result.stderr.splitlines() if f"but {name} was not" in ln]
+        assert str(problem) in line and "'panda_link3' is a link below it" in line
+        assert "base_frame" in line
+
+
+def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An OSError from one writer (a full disk) costs that file only; --json names it."""
+    import errno
+
+    from casadi_calib import cli
+    from casadi_calib.kinds import arm
+    from casadi_calib.simulate.layouts import write_layout
+
+    def full(path: Path, statics: Any) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(arm, "write_static_transforms", full)
+    problem = write_layout("snapshot", tmp_path)
+    code = cli.main(["solve", str(problem), "--out", str(tmp_path / "o"), "--json",
+                     "--no-report"])
+    out = capsys.readouterr()
+    assert code == cli.EXIT_NOT_WRITTEN == 5, out.err
+    (outcome,) = json.loads(out.out)["problems"]
+    assert sorted(outcome["not_written"]) == ["static_transforms.launch",
+                                              "static_transforms.launch.py"]
+    assert "No space left on device" in outcome["not_written"]["static_transforms.launch"]
+    folder = tmp_path / "o" / "snapshot"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "calibration.yaml", "result.json", "robot_calibrated.urdf", "urdf_origins.xml"]

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from casadi_calib.errors import SpecError
+from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, Use
 
 if TYPE_CHECKING:
@@ -44,7 +44,6 @@ class Solved:
     """Per estimated transform its parent and child frame names."""
     time_offsets: dict[str, Any] = field(default_factory=dict)
     """Per recording the mocap-minus-joints time offset used (s), and whether estimated."""
-    """Per estimated transform its parent and child frame names."""
     writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
     uses_suspect: bool = False
     noise: dict[str, Any] = field(default_factory=dict)
@@ -59,14 +58,27 @@ class Solved:
         suspect = any(r.status == "suspect" for r in self.results.values())
         return "suspect" if suspect or self.uses_suspect else "ok"
 
-    def write(self, folder: Path) -> list[str]:
-        """Write the output files the problem asks for into ``folder``; their names."""
-        names = []
+    def write(self, folder: Path) -> tuple[list[str], dict[str, str]]:
+        """Write the output files the problem asks for into ``folder``: the names written, and
+        per file that could not be written why (one line). A writer's failure, bad input
+        (:class:`CalibError`: a URDF it cannot place a frame in), the file system's
+        (:class:`OSError`) or a bug, costs that file only: the calibration is solved, and the
+        other files and result.json are still written."""
+        names: list[str] = []
+        unwritten: dict[str, str] = {}
         for name, writer in self.writers:
-            if name in self.spec.outputs:
+            if name not in self.spec.outputs:
+                continue
+            try:
                 writer(folder / name)
+            except (CalibError, OSError) as err:
+                unwritten[name] = " ".join(str(err).split())
+            except Exception as err:  # a bug in one writer must not lose the calibration
+                unwritten[name] = (f"internal error (please report): {type(err).__name__}: "
+                                   + " ".join(str(err).split()))
+            else:
                 names.append(name)
-        return names
+        return names, unwritten
 
 
 def exports_of(dep: Solved | Mapping[str, Any]) -> Mapping[str, Any]:

@@ -20,11 +20,12 @@
 
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
+The Panda's and the UR10's URDFs are arm-only, their root the arm's base: the problem files
+write the default outputs, robot_calibrated.urdf with a new root link carrying ``T_ba``.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -34,6 +35,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.json_output import dumps
 
 FloatArray = np.ndarray
 LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
@@ -210,10 +212,6 @@ fixed_joints = {{ {fixed} }}
 [noise]
 # noise-free TF: residuals far below any Vicon noise; only a too large chi2 is suspect
 gate = "upper"
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
@@ -269,10 +267,6 @@ ee = "panda_link8"
 tool_frame = "panda_link8"
 joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
 fixed_joints = {{ {", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)} }}
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
@@ -339,16 +333,11 @@ time_offset = 0
 urdf = "bundled:ur10"
 arm_base = "{base}"
 ee = "{ee}"
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
 def _truth(path: Path, truth: dict[str, Any]) -> None:
-    path.write_text(json.dumps({k: np.asarray(v).tolist() for k, v in truth.items()}, indent=1)
-                    + "\n")
+    path.write_text(dumps({k: np.asarray(v) for k, v in truth.items()}) + "\n")
 
 
 def _problem(path: Path, text: str) -> Path:

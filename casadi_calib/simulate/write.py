@@ -6,7 +6,6 @@ ROS1 bags use the Noetic message definitions, ROS2 bags Humble's (rosbag2 format
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -18,6 +17,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from casadi_calib.errors import InputError
+from casadi_calib.json_output import dumps
 from casadi_calib.simulate.sensors import Recorded
 
 Format = Literal["ros1", "sqlite3", "mcap"]
@@ -59,5 +59,5 @@ def write_bag(path: Path, fmt: Format, topics: Sequence[Recorded]) -> Path:
 
 def write_truth(path: Path, truth: dict[str, Any]) -> Path:
     """Ground truth as indented JSON (matrices as nested lists, times in ns, lengths in m)."""
-    path.write_text(json.dumps(truth, indent=1) + "\n")
+    path.write_text(dumps(truth) + "\n")
     return path
