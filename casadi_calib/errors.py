@@ -71,6 +71,11 @@ class GaugeWarning(CalibWarning):
     """Parameters that other parameters fully absorb were held at their nominal values."""
 
 
+class ChainWarning(CalibWarning):
+    """Joints of the model off the calibrated chain {a} -> {e} (a mobile base, wheels, a head,
+    the fingers): nothing of theirs is estimated; named once, not as a gauge."""
+
+
 class SpecError(InputError):
     """A problem file is invalid; ``path``, ``key`` (dotted) and ``line`` say where."""
 

@@ -15,6 +15,7 @@ from casadi_calib.calibrations.hand_eye import project_rotation, solve_ax_yb
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import (
+    ChainWarning,
     DataError,
     FitQualityWarning,
     GaugeWarning,
@@ -272,6 +273,42 @@ def test_joint_offsets_that_the_frames_absorb_are_held(model: Any) -> None:
     # With T_ba known only the last offset is a gauge.
     tool_only = ArmCalibrator(model, mode="T_et", T_ba=T_BA, joint_offsets=True)
     assert tool_only.held_offsets == ("wrist_3_joint",)
+
+
+def test_joints_off_the_chain_are_named_once_not_as_a_gauge() -> None:
+    """Issue 27: a Panda with its two finger joints (below the hand, off panda_link0 ->
+    panda_link8): "offsets" estimates the 7 arm joints' offsets, holds the two a frame absorbs
+    (joint1, joint7: a gauge) and names the fingers once as not on the chain, not as gauge."""
+    from casadi_calib.robot import load_urdf_string
+    from casadi_calib.simulate.layouts import panda_urdf
+
+    panda = load_urdf_string(panda_urdf())
+    cal = ArmCalibrator(panda, arm_base="panda_link0", ee="panda_link8", kinematics="offsets")
+    assert cal.off_chain == ("panda_finger_joint1", "panda_finger_joint2")
+    assert cal.held_offsets == ("panda_joint1", "panda_joint7")
+    rng = np.random.default_rng(81)
+    q = np.stack([random_q(panda, rng) for _ in range(60)])
+    noise = lie.transform(lie.so3_exp(SR * rng.normal(size=(60, 3))),
+                          SP * rng.normal(size=(60, 3)))
+    T_wt = T_BA @ cal.fk_poses(q) @ T_ET @ noise
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = cal.solve(q, T_wt)
+    chain = [str(w.message) for w in caught if issubclass(w.category, ChainWarning)]
+    gauge = [str(w.message) for w in caught if issubclass(w.category, GaugeWarning)]
+    assert len(chain) == 1 and "not on the chain panda_link0 -> panda_link8" in chain[0]
+    assert chain[0].endswith(": panda_finger_joint1, panda_finger_joint2")
+    assert len(gauge) == 1 and "dq.panda_joint1, dq.panda_joint7;" in gauge[0]
+    assert "finger" not in gauge[0]
+    assert res.held_offsets == ("panda_joint1", "panda_joint7")
+    est = res.result["dq"]
+    std = dict(zip(est.components, est.std, strict=True))
+    value = dict(zip(est.components, np.ravel(est.value), strict=True))
+    for name in ("panda_joint1", "panda_joint7", *cal.off_chain):
+        assert std[name] == 0 and value[name] == 0, name
+    for name in (f"panda_joint{i}" for i in range(2, 7)):  # the truth: no offset
+        assert 0 < std[name] < 1e-2 and abs(value[name]) < 4 * std[name], name
+    within(res.result, "T_ba", T_BA)
 
 
 def test_joints_in_the_wrong_order_are_suspect(calibrator: ArmCalibrator) -> None:

@@ -88,9 +88,15 @@ from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import DataError, GaugeWarning, IdentifiabilityWarning, InputError
+from casadi_calib.errors import (
+    ChainWarning,
+    DataError,
+    GaugeWarning,
+    IdentifiabilityWarning,
+    InputError,
+)
 from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names, random_q
+from casadi_calib.robot import coordinate_names, describe_joints, random_q
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
@@ -205,8 +211,11 @@ def _kinematics(
     kinematics: Kinematics | None,
     joint_offsets: bool | Sequence[str],
 ) -> tuple[Kinematics, list[str]]:
-    """The kinematics asked for and the coordinates given an offset."""
+    """The kinematics asked for and the coordinates given an offset: all of those on the chain
+    {a} -> {e} by default (``joint_offsets=True``, ``"offsets"``); a coordinate off it does not
+    move {e} in {a} and has no offset to estimate (:func:`off_chain_joints`)."""
     names = coordinate_names(model)
+    on_chain = chain_coordinates(model, arm_base, ee)
     if kinematics is not None and kinematics not in kin.KINEMATICS:
         raise InputError(
             f"kinematics must be one of {', '.join(kin.KINEMATICS)}, got {kinematics!r}"
@@ -214,7 +223,7 @@ def _kinematics(
     if joint_offsets is False:
         chosen: list[str] = []
     elif joint_offsets is True:
-        chosen = list(names)
+        chosen = on_chain
     else:
         chosen = list(joint_offsets)
         unknown = [c for c in chosen if c not in names]
@@ -227,10 +236,26 @@ def _kinematics(
             f"joint_offsets is the spelling of kinematics 'offsets', not {kinematics!r}: give one"
         )
     if kinematics == "offsets":
-        return kinematics, chosen or list(names)
+        return kinematics, chosen or on_chain
     if kinematics == "placements":
         return kinematics, kin.moving_joints(model, arm_base, ee)
     return kinematics, []
+
+
+def chain_coordinates(model: Any, arm_base: str, ee: str) -> list[str]:
+    """The coordinates (:func:`~casadi_calib.robot.coordinate_names`) of the joints between
+    {a} and {e}, in the model's order."""
+    chain = kin.moving_joints(model, arm_base, ee)
+    return [c for c in coordinate_names(model)
+            if any(c == j or c.startswith(j + "/") for j in chain)]
+
+
+def off_chain_joints(model: Any, arm_base: str, ee: str) -> tuple[str, ...]:
+    """The moving joints of the model not between {a} and {e} (a mobile base, casters, wheels,
+    a head, the fingers): their motion does not move {e} in {a}, so the arm's kinematics have
+    nothing of theirs to estimate."""
+    chain = set(kin.moving_joints(model, arm_base, ee))
+    return tuple(s.name for s in describe_joints(model) if s.name not in chain)
 
 
 def _free_labels(blocks: Sequence[Any]) -> list[str]:
@@ -259,9 +284,11 @@ class ArmCalibrator:
     and ``ee`` name the frames {a} and {e}. ``mode``: estimate ``"both"`` transforms, only
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
-    components. ``kinematics``: ``"none"``, ``"offsets"`` (an angle offset per coordinate) or
-    ``"placements"`` (per joint between {a} and {e}: its origin, block ``P_<joint>``, and its
-    offset); ``joint_offsets``: True is ``"offsets"``, a list of coordinate names a subset.
+    components. ``kinematics``: ``"none"``, ``"offsets"`` (an angle offset per coordinate of
+    the joints between {a} and {e}) or ``"placements"`` (per joint between {a} and {e}: its
+    origin, block ``P_<joint>``, and its offset); ``joint_offsets``: True is ``"offsets"``, a
+    list of coordinate names a subset. Joints off that chain are named once
+    (:attr:`off_chain`, a :class:`~casadi_calib.errors.ChainWarning`), never as a gauge.
     ``joints``: joint name -> :class:`JointFreedom` (components held fixed, priors). What the
     frames and the others absorb is held at nominal unless ``hold_gauge=False``
     (:mod:`~casadi_calib.calibrations.identifiable`). ``constraints``: engine constraints on the
@@ -352,6 +379,11 @@ class ArmCalibrator:
         self.held_offsets: tuple[str, ...] = tuple(
             c for c in names if f"dq.{c}" in self.reduction.held
         )
+        self.off_chain: tuple[str, ...] = (
+            off_chain_joints(model, arm_base, ee) if self.offsets else ())
+        """Joints not between {a} and {e}, when the kinematics are estimated: named once, in
+        a :class:`~casadi_calib.errors.ChainWarning`, never as a gauge."""
+        self._chain_text = f"{arm_base} -> {ee}"
         self.weak = (
             None
             if weak is None
@@ -708,6 +740,13 @@ class ArmCalibrator:
                 nominal[block.name] = value
             else:
                 init[block.name] = value
+        if self.off_chain:
+            warnings.warn(
+                f"joints not on the chain {self._chain_text}, nothing of theirs estimated (they "
+                f"do not move the end effector in the arm's base): {', '.join(self.off_chain)}",
+                ChainWarning,
+                stacklevel=2,
+            )
         if self.held_offsets and self.kinematics == "offsets":
             warnings.warn(
                 "joint offsets held at 0 because a frame absorbs them exactly (a gauge, not "
