@@ -222,3 +222,52 @@ def test_bad_new_keys_are_one_line_with_file_line_key(
     with pytest.raises(SpecError, match=message) as err:
         load_problem(path)
     assert "\n" not in str(err.value)
+
+
+REPO = Path(__file__).resolve().parents[1]
+FRANKA = REPO / "tests" / "data" / "franka_tf.toml"
+FRANKA_BAG = REPO.parent / "shared" / "data" / "franka_tf" / "rosbagFrankaPanda.bag"
+
+
+@pytest.mark.skipif(not FRANKA_BAG.exists(),
+                    reason=f"the real Franka TF bag is not at {FRANKA_BAG} (../shared/data "
+                    "beside the repository)")
+def test_real_franka_tf_bag_solves_from_its_problem_file_with_the_default_outputs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 27: a real Panda TF bag (its /tf is the robot's own FK, noise-free) solved from
+    tests/data/franka_tf.toml with the default outputs: exit 0, T_ba = I and T_et = the URDF's
+    panda_link7 -> panda_hand (Pinocchio, at zero motion: fixed joints only) within 0.01 mm and
+    0.001 deg, every default file written, and Pinocchio's FK of robot_calibrated.urdf from
+    its new root equal to T_ba T_ae(q) T_et within 1e-9."""
+    from casadi_calib.kinds import kind_named
+    from casadi_calib.kinematics import pinocchio_pose
+    from casadi_calib.robot import load_urdf
+
+    code = main(["solve", str(FRANKA), "--out", str(tmp_path)])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert "Traceback" not in out.err + out.out
+    folder = tmp_path / "franka_tf"
+    doc = json.loads((folder / "result.json").read_text())
+    assert doc["status"] == "ok" and doc["outputs_not_written"] == {}
+    assert sorted(doc["outputs"]) == sorted(kind_named("arm").outputs)
+    urdf = FRANKA.parent / "panda_description" / "panda.urdf"
+    model = load_urdf(urdf)
+    q0 = np.zeros(model.nv)
+    truth = {"T_ba": np.eye(4),
+             "T_et": np.asarray(pinocchio_pose(model, "panda_hand", q0, base="panda_link7"))}
+    assert np.allclose(truth["T_et"][:3, 3], [0, 0, 0.107], atol=1e-12)  # the bag's README
+    for name, T in truth.items():
+        T_est = np.asarray(doc["estimates"][name]["matrix"])
+        xi = np.asarray(lie.se3_log(np.linalg.inv(T) @ T_est)).ravel()
+        mm, deg = 1e3 * np.linalg.norm(xi[:3]), np.degrees(np.linalg.norm(xi[3:]))
+        assert mm < 0.01 and deg < 0.001, (name, mm, deg)
+    calibrated = load_urdf(folder / "robot_calibrated.urdf")
+    assert calibrated.frames[1].name == "calibration_base"
+    T_ba, T_et = (np.asarray(doc["estimates"][n]["matrix"]) for n in ("T_ba", "T_et"))
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = rng.uniform(-1.5, 1.5, model.nv)
+        expected = T_ba @ pinocchio_pose(model, "panda_link7", q, base="panda_link0") @ T_et
+        got = pinocchio_pose(calibrated, "panda_hand", q, base="calibration_base")
+        assert np.abs(got - expected).max() < 1e-9
