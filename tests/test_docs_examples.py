@@ -1,0 +1,112 @@
+"""docs/problem-files.md's TOML examples, read from the markdown and run as written: the full
+example is problems/arm.toml (with the kinematics fragment it still validates), the Panda/TF
+and the marker examples solve the simulated layouts they describe with the default outputs,
+the snapshot fragment completes the snapshot layout's file, the plan example plans."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from casadi_calib.cli import main
+from casadi_calib.io.spec import load_problem
+from casadi_calib.kinds import kind_named
+from casadi_calib.simulate.layouts import write_layout
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # the package's own dependency there
+    import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "problem-files.md"
+
+
+def toml_block(after: str) -> str:
+    """The first ```toml block of the doc after the text ``after``, as written."""
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index(after)
+    match = re.compile(r"```toml\n(.*?)```", re.S).search(text, start)
+    assert match is not None, after
+    return match.group(1)
+
+
+def solve_as_written(block: str, folder: Path, capsys: pytest.CaptureFixture[str]
+                     ) -> dict[str, Any]:
+    """``block`` written beside the recordings it names, solved by the CLI: exit 0, every
+    default output of the kind written; its result.json."""
+    path = folder / "doc_example.toml"
+    path.write_text(block)
+    code = main(["solve", str(path), "--out", str(folder / "out"), "--no-report"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    doc: dict[str, Any] = json.loads((folder / "out" / "doc_example" / "result.json")
+                                        .read_text())
+    assert doc["status"] == "ok" and doc["outputs_not_written"] == {}
+    assert sorted(doc["outputs"]) == sorted(kind_named("arm").outputs)
+    return doc
+
+
+def test_the_full_example_is_problems_arm_toml_and_takes_the_kinematics_keys(
+        tmp_path: Path) -> None:
+    block = toml_block("## A full example")
+    assert block == (ROOT / "problems" / "arm.toml").read_text()  # solved by test_cli
+    # the kinematics fragment added to it: a valid file beside the same recordings and URDF
+    fragment = toml_block("## Calibrating the arm's geometry")
+    problems = tmp_path / "problems"
+    problems.mkdir()
+    os.symlink(ROOT / "problems" / "recordings", problems / "recordings")
+    os.symlink(ROOT / "problems" / "base.toml", problems / "base.toml")
+    os.symlink(ROOT / "casadi_calib", tmp_path / "casadi_calib")
+    (problems / "arm.toml").write_text(block + "\n" + fragment)
+    spec = load_problem(problems / "arm.toml")
+    assert spec.options["kinematics"] == "placements"
+    assert spec.joints["elbow_joint"].fixed == ("rz",)
+    assert spec.joints["elbow_joint"].prior_sigma == {"x": 0.0005, "dq": 0.002}
+
+
+def test_the_panda_tf_example_runs_as_written(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    write_layout("tf", tmp_path)
+    block = toml_block("A Panda recorded with `rosbag record`")
+    assert 'bags = ["tf.bag"]' in block and 'urdf = "panda.urdf"' in block
+    doc = solve_as_written(block, tmp_path, capsys)
+    assert doc["sampling"]["arm"]["mode"] == "motion"
+
+
+def test_the_marker_example_runs_as_written(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    write_layout("markers", tmp_path)
+    block = toml_block("An arm with one unlabelled marker on its probe")
+    assert 'bags = ["markers.bag"]' in block and 'measurement = "point"' in block
+    doc = solve_as_written(block, tmp_path, capsys)
+    assert "r_e_me" in doc["estimates"]
+
+
+def test_the_snapshot_fragment_completes_the_snapshot_layout(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The fragment is a [data] table: with the layout's own kind and [robot] (read from the
+    problem file the layout writes) it solves."""
+    layout = tomllib.loads(write_layout("snapshot", tmp_path).read_text())
+    block = toml_block("A snapshot bag (one JointState per pose")
+    robot = "".join(f"{k} = {json.dumps(v)}\n" for k, v in layout["robot"].items())
+    solve_as_written(f'kind = "{layout["kind"]}"\n' + block + "[robot]\n" + robot, tmp_path,
+                     capsys)
+
+
+def test_the_plan_example_plans_as_written(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    block = toml_block("## Planning the recording")
+    path = tmp_path / "plan.toml"
+    path.write_text(block)
+    assert main(["plan", str(path), "--out", str(tmp_path / "plan")]) == 0, \
+        capsys.readouterr().err
+    poses = yaml.safe_load((tmp_path / "plan" / "poses.yaml").read_text())
+    assert len(poses["poses"]) == tomllib.loads(block)["plan"]["poses"] == 6
