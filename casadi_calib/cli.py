@@ -155,7 +155,7 @@ def _solve(args: argparse.Namespace) -> int:
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" for o in outcomes)
+    ok = all(o.status == "ok" and not o.unwritten for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)

@@ -557,7 +557,9 @@ def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
                      "--no-report"])
     out = capsys.readouterr()
     assert code == cli.EXIT_NOT_WRITTEN == 5, out.err
-    (outcome,) = json.loads(out.out)["problems"]
+    printed = json.loads(out.out)
+    (outcome,) = printed["problems"]
+    assert printed["ok"] is False and outcome["status"] == "ok"
     assert sorted(outcome["not_written"]) == ["static_transforms.launch",
                                               "static_transforms.launch.py"]
     assert "No space left on device" in outcome["not_written"]["static_transforms.launch"]

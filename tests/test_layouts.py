@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
@@ -264,6 +265,10 @@ def test_real_franka_tf_bag_solves_from_its_problem_file_with_the_default_output
         assert mm < 0.01 and deg < 0.001, (name, mm, deg)
     calibrated = load_urdf(folder / "robot_calibrated.urdf")
     assert calibrated.frames[1].name == "calibration_base"
+    # the launch files publish T_ba from the same new root: never panda_link0 -> panda_link0
+    launch = ET.parse(folder / "static_transforms.launch").getroot()
+    (node,) = [n for n in launch.iter("node") if "T_ba" in n.get("name", "")]
+    assert node.get("args", "").split()[-2:] == ["calibration_base", "panda_link0"]
     T_ba, T_et = (np.asarray(doc["estimates"][n]["matrix"]) for n in ("T_ba", "T_et"))
     rng = np.random.default_rng(3)
     for _ in range(5):

@@ -59,7 +59,7 @@ from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
-from casadi_calib.urdf_output import write_arm_urdfs
+from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.validation import validate_arm
 
 ROBOT_KEYS = (
@@ -489,7 +489,8 @@ class ArmKind(Kind):
             urdf, p, None, transforms, offsets, placements)))
         solved.writers.append(("urdf_origins.xml", lambda p: write_arm_urdfs(
             urdf, None, p, transforms, offsets, placements)))
-        statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
+        # a frame cannot be its own parent: {b} named as {a} is the URDF's new root's name
+        statics = [(k, DEFAULT_ROOT if p == c else p, c, T) for k, (p, c, T) in transforms.items()]
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
