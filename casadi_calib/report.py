@@ -236,6 +236,8 @@ def _identifiability(solved: Any, document: Mapping[str, Any]) -> str:
         if q.get("status") == "suspect":
             warnings.append(f"{solve}: chi2/dof = {_num(q['chi2_per_dof'], 3)} fails the test "
                             f"{q['test']}: the noise model does not describe the residuals")
+    for name, why in document.get("outputs_not_written", {}).items():
+        warnings.append(f"{name} not written: {why}")
     items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
     return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
                    rows, left=1) + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>")
@@ -335,12 +337,14 @@ def build_report(solved: Any, document: Mapping[str, Any]) -> str:
     validation_table, validation_figures = _validation(solved)
     versions = ", ".join(f"{k} {v}" for k, v in document.get("versions", {}).items())
     files = ", ".join(escape(f) for f in document.get("outputs", []))
+    lost = ", ".join(escape(f) for f in document.get("outputs_not_written", {}))
     sections = [
         f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
         f'<p>Fit: <span class="{status}">{status}</span>. Problem file '
         f"{escape(document.get('file_relative', str(spec.path)))}; created "
         f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
         f"<p>Output files: {files}.</p>",
+        f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
         "<h2>Estimates</h2>", _estimates(solved),
         "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
         "<h2>Residuals per sample</h2>", *_residual_figures(solved),

@@ -532,6 +532,9 @@ def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(tmp_pat
     assert sorted(p.name for p in folder.iterdir()) == sorted(
         [*doc["outputs"], "result.json", "report.html"])
     assert np.abs(np.asarray(doc["estimates"]["T_ba"]["matrix"]) - np.eye(4)).max() < 1e-6
+    page = (folder / "report.html").read_text()
+    assert "Not written (see the warnings): robot_calibrated.urdf, urdf_origins.xml." in page
+    assert page.count("robot_calibrated.urdf not written: ") == 1
     for name in lost:
         (line,) = [ln for ln in result.stderr.splitlines() if f"but {name} was not" in ln]
         assert str(problem) in line and "'panda_link3' is a link below it" in line
