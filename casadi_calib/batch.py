@@ -150,12 +150,19 @@ def _solve_and_write(
                     document = result_document(solved, names, unwritten)
                     atomic_write(tmp / "result.json", dumps(document) + "\n")
 
-        write_folder(folder, fill)
+        try:
+            write_folder(folder, fill)
+        except OSError as err:  # nothing could be written: the estimates still reach stdout
+            message = (f"{spec.path}: solved, but the result folder {folder} cannot be written "
+                       f"(nothing of it was saved; the estimates are in the summary): {err}")
+            chi2, lines, summary = outcome_details(solved)
+            return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message),
+                           None, solved.time_s, headline(solved), chi2=chi2, estimates=lines,
+                           summary=summary)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
-    except OSError as err:
-        message = f"{spec.path}: cannot write the result folder {out / spec.name}: {err}"
-        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    except OSError as err:  # reading, not writing: the recordings or the model
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(f"{spec.path}: {err}"))
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
@@ -283,13 +290,14 @@ def summary_table(outcomes: Sequence[Outcome]) -> str:
         solved = o.status != "failed"
         rows.append((o.name, o.kind, o.status, o.chi2 if solved else "-",
                      f"{o.time_s:.1f} s" if solved else "-",
-                     o.headline if solved else "(error on stderr)"))
+                     o.headline if solved else "(error on stderr)" if not o.estimates
+                     else f"{o.headline} (not saved: error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(5)]
     lines = []
     for k, r in enumerate(rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=True)) + "  "
                      + r[5])
-        if k and outcomes[k - 1].status != "failed":
+        if k:  # a solved problem whose folder could not be written has them too
             lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:
