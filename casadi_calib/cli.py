@@ -12,7 +12,8 @@ failed; 2 usage error; 3 every problem solved but at least one is suspect (its w
 are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
 the warnings say why); 5 every problem solved but some output file of one could not be written
 (a warning names each and why; result.json and the other files are written; 5 is said before
-3, 1 before both). Bad input is one line on stderr naming the file and key or topic at
+3, 1 before both; ``check`` says 5 when an output file could not be written whatever the
+solve finds). Bad input is one line on stderr naming the file and key or topic at
 fault, never a traceback.
 """
 
@@ -91,7 +92,10 @@ def _parser() -> argparse.ArgumentParser:
         help="print the outcome of every problem as JSON instead of a table",
     )
     check = sub.add_parser(
-        "check", help="validate problem files and open their recordings, without solving"
+        "check", help="validate problem files and open their recordings, without solving",
+        description="Validate problem files, open and cut their recordings as solve does, and "
+        "warn of output files solve would not be able to write. Exit code 0 when all is well, "
+        "1 when a file or its data are bad, 5 when an output file would not be written.",
     )
     check.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     simulate = sub.add_parser(
@@ -183,18 +187,25 @@ def _solve(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from casadi_calib.batch import load_batch
     from casadi_calib.check import check_data
+    from casadi_calib.kinds import kind_named
 
     specs, failed = load_batch(args.files)
     for outcome in failed:
         print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
     bad = len(failed)
+    unwritable = 0
     for spec in specs:
         try:
             print(f"{spec.path}: ok ({spec.kind}; {check_data(spec)})")
         except CalibError as err:
             bad += 1
             print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)
-    return 1 if bad else 0
+            continue
+        for name, why in kind_named(spec.kind).unwritable_outputs(spec).items():
+            unwritable += 1
+            print(f"casadi-calib: warning: {spec.path}: solve would not write {name}: {why}",
+                  file=sys.stderr)
+    return EXIT_FAILED if bad else EXIT_NOT_WRITTEN if unwritable else 0
 
 
 def _simulate(args: argparse.Namespace) -> int:

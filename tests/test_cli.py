@@ -520,6 +520,13 @@ def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(tmp_pat
     text = problem.read_text()
     assert 'base_frame = "panda_link0"' in text
     problem.write_text(text.replace('base_frame = "panda_link0"', 'base_frame = "panda_link3"'))
+    checked = run_cli("check", str(problem))  # check foresees it: the same lines, exit 5
+    no_traceback(checked)
+    assert checked.returncode == 5, checked.stdout + checked.stderr
+    for name in ("robot_calibrated.urdf", "urdf_origins.xml"):
+        (line,) = [ln for ln in checked.stderr.splitlines() if f"not write {name}:" in ln]
+        assert str(problem) in line and "'panda_link3' is a link below it" in line
+    assert run_cli("check", str(write_layout("tf", tmp_path / "fine"))).returncode == 0
     result = run_cli("solve", str(problem), "--out", str(tmp_path / "o"))
     no_traceback(result)
     assert result.returncode == 5, result.stdout + result.stderr

@@ -244,6 +244,7 @@ def test_real_franka_tf_bag_solves_from_its_problem_file_with_the_default_output
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import load_urdf
 
+    assert main(["check", str(FRANKA)]) == 0, capsys.readouterr().err
     code = main(["solve", str(FRANKA), "--out", str(tmp_path)])
     out = capsys.readouterr()
     assert code == 0, out.err

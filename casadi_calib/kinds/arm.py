@@ -494,6 +494,26 @@ class ArmKind(Kind):
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
+    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+        """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
+        same :func:`~casadi_calib.urdf_output.calibrated_urdf` at identity transforms: what
+        fails does so for any value)."""
+        from casadi_calib.urdf_output import calibrated_urdf
+
+        names = [n for n in ("robot_calibrated.urdf", "urdf_origins.xml") if n in spec.outputs]
+        if not names or spec.urdf is None:
+            return {}
+        robot = spec.robot
+        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], np.eye(4))}
+        if spec.options["measurement"] != "point":
+            transforms["T_et"] = (robot["ee"], robot["tool_frame"], np.eye(4))
+        try:
+            calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
+                            source=str(spec.urdf))
+        except (CalibError, OSError) as err:
+            return dict.fromkeys(names, " ".join(str(err).split()))
+        return {}
+
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         if spec.options["measurement"] == "point":
             return point_calibrator(spec).problem

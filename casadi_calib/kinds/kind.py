@@ -140,6 +140,12 @@ class Kind:
         and cut as :meth:`solve` reads them: what ``casadi-calib check`` counts."""
         return {}
 
+    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+        """Per output file of ``spec`` that :meth:`solve`'s writers will not be able to write
+        whatever the estimates (the model cannot take them), why: what ``casadi-calib check``
+        warns of before anything is solved."""
+        return {}
+
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         """Read the recordings, calibrate, and return the estimates, exports and writers."""
         raise NotImplementedError
