@@ -136,7 +136,6 @@ def _solve_and_write(
         unwritten: dict[str, str] = {}
 
         def fill(tmp: Path) -> None:
-            unwritten.clear()  # fill runs once; cleared so that it says what this run left out
             names, failed = solved.write(tmp)
             unwritten.update(failed)
             document = result_document(solved, names, unwritten)

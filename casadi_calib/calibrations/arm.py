@@ -383,7 +383,8 @@ class ArmCalibrator:
             off_chain_joints(model, arm_base, ee) if self.offsets else ())
         """Joints not between {a} and {e}, when the kinematics are estimated: named once, in
         a :class:`~casadi_calib.errors.ChainWarning`, never as a gauge."""
-        self._chain_text = f"{arm_base} -> {ee}"
+        self.chain = (arm_base, ee)
+        """The frames {a} and {e} the calibrated chain runs between."""
         self.weak = (
             None
             if weak is None
@@ -742,8 +743,9 @@ class ArmCalibrator:
                 init[block.name] = value
         if self.off_chain:
             warnings.warn(
-                f"joints not on the chain {self._chain_text}, nothing of theirs estimated (they "
-                f"do not move the end effector in the arm's base): {', '.join(self.off_chain)}",
+                f"joints not on the chain {' -> '.join(self.chain)}, nothing of theirs "
+                "estimated (they do not move the end effector in the arm's base): "
+                f"{', '.join(self.off_chain)}",
                 ChainWarning,
                 stacklevel=2,
             )
