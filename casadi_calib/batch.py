@@ -152,8 +152,8 @@ def _solve_and_write(
         try:
             write_folder(folder, fill)
         except OSError as err:  # nothing could be written: the estimates still reach stdout
-            message = (f"{spec.path}: solved, but the result folder {folder} cannot be written "
-                       f"(nothing of it was saved; the estimates are in the summary): {err}")
+            message = (f"{spec.path}: cannot write the result folder {folder}: {err} (the "
+                       "problem solved: its estimates are in the summary, nothing was saved)")
             chi2, lines, summary = outcome_details(solved)
             return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message),
                            None, solved.time_s, headline(solved), chi2=chi2, estimates=lines,

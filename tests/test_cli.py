@@ -290,6 +290,8 @@ def test_simulate_then_solve(tmp_path: Path) -> None:
 
 
 def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
+    """Nothing can be saved (exit 1, one line), but the solved estimates are printed under the
+    problem's row (issue 27: a solved calibration is never lost)."""
     (tmp_path / "file").write_text("")
     result = run_cli("solve", str(PROBLEMS / "base_yaw.toml"), "--out", str(tmp_path / "file"))
     no_traceback(result)
@@ -298,6 +300,17 @@ def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
     assert line.startswith(
         f"casadi-calib: error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder"
     )
+    assert line.endswith("(the problem solved: its estimates are in the summary, nothing was "
+                         "saved)")
+    rows = result.stdout.splitlines()
+    (k,) = [i for i, ln in enumerate(rows) if ln.startswith("base_yaw ")]
+    assert rows[k].split()[2] == "failed" and rows[k].endswith("(not saved: error on stderr)")
+    assert rows[k + 1].strip().startswith("yaw.theta: theta_vb ")
+    # the printed value is the solve's (1-sigma 0.0023 deg): within 0.05 deg of the truth
+    printed = float(rows[k + 1].split("theta_vb ")[1].split()[0])
+    expected = np.degrees(json.loads((PROBLEMS / "base_yaw.truth.json").read_text())
+                          ["expected"]["theta_vb"])
+    assert abs(printed - expected) < 0.05
 
 
 def test_simulate_arm_writes_the_base_it_uses_and_solves(tmp_path: Path) -> None:
@@ -576,29 +589,3 @@ def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
     folder = tmp_path / "o" / "snapshot"
     assert sorted(p.name for p in folder.iterdir()) == [
         "calibration.yaml", "result.json", "robot_calibrated.urdf", "urdf_origins.xml"]
-
-
-def test_a_result_folder_that_cannot_be_made_still_prints_the_estimates(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """--out names a file: nothing can be saved (exit 1, one line naming the folder and why),
-    but the solved estimates are printed under the problem's row, not lost."""
-    from casadi_calib import cli
-    from casadi_calib.simulate.layouts import write_layout
-
-    problem = write_layout("snapshot", tmp_path)
-    blocker = tmp_path / "results"
-    blocker.write_text("a file where the results folder should be\n")
-    code = cli.main(["solve", str(problem), "--out", str(blocker), "--no-report"])
-    out = capsys.readouterr()
-    assert code == cli.EXIT_FAILED == 1
-    (line,) = [ln for ln in out.err.splitlines() if "error:" in ln]
-    assert f"{problem}: solved, but the result folder {blocker / 'snapshot'} cannot be " in line
-    assert "Traceback" not in out.err + out.out
-    (row,) = [ln for ln in out.out.splitlines() if ln.startswith("snapshot ")]
-    assert row.split()[2] == "failed" and "(not saved: error on stderr)" in row
-    truth = json.loads((tmp_path / "snapshot.truth.json").read_text())
-    (ba,) = [ln for ln in out.out.splitlines() if ln.strip().startswith("arm.T_ba: xyz [")]
-    printed = [float(v) for v in ba.split("[")[1].split("]")[0].split(",")]
-    # the printed line is the solve's estimate (its 1-sigma is tens of um), not a check of
-    # its accuracy: within 1 mm of the truth tells it from any other number
-    assert np.allclose(printed, 1e3 * np.asarray(truth["T_ba"])[:3, 3], atol=1.0)  # mm
