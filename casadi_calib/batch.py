@@ -5,10 +5,12 @@
 Every file is validated first; a file that fails validation, whose data are bad or whose solve
 fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
 whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
-output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
-temporary name and swapped in by one atomic exchange where the system has it (two renames,
-recovered at the next start, otherwise), so an existing result folder is never half-overwritten
-or lost.
+output files and ``result.json`` (:func:`result_document`); an output file that cannot be
+written (a URDF the transform cannot be placed in, a full disk) is a warning naming it and why,
+and the others and ``result.json`` are still written (:attr:`Outcome.unwritten`). The folder
+is assembled under a temporary name and swapped in by one atomic exchange where the system has
+it (two renames, recovered at the next start, otherwise), so an existing result folder is never
+half-overwritten or lost.
 """
 
 from __future__ import annotations
@@ -16,10 +18,9 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.paths import resolved
 from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.json_output import dumps, plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
@@ -61,9 +63,10 @@ class Outcome:
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
-    unwritten: list[str] = field(default_factory=list)
-    """Outputs of a solved problem that could not be written (a full disk): the command then
-    exits non-zero; the calibration's other files are in ``folder``."""
+    unwritten: dict[str, str] = field(default_factory=dict)
+    """Per output file of a solved problem that could not be written (a full disk, a model
+    the file cannot hold), why in one line: the command then exits 5; the calibration's other
+    files are in ``folder``."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -77,7 +80,7 @@ class Outcome:
             "headline": self.headline,
             "warnings": self.warnings,
             "chi2_per_dof": self.chi2 or None,
-            "unwritten": self.unwritten,
+            "not_written": self.unwritten,
         }
 
 
@@ -89,22 +92,13 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def json_safe(value: Any) -> Any:
-    """``value`` with every non-finite float (an undetermined std, an empty RMS) as ``None``,
-    which JSON can hold."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
-
-
-def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
-    """``result.json``: see ``docs/problem-files.md`` for the meaning of each entry."""
+def result_document(solved: Solved, outputs: Sequence[str],
+                    unwritten: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """``result.json``, as plain JSON data (:func:`casadi_calib.json_output.plain`): see
+    ``docs/problem-files.md`` for the meaning of each entry; ``unwritten``: per output file
+    asked for but not written, why."""
     spec = solved.spec
-    return {
+    return plain({
         "format": RESULT_FORMAT,
         "casadi_calib": __version__,
         "problem": spec.name,
@@ -124,9 +118,10 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
                    for name, r in solved.results.items()},
         "warnings": solved.warnings,
         "outputs": list(outputs),
+        "outputs_not_written": dict(unwritten or {}),
         "time_s": solved.time_s,
         **describe(solved),
-    }
+    })
 
 
 def headline(solved: Solved) -> str:
@@ -142,39 +137,46 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
-        unwritten: list[str] = []
+        unwritten: dict[str, str] = {}
 
         def fill(tmp: Path) -> None:
-            names = solved.write(tmp)
-            document = json_safe(result_document(solved, names))
-            text = json.dumps(document, indent=1, allow_nan=False)
-            atomic_write(tmp / "result.json", text + "\n")
+            names, failed = solved.write(tmp)
+            unwritten.update(failed)
+            document = result_document(solved, names, unwritten)
+            atomic_write(tmp / "result.json", dumps(document) + "\n")
             if report:
                 try:
                     write_report(tmp, solved, document)
-                except OSError as err:  # a full disk: the calibration is kept, not "ok"
-                    unwritten.append(f"{folder / 'report.html'} not written: "
-                                     f"{err.strerror or err}")
-                except Exception as err:  # a bug in the page must not lose the calibration
-                    unwritten.append(f"{folder / 'report.html'} not written: "
-                                     f"{type(err).__name__}: {err}")
+                except Exception as err:  # a full disk, or a bug in the page: the calibration
+                    # is kept, and the exit code says a file is missing
+                    why = (err.strerror or str(err)) if isinstance(err, OSError) else (
+                        f"{type(err).__name__}: {_one_line(err)}")
+                    unwritten["report.html"] = why
+                    document = result_document(solved, names, unwritten)
+                    atomic_write(tmp / "result.json", dumps(document) + "\n")
 
-        write_folder(folder, fill, ours=is_result_folder)
+        try:
+            write_folder(folder, fill, ours=is_result_folder)
+        except OSError as err:  # nothing could be written: the estimates still reach stdout
+            message = (f"{spec.path}: cannot write the result folder {folder}: {err} (the "
+                       "problem solved: its estimates are in the summary, nothing was saved)")
+            chi2, lines, summary = outcome_details(solved)
+            return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message),
+                           None, solved.time_s, headline(solved), chi2=chi2, estimates=lines,
+                           summary=summary)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
-    except OSError as err:
-        message = f"{spec.path}: cannot write the result folder {out / spec.name}: {err}"
-        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    except OSError as err:  # reading, not writing: the recordings or the model
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(f"{spec.path}: {err}"))
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
-    outcome = Outcome(
+    notes = [f"{name} not written: {why}" for name, why in unwritten.items()]
+    return Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
-        headline(solved), solved.exports, solved.warnings + validation_warnings(solved),
-        *outcome_details(solved),
+        headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        *outcome_details(solved), unwritten=dict(unwritten),
     )
-    outcome.unwritten = unwritten
-    return outcome
 
 
 def is_result_folder(folder: Path) -> bool:
@@ -317,8 +319,7 @@ def run_batch(
             write_index(out, outcomes)
         except OSError as err:  # the result folders are written: said, not raised
             solved = [o for o in outcomes if o.status != "failed"]
-            solved[-1].unwritten.append(f"{out / 'index.html'} not written: "
-                                        f"{err.strerror or err}")
+            solved[-1].unwritten[str(out / "index.html")] = str(err.strerror or err)
     return outcomes
 
 
@@ -335,13 +336,14 @@ def summary_table(outcomes: Sequence[Outcome]) -> str:
         solved = o.status != "failed"
         rows.append((o.name, o.kind, o.status, o.chi2 if solved else "-",
                      f"{o.time_s:.1f} s" if solved else "-",
-                     o.headline if solved else "(error on stderr)"))
+                     o.headline if solved else "(error on stderr)" if not o.estimates
+                     else f"{o.headline} (not saved: error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(5)]
     lines = []
     for k, r in enumerate(rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=True)) + "  "
                      + r[5])
-        if k and outcomes[k - 1].status != "failed":
+        if k:  # a solved problem whose folder could not be written has them too
             lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:

@@ -8,18 +8,19 @@
     casadi-calib demo
 
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
-failed, or an output of a solved problem could not be written (a full disk: its other files
-are kept and the error names the missing one); 2 usage error; 3 every problem solved but at
-least one is suspect (its weighted residuals are outside the 99.9 % range of their chi-square
-distribution, or it uses a suspect problem: the warnings say why). Bad input is one line on
-stderr naming the file and key or topic at fault, never a traceback.
+failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
+are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
+the warnings say why); 5 every problem solved but some output file of one could not be written
+(a warning names each and why; result.json and the other files are written; 5 is said before
+3, 1 before both; ``check`` says 5 when an output file could not be written whatever the
+solve finds). Bad input is one line on stderr naming the file and key or topic at
+fault, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import warnings
 from collections.abc import Sequence
@@ -33,6 +34,9 @@ EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
 EXIT_SUSPECT = 3
 """Every problem solved, but one or more failed the fit-quality gate."""
+EXIT_NOT_WRITTEN = 5
+"""Every problem solved, but an output file of one or more could not be written (its
+result.json and other files were); said before :data:`EXIT_SUSPECT`."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -64,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
         help="solve problem files (dependencies first); one result folder per problem",
         description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
         "result.json. Exit code 0 when every problem solved and passed its fit-quality gate, 1 "
-        "when one failed, 3 when all solved but one is suspect.",
+        "when one failed, 5 when all solved but an output file of one could not be written, 3 "
+        "when all solved but one is suspect.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     solve.add_argument(
@@ -90,7 +95,10 @@ def _parser() -> argparse.ArgumentParser:
         help="print the outcome of every problem as JSON instead of a table",
     )
     check = sub.add_parser(
-        "check", help="validate problem files and open their recordings, without solving"
+        "check", help="validate problem files and open their recordings, without solving",
+        description="Validate problem files, open and cut their recordings as solve does, and "
+        "warn of output files solve would not be able to write. Exit code 0 when all is well, "
+        "1 when a file or its data are bad, 5 when an output file would not be written.",
     )
     check.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     simulate = sub.add_parser(
@@ -150,49 +158,57 @@ def _parser() -> argparse.ArgumentParser:
 
 def _solve(args: argparse.Namespace) -> int:
     from casadi_calib.batch import print_progress, run_batch, summary_table
+    from casadi_calib.json_output import dumps
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" for o in outcomes)
-    unwritten = [m for o in outcomes for m in o.unwritten]
+    ok = all(o.status == "ok" and not o.unwritten for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
         elif o.status == "suspect":
             print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
                   "(see its warnings)", file=sys.stderr)
-    for message in unwritten:  # solved and kept, but not every file is there: not "ok"
-        print(f"casadi-calib: error: {message} (the calibration's other files are written)",
-              file=sys.stderr)
+        for name, why in o.unwritten.items():
+            print(f"casadi-calib: warning: {o.file}: {o.name} solved, but {name} was not "
+                  f"written: {why}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"ok": ok and not unwritten,
-                          "problems": [o.as_dict() for o in outcomes]}, indent=1))
+        print(dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}))
     else:
         print(summary_table(outcomes))
         if args.verbose:
             for o in outcomes:
                 if o.summary:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
-    if unwritten or any(o.status == "failed" for o in outcomes):
+    if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
+    if any(o.unwritten for o in outcomes):
+        return EXIT_NOT_WRITTEN
     return EXIT_SUSPECT if not ok else 0
 
 
 def _check(args: argparse.Namespace) -> int:
     from casadi_calib.batch import load_batch
     from casadi_calib.check import check_data
+    from casadi_calib.kinds import kind_named
 
     specs, failed = load_batch(args.files)
     for outcome in failed:
         print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
     bad = len(failed)
+    unwritable = 0
     for spec in specs:
         try:
             print(f"{spec.path}: ok ({spec.kind}; {check_data(spec)})")
         except CalibError as err:
             bad += 1
             print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)
-    return 1 if bad else 0
+            continue
+        for name, why in kind_named(spec.kind).unwritable_outputs(spec).items():
+            unwritable += 1
+            print(f"casadi-calib: warning: {spec.path}: solve would not write {name}: {why}",
+                  file=sys.stderr)
+    return EXIT_FAILED if bad else EXIT_NOT_WRITTEN if unwritable else 0
 
 
 def _simulate(args: argparse.Namespace) -> int:

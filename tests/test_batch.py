@@ -309,8 +309,8 @@ def test_an_in_process_batch_adds_no_atexit_handler(tmp_path: Path) -> None:
 def test_a_full_disk_under_the_report_is_an_error_not_ok(tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     """report.html failing with ENOSPC: the calibration is kept (result.json and the outputs),
-    the outcome names the missing file, and the command exits 1 with one error line (it was
-    exit 0, status "ok", a warning only)."""
+    the outcome names the missing file, and the command exits 5 (solved, an output not
+    written; it was exit 0, status "ok", a warning only)."""
     import errno
 
     from casadi_calib import batch, cli
@@ -322,11 +322,11 @@ def test_a_full_disk_under_the_report_is_an_error_not_ok(tmp_path: Path,
     (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
     folder = tmp_path / "out" / "zero_pose"
     assert outcome.status == "ok" and outcome.folder == folder
-    assert outcome.unwritten == [f"{folder / 'report.html'} not written: No space left on device"]
+    assert outcome.unwritten == {"report.html": "No space left on device"}
     assert (folder / "result.json").is_file() and not (folder / "report.html").exists()
     assert json.loads((folder / "result.json").read_text())["status"] == "ok"
     assert cli.main(["solve", "--out", str(tmp_path / "again"),
-                     str(PROBLEMS / "zero_pose.toml")]) == 1
+                     str(PROBLEMS / "zero_pose.toml")]) == cli.EXIT_NOT_WRITTEN == 5
 
 
 def test_a_full_disk_under_the_index_is_named(tmp_path: Path,
@@ -340,8 +340,7 @@ def test_a_full_disk_under_the_index_is_named(tmp_path: Path,
 
     monkeypatch.setattr(batch, "write_index", full)
     (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
-    assert outcome.unwritten == [f"{tmp_path / 'out' / 'index.html'} not written: No space "
-                                 "left on device"]
+    assert outcome.unwritten == {str(tmp_path / "out" / "index.html"): "No space left on device"}
 
 
 @pytest.mark.parametrize("what", ["file", "folder", "symlink"])

@@ -290,6 +290,8 @@ def test_simulate_then_solve(tmp_path: Path) -> None:
 
 
 def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
+    """Nothing can be saved (exit 1, one line), but the solved estimates are printed under the
+    problem's row (issue 27: a solved calibration is never lost)."""
     (tmp_path / "file").write_text("")
     result = run_cli("solve", str(PROBLEMS / "base_yaw.toml"), "--out", str(tmp_path / "file"))
     no_traceback(result)
@@ -298,6 +300,17 @@ def test_an_unwritable_out_dir_fails_in_one_line(tmp_path: Path) -> None:
     assert line.startswith(
         f"casadi-calib: error: {PROBLEMS / 'base_yaw.toml'}: cannot write the result folder"
     )
+    assert line.endswith("(the problem solved: its estimates are in the summary, nothing was "
+                         "saved)")
+    rows = result.stdout.splitlines()
+    (k,) = [i for i, ln in enumerate(rows) if ln.startswith("base_yaw ")]
+    assert rows[k].split()[2] == "failed" and rows[k].endswith("(not saved: error on stderr)")
+    assert rows[k + 1].strip().startswith("yaw.theta: theta_vb ")
+    # the printed value is the solve's (1-sigma 0.0023 deg): within 0.05 deg of the truth
+    printed = float(rows[k + 1].split("theta_vb ")[1].split()[0])
+    expected = np.degrees(json.loads((PROBLEMS / "base_yaw.truth.json").read_text())
+                          ["expected"]["theta_vb"])
+    assert abs(printed - expected) < 0.05
 
 
 def test_simulate_arm_writes_the_base_it_uses_and_solves(tmp_path: Path) -> None:
@@ -564,3 +577,78 @@ def test_the_command_prints_a_warning_as_one_line(monkeypatch: pytest.MonkeyPatc
         assert cli.main(["check", "any.toml"]) == 0
     assert capsys.readouterr().err == "casadi-calib: warning: no C compiler found (details)\n"
     assert warnings.showwarning is before
+
+
+def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 27: a URDF that cannot hold the calibrated transforms (the writer refuses it:
+    every such case a problem file can name is now refused by the parser, issue 29, so the
+    writer's refusal is planted here): robot_calibrated.urdf and urdf_origins.xml are each a
+    warning naming the file and why, result.json and the other files are written, exit code 5;
+    ``check`` foresees it with the same lines."""
+    from casadi_calib import cli, urdf_output
+    from casadi_calib.errors import InputError
+    from casadi_calib.simulate.layouts import write_layout
+
+    problem = write_layout("tf", tmp_path)
+    assert cli.main(["check", str(problem)]) == 0
+    capsys.readouterr()
+    why = "link 'panda_link9' cannot carry T_ba (planted)"
+
+    def refuses(*_: object, **__: object) -> str:
+        raise InputError(why)
+
+    monkeypatch.setattr(urdf_output, "calibrated_urdf", refuses)
+    assert cli.main(["check", str(problem)]) == cli.EXIT_NOT_WRITTEN == 5
+    checked = capsys.readouterr().err
+    for name in ("robot_calibrated.urdf", "urdf_origins.xml"):
+        (line,) = [ln for ln in checked.splitlines() if f"not write {name}:" in ln]
+        assert str(problem) in line and why in line
+    assert cli.main(["solve", str(problem), "--out", str(tmp_path / "o")]) == 5
+    err = capsys.readouterr().err
+    folder = tmp_path / "o" / "tf"
+    doc = json.loads((folder / "result.json").read_text())
+    lost = ("robot_calibrated.urdf", "urdf_origins.xml")
+    assert sorted(doc["outputs_not_written"]) == sorted(lost)
+    assert doc["outputs"] == ["calibration.yaml", "static_transforms.launch",
+                              "static_transforms.launch.py"]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        [*doc["outputs"], "result.json", "report.html"])
+    assert np.abs(np.asarray(doc["estimates"]["T_ba"]["matrix"]) - np.eye(4)).max() < 1e-6
+    page = (folder / "report.html").read_text()
+    assert "Not written (see the warnings): robot_calibrated.urdf, urdf_origins.xml." in page
+    assert page.count("robot_calibrated.urdf not written: ") == 1
+    for name in lost:
+        (line,) = [ln for ln in err.splitlines() if f"but {name} was not" in ln]
+        assert str(problem) in line and why in line
+
+
+def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An OSError from one writer (a full disk) costs that file only; --json names it."""
+    import errno
+
+    from casadi_calib import cli
+    from casadi_calib.kinds import arm
+    from casadi_calib.simulate.layouts import write_layout
+
+    def full(path: Path, statics: Any) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(arm, "write_static_transforms", full)
+    problem = write_layout("snapshot", tmp_path)
+    code = cli.main(["solve", str(problem), "--out", str(tmp_path / "o"), "--json",
+                     "--no-report"])
+    out = capsys.readouterr()
+    assert code == cli.EXIT_NOT_WRITTEN == 5, out.err
+    printed = json.loads(out.out)
+    (outcome,) = printed["problems"]
+    assert printed["ok"] is False and outcome["status"] == "ok"
+    assert sorted(outcome["not_written"]) == ["static_transforms.launch",
+                                              "static_transforms.launch.py"]
+    assert "No space left on device" in outcome["not_written"]["static_transforms.launch"]
+    folder = tmp_path / "o" / "snapshot"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "calibration.yaml", "result.json", "robot_calibrated.urdf", "urdf_origins.xml"]

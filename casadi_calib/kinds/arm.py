@@ -58,7 +58,7 @@ from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
-from casadi_calib.urdf_output import write_arm_urdfs
+from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.validation import validate_arm
 
 ROBOT_KEYS = (
@@ -511,9 +511,30 @@ class ArmKind(Kind):
             urdf, p, None, transforms, offsets, placements)))
         solved.writers.append(("urdf_origins.xml", lambda p: write_arm_urdfs(
             urdf, None, p, transforms, offsets, placements)))
-        statics = [(k, p, c, T) for k, (p, c, T) in transforms.items()]
+        # a frame cannot be its own parent: {b} named as {a} is the URDF's new root's name
+        statics = [(k, DEFAULT_ROOT if p == c else p, c, T) for k, (p, c, T) in transforms.items()]
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
+
+    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+        """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
+        same :func:`~casadi_calib.urdf_output.calibrated_urdf` at identity transforms: what
+        fails does so for any value)."""
+        from casadi_calib.urdf_output import calibrated_urdf
+
+        names = [n for n in ("robot_calibrated.urdf", "urdf_origins.xml") if n in spec.outputs]
+        if not names or spec.urdf is None:
+            return {}
+        robot = spec.robot
+        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], np.eye(4))}
+        if spec.options["measurement"] != "point":
+            transforms["T_et"] = (robot["ee"], robot["tool_frame"], np.eye(4))
+        try:
+            calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
+                            source=str(spec.urdf))
+        except (CalibError, OSError) as err:
+            return dict.fromkeys(names, " ".join(str(err).split()))
+        return {}
 
     def engine_problem(self, spec: ProblemSpec) -> Problem:
         if spec.options["measurement"] == "point":
