@@ -149,6 +149,8 @@ def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path:
                                         r"duplicate stamp .*\(62 such messages\)") as err:
         solve_problem(load_problem(strict))
     assert "\n" not in str(err.value)
+    # the error names the key that repairs it
+    assert '[data] stamps = "repair"' in str(err.value)
 
 
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]

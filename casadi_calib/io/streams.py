@@ -122,8 +122,9 @@ class TimedStream:
                 raise DataError(
                     f"{where(source, topic, i, int(self.t_ns[i]))}: {kind} stamp after "
                     f"{format_stamp(int(self.t_ns[i - 1]))} ({bad.size} such messages); stamps "
-                    "must strictly increase (try the receive time if the publisher's header "
-                    "stamps are unreliable)"
+                    'must strictly increase: give [data] stamps = "repair" to drop those '
+                    "messages (counted in a warning), or use the receive time if the "
+                    "publisher's header stamps are unreliable"
                 )
         if isinstance(self, PoseStream):
             norms = np.linalg.norm(self.quat_xyzw, axis=1)
