@@ -123,7 +123,7 @@ class TimedStream:
                     f"{where(source, topic, i, int(self.t_ns[i]))}: {kind} stamp after "
                     f"{format_stamp(int(self.t_ns[i - 1]))} ({bad.size} such messages); stamps "
                     'must strictly increase: give [data] stamps = "repair" to drop those '
-                    "messages (counted in a warning), or use the receive time if the "
+                    'messages (counted in a warning), or [data] stamp = "receive" if the '
                     "publisher's header stamps are unreliable"
                 )
         if isinstance(self, PoseStream):
