@@ -141,7 +141,7 @@ def base_drive_samples(
         raise DataError(
             f"{base.source}: base drive on {base.topic}: {len(search.windows)} static windows "
             f"found, {min_windows} needed (a stop before and after each drive): the base does "
-            f"not drive, or never stands still: {search.summary}"
+            f"not drive, or never stands still; {search.allowed(min_windows)}: {search.summary}"
         )
     static = pose_means(base, search.windows)
     # A gap: longer than max_gap_s and than 3 periods of the streams the moving samples use.

@@ -24,6 +24,7 @@ messages.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -87,12 +88,46 @@ class WindowSearch:
     windows: tuple[Window, ...]
     rejected: tuple[Rejected, ...]
     summary: str
+    stretches_s: tuple[float, ...] = ()
+    """Duration of every still stretch between motions (s), before the settle time."""
+    config: StaticConfig = StaticConfig()
+    min_dwell_s: float = 0.0
+    """The shortest window that can hold ``min_messages`` of the slowest stream (s)."""
 
     def require(self, count: int, what: str) -> None:
-        """Raise :class:`DataError` (with the summary) unless ``count`` windows were found."""
+        """Raise :class:`DataError` (with the summary and :meth:`allowed`) unless ``count``
+        windows were found."""
         if len(self.windows) < count:
             found = "no static window" if not self.windows else f"{len(self.windows)} windows"
-            raise DataError(f"{what}: {found} found, {count} needed: {self.summary}")
+            raise DataError(f"{what}: {found} found, {count} needed; {self.allowed(count)}: "
+                            f"{self.summary}")
+
+    def allowed(self, count: int) -> str:
+        """What the recording's stops allow for ``count`` windows: the ``[data.static]``
+        ``dwell_s`` (or ``settle_s`` and ``dwell_s``) that keep the ``count``-th longest still
+        stretch ``L``: ``dwell_s = L - settle_s``, rounded down to 0.01 s; when that is
+        shorter than ``min_dwell_s``, ``settle_s = L - min_dwell_s`` with ``dwell_s =
+        min_dwell_s``. Windows may still be dropped for gaps or missing messages."""
+        longest = sorted(self.stretches_s, reverse=True)
+        if len(longest) < count:
+            return (f"the recording has {len(longest)} still stretches between motions: record "
+                    f"at least {count} stops")
+        length = longest[count - 1]
+
+        def down(x: float) -> float:
+            return math.floor(x * 100.0 + 1e-9) / 100.0
+
+        settle, need = self.config.settle_s, self.min_dwell_s
+        rank = f"its {count} longest still stretches last {length:.2f} s or more"
+        if down(length - settle) >= need and down(length - settle) > 0:
+            return (f"{rank}: they allow [data.static] dwell_s = {down(length - settle):g} "
+                    f"(with settle_s = {settle:g})")
+        if down(length - need) >= 0 and need > 0:
+            return (f"{rank}: they allow [data.static] settle_s = {down(length - need):g} with "
+                    f"dwell_s = {math.ceil(need * 100.0 - 1e-9) / 100.0:g} (the "
+                    f"{self.config.min_messages} messages min_messages asks for)")
+        return (f"{rank}, too short for {self.config.min_messages} messages (min_messages): "
+                "record longer stops")
 
 
 def _label(stream: Stream) -> str:
@@ -252,4 +287,9 @@ def find_static_windows(
         + "Motion flags: "
         + ", ".join(notes)
     )
-    return WindowSearch(tuple(windows), tuple(rejected), summary)
+    periods = [float(np.median(np.diff(s.t_ns))) / 1e9 for s in streams if len(s) > 1]
+    # a window of d s holds about d / period messages: min_messages of them, and one more
+    min_dwell = (config.min_messages + 1) * max(periods, default=0.0)
+    return WindowSearch(tuple(windows), tuple(rejected), summary,
+                        tuple((stop - start) / 1e9 for start, stop in stretches), config,
+                        min_dwell)

@@ -3,6 +3,7 @@ does not drive is an error. Poses are generated in the test (100 Hz, 0.5 mm / 1 
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -118,6 +119,27 @@ def test_a_base_that_does_not_drive_is_an_error() -> None:
         base_drive_samples(track.stream(rng))
     with pytest.raises(DataError, match="estimating a time offset needs a joint-state stream"):
         base_drive_samples(track.stream(rng), time_offset_ns="estimate")
+
+
+def test_short_stops_name_the_dwell_they_allow() -> None:
+    """A drive recording whose stops last 2.3 s (issue 27: a lab's 1.1 s stops): no window with
+    the default 2 s dwell after 0.5 s settle; the error names the dwell_s the stops allow (at
+    least the 21 messages of min_messages, at most a stop less settle_s), and the samples come
+    out with it."""
+    from casadi_calib.io import StaticConfig
+
+    rng = np.random.default_rng(94)
+    track = Track(0.0, 0.0, 0.2).hold(2.3).drive(1.0, 4).hold(2.3).drive(0.8, 3).hold(2.3)
+    stream = track.stream(rng)
+    with pytest.raises(DataError, match=r"0 static windows found, 2 needed") as err:
+        base_drive_samples(stream)
+    found = re.search(r"allow \[data\.static\] dwell_s = ([\d.]+) \(with settle_s = 0.5\)",
+                      str(err.value))
+    assert found, str(err.value)
+    dwell = float(found.group(1))
+    assert 0.21 <= dwell <= 2.3 - 0.5
+    samples = base_drive_samples(stream, config=StaticConfig(dwell_s=dwell))
+    assert len(samples.windows) >= 2 and len(samples.drives) >= 1
 
 
 def test_wheels_turning_under_a_still_base_is_not_a_drive() -> None:

@@ -122,11 +122,18 @@ def test_require_counts_and_says_what_was_found() -> None:
     search.require(2, "arm")
     with pytest.raises(DataError) as info:
         search.require(3, "arm")
-    assert str(info.value) == f"arm: 2 windows found, 3 needed: {search.summary}"
+    assert search.allowed(3) == ("the recording has 2 still stretches between motions: "
+                                 "record at least 3 stops")
+    assert str(info.value) == f"arm: 2 windows found, 3 needed; {search.allowed(3)}: " + (
+        search.summary)
     none = find_static_windows([still_joints(stamps(100, 1))])
     with pytest.raises(DataError) as info:
         none.require(1, "base")
-    assert str(info.value) == f"base: no static window found, 1 needed: {none.summary}"
+    # one still second, 0.99 s from the first stamp to the last, less the 0.5 s settle
+    assert none.allowed(1) == ("its 1 longest still stretches last 0.99 s or more: they allow "
+                               "[data.static] dwell_s = 0.49 (with settle_s = 0.5)")
+    assert str(info.value) == f"base: no static window found, 1 needed; {none.allowed(1)}: " + (
+        none.summary)
 
 
 def test_streams_without_a_topic_are_named_by_type_and_bad_input_raises() -> None:

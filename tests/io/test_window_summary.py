@@ -115,3 +115,54 @@ def test_streams_that_only_touch_do_not_overlap() -> None:
         find_static_windows([joints(0, 0, [])])
     assert str(info.value) == "static-window search: no messages in the given streams"
     assert StaticConfig().settle_s == 0.5
+
+
+def _stops(stop_s: float, count: int) -> list[tuple[float, float]]:
+    """Moves of 1 s separated by stops of ``stop_s``, starting with a stop."""
+    return [(stop_s + k * (stop_s + 1.0), (k + 1) * (stop_s + 1.0)) for k in range(count)]
+
+
+def _suggested(text: str) -> dict[str, float]:
+    import re
+
+    found = re.search(r"allow \[data\.static\] ((?:settle_s|dwell_s) = [\d.]+)"
+                      r"(?: with dwell_s = ([\d.]+))?", text)
+    assert found, text
+    key, value = found.group(1).split(" = ")
+    values = {key: float(value)}
+    if found.group(2):
+        values["dwell_s"] = float(found.group(2))
+    return values
+
+
+@pytest.mark.parametrize(("stop_s", "keys"), [(2.0, {"dwell_s"}), (1.1, {"settle_s", "dwell_s"})])
+def test_too_short_stops_name_the_dwell_they_allow(stop_s: float, keys: set[str]) -> None:
+    """Stops of 2 s (1.1 s) between 1 s moves: no window with the default 2 s dwell; the error
+    names the dwell_s (with 1.1 s stops also the settle_s) the stops allow, and a search with
+    it finds every stop. A span is flagged once it overlaps a 1 m/s move by more than
+    ``linear_speed_max span_s / (1 m/s)``, so a still stretch is at most the stop less
+    ``span_s (1 - linear_speed_max / (1 m/s))`` at each end, plus a period at each end for the
+    discrete stamps."""
+    moves = _stops(stop_s, 6)
+    stream = poses(0, 6 * (stop_s + 1.0) + 0.2, moves)
+    search = find_static_windows([stream])
+    assert not search.windows
+    with pytest.raises(DataError, match="no static window found, 5 needed") as err:
+        search.require(5, "test")
+    values = _suggested(str(err.value))
+    assert set(values) == keys
+    config = StaticConfig()
+    stretch = stop_s - 2 * config.span_s * (1 - config.linear_speed_max / 1.0) + 2 / RATE
+    assert values.get("settle_s", config.settle_s) + values["dwell_s"] <= stretch + 1e-9
+    if "settle_s" in values:  # the 21 messages (min_messages and one) of a 100 Hz stream
+        assert values["dwell_s"] == pytest.approx((config.min_messages + 1) / RATE)
+    found = find_static_windows([stream], StaticConfig(**values))
+    assert len(found.windows) >= 5, found.summary
+
+
+def test_stops_too_short_for_the_messages_say_so() -> None:
+    """Stops of 0.9 s leave stretches of about 0.1 s: too short for 20 messages at 100 Hz."""
+    search = find_static_windows([poses(0, 20, _stops(0.9, 8))])
+    with pytest.raises(DataError, match=r"too short for 20 messages \(min_messages\): record "
+                                        "longer stops"):
+        search.require(3, "test")
