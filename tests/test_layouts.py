@@ -30,7 +30,7 @@ REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag"
 @pytest.fixture(scope="module")
 def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "vicon", "snapshot", "repair", "markers"):
+    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table"):
         write_layout(name, out)
     return out
 
@@ -151,6 +151,36 @@ def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path:
     assert "\n" not in str(err.value)
     # the error names the key that repairs it
     assert '[data] stamps = "repair"' in str(err.value)
+
+
+def test_constant_windows_need_the_noise_given(layouts: Path, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """The ``table`` layout replays one logged pose per arm pose: with its [noise] sigmas it
+    solves to the truth (within 5 sigma); without them check and solve both refuse, naming
+    the cause and the keys, instead of 'sample 0 covariance is not positive definite'."""
+    solved = solve_problem(load_problem(layouts / "table.toml"))
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "table.truth.json").read_text())
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        std = np.asarray(result[name].std)
+        assert np.all(np.abs(xi) < 5 * std), (name, xi, std)
+    text = (layouts / "table.toml").read_text()
+    start, stop = text.index("[noise]"), text.index("sigma_rotation = 5e-4") + 21
+    bare = layouts / "table_bare.toml"
+    bare.write_text(text[:start] + text[stop:])
+    pattern = (r"table_bare.toml: data.tool_topic: topic /vicon/tool/tool in .*table.bag: the "
+               r"messages averaged into each of the 12 samples are all the same \(its x, y, z, "
+               r"rx, ry, rz never change\): a logged table of poses replayed, or a driver "
+               r"repeating its last value; .* give \[noise\] sigma_position \(m\) and "
+               r"sigma_rotation \(rad\)")
+    with pytest.raises(DataError, match=pattern) as err:
+        solve_problem(load_problem(bare))
+    assert "\n" not in str(err.value)
+    capsys.readouterr()
+    assert main(["check", str(bare)]) == 1
+    assert re.search(pattern, capsys.readouterr().err)
 
 
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]

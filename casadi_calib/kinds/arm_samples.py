@@ -136,6 +136,11 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
         samples = message_samples(joints, s["tool"], base, int(offset), config)
     else:
         samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
+    for name in ("tool", "base"):
+        if name in samples.noise and name in s and not point:
+            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
+                f"data.{name}_topic")
+            common.require_noise(spec, samples.noise[name], key, s[name])
     if T_base is not None:
         count = len(samples.q_a)
         samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),

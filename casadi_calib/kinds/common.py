@@ -12,7 +12,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss
-from casadi_calib.errors import CalibWarning
+from casadi_calib.errors import CalibWarning, DataError
 from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
@@ -96,6 +96,42 @@ def pose_sigmas(spec: ProblemSpec) -> tuple[float, float]:
     """The file's sigma_position, sigma_rotation (m, rad), fallbacks for those not given."""
     p, r = spec.noise.get("sigma_position"), spec.noise.get("sigma_rotation")
     return (FALLBACK_POSITION if p is None else p, FALLBACK_ROTATION if r is None else r)
+
+
+CONSTANT_SIGMA = 1e-9
+"""m, rad: a pooled per-message sigma below this is no noise but rounding (float64 poses
+round at ~1e-16 m and rad; motion capture's noise is 1e-6 or more): the messages are constant."""
+
+
+def require_noise(spec: ProblemSpec, estimate: Any, what: str, stream: Any) -> None:
+    """Refuse a pose noise estimate from the data that cannot weight a fit: a component's
+    pooled per-message sigma below :data:`CONSTANT_SIGMA`, or a covariance without a Cholesky
+    factor (the engine's whitening): every message of every window the same, a logged table of
+    poses replayed or a driver repeating its last value. The error names the components and the
+    ``[noise]`` keys that give the noise instead; nothing to check when the file gives them."""
+    if hand_noise(spec):
+        return
+    cov = np.asarray(estimate.cov, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        return  # no window at all: the window search has said so
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    still = [label for label, s in zip(estimate.labels, sd, strict=True) if s < CONSTANT_SIGMA]
+    if not still:
+        try:
+            np.linalg.cholesky(cov)
+            return
+        except np.linalg.LinAlgError:
+            pass
+    which = f"its {', '.join(still)} never change" if still else "its components move together"
+    source = getattr(stream, "source", "") or "the recording"
+    topic = getattr(stream, "topic", "") or "?"
+    raise DataError(
+        f"{spec.path}: {what}: topic {topic} in {source}: the messages averaged into each of "
+        f"the {len(estimate.n)} samples are all the same ({which}): a logged table of poses "
+        "replayed, or "
+        "a driver repeating its last value; no noise to estimate from the data: give [noise] "
+        "sigma_position (m) and sigma_rotation (rad), the noise of one sample"
+    )
 
 
 def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, Any]:

@@ -17,6 +17,10 @@
 - ``repair``: the ``snapshot`` recording whose Vicon topic repeats and reorders some stamps:
   ``stamps = "repair"``.
 - ``markers``: an arm carrying one unlabelled Vicon marker (:mod:`.markers`).
+- ``table``: the ``snapshot`` recording whose Vicon topic replays one logged pose per arm pose
+  while the arm stands (a table of poses replayed, or a driver repeating its last value): every
+  message of a static window identical, so no noise to estimate; the problem file gives
+  ``[noise] sigma_position`` and ``sigma_rotation`` (the noise of each logged pose).
 
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
@@ -36,7 +40,7 @@ from casadi_calib import lie
 from casadi_calib.errors import InputError
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table")
 T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
@@ -284,8 +288,9 @@ def snapshot_poses(count: int, rng: np.random.Generator) -> FloatArray:
 
 
 def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
-                   seed: int = 0) -> Path:
-    """The ``snapshot`` (``repair``) layout (module docstring); returns the problem file."""
+                   seed: int = 0, table: bool = False) -> Path:
+    """The ``snapshot`` (``repair``, ``table``) layout (module docstring); returns the problem
+    file."""
     from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
 
     rng = np.random.default_rng(seed)
@@ -303,6 +308,7 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
     dwell, travel = 3.0, 2.0
     messages: list[tuple[str, str, int, Any]] = []
     t_vicon = np.arange(0.0, len(poses) * (dwell + travel), 0.01)
+    held: dict[int, FloatArray] = {}
     for i, q in enumerate(poses):
         t_ns = T0_NS + int(((dwell + travel) * i + travel + dwell / 2) * 1e9)
         messages.append(("/calibration_joint_states", "sensor_msgs/msg/JointState", t_ns,
@@ -313,6 +319,8 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
         q = poses[i] if u >= 1.0 else (poses[i - 1] if i else poses[0]) * (1 - u) + poses[i] * u
         T = T_ba @ fk(q) @ T_et
         noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
+        if table and u >= 1.0:  # the pose's one logged value, replayed while the arm stands
+            noise = held.setdefault(i, noise)
         t_ns = T0_NS + round(t * 1e9)
         messages.append(("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/tool/tool",
@@ -334,6 +342,7 @@ tool_topic = "/vicon/tool/tool"
 sampling = "messages"
 time_offset = 0
 {'stamps = "repair"' if repair else ''}
+{NOISE_OF_TABLE if table else ''}
 
 [robot]
 urdf = "bundled:ur10"
@@ -344,6 +353,14 @@ ee = "{ee}"
 # the URDF's root link is the arm base: no URDF joint to write T_ba into
 files = ["calibration.yaml"]
 """)
+
+
+NOISE_OF_TABLE = """
+[noise]
+# every message of a window is the same logged pose: give the noise of one logged pose
+sigma_position = 2e-4
+sigma_rotation = 5e-4
+"""
 
 
 def _truth(path: Path, truth: dict[str, Any]) -> None:
@@ -368,6 +385,8 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         return write_snapshot(out, seed=seed)
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
+    if layout == "table":
+        return write_snapshot(out, "table", table=True, seed=seed)
     if layout == "markers":
         from casadi_calib.simulate.markers import write_markers
 
