@@ -322,6 +322,37 @@ def test_wrist_that_never_rotates_is_flagged(calibrator: ArmCalibrator) -> None:
     assert not res.result.identifiability.determined
 
 
+def test_closed_form_start_does_not_scale_with_the_given_sigma(model: Any) -> None:
+    """Issue 27: with a given sigma_rotation of 0.1 rad the excitation test asked for 1 rad RMS
+    and refused samples turning 0.56 rad. The test is on the noise-free kinematics: the start
+    comes out whatever the sigma (and within 10 mrad / 10 mm of the truth, as with the default
+    sigma), while a motion about one axis (and a few mrad about another) is refused even with
+    a tiny sigma."""
+    from casadi_calib.calibrations.hand_eye import weakest_rotation_axis
+
+    rng = np.random.default_rng(81)
+    loose = ArmCalibrator(model, sigma_position=0.05, sigma_rotation=0.1)
+    q, q_b, T_wt = simulate(rng, loose, n=20)
+    _, rms = weakest_rotation_axis(loose.fk_poses(q)[:, :3, :3])
+    assert 0.1 < rms < 1.0  # below the former 10 sigma = 1 rad
+    start = loose.closed_form(q, T_wt, planar_base(q_b))
+    assert np.all(np.abs(lie.pose_error(start["T_ba"], T_BA)) < 0.01)
+    assert np.all(np.abs(lie.pose_error(start["T_et"], T_ET)) < 0.01)
+    tight = ArmCalibrator(model, sigma_position=1e-6, sigma_rotation=1e-6)
+    q1 = np.zeros((20, 6))
+    q1[:, 0] = 0.3
+    q1[:, 1] = rng.uniform(-1.5, -0.5, 20)
+    q1[:, 2] = rng.uniform(0.5, 1.5, 20)
+    q1[:, 3] = -1.0 - q1[:, 1] - q1[:, 2]
+    q1[:, 4] = 0.7 + rng.uniform(-0.5, 0.5, 20)  # the wrist turns about one axis,
+    q1[:, 5] = rng.uniform(-0.004, 0.004, 20)  # and by a few mrad about another
+    _, q1_b, T1_wt = simulate(rng, tight, q=q1)
+    _, rms = weakest_rotation_axis(tight.fk_poses(q1)[:, :3, :3])
+    assert 1e-4 < rms < 0.01  # above the former 10 sigma = 1e-5 rad, below 10 mrad
+    with pytest.raises(DataError, match="samples barely rotate"):
+        tight.closed_form(q1, T1_wt, planar_base(q1_b))
+
+
 def test_bad_input(model: Any, calibrator: ArmCalibrator) -> None:
     rng = np.random.default_rng(79)
     q, q_b, T_wt = simulate(rng, calibrator, n=10)

@@ -63,8 +63,8 @@ from casadi_calib.calibrations import arm_kinematics as kin
 from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics
 from casadi_calib.calibrations.chain import planar_base, planar_base_columns, residual_covariance
 from casadi_calib.calibrations.hand_eye import (
-    LEVER_SIGMAS,
     START_ADVICE,
+    START_ROTATION_RMS,
     PairSums,
     mean_transform,
     pair_sums,
@@ -574,7 +574,7 @@ class ArmCalibrator:
         """:meth:`_closed_form` of both transforms from the :class:`.hand_eye.PairSums` of
         ``B_i X = Y A_i`` (``B_i = T_ae(q_i)``, ``A_i = T_wb,i^-1 T_wt,i``)."""
         axis, rms = weakest_axis(sums.sum_A[:9].reshape(3, 3, order="F") / sums.n)
-        if rms < LEVER_SIGMAS * self.sigma_rotation:
+        if rms < START_ROTATION_RMS:
             raise DataError(
                 "the closed-form start needs arm orientations that differ about two axes: the "
                 f"samples barely rotate about ({axis[0]:+.2f}, {axis[1]:+.2f}, {axis[2]:+.2f}) in "

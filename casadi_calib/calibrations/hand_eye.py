@@ -35,7 +35,13 @@ def mean_transform(T: np.ndarray) -> np.ndarray:
 
 LEVER_SIGMAS = 10.0
 """The arm's orientations must turn every direction by this many orientation-noise sigmas
-(RMS about their mean) for the closed-form start."""
+(RMS about their mean) for the closed-form start (:func:`solve_ax_yb`)."""
+START_ROTATION_RMS = 0.01
+"""rad: the arm's orientations (noise-free kinematics) must turn every direction by this much
+(RMS about their mean, :func:`weakest_axis`) for the closed-form start of the arm. An absolute
+threshold, not a multiple of the given orientation sigma: the test is on the kinematics, where
+a one-axis motion leaves a direction fixed to rounding (1e-15 rad); a large given sigma (0.1
+rad) refused data turning 0.56 rad RMS. It equals ``LEVER_SIGMAS`` times the default 1 mrad."""
 
 
 def top_rows(T: np.ndarray) -> np.ndarray:
