@@ -5,7 +5,9 @@ model says the prediction error should be.
 Folds. Up to :data:`LOO_MAX_SAMPLES` samples (static windows, or drives for the yaw), each is
 left out in turn (leave-one-window-out); above it the samples are split into :data:`K_FOLDS`
 interleaved folds (sample ``i`` in fold ``i mod K``), each left out in turn (k-fold). A fold whose
-held-in samples cannot be solved (too few orientations, a failed solve) is skipped and counted.
+held-in samples cannot be solved (too few orientations, a failed solve) is skipped, counted and
+warned about (the first fold's error named). Each fold is solved as the full problem is: the
+same priors, bounds, constraints and start.
 
 Prediction error. For a held-out sample with measurement covariance ``S`` (the noise model)
 and a prediction ``p(x)`` from parameters with held-in covariance ``P``, the error
@@ -58,10 +60,12 @@ def cross_validate(
     n: int,
     fit: Callable[[np.ndarray], Any],
     predict: Callable[[Any, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    reasons: list[str] | None = None,
 ) -> tuple[str, np.ndarray, np.ndarray, int]:
     """Fit on each fold's held-in samples, predict its held-out ones: the method, the errors
     (n, m) and their predicted covariances (n, m, m), NaN where the fold was skipped, and the
-    number of skipped folds. ``predict(fitted, held_out) -> (errors, covariances)``."""
+    number of skipped folds. ``predict(fitted, held_out) -> (errors, covariances)``;
+    ``reasons`` gets each skipped fold's error."""
     method, groups = folds(n)
     errors: np.ndarray | None = None
     covs: np.ndarray | None = None
@@ -73,8 +77,10 @@ def cross_validate(
                 warnings.simplefilter("ignore")
                 fitted = fit(held_in)
             e, c = predict(fitted, out)
-        except CalibError:
+        except CalibError as err:
             skipped += 1
+            if reasons is not None:
+                reasons.append(str(err))
             continue
         if errors is None or covs is None:
             errors = np.full((n, e.shape[1]), np.nan)
@@ -98,18 +104,26 @@ def summary(
     groups: dict[str, tuple[Sequence[int], float, str]],
     components: Sequence[str],
     variance_factor: float | None = None,
+    reasons: Sequence[str] = (),
 ) -> dict[str, Any]:
     """result.json's ``validation``: per group (name -> (component indices, scale, unit)) the
     held-out RMS of the error's norm, the RMS the noise model predicts and their ratio; each
-    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`. With
-    ``variance_factor`` (the full fit's chi2/dof) also the prediction of the noise model scaled
-    to the fit's residuals."""
+    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`, and one when folds
+    were skipped (``reasons``: their errors, the first is named). With ``variance_factor``
+    (the full fit's chi2/dof) also the prediction of the noise model scaled to the fit's
+    residuals."""
     out: dict[str, Any] = {"method": method, "samples": len(errors),
                            "skipped_folds": skipped, "warnings": []}
+    first = f": the first: {reasons[0]}" if reasons else ""
     if errors.shape[1] == 0:
         out["method"] = "none"
-        out["reason"] = "no fold of held-in samples could be solved"
+        out["reason"] = "no fold of held-in samples could be solved" + first
+        out["warnings"].append(f"no held-out validation: none of the {skipped} folds of "
+                               f"held-in samples could be solved{first}")
         return out
+    if skipped:
+        out["warnings"].append(f"held-out validation: {skipped} folds of held-in samples could "
+                               f"not be solved and were skipped{first}")
     per_sample: list[dict[str, Any]] = [{"sample": i} for i in range(len(errors))]
     for name, (idx, scale, unit) in groups.items():
         ix = list(idx)
@@ -181,17 +195,20 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
                  cal: Any, sigma: tuple[float, float],
                  extra: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
                  cov_T_wt: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
+                 initial: Any = "closed_form",
                  ) -> dict[str, Any]:
     """result.json's ``validation`` of an arm calibration (module docstring); ``extra``: the
     samples (q, T_wt, T_wb) of a separate recording, predicted by ``cal``; ``cov_T_wt``,
     ``cov_T_wb``: the samples' covariances the full solve was weighted with, which the held-in
-    solves use too (their own fit-quality gate is off: only the held-out errors are judged)."""
+    solves use too (their own fit-quality gate is off: only the held-out errors are judged);
+    ``initial``: where the full solve started (``[options] start``), where the folds start
+    too. The calibrator carries the full problem's priors, bounds and constraints."""
     n = len(q)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
 
     def fit(held_in: np.ndarray) -> Any:
         return calibrator.solve(
-            q[held_in], T_wt[held_in], T_wb=base[held_in], gate="off",
+            q[held_in], T_wt[held_in], T_wb=base[held_in], gate="off", initial=initial,
             cov_T_wt=None if cov_T_wt is None else cov_T_wt[held_in],
             cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in],
         )
@@ -207,9 +224,10 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return arm_errors(fitted, calibrator, q[out], T_wt[out], base[out], var[out])
 
-    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    reasons: list[str] = []
+    method, errors, covs, skipped = cross_validate(n, fit, predict, reasons)
     doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS,
-                  chi2_per_dof(cal.result))
+                  chi2_per_dof(cal.result), reasons)
     if extra is not None:
         q2, T2, B2 = extra
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
@@ -249,6 +267,7 @@ def validate_samples(
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return residual(fitted, out), leverage_covariance(sigma2(out), n_params, n - len(out))
 
-    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    reasons: list[str] = []
+    method, errors, covs, skipped = cross_validate(n, fit, predict, reasons)
     return summary(method, errors, covs, skipped, generic_groups(components, scale, unit, name),
-                   components, vf)
+                   components, vf, reasons)

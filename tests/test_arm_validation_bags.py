@@ -30,7 +30,10 @@ files = ["calibration.yaml"]
 
 
 def _recording(out: Path, seed: int, truth: RobotTruth) -> Path:
-    config = SimConfig(seed=seed, poses=10, motion=MOTION, sensors=SMALL, truth=truth)
+    """One session of the robot: seeds an hour apart (a recording overlapping another in time
+    is the same session, which validation refuses)."""
+    config = SimConfig(seed=seed, poses=10, motion=MOTION, sensors=SMALL, truth=truth,
+                       start_stamp_ns=1_700_000_000_000_000_000 + seed * 3_600_000_000_000)
     return simulate("arm", out, config=config, name=f"arm{seed}").bag
 
 
@@ -44,7 +47,7 @@ def test_a_separate_recording_is_predicted(tmp_path: Path, tool_shift: float,
     path = tmp_path / "arm.toml"
     path.write_text(PROBLEM.format(bag=bag, other=other))
     outcomes = run_batch([path], tmp_path / "results")
-    assert [o.status for o in outcomes] == ["ok"], [o.message for o in outcomes]
+    assert [o.status for o in outcomes] == ["ok"], [o.error for o in outcomes]
     doc = json.loads((tmp_path / "results" / "arm" / "result.json").read_text())
     separate = doc["validation"]["separate_recording"]
     assert separate["samples"] == 10
@@ -52,3 +55,34 @@ def test_a_separate_recording_is_predicted(tmp_path: Path, tool_shift: float,
         assert separate["position_ratio"] > 2.0 and separate["warnings"], separate
     else:
         assert separate["position_ratio"] < 2.0 and not separate["warnings"], separate
+
+
+@pytest.mark.parametrize("copy", [False, True])
+def test_the_training_recording_is_refused_as_validation(tmp_path: Path, copy: bool) -> None:
+    """Issue 27: the training bag given as validation_bags was reported as a separate
+    recording (held-out/predicted 0.21 and 0.08), without a warning. The same file, or a copy
+    of it (samples at the same stamps), is refused by check and by solve, before the solve."""
+    import re
+    import shutil
+
+    from casadi_calib.check import check_data
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.spec import load_problem
+
+    bag = _recording(tmp_path / "rec", 1, RobotTruth())
+    other = bag
+    if copy:
+        other = tmp_path / "copy" / bag.name
+        other.parent.mkdir()
+        shutil.copy(bag, other)
+    path = tmp_path / "arm.toml"
+    path.write_text(PROBLEM.format(bag=bag, other=other))
+    expected = (r"data.validation_bags: .*also in data.bags: a recording cannot validate its "
+                r"own calibration" if not copy else
+                r"data.validation_bags: its samples span [\d.]+-[\d.]+ s, overlapping the "
+                r"training samples' [\d.]+-[\d.]+ s \(stamps\): the same recording or session")
+    with pytest.raises(DataError, match=expected):
+        check_data(load_problem(path))
+    outcomes = run_batch([path], tmp_path / "results")
+    assert [o.status for o in outcomes] == ["failed"]
+    assert re.search(expected, outcomes[0].error), outcomes[0].error

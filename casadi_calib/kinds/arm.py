@@ -51,6 +51,7 @@ from casadi_calib.kinds.arm_samples import (
     pose_noise_dof,
     read_samples,
     refine_clock,
+    separate_recording,
     with_clock_uncertainty,
     with_zero_pose_error,
 )
@@ -357,7 +358,12 @@ class ArmKind(Kind):
         from casadi_calib.robot import load_urdf
 
         assert spec.urdf is not None
-        return {"arm": read_samples(spec, load_urdf(spec.urdf))}
+        model = load_urdf(spec.urdf)
+        samples = {"arm": read_samples(spec, model)}
+        if spec.bags.get("validation_bags"):
+            samples["validation"] = read_samples(spec, model, key="validation_bags")
+            separate_recording(spec, samples["arm"], samples["validation"])
+        return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
@@ -369,6 +375,11 @@ class ArmKind(Kind):
         calibrator = arm_calibrator(spec, constraints, model=model)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
+                                 key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
@@ -419,14 +430,13 @@ class ArmKind(Kind):
         self._frame_writers(spec, solved, cal)
         sigma = common.pose_sigmas(spec)
         extra = None
-        if spec.bags.get("validation_bags"):
-            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
-                                 key="validation_bags")
+        if other is not None:
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
+        start = spec.options["start"]
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
-                           **weights)
+                           **weights, initial=start)
         if calibrator.kinematics != "none":
             # what the arm's geometry bought: the frames alone on the same samples and folds
             frames = arm_calibrator(spec, constraints, kinematics="none", model=model)
@@ -437,7 +447,8 @@ class ArmKind(Kind):
                     initial=spec.options["start"],
                     cov_T_wt=cov_wt, cov_T_wb=cov_wb)
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
-                                                  frames_cal, sigma, extra, **weights)
+                                                  frames_cal, sigma, extra, **weights,
+                                                  initial=start)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
         solved.validation = {"arm": doc}
         return solved

@@ -68,6 +68,29 @@ def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
     return float(min(dofs)) if dofs else math.inf
 
 
+def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
+    """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
+    ``bags``, or samples whose stamps overlap the training samples' span (the same session: a
+    copy of the training bag, or a part of it), which the calibration has fitted already."""
+    fitted = {p.resolve() for p in spec.bags.get("bags", ())}
+    for path in spec.bags.get("validation_bags", ()):
+        if path.resolve() in fitted:
+            raise DataError(
+                f"{spec.path}: data.validation_bags: {path} is also in data.bags: a recording "
+                "cannot validate its own calibration; give a separate recording, or leave "
+                "validation_bags out (the held-out folds validate the training samples)")
+    if not (len(training.windows) and len(other.windows)):
+        return
+    a, b = int(training.windows.min()), int(training.windows.max())
+    c, d = int(other.windows.min()), int(other.windows.max())
+    if c <= b and a <= d:
+        raise DataError(
+            f"{spec.path}: data.validation_bags: its samples span {c / 1e9:.3f}-{d / 1e9:.3f} s, "
+            f"overlapping the training samples' {a / 1e9:.3f}-{b / 1e9:.3f} s (stamps): the "
+            "same recording or session, already fitted; give a separate recording, or leave "
+            "validation_bags out (the held-out folds validate the training samples)")
+
+
 def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:

@@ -62,7 +62,8 @@ BAGS_WITH_VALIDATION = (
     Key("bags", Bags(), REQUIRED, "the recording's bag files",
         missing="the recording's bag files (relative to this file)"),
     Key("validation_bags", Bags(), None,
-        "a separate recording (same topics) predicted by the calibration, not fitted",
+        "a separate recording (same topics, another session: a file of `bags` or samples "
+        "overlapping theirs in time are refused) predicted by the calibration, not fitted",
         doc_default="none"),
 )
 """``[data]`` bags of a kind with one recording and an optional held-out one."""
