@@ -30,7 +30,7 @@ REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag"
 @pytest.fixture(scope="module")
 def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table"):
+    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera"):
         write_layout(name, out)
     return out
 
@@ -183,6 +183,57 @@ def test_constant_windows_need_the_noise_given(layouts: Path, tmp_path: Path,
     assert re.search(pattern, capsys.readouterr().err)
 
 
+@pytest.mark.parametrize("variant", ["topic", "tf", "sigmas"])
+def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A camera on the wrist reports a fixed target in the camera frame: with tool_pose =
+    "inverse" each message is inverted and T_ba (the arm base in the target's frame) and T_et
+    (the camera on the flange) come out within 5 sigma, from the topic or from /tf (camera ->
+    target). With the camera's sigmas given in [noise], the inversion carries them through the
+    adjoint (the rotation noise times the 0.5-0.9 m to the target joins the position's): the
+    fit's chi2 is then within its range (status ok); taken as the inverted pose's own sigmas,
+    the position noise is understated (the rotation's lever) and the fit suspect. The given
+    sigmas are a sample's: the white per-message noise over the windows' median count."""
+    from casadi_calib.kinds import arm, kind_named
+    from casadi_calib.simulate.layouts import CAMERA_SIGMA
+
+    text = (layouts / "wrist_camera.toml").read_text()
+    if variant == "tf":
+        text = text.replace('tool_topic = "/camera/target_pose"\n', "").replace(
+            "# or: tool_tf", "tool_tf")
+    if variant == "sigmas":
+        samples = kind_named("arm").samples(load_problem(layouts / "wrist_camera.toml"))["arm"]
+        n = float(np.median(samples.n_tool))
+        sp, sr = (s / np.sqrt(n) for s in CAMERA_SIGMA)
+        text += f"\n[noise]\nsigma_position = {sp:.6g}\nsigma_rotation = {sr:.6g}\n"
+    path = layouts / f"wrist_camera_{variant}.toml"
+    path.write_text(text)
+    solved = solve_problem(load_problem(path))
+    assert solved.status == "ok", solved.warnings
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "wrist_camera.truth.json").read_text())
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        std = np.asarray(result[name].std)
+        assert np.all(np.abs(xi) < 5 * std), (name, xi / std)
+        assert np.all(std[:3] < 1e-4) and np.all(std[3:] < 1e-4), (name, std)
+    if variant == "sigmas":
+        assert solved.noise["arm"]["source"] == "problem file"
+        monkeypatch.setattr(arm, "hand_tool_covariance", lambda spec, samples: None)
+        assert solve_problem(load_problem(path)).status == "suspect"
+        monkeypatch.undo()
+    if variant != "topic":
+        return
+    without = path.with_name("wrist_camera_plain.toml")
+    without.write_text(text.replace('tool_pose = "inverse"\n', ""))
+    try:  # the camera's view taken as the tool's pose: no rigid chain fits it
+        status = solve_problem(load_problem(without)).status
+    except CalibError:
+        status = "failed"
+    assert status in ("suspect", "failed")
+
+
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                         ) -> None:
     assert main(["simulate", "--layout", "snapshot", "--out", str(tmp_path)]) == 0
@@ -244,6 +295,8 @@ def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
      r"tf.toml:\d+: data.tool_tf: give tool_topic or tool_tf, not both"),
     ("[noise]", '[options]\nmeasurement = "point"\n[noise]',
      r"tf.toml:\d+: data.tool_tf: measurement = \"point\" reads a point topic"),
+    ('sampling = "motion"', 'sampling = "motion"\ntool_pose = "inverted"',
+     r"tf.toml:\d+: data.tool_pose: expected one of tool, inverse, got 'inverted'"),
 ])
 def test_bad_new_keys_are_one_line_with_file_line_key(
     layouts: Path, tmp_path: Path, old: str, new: str, message: str

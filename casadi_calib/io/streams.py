@@ -160,6 +160,16 @@ class PoseStream(TimedStream):
         C = lie.quat_xyzw_to_rotation(self.quat_xyzw)
         return np.asarray(lie.transform(C, self.position)).reshape(-1, 4, 4)
 
+    def inverted(self) -> PoseStream:
+        """The stream of ``T_cp = T_pc^-1`` (``r_c_pc = -C_pc^T r_p_cp``, the conjugate
+        quaternion), frames swapped: a camera's view of a fixed target as the camera's pose in
+        the target's frame. Noise ``T_pc exp(xi)`` becomes ``T_cp exp(-Ad(T_pc) xi)``."""
+        C = np.asarray(lie.quat_xyzw_to_rotation(self.quat_xyzw)).reshape(-1, 3, 3)
+        position = -np.einsum("nji,nj->ni", C, self.position)
+        quat = self.quat_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
+        return replace(self, position=position, quat_xyzw=quat, frame_id=self.child_frame_id,
+                       child_frame_id=self.frame_id)
+
 
 @dataclass(frozen=True)
 class JointStream(TimedStream):

@@ -48,6 +48,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
+    hand_tool_covariance,
     pose_noise_dof,
     read_samples,
     refine_clock,
@@ -207,6 +208,12 @@ class ArmKind(Kind):
                 "(joints interpolated at its stamp), or one per joint-state message (snapshot "
                 "bags; the mocap averaged over `dwell_s` about it)"),
             common.STAMPS,
+            Key("tool_pose", Text(("tool", "inverse")), "tool",
+                "what `tool_topic` (or `tool_tf`) gives: the tool's pose in the world, or its "
+                "inverse, the world's pose in the tool (a camera on the tool reporting a fixed "
+                "target: `tool_tf = { frame = \"target\", reference = \"camera\" }`); each "
+                "message is inverted, the world is then the target's frame, and given `[noise]` "
+                "sigmas are the reported pose's, carried through the inversion by the adjoint"),
             Key("tool_marker", Text(), None,
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
@@ -271,6 +278,9 @@ class ArmKind(Kind):
             if point and data.get("tool_tf") is not None:
                 raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
                             "give tool_topic")
+            if point and data.get("tool_pose", "tool") != "tool":
+                raise error("data", "tool_pose", 'measurement = "point" reads a point, not a '
+                            "pose to invert")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
             if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
@@ -386,11 +396,13 @@ class ArmKind(Kind):
         hand = common.hand_noise(spec)
         motion = record["sampling"]["mode"] == "motion"
         noise_dof = pose_noise_dof(samples, T_wb is not None)
+        given = hand_tool_covariance(spec, samples) if hand else None
         samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
-                                      hand=hand)
+                                      hand=hand, hand_cov=given)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
+            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+            hand_cov=given)
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])

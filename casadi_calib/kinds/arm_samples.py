@@ -114,6 +114,8 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
     notes: list[str] = []
     s = common.read(spec, key, requests, notes)
+    if not point and spec.data.get("tool_pose", "tool") == "inverse":
+        s["tool"] = s["tool"].inverted()  # the target in the camera: the camera in the target
     if point:
         marker_notes: list[str] = []
         with Recording(spec.bags[key]) as rec:
@@ -186,10 +188,24 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     return samples
 
 
+def hand_tool_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray | None:
+    """With ``[data] tool_pose = "inverse"``, the ``[noise]`` sigmas are those of the reported
+    pose ``M = T_wt^-1`` (a camera's view of the target, right perturbation ``M exp(xi)``):
+    the inverted sample ``T_wt exp(-Ad(M) xi)`` has the covariance ``Ad(M) diag(sigma^2)
+    Ad(M)^T`` (N, 6, 6; m^2, m rad, rad^2), the rotation noise times the target's distance
+    added to the position's. ``None`` otherwise: the calibrator's sigmas weight the samples."""
+    if spec.data.get("tool_pose", "tool") != "inverse":
+        return None
+    sp, sr = common.pose_sigmas(spec)
+    S = np.diag([sp**2] * 3 + [sr**2] * 3)
+    M = np.asarray(lie.se3_inverse(samples.T_wt)).reshape(-1, 4, 4)
+    return np.array([adjoint(m) @ S @ adjoint(m).T for m in M]).reshape(-1, 6, 6)
+
+
 def calibrate(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
     *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
-    motion: bool = False, noise_dof: float = math.inf,
+    motion: bool = False, noise_dof: float = math.inf, hand_cov: np.ndarray | None = None,
 ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
     """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
     its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
@@ -205,8 +221,9 @@ def calibrate(
     error, not noise: the sigmas then keep the white scale and a warning says so. The record
     (for result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale.
     ``noise_dof``: the noise estimate's degrees of freedom, for the gate
-    (:func:`pose_noise_dof`)."""
-    cov_wt = None if hand else samples.cov_T_wt
+    (:func:`pose_noise_dof`). ``hand_cov``: the tool's covariances from the given sigmas
+    (:func:`hand_tool_covariance`), used with ``hand``."""
+    cov_wt = hand_cov if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
     point = isinstance(calibrator, PointCalibrator)
 
@@ -248,7 +265,7 @@ def calibrate(
 
 def refine_clock(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
-    record: dict[str, Any], *, hand: bool = False,
+    record: dict[str, Any], *, hand: bool = False, hand_cov: np.ndarray | None = None,
 ) -> tuple[ArmSamples, ClockFit | None]:
     """Motion samples of an :class:`~casadi_calib.calibrations.arm.ArmCalibrator` (pose
     measurements) whose clock offset was estimated from the speeds' correlation: the
@@ -261,7 +278,7 @@ def refine_clock(
     if (samples.q_rate is None or record.get("time_offset_source") != "estimated"
             or record.get("time_offset_std_s") is None):
         return samples, None
-    cov_wt = None if hand else samples.cov_T_wt
+    cov_wt = hand_cov if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
 
     def solve(q: np.ndarray, previous: Any) -> Any:

@@ -22,6 +22,12 @@
   message of a static window identical, so no noise to estimate; the problem file gives
   ``[noise] sigma_position`` and ``sigma_rotation`` (the noise of each logged pose).
 
+- ``wrist_camera``: the bundled UR10 with a camera on its wrist reporting a fixed target's
+  pose in the camera frame (``/camera/target_pose`` at 30 Hz and the same on ``/tf``, camera ->
+  target; noise ``CAMERA_SIGMA`` in the camera frame), 15 stops of 4 s, joints at 50 Hz:
+  ``tool_pose = "inverse"``; the world is the target, ``T_ba`` the arm base in the target's
+  frame and ``T_et`` the camera on the flange.
+
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
 """
@@ -40,7 +46,7 @@ from casadi_calib import lie
 from casadi_calib.errors import InputError
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera")
 T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
@@ -355,6 +361,73 @@ files = ["calibration.yaml"]
 """)
 
 
+CAMERA_SIGMA = (2e-4, 1e-3)
+"""m, rad: the wrist camera's noise of one reported target pose, in the camera's frame."""
+
+
+def write_wrist_camera(out: Path, seed: int = 0) -> Path:
+    """The ``wrist_camera`` layout (module docstring); returns the problem file."""
+    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+
+    rng = np.random.default_rng(seed)
+    store = _typestore()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    fk = _fk(model, "ee", "base_link")
+    # the arm's base in the target's frame, the target 0.5-0.9 m in front of the camera
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([3.1, 0.05, 1.2])),
+                                    np.array([0.2, -0.9, 0.6])))
+    T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.02, -0.03, 1.57])),
+                                    np.array([0.05, 0.0, 0.06])))
+    poses = np.asarray(np.array([0.0, -1.9, 1.9, -1.6, -1.57, 0.0])
+                       + rng.uniform(-0.35, 0.35, (15, 6)))
+    dwell, travel = 4.0, 2.0
+
+    def joints_at(t: float) -> FloatArray:
+        i = int(t // (dwell + travel))
+        u = min((t - (dwell + travel) * i) / travel, 1.0)
+        return np.asarray((poses[i - 1] if i else poses[0]) * (1 - u) + poses[i] * u)
+
+    TFMessage = store.types["tf2_msgs/msg/TFMessage"]
+    messages: list[tuple[str, str, int, Any]] = []
+    end = len(poses) * (dwell + travel)
+    for t in np.arange(0.0, end, 0.02):
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, names, joints_at(t))))
+    for t in np.arange(0.0, end, 1.0 / 30.0):
+        T_target_camera = T_ba @ fk(joints_at(t)) @ T_et
+        xi = np.r_[rng.normal(0, CAMERA_SIGMA[0], 3), rng.normal(0, CAMERA_SIGMA[1], 3)]
+        T_ct = np.linalg.inv(T_target_camera) @ np.asarray(lie.se3_exp(xi))
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/camera/target_pose", "geometry_msgs/msg/TransformStamped",
+                         t_ns + 5_000_000, _transform(store, t_ns, "camera", "target", T_ct)))
+        messages.append(("/tf", "tf2_msgs/msg/TFMessage", t_ns + 5_000_001, TFMessage(
+            transforms=[_transform(store, t_ns, "camera", "target", T_ct)])))
+    _write(out / "wrist_camera.bag", messages, store)
+    _truth(out / "wrist_camera.truth.json", {"T_ba": T_ba, "T_et": T_et})
+    return _problem(out / "wrist_camera.toml", """kind = "arm"
+description = "a camera on the wrist reporting a fixed target (the target in the camera)"
+
+[data]
+bags = ["wrist_camera.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/camera/target_pose"
+# or: tool_tf = { frame = "target", reference = "camera" }
+tool_pose = "inverse"
+time_offset = 0
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "base_link"
+ee = "ee"
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
+""")
+
+
 NOISE_OF_TABLE = """
 [noise]
 # every message of a window is the same logged pose: give the noise of one logged pose
@@ -385,6 +458,8 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         return write_snapshot(out, seed=seed)
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
+    if layout == "wrist_camera":
+        return write_wrist_camera(out, seed=seed)
     if layout == "table":
         return write_snapshot(out, "table", table=True, seed=seed)
     if layout == "markers":
