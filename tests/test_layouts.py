@@ -30,7 +30,8 @@ REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag"
 @pytest.fixture(scope="module")
 def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera"):
+    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera",
+                 "clock_jump"):
         write_layout(name, out)
     return out
 
@@ -232,6 +233,50 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
     except CalibError:
         status = "failed"
     assert status in ("suspect", "failed")
+
+
+def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
+    """The clock_jump layout's Vicon stamps are 0.3 s later from 6 s on: one offset was
+    estimated (the issue's 309.8 +- 1.1 ms) without a word. Each part's offset is its own
+    (12.3 and 312.3 ms within 5 sigma and the 0.2 ms grid), a warning names the time within
+    one part of 6 s, and the vicon layout (one clock) has no such warning. Read as the solve
+    reads (the arm's forward kinematics for the offset), without the solve."""
+    import warnings
+
+    from casadi_calib.errors import CalibWarning
+    from casadi_calib.kinds.arm import arm_calibrator
+    from casadi_calib.kinds.arm_samples import read_samples
+
+    truth = json.loads((layouts / "clock_jump.truth.json").read_text())
+
+    def read(name: str) -> tuple[list[dict[str, Any]], list[str]]:
+        spec = load_problem(layouts / f"{name}.toml")
+        calibrator = arm_calibrator(spec)
+        record: dict[str, Any] = {}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CalibWarning)
+            read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        changes = [str(w.message) for w in caught if "clock offset changes" in str(w.message)]
+        return record["sampling"]["time_offset_segments"], changes
+
+    segments, changes = read("clock_jump")
+    assert len(segments) >= 2
+    width = segments[0]["stop_s"] - segments[0]["start_s"]
+    for g in segments:
+        if g["start_s"] < truth["jump_at_s"] < g["stop_s"]:
+            continue  # the part holding the jump mixes both offsets
+        later = g["start_s"] >= truth["jump_at_s"]
+        expected = truth["time_offset_s"] + (truth["jump_s"] if later else 0.0)
+        assert abs(g["offset_s"] - expected) < 5 * g["std_s"] + 2e-4, g
+    (warning,) = changes
+    found = re.search(r"clock_jump.bag: topics /joint_states and /vicon/hand/hand: the clock "
+                      r"offset changes near ([\d.]+) s into the recording", warning)
+    assert found, warning
+    assert abs(float(found.group(1)) - truth["jump_at_s"]) <= width, warning
+    parts, changes = read("vicon")
+    assert not changes
+    assert len(parts) >= 2 and all(abs(g["offset_s"] - truth["time_offset_s"])
+                                   < 5 * g["std_s"] + 2e-4 for g in parts), parts
 
 
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]

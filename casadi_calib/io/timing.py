@@ -12,7 +12,9 @@ with ``q_k+1`` negated when ``q_k . q_k+1 < 0`` (the shorter arc).
 
 from __future__ import annotations
 
-from dataclasses import replace
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +26,7 @@ from casadi_calib.io.streams import (
     JointStream,
     PoseStream,
     Stream,
+    format_stamp,
     message_sigma,
     rotation_signal,
 )
@@ -326,3 +329,77 @@ def time_offset_std(
 ) -> float | None:
     """Standard error (s) of :func:`estimate_time_offset` (:func:`time_offset`)."""
     return time_offset(joints, poses, max_offset_s, grid_s)[1]
+
+
+SEGMENT_S = 4.0
+"""s: the shortest piece of a recording whose clock offset is estimated on its own
+(:func:`segment_offsets`; eight times the default ``max_offset_s``)."""
+MAX_SEGMENTS = 8
+CHANGE_SIGMAS = 4.0
+"""Consecutive segments whose offsets differ by more than this many standard errors of the
+difference (and :data:`CHANGE_FLOOR_S`) disagree: the clock changes between them."""
+CHANGE_FLOOR_S = 0.001
+"""s: differences below this are never a change (the correlation's grid and a noise-free
+recording's tiny standard error; far below a mocap frame)."""
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The clock offset ``offset_ns`` (ns) of the recording's part ``[start_ns, stop_ns)`` and
+    its standard error ``std_s`` (s; ``None`` when not determined); ``offset_ns`` is ``None``
+    when the part has no motion to align clocks with."""
+
+    start_ns: int
+    stop_ns: int
+    offset_ns: int | None
+    std_s: float | None
+
+
+def segment_offsets(
+    estimate: Callable[[int, int], tuple[int, float | None]], start_ns: int, stop_ns: int,
+    segment_s: float = SEGMENT_S, max_segments: int = MAX_SEGMENTS,
+) -> list[Segment]:
+    """The clock offset of each of ``K = min(max_segments, span / segment_s)`` equal parts of
+    ``[start_ns, stop_ns)`` (none when ``K < 2``), by ``estimate(lo_ns, hi_ns) -> (offset ns,
+    std s)`` on the streams cut to that part (:func:`time_offset`, or
+    :func:`~.sampling.rotation_offset`); a part the estimator refuses (no motion) has no
+    offset."""
+    count = min(max_segments, int((stop_ns - start_ns) / 1e9 // segment_s))
+    if count < 2:
+        return []
+    edges = np.linspace(start_ns, stop_ns, count + 1).round().astype(np.int64)
+    out = []
+    for lo, hi in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
+        try:
+            offset, std = estimate(lo, hi)
+        except DataError:
+            out.append(Segment(lo, hi, None, None))
+            continue
+        out.append(Segment(lo, hi, int(offset), std))
+    return out
+
+
+def offset_change(segments: Sequence[Segment], origin_ns: int) -> str | None:
+    """A warning's text when two consecutive segments (with offsets and standard errors)
+    disagree: ``|tau_1 - tau_2| > CHANGE_SIGMAS sqrt(s_1^2 + s_2^2)`` and above
+    :data:`CHANGE_FLOOR_S`; it names the time between them (s from ``origin_ns`` and as a
+    stamp) and both offsets. ``None`` when they agree."""
+    known = [(s.start_ns, s.stop_ns, s.offset_ns / 1e9, s.std_s) for s in segments
+             if s.offset_ns is not None and s.std_s is not None]
+
+    def part(lo: int, hi: int, offset: float, std: float) -> str:
+        return (f"{(lo - origin_ns) / 1e9:.1f}-{(hi - origin_ns) / 1e9:.1f} s: "
+                f"{offset * 1e3:.1f} +- {std * 1e3:.1f} ms")
+
+    for a, b in itertools.pairwise(known):
+        gap, sigma = abs(b[2] - a[2]), float(np.hypot(a[3], b[3]))
+        if gap > max(CHANGE_SIGMAS * sigma, CHANGE_FLOOR_S):
+            at = (a[1] + b[0]) // 2
+            return (
+                f"the clock offset changes near {(at - origin_ns) / 1e9:.1f} s into the "
+                f"recording (stamp {format_stamp(at)}): {part(*a)}, then {part(*b)} "
+                f"({gap / max(sigma, 1e-12):.0f} sigma apart); one offset cannot align both "
+                "parts: a mocap clock that jumped (a restarted driver, a time sync)? Record "
+                "again, or split the recording there and solve each part"
+            )
+    return None

@@ -35,7 +35,7 @@ from casadi_calib.io.sampling import (
     rotation_offset,
 )
 from casadi_calib.io.streams import PoseStream
-from casadi_calib.io.timing import time_offset
+from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Uses, exports_of
 
@@ -153,8 +153,25 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
             topic=joints.topic, source=joints.source)
         offset, std = rotation_offset(fk_ae, s["tool"], base)
+
+        def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+            return rotation_offset(fk_ae.between(lo, hi), s["tool"].between(lo, hi), base)
     elif offset == "estimate":
         offset, std = time_offset(joints, s["tool"])
+
+        def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+            return time_offset(joints.between(lo, hi), s["tool"].between(lo, hi))
+    segments: list[Segment] = []
+    if spec.time_offset == "estimate":
+        # the offset of each part too: a clock that jumps mid-recording is named, not averaged
+        origin = int(joints.t_ns[0])
+        segments = segment_offsets(estimate, max(origin, int(s["tool"].t_ns[0])),
+                                   min(int(joints.t_ns[-1]), int(s["tool"].t_ns[-1])))
+        change = offset_change(segments, origin)
+        if change:
+            note = f"{joints.source}: topics {joints.topic} and {s['tool'].topic}: {change}"
+            warnings.warn(note, CalibWarning, stacklevel=2)
+            notes.append(note)
     if mode == "motion":
         samples = motion_samples(joints, s["tool"], base, int(offset), config)
     elif mode == "messages":
@@ -183,6 +200,11 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "time_offset_s": samples.time_offset_ns / 1e9,
             "time_offset_std_s": std,
             "time_offset_source": "problem file" if explicit else "estimated",
+            "time_offset_segments": [
+                {"start_s": (g.start_ns - int(joints.t_ns[0])) / 1e9,
+                 "stop_s": (g.stop_ns - int(joints.t_ns[0])) / 1e9,
+                 "offset_s": None if g.offset_ns is None else g.offset_ns / 1e9,
+                 "std_s": g.std_s} for g in segments],
             "summary": samples.summary,
         }
     return samples

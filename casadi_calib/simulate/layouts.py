@@ -11,6 +11,8 @@
   ``T_et`` (panda_link8 -> panda_hand) and ``T_ba`` = identity.
 - ``vicon``: the same Panda and motion with the hand tracked by Vicon (noise, a 12.3 ms clock
   offset, joints at 250 Hz): ``sampling = "motion"`` with ``time_offset = "estimate"``.
+- ``clock_jump``: the ``vicon`` recording whose Vicon stamps are 0.3 s later from 6 s on
+  (:data:`CLOCK_JUMP`): the clock offset of each part of the recording disagrees.
 - ``snapshot``: one JointState message per pose of the bundled UR10 (``bundled:ur10``), the
   arm still for 3 s about each, and the tool's Vicon pose at 100 Hz throughout (noise 0.2 mm,
   0.5 mrad): ``sampling = "messages"``.
@@ -46,7 +48,7 @@ from casadi_calib import lie
 from casadi_calib.errors import InputError
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump")
 T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
@@ -227,11 +229,18 @@ files = ["calibration.yaml"]
 """)
 
 
-def write_vicon(out: Path, seed: int = 0) -> Path:
+CLOCK_JUMP = (6.0, 0.3)
+"""s: when the ``clock_jump`` layout's Vicon stamps jump (from the recording's start), and by
+how much they are later from then on."""
+
+
+def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
+                jump: tuple[float, float] | None = None) -> Path:
     """The ``vicon`` layout: the ``tf`` layout's Panda and motion, seen by Vicon instead (the
     hand's model on ``/vicon/hand/hand`` at 100 Hz, 0.2 mm and 0.5 mrad white noise, its
     stamps ``VICON_LATENCY_S`` later than the joints' for the same instant), joints at 250 Hz;
-    ``sampling = "motion"`` with the clock offset estimated."""
+    ``sampling = "motion"`` with the clock offset estimated. ``jump`` (the ``clock_jump``
+    layout): from ``jump[0]`` s on, the Vicon stamps are ``jump[1]`` s later still."""
     from casadi_calib.robot import load_urdf_string
 
     rng = np.random.default_rng(seed)
@@ -254,18 +263,21 @@ def write_vicon(out: Path, seed: int = 0) -> Path:
         q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
         noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
         T = T_wa @ fk(q) @ T_et @ noise
-        t_ns = T0_NS + round((t + VICON_LATENCY_S) * 1e9)
+        late = VICON_LATENCY_S + (jump[1] if jump is not None and t >= jump[0] else 0.0)
+        t_ns = T0_NS + round((t + late) * 1e9)
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
                                                       T)))
-    _write(out / "vicon.bag", messages, store)
-    _truth(out / "vicon.truth.json", {"T_ba": T_wa, "T_et": T_et,
-                                      "time_offset_s": VICON_LATENCY_S})
-    return _problem(out / "vicon.toml", f"""kind = "arm"
+    _write(out / f"{name}.bag", messages, store)
+    truth = {"T_ba": T_wa, "T_et": T_et, "time_offset_s": VICON_LATENCY_S}
+    if jump is not None:
+        truth.update(jump_at_s=jump[0], jump_s=jump[1])
+    _truth(out / f"{name}.truth.json", truth)
+    return _problem(out / f"{name}.toml", f"""kind = "arm"
 description = "Panda moving continuously, its hand tracked by Vicon"
 
 [data]
-bags = ["vicon.bag"]
+bags = ["{name}.bag"]
 joints_topic = "/joint_states"
 tool_topic = "/vicon/hand/hand"
 sampling = "motion"
@@ -458,6 +470,8 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         return write_snapshot(out, seed=seed)
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
+    if layout == "clock_jump":
+        return write_vicon(out, seed=seed, name="clock_jump", jump=CLOCK_JUMP)
     if layout == "wrist_camera":
         return write_wrist_camera(out, seed=seed)
     if layout == "table":

@@ -76,6 +76,52 @@ def test_time_offset_recovered_from_motion() -> None:
     assert estimate / 1e9 == pytest.approx(offset_s, abs=1e-3)
 
 
+@pytest.mark.parametrize("jump_s", [0.0, 0.08])
+def test_segments_name_where_the_clock_jumps(jump_s: float) -> None:
+    """The mocap stamps 80 ms later from 23 s on (the clock of issue 27 jumped by 0.3 s): the
+    offset of each 5 s part (eight of a 40 s recording) is its own; the parts away from the
+    jump give 13.7 and 93.7 ms within 5 of their sigmas (and the 1 ms grid), and the warning
+    names a time within one part of 23 s. A constant offset gives no warning."""
+    from casadi_calib.io.timing import offset_change, segment_offsets, time_offset
+
+    rng = np.random.default_rng(5)
+    offset_s, at_s = 0.0137, 23.0
+
+    def motion(t: np.ndarray) -> np.ndarray:
+        return np.where(np.sin(0.7 * t) > 0, np.sin(0.7 * t) ** 2, 0.0) * np.cos(1.3 * t)
+
+    tj = np.arange(0, 40, 1 / 125)
+    tv = np.arange(0, 40, 1 / 200)
+    joints = JointStream(T0 + (tj * 1e9).astype(np.int64), ("a",),
+                         motion(tj)[:, None] + rng.normal(0, 1e-5, (tj.size, 1)))
+    yaw = motion(tv)
+    position = np.column_stack([yaw, 0 * yaw, 0 * yaw]) + rng.normal(0, 3e-4, (tv.size, 3))
+    late = offset_s + np.where(tv >= at_s, jump_s, 0.0)
+    poses = PoseStream(T0 + ((tv + late) * 1e9).astype(np.int64), position, yaw_quat(yaw))
+
+    def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+        return time_offset(joints.between(lo, hi), poses.between(lo, hi))
+
+    segments = segment_offsets(estimate, int(joints.t_ns[0]), int(joints.t_ns[-1]))
+    assert len(segments) == 8
+    for g in segments:
+        mid = ((g.start_ns + g.stop_ns) / 2 - T0) / 1e9
+        if g.offset_ns is None or g.std_s is None or abs(mid - at_s) < 5.0:
+            continue  # no motion in it, or the part holding the jump
+        truth = offset_s + (jump_s if mid > at_s else 0.0)
+        assert abs(g.offset_ns / 1e9 - truth) < 5 * g.std_s + 1e-3, (mid, g)
+    change = offset_change(segments, T0)
+    if not jump_s:
+        assert change is None
+        return
+    assert change is not None
+    import re
+
+    found = re.search(r"the clock offset changes near ([\d.]+) s into the recording", change)
+    assert found, change
+    assert abs(float(found.group(1)) - at_s) <= 5.0, change
+
+
 def test_se3_mean_of_noisy_poses_is_within_its_standard_error() -> None:
     rng = np.random.default_rng(7)
     T_true = lie.transform(lie.rpy_to_rotation(np.array([2.5, -0.4, 3.0])), np.array([1.0, 2, 3]))
