@@ -110,8 +110,29 @@ def test_tf_layout_needs_the_fingers_held(layouts: Path, tmp_path: Path) -> None
         load_problem(path)
 
 
-def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
-    solved = solve_problem(load_problem(layouts / "markers.toml"))
+@pytest.mark.slow  # ~9 s on a loaded machine: a second recording, then the 1500-sample fit
+def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:  # and 10 folds
+    """The marker fit at its noise, and (issue 27: a point measurement wrote validation = {})
+    held-out validation in mm, of the folds and of a separate recording (the same robot an
+    hour later, another seed), each at the RMS the noise model predicts: the 3-D error's RMS
+    norm, within the chi spread of 3 N components (3 sigma) and 5 % for the correlation."""
+    from casadi_calib.simulate.layouts import T0_NS
+    from casadi_calib.simulate.markers import write_markers
+
+    write_markers(layouts, seed=1, name="markers_later", start_ns=T0_NS + 3600 * 10**9)
+    path = _rewrite(layouts / "markers.toml", layouts / "markers_validated.toml",
+                    'bags = ["markers.bag"]',
+                    'bags = ["markers.bag"]\nvalidation_bags = ["markers_later.bag"]')
+    solved = solve_problem(load_problem(path))
+    validation = solved.validation["arm"]
+    for doc in (validation, validation["separate_recording"]):
+        n = doc["samples"]
+        assert n > 1000 and doc["units"] == {"x": "mm", "y": "mm", "z": "mm"}
+        assert abs(doc["position_predicted_rms_mm"] - 1e3 * np.sqrt(3) * SIGMA_MARKER) < (
+            0.05 * 1e3 * np.sqrt(3) * SIGMA_MARKER)
+        assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, doc
+        assert not doc["warnings"]
+    assert validation["method"] == "10-fold" and validation["skipped_folds"] == 0
     result = solved.results["arm"]
     truth = json.loads((layouts / "markers.truth.json").read_text())
     figures = result_document(solved, [])["solves"]["arm"]

@@ -62,7 +62,7 @@ from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
 from casadi_calib.urdf_output import write_arm_urdfs
-from casadi_calib.validation import validate_arm
+from casadi_calib.validation import validate_arm, validate_point
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -470,14 +470,19 @@ class ArmKind(Kind):
         calibrator = point_calibrator(spec, constraints)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the clock offset stays the speeds' correlation's: refine_clock is not used here (the
         # one recording of a marker on a moving arm, the markers layout, does not converge at
         # the correlation's offset, -4.6 +- 5.0 ms against 0: its translations leave T_ba and
         # the marker's offset to the prior; nothing to test a refinement on)
-        cal, _, _, correlation = calibrate(
+        hand = common.hand_noise(spec)
+        cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
+            hand=hand, motion=record["sampling"]["mode"] == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
@@ -492,6 +497,15 @@ class ArmKind(Kind):
         blocks = {"T_ba": cal.result["T_ba"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         self._frame_writers(spec, solved, cal)
+        extra = None
+        if other is not None:
+            solved.samples["validation"] = common.samples_info(other)
+            extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
+                     None if hand else other.cov_T_wt[:, :3, :3])
+        solved.validation = {"arm": validate_point(
+            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
+            common.pose_sigmas(spec)[0], extra,
+            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:

@@ -85,8 +85,10 @@ def inverse_kinematics(model: Any, ee: str, targets: np.ndarray, q0: np.ndarray)
     return out
 
 
-def write_markers(out: Path, seed: int = 0) -> Path:
-    """The ``markers`` layout; returns the problem file."""
+def write_markers(out: Path, seed: int = 0, name: str = "markers",
+                  start_ns: int = T0_NS) -> Path:
+    """The ``markers`` layout, its first stamp ``start_ns``, its files named ``name``;
+    returns the problem file."""
     import pinocchio as pin
 
     from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
@@ -109,7 +111,7 @@ def write_markers(out: Path, seed: int = 0) -> Path:
     q = inverse_kinematics(model, "ee", targets, UR10_HOME.copy())
     messages: list[tuple[str, str, int, Any]] = []
     for k, t in enumerate(t_joints):
-        t_ns = T0_NS + round(t * 1e9)
+        t_ns = start_ns + round(t * 1e9)
         messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
                          joint_state(store, t_ns, names, q[k])))
     t_vicon = np.arange(0.0, 15.0, 0.01) + 0.0043
@@ -128,7 +130,7 @@ def write_markers(out: Path, seed: int = 0) -> Path:
     ts = store.types
     Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
     for i, t in enumerate(t_vicon):
-        t_ns = T0_NS + round(t * 1e9)
+        t_ns = start_ns + round(t * 1e9)
         mm = 1e3 * measured[i]
         markers = [
             Marker(marker_name="", subject_name="", segment_name="",
@@ -141,14 +143,14 @@ def write_markers(out: Path, seed: int = 0) -> Path:
         messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
                          ts["vicon_bridge/msg/Markers"](header=_header(store, t_ns, "world"),
                                                         frame_number=i, markers=markers)))
-    _write(out / "markers.bag", messages, store)
-    _truth(out / "markers.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
+    _write(out / f"{name}.bag", messages, store)
+    _truth(out / f"{name}.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
                                         "sigma_marker": SIGMA_MARKER})
-    return _problem(out / "markers.toml", """kind = "arm"
+    return _problem(out / f"{name}.toml", f"""kind = "arm"
 description = "one unlabelled Vicon marker on the tool (vicon_bridge Markers, mm), translating"
 
 [data]
-bags = ["markers.bag"]
+bags = ["{name}.bag"]
 joints_topic = "/joint_states"
 tool_topic = "/vicon/markers"
 sampling = "motion"
