@@ -104,7 +104,7 @@ def _parser() -> argparse.ArgumentParser:
         "Vicon; snapshot: one JointState per pose; repair: "
         "out-of-order stamps; markers: one unlabelled Vicon marker; table: one logged pose "
         "replayed per stop; wrist_camera: a camera on the wrist seeing a fixed target; "
-        "clock_jump: Vicon stamps 0.3 s later from 6 s on), with its problem file",
+        "clock_jump: Vicon stamps 0.3 s later from 18 s on), with its problem file",
     )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

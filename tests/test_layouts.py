@@ -257,11 +257,12 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
 
 
 def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
-    """The clock_jump layout's Vicon stamps are 0.3 s later from 6 s on: one offset was
-    estimated (the issue's 309.8 +- 1.1 ms) without a word. Each part's offset is its own
-    (12.3 and 312.3 ms within 5 sigma and the 0.2 ms grid), a warning names the time within
-    one part of 6 s, and the vicon layout (one clock) has no such warning. Read as the solve
-    reads (the arm's forward kinematics for the offset), without the solve."""
+    """The clock_jump layout's Vicon stamps are 0.3 s later from 18 s on (of 36): one offset
+    was estimated (the issue's 309.8 +- 1.1 ms) without a word. Each part's offset is its own
+    (12.3 and 312.3 ms within 5 sigma and the 0.2 ms grid, but the part holding the jump), a
+    warning names the time within one part of 18 s; the vicon layout (one clock, too short
+    for two parts of 6 moves) and the bundled arm (one clock, 6 parts) have no such warning.
+    Read as the solve reads (the arm's forward kinematics for the offset), without the solve."""
     import warnings
 
     from casadi_calib.errors import CalibWarning
@@ -270,8 +271,8 @@ def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
 
     truth = json.loads((layouts / "clock_jump.truth.json").read_text())
 
-    def read(name: str) -> tuple[list[dict[str, Any]], list[str]]:
-        spec = load_problem(layouts / f"{name}.toml")
+    def read(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
+        spec = load_problem(path)
         calibrator = arm_calibrator(spec)
         record: dict[str, Any] = {}
         with warnings.catch_warnings(record=True) as caught:
@@ -280,7 +281,7 @@ def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
         changes = [str(w.message) for w in caught if "clock offset changes" in str(w.message)]
         return record["sampling"]["time_offset_segments"], changes
 
-    segments, changes = read("clock_jump")
+    segments, changes = read(layouts / "clock_jump.toml")
     assert len(segments) >= 2
     width = segments[0]["stop_s"] - segments[0]["start_s"]
     for g in segments:
@@ -294,10 +295,10 @@ def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
                       r"offset changes near ([\d.]+) s into the recording", warning)
     assert found, warning
     assert abs(float(found.group(1)) - truth["jump_at_s"]) <= width, warning
-    parts, changes = read("vicon")
-    assert not changes
-    assert len(parts) >= 2 and all(abs(g["offset_s"] - truth["time_offset_s"])
-                                   < 5 * g["std_s"] + 2e-4 for g in parts), parts
+    parts, changes = read(layouts / "vicon.toml")
+    assert not changes and not parts
+    parts, changes = read(Path(__file__).parents[1] / "problems" / "arm.toml")
+    assert not changes and len(parts) == 6, parts
 
 
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]

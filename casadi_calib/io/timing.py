@@ -331,13 +331,16 @@ def time_offset_std(
     return time_offset(joints, poses, max_offset_s, grid_s)[1]
 
 
-SEGMENT_S = 4.0
-"""s: the shortest piece of a recording whose clock offset is estimated on its own
-(:func:`segment_offsets`; eight times the default ``max_offset_s``)."""
+MIN_PIECES = 6
+"""Moves (or :data:`BLOCK_S` blocks of a long move) per part of a recording whose clock offset
+is estimated on its own (:func:`segment_offsets`): the offset's standard error is
+cluster-robust over them, with ``pieces - 1`` degrees of freedom."""
 MAX_SEGMENTS = 8
-CHANGE_SIGMAS = 4.0
-"""Consecutive segments whose offsets differ by more than this many standard errors of the
-difference (and :data:`CHANGE_FLOOR_S`) disagree: the clock changes between them."""
+CHANGE_SIGMAS = 5.0
+"""Consecutive parts whose offsets differ by more than this many standard errors of the
+difference (and :data:`CHANGE_FLOOR_S`) disagree: the clock changes between them. Five, as
+each part's standard error has only ``MIN_PIECES - 1`` or more degrees of freedom (Student's t
+with 10: 5 sigma or more in 0.05 % of the pairs)."""
 CHANGE_FLOOR_S = 0.001
 """s: differences below this are never a change (the correlation's grid and a noise-free
 recording's tiny standard error; far below a mocap frame)."""
@@ -355,21 +358,46 @@ class Segment:
     std_s: float | None
 
 
+def _pieces(joints: JointStream, start_ns: int, stop_ns: int) -> list[tuple[int, int]]:
+    """The joints' moves within ``[start_ns, stop_ns)`` (speed above :data:`STILL_FRACTION`
+    of its peak), each long one cut into equal blocks of at most :data:`BLOCK_S`: the
+    independent pieces of :func:`time_offset`'s standard error. ``(start, stop)`` ns each."""
+    part = joints.between(start_ns, stop_ns)
+    t, speed = motion_speed(part, SPEED_SPAN_S)
+    if t.size < 3 or not speed.max() > 0:
+        return []
+    moving = speed > STILL_FRACTION * float(speed.max())
+    edges = np.flatnonzero(np.diff(np.r_[0, moving.astype(np.int8), 0]))
+    out = []
+    t_ns = int(part.t_ns[0]) + np.round(t * 1e9).astype(np.int64)
+    for a, b in zip(edges[::2], edges[1::2] - 1, strict=True):
+        lo, hi = int(t_ns[a]), int(t_ns[b])
+        blocks = max(int(np.ceil((hi - lo) / 1e9 / BLOCK_S)), 1)
+        cuts = np.linspace(lo, hi, blocks + 1).round().astype(np.int64)
+        out += list(zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True))
+    return out
+
+
 def segment_offsets(
-    estimate: Callable[[int, int], tuple[int, float | None]], start_ns: int, stop_ns: int,
-    segment_s: float = SEGMENT_S, max_segments: int = MAX_SEGMENTS,
+    estimate: Callable[[int, int], tuple[int, float | None]], joints: JointStream,
+    start_ns: int, stop_ns: int, min_pieces: int = MIN_PIECES,
+    max_segments: int = MAX_SEGMENTS,
 ) -> list[Segment]:
-    """The clock offset of each of ``K = min(max_segments, span / segment_s)`` equal parts of
-    ``[start_ns, stop_ns)`` (none when ``K < 2``), by ``estimate(lo_ns, hi_ns) -> (offset ns,
-    std s)`` on the streams cut to that part (:func:`time_offset`, or
-    :func:`~.sampling.rotation_offset`); a part the estimator refuses (no motion) has no
-    offset."""
-    count = min(max_segments, int((stop_ns - start_ns) / 1e9 // segment_s))
+    """The clock offset of each of ``K = min(max_segments, pieces / min_pieces)`` parts of
+    ``[start_ns, stop_ns)`` (none when ``K < 2``), the joints' pieces (:func:`_pieces`) shared
+    out evenly and the parts cut midway between two pieces, by ``estimate(lo_ns, hi_ns) ->
+    (offset ns, std s)`` on the streams cut to that part (:func:`time_offset`, or
+    :func:`~.sampling.rotation_offset`); a part the estimator refuses has no offset."""
+    pieces = _pieces(joints, start_ns, stop_ns)
+    count = min(max_segments, len(pieces) // max(min_pieces, 1))
     if count < 2:
         return []
-    edges = np.linspace(start_ns, stop_ns, count + 1).round().astype(np.int64)
+    groups = np.array_split(np.arange(len(pieces)), count)
+    cuts = [(pieces[g[-1]][1] + pieces[h[0]][0]) // 2
+            for g, h in itertools.pairwise(groups)]
+    edges = [start_ns, *cuts, stop_ns]
     out = []
-    for lo, hi in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
+    for lo, hi in itertools.pairwise(edges):
         try:
             offset, std = estimate(lo, hi)
         except DataError:

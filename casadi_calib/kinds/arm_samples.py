@@ -165,7 +165,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     if spec.time_offset == "estimate":
         # the offset of each part too: a clock that jumps mid-recording is named, not averaged
         origin = int(joints.t_ns[0])
-        segments = segment_offsets(estimate, max(origin, int(s["tool"].t_ns[0])),
+        segments = segment_offsets(estimate, joints, max(origin, int(s["tool"].t_ns[0])),
                                    min(int(joints.t_ns[-1]), int(s["tool"].t_ns[-1])))
         change = offset_change(segments, origin)
         if change:

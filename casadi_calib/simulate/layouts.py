@@ -11,8 +11,9 @@
   ``T_et`` (panda_link8 -> panda_hand) and ``T_ba`` = identity.
 - ``vicon``: the same Panda and motion with the hand tracked by Vicon (noise, a 12.3 ms clock
   offset, joints at 250 Hz): ``sampling = "motion"`` with ``time_offset = "estimate"``.
-- ``clock_jump``: the ``vicon`` recording whose Vicon stamps are 0.3 s later from 6 s on
-  (:data:`CLOCK_JUMP`): the clock offset of each part of the recording disagrees.
+- ``clock_jump``: the ``vicon`` recording's motion three times (36 s), its Vicon stamps 0.3
+  s later from 18 s on (:data:`CLOCK_JUMP`): the clock offsets of the recording's parts
+  disagree.
 - ``snapshot``: one JointState message per pose of the bundled UR10 (``bundled:ur10``), the
   arm still for 3 s about each, and the tool's Vicon pose at 100 Hz throughout (noise 0.2 mm,
   0.5 mrad): ``sampling = "messages"``.
@@ -229,18 +230,19 @@ files = ["calibration.yaml"]
 """)
 
 
-CLOCK_JUMP = (6.0, 0.3)
-"""s: when the ``clock_jump`` layout's Vicon stamps jump (from the recording's start), and by
-how much they are later from then on."""
+CLOCK_JUMP = (18.0, 0.3)
+"""s: when the ``clock_jump`` layout's Vicon stamps jump (from the recording's start, the
+middle of its three motions), and by how much they are later from then on."""
 
 
 def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
-                jump: tuple[float, float] | None = None) -> Path:
+                jump: tuple[float, float] | None = None, motions: int = 1) -> Path:
     """The ``vicon`` layout: the ``tf`` layout's Panda and motion, seen by Vicon instead (the
     hand's model on ``/vicon/hand/hand`` at 100 Hz, 0.2 mm and 0.5 mrad white noise, its
     stamps ``VICON_LATENCY_S`` later than the joints' for the same instant), joints at 250 Hz;
     ``sampling = "motion"`` with the clock offset estimated. ``jump`` (the ``clock_jump``
-    layout): from ``jump[0]`` s on, the Vicon stamps are ``jump[1]`` s later still."""
+    layout): from ``jump[0]`` s on, the Vicon stamps are ``jump[1]`` s later still; ``motions``
+    12 s motions one after the other."""
     from casadi_calib.robot import load_urdf_string
 
     rng = np.random.default_rng(seed)
@@ -254,13 +256,13 @@ def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
     fk = _fk(model, "panda_link8", "panda_link0")
     fingers = np.array([0.04, 0.04])
     messages: list[tuple[str, str, int, Any]] = []
-    for t in np.arange(0.0, 12.0, 0.004):
+    for t in np.arange(0.0, 12.0 * motions, 0.004):
         t_ns = T0_NS + round(t * 1e9)
-        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+        q = np.concatenate([panda_motion(np.array([t % 12.0]))[0], fingers])
         messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
                          joint_state(store, t_ns, (*PANDA_ARM, *PANDA_FINGERS), q)))
-    for t in np.arange(0.0, 12.0, 0.01) + 0.0017:
-        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+    for t in np.arange(0.0, 12.0 * motions, 0.01) + 0.0017:
+        q = np.concatenate([panda_motion(np.array([t % 12.0]))[0], fingers])
         noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
         T = T_wa @ fk(q) @ T_et @ noise
         late = VICON_LATENCY_S + (jump[1] if jump is not None and t >= jump[0] else 0.0)
@@ -471,7 +473,7 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
     if layout == "clock_jump":
-        return write_vicon(out, seed=seed, name="clock_jump", jump=CLOCK_JUMP)
+        return write_vicon(out, seed=seed, name="clock_jump", jump=CLOCK_JUMP, motions=3)
     if layout == "wrist_camera":
         return write_wrist_camera(out, seed=seed)
     if layout == "table":

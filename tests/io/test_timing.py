@@ -79,9 +79,9 @@ def test_time_offset_recovered_from_motion() -> None:
 @pytest.mark.parametrize("jump_s", [0.0, 0.08])
 def test_segments_name_where_the_clock_jumps(jump_s: float) -> None:
     """The mocap stamps 80 ms later from 23 s on (the clock of issue 27 jumped by 0.3 s): the
-    offset of each 5 s part (eight of a 40 s recording) is its own; the parts away from the
-    jump give 13.7 and 93.7 ms within 5 of their sigmas (and the 1 ms grid), and the warning
-    names a time within one part of 23 s. A constant offset gives no warning."""
+    offset of each part (at least 6 moves each, cut between moves) is its own; the parts not
+    holding the jump give 13.7 and 93.7 ms within 5 of their sigmas (and the 1 ms grid), and
+    the warning names a time within one part of 23 s. A constant offset gives no warning."""
     from casadi_calib.io.timing import offset_change, segment_offsets, time_offset
 
     rng = np.random.default_rng(5)
@@ -102,14 +102,16 @@ def test_segments_name_where_the_clock_jumps(jump_s: float) -> None:
     def estimate(lo: int, hi: int) -> tuple[int, float | None]:
         return time_offset(joints.between(lo, hi), poses.between(lo, hi))
 
-    segments = segment_offsets(estimate, int(joints.t_ns[0]), int(joints.t_ns[-1]))
-    assert len(segments) == 8
+    segments = segment_offsets(estimate, joints, int(joints.t_ns[0]), int(joints.t_ns[-1]))
+    assert len(segments) >= 2
+    width = max(g.stop_ns - g.start_ns for g in segments) / 1e9
     for g in segments:
-        mid = ((g.start_ns + g.stop_ns) / 2 - T0) / 1e9
-        if g.offset_ns is None or g.std_s is None or abs(mid - at_s) < 5.0:
-            continue  # no motion in it, or the part holding the jump
-        truth = offset_s + (jump_s if mid > at_s else 0.0)
-        assert abs(g.offset_ns / 1e9 - truth) < 5 * g.std_s + 1e-3, (mid, g)
+        lo, hi = (g.start_ns - T0) / 1e9, (g.stop_ns - T0) / 1e9
+        assert g.offset_ns is not None and g.std_s is not None, g
+        if lo < at_s < hi and jump_s:
+            continue  # the part holding the jump mixes both offsets
+        truth = offset_s + (jump_s if lo >= at_s else 0.0)
+        assert abs(g.offset_ns / 1e9 - truth) < 5 * g.std_s + 1e-3, (lo, hi, g)
     change = offset_change(segments, T0)
     if not jump_s:
         assert change is None
@@ -119,7 +121,7 @@ def test_segments_name_where_the_clock_jumps(jump_s: float) -> None:
 
     found = re.search(r"the clock offset changes near ([\d.]+) s into the recording", change)
     assert found, change
-    assert abs(float(found.group(1)) - at_s) <= 5.0, change
+    assert abs(float(found.group(1)) - at_s) <= width, change
 
 
 def test_se3_mean_of_noisy_poses_is_within_its_standard_error() -> None:
