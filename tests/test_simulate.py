@@ -129,3 +129,35 @@ def test_bad_requests(tmp_path: Path) -> None:
     simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
     with pytest.raises(InputError, match="exists already"):
         simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
+
+
+@pytest.mark.slow  # ~6 s on a loaded machine: a base rotation simulated, then two solves
+def test_held_vicon_values_need_the_noise_given(tmp_path: Path) -> None:
+    """SensorModel(hold_still=True): the Vicon topic repeats its last pose while the model
+    stands (a replayed table, a driver repeating its value), so every static window of a base
+    rotation is one value. base_centre's check and solve refuse it naming [noise]; with the
+    sigmas of one message (each sample is one held message) the fit is within its chi2 range."""
+    from casadi_calib.check import check_data
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.spec import load_problem
+    from casadi_calib.pipeline import solve_problem
+
+    sensors = SensorModel()
+    config = SimConfig(seed=3, sensors=SensorModel(hold_still=True))
+    bag = simulate("base_rotation", tmp_path, config=config, name="rotation1").bag
+    (tmp_path / "centre1.toml").write_text(
+        f'kind = "base_centre"\n[data]\nrotation_bags = ["{bag.name}"]\n'
+        'base_topic = "/vicon/base/base"\n')
+    held = load_problem(tmp_path / "centre1.toml")
+    expected = (r"centre1.toml: data.base_topic: topic /vicon/base/base in .*rotation1.bag: the "
+                r"messages averaged into each of the \d+ samples are all the same \(its x, y, z, "
+                r"rx, ry, rz never change\).* give \[noise\] sigma_position \(m\) and "
+                r"sigma_rotation \(rad\)")
+    with pytest.raises(DataError, match=expected):
+        check_data(held)
+    with pytest.raises(DataError, match=expected):
+        solve_problem(held)
+    given = tmp_path / "centre1.toml"
+    given.write_text(given.read_text() + f"[noise]\nsigma_position = {sensors.position_noise_m}\n"
+                     f"sigma_rotation = {sensors.rotation_noise_rad}\n")
+    assert solve_problem(load_problem(given)).status == "ok"

@@ -40,10 +40,12 @@ ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
 def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
     """The base's still headings in the problem's rotation recording."""
     s = common.read_base(spec, "rotation_bags")
-    return base_rotation_samples(
+    samples = base_rotation_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
         time_offset_ns=spec.time_offset,
     )
+    common.require_noise(spec, samples.noise, "data.base_topic", s["base"])
+    return samples
 
 
 def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,

@@ -47,10 +47,12 @@ YAW_OPTIONS = (
 def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     """The straight drives of the problem's drive recording."""
     s = common.read_base(spec, "drive_bags")
-    return base_drive_samples(
+    samples = base_drive_samples(
         s["base"], s.get("q"), config=common.static_config(spec),
         time_offset_ns=spec.time_offset, sigma_position=common.pose_sigmas(spec)[0],
     )
+    common.require_noise(spec, samples.static.noise, "data.base_topic", s["base"])
+    return samples
 
 
 def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,

@@ -46,6 +46,10 @@ class SensorModel:
     occlusion_s: tuple[float, float] = (0.1, 0.5)
     extra_occlusions: tuple[tuple[str, float, float], ...] = ()
     """Forced gaps ``(vicon object, start s, end s)``, times from the recording's start."""
+    hold_still: bool = False
+    """Vicon messages repeat the last published pose while the model has moved less than
+    1 um and 1 urad since it (a logged table of poses replayed, a driver repeating its last
+    value): every message of a static window the same."""
     object_noise: tuple[tuple[str, float, float], ...] = ()
     """Per Vicon object ``(name, position sigma m, rotation sigma rad)``."""
     vicon_correlation_s: float = 0.0

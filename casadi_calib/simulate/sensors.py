@@ -85,10 +85,19 @@ def vicon(
     n_r = correlated(rng.normal(0.0, sigma_r, (t.size, 3)), t, tau)
     C = T[:, :3, :3] @ np.asarray(lie.so3_exp(n_r)).reshape(-1, 3, 3)
     quat = np.asarray(lie.rotation_to_quat_xyzw(C)).reshape(-1, 4)
+    position = T[:, :3, 3] + n_p
+    if sensors.hold_still:
+        last = 0
+        for k in range(1, t.size):
+            turn = np.linalg.norm(np.asarray(lie.so3_log(T[last, :3, :3].T @ T[k, :3, :3])))
+            if np.linalg.norm(T[k, :3, 3] - T[last, :3, 3]) < 1e-6 and turn < 1e-6:
+                position[k], quat[k] = position[last], quat[last]
+            else:
+                last = k
     stamp = _stamps(t, start_ns, sensors.vicon_latency_s)
     topic = f"/vicon/{name}/{name}"
     rows = encode.transform_stamped(
-        stamp, T[:, :3, 3] + n_p, quat, "world", f"vicon/{name}/{name}", cdr
+        stamp, position, quat, "world", f"vicon/{name}/{name}", cdr
     )
     recorded = Recorded(
         topic, "geometry_msgs/msg/TransformStamped", stamp, _received(stamp, sensors, rng), rows
