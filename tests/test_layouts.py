@@ -161,6 +161,36 @@ def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
         assert np.all(np.abs(xi) < 5 * std + 1e-9), (name, xi, std)
 
 
+def test_folds_start_from_the_nominal_as_the_full_solve(layouts: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 27: with [options] start = "nominal" every held-out fold re-ran the closed-form
+    start and validation said "method": "none". Here the closed form refuses every sample set
+    (as it does samples turning about one axis): the full solve starts from the file's nominal
+    (1 cm / 0.6 deg off the truth) and so does every fold, each of the 12 left out in turn."""
+    from casadi_calib.calibrations.arm import ArmCalibrator
+    from casadi_calib.errors import DataError
+
+    def refuse(self: Any, sums: Any) -> Any:
+        raise DataError("the closed-form start needs arm orientations that differ about two "
+                        "axes (refused for this test)")
+
+    monkeypatch.setattr(ArmCalibrator, "_hand_eye", refuse)
+    truth = json.loads((layouts / "snapshot.truth.json").read_text())
+    lines = ['[options]', 'start = "nominal"']
+    for name in ("T_ba", "T_et"):
+        T = np.asarray(truth[name]) @ np.asarray(lie.se3_exp(np.r_[[0.01] * 3, [0.01] * 3]))
+        rpy = np.asarray(lie.rotation_to_rpy(T[:3, :3])).ravel()
+        lines += [f"[parameters.{name}]", f"xyz = {T[:3, 3].tolist()}", f"rpy = {rpy.tolist()}"]
+    path = layouts / "snapshot_nominal.toml"
+    path.write_text((layouts / "snapshot.toml").read_text() + "\n".join(lines) + "\n")
+    solved = solve_problem(load_problem(path))
+    doc = solved.validation["arm"]
+    assert doc["method"] == "leave-one-window-out" and doc["skipped_folds"] == 0, doc
+    assert doc["samples"] == 12 and doc["position_ratio"] < 2.0 and not doc["warnings"]
+    with pytest.raises(DataError, match="refused for this test"):
+        solve_problem(load_problem(layouts / "snapshot.toml"))
+
+
 def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path: Path) -> None:
     solved = solve_problem(load_problem(layouts / "repair.toml"))
     (note,) = [w for w in solved.warnings if "stamps repaired" in w]
