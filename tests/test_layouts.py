@@ -201,8 +201,12 @@ def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path:
                                         r"duplicate stamp .*\(62 such messages\)") as err:
         solve_problem(load_problem(strict))
     assert "\n" not in str(err.value)
-    # the error names the key that repairs it
+    # the error names the key that repairs it, and check refuses as solve does
     assert '[data] stamps = "repair"' in str(err.value)
+    from casadi_calib.check import check_data
+
+    with pytest.raises(DataError, match=r'duplicate stamp .*\[data\] stamps = "repair"'):
+        check_data(load_problem(strict))
 
 
 def test_constant_windows_need_the_noise_given(layouts: Path, tmp_path: Path,
