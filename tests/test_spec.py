@@ -214,8 +214,10 @@ def test_the_documented_full_example_is_valid() -> None:
     example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     # as if it were problems/arm.toml: its relative paths resolve there
     spec = parse_problem(PROBLEMS / "arm.toml", example)
-    assert spec.kind == "arm" and spec.static == {"dwell_s": 2.0}
-    assert spec.outputs == ("calibration.yaml", "urdf_origins.xml")
+    assert spec.kind == "arm" and spec.uses["base"] == PROBLEMS / "base.toml"
+    # it is problems/arm.toml itself (tests/test_docs_examples.py), so every output by default
+    assert spec.outputs == parse_problem(PROBLEMS / "arm.toml",
+                                         (PROBLEMS / "arm.toml").read_text()).outputs
 
 
 def test_a_base_centre_without_yaw_writes_no_zero_pose(tmp_path: Path, bag: Path) -> None:

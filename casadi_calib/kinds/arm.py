@@ -47,9 +47,11 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
+    hand_tool_covariance,
     pose_noise_dof,
     read_samples,
     refine_clock,
+    separate_recording,
     with_clock_uncertainty,
     with_zero_pose_error,
 )
@@ -59,7 +61,7 @@ from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.plan import keys as plan_keys
 from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
-from casadi_calib.validation import validate_arm
+from casadi_calib.validation import validate_arm, validate_point
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -205,6 +207,12 @@ class ArmKind(Kind):
                 "(joints interpolated at its stamp), or one per joint-state message (snapshot "
                 "bags; the mocap averaged over `dwell_s` about it)"),
             common.STAMPS,
+            Key("tool_pose", Text(("tool", "inverse")), "tool",
+                "what `tool_topic` (or `tool_tf`) gives: the tool's pose in the world, or its "
+                "inverse, the world's pose in the tool (a camera on the tool reporting a fixed "
+                "target: `tool_tf = { frame = \"target\", reference = \"camera\" }`); each "
+                "message is inverted, the world is then the target's frame, and given `[noise]` "
+                "sigmas are the reported pose's, carried through the inversion by the adjoint"),
             Key("tool_marker", Text(), None,
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
@@ -269,6 +277,9 @@ class ArmKind(Kind):
             if point and data.get("tool_tf") is not None:
                 raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
                             "give tool_topic")
+            if point and data.get("tool_pose", "tool") != "tool":
+                raise error("data", "tool_pose", 'measurement = "point" reads a point, not a '
+                            "pose to invert")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
             if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
@@ -380,7 +391,12 @@ class ArmKind(Kind):
         from casadi_calib.robot import load_urdf
 
         assert spec.urdf is not None
-        return {"arm": read_samples(spec, load_urdf(spec.urdf))}
+        model = load_urdf(spec.urdf)
+        samples = {"arm": read_samples(spec, model)}
+        if spec.bags.get("validation_bags"):
+            samples["validation"] = read_samples(spec, model, key="validation_bags")
+            separate_recording(spec, samples["arm"], samples["validation"])
+        return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
@@ -392,17 +408,24 @@ class ArmKind(Kind):
         calibrator = arm_calibrator(spec, constraints, model=model)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
+                                 key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
         motion = record["sampling"]["mode"] == "motion"
         noise_dof = pose_noise_dof(samples, T_wb is not None)
+        given = hand_tool_covariance(spec, samples) if hand else None
         samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
-                                      hand=hand)
+                                      hand=hand, hand_cov=given)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
+            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+            hand_cov=given)
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
@@ -442,14 +465,13 @@ class ArmKind(Kind):
         self._frame_writers(spec, solved, cal)
         sigma = common.pose_sigmas(spec)
         extra = None
-        if spec.bags.get("validation_bags"):
-            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
-                                 key="validation_bags")
+        if other is not None:
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
+        start = spec.options["start"]
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
-                           **weights)
+                           **weights, initial=start)
         if calibrator.kinematics != "none":
             # what the arm's geometry bought: the frames alone on the same samples and folds
             frames = arm_calibrator(spec, constraints, kinematics="none", model=model)
@@ -459,7 +481,8 @@ class ArmKind(Kind):
                     initial=spec.options["start"],
                     cov_T_wt=cov_wt, cov_T_wb=cov_wb)
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
-                                                  frames_cal, sigma, extra, **weights)
+                                                  frames_cal, sigma, extra, **weights,
+                                                  initial=start)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
         solved.validation = {"arm": doc}
         return solved
@@ -469,14 +492,19 @@ class ArmKind(Kind):
         calibrator = point_calibrator(spec, constraints)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the clock offset stays the speeds' correlation's: refine_clock is not used here (the
         # one recording of a marker on a moving arm, the markers layout, does not converge at
         # the correlation's offset, -4.6 +- 5.0 ms against 0: its translations leave T_ba and
         # the marker's offset to the prior; nothing to test a refinement on)
-        cal, _, _, correlation = calibrate(
+        hand = common.hand_noise(spec)
+        cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
+            hand=hand, motion=record["sampling"]["mode"] == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
@@ -491,6 +519,15 @@ class ArmKind(Kind):
         blocks = {"T_ba": cal.result["T_ba"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         self._frame_writers(spec, solved, cal)
+        extra = None
+        if other is not None:
+            solved.samples["validation"] = common.samples_info(other)
+            extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
+                     None if hand else other.cov_T_wt[:, :3, :3])
+        solved.validation = {"arm": validate_point(
+            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
+            common.pose_sigmas(spec)[0], extra,
+            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:

@@ -11,12 +11,25 @@
   ``T_et`` (panda_link8 -> panda_hand) and ``T_ba`` = identity.
 - ``vicon``: the same Panda and motion with the hand tracked by Vicon (noise, a 12.3 ms clock
   offset, joints at 250 Hz): ``sampling = "motion"`` with ``time_offset = "estimate"``.
+- ``clock_jump``: the ``vicon`` recording's motion three times (36 s), its Vicon stamps 0.3
+  s later from 18 s on (:data:`CLOCK_JUMP`): the clock offsets of the recording's parts
+  disagree.
 - ``snapshot``: one JointState message per pose of the bundled UR10 (``bundled:ur10``), the
   arm still for 3 s about each, and the tool's Vicon pose at 100 Hz throughout (noise 0.2 mm,
   0.5 mrad): ``sampling = "messages"``.
 - ``repair``: the ``snapshot`` recording whose Vicon topic repeats and reorders some stamps:
   ``stamps = "repair"``.
 - ``markers``: an arm carrying one unlabelled Vicon marker (:mod:`.markers`).
+- ``table``: the ``snapshot`` recording whose Vicon topic replays one logged pose per arm pose
+  while the arm stands (a table of poses replayed, or a driver repeating its last value): every
+  message of a static window identical, so no noise to estimate; the problem file gives
+  ``[noise] sigma_position`` and ``sigma_rotation`` (the noise of each logged pose).
+
+- ``wrist_camera``: the bundled UR10 with a camera on its wrist reporting a fixed target's
+  pose in the camera frame (``/camera/target_pose`` at 30 Hz and the same on ``/tf``, camera ->
+  target; noise ``CAMERA_SIGMA`` in the camera frame), 15 stops of 4 s, joints at 50 Hz:
+  ``tool_pose = "inverse"``; the world is the target, ``T_ba`` the arm base in the target's
+  frame and ``T_et`` the camera on the flange.
 
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
@@ -39,7 +52,7 @@ from casadi_calib.folders import output_folder
 from casadi_calib.json_output import dumps
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump")
 T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
@@ -216,11 +229,19 @@ gate = "upper"
 """)
 
 
-def write_vicon(out: Path, seed: int = 0) -> Path:
+CLOCK_JUMP = (18.0, 0.3)
+"""s: when the ``clock_jump`` layout's Vicon stamps jump (from the recording's start, the
+middle of its three motions), and by how much they are later from then on."""
+
+
+def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
+                jump: tuple[float, float] | None = None, motions: int = 1) -> Path:
     """The ``vicon`` layout: the ``tf`` layout's Panda and motion, seen by Vicon instead (the
     hand's model on ``/vicon/hand/hand`` at 100 Hz, 0.2 mm and 0.5 mrad white noise, its
     stamps ``VICON_LATENCY_S`` later than the joints' for the same instant), joints at 250 Hz;
-    ``sampling = "motion"`` with the clock offset estimated."""
+    ``sampling = "motion"`` with the clock offset estimated. ``jump`` (the ``clock_jump``
+    layout): from ``jump[0]`` s on, the Vicon stamps are ``jump[1]`` s later still; ``motions``
+    12 s motions one after the other."""
     from casadi_calib.robot import load_urdf_string
 
     rng = np.random.default_rng(seed)
@@ -234,27 +255,30 @@ def write_vicon(out: Path, seed: int = 0) -> Path:
     fk = _fk(model, "panda_link8", "panda_link0")
     fingers = np.array([0.04, 0.04])
     messages: list[tuple[str, str, int, Any]] = []
-    for t in np.arange(0.0, 12.0, 0.004):
+    for t in np.arange(0.0, 12.0 * motions, 0.004):
         t_ns = T0_NS + round(t * 1e9)
-        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+        q = np.concatenate([panda_motion(np.array([t % 12.0]))[0], fingers])
         messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
                          joint_state(store, t_ns, (*PANDA_ARM, *PANDA_FINGERS), q)))
-    for t in np.arange(0.0, 12.0, 0.01) + 0.0017:
-        q = np.concatenate([panda_motion(np.array([t]))[0], fingers])
+    for t in np.arange(0.0, 12.0 * motions, 0.01) + 0.0017:
+        q = np.concatenate([panda_motion(np.array([t % 12.0]))[0], fingers])
         noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
         T = T_wa @ fk(q) @ T_et @ noise
-        t_ns = T0_NS + round((t + VICON_LATENCY_S) * 1e9)
+        late = VICON_LATENCY_S + (jump[1] if jump is not None and t >= jump[0] else 0.0)
+        t_ns = T0_NS + round((t + late) * 1e9)
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
                                                       T)))
-    _write(out / "vicon.bag", messages, store)
-    _truth(out / "vicon.truth.json", {"T_ba": T_wa, "T_et": T_et,
-                                      "time_offset_s": VICON_LATENCY_S})
-    return _problem(out / "vicon.toml", f"""kind = "arm"
+    _write(out / f"{name}.bag", messages, store)
+    truth = {"T_ba": T_wa, "T_et": T_et, "time_offset_s": VICON_LATENCY_S}
+    if jump is not None:
+        truth.update(jump_at_s=jump[0], jump_s=jump[1])
+    _truth(out / f"{name}.truth.json", truth)
+    return _problem(out / f"{name}.toml", f"""kind = "arm"
 description = "Panda moving continuously, its hand tracked by Vicon"
 
 [data]
-bags = ["vicon.bag"]
+bags = ["{name}.bag"]
 joints_topic = "/joint_states"
 tool_topic = "/vicon/hand/hand"
 sampling = "motion"
@@ -279,8 +303,9 @@ def snapshot_poses(count: int, rng: np.random.Generator) -> FloatArray:
 
 
 def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
-                   seed: int = 0) -> Path:
-    """The ``snapshot`` (``repair``) layout (module docstring); returns the problem file."""
+                   seed: int = 0, table: bool = False) -> Path:
+    """The ``snapshot`` (``repair``, ``table``) layout (module docstring); returns the problem
+    file."""
     from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
 
     rng = np.random.default_rng(seed)
@@ -298,6 +323,7 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
     dwell, travel = 3.0, 2.0
     messages: list[tuple[str, str, int, Any]] = []
     t_vicon = np.arange(0.0, len(poses) * (dwell + travel), 0.01)
+    held: dict[int, FloatArray] = {}
     for i, q in enumerate(poses):
         t_ns = T0_NS + int(((dwell + travel) * i + travel + dwell / 2) * 1e9)
         messages.append(("/calibration_joint_states", "sensor_msgs/msg/JointState", t_ns,
@@ -308,6 +334,8 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
         q = poses[i] if u >= 1.0 else (poses[i - 1] if i else poses[0]) * (1 - u) + poses[i] * u
         T = T_ba @ fk(q) @ T_et
         noise = np.asarray(lie.se3_exp(np.r_[rng.normal(0, 2e-4, 3), rng.normal(0, 5e-4, 3)]))
+        if table and u >= 1.0:  # the pose's one logged value, replayed while the arm stands
+            noise = held.setdefault(i, noise)
         t_ns = T0_NS + round(t * 1e9)
         messages.append(("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/tool/tool",
@@ -329,12 +357,88 @@ tool_topic = "/vicon/tool/tool"
 sampling = "messages"
 time_offset = 0
 {'stamps = "repair"' if repair else ''}
+{NOISE_OF_TABLE if table else ''}
 
 [robot]
 urdf = "bundled:ur10"
 arm_base = "{base}"
 ee = "{ee}"
 """)
+
+
+CAMERA_SIGMA = (2e-4, 1e-3)
+"""m, rad: the wrist camera's noise of one reported target pose, in the camera's frame."""
+
+
+def write_wrist_camera(out: Path, seed: int = 0) -> Path:
+    """The ``wrist_camera`` layout (module docstring); returns the problem file."""
+    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+
+    rng = np.random.default_rng(seed)
+    store = _typestore()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    fk = _fk(model, "ee", "base_link")
+    # the arm's base in the target's frame, the target 0.5-0.9 m in front of the camera
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([3.1, 0.05, 1.2])),
+                                    np.array([0.2, -0.9, 0.6])))
+    T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.02, -0.03, 1.57])),
+                                    np.array([0.05, 0.0, 0.06])))
+    poses = np.asarray(np.array([0.0, -1.9, 1.9, -1.6, -1.57, 0.0])
+                       + rng.uniform(-0.35, 0.35, (15, 6)))
+    dwell, travel = 4.0, 2.0
+
+    def joints_at(t: float) -> FloatArray:
+        i = int(t // (dwell + travel))
+        u = min((t - (dwell + travel) * i) / travel, 1.0)
+        return np.asarray((poses[i - 1] if i else poses[0]) * (1 - u) + poses[i] * u)
+
+    TFMessage = store.types["tf2_msgs/msg/TFMessage"]
+    messages: list[tuple[str, str, int, Any]] = []
+    end = len(poses) * (dwell + travel)
+    for t in np.arange(0.0, end, 0.02):
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, names, joints_at(t))))
+    for t in np.arange(0.0, end, 1.0 / 30.0):
+        T_target_camera = T_ba @ fk(joints_at(t)) @ T_et
+        xi = np.r_[rng.normal(0, CAMERA_SIGMA[0], 3), rng.normal(0, CAMERA_SIGMA[1], 3)]
+        T_ct = np.linalg.inv(T_target_camera) @ np.asarray(lie.se3_exp(xi))
+        t_ns = T0_NS + round(t * 1e9)
+        messages.append(("/camera/target_pose", "geometry_msgs/msg/TransformStamped",
+                         t_ns + 5_000_000, _transform(store, t_ns, "camera", "target", T_ct)))
+        messages.append(("/tf", "tf2_msgs/msg/TFMessage", t_ns + 5_000_001, TFMessage(
+            transforms=[_transform(store, t_ns, "camera", "target", T_ct)])))
+    _write(out / "wrist_camera.bag", messages, store)
+    _truth(out / "wrist_camera.truth.json", {"T_ba": T_ba, "T_et": T_et})
+    return _problem(out / "wrist_camera.toml", """kind = "arm"
+description = "a camera on the wrist reporting a fixed target (the target in the camera)"
+
+[data]
+bags = ["wrist_camera.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/camera/target_pose"
+# or: tool_tf = { frame = "target", reference = "camera" }
+tool_pose = "inverse"
+time_offset = 0
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "base_link"
+ee = "ee"
+
+[outputs]
+# the URDF's root link is the arm base: no URDF joint to write T_ba into
+files = ["calibration.yaml"]
+""")
+
+
+NOISE_OF_TABLE = """
+[noise]
+# every message of a window is the same logged pose: give the noise of one logged pose
+sigma_position = 2e-4
+sigma_rotation = 5e-4
+"""
 
 
 def _truth(path: Path, truth: dict[str, Any]) -> None:
@@ -359,6 +463,12 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         return write_snapshot(out, seed=seed)
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
+    if layout == "clock_jump":
+        return write_vicon(out, seed=seed, name="clock_jump", jump=CLOCK_JUMP, motions=3)
+    if layout == "wrist_camera":
+        return write_wrist_camera(out, seed=seed)
+    if layout == "table":
+        return write_snapshot(out, "table", table=True, seed=seed)
     if layout == "markers":
         from casadi_calib.simulate.markers import write_markers
 
