@@ -509,9 +509,14 @@ def test_a_problem_file_that_is_a_symlink_loop_is_one_line(tmp_path: Path) -> No
     assert not (tmp_path / "out").exists()
 
 
-def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path: Path) -> None:
+def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """``export --out`` and ``simulate --out`` naming an existing file (or a folder under one):
-    one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder."""
+    one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder. (In
+    process: the command's main, as the script runs it.)"""
+    from casadi_calib.cli import main
+
     afile = tmp_path / "afile"
     afile.write_text("mine")
     commands = [("export", str(PROBLEMS / "force.toml"), "--out", str(afile)),
@@ -519,16 +524,13 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path:
                 ("simulate", "force", "--out", str(afile)),
                 ("simulate", "--layout", "tf", "--out", str(afile))]
     for args in commands:
-        result = run_cli(*args)
-        no_traceback(result)
-        assert result.returncode == 1, args
-        (line,) = result.stderr.splitlines()
+        assert main(list(args)) == 1, args
+        (line,) = capsys.readouterr().err.splitlines()
         assert line.startswith(f"casadi-calib: error: cannot write into {args[-1]}: "), line
     assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == "mine"
-    result = run_cli("simulate", "--layout", "nope", "--out", str(tmp_path / "nope"))
-    assert result.returncode == 1
-    assert result.stderr == ("casadi-calib: error: unknown layout 'nope'; expected one of tf, "
-                             "vicon, snapshot, repair, markers\n")
+    assert main(["simulate", "--layout", "nope", "--out", str(tmp_path / "nope")]) == 1
+    assert capsys.readouterr().err == ("casadi-calib: error: unknown layout 'nope'; expected one "
+                                       "of tf, vicon, snapshot, repair, markers\n")
     assert not (tmp_path / "nope").exists()
 
 
