@@ -109,12 +109,22 @@ def fit_quality(result: Any) -> dict[str, Any]:
         law = "chi-square(dof)" if kappa == 1.0 else f"{kappa:.4g} chi-square(dof / {kappa:.4g})"
     else:
         law = f"dof F(dof / {kappa:.4g}, {nu:.4g})" if kappa != 1.0 else f"dof F(dof, {nu:.4g})"
-    return {"chi2": float(result.chi2), "dof": dof,
-            "chi2_per_dof": float(result.chi2) / dof if dof > 0 else None,
+    chi2 = float(result.chi2)
+    if result.chi2_range is None:
+        test = f"chi2 {chi2:.4g} for {dof} dof not tested (the gate is off, or no dof left)"
+    else:
+        lo, hi = result.chi2_range
+        side = "above" if chi2 > hi else "below" if chi2 < lo else "inside"
+        test = (f"chi2 {chi2:.4g} for {dof} dof tested against the two-sided 99.9 % range "
+                f"[{lo:.4g}, {hi:.4g}] of {law}: {side}")
+    tests = [test] + [m.test() for m in getattr(result, "model_error", {}).values()
+                      if m.test() is not None]
+    return {"chi2": chi2, "dof": dof,
+            "chi2_per_dof": chi2 / dof if dof > 0 else None,
             "range": None if result.chi2_range is None else list(result.chi2_range),
             "noise_dof": nu if np.isfinite(nu) else None, "correlation": kappa,
             "distribution": law,
-            "status": result.status, "test": f"chi2 inside the two-sided 99.9 % range of {law}"}
+            "status": result.status, "test": "; ".join(tests)}
 
 
 def describe(solved: Any) -> dict[str, Any]:
@@ -199,5 +209,7 @@ def outcome_details(solved: Any) -> tuple[str, list[str], str]:
     qualities = {n: fit_quality(r) for n, r in solved.results.items()}
     chi2 = ", ".join(_chi2_cell(q) for q in qualities.values())
     lines = [_block_line(n, b) for n, r in solved.results.items() for b in r.blocks.values()]
+    lines += [f"{n}.{term}: {m.describe()}" for n, r in solved.results.items()
+              for term, m in getattr(r, "model_error", {}).items()]
     summary = "\n".join(f"[{n}] {r.summary()}" for n, r in solved.results.items())
     return chi2, lines, summary

@@ -340,6 +340,10 @@ def build_report(solved: Any, document: Mapping[str, Any]) -> str:
         f'<p>Fit: <span class="{status}">{status}</span>. Problem file '
         f"{escape(document.get('file_relative', str(spec.path)))}; created "
         f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        *[f"<p>{escape(solve)}: {escape(m.describe())}; in every 1-sigma and held-out "
+          "prediction below.</p>"
+          for solve, r in solved.results.items()
+          for m in getattr(r, "model_error", {}).values()],
         f"<p>Output files: {files}.</p>",
         "<h2>Estimates</h2>", _estimates(solved),
         "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),

@@ -185,23 +185,32 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
     """result.json's ``validation`` of an arm calibration (module docstring); ``extra``: the
     samples (q, T_wt, T_wb) of a separate recording, predicted by ``cal``; ``cov_T_wt``,
     ``cov_T_wb``: the samples' covariances the full solve was weighted with, which the held-in
-    solves use too (their own fit-quality gate is off: only the held-out errors are judged)."""
+    solves use too (their own fit-quality gate is off: only the held-out errors are judged).
+    ``cal.model_error``, the unmodelled error per sample the full fit found (or was given),
+    weights the held-in fits and is in each held-out sample's predicted covariance (the
+    held-in fits take it as given: its estimate's own uncertainty is left out)."""
     n = len(q)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
+    found = getattr(cal, "model_error", None)
+    # the unmodelled error the full fit found, in every held-in fit and held-out prediction
+    model_error = None if found is None else (float(found.sigma[0]), float(found.sigma[1]))
+    extra_var = np.zeros(6) if found is None else np.repeat(found.sigma**2, 3)
 
     def fit(held_in: np.ndarray) -> Any:
         return calibrator.solve(
             q[held_in], T_wt[held_in], T_wb=base[held_in], gate="off",
             cov_T_wt=None if cov_T_wt is None else cov_T_wt[held_in],
             cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in],
+            model_error=model_error,
         )
 
-    fallback = np.array([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
-    # each sample's noise as the solve weighted it: the chain's covariance, or the sigmas
+    fallback = np.array([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3) + extra_var
+    # each sample's noise as the solve weighted it: the chain's covariance, or the sigmas,
+    # with the unmodelled error (the sigmas' whitening already holds it)
     var: np.ndarray = (
         noise_variances(cal.result, "tool", fallback) if cov_T_wt is None
         else residual_covariance(base, T_wt, cov_T_wt,
-                                 None if T_wb is None else cov_T_wb)
+                                 None if T_wb is None else cov_T_wb) + np.diag(extra_var)
     )
 
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -80,15 +80,21 @@ from casadi_calib.calibrations.identifiable import (
     square_root,
     undetermined,
 )
-from casadi_calib.engine import blas
+from casadi_calib.engine import blas, variance
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.quality import Gate
+from casadi_calib.engine.quality import Gate, implausible_model_error
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import DataError, GaugeWarning, IdentifiabilityWarning, InputError
+from casadi_calib.errors import (
+    DataError,
+    FitQualityWarning,
+    GaugeWarning,
+    IdentifiabilityWarning,
+    InputError,
+)
 from casadi_calib.kinematics import fk_expression, forward_kinematics
 from casadi_calib.robot import coordinate_names, random_q
 
@@ -100,6 +106,15 @@ WEAK_TRANSLATION = 0.01
 """A translation of T_ba or T_et with a 1-sigma above this (m) is too weak to be used."""
 WEAK_ROTATION = float(np.radians(1.0))
 """A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
+MAX_MODEL_POSITION = 0.01
+"""m: an unmodelled error per sample above this is not a robot's own. What arms achieve: pose
+repeatability 0.02-0.1 mm (ISO 9283 figures of the makers' data sheets, e.g. UR10 +-0.1 mm),
+absolute accuracy before calibration of about 1-5 mm, and the real recordings of issue 27 show
+0.26 mm (IRB120 with a Vicon marker) to 2.9-3.6 mm (UR10 with a wrist camera, TIAGo with
+Qualisys) per posture: this is about three times the largest."""
+MAX_MODEL_ROTATION = float(np.radians(1.0))
+"""rad: as :data:`MAX_MODEL_POSITION`, for rotation: a few tenths of a degree per posture on
+real arms (issue 28's UR10 example: 0.31 deg), about three times that."""
 DATA_CONFIGURATIONS = 5000
 """At most this many recorded configurations are checked for what they leave undetermined."""
 @dataclass(frozen=True)
@@ -119,6 +134,101 @@ class ArmCalibration:
     held_offsets: tuple[str, ...] = ()
     placements: dict[str, np.ndarray] = field(default_factory=dict)
     reduction: Reduction = field(default_factory=Reduction)
+    model_error: variance.ModelError | None = None
+
+
+ModelErrorOption = Literal["estimate"] | tuple[float, float] | None
+"""An unmodelled error per sample: estimated, given as (m, rad) 1-sigma, or none."""
+POSE_PATTERNS = np.stack([np.diag([1.0, 1, 1, 0, 0, 0]), np.diag([0.0, 0, 0, 1, 1, 1])])
+"""``E_p``, ``E_r``: an isotropic position (m^2) and rotation (rad^2) error of a pose
+residual ``[x, y, z, rx, ry, rz]``."""
+POSE_ERROR = (("position", "rotation"), ("m", "rad"))
+
+
+def _model_error_start(option: Any, size: int = 2) -> tuple[bool, np.ndarray | None]:
+    """(estimate?, the thetas to weight the first solve with: None for none)."""
+    if option is None or option == "none":
+        return False, None
+    if isinstance(option, str):
+        if option != "estimate":
+            raise InputError(f"model_error must be 'estimate', a tuple of sigmas or None, "
+                             f"got {option!r}")
+        return True, None
+    sigma = np.asarray(option, dtype=float).ravel()
+    if sigma.size != size or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+        raise InputError(f"model_error: {size} sigmas >= 0 expected, got {option!r}")
+    return False, sigma**2
+
+
+def _given_model_error(option: Any, theta: np.ndarray | None,
+                       kind: tuple[tuple[str, ...], tuple[str, ...]] = POSE_ERROR
+                       ) -> variance.ModelError | None:
+    if theta is None or isinstance(option, str):
+        return None
+    return variance.ModelError(kind[0], kind[1], np.sqrt(theta), "given")
+
+
+def _estimate_model_error(
+    fit: Any, init: Mapping[str, Any], sensors: np.ndarray, jacobian: Any,
+    patterns: np.ndarray = POSE_PATTERNS,
+    kind: tuple[tuple[str, ...], tuple[str, ...]] = POSE_ERROR,
+) -> tuple[np.ndarray, variance.ModelError, Result]:
+    """The thetas of ``patterns`` by REML (:mod:`~casadi_calib.engine.variance`): ``fit(theta,
+    init) -> Result`` (each solve from the last), ``sensors`` (N, m, m) the samples' own
+    covariance, ``jacobian(result) -> (N, m, p)`` the residuals' derivatives by the free
+    parameters. Returns the thetas, the :class:`~.variance.ModelError` and the last solve's
+    result. The intermediate solves' warnings are not the result's (the final solve, at the
+    thetas found, issues its own)."""
+    theta = np.zeros(len(patterns))
+    step: variance.Step | None = None
+    converged = False
+    iterations = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = fit(theta, init)
+        while iterations < variance.MAX_ITERATIONS:
+            iterations += 1
+            with blas.one_thread():
+                raw = np.asarray(result.residuals[next(iter(result.residuals))].raw_after)
+                step = variance.reml_step(raw, sensors + variance.added(theta, patterns),
+                                          jacobian(result), result.covariance, patterns, theta)
+            old, theta = theta, step.theta
+            if not step.moved(old):
+                converged = True
+                break
+            result = fit(theta, _values_of(result, None))
+    assert step is not None
+    std = np.sqrt(np.abs(np.diag(np.linalg.pinv(step.information))))
+    found = variance.ModelError(kind[0], kind[1], np.sqrt(theta), "estimated", std,
+                                step.redundancy, iterations, converged)
+    return theta, found, result
+
+
+def _with_model_error(result: Result, term: str, found: variance.ModelError,
+                      limits: Sequence[float | None] | None, gate: Gate) -> Result:
+    """``result`` carrying ``found``, suspect when it is implausible (above ``limits``, unless
+    the gate is off)."""
+    if limits is not None and gate != "off" and found.source == "estimated":
+        found = dataclasses.replace(found, limits=tuple(limits))
+    result = dataclasses.replace(result, model_error={term: found})
+    message = implausible_model_error(found)
+    if message is None:
+        return result
+    warnings.warn(message, FitQualityWarning, stacklevel=3)
+    return dataclasses.replace(result, status="suspect", messages=(*result.messages, message))
+
+
+def _values_of(result: Result, blocks: Sequence[Any] | None) -> dict[str, np.ndarray]:
+    """Start values from a result: every block with a free component."""
+    names = None if blocks is None else {b.name for b in blocks if len(b.free)}
+    return {name: np.asarray(b.value) for name, b in result.blocks.items()
+            if (names is None and len(b.components) > len(b.fixed))
+            or (names is not None and name in names)}
+
+
+def _bare(result: Result) -> ArmCalibration:
+    """An :class:`ArmCalibration` of ``result`` alone, for :meth:`ArmCalibrator.prediction`."""
+    return ArmCalibration(result, result["T_ba"].value, result["T_et"].value, {}, None)
 
 
 def _top(T: Any) -> Any:
@@ -606,6 +716,9 @@ class ArmCalibrator:
         cov_T_wb: Any = None,
         noise_dof: float = math.inf,
         stamps: Any = None,
+        model_error: ModelErrorOption = None,
+        max_model_error: tuple[float | None, float | None] | None = (MAX_MODEL_POSITION,
+                                                                     MAX_MODEL_ROTATION),
     ) -> ArmCalibration:
         """Calibrate on samples: ``q`` (N, nv) arm coordinates, ``T_wt`` (N, 4, 4) measured tool
         poses, and the base as measured poses ``T_wb`` (N, 4, 4) or planar coordinates ``q_b``
@@ -625,7 +738,18 @@ class ArmCalibrator:
         gate's range; ``inf`` (known exactly) by default. ``stamps`` (N,) (s,
         increasing): the samples are messages of a moving arm whose noise is correlated in
         time; the covariance then allows for it (:mod:`casadi_calib.engine.correlation`,
-        ``result.correlation["tool"]``)."""
+        ``result.correlation["tool"]``).
+
+        ``model_error``: an unmodelled error per sample (the robot's own: repeatability,
+        compliance, geometry beyond the parameters), isotropic in position and in rotation
+        (``E_p``, ``E_r`` of :data:`POSE_PATTERNS`), added to every sample's covariance:
+        ``None`` for none, ``(sigma_position, sigma_rotation)`` (m, rad) given, or
+        ``"estimate"`` to estimate both with the fit (REML, :mod:`~casadi_calib.engine.variance`;
+        each iteration a solve from the last). Every 1-sigma then includes it; it is in
+        ``ArmCalibration.model_error`` and ``result.model_error["tool"]``. An estimate above
+        ``max_model_error`` (m, rad; None: not checked) makes the result suspect
+        (:func:`~casadi_calib.engine.quality.implausible_model_error`, a
+        :class:`~casadi_calib.errors.FitQualityWarning`)."""
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or not lie.all_finite(Q):
             raise InputError(
@@ -653,6 +777,7 @@ class ArmCalibrator:
         data[:, 16 : 16 + self.nv] = Q
         data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
         samples: Any = data
+        chain: np.ndarray | None = None
         if covariances:
             tool = (
                 np.diag([self.sigma_position] * 3 + [self.sigma_rotation] * 3) ** 2
@@ -664,7 +789,19 @@ class ArmCalibrator:
                                    noise_source="pose", stamps=stamps)
         elif stamps is not None:
             samples = Observations(data, stamps=stamps)
-        sampled = self.problem.sample({"tool": samples})
+        sensors = (chain if chain is not None
+                   else np.broadcast_to(np.diag(self.sigma**2), (n, 6, 6)))
+        estimate, theta = _model_error_start(model_error)
+
+        def observations(theta: np.ndarray | None) -> Any:
+            """The samples weighted by the sensors' covariance plus ``sum theta_j E_j``."""
+            if theta is None or not np.any(theta > 0):
+                return samples
+            return Observations(data, covariance=sensors + variance.added(theta, POSE_PATTERNS),
+                                noise_dof=noise_dof if covariances else math.inf,
+                                noise_source="pose", stamps=stamps)
+
+        sampled = self.problem.sample({"tool": observations(theta)})
         # The samples prepared for the solve, with their summary (kept with sampled).
         arrays = self.problem.evaluator(sampled).terms["tool"][1]
         assert arrays.summary is not None
@@ -716,15 +853,24 @@ class ArmCalibrator:
                 GaugeWarning,
                 stacklevel=2,
             )
-        result = self.problem.solve(
-            sampled,
-            nominal=nominal,
-            initial=init,
-            strict=strict,
-            exact_hessian=exact_hessian,
-            weak=self.weak,
-            gate=gate,
-        )
+        def fit(sampled: Any, init: Mapping[str, Any], gate: Gate) -> Result:
+            return self.problem.solve(sampled, nominal=nominal, initial=init, strict=strict,
+                                      exact_hessian=exact_hessian, weak=self.weak, gate=gate)
+
+        found: variance.ModelError | None = _given_model_error(model_error, theta)
+        if estimate:
+            def leverage(result: Result) -> np.ndarray:
+                return self.prediction(_bare(result), Q)[1]
+
+            theta, found, last = _estimate_model_error(
+                lambda th, init: fit(self.problem.sample({"tool": observations(th)}), init,
+                                     "off"),
+                init, sensors, leverage)
+            sampled = self.problem.sample({"tool": observations(theta)})
+            init = {**init, **_values_of(last, self.blocks)}
+        result = fit(sampled, init, gate)
+        if found is not None:
+            result = _with_model_error(result, "tool", found, max_model_error, gate)
         with blas.one_thread():
             poor = self._undetermined(result)
         if poor:
@@ -745,6 +891,7 @@ class ArmCalibrator:
             self.held_offsets,
             {j: np.asarray(result[kin.placement_block(j)].value) for j in self.placed},
             dataclasses.replace(self.reduction, poor=poor),
+            found,
         )
 
 

@@ -35,8 +35,17 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import _free_nominal
+from casadi_calib.calibrations.arm import (
+    MAX_MODEL_POSITION,
+    _estimate_model_error,
+    _free_nominal,
+    _given_model_error,
+    _model_error_start,
+    _values_of,
+    _with_model_error,
+)
 from casadi_calib.calibrations.hand_eye import project_rotation
+from casadi_calib.engine import variance
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
@@ -52,15 +61,20 @@ MARKER_PRIOR = 1.0
 """m: a marker within about a metre of {e}; keeps what the motion leaves undetermined finite
 (and named: determined by the prior only) instead of drifting."""
 _XYZ = ("x", "y", "z")
+POINT_PATTERNS = np.eye(3)[None]
+"""An isotropic position error (m^2) of a point residual."""
+POINT_ERROR = (("position",), ("m",))
 
 
 @dataclass(frozen=True)
 class PointCalibration:
-    """The engine's result, ``T_ba`` (4, 4) and the marker ``r_e_me`` (3,) (m)."""
+    """The engine's result, ``T_ba`` (4, 4), the marker ``r_e_me`` (3,) (m) and the
+    unmodelled position error per sample in the samples' covariance (None: none)."""
 
     result: Result
     T_ba: np.ndarray
     r_e_me: np.ndarray
+    model_error: variance.ModelError | None = None
 
 
 def point_covariance(T_wb: np.ndarray, p_b: np.ndarray, cov_m: np.ndarray,
@@ -84,6 +98,7 @@ class PointCalibrator:
                  constraints: Sequence[Constraint] = (), sigma: float = 5e-4,
                  loss: Loss | None = None) -> None:
         self.model, self.nv = model, int(model.nv)
+        self.sigma = float(sigma)
         self.fk = forward_kinematics(model, ee, base=arm_base)
         block = T_ba if isinstance(T_ba, SE3Block) else SE3Block(
             "T_ba", np.eye(4) if T_ba is None else np.asarray(T_ba, float))
@@ -138,15 +153,34 @@ class PointCalibrator:
         r_ba = np.mean(p_b - r_ae @ C_ba.T - np.einsum("ij,njk,k->ni", C_ba, C_ae, r_e), axis=0)
         return {"T_ba": np.asarray(lie.transform(C_ba, r_ba)), "r_e_me": r_e}
 
+    def jacobian(self, result: Result, q: np.ndarray) -> np.ndarray:
+        """``dr_i / d delta`` (N, 3, free components in ``result.labels`` order) at ``result``:
+        with ``x = T_ae(q) r_e_me`` (in {a}) and ``T_ba exp(delta)`` on the right, ``[C_ba,
+        -C_ba [x]x]`` for ``T_ba`` and ``C_ba C_ae`` for ``r_e_me``."""
+        T_ba = np.asarray(result["T_ba"].value, dtype=float)
+        r_e = np.asarray(result["r_e_me"].value, dtype=float).ravel()
+        B = self.fk_poses(q)
+        x = B[:, :3, 3] + B[:, :3, :3] @ r_e
+        C = T_ba[:3, :3]
+        J = np.concatenate([np.broadcast_to(C, (len(B), 3, 3)),
+                            -C @ np.asarray(lie.so3_hat(x)).reshape(-1, 3, 3),
+                            C @ B[:, :3, :3]], axis=2)
+        names = [f"T_ba.{c}" for c in self.blocks[0].names] + [f"r_e_me.{c}" for c in _XYZ]
+        return J[:, :, [names.index(label) for label in result.labels]]
+
     def solve(self, q: Any, r_w_mw: Any, *, T_wb: Any = None, cov_m: Any = None,
               cov_T_wb: Any = None, gate: Gate = "two-sided",
-              noise_dof: float = math.inf, stamps: Any = None) -> PointCalibration:
+              noise_dof: float = math.inf, stamps: Any = None, model_error: Any = None,
+              max_model_error: Any = (MAX_MODEL_POSITION,)) -> PointCalibration:
         """Calibrate on ``q`` (N, nv), marker positions ``r_w_mw`` (N, 3) (m), base poses
         ``T_wb`` (N, 4, 4) (identity: none) and the covariances of the marker (N, 3, 3) and of
         the base (N, 6, 6), if known; ``noise_dof`` the degrees of freedom these were estimated
         with (the smaller of the two, as :meth:`ArmCalibrator.solve`'s), for the fit-quality
         gate's range; ``stamps`` (N,) (s): samples of a moving arm whose noise is correlated in
-        time (:mod:`casadi_calib.engine.correlation`)."""
+        time (:mod:`casadi_calib.engine.correlation`). ``model_error``: an isotropic
+        unmodelled position error per sample, ``"estimate"`` (REML), a sigma (m; a tuple's
+        first entry) or None, and ``max_model_error`` its plausible limit, as
+        :meth:`ArmCalibrator.solve`'s."""
         Q = np.asarray(q, float)
         P = np.asarray(r_w_mw, float)
         if Q.ndim != 2 or Q.shape[1] != self.nv or P.shape != (len(Q), 3):
@@ -159,19 +193,45 @@ class PointCalibrator:
         p_b = np.einsum("nij,nj->ni", inv[:, :3, :3], P) + inv[:, :3, 3]
         start = self.start(Q, p_b)
         flat = base.transpose(0, 2, 1).reshape(n, 16)
-        data: Any = np.hstack([flat, Q, P])
+        raw = np.hstack([flat, Q, P])
+        data: Any = raw
+        sensors = np.broadcast_to(np.eye(3) * self.sigma**2, (n, 3, 3))
         if cov_m is not None:
-            data = Observations(data, covariance=point_covariance(
-                base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb),
-                noise_dof=noise_dof, noise_source="pose", stamps=stamps)
+            sensors = point_covariance(base, p_b, np.broadcast_to(cov_m, (n, 3, 3)), cov_T_wb)
+            data = Observations(raw, covariance=sensors, noise_dof=noise_dof,
+                                noise_source="pose", stamps=stamps)
         elif stamps is not None:
-            data = Observations(data, stamps=stamps)
+            data = Observations(raw, stamps=stamps)
+        option = (model_error[:1] if isinstance(model_error, tuple) and len(model_error) == 2
+                  else model_error)
+        estimate, theta = _model_error_start(option, size=1)
+
+        def observations(theta: np.ndarray | None) -> Any:
+            if theta is None or not np.any(theta > 0):
+                return data
+            return Observations(raw, covariance=sensors + variance.added(theta, POINT_PATTERNS),
+                                noise_dof=noise_dof if cov_m is not None else math.inf,
+                                noise_source="pose", stamps=stamps)
+
         block = self.blocks[0]
         nominal: dict[str, Any] = {}
         initial: dict[str, Any] = {}
         (nominal if _free_nominal(block) else initial)["T_ba"] = start["T_ba"]
         initial["r_e_me"] = start["r_e_me"]
-        result = self.problem.solve({"marker": data}, nominal=nominal, initial=initial,
-                                    gate=gate)
+
+        def fit(theta: np.ndarray | None, init: Mapping[str, Any], gate: Gate) -> Result:
+            return self.problem.solve({"marker": observations(theta)}, nominal=nominal,
+                                      initial=init, gate=gate)
+
+        found = _given_model_error(option, theta, POINT_ERROR)
+        if estimate:
+            theta, found, last = _estimate_model_error(
+                lambda th, init: fit(th, init, "off"), initial, sensors,
+                lambda result: self.jacobian(result, Q), POINT_PATTERNS, POINT_ERROR)
+            initial = {**initial, **_values_of(last, None)}
+        result = fit(theta, initial, gate)
+        if found is not None:
+            limits = None if max_model_error is None else tuple(max_model_error)[:1]
+            result = _with_model_error(result, "marker", found, limits, gate)
         return PointCalibration(result, np.asarray(result["T_ba"].value),
-                                np.asarray(result["r_e_me"].value).ravel())
+                                np.asarray(result["r_e_me"].value).ravel(), found)

@@ -73,6 +73,7 @@ import numpy as np
 from casadi_calib.engine.chi2 import chi2_interval, chi2_quantile, f_quantile
 from casadi_calib.engine.residuals import Residual
 from casadi_calib.engine.result import WorstSample, describe_range
+from casadi_calib.engine.variance import ModelError
 
 Gate = Literal["two-sided", "upper", "off"]
 COVERAGE = 0.999
@@ -228,6 +229,25 @@ def assess(
     else:
         text += ": " + CAUSES_LOW + (CAUSES_LOW_ESTIMATED if math.isfinite(nu) else "")
     return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text, nu, kappa)
+
+
+CAUSES_MODEL_ERROR = (
+    "a robot's own error (repeatability, compliance, geometry beyond the parameters) does not "
+    "reach this: the model does not fit; usual causes: joints listed in the wrong order, "
+    "frames swapped or wrong, a wrong robot model, a constraint, a bound or a fixed component "
+    "against the data, a wrong local minimum, or the samples of another robot or tool"
+)
+
+
+def implausible_model_error(found: ModelError) -> str | None:
+    """The gate's first question, for an unmodelled error estimated with the fit
+    (:mod:`.variance`): is it what a robot's own error can be (``found.limits``: per component
+    the largest plausible per-sample 1-sigma)? Returns the message naming each component above
+    its limit (the status is then suspect), else None."""
+    if not found.implausible():
+        return None
+    return (f"fit quality suspect: {found.test()} (the largest a robot's own error is taken "
+            f"to reach: [noise] max_model_error); {found.describe()}; " + CAUSES_MODEL_ERROR)
 
 
 def _top_candidates(norms: np.ndarray) -> np.ndarray:

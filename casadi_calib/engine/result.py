@@ -181,6 +181,9 @@ class Result:
     order of ``labels``; priors not included), for :meth:`with_systematic`."""
     gate_noise_dof: float = float("inf")
     gate_correlation: float = 1.0
+    model_error: dict[str, Any] = field(default_factory=dict)
+    """Per term with an unmodelled error in its samples' covariance, its
+    :class:`~casadi_calib.engine.variance.ModelError` (estimated or given)."""
     correlation: dict[str, Any] = field(default_factory=dict)
     """Per term whose samples have stamps, the autocorrelation of its whitened residuals
     (:class:`~casadi_calib.engine.correlation.SampleCorrelation`: ``g``, ``kappa``, the lag
@@ -267,6 +270,8 @@ class Result:
             f"chi2 {self.chi2:.6g} for {self.degrees_of_freedom} dof (chi2/dof "
             f"{self.chi2_per_dof:.3f}, {interval})",
         ]
+        for name, m in self.model_error.items():
+            lines.append(f"{name}: {m.describe()}")
         for b in self.blocks.values():
             if b.kind == "se3":
                 xyz = ", ".join(f"{v:+.5f}" for v in b.xyz)
@@ -318,6 +323,8 @@ class Result:
             "labels": list(self.labels),
             "residuals": {name: r.as_dict() for name, r in self.residuals.items()},
             "identifiability": self.identifiability.as_dict(),
+            **({"model_error": {name: m.as_dict() for name, m in self.model_error.items()}}
+               if self.model_error else {}),
             **({"correlation": {name: c.summary() for name, c in self.correlation.items()}}
                if self.correlation else {}),
         }

@@ -175,6 +175,40 @@ class NumberTable:
 
 
 @dataclass(frozen=True)
+class ErrorSizes:
+    """``{ position_mm = .., rotation_deg = .. }``, read as ``(m, rad)`` (a component not
+    given: ``None``), or one of ``words`` (e.g. ``"estimate"``, ``"none"``) read as itself."""
+
+    words: tuple[str, ...] = ()
+
+    @property
+    def text(self) -> str:
+        words = "/".join(f'`"{w}"`' for w in self.words)
+        return (f"{words} or " if words else "") + "table `{ position_mm, rotation_deg }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        what = " or ".join([*(f'"{w}"' for w in self.words), "{ position_mm, rotation_deg }"])
+        raw = table.get(name, (str, dict) if self.words else dict, None, what)
+        if raw is None:
+            return default
+        if isinstance(raw, str):
+            if raw not in self.words:
+                raise table.fail(name, f"expected {what}, got {raw!r}")
+            return raw
+        sizes = table.components(name, ("position_mm", "rotation_deg"),
+                                 within=Range(0.0, 1000.0))
+        if not sizes:
+            raise table.fail(name, "expected position_mm and/or rotation_deg")
+        if sizes.get("rotation_deg", 0.0) > 180.0:
+            raise table.fail(f"{name}.rotation_deg", "expected a number in [0, 180], got "
+                             f"{sizes['rotation_deg']:g}")
+        position = sizes.get("position_mm")
+        rotation = sizes.get("rotation_deg")
+        return (None if position is None else position / 1e3,
+                None if rotation is None else math.radians(rotation))
+
+
+@dataclass(frozen=True)
 class TfSource:
     """``{ frame = "...", reference = "...", topics = [...] }``: the pose of ``frame`` in
     ``reference`` composed along the TF tree of ``topics`` (default ``/tf`` and ``/tf_static``);

@@ -15,6 +15,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
+from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
     KINEMATICS,
     JointFreedom,
@@ -29,6 +30,7 @@ from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
     ConstraintSpec,
     ErrorAt,
+    ErrorSizes,
     Flag,
     Key,
     ModelPath,
@@ -79,6 +81,39 @@ ROBOT_KEYS = (
         "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
         "error otherwise", "rad (m)", doc_default="none"),
 )
+MODEL_ERROR = Key(
+    "model_error", ErrorSizes(("estimate", "none")), "estimate",
+    "an unmodelled error per sample (the robot's own: repeatability, compliance, geometry "
+    "beyond the parameters), isotropic in position and in rotation and added to every sample's "
+    "covariance, so every 1-sigma and the held-out prediction include it: estimated with the "
+    "fit (REML), given, or none (the sensors' noise alone)", "mm, deg",
+    doc_default='`"estimate"`')
+MAX_MODEL_ERROR = Key(
+    "max_model_error", ErrorSizes(), (MAX_MODEL_POSITION, MAX_MODEL_ROTATION),
+    "an estimated unmodelled error above this is not a robot's own: the fit is suspect "
+    "(defaults: about three times what real arms show per posture, 0.3-3.6 mm; "
+    "`calibrations/arm.py`)", "mm, deg", doc_default="`{ position_mm = 10, rotation_deg = 1 }`")
+ARM_NOISE = (*common.POSE_NOISE, MODEL_ERROR, MAX_MODEL_ERROR)
+
+
+def model_error_of(spec: ProblemSpec) -> Any:
+    """``[noise] model_error`` as :meth:`ArmCalibrator.solve` takes it: "estimate", None, or
+    (m, rad) sigmas (a component not given: 0)."""
+    value = spec.noise.get("model_error", "estimate")
+    if value == "none":
+        return None
+    if isinstance(value, str):
+        return value
+    return tuple(0.0 if v is None else float(v) for v in value)
+
+
+def max_model_error_of(spec: ProblemSpec) -> tuple[float | None, float | None]:
+    """``[noise] max_model_error`` (m, rad): a component not given keeps its default."""
+    given = spec.noise.get("max_model_error") or (None, None)
+    return (MAX_MODEL_POSITION if given[0] is None else given[0],
+            MAX_MODEL_ROTATION if given[1] is None else given[1])
+
+
 SAMPLING = ("static", "motion", "messages")
 TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_static` (static "
            "edges hold for the whole recording; `topics = [...]` for others)")
@@ -240,7 +275,7 @@ class ArmKind(Kind):
                 "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
                 doc_default="`0.01745` (1 deg)"),
         ),
-        "noise": common.POSE_NOISE,
+        "noise": ARM_NOISE,
         "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
@@ -379,7 +414,8 @@ class ArmKind(Kind):
                                       hand=hand)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
+            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+            model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
@@ -435,7 +471,7 @@ class ArmKind(Kind):
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
-                    cov_T_wt=cov_wt, cov_T_wb=cov_wb)
+                    cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                                   frames_cal, sigma, extra, **weights)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
@@ -455,7 +491,8 @@ class ArmKind(Kind):
         cal, _, _, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
             hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
-            noise_dof=pose_noise_dof(samples, T_wb is not None))
+            noise_dof=pose_noise_dof(samples, T_wb is not None),
+            model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})

@@ -161,7 +161,8 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
 def calibrate(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
     *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
-    motion: bool = False, noise_dof: float = math.inf,
+    motion: bool = False, noise_dof: float = math.inf, model_error: Any = None,
+    max_model_error: Any = None,
 ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
     """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
     its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
@@ -176,6 +177,8 @@ def calibrate(
     second solve is the result. Residuals correlated beyond the engine's window are a model
     error, not noise: the sigmas then keep the white scale and a warning says so. The record
     (for result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale.
+    ``model_error``, ``max_model_error``: the unmodelled error per sample and its plausible
+    limit (:meth:`~casadi_calib.calibrations.arm.ArmCalibrator.solve`).
     ``noise_dof``: the noise estimate's degrees of freedom, for the gate
     (:func:`pose_noise_dof`)."""
     cov_wt = None if hand else samples.cov_T_wt
@@ -187,10 +190,12 @@ def calibrate(
             return calibrator.solve(samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb,
                                     cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
                                     cov_T_wb=cov_wb, gate=gate, stamps=stamps,
-                                    noise_dof=noise_dof)
+                                    noise_dof=noise_dof, model_error=model_error,
+                                    max_model_error=max_model_error)
         return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
                                 gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps,
-                                noise_dof=noise_dof)
+                                noise_dof=noise_dof, model_error=model_error,
+                                max_model_error=max_model_error)
 
     if not motion:
         return solve(cov_wt, cov_wb, gate, None), cov_wt, cov_wb, None
