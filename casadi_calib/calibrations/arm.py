@@ -84,7 +84,7 @@ from casadi_calib.engine import blas, variance
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.quality import Gate, implausible_model_error
+from casadi_calib.engine.quality import Gate, implausible_model_error, omitted_parameters
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.solve import se3_thresholds
@@ -447,6 +447,7 @@ class ArmCalibrator:
         self._predict_expression = predict
         self._prediction: ca.Function | None = None
         self._tool_function: ca.Function | None = None
+        self._offsets_function: ca.Function | None = None
         self._nominal_jacobian: ca.Function | None = None
         self.reduction = Reduction(tuple(_free_labels(self.blocks[:2])))
         if self.offsets:
@@ -543,6 +544,47 @@ class ArmCalibrator:
             units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
+
+    def _joint_structure(self, result: Result, q: np.ndarray, covariance: np.ndarray) -> Result:
+        """``result``, suspect when its residuals follow the joint angles: Rao's score test of
+        joint offsets left out of the model (:func:`~casadi_calib.engine.quality.
+        omitted_parameters`; what the frames absorb, the first and last joints', has no
+        score), at the weights of the fit (``covariance`` (N, 6, 6), the unmodelled error
+        included: structure it cannot absorb)."""
+        with blas.one_thread():
+            A = self.prediction(_bare(result), q)[1]
+            B = self._offset_columns(result, q)
+            raw = np.asarray(result.residuals["tool"].raw_after)
+            names = tuple(f"dq.{c}" for c in coordinate_names(self.model))
+            stat, rank, limit, own = omitted_parameters(raw, covariance, A, result.covariance,
+                                                     B, names)
+        if stat <= limit:
+            return result
+        largest = ", ".join(f"{name} ({z:.3g} sigma)" for z, name in own[:3])
+        message = (f"fit quality suspect: the residuals follow the joint angles (score test of "
+                   f"joint offsets left out of the model: {stat:.4g} for {rank} dof, above its "
+                   f"99.9 % quantile {limit:.4g}; largest {largest}): structure the unmodelled "
+                   "error cannot absorb; check the joints' zero positions and their order, or "
+                   'estimate them ([options] kinematics = "offsets")')
+        warnings.warn(message, FitQualityWarning, stacklevel=3)
+        return dataclasses.replace(result, status="suspect",
+                                   messages=(*result.messages, message))
+
+    def _offset_columns(self, result: Result, q: np.ndarray) -> np.ndarray:
+        """``du / d dq`` (N, 6, nv): the predicted pose's right perturbation per joint offset,
+        ``T_bt(q + dq) = T_bt(q) exp(u)``, at ``result``'s frames."""
+        if self._offsets_function is None:
+            qs, dq = ca.SX.sym("q", self.nv), ca.SX.sym("dq", self.nv)
+            syms = {"T_ba": ca.SX.sym("T_ba", 4, 4), "T_et": ca.SX.sym("T_et", 4, 4)}
+            T0 = self._predict_expression(syms, qs)
+            T1 = self._predict_expression(syms, qs + dq)
+            u = ca.jacobian(lie.se3_log(ca.mtimes(lie.se3_inverse(T0), T1)), dq)
+            u = ca.substitute(u, dq, ca.DM.zeros(self.nv))
+            self._offsets_function = ca.Function("offsets", [qs, *syms.values()], [u])
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        U = self._offsets_function.map(len(Q))(Q.T, ca.DM(result["T_ba"].value),
+                                                ca.DM(result["T_et"].value))
+        return np.asarray(U).reshape(6, len(Q), self.nv).transpose(1, 0, 2)
 
     def _whitened(self, q: np.ndarray) -> np.ndarray:
         """The whitened, noise-free Jacobian ``W de/d delta`` of all free components (columns,
@@ -871,6 +913,10 @@ class ArmCalibrator:
         result = fit(sampled, init, gate)
         if found is not None:
             result = _with_model_error(result, "tool", found, max_model_error, gate)
+        if self.kinematics == "none" and gate != "off":
+            theta_now = np.zeros(2) if theta is None else theta
+            result = self._joint_structure(
+                result, Q, sensors + variance.added(theta_now, POSE_PATTERNS))
         with blas.one_thread():
             poor = self._undetermined(result)
         if poor:

@@ -231,6 +231,85 @@ def assess(
     return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text, nu, kappa)
 
 
+def constraints_against_data(
+    grad: np.ndarray, H: np.ndarray, G: np.ndarray, names: tuple[str, ...],
+    coverage: float = COVERAGE,
+) -> str | None:
+    """Are the constraints and bounds active at the solution against the data? Rao's score
+    (Lagrange multiplier) test: at the constrained solution the cost ``1/2 chi2`` has the
+    gradient ``g = J^T e`` (the constraints hold it off zero) and the Gauss-Newton Hessian
+    ``H = J^T J`` (priors included), and if the constraints are true
+
+        T = g^T H^+ g  ~  chi-square(rank G)
+
+    (C. R. Rao, "Large sample tests of statistical hypotheses concerning several parameters",
+    Proc. Cambridge Phil. Soc. 44, 1948; the step ``-H^+ g`` is where the data alone would
+    go). ``T`` above its ``coverage`` quantile is a message naming each constraint whose own
+    direction's score ``(g^T H^+ G_k^T)^2 / (G_k H^+ G_k^T)`` is above chi-square(1)'s (all of
+    them when none is alone), else None. A constraint that fixes what the data do not
+    determine has no score there (``g`` lies in the data's row space)."""
+    if G.size == 0 or not np.all(np.isfinite(grad)):
+        return None
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    keep = w > 1e-12 * max(float(w.max(initial=0.0)), 1e-300)
+    H_plus = (V[:, keep] / w[keep]) @ V[:, keep].T
+    step = H_plus @ grad
+    T = float(grad @ step)
+    rank = int(np.linalg.matrix_rank(G))
+    if rank == 0 or chi2_quantile(coverage, rank) >= T:
+        return None
+    one = chi2_quantile(coverage, 1)
+    own = []
+    for k, name in enumerate(names):
+        d = float(G[k] @ H_plus @ G[k])
+        if d > 0:
+            own.append((float(G[k] @ step) ** 2 / d, name))
+    named = [f"{name} ({math.sqrt(t):.3g} sigma)" for t, name in sorted(own, reverse=True)
+             if t > one] or [f"{name} ({math.sqrt(t):.3g} sigma)"
+                             for t, name in sorted(own, reverse=True)]
+    return (f"fit quality suspect: the constraints active at the solution are against the data "
+            f"(score test: {T:.4g} for {rank} dof, above its {100 * coverage:g} % quantile "
+            f"{chi2_quantile(coverage, rank):.4g}): the data alone would move {', '.join(named)}"
+            "; check the constraint's value (a known height measured to another frame, a sign), "
+            "the bound, or the frames it is written in")
+
+
+def omitted_parameters(
+    raw: np.ndarray, covariance: np.ndarray, jacobian: np.ndarray,
+    parameter_covariance: np.ndarray, omitted: np.ndarray, names: tuple[str, ...],
+    coverage: float = COVERAGE,
+) -> tuple[float, int, float, list[tuple[float, str]]]:
+    """Rao's score test of parameters left out of the model (residual structure the fit and
+    its noise cannot absorb), C. R. Rao 1948 as :func:`constraints_against_data`: with each
+    sample's residual ``r_i`` (N, m) weighted by ``P_i = covariance_i^-1``, the free
+    parameters' derivatives ``A_i`` (N, m, p) and covariance ``C``, and the left-out ones'
+    ``B_i`` (N, m, q, e.g. joint offsets),
+
+        s = sum B_i^T P_i r_i,   V = sum B_i^T P_i B_i - K C K^T,  K = sum B_i^T P_i A_i,
+        T = s^T V^+ s  ~  chi-square(rank V)
+
+    when the left-out parameters are zero (what the free ones absorb exactly has no score).
+    Returns ``(T, rank, quantile, [(z_k, name_k)])``, ``z_k`` each parameter's own score in
+    sigmas, largest first."""
+    P = np.linalg.inv(covariance)
+    PB = P @ omitted
+    s = np.einsum("nmq,nm->q", PB, raw)
+    C = np.array(parameter_covariance, dtype=float)
+    finite = np.all(np.isfinite(C), axis=1)
+    C = np.where(np.outer(finite, finite), C, 0.0)
+    K = np.einsum("nmq,nmp->qp", PB, jacobian)
+    V = np.einsum("nmq,nmr->qr", PB, omitted) - K @ C @ K.T
+    w, U = np.linalg.eigh(0.5 * (V + V.T))
+    keep = w > 1e-8 * max(float(w.max(initial=0.0)), 1e-300)
+    rank = int(keep.sum())
+    if rank == 0:
+        return 0.0, 0, math.inf, []
+    T = float(((U[:, keep].T @ s) ** 2 / w[keep]).sum())
+    own = [(abs(float(s[k])) / math.sqrt(V[k, k]), name) for k, name in enumerate(names)
+           if V[k, k] > 1e-8 * max(float(w.max()), 1e-300)]
+    return T, rank, chi2_quantile(coverage, rank), sorted(own, reverse=True)
+
+
 CAUSES_MODEL_ERROR = (
     "a robot's own error (repeatability, compliance, geometry beyond the parameters) does not "
     "reach this: the model does not fit; usual causes: joints listed in the wrong order, "

@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -29,7 +30,7 @@ import numpy as np
 from casadi_calib.engine import blas, correlation
 from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.evaluation import Evaluator
-from casadi_calib.engine.quality import Gate, TermSamples, assess
+from casadi_calib.engine.quality import Gate, TermSamples, assess, constraints_against_data
 from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.engine.uncertainty import Identifiability, analyse
 from casadi_calib.errors import (
@@ -222,6 +223,11 @@ def solve(
         gate=gate,
         active=tuple(dict.fromkeys(active_names)),
     )
+    against = None if gate == "off" else constraints_against_data(
+        grad, H_data + H_prior, G_active, tuple(active_names))
+    if against is not None:
+        quality = replace(quality, status="suspect", message=(
+            against if quality.message is None else f"{quality.message}; {against}"))
     if quality.message is not None:
         messages.append(quality.message)
         warnings.warn(quality.message, FitQualityWarning, stacklevel=3)
