@@ -23,7 +23,7 @@ from casadi_calib.errors import (
     ProblemError,
     WeakParameterWarning,
 )
-from casadi_calib.robot import bundled_urdf, load_urdf, random_q
+from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, random_q
 from tests.stats import variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
@@ -472,3 +472,130 @@ def test_a_pose_that_is_not_rigid_is_named_after_the_prepare_pass(
     near[:, :3, :3] *= 1 + 4e-7
     cal = calibrator.solve(q, near, T_wb=T_wb)
     assert cal.result.status == "ok"
+
+
+MP, MR = 2e-3, np.radians(0.2)  # an unmodelled error per sample: m, rad
+
+
+def simulate_model_error(rng: np.random.Generator, cal: ArmCalibrator, n: int,
+                         mp: float = MP, mr: float = MR
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`simulate`, with a random pose error per sample (mp, mr per axis) on top of
+    the mocap noise, both on the tool's right."""
+    q = np.stack([random_q(cal.model, rng) for _ in range(n)])
+    q_b = np.column_stack([rng.uniform(-2, 2, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    sp, sr = np.hypot(SP, mp), np.hypot(SR, mr)
+    error = lie.transform(lie.so3_exp(sr * rng.normal(size=(n, 3))), sp * rng.normal(size=(n, 3)))
+    return q, q_b, planar_base(q_b) @ T_BA @ cal.fk_poses(q) @ T_ET @ error
+
+
+def _nees(c: Any) -> float:
+    z = np.concatenate([lie.pose_error(c.result["T_ba"].value, T_BA),
+                        lie.pose_error(c.result["T_et"].value, T_ET)])
+    return float(z @ np.linalg.solve(c.result.covariance, z))
+
+
+@pytest.mark.slow  # 80 recordings, each solved 4-6 times by the REML iteration: 4-13 s
+def test_an_unmodelled_error_is_estimated_and_in_every_sigma(calibrator: ArmCalibrator) -> None:
+    """Issue 28: a per-sample pose error the sensors' noise does not carry (2 mm / 0.2 deg per
+    axis, 4x / 3.5x the mocap's) is estimated by REML within its Monte Carlo error, and the
+    1-sigma include it: NEES of T_ba and T_et over 80 seeded recordings of 30 samples inside
+    chi-square(12 x 80)'s two-sided 99.9 % band (the weights alone, model_error None, put it
+    at about 17x)."""
+    draws, n = 80, 30
+    sigmas, nees = [], 0.0
+    for seed in range(draws):
+        q, q_b, T = simulate_model_error(np.random.default_rng(seed), calibrator, n)
+        c = calibrator.solve(q, T, q_b=q_b, model_error="estimate")
+        assert c.model_error is not None and c.model_error.converged
+        assert c.result.model_error["tool"] is c.model_error
+        sigmas.append(c.model_error.sigma)
+        nees += _nees(c)
+    s = np.array(sigmas)
+    # per draw the variance is estimated from about 3 n - 6 squares: its Monte Carlo mean has a
+    # relative 1-sigma of sqrt(2 / (3 n - 6)) / sqrt(draws); 4 of them allowed
+    rel = 4 * np.sqrt(2 / (3 * n - 6)) / np.sqrt(draws)
+    for got, want in ((np.mean(s[:, 0] ** 2), np.hypot(SP, MP) ** 2 - SP**2),
+                      (np.mean(s[:, 1] ** 2), np.hypot(SR, MR) ** 2 - SR**2)):
+        assert abs(got / want - 1) < rel, (got, want, rel)
+    lo, hi = variance_ratio_band(12 * draws)
+    assert lo < nees / (12 * draws) < hi, (nees / (12 * draws), lo, hi)
+
+
+def test_noise_alone_gives_an_unmodelled_error_consistent_with_zero(
+        calibrator: ArmCalibrator) -> None:
+    """Issue 28: with the mocap noise alone the estimate is consistent with zero (its variance
+    within two of its 1-sigma of 0 in at least 90 % of 40 seeded recordings: about 97.7 %
+    expected), the status stays ok, and the 1-sigma stay honest (NEES in its band)."""
+    draws, zero, nees = 40, 0, 0.0
+    for seed in range(draws):
+        q, q_b, T = simulate(np.random.default_rng(100 + seed), calibrator, n=40)
+        c = calibrator.solve(q, T, q_b=q_b, model_error="estimate")
+        assert c.model_error is not None and c.result.status == "ok", c.result.messages
+        zero += int(np.all(c.model_error.consistent_with_zero()))
+        nees += _nees(c)
+    assert zero >= 0.9 * draws, zero
+    lo, hi = variance_ratio_band(12 * draws)
+    assert lo < nees / (12 * draws) < hi, (nees / (12 * draws), lo, hi)
+
+
+def test_a_given_unmodelled_error_weights_the_samples(calibrator: ArmCalibrator) -> None:
+    """A given model error is added to every sample's covariance: with the hand sigmas the
+    whitened residual is raw / sqrt(sigma^2 + m^2), component by component."""
+    q, q_b, T = simulate_model_error(np.random.default_rng(7), calibrator, 30)
+    c = calibrator.solve(q, T, q_b=q_b, model_error=(MP, MR))
+    assert c.model_error is not None and c.model_error.source == "given"
+    r = c.result.residuals["tool"]
+    expected = np.array([np.hypot(SP, MP)] * 3 + [np.hypot(SR, MR)] * 3)
+    np.testing.assert_allclose(r.raw_after / r.whitened_after, np.broadcast_to(
+        expected, r.raw_after.shape), rtol=1e-9)
+    with pytest.raises(InputError, match="model_error"):
+        calibrator.solve(q, T, q_b=q_b, model_error=(MP,))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("joint", [1, 2, 3, 4])
+def test_a_joint_offset_left_out_is_suspect_with_the_error_estimated(
+        calibrator: ArmCalibrator, joint: int) -> None:
+    """Issue 28: a 0.01 rad offset on one of the middle joints with kinematics "none" is
+    absorbed by the unmodelled error (1-5 mm, plausible), but the residuals follow that
+    joint: the score test of left-out offsets makes it suspect and names it (8 samples, as
+    the bundled recording; the first and last joints' offsets are absorbed exactly by T_ba
+    and T_et, which is no error)."""
+    dq = np.zeros(6)
+    dq[joint] = 0.01
+    q, q_b, T = simulate(np.random.default_rng(joint), calibrator, n=8, dq=dq)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        c = calibrator.solve(q, T, q_b=q_b, model_error="estimate")
+    assert c.model_error is not None and not c.model_error.implausible()
+    assert c.result.status == "suspect"
+    name = coordinate_names(calibrator.model)[joint]
+    (message,) = [m for m in c.result.messages if "follow the joint angles" in m]
+    assert f"largest dq.{name} " in message
+    assert any(issubclass(w.category, FitQualityWarning) for w in caught)
+
+
+def test_a_mount_height_one_centimetre_off_is_suspect(model: Any) -> None:
+    """Issue 28: a known height 1 cm against the data: the unmodelled error takes the misfit
+    (a plausible few mm), the score test of the active constraint does not (suspect, the
+    constraint named); the true height stays ok."""
+    cal = ArmCalibrator(model, constraints=[Constraint.named("T_ba.z", equals=T_BA[2, 3] + 0.01)])
+    true = ArmCalibrator(model, constraints=[Constraint.named("T_ba.z", equals=T_BA[2, 3])])
+    q, q_b, T = simulate(np.random.default_rng(3), cal, n=30)
+    c = cal.solve(q, T, q_b=q_b, model_error="estimate")
+    assert c.model_error is not None and not c.model_error.implausible()
+    assert c.result.status == "suspect"
+    (message,) = [m for m in c.result.messages if "against the data" in m]
+    assert "T_ba.z" in message
+    assert true.solve(q, T, q_b=q_b, model_error="estimate").result.status == "ok"
+
+
+def test_an_implausible_unmodelled_error_is_suspect(calibrator: ArmCalibrator) -> None:
+    """Joints listed in the wrong order: the estimate (hundreds of mm) is above
+    max_model_error, the status suspect and the test text says which side failed."""
+    q, q_b, T = simulate(np.random.default_rng(5), calibrator, n=30)
+    c = calibrator.solve(q[:, [0, 1, 3, 2, 4, 5]], T, q_b=q_b, model_error="estimate")
+    assert c.model_error is not None and c.model_error.implausible()
+    assert c.result.status == "suspect"
+    test = c.model_error.test()
+    assert test is not None and "above 10 mm" in test and test.endswith("implausible")

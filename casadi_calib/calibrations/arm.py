@@ -913,6 +913,7 @@ class ArmCalibrator:
         result = fit(sampled, init, gate)
         if found is not None:
             result = _with_model_error(result, "tool", found, max_model_error, gate)
+            found = result.model_error["tool"]
         if self.kinematics == "none" and gate != "off":
             theta_now = np.zeros(2) if theta is None else theta
             result = self._joint_structure(

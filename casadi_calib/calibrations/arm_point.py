@@ -233,5 +233,6 @@ class PointCalibrator:
         if found is not None:
             limits = None if max_model_error is None else tuple(max_model_error)[:1]
             result = _with_model_error(result, "marker", found, limits, gate)
+            found = result.model_error["marker"]
         return PointCalibration(result, np.asarray(result["T_ba"].value),
                                 np.asarray(result["r_e_me"].value).ravel(), found)
