@@ -41,7 +41,9 @@ RESULT_FORMAT = "casadi_calib.result/1"
 
 @dataclass
 class Outcome:
-    """What happened to one problem file: ``status`` is ``"ok"``, ``"suspect"`` (solved, but a
+    """What happened to one problem file: ``status`` is ``"ok"``, ``"weak"`` (solved and not
+    in doubt, but a component is weaker than its threshold or only a prior determines it: the
+    warnings name them), ``"suspect"`` (solved, but a
     fit failed its quality gate or a problem it uses is suspect: the warnings say why) or
     ``"failed"`` (``error`` then says why, in one line); ``folder`` is the result folder of a
     solved problem."""
@@ -106,6 +108,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
         "kind": spec.kind,
         "file": str(spec.path),
         "status": solved.status,
+        "weak": solved.weakness,
         "inputs": [
             {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
             for p in spec.input_files()
@@ -264,9 +267,13 @@ def run_batch(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    if report and any(o.status == "ok" for o in outcomes):
+    if report and any(o.status in SOLVED for o in outcomes):
         write_index(out, outcomes)
     return outcomes
+
+
+SOLVED = ("ok", "weak", "suspect")
+"""The statuses of a solved problem (``"failed"`` the other)."""
 
 
 def _status_line(outcome: Outcome) -> str:

@@ -10,8 +10,11 @@
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
 failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
 are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
-the warnings say why). Bad input is one line on stderr naming the file and key or topic at
-fault, never a traceback.
+the warnings say why). A ``weak`` problem (a component above its weak threshold, or fixed
+only by a prior: named in the table and result.json's ``weak``) exits 0 like ``ok``: its fit is
+not in doubt, and what it determines well is usable; a script that needs every component reads
+``status`` or ``weak`` from ``--json`` or result.json. Bad input is one line on stderr naming
+the file and key or topic at fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -149,7 +152,7 @@ def _solve(args: argparse.Namespace) -> int:
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" for o in outcomes)
+    ok = all(o.status in ("ok", "weak") for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)

@@ -31,7 +31,7 @@ body{font-family:sans-serif;max-width:1180px;margin:1em auto;padding:0 1em;color
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;margin-top:1.6em}
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;
 text-align:right;font-size:.9em}th{background:#f4f4f4}td.l,th.l{text-align:left}
-.ok{color:#1a7f37;font-weight:bold}.suspect,.failed,.warn{color:#b42318;font-weight:bold}
+.ok{color:#1a7f37;font-weight:bold}.weak{color:#9a6700;font-weight:bold}.suspect,.failed,.warn{color:#b42318;font-weight:bold}
 figure{display:inline-block;margin:.4em}.note{color:#555;font-size:.9em}
 """
 
@@ -330,14 +330,14 @@ def _truth(solved: Any) -> str:
 def build_report(solved: Any, document: Mapping[str, Any]) -> str:
     """The page's HTML (module docstring)."""
     spec = solved.spec
-    quality = document.get("fit_quality", {})
-    status = "suspect" if any(q.get("status") == "suspect" for q in quality.values()) else "ok"
+    status = str(document.get("status", solved.status))
+    weak = "".join(f"; {escape(w)}" for w in document.get("weak", solved.weakness))
     validation_table, validation_figures = _validation(solved)
     versions = ", ".join(f"{k} {v}" for k, v in document.get("versions", {}).items())
     files = ", ".join(escape(f) for f in document.get("outputs", []))
     sections = [
         f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
-        f'<p>Fit: <span class="{status}">{status}</span>. Problem file '
+        f'<p>Fit: <span class="{status}">{status}</span>{weak}. Problem file '
         f"{escape(document.get('file_relative', str(spec.path)))}; created "
         f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
         *[f"<p>{escape(solve)}: {escape(m.describe())}; in every 1-sigma and held-out "
@@ -371,12 +371,9 @@ def write_index(out: Path, outcomes: Sequence[Any]) -> Path:
     rows = []
     for o in outcomes:
         link = "-"
-        if o.status == "ok" and o.folder is not None and (o.folder / "report.html").is_file():
+        if o.status != "failed" and o.folder is not None and (o.folder / "report.html").is_file():
             link = f'<a href="{escape(o.folder.name)}/report.html">report</a>'
-        fit = getattr(o, "quality", "") or ""
-        cls = "ok" if o.status == "ok" and fit != "suspect" else (
-            "suspect" if o.status == "ok" else "failed")
-        label = o.status if o.status != "ok" else (fit or "ok")
+        cls = label = o.status
         rows.append([escape(o.name), escape(o.kind), f'<span class="{cls}">{escape(label)}</span>',
                      link, escape(o.headline or o.error or "")])
     page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'

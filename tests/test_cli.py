@@ -466,7 +466,12 @@ def test_joints_in_the_wrong_order_are_suspect(tmp_path: Path) -> None:
     assert result.returncode == 3, result.stdout + result.stderr
     doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
     assert doc["status"] == "suspect" and doc["solves"]["arm"]["status"] == "suspect"
-    assert doc["solves"]["arm"]["chi2"] > doc["solves"]["arm"]["chi2_range"][1]
+    # issue 28: the unmodelled error estimated with the fit takes the misfit, chi2 stays in
+    # its range; the error, hundreds of mm, is what no robot has: the test says which failed
+    error = doc["solves"]["arm"]["model_error"]["tool"]
+    assert error["position"]["sigma"] > error["max"]["position"] and not error["plausible"]
+    assert "position" in error["test"] and "above" in error["test"]
+    assert "implausible" in doc["fit_quality"]["arm"]["test"]
 
 
 def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:

@@ -70,10 +70,14 @@ def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None
     assert set(doc["estimates"]["placements"]) == set(PLACED)
     v = doc["validation"]
     # with the geometry: the held-out errors are what the noise model predicts (the
-    # validation's own warning is at 2x); the frames alone cannot follow the joint errors
+    # validation's own warning is at 2x); the frames alone cannot follow the joint errors:
+    # their held-out errors are larger, and (issue 28) their own unmodelled error, estimated
+    # with their fit, is in their prediction, so their ratio is honest too, not above 2
     assert v["position_ratio"] < 2.0 and v["rotation_ratio"] < 2.0, v
-    assert v["frames_only"]["position_ratio"] > 2.0 * v["position_ratio"], v["frames_only"]
+    assert v["frames_only"]["position_ratio"] < 2.0, v["frames_only"]
     assert v["frames_only"]["position_rms_mm"] > 2.0 * v["position_rms_mm"]
+    assert (v["frames_only"]["position_predicted_rms_mm"]
+            > 2.0 * v["position_predicted_rms_mm"])
     _yaml_origins_match_the_urdf(folder)
 
 

@@ -129,13 +129,17 @@ def test_a_component_fixed_at_a_wrong_nominal_is_suspect() -> None:
         assert problem().solve(data, nominal={"T": nominal}).status == "ok"
 
 
-def test_noise_overstated_is_suspect_below_and_scaled_std_rescales() -> None:
+def test_noise_overstated_is_a_warning_below_and_scaled_std_rescales() -> None:
+    """Issue 28: a low chi2 says the 1-sigma are pessimistic, not that the estimate is in
+    doubt: a warning with the scale, the status stays ok."""
     rng = np.random.default_rng(6)
     T_true = lie.se3_exp(np.r_[0.3, -0.2, 0.5, 0.4, -1.0, 2.0])
     quiet = np.stack([T_true @ lie.se3_exp(0.1 * SIGMA * rng.normal(size=6)) for _ in range(30)])
-    with pytest.warns(FitQualityWarning, match="below its 99.9 % range.*overstated"):
+    with pytest.warns(FitQualityWarning, match="below its 99.9 % range.*pessimistic.*overstated"):
         result = problem().solve({"pose": flat(quiet)})
-    assert result.status == "suspect"
+    assert result.status == "ok"
+    (message,) = [m for m in result.messages if "below" in m]
+    assert f"x{np.sqrt(result.chi2_per_dof):.3g}" in message
     np.testing.assert_allclose(result.scaled_std["T"], 0.1 * result["T"].std, rtol=0.3)
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)

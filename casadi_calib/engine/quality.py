@@ -8,12 +8,19 @@ theirs, a correct model at its least-squares solution gives
 
 the directions fitted being the free directions the data or a prior determine (active
 constraints and bounds remove theirs), when the noise is known. Outside the two-sided 99.9 %
-range of chi2's distribution (below) the result is "suspect": too high, the model does not
+range of chi2's distribution (below): too high, the result is "suspect", the model does not
 fit (joints in the wrong order, frames swapped, a constraint, a bound or a fixed component
-against the data, a wrong local minimum, noise sigmas set too small); too low, the noise is
-overstated (the reported 1-sigma are too large; ``Result.scaled_std`` rescales them) or the
-samples are not independent. On correctly weighted data the gate raises a false alarm in
-0.1 % of the fits, by construction.
+against the data, a wrong local minimum, noise sigmas set too small); too low, a warning that
+keeps the status: the noise is overstated (the estimate is not in doubt, the reported 1-sigma
+are too large; ``Result.scaled_std`` rescales them) or the samples are not independent. On
+correctly weighted data the gate raises a false alarm in 0.05 % of the fits (the upper tail),
+a warning in another 0.05 %, by construction.
+
+What chi2 cannot see: the constraints and bounds active at the solution against the data
+(:func:`constraints_against_data`, a score test), structure a model leaves out
+(:func:`omitted_parameters`), and, when an unmodelled error per sample is estimated with the
+fit (:mod:`.variance`, which then sets chi2 near its dof), whether that error is plausible
+(:func:`implausible_model_error`).
 
 Noise estimated from the data. When the whitening used a variance estimated with ``nu`` degrees
 of freedom (``s^2 = sigma^2 X / nu``, ``X ~ chi-square(nu)``, independent of the residuals: the
@@ -215,9 +222,9 @@ def assess(
         return FitQuality(chi2, dof, (lo, hi), "ok", worst, outliers, None, nu, kappa)
     where = "above" if high else "below"
     text = (
-        f"fit quality suspect: chi2 {chi2:.4g} for {dof} degrees of freedom (chi2/dof "
-        f"{chi2 / dof:.3g}) is {where} its {100 * coverage:g} % range [{lo:.4g}, {hi:.4g}]"
-        + describe_range(nu, kappa)
+        f"fit quality {'suspect' if high else 'warning'}: chi2 {chi2:.4g} for {dof} degrees "
+        f"of freedom (chi2/dof {chi2 / dof:.3g}) is {where} its {100 * coverage:g} % range "
+        f"[{lo:.4g}, {hi:.4g}]" + describe_range(nu, kappa)
     )
     if high:
         text += "; worst samples: " + "; ".join(w.describe() for w in worst[:3])
@@ -227,8 +234,11 @@ def assess(
             text += f"; {outliers} sample(s) left out as outliers of the robust loss"
         text += "; " + CAUSES_HIGH
     else:
-        text += ": " + CAUSES_LOW + (CAUSES_LOW_ESTIMATED if math.isfinite(nu) else "")
-    return FitQuality(chi2, dof, (lo, hi), "suspect", worst, outliers, text, nu, kappa)
+        text += (f": the estimates are not in doubt, their 1-sigma are pessimistic (scaled to "
+                 f"the residuals, x{math.sqrt(max(chi2, 0.0) / dof):.3g}); " + CAUSES_LOW
+                 + (CAUSES_LOW_ESTIMATED if math.isfinite(nu) else ""))
+    return FitQuality(chi2, dof, (lo, hi), "suspect" if high else "ok", worst, outliers, text,
+                      nu, kappa)
 
 
 def constraints_against_data(

@@ -181,6 +181,8 @@ class Result:
     order of ``labels``; priors not included), for :meth:`with_systematic`."""
     gate_noise_dof: float = float("inf")
     gate_correlation: float = 1.0
+    prior_only: tuple[str, ...] = ()
+    """The directions only a prior determines (priors not marked intended), described."""
     model_error: dict[str, Any] = field(default_factory=dict)
     """Per term with an unmodelled error in its samples' covariance, its
     :class:`~casadi_calib.engine.variance.ModelError` (estimated or given)."""
@@ -224,6 +226,12 @@ class Result:
                         cov[a, c] = covariance[ra, rc]
             blocks[name] = replace(b, covariance=cov)
         return replace(self, covariance=covariance, blocks=blocks)
+
+    @property
+    def weakness(self) -> tuple[str, ...]:
+        """What makes this result weak though its fit is not in doubt: each component above its
+        weak threshold (:attr:`weak`) and each direction only a prior determines, named."""
+        return (*self.weak, *(f"only a prior determines {d}" for d in self.prior_only))
 
     def __getitem__(self, name: str) -> BlockEstimate:
         return self.blocks[name]
@@ -308,6 +316,7 @@ class Result:
             "worst_samples": [w.as_dict() for w in self.worst_samples],
             "outliers": self.outliers,
             "weak": list(self.weak),
+            "prior_only": list(self.prior_only),
             "messages": list(self.messages),
             "scaled_std": {
                 name: dict(zip(b.components, _finite_or_none(s), strict=True))

@@ -72,8 +72,9 @@ def solve(
     ``strict=True``, :class:`~casadi_calib.errors.IdentifiabilityError` when the data cannot
     determine some direction; otherwise that is a warning and infinite standard deviations.
 
-    ``gate``: the fit-quality gate, "two-sided" (chi2 outside its 99.9 % range makes the
-    result "suspect", with a :class:`~casadi_calib.errors.FitQualityWarning`), "upper" (only too
+    ``gate``: the fit-quality gate, "two-sided" (chi2 above its 99.9 % range makes the
+    result "suspect", below it is a warning, each a :class:`~casadi_calib.errors.
+    FitQualityWarning`; active constraints against the data are suspect too), "upper" (only too
     high a chi2: for noise known to be overstated) or "off". ``weak``: per block, per component
     the largest useful 1-sigma (m, rad, or the component's unit): a finite std above it is a
     :class:`~casadi_calib.errors.WeakParameterWarning` (see :func:`se3_thresholds`)."""
@@ -263,6 +264,7 @@ def solve(
         correlation=correlations,
         gate_noise_dof=quality.noise_dof,
         gate_correlation=quality.correlation,
+        prior_only=tuple(prior_only),
     )
 
 

@@ -55,9 +55,18 @@ class Solved:
     @property
     def status(self) -> str:
         """``"suspect"`` when a solve failed its fit-quality gate (or a problem it uses did),
-        ``"ok"`` otherwise."""
+        else ``"weak"`` when a solve has a component above its weak threshold or a direction
+        only a prior determines (:attr:`weakness` names them), ``"ok"`` otherwise."""
         suspect = any(r.status == "suspect" for r in self.results.values())
-        return "suspect" if suspect or self.uses_suspect else "ok"
+        if suspect or self.uses_suspect:
+            return "suspect"
+        return "weak" if self.weakness else "ok"
+
+    @property
+    def weakness(self) -> list[str]:
+        """What makes the calibration weak, per solve (``<solve>: <component or direction>``)."""
+        return [f"{name}: {w}" for name, r in self.results.items()
+                for w in getattr(r, "weakness", ())]
 
     def write(self, folder: Path) -> list[str]:
         """Write the output files the problem asks for into ``folder``; their names."""
