@@ -231,3 +231,56 @@ def test_bad_shapes_name_the_coordinates(rotating: Any) -> None:
         cal.solve(np.zeros((4, 3)), np.zeros((3, 3)))
     with pytest.raises(InputError, match=r"got \(3,\) and \(1, 3\)"):
         cal.solve(np.zeros(3), np.zeros((1, 3)))
+
+
+def test_the_residual_jacobian_is_the_central_difference(rotating: Any) -> None:
+    """PointCalibrator.jacobian (the REML's leverage) against central differences of the
+    module docstring's residual in T_ba's right perturbation and r_e_me."""
+    q, T_wb, r_w = _samples(rotating, 6, 3, True)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee")
+    result = _solve(cal, q, r_w, T_wb=T_wb, gate="off").result
+    J = cal.jacobian(result, q)
+    T0, r0 = result["T_ba"].value, np.asarray(result["r_e_me"].value).ravel()
+
+    def residual(T: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return np.stack([(T @ _fk(rotating, q[i]) @ np.r_[r, 1.0])[:3]
+                         - (np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1.0])[:3]
+                         for i in range(len(q))])
+
+    columns = []
+    for k in range(9):
+        d = np.zeros(9)
+        d[k] = H
+        plus = residual(T0 @ _exp(d[:6]), r0 + d[6:])
+        minus = residual(T0 @ _exp(-d[:6]), r0 - d[6:])
+        columns.append((plus - minus) / (2 * H))
+    np.testing.assert_allclose(J, np.stack(columns, axis=2), atol=1e-7)
+
+
+@pytest.mark.slow  # 30 recordings, each solved 3-5 times by the REML iteration: 3-6 s
+def test_an_unmodelled_position_error_is_estimated(rotating: Any) -> None:
+    """Issue 28, point measurements: a marker error of 2 mm per axis and sample on top of
+    0.5 mm of mocap noise, estimated by REML over 30 seeded recordings of 40 samples: the mean
+    variance within 4 Monte Carlo sigma (``sqrt(2 / (3 n - 9) / 30)`` relative) of the truth,
+    and the NEES of T_ba and r_e_me inside chi-square(9 x 30)'s 99.9 % band."""
+    from tests.stats import variance_ratio_band
+
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", sigma=SIGMA)
+    draws, n, error = 30, 40, 2e-3
+    s2, nees = [], 0.0
+    for seed in range(draws):
+        q, T_wb, r_w = _samples(rotating, n, 200 + seed, True)
+        rng = np.random.default_rng(300 + seed)
+        noisy = r_w + rng.normal(scale=np.hypot(SIGMA, error), size=r_w.shape)
+        c = _solve(cal, q, noisy, T_wb=T_wb, model_error="estimate")
+        assert c.model_error is not None and c.model_error.converged
+        assert c.result.status == "ok", c.result.messages
+        s2.append(float(c.model_error.sigma[0]) ** 2)
+        z = np.r_[np.asarray(pin.log6(pin.SE3(np.linalg.inv(T_BA) @ c.T_ba)).vector),
+                  c.r_e_me - R_E_ME]
+        assert len(c.result.labels) == 9  # T_ba's six, then r_e_me's three: z's order
+        nees += float(z @ np.linalg.solve(c.result.covariance, z))
+    rel = 4 * np.sqrt(2 / (3 * n - 9) / draws)
+    assert abs(np.mean(s2) / error**2 - 1) < rel, (np.mean(s2), error**2, rel)
+    lo, hi = variance_ratio_band(9 * draws)
+    assert lo < nees / (9 * draws) < hi, (nees / (9 * draws), lo, hi)

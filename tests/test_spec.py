@@ -3,8 +3,10 @@ file, the key, its line and what was expected."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from casadi_calib import load_problem
@@ -303,3 +305,49 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
         "tool"
     )
+
+
+@pytest.mark.parametrize(
+    ("noise", "expected"),
+    [
+        ("", ("estimate", (0.01, math.radians(1.0)))),
+        ('model_error = "none"', (None, (0.01, math.radians(1.0)))),
+        ("model_error = { position_mm = 2.5, rotation_deg = 0.3 }",
+         ((2.5e-3, math.radians(0.3)), (0.01, math.radians(1.0)))),
+        ("model_error = { position_mm = 2.5 }\nmax_model_error = { rotation_deg = 2 }",
+         ((2.5e-3, 0.0), (0.01, math.radians(2.0)))),
+    ],
+)
+def test_the_arm_s_model_error_keys(tmp_path: Path, bag: Path, noise: str,
+                                    expected: tuple[object, object]) -> None:
+    """Issue 28: [noise] model_error ("estimate" by default, "none", or given in mm / deg) and
+    max_model_error (a component left out keeps its default), as the calibrator takes them."""
+    from casadi_calib.kinds.arm import max_model_error_of, model_error_of
+
+    spec = load_problem(write(tmp_path, ARM + "[noise]\n" + noise + "\n"))
+    got = (model_error_of(spec), max_model_error_of(spec))
+    assert got[0] == expected[0] or np.allclose(got[0], expected[0])  # type: ignore[arg-type]
+    assert np.allclose(got[1], expected[1])  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("noise", "expected"),
+    [
+        ('model_error = "guess"', ':9: noise.model_error: expected "estimate" or "none" or '
+                                  "{ position_mm, rotation_deg }, got 'guess'"),
+        ("model_error = 3", ":9: noise.model_error: expected"),
+        ("model_error = { position = 3 }", "noise.model_error: unknown component 'position'"),
+        ("model_error = { position_mm = -1 }", "noise.model_error.position_mm: expected a number "
+                                               "in [0, 1000]"),
+        ("max_model_error = { rotation_deg = 200 }", "noise.max_model_error.rotation_deg: "
+                                                     "expected a number in [0, 180]"),
+        ('max_model_error = "none"', "noise.max_model_error: expected { position_mm, "
+                                     "rotation_deg }"),
+        ("model_error = {}", "noise.model_error: expected position_mm and/or rotation_deg"),
+    ],
+)
+def test_model_error_mistakes_are_one_line(tmp_path: Path, bag: Path, noise: str,
+                                           expected: str) -> None:
+    path = write(tmp_path, ARM + "[noise]\n" + noise + "\n")
+    message = error(path)
+    assert message.startswith(f"{path}:") and expected in message, message
