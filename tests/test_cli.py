@@ -512,3 +512,20 @@ def test_calibration_yaml_under_the_robot_s_names_with_joint_offsets(tmp_path: P
     assert held and all(offsets[j] == {"offset": 0.0, "std": 0.0} for j in held)
     for joint, value in doc["estimates"]["dq"]["value"].items():
         assert offsets[joint]["offset"] == value
+
+
+def test_a_weak_calibration_says_so_and_exits_0(tmp_path: Path) -> None:
+    """Issue 28: a component above its weak threshold (here 1 um, which every translation
+    exceeds) makes the status weak, not ok, in the table, result.json (its components named)
+    and the report's top line; weak exits 0 (the fit is not in doubt)."""
+    path = _copy("arm", tmp_path, lambda t: t.replace("[noise]", "[options]\nweak_position = "
+                                                           "1e-6\n[noise]", 1))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
+    assert row.split()[2] == "weak"
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["status"] == "weak" and "arm: T_ba.x" in doc["weak"], doc["weak"]
+    page = (tmp_path / "o" / "arm" / "report.html").read_text()
+    assert '<p>Fit: <span class="weak">weak</span>; arm: T_ba.x' in page
