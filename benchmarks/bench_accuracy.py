@@ -67,6 +67,7 @@ from casadi_calib.io import PoseTopic, Recording
 from casadi_calib.kinds import kind_named
 from casadi_calib.scenarios import SMALL, write_examples
 from casadi_calib.simulate import default_model
+from casadi_calib.simulate.config import RobotTruth
 
 KINDS = ("arm", "base_centre", "base_yaw", "force")
 SEED_STRIDE = 4
@@ -292,6 +293,11 @@ class Draw:
     peers: dict[str, np.ndarray] = field(default_factory=dict)
     shared_bound: np.ndarray | None = None
     """Arm: the bound with one base pose for all windows."""
+    model_error: np.ndarray | None = None
+    """Arm: the unmodelled error estimated (m, rad), its variance's 1-sigma (m^2, rad^2) and
+    the simulated one (m, rad), rows of 2."""
+    heldout: tuple[float, float] | None = None
+    """Arm: held-out RMS over predicted RMS, position and rotation."""
 
 
 ARM_GIVEN = "arm, true base zero pose given"
@@ -308,9 +314,27 @@ GROUPS = {
 }
 
 
+LAB: dict[str, Any] = {"name": "noise"}
+"""The simulated lab: ``noise`` (the sensors' noise alone) or ``model-error`` (the robot's own
+error too: a pose error per posture of a size drawn per draw, and joint compliance)."""
+POSTURE_MM, POSTURE_DEG = (0.5, 3.0), (0.05, 0.3)
+
+
+def lab_truth(seed: int) -> RobotTruth | None:
+    """The true robot of a draw: the package's default, or (model-error lab) with a pose error
+    per posture of 1-sigma per axis drawn uniformly in POSTURE_MM / POSTURE_DEG and the joints'
+    compliance ``LAB["compliance"]`` (rad / (N m)) under a 5 kg payload."""
+    if LAB["name"] != "model-error":
+        return None
+    rng = np.random.default_rng([seed, 2800])
+    return RobotTruth(posture_error=(1e-3 * rng.uniform(*POSTURE_MM),
+                                     np.radians(rng.uniform(*POSTURE_DEG))),
+                      compliance_rad_per_nm=LAB["compliance"])
+
+
 def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
     """The example problems of ``kinds`` with their ``[noise]`` tables removed."""
-    files = write_examples(list(kinds), root, seed=seed, sensors=TRUE)
+    files = write_examples(list(kinds), root, seed=seed, sensors=TRUE, truth=lab_truth(seed))
     for path in files:
         text = path.read_text()
         path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
@@ -415,6 +439,13 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
     draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared)
     draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
+    found = result.model_error.get("tool")
+    if found is not None:
+        simulated = truth.get("posture_error", [0.0, 0.0])
+        draw.model_error = np.array([found.sigma, found.variance_std, simulated])
+    v = s.validation.get("arm", {})
+    if v.get("position_ratio") is not None:
+        draw.heldout = (float(v["position_ratio"]), float(v["rotation_ratio"]))
     return draw
 
 
@@ -577,6 +608,28 @@ def nees_row(kind: str, draws: Sequence[Draw]) -> str:
     return f"| {kind} | {dof} | {n} | {mean:.2f} | {lo:.2f} - {hi:.2f} | {inside} | {statuses} |"
 
 
+def model_error_rows(kind: str, draws: Sequence[Draw]) -> list[str]:
+    """The unmodelled error estimated against the simulated one, how often it is within two of
+    its 1-sigma of zero, and the held-out RMS over the predicted one."""
+    found = [d.model_error for d in draws if d.model_error is not None]
+    rows = []
+    if found:
+        m = np.array(found)
+        zero = np.mean(np.all(m[:, 0] ** 2 <= 2 * m[:, 1], axis=1))
+        rel = np.mean(m[:, 0] / np.where(m[:, 2] > 0, m[:, 2], np.nan), axis=0)
+        rows.append(f"| {kind} | {1e3 * m[:, 0, 0].mean():.3f} mm / "
+                    f"{np.degrees(m[:, 0, 1].mean()):.4f} deg | {1e3 * m[:, 2, 0].mean():.3f} mm "
+                    f"/ {np.degrees(m[:, 2, 1].mean()):.4f} deg | "
+                    + (f"{rel[0]:.3f} / {rel[1]:.3f}" if np.all(np.isfinite(rel)) else "-")
+                    + f" | {100 * zero:.0f} % |")
+    held = np.array([d.heldout for d in draws if d.heldout is not None])
+    if held.size:
+        rows[-1:] = [(rows[-1] if rows else f"| {kind} | - | - | - | - |")
+                     + f" {np.sqrt(np.mean(held[:, 0] ** 2)):.3f} / "
+                     f"{np.sqrt(np.mean(held[:, 1] ** 2)):.3f} |"]
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--draws", type=int, default=100)
@@ -591,7 +644,13 @@ def main() -> None:
     parser.add_argument("--rotation-noise-mrad", type=float,
                         default=1e3 * SMALL.rotation_noise_rad)
     parser.add_argument("--force-noise", type=float, default=SMALL.force_noise_n, help="N")
+    parser.add_argument("--lab", choices=("noise", "model-error"), default="noise",
+                        help="model-error: the arm has a pose error per posture (0.5-3 mm, "
+                        "0.05-0.3 deg per axis, drawn per draw) and compliant joints")
+    parser.add_argument("--compliance", type=float, default=1e-5,
+                        help="model-error lab: joint compliance, rad / (N m), 5 kg payload")
     args = parser.parse_args()
+    LAB.update(name=args.lab, compliance=args.compliance)
     global TRUE
     TRUE = dataclasses.replace(
         SMALL, vicon_hz=args.vicon_hz, position_noise_m=1e-3 * args.position_noise_mm,
@@ -648,6 +707,15 @@ def main() -> None:
     for kind in evaluated:
         if results[kind]:
             print(nees_row(kind, results[kind]))
+    rows = [r for kind in evaluated if results[kind] for r in model_error_rows(kind,
+                                                                             results[kind])]
+    if rows:
+        print("\n| kind | unmodelled error, mean estimate | simulated (per axis) | estimate / "
+              "simulated | consistent with 0 | held-out / predicted RMS (pos / rot) |")
+        print("|---|---:|---:|---:|---:|---:|")
+        print("\n".join(rows))
+        print("(the estimate is a per-sample 1-sigma per axis of the window means; with "
+              "compliance it also holds the deflection the frames do not absorb)")
 
 
 if __name__ == "__main__":

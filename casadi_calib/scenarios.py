@@ -77,14 +77,16 @@ def _needs(name: str) -> list[str]:
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
     fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
+    truth: RobotTruth | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
     first. ``urdf`` is written into the arm problem (a path relative to ``out``, or
     ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
     ``joint_errors``: the true arm's joint geometry differs from the URDF
-    (:func:`joint_error_truth`, in every recording's truth file). Existing problem files are
-    never overwritten."""
+    (:func:`joint_error_truth`, in every recording's truth file); ``truth``: the true robot
+    and setup instead (e.g. with an unmodelled ``posture_error`` and compliance). Existing
+    problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -95,7 +97,7 @@ def write_examples(
         if target.exists():
             raise InputError(f"{target} exists already; not overwriting")
     recordings = root / "recordings"
-    truth_cfg = joint_error_truth(seed) if joint_errors else None
+    truth_cfg = joint_error_truth(seed) if joint_errors else truth
     written = []
     for problem in problems:
         target = root / f"{problem}.toml"
@@ -105,8 +107,8 @@ def write_examples(
                 for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
             bags[key] = [str(bag.relative_to(root))]
-        truth = sims[-1][1] if sims else {}
-        atomic_write(target, example.problem(bags, truth, urdf))
+        simulated = sims[-1][1] if sims else {}
+        atomic_write(target, example.problem(bags, simulated, urdf))
         atomic_write(root / f"{problem}.truth.json", json.dumps(_truth(problem, sims), indent=1)
                      + "\n")
         written.append(target)

@@ -83,6 +83,15 @@ class RobotTruth:
     ``P_j exp(xi)``, ``xi = [v; w]`` (m, rad) (:mod:`~casadi_calib.simulate.joint_errors`)."""
     joint_offsets: tuple[tuple[str, float], ...] = ()
     """Per moving arm joint ``(name, dq)`` (rad, or m): its encoder reads ``q_true - dq``."""
+    posture_error: tuple[float, float] = (0.0, 0.0)
+    """An error of the robot the model does not have (repeatability, unmodelled geometry):
+    at each posture (static pose of the plan) the tool is truly at ``T_wt exp(xi)``, ``xi =
+    [v; w]`` drawn once per posture with these 1-sigma per axis (m, rad)."""
+    compliance_rad_per_nm: float = 0.0
+    """Joint compliance: each arm joint deflects by this times the gravity torque of
+    ``payload_kg`` at the flange, ``dq = c J_p(q)^T m g`` (``J_p`` the flange position's
+    Jacobian in {a}, taken upright); the encoders do not see it."""
+    payload_kg: float = 5.0
 
 
 @dataclass(frozen=True)

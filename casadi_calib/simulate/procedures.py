@@ -106,6 +106,28 @@ class Arm:
             fe,
         )
 
+    def deflection(self, q_arm: FloatArray, compliance: float, payload_kg: float,
+                   gravity: float) -> FloatArray:
+        """``(N, joints)`` joint deflections ``c J_p(q)^T m g`` (rad) of a compliance ``c``
+        (rad/(N m)) under a payload at the flange (kg), gravity along -z of {a}: ``J_p`` is
+        the flange position's Jacobian in {a} (Pinocchio's, frame {e} oriented as {a})."""
+        out = np.zeros_like(q_arm)
+        if compliance == 0.0:
+            return out
+        data = self.model.createData()
+        q = pin.neutral(self.model)
+        force = np.array([0.0, 0.0, -payload_kg * gravity])
+        cols = [self.model.joints[j].idx_v for j in
+                (self.model.getJointId(n) for n in self.names)]
+        for k, row in enumerate(q_arm):
+            q[list(self.q_index)] = row
+            pin.computeJointJacobians(self.model, data, q)
+            pin.framesForwardKinematics(self.model, data, q)
+            J = pin.getFrameJacobian(self.model, data, self.ee, pin.LOCAL_WORLD_ALIGNED)
+            C_wa = data.oMf[self.arm_base].rotation
+            out[k] = compliance * (J[:3, cols].T @ (C_wa @ force))
+        return out
+
     def T_ae(self, q_arm: FloatArray) -> FloatArray:
         """``(N, 4, 4)`` flange poses in {a} by Pinocchio's numeric forward kinematics."""
         data = self.model.createData()
@@ -224,8 +246,23 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
     def T_wv(t: FloatArray) -> FloatArray:
         return _planar(base_pose(t)) @ T_bv
 
+    # the robot's own error: a pose error per posture, and compliance under gravity
+    # (a stream of its own: the recordings without it stay as they were, draw for draw)
+    posture_xi = np.random.default_rng([config.seed, 28]).normal(
+        size=(len(plan.targets), 6)) * np.repeat(np.asarray(truth_cfg.posture_error, float), 3)
+    posture_starts = plan.hold_intervals()[:, 0] + profile.hold_s * 0.25
+
+    def true_q(t: FloatArray) -> FloatArray:
+        q = arm_q(t)
+        return q + true_arm.deflection(q, truth_cfg.compliance_rad_per_nm,
+                                       truth_cfg.payload_kg, truth_cfg.gravity)
+
     def T_wt(t: FloatArray) -> FloatArray:
-        return _planar(base_pose(t)) @ T_ba @ true_arm.T_ae(arm_q(t)) @ T_et
+        T = _planar(base_pose(t)) @ T_ba @ true_arm.T_ae(true_q(t)) @ T_et
+        if not np.any(posture_xi):
+            return T
+        k = np.clip(np.searchsorted(posture_starts, t, side="right") - 1, 0, len(posture_xi) - 1)
+        return T @ np.asarray(lie.se3_exp(posture_xi[k]))
 
     g_b = np.array([0.0, 0.0, -truth_cfg.gravity])
 
@@ -289,4 +326,9 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
         truth["joint_placement_xi"] = {n: list(xi) for n, xi in truth_cfg.joint_placement_xi}
     if truth_cfg.joint_offsets:
         truth["joint_offsets"] = dict(truth_cfg.joint_offsets)
+    if np.any(posture_xi) or truth_cfg.compliance_rad_per_nm:
+        truth["posture_error"] = list(truth_cfg.posture_error)
+        truth["posture_xi"] = posture_xi.tolist()
+        truth["compliance_rad_per_nm"] = truth_cfg.compliance_rad_per_nm
+        truth["payload_kg"] = truth_cfg.payload_kg
     return Scenario(kind, topics, truth)
