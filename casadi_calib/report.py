@@ -254,7 +254,10 @@ def _reduction(solved: Any) -> str:
                                                     if label in reduction["undetermined_by_data"]
                                                     else ""),
                      escape(" + ".join([label] + [f"{c:+.3g} {h}" for h, c in combo.items()]))])
-    rows += [[escape(label), "held at nominal", "-"] for label in reduction["held"]]
+    rows += [[escape(label), "held at nominal" + (" (the recording cannot determine it)"
+                                                   if label in reduction.get("held_by_data", ())
+                                                   else ""), "-"]
+             for label in reduction["held"]]
     return ("<h3>Kinematic parameters (base-parameter reduction)</h3>"
             + _table(["parameter", "", "stands for"], rows, left=3)
             + f'<p class="note">{len(reduction["retained"])} parameters estimated, '

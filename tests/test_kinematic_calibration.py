@@ -282,8 +282,15 @@ def test_configurations_that_leave_a_parameter_undetermined_are_named(
     q[:, 3] = 0.3  # wrist 1 never moves
     with pytest.warns(IdentifiabilityWarning, match="casadi-calib plan") as record:
         res = placements.solve(q, robot.poses(q, rng))
-    assert res.reduction.poor
-    assert any(", ".join(res.reduction.poor) in str(w.message) for w in record)
+    # issue 28: what the recording cannot determine is held at the URDF's values and said,
+    # not estimated from a prior alone: not among the result's labels, out of the retained
+    held = res.reduction.held_by_data
+    assert held and all(c.startswith("P_wrist_1_joint.") for c in held), held
+    assert not set(held) & set(res.result.labels) and not set(held) & set(res.reduction.retained)
+    assert set(held) <= set(res.reduction.held)
+    assert any(", ".join(held) in str(w.message) and "held at the URDF's values"
+               in str(w.message) for w in record)
+    assert not res.reduction.poor  # what is left, the recording determines
     # The same check from the configurations alone (what a plan can call before recording).
     assert placements.poorly_determined(q)
     q_good = np.stack([random_q(ur10, rng) for _ in range(100)])

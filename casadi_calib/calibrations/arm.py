@@ -544,6 +544,37 @@ class ArmCalibrator:
             units=("m",) * 3 + ("rad",) * 3,
         )
         self.problem = Problem(self.blocks, [term], constraints, backend=backend, threads=threads)
+        self._term, self._constraints = term, tuple(constraints)
+        self._backend, self._threads = backend, threads
+        self.hold_gauge = hold_gauge
+        self._holding: dict[tuple[str, ...], Problem] = {}
+
+    def held_by_data(self, q: np.ndarray) -> tuple[str, ...]:
+        """The kinematic parameters (offsets, placements) the recorded configurations ``q``
+        cannot determine: the base-parameter reduction's test at the blocks' nominal values,
+        without the priors (:func:`~casadi_calib.calibrations.identifiable.undetermined`); the
+        solve holds them at nominal rather than estimate them from a prior alone. Empty unless
+        the kinematics are estimated and the gauge is held."""
+        if self._nominal_jacobian is None or not self.hold_gauge:
+            return ()
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        if len(Q) > DATA_CONFIGURATIONS:
+            Q = Q[np.linspace(0, len(Q) - 1, DATA_CONFIGURATIONS).round().astype(int)]
+        labels = self._labels()
+        frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
+        with blas.one_thread():
+            poor = undetermined(self._whitened(Q), labels, frames)
+        return tuple(c for c in poor if c not in frames)
+
+    def _problem_holding(self, held: tuple[str, ...]) -> Problem:
+        """The problem with ``held`` (labels) fixed at nominal too (built once per held
+        set)."""
+        if held not in self._holding:
+            blocks = [_with_fixed(b, [c for c in held if c.startswith(b.name + ".")])
+                      for b in self.blocks]
+            self._holding[held] = Problem(blocks, [self._term], self._constraints,
+                                          backend=self._backend, threads=self._threads)
+        return self._holding[held]
 
     def _joint_structure(self, result: Result, q: np.ndarray, covariance: np.ndarray) -> Result:
         """``result``, suspect when its residuals follow the joint angles: Rao's score test of
@@ -683,7 +714,8 @@ class ArmCalibrator:
         """``T_bt`` predicted by ``cal`` at coordinates ``q`` (N, 4, 4), and ``du/d delta``
         (N, 6, free components in ``cal.result.labels`` order): the right perturbation ``u``
         of the predicted pose, ``T_bt exp(u)``, per free component's perturbation, at
-        ``cal``'s values; ``J P J^T`` is then the prediction's covariance (``P`` the result's).
+        ``cal``'s values; ``J P J^T`` is then the prediction's covariance (``P`` the result's;
+        its labels may hold fewer than the calibrator's: :meth:`held_by_data`).
         """
         if self._prediction is None:
             qs = ca.SX.sym("q", self.nv)
@@ -705,7 +737,8 @@ class ArmCalibrator:
         T0, U = self._prediction.map(len(Q))(Q.T, *[ca.DM(v) for v in values])
         T = np.asarray(T0).reshape(4, len(Q), 4).transpose(1, 0, 2)
         J = np.asarray(U).reshape(6, len(Q), -1).transpose(1, 0, 2)
-        return T, J[:, :, self._free_columns()]
+        every = [f"{b.name}.{b.names[i]}" for b in self.blocks for i in range(b.tangent_dim)]
+        return T, J[:, :, [every.index(label) for label in cal.result.labels]]
 
     def closed_form(self, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndarray) -> dict[str, Any]:
         """Start values of T_ba and T_et without any prior (module docstring)."""
@@ -843,9 +876,11 @@ class ArmCalibrator:
                                 noise_dof=noise_dof if covariances else math.inf,
                                 noise_source="pose", stamps=stamps)
 
-        sampled = self.problem.sample({"tool": observations(theta)})
+        held = self.held_by_data(Q)
+        problem = self._problem_holding(held) if held else self.problem
+        sampled = problem.sample({"tool": observations(theta)})
         # The samples prepared for the solve, with their summary (kept with sampled).
-        arrays = self.problem.evaluator(sampled).terms["tool"][1]
+        arrays = problem.evaluator(sampled).terms["tool"][1]
         assert arrays.summary is not None
         if not arrays.summary[-1] <= RIGIDITY_TOLERANCE:  # which matrix, if any: one by one
             lie.as_transforms(T_meas, "T_wt", n)
@@ -896,7 +931,7 @@ class ArmCalibrator:
                 stacklevel=2,
             )
         def fit(sampled: Any, init: Mapping[str, Any], gate: Gate) -> Result:
-            return self.problem.solve(sampled, nominal=nominal, initial=init, strict=strict,
+            return problem.solve(sampled, nominal=nominal, initial=init, strict=strict,
                                       exact_hessian=exact_hessian, weak=self.weak, gate=gate)
 
         found: variance.ModelError | None = _given_model_error(model_error, theta)
@@ -905,10 +940,10 @@ class ArmCalibrator:
                 return self.prediction(_bare(result), Q)[1]
 
             theta, found, last = _estimate_model_error(
-                lambda th, init: fit(self.problem.sample({"tool": observations(th)}), init,
+                lambda th, init: fit(problem.sample({"tool": observations(th)}), init,
                                      "off"),
                 init, sensors, leverage)
-            sampled = self.problem.sample({"tool": observations(theta)})
+            sampled = problem.sample({"tool": observations(theta)})
             init = {**init, **_values_of(last, self.blocks)}
         result = fit(sampled, init, gate)
         if found is not None:
@@ -920,6 +955,15 @@ class ArmCalibrator:
                 result, Q, sensors + variance.added(theta_now, POSE_PATTERNS))
         with blas.one_thread():
             poor = self._undetermined(result)
+        if held:
+            warnings.warn(
+                "the recorded configurations do not determine "
+                f"{', '.join(held)} (relative pivot below {POOR_TOLERANCE:g}, priors aside): "
+                "held at the URDF's values, not estimated from a prior alone; record more "
+                "varied poses (`casadi-calib plan`) to estimate them",
+                IdentifiabilityWarning,
+                stacklevel=2,
+            )
         if poor:
             warnings.warn(
                 "the recorded configurations do not determine "
@@ -929,6 +973,11 @@ class ArmCalibrator:
                 IdentifiabilityWarning,
                 stacklevel=2,
             )
+        reduction = dataclasses.replace(self.reduction, poor=poor)
+        if held:
+            reduction = dataclasses.replace(
+                reduction, retained=tuple(c for c in reduction.retained if c not in held),
+                held=(*reduction.held, *held), held_by_data=held)
         return ArmCalibration(
             result,
             result["T_ba"].value,
@@ -937,7 +986,7 @@ class ArmCalibrator:
             np.asarray(result["dq"].value).ravel() if self.offsets else None,
             self.held_offsets,
             {j: np.asarray(result[kin.placement_block(j)].value) for j in self.placed},
-            dataclasses.replace(self.reduction, poor=poor),
+            reduction,
             found,
         )
 

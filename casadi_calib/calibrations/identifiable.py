@@ -50,12 +50,15 @@ class Reduction:
     """The outcome of the reduction, by label (``"T_ba.rz"``, ``"dq.elbow_joint"``,
     ``"P_shoulder_lift_joint.x"``): ``retained`` (estimated), ``held`` (structurally absorbed,
     fixed at nominal on purpose), ``poor`` (retained but undetermined by the recorded
-    configurations), ``combinations``: retained label -> {held label -> c_ih}."""
+    configurations), ``combinations``: retained label -> {held label -> c_ih};
+    ``held_by_data``: of ``held``, those held because the recorded configurations do not
+    determine them (not structurally)."""
 
     retained: tuple[str, ...] = ()
     held: tuple[str, ...] = ()
     poor: tuple[str, ...] = ()
     combinations: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    held_by_data: tuple[str, ...] = ()
 
 
 def pivoted_qr(

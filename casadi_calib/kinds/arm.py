@@ -556,6 +556,7 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
         "retained": list(reduction.retained),
         "held": list(reduction.held),
         "undetermined_by_data": list(reduction.poor),
+        "held_by_data": list(reduction.held_by_data),
         "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
     }
 
