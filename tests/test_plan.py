@@ -225,3 +225,27 @@ def test_the_predicted_sigma_is_the_one_solve_reports(tmp_path: Path) -> None:
         result = cal.solve(plan.q, T_wt, initial="nominal").result
     reported = np.concatenate([result["T_ba"].std, result["T_et"].std])
     np.testing.assert_allclose(reported, plan.std, rtol=1e-6, atol=1e-12)
+
+
+def test_a_given_unmodelled_error_is_in_the_plan_s_prediction(tmp_path: Path) -> None:
+    """Issue 28: with [noise] model_error given, the plan predicts the 1-sigma the solve then
+    reports with that error in every sample's covariance (noise-free samples of the planned
+    poses), larger than the plan without it."""
+    from casadi_calib.plan.check import tool_poses
+
+    plan_table = f"poses = 5\nhome = {HOME}\nspan = 0.5\ncandidates = 300\n"
+    path = problem(tmp_path, plan_table, name="given.toml")
+    path.write_text(path.read_text().replace(
+        "[noise]\n", "[noise]\nmodel_error = { position_mm = 2.0, rotation_deg = 0.2 }\n"))
+    spec = load_problem(path)
+    plain = plan_arm(load_problem(problem(tmp_path, plan_table)))
+    plan = plan_arm(spec)
+    cal = arm_calibrator(spec)  # the file's sensor sigmas; the solve adds the model error
+    T_wt = tool_poses(cal, plan.q, 0.0, 0.0, np.random.default_rng(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = cal.solve(plan.q, T_wt, initial="nominal",
+                           model_error=(2e-3, float(np.radians(0.2)))).result
+    reported = np.concatenate([result["T_ba"].std, result["T_et"].std])
+    np.testing.assert_allclose(reported, plan.std, rtol=1e-6, atol=1e-12)
+    assert np.all(plan.std > 2 * plain.std)

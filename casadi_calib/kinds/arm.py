@@ -154,10 +154,14 @@ def kinematics_of(spec: ProblemSpec) -> str:
 
 
 def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
-                   kinematics: str | None = None, model: Any = None) -> ArmCalibrator:
+                   kinematics: str | None = None, model: Any = None,
+                   with_model_error: bool = False) -> ArmCalibrator:
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
     ``kinematics`` overrides the file's (e.g. "none" for the frames-only comparison),
-    ``model`` is the file's robot when already loaded."""
+    ``model`` is the file's robot when already loaded. ``with_model_error``: the sigmas
+    include a given ``[noise] model_error`` (``sqrt(sigma^2 + m^2)`` per component: a plan's
+    prediction, which has no samples to weight); an estimated one is not known before the
+    recording and is left out."""
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import load_urdf
 
@@ -173,6 +177,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
             return np.asarray(pinocchio_pose(model, frame, q0, base=base))
         return np.eye(4)
 
+    given = model_error_of(spec)
+    extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
         model,
         arm_base=robot["arm_base"],
@@ -186,8 +192,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=common.pose_sigmas(spec)[0],
-        sigma_rotation=common.pose_sigmas(spec)[1],
+        sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
+        sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
         loss=common.loss(spec),
     )
 

@@ -111,7 +111,8 @@ def plan_arm(spec: ProblemSpec, calibrator: ArmCalibrator | None = None) -> Plan
         raise SpecError(f"{spec.path}: plan: missing: a [plan] table (poses, home, span)",
                         path=spec.path, key="plan")
     p = spec.plan
-    calibrator = calibrator or arm_calibrator(spec)
+    # a given unmodelled error is in every pose's noise (an estimated one is not known yet)
+    calibrator = calibrator or arm_calibrator(spec, with_model_error=True)
     names = list(spec.robot["joints"]) or coordinate_names(calibrator.model)
     home = np.asarray(p["home"], dtype=float)
     k = int(p["poses"])
