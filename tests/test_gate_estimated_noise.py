@@ -198,12 +198,13 @@ def test_every_kind_with_noise_from_the_data_gives_its_gate_the_noise_dof(name: 
         assert fit_quality(result)["distribution"].startswith("dof F(dof, ")
 
 
-def test_a_suspect_message_says_the_range_allows_for_the_estimated_noise() -> None:
+def test_a_low_chi2_message_says_the_range_allows_for_the_estimated_noise() -> None:
     """Too low a chi2 with noise from the data: the message names the range's noise dof and
-    the causes that remain once the estimate's own uncertainty is in the range."""
+    the causes that remain once the estimate's own uncertainty is in the range (a warning,
+    issue 28: the status stays ok)."""
     tiny = np.full((40, 2), 1e-3)
     q = assess({"r": _term(tiny, noise_dof=200.0)}, np.zeros(0), 2)
-    assert q.status == "suspect" and q.message is not None
+    assert q.status == "ok" and q.message is not None
     assert "range for the noise estimated with 200 degrees of freedom" in q.message
     assert "beyond what that estimate's own uncertainty (in the range) allows" in q.message
     known = assess({"r": _term(tiny)}, np.zeros(0), 2)
