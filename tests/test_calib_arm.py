@@ -599,3 +599,19 @@ def test_an_implausible_unmodelled_error_is_suspect(calibrator: ArmCalibrator) -
     assert c.result.status == "suspect"
     test = c.model_error.test()
     assert test is not None and "above 10 mm" in test and test.endswith("implausible")
+
+
+def test_the_gate_s_mis_specified_setups_stay_suspect_with_the_error_estimated(
+        model: Any, calibrator: ArmCalibrator) -> None:
+    """Issue 28: the setups the gate's tests flag with the sensors' noise alone (joints in the
+    wrong order, arm base and end effector swapped) stay suspect when the unmodelled error is
+    estimated: it comes out implausible (above max_model_error), and says so."""
+    q, q_b, T_wt = simulate(np.random.default_rng(80), calibrator, n=40)
+    swapped = ArmCalibrator(model, arm_base="ee", ee="arm_base")
+    for cal, q_used in ((calibrator, q[:, [0, 1, 3, 2, 4, 5]]), (swapped, q)):
+        with pytest.warns(FitQualityWarning, match="unmodelled error per sample"):
+            res = cal.solve(q_used, T_wt, q_b=q_b, model_error="estimate")
+        assert res.result.status == "suspect"
+        assert res.model_error is not None and res.model_error.implausible()
+    ok = calibrator.solve(q, T_wt, q_b=q_b, model_error="estimate")
+    assert ok.result.status == "ok"
