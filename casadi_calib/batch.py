@@ -44,7 +44,9 @@ RESULT_FORMAT = "casadi_calib.result/1"
 
 @dataclass
 class Outcome:
-    """What happened to one problem file: ``status`` is ``"ok"``, ``"suspect"`` (solved, but a
+    """What happened to one problem file: ``status`` is ``"ok"``, ``"weak"`` (solved and not
+    in doubt, but a component is weaker than its threshold or only a prior determines it: the
+    warnings name them), ``"suspect"`` (solved, but a
     fit failed its quality gate or a problem it uses is suspect: the warnings say why) or
     ``"failed"`` (``error`` then says why, in one line); ``folder`` is the result folder of a
     solved problem."""
@@ -105,6 +107,7 @@ def result_document(solved: Solved, outputs: Sequence[str],
         "kind": spec.kind,
         "file": str(spec.path),
         "status": solved.status,
+        "weak": solved.weakness,
         "inputs": [
             {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
             for p in spec.input_files()
@@ -314,13 +317,17 @@ def run_batch(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    if report and any(o.status == "ok" for o in outcomes):
+    if report and any(o.status in SOLVED for o in outcomes):
         try:
             write_index(out, outcomes)
         except OSError as err:  # the result folders are written: said, not raised
             solved = [o for o in outcomes if o.status != "failed"]
             solved[-1].unwritten[str(out / "index.html")] = str(err.strerror or err)
     return outcomes
+
+
+SOLVED = ("ok", "weak", "suspect")
+"""The statuses of a solved problem (``"failed"`` the other)."""
 
 
 def _status_line(outcome: Outcome) -> str:

@@ -14,8 +14,11 @@ are outside the 99.9 % range of their chi-square distribution, or it uses a susp
 the warnings say why); 5 every problem solved but some output file of one could not be written
 (a warning names each and why; result.json and the other files are written; 5 is said before
 3, 1 before both; ``check`` says 5 when an output file could not be written whatever the
-solve finds). Bad input is one line on stderr naming the file and key or topic at
-fault, never a traceback.
+solve finds). A ``weak`` problem (a component above its weak threshold, or fixed only by a
+prior: named in the table and result.json's ``weak``) exits 0 like ``ok``: its fit is not in
+doubt, and what it determines well is usable; a script that needs every component reads
+``status`` or ``weak`` from ``--json`` or result.json. Bad input is one line on stderr naming
+the file and key or topic at fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -165,7 +168,7 @@ def _solve(args: argparse.Namespace) -> int:
 
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" and not o.unwritten for o in outcomes)
+    ok = all(o.status in ("ok", "weak") and not o.unwritten for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
