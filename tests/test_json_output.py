@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from casadi_calib.batch import SOLVED
 from casadi_calib.cli import _simulated_kinds, main
 from casadi_calib.json_output import dumps, plain
 from casadi_calib.simulate.layouts import LAYOUTS
@@ -58,7 +59,8 @@ CASES = [("layout", name) for name in LAYOUTS] + [("kind", k) for k in _simulate
 def test_every_simulated_recording_writes_standard_result_json(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str, name: str) -> None:
     """``simulate --layout NAME`` / ``simulate KIND`` then ``solve``: exit 0 (3 where the fit
-    is doubtful), result.json for every problem, standard JSON (no NaN), and ``--json`` too.
+    is doubtful), solved (ok, weak or suspect), result.json for every problem, standard JSON
+    (no NaN), and ``--json`` too.
     The ``tf`` layout is noise-free (its TF is the joints' own FK): its residuals stay
     correlated to the end of the lag window (``saturated``), as the real Franka bag's do."""
     args = ["--layout", name] if how == "layout" else [name]
@@ -68,7 +70,7 @@ def test_every_simulated_recording_writes_standard_result_json(
     out = capsys.readouterr()
     assert code in (0, 3), out.err
     outcomes = _strict(out.out)["problems"]
-    assert outcomes and all(o["status"] in ("ok", "suspect") for o in outcomes)
+    assert outcomes and all(o["status"] in SOLVED for o in outcomes)
     for outcome in outcomes:
         doc = _strict((Path(outcome["folder"]) / "result.json").read_text())
         assert doc["status"] == outcome["status"] and doc["outputs"]
