@@ -546,6 +546,7 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(
     one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder. (In
     process: the command's main, as the script runs it.)"""
     from casadi_calib.cli import main
+    from casadi_calib.simulate.layouts import LAYOUTS
 
     afile = tmp_path / "afile"
     afile.write_text("mine")
@@ -560,7 +561,7 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(
     assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == "mine"
     assert main(["simulate", "--layout", "nope", "--out", str(tmp_path / "nope")]) == 1
     assert capsys.readouterr().err == ("casadi-calib: error: unknown layout 'nope'; expected one "
-                                       "of tf, vicon, snapshot, repair, markers\n")
+                                       f"of {', '.join(LAYOUTS)}\n")
     assert not (tmp_path / "nope").exists()
 
 

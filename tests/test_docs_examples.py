@@ -38,10 +38,10 @@ def toml_block(after: str) -> str:
     return match.group(1)
 
 
-def solve_as_written(block: str, folder: Path, capsys: pytest.CaptureFixture[str]
-                     ) -> dict[str, Any]:
-    """``block`` written beside the recordings it names, solved by the CLI: exit 0, every
-    default output of the kind written; its result.json."""
+def solve_as_written(block: str, folder: Path, capsys: pytest.CaptureFixture[str],
+                     status: str = "ok") -> dict[str, Any]:
+    """``block`` written beside the recordings it names, solved by the CLI: exit 0, the
+    ``status`` expected, every default output of the kind written; its result.json."""
     path = folder / "doc_example.toml"
     path.write_text(block)
     code = main(["solve", str(path), "--out", str(folder / "out"), "--no-report"])
@@ -49,7 +49,7 @@ def solve_as_written(block: str, folder: Path, capsys: pytest.CaptureFixture[str
     assert code == 0, err
     doc: dict[str, Any] = json.loads((folder / "out" / "doc_example" / "result.json")
                                         .read_text())
-    assert doc["status"] == "ok" and doc["outputs_not_written"] == {}
+    assert doc["status"] == status and doc["outputs_not_written"] == {}
     assert sorted(doc["outputs"]) == sorted(kind_named("arm").outputs)
     return doc
 
@@ -86,8 +86,14 @@ def test_the_marker_example_runs_as_written(tmp_path: Path,
     write_layout("markers", tmp_path)
     block = toml_block("An arm with one unlabelled marker on its probe")
     assert 'bags = ["markers.bag"]' in block and 'measurement = "point"' in block
-    doc = solve_as_written(block, tmp_path, capsys)
+    # weak, as the doc says of it: the marker's recording only translates the tool, so
+    # r_e_me and T_ba's translation trade along three directions only a prior determines
+    doc = solve_as_written(block, tmp_path, capsys, status="weak")
     assert "r_e_me" in doc["estimates"]
+    assert len(doc["weak"]) == 3
+    for axis, w in zip("xyz", sorted(doc["weak"], key=lambda w: w.split("T_ba.")[1][0]),
+                       strict=True):
+        assert "only a prior determines" in w and f"T_ba.{axis}" in w and "r_e_me." in w
 
 
 def test_the_snapshot_fragment_completes_the_snapshot_layout(
