@@ -72,7 +72,9 @@ ROBOT_KEYS = (
     Key("arm_base", Text(), "arm_base", "frame {a}"),
     Key("ee", Text(), "ee", "frame {e}"),
     Key("base_frame", Text(), "base_link",
-        "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it"),
+        "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it; when {a} is the "
+        "URDF's root, the calibrated URDF's new root above it (`calibration_base` when "
+        "`base_frame` is {a}'s own name)"),
     Key("tool_frame", Text(), "tool",
         "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it"),
     Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order "
