@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from casadi_calib import lie, load_problem, report, solve_problem
-from casadi_calib.batch import json_safe, result_document
+from casadi_calib.batch import result_document
 from casadi_calib.engine import Noise, Prior, Problem, Residual, SE3Block
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +48,7 @@ def page() -> tuple[Any, str]:
         warnings.simplefilter("ignore")
         solved = solve_problem(load_problem(ROOT / "problems" / "base_centre.toml"))
         solved.results["pose"] = _pose_result()
-    document = json_safe(result_document(solved, []))
+    document = result_document(solved, [])
     return solved, report.build_report(solved, document)
 
 
