@@ -128,3 +128,62 @@ def test_pooled_covariance_of_short_windows_is_unbiased() -> None:
     ratio = float(np.mean(np.diag(est.cov) / SIGMA**2))
     tol = 4 * np.sqrt(2 / 9000) + 4 * np.sqrt(2 * 7 / 10_800) / 5
     assert abs(ratio - 1) < tol, (ratio, tol)
+
+
+def test_noise_dof_is_satterthwaites_with_the_autocorrelation_matrix() -> None:
+    """``nu = (sum_w tr(P R_w))^2 / sum_w tr(P R_w P R_w)`` with ``R_w`` the (n_w, n_w)
+    Toeplitz matrix of ``rho`` and ``P = I - 1 1^T / n_w``, by numpy's matrices (module doc),
+    for windows of 5, 12 and 40 messages and rho = 1, 0.6, 0.3, 0.1; white noise gives
+    ``sum (n_w - 1)``."""
+    from casadi_calib.io.noise import noise_dof
+
+    rho = np.array([1.0, 0.6, 0.3, 0.1])
+    n = np.array([5, 12, 40])
+    expected = variance = 0.0
+    for m in n:
+        lags = np.abs(np.subtract.outer(np.arange(m), np.arange(m)))
+        R = np.where(lags < rho.size, rho[np.minimum(lags, rho.size - 1)], 0.0)
+        P = np.eye(m) - np.ones((m, m)) / m
+        expected += np.trace(P @ R)
+        variance += np.trace(P @ R @ P @ R)
+    assert noise_dof(rho, n) == pytest.approx(expected**2 / variance, rel=1e-12)
+    assert noise_dof(np.ones(1), n) == pytest.approx(float(np.sum(n - 1)), rel=1e-12)
+
+
+def test_noise_summary_is_what_was_estimated() -> None:
+    """result.json's noise entry of a hand-made estimate: each label's sigma (the square root
+    of the covariance's diagonal), the counts, n_eff to 3 decimals, ``g = 1 + 2 sum rho_k``,
+    the lags, the period and nu to 0.1; unknown period and nu as None."""
+    from casadi_calib.io.noise import NoiseEstimate
+
+    est = NoiseEstimate(np.diag([4e-6, 9e-6]), np.array([100, 80]), np.array([40.12345, 31.5]),
+                        np.array([1.0, 0.5, 0.25]), ("x", "rz"), 0.005, 123.45)
+    assert est.summary() == {
+        "sigma_per_message": {"x": pytest.approx(2e-3, rel=1e-12),
+                              "rz": pytest.approx(3e-3, rel=1e-12)},
+        "messages": [100, 80], "n_eff": [40.123, 31.5], "inefficiency": 2.5,
+        "correlation_lags": 2, "period_s": 0.005, "dof": 123.5}
+    unknown = NoiseEstimate(np.eye(1), np.array([3]), np.array([3.0]), np.ones(1), ("f",))
+    summary = unknown.summary()
+    assert summary["period_s"] is None and summary["dof"] is None
+    assert summary["correlation_lags"] == 0 and summary["inefficiency"] == 1.0
+
+
+def test_bad_deviations_are_one_error_each() -> None:
+    """No window, a window that is not an (n, d) array or of another width, too few messages:
+    one DataError each, saying what is expected; components are named 0, 1, ... by default."""
+    from casadi_calib.errors import DataError
+
+    good = np.random.default_rng(0).normal(size=(5, 3))
+    with pytest.raises(DataError) as info:
+        estimate_noise([])
+    assert str(info.value) == "noise estimate: no static window"
+    shape = "noise estimate: deviations must be (n_w, d) arrays of one width d"
+    for bad in (np.zeros(5), np.zeros((5, 4)), np.zeros((5, 3, 1))):
+        with pytest.raises(DataError) as info:
+            estimate_noise([good, bad])
+        assert str(info.value) == shape
+    with pytest.raises(DataError) as info:
+        estimate_noise([good, good[:1]])
+    assert str(info.value) == "noise estimate: windows of 1 message; at least 2 needed"
+    assert estimate_noise([good]).labels == ("0", "1", "2")
