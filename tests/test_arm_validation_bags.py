@@ -57,11 +57,33 @@ def test_a_separate_recording_is_predicted(tmp_path: Path, tool_shift: float,
         assert separate["position_ratio"] < 2.0 and not separate["warnings"], separate
 
 
-@pytest.mark.parametrize("copy", [False, True])
-def test_the_training_recording_is_refused_as_validation(tmp_path: Path, copy: bool) -> None:
+@pytest.fixture(scope="module")
+def training_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _recording(tmp_path_factory.mktemp("rec"), 1, RobotTruth())
+
+
+def _replayed(bag: Path, out: Path) -> Path:
+    """``bag`` played back and recorded again an hour later: new receive times, the messages
+    (their header stamps) as they were."""
+    from rosbags.rosbag1 import Reader, Writer
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with Reader(bag) as reader, Writer(out) as writer:
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                             md5sum=c.digest) for c in reader.connections}
+        for c, t_ns, raw in reader.messages():
+            writer.write(conns[c.id], t_ns + 3_600_000_000_000, raw)
+    return out
+
+
+# replayed: both recordings read to compare their header stamps, ~8 s on a loaded machine
+@pytest.mark.parametrize("copy", ["same", "copy", pytest.param("replayed", marks=pytest.mark.slow)])
+def test_the_training_recording_is_refused_as_validation(tmp_path: Path, copy: str,
+                                                         training_bag: Path) -> None:
     """Issue 27: the training bag given as validation_bags was reported as a separate
-    recording (held-out/predicted 0.21 and 0.08), without a warning. The same file, or a copy
-    of it (samples at the same stamps), is refused by check and by solve, before the solve."""
+    recording (held-out/predicted 0.21 and 0.08), without a warning. The same file, a copy of
+    it (the same receive times), or it played back and recorded again (later receive times,
+    the same header stamps) is refused by check and by solve, before the solve."""
     import re
     import shutil
 
@@ -69,18 +91,24 @@ def test_the_training_recording_is_refused_as_validation(tmp_path: Path, copy: b
     from casadi_calib.errors import DataError
     from casadi_calib.io.spec import load_problem
 
-    bag = _recording(tmp_path / "rec", 1, RobotTruth())
+    bag = training_bag
     other = bag
-    if copy:
+    if copy == "copy":
         other = tmp_path / "copy" / bag.name
         other.parent.mkdir()
         shutil.copy(bag, other)
+    if copy == "replayed":
+        other = _replayed(bag, tmp_path / "replayed" / bag.name)
     path = tmp_path / "arm.toml"
     path.write_text(PROBLEM.format(bag=bag, other=other))
-    expected = (r"data.validation_bags: .*also in data.bags: a recording cannot validate its "
-                r"own calibration" if not copy else
-                r"data.validation_bags: its samples span [\d.]+-[\d.]+ s, overlapping the "
-                r"training samples' [\d.]+-[\d.]+ s \(stamps\): the same recording or session")
+    expected = {
+        "same": r"data.validation_bags: .*also in data.bags: a recording cannot validate its "
+                r"own calibration",
+        "copy": r"data.validation_bags: recorded [\d.]+-[\d.]+ s, overlapping data.bags' "
+                r"[\d.]+-[\d.]+ s \(receive times\): the same recording or session",
+        "replayed": r"data.validation_bags: its samples span [\d.]+-[\d.]+ s, overlapping the "
+                    r"training samples' [\d.]+-[\d.]+ s \(stamps\): the same recording",
+    }[copy]
     with pytest.raises(DataError, match=expected):
         check_data(load_problem(path))
     outcomes = run_batch([path], tmp_path / "results")

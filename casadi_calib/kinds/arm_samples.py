@@ -68,17 +68,41 @@ def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
     return float(min(dofs)) if dofs else math.inf
 
 
-def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
-    """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
-    ``bags``, or samples whose stamps overlap the training samples' span (the same session: a
-    copy of the training bag, or a part of it), which the calibration has fitted already."""
+SEPARATE = ("give a separate recording, or leave validation_bags out (the held-out folds "
+            "validate the training samples)")
+
+
+def separate_files(spec: ProblemSpec) -> None:
+    """Refuse ``[data] validation_bags`` naming a file of ``bags``, or whose bags' receive
+    times overlap theirs (a copy of the training bag): checked on the files' indexes, before
+    any message is read."""
+    others = spec.bags.get("validation_bags", ())
+    if not others:
+        return
     fitted = {p.resolve() for p in spec.bags.get("bags", ())}
-    for path in spec.bags.get("validation_bags", ()):
+    for path in others:
         if path.resolve() in fitted:
             raise DataError(
                 f"{spec.path}: data.validation_bags: {path} is also in data.bags: a recording "
-                "cannot validate its own calibration; give a separate recording, or leave "
-                "validation_bags out (the held-out folds validate the training samples)")
+                f"cannot validate its own calibration; {SEPARATE}")
+    spans = []
+    for key in ("bags", "validation_bags"):
+        with Recording(spec.bags[key]) as rec:
+            spans.append((int(rec.reader.start_time), int(rec.reader.end_time)))
+    (a, b), (c, d) = spans
+    if c <= b and a <= d:
+        raise DataError(
+            f"{spec.path}: data.validation_bags: recorded {c / 1e9:.3f}-{d / 1e9:.3f} s, "
+            f"overlapping data.bags' {a / 1e9:.3f}-{b / 1e9:.3f} s (receive times): the same "
+            f"recording or session, already fitted; {SEPARATE}")
+
+
+def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
+    """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
+    ``bags`` (:func:`separate_files`), or samples whose stamps overlap the training samples'
+    span (the same session: a copy of the training bag, or a part of it), which the
+    calibration has fitted already."""
+    separate_files(spec)
     if not (len(training.windows) and len(other.windows)):
         return
     a, b = int(training.windows.min()), int(training.windows.max())
@@ -87,8 +111,7 @@ def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSample
         raise DataError(
             f"{spec.path}: data.validation_bags: its samples span {c / 1e9:.3f}-{d / 1e9:.3f} s, "
             f"overlapping the training samples' {a / 1e9:.3f}-{b / 1e9:.3f} s (stamps): the "
-            "same recording or session, already fitted; give a separate recording, or leave "
-            "validation_bags out (the held-out folds validate the training samples)")
+            f"same recording or session, already fitted; {SEPARATE}")
 
 
 def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
@@ -101,6 +124,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     if not spec.bags:
         raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
                         f"casadi-calib plan {spec.path.name} --out DIR)")
+    separate_files(spec)
     coordinates = coordinate_names(model)
     fixed = spec.robot["fixed_joints"]
     names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
