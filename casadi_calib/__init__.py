@@ -17,8 +17,15 @@ from casadi_calib.engine import (
 from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.io.spec import ProblemSpec, load_problem
 from casadi_calib.pipeline import Solved, solve, solve_problem
+from casadi_calib.provenance import package_version
 
-__version__ = "0.1.0"
+
+def __getattr__(name: str) -> str:
+    """``casadi_calib.__version__``: pyproject.toml's version, read from the installed package's
+    metadata when asked (not at import: no file access then)."""
+    if name == "__version__":
+        return package_version()
+    raise AttributeError(f"module 'casadi_calib' has no attribute {name!r}")
 
 __all__ = [
     "CalibError",

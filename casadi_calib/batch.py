@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.spec import ProblemSpec, load_problems
@@ -33,7 +32,12 @@ from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import Solved, solve_problem
-from casadi_calib.provenance import describe, outcome_details, validation_warnings
+from casadi_calib.provenance import (
+    describe,
+    outcome_details,
+    package_version,
+    validation_warnings,
+)
 from casadi_calib.report import write_index, write_report
 
 RESULT_FORMAT = "casadi_calib.result/1"
@@ -101,7 +105,7 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
     spec = solved.spec
     return {
         "format": RESULT_FORMAT,
-        "casadi_calib": __version__,
+        "casadi_calib": package_version(),
         "problem": spec.name,
         "kind": spec.kind,
         "file": str(spec.path),

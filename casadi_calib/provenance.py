@@ -16,14 +16,26 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib import __version__
-
+DISTRIBUTION = "casadi-calib"
+"""The distribution's name, whose version pyproject.toml states (the one place it is kept)."""
+UNKNOWN_VERSION = "0+unknown"
+"""The version of a source tree that is not installed (no metadata to read)."""
 PACKAGES = ("casadi", "pin", "pinocchio", "rosbags", "numpy")
+
+
+def package_version() -> str:
+    """casadi_calib's version as installed (``pip install`` copies pyproject.toml's into the
+    package metadata); :data:`UNKNOWN_VERSION` when it is not installed."""
+    try:
+        return metadata.version(DISTRIBUTION)
+    except metadata.PackageNotFoundError:
+        return UNKNOWN_VERSION
 
 
 def versions() -> dict[str, str | None]:
     """The package's version and its dependencies' (None: not installed)."""
-    out: dict[str, str | None] = {"casadi_calib": __version__, "python": platform.python_version()}
+    out: dict[str, str | None] = {"casadi_calib": package_version(),
+                                  "python": platform.python_version()}
     for name in PACKAGES:
         try:
             out[name] = metadata.version(name)

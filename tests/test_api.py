@@ -55,3 +55,29 @@ def test_solve_accepts_an_engine_problem_and_stays_a_function() -> None:
     np.testing.assert_allclose(result["T"].std, 1e-3 / np.sqrt(3), rtol=1e-6)
     with pytest.raises(ProblemError, match="needs its data"):
         cc.solve(cc.Problem([cc.SE3Block("T")], [fit]))
+
+
+def test_the_version_is_pyprojects_and_result_json_states_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """pyproject.toml is the one place the version is written: ``casadi_calib.__version__`` and
+    result.json's versions read it from the installed metadata; a source tree that is not
+    installed says so instead of a made-up number."""
+    from importlib import metadata
+
+    from casadi_calib import provenance
+
+    text = (PROBLEMS.parent / "pyproject.toml").read_text(encoding="utf-8")
+    (declared,) = [line.split("=", 1)[1].strip().strip('"') for line in text.splitlines()
+                   if line.startswith("version =")]
+    assert cc.__version__ == declared
+    assert provenance.versions()["casadi_calib"] == declared
+    assert "__version__" not in vars(cc)  # read when asked, not kept a second time
+
+    def not_installed(name: str) -> str:
+        raise metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(metadata, "version", not_installed)
+    assert cc.__version__ == provenance.UNKNOWN_VERSION == "0+unknown"
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        cc.nonexistent  # noqa: B018  (the attribute access is the test)
