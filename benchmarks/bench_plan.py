@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from casadi_calib.errors import CalibError
-from casadi_calib.io.spec import load_problem
 from casadi_calib.kinds.arm import arm_calibrator
+from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
 from casadi_calib.plan.check import monte_carlo
 from casadi_calib.plan.keys import span_vector

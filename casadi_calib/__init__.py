@@ -15,8 +15,8 @@ from casadi_calib.engine import (
     huber,
 )
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.io.spec import ProblemSpec, load_problem
-from casadi_calib.pipeline import Solved, solve, solve_problem
+from casadi_calib.io.spec import ProblemSpec
+from casadi_calib.pipeline import Solved, load_problem, solve, solve_problem
 from casadi_calib.provenance import package_version
 
 

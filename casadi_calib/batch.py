@@ -27,11 +27,11 @@ from typing import Any
 
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
-from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
-from casadi_calib.pipeline import Solved, solve_problem
+from casadi_calib.pipeline import Solved, load_problems, solve_problem
 from casadi_calib.provenance import (
     describe,
     outcome_details,

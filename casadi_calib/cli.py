@@ -23,7 +23,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from casadi_calib import __version__
-from casadi_calib.errors import CalibError
+from casadi_calib.batch import load_batch, print_progress, run_batch, summary_table
+from casadi_calib.check import check_data
+from casadi_calib.demo import run_demo
+from casadi_calib.errors import CalibError, SpecError
+from casadi_calib.kinds import KINDS
+from casadi_calib.pipeline import export_problem, load_problem
+from casadi_calib.plan.arm import describe, plan_arm
+from casadi_calib.plan.write import write_plan
+from casadi_calib.scenarios import write_examples
+from casadi_calib.simulate.layouts import write_layout
 
 EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
@@ -33,8 +42,6 @@ EXIT_SUSPECT = 3
 
 def _simulated_kinds() -> tuple[str, ...]:
     """The kinds whose example ``simulate`` records (a zero_pose example reads no recording)."""
-    from casadi_calib.kinds import KINDS
-
     return tuple(n for n, k in KINDS.items() if k.example is not None and k.example.recordings)
 
 
@@ -145,8 +152,6 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _solve(args: argparse.Namespace) -> int:
-    from casadi_calib.batch import print_progress, run_batch, summary_table
-
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
     ok = all(o.status == "ok" for o in outcomes)
@@ -170,9 +175,6 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from casadi_calib.batch import load_batch
-    from casadi_calib.check import check_data
-
     specs, failed = load_batch(args.files)
     for outcome in failed:
         print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
@@ -187,11 +189,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from casadi_calib.scenarios import write_examples
-
     if args.layout is not None:
-        from casadi_calib.simulate.layouts import write_layout
-
         problem = write_layout(args.layout, args.out, seed=args.seed)
         print(problem)
         print(f"solve with: casadi-calib solve {problem}")
@@ -206,9 +204,6 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from casadi_calib.io.spec import load_problem
-    from casadi_calib.pipeline import export_problem
-
     written = export_problem(load_problem(args.file), args.out)
     for path in written.values():
         print(path)
@@ -216,12 +211,6 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
-    from casadi_calib.errors import SpecError
-    from casadi_calib.io.spec import load_problem
-    from casadi_calib.kinds import KINDS
-    from casadi_calib.plan.arm import describe, plan_arm
-    from casadi_calib.plan.write import write_plan
-
     spec = load_problem(args.file)
     planners = [name for name, kind in KINDS.items() if kind.table_keys("plan")]
     if spec.kind not in planners:
@@ -261,8 +250,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "plan":
             return _plan(args)
         if args.command == "demo":
-            from casadi_calib.demo import run_demo
-
             return run_demo(samples=args.samples, seed=args.seed)
     except CalibError as err:
         print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)

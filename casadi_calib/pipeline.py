@@ -16,12 +16,34 @@ from pathlib import Path
 from typing import Any
 
 from casadi_calib.engine import Constraint, Problem
+from casadi_calib.engine import solve as solve_engine
+from casadi_calib.engine.chunks import CHUNK
 from casadi_calib.errors import CalibError, ProblemError
-from casadi_calib.io.spec import ProblemSpec, load_problem
-from casadi_calib.kinds import kind_named
+from casadi_calib.io import spec as parser
+from casadi_calib.io.spec import ProblemSpec
+from casadi_calib.kinds import KINDS, kind_named
 from casadi_calib.kinds.kind import Solved, exports_of
 
-__all__ = ["Solved", "engine_problem", "export_problem", "solve", "solve_problem"]
+__all__ = [
+    "Solved",
+    "engine_problem",
+    "export_problem",
+    "load_problem",
+    "load_problems",
+    "solve",
+    "solve_problem",
+]
+
+
+def load_problem(path: str | Path) -> ProblemSpec:
+    """Read and validate one problem file and, recursively, the problems it uses: the parser
+    (:func:`casadi_calib.io.spec.load_problem`) handed the kinds' registry."""
+    return parser.load_problem(path, KINDS)
+
+
+def load_problems(paths: list[str | Path] | list[Path]) -> dict[Path, ProblemSpec]:
+    """Every file and the problems they use, validated, in an order where uses come first."""
+    return parser.load_problems(paths, KINDS)
 
 
 def solve_problem(
@@ -78,8 +100,6 @@ def solve(problem: Any, data: Mapping[str, Any] | None = None, **options: Any) -
         if data is not None:
             raise ProblemError(f"{problem.path}: a problem file brings its own data")
         return solve_problem(problem, **options)
-    from casadi_calib.engine import solve as solve_engine
-
     if data is None:
         raise ProblemError("solving an engine Problem needs its data (per residual term)")
     return solve_engine(problem, data, **options)
@@ -94,7 +114,5 @@ def engine_problem(spec: ProblemSpec) -> Problem:
 def export_problem(spec: ProblemSpec, out_dir: Path) -> dict[str, Path]:
     """C code, header, compiled library and description of a file's residuals (one sample, and
     mapped over a chunk of samples as the solver calls them) in ``out_dir``."""
-    from casadi_calib.engine.chunks import CHUNK
-
     problem = engine_problem(spec)
     return problem.export(out_dir, counts=(CHUNK,), name=spec.path.stem.replace("-", "_"))

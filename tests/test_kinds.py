@@ -15,11 +15,11 @@ from casadi_calib import kinds
 from casadi_calib.batch import run_batch
 from casadi_calib.engine import Constraint, Noise, Problem, Residual, VectorBlock
 from casadi_calib.io.declarations import REQUIRED, Key, Number, ProblemSpec, Vector
-from casadi_calib.io.spec import load_problem
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
 from casadi_calib.outputs import atomic_write
+from casadi_calib.pipeline import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "casadi_calib"

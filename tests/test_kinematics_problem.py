@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from casadi_calib.errors import SpecError
-from casadi_calib.io.spec import load_problem
+from casadi_calib.pipeline import load_problem
 from casadi_calib.scenarios import MOTION, SMALL, joint_error_truth
 from casadi_calib.simulate import SimConfig, simulate
 

@@ -18,9 +18,8 @@ from casadi_calib.cli import main
 from casadi_calib.errors import CalibError, DataError, SpecError
 from casadi_calib.io import JointTopic, Recording
 from casadi_calib.io.sampling import message_samples
-from casadi_calib.io.spec import load_problem
 from casadi_calib.io.streams import PoseStream
-from casadi_calib.pipeline import solve_problem
+from casadi_calib.pipeline import load_problem, solve_problem
 from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.markers import SIGMA_MARKER
 

@@ -19,10 +19,10 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.cli import main
 from casadi_calib.errors import DataError
-from casadi_calib.io.spec import load_problem
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.arm import arm_calibrator
 from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
 from casadi_calib.plan.check import monte_carlo
 from casadi_calib.plan.design import path_length, path_order

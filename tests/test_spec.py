@@ -10,6 +10,7 @@ import pytest
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
 from casadi_calib.io.spec import find_line, parse_problem
+from casadi_calib.kinds import KINDS
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 URDF = Path(__file__).resolve().parents[1] / "casadi_calib" / "data" / "mobile_ur10.urdf"
@@ -213,7 +214,7 @@ def test_the_documented_full_example_is_valid() -> None:
     doc = (PROBLEMS.parent / "docs" / "problem-files.md").read_text()
     example = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     # as if it were problems/arm.toml: its relative paths resolve there
-    spec = parse_problem(PROBLEMS / "arm.toml", example)
+    spec = parse_problem(PROBLEMS / "arm.toml", example, KINDS)
     assert spec.kind == "arm" and spec.static == {"dwell_s": 2.0}
     assert spec.outputs == ("calibration.yaml", "urdf_origins.xml")
 

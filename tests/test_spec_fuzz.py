@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.io.spec import parse_problem
+from casadi_calib.kinds import KINDS
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 TEXTS = {p.name: p.read_text(encoding="utf-8") for p in sorted(PROBLEMS.glob("*.toml"))}
@@ -35,7 +36,7 @@ KEYS = st.sampled_from([
 def _check(name: str, text: str) -> None:
     path = PROBLEMS / name  # relative paths resolve against the bundled recordings
     try:
-        parse_problem(path, text)
+        parse_problem(path, text, KINDS)
     except SpecError as err:
         message = str(err)
         assert message.startswith(str(path)) and "\n" not in message, message

@@ -18,8 +18,10 @@
 
 The parser reads the tables every file has (the top level, ``[data]``'s bags, ``stamp`` and
 ``[data.static]``, ``[uses]``, ``[parameters.<block>]``, ``[[constraints]]``, the loss of
-``[noise]``, ``[outputs] files``) and asks the file's kind (:mod:`casadi_calib.kinds`) for the
-keys of each table and for its checks across keys. The full format is in
+``[noise]``, ``[outputs] files``) and asks the file's kind for the keys of each table and for
+its checks across keys: the caller hands it the kinds' registry (``kinds``, name -> kind;
+:func:`casadi_calib.pipeline.load_problem` passes :data:`casadi_calib.kinds.KINDS`), so this
+module imports no kind. The full format is in
 ``docs/problem-files.md``, whose key tables are generated from the same declarations.
 :func:`load_problem` validates every key before any recording is read: an unknown key, a wrong
 type, a number outside its documented range, a missing bag, URDF, frame or joint, a dependency
@@ -113,13 +115,6 @@ OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output file
                    doc_default="all of them")
 PRIOR_SIGMA = Range(0.0, 100.0, open_low=True)
 """A prior's sigma on a perturbation component (m or rad)."""
-
-def _kinds() -> Mapping[str, Any]:
-    # The kinds import this package's declarations, not this parser: no cycle at import time.
-    from casadi_calib.kinds import KINDS
-
-    return KINDS
-
 
 def _refuse(kind: Any, table: Table, key: str, default: str) -> SpecError:
     return table.fail(key, kind.refused.get((table.name, key), default))
@@ -321,15 +316,15 @@ def _uses(file: File, root: Table, kind: Any) -> dict[str, Path]:
     return out
 
 
-def parse_problem(path: Path, text: str) -> ProblemSpec:
-    """Validate the text of one problem file (dependencies are checked by :func:`load_problem`)."""
+def parse_problem(path: Path, text: str, kinds: Mapping[str, Any]) -> ProblemSpec:
+    """Validate the text of one problem file, a problem of one of ``kinds`` (name -> kind);
+    its dependencies are checked by :func:`load_problem`."""
     file = File(path, text)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SpecError(f"{path}: not valid TOML: {err}", path=path) from err
     root = Table(file, "", raw)
-    kinds = _kinds()
     name = root.string("kind", None, tuple(kinds))
     if name is None:
         raise root.fail("kind", f"missing: one of {', '.join(kinds)}")
@@ -358,30 +353,32 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 
-def load_problem(path: str | Path) -> ProblemSpec:
+def load_problem(path: str | Path, kinds: Mapping[str, Any]) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses."""
-    specs = load_problems([path])
+    specs = load_problems([path], kinds)
     return specs[Path(str(Path(path).resolve()))]
 
 
-def load_problems(paths: list[str | Path] | list[Path]) -> dict[Path, ProblemSpec]:
+def load_problems(
+    paths: list[str | Path] | list[Path], kinds: Mapping[str, Any]
+) -> dict[Path, ProblemSpec]:
     """Every file and the problems they use, validated, in an order where uses come first."""
     ordered: dict[Path, ProblemSpec] = {}
     for p in paths:
-        _load(Path(str(Path(p).resolve())), ordered, ())
+        _load(Path(str(Path(p).resolve())), ordered, (), kinds)
     return ordered
 
 
-def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...]) -> ProblemSpec:
+def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...],
+          kinds: Mapping[str, Any]) -> ProblemSpec:
     if path in stack:
         chain = " -> ".join(p.name for p in (*stack, path))
         raise SpecError(f"{stack[-1]}: uses: dependency cycle {chain}", path=stack[-1], key="uses")
     if path in ordered:
         return ordered[path]
-    spec = read_problem(path)
-    kinds = _kinds()
+    spec = read_problem(path, kinds)
     for role, dep in spec.uses.items():
-        other = _load(dep, ordered, (*stack, path))
+        other = _load(dep, ordered, (*stack, path), kinds)
         (use,) = [u for u in kinds[spec.kind].uses if u.role == role]
         if other.kind not in use.kinds or not kinds[other.kind].can_provide(other, role):
             text = path.read_text(encoding="utf-8")
@@ -396,7 +393,7 @@ def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...])
     return spec
 
 
-def read_problem(path: Path) -> ProblemSpec:
+def read_problem(path: Path, kinds: Mapping[str, Any]) -> ProblemSpec:
     """Read one file from disk and :func:`parse_problem` it."""
     if path.suffix != ".toml":
         raise SpecError(f"{path}: a problem file ends in .toml", path=path)
@@ -406,4 +403,4 @@ def read_problem(path: Path) -> ProblemSpec:
         raise SpecError(f"{path}: no such problem file", path=path) from err
     except (OSError, UnicodeDecodeError) as err:
         raise SpecError(f"{path}: cannot read: {err}", path=path) from err
-    return parse_problem(path, text)
+    return parse_problem(path, text, kinds)
