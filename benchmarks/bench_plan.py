@@ -30,10 +30,10 @@ import numpy as np
 
 from casadi_calib.errors import CalibError
 from casadi_calib.kinds.arm import arm_calibrator
+from casadi_calib.kinds.arm_plan import span_vector
 from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
 from casadi_calib.plan.check import monte_carlo
-from casadi_calib.plan.keys import span_vector
 
 HOME = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
 FULL = "{ shoulder_pan_joint = 3.1, shoulder_lift_joint = 3.1, elbow_joint = 1.5, " \

@@ -31,6 +31,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.errors import CalibError
+from casadi_calib.provenance import fit_quality
 
 LOO_MAX_SAMPLES = 30
 """Leave-one-window-out up to this many samples; k-fold above."""
@@ -41,8 +42,6 @@ WARN_RATIO = 2.0
 
 def chi2_per_dof(result: Any) -> float | None:
     """The fit's chi2/dof, read where result.json's fit-quality entry reads it."""
-    from casadi_calib.provenance import fit_quality
-
     value = fit_quality(result)["chi2_per_dof"]
     return None if value is None else float(value)
 

@@ -21,12 +21,12 @@ from casadi_calib.cli import main
 from casadi_calib.errors import DataError
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.arm import arm_calibrator
+from casadi_calib.kinds.arm_plan import span_vector
 from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
 from casadi_calib.plan.check import monte_carlo
 from casadi_calib.plan.design import path_length, path_order
-from casadi_calib.plan.keys import span_vector
 
 ROOT = Path(__file__).resolve().parents[1]
 HOME_Q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]

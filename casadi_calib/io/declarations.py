@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
+from casadi_calib.errors import CalibError
 from casadi_calib.io.tables import ANY, POSITIVE, Range, Table
+from casadi_calib.robot import bundled_urdf
 
 DISTANCE = Range(-100.0, 100.0)
 """Positions and lengths in a problem file (m): a lab is smaller than this."""
@@ -242,9 +244,6 @@ class ModelPath:
         if value is None:
             return default
         if value.startswith(BUNDLED_PREFIX):
-            from casadi_calib.errors import CalibError
-            from casadi_calib.robot import bundled_urdf
-
             try:
                 return bundled_urdf(value[len(BUNDLED_PREFIX):])
             except CalibError as err:

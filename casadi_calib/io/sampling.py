@@ -47,7 +47,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -58,7 +58,7 @@ from casadi_calib.io.averaging import POSE_LABELS, pose_means
 from casadi_calib.io.noise import NoiseEstimate
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream
-from casadi_calib.io.timing import BoolArray, bracket, interpolate_poses
+from casadi_calib.io.timing import BoolArray, bracket, interpolate_poses, time_offset
 from casadi_calib.io.windows import StaticConfig, Window
 
 MAX_INTERPOLATION_ERROR = 1e-4
@@ -284,8 +284,6 @@ def message_samples(
 
 
 def _shifted(stream: PoseStream, offset_ns: int) -> PoseStream:
-    from dataclasses import replace
-
     return replace(stream, t_ns=stream.t_ns - np.int64(offset_ns))
 
 
@@ -301,10 +299,6 @@ def rotation_offset(
     cross-correlation (:func:`~.timing.estimate_time_offset`) is then unbiased, whether the arm
     is mostly still or mostly moving (the translation speeds, which depend on the lever arms,
     are left out)."""
-    from dataclasses import replace
-
-    from casadi_calib.io.timing import time_offset
-
     measured = tool
     if base is not None:
         on_tool, ok = interpolate_poses(base, tool.t_ns)

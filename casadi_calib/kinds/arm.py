@@ -44,6 +44,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.kinds import arm_plan as plan_keys
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
@@ -56,9 +57,10 @@ from casadi_calib.kinds.arm_samples import (
 )
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
-from casadi_calib.plan import keys as plan_keys
+from casadi_calib.robot import coordinate_names, load_urdf
 from casadi_calib.urdf_output import write_arm_urdfs
 from casadi_calib.validation import validate_arm
 
@@ -123,9 +125,6 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
     ``kinematics`` overrides the file's (e.g. "none" for the frames-only comparison),
     ``model`` is the file's robot when already loaded."""
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import load_urdf
-
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf) if model is None else model
@@ -254,8 +253,6 @@ class ArmKind(Kind):
     example = Example({"bags": "arm"}, ("base",), _example)
 
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
-        from casadi_calib.robot import coordinate_names, load_urdf
-
         data = spec.data
         if spec.bags:
             for name in ("tool", "base"):
@@ -354,16 +351,12 @@ class ArmKind(Kind):
                             "only")
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
-        from casadi_calib.robot import load_urdf
-
         assert spec.urdf is not None
         return {"arm": read_samples(spec, load_urdf(spec.urdf))}
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
             return self._solve_point(spec, uses, constraints)
-        from casadi_calib.robot import load_urdf
-
         assert spec.urdf is not None
         model = load_urdf(spec.urdf)
         calibrator = arm_calibrator(spec, constraints, model=model)
@@ -526,9 +519,6 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
 def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
                      ) -> PointCalibrator:
     """The point problem of a file (``[options] measurement = "point"``), unsolved."""
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import load_urdf
-
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)

@@ -38,6 +38,7 @@ from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import time_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Uses, exports_of
+from casadi_calib.robot import coordinate_names
 
 
 def base_poses(
@@ -73,8 +74,6 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
     coordinates in ``q_a``; ``record`` gets what result.json says of them."""
-    from casadi_calib.robot import coordinate_names
-
     if not spec.bags:
         raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
                         f"casadi-calib plan {spec.path.name} --out DIR)")

@@ -1,2 +1,3 @@
 """Planning a recording: which arm configurations to visit, and how many
-(``casadi-calib plan``); the ``[plan]`` keys are in :mod:`casadi_calib.plan.keys`."""
+(``casadi-calib plan``); the arm kind declares the ``[plan]`` keys
+(:mod:`casadi_calib.kinds.arm_plan`)."""

@@ -21,6 +21,7 @@ from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.io.declarations import ProblemSpec
 from casadi_calib.io.tables import File
 from casadi_calib.kinds.arm import arm_calibrator
+from casadi_calib.kinds.arm_plan import span_vector
 from casadi_calib.plan.design import (
     Information,
     candidate_jacobians,
@@ -30,7 +31,7 @@ from casadi_calib.plan.design import (
     prior_information,
     select,
 )
-from casadi_calib.plan.keys import span_vector
+from casadi_calib.robot import coordinate_names
 
 
 @dataclass(frozen=True)
@@ -104,8 +105,6 @@ def _error(spec: ProblemSpec, key: str, message: str) -> SpecError:
 
 def plan_arm(spec: ProblemSpec, calibrator: ArmCalibrator | None = None) -> Plan:
     """The plan of the arm problem file ``spec`` (its ``[plan]`` table)."""
-    from casadi_calib.robot import coordinate_names
-
     started = time.perf_counter()
     if not spec.plan:
         raise SpecError(f"{spec.path}: plan: missing: a [plan] table (poses, home, span)",

@@ -24,6 +24,7 @@ import numpy as np
 
 from casadi_calib.io.declarations import ANGLE, DISTANCE, REQUIRED, ErrorAt, Key, Number, Text
 from casadi_calib.io.tables import Range, Table, describe
+from casadi_calib.robot import describe_joints
 
 
 @dataclass(frozen=True)
@@ -129,8 +130,6 @@ KEYS = (
 def coordinate_limits(model: Any) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper limits of each coordinate (``model.nv``) from the URDF; infinite for
     continuous joints, planar bases and composites."""
-    from casadi_calib.robot import describe_joints
-
     lower, upper = np.full(model.nv, -np.inf), np.full(model.nv, np.inf)
     for spec in describe_joints(model):
         if spec.nv == 1 and spec.nq == 1:
