@@ -24,9 +24,8 @@ transforms the problem should find).
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +33,25 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
+from casadi_calib.simulate.lab import (
+    T0_NS,
+    UR10_HOME,
+    header,
+    joint_state,
+    ros1_typestore,
+    save_truth,
+    smooth_step,
+    write_problem,
+    write_ros1,
+)
+from casadi_calib.simulate.markers import write_markers
 
 FloatArray = np.ndarray
 LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers")
-T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
-"""The recording's first stamp (ns)."""
+"""s: how much later the ``vicon`` layout stamps a Vicon pose than the same instant's joints."""
 
 _PANDA_DH = (  # Craig's modified DH of the Franka Panda: a (m), d (m), alpha (rad) of joint i
     (0.0, 0.333, 0.0), (0.0, 0.0, -math.pi / 2), (0.0, 0.316, math.pi / 2),
@@ -84,16 +96,10 @@ def panda_urdf() -> str:
     return "\n".join(out) + "\n"
 
 
-def _smooth_step(t: FloatArray, t0: float, t1: float) -> FloatArray:
-    """0 before ``t0``, 1 after ``t1``, C2-smooth between (a quintic)."""
-    s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
-    return np.asarray(s**3 * (10 - 15 * s + 6 * s**2))
-
-
 def panda_motion(t: FloatArray) -> FloatArray:
     """Joint angles (N, 7) of the continuous motion: sines of several frequencies about home,
     faded in over 1-2 s and out over 10-11 s (still before 1 s and after 11 s)."""
-    fade = _smooth_step(t, 1.0, 2.0) * (1.0 - _smooth_step(t, 10.0, 11.0))
+    fade = smooth_step(t, 1.0, 2.0) * (1.0 - smooth_step(t, 10.0, 11.0))
     freq = np.array([0.31, 0.23, 0.37, 0.29, 0.41, 0.33, 0.27])
     amp = np.array([0.6, 0.4, 0.6, 0.5, 0.8, 0.5, 0.9])
     phase = np.arange(7) * 0.7
@@ -101,63 +107,24 @@ def panda_motion(t: FloatArray) -> FloatArray:
         2 * np.pi * freq * (t[:, None] - 1.0) + phase) - fade[:, None] * amp * np.sin(phase))
 
 
-def _typestore() -> Any:
-    """ROS1 Noetic's types, with tf2_msgs/TFMessage (which rosbags' Noetic store lacks)."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    store = get_typestore(Stores.ROS1_NOETIC)
-    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
-                                      "tf2_msgs/msg/TFMessage"))
-    return store
-
-
-def _write(path: Path, messages: Sequence[tuple[str, str, int, Any]], store: Any) -> None:
-    """``(topic, msgtype, receive ns, message)`` into a new ROS1 bag, by receive time."""
-    from rosbags.rosbag1 import Writer
-
-    if path.exists():
-        raise InputError(f"{path} exists already; the simulator does not overwrite recordings")
-    connections: dict[str, Any] = {}
-    with Writer(path) as writer:
-        for topic, msgtype, recv, msg in sorted(messages, key=lambda m: m[2]):
-            if topic not in connections:
-                connections[topic] = writer.add_connection(topic, msgtype, typestore=store)
-            writer.write(connections[topic], recv, store.serialize_ros1(msg, msgtype))
-
-
-def _header(store: Any, t_ns: int, frame: str) -> Any:
-    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
-    return Header(seq=0, stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame)
-
-
 def _transform(store: Any, t_ns: int, parent: str, child: str, T: FloatArray) -> Any:
     ts = store.types
     q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
     return ts["geometry_msgs/msg/TransformStamped"](
-        header=_header(store, t_ns, parent), child_frame_id=child,
+        header=header(store, t_ns, parent), child_frame_id=child,
         transform=ts["geometry_msgs/msg/Transform"](
             translation=ts["geometry_msgs/msg/Vector3"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
             rotation=ts["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
     )
 
 
-def joint_state(store: Any, t_ns: int, names: Sequence[str], q: FloatArray) -> Any:
-    return store.types["sensor_msgs/msg/JointState"](
-        header=_header(store, t_ns, ""), name=list(names), position=np.asarray(q, float),
-        velocity=np.zeros(0), effort=np.zeros(0))
-
-
 def _fk(model: Any, frame: str, base: str) -> Callable[[FloatArray], FloatArray]:
-    from casadi_calib.kinematics import pinocchio_pose
-
     return lambda q: np.asarray(pinocchio_pose(model, frame, q, base=base))
 
 
 def write_tf(out: Path) -> Path:
     """The ``tf`` layout (module docstring); returns the problem file."""
-    from casadi_calib.robot import load_urdf_string
-
-    store = _typestore()
+    store = ros1_typestore()
     (out / "panda.urdf").write_text(panda_urdf())
     model = load_urdf_string(panda_urdf())
     T_wb = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, 0.5])),
@@ -181,12 +148,12 @@ def write_tf(out: Path) -> Path:
     latched = T0_NS - 420 * 10**9
     messages.append(("/tf_static", "tf2_msgs/msg/TFMessage", int(stamps[0]), TFMessage(
         transforms=[_transform(store, latched, "/world", "panda_link0", T_wb)])))
-    _write(out / "tf.bag", messages, store)
+    write_ros1(out / "tf.bag", messages, store)
     q0 = np.concatenate([PANDA_HOME, [0.04, 0.04]])
     T_et = np.linalg.inv(fk_link8(q0)) @ fk_hand(q0)
-    _truth(out / "tf.truth.json", {"T_ba": np.eye(4), "T_et": T_et, "T_wb": T_wb})
+    save_truth(out / "tf.truth.json", {"T_ba": np.eye(4), "T_et": T_et, "T_wb": T_wb})
     fixed = ", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)
-    return _problem(out / "tf.toml", f"""kind = "arm"
+    return write_problem(out / "tf.toml", f"""kind = "arm"
 description = "Panda recorded with rosbag record: poses on /tf and /tf_static only"
 
 [data]
@@ -222,10 +189,8 @@ def write_vicon(out: Path, seed: int = 0) -> Path:
     hand's model on ``/vicon/hand/hand`` at 100 Hz, 0.2 mm and 0.5 mrad white noise, its
     stamps ``VICON_LATENCY_S`` later than the joints' for the same instant), joints at 250 Hz;
     ``sampling = "motion"`` with the clock offset estimated."""
-    from casadi_calib.robot import load_urdf_string
-
     rng = np.random.default_rng(seed)
-    store = _typestore()
+    store = ros1_typestore()
     (out / "panda.urdf").write_text(panda_urdf())
     model = load_urdf_string(panda_urdf())
     T_wa = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.02, 0.5])),
@@ -248,10 +213,10 @@ def write_vicon(out: Path, seed: int = 0) -> Path:
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
                                                       T)))
-    _write(out / "vicon.bag", messages, store)
-    _truth(out / "vicon.truth.json", {"T_ba": T_wa, "T_et": T_et,
+    write_ros1(out / "vicon.bag", messages, store)
+    save_truth(out / "vicon.truth.json", {"T_ba": T_wa, "T_et": T_et,
                                       "time_offset_s": VICON_LATENCY_S})
-    return _problem(out / "vicon.toml", f"""kind = "arm"
+    return write_problem(out / "vicon.toml", f"""kind = "arm"
 description = "Panda moving continuously, its hand tracked by Vicon"
 
 [data]
@@ -276,7 +241,6 @@ files = ["calibration.yaml"]
 """)
 
 
-UR10_HOME = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
 
 
 def snapshot_poses(count: int, rng: np.random.Generator) -> FloatArray:
@@ -286,10 +250,8 @@ def snapshot_poses(count: int, rng: np.random.Generator) -> FloatArray:
 def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
                    seed: int = 0) -> Path:
     """The ``snapshot`` (``repair``) layout (module docstring); returns the problem file."""
-    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
-
     rng = np.random.default_rng(seed)
-    store = _typestore()
+    store = ros1_typestore()
     model = load_urdf(bundled_urdf("ur10"))
     names = coordinate_names(model)
     frames = {model.frames[i].name for i in range(len(model.frames))}
@@ -322,9 +284,9 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
         for j, k in enumerate(range(50, len(vicon), 97)):
             # every other one a repeated stamp, the others a step back
             vicon[k][3].header.stamp = vicon[k - 1 - j % 2][3].header.stamp
-    _write(out / f"{name}.bag", messages, store)
-    _truth(out / f"{name}.truth.json", {"T_ba": T_ba, "T_et": T_et})
-    return _problem(out / f"{name}.toml", f"""kind = "arm"
+    write_ros1(out / f"{name}.bag", messages, store)
+    save_truth(out / f"{name}.truth.json", {"T_ba": T_ba, "T_et": T_et})
+    return write_problem(out / f"{name}.toml", f"""kind = "arm"
 description = "one JointState message per pose (a snapshot bag), Vicon throughout"
 
 [data]
@@ -346,16 +308,6 @@ files = ["calibration.yaml"]
 """)
 
 
-def _truth(path: Path, truth: dict[str, Any]) -> None:
-    path.write_text(json.dumps({k: np.asarray(v).tolist() for k, v in truth.items()}, indent=1)
-                    + "\n")
-
-
-def _problem(path: Path, text: str) -> Path:
-    path.write_text(text)
-    return path
-
-
 def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     """Write one layout's recording, truth and problem file into ``out``; the problem file."""
     out = Path(out)
@@ -369,7 +321,5 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     if layout == "repair":
         return write_snapshot(out, "repair", repair=True, seed=seed)
     if layout == "markers":
-        from casadi_calib.simulate.markers import write_markers
-
         return write_markers(out, seed=seed)
     raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")

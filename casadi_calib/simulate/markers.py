@@ -20,15 +20,17 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.simulate.layouts import (
+from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+from casadi_calib.simulate.lab import (
     T0_NS,
     UR10_HOME,
-    _header,
-    _problem,
-    _truth,
-    _typestore,
-    _write,
+    header,
     joint_state,
+    ros1_typestore,
+    save_truth,
+    smooth_step,
+    write_problem,
+    write_ros1,
 )
 
 MARKERS_MSG = """std_msgs/Header header
@@ -48,7 +50,7 @@ SIGMA_MARKER = 2e-4
 def _store() -> Any:
     from rosbags.typesys import get_types_from_msg
 
-    store = _typestore()
+    store = ros1_typestore()
     types = get_types_from_msg(MARKER_MSG, "vicon_bridge/msg/Marker")
     types.update(get_types_from_msg(MARKERS_MSG, "vicon_bridge/msg/Markers"))
     store.register(types)
@@ -57,9 +59,7 @@ def _store() -> Any:
 
 def translation_path(t: np.ndarray) -> np.ndarray:
     """The end effector's offset (N, 3) (m) from its home position."""
-    from casadi_calib.simulate.layouts import _smooth_step
-
-    fade = _smooth_step(t, 1.0, 2.0) * (1.0 - _smooth_step(t, 13.0, 14.0))
+    fade = smooth_step(t, 1.0, 2.0) * (1.0 - smooth_step(t, 13.0, 14.0))
     w = 2 * np.pi * np.array([0.13, 0.21, 0.17])
     return np.asarray(fade[:, None] * np.array([0.15, 0.10, 0.08]) * np.sin(w * (t[:, None] - 1)))
 
@@ -89,7 +89,6 @@ def write_markers(out: Path, seed: int = 0) -> Path:
     """The ``markers`` layout; returns the problem file."""
     import pinocchio as pin
 
-    from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
 
     rng = np.random.default_rng(seed)
     store = _store()
@@ -139,12 +138,12 @@ def write_markers(out: Path, seed: int = 0) -> Path:
                    translation=Point(x=0.0, y=0.0, z=0.0), occluded=True),
         ]
         messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
-                         ts["vicon_bridge/msg/Markers"](header=_header(store, t_ns, "world"),
+                         ts["vicon_bridge/msg/Markers"](header=header(store, t_ns, "world"),
                                                         frame_number=i, markers=markers)))
-    _write(out / "markers.bag", messages, store)
-    _truth(out / "markers.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
+    write_ros1(out / "markers.bag", messages, store)
+    save_truth(out / "markers.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
                                         "sigma_marker": SIGMA_MARKER})
-    return _problem(out / "markers.toml", """kind = "arm"
+    return write_problem(out / "markers.toml", """kind = "arm"
 description = "one unlabelled Vicon marker on the tool (vicon_bridge Markers, mm), translating"
 
 [data]
