@@ -74,7 +74,7 @@ Transform = Any  # 4x4: numpy.ndarray while constant, casadi SX or MX once symbo
 
 def _pinocchio_casadi() -> Any | None:
     try:
-        import pinocchio.casadi as cpin
+        import pinocchio.casadi as cpin  # optional: a Pinocchio built without CasADi lacks it
     except ImportError:
         return None
     return cpin

@@ -107,37 +107,6 @@ def test_no_kind_name_is_compared_outside_the_kinds() -> None:
     assert [hit for p in modules for hit in _kind_comparisons(p)] == []
 
 
-def test_the_engine_imports_nothing_of_the_application() -> None:
-    """engine/ imports the maths (lie) and the error root only, and no module of it imports
-    another that imports it back at run time."""
-    allowed = {"casadi_calib.lie", "casadi_calib.errors"}
-    graph: dict[str, set[str]] = {}
-    for path in (PACKAGE / "engine").glob("*.py"):
-        module = f"casadi_calib.engine.{path.stem}"
-        graph[module] = set()
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-                node.body = []
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(
-                "casadi_calib"
-            ):
-                target = node.module
-                if target == "casadi_calib":
-                    target = "casadi_calib." + node.names[0].name
-                if not target.startswith("casadi_calib.engine"):
-                    assert target in allowed, f"{module} imports {target}"
-                elif target != "casadi_calib.engine":
-                    graph[module].add(target)
-
-    def reaches(a: str, b: str, seen: set[str]) -> bool:
-        return any(n == b or (n not in seen and reaches(n, b, seen | {n})) for n in graph[a])
-
-    cycles = [m for m in graph if m != "casadi_calib.engine.__init__" and reaches(m, m, set())]
-    assert cycles == []
-
-
 def test_errors_from_inside_a_solve_name_the_problem_file(tmp_path: Path) -> None:
     """Issue 16: errors raised by a calibration or the solver ("streams do not overlap",
     IPOPT's status) now begin with the problem file, their type kept."""

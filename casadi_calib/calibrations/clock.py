@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 CONVERGED = 0.05
@@ -97,8 +98,6 @@ def block_sensitivity(blocks: Any, at: Any, plus: Any, minus: Any, h: float) -> 
     """``dx*/d dtau`` per free label of the engine result ``at`` by central differences of the
     results ``plus``, ``minus`` at ``+-h`` (s): each block's tangent perturbation from its value
     at ``at`` (``Block.local``; right or left as the block is)."""
-    import casadi as ca
-
     out: dict[str, float] = {}
     for b in blocks:
         ref = at[b.name].value

@@ -22,7 +22,7 @@ _depth = threading.local()  # blocks open in this thread
 def _controller() -> Any:
     # Created on first use, not at import: it inspects the loaded shared libraries (~1 ms).
     if not _CONTROLLER:
-        from threadpoolctl import ThreadpoolController
+        from threadpoolctl import ThreadpoolController  # on first use: see above
 
         _CONTROLLER.append(ThreadpoolController())
     return _CONTROLLER[0]

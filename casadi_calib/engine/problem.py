@@ -23,6 +23,7 @@ import functools
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -469,8 +470,6 @@ class Problem(TermBuilder, IpoptSolvers):
         """Write C code, header, compiled library and a description of the one-sample residual
         and Jacobian of every term (and, given sample counts, of the mapped Gauss-Newton
         functions the solver uses) into ``out_dir``; see :func:`.codegen.export`."""
-        from pathlib import Path
-
         functions = self.sample_functions()
         if counts is not None:
             shape = tuple((padded_count(n), True, False) for n in counts)

@@ -15,6 +15,8 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
+import pinocchio as pin
+
 from casadi_calib.errors import InputError
 from casadi_calib.simulate.config import RobotTruth, SensorModel, SimConfig
 from casadi_calib.simulate.joint_errors import random_joint_errors
@@ -49,8 +51,6 @@ class Simulated:
 
 def default_model() -> Any:
     """The bundled mobile UR10 (``casadi_calib/data/mobile_ur10.urdf``) as a pinocchio.Model."""
-    import pinocchio as pin
-
     return pin.buildModelFromUrdf(str(files("casadi_calib") / "data" / "mobile_ur10.urdf"))
 
 

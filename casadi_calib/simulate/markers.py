@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
+from rosbags.typesys import get_types_from_msg
 
 from casadi_calib import lie
 from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
@@ -48,8 +50,6 @@ SIGMA_MARKER = 2e-4
 
 
 def _store() -> Any:
-    from rosbags.typesys import get_types_from_msg
-
     store = ros1_typestore()
     types = get_types_from_msg(MARKER_MSG, "vicon_bridge/msg/Marker")
     types.update(get_types_from_msg(MARKERS_MSG, "vicon_bridge/msg/Markers"))
@@ -67,8 +67,6 @@ def translation_path(t: np.ndarray) -> np.ndarray:
 def inverse_kinematics(model: Any, ee: str, targets: np.ndarray, q0: np.ndarray) -> np.ndarray:
     """Joint angles (N, nv) reaching each target pose (N, 4, 4) of ``ee`` in the model's root,
     by damped least squares from the previous solution (5 steps each)."""
-    import pinocchio as pin
-
     data = model.createData()
     fid = model.getFrameId(ee)
     q = q0.copy()
@@ -87,8 +85,6 @@ def inverse_kinematics(model: Any, ee: str, targets: np.ndarray, q0: np.ndarray)
 
 def write_markers(out: Path, seed: int = 0) -> Path:
     """The ``markers`` layout; returns the problem file."""
-    import pinocchio as pin
-
 
     rng = np.random.default_rng(seed)
     store = _store()
