@@ -23,7 +23,8 @@ TABLE_HEADING = "What may import what"
 
 @dataclass(frozen=True)
 class Edge:
-    """``source`` imports ``target`` at ``path:line``; ``inside``: in a function's body."""
+    """``source`` imports ``target`` at ``path:line`` (``path`` relative to the package's
+    folder's parent); ``inside``: in a function's body."""
 
     source: str
     target: str
@@ -32,14 +33,14 @@ class Edge:
     inside: bool
 
     def where(self) -> str:
-        return f"{self.path.relative_to(ROOT)}:{self.line}: {self.source} -> {self.target}"
+        return f"{self.path}:{self.line}: {self.source} -> {self.target}"
 
 
-def modules() -> dict[str, Path]:
-    """Every module of the package by dotted name (a package is its ``__init__``)."""
+def modules(package: Path = PACKAGE) -> dict[str, Path]:
+    """Every module of ``package`` by dotted name (a package is its ``__init__``)."""
     out = {}
-    for path in sorted(PACKAGE.rglob("*.py")):
-        parts = path.relative_to(ROOT).with_suffix("").parts
+    for path in sorted(package.rglob("*.py")):
+        parts = path.relative_to(package.parent).with_suffix("").parts
         out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
     return out
 
@@ -61,14 +62,16 @@ def _in_functions(tree: ast.Module) -> set[int]:
     return inside
 
 
-def edges() -> list[Edge]:
-    """Every run-time import of one package module by another (module top and functions)."""
-    known = modules()
+def edges(package: Path = PACKAGE) -> list[Edge]:
+    """Every run-time import of one module of ``package`` by another (module top and
+    functions)."""
+    known = modules(package)
+    top = package.name
     out = []
     for name, path in known.items():
         tree = ast.parse(path.read_text(encoding="utf-8"))
         skip, inside = _type_checking_only(tree), _in_functions(tree)
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        here = name if path.name == "__init__.py" else name.rpartition(".")[0]
         for node in ast.walk(tree):
             if id(node) in skip:
                 continue
@@ -78,16 +81,17 @@ def edges() -> list[Edge]:
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
-                    up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    up = here.split(".")[: len(here.split(".")) - (node.level - 1)]
                     base = ".".join([*up, *([node.module] if node.module else [])])
                 targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base
                            for a in node.names]
             for target in targets:
-                if target.partition(".")[0] != "casadi_calib":
+                if target.partition(".")[0] != top:
                     continue
                 while target not in known:  # `import casadi_calib.x.name`: the module x
                     target = target.rpartition(".")[0]
-                edge = Edge(name, target, path, node.lineno, id(node) in inside)
+                edge = Edge(name, target, path.relative_to(package.parent), node.lineno,
+                            id(node) in inside)
                 if target != name and edge not in out:
                     out.append(edge)
     return out
@@ -193,16 +197,34 @@ def test_no_import_runs_up_a_layer_or_across_to_a_sibling_group() -> None:
     assert wrong == [], f"imports against {CONTRIBUTING.name}'s layers:\n" + "\n".join(wrong)
 
 
-def test_the_edges_are_those_the_code_writes() -> None:
-    """The graph's reader on the forms it must understand: a relative import, ``from pkg
-    import submodule``, a name of a package's ``__init__``, an import in a function, and one
-    under TYPE_CHECKING (left out), each checked against this repository's own files."""
-    found = {(e.source, e.target): e for e in edges()}
-    assert ("casadi_calib.engine.solve", "casadi_calib.engine.blas") in found  # from pkg import
-    assert ("casadi_calib.engine.solve", "casadi_calib.engine.problem") not in found  # guarded
-    assert ("casadi_calib.kinds.arm", "casadi_calib.engine") in found  # a name of __init__
-    assert ("casadi_calib.kinds", "casadi_calib.kinds.arm") in found
-    assert all(e.source != e.target for e in found.values())
+def test_the_graph_reader_on_a_package_written_for_it(tmp_path: Path) -> None:
+    """Every form of import the reader must understand, on a small package whose edges are
+    written down by hand: ``from pkg import submodule`` and a name of ``pkg/__init__.py``,
+    ``import a.b.c`` (the module a.b.c), a relative import, an import in a function (flagged
+    ``inside``), one under ``if TYPE_CHECKING:`` and third-party imports (left out)."""
+    files = {
+        "__init__.py": "",
+        "a.py": "from toy import b\nimport numpy\n",
+        "b.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from toy import a\n",
+        "pkg/__init__.py": "X = 1\n",
+        "pkg/m.py": "from . import n\nfrom .n import Y\n",
+        "pkg/n.py": "Y = 2\n",
+        "c.py": "from toy.pkg import X, m\n\ndef f():\n    import toy.pkg.n.Y  # why\n",
+    }
+    for name, text in files.items():
+        (tmp_path / "toy" / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "toy" / name).write_text(text)
+    found = {(e.source, e.target, e.line, e.inside) for e in edges(tmp_path / "toy")}
+    assert found == {
+        ("toy.a", "toy.b", 1, False),
+        ("toy.pkg.m", "toy.pkg.n", 1, False),
+        ("toy.pkg.m", "toy.pkg.n", 2, False),
+        ("toy.c", "toy.pkg", 1, False),
+        ("toy.c", "toy.pkg.m", 1, False),
+        ("toy.c", "toy.pkg.n", 4, True),
+    }
+    assert [e.where() for e in edges(tmp_path / "toy") if e.inside] == [
+        "toy/c.py:4: toy.c -> toy.pkg.n"]
 
 
 def test_an_import_inside_a_function_says_why_on_its_line() -> None:
