@@ -1,5 +1,7 @@
 """casadi_calib: calibrate mobile manipulators tracked by motion capture."""
 
+from typing import TYPE_CHECKING
+
 from casadi_calib.engine import (
     Constraint,
     Noise,
@@ -19,13 +21,16 @@ from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.pipeline import Solved, load_problem, solve, solve_problem
 from casadi_calib.provenance import package_version
 
+if TYPE_CHECKING:
+    __version__: str
+else:  # run time only, so that a type checker still refuses any other missing name
 
-def __getattr__(name: str) -> str:
-    """``casadi_calib.__version__``: pyproject.toml's version, read from the installed package's
-    metadata when asked (not at import: no file access then)."""
-    if name == "__version__":
-        return package_version()
-    raise AttributeError(f"module 'casadi_calib' has no attribute {name!r}")
+    def __getattr__(name: str) -> str:
+        """``casadi_calib.__version__``: pyproject.toml's version, read from the installed
+        package's metadata when asked (not at import: no file access then)."""
+        if name == "__version__":
+            return package_version()
+        raise AttributeError(f"module 'casadi_calib' has no attribute {name!r}")
 
 __all__ = [
     "CalibError",
