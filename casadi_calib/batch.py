@@ -5,10 +5,12 @@
 Every file is validated first; a file that fails validation, whose data are bad or whose solve
 fails becomes a failed :class:`Outcome` with a one-line error, and the others go on (a problem
 whose dependency failed fails too). Each solved problem gets ``<out>/<name>/`` holding its
-output files and ``result.json`` (:func:`result_document`); the folder is assembled under a
-temporary name and swapped in by one atomic exchange where the system has it (two renames,
-recovered at the next start, otherwise), so an existing result folder is never half-overwritten
-or lost.
+output files and ``result.json`` (:func:`result_document`); an output file that cannot be
+written (a URDF the transform cannot be placed in, a full disk) is a warning naming it and why,
+and the others and ``result.json`` are still written (:attr:`Outcome.unwritten`). The folder
+is assembled under a temporary name and swapped in by one atomic exchange where the system has
+it (two renames, recovered at the next start, otherwise), so an existing result folder is never
+half-overwritten or lost.
 """
 
 from __future__ import annotations
@@ -16,18 +18,19 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
-import multiprocessing
+import os
 import sys
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
+from casadi_calib.io.paths import resolved
 from casadi_calib.io.spec import ProblemSpec
+from casadi_calib.json_output import dumps, plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
@@ -64,6 +67,10 @@ class Outcome:
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
+    unwritten: dict[str, str] = field(default_factory=dict)
+    """Per output file of a solved problem that could not be written (a full disk, a model
+    the file cannot hold), why in one line: the command then exits 5; the calibration's other
+    files are in ``folder``."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -77,6 +84,7 @@ class Outcome:
             "headline": self.headline,
             "warnings": self.warnings,
             "chi2_per_dof": self.chi2 or None,
+            "not_written": self.unwritten,
         }
 
 
@@ -88,22 +96,13 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def json_safe(value: Any) -> Any:
-    """``value`` with every non-finite float (an undetermined std, an empty RMS) as ``None``,
-    which JSON can hold."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
-
-
-def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
-    """``result.json``: see ``docs/problem-files.md`` for the meaning of each entry."""
+def result_document(solved: Solved, outputs: Sequence[str],
+                    unwritten: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """``result.json``, as plain JSON data (:func:`casadi_calib.json_output.plain`): see
+    ``docs/problem-files.md`` for the meaning of each entry; ``unwritten``: per output file
+    asked for but not written, why."""
     spec = solved.spec
-    return {
+    return plain({
         "format": RESULT_FORMAT,
         "casadi_calib": package_version(),
         "problem": spec.name,
@@ -123,9 +122,10 @@ def result_document(solved: Solved, outputs: Sequence[str]) -> dict[str, Any]:
                    for name, r in solved.results.items()},
         "warnings": solved.warnings,
         "outputs": list(outputs),
+        "outputs_not_written": dict(unwritten or {}),
         "time_s": solved.time_s,
         **describe(solved),
-    }
+    })
 
 
 def headline(solved: Solved) -> str:
@@ -141,33 +141,68 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
-        notes: list[str] = []
+        unwritten: dict[str, str] = {}
 
         def fill(tmp: Path) -> None:
-            names = solved.write(tmp)
-            document = json_safe(result_document(solved, names))
-            text = json.dumps(document, indent=1, allow_nan=False)
-            atomic_write(tmp / "result.json", text + "\n")
+            names, failed = solved.write(tmp)
+            unwritten.update(failed)
+            document = result_document(solved, names, unwritten)
+            atomic_write(tmp / "result.json", dumps(document) + "\n")
             if report:
                 try:
                     write_report(tmp, solved, document)
-                except Exception as err:  # a bug in the page must not lose the calibration
-                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
+                except Exception as err:  # a full disk, or a bug in the page: the calibration
+                    # is kept, and the exit code says a file is missing
+                    why = (err.strerror or str(err)) if isinstance(err, OSError) else (
+                        f"{type(err).__name__}: {_one_line(err)}")
+                    unwritten["report.html"] = why
+                    document = result_document(solved, names, unwritten)
+                    atomic_write(tmp / "result.json", dumps(document) + "\n")
 
-        write_folder(folder, fill)
+        try:
+            write_folder(folder, fill, ours=is_result_folder)
+        except OSError as err:  # nothing could be written: the estimates still reach stdout
+            message = (f"{spec.path}: cannot write the result folder {folder}: {err} (the "
+                       "problem solved: its estimates are in the summary, nothing was saved)")
+            chi2, lines, summary = outcome_details(solved)
+            return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message),
+                           None, solved.time_s, headline(solved), chi2=chi2, estimates=lines,
+                           summary=summary)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
-    except OSError as err:
-        message = f"{spec.path}: cannot write the result folder {out / spec.name}: {err}"
-        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    except OSError as err:  # reading, not writing: the recordings or the model
+        return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(f"{spec.path}: {err}"))
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
+    notes = [f"{name} not written: {why}" for name, why in unwritten.items()]
     return Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
         headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
-        *outcome_details(solved),
+        *outcome_details(solved), unwritten=dict(unwritten),
     )
+
+
+def is_result_folder(folder: Path) -> bool:
+    """True when ``folder`` is a result folder this package wrote (its ``result.json`` says
+    so), which a new solve of the problem may replace; a user's file or folder is not."""
+    try:
+        document = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(document, dict) and document.get("format") == RESULT_FORMAT
+
+
+def _not_ours(folder: Path) -> str | None:
+    """Why the result folder ``folder`` cannot be written (something that is not a result
+    folder of ours is in its place), or None."""
+    if not os.path.lexists(folder) or (folder.is_dir() and not folder.is_symlink()
+                                        and is_result_folder(folder)):
+        return None
+    what = ("a symbolic link" if folder.is_symlink() else "a folder" if folder.is_dir()
+            else "a file")
+    return (f"{folder} is {what} that is not a casadi_calib result folder: not replaced "
+            "(move it, or give another --out)")
 
 
 def _one_line(err: object) -> str:
@@ -180,7 +215,12 @@ def load_batch(paths: Sequence[str | Path]) -> tuple[list[ProblemSpec], list[Out
     failed: dict[Path, Outcome] = {}
 
     for raw in paths:
-        path = Path(str(Path(raw).resolve()))
+        try:
+            path = resolved(Path(raw))
+        except OSError as err:
+            message = f"{raw}: cannot read: {err.strerror or err}"
+            failed[Path(raw)] = Outcome(Path(raw), Path(raw).stem, "?", "failed", message)
+            continue
         try:
             tree = load_problems([path])
         except CalibError as err:
@@ -219,11 +259,14 @@ def run_batch(
     pending = list(specs)
     total = len(specs)
     running: dict[Future[Outcome], ProblemSpec] = {}
-    pool = (
-        ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        if jobs > 1 and total > 1
-        else None
-    )
+    pool = None
+    if jobs > 1 and total > 1:
+        # imported here: multiprocessing adds an atexit handler (joining its workers) to the
+        # process that imports it, which an in-process batch has no need of
+        import multiprocessing  # here: see above
+        from concurrent.futures import ProcessPoolExecutor  # with it
+
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     started = 0
     try:
         while pending or running:
@@ -238,6 +281,13 @@ def run_batch(
                         spec.path, spec.name, spec.kind, "failed",
                         f"{spec.path}: not solved: it uses {broken[0].name}, which failed",
                     )
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    continue
+                blocked = _not_ours(out / spec.name)
+                if blocked is not None:  # refused before solving: no solve is lost
+                    outcome = Outcome(spec.path, spec.name, spec.kind, "failed",
+                                      f"{spec.path}: {blocked}")
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     continue
@@ -269,7 +319,11 @@ def run_batch(
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     if report and any(o.status == "ok" for o in outcomes):
-        write_index(out, outcomes)
+        try:
+            write_index(out, outcomes)
+        except OSError as err:  # the result folders are written: said, not raised
+            solved = [o for o in outcomes if o.status != "failed"]
+            solved[-1].unwritten[str(out / "index.html")] = str(err.strerror or err)
     return outcomes
 
 
@@ -286,13 +340,14 @@ def summary_table(outcomes: Sequence[Outcome]) -> str:
         solved = o.status != "failed"
         rows.append((o.name, o.kind, o.status, o.chi2 if solved else "-",
                      f"{o.time_s:.1f} s" if solved else "-",
-                     o.headline if solved else "(error on stderr)"))
+                     o.headline if solved else "(error on stderr)" if not o.estimates
+                     else f"{o.headline} (not saved: error on stderr)"))
     widths = [max(len(r[k]) for r in rows) for k in range(5)]
     lines = []
     for k, r in enumerate(rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=True)) + "  "
                      + r[5])
-        if k and outcomes[k - 1].status != "failed":
+        if k:  # a solved problem whose folder could not be written has them too
             lines += [f"    {e}" for e in outcomes[k - 1].estimates]
     for o in outcomes:
         for w in o.warnings:

@@ -10,24 +10,31 @@
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
 failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
 are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
-the warnings say why). Bad input is one line on stderr naming the file and key or topic at
+the warnings say why); 5 every problem solved but some output file of one could not be written
+(a warning names each and why; result.json and the other files are written; 5 is said before
+3, 1 before both; ``check`` says 5 when an output file could not be written whatever the
+solve finds). Bad input is one line on stderr naming the file and key or topic at
 fault, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 from casadi_calib import __version__
 from casadi_calib.batch import load_batch, print_progress, run_batch, summary_table
 from casadi_calib.check import check_data
 from casadi_calib.demo import run_demo
+from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.kinds import KINDS
+from casadi_calib.json_output import dumps
+from casadi_calib.kinds import KINDS, kind_named
 from casadi_calib.pipeline import export_problem, load_problem
 from casadi_calib.plan.arm import describe, plan_arm
 from casadi_calib.plan.write import write_plan
@@ -38,6 +45,9 @@ EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
 EXIT_SUSPECT = 3
 """Every problem solved, but one or more failed the fit-quality gate."""
+EXIT_NOT_WRITTEN = 5
+"""Every problem solved, but an output file of one or more could not be written (its
+result.json and other files were); said before :data:`EXIT_SUSPECT`."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -67,7 +77,8 @@ def _parser() -> argparse.ArgumentParser:
         help="solve problem files (dependencies first); one result folder per problem",
         description="Solve problem files. Writes DIR/<name>/ per problem: its output files and "
         "result.json. Exit code 0 when every problem solved and passed its fit-quality gate, 1 "
-        "when one failed, 3 when all solved but one is suspect.",
+        "when one failed, 5 when all solved but an output file of one could not be written, 3 "
+        "when all solved but one is suspect.",
     )
     solve.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     solve.add_argument(
@@ -93,7 +104,10 @@ def _parser() -> argparse.ArgumentParser:
         help="print the outcome of every problem as JSON instead of a table",
     )
     check = sub.add_parser(
-        "check", help="validate problem files and open their recordings, without solving"
+        "check", help="validate problem files and open their recordings, without solving",
+        description="Validate problem files, open and cut their recordings as solve does, and "
+        "warn of output files solve would not be able to write. Exit code 0 when all is well, "
+        "1 when a file or its data are bad, 5 when an output file would not be written.",
     )
     check.add_argument("files", nargs="+", metavar="FILE", help="problem files (.toml)")
     simulate = sub.add_parser(
@@ -154,15 +168,18 @@ def _parser() -> argparse.ArgumentParser:
 def _solve(args: argparse.Namespace) -> int:
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" for o in outcomes)
+    ok = all(o.status == "ok" and not o.unwritten for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)
         elif o.status == "suspect":
             print(f"casadi-calib: suspect: {o.file}: {o.name} solved, but its fit is doubtful "
                   "(see its warnings)", file=sys.stderr)
+        for name, why in o.unwritten.items():
+            print(f"casadi-calib: warning: {o.file}: {o.name} solved, but {name} was not "
+                  f"written: {why}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}, indent=1))
+        print(dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}))
     else:
         print(summary_table(outcomes))
         if args.verbose:
@@ -171,6 +188,8 @@ def _solve(args: argparse.Namespace) -> int:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
     if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
+    if any(o.unwritten for o in outcomes):
+        return EXIT_NOT_WRITTEN
     return EXIT_SUSPECT if not ok else 0
 
 
@@ -179,13 +198,19 @@ def _check(args: argparse.Namespace) -> int:
     for outcome in failed:
         print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
     bad = len(failed)
+    unwritable = 0
     for spec in specs:
         try:
             print(f"{spec.path}: ok ({spec.kind}; {check_data(spec)})")
         except CalibError as err:
             bad += 1
             print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)
-    return 1 if bad else 0
+            continue
+        for name, why in kind_named(spec.kind).unwritable_outputs(spec).items():
+            unwritable += 1
+            print(f"casadi-calib: warning: {spec.path}: solve would not write {name}: {why}",
+                  file=sys.stderr)
+    return EXIT_FAILED if bad else EXIT_NOT_WRITTEN if unwritable else 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -238,6 +263,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("simulate: give a KIND or --layout NAME, one of them")
     if args.command == "simulate" and args.layout is not None and args.joint_errors:
         parser.error("simulate: --joint-errors applies to a KIND's example, not to --layout")
+    keep_freed_memory()  # the allocator is the application's to tune (engine/memory.py)
+    with warnings.catch_warnings():  # the command's own process: warnings as one line each
+        warnings.showwarning = _one_line_warning
+        return _run(parser, args)
+
+
+def _one_line_warning(message: Warning | str, category: type[Warning], filename: str,
+                      lineno: int, file: TextIO | None = None, line: str | None = None) -> None:
+    """A warning as ``casadi-calib: warning: MESSAGE`` on stderr, without Python's source
+    line (a package's notice, not a program's)."""
+    with contextlib.suppress(OSError):
+        print(f"casadi-calib: warning: {' '.join(str(message).split())}",
+              file=file or sys.stderr)
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     try:
         if args.command == "solve":
             return _solve(args)

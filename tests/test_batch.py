@@ -207,3 +207,180 @@ def test_recovery_leaves_a_live_writers_folder_alone(tmp_path: Path) -> None:
         write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("new"))
         assert sorted(p.name for p in tmp_path.iterdir()) == [".arm.live.tmp", ".armature.x.tmp",
                                                               "arm"]
+
+
+def test_a_folder_write_never_changes_the_process_umask(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A host thread creating a file while a result folder is written gets the host's umask:
+    the write reads the mask without setting it. The race is made certain: should the write
+    set the mask (``os.umask``), the second thread creates its file right then."""
+    import os
+    import stat
+    import threading
+
+    from casadi_calib.folders import process_umask
+
+    real_umask = os.umask
+    set_to: list[int] = []
+    changed, created = threading.Event(), threading.Event()
+
+    def spying_umask(mask: int) -> int:
+        old = real_umask(mask)
+        set_to.append(mask)
+        if len(set_to) == 1:
+            changed.set()
+            created.wait(5)
+        return old
+
+    def host_thread() -> None:
+        changed.wait(2)  # the write's umask call if there is one, else after it
+        os.close(os.open(tmp_path / "host.txt", os.O_WRONLY | os.O_CREAT, 0o666))
+        created.set()
+
+    def fill(tmp: Path) -> None:
+        (tmp / "a.txt").write_text("a")
+
+    previous = real_umask(0o027)
+    try:
+        assert process_umask() == 0o027
+        monkeypatch.setattr(os, "umask", spying_umask)
+        thread = threading.Thread(target=host_thread)
+        thread.start()
+        folder = write_folder(tmp_path / "out" / "arm", fill)
+        thread.join()
+        monkeypatch.undo()
+    finally:
+        real_umask(previous)
+    assert stat.S_IMODE((tmp_path / "host.txt").stat().st_mode) == 0o640
+    assert set_to == []
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o750
+    assert stat.S_IMODE((folder / "a.txt").stat().st_mode) == 0o640
+
+
+def test_the_umask_is_read_without_proc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where /proc is missing, the mask comes from a probe file's mode (and still unchanged)."""
+    import builtins
+    import os
+
+    from casadi_calib.folders import process_umask
+
+    real_open = builtins.open
+
+    def no_proc(file: object, *args: object, **kwargs: object) -> object:
+        if str(file).startswith("/proc/"):
+            raise FileNotFoundError(2, "No such file or directory", str(file))
+        return real_open(file, *args, **kwargs)  # type: ignore[call-overload]
+
+    previous = os.umask(0o077)
+    try:
+        monkeypatch.setattr(builtins, "open", no_proc)
+        assert process_umask() == 0o077
+        monkeypatch.undo()
+        assert os.umask(0o077) == 0o077
+    finally:
+        os.umask(previous)
+
+
+ATEXIT = r"""
+import atexit, sys, tempfile
+from pathlib import Path
+import casadi_calib
+before = atexit._ncallbacks()
+from casadi_calib.batch import run_batch
+(outcome,) = run_batch([sys.argv[1]], Path(tempfile.mkdtemp()), report=False)
+print(outcome.status, atexit._ncallbacks() - before)
+"""
+
+
+def test_an_in_process_batch_adds_no_atexit_handler(tmp_path: Path) -> None:
+    """Importing and running a batch in one process registers nothing to run at the host's
+    exit (multiprocessing, which registers its handler, is imported for jobs > 1 only)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", ATEXIT, str(PROBLEMS / "zero_pose.toml")],
+                         capture_output=True, text=True, timeout=300, check=True, env=env,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.split() == ["ok", "0"], out.stdout + out.stderr
+
+
+def test_a_full_disk_under_the_report_is_an_error_not_ok(tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """report.html failing with ENOSPC: the calibration is kept (result.json and the outputs),
+    the outcome names the missing file, and the command exits 5 (solved, an output not
+    written; it was exit 0, status "ok", a warning only)."""
+    import errno
+
+    from casadi_calib import batch, cli
+
+    def full(*_: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(batch, "write_report", full)
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
+    folder = tmp_path / "out" / "zero_pose"
+    assert outcome.status == "ok" and outcome.folder == folder
+    assert outcome.unwritten == {"report.html": "No space left on device"}
+    assert (folder / "result.json").is_file() and not (folder / "report.html").exists()
+    assert json.loads((folder / "result.json").read_text())["status"] == "ok"
+    assert cli.main(["solve", "--out", str(tmp_path / "again"),
+                     str(PROBLEMS / "zero_pose.toml")]) == cli.EXIT_NOT_WRITTEN == 5
+
+
+def test_a_full_disk_under_the_index_is_named(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from casadi_calib import batch
+
+    def full(*_: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(batch, "write_index", full)
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out")
+    assert outcome.unwritten == {str(tmp_path / "out" / "index.html"): "No space left on device"}
+
+
+@pytest.mark.parametrize("what", ["file", "folder", "symlink"])
+def test_what_is_not_a_result_folder_of_ours_is_never_replaced(tmp_path: Path, what: str) -> None:
+    """A user's file, folder or symbolic link where a result folder goes: the problem fails
+    unsolved with one line, the thing is untouched and nothing hidden is left (a file was
+    moved to a hidden .force.*.tmp and never cleaned up); a result folder of ours is
+    replaced."""
+    out = tmp_path / "out"
+    out.mkdir()
+    target = out / "zero_pose"
+    if what == "file":
+        target.write_text("mine")
+    elif what == "folder":
+        target.mkdir()
+        (target / "notes.txt").write_text("mine")
+    else:
+        (tmp_path / "elsewhere").mkdir()
+        target.symlink_to(tmp_path / "elsewhere")
+    (outcome,) = run_batch([PROBLEMS / "zero_pose.toml"], out)
+    assert outcome.status == "failed"
+    kind = {"file": "a file", "folder": "a folder", "symlink": "a symbolic link"}[what]
+    assert outcome.error == (f"{PROBLEMS / 'zero_pose.toml'}: {target} is {kind} that is not a "
+                             "casadi_calib result folder: not replaced (move it, or give "
+                             "another --out)")
+    assert sorted(p.name for p in out.iterdir()) == ["zero_pose"]
+    if what == "file":
+        assert target.read_text() == "mine"
+    elif what == "folder":
+        assert [p.name for p in target.iterdir()] == ["notes.txt"]
+    else:
+        assert target.is_symlink() and not list((tmp_path / "elsewhere").iterdir())
+    with pytest.raises(casadi_calib.errors.InputError, match="is a file: not replaced"):
+        (out / "x").write_text("mine")
+        write_folder(out / "x", lambda tmp: None)
+    assert (out / "x").read_text() == "mine"
+
+
+def test_a_result_folder_of_ours_is_replaced(tmp_path: Path) -> None:
+    (first,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path)
+    (second,) = run_batch([PROBLEMS / "zero_pose.toml"], tmp_path)
+    assert first.status == second.status == "ok"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["index.html", "zero_pose"]

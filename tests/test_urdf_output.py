@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from casadi_calib.errors import InputError
 from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.launch_output import ros1_static_transforms, ros2_static_transforms
 from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string
-from casadi_calib.urdf_output import calibrated_urdf, urdf_origins_xml
+from casadi_calib.urdf_output import DEFAULT_ROOT, calibrated_urdf, urdf_origins_xml
 
 URDF = bundled_urdf("mobile_ur10")
 
@@ -62,6 +63,43 @@ def test_a_moving_joint_cannot_take_a_fixed_transform() -> None:
         calibrated_urdf(URDF.read_text(), {"T_ba": ("arm_base", "shoulder_link", np.eye(4))})
 
 
+ARM_ONLY = bundled_urdf("ur10")  # an arm-only URDF whose root is the arm's base, base_link
+
+
+@pytest.mark.parametrize(("base_frame", "root"), [("mount", "mount"),
+                                                  ("base_link", DEFAULT_ROOT)])
+def test_an_arm_base_at_the_root_gets_a_new_root_carrying_T_ba(base_frame: str, root: str
+                                                               ) -> None:
+    """The arm's base is the URDF's root: a new root link {b} (``base_frame``, or the default
+    when that is the root's own name) and a fixed joint carrying T_ba; Pinocchio's FK of the
+    written URDF from the new root is T_ba T_ae(q) T_et at random configurations."""
+    rng = np.random.default_rng(7)
+    T_ba, T_et = _random_pose(rng), _random_pose(rng)
+    text, placements = calibrated_urdf(
+        ARM_ONLY.read_text(), {"T_ba": (base_frame, "base_link", T_ba),
+                               "T_et": ("ee", "tool", T_et)}, source="ur10.urdf")
+    model, original = load_urdf_string(text), load_urdf(ARM_ONLY)
+    assert model.frames[1].name == root  # the first frame after the universe: the root link
+    assert placements[0].added and placements[0].joint == f"{root}_to_base_link"
+    assert placements[0].parent_link == root and placements[0].parent_frame == base_frame
+    assert model.nv == original.nv
+    for _ in range(5):
+        q = rng.uniform(-2, 2, model.nv)
+        expected = T_ba @ pinocchio_pose(original, "ee", q, base="base_link") @ T_et
+        assert np.abs(pinocchio_pose(model, "tool", q, base=root) - expected).max() < 1e-9
+    xml = ET.fromstring(urdf_origins_xml(placements, "ur10.urdf"))
+    joint = xml.findall("joint")[0]
+    assert joint.find("parent").get("link") == root  # type: ignore[union-attr]
+    assert joint.find("child").get("link") == "base_link"  # type: ignore[union-attr]
+
+
+def test_a_new_root_cannot_hang_from_a_link_below_the_root() -> None:
+    with pytest.raises(InputError, match=r"ur10.urdf: T_ba: link 'base_link' is the root.*"
+                       r"'wrist_1_link' is a link below it.*base_frame"):
+        calibrated_urdf(ARM_ONLY.read_text(), {"T_ba": ("wrist_1_link", "base_link",
+                                                        np.eye(4))}, source="ur10.urdf")
+
+
 def test_static_transform_publisher_arguments() -> None:
     T = np.asarray(lie.se3_exp(np.array([0.1, 0.2, 0.3, 0.2, -0.1, 0.4])))
     q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
@@ -83,15 +121,12 @@ def test_static_transform_publisher_arguments() -> None:
     assert a[15] == "base_link" and a[17] == "arm_base"
 
 
-def test_bundled_arm_result_matches_its_calibrated_urdf(tmp_path: Path) -> None:
+def test_bundled_arm_result_matches_its_calibrated_urdf(
+    bundled_solved: tuple[Path, dict[str, Any]],
+) -> None:
     import json
 
-    from casadi_calib.batch import run_batch
-
-    problems = Path(__file__).resolve().parents[1] / "problems"
-    (outcome,) = [o for o in run_batch([problems / "arm.toml"], tmp_path) if o.name == "arm"]
-    assert outcome.status == "ok", outcome.error
-    folder = tmp_path / "arm"
+    folder = bundled_solved[0] / "arm"
     doc = json.loads((folder / "result.json").read_text())
     model = load_urdf(folder / "robot_calibrated.urdf")
     q = np.zeros(model.nv)

@@ -20,7 +20,6 @@ on new data (or re-centred) without rebuilding.
 from __future__ import annotations
 
 import functools
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,13 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib.engine.chunks import Sampled, Shape, chunk_of, pad_rows, padded_count
-from casadi_calib.engine.codegen import MapSpec, compile_functions, export, find_compiler
+from casadi_calib.engine.codegen import (
+    MapSpec,
+    compile_functions,
+    export,
+    find_compiler,
+    no_compiler_reason,
+)
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
@@ -42,12 +47,11 @@ from casadi_calib.engine.evaluation import (
 )
 from casadi_calib.engine.ipopt import GaussNewtonSolver, IpoptSolvers
 from casadi_calib.engine.layout import Layout
-from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.engine.parameters import Block
 from casadi_calib.engine.residuals import Residual, as_observations
 from casadi_calib.engine.solve import solve
 from casadi_calib.engine.terms import Term, TermBuilder
-from casadi_calib.errors import InputError, ProblemError
+from casadi_calib.errors import InputError, ProblemError, warn
 
 _notified_vm = False
 
@@ -60,8 +64,8 @@ def _resolve_backend(backend: str) -> str:
     if find_compiler() is not None:
         return "compiled"
     if not _notified_vm:
-        warnings.warn(
-            "no C compiler found (set CC): using CasADi's virtual machine, which is slower",
+        warn(
+            f"{no_compiler_reason()}: using CasADi's virtual machine, which is slower",
             RuntimeWarning,
             stacklevel=3,
         )
@@ -152,7 +156,6 @@ class Problem(TermBuilder, IpoptSolvers):
             raise InputError(f"threads must be a whole number >= 1 or None, got {threads!r}")
         # Chunks of samples are evaluated side by side on this many threads.
         self.threads = available_cores() if threads is None else threads
-        keep_freed_memory()  # a solve's arrays are not faulted in anew at every solve
         self.layout = Layout(tuple(blocks))
         self.residuals = tuple(residuals)
         self.constraints = tuple(constraints)

@@ -57,6 +57,7 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Topic,
 )
+from casadi_calib.io.paths import resolved, unreadable
 from casadi_calib.io.tables import File, Range, Table, describe, find_line
 from casadi_calib.io.windows import StaticConfig
 
@@ -154,6 +155,13 @@ def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict,
                 topics[key.name] = value
         else:
             other[key.name] = value
+    first: dict[str, str] = {}  # topic -> the role naming it first in the file
+    for role in sorted(topics, key=lambda r: find_line(file.text, "data", r) or 0):
+        if topics[role] in first:  # read as two streams, it is neither
+            raise data.fail(role, f"{topics[role]!r} is also data.{first[topics[role]]}: each "
+                            "role reads its own topic (the tool's and the base's poses, the "
+                            "joints are different streams)")
+        first[topics[role]] = role
     static_table = data.table("static")
     static = {}
     for key in STATIC_KEYS:
@@ -320,6 +328,9 @@ def parse_problem(path: Path, text: str, kinds: Mapping[str, Any]) -> ProblemSpe
     """Validate the text of one problem file, a problem of one of ``kinds`` (name -> kind);
     its dependencies are checked by :func:`load_problem`."""
     file = File(path, text)
+    if text.startswith("\ufeff"):  # tomllib: "Invalid statement (at line 1, column 1)"
+        raise SpecError(f"{path}:1: the file begins with a UTF-8 byte-order mark (BOM), which "
+                        "TOML does not allow: save it as UTF-8 without a BOM", path=path, line=1)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -356,7 +367,7 @@ def parse_problem(path: Path, text: str, kinds: Mapping[str, Any]) -> ProblemSpe
 def load_problem(path: str | Path, kinds: Mapping[str, Any]) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses."""
     specs = load_problems([path], kinds)
-    return specs[Path(str(Path(path).resolve()))]
+    return specs[_problem_path(path)]
 
 
 def load_problems(
@@ -365,8 +376,15 @@ def load_problems(
     """Every file and the problems they use, validated, in an order where uses come first."""
     ordered: dict[Path, ProblemSpec] = {}
     for p in paths:
-        _load(Path(str(Path(p).resolve())), ordered, (), kinds)
+        _load(_problem_path(p), ordered, (), kinds)
     return ordered
+
+
+def _problem_path(path: str | Path) -> Path:
+    try:
+        return resolved(Path(path))
+    except OSError as err:
+        raise SpecError(f"{path}: cannot read: {err.strerror or err}", path=Path(path)) from err
 
 
 def _load(path: Path, ordered: dict[Path, ProblemSpec], stack: tuple[Path, ...],
@@ -397,6 +415,12 @@ def read_problem(path: Path, kinds: Mapping[str, Any]) -> ProblemSpec:
     """Read one file from disk and :func:`parse_problem` it."""
     if path.suffix != ".toml":
         raise SpecError(f"{path}: a problem file ends in .toml", path=path)
+    reason = unreadable(path, directory=False)
+    if reason == "no such file":
+        raise SpecError(f"{path}: no such problem file", path=path)
+    if reason is not None:
+        raise SpecError(f"{path}: cannot read: it {reason}" if reason.startswith("is ")
+                        else f"{path}: cannot read: {reason}", path=path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as err:

@@ -4,7 +4,6 @@ the quintic fade of their motions."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from casadi_calib.errors import InputError
+from casadi_calib.json_output import dumps
 
 FloatArray = np.ndarray
 T0_NS = 1_700_000_000 * 10**9
@@ -63,8 +63,7 @@ def joint_state(store: Any, t_ns: int, names: Sequence[str], q: FloatArray) -> A
 
 def save_truth(path: Path, truth: dict[str, Any]) -> None:
     """The transforms (and numbers) the layout's problem should find, as JSON lists."""
-    path.write_text(json.dumps({k: np.asarray(v).tolist() for k, v in truth.items()}, indent=1)
-                    + "\n")
+    path.write_text(dumps({k: np.asarray(v) for k, v in truth.items()}) + "\n")
 
 
 def write_problem(path: Path, text: str) -> Path:

@@ -20,6 +20,8 @@
 
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
+The Panda's and the UR10's URDFs are arm-only, their root the arm's base: the problem files
+write the default outputs, robot_calibrated.urdf with a new root link carrying ``T_ba``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.folders import output_folder
 from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
 from casadi_calib.simulate.lab import (
@@ -177,10 +180,6 @@ fixed_joints = {{ {fixed} }}
 [noise]
 # noise-free TF: residuals far below any Vicon noise; only a too large chi2 is suspect
 gate = "upper"
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
@@ -234,10 +233,6 @@ ee = "panda_link8"
 tool_frame = "panda_link8"
 joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
 fixed_joints = {{ {", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)} }}
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
@@ -301,17 +296,14 @@ time_offset = 0
 urdf = "bundled:ur10"
 arm_base = "{base}"
 ee = "{ee}"
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
 """)
 
 
 def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     """Write one layout's recording, truth and problem file into ``out``; the problem file."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if layout not in LAYOUTS:  # before the folder is made: nothing on disk for a typo
+        raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")
+    out = output_folder(out)
     if layout == "tf":
         return write_tf(out)
     if layout == "vicon":
