@@ -3,7 +3,8 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
-    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump
+        --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
 
@@ -13,8 +14,11 @@ are outside the 99.9 % range of their chi-square distribution, or it uses a susp
 the warnings say why); 5 every problem solved but some output file of one could not be written
 (a warning names each and why; result.json and the other files are written; 5 is said before
 3, 1 before both; ``check`` says 5 when an output file could not be written whatever the
-solve finds). Bad input is one line on stderr naming the file and key or topic at
-fault, never a traceback.
+solve finds). A ``weak`` problem (a component above its weak threshold, or fixed only by a
+prior: named in the table and result.json's ``weak``) exits 0 like ``ok``: its fit is not in
+doubt, and what it determines well is usable; a script that needs every component reads
+``status`` or ``weak`` from ``--json`` or result.json. Bad input is one line on stderr naming
+the file and key or topic at fault, never a traceback.
 """
 
 from __future__ import annotations
@@ -122,7 +126,9 @@ def _parser() -> argparse.ArgumentParser:
         help="instead of a KIND's example: a recording laid out as labs record them "
         "(tf: poses only on /tf and /tf_static; vicon: a continuously moving arm seen by "
         "Vicon; snapshot: one JointState per pose; repair: "
-        "out-of-order stamps; markers: one unlabelled Vicon marker), with its problem file",
+        "out-of-order stamps; markers: one unlabelled Vicon marker; table: one logged pose "
+        "replayed per stop; wrist_camera: a camera on the wrist seeing a fixed target; "
+        "clock_jump: Vicon stamps 0.3 s later from 18 s on), with its problem file",
     )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -168,7 +174,7 @@ def _parser() -> argparse.ArgumentParser:
 def _solve(args: argparse.Namespace) -> int:
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
-    ok = all(o.status == "ok" and not o.unwritten for o in outcomes)
+    ok = all(o.status in ("ok", "weak") and not o.unwritten for o in outcomes)
     for o in outcomes:
         if o.status == "failed":
             print(f"casadi-calib: error: {o.error}", file=sys.stderr)

@@ -5,7 +5,9 @@ model says the prediction error should be.
 Folds. Up to :data:`LOO_MAX_SAMPLES` samples (static windows, or drives for the yaw), each is
 left out in turn (leave-one-window-out); above it the samples are split into :data:`K_FOLDS`
 interleaved folds (sample ``i`` in fold ``i mod K``), each left out in turn (k-fold). A fold whose
-held-in samples cannot be solved (too few orientations, a failed solve) is skipped and counted.
+held-in samples cannot be solved (too few orientations, a failed solve) is skipped, counted and
+warned about (the first fold's error named). Each fold is solved as the full problem is: the
+same priors, bounds, constraints and start.
 
 Prediction error. For a held-out sample with measurement covariance ``S`` (the noise model)
 and a prediction ``p(x)`` from parameters with held-in covariance ``P``, the error
@@ -16,7 +18,8 @@ samples). :func:`summary` gives the held-out RMS and the RMS the noise model pre
 RMS more than :data:`WARN_RATIO` times the predicted one is a warning (the model, the noise or a
 sample is wrong).
 
-Units in the result: the arm's position errors in mm and rotation errors in deg; centres in mm;
+Units in the result: the arm's position errors in mm and rotation errors in deg (a marker's,
+``measurement = "point"``: positions in mm, :func:`validate_point`); centres in mm;
 the yaw's drive directions in deg; forces in N.
 """
 
@@ -28,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.arm_point import point_covariance
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.errors import CalibError, silenced
 from casadi_calib.provenance import fit_quality
@@ -56,10 +60,12 @@ def cross_validate(
     n: int,
     fit: Callable[[np.ndarray], Any],
     predict: Callable[[Any, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    reasons: list[str] | None = None,
 ) -> tuple[str, np.ndarray, np.ndarray, int]:
     """Fit on each fold's held-in samples, predict its held-out ones: the method, the errors
     (n, m) and their predicted covariances (n, m, m), NaN where the fold was skipped, and the
-    number of skipped folds. ``predict(fitted, held_out) -> (errors, covariances)``."""
+    number of skipped folds. ``predict(fitted, held_out) -> (errors, covariances)``;
+    ``reasons`` gets each skipped fold's error."""
     method, groups = folds(n)
     errors: np.ndarray | None = None
     covs: np.ndarray | None = None
@@ -70,8 +76,10 @@ def cross_validate(
             with silenced():  # the folds' own warnings are not the result's
                 fitted = fit(held_in)
             e, c = predict(fitted, out)
-        except CalibError:
+        except CalibError as err:
             skipped += 1
+            if reasons is not None:
+                reasons.append(str(err))
             continue
         if errors is None or covs is None:
             errors = np.full((n, e.shape[1]), np.nan)
@@ -95,18 +103,26 @@ def summary(
     groups: dict[str, tuple[Sequence[int], float, str]],
     components: Sequence[str],
     variance_factor: float | None = None,
+    reasons: Sequence[str] = (),
 ) -> dict[str, Any]:
     """result.json's ``validation``: per group (name -> (component indices, scale, unit)) the
     held-out RMS of the error's norm, the RMS the noise model predicts and their ratio; each
-    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`. With
-    ``variance_factor`` (the full fit's chi2/dof) also the prediction of the noise model scaled
-    to the fit's residuals."""
+    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`, and one when folds
+    were skipped (``reasons``: their errors, the first is named). With ``variance_factor``
+    (the full fit's chi2/dof) also the prediction of the noise model scaled to the fit's
+    residuals."""
     out: dict[str, Any] = {"method": method, "samples": len(errors),
                            "skipped_folds": skipped, "warnings": []}
+    first = f": the first: {reasons[0]}" if reasons else ""
     if errors.shape[1] == 0:
         out["method"] = "none"
-        out["reason"] = "no fold of held-in samples could be solved"
+        out["reason"] = "no fold of held-in samples could be solved" + first
+        out["warnings"].append(f"no held-out validation: none of the {skipped} folds of "
+                               f"held-in samples could be solved{first}")
         return out
+    if skipped:
+        out["warnings"].append(f"held-out validation: {skipped} folds of held-in samples could "
+                               f"not be solved and were skipped{first}")
     per_sample: list[dict[str, Any]] = [{"sample": i} for i in range(len(errors))]
     for name, (idx, scale, unit) in groups.items():
         ix = list(idx)
@@ -178,35 +194,48 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
                  cal: Any, sigma: tuple[float, float],
                  extra: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
                  cov_T_wt: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
+                 initial: Any = "closed_form",
                  ) -> dict[str, Any]:
     """result.json's ``validation`` of an arm calibration (module docstring); ``extra``: the
     samples (q, T_wt, T_wb) of a separate recording, predicted by ``cal``; ``cov_T_wt``,
     ``cov_T_wb``: the samples' covariances the full solve was weighted with, which the held-in
-    solves use too (their own fit-quality gate is off: only the held-out errors are judged)."""
+    solves use too (their own fit-quality gate is off: only the held-out errors are judged);
+    ``initial``: where the full solve started (``[options] start``), where the folds start
+    too. The calibrator carries the full problem's priors, bounds and constraints.
+    ``cal.model_error``, the unmodelled error per sample the full fit found (or was given),
+    weights the held-in fits and is in each held-out sample's predicted covariance (the
+    held-in fits take it as given: its estimate's own uncertainty is left out)."""
     n = len(q)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
+    found = getattr(cal, "model_error", None)
+    # the unmodelled error the full fit found, in every held-in fit and held-out prediction
+    model_error = None if found is None else (float(found.sigma[0]), float(found.sigma[1]))
+    extra_var = np.zeros(6) if found is None else np.repeat(found.sigma**2, 3)
 
     def fit(held_in: np.ndarray) -> Any:
         return calibrator.solve(
-            q[held_in], T_wt[held_in], T_wb=base[held_in], gate="off",
+            q[held_in], T_wt[held_in], T_wb=base[held_in], gate="off", initial=initial,
             cov_T_wt=None if cov_T_wt is None else cov_T_wt[held_in],
             cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in],
+            model_error=model_error,
         )
 
-    fallback = np.array([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
-    # each sample's noise as the solve weighted it: the chain's covariance, or the sigmas
+    fallback = np.array([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3) + extra_var
+    # each sample's noise as the solve weighted it: the chain's covariance, or the sigmas,
+    # with the unmodelled error (the sigmas' whitening already holds it)
     var: np.ndarray = (
         noise_variances(cal.result, "tool", fallback) if cov_T_wt is None
         else residual_covariance(base, T_wt, cov_T_wt,
-                                 None if T_wb is None else cov_T_wb)
+                                 None if T_wb is None else cov_T_wb) + np.diag(extra_var)
     )
 
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return arm_errors(fitted, calibrator, q[out], T_wt[out], base[out], var[out])
 
-    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    reasons: list[str] = []
+    method, errors, covs, skipped = cross_validate(n, fit, predict, reasons)
     doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS,
-                  chi2_per_dof(cal.result))
+                  chi2_per_dof(cal.result), reasons)
     if extra is not None:
         q2, T2, B2 = extra
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
@@ -214,6 +243,80 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
                             np.broadcast_to(fallback, (len(q2), 6)))
         doc["separate_recording"] = summary("separate recording", e2, c2, 0, arm_groups(),
                                             ARM_COMPONENTS)
+    return doc
+
+
+POINT_COMPONENTS = ("x", "y", "z")
+_POINT_COLUMNS = (*(f"T_ba.{c}" for c in ARM_COMPONENTS), *(f"r_e_me.{c}" for c in "xyz"))
+
+
+def point_errors(cal: Any, calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray,
+                 T_wb: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Measured minus predicted marker positions in {b}, ``T_wb^-1 r_w_mw - T_ba T_ae(q)
+    r_e_me`` (N, 3; m), and their covariances (N, 3, 3): the samples' noise ``noise`` (N, 3, 3)
+    in {b} plus ``cal``'s uncertainty, ``J P J^T`` with, for ``x = T_ae(q) r_e_me`` and
+    ``T_ba exp([v; w])``, ``J = [C_ba, -C_ba [x]x, C_ba C_ae]`` (columns T_ba's x..rz, then
+    r_e_me's x, y, z; those not free left out)."""
+    inv = np.asarray(lie.se3_inverse(T_wb)).reshape(-1, 4, 4)
+    p_b = np.einsum("nij,nj->ni", inv[:, :3, :3], r_w_mw) + inv[:, :3, 3]
+    B = calibrator.fk_poses(q)
+    T_ba, r_e = np.asarray(cal.T_ba, float), np.asarray(cal.r_e_me, float)
+    x = np.einsum("nij,j->ni", B[:, :3, :3], r_e) + B[:, :3, 3]
+    C = T_ba[:3, :3]
+    e = p_b - (x @ C.T + T_ba[:3, 3])
+    J = np.concatenate([np.broadcast_to(C, (len(x), 3, 3)),
+                        -C @ np.asarray(lie.so3_hat(x)).reshape(-1, 3, 3),
+                        C @ B[:, :3, :3]], axis=2)
+    labels = list(cal.result.labels)
+    J = J[:, :, [_POINT_COLUMNS.index(label) for label in labels]]
+    P = np.array(cal.result.covariance, dtype=float)
+    P[~np.isfinite(P)] = 0.0
+    return e, noise + J @ P @ J.transpose(0, 2, 1)
+
+
+def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.ndarray | None,
+                   cal: Any, sigma: float,
+                   extra: tuple[np.ndarray, np.ndarray, np.ndarray | None, Any] | None = None,
+                   cov_m: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
+                   ) -> dict[str, Any]:
+    """result.json's ``validation`` of a marker calibration (``measurement = "point"``): the
+    held-out marker positions in mm (:func:`point_errors`), each fold solved with the full
+    solve's weights (``cov_m`` (N, 3, 3) in {w}, ``cov_T_wb``; ``None``: ``sigma`` (m) per
+    component), gate off; ``extra``: a separate recording's (q, r_w_mw, T_wb, cov_m or None)
+    predicted by ``cal``."""
+    n = len(q)
+    base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
+
+    def noise_in_b(B: np.ndarray, P: np.ndarray, S: np.ndarray | None,
+                   S_b: np.ndarray | None) -> np.ndarray:
+        if S is None:
+            return np.broadcast_to(sigma**2 * np.eye(3), (len(P), 3, 3))
+        inv = np.asarray(lie.se3_inverse(B)).reshape(-1, 4, 4)
+        p_b = np.einsum("nij,nj->ni", inv[:, :3, :3], P) + inv[:, :3, 3]
+        return point_covariance(np.asarray(B), p_b, S, S_b)
+
+    var = noise_in_b(base, r_w_mw, cov_m, None if T_wb is None else cov_T_wb)
+
+    def fit(held_in: np.ndarray) -> Any:
+        return calibrator.solve(
+            q[held_in], r_w_mw[held_in], T_wb=base[held_in], gate="off",
+            cov_m=None if cov_m is None else cov_m[held_in],
+            cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in])
+
+    def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return point_errors(fitted, calibrator, q[out], r_w_mw[out], base[out], var[out])
+
+    groups: dict[str, tuple[Sequence[int], float, str]] = {"position": ((0, 1, 2), MM, "mm")}
+    reasons: list[str] = []
+    method, errors, covs, skipped = cross_validate(n, fit, predict, reasons)
+    doc = summary(method, errors, covs, skipped, groups, POINT_COMPONENTS,
+                  chi2_per_dof(cal.result), reasons)
+    if extra is not None:
+        q2, P2, B2, S2 = extra
+        B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
+        e2, c2 = point_errors(cal, calibrator, q2, P2, B2, noise_in_b(B2, P2, S2, None))
+        doc["separate_recording"] = summary("separate recording", e2, c2, 0, groups,
+                                            POINT_COMPONENTS)
     return doc
 
 
@@ -246,6 +349,7 @@ def validate_samples(
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return residual(fitted, out), leverage_covariance(sigma2(out), n_params, n - len(out))
 
-    method, errors, covs, skipped = cross_validate(n, fit, predict)
+    reasons: list[str] = []
+    method, errors, covs, skipped = cross_validate(n, fit, predict, reasons)
     return summary(method, errors, covs, skipped, generic_groups(components, scale, unit, name),
-                   components, vf)
+                   components, vf, reasons)

@@ -479,7 +479,12 @@ def test_joints_in_the_wrong_order_are_suspect(tmp_path: Path) -> None:
     assert result.returncode == 3, result.stdout + result.stderr
     doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
     assert doc["status"] == "suspect" and doc["solves"]["arm"]["status"] == "suspect"
-    assert doc["solves"]["arm"]["chi2"] > doc["solves"]["arm"]["chi2_range"][1]
+    # issue 28: the unmodelled error estimated with the fit takes the misfit, chi2 stays in
+    # its range; the error, hundreds of mm, is what no robot has: the test says which failed
+    error = doc["solves"]["arm"]["model_error"]["tool"]
+    assert error["position"]["sigma"] > error["max"]["position"] and not error["plausible"]
+    assert "position" in error["test"] and "above" in error["test"]
+    assert "implausible" in doc["fit_quality"]["arm"]["test"]
 
 
 def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:
@@ -534,9 +539,14 @@ def test_a_problem_file_that_is_a_symlink_loop_is_one_line(tmp_path: Path) -> No
     assert not (tmp_path / "out").exists()
 
 
-def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path: Path) -> None:
+def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """``export --out`` and ``simulate --out`` naming an existing file (or a folder under one):
-    one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder."""
+    one line, exit 1, the file untouched; ``simulate --layout nope`` leaves no folder. (In
+    process: the command's main, as the script runs it.)"""
+    from casadi_calib.cli import main
+
     afile = tmp_path / "afile"
     afile.write_text("mine")
     commands = [("export", str(PROBLEMS / "force.toml"), "--out", str(afile)),
@@ -544,16 +554,13 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(tmp_path:
                 ("simulate", "force", "--out", str(afile)),
                 ("simulate", "--layout", "tf", "--out", str(afile))]
     for args in commands:
-        result = run_cli(*args)
-        no_traceback(result)
-        assert result.returncode == 1, args
-        (line,) = result.stderr.splitlines()
+        assert main(list(args)) == 1, args
+        (line,) = capsys.readouterr().err.splitlines()
         assert line.startswith(f"casadi-calib: error: cannot write into {args[-1]}: "), line
     assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == "mine"
-    result = run_cli("simulate", "--layout", "nope", "--out", str(tmp_path / "nope"))
-    assert result.returncode == 1
-    assert result.stderr == ("casadi-calib: error: unknown layout 'nope'; expected one of tf, "
-                             "vicon, snapshot, repair, markers\n")
+    assert main(["simulate", "--layout", "nope", "--out", str(tmp_path / "nope")]) == 1
+    assert capsys.readouterr().err == ("casadi-calib: error: unknown layout 'nope'; expected one "
+                                       "of tf, vicon, snapshot, repair, markers\n")
     assert not (tmp_path / "nope").exists()
 
 
@@ -652,3 +659,20 @@ def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
     folder = tmp_path / "o" / "snapshot"
     assert sorted(p.name for p in folder.iterdir()) == [
         "calibration.yaml", "result.json", "robot_calibrated.urdf", "urdf_origins.xml"]
+
+
+def test_a_weak_calibration_says_so_and_exits_0(tmp_path: Path) -> None:
+    """Issue 28: a component above its weak threshold (here 1 um, which every translation
+    exceeds) makes the status weak, not ok, in the table, result.json (its components named)
+    and the report's top line; weak exits 0 (the fit is not in doubt)."""
+    path = _copy("arm", tmp_path, lambda t: t.replace("[noise]", "[options]\nweak_position = "
+                                                           "1e-6\n[noise]", 1))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
+    assert row.split()[2] == "weak"
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["status"] == "weak" and "arm: T_ba.x" in doc["weak"], doc["weak"]
+    page = (tmp_path / "o" / "arm" / "report.html").read_text()
+    assert '<p>Fit: <span class="weak">weak</span>; arm: T_ba.x' in page

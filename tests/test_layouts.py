@@ -30,7 +30,8 @@ REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag"
 @pytest.fixture(scope="module")
 def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "vicon", "snapshot", "repair", "markers"):
+    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera",
+                 "clock_jump"):
         write_layout(name, out)
     return out
 
@@ -109,8 +110,29 @@ def test_tf_layout_needs_the_fingers_held(layouts: Path, tmp_path: Path) -> None
         load_problem(path)
 
 
-def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
-    solved = solve_problem(load_problem(layouts / "markers.toml"))
+@pytest.mark.slow  # ~9 s on a loaded machine: a second recording, then the 1500-sample fit
+def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:  # and 10 folds
+    """The marker fit at its noise, and (issue 27: a point measurement wrote validation = {})
+    held-out validation in mm, of the folds and of a separate recording (the same robot an
+    hour later, another seed), each at the RMS the noise model predicts: the 3-D error's RMS
+    norm, within the chi spread of 3 N components (3 sigma) and 5 % for the correlation."""
+    from casadi_calib.simulate.layouts import T0_NS
+    from casadi_calib.simulate.markers import write_markers
+
+    write_markers(layouts, seed=1, name="markers_later", start_ns=T0_NS + 3600 * 10**9)
+    path = _rewrite(layouts / "markers.toml", layouts / "markers_validated.toml",
+                    'bags = ["markers.bag"]',
+                    'bags = ["markers.bag"]\nvalidation_bags = ["markers_later.bag"]')
+    solved = solve_problem(load_problem(path))
+    validation = solved.validation["arm"]
+    for doc in (validation, validation["separate_recording"]):
+        n = doc["samples"]
+        assert n > 1000 and doc["units"] == {"x": "mm", "y": "mm", "z": "mm"}
+        assert abs(doc["position_predicted_rms_mm"] - 1e3 * np.sqrt(3) * SIGMA_MARKER) < (
+            0.05 * 1e3 * np.sqrt(3) * SIGMA_MARKER)
+        assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, doc
+        assert not doc["warnings"]
+    assert validation["method"] == "10-fold" and validation["skipped_folds"] == 0
     result = solved.results["arm"]
     truth = json.loads((layouts / "markers.truth.json").read_text())
     figures = result_document(solved, [])["solves"]["arm"]
@@ -139,6 +161,36 @@ def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
         assert np.all(np.abs(xi) < 5 * std + 1e-9), (name, xi, std)
 
 
+def test_folds_start_from_the_nominal_as_the_full_solve(layouts: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 27: with [options] start = "nominal" every held-out fold re-ran the closed-form
+    start and validation said "method": "none". Here the closed form refuses every sample set
+    (as it does samples turning about one axis): the full solve starts from the file's nominal
+    (1 cm / 0.6 deg off the truth) and so does every fold, each of the 12 left out in turn."""
+    from casadi_calib.calibrations.arm import ArmCalibrator
+    from casadi_calib.errors import DataError
+
+    def refuse(self: Any, sums: Any) -> Any:
+        raise DataError("the closed-form start needs arm orientations that differ about two "
+                        "axes (refused for this test)")
+
+    monkeypatch.setattr(ArmCalibrator, "_hand_eye", refuse)
+    truth = json.loads((layouts / "snapshot.truth.json").read_text())
+    lines = ['[options]', 'start = "nominal"']
+    for name in ("T_ba", "T_et"):
+        T = np.asarray(truth[name]) @ np.asarray(lie.se3_exp(np.r_[[0.01] * 3, [0.01] * 3]))
+        rpy = np.asarray(lie.rotation_to_rpy(T[:3, :3])).ravel()
+        lines += [f"[parameters.{name}]", f"xyz = {T[:3, 3].tolist()}", f"rpy = {rpy.tolist()}"]
+    path = layouts / "snapshot_nominal.toml"
+    path.write_text((layouts / "snapshot.toml").read_text() + "\n".join(lines) + "\n")
+    solved = solve_problem(load_problem(path))
+    doc = solved.validation["arm"]
+    assert doc["method"] == "leave-one-window-out" and doc["skipped_folds"] == 0, doc
+    assert doc["samples"] == 12 and doc["position_ratio"] < 2.0 and not doc["warnings"]
+    with pytest.raises(DataError, match="refused for this test"):
+        solve_problem(load_problem(layouts / "snapshot.toml"))
+
+
 def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path: Path) -> None:
     solved = solve_problem(load_problem(layouts / "repair.toml"))
     (note,) = [w for w in solved.warnings if "stamps repaired" in w]
@@ -149,6 +201,138 @@ def test_repaired_stamps_are_counted_and_strict_refuses(layouts: Path, tmp_path:
                                         r"duplicate stamp .*\(62 such messages\)") as err:
         solve_problem(load_problem(strict))
     assert "\n" not in str(err.value)
+    # the error names the key that repairs it, and check refuses as solve does
+    assert '[data] stamps = "repair"' in str(err.value)
+    from casadi_calib.check import check_data
+
+    with pytest.raises(DataError, match=r'duplicate stamp .*\[data\] stamps = "repair"'):
+        check_data(load_problem(strict))
+
+
+def test_constant_windows_need_the_noise_given(layouts: Path, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """The ``table`` layout replays one logged pose per arm pose: with its [noise] sigmas it
+    solves to the truth (within 5 sigma); without them check and solve both refuse, naming
+    the cause and the keys, instead of 'sample 0 covariance is not positive definite'."""
+    solved = solve_problem(load_problem(layouts / "table.toml"))
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "table.truth.json").read_text())
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        std = np.asarray(result[name].std)
+        assert np.all(np.abs(xi) < 5 * std), (name, xi, std)
+    text = (layouts / "table.toml").read_text()
+    start, stop = text.index("[noise]"), text.index("sigma_rotation = 5e-4") + 21
+    bare = layouts / "table_bare.toml"
+    bare.write_text(text[:start] + text[stop:])
+    pattern = (r"table_bare.toml: data.tool_topic: topic /vicon/tool/tool in .*table.bag: the "
+               r"messages averaged into each of the 12 samples are all the same \(its x, y, z, "
+               r"rx, ry, rz never change\): a logged table of poses replayed, or a driver "
+               r"repeating its last value; .* give \[noise\] sigma_position \(m\) and "
+               r"sigma_rotation \(rad\)")
+    with pytest.raises(DataError, match=pattern) as err:
+        solve_problem(load_problem(bare))
+    assert "\n" not in str(err.value)
+    capsys.readouterr()
+    assert main(["check", str(bare)]) == 1
+    assert re.search(pattern, capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("variant", ["topic", "tf", "sigmas"])
+def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A camera on the wrist reports a fixed target in the camera frame: with tool_pose =
+    "inverse" each message is inverted and T_ba (the arm base in the target's frame) and T_et
+    (the camera on the flange) come out within 5 sigma, from the topic or from /tf (camera ->
+    target). With the camera's sigmas given in [noise], the inversion carries them through the
+    adjoint (the rotation noise times the 0.5-0.9 m to the target joins the position's): the
+    fit's chi2 is then within its range (status ok); taken as the inverted pose's own sigmas,
+    the position noise is understated (the rotation's lever) and the fit suspect. The given
+    sigmas are a sample's: the white per-message noise over the windows' median count."""
+    from casadi_calib.kinds import arm, kind_named
+    from casadi_calib.simulate.layouts import CAMERA_SIGMA
+
+    text = (layouts / "wrist_camera.toml").read_text()
+    if variant == "tf":
+        text = text.replace('tool_topic = "/camera/target_pose"\n', "").replace(
+            "# or: tool_tf", "tool_tf")
+    if variant == "sigmas":
+        samples = kind_named("arm").samples(load_problem(layouts / "wrist_camera.toml"))["arm"]
+        n = float(np.median(samples.n_tool))
+        sp, sr = (s / np.sqrt(n) for s in CAMERA_SIGMA)
+        text += f"\n[noise]\nsigma_position = {sp:.6g}\nsigma_rotation = {sr:.6g}\n"
+    path = layouts / f"wrist_camera_{variant}.toml"
+    path.write_text(text)
+    solved = solve_problem(load_problem(path))
+    assert solved.status == "ok", solved.warnings
+    result = solved.results["arm"]
+    truth = json.loads((layouts / "wrist_camera.truth.json").read_text())
+    for name in ("T_ba", "T_et"):
+        xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
+                                    @ np.asarray(result[name].value))).ravel()
+        std = np.asarray(result[name].std)
+        assert np.all(np.abs(xi) < 5 * std), (name, xi / std)
+        assert np.all(std[:3] < 1e-4) and np.all(std[3:] < 1e-4), (name, std)
+    if variant == "sigmas":
+        assert solved.noise["arm"]["source"] == "problem file"
+        monkeypatch.setattr(arm, "hand_tool_covariance", lambda spec, samples: None)
+        assert solve_problem(load_problem(path)).status == "suspect"
+        monkeypatch.undo()
+    if variant != "topic":
+        return
+    without = path.with_name("wrist_camera_plain.toml")
+    without.write_text(text.replace('tool_pose = "inverse"\n', ""))
+    try:  # the camera's view taken as the tool's pose: no rigid chain fits it
+        status = solve_problem(load_problem(without)).status
+    except CalibError:
+        status = "failed"
+    assert status in ("suspect", "failed")
+
+
+def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
+    """The clock_jump layout's Vicon stamps are 0.3 s later from 18 s on (of 36): one offset
+    was estimated (the issue's 309.8 +- 1.1 ms) without a word. Each part's offset is its own
+    (12.3 and 312.3 ms within 5 sigma and the 0.2 ms grid, but the part holding the jump), a
+    warning names the time within one part of 18 s; the vicon layout (one clock, too short
+    for two parts of 6 moves) and the bundled arm (one clock, 6 parts) have no such warning.
+    Read as the solve reads (the arm's forward kinematics for the offset), without the solve."""
+    import warnings
+
+    from casadi_calib.errors import CalibWarning
+    from casadi_calib.kinds.arm import arm_calibrator
+    from casadi_calib.kinds.arm_samples import read_samples
+
+    truth = json.loads((layouts / "clock_jump.truth.json").read_text())
+
+    def read(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
+        spec = load_problem(path)
+        calibrator = arm_calibrator(spec)
+        record: dict[str, Any] = {}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CalibWarning)
+            read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        changes = [str(w.message) for w in caught if "clock offset changes" in str(w.message)]
+        return record["sampling"]["time_offset_segments"], changes
+
+    segments, changes = read(layouts / "clock_jump.toml")
+    assert len(segments) >= 2
+    width = segments[0]["stop_s"] - segments[0]["start_s"]
+    for g in segments:
+        if g["start_s"] < truth["jump_at_s"] < g["stop_s"]:
+            continue  # the part holding the jump mixes both offsets
+        later = g["start_s"] >= truth["jump_at_s"]
+        expected = truth["time_offset_s"] + (truth["jump_s"] if later else 0.0)
+        assert abs(g["offset_s"] - expected) < 5 * g["std_s"] + 2e-4, g
+    (warning,) = changes
+    found = re.search(r"clock_jump.bag: topics /joint_states and /vicon/hand/hand: the clock "
+                      r"offset changes near ([\d.]+) s into the recording", warning)
+    assert found, warning
+    assert abs(float(found.group(1)) - truth["jump_at_s"]) <= width, warning
+    parts, changes = read(layouts / "vicon.toml")
+    assert not changes and not parts
+    parts, changes = read(Path(__file__).parents[1] / "problems" / "arm.toml")
+    assert not changes and len(parts) == 6, parts
 
 
 def test_cli_writes_and_solves_a_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -212,6 +396,8 @@ def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
      r"tf.toml:\d+: data.tool_tf: give tool_topic or tool_tf, not both"),
     ("[noise]", '[options]\nmeasurement = "point"\n[noise]',
      r"tf.toml:\d+: data.tool_tf: measurement = \"point\" reads a point topic"),
+    ('sampling = "motion"', 'sampling = "motion"\ntool_pose = "inverted"',
+     r"tf.toml:\d+: data.tool_pose: expected one of tool, inverse, got 'inverted'"),
 ])
 def test_bad_new_keys_are_one_line_with_file_line_key(
     layouts: Path, tmp_path: Path, old: str, new: str, message: str

@@ -122,6 +122,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/solve": ("tests/test_engine.py", "tests/test_api.py", "tests/test_quality.py"),
     "engine/terms": ("tests/test_engine.py",),
     "engine/uncertainty": ("tests/test_engine.py", "tests/test_engine_noise.py"),
+    "engine/variance": ("tests/test_engine_variance.py",),
     "io/__init__": ("tests/io/test_bags.py",),
     "io/averaging": ("tests/io/test_timing.py", "tests/io/test_samples.py"),
     "io/bags": ("tests/io/test_bags.py", "tests/io/test_bag_errors.py"),

@@ -122,8 +122,9 @@ class TimedStream:
                 raise DataError(
                     f"{where(source, topic, i, int(self.t_ns[i]))}: {kind} stamp after "
                     f"{format_stamp(int(self.t_ns[i - 1]))} ({bad.size} such messages); stamps "
-                    "must strictly increase (try the receive time if the publisher's header "
-                    "stamps are unreliable)"
+                    'must strictly increase: give [data] stamps = "repair" to drop those '
+                    'messages (counted in a warning), or [data] stamp = "receive" if the '
+                    "publisher's header stamps are unreliable"
                 )
         if isinstance(self, PoseStream):
             norms = np.linalg.norm(self.quat_xyzw, axis=1)
@@ -158,6 +159,16 @@ class PoseStream(TimedStream):
         """``(N, 4, 4)`` homogeneous transforms ``T_pc``."""
         C = lie.quat_xyzw_to_rotation(self.quat_xyzw)
         return np.asarray(lie.transform(C, self.position)).reshape(-1, 4, 4)
+
+    def inverted(self) -> PoseStream:
+        """The stream of ``T_cp = T_pc^-1`` (``r_c_pc = -C_pc^T r_p_cp``, the conjugate
+        quaternion), frames swapped: a camera's view of a fixed target as the camera's pose in
+        the target's frame. Noise ``T_pc exp(xi)`` becomes ``T_cp exp(-Ad(T_pc) xi)``."""
+        C = np.asarray(lie.quat_xyzw_to_rotation(self.quat_xyzw)).reshape(-1, 3, 3)
+        position = -np.einsum("nji,nj->ni", C, self.position)
+        quat = self.quat_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
+        return replace(self, position=position, quat_xyzw=quat, frame_id=self.child_frame_id,
+                       child_frame_id=self.frame_id)
 
 
 @dataclass(frozen=True)

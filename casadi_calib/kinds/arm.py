@@ -14,6 +14,7 @@ import numpy as np
 
 from casadi_calib import lie, urdf_output
 from casadi_calib.calibrations import ArmCalibrator
+from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
     KINEMATICS,
     JointFreedom,
@@ -28,6 +29,7 @@ from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
     ConstraintSpec,
     ErrorAt,
+    ErrorSizes,
     Flag,
     Key,
     ModelPath,
@@ -48,9 +50,11 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
+    hand_tool_covariance,
     pose_noise_dof,
     read_samples,
     refine_clock,
+    separate_recording,
     with_clock_uncertainty,
     with_zero_pose_error,
 )
@@ -61,7 +65,7 @@ from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
 from casadi_calib.robot import coordinate_names, load_urdf
 from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
-from casadi_calib.validation import validate_arm
+from casadi_calib.validation import validate_arm, validate_point
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), common.REQUIRED,
@@ -80,6 +84,39 @@ ROBOT_KEYS = (
         "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
         "error otherwise", "rad (m)", doc_default="none"),
 )
+MODEL_ERROR = Key(
+    "model_error", ErrorSizes(("estimate", "none")), "estimate",
+    "an unmodelled error per sample (the robot's own: repeatability, compliance, geometry "
+    "beyond the parameters), isotropic in position and in rotation and added to every sample's "
+    "covariance, so every 1-sigma and the held-out prediction include it: estimated with the "
+    "fit (REML), given, or none (the sensors' noise alone)", "mm, deg",
+    doc_default='`"estimate"`')
+MAX_MODEL_ERROR = Key(
+    "max_model_error", ErrorSizes(), (MAX_MODEL_POSITION, MAX_MODEL_ROTATION),
+    "an estimated unmodelled error above this is not a robot's own: the fit is suspect "
+    "(defaults: about three times what real arms show per posture, 0.3-3.6 mm; "
+    "`calibrations/arm.py`)", "mm, deg", doc_default="`{ position_mm = 10, rotation_deg = 1 }`")
+ARM_NOISE = (*common.POSE_NOISE, MODEL_ERROR, MAX_MODEL_ERROR)
+
+
+def model_error_of(spec: ProblemSpec) -> Any:
+    """``[noise] model_error`` as :meth:`ArmCalibrator.solve` takes it: "estimate", None, or
+    (m, rad) sigmas (a component not given: 0)."""
+    value = spec.noise.get("model_error", "estimate")
+    if value == "none":
+        return None
+    if isinstance(value, str):
+        return value
+    return tuple(0.0 if v is None else float(v) for v in value)
+
+
+def max_model_error_of(spec: ProblemSpec) -> tuple[float | None, float | None]:
+    """``[noise] max_model_error`` (m, rad): a component not given keeps its default."""
+    given = spec.noise.get("max_model_error") or (None, None)
+    return (MAX_MODEL_POSITION if given[0] is None else given[0],
+            MAX_MODEL_ROTATION if given[1] is None else given[1])
+
+
 SAMPLING = ("static", "motion", "messages")
 TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_static` (static "
            "edges hold for the whole recording; `topics = [...]` for others)")
@@ -120,10 +157,14 @@ def kinematics_of(spec: ProblemSpec) -> str:
 
 
 def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
-                   kinematics: str | None = None, model: Any = None) -> ArmCalibrator:
+                   kinematics: str | None = None, model: Any = None,
+                   with_model_error: bool = False) -> ArmCalibrator:
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
     ``kinematics`` overrides the file's (e.g. "none" for the frames-only comparison),
-    ``model`` is the file's robot when already loaded."""
+    ``model`` is the file's robot when already loaded. ``with_model_error``: the sigmas
+    include a given ``[noise] model_error`` (``sqrt(sigma^2 + m^2)`` per component: a plan's
+    prediction, which has no samples to weight); an estimated one is not known before the
+    recording and is left out."""
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf) if model is None else model
@@ -136,6 +177,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
             return np.asarray(pinocchio_pose(model, frame, q0, base=base))
         return np.eye(4)
 
+    given = model_error_of(spec)
+    extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
         model,
         arm_base=robot["arm_base"],
@@ -149,8 +192,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=common.pose_sigmas(spec)[0],
-        sigma_rotation=common.pose_sigmas(spec)[1],
+        sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
+        sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
         loss=common.loss(spec),
     )
 
@@ -204,6 +247,12 @@ class ArmKind(Kind):
                 "(joints interpolated at its stamp), or one per joint-state message (snapshot "
                 "bags; the mocap averaged over `dwell_s` about it)"),
             common.STAMPS,
+            Key("tool_pose", Text(("tool", "inverse")), "tool",
+                "what `tool_topic` (or `tool_tf`) gives: the tool's pose in the world, or its "
+                "inverse, the world's pose in the tool (a camera on the tool reporting a fixed "
+                "target: `tool_tf = { frame = \"target\", reference = \"camera\" }`); each "
+                "message is inverted, the world is then the target's frame, and given `[noise]` "
+                "sigmas are the reported pose's, carried through the inversion by the adjoint"),
             Key("tool_marker", Text(), None,
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
@@ -238,7 +287,7 @@ class ArmKind(Kind):
                 "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
                 doc_default="`0.01745` (1 deg)"),
         ),
-        "noise": common.POSE_NOISE,
+        "noise": ARM_NOISE,
         "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
@@ -266,6 +315,9 @@ class ArmKind(Kind):
             if point and data.get("tool_tf") is not None:
                 raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
                             "give tool_topic")
+            if point and data.get("tool_pose", "tool") != "tool":
+                raise error("data", "tool_pose", 'measurement = "point" reads a point, not a '
+                            "pose to invert")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
             if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
@@ -375,7 +427,12 @@ class ArmKind(Kind):
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         assert spec.urdf is not None
-        return {"arm": read_samples(spec, load_urdf(spec.urdf))}
+        model = load_urdf(spec.urdf)
+        samples = {"arm": read_samples(spec, model)}
+        if spec.bags.get("validation_bags"):
+            samples["validation"] = read_samples(spec, model, key="validation_bags")
+            separate_recording(spec, samples["arm"], samples["validation"])
+        return samples
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
@@ -385,17 +442,25 @@ class ArmKind(Kind):
         calibrator = arm_calibrator(spec, constraints, model=model)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
+                                 key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
         motion = record["sampling"]["mode"] == "motion"
         noise_dof = pose_noise_dof(samples, T_wb is not None)
+        given = hand_tool_covariance(spec, samples) if hand else None
         samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
-                                      hand=hand)
+                                      hand=hand, hand_cov=given)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof)
+            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+            hand_cov=given, model_error=model_error_of(spec),
+            max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
@@ -435,14 +500,13 @@ class ArmKind(Kind):
         self._frame_writers(spec, solved, cal)
         sigma = common.pose_sigmas(spec)
         extra = None
-        if spec.bags.get("validation_bags"):
-            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
-                                 key="validation_bags")
+        if other is not None:
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
+        start = spec.options["start"]
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
-                           **weights)
+                           **weights, initial=start)
         if calibrator.kinematics != "none":
             # what the arm's geometry bought: the frames alone on the same samples and folds
             frames = arm_calibrator(spec, constraints, kinematics="none", model=model)
@@ -450,9 +514,10 @@ class ArmKind(Kind):
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
-                    cov_T_wt=cov_wt, cov_T_wb=cov_wb)
+                    cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
-                                                  frames_cal, sigma, extra, **weights)
+                                                  frames_cal, sigma, extra, **weights,
+                                                  initial=start)
             doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
         solved.validation = {"arm": doc}
         return solved
@@ -462,15 +527,21 @@ class ArmKind(Kind):
         calibrator = point_calibrator(spec, constraints)
         record: dict[str, Any] = {}
         samples = read_samples(spec, calibrator.model, record)
+        other = None
+        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+            other = read_samples(spec, calibrator.model, key="validation_bags")
+            separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the clock offset stays the speeds' correlation's: refine_clock is not used here (the
         # one recording of a marker on a moving arm, the markers layout, does not converge at
         # the correlation's offset, -4.6 +- 5.0 ms against 0: its translations leave T_ba and
         # the marker's offset to the prior; nothing to test a refinement on)
-        cal, _, _, correlation = calibrate(
+        hand = common.hand_noise(spec)
+        cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=common.hand_noise(spec), motion=record["sampling"]["mode"] == "motion",
-            noise_dof=pose_noise_dof(samples, T_wb is not None))
+            hand=hand, motion=record["sampling"]["mode"] == "motion",
+            noise_dof=pose_noise_dof(samples, T_wb is not None),
+            model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
@@ -484,6 +555,15 @@ class ArmKind(Kind):
         blocks = {"T_ba": cal.result["T_ba"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
         self._frame_writers(spec, solved, cal)
+        extra = None
+        if other is not None:
+            solved.samples["validation"] = common.samples_info(other)
+            extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
+                     None if hand else other.cov_T_wt[:, :3, :3])
+        solved.validation = {"arm": validate_point(
+            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
+            common.pose_sigmas(spec)[0], extra,
+            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
@@ -553,6 +633,7 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
         "retained": list(reduction.retained),
         "held": list(reduction.held),
         "undetermined_by_data": list(reduction.poor),
+        "held_by_data": list(reduction.held_by_data),
         "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
     }
 

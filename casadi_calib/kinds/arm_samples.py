@@ -34,7 +34,7 @@ from casadi_calib.io.sampling import (
     rotation_offset,
 )
 from casadi_calib.io.streams import PoseStream
-from casadi_calib.io.timing import time_offset
+from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Uses, exports_of
 from casadi_calib.robot import coordinate_names
@@ -68,6 +68,29 @@ def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
     return float(min(dofs)) if dofs else math.inf
 
 
+def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
+    """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
+    ``bags``, or samples whose stamps overlap the training samples' span (the same session: a
+    copy of the training bag, or a part of it), which the calibration has fitted already."""
+    fitted = {p.resolve() for p in spec.bags.get("bags", ())}
+    for path in spec.bags.get("validation_bags", ()):
+        if path.resolve() in fitted:
+            raise DataError(
+                f"{spec.path}: data.validation_bags: {path} is also in data.bags: a recording "
+                "cannot validate its own calibration; give a separate recording, or leave "
+                "validation_bags out (the held-out folds validate the training samples)")
+    if not (len(training.windows) and len(other.windows)):
+        return
+    a, b = int(training.windows.min()), int(training.windows.max())
+    c, d = int(other.windows.min()), int(other.windows.max())
+    if c <= b and a <= d:
+        raise DataError(
+            f"{spec.path}: data.validation_bags: its samples span {c / 1e9:.3f}-{d / 1e9:.3f} s, "
+            f"overlapping the training samples' {a / 1e9:.3f}-{b / 1e9:.3f} s (stamps): the "
+            "same recording or session, already fitted; give a separate recording, or leave "
+            "validation_bags out (the held-out folds validate the training samples)")
+
+
 def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
@@ -89,6 +112,8 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
     notes: list[str] = []
     s = common.read(spec, key, requests, notes)
+    if not point and spec.data.get("tool_pose", "tool") == "inverse":
+        s["tool"] = s["tool"].inverted()  # the target in the camera: the camera in the target
     if point:
         marker_notes: list[str] = []
         with Recording(spec.bags[key]) as rec:
@@ -126,14 +151,36 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
             topic=joints.topic, source=joints.source)
         offset, std = rotation_offset(fk_ae, s["tool"], base)
+
+        def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+            return rotation_offset(fk_ae.between(lo, hi), s["tool"].between(lo, hi), base)
     elif offset == "estimate":
         offset, std = time_offset(joints, s["tool"])
+
+        def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+            return time_offset(joints.between(lo, hi), s["tool"].between(lo, hi))
+    segments: list[Segment] = []
+    if spec.time_offset == "estimate":
+        # the offset of each part too: a clock that jumps mid-recording is named, not averaged
+        origin = int(joints.t_ns[0])
+        segments = segment_offsets(estimate, joints, max(origin, int(s["tool"].t_ns[0])),
+                                   min(int(joints.t_ns[-1]), int(s["tool"].t_ns[-1])))
+        change = offset_change(segments, origin)
+        if change:
+            note = f"{joints.source}: topics {joints.topic} and {s['tool'].topic}: {change}"
+            warn(note, CalibWarning, stacklevel=2)
+            notes.append(note)
     if mode == "motion":
         samples = motion_samples(joints, s["tool"], base, int(offset), config)
     elif mode == "messages":
         samples = message_samples(joints, s["tool"], base, int(offset), config)
     else:
         samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
+    for name in ("tool", "base"):
+        if name in samples.noise and name in s and not point:
+            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
+                f"data.{name}_topic")
+            common.require_noise(spec, samples.noise[name], key, s[name])
     if T_base is not None:
         count = len(samples.q_a)
         samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
@@ -151,15 +198,35 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "time_offset_s": samples.time_offset_ns / 1e9,
             "time_offset_std_s": std,
             "time_offset_source": "problem file" if explicit else "estimated",
+            "time_offset_segments": [
+                {"start_s": (g.start_ns - int(joints.t_ns[0])) / 1e9,
+                 "stop_s": (g.stop_ns - int(joints.t_ns[0])) / 1e9,
+                 "offset_s": None if g.offset_ns is None else g.offset_ns / 1e9,
+                 "std_s": g.std_s} for g in segments],
             "summary": samples.summary,
         }
     return samples
 
 
+def hand_tool_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray | None:
+    """With ``[data] tool_pose = "inverse"``, the ``[noise]`` sigmas are those of the reported
+    pose ``M = T_wt^-1`` (a camera's view of the target, right perturbation ``M exp(xi)``):
+    the inverted sample ``T_wt exp(-Ad(M) xi)`` has the covariance ``Ad(M) diag(sigma^2)
+    Ad(M)^T`` (N, 6, 6; m^2, m rad, rad^2), the rotation noise times the target's distance
+    added to the position's. ``None`` otherwise: the calibrator's sigmas weight the samples."""
+    if spec.data.get("tool_pose", "tool") != "inverse":
+        return None
+    sp, sr = common.pose_sigmas(spec)
+    S = np.diag([sp**2] * 3 + [sr**2] * 3)
+    M = np.asarray(lie.se3_inverse(samples.T_wt)).reshape(-1, 4, 4)
+    return np.array([adjoint(m) @ S @ adjoint(m).T for m in M]).reshape(-1, 6, 6)
+
+
 def calibrate(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
     *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
-    motion: bool = False, noise_dof: float = math.inf,
+    motion: bool = False, noise_dof: float = math.inf, hand_cov: np.ndarray | None = None,
+    model_error: Any = None, max_model_error: Any = None,
 ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
     """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
     its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
@@ -174,9 +241,12 @@ def calibrate(
     second solve is the result. Residuals correlated beyond the engine's window are a model
     error, not noise: the sigmas then keep the white scale and a warning says so. The record
     (for result.json's ``sampling``) holds ``g``, ``kappa``, the lag window and the scale.
+    ``model_error``, ``max_model_error``: the unmodelled error per sample and its plausible
+    limit (:meth:`~casadi_calib.calibrations.arm.ArmCalibrator.solve`).
     ``noise_dof``: the noise estimate's degrees of freedom, for the gate
-    (:func:`pose_noise_dof`)."""
-    cov_wt = None if hand else samples.cov_T_wt
+    (:func:`pose_noise_dof`). ``hand_cov``: the tool's covariances from the given sigmas
+    (:func:`hand_tool_covariance`), used with ``hand``."""
+    cov_wt = hand_cov if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
     point = isinstance(calibrator, PointCalibrator)
 
@@ -185,10 +255,12 @@ def calibrate(
             return calibrator.solve(samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb,
                                     cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
                                     cov_T_wb=cov_wb, gate=gate, stamps=stamps,
-                                    noise_dof=noise_dof)
+                                    noise_dof=noise_dof, model_error=model_error,
+                                    max_model_error=max_model_error)
         return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
                                 gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps,
-                                noise_dof=noise_dof)
+                                noise_dof=noise_dof, model_error=model_error,
+                                max_model_error=max_model_error)
 
     if not motion:
         return solve(cov_wt, cov_wb, gate, None), cov_wt, cov_wb, None
@@ -217,7 +289,7 @@ def calibrate(
 
 def refine_clock(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
-    record: dict[str, Any], *, hand: bool = False,
+    record: dict[str, Any], *, hand: bool = False, hand_cov: np.ndarray | None = None,
 ) -> tuple[ArmSamples, ClockFit | None]:
     """Motion samples of an :class:`~casadi_calib.calibrations.arm.ArmCalibrator` (pose
     measurements) whose clock offset was estimated from the speeds' correlation: the
@@ -230,7 +302,7 @@ def refine_clock(
     if (samples.q_rate is None or record.get("time_offset_source") != "estimated"
             or record.get("time_offset_std_s") is None):
         return samples, None
-    cov_wt = None if hand else samples.cov_T_wt
+    cov_wt = hand_cov if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
 
     def solve(q: np.ndarray, previous: Any) -> Any:
