@@ -26,17 +26,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.paths import resolved
-from casadi_calib.io.spec import ProblemSpec, load_problems
+from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.json_output import dumps, plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs import atomic_write
-from casadi_calib.pipeline import Solved, solve_problem
-from casadi_calib.provenance import describe, outcome_details, validation_warnings
+from casadi_calib.pipeline import Solved, load_problems, solve_problem
+from casadi_calib.provenance import (
+    describe,
+    outcome_details,
+    package_version,
+    validation_warnings,
+)
 from casadi_calib.report import write_index, write_report
 
 RESULT_FORMAT = "casadi_calib.result/1"
@@ -102,7 +106,7 @@ def result_document(solved: Solved, outputs: Sequence[str],
     spec = solved.spec
     return plain({
         "format": RESULT_FORMAT,
-        "casadi_calib": __version__,
+        "casadi_calib": package_version(),
         "problem": spec.name,
         "kind": spec.kind,
         "file": str(spec.path),
@@ -262,8 +266,8 @@ def run_batch(
     if jobs > 1 and total > 1:
         # imported here: multiprocessing adds an atexit handler (joining its workers) to the
         # process that imports it, which an in-process batch has no need of
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        import multiprocessing  # here: see above
+        from concurrent.futures import ProcessPoolExecutor  # with it
 
         pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     started = 0

@@ -31,8 +31,10 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.arm_point import point_covariance
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.errors import CalibError, silenced
+from casadi_calib.provenance import fit_quality
 
 LOO_MAX_SAMPLES = 30
 """Leave-one-window-out up to this many samples; k-fold above."""
@@ -43,8 +45,6 @@ WARN_RATIO = 2.0
 
 def chi2_per_dof(result: Any) -> float | None:
     """The fit's chi2/dof, read where result.json's fit-quality entry reads it."""
-    from casadi_calib.provenance import fit_quality
-
     value = fit_quality(result)["chi2_per_dof"]
     return None if value is None else float(value)
 
@@ -284,8 +284,6 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
     solve's weights (``cov_m`` (N, 3, 3) in {w}, ``cov_T_wb``; ``None``: ``sigma`` (m) per
     component), gate off; ``extra``: a separate recording's (q, r_w_mw, T_wb, cov_m or None)
     predicted by ``cal``."""
-    from casadi_calib.calibrations.arm_point import point_covariance
-
     n = len(q)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
 

@@ -16,8 +16,8 @@ import pytest
 import yaml
 
 from casadi_calib.cli import main
-from casadi_calib.io.spec import load_problem
 from casadi_calib.kinds import kind_named
+from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate.layouts import write_layout
 
 if sys.version_info >= (3, 11):

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib import lie
+from casadi_calib import lie, urdf_output
 from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
@@ -45,6 +45,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.kinds import arm_plan as plan_keys
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
@@ -59,9 +60,10 @@ from casadi_calib.kinds.arm_samples import (
 )
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.launch_output import write_static_transforms
 from casadi_calib.outputs import write_calibration_yaml
-from casadi_calib.plan import keys as plan_keys
+from casadi_calib.robot import coordinate_names, load_urdf
 from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.validation import validate_arm, validate_point
 
@@ -165,9 +167,6 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
     include a given ``[noise] model_error`` (``sqrt(sigma^2 + m^2)`` per component: a plan's
     prediction, which has no samples to weight); an estimated one is not known before the
     recording and is left out."""
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import load_urdf
-
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf) if model is None else model
@@ -304,8 +303,6 @@ class ArmKind(Kind):
     example = Example({"bags": "arm"}, ("base",), _example)
 
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
-        from casadi_calib.robot import coordinate_names, load_urdf
-
         data = spec.data
         if spec.bags:
             for name in ("tool", "base"):
@@ -431,8 +428,6 @@ class ArmKind(Kind):
                             "only")
 
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
-        from casadi_calib.robot import load_urdf
-
         assert spec.urdf is not None
         model = load_urdf(spec.urdf)
         samples = {"arm": read_samples(spec, model)}
@@ -444,8 +439,6 @@ class ArmKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         if spec.options["measurement"] == "point":
             return self._solve_point(spec, uses, constraints)
-        from casadi_calib.robot import load_urdf
-
         assert spec.urdf is not None
         model = load_urdf(spec.urdf)
         calibrator = arm_calibrator(spec, constraints, model=model)
@@ -602,8 +595,6 @@ class ArmKind(Kind):
         """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
         same :func:`~casadi_calib.urdf_output.calibrated_urdf` at identity transforms: what
         fails does so for any value)."""
-        from casadi_calib.urdf_output import calibrated_urdf
-
         names = [n for n in ("robot_calibrated.urdf", "urdf_origins.xml") if n in spec.outputs]
         if not names or spec.urdf is None:
             return {}
@@ -612,8 +603,8 @@ class ArmKind(Kind):
         if spec.options["measurement"] != "point":
             transforms["T_et"] = (robot["ee"], robot["tool_frame"], np.eye(4))
         try:
-            calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
-                            source=str(spec.urdf))
+            urdf_output.calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
+                                        source=str(spec.urdf))
         except (CalibError, OSError) as err:
             return dict.fromkeys(names, " ".join(str(err).split()))
         return {}
@@ -652,9 +643,6 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
 def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
                      ) -> PointCalibrator:
     """The point problem of a file (``[options] measurement = "point"``), unsolved."""
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import load_urdf
-
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)
