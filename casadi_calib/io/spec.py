@@ -56,7 +56,7 @@ from casadi_calib.io.declarations import (
     Topic,
 )
 from casadi_calib.io.tables import File, Range, Table, describe, find_line
-from casadi_calib.io.windows import StaticConfig
+from casadi_calib.io.windows import SETTLE_TEST_S, StaticConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -77,10 +77,11 @@ STAMP = Key("stamp", Text(("header", "receive")), "header", "which time stamps t
 _DEFAULTS = StaticConfig()
 
 
-def _static(name: str, unit: str, meaning: str, low: float, high: float) -> Key:
+def _static(name: str, unit: str, meaning: str, low: float, high: float,
+            doc_default: str | None = None) -> Key:
     within = Range(low, high, open_low=low == 0.0)
     return Key(name, Number(positive=True, within=within), None, meaning, unit,
-               doc_default=f"`{getattr(_DEFAULTS, name):g}`")
+               doc_default=doc_default or f"`{getattr(_DEFAULTS, name):g}`")
 
 
 STATIC_KEYS = (
@@ -90,7 +91,10 @@ STATIC_KEYS = (
     _static("force_rate_max", "N/s", "a force changes faster than this", 0, 1e4),
     _static("span_s", "s", "speeds are differences over at least this (noise averages out)",
             1e-3, 60),
-    _static("settle_s", "s", "left out at the start of a still stretch (ringing)", 0, 60),
+    _static("settle_s", "s", "left out at the start of every still stretch (ringing); given, a "
+            "fixed margin", 0, 60,
+            doc_default=f"from the data: the first `{SETTLE_TEST_S:g}` s where it differs from the "
+            "rest by more than the noise"),
     _static("dwell_s", "s", "shortest window kept after settling", 0.05, 3600),
     _static("max_gap_s", "s", "longest gap in a stream within a window (at least 3 periods)",
             1e-4, 60),

@@ -12,14 +12,42 @@ Differences over a span, not neighbouring samples, keep noise from looking like 
 stream's noise alone reaches a threshold (a noisier sensor than the defaults assume), its
 threshold is raised to ``NOISE_SIGMAS sqrt(2) sigma / span_s``, sigma the per-message noise
 from the stream's second differences, and the summary says so: motion slower than that
-cannot be told from the noise. Every span
-overlapping a motion is flagged, so the static stretches between moving intervals begin a span
-after a motion ends and end a span before the next begins; each then loses ``settle_s`` at its
-start (ringing after arrival; the recording's first stretch too, since a recording may start
-just after the robot arrived) and is kept if ``dwell_s`` remain. A kept candidate is then
-dropped, with its reason, if a stream has a gap longer than ``max(max_gap_s, 3 periods)`` in
-it (vicon_bridge stops publishing an occluded model) or fewer than ``min_fill`` of its expected
-messages.
+cannot be told from the noise. Every span overlapping a motion is flagged, so the speed-based
+still stretches between moving intervals begin a span after a motion ends and end a span before
+the next begins (on a minimum-jerk move's slow end the 0.01 rad/s test fires until ~0.2 s
+before arrival): they are a conservative core, whose edges are then found from the data.
+
+Edges from the data (:func:`_refine`): each stretch grows, message by message, into the moving
+intervals beside it for as long as every message of every joint stream (encoders: their noise
+is far below the motion, so they resolve an approach) is within ``EDGE_SIGMAS`` sigma, per
+component, of the stream's reference (the median over the core); sigma is the stream's own
+per-message noise (:func:`~casadi_calib.io.streams.message_sigma`), floored by
+``max(quantum / sqrt(12), SIGMA_FLOOR)`` for noise-free or quantized encoders (``quantum`` the
+smallest non-zero change between the core's messages: a still quantized encoder flickers by one
+count, which is then admitted, and two counts are not). Ringing visible in the joints is cut
+this way too. Mocap and force streams cannot resolve an approach (a 5-sigma Vicon tolerance of
+1.5 mm is reached ~0.13 s before arrival on a 0.5 rad quintic at a 1 m lever, the messages
+admitted then deviate by ~1/4 of it on average, and ~8 of them per edge at 60 Hz shift a
+150-message mean by 0.02 mm, ~0.8 of its own sigma of 0.025 mm): they only veto, a message
+beyond their ``EDGE_SIGMAS`` tolerance in the grown part cuts it there, they never grow it.
+A stream without joints keeps the speed-based edges. The false-alarm rate of a tolerance of
+5 sigma is ``Pr(|z| > 5) = 5.7e-7`` per component and message: over ~150 messages of 6 joints
+~5e-4 per edge (a false alarm only costs the messages beyond it).
+
+Settling from the data (:func:`_settles`): unless ``settle_s`` is given (then that much is
+always left out, the fixed margin of earlier versions), a window's first ``SETTLE_TEST_S``
+is left out only where it differs from the remainder by more than the noise: per stream and
+component, a change in mean (``z = (m_1 - m_2) / (sigma sqrt(1/n_1 + 1/n_2))``, two-sided) or
+a larger variance (``F = s_1^2 / s_2^2`` with ``n_1 - 1, n_2 - 1`` degrees of freedom, upper
+tail; a floor's square added to both for noise-free encoders), each at a false-alarm rate of
+``SETTLE_FALSE_ALARM`` per window shared (Bonferroni) between all its tests. A robot that
+rings keeps the margin, one that does not keeps its messages. Noise correlated in time (real
+Vicon) makes the test fire more often than that rate: the margin is then left out, as before.
+The recording's first stretch is tested too (a recording may start just after an arrival).
+
+A stretch is kept if ``dwell_s`` remain. A kept candidate is then dropped, with its reason, if
+a stream has a gap longer than ``max(max_gap_s, 3 periods)`` in it (vicon_bridge stops
+publishing an occluded model) or fewer than ``min_fill`` of its expected messages.
 """
 
 from __future__ import annotations
@@ -29,6 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from casadi_calib.engine.chi2 import f_quantile, normal_quantile
 from casadi_calib.errors import DataError
 from casadi_calib.io.streams import (
     FloatArray,
@@ -52,7 +81,8 @@ class StaticConfig:
     angular_speed_max: float = 0.02
     force_rate_max: float = 2.0
     span_s: float = 0.4
-    settle_s: float = 0.5
+    settle_s: float | None = None
+    """Left out at each window's start; None: ``SETTLE_TEST_S`` where the data show settling."""
     dwell_s: float = 2.0
     max_gap_s: float = 0.05
     min_fill: float = 0.8
@@ -119,6 +149,117 @@ def _noise_floor(stream: Stream, span_s: float) -> list[float]:
     if isinstance(stream, WrenchStream):
         return [largest(stream.force)]
     raise TypeError(f"cannot detect motion in a {type(stream).__name__}")
+
+
+EDGE_SIGMAS = 5.0
+"""A message is still when within this many of its stream's sigmas of the window's reference,
+per component (false-alarm rate 5.7e-7 per component and message: the module doc)."""
+SIGMA_FLOOR = 1e-9
+"""Smallest per-message sigma (rad, m, N): a noise-free signal's tolerance."""
+SETTLE_TEST_S = 0.5
+"""The start of a window tested for settling, and left out where it differs from the rest."""
+SETTLE_FALSE_ALARM = 1e-3
+"""Chance that a still window's start is taken for settling, all its tests together."""
+
+
+def _signals(stream: Stream) -> FloatArray:
+    """The ``(N, c)`` components edges and settling are judged on: joint positions; mocap
+    position (m) and rotation vector (rad, :func:`rotation_signal`); force (N)."""
+    if isinstance(stream, JointStream):
+        return np.asarray(stream.position, dtype=float).reshape(len(stream), -1)
+    if isinstance(stream, PoseStream):
+        return np.hstack([stream.position, rotation_signal(stream.quat_xyzw)])
+    if isinstance(stream, WrenchStream):
+        return np.asarray(stream.force, dtype=float)
+    raise TypeError(f"cannot detect motion in a {type(stream).__name__}")
+
+
+@dataclass(frozen=True)
+class _Still:
+    """A stream's components ``x`` (N, c), and per component its per-message sigma (pooled
+    over the speed-based still stretches) and floor (``max(quantum / sqrt(12),
+    SIGMA_FLOOR)``); ``extends``: a joint stream, which may grow a window (module doc)."""
+
+    t: IntArray
+    x: FloatArray
+    sigma: FloatArray
+    floor: FloatArray
+    extends: bool
+
+    @classmethod
+    def of(cls, stream: Stream, stretches: Sequence[tuple[int, int]]) -> _Still:
+        t = stream.t_ns
+        x = _signals(stream)
+        inside = np.zeros(t.size, dtype=bool)
+        for start, stop in stretches:
+            inside[np.searchsorted(t, start, "left"):np.searchsorted(t, stop, "left")] = True
+        c = x.shape[1]
+        # second differences of three messages of one stretch; a quantum: the smallest change
+        both = inside[1:] & inside[:-1]
+        steps = np.abs(np.diff(x, axis=0))[both]
+        quantum = np.array([float(col[col > 0].min()) if (col > 0).any() else 0.0
+                            for col in steps.T]) if steps.size else np.zeros(c)
+        floor = np.maximum(quantum / np.sqrt(12.0), SIGMA_FLOOR)
+        triple = np.flatnonzero(inside[2:] & inside[1:-1] & inside[:-2])
+        if triple.size >= 3:
+            d2 = x[triple + 2] - 2.0 * x[triple + 1] + x[triple]
+            sigma = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6)
+        else:
+            sigma = message_sigma(x) if len(x) >= 3 else np.zeros(c)
+        return cls(t, x, np.maximum(sigma, floor), floor, isinstance(stream, JointStream))
+
+
+def _refine(start: int, stop: int, back: int, ahead: int, still: Sequence[_Still]
+            ) -> tuple[int, int]:
+    """``[start, stop)`` grown towards ``back`` and ``ahead`` while every joint stream's
+    messages stay within ``EDGE_SIGMAS`` sigma of its median over ``[start, stop)``, and cut
+    where another stream's message in the grown part leaves its tolerance (module doc)."""
+    if not any(s.extends for s in still):
+        return start, stop
+    lo, hi = back, ahead
+    for s in still:
+        i0, i1 = np.searchsorted(s.t, [start, stop], "left")
+        if i1 - i0 < 3:
+            return start, stop  # too few messages for a reference
+        ref = np.median(s.x[i0:i1], axis=0)
+        out = np.any(np.abs(s.x - ref) > EDGE_SIGMAS * s.sigma, axis=1)
+        j0, j1 = np.searchsorted(s.t, [back, ahead], "left")
+        before = np.flatnonzero(out[j0:i0])
+        if before.size:
+            lo = max(lo, int(s.t[j0 + before[-1]]) + 1)
+        after = np.flatnonzero(out[i1:j1])
+        if after.size:
+            hi = min(hi, int(s.t[i1 + after[0]]))
+    return min(lo, start), max(hi, stop)
+
+
+def _settles(begin: int, stop: int, still: Sequence[_Still]) -> bool:
+    """Whether ``[begin, begin + SETTLE_TEST_S)`` differs from the rest of the window by more
+    than the noise, in any stream's component: mean (z-test) or variance (F-test), at
+    ``SETTLE_FALSE_ALARM`` for all the tests together (module doc)."""
+    split = begin + int(SETTLE_TEST_S * 1e9)
+    means, spreads = [], []
+    for s in still:
+        i0, i1, i2 = np.searchsorted(s.t, [begin, split, stop], "left")
+        n1, n2 = int(i1 - i0), int(i2 - i1)
+        if n1 < 1 or n2 < 2:
+            continue
+        a, b = s.x[i0:i1], s.x[i1:i2]
+        z = np.abs(a.mean(axis=0) - b.mean(axis=0)) / (s.sigma * np.sqrt(1 / n1 + 1 / n2))
+        means.append(z)
+        if n1 >= 3:
+            f2 = s.floor**2
+            ratio = (a.var(axis=0, ddof=1) + f2) / (b.var(axis=0, ddof=1) + f2)
+            spreads.append((ratio, n1 - 1, n2 - 1))
+    tests = sum(z.size for z in means) + sum(r.size for r, _, _ in spreads)
+    if not tests:
+        return True  # nothing to judge by: leave the margin out
+    alpha = SETTLE_FALSE_ALARM / tests
+    z_max = normal_quantile(1.0 - 0.5 * alpha)
+    if any(bool((z > z_max).any()) for z in means):
+        return True
+    return any(bool((ratio > f_quantile(1.0 - alpha, d1, d2)).any())
+               for ratio, d1, d2 in spreads)
 
 
 def _rates(stream: Stream, span_s: float) -> list[tuple[str, float, FloatArray, IntArray]]:
@@ -226,15 +367,28 @@ def find_static_windows(
     cuts = np.clip(moving, lo, hi)
     starts = np.r_[lo, cuts[:, 1]]
     stops = np.r_[cuts[:, 0], hi]
+    backs = np.r_[lo, cuts[:, 0]]  # how far a stretch may grow: to its motions' far ends
+    aheads = np.r_[cuts[:, 1], hi]
     keep = stops > starts
     stretches = list(zip(starts[keep].tolist(), stops[keep].tolist(), strict=True))
+    limits = list(zip(backs[keep].tolist(), aheads[keep].tolist(), strict=True))
+    still = [_Still.of(s, stretches) for s in streams]
     windows, rejected = [], []
-    too_short = 0
+    too_short = settled = 0
     longest = 0.0
-    settle, dwell = int(config.settle_s * 1e9), int(config.dwell_s * 1e9)
-    for start, stop in stretches:
-        # a recording may start just after an arrival: its first stretch settles too
-        begin = start + settle
+    dwell = int(config.dwell_s * 1e9)
+    previous = lo
+    for (start, stop), (back, ahead) in zip(stretches, limits, strict=True):
+        start, stop = _refine(start, stop, max(back, previous), ahead, still)
+        previous = stop
+        # a recording may start just after an arrival: its first stretch is judged too
+        if config.settle_s is not None:
+            begin = start + int(config.settle_s * 1e9)
+        elif _settles(start, stop, still):
+            begin = start + int(SETTLE_TEST_S * 1e9)
+            settled += 1
+        else:
+            begin = start
         if stop - begin < dwell:
             too_short += 1
             longest = max(longest, (stop - begin) / 1e9)
@@ -244,9 +398,11 @@ def find_static_windows(
             rejected.append(Rejected(begin, stop, "; ".join(reasons)))
         else:
             windows.append(Window(begin, stop))
+    settle = (f"settle {config.settle_s:g} s" if config.settle_s is not None else
+              f"settling ({settled} of {len(stretches)} lost their first {SETTLE_TEST_S:g} s)")
     summary = (
         f"{len(stretches)} still stretches between motions; {too_short} shorter than dwell "
-        f"{config.dwell_s:g} s after settle {config.settle_s:g} s"
+        f"{config.dwell_s:g} s after {settle}"
         + (f" (longest {max(longest, 0.0):.2f} s)" if too_short else "")
         + f"; {len(rejected)} dropped for gaps or missing messages; {len(windows)} kept. "
         + "Motion flags: "

@@ -92,7 +92,11 @@ def keys_section() -> str:
     parts += ["`[data]` (kinds with recordings):", "",
               *_rows([*_by_declaration("data", kinds), (STAMP, with_data)], True), ""]
     parts += ["`[data.static]`: static-window detection (`casadi_calib.io.windows."
-              "StaticConfig`); an absent key takes its default there:", "",
+              "StaticConfig`); an absent key takes its default there. The speed thresholds "
+              "find a conservative core of each still stretch; its edges then move to where the "
+              "joints leave their noise (5 sigma, mocap and force only cut), and its first "
+              "0.5 s is left out only where it differs from the rest (`settle_s` given: always "
+              "that much):", "",
               *_rows([(k, with_data) for k in STATIC_KEYS], False), ""]
     for table in ("robot", "options", "plan"):
         rows = _by_declaration(table, kinds)

@@ -57,8 +57,10 @@ def test_base_rotation_windows_need_still_joints_and_three_windows() -> None:
     t = stamps(20)
     base = base_turns(t, [0.0, 1.0, 2.0, 3.0])
     assert len(base_rotation_samples(base).windows) == 4
-    # the joints move in the middle of the second stop: it splits into two short stretches
-    q = np.clip(((t - T0) / 1e9 - 7.0) / 0.5, 0.0, 1.0)
+    # the joints move 6.8-8.2 s, in the middle of the second stop (5.5-10 s): it splits into
+    # two stretches too short for the 2 s dwell, 5.49-6.81 s and 8.19-10.01 s (noise-free
+    # signals: the edges are the messages next to the moves)
+    q = np.clip(((t - T0) / 1e9 - 6.8) / 1.4, 0.0, 1.0)
     joints = JointStream(t, ("w",), q[:, None], topic="/joint_states")
     with_joints = base_rotation_samples(base, joints)
     assert len(with_joints.windows) == 3
@@ -78,6 +80,7 @@ def test_arm_samples_use_the_given_config() -> None:
     tool = PoseStream(t, np.column_stack([q, 0 * q, 0 * q]), np.tile([0.0, 0, 0, 1], (t.size, 1)),
                       topic="/vicon/tool/tool")
     assert len(arm_samples(joints, tool).windows) == 4
-    # stops of about 4 s: a dwell of 4.5 s keeps none of them
+    # the noise-free edges are the messages next to the 0.5 s ramps: stops of 4.52 s between
+    # them, 5.01 s before the first and 4.5 s after the last; a dwell of 5.1 s keeps none
     with pytest.raises(DataError, match="no static window found, 3 needed"):
-        arm_samples(joints, tool, config=StaticConfig(dwell_s=4.5))
+        arm_samples(joints, tool, config=StaticConfig(dwell_s=5.1))

@@ -89,9 +89,9 @@ def test_a_stream_shorter_than_a_span_flags_nothing() -> None:
     t = stamps(200, 0.3)
     search = find_static_windows([still_joints(t)])
     assert search.windows == () and search.rejected == ()
-    assert "1 still stretches between motions; 1 shorter than dwell 2 s after settle 0.5 s" in (
-        search.summary
-    )
+    # nothing after the first 0.5 s to compare it with: it is left out
+    assert ("1 still stretches between motions; 1 shorter than dwell 2 s after settling (1 of 1 "
+            "lost their first 0.5 s)") in search.summary
     assert "joint speed > 0.01 rad/s for 0%" in search.summary
 
 
@@ -108,8 +108,8 @@ def test_summary_names_each_threshold_with_its_unit() -> None:
         "/m mocap linear speed > 0.01 m/s for 0%",
         "/m mocap angular speed > 0.02 rad/s for 0%",
         "/ft force rate > 2 N/s for 0%",
-        "1 still stretches between motions; 0 shorter than dwell 2 s after settle 0.5 s; "
-        "0 dropped for gaps or missing messages; 1 kept. Motion flags: ",
+        "1 still stretches between motions; 0 shorter than dwell 2 s after settling (0 of 1 lost "
+        "their first 0.5 s); 0 dropped for gaps or missing messages; 1 kept. Motion flags: ",
     ):
         assert part in summary
 

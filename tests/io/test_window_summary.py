@@ -8,6 +8,7 @@ import pytest
 
 from casadi_calib.errors import DataError
 from casadi_calib.io import JointStream, PoseStream, StaticConfig, WrenchStream, find_static_windows
+from casadi_calib.io.windows import SETTLE_TEST_S
 
 T0 = 1_700_000_000_000_000_000
 RATE = 100
@@ -45,37 +46,41 @@ def spans(search: object) -> list[tuple[float, float]]:
 
 
 def test_a_motion_inside_another_one_from_another_stream() -> None:
-    """Joints move 2-3 s and 10-20 s, the mocap 12-13 s (inside the joints' long move): no
-    window between 13 and 20 s (the union of nested intervals keeps the outer one)."""
-    found = spans(find_static_windows([joints(0, 30, [(2, 3), (10, 20)]),
+    """Joints move 1.5-3 s and 10-20 s, the mocap 12-13 s (inside the joints' long move): no
+    window between 13 and 20 s (the union of nested intervals keeps the outer one). The
+    noise-free joints put the edges at the moves (the last message on a ramp, 2.99 s and
+    19.99 s, the first on the next, 10.01 s); the first stretch, to 1.51 s, is shorter than
+    the dwell; constant signals show no settling."""
+    found = spans(find_static_windows([joints(0, 30, [(1.5, 3), (10, 20)]),
                                        poses(0, 30, [(12, 13)])]))
-    assert len(found) == 2  # 0-2 s is shorter than settle + dwell
-    (a, b), (c, d) = found
-    assert 3.0 < a < 4.0 and 9.0 < b < 10.0
-    assert 20.0 < c < 21.0 and d == pytest.approx(30 - 1 / RATE)
+    np.testing.assert_allclose(found, [(2.99, 10.01), (19.99, 30 - 1 / RATE)], atol=1e-6)
 
 
 def test_motions_outside_the_common_time_do_not_move_the_windows() -> None:
     """The joints are recorded 0-30 s and move at 1-2 s and 26-27 s, the mocap only 5-22 s: the
-    one window is the mocap's span less the settle time, not stretched to the motions."""
+    one window is the mocap's span (constant signals: no settling), not stretched to the
+    motions."""
     search = find_static_windows([joints(0, 30, [(1, 2), (26, 27)]), poses(5, 22, [])])
     (window,) = spans(search)
-    assert window[0] == pytest.approx(5.0 + 0.5)
+    assert window[0] == pytest.approx(5.0)
     assert window[1] == pytest.approx(22.0 - 1 / RATE)
 
 
 def test_a_short_stretch_before_a_long_one_and_the_summary_counts() -> None:
     """Moves at 1-2 s, 3.6-4 s and 4.9-5.2 s: the stretches before them are too short, the one
-    after is kept. The longest short one, 2-3.6 s, runs from 2 + span - span u / v1 to
-    3.6 - span + span u / v2 (v1 = 1, v2 = 2.5 rad/s): 0.3056 s after settling."""
+    after is kept. The noise-free joints put the edges at the moves: the longest short one
+    runs from just after the last message on the first ramp (1.99 s) to the first on the
+    second (3.61 s): 1.62 s; the kept one starts after 5.19 s; constant signals: no
+    settling."""
     search = find_static_windows([joints(0, 20, [(1, 2), (3.6, 4), (4.9, 5.2)])])
     (window,) = spans(search)
-    assert window[0] == pytest.approx(5.2 + 0.4 - 0.4 * 0.01 / (1 / 0.3) + 0.5, abs=0.011)
+    assert window[0] == pytest.approx(5.19, abs=1e-6)
     s = search.summary
     head, tail = s.split(" (longest ")
-    assert head == "4 still stretches between motions; 3 shorter than dwell 2 s after settle 0.5 s"
+    assert head == ("4 still stretches between motions; 3 shorter than dwell 2 s after settling "
+                    "(0 of 4 lost their first 0.5 s)")
     longest, rest = tail.split(" s); ", 1)
-    assert float(longest) == pytest.approx(0.3056, abs=0.015)
+    assert float(longest) == pytest.approx(1.62, abs=0.005)
     assert rest.startswith(
         "0 dropped for gaps or missing messages; 1 kept. Motion flags: /js joint speed > 0.01 "
         "rad/s for "
@@ -85,7 +90,8 @@ def test_a_short_stretch_before_a_long_one_and_the_summary_counts() -> None:
 def test_a_motion_at_the_start_leaves_no_empty_stretch() -> None:
     search = find_static_windows([joints(0, 20, [(0, 1)])])
     assert search.summary.startswith(
-        "1 still stretches between motions; 0 shorter than dwell 2 s after settle 0.5 s; "
+        "1 still stretches between motions; 0 shorter than dwell 2 s after settling (0 of 1 "
+        "lost their first 0.5 s); "
     ), search.summary
     assert len(search.windows) == 1
 
@@ -114,4 +120,4 @@ def test_streams_that_only_touch_do_not_overlap() -> None:
     with pytest.raises(DataError) as info:
         find_static_windows([joints(0, 0, [])])
     assert str(info.value) == "static-window search: no messages in the given streams"
-    assert StaticConfig().settle_s == 0.5
+    assert StaticConfig().settle_s is None and SETTLE_TEST_S == 0.5

@@ -4,7 +4,10 @@ it, a turn in place that does not translate, a translation that does not turn.
 Motion at speed v flags every span (span_s) whose rate exceeds the threshold u; for a ramp that
 starts at t0 the first flagged span starts at t0 - span + span u / v (it overlaps the ramp by
 span u / v), so a window before the ramp stops there and one after a ramp ending at t1 begins at
-t1 + span - span u / v + settle."""
+t1 + span - span u / v: mocap and force streams keep these speed-based edges; a (noise-free)
+joint stream moves them to the messages next to the ramp (t0 and t1 within a period). The
+signals here are noise-free and constant outside the ramps: the first 0.5 s of a window equals
+the rest and is kept; a steady drift's first 0.5 s differs from the rest and is left out."""
 
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import pytest
 
 from casadi_calib.io import JointStream, PoseStream, StaticConfig, WrenchStream, find_static_windows
 from casadi_calib.io.streams import Stream
+from casadi_calib.io.windows import SETTLE_TEST_S
 
 T0 = 1_700_000_000_000_000_000
 RATE = 200.0
@@ -82,8 +86,8 @@ def test_steady_drift_below_and_above_each_threshold(criterion: str, scale: floa
     limit = getattr(config, THRESHOLD[criterion])
     below = find_static_windows([drifting(criterion, 0.8 * limit)], config)
     assert len(below.windows) == 1, below.summary
-    # the whole record less the settle time after its start
-    expected = DURATION - PERIOD - config.settle_s
+    # the whole record less the first 0.5 s, whose mean differs from the rest's (the drift)
+    expected = DURATION - PERIOD - SETTLE_TEST_S
     assert below.windows[0].duration_s == pytest.approx(expected, abs=1e-6)
     assert f"{LABEL[criterion]} > {limit:g}" in below.summary
     above = find_static_windows([drifting(criterion, 1.25 * limit)], config)
@@ -101,11 +105,13 @@ def ramp(t: np.ndarray, start: float, stop: float) -> np.ndarray:
 
 
 def expected_edges(start: float, stop: float, speed: float, limit: float,
-                   config: StaticConfig) -> list[tuple[float, float]]:
+                   config: StaticConfig, joints: bool = False) -> list[tuple[float, float]]:
+    if joints:
+        return [(0.0, start), (stop, DURATION - PERIOD)]
     overlap = config.span_s * limit / speed
     return [
-        (config.settle_s, start - config.span_s + overlap),
-        (stop + config.span_s - overlap + config.settle_s, DURATION - PERIOD),
+        (0.0, start - config.span_s + overlap),
+        (stop + config.span_s - overlap, DURATION - PERIOD),
     ]
 
 
@@ -157,5 +163,6 @@ def test_a_move_of_each_kind_cuts_at_the_hand_derived_edges(criterion: str) -> N
     else:
         stream = WrenchStream(ns, np.outer(amount, [0.0, 0.0, 1.0]), np.zeros((t.size, 3)))
     np.testing.assert_allclose(
-        edges(stream, config), expected_edges(6.0, 9.0, speed, limit, config), atol=1.1 * PERIOD
+        edges(stream, config), expected_edges(6.0, 9.0, speed, limit, config,
+                                              joints=criterion == "joint"), atol=1.1 * PERIOD
     )

@@ -27,11 +27,12 @@ def test_windows_between_moves_start_after_settling() -> None:
     starts = [(w.start_ns - T0) / 1e9 for w in search.windows]
     stops = [(w.stop_ns - T0) / 1e9 for w in search.windows]
     assert len(search.windows) == 3
-    # a move flags every span (0.4 s) that overlaps it: windows start a span plus the settle
-    # time after the move ends and stop a span before the next one starts
-    np.testing.assert_allclose(starts[1:], [6.9, 13.9], atol=0.02)
-    np.testing.assert_allclose(stops[:2], [4.6, 11.6], atol=0.02)
-    # the recording may start just after an arrival: its first stretch settles too
+    # a noise-free encoder's window reaches the moves: it starts just after the last message
+    # still on the ramp (5.992 s, 12.992 s at 125 Hz) plus the settle time given, and stops at
+    # the first message on the next ramp (5.008 s, 12.008 s)
+    np.testing.assert_allclose(starts[1:], [5.992 + 0.5, 12.992 + 0.5], atol=1e-6)
+    np.testing.assert_allclose(stops[:2], [5.008, 12.008], atol=1e-6)
+    # the recording may start just after an arrival: a settle time given applies to it too
     assert starts[0] == 0.5
 
 
