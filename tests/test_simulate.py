@@ -115,6 +115,26 @@ def test_motion_overshoots_then_settles() -> None:
     assert np.abs(x[after] - 1.0).max() < 0.05 * np.exp(-10) * 1.01
 
 
+def test_trapezoidal_moves_and_stops_without_ringing() -> None:
+    """Constant acceleration for a quarter of the move (b = 0.25): the speed peaks at
+    |dx| / (move_s (1 - b)) = 1 / 0.75 for a unit step in 1 s, the acceleration is
+    |dx| / (move_s^2 b (1 - b)) = 16 / 3; no overshoot: exactly at the target once arrived."""
+    profile = MotionProfile(hold_s=2.0, move_s=1.0, overshoot=0.0, shape="trapezoid")
+    plan = Plan.through([[0.0], [1.0]], profile)
+    dt = 1e-4
+    t = np.arange(0.0, plan.duration_s, dt)
+    x = plan(t)[:, 0]
+    v = np.diff(x) / dt
+    assert v.max() == pytest.approx(1 / 0.75, rel=1e-3) and v.min() >= -1e-12
+    moving = (t[1:-1] > 2.0 + 1e-3) & (t[1:-1] < 2.25 - 1e-3)
+    np.testing.assert_allclose(np.diff(x, 2)[moving] / dt**2, 16 / 3, rtol=1e-6)
+    assert np.all(x[t >= 3.0] == 1.0) and np.all(x[t < 2.0] == 0.0)
+    # the move takes longer when the speed limit asks: peak |dx| / speed = (4 / 3) 3 / 2
+    assert Plan.through([[0.0], [3.0]], profile, speed=2.0).move_s[0] == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="motion shape 'sine'"):
+        MotionProfile(shape="sine")
+
+
 def test_bad_requests(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="unknown procedure"):
         simulate("dance", tmp_path)

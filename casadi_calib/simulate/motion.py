@@ -5,8 +5,16 @@ hold ``x_0`` for ``hold_s``, move to ``x_1`` in ``move_s`` along the minimum-jer
 
     x(t) = x_i + (x_i+1 - x_i) s(u),   s(u) = 10 u^3 - 15 u^4 + 6 u^5,   u = (t - t_start) / move_s,
 
-then hold ``x_1``, and so on. Real servos overshoot and ring when they arrive; after each move the
-held value carries the damped oscillation
+then hold ``x_1``, and so on; or (``shape = "trapezoid"``) along a trapezoidal velocity profile,
+constant acceleration for a fraction ``b = accel_fraction`` of the move, constant speed, then
+constant deceleration:
+
+    s(u) = u^2 / (2 b (1 - b))            u < b
+           (u - b / 2) / (1 - b)          b <= u <= 1 - b
+           1 - (1 - u)^2 / (2 b (1 - b))  u > 1 - b,        peak ds/du = 1 / (1 - b).
+
+Real servos overshoot and ring when they arrive (``overshoot = 0``: they do not); after each
+move the held value carries the damped oscillation
 
     x(t) = x_i+1 + overshoot (x_i+1 - x_i) exp(-t' / ring_decay_s) sin(2 pi ring_hz t'),
 
@@ -33,6 +41,30 @@ class MotionProfile:
     overshoot: float = 0.05
     ring_hz: float = 3.0
     ring_decay_s: float = 0.1
+    shape: str = "quintic"
+    """``"quintic"`` (minimum jerk) or ``"trapezoid"`` (constant acceleration phases)."""
+    accel_fraction: float = 0.25
+    """Trapezoid: the fraction of a move spent accelerating (and decelerating), in (0, 0.5]."""
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("quintic", "trapezoid"):
+            raise ValueError(f"motion shape {self.shape!r}: expected 'quintic' or 'trapezoid'")
+        if not 0.0 < self.accel_fraction <= 0.5:
+            raise ValueError(f"accel_fraction {self.accel_fraction}: expected in (0, 0.5]")
+
+    @property
+    def peak_rate(self) -> float:
+        """The peak of ``ds/du``: 1.875 (quintic) or ``1 / (1 - b)`` (trapezoid)."""
+        return 1.875 if self.shape == "quintic" else 1.0 / (1.0 - self.accel_fraction)
+
+    def progress(self, u: FloatArray) -> FloatArray:
+        """``s(u)`` of the module doc, ``u`` in [0, 1]."""
+        if self.shape == "quintic":
+            return np.asarray(u**3 * (10 - 15 * u + 6 * u**2))
+        b = self.accel_fraction
+        c = 2.0 * b * (1.0 - b)
+        return np.asarray(np.where(u < b, u**2 / c, np.where(
+            u > 1.0 - b, 1.0 - (1.0 - u) ** 2 / c, (u - 0.5 * b) / (1.0 - b))))
 
 
 @dataclass(frozen=True)
@@ -52,13 +84,13 @@ class Plan:
     ) -> Plan:
         """A plan through ``targets``; with ``speed`` (units/s), long moves take longer.
 
-        Each move lasts ``max(profile.move_s, 1.875 |dx|_inf / speed)``: 1.875 is the peak of
-        ``ds/du`` of the minimum-jerk profile, so no coordinate exceeds ``speed``."""
+        Each move lasts ``max(profile.move_s, peak |dx|_inf / speed)``: ``peak`` is the peak
+        of ``ds/du`` (1.875 minimum-jerk), so no coordinate exceeds ``speed``."""
         x = np.atleast_2d(np.asarray(targets, dtype=float))
         steps = np.abs(np.diff(x, axis=0)).max(axis=1) if len(x) > 1 else np.zeros(0)
         move = np.full(steps.shape, profile.move_s)
         if speed is not None:
-            move = np.maximum(move, 1.875 * steps / speed)
+            move = np.maximum(move, profile.peak_rate * steps / speed)
         return cls(x, move, profile)
 
     @property
@@ -89,7 +121,7 @@ class Plan:
             if i < len(x) - 1:
                 moving = (t >= end) & (t < end + self.move_s[i])
                 u = (t[moving] - end) / self.move_s[i]
-                s = u**3 * (10 - 15 * u + 6 * u**2)
+                s = p.progress(u)
                 out[moving] = x[i] + (x[i + 1] - x[i]) * s[:, None]
         return out
 
