@@ -201,7 +201,7 @@ def test_no_static_window_says_what_excluded_the_candidates() -> None:
     )
     short = find_static_windows([still])
     assert len(short.windows) == 0
-    assert "shorter than dwell 2 s after settle 0.5 s" in short.summary
+    assert "shorter than dwell 2 s after settling (" in short.summary
     assert text
 
 
