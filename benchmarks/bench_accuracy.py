@@ -19,7 +19,16 @@ Per group of parameters it prints, over the draws that solved:
   the covariance the package reported;
 - NEES ``e^T P^-1 e`` averaged over the draws, against the chi2 95 % band of that mean;
 - for the arm, the same errors of OpenCV's closed-form robot-world/hand-eye and hand-eye
-  solutions on the same windows and inputs, and the bound with one base pose for all windows.
+  solutions on the same windows and inputs, and the bound with one base pose for all windows;
+- for the arm (issue 33), the share of still messages used: tool messages inside the
+  package's windows over those recorded while the robot stands still per the simulator's
+  truth (its holds, ``static_poses``), and RMSE over the bound on ALL still messages (every
+  message of each matched hold, instead of the windows' counts).
+
+The robot's moves (``--motion quintic|trapezoid``), their ringing after arrival
+(``--overshoot``, 0: none), the stops' length (``--hold-s``) and the arm's number of stops
+(``--arm-poses``) can be varied: e.g. the issue's lab, ``--arm-poses 30 --hold-s 2.5
+--vicon-hz 60 --overshoot 0``.
 
 The arm is solved twice: as the files run it (``T_wb`` from ``base.toml``'s zero pose) and with
 the true zero pose passed as the ``[uses] base`` exports, which is what its bound is for.
@@ -63,16 +72,20 @@ from scipy import stats
 import casadi_calib
 from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
 from casadi_calib.errors import CalibError
-from casadi_calib.io import PoseTopic, Recording
+from casadi_calib.io import JointTopic, PoseTopic, Recording
 from casadi_calib.kinds import kind_named
-from casadi_calib.scenarios import SMALL, write_examples
-from casadi_calib.simulate import default_model
+from casadi_calib.scenarios import MOTION, POSES, SMALL, write_examples
+from casadi_calib.simulate import MotionProfile, default_model
 
 KINDS = ("arm", "base_centre", "base_yaw", "force")
 SEED_STRIDE = 4
 """write_examples seeds its four procedures s, s + 1, s + 2, s + 3."""
 TRUE = SMALL
 """The sensors of the simulated examples: the noise the bounds are computed from."""
+MOVES: MotionProfile = MOTION
+"""How the simulated robot moves and settles (``--motion``, ``--overshoot``, ``--hold-s``)."""
+STOPS: dict[str, int] = {}
+"""Stops per procedure other than ``scenarios.POSES`` (``--arm-poses``)."""
 
 
 def exp6(xi: np.ndarray) -> np.ndarray:
@@ -142,6 +155,32 @@ def pose_stream(path: Path, bag_key: str, topic_key: str) -> Any:
     spec = casadi_calib.load_problem(path)
     with Recording(spec.bags[bag_key]) as rec:
         return rec.read({"p": PoseTopic(spec.topics[topic_key])}, stamp=spec.topics["stamp"])["p"]
+
+
+@lru_cache(maxsize=8)
+def joint_stamps(path: Path) -> np.ndarray:
+    """The stamps of a problem's joint states, as the package reads them."""
+    spec = casadi_calib.load_problem(path)
+    with Recording(spec.bags["bags"]) as rec:
+        q = rec.read({"q": JointTopic(spec.topics["joints_topic"])}, stamp=spec.topics["stamp"])
+    return np.asarray(q["q"].t_ns)
+
+
+def hold_bounds(holds: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """``(K, 2)`` ``[start, stop)`` of the simulator's holds (ns, the joints' clock)."""
+    return np.array([[h["start_ns"], h["stop_ns"]] for h in holds], dtype=np.int64)
+
+
+def still_share(stamps: np.ndarray, windows: np.ndarray, holds: np.ndarray) -> float:
+    """Messages inside both a window and a hold, over the messages inside a hold."""
+    def inside(bounds: np.ndarray) -> np.ndarray:
+        hit = np.zeros(stamps.size, bool)
+        for start, stop in bounds:
+            hit |= (stamps >= start) & (stamps < stop)
+        return hit
+
+    still = inside(holds)
+    return float((still & inside(windows)).sum() / still.sum())
 
 
 @lru_cache(maxsize=8)
@@ -292,6 +331,10 @@ class Draw:
     peers: dict[str, np.ndarray] = field(default_factory=dict)
     shared_bound: np.ndarray | None = None
     """Arm: the bound with one base pose for all windows."""
+    still_bound: np.ndarray | None = None
+    """Arm: the bound on every message of each matched hold (all the still messages)."""
+    still_share: float | None = None
+    """Arm: tool messages used over those recorded while the robot stands still."""
 
 
 ARM_GIVEN = "arm, true base zero pose given"
@@ -310,7 +353,8 @@ GROUPS = {
 
 def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
     """The example problems of ``kinds`` with their ``[noise]`` tables removed."""
-    files = write_examples(list(kinds), root, seed=seed, sensors=TRUE)
+    files = write_examples(list(kinds), root, seed=seed, sensors=TRUE, motion=MOVES,
+                           poses=STOPS)
     for path in files:
         text = path.read_text()
         path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
@@ -413,7 +457,14 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
     P = np.asarray(result.covariance)
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
-    draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared)
+    # every message of the matched holds (mocap stamps on the joints' clock)
+    span = hold_bounds(holds)
+    base_t = pose_stream(spec.path, "bags", "base_topic").t_ns - offset
+    still = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
+                      counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
+    share = still_share(tool.t_ns - offset, samples.windows, hold_bounds(truth["static_poses"]))
+    draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared, still_bound=still,
+                still_share=share)
     draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
     return draw
 
@@ -562,9 +613,13 @@ def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
             variant = "base.toml" if kind == "arm" else "true zero pose"
             shared = np.sqrt(np.mean([np.trace(d.shared_bound[idx, idx]) for d in draws
                                       if d.shared_bound is not None]))
+            every = np.sqrt(np.mean([np.trace(d.still_bound[idx, idx]) for d in draws
+                                     if d.still_bound is not None]))
             peer_rows.append(f"| {variant} | {group} | {rmse / bound:.3f} | "
                              + " | ".join(f"{r / bound:.3f}" for r in peer) + f" | {ahead} | "
-                             f"{1e3 * shared:.4f} {unit} | {rmse / shared:.3f} |")
+                             f"{1e3 * shared:.4f} {unit} | {rmse / shared:.3f} | "
+                             f"{1e3 * every:.4f} {unit} | {rmse / every:.3f} | "
+                             + " | ".join(f"{r / every:.3f}" for r in peer) + " |")
     return rows, peer_rows
 
 
@@ -591,8 +646,17 @@ def main() -> None:
     parser.add_argument("--rotation-noise-mrad", type=float,
                         default=1e3 * SMALL.rotation_noise_rad)
     parser.add_argument("--force-noise", type=float, default=SMALL.force_noise_n, help="N")
+    parser.add_argument("--motion", choices=("quintic", "trapezoid"), default=MOTION.shape,
+                        help="the moves' profile")
+    parser.add_argument("--overshoot", type=float, default=MOTION.overshoot,
+                        help="ringing after arrival, a fraction of the step (0: none)")
+    parser.add_argument("--hold-s", type=float, default=MOTION.hold_s, help="each stop (s)")
+    parser.add_argument("--arm-poses", type=int, default=POSES["arm"], help="the arm's stops")
     args = parser.parse_args()
-    global TRUE
+    global TRUE, MOVES
+    MOVES = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot,
+                                hold_s=args.hold_s)
+    STOPS["arm"] = args.arm_poses
     TRUE = dataclasses.replace(
         SMALL, vicon_hz=args.vicon_hz, position_noise_m=1e-3 * args.position_noise_mm,
         rotation_noise_rad=1e-3 * args.rotation_noise_mrad, force_noise_n=args.force_noise)
@@ -616,6 +680,7 @@ def main() -> None:
         finally:
             pose_stream.cache_clear()
             samples_of.cache_clear()
+            joint_stamps.cache_clear()
             if not args.keep:
                 shutil.rmtree(root, ignore_errors=True)
         print(f"draw {i + 1}/{args.draws} (seed {seed}) done", flush=True)
@@ -638,11 +703,21 @@ def main() -> None:
     if peer_rows:
         names = list(next(r[0].peers for r in results.values() if r and r[0].peers))
         print("\n| arm | group | casadi_calib | " + " | ".join(names) + " | casadi_calib ahead | "
-              "sqrt(CRLB), one T_wb | casadi_calib / it |")
-        print("|---|---|---:|" + "---:|" * len(names) + "---|---:|---:|")
+              "sqrt(CRLB), one T_wb | casadi_calib / it | sqrt(CRLB), all still messages | "
+              "casadi_calib / it | " + " | ".join(f"{n} / it" for n in names) + " |")
+        print("|---|---|---:|" + "---:|" * len(names) + "---|---:|---:|---:|---:|"
+              + "---:|" * len(names))
         print("\n".join(peer_rows))
-        print("(RMSE / sqrt(CRLB) of each method on the same windows; the last two columns: the "
-              "bound with one base pose for all windows, and casadi_calib's RMSE over it)")
+        print("(RMSE / sqrt(CRLB) of each method on the same windows; then the bound with one "
+              "base pose for all windows and casadi_calib's RMSE over it; then the bound on "
+              "every message recorded while the robot stands still, and each method's RMSE "
+              "over it)")
+        for kind in evaluated:
+            shares = [d.still_share for d in results[kind] if d.still_share is not None]
+            if shares:
+                print(f"{kind}: still messages used {100 * np.mean(shares):.1f} % (min "
+                      f"{100 * np.min(shares):.1f} %, {len(shares)} draws; motion "
+                      f"{MOVES.shape}, overshoot {MOVES.overshoot:g}, stops {MOVES.hold_s:g} s)")
     print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | status |")
     print("|---|---:|---:|---:|---|---|---|")
     for kind in evaluated:

@@ -43,10 +43,11 @@ POSES = {"base_rotation": 6, "base_drive": 3, "arm": 8, "force": 3}
 
 def _config(
     procedure: str, seed: int, sensors: SensorModel = SMALL, truth: RobotTruth | None = None,
-    motion: MotionProfile = MOTION,
+    motion: MotionProfile = MOTION, poses: int | None = None,
 ) -> SimConfig:
     return SimConfig(
-        seed=seed + sorted(POSES).index(procedure), poses=POSES[procedure], motion=motion,
+        seed=seed + sorted(POSES).index(procedure),
+        poses=POSES[procedure] if poses is None else poses, motion=motion,
         sensors=sensors, truth=RobotTruth() if truth is None else truth,
     )
 
@@ -78,7 +79,7 @@ def _needs(name: str) -> list[str]:
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
     fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
-    motion: MotionProfile = MOTION,
+    motion: MotionProfile = MOTION, poses: dict[str, int] | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
@@ -86,8 +87,8 @@ def write_examples(
     ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
     ``joint_errors``: the true arm's joint geometry differs from the URDF
     (:func:`joint_error_truth`, in every recording's truth file); ``motion`` how the robot
-    moves and settles (default :data:`MOTION`). Existing problem files are never
-    overwritten."""
+    moves and settles (default :data:`MOTION`); ``poses`` the number of stops of some
+    procedures (default :data:`POSES`). Existing problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -104,7 +105,8 @@ def write_examples(
         target = root / f"{problem}.toml"
         example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg, motion)
+        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg, motion,
+                           (poses or {}).get(p))
                 for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
             bags[key] = [str(bag.relative_to(root))]
@@ -119,6 +121,7 @@ def write_examples(
 def _recording(
     procedure: str, recordings: Path, seed: int, fmt: str, sensors: SensorModel = SMALL,
     truth_cfg: RobotTruth | None = None, motion: MotionProfile = MOTION,
+    poses: int | None = None,
 ) -> tuple[Path, dict]:
     """The bag of one procedure and its truth: simulated, or the one an earlier problem of the
     same example set simulated (problems share recordings)."""
@@ -127,7 +130,8 @@ def _recording(
         truth = json.loads(truth_path.read_text(encoding="utf-8"))
         return recordings / truth["bag"], truth
     sim: Simulated = simulate(
-        procedure, recordings, fmt=fmt, config=_config(procedure, seed, sensors, truth_cfg, motion),  # type: ignore[arg-type]
+        procedure, recordings, fmt=fmt,  # type: ignore[arg-type]
+        config=_config(procedure, seed, sensors, truth_cfg, motion, poses),
     )
     return sim.bag, sim.truth
 
