@@ -82,8 +82,9 @@ SEED_STRIDE = 4
 """write_examples seeds its four procedures s, s + 1, s + 2, s + 3."""
 TRUE = SMALL
 """The sensors of the simulated examples: the noise the bounds are computed from."""
-MOVES: MotionProfile = MOTION
-"""How the simulated robot moves and settles (``--motion``, ``--overshoot``, ``--hold-s``)."""
+MOVES: dict[str, MotionProfile] = {}
+"""How the simulated robot moves and settles per procedure (``--motion``, ``--overshoot``;
+``--hold-s`` the arm's only, the base's procedures keep ``scenarios.MOTION``'s stops)."""
 STOPS: dict[str, int] = {}
 """Stops per procedure other than ``scenarios.POSES`` (``--arm-poses``)."""
 
@@ -650,12 +651,14 @@ def main() -> None:
                         help="the moves' profile")
     parser.add_argument("--overshoot", type=float, default=MOTION.overshoot,
                         help="ringing after arrival, a fraction of the step (0: none)")
-    parser.add_argument("--hold-s", type=float, default=MOTION.hold_s, help="each stop (s)")
+    parser.add_argument("--hold-s", type=float, default=MOTION.hold_s,
+                        help="each of the arm's stops (s)")
     parser.add_argument("--arm-poses", type=int, default=POSES["arm"], help="the arm's stops")
     args = parser.parse_args()
-    global TRUE, MOVES
-    MOVES = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot,
-                                hold_s=args.hold_s)
+    global TRUE
+    moves = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot)
+    MOVES.update({p: moves for p in POSES})
+    MOVES["arm"] = dataclasses.replace(moves, hold_s=args.hold_s)
     STOPS["arm"] = args.arm_poses
     TRUE = dataclasses.replace(
         SMALL, vicon_hz=args.vicon_hz, position_noise_m=1e-3 * args.position_noise_mm,
@@ -715,9 +718,10 @@ def main() -> None:
         for kind in evaluated:
             shares = [d.still_share for d in results[kind] if d.still_share is not None]
             if shares:
+                arm = MOVES["arm"]
                 print(f"{kind}: still messages used {100 * np.mean(shares):.1f} % (min "
                       f"{100 * np.min(shares):.1f} %, {len(shares)} draws; motion "
-                      f"{MOVES.shape}, overshoot {MOVES.overshoot:g}, stops {MOVES.hold_s:g} s)")
+                      f"{arm.shape}, overshoot {arm.overshoot:g}, stops {arm.hold_s:g} s)")
     print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | status |")
     print("|---|---:|---:|---:|---|---|---|")
     for kind in evaluated:

@@ -9,7 +9,7 @@ both call it; with the same seed the recordings are the same bytes.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -79,7 +79,8 @@ def _needs(name: str) -> list[str]:
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
     fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
-    motion: MotionProfile = MOTION, poses: dict[str, int] | None = None,
+    motion: MotionProfile | Mapping[str, MotionProfile] = MOTION,
+    poses: Mapping[str, int] | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
@@ -87,7 +88,8 @@ def write_examples(
     ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
     ``joint_errors``: the true arm's joint geometry differs from the URDF
     (:func:`joint_error_truth`, in every recording's truth file); ``motion`` how the robot
-    moves and settles (default :data:`MOTION`); ``poses`` the number of stops of some
+    moves and settles (default :data:`MOTION`; a mapping: per procedure, the others
+    :data:`MOTION`); ``poses`` the number of stops of some
     procedures (default :data:`POSES`). Existing problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
@@ -105,7 +107,8 @@ def write_examples(
         target = root / f"{problem}.toml"
         example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg, motion,
+        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg,
+                           motion.get(p, MOTION) if isinstance(motion, Mapping) else motion,
                            (poses or {}).get(p))
                 for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
