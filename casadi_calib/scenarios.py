@@ -9,7 +9,7 @@ both call it; with the same seed the recordings are the same bytes.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +43,12 @@ POSES = {"base_rotation": 6, "base_drive": 3, "arm": 8, "force": 3}
 
 
 def _config(
-    procedure: str, seed: int, sensors: SensorModel = SMALL, truth: RobotTruth | None = None
+    procedure: str, seed: int, sensors: SensorModel = SMALL, truth: RobotTruth | None = None,
+    motion: MotionProfile = MOTION, poses: int | None = None,
 ) -> SimConfig:
     return SimConfig(
-        seed=seed + sorted(POSES).index(procedure), poses=POSES[procedure], motion=MOTION,
+        seed=seed + sorted(POSES).index(procedure),
+        poses=POSES[procedure] if poses is None else poses, motion=motion,
         sensors=sensors, truth=RobotTruth() if truth is None else truth,
     )
 
@@ -79,6 +81,8 @@ def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
     fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
     truth: RobotTruth | None = None,
+    motion: MotionProfile | Mapping[str, MotionProfile] = MOTION,
+    poses: Mapping[str, int] | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
@@ -86,8 +90,10 @@ def write_examples(
     ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
     ``joint_errors``: the true arm's joint geometry differs from the URDF
     (:func:`joint_error_truth`, in every recording's truth file); ``truth``: the true robot
-    and setup instead (e.g. with an unmodelled ``posture_error`` and compliance). Existing
-    problem files are never overwritten."""
+    and setup instead (e.g. with an unmodelled ``posture_error`` and compliance); ``motion`` how
+    the robot moves and settles (default :data:`MOTION`; a mapping: per procedure, the others
+    :data:`MOTION`); ``poses`` the number of stops of some procedures (default :data:`POSES`).
+    Existing problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -107,7 +113,9 @@ def write_examples(
         target = root / f"{problem}.toml"
         example = _example(problem)
         bags: dict[str, list[str]] = {}
-        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg)
+        sims = [_recording(p, recordings, seed, fmt, sensors, truth_cfg,
+                           motion.get(p, MOTION) if isinstance(motion, Mapping) else motion,
+                           (poses or {}).get(p))
                 for p in example.recordings.values()]
         for key, (bag, _) in zip(example.recordings, sims, strict=True):
             bags[key] = [str(bag.relative_to(root))]
@@ -120,7 +128,8 @@ def write_examples(
 
 def _recording(
     procedure: str, recordings: Path, seed: int, fmt: str, sensors: SensorModel = SMALL,
-    truth_cfg: RobotTruth | None = None,
+    truth_cfg: RobotTruth | None = None, motion: MotionProfile = MOTION,
+    poses: int | None = None,
 ) -> tuple[Path, dict]:
     """The bag of one procedure and its truth: simulated, or the one an earlier problem of the
     same example set simulated (problems share recordings)."""
@@ -129,7 +138,8 @@ def _recording(
         truth = json.loads(truth_path.read_text(encoding="utf-8"))
         return recordings / truth["bag"], truth
     sim: Simulated = simulate(
-        procedure, recordings, fmt=fmt, config=_config(procedure, seed, sensors, truth_cfg),  # type: ignore[arg-type]
+        procedure, recordings, fmt=fmt,  # type: ignore[arg-type]
+        config=_config(procedure, seed, sensors, truth_cfg, motion, poses),
     )
     return sim.bag, sim.truth
 
