@@ -5,12 +5,14 @@
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
     casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
+    casadi-calib verify FILE --against DIR [--out DIR] [--json]
     casadi-calib demo
 
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
 failed; 2 usage error; 3 every problem solved but at least one is suspect (its weighted residuals
 are outside the 99.9 % range of their chi-square distribution, or it uses a suspect problem:
-the warnings say why). Bad input is one line on stderr naming the file and key or topic at
+the warnings say why); verify: 0 the old calibration holds, 4 it drifted, 3 the new recording's
+fit is suspect. Bad input is one line on stderr naming the file and key or topic at
 fault, never a traceback.
 """
 
@@ -29,6 +31,8 @@ EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
 EXIT_SUSPECT = 3
 """Every problem solved, but one or more failed the fit-quality gate."""
+EXIT_DRIFTED = 4
+"""verify: a component of the old calibration moved beyond its threshold."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -135,6 +139,23 @@ def _parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
     plan.add_argument("--out", type=Path, required=True, metavar="DIR")
+    verify = sub.add_parser(
+        "verify",
+        help="check an earlier calibration against a new recording",
+        description="Solve FILE (a problem file of a new recording), evaluate its recording "
+        "under the result in DIR (what casadi-calib solve wrote for the same problem) and "
+        "compare every component; writes verify.json and verify.html (into DIR unless --out). "
+        "Exit code 0 the old calibration holds, 4 a component drifted (named, with the files to "
+        "replace), 3 the new recording's own fit is suspect, 1 an error.",
+    )
+    verify.add_argument("file", metavar="FILE", help="problem file (.toml) of the new recording")
+    verify.add_argument("--against", type=Path, required=True, metavar="DIR",
+                        help="the old result folder (holding its result.json)")
+    verify.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="where verify.json and verify.html go (default: the --against "
+                        "folder, beside its report)")
+    verify.add_argument("--json", action="store_true",
+                        help="print verify.json instead of the table")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -238,6 +259,30 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _verify(args: argparse.Namespace) -> int:
+    from casadi_calib.io.spec import load_problem
+    from casadi_calib.verify.run import verify_problem
+    from casadi_calib.verify.write import document, table, write
+
+    v = verify_problem(load_problem(args.file), args.against)
+    out = args.against if args.out is None else args.out
+    failed = False
+    try:
+        written = write(v, out)
+    except (OSError, CalibError) as err:
+        failed = True
+        written = []
+        print(f"casadi-calib: error: verify.json and verify.html not written to {out}: "
+              f"{' '.join(str(err).split())}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(document(v), indent=1, allow_nan=False))
+    else:
+        print(table(v))
+        for path in written:
+            print(path)
+    return EXIT_FAILED if failed else v.exit_code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     parser = _parser()
@@ -260,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _export(args)
         if args.command == "plan":
             return _plan(args)
+        if args.command == "verify":
+            return _verify(args)
         if args.command == "demo":
             from casadi_calib.demo import run_demo
 

@@ -196,3 +196,50 @@ def heatmap(labels: Sequence[str], matrix: np.ndarray, title: str) -> str:
                              f'font-size="8">{v:+.2f}</text>')
     parts.append("</svg>")
     return "\n".join(parts)
+
+
+def errorbars(
+    labels: Sequence[str],
+    series: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    title: str,
+    ylabel: str,
+    limits: np.ndarray | None = None,
+    limits_label: str = "threshold",
+) -> str:
+    """Per category of ``labels`` a point with a +-1-sigma bar for each series (label, y,
+    sigma), side by side; ``limits`` (per category, >= 0) drawn as dashed marks at +-limit."""
+    k = len(labels)
+    ys = [np.asarray(y, float) + s * np.nan_to_num(np.asarray(e, float))
+          for _, y, e in series for s in (-1.0, 1.0)]
+    if limits is not None:
+        ys += [np.asarray(limits, float), -np.asarray(limits, float)]
+    ax = _Axes((-0.5, k - 0.5), _range(ys), title, "", ylabel)
+    for i, label in enumerate(labels):
+        ax.parts.append(f'<text x="{ax.px(i):.1f}" y="{HEIGHT - BOTTOM + 14}" '
+                        f'text-anchor="middle">{escape(label)}</text>')
+    legend = []
+    width = 0.6 / max(len(series), 1)
+    for j, (label, y, e) in enumerate(series):
+        color = COLORS[j % len(COLORS)]
+        for i, (yi, ei) in enumerate(zip(np.asarray(y, float), np.asarray(e, float),
+                                         strict=True)):
+            if not math.isfinite(yi):
+                continue
+            x = ax.px(i - 0.3 + width * (j + 0.5))
+            if math.isfinite(ei):
+                ax.parts.append(f'<line x1="{x:.1f}" x2="{x:.1f}" y1="{ax.py(yi - ei):.1f}" '
+                                f'y2="{ax.py(yi + ei):.1f}" stroke="{color}" stroke-width="2"/>')
+            ax.parts.append(f'<circle cx="{x:.1f}" cy="{ax.py(yi):.1f}" r="3" fill="{color}"/>')
+        legend.append((label, color))
+    if limits is not None:
+        for i, lim in enumerate(np.asarray(limits, float)):
+            if not math.isfinite(lim):
+                continue
+            for s in (-1.0, 1.0):
+                py = ax.py(s * lim)
+                ax.parts.append(f'<line x1="{ax.px(i - 0.4):.1f}" x2="{ax.px(i + 0.4):.1f}" '
+                                f'y1="{py:.1f}" y2="{py:.1f}" stroke="#d62728" '
+                                'stroke-dasharray="4,3"/>')
+        legend.append((limits_label, "#d62728"))
+    ax.legend(legend)
+    return ax.done()

@@ -371,6 +371,8 @@ class ProblemSpec:
     :data:`JOINT_COMPONENTS` held fixed and their prior sigmas (kinds with joint parameters)."""
     data: dict[str, Any] = field(default_factory=dict)
     """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
+    verify: dict[str, Any] = field(default_factory=dict)
+    """``[verify]`` (:mod:`casadi_calib.verify.keys`): the tolerance of ``casadi-calib verify``."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

@@ -307,6 +307,16 @@ def _outputs(root: Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, 
     return files, options
 
 
+def _verify(root: Table) -> dict[str, Any]:
+    """``[verify]`` (every kind): what ``casadi-calib verify`` reads."""
+    from casadi_calib.verify.keys import KEYS
+
+    t = root.table("verify")
+    values = {key.name: key.read(t) for key in KEYS}
+    t.finish()
+    return values
+
+
 def _uses(file: File, root: Table, kind: Any) -> dict[str, Path]:
     t = root.table("uses")
     allowed = [u.role for u in kind.uses]
@@ -349,12 +359,13 @@ def parse_problem(path: Path, text: str) -> ProblemSpec:
     plan = {}
     if root.has("plan") and kind.table_keys("plan"):
         plan = _declared(kind, root.table("plan"), kind.table_keys("plan"))
+    verify = _verify(root)
     root.finish()
     given = frozenset(f"{table}.{key}" for table, value in raw.items() if isinstance(value, dict)
                       for key in value)
     spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
                        options, parameters, constraints, noise, outputs, output_options, given,
-                       plan, data=data, joints=joints)
+                       plan, data=data, joints=joints, verify=verify)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

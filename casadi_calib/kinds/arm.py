@@ -249,6 +249,7 @@ class ArmKind(Kind):
                 " (with [uses] yaw)"),)
     outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
                "static_transforms.launch", "static_transforms.launch.py")
+    verified = ("T_ba", "T_et", "r_e_me")
     blocks = ("T_ba", "T_et")
     joint_parameters = True
     example = Example({"bags": "arm"}, ("base",), _example)

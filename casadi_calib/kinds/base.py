@@ -55,6 +55,7 @@ class BaseKind(Kind):
     }
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)
+    verified = ("theta_vb", "r_v_bv", "zero_pose")
     outputs_note = "`calibration.yaml` (`T_vb`), `zero_pose.yaml`, `zero_pose.launch`"
     example = Example({"rotation_bags": "base_rotation", "drive_bags": "base_drive"}, (),
                       _example)

@@ -179,6 +179,7 @@ class BaseCentreKind(Kind):
     uses = (Use("yaw", ("base_yaw",), "the yaw, which gives the zero pose's rotation"),)
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)
+    verified = ("r_v_bv",)
     example = Example({"rotation_bags": "base_rotation"}, ("base_yaw",), _example)
 
     def can_provide(self, spec: ProblemSpec, role: str) -> bool:

@@ -164,6 +164,7 @@ class BaseYawKind(Kind):
     }
     provides = ("yaw",)
     outputs = ("calibration.yaml",)
+    verified = ("theta_vb",)
     outputs_note = "`calibration.yaml` (`C_vb`)"
     example = Example({"drive_bags": "base_drive"}, (), _example)
 

@@ -143,6 +143,7 @@ class ForceKind(Kind):
         ),
     }
     outputs = ("force.yaml",)
+    verified = ("tilt",)
     refused = {("data", "time_offset"): "a force problem reads one sensor: no time offset"}
     example = Example({"bags": "force"}, (), _example)
 

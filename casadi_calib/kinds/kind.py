@@ -111,6 +111,10 @@ class Kind:
     """Whether ``[parameters.joints.<joint>]`` configures the robot's joints (the arm)."""
     refused: Mapping[tuple[str, str], str] = {}
     example: Example | None = None
+    verified: tuple[str, ...] = ()
+    """The estimates that describe the robot and outlast the recording: what ``casadi-calib
+    verify`` compares with an earlier result (not those of the recording itself, such as where
+    the base stood)."""
 
     def can_provide(self, spec: ProblemSpec, role: str) -> bool:
         """Whether the problem ``spec`` (of this kind) can fill ``role`` for another."""
@@ -138,6 +142,14 @@ class Kind:
             f"{spec.path}: export covers arm and force problems, not {spec.kind} (its problem "
             "depends on the recordings and is solved quickly without compiled code)"
         )
+
+    def evaluate(self, spec: ProblemSpec, uses: Uses, old: Mapping[str, Any]
+                 ) -> Mapping[str, Any] | None:
+        """``casadi-calib verify``: the recordings of ``spec`` under an earlier calibration
+        (``old``: its result.json) with every estimated quantity held at its old values
+        (residuals, chi2, per-sample errors); None when the kind cannot (verify then compares
+        the components only)."""
+        return None
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         """The main estimates in one line (mm and deg) for the summary table."""

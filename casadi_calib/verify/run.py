@@ -1,0 +1,222 @@
+"""``casadi-calib verify FILE --against DIR``: a new recording against an earlier result.
+
+1. The old result: ``DIR/result.json`` as ``solve`` wrote it (its format, kind and estimates
+   checked; a missing, unreadable or foreign folder is one clear error).
+2. The new recording re-solved as ``solve`` would (:func:`~casadi_calib.pipeline.solve_problem`,
+   the problems it uses solved from their files), its persisting estimates
+   (:attr:`~casadi_calib.kinds.kind.Kind.verified`) compared with the old ones
+   (:mod:`~casadi_calib.verify.compare`).
+3. Where the kind can (:meth:`~casadi_calib.kinds.kind.Kind.evaluate`), the new recording under
+   the old calibration: residuals and chi2 with every estimated quantity held at its old value.
+4. The decision (:func:`decide`): ``suspect`` when the new fit fails its own fit-quality gate
+   (its estimates cannot be trusted to judge the old ones); ``drifted`` when a component moved
+   beyond its threshold (named, with the output files to replace); ``holds`` otherwise (a
+   chi2 under the old calibration outside its range, with every change within tolerance, is
+   a warning: the changes are significant but small).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from casadi_calib.errors import InputError
+from casadi_calib.io.declarations import ProblemSpec
+from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.kind import Solved
+from casadi_calib.verify.compare import Change, compare
+from casadi_calib.verify.keys import Tolerance
+
+RESULT_FORMAT = "casadi_calib.result/1"
+"""The result.json format ``verify`` reads (``batch.RESULT_FORMAT``)."""
+EXIT = {"holds": 0, "suspect": 3, "drifted": 4}
+"""The command's exit code per decision (1: an error, 2: usage, as elsewhere)."""
+
+
+@dataclass
+class OldResult:
+    """The earlier result ``verify`` judges: its folder and result.json."""
+
+    folder: Path
+    document: dict[str, Any]
+
+    @property
+    def estimates(self) -> dict[str, Any]:
+        return dict(self.document.get("estimates", {}))
+
+    @property
+    def inputs(self) -> dict[str, str]:
+        """sha256 of each input file it read, by path."""
+        return {str(i.get("path")): str(i.get("sha256")) for i in self.document.get("inputs", [])
+                if isinstance(i, Mapping)}
+
+
+@dataclass
+class Verification:
+    """What ``verify`` found. ``status``: "holds", "drifted" or "suspect"; ``reasons`` say
+    why in a line each; ``changes`` per component; ``evaluation`` the new recording under the
+    old calibration (None: the kind cannot); ``replace`` the output files to replace when
+    drifted; ``notes`` warnings that do not change the decision."""
+
+    spec: ProblemSpec
+    old: OldResult
+    solved: Solved
+    tolerance: Tolerance
+    changes: list[Change]
+    evaluation: dict[str, Any] | None
+    status: str = "holds"
+    reasons: list[str] = field(default_factory=list)
+    replace: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    shared_inputs: list[str] = field(default_factory=list)
+    time_s: float = 0.0
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT[self.status]
+
+    @property
+    def moved(self) -> list[Change]:
+        return [c for c in self.changes if c.moved]
+
+    @property
+    def too_weak(self) -> list[Change]:
+        return [c for c in self.changes if c.too_weak]
+
+
+def load_old(folder: Path, spec: ProblemSpec) -> OldResult:
+    """``folder/result.json`` of an earlier ``solve`` of the same kind (one-line errors)."""
+    path = Path(folder) / "result.json"
+    if not Path(folder).is_dir():
+        raise InputError(f"verify: --against {folder}: no such result folder (give the folder "
+                         "casadi-calib solve wrote for the problem, e.g. results/<name>)")
+    if not path.is_file():
+        raise InputError(f"verify: {path}: missing; {folder} is not a result folder of "
+                         "casadi-calib solve (it writes result.json there)")
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"verify: {path}: cannot read it: {err}") from err
+    except json.JSONDecodeError as err:
+        raise InputError(f"verify: {path}: not valid JSON (line {err.lineno}, column "
+                         f"{err.colno}: {err.msg}); solve the old problem again") from err
+    if not isinstance(document, dict) or document.get("format") != RESULT_FORMAT:
+        found = document.get("format") if isinstance(document, dict) else type(document).__name__
+        raise InputError(f"verify: {path}: format {found!r}, expected {RESULT_FORMAT!r} (a "
+                         "result.json of casadi-calib solve)")
+    if document.get("kind") != spec.kind:
+        raise InputError(f"verify: {path}: a {document.get('kind')} result, but {spec.path} is "
+                         f"a {spec.kind} problem: verify a problem against a result of its kind")
+    estimates = document.get("estimates")
+    if not isinstance(estimates, dict):
+        raise InputError(f"verify: {path}: key 'estimates' missing or not a table")
+    verified = kind_named(spec.kind).verified
+    if not verified:
+        raise InputError(f"verify: {spec.path}: a {spec.kind} problem has no estimate a new "
+                         "recording could check (it reads no recording)")
+    if not any(name in estimates for name in verified):
+        raise InputError(f"verify: {path}: key 'estimates' has none of "
+                         f"{', '.join(verified)} (a result of another problem?)")
+    return OldResult(Path(folder), document)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
+    """The new problem's recordings that the old result read too (same sha256)."""
+    old_hashes = set(old.inputs.values())
+    shared = []
+    for paths in spec.bags.values():
+        for p in paths:
+            files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
+            if any(f.is_file() and _sha256(f) in old_hashes for f in files):
+                shared.append(str(p))
+    return shared
+
+
+def decide(v: Verification) -> Verification:
+    """Fill ``status``, ``reasons``, ``replace`` and ``notes`` (module doc, step 4)."""
+    old_status = v.old.document.get("status")
+    if old_status not in ("ok", None):
+        v.notes.append(f"the old result was itself {old_status}")
+    if v.shared_inputs:
+        v.notes.append(f"the new problem reads recordings the old result read too "
+                       f"({', '.join(v.shared_inputs)}): the comparison takes them as "
+                       "independent, so its combined sigma is too large")
+    for c in v.changes:
+        if c.sigma is None:
+            v.notes.append(f"{c.label}: undetermined in the old or the new result, not compared")
+    weak = [c for c in v.too_weak if c.sigma is not None]
+    if weak:
+        v.notes.append("too weak to detect the tolerance: " + ", ".join(
+            f"{c.label} (smallest change detectable at 3 sigma {c.shown(c.detectable)}, "
+            f"tolerance {c.shown(c.tolerance)})" for c in weak))
+    ev = v.evaluation
+    if v.solved.status == "suspect":
+        v.status = "suspect"
+        v.reasons.append("the new recording's own fit is doubtful (its fit-quality gate: "
+                         + "; ".join(v.solved.warnings[:2] or ["suspect"]) + ")")
+        return v
+    if v.moved:
+        v.status = "drifted"
+        names = list(dict.fromkeys(c.estimate for c in v.moved))
+        for c in v.moved:
+            v.reasons.append(f"{c.label} moved {c.shown(c.change)} ({c.n_sigma:.1f} combined "
+                             f"sigma of {c.shown(c.sigma)}; threshold {c.shown(c.threshold)})")
+        v.replace = [str(o) for o in v.old.document.get("outputs", [])]
+        v.reasons.append(f"{', '.join(names)} changed: solve {v.spec.path.name} and replace "
+                         f"{', '.join(v.replace) or 'its outputs'} from {v.old.folder}")
+        return v
+    v.status = "holds"
+    v.reasons.append(f"no component moved beyond max(3 combined sigma, tolerance "
+                     f"{v.tolerance.position_mm:g} mm / {v.tolerance.rotation_deg:g} deg)")
+    if ev is not None and ev.get("status") == "outside":
+        v.notes.append(f"under the old calibration the new recording's chi2 "
+                       f"{ev['chi2']:.4g} is outside its range [{ev['range'][0]:.4g}, "
+                       f"{ev['range'][1]:.4g}]: the changes are significant but within the "
+                       "tolerance")
+    return v
+
+
+def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
+    """Verify the old result in ``against`` with the new recording of ``spec`` (module doc)."""
+    from casadi_calib.batch import json_safe
+    from casadi_calib.pipeline import solve_problem
+
+    started = time.perf_counter()
+    old = load_old(against, spec)
+    kind = kind_named(spec.kind)
+    uses = {role: solve_problem(_load(path)) for role, path in spec.uses.items()}
+    solved = solve_problem(spec, uses)
+    new_estimates = json_safe(solved.estimates)
+    tolerance = spec.verify.get("tolerance", Tolerance())
+    changes = compare(kind.verified, old.estimates, new_estimates, tolerance)
+    evaluation = kind.evaluate(spec, uses, old.document)
+    v = Verification(spec, old, solved, tolerance, changes,
+                     None if evaluation is None else dict(evaluation),
+                     shared_inputs=shared_inputs(spec, old))
+    decide(v)
+    v.time_s = time.perf_counter() - started
+    return v
+
+
+def _load(path: Path) -> ProblemSpec:
+    from casadi_calib.io.spec import load_problem
+
+    return load_problem(path)
+
+
+def finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
