@@ -116,6 +116,16 @@ def _parser() -> argparse.ArgumentParser:
         "problem file written does not estimate them)",
     )
     simulate.add_argument(
+        "--fault", default=None, metavar="NAME",
+        help="the robot after a fault verify is for: tool_remounted, mount_shifted, "
+        "vicon_model_recreated, base_yaw_changed (its size "
+        "--fault-mm / --fault-deg, its direction drawn from --seed; in the truth files)",
+    )
+    simulate.add_argument("--fault-mm", type=float, default=None, metavar="MM",
+                          help="the fault's translation (mm; default 1, a zero pose 2)")
+    simulate.add_argument("--fault-deg", type=float, default=None, metavar="DEG",
+                          help="the fault's rotation (deg; default 0, a base yaw 0.2)")
+    simulate.add_argument(
         "--format",
         default="ros1",
         choices=("ros1", "sqlite3", "mcap"),
@@ -218,8 +228,13 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"solve with: casadi-calib solve {problem}")
         return 0
 
+    fault = None
+    if args.fault is not None:
+        from casadi_calib.simulate.faults import fault as make_fault
+
+        fault = make_fault(args.fault, args.fault_mm, args.fault_deg, seed=args.seed)
     written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format,
-                             joint_errors=args.joint_errors)
+                             joint_errors=args.joint_errors, fault=fault)
     for path in written:
         print(path)
     print(f"solve with: casadi-calib solve {written[-1]}")
@@ -292,6 +307,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.command == "simulate" and (args.kind is None) == (args.layout is None):
         parser.error("simulate: give a KIND or --layout NAME, one of them")
+    if args.command == "simulate" and args.fault is None and (
+            args.fault_mm is not None or args.fault_deg is not None):
+        parser.error("simulate: --fault-mm / --fault-deg need --fault NAME")
+    if args.command == "simulate" and args.layout is not None and args.fault is not None:
+        parser.error("simulate: --fault applies to a KIND's example, not to --layout")
     if args.command == "simulate" and args.layout is not None and args.joint_errors:
         parser.error("simulate: --joint-errors applies to a KIND's example, not to --layout")
     try:

@@ -31,6 +31,8 @@ from casadi_calib.simulate import (
     random_joint_errors,
     simulate,
 )
+from casadi_calib.simulate.faults import Fault
+from casadi_calib.simulate.faults import apply as apply_fault
 from casadi_calib.simulate.procedures import Arm
 
 EXAMPLES = tuple(name for name, kind in KINDS.items() if kind.example is not None)
@@ -77,14 +79,16 @@ def _needs(name: str) -> list[str]:
 def write_examples(
     kinds: Sequence[str], out: str | Path, *, seed: int = 0, urdf: str = "bundled:mobile_ur10",
     fmt: str = "ros1", sensors: SensorModel = SMALL, joint_errors: bool = False,
+    fault: Fault | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
     first. ``urdf`` is written into the arm problem (a path relative to ``out``, or
     ``bundled:NAME``); ``sensors`` the simulated lab's rates and noise (default :data:`SMALL`);
     ``joint_errors``: the true arm's joint geometry differs from the URDF
-    (:func:`joint_error_truth`, in every recording's truth file). Existing problem files are
-    never overwritten."""
+    (:func:`joint_error_truth`, in every recording's truth file); ``fault``: the robot after
+    one of the faults ``casadi-calib verify`` is for (:mod:`casadi_calib.simulate.faults`,
+    in the truth files). Existing problem files are never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -96,6 +100,8 @@ def write_examples(
             raise InputError(f"{target} exists already; not overwriting")
     recordings = root / "recordings"
     truth_cfg = joint_error_truth(seed) if joint_errors else None
+    if fault is not None:
+        truth_cfg = apply_fault(truth_cfg or RobotTruth(), fault)
     written = []
     for problem in problems:
         target = root / f"{problem}.toml"
@@ -107,8 +113,10 @@ def write_examples(
             bags[key] = [str(bag.relative_to(root))]
         truth = sims[-1][1] if sims else {}
         atomic_write(target, example.problem(bags, truth, urdf))
-        atomic_write(root / f"{problem}.truth.json", json.dumps(_truth(problem, sims), indent=1)
-                     + "\n")
+        truth_doc = _truth(problem, sims)
+        if fault is not None:
+            truth_doc["fault"] = fault.as_dict()
+        atomic_write(root / f"{problem}.truth.json", json.dumps(truth_doc, indent=1) + "\n")
         written.append(target)
     return written
 

@@ -14,6 +14,13 @@ in which both results state their 1-sigma; for a scalar or a vector (``theta_vb`
 
 A component with no 1-sigma (undetermined) is not compared; one held in both (1-sigma 0) is
 compared with its tolerance alone.
+
+The tolerance is a distance and an angle, so each estimate with several translation (or
+rotation) components also gets a ``translation`` (``rotation``) row: the norm ``|d|`` of those
+components' change, with the 1-sigma along its direction ``u = d / |d|``,
+``s_u = sqrt(sum_k u_k^2 s_k^2)`` (the components' combined variances; result.json's
+estimates carry no correlations), and the same threshold ``max(3 s_u, tol)``. A 1 mm tool
+remount along a diagonal moves each component by 0.58 mm but the translation by 1 mm.
 """
 
 from __future__ import annotations
@@ -90,8 +97,8 @@ def _transform(entry: Mapping[str, Any]) -> np.ndarray:
 
 def is_transform(entry: Any) -> bool:
     return (isinstance(entry, Mapping) and isinstance(entry.get("std"), Mapping)
-            and ("xyz" in entry and "quat_xyzw" in entry
-                 or "position" in entry and "orientation_xyzw" in entry))
+            and (("xyz" in entry and "quat_xyzw" in entry)
+                 or ("position" in entry and "orientation_xyzw" in entry)))
 
 
 def is_vector(entry: Any) -> bool:
@@ -151,4 +158,27 @@ def compare(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any]
             moved = abs(d) > threshold if threshold > 0 else False
             out.append(Change(name, c, unit, vo, vn, d, so, sn, s, n_sigma, t, threshold, moved,
                               SIGMAS * s, t > 0 and SIGMAS * s > t))
+        out += _norms(name, [c for c in out if c.estimate == name], tol)
+    return out
+
+
+def _norms(name: str, changes: list[Change], tol: Mapping[str, float]) -> list[Change]:
+    """The ``translation`` and ``rotation`` rows of one estimate (module doc)."""
+    out = []
+    for unit, label in (("m", "translation"), ("rad", "rotation")):
+        group = [c for c in changes if c.unit == unit and c.sigma is not None]
+        if len(group) < 2:
+            continue
+        d = np.array([c.change for c in group])
+        var_old = np.array([c.sigma_old or 0.0 for c in group]) ** 2
+        var_new = np.array([c.sigma_new or 0.0 for c in group]) ** 2
+        size = float(np.linalg.norm(d))
+        u = d / size if size > 0 else np.full(len(d), 1.0 / math.sqrt(len(d)))
+        so, sn = float(np.sqrt(u**2 @ var_old)), float(np.sqrt(u**2 @ var_new))
+        s = math.hypot(so, sn)
+        t = tol[unit]
+        threshold = max(SIGMAS * s, t)
+        n_sigma = size / s if s > 0 else (0.0 if size == 0 else math.inf)
+        out.append(Change(name, label, unit, None, None, size, so, sn, s, n_sigma, t, threshold,
+                          size > threshold, SIGMAS * s, SIGMAS * s > t))
     return out
