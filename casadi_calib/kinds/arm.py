@@ -499,6 +499,12 @@ class ArmKind(Kind):
             return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
+    def evaluate(self, spec: ProblemSpec, uses: Uses, old: Mapping[str, Any]
+                 ) -> Mapping[str, Any] | None:
+        from casadi_calib.kinds.arm_verify import evaluate
+
+        return evaluate(spec, uses, old)
+
     def headline(self, estimates: Mapping[str, Any]) -> str:
         parts = []
         for name in ("T_ba", "T_et"):

@@ -93,6 +93,10 @@ class Verification:
 def load_old(folder: Path, spec: ProblemSpec) -> OldResult:
     """``folder/result.json`` of an earlier ``solve`` of the same kind (one-line errors)."""
     path = Path(folder) / "result.json"
+    verified = kind_named(spec.kind).verified
+    if not verified:
+        raise InputError(f"verify: {spec.path}: a {spec.kind} problem has no estimate a new "
+                         "recording could check (it reads no recording)")
     if not Path(folder).is_dir():
         raise InputError(f"verify: --against {folder}: no such result folder (give the folder "
                          "casadi-calib solve wrote for the problem, e.g. results/<name>)")
@@ -111,15 +115,12 @@ def load_old(folder: Path, spec: ProblemSpec) -> OldResult:
         raise InputError(f"verify: {path}: format {found!r}, expected {RESULT_FORMAT!r} (a "
                          "result.json of casadi-calib solve)")
     if document.get("kind") != spec.kind:
-        raise InputError(f"verify: {path}: a {document.get('kind')} result, but {spec.path} is "
-                         f"a {spec.kind} problem: verify a problem against a result of its kind")
+        raise InputError(f"verify: {path}: the result of a problem of kind "
+                         f"{document.get('kind')!r}, but {spec.path} is of kind {spec.kind!r}: "
+                         "verify a problem against a result of its own kind")
     estimates = document.get("estimates")
     if not isinstance(estimates, dict):
         raise InputError(f"verify: {path}: key 'estimates' missing or not a table")
-    verified = kind_named(spec.kind).verified
-    if not verified:
-        raise InputError(f"verify: {spec.path}: a {spec.kind} problem has no estimate a new "
-                         "recording could check (it reads no recording)")
     if not any(name in estimates for name in verified):
         raise InputError(f"verify: {path}: key 'estimates' has none of "
                          f"{', '.join(verified)} (a result of another problem?)")
@@ -182,9 +183,9 @@ def decide(v: Verification) -> Verification:
     v.status = "holds"
     v.reasons.append(f"no component moved beyond max(3 combined sigma, tolerance "
                      f"{v.tolerance.position_mm:g} mm / {v.tolerance.rotation_deg:g} deg)")
-    if ev is not None and ev.get("status") == "outside":
+    if ev is not None and ev.get("status") in ("above", "below"):
         v.notes.append(f"under the old calibration the new recording's chi2 "
-                       f"{ev['chi2']:.4g} is outside its range [{ev['range'][0]:.4g}, "
+                       f"{ev['chi2']:.4g} is {ev['status']} its range [{ev['range'][0]:.4g}, "
                        f"{ev['range'][1]:.4g}]: the changes are significant but within the "
                        "tolerance")
     return v

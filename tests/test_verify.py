@@ -1,0 +1,195 @@
+"""``casadi-calib verify``: an old calibration against a new recording of the same robot, of a
+robot with its tool remounted, of a base whose Vicon model was re-created; suspect new fits and
+bad old folders. Expected changes come from the simulator's truth and Pinocchio's ``log6`` of
+the two result.json's transforms, not from the code under test."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.batch import run_batch
+from casadi_calib.cli import main
+from casadi_calib.io.spec import load_problem
+from casadi_calib.scenarios import write_examples
+from casadi_calib.simulate.faults import Fault
+from casadi_calib.verify.compare import compare
+from casadi_calib.verify.keys import Tolerance
+
+TOOL_MM = 3.0
+ZERO_MM = 3.0
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The old calibration (seed 0, solved), and three new recordings: the same robot (seed
+    1), its tool remounted by 3 mm (seed 2), its base's Vicon model re-created 3 mm off
+    (seed 3)."""
+    root = tmp_path_factory.mktemp("verify")
+    out = {}
+    for name, seed, fault in (
+        ("old", 0, None), ("same", 1, None),
+        ("tool", 2, Fault("tool_remounted", TOOL_MM * 1e-3, 0.0, seed=2)),
+        ("zero", 3, Fault("vicon_model_recreated", ZERO_MM * 1e-3, 0.0, seed=3)),
+    ):
+        write_examples(["arm"], root / name, seed=seed, fault=fault)
+        out[name] = root / name
+    outcomes = run_batch([root / "old" / "arm.toml"], root / "results", report=False)
+    assert [o.status for o in outcomes] == ["ok", "ok"]
+    out["results"] = root / "results"
+    return out
+
+
+def _transform(entry: dict[str, Any]) -> pin.SE3:
+    x, y, z, w = entry["quat_xyzw"]
+    return pin.SE3(pin.Quaternion(w, x, y, z).toRotationMatrix(), np.asarray(entry["xyz"]))
+
+
+def _verify(lab: dict[str, Path], new: str, problem: str, capsys: Any) -> tuple[int, dict]:
+    code = main(["verify", str(lab[new] / f"{problem}.toml"), "--against",
+                 str(lab["results"] / problem), "--out", str(lab[new])])
+    capsys.readouterr()
+    return code, json.loads((lab[new] / "verify.json").read_text())
+
+
+def test_holds_on_the_same_robots_new_recording(lab: dict[str, Path], capsys: Any) -> None:
+    code, doc = _verify(lab, "same", "arm", capsys)
+    assert (code, doc["status"], doc["moved"]) == (0, "holds", [])
+    assert doc["format"] == "casadi_calib.verify/1" and doc["tolerance"] == {
+        "position_mm": 0.5, "rotation_deg": 0.1}
+    # each change is log6(T_old^-1 T_new) of the two results' transforms (Pinocchio)
+    old = json.loads((lab["results"] / "arm" / "result.json").read_text())["estimates"]
+    new = doc["new_fit"]["estimates"]
+    for name in ("T_ba", "T_et"):
+        d = pin.log6(_transform(old[name]).inverse() * _transform(new[name])).vector
+        got = [c for c in doc["changes"] if c["estimate"] == name][:6]
+        assert [c["component"] for c in got] == ["x", "y", "z", "rx", "ry", "rz"]
+        assert np.allclose([c["change"] for c in got], d, rtol=0, atol=1e-12)
+        for c, k in zip(got, ("x", "y", "z", "rx", "ry", "rz"), strict=True):
+            assert c["sigma"] == pytest.approx(math.hypot(old[name]["std"][k],
+                                                          new[name]["std"][k]), rel=1e-12)
+    # the same robot: the old calibration explains the new recording
+    ev = doc["evaluation"]
+    assert ev["available"] and ev["status"] == "inside"
+    assert ev["range"][0] < ev["chi2"] < ev["range"][1] and ev["dof"] == 6 * ev["samples"]
+    assert (lab["same"] / "verify.html").read_text().count("<svg") >= 4
+
+
+def test_a_remounted_tool_drifts_naming_T_et(lab: dict[str, Path], capsys: Any) -> None:
+    code, doc = _verify(lab, "tool", "arm", capsys)
+    assert (code, doc["status"]) == (4, "drifted")
+    assert "T_et.translation" in doc["moved"]
+    assert not [m for m in doc["moved"] if m.startswith("T_ba")]
+    assert "calibration.yaml" in doc["replace"] and "robot_calibrated.urdf" in doc["replace"]
+    moved = {c["estimate"] + "." + c["component"]: c for c in doc["changes"]}
+    t = moved["T_et.translation"]
+    # the truth moved the tool by 3 mm; the estimate of the move is within 4 combined sigma
+    assert abs(t["change"] - TOOL_MM * 1e-3) < 4 * t["sigma"]
+    # the new recording under the old tool: far outside the noise's chi2 range
+    assert doc["evaluation"]["status"] == "above"
+    assert doc["evaluation"]["rms_mm"] > 1.0
+
+
+def test_a_recreated_vicon_model_drifts_naming_the_zero_pose(lab: dict[str, Path],
+                                                             capsys: Any) -> None:
+    code, doc = _verify(lab, "zero", "base", capsys)
+    assert (code, doc["status"]) == (4, "drifted")
+    assert "zero_pose.translation" in doc["moved"]
+    z = next(c for c in doc["changes"] if c["estimate"] == "zero_pose"
+             and c["component"] == "translation")
+    assert abs(z["change"] - ZERO_MM * 1e-3) < 4 * z["sigma"]
+    assert "zero_pose.yaml" in doc["replace"]
+    # the arm is verified with the new base solve: its frames did not move
+    code, doc = _verify(lab, "zero", "arm", capsys)
+    assert (code, doc["status"], doc["moved"]) == (0, "holds", [])
+
+
+def test_suspect_when_the_new_fit_is_doubtful(lab: dict[str, Path], tmp_path: Path,
+                                              capsys: Any) -> None:
+    # a noise model ten times too small: the new fit fails its own chi2 gate
+    text = (lab["same"] / "arm.toml").read_text().replace(
+        "[noise]", "[noise]\nsigma_position = 0.00003\nsigma_rotation = 0.0001")
+    problem = lab["same"] / "arm_tight.toml"
+    problem.write_text(text.replace('name = "arm"', ""))
+    code = main(["verify", str(problem), "--against", str(lab["results"] / "arm"), "--out",
+                 str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 3 and "SUSPECT" in out
+    assert json.loads((tmp_path / "verify.json").read_text())["status"] == "suspect"
+
+
+def test_bad_old_folders_are_one_line_errors(lab: dict[str, Path], tmp_path: Path,
+                                             capsys: Any) -> None:
+    arm = str(lab["same"] / "arm.toml")
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "result.json").write_text('{"format": "casadi_calib.result/1", "kind"')
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "result.json").write_text('{"format": "something/2"}')
+    cases = [
+        (tmp_path / "missing", "no such result folder"),
+        (tmp_path, "result.json: missing"),
+        (corrupt, "not valid JSON (line 1"),
+        (foreign, "format 'something/2'"),
+        (lab["results"] / "base", "of kind 'base', but"),
+    ]
+    for folder, message in cases:
+        out = tmp_path / "out"
+        out.mkdir(exist_ok=True)
+        code = main(["verify", arm, "--against", str(folder), "--out", str(out)])
+        err = capsys.readouterr().err
+        assert code == 1, folder
+        assert err.count("\n") == 1 and message in err and "Traceback" not in err
+        assert not (out / "verify.json").exists()  # nothing partial on disk
+
+
+def test_a_bad_tolerance_names_the_key_and_line(tmp_path: Path, lab: dict[str, Path],
+                                                capsys: Any) -> None:
+    text = (lab["same"] / "arm.toml").read_text() + "\n[verify]\ntolerance = { position = 1 }\n"
+    problem = lab["same"] / "arm_badtol.toml"
+    problem.write_text(text)
+    code = main(["verify", str(problem), "--against", str(lab["results"] / "arm")])
+    err = capsys.readouterr().err
+    line = len(text.splitlines())
+    assert code == 1 and f"arm_badtol.toml:{line}: verify.tolerance.position: unknown" in err
+    problem.write_text((lab["same"] / "arm.toml").read_text()
+                       + "\n[verify]\ntolerance = { position_mm = 0.2, rotation_deg = 0.05 }\n")
+    assert load_problem(problem).verify["tolerance"] == Tolerance(0.2, 0.05)
+
+
+def _entry(xyz: list[float], std: float) -> dict[str, Any]:
+    return {"xyz": xyz, "quat_xyzw": [0.0, 0.0, 0.0, 1.0], "std": dict.fromkeys(
+        ("x", "y", "z", "rx", "ry", "rz"), std)}
+
+
+def test_thresholds_weak_recordings_and_held_components() -> None:
+    tol = Tolerance(0.5, 0.1)
+    old = {"T": _entry([0.0, 0.0, 0.0], 1e-4), "v": {"value": {"x": 1.0, "z": 0.3},
+                                                    "std": {"x": 1e-3, "z": 0.0}, "unit": "m"}}
+    # 0.4 mm along x: within the tolerance though 2.8 combined sigma of 0.141 mm
+    new = {"T": _entry([4e-4, 0.0, 0.0], 1e-4), "v": {"value": {"x": 1.0006, "z": 0.3},
+                                                     "std": {"x": 1e-3, "z": 0.0}, "unit": "m"}}
+    got = {c.label: c for c in compare(["T", "v"], old, new, tol)}
+    assert got["T.x"].change == pytest.approx(4e-4, abs=1e-15)
+    assert got["T.x"].sigma == pytest.approx(math.sqrt(2) * 1e-4)
+    assert not got["T.x"].moved and got["T.x"].threshold == pytest.approx(5e-4)
+    assert got["T.translation"].change == pytest.approx(4e-4, abs=1e-15)
+    # v.x: 0.6 mm is past the tolerance but not 3 sigma of 1.41 mm: not moved, and too weak
+    assert not got["v.x"].moved and got["v.x"].too_weak
+    assert got["v.x"].detectable == pytest.approx(3 * math.sqrt(2) * 1e-3)
+    assert not got["v.z"].moved and got["v.z"].sigma == 0.0 and not got["v.z"].too_weak
+    # 0.6 mm with 0.1 mm sigmas: moved
+    new["T"] = _entry([6e-4, 0.0, 0.0], 1e-4)
+    assert {c.label for c in compare(["T"], old, new, tol) if c.moved} == {"T.x",
+                                                                          "T.translation"}
+    # an undetermined component (None in result.json) is not compared
+    new["T"]["std"]["y"] = None
+    y = next(c for c in compare(["T"], old, new, tol) if c.component == "y")
+    assert y.sigma is None and not y.moved
