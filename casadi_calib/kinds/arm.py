@@ -387,6 +387,8 @@ class ArmKind(Kind):
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
+        solved.arrays["arm"] = {"samples": samples, "T_wb": T_wb, "cov_T_wt": cov_wt,
+                                "cov_T_wb": cov_wb, "noise_dof": noise_dof, "model": model}
         solved.sampling["arm"] = record["sampling"]
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         common.record_time_offset(solved, "arm", samples)
@@ -499,11 +501,10 @@ class ArmKind(Kind):
             return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
-    def evaluate(self, spec: ProblemSpec, uses: Uses, old: Mapping[str, Any]
-                 ) -> Mapping[str, Any] | None:
+    def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
         from casadi_calib.kinds.arm_verify import evaluate
 
-        return evaluate(spec, uses, old)
+        return evaluate(solved, old)
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         parts = []

@@ -3,7 +3,8 @@
 Each new sample's error under the old calibration is ``e_i = log(T_pred,i^-1 T_wt,i)`` with
 ``T_pred,i = T_wb,i T_ba T_ae(q_i) T_et`` (m, rad), ``T_ba`` and ``T_et`` the old result's and
 ``T_wb,i`` the base's Vicon poses through the zero pose of the base problem the new file uses
-(solved from the new recording). Its covariance is the sample's noise as the solve weights it,
+(solved from the new recording): the samples, clock offset and weights of the new solve. Its
+covariance is the sample's noise as the solve weights it,
 ``S_i`` (the chain's: tool and base, :func:`~casadi_calib.calibrations.chain.residual_covariance`;
 plus the old result's unmodelled error per sample, ``sigma_p^2 I3`` and ``sigma_r^2 I3``, when
 it has one) and the old calibration's own uncertainty, which every sample shares: with
@@ -13,9 +14,9 @@ perturbations ``xi_a``, ``xi_e`` of ``T_ba``, ``T_et``, so the stacked errors ha
 (result.json's blocks and their cross-covariance; fixed or undetermined entries as 0). Then
 ``chi2 = e^T C^-1 e`` is tested against the two-sided 99.9 % range of ``dof F(dof, nu)`` with
 ``dof = 6 N`` and ``nu`` the new noise estimate's degrees of freedom (the solve's gate,
-:func:`~casadi_calib.engine.quality.gate_range`). The time offset is the recording's own (read
-from it, as the solve starts); joint offsets and placements are not held: an old result that
-estimated them is compared by its frames only.
+:func:`~casadi_calib.engine.quality.gate_range`). The time offset is the recording's own (as
+the new solve found it); joint offsets and placements are not held: an old result that
+estimated them is compared by its frames only. Forward kinematics: Pinocchio's.
 """
 
 from __future__ import annotations
@@ -30,10 +31,8 @@ from casadi_calib import lie
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.quality import gate_range
-from casadi_calib.io.declarations import ProblemSpec
 from casadi_calib.kinds import common
-from casadi_calib.kinds.arm_samples import base_poses, pose_noise_dof, read_samples
-from casadi_calib.kinds.kind import Uses
+from casadi_calib.kinds.kind import Solved
 
 BLOCKS = ("T_ba", "T_et")
 
@@ -76,37 +75,38 @@ def model_error(old: Mapping[str, Any]) -> tuple[float, float] | None:
     return p, r
 
 
-def evaluate(spec: ProblemSpec, uses: Uses, old: Mapping[str, Any]) -> dict[str, Any]:
-    """verify.json's ``evaluation`` (module doc)."""
-    from casadi_calib.kinds.arm import arm_calibrator
-    from casadi_calib.robot import load_urdf
+def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
+    """verify.json's ``evaluation`` (module doc) of the new solve ``solved``, on the samples it
+    was solved on (``solved.arrays["arm"]``: the same windows, clock offset and weights)."""
+    from casadi_calib.kinematics import pinocchio_pose
 
+    spec = solved.spec
     estimates = old.get("estimates", {})
-    if spec.options["measurement"] == "point":
+    arrays = solved.arrays.get("arm")
+    if arrays is None:
         return {"available": False, "reason": "(a tracked point: compared by T_ba only)"}
     if any(k in estimates for k in ("dq", "placements")) or not all(
             k in estimates for k in BLOCKS):
         return {"available": False, "reason": "(the old result estimated the arm's geometry "
                 "or lacks T_ba, T_et: compared by its frames)"}
-    assert spec.urdf is not None
-    calibrator = arm_calibrator(spec, kinematics="none", model=load_urdf(spec.urdf))
-    samples = read_samples(spec, calibrator.model, {}, calibrator.fk_poses)
-    T_wb, cov_T_wb = base_poses(samples, uses)
+    samples, T_wb = arrays["samples"], arrays["T_wb"]
     n = len(samples.q_a)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
     T_ba, T_et = _old_transform(estimates, "T_ba"), _old_transform(estimates, "T_et")
-    X = calibrator.fk_poses(samples.q_a) @ T_et
+    robot = spec.robot
+    X = np.array([pinocchio_pose(arrays["model"], robot["ee"], q, base=robot["arm_base"])
+                  for q in samples.q_a]) @ T_et
     T_pred = base @ T_ba @ X
     e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M), dtype=float).ravel()
                   for P, M in zip(T_pred, samples.T_wt, strict=True)])
-    if common.hand_noise(spec):
+    if arrays["cov_T_wt"] is None:  # the file's sigmas by hand
         p, r = common.pose_sigmas(spec)
         S = np.broadcast_to(np.diag([p**2] * 3 + [r**2] * 3), (n, 6, 6)).copy()
         nu = math.inf
     else:
-        S = residual_covariance(base, samples.T_wt, samples.cov_T_wt,
-                                None if T_wb is None else cov_T_wb)
-        nu = pose_noise_dof(samples, T_wb is not None)
+        S = residual_covariance(base, samples.T_wt, arrays["cov_T_wt"],
+                                None if T_wb is None else arrays["cov_T_wb"])
+        nu = float(arrays["noise_dof"])
     unmodelled = model_error(old)
     if unmodelled is not None:
         S = S + np.diag([unmodelled[0] ** 2] * 3 + [unmodelled[1] ** 2] * 3)

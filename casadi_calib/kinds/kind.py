@@ -51,6 +51,9 @@ class Solved:
     """Per recording: where the samples' weights came from and the noise estimated from it."""
     sampling: dict[str, Any] = field(default_factory=dict)
     """Per recording: the sampling mode, messages per source, samples and the time offset."""
+    arrays: dict[str, Any] = field(default_factory=dict, repr=False)
+    """Per solve the samples it was solved on (numpy; not written to result.json), for
+    :meth:`Kind.evaluate` (``casadi-calib verify``) to reuse instead of reading them again."""
 
     @property
     def status(self) -> str:
@@ -143,12 +146,11 @@ class Kind:
             "depends on the recordings and is solved quickly without compiled code)"
         )
 
-    def evaluate(self, spec: ProblemSpec, uses: Uses, old: Mapping[str, Any]
-                 ) -> Mapping[str, Any] | None:
-        """``casadi-calib verify``: the recordings of ``spec`` under an earlier calibration
-        (``old``: its result.json) with every estimated quantity held at its old values
-        (residuals, chi2, per-sample errors); None when the kind cannot (verify then compares
-        the components only)."""
+    def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
+        """``casadi-calib verify``: the recordings of ``solved`` (the new solve) under an
+        earlier calibration (``old``: its result.json) with every estimated quantity held at
+        its old values (residuals, chi2, per-sample errors); None when the kind cannot (verify
+        then compares the components only)."""
         return None
 
     def headline(self, estimates: Mapping[str, Any]) -> str:

@@ -204,7 +204,7 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     new_estimates = json_safe(solved.estimates)
     tolerance = spec.verify.get("tolerance", Tolerance())
     changes = compare(kind.verified, old.estimates, new_estimates, tolerance)
-    evaluation = kind.evaluate(spec, uses, old.document)
+    evaluation = kind.evaluate(solved, old.document)
     v = Verification(spec, old, solved, tolerance, changes,
                      None if evaluation is None else dict(evaluation),
                      shared_inputs=shared_inputs(spec, old))

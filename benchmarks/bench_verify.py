@@ -1,0 +1,158 @@
+"""``casadi-calib verify`` against the issue's must-reach figures (issue 31).
+
+    python benchmarks/bench_verify.py [--draws 200] [--timing-windows 30] [--repeats 5]
+
+The bundled example lab (``casadi-calib simulate arm``: the mobile UR10, base rotation and
+drive recordings, 8 arm windows, Vicon at 50 Hz with 0.3 mm / 1 mrad noise per message) is
+solved once at seed 0: the old calibration. Then, per draw ``k = 1 .. draws``, a new lab is
+simulated at seed ``k`` and verified against it (``verify_problem``, as the command does):
+
+- ``same``: the same robot; verify of the arm and of the base must hold;
+- ``tool 1 mm``: the tool remounted by 1 mm (a direction drawn from the seed); the arm must
+  be ``drifted`` with a ``T_et`` component among those moved (and no ``T_ba`` one);
+- ``tool 0.2 deg``: the tool remounted by 0.2 deg; the same;
+- ``zero 2 mm``: the base's Vicon model re-created 2 mm off; the base must be ``drifted``
+  with ``zero_pose`` moved.
+
+Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem with
+``--timing-windows`` windows (old and new labs at that many windows), warm (after a first
+run: compiled residuals cached, modules imported), the median of ``--repeats`` (wall clock
+and the process's CPU time: the machines are shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+from casadi_calib import scenarios
+from casadi_calib.batch import run_batch
+from casadi_calib.io.spec import load_problem
+from casadi_calib.scenarios import write_examples
+from casadi_calib.simulate.faults import Fault
+from casadi_calib.verify.run import verify_problem
+
+SCENARIOS = {
+    "same": None,
+    "tool 1 mm": ("tool_remounted", 1e-3, 0.0),
+    "tool 0.2 deg": ("tool_remounted", 0.0, 0.0034906585039886592),
+    "zero 2 mm": ("vicon_model_recreated", 2e-3, 0.0),
+}
+
+
+def _old(root: Path, seed: int = 0) -> Path:
+    write_examples(["arm"], root / "old", seed=seed)
+    outcomes = run_batch([root / "old" / "arm.toml"], root / "results", report=False)
+    if any(o.status != "ok" for o in outcomes):
+        sys.exit(f"the old calibration did not solve: {[o.error for o in outcomes]}")
+    return root / "results"
+
+
+def _draw(root: Path, results: Path, name: str, seed: int) -> bool:
+    """One draw of a scenario: whether verify decided as it must."""
+    spec = SCENARIOS[name]
+    fault = None if spec is None else Fault(spec[0], spec[1], spec[2], seed=seed)
+    lab = root / f"{name.replace(' ', '_')}_{seed}"
+    write_examples(["arm"], lab, seed=seed, fault=fault)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if name == "same":
+                a = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
+                b = verify_problem(load_problem(lab / "base.toml"), results / "base")
+                ok = a.status == "holds" and b.status == "holds"
+                if not ok:
+                    print(f"    {name} seed {seed}: arm {a.status} {a.reasons[:1]}, base "
+                          f"{b.status} {b.reasons[:1]}")
+                return ok
+            if name.startswith("tool"):
+                v = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
+                moved = [c.label for c in v.moved]
+                ok = (v.status == "drifted" and any(m.startswith("T_et") for m in moved)
+                      and not any(m.startswith("T_ba") for m in moved))
+            else:
+                v = verify_problem(load_problem(lab / "base.toml"), results / "base")
+                moved = [c.label for c in v.moved]
+                ok = v.status == "drifted" and any(m.startswith("zero_pose") for m in moved)
+            if not ok:
+                print(f"    {name} seed {seed}: {v.status}, moved {moved}, {v.reasons[:1]}")
+            return ok
+    finally:
+        shutil.rmtree(lab, ignore_errors=True)
+
+
+def _timing(root: Path, windows: int, repeats: int) -> dict[str, tuple[float, float, str]]:
+    """Per variant of the new file (as simulated: clock offset estimated from the recording;
+    with ``time_offset`` given) the median wall and CPU time of a warm verify, and where the
+    last one spent it."""
+    poses = dict(scenarios.POSES)
+    scenarios.POSES["arm"] = windows
+    try:
+        results = _old(root / "timing", seed=0)
+        write_examples(["arm"], root / "timing" / "new", seed=1)
+    finally:
+        scenarios.POSES.clear()
+        scenarios.POSES.update(poses)
+    new = root / "timing" / "new"
+    given = new / "arm_offset.toml"
+    given.write_text((new / "arm.toml").read_text().replace(
+        'time_offset = "estimate"', "time_offset = 0.012").replace("[noise]", "[noise]"))
+    out = {}
+    for label, path in (("clock offset estimated", new / "arm.toml"),
+                        ("time_offset = 0.012 given", given)):
+        spec = load_problem(path)
+        times, cpu = [], []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for _ in range(repeats + 1):
+                t, c = time.perf_counter(), time.process_time()
+                v = verify_problem(spec, results / "arm")
+                times.append(time.perf_counter() - t)
+                cpu.append(time.process_time() - c)
+        split = (f"{v.status}, arm solve {v.solved.time_s:.3f} s wall of {v.time_s:.3f} s (the "
+                 "rest: the base solve, the old result, the comparison, the evaluation)")
+        out[label] = (statistics.median(times[1:]), statistics.median(cpu[1:]), split)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--timing-windows", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--skip-draws", action="store_true")
+    parser.add_argument("--skip-timing", action="store_true")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        if not args.skip_draws:
+            results = _old(root)
+            print(f"{args.draws} draws per scenario (seeds 1..{args.draws}), old calibration "
+                  "at seed 0")
+            print("| scenario | must | passed | rate | time per draw |")
+            print("| --- | --- | --- | --- | --- |")
+            for name in SCENARIOS:
+                t = time.perf_counter()
+                passed = sum(_draw(root, results, name, k) for k in range(1, args.draws + 1))
+                per = (time.perf_counter() - t) / args.draws
+                must = "holds (arm, base)" if name == "same" else (
+                    "drifted, T_et" if name.startswith("tool") else "drifted, zero_pose")
+                print(f"| {name} | {must} | {passed}/{args.draws} | "
+                      f"{100 * passed / args.draws:.1f} % | {per:.2f} s |", flush=True)
+        if args.skip_timing:
+            return
+        for label, (median, cpu, split) in _timing(root, args.timing_windows,
+                                                   args.repeats).items():
+            print(f"verify of an arm problem with {args.timing_windows} windows, {label}, warm: "
+                  f"median {median:.3f} s wall, {cpu:.3f} s CPU of {args.repeats} runs; of the "
+                  f"last: {split}")
+
+
+if __name__ == "__main__":
+    main()
