@@ -33,6 +33,7 @@ from pathlib import Path
 
 from casadi_calib import scenarios
 from casadi_calib.batch import run_batch
+from casadi_calib.errors import CalibError
 from casadi_calib.io.spec import load_problem
 from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.faults import Fault
@@ -54,37 +55,46 @@ def _old(root: Path, seed: int = 0) -> Path:
     return root / "results"
 
 
-def _draw(root: Path, results: Path, name: str, seed: int) -> bool:
-    """One draw of a scenario: whether verify decided as it must."""
+def _draw(root: Path, results: Path, name: str, seed: int) -> bool | None:
+    """One draw of a scenario: whether verify decided as it must; None when the simulated
+    recording cannot be solved at all (an occlusion cost a window the base needs: verify then
+    exits 1 with the recording's error, as solve does)."""
     spec = SCENARIOS[name]
     fault = None if spec is None else Fault(spec[0], spec[1], spec[2], seed=seed)
     lab = root / f"{name.replace(' ', '_')}_{seed}"
     write_examples(["arm"], lab, seed=seed, fault=fault)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if name == "same":
-                a = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
-                b = verify_problem(load_problem(lab / "base.toml"), results / "base")
-                ok = a.status == "holds" and b.status == "holds"
-                if not ok:
-                    print(f"    {name} seed {seed}: arm {a.status} {a.reasons[:1]}, base "
-                          f"{b.status} {b.reasons[:1]}")
-                return ok
-            if name.startswith("tool"):
-                v = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
-                moved = [c.label for c in v.moved]
-                ok = (v.status == "drifted" and any(m.startswith("T_et") for m in moved)
-                      and not any(m.startswith("T_ba") for m in moved))
-            else:
-                v = verify_problem(load_problem(lab / "base.toml"), results / "base")
-                moved = [c.label for c in v.moved]
-                ok = v.status == "drifted" and any(m.startswith("zero_pose") for m in moved)
-            if not ok:
-                print(f"    {name} seed {seed}: {v.status}, moved {moved}, {v.reasons[:1]}")
-            return ok
+        return _decide(lab, results, name, seed)
+    except CalibError as err:
+        print(f"    {name} seed {seed}: error: {' '.join(str(err).split())[:160]}")
+        return None
     finally:
         shutil.rmtree(lab, ignore_errors=True)
+
+
+def _decide(lab: Path, results: Path, name: str, seed: int) -> bool:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if name == "same":
+            a = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
+            b = verify_problem(load_problem(lab / "base.toml"), results / "base")
+            ok = a.status == "holds" and b.status == "holds"
+            if not ok:
+                print(f"    {name} seed {seed}: arm {a.status} {a.reasons[:1]}, base "
+                      f"{b.status} {b.reasons[:1]}")
+            return ok
+        if name.startswith("tool"):
+            v = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
+            moved = [c.label for c in v.moved]
+            ok = (v.status == "drifted" and any(m.startswith("T_et") for m in moved)
+                  and not any(m.startswith("T_ba") for m in moved))
+        else:
+            v = verify_problem(load_problem(lab / "base.toml"), results / "base")
+            moved = [c.label for c in v.moved]
+            ok = v.status == "drifted" and any(m.startswith("zero_pose") for m in moved)
+        if not ok:
+            print(f"    {name} seed {seed}: {v.status}, moved {moved}, {v.reasons[:1]}")
+        return ok
 
 
 def _timing(root: Path, windows: int, repeats: int) -> dict[str, tuple[float, float, str]]:
@@ -135,16 +145,20 @@ def main() -> None:
             results = _old(root)
             print(f"{args.draws} draws per scenario (seeds 1..{args.draws}), old calibration "
                   "at seed 0")
-            print("| scenario | must | passed | rate | time per draw |")
-            print("| --- | --- | --- | --- | --- |")
+            print("| scenario | must | passed / decided | rate | errors (not solvable) | "
+                  "time per draw |")
+            print("| --- | --- | --- | --- | --- | --- |")
             for name in SCENARIOS:
                 t = time.perf_counter()
-                passed = sum(_draw(root, results, name, k) for k in range(1, args.draws + 1))
+                outcomes = [_draw(root, results, name, k) for k in range(1, args.draws + 1)]
+                passed = sum(o is True for o in outcomes)
+                decided = sum(o is not None for o in outcomes)
                 per = (time.perf_counter() - t) / args.draws
                 must = "holds (arm, base)" if name == "same" else (
                     "drifted, T_et" if name.startswith("tool") else "drifted, zero_pose")
-                print(f"| {name} | {must} | {passed}/{args.draws} | "
-                      f"{100 * passed / args.draws:.1f} % | {per:.2f} s |", flush=True)
+                print(f"| {name} | {must} | {passed}/{decided} | "
+                      f"{100 * passed / max(decided, 1):.1f} % | {args.draws - decided} | "
+                      f"{per:.2f} s |", flush=True)
         if args.skip_timing:
             return
         for label, (median, cpu, split) in _timing(root, args.timing_windows,

@@ -129,3 +129,76 @@ def test_bad_requests(tmp_path: Path) -> None:
     simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
     with pytest.raises(InputError, match="exists already"):
         simulate("force", tmp_path, config=SimConfig(poses=2, motion=QUICK))
+
+
+def _exp6(xi: object) -> np.ndarray:
+    return np.asarray(pin.exp6(pin.Motion(np.asarray(xi, dtype=float))).homogeneous)
+
+
+def _log6(T: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
+
+
+def _T_bv(truth: object) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = pin.rpy.rpyToMatrix(*truth.T_bv_rpy)  # type: ignore[attr-defined]
+    T[:3, 3] = truth.T_bv_xyz  # type: ignore[attr-defined]
+    return T
+
+
+def test_faults_move_what_they_name_by_their_size() -> None:
+    from casadi_calib.simulate import RobotTruth, default_model
+    from casadi_calib.simulate.faults import Fault, apply, fault
+    from casadi_calib.simulate.procedures import Arm
+
+    t = RobotTruth()
+    p, r = 1e-3, np.radians(0.2)
+    # tool: T_et' = T_et exp(delta), |v| = 1 mm, |w| = 0.2 deg; nothing else changes
+    f = Fault("tool_remounted", p, r, seed=4)
+    t2 = apply(t, f)
+    d = _log6(np.linalg.inv(_exp6(t.T_et_xi)) @ _exp6(t2.T_et_xi))
+    assert np.allclose(d, f.delta(), atol=1e-12)
+    assert np.linalg.norm(d[:3]) == pytest.approx(p) and np.linalg.norm(d[3:]) == pytest.approx(r)
+    assert (t2.T_ba_xi, t2.T_bv_xyz, t2.T_bv_rpy) == (t.T_ba_xi, t.T_bv_xyz, t.T_bv_rpy)
+    # mount: exp(delta) T_ba in the base frame, its height kept
+    N = Arm.of(default_model(), t.tool_nominal_xyz).T_ba_nominal
+    f = Fault("mount_shifted", p, r, seed=5)
+    t2 = apply(t, f)
+    old, new = N @ _exp6(t.T_ba_xi), N @ _exp6(t2.T_ba_xi)
+    d = _log6(new @ np.linalg.inv(old))
+    assert np.allclose(d, f.delta(), atol=1e-12) and f.delta()[2] == 0.0
+    assert new[2, 3] == pytest.approx(old[2, 3], abs=1e-12)
+    assert np.linalg.norm(new[:3, 3] - old[:3, 3]) > 0
+    # Vicon model re-created: T_bv exp(delta), horizontal 2 mm; the height stays
+    f = fault("vicon_model_recreated", seed=6)
+    t2 = apply(t, f)
+    d = _log6(np.linalg.inv(_T_bv(t)) @ _T_bv(t2))
+    assert np.allclose(d, f.delta(), atol=1e-12)
+    assert np.linalg.norm(d[:3]) == pytest.approx(2e-3) and t2.T_bv_xyz[2] == pytest.approx(0.32)
+    # base yaw: the yaw offset only
+    f = fault("base_yaw_changed", rotation_deg=0.5, seed=7)
+    t2 = apply(t, f)
+    assert abs(t2.T_bv_rpy[2] - t.T_bv_rpy[2]) == pytest.approx(np.radians(0.5))
+    assert t2.T_bv_xyz == t.T_bv_xyz
+    with pytest.raises(InputError, match="unknown fault 'bent'"):
+        fault("bent")
+    with pytest.raises(InputError, match="sizes must be >= 0"):
+        Fault("tool_remounted", -1e-3, 0.0)
+
+
+def test_simulate_writes_a_faulted_truth(tmp_path: Path) -> None:
+    from casadi_calib.cli import main
+
+    assert main(["simulate", "arm", "--out", str(tmp_path / "a"), "--fault", "tool_remounted",
+                 "--fault-mm", "2", "--seed", "3"]) == 0
+    truth = json.loads((tmp_path / "a" / "arm.truth.json").read_text())
+    assert truth["fault"]["name"] == "tool_remounted"
+    assert np.linalg.norm(truth["fault"]["delta"][:3]) == pytest.approx(2e-3)
+    plain = tmp_path / "b"
+    assert main(["simulate", "arm", "--out", str(plain), "--seed", "3"]) == 0
+    T_old = np.asarray(json.loads((plain / "arm.truth.json").read_text())["expected"]["T_et"])
+    T_new = np.asarray(truth["expected"]["T_et"])
+    assert np.allclose(_log6(np.linalg.inv(T_old) @ T_new), truth["fault"]["delta"], atol=1e-9)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["simulate", "arm", "--out", str(tmp_path / "c"), "--fault-mm", "2"])
+    assert exit_info.value.code == 2
