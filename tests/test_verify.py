@@ -81,6 +81,22 @@ def test_holds_on_the_same_robots_new_recording(lab: dict[str, Path], capsys: An
     assert (lab["same"] / "verify.html").read_text().count("<svg") >= 4
 
 
+def test_the_old_recording_under_its_own_calibration_gives_its_residuals(
+        lab: dict[str, Path], capsys: Any) -> None:
+    # the old file against its own result: the evaluation's errors (Pinocchio's kinematics,
+    # kinds/arm_verify.py) are the solve's residuals (the engine's CasADi residual), sample by
+    # sample the same, so their RMS per component is result.json's rms_after
+    code, doc = _verify(lab, "old", "arm", capsys)
+    assert (code, doc["status"], doc["moved"]) == (0, "holds", [])
+    assert doc["shared_inputs"] and "independent" in " ".join(doc["notes"])
+    old = json.loads((lab["results"] / "arm" / "result.json").read_text())
+    rms = old["solves"]["arm"]["residuals"]["tool"]["rms_after"]
+    e = np.asarray(doc["evaluation"]["per_sample"]["error"])
+    assert np.allclose(np.sqrt(np.mean(e**2, axis=0)), [rms[c] for c in
+                       ("x", "y", "z", "rx", "ry", "rz")], rtol=1e-6, atol=1e-12)
+    assert all(abs(c["change"]) < 1e-9 for c in doc["changes"])
+
+
 def test_a_remounted_tool_drifts_naming_T_et(lab: dict[str, Path], capsys: Any) -> None:
     code, doc = _verify(lab, "tool", "arm", capsys)
     assert (code, doc["status"]) == (4, "drifted")
