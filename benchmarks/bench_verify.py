@@ -134,6 +134,8 @@ def _timing(root: Path, windows: int, repeats: int) -> dict[str, tuple[float, fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--first-seed", type=int, default=1,
+                        help="the first draw's seed (to extend an earlier run)")
     parser.add_argument("--timing-windows", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--skip-draws", action="store_true")
@@ -143,14 +145,15 @@ def main() -> None:
         root = Path(tmp)
         if not args.skip_draws:
             results = _old(root)
-            print(f"{args.draws} draws per scenario (seeds 1..{args.draws}), old calibration "
-                  "at seed 0")
+            seeds = range(args.first_seed, args.first_seed + args.draws)
+            print(f"{args.draws} draws per scenario (seeds {seeds[0]}..{seeds[-1]}), old "
+                  "calibration at seed 0")
             print("| scenario | must | passed / decided | rate | errors (not solvable) | "
                   "time per draw |")
             print("| --- | --- | --- | --- | --- | --- |")
             for name in SCENARIOS:
                 t = time.perf_counter()
-                outcomes = [_draw(root, results, name, k) for k in range(1, args.draws + 1)]
+                outcomes = [_draw(root, results, name, k) for k in seeds]
                 passed = sum(o is True for o in outcomes)
                 decided = sum(o is not None for o in outcomes)
                 per = (time.perf_counter() - t) / args.draws

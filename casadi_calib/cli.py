@@ -4,7 +4,7 @@
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
     casadi-calib simulate --layout tf|vicon|snapshot|repair|markers --out DIR [--seed N]
-    casadi-calib plan FILE --out DIR
+    casadi-calib plan FILE --out DIR [--verify [--against DIR]]
     casadi-calib verify FILE --against DIR [--out DIR] [--json]
     casadi-calib demo
 
@@ -149,6 +149,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
     plan.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plan.add_argument("--verify", action="store_true",
+                      help="plan a verification recording: the fewest poses (up to twice "
+                      "[plan] poses) whose re-estimate detects the file's [verify] tolerance "
+                      "on T_ba and T_et at 3 combined sigma")
+    plan.add_argument("--against", type=Path, default=None, metavar="DIR",
+                      help="with --verify: the old result folder, whose 1-sigma count in the "
+                      "combined sigma (default: taken equal to the new one's)")
     verify = sub.add_parser(
         "verify",
         help="check an earlier calibration against a new recording",
@@ -263,7 +270,34 @@ def _plan(args: argparse.Namespace) -> int:
     if spec.kind not in planners:
         raise SpecError(f"{spec.path}: plan: a {spec.kind} problem has no [plan] (problems "
                         f"that do: {', '.join(planners)})", path=spec.path, key="plan")
+    if args.against is not None and not args.verify:
+        raise SpecError(f"{spec.path}: plan: --against needs --verify", path=spec.path)
     plan = plan_arm(spec)
+    if args.verify:
+        import dataclasses
+
+        from casadi_calib.verify.plan import describe as describe_verification
+        from casadi_calib.verify.plan import fewest_poses, old_sigmas
+        from casadi_calib.verify.run import load_old
+
+        old = None if args.against is None else old_sigmas(load_old(args.against,
+                                                                     spec).document)
+        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify["tolerance"], old)
+        print(describe_verification(found))
+        if found.poses is None:
+            last = max(found.detectable)
+            raise SpecError(f"{spec.path}: plan --verify: no set of up to {last} poses detects "
+                            f"the tolerance ({found.limiting[last]} the farthest over it): "
+                            "raise [plan] poses, widen the span, or loosen [verify] tolerance",
+                            path=spec.path, key="plan.poses")
+        k = found.poses
+        while k != len(plan.q):  # the set planned for k poses must detect it too
+            candidate = plan_arm(dataclasses.replace(spec, plan={**spec.plan, "poses": k}))
+            if fewest_poses(candidate.labels, candidate.units, {k: candidate.std},
+                            spec.verify["tolerance"], old).poses == k:
+                plan = candidate
+                break
+            k += 1
     topic = spec.topics.get("joints_topic", "/joint_states")
     written = write_plan(args.out, plan, spec.path.name, topic)
     print(f"{spec.path}: {len(plan.q)} poses from {plan.candidates} candidates "

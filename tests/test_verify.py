@@ -209,3 +209,41 @@ def test_thresholds_weak_recordings_and_held_components() -> None:
     new["T"]["std"]["y"] = None
     y = next(c for c in compare(["T"], old, new, tol) if c.component == "y")
     assert y.sigma is None and not y.moved
+
+
+def test_fewest_poses_of_a_verification_recording() -> None:
+    from casadi_calib.verify.plan import fewest_poses
+
+    labels, units = ("T_ba.x", "T_et.rx", "dq.j1"), ("m", "rad", "rad")
+    curve = {1: np.array([1e-3, 1e-3, 1.0]), 2: np.array([1e-4, 4e-4, 1.0]),
+             3: np.array([1e-4, 2e-4, 1.0])}
+    tol = Tolerance(0.5, 0.1)  # 5e-4 m, 1.745e-3 rad
+    # old as good as new: 3 sqrt(2) s; k = 2: 4.2e-4 m and 1.70e-3 rad, both within
+    v = fewest_poses(labels, units, curve, tol)
+    assert v.poses == 2 and v.labels == ("T_ba.x", "T_et.rx")  # dq is not verified
+    assert v.detectable[2] == pytest.approx([3 * math.sqrt(2) * 1e-4, 3 * math.sqrt(2) * 4e-4])
+    assert v.limiting[1] == "T_ba.x"
+    # an old T_ba.x of 0.2 mm: 3 hypot(0.2, 0.1) mm = 0.67 mm > 0.5 mm at any k
+    v = fewest_poses(labels, units, curve, tol, {"T_ba.x": 2e-4, "T_et.rx": 0.0})
+    assert v.poses is None and v.detectable[3][0] == pytest.approx(3 * math.hypot(2e-4, 1e-4))
+
+
+def test_plan_verify_writes_the_fewest_poses(tmp_path: Path, capsys: Any) -> None:
+    yaml = pytest.importorskip("yaml")
+    path = tmp_path / "plan.toml"
+    path.write_text('kind = "arm"\n[robot]\nurdf = "bundled:mobile_ur10"\n[[constraints]]\n'
+                    'target = "T_ba.z"\nequals = 0.55\n[noise]\nsigma_position = 0.00005\n'
+                    "sigma_rotation = 0.0002\n[verify]\ntolerance = { position_mm = 0.25 }\n"
+                    "[plan]\nposes = 6\nhome = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]\n"
+                    "span = 0.5\ncandidates = 300\n")
+    assert main(["plan", str(path), "--out", str(tmp_path / "out"), "--verify"]) == 0
+    text = capsys.readouterr().out
+    k = next(int(line.split()[0]) for line in text.splitlines() if "<- fewest" in line)
+    doc = yaml.safe_load((tmp_path / "out" / "poses.yaml").read_text())
+    assert len(doc["poses"]) == k
+    # the written poses' predicted sigmas detect the tolerance (0.25 mm), the old sigma taken
+    # equal to the new
+    for label, entry in doc["predicted_std"].items():
+        if label.startswith(("T_ba", "T_et")):
+            limit = 0.25 if entry["unit"] == "mm" else 0.1
+            assert 3 * math.sqrt(2) * entry["value"] <= limit + 1e-9, label
