@@ -247,3 +247,32 @@ def test_plan_verify_writes_the_fewest_poses(tmp_path: Path, capsys: Any) -> Non
         if label.startswith(("T_ba", "T_et")):
             limit = 0.25 if entry["unit"] == "mm" else 0.1
             assert 3 * math.sqrt(2) * entry["value"] <= limit + 1e-9, label
+
+
+def test_an_old_unmodelled_error_counts_and_an_unwritable_out_loses_no_verdict(
+        lab: dict[str, Path], tmp_path: Path, capsys: Any) -> None:
+    # an old result with an unmodelled error of 1 mm / 0.1 deg per sample (result.json's
+    # solves.arm.model_error, as the arm writes it when it estimates one)
+    import shutil
+
+    old = tmp_path / "arm"
+    shutil.copytree(lab["results"] / "arm", old)
+    doc = json.loads((old / "result.json").read_text())
+    doc["solves"]["arm"]["model_error"] = {"tool": {
+        "names": ["position", "rotation"], "units": ["m", "rad"],
+        "sigma": [1e-3, math.radians(0.1)], "source": "estimated"}}
+    (old / "result.json").write_text(json.dumps(doc))
+    missing = tmp_path / "no" / "such"
+    code = main(["verify", str(lab["same"] / "arm.toml"), "--against", str(old), "--out",
+                 str(missing), "--json"])
+    captured = capsys.readouterr()
+    assert code == 1 and captured.err.count("\n") == 1 and "not written" in captured.err
+    got = json.loads(captured.out)  # the verdict is printed all the same
+    assert got["status"] == "holds" and got["old"]["model_error"]["arm"]["tool"]["sigma"][0] == 1e-3
+    ev = got["evaluation"]
+    assert ev["model_error"] == {"position_m": 1e-3, "rotation_rad": math.radians(0.1)}
+    # each sample's position variance has the 3 (1 mm)^2 of the unmodelled error on top of
+    # the noise's (0.1 mm per axis at most here): sqrt(3) mm <= expected < 1.80 mm
+    assert math.sqrt(3) <= ev["expected_mm"] < 1.80
+    assert ev["status"] == "below"  # residuals of noise only, against a 1 mm error
+    assert not missing.exists()
