@@ -214,6 +214,8 @@ def errorbars(
     if limits is not None:
         ys += [np.asarray(limits, float), -np.asarray(limits, float)]
     ax = _Axes((-0.5, k - 0.5), _range(ys), title, "", ylabel)
+    tick = f'y="{HEIGHT - BOTTOM + 14}" text-anchor="middle">'
+    ax.parts = [p for p in ax.parts if tick not in p]  # categories, not numbers, on x
     for i, label in enumerate(labels):
         ax.parts.append(f'<text x="{ax.px(i):.1f}" y="{HEIGHT - BOTTOM + 14}" '
                         f'text-anchor="middle">{escape(label)}</text>')

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 import numpy as np
 import pinocchio as pin
@@ -78,7 +80,11 @@ def test_holds_on_the_same_robots_new_recording(lab: dict[str, Path], capsys: An
     ev = doc["evaluation"]
     assert ev["available"] and ev["status"] == "inside"
     assert ev["range"][0] < ev["chi2"] < ev["range"][1] and ev["dof"] == 6 * ev["samples"]
-    assert (lab["same"] / "verify.html").read_text().count("<svg") >= 4
+    html = (lab["same"] / "verify.html").read_text()
+    figures = re.findall(r"<svg.*?</svg>", html, re.S)
+    assert len(figures) == 6  # T_ba, T_et: translation, rotation; errors per sample: 2
+    for figure in figures:
+        ElementTree.fromstring(figure)  # well-formed
 
 
 def test_the_old_recording_under_its_own_calibration_gives_its_residuals(
