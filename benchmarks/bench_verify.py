@@ -138,6 +138,8 @@ def main() -> None:
                         help="the first draw's seed (to extend an earlier run)")
     parser.add_argument("--timing-windows", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS,
+                        metavar="NAME", help=f"of {', '.join(map(repr, SCENARIOS))}")
     parser.add_argument("--skip-draws", action="store_true")
     parser.add_argument("--skip-timing", action="store_true")
     args = parser.parse_args()
@@ -151,7 +153,7 @@ def main() -> None:
             print("| scenario | must | passed / decided | rate | errors (not solvable) | "
                   "time per draw |")
             print("| --- | --- | --- | --- | --- | --- |")
-            for name in SCENARIOS:
+            for name in args.scenarios:
                 t = time.perf_counter()
                 outcomes = [_draw(root, results, name, k) for k in seeds]
                 passed = sum(o is True for o in outcomes)
