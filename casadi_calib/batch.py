@@ -17,10 +17,10 @@ import contextlib
 import hashlib
 import json
 import math
-import multiprocessing
+import os
 import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +28,7 @@ from typing import Any
 from casadi_calib import __version__
 from casadi_calib.errors import CalibError
 from casadi_calib.folders import recover_folder, write_folder
+from casadi_calib.io.paths import resolved
 from casadi_calib.io.spec import ProblemSpec, load_problems
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
@@ -60,6 +61,9 @@ class Outcome:
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
+    unwritten: list[str] = field(default_factory=list)
+    """Outputs of a solved problem that could not be written (a full disk): the command then
+    exits non-zero; the calibration's other files are in ``folder``."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -73,6 +77,7 @@ class Outcome:
             "headline": self.headline,
             "warnings": self.warnings,
             "chi2_per_dof": self.chi2 or None,
+            "unwritten": self.unwritten,
         }
 
 
@@ -137,7 +142,7 @@ def _solve_and_write(
     try:
         solved = solve_problem(spec, uses)
         folder = out / spec.name
-        notes: list[str] = []
+        unwritten: list[str] = []
 
         def fill(tmp: Path) -> None:
             names = solved.write(tmp)
@@ -147,10 +152,14 @@ def _solve_and_write(
             if report:
                 try:
                     write_report(tmp, solved, document)
+                except OSError as err:  # a full disk: the calibration is kept, not "ok"
+                    unwritten.append(f"{folder / 'report.html'} not written: "
+                                     f"{err.strerror or err}")
                 except Exception as err:  # a bug in the page must not lose the calibration
-                    notes.append(f"report.html not written: {type(err).__name__}: {err}")
+                    unwritten.append(f"{folder / 'report.html'} not written: "
+                                     f"{type(err).__name__}: {err}")
 
-        write_folder(folder, fill)
+        write_folder(folder, fill, ours=is_result_folder)
     except CalibError as err:
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(err))
     except OSError as err:
@@ -159,11 +168,35 @@ def _solve_and_write(
     except Exception as err:  # a bug, not bad input: still one line, and the others go on
         message = f"internal error (please report): {type(err).__name__}: {err}"
         return Outcome(spec.path, spec.name, spec.kind, "failed", _one_line(message))
-    return Outcome(
+    outcome = Outcome(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
-        headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
+        headline(solved), solved.exports, solved.warnings + validation_warnings(solved),
         *outcome_details(solved),
     )
+    outcome.unwritten = unwritten
+    return outcome
+
+
+def is_result_folder(folder: Path) -> bool:
+    """True when ``folder`` is a result folder this package wrote (its ``result.json`` says
+    so), which a new solve of the problem may replace; a user's file or folder is not."""
+    try:
+        document = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(document, dict) and document.get("format") == RESULT_FORMAT
+
+
+def _not_ours(folder: Path) -> str | None:
+    """Why the result folder ``folder`` cannot be written (something that is not a result
+    folder of ours is in its place), or None."""
+    if not os.path.lexists(folder) or (folder.is_dir() and not folder.is_symlink()
+                                        and is_result_folder(folder)):
+        return None
+    what = ("a symbolic link" if folder.is_symlink() else "a folder" if folder.is_dir()
+            else "a file")
+    return (f"{folder} is {what} that is not a casadi_calib result folder: not replaced "
+            "(move it, or give another --out)")
 
 
 def _one_line(err: object) -> str:
@@ -176,7 +209,12 @@ def load_batch(paths: Sequence[str | Path]) -> tuple[list[ProblemSpec], list[Out
     failed: dict[Path, Outcome] = {}
 
     for raw in paths:
-        path = Path(str(Path(raw).resolve()))
+        try:
+            path = resolved(Path(raw))
+        except OSError as err:
+            message = f"{raw}: cannot read: {err.strerror or err}"
+            failed[Path(raw)] = Outcome(Path(raw), Path(raw).stem, "?", "failed", message)
+            continue
         try:
             tree = load_problems([path])
         except CalibError as err:
@@ -215,11 +253,14 @@ def run_batch(
     pending = list(specs)
     total = len(specs)
     running: dict[Future[Outcome], ProblemSpec] = {}
-    pool = (
-        ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        if jobs > 1 and total > 1
-        else None
-    )
+    pool = None
+    if jobs > 1 and total > 1:
+        # imported here: multiprocessing adds an atexit handler (joining its workers) to the
+        # process that imports it, which an in-process batch has no need of
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     started = 0
     try:
         while pending or running:
@@ -234,6 +275,13 @@ def run_batch(
                         spec.path, spec.name, spec.kind, "failed",
                         f"{spec.path}: not solved: it uses {broken[0].name}, which failed",
                     )
+                    done[spec.path] = outcome
+                    outcomes.append(outcome)
+                    continue
+                blocked = _not_ours(out / spec.name)
+                if blocked is not None:  # refused before solving: no solve is lost
+                    outcome = Outcome(spec.path, spec.name, spec.kind, "failed",
+                                      f"{spec.path}: {blocked}")
                     done[spec.path] = outcome
                     outcomes.append(outcome)
                     continue
@@ -265,7 +313,12 @@ def run_batch(
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     if report and any(o.status == "ok" for o in outcomes):
-        write_index(out, outcomes)
+        try:
+            write_index(out, outcomes)
+        except OSError as err:  # the result folders are written: said, not raised
+            solved = [o for o in outcomes if o.status != "failed"]
+            solved[-1].unwritten.append(f"{out / 'index.html'} not written: "
+                                        f"{err.strerror or err}")
     return outcomes
 
 

@@ -303,3 +303,82 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
         "tool"
     )
+
+
+@pytest.mark.parametrize(("given", "ns"), [("0.0125", 12_500_000), ("-3e-3", -3_000_000),
+                                          ("2", 2_000_000_000), ("0.000001", 1_000)])
+def test_a_given_time_offset_in_seconds_is_read_as_nanoseconds(
+    tmp_path: Path, bag: Path, given: str, ns: int
+) -> None:
+    """``time_offset`` is seconds (12.5 ms = 12,500,000 ns, by hand); read as an integer."""
+    spec = load_problem(write(tmp_path, ARM.replace("[robot]", f"time_offset = {given}\n[robot]")))
+    assert spec.time_offset == ns and isinstance(spec.time_offset, int)
+
+
+def test_symlink_loops_are_named_with_their_key_and_line(tmp_path: Path, bag: Path) -> None:
+    """A problem file, bag, [uses] file or URDF that is a symbolic-link loop: one SpecError
+    with the key and line that name it (Path.resolve raised RuntimeError)."""
+    for name in ("loop.toml", "loop.bag", "loop.urdf"):
+        (tmp_path / name).symlink_to(tmp_path / name)
+    loops = "Too many levels of symbolic links"
+    assert error(tmp_path / "loop.toml") == f"{tmp_path / 'loop.toml'}: cannot read: {loops}"
+    path = write(tmp_path, FORCE.replace('"rec.bag"', '"loop.bag"'))
+    assert error(path) == f"{path}:3: data.bags: 'loop.bag': {loops}"
+    path = write(tmp_path, ARM.replace(f'"{URDF}"', '"loop.urdf"'))
+    assert error(path) == f"{path}:7: robot.urdf: 'loop.urdf': {loops}"
+    path = write(tmp_path, ARM.replace("[data]", '[uses]\nbase = "loop.toml"\n[data]'))
+    assert error(path) == f"{path}:3: uses.base: 'loop.toml': {loops}"
+
+
+def test_a_name_too_long_and_a_fifo_are_refused_unopened(tmp_path: Path, bag: Path) -> None:
+    """A bag path longer than the file system allows, and a FIFO given as a bag (opening it
+    would block for ever): one error each, naming the key and line."""
+    import os
+
+    long_name = "x" * 300 + ".bag"
+    path = write(tmp_path, FORCE.replace('"rec.bag"', f'"{long_name}"'))
+    assert error(path) == f"{path}:3: data.bags: {long_name!r}: File name too long"
+    deep = "/".join(["d" * 200] * 25) + "/rec.bag"  # each part allowed, the whole too long
+    path = write(tmp_path, FORCE.replace('"rec.bag"', f'"{deep}"'))
+    assert error(path) == f"{path}:3: data.bags: {deep!r}: File name too long"
+    os.mkfifo(tmp_path / "fifo.bag")
+    path = write(tmp_path, FORCE.replace('"rec.bag"', '"fifo.bag"'))
+    assert error(path) == f"{path}:3: data.bags: 'fifo.bag' is a FIFO, not a regular file"
+    os.mkfifo(tmp_path / "fifo.toml")
+    assert error(tmp_path / "fifo.toml") == (f"{tmp_path / 'fifo.toml'}: cannot read: it is a "
+                                             "FIFO, not a regular file")
+
+
+def test_a_byte_order_mark_is_named(tmp_path: Path, bag: Path) -> None:
+    path = tmp_path / "p.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + FORCE.encode())
+    assert error(path) == (f"{path}:1: the file begins with a UTF-8 byte-order mark (BOM), which "
+                           "TOML does not allow: save it as UTF-8 without a BOM")
+
+
+def test_one_topic_for_two_roles_is_named(tmp_path: Path, bag: Path) -> None:
+    """tool_topic naming the joints' topic was "requested twice in different ways"; naming the
+    base's topic reached the solver ("IPOPT did not converge")."""
+    arm = ARM.replace("[data]", '[data]\nbase_topic = "/vicon/base/base"')
+    path = write(tmp_path, arm.replace('tool_topic = "/vicon/tool/tool"',
+                                       'tool_topic = "/joint_states"'))
+    assert error(path) == (f"{path}:6: data.tool_topic: '/joint_states' is also "
+                           "data.joints_topic: each role reads its own topic (the tool's and "
+                           "the base's poses, the joints are different streams)")
+    path = write(tmp_path, arm.replace('tool_topic = "/vicon/tool/tool"',
+                                       'tool_topic = "/vicon/base/base"'))
+    assert error(path).startswith(f"{path}:6: data.tool_topic: '/vicon/base/base' is also "
+                                  "data.base_topic: ")
+
+
+def test_an_ee_off_the_arms_end_is_named_with_its_key(tmp_path: Path, bag: Path) -> None:
+    """[robot] ee where joints move between it and the tool frame (the solve failed at the
+    end, naming the URDF), or that no joint moves (it failed aligning clocks): robot.ee."""
+    path = write(tmp_path, ARM + 'ee = "upper_arm_link"\n')
+    assert error(path) == (f"{path}:8: robot.ee: joint 'elbow_joint' of mobile_ur10.urdf moves "
+                           "between ee 'upper_arm_link' and tool_frame 'tool': T_et is a fixed "
+                           "transform (name the link 'tool' is fixed to)")
+    path = write(tmp_path, ARM + 'ee = "base_link"\n')
+    assert error(path) == (f"{path}:8: robot.ee: no joint of mobile_ur10.urdf moves 'base_link' "
+                           "relative to arm_base 'arm_base': ee is the link at the end of the "
+                           "arm (its flange)")
