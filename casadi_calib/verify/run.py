@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -217,7 +216,3 @@ def _load(path: Path) -> ProblemSpec:
     from casadi_calib.io.spec import load_problem
 
     return load_problem(path)
-
-
-def finite(value: float | None) -> float | None:
-    return value if value is not None and math.isfinite(value) else None
