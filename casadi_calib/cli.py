@@ -5,7 +5,8 @@
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
     casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump
         --out DIR [--seed N]
-    casadi-calib plan FILE --out DIR
+    casadi-calib plan FILE --out DIR [--verify [--against DIR]]
+    casadi-calib verify FILE --against DIR [--out DIR] [--json]
     casadi-calib demo
 
 Exit codes: 0 every problem solved and passed its fit-quality gate; 1 a calibration or its data
@@ -18,7 +19,8 @@ solve finds). A ``weak`` problem (a component above its weak threshold, or fixed
 prior: named in the table and result.json's ``weak``) exits 0 like ``ok``: its fit is not in
 doubt, and what it determines well is usable; a script that needs every component reads
 ``status`` or ``weak`` from ``--json`` or result.json. Bad input is one line on stderr naming
-the file and key or topic at fault, never a traceback.
+the file and key or topic at fault, never a traceback. verify: 0 the old calibration
+holds, 4 it drifted, 3 the new recording's fit is suspect.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ from casadi_calib.plan.arm import describe, plan_arm
 from casadi_calib.plan.write import write_plan
 from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.layouts import write_layout
+from casadi_calib.verify.run import verify_problem
+from casadi_calib.verify.write import document, table, write
 
 EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
@@ -52,6 +56,8 @@ EXIT_SUSPECT = 3
 EXIT_NOT_WRITTEN = 5
 """Every problem solved, but an output file of one or more could not be written (its
 result.json and other files were); said before :data:`EXIT_SUSPECT`."""
+EXIT_DRIFTED = 4
+"""verify: a component of the old calibration moved beyond its threshold."""
 
 
 def _simulated_kinds() -> tuple[str, ...]:
@@ -139,6 +145,16 @@ def _parser() -> argparse.ArgumentParser:
         "problem file written does not estimate them)",
     )
     simulate.add_argument(
+        "--fault", default=None, metavar="NAME",
+        help="the robot after a fault verify is for: tool_remounted, mount_shifted, "
+        "vicon_model_recreated, base_yaw_changed (its size "
+        "--fault-mm / --fault-deg, its direction drawn from --seed; in the truth files)",
+    )
+    simulate.add_argument("--fault-mm", type=float, default=None, metavar="MM",
+                          help="the fault's translation (mm; default 1, a zero pose 2)")
+    simulate.add_argument("--fault-deg", type=float, default=None, metavar="DEG",
+                          help="the fault's rotation (deg; default 0, a base yaw 0.2)")
+    simulate.add_argument(
         "--format",
         default="ros1",
         choices=("ros1", "sqlite3", "mcap"),
@@ -162,6 +178,30 @@ def _parser() -> argparse.ArgumentParser:
     )
     plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
     plan.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plan.add_argument("--verify", action="store_true",
+                      help="plan a verification recording: the fewest poses (up to twice "
+                      "[plan] poses) whose re-estimate detects the file's [verify] tolerance "
+                      "on T_ba and T_et at 3 combined sigma")
+    plan.add_argument("--against", type=Path, default=None, metavar="DIR",
+                      help="with --verify: the old result folder, whose 1-sigma count in the "
+                      "combined sigma (default: taken equal to the new one's)")
+    verify = sub.add_parser(
+        "verify",
+        help="check an earlier calibration against a new recording",
+        description="Solve FILE (a problem file of a new recording), evaluate its recording "
+        "under the result in DIR (what casadi-calib solve wrote for the same problem) and "
+        "compare every component; writes verify.json and verify.html (into DIR unless --out). "
+        "Exit code 0 the old calibration holds, 4 a component drifted (named, with the files to "
+        "replace), 3 the new recording's own fit is suspect, 1 an error.",
+    )
+    verify.add_argument("file", metavar="FILE", help="problem file (.toml) of the new recording")
+    verify.add_argument("--against", type=Path, required=True, metavar="DIR",
+                        help="the old result folder (holding its result.json)")
+    verify.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="where verify.json and verify.html go (default: the --against "
+                        "folder, beside its report)")
+    verify.add_argument("--json", action="store_true",
+                        help="print verify.json instead of the table")
     demo = sub.add_parser(
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
@@ -226,8 +266,13 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"solve with: casadi-calib solve {problem}")
         return 0
 
+    fault = None
+    if args.fault is not None:
+        from casadi_calib.simulate.faults import fault as make_fault
+
+        fault = make_fault(args.fault, args.fault_mm, args.fault_deg, seed=args.seed)
     written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format,
-                             joint_errors=args.joint_errors)
+                             joint_errors=args.joint_errors, fault=fault)
     for path in written:
         print(path)
     print(f"solve with: casadi-calib solve {written[-1]}")
@@ -247,7 +292,34 @@ def _plan(args: argparse.Namespace) -> int:
     if spec.kind not in planners:
         raise SpecError(f"{spec.path}: plan: a {spec.kind} problem has no [plan] (problems "
                         f"that do: {', '.join(planners)})", path=spec.path, key="plan")
+    if args.against is not None and not args.verify:
+        raise SpecError(f"{spec.path}: plan: --against needs --verify", path=spec.path)
     plan = plan_arm(spec)
+    if args.verify:
+        import dataclasses
+
+        from casadi_calib.verify.plan import describe as describe_verification
+        from casadi_calib.verify.plan import fewest_poses, old_sigmas
+        from casadi_calib.verify.run import load_old
+
+        old = None if args.against is None else old_sigmas(load_old(args.against,
+                                                                     spec).document)
+        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify["tolerance"], old)
+        print(describe_verification(found))
+        if found.poses is None:
+            last = max(found.detectable)
+            raise SpecError(f"{spec.path}: plan --verify: no set of up to {last} poses detects "
+                            f"the tolerance ({found.limiting[last]} the farthest over it): "
+                            "raise [plan] poses, widen the span, or loosen [verify] tolerance",
+                            path=spec.path, key="plan.poses")
+        k = found.poses
+        while k != len(plan.q):  # the set planned for k poses must detect it too
+            candidate = plan_arm(dataclasses.replace(spec, plan={**spec.plan, "poses": k}))
+            if fewest_poses(candidate.labels, candidate.units, {k: candidate.std},
+                            spec.verify["tolerance"], old).poses == k:
+                plan = candidate
+                break
+            k += 1
     topic = spec.topics.get("joints_topic", "/joint_states")
     written = write_plan(args.out, plan, spec.path.name, topic)
     print(f"{spec.path}: {len(plan.q)} poses from {plan.candidates} candidates "
@@ -256,6 +328,26 @@ def _plan(args: argparse.Namespace) -> int:
     for path in written:
         print(path)
     return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    v = verify_problem(load_problem(args.file), args.against)
+    out = args.against if args.out is None else args.out
+    failed = False
+    try:
+        written = write(v, out)
+    except (OSError, CalibError) as err:
+        failed = True
+        written = []
+        print(f"casadi-calib: error: verify.json and verify.html not written to {out}: "
+              f"{' '.join(str(err).split())}", file=sys.stderr)
+    if args.json:
+        print(dumps(document(v)))
+    else:
+        print(table(v))
+        for path in written:
+            print(path)
+    return EXIT_FAILED if failed else v.exit_code
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -267,6 +359,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.command == "simulate" and (args.kind is None) == (args.layout is None):
         parser.error("simulate: give a KIND or --layout NAME, one of them")
+    if args.command == "simulate" and args.fault is None and (
+            args.fault_mm is not None or args.fault_deg is not None):
+        parser.error("simulate: --fault-mm / --fault-deg need --fault NAME")
+    if args.command == "simulate" and args.layout is not None and args.fault is not None:
+        parser.error("simulate: --fault applies to a KIND's example, not to --layout")
     if args.command == "simulate" and args.layout is not None and args.joint_errors:
         parser.error("simulate: --joint-errors applies to a KIND's example, not to --layout")
     keep_freed_memory()  # the allocator is the application's to tune (engine/memory.py)
@@ -296,6 +393,8 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             return _export(args)
         if args.command == "plan":
             return _plan(args)
+        if args.command == "verify":
+            return _verify(args)
         if args.command == "demo":
             return run_demo(samples=args.samples, seed=args.seed)
     except CalibError as err:

@@ -32,6 +32,8 @@ from casadi_calib.simulate import (
     random_joint_errors,
     simulate,
 )
+from casadi_calib.simulate.faults import Fault
+from casadi_calib.simulate.faults import apply as apply_fault
 from casadi_calib.simulate.procedures import Arm
 
 EXAMPLES = tuple(name for name, kind in KINDS.items() if kind.example is not None)
@@ -83,6 +85,7 @@ def write_examples(
     truth: RobotTruth | None = None,
     motion: MotionProfile | Mapping[str, MotionProfile] = MOTION,
     poses: Mapping[str, int] | None = None,
+    fault: Fault | None = None,
 ) -> list[Path]:
     """Simulate the recordings of the examples ``kinds`` into ``out/recordings/`` and write their
     problem files (and those they use) into ``out``; returns the problem files, dependencies
@@ -92,8 +95,10 @@ def write_examples(
     (:func:`joint_error_truth`, in every recording's truth file); ``truth``: the true robot
     and setup instead (e.g. with an unmodelled ``posture_error`` and compliance); ``motion`` how
     the robot moves and settles (default :data:`MOTION`; a mapping: per procedure, the others
-    :data:`MOTION`); ``poses`` the number of stops of some procedures (default :data:`POSES`).
-    Existing problem files are never overwritten."""
+    :data:`MOTION`); ``poses`` the number of stops of some procedures (default :data:`POSES`);
+    ``fault``: the robot after one of the faults ``casadi-calib verify`` is for
+    (:mod:`casadi_calib.simulate.faults`, in the truth files). Existing problem files are
+    never overwritten."""
     for kind in kinds:
         if kind not in EXAMPLES:
             raise InputError(f"unknown example {kind!r}; expected one of {', '.join(EXAMPLES)}")
@@ -108,6 +113,8 @@ def write_examples(
             raise InputError(f"{target} exists already; not overwriting")
     recordings = root / "recordings"
     truth_cfg = joint_error_truth(seed) if joint_errors else truth
+    if fault is not None:
+        truth_cfg = apply_fault(truth_cfg or RobotTruth(), fault)
     written = []
     for problem in problems:
         target = root / f"{problem}.toml"
@@ -121,7 +128,10 @@ def write_examples(
             bags[key] = [str(bag.relative_to(root))]
         simulated = sims[-1][1] if sims else {}
         atomic_write(target, example.problem(bags, simulated, urdf))
-        atomic_write(root / f"{problem}.truth.json", dumps(_truth(problem, sims)) + "\n")
+        truth_doc = _truth(problem, sims)
+        if fault is not None:
+            truth_doc["fault"] = fault.as_dict()
+        atomic_write(root / f"{problem}.truth.json", dumps(truth_doc) + "\n")
         written.append(target)
     return written
 

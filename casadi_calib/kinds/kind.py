@@ -50,6 +50,9 @@ class Solved:
     """Per recording: where the samples' weights came from and the noise estimated from it."""
     sampling: dict[str, Any] = field(default_factory=dict)
     """Per recording: the sampling mode, messages per source, samples and the time offset."""
+    arrays: dict[str, Any] = field(default_factory=dict, repr=False)
+    """Per solve the samples it was solved on (numpy; not written to result.json), for
+    :meth:`Kind.evaluate` (``casadi-calib verify``) to reuse instead of reading them again."""
 
     @property
     def status(self) -> str:
@@ -132,6 +135,10 @@ class Kind:
     """Whether ``[parameters.joints.<joint>]`` configures the robot's joints (the arm)."""
     refused: Mapping[tuple[str, str], str] = {}
     example: Example | None = None
+    verified: tuple[str, ...] = ()
+    """The estimates that describe the robot and outlast the recording: what ``casadi-calib
+    verify`` compares with an earlier result (not those of the recording itself, such as where
+    the base stood)."""
 
     def can_provide(self, spec: ProblemSpec, role: str) -> bool:
         """Whether the problem ``spec`` (of this kind) can fill ``role`` for another."""
@@ -165,6 +172,13 @@ class Kind:
             f"{spec.path}: export covers arm and force problems, not {spec.kind} (its problem "
             "depends on the recordings and is solved quickly without compiled code)"
         )
+
+    def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
+        """``casadi-calib verify``: the recordings of ``solved`` (the new solve) under an
+        earlier calibration (``old``: its result.json) with every estimated quantity held at
+        its old values (residuals, chi2, per-sample errors); None when the kind cannot (verify
+        then compares the components only)."""
+        return None
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         """The main estimates in one line (mm and deg) for the summary table."""
