@@ -67,7 +67,7 @@ def test_the_training_recording_is_refused_as_validation(tmp_path: Path, copy: b
 
     from casadi_calib.check import check_data
     from casadi_calib.errors import DataError
-    from casadi_calib.io.spec import load_problem
+    from casadi_calib.pipeline import load_problem
 
     bag = _recording(tmp_path / "rec", 1, RobotTruth())
     other = bag

@@ -139,8 +139,7 @@ def test_held_vicon_values_need_the_noise_given(tmp_path: Path) -> None:
     sigmas of one message (each sample is one held message) the fit is within its chi2 range."""
     from casadi_calib.check import check_data
     from casadi_calib.errors import DataError
-    from casadi_calib.io.spec import load_problem
-    from casadi_calib.pipeline import solve_problem
+    from casadi_calib.pipeline import load_problem, solve_problem
 
     sensors = SensorModel()
     config = SimConfig(seed=3, sensors=SensorModel(hold_still=True))
