@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import sys
 import warnings
 from collections.abc import Sequence
@@ -45,8 +46,11 @@ from casadi_calib.pipeline import export_problem, load_problem
 from casadi_calib.plan.arm import describe, plan_arm
 from casadi_calib.plan.write import write_plan
 from casadi_calib.scenarios import write_examples
+from casadi_calib.simulate.faults import fault as make_fault
 from casadi_calib.simulate.layouts import write_layout
-from casadi_calib.verify.run import verify_problem
+from casadi_calib.verify.plan import describe as describe_verification
+from casadi_calib.verify.plan import fewest_poses, old_sigmas
+from casadi_calib.verify.run import load_old, verify_problem
 from casadi_calib.verify.write import document, table, write
 
 EXIT_FAILED = 1
@@ -268,8 +272,6 @@ def _simulate(args: argparse.Namespace) -> int:
 
     fault = None
     if args.fault is not None:
-        from casadi_calib.simulate.faults import fault as make_fault
-
         fault = make_fault(args.fault, args.fault_mm, args.fault_deg, seed=args.seed)
     written = write_examples([args.kind], args.out, seed=args.seed, fmt=args.format,
                              joint_errors=args.joint_errors, fault=fault)
@@ -296,12 +298,6 @@ def _plan(args: argparse.Namespace) -> int:
         raise SpecError(f"{spec.path}: plan: --against needs --verify", path=spec.path)
     plan = plan_arm(spec)
     if args.verify:
-        import dataclasses
-
-        from casadi_calib.verify.plan import describe as describe_verification
-        from casadi_calib.verify.plan import fewest_poses, old_sigmas
-        from casadi_calib.verify.run import load_old
-
         old = None if args.against is None else old_sigmas(load_old(args.against,
                                                                      spec).document)
         found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify["tolerance"], old)

@@ -19,10 +19,10 @@ import pytest
 from casadi_calib.batch import run_batch
 from casadi_calib.cli import main
 from casadi_calib.io.spec import load_problem
+from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.faults import Fault
 from casadi_calib.verify.compare import compare
-from casadi_calib.verify.keys import Tolerance
 
 TOOL_MM = 3.0
 ZERO_MM = 3.0

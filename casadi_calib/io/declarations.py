@@ -405,7 +405,7 @@ class ProblemSpec:
     data: dict[str, Any] = field(default_factory=dict)
     """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
     verify: dict[str, Any] = field(default_factory=dict)
-    """``[verify]`` (:mod:`casadi_calib.verify.keys`): the tolerance of ``casadi-calib verify``."""
+    """``[verify]`` (:mod:`casadi_calib.io.verify_keys`): ``casadi-calib verify``'s tolerance."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

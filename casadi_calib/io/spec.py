@@ -59,6 +59,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.paths import resolved, unreadable
 from casadi_calib.io.tables import File, Range, Table, describe, find_line
+from casadi_calib.io.verify_keys import KEYS as VERIFY_KEYS
 from casadi_calib.io.windows import SETTLE_TEST_S, StaticConfig
 
 if sys.version_info >= (3, 11):
@@ -316,10 +317,8 @@ def _outputs(root: Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, 
 
 def _verify(root: Table) -> dict[str, Any]:
     """``[verify]`` (every kind): what ``casadi-calib verify`` reads."""
-    from casadi_calib.verify.keys import KEYS
-
     t = root.table("verify")
-    values = {key.name: key.read(t) for key in KEYS}
+    values = {key.name: key.read(t) for key in VERIFY_KEYS}
     t.finish()
     return values
 

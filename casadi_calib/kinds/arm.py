@@ -58,6 +58,7 @@ from casadi_calib.kinds.arm_samples import (
     with_clock_uncertainty,
     with_zero_pose_error,
 )
+from casadi_calib.kinds.arm_verify import evaluate as evaluate_arm
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.kinematics import pinocchio_pose
@@ -618,9 +619,7 @@ class ArmKind(Kind):
         return arm_calibrator(spec).problem
 
     def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
-        from casadi_calib.kinds.arm_verify import evaluate
-
-        return evaluate(solved, old)
+        return evaluate_arm(solved, old)
 
     def headline(self, estimates: Mapping[str, Any]) -> str:
         parts = []

@@ -33,6 +33,7 @@ from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.quality import gate_range
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Solved
+from casadi_calib.kinematics import pinocchio_pose
 
 BLOCKS = ("T_ba", "T_et")
 
@@ -78,8 +79,6 @@ def model_error(old: Mapping[str, Any]) -> tuple[float, float] | None:
 def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
     """verify.json's ``evaluation`` (module doc) of the new solve ``solved``, on the samples it
     was solved on (``solved.arrays["arm"]``: the same windows, clock offset and weights)."""
-    from casadi_calib.kinematics import pinocchio_pose
-
     spec = solved.spec
     estimates = old.get("estimates", {})
     arrays = solved.arrays.get("arm")

@@ -24,7 +24,9 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
+from casadi_calib.simulate import default_model
 from casadi_calib.simulate.config import RobotTruth
+from casadi_calib.simulate.procedures import Arm
 
 FAULTS = ("tool_remounted", "mount_shifted", "vicon_model_recreated", "base_yaw_changed")
 DEFAULT_SIZE = {"tool_remounted": (1e-3, 0.0), "mount_shifted": (1e-3, 0.0),
@@ -92,9 +94,6 @@ def apply(truth: RobotTruth, f: Fault, T_ba_nominal: np.ndarray | None = None) -
         return replace(truth, T_et_xi=_vector6(lie.se3_log(T)))
     if f.name == "mount_shifted":
         if T_ba_nominal is None:
-            from casadi_calib.simulate import default_model
-            from casadi_calib.simulate.procedures import Arm
-
             T_ba_nominal = Arm.of(default_model(), truth.tool_nominal_xyz).T_ba_nominal
         N = np.asarray(T_ba_nominal, dtype=float)
         T = lie.se3_exp(d) @ N @ lie.se3_exp(np.asarray(truth.T_ba_xi))

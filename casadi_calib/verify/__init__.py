@@ -1,6 +1,6 @@
 """``casadi-calib verify``: is an earlier calibration still good for a new recording?
 
-:mod:`~casadi_calib.verify.keys` declares ``[verify]`` (read for every kind by the parser, so
+:mod:`~casadi_calib.io.verify_keys` declares ``[verify]`` (read for every kind by the parser, so
 this package's ``__init__`` imports nothing heavy), :mod:`~casadi_calib.verify.compare` compares
 each persisting component of the old and the new estimate,
 :mod:`~casadi_calib.verify.run` re-solves the new recording, evaluates it under the old

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.verify.compare import SIGMAS
-from casadi_calib.verify.keys import Tolerance
 
 BLOCKS = ("T_ba", "T_et")
 

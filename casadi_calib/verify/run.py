@@ -27,12 +27,12 @@ from typing import Any
 
 from casadi_calib.errors import InputError
 from casadi_calib.io.declarations import ProblemSpec
+from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.json_output import plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.kind import Solved
 from casadi_calib.pipeline import load_problem, solve_problem
 from casadi_calib.verify.compare import Change, compare
-from casadi_calib.verify.keys import Tolerance
 
 RESULT_FORMAT = "casadi_calib.result/1"
 """The result.json format ``verify`` reads (``batch.RESULT_FORMAT``)."""
