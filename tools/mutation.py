@@ -130,6 +130,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "io/drives": ("tests/io/test_drives.py",),
     "io/markers": ("tests/test_layouts.py",),
     "io/noise": ("tests/io/test_noise.py",),
+    "io/paths": ("tests/test_spec.py", "tests/io/test_bag_errors.py"),
     "io/progress": ("tests/io/test_bags.py",),
     "io/requests": ("tests/io/test_bags.py", "tests/io/test_bag_errors.py"),
     "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_edges.py"),
@@ -149,6 +150,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm": ("tests/test_layouts.py", "tests/test_kinematics_problem.py",
                   "tests/test_arm_validation_bags.py"),
     "kinds/arm_samples": ("tests/test_layouts.py", "tests/test_motion_correlated.py"),
+    "kinds/arm_verify": ("tests/test_verify.py",),
     "kinds/base": ("tests/test_batch.py", "tests/test_spec.py"),
     "kinds/base_centre": ("tests/test_batch.py", "tests/test_spec.py", "tests/test_report.py"),
     "kinds/base_yaw": ("tests/test_batch.py", "tests/test_yaw_shared_stops.py"),
@@ -166,6 +168,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/__init__": ("tests/test_simulate.py",),
     "simulate/config": ("tests/test_simulate.py",),
     "simulate/encode": ("tests/io/test_decode.py",),
+    "simulate/faults": ("tests/test_simulate.py",),
     "simulate/joint_errors": ("tests/test_simulate_joint_errors.py",),
     "simulate/layouts": ("tests/test_layouts.py",),
     "simulate/markers": ("tests/test_layouts.py",),
@@ -173,6 +176,12 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/procedures": ("tests/test_simulate.py",),
     "simulate/sensors": ("tests/test_simulate.py", "tests/io/test_noise.py"),
     "simulate/write": ("tests/test_simulate.py",),
+    "verify/__init__": ("tests/test_verify.py",),
+    "verify/compare": ("tests/test_verify.py",),
+    "verify/keys": ("tests/test_verify.py",),
+    "verify/plan": ("tests/test_verify.py",),
+    "verify/run": ("tests/test_verify.py",),
+    "verify/write": ("tests/test_verify.py",),
 }
 
 
