@@ -249,7 +249,9 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
     adjoint (the rotation noise times the 0.5-0.9 m to the target joins the position's): the
     fit's chi2 is then within its range (status ok); taken as the inverted pose's own sigmas,
     the position noise is understated (the rotation's lever) and the fit suspect. The given
-    sigmas are a sample's: the white per-message noise over the windows' median count."""
+    sigmas are a sample's: the white per-message noise over the windows' median count. The
+    sigmas variant judges the given noise model alone (``model_error = "none"``: an estimated
+    unmodelled error would absorb the understated noise, which is its job, not this test's)."""
     from casadi_calib.kinds import arm, kind_named
     from casadi_calib.simulate.layouts import CAMERA_SIGMA
 
@@ -261,7 +263,8 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
         samples = kind_named("arm").samples(load_problem(layouts / "wrist_camera.toml"))["arm"]
         n = float(np.median(samples.n_tool))
         sp, sr = (s / np.sqrt(n) for s in CAMERA_SIGMA)
-        text += f"\n[noise]\nsigma_position = {sp:.6g}\nsigma_rotation = {sr:.6g}\n"
+        text += (f"\n[noise]\nsigma_position = {sp:.6g}\nsigma_rotation = {sr:.6g}\n"
+                 'model_error = "none"\n')
     path = layouts / f"wrist_camera_{variant}.toml"
     path.write_text(text)
     solved = solve_problem(load_problem(path))
