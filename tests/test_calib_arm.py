@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm
+from casadi_calib.calibrations.arm import (
+    FLANGE_COORDINATES,
+    ArmCalibrator,
+    calibrate_arm,
+    flange_coordinates,
+)
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.calibrations.hand_eye import project_rotation, solve_ax_yb
 from casadi_calib.engine.constraints import Constraint
@@ -540,3 +545,38 @@ def test_a_pose_that_is_not_rigid_is_named_after_the_prepare_pass(
     near[:, :3, :3] *= 1 + 4e-7
     cal = calibrator.solve(q, near, T_wb=T_wb)
     assert cal.result.status == "ok"
+
+
+def test_measured_flange_poses_solve_as_the_model_s_kinematics(
+    calibrator: ArmCalibrator,
+) -> None:
+    """Without a robot model the samples are the flange poses T_ae: given the model's own
+    forward kinematics (Pinocchio, through fk_poses) they are the same samples, so the same
+    solution to the solver's precision, and the same 1-sigma."""
+    rng = np.random.default_rng(71)
+    q, q_b, T_wt = simulate(rng, calibrator, n=40)
+    joints = calibrator.solve(q, T_wt, q_b=q_b)
+    flange = ArmCalibrator(None)
+    assert flange.coordinates == FLANGE_COORDINATES
+    T_ae = calibrator.fk_poses(q)
+    q_e = flange_coordinates(T_ae)
+    np.testing.assert_allclose(flange.fk_poses(q_e), T_ae, rtol=0, atol=1e-15)
+    measured = flange.solve(q_e, T_wt, q_b=q_b)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(lie.pose_error(measured.result[name].value,
+                                                  joints.result[name].value), 0, atol=1e-9)
+        np.testing.assert_allclose(measured.result[name].std, joints.result[name].std,
+                                   rtol=1e-6)
+    within(measured.result, "T_ba", T_BA)
+    within(measured.result, "T_et", T_ET)
+
+
+def test_measured_flange_poses_refuse_kinematics_and_bad_poses() -> None:
+    with pytest.raises(InputError, match="kinematics need a robot model"):
+        ArmCalibrator(None, kinematics="offsets")
+    flange = ArmCalibrator(None)
+    T = np.broadcast_to(np.eye(4), (5, 4, 4)).copy()
+    q_e = flange_coordinates(T)
+    q_e[2, 0] = 1.5  # not a rotation
+    with pytest.raises(InputError, match="T_ae"):
+        flange.solve(q_e, T)

@@ -108,6 +108,16 @@ WEAK_ROTATION = float(np.radians(1.0))
 """A rotation component of T_ba or T_et with a 1-sigma above this (rad) is too weak to use."""
 DATA_CONFIGURATIONS = 5000
 """At most this many recorded configurations are checked for what they leave undetermined."""
+FLANGE_COORDINATES = tuple(f"T_ae[{i},{j}]" for j in range(4) for i in range(3))
+"""The samples' ``q`` without a robot model (``model=None``): the measured flange pose
+``T_ae``'s top 3x4 rows, column-major (:func:`flange_coordinates`)."""
+
+
+def flange_coordinates(T_ae: Any) -> np.ndarray:
+    """Measured flange poses ``T_ae`` (N, 4, 4) as the ``q`` (N, 12) of a calibrator without a
+    robot model: their top 3x4 rows, column-major (:data:`FLANGE_COORDINATES`)."""
+    T = np.asarray(T_ae, dtype=float).reshape(-1, 4, 4)
+    return np.ascontiguousarray(T[:, :3, :].transpose(0, 2, 1).reshape(-1, 12))
 @dataclass(frozen=True)
 class ArmCalibration:
     """``T_ba`` and ``T_et`` (4x4) from the engine's ``result`` (blocks ``T_ba``, ``T_et`` and,
@@ -281,7 +291,10 @@ class ArmCalibrator:
     """The arm calibration problem, built once and solved on any number of data sets.
 
     ``model``: Pinocchio model whose coordinates are the samples' ``q`` (``model.nv``); ``arm_base``
-    and ``ee`` name the frames {a} and {e}. ``mode``: estimate ``"both"`` transforms, only
+    and ``ee`` name the frames {a} and {e}. ``model=None``: no robot model, the samples' ``q``
+    are the measured flange poses ``T_ae`` themselves (a controller's own forward kinematics,
+    :func:`flange_coordinates`), ``T_ae(q) = q``, and ``kinematics`` must be ``"none"``.
+    ``mode``: estimate ``"both"`` transforms, only
     ``"T_et"`` (``T_ba`` known) or only ``"T_ba"`` (``T_et`` known). ``T_ba``/``T_et``: a 4x4 value
     (nominal, or the known value) or an :class:`SE3Block` carrying priors, bounds and fixed
     components. ``kinematics``: ``"none"``, ``"offsets"`` (an angle offset per coordinate of
@@ -323,22 +336,44 @@ class ArmCalibrator:
         self.mode = mode
         self.sigma_position = float(sigma_position)
         self.sigma_rotation = float(sigma_rotation)
-        self.nv = int(model.nv)
-        self.fk = forward_kinematics(model, ee, base=arm_base)
+        self.flange = model is None
+        """No robot model: ``q`` is the measured flange pose (:func:`flange_coordinates`)."""
+        if self.flange and (kinematics not in (None, "none") or joint_offsets):
+            raise InputError(
+                "kinematics need a robot model: with measured flange poses (model None) "
+                "only kinematics 'none'"
+            )
+        self.coordinates: tuple[str, ...] = (
+            FLANGE_COORDINATES if self.flange else tuple(coordinate_names(model)))
+        self.nv = len(FLANGE_COORDINATES) if self.flange else int(model.nv)
+
+        def fk_of(q: Any) -> Any:
+            """T_ae(q) (4x4): the model's forward kinematics, or the measured pose itself."""
+            if self.flange:
+                return _pose(q)
+            return fk_expression(model, ee, q, base=arm_base)
+
+        if self.flange:
+            flange_q = ca.SX.sym("q", self.nv)
+            self.fk = ca.Function("T_ae", [flange_q], [fk_of(flange_q)])
+        else:
+            self.fk = forward_kinematics(model, ee, base=arm_base)
         self._fk_maps: dict[int, ca.Function] = {}
         self.blocks: list[Any] = [
             _as_block("T_ba", T_ba, known=mode == "T_et"),
             _as_block("T_et", T_et, known=mode == "T_ba"),
         ]
-        names = coordinate_names(model)
-        self.kinematics, chosen = _kinematics(model, arm_base, ee, kinematics, joint_offsets)
+        names = self.coordinates
+        self.kinematics, chosen = (
+            ("none", []) if self.flange
+            else _kinematics(model, arm_base, ee, kinematics, joint_offsets))
         self.offsets = self.kinematics != "none"
         self.placed = (
             kin.moving_joints(model, arm_base, ee) if self.kinematics == "placements" else []
         )
-        dq_block, placement_blocks = kin.parameter_blocks(
-            model, arm_base, ee, self.kinematics, chosen, joints
-        )
+        dq_block, placement_blocks = (
+            (None, []) if self.flange
+            else kin.parameter_blocks(model, arm_base, ee, self.kinematics, chosen, joints))
         if dq_block is not None:
             self.blocks.append(dq_block)
         self.blocks.extend(placement_blocks)
@@ -355,8 +390,7 @@ class ArmCalibrator:
             """T_ba T_ae(q; P) T_et, ``q`` with the offsets added."""
             if use_chain:
                 return kin.tool_pose(model, arm_base, ee, v, q, placed)
-            T_ae = fk_expression(model, ee, q, base=arm_base)
-            return ca.mtimes([v["T_ba"], T_ae, v["T_et"]])
+            return ca.mtimes([v["T_ba"], fk_of(q), v["T_et"]])
 
         def chain_columns(v: Mapping[str, Any], q: Any) -> tuple[Any, Any]:
             return kin.columns(model, arm_base, ee, v, q, block_names, placed)
@@ -402,7 +436,7 @@ class ArmCalibrator:
             q = d[16 : 16 + nv]
             T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
             A = ca.mtimes(lie.se3_inverse(T_wb), T_wt)
-            B = q if offsets else _top(fk_expression(model, ee, q, base=arm_base))
+            B = q if offsets else _top(fk_of(q))
             return ca.vertcat(_top(A), B)
 
         def summary(d: Any, prepared: Any) -> Any:
@@ -663,8 +697,10 @@ class ArmCalibrator:
         if Q.ndim != 2 or Q.shape[1] != self.nv or not lie.all_finite(Q):
             raise InputError(
                 f"q must be finite (N, {self.nv}) coordinates "
-                f"({', '.join(coordinate_names(self.model))}); got shape {Q.shape}"
+                f"({', '.join(self.coordinates)}); got shape {Q.shape}"
             )
+        if self.flange:  # the measured flange poses must be rigid, as T_wt and T_wb
+            lie.as_transforms(_poses(Q), "T_ae", len(Q))
         n = len(Q)
         covariances = cov_T_wt is not None or cov_T_wb is not None
         # The matrices' rigidity is checked as they are prepared (summary()), unless the
