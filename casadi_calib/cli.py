@@ -3,7 +3,8 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
-    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump|
+        flange
         --out DIR [--seed N]
     casadi-calib plan FILE --out DIR
     casadi-calib demo
@@ -116,7 +117,8 @@ def _parser() -> argparse.ArgumentParser:
         "Vicon; snapshot: one JointState per pose; repair: "
         "out-of-order stamps; markers: one unlabelled Vicon marker; table: one logged pose "
         "replayed per stop; wrist_camera: a camera on the wrist seeing a fixed target; "
-        "clock_jump: Vicon stamps 0.3 s later from 18 s on), with its problem file",
+        "clock_jump: Vicon stamps 0.3 s later from 18 s on; flange: the controller's flange "
+        "poses and Vicon, no joints or URDF), with its problem file",
     )
     simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -22,7 +22,7 @@ from casadi_calib.calibrations.arm_kinematics import (
 )
 from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
-from casadi_calib.errors import CalibError, DataError, silenced
+from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
 from casadi_calib.io.declarations import (
     ANGLE,
     SE3_COMPONENTS,
@@ -43,7 +43,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
-from casadi_calib.kinds import common
+from casadi_calib.kinds import arm_flange, common
 from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
@@ -64,9 +64,9 @@ from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.validation import validate_arm, validate_point
 
 ROBOT_KEYS = (
-    Key("urdf", ModelPath(), common.REQUIRED,
-        "the robot model (`bundled:mobile_ur10`, `bundled:ur10`)",
-        missing="the robot's URDF (relative path, or bundled:NAME)"),
+    Key("urdf", ModelPath(), None,
+        "the robot model (`bundled:mobile_ur10`, `bundled:ur10`); not with `[data] ee_topic` "
+        "or `ee_tf`", doc_default="required (or `[data] ee_topic`, `ee_tf`)"),
     Key("arm_base", Text(), "arm_base", "frame {a}"),
     Key("ee", Text(), "ee", "frame {e}"),
     Key("base_frame", Text(), "base_link",
@@ -127,12 +127,16 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import load_urdf
 
-    if spec.urdf is None:
+    flange = arm_flange.uses_flange(spec)
+    if spec.urdf is None and not flange:
         raise DataError(f"{spec.path}: robot.urdf: missing")
-    model = load_urdf(spec.urdf) if model is None else model
+    if not flange and model is None:
+        assert spec.urdf is not None
+        model = load_urdf(spec.urdf)
     robot = spec.robot
-    q0 = np.zeros(model.nv)
-    frame_names = {model.frames[i].name for i in range(len(model.frames))}
+    chosen = "none" if flange else kinematics_of(spec) if kinematics is None else kinematics
+    q0 = np.zeros(0 if flange else model.nv)
+    frame_names = set() if flange else {model.frames[i].name for i in range(len(model.frames))}
 
     def nominal(frame: str, base: str) -> np.ndarray:
         if frame in frame_names and base in frame_names:
@@ -140,15 +144,15 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
         return np.eye(4)
 
     return ArmCalibrator(
-        model,
+        None if flange else model,
         arm_base=robot["arm_base"],
         ee=robot["ee"],
         mode=spec.options["mode"],
         T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
         T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
-        kinematics=kinematics_of(spec) if kinematics is None else kinematics,  # type: ignore[arg-type]
+        kinematics=chosen,  # type: ignore[arg-type]
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
-        if (kinematics or kinematics_of(spec)) != "none" else None,
+        if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
@@ -194,7 +198,9 @@ class ArmKind(Kind):
             common.topic("tool_topic", POSE_TYPES + POINT_TYPES, False,
                          "the tool's Vicon pose (or point: `[options] measurement`)",
                          "required (or `tool_tf`)"),
-            common.joints_topic(True),
+            common.topic("joints_topic", common.JOINT_TYPES, False,
+                         "`sensor_msgs/JointState`; joints must be still in static windows",
+                         "required (or `ee_topic`, `ee_tf`)"),
             common.base_topic(False, "none (required with `[uses] base`)"),
             Key("time_offset", TimeOffset(), "estimate",
                 "mocap stamps minus joint stamps (vicon_bridge latency)", "s"),
@@ -217,6 +223,7 @@ class ArmKind(Kind):
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
                 doc_default="the only unlabelled, unoccluded marker"),
+            *arm_flange.DATA_KEYS,
         ),
         "robot": ROBOT_KEYS,
         "options": (
@@ -247,7 +254,7 @@ class ArmKind(Kind):
                 "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
                 doc_default="`0.01745` (1 deg)"),
         ),
-        "noise": common.POSE_NOISE,
+        "noise": common.POSE_NOISE + arm_flange.NOISE_KEYS,
         "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
@@ -298,7 +305,18 @@ class ArmKind(Kind):
                     and data.get("base_tf") is None):
                 raise error("data", "base_topic",
                             "missing: [uses] base needs the base's Vicon topic")
-        assert spec.urdf is not None
+        if arm_flange.uses_flange(spec):
+            arm_flange.validate(spec, error, kinematics_of(spec))
+            if spec.plan:
+                raise error("plan", next(iter(spec.plan)), "a plan needs the robot model: not "
+                            "with the flange poses (ee_topic or ee_tf)")
+            return
+        if spec.urdf is None:
+            raise error("robot", "urdf", "missing: the robot's URDF (relative path, or "
+                        "bundled:NAME), or the flange poses: [data] ee_topic or ee_tf")
+        if spec.bags and "joints_topic" not in spec.topics:
+            raise error("data", "joints_topic", "missing: the joint states "
+                        "(sensor_msgs/JointState), or the flange poses: ee_topic or ee_tf")
         try:
             model = load_urdf(spec.urdf)
         except CalibError as err:
@@ -390,6 +408,12 @@ class ArmKind(Kind):
     def samples(self, spec: ProblemSpec) -> dict[str, Any]:
         from casadi_calib.robot import load_urdf
 
+        if arm_flange.uses_flange(spec):
+            flange = {"arm": arm_flange.read_samples(spec)}
+            if spec.bags.get("validation_bags"):
+                flange["validation"] = arm_flange.read_samples(spec, key="validation_bags")
+                separate_recording(spec, flange["arm"], flange["validation"])
+            return flange
         assert spec.urdf is not None
         model = load_urdf(spec.urdf)
         samples = {"arm": read_samples(spec, model)}
@@ -403,15 +427,21 @@ class ArmKind(Kind):
             return self._solve_point(spec, uses, constraints)
         from casadi_calib.robot import load_urdf
 
-        assert spec.urdf is not None
-        model = load_urdf(spec.urdf)
+        flange = arm_flange.uses_flange(spec)
+        model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
         calibrator = arm_calibrator(spec, constraints, model=model)
         record: dict[str, Any] = {}
-        samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
         other = None
-        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
-            other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
-                                 key="validation_bags")
+        if flange:
+            samples = arm_flange.read_samples(spec, record)
+            if spec.bags.get("validation_bags"):
+                other = arm_flange.read_samples(spec, key="validation_bags")
+        else:
+            samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
+            if spec.bags.get("validation_bags"):
+                other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
+                                     key="validation_bags")
+        if other is not None:  # refused before the solve if not separate
             separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
         # the noise of every window's mean (tool and base, carried through the chain), unless
@@ -422,10 +452,14 @@ class ArmKind(Kind):
         given = hand_tool_covariance(spec, samples) if hand else None
         samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
                                       hand=hand, hand_cov=given)
-        cal, cov_wt, cov_wb, correlation = calibrate(
-            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
-            hand_cov=given)
+        if flange:
+            cal, cov_wt, cov_wb, correlation = arm_flange.calibrate(
+                spec, calibrator, samples, T_wb, cov_T_wb, hand=hand, noise_dof=noise_dof)
+        else:
+            cal, cov_wt, cov_wb, correlation = calibrate(
+                calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+                initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+                hand_cov=given)
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
@@ -531,8 +565,8 @@ class ArmKind(Kind):
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
-        """The calibrated URDF, its joints' origins and the static transform launch files."""
-        assert spec.urdf is not None
+        """The calibrated URDF, its joints' origins and the static transform launch files
+        (without a URDF, the flange poses' problems, the launch files only, said once)."""
         urdf, robot = spec.urdf, spec.robot
         transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba)}
         if getattr(cal, "T_et", None) is not None:  # a point measurement has no T_et
@@ -544,10 +578,13 @@ class ArmKind(Kind):
                        if v != 0.0}
         placements = getattr(cal, "placements", None) or None
         solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
-        solved.writers.append(("robot_calibrated.urdf", lambda p: write_arm_urdfs(
-            urdf, p, None, transforms, offsets, placements)))
-        solved.writers.append(("urdf_origins.xml", lambda p: write_arm_urdfs(
-            urdf, None, p, transforms, offsets, placements)))
+        if urdf is None:
+            warn(arm_flange.NO_URDF_NOTE, CalibWarning, stacklevel=2)
+        else:
+            solved.writers.append(("robot_calibrated.urdf", lambda p: write_arm_urdfs(
+                urdf, p, None, transforms, offsets, placements)))
+            solved.writers.append(("urdf_origins.xml", lambda p: write_arm_urdfs(
+                urdf, None, p, transforms, offsets, placements)))
         # a frame cannot be its own parent: {b} named as {a} is the URDF's new root's name
         statics = [(k, DEFAULT_ROOT if p == c else p, c, T) for k, (p, c, T) in transforms.items()]
         for name in ("static_transforms.launch", "static_transforms.launch.py"):

@@ -31,6 +31,9 @@
   ``tool_pose = "inverse"``; the world is the target, ``T_ba`` the arm base in the target's
   frame and ``T_et`` the camera on the flange.
 
+- ``flange``: a Panda recorded as its controller's flange poses and Vicon only, no joint states
+  and no URDF (:mod:`.flange`): ``[data] ee_topic``.
+
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
 transforms the problem should find).
 The Panda's and the UR10's URDFs are arm-only, their root the arm's base: the problem files
@@ -52,7 +55,8 @@ from casadi_calib.folders import output_folder
 from casadi_calib.json_output import dumps
 
 FloatArray = np.ndarray
-LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump")
+LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump",
+           "flange")
 T0_NS = 1_700_000_000 * 10**9
 VICON_LATENCY_S = 0.0123
 """The recording's first stamp (ns)."""
@@ -473,4 +477,8 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         from casadi_calib.simulate.markers import write_markers
 
         return write_markers(out, seed=seed)
+    if layout == "flange":
+        from casadi_calib.simulate.flange import write_flange
+
+        return write_flange(out, seed=seed)
     raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")

@@ -1,0 +1,124 @@
+"""The arm from the controller's flange poses (kinds/arm_flange.py, io/flange.py,
+simulate/flange.py): the ``flange`` layout solved without joints or URDF gives what its joints
+and URDF give on the same recording; the keys' one-line errors; the flange noise's term."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from casadi_calib import lie
+from casadi_calib.cli import main
+from casadi_calib.errors import SpecError
+from casadi_calib.io.flange import flange_covariance
+from casadi_calib.io.spec import load_problem
+from casadi_calib.kinds.arm_flange import NO_URDF_NOTE
+from casadi_calib.simulate.flange import write_flange
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("flange")
+    write_flange(out, joints=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def solved(recording: Path) -> tuple[int, Path]:
+    code = main(["solve", str(recording / "flange.toml"), str(recording / "flange_joints.toml"),
+                 "--out", str(recording / "results"), "--no-report"])
+    return code, recording / "results"
+
+
+def test_flange_poses_solve_as_joints_and_urdf(solved: tuple[int, Path],
+                                               recording: Path) -> None:
+    """The flange poses are the URDF's FK of the recorded joints (to float rounding): the same
+    static windows, so the same T_ba and T_et to 1e-9 and the same 1-sigma; both at the truth
+    within 4 sigma; calibration.yaml and the launch files written, no URDF outputs."""
+    code, out = solved
+    assert code == 0
+    flange = json.loads((out / "flange" / "result.json").read_text())
+    joints = json.loads((out / "flange_joints" / "result.json").read_text())
+    truth = json.loads((recording / "flange.truth.json").read_text())
+    assert flange["samples"]["arm"]["count"] == joints["samples"]["arm"]["count"] == 12
+    for name in ("T_ba", "T_et"):
+        T_f = np.asarray(flange["estimates"][name]["matrix"])
+        T_j = np.asarray(joints["estimates"][name]["matrix"])
+        np.testing.assert_allclose(np.asarray(lie.se3_log(np.linalg.inv(T_j) @ T_f)).ravel(),
+                                   0.0, atol=1e-9)
+        components = ("x", "y", "z", "rx", "ry", "rz")
+        std_f = np.array([flange["estimates"][name]["std"][c] for c in components])
+        std_j = np.array([joints["estimates"][name]["std"][c] for c in components])
+        np.testing.assert_allclose(std_f, std_j, rtol=1e-6)
+        z = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name])) @ T_f)).ravel()
+        assert np.all(np.abs(z) < 4 * std_f), (name, z / std_f)
+    files = sorted(p.name for p in (out / "flange").iterdir())
+    assert files == ["calibration.yaml", "result.json", "static_transforms.launch",
+                     "static_transforms.launch.py"]
+    warnings = [w for w in flange["warnings"] if NO_URDF_NOTE in w]
+    assert len(warnings) == 1
+    assert flange["frames"]["T_ba"] == {"parent": "world", "child": "panda_link0"}
+
+
+def _refused(recording: Path, tmp_path: Path, old: str, new: str) -> str:
+    text = (recording / "flange.toml").read_text()
+    assert old in text
+    path = tmp_path / "flange.toml"
+    path.write_text(text.replace(old, new))
+    for name in ("flange.bag", "panda.urdf"):
+        (tmp_path / name).symlink_to(recording / name)
+    with pytest.raises(SpecError) as err:
+        load_problem(path)
+    return str(err.value)
+
+
+@pytest.mark.parametrize("old, new, expected", [
+    ('time_offset = 0\n', 'time_offset = 0\n[options]\nkinematics = "placements"\n',
+     r'flange.toml:\d+: options.kinematics: "placements" needs joint states and a robot model'),
+    ('[robot]\n', '[robot]\nurdf = "panda.urdf"\n', r"flange.toml:\d+: robot.urdf: not with "),
+    ('tool_topic', 'joints_topic = "/joint_states"\ntool_topic',
+     r"flange.toml:\d+: data.joints_topic: not with the flange poses"),
+    ('tool_topic', 'ee_tf = { frame = "panda_link8", reference = "panda_link0" }\ntool_topic',
+     r"flange.toml:\d+: data.ee_tf: give ee_topic or ee_tf, not both"),
+    ('ee_topic = "/franka_state_controller/O_T_EE"\n', '',
+     r"flange.toml:\d+: robot.urdf: missing: .* or the flange poses"),
+    ('time_offset = 0\n', 'time_offset = 0\nsampling = "motion"\n',
+     r'flange.toml:\d+: data.sampling: flange poses .* sampling = "static"'),
+])
+def test_keys_that_do_not_go_with_flange_poses(recording: Path, tmp_path: Path, old: str,
+                                               new: str, expected: str) -> None:
+    import re
+
+    message = _refused(recording, tmp_path, old, new)
+    assert re.search(expected, message), message
+    assert "\n" not in message
+
+
+def test_flange_noise_enters_the_residual_through_the_tool(tmp_path: Path) -> None:
+    """A measured ``T_ae exp(n)`` moves the residual ``log(T_pred^-1 A)`` by
+    ``-Ad(T_et^-1) n`` to first order (central differences of the residual, numpy), so the
+    covariance term is ``Ad S Ad^T`` (against the sample covariance of 20,000 draws)."""
+    rng = np.random.default_rng(5)
+    T_ba = np.asarray(lie.se3_exp(rng.normal(0, 0.5, 6)))
+    T_ae = np.asarray(lie.se3_exp(rng.normal(0, 0.5, 6)))
+    T_et = np.asarray(lie.se3_exp(np.r_[0.05, -0.02, 0.12, 0.3, -0.2, 1.1]))
+    A = T_ba @ T_ae @ T_et
+
+    def residual(n: np.ndarray) -> np.ndarray:
+        T_pred = T_ba @ T_ae @ np.asarray(lie.se3_exp(n)) @ T_et
+        return np.asarray(lie.se3_log(np.linalg.inv(T_pred) @ A)).ravel()
+
+    h = 1e-6
+    J = np.column_stack([(residual(h * e) - residual(-h * e)) / (2 * h) for e in np.eye(6)])
+    S = np.diag([1e-6, 4e-6, 2e-6, 1e-5, 3e-5, 2e-5])
+    np.testing.assert_allclose(J @ S @ J.T, flange_covariance(S, T_et), rtol=1e-6, atol=1e-16)
+    draws = rng.multivariate_normal(np.zeros(6), S * 1e-4, 20_000)
+    r = np.array([residual(n) for n in draws])
+    C = np.cov(r.T)
+    expected = flange_covariance(S * 1e-4, T_et)
+    d = np.sqrt(np.diag(expected))
+    # sample correlations of 20,000 draws: standard error 1/sqrt(N) = 0.007; 5 of them
+    assert np.abs(C / np.outer(d, d) - expected / np.outer(d, d)).max() < 0.035
