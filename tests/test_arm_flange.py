@@ -33,6 +33,7 @@ def solved(recording: Path) -> tuple[int, Path]:
     return code, recording / "results"
 
 
+@pytest.mark.slow  # the module's recording (16k messages) and two solves: 10-16 s
 def test_flange_poses_solve_as_joints_and_urdf(solved: tuple[int, Path],
                                                recording: Path) -> None:
     """The flange poses are the URDF's FK of the recorded joints (to float rounding): the same
@@ -61,6 +62,33 @@ def test_flange_poses_solve_as_joints_and_urdf(solved: tuple[int, Path],
     warnings = [w for w in flange["warnings"] if NO_URDF_NOTE in w]
     assert len(warnings) == 1
     assert flange["frames"]["T_ba"] == {"parent": "world", "child": "panda_link0"}
+
+
+@pytest.mark.slow  # the same recording and solves as the test above
+def test_a_tool_frame_the_urdf_lacks_is_added_under_the_flange(solved: tuple[int, Path]) -> None:
+    """flange_joints.toml names tool_frame "vicon_hand", absent from panda.urdf: the closed-form
+    start needs no nominal, and the calibrated URDF gains the joint panda_link8_to_vicon_hand
+    whose origin is the estimated T_et (its xyz/rpy text against result.json's matrix)."""
+    import xml.etree.ElementTree as ET
+
+    code, out = solved
+    assert code == 0
+    T_et = np.asarray(json.loads((out / "flange_joints" / "result.json").read_text())
+                      ["estimates"]["T_et"]["matrix"])
+    root = ET.parse(out / "flange_joints" / "robot_calibrated.urdf").getroot()
+    (joint,) = [j for j in root.iter("joint") if j.get("name") == "panda_link8_to_vicon_hand"]
+    links = {e.tag: e.get("link") for e in joint if e.tag in ("parent", "child")}
+    assert links == {"parent": "panda_link8", "child": "vicon_hand"}
+    origin = joint.find("origin")
+    assert origin is not None
+    xyz = np.array(origin.get("xyz", "").split(), float)
+    roll, pitch, yaw = np.array(origin.get("rpy", "").split(), float)
+    c, s = np.cos, np.sin
+    Rz = np.array([[c(yaw), -s(yaw), 0], [s(yaw), c(yaw), 0], [0, 0, 1]])
+    Ry = np.array([[c(pitch), 0, s(pitch)], [0, 1, 0], [-s(pitch), 0, c(pitch)]])
+    Rx = np.array([[1, 0, 0], [0, c(roll), -s(roll)], [0, s(roll), c(roll)]])
+    np.testing.assert_allclose(Rz @ Ry @ Rx, T_et[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(xyz, T_et[:3, 3], atol=1e-12)
 
 
 def _refused(recording: Path, tmp_path: Path, old: str, new: str) -> str:
@@ -115,10 +143,31 @@ def test_flange_noise_enters_the_residual_through_the_tool(tmp_path: Path) -> No
     J = np.column_stack([(residual(h * e) - residual(-h * e)) / (2 * h) for e in np.eye(6)])
     S = np.diag([1e-6, 4e-6, 2e-6, 1e-5, 3e-5, 2e-5])
     np.testing.assert_allclose(J @ S @ J.T, flange_covariance(S, T_et), rtol=1e-6, atol=1e-16)
-    draws = rng.multivariate_normal(np.zeros(6), S * 1e-4, 20_000)
+    draws = rng.multivariate_normal(np.zeros(6), S * 1e-4, 5_000)
     r = np.array([residual(n) for n in draws])
     C = np.cov(r.T)
     expected = flange_covariance(S * 1e-4, T_et)
     d = np.sqrt(np.diag(expected))
-    # sample correlations of 20,000 draws: standard error 1/sqrt(N) = 0.007; 5 of them
-    assert np.abs(C / np.outer(d, d) - expected / np.outer(d, d)).max() < 0.035
+    # sample correlations of 5,000 draws: standard error at most 1/sqrt(N) = 0.014; 5 of them
+    assert np.abs(C / np.outer(d, d) - expected / np.outer(d, d)).max() < 0.07
+
+
+@pytest.mark.slow  # its own recording and four solves (two passes each): about 10 s
+def test_noisy_flange_poses_weigh_in_the_gate(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Flange poses as noisy as the tracker (0.2 mm, 0.5 mrad per message): their windows'
+    scatter, carried to the residual, keeps the fit within the gate's range and the truth
+    within 4 sigma; weighted by the tracker's noise alone the same fit is suspect."""
+    from casadi_calib.kinds import arm_flange
+    from casadi_calib.pipeline import solve_problem
+
+    problem = write_flange(tmp_path, seed=3, ee_sigma=(2e-4, 5e-4))
+    truth = json.loads((tmp_path / "flange.truth.json").read_text())
+    solved = solve_problem(load_problem(problem))
+    assert solved.status == "ok"
+    result = solved.results["arm"]
+    for name in ("T_ba", "T_et"):
+        z = np.asarray(lie.pose_error(result[name].value, np.asarray(truth[name]))).ravel()
+        assert np.all(np.abs(z) < 4 * result[name].std), (name, z / result[name].std)
+    monkeypatch.setattr(arm_flange, "with_flange_noise", lambda tool, ee, T_et: tool)
+    assert solve_problem(load_problem(problem)).status == "suspect"

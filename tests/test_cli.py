@@ -554,8 +554,9 @@ def test_out_naming_a_file_is_one_line_and_a_bad_layout_writes_nothing(
         assert line.startswith(f"casadi-calib: error: cannot write into {args[-1]}: "), line
     assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == "mine"
     assert main(["simulate", "--layout", "nope", "--out", str(tmp_path / "nope")]) == 1
-    assert capsys.readouterr().err == ("casadi-calib: error: unknown layout 'nope'; expected one "
-                                       "of tf, vicon, snapshot, repair, markers\n")
+    assert capsys.readouterr().err == (
+        "casadi-calib: error: unknown layout 'nope'; expected one of tf, vicon, snapshot, "
+        "repair, markers, table, wrist_camera, clock_jump, flange\n")
     assert not (tmp_path / "nope").exists()
 
 

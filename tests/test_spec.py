@@ -298,8 +298,16 @@ def test_numbers_outside_their_documented_range_are_named(
 def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> None:
     """Issue 16: an explicit tool_frame or base_frame missing from the URDF was taken silently
     as an identity nominal."""
-    path = write(tmp_path, ARM + 'tool_frame = "gripper"\n')
-    assert f"{path}:8: robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(path)
+    nominal = ARM.replace("[robot]", '[options]\nstart = "nominal"\n[robot]')
+    path = write(tmp_path, nominal + 'tool_frame = "gripper"\n')
+    assert f"{path}:10: robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(
+        path)
+    # issue 34: the closed-form start needs no nominal T_et; the calibrated URDF adds the frame
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "gripper"\n')).robot[
+        "tool_frame"] == "gripper"
+    path = write(tmp_path, ARM + 'tool_frame = "gripper"\n[parameters.T_et]\n'
+                 'prior_sigma = { x = 0.05 }\n')
+    assert "robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM + 'base_frame = "chassis"\n')
     assert "robot.base_frame: frame 'chassis' is not in mobile_ur10.urdf" in error(path)
     assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (

@@ -72,7 +72,9 @@ ROBOT_KEYS = (
     Key("base_frame", Text(), "base_link",
         "frame {b}: the nominal `T_ba` is {a} in it, when the URDF has it"),
     Key("tool_frame", Text(), "tool",
-        "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it"),
+        "frame {t}: the nominal `T_et` is {t} in {e}, when the URDF has it; a frame it lacks "
+        "is added under {e} (`<ee>_to_<tool_frame>`) when the start needs no nominal (the "
+        "closed form, `T_et` estimated without prior, bounds or fixed components)"),
     Key("joints", Strings(), (), "names on the joints topic, in the model's coordinate order "
         "(those of `fixed_joints` left out)", doc_default="the model's coordinates"),
     Key("fixed_joints", NumberTable(ANGLE), {},
@@ -110,6 +112,18 @@ def _constraint(c: ConstraintSpec) -> Constraint:
         lower=c.lower if np.isfinite(c.lower) else None,
         upper=c.upper if np.isfinite(c.upper) else None,
     )
+
+
+def _needs_tool_nominal(spec: ProblemSpec) -> bool:
+    """Whether the solve needs the URDF's ``T_et`` (tool_frame in ee): not when the file gives
+    it (``[parameters.T_et]`` xyz/rpy), nor when the closed-form start replaces a nominal that
+    carries no information (no prior, bound or fixed component) of an estimated ``T_et``."""
+    p = spec.parameters.get("T_et")
+    if p is not None and (p.xyz is not None or p.rpy is not None):
+        return False
+    informative = p is not None and bool(p.fixed or p.lower or p.upper or p.prior_sigma)
+    return (informative or spec.options["start"] != "closed_form"
+            or spec.options["mode"] == "T_ba" or spec.options["measurement"] != "pose")
 
 
 def kinematics_of(spec: ProblemSpec) -> str:
@@ -327,7 +341,11 @@ class ArmKind(Kind):
                 raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
         for key, block in (("base_frame", "T_ba"), ("tool_frame", "T_et")):
             # a frame named on purpose gives the nominal; absent, the default name may be
-            # missing from the URDF and the nominal is then the identity (or [parameters])
+            # missing from the URDF and the nominal is then the identity (or [parameters]);
+            # a tool frame the URDF lacks is added to the calibrated URDF under {e}
+            # (<ee>_to_<tool_frame>) when the start does not need its nominal
+            if key == "tool_frame" and not _needs_tool_nominal(spec):
+                continue
             if f"robot.{key}" in spec.given and spec.robot[key] not in names:
                 raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "

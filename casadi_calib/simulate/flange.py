@@ -58,8 +58,10 @@ def _pose_stamped(store: Any, t_ns: int, frame: str, T: np.ndarray) -> Any:
 
 
 def write_flange(out: Path, seed: int = 0, joints: bool = False, dwell_s: float = 4.0,
-                 travel_s: float = 0.5) -> Path:
-    """The ``flange`` layout (module docstring) into ``out``; returns ``flange.toml``."""
+                 travel_s: float = 0.5, ee_sigma: tuple[float, float] = (0.0, 0.0)) -> Path:
+    """The ``flange`` layout (module docstring) into ``out``; returns ``flange.toml``.
+    ``ee_sigma`` (m, rad): white noise on each published flange pose (right perturbation),
+    as a controller's encoders would give it."""
     from casadi_calib.robot import load_urdf_string
 
     rng = np.random.default_rng(seed)
@@ -78,8 +80,10 @@ def write_flange(out: Path, seed: int = 0, joints: bool = False, dwell_s: float 
         q_all = np.concatenate([q, fingers])
         T_ae = fk(q_all)
         t_ns = T0_NS + round(t * 1e9)
+        n_e = np.r_[rng.normal(0, ee_sigma[0], 3), rng.normal(0, ee_sigma[1], 3)]
         messages.append((EE_TOPIC, "geometry_msgs/msg/PoseStamped", t_ns + 1_000_000,
-                         _pose_stamped(store, t_ns, "panda_link0", T_ae)))
+                         _pose_stamped(store, t_ns, "panda_link0",
+                                       T_ae @ np.asarray(lie.se3_exp(n_e)))))
         if joints:
             messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_001,
                              joint_state(store, t_ns, (*PANDA_ARM, *PANDA_FINGERS), q_all)))
@@ -108,9 +112,7 @@ tool_topic = "/vicon/hand/hand"
 {common}urdf = "panda.urdf"
 joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
 fixed_joints = {{ {fixed} }}
-
-[outputs]
-files = ["calibration.yaml"]
+tool_frame = "vicon_hand"        # not in panda.urdf: added under panda_link8
 """)
     return _problem(out / "flange.toml", f"""kind = "arm"
 description = "an arm recorded as the controller's flange poses and Vicon, no joints, no URDF"
