@@ -580,3 +580,38 @@ def test_measured_flange_poses_refuse_kinematics_and_bad_poses() -> None:
     q_e[2, 0] = 1.5  # not a rotation
     with pytest.raises(InputError, match="T_ae"):
         flange.solve(q_e, T)
+
+
+@pytest.mark.slow  # 200 solves: about 10 s
+def test_flange_noise_sigma_matches_monte_carlo(calibrator: ArmCalibrator) -> None:
+    """Measured flange poses with their own noise (0.3 mm, 1 mrad per sample, about the
+    tracker's): weighted by the tracker's covariance plus the flange's carried to the residual
+    at a first solve's T_et (kinds/arm_flange.calibrate), the errors in units of their
+    reported sigma have unit spread; weighted by the tracker's alone they do not."""
+    from casadi_calib.kinds.arm_flange import with_flange_noise
+
+    rng = np.random.default_rng(9)
+    flange = ArmCalibrator(None)
+    S_t = np.diag([SP**2] * 3 + [SR**2] * 3)
+    S_e = np.diag([3e-4**2] * 3 + [1e-3**2] * 3)
+    runs, n = 100, 30
+    z_both, z_tool = [], []
+    for _ in range(runs):
+        q, q_b, T_wt = simulate(rng, calibrator, n=n)
+        n_e = rng.multivariate_normal(np.zeros(6), S_e, n)
+        T_ae = calibrator.fk_poses(q) @ np.asarray(lie.se3_exp(n_e)).reshape(n, 4, 4)
+        q_e = flange_coordinates(T_ae)
+        tool = np.broadcast_to(S_t, (n, 6, 6))
+        first = flange.solve(q_e, T_wt, q_b=q_b, cov_T_wt=tool, gate="off")
+        cov = with_flange_noise(tool, S_e, first.T_et)
+        res = flange.solve(q_e, T_wt, q_b=q_b, cov_T_wt=cov, gate="off",
+                           initial={"T_ba": first.T_ba, "T_et": first.T_et}).result
+        for out, r in ((z_both, res), (z_tool, first.result)):
+            out.append(np.r_[lie.pose_error(r["T_ba"].value, T_BA),
+                             lie.pose_error(r["T_et"].value, T_ET)]
+                       / np.r_[r["T_ba"].std, r["T_et"].std])
+    # 100 draws estimate each spread to 1/sqrt(200) = 7.1 % (1 sigma): 0.25 is 3.5 sigma
+    spread = np.std(np.array(z_both), axis=0, ddof=1)
+    np.testing.assert_allclose(spread, 1.0, rtol=0.25)
+    assert np.all(np.abs(np.array(z_both).mean(axis=0)) < 4 / np.sqrt(runs))
+    assert np.std(np.array(z_tool), axis=0, ddof=1).max() > 1.3  # the flange noise ignored
