@@ -171,3 +171,31 @@ def test_noisy_flange_poses_weigh_in_the_gate(tmp_path: Path,
         assert np.all(np.abs(z) < 4 * result[name].std), (name, z / result[name].std)
     monkeypatch.setattr(arm_flange, "with_flange_noise", lambda tool, ee, T_et: tool)
     assert solve_problem(load_problem(problem)).status == "suspect"
+
+
+def test_given_flange_sigmas_replace_the_windows_scatter() -> None:
+    """``[noise] sigma_ee_position`` / ``sigma_ee_rotation``: the given part's covariance is
+    sigma^2 on its diagonal, uncorrelated with the other part, which keeps its scatter."""
+    from types import SimpleNamespace
+    from typing import Any
+
+    from casadi_calib.kinds.arm_flange import ee_covariance
+
+    rng = np.random.default_rng(2)
+    L = rng.normal(size=(3, 6, 6)) * 1e-4
+    scatter = L @ L.transpose(0, 2, 1)
+    samples: Any = SimpleNamespace(cov_q=scatter)
+    spec: Any = SimpleNamespace(noise={"sigma_ee_position": 2e-4, "sigma_ee_rotation": None})
+    cov = ee_covariance(spec, samples)
+    np.testing.assert_array_equal(cov[:, :3, :3], np.broadcast_to(np.eye(3) * 4e-8, (3, 3, 3)))
+    np.testing.assert_array_equal(cov[:, :3, 3:], 0.0)
+    np.testing.assert_array_equal(cov[:, 3:, :3], 0.0)
+    np.testing.assert_array_equal(cov[:, 3:, 3:], scatter[:, 3:, 3:])
+    spec.noise = {"sigma_ee_position": None, "sigma_ee_rotation": None}
+    np.testing.assert_array_equal(ee_covariance(spec, samples), scatter)
+
+
+def test_check_reads_the_flange_recording(recording: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(recording / "flange.toml")]) == 0
+    assert "12 arm samples" in capsys.readouterr().out
