@@ -157,11 +157,13 @@ def test_noisy_flange_poses_weigh_in_the_gate(tmp_path: Path,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """Flange poses as noisy as the tracker (0.2 mm, 0.5 mrad per message): their windows'
     scatter, carried to the residual, keeps the fit within the gate's range and the truth
-    within 4 sigma; weighted by the tracker's noise alone the same fit is suspect."""
+    within 4 sigma; weighted by the tracker's noise alone the same fit is suspect (the sensors'
+    noise alone, ``model_error = "none"``: an estimated unmodelled error would take it up)."""
     from casadi_calib.kinds import arm_flange
     from casadi_calib.pipeline import solve_problem
 
     problem = write_flange(tmp_path, seed=3, ee_sigma=(2e-4, 5e-4))
+    problem.write_text(problem.read_text() + '\n[noise]\nmodel_error = "none"\n')
     truth = json.loads((tmp_path / "flange.truth.json").read_text())
     solved = solve_problem(load_problem(problem))
     assert solved.status == "ok"

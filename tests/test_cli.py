@@ -479,7 +479,12 @@ def test_joints_in_the_wrong_order_are_suspect(tmp_path: Path) -> None:
     assert result.returncode == 3, result.stdout + result.stderr
     doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
     assert doc["status"] == "suspect" and doc["solves"]["arm"]["status"] == "suspect"
-    assert doc["solves"]["arm"]["chi2"] > doc["solves"]["arm"]["chi2_range"][1]
+    # issue 28: the unmodelled error estimated with the fit takes the misfit, chi2 stays in
+    # its range; the error, hundreds of mm, is what no robot has: the test says which failed
+    error = doc["solves"]["arm"]["model_error"]["tool"]
+    assert error["position"]["sigma"] > error["max"]["position"] and not error["plausible"]
+    assert "position" in error["test"] and "above" in error["test"]
+    assert "implausible" in doc["fit_quality"]["arm"]["test"]
 
 
 def test_the_yaw_from_a_vicon_only_drive_recording(tmp_path: Path) -> None:
@@ -655,3 +660,20 @@ def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
     folder = tmp_path / "o" / "snapshot"
     assert sorted(p.name for p in folder.iterdir()) == [
         "calibration.yaml", "result.json", "robot_calibrated.urdf", "urdf_origins.xml"]
+
+
+def test_a_weak_calibration_says_so_and_exits_0(tmp_path: Path) -> None:
+    """Issue 28: a component above its weak threshold (here 1 um, which every translation
+    exceeds) makes the status weak, not ok, in the table, result.json (its components named)
+    and the report's top line; weak exits 0 (the fit is not in doubt)."""
+    path = _copy("arm", tmp_path, lambda t: t.replace("[noise]", "[options]\nweak_position = "
+                                                           "1e-6\n[noise]", 1))
+    result = run_cli("solve", str(path), "--out", str(tmp_path / "o"))
+    no_traceback(result)
+    assert result.returncode == 0, result.stdout + result.stderr
+    (row,) = [ln for ln in result.stdout.splitlines() if ln.startswith("arm ")]
+    assert row.split()[2] == "weak"
+    doc = json.loads((tmp_path / "o" / "arm" / "result.json").read_text())
+    assert doc["status"] == "weak" and "arm: T_ba.x" in doc["weak"], doc["weak"]
+    page = (tmp_path / "o" / "arm" / "report.html").read_text()
+    assert '<p>Fit: <span class="weak">weak</span>; arm: T_ba.x' in page

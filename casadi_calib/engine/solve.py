@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -28,7 +29,7 @@ import numpy as np
 from casadi_calib.engine import blas, correlation
 from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.evaluation import Evaluator
-from casadi_calib.engine.quality import Gate, TermSamples, assess
+from casadi_calib.engine.quality import Gate, TermSamples, assess, constraints_against_data
 from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.engine.uncertainty import Identifiability, analyse
 from casadi_calib.errors import (
@@ -71,8 +72,9 @@ def solve(
     ``strict=True``, :class:`~casadi_calib.errors.IdentifiabilityError` when the data cannot
     determine some direction; otherwise that is a warning and infinite standard deviations.
 
-    ``gate``: the fit-quality gate, "two-sided" (chi2 outside its 99.9 % range makes the
-    result "suspect", with a :class:`~casadi_calib.errors.FitQualityWarning`), "upper" (only too
+    ``gate``: the fit-quality gate, "two-sided" (chi2 above its 99.9 % range makes the
+    result "suspect", below it is a warning, each a :class:`~casadi_calib.errors.
+    FitQualityWarning`; active constraints against the data are suspect too), "upper" (only too
     high a chi2: for noise known to be overstated) or "off". ``weak``: per block, per component
     the largest useful 1-sigma (m, rad, or the component's unit): a finite std above it is a
     :class:`~casadi_calib.errors.WeakParameterWarning` (see :func:`se3_thresholds`)."""
@@ -222,6 +224,11 @@ def solve(
         gate=gate,
         active=tuple(dict.fromkeys(active_names)),
     )
+    against = None if gate == "off" else constraints_against_data(
+        grad, H_data + H_prior, G_active, tuple(active_names))
+    if against is not None:
+        quality = replace(quality, status="suspect", message=(
+            against if quality.message is None else f"{quality.message}; {against}"))
     if quality.message is not None:
         messages.append(quality.message)
         warn(quality.message, FitQualityWarning, stacklevel=3)
@@ -257,6 +264,7 @@ def solve(
         correlation=correlations,
         gate_noise_dof=quality.noise_dof,
         gate_correlation=quality.correlation,
+        prior_only=tuple(prior_only),
     )
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
+from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
     KINEMATICS,
     JointFreedom,
@@ -28,6 +29,7 @@ from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
     ConstraintSpec,
     ErrorAt,
+    ErrorSizes,
     Flag,
     Key,
     ModelPath,
@@ -82,6 +84,39 @@ ROBOT_KEYS = (
         "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
         "error otherwise", "rad (m)", doc_default="none"),
 )
+MODEL_ERROR = Key(
+    "model_error", ErrorSizes(("estimate", "none")), "estimate",
+    "an unmodelled error per sample (the robot's own: repeatability, compliance, geometry "
+    "beyond the parameters), isotropic in position and in rotation and added to every sample's "
+    "covariance, so every 1-sigma and the held-out prediction include it: estimated with the "
+    "fit (REML), given, or none (the sensors' noise alone)", "mm, deg",
+    doc_default='`"estimate"`')
+MAX_MODEL_ERROR = Key(
+    "max_model_error", ErrorSizes(), (MAX_MODEL_POSITION, MAX_MODEL_ROTATION),
+    "an estimated unmodelled error above this is not a robot's own: the fit is suspect "
+    "(defaults: about three times what real arms show per posture, 0.3-3.6 mm; "
+    "`calibrations/arm.py`)", "mm, deg", doc_default="`{ position_mm = 10, rotation_deg = 1 }`")
+ARM_NOISE = (*common.POSE_NOISE, MODEL_ERROR, MAX_MODEL_ERROR)
+
+
+def model_error_of(spec: ProblemSpec) -> Any:
+    """``[noise] model_error`` as :meth:`ArmCalibrator.solve` takes it: "estimate", None, or
+    (m, rad) sigmas (a component not given: 0)."""
+    value = spec.noise.get("model_error", "estimate")
+    if value == "none":
+        return None
+    if isinstance(value, str):
+        return value
+    return tuple(0.0 if v is None else float(v) for v in value)
+
+
+def max_model_error_of(spec: ProblemSpec) -> tuple[float | None, float | None]:
+    """``[noise] max_model_error`` (m, rad): a component not given keeps its default."""
+    given = spec.noise.get("max_model_error") or (None, None)
+    return (MAX_MODEL_POSITION if given[0] is None else given[0],
+            MAX_MODEL_ROTATION if given[1] is None else given[1])
+
+
 SAMPLING = ("static", "motion", "messages")
 TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_static` (static "
            "edges hold for the whole recording; `topics = [...]` for others)")
@@ -134,10 +169,14 @@ def kinematics_of(spec: ProblemSpec) -> str:
 
 
 def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
-                   kinematics: str | None = None, model: Any = None) -> ArmCalibrator:
+                   kinematics: str | None = None, model: Any = None,
+                   with_model_error: bool = False) -> ArmCalibrator:
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
     ``kinematics`` overrides the file's (e.g. "none" for the frames-only comparison),
-    ``model`` is the file's robot when already loaded."""
+    ``model`` is the file's robot when already loaded. ``with_model_error``: the sigmas
+    include a given ``[noise] model_error`` (``sqrt(sigma^2 + m^2)`` per component: a plan's
+    prediction, which has no samples to weight); an estimated one is not known before the
+    recording and is left out."""
     from casadi_calib.kinematics import pinocchio_pose
     from casadi_calib.robot import load_urdf
 
@@ -157,6 +196,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
             return np.asarray(pinocchio_pose(model, frame, q0, base=base))
         return np.eye(4)
 
+    given = model_error_of(spec)
+    extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
         None if flange else model,
         arm_base=robot["arm_base"],
@@ -170,8 +211,8 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
-        sigma_position=common.pose_sigmas(spec)[0],
-        sigma_rotation=common.pose_sigmas(spec)[1],
+        sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
+        sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
         loss=common.loss(spec),
     )
 
@@ -268,7 +309,7 @@ class ArmKind(Kind):
                 "a T_ba/T_et rotation 1-sigma above this is a warning", "rad",
                 doc_default="`0.01745` (1 deg)"),
         ),
-        "noise": common.POSE_NOISE + arm_flange.NOISE_KEYS,
+        "noise": ARM_NOISE + arm_flange.NOISE_KEYS,
         "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
@@ -472,12 +513,14 @@ class ArmKind(Kind):
                                       hand=hand, hand_cov=given)
         if flange:
             cal, cov_wt, cov_wb, correlation = arm_flange.calibrate(
-                spec, calibrator, samples, T_wb, cov_T_wb, hand=hand, noise_dof=noise_dof)
+                spec, calibrator, samples, T_wb, cov_T_wb, hand=hand, noise_dof=noise_dof,
+                model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         else:
             cal, cov_wt, cov_wb, correlation = calibrate(
                 calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
                 initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
-                hand_cov=given)
+                hand_cov=given, model_error=model_error_of(spec),
+                max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
@@ -531,7 +574,7 @@ class ArmKind(Kind):
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
-                    cov_T_wt=cov_wt, cov_T_wb=cov_wb)
+                    cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                                   frames_cal, sigma, extra, **weights,
                                                   initial=start)
@@ -557,7 +600,8 @@ class ArmKind(Kind):
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
             hand=hand, motion=record["sampling"]["mode"] == "motion",
-            noise_dof=pose_noise_dof(samples, T_wb is not None))
+            noise_dof=pose_noise_dof(samples, T_wb is not None),
+            model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         if correlation is not None:
             record["sampling"]["correlation"] = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
@@ -654,6 +698,7 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
         "retained": list(reduction.retained),
         "held": list(reduction.held),
         "undetermined_by_data": list(reduction.poor),
+        "held_by_data": list(reduction.held_by_data),
         "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
     }
 

@@ -165,7 +165,8 @@ def with_flange_noise(tool_cov: np.ndarray, ee_cov: np.ndarray, T_et: np.ndarray
 
 
 def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None,
-              cov_T_wb: np.ndarray | None, *, hand: bool, noise_dof: float
+              cov_T_wb: np.ndarray | None, *, hand: bool, noise_dof: float,
+              model_error: Any = None, max_model_error: Any = None,
               ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
     """:func:`~casadi_calib.kinds.arm_samples.calibrate` with the flange poses' noise in the
     weights: their term (:func:`with_flange_noise`) depends on ``T_et``, so a first solve
@@ -173,7 +174,8 @@ def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.
     weighted at it (a further pass moves ``T_et`` by a fraction of its sigma: the term is the
     flange noise rotated and levered by ``T_et``). The tool's covariances are the windows'
     (``[noise]`` sigmas when given), the flange's its windows' or ``sigma_ee_*``; the gate's
-    degrees of freedom include the flange estimate's when it weighs."""
+    degrees of freedom include the flange estimate's when it weighs. ``model_error``,
+    ``max_model_error``: the unmodelled error per sample and its limit, as there."""
     from casadi_calib.errors import silenced
     from casadi_calib.kinds.arm_samples import calibrate as solve
 
@@ -188,13 +190,15 @@ def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.
     sd = np.sqrt(np.clip(np.diagonal(ee_cov, axis1=1, axis2=2), 0.0, None))
     if not np.any(sd >= common.CONSTANT_SIGMA):  # rounding, not noise: the URDF's own FK
         return solve(calibrator, samples, T_wb, cov_T_wb, gate=gate, initial=start,
-                     hand=hand, noise_dof=noise_dof)
+                     hand=hand, noise_dof=noise_dof, model_error=model_error,
+                     max_model_error=max_model_error)
     if not given and "flange" in samples.noise:
         noise_dof = min(noise_dof, float(samples.noise["flange"].dof))
     with silenced():
         first, _, _, _ = solve(calibrator, samples, T_wb, cov_T_wb, gate="off", initial=start,
-                               hand=hand, noise_dof=math.inf)
+                               hand=hand, noise_dof=math.inf, model_error=model_error,
+                               max_model_error=max_model_error)
     weighted = replace(samples, cov_T_wt=with_flange_noise(tool, ee_cov, first.T_et))
     return solve(calibrator, weighted, T_wb, None if hand else cov_T_wb, gate=gate,
                  initial={"T_ba": first.T_ba, "T_et": first.T_et}, hand=False,
-                 noise_dof=noise_dof)
+                 noise_dof=noise_dof, model_error=model_error, max_model_error=max_model_error)
