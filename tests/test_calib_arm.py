@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm
+from casadi_calib.calibrations.arm import (
+    FLANGE_COORDINATES,
+    ArmCalibrator,
+    calibrate_arm,
+    flange_coordinates,
+)
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.calibrations.hand_eye import project_rotation, solve_ax_yb
 from casadi_calib.engine.constraints import Constraint
@@ -683,3 +688,73 @@ def test_the_gate_s_mis_specified_setups_stay_suspect_with_the_error_estimated(
         assert res.model_error is not None and res.model_error.implausible()
     ok = calibrator.solve(q, T_wt, q_b=q_b, model_error="estimate")
     assert ok.result.status == "ok"
+
+
+def test_measured_flange_poses_solve_as_the_model_s_kinematics(
+    calibrator: ArmCalibrator,
+) -> None:
+    """Without a robot model the samples are the flange poses T_ae: given the model's own
+    forward kinematics (Pinocchio, through fk_poses) they are the same samples, so the same
+    solution to the solver's precision, and the same 1-sigma."""
+    rng = np.random.default_rng(71)
+    q, q_b, T_wt = simulate(rng, calibrator, n=40)
+    joints = calibrator.solve(q, T_wt, q_b=q_b)
+    flange = ArmCalibrator(None)
+    assert flange.coordinates == FLANGE_COORDINATES
+    T_ae = calibrator.fk_poses(q)
+    q_e = flange_coordinates(T_ae)
+    np.testing.assert_allclose(flange.fk_poses(q_e), T_ae, rtol=0, atol=1e-15)
+    measured = flange.solve(q_e, T_wt, q_b=q_b)
+    for name in ("T_ba", "T_et"):
+        np.testing.assert_allclose(lie.pose_error(measured.result[name].value,
+                                                  joints.result[name].value), 0, atol=1e-9)
+        np.testing.assert_allclose(measured.result[name].std, joints.result[name].std,
+                                   rtol=1e-6)
+    within(measured.result, "T_ba", T_BA)
+    within(measured.result, "T_et", T_ET)
+
+
+def test_measured_flange_poses_refuse_kinematics_and_bad_poses() -> None:
+    with pytest.raises(InputError, match="kinematics need a robot model"):
+        ArmCalibrator(None, kinematics="offsets")
+    flange = ArmCalibrator(None)
+    T = np.broadcast_to(np.eye(4), (5, 4, 4)).copy()
+    q_e = flange_coordinates(T)
+    q_e[2, 0] = 1.5  # not a rotation
+    with pytest.raises(InputError, match="T_ae"):
+        flange.solve(q_e, T)
+
+
+@pytest.mark.slow  # 200 solves: about 10 s
+def test_flange_noise_sigma_matches_monte_carlo(calibrator: ArmCalibrator) -> None:
+    """Measured flange poses with their own noise (0.3 mm, 1 mrad per sample, about the
+    tracker's): weighted by the tracker's covariance plus the flange's carried to the residual
+    at a first solve's T_et (kinds/arm_flange.calibrate), the errors in units of their
+    reported sigma have unit spread; weighted by the tracker's alone they do not."""
+    from casadi_calib.kinds.arm_flange import with_flange_noise
+
+    rng = np.random.default_rng(9)
+    flange = ArmCalibrator(None)
+    S_t = np.diag([SP**2] * 3 + [SR**2] * 3)
+    S_e = np.diag([3e-4**2] * 3 + [1e-3**2] * 3)
+    runs, n = 100, 30
+    z_both, z_tool = [], []
+    for _ in range(runs):
+        q, q_b, T_wt = simulate(rng, calibrator, n=n)
+        n_e = rng.multivariate_normal(np.zeros(6), S_e, n)
+        T_ae = calibrator.fk_poses(q) @ np.asarray(lie.se3_exp(n_e)).reshape(n, 4, 4)
+        q_e = flange_coordinates(T_ae)
+        tool = np.broadcast_to(S_t, (n, 6, 6))
+        first = flange.solve(q_e, T_wt, q_b=q_b, cov_T_wt=tool, gate="off")
+        cov = with_flange_noise(tool, S_e, first.T_et)
+        res = flange.solve(q_e, T_wt, q_b=q_b, cov_T_wt=cov, gate="off",
+                           initial={"T_ba": first.T_ba, "T_et": first.T_et}).result
+        for out, r in ((z_both, res), (z_tool, first.result)):
+            out.append(np.r_[lie.pose_error(r["T_ba"].value, T_BA),
+                             lie.pose_error(r["T_et"].value, T_ET)]
+                       / np.r_[r["T_ba"].std, r["T_et"].std])
+    # 100 draws estimate each spread to 1/sqrt(200) = 7.1 % (1 sigma): 0.25 is 3.5 sigma
+    spread = np.std(np.array(z_both), axis=0, ddof=1)
+    np.testing.assert_allclose(spread, 1.0, rtol=0.25)
+    assert np.all(np.abs(np.array(z_both).mean(axis=0)) < 4 / np.sqrt(runs))
+    assert np.std(np.array(z_tool), axis=0, ddof=1).max() > 1.3  # the flange noise ignored
