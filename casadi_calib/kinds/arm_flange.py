@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib.errors import DataError
+from casadi_calib.errors import DataError, silenced
 from casadi_calib.io import PoseTopic, TfLookup
 from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, TfSource
 from casadi_calib.io.flange import flange_covariance, flange_samples
@@ -20,6 +20,7 @@ from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.io.sampling import rotation_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_samples import calibrate as solve
 
 DATA_KEYS = (
     common.topic("ee_topic", POSE_TYPES, False,
@@ -176,8 +177,6 @@ def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.
     (``[noise]`` sigmas when given), the flange's its windows' or ``sigma_ee_*``; the gate's
     degrees of freedom include the flange estimate's when it weighs. ``model_error``,
     ``max_model_error``: the unmodelled error per sample and its limit, as there."""
-    from casadi_calib.errors import silenced
-    from casadi_calib.kinds.arm_samples import calibrate as solve
 
     gate, start = spec.noise["gate"], spec.options["start"]
     ee_cov = ee_covariance(spec, samples)

@@ -19,21 +19,19 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.simulate.layouts import (
-    PANDA_ARM,
-    PANDA_FINGERS,
-    PANDA_HOME,
+from casadi_calib.robot import load_urdf_string
+from casadi_calib.simulate.lab import (
     T0_NS,
-    _fk,
-    _header,
-    _problem,
-    _transform,
-    _truth,
-    _typestore,
-    _write,
+    fk_of,
+    header,
     joint_state,
-    panda_urdf,
+    ros1_typestore,
+    save_truth,
+    tf_msg,
+    write_problem,
+    write_ros1,
 )
+from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
 
 STOPS = 12
 VICON_SIGMA = (2e-4, 5e-4)
@@ -51,7 +49,7 @@ def _pose_stamped(store: Any, t_ns: int, frame: str, T: np.ndarray) -> Any:
     ts = store.types
     q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
     return ts["geometry_msgs/msg/PoseStamped"](
-        header=_header(store, t_ns, frame),
+        header=header(store, t_ns, frame),
         pose=ts["geometry_msgs/msg/Pose"](
             position=ts["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
             orientation=ts["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
@@ -62,13 +60,12 @@ def write_flange(out: Path, seed: int = 0, joints: bool = False, dwell_s: float 
     """The ``flange`` layout (module docstring) into ``out``; returns ``flange.toml``.
     ``ee_sigma`` (m, rad): white noise on each published flange pose (right perturbation),
     as a controller's encoders would give it."""
-    from casadi_calib.robot import load_urdf_string
 
     rng = np.random.default_rng(seed)
-    store = _typestore()
+    store = ros1_typestore()
     (out / "panda.urdf").write_text(panda_urdf())
     model = load_urdf_string(panda_urdf())
-    fk = _fk(model, "panda_link8", "panda_link0")
+    fk = fk_of(model, "panda_link8", "panda_link0")
     postures = PANDA_HOME + rng.uniform(-0.6, 0.6, (STOPS, 7))
     fingers = np.full(2, 0.04)
     period = dwell_s + travel_s
@@ -90,10 +87,10 @@ def write_flange(out: Path, seed: int = 0, joints: bool = False, dwell_s: float 
         xi = np.r_[rng.normal(0, VICON_SIGMA[0], 3), rng.normal(0, VICON_SIGMA[1], 3)]
         T_wt = T_BA @ T_ae @ T_ET @ np.asarray(lie.se3_exp(xi))
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
-                         t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
+                         t_ns + 3_000_000, tf_msg(store, t_ns, "world", "vicon/hand/hand",
                                                       T_wt)))
-    _write(out / "flange.bag", messages, store)
-    _truth(out / "flange.truth.json", {"T_ba": T_BA, "T_et": T_ET})
+    write_ros1(out / "flange.bag", messages, store)
+    save_truth(out / "flange.truth.json", {"T_ba": T_BA, "T_et": T_ET})
     common = """time_offset = 0
 
 [robot]
@@ -102,7 +99,7 @@ ee = "panda_link8"
 """
     if joints:
         fixed = ", ".join(f"{n} = 0.04" for n in PANDA_FINGERS)
-        _problem(out / "flange_joints.toml", f"""kind = "arm"
+        write_problem(out / "flange_joints.toml", f"""kind = "arm"
 description = "the flange layout read through its joint states and the URDF"
 
 [data]
@@ -114,7 +111,7 @@ joints = [{", ".join(f'"{n}"' for n in PANDA_ARM)}]
 fixed_joints = {{ {fixed} }}
 tool_frame = "vicon_hand"        # not in panda.urdf: added under panda_link8
 """)
-    return _problem(out / "flange.toml", f"""kind = "arm"
+    return write_problem(out / "flange.toml", f"""kind = "arm"
 description = "an arm recorded as the controller's flange poses and Vicon, no joints, no URDF"
 
 [data]

@@ -4,7 +4,7 @@ the quintic fade of their motions."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -12,8 +12,10 @@ import numpy as np
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from casadi_calib import lie
 from casadi_calib.errors import InputError
 from casadi_calib.json_output import dumps
+from casadi_calib.kinematics import pinocchio_pose
 
 FloatArray = np.ndarray
 T0_NS = 1_700_000_000 * 10**9
@@ -70,3 +72,20 @@ def write_problem(path: Path, text: str) -> Path:
     """The layout's problem file; returns its path."""
     path.write_text(text)
     return path
+
+
+def tf_msg(store: Any, t_ns: int, parent: str, child: str, T: FloatArray) -> Any:
+    """A TransformStamped of ``T`` (4x4, child in parent) at ``t_ns``."""
+    ts = store.types
+    q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
+    return ts["geometry_msgs/msg/TransformStamped"](
+        header=header(store, t_ns, parent), child_frame_id=child,
+        transform=ts["geometry_msgs/msg/Transform"](
+            translation=ts["geometry_msgs/msg/Vector3"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+            rotation=ts["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
+    )
+
+
+def fk_of(model: Any, frame: str, base: str) -> Callable[[FloatArray], FloatArray]:
+    """``q -> T_base,frame`` (4x4) by Pinocchio."""
+    return lambda q: np.asarray(pinocchio_pose(model, frame, q, base=base))

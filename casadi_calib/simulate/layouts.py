@@ -42,8 +42,6 @@ write the default outputs, robot_calibrated.urdf with a new root link carrying `
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -52,69 +50,28 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.errors import InputError
 from casadi_calib.folders import output_folder
-from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
+from casadi_calib.simulate.flange import write_flange
 from casadi_calib.simulate.lab import (
     T0_NS,
     UR10_HOME,
-    header,
+    fk_of,
     joint_state,
     ros1_typestore,
     save_truth,
     smooth_step,
+    tf_msg,
     write_problem,
     write_ros1,
 )
 from casadi_calib.simulate.markers import write_markers
+from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
 
 FloatArray = np.ndarray
 LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump",
            "flange")
 VICON_LATENCY_S = 0.0123
 """s: how much later the ``vicon`` layout stamps a Vicon pose than the same instant's joints."""
-
-_PANDA_DH = (  # Craig's modified DH of the Franka Panda: a (m), d (m), alpha (rad) of joint i
-    (0.0, 0.333, 0.0), (0.0, 0.0, -math.pi / 2), (0.0, 0.316, math.pi / 2),
-    (0.0825, 0.0, math.pi / 2), (-0.0825, 0.384, -math.pi / 2), (0.0, 0.0, math.pi / 2),
-    (0.088, 0.0, math.pi / 2),
-)
-PANDA_ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
-PANDA_FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
-PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-
-
-def panda_urdf() -> str:
-    """A kinematic Panda: joint origins ``RotX(alpha) TransX(a) TransZ(d)`` (modified DH),
-    panda_link8 0.107 m along z of link 7, the hand turned -45 deg about z, two fingers."""
-    links = [f"panda_link{i}" for i in range(9)] + ["panda_hand", "panda_leftfinger",
-                                                     "panda_rightfinger"]
-    out = ['<?xml version="1.0"?>', '<robot name="panda">']
-    out += [f'  <link name="{name}"/>' for name in links]
-    for i, (a, d, alpha) in enumerate(_PANDA_DH, start=1):
-        xyz = f"{a:.6g} {-math.sin(alpha) * d:.6g} {math.cos(alpha) * d:.6g}"
-        out.append(
-            f'  <joint name="panda_joint{i}" type="revolute"><parent link="panda_link{i - 1}"/>'
-            f'<child link="panda_link{i}"/><origin xyz="{xyz}" rpy="{alpha:.17g} 0 0"/>'
-            '<axis xyz="0 0 1"/><limit lower="-3.0" upper="3.0" effort="87" velocity="2.6"/>'
-            "</joint>"
-        )
-    out += [
-        '  <joint name="panda_joint8" type="fixed"><parent link="panda_link7"/>'
-        '<child link="panda_link8"/><origin xyz="0 0 0.107" rpy="0 0 0"/></joint>',
-        '  <joint name="panda_hand_joint" type="fixed"><parent link="panda_link8"/>'
-        '<child link="panda_hand"/><origin xyz="0 0 0" rpy="0 0 -0.785398163397"/></joint>',
-    ]
-    for name, link, axis in (("panda_finger_joint1", "panda_leftfinger", "0 1 0"),
-                             ("panda_finger_joint2", "panda_rightfinger", "0 -1 0")):
-        out.append(
-            f'  <joint name="{name}" type="prismatic"><parent link="panda_hand"/>'
-            f'<child link="{link}"/><origin xyz="0 0 0.0584" rpy="0 0 0"/>'
-            f'<axis xyz="{axis}"/><limit lower="0" upper="0.04" effort="20" velocity="0.2"/>'
-            "</joint>"
-        )
-    out.append("</robot>")
-    return "\n".join(out) + "\n"
-
 
 def panda_motion(t: FloatArray) -> FloatArray:
     """Joint angles (N, 7) of the continuous motion: sines of several frequencies about home,
@@ -127,21 +84,6 @@ def panda_motion(t: FloatArray) -> FloatArray:
         2 * np.pi * freq * (t[:, None] - 1.0) + phase) - fade[:, None] * amp * np.sin(phase))
 
 
-def _transform(store: Any, t_ns: int, parent: str, child: str, T: FloatArray) -> Any:
-    ts = store.types
-    q = np.asarray(lie.rotation_to_quat_xyzw(T[:3, :3])).ravel()
-    return ts["geometry_msgs/msg/TransformStamped"](
-        header=header(store, t_ns, parent), child_frame_id=child,
-        transform=ts["geometry_msgs/msg/Transform"](
-            translation=ts["geometry_msgs/msg/Vector3"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
-            rotation=ts["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
-    )
-
-
-def _fk(model: Any, frame: str, base: str) -> Callable[[FloatArray], FloatArray]:
-    return lambda q: np.asarray(pinocchio_pose(model, frame, q, base=base))
-
-
 def write_tf(out: Path) -> Path:
     """The ``tf`` layout (module docstring); returns the problem file."""
     store = ros1_typestore()
@@ -149,8 +91,8 @@ def write_tf(out: Path) -> Path:
     model = load_urdf_string(panda_urdf())
     T_wb = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, 0.5])),
                                     np.array([1.2, -0.4, 0.75])))
-    fk_hand = _fk(model, "panda_hand", "panda_link0")
-    fk_link8 = _fk(model, "panda_link8", "panda_link0")
+    fk_hand = fk_of(model, "panda_hand", "panda_link0")
+    fk_link8 = fk_of(model, "panda_link8", "panda_link0")
     t = np.arange(0.0, 12.0, 0.01)
     q_arm = panda_motion(t)
     fingers = np.full((t.size, 2), 0.04)
@@ -164,10 +106,10 @@ def write_tf(out: Path) -> Path:
                          joint_state(store, int(t_ns), (*PANDA_ARM, *PANDA_FINGERS), q)))
         T_wt = T_wb @ fk_hand(q)
         messages.append(("/tf", "tf2_msgs/msg/TFMessage", recv + 1000, TFMessage(
-            transforms=[_transform(store, int(t_ns), "world", "panda_hand", T_wt)])))
+            transforms=[tf_msg(store, int(t_ns), "world", "panda_hand", T_wt)])))
     latched = T0_NS - 420 * 10**9
     messages.append(("/tf_static", "tf2_msgs/msg/TFMessage", int(stamps[0]), TFMessage(
-        transforms=[_transform(store, latched, "/world", "panda_link0", T_wb)])))
+        transforms=[tf_msg(store, latched, "/world", "panda_link0", T_wb)])))
     write_ros1(out / "tf.bag", messages, store)
     q0 = np.concatenate([PANDA_HOME, [0.04, 0.04]])
     T_et = np.linalg.inv(fk_link8(q0)) @ fk_hand(q0)
@@ -221,7 +163,7 @@ def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
                                     np.array([1.2, -0.4, 0.75])))
     T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.1, -0.2, 0.3])),
                                     np.array([0.03, -0.02, 0.11])))
-    fk = _fk(model, "panda_link8", "panda_link0")
+    fk = fk_of(model, "panda_link8", "panda_link0")
     fingers = np.array([0.04, 0.04])
     messages: list[tuple[str, str, int, Any]] = []
     for t in np.arange(0.0, 12.0 * motions, 0.004):
@@ -236,7 +178,7 @@ def write_vicon(out: Path, seed: int = 0, name: str = "vicon",
         late = VICON_LATENCY_S + (jump[1] if jump is not None and t >= jump[0] else 0.0)
         t_ns = T0_NS + round((t + late) * 1e9)
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
-                         t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/hand/hand",
+                         t_ns + 3_000_000, tf_msg(store, t_ns, "world", "vicon/hand/hand",
                                                       T)))
     write_ros1(out / f"{name}.bag", messages, store)
     truth = {"T_ba": T_wa, "T_et": T_et, "time_offset_s": VICON_LATENCY_S}
@@ -280,7 +222,7 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
     names = coordinate_names(model)
     frames = {model.frames[i].name for i in range(len(model.frames))}
     ee, base = "ee", "arm_base" if "arm_base" in frames else model.frames[1].name
-    fk = _fk(model, ee, base)
+    fk = fk_of(model, ee, base)
     T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.02, 0.4])),
                                     np.array([0.3, 0.1, 0.55])))
     T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.2, 0.1, -0.3])),
@@ -304,7 +246,7 @@ def write_snapshot(out: Path, name: str = "snapshot", repair: bool = False,
             noise = held.setdefault(i, noise)
         t_ns = T0_NS + round(t * 1e9)
         messages.append(("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped",
-                         t_ns + 3_000_000, _transform(store, t_ns, "world", "vicon/tool/tool",
+                         t_ns + 3_000_000, tf_msg(store, t_ns, "world", "vicon/tool/tool",
                                                       T @ noise)))
     if repair:
         vicon = [m for m in messages if m[0] == "/vicon/tool/tool"]
@@ -342,7 +284,7 @@ def write_wrist_camera(out: Path, seed: int = 0) -> Path:
     store = ros1_typestore()
     model = load_urdf(bundled_urdf("ur10"))
     names = coordinate_names(model)
-    fk = _fk(model, "ee", "base_link")
+    fk = fk_of(model, "ee", "base_link")
     # the arm's base in the target's frame, the target 0.5-0.9 m in front of the camera
     T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([3.1, 0.05, 1.2])),
                                     np.array([0.2, -0.9, 0.6])))
@@ -370,9 +312,9 @@ def write_wrist_camera(out: Path, seed: int = 0) -> Path:
         T_ct = np.linalg.inv(T_target_camera) @ np.asarray(lie.se3_exp(xi))
         t_ns = T0_NS + round(t * 1e9)
         messages.append(("/camera/target_pose", "geometry_msgs/msg/TransformStamped",
-                         t_ns + 5_000_000, _transform(store, t_ns, "camera", "target", T_ct)))
+                         t_ns + 5_000_000, tf_msg(store, t_ns, "camera", "target", T_ct)))
         messages.append(("/tf", "tf2_msgs/msg/TFMessage", t_ns + 5_000_001, TFMessage(
-            transforms=[_transform(store, t_ns, "camera", "target", T_ct)])))
+            transforms=[tf_msg(store, t_ns, "camera", "target", T_ct)])))
     write_ros1(out / "wrist_camera.bag", messages, store)
     save_truth(out / "wrist_camera.truth.json", {"T_ba": T_ba, "T_et": T_et})
     return write_problem(out / "wrist_camera.toml", """kind = "arm"
@@ -427,7 +369,5 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
     if layout == "markers":
         return write_markers(out, seed=seed)
     if layout == "flange":
-        from casadi_calib.simulate.flange import write_flange
-
         return write_flange(out, seed=seed)
     raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")
