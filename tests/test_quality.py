@@ -310,7 +310,8 @@ def test_gate_off_still_reports_chi2_worst_samples_and_outliers() -> None:
 
 def test_suspect_messages_name_the_three_worst_and_the_causes() -> None:
     """Too high (residuals 3 sigma): the message gives the three worst samples, no fourth, and
-    ends with the usual causes; too low (0.2 sigma, noise known): it ends with the low causes
+    ends with the usual causes; too low (0.2 sigma, noise known): a warning, not suspect (issue
+    28: the estimate is not in doubt, its sigma is pessimistic), that ends with the low causes
     alone; with the noise estimated (nu = 500), with the estimate's causes after them."""
     from casadi_calib.engine import quality
     from casadi_calib.engine.quality import assess
@@ -325,8 +326,8 @@ def test_suspect_messages_name_the_three_worst_and_the_causes() -> None:
     assert high.message.endswith(f"; worst samples: {worst}; {quality.CAUSES_HIGH}")
     assert high.worst_samples[3].describe() not in high.message
     low = assess({"pose": _term("pose", 6, 0.2 * w)}, np.zeros(0), 6)
-    assert low.status == "suspect" and low.message is not None
-    assert low.message.endswith("]: " + quality.CAUSES_LOW)  # no range description either
+    assert low.status == "ok" and low.message is not None
+    assert low.message.endswith(quality.CAUSES_LOW)  # the low causes alone
     low = assess({"pose": _term("pose", 6, 0.2 * w, noise_dof=500.0)}, np.zeros(0), 6)
     assert low.message is not None and low.message.endswith(
-        ": " + quality.CAUSES_LOW + quality.CAUSES_LOW_ESTIMATED)
+        quality.CAUSES_LOW + quality.CAUSES_LOW_ESTIMATED)

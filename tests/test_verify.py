@@ -18,8 +18,8 @@ import pytest
 
 from casadi_calib.batch import run_batch
 from casadi_calib.cli import main
-from casadi_calib.io.spec import load_problem
 from casadi_calib.io.verify_keys import Tolerance
+from casadi_calib.pipeline import load_problem
 from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.faults import Fault
 from casadi_calib.verify.compare import compare
@@ -134,9 +134,11 @@ def test_a_recreated_vicon_model_drifts_naming_the_zero_pose(lab: dict[str, Path
 
 def test_suspect_when_the_new_fit_is_doubtful(lab: dict[str, Path], tmp_path: Path,
                                               capsys: Any) -> None:
-    # a noise model ten times too small: the new fit fails its own chi2 gate
+    # a noise model ten times too small, judged alone (no unmodelled error to absorb it): the
+    # new fit fails its own chi2 gate
     text = (lab["same"] / "arm.toml").read_text().replace(
-        "[noise]", "[noise]\nsigma_position = 0.00003\nsigma_rotation = 0.0001")
+        "[noise]", '[noise]\nsigma_position = 0.00003\nsigma_rotation = 0.0001\n'
+        'model_error = "none"')
     problem = lab["same"] / "arm_tight.toml"
     problem.write_text(text.replace('name = "arm"', ""))
     code = main(["verify", str(problem), "--against", str(lab["results"] / "arm"), "--out",

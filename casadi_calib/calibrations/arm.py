@@ -118,6 +118,10 @@ MAX_MODEL_ROTATION = float(np.radians(1.0))
 """rad: as :data:`MAX_MODEL_POSITION`, for rotation: a few tenths of a degree per posture on
 real arms (issue 28's UR10 example: 0.31 deg), about three times that."""
 DATA_CONFIGURATIONS = 5000
+SCORE_SAMPLES = 64
+"""At most this many samples (evenly spaced) enter the score test of left-out joint offsets
+(:meth:`ArmCalibrator._joint_structure`): the test stays exact on a subset, and its cost (two
+mapped evaluations per sample in CasADi's VM, about 57 us a sample) stays near 4 ms at any N."""
 """At most this many recorded configurations are checked for what they leave undetermined."""
 FLANGE_COORDINATES = tuple(f"T_ae[{i},{j}]" for j in range(4) for i in range(3))
 """The samples' ``q`` without a robot model (``model=None``): the measured flange pose
@@ -643,11 +647,22 @@ class ArmCalibrator:
         joint offsets left out of the model (:func:`~casadi_calib.engine.quality.
         omitted_parameters`; what the frames absorb, the first and last joints', has no
         score), at the weights of the fit (``covariance`` (N, 6, 6), the unmodelled error
-        included: structure it cannot absorb)."""
+        included: structure it cannot absorb).
+
+        At most :data:`SCORE_SAMPLES` evenly spaced samples ``s`` are scored: with the fit's
+        covariance ``P`` of all samples, ``r = (I - A P A^T W) e``, so the subset's score
+        ``B_s^T W_s r_s`` has the variance ``B_s^T W_s B_s - X P X^T``, ``X = B_s^T W_s A_s``:
+        the same formula on the subset's rows, a valid test whose power grows with the subset
+        (a 0.01 rad offset scores far above its quantile with a few dozen samples)."""
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        raw = np.asarray(result.residuals["tool"].raw_after)
+        pick = np.arange(len(Q))
+        if len(Q) > SCORE_SAMPLES:
+            pick = np.linspace(0, len(Q) - 1, SCORE_SAMPLES).round().astype(int)
+        Q, raw, covariance = Q[pick], raw[pick], np.asarray(covariance)[pick]
         with blas.one_thread():
-            A = self.prediction(_bare(result), q)[1]
-            B = self._offset_columns(result, q)
-            raw = np.asarray(result.residuals["tool"].raw_after)
+            A = self.prediction(_bare(result), Q)[1]
+            B = self._offset_columns(result, Q)
             names = tuple(f"dq.{c}" for c in coordinate_names(self.model))
             stat, rank, limit, own = omitted_parameters(raw, covariance, A, result.covariance,
                                                      B, names)
