@@ -38,8 +38,8 @@ whitened residual onto the measurement space), the extra variance is ``2 tr(G^2)
 ``S^-1/2 S_hat S^-1/2 = I + D``), at most the one-scale ``2 dof^2 / nu`` (``tr(G^2) <= tr(G)^2``):
 the gate uses that bound, so its range is wide enough (to the second moment) whatever the
 residuals' loading, and exact for one shared scale; several variance components estimated
-from the same windows count as one source (tests/test_gate_estimated_noise.py: two separately
-estimated variances, alarms at most the nominal 0.1 %).
+from the same windows count as one source (tests/engine/test_quality_estimated_noise.py: two
+separately estimated variances, alarms at most the nominal 0.1 %).
 
 Serially correlated samples (``kappa = 1 + 2 sum_k rho_k^2``: ``Var(chi2_true) = 2 dof kappa``,
 a scaled chi-square ``kappa chi-square(dof / kappa)`` matching mean and variance; set per term

@@ -20,7 +20,7 @@ from casadi_calib.calibrations.arm import FLANGE_COORDINATES, flange_coordinates
 from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.io.averaging import pose_means
 from casadi_calib.io.samples import ArmSamples, aligned, bounds
-from casadi_calib.io.streams import FloatArray, PoseStream
+from casadi_calib.io.streams import FloatArray, JointStream, PoseStream
 from casadi_calib.io.windows import StaticConfig, find_static_windows
 from casadi_calib.lie import se3_inverse
 
@@ -39,7 +39,14 @@ def flange_samples(
     tool, offset = aligned(None, tool, int(time_offset_ns))
     if base is not None:
         base, _ = aligned(None, base, offset)
-    streams = [flange, tool] + ([base] if base is not None else [])
+    # the controller's flange poses are its encoders through its own FK: the window search
+    # takes them as such (edges from their noise, io/windows.py), not as a tracker's poses
+    encoders = JointStream(flange.t_ns, FLANGE_COORDINATES,
+                           flange_coordinates(flange.matrices()), topic=flange.topic,
+                           source=flange.source)
+    streams: list[JointStream | PoseStream] = [encoders, tool]
+    if base is not None:
+        streams.append(base)
     search = find_static_windows(streams, config)
     search.require(min_windows, f"{tool.source}: arm configurations on {tool.topic}")
     T_ae = pose_means(flange, search.windows)

@@ -122,14 +122,14 @@ def test_a_base_that_does_not_drive_is_an_error() -> None:
 
 
 def test_short_stops_name_the_dwell_they_allow() -> None:
-    """A drive recording whose stops last 2.3 s (issue 27: a lab's 1.1 s stops): no window with
-    the default 2 s dwell after 0.5 s settle; the error names the dwell_s the stops allow (at
-    least the 21 messages of min_messages, at most a stop less settle_s), and the samples come
-    out with it."""
+    """A drive recording whose stops last 1.6 s (issue 27: a lab's 1.1 s stops): no window with
+    the default 2 s dwell, whatever the settling (issue 33: a margin of 0.5 s at most); the
+    error names the dwell_s the stops allow (at least the 21 messages of min_messages, at most
+    a stop less the 0.5 s margin), and the samples come out with it."""
     from casadi_calib.io import StaticConfig
 
     rng = np.random.default_rng(94)
-    track = Track(0.0, 0.0, 0.2).hold(2.3).drive(1.0, 4).hold(2.3).drive(0.8, 3).hold(2.3)
+    track = Track(0.0, 0.0, 0.2).hold(1.6).drive(1.0, 4).hold(1.6).drive(0.8, 3).hold(1.6)
     stream = track.stream(rng)
     with pytest.raises(DataError, match=r"0 static windows found, 2 needed") as err:
         base_drive_samples(stream)
@@ -137,7 +137,7 @@ def test_short_stops_name_the_dwell_they_allow() -> None:
                       str(err.value))
     assert found, str(err.value)
     dwell = float(found.group(1))
-    assert 0.21 <= dwell <= 2.3 - 0.5
+    assert 0.21 <= dwell <= 1.6 - 0.5
     samples = base_drive_samples(stream, config=StaticConfig(dwell_s=dwell))
     assert len(samples.windows) >= 2 and len(samples.drives) >= 1
 

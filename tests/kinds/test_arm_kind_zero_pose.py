@@ -18,7 +18,7 @@ import pytest
 import casadi_calib
 from casadi_calib import lie
 
-PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 Z0_XYZ = (0.1, -0.13, 0.05)
 Z0_YAW = 0.3
 

@@ -28,7 +28,7 @@ from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summ
 from casadi_calib.plan.check import monte_carlo
 from casadi_calib.plan.design import path_length, path_order
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HOME_Q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
 HOME = str(HOME_Q)
 DRAWS = 100

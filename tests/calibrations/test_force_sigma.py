@@ -24,7 +24,7 @@ from casadi_calib.calibrations.force import (
 
 G = np.array([0.0, 0.0, -9.81])
 SIGMA_F = 0.1  # N, the calibration's default sigma
-FORCE_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "force_push"
+FORCE_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "force_push"
 
 
 @pytest.mark.parametrize("tilt_deg", [3.0, 12.0])

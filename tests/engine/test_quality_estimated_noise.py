@@ -23,7 +23,7 @@ from casadi_calib.errors import InputError
 from casadi_calib.io.noise import estimate_noise, noise_dof
 from casadi_calib.provenance import fit_quality
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TAIL = 5e-4  # each side of the gate's 99.9 % range
 
 

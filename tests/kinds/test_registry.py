@@ -21,7 +21,7 @@ from casadi_calib.kinds.kind import Kind, Solved, Uses
 from casadi_calib.outputs import atomic_write
 from casadi_calib.pipeline import load_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "casadi_calib"
 
 

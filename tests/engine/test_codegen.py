@@ -270,7 +270,7 @@ def test_export_without_a_compiler_writes_nothing(
     from casadi_calib.pipeline import export_problem
 
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    spec = load_problem(Path(__file__).resolve().parents[1] / "problems" / "force.toml")
+    spec = load_problem(Path(__file__).resolve().parents[2] / "problems" / "force.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no notice besides the error
         with pytest.raises(CompileError, match=r"force.toml: cannot export libforce.so: "

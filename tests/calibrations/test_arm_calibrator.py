@@ -14,7 +14,7 @@ from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine.parameters import SE3Block
 from casadi_calib.errors import FitQualityWarning
 from casadi_calib.robot import bundled_urdf, load_urdf
-from tests.test_calib_arm import SP, SR, T_BA, T_ET, simulate
+from tests.calibrations.test_arm import SP, SR, T_BA, T_ET, simulate
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 """The clock offset refined by the fit (calibrations/clock.py): the profile's parabolas on
-known cost curves (on a simulated continuously moving arm: tests/test_layouts.py's vicon
+known cost curves (on a simulated continuously moving arm: tests/simulate/test_layouts.py's vicon
 layout)."""
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from casadi_calib import lie, load_problem, report, solve_problem
 from casadi_calib.batch import result_document
 from casadi_calib.engine import Noise, Prior, Problem, Residual, SE3Block
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEG = 180.0 / np.pi
 ITEM = re.compile(r"^(\S+) (\S+) ± (\S+) (\S+)$")
 

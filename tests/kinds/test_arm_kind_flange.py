@@ -14,8 +14,8 @@ from casadi_calib import lie
 from casadi_calib.cli import main
 from casadi_calib.errors import SpecError
 from casadi_calib.io.flange import flange_covariance
-from casadi_calib.io.spec import load_problem
 from casadi_calib.kinds.arm_flange import NO_URDF_NOTE
+from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate.flange import write_flange
 
 

@@ -26,7 +26,7 @@ from casadi_calib.errors import (
     InputError,
 )
 
-SP, SR = 5e-4, 1e-3  # the modules' default sigmas (tests/test_calib_planar.py pins them)
+SP, SR = 5e-4, 1e-3  # the modules' default sigmas (tests/calibrations/test_planar.py pins them)
 H = 1e-6
 THETA_VB = 0.07
 R_V_BV = np.array([0.12, -0.07, 0.3])

@@ -334,7 +334,7 @@ def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
     assert abs(float(found.group(1)) - truth["jump_at_s"]) <= width, warning
     parts, changes = read(layouts / "vicon.toml")
     assert not changes and not parts
-    parts, changes = read(Path(__file__).parents[1] / "problems" / "arm.toml")
+    parts, changes = read(Path(__file__).resolve().parents[2] / "problems" / "arm.toml")
     assert not changes and len(parts) == 6, parts
 
 
@@ -413,7 +413,7 @@ def test_bad_new_keys_are_one_line_with_file_line_key(
     assert "\n" not in str(err.value)
 
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 FRANKA = REPO / "tests" / "data" / "franka_tf.toml"
 FRANKA_BAG = REPO.parent / "shared" / "data" / "franka_tf" / "rosbagFrankaPanda.bag"
 

@@ -128,7 +128,7 @@ def test_comments_and_the_prologue_are_kept() -> None:
 def test_placements_are_recorded_and_laid_out_in_urdf_origins_xml() -> None:
     """A calibrated placement of j2 (with its offset) and a transform: each Placement's fields
     against the URDF, and urdf_origins.xml's text exactly (numbers replaced by N; checked above
-    and in tests/test_urdf_placements.py)."""
+    and in tests/outputs/test_urdf_placements.py)."""
     P = _T((0.001, 0.1, 0.3), (0.002, 0.0, 0.01))
     text, written = calibrated_urdf(URDF, {"T_ba": ("mount", "arm_base", T_CAL)},
                                     {"j2": 0.02}, placements={"j2": P})

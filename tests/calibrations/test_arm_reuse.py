@@ -12,7 +12,7 @@ import pytest
 
 from casadi_calib.calibrations import arm
 from casadi_calib.robot import bundled_urdf, load_urdf
-from tests.test_calib_arm import T_ET, simulate, within
+from tests.calibrations.test_arm import T_ET, simulate, within
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.provenance import fit_quality
-from tests.test_quality import SIGMA, flat, noisy, problem
+from tests.engine.test_quality import SIGMA, flat, noisy, problem
 
 
 @pytest.mark.parametrize(("scale", "side", "status"),

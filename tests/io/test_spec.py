@@ -14,8 +14,8 @@ from casadi_calib.errors import SpecError
 from casadi_calib.io.spec import find_line, parse_problem
 from casadi_calib.kinds import KINDS
 
-PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
-URDF = Path(__file__).resolve().parents[1] / "casadi_calib" / "data" / "mobile_ur10.urdf"
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
+URDF = Path(__file__).resolve().parents[2] / "casadi_calib" / "data" / "mobile_ur10.urdf"
 
 
 @pytest.fixture

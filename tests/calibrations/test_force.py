@@ -24,7 +24,7 @@ from casadi_calib.errors import (
 SIGMA_F = 0.1  # N, per component
 MASS = 2.225
 G = np.array([0.0, 0.0, -9.81])
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
+SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 FORCE_DATA = SHARED / "data" / "force_push"
 
 
@@ -143,7 +143,7 @@ FIVE_POUND = 2.225  # kg (5 lb); the README's masses
 DUCT_TAPE = 0.481
 
 
-# Each recording's tilt pinned to its closed form: tests/test_calib_force_pinned.py.
+# Each recording's tilt pinned to its closed form: tests/calibrations/test_force_sigma.py.
 
 
 def test_real_data_matches_authors_reference_tilt() -> None:

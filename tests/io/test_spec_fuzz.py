@@ -12,7 +12,7 @@ from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.io.spec import parse_problem
 from casadi_calib.kinds import KINDS
 
-PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 TEXTS = {p.name: p.read_text(encoding="utf-8") for p in sorted(PROBLEMS.glob("*.toml"))}
 
 VALUES = st.one_of(

@@ -20,8 +20,8 @@ from casadi_calib.simulate import (
     simulate,
 )
 from casadi_calib.simulate.joint_errors import perturbed_model
+from tests.simulate.test_simulate import QUICK, small_arm
 from tests.stats import variance_ratio_band
-from tests.test_simulate import QUICK, small_arm
 
 XI = {
     "j1": (4e-4, -2e-4, 3e-4, 6e-4, -5e-4, 2e-4),
