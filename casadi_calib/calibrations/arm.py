@@ -128,6 +128,14 @@ FLANGE_COORDINATES = tuple(f"T_ae[{i},{j}]" for j in range(4) for i in range(3))
 ``T_ae``'s top 3x4 rows, column-major (:func:`flange_coordinates`)."""
 
 
+def evenly_spaced(count: int, at_most: int) -> np.ndarray:
+    """Indices of ``count`` samples, or of ``at_most`` of them evenly spaced (first and last
+    included) when there are more."""
+    if count <= at_most:
+        return np.arange(count)
+    return np.linspace(0, count - 1, at_most).round().astype(int)
+
+
 def flange_coordinates(T_ae: Any) -> np.ndarray:
     """Measured flange poses ``T_ae`` (N, 4, 4) as the ``q`` (N, 12) of a calibrator without a
     robot model: their top 3x4 rows, column-major (:data:`FLANGE_COORDINATES`)."""
@@ -624,8 +632,7 @@ class ArmCalibrator:
         if self._nominal_jacobian is None or not self.hold_gauge:
             return ()
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
-        if len(Q) > DATA_CONFIGURATIONS:
-            Q = Q[np.linspace(0, len(Q) - 1, DATA_CONFIGURATIONS).round().astype(int)]
+        Q = Q[evenly_spaced(len(Q), DATA_CONFIGURATIONS)]
         labels = self._labels()
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
         with blas.one_thread():
@@ -656,9 +663,7 @@ class ArmCalibrator:
         (a 0.01 rad offset scores far above its quantile with a few dozen samples)."""
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
         raw = np.asarray(result.residuals["tool"].raw_after)
-        pick = np.arange(len(Q))
-        if len(Q) > SCORE_SAMPLES:
-            pick = np.linspace(0, len(Q) - 1, SCORE_SAMPLES).round().astype(int)
+        pick = evenly_spaced(len(Q), SCORE_SAMPLES)
         Q, raw, covariance = Q[pick], raw[pick], np.asarray(covariance)[pick]
         with blas.one_thread():
             A = self.prediction(_bare(result), Q)[1]
@@ -747,8 +752,7 @@ class ArmCalibrator:
         if self._nominal_jacobian is None:
             return ()
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
-        if len(Q) > DATA_CONFIGURATIONS:
-            Q = Q[np.linspace(0, len(Q) - 1, DATA_CONFIGURATIONS).round().astype(int)]
+        Q = Q[evenly_spaced(len(Q), DATA_CONFIGURATIONS)]
         labels = self._labels()
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
         return undetermined(self._whitened(Q), labels, frames, self._prior_rows(labels))
