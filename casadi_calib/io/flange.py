@@ -14,14 +14,16 @@ mean; m^2, m rad, rad^2), ``noise["flange"]`` its estimate.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from casadi_calib.calibrations.arm import FLANGE_COORDINATES, flange_coordinates
 from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.io.averaging import pose_means
-from casadi_calib.io.samples import ArmSamples, aligned, bounds
+from casadi_calib.io.samples import ArmSamples, arm_samples
 from casadi_calib.io.streams import FloatArray, JointStream, PoseStream
-from casadi_calib.io.windows import StaticConfig, find_static_windows
+from casadi_calib.io.windows import StaticConfig, Window
 from casadi_calib.lie import se3_inverse
 
 
@@ -35,44 +37,22 @@ def flange_samples(
     min_windows: int = 3,
 ) -> ArmSamples:
     """One ``(T_ae, T_wb, T_wt)`` per static arm configuration; the tracker's streams are moved
-    to the flange poses' clock first (``t - time_offset_ns``)."""
-    tool, offset = aligned(None, tool, int(time_offset_ns))
-    if base is not None:
-        base, _ = aligned(None, base, offset)
-    # the controller's flange poses are its encoders through its own FK: the window search
-    # takes them as such (edges from their noise, io/windows.py), not as a tracker's poses
+    to the flange poses' clock first (``t - time_offset_ns``). The controller's flange poses
+    are its encoders through its own FK, so the windows are :func:`~.samples.arm_samples`' with
+    them as the joint stream (edges from their noise, :mod:`.windows`); only each window's
+    flange pose is averaged on SE(3) instead of per coordinate."""
     encoders = JointStream(flange.t_ns, FLANGE_COORDINATES,
                            flange_coordinates(flange.matrices()), topic=flange.topic,
                            source=flange.source)
-    streams: list[JointStream | PoseStream] = [encoders, tool]
-    if base is not None:
-        streams.append(base)
-    search = find_static_windows(streams, config)
-    search.require(min_windows, f"{tool.source}: arm configurations on {tool.topic}")
-    T_ae = pose_means(flange, search.windows)
-    T_wt = pose_means(tool, search.windows)
-    T_wb = pose_means(base, search.windows) if base is not None else None
+    samples = arm_samples(encoders, tool, base, config=config,
+                          time_offset_ns=int(time_offset_ns), min_windows=min_windows)
+    bounds = [Window(int(lo), int(hi)) for lo, hi in samples.windows]
+    T_ae = pose_means(flange, bounds)
     q = flange_coordinates(T_ae.T)
-    return ArmSamples(
-        bounds(search),
-        FLANGE_COORDINATES,
-        q,
-        np.zeros_like(q),
-        T_wt.T,
-        T_wt.cov,
-        None if T_wb is None else T_wb.T,
-        None if T_wb is None else T_wb.cov,
-        T_ae.n,
-        T_wt.n,
-        offset,
-        search.rejected,
-        search.summary,
-        T_wt.cov_of_mean,
-        None if T_wb is None else T_wb.cov_of_mean,
-        T_ae.cov_of_mean,
-        {"tool": T_wt.noise, "flange": T_ae.noise,
-         **({} if T_wb is None else {"base": T_wb.noise})},
-    )
+    noise = {("flange" if k == "joints" else k): v for k, v in samples.noise.items()}
+    noise["flange"] = T_ae.noise
+    return replace(samples, q_a=q, q_std=np.zeros_like(q), n_joints=T_ae.n,
+                   cov_q=T_ae.cov_of_mean, noise=noise)
 
 
 def flange_covariance(cov_T_ae: FloatArray, T_et: FloatArray) -> FloatArray:

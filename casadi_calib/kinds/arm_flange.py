@@ -21,6 +21,7 @@ from casadi_calib.io.samples import ArmSamples
 from casadi_calib.io.sampling import rotation_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import calibrate as solve
+from casadi_calib.kinds.arm_samples import checked_samples
 
 DATA_KEYS = (
     common.topic("ee_topic", POSE_TYPES, False,
@@ -116,15 +117,7 @@ def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
         offset, std = rotation_offset(s["ee"], s["tool"], base)
     samples = flange_samples(s["ee"], s["tool"], base, config=common.static_config(spec),
                              time_offset_ns=int(offset))
-    for name in ("tool", "base"):
-        if name in samples.noise and name in s:
-            where = (f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None
-                     else f"data.{name}_topic")
-            common.require_noise(spec, samples.noise[name], where, s[name])
-    if T_base is not None:
-        count = len(samples.q_a)
-        samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
-                          cov_T_wb=np.zeros((count, 6, 6)))
+    samples = checked_samples(spec, samples, s, T_base)
     if record is not None:
         record["notes"] = notes
         sources = {"ee": len(s["ee"]), "tool": len(s["tool"])}

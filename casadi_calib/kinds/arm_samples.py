@@ -6,7 +6,7 @@ message) after the clock offset, and the base's poses through the used base's ze
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -200,15 +200,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
         samples = message_samples(joints, s["tool"], base, int(offset), config)
     else:
         samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
-    for name in ("tool", "base"):
-        if name in samples.noise and name in s and not point:
-            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
-                f"data.{name}_topic")
-            common.require_noise(spec, samples.noise[name], key, s[name])
-    if T_base is not None:
-        count = len(samples.q_a)
-        samples = replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
-                          cov_T_wb=np.zeros((count, 6, 6)))
+    samples = checked_samples(spec, samples, s, T_base, require_noise=not point)
     if record is not None:
         record["notes"] = notes
         sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
@@ -396,3 +388,19 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
             E[result.labels.index(label)] = J[row]
     return result.with_systematic(E, S)
 
+
+def checked_samples(spec: ProblemSpec, samples: ArmSamples, streams: Mapping[str, Any],
+                    T_base: np.ndarray | None, *, require_noise: bool = True) -> ArmSamples:
+    """The tracker's windows checked for a noise estimate (constant windows name the
+    ``[noise]`` keys: :func:`~casadi_calib.kinds.common.require_noise`), and a base given by
+    one message (a static TF) as that pose for every sample, known exactly."""
+    for name in ("tool", "base"):
+        if require_noise and name in samples.noise and name in streams:
+            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
+                f"data.{name}_topic")
+            common.require_noise(spec, samples.noise[name], key, streams[name])
+    if T_base is None:
+        return samples
+    count = len(samples.q_a)
+    return replace(samples, T_wb=np.broadcast_to(T_base, (count, 4, 4)).copy(),
+                   cov_T_wb=np.zeros((count, 6, 6)))

@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Mapping
@@ -25,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from casadi_calib.batch import sha256
 from casadi_calib.errors import InputError
 from casadi_calib.io.declarations import ProblemSpec
 from casadi_calib.io.verify_keys import Tolerance
@@ -128,14 +128,6 @@ def load_old(folder: Path, spec: ProblemSpec) -> OldResult:
     return OldResult(Path(folder), document)
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
     """The new problem's recordings that the old result read too (same sha256)."""
     old_hashes = set(old.inputs.values())
@@ -143,7 +135,7 @@ def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
     for paths in spec.bags.values():
         for p in paths:
             files = sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p]
-            if any(f.is_file() and _sha256(f) in old_hashes for f in files):
+            if any(f.is_file() and sha256(f) in old_hashes for f in files):
                 shared.append(str(p))
     return shared
 
