@@ -2,7 +2,7 @@
 
     python benchmarks/bench_accuracy.py --draws 100 --seed 0 --kinds arm,base_centre,base_yaw,force
 
-Each draw simulates the example recordings (``casadi_calib.scenarios.write_examples``, the
+Each draw simulates the example recordings (``casadi_calib.simulate.scenarios.write_examples``, the
 recordings and problem files ``casadi-calib simulate`` writes) with its own seed, removes the
 problem files' ``[noise]`` tables so the package's defaults apply, and solves them through the
 public pipeline (``load_problem`` + ``solve_problem``). Draw ``i`` uses seed ``S + 4 i``:
@@ -74,9 +74,9 @@ from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
 from casadi_calib.errors import CalibError
 from casadi_calib.io import JointTopic, PoseTopic, Recording
 from casadi_calib.kinds import kind_named
-from casadi_calib.scenarios import MOTION, POSES, SMALL, write_examples
 from casadi_calib.simulate import MotionProfile, default_model
 from casadi_calib.simulate.config import RobotTruth
+from casadi_calib.simulate.scenarios import MOTION, POSES, SMALL, write_examples
 
 KINDS = ("arm", "base_centre", "base_yaw", "force")
 SEED_STRIDE = 4

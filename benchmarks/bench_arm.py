@@ -50,7 +50,7 @@ from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine import codegen
 from casadi_calib.engine.evaluation import available_cores
 from casadi_calib.engine.memory import keep_freed_memory
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
 OFFSET = np.r_[0.03, 0.03, 0.03, np.radians([3.0, 3.0, 3.0])]

@@ -25,10 +25,10 @@ from casadi_calib.io.bags import JointTopic, PoseTopic, Recording
 from casadi_calib.io.sampling import rotation_offset
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import time_offset
-from casadi_calib.kinematics import pinocchio_pose
-from casadi_calib.robot import coordinate_names
-from casadi_calib.scenarios import _config
+from casadi_calib.robot.kinematics import pinocchio_pose
+from casadi_calib.robot.model import coordinate_names
 from casadi_calib.simulate import default_model, simulate
+from casadi_calib.simulate.scenarios import _config
 
 
 def draw(seed: int, model: object, names: list[str]) -> dict[str, tuple[float, float]]:

@@ -38,7 +38,7 @@ the first solve in an empty compiled-function cache less a warm solve),
 the parameters estimated, and the held-out residual RMS per axis, position (mm, world frame)
 and rotation (mrad, ``log(C_pred^T C_meas)``), against the measurement noise (0.5 mm, 1 mrad:
 what a perfect model leaves). Ours predicts with the calibrated URDF it writes
-(:func:`casadi_calib.urdf_output.calibrated_urdf`), FIGAROH with its ``calc_updated_fkm``.
+(:func:`casadi_calib.outputs.urdf.calibrated_urdf`), FIGAROH with its ``calc_updated_fkm``.
 Then the ratios of times measured side by side in this run, and the issue's targets, met or
 missed: held-out RMS within 10 % of the noise, >= 10x faster than FIGAROH full_params, cold
 build <= 3 s. ``--mc N``: N more noise draws on the same configurations, the spread of
@@ -68,10 +68,10 @@ import pinocchio as pin
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
+from casadi_calib.outputs.urdf import calibrated_urdf
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
 from casadi_calib.simulate import RobotTruth, random_joint_errors
 from casadi_calib.simulate.joint_errors import offsets_by_index, perturbed_model
-from casadi_calib.urdf_output import calibrated_urdf
 
 SIGMA_P = 5e-4
 SIGMA_R = 1e-3

@@ -42,7 +42,7 @@ try:
     from casadi_calib.kinds.arm_samples import calibrate
 except ImportError:  # an older checkout: "before" only (PYTHONPATH=/work/main)
     calibrate = None  # type: ignore[assignment]
-from casadi_calib.robot import load_urdf_string
+from casadi_calib.robot.model import load_urdf_string
 from casadi_calib.simulate.layouts import PANDA_ARM, PANDA_FINGERS, panda_motion, panda_urdf
 from casadi_calib.simulate.sensors import correlated
 

@@ -37,7 +37,7 @@ from casadi_calib.io import (
     base_rotation_samples,
 )
 from casadi_calib.io.drives import drive_covariances
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf
 from casadi_calib.simulate import MotionProfile, SensorModel, SimConfig, simulate
 
 PROCEDURE = {"arm": ("arm", 8), "centre": ("base_rotation", 6), "yaw": ("base_drive", 4)}

@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from casadi_calib import report as report_module
 from casadi_calib.batch import run_batch
+from casadi_calib.outputs import report as report_module
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 

@@ -33,7 +33,7 @@ sys.path.insert(0, sys.argv[3])
 import numpy as np
 import bench_arm
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 try:  # both versions with the allocator the command sets (older ones set it on their own)
     from casadi_calib.engine.memory import keep_freed_memory
     keep_freed_memory()

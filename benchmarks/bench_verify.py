@@ -31,12 +31,12 @@ import time
 import warnings
 from pathlib import Path
 
-from casadi_calib import scenarios
 from casadi_calib.batch import run_batch
 from casadi_calib.errors import CalibError
 from casadi_calib.pipeline import load_problem
-from casadi_calib.scenarios import write_examples
+from casadi_calib.simulate import scenarios
 from casadi_calib.simulate.faults import Fault
+from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.run import verify_problem
 
 SCENARIOS = {

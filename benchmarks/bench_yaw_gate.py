@@ -35,7 +35,7 @@ from scipy import stats
 
 import casadi_calib
 from casadi_calib.errors import CalibError
-from casadi_calib.scenarios import SMALL, write_examples
+from casadi_calib.simulate.scenarios import SMALL, write_examples
 
 
 def draw(seed: int, root: Path, sensors: object) -> dict[str, float] | None:

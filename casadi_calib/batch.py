@@ -27,21 +27,21 @@ from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import CalibError
-from casadi_calib.folders import recover_folder, write_folder
 from casadi_calib.io.paths import resolved
 from casadi_calib.io.spec import ProblemSpec
-from casadi_calib.json_output import dumps, plain
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
-from casadi_calib.outputs import atomic_write
-from casadi_calib.pipeline import Solved, load_problems, solve_problem
-from casadi_calib.provenance import (
+from casadi_calib.outputs.calibration_files import atomic_write
+from casadi_calib.outputs.folders import recover_folder, write_folder
+from casadi_calib.outputs.json_data import dumps, plain
+from casadi_calib.outputs.provenance import (
     describe,
     outcome_details,
     package_version,
     validation_warnings,
 )
-from casadi_calib.report import write_index, write_report
+from casadi_calib.outputs.report import write_index, write_report
+from casadi_calib.pipeline import Solved, load_problems, solve_problem
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -66,7 +66,7 @@ class Outcome:
     exports: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     chi2: str = ""
-    """chi2/dof of each solve, for the table (:mod:`casadi_calib.provenance`)."""
+    """chi2/dof of each solve, for the table (:mod:`casadi_calib.outputs.provenance`)."""
     estimates: list[str] = field(default_factory=list)
     summary: str = ""
     unwritten: dict[str, str] = field(default_factory=dict)
@@ -100,7 +100,7 @@ def sha256(path: Path) -> str:
 
 def result_document(solved: Solved, outputs: Sequence[str],
                     unwritten: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """``result.json``, as plain JSON data (:func:`casadi_calib.json_output.plain`): see
+    """``result.json``, as plain JSON data (:func:`casadi_calib.outputs.json_data.plain`): see
     ``docs/problem-files.md`` for the meaning of each entry; ``unwritten``: per output file
     asked for but not written, why."""
     spec = solved.spec

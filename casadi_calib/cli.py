@@ -41,14 +41,14 @@ from casadi_calib.check import check_data
 from casadi_calib.demo import run_demo
 from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.json_output import dumps
 from casadi_calib.kinds import KINDS, kind_named
+from casadi_calib.outputs.json_data import dumps
 from casadi_calib.pipeline import export_problem, load_problem
 from casadi_calib.plan.arm import describe, plan_arm
 from casadi_calib.plan.write import write_plan
-from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.faults import fault as make_fault
 from casadi_calib.simulate.layouts import write_layout
+from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.plan import describe as describe_verification
 from casadi_calib.verify.plan import fewest_poses, old_sigmas
 from casadi_calib.verify.run import load_old, verify_problem

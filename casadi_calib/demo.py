@@ -12,8 +12,8 @@ import time
 import numpy as np
 
 from casadi_calib.errors import InputError
-from casadi_calib.kinematics import evaluate_pose, forward_kinematics, pinocchio_pose
-from casadi_calib.robot import bundled_urdf, load_urdf, random_q
+from casadi_calib.robot.kinematics import evaluate_pose, forward_kinematics, pinocchio_pose
+from casadi_calib.robot.model import bundled_urdf, load_urdf, random_q
 
 TOLERANCE = 1e-12
 FRAME = "tool"

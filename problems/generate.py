@@ -2,7 +2,7 @@
 
 Deletes this folder's problem files, truth files and recordings, then simulates them again with
 seed 0 (deterministic: the same bytes every time) through
-:func:`casadi_calib.scenarios.write_examples`.
+:func:`casadi_calib.simulate.scenarios.write_examples`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from casadi_calib.scenarios import EXAMPLES, write_examples
+from casadi_calib.simulate.scenarios import EXAMPLES, write_examples
 
 HERE = Path(__file__).resolve().parent
 

@@ -33,7 +33,7 @@ REFERENCE = Path(__file__).resolve().parent / "data" / "bundled_outputs.json"
 RESULT_KEYS = ("kind", "samples", "estimates", "outputs", "warnings")
 """What of result.json is compared: times, dates, versions and hashes are not the solve's."""
 UNCHECKED = ("report.html", "index.html")
-"""Pages that carry the time they were made (casadi_calib.report): checked by parsing them."""
+"""Pages that carry the time they were made (outputs/report.py): checked by parsing them."""
 RTOL = 1e-9
 ATOL = 1e-12
 NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")

@@ -65,7 +65,7 @@ def test_the_version_is_pyprojects_and_result_json_states_it(
     installed says so instead of a made-up number."""
     from importlib import metadata
 
-    from casadi_calib import provenance
+    from casadi_calib.outputs import provenance
 
     text = (PROBLEMS.parent / "pyproject.toml").read_text(encoding="utf-8")
     (declared,) = [line.split("=", 1)[1].strip().strip('"') for line in text.splitlines()

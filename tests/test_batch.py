@@ -9,7 +9,7 @@ import pytest
 
 import casadi_calib
 from casadi_calib.batch import load_batch, run_batch
-from casadi_calib.folders import write_folder
+from casadi_calib.outputs.folders import write_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -135,7 +135,7 @@ def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None
 
 
 def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> None:
-    from casadi_calib.scenarios import EXAMPLES, write_examples
+    from casadi_calib.simulate.scenarios import EXAMPLES, write_examples
 
     write_examples(EXAMPLES, tmp_path, urdf="../casadi_calib/data/mobile_ur10.urdf")
     made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
@@ -151,7 +151,7 @@ def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> N
 _KILLED_WRITER = """
 import os, sys
 from pathlib import Path
-from casadi_calib import folders
+from casadi_calib.outputs import folders
 step = sys.argv[2]
 if step == "between renames":
     folders._exchange = lambda a, b: False  # the two-rename swap
@@ -174,7 +174,7 @@ def test_a_writer_killed_mid_swap_is_recovered(tmp_path: Path, step: str) -> Non
     import subprocess
     import sys
 
-    from casadi_calib.folders import recover_folder
+    from casadi_calib.outputs.folders import recover_folder
 
     folder = tmp_path / "out" / "arm"
     write_folder(folder, lambda tmp: (tmp / "a.txt").write_text("old"))
@@ -195,7 +195,7 @@ def test_a_writer_killed_mid_swap_is_recovered(tmp_path: Path, step: str) -> Non
 
 
 def test_recovery_leaves_a_live_writers_folder_alone(tmp_path: Path) -> None:
-    from casadi_calib.folders import _locked, recover_folder
+    from casadi_calib.outputs.folders import _locked, recover_folder
 
     folder = tmp_path / "arm"
     live, dead = tmp_path / ".arm.live.tmp", tmp_path / ".arm.dead.tmp"
@@ -218,7 +218,7 @@ def test_a_folder_write_never_changes_the_process_umask(tmp_path: Path,
     import stat
     import threading
 
-    from casadi_calib.folders import process_umask
+    from casadi_calib.outputs.folders import process_umask
 
     real_umask = os.umask
     set_to: list[int] = []
@@ -262,7 +262,7 @@ def test_the_umask_is_read_without_proc(monkeypatch: pytest.MonkeyPatch) -> None
     import builtins
     import os
 
-    from casadi_calib.folders import process_umask
+    from casadi_calib.outputs.folders import process_umask
 
     real_open = builtins.open
 

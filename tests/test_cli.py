@@ -595,8 +595,9 @@ def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(
     writer's refusal is planted here): robot_calibrated.urdf and urdf_origins.xml are each a
     warning naming the file and why, result.json and the other files are written, exit code 5;
     ``check`` foresees it with the same lines."""
-    from casadi_calib import cli, urdf_output
+    from casadi_calib import cli
     from casadi_calib.errors import InputError
+    from casadi_calib.outputs import urdf as urdf_output
     from casadi_calib.simulate.layouts import write_layout
 
     problem = write_layout("tf", tmp_path)

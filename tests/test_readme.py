@@ -145,8 +145,8 @@ def test_readme_samples_are_read_in_place_not_nlp_parameters(
 
 
 def test_readme_forward_kinematics_is_pinocchios() -> None:
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import random_q
+    from casadi_calib.robot.kinematics import pinocchio_pose
+    from casadi_calib.robot.model import random_q
 
     namespace: dict[str, Any] = {}
     exec(compile(_python_blocks()[1], f"{README}:Python API", "exec"), namespace)

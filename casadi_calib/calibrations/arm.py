@@ -97,8 +97,8 @@ from casadi_calib.errors import (
     silenced,
     warn,
 )
-from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names, describe_joints, random_q
+from casadi_calib.robot.kinematics import fk_expression, forward_kinematics
+from casadi_calib.robot.model import coordinate_names, describe_joints, random_q
 
 Mode = Literal["both", "T_et", "T_ba"]
 SIGMA_POSITION = 5e-4
@@ -370,7 +370,7 @@ def _kinematics(
 
 
 def chain_coordinates(model: Any, arm_base: str, ee: str) -> list[str]:
-    """The coordinates (:func:`~casadi_calib.robot.coordinate_names`) of the joints between
+    """The coordinates (:func:`~casadi_calib.robot.model.coordinate_names`) of the joints between
     {a} and {e}, in the model's order."""
     chain = kin.moving_joints(model, arm_base, ee)
     return [c for c in coordinate_names(model)

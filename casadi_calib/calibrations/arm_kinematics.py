@@ -13,8 +13,8 @@ perturbation ``T_pred exp(u)``, and to first order ``de = -Jl^-1(e) u``:
   screw (``[0; axis]`` revolute, ``[axis; 0]`` prismatic), so ``u = Ad(S'_j^-1) s_j dq_j``,
   ``S'_j`` the pose of {t} in the joint's frame after its motion.
 
-``S_j``, ``S'_j`` come from :func:`casadi_calib.kinematics.chain_expression` (one backward pass
-over the chain). Which joints and components are free, and their priors, is a
+``S_j``, ``S'_j`` come from :func:`casadi_calib.robot.kinematics.chain_expression` (one
+backward pass over the chain). Which joints and components are free, and their priors, is a
 :class:`JointFreedom` per joint.
 """
 
@@ -31,8 +31,8 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
 from casadi_calib.errors import InputError, ModelError
-from casadi_calib.kinematics import chain_expression, chain_joints, joint_origin
-from casadi_calib.robot import coordinate_names, describe_joints
+from casadi_calib.robot.kinematics import chain_expression, chain_joints, joint_origin
+from casadi_calib.robot.model import coordinate_names, describe_joints
 
 Kinematics = Literal["none", "offsets", "placements"]
 KINEMATICS = ("none", "offsets", "placements")

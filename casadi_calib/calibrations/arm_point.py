@@ -53,8 +53,8 @@ from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.errors import InputError
-from casadi_calib.kinematics import fk_expression, forward_kinematics
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot.kinematics import fk_expression, forward_kinematics
+from casadi_calib.robot.model import coordinate_names
 
 START_ROUNDS = 10
 MARKER_PRIOR = 1.0

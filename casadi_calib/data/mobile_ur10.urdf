@@ -6,7 +6,7 @@
     T_wt = T_wb(q_b) @ T_ba @ T_ae(q_a) @ T_et.
   The URDF's root is `base_link`, as on a real robot whose odometry, not its URDF, moves the
   base: the base motion T_wb(q_b) is added when loading, as a planar joint or as the composite
-  PX + PY + RZ, from this one file (casadi_calib.robot.load_urdf(path, root_joint="planar" or
+  PX + PY + RZ, from this one file (casadi_calib.robot.model.load_urdf(path, root_joint="planar" or
   "xy_yaw")). The mount and tool poses are nominal values of the kind a calibration starts from.
   Kinematics only: no inertias or meshes.
 -->

@@ -18,7 +18,7 @@ from typing import Any, Literal, Protocol
 
 from casadi_calib.errors import CalibError
 from casadi_calib.io.tables import ANY, POSITIVE, Range, Table
-from casadi_calib.robot import bundled_urdf
+from casadi_calib.robot.model import bundled_urdf
 
 DISTANCE = Range(-100.0, 100.0)
 """Positions and lengths in a problem file (m): a lab is smaller than this."""

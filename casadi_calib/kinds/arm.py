@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib import lie, urdf_output
+from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
@@ -22,6 +22,7 @@ from casadi_calib.calibrations.arm_kinematics import (
     placement_block,
 )
 from casadi_calib.calibrations.arm_point import PointCalibrator
+from casadi_calib.calibrations.validation import validate_arm, validate_point
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
 from casadi_calib.io.declarations import (
@@ -61,12 +62,12 @@ from casadi_calib.kinds.arm_samples import (
 from casadi_calib.kinds.arm_verify import evaluate as evaluate_arm
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
-from casadi_calib.kinematics import pinocchio_pose
-from casadi_calib.launch_output import write_static_transforms
-from casadi_calib.outputs import write_calibration_yaml
-from casadi_calib.robot import coordinate_names, load_urdf
-from casadi_calib.urdf_output import DEFAULT_ROOT, write_arm_urdfs
-from casadi_calib.validation import validate_arm, validate_point
+from casadi_calib.outputs import urdf as urdf_output
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.outputs.launch import write_static_transforms
+from casadi_calib.outputs.urdf import DEFAULT_ROOT, write_arm_urdfs
+from casadi_calib.robot.kinematics import pinocchio_pose
+from casadi_calib.robot.model import coordinate_names, load_urdf
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), None,
@@ -653,7 +654,7 @@ class ArmKind(Kind):
 
     def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
         """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
-        same :func:`~casadi_calib.urdf_output.calibrated_urdf` at identity transforms: what
+        same :func:`~casadi_calib.outputs.urdf.calibrated_urdf` at identity transforms: what
         fails does so for any value)."""
         names = [n for n in ("robot_calibrated.urdf", "urdf_origins.xml") if n in spec.outputs]
         if not names or spec.urdf is None:

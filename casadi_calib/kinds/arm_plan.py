@@ -24,7 +24,7 @@ import numpy as np
 
 from casadi_calib.io.declarations import ANGLE, DISTANCE, REQUIRED, ErrorAt, Key, Number, Text
 from casadi_calib.io.tables import Range, Table, describe
-from casadi_calib.robot import describe_joints
+from casadi_calib.robot.model import describe_joints
 
 
 @dataclass(frozen=True)

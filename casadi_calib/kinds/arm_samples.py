@@ -37,7 +37,7 @@ from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Uses, exports_of
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot.model import coordinate_names
 
 
 def base_poses(

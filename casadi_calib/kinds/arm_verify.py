@@ -33,7 +33,7 @@ from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.quality import gate_range
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Solved
-from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.robot.kinematics import pinocchio_pose
 
 BLOCKS = ("T_ba", "T_et")
 

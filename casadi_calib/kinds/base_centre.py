@@ -13,6 +13,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
+from casadi_calib.calibrations.validation import chi2_per_dof, validate_samples
 from casadi_calib.engine import Constraint
 from casadi_calib.errors import silenced
 from casadi_calib.io import BaseRotationSamples, base_rotation_samples
@@ -21,8 +22,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
 from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
-from casadi_calib.outputs import write_calibration_yaml
-from casadi_calib.validation import chi2_per_dof, validate_samples
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
 
 ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
                     "the rotation recording's bag files (the base turned in place)",

@@ -11,6 +11,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
+from casadi_calib.calibrations.validation import chi2_per_dof, cross_validate, summary
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import BaseDriveSamples, base_drive_samples
 from casadi_calib.io.declarations import (
@@ -26,8 +27,7 @@ from casadi_calib.io.declarations import (
 from casadi_calib.io.drives import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
-from casadi_calib.outputs import write_calibration_yaml
-from casadi_calib.validation import chi2_per_dof, cross_validate, summary
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
 
 DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")

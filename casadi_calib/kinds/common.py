@@ -27,8 +27,8 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.declarations import Topic as TopicType
 from casadi_calib.io.requests import POSE_TYPES
-from casadi_calib.launch_output import write_vicon_zero_pose_launch
-from casadi_calib.outputs import write_vicon_zero_pose
+from casadi_calib.outputs.calibration_files import write_vicon_zero_pose
+from casadi_calib.outputs.launch import write_vicon_zero_pose_launch
 
 JOINT_TYPES = ("sensor_msgs/msg/JointState",)
 WRENCH_TYPES = ("geometry_msgs/msg/WrenchStamped",)

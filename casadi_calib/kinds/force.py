@@ -16,6 +16,13 @@ from casadi_calib.calibrations import (
     calibrate_force_tilt,
 )
 from casadi_calib.calibrations.force import orientation_problem, tilt_problem
+from casadi_calib.calibrations.validation import (
+    chi2_per_dof,
+    generic_groups,
+    leverage_covariance,
+    summary,
+    validate_samples,
+)
 from casadi_calib.engine import Constraint, Problem
 from casadi_calib.errors import silenced
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
@@ -33,14 +40,7 @@ from casadi_calib.io.declarations import (
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
-from casadi_calib.outputs import write_force_yaml
-from casadi_calib.validation import (
-    chi2_per_dof,
-    generic_groups,
-    leverage_covariance,
-    summary,
-    validate_samples,
-)
+from casadi_calib.outputs.calibration_files import write_force_yaml
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:

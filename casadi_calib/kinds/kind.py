@@ -39,7 +39,7 @@ class Solved:
     warnings: list[str] = field(default_factory=list)
     time_s: float = 0.0
     validation: dict[str, Any] = field(default_factory=dict)
-    """Held-out validation (:mod:`casadi_calib.validation`), by solve when several."""
+    """Held-out validation (:mod:`casadi_calib.calibrations.validation`), by solve when several."""
     frames: dict[str, Any] = field(default_factory=dict)
     """Per estimated transform its parent and child frame names."""
     time_offsets: dict[str, Any] = field(default_factory=dict)

@@ -31,7 +31,7 @@ from casadi_calib.plan.design import (
     prior_information,
     select,
 )
-from casadi_calib.robot import coordinate_names
+from casadi_calib.robot.model import coordinate_names
 
 
 @dataclass(frozen=True)

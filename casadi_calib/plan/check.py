@@ -20,7 +20,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.robot.kinematics import pinocchio_pose
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from casadi_calib.errors import InputError
-from casadi_calib.folders import process_umask
-from casadi_calib.outputs import number
+from casadi_calib.outputs.calibration_files import number
+from casadi_calib.outputs.folders import process_umask
 from casadi_calib.plan.arm import Plan, summary_rows
 
 FILES = ("poses.yaml", "poses.csv", "poses.bag", "poses_ros2")

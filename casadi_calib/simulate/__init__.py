@@ -18,7 +18,7 @@ from typing import Any
 import pinocchio as pin
 
 from casadi_calib.errors import InputError
-from casadi_calib.folders import output_folder
+from casadi_calib.outputs.folders import output_folder
 from casadi_calib.simulate.config import RobotTruth, SensorModel, SimConfig
 from casadi_calib.simulate.joint_errors import random_joint_errors
 from casadi_calib.simulate.motion import MotionProfile

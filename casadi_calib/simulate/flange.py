@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.robot import load_urdf_string
+from casadi_calib.robot.model import load_urdf_string
 from casadi_calib.simulate.lab import (
     T0_NS,
     fk_of,

@@ -14,8 +14,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
-from casadi_calib.json_output import dumps
-from casadi_calib.kinematics import pinocchio_pose
+from casadi_calib.outputs.json_data import dumps
+from casadi_calib.robot.kinematics import pinocchio_pose
 
 FloatArray = np.ndarray
 T0_NS = 1_700_000_000 * 10**9

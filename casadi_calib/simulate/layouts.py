@@ -49,8 +49,8 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
-from casadi_calib.folders import output_folder
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
+from casadi_calib.outputs.folders import output_folder
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
 from casadi_calib.simulate.flange import write_flange
 from casadi_calib.simulate.lab import (
     T0_NS,

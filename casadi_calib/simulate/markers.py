@@ -22,7 +22,7 @@ import pinocchio as pin
 from rosbags.typesys import get_types_from_msg
 
 from casadi_calib import lie
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf
 from casadi_calib.simulate.lab import (
     T0_NS,
     UR10_HOME,

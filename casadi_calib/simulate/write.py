@@ -17,7 +17,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from casadi_calib.errors import InputError
-from casadi_calib.json_output import dumps
+from casadi_calib.outputs.json_data import dumps
 from casadi_calib.simulate.sensors import Recorded
 
 Format = Literal["ros1", "sqlite3", "mcap"]

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib import svg
-from casadi_calib.json_output import plain
-from casadi_calib.outputs import atomic_write
-from casadi_calib.provenance import fit_quality, utc_now, versions
+from casadi_calib.outputs import svg
+from casadi_calib.outputs.calibration_files import atomic_write
+from casadi_calib.outputs.json_data import plain
+from casadi_calib.outputs.provenance import fit_quality, utc_now, versions
 from casadi_calib.verify.compare import SCALE
 from casadi_calib.verify.run import Verification
 

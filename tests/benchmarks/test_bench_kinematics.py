@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from benchmarks import bench_kinematics as bench
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 from tests.stats import variance_ratio_band
 
 

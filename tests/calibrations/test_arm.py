@@ -29,7 +29,7 @@ from casadi_calib.errors import (
     ProblemError,
     WeakParameterWarning,
 )
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, random_q
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf, random_q
 from tests.stats import variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per sample: m, rad
@@ -284,7 +284,7 @@ def test_joints_off_the_chain_are_named_once_not_as_a_gauge() -> None:
     """Issue 27: a Panda with its two finger joints (below the hand, off panda_link0 ->
     panda_link8): "offsets" estimates the 7 arm joints' offsets, holds the two a frame absorbs
     (joint1, joint7: a gauge) and names the fingers once as not on the chain, not as gauge."""
-    from casadi_calib.robot import load_urdf_string
+    from casadi_calib.robot.model import load_urdf_string
     from casadi_calib.simulate.layouts import panda_urdf
 
     panda = load_urdf_string(panda_urdf())

@@ -13,7 +13,7 @@ from casadi_calib.calibrations.arm import ArmCalibrator, calibrate_arm
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine.parameters import SE3Block
 from casadi_calib.errors import FitQualityWarning
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 from tests.calibrations.test_arm import SP, SR, T_BA, T_ET, simulate
 
 

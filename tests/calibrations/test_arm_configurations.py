@@ -11,7 +11,7 @@ import scipy.linalg
 
 from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.calibrations import arm as arm_module
-from casadi_calib.robot import bundled_urdf, load_urdf, random_q
+from casadi_calib.robot.model import bundled_urdf, load_urdf, random_q
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ from casadi_calib.calibrations.arm_kinematics import (
 )
 from casadi_calib.engine.parameters import SE3Block
 from casadi_calib.errors import InputError, ModelError
-from casadi_calib.robot import (
+from casadi_calib.robot.model import (
     bundled_urdf,
     coordinate_names,
     load_urdf,

@@ -16,7 +16,7 @@ from casadi_calib.calibrations import arm_point as ap
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.engine.residuals import Loss
 from casadi_calib.errors import FitQualityWarning, IdentifiabilityWarning, InputError
-from casadi_calib.robot import load_urdf_string
+from casadi_calib.robot.model import load_urdf_string
 
 H = 1e-6
 SIGMA = 5e-4

@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 
 from casadi_calib.calibrations import arm
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 from tests.calibrations.test_arm import T_ET, simulate, within
 
 

@@ -15,11 +15,11 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator, JointFreedom
 from casadi_calib.calibrations.arm_kinematics import placement_block
 from casadi_calib.calibrations.identifiable import pivoted_qr, reduce
+from casadi_calib.calibrations.validation import arm_errors
 from casadi_calib.errors import IdentifiabilityWarning, InputError, ModelError
-from casadi_calib.kinematics import fk_expression, joint_origin, pinocchio_pose
-from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string, random_q
+from casadi_calib.robot.kinematics import fk_expression, joint_origin, pinocchio_pose
+from casadi_calib.robot.model import bundled_urdf, load_urdf, load_urdf_string, random_q
 from casadi_calib.simulate.layouts import panda_urdf
-from casadi_calib.validation import arm_errors
 from tests.stats import chi2_quantile, variance_ratio_band
 
 SP, SR = 5e-4, 1e-3  # mocap noise per pose: m, rad
@@ -176,7 +176,7 @@ class Robot:
             return 0.0
         names = ("x", "y", "z", "rx", "ry", "rz")
         if block == "dq":
-            from casadi_calib.robot import coordinate_names
+            from casadi_calib.robot.model import coordinate_names
             return float(self.dq[coordinate_names(self.model).index(comp)])
         joint = next(j for j in self.xi if placement_block(j) == block)
         return float(self.xi[joint][names.index(comp)])

@@ -22,7 +22,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.engine.memory import keep_freed_memory
-from casadi_calib.robot import bundled_urdf, load_urdf
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 
 import os
 if os.environ.get("KEEP") == "1":

@@ -21,7 +21,7 @@ from casadi_calib.engine.quality import TermSamples, assess, gate_range, range_p
 from casadi_calib.engine.residuals import Noise, Observations, Residual
 from casadi_calib.errors import InputError
 from casadi_calib.io.noise import estimate_noise, noise_dof
-from casadi_calib.provenance import fit_quality
+from casadi_calib.outputs.provenance import fit_quality
 
 ROOT = Path(__file__).resolve().parents[2]
 TAIL = 5e-4  # each side of the gate's 99.9 % range

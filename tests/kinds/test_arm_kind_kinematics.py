@@ -19,8 +19,8 @@ import pytest
 
 from casadi_calib.errors import SpecError
 from casadi_calib.pipeline import load_problem
-from casadi_calib.scenarios import MOTION, SMALL, joint_error_truth
 from casadi_calib.simulate import SimConfig, simulate
+from casadi_calib.simulate.scenarios import MOTION, SMALL, joint_error_truth
 
 PLACED = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
           "wrist_2_joint", "wrist_3_joint")

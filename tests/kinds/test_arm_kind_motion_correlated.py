@@ -17,7 +17,7 @@ from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.io.sampling import motion_samples
 from casadi_calib.io.streams import JointStream, PoseStream
 from casadi_calib.kinds.arm_samples import calibrate
-from casadi_calib.robot import load_urdf_string
+from casadi_calib.robot.model import load_urdf_string
 from casadi_calib.simulate.layouts import PANDA_ARM, PANDA_FINGERS, panda_motion, panda_urdf
 from casadi_calib.simulate.sensors import correlated
 

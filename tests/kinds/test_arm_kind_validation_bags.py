@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from casadi_calib.batch import run_batch
-from casadi_calib.scenarios import MOTION, SMALL
 from casadi_calib.simulate import RobotTruth, SimConfig, simulate
+from casadi_calib.simulate.scenarios import MOTION, SMALL
 
 PROBLEM = """kind = "arm"
 [data]

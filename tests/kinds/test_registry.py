@@ -18,7 +18,7 @@ from casadi_calib.io.declarations import REQUIRED, Key, Number, ProblemSpec, Vec
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
-from casadi_calib.outputs import atomic_write
+from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.pipeline import load_problem
 
 ROOT = Path(__file__).resolve().parents[2]

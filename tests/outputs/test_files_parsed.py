@@ -16,7 +16,11 @@ from casadi_calib import lie
 from casadi_calib.calibrations.force import calibrate_force_orientation, calibrate_force_tilt
 from casadi_calib.engine.result import BlockEstimate
 from casadi_calib.errors import InputError
-from casadi_calib.outputs import calibration_yaml, force_yaml, write_calibration_yaml
+from casadi_calib.outputs.calibration_files import (
+    calibration_yaml,
+    force_yaml,
+    write_calibration_yaml,
+)
 
 yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) parses the files written")
 
@@ -219,7 +223,7 @@ def test_xacro_loads_the_yaml_into_urdf_origins(tmp_path: Path, origin: str) -> 
 
 def test_urdf_origins_file_matches_pinocchio(tmp_path: Path) -> None:
     """urdf_origins.xml: one <origin/> per transform, in order, each equal to its transform."""
-    from casadi_calib.outputs import write_urdf_origins
+    from casadi_calib.outputs.calibration_files import write_urdf_origins
 
     rng = np.random.default_rng(195)
     Ts = transforms(rng)

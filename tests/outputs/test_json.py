@@ -14,7 +14,7 @@ import pytest
 
 from casadi_calib.batch import SOLVED
 from casadi_calib.cli import _simulated_kinds, main
-from casadi_calib.json_output import dumps, plain
+from casadi_calib.outputs.json_data import dumps, plain
 from casadi_calib.simulate.layouts import LAYOUTS
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from casadi_calib.calibrations.zero_pose import ZeroPose
-from casadi_calib.launch_output import (
+from casadi_calib.outputs.launch import (
     ros1_static_transforms,
     ros2_static_transforms,
     vicon_zero_pose_launch_document,

@@ -15,7 +15,7 @@ from casadi_calib.calibrations.force import calibrate_force_orientation, calibra
 from casadi_calib.calibrations.zero_pose import ZeroPose
 from casadi_calib.engine.result import BlockEstimate
 from casadi_calib.errors import InputError
-from casadi_calib.outputs import (
+from casadi_calib.outputs.calibration_files import (
     calibration_yaml,
     force_yaml,
     number,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.provenance import fit_quality
+from casadi_calib.outputs.provenance import fit_quality
 from tests.engine.test_quality import SIGMA, flat, noisy, problem
 
 

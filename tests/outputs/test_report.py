@@ -1,4 +1,4 @@
-"""report.html (casadi_calib.report): the numbers it prints, parsed from the page, against the
+"""report.html (outputs/report.py): the numbers it prints, parsed from the page, against the
 result they come from converted by hand (m -> mm x 1e3, rad -> deg x 180 / pi, roll-pitch-yaw
 by scipy), to the digits printed: 6 significant for an estimate, 3 for its sigma and an error."""
 
@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from casadi_calib import lie, load_problem, report, solve_problem
+from casadi_calib import lie, load_problem, solve_problem
 from casadi_calib.batch import result_document
 from casadi_calib.engine import Noise, Prior, Problem, Residual, SE3Block
+from casadi_calib.outputs import report
 
 ROOT = Path(__file__).resolve().parents[2]
 DEG = 180.0 / np.pi

@@ -13,10 +13,10 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
-from casadi_calib.kinematics import pinocchio_pose
-from casadi_calib.launch_output import ros1_static_transforms, ros2_static_transforms
-from casadi_calib.robot import bundled_urdf, load_urdf, load_urdf_string
-from casadi_calib.urdf_output import DEFAULT_ROOT, calibrated_urdf, urdf_origins_xml
+from casadi_calib.outputs.launch import ros1_static_transforms, ros2_static_transforms
+from casadi_calib.outputs.urdf import DEFAULT_ROOT, calibrated_urdf, urdf_origins_xml
+from casadi_calib.robot.kinematics import pinocchio_pose
+from casadi_calib.robot.model import bundled_urdf, load_urdf, load_urdf_string
 
 URDF = bundled_urdf("mobile_ur10")
 

@@ -10,10 +10,10 @@ import pinocchio as pin
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.robot import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
+from casadi_calib.outputs.urdf import calibrated_urdf
+from casadi_calib.robot.model import bundled_urdf, coordinate_names, load_urdf, load_urdf_string
 from casadi_calib.simulate import random_joint_errors
 from casadi_calib.simulate.joint_errors import offsets_by_index, perturbed_model
-from casadi_calib.urdf_output import calibrated_urdf
 
 SIGMA = 1e-6  # m and rad per axis: small, so that what the fit leaves is far below the errors
 

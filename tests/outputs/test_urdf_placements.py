@@ -10,9 +10,9 @@ import pinocchio as pin
 import pytest
 
 from casadi_calib.errors import InputError
-from casadi_calib.robot import bundled_urdf
+from casadi_calib.outputs.urdf import calibrated_urdf, write_arm_urdfs
+from casadi_calib.robot.model import bundled_urdf
 from casadi_calib.simulate.layouts import panda_urdf
-from casadi_calib.urdf_output import calibrated_urdf, write_arm_urdfs
 
 UR10 = bundled_urdf("ur10").read_text()
 PANDA = panda_urdf()

@@ -12,7 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from casadi_calib.errors import InputError
-from casadi_calib.urdf_output import calibrated_urdf, urdf_origins_xml
+from casadi_calib.outputs.urdf import calibrated_urdf, urdf_origins_xml
 
 # world -> base (fixed) -> mount (fixed, o_m) -> arm_base (fixed) ; base -> sensor (fixed, o_s);
 # arm_base -> link1 (revolute j1, no <axis>), link1 -> link2 (revolute j2, axis z),

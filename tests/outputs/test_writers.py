@@ -15,7 +15,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations.force import calibrate_force_tilt
 from casadi_calib.calibrations.zero_pose import zero_pose
 from casadi_calib.errors import InputError
-from casadi_calib.outputs import (
+from casadi_calib.outputs.calibration_files import (
     atomic_write,
     urdf_origin,
     write_calibration_yaml,

@@ -22,11 +22,11 @@ from casadi_calib.errors import DataError
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.arm import arm_calibrator
 from casadi_calib.kinds.arm_plan import span_vector
-from casadi_calib.kinematics import pinocchio_pose
 from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import information, plan_arm, sample_candidates, summary_rows
 from casadi_calib.plan.check import monte_carlo
 from casadi_calib.plan.design import path_length, path_order
+from casadi_calib.robot.kinematics import pinocchio_pose
 
 ROOT = Path(__file__).resolve().parents[2]
 HOME_Q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
@@ -198,7 +198,7 @@ def test_tool_poses_follow_the_noise_model() -> None:
     """The simulated tool poses scatter about the chain with the problem's sigmas."""
     from casadi_calib.calibrations.arm import ArmCalibrator
     from casadi_calib.plan.check import tool_poses
-    from casadi_calib.robot import bundled_urdf, load_urdf
+    from casadi_calib.robot.model import bundled_urdf, load_urdf
 
     cal = ArmCalibrator(load_urdf(bundled_urdf("mobile_ur10")))
     q = np.tile(np.array(HOME_Q), (4000, 1))

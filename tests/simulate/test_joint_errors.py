@@ -119,7 +119,7 @@ def test_random_errors_have_the_asked_sizes() -> None:
 
 def test_cli_simulate_with_joint_errors_writes_them_into_the_truth(tmp_path: Path) -> None:
     from casadi_calib.cli import main
-    from casadi_calib.scenarios import joint_error_truth
+    from casadi_calib.simulate.scenarios import joint_error_truth
 
     assert main(["simulate", "arm", "--out", str(tmp_path), "--seed", "2", "--joint-errors"]) == 0
     truth = json.loads((tmp_path / "recordings" / "arm.truth.json").read_text())

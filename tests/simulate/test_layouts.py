@@ -429,8 +429,8 @@ def test_real_franka_tf_bag_solves_from_its_problem_file_with_the_default_output
     0.001 deg, every default file written, and Pinocchio's FK of robot_calibrated.urdf from
     its new root equal to T_ba T_ae(q) T_et within 1e-9."""
     from casadi_calib.kinds import kind_named
-    from casadi_calib.kinematics import pinocchio_pose
-    from casadi_calib.robot import load_urdf
+    from casadi_calib.robot.kinematics import pinocchio_pose
+    from casadi_calib.robot.model import load_urdf
 
     assert main(["check", str(FRANKA)]) == 0, capsys.readouterr().err
     code = main(["solve", str(FRANKA), "--out", str(tmp_path)])

@@ -20,8 +20,8 @@ from casadi_calib.batch import run_batch
 from casadi_calib.cli import main
 from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.pipeline import load_problem
-from casadi_calib.scenarios import write_examples
 from casadi_calib.simulate.faults import Fault
+from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.compare import compare
 
 TOOL_MM = 3.0

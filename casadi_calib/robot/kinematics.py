@@ -5,7 +5,7 @@ the ``casadi.Function`` ``q -> T_bf(q)``, the 4x4 pose of {f} in {b}; ``q`` is c
 coordinate vector, one entry per degree of freedom in the model's joint order as a ROS JointState
 reports it: the angle of a revolute or continuous joint, the displacement of a prismatic one,
 (x, y, yaw) of a planar one; not Pinocchio's q, which stores cos and sin of continuous and planar
-angles (:mod:`casadi_calib.robot` converts, and reads JointStates). :func:`fk_expression`
+angles (:mod:`casadi_calib.robot.model` converts, and reads JointStates). :func:`fk_expression`
 gives the same as an expression of a given SX or MX ``q``, to embed in a residual.
 
 The recursion is Pinocchio's (Featherstone's): with ``P_j`` joint j's placement in its parent
@@ -60,7 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from casadi_calib.errors import InputError, ModelError
-from casadi_calib.robot import (
+from casadi_calib.robot.model import (
     JointSpec,
     coordinate_names,
     describe_joints,
@@ -434,7 +434,7 @@ def forward_kinematics(model: Any, frame: str, base: str | None = None,
                        backend: Backend = "auto") -> ca.Function:
     """The ``casadi.Function`` ``(q, *parameters) -> T_bf``, the pose of ``frame`` in ``base``.
 
-    ``q`` has ``model.nv`` entries (:mod:`casadi_calib.robot`). Symbols that ``placements`` depend
+    ``q`` has ``model.nv`` entries (:mod:`.model`). Symbols that ``placements`` depend
     on must be given as ``parameters`` (name -> SX symbol): they become the further inputs, in
     order. Evaluate numerically with :func:`evaluate_pose`, which checks the input sizes.
     """

@@ -12,13 +12,13 @@ import pinocchio as pin
 import pytest
 
 from casadi_calib.errors import InputError, ModelError
-from casadi_calib.kinematics import (
+from casadi_calib.robot.kinematics import (
     evaluate_pose,
     fk_expression,
     forward_kinematics,
     pinocchio_pose,
 )
-from casadi_calib.robot import (
+from casadi_calib.robot.model import (
     bundled_urdf,
     coordinate_names,
     describe_joints,
@@ -442,7 +442,7 @@ def test_chain_expression_poses_of_the_frame_in_each_joint(name: str, base: str,
     """T_bf as Pinocchio's; per joint j, T_bf = T_b,j- T_jf_placed with T_b,j- the pose of the
     frame right after P_j (Pinocchio's joint frame times M_j^-1), and T_jf_placed =
     M_j(q_j) T_jf_moved with T_jf_moved the frame in Pinocchio's joint frame."""
-    from casadi_calib.kinematics import chain_expression, chain_joints
+    from casadi_calib.robot.kinematics import chain_expression, chain_joints
 
     model = load_urdf(bundled_urdf(name))
     q = ca.SX.sym("q", model.nv)
@@ -470,7 +470,7 @@ def test_chain_expression_poses_of_the_frame_in_each_joint(name: str, base: str,
 
 
 def test_chain_expression_refuses_a_base_off_the_path() -> None:
-    from casadi_calib.kinematics import chain_expression
+    from casadi_calib.robot.kinematics import chain_expression
 
     model = load_urdf(bundled_urdf("arm7_prismatic"))
     with pytest.raises(ModelError, match="finger_left"):
@@ -480,7 +480,7 @@ def test_chain_expression_refuses_a_base_off_the_path() -> None:
 BAD_TREES = r"""
 import sys
 from casadi_calib.errors import ModelError
-from casadi_calib.robot import load_urdf_string
+from casadi_calib.robot.model import load_urdf_string
 
 LINKS = '<link name="a"/><link name="b"/><link name="c"/>'
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.zero_pose import ZeroPose
-from casadi_calib.outputs import atomic_write, number, vicon_zero_pose_params
+from casadi_calib.outputs.calibration_files import atomic_write, number, vicon_zero_pose_params
 
 StaticTransform = tuple[str, str, str, np.ndarray]
 """(name, frame_id, child_frame_id, T_frame_child)."""

@@ -7,7 +7,7 @@ before and after against the noise model, histograms of the whitened residuals p
 N(0, 1), the held-out errors against their prediction, the parameters' correlation matrix,
 identifiability and every warning, the chi2 test and, for a simulated recording (a
 ``<problem>.truth.json`` beside the problem file), the error against the truth. Figures are
-inline SVG (:mod:`casadi_calib.svg`); the page references nothing outside itself.
+inline SVG (:mod:`casadi_calib.outputs.svg`); the page references nothing outside itself.
 """
 
 from __future__ import annotations
@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from casadi_calib import lie, svg
-from casadi_calib.folders import process_umask
-from casadi_calib.outputs import atomic_write
-from casadi_calib.provenance import correlation, fit_quality
+from casadi_calib import lie
+from casadi_calib.outputs import svg
+from casadi_calib.outputs.calibration_files import atomic_write
+from casadi_calib.outputs.folders import process_umask
+from casadi_calib.outputs.provenance import correlation, fit_quality
 
 STYLE = """
 body{font-family:sans-serif;max-width:1180px;margin:1em auto;padding:0 1em;color:#222}

@@ -35,7 +35,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
-from casadi_calib.outputs import atomic_write, number, rpy_near
+from casadi_calib.outputs.calibration_files import atomic_write, number, rpy_near
 
 MOVING = ("revolute", "continuous", "prismatic", "floating", "planar")
 DEFAULT_ROOT = "calibration_base"

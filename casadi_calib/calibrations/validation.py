@@ -34,7 +34,6 @@ from casadi_calib import lie
 from casadi_calib.calibrations.arm_point import point_covariance
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.errors import CalibError, silenced
-from casadi_calib.provenance import fit_quality
 
 LOO_MAX_SAMPLES = 30
 """Leave-one-window-out up to this many samples; k-fold above."""
@@ -44,9 +43,10 @@ WARN_RATIO = 2.0
 
 
 def chi2_per_dof(result: Any) -> float | None:
-    """The fit's chi2/dof, read where result.json's fit-quality entry reads it."""
-    value = fit_quality(result)["chi2_per_dof"]
-    return None if value is None else float(value)
+    """The fit's chi2/dof (chi2 of the whitened residuals and priors over the degrees of freedom
+    left), as result.json's fit-quality entry prints it; None without degrees of freedom."""
+    dof = int(result.dof)
+    return float(result.chi2) / dof if dof > 0 else None
 
 
 def folds(n: int) -> tuple[str, list[np.ndarray]]:

@@ -14,7 +14,7 @@ them:
 Pinocchio stores some of these differently: a continuous joint as (cos θ, sin θ) (nq = 2, nv = 1)
 and a planar joint as (x, y, cos yaw, sin yaw). :func:`to_pinocchio_q` converts, so that
 ``pinocchio.framesForwardKinematics(model, data, to_pinocchio_q(model, q))`` can be compared with
-:mod:`casadi_calib.kinematics`. :func:`coordinate_names` names the entries: a 1-DoF joint by its
+:mod:`.kinematics`. :func:`coordinate_names` names the entries: a 1-DoF joint by its
 joint name, a multi-DoF joint as ``<joint>/x``, ``<joint>/y``, ``<joint>/yaw`` (or ``<joint>/<k>``
 for components without an obvious label); :func:`joint_positions_to_q` uses those names to read a
 JointState.

@@ -17,11 +17,11 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
-from casadi_calib.json_output import dumps
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.kind import Example
 from casadi_calib.kinds.zero_pose import TOOL_T_VR
-from casadi_calib.outputs import atomic_write
+from casadi_calib.outputs.calibration_files import atomic_write
+from casadi_calib.outputs.json_data import dumps
 from casadi_calib.simulate import (
     MotionProfile,
     RobotTruth,

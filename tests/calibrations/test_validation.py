@@ -1,4 +1,4 @@
-"""Held-out validation (casadi_calib.validation): folds, and the arm's held-out errors against
+"""Held-out validation (calibrations/validation.py): folds, and the arm's held-out errors against
 the noise model's prediction on simulated samples whose noise the model describes."""
 
 from __future__ import annotations
@@ -10,9 +10,7 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
-from casadi_calib.errors import CalibError
-from casadi_calib.robot import bundled_urdf, load_urdf
-from casadi_calib.validation import (
+from casadi_calib.calibrations.validation import (
     ARM_COMPONENTS,
     K_FOLDS,
     LOO_MAX_SAMPLES,
@@ -27,6 +25,8 @@ from casadi_calib.validation import (
     validate_arm,
     validate_samples,
 )
+from casadi_calib.errors import CalibError
+from casadi_calib.robot.model import bundled_urdf, load_urdf
 
 DEG = 180.0 / np.pi
 

@@ -1,0 +1,2 @@
+"""The robot: its Pinocchio model read from a URDF (:mod:`.model`) and its forward kinematics
+as CasADi expressions (:mod:`.kinematics`)."""
