@@ -41,7 +41,9 @@ from casadi_calib.outputs.provenance import (
     validation_warnings,
 )
 from casadi_calib.outputs.report import write_index, write_report
-from casadi_calib.pipeline import Solved, load_problems, solve_problem
+from casadi_calib.pipeline import load_problems, solve_problem
+from casadi_calib.records.exports import Exports
+from casadi_calib.records.solved import Solved
 
 RESULT_FORMAT = "casadi_calib.result/1"
 
@@ -63,7 +65,8 @@ class Outcome:
     folder: Path | None = None
     time_s: float = 0.0
     headline: str = ""
-    exports: dict[str, Any] = field(default_factory=dict)
+    exports: Exports = field(default_factory=Exports)
+    """What the problems that use this one take from it (a solved problem's)."""
     warnings: list[str] = field(default_factory=list)
     chi2: str = ""
     """chi2/dof of each solve, for the table (:mod:`casadi_calib.outputs.provenance`)."""
@@ -117,10 +120,10 @@ def result_document(solved: Solved, outputs: Sequence[str],
             for p in spec.input_files()
         ],
         "uses": {role: str(p) for role, p in spec.uses.items()},
-        "samples": solved.samples,
-        "noise": solved.noise,
-        "sampling": solved.sampling,
-        "estimates": solved.estimates,
+        "samples": {name: info.to_json() for name, info in solved.samples.items()},
+        "noise": {name: noise.to_json() for name, noise in solved.noise.items()},
+        "sampling": {name: record.to_json() for name, record in solved.sampling.items()},
+        "estimates": solved.estimates.to_json(),
         "solves": {name: {**r.as_dict(), **residual_rms(r)}
                    for name, r in solved.results.items()},
         "warnings": solved.warnings,
@@ -138,7 +141,7 @@ def headline(solved: Solved) -> str:
 
 
 def _solve_and_write(
-    spec: ProblemSpec, uses: dict[str, dict[str, Any]], out: Path, report: bool = True
+    spec: ProblemSpec, uses: dict[str, Exports], out: Path, report: bool = True
 ) -> Outcome:
     """One problem, in a worker or in-process; errors become a failed :class:`Outcome`."""
     try:

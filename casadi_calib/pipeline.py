@@ -22,7 +22,7 @@ from casadi_calib.errors import CalibError, ProblemError, collecting
 from casadi_calib.io import spec as parser
 from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import KINDS, kind_named
-from casadi_calib.kinds.kind import Solved, exports_of
+from casadi_calib.records.solved import Solved, Uses, exports_of
 
 __all__ = [
     "Solved",
@@ -48,7 +48,7 @@ def load_problems(paths: list[str | Path] | list[Path]) -> dict[Path, ProblemSpe
 
 def solve_problem(
     spec: ProblemSpec,
-    uses: Mapping[str, Solved | Mapping[str, Any]] | None = None,
+    uses: Uses | None = None,
     *,
     constraints: Sequence[Constraint] = (),
 ) -> Solved:
@@ -68,10 +68,10 @@ def solve_problem(
         solved = kind.solve(spec, uses, constraints)
     solved.warnings = list(dict.fromkeys(n.message for n in caught))
     for role, dep in uses.items():
-        if exports_of(dep).get("status") == "suspect":
+        if exports_of(dep).status == "suspect":
             solved.uses_suspect = True
             solved.warnings.append(f"it uses {spec.uses[role].name} ({role}), whose fit is suspect")
-    solved.exports["status"] = solved.status
+    solved.exports.status = solved.status
     solved.time_s = time.perf_counter() - started
     return solved
 

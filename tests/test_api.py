@@ -28,8 +28,8 @@ def test_solve_accepts_a_loaded_problem_file() -> None:
     truth = json.loads((PROBLEMS / "force.truth.json").read_text())["expected"]["tilt"]
     dC = result["dC"].value
     tilt = float(np.arccos(dC[2, 2]))
-    assert abs(tilt - truth) < 4 * solved.estimates["tilt"]["std"]
-    assert solved.estimates["tilt"]["value"] == pytest.approx(tilt, abs=1e-12)
+    assert abs(tilt - truth) < 4 * solved.estimates.tilt.std
+    assert solved.estimates.tilt.value == pytest.approx(tilt, abs=1e-12)
     # a tilt correction: a rotation about a horizontal axis
     assert abs(lie.so3_log(dC)[2]) < 1e-12
     with pytest.raises(ProblemError, match="its own data"):

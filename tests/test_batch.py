@@ -27,7 +27,7 @@ def test_load_problem_and_solve_it_in_python() -> None:
     r = result["r_v_bv"]
     assert all(abs(r.value.ravel()[k] - truth[k]) < 4 * r.std[k] for k in (0, 1))
     assert r.value.ravel()[2] == truth[2]  # the file's height, held fixed
-    assert "zero_pose" in solved.estimates and "zero_pose" in solved.exports
+    assert solved.estimates.zero_pose is not None and solved.exports.zero_pose is not None
 
 
 def test_dependencies_come_first_and_a_failed_one_stops_its_dependents(tmp_path: Path) -> None:
@@ -97,13 +97,13 @@ def test_result_folder_is_replaced_whole_or_not_at_all(tmp_path: Path) -> None:
 def test_a_scripted_casadi_constraint_joins_the_files(tmp_path: Path) -> None:
     spec = casadi_calib.load_problem(PROBLEMS / "arm.toml")
     free = casadi_calib.solve_problem(spec)
-    tool_length = float(free.estimates["T_et"]["xyz"][2])
+    tool_length = float(free.estimates.T_et.xyz[2])
     limit = tool_length - 0.002
     reach = casadi_calib.Constraint("tool length", lambda v: v["T_et"][2, 3], upper=limit)
     uses = {"base": casadi_calib.solve_problem(casadi_calib.load_problem(PROBLEMS / "base.toml"))}
     held = casadi_calib.solve_problem(spec, uses, constraints=[reach])
-    assert held.estimates["T_et"]["xyz"][2] <= limit + 1e-8
-    assert abs(held.estimates["T_ba"]["xyz"][2] - free.estimates["T_ba"]["xyz"][2]) < 1e-8
+    assert held.estimates.T_et.xyz[2] <= limit + 1e-8
+    assert abs(held.estimates.T_ba.xyz[2] - free.estimates.T_ba.xyz[2]) < 1e-8
     with pytest.raises(casadi_calib.CalibError, match="a force problem takes no constraints"):
         casadi_calib.solve_problem(casadi_calib.load_problem(PROBLEMS / "force.toml"),
                                    constraints=[reach])
@@ -124,8 +124,8 @@ def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None
     active = replace(spec, options={**spec.options, "active_zero_pose": (xyz, quat)})
     composed = casadi_calib.solve_problem(active)
     Z0 = lie.transform(lie.quat_xyzw_to_rotation(np.asarray(quat)), np.asarray(xyz))
-    Z = np.asarray(plain.exports["zero_pose"]["T"])
-    np.testing.assert_allclose(composed.exports["zero_pose"]["T"], Z @ Z0, atol=1e-12)
+    Z = plain.exports.zero_pose.T
+    np.testing.assert_allclose(composed.exports.zero_pose.T, Z @ Z0, atol=1e-12)
     text = (PROBLEMS / "base.toml").read_text() + (
         "[options.active_zero_pose]\nxyz = [0.1, -0.2, 0.05]\nquat_xyzw = [0, 0, 0.5, 0.5]\n"
     )

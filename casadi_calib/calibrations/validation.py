@@ -26,6 +26,7 @@ the yaw's drive directions in deg; forces in N.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -95,6 +96,101 @@ def _rms(values: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(v**2))) if v.size else None
 
 
+@dataclass(frozen=True)
+class HeldOutGroup:
+    """One group of components (``position``, ``rotation``, ``direction``, ``force``) of a
+    held-out validation, in ``unit`` (mm, deg, N): the RMS over the held-out samples of the
+    error's norm, the RMS the noise model predicts, their ratio, and (with the full fit's
+    chi2/dof) the prediction of the noise model rescaled by it; None where undefined."""
+
+    name: str
+    unit: str
+    rms: float | None
+    predicted_rms: float | None
+    ratio: float | None
+    predicted_rms_fitted_noise: float | None = None
+
+
+@dataclass(frozen=True)
+class HeldOutSample:
+    """One held-out sample: per group its error's norm (group unit; None: not finite) and per
+    component its error (the component's unit)."""
+
+    sample: int
+    norms: tuple[float | None, ...]
+    """Per group of :attr:`HeldOut.groups`, in their order."""
+    error: tuple[tuple[str, float | None], ...]
+
+
+@dataclass
+class HeldOut:
+    """result.json's ``validation`` of one solve (:func:`summary`): the method (``"none"``
+    when no fold could be solved, ``reason`` then says why), samples, skipped folds,
+    warnings, the groups' RMS, per component its unit and each sample's errors; a separate
+    recording predicted by the calibration, and for an arm with its geometry calibrated the
+    frames alone on the same folds (``frames_only``)."""
+
+    method: str
+    samples: int
+    skipped_folds: int
+    warnings: list[str]
+    reason: str | None = None
+    groups: tuple[HeldOutGroup, ...] = ()
+    units: tuple[tuple[str, str], ...] = ()
+    per_sample: tuple[HeldOutSample, ...] | None = None
+    separate_recording: HeldOut | None = None
+    frames_only: HeldOut | None = None
+
+    def to_json(self) -> dict[str, object]:
+        """The JSON data: ``<group>_rms_<unit>``, ``<group>_predicted_rms_<unit>``,
+        ``<group>_ratio`` (and ``<group>_predicted_rms_<unit>_fitted_noise``) per group;
+        ``per_sample`` entries with ``<group>_<unit>`` and ``error``."""
+        out: dict[str, object] = {"method": self.method, "samples": self.samples,
+                                  "skipped_folds": self.skipped_folds,
+                                  "warnings": list(self.warnings)}
+        if self.reason is not None:
+            out["reason"] = self.reason
+        for g in self.groups:
+            out[f"{g.name}_rms_{g.unit}"] = g.rms
+            out[f"{g.name}_predicted_rms_{g.unit}"] = g.predicted_rms
+            out[f"{g.name}_ratio"] = g.ratio
+            if g.predicted_rms_fitted_noise is not None:
+                out[f"{g.name}_predicted_rms_{g.unit}_fitted_noise"] = (
+                    g.predicted_rms_fitted_noise)
+        if self.per_sample is not None:
+            out["units"] = dict(self.units)
+            out["per_sample"] = [
+                {"sample": s.sample,
+                 **{f"{g.name}_{g.unit}": v for g, v in zip(self.groups, s.norms, strict=True)},
+                 "error": dict(s.error)}
+                for s in self.per_sample]
+        if self.separate_recording is not None:
+            out["separate_recording"] = self.separate_recording.to_json()
+        if self.frames_only is not None:
+            out["frames_only"] = self.frames_only.to_json()
+        return out
+
+
+@dataclass(frozen=True)
+class NotValidated:
+    """No held-out validation, and why (one drive, no recording)."""
+
+    reason: str
+    warnings: tuple[str, ...] = ()
+    reason_last: bool = False
+    """result.json's order of the keys: ``method, warnings, reason`` (the zero pose's) instead
+    of ``method, reason, warnings``."""
+
+    method = "none"
+    separate_recording = None
+    frames_only = None
+
+    def to_json(self) -> dict[str, object]:
+        if self.reason_last:
+            return {"method": "none", "warnings": list(self.warnings), "reason": self.reason}
+        return {"method": "none", "reason": self.reason, "warnings": list(self.warnings)}
+
+
 def summary(
     method: str,
     errors: np.ndarray,
@@ -104,55 +200,54 @@ def summary(
     components: Sequence[str],
     variance_factor: float | None = None,
     reasons: Sequence[str] = (),
-) -> dict[str, Any]:
+) -> HeldOut:
     """result.json's ``validation``: per group (name -> (component indices, scale, unit)) the
     held-out RMS of the error's norm, the RMS the noise model predicts and their ratio; each
     sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`, and one when folds
     were skipped (``reasons``: their errors, the first is named). With ``variance_factor``
     (the full fit's chi2/dof) also the prediction of the noise model scaled to the fit's
     residuals."""
-    out: dict[str, Any] = {"method": method, "samples": len(errors),
-                           "skipped_folds": skipped, "warnings": []}
+    warnings: list[str] = []
     first = f": the first: {reasons[0]}" if reasons else ""
     if errors.shape[1] == 0:
-        out["method"] = "none"
-        out["reason"] = "no fold of held-in samples could be solved" + first
-        out["warnings"].append(f"no held-out validation: none of the {skipped} folds of "
-                               f"held-in samples could be solved{first}")
-        return out
+        warnings.append(f"no held-out validation: none of the {skipped} folds of "
+                        f"held-in samples could be solved{first}")
+        return HeldOut("none", len(errors), skipped, warnings,
+                       reason="no fold of held-in samples could be solved" + first)
     if skipped:
-        out["warnings"].append(f"held-out validation: {skipped} folds of held-in samples could "
-                               f"not be solved and were skipped{first}")
-    per_sample: list[dict[str, Any]] = [{"sample": i} for i in range(len(errors))]
+        warnings.append(f"held-out validation: {skipped} folds of held-in samples could "
+                        f"not be solved and were skipped{first}")
+    found: list[HeldOutGroup] = []
+    norms: list[list[float | None]] = [[] for _ in range(len(errors))]
     for name, (idx, scale, unit) in groups.items():
         ix = list(idx)
         norm = scale * np.linalg.norm(errors[:, ix], axis=1)
         var = scale**2 * np.trace(covs[:, ix][:, :, ix], axis1=1, axis2=2)
         rms = _rms(norm)
         predicted = _rms(np.sqrt(var))
-        out[f"{name}_rms_{unit}"] = rms
-        out[f"{name}_predicted_rms_{unit}"] = predicted
         ratio = None if rms is None or not predicted else rms / predicted
-        out[f"{name}_ratio"] = ratio
+        fitted = None
         if variance_factor is not None and predicted is not None and variance_factor > 0:
             # the noise model rescaled by the fit's chi2/dof: what the residuals say the noise is
-            out[f"{name}_predicted_rms_{unit}_fitted_noise"] = predicted * np.sqrt(variance_factor)
+            fitted = float(predicted * np.sqrt(variance_factor))
+        found.append(HeldOutGroup(name, unit, rms, predicted, ratio, fitted))
         if ratio is not None and ratio > WARN_RATIO:
-            out["warnings"].append(
+            warnings.append(
                 f"held-out {name} error {rms:.3g} {unit} RMS is {ratio:.1f} times what the noise "
                 f"model predicts ({predicted:.3g} {unit}): the model, the noise sigmas or some "
                 "samples are wrong"
             )
-        for i, s in enumerate(per_sample):
-            s[f"{name}_{unit}"] = float(norm[i]) if np.isfinite(norm[i]) else None
+        for i, row in enumerate(norms):
+            row.append(float(norm[i]) if np.isfinite(norm[i]) else None)
     scale_unit = {k: (scale, unit) for idx, scale, unit in groups.values() for k in idx}
-    for i, s in enumerate(per_sample):
-        s["error"] = {c: (float(scale_unit[k][0] * errors[i, k])
-                          if np.isfinite(errors[i, k]) else None)
-                      for k, c in enumerate(components)}
-    out["units"] = {c: scale_unit[k][1] for k, c in enumerate(components)}
-    out["per_sample"] = per_sample
-    return out
+    per_sample = tuple(
+        HeldOutSample(i, tuple(norms[i]), tuple(
+            (c, float(scale_unit[k][0] * errors[i, k]) if np.isfinite(errors[i, k]) else None)
+            for k, c in enumerate(components)))
+        for i in range(len(errors)))
+    units = tuple((c, scale_unit[k][1]) for k, c in enumerate(components))
+    return HeldOut(method, len(errors), skipped, warnings, groups=tuple(found), units=units,
+                   per_sample=per_sample)
 
 
 ARM_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
@@ -195,7 +290,7 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
                  extra: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
                  cov_T_wt: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
                  initial: Any = "closed_form",
-                 ) -> dict[str, Any]:
+                 ) -> HeldOut:
     """result.json's ``validation`` of an arm calibration (module docstring); ``extra``: the
     samples (q, T_wt, T_wb) of a separate recording, predicted by ``cal``; ``cov_T_wt``,
     ``cov_T_wb``: the samples' covariances the full solve was weighted with, which the held-in
@@ -241,7 +336,7 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
         e2, c2 = arm_errors(cal, calibrator, q2, T2, B2,
                             np.broadcast_to(fallback, (len(q2), 6)))
-        doc["separate_recording"] = summary("separate recording", e2, c2, 0, arm_groups(),
+        doc.separate_recording = summary("separate recording", e2, c2, 0, arm_groups(),
                                             ARM_COMPONENTS)
     return doc
 
@@ -278,7 +373,7 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
                    cal: Any, sigma: float,
                    extra: tuple[np.ndarray, np.ndarray, np.ndarray | None, Any] | None = None,
                    cov_m: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
-                   ) -> dict[str, Any]:
+                   ) -> HeldOut:
     """result.json's ``validation`` of a marker calibration (``measurement = "point"``): the
     held-out marker positions in mm (:func:`point_errors`), each fold solved with the full
     solve's weights (``cov_m`` (N, 3, 3) in {w}, ``cov_T_wb``; ``None``: ``sigma`` (m) per
@@ -315,7 +410,7 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
         q2, P2, B2, S2 = extra
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
         e2, c2 = point_errors(cal, calibrator, q2, P2, B2, noise_in_b(B2, P2, S2, None))
-        doc["separate_recording"] = summary("separate recording", e2, c2, 0, groups,
+        doc.separate_recording = summary("separate recording", e2, c2, 0, groups,
                                             POINT_COMPONENTS)
     return doc
 
@@ -342,7 +437,7 @@ def validate_samples(
     scale: float,
     unit: str,
     vf: float | None = None,
-) -> dict[str, Any]:
+) -> HeldOut:
     """Cross-validation of a kind whose held-out error is ``residual(fitted, out)`` (k, m) with
     measurement variances ``sigma2(out)`` (k, m); errors reported times ``scale`` in ``unit``."""
 

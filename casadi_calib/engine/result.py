@@ -8,7 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.uncertainty import Identifiability
+from casadi_calib.engine.variance import ModelError
 
 
 @dataclass(frozen=True)
@@ -183,10 +185,10 @@ class Result:
     gate_correlation: float = 1.0
     prior_only: tuple[str, ...] = ()
     """The directions only a prior determines (priors not marked intended), described."""
-    model_error: dict[str, Any] = field(default_factory=dict)
+    model_error: dict[str, ModelError] = field(default_factory=dict)
     """Per term with an unmodelled error in its samples' covariance, its
     :class:`~casadi_calib.engine.variance.ModelError` (estimated or given)."""
-    correlation: dict[str, Any] = field(default_factory=dict)
+    correlation: dict[str, SampleCorrelation] = field(default_factory=dict)
     """Per term whose samples have stamps, the autocorrelation of its whitened residuals
     (:class:`~casadi_calib.engine.correlation.SampleCorrelation`: ``g``, ``kappa``, the lag
     window), by which the covariance allows for noise correlated in time."""

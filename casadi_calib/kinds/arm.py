@@ -48,7 +48,9 @@ from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import arm_flange, common
 from casadi_calib.kinds import arm_plan as plan_keys
+from casadi_calib.kinds.arm_records import ArmArrays, ArmEstimates
 from casadi_calib.kinds.arm_samples import (
+    ReadRecord,
     base_poses,
     calibrate,
     hand_tool_covariance,
@@ -66,6 +68,14 @@ from casadi_calib.outputs import urdf as urdf_output
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.outputs.launch import write_static_transforms
 from casadi_calib.outputs.urdf import DEFAULT_ROOT, write_arm_urdfs
+from casadi_calib.records.estimates import (
+    NamesEstimate,
+    PlacementsEstimate,
+    ReductionEstimate,
+    TransformEstimate,
+    VectorEstimate,
+)
+from casadi_calib.records.frames import FramePair
 from casadi_calib.robot.kinematics import pinocchio_pose
 from casadi_calib.robot.model import coordinate_names, load_urdf
 
@@ -487,7 +497,7 @@ class ArmKind(Kind):
         flange = arm_flange.uses_flange(spec)
         model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
         calibrator = arm_calibrator(spec, constraints, model=model)
-        record: dict[str, Any] = {}
+        record = ReadRecord()
         other = None
         if flange:
             samples = arm_flange.read_samples(spec, record)
@@ -504,10 +514,11 @@ class ArmKind(Kind):
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
-        motion = record["sampling"]["mode"] == "motion"
+        sampling = record.done()
+        motion = sampling.mode == "motion"
         noise_dof = pose_noise_dof(samples, T_wb is not None)
         given = hand_tool_covariance(spec, samples) if hand else None
-        samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, record["sampling"],
+        samples, clock = refine_clock(calibrator, samples, T_wb, cov_T_wb, sampling,
                                       hand=hand, hand_cov=given)
         if flange:
             cal, cov_wt, cov_wb, correlation = arm_flange.calibrate(
@@ -520,32 +531,16 @@ class ArmKind(Kind):
                 hand_cov=given, model_error=model_error_of(spec),
                 max_model_error=max_model_error_of(spec))
         if correlation is not None:
-            record["sampling"]["correlation"] = correlation
-        cal = with_clock_uncertainty(cal, clock, correlation, record["sampling"])
+            sampling.correlation = correlation
+        cal = with_clock_uncertainty(cal, clock, correlation, sampling)
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
-        solved.arrays["arm"] = {"samples": samples, "T_wb": T_wb, "cov_T_wt": cov_wt,
-                                "cov_T_wb": cov_wb, "noise_dof": noise_dof, "model": model}
-        solved.sampling["arm"] = record["sampling"]
+        solved.arrays["arm"] = ArmArrays(samples, T_wb, cov_wt, cov_wb, noise_dof, model)
+        solved.sampling["arm"] = sampling
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         common.record_time_offset(solved, "arm", samples)
-        for name in ("T_ba", "T_et"):
-            solved.estimates[name] = common.transform(cal.result[name].value,
-                                                      cal.result[name].std)
-        if cal.joint_offsets is not None:
-            solved.estimates["dq"] = common.vector(
-                cal.joint_offsets, cal.result["dq"].std, "rad", tuple(cal.result["dq"].components)
-            )
-            solved.estimates["dq_held"] = list(cal.held_offsets)
-        if calibrator.kinematics != "none":
-            solved.estimates["reduction"] = _reduction_record(cal.reduction)
-        if cal.placements:
-            solved.estimates["placements"] = {
-                joint: {**common.transform(T, cal.result[placement_block(joint)].std),
-                        "urdf_origin": True}
-                for joint, T in cal.placements.items()
-            }
+        solved.estimates = _estimates(cal, calibrator.kinematics != "none")
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         names = spec.output_options["names"]
         offsets = None
@@ -575,18 +570,19 @@ class ArmKind(Kind):
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
                     initial=spec.options["start"],
                     cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
-                doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
-                                                  frames_cal, sigma, extra, **weights,
-                                                  initial=start)
-            doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
+                frames_only = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
+                                           frames_cal, sigma, extra, **weights, initial=start)
+            frames_only.warnings = []  # a comparison, not this calibration's check
+            doc.frames_only = frames_only
         solved.validation = {"arm": doc}
         return solved
 
     def _solve_point(self, spec: ProblemSpec, uses: Uses,
                      constraints: Sequence[Constraint]) -> Solved:
         calibrator = point_calibrator(spec, constraints)
-        record: dict[str, Any] = {}
+        record = ReadRecord()
         samples = read_samples(spec, calibrator.model, record)
+        sampling = record.done()
         other = None
         if spec.bags.get("validation_bags"):  # refused before the solve if not separate
             other = read_samples(spec, calibrator.model, key="validation_bags")
@@ -599,18 +595,18 @@ class ArmKind(Kind):
         hand = common.hand_noise(spec)
         cal, cov_wt, cov_wb, correlation = calibrate(
             calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-            hand=hand, motion=record["sampling"]["mode"] == "motion",
+            hand=hand, motion=sampling.mode == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None),
             model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         if correlation is not None:
-            record["sampling"]["correlation"] = correlation
+            sampling.correlation = correlation
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
-        solved.sampling["arm"] = record["sampling"]
+        solved.sampling["arm"] = sampling
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
-        solved.estimates["T_ba"] = common.transform(cal.result["T_ba"].value,
-                                                    cal.result["T_ba"].std)
-        solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
-                                                   ("x", "y", "z"))
+        solved.estimates = ArmEstimates(
+            TransformEstimate.of(cal.result["T_ba"].value, cal.result["T_ba"].std),
+            r_e_me=VectorEstimate.of(cal.r_e_me, cal.result["r_e_me"].std, "m",
+                                     ("x", "y", "z")))
         common.record_time_offset(solved, "arm", samples)
         blocks = {"T_ba": cal.result["T_ba"]}
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
@@ -639,7 +635,7 @@ class ArmKind(Kind):
             offsets = {n: float(v) for n, v in zip(names, cal.joint_offsets, strict=True)
                        if v != 0.0}
         placements = getattr(cal, "placements", None) or None
-        solved.frames = {k: {"parent": p, "child": c} for k, (p, c, _) in transforms.items()}
+        solved.frames = {k: FramePair(p, c) for k, (p, c, _) in transforms.items()}
         if urdf is None:
             warn(arm_flange.NO_URDF_NOTE, CalibWarning, stacklevel=2)
         else:
@@ -678,30 +674,29 @@ class ArmKind(Kind):
     def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
         return evaluate_arm(solved, old)
 
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        parts = []
-        for name in ("T_ba", "T_et"):
-            if name in estimates:
-                xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
-                parts.append(f"{name} xyz [{xyz}] mm")
-        if "r_e_me" in estimates:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
-            parts.append(f"marker r_e_me [{xyz}] mm")
-        return "; ".join(parts)
 
-
-def _reduction_record(reduction: Any) -> dict[str, Any]:
-    """result.json's ``estimates.reduction``: what is estimated, what is held at nominal
-    because the others absorb it exactly, what the recorded configurations leave undetermined,
-    and which combination each retained parameter stands for (``beta_i = theta_i +
-    sum_h c_ih theta_h`` over the held h)."""
-    return {
-        "retained": list(reduction.retained),
-        "held": list(reduction.held),
-        "undetermined_by_data": list(reduction.poor),
-        "held_by_data": list(reduction.held_by_data),
-        "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
-    }
+def _estimates(cal: Any, kinematic: bool) -> ArmEstimates:
+    """The arm's estimates from its calibration (an ``ArmCalibration``): the frames, and the
+    joint offsets, base-parameter reduction and joint origins it estimated."""
+    result = cal.result
+    dq = held = reduction = placements = None
+    if cal.joint_offsets is not None:
+        dq = VectorEstimate.of(cal.joint_offsets, result["dq"].std, "rad",
+                               tuple(result["dq"].components))
+        held = NamesEstimate(tuple(cal.held_offsets))
+    if kinematic:
+        r = cal.reduction
+        reduction = ReductionEstimate(
+            tuple(r.retained), tuple(r.held), tuple(r.poor), tuple(r.held_by_data),
+            {k: {h: float(c) for h, c in v.items()} for k, v in r.combinations.items()})
+    if cal.placements:
+        placements = PlacementsEstimate({
+            joint: TransformEstimate.of(T, result[placement_block(joint)].std, urdf_origin=True)
+            for joint, T in cal.placements.items()})
+    return ArmEstimates(
+        TransformEstimate.of(result["T_ba"].value, result["T_ba"].std),
+        TransformEstimate.of(result["T_et"].value, result["T_et"].std),
+        dq=dq, dq_held=held, reduction=reduction, placements=placements)
 
 
 def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()

@@ -20,8 +20,9 @@ from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.io.sampling import rotation_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_samples import ReadRecord, checked_samples
 from casadi_calib.kinds.arm_samples import calibrate as solve
-from casadi_calib.kinds.arm_samples import checked_samples
+from casadi_calib.records.recording import CorrelationRecord, SamplingRecord
 
 DATA_KEYS = (
     common.topic("ee_topic", POSE_TYPES, False,
@@ -85,7 +86,7 @@ def validate(spec: ProblemSpec, error: ErrorAt, kinematics: str) -> None:
                     "prior_sigma", "no joints with flange poses (ee_topic or ee_tf)")
 
 
-def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
+def read_samples(spec: ProblemSpec, record: ReadRecord | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples of recording ``key``: static windows of the flange poses, the
     tool's and the base's (topics or TF); the clock offset
@@ -119,21 +120,21 @@ def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
                              time_offset_ns=int(offset))
     samples = checked_samples(spec, samples, s, T_base)
     if record is not None:
-        record["notes"] = notes
+        record.notes = notes
         sources = {"ee": len(s["ee"]), "tool": len(s["tool"])}
         if "base" in s:
             sources["base"] = len(s["base"])
-        record["sampling"] = {
-            "mode": "static",
-            "samples": len(samples.q_a),
-            "messages_per_source": sources,
-            "time_offset_s": samples.time_offset_ns / 1e9,
-            "time_offset_std_s": std,
-            "time_offset_source": ("problem file" if spec.time_offset != "estimate"
-                                   else "estimated"),
-            "time_offset_segments": [],
-            "summary": samples.summary,
-        }
+        record.sampling = SamplingRecord(
+            mode="static",
+            samples=len(samples.q_a),
+            messages_per_source=sources,
+            time_offset_s=samples.time_offset_ns / 1e9,
+            time_offset_std_s=std,
+            time_offset_source=("problem file" if spec.time_offset != "estimate"
+                                else "estimated"),
+            time_offset_segments=[],
+            summary=samples.summary,
+        )
     return samples
 
 
@@ -161,7 +162,7 @@ def with_flange_noise(tool_cov: np.ndarray, ee_cov: np.ndarray, T_et: np.ndarray
 def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None,
               cov_T_wb: np.ndarray | None, *, hand: bool, noise_dof: float,
               model_error: Any = None, max_model_error: Any = None,
-              ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
+              ) -> tuple[Any, np.ndarray | None, np.ndarray | None, CorrelationRecord | None]:
     """:func:`~casadi_calib.kinds.arm_samples.calibrate` with the flange poses' noise in the
     weights: their term (:func:`with_flange_noise`) depends on ``T_et``, so a first solve
     (closed-form start, gate off, silenced) gives ``T_et`` and the second, started there, is

@@ -7,18 +7,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.calibrations import apply_zero_pose
+from casadi_calib.calibrations import ZeroPose, apply_zero_pose
 from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.clock import ClockFit, refine_arm
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
-from casadi_calib.errors import CalibWarning, DataError, silenced, warn
+from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
@@ -36,7 +36,10 @@ from casadi_calib.io.sampling import (
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.kind import Uses, exports_of
+from casadi_calib.records.exports import exports_as
+from casadi_calib.records.recording import CorrelationRecord, OffsetSegment, SamplingRecord
 from casadi_calib.robot.model import coordinate_names
 
 
@@ -47,14 +50,38 @@ def base_poses(
     the covariance of each (carried through the same re-zeroing)."""
     T_wb, cov_T_wb = samples.T_wb, samples.cov_T_wb
     if T_wb is not None and "base" in uses:
-        base = exports_of(uses["base"])
+        base = exports_as(exports_of(uses["base"]), BaseExports, "base")
         # recorded under the same vicon_bridge zero pose Z_0 as the base's recordings
-        active = np.asarray(base.get("active_zero_pose", np.eye(4)))
-        zero = common.zero_pose_from(base["zero_pose"])
+        active = np.eye(4) if base.active_zero_pose is None else base.active_zero_pose
+        zero = used_zero_pose(base)
         T_wb = apply_zero_pose(recorded_to_raw(T_wb, active), zero)
         if cov_T_wb is not None:
             cov_T_wb = rezeroed_covariance(cov_T_wb, zero, active)
     return T_wb, cov_T_wb
+
+
+def used_zero_pose(base: BaseExports) -> ZeroPose:
+    """The zero pose of the base problem an arm problem uses (one that has none cannot fill
+    the role ``base``: the registry's roles make it so)."""
+    if base.zero_pose is None:
+        raise CalibError("internal error (please report): [uses] base: the base problem "
+                         "exports no zero pose")
+    return base.zero_pose
+
+
+@dataclass
+class ReadRecord:
+    """What reading an arm recording says for result.json: its sampling record (set by
+    :func:`read_samples`) and the notes of what was dropped or changed."""
+
+    sampling: SamplingRecord | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def done(self) -> SamplingRecord:
+        """The sampling record, once the recording was read."""
+        if self.sampling is None:
+            raise CalibError("internal error (please report): the arm's samples were not read")
+        return self.sampling
 
 
 def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
@@ -114,7 +141,7 @@ def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSample
             f"same recording or session, already fitted; {SEPARATE}")
 
 
-def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
+def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
@@ -202,25 +229,25 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
         samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
     samples = checked_samples(spec, samples, s, T_base, require_noise=not point)
     if record is not None:
-        record["notes"] = notes
+        record.notes = notes
         sources = {"joints": len(s["q"]), "tool": len(s["tool"])}
         if "base" in s:
             sources["base"] = len(s["base"])
         explicit = spec.time_offset != "estimate"
-        record["sampling"] = {
-            "mode": mode,
-            "samples": len(samples.q_a),
-            "messages_per_source": sources,
-            "time_offset_s": samples.time_offset_ns / 1e9,
-            "time_offset_std_s": std,
-            "time_offset_source": "problem file" if explicit else "estimated",
-            "time_offset_segments": [
-                {"start_s": (g.start_ns - int(joints.t_ns[0])) / 1e9,
-                 "stop_s": (g.stop_ns - int(joints.t_ns[0])) / 1e9,
-                 "offset_s": None if g.offset_ns is None else g.offset_ns / 1e9,
-                 "std_s": g.std_s} for g in segments],
-            "summary": samples.summary,
-        }
+        record.sampling = SamplingRecord(
+            mode=mode,
+            samples=len(samples.q_a),
+            messages_per_source=sources,
+            time_offset_s=samples.time_offset_ns / 1e9,
+            time_offset_std_s=std,
+            time_offset_source="problem file" if explicit else "estimated",
+            time_offset_segments=[
+                OffsetSegment((g.start_ns - int(joints.t_ns[0])) / 1e9,
+                              (g.stop_ns - int(joints.t_ns[0])) / 1e9,
+                              None if g.offset_ns is None else g.offset_ns / 1e9, g.std_s)
+                for g in segments],
+            summary=samples.summary,
+        )
     return samples
 
 
@@ -243,7 +270,7 @@ def calibrate(
     *, gate: Any = "two-sided", initial: Any = "closed_form", hand: bool = False,
     motion: bool = False, noise_dof: float = math.inf, hand_cov: np.ndarray | None = None,
     model_error: Any = None, max_model_error: Any = None,
-) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
+) -> tuple[Any, np.ndarray | None, np.ndarray | None, CorrelationRecord | None]:
     """Solve the arm (an ArmCalibrator, or a PointCalibrator for ``measurement = "point"``) on
     its samples: ``(calibration, cov_T_wt, cov_T_wb, correlation record)``, the covariances as
     weighted (None: the calibrator's sigmas, ``hand``).
@@ -292,8 +319,8 @@ def calibrate(
             cov_wb = None if cov_wb is None else cov_wb * scale
     cal = solve(cov_wt, cov_wb, gate, stamps)
     correlation = next(iter(cal.result.correlation.values()))
-    record = {**correlation.summary(), "noise_scale": round(scale, 4),
-              "source": "residuals at the solution, in time order"}
+    record = CorrelationRecord(correlation, round(scale, 4),
+                               "residuals at the solution, in time order")
     if correlation.saturated:
         warn(
             f"the residuals stay correlated to the end of the {correlation.window_s:g} s lag "
@@ -305,7 +332,7 @@ def calibrate(
 
 def refine_clock(
     calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
-    record: dict[str, Any], *, hand: bool = False, hand_cov: np.ndarray | None = None,
+    record: SamplingRecord, *, hand: bool = False, hand_cov: np.ndarray | None = None,
 ) -> tuple[ArmSamples, ClockFit | None]:
     """Motion samples of an :class:`~casadi_calib.calibrations.arm.ArmCalibrator` (pose
     measurements) whose clock offset was estimated from the speeds' correlation: the
@@ -315,8 +342,8 @@ def refine_clock(
     offset (``q - q' delta``) and the fit; unchanged samples and ``None`` for other samples
     (static windows, snapshots, an offset given in the file or not determined). ``record``
     (result.json's ``sampling``) gets the fit's offset and keeps the correlation's beside it."""
-    if (samples.q_rate is None or record.get("time_offset_source") != "estimated"
-            or record.get("time_offset_std_s") is None):
+    speeds_std = record.time_offset_std_s
+    if samples.q_rate is None or record.time_offset_source != "estimated" or speeds_std is None:
         return samples, None
     cov_wt = hand_cov if hand else samples.cov_T_wt
     cov_wb = None if hand or T_wb is None else cov_T_wb
@@ -328,27 +355,26 @@ def refine_clock(
                                 cov_T_wt=cov_wt, cov_T_wb=cov_wb)
 
     with silenced():
-        clock = refine_arm(calibrator, samples.q_a, samples.q_rate,
-                           record["time_offset_std_s"], solve)
-    record["time_offset_from_speeds_s"] = record["time_offset_s"]
-    record["time_offset_from_speeds_std_s"] = record["time_offset_std_s"]
+        clock = refine_arm(calibrator, samples.q_a, samples.q_rate, speeds_std, solve)
+    record.time_offset_from_speeds_s = record.time_offset_s
+    record.time_offset_from_speeds_std_s = speeds_std
     if clock.std_s is None:
-        record["time_offset_method"] = ("speeds' correlation (the fit's cost does not curve "
-                                        "with the offset: too little motion)")
+        record.time_offset_method = ("speeds' correlation (the fit's cost does not curve "
+                                     "with the offset: too little motion)")
         return samples, None
     offset_ns = samples.time_offset_ns + round(clock.delta_s * 1e9)
-    record["time_offset_s"] = offset_ns / 1e9
-    record["time_offset_std_s"] = clock.std_s
-    record["time_offset_method"] = (f"fit: the arm's cost profiled over the offset "
-                                    f"({clock.solves} solves), started from the speeds' "
-                                    "correlation")
+    record.time_offset_s = offset_ns / 1e9
+    record.time_offset_std_s = clock.std_s
+    record.time_offset_method = (f"fit: the arm's cost profiled over the offset "
+                                 f"({clock.solves} solves), started from the speeds' "
+                                 "correlation")
     return replace(samples, q_a=samples.q_a - samples.q_rate * clock.delta_s,
                    time_offset_ns=offset_ns), clock
 
 
 def with_clock_uncertainty(cal: Any, clock: ClockFit | None,
-                           correlation: dict[str, Any] | None,
-                           record: dict[str, Any]) -> Any:
+                           correlation: CorrelationRecord | None,
+                           record: SamplingRecord) -> Any:
     """The calibration with the refined clock offset's uncertainty in its covariance
     (``s s^T Var(dtau)``, ``s = dx/dtau``: :meth:`~casadi_calib.engine.result.Result.
     with_response`): ``Var = f g / cost''``, ``cost''`` at the white weights of the profile's
@@ -359,9 +385,9 @@ def with_clock_uncertainty(cal: Any, clock: ClockFit | None,
         return cal
     found = next(iter(cal.result.correlation.values()), None)
     inflation = (1.0 if correlation is None or found is None
-                 else float(correlation["noise_scale"]) * max(found.inefficiency, 1.0))
+                 else correlation.noise_scale * max(found.inefficiency, 1.0))
     variance = clock.std_s**2 * inflation
-    record["time_offset_std_s"] = float(np.sqrt(variance))
+    record.time_offset_std_s = float(np.sqrt(variance))
     s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
     return replace(cal, result=cal.result.with_response(s[:, None], np.array([[variance]])))
 
@@ -376,7 +402,7 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
     base or when the zero pose's covariance is unknown."""
     if "base" not in uses:
         return result
-    zero = common.zero_pose_from(exports_of(uses["base"])["zero_pose"])
+    zero = used_zero_pose(exports_as(exports_of(uses["base"]), BaseExports, "base"))
     S = np.asarray(zero.covariance, dtype=float)
     if not np.all(np.isfinite(S)) or not np.any(S):
         return result

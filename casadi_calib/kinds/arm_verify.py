@@ -32,6 +32,7 @@ from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.zero_pose import adjoint
 from casadi_calib.engine.quality import gate_range
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_records import ArmArrays
 from casadi_calib.kinds.kind import Solved
 from casadi_calib.robot.kinematics import pinocchio_pose
 
@@ -78,34 +79,35 @@ def model_error(old: Mapping[str, Any]) -> tuple[float, float] | None:
 
 def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
     """verify.json's ``evaluation`` (module doc) of the new solve ``solved``, on the samples it
-    was solved on (``solved.arrays["arm"]``: the same windows, clock offset and weights)."""
+    was solved on (``solved.arrays["arm"]``, :class:`~casadi_calib.kinds.arm_records.ArmArrays`:
+    the same windows, clock offset and weights)."""
     spec = solved.spec
     estimates = old.get("estimates", {})
     arrays = solved.arrays.get("arm")
-    if arrays is None:
+    if not isinstance(arrays, ArmArrays):
         return {"available": False, "reason": "(a tracked point: compared by T_ba only)"}
     if any(k in estimates for k in ("dq", "placements")) or not all(
             k in estimates for k in BLOCKS):
         return {"available": False, "reason": "(the old result estimated the arm's geometry "
                 "or lacks T_ba, T_et: compared by its frames)"}
-    samples, T_wb = arrays["samples"], arrays["T_wb"]
+    samples, T_wb = arrays.samples, arrays.T_wb
     n = len(samples.q_a)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
     T_ba, T_et = _old_transform(estimates, "T_ba"), _old_transform(estimates, "T_et")
     robot = spec.robot
-    X = np.array([pinocchio_pose(arrays["model"], robot["ee"], q, base=robot["arm_base"])
+    X = np.array([pinocchio_pose(arrays.model, robot["ee"], q, base=robot["arm_base"])
                   for q in samples.q_a]) @ T_et
     T_pred = base @ T_ba @ X
     e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M), dtype=float).ravel()
                   for P, M in zip(T_pred, samples.T_wt, strict=True)])
-    if arrays["cov_T_wt"] is None:  # the file's sigmas by hand
+    if arrays.cov_T_wt is None:  # the file's sigmas by hand
         p, r = common.pose_sigmas(spec)
         S = np.broadcast_to(np.diag([p**2] * 3 + [r**2] * 3), (n, 6, 6)).copy()
         nu = math.inf
     else:
-        S = residual_covariance(base, samples.T_wt, arrays["cov_T_wt"],
-                                None if T_wb is None else arrays["cov_T_wb"])
-        nu = float(arrays["noise_dof"])
+        S = residual_covariance(base, samples.T_wt, arrays.cov_T_wt,
+                                None if T_wb is None else arrays.cov_T_wb)
+        nu = float(arrays.noise_dof)
     unmodelled = model_error(old)
     if unmodelled is not None:
         S = S + np.diag([unmodelled[0] ** 2] * 3 + [unmodelled[1] ** 2] * 3)

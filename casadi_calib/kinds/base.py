@@ -4,6 +4,7 @@ Vicon zero pose (note secs. 2, 3.1, 3.2), from a rotation and a drive recording.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from casadi_calib.engine import Constraint
@@ -13,6 +14,7 @@ from casadi_calib.kinds.base_centre import (
     CENTRE_OPTIONS,
     ROTATION_BAGS,
     ZERO_POSE_FILES,
+    centre_estimates,
     example_options,
     finish_base,
     rotation_samples,
@@ -28,8 +30,32 @@ from casadi_calib.kinds.base_yaw import (
     example_data,
     example_noise_and_outputs,
     solve_yaw,
+    yaw_estimate,
+    yaw_export,
 )
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.records.estimates import (
+    Estimates,
+    ScalarEstimate,
+    VectorEstimate,
+    ZeroPoseEstimate,
+)
+
+
+@dataclass(frozen=True)
+class BaseEstimates(Estimates):
+    """What a base problem estimates: the forward direction ``theta_vb`` (rad), the centre of
+    rotation ``r_v_bv`` in the Vicon model {v} and where the base turned, ``r_w_bw`` (m), and
+    vicon_bridge's zero pose."""
+
+    theta_vb: ScalarEstimate
+    r_v_bv: VectorEstimate
+    r_w_bw: VectorEstimate
+    zero_pose: ZeroPoseEstimate | None = None
+
+    def headline(self) -> str:
+        return "; ".join(common.headline_yaw(self.theta_vb)
+                         + common.headline_centre(self.r_v_bv))
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -70,11 +96,12 @@ class BaseKind(Kind):
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         centre = solve_centre(spec, solved, rotation_samples(spec))
-        finish_base(spec, solved, centre, yaw)
+        zero, exports = finish_base(spec, solved, centre, yaw)
+        exports.yaw = yaw_export(yaw)
+        solved.exports = exports
+        solved.estimates = BaseEstimates(yaw_estimate(yaw), *centre_estimates(centre),
+                                         zero_pose=zero)
         return solved
-
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        return "; ".join(common.headline_yaw(estimates) + common.headline_centre(estimates))
 
 
 KIND = BaseKind()

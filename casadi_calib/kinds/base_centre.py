@@ -5,6 +5,7 @@ Vicon zero pose (sec. 2)."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,16 +14,30 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseCentre, BaseYaw, ZeroPose, base_zero_pose
 from casadi_calib.calibrations import calibrate_base_centre as calibrate
-from casadi_calib.calibrations.validation import chi2_per_dof, validate_samples
+from casadi_calib.calibrations.validation import HeldOut, chi2_per_dof, validate_samples
 from casadi_calib.engine import Constraint
 from casadi_calib.errors import silenced
 from casadi_calib.io import BaseRotationSamples, base_rotation_samples
 from casadi_calib.io.declarations import DISTANCE, Bags, Flag, Key, Number, ProblemSpec, Use
 from casadi_calib.kinds import common
-from casadi_calib.kinds.base_yaw import TIME_OFFSET, example_data, example_noise_and_outputs
+from casadi_calib.kinds.base_yaw import (
+    TIME_OFFSET,
+    YawExport,
+    YawExports,
+    example_data,
+    example_noise_and_outputs,
+)
 from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.records.estimates import (
+    Estimates,
+    FloatArray,
+    VectorEstimate,
+    ZeroPoseEstimate,
+)
+from casadi_calib.records.exports import Exports, exports_as
+from casadi_calib.records.frames import FramePair
 
 ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
                     "the rotation recording's bag files (the base turned in place)",
@@ -49,7 +64,7 @@ def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
 
 
 def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
-                    covariance: np.ndarray | None = None) -> dict[str, Any]:
+                    covariance: np.ndarray | None = None) -> HeldOut:
     """Held-out centre residuals (mm): ``C_wv r_v_bv + r_w_vw - r_w_bw`` of each left-out
     heading with the centre fitted to the others, against the sample's noise: each pose's
     covariance ``S_i`` carried by ``J = [C, -C [r]x]`` (eq. 2), or with the file's sigmas
@@ -103,27 +118,57 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
     solved.validation["centre"] = held_out_centre(
         spec, samples.T_wv, centre, None if common.hand_noise(spec) else samples.cov_T_wv
     )
-    solved.estimates["r_v_bv"] = common.vector(
-        centre.r_v_bv, np.sqrt(np.diag(centre.covariance)), "m", ("x", "y", "z")
-    )
-    planar_names = ("x", "y", "z")[: len(centre.r_w_bw)]
-    solved.estimates["r_w_bw"] = common.vector(
-        centre.r_w_bw, centre.result["r_w_bw"].std, "m", planar_names
-    )
     return centre
+
+
+def centre_estimates(centre: BaseCentre) -> tuple[VectorEstimate, VectorEstimate]:
+    """``r_v_bv``, the centre in the base's Vicon model {v}, and ``r_w_bw``, where the base
+    turned in the world (x, y; z too unless planar), with their 1-sigma (m)."""
+    r_v_bv = VectorEstimate.of(centre.r_v_bv, np.sqrt(np.diag(centre.covariance)), "m",
+                               ("x", "y", "z"))
+    planar_names = ("x", "y", "z")[: len(centre.r_w_bw)]
+    r_w_bw = VectorEstimate.of(centre.r_w_bw, centre.result["r_w_bw"].std, "m", planar_names)
+    return r_v_bv, r_w_bw
+
+
+@dataclass
+class BaseExports(Exports):
+    """What a base problem gives those that use it (role ``base``): vicon_bridge's zero pose
+    (its ``T``, 4x4, and covariance, 6x6 of the right perturbation; m, rad) and the zero pose
+    active while recording (4x4; identity: raw poses); its yaw when it estimated one."""
+
+    zero_pose: ZeroPose | None = None
+    active_zero_pose: FloatArray | None = None
+    yaw: YawExport | None = None
+
+
+@dataclass(frozen=True)
+class BaseCentreEstimates(Estimates):
+    """What a base_centre problem estimates: the centre of rotation ``r_v_bv`` in the base's
+    Vicon model {v}, where the base turned in the world (``r_w_bw``; m), and with a used yaw
+    vicon_bridge's zero pose."""
+
+    r_v_bv: VectorEstimate
+    r_w_bw: VectorEstimate
+    zero_pose: ZeroPoseEstimate | None = None
+
+    def headline(self) -> str:
+        return "; ".join(common.headline_centre(self.r_v_bv))
 
 
 def finish_base(
     spec: ProblemSpec, solved: Solved, centre: BaseCentre, yaw: BaseYaw | None
-) -> None:
+) -> tuple[ZeroPoseEstimate | None, BaseExports]:
     """The base's outputs from its centre and (when known) its yaw: calibration.yaml with
-    ``T_vb`` (or ``r_v_bv`` alone), and the zero pose when both are known."""
+    ``T_vb`` (or ``r_v_bv`` alone), and the zero pose when both are known (its estimate, and
+    the exports)."""
     transforms: dict[str, Any] = {}
     zero: ZeroPose | None = None
+    exports = BaseExports()
     if yaw is not None:
         active = common.active_zero_pose(spec)
         zero = base_zero_pose(centre, yaw, active_zero_pose=active)
-        solved.exports["active_zero_pose"] = active.tolist()
+        exports.active_zero_pose = np.asarray(active, dtype=float)
         # {b} in the recorded model frame; the zero pose is its inverse times Z_0
         transforms["T_vb"] = lie.transform(yaw.C_vb, centre.r_v_bv)
     else:
@@ -133,9 +178,11 @@ def finish_base(
     solved.writers.append(("calibration.yaml",
                            lambda p: write_calibration_yaml(p, transforms, names=names)))
     for name in transforms:
-        solved.frames[name] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
-    if zero is not None:
-        common.add_zero_pose(solved, zero)
+        solved.frames[name] = FramePair("Vicon model {v} of the base", "base {b}")
+    if zero is None:
+        return None, exports
+    exports.zero_pose = zero
+    return common.add_zero_pose(solved, zero), exports
 
 
 def example_options(truth: Mapping[str, Any]) -> list[str]:
@@ -197,13 +244,14 @@ class BaseCentreKind(Kind):
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
-        yaw = _yaw_from(exports_of(uses["yaw"])["yaw"]) if "yaw" in uses else None
+        yaw = None
+        if "yaw" in uses:
+            export = exports_as(exports_of(uses["yaw"]), YawExports, "yaw").yaw
+            yaw = None if export is None else _yaw_from(export)
         centre = solve_centre(spec, solved, rotation_samples(spec))
-        finish_base(spec, solved, centre, yaw)
+        zero, solved.exports = finish_base(spec, solved, centre, yaw)
+        solved.estimates = BaseCentreEstimates(*centre_estimates(centre), zero_pose=zero)
         return solved
-
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        return "; ".join(common.headline_centre(estimates))
 
 
 KIND = BaseCentreKind()

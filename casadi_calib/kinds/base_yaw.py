@@ -5,13 +5,20 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
-from casadi_calib.calibrations.validation import chi2_per_dof, cross_validate, summary
+from casadi_calib.calibrations.validation import (
+    HeldOut,
+    NotValidated,
+    chi2_per_dof,
+    cross_validate,
+    summary,
+)
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import BaseDriveSamples, base_drive_samples
 from casadi_calib.io.declarations import (
@@ -28,6 +35,9 @@ from casadi_calib.io.drives import drive_covariances
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.records.estimates import Estimates, ScalarEstimate, finite
+from casadi_calib.records.exports import Exports
+from casadi_calib.records.frames import FramePair
 
 DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")
@@ -56,7 +66,7 @@ def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
 
 
 def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
-                 covariances: Sequence[np.ndarray] | None = None) -> dict[str, Any]:
+                 covariances: Sequence[np.ndarray] | None = None) -> HeldOut | NotValidated:
     """Leave-one-drive-out (deg): each drive's own direction ``theta_k`` (the yaw fitted to it
     alone) less the yaw fitted to the other drives, against ``std_k^2 + std_in^2``; the fits
     weighted as the full one (``covariances`` per drive, or the file's sigmas)."""
@@ -66,7 +76,7 @@ def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
                "sigma_position": sigma_p, "sigma_rotation": sigma_r, "loss": common.loss(spec),
                "gate": "off"}
     if len(drives) < 2:
-        return {"method": "none", "reason": "one drive: nothing to hold out", "warnings": []}
+        return NotValidated("one drive: nothing to hold out")
 
     def cov(indices: Any) -> list[np.ndarray] | None:
         return None if covariances is None else [covariances[i] for i in indices]
@@ -89,8 +99,46 @@ def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
                    chi2_per_dof(yaw.result))
 
 
+@dataclass(frozen=True)
+class YawExport:
+    """The yaw a base_yaw problem gives a base_centre problem: ``theta_vb`` and its 1-sigma
+    (rad)."""
+
+    theta_vb: float
+    std: float
+
+
+@dataclass
+class YawExports(Exports):
+    """What a base_yaw problem exports (role ``yaw``)."""
+
+    yaw: YawExport | None = None
+
+
+@dataclass(frozen=True)
+class BaseYawEstimates(Estimates):
+    """What a base_yaw problem estimates: the base's forward direction ``theta_vb`` in its
+    Vicon model {v} (rad)."""
+
+    theta_vb: ScalarEstimate
+
+    def headline(self) -> str:
+        return "; ".join(common.headline_yaw(self.theta_vb))
+
+
+def yaw_estimate(yaw: BaseYaw) -> ScalarEstimate:
+    """``theta_vb`` (rad) and its 1-sigma (None: undetermined)."""
+    return ScalarEstimate(float(yaw.theta_vb), finite(yaw.std), "rad")
+
+
+def yaw_export(yaw: BaseYaw) -> YawExport:
+    return YawExport(float(yaw.theta_vb), float(yaw.std))
+
+
 def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
-    """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
+    """The yaw from the problem's drives, into ``solved`` (result, noise, samples, time offset,
+    validation); the caller makes its estimate and export (:func:`yaw_estimate`,
+    :func:`yaw_export`)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
     covariances = None if common.hand_noise(spec) else drive_covariances(samples)
     yaw = calibrate_base_yaw(
@@ -109,9 +157,6 @@ def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> B
     common.record_time_offset(solved, "drive", samples)
     solved.validation["yaw"] = held_out_yaw(spec, list(samples.drives), yaw, covariances)
     solved.results["yaw"] = yaw.result
-    solved.estimates["theta_vb"] = {"value": yaw.theta_vb, "std": common.finite(yaw.std),
-                                    "unit": "rad"}
-    solved.exports["yaw"] = {"theta_vb": yaw.theta_vb, "std": yaw.std}
     return yaw
 
 
@@ -122,9 +167,9 @@ def check_offset(spec: ProblemSpec, error: ErrorAt) -> None:
                     "give the offset in seconds, e.g. 0)")
 
 
-def yaw_from(data: Mapping[str, Any]) -> BaseYaw:
+def yaw_from(export: YawExport) -> BaseYaw:
     """The yaw a base_yaw problem exported, as :func:`base_zero_pose` takes it."""
-    theta, std = float(data["theta_vb"]), float(data["std"])
+    theta, std = export.theta_vb, export.std
     return BaseYaw(cast(Result, None), theta, std, theta, ())
 
 
@@ -179,16 +224,15 @@ class BaseYawKind(Kind):
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
+        solved.estimates = BaseYawEstimates(yaw_estimate(yaw))
+        solved.exports = YawExports(yaw=yaw_export(yaw))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
-        solved.frames["C_vb"] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
+        solved.frames["C_vb"] = FramePair("Vicon model {v} of the base", "base {b}")
         solved.writers.append(
             ("calibration.yaml", lambda p: write_calibration_yaml(
                 p, transforms, names=spec.output_options["names"]))
         )
         return solved
-
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        return "; ".join(common.headline_yaw(estimates))
 
 
 KIND = BaseYawKind()

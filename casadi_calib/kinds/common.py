@@ -1,5 +1,5 @@
-"""What several kinds share: key declarations, reading a recording, estimates as plain data,
-zero poses passed between problems, and pieces of the summary line."""
+"""What several kinds share: key declarations, reading a recording, the records of samples,
+noise and time offsets, zero poses passed between problems, and pieces of the summary line."""
 
 from __future__ import annotations
 
@@ -10,12 +10,11 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
-from casadi_calib.engine import Loss
+from casadi_calib.engine import Loss, Result
 from casadi_calib.errors import CalibWarning, DataError, warn
 from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
 from casadi_calib.io.declarations import (
     REQUIRED,
-    SE3_COMPONENTS,
     Bags,
     Key,
     Names,
@@ -29,6 +28,20 @@ from casadi_calib.io.declarations import Topic as TopicType
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.outputs.calibration_files import write_vicon_zero_pose
 from casadi_calib.outputs.launch import write_vicon_zero_pose_launch
+from casadi_calib.records.estimates import (
+    ScalarEstimate,
+    VectorEstimate,
+    ZeroPoseEstimate,
+    sigmas,
+)
+from casadi_calib.records.frames import ZeroPoseFrame
+from casadi_calib.records.recording import (
+    NoiseRecord,
+    SamplesInfo,
+    SamplingRecord,
+    TimeOffsetRecord,
+)
+from casadi_calib.records.solved import Solved
 
 JOINT_TYPES = ("sensor_msgs/msg/JointState",)
 WRENCH_TYPES = ("geometry_msgs/msg/WrenchStamped",)
@@ -134,16 +147,13 @@ def require_noise(spec: ProblemSpec, estimate: Any, what: str, stream: Any) -> N
     )
 
 
-def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, Any]:
+def noise_record(spec: ProblemSpec, estimated: Mapping[str, Mapping[str, object]]
+                 ) -> NoiseRecord:
     """result.json's ``noise``: where the weights came from, and what the recording showed."""
     hand = hand_noise(spec, tuple(k for k in spec.noise if k.startswith("sigma_")))
     given = {k: v for k, v in spec.noise.items() if k.startswith("sigma_") and v is not None}
-    return {
-        "source": "problem file" if hand else "data",
-        "given": given,
-        "estimated": dict(estimated),
-        "units": "m, rad (poses); rad (joints); N (forces); per message",
-    }
+    return NoiseRecord("problem file" if hand else "data", given, dict(estimated))
+
 
 def output_names(allowed: tuple[str, ...]) -> Key:
     """``[outputs] names``: the keys calibration.yaml writes the transforms under."""
@@ -207,44 +217,17 @@ def loss(spec: ProblemSpec) -> Loss:
     return Loss(spec.noise["loss"], spec.noise["loss_scale"])
 
 
-def samples_info(samples: Any) -> dict[str, Any]:
-    return {
-        "count": len(samples.windows),
-        "summary": samples.summary,
-        "rejected": [r.reason for r in samples.rejected],
-    }
+def samples_info(samples: Any) -> SamplesInfo:
+    """result.json's ``samples`` of a recording's samples (any of ``io``'s: windows, summary,
+    rejected candidates)."""
+    return SamplesInfo(len(samples.windows), str(samples.summary),
+                       tuple(r.reason for r in samples.rejected))
 
 
-def record_time_offset(solved: Any, name: str, samples: Any) -> None:
+def record_time_offset(solved: Solved, name: str, samples: Any) -> None:
     """The time offset a recording's samples were cut with (s), for result.json."""
-    given = solved.spec.time_offset
-    solved.time_offsets[name] = {
-        "value": float(samples.time_offset_ns) * 1e-9, "unit": "s",
-        "estimated": given == "estimate",
-        "meaning": "mocap stamps minus joint stamps",
-    }
-
-
-def finite(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None
-
-
-def vector(value: np.ndarray, std: np.ndarray, unit: str, names: tuple[str, ...]) -> dict:
-    return {
-        "value": dict(zip(names, np.asarray(value, float).ravel().tolist(), strict=True)),
-        "std": dict(zip(names, [finite(s) for s in np.asarray(std).ravel()], strict=True)),
-        "unit": unit,
-    }
-
-
-def transform(T: np.ndarray, std: np.ndarray) -> dict[str, Any]:
-    return {
-        "xyz": T[:3, 3].tolist(),
-        "rpy": lie.rotation_to_rpy(T[:3, :3]).tolist(),
-        "quat_xyzw": lie.rotation_to_quat_xyzw(T[:3, :3]).tolist(),
-        "matrix": T.tolist(),
-        "std": dict(zip(SE3_COMPONENTS, [finite(s) for s in std], strict=True)),
-    }
+    solved.time_offsets[name] = TimeOffsetRecord(float(samples.time_offset_ns) * 1e-9,
+                                                 solved.spec.time_offset == "estimate")
 
 
 def pose_matrix(pose: tuple[Any, Any] | None) -> np.ndarray:
@@ -261,32 +244,21 @@ def active_zero_pose(spec: ProblemSpec) -> np.ndarray:
     return pose_matrix(spec.options.get("active_zero_pose"))
 
 
-def zero_pose_data(zero: ZeroPose) -> dict[str, Any]:
-    return {"T": zero.T.tolist(), "covariance": zero.covariance.tolist()}
-
-
-def zero_pose_from(data: Mapping[str, Any]) -> ZeroPose:
-    return ZeroPose(np.asarray(data["T"], float), np.asarray(data["covariance"], float))
-
-
-def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
-    """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
+def add_zero_pose(solved: Solved, zero: ZeroPose, std_known: bool = True) -> ZeroPoseEstimate:
+    """vicon_bridge's zero pose files and frame entry of a zero pose, and its estimate (the
+    kind puts it and ``zero`` in its estimates and exports)."""
     names = solved.spec.output_options
     subject, segment = names["vicon_subject"], names["vicon_segment"]
     solved.writers.append(
         ("zero_pose.yaml", lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
     solved.writers.append(
         ("zero_pose.launch", lambda p: write_vicon_zero_pose_launch(p, zero, subject, segment)))
-    std = [finite(s) if std_known else None for s in zero.std]
-    solved.estimates["zero_pose"] = {
-        "position": zero.position.tolist(),
-        "orientation_xyzw": zero.orientation_xyzw.tolist(),
-        "std": dict(zip(SE3_COMPONENTS, std, strict=True)),
-    }
-    solved.exports["zero_pose"] = zero_pose_data(zero)
-    solved.frames["zero_pose"] = {
-        "meaning": f"vicon_bridge's zero pose T_wv^0 of {subject}/{segment} (note sec. 2)",
-        "vicon_subject": subject, "vicon_segment": segment}
+    solved.frames["zero_pose"] = ZeroPoseFrame(
+        f"vicon_bridge's zero pose T_wv^0 of {subject}/{segment} (note sec. 2)", subject, segment)
+    x, y, z = (float(v) for v in zero.position)
+    qx, qy, qz, qw = (float(v) for v in zero.orientation_xyzw)
+    return ZeroPoseEstimate((x, y, z), (qx, qy, qz, qw),
+                            sigmas(zero.std) if std_known else (None,) * 6)
 
 
 def deg(v: float | None) -> str:
@@ -297,25 +269,26 @@ def mm(v: float | None) -> str:
     return "inf" if v is None else f"{1e3 * v:.2f}"
 
 
-def headline_yaw(e: Mapping[str, Any]) -> list[str]:
-    if "theta_vb" not in e:
+def headline_yaw(t: ScalarEstimate | None) -> list[str]:
+    """The yaw ``theta_vb`` (rad, shown in deg) with its 1-sigma."""
+    if t is None:
         return []
-    t = e["theta_vb"]
-    return [f"theta_vb {deg(t['value'])} ± {deg(t['std'])} deg"]
+    return [f"theta_vb {deg(t.value)} ± {deg(t.std)} deg"]
 
 
-def headline_centre(e: Mapping[str, Any]) -> list[str]:
-    if "r_v_bv" not in e:
+def headline_centre(r_v_bv: VectorEstimate | None) -> list[str]:
+    """The centre's x, y (m, shown in mm) with their 1-sigma."""
+    if r_v_bv is None:
         return []
-    v, s = e["r_v_bv"]["value"], e["r_v_bv"]["std"]
-    return ["r_v_bv x,y " + ", ".join(f"{1e3 * v[c]:+.2f}" for c in "xy")
-            + " ± " + "/".join(mm(s[c]) for c in "xy") + " mm"]
+    (x, sx), (y, sy) = r_v_bv.component("x"), r_v_bv.component("y")
+    return [f"r_v_bv x,y {1e3 * x:+.2f}, {1e3 * y:+.2f} ± {mm(sx)}/{mm(sy)} mm"]
 
 
-def headline_zero_pose(e: Mapping[str, Any]) -> list[str]:
-    if "zero_pose" not in e:
+def headline_zero_pose(zero: ZeroPoseEstimate | None) -> list[str]:
+    """The zero pose's position (m, shown in mm)."""
+    if zero is None:
         return []
-    xyz = ", ".join(f"{1e3 * v:+.1f}" for v in e["zero_pose"]["position"])
+    xyz = ", ".join(f"{1e3 * v:+.1f}" for v in zero.position)
     return [f"zero pose xyz [{xyz}] mm"]
 
 
@@ -329,7 +302,7 @@ EXAMPLE_NOISE_NOTE = ("# each window's noise is estimated from its messages; sig
 POSITION_COMPONENTS, ROTATION_COMPONENTS = ("x", "y", "z"), ("rx", "ry", "rz")
 
 
-def residual_rms(result: Any) -> dict[str, float | None]:
+def residual_rms(result: Result) -> dict[str, float | None]:
     """result.json's ``residual_rms_mm`` / ``residual_rms_deg`` of one solve: the root mean
     square, over the included samples of every term, of the norm of the position (x, y, z;
     m, shown in mm) and rotation (rx, ry, rz; rad, shown in degrees) residual after the solve;
@@ -348,21 +321,21 @@ def residual_rms(result: Any) -> dict[str, float | None]:
     return out
 
 
-def sampling_headline(sampling: Mapping[str, Any]) -> list[str]:
+def sampling_headline(sampling: Mapping[str, SamplingRecord]) -> list[str]:
     """The summary line's part of result.json's ``sampling``: the estimated clock offset with
     its 1-sigma, the mode when not ``static``, and the samples' correlation in time when the
     sigmas allow for it (``g``: the variance factor, over the lag window)."""
     parts = []
     for record in sampling.values():
-        if record.get("mode", "static") != "static":
-            parts.append(f"{record['mode']}: {record['samples']} samples")
-        c = record.get("correlation")
-        if c is not None and c["lags"]:
-            parts.append(f"noise correlated over {1e3 * c['window_s']:.0f} ms: g "
-                         f"{c['inefficiency_g']:.3g} (1-sigma x{c['sigma_factor']:.3g}), "
-                         f"kappa {c['kappa']:.3g}")
-        if record.get("time_offset_source") == "estimated":
-            std = record.get("time_offset_std_s")
-            text = f"clock {1e3 * record['time_offset_s']:+.2f}"
+        if record.mode != "static":
+            parts.append(f"{record.mode}: {record.samples} samples")
+        c = record.correlation
+        if c is not None and c.lags:
+            parts.append(f"noise correlated over {1e3 * c.window_s:.0f} ms: g "
+                         f"{c.inefficiency_g:.3g} (1-sigma x{c.sigma_factor:.3g}), "
+                         f"kappa {c.kappa:.3g}")
+        if record.time_offset_source == "estimated":
+            std = record.time_offset_std_s
+            text = f"clock {1e3 * record.time_offset_s:+.2f}"
             parts.append(text + (f" ± {1e3 * std:.2f} ms" if std is not None else " ms"))
     return parts

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from casadi_calib.calibrations import (
 )
 from casadi_calib.calibrations.force import orientation_problem, tilt_problem
 from casadi_calib.calibrations.validation import (
+    HeldOut,
     chi2_per_dof,
     generic_groups,
     leverage_covariance,
@@ -41,6 +43,14 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import write_force_yaml
+from casadi_calib.records.estimates import (
+    Estimates,
+    NumberEstimate,
+    QuaternionEstimate,
+    ScalarEstimate,
+    finite,
+)
+from casadi_calib.records.frames import FramePair
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -62,7 +72,7 @@ FALLBACK_FORCE = 0.1
 
 def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
              sigma: float, cal: ForceCalibration, other: np.ndarray | None = None,
-             covariance: np.ndarray | None = None) -> dict[str, Any]:
+             covariance: np.ndarray | None = None) -> HeldOut:
     """Held-out force residuals (N): the weight predicted by the calibration of the other
     windows, ``dC Cbar f - m g`` (tilt) or ``Cbar dC (f - b) - s m g``, less the measured;
     ``other``: the forces of a separate recording, predicted by ``cal``. ``covariance``
@@ -91,7 +101,7 @@ def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
         e = held_out_residual(cal, other, C_nom, weight, everything)
         per = np.full((len(other), 3), float(np.mean(s2)) if covariance is not None else sigma**2)
         c = leverage_covariance(per, len(cal.result.labels), len(f))
-        doc["separate_recording"] = summary("separate recording", e, c, 0,
+        doc.separate_recording = summary("separate recording", e, c, 0,
                                             generic_groups(components, 1.0, "N", "force"),
                                             components)
     return doc
@@ -187,13 +197,13 @@ class ForceKind(Kind):
         solved = Solved(spec, {"force": cal.result}, samples={
             "force": common.samples_info(samples)})
         solved.noise["force"] = common.noise_record(spec, {"force": samples.noise.summary()})
-        solved.estimates["tilt"] = {"value": cal.tilt, "std": common.finite(cal.tilt_std),
-                                    "unit": "rad"}
-        solved.estimates["C_bf_quat_xyzw"] = cal.C_bf_quat_xyzw.tolist()
-        solved.estimates["delta_C_quat_xyzw"] = cal.delta_quat_xyzw.tolist()
-        solved.estimates["magnitude_mismatch"] = cal.magnitude_mismatch
+        solved.estimates = ForceEstimates(
+            ScalarEstimate(float(cal.tilt), finite(cal.tilt_std), "rad"),
+            QuaternionEstimate(_quaternion(cal.C_bf_quat_xyzw)),
+            QuaternionEstimate(_quaternion(cal.delta_quat_xyzw)),
+            NumberEstimate(float(cal.magnitude_mismatch)))
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
-        solved.frames["C_bf"] = {"parent": "gravity-aligned base {b}", "child": "sensor {f}"}
+        solved.frames["C_bf"] = FramePair("gravity-aligned base {b}", "sensor {f}")
         folds = {k: v for k, v in options.items() if k not in ("covariance", "gate", "noise_dof")}
         fit = functools.partial(
             calibrate_force_tilt, mass=o["mass_kg"], **folds) if o["mode"] == "tilt" else \
@@ -220,9 +230,26 @@ class ForceKind(Kind):
             float(o["mass_kg"]), g, sigma, bool(o["bias"]), bool(o["scale"]), common.loss(spec)
         )
 
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        t = estimates["tilt"]
-        return f"tilt {common.deg(t['value'])} ± {common.deg(t['std'])} deg"
+
+
+@dataclass(frozen=True)
+class ForceEstimates(Estimates):
+    """What a force problem estimates: the sensor's tilt from the gravity-aligned base (rad),
+    its orientation ``C_bf`` and the correction ``delta_C`` of the nominal (quaternions
+    ``(x, y, z, w)``), and the measured weight's magnitude over the expected one, less 1."""
+
+    tilt: ScalarEstimate
+    C_bf_quat_xyzw: QuaternionEstimate
+    delta_C_quat_xyzw: QuaternionEstimate
+    magnitude_mismatch: NumberEstimate
+
+    def headline(self) -> str:
+        return f"tilt {common.deg(self.tilt.value)} ± {common.deg(self.tilt.std)} deg"
+
+
+def _quaternion(q: np.ndarray) -> tuple[float, float, float, float]:
+    x, y, z, w = (float(v) for v in np.asarray(q, dtype=float).ravel())
+    return x, y, z, w
 
 
 KIND = ForceKind()

@@ -3,99 +3,25 @@
 A kind is one module under :mod:`casadi_calib.kinds` holding one :class:`Kind` (``KIND``): the
 parser (:mod:`casadi_calib.io.spec`) asks it for the keys of each table and its cross-key
 checks, the dispatcher (:mod:`casadi_calib.pipeline`) asks it to solve a validated file, and
-the solve returns a :class:`Solved`: the engine's results, the estimates as JSON-ready data,
-what problems that use it take from it (``exports``), and the writers of its output files.
+the solve returns a :class:`~casadi_calib.records.solved.Solved`: the engine's results, the
+kind's typed records of its estimates and of what problems that use it take from it
+(``exports``), and the writers of its output files.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from casadi_calib.errors import CalibError, SpecError
+from casadi_calib.errors import SpecError
 from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, Use
+from casadi_calib.records.estimates import Estimates
+from casadi_calib.records.solved import Solved, Uses, exports_of
 
 if TYPE_CHECKING:
-    from casadi_calib.engine import Constraint, Problem, Result
-
-Uses = Mapping[str, "Solved | Mapping[str, Any]"]
-"""The problems a problem uses, by role: solved, or just their exports."""
-
-
-@dataclass
-class Solved:
-    """A solved problem. ``results`` are the engine's, by solve (``"yaw"``, ``"centre"``,
-    ``"arm"``, ``"force"``); ``estimates`` the quantities a user copies, as JSON-ready data;
-    ``exports`` what dependent problems use (plain data); ``samples`` per recording the
-    number of samples found and why candidates were dropped."""
-
-    spec: ProblemSpec
-    results: dict[str, Result] = field(default_factory=dict)
-    estimates: dict[str, Any] = field(default_factory=dict)
-    exports: dict[str, Any] = field(default_factory=dict)
-    samples: dict[str, Any] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    time_s: float = 0.0
-    validation: dict[str, Any] = field(default_factory=dict)
-    """Held-out validation (:mod:`casadi_calib.calibrations.validation`), by solve when several."""
-    frames: dict[str, Any] = field(default_factory=dict)
-    """Per estimated transform its parent and child frame names."""
-    time_offsets: dict[str, Any] = field(default_factory=dict)
-    """Per recording the mocap-minus-joints time offset used (s), and whether estimated."""
-    writers: list[tuple[str, Callable[[Path], Any]]] = field(default_factory=list, repr=False)
-    uses_suspect: bool = False
-    noise: dict[str, Any] = field(default_factory=dict)
-    """Per recording: where the samples' weights came from and the noise estimated from it."""
-    sampling: dict[str, Any] = field(default_factory=dict)
-    """Per recording: the sampling mode, messages per source, samples and the time offset."""
-    arrays: dict[str, Any] = field(default_factory=dict, repr=False)
-    """Per solve the samples it was solved on (numpy; not written to result.json), for
-    :meth:`Kind.evaluate` (``casadi-calib verify``) to reuse instead of reading them again."""
-
-    @property
-    def status(self) -> str:
-        """``"suspect"`` when a solve failed its fit-quality gate (or a problem it uses did),
-        else ``"weak"`` when a solve has a component above its weak threshold or a direction
-        only a prior determines (:attr:`weakness` names them), ``"ok"`` otherwise."""
-        suspect = any(r.status == "suspect" for r in self.results.values())
-        if suspect or self.uses_suspect:
-            return "suspect"
-        return "weak" if self.weakness else "ok"
-
-    @property
-    def weakness(self) -> list[str]:
-        """What makes the calibration weak, per solve (``<solve>: <component or direction>``)."""
-        return [f"{name}: {w}" for name, r in self.results.items()
-                for w in getattr(r, "weakness", ())]
-
-    def write(self, folder: Path) -> tuple[list[str], dict[str, str]]:
-        """Write the output files the problem asks for into ``folder``: the names written, and
-        per file that could not be written why (one line). A writer's failure, bad input
-        (:class:`CalibError`: a URDF it cannot place a frame in), the file system's
-        (:class:`OSError`) or a bug, costs that file only: the calibration is solved, and the
-        other files and result.json are still written."""
-        names: list[str] = []
-        unwritten: dict[str, str] = {}
-        for name, writer in self.writers:
-            if name not in self.spec.outputs:
-                continue
-            try:
-                writer(folder / name)
-            except (CalibError, OSError) as err:
-                unwritten[name] = " ".join(str(err).split())
-            except Exception as err:  # a bug in one writer must not lose the calibration
-                unwritten[name] = (f"internal error (please report): {type(err).__name__}: "
-                                   + " ".join(str(err).split()))
-            else:
-                names.append(name)
-        return names, unwritten
-
-
-def exports_of(dep: Solved | Mapping[str, Any]) -> Mapping[str, Any]:
-    """What a used problem gives: its exports, whether it was solved here or in a worker."""
-    return dep.exports if isinstance(dep, Solved) else dep
+    from casadi_calib.engine import Constraint, Problem
 
 
 @dataclass(frozen=True)
@@ -180,9 +106,13 @@ class Kind:
         then compares the components only)."""
         return None
 
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        """The main estimates in one line (mm and deg) for the summary table."""
-        return ""
+    def headline(self, estimates: Estimates) -> str:
+        """The main estimates in one line (mm and deg) for the summary table: the kind's
+        record's (:meth:`~casadi_calib.records.estimates.Estimates.headline`)."""
+        return estimates.headline()
 
     def table_keys(self, table: str) -> tuple[Key, ...]:
         return tuple(self.keys.get(table, ()))
+
+
+__all__ = ["Example", "Kind", "Solved", "Uses", "exports_of"]

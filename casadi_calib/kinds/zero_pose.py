@@ -4,16 +4,32 @@ model (note sec. 2), from its calibrated ``T_vr`` or re-written from a base prob
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from casadi_calib.calibrations import ZeroPose
+from casadi_calib.calibrations.validation import NotValidated
 from casadi_calib.calibrations.zero_pose import zero_pose
 from casadi_calib.engine import Constraint
+from casadi_calib.errors import ProblemError
 from casadi_calib.io.declarations import ErrorAt, Key, Pose, ProblemSpec, Use
 from casadi_calib.kinds import common
+from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
+from casadi_calib.records.estimates import Estimates, ZeroPoseEstimate
+from casadi_calib.records.exports import exports_as
+
+
+@dataclass(frozen=True)
+class ZeroPoseEstimates(Estimates):
+    """What a zero_pose problem gives: vicon_bridge's zero pose of the model."""
+
+    zero_pose: ZeroPoseEstimate
+
+    def headline(self) -> str:
+        return "; ".join(common.headline_zero_pose(self.zero_pose))
 
 TOOL_T_VR = ((0.012, -0.004, 0.153), (0.0, 0.0, 0.7071067811865476, 0.7071067811865476))
 """The example: the tool's frame {r} in its Vicon model {v} (m; x, y, z, w), as a CAD drawing
@@ -71,22 +87,25 @@ class ZeroPoseKind(Kind):
         """Note sec. 2: ``T_wv^0 = T_vr^-1`` (composed with the zero pose active while
         recording), from a given ``T_vr`` or from the base problem this one uses."""
         solved = Solved(spec)
-        solved.validation["zero_pose"] = {
-            "method": "none", "warnings": [],
-            "reason": "no recording: the zero pose follows from a given T_vr or a used problem"}
+        solved.validation["zero_pose"] = NotValidated(
+            "no recording: the zero pose follows from a given T_vr or a used problem",
+            reason_last=True)
         if "base" in uses:
-            common.add_zero_pose(solved, common.zero_pose_from(exports_of(uses["base"])
-                                                               ["zero_pose"]))
+            used = exports_as(exports_of(uses["base"]), BaseExports, "base").zero_pose
+            if used is None:
+                raise ProblemError(f"{spec.path}: [uses] base: {spec.uses['base']} gives no "
+                                   "zero pose (it needs [uses] yaw)")
+            solved.estimates = ZeroPoseEstimates(common.add_zero_pose(solved, used))
+            solved.exports = BaseExports(zero_pose=used)
             return solved
         T_vr = common.pose_matrix(spec.options["T_vr"])
         zero = zero_pose(T_vr, active_zero_pose=common.active_zero_pose(spec))
         # A T_vr given as numbers carries no uncertainty: its sigma is unknown, not zero.
         unknown = ZeroPose(zero.T, np.full((6, 6), np.nan))
-        common.add_zero_pose(solved, unknown, std_known=False)
+        solved.estimates = ZeroPoseEstimates(
+            common.add_zero_pose(solved, unknown, std_known=False))
+        solved.exports = BaseExports(zero_pose=unknown)
         return solved
-
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        return "; ".join(common.headline_zero_pose(estimates))
 
 
 KIND = ZeroPoseKind()

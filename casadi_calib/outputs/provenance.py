@@ -10,11 +10,17 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import platform
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+
+from casadi_calib.engine.result import BlockEstimate, Result
+from casadi_calib.records.estimates import FloatArray
+from casadi_calib.records.json_types import JsonObject
+from casadi_calib.records.solved import Solved, Validation
 
 DISTRIBUTION = "casadi-calib"
 """The distribution's name, whose version pyproject.toml states (the one place it is kept)."""
@@ -61,29 +67,12 @@ def relative(path: Path, to: Path) -> str:
     return Path(os.path.relpath(path, to)).as_posix()
 
 
-def units_of(value: Any) -> Any:
-    """The units of an estimate as result.json writes it (``common.transform``/``vector``/...)."""
-    if isinstance(value, dict):
-        if "matrix" in value and "xyz" in value:
-            return {"xyz": "m", "rpy": "rad (URDF: R = Rz(yaw) Ry(pitch) Rx(roll))",
-                    "quat_xyzw": "1 (x, y, z, w)", "matrix": "m (last column), 1 (rotation)",
-                    "std": "1 sigma of xi = (x, y, z: m; rx, ry, rz: rad), T = T_hat exp(xi)"}
-        if "position" in value and "orientation_xyzw" in value:
-            return {"position": "m", "orientation_xyzw": "1 (x, y, z, w)",
-                    "std": "1 sigma (x, y, z: m; rx, ry, rz: rad)"}
-        if "unit" in value:
-            return {"value": value["unit"], "std": f"{value['unit']} (1 sigma)"}
-    if isinstance(value, list):
-        return "1 (quaternion x, y, z, w)"
-    return "1"
-
-
-def cross_covariances(result: Any) -> dict[str, Any]:
+def cross_covariances(result: Result) -> dict[str, JsonObject]:
     """Between each pair of blocks with free components: the covariance of their perturbations
     (rows: the first block's components, columns: the second's; m and rad)."""
     labels = list(result.labels)
     names = list(result.blocks)
-    out = {}
+    out: dict[str, JsonObject] = {}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             ra = [k for k, lab in enumerate(labels) if lab.startswith(f"{a}.")]
@@ -99,7 +88,7 @@ def cross_covariances(result: Any) -> dict[str, Any]:
     return out
 
 
-def correlation(result: Any) -> tuple[list[str], np.ndarray]:
+def correlation(result: Result) -> tuple[list[str], FloatArray]:
     """The parameters' correlation matrix (NaN where a standard deviation is 0 or infinite)."""
     C = np.asarray(result.covariance, dtype=float)
     s = np.sqrt(np.abs(np.diag(C)))
@@ -109,7 +98,7 @@ def correlation(result: Any) -> tuple[list[str], np.ndarray]:
     return list(result.labels), R
 
 
-def fit_quality(result: Any) -> dict[str, Any]:
+def fit_quality(result: Result) -> FitQuality:
     """The engine's fit-quality gate of one solve: chi2 (whitened residuals and priors
     squared), its degrees of freedom, chi2/dof, the two-sided 99.9 % range as used, the
     distribution it is of (chi-square(dof) for noise given by hand; ``dof F(dof / kappa, nu)``
@@ -129,17 +118,46 @@ def fit_quality(result: Any) -> dict[str, Any]:
         side = "above" if chi2 > hi else "below" if chi2 < lo else "inside"
         test = (f"chi2 {chi2:.4g} for {dof} dof tested against the two-sided 99.9 % range "
                 f"[{lo:.4g}, {hi:.4g}] of {law}: {side}")
-    tests = [test] + [m.test() for m in getattr(result, "model_error", {}).values()
-                      if m.test() is not None]
-    return {"chi2": chi2, "dof": dof,
-            "chi2_per_dof": chi2 / dof if dof > 0 else None,
-            "range": None if result.chi2_range is None else list(result.chi2_range),
-            "noise_dof": nu if np.isfinite(nu) else None, "correlation": kappa,
-            "distribution": law,
-            "status": result.status, "test": "; ".join(tests)}
+    tests = [test] + [t for m in result.model_error.values() if (t := m.test()) is not None]
+    return FitQuality(chi2, dof, chi2 / dof if dof > 0 else None,
+                      None if result.chi2_range is None else
+                      (float(result.chi2_range[0]), float(result.chi2_range[1])),
+                      nu if np.isfinite(nu) else None, kappa, law, result.status,
+                      "; ".join(tests))
 
 
-def describe(solved: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class FitQuality:
+    """result.json's ``fit_quality`` of one solve (:func:`fit_quality`): chi2, its degrees of
+    freedom, chi2/dof (None without dof), the gate's range as used (None: not tested), the
+    noise estimate's dof (None: given by hand), the samples' correlation factor kappa, the
+    distribution tested against, the status and the test in words."""
+
+    chi2: float
+    dof: int
+    chi2_per_dof: float | None
+    range: tuple[float, float] | None
+    noise_dof: float | None
+    correlation: float
+    distribution: str
+    status: str
+    test: str
+
+    def to_json(self) -> JsonObject:
+        return {"chi2": self.chi2, "dof": self.dof, "chi2_per_dof": self.chi2_per_dof,
+                "range": None if self.range is None else list(self.range),
+                "noise_dof": self.noise_dof, "correlation": self.correlation,
+                "distribution": self.distribution, "status": self.status, "test": self.test}
+
+
+def validation_json(validation: Mapping[str, Validation]) -> object:
+    """result.json's ``validation``: the one solve's record, or each solve's by name."""
+    if len(validation) == 1:
+        return next(iter(validation.values())).to_json()
+    return {solve: v.to_json() for solve, v in validation.items()}
+
+
+def describe(solved: Solved) -> dict[str, object]:
     """The entries result.json adds to the existing ones (batch.result_document)."""
     spec = solved.spec
     folder = Path(spec.path).parent
@@ -150,38 +168,39 @@ def describe(solved: Any) -> dict[str, Any]:
         "inputs_relative": [relative(p, folder) for p in spec.input_files()],
         "uses_relative": {role: relative(p, folder) for role, p in spec.uses.items()},
         "units": {
-            "estimates": {k: units_of(v) for k, v in solved.estimates.items()},
+            "estimates": solved.estimates.units(),
             "si": "m, rad, N, s inside; reports in mm and deg",
         },
-        "frames": solved.frames,
-        "time_offsets": solved.time_offsets,
+        "frames": {name: frame.to_json() for name, frame in solved.frames.items()},
+        "time_offsets": {name: t.to_json() for name, t in solved.time_offsets.items()},
         "cross_covariance": {n: cross_covariances(r) for n, r in solved.results.items()},
-        "fit_quality": {n: fit_quality(r) for n, r in solved.results.items()},
-        "validation": (next(iter(solved.validation.values())) if len(solved.validation) == 1
-                       else solved.validation),
+        "fit_quality": {n: fit_quality(r).to_json() for n, r in solved.results.items()},
+        "validation": validation_json(solved.validation),
     }
 
 
-def validation_warnings(solved: Any) -> list[str]:
+def validation_warnings(solved: Solved) -> list[str]:
     """The held-out validation's warnings, by solve (the summary table prints them)."""
     out = []
     for solve, v in solved.validation.items():
-        out += [f"{solve}: {w}" for w in v.get("warnings", [])]
-        out += [f"{solve} (separate recording): {w}"
-                for w in (v.get("separate_recording") or {}).get("warnings", [])]
+        out += [f"{solve}: {w}" for w in v.warnings]
+        if v.separate_recording is not None:
+            out += [f"{solve} (separate recording): {w}"
+                    for w in v.separate_recording.warnings]
     return out
 
 
-def _block_line(solve: str, b: Any) -> str:
+def _block_line(solve: str, b: BlockEstimate) -> str:
     """One block's value and 1-sigma; fixed components (given, or held by the base-parameter
     reduction at the URDF's value) show "fixed" for their sigma."""
     held = set(b.fixed)
     if held and len(held) == len(b.components) and b.name.startswith("P_"):
         return f"{solve}.{b.name}: held at the URDF's origin (the other parameters absorb it)"
-    std: dict[str, Any] = {c: ("fixed" if c in held else s)
-                           for c, s in zip(b.components, b.std, strict=True)}
+    std: dict[str, str | float] = {c: ("fixed" if c in held else float(s))
+                                   for c, s in zip(b.components, b.std, strict=True)}
 
-    def join(values: Any, scale: float, digits: int, sign: str = "+") -> str:
+    def join(values: Sequence[str | float] | FloatArray, scale: float, digits: int,
+             sign: str = "+") -> str:
         # a component absent from the block (not estimated) has no sigma: "-"; a fixed one
         # "fixed"; an undetermined one "inf"
         return ", ".join(v if isinstance(v, str) else "-" if np.isnan(v)
@@ -190,11 +209,11 @@ def _block_line(solve: str, b: Any) -> str:
     if b.kind in ("se3", "so3"):
         parts = []
         if b.kind == "se3":
-            s = [std.get(c, np.nan) for c in ("x", "y", "z")]
-            parts.append(f"xyz [{join(b.xyz, 1e3, 3)}] ± [{join(s, 1e3, 3, '')}] mm")
-        s = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
+            sp = [std.get(c, np.nan) for c in ("x", "y", "z")]
+            parts.append(f"xyz [{join(b.xyz, 1e3, 3)}] ± [{join(sp, 1e3, 3, '')}] mm")
+        sr = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
         deg = float(np.degrees(1.0))
-        parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(s, deg, 4, '')}] deg")
+        parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(sr, deg, 4, '')}] deg")
         return f"{solve}.{b.name}: " + "; ".join(parts)
     items = []
     for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):
@@ -204,17 +223,17 @@ def _block_line(solve: str, b: Any) -> str:
     return f"{solve}.{b.name}: " + ", ".join(items)
 
 
-def _chi2_cell(q: dict[str, Any]) -> str:
+def _chi2_cell(q: FitQuality) -> str:
     """``chi2/dof [lo/dof-hi/dof]``, or ``-`` without degrees of freedom."""
-    if q["chi2_per_dof"] is None:
+    if q.chi2_per_dof is None:
         return "-"
-    if q["range"] is None:
-        return f"{q['chi2_per_dof']:.3g}"
-    lo, hi = (v / q["dof"] for v in q["range"])
-    return f"{q['chi2_per_dof']:.3g} [{lo:.2f}-{hi:.2f}]"
+    if q.range is None:
+        return f"{q.chi2_per_dof:.3g}"
+    lo, hi = (v / q.dof for v in q.range)
+    return f"{q.chi2_per_dof:.3g} [{lo:.2f}-{hi:.2f}]"
 
 
-def outcome_details(solved: Any) -> tuple[str, list[str], str]:
+def outcome_details(solved: Solved) -> tuple[str, list[str], str]:
     """For the summary table: chi2/dof per solve with the gate's range as used (over dof),
     one line per estimated block (value and 1-sigma, rotations in deg) and the engine's
     summaries (``--verbose``)."""
@@ -222,6 +241,6 @@ def outcome_details(solved: Any) -> tuple[str, list[str], str]:
     chi2 = ", ".join(_chi2_cell(q) for q in qualities.values())
     lines = [_block_line(n, b) for n, r in solved.results.items() for b in r.blocks.values()]
     lines += [f"{n}.{term}: {m.describe()}" for n, r in solved.results.items()
-              for term, m in getattr(r, "model_error", {}).items()]
+              for term, m in r.model_error.items()]
     summary = "\n".join(f"[{n}] {r.summary()}" for n, r in solved.results.items())
     return chi2, lines, summary

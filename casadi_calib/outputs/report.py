@@ -1,7 +1,7 @@
 """``results/<problem>/report.html``: one self-contained page per solved problem, and
 ``results/index.html`` linking a batch's reports with their status.
 
-Built from the :class:`~casadi_calib.kinds.kind.Solved` and its ``result.json`` document, never
+Built from the :class:`~casadi_calib.records.solved.Solved` and its ``result.json`` document, never
 from the recordings: the estimates with 1-sigma and what determined them, residuals per sample
 before and after against the noise model, histograms of the whitened residuals per axis against
 N(0, 1), the held-out errors against their prediction, the parameters' correlation matrix,
@@ -18,15 +18,26 @@ import os
 from collections.abc import Mapping, Sequence
 from html import escape
 from pathlib import Path
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.validation import HeldOut
+from casadi_calib.engine.result import BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
 from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.records.estimates import (
+    FloatArray,
+    ReductionEstimate,
+    ScalarEstimate,
+    TransformEstimate,
+    VectorEstimate,
+    ZeroPoseEstimate,
+)
+from casadi_calib.records.solved import Solved
 
 STYLE = """
 body{font-family:sans-serif;max-width:1180px;margin:1em auto;padding:0 1em;color:#222}
@@ -47,7 +58,7 @@ def _unit(component: str) -> tuple[float, str]:
     return 1e3, "mm"
 
 
-def _num(v: Any, digits: int = 4) -> str:
+def _num(v: float | np.floating | None, digits: int = 4) -> str:
     if v is None:
         return "-"
     f = float(v)
@@ -56,7 +67,7 @@ def _num(v: Any, digits: int = 4) -> str:
     return f"{f:.{digits}g}"
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], left: int = 1) -> str:
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1) -> str:
     th = "".join(f'<th class="{"l" if k < left else ""}">{escape(str(h))}</th>'
                  for k, h in enumerate(header))
     body = "".join(
@@ -71,14 +82,13 @@ def _figure(svg_text: str, caption: str) -> str:
     return f"<figure>{svg_text}<figcaption class=\"note\">{escape(caption)}</figcaption></figure>"
 
 
-def _determined_by(solved: Any, block: Any, term_counts: Mapping[str, int]) -> str:
+def _determined_by(solved: Solved, block: BlockEstimate, term_counts: Mapping[str, int]) -> str:
     spec = solved.spec
     parts = [f"{n} samples ({t})" for t, n in term_counts.items()]
-    p = spec.parameters.get(block.name) if hasattr(spec, "parameters") else None
+    p = spec.parameters.get(block.name)
     if p is not None and p.prior_sigma:
         parts.append("prior on " + ", ".join(sorted(p.prior_sigma)))
-    constraints = [c.target for c in getattr(spec, "constraints", ()) if
-                   c.target.startswith(f"{block.name}.")]
+    constraints = [c.target for c in spec.constraints if c.target.startswith(f"{block.name}.")]
     if constraints:
         parts.append("constraint " + ", ".join(constraints))
     if block.fixed:
@@ -86,7 +96,7 @@ def _determined_by(solved: Any, block: Any, term_counts: Mapping[str, int]) -> s
     return escape("; ".join(parts))
 
 
-def _estimates(solved: Any) -> str:
+def _estimates(solved: Solved) -> str:
     rows = []
     for solve, result in solved.results.items():
         counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
@@ -115,7 +125,7 @@ def _estimates(solved: Any) -> str:
                    "determined by"], rows, left=4)
 
 
-def _sigmas(r: Any) -> np.ndarray:
+def _sigmas(r: TermResiduals) -> FloatArray:
     """Per sample and component the noise model's sigma, from raw / whitened residuals."""
     with np.errstate(invalid="ignore", divide="ignore"):
         after = np.abs(r.raw_after / r.whitened_after)
@@ -124,7 +134,7 @@ def _sigmas(r: Any) -> np.ndarray:
     return np.asarray(s)
 
 
-def _residual_figures(solved: Any) -> list[str]:
+def _residual_figures(solved: Solved) -> list[str]:
     figures = []
     for solve, result in solved.results.items():
         for term, r in result.residuals.items():
@@ -149,7 +159,7 @@ def _residual_figures(solved: Any) -> list[str]:
     return figures
 
 
-def _histograms(solved: Any) -> list[str]:
+def _histograms(solved: Solved) -> list[str]:
     figures = []
 
     def normal(x: np.ndarray) -> np.ndarray:
@@ -165,37 +175,31 @@ def _histograms(solved: Any) -> list[str]:
     return figures
 
 
-def _validation(solved: Any) -> tuple[str, list[str]]:
-    rows, figures = [], []
+def _validation(solved: Solved) -> tuple[str, list[str]]:
+    rows: list[list[str]] = []
+    figures = []
     for solve, v in solved.validation.items():
-        if v.get("method") in (None, "none"):
-            rows.append([escape(solve), escape(str(v.get("method", "none"))), "-", "-", "-",
-                         escape(v.get("reason", ""))])
+        if v.method == "none":
+            rows.append([escape(solve), escape(v.method), "-", "-", "-",
+                         escape(v.reason or "")])
             continue
-        for doc, label in ((v, v["method"]), (v.get("separate_recording"), "separate recording"),
-                           (v.get("frames_only"), f"{v['method']}, frames only")):
-            if not doc or "per_sample" not in doc:
+        for doc, label in ((v, v.method), (v.separate_recording, "separate recording"),
+                           (v.frames_only, f"{v.method}, frames only")):
+            if not isinstance(doc, HeldOut) or doc.per_sample is None:
                 continue
-            keys = [k[: -len("_predicted_rms_" + k.split("_")[-1])]
-                    for k in doc if "_predicted_rms_" in k and not k.endswith("fitted_noise")]
-            for name in keys:
-                unit = next(k.split("_rms_")[1] for k in doc if k.startswith(f"{name}_rms_"))
-                rms = doc.get(f"{name}_rms_{unit}")
-                pred = doc.get(f"{name}_predicted_rms_{unit}")
-                fitted = doc.get(f"{name}_predicted_rms_{unit}_fitted_noise")
-                ratio = doc.get(f"{name}_ratio")
-                warn = ratio is not None and ratio > 2.0
-                rows.append([escape(solve), escape(label), f"{escape(name)} ({unit})",
-                             _num(rms), _num(pred), f'{_num(ratio, 3)}'
+            per_sample = doc.per_sample
+            for k, g in enumerate(doc.groups):
+                warn = g.ratio is not None and g.ratio > 2.0
+                rows.append([escape(solve), escape(label), f"{escape(g.name)} ({g.unit})",
+                             _num(g.rms), _num(g.predicted_rms), f'{_num(g.ratio, 3)}'
                              + (' <span class="warn">(> 2)</span>' if warn else ""),
-                             _num(fitted)])
-                per = doc["per_sample"]
-                x = np.array([p["sample"] for p in per], float)
-                y = np.array([np.nan if p.get(f"{name}_{unit}") is None
-                              else p[f"{name}_{unit}"] for p in per])
+                             _num(g.predicted_rms_fitted_noise)])
+                x = np.array([float(p.sample) for p in per_sample])
+                y = np.array([np.nan if (n := p.norms[k]) is None else n for p in per_sample])
+                pred = g.predicted_rms
                 figures.append(_figure(svg.scatter(
-                    [("held-out |error|", x, y)], f"{solve}: held-out {name} error ({label})",
-                    "sample (left out)", unit,
+                    [("held-out |error|", x, y)], f"{solve}: held-out {g.name} error ({label})",
+                    "sample (left out)", g.unit,
                     hline=(float(pred) if pred is not None else 0.0, "noise model RMS")),
                     f"Each sample's error when predicted by the calibration of the others "
                     f"({label}), against the RMS the noise model predicts."))
@@ -212,7 +216,7 @@ def _validation(solved: Any) -> tuple[str, list[str]]:
     return table, figures
 
 
-def _correlations(solved: Any) -> list[str]:
+def _correlations(solved: Solved) -> list[str]:
     out = []
     for solve, result in solved.results.items():
         labels, R = correlation(result)
@@ -222,7 +226,7 @@ def _correlations(solved: Any) -> list[str]:
     return out
 
 
-def _identifiability(solved: Any, document: Mapping[str, Any]) -> str:
+def _identifiability(solved: Solved, document: Mapping[str, object]) -> str:
     rows = []
     for solve, result in solved.results.items():
         ident = result.identifiability
@@ -231,51 +235,54 @@ def _identifiability(solved: Any, document: Mapping[str, Any]) -> str:
         rows.append([escape(solve), f"{ident.rank} of {ident.free_directions}", rel, null])
     warnings = list(solved.warnings)
     for solve, v in solved.validation.items():
-        warnings += [f"{solve}: {w}" for w in v.get("warnings", [])]
-        sep = v.get("separate_recording") or {}
-        warnings += [f"{solve} (separate recording): {w}" for w in sep.get("warnings", [])]
-    for solve, q in document.get("fit_quality", {}).items():
-        if q.get("status") == "suspect":
-            warnings.append(f"{solve}: chi2/dof = {_num(q['chi2_per_dof'], 3)} fails the test "
-                            f"{q['test']}: the noise model does not describe the residuals")
-    for name, why in document.get("outputs_not_written", {}).items():
+        warnings += [f"{solve}: {w}" for w in v.warnings]
+        if v.separate_recording is not None:
+            warnings += [f"{solve} (separate recording): {w}"
+                         for w in v.separate_recording.warnings]
+    for solve, result in solved.results.items():
+        q = fit_quality(result)
+        if q.status == "suspect":
+            warnings.append(f"{solve}: chi2/dof = {_num(q.chi2_per_dof, 3)} fails the test "
+                            f"{q.test}: the noise model does not describe the residuals")
+    for name, why in _table_of(document, "outputs_not_written").items():
         warnings.append(f"{name} not written: {why}")
     items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
     return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
                    rows, left=1) + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>")
 
 
-def _reduction(solved: Any) -> str:
+def _reduction(solved: Solved) -> str:
     """The base-parameter reduction of a kinematic calibration: what was estimated, what was
     held at the URDF's values because the others absorb it, and what each estimate stands for."""
-    reduction = solved.estimates.get("reduction")
-    if not reduction:
+    reduction = next((e for _, e in solved.estimates.entries()
+                      if isinstance(e, ReductionEstimate)), None)
+    if reduction is None:
         return ""
     rows = []
-    for label in reduction["retained"]:
-        combo = reduction["combinations"].get(label, {})
+    for label in reduction.retained:
+        combo = reduction.combinations.get(label, {})
         rows.append([escape(label), "estimated" + (" (the data leave it undetermined)"
-                                                    if label in reduction["undetermined_by_data"]
+                                                    if label in reduction.undetermined_by_data
                                                     else ""),
                      escape(" + ".join([label] + [f"{c:+.3g} {h}" for h, c in combo.items()]))])
     rows += [[escape(label), "held at nominal" + (" (the recording cannot determine it)"
-                                                   if label in reduction.get("held_by_data", ())
+                                                   if label in reduction.held_by_data
                                                    else ""), "-"]
-             for label in reduction["held"]]
+             for label in reduction.held]
     return ("<h3>Kinematic parameters (base-parameter reduction)</h3>"
             + _table(["parameter", "", "stands for"], rows, left=3)
-            + f'<p class="note">{len(reduction["retained"])} parameters estimated, '
-            f'{len(reduction["held"])} held: a pivoted QR of the whitened Jacobian at random '
+            + f'<p class="note">{len(reduction.retained)} parameters estimated, '
+            f'{len(reduction.held)} held: a pivoted QR of the whitened Jacobian at random '
             "configurations finds what the frames and the other parameters absorb exactly; "
             "each estimate then stands for itself plus the held ones it absorbs.</p>")
 
 
-def _chi2(solved: Any) -> str:
+def _chi2(solved: Solved) -> str:
     rows = []
     for solve, result in solved.results.items():
         q = fit_quality(result)
-        rows.append([escape(solve), _num(q["chi2"]), str(q["dof"]), _num(q["chi2_per_dof"], 3),
-                     f'<span class="{q["status"]}">{q["status"]}</span>', escape(q["test"])])
+        rows.append([escape(solve), _num(q.chi2), str(q.dof), _num(q.chi2_per_dof, 3),
+                     f'<span class="{q.status}">{q.status}</span>', escape(q.test)])
     return _table(["solve", "chi2", "dof", "chi2/dof", "status", "test"], rows, left=1)
 
 
@@ -285,7 +292,7 @@ def _pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
         np.degrees(np.linalg.norm(e[3:])))
 
 
-def _truth(solved: Any) -> str:
+def _truth(solved: Solved) -> str:
     path = Path(solved.spec.path).with_suffix(".truth.json")
     if not path.is_file():
         return '<p class="note">No truth file (a simulated recording has one beside the ' \
@@ -295,63 +302,73 @@ def _truth(solved: Any) -> str:
     except (OSError, ValueError, KeyError):
         return f'<p class="warn">{escape(path.name)} cannot be read.</p>'
     rows = []
-    for key, est in solved.estimates.items():
+    for key, est in solved.estimates.entries():
         if key not in expected:
             continue
         truth = expected[key]
-        if isinstance(est, dict) and "matrix" in est:
-            T_est, T_true = np.asarray(est["matrix"]), np.asarray(truth)
+        if isinstance(est, TransformEstimate):
+            T_est, T_true = est.T, np.asarray(truth, dtype=float)
             dp, dr = _pose_error(T_est, T_true)
             xi = np.asarray(lie.se3_log(lie.se3_inverse(T_est) @ T_true)).ravel()
-            std = [est["std"].get(c) for c in ("x", "y", "z", "rx", "ry", "rz")]
-            z = [abs(e) / s for e, s in zip(xi, std, strict=True) if s]
+            z = [abs(e) / s for e, s in zip(xi, est.std, strict=True) if s]
             rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg",
                          f"largest component {_num(max(z), 3)}" if z else "-"])
-        elif isinstance(est, dict) and "position" in est:
+        elif isinstance(est, ZeroPoseEstimate):
             T = np.asarray(lie.transform(
-                lie.quat_xyzw_to_rotation(np.asarray(est["orientation_xyzw"])),
-                np.asarray(est["position"])))
-            dp, dr = _pose_error(T, np.asarray(truth))
+                lie.quat_xyzw_to_rotation(np.asarray(est.orientation_xyzw)),
+                np.asarray(est.position)))
+            dp, dr = _pose_error(T, np.asarray(truth, dtype=float))
             rows.append([escape(key), f"{_num(dp, 3)} mm, {_num(dr, 3)} deg", "-"])
-        elif isinstance(est, dict) and isinstance(est.get("value"), dict):
-            names = list(est["value"])
-            diff = [est["value"][n] - float(t) for n, t in zip(names, truth, strict=False)]
-            sig = [diff[k] / est["std"][n] if est["std"].get(n) else None
-                   for k, n in enumerate(names[: len(diff)])]
+        elif isinstance(est, VectorEstimate):
+            diff = [v - float(t) for v, t in zip(est.value, truth, strict=False)]
+            sig = [d / s if s else None for d, s in zip(diff, est.std, strict=False)]
             rows.append([escape(key), ", ".join(f"{n} {_num(1e3 * d, 3)} mm"
-                                                for n, d in zip(names, diff, strict=False)),
+                                                for n, d in zip(est.names, diff, strict=False)),
                          ", ".join(_num(s, 3) for s in sig)])
-        elif isinstance(est, dict) and "value" in est:
-            d = float(est["value"]) - float(truth)
-            s = est.get("std")
-            scale = float(np.degrees(1.0)) if est.get("unit") == "rad" else 1.0
-            unit = "deg" if est.get("unit") == "rad" else est.get("unit", "")
+        elif isinstance(est, ScalarEstimate):
+            d = est.value - float(truth)
+            scale = float(np.degrees(1.0)) if est.unit == "rad" else 1.0
+            unit = "deg" if est.unit == "rad" else est.unit
             rows.append([escape(key), f"{_num(scale * d, 3)} {unit}",
-                         _num(d / s, 3) if s else "-"])
+                         _num(d / est.std, 3) if est.std else "-"])
     if not rows:
         return '<p class="note">The truth file names none of the estimates.</p>'
     return (f'<p class="note">Against {escape(path.name)} (the simulator\'s truth).</p>'
             + _table(["estimate", "error (estimate - truth)", "error / sigma"], rows, left=1))
 
 
-def build_report(solved: Any, document: Mapping[str, Any]) -> str:
-    """The page's HTML (module docstring)."""
+def _table_of(document: Mapping[str, object], key: str) -> Mapping[str, object]:
+    """The table ``key`` of a result.json document (none: empty)."""
+    value = document.get(key)
+    return value if isinstance(value, Mapping) else {}
+
+
+def _names_of(document: Mapping[str, object], key: str, default: Sequence[str]) -> list[str]:
+    """The list of strings ``key`` of a result.json document (none: ``default``)."""
+    value = document.get(key)
+    return [str(v) for v in value] if isinstance(value, list) else list(default)
+
+
+def build_report(solved: Solved, document: Mapping[str, object]) -> str:
+    """The page's HTML (module docstring); ``document``: its result.json
+    (:func:`casadi_calib.batch.result_document`), for what a solve does not hold (versions,
+    times, the files written)."""
     spec = solved.spec
     status = str(document.get("status", solved.status))
-    weak = "".join(f"; {escape(w)}" for w in document.get("weak", solved.weakness))
+    weak = "".join(f"; {escape(w)}" for w in _names_of(document, "weak", solved.weakness))
     validation_table, validation_figures = _validation(solved)
-    versions = ", ".join(f"{k} {v}" for k, v in document.get("versions", {}).items())
-    files = ", ".join(escape(f) for f in document.get("outputs", []))
-    lost = ", ".join(escape(f) for f in document.get("outputs_not_written", {}))
+    versions = ", ".join(f"{k} {v}" for k, v in _table_of(document, "versions").items())
+    files = ", ".join(escape(f) for f in _names_of(document, "outputs", ()))
+    lost = ", ".join(escape(f) for f in _table_of(document, "outputs_not_written"))
     sections = [
         f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
         f'<p>Fit: <span class="{status}">{status}</span>{weak}. Problem file '
-        f"{escape(document.get('file_relative', str(spec.path)))}; created "
+        f"{escape(str(document.get('file_relative', spec.path)))}; created "
         f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
         *[f"<p>{escape(solve)}: {escape(m.describe())}; in every 1-sigma and held-out "
           "prediction below.</p>"
           for solve, r in solved.results.items()
-          for m in getattr(r, "model_error", {}).values()],
+          for m in r.model_error.values()],
         f"<p>Output files: {files}.</p>",
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
         "<h2>Estimates</h2>", _estimates(solved),
@@ -371,11 +388,22 @@ def build_report(solved: Any, document: Mapping[str, Any]) -> str:
             "</head><body>\n" + "\n".join(sections) + "\n</body></html>\n")
 
 
-def write_report(folder: Path, solved: Any, document: Mapping[str, Any]) -> Path:
+def write_report(folder: Path, solved: Solved, document: Mapping[str, object]) -> Path:
     return atomic_write(folder / "report.html", build_report(solved, document))
 
 
-def write_index(out: Path, outcomes: Sequence[Any]) -> Path:
+class IndexRow(Protocol):
+    """One problem of a batch as index.html lists it (``casadi_calib.batch.Outcome``)."""
+
+    name: str
+    kind: str
+    status: str
+    folder: Path | None
+    headline: str
+    error: str
+
+
+def write_index(out: Path, outcomes: Sequence[IndexRow]) -> Path:
     """``out/index.html``: one row per problem of the batch with its status and report link."""
     rows = []
     for o in outcomes:

@@ -29,9 +29,9 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from casadi_calib import lie
 from casadi_calib.errors import InputError
@@ -137,7 +137,7 @@ def _indent_append(parent: ET.Element, element: ET.Element) -> None:
     parent.append(element)
 
 
-def _placement_matrix(name: str, T: Any, source: str) -> np.ndarray:
+def _placement_matrix(name: str, T: npt.ArrayLike, source: str) -> np.ndarray:
     M = np.asarray(T, dtype=float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
         raise InputError(f"{source}: placement of joint {name!r}: a finite 4x4 transform, got "
@@ -323,7 +323,7 @@ def write_arm_urdfs(
     return written
 
 
-def frames_of(placements: list[Placement]) -> dict[str, Any]:
+def frames_of(placements: list[Placement]) -> dict[str, dict[str, str | bool]]:
     """Frame names per block, for result.json."""
     return {
         p.block: {"parent": p.parent_frame, "child": p.child, "urdf_joint": p.joint,

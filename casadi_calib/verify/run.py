@@ -29,9 +29,9 @@ from casadi_calib.errors import InputError
 from casadi_calib.io.declarations import ProblemSpec
 from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import kind_named
-from casadi_calib.kinds.kind import Solved
 from casadi_calib.outputs.json_data import plain
 from casadi_calib.pipeline import load_problem, solve_problem
+from casadi_calib.records.solved import Solved
 from casadi_calib.verify.compare import Change, compare
 
 RESULT_FORMAT = "casadi_calib.result/1"
@@ -191,7 +191,7 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     kind = kind_named(spec.kind)
     uses = {role: solve_problem(_load(path)) for role, path in spec.uses.items()}
     solved = solve_problem(spec, uses)
-    new_estimates = plain(solved.estimates)
+    new_estimates = plain(solved.estimates.to_json())
     tolerance = spec.verify.get("tolerance", Tolerance())
     changes = compare(kind.verified, old.estimates, new_estimates, tolerance)
     evaluation = kind.evaluate(solved, old.document)

@@ -67,8 +67,8 @@ def document(v: Verification) -> dict[str, Any]:
         "new_fit": {
             "status": v.solved.status,
             "warnings": v.solved.warnings,
-            "fit_quality": {n: fit_quality(r) for n, r in v.solved.results.items()},
-            "estimates": v.solved.estimates,
+            "fit_quality": {n: fit_quality(r).to_json() for n, r in v.solved.results.items()},
+            "estimates": v.solved.estimates.to_json(),
         },
         "old": {"folder": str(v.old.folder), "file": old.get("file"),
                 "status": old.get("status"), "created_utc": old.get("created_utc"),

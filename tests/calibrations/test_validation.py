@@ -56,7 +56,7 @@ def test_arm_held_out_error_matches_the_noise_model() -> None:
     T_wt = np.array([T_ba @ A @ T_et @ np.asarray(lie.se3_exp(e))
                      for A, e in zip(T_ae, noise, strict=True)])
     cal = calibrator.solve(q, T_wt)
-    v = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr))
+    v = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr)).to_json()
     assert v["method"] == f"{K_FOLDS}-fold" and v["skipped_folds"] == 0
     band = 3.0 / np.sqrt(2 * 3 * n)
     for name in ("position", "rotation"):
@@ -70,7 +70,7 @@ def _mean_fit(x: np.ndarray, sigma: float, n_params: int = 1) -> dict:
     return validate_samples(
         len(x), lambda held_in: float(np.mean(x[held_in])),
         lambda fitted, out: (x[out] - fitted)[:, None],
-        lambda out: np.full((len(out), 1), sigma**2), n_params, ("v",), "value", 1.0, "m")
+        lambda out: np.full((len(out), 1), sigma**2), n_params, ("v",), "value", 1.0, "m").to_json()
 
 
 def test_held_out_errors_are_predicted_by_the_fit_of_the_other_samples() -> None:
@@ -165,7 +165,8 @@ def test_the_arm_prediction_carries_the_estimate_uncertainty() -> None:
     assert np.trace(cov[:, 3:, 3:], axis1=1, axis2=2).min() > 1.15 * 3 * sr**2
     # the same poses as a separate recording, predicted by the full fit with the sigmas given;
     # the held-out rows' noise rescaled by the fit's chi2/dof (the engine's)
-    doc = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr), extra=(q_out, T_out, None))
+    doc = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr),
+                       extra=(q_out, T_out, None)).to_json()
     sep = doc["separate_recording"]
     C, E = np.array(expected_cov), np.array(expected_e)
     for g, idx, scale in (("position_", slice(0, 3), 1e3), ("rotation_", slice(3, 6), DEG)):
@@ -190,7 +191,8 @@ def test_summary_numbers_per_sample_and_warning() -> None:
     errors = rng.normal(size=(n, 6)) * np.array([1e-3] * 3 + [2e-3] * 3)
     errors[4] = np.nan  # its fold was skipped
     covs = np.array([np.diag(rng.uniform(0.5, 2.0, 6)) * 1e-7 for _ in range(n)])
-    doc = summary("leave-one-window-out", errors, covs, 1, arm_groups(), ARM_COMPONENTS, 4.0)
+    doc = summary("leave-one-window-out", errors, covs, 1, arm_groups(), ARM_COMPONENTS,
+                  4.0).to_json()
     ok = np.arange(n) != 4
     pos = 1e3 * np.linalg.norm(errors[:, :3], axis=1)
     rms = np.sqrt(np.mean(pos[ok] ** 2))
@@ -222,7 +224,7 @@ def test_summary_numbers_per_sample_and_warning() -> None:
     assert skipped.startswith("held-out validation: 1 folds")
     assert warning.startswith(f"held-out rotation error {doc['rotation_rms_deg']:.3g} deg RMS "
                               f"is {doc['rotation_ratio']:.1f} times")
-    quiet = summary("x", errors, covs * 1e6, 0, arm_groups(), ARM_COMPONENTS)
+    quiet = summary("x", errors, covs * 1e6, 0, arm_groups(), ARM_COMPONENTS).to_json()
     assert not quiet["warnings"] and "position_predicted_rms_mm_fitted_noise" not in quiet
 
 
@@ -232,10 +234,10 @@ def test_summary_without_a_solved_fold_or_without_noise() -> None:
     method, errors, covs, skipped = cross_validate(
         5, lambda held_in: (_ for _ in ()).throw(CalibError("too few")), lambda f, o: (o, o))
     assert skipped == 5 and errors.shape == (5, 0)
-    doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS)
+    doc = summary(method, errors, covs, skipped, arm_groups(), ARM_COMPONENTS).to_json()
     assert doc["method"] == "none" and doc["reason"] == "no fold of held-in samples could be solved"
     e = np.full((3, 6), 1e-3)
-    doc = summary("x", e, np.zeros((3, 6, 6)), 0, arm_groups(), ARM_COMPONENTS)
+    doc = summary("x", e, np.zeros((3, 6, 6)), 0, arm_groups(), ARM_COMPONENTS).to_json()
     assert doc["position_ratio"] is None and doc["position_predicted_rms_mm"] == 0.0
     assert not doc["warnings"]
 
@@ -247,7 +249,7 @@ def test_validate_samples_rescales_by_the_fit_variance_factor() -> None:
     v = validate_samples(
         12, lambda held_in: float(np.mean(x[held_in])),
         lambda fitted, out: (x[out] - fitted)[:, None],
-        lambda out: np.full((len(out), 1), sigma**2), 1, ("v",), "value", 1.0, "m", 2.25)
+        lambda out: np.full((len(out), 1), sigma**2), 1, ("v",), "value", 1.0, "m", 2.25).to_json()
     assert v["value_predicted_rms_m_fitted_noise"] == pytest.approx(
         1.5 * sigma * np.sqrt(1 + 1 / 11), rel=1e-12)
 
@@ -298,7 +300,7 @@ def test_the_held_out_prediction_carries_the_base_noise() -> None:
         warnings.simplefilter("ignore")
         cal = calibrator.solve(q, T_wt, T_wb=T_wb, cov_T_wt=cov_t, cov_T_wb=cov_b)
     doc = validate_arm(calibrator, q, T_wt, T_wb, cal, (1e-4, 1e-4), cov_T_wt=cov_t,
-                       cov_T_wb=cov_b)
+                       cov_T_wb=cov_b).to_json()
     chain = []
     for B, T in zip(T_wb, T_wt, strict=True):
         Ad = pin.SE3(np.linalg.inv(np.linalg.inv(B) @ T)).action
@@ -347,13 +349,13 @@ def test_folds_start_where_the_full_solve_starts() -> None:
         calibrator.solve(q, T_wt)
     cal = calibrator.solve(q, T_wt, initial="nominal")
     assert np.all(np.abs(lie.pose_error(cal.T_ba, T_ba)) < 5 * np.asarray(cal.result["T_ba"].std))
-    v = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr), initial="nominal")
+    v = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr), initial="nominal").to_json()
     assert v["method"] == f"{K_FOLDS}-fold" and v["skipped_folds"] == 0, v.get("reason")
     band = 3.0 / np.sqrt(2 * 3 * n)
     for name in ("position", "rotation"):
         assert abs(v[f"{name}_ratio"] - 1.0) < band + 0.05, (name, v[f"{name}_ratio"])
     # started from the closed form the folds fail: said in a warning, not silently
-    failed = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr))
+    failed = validate_arm(calibrator, q, T_wt, None, cal, (sp, sr)).to_json()
     assert failed["method"] == "none" and failed["skipped_folds"] == K_FOLDS
     (warning,) = failed["warnings"]
     assert warning.startswith(f"no held-out validation: none of the {K_FOLDS} folds")

@@ -186,16 +186,16 @@ def test_every_kind_with_noise_from_the_data_gives_its_gate_the_noise_dof(name: 
         warnings.simplefilter("ignore")
         solved = casadi_calib.solve_problem(spec, {})
     ((_, record),) = solved.noise.items()
-    assert record["source"] == "data"
-    used = ("tool", "base") if name == "arm" else tuple(record["estimated"])
-    expected = min(record["estimated"][k]["dof"] for k in used if k in record["estimated"])
+    assert record.source == "data"
+    used = ("tool", "base") if name == "arm" else tuple(record.estimated)
+    expected = min(float(record.estimated[k]["dof"]) for k in used if k in record.estimated)
     for result in solved.results.values():
         if name == "arm":
             assert result.gate_noise_dof >= expected
         else:
             assert result.gate_noise_dof == pytest.approx(expected, rel=1e-3)
         assert result.chi2_range == gate_range(result.dof, 0.999, result.gate_noise_dof, 1.0)
-        assert fit_quality(result)["distribution"].startswith("dof F(dof, ")
+        assert fit_quality(result).distribution.startswith("dof F(dof, ")
 
 
 def test_a_low_chi2_message_says_the_range_allows_for_the_estimated_noise() -> None:

@@ -75,12 +75,12 @@ def test_correlated_noise_gives_honest_sigmas_and_chi2(arm: ArmCalibrator) -> No
             warnings.simplefilter("ignore")
             old = arm.solve(s.q_a, s.T_wt, cov_T_wt=s.cov_T_wt)
             new, _, _, record = calibrate(arm, s, None, None, motion=True)
-        assert record is not None and not record["saturated"]
+        assert record is not None and not record.found.saturated
         before.append(_nees(old))
         after.append(_nees(new))
         chi2_before.append(old.result.chi2 / old.result.degrees_of_freedom)
         chi2.append(new.result.chi2 / new.result.degrees_of_freedom)
-        kappas.append(record["kappa"])
+        kappas.append(record.kappa)
     # NEES of 12 components: mean 12 for honest sigmas
     assert _within(after, 12.0), np.mean(after)
     assert not _within(before, 12.0) and np.mean(before) > 50, np.mean(before)
@@ -101,7 +101,7 @@ def test_white_noise_keeps_the_independent_weighting(arm: ArmCalibrator) -> None
         warnings.simplefilter("ignore")
         old = arm.solve(s.q_a, s.T_wt, cov_T_wt=s.cov_T_wt)
         new, _, _, record = calibrate(arm, s, None, None, motion=True)
-    assert record is not None and record["lags"] == 0 and record["noise_scale"] == 1.0
+    assert record is not None and record.lags == 0 and record.noise_scale == 1.0
     assert np.array_equal(new.result.covariance, old.result.covariance)
     assert new.result.correlation["tool"].kappa == 1.0
 
@@ -114,7 +114,7 @@ def test_a_model_error_is_not_taken_for_noise(arm: ArmCalibrator) -> None:
     s = _samples(arm, 1, 0.0, error=2e-3)
     with pytest.warns(UserWarning, match="correlated to the end of the"):
         cal, _, _, record = calibrate(arm, s, None, None, motion=True)
-    assert record is not None and record["saturated"] and record["noise_scale"] == 1.0
+    assert record is not None and record.found.saturated and record.noise_scale == 1.0
     assert cal.result.status == "suspect"
 
 
@@ -131,7 +131,7 @@ def test_the_per_sample_inflation_is_the_double_sum(arm: ArmCalibrator) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cal, cov_T_wt, _, record = calibrate(arm, s, None, None, motion=True)
-    assert record is not None and record["inefficiency_g"] > 8
+    assert record is not None and record.inefficiency_g > 8
     assert cov_T_wt is not None
     reported, exact = exact_sandwich(arm, cal, s, cov_T_wt)
     assert np.max(np.abs(reported / exact - 1.0)) < 0.01

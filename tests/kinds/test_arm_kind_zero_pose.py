@@ -44,7 +44,7 @@ def test_arm_result_does_not_depend_on_the_declared_active_zero_pose(tmp_path: P
     # the declaration changed the base's zero pose by Z_0 (else this test would prove nothing)
     Z0 = lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, Z0_YAW])), np.array(Z0_XYZ))
     np.testing.assert_allclose(
-        active.exports["zero_pose"]["T"], np.asarray(plain.exports["zero_pose"]["T"]) @ Z0,
+        active.exports.zero_pose.T, plain.exports.zero_pose.T @ Z0,
         atol=1e-12,
     )
     truth = json.loads((PROBLEMS / "arm.truth.json").read_text())["expected"]

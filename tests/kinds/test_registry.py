@@ -4,9 +4,10 @@ one module and a registry entry, and nothing outside ``casadi_calib/kinds`` name
 from __future__ import annotations
 
 import ast
-from collections.abc import Mapping, Sequence
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.pipeline import load_problem
+from casadi_calib.records.estimates import Estimates, ScalarEstimate
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "casadi_calib"
@@ -54,12 +56,20 @@ class MeanKind(Kind):
         problem = Problem([VectorBlock("mu", [0.0], names=["mu"])], [fit])
         result = problem.solve({"m": np.asarray(spec.options["values"]).reshape(-1, 1)})
         mu = float(result["mu"].value[0])
-        solved = Solved(spec, {"mean": result}, {"mu": {"value": mu, "unit": "m"}})
+        std = float(result["mu"].std[0])
+        solved = Solved(spec, {"mean": result}, MeanEstimates(ScalarEstimate(mu, std, "m")))
         solved.writers.append(("mean.txt", lambda p: atomic_write(p, f"{mu!r}\n")))
         return solved
 
-    def headline(self, estimates: Mapping[str, Any]) -> str:
-        return f"mu {1e3 * estimates['mu']['value']:+.2f} mm"
+
+@dataclass(frozen=True)
+class MeanEstimates(Estimates):
+    """What the mean kind estimates: ``mu`` (m)."""
+
+    mu: ScalarEstimate
+
+    def headline(self) -> str:
+        return f"mu {1e3 * self.mu.value:+.2f} mm"
 
 
 def test_a_new_kind_is_one_module_and_a_registry_entry(
@@ -76,6 +86,12 @@ def test_a_new_kind_is_one_module_and_a_registry_entry(
     assert outcome.status == "ok", outcome.error
     assert float((tmp_path / "results" / "m" / "mean.txt").read_text()) == pytest.approx(0.2)
     assert outcome.headline == "mu +200.00 mm"
+    doc = json.loads((tmp_path / "results" / "m" / "result.json").read_text())
+    # the weighted mean of three equal-sigma values, and its sigma sigma / sqrt(3)
+    assert doc["estimates"]["mu"] == {"value": pytest.approx(0.2, abs=1e-12),
+                                      "std": pytest.approx(0.01 / np.sqrt(3), rel=1e-9),
+                                      "unit": "m"}
+    assert doc["units"]["estimates"]["mu"] == {"value": "m", "std": "m (1 sigma)"}
     bad = tmp_path / "b.toml"
     bad.write_text('kind = "mean"\n[options]\nvalues = [0.1, 0.2]\n')
     (outcome,) = run_batch([bad], tmp_path / "results")

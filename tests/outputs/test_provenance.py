@@ -27,12 +27,12 @@ def test_the_test_text_says_which_side(scale: float, side: str, status: str) -> 
         result = problem().solve({"pose": flat(samples)})
     q = fit_quality(result)
     lo, hi = result.chi2_range
-    assert q["status"] == status == result.status
-    assert q["test"] == (f"chi2 {result.chi2:.4g} for {result.dof} dof tested against the "
+    assert q.status == status == result.status
+    assert q.test == (f"chi2 {result.chi2:.4g} for {result.dof} dof tested against the "
                          f"two-sided 99.9 % range [{lo:.4g}, {hi:.4g}] of chi-square(dof): {side}")
 
 
 def test_no_range_is_not_tested() -> None:
     result = problem().solve({"pose": flat(noisy(np.random.default_rng(1), np.eye(4), 20))},
                              gate="off")
-    assert fit_quality(result)["test"].endswith("not tested (the gate is off, or no dof left)")
+    assert fit_quality(result).test.endswith("not tested (the gate is off, or no dof left)")

@@ -116,7 +116,7 @@ def test_the_error_against_the_truth_is_printed_in_mm(page: tuple[Any, str]) -> 
     (row,) = re.findall(r'<tr><td class="l">r_v_bv</td><td class="">([^<]*)</td>'
                         r'<td class="">([^<]*)</td>', section)
     truth = json.loads((ROOT / "problems" / "base_centre.truth.json").read_text())["expected"]
-    est = solved.estimates["r_v_bv"]
+    est = solved.estimates.to_json()["r_v_bv"]
     errors = dict(item.split(" ")[:2] for item in row[0].split(", "))
     assert all(item.endswith(" mm") for item in row[0].split(", ")), row[0]
     z_scores = row[1].split(", ")

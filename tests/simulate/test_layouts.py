@@ -59,7 +59,7 @@ def test_tf_only_recording_calibrates_back_to_the_urdf(layouts: Path, offset: st
     for name in ("T_ba", "T_et"):
         mm, deg = _errors(solved.results["arm"], truth, name)
         assert mm < 0.01 and deg < 0.001, (name, mm, deg)
-    sampling = solved.sampling["arm"]
+    sampling = solved.sampling["arm"].to_json()
     assert sampling["mode"] == "motion"
     assert sampling["messages_per_source"]["base"] == 1  # /tf_static, held throughout
     assert sampling["samples"] > 1000
@@ -75,13 +75,13 @@ def test_continuously_moving_arm_seen_by_vicon(layouts: Path) -> None:
     chi2 in its range."""
     solved = solve_problem(load_problem(layouts / "vicon.toml"))
     truth = json.loads((layouts / "vicon.truth.json").read_text())
-    sampling = solved.sampling["arm"]
+    sampling = solved.sampling["arm"].to_json()
     std = sampling["time_offset_std_s"]
     assert std is not None and std < 1e-3
     assert sampling["time_offset_method"].startswith("fit")
     assert std < sampling["time_offset_from_speeds_std_s"]
     assert abs(sampling["time_offset_s"] - truth["time_offset_s"]) < 4 * std
-    assert solved.time_offsets["arm"]["value"] == pytest.approx(sampling["time_offset_s"],
+    assert solved.time_offsets["arm"].value_s == pytest.approx(sampling["time_offset_s"],
                                                                 abs=1e-15)
     result = solved.results["arm"]
     assert result.status == "ok"
@@ -124,7 +124,7 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
                     'bags = ["markers.bag"]',
                     'bags = ["markers.bag"]\nvalidation_bags = ["markers_later.bag"]')
     solved = solve_problem(load_problem(path))
-    validation = solved.validation["arm"]
+    validation = solved.validation["arm"].to_json()
     for doc in (validation, validation["separate_recording"]):
         n = doc["samples"]
         assert n > 1000 and doc["units"] == {"x": "mm", "y": "mm", "z": "mm"}
@@ -146,14 +146,14 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
     for pair in (("r_e_me.z", "T_ba.z"), ("r_e_me.x", "T_ba.y"), ("r_e_me.y", "T_ba.x")):
         assert all(p in text for p in pair)
     assert "determined by the prior only" in text
-    assert solved.sampling["arm"]["mode"] == "motion"
+    assert solved.sampling["arm"].mode == "motion"
 
 
 def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
     solved = solve_problem(load_problem(layouts / "snapshot.toml"))
     result = solved.results["arm"]
     truth = json.loads((layouts / "snapshot.truth.json").read_text())
-    assert solved.sampling["arm"]["samples"] == 12
+    assert solved.sampling["arm"].samples == 12
     for name in ("T_ba", "T_et"):
         xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth[name]))
                                     @ np.asarray(result[name].value))).ravel()
@@ -184,7 +184,7 @@ def test_folds_start_from_the_nominal_as_the_full_solve(layouts: Path,
     path = layouts / "snapshot_nominal.toml"
     path.write_text((layouts / "snapshot.toml").read_text() + "\n".join(lines) + "\n")
     solved = solve_problem(load_problem(path))
-    doc = solved.validation["arm"]
+    doc = solved.validation["arm"].to_json()
     assert doc["method"] == "leave-one-window-out" and doc["skipped_folds"] == 0, doc
     assert doc["samples"] == 12 and doc["position_ratio"] < 2.0 and not doc["warnings"]
     with pytest.raises(DataError, match="refused for this test"):
@@ -278,7 +278,7 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
         assert np.all(np.abs(xi) < 5 * std), (name, xi / std)
         assert np.all(std[:3] < 1e-4) and np.all(std[3:] < 1e-4), (name, std)
     if variant == "sigmas":
-        assert solved.noise["arm"]["source"] == "problem file"
+        assert solved.noise["arm"].source == "problem file"
         monkeypatch.setattr(arm, "hand_tool_covariance", lambda spec, samples: None)
         assert solve_problem(load_problem(path)).status == "suspect"
         monkeypatch.undo()
@@ -304,19 +304,19 @@ def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
 
     from casadi_calib.errors import CalibWarning
     from casadi_calib.kinds.arm import arm_calibrator
-    from casadi_calib.kinds.arm_samples import read_samples
+    from casadi_calib.kinds.arm_samples import ReadRecord, read_samples
 
     truth = json.loads((layouts / "clock_jump.truth.json").read_text())
 
     def read(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
         spec = load_problem(path)
         calibrator = arm_calibrator(spec)
-        record: dict[str, Any] = {}
+        record = ReadRecord()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", CalibWarning)
             read_samples(spec, calibrator.model, record, calibrator.fk_poses)
         changes = [str(w.message) for w in caught if "clock offset changes" in str(w.message)]
-        return record["sampling"]["time_offset_segments"], changes
+        return [s.to_json() for s in record.done().time_offset_segments], changes
 
     segments, changes = read(layouts / "clock_jump.toml")
     assert len(segments) >= 2
