@@ -156,7 +156,8 @@ def ee_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray:
 def with_flange_noise(tool_cov: np.ndarray, ee_cov: np.ndarray, T_et: np.ndarray) -> np.ndarray:
     """The tool's covariances (N, 6, 6) with the flange poses' added as the residual sees them
     at ``T_et`` (:func:`~casadi_calib.io.flange.flange_covariance`)."""
-    return np.asarray(tool_cov, dtype=float) + flange_covariance(ee_cov, T_et)
+    return np.asarray(np.asarray(tool_cov, dtype=float) + flange_covariance(ee_cov, T_et),
+                      dtype=float)
 
 
 def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None,
