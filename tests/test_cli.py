@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from casadi_calib import lie
 
@@ -202,10 +203,9 @@ def test_known_base_height_holds_in_the_result(solved: tuple[Path, dict[str, Any
     (line,) = [ln for ln in text.splitlines() if ln.startswith("equals")]
     height = float(line.split("=")[1])
     assert abs(estimates(out, "arm")["T_ba"]["xyz"][2] - height) < 1e-7
-    assert (
-        f'xyz: "{estimates(out, "arm")["T_ba"]["xyz"][0]!r}'
-        in (out / "arm" / "calibration.yaml").read_text()
-    )
+    written = yaml.safe_load((out / "arm" / "calibration.yaml").read_text())
+    z_written = float(written["T_ba"]["origin"]["xyz"].split()[2])
+    assert z_written == estimates(out, "arm")["T_ba"]["xyz"][2]
 
 
 def test_force_tilt_agrees_with_the_truth(solved: tuple[Path, dict[str, Any]]) -> None:

@@ -6,9 +6,12 @@ Transforms. ``T_ab`` (pose of {b} in {a}) is written as
     T_ab:
       xyz: [x, y, z]                  # m: a URDF <origin xyz>
       rpy: [roll, pitch, yaw]         # rad: R = Rz(yaw) Ry(pitch) Rx(roll)
-      origin: {xyz: "x y z", rpy: "roll pitch yaw"}   # the same, as URDF attribute strings
+      origin:                         # the same, as URDF attribute strings
+        xyz: "x y z"
+        rpy: "roll pitch yaw"
       quat_xyzw: [x, y, z, w]
-      matrix: [[...], [...], [...], [...]]
+      matrix:                         # the 4x4, row by row
+      - [...]
       std: {x: .., y: .., z: .., rx: .., ry: .., rz: ..}   # m, rad; T = T_hat exp(xi)
 
 under a name of the caller's choice (``names``: the robot's own key, e.g.
@@ -22,12 +25,15 @@ under a name of the caller's choice (``names``: the robot's own key, e.g.
 
 Roll-pitch-yaw has two solutions for every rotation and a continuum at pitch = +-pi/2; the one
 written is the closest to a nominal rpy (the URDF's, when given), and the quaternion is
-authoritative. YAML is written by hand (no dependency): plain numbers, strings and lists only.
+authoritative. The YAML is plain data written by PyYAML's safe dumper (:func:`yaml_text`: block
+maps, the innermost lists and maps in flow style, floats as ``repr`` so they read back to the
+bit, ``.inf``/``.nan``), under comment lines written here.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -35,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from casadi_calib import lie
 from casadi_calib.calibrations.force import ForceCalibration
@@ -74,8 +81,32 @@ def number(v: float) -> str:
     return repr(f)
 
 
-def _list(values: Sequence[float] | np.ndarray) -> str:
-    return "[" + ", ".join(number(v) for v in np.asarray(values).ravel()) + "]"
+class Quoted(str):
+    """A string written in double quotes (an URDF attribute's text, ``"x y z"``), so that it
+    reads as one string at a glance."""
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(
+    Quoted, lambda dumper, text: dumper.represent_scalar("tag:yaml.org,2002:str", text, style='"'))
+
+
+def yaml_text(data: Mapping[str, object]) -> str:
+    """``data`` (maps, lists, str, float, int, bool) as YAML: block maps, lists and maps holding
+    only scalars in flow style (``xyz: [x, y, z]``), keys in the order given, one line each."""
+    return yaml.dump(dict(data), Dumper=_Dumper, sort_keys=False, default_flow_style=None,
+                     width=math.inf)
+
+
+def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def _comments(*lines: str) -> str:
+    return "".join(f"# {line}\n" for line in lines)
 
 
 def _name(name: str) -> str:
@@ -133,34 +164,24 @@ def transform_yaml(
     """YAML block for one transform (module docstring); ``std`` is (x, y, z, rx, ry, rz)."""
     T = check_transform(T, name)
     rpy = rpy_near(T[:3, :3], nominal_rpy)
-    lines = []
-    if description:
-        lines.append(f"# {description}")
+    notes = [description] if description else []
     if abs(abs(rpy[1]) - np.pi / 2) < GIMBAL_MARGIN:
-        lines.append(
-            f"# {name}: pitch is within {np.degrees(GIMBAL_MARGIN):.0f} deg of +-90 deg: rpy is "
-            "ill-conditioned there, use quat_xyzw (authoritative)"
-        )
+        notes.append(f"{name}: pitch is within {np.degrees(GIMBAL_MARGIN):.0f} deg of +-90 deg: "
+                     "rpy is ill-conditioned there, use quat_xyzw (authoritative)")
     xyz_text, rpy_text = (" ".join(number(v) for v in values) for values in (T[:3, 3], rpy))
-    lines += [
-        f"{_name(name)}:",
-        f"  xyz: {_list(T[:3, 3])}",
-        f"  rpy: {_list(rpy)}",
-        f'  origin: {{xyz: "{xyz_text}", rpy: "{rpy_text}"}}',
-        f"  quat_xyzw: {_list(lie.rotation_to_quat_xyzw(T[:3, :3]))}",
-        "  matrix: [" + ", ".join(_list(row) for row in T) + "]",
-    ]
+    entry: dict[str, object] = {
+        "xyz": _floats(T[:3, 3]),
+        "rpy": _floats(rpy),
+        "origin": {"xyz": Quoted(xyz_text), "rpy": Quoted(rpy_text)},
+        "quat_xyzw": _floats(lie.rotation_to_quat_xyzw(T[:3, :3])),
+        "matrix": [_floats(row) for row in T],
+    }
     if std is not None:
         s = np.asarray(std, dtype=float).ravel()
         if s.size != 6:
             raise InputError(f"{name}: std must have 6 entries (x, y, z, rx, ry, rz), got {s.size}")
-        labels = ("x", "y", "z", "rx", "ry", "rz")
-        lines.append(
-            "  std: {"
-            + ", ".join(f"{k}: {number(v)}" for k, v in zip(labels, s, strict=True))
-            + "}"
-        )
-    return "\n".join(lines) + "\n"
+        entry["std"] = dict(zip(("x", "y", "z", "rx", "ry", "rz"), _floats(s), strict=True))
+    return _comments(*notes) + yaml_text({_name(name): entry})
 
 
 def entry_names(transforms: Mapping[str, Any], names: Mapping[str, str] | None) -> dict[str, str]:
@@ -227,12 +248,10 @@ def calibration_yaml(
                                    for line in text.split("\n")))
     if joint_offsets:
         parts.append("# rad: the model's joint angle is the measured one plus the offset")
-        parts.append("joint_offsets:")
-        for joint, (offset, sigma) in joint_offsets.items():
-            spread = float("inf") if sigma is None else float(sigma)
-            parts.append(f"  {_name(joint)}: {{offset: {number(float(offset))}, std: "
-                         f"{number(spread)}}}")
-        parts.append("")
+        parts.append(yaml_text({"joint_offsets": {
+            _name(joint): {"offset": float(offset),
+                           "std": float("inf") if sigma is None else float(sigma)}
+            for joint, (offset, sigma) in joint_offsets.items()}}))
     return "\n".join(parts)
 
 
@@ -249,55 +268,32 @@ def vicon_zero_pose_params(zero: ZeroPose, subject: str, segment: str) -> dict[s
     return out
 
 
-def vicon_zero_pose_launch(zero: ZeroPose, subject: str, segment: str) -> str:
-    """The zero pose as ``<param .../>`` lines for vicon_bridge's node in a launch file."""
-    lines = [f"<!-- vicon_bridge zero pose of {subject}/{segment} (casadi_calib) -->"]
-    for name, value in vicon_zero_pose_params(zero, subject, segment).items():
-        lines.append(f'<param name="{name}" value="{number(value)}" type="double"/>')
-    return "\n".join(lines) + "\n"
-
-
 def vicon_zero_pose_yaml(zero: ZeroPose, subject: str, segment: str) -> str:
     """The zero pose as YAML for ``rosparam load`` in vicon_bridge's namespace."""
-    p, q = zero.position, zero.orientation_xyzw
     std = zero.std
-    spread = (
-        f"# std (m, rad; right perturbation): {_list(std)}\n"
-        if np.all(np.isfinite(std))
-        else "# std: not known (the calibrated pose was given without an uncertainty)\n"
-    )
-    return (
-        f"# vicon_bridge zero pose of {subject}/{segment} (casadi_calib); quaternion (x, y, z, w)\n"
-        f"{spread}"
-        f"{_name(subject)}:\n"
-        f"  {_name(segment)}:\n"
-        "    zero_pose:\n"
-        "      position: {"
-        + ", ".join(f"{k}: {number(v)}" for k, v in zip("xyz", p, strict=True))
-        + "}\n"
-        "      orientation: {"
-        + ", ".join(f"{k}: {number(v)}" for k, v in zip("xyzw", q, strict=True))
-        + "}\n"
-    )
+    spread = (f"std (m, rad; right perturbation): {_floats(std)}" if np.all(np.isfinite(std))
+              else "std: not known (the calibrated pose was given without an uncertainty)")
+    pose = {"position": dict(zip("xyz", _floats(zero.position), strict=True)),
+            "orientation": dict(zip("xyzw", _floats(zero.orientation_xyzw), strict=True))}
+    return (_comments(f"vicon_bridge zero pose of {subject}/{segment} (casadi_calib); "
+                      "quaternion (x, y, z, w)", spread)
+            + yaml_text({_name(subject): {_name(segment): {"zero_pose": pose}}}))
 
 
 def force_yaml(cal: ForceCalibration, name: str = "force_sensor") -> str:
     """The force sensor's correction ``dC`` and orientation ``C_bf`` as quaternions (x, y, z, w)."""
     rx = cal.result["dC"]
     side = "C_bf = dC Cbar_bf" if cal.mode == "tilt" else "C_bf = Cbar_bf dC"
-    return (
-        f"# force sensor calibration (casadi_calib, {cal.mode} mode): {side};\n"
-        "# quaternions (x, y, z, w); tilt in rad; std of the perturbation of dC in rad.\n"
-        f"{_name(name)}:\n"
-        f"  delta_C_quat_xyzw: {_list(cal.delta_quat_xyzw)}\n"
-        f"  C_bf_quat_xyzw: {_list(cal.C_bf_quat_xyzw)}\n"
-        f"  tilt: {number(cal.tilt)}\n"
-        f"  tilt_std: {number(cal.tilt_std)}\n"
-        "  delta_C_std: {"
-        + ", ".join(f"{k}: {number(v)}" for k, v in zip(rx.components, rx.std, strict=True))
-        + "}\n"
-        f"  magnitude_mismatch: {number(cal.magnitude_mismatch)}\n"
-    )
+    return (_comments(f"force sensor calibration (casadi_calib, {cal.mode} mode): {side};",
+                      "quaternions (x, y, z, w); tilt in rad; std of the perturbation of dC in "
+                      "rad.")
+            + yaml_text({_name(name): {
+                "delta_C_quat_xyzw": _floats(cal.delta_quat_xyzw),
+                "C_bf_quat_xyzw": _floats(cal.C_bf_quat_xyzw),
+                "tilt": float(cal.tilt),
+                "tilt_std": float(cal.tilt_std),
+                "delta_C_std": dict(zip(rx.components, _floats(rx.std), strict=True)),
+                "magnitude_mismatch": float(cal.magnitude_mismatch)}}))
 
 
 def write_calibration_yaml(
@@ -315,33 +311,12 @@ def write_calibration_yaml(
                                                joint_origins=joint_origins))
 
 
-def write_urdf_origins(
-    path: str | os.PathLike[str],
-    transforms: Mapping[str, Any],
-    *,
-    nominal_rpy: Mapping[str, Sequence[float]] | None = None,
-) -> Path:
-    """One commented ``<origin/>`` per transform (4x4 array or SE(3) BlockEstimate), atomically."""
-    lines = ["<!-- casadi_calib: URDF origins; rpy is ambiguous near pitch +-90 deg -->"]
-    for name, value in transforms.items():
-        T = value.value if isinstance(value, BlockEstimate) else value
-        lines.append(f"<!-- {_name(name)} -->")
-        lines.append(urdf_origin(T, (nominal_rpy or {}).get(name)))
-    return atomic_write(path, "\n".join(lines) + "\n")
-
-
 def write_vicon_zero_pose(
     path: str | os.PathLike[str], zero: ZeroPose, subject: str, segment: str
 ) -> Path:
-    """The zero pose as YAML (``.yaml``/``.yml``) or launch-file ``<param>`` lines (any other
-    suffix, e.g. ``.launch`` or ``.xml``), written atomically."""
-    suffix = Path(path).suffix.lower()
-    text = (
-        vicon_zero_pose_yaml(zero, subject, segment)
-        if suffix in (".yaml", ".yml")
-        else vicon_zero_pose_launch(zero, subject, segment)
-    )
-    return atomic_write(path, text)
+    """The zero pose as YAML for ``rosparam load``, written atomically (the launch document is
+    :func:`casadi_calib.outputs.launch.write_vicon_zero_pose_launch`)."""
+    return atomic_write(path, vicon_zero_pose_yaml(zero, subject, segment))
 
 
 def write_force_yaml(

@@ -22,7 +22,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
 from casadi_calib.errors import InputError
-from casadi_calib.outputs.calibration_files import number
+from casadi_calib.outputs.calibration_files import yaml_text
 from casadi_calib.outputs.folders import process_umask
 from casadi_calib.plan.arm import Plan, summary_rows
 
@@ -34,37 +34,35 @@ def _scale(unit: str) -> tuple[float, str]:
     return (1e3, "mm") if unit == "m" else (float(np.degrees(1.0)), "deg")
 
 
-def _quoted(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def _row(values: Sequence[float] | np.ndarray) -> str:
-    return "[" + ", ".join(number(v) for v in np.asarray(values, dtype=float).ravel()) + "]"
+def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
 
 
 def plan_yaml(plan: Plan, source: str) -> str:
     """``poses.yaml``: joints, poses (rad, m), the predicted 1-sigma per free component (mm,
     deg) after the planned poses, and against the number of poses."""
-    lines = [
-        f"# casadi-calib plan of {source}",
-        f"criterion: {plan.criterion}",
-        f"candidates: {plan.candidates}",
-        f"path_length: {number(plan.path_length)}  # rad (m): the largest joint move, summed",
-        "joints: [" + ", ".join(_quoted(j) for j in plan.joints) + "]",
-        f"home: {_row(plan.home)}",
-        "poses:  # rad (m), in the order to visit them",
-        *(f"  - {_row(q)}" for q in plan.q),
-        "predicted_std:  # 1-sigma after the poses: mm (positions), deg (angles)",
-    ]
+    std = {}
     for label, unit, s in zip(plan.labels, plan.units, plan.std, strict=True):
         factor, name = _scale(unit)
-        lines.append(f"  {_quoted(label)}: {{value: {number(factor * s)}, unit: {name}}}")
-    lines.append("predicted_std_vs_poses:  # the best set of each size (larger: plan + more)")
-    for size, std in plan.curve.items():
-        summary = summary_rows(plan.labels, plan.units, std)
-        parts = [f"poses: {size}"] + [f"{_quoted(k)}: {number(v)}" for k, v in summary.items()]
-        lines.append("  - {" + ", ".join(parts) + "}")
-    return "\n".join(lines) + "\n"
+        std[label] = {"value": factor * float(s), "unit": name}
+    curve = [{"poses": int(size),
+              **{k: float(v) for k, v in summary_rows(plan.labels, plan.units, std_n).items()}}
+             for size, std_n in plan.curve.items()]
+    header = (f"# casadi-calib plan of {source}\n"
+              "# path_length: rad (m), the largest joint move, summed; home and poses: rad (m),\n"
+              "# the poses in the order to visit them; predicted_std: 1-sigma after the poses,\n"
+              "# mm (positions), deg (angles); predicted_std_vs_poses: the best set of each\n"
+              "# size (larger: plan + more)\n")
+    return header + yaml_text({
+        "criterion": plan.criterion,
+        "candidates": int(plan.candidates),
+        "path_length": float(plan.path_length),
+        "joints": list(plan.joints),
+        "home": _floats(plan.home),
+        "poses": [_floats(q) for q in plan.q],
+        "predicted_std": std,
+        "predicted_std_vs_poses": curve,
+    })
 
 
 def plan_csv(plan: Plan) -> str:

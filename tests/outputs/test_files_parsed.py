@@ -221,16 +221,14 @@ def test_xacro_loads_the_yaml_into_urdf_origins(tmp_path: Path, origin: str) -> 
     np.testing.assert_allclose(T_et_pin, T_et, rtol=0, atol=1e-12)
 
 
-def test_urdf_origins_file_matches_pinocchio(tmp_path: Path) -> None:
-    """urdf_origins.xml: one <origin/> per transform, in order, each equal to its transform."""
-    from casadi_calib.outputs.calibration_files import write_urdf_origins
+def test_urdf_origins_match_pinocchio() -> None:
+    """An <origin/> per transform, each equal to its transform (rpy by Pinocchio)."""
+    from casadi_calib.outputs.calibration_files import urdf_origin
 
     rng = np.random.default_rng(195)
     Ts = transforms(rng)
-    path = write_urdf_origins(tmp_path / "origins.xml", {"T_ba": Ts[0], "T_et": Ts[6]},
-                              nominal_rpy={"T_et": [0.3, np.radians(89.9), -1.2]})
-    origins = list(ET.fromstring(f"<r>{path.read_text()}</r>").iter("origin"))
-    assert len(origins) == 2
+    origins = [ET.fromstring(urdf_origin(Ts[0])),
+               ET.fromstring(urdf_origin(Ts[6], [0.3, np.radians(89.9), -1.2]))]
     for o, T in zip(origins, (Ts[0], Ts[6]), strict=True):
         np.testing.assert_array_equal([float(v) for v in (o.get("xyz") or "").split()], T[:3, 3])
         rpy = [float(v) for v in (o.get("rpy") or "").split()]

@@ -22,9 +22,9 @@ from casadi_calib.outputs.calibration_files import (
     rpy_near,
     transform_yaml,
     urdf_origin,
-    vicon_zero_pose_launch,
     vicon_zero_pose_yaml,
 )
+from casadi_calib.outputs.launch import vicon_zero_pose_launch_document
 
 yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) parses the files written")
 
@@ -121,11 +121,12 @@ def test_vicon_zero_pose_yaml_and_launch_parse_to_the_pose() -> None:
     assert unknown.splitlines()[1] == (
         "# std: not known (the calibrated pose was given without an uncertainty)"
     )
-    launch = vicon_zero_pose_launch(Z, "robot", "base")
-    lines = launch.splitlines()
-    assert len(lines) == 8 and launch.endswith("/>\n") and not launch.endswith("\n\n")
-    assert lines[0] == "<!-- vicon_bridge zero pose of robot/base (casadi_calib) -->"
-    assert all(ET.fromstring(line).tag == "param" for line in lines[1:])
+    launch = vicon_zero_pose_launch_document(Z, "robot", "base")
+    params = {p.get("name"): float(p.get("value") or "nan")
+              for p in ET.fromstring(launch).iter("param")}
+    assert len(params) == 7 and launch.endswith("</launch>\n")
+    np.testing.assert_array_equal([params[f"robot/base/zero_pose/position/{k}"] for k in "xyz"],
+                                  Z.T[:3, 3])
 
 
 def test_force_yaml_says_which_side_the_correction_is_on() -> None:

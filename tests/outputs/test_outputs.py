@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from casadi_calib import lie
 from casadi_calib.calibrations.force import calibrate_force_tilt
@@ -22,13 +23,15 @@ from casadi_calib.outputs.calibration_files import (
     rpy_near,
     transform_yaml,
     urdf_origin,
-    vicon_zero_pose_launch,
     vicon_zero_pose_params,
     vicon_zero_pose_yaml,
     write_calibration_yaml,
     write_force_yaml,
-    write_urdf_origins,
     write_vicon_zero_pose,
+)
+from casadi_calib.outputs.launch import (
+    vicon_zero_pose_launch_document,
+    write_vicon_zero_pose_launch,
 )
 
 
@@ -39,8 +42,8 @@ def _zero() -> object:
 
 def test_vicon_bridge_launch_and_yaml_carry_the_zero_pose() -> None:
     Z = _zero()
-    launch = vicon_zero_pose_launch(Z, "ridgeback", "base")  # type: ignore[arg-type]
-    root = ET.fromstring(f"<node>{launch}</node>")
+    launch = vicon_zero_pose_launch_document(Z, "ridgeback", "base")  # type: ignore[arg-type]
+    root = ET.fromstring(launch)
     params = {p.get("name"): p for p in root.iter("param")}
     expected = [
         f"ridgeback/base/zero_pose/{k}"
@@ -69,17 +72,16 @@ def test_vicon_bridge_launch_and_yaml_carry_the_zero_pose() -> None:
 def test_transform_yaml_and_urdf_origin_round_trip() -> None:
     T = lie.transform(lie.rpy_to_rotation(np.array([0.1, -0.3, 2.0])), np.array([0.3, -0.05, 0.55]))
     text = transform_yaml("T_ba", T, std=[1e-3] * 3 + [2e-3] * 3)
-    xyz = re.search(r'xyz: "([^"]+)"', text)
-    rpy = re.search(r'rpy: "([^"]+)"', text)
-    assert xyz and rpy
+    origin = yaml.safe_load(text)["T_ba"]["origin"]
     T_back = lie.transform(
-        lie.rpy_to_rotation(np.array([float(v) for v in rpy.group(1).split()])),
-        np.array([float(v) for v in xyz.group(1).split()]),
+        lie.rpy_to_rotation(np.array([float(v) for v in origin["rpy"].split()])),
+        np.array([float(v) for v in origin["xyz"].split()]),
     )
     np.testing.assert_allclose(T_back, T, atol=1e-15)
-    assert "quat_xyzw: [" in text and "std: {x: 0.001" in text and "matrix: [[" in text
-    origin = ET.fromstring(urdf_origin(T))
-    assert origin.tag == "origin" and origin.get("xyz") == xyz.group(1)
+    assert "quat_xyzw: [" in text and "std: {x: 0.001" in text and "matrix:\n  - [" in text
+    element = ET.fromstring(urdf_origin(T))
+    written = yaml.safe_load(text)["T_ba"]["origin"]["xyz"]
+    assert element.tag == "origin" and element.get("xyz") == written
     full = calibration_yaml({"T_ba": T, "T_et": np.eye(4)})
     assert full.count("\nT_ba:") == 1 and full.count("\nT_et:") == 1
     assert "authoritative" in full
@@ -139,22 +141,19 @@ def test_yaml_parses_when_pyyaml_is_available() -> None:
 
 def test_file_writers(tmp_path: Path) -> None:
     Z = _zero()
-    launch = write_vicon_zero_pose(tmp_path / "zero.launch", Z, "robot", "base")  # type: ignore[arg-type]
+    launch = write_vicon_zero_pose_launch(tmp_path / "zero.launch", Z, "robot", "base")  # type: ignore[arg-type]
     yaml_path = write_vicon_zero_pose(tmp_path / "zero.yaml", Z, "robot", "base")  # type: ignore[arg-type]
     assert launch.read_text().count("<param ") == 7
     assert "zero_pose:" in yaml_path.read_text()
     T = lie.se3_exp(np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]))
     calib = write_calibration_yaml(tmp_path / "calib.yaml", {"T_ba": T})
     assert calib.read_text() == calibration_yaml({"T_ba": T})
-    origins = write_urdf_origins(tmp_path / "origins.xml", {"T_ba": T})
-    root = ET.fromstring(f"<r>{origins.read_text()}</r>")
-    assert root.find("origin") is not None
     rng = np.random.default_rng(61)
     f = np.array([0, 0, -9.81]) + 0.1 * rng.normal(size=(10, 3))
     force = write_force_yaml(tmp_path / "force.yaml", calibrate_force_tilt(f, np.eye(3), 1.0))
     assert "C_bf_quat_xyzw" in force.read_text()
     assert sorted(os.listdir(tmp_path)) == sorted(
-        ["zero.launch", "zero.yaml", "calib.yaml", "origins.xml", "force.yaml"]
+        ["zero.launch", "zero.yaml", "calib.yaml", "force.yaml"]
     )
 
 

@@ -20,9 +20,9 @@ from casadi_calib.outputs.calibration_files import (
     urdf_origin,
     write_calibration_yaml,
     write_force_yaml,
-    write_urdf_origins,
     write_vicon_zero_pose,
 )
+from casadi_calib.outputs.launch import write_vicon_zero_pose_launch
 
 yaml = pytest.importorskip("yaml", reason="PyYAML (the test extra) parses the files written")
 
@@ -50,35 +50,9 @@ def test_the_nominal_rpy_reaches_every_writer(tmp_path: Path) -> None:
     path = write_calibration_yaml(tmp_path / "c.yaml", {"T_ba": T}, nominal_rpy={"T_ba": NOMINAL})
     np.testing.assert_allclose(yaml.safe_load(path.read_text())["T_ba"]["rpy"], RPY_NEAR_NOMINAL,
                                atol=1e-12)
-    origins = write_urdf_origins(tmp_path / "o.xml", {"T_ba": T, "T_et": np.eye(4)},
-                                 nominal_rpy={"T_ba": NOMINAL})
-    text = origins.read_text()
-    root = ET.fromstring(f"<r>{text}</r>")
-    first, second = root.iter("origin")
-    np.testing.assert_allclose(floats(first.get("rpy")), RPY_NEAR_NOMINAL, atol=1e-12)
-    assert floats(second.get("xyz")) == [0.0, 0.0, 0.0]
-    assert text.splitlines() == [
-        "<!-- casadi_calib: URDF origins; rpy is ambiguous near pitch +-90 deg -->",
-        "<!-- T_ba -->",
-        text.splitlines()[2],
-        "<!-- T_et -->",
-        text.splitlines()[4],
-    ]
-    assert text.endswith("/>\n") and not text.endswith("\n\n")
+    assert floats(ET.fromstring(urdf_origin(np.eye(4))).get("xyz")) == [0.0, 0.0, 0.0]
     with pytest.raises(InputError, match="transform"):
         urdf_origin(np.eye(3))
-
-
-def test_urdf_origins_take_block_estimates(tmp_path: Path) -> None:
-    from casadi_calib.engine.result import BlockEstimate
-
-    T = T_wrapped()
-    est = BlockEstimate("T_ba", "se3", T, np.eye(4), ("x", "y", "z", "rx", "ry", "rz"),
-                        ("m",) * 3 + ("rad",) * 3, (), np.eye(6) * 1e-6, {})
-    written = write_urdf_origins(tmp_path / "o.xml", {"T_ba": est}).read_text()
-    root = ET.fromstring(f"<r>{written}</r>")
-    (origin,) = root.iter("origin")
-    np.testing.assert_array_equal(floats(origin.get("xyz")), T[:3, 3])
 
 
 def test_atomic_write_goes_through_a_temporary_file_beside_the_target(
@@ -121,9 +95,8 @@ def test_zero_pose_suffixes_and_force_file_name(tmp_path: Path) -> None:
     for suffix in (".yaml", ".yml", ".YAML"):
         text = write_vicon_zero_pose(tmp_path / f"z{suffix}", Z, "robot", "base").read_text()
         assert "zero_pose" in yaml.safe_load(text)["robot"]["base"]
-    for suffix in (".launch", ".xml"):
-        text = write_vicon_zero_pose(tmp_path / f"z{suffix}", Z, "robot", "base").read_text()
-        assert len(list(ET.fromstring(f"<r>{text}</r>").iter("param"))) == 7
+    text = write_vicon_zero_pose_launch(tmp_path / "z.launch", Z, "robot", "base").read_text()
+    assert len(list(ET.fromstring(text).iter("param"))) == 7
     f = np.tile([0.0, 0.0, -9.81], (5, 1))
     cal = calibrate_force_tilt(f, np.eye(3), 1.0)
     assert list(yaml.safe_load(write_force_yaml(tmp_path / "f.yaml", cal).read_text())) == [
