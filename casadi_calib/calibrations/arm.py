@@ -59,7 +59,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import arm_kinematics as kin
-from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics
+from casadi_calib.calibrations.arm_kinematics import JointFreedom, KinematicLimits, Kinematics
 from casadi_calib.calibrations.chain import planar_base, planar_base_columns, residual_covariance
 from casadi_calib.calibrations.hand_eye import (
     START_ADVICE,
@@ -75,6 +75,7 @@ from casadi_calib.calibrations.identifiable import (
     CONFIGURATIONS,
     POOR_TOLERANCE,
     Reduction,
+    above_limits,
     reduce,
     square_root,
     undetermined,
@@ -94,6 +95,8 @@ from casadi_calib.errors import (
     GaugeWarning,
     IdentifiabilityWarning,
     InputError,
+    WeakParameterWarning,
+    collecting,
     silenced,
     warn,
 )
@@ -118,6 +121,9 @@ MAX_MODEL_ROTATION = float(np.radians(1.0))
 """rad: as :data:`MAX_MODEL_POSITION`, for rotation: a few tenths of a degree per posture on
 real arms (issue 28's UR10 example: 0.31 deg), about three times that."""
 DATA_CONFIGURATIONS = 5000
+HOLD_ROUNDS = 3
+"""At most this many re-solves hold kinematic parameters above their limits
+(:meth:`ArmCalibrator.solve`); what is still above them after that makes the result weak."""
 SCORE_SAMPLES = 64
 """At most this many samples (evenly spaced) enter the score test of left-out joint offsets
 (:meth:`ArmCalibrator._joint_structure`): the test stays exact on a subset, and its cost (two
@@ -423,8 +429,11 @@ class ArmCalibrator:
     frames and the others absorb is held at nominal unless ``hold_gauge=False``
     (:mod:`~casadi_calib.calibrations.identifiable`). ``constraints``: engine constraints on the
     blocks (e.g. a known height). ``weak``: (m, rad) 1-sigma above which a component of T_ba or
-    T_et is named weak, None for no check. ``backend``, ``threads``: the engine's
-    (:class:`~casadi_calib.engine.problem.Problem`)."""
+    T_et is named weak, None for no check. ``limits``: the 1-sigma above which a retained
+    kinematic parameter is held at nominal and the problem solved again without it (with
+    ``hold_gauge``; a component with a prior, or any with ``hold_gauge=False``, is named weak
+    instead), None for no check (:class:`~.arm_kinematics.KinematicLimits`).
+    ``backend``, ``threads``: the engine's (:class:`~casadi_calib.engine.problem.Problem`)."""
 
     def __init__(
         self,
@@ -444,11 +453,15 @@ class ArmCalibrator:
         loss: Loss | None = None,
         hold_gauge: bool = True,
         weak: tuple[float, float] | None = (WEAK_TRANSLATION, WEAK_ROTATION),
+        limits: KinematicLimits | None = KinematicLimits(),  # noqa: B008 (frozen, immutable)
         backend: str = "auto",
         threads: int | None = None,
     ) -> None:
         if mode not in ("both", "T_et", "T_ba"):
             raise InputError(f"mode must be 'both', 'T_et' or 'T_ba', got {mode!r}")
+        if limits is not None:
+            limits.check()
+        self.limits = limits
         self.model = model
         self.mode = mode
         self.sigma_position = float(sigma_position)
@@ -638,6 +651,59 @@ class ArmCalibrator:
         with blas.one_thread():
             poor = undetermined(self._whitened(Q), labels, frames)
         return tuple(c for c in poor if c not in frames)
+
+    def _limits(self, result: Result, holdable: bool) -> dict[str, float]:
+        """label -> limit (m or rad) of the kinematic components free in ``result``;
+        ``holdable``: only those the solve may hold (no prior, the gauge held)."""
+        if self.limits is None or not self.offsets:
+            return {}
+        priors = self._prior_rows(list(result.labels))
+        out = {}
+        for label in result.labels:
+            if label.startswith(("T_ba.", "T_et.")):
+                continue
+            if holdable and (label in priors or not self.hold_gauge):
+                continue
+            out[label] = self.limits.of(label, self._unit(label))
+        return out
+
+    def _unit(self, label: str) -> str:
+        """"m" or "rad": the unit of a free component's label."""
+        name, component = label.split(".", 1)
+        block = next(b for b in self.blocks if b.name == name)
+        return str(block.units[list(block.names).index(component)])
+
+    def _sigma_text(self, label: str, sigma: float) -> str:
+        """``label (1-sigma 3.07e+03 mm > 1 mm)``."""
+        scale, unit = (1e3, "mm") if self._unit(label) == "m" else (math.degrees(1.0), "deg")
+        limit = self.limits.of(label, self._unit(label)) if self.limits else math.nan
+        return f"{label} (1-sigma {scale * sigma:.3g} {unit} > {scale * limit:.3g} {unit})"
+
+    def _to_hold(self, result: Result) -> dict[str, float]:
+        """The kinematic components to hold because their 1-sigma exceeds their limit
+        (:func:`~casadi_calib.calibrations.identifiable.above_limits`, at ``result``'s
+        covariance): label -> that 1-sigma."""
+        limits = self._limits(result, holdable=True)
+        if not limits:
+            return {}
+        return above_limits(result.covariance, result.labels, limits)
+
+    def _with_weak_kinematics(self, result: Result) -> Result:
+        """``result`` weak, naming each kinematic component still above its limit (one with a
+        prior, or with ``hold_gauge=False``, or after :data:`HOLD_ROUNDS`)."""
+        limits = self._limits(result, holdable=False)
+        std = np.sqrt(np.abs(np.diag(np.asarray(result.covariance, dtype=float))))
+        over = [(c, float(std[k])) for k, c in enumerate(result.labels)
+                if c in limits and not std[k] <= limits[c]]
+        if not over:
+            return result
+        message = ("kinematic parameters above their limits (weakly determined): "
+                   + ", ".join(self._sigma_text(c, s) for c, s in over)
+                   + "; record postures that move these joints further (`casadi-calib plan`), "
+                   "or hold them ([parameters.joints.<joint>] fixed)")
+        warn(message, WeakParameterWarning, stacklevel=3)
+        return dataclasses.replace(result, weak=(*result.weak, *(c for c, _ in over)),
+                                   messages=(*result.messages, message))
 
     def _problem_holding(self, held: tuple[str, ...]) -> Problem:
         """The problem with ``held`` (labels) fixed at nominal too (built once per held
@@ -961,6 +1027,9 @@ class ArmCalibrator:
 
         held = self.held_by_data(Q)
         problem = self._problem_holding(held) if held else self.problem
+        if self.offsets:  # before any solve: enough samples for the parameters retained
+            kin.check_sample_count(n, len(problem.labels),
+                                   sum(len(b.free) for b in self.blocks[:2]), self.kinematics)
         sampled = problem.sample({"tool": observations(theta)})
         # The samples prepared for the solve, with their summary (kept with sampled).
         arrays = problem.evaluator(sampled).terms["tool"][1]
@@ -1021,32 +1090,67 @@ class ArmCalibrator:
                 GaugeWarning,
                 stacklevel=2,
             )
-        def fit(sampled: Any, init: Mapping[str, Any], gate: Gate) -> Result:
-            return problem.solve(sampled, nominal=nominal, initial=init, strict=strict,
-                                      exact_hessian=exact_hessian, weak=self.weak, gate=gate)
+        theta_given = theta
 
-        found: variance.ModelError | None = _given_model_error(model_error, theta)
-        if estimate:
-            def leverage(result: Result) -> np.ndarray:
-                return self.prediction(_bare(result), Q)[1]
+        def attempt(problem: Problem, sampled: Any) -> tuple[Result, variance.ModelError | None]:
+            """One solve of ``problem`` with its unmodelled error and its checks."""
 
-            theta, found, last = _estimate_model_error(
-                lambda th, init: fit(problem.sample({"tool": observations(th)}), init,
-                                     "off"),
-                init, sensors, leverage)
-            sampled = problem.sample({"tool": observations(theta)})
-            init = {**init, **_values_of(last, self.blocks)}
-        result = fit(sampled, init, gate)
-        if found is not None:
-            result = _with_model_error(result, "tool", found, max_model_error, gate)
-            found = result.model_error["tool"]
-        # joint offsets left out: none to test without joints (measured flange poses)
-        if self.kinematics == "none" and gate != "off" and not self.flange:
-            theta_now = np.zeros(2) if theta is None else theta
-            result = self._joint_structure(
-                result, Q, sensors + variance.added(theta_now, POSE_PATTERNS))
+            def fit(sampled: Any, init: Mapping[str, Any], gate: Gate) -> Result:
+                return problem.solve(sampled, nominal=nominal, initial=init, strict=strict,
+                                     exact_hessian=exact_hessian, weak=self.weak, gate=gate)
+
+            theta = theta_given
+            start_values = init
+            found: variance.ModelError | None = _given_model_error(model_error, theta)
+            if estimate:
+                def leverage(result: Result) -> np.ndarray:
+                    return self.prediction(_bare(result), Q)[1]
+
+                theta, found, last = _estimate_model_error(
+                    lambda th, init: fit(problem.sample({"tool": observations(th)}), init,
+                                         "off"),
+                    init, sensors, leverage)
+                sampled = problem.sample({"tool": observations(theta)})
+                start_values = {**init, **_values_of(last, self.blocks)}
+            result = fit(sampled, start_values, gate)
+            if found is not None:
+                result = _with_model_error(result, "tool", found, max_model_error, gate)
+                found = result.model_error["tool"]
+            # joint offsets left out: none to test without joints (measured flange poses)
+            if self.kinematics == "none" and gate != "off" and not self.flange:
+                theta_now = np.zeros(2) if theta is None else theta
+                result = self._joint_structure(
+                    result, Q, sensors + variance.added(theta_now, POSE_PATTERNS))
+            return result, found
+
+        # Parameters above their limits are held and the problem solved again without them
+        # (the last solve's warnings are the result's).
+        uncertain: dict[str, float] = {}
+        with collecting() as notices:
+            result, found = attempt(problem, sampled)
+        for _ in range(HOLD_ROUNDS):
+            more = self._to_hold(result)
+            if not more:
+                break
+            uncertain.update(more)
+            problem = self._problem_holding((*held, *uncertain))
+            with collecting() as notices:
+                result, found = attempt(problem, problem.sample({"tool": observations(theta)}))
+        for notice in notices:
+            warn(notice.message, notice.category, stacklevel=2)
+        result = self._with_weak_kinematics(result)
         with blas.one_thread():
             poor = self._undetermined(result)
+        if uncertain:
+            warn(
+                "kinematic parameters whose 1-sigma exceeded their limit (the recording "
+                "determines them too poorly to be used): "
+                + ", ".join(self._sigma_text(c, s) for c, s in uncertain.items())
+                + "; held at the URDF's values and solved again without them; record postures "
+                "that move these joints further (`casadi-calib plan`) to estimate them",
+                IdentifiabilityWarning,
+                stacklevel=2,
+            )
         if held:
             warn(
                 "the recorded configurations do not determine "
@@ -1066,10 +1170,13 @@ class ArmCalibrator:
                 stacklevel=2,
             )
         reduction = dataclasses.replace(self.reduction, poor=poor)
-        if held:
+        if held or uncertain:
             reduction = dataclasses.replace(
-                reduction, retained=tuple(c for c in reduction.retained if c not in held),
-                held=(*reduction.held, *held), held_by_data=held)
+                reduction,
+                retained=tuple(c for c in reduction.retained
+                               if c not in held and c not in uncertain),
+                held=(*reduction.held, *held, *uncertain), held_by_data=held,
+                held_uncertain=uncertain)
         return ArmCalibration(
             result,
             result["T_ba"].value,

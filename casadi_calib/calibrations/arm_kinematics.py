@@ -30,7 +30,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
-from casadi_calib.errors import InputError, ModelError
+from casadi_calib.errors import DataError, InputError, ModelError
 from casadi_calib.robot.kinematics import chain_expression, chain_joints, joint_origin
 from casadi_calib.robot.model import coordinate_names, describe_joints
 
@@ -39,6 +39,36 @@ KINEMATICS = ("none", "offsets", "placements")
 PLACEMENT = ("x", "y", "z", "rx", "ry", "rz")
 COMPONENTS = (*PLACEMENT, "dq")
 """A joint's components: its origin's right perturbation (m, rad) and its offset (rad or m)."""
+
+
+@dataclass(frozen=True)
+class KinematicLimits:
+    """The 1-sigma above which a retained kinematic parameter is too uncertain to be used:
+    ``origin_position`` (m) on a joint origin's x, y, z, ``origin_rotation`` (rad) on its
+    rx, ry, rz, ``offset`` (rad) on a revolute joint's offset (a prismatic joint's offset, in
+    m, takes ``origin_position``). Defaults: 1 mm, 0.1 deg, 0.1 deg, about twice what a
+    13-posture recording with 0.5 mm / 0.06 deg tracking noise gives a Panda's parameters
+    (0.3-0.6 mm, 0.03-0.06 deg), and below what a joint's geometry differs from its
+    CAD value by on real arms (a few tenths of a mm to a few mm): a parameter known worse than
+    that says little about the robot."""
+
+    origin_position: float = 1e-3
+    origin_rotation: float = float(np.radians(0.1))
+    offset: float = float(np.radians(0.1))
+
+    def check(self) -> None:
+        """:class:`InputError` unless every limit is finite and > 0."""
+        for name in ("origin_position", "origin_rotation", "offset"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"kinematic limit {name} must be finite and > 0, got {v}")
+
+    def of(self, label: str, unit: str) -> float:
+        """The limit of a label (``"P_<joint>.<x..rz>"``, ``"dq.<coordinate>"``) whose unit is
+        ``unit`` ("m" or "rad")."""
+        if label.startswith("dq."):
+            return self.offset if unit == "rad" else self.origin_position
+        return self.origin_position if unit == "m" else self.origin_rotation
 
 
 @dataclass(frozen=True)
@@ -226,3 +256,27 @@ def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any |
         e = lie.pose_error(predict(stepped, q), predict(values, q))
     J = ca.substitute(ca.jacobian(e, delta), delta, ca.DM.zeros(delta.shape[0]))
     return ca.Function("nominal_jacobian", [q], [J])
+
+
+def check_sample_count(samples: int, parameters: int, frames: int, kinematics: str) -> None:
+    """:class:`~casadi_calib.errors.DataError` before the solve unless the samples leave at
+    least as many degrees of freedom as the parameters retained (frames included):
+    ``6 N - p >= p``, i.e. ``N >= p / 3`` pose samples for ``p`` parameters. Fewer, and the
+    residuals left after the fit are too few to estimate the unmodelled error and test the
+    fit (the relative error of a variance from ``nu`` residuals is ``sqrt(2 / nu)``: 24 % at
+    ``nu = p = 34``, growing fast below), while each parameter rests on fewer than two
+    equations of its own."""
+    residuals = 6 * samples
+    if residuals - parameters >= parameters:
+        return
+    needed = -(-2 * parameters // 6)
+    advice = ('kinematics = "offsets", or hold joints ([parameters.joints.<joint>] fixed)'
+              if kinematics == "placements" else
+              "hold joints ([parameters.joints.<joint>] fixed = [\"dq\"]), or kinematics "
+              '= "none"')
+    raise DataError(
+        f"{samples} samples give {residuals} residuals for {parameters} retained parameters "
+        f"(T_ba and T_et {frames}, the arm's {parameters - frames}, kinematics "
+        f'"{kinematics}"): {residuals - parameters} left, fewer than the {parameters} needed '
+        f"(6 N - p >= p); record at least {needed} postures, or use {advice}"
+    )

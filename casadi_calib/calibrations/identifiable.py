@@ -22,6 +22,9 @@ At random configurations (noise-free, :data:`CONFIGURATIONS` of them, seeded) th
 the structural dependencies of the model (:data:`STRUCTURAL_TOLERANCE`); at the recorded
 configurations the same QR of the retained columns finds what those data leave undetermined
 (:data:`POOR_TOLERANCE`).
+
+After a solve, :func:`above_limits` picks which retained parameters to hold because their 1-sigma
+exceeds a limit (the data determine them, but not to a useful precision).
 """
 
 from __future__ import annotations
@@ -52,13 +55,17 @@ class Reduction:
     fixed at nominal on purpose), ``poor`` (retained but undetermined by the recorded
     configurations), ``combinations``: retained label -> {held label -> c_ih};
     ``held_by_data``: of ``held``, those held because the recorded configurations do not
-    determine them (not structurally)."""
+    determine them (not structurally); ``held_uncertain``: of ``held``, those held because a
+    solve gave them a 1-sigma above their limit."""
 
     retained: tuple[str, ...] = ()
     held: tuple[str, ...] = ()
     poor: tuple[str, ...] = ()
     combinations: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     held_by_data: tuple[str, ...] = ()
+    held_uncertain: Mapping[str, float] = field(default_factory=dict)
+    """Of ``held``, those held because their 1-sigma in a solve exceeded their limit: label ->
+    that 1-sigma (m or rad) when it was picked (:func:`above_limits`)."""
 
 
 def pivoted_qr(
@@ -179,3 +186,45 @@ def undetermined(
     poor = {taken[k] for k in range(len(taken)) if pivots[k] < tolerance}
     poor |= set(range(len(labels))) - set(taken)
     return tuple(labels[c] for c in sorted(poor))
+
+
+def above_limits(
+    covariance: np.ndarray,
+    labels: Sequence[str],
+    limits: Mapping[str, float],
+) -> dict[str, float]:
+    """The labels to hold so that every other label of ``limits`` has a 1-sigma within its
+    limit, greedily: label -> its 1-sigma when picked (m or rad), in the order picked.
+
+    ``covariance`` (n x n, of ``labels``: the solve's, inf on undetermined components) is that
+    of a linearised least squares, ``P = H^-1``. Holding component k at its nominal value
+    leaves the others the covariance ``(H_rr)^-1 = P_rr - P_rk P_kk^-1 P_kr`` (the Schur
+    complement: conditioning the Gaussian on ``theta_k``), so one pass picks, each time, the
+    component furthest above its limit (the largest ``sigma / limit``), conditions on it and
+    looks again: of two components that only a combination of the data fixes, one is held and
+    the other is then determined. Components with an infinite (or nan) variance are picked
+    first, all of them (there is no covariance to condition on). Labels not in ``limits`` are
+    never picked (the frames, components with a prior)."""
+    labels = list(labels)
+    P = np.array(covariance, dtype=float)
+    picked: dict[str, float] = {}
+    diag = np.diag(P)
+    bad = [i for i, c in enumerate(labels)
+           if c in limits and not (np.isfinite(diag[i]) and diag[i] >= 0)]
+    for i in bad:
+        picked[labels[i]] = float("inf")
+    finite = [i for i in range(len(labels)) if np.isfinite(diag[i]) and diag[i] >= 0]
+    P = P[np.ix_(finite, finite)]
+    names = [labels[i] for i in finite]
+    while names:
+        sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
+        ratio = np.array([sigma[k] / limits[c] if c in limits else 0.0
+                          for k, c in enumerate(names)])
+        k = int(np.argmax(ratio))
+        if not ratio[k] > 1.0:
+            break
+        picked[names[k]] = float(sigma[k])
+        P = P - np.outer(P[:, k], P[k, :]) / P[k, k]
+        keep = [i for i in range(len(names)) if i != k]
+        P, names = P[np.ix_(keep, keep)], [names[i] for i in keep]
+    return picked

@@ -13,6 +13,7 @@ from casadi_calib.calibrations.identifiable import (
     COEFFICIENT,
     POOR_TOLERANCE,
     STRUCTURAL_TOLERANCE,
+    above_limits,
     pivoted_qr,
     reduce,
     square_root,
@@ -268,3 +269,51 @@ def test_a_column_along_the_first_row_keeps_full_accuracy(seed: int) -> None:
     taken, pivots = pivoted_qr(J, first=[0])
     R = scipy.linalg.qr(_unit(J)[:, taken], mode="r")[0]
     np.testing.assert_allclose(pivots, np.abs(np.diag(R)), rtol=1e-12)
+
+
+def _greedy_by_inversion(H: np.ndarray, labels: list[str], limits: dict[str, float]
+                         ) -> dict[str, float]:
+    """The greedy hold computed the long way: each round the covariance of the components
+    left is the inverse of their own block of the information ``H`` (numpy's inv), the one
+    furthest above its limit is held."""
+    left = list(range(len(labels)))
+    held: dict[str, float] = {}
+    while left:
+        sigma = np.sqrt(np.diag(np.linalg.inv(H[np.ix_(left, left)])))
+        ratio = [sigma[k] / limits[labels[i]] if labels[i] in limits else 0.0
+                 for k, i in enumerate(left)]
+        k = int(np.argmax(ratio))
+        if ratio[k] <= 1.0:
+            break
+        held[labels[left[k]]] = float(sigma[k])
+        left.pop(k)
+    return held
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_above_limits_holds_as_inverting_the_information_without_them(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(40, 8))
+    J[:, 3] = J[:, 2] + 1e-3 * rng.normal(size=40)  # 2 and 3: only their sum is well known
+    J[:, 5] = J[:, 4] + J[:, 6] + 1e-2 * rng.normal(size=40)
+    H = J.T @ J
+    labels = [f"p.{k}" for k in range(8)]
+    limits = {c: 0.5 for c in labels[1:]}  # p.0 is a frame: never held
+    expected = _greedy_by_inversion(H, labels, limits)
+    found = above_limits(np.linalg.inv(H), labels, limits)
+    assert list(found) == list(expected)
+    np.testing.assert_allclose(list(found.values()), list(expected.values()), rtol=1e-8)
+    # of the pair only one is held (the other is then determined), and something of 4, 5, 6
+    assert len({"p.2", "p.3"} & set(found)) == 1, found
+    assert {"p.4", "p.5", "p.6"} & set(found), found
+    left = [k for k, c in enumerate(labels) if c not in found]
+    sigma = np.sqrt(np.diag(np.linalg.inv(H[np.ix_(left, left)])))
+    assert all(s <= limits.get(labels[k], np.inf) for s, k in zip(sigma, left, strict=True))
+
+
+def test_above_limits_takes_undetermined_components_first_and_skips_unlimited() -> None:
+    P = np.diag([4.0, np.inf, 0.01, 9.0])
+    P[0, 1] = P[1, 0] = P[2, 1] = P[1, 2] = np.nan  # as the engine marks an undetermined row
+    found = above_limits(P, ["T.x", "a", "b", "c"], {"a": 1.0, "b": 1.0, "c": 2.0})
+    assert list(found) == ["a", "c"] and found["a"] == np.inf and found["c"] == 3.0
+    assert above_limits(np.diag([0.25, 0.5]), ["a", "b"], {"a": 1.0, "b": 1.0}) == {}

@@ -295,3 +295,124 @@ def test_configurations_that_leave_a_parameter_undetermined_are_named(
     assert placements.poorly_determined(q)
     q_good = np.stack([random_q(ur10, rng) for _ in range(100)])
     assert placements.poorly_determined(q_good) == ()
+
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+
+
+class Panda:
+    """Issue 34's case in the simulator: the Panda of ``simulate/panda.py`` with placement
+    errors and offsets of a few tenths of a mm and mrad (``random_joint_errors``), 13
+    postures about home in which joint 3 moves +-0.02 rad only, tracked with 0.5 mm / 1 mrad
+    pose noise; the true forward kinematics are Pinocchio's on the perturbed model."""
+
+    def __init__(self, postures: int = 13, joint3: float = 0.02, seed: int = 1) -> None:
+        import pinocchio as pin
+
+        from casadi_calib.simulate.joint_errors import perturbed_model, random_joint_errors
+        from casadi_calib.simulate.panda import PANDA_HOME
+
+        rng = np.random.default_rng(seed)
+        self.model = load_urdf_string(panda_urdf())
+        placements, offsets = random_joint_errors(self.model, PANDA_JOINTS, rng)
+        true = perturbed_model(self.model, placements, PANDA_JOINTS)
+        self.q = np.tile(np.r_[PANDA_HOME, 0.0, 0.0], (postures, 1))
+        self.q[:, :7] += rng.uniform(-0.8, 0.8, (postures, 7))
+        self.q[:, 2] = PANDA_HOME[2] + rng.uniform(-joint3, joint3, postures)
+        dq = np.r_[[v for _, v in offsets], 0.0, 0.0]
+        data, frame = true.createData(), true.getFrameId("panda_link8")
+        poses = []
+        for q in self.q:
+            pin.framesForwardKinematics(true, data, q + dq)
+            noise = np.r_[rng.normal(0, SP, 3), rng.normal(0, SR, 3)]
+            poses.append(T_BA @ data.oMf[frame].homogeneous @ T_ET
+                         @ pin.exp6(pin.Motion(noise)).homogeneous)
+        self.T_wt = np.array(poses)
+
+    def calibrator(self, **options: Any) -> ArmCalibrator:
+        return ArmCalibrator(self.model, arm_base="panda_link0", ee="panda_link8",
+                             kinematics="placements", T_ba=T_BA, T_et=T_ET, **options)
+
+
+def _kinematic_sigmas(res: Any) -> dict[str, float]:
+    """1-sigma (m or rad) of each free kinematic component of the solve."""
+    std = np.sqrt(np.diag(res.result.covariance))
+    return {c: float(s) for c, s in zip(res.result.labels, std, strict=True)
+            if not c.startswith(("T_ba.", "T_et."))}
+
+
+def _limit(label: str) -> float:
+    """Issue 34's limits, by hand: 1 mm for an origin's x, y, z, 0.1 deg for its rotations and
+    for a revolute joint's offset."""
+    return 1e-3 if label.split(".")[1] in ("x", "y", "z") else float(np.radians(0.1))
+
+
+@pytest.fixture(scope="module")
+def panda13() -> Panda:
+    return Panda()
+
+
+def test_the_13_posture_panda_holds_what_it_cannot_determine(panda13: Panda) -> None:
+    # the issue's symptom without the limits: status ok, 34 retained, centimetre and degree
+    # sigmas on the joints beside joint 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        bare = panda13.calibrator(limits=None).solve(panda13.q, panda13.T_wt)
+    assert bare.result.status == "ok" and len(bare.reduction.retained) == 34
+    assert max(_kinematic_sigmas(bare).values()) > 0.01
+    with pytest.warns(IdentifiabilityWarning, match="exceeded their limit") as record:
+        res = panda13.calibrator().solve(panda13.q, panda13.T_wt)
+    held = res.reduction.held_uncertain
+    assert held and res.result.status == "ok" and not res.result.weakness
+    # the held ones are those about joint 3's axis, each above its limit when held
+    assert all(c.split(".")[0] in ("P_panda_joint2", "P_panda_joint3", "P_panda_joint4",
+                                   "P_panda_joint5") for c in held), held
+    assert all(s > _limit(c) for c, s in held.items()), held
+    assert not set(held) & set(res.result.labels) and not set(held) & set(res.reduction.retained)
+    assert set(held) <= set(res.reduction.held)
+    assert len(res.reduction.retained) == 34 - len(held)
+    assert any(all(c in str(w.message) for c in held) for w in record)
+    # what is left is within the limits, and the frames still agree with the truth
+    assert all(s <= _limit(c) for c, s in _kinematic_sigmas(res).items())
+    for name, truth in (("T_ba", T_BA), ("T_et", T_ET)):
+        xi = lie.pose_error(truth, res.result[name].value)
+        C = res.result[name].covariance
+        assert float(xi @ np.linalg.solve(C, xi)) < chi2_quantile(0.999, 6), name
+
+
+def test_a_component_with_a_prior_above_its_limit_makes_the_result_weak(
+        panda13: Panda) -> None:
+    from casadi_calib.errors import WeakParameterWarning
+
+    # a prior is the user's word that the component is estimated: never held, but named; with
+    # priors on both joints beside joint 3 nothing there is left to hold
+    prior = JointFreedom(prior_sigma=dict.fromkeys(("x", "y", "z", "rx", "ry", "rz"), 0.05))
+    cal = panda13.calibrator(joints={"panda_joint3": prior, "panda_joint4": prior})
+    with pytest.warns(WeakParameterWarning, match="above their limits") as record:
+        res = cal.solve(panda13.q, panda13.T_wt)
+    sigmas = _kinematic_sigmas(res)
+    over = {c for c, s in sigmas.items() if s > _limit(c)}
+    assert over and set(res.result.weak) >= over, (over, res.result.weak)
+    assert all(c.startswith(("P_panda_joint3.", "P_panda_joint4.")) for c in over), over
+    assert all(sigmas[c] <= 0.05 for c in over)  # the prior bounds them
+    assert not over & set(res.reduction.held)
+    assert all(any(c in w for w in res.result.weakness) for c in over)
+    assert any(all(c in str(w.message) for c in over) for w in record)
+
+
+def test_fewer_samples_than_the_parameters_need_is_an_error_before_the_solve(
+        panda13: Panda, monkeypatch: pytest.MonkeyPatch) -> None:
+    from casadi_calib.engine.problem import Problem
+    from casadi_calib.errors import DataError
+
+    def no_solve(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("solved")
+
+    cal = panda13.calibrator()
+    monkeypatch.setattr(Problem, "solve", no_solve)
+    # 4 R + 6 = 34 parameters for the 7R Panda: 6 N - 34 >= 34 needs N >= 12
+    with pytest.raises(DataError, match=r"11 samples give 66 residuals for 34 retained "
+                       r"parameters .*32 left.*record at least 12 postures.*\"offsets\""):
+        cal.solve(panda13.q[:11], panda13.T_wt[:11])
+    with pytest.raises(AssertionError, match="solved"):  # 12 are enough to reach the solve
+        cal.solve(panda13.q[:12], panda13.T_wt[:12])
