@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from casadi_calib import lie
 from casadi_calib.engine.uncertainty import Identifiability
 
 
@@ -43,6 +44,14 @@ class BlockEstimate:
     @property
     def quat_xyzw(self) -> np.ndarray:
         return np.asarray(self.description["quat_xyzw"])
+
+    def perturbation(self) -> np.ndarray:
+        """``xi`` (6: m, rad) with ``value = initial exp(xi)``: an SE(3) estimate's right
+        perturbation from the nominal it was solved about, in its own (child) frame, the
+        components ``std`` is of (``log(initial^-1 value)``)."""
+        if self.kind != "se3":
+            raise ValueError(f"{self.name} is not an SE(3) block")
+        return np.asarray(lie.pose_error(self.initial, self.value), dtype=float).ravel()
 
     def std_display(self) -> list[tuple[str, float, str]]:
         """(component, std, unit) with translations in mm and rotations in degrees."""

@@ -18,6 +18,7 @@ from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
     KINEMATICS,
     JointFreedom,
+    KinematicLimits,
     moving_joints,
     placement_block,
 )
@@ -167,6 +168,13 @@ def _needs_tool_nominal(spec: ProblemSpec) -> bool:
             or spec.options["mode"] == "T_ba" or spec.options["measurement"] != "pose")
 
 
+def kinematic_limits_of(spec: ProblemSpec) -> KinematicLimits:
+    """``[options] hold_sigma_position``, ``hold_sigma_rotation``, ``hold_sigma_offset``."""
+    return KinematicLimits(float(spec.options["hold_sigma_position"]),
+                           float(spec.options["hold_sigma_rotation"]),
+                           float(spec.options["hold_sigma_offset"]))
+
+
 def kinematics_of(spec: ProblemSpec) -> str:
     """``[options] kinematics``, with ``joint_offsets = true`` its old spelling of "offsets"."""
     if spec.options["joint_offsets"] and "options.kinematics" not in spec.given:
@@ -213,6 +221,7 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
         if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
         hold_gauge=spec.options["hold_gauge"],
         weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
+        limits=kinematic_limits_of(spec),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
         sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
@@ -306,6 +315,21 @@ class ArmKind(Kind):
                 "hold at nominal what the frames and the other parameters absorb exactly (the "
                 "base-parameter reduction: a pivoted QR of the whitened Jacobian at random "
                 "configurations; named in `estimates.reduction` and `estimates.dq_held`)"),
+            Key("hold_sigma_position", Number(positive=True, within=Range(1e-7, 1.0)),
+                KinematicLimits.origin_position,
+                "with `kinematics`: a retained joint-origin translation (or a prismatic "
+                "joint's offset) whose 1-sigma exceeds this is held at the URDF's value and the "
+                "problem solved again without it (named in `estimates.reduction.held_uncertain`); "
+                "one with a prior is kept and makes the status `weak`", "m",
+                doc_default="`0.001` (1 mm)"),
+            Key("hold_sigma_rotation", Number(positive=True, within=Range(1e-7, 3.2)),
+                KinematicLimits.origin_rotation,
+                "as `hold_sigma_position`, for a joint origin's rotation", "rad",
+                doc_default="`0.001745` (0.1 deg)"),
+            Key("hold_sigma_offset", Number(positive=True, within=Range(1e-7, 3.2)),
+                KinematicLimits.offset,
+                "as `hold_sigma_position`, for a revolute joint's offset `dq`", "rad",
+                doc_default="`0.001745` (0.1 deg)"),
             Key("weak_position", Number(positive=True, within=Range(1e-6, 10.0)), 0.01,
                 "a T_ba/T_et translation 1-sigma above this is a warning", "m"),
             Key("weak_rotation", Number(positive=True, within=Range(1e-6, 3.2)), math.radians(1.0),
@@ -543,7 +567,11 @@ class ArmKind(Kind):
         if cal.placements:
             solved.estimates["placements"] = {
                 joint: {**common.transform(T, cal.result[placement_block(joint)].std),
-                        "urdf_origin": True}
+                        "urdf_origin": True,
+                        "perturbation": dict(zip(
+                            SE3_COMPONENTS,
+                            cal.result[placement_block(joint)].perturbation().tolist(),
+                            strict=True))}
                 for joint, T in cal.placements.items()
             }
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
@@ -693,6 +721,7 @@ class ArmKind(Kind):
 def _reduction_record(reduction: Any) -> dict[str, Any]:
     """result.json's ``estimates.reduction``: what is estimated, what is held at nominal
     because the others absorb it exactly, what the recorded configurations leave undetermined,
+    what was held because its 1-sigma exceeded its limit (label -> that 1-sigma, m or rad),
     and which combination each retained parameter stands for (``beta_i = theta_i +
     sum_h c_ih theta_h`` over the held h)."""
     return {
@@ -700,6 +729,7 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
         "held": list(reduction.held),
         "undetermined_by_data": list(reduction.poor),
         "held_by_data": list(reduction.held_by_data),
+        "held_uncertain": dict(reduction.held_uncertain),
         "combinations": {k: dict(v) for k, v in reduction.combinations.items()},
     }
 

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from casadi_calib.outputs.calibration_files import GIMBAL_MARGIN
+
 DISTRIBUTION = "casadi-calib"
 """The distribution's name, whose version pyproject.toml states (the one place it is kept)."""
 UNKNOWN_VERSION = "0+unknown"
@@ -178,6 +180,8 @@ def _block_line(solve: str, b: Any) -> str:
     held = set(b.fixed)
     if held and len(held) == len(b.components) and b.name.startswith("P_"):
         return f"{solve}.{b.name}: held at the URDF's origin (the other parameters absorb it)"
+    if b.name.startswith("P_") and b.kind == "se3":
+        return placement_line(solve, b)
     std: dict[str, Any] = {c: ("fixed" if c in held else s)
                            for c, s in zip(b.components, b.std, strict=True)}
 
@@ -195,13 +199,46 @@ def _block_line(solve: str, b: Any) -> str:
         s = [std.get(c, np.nan) for c in ("rx", "ry", "rz")]
         deg = float(np.degrees(1.0))
         parts.append(f"rpy [{join(b.rpy, deg, 4)}] ± [{join(s, deg, 4, '')}] deg")
-        return f"{solve}.{b.name}: " + "; ".join(parts)
+        return f"{solve}.{b.name}: " + "; ".join(parts) + gimbal_note(b)
     items = []
     for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):
         scale = 1e3 if unit == "mm" else float(np.degrees(1.0)) if unit == "deg" else 1.0
         items.append(f"{c} {scale * v:+.4f} {unit} (fixed)" if c in held
                      else f"{c} {scale * v:+.4f} ± {s:.4f} {unit}")
     return f"{solve}.{b.name}: " + ", ".join(items)
+
+
+def gimbal_note(b: Any) -> str:
+    """``" (pitch ... ill-conditioned ...)"`` when an SE(3) or SO(3) estimate's pitch is within
+    :data:`~casadi_calib.outputs.calibration_files.GIMBAL_MARGIN` of +-90 deg, else ``""``."""
+    pitch = float(np.asarray(b.rpy)[1])
+    if abs(abs(pitch) - np.pi / 2) >= GIMBAL_MARGIN:
+        return ""
+    return (f" (pitch {np.degrees(pitch):+.2f} deg is within {np.degrees(GIMBAL_MARGIN):.0f} "
+            "deg of +-90 deg: roll and yaw are ill-conditioned there, read the quaternion)")
+
+
+def placement_line(solve: str, b: Any) -> str:
+    """A joint placement ``P_<joint>``: the estimated right perturbation of its URDF origin,
+    ``P = P_urdf exp(xi)`` (:meth:`~casadi_calib.engine.result.BlockEstimate.perturbation`),
+    component by component with its own 1-sigma, in the frame it is estimated in (the joint's,
+    after the origin); held components say so. Then the calibrated origin as the URDF writes it
+    (parent frame xyz, rpy), which has no sigma of its own here."""
+    xi = b.perturbation()
+    deg = float(np.degrees(1.0))
+    items = []
+    for c, v, s, unit in zip(b.components, xi, b.std, b.units, strict=True):
+        scale, shown = (1e3, "mm") if unit == "m" else (deg, "deg")
+        if c in b.fixed:
+            items.append(f"{c} held")
+        elif not np.isfinite(s):
+            items.append(f"{c} {scale * v:+.4f} ± inf {shown}")
+        else:
+            items.append(f"{c} {scale * v:+.4f} ± {scale * s:.4f} {shown}")
+    xyz = ", ".join(f"{1e3 * v:+.3f}" for v in b.xyz)
+    rpy = ", ".join(f"{deg * v:+.4f}" for v in b.rpy)
+    return (f"{solve}.{b.name}: perturbation (joint frame) {', '.join(items)}; "
+            f"origin xyz [{xyz}] mm, rpy [{rpy}] deg" + gimbal_note(b))
 
 
 def _chi2_cell(q: dict[str, Any]) -> str:

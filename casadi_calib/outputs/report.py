@@ -26,7 +26,7 @@ from casadi_calib import lie
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
-from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.outputs.provenance import correlation, fit_quality, gimbal_note
 
 STYLE = """
 body{font-family:sans-serif;max-width:1180px;margin:1em auto;padding:0 1em;color:#222}
@@ -92,6 +92,10 @@ def _estimates(solved: Any) -> str:
         counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
         for block in result.blocks.values():
             std = dict(zip(block.components, block.std, strict=True))
+            if block.kind == "se3" and block.name.startswith("P_"):
+                rows.append([escape(solve), escape(block.name), _placement(block),
+                             _determined_by(solved, block, counts)])
+                continue
             if block.kind == "se3":
                 values = [*(block.xyz), *(block.rpy)]
                 names = ["x", "y", "z", "roll", "pitch", "yaw"]
@@ -109,10 +113,31 @@ def _estimates(solved: Any) -> str:
                          if u == "rad" else (1.0, u or "1") for u in block.units]
             text = ", ".join(f"{n} {_num(v * s, 6)} ± {_num(sd * s, 3)} {u}"
                              for n, v, sd, (s, u) in zip(names, values, stds, units, strict=True))
+            if block.kind in ("se3", "so3"):
+                text += gimbal_note(block)
             rows.append([escape(solve), escape(block.name), text,
                          _determined_by(solved, block, counts)])
     return _table(["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
                    "determined by"], rows, left=4)
+
+
+def _placement(block: Any) -> str:
+    """A joint placement's cell: the estimated right perturbation of its URDF origin, each
+    component with its own 1-sigma, in the joint frame it is estimated in (held components
+    say so), then the calibrated origin in its parent's frame as the URDF writes it."""
+    xi = block.perturbation()
+    deg = float(np.degrees(1.0))
+    items = []
+    for c, v, sd, unit in zip(block.components, xi, block.std, block.units, strict=True):
+        scale, shown = (1e3, "mm") if unit == "m" else (deg, "deg")
+        items.append(f"{c} held" if c in block.fixed
+                     else f"{c} {_num(v * scale, 4)} ± {_num(sd * scale, 3)} {shown}")
+    origin = ", ".join([*(f"{n} {_num(v * 1e3, 6)} mm" for n, v in zip("xyz", block.xyz,
+                                                                        strict=True)),
+                        *(f"{n} {_num(v * deg, 6)} deg" for n, v in
+                          zip(("roll", "pitch", "yaw"), block.rpy, strict=True))])
+    return escape(f"perturbation (joint frame): {', '.join(items)}; URDF origin: {origin}"
+                  + gimbal_note(block))
 
 
 def _sigmas(r: Any) -> np.ndarray:
@@ -258,16 +283,39 @@ def _reduction(solved: Any) -> str:
                                                     if label in reduction["undetermined_by_data"]
                                                     else ""),
                      escape(" + ".join([label] + [f"{c:+.3g} {h}" for h, c in combo.items()]))])
-    rows += [[escape(label), "held at nominal" + (" (the recording cannot determine it)"
-                                                   if label in reduction.get("held_by_data", ())
-                                                   else ""), "-"]
+    uncertain = reduction.get("held_uncertain", {})
+
+    def why(label: str) -> str:
+        if label in uncertain:
+            metres = (_dq_unit(solved, label) == "m" if label.startswith("dq.")
+                      else label.split(".", 1)[1] in ("x", "y", "z"))
+            scale, unit = (1e3, "mm") if metres else (float(np.degrees(1.0)), "deg")
+            return (f" (its 1-sigma {_num(scale * uncertain[label], 3)} {unit} exceeded its "
+                    "limit)")
+        if label in reduction.get("held_by_data", ()):
+            return " (the recording cannot determine it)"
+        return ""
+
+    rows += [[escape(label), escape("held at nominal" + why(label)), "-"]
              for label in reduction["held"]]
     return ("<h3>Kinematic parameters (base-parameter reduction)</h3>"
             + _table(["parameter", "", "stands for"], rows, left=3)
             + f'<p class="note">{len(reduction["retained"])} parameters estimated, '
             f'{len(reduction["held"])} held: a pivoted QR of the whitened Jacobian at random '
-            "configurations finds what the frames and the other parameters absorb exactly; "
+            "configurations finds what the frames and the other parameters absorb exactly, "
+            "the same at the recorded ones what the recording cannot determine, and a "
+            "parameter whose 1-sigma exceeds its limit ([options] hold_sigma_*) is held and "
+            "the problem solved again; "
             "each estimate then stands for itself plus the held ones it absorbs.</p>")
+
+
+def _dq_unit(solved: Any, label: str) -> str:
+    """The unit ("m" or "rad") of a joint offset's label, from the solve's ``dq`` block."""
+    for result in solved.results.values():
+        dq = result.blocks.get("dq")
+        if dq is not None and label[3:] in dq.components:
+            return str(dq.units[list(dq.components).index(label[3:])])
+    return "rad"
 
 
 def _chi2(solved: Any) -> str:

@@ -56,21 +56,24 @@ def _pose_stamped(store: Any, t_ns: int, frame: str, T: np.ndarray) -> Any:
 
 
 def write_flange(out: Path, seed: int = 0, joints: bool = False, dwell_s: float = 4.0,
-                 travel_s: float = 0.5, ee_sigma: tuple[float, float] = (0.0, 0.0)) -> Path:
+                 travel_s: float = 0.5, ee_sigma: tuple[float, float] = (0.0, 0.0),
+                 stops: int = STOPS, spread: Any = 0.6) -> Path:
     """The ``flange`` layout (module docstring) into ``out``; returns ``flange.toml``.
     ``ee_sigma`` (m, rad): white noise on each published flange pose (right perturbation),
-    as a controller's encoders would give it."""
+    as a controller's encoders would give it. ``stops`` postures, each joint uniform within
+    ``spread`` (rad; one number, or one per arm joint) of the home posture."""
 
     rng = np.random.default_rng(seed)
     store = ros1_typestore()
     (out / "panda.urdf").write_text(panda_urdf())
     model = load_urdf_string(panda_urdf())
     fk = fk_of(model, "panda_link8", "panda_link0")
-    postures = PANDA_HOME + rng.uniform(-0.6, 0.6, (STOPS, 7))
+    half = np.broadcast_to(np.asarray(spread, dtype=float), (7,))
+    postures = PANDA_HOME + rng.uniform(-1.0, 1.0, (stops, 7)) * half
     fingers = np.full(2, 0.04)
     period = dwell_s + travel_s
     messages: list[tuple[str, str, int, Any]] = []
-    for t in np.arange(0.0, STOPS * period, 0.01):
+    for t in np.arange(0.0, stops * period, 0.01):
         i = int(t // period)
         u = min((t - period * i) / travel_s, 1.0)
         q = (postures[i - 1] if i else postures[0]) * (1 - u) + postures[i] * u

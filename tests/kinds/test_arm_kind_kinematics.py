@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -152,3 +153,109 @@ def test_plan_covers_the_kinematic_parameters(recording: Path, tmp_path: Path) -
     sizes = sorted(k for k in result.curve if k >= 36)
     worst = [float(np.max(result.curve[k])) for k in sizes]
     assert all(b <= a * (1 + 1e-12) for a, b in itertools.pairwise(worst))
+
+
+def _panda_recording(out: Path, stops: int, joint3: float = 0.002) -> Path:
+    """Issue 34's case as a lab records it: the simulated Panda (``simulate/flange.py``, its
+    joint states and panda.urdf) at ``stops`` postures in which joint 3 moves +-``joint3``
+    rad only (the others +-0.6 rad), read with ``kinematics = "placements"``."""
+    from casadi_calib.simulate.flange import write_flange
+
+    write_flange(out, joints=True, dwell_s=3.0, stops=stops,
+                 spread=(0.6, 0.6, joint3, 0.6, 0.6, 0.6, 0.6))
+    path = out / "flange_joints.toml"
+    path.write_text(path.read_text() + '\n[options]\nkinematics = "placements"\n')
+    return path
+
+
+def _urdf_origins(path: Path) -> dict[str, Any]:
+    """Each joint's ``<origin>`` of the URDF as a 4x4, by ElementTree and scipy (URDF rpy:
+    extrinsic x-y-z)."""
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    out = {}
+    for joint in ET.parse(path).iter("joint"):
+        origin = joint.find("origin")
+        assert origin is not None
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_euler(
+            "xyz", [float(v) for v in origin.get("rpy", "0 0 0").split()]).as_matrix()
+        T[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+        out[joint.get("name")] = T
+    return out
+
+
+@pytest.mark.slow  # 10-20 s: the solve, its 13 held-out folds and the frames-only comparison
+def test_the_13_posture_panda_says_what_it_held(tmp_path: Path) -> None:
+    """13 postures, joint 3 barely moving: never `ok` with a sigma beyond the limits. What is
+    held is named in result.json, the summary table and the report; each placement is printed
+    as its perturbation from the URDF's origin (against Pinocchio's log6 of the URDF's origin,
+    read by ElementTree, to the estimated origin) with its own sigma, in the joint frame."""
+    import re
+
+    import numpy as np
+    import pinocchio as pin
+
+    from casadi_calib.batch import run_batch
+
+    path = _panda_recording(tmp_path, 13)
+    [outcome] = run_batch([path], tmp_path / "results")
+    assert outcome.status == "ok", outcome.warnings
+    folder = tmp_path / "results" / "flange_joints"
+    doc = json.loads((folder / "result.json").read_text())
+    reduction = doc["estimates"]["reduction"]
+    limits = {"m": 1e-3, "rad": float(np.radians(0.1))}
+    held = reduction["held_uncertain"]
+    assert held, reduction
+    for label, sigma in held.items():
+        assert sigma > limits["m" if label.split(".")[1] in ("x", "y", "z") else "rad"], label
+        assert label in reduction["held"] and label not in reduction["retained"]
+    assert any(all(c in w for c in held) and "exceeded their limit" in w
+               for w in doc["warnings"])
+    assert doc["weak"] == []
+    # what is estimated is within the limits
+    for joint, est in doc["estimates"]["placements"].items():
+        for c, s in est["std"].items():
+            assert s is not None and s <= limits["m" if c in ("x", "y", "z") else "rad"], (
+                joint, c, s)
+    origins = _urdf_origins(tmp_path / "panda.urdf")
+    lines = {line.split(":")[0].strip(): line for line in outcome.estimates}
+    for joint, est in doc["estimates"]["placements"].items():
+        xi = np.asarray(pin.log6(pin.SE3(np.linalg.inv(origins[joint])
+                                         @ np.asarray(est["matrix"]))).vector)
+        got = np.array([est["perturbation"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
+        np.testing.assert_allclose(got, xi, rtol=0, atol=1e-12)
+        line = lines.get(f"arm.P_{joint}")
+        if line is None:  # wholly held (the first joint: T_ba absorbs it)
+            continue
+        printed = dict(re.findall(r"(\b(?:x|y|z|rx|ry|rz)) ([+-][0-9.]+) ± ", line))
+        for k, c in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            if f"P_{joint}.{c}" in held:
+                assert f"{c} held" in line, line
+            if c in printed:
+                scale = 1e3 if k < 3 else float(np.degrees(1.0))
+                assert abs(float(printed[c]) - scale * xi[k]) <= 5.1e-5, (line, c)
+    page = (folder / "report.html").read_text()
+    for label in held:
+        assert re.search(re.escape(label) + r"</td><td[^>]*>held at nominal \(its 1-sigma "
+                         r"[0-9.e+-]+ (mm|deg) exceeded its limit\)", page), label
+    assert "perturbation (joint frame)" in page
+
+
+def test_too_few_postures_for_the_placements_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """11 postures for the Panda's 4R + 6 = 34 parameters: 66 residuals, 32 left, fewer than
+    34 (6 N - p >= p needs 12): one line before the solve, exit 1, no result on disk."""
+    from casadi_calib.cli import main
+
+    path = _panda_recording(tmp_path, 11, joint3=0.6)  # every joint moves: 34 retained
+    out = tmp_path / "results"
+    assert main(["solve", str(path), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    [line] = [w for w in err.splitlines() if "retained parameters" in w]
+    assert ("11 samples give 66 residuals for 34 retained parameters" in line
+            and "record at least 12 postures" in line and 'kinematics = "offsets"' in line), line
+    assert not (out / "flange_joints" / "result.json").exists()

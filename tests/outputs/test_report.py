@@ -150,3 +150,28 @@ def test_residual_figures_plot_mm_and_deg(page: tuple[Any, str],
     unit, y = plotted["centre/centre: |residual| (xy) per sample"]
     assert unit == "mm"
     np.testing.assert_allclose(y, 1e3 * np.linalg.norm(raw, axis=1), rtol=1e-12)
+
+
+def test_a_placement_cell_shows_its_perturbation_in_the_joint_frame() -> None:
+    """Issue 34: a joint placement's row gives the perturbation of its URDF origin, each
+    component with its own sigma (mm, deg by hand), held components as such, then the origin;
+    a pitch within 5 deg of 90 deg is flagged."""
+    from tests.outputs.test_provenance import _placement
+
+    for pitch, flagged in ((0.2, False), (np.radians(88.0), True)):
+        block, xi = _placement(pitch)
+        cell = report._placement(block)
+        head = cell.split("; URDF origin: ")[0].removeprefix("perturbation (joint frame): ")
+        items = head.split(", ")
+        assert items[-1] == "rz held"
+        for k, item in enumerate(items[:-1]):
+            m = ITEM.match(item)
+            assert m and m[1] == ("x", "y", "z", "rx", "ry")[k], item
+            scale = 1e3 if k < 3 else DEG
+            assert m[4] == ("mm" if k < 3 else "deg")
+            assert float(m[2]) == pytest.approx(scale * xi[k], rel=5e-4)
+            assert float(m[3]) == pytest.approx(scale * np.sqrt(block.covariance[k, k]),
+                                                rel=5e-3)
+        rpy = Rotation.from_matrix(block.value[:3, :3]).as_euler("ZYX")[::-1] * DEG
+        assert f"pitch {float(f'{rpy[1]:.6g}'):.6g} deg" in cell
+        assert ("ill-conditioned" in cell) is flagged
