@@ -416,3 +416,28 @@ def test_fewer_samples_than_the_parameters_need_is_an_error_before_the_solve(
         cal.solve(panda13.q[:11], panda13.T_wt[:11])
     with pytest.raises(AssertionError, match="solved"):  # 12 are enough to reach the solve
         cal.solve(panda13.q[:12], panda13.T_wt[:12])
+
+
+def test_offsets_above_their_limit_are_held_too(panda13: Panda) -> None:
+    """``kinematics = "offsets"`` on the 13 postures: the offsets' sigmas are 0.036-0.066 deg
+    (all within the default 0.1 deg); at a limit of 0.05 deg those above it are held, the
+    furthest first, until every offset left is within it."""
+    from casadi_calib.calibrations.arm_kinematics import KinematicLimits
+
+    limit = float(np.radians(0.05))
+    options = {"arm_base": "panda_link0", "ee": "panda_link8", "kinematics": "offsets",
+               "T_ba": T_BA, "T_et": T_ET}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        free = ArmCalibrator(panda13.model, **options).solve(panda13.q, panda13.T_wt)
+        res = ArmCalibrator(panda13.model, limits=KinematicLimits(offset=limit),
+                            **options).solve(panda13.q, panda13.T_wt)
+    before = _kinematic_sigmas(free)
+    assert not free.reduction.held_uncertain and max(before.values()) < np.radians(0.1)
+    held = res.reduction.held_uncertain
+    worst = max(before, key=lambda c: before[c])
+    assert before[worst] > limit and next(iter(held)) == worst
+    assert held[worst] == pytest.approx(before[worst], rel=1e-6)
+    assert all(s <= limit for s in _kinematic_sigmas(res).values())
+    assert all(f"dq.{c}" not in res.reduction.held_uncertain or v == 0.0 for c, v in zip(
+        res.result["dq"].components, res.joint_offsets, strict=True))
