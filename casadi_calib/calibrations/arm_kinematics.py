@@ -46,11 +46,12 @@ class KinematicLimits:
     """The 1-sigma above which a retained kinematic parameter is too uncertain to be used:
     ``origin_position`` (m) on a joint origin's x, y, z, ``origin_rotation`` (rad) on its
     rx, ry, rz, ``offset`` (rad) on a revolute joint's offset (a prismatic joint's offset, in
-    m, takes ``origin_position``). Defaults: 1 mm, 0.1 deg, 0.1 deg, about twice what a
-    13-posture recording with 0.5 mm / 0.06 deg tracking noise gives a Panda's parameters
-    (0.3-0.6 mm, 0.03-0.06 deg), and below what a joint's geometry differs from its
-    CAD value by on real arms (a few tenths of a mm to a few mm): a parameter known worse than
-    that says little about the robot."""
+    m, takes ``origin_position``). Defaults: 1 mm, 0.1 deg, 0.1 deg, 1.5-2 times what a
+    13-posture recording with 0.5 mm / 0.06 deg tracking noise gives a simulated Panda's
+    parameters when every joint moves (origins 0.5-0.7 mm, 0.04-0.06 deg; offsets 0.04-0.07
+    deg), and within what a joint's geometry differs from its CAD value by on real arms (a few
+    tenths of a mm to a few mm): a parameter known worse than that says little about the
+    robot (issue 34's 13 postures in which joint 3 barely moved gave 17-18 mm, 1.1-1.3 deg)."""
 
     origin_position: float = 1e-3
     origin_rotation: float = float(np.radians(0.1))
