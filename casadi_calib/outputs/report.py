@@ -309,6 +309,18 @@ def _reduction(solved: Any) -> str:
             "each estimate then stands for itself plus the held ones it absorbs.</p>")
 
 
+def _held_line(solved: Any) -> str:
+    """A line below the status naming the kinematic parameters held because their 1-sigma
+    exceeded their limit (``estimates.reduction.held_uncertain``), or ``""``."""
+    held = (solved.estimates.get("reduction") or {}).get("held_uncertain") or {}
+    if not held:
+        return ""
+    names = ", ".join(escape(label) for label in held)
+    return (f'<p class="warn">Held at the URDF\'s values (1-sigma above the limits '
+            f"<code>hold_sigma_*</code>: the recording determines them too poorly): {names}; "
+            "see the kinematic parameters below.</p>")
+
+
 def _dq_unit(solved: Any, label: str) -> str:
     """The unit ("m" or "rad") of a joint offset's label, from the solve's ``dq`` block."""
     for result in solved.results.values():
@@ -400,6 +412,7 @@ def build_report(solved: Any, document: Mapping[str, Any]) -> str:
           "prediction below.</p>"
           for solve, r in solved.results.items()
           for m in getattr(r, "model_error", {}).values()],
+        _held_line(solved),
         f"<p>Output files: {files}.</p>",
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
         "<h2>Estimates</h2>", _estimates(solved),

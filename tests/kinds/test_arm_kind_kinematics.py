@@ -243,6 +243,8 @@ def test_the_13_posture_panda_says_what_it_held(tmp_path: Path) -> None:
         assert re.search(re.escape(label) + r"</td><td[^>]*>held at nominal \(its 1-sigma "
                          r"[0-9.e+-]+ (mm|deg) exceeded its limit\)", page), label
     assert "perturbation (joint frame)" in page
+    top = page[:page.index("<h2>Estimates</h2>")]  # named near the status too
+    assert "Held at the URDF" in top and all(label in top for label in held)
 
 
 def test_too_few_postures_for_the_placements_is_one_line(
