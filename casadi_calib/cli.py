@@ -3,8 +3,8 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
-    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump|
-        flange
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|marker_cluster|table|
+        wrist_camera|clock_jump|flange
         --out DIR [--seed N]
     casadi-calib plan FILE --out DIR [--verify [--against DIR]]
     casadi-calib verify FILE --against DIR [--out DIR] [--json]
@@ -137,7 +137,8 @@ def _parser() -> argparse.ArgumentParser:
         help="instead of a KIND's example: a recording laid out as labs record them "
         "(tf: poses only on /tf and /tf_static; vicon: a continuously moving arm seen by "
         "Vicon; snapshot: one JointState per pose; repair: "
-        "out-of-order stamps; markers: one unlabelled Vicon marker; table: one logged pose "
+        "out-of-order stamps; markers: one unlabelled Vicon marker; marker_cluster: four "
+        "labelled markers on the tool; table: one logged pose "
         "replayed per stop; wrist_camera: a camera on the wrist seeing a fixed target; "
         "clock_jump: Vicon stamps 0.3 s later from 18 s on; flange: the controller's flange "
         "poses and Vicon, no joints or URDF), with its problem file",

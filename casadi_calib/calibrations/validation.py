@@ -247,28 +247,23 @@ def validate_arm(calibrator: Any, q: np.ndarray, T_wt: np.ndarray, T_wb: np.ndar
 
 
 POINT_COMPONENTS = ("x", "y", "z")
-_POINT_COLUMNS = (*(f"T_ba.{c}" for c in ARM_COMPONENTS), *(f"r_e_me.{c}" for c in "xyz"))
 
 
 def point_errors(cal: Any, calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray,
-                 T_wb: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 T_wb: np.ndarray, noise: np.ndarray, marker: np.ndarray | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Measured minus predicted marker positions in {b}, ``T_wb^-1 r_w_mw - T_ba T_ae(q)
-    r_e_me`` (N, 3; m), and their covariances (N, 3, 3): the samples' noise ``noise`` (N, 3, 3)
-    in {b} plus ``cal``'s uncertainty, ``J P J^T`` with, for ``x = T_ae(q) r_e_me`` and
-    ``T_ba exp([v; w])``, ``J = [C_ba, -C_ba [x]x, C_ba C_ae]`` (columns T_ba's x..rz, then
-    r_e_me's x, y, z; those not free left out)."""
+    r_e_mk`` (N, 3; m; ``marker`` (N,) each sample's marker k, none: the one marker), and
+    their covariances (N, 3, 3): the samples' noise ``noise`` (N, 3, 3) in {b} plus ``cal``'s
+    uncertainty, ``J P J^T`` with, for ``x = T_ae(q) r_e_mk`` and ``T_ba exp([v; w])``,
+    ``J = [C_ba, -C_ba [x]x, C_ba C_ae]`` (columns T_ba's x..rz, then the sample's marker's
+    offset x, y, z; those not free left out:
+    :meth:`~casadi_calib.calibrations.arm_point.PointCalibrator.point_jacobian`)."""
     inv = np.asarray(lie.se3_inverse(T_wb)).reshape(-1, 4, 4)
     p_b = np.einsum("nij,nj->ni", inv[:, :3, :3], r_w_mw) + inv[:, :3, 3]
-    B = calibrator.fk_poses(q)
-    T_ba, r_e = np.asarray(cal.T_ba, float), np.asarray(cal.r_e_me, float)
-    x = np.einsum("nij,j->ni", B[:, :3, :3], r_e) + B[:, :3, 3]
-    C = T_ba[:3, :3]
-    e = p_b - (x @ C.T + T_ba[:3, 3])
-    J = np.concatenate([np.broadcast_to(C, (len(x), 3, 3)),
-                        -C @ np.asarray(lie.so3_hat(x)).reshape(-1, 3, 3),
-                        C @ B[:, :3, :3]], axis=2)
-    labels = list(cal.result.labels)
-    J = J[:, :, [_POINT_COLUMNS.index(label) for label in labels]]
+    predicted, J, names = calibrator.point_jacobian(cal.T_ba, cal.offsets, q, marker)
+    e = p_b - predicted
+    J = J[:, :, [names.index(label) for label in cal.result.labels]]
     P = np.array(cal.result.covariance, dtype=float)
     P[~np.isfinite(P)] = 0.0
     return e, noise + J @ P @ J.transpose(0, 2, 1)
@@ -278,12 +273,13 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
                    cal: Any, sigma: float,
                    extra: tuple[np.ndarray, np.ndarray, np.ndarray | None, Any] | None = None,
                    cov_m: np.ndarray | None = None, cov_T_wb: np.ndarray | None = None,
+                   marker: np.ndarray | None = None, extra_marker: np.ndarray | None = None,
                    ) -> dict[str, Any]:
     """result.json's ``validation`` of a marker calibration (``measurement = "point"``): the
     held-out marker positions in mm (:func:`point_errors`), each fold solved with the full
     solve's weights (``cov_m`` (N, 3, 3) in {w}, ``cov_T_wb``; ``None``: ``sigma`` (m) per
     component), gate off; ``extra``: a separate recording's (q, r_w_mw, T_wb, cov_m or None)
-    predicted by ``cal``."""
+    predicted by ``cal``; ``marker``, ``extra_marker``: each sample's marker (several)."""
     n = len(q)
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
 
@@ -301,10 +297,12 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
         return calibrator.solve(
             q[held_in], r_w_mw[held_in], T_wb=base[held_in], gate="off",
             cov_m=None if cov_m is None else cov_m[held_in],
-            cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in])
+            cov_T_wb=None if cov_T_wb is None or T_wb is None else cov_T_wb[held_in],
+            marker=None if marker is None else marker[held_in])
 
     def predict(fitted: Any, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return point_errors(fitted, calibrator, q[out], r_w_mw[out], base[out], var[out])
+        return point_errors(fitted, calibrator, q[out], r_w_mw[out], base[out], var[out],
+                            None if marker is None else marker[out])
 
     groups: dict[str, tuple[Sequence[int], float, str]] = {"position": ((0, 1, 2), MM, "mm")}
     reasons: list[str] = []
@@ -314,7 +312,8 @@ def validate_point(calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray, T_wb: np.
     if extra is not None:
         q2, P2, B2, S2 = extra
         B2 = np.broadcast_to(np.eye(4), (len(q2), 4, 4)) if B2 is None else B2
-        e2, c2 = point_errors(cal, calibrator, q2, P2, B2, noise_in_b(B2, P2, S2, None))
+        e2, c2 = point_errors(cal, calibrator, q2, P2, B2, noise_in_b(B2, P2, S2, None),
+                              extra_marker)
         doc["separate_recording"] = summary("separate recording", e2, c2, 0, groups,
                                             POINT_COMPONENTS)
     return doc

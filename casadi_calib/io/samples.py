@@ -132,6 +132,9 @@ class ArmSamples:
     """(W, n) joint velocities at the samples (rad/s or m/s): the slope of the joint messages
     each motion sample was interpolated between (``sampling = "motion"`` only), for the clock
     offset's refinement (:mod:`casadi_calib.calibrations.clock`)."""
+    marker: IntArray | None = None
+    """(W,) which marker each sample measured, an index into ``[data] tool_markers`` (or
+    ``tool_topics``): a point measurement of several markers, its samples grouped by marker."""
 
     def noise_summary(self) -> dict[str, dict[str, object]]:
         """What was estimated per stream, JSON-ready (for result.json)."""

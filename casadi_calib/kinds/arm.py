@@ -21,7 +21,7 @@ from casadi_calib.calibrations.arm_kinematics import (
     moving_joints,
     placement_block,
 )
-from casadi_calib.calibrations.arm_point import PointCalibrator
+from casadi_calib.calibrations.arm_point import PointCalibrator, offset_block
 from casadi_calib.calibrations.validation import validate_arm, validate_point
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
@@ -52,6 +52,7 @@ from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
     hand_tool_covariance,
+    marker_names,
     pose_noise_dof,
     read_samples,
     refine_clock,
@@ -281,6 +282,16 @@ class ArmKind(Kind):
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
                 doc_default="the only unlabelled, unoccluded marker"),
+            Key("tool_markers", Strings(), (),
+                "several markers on the tool (a rigid cluster), by name on the "
+                "`vicon_bridge/msg/Markers` `tool_topic` (`marker_name` or `subject/marker`): "
+                "one `T_ba`, one offset `r_e_<name>` in {e} per marker; a message where one is "
+                "occluded is skipped for it, one that does not list it is an error",
+                doc_default="none (one marker)"),
+            Key("tool_topics", Strings(), (),
+                "instead of `tool_topic`: several markers, one `geometry_msgs/PointStamped` "
+                "topic each (m), offsets `r_e_<topic>` (`/` and other non-word characters as "
+                "`_`, leading ones dropped: `r_e_probe_a`)", doc_default="none (one marker)"),
             *arm_flange.DATA_KEYS,
         ),
         "robot": ROBOT_KEYS,
@@ -355,7 +366,9 @@ class ArmKind(Kind):
                           or any(c.target.startswith("T_et.") for c in spec.constraints)):
                 raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
                             "marker is a point r_e_me in {e})")
-            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+            self._validate_markers(spec, error, point)
+            if ("tool_topic" not in spec.topics and data.get("tool_tf") is None
+                    and not data.get("tool_topics")):
                 raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
                             "tool_tf, its TF frame)")
             if ("base" in spec.uses and "base_topic" not in spec.topics
@@ -413,6 +426,30 @@ class ArmKind(Kind):
         self._validate_kinematics(spec, model, error)
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
+
+    def _validate_markers(self, spec: ProblemSpec, error: ErrorAt, point: bool) -> None:
+        """``tool_markers`` and ``tool_topics``: with a point measurement only, not together,
+        names distinct (as offset blocks too)."""
+        data = spec.data
+        for key in ("tool_markers", "tool_topics"):
+            names = list(data.get(key) or ())
+            if not names:
+                continue
+            if not point:
+                raise error("data", key, 'needs [options] measurement = "point"')
+            if key == "tool_markers" and data.get("tool_marker") is not None:
+                raise error("data", key, "give tool_marker (one) or tool_markers, not both")
+            if key == "tool_topics" and "tool_topic" in spec.topics:
+                raise error("data", key, "give tool_topic or tool_topics, not both")
+            if key == "tool_markers" and "tool_topic" not in spec.topics:
+                raise error("data", key, "needs tool_topic, the vicon_bridge/msg/Markers "
+                            "topic that lists them")
+            blocks = [offset_block(n) for n in names]
+            for i, name in enumerate(names):
+                if blocks.index(blocks[i]) != i:
+                    other = names[blocks.index(blocks[i])]
+                    raise error("data", key, f"{name!r} and {other!r} give the same offset "
+                                f"{blocks[i]}: name each marker once")
 
     def _validate_chain(self, spec: ProblemSpec, model: Any, names: list[str],
                         error: ErrorAt) -> None:
@@ -609,7 +646,8 @@ class ArmKind(Kind):
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         solved.estimates["T_ba"] = common.transform(cal.result["T_ba"].value,
                                                     cal.result["T_ba"].std)
-        solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
+        for name, value in zip(calibrator.offsets, cal.offsets, strict=True):
+            solved.estimates[name] = common.vector(value, cal.result[name].std, "m",
                                                    ("x", "y", "z"))
         common.record_time_offset(solved, "arm", samples)
         blocks = {"T_ba": cal.result["T_ba"]}
@@ -623,7 +661,8 @@ class ArmKind(Kind):
         solved.validation = {"arm": validate_point(
             calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
             common.pose_sigmas(spec)[0], extra,
-            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
+            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb,
+            marker=samples.marker, extra_marker=None if other is None else other.marker)}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
@@ -684,9 +723,10 @@ class ArmKind(Kind):
             if name in estimates:
                 xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
                 parts.append(f"{name} xyz [{xyz}] mm")
-        if "r_e_me" in estimates:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
-            parts.append(f"marker r_e_me [{xyz}] mm")
+        for name in estimates:
+            if name.startswith("r_e_"):
+                xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["value"].values())
+                parts.append(f"marker {name} [{xyz}] mm")
         return "; ".join(parts)
 
 
@@ -720,6 +760,7 @@ def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
         model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
+        markers=marker_names(spec) if len(marker_names(spec)) > 1 else (),
     )
 
 

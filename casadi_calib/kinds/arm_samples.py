@@ -25,7 +25,7 @@ from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
     ProblemSpec,
 )
-from casadi_calib.io.markers import read_points
+from casadi_calib.io.markers import read_marker_set, read_points
 from casadi_calib.io.requests import TfLookup
 from casadi_calib.io.sampling import (
     message_samples,
@@ -62,7 +62,8 @@ def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
     estimate's, or the smaller of the tool's and the base's when the base poses are weighted
     too (:meth:`~casadi_calib.calibrations.arm.ArmCalibrator.solve`); ``inf`` for samples
     whose noise was not estimated from static windows."""
-    dofs = [samples.noise["tool"].dof] if "tool" in samples.noise else []
+    dofs = [e.dof for name, e in samples.noise.items()
+            if name == "tool" or name.startswith("marker ")]
     if with_base and "base" in samples.noise:
         dofs.append(samples.noise["base"].dof)
     return float(min(dofs)) if dofs else math.inf
@@ -138,12 +139,11 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     s = common.read(spec, key, requests, notes)
     if not point and spec.data.get("tool_pose", "tool") == "inverse":
         s["tool"] = s["tool"].inverted()  # the target in the camera: the camera in the target
+    markers: list[PoseStream] = []
     if point:
         marker_notes: list[str] = []
-        with Recording(spec.bags[key]) as rec:
-            s["tool"] = read_points(
-                rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
-                stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
+        markers = marker_streams(spec, key, marker_notes)
+        s["tool"] = markers[0]
         for note in marker_notes:
             warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
@@ -194,12 +194,18 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             note = f"{joints.source}: topics {joints.topic} and {s['tool'].topic}: {change}"
             warn(note, CalibWarning, stacklevel=2)
             notes.append(note)
-    if mode == "motion":
-        samples = motion_samples(joints, s["tool"], base, int(offset), config)
-    elif mode == "messages":
-        samples = message_samples(joints, s["tool"], base, int(offset), config)
+
+    def sampled(tool: PoseStream) -> ArmSamples:
+        if mode == "motion":
+            return motion_samples(joints, tool, base, int(offset), config)
+        if mode == "messages":
+            return message_samples(joints, tool, base, int(offset), config)
+        return arm_samples(joints, tool, base, config=config, time_offset_ns=offset)
+
+    if len(markers) > 1:
+        samples = stacked_markers([sampled(m) for m in markers], marker_names(spec))
     else:
-        samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
+        samples = sampled(s["tool"])
     samples = checked_samples(spec, samples, s, T_base, require_noise=not point)
     if record is not None:
         record["notes"] = notes
@@ -222,6 +228,56 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
             "summary": samples.summary,
         }
     return samples
+
+
+def marker_names(spec: ProblemSpec) -> tuple[str, ...]:
+    """The markers of a point measurement: ``[data] tool_markers``, the topics of
+    ``tool_topics``, else the one marker (``tool_marker``, or ``"marker"``)."""
+    names = spec.data.get("tool_markers") or spec.data.get("tool_topics")
+    if names:
+        return tuple(names)
+    return (spec.data.get("tool_marker") or "marker",)
+
+
+def marker_streams(spec: ProblemSpec, key: str, notes: list[str]) -> list[PoseStream]:
+    """The point measurement's streams of recording ``key``, one per marker
+    (:func:`marker_names`): the named markers of ``tool_topic`` (Markers), each topic of
+    ``tool_topics`` (PointStamped or Markers' one unlabelled marker), or ``tool_topic``'s one
+    marker."""
+    stamp, stamps = spec.topics["stamp"], spec.data["stamps"]
+    with Recording(spec.bags[key]) as rec:
+        if spec.data.get("tool_markers"):
+            return read_marker_set(rec, spec.topics["tool_topic"],
+                                   list(spec.data["tool_markers"]), stamp=stamp,
+                                   stamps=stamps, notes=notes)
+        if spec.data.get("tool_topics"):
+            return [read_points(rec, topic, None, stamp=stamp, stamps=stamps, notes=notes)
+                    for topic in spec.data["tool_topics"]]
+        return [read_points(rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
+                            stamp=stamp, stamps=stamps, notes=notes)]
+
+
+def stacked_markers(parts: list[ArmSamples], names: tuple[str, ...]) -> ArmSamples:
+    """Several markers' samples as one set, grouped by marker in ``names``' order, ``marker``
+    each sample's index; ``noise["tool"]`` is the first marker's, ``noise["marker <name>"]``
+    each marker's (:func:`pose_noise_dof` takes the smallest)."""
+    first = parts[0]
+
+    def stack(name: str) -> Any:
+        values = [getattr(p, name) for p in parts]
+        return None if values[0] is None else np.concatenate(values)
+
+    noise = {**first.noise, **{f"marker {n}": p.noise["tool"]
+                               for n, p in zip(names, parts, strict=True)}}
+    return replace(
+        first, windows=stack("windows"), q_a=stack("q_a"), q_std=stack("q_std"),
+        T_wt=stack("T_wt"), cov_wt=stack("cov_wt"), T_wb=stack("T_wb"), cov_wb=stack("cov_wb"),
+        n_joints=stack("n_joints"), n_tool=stack("n_tool"),
+        rejected=tuple(r for p in parts for r in p.rejected),
+        summary="; ".join(f"marker {n}: {p.summary}" for n, p in zip(names, parts, strict=True)),
+        cov_T_wt=stack("cov_T_wt"), cov_T_wb=stack("cov_T_wb"), cov_q=stack("cov_q"),
+        noise=noise, q_rate=stack("q_rate"),
+        marker=np.concatenate([np.full(len(p.q_a), k, np.int64) for k, p in enumerate(parts)]))
 
 
 def hand_tool_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray | None:
@@ -272,7 +328,7 @@ def calibrate(
                                     cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
                                     cov_T_wb=cov_wb, gate=gate, stamps=stamps,
                                     noise_dof=noise_dof, model_error=model_error,
-                                    max_model_error=max_model_error)
+                                    max_model_error=max_model_error, marker=samples.marker)
         return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
                                 gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps,
                                 noise_dof=noise_dof, model_error=model_error,

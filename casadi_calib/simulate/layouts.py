@@ -20,6 +20,8 @@
 - ``repair``: the ``snapshot`` recording whose Vicon topic repeats and reorders some stamps:
   ``stamps = "repair"``.
 - ``markers``: an arm carrying one unlabelled Vicon marker (:mod:`.markers`).
+- ``marker_cluster``: a rigid cluster of four labelled markers on the tool, the arm turning
+  (:func:`.markers.write_marker_cluster`): ``[data] tool_markers``, one offset per marker.
 - ``table``: the ``snapshot`` recording whose Vicon topic replays one logged pose per arm pose
   while the arm stands (a table of poses replayed, or a driver repeating its last value): every
   message of a static window identical, so no noise to estimate; the problem file gives
@@ -64,12 +66,12 @@ from casadi_calib.simulate.lab import (
     write_problem,
     write_ros1,
 )
-from casadi_calib.simulate.markers import write_markers
+from casadi_calib.simulate.markers import write_marker_cluster, write_markers
 from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
 
 FloatArray = np.ndarray
 LAYOUTS = ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera", "clock_jump",
-           "flange")
+           "flange", "marker_cluster")
 VICON_LATENCY_S = 0.0123
 """s: how much later the ``vicon`` layout stamps a Vicon pose than the same instant's joints."""
 
@@ -370,4 +372,6 @@ def write_layout(layout: str, out: str | Path, seed: int = 0) -> Path:
         return write_markers(out, seed=seed)
     if layout == "flange":
         return write_flange(out, seed=seed)
+    if layout == "marker_cluster":
+        return write_marker_cluster(out, seed=seed)
     raise InputError(f"unknown layout {layout!r}; expected one of {', '.join(LAYOUTS)}")

@@ -163,3 +163,92 @@ measurement = "point"
 # the URDF's root link is the arm base: no URDF joint to write T_ba into
 files = ["calibration.yaml"]
 """)
+
+
+CLUSTER = {"tool_a": (0.04, 0.0, 0.12), "tool_b": (-0.03, 0.05, 0.14),
+           "tool_c": (-0.02, -0.06, 0.10), "tool_d": (0.0, 0.01, 0.19)}
+"""m: the ``marker_cluster`` layout's markers in {e} (subject ``tool``)."""
+OCCLUDED_S = (3.0, 4.0)
+"""s: when ``tool_d`` is occluded (flagged in each message)."""
+
+
+def cluster_motion(t: np.ndarray) -> np.ndarray:
+    """Joint angles (N, 6) of the bundled UR10 about its home: sines of several frequencies,
+    faded in over 0.5-1.5 s and out over 6.5-7.5 s (still before and after)."""
+    fade = smooth_step(t, 0.5, 1.5) * (1.0 - smooth_step(t, 6.5, 7.5))
+    freq = np.array([0.23, 0.31, 0.27, 0.37, 0.41, 0.29])
+    amp = np.array([0.5, 0.3, 0.4, 0.7, 0.8, 0.9])
+    phase = np.arange(6) * 0.9
+    return np.asarray(UR10_HOME + fade[:, None] * amp * (
+        np.sin(2 * np.pi * freq * (t[:, None] - 0.5) + phase) - np.sin(phase)))
+
+
+def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
+                         start_ns: int = T0_NS) -> Path:
+    """The ``marker_cluster`` layout: a rigid cluster of four labelled markers on the bundled
+    UR10's tool (:data:`CLUSTER`, subject ``tool``), the arm turning continuously for 8 s
+    (:func:`cluster_motion`); vicon_bridge's ``/vicon/markers`` at 100 Hz (mm, noise
+    :data:`SIGMA_MARKER` per axis, white) with the cluster, a wand's marker and an unlabelled
+    one, ``tool_d`` flagged occluded over :data:`OCCLUDED_S`; joints at 125 Hz on the same
+    clock. Solved with ``tool_markers``: ``T_ba`` and the four offsets ``r_e_tool_a`` ...;
+    returns the problem file."""
+    rng = np.random.default_rng(seed)
+    store = _store()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    data = model.createData()
+    fid, bid = model.getFrameId("ee"), model.getFrameId("base_link")
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.015, 0.6])),
+                                    np.array([0.4, -0.2, 0.3])))
+    offsets = np.array(list(CLUSTER.values()))
+    messages: list[tuple[str, str, int, Any]] = []
+    for t in np.arange(0.0, 8.0, 0.008):
+        t_ns = start_ns + round(t * 1e9)
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, names, cluster_motion(np.array([t]))[0])))
+    ts = store.types
+    Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
+    for i, t in enumerate(np.arange(0.0, 7.99, 0.01) + 0.0043):
+        pin.framesForwardKinematics(model, data, cluster_motion(np.array([t]))[0])
+        T_be = T_ba @ np.linalg.inv(data.oMf[bid].homogeneous) @ data.oMf[fid].homogeneous
+        points = 1e3 * (offsets @ T_be[:3, :3].T + T_be[:3, 3]
+                        + rng.normal(0.0, SIGMA_MARKER, offsets.shape))
+        markers = [Marker(marker_name=n, subject_name="tool", segment_name="tool",
+                          translation=Point(x=p[0], y=p[1], z=p[2]),
+                          occluded=n == "tool_d" and OCCLUDED_S[0] <= t < OCCLUDED_S[1])
+                   for n, p in zip(CLUSTER, points, strict=True)]
+        markers += [
+            Marker(marker_name="wand1", subject_name="wand", segment_name="wand",
+                   translation=Point(x=2100.0, y=-400.0, z=12.0), occluded=False),
+            Marker(marker_name="", subject_name="", segment_name="",
+                   translation=Point(x=-300.0, y=800.0, z=5.0), occluded=False),
+        ]
+        t_ns = start_ns + round(t * 1e9)
+        messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
+                         ts["vicon_bridge/msg/Markers"](header=header(store, t_ns, "world"),
+                                                        frame_number=i, markers=markers)))
+    write_ros1(out / f"{name}.bag", messages, store)
+    save_truth(out / f"{name}.truth.json", {
+        "T_ba": T_ba, "sigma_marker": SIGMA_MARKER,
+        **{f"r_e_{n}": np.array(p) for n, p in CLUSTER.items()}})
+    listed = ", ".join(f'"{n}"' for n in CLUSTER)
+    return write_problem(out / f"{name}.toml", f"""kind = "arm"
+description = "a rigid cluster of four Vicon markers on the tool (vicon_bridge Markers, mm)"
+
+[data]
+bags = ["{name}.bag"]
+joints_topic = "/joint_states"
+tool_topic = "/vicon/markers"
+tool_markers = [{listed}]
+sampling = "motion"
+# the Vicon PC and the robot share one clock (PTP)
+time_offset = 0
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "base_link"
+ee = "ee"
+
+[options]
+measurement = "point"
+""")

@@ -284,3 +284,76 @@ def test_an_unmodelled_position_error_is_estimated(rotating: Any) -> None:
     assert abs(np.mean(s2) / error**2 - 1) < rel, (np.mean(s2), error**2, rel)
     lo, hi = variance_ratio_band(9 * draws)
     assert lo < nees / (9 * draws) < hi, (nees / (9 * draws), lo, hi)
+
+
+CLUSTER = np.array([[0.04, 0.0, 0.12], [-0.03, 0.05, 0.14], [-0.02, -0.06, 0.10]])
+
+
+def _cluster(model: Any, n: int, seed: int) -> tuple[np.ndarray, ...]:
+    """n configurations, each seeing the three markers of CLUSTER (noise-free), grouped by
+    marker: q (3n, nv), T_wb (3n, 4, 4), r_w (3n, 3), marker (3n,)."""
+    q, T_wb, _ = _samples(model, n, seed, True)
+    marker = np.repeat(np.arange(3), n)
+    Q, B = np.tile(q, (3, 1)), np.tile(T_wb, (3, 1, 1))
+    r_w = np.stack([(B[i] @ T_BA @ _fk(model, Q[i]) @ np.r_[CLUSTER[marker[i]], 1.0])[:3]
+                    for i in range(len(Q))])
+    return Q, B, r_w, marker
+
+
+def test_a_marker_cluster_is_exact_with_one_offset_per_marker(rotating: Any) -> None:
+    """Three markers, one T_ba: each offset recovered (to the prior's pull, 1e-9 m) and the
+    covariance Gauss-Newton's with the central-difference Jacobian of each sample's marker's
+    residual (the other markers' columns zero), the three 1 m priors added."""
+    q, T_wb, r_w, marker = _cluster(rotating, 12, 7)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee",
+                             markers=("tool/a", "b", "c"))
+    assert cal.offsets == ("r_e_tool_a", "r_e_b", "r_e_c")
+    out = _solve(cal, q, r_w, T_wb=T_wb, marker=marker)
+    np.testing.assert_allclose(out.T_ba, T_BA, atol=1e-7)
+    np.testing.assert_allclose(out.offsets, CLUSTER, atol=1e-7)
+    np.testing.assert_allclose(out.r_e_me, CLUSTER[0], atol=1e-7)
+    info = np.diag([0.0] * 6 + [1.0] * 9)
+    for i in range(len(q)):
+        k = marker[i]
+        T_ae, p = _fk(rotating, q[i]), (np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1.0])[:3]
+
+        def r(x: np.ndarray, T_ae: np.ndarray = T_ae, p: np.ndarray = p, k: int = k
+              ) -> np.ndarray:
+            offsets = CLUSTER + x[6:].reshape(3, 3)
+            return (T_BA @ _exp(x[:6]) @ T_ae @ np.r_[offsets[k], 1.0])[:3] - p
+
+        J = np.column_stack([(r(H * e) - r(-H * e)) / (2 * H) for e in np.eye(15)])
+        info += J.T @ J / SIGMA**2
+    expected = np.linalg.inv(info)
+    labels = list(out.result.labels)
+    assert labels[6:] == [f"{b}.{c}" for b in cal.offsets for c in "xyz"]
+    np.testing.assert_allclose(out.result.covariance, expected, rtol=1e-4,
+                               atol=1e-6 * SIGMA**2)
+    # the prediction's Jacobian (the held-out validation's) is the same central difference
+    _, J_pred, names = cal.point_jacobian(out.T_ba, out.offsets, q[:4], marker[:4])
+    assert names == labels
+    T_ae = _fk(rotating, q[0])
+    columns = []
+    for e in np.eye(15):
+        def point(x: np.ndarray) -> np.ndarray:
+            return (T_BA @ _exp(x[:6]) @ T_ae @ np.r_[(CLUSTER + x[6:].reshape(3, 3))[0],
+                                                       1.0])[:3]
+        columns.append((point(H * e) - point(-H * e)) / (2 * H))
+    np.testing.assert_allclose(J_pred[0], np.column_stack(columns), atol=1e-7)
+
+
+def test_a_cluster_needs_each_samples_marker(rotating: Any) -> None:
+    q, T_wb, r_w, marker = _cluster(rotating, 4, 8)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a", "b", "c"))
+    with pytest.raises(InputError, match=r"3 markers: give each sample's marker index"):
+        cal.solve(q, r_w, T_wb=T_wb)
+    with pytest.raises(InputError, match=r"marker must be \(N,\) = \(12,\) indices in 0\.\.2"):
+        cal.solve(q, r_w, T_wb=T_wb, marker=marker + 1)
+    with pytest.raises(InputError, match=r"same block name"):
+        ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a/b", "a_b"))
+    # motion samples: each marker's stamps one series after the other, far apart
+    stamps = np.tile(np.arange(4) * 0.01, 3)
+    np.testing.assert_allclose(ap._series(stamps, marker),
+                               np.r_[stamps[:4], 10.03 + stamps[:4], 20.06 + stamps[:4]])
+    with pytest.raises(InputError, match="group the samples by marker"):
+        ap._series(stamps, marker[::-1].copy())

@@ -149,6 +149,42 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
     assert solved.sampling["arm"]["mode"] == "motion"
 
 
+@pytest.mark.slow  # ~15 s on a loaded machine: 3,100 samples, the REML, then 10 folds
+def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
+        tmp_path: Path) -> None:
+    """Four labelled markers on a turning tool (tool_d occluded 1 s, skipped): T_ba and the
+    four offsets against the simulated truth, their joint NEES ``e^T P^-1 e`` (18 components,
+    T_ba's as log(T_true^-1 T)) below chi2(18)'s 99.9 % quantile (seed 0), each component
+    within 4 sigma, the sigmas near ``SIGMA_MARKER / sqrt(N)``-sized figures (below 0.05 mm),
+    and the held-out marker positions at the noise's sqrt(3) sigma."""
+    from tests.stats import chi2_quantile
+
+    problem = write_layout("marker_cluster", tmp_path)
+    solved = solve_problem(load_problem(problem))
+    truth = json.loads((tmp_path / "marker_cluster.truth.json").read_text())
+    result = solved.results["arm"]
+    names = ["r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d"]
+    assert list(result.labels) == [f"T_ba.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")] + [
+        f"{n}.{c}" for n in names for c in "xyz"]
+    xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth["T_ba"]))
+                                @ np.asarray(result["T_ba"].value))).ravel()
+    e = np.concatenate([xi, *(np.asarray(result[n].value).ravel() - np.asarray(truth[n])
+                              for n in names)])
+    P = np.asarray(result.covariance)
+    nees = float(e @ np.linalg.solve(P, e))
+    assert nees < chi2_quantile(0.999, 18), (nees, e / np.sqrt(np.diag(P)))
+    assert np.all(np.abs(e) < 4 * np.sqrt(np.diag(P)))
+    assert np.all(np.sqrt(np.diag(P))[6:] < 5e-5)
+    assert set(solved.estimates) >= {"T_ba", *names}
+    assert any("marker 'tool_d' occluded in 100 of 799 messages" in w for w in solved.warnings)
+    doc = solved.validation["arm"]
+    n = doc["samples"]
+    # 4 x 799 messages, tool_d's 100 occluded ones skipped, a few dropped (joints' ends)
+    assert 3050 < n == solved.sampling["arm"]["samples"] <= 4 * 799 - 100
+    assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, doc
+    assert not doc["warnings"]
+
+
 def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
     solved = solve_problem(load_problem(layouts / "snapshot.toml"))
     result = solved.results["arm"]

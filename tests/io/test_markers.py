@@ -1,0 +1,90 @@
+"""io/markers.py: several named markers of vicon_bridge Markers messages (mm), read from small
+ROS1 bags written here; the expected positions are the written millimetres / 1000."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from casadi_calib.errors import DataError
+from casadi_calib.io.bags import Recording
+from casadi_calib.io.markers import read_marker_set
+from casadi_calib.simulate.lab import T0_NS, header, write_ros1
+from casadi_calib.simulate.markers import _store
+
+TOPIC = "/vicon/markers"
+
+
+def _bag(path: Path, frames: list[list[tuple[str, str, tuple[float, float, float], bool]]]
+         ) -> Path:
+    """One Markers message per frame, 10 ms apart; each marker (subject, name, mm, occluded)."""
+    store = _store()
+    ts = store.types
+    Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
+    messages: list[tuple[str, str, int, Any]] = []
+    for i, frame in enumerate(frames):
+        t_ns = T0_NS + i * 10_000_000
+        markers = [Marker(marker_name=n, subject_name=s, segment_name=s,
+                          translation=Point(x=p[0], y=p[1], z=p[2]), occluded=o)
+                   for s, n, p, o in frame]
+        messages.append((TOPIC, "vicon_bridge/msg/Markers", t_ns + 1000,
+                         ts["vicon_bridge/msg/Markers"](header=header(store, t_ns, "world"),
+                                                        frame_number=i, markers=markers)))
+    write_ros1(path, messages, store)
+    return path
+
+
+def _frame(i: int, occluded: str = "", drop: str = "") -> list[Any]:
+    out = [("tool", "a", (1000.0 + i, 2.0, 3.0), occluded == "a"),
+           ("tool", "b", (-5.0, 400.0 + i, 7.5), occluded == "b"),
+           ("wand", "w1", (0.0, 0.0, 0.0), False),
+           ("", "", (9.0, 9.0, 9.0), False)]
+    return [m for m in out if m[1] != drop]
+
+
+def test_each_named_marker_is_its_own_stream_in_metres(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i, occluded="b" if i in (2, 3) else "")
+                                     for i in range(6)])
+    notes: list[str] = []
+    with Recording([path]) as rec:
+        a, b = read_marker_set(rec, TOPIC, ["a", "tool/b"], notes=notes)
+    assert a.position.shape == (6, 3) and b.position.shape == (4, 3)
+    np.testing.assert_allclose(a.position, [[1.0 + 1e-3 * i, 2e-3, 3e-3] for i in range(6)],
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b.position[:, 1], [0.4, 0.401, 0.404, 0.405], rtol=0, atol=1e-15)
+    assert list((b.t_ns - T0_NS) // 10_000_000) == [0, 1, 4, 5]  # occluded frames skipped
+    np.testing.assert_array_equal(a.quat_xyzw, np.tile([0.0, 0.0, 0.0, 1.0], (6, 1)))
+    assert notes == [f"{path}: topic {TOPIC}: marker 'tool/b' occluded in 2 of 6 messages "
+                     "(skipped)"]
+
+
+def test_a_marker_never_listed_names_the_topics_markers(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i) for i in range(3)])
+    with Recording([path]) as rec, pytest.raises(DataError) as err:
+        read_marker_set(rec, TOPIC, ["a", "tool_c"])
+    assert str(err.value) == (f"{path}: topic {TOPIC}: no message lists marker 'tool_c' "
+                              "(data.tool_markers); the topic's markers: tool/a, tool/b, "
+                              "wand/w1")
+
+
+def test_a_marker_missing_from_one_message_names_it(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i, drop="b" if i == 2 else "") for i in range(4)])
+    with Recording([path]) as rec, pytest.raises(DataError) as err:
+        read_marker_set(rec, TOPIC, ["a", "b"])
+    text = str(err.value)
+    assert text.startswith(f"{path}: topic {TOPIC}: message 2 (stamp ")
+    assert "marker 'b' of data.tool_markers is not listed (the message lists: tool/a, " in text
+    assert "\n" not in text and "leave the marker out" in text
+
+
+def test_a_marker_always_occluded_and_a_wrong_type(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i, occluded="a") for i in range(3)])
+    with Recording([path]) as rec, pytest.raises(DataError, match=r"marker 'a' is occluded "
+                                                 r"in every message: leave it out"):
+        read_marker_set(rec, TOPIC, ["a", "b"])
+    with Recording([path]) as rec, pytest.raises(DataError, match=r"no topic /x; the "
+                                                 r"recording has: /vicon/markers"):
+        read_marker_set(rec, "/x", ["a"])
