@@ -184,14 +184,16 @@ def cluster_motion(t: np.ndarray) -> np.ndarray:
 
 
 def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
-                         start_ns: int = T0_NS) -> Path:
+                         start_ns: int = T0_NS, topics: bool = False) -> Path:
     """The ``marker_cluster`` layout: a rigid cluster of four labelled markers on the bundled
     UR10's tool (:data:`CLUSTER`, subject ``tool``), the arm turning continuously for 8 s
     (:func:`cluster_motion`); vicon_bridge's ``/vicon/markers`` at 100 Hz (mm, noise
     :data:`SIGMA_MARKER` per axis, white) with the cluster, a wand's marker and an unlabelled
     one, ``tool_d`` flagged occluded over :data:`OCCLUDED_S`; joints at 125 Hz on the same
     clock. Solved with ``tool_markers``: ``T_ba`` and the four offsets ``r_e_tool_a`` ...;
-    returns the problem file."""
+    returns the problem file. ``topics``: each marker on its own ``geometry_msgs/PointStamped``
+    topic instead (``/vicon/tool_a``, ..., metres; tool_d's skipped while occluded), solved
+    with ``tool_topics`` (offsets ``r_e_vicon_tool_a``, ...)."""
     rng = np.random.default_rng(seed)
     store = _store()
     model = load_urdf(bundled_urdf("ur10"))
@@ -224,6 +226,15 @@ def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
                    translation=Point(x=-300.0, y=800.0, z=5.0), occluded=False),
         ]
         t_ns = start_ns + round(t * 1e9)
+        if topics:
+            for m in markers[:len(CLUSTER)]:
+                if not m.occluded:
+                    p = m.translation
+                    messages.append((f"/vicon/{m.marker_name}", "geometry_msgs/msg/PointStamped",
+                                     t_ns + 2_000_000, ts["geometry_msgs/msg/PointStamped"](
+                                         header=header(store, t_ns, "world"),
+                                         point=Point(x=p.x / 1e3, y=p.y / 1e3, z=p.z / 1e3))))
+            continue
         messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
                          ts["vicon_bridge/msg/Markers"](header=header(store, t_ns, "world"),
                                                         frame_number=i, markers=markers)))
@@ -232,14 +243,17 @@ def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
         "T_ba": T_ba, "sigma_marker": SIGMA_MARKER,
         **{f"r_e_{n}": np.array(p) for n, p in CLUSTER.items()}})
     listed = ", ".join(f'"{n}"' for n in CLUSTER)
+    what = "one PointStamped topic each, m" if topics else "vicon_bridge Markers, mm"
+    paths = ", ".join(f'"/vicon/{n}"' for n in CLUSTER)
+    tool = (f"tool_topics = [{paths}]" if topics else
+            f'tool_topic = "/vicon/markers"\ntool_markers = [{listed}]')
     return write_problem(out / f"{name}.toml", f"""kind = "arm"
-description = "a rigid cluster of four Vicon markers on the tool (vicon_bridge Markers, mm)"
+description = "a rigid cluster of four Vicon markers on the tool ({what})"
 
 [data]
 bags = ["{name}.bag"]
 joints_topic = "/joint_states"
-tool_topic = "/vicon/markers"
-tool_markers = [{listed}]
+{tool}
 sampling = "motion"
 # the Vicon PC and the robot share one clock (PTP)
 time_offset = 0

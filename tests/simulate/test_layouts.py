@@ -185,6 +185,48 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
     assert not doc["warnings"]
 
 
+def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Path) -> None:
+    """The cluster as one PointStamped topic per marker (m) and as one Markers topic (mm):
+    the same samples, grouped by marker in the listed order, each marker's offset its own
+    block; the problem file's key errors are one line with file, line and key."""
+    from casadi_calib.kinds import KINDS
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    from casadi_calib.simulate.markers import write_marker_cluster
+
+    markers = load_problem(write_marker_cluster(tmp_path / "a"))
+    topics = load_problem(write_marker_cluster(tmp_path / "b", topics=True))
+    one, other = (KINDS["arm"].samples(spec)["arm"] for spec in (markers, topics))
+    assert one.marker is not None and other.marker is not None
+    np.testing.assert_array_equal(one.marker, other.marker)
+    counts = np.bincount(one.marker).tolist()
+    # tool_d occluded 1 s: 699 messages, the one after its gap taken for a jump (its
+    # midpoint deviation spans the gap's motion)
+    assert counts[:3] == [799] * 3 and counts[3] == 698
+    np.testing.assert_array_equal(one.q_a, other.q_a)
+    np.testing.assert_allclose(one.T_wt[:, :3, 3], other.T_wt[:, :3, 3], rtol=0, atol=1e-12)
+    assert set(one.noise) == {"tool", *(f"marker tool_{c}" for c in "abcd")}
+    from casadi_calib.kinds.arm import point_calibrator
+
+    assert point_calibrator(topics).offsets == tuple(f"r_e_vicon_tool_{c}" for c in "abcd")
+    path = tmp_path / "a" / "marker_cluster.toml"
+    for old, new, message in [
+        ('measurement = "point"', 'measurement = "pose"',
+         r"data.tool_markers: needs \[options\] measurement = \"point\""),
+        ('tool_markers = [', 'tool_marker = "tool_a"\ntool_markers = [',
+         r"data.tool_markers: give tool_marker \(one\) or tool_markers, not both"),
+        ('"tool_b", ', '"tool/b", "tool_b", ',
+         r"data.tool_markers: 'tool_b' and 'tool/b' give the same offset r_e_tool_b"),
+        ('tool_markers = [', 'tool_topics = ["/a"]\ntool_markers = [',
+         r"data.tool_topics: give tool_topic or tool_topics, not both"),
+    ]:
+        bad = _rewrite(path, tmp_path / "a" / "bad.toml", old, new)
+        with pytest.raises(SpecError, match=r"bad.toml:\d+: " + message) as err:
+            load_problem(bad)
+        assert "\n" not in str(err.value)
+
+
 def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
     solved = solve_problem(load_problem(layouts / "snapshot.toml"))
     result = solved.results["arm"]
