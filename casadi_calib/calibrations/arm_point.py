@@ -40,13 +40,14 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations import arm_point_kinematics as pk
 from casadi_calib.calibrations.arm import (
     MAX_MODEL_POSITION,
     _estimate_model_error,
@@ -54,9 +55,12 @@ from casadi_calib.calibrations.arm import (
     _given_model_error,
     _model_error_start,
     _values_of,
+    _with_fixed,
     _with_model_error,
 )
+from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics, placement_block
 from casadi_calib.calibrations.hand_eye import project_rotation
+from casadi_calib.calibrations.identifiable import Reduction
 from casadi_calib.engine import variance
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
@@ -64,7 +68,7 @@ from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
-from casadi_calib.errors import InputError
+from casadi_calib.errors import GaugeWarning, InputError, warn
 from casadi_calib.robot.kinematics import fk_expression, forward_kinematics
 from casadi_calib.robot.model import coordinate_names
 
@@ -97,6 +101,12 @@ class PointCalibration:
     r_e_me: np.ndarray
     model_error: variance.ModelError | None = None
     r_e_m: np.ndarray | None = None
+    joint_offsets: np.ndarray | None = None
+    """With ``kinematics``: per coordinate (rad or m, ``q_model = q_measured + offset``)."""
+    held_offsets: tuple[str, ...] = ()
+    placements: dict[str, np.ndarray] = field(default_factory=dict)
+    """With ``kinematics = "placements"``: joint -> its calibrated URDF origin (4x4)."""
+    reduction: Reduction = field(default_factory=Reduction)
 
     @property
     def offsets(self) -> np.ndarray:
@@ -120,11 +130,18 @@ class PointCalibrator:
     """The point problem, built once: ``model`` (its coordinates are the samples' ``q``),
     frames ``arm_base`` {a} and ``ee`` {e}, ``T_ba`` a 4x4 nominal or an SE3Block, ``sigma``
     (m) the per-sample noise when no covariance is given; ``markers`` the names of several
-    markers on the tool (module docstring; none or one: the one marker ``r_e_me``)."""
+    markers on the tool (module docstring; none or one: the one marker ``r_e_me``).
+    ``kinematics``: ``"offsets"`` or ``"placements"`` estimates the arm's geometry too
+    (:mod:`~casadi_calib.calibrations.arm_point_kinematics`), ``joints`` their freedoms and
+    priors, ``hold_gauge`` holding what the frames absorb (as
+    :class:`~casadi_calib.calibrations.arm.ArmCalibrator`'s)."""
 
     def __init__(self, model: Any, *, arm_base: str, ee: str, T_ba: Any = None,
                  constraints: Sequence[Constraint] = (), sigma: float = 5e-4,
-                 loss: Loss | None = None, markers: Sequence[str] = ()) -> None:
+                 loss: Loss | None = None, markers: Sequence[str] = (),
+                 kinematics: Kinematics = "none",
+                 joints: Mapping[str, JointFreedom] | None = None,
+                 hold_gauge: bool = True) -> None:
         self.model, self.nv = model, int(model.nv)
         self.sigma = float(sigma)
         self.fk = forward_kinematics(model, ee, base=arm_base)
@@ -140,8 +157,26 @@ class PointCalibrator:
         self.blocks: list[Any] = [block, *(VectorBlock(
             name, np.zeros(3), names=_XYZ, units=("m",) * 3,
             prior=Prior(sigma=[MARKER_PRIOR] * 3)) for name in self.offsets)]
+        self.kinematics = kinematics
+        extra, self.placed = (([], []) if kinematics == "none"
+                              else pk.blocks_of(model, arm_base, ee, kinematics, joints))
+        self.blocks.extend(extra)
+        self.reduction = Reduction()
+        self._point: ca.Function | None = None
+        if kinematics != "none":
+            self._point = pk.point_function(model, arm_base, ee, self.blocks, self.offsets,
+                                            self.placed)
+            if hold_gauge:
+                self.reduction = pk.structural_reduction(model, self._point, self.blocks,
+                                                         self.offsets, self.sigma)
+                held = self.reduction.held
+                self.blocks = [_with_fixed(b, [c for c in held if c.startswith(b.name + ".")])
+                               for b in self.blocks]
+        self.held_offsets = tuple(c for c in coordinate_names(model)
+                                  if f"dq.{c}" in self.reduction.held)
         nv = self.nv
         chosen = count if count > 1 else 0  # one marker: no selector in the data
+        placed = self.placed
 
         def prepare(d: Any) -> Any:
             """From [T_wb (16, column-major), q (nv), r_w_mw (3)]: [p = T_wb^-1 r_w_mw, T_ae(q)
@@ -149,20 +184,30 @@ class PointCalibrator:
             T_wb = ca.reshape(d[0:16], 4, 4)
             T_bw = lie.se3_inverse(T_wb)
             p = ca.mtimes(T_bw[:3, :3], d[16 + nv: 19 + nv]) + T_bw[:3, 3]
+            if kinematics != "none":  # the chain depends on the offsets: q itself
+                return ca.vertcat(p, d[16: 16 + nv], d[19 + nv: 19 + nv + chosen])
             T_ae = fk_expression(model, ee, d[16: 16 + nv], base=arm_base)
             return ca.vertcat(p, ca.reshape(T_ae[:3, :], 12, 1), d[19 + nv: 19 + nv + chosen])
 
         offsets = self.offsets
 
         def residual(v: Mapping[str, Any], d: Any) -> Any:
-            """T_ba T_ae(q) r_e_mk - T_wb^-1 r_w_mw (m), k the sample's marker."""
+            """T_ba T_ae(q) r_e_mk - T_wb^-1 r_w_mw (m), k the sample's marker (with the
+            kinematics: T_ba T_ae(q + dq; P) r_e_mk)."""
+            if kinematics != "none":
+                w = d[3 + nv: 3 + nv + chosen]
+                r_e = (v[offsets[0]] if not chosen else
+                       ca.mtimes(ca.horzcat(*(v[name] for name in offsets)), w))
+                q = d[3: 3 + nv] + v["dq"]
+                return pk.predicted_point(model, arm_base, ee, v, q, r_e, placed) - d[0:3]
             T_ae = ca.vertcat(ca.reshape(d[3:15], 3, 4), ca.DM([[0, 0, 0, 1]]))
             T = ca.mtimes(v["T_ba"], T_ae)
             r_e = (v[offsets[0]] if not chosen else
                    ca.mtimes(ca.horzcat(*(v[name] for name in offsets)), d[15: 15 + chosen]))
             return ca.mtimes(T[:3, :3], r_e) + T[:3, 3] - d[0:3]
 
-        term = Residual("marker", ("T_ba", *offsets), 19 + nv + chosen, 3, residual,
+        term = Residual("marker", tuple(b.name for b in self.blocks), 19 + nv + chosen, 3,
+                        residual,
                         Noise(sigma=[sigma] * 3), loss or Loss(), _XYZ, prepare=prepare,
                         units=("m",) * 3)
         self.problem = Problem(self.blocks, [term], constraints)
@@ -234,12 +279,25 @@ class PointCalibrator:
             f"{name}.{c}" for name in self.offsets for c in _XYZ]
         return x @ C.T + T_ba[:3, 3], J, names
 
+    def prediction(self, result: Result, q: np.ndarray, marker: Any = None
+                   ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """:meth:`point_jacobian` at ``result``'s values; with the kinematics, the points and
+        their derivatives by every block's components, by AD
+        (:func:`~casadi_calib.calibrations.arm_point_kinematics.point_function`)."""
+        if self._point is None:
+            r_e = np.stack([np.asarray(result[name].value, dtype=float).ravel()
+                            for name in self.offsets])
+            return self.point_jacobian(result["T_ba"].value, r_e, q, marker)
+        Q = np.asarray(q, float).reshape(-1, self.nv)
+        k = self._marker_of(marker, len(Q))
+        values = {b.name: result[b.name].value for b in self.blocks}
+        p, J = pk.evaluate(self._point, self.blocks, values, Q, k, len(self.offsets))
+        return p, J, pk.full_labels(self.blocks)
+
     def jacobian(self, result: Result, q: np.ndarray, marker: Any = None) -> np.ndarray:
         """``dr_i / d delta`` (N, 3, free components in ``result.labels`` order) at ``result``
-        (:meth:`point_jacobian`)."""
-        r_e = np.stack([np.asarray(result[name].value, dtype=float).ravel()
-                        for name in self.offsets])
-        _, J, names = self.point_jacobian(result["T_ba"].value, r_e, q, marker)
+        (:meth:`prediction`)."""
+        _, J, names = self.prediction(result, q, marker)
         return J[:, :, [names.index(label) for label in result.labels]]
 
     def solve(self, q: Any, r_w_mw: Any, *, T_wb: Any = None, cov_m: Any = None,
@@ -305,6 +363,11 @@ class PointCalibrator:
                                       initial=init, gate=gate)
 
         found = _given_model_error(option, theta, POINT_ERROR)
+        if self.held_offsets:
+            warn("joint offsets held at 0 because the frames absorb them exactly (a gauge, not "
+                 f"information): {', '.join('dq.' + c for c in self.held_offsets)}; T_ba "
+                 "carries the first joint's, the markers' offsets in {e} the last's",
+                 GaugeWarning, stacklevel=2)
         if estimate:
             theta, found, last = _estimate_model_error(
                 lambda th, init: fit(th, init, "off"), initial, sensors,
@@ -317,8 +380,13 @@ class PointCalibrator:
             found = result.model_error["marker"]
         offsets = np.stack([np.asarray(result[name].value, dtype=float).ravel()
                             for name in self.offsets])
-        return PointCalibration(result, np.asarray(result["T_ba"].value), offsets[0], found,
-                                offsets if len(self.offsets) > 1 else None)
+        return PointCalibration(
+            result, np.asarray(result["T_ba"].value), offsets[0], found,
+            offsets if len(self.offsets) > 1 else None,
+            None if self.kinematics == "none" else np.asarray(result["dq"].value).ravel(),
+            self.held_offsets,
+            {j: np.asarray(result[placement_block(j)].value) for j in self.placed},
+            self.reduction)
 
 
 def _series(stamps: np.ndarray, marker: np.ndarray) -> np.ndarray:

@@ -261,7 +261,7 @@ def point_errors(cal: Any, calibrator: Any, q: np.ndarray, r_w_mw: np.ndarray,
     :meth:`~casadi_calib.calibrations.arm_point.PointCalibrator.point_jacobian`)."""
     inv = np.asarray(lie.se3_inverse(T_wb)).reshape(-1, 4, 4)
     p_b = np.einsum("nij,nj->ni", inv[:, :3, :3], r_w_mw) + inv[:, :3, 3]
-    predicted, J, names = calibrator.point_jacobian(cal.T_ba, cal.offsets, q, marker)
+    predicted, J, names = calibrator.prediction(cal.result, q, marker)
     e = p_b - predicted
     J = J[:, :, [names.index(label) for label in cal.result.labels]]
     P = np.array(cal.result.covariance, dtype=float)

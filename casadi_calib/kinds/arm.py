@@ -357,10 +357,8 @@ class ArmKind(Kind):
                             "pose to invert")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
-            if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
-                key = ("mode" if spec.options["mode"] != "both" else
-                       "kinematics" if "options.kinematics" in spec.given else "joint_offsets")
-                raise error("options", key, 'not with measurement = "point" (it estimates '
+            if point and spec.options["mode"] != "both":
+                raise error("options", "mode", 'not with measurement = "point" (it estimates '
                             "T_ba and the marker position)")
             if point and ("T_et" in spec.parameters
                           or any(c.target.startswith("T_et.") for c in spec.constraints)):
@@ -650,8 +648,10 @@ class ArmKind(Kind):
             solved.estimates[name] = common.vector(value, cal.result[name].std, "m",
                                                    ("x", "y", "z"))
         common.record_time_offset(solved, "arm", samples)
+        offsets, origins = _point_kinematics(solved, calibrator, cal)
         blocks = {"T_ba": cal.result["T_ba"]}
-        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
+            p, blocks, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
         extra = None
         if other is not None:
@@ -730,6 +730,29 @@ class ArmKind(Kind):
         return "; ".join(parts)
 
 
+def _point_kinematics(solved: Solved, calibrator: PointCalibrator, cal: Any
+                      ) -> tuple[dict[str, tuple[float, float | None]] | None, dict[str, Any]]:
+    """A point measurement's arm geometry (``kinematics``) into ``solved.estimates`` (``dq``,
+    ``dq_held``, ``reduction``, ``placements``, as for poses); the joint offsets (value,
+    sigma) and origins calibration.yaml writes (None, {} without)."""
+    if calibrator.kinematics == "none":
+        return None, {}
+    dq = cal.result["dq"]
+    solved.estimates["dq"] = common.vector(cal.joint_offsets, dq.std, "rad",
+                                           tuple(dq.components))
+    solved.estimates["dq_held"] = list(cal.held_offsets)
+    solved.estimates["reduction"] = _reduction_record(cal.reduction)
+    if cal.placements:
+        solved.estimates["placements"] = {
+            joint: {**common.transform(T, cal.result[placement_block(joint)].std),
+                    "urdf_origin": True}
+            for joint, T in cal.placements.items()}
+    offsets = {c: (float(v), float(s) if np.isfinite(s) else None)
+               for c, v, s in zip(dq.components, np.ravel(dq.value), dq.std, strict=True)}
+    offsets.update({c: (0.0, 0.0) for c in cal.held_offsets})
+    return offsets, {joint: cal.result[placement_block(joint)] for joint in cal.placements}
+
+
 def _reduction_record(reduction: Any) -> dict[str, Any]:
     """result.json's ``estimates.reduction``: what is estimated, what is held at nominal
     because the others absorb it exactly, what the recorded configurations leave undetermined,
@@ -761,6 +784,9 @@ def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
         markers=marker_names(spec) if len(marker_names(spec)) > 1 else (),
+        kinematics=kinematics_of(spec),  # type: ignore[arg-type]
+        joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()},
+        hold_gauge=spec.options["hold_gauge"],
     )
 
 

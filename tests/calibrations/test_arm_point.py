@@ -15,7 +15,7 @@ import pytest
 from casadi_calib.calibrations import arm_point as ap
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.engine.residuals import Loss
-from casadi_calib.errors import FitQualityWarning, IdentifiabilityWarning, InputError
+from casadi_calib.errors import FitQualityWarning, GaugeWarning, IdentifiabilityWarning, InputError
 from casadi_calib.robot.model import load_urdf_string
 
 H = 1e-6
@@ -357,3 +357,87 @@ def test_a_cluster_needs_each_samples_marker(rotating: Any) -> None:
                                np.r_[stamps[:4], 10.03 + stamps[:4], 20.06 + stamps[:4]])
     with pytest.raises(InputError, match="group the samples by marker"):
         ap._series(stamps, marker[::-1].copy())
+
+
+def _moved_point(model: Any, q: np.ndarray, x: np.ndarray, joints: list[str],
+                 placements: bool) -> np.ndarray:
+    """Pinocchio's marker point of a copy of the model: x = [xi_ba (6), the three CLUSTER
+    offsets' changes (9), dq (3), then per joint the right perturbation of its placement (6,
+    placements only)]; the marker k = x's ``k`` entry appended last (an index)."""
+    m = pin.Model(model)
+    if placements:
+        for j, name in enumerate(joints):
+            jid = m.getJointId(name)
+            m.jointPlacements[jid] = m.jointPlacements[jid] * pin.exp6(
+                pin.Motion(x[18 + 6 * j: 24 + 6 * j]))
+    d = m.createData()
+    pin.framesForwardKinematics(m, d, q + x[15:18])
+    T_ae = (d.oMf[m.getFrameId("base_link")].inverse() * d.oMf[m.getFrameId("ee")]).homogeneous
+    k = int(x[-1])
+    r_e = CLUSTER[k] + x[6 + 3 * k: 9 + 3 * k]
+    return np.asarray((T_BA @ _exp(x[:6]) @ T_ae @ np.r_[r_e, 1.0])[:3])
+
+
+@pytest.mark.parametrize("kinematics", ["offsets", "placements"])
+def test_point_kinematics_hold_what_the_frames_absorb(rotating: Any, kinematics: str) -> None:
+    """Points with the arm's geometry (issue 27): the reduction holds as many parameters as
+    the central-difference Jacobian of Pinocchio's marker points (three markers, 12 random
+    configurations, every T_ba, offset, dq and placement component) lacks in rank; the held
+    offsets are the hand-derived gauges (j0 turns about z at the base: T_ba.rz; j2 is the
+    last joint: the markers' offsets turn with it); the retained parameters are recovered from
+    noise-free points with a true dq.j1 of 0.01 rad, and the covariance is Gauss-Newton's."""
+    joints = ["j0", "j1", "j2"]
+    width = 18 + (18 if kinematics == "placements" else 0)
+    rng = np.random.default_rng(11)
+    Q = rng.uniform(-1.5, 1.5, (12, 3))
+    rows = []
+    for qi in Q:
+        for k in range(3):
+            def f(x: np.ndarray, qi: np.ndarray = qi, k: int = k) -> np.ndarray:
+                return _moved_point(rotating, qi, np.r_[x, k], joints,
+                                    kinematics == "placements")
+            rows.append(np.column_stack([(f(H * e) - f(-H * e)) / (2 * H)
+                                         for e in np.eye(width)]))
+    s = np.linalg.svd(np.vstack(rows), compute_uv=False)
+    rank = int(np.sum(s > 1e-6 * s[0]))
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a", "b", "c"),
+                             kinematics=kinematics)  # type: ignore[arg-type]
+    assert len(cal.reduction.retained) == rank and len(cal.reduction.held) == width - rank
+    if kinematics == "offsets":
+        assert cal.held_offsets == ("j0", "j2")
+    n = 20
+    q = rng.uniform(-1.2, 1.2, (n, 3))
+    marker = np.repeat(np.arange(3), n)
+    Q3 = np.tile(q, (3, 1))
+    truth = np.zeros(width)
+    truth[16] = 0.01  # dq.j1
+    r_w = np.stack([_moved_point(rotating, Q3[i], np.r_[truth, marker[i]], joints,
+                                 kinematics == "placements") for i in range(len(Q3))])
+    with pytest.warns(GaugeWarning, match=r"dq\.j0, .*dq\.j2"):
+        out = _solve(cal, Q3, r_w, marker=marker, gate="off")
+    if kinematics == "offsets":
+        assert out.joint_offsets is not None
+        np.testing.assert_allclose(out.joint_offsets, [0.0, 0.01, 0.0], atol=1e-7)
+        np.testing.assert_allclose(out.T_ba, T_BA, atol=1e-7)
+        np.testing.assert_allclose(out.offsets, CLUSTER, atol=1e-7)
+    else:
+        assert set(out.placements) == set(joints)
+    # Gauss-Newton's covariance of the retained components, the Jacobian's columns by
+    # central differences of Pinocchio's points at the solution (the truth: noise-free)
+    labels = list(out.result.labels)
+    order = ([f"T_ba.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")]
+             + [f"{b}.{c}" for b in cal.offsets for c in "xyz"]
+             + [f"dq.{j}" for j in joints]
+             + [f"P_{j}.{c}" for j in joints for c in ("x", "y", "z", "rx", "ry", "rz")])
+    keep = [order.index(label) for label in labels]
+    if kinematics == "offsets":
+        info = np.zeros((len(keep), len(keep)))
+        for i in range(len(Q3)):
+            def g(x: np.ndarray, i: int = i) -> np.ndarray:
+                return _moved_point(rotating, Q3[i], np.r_[x, marker[i]], joints, False)
+            J = np.column_stack([(g(truth + H * e) - g(truth - H * e)) / (2 * H)
+                                 for e in np.eye(width)])[:, keep]
+            info += J.T @ J / SIGMA**2
+        info[6:15, 6:15] += np.eye(9)  # the markers' 1 m priors
+        np.testing.assert_allclose(out.result.covariance, np.linalg.inv(info), rtol=1e-4,
+                                   atol=1e-6 * SIGMA**2)

@@ -149,9 +149,37 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
     assert solved.sampling["arm"]["mode"] == "motion"
 
 
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cluster")
+    write_layout("marker_cluster", out)
+    return out
+
+
+CLUSTER_BLOCKS = ["r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d"]
+
+
+def _cluster_nees(result: Any, truth: dict[str, Any], zero: tuple[str, ...] = ()
+                  ) -> tuple[float, np.ndarray]:
+    """NEES ``e^T P^-1 e`` of T_ba (log(T_true^-1 T)), the four offsets and the labels in
+    ``zero`` (true value 0), against the truth; and ``e / sigma``."""
+    xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth["T_ba"]))
+                                @ np.asarray(result["T_ba"].value))).ravel()
+    e = np.concatenate([xi, *(np.asarray(result[n].value).ravel() - np.asarray(truth[n])
+                              for n in CLUSTER_BLOCKS)])
+    labels = list(result.labels)
+    rows = [labels.index(c) for c in (*labels[:6 + 12], *zero)]
+    if zero:
+        dq = result["dq"]
+        e = np.concatenate([e, [float(np.ravel(dq.value)[list(dq.components).index(
+            c.split(".", 1)[1])]) for c in zero]])
+    P = np.asarray(result.covariance)[np.ix_(rows, rows)]
+    return float(e @ np.linalg.solve(P, e)), e / np.sqrt(np.diag(P))
+
+
 @pytest.mark.slow  # ~15 s on a loaded machine: 3,100 samples, the REML, then 10 folds
 def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
-        tmp_path: Path) -> None:
+        cluster: Path) -> None:
     """Four labelled markers on a turning tool (tool_d occluded 1 s, skipped): T_ba and the
     four offsets against the simulated truth, their joint NEES ``e^T P^-1 e`` (18 components,
     T_ba's as log(T_true^-1 T)) below chi2(18)'s 99.9 % quantile (seed 0), each component
@@ -159,22 +187,16 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
     and the held-out marker positions at the noise's sqrt(3) sigma."""
     from tests.stats import chi2_quantile
 
-    problem = write_layout("marker_cluster", tmp_path)
-    solved = solve_problem(load_problem(problem))
-    truth = json.loads((tmp_path / "marker_cluster.truth.json").read_text())
+    solved = solve_problem(load_problem(cluster / "marker_cluster.toml"))
+    truth = json.loads((cluster / "marker_cluster.truth.json").read_text())
     result = solved.results["arm"]
-    names = ["r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d"]
+    names = CLUSTER_BLOCKS
     assert list(result.labels) == [f"T_ba.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")] + [
         f"{n}.{c}" for n in names for c in "xyz"]
-    xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth["T_ba"]))
-                                @ np.asarray(result["T_ba"].value))).ravel()
-    e = np.concatenate([xi, *(np.asarray(result[n].value).ravel() - np.asarray(truth[n])
-                              for n in names)])
-    P = np.asarray(result.covariance)
-    nees = float(e @ np.linalg.solve(P, e))
-    assert nees < chi2_quantile(0.999, 18), (nees, e / np.sqrt(np.diag(P)))
-    assert np.all(np.abs(e) < 4 * np.sqrt(np.diag(P)))
-    assert np.all(np.sqrt(np.diag(P))[6:] < 5e-5)
+    nees, z = _cluster_nees(result, truth)
+    assert nees < chi2_quantile(0.999, 18), (nees, z)
+    assert np.all(np.abs(z) < 4)
+    assert np.all(np.sqrt(np.diag(result.covariance))[6:] < 5e-5)
     assert set(solved.estimates) >= {"T_ba", *names}
     assert any("marker 'tool_d' occluded in 100 of 799 messages" in w for w in solved.warnings)
     doc = solved.validation["arm"]
@@ -183,6 +205,43 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
     assert 3050 < n == solved.sampling["arm"]["samples"] <= 4 * 799 - 100
     assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, doc
     assert not doc["warnings"]
+
+
+@pytest.mark.slow  # ~30 s on a loaded machine: the cluster's fit with the joint offsets
+def test_a_marker_cluster_estimates_the_joint_offsets(cluster: Path, tmp_path: Path) -> None:
+    """Points with kinematics = "offsets" (issue 27: refused before): the first and last
+    joints' offsets held as gauges (T_ba turns with shoulder_pan; the offsets in {e} with
+    wrist_3, hand-derived), the four others estimated; the NEES of T_ba, the four offsets and
+    the four dq (true 0) below chi2(22)'s 99.9 % quantile; calibration.yaml's joint offsets are
+    the estimates; held-out validation at the noise."""
+    from tests.stats import chi2_quantile
+
+    for name in ("marker_cluster.bag",):
+        (tmp_path / name).symlink_to(cluster / name)
+    path = _rewrite(cluster / "marker_cluster.toml", tmp_path / "kin.toml",
+                    'measurement = "point"', 'measurement = "point"\nkinematics = "offsets"')
+    solved = solve_problem(load_problem(path))
+    truth = json.loads((cluster / "marker_cluster.truth.json").read_text())
+    result = solved.results["arm"]
+    assert solved.estimates["dq_held"] == ["shoulder_pan_joint", "wrist_3_joint"]
+    free = ("dq.shoulder_lift_joint", "dq.elbow_joint", "dq.wrist_1_joint", "dq.wrist_2_joint")
+    assert tuple(result.labels[18:]) == free
+    nees, z = _cluster_nees(result, truth, free)
+    assert nees < chi2_quantile(0.999, 22), (nees, z)
+    assert any("dq.shoulder_pan_joint, dq.wrist_3_joint" in w for w in solved.warnings)
+    folder = tmp_path / "out"
+    folder.mkdir()
+    for name, write in solved.writers:
+        if name == "calibration.yaml":
+            write(folder / name)
+    import yaml
+
+    offsets = yaml.safe_load((folder / "calibration.yaml").read_text())["joint_offsets"]
+    dq = result["dq"]
+    for c, v in zip(dq.components, np.ravel(dq.value), strict=True):
+        assert offsets[c]["offset"] == pytest.approx(float(v), abs=1e-12)
+    doc = solved.validation["arm"]
+    assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
 
 
 def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Path) -> None:
