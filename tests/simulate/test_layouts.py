@@ -151,8 +151,13 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from casadi_calib.simulate.layouts import T0_NS
+    from casadi_calib.simulate.markers import write_marker_cluster
+
     out = tmp_path_factory.mktemp("cluster")
     write_layout("marker_cluster", out)
+    # the same robot an hour later, another seed: a separate recording to validate with
+    write_marker_cluster(out, seed=1, name="cluster_later", start_ns=T0_NS + 3600 * 10**9)
     return out
 
 
@@ -184,10 +189,15 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
     four offsets against the simulated truth, their joint NEES ``e^T P^-1 e`` (18 components,
     T_ba's as log(T_true^-1 T)) below chi2(18)'s 99.9 % quantile (seed 0), each component
     within 4 sigma, the sigmas near ``SIGMA_MARKER / sqrt(N)``-sized figures (below 0.05 mm),
-    and the held-out marker positions at the noise's sqrt(3) sigma."""
+    and the held-out marker positions at the noise's sqrt(3) sigma, of the folds and of a
+    separate recording (validation_bags, each sample predicted with its own marker's
+    offset)."""
     from tests.stats import chi2_quantile
 
-    solved = solve_problem(load_problem(cluster / "marker_cluster.toml"))
+    path = _rewrite(cluster / "marker_cluster.toml", cluster / "validated.toml",
+                    'bags = ["marker_cluster.bag"]',
+                    'bags = ["marker_cluster.bag"]\nvalidation_bags = ["cluster_later.bag"]')
+    solved = solve_problem(load_problem(path))
     truth = json.loads((cluster / "marker_cluster.truth.json").read_text())
     result = solved.results["arm"]
     names = CLUSTER_BLOCKS
@@ -200,11 +210,14 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
     assert set(solved.estimates) >= {"T_ba", *names}
     assert any("marker 'tool_d' occluded in 100 of 799 messages" in w for w in solved.warnings)
     doc = solved.validation["arm"]
-    n = doc["samples"]
     # 4 x 799 messages, tool_d's 100 occluded ones skipped, a few dropped (joints' ends)
-    assert 3050 < n == solved.sampling["arm"]["samples"] <= 4 * 799 - 100
-    assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, doc
-    assert not doc["warnings"]
+    assert 3050 < doc["samples"] == solved.sampling["arm"]["samples"] <= 4 * 799 - 100
+    for part in (doc, doc["separate_recording"]):
+        n = part["samples"]
+        assert n > 3050 and not part["warnings"]
+        assert abs(part["position_predicted_rms_mm"] - 1e3 * np.sqrt(3) * SIGMA_MARKER) < (
+            0.05 * 1e3 * np.sqrt(3) * SIGMA_MARKER)
+        assert abs(part["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, part
 
 
 @pytest.mark.slow  # ~30 s on a loaded machine: the cluster's fit with the joint offsets
