@@ -10,6 +10,9 @@ Markers definition in its connection header, as ``rosbag record`` writes it.
 
 Translation only: ``r_e_me`` and ``T_ba``'s translation trade along three directions, which the
 solve names; ``T_ba``'s rotation is determined.
+
+The ``marker_cluster`` layout (:func:`write_marker_cluster`): four labelled markers on a
+turning tool, the realistic lab case, one offset each.
 """
 
 from __future__ import annotations
