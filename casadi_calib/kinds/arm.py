@@ -658,11 +658,26 @@ class ArmKind(Kind):
             solved.samples["validation"] = common.samples_info(other)
             extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
                      None if hand else other.cov_T_wt[:, :3, :3])
-        solved.validation = {"arm": validate_point(
-            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
-            common.pose_sigmas(spec)[0], extra,
-            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb,
-            marker=samples.marker, extra_marker=None if other is None else other.marker)}
+        cov_m = None if cov_wt is None else cov_wt[:, :3, :3]
+
+        def validated(point: PointCalibrator, fitted: Any) -> dict[str, Any]:
+            return validate_point(
+                point, samples.q_a, samples.T_wt[:, :3, 3], T_wb, fitted,
+                common.pose_sigmas(spec)[0], extra, cov_m=cov_m, cov_T_wb=cov_wb,
+                marker=samples.marker, extra_marker=None if other is None else other.marker)
+
+        doc = validated(calibrator, cal)
+        if calibrator.kinematics != "none":
+            # what the arm's geometry bought: the frames alone on the same samples and folds
+            frames = point_calibrator(spec, constraints, kinematics="none")
+            with silenced():
+                frames_cal = frames.solve(
+                    samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, cov_m=cov_m,
+                    cov_T_wb=cov_wb, gate="off", model_error=model_error_of(spec),
+                    marker=samples.marker)
+                doc["frames_only"] = validated(frames, frames_cal)
+            doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
+        solved.validation = {"arm": doc}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
@@ -767,9 +782,10 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
     }
 
 
-def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
-                     ) -> PointCalibrator:
-    """The point problem of a file (``[options] measurement = "point"``), unsolved."""
+def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
+                     kinematics: str | None = None) -> PointCalibrator:
+    """The point problem of a file (``[options] measurement = "point"``), unsolved;
+    ``kinematics`` overrides the file's ("none": the frames-only comparison)."""
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)
@@ -784,8 +800,9 @@ def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
         markers=marker_names(spec) if len(marker_names(spec)) > 1 else (),
-        kinematics=kinematics_of(spec),  # type: ignore[arg-type]
-        joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()},
+        kinematics=kinematics or kinematics_of(spec),  # type: ignore[arg-type]
+        joints=None if kinematics == "none" else {
+            name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()},
         hold_gauge=spec.options["hold_gauge"],
     )
 

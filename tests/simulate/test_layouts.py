@@ -220,13 +220,13 @@ def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
         assert abs(part["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, part
 
 
-@pytest.mark.slow  # ~30 s on a loaded machine: the cluster's fit with the joint offsets
+@pytest.mark.slow  # ~20 s CPU: the fit with the joint offsets, then 20 folds (with, without)
 def test_a_marker_cluster_estimates_the_joint_offsets(cluster: Path, tmp_path: Path) -> None:
     """Points with kinematics = "offsets" (issue 27: refused before): the first and last
     joints' offsets held as gauges (T_ba turns with shoulder_pan; the offsets in {e} with
     wrist_3, hand-derived), the four others estimated; the NEES of T_ba, the four offsets and
     the four dq (true 0) below chi2(22)'s 99.9 % quantile; calibration.yaml's joint offsets are
-    the estimates; held-out validation at the noise."""
+    the estimates; held-out validation at the noise, and the frames alone's beside it."""
     from tests.stats import chi2_quantile
 
     for name in ("marker_cluster.bag",):
@@ -255,6 +255,10 @@ def test_a_marker_cluster_estimates_the_joint_offsets(cluster: Path, tmp_path: P
         assert offsets[c]["offset"] == pytest.approx(float(v), abs=1e-12)
     doc = solved.validation["arm"]
     assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
+    # the frames alone on the same folds: the joints are exact here (dq = 0), so the same
+    frames = doc["frames_only"]
+    assert frames["method"] == doc["method"] and frames["samples"] == doc["samples"]
+    assert abs(frames["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
 
 
 def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Path) -> None:
