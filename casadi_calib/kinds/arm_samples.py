@@ -251,8 +251,14 @@ def marker_streams(spec: ProblemSpec, key: str, notes: list[str]) -> list[PoseSt
                                    list(spec.data["tool_markers"]), stamp=stamp,
                                    stamps=stamps, notes=notes)
         if spec.data.get("tool_topics"):
-            return [read_points(rec, topic, None, stamp=stamp, stamps=stamps, notes=notes)
-                    for topic in spec.data["tool_topics"]]
+            streams = []
+            for topic in spec.data["tool_topics"]:
+                try:
+                    streams.append(read_points(rec, topic, None, stamp=stamp, stamps=stamps,
+                                               notes=notes))
+                except DataError as err:
+                    raise DataError(f"data.tool_topics: {err}") from err
+            return streams
         return [read_points(rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
                             stamp=stamp, stamps=stamps, notes=notes)]
 

@@ -286,6 +286,11 @@ def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Pa
     from casadi_calib.kinds.arm import point_calibrator
 
     assert point_calibrator(topics).offsets == tuple(f"r_e_vicon_tool_{c}" for c in "abcd")
+    typo = _rewrite(tmp_path / "b" / "marker_cluster.toml", tmp_path / "b" / "typo.toml",
+                    '"/vicon/tool_b"', '"/vicon/tool_x"')
+    with pytest.raises(DataError, match=r"^data\.tool_topics: .*marker_cluster\.bag: no topic "
+                                        r"/vicon/tool_x; the recording has: "):
+        KINDS["arm"].samples(load_problem(typo))
     path = tmp_path / "a" / "marker_cluster.toml"
     for old, new, message in [
         ('measurement = "point"', 'measurement = "pose"',
