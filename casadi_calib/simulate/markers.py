@@ -186,8 +186,21 @@ def cluster_motion(t: np.ndarray) -> np.ndarray:
         np.sin(2 * np.pi * freq * (t[:, None] - 0.5) + phase) - np.sin(phase)))
 
 
+def cluster_stops(count: int) -> Any:
+    """Joint angles (N, 6) at times t (s): ``count`` random poses about home (seed 5), each
+    held 2.5 s after a 1 s quintic move from the last."""
+    poses = UR10_HOME + np.random.default_rng(5).uniform(-0.6, 0.6, (count, 6))
+
+    def at(t: np.ndarray) -> np.ndarray:
+        i = np.minimum((t // 3.5).astype(int), count - 1)
+        u = smooth_step(t - 3.5 * i, 0.0, 1.0)[:, None]
+        return np.asarray(poses[np.maximum(i - 1, 0)] * (1 - u) + poses[i] * u)
+
+    return at
+
+
 def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
-                         start_ns: int = T0_NS, topics: bool = False) -> Path:
+                         start_ns: int = T0_NS, topics: bool = False, stops: int = 0) -> Path:
     """The ``marker_cluster`` layout: a rigid cluster of four labelled markers on the bundled
     UR10's tool (:data:`CLUSTER`, subject ``tool``), the arm turning continuously for 8 s
     (:func:`cluster_motion`); vicon_bridge's ``/vicon/markers`` at 100 Hz (mm, noise
@@ -196,7 +209,8 @@ def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
     clock. Solved with ``tool_markers``: ``T_ba`` and the four offsets ``r_e_tool_a`` ...;
     returns the problem file. ``topics``: each marker on its own ``geometry_msgs/PointStamped``
     topic instead (``/vicon/tool_a``, ..., metres; tool_d's skipped while occluded), solved
-    with ``tool_topics`` (offsets ``r_e_vicon_tool_a``, ...)."""
+    with ``tool_topics`` (offsets ``r_e_vicon_tool_a``, ...). ``stops``: the arm stops at
+    that many poses instead (:func:`cluster_stops`), ``sampling = "static"``."""
     rng = np.random.default_rng(seed)
     store = _store()
     model = load_urdf(bundled_urdf("ur10"))
@@ -207,14 +221,16 @@ def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
                                     np.array([0.4, -0.2, 0.3])))
     offsets = np.array(list(CLUSTER.values()))
     messages: list[tuple[str, str, int, Any]] = []
-    for t in np.arange(0.0, 8.0, 0.008):
+    motion = cluster_stops(stops) if stops else cluster_motion
+    end = 3.5 * stops if stops else 8.0
+    for t in np.arange(0.0, end, 0.008):
         t_ns = start_ns + round(t * 1e9)
         messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
-                         joint_state(store, t_ns, names, cluster_motion(np.array([t]))[0])))
+                         joint_state(store, t_ns, names, motion(np.array([t]))[0])))
     ts = store.types
     Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
-    for i, t in enumerate(np.arange(0.0, 7.99, 0.01) + 0.0043):
-        pin.framesForwardKinematics(model, data, cluster_motion(np.array([t]))[0])
+    for i, t in enumerate(np.arange(0.0, end - 0.01, 0.01) + 0.0043):
+        pin.framesForwardKinematics(model, data, motion(np.array([t]))[0])
         T_be = T_ba @ np.linalg.inv(data.oMf[bid].homogeneous) @ data.oMf[fid].homogeneous
         points = 1e3 * (offsets @ T_be[:3, :3].T + T_be[:3, 3]
                         + rng.normal(0.0, SIGMA_MARKER, offsets.shape))
@@ -257,7 +273,7 @@ description = "a rigid cluster of four Vicon markers on the tool ({what})"
 bags = ["{name}.bag"]
 joints_topic = "/joint_states"
 {tool}
-sampling = "motion"
+sampling = "{'static' if stops else 'motion'}"
 # the Vicon PC and the robot share one clock (PTP)
 time_offset = 0
 

@@ -261,6 +261,27 @@ def test_a_marker_cluster_estimates_the_joint_offsets(cluster: Path, tmp_path: P
     assert abs(frames["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
 
 
+def test_a_marker_cluster_at_stops_in_static_windows(tmp_path: Path) -> None:
+    """The cluster with the arm stopping at 8 poses (``sampling = "static"``, the default):
+    each marker's own static windows, one per stop (tool_d's occlusion a gap in one), and
+    T_ba with the four offsets within chi2(18)'s 99.9 % NEES of the truth (seed 0)."""
+    from casadi_calib.simulate.markers import write_marker_cluster
+    from tests.stats import chi2_quantile
+
+    solved = solve_problem(load_problem(write_marker_cluster(tmp_path, stops=8)))
+    record = solved.sampling["arm"]
+    # tool_d's occlusion (3-4 s) is a gap in the first stop's window (1-3.5 s): dropped
+    assert record["mode"] == "static" and record["samples"] == 4 * 8 - 1
+    parts = record["summary"].split("; marker ")
+    assert [p.split(":")[0].removeprefix("marker ") for p in parts] == [
+        f"tool_{c}" for c in "abcd"]
+    assert all("8 kept" in p for p in parts[:3])
+    assert "1 dropped for gaps or missing messages; 7 kept" in parts[3]
+    truth = json.loads((tmp_path / "marker_cluster.truth.json").read_text())
+    nees, z = _cluster_nees(solved.results["arm"], truth)
+    assert nees < chi2_quantile(0.999, 18), (nees, z)
+
+
 def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Path) -> None:
     """The cluster as one PointStamped topic per marker (m) and as one Markers topic (mm):
     the same samples, grouped by marker in the listed order, each marker's offset its own
