@@ -16,7 +16,7 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.batch import result_document
 from casadi_calib.cli import main
-from casadi_calib.errors import CalibError, DataError, SpecError
+from casadi_calib.errors import CalibError, CalibWarning, DataError, SpecError
 from casadi_calib.io import JointTopic, Recording
 from casadi_calib.io.sampling import message_samples
 from casadi_calib.io.streams import PoseStream
@@ -294,7 +294,9 @@ def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Pa
 
     markers = load_problem(write_marker_cluster(tmp_path / "a"))
     topics = load_problem(write_marker_cluster(tmp_path / "b", topics=True))
-    one, other = (KINDS["arm"].samples(spec)["arm"] for spec in (markers, topics))
+    with pytest.warns(CalibWarning, match=r"marker 'tool_d' occluded in 100 of 799 messages"):
+        one = KINDS["arm"].samples(markers)["arm"]
+    other = KINDS["arm"].samples(topics)["arm"]
     assert one.marker is not None and other.marker is not None
     np.testing.assert_array_equal(one.marker, other.marker)
     counts = np.bincount(one.marker).tolist()
