@@ -22,7 +22,7 @@ from casadi_calib.calibrations.arm_kinematics import (
     moving_joints,
     placement_block,
 )
-from casadi_calib.calibrations.arm_point import PointCalibrator
+from casadi_calib.calibrations.arm_point import PointCalibrator, offset_block
 from casadi_calib.calibrations.validation import validate_arm, validate_point
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
@@ -53,6 +53,7 @@ from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
     hand_tool_covariance,
+    marker_names,
     pose_noise_dof,
     read_samples,
     refine_clock,
@@ -290,6 +291,16 @@ class ArmKind(Kind):
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
                 doc_default="the only unlabelled, unoccluded marker"),
+            Key("tool_markers", Strings(), (),
+                "several markers on the tool (a rigid cluster), by name on the "
+                "`vicon_bridge/msg/Markers` `tool_topic` (`marker_name` or `subject/marker`): "
+                "one `T_ba`, one offset `r_e_<name>` in {e} per marker; a message where one is "
+                "occluded is skipped for it, one that does not list it is an error",
+                doc_default="none (one marker)"),
+            Key("tool_topics", Strings(), (),
+                "instead of `tool_topic`: several markers, one `geometry_msgs/PointStamped` "
+                "topic each (m), offsets `r_e_<topic>` (`/` and other non-word characters as "
+                "`_`, leading ones dropped: `r_e_probe_a`)", doc_default="none (one marker)"),
             *arm_flange.DATA_KEYS,
         ),
         "robot": ROBOT_KEYS,
@@ -370,16 +381,16 @@ class ArmKind(Kind):
                             "pose to invert")
             if not point and data.get("tool_marker") is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
-            if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
-                key = ("mode" if spec.options["mode"] != "both" else
-                       "kinematics" if "options.kinematics" in spec.given else "joint_offsets")
-                raise error("options", key, 'not with measurement = "point" (it estimates '
+            if point and spec.options["mode"] != "both":
+                raise error("options", "mode", 'not with measurement = "point" (it estimates '
                             "T_ba and the marker position)")
             if point and ("T_et" in spec.parameters
                           or any(c.target.startswith("T_et.") for c in spec.constraints)):
                 raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
                             "marker is a point r_e_me in {e})")
-            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+            self._validate_markers(spec, error, point)
+            if ("tool_topic" not in spec.topics and data.get("tool_tf") is None
+                    and not data.get("tool_topics")):
                 raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
                             "tool_tf, its TF frame)")
             if ("base" in spec.uses and "base_topic" not in spec.topics
@@ -437,6 +448,30 @@ class ArmKind(Kind):
         self._validate_kinematics(spec, model, error)
         if spec.plan:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
+
+    def _validate_markers(self, spec: ProblemSpec, error: ErrorAt, point: bool) -> None:
+        """``tool_markers`` and ``tool_topics``: with a point measurement only, not together,
+        names distinct (as offset blocks too)."""
+        data = spec.data
+        for key in ("tool_markers", "tool_topics"):
+            names = list(data.get(key) or ())
+            if not names:
+                continue
+            if not point:
+                raise error("data", key, 'needs [options] measurement = "point"')
+            if key == "tool_markers" and data.get("tool_marker") is not None:
+                raise error("data", key, "give tool_marker (one) or tool_markers, not both")
+            if key == "tool_topics" and "tool_topic" in spec.topics:
+                raise error("data", key, "give tool_topic or tool_topics, not both")
+            if key == "tool_markers" and "tool_topic" not in spec.topics:
+                raise error("data", key, "needs tool_topic, the vicon_bridge/msg/Markers "
+                            "topic that lists them")
+            blocks = [offset_block(n) for n in names]
+            for i, name in enumerate(names):
+                if blocks.index(blocks[i]) != i:
+                    other = names[blocks.index(blocks[i])]
+                    raise error("data", key, f"{name!r} and {other!r} give the same offset "
+                                f"{blocks[i]}: name each marker once")
 
     def _validate_chain(self, spec: ProblemSpec, model: Any, names: list[str],
                         error: ErrorAt) -> None:
@@ -637,21 +672,40 @@ class ArmKind(Kind):
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         solved.estimates["T_ba"] = common.transform(cal.result["T_ba"].value,
                                                     cal.result["T_ba"].std)
-        solved.estimates["r_e_me"] = common.vector(cal.r_e_me, cal.result["r_e_me"].std, "m",
+        for name, value in zip(calibrator.offsets, cal.offsets, strict=True):
+            solved.estimates[name] = common.vector(value, cal.result[name].std, "m",
                                                    ("x", "y", "z"))
         common.record_time_offset(solved, "arm", samples)
+        offsets, origins = _point_kinematics(solved, calibrator, cal)
         blocks = {"T_ba": cal.result["T_ba"]}
-        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
+            p, blocks, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
         extra = None
         if other is not None:
             solved.samples["validation"] = common.samples_info(other)
             extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
                      None if hand else other.cov_T_wt[:, :3, :3])
-        solved.validation = {"arm": validate_point(
-            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
-            common.pose_sigmas(spec)[0], extra,
-            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
+        cov_m = None if cov_wt is None else cov_wt[:, :3, :3]
+
+        def validated(point: PointCalibrator, fitted: Any) -> dict[str, Any]:
+            return validate_point(
+                point, samples.q_a, samples.T_wt[:, :3, 3], T_wb, fitted,
+                common.pose_sigmas(spec)[0], extra, cov_m=cov_m, cov_T_wb=cov_wb,
+                marker=samples.marker, extra_marker=None if other is None else other.marker)
+
+        doc = validated(calibrator, cal)
+        if calibrator.kinematics != "none":
+            # what the arm's geometry bought: the frames alone on the same samples and folds
+            frames = point_calibrator(spec, constraints, kinematics="none")
+            with silenced():
+                frames_cal = frames.solve(
+                    samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, cov_m=cov_m,
+                    cov_T_wb=cov_wb, gate="off", model_error=model_error_of(spec),
+                    marker=samples.marker)
+                doc["frames_only"] = validated(frames, frames_cal)
+            doc["frames_only"]["warnings"] = []  # a comparison, not this calibration's check
+        solved.validation = {"arm": doc}
         return solved
 
     def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
@@ -712,10 +766,34 @@ class ArmKind(Kind):
             if name in estimates:
                 xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["xyz"])
                 parts.append(f"{name} xyz [{xyz}] mm")
-        if "r_e_me" in estimates:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates["r_e_me"]["value"].values())
-            parts.append(f"marker r_e_me [{xyz}] mm")
+        for name in estimates:
+            if name.startswith("r_e_"):
+                xyz = ", ".join(f"{1e3 * v:+.1f}" for v in estimates[name]["value"].values())
+                parts.append(f"marker {name} [{xyz}] mm")
         return "; ".join(parts)
+
+
+def _point_kinematics(solved: Solved, calibrator: PointCalibrator, cal: Any
+                      ) -> tuple[dict[str, tuple[float, float | None]] | None, dict[str, Any]]:
+    """A point measurement's arm geometry (``kinematics``) into ``solved.estimates`` (``dq``,
+    ``dq_held``, ``reduction``, ``placements``, as for poses); the joint offsets (value,
+    sigma) and origins calibration.yaml writes (None, {} without)."""
+    if calibrator.kinematics == "none":
+        return None, {}
+    dq = cal.result["dq"]
+    solved.estimates["dq"] = common.vector(cal.joint_offsets, dq.std, "rad",
+                                           tuple(dq.components))
+    solved.estimates["dq_held"] = list(cal.held_offsets)
+    solved.estimates["reduction"] = _reduction_record(cal.reduction)
+    if cal.placements:
+        solved.estimates["placements"] = {
+            joint: {**common.transform(T, cal.result[placement_block(joint)].std),
+                    "urdf_origin": True}
+            for joint, T in cal.placements.items()}
+    offsets = {c: (float(v), float(s) if np.isfinite(s) else None)
+               for c, v, s in zip(dq.components, np.ravel(dq.value), dq.std, strict=True)}
+    offsets.update({c: (0.0, 0.0) for c in cal.held_offsets})
+    return offsets, {joint: cal.result[placement_block(joint)] for joint in cal.placements}
 
 
 def _reduction_record(reduction: Any) -> dict[str, Any]:
@@ -734,9 +812,10 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
     }
 
 
-def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
-                     ) -> PointCalibrator:
-    """The point problem of a file (``[options] measurement = "point"``), unsolved."""
+def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
+                     kinematics: str | None = None) -> PointCalibrator:
+    """The point problem of a file (``[options] measurement = "point"``), unsolved;
+    ``kinematics`` overrides the file's ("none": the frames-only comparison)."""
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)
@@ -750,6 +829,11 @@ def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
         model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
+        markers=marker_names(spec) if len(marker_names(spec)) > 1 else (),
+        kinematics=kinematics or kinematics_of(spec),  # type: ignore[arg-type]
+        joints=None if kinematics == "none" else {
+            name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()},
+        hold_gauge=spec.options["hold_gauge"],
     )
 
 
