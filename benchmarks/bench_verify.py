@@ -1,6 +1,7 @@
 """``casadi-calib verify`` against the issue's must-reach figures (issue 31).
 
     python benchmarks/bench_verify.py [--draws 200] [--timing-windows 30] [--repeats 5]
+    python benchmarks/bench_verify.py --skip-draws [--command-only]   # the timing alone
 
 The bundled example lab (``casadi-calib simulate arm``: the mobile UR10, base rotation and
 drive recordings, 8 arm windows, Vicon at 50 Hz with 0.3 mm / 1 mrad noise per message) is
@@ -15,16 +16,24 @@ simulated at seed ``k`` and verified against it (``verify_problem``, as the comm
   with ``zero_pose`` moved.
 
 Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem with
-``--timing-windows`` windows (old and new labs at that many windows), warm (after a first
-run: compiled residuals cached, modules imported), the median of ``--repeats`` (wall clock
-and the process's CPU time: the machines are shared).
+``--timing-windows`` windows (old and new labs at that many windows), warm, the median of
+``--repeats`` (wall clock and CPU time: the machines are shared), two ways:
+
+- the whole command, ``python -m casadi_calib.cli verify FILE --against DIR``, one process per
+  run after a first one (compiled residuals cached, the package's bytecode written: to a
+  private ``PYTHONPYCACHEPREFIX``, as an installed package has it), the process's own CPU
+  time (user + system, from ``os.wait4``) beside its wall time: the issue's figure;
+- ``verify_problem`` in this process (modules imported), with where the last run spent it
+  (``--command-only`` leaves it out).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -97,25 +106,64 @@ def _decide(lab: Path, results: Path, name: str, seed: int) -> bool:
         return ok
 
 
-def _timing(root: Path, windows: int, repeats: int) -> dict[str, tuple[float, float, str]]:
-    """Per variant of the new file (as simulated: clock offset estimated from the recording;
-    with ``time_offset`` given) the median wall and CPU time of a warm verify, and where the
-    last one spent it."""
+CHECKOUT = Path(__file__).resolve().parent.parent
+"""The checkout whose package the whole-command runs import (first on ``PYTHONPATH``)."""
+
+
+def _labs(root: Path, windows: int) -> tuple[Path, dict[str, Path]]:
+    """The old result (seed 0) and the new files per variant (seed 1): as simulated (clock
+    offset estimated from the recording) and with ``time_offset`` given."""
     poses = dict(scenarios.POSES)
     scenarios.POSES["arm"] = windows
     try:
-        results = _old(root / "timing", seed=0)
-        write_examples(["arm"], root / "timing" / "new", seed=1)
+        results = _old(root, seed=0)
+        write_examples(["arm"], root / "new", seed=1)
     finally:
         scenarios.POSES.clear()
         scenarios.POSES.update(poses)
-    new = root / "timing" / "new"
+    new = root / "new"
     given = new / "arm_offset.toml"
     given.write_text((new / "arm.toml").read_text().replace(
-        'time_offset = "estimate"', "time_offset = 0.012").replace("[noise]", "[noise]"))
+        'time_offset = "estimate"', "time_offset = 0.012"))
+    return results, {"clock offset estimated": new / "arm.toml",
+                     "time_offset = 0.012 given": given}
+
+
+def _command(path: Path, against: Path, env: dict[str, str]) -> tuple[float, float, int]:
+    """One run of the whole command: wall s, CPU s (user + system of the process), exit."""
+    started = time.perf_counter()
+    child = subprocess.Popen(
+        [sys.executable, "-m", "casadi_calib.cli", "verify", str(path), "--against",
+         str(against)], cwd=CHECKOUT, env=env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
+    wall = time.perf_counter() - started
+    child.returncode = os.waitstatus_to_exitcode(status)
+    return wall, usage.ru_utime + usage.ru_stime, child.returncode
+
+
+def _command_timing(root: Path, results: Path, files: dict[str, Path],
+                    repeats: int) -> dict[str, tuple[float, float, list[int]]]:
+    """Per variant, the median wall and CPU time of the whole command, warm (module doc), and
+    the exit codes of the counted runs."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(CHECKOUT), *filter(None, [os.environ.get("PYTHONPATH")])])
+    env["PYTHONPYCACHEPREFIX"] = str(root / "pycache")
     out = {}
-    for label, path in (("clock offset estimated", new / "arm.toml"),
-                        ("time_offset = 0.012 given", given)):
+    for label, path in files.items():
+        runs = [_command(path, results / "arm", env) for _ in range(repeats + 1)][1:]
+        out[label] = (statistics.median(r[0] for r in runs),
+                      statistics.median(r[1] for r in runs), [r[2] for r in runs])
+    return out
+
+
+def _timing(results: Path, files: dict[str, Path],
+            repeats: int) -> dict[str, tuple[float, float, str]]:
+    """Per variant of the new file the median wall and CPU time of a warm ``verify_problem``
+    in this process, and where the last one spent it."""
+    out = {}
+    for label, path in files.items():
         spec = load_problem(path)
         times, cpu = [], []
         with warnings.catch_warnings():
@@ -142,6 +190,8 @@ def main() -> None:
                         metavar="NAME", help=f"of {', '.join(map(repr, SCENARIOS))}")
     parser.add_argument("--skip-draws", action="store_true")
     parser.add_argument("--skip-timing", action="store_true")
+    parser.add_argument("--command-only", action="store_true",
+                        help="time the whole command only, not verify_problem in-process")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -166,9 +216,16 @@ def main() -> None:
                       f"{per:.2f} s |", flush=True)
         if args.skip_timing:
             return
-        for label, (median, cpu, split) in _timing(root, args.timing_windows,
-                                                   args.repeats).items():
-            print(f"verify of an arm problem with {args.timing_windows} windows, {label}, warm: "
+        results, files = _labs(root / "timing", args.timing_windows)
+        for label, (median, cpu, codes) in _command_timing(root, results, files,
+                                                           args.repeats).items():
+            print(f"casadi-calib verify, arm problem with {args.timing_windows} windows, {label}, "
+                  f"whole command warm: median {median:.3f} s wall, {cpu:.3f} s CPU of "
+                  f"{args.repeats} runs (exit codes {codes})", flush=True)
+        if args.command_only:
+            return
+        for label, (median, cpu, split) in _timing(results, files, args.repeats).items():
+            print(f"verify_problem in-process, {args.timing_windows} windows, {label}, warm: "
                   f"median {median:.3f} s wall, {cpu:.3f} s CPU of {args.repeats} runs; of the "
                   f"last: {split}")
 
