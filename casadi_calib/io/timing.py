@@ -141,26 +141,63 @@ def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
     return floor
 
 
+CUBIC_CHUNK = 1 << 14
+"""Queries per pass of :func:`_cubic`: its temporaries (a few arrays of this many rows) stay
+in the processor's cache instead of streaming a 100 MB array per operation through memory."""
+
+
 def _cubic(t_ns: IntArray, values: FloatArray, query_ns: IntArray) -> FloatArray:
     """Cubic Hermite interpolation (N, d) -> (Q, d) with the tangents of the neighbours'
     differences (Catmull-Rom on uneven stamps): exact for quadratics, so that a servo's ringing
     sampled at a few tens of Hz keeps its shape (linear interpolation flattens its peaks by
-    ``(omega dt)^2 / 8``). Queries outside are held at the ends."""
+    ``(omega dt)^2 / 8``). Queries outside are held at the ends. Each query's value depends on
+    it alone (the same operations, in :data:`CUBIC_CHUNK` passes)."""
     t = (t_ns - t_ns[0]) / 1e9
     x = np.clip((query_ns - t_ns[0]) / 1e9, 0.0, t[-1])
     if t.size < 3:
         return np.stack([np.interp(x, t, v) for v in values.T], axis=1)
-    k = np.clip(np.searchsorted(t, x, side="right") - 1, 0, t.size - 2)
+    k_all = np.clip(np.searchsorted(t, x, side="right") - 1, 0, t.size - 2)
     slope = np.empty_like(values)
     slope[1:-1] = (values[2:] - values[:-2]) / (t[2:] - t[:-2])[:, None]
     slope[0] = (values[1] - values[0]) / (t[1] - t[0])
     slope[-1] = (values[-1] - values[-2]) / (t[-1] - t[-2])
-    h = (t[k + 1] - t[k])[:, None]
-    u = (x - t[k])[:, None] / h
-    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-    return np.asarray(h00 * values[k] + h10 * h * slope[k] + h01 * values[k + 1]
-                      + h11 * h * slope[k + 1])
+    width = (t[1:] - t[:-1])[:, None]
+    v0, v1, s0, s1 = values[:-1], values[1:], slope[:-1], slope[1:]
+    out = np.empty((x.size, values.shape[1]))
+    for lo in range(0, x.size, CUBIC_CHUNK):
+        k = k_all[lo:lo + CUBIC_CHUNK]
+        h = width[k]
+        u = (x[lo:lo + CUBIC_CHUNK] - t[k])[:, None] / h
+        u2, u3 = u**2, u**3
+        h00, h10 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u
+        h01, h11 = -2 * u3 + 3 * u2, u3 - u2
+        # h00 v_k + h10 h s_k + h01 v_k+1 + h11 h s_k+1, summed in that order
+        r = out[lo:lo + CUBIC_CHUNK]
+        np.multiply(h00, v0.take(k, axis=0), out=r)
+        r += h10 * h * s0.take(k, axis=0)
+        r += h01 * v1.take(k, axis=0)
+        r += h11 * h * s1.take(k, axis=0)
+    return out
+
+
+def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
+                   hi_ns: IntArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`_cubic` at the sorted queries ``lo_ns`` and ``hi_ns``, each query of ``hi_ns``
+    that equals one of ``lo_ns`` a fixed number ``m`` of places on (a grid and the same grid
+    shifted by a whole number of its steps, as :func:`grid_speed` asks) taken from it instead
+    of evaluated again: the same numbers, for about half the work."""
+    n = lo_ns.size
+    m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
+    if not 0 < m < n:
+        return _cubic(t_ns, values, lo_ns), _cubic(t_ns, values, hi_ns)
+    same = np.zeros(n, dtype=bool)
+    same[:n - m] = hi_ns[:n - m] == lo_ns[m:]
+    if same[:n - m].all():  # hi = lo[m:] and its last m
+        both = _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[n - m:]]))
+        return both[:n], both[m:]
+    both = _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[~same]]))
+    at = np.where(same, np.arange(n) + m, n + np.cumsum(~same) - 1)
+    return both[:n], both[at]
 
 
 def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) -> FloatArray:
@@ -171,19 +208,46 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
     at different rates, which weight a servo's ringing after a move differently and move a
     correlation's peak by ms)."""
     half = round(span_s * 5e8)
+    lo_ns, hi_ns = t_ns - half, t_ns + half
+    out = np.empty(len(t_ns))
     if isinstance(stream, JointStream):
-        q0, q1 = (_cubic(stream.t_ns, stream.position, t_ns + sign * half) for sign in (-1, 1))
-        return np.asarray(np.linalg.norm(q1 - q0, axis=1) / span_s)
+        q0, q1 = _cubic_at_both(stream.t_ns, stream.position, lo_ns, hi_ns)
+        for a in range(0, out.size, CUBIC_CHUNK):
+            c = slice(a, a + CUBIC_CHUNK)
+            out[c] = _row_norm(q1[c] - q0[c]) / span_s
+        return out
     quat = stream.quat_xyzw.copy()
     flip = np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0))
     quat[1:] *= flip[:, None]
-    values = np.column_stack([stream.position, quat])
-    v0, v1 = (_cubic(stream.t_ns, values, t_ns + sign * half) for sign in (-1, 1))
-    move = np.linalg.norm(v1[:, :3] - v0[:, :3], axis=1)
-    q0 = v0[:, 3:] / np.linalg.norm(v0[:, 3:], axis=1, keepdims=True)
-    q1 = v1[:, 3:] / np.linalg.norm(v1[:, 3:], axis=1, keepdims=True)
-    dot = np.abs(np.sum(q0 * q1, axis=1))
-    return np.asarray((move + 0.5 * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))) / span_s)
+    # a stream without positions (rotation_offset's turning alone) moves by exactly 0
+    turning = not stream.position.any()
+    values = quat if turning else np.column_stack([stream.position, quat])
+    v0, v1 = _cubic_at_both(stream.t_ns, values, lo_ns, hi_ns)
+    for a in range(0, out.size, CUBIC_CHUNK):
+        c = slice(a, a + CUBIC_CHUNK)
+        move: FloatArray | float
+        if turning:
+            move, r0, r1 = 0.0, v0[c], v1[c]
+        else:
+            move = _row_norm(v1[c, :3] - v0[c, :3])
+            r0, r1 = v0[c, 3:], v1[c, 3:]
+        q0, q1 = r0 / _row_norm(r0)[:, None], r1 / _row_norm(r1)[:, None]
+        dot = np.abs(_row_dot(q0, q1))
+        out[c] = (move + 0.5 * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))) / span_s
+    return out
+
+
+def _row_dot(x: FloatArray, y: FloatArray) -> FloatArray:
+    """``sum_j x_ij y_ij`` per row, summed in column order."""
+    total = x[:, 0] * y[:, 0]
+    for j in range(1, x.shape[1]):
+        total += x[:, j] * y[:, j]
+    return total
+
+
+def _row_norm(x: FloatArray) -> FloatArray:
+    """The Euclidean norm of each row."""
+    return np.asarray(np.sqrt(_row_dot(x, x)))
 
 
 def _has_motion(stream: JointStream | PoseStream, speed: FloatArray) -> bool:
@@ -197,6 +261,20 @@ def _has_motion(stream: JointStream | PoseStream, speed: FloatArray) -> bool:
     return top > 5 * float(np.quantile(speed, 0.05)) + 1e-12 and top > 5 * noise_speed(stream)
 
 
+def fft_size(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c >= n`` (a length numpy's FFT is fast at)."""
+    best = 1 << max(int(n - 1).bit_length(), 0)
+    five = 1
+    while five < best:
+        three = five
+        while three < best:
+            size = three << max(int(-(-n // three) - 1).bit_length(), 0)
+            best = min(best, size)
+            three *= 3
+        five *= 5
+    return best
+
+
 SPEED_SPAN_S = 0.1
 """s: the span of :func:`motion_speed`'s differences in the clock alignment."""
 
@@ -207,6 +285,31 @@ between such stretches are the clock offset's independent pieces (:func:`time_of
 BLOCK_S = 2.0
 """s: a move longer than this is cut into pieces this long (:func:`time_offset`), each far
 longer than the noise's reach (:data:`SPEED_SPAN_S` plus two message periods)."""
+
+
+def lag_correlation(a: FloatArray, b: FloatArray, max_lag: int) -> FloatArray:
+    """Per lag ``l = -max_lag .. max_lag``, the Pearson correlation of ``a``'s interior
+    ``a[L:n-L]`` (``L = max_lag``, fixed) with ``b[L+l:n-L+l]``, times the norm of the
+    interior's deviations ``|a_i - mean(a)|`` (a constant: the peak's place and shape are
+    the correlation's). A plain correlation sum would be biased by how much of ``b``'s energy
+    each lag happens to cover, which moves the peak of a broad correlation by ms.
+
+    The sums over the ``n - 2L`` products for all lags at once by FFT: a circular correlation
+    of any length ``>= n`` (:func:`fft_size`), since the interior shifted by at most ``L``
+    stays within ``0 .. n-1`` and never wraps; the spreads by cumulative sums."""
+    n = a.size
+    core = slice(max_lag, n - max_lag)
+    m = n - 2 * max_lag
+    inner = np.zeros_like(a)
+    inner[core] = a[core] - a[core].mean()
+    size = fft_size(n)
+    corr = np.fft.irfft(np.fft.rfft(b, size) * np.conj(np.fft.rfft(inner, size)), size)
+    lags = np.arange(-max_lag, max_lag + 1)
+    c1, c2 = np.r_[0.0, np.cumsum(b)], np.r_[0.0, np.cumsum(b * b)]
+    lo, hi = max_lag + lags, max_lag + lags + m
+    s1, s2 = c1[hi] - c1[lo], c2[hi] - c2[lo]
+    spread = np.sqrt(np.maximum(s2 - s1 * s1 / m, 1e-300))
+    return np.asarray(corr[lags % size] / spread)
 
 
 def time_offset(
@@ -272,21 +375,10 @@ def time_offset(
     a, b = (grid_speed(stream, t0 + np.round(grid * 1e9).astype(np.int64), SPEED_SPAN_S)
             for stream in (joints, poses))
     max_lag = round(max_offset_s / grid_s)
-    # Pearson correlation per lag of the joint signal's interior (fixed) with the pose signal
-    # shifted by the lag: a plain correlation sum is biased by how much of the pose signal's
-    # energy each lag happens to cover, which moves the peak of a broad correlation by ms.
     core = slice(max_lag, grid.size - max_lag)
     m = grid.size - 2 * max_lag
-    inner = np.zeros_like(a)
-    inner[core] = a[core] - a[core].mean()
-    size = 1 << int(np.ceil(np.log2(2 * grid.size)))
-    corr = np.fft.irfft(np.fft.rfft(b, size) * np.conj(np.fft.rfft(inner, size)), size)
+    values = lag_correlation(a, b, max_lag)
     lags = np.arange(-max_lag, max_lag + 1)
-    c1, c2 = np.r_[0.0, np.cumsum(b)], np.r_[0.0, np.cumsum(b * b)]
-    lo, hi = max_lag + lags, max_lag + lags + m
-    s1, s2 = c1[hi] - c1[lo], c2[hi] - c2[lo]
-    spread = np.sqrt(np.maximum(s2 - s1 * s1 / m, 1e-300))
-    values = corr[lags % size] / spread
     i = int(np.argmax(values))
     if not 0 < i < values.size - 1:
         return round(lags[i] * grid_s * 1e9), None
@@ -297,7 +389,13 @@ def time_offset(
     # the standard error at tau (module docstring of this function)
     a_core = a[core]
     b_tau = np.interp(grid[core] + tau, grid, b)
-    beta_1, beta_0 = np.polyfit(b_tau, a_core, 1)
+    # the straight line a ~ beta_0 + beta_1 b in closed form (centred sums: polyfit's SVD of a
+    # million rows for the same two numbers costs more than the rest of this step)
+    b_mean, a_mean = float(b_tau.mean()), float(a_core.mean())
+    b_dev = b_tau - b_mean
+    b_var = float(np.sum(b_dev * b_dev))
+    beta_1 = float(np.sum(b_dev * (a_core - a_mean))) / b_var if b_var > 0 else 0.0
+    beta_0 = a_mean - beta_1 * b_mean
     if not beta_1 > 0:
         return round(tau * 1e9), None
     n = b_tau - (a_core - beta_0) / beta_1

@@ -14,6 +14,14 @@ from casadi_calib.io import (
     interpolate_poses,
     se3_mean,
 )
+from casadi_calib.io.timing import (
+    CUBIC_CHUNK,
+    _cubic,
+    _cubic_at_both,
+    fft_size,
+    grid_speed,
+    lag_correlation,
+)
 
 T0 = 1_700_000_000_000_000_000
 
@@ -156,3 +164,88 @@ def test_a_pose_stream_of_one_message_is_named_not_an_index_error() -> None:
     with pytest.raises(DataError, match=r"topic /tool: 0 of its 1 messages within the base's "
                                         r"\(/base\) to align clocks with"):
         rotation_offset(fk, one, base)
+
+
+def _uneven_stamps(rng: np.random.Generator, count: int) -> np.ndarray:
+    """Stamps at about 100 Hz with a jitter of +-3 ms (ns)."""
+    return T0 + np.cumsum(rng.integers(7_000_000, 13_000_000, count))
+
+
+def test_cubic_is_the_catmull_rom_hermite_spline_across_its_chunks() -> None:
+    from scipy.interpolate import CubicHermiteSpline
+
+    rng = np.random.default_rng(11)
+    t_ns = _uneven_stamps(rng, 300)
+    values = rng.normal(size=(300, 3))
+    t = (t_ns - t_ns[0]) / 1e9
+    # tangents: the neighbours' differences, one-sided at the ends
+    slope = np.gradient(values, t, axis=0, edge_order=1)
+    slope[1:-1] = (values[2:] - values[:-2]) / (t[2:] - t[:-2])[:, None]
+    spline = CubicHermiteSpline(t, values, slope)
+    # queries over several chunks, some before the first and after the last stamp (held)
+    query = np.sort(rng.integers(int(t_ns[0]) - 50_000_000, int(t_ns[-1]) + 50_000_000,
+                                 3 * CUBIC_CHUNK + 17))
+    expected = spline(np.clip((query - t_ns[0]) / 1e9, 0.0, t[-1]))
+    np.testing.assert_allclose(_cubic(t_ns, values, query), expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("jitter", ["uniform", "one uneven step", "not a shift"])
+def test_cubic_at_both_shares_a_shifted_grid_and_equals_two_evaluations(jitter: str) -> None:
+    rng = np.random.default_rng(12)
+    t_ns = _uneven_stamps(rng, 400)
+    values = rng.normal(size=(400, 4))
+    grid = t_ns[0] + 60_000_000 + 200_000 * np.arange(CUBIC_CHUNK + 5000)
+    if jitter == "one uneven step":  # a float grid's rounding: one step 1 ns short
+        grid[3000:] -= 1
+    half = 50_000_000 if jitter != "not a shift" else 50_000_037
+    lo, hi = grid - half, grid + half
+    v0, v1 = _cubic_at_both(t_ns, values, lo, hi)
+    # the same operations on the same numbers per query: equal to the last bits (a libm's
+    # vector and scalar paths of u**3 may differ by one)
+    np.testing.assert_allclose(v0, _cubic(t_ns, values, lo), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(v1, _cubic(t_ns, values, hi), rtol=1e-14, atol=1e-15)
+
+
+def test_grid_speed_of_constant_rates_with_and_without_positions() -> None:
+    # turning at 0.4 rad/s about a fixed axis, driving at 0.3 m/s: speed 0.3 + 0.5 m * 0.4
+    rng = np.random.default_rng(13)
+    t_ns = _uneven_stamps(rng, 2000)
+    s = (t_ns - t_ns[0]) / 1e9
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    quat = np.column_stack([np.outer(np.sin(0.2 * s), axis), np.cos(0.2 * s)])
+    position = np.outer(0.3 * s, [0.6, 0.0, 0.8])
+    query = t_ns[0] + 1_000_000_000 + 200_000 * np.arange(40_000)
+    driving = grid_speed(PoseStream(t_ns, position, quat), query, 0.1)
+    turning = grid_speed(PoseStream(t_ns, np.zeros_like(position), quat), query, 0.1)
+    # the cubic's error on a sinusoid of 0.2 rad/s at 100 Hz: (0.2 * 0.013)^4 / 384 per step
+    np.testing.assert_allclose(driving, 0.3 + 0.5 * 0.4, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(turning, 0.5 * 0.4, rtol=0, atol=1e-8)
+
+
+def test_fft_size_is_the_smallest_length_of_factors_two_three_five() -> None:
+    def smooth(n: int) -> bool:
+        for p in (2, 3, 5):
+            while n % p == 0:
+                n //= p
+        return n == 1
+
+    for n in [*range(1, 3000), 1_314_389, 191_599]:
+        size = fft_size(n)
+        assert size >= n and smooth(size), n
+        assert not any(smooth(k) for k in range(n, size)), n
+
+
+@pytest.mark.parametrize("n", [1000, 1001, 1024])
+def test_lag_correlation_is_pearsons_r_of_the_interior_per_lag(n: int) -> None:
+    # 1000 = 2^3 5^3 and 1024 are FFT lengths equal to n: no room for a lag to wrap
+    rng = np.random.default_rng(n)
+    b = np.convolve(rng.normal(size=n + 30), np.ones(30) / 30, mode="valid")[:n] + 2.0
+    a = np.roll(b, 7) + 0.1 * rng.normal(size=n)
+    max_lag = 60
+    interior = a[max_lag:n - max_lag]
+    scale = np.linalg.norm(interior - interior.mean())
+    expected = [np.corrcoef(interior, b[max_lag + lag:n - max_lag + lag])[0, 1] * scale
+                for lag in range(-max_lag, max_lag + 1)]
+    values = lag_correlation(a, b, max_lag)
+    np.testing.assert_allclose(values, expected, rtol=1e-10, atol=1e-10)
+    assert int(np.argmax(values)) - max_lag == -7
