@@ -290,8 +290,8 @@ longer than the noise's reach (:data:`SPEED_SPAN_S` plus two message periods).""
 def lag_correlation(a: FloatArray, b: FloatArray, max_lag: int) -> FloatArray:
     """Per lag ``l = -max_lag .. max_lag``, the Pearson correlation of ``a``'s interior
     ``a[L:n-L]`` (``L = max_lag``, fixed) with ``b[L+l:n-L+l]``, times the norm of the
-    interior's deviations ``|a_i - mean(a)|`` (a constant: the peak's place and shape are
-    the correlation's). A plain correlation sum would be biased by how much of ``b``'s energy
+    interior's deviations from its mean (a constant: the peak's place and shape are the
+    correlation's). A plain correlation sum would be biased by how much of ``b``'s energy
     each lag happens to cover, which moves the peak of a broad correlation by ms.
 
     The sums over the ``n - 2L`` products for all lags at once by FFT: a circular correlation
