@@ -302,7 +302,7 @@ def _plan(args: argparse.Namespace) -> int:
     if args.verify:
         old = None if args.against is None else old_sigmas(load_old(args.against,
                                                                      spec).document)
-        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify["tolerance"], old)
+        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify.tolerance, old)
         print(describe_verification(found))
         if found.poses is None:
             last = max(found.detectable)
@@ -312,9 +312,10 @@ def _plan(args: argparse.Namespace) -> int:
                             path=spec.path, key="plan.poses")
         k = found.poses
         while k != len(plan.q):  # the set planned for k poses must detect it too
-            candidate = plan_arm(dataclasses.replace(spec, plan={**spec.plan, "poses": k}))
+            candidate = plan_arm(dataclasses.replace(
+                spec, plan=dataclasses.replace(spec.plan, poses=k)))
             if fewest_poses(candidate.labels, candidate.units, {k: candidate.std},
-                            spec.verify["tolerance"], old).poses == k:
+                            spec.verify.tolerance, old).poses == k:
                 plan = candidate
                 break
             k += 1

@@ -121,7 +121,7 @@ def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None
     plain = casadi_calib.solve_problem(spec)
     xyz, quat = (0.1, -0.2, 0.05), (0.0, 0.0, np.sin(0.15), np.cos(0.15))
     # the recordings are raw: declaring Z_0 only changes the zero pose to set, Z -> Z Z_0
-    active = replace(spec, options={**spec.options, "active_zero_pose": (xyz, quat)})
+    active = replace(spec, options=replace(spec.options, active_zero_pose=(xyz, quat)))
     composed = casadi_calib.solve_problem(active)
     Z0 = lie.transform(lie.quat_xyzw_to_rotation(np.asarray(quat)), np.asarray(xyz))
     Z = np.asarray(plain.exports["zero_pose"]["T"])

@@ -67,7 +67,7 @@ def test_the_full_example_is_problems_arm_toml_and_takes_the_kinematics_keys(
     os.symlink(ROOT / "casadi_calib", tmp_path / "casadi_calib")
     (problems / "arm.toml").write_text(block + "\n" + fragment)
     spec = load_problem(problems / "arm.toml")
-    assert spec.options["kinematics"] == "placements"
+    assert spec.options.kinematics == "placements"
     assert spec.joints["elbow_joint"].fixed == ("rz",)
     assert spec.joints["elbow_joint"].prior_sigma == {"x": 0.0005, "dq": 0.002}
 

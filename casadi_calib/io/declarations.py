@@ -14,11 +14,14 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
 from casadi_calib.errors import CalibError
 from casadi_calib.io.tables import ANY, POSITIVE, Range, Table
 from casadi_calib.robot.model import bundled_urdf
+
+if TYPE_CHECKING:
+    from casadi_calib.io.verify_keys import VerifySettings
 
 DISTANCE = Range(-100.0, 100.0)
 """Positions and lengths in a problem file (m): a lab is smaller than this."""
@@ -36,6 +39,13 @@ CONSTRAINT_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 """What a ``[[constraints]]`` target may name: translation (m) or URDF roll-pitch-yaw (rad)."""
 BUNDLED_PREFIX = "bundled:"
 Offset = int | Literal["estimate"]
+PoseValue = tuple[tuple[float, float, float], tuple[float, float, float, float]]
+"""A :class:`Pose` key's value: ``(xyz, quat_xyzw)`` (m; unit quaternion x, y, z, w)."""
+TfPath = tuple[str, str, tuple[str, ...]]
+"""A :class:`TfSource` key's value: ``(frame, reference, topics)``."""
+ErrorSize = tuple[float | None, float | None]
+"""An :class:`ErrorSizes` key's table: ``(position m, rotation rad)``, a component not given
+``None``."""
 
 
 class _Required:
@@ -371,13 +381,44 @@ class ConstraintSpec:
     upper: float
 
 
+DataT = TypeVar("DataT", covariant=True)
+RobotT = TypeVar("RobotT", covariant=True)
+OptionsT = TypeVar("OptionsT", covariant=True)
+NoiseT = TypeVar("NoiseT", covariant=True)
+OutputsT = TypeVar("OutputsT", covariant=True)
+PlanT = TypeVar("PlanT", covariant=True)
+
+
 @dataclass(frozen=True)
-class ProblemSpec:
+class Empty:
+    """The settings of a table the kind does not take (no keys)."""
+
+
+@dataclass(frozen=True)
+class Noise:
+    """``[noise]`` of every kind (:data:`casadi_calib.io.spec.LOSS_KEYS`); a kind's own noise
+    settings extend it with its keys."""
+
+    loss: Literal["squared", "huber", "cauchy"]
+    """The robust loss of the whitened residuals."""
+    loss_scale: float
+    """Where the robust loss bends (whitened units, sigma); the parser fills the loss's own
+    when not given (1.345 huber, 2.385 cauchy)."""
+    gate: Literal["two-sided", "upper", "off"]
+    """The fit-quality gate: chi2's two-sided 99.9 % range, only its upper end, or none."""
+
+
+@dataclass(frozen=True)
+class ProblemSpec(Generic[DataT, RobotT, OptionsT, NoiseT, OutputsT, PlanT]):
     """A validated problem file. Paths are absolute; ``uses`` maps roles (``"base"``,
     ``"yaw"``) to the problem files solved first. The kind's declared keys are read into
-    ``topics`` (``[data]`` topics and ``stamp``), ``robot`` (``[robot]`` besides ``urdf``),
-    ``options``, ``noise`` and ``output_options`` (``[outputs]`` besides ``files``), with
-    their defaults filled in."""
+    ``topics`` (``[data]`` topics and ``stamp``) and into the kind's typed settings, one frozen
+    record per table (:attr:`Kind.settings <casadi_calib.kinds.kind.Kind.settings>`: a field
+    per declared key, every field filled, defaults from the declarations): ``data`` (``[data]``
+    besides bags, topics and ``time_offset``), ``robot`` (``[robot]`` besides ``urdf``),
+    ``options``, ``noise`` (with the loss keys, :class:`Noise`), ``output_options``
+    (``[outputs]`` besides ``files``), ``plan`` (``None`` without the table) and ``verify``.
+    The type parameters are those records' types, per kind."""
 
     path: Path
     name: str
@@ -388,23 +429,24 @@ class ProblemSpec:
     static: dict[str, float]
     uses: dict[str, Path]
     urdf: Path | None
-    robot: dict[str, Any]
-    options: dict[str, Any]
+    robot: RobotT
+    options: OptionsT
     parameters: dict[str, ParameterSpec]
     constraints: tuple[ConstraintSpec, ...]
-    noise: dict[str, Any]
+    noise: NoiseT
     outputs: tuple[str, ...]
-    output_options: dict[str, Any]
-    given: frozenset[str] = frozenset()
+    output_options: OutputsT
+    given: frozenset[str]
     """The keys the file itself sets, as ``table.key`` (the others took their defaults)."""
-    plan: dict[str, Any] = field(default_factory=dict)
-    """``[plan]`` (``casadi-calib plan``), when the file has the table and its kind plans."""
-    joints: dict[str, ParameterSpec] = field(default_factory=dict)
+    plan: PlanT
+    """``[plan]`` (``casadi-calib plan``): ``None`` unless the file has the table and its kind
+    plans."""
+    joints: dict[str, ParameterSpec]
     """``[parameters.joints.<joint>]``: per URDF joint, the components of
     :data:`JOINT_COMPONENTS` held fixed and their prior sigmas (kinds with joint parameters)."""
-    data: dict[str, Any] = field(default_factory=dict)
+    data: DataT
     """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
-    verify: dict[str, Any] = field(default_factory=dict)
+    verify: VerifySettings
     """``[verify]`` (:mod:`casadi_calib.io.verify_keys`): ``casadi-calib verify``'s tolerance."""
 
     def input_files(self) -> list[Path]:

@@ -46,8 +46,10 @@ from casadi_calib.io.declarations import (
     JOINT_COMPONENTS,
     SE3_COMPONENTS,
     ConstraintSpec,
+    Empty,
     Key,
     ModelPath,
+    Noise,
     Number,
     Offset,
     ParameterSpec,
@@ -60,6 +62,7 @@ from casadi_calib.io.declarations import (
 from casadi_calib.io.paths import resolved, unreadable
 from casadi_calib.io.tables import File, Range, Table, describe, find_line
 from casadi_calib.io.verify_keys import KEYS as VERIFY_KEYS
+from casadi_calib.io.verify_keys import VerifySettings
 from casadi_calib.io.windows import SETTLE_TEST_S, StaticConfig
 
 if sys.version_info >= (3, 11):
@@ -68,7 +71,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
 __all__ = ["ConstraintSpec", "ParameterSpec", "ProblemSpec", "find_line", "load_problem",
-           "load_problems", "parse_problem", "read_problem"]
+           "load_problems", "parse_problem", "read_problem", "settings_keys"]
 
 ROOT_KEYS = (
     Key("kind", Text(), None, "one of the kinds above", doc_default="required"),
@@ -107,11 +110,13 @@ STATIC_KEYS = (
 )
 """``[data.static]``: static-window detection (``casadi_calib.io.windows.StaticConfig``);
 absent keys take its defaults."""
+LOSS_SCALES = {"huber": 1.345, "cauchy": 2.385}
+"""``loss_scale`` when not given, per loss (95 % efficiency on Gaussian noise)."""
 LOSS_KEYS = (
     Key("loss", Text(("squared", "huber", "cauchy")), "squared", "robust loss of the residuals"),
     Key("loss_scale", Number(positive=True, within=Range(0.1, 100.0)), None,
         "where the robust loss bends",
-        "sigma", doc_default="1.345 (huber), 2.385 (cauchy)"),
+        "sigma", doc_default=", ".join(f"{v:g} ({k})" for k, v in LOSS_SCALES.items())),
     Key("gate", Text(("two-sided", "upper", "off")), "two-sided",
         "the fit-quality gate: suspect outside chi2's two-sided 99.9 % range, only above it, or "
         "never"),
@@ -121,6 +126,42 @@ OUTPUT_FILES = Key("files", Strings(), None, "a subset of the kind's output file
                    doc_default="all of them")
 PRIOR_SIGMA = Range(0.0, 100.0, open_low=True)
 """A prior's sigma on a perturbation component (m or rad)."""
+TABLES = ("data", "robot", "options", "noise", "outputs", "plan")
+"""The tables whose keys a kind declares, each read into one settings record."""
+
+
+def settings_keys(kind: Any, table: str) -> tuple[Key, ...]:
+    """The keys of ``table`` that ``kind``'s settings record of it holds, one field each: the
+    declared keys, but for ``[data]``'s topics and ``time_offset`` (``ProblemSpec.topics``,
+    ``time_offset``) and ``[robot]``'s model (``ProblemSpec.urdf``); ``[noise]`` adds the loss
+    keys every kind has (:data:`LOSS_KEYS`)."""
+    keys = kind.table_keys(table)
+    if table == "data":
+        return tuple(k for k in keys if not isinstance(k.type, (Topic, TimeOffset)))
+    if table == "robot":
+        return tuple(k for k in keys if not isinstance(k.type, ModelPath))
+    if table == "noise":
+        return (*keys, *LOSS_KEYS)
+    return tuple(keys)
+
+
+def settings_record(kind: Any, table: str) -> Any:
+    """The record class ``kind`` reads ``table`` into (:attr:`Kind.settings`); a table it does
+    not name: :class:`~casadi_calib.io.declarations.Empty` (``[noise]``:
+    :class:`~casadi_calib.io.declarations.Noise`, the loss keys alone)."""
+    return kind.settings.get(table, Noise if table == "noise" else Empty)
+
+
+def _settings(kind: Any, table: str, values: Mapping[str, object]) -> object:
+    """The kind's record of ``table`` from its keys' values (every field given: the records
+    have no defaults, the declarations do)."""
+    record = settings_record(kind, table)
+    try:
+        return record(**values)
+    except TypeError as err:  # a kind's record and its declarations disagree: a bug
+        raise TypeError(f"kind {kind.name!r}: [{table}] settings {record.__name__} do not match "
+                        f"its declared keys ({', '.join(values)}): {err}") from err
+
 
 def _refuse(kind: Any, table: Table, key: str, default: str) -> SpecError:
     return table.fail(key, kind.refused.get((table.name, key), default))
@@ -136,14 +177,20 @@ def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
     return values
 
 
+def _unrecorded(file: File, kind: Any) -> dict[str, Any]:
+    """``[data]``'s settings of a file without the table: its keys' defaults."""
+    empty = Table(file, "data", {})
+    return {key.name: key.read(empty) for key in settings_keys(kind, "data")}
+
+
 def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict, dict]:
     if not root.has("data") and root.has("plan") and kind.table_keys("plan"):
         # a plan of the recording: nothing is recorded yet
-        return {}, {"stamp": STAMP.default}, 0, {}, {}
+        return {}, {"stamp": STAMP.default}, 0, {}, _unrecorded(file, kind)
     if not kind.bags:
         if root.has("data"):
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
-        return {}, {}, 0, {}, {}
+        return {}, {}, 0, {}, _unrecorded(file, kind)
     data = root.table("data")
     read = {key.name: key.read(data) for key in kind.bags}
     bags = {name: paths for name, paths in read.items() if paths}  # an optional one not given
@@ -295,9 +342,9 @@ def _constraints(file: File, root: Table, kind: Any) -> tuple[ConstraintSpec, ..
 
 def _noise(root: Table, kind: Any) -> dict[str, Any]:
     t = root.table("noise")
-    noise = {key.name: key.read(t) for key in kind.table_keys("noise") + LOSS_KEYS}
+    noise = {key.name: key.read(t) for key in settings_keys(kind, "noise")}
     if noise["loss_scale"] is None:
-        noise["loss_scale"] = 1.345 if noise["loss"] == "huber" else 2.385
+        noise["loss_scale"] = LOSS_SCALES.get(noise["loss"], LOSS_SCALES["cauchy"])
     t.finish()
     return noise
 
@@ -315,12 +362,12 @@ def _outputs(root: Table, kind: Any, uses: dict[str, Path]) -> tuple[tuple[str, 
     return files, options
 
 
-def _verify(root: Table) -> dict[str, Any]:
+def _verify(root: Table) -> VerifySettings:
     """``[verify]`` (every kind): what ``casadi-calib verify`` reads."""
     t = root.table("verify")
     values = {key.name: key.read(t) for key in VERIFY_KEYS}
     t.finish()
-    return values
+    return VerifySettings(**values)
 
 
 def _uses(file: File, root: Table, kind: Any) -> dict[str, Path]:
@@ -365,16 +412,21 @@ def parse_problem(path: Path, text: str, kinds: Mapping[str, Any]) -> ProblemSpe
     options = _declared(kind, root.table("options"), kind.table_keys("options"))
     noise = _noise(root, kind)
     outputs, output_options = _outputs(root, kind, uses)
-    plan = {}
+    plan = None
     if root.has("plan") and kind.table_keys("plan"):
-        plan = _declared(kind, root.table("plan"), kind.table_keys("plan"))
+        plan = _settings(kind, "plan",
+                         _declared(kind, root.table("plan"), kind.table_keys("plan")))
     verify = _verify(root)
     root.finish()
     given = frozenset(f"{table}.{key}" for table, value in raw.items() if isinstance(value, dict)
                       for key in value)
-    spec = ProblemSpec(path, problem, name, bags, topics, offset, static, uses, urdf, robot,
-                       options, parameters, constraints, noise, outputs, output_options, given,
-                       plan, data=data, joints=joints, verify=verify)
+    spec: ProblemSpec = ProblemSpec(
+        path=path, name=problem, kind=name, bags=bags, topics=topics, time_offset=offset,
+        static=static, uses=uses, urdf=urdf, robot=_settings(kind, "robot", robot),
+        options=_settings(kind, "options", options), parameters=parameters,
+        constraints=constraints, noise=_settings(kind, "noise", noise), outputs=outputs,
+        output_options=_settings(kind, "outputs", output_options), given=given, plan=plan,
+        joints=joints, data=_settings(kind, "data", data), verify=verify)
     kind.validate(spec, lambda table, key, message: file.error(table, key, message))
     return spec
 

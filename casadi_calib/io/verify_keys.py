@@ -61,6 +61,15 @@ class ToleranceTable:
         return Tolerance(**out)
 
 
+@dataclass(frozen=True)
+class VerifySettings:
+    """``[verify]`` of every kind, read from :data:`KEYS`."""
+
+    tolerance: Tolerance
+    """A component has moved when its change exceeds the larger of this (mm, deg) and 3
+    combined sigma."""
+
+
 KEYS = (
     Key("tolerance", ToleranceTable(), Tolerance(),
         "the practical tolerance of `casadi-calib verify`: a component moved when its change "

@@ -36,7 +36,6 @@ from casadi_calib.io.declarations import (
     ModelPath,
     Number,
     NumberTable,
-    ProblemSpec,
     Range,
     Strings,
     Text,
@@ -46,7 +45,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
-from casadi_calib.kinds import arm_flange, common
+from casadi_calib.kinds import arm_flange, arm_settings, common
 from casadi_calib.kinds import arm_plan as plan_keys
 from casadi_calib.kinds.arm_samples import (
     base_poses,
@@ -59,6 +58,7 @@ from casadi_calib.kinds.arm_samples import (
     with_clock_uncertainty,
     with_zero_pose_error,
 )
+from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.arm_verify import evaluate as evaluate_arm
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
@@ -105,10 +105,10 @@ MAX_MODEL_ERROR = Key(
 ARM_NOISE = (*common.POSE_NOISE, MODEL_ERROR, MAX_MODEL_ERROR)
 
 
-def model_error_of(spec: ProblemSpec) -> Any:
+def model_error_of(spec: ArmSpec) -> Any:
     """``[noise] model_error`` as :meth:`ArmCalibrator.solve` takes it: "estimate", None, or
     (m, rad) sigmas (a component not given: 0)."""
-    value = spec.noise.get("model_error", "estimate")
+    value = spec.noise.model_error
     if value == "none":
         return None
     if isinstance(value, str):
@@ -116,11 +116,11 @@ def model_error_of(spec: ProblemSpec) -> Any:
     return tuple(0.0 if v is None else float(v) for v in value)
 
 
-def max_model_error_of(spec: ProblemSpec) -> tuple[float | None, float | None]:
+def max_model_error_of(spec: ArmSpec) -> tuple[float | None, float | None]:
     """``[noise] max_model_error`` (m, rad): a component not given keeps its default."""
-    given = spec.noise.get("max_model_error") or (None, None)
-    return (MAX_MODEL_POSITION if given[0] is None else given[0],
-            MAX_MODEL_ROTATION if given[1] is None else given[1])
+    given, default = spec.noise.max_model_error, MAX_MODEL_ERROR.default
+    return (default[0] if given[0] is None else given[0],
+            default[1] if given[1] is None else given[1])
 
 
 SAMPLING = ("static", "motion", "messages")
@@ -128,7 +128,7 @@ TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_sta
            "edges hold for the whole recording; `topics = [...]` for others)")
 
 
-def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
+def _block(spec: ArmSpec, name: str, nominal: np.ndarray) -> SE3Block:
     p = spec.parameters.get(name)
     if p is None:
         return SE3Block(name, nominal)
@@ -155,7 +155,7 @@ def _constraint(c: ConstraintSpec) -> Constraint:
     )
 
 
-def _needs_tool_nominal(spec: ProblemSpec) -> bool:
+def _needs_tool_nominal(spec: ArmSpec) -> bool:
     """Whether the solve needs the URDF's ``T_et`` (tool_frame in ee): not when the file gives
     it (``[parameters.T_et]`` xyz/rpy), nor when the closed-form start replaces a nominal that
     carries no information (no prior, bound or fixed component) of an estimated ``T_et``."""
@@ -163,18 +163,18 @@ def _needs_tool_nominal(spec: ProblemSpec) -> bool:
     if p is not None and (p.xyz is not None or p.rpy is not None):
         return False
     informative = p is not None and bool(p.fixed or p.lower or p.upper or p.prior_sigma)
-    return (informative or spec.options["start"] != "closed_form"
-            or spec.options["mode"] == "T_ba" or spec.options["measurement"] != "pose")
+    return (informative or spec.options.start != "closed_form"
+            or spec.options.mode == "T_ba" or spec.options.measurement != "pose")
 
 
-def kinematics_of(spec: ProblemSpec) -> str:
+def kinematics_of(spec: ArmSpec) -> str:
     """``[options] kinematics``, with ``joint_offsets = true`` its old spelling of "offsets"."""
-    if spec.options["joint_offsets"] and "options.kinematics" not in spec.given:
+    if spec.options.joint_offsets and "options.kinematics" not in spec.given:
         return "offsets"
-    return str(spec.options["kinematics"])
+    return str(spec.options.kinematics)
 
 
-def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
+def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
                    kinematics: str | None = None, model: Any = None,
                    with_model_error: bool = False) -> ArmCalibrator:
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
@@ -203,16 +203,16 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
     extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
         None if flange else model,
-        arm_base=robot["arm_base"],
-        ee=robot["ee"],
-        mode=spec.options["mode"],
-        T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
-        T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
+        arm_base=robot.arm_base,
+        ee=robot.ee,
+        mode=spec.options.mode,
+        T_ba=_block(spec, "T_ba", nominal(robot.arm_base, robot.base_frame)),
+        T_et=_block(spec, "T_et", nominal(robot.tool_frame, robot.ee)),
         kinematics=chosen,  # type: ignore[arg-type]
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
         if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
-        hold_gauge=spec.options["hold_gauge"],
-        weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
+        hold_gauge=spec.options.hold_gauge,
+        weak=(spec.options.weak_position, spec.options.weak_rotation),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
         sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
@@ -319,6 +319,7 @@ class ArmKind(Kind):
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)
+    settings = arm_settings.SETTINGS
     outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
                "static_transforms.launch", "static_transforms.launch.py")
     verified = ("T_ba", "T_et", "r_e_me")
@@ -326,28 +327,28 @@ class ArmKind(Kind):
     joint_parameters = True
     example = Example({"bags": "arm"}, ("base",), _example)
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+    def validate(self, spec: ArmSpec, error: ErrorAt) -> None:
         data = spec.data
         if spec.bags:
-            for name in ("tool", "base"):
-                topic, tf = spec.topics.get(f"{name}_topic"), data.get(f"{name}_tf")
+            for name, tf in (("tool", data.tool_tf), ("base", data.base_tf)):
+                topic = spec.topics.get(f"{name}_topic")
                 if topic is not None and tf is not None:
                     raise error("data", f"{name}_tf", f"give {name}_topic or {name}_tf, not both")
                 if topic is not None and topic.strip("/") in ("tf", "tf_static"):
                     raise error("data", f"{name}_topic", f"{topic} is the TF tree, not a pose "
                                 f'topic: use {name}_tf = {{ frame = "...", reference = '
                                 '"world" }')
-            point = spec.options["measurement"] == "point"
-            if point and data.get("tool_tf") is not None:
+            point = spec.options.measurement == "point"
+            if point and data.tool_tf is not None:
                 raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
                             "give tool_topic")
-            if point and data.get("tool_pose", "tool") != "tool":
+            if point and data.tool_pose != "tool":
                 raise error("data", "tool_pose", 'measurement = "point" reads a point, not a '
                             "pose to invert")
-            if not point and data.get("tool_marker") is not None:
+            if not point and data.tool_marker is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
-            if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
-                key = ("mode" if spec.options["mode"] != "both" else
+            if point and (spec.options.mode != "both" or kinematics_of(spec) != "none"):
+                key = ("mode" if spec.options.mode != "both" else
                        "kinematics" if "options.kinematics" in spec.given else "joint_offsets")
                 raise error("options", key, 'not with measurement = "point" (it estimates '
                             "T_ba and the marker position)")
@@ -355,17 +356,17 @@ class ArmKind(Kind):
                           or any(c.target.startswith("T_et.") for c in spec.constraints)):
                 raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
                             "marker is a point r_e_me in {e})")
-            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+            if "tool_topic" not in spec.topics and data.tool_tf is None:
                 raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
                             "tool_tf, its TF frame)")
             if ("base" in spec.uses and "base_topic" not in spec.topics
-                    and data.get("base_tf") is None):
+                    and data.base_tf is None):
                 raise error("data", "base_topic",
                             "missing: [uses] base needs the base's Vicon topic")
         if arm_flange.uses_flange(spec):
             arm_flange.validate(spec, error, kinematics_of(spec))
-            if spec.plan:
-                raise error("plan", next(iter(spec.plan)), "a plan needs the robot model: not "
+            if spec.plan is not None:
+                raise error("plan", plan_keys.KEYS[0].name, "a plan needs the robot model: not "
                             "with the flange poses (ee_topic or ee_tf)")
             return
         if spec.urdf is None:
@@ -379,29 +380,31 @@ class ArmKind(Kind):
         except CalibError as err:
             raise error("robot", "urdf", str(err)) from err
         names = [model.frames[i].name for i in range(len(model.frames))]
-        for key in ("arm_base", "ee"):
-            if spec.robot[key] not in names:
-                raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
-        for key, block in (("base_frame", "T_ba"), ("tool_frame", "T_et")):
+        robot = spec.robot
+        for key, frame in (("arm_base", robot.arm_base), ("ee", robot.ee)):
+            if frame not in names:
+                raise error("robot", key, f"frame {frame!r} is not in {spec.urdf.name}")
+        for key, frame, block in (("base_frame", robot.base_frame, "T_ba"),
+                                  ("tool_frame", robot.tool_frame, "T_et")):
             # a frame named on purpose gives the nominal; absent, the default name may be
             # missing from the URDF and the nominal is then the identity (or [parameters]);
             # a tool frame the URDF lacks is added to the calibrated URDF under {e}
             # (<ee>_to_<tool_frame>) when the start does not need its nominal
             if key == "tool_frame" and not _needs_tool_nominal(spec):
                 continue
-            if f"robot.{key}" in spec.given and spec.robot[key] not in names:
-                raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
+            if f"robot.{key}" in spec.given and frame not in names:
+                raise error("robot", key, f"frame {frame!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
                             f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
         self._validate_chain(spec, model, names, error)
         coordinates = coordinate_names(model)
-        fixed = spec.robot["fixed_joints"]
+        fixed = spec.robot.fixed_joints
         unknown = [name for name in fixed if name not in coordinates]
         if unknown:
             raise error("robot", "fixed_joints", f"{unknown[0]!r} is not a coordinate of "
                         f"{spec.urdf.name} ({', '.join(coordinates)})")
         free = [c for c in coordinates if c not in fixed]
-        joints = spec.robot["joints"]
+        joints = spec.robot.joints
         if joints and len(joints) != len(free):
             held = " besides fixed_joints" if fixed else ""
             rest = free[len(joints):]
@@ -411,37 +414,37 @@ class ArmKind(Kind):
                         f"coordinate of {spec.urdf.name}{held} ({', '.join(free)}), got "
                         f"{len(joints)}{hint}")
         self._validate_kinematics(spec, model, error)
-        if spec.plan:
+        if spec.plan is not None:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
-    def _validate_chain(self, spec: ProblemSpec, model: Any, names: list[str],
+    def _validate_chain(self, spec: ArmSpec, model: Any, names: list[str],
                         error: ErrorAt) -> None:
         """Joints move {e} relative to {a}; none moves between base_frame and arm_base, or
         between ee and tool_frame (T_ba and T_et are written into fixed origins): else the
         solve fails late, naming the URDF, or fits a chain that does not move."""
         assert spec.urdf is not None
         robot, urdf = spec.robot, spec.urdf.name
-        if not moving_joints(model, robot["arm_base"], robot["ee"]):
-            raise error("robot", "ee", f"no joint of {urdf} moves {robot['ee']!r} relative to "
-                        f"arm_base {robot['arm_base']!r}: ee is the link at the end of the arm "
+        if not moving_joints(model, robot.arm_base, robot.ee):
+            raise error("robot", "ee", f"no joint of {urdf} moves {robot.ee!r} relative to "
+                        f"arm_base {robot.arm_base!r}: ee is the link at the end of the arm "
                         "(its flange)")
-        pairs = [("arm_base", "base_frame", "T_ba")]
-        if spec.options["measurement"] != "point":  # a point measurement has no T_et
-            pairs.append(("ee", "tool_frame", "T_et"))
-        for key, other, block in pairs:
-            if robot[other] not in names:
+        pairs = [("arm_base", robot.arm_base, "base_frame", robot.base_frame, "T_ba")]
+        if spec.options.measurement != "point":  # a point measurement has no T_et
+            pairs.append(("ee", robot.ee, "tool_frame", robot.tool_frame, "T_et"))
+        for key, frame, other, other_frame, block in pairs:
+            if other_frame not in names:
                 continue  # the identity nominal (validate)
-            between = moving_joints(model, robot[key], robot[other])
+            between = moving_joints(model, frame, other_frame)
             if between:
                 raise error("robot", key, f"joint {between[0]!r} of {urdf} moves between "
-                            f"{key} {robot[key]!r} and {other} {robot[other]!r}: {block} is a "
-                            f"fixed transform (name the link {robot[other]!r} is fixed to)")
+                            f"{key} {frame!r} and {other} {other_frame!r}: {block} is a "
+                            f"fixed transform (name the link {other_frame!r} is fixed to)")
 
-    def _validate_kinematics(self, spec: ProblemSpec, model: Any, error: ErrorAt) -> None:
+    def _validate_kinematics(self, spec: ArmSpec, model: Any, error: ErrorAt) -> None:
         """``kinematics`` against ``joint_offsets``, and ``[parameters.joints.<joint>]``
         against the robot: moving joints between {a} and {e}, origins only with placements."""
         kinematics = kinematics_of(spec)
-        if (spec.options["joint_offsets"] and "options.kinematics" in spec.given
+        if (spec.options.joint_offsets and "options.kinematics" in spec.given
                 and kinematics != "offsets"):
             raise error("options", "joint_offsets", 'is the old spelling of kinematics = '
                         f'"offsets"; with kinematics = "{kinematics}" leave it out')
@@ -452,13 +455,13 @@ class ArmKind(Kind):
             raise error(f"parameters.joints.{name}", "fixed" if spec.joints[name].fixed
                         else "prior_sigma", 'needs [options] kinematics = "offsets" or '
                         '"placements"')
-        chain = moving_joints(model, spec.robot["arm_base"], spec.robot["ee"])
+        chain = moving_joints(model, spec.robot.arm_base, spec.robot.ee)
         for name, p in spec.joints.items():
             key = "fixed" if p.fixed else "prior_sigma"
             if name not in chain:
                 raise error(f"parameters.joints.{name}", key,
-                            f"{name!r} is not a moving joint between {spec.robot['arm_base']} "
-                            f"and {spec.robot['ee']} in {spec.urdf.name if spec.urdf else ''} "
+                            f"{name!r} is not a moving joint between {spec.robot.arm_base} "
+                            f"and {spec.robot.ee} in {spec.urdf.name if spec.urdf else ''} "
                             f"({', '.join(chain)})")
             origin = [c for c in (*p.fixed, *p.prior_sigma) if c != "dq"]
             if origin and kinematics != "placements":
@@ -466,7 +469,7 @@ class ArmKind(Kind):
                             'the joint\'s origin, estimated with kinematics = "placements" '
                             "only")
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: ArmSpec) -> dict[str, Any]:
         if arm_flange.uses_flange(spec):
             flange = {"arm": arm_flange.read_samples(spec)}
             if spec.bags.get("validation_bags"):
@@ -481,8 +484,8 @@ class ArmKind(Kind):
             separate_recording(spec, samples["arm"], samples["validation"])
         return samples
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
-        if spec.options["measurement"] == "point":
+    def solve(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        if spec.options.measurement == "point":
             return self._solve_point(spec, uses, constraints)
         flange = arm_flange.uses_flange(spec)
         model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
@@ -515,8 +518,8 @@ class ArmKind(Kind):
                 model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         else:
             cal, cov_wt, cov_wb, correlation = calibrate(
-                calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-                initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+                calibrator, samples, T_wb, cov_T_wb, gate=spec.noise.gate,
+                initial=spec.options.start, hand=hand, motion=motion, noise_dof=noise_dof,
                 hand_cov=given, model_error=model_error_of(spec),
                 max_model_error=max_model_error_of(spec))
         if correlation is not None:
@@ -547,7 +550,7 @@ class ArmKind(Kind):
                 for joint, T in cal.placements.items()
             }
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
-        names = spec.output_options["names"]
+        names = spec.output_options.names
         offsets = None
         if cal.joint_offsets is not None:
             dq = cal.result["dq"]
@@ -564,7 +567,7 @@ class ArmKind(Kind):
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
-        start = spec.options["start"]
+        start = spec.options.start
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
                            **weights, initial=start)
         if calibrator.kinematics != "none":
@@ -573,7 +576,7 @@ class ArmKind(Kind):
             with silenced():
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
-                    initial=spec.options["start"],
+                    initial=spec.options.start,
                     cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
                 doc["frames_only"] = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                                   frames_cal, sigma, extra, **weights,
@@ -582,7 +585,7 @@ class ArmKind(Kind):
         solved.validation = {"arm": doc}
         return solved
 
-    def _solve_point(self, spec: ProblemSpec, uses: Uses,
+    def _solve_point(self, spec: ArmSpec, uses: Uses,
                      constraints: Sequence[Constraint]) -> Solved:
         calibrator = point_calibrator(spec, constraints)
         record: dict[str, Any] = {}
@@ -598,7 +601,7 @@ class ArmKind(Kind):
         # the marker's offset to the prior; nothing to test a refinement on)
         hand = common.hand_noise(spec)
         cal, cov_wt, cov_wb, correlation = calibrate(
-            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise.gate,
             hand=hand, motion=record["sampling"]["mode"] == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None),
             model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
@@ -626,13 +629,13 @@ class ArmKind(Kind):
             cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
         return solved
 
-    def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
+    def _frame_writers(self, spec: ArmSpec, solved: Solved, cal: Any) -> None:
         """The calibrated URDF, its joints' origins and the static transform launch files
         (without a URDF, the flange poses' problems, the launch files only, said once)."""
         urdf, robot = spec.urdf, spec.robot
-        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba)}
+        transforms = {"T_ba": (robot.base_frame, robot.arm_base, cal.T_ba)}
         if getattr(cal, "T_et", None) is not None:  # a point measurement has no T_et
-            transforms["T_et"] = (robot["ee"], robot["tool_frame"], cal.T_et)
+            transforms["T_et"] = (robot.ee, robot.tool_frame, cal.T_et)
         offsets = None
         if getattr(cal, "joint_offsets", None) is not None:
             names = cal.result["dq"].components
@@ -652,7 +655,7 @@ class ArmKind(Kind):
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
-    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+    def unwritable_outputs(self, spec: ArmSpec) -> dict[str, str]:
         """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
         same :func:`~casadi_calib.outputs.urdf.calibrated_urdf` at identity transforms: what
         fails does so for any value)."""
@@ -660,9 +663,9 @@ class ArmKind(Kind):
         if not names or spec.urdf is None:
             return {}
         robot = spec.robot
-        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], np.eye(4))}
-        if spec.options["measurement"] != "point":
-            transforms["T_et"] = (robot["ee"], robot["tool_frame"], np.eye(4))
+        transforms = {"T_ba": (robot.base_frame, robot.arm_base, np.eye(4))}
+        if spec.options.measurement != "point":
+            transforms["T_et"] = (robot.ee, robot.tool_frame, np.eye(4))
         try:
             urdf_output.calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
                                         source=str(spec.urdf))
@@ -670,8 +673,8 @@ class ArmKind(Kind):
             return dict.fromkeys(names, " ".join(str(err).split()))
         return {}
 
-    def engine_problem(self, spec: ProblemSpec) -> Problem:
-        if spec.options["measurement"] == "point":
+    def engine_problem(self, spec: ArmSpec) -> Problem:
+        if spec.options.measurement == "point":
             return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
@@ -704,7 +707,7 @@ def _reduction_record(reduction: Any) -> dict[str, Any]:
     }
 
 
-def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
+def point_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = ()
                      ) -> PointCalibrator:
     """The point problem of a file (``[options] measurement = "point"``), unsolved."""
     if spec.urdf is None:
@@ -713,11 +716,11 @@ def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
     robot = spec.robot
     names = {model.frames[i].name for i in range(len(model.frames))}
     nominal = np.eye(4)
-    if robot["arm_base"] in names and robot["base_frame"] in names:
-        nominal = np.asarray(pinocchio_pose(model, robot["arm_base"], np.zeros(model.nv),
-                                            base=robot["base_frame"]))
+    if robot.arm_base in names and robot.base_frame in names:
+        nominal = np.asarray(pinocchio_pose(model, robot.arm_base, np.zeros(model.nv),
+                                            base=robot.base_frame))
     return PointCalibrator(
-        model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
+        model, arm_base=robot.arm_base, ee=robot.ee, T_ba=_block(spec, "T_ba", nominal),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
     )

@@ -14,7 +14,7 @@ import numpy as np
 
 from casadi_calib.errors import DataError, silenced
 from casadi_calib.io import PoseTopic, TfLookup
-from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, TfSource
+from casadi_calib.io.declarations import ErrorAt, Key, TfSource
 from casadi_calib.io.flange import flange_covariance, flange_samples
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.io.samples import ArmSamples
@@ -22,6 +22,7 @@ from casadi_calib.io.sampling import rotation_offset
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import calibrate as solve
 from casadi_calib.kinds.arm_samples import checked_samples
+from casadi_calib.kinds.arm_settings import ArmSpec
 
 DATA_KEYS = (
     common.topic("ee_topic", POSE_TYPES, False,
@@ -45,15 +46,15 @@ NO_URDF_NOTE = ("the flange poses replace the robot model: no robot_calibrated.u
                 "static transform launch files)")
 
 
-def uses_flange(spec: ProblemSpec) -> bool:
+def uses_flange(spec: ArmSpec) -> bool:
     """Whether the file reads the flange poses (``ee_topic`` or ``ee_tf``)."""
-    return "ee_topic" in spec.topics or spec.data.get("ee_tf") is not None
+    return "ee_topic" in spec.topics or spec.data.ee_tf is not None
 
 
-def validate(spec: ProblemSpec, error: ErrorAt, kinematics: str) -> None:
+def validate(spec: ArmSpec, error: ErrorAt, kinematics: str) -> None:
     """The keys that go with flange poses: one source, no joints or robot model, static
     windows of pose measurements, the frames alone."""
-    if "ee_topic" in spec.topics and spec.data.get("ee_tf") is not None:
+    if "ee_topic" in spec.topics and spec.data.ee_tf is not None:
         raise error("data", "ee_tf", "give ee_topic or ee_tf, not both")
     topic = spec.topics.get("ee_topic")
     if topic is not None and topic.strip("/") in ("tf", "tf_static"):
@@ -73,10 +74,10 @@ def validate(spec: ProblemSpec, error: ErrorAt, kinematics: str) -> None:
         key = "kinematics" if "options.kinematics" in spec.given else "joint_offsets"
         raise error("options", key, f'"{kinematics}" needs joint states and a robot model; '
                     'with flange poses (ee_topic or ee_tf) only kinematics = "none"')
-    if spec.options["measurement"] != "pose":
+    if spec.options.measurement != "pose":
         raise error("options", "measurement", "flange poses (ee_topic or ee_tf) are read with "
                     'a tool pose, measurement = "pose"')
-    if spec.data.get("sampling", "static") != "static":
+    if spec.data.sampling != "static":
         raise error("data", "sampling", 'flange poses (ee_topic or ee_tf) are read in static '
                     'windows: sampling = "static"')
     if spec.joints:
@@ -85,7 +86,7 @@ def validate(spec: ProblemSpec, error: ErrorAt, kinematics: str) -> None:
                     "prior_sigma", "no joints with flange poses (ee_topic or ee_tf)")
 
 
-def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
+def read_samples(spec: ArmSpec, record: dict[str, Any] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples of recording ``key``: static windows of the flange poses, the
     tool's and the base's (topics or TF); the clock offset
@@ -94,10 +95,9 @@ def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
     ``T_et``). ``record`` gets what result.json says of them."""
     if not spec.bags:
         raise DataError(f"{spec.path}: data: missing: nothing is recorded yet")
-    tf = spec.data.get("ee_tf")
+    tf = spec.data.ee_tf
     requests: dict[str, Any] = {}
-    for name in ("tool", "base"):
-        source = spec.data.get(f"{name}_tf")
+    for name, source in (("tool", spec.data.tool_tf), ("base", spec.data.base_tf)):
         if source is not None:
             requests[name] = TfLookup(source[0], source[1], source[2])
         elif f"{name}_topic" in spec.topics:
@@ -106,7 +106,7 @@ def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
                       else PoseTopic(spec.topics["ee_topic"]))
     notes: list[str] = []
     s = common.read(spec, key, requests, notes)
-    if spec.data.get("tool_pose", "tool") == "inverse":
+    if spec.data.tool_pose == "inverse":
         s["tool"] = s["tool"].inverted()
     base = s.get("base")
     T_base = None
@@ -137,12 +137,12 @@ def read_samples(spec: ProblemSpec, record: dict[str, Any] | None = None,
     return samples
 
 
-def ee_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray:
+def ee_covariance(spec: ArmSpec, samples: ArmSamples) -> np.ndarray:
     """The covariance of each sample's flange pose (N, 6, 6; m^2, m rad, rad^2): the given
     ``sigma_ee_*`` (one missing: the window's own for that part), else its windows' scatter
     (``cov_q``)."""
     cov = np.array(samples.cov_q, dtype=float).reshape(-1, 6, 6)
-    given = (spec.noise.get("sigma_ee_position"), spec.noise.get("sigma_ee_rotation"))
+    given = (spec.noise.sigma_ee_position, spec.noise.sigma_ee_rotation)
     for part, sigma in zip((slice(0, 3), slice(3, 6)), given, strict=True):
         if sigma is not None:
             cov[:, part, :] = 0.0
@@ -158,7 +158,7 @@ def with_flange_noise(tool_cov: np.ndarray, ee_cov: np.ndarray, T_et: np.ndarray
     return np.asarray(tool_cov, dtype=float) + flange_covariance(ee_cov, T_et)
 
 
-def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None,
+def calibrate(spec: ArmSpec, calibrator: Any, samples: ArmSamples, T_wb: np.ndarray | None,
               cov_T_wb: np.ndarray | None, *, hand: bool, noise_dof: float,
               model_error: Any = None, max_model_error: Any = None,
               ) -> tuple[Any, np.ndarray | None, np.ndarray | None, dict[str, Any] | None]:
@@ -171,14 +171,14 @@ def calibrate(spec: ProblemSpec, calibrator: Any, samples: ArmSamples, T_wb: np.
     degrees of freedom include the flange estimate's when it weighs. ``model_error``,
     ``max_model_error``: the unmodelled error per sample and its limit, as there."""
 
-    gate, start = spec.noise["gate"], spec.options["start"]
+    gate, start = spec.noise.gate, spec.options.start
     ee_cov = ee_covariance(spec, samples)
     n = len(samples.q_a)
     sp, sr = common.pose_sigmas(spec)
     tool = (np.broadcast_to(np.diag([sp**2] * 3 + [sr**2] * 3), (n, 6, 6)) if hand
             else samples.cov_T_wt)
-    given = spec.noise.get("sigma_ee_position") is not None or (
-        spec.noise.get("sigma_ee_rotation") is not None)
+    given = (spec.noise.sigma_ee_position is not None
+             or spec.noise.sigma_ee_rotation is not None)
     sd = np.sqrt(np.clip(np.diagonal(ee_cov, axis1=1, axis2=2), 0.0, None))
     if not np.any(sd >= common.CONSTANT_SIGMA):  # rounding, not noise: the URDF's own FK
         return solve(calibrator, samples, T_wb, cov_T_wb, gate=gate, initial=start,

@@ -17,8 +17,9 @@ URDF's joint limits, the joints a span table names).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -127,6 +128,28 @@ KEYS = (
 """``[plan]``: read only when the file has the table."""
 
 
+@dataclass(frozen=True)
+class ArmPlan:
+    """``[plan]`` of an arm problem (:data:`KEYS`)."""
+
+    poses: float
+    """K, the poses to record (a whole number: :func:`validate_plan`)."""
+    home: tuple[float, ...]
+    """The home configuration, one value per model coordinate (rad, m)."""
+    span: float | Mapping[str, float]
+    """How far every coordinate, or each one named, may move from home (rad, m)."""
+    candidates: float
+    """Configurations sampled uniformly in home +- span."""
+    tool_box: tuple[np.ndarray, np.ndarray] | None
+    """``(min, max)`` corners of the box in {b} the tool must stay in (m); ``None``: any."""
+    min_distance: float
+    """The smallest joint-space distance between two poses (rad, m)."""
+    criterion: Literal["A", "D"]
+    """A-optimal (variances relative to all candidates') or D-optimal (the determinant)."""
+    seed: float
+    """The seed of the candidates' sampling."""
+
+
 def coordinate_limits(model: Any) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper limits of each coordinate (``model.nv``) from the URDF; infinite for
     continuous joints, planar bases and composites."""
@@ -138,25 +161,25 @@ def coordinate_limits(model: Any) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def span_vector(plan: dict[str, Any], names: list[str]) -> np.ndarray:
+def span_vector(plan: ArmPlan, names: list[str]) -> np.ndarray:
     """The span of every coordinate (rad or m), in the model's order."""
-    span = plan["span"]
-    if isinstance(span, dict):
+    span = plan.span
+    if isinstance(span, Mapping):
         return np.array([span.get(n, 0.0) for n in names])
     return np.full(len(names), float(span))
 
 
-def validate_plan(plan: dict[str, Any], model: Any, names: list[str], error: ErrorAt) -> None:
+def validate_plan(plan: ArmPlan, model: Any, names: list[str], error: ErrorAt) -> None:
     """``[plan]`` against the model: home's length, the span table's coordinates, home +- span
     within the URDF's limits; ``names`` are the coordinates as the file names them."""
-    if float(plan["poses"]) != int(plan["poses"]):
-        raise error("plan", "poses", f"expected a whole number, got {plan['poses']:g}")
-    home = plan["home"]
+    if float(plan.poses) != int(plan.poses):
+        raise error("plan", "poses", f"expected a whole number, got {plan.poses:g}")
+    home = plan.home
     if len(home) != len(names):
         raise error("plan", "home", f"expected {len(names)} numbers, one per coordinate "
                     f"({', '.join(names)}), got {len(home)}")
-    if isinstance(plan["span"], dict):
-        unknown = [n for n in plan["span"] if n not in names]
+    if isinstance(plan.span, Mapping):
+        unknown = [n for n in plan.span if n not in names]
         if unknown:
             raise error("plan", "span", f"unknown coordinate {unknown[0]!r}; expected one of "
                         f"{', '.join(names)}")

@@ -23,7 +23,6 @@ from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
-    ProblemSpec,
 )
 from casadi_calib.io.markers import read_points
 from casadi_calib.io.requests import TfLookup
@@ -36,6 +35,7 @@ from casadi_calib.io.sampling import (
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.kind import Uses, exports_of
 from casadi_calib.robot.model import coordinate_names
 
@@ -72,7 +72,7 @@ SEPARATE = ("give a separate recording, or leave validation_bags out (the held-o
             "validate the training samples)")
 
 
-def separate_files(spec: ProblemSpec) -> None:
+def separate_files(spec: ArmSpec) -> None:
     """Refuse ``[data] validation_bags`` naming a file of ``bags``, or whose bags' receive
     times overlap theirs (a copy of the training bag): checked on the files' indexes, before
     any message is read."""
@@ -97,7 +97,7 @@ def separate_files(spec: ProblemSpec) -> None:
             f"recording or session, already fitted; {SEPARATE}")
 
 
-def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
+def separate_recording(spec: ArmSpec, training: ArmSamples, other: ArmSamples) -> None:
     """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
     ``bags`` (:func:`separate_files`), or samples whose stamps overlap the training samples'
     span (the same session: a copy of the training bag, or a part of it), which the
@@ -114,7 +114,7 @@ def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSample
             f"same recording or session, already fitted; {SEPARATE}")
 
 
-def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = None,
+def read_samples(spec: ArmSpec, model: Any, record: dict[str, Any] | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
@@ -124,26 +124,27 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
                         f"casadi-calib plan {spec.path.name} --out DIR)")
     separate_files(spec)
     coordinates = coordinate_names(model)
-    fixed = spec.robot["fixed_joints"]
-    names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
+    fixed = spec.robot.fixed_joints
+    names = list(spec.robot.joints) or [c for c in coordinates if c not in fixed]
     requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
-    point = spec.options["measurement"] == "point"
-    for name in ("base",) if point else ("tool", "base"):
-        tf = spec.data.get(f"{name}_tf")
+    point = spec.options.measurement == "point"
+    poses = (("base", spec.data.base_tf),) if point else (
+        ("tool", spec.data.tool_tf), ("base", spec.data.base_tf))
+    for name, tf in poses:
         if tf is not None:
             requests[name] = TfLookup(tf[0], tf[1], tf[2])
         elif f"{name}_topic" in spec.topics:
             requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
     notes: list[str] = []
     s = common.read(spec, key, requests, notes)
-    if not point and spec.data.get("tool_pose", "tool") == "inverse":
+    if not point and spec.data.tool_pose == "inverse":
         s["tool"] = s["tool"].inverted()  # the target in the camera: the camera in the target
     if point:
         marker_notes: list[str] = []
         with Recording(spec.bags[key]) as rec:
             s["tool"] = read_points(
-                rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
-                stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
+                rec, spec.topics["tool_topic"], spec.data.tool_marker,
+                stamp=spec.topics["stamp"], stamps=spec.data.stamps, notes=marker_notes)
         for note in marker_notes:
             warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
@@ -165,7 +166,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
         # a static TF path (/tf_static): the one pose holds for the whole recording
         T_base, base = base.matrices()[0], None
     config = common.static_config(spec)
-    mode = spec.data.get("sampling", "static")
+    mode = spec.data.sampling
     offset, std = spec.time_offset, None
     if offset == "estimate" and fk is not None and not point:
         # the turning speed of T_ae(q) against the tool's: the same signal, whatever T_ba and
@@ -224,13 +225,13 @@ def read_samples(spec: ProblemSpec, model: Any, record: dict[str, Any] | None = 
     return samples
 
 
-def hand_tool_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray | None:
+def hand_tool_covariance(spec: ArmSpec, samples: ArmSamples) -> np.ndarray | None:
     """With ``[data] tool_pose = "inverse"``, the ``[noise]`` sigmas are those of the reported
     pose ``M = T_wt^-1`` (a camera's view of the target, right perturbation ``M exp(xi)``):
     the inverted sample ``T_wt exp(-Ad(M) xi)`` has the covariance ``Ad(M) diag(sigma^2)
     Ad(M)^T`` (N, 6, 6; m^2, m rad, rad^2), the rotation noise times the target's distance
     added to the position's. ``None`` otherwise: the calibrator's sigmas weight the samples."""
-    if spec.data.get("tool_pose", "tool") != "inverse":
+    if spec.data.tool_pose != "inverse":
         return None
     sp, sr = common.pose_sigmas(spec)
     S = np.diag([sp**2] * 3 + [sr**2] * 3)
@@ -389,15 +390,14 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
     return result.with_systematic(E, S)
 
 
-def checked_samples(spec: ProblemSpec, samples: ArmSamples, streams: Mapping[str, Any],
+def checked_samples(spec: ArmSpec, samples: ArmSamples, streams: Mapping[str, Any],
                     T_base: np.ndarray | None, *, require_noise: bool = True) -> ArmSamples:
     """The tracker's windows checked for a noise estimate (constant windows name the
     ``[noise]`` keys: :func:`~casadi_calib.kinds.common.require_noise`), and a base given by
     one message (a static TF) as that pose for every sample, known exactly."""
-    for name in ("tool", "base"):
+    for name, tf in (("tool", spec.data.tool_tf), ("base", spec.data.base_tf)):
         if require_noise and name in samples.noise and name in streams:
-            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
-                f"data.{name}_topic")
+            key = f"data.{name}_tf" if tf is not None else f"data.{name}_topic"
             common.require_noise(spec, samples.noise[name], key, streams[name])
     if T_base is None:
         return samples

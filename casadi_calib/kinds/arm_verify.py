@@ -93,7 +93,7 @@ def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
     base = np.broadcast_to(np.eye(4), (n, 4, 4)) if T_wb is None else np.asarray(T_wb)
     T_ba, T_et = _old_transform(estimates, "T_ba"), _old_transform(estimates, "T_et")
     robot = spec.robot
-    X = np.array([pinocchio_pose(arrays["model"], robot["ee"], q, base=robot["arm_base"])
+    X = np.array([pinocchio_pose(arrays["model"], robot.ee, q, base=robot.arm_base)
                   for q in samples.q_a]) @ T_et
     T_pred = base @ T_ba @ X
     e = np.array([np.asarray(lie.se3_log(lie.se3_inverse(P) @ M), dtype=float).ravel()

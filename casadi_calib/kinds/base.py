@@ -4,15 +4,17 @@ Vicon zero pose (note secs. 2, 3.1, 3.2), from a rotation and a drive recording.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from casadi_calib.engine import Constraint
-from casadi_calib.io.declarations import ErrorAt, ProblemSpec
+from casadi_calib.io.declarations import Empty, ErrorAt, ProblemSpec
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_centre import (
     CENTRE_OPTIONS,
     ROTATION_BAGS,
     ZERO_POSE_FILES,
+    CentreOptions,
     example_options,
     finish_base,
     rotation_samples,
@@ -23,6 +25,7 @@ from casadi_calib.kinds.base_yaw import (
     DRIVE_JOINTS,
     TIME_OFFSET,
     YAW_OPTIONS,
+    YawOptions,
     check_offset,
     drive_samples,
     example_data,
@@ -30,6 +33,15 @@ from casadi_calib.kinds.base_yaw import (
     solve_yaw,
 )
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+
+
+@dataclass(frozen=True)
+class BaseOptions(CentreOptions, YawOptions):
+    """``[options]`` of the base: the centre's and the yaw's."""
+
+
+BaseSpec = ProblemSpec[common.RecordingData, Empty, BaseOptions, common.PoseNoise,
+                       common.ZeroPoseOutputs, None]
 
 
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
@@ -53,6 +65,8 @@ class BaseKind(Kind):
         "noise": common.POSE_NOISE,
         "outputs": (common.output_names(("T_vb",)), *common.VICON_NAMES),
     }
+    settings = {"data": common.RecordingData, "options": BaseOptions, "noise": common.PoseNoise,
+                "outputs": common.ZeroPoseOutputs}
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)
     verified = ("theta_vb", "r_v_bv", "zero_pose")
@@ -63,10 +77,10 @@ class BaseKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         check_offset(spec, error)
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: BaseSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec), "rotation": rotation_samples(spec)}
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: BaseSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         centre = solve_centre(spec, solved, rotation_samples(spec))

@@ -5,6 +5,7 @@ Vicon zero pose (sec. 2)."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,22 @@ CENTRE_OPTIONS = (
 ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
 
 
-def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
+@dataclass(frozen=True)
+class CentreOptions(common.ActiveZeroPose):
+    """``[options]`` of the centre (:data:`CENTRE_OPTIONS`)."""
+
+    planar: bool
+    """Estimate x, y of ``r_v_bv``, its z held at ``height``."""
+    height: float
+    """``r_v_bv.z`` (m), which a rotation about the vertical cannot determine."""
+
+
+CentreSpec = ProblemSpec[common.RecordingData, object, CentreOptions, common.PoseNoise,
+                         common.ZeroPoseOutputs, object]
+"""A problem solving the centre: a base_centre or a base problem."""
+
+
+def rotation_samples(spec: CentreSpec) -> BaseRotationSamples:
     """The base's still headings in the problem's rotation recording."""
     s = common.read_base(spec, "rotation_bags")
     samples = base_rotation_samples(
@@ -48,7 +64,7 @@ def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
     return samples
 
 
-def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
+def held_out_centre(spec: CentreSpec, T_wv: np.ndarray, centre: BaseCentre,
                     covariance: np.ndarray | None = None) -> dict[str, Any]:
     """Held-out centre residuals (mm): ``C_wv r_v_bv + r_w_vw - r_w_bw`` of each left-out
     heading with the centre fitted to the others, against the sample's noise: each pose's
@@ -59,8 +75,8 @@ def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
 
     def fit(held_in: np.ndarray) -> BaseCentre:
         with silenced():
-            return calibrate(T_wv[held_in], planar=spec.options["planar"],
-                             height=spec.options["height"], sigma_position=sp,
+            return calibrate(T_wv[held_in], planar=spec.options.planar,
+                             height=spec.options.height, sigma_position=sp,
                              sigma_rotation=sr, loss=common.loss(spec), gate="off",
                              covariance=None if covariance is None else covariance[held_in])
 
@@ -83,17 +99,17 @@ def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
                             chi2_per_dof(centre.result))
 
 
-def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
+def solve_centre(spec: CentreSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
     """The centre from the problem's still headings, into ``solved``."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
     centre = calibrate(
         samples.T_wv,
-        planar=spec.options["planar"],
-        height=spec.options["height"],
+        planar=spec.options.planar,
+        height=spec.options.height,
         sigma_position=sigma_p,
         sigma_rotation=sigma_r,
         loss=common.loss(spec),
-        gate=spec.noise["gate"],
+        gate=spec.noise.gate,
         covariance=None if common.hand_noise(spec) else samples.cov_T_wv,
         noise_dof=samples.noise.dof,
     )
@@ -114,7 +130,7 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
 
 
 def finish_base(
-    spec: ProblemSpec, solved: Solved, centre: BaseCentre, yaw: BaseYaw | None
+    spec: CentreSpec, solved: Solved, centre: BaseCentre, yaw: BaseYaw | None
 ) -> None:
     """The base's outputs from its centre and (when known) its yaw: calibration.yaml with
     ``T_vb`` (or ``r_v_bv`` alone), and the zero pose when both are known."""
@@ -129,7 +145,7 @@ def finish_base(
     else:
         # Without the yaw only the centre is known: written with an identity rotation.
         transforms["r_v_bv"] = lie.transform(np.eye(3), centre.r_v_bv)
-    names = spec.output_options["names"]
+    names = spec.output_options.names
     solved.writers.append(("calibration.yaml",
                            lambda p: write_calibration_yaml(p, transforms, names=names)))
     for name in transforms:
@@ -177,6 +193,8 @@ class BaseCentreKind(Kind):
         "noise": common.POSE_NOISE,
         "outputs": (common.output_names(("T_vb", "r_v_bv")), *common.VICON_NAMES),
     }
+    settings = {"data": common.RecordingData, "options": CentreOptions,
+                "noise": common.PoseNoise, "outputs": common.ZeroPoseOutputs}
     uses = (Use("yaw", ("base_yaw",), "the yaw, which gives the zero pose's rotation"),)
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)
@@ -192,10 +210,10 @@ class BaseCentreKind(Kind):
             return ("calibration.yaml",), " (the zero pose needs [uses] yaw)"
         return self.outputs, ""
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: CentreSpec) -> dict[str, Any]:
         return {"rotation": rotation_samples(spec)}
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: CentreSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = _yaw_from(exports_of(uses["yaw"])["yaw"]) if "yaw" in uses else None
         centre = solve_centre(spec, solved, rotation_samples(spec))

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from typing import Any, cast
+from dataclasses import dataclass
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from casadi_calib.io import BaseDriveSamples, base_drive_samples
 from casadi_calib.io.declarations import (
     ANGLE,
     Bags,
+    Empty,
     ErrorAt,
     Key,
     Number,
@@ -44,7 +46,23 @@ YAW_OPTIONS = (
 )
 
 
-def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
+@dataclass(frozen=True)
+class YawOptions:
+    """``[options]`` of the yaw (:data:`YAW_OPTIONS`)."""
+
+    frame: Literal["body", "world"]
+    """The frame the drives were commanded in."""
+    command_direction: float
+    """The commanded direction of motion in that frame (rad; 0: along x)."""
+
+
+YawSpec = ProblemSpec[common.RecordingData, object, YawOptions, common.PoseNoise, object, object]
+"""A problem solving the yaw: a base_yaw or a base problem."""
+BaseYawSpec = ProblemSpec[common.RecordingData, Empty, YawOptions, common.PoseNoise,
+                          common.TransformNames, None]
+
+
+def drive_samples(spec: YawSpec) -> BaseDriveSamples:
     """The straight drives of the problem's drive recording."""
     s = common.read_base(spec, "drive_bags")
     samples = base_drive_samples(
@@ -55,14 +73,14 @@ def drive_samples(spec: ProblemSpec) -> BaseDriveSamples:
     return samples
 
 
-def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
+def held_out_yaw(spec: YawSpec, drives: list[np.ndarray], yaw: BaseYaw,
                  covariances: Sequence[np.ndarray] | None = None) -> dict[str, Any]:
     """Leave-one-drive-out (deg): each drive's own direction ``theta_k`` (the yaw fitted to it
     alone) less the yaw fitted to the other drives, against ``std_k^2 + std_in^2``; the fits
     weighted as the full one (``covariances`` per drive, or the file's sigmas)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
-    options = {"frame": spec.options["frame"],
-               "command_direction": spec.options["command_direction"],
+    options: dict[str, Any] = {"frame": spec.options.frame,
+               "command_direction": spec.options.command_direction,
                "sigma_position": sigma_p, "sigma_rotation": sigma_r, "loss": common.loss(spec),
                "gate": "off"}
     if len(drives) < 2:
@@ -89,18 +107,18 @@ def held_out_yaw(spec: ProblemSpec, drives: list[np.ndarray], yaw: BaseYaw,
                    chi2_per_dof(yaw.result))
 
 
-def solve_yaw(spec: ProblemSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
+def solve_yaw(spec: YawSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, estimate, export)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
     covariances = None if common.hand_noise(spec) else drive_covariances(samples)
     yaw = calibrate_base_yaw(
         list(samples.drives),
-        frame=spec.options["frame"],
-        command_direction=spec.options["command_direction"],
+        frame=spec.options.frame,
+        command_direction=spec.options.command_direction,
         sigma_position=sigma_p,
         sigma_rotation=sigma_r,
         loss=common.loss(spec),
-        gate=spec.noise["gate"],
+        gate=spec.noise.gate,
         covariances=covariances,
         noise_dof=samples.static.noise.dof,
     )
@@ -164,6 +182,8 @@ class BaseYawKind(Kind):
         "noise": common.POSE_NOISE,
         "outputs": (common.output_names(("C_vb",)),),
     }
+    settings = {"data": common.RecordingData, "options": YawOptions, "noise": common.PoseNoise,
+                "outputs": common.TransformNames}
     provides = ("yaw",)
     outputs = ("calibration.yaml",)
     verified = ("theta_vb",)
@@ -173,17 +193,17 @@ class BaseYawKind(Kind):
     def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
         check_offset(spec, error)
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: BaseYawSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec)}
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: BaseYawSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}
         solved.frames["C_vb"] = {"parent": "Vicon model {v} of the base", "child": "base {b}"}
         solved.writers.append(
             ("calibration.yaml", lambda p: write_calibration_yaml(
-                p, transforms, names=spec.output_options["names"]))
+                p, transforms, names=spec.output_options.names))
         )
         return solved
 

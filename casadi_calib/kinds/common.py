@@ -4,7 +4,8 @@ zero poses passed between problems, and pieces of the summary line."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass, fields
+from typing import Any, Literal
 
 import numpy as np
 
@@ -19,8 +20,10 @@ from casadi_calib.io.declarations import (
     Bags,
     Key,
     Names,
+    Noise,
     Number,
     Pose,
+    PoseValue,
     ProblemSpec,
     Range,
     Text,
@@ -85,16 +88,76 @@ FALLBACK_POSITION, FALLBACK_ROTATION = 5e-4, 1e-3
 check of the yaw) or for the one not given when only the other is."""
 
 
-def hand_noise(spec: ProblemSpec, keys: tuple[str, ...] = ("sigma_position", "sigma_rotation")
-               ) -> bool:
-    """Whether the file gives the noise by hand (any of ``keys``): then its sigmas weight the
-    samples; otherwise each sample's covariance estimated from the recording does."""
-    return any(spec.noise.get(k) is not None for k in keys)
+@dataclass(frozen=True)
+class RecordingData:
+    """``[data]`` of a kind that reads recordings (:data:`STAMPS`)."""
+
+    stamps: Literal["strict", "repair"]
+    """Duplicate or decreasing stamps: the topic refused, or those messages dropped (counted)."""
 
 
-def pose_sigmas(spec: ProblemSpec) -> tuple[float, float]:
+@dataclass(frozen=True)
+class PoseNoise(Noise):
+    """``[noise]`` of a kind weighting Vicon poses (:data:`POSE_NOISE`)."""
+
+    sigma_position: float | None
+    """Given: the Vicon position noise of one sample, a window mean (m); ``None``: each
+    window's covariance from its messages."""
+    sigma_rotation: float | None
+    """Given: the Vicon rotation noise of one sample (rad), as ``sigma_position``."""
+
+
+@dataclass(frozen=True)
+class TransformNames:
+    """``[outputs]`` of a kind writing calibration.yaml (:func:`output_names`)."""
+
+    names: Mapping[str, str]
+    """calibration.yaml's key of each transform the file renames (e.g. ``T_ba`` ->
+    ``base_to_arm_transform``); the others keep their own."""
+
+
+@dataclass(frozen=True)
+class ViconNames:
+    """``[outputs]`` of a kind writing vicon_bridge's zero pose files (:data:`VICON_NAMES`)."""
+
+    vicon_subject: str
+    vicon_segment: str
+
+
+@dataclass(frozen=True)
+class ZeroPoseOutputs(ViconNames, TransformNames):
+    """``[outputs]`` of the base kinds writing calibration.yaml and the zero pose files."""
+
+
+@dataclass(frozen=True)
+class ActiveZeroPose:
+    """``[options]`` of a kind writing a zero pose: the one applied while recording."""
+
+    active_zero_pose: PoseValue | None
+    """``(xyz m, quat_xyzw)`` of vicon_bridge's zero pose ``Z_0`` then; ``None``: identity."""
+
+
+PoseNoiseSpec = ProblemSpec[object, object, object, PoseNoise, object, object]
+"""A problem weighting Vicon poses (its other tables any kind's)."""
+NoiseSpec = ProblemSpec[object, object, object, Noise, object, object]
+RecordedSpec = ProblemSpec[RecordingData, object, object, object, object, object]
+
+
+def hand_noise(spec: PoseNoiseSpec) -> bool:
+    """Whether the file gives the Vicon noise by hand (either sigma): then its sigmas weight
+    the samples; otherwise each sample's covariance estimated from the recording does."""
+    return spec.noise.sigma_position is not None or spec.noise.sigma_rotation is not None
+
+
+def given_sigmas(noise: Noise) -> dict[str, float]:
+    """The ``[noise] sigma_*`` the file gives (m, rad, N), by key."""
+    values = {f.name: getattr(noise, f.name) for f in fields(noise)}
+    return {k: v for k, v in values.items() if k.startswith("sigma_") and v is not None}
+
+
+def pose_sigmas(spec: PoseNoiseSpec) -> tuple[float, float]:
     """The file's sigma_position, sigma_rotation (m, rad), fallbacks for those not given."""
-    p, r = spec.noise.get("sigma_position"), spec.noise.get("sigma_rotation")
+    p, r = spec.noise.sigma_position, spec.noise.sigma_rotation
     return (FALLBACK_POSITION if p is None else p, FALLBACK_ROTATION if r is None else r)
 
 
@@ -103,7 +166,7 @@ CONSTANT_SIGMA = 1e-9
 round at ~1e-16 m and rad; motion capture's noise is 1e-6 or more): the messages are constant."""
 
 
-def require_noise(spec: ProblemSpec, estimate: Any, what: str, stream: Any) -> None:
+def require_noise(spec: PoseNoiseSpec, estimate: Any, what: str, stream: Any) -> None:
     """Refuse a pose noise estimate from the data that cannot weight a fit: a component's
     pooled per-message sigma below :data:`CONSTANT_SIGMA`, or a covariance without a Cholesky
     factor (the engine's whitening): every message of every window the same, a logged table of
@@ -134,12 +197,11 @@ def require_noise(spec: ProblemSpec, estimate: Any, what: str, stream: Any) -> N
     )
 
 
-def noise_record(spec: ProblemSpec, estimated: Mapping[str, Any]) -> dict[str, Any]:
+def noise_record(spec: NoiseSpec, estimated: Mapping[str, Any]) -> dict[str, Any]:
     """result.json's ``noise``: where the weights came from, and what the recording showed."""
-    hand = hand_noise(spec, tuple(k for k in spec.noise if k.startswith("sigma_")))
-    given = {k: v for k, v in spec.noise.items() if k.startswith("sigma_") and v is not None}
+    given = given_sigmas(spec.noise)
     return {
-        "source": "problem file" if hand else "data",
+        "source": "problem file" if given else "data",
         "given": given,
         "estimated": dict(estimated),
         "units": "m, rad (poses); rad (joints); N (forces); per message",
@@ -165,7 +227,7 @@ ACTIVE_ZERO_POSE = Key(
 )
 
 
-def read_base(spec: ProblemSpec, key: str) -> dict[str, Any]:
+def read_base(spec: RecordedSpec, key: str) -> dict[str, Any]:
     """The base's Vicon poses (``"base"``) and, when the file names a joints topic, its
     joints (``"q"``) from recording ``key``: what the base problems read."""
     requests: dict[str, Any] = {"base": PoseTopic(spec.topics["base_topic"])}
@@ -174,12 +236,12 @@ def read_base(spec: ProblemSpec, key: str) -> dict[str, Any]:
     return read(spec, key, requests)
 
 
-def read(spec: ProblemSpec, key: str, requests: dict[str, Any],
+def read(spec: RecordedSpec, key: str, requests: dict[str, Any],
          notes: list[str] | None = None) -> dict[str, Any]:
     """The requested streams of one of the problem's recordings (untyped: by request); with
     ``[data] stamps = "repair"`` what was dropped is a warning (and added to ``notes``)."""
     stamp: Any = spec.topics["stamp"]
-    stamps: Any = spec.data.get("stamps", "strict")
+    stamps = spec.data.stamps
     with Recording(spec.bags[key]) as rec:
         streams = dict(rec.read(requests, stamp=stamp, stamps=stamps))
     for note in rec.notes:
@@ -203,8 +265,8 @@ def static_config(spec: ProblemSpec) -> StaticConfig:
     return StaticConfig(**values)
 
 
-def loss(spec: ProblemSpec) -> Loss:
-    return Loss(spec.noise["loss"], spec.noise["loss_scale"])
+def loss(spec: NoiseSpec) -> Loss:
+    return Loss(spec.noise.loss, spec.noise.loss_scale)
 
 
 def samples_info(samples: Any) -> dict[str, Any]:
@@ -256,9 +318,10 @@ def pose_matrix(pose: tuple[Any, Any] | None) -> np.ndarray:
     return np.asarray(lie.transform(C, np.asarray(xyz)))
 
 
-def active_zero_pose(spec: ProblemSpec) -> np.ndarray:
+def active_zero_pose(spec: ProblemSpec[object, object, ActiveZeroPose, object, object, object]
+                     ) -> np.ndarray:
     """The zero pose vicon_bridge applied while the model was recorded (identity: raw poses)."""
-    return pose_matrix(spec.options.get("active_zero_pose"))
+    return pose_matrix(spec.options.active_zero_pose)
 
 
 def zero_pose_data(zero: ZeroPose) -> dict[str, Any]:
@@ -272,7 +335,7 @@ def zero_pose_from(data: Mapping[str, Any]) -> ZeroPose:
 def add_zero_pose(solved: Any, zero: ZeroPose, std_known: bool = True) -> None:
     """vicon_bridge's zero pose files, the estimate and the export of a zero pose."""
     names = solved.spec.output_options
-    subject, segment = names["vicon_subject"], names["vicon_segment"]
+    subject, segment = names.vicon_subject, names.vicon_segment
     solved.writers.append(
         ("zero_pose.yaml", lambda p: write_vicon_zero_pose(p, zero, subject, segment)))
     solved.writers.append(

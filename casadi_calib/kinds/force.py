@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
@@ -28,9 +29,11 @@ from casadi_calib.errors import silenced
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
 from casadi_calib.io.declarations import (
     ANGLE,
+    Empty,
     ErrorAt,
     Flag,
     Key,
+    Noise,
     Number,
     ProblemSpec,
     Range,
@@ -107,6 +110,38 @@ def held_out_residual(c: ForceCalibration, f: np.ndarray, C_nom: np.ndarray,
     return np.asarray((C_nom @ c.delta_C @ (f[out] - b).T).T - s * weight)
 
 
+@dataclass(frozen=True)
+class ForceOptions:
+    """``[options]`` of a force problem."""
+
+    mode: Literal["tilt", "orientation"]
+    """The note's tilt, or the full mounting rotation (several arm configurations)."""
+    mass_kg: float
+    """The hanging mass (kg)."""
+    gravity: float
+    """Gravitational acceleration (m/s^2)."""
+    sensor_rpy: tuple[float, float, float]
+    """The sensor's nominal orientation in the gravity-aligned base frame (rad, URDF rpy)."""
+    bias: bool
+    """Also a force bias (``mode = "orientation"``)."""
+    scale: bool
+    """Also a scale of the weight (``mode = "orientation"``)."""
+    max_correction: float
+    """A correction of ``sensor_rpy`` larger than this is a warning (rad)."""
+
+
+@dataclass(frozen=True)
+class ForceNoise(Noise):
+    """``[noise]`` of a force problem."""
+
+    sigma_force: float | None
+    """Given: the force noise of one sample, a window mean, per axis (N); ``None``: each
+    window's covariance from its messages."""
+
+
+ForceSpec = ProblemSpec[common.RecordingData, Empty, ForceOptions, ForceNoise, Empty, None]
+
+
 class ForceKind(Kind):
     name = "force"
     summary = ("force-sensor tilt (sec. 5), or its full orientation with bias and scale")
@@ -141,48 +176,50 @@ class ForceKind(Kind):
                 doc_default=common.FROM_DATA),
         ),
     }
+    settings = {"data": common.RecordingData, "options": ForceOptions, "noise": ForceNoise}
     outputs = ("force.yaml",)
     verified = ("tilt",)
     refused = {("data", "time_offset"): "a force problem reads one sensor: no time offset"}
     example = Example({"bags": "force"}, (), _example)
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+    def validate(self, spec: ForceSpec, error: ErrorAt) -> None:
         o = spec.options
-        if o["mode"] == "tilt" and (o["bias"] or o["scale"]):
+        if o.mode == "tilt" and (o.bias or o.scale):
             raise error("options", "bias", 'bias and scale need mode = "orientation"')
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: ForceSpec) -> dict[str, Any]:
         return {name: self._read(spec, key) for name, key in (
             ("force", "bags"), ("validation", "validation_bags")) if key in spec.bags}
 
-    def _read(self, spec: ProblemSpec, key: str) -> Any:
+    def _read(self, spec: ForceSpec, key: str) -> Any:
         requests: dict[str, Any] = {"f": WrenchTopic(spec.topics["wrench_topic"])}
         if "joints_topic" in spec.topics:
             requests["q"] = JointTopic(spec.topics["joints_topic"])
         s = common.read(spec, key, requests)
         o = spec.options
         return force_samples(
-            s["f"], o["mass_kg"], s.get("q"), config=common.static_config(spec),
-            gravity=o["gravity"],
+            s["f"], o.mass_kg, s.get("q"), config=common.static_config(spec),
+            gravity=o.gravity,
         )
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ForceSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         samples = self._read(spec, "bags")
         o = spec.options
-        C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o["sensor_rpy"])))
-        g = (0.0, 0.0, -o["gravity"])
-        hand = common.hand_noise(spec, ("sigma_force",))
-        sigma = spec.noise["sigma_force"] if hand else FALLBACK_FORCE
+        C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o.sensor_rpy)))
+        g = (0.0, 0.0, -o.gravity)
+        given = spec.noise.sigma_force
+        hand = given is not None
+        sigma = FALLBACK_FORCE if given is None else given
         options = {"gravity": g, "sigma": sigma, "loss": common.loss(spec),
-                   "gate": spec.noise["gate"], "max_correction": o["max_correction"],
+                   "gate": spec.noise.gate, "max_correction": o.max_correction,
                    "covariance": None if hand else samples.cov_f,
                    "noise_dof": samples.noise.dof}
         cal: ForceCalibration
-        if o["mode"] == "tilt":
-            cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)
+        if o.mode == "tilt":
+            cal = calibrate_force_tilt(samples.f_f, C_nom, o.mass_kg, **options)
         else:
             cal = calibrate_force_orientation(
-                samples.f_f, C_nom, o["mass_kg"], bias=o["bias"], scale=o["scale"], **options
+                samples.f_f, C_nom, o.mass_kg, bias=o.bias, scale=o.scale, **options
             )
         solved = Solved(spec, {"force": cal.result}, samples={
             "force": common.samples_info(samples)})
@@ -196,28 +233,28 @@ class ForceKind(Kind):
         solved.frames["C_bf"] = {"parent": "gravity-aligned base {b}", "child": "sensor {f}"}
         folds = {k: v for k, v in options.items() if k not in ("covariance", "gate", "noise_dof")}
         fit = functools.partial(
-            calibrate_force_tilt, mass=o["mass_kg"], **folds) if o["mode"] == "tilt" else \
-            functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
-                              scale=o["scale"], **folds)
+            calibrate_force_tilt, mass=o.mass_kg, **folds) if o.mode == "tilt" else \
+            functools.partial(calibrate_force_orientation, mass=o.mass_kg, bias=o.bias,
+                              scale=o.scale, **folds)
         other = None
         if "validation_bags" in spec.bags:
             extra = self._read(spec, "validation_bags")
             solved.samples["validation"] = common.samples_info(extra)
             other = extra.f_f
-        solved.validation = {"force": held_out(samples.f_f, C_nom, fit, o["mass_kg"], g,
+        solved.validation = {"force": held_out(samples.f_f, C_nom, fit, o.mass_kg, g,
                                                 sigma, cal, other,
                                                 None if hand else samples.cov_f)}
         return solved
 
-    def engine_problem(self, spec: ProblemSpec) -> Problem:
+    def engine_problem(self, spec: ForceSpec) -> Problem:
         o = spec.options
-        g = (0.0, 0.0, -float(o["gravity"]))
-        given = spec.noise["sigma_force"]
+        g = (0.0, 0.0, -float(o.gravity))
+        given = spec.noise.sigma_force
         sigma = float(FALLBACK_FORCE if given is None else given)
-        if o["mode"] == "tilt":
-            return tilt_problem(float(o["mass_kg"]), g, sigma, common.loss(spec))
+        if o.mode == "tilt":
+            return tilt_problem(float(o.mass_kg), g, sigma, common.loss(spec))
         return orientation_problem(
-            float(o["mass_kg"]), g, sigma, bool(o["bias"]), bool(o["scale"]), common.loss(spec)
+            float(o.mass_kg), g, sigma, bool(o.bias), bool(o.scale), common.loss(spec)
         )
 
     def headline(self, estimates: Mapping[str, Any]) -> str:

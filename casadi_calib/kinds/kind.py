@@ -120,12 +120,20 @@ class Kind:
     ``outputs``); ``uses`` (roles of ``[uses]``); ``provides`` (roles it can fill for other
     problems); ``outputs`` (the files it can write); ``blocks`` (parameter blocks that
     ``[parameters.<block>]`` and ``[[constraints]]`` may name; none: the kind takes neither);
-    ``refused`` (keys it does not take, with the reason said when one is given)."""
+    ``refused`` (keys it does not take, with the reason said when one is given).
+
+    ``settings`` by table: the frozen dataclass the parser reads the table's keys into
+    (``ProblemSpec.data``, ``robot``, ``options``, ``noise``, ``output_options``, ``plan``),
+    one field per key of :func:`~casadi_calib.io.spec.settings_keys`, without defaults (the
+    declarations hold them); a table not named has none
+    (:class:`~casadi_calib.io.declarations.Empty`; ``noise``: the loss keys'
+    :class:`~casadi_calib.io.declarations.Noise`)."""
 
     name: str = ""
     summary: str = ""
     bags: tuple[Key, ...] = ()
     keys: Mapping[str, tuple[Key, ...]] = {}
+    settings: Mapping[str, type] = {}
     uses: tuple[Use, ...] = ()
     provides: tuple[str, ...] = ()
     outputs: tuple[str, ...] = ()

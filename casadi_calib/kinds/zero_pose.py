@@ -4,6 +4,7 @@ model (note sec. 2), from its calibrated ``T_vr`` or re-written from a base prob
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,16 @@ import numpy as np
 from casadi_calib.calibrations import ZeroPose
 from casadi_calib.calibrations.zero_pose import zero_pose
 from casadi_calib.engine import Constraint
-from casadi_calib.io.declarations import ErrorAt, Key, Pose, ProblemSpec, Use
+from casadi_calib.io.declarations import (
+    Empty,
+    ErrorAt,
+    Key,
+    Noise,
+    Pose,
+    PoseValue,
+    ProblemSpec,
+    Use,
+)
 from casadi_calib.kinds import common
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 
@@ -36,6 +46,18 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
     ]) + "\n"
 
 
+@dataclass(frozen=True)
+class ZeroPoseOptions(common.ActiveZeroPose):
+    """``[options]`` of a zero_pose problem."""
+
+    T_vr: PoseValue | None
+    """The tracked frame {r} in the Vicon model frame {v}, ``(xyz m, quat_xyzw)``; ``None``
+    with ``[uses] base``."""
+
+
+ZeroPoseSpec = ProblemSpec[Empty, Empty, ZeroPoseOptions, Noise, common.ViconNames, None]
+
+
 class ZeroPoseKind(Kind):
     name = "zero_pose"
     summary = ("the vicon_bridge zero pose `T_wv^0 = T_vr^-1 Z_0` of any tracked model (sec. 2), "
@@ -54,20 +76,21 @@ class ZeroPoseKind(Kind):
         ),
         "outputs": common.VICON_NAMES,
     }
+    settings = {"options": ZeroPoseOptions, "outputs": common.ViconNames}
     uses = (Use("base", ("base", "base_centre"), "the base zero pose to write (instead of "
                 "`T_vr`)", " (with [uses] yaw)"),)
     outputs = ("zero_pose.yaml", "zero_pose.launch")
     example = Example({}, (), _example)
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
-        if ("base" in spec.uses) == (spec.options["T_vr"] is not None):
+    def validate(self, spec: ZeroPoseSpec, error: ErrorAt) -> None:
+        if ("base" in spec.uses) == (spec.options.T_vr is not None):
             raise error("options", "T_vr", "give the model's calibrated pose [options] "
                         "T_vr = { xyz, quat_xyzw } or [uses] base, exactly one")
-        if "base" in spec.uses and spec.options["active_zero_pose"] is not None:
+        if "base" in spec.uses and spec.options.active_zero_pose is not None:
             raise error("options", "active_zero_pose",
                         "with [uses] base, the base problem's own active zero pose applies")
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ZeroPoseSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         """Note sec. 2: ``T_wv^0 = T_vr^-1`` (composed with the zero pose active while
         recording), from a given ``T_vr`` or from the base problem this one uses."""
         solved = Solved(spec)
@@ -78,7 +101,7 @@ class ZeroPoseKind(Kind):
             common.add_zero_pose(solved, common.zero_pose_from(exports_of(uses["base"])
                                                                ["zero_pose"]))
             return solved
-        T_vr = common.pose_matrix(spec.options["T_vr"])
+        T_vr = common.pose_matrix(spec.options.T_vr)
         zero = zero_pose(T_vr, active_zero_pose=common.active_zero_pose(spec))
         # A T_vr given as numbers carries no uncertainty: its sigma is unknown, not zero.
         unknown = ZeroPose(zero.T, np.full((6, 6), np.nan))

@@ -18,10 +18,10 @@ import numpy as np
 
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.io.declarations import ProblemSpec
 from casadi_calib.io.tables import File
 from casadi_calib.kinds.arm import arm_calibrator
 from casadi_calib.kinds.arm_plan import span_vector
+from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.plan.design import (
     Information,
     candidate_jacobians,
@@ -99,25 +99,25 @@ def units_of(calibrator: ArmCalibrator) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _error(spec: ProblemSpec, key: str, message: str) -> SpecError:
+def _error(spec: ArmSpec, key: str, message: str) -> SpecError:
     return File(spec.path, spec.path.read_text(encoding="utf-8")).error("plan", key, message)
 
 
-def plan_arm(spec: ProblemSpec, calibrator: ArmCalibrator | None = None) -> Plan:
+def plan_arm(spec: ArmSpec, calibrator: ArmCalibrator | None = None) -> Plan:
     """The plan of the arm problem file ``spec`` (its ``[plan]`` table)."""
     started = time.perf_counter()
-    if not spec.plan:
+    if spec.plan is None:
         raise SpecError(f"{spec.path}: plan: missing: a [plan] table (poses, home, span)",
                         path=spec.path, key="plan")
     p = spec.plan
     # a given unmodelled error is in every pose's noise (an estimated one is not known yet)
     calibrator = calibrator or arm_calibrator(spec, with_model_error=True)
-    names = list(spec.robot["joints"]) or coordinate_names(calibrator.model)
-    home = np.asarray(p["home"], dtype=float)
-    k = int(p["poses"])
-    q = sample_candidates(home, span_vector(p, names), int(p["candidates"]), int(p["seed"]))
-    if p["tool_box"] is not None:
-        low, high = p["tool_box"]
+    names = list(spec.robot.joints) or coordinate_names(calibrator.model)
+    home = np.asarray(p.home, dtype=float)
+    k = int(p.poses)
+    q = sample_candidates(home, span_vector(p, names), int(p.candidates), int(p.seed))
+    if p.tool_box is not None:
+        low, high = p.tool_box
         r = tool_in_base(calibrator, q)[:, :3, 3]
         inside = np.all((r >= low) & (r <= high), axis=1)
         if not inside.any():
@@ -127,17 +127,17 @@ def plan_arm(spec: ProblemSpec, calibrator: ArmCalibrator | None = None) -> Plan
                          f"candidates reach {reach} m in {{b}})")
         q = q[inside]
     if len(q) < k:
-        raise _error(spec, "tool_box" if p["tool_box"] is not None else "candidates",
+        raise _error(spec, "tool_box" if p.tool_box is not None else "candidates",
                      f"only {len(q)} candidates for {k} poses")
     try:
         info = information(calibrator, q)
-        selection = select(info, k, q, criterion=p["criterion"],
-                           min_distance=float(p["min_distance"]), up_to=2 * k)
+        selection = select(info, k, q, criterion=p.criterion,
+                           min_distance=float(p.min_distance), up_to=2 * k)
     except CalibError as err:
         raise _error(spec, "span", f"{' '.join(str(err).split())}: widen the span or the box, "
                      "or add priors or constraints") from err
     if k not in selection.by_count:
-        raise _error(spec, "min_distance", f"{k} poses at least {p['min_distance']:g} apart do "
+        raise _error(spec, "min_distance", f"{k} poses at least {p.min_distance:g} apart do "
                      f"not fit among the {len(q)} candidates")
     chosen = selection.by_count[k]
     order = path_order(q[chosen], home)
@@ -145,7 +145,7 @@ def plan_arm(spec: ProblemSpec, calibrator: ArmCalibrator | None = None) -> Plan
     curve = {size: info.std(c) for size, c in selection.by_count.items()}
     return Plan(
         tuple(names), home, poses, tuple(info.labels), units_of(calibrator), curve[k], curve,
-        p["criterion"], len(q), path_length(poses, home), time.perf_counter() - started,
+        p.criterion, len(q), path_length(poses, home), time.perf_counter() - started,
     )
 
 

@@ -192,7 +192,7 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     uses = {role: solve_problem(_load(path)) for role, path in spec.uses.items()}
     solved = solve_problem(spec, uses)
     new_estimates = plain(solved.estimates)
-    tolerance = spec.verify.get("tolerance", Tolerance())
+    tolerance = spec.verify.tolerance
     changes = compare(kind.verified, old.estimates, new_estimates, tolerance)
     evaluation = kind.evaluate(solved, old.document)
     v = Verification(spec, old, solved, tolerance, changes,

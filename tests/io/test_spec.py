@@ -306,14 +306,14 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert f"{path}:10: robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(
         path)
     # issue 34: the closed-form start needs no nominal T_et; the calibrated URDF adds the frame
-    assert load_problem(write(tmp_path, ARM + 'tool_frame = "gripper"\n')).robot[
-        "tool_frame"] == "gripper"
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "gripper"\n')
+                        ).robot.tool_frame == "gripper"
     path = write(tmp_path, ARM + 'tool_frame = "gripper"\n[parameters.T_et]\n'
                  'prior_sigma = { x = 0.05 }\n')
     assert "robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM + 'base_frame = "chassis"\n')
     assert "robot.base_frame: frame 'chassis' is not in mobile_ur10.urdf" in error(path)
-    assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot.tool_frame == (
         "tool"
     )
 
@@ -441,3 +441,4 @@ def test_model_error_mistakes_are_one_line(tmp_path: Path, bag: Path, noise: str
     path = write(tmp_path, ARM + "[noise]\n" + noise + "\n")
     message = error(path)
     assert message.startswith(f"{path}:") and expected in message, message
+

@@ -187,13 +187,14 @@ def test_given_flange_sigmas_replace_the_windows_scatter() -> None:
     L = rng.normal(size=(3, 6, 6)) * 1e-4
     scatter = L @ L.transpose(0, 2, 1)
     samples: Any = SimpleNamespace(cov_q=scatter)
-    spec: Any = SimpleNamespace(noise={"sigma_ee_position": 2e-4, "sigma_ee_rotation": None})
+    spec: Any = SimpleNamespace(noise=SimpleNamespace(sigma_ee_position=2e-4,
+                                                      sigma_ee_rotation=None))
     cov = ee_covariance(spec, samples)
     np.testing.assert_array_equal(cov[:, :3, :3], np.broadcast_to(np.eye(3) * 4e-8, (3, 3, 3)))
     np.testing.assert_array_equal(cov[:, :3, 3:], 0.0)
     np.testing.assert_array_equal(cov[:, 3:, :3], 0.0)
     np.testing.assert_array_equal(cov[:, 3:, 3:], scatter[:, 3:, 3:])
-    spec.noise = {"sigma_ee_position": None, "sigma_ee_rotation": None}
+    spec.noise = SimpleNamespace(sigma_ee_position=None, sigma_ee_rotation=None)
     np.testing.assert_array_equal(ee_covariance(spec, samples), scatter)
 
 

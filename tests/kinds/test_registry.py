@@ -4,6 +4,7 @@ one module and a registry entry, and nothing outside ``casadi_calib/kinds`` name
 from __future__ import annotations
 
 import ast
+import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -13,8 +14,9 @@ import pytest
 
 from casadi_calib import kinds
 from casadi_calib.batch import run_batch
-from casadi_calib.engine import Constraint, Noise, Problem, Residual, VectorBlock
-from casadi_calib.io.declarations import REQUIRED, Key, Number, ProblemSpec, Vector
+from casadi_calib.engine import Constraint, Problem, Residual, VectorBlock
+from casadi_calib.engine import Noise as EngineNoise
+from casadi_calib.io.declarations import REQUIRED, Key, Noise, Number, ProblemSpec, Vector
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
@@ -36,6 +38,18 @@ def test_the_documented_key_tables_are_the_declarations() -> None:
                 assert f"| `{key.name}` |" in doc and key.meaning in doc, (kind.name, key.name)
 
 
+@dataclasses.dataclass(frozen=True)
+class MeanOptions:  # a kind's settings: a field per declared key, no defaults
+    values: tuple[float, float, float]
+    """The three measurements (m)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MeanNoise(Noise):
+    sigma: float
+    """The noise of one measurement (m)."""
+
+
 class MeanKind(Kind):
     """A kind written the way CONTRIBUTING.md says: the mean of measured numbers, weighted by
     their sigma, as an engine problem (no recordings: the numbers are in the file)."""
@@ -46,13 +60,14 @@ class MeanKind(Kind):
         "options": (Key("values", Vector(3), REQUIRED, "three measurements", "m"),),
         "noise": (Key("sigma", Number(positive=True), 0.01, "noise of one measurement", "m"),),
     }
+    settings = {"options": MeanOptions, "noise": MeanNoise}  # noqa: RUF012  (as keys)
     outputs = ("mean.txt",)
 
     def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         fit = Residual("m", ("mu",), 1, 1, lambda v, d: v["mu"] - d,
-                       Noise(sigma=[spec.noise["sigma"]]))
+                       EngineNoise(sigma=[spec.noise.sigma]))
         problem = Problem([VectorBlock("mu", [0.0], names=["mu"])], [fit])
-        result = problem.solve({"m": np.asarray(spec.options["values"]).reshape(-1, 1)})
+        result = problem.solve({"m": np.asarray(spec.options.values).reshape(-1, 1)})
         mu = float(result["mu"].value[0])
         solved = Solved(spec, {"mean": result}, {"mu": {"value": mu, "unit": "m"}})
         solved.writers.append(("mean.txt", lambda p: atomic_write(p, f"{mu!r}\n")))
@@ -71,7 +86,8 @@ def test_a_new_kind_is_one_module_and_a_registry_entry(
     path = tmp_path / "m.toml"
     path.write_text('kind = "mean"\n[options]\nvalues = [0.19, 0.2, 0.21]\n[noise]\nsigma = 0.01\n')
     spec = load_problem(path)
-    assert spec.options == {"values": (0.19, 0.2, 0.21)} and spec.outputs == ("mean.txt",)
+    assert spec.options == MeanOptions((0.19, 0.2, 0.21)) and spec.outputs == ("mean.txt",)
+    assert spec.noise.sigma == 0.01 and spec.noise.loss == "squared"
     (outcome,) = run_batch([path], tmp_path / "results")
     assert outcome.status == "ok", outcome.error
     assert float((tmp_path / "results" / "m" / "mean.txt").read_text()) == pytest.approx(0.2)

@@ -185,7 +185,7 @@ def test_a_bad_tolerance_names_the_key_and_line(tmp_path: Path, lab: dict[str, P
     assert code == 1 and f"arm_badtol.toml:{line}: verify.tolerance.position: unknown" in err
     problem.write_text((lab["same"] / "arm.toml").read_text()
                        + "\n[verify]\ntolerance = { position_mm = 0.2, rotation_deg = 0.05 }\n")
-    assert load_problem(problem).verify["tolerance"] == Tolerance(0.2, 0.05)
+    assert load_problem(problem).verify.tolerance == Tolerance(0.2, 0.05)
 
 
 def _entry(xyz: list[float], std: float) -> dict[str, Any]:
