@@ -71,7 +71,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
 __all__ = ["ConstraintSpec", "ParameterSpec", "ProblemSpec", "find_line", "load_problem",
-           "load_problems", "parse_problem", "read_problem", "settings_keys"]
+           "load_problems", "parse_problem", "read_problem", "settings_keys", "settings_record"]
 
 ROOT_KEYS = (
     Key("kind", Text(), None, "one of the kinds above", doc_default="required"),

@@ -11,7 +11,9 @@ import pytest
 
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
-from casadi_calib.io.spec import find_line, parse_problem
+from casadi_calib.io.declarations import REQUIRED, ProblemSpec
+from casadi_calib.io.spec import LOSS_KEYS, find_line, parse_problem
+from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import KINDS
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
@@ -442,3 +444,62 @@ def test_model_error_mistakes_are_one_line(tmp_path: Path, bag: Path, noise: str
     message = error(path)
     assert message.startswith(f"{path}:") and expected in message, message
 
+
+def _defaults_taken(spec: ProblemSpec) -> list[str]:
+    """Each settings field whose key the file leaves out, checked to hold the key's declared
+    default (``loss_scale``'s None is the loss's own: ``test_loss_scale_defaults_to_the_loss``);
+    the keys checked."""
+    kind = KINDS[spec.kind]
+    records = {"data": spec.data, "robot": spec.robot, "options": spec.options,
+               "noise": spec.noise, "outputs": spec.output_options, "plan": spec.plan}
+    checked = []
+    for table, record in records.items():
+        if record is None:
+            continue
+        for key in (*kind.table_keys(table), *(LOSS_KEYS if table == "noise" else ())):
+            if (not hasattr(record, key.name) or f"{table}.{key.name}" in spec.given
+                    or key.default is REQUIRED or key.name == "loss_scale"):
+                continue
+            assert getattr(record, key.name) == key.default, (spec.kind, table, key.name)
+            checked.append(f"{table}.{key.name}")
+    assert spec.verify.tolerance == Tolerance()  # its keys' defaults, 0.5 mm and 0.1 deg
+    return checked
+
+
+@pytest.mark.parametrize("name", ["base_yaw", "base_centre", "base", "arm", "force",
+                                  "zero_pose"])
+def test_a_keys_declared_default_reaches_its_settings_field(name: str) -> None:
+    """Issue 26: the bundled files set few keys; every other field of the kind's settings
+    holds its key's declared default (the records have none of their own)."""
+    spec = load_problem(PROBLEMS / f"{name}.toml")
+    checked = _defaults_taken(spec)
+    expected = {"base_yaw": "options.frame", "base_centre": "options.planar",
+                "base": "options.command_direction", "arm": "robot.tool_frame",
+                "force": "options.gravity", "zero_pose": "options.active_zero_pose"}
+    assert expected[name] in checked and "noise.gate" in checked, checked
+
+
+def test_a_plans_declared_defaults_reach_its_settings(tmp_path: Path) -> None:
+    """A plan without a recording: [data]'s settings are its declared defaults too, and the
+    plan's keys not given take theirs (candidates 2000, seed 0, criterion A, no tool box)."""
+    path = write(tmp_path, 'kind = "arm"\n[robot]\nurdf = "bundled:mobile_ur10"\n[plan]\n'
+                 "poses = 4\nhome = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]\nspan = 0.5\n")
+    spec = load_problem(path)
+    checked = _defaults_taken(spec)
+    assert {"plan.candidates", "plan.seed", "plan.criterion", "plan.tool_box",
+            "data.sampling", "data.stamps"} <= set(checked), checked
+    assert (spec.plan.candidates, spec.plan.seed, spec.plan.criterion) == (2000, 0, "A")
+    assert (spec.data.sampling, spec.data.stamps, spec.data.tool_pose) == (
+        "static", "strict", "tool")
+
+
+def test_loss_scale_defaults_to_the_loss(tmp_path: Path) -> None:
+    """``loss_scale`` not given is the loss's own (docs: 1.345 huber, 2.385 cauchy); given,
+    it is the file's."""
+    path = PROBLEMS / "force.toml"
+    text = path.read_text()
+    found = []
+    for extra in ('loss = "huber"', 'loss = "cauchy"', 'loss = "huber"\nloss_scale = 3.0'):
+        spec = parse_problem(path, text.replace("[noise]\n", f"[noise]\n{extra}\n"), KINDS)
+        found.append((spec.noise.loss, spec.noise.loss_scale))
+    assert found == [("huber", 1.345), ("cauchy", 2.385), ("huber", 3.0)]

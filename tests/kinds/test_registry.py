@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import types
+import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,7 +18,17 @@ from casadi_calib import kinds
 from casadi_calib.batch import run_batch
 from casadi_calib.engine import Constraint, Problem, Residual, VectorBlock
 from casadi_calib.engine import Noise as EngineNoise
-from casadi_calib.io.declarations import REQUIRED, Key, Noise, Number, ProblemSpec, Vector
+from casadi_calib.io.declarations import (
+    REQUIRED,
+    Flag,
+    Key,
+    Noise,
+    Number,
+    ProblemSpec,
+    Text,
+    Vector,
+)
+from casadi_calib.io.spec import TABLES, settings_keys, settings_record
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
@@ -36,6 +48,61 @@ def test_the_documented_key_tables_are_the_declarations() -> None:
         for keys in (kind.bags, *kind.keys.values()):
             for key in keys:
                 assert f"| `{key.name}` |" in doc and key.meaning in doc, (kind.name, key.name)
+
+
+LOSS_NAMES = ("loss", "loss_scale", "gate")
+"""The ``[noise]`` keys every kind has (io/spec.py's LOSS_KEYS)."""
+
+
+def _record_names(kind: Kind, table: str) -> set[str]:
+    """What the settings record of ``table`` must hold, by the rule ProblemSpec documents:
+    every declared key, but [data]'s topics and time_offset and [robot]'s URDF (ProblemSpec's
+    own fields), and with the loss keys in [noise]."""
+    names = set()
+    for key in kind.table_keys(table):
+        if table == "data" and type(key.type).__name__ in ("Topic", "TimeOffset"):
+            continue
+        if table == "robot" and type(key.type).__name__ == "ModelPath":
+            continue
+        names.add(key.name)
+    return names | set(LOSS_NAMES) if table == "noise" else names
+
+
+@pytest.mark.parametrize("name", list(KINDS))
+def test_each_kinds_settings_fields_are_its_declared_keys(name: str) -> None:
+    """Issue 26: per table, the record's fields and the declared keys are the same names (so
+    neither can drift), no field has a default (the declarations hold them), and a choice or a
+    flag is typed as such: a Literal of exactly the choices, bool, float (None allowed where
+    the declared default is None)."""
+    kind = KINDS[name]
+    assert set(kind.settings) <= set(TABLES), kind.settings
+    for table in TABLES:
+        record = settings_record(kind, table)
+        fields = dataclasses.fields(record)
+        assert {f.name for f in fields} == _record_names(kind, table), (name, table)
+        assert {k.name for k in settings_keys(kind, table)} == _record_names(kind, table)
+        assert all(f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+                   for f in fields), (name, table)
+        hints = typing.get_type_hints(record)
+        for key in settings_keys(kind, table):
+            hint = hints[key.name]
+            union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+            options = set(typing.get_args(hint)) if union else {hint}
+            optional = type(None) in options
+            # loss_scale's None is "the loss's own", which the parser fills in
+            assert optional == (key.default is None and key.name != "loss_scale"), (
+                name, table, key.name, hint)
+            options.discard(type(None))
+            if isinstance(key.type, Text) and key.type.choices:
+                literal = [o for o in options if typing.get_origin(o) is typing.Literal]
+                assert len(literal) == 1, (name, key.name, hint)
+                assert typing.get_args(literal[0]) == key.type.choices, (name, key.name)
+            elif isinstance(key.type, Text):
+                assert options == {str}, (name, key.name, hint)
+            elif isinstance(key.type, Flag):
+                assert options == {bool}, (name, key.name, hint)
+            elif isinstance(key.type, Number):
+                assert options == {float}, (name, key.name, hint)
 
 
 @dataclasses.dataclass(frozen=True)
