@@ -172,6 +172,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_flange": ("tests/kinds/test_arm_kind_flange.py", "tests/calibrations/test_arm.py"),
     "kinds/arm_plan": ("tests/plan/test_plan.py",),
     "kinds/arm_verify": ("tests/verify/test_verify.py",),
+    "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/io/test_spec.py"),
     "kinds/arm_samples": ("tests/simulate/test_layouts.py",
                           "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/test_batch.py", "tests/io/test_spec.py"),
