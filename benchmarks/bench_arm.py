@@ -47,9 +47,9 @@ from scipy.optimize import least_squares
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.calibrations.chain import planar_base
-from casadi_calib.engine import codegen
 from casadi_calib.engine.evaluation import available_cores
 from casadi_calib.engine.memory import keep_freed_memory
+from casadi_calib.engine.native import codegen
 from casadi_calib.robot.model import bundled_urdf, load_urdf
 
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])

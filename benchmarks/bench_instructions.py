@@ -27,7 +27,7 @@ import bench_arm
 
 from casadi_calib import lie
 from casadi_calib.calibrations.arm import ArmCalibrator
-from casadi_calib.engine import codegen
+from casadi_calib.engine.native import codegen
 
 DRIVER = r"""
 #include <dlfcn.h>

@@ -17,7 +17,7 @@ from typing import Any
 from casadi_calib.engine import Constraint, Problem
 from casadi_calib.engine import solve as solve_engine
 from casadi_calib.engine.chunks import CHUNK
-from casadi_calib.engine.codegen import CompileError, find_compiler, no_compiler_reason
+from casadi_calib.engine.native.codegen import CompileError, find_compiler, no_compiler_reason
 from casadi_calib.errors import CalibError, ProblemError, collecting
 from casadi_calib.io import spec as parser
 from casadi_calib.io.spec import ProblemSpec

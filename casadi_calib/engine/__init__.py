@@ -1,11 +1,11 @@
 """The generic least-squares engine: parameter blocks on manifolds, one-sample residuals mapped
 over numpy samples, constraints and priors, IPOPT with a Gauss-Newton Hessian, covariance and
-identifiability, compiled residuals.
+identifiability, compiled residuals (the native path, :mod:`.native`, and its one switch).
 
 It knows nothing of problem kinds, recordings, problem files or the command line; the modules
 depend on each other in one direction::
 
-    parameters, residuals, constraints  ->  problem (+ evaluation, codegen)  ->  solve
+    parameters, residuals, constraints  ->  problem (+ evaluation, native/)  ->  solve
                                                                      (uncertainty, result)
 
 ``Problem.solve`` calls :func:`casadi_calib.engine.solve.solve`, which takes the problem it is

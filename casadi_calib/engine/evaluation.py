@@ -38,7 +38,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from casadi_calib.engine import codegen
+from casadi_calib.engine.native import codegen
 
 
 def _floats(a: np.ndarray) -> np.ndarray:
@@ -244,9 +244,9 @@ class Chunked:
 
 
 class _NativeWork:
-    """One thread's arrays for a compiled ``_chunks`` call (:data:`.maploop.CHUNKS_SIGNATURE`):
-    the map's argument and result pointers (its work parts included), integer and real work,
-    the steps, and scratch for outputs not kept."""
+    """One thread's arrays for a compiled ``_chunks`` call
+    (:data:`.native.maploop.CHUNKS_SIGNATURE`): the map's argument and result pointers (its work
+    parts included), integer and real work, the steps, and scratch for outputs not kept."""
 
     def __init__(self, function: ca.Function) -> None:
         self.arg = (ctypes.c_void_p * function.sz_arg())()

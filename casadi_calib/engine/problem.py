@@ -29,13 +29,6 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib.engine.chunks import Sampled, Shape, chunk_of, pad_rows, padded_count
-from casadi_calib.engine.codegen import (
-    MapSpec,
-    compile_functions,
-    export,
-    find_compiler,
-    no_compiler_reason,
-)
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.evaluation import (
     Chunked,
@@ -47,30 +40,13 @@ from casadi_calib.engine.evaluation import (
 )
 from casadi_calib.engine.ipopt import GaussNewtonSolver, IpoptSolvers
 from casadi_calib.engine.layout import Layout
+from casadi_calib.engine.native.codegen import MapSpec, compile_functions, export
+from casadi_calib.engine.native.switch import resolve_backend
 from casadi_calib.engine.parameters import Block
 from casadi_calib.engine.residuals import Residual, as_observations
 from casadi_calib.engine.solve import solve
 from casadi_calib.engine.terms import Term, TermBuilder
-from casadi_calib.errors import InputError, ProblemError, warn
-
-_notified_vm = False
-
-
-def _resolve_backend(backend: str) -> str:
-    """ "auto" -> "compiled" when a C compiler is found, else "vm" with a one-line notice."""
-    global _notified_vm
-    if backend != "auto":
-        return backend
-    if find_compiler() is not None:
-        return "compiled"
-    if not _notified_vm:
-        warn(
-            f"{no_compiler_reason()}: using CasADi's virtual machine, which is slower",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-        _notified_vm = True
-    return "vm"
+from casadi_calib.errors import InputError, ProblemError
 
 
 @dataclass
@@ -135,8 +111,11 @@ class Problem(TermBuilder, IpoptSolvers):
                        noise=Noise(sigma=[1e-3] * 3 + [1e-2] * 3))
         result = Problem([block], [fit]).solve({"pose": T_meas.transpose(0, 2, 1).reshape(-1, 16)})
 
-    ``backend``: "compiled" (C, cached), "vm" (CasADi's virtual machine) or "auto" (compiled
-    when a C compiler is found). ``threads``: how many chunks of samples are evaluated side by
+    ``backend``: the one switch of the native path (:mod:`.native.switch`): "compiled" (the
+    engine's C loop, compiled and cached), "vm" (CasADi's own ``Function.map`` and virtual
+    machine) or "auto" (the environment's ``CASADI_CALIB_NATIVE``, 0 for "vm"; else compiled
+    when a C compiler is found); an explicit "compiled" or "vm" wins over the environment.
+    ``threads``: how many chunks of samples are evaluated side by
     side (default: every core this process may use); results do not depend on it.
     """
 
@@ -150,8 +129,6 @@ class Problem(TermBuilder, IpoptSolvers):
         backend: str = "auto",
         threads: int | None = None,
     ) -> None:
-        if backend not in ("auto", "compiled", "vm"):
-            raise InputError(f"backend must be 'auto', 'compiled' or 'vm', got {backend!r}")
         if threads is not None and (not isinstance(threads, int) or threads < 1):
             raise InputError(f"threads must be a whole number >= 1 or None, got {threads!r}")
         # Chunks of samples are evaluated side by side on this many threads.
@@ -160,7 +137,7 @@ class Problem(TermBuilder, IpoptSolvers):
         self.residuals = tuple(residuals)
         self.constraints = tuple(constraints)
         self.ipopt_options = dict(ipopt_options or {})
-        self.backend = _resolve_backend(backend)
+        self.backend = resolve_backend(backend)
         names = [r.name for r in self.residuals]
         if not names or len(set(names)) != len(names):
             raise InputError(f"a problem needs residual terms with distinct names, got {names}")
@@ -472,7 +449,7 @@ class Problem(TermBuilder, IpoptSolvers):
     ) -> dict[str, Any]:
         """Write C code, header, compiled library and a description of the one-sample residual
         and Jacobian of every term (and, given sample counts, of the mapped Gauss-Newton
-        functions the solver uses) into ``out_dir``; see :func:`.codegen.export`."""
+        functions the solver uses) into ``out_dir``; see :func:`.native.codegen.export`."""
         functions = self.sample_functions()
         if counts is not None:
             shape = tuple((padded_count(n), True, False) for n in counts)

@@ -34,8 +34,8 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from casadi_calib.engine.codegen import compile_functions
 from casadi_calib.engine.evaluation import Chunked
+from casadi_calib.engine.native.codegen import compile_functions
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.uncertainty import analyse
 from casadi_calib.errors import DataError

@@ -9,8 +9,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_calib.engine import codegen, simd
-from casadi_calib.engine.codegen import LAST_BUILD, compile_functions
+from casadi_calib.engine.native import codegen, simd
+from casadi_calib.engine.native.codegen import LAST_BUILD, compile_functions
 
 pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 

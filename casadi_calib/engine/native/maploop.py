@@ -27,11 +27,11 @@ from collections.abc import Sequence
 
 import casadi as ca
 
-from casadi_calib.engine import simd
+from casadi_calib.engine.native import simd
 
 VERSION = "loop 4"
-"""Part of a map's cache key (:meth:`~casadi_calib.engine.codegen.MapSpec.identity`): a change
-of the loop's code is a new entry."""
+"""Part of a map's cache key (:meth:`~casadi_calib.engine.native.codegen.MapSpec.identity`): a
+change of the loop's code is a new entry."""
 
 _WORK = re.compile(
     r"int (?P<name>\w+)_work\(casadi_int \*sz_arg, casadi_int\* sz_res, casadi_int \*sz_iw, "
@@ -178,7 +178,7 @@ def loop_source(
     ins, outs = signature
     vector = simd.vector_source(one_sample, n_in, n_out)
     lanes = _lanes(name, n, n_in, n_out, nnz_in, nnz_out, same, offsets, acc) if vector else []
-    lines = [f"/* {name}: {fname} over {n} samples (casadi_calib.engine.maploop) */"]
+    lines = [f"/* {name}: {fname} over {n} samples (casadi_calib.engine.native.maploop) */"]
     if vector:
         lines.append(vector)
         lines.append(f"static const casadi_real {name}_zeros[{max([*nnz_in, 1])}] = {{0}};")

@@ -13,13 +13,11 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.engine import codegen
-from casadi_calib.engine import problem as problem_module
-from casadi_calib.engine.codegen import LAST_BUILD, CompileError, compile_functions
+from casadi_calib.engine.native import codegen
+from casadi_calib.engine.native.codegen import LAST_BUILD, CompileError, compile_functions
 from casadi_calib.engine.parameters import SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Residual, huber
-from casadi_calib.errors import CalibError
 
 pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 SIGMA = np.array([5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3])
@@ -93,7 +91,7 @@ def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
     script = textwrap.dedent("""
         import sys, casadi as ca
         from pathlib import Path
-        from casadi_calib.engine.codegen import compile_functions
+        from casadi_calib.engine.native.codegen import compile_functions
         x = ca.SX.sym("x", 3)
         f = ca.Function("concurrent_probe", [x], [ca.sin(x).T @ ca.exp(x)])
         (g,) = compile_functions([f], directory=Path(sys.argv[1]))
@@ -110,23 +108,6 @@ def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
     assert len(set(outputs)) == 1
     assert len(list(tmp_path.glob("concurrent_probe-*.so"))) == 1
     assert not list(tmp_path.glob("build-*"))  # no temporary folders left behind
-
-
-def test_no_compiler_falls_back_with_one_notice(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("CC", "/nonexistent/cc")
-    monkeypatch.setattr(problem_module, "_notified_vm", False)
-    # the notice names CC, which is what is wrong (it said "no C compiler found (set CC)")
-    with pytest.warns(RuntimeWarning, match=r"CC='/nonexistent/cc' is not a program on the "
-                                            r"PATH \(set CC to an installed C compiler, or "
-                                            r"unset it"):
-        p = chain("auto")
-    assert p.backend == "vm"
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert chain("auto").backend == "vm"  # the notice is said once
-    with pytest.raises(CompileError) as info:
-        chain("compiled").mapped_functions(((2, True, False),))
-    assert isinstance(info.value, CalibError)
 
 
 def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
@@ -270,7 +251,7 @@ def test_export_without_a_compiler_writes_nothing(
     from casadi_calib.pipeline import export_problem
 
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    spec = load_problem(Path(__file__).resolve().parents[2] / "problems" / "force.toml")
+    spec = load_problem(Path(__file__).resolve().parents[3] / "problems" / "force.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no notice besides the error
         with pytest.raises(CompileError, match=r"force.toml: cannot export libforce.so: "

@@ -9,8 +9,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_calib.engine import codegen, maploop
-from casadi_calib.engine.codegen import LAST_BUILD, compile_functions
+from casadi_calib.engine.native import codegen, maploop
+from casadi_calib.engine.native.codegen import LAST_BUILD, compile_functions
 
 pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 
@@ -54,7 +54,7 @@ def test_loop_computes_the_maps_numbers_to_the_bit(
     spec = codegen.MapSpec(one, f"{one.name()}_{n}_{len(same)}", n, same, (0, 1, 2))
     built = spec.build()
     source = spec.source()
-    assert "casadi_calib.engine.maploop" in source
+    assert "casadi_calib.engine.native.maploop" in source
     assert "\nstatic casadi_real casadi_sq(casadi_real x)" in source  # inlined at -O1
     # Without the ISA flags: fused multiply-adds round differently from CasADi's VM.
     (loaded,) = compile_functions([spec], directory=tmp_path, flags=codegen.DEFAULT_FLAGS)
@@ -96,7 +96,7 @@ def test_unexpected_code_falls_back_to_the_map() -> None:
     assert maploop.loop_source(broken, one, "m", 4, (0,), (0,), signature) is None
     assert maploop.loop_source(code, one, one.name(), 4, (0,), (0,), signature) is None
     same_name = codegen.MapSpec(one, one.name(), 4, (0,), (0,))
-    assert "casadi_calib.engine.maploop" not in same_name.source()
+    assert "casadi_calib.engine.native.maploop" not in same_name.source()
     assert "repmat" in same_name.source()
 
 

@@ -43,7 +43,7 @@ from typing import Any
 
 import casadi as ca
 
-from casadi_calib.engine import maploop
+from casadi_calib.engine.native import maploop
 from casadi_calib.errors import CalibError, InputError, warn
 
 DEFAULT_FLAGS = ("-O3",)
@@ -185,7 +185,7 @@ class MapSpec:
 
     def source(self) -> str:
         """The C compiled for the map: the one-sample function's code and a plain loop over
-        the samples (:mod:`~casadi_calib.engine.maploop`: the same numbers as :meth:`build`'s
+        the samples (:mod:`~casadi_calib.engine.native.maploop`: the same numbers as :meth:`build`'s
         map without its copies), or, should CasADi's code not have the expected shape, the
         map's own code."""
         gen = ca.CodeGenerator(f"{self.name}.c")
