@@ -145,6 +145,39 @@ def _switch(items: Sequence[str], default: str) -> str:
     return f"  switch (i) {{\n{cases}    default: return {default};\n  }}\n"
 
 
+def _forward(fname: str) -> str:
+    """The exported call of CasADi's code for ``fname``, forwarding to its static ``casadi_f0``."""
+    return (
+        f"int {fname}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
+        f"casadi_real* w, int mem){{\n  return casadi_f0(arg, res, iw, w, mem);\n}}"
+    )
+
+
+def _first(one_sample: str, part: str) -> str | None:
+    """The first line of ``one_sample`` that holds ``part``."""
+    return next((line for line in one_sample.split("\n") if part in line), None)
+
+
+def refusals(one_sample: str, fname: str) -> list[str]:
+    """What of CasADi's code of the one-sample function ``fname`` the loop relies on and does
+    not find, each with the line found instead (empty: all there). The first two make
+    :func:`loop_source` give None (the map's own code, with its copies, is compiled instead);
+    the third leaves ``casadi_sq`` an external call that gcc -O1 does not inline (:data:`_SQ`).
+    None is an error: the tests ask this of the arm's own function
+    (``tests/engine/native/test_maploop.py``)."""
+    out = []
+    if _forward(fname) not in one_sample:
+        out.append(f"the exported call {fname}(...) forwarding to casadi_f0 (found: "
+                   f"{_first(one_sample, f'int {fname}(')!r})")
+    if _work_sizes(one_sample, fname) is None:
+        out.append(f"{fname}_work declaring four work sizes (found: "
+                   f"{_first(one_sample, f'{fname}_work(')!r})")
+    if "casadi_sq(" in one_sample and _SQ not in one_sample:
+        out.append(f"casadi_sq defined as {_SQ.strip()!r} (found: "
+                   f"{_first(one_sample, 'casadi_sq(casadi_real')!r})")
+    return out
+
+
 def loop_source(
     one_sample: str,
     function: ca.Function,
@@ -157,14 +190,11 @@ def loop_source(
     """C (without the C++ guards) of ``function`` mapped over ``n`` samples under ``name``, from
     ``one_sample``, CasADi's code of ``function`` (``CodeGenerator.dump``), and the map's
     input and output sparsities; None when that code does not have the shape this relies on
-    (its exported call forwarding to ``casadi_f0``, and its work sizes)."""
+    (its exported call forwarding to ``casadi_f0``, and its work sizes: :func:`refusals` says
+    which), or when ``name`` is the function's own."""
     fname = function.name()
-    forward = (
-        f"int {fname}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
-        f"casadi_real* w, int mem){{\n  return casadi_f0(arg, res, iw, w, mem);\n}}"
-    )
     sizes = _work_sizes(one_sample, fname)
-    if name == fname or forward not in one_sample or sizes is None:
+    if name == fname or _forward(fname) not in one_sample or sizes is None:
         return None
     sz_arg, sz_res, sz_iw, sz_w = sizes
     one_sample = one_sample.replace(_SQ, "\nstatic " + _SQ.lstrip("\n"), 1)

@@ -9,8 +9,9 @@ kept from four lanes): the arithmetic works lane by lane as it is; a comparison'
 1.0 or 0.0 (``B2D``), as the scalar ``(a<b)`` does; ``(c?x:0)`` selects x where c is not 0
 (NaN is true in both); functions are called lane by lane (the C library's own, so each lane's
 value is the scalar code's); loads gather the samples' numbers and stores scatter them.
-Anything else in the code, or a work array, and there is no vector version (None): the map
-then evaluates every sample with the scalar code. Nor is there one for code whose calls are
+Anything else in the code, or a work array, and there is no vector version (None, and
+:func:`refusal` names the first line it did not know): the map then evaluates every sample
+with the scalar code. Nor is there one for code whose calls are
 more than :data:`MAX_CALL_SHARE` of its lines: a call per lane costs what the scalar code
 does, so the arm's prepare pass (12 sin/cos in 996 lines) ran no faster.
 
@@ -97,33 +98,38 @@ def _prelude(lanes: int) -> str:
     )
 
 
+_HEAD = re.compile(
+    r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, "
+    r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n"
+)
+
+
 def _body(one_sample: str) -> list[str] | None:
     """The lines of ``casadi_f0``'s body in CasADi's code, or None."""
-    head = re.search(
-        r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, "
-        r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n", one_sample
-    )
+    head = _HEAD.search(one_sample)
     if head is None:
         return None
     end = one_sample.find("\n}\n", head.end())
     return None if end < 0 else one_sample[head.end() : end].split("\n")
 
 
-def vector_source(one_sample: str, n_in: int, n_out: int) -> str | None:
-    """C of ``casadi_f0_v4`` (module docstring) from CasADi's code of a one-sample function
-    with ``n_in`` inputs and ``n_out`` outputs, or None when a line is not of a known shape."""
+def _rewrite(one_sample: str, n_in: int, n_out: int) -> tuple[str | None, str | None]:
+    """(``casadi_f0_v4``'s C, None), or (None, why there is none: the first line of CasADi's
+    code not of a known shape, quoted, or the calls' share)."""
     body = _body(one_sample)
     if body is None:
-        return None
+        found = next((line for line in one_sample.split("\n") if "casadi_f0(" in line), None)
+        return None, ("no casadi_f0 of the expected signature and body (its first line: "
+                      f"{found!r})")
     out = []
-    for line in body:
+    for number, line in enumerate(body, 1):
         text = line.strip()
         if not text:
             continue
         if text.startswith("casadi_real ") and text.endswith(";"):
             names = [n.strip() for n in text[len("casadi_real ") : -1].split(",")]
             if not all(re.fullmatch(_A, n) for n in names):
-                return None
+                return None, f"line {number} of casadi_f0 declares other than locals: {text!r}"
             out.append("  v4 " + ", ".join(names) + ";")
             continue
         for pattern, replacement in _RULES:
@@ -131,10 +137,28 @@ def vector_source(one_sample: str, n_in: int, n_out: int) -> str | None:
                 out.append("  " + pattern.sub(replacement, text))
                 break
         else:
-            return None
+            return None, f"line {number} of casadi_f0 is of no known shape: {text!r}"
     code = "\n".join(out)
-    if code.count("=F1(") + code.count("=F2(") > MAX_CALL_SHARE * len(out):
-        return None
+    calls = code.count("=F1(") + code.count("=F2(")
+    if calls > MAX_CALL_SHARE * len(out):
+        return None, (f"{calls} calls in {len(out)} lines, above MAX_CALL_SHARE "
+                      f"{MAX_CALL_SHARE} (a call per lane costs what the scalar code does)")
     signature = (f"static int casadi_f0_v4(const casadi_real* (*arg)[{max(n_in, 1)}], "
                  f"casadi_real* (*res)[{max(n_out, 1)}])")
-    return _prelude(LANES) + signature + " {\n" + code + "\n}\n#endif\n"
+    return _prelude(LANES) + signature + " {\n" + code + "\n}\n#endif\n", None
+
+
+def vector_source(one_sample: str, n_in: int, n_out: int) -> str | None:
+    """C of ``casadi_f0_v4`` (module docstring) from CasADi's code of a one-sample function
+    with ``n_in`` inputs and ``n_out`` outputs, or None when a line is not of a known shape or
+    calls are too large a share (:func:`refusal` says which)."""
+    return _rewrite(one_sample, n_in, n_out)[0]
+
+
+def refusal(one_sample: str, n_in: int, n_out: int) -> str | None:
+    """Why :func:`vector_source` gives no rewrite of ``one_sample`` (None: it gives one): the
+    first line of CasADi's code it does not know, quoted with its number in ``casadi_f0``, or
+    the share of calls. A CasADi whose code changed shape makes every map fall back to the
+    scalar code, about 40 % slower on the arm, without an error: the tests ask this of the
+    arm's own function (``tests/engine/native/test_maploop.py``)."""
+    return _rewrite(one_sample, n_in, n_out)[1]

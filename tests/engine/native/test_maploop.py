@@ -9,8 +9,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_calib.engine.native import codegen, maploop
+from casadi_calib.engine.native import codegen, maploop, simd
 from casadi_calib.engine.native.codegen import LAST_BUILD, compile_functions
+from casadi_calib.errors import FitQualityWarning
 
 pytestmark = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
 
@@ -98,6 +99,95 @@ def test_unexpected_code_falls_back_to_the_map() -> None:
     same_name = codegen.MapSpec(one, one.name(), 4, (0,), (0,))
     assert "casadi_calib.engine.native.maploop" not in same_name.source()
     assert "repmat" in same_name.source()
+
+
+def test_each_expectation_the_loop_misses_is_named_with_the_line_found() -> None:
+    """:func:`maploop.refusals` names every shape of CasADi's code the loop relies on that a
+    changed CasADi might no longer write: the forwarding call and the work sizes (without
+    them, no loop), and casadi_sq's definition (without it, an external call per square)."""
+    one = _sx_function()
+    gen = ca.CodeGenerator("x.c")
+    gen.add(one)
+    code = gen.dump()
+    assert maploop.refusals(code, one.name()) == []
+    assert "casadi_sq(" in code  # the probe's squares, so the third expectation is tested
+    signature = codegen._signature(codegen.MapSpec(one, "m", 4, (0,), (0,)))
+    forward = code.replace("return casadi_f0(arg, res, iw, w, mem);", "return casadi_f1(arg);")
+    (why,) = maploop.refusals(forward, one.name())
+    assert why.startswith("the exported call probe_one(...) forwarding to casadi_f0 (found: ")
+    assert "int probe_one(const casadi_real** arg" in why
+    work = code.replace("  if (sz_w) *sz_w = ", "  if (sz_w) *sz_w = 1 + ", 1)
+    assert maploop.loop_source(work, one, "m", 4, (0,), (0,), signature) is None
+    (why,) = maploop.refusals(work, one.name())
+    assert why.startswith("probe_one_work declaring four work sizes (found: ")
+    square = code.replace("casadi_real casadi_sq(casadi_real x) { return x*x;}",
+                          "static inline casadi_real casadi_sq(casadi_real x) { return x*x; }")
+    assert maploop.loop_source(square, one, "m", 4, (0,), (0,), signature) is not None
+    (why,) = maploop.refusals(square, one.name())
+    assert why == ("casadi_sq defined as 'casadi_real casadi_sq(casadi_real x) { return x*x;}' "
+                   "(found: 'static inline casadi_real casadi_sq(casadi_real x) { return x*x; "
+                   "}')")
+
+
+def _arm_maps(monkeypatch: pytest.MonkeyPatch) -> list[codegen.MapSpec]:
+    """The maps the arm's calibration would compile (``Problem.mapped_functions`` asks
+    ``compile_functions`` for them), captured there and built as CasADi's maps instead: the
+    default solve (diagonal whitening shared by the samples) and one with the base's
+    covariance (a full whitening matrix per sample, as the arm kind solves), 30 samples each."""
+    from casadi_calib.calibrations.arm import ArmCalibrator
+    from casadi_calib.calibrations.chain import planar_base
+    from casadi_calib.engine import problem as problem_module
+    from casadi_calib.robot.model import bundled_urdf, load_urdf
+    from tests.calibrations.test_arm import SP, SR, simulate
+
+    captured: list[codegen.MapSpec] = []
+
+    def capture(specs: list[codegen.MapSpec], **_: object) -> list[ca.Function]:
+        captured.extend(specs)
+        return [spec.build() for spec in specs]
+
+    monkeypatch.setattr(problem_module, "compile_functions", capture)
+    cal = ArmCalibrator(load_urdf(bundled_urdf("mobile_ur10")), backend="compiled")
+    q, q_b, T_wt = simulate(np.random.default_rng(2), cal, n=30)
+    cal.solve(q, T_wt, q_b=q_b)
+    cov_wb = np.diag([SP] * 3 + [SR] * 3) ** 2
+    with pytest.warns(FitQualityWarning, match="below"):  # the simulated base is exact
+        cal.solve(q, T_wt, T_wb=planar_base(q_b), cov_T_wb=cov_wb)
+    return captured
+
+
+def test_the_arms_maps_are_our_loop_two_samples_a_register(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The C the arm's calibration compiles, generated from its own one-sample functions: every
+    map is our loop (not CasADi's map's code, with its copies) with casadi_sq inlined, and each
+    Gauss-Newton function is rewritten two samples a register; the prepare function stays
+    scalar for its calls' share and for no other reason. A CasADi whose generated code changed
+    shape fails here, naming its version and what was not recognised, instead of leaving the
+    arm's passes 40 % slower without a word (engine/native/simd.py)."""
+    specs = _arm_maps(monkeypatch)
+    names = [spec.name for spec in specs]
+    assert any("gauss_newton" in n and "_diag" in n for n in names), names
+    assert any("gauss_newton" in n and "_diag" not in n for n in names), names
+    assert any("prepare" in n for n in names), names
+    version = ca.CasadiMeta.version()
+    for spec in specs:
+        gen = ca.CodeGenerator(f"{spec.name}.c")
+        gen.add(spec.function)
+        code = gen.dump()
+        fname = spec.function.name()
+        missing = maploop.refusals(code, fname)
+        assert missing == [], f"CasADi {version}: the loop of {spec.name} misses {missing}"
+        source = spec.source()
+        assert f"{fname} over {spec.n} samples (casadi_calib.engine.native.maploop)" in source
+        why = simd.refusal(code, spec.function.n_in(), spec.function.n_out())
+        if "prepare" in spec.name:
+            assert why is not None and "above MAX_CALL_SHARE" in why, (
+                f"CasADi {version}: {spec.name}: {why}")
+            assert "CASADI_CALIB_SIMD" not in source
+        else:
+            assert why is None, f"CasADi {version}: {spec.name} is not rewritten: {why}"
+            assert "CASADI_CALIB_SIMD" in source and "casadi_f0_v4(argv, resv)" in source
 
 
 def test_a_pass_runs_its_chunks_in_one_native_call_with_the_same_numbers(tmp_path: Path) -> None:

@@ -52,11 +52,26 @@ def test_the_rewrite_covers_the_probe_and_refuses_what_it_does_not_know() -> Non
     assert vector is not None and "static int casadi_f0_v4" in vector
     for macro in ("LD(", "ST(", "B2D(", "SEL(", "F1(sqrt", "F2(atan2", "V4("):
         assert macro in vector, macro
-    assert simd.vector_source(code.replace("a00=", "w[0]=a00; a00=", 1), 3, 3) is None
+    assert simd.refusal(code, 3, 3) is None
+    doctored = code.replace("a00=", "w[0]=a00; a00=", 1)
+    assert simd.vector_source(doctored, 3, 3) is None
+    line = next(text.strip() for text in doctored.split("\n") if "w[0]=a00;" in text)
+    why = simd.refusal(doctored, 3, 3)
+    assert why is not None and why.startswith("line ") and why.endswith(
+        f" of casadi_f0 is of no known shape: {line!r}"), why
+    declared = code.replace("casadi_real a0", "casadi_real w0, a0", 1)
+    assert simd.vector_source(declared, 3, 3) is None
+    assert "declares other than locals: 'casadi_real w0, a0" in str(simd.refusal(declared, 3, 3))
     assert simd.vector_source("no such function", 3, 3) is None
+    assert simd.refusal("no such function", 3, 3) == (
+        "no casadi_f0 of the expected signature and body (its first line: None)")
+    renamed = code.replace("casadi_real* w, int mem) {", "casadi_real* w, int mem, int x) {", 1)
+    assert "(its first line: 'static int casadi_f0(const casadi_real** arg" in str(
+        simd.refusal(renamed, 3, 3))
     many = ca.CodeGenerator("y.c")
     many.add(_arithmetic(calls=12))  # 12 calls in some 700 lines: above MAX_CALL_SHARE
     assert simd.vector_source(many.dump(), 3, 3) is None
+    assert "12 calls in " in str(simd.refusal(many.dump(), 3, 3))
 
 
 @pytest.mark.parametrize("n", [37, 64])
