@@ -116,7 +116,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "outputs/launch": ("tests/outputs/test_urdf.py", "tests/outputs/test_launch.py"),
     "engine/__init__": ("tests/engine/test_solve.py",),
     "engine/blas": ("tests/engine/test_blas.py",),
-    "engine/chi2": ("tests/engine/test_quality.py", "tests/engine/test_quality_estimated_noise.py"),
+    "engine/chi2": ("tests/engine/test_chi2.py", "tests/engine/test_quality.py"),
     "engine/chunks": ("tests/engine/test_evaluation.py",),
     "engine/native/codegen": ("tests/engine/native/test_codegen.py",
                               "tests/engine/native/test_maploop.py"),

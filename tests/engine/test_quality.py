@@ -1,5 +1,5 @@
-"""The fit-quality gate: chi-square functions against scipy, false alarms on clean data,
-alarms on the silent failures (a constraint or a fixed component against the data)."""
+"""The fit-quality gate: false alarms on clean data, alarms on the silent failures (a
+constraint or a fixed component against the data)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,12 @@ import pytest
 from scipy import stats
 
 from casadi_calib import lie
-from casadi_calib.engine.chi2 import chi2_cdf, chi2_interval, chi2_quantile, chi2_sf
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Residual, huber
 from casadi_calib.engine.solve import se3_thresholds
-from casadi_calib.errors import CalibError, CalibWarning, FitQualityWarning, WeakParameterWarning
+from casadi_calib.errors import CalibWarning, FitQualityWarning, WeakParameterWarning
 
 SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
 
@@ -43,33 +42,6 @@ def problem(loss: object = None, constraints: tuple = (), **block: object) -> Pr
         **({"loss": loss} if loss is not None else {}),
     )
     return Problem([SE3Block("T", np.eye(4), **block)], [fit], constraints)  # type: ignore[arg-type]
-
-
-@pytest.mark.parametrize("k", [0.5, 1, 2, 3, 7, 44, 445, 1e4, 3e5, 5e6])
-def test_chi2_functions_match_scipy(k: float) -> None:
-    for p in (1e-6, 5e-4, 0.05, 0.5, 0.95, 1 - 5e-4, 1 - 1e-6):
-        x = stats.chi2.ppf(p, k)
-        assert chi2_quantile(p, k) == pytest.approx(x, rel=1e-9 if k <= 1e6 else 2e-6)
-        if k <= 1e6:
-            assert chi2_cdf(x, k) == pytest.approx(p, rel=1e-9)
-            assert chi2_sf(x, k) == pytest.approx(1 - p, rel=1e-9)
-    lo, hi = chi2_interval(k)
-    assert (lo, hi) == pytest.approx(stats.chi2.ppf([5e-4, 1 - 5e-4], k), rel=2e-6)
-
-
-def test_chi2_quantiles_are_kept_per_probability_and_dof() -> None:
-    """A second solve with as many residuals asks the same quantiles: answered from the cache,
-    the number computed the first time; a bad dof is refused every time."""
-    chi2_quantile.cache_clear()
-    first = chi2_interval(59988)
-    assert chi2_quantile.cache_info().misses == 2 and chi2_quantile.cache_info().hits == 0
-    assert chi2_interval(59988) == first
-    assert chi2_quantile.cache_info().hits == 2
-    assert first == (chi2_quantile.__wrapped__(5e-4, 59988), chi2_quantile.__wrapped__(
-        1 - 5e-4, 59988))
-    for _ in range(2):
-        with pytest.raises(CalibError, match="degrees of freedom"):
-            chi2_quantile(0.5, 0)
 
 
 def test_chi2_of_a_correctly_weighted_fit_lies_in_range_with_mean_dof() -> None:

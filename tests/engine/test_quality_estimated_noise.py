@@ -1,5 +1,5 @@
 """The fit-quality gate with a noise estimated from the data (engine/quality.py's module doc):
-the F distribution's functions against scipy, the range against Monte Carlo draws of residuals
+the range against Monte Carlo draws of residuals
 whitened by an estimated variance (false alarms and quantile fractions within binomial standard
 errors of the nominal), the range unchanged for known noise, the pooled estimate's degrees of
 freedom (io/noise.py) against the trace formula written out with matrices, and the plumbing
@@ -16,7 +16,7 @@ import pytest
 from scipy import stats
 
 import casadi_calib
-from casadi_calib.engine.chi2 import chi2_interval, f_cdf, f_quantile, f_sf
+from casadi_calib.engine.chi2 import chi2_interval, f_quantile
 from casadi_calib.engine.quality import TermSamples, assess, gate_range, range_parameters
 from casadi_calib.engine.residuals import Noise, Observations, Residual
 from casadi_calib.errors import InputError
@@ -25,16 +25,6 @@ from casadi_calib.outputs.provenance import fit_quality
 
 ROOT = Path(__file__).resolve().parents[2]
 TAIL = 5e-4  # each side of the gate's 99.9 % range
-
-
-@pytest.mark.parametrize(("d1", "d2"), [(1, 3), (4.5, 12), (73, 517), (449, 513), (5e4, 300),
-                                        (2e6, 800)])
-def test_f_functions_match_scipy(d1: float, d2: float) -> None:
-    for p in (1e-6, TAIL, 0.05, 0.5, 0.95, 1 - TAIL, 1 - 1e-6):
-        x = stats.f.ppf(p, d1, d2)
-        assert f_quantile(p, d1, d2) == pytest.approx(x, rel=1e-8)
-        assert f_cdf(x, d1, d2) == pytest.approx(p, rel=1e-8)
-        assert f_sf(x, d1, d2) == pytest.approx(1 - p, rel=1e-8)
 
 
 @pytest.mark.parametrize("dof", [1, 7, 73, 449, 3e5])
