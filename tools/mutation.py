@@ -127,6 +127,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/evaluation": ("tests/engine/test_evaluation.py", "tests/engine/native/test_maploop.py"),
     "engine/ipopt": ("tests/engine/test_solve.py", "tests/engine/test_quality.py"),
     "engine/layout": ("tests/engine/test_solve.py", "tests/engine/test_evaluation.py"),
+    "engine/native/entry": ("tests/engine/native/test_maploop.py",),
     "engine/native/maploop": ("tests/engine/native/test_maploop.py",
                               "tests/engine/native/test_codegen.py"),
     "engine/memory": ("tests/engine/test_memory.py",),

@@ -25,7 +25,6 @@ whitened residual and robust weight, so the residual report of the start and of 
 
 from __future__ import annotations
 
-import ctypes
 import itertools
 import os
 import threading
@@ -38,7 +37,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from casadi_calib.engine.native import codegen
+from casadi_calib.engine.native.entry import NativeWork, chunks_entry, run_chunks
 
 
 def _floats(a: np.ndarray) -> np.ndarray:
@@ -104,17 +103,18 @@ class Chunked:
         self.reduced = tuple(reduced)
         self.threads = max(1, int(threads))
         # A map compiled by codegen runs a thread's chunks in one call (maploop's _chunks).
-        self._native = codegen.chunks_entry(function)
+        self._native = chunks_entry(function)
         self._busy = threading.Lock()
         self._in = [function.nnz_in(i) for i in range(function.n_in())]
         self._out = [function.nnz_out(j) for j in range(function.n_out())]
         self._buffers = [self._work() for _ in range(self.threads)]
 
     def _work(self) -> Any:
-        """One thread's buffers: a ``FunctionBuffer`` or, natively, :class:`_NativeWork`."""
+        """One thread's buffers: a ``FunctionBuffer`` or, natively, a
+        :class:`~.native.entry.NativeWork`."""
         if self._native is None:
             return self.function.buffer()
-        return _NativeWork(self.function)
+        return NativeWork(self.function)
 
     def __call__(
         self,
@@ -195,25 +195,13 @@ class Chunked:
             self._busy.release()
 
     def _run_native(
-        self, work: _NativeWork, counter: np.ndarray, chunks: int, arrays: list[np.ndarray],
+        self, work: NativeWork, counter: np.ndarray, chunks: int, arrays: list[np.ndarray],
         outputs: list[Any],
     ) -> None:
         """This thread's chunks in one call of the compiled ``_chunks`` entry (the GIL
-        released): every input and output at its chunk 0, stepped a chunk at a time (shared
-        inputs and outputs not kept by 0: their scratch is this thread's)."""
-        for i, (a, s) in enumerate(zip(arrays, self.per_sample, strict=True)):
-            work.arg[i] = a.ctypes.data
-            work.arg_step[i] = self._in[i] if s else 0
-        for j, (o, size) in enumerate(zip(outputs, self._out, strict=True)):
-            if o is None:  # not kept: one chunk's scratch, written over by every chunk
-                work.res[j] = work.scratch(j, size)
-                work.res_step[j] = 0
-            else:
-                work.res[j] = o.ctypes.data
-                work.res_step[j] = size
-        failed = self._native(work.arg, work.res, work.iw.ctypes.data, work.w.ctypes.data,
-                              work.arg_step, work.res_step, counter.ctypes.data, chunks)
-        if failed:
+        released, :func:`.native.entry.run_chunks`)."""
+        steps = [size if s else 0 for size, s in zip(self._in, self.per_sample, strict=True)]
+        if run_chunks(self._native, work, arrays, steps, outputs, self._out, counter, chunks):
             raise RuntimeError(f"{self.function.name()}: evaluation failed")
 
     def _run_chunks(
@@ -241,26 +229,6 @@ class Chunked:
             run()
             if buffer.ret():
                 raise RuntimeError(f"{self.function.name()}: evaluation failed")
-
-
-class _NativeWork:
-    """One thread's arrays for a compiled ``_chunks`` call
-    (:data:`.native.maploop.CHUNKS_SIGNATURE`): the map's argument and result pointers (its work
-    parts included), integer and real work, the steps, and scratch for outputs not kept."""
-
-    def __init__(self, function: ca.Function) -> None:
-        self.arg = (ctypes.c_void_p * function.sz_arg())()
-        self.res = (ctypes.c_void_p * function.sz_res())()
-        self.iw = np.zeros(max(1, function.sz_iw()), dtype=np.int64)
-        self.w = np.zeros(max(1, function.sz_w()))
-        self.arg_step = (ctypes.c_longlong * max(1, function.n_in()))()
-        self.res_step = (ctypes.c_longlong * max(1, function.n_out()))()
-        self._scratch: dict[int, np.ndarray] = {}
-
-    def scratch(self, j: int, size: int) -> int:
-        if j not in self._scratch:
-            self._scratch[j] = np.empty(size)
-        return int(self._scratch[j].ctypes.data)
 
 
 def _claimed(counter: Iterator[int], chunks: int) -> Iterator[int]:

@@ -26,7 +26,6 @@ IPOPT's gradient and Hessian from separately compiled functions.
 from __future__ import annotations
 
 import atexit
-import ctypes
 import fcntl
 import hashlib
 import os
@@ -39,7 +38,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 import casadi as ca
 
@@ -280,6 +278,11 @@ def _verified(path: Path) -> bool:
     return len(data) == int(size) and _digest(data) == digest
 
 
+LIBRARY_ATTRIBUTE = "_casadi_calib_library"
+"""Set on a function this module loaded: its library's path, where :mod:`.entry` finds the
+``<name>_chunks`` entry."""
+
+
 def _try_load(name: str, path: Path, expected: Signature) -> ca.Function | None:
     if not _verified(path):
         return None
@@ -289,25 +292,8 @@ def _try_load(name: str, path: Path, expected: Signature) -> ca.Function | None:
         return None
     if not _matches(loaded, expected):
         return None
-    setattr(loaded, "_casadi_calib_library", str(path))  # noqa: B010  (for chunks_entry)
+    setattr(loaded, LIBRARY_ATTRIBUTE, str(path))
     return loaded
-
-
-def chunks_entry(function: ca.Function) -> Any:
-    """The ``<name>_chunks`` entry (:data:`.maploop.CHUNKS_SIGNATURE`) of a map this module
-    compiled and loaded, as a ``ctypes`` function (which releases the GIL while it runs), or
-    None (not compiled here, or its code is CasADi's map's). The library stays loaded while
-    the entry is held."""
-    path = getattr(function, "_casadi_calib_library", None)
-    if path is None:
-        return None
-    try:
-        entry = getattr(ctypes.CDLL(path), f"{function.name()}_chunks")
-    except (OSError, AttributeError):
-        return None
-    entry.restype = ctypes.c_int
-    entry.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_void_p, ctypes.c_longlong]
-    return entry
 
 
 _BUILD_AGE_S = 10.0

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_calib.engine.native import codegen, maploop, simd
+from casadi_calib.engine.native import codegen, entry, maploop, simd
 from casadi_calib.engine.native.codegen import LAST_BUILD, compile_functions
 from casadi_calib.errors import FitQualityWarning
 
@@ -201,8 +201,8 @@ def test_a_pass_runs_its_chunks_in_one_native_call_with_the_same_numbers(tmp_pat
     one = _sx_function()
     spec = codegen.MapSpec(one, "native_probe_16", 16, (0, 2), (0, 1, 2))
     (loaded,) = compile_functions([spec], directory=tmp_path)
-    assert codegen.chunks_entry(loaded) is not None
-    assert codegen.chunks_entry(spec.build()) is None  # not compiled here: the loop
+    assert entry.chunks_entry(loaded) is not None
+    assert entry.chunks_entry(spec.build()) is None  # not compiled here: the loop
     rng = np.random.default_rng(5)
     n = 16 * 37
     args = [rng.normal(size=loaded.nnz_in(0)), rng.normal(size=(n, loaded.nnz_in(1) // 16)),
