@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -36,7 +37,14 @@ from pathlib import Path
 from typing import TextIO
 
 from casadi_calib import __version__
-from casadi_calib.batch import load_batch, print_progress, run_batch, summary_table
+from casadi_calib.batch import (
+    SOLVED,
+    Outcome,
+    load_batch,
+    print_progress,
+    run_batch,
+    summary_table,
+)
 from casadi_calib.check import check_data
 from casadi_calib.demo import run_demo
 from casadi_calib.engine.memory import keep_freed_memory
@@ -230,19 +238,45 @@ def _solve(args: argparse.Namespace) -> int:
         for name, why in o.unwritten.items():
             print(f"casadi-calib: warning: {o.file}: {o.name} solved, but {name} was not "
                   f"written: {why}", file=sys.stderr)
+    folders, index = _written(args.out, outcomes, report=not args.no_report)
     if args.json:
-        print(dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}))
+        print(dumps({"ok": ok, "results": str(args.out) if folders else None,
+                     "index": None if index is None else str(index),
+                     "problems": [o.as_dict() for o in outcomes]}))
     else:
         print(summary_table(outcomes))
         if args.verbose:
             for o in outcomes:
                 if o.summary:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
+        print(_where(args.out, folders, index))
     if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
     if any(o.unwritten for o in outcomes):
         return EXIT_NOT_WRITTEN
     return EXIT_SUSPECT if not ok else 0
+
+
+def _written(out: Path, outcomes: Sequence[Outcome], report: bool
+             ) -> tuple[list[Path], Path | None]:
+    """The result folders a batch wrote under ``out``, and its ``index.html`` when written
+    (:func:`casadi_calib.batch.run_batch` writes it when a problem solved and reports are on,
+    or names it among the files not written)."""
+    folders = [o.folder for o in outcomes if o.status in SOLVED and o.folder is not None]
+    index = out / "index.html"
+    unwritten = {name for o in outcomes for name in o.unwritten}
+    return folders, index if report and folders and str(index) not in unwritten else None
+
+
+def _where(out: Path, folders: Sequence[Path], index: Path | None) -> str:
+    """The summary's last lines: where the result folders and the batch's index are."""
+    if not folders:
+        return f"results: none written to {out}"
+    names = ", ".join(f.name for f in folders)
+    lines = [f"results: {out}{os.sep} ({names})"]
+    if index is not None:
+        lines.append(f"report:  {index}")
+    return "\n".join(lines)
 
 
 def _check(args: argparse.Namespace) -> int:

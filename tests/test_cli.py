@@ -27,7 +27,9 @@ BUNDLED = sorted(PROBLEMS.glob("*.toml"))
 
 
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    # this tree's package first, also from another cwd (not an installed copy elsewhere)
+    path = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "PYTHONPATH": path}
     return subprocess.run(
         [sys.executable, "-m", "casadi_calib.cli", *args],
         capture_output=True,
@@ -231,6 +233,41 @@ def test_a_broken_file_does_not_stop_the_others(tmp_path: Path) -> None:
     assert (tmp_path / "out" / "base_yaw" / "result.json").exists()
     assert (tmp_path / "out" / "force" / "result.json").exists()
     assert not (tmp_path / "out" / "broken").exists()
+
+
+def test_solve_says_where_it_wrote_the_results(tmp_path: Path) -> None:
+    """Issue 30: the summary ends with the result folder (as given by --out) and index.html,
+    paths that exist; --json carries the same as ``results`` and ``index``; --no-report names
+    no index; a batch that wrote nothing says so."""
+    files = [str(PROBLEMS / "base_yaw.toml"), str(PROBLEMS / "force.toml")]
+    result = run_cli("solve", *files, "--out", "here", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[-2:] == [
+        f"results: here{os.sep} (base_yaw, force)", f"report:  {Path('here', 'index.html')}"]
+    assert (tmp_path / "here" / "index.html").is_file()
+    assert (tmp_path / "here" / "force" / "result.json").is_file()
+
+    printed = run_cli("solve", *files, "--out", "here", "--json", cwd=tmp_path)
+    assert printed.returncode == 0, printed.stderr
+    doc = json.loads(printed.stdout)
+    assert (doc["results"], doc["index"]) == ("here", str(Path("here", "index.html")))
+
+    bare = run_cli("solve", files[1], "--out", "bare", "--no-report", cwd=tmp_path)
+    assert bare.returncode == 0, bare.stderr
+    assert bare.stdout.splitlines()[-1] == f"results: bare{os.sep} (force)"
+    assert not (tmp_path / "bare" / "index.html").exists()
+    assert json.loads(run_cli("solve", files[1], "--out", "bare", "--no-report", "--json",
+                              cwd=tmp_path).stdout)["index"] is None
+
+    broken = tmp_path / "broken.toml"
+    broken.write_text('kind = "force"\n[data]\nbags = ["missing.bag"]\nwrench_topic = "/ft"\n')
+    failed = run_cli("solve", str(broken), "--out", "none", cwd=tmp_path)
+    assert failed.returncode == 1
+    assert failed.stdout.splitlines()[-1] == "results: none written to none"
+    doc = json.loads(run_cli("solve", str(broken), "--out", "none", "--json",
+                             cwd=tmp_path).stdout)
+    assert (doc["results"], doc["index"]) == (None, None)
+    assert not (tmp_path / "none").exists()
 
 
 def test_bad_data_fails_that_problem_in_one_line(tmp_path: Path) -> None:

@@ -116,3 +116,18 @@ def test_the_plan_example_plans_as_written(tmp_path: Path,
         capsys.readouterr().err
     poses = yaml.safe_load((tmp_path / "plan" / "poses.yaml").read_text())
     assert len(poses["poses"]) == tomllib.loads(block)["plan"]["poses"] == 6
+
+
+def test_the_documented_json_fields_are_what_json_prints(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """The doc's `--json` field list (the result folders' section), the top level's keys and a
+    problem's, against what `casadi-calib solve problems/*.toml --json` printed."""
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index("`--json` prints, instead of the table, `")
+    shape = text[start:].split("`")[3].replace("\n", " ")  # the code span after the words
+    outer, inner = re.fullmatch(r"\{(.*)\[\{(.*)\}\]\}", shape).groups()  # type: ignore[union-attr]
+    printed = bundled_solved[1]
+    assert re.findall(r'"(\w+)":', outer) == list(printed)
+    fields = [f.strip() for f in inner.split(",")]
+    for problem in printed["problems"]:
+        assert fields == list(problem), problem["name"]
