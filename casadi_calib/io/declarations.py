@@ -223,9 +223,12 @@ class TfSource:
             table.seen.add(name)
             return default
         t = table.table(name)
+        t.expect(("frame", "reference", "topics"))
         frame, reference = t.string("frame", None), t.string("reference", None)
         for key, value in (("frame", frame), ("reference", reference)):
-            if not value or not value.strip("/"):
+            if value is None:
+                raise t.missing(key, "a TF frame name")
+            if not value.strip("/"):
                 raise t.fail(key, "missing: a TF frame name")
         topics = t.strings("topics", ("/tf", "/tf_static"))
         if not topics:
@@ -244,7 +247,7 @@ class Bags:
         if not table.has(name):
             if default is None:  # an optional recording (e.g. a separate validation one)
                 return ()
-            raise table.fail(name, "missing: the recording's bag files (relative to this file)")
+            raise table.missing(name, "the recording's bag files (relative to this file)")
         names = table.strings(name)
         if not names:
             raise table.fail(name, "expected at least one bag")
@@ -330,7 +333,7 @@ class Key:
         if self.default is REQUIRED:
             if not table.has(self.name):
                 table.get(self.name, object, None, "")
-                raise table.fail(self.name, f"missing: {self.missing or self.meaning}")
+                raise table.missing(self.name, self.missing or self.meaning)
             return self.type.read(table, self.name, None)
         return self.type.read(table, self.name, self.default)
 

@@ -77,6 +77,9 @@ ROOT_KEYS = (
     Key("description", Text(), "", "free text"),
 )
 """The top level of every file."""
+TABLES = ("data", "uses", "robot", "parameters", "constraints", "options", "noise", "outputs",
+          "plan", "verify")
+"""The tables a file may hold (each kind takes some of them)."""
 STAMP = Key("stamp", Text(("header", "receive")), "header", "which time stamps to use")
 _DEFAULTS = StaticConfig()
 
@@ -128,6 +131,7 @@ def _refuse(kind: Any, table: Table, key: str, default: str) -> SpecError:
 
 def _declared(kind: Any, table: Table, keys: tuple[Key, ...]) -> dict[str, Any]:
     """The kind's keys of ``table``, read in the order declared; unknown keys are refused."""
+    table.expect(key.name for key in keys)
     values = {key.name: key.read(table) for key in keys}
     for key in table.data:
         if key not in values and (table.name, key) in kind.refused:
@@ -145,6 +149,8 @@ def _data(file: File, root: Table, kind: Any) -> tuple[dict, dict, Offset, dict,
             raise root.fail("data", f"a {kind.name} problem reads no recordings")
         return {}, {}, 0, {}, {}
     data = root.table("data")
+    data.expect(key.name for key in (*kind.bags, *kind.table_keys("data"), STAMP))
+    data.expect(("static",))
     read = {key.name: key.read(data) for key in kind.bags}
     bags = {name: paths for name, paths in read.items() if paths}  # an optional one not given
     values = {key.name: key.read(data) for key in kind.table_keys("data")}
@@ -266,9 +272,10 @@ def _constraints(file: File, root: Table, kind: Any) -> tuple[ConstraintSpec, ..
         if not isinstance(entry, dict):
             raise root.fail("constraints", f"entry {k}: expected a table, got {describe(entry)}")
         t = Table(file, "constraints", entry, k)
+        t.expect(("target", "equals", "lower", "upper"))
         target = t.string("target", None)
         if target is None:
-            raise t.fail("target", f"entry {k}: missing, e.g. target = \"{kind.blocks[0]}.z\"")
+            raise t.missing("target", f"e.g. target = \"{kind.blocks[0]}.z\" (entry {k})")
         block, _, component = target.partition(".")
         if block not in kind.blocks or component not in CONSTRAINT_COMPONENTS:
             raise t.fail("target", f"{target!r}: expected {' or '.join(kind.blocks)} and a "
@@ -349,9 +356,11 @@ def parse_problem(path: Path, text: str, kinds: Mapping[str, Any]) -> ProblemSpe
     except tomllib.TOMLDecodeError as err:
         raise SpecError(f"{path}: not valid TOML: {err}", path=path) from err
     root = Table(file, "", raw)
+    root.expect(key.name for key in ROOT_KEYS)
+    root.expect(TABLES)
     name = root.string("kind", None, tuple(kinds))
     if name is None:
-        raise root.fail("kind", f"missing: one of {', '.join(kinds)}")
+        raise root.missing("kind", f"one of {', '.join(kinds)}")
     kind = kinds[name]
     problem = root.string("name", path.stem)
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", problem) or problem.startswith("."):

@@ -3,9 +3,10 @@ file, the line where the key (or its table) is, the key's full name and what was
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,15 +58,40 @@ def find_line(text: str, table: str, key: str, entry: int = 0) -> int | None:
     return None
 
 
+def nearest(name: str, known: set[str] | list[str]) -> str | None:
+    """The known key spelled most like ``name`` (:func:`difflib.get_close_matches`, its ratio
+    ``2 M / T`` of matching characters at least 0.6), or None."""
+    found = difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.6)
+    return found[0] if found else None
+
+
 class Table:
-    """One table of the file: typed access to its keys, and unknown keys reported at the end."""
+    """One table of the file: typed access to its keys, and unknown keys reported at the end
+    (named with the nearest known key), or before a missing key they may be a misspelling of."""
 
     def __init__(self, file: File, name: str, data: Mapping[str, Any], entry: int = 0) -> None:
         self.file, self.name, self.data, self.entry = file, name, dict(data), entry
         self.seen: set[str] = set()
+        self.declared: set[str] = set()
 
     def fail(self, key: str, message: str) -> SpecError:
         return self.file.error(self.name, key, message, self.entry)
+
+    def expect(self, names: Iterable[str]) -> None:
+        """Declare the keys this table may hold before reading them, so that :meth:`missing`
+        does not take one read later for a misspelling (:meth:`finish` still refuses any key
+        not read)."""
+        self.declared.update(names)
+
+    def missing(self, key: str, what: str) -> SpecError:
+        """The error of a key that must be given and is not: an unknown key of the table spelled
+        like it, as ``unknown key (did you mean KEY?)`` at its own line, else ``missing:
+        what``."""
+        unknown = [k for k in self.data if k not in self.seen | self.declared]
+        near = nearest(key, unknown)
+        if near is not None:
+            return self.fail(near, f"unknown key (did you mean {key}?)")
+        return self.fail(key, f"missing: {what}")
 
     def has(self, key: str) -> bool:
         return key in self.data
@@ -146,10 +172,13 @@ class Table:
         return self.file.resolve(self, key, value, directory)
 
     def finish(self, allowed_elsewhere: tuple[str, ...] = ()) -> None:
+        known = self.seen | set(allowed_elsewhere)  # declared but not read: not allowed here
         for key in self.data:
-            if key not in self.seen:
-                known = sorted(self.seen | set(allowed_elsewhere))
-                hint = f"; known keys: {', '.join(known)}" if known else ""
+            if key not in known:
+                near = nearest(key, known - set(self.data))
+                if near is not None:
+                    raise self.fail(key, f"unknown key (did you mean {near}?)")
+                hint = f"; known keys: {', '.join(sorted(known))}" if known else ""
                 raise self.fail(key, f"unknown key{hint}")
 
 

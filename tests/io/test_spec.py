@@ -12,6 +12,7 @@ import pytest
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
 from casadi_calib.io.spec import find_line, parse_problem
+from casadi_calib.io.tables import File, Table
 from casadi_calib.kinds import KINDS
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
@@ -138,6 +139,42 @@ def test_each_mistake_is_one_error_with_file_key_and_line(
     assert expected in message, message
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [  # issue 30: the misspelling named at its line, with the key it may stand for
+        (ARM.replace("joints_topic", "joint_topic"),
+         ":4: data.joint_topic: unknown key (did you mean joints_topic?)"),
+        (FORCE.replace("mass_kg", "mass"), ":6: options.mass: unknown key (did you mean mass_kg?)"),
+        (FORCE.replace("kind =", "knd ="), ":1: knd: unknown key (did you mean kind?)"),
+        (FORCE.replace("bags =", "bag ="), ":3: data.bag: unknown key (did you mean bags?)"),
+        (FORCE + "[noise]\nloss_scal = 2\n",
+         ":8: noise.loss_scal: unknown key (did you mean loss_scale?)"),
+        (ARM + '[[constraints]]\ntargte = "T_ba.z"\nequals = 1\n',
+         ":9: constraints.targte: unknown key (did you mean target?)"),
+        (ARM + "[parameters.T_ba]\nprior_intend = true\n",
+         ":9: parameters.T_ba.prior_intend: unknown key (did you mean prior_intended?)"),
+    ],
+)
+def test_an_unknown_key_is_named_with_the_nearest_known_key(
+        tmp_path: Path, bag: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text)
+    assert error(path) == f"{path}{expected}"
+
+
+def test_a_missing_key_is_not_blamed_on_a_declared_key_spelled_like_it() -> None:
+    """``missing`` names an unknown key only: one the table declares (read later) is not a
+    misspelling, however close."""
+    file = File(Path("p.toml"), "[t]\nrotation_bag = 1\n")
+    table = Table(file, "t", {"rotation_bag": 1})
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:2: t.rotation_bag: unknown key (did you mean rotation_bags?)")
+    table.expect(("rotation_bag", "rotation_bags"))
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:1: t.rotation_bags: missing: the bags")
+    far = Table(file, "t", {"colour": 1})
+    assert str(far.missing("rotation_bags", "the bags")).endswith("missing: the bags")
+
+
 def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
     path = write(tmp_path, ARM + 'ee = "flange"\n')
     assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
@@ -168,7 +205,7 @@ def test_parameter_mistakes(tmp_path: Path, bag: Path) -> None:
     path = write(tmp_path, ARM + "[parameters.T_ba]\nxyz = [1, 2]\n")
     assert "parameters.T_ba.xyz: expected a list of 3 numbers" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_ab]\nfixed = []\n")
-    assert "parameters.T_ab: unknown key; known keys: T_ba, T_et" in error(path)
+    assert "parameters.T_ab: unknown key (did you mean T_ba?)" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_et]\nprior_sigma = { x = 0 }\n")
     assert "parameters.T_et.prior_sigma.x: expected a positive number, got integer 0" in error(path)
 

@@ -390,7 +390,7 @@ def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
     ('tool_tf = { frame = "panda_hand", reference = "world" }', 'tool_tf = { reference = "w" }',
      r"tf.toml:7: data.tool_tf.frame: missing: a TF frame name"),
     ('reference = "world" }', 'reference = "world", topic = "/tf" }',
-     r"tf.toml:7: data.tool_tf.topic: unknown key; known keys: frame, reference, topics"),
+     r"tf.toml:7: data.tool_tf.topic: unknown key \(did you mean topics\?\)"),
     ("panda_finger_joint1 = 0.04", 'panda_finger_joint1 = "open"',
      r"tf.toml:\d+: robot.fixed_joints.panda_finger_joint1: expected a number, got 'open'"),
     ('sampling = "motion"', 'sampling = "moving"',
