@@ -67,7 +67,7 @@ from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.outputs.launch import write_static_transforms
 from casadi_calib.outputs.urdf import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.robot.kinematics import pinocchio_pose
-from casadi_calib.robot.model import coordinate_names, load_urdf
+from casadi_calib.robot.model import coordinate_names, frame_names, frames_like, load_urdf
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), None,
@@ -378,10 +378,11 @@ class ArmKind(Kind):
             model = load_urdf(spec.urdf)
         except CalibError as err:
             raise error("robot", "urdf", str(err)) from err
-        names = [model.frames[i].name for i in range(len(model.frames))]
+        names = frame_names(model)
         for key in ("arm_base", "ee"):
             if spec.robot[key] not in names:
-                raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
+                raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name} "
+                            f"(its frames, nearest first: {frames_like(model, spec.robot[key])})")
         for key, block in (("base_frame", "T_ba"), ("tool_frame", "T_et")):
             # a frame named on purpose gives the nominal; absent, the default name may be
             # missing from the URDF and the nominal is then the identity (or [parameters]);
@@ -392,7 +393,8 @@ class ArmKind(Kind):
             if f"robot.{key}" in spec.given and spec.robot[key] not in names:
                 raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
-                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
+                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy; its "
+                            f"frames, nearest first: {frames_like(model, spec.robot[key])})")
         self._validate_chain(spec, model, names, error)
         coordinates = coordinate_names(model)
         fixed = spec.robot["fixed_joints"]

@@ -64,6 +64,8 @@ from casadi_calib.robot.model import (
     JointSpec,
     coordinate_names,
     describe_joints,
+    frame_names,
+    frames_like,
     pinocchio_coordinates,
     to_pinocchio_q,
 )
@@ -144,9 +146,9 @@ def _motion(spec: JointSpec, x: Any) -> Transform:
 
 def _frame_id(model: Any, name: str, role: str) -> int:
     if not isinstance(name, str) or not model.existFrame(name):
-        available = ", ".join(f.name for f in model.frames)
-        raise ModelError(f"{role} {name!r} is not a frame of model {model.name!r}; "
-                         f"available frames: {available}")
+        available = (f"its frames, nearest first: {frames_like(model, name)}"
+                     if isinstance(name, str) else f"its frames: {', '.join(frame_names(model))}")
+        raise ModelError(f"{role} {name!r} is not a frame of model {model.name!r}; {available}")
     ids = [k for k, f in enumerate(model.frames) if f.name == name]
     first = model.frames[ids[0]]
     for k in ids[1:]:

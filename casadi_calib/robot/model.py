@@ -28,6 +28,7 @@ by the kinematics through the frame tree.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import os
 import sys
 import tempfile
@@ -222,6 +223,26 @@ def random_q(model: Any, rng: np.random.Generator, angle: float = np.pi,
 
     scale = np.array(scales(describe_joints(model)))
     return rng.uniform(-1.0, 1.0, scale.size) * scale
+
+
+def frame_names(model: Any) -> list[str]:
+    """The model's frame names (links, joints, Pinocchio's ``universe``), in its order, each
+    once."""
+    return list(dict.fromkeys(model.frames[i].name for i in range(len(model.frames))))
+
+
+def frames_like(model: Any, name: str, most: int = 12) -> str:
+    """The URDF's frames for an error about a frame ``name`` the model lacks, at most ``most``
+    and how many more: those spelled like it first (:func:`difflib.get_close_matches`, ratio
+    at least 0.6, the closest first), then the links and then the joints in the model's order
+    (Pinocchio's own ``universe`` left out), e.g. ``"tool, base_link, ... (7 more)"``."""
+    frames = [model.frames[i] for i in range(len(model.frames))]
+    names = [n for n in frame_names(model) if n != "universe"]
+    links = [f.name for f in frames if f.type == pin.FrameType.BODY and f.name in names]
+    close = difflib.get_close_matches(name, names, n=most, cutoff=0.6)
+    ranked = list(dict.fromkeys([*close, *links, *names]))
+    rest = len(ranked) - most
+    return ", ".join(ranked[:most]) + (f" ({rest} more)" if rest > 0 else "")
 
 
 def bundled_urdf(name: str) -> Path:

@@ -4,6 +4,7 @@ file, the key, its line and what was expected."""
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -175,9 +176,28 @@ def test_a_missing_key_is_not_blamed_on_a_declared_key_spelled_like_it() -> None
     assert str(far.missing("rotation_bags", "the bags")).endswith("missing: the bags")
 
 
+def urdf_frames(path: Path) -> tuple[list[str], list[str]]:
+    """The links and the joints of a URDF, in the file's order (read with ElementTree)."""
+    root = ET.parse(path).getroot()
+    return ([e.attrib["name"] for e in root.iter("link")],
+            [e.attrib["name"] for e in root.iter("joint")])
+
+
 def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
+    links, joints = urdf_frames(URDF)
     path = write(tmp_path, ARM + 'ee = "flange"\n')
-    assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
+    # no frame is spelled like it: the links first, then the joints, twelve of them
+    listed = [*links, *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    # issue 30: a misspelling's frame first ("tol": one letter short of "tool")
+    path = write(tmp_path, ARM + 'ee = "tol"\n')
+    listed = ["tool", *(n for n in links if n != "tool"), *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'tol' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    assert len(listed) == 19 and "tool" in links and "universe" not in listed
     path = write(tmp_path, ARM + 'joints = ["elbow"]\n')
     assert "robot.joints: expected 6 names, one per coordinate of mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM.replace(str(URDF), "robot.urdf"))

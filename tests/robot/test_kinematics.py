@@ -395,7 +395,8 @@ def test_unknown_frame_and_base_list_the_frames() -> None:
     model = load_urdf(bundled_urdf("ur10"))
     with pytest.raises(ModelError, match=r"frame 'flange' is not a frame.*wrist_3_link, ee"):
         forward_kinematics(model, "flange")
-    with pytest.raises(ModelError, match=r"base 'world'.*available frames: universe"):
+    with pytest.raises(ModelError, match=r"base 'world'.*its frames, nearest first: base_link, "
+                                         r"shoulder_link, .* \(3 more\)$"):
         forward_kinematics(model, "ee", base="world")
 
 
