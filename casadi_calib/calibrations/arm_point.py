@@ -104,7 +104,7 @@ class PointCalibrator:
             "T_ba", np.eye(4) if T_ba is None else np.asarray(T_ba, float))
         self.blocks: list[Any] = [block, VectorBlock(
             "r_e_me", np.zeros(3), names=_XYZ, units=("m",) * 3,
-            prior=Prior(sigma=[MARKER_PRIOR] * 3))]
+            prior=Prior(sigma=[MARKER_PRIOR] * 3, mark=None))]  # its own: none to mark
         nv = self.nv
 
         def prepare(d: Any) -> Any:

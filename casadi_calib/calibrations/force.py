@@ -297,6 +297,7 @@ def calibrate_force_orientation(
     gate: Gate = "two-sided",
     covariance: Any = None,
     noise_dof: float = math.inf,
+    one_orientation: str = "use calibrate_force_tilt",
 ) -> ForceCalibration:
     """Multi-orientation mode: full ``dC`` (yaw included) on the sensor side,
     ``C_bf,i = Cbar_bf,i dC``, with ``Cbar_bf,i`` (N, 3, 3) from the arm's forward kinematics at
@@ -306,7 +307,9 @@ def calibrate_force_orientation(
     bias) is not determined: the engine's identifiability warning names it, or raises
     :class:`~casadi_calib.errors.IdentifiabilityError` with ``strict=True``. The result's
     blocks are ``dC``, and ``bias`` (components fx, fy, fz) and ``scale`` when asked for.
-    ``covariance`` and ``noise_dof`` as for :func:`calibrate_force_tilt`."""
+    ``covariance`` and ``noise_dof`` as for :func:`calibrate_force_tilt`; ``one_orientation``
+    is the warning's advice for samples of one orientation besides recording more (the
+    caller's words: a problem file names its ``mode`` key)."""
     f, C, g = _check_inputs(forces_f, C_bf_nominal, mass, gravity)
     spread = _yaw_spread(C, g)
     noise = sigma if covariance is None else float(
@@ -317,7 +320,7 @@ def calibrate_force_orientation(
         message = (
             f"the samples hold one orientation (gravity directions in {{f}} spread "
             f"{np.degrees(spread):.2f} deg RMS): the rotation of the sensor about gravity (dC yaw)"
-            f"{' and the bias' if bias else ''} are not determined; use calibrate_force_tilt or "
+            f"{' and the bias' if bias else ''} are not determined; {one_orientation} or "
             "record at several arm configurations"
         )
         if strict:

@@ -42,12 +42,16 @@ class Prior:
 
     A direction the data leave to the prior is a warning after the solve (the data do not
     check it); ``intended=True`` says the prior is there on purpose for such directions (a
-    datasheet value, a gauge), and silences it."""
+    datasheet value, a gauge), and silences it. ``mark`` is how the warning tells its reader to
+    do so: the caller's own words for it (a problem file names its key,
+    ``set [parameters.T_et] prior_intended = true``); None for a prior its user cannot mark
+    (one a calibration sets itself), of which the warning says only to record data."""
 
     sigma: Sequence[float] | np.ndarray | None = None
     covariance: np.ndarray | None = None
     mean: np.ndarray | None = None
     intended: bool = False
+    mark: str | None = "mark the prior Prior(..., intended=True)"
 
 
 class Block:

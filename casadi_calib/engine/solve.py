@@ -168,13 +168,13 @@ def solve(
             raise IdentifiabilityError(f"the data cannot determine: {message}", report)
         messages.append(f"the data cannot determine: {message}")
         warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
-    prior_only = _unintended_prior_only(problem, report)
+    prior_only, marks = _unintended_prior_only(problem, report)
     if prior_only:
         messages.append(
             "only a prior determines (the data do not check it): "
             + "; ".join(prior_only)
-            + "; record data that move it, or mark the prior Prior(..., intended=True) when "
-            "that is on purpose"
+            + "; record data that move it"
+            + (f", or {' and '.join(marks)} when that is on purpose" if marks else "")
         )
         warn(messages[-1], IdentifiabilityWarning, stacklevel=3)
 
@@ -384,19 +384,26 @@ def _as_display(
     return out
 
 
-def _unintended_prior_only(problem: Problem, report: Identifiability) -> list[str]:
+def _unintended_prior_only(problem: Problem, report: Identifiability
+                           ) -> tuple[list[str], list[str]]:
     """Descriptions of the directions only a prior determines, unless every prior on the blocks
-    involved is marked ``intended``."""
-    out = []
+    involved is marked ``intended``; and how to mark the priors involved that are not
+    (:attr:`Prior.mark`, each once, in the blocks' order), for the directions where each of
+    them can be marked."""
+    out: list[str] = []
+    marks: dict[str, None] = {}
     for d in report.null_directions:
         if not d.prior_only:
             continue
         involved = {label.split(".")[0] for label, _ in d.components}
-        priors = [problem.layout.block(name).prior for name in involved]
-        if all(p.intended for p in priors if p is not None):
+        priors = [b.prior for b in problem.layout.blocks if b.name in involved]
+        unmarked = [p for p in priors if p is not None and not p.intended]
+        if not unmarked:
             continue
         out.append(d.describe())
-    return out
+        if all(p.mark is not None for p in unmarked):  # else marking some would not silence it
+            marks.update(dict.fromkeys(str(p.mark) for p in unmarked))
+    return out, list(marks)
 
 
 def _solver_scaling(

@@ -139,7 +139,8 @@ def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
     prior = None
     if p.prior_sigma:
         prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS],
-                      intended=p.prior_intended)
+                      intended=p.prior_intended,
+                      mark=f"set [parameters.{name}] prior_intended = true")
     return SE3Block(
         name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
     )

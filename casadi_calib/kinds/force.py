@@ -58,6 +58,8 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
 
 FALLBACK_FORCE = 0.1
 """N: the force sigma of an exported problem (and the scale of checks) when none is given."""
+ONE_ORIENTATION = 'set [options] mode = "tilt" (the tilt alone)'
+"""The advice of the orientation mode's warning on samples of one orientation, in keys."""
 
 
 def held_out(f: np.ndarray, C_nom: np.ndarray, fit: Any, mass: float, g: Any,
@@ -182,7 +184,8 @@ class ForceKind(Kind):
             cal = calibrate_force_tilt(samples.f_f, C_nom, o["mass_kg"], **options)
         else:
             cal = calibrate_force_orientation(
-                samples.f_f, C_nom, o["mass_kg"], bias=o["bias"], scale=o["scale"], **options
+                samples.f_f, C_nom, o["mass_kg"], bias=o["bias"], scale=o["scale"],
+                one_orientation=ONE_ORIENTATION, **options
             )
         solved = Solved(spec, {"force": cal.result}, samples={
             "force": common.samples_info(samples)})
@@ -198,7 +201,7 @@ class ForceKind(Kind):
         fit = functools.partial(
             calibrate_force_tilt, mass=o["mass_kg"], **folds) if o["mode"] == "tilt" else \
             functools.partial(calibrate_force_orientation, mass=o["mass_kg"], bias=o["bias"],
-                              scale=o["scale"], **folds)
+                              scale=o["scale"], one_orientation=ONE_ORIENTATION, **folds)
         other = None
         if "validation_bags" in spec.bags:
             extra = self._read(spec, "validation_bags")

@@ -215,8 +215,19 @@ def test_unobservable_direction_is_named() -> None:
     # A prior on the offset makes it determined, by the prior only: a warning, unless the
     # prior is there on purpose.
     blocks[0] = VectorBlock("yaw", [0.0], names=("offset",), prior=Prior(sigma=[0.01]))
-    with pytest.warns(IdentifiabilityWarning, match=r"only a prior determines.*yaw\.offset"):
+    with pytest.warns(IdentifiabilityWarning, match=r"only a prior determines.*yaw\.offset"
+                      r".*; record data that move it, or mark the prior "
+                      r"Prior\(\.\.\., intended=True\) when that is on purpose$"):
         Problem(blocks, [term]).solve(data)
+    # issue 30: the caller's words for marking it (a problem file's key), or none to offer
+    for mark, advice in (("set [t] intended = true",
+                          ", or set [t] intended = true when that is on purpose"), (None, "")):
+        blocks[0] = VectorBlock("yaw", [0.0], names=("offset",),
+                                prior=Prior(sigma=[0.01], mark=mark))
+        with pytest.warns(IdentifiabilityWarning) as caught:
+            Problem(blocks, [term]).solve(data)
+        (message,) = [str(w.message) for w in caught if "only a prior" in str(w.message)]
+        assert message.endswith("; record data that move it" + advice), message
     blocks[0] = VectorBlock(
         "yaw", [0.0], names=("offset",), prior=Prior(sigma=[0.01], intended=True)
     )
