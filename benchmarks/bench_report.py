@@ -27,7 +27,6 @@ def copies(problem: str, n: int, folder: Path) -> list[Path]:
     """``n`` copies of a bundled problem (its recordings by absolute path), named apart."""
     text = (PROBLEMS / f"{problem}.toml").read_text(encoding="utf-8")
     text = text.replace('"recordings/', f'"{PROBLEMS}/recordings/')
-    text = text.replace('"../casadi_calib/', f'"{PROBLEMS.parent}/casadi_calib/')
     out = []
     for k in range(n):
         path = folder / f"{problem}_{k:03d}.toml"

@@ -19,7 +19,7 @@ def main() -> None:
     for path in [*HERE.glob("*.toml"), *HERE.glob("*.truth.json")]:
         path.unlink()
     shutil.rmtree(HERE / "recordings", ignore_errors=True)
-    for path in write_examples(EXAMPLES, HERE, urdf="../casadi_calib/data/mobile_ur10.urdf"):
+    for path in write_examples(EXAMPLES, HERE):  # urdf "bundled:mobile_ur10": copies work
         print(path.relative_to(HERE.parent))
 
 

@@ -38,8 +38,7 @@ def test_dependencies_come_first_and_a_failed_one_stops_its_dependents(tmp_path:
     ).replace('base_topic = "/vicon/base/base"', 'base_topic = "/vicon/nobody/nobody"')
     (tmp_path / "base.toml").write_text(base)
     arm = (PROBLEMS / "arm.toml").read_text().replace(
-        '"recordings/', f'"{PROBLEMS}/recordings/'
-    ).replace('"../casadi_calib', f'"{ROOT}/casadi_calib')
+        '"recordings/', f'"{PROBLEMS}/recordings/')
     (tmp_path / "arm.toml").write_text(arm)
     outcomes = run_batch([tmp_path / "arm.toml"], tmp_path / "out")
     by_name = {o.name: o for o in outcomes}
@@ -137,7 +136,7 @@ def test_an_active_zero_pose_while_recording_is_composed(tmp_path: Path) -> None
 def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> None:
     from casadi_calib.simulate.scenarios import EXAMPLES, write_examples
 
-    write_examples(EXAMPLES, tmp_path, urdf="../casadi_calib/data/mobile_ur10.urdf")
+    write_examples(EXAMPLES, tmp_path)  # as problems/generate.py: urdf "bundled:mobile_ur10"
     made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
     bundled = sorted(
         p.relative_to(PROBLEMS) for p in PROBLEMS.rglob("*")

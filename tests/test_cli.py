@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -270,6 +271,22 @@ def test_solve_says_where_it_wrote_the_results(tmp_path: Path) -> None:
     assert not (tmp_path / "none").exists()
 
 
+def test_a_copied_problems_folder_solves_where_it_is(tmp_path: Path) -> None:
+    """Issue 30: the bundled problems name the package's URDF as ``bundled:mobile_ur10``, not
+    by a path into the source tree, so problems/ copied anywhere solves as it is."""
+    shutil.copytree(PROBLEMS, tmp_path / "copy" / "problems")
+    copy = tmp_path / "copy" / "problems"
+    assert 'urdf = "bundled:mobile_ur10"' in (copy / "arm.toml").read_text()
+    result = run_cli("solve", "arm.toml", "--out", "results", "--no-report", cwd=copy)
+    no_traceback(result)
+    assert result.returncode == 0, result.stderr
+    doc = json.loads((copy / "results" / "arm" / "result.json").read_text())
+    assert doc["status"] == "ok" and doc["inputs"][0]["path"] == str(copy / "arm.toml")
+    urdf = ROOT / "casadi_calib" / "data" / "mobile_ur10.urdf"
+    assert urdf.exists() and doc["inputs"][-1]["path"] == str(urdf)
+    assert {p.name for p in (copy / "results").iterdir()} == {"arm", "base"}
+
+
 def test_bad_data_fails_that_problem_in_one_line(tmp_path: Path) -> None:
     bag = tmp_path / "rec.bag"
     bag.write_bytes(b"#ROSBAG V2.0\nnot really")
@@ -464,7 +481,6 @@ def _copy(name: str, tmp_path: Path, edit: Any = None) -> Path:
     text = text.replace('"recordings/', f'"{PROBLEMS}/recordings/')
     text = text.replace('"base.toml"', f'"{PROBLEMS / "base.toml"}"')
     text = text.replace('"base_yaw.toml"', f'"{PROBLEMS / "base_yaw.toml"}"')
-    text = text.replace('"../casadi_calib/', f'"{PROBLEMS.parent}/casadi_calib/')
     path = tmp_path / f"{name}.toml"
     path.write_text(edit(text) if edit else text)
     return path

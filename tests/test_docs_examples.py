@@ -58,13 +58,12 @@ def test_the_full_example_is_problems_arm_toml_and_takes_the_kinematics_keys(
         tmp_path: Path) -> None:
     block = toml_block("## A full example")
     assert block == (ROOT / "problems" / "arm.toml").read_text()  # solved by test_cli
-    # the kinematics fragment added to it: a valid file beside the same recordings and URDF
+    # the kinematics fragment added to it: a valid file beside the same recordings
     fragment = toml_block("## Calibrating the arm's geometry")
     problems = tmp_path / "problems"
     problems.mkdir()
     os.symlink(ROOT / "problems" / "recordings", problems / "recordings")
-    os.symlink(ROOT / "problems" / "base.toml", problems / "base.toml")
-    os.symlink(ROOT / "casadi_calib", tmp_path / "casadi_calib")
+    os.symlink(ROOT / "problems" / "base.toml", problems / "base.toml")  # no package beside it
     (problems / "arm.toml").write_text(block + "\n" + fragment)
     spec = load_problem(problems / "arm.toml")
     assert spec.options["kinematics"] == "placements"

@@ -9,7 +9,7 @@
     [uses]
     base = "base.toml"                 # the base zero pose gives T_wb from the base's Vicon pose
     [robot]
-    urdf = "../casadi_calib/data/mobile_ur10.urdf"
+    urdf = "bundled:mobile_ur10"       # the package's data/mobile_ur10.urdf, or a path
     [parameters.T_ba]
     fixed = ["rx"]
     [[constraints]]
