@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from casadi_calib.cli import main
+from casadi_calib.errors import collecting
 from casadi_calib.kinds import kind_named
 from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate.layouts import write_layout
@@ -130,3 +131,51 @@ def test_the_documented_json_fields_are_what_json_prints(
     fields = [f.strip() for f in inner.split(",")]
     for problem in printed["problems"]:
         assert fields == list(problem), problem["name"]
+
+
+@pytest.mark.slow  # the layout's recording (16k messages) and its two solves: 10-16 s
+def test_the_flange_example_runs_as_written(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """Robots without a URDF: the example beside the flange layout's recording solves, and
+    writes calibration.yaml and the launch files, not the URDF's (as the doc says)."""
+    write_layout("flange", tmp_path)
+    block = toml_block("## Robots without a URDF at hand")
+    assert 'bags = ["flange.bag"]' in block and "urdf" not in block.replace("no urdf", "")
+    path = tmp_path / "doc_example.toml"
+    path.write_text(block)
+    code = main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-report"])
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads((tmp_path / "out" / "doc_example" / "result.json").read_text())
+    assert doc["status"] == "ok"
+    assert sorted(doc["outputs"]) == sorted(set(kind_named("arm").outputs)
+                                            - {"robot_calibrated.urdf", "urdf_origins.xml"})
+
+
+def test_the_python_example_runs_as_written(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The doc's Python block, from the repository's root as its path says: it loads, solves
+    (the base first) and gives the arm's result and T_ba."""
+    text = DOC.read_text(encoding="utf-8")
+    block = re.search(r"## Python\n.*?```python\n(.*?)```", text, re.S)
+    assert block is not None
+    monkeypatch.chdir(ROOT)
+    lines = block.group(1).splitlines()
+    *statements, last = lines
+    namespace: dict[str, Any] = {}
+    with collecting():  # its warnings go into the result, not the test's output
+        exec("\n".join(statements), namespace)
+        xyz = eval(last.split("#")[0], namespace)
+    solved = namespace["solved"]
+    assert solved.spec.name == "arm" and "base" in solved.spec.uses
+    assert "T_ba" in solved.results["arm"].summary()
+    assert len(xyz) == 3 and xyz == solved.estimates["T_ba"]["xyz"]
+
+
+def test_every_toml_example_of_the_doc_is_run_by_a_test() -> None:
+    """Each ```toml block of docs/problem-files.md is one this file's tests read (by the text
+    before it): a new example needs a test."""
+    text = DOC.read_text(encoding="utf-8")
+    blocks = [m.start() for m in re.finditer(r"```toml\n", text)]
+    anchors = re.findall(r'toml_block\("([^"]+)"\)', Path(__file__).read_text(encoding="utf-8"))
+    read = {text.index("```toml\n", text.index(a)) for a in anchors}
+    missing = [text[:b].count("\n") + 1 for b in blocks if b not in read]
+    assert not missing, f"docs/problem-files.md: the toml blocks at lines {missing} are not tested"
