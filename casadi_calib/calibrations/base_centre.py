@@ -144,6 +144,7 @@ def calibrate_base_centre(
     gate: Gate = "two-sided",
     covariance: Any = None,
     noise_dof: float = math.inf,
+    one_axis: str = "use planar=True with a known height",
 ) -> BaseCentre:
     """Centre of rotation ``r_v^bv`` from poses at (>= 3) yaw angles (module docstring).
 
@@ -154,7 +155,8 @@ def calibrate_base_centre(
     tangent, m^2, m rad, rad^2; e.g. ``BaseRotationSamples.cov_T_wv``), used instead of the
     sigmas when given; ``noise_dof``: the degrees of freedom it was estimated with
     (:attr:`~casadi_calib.io.noise.NoiseEstimate.dof`), for the fit-quality gate's range
-    (``inf``: known exactly)."""
+    (``inf``: known exactly); ``one_axis``: the advice of the warning on rotations all about one
+    axis (the caller's words: a problem file names its ``planar`` and ``height`` keys)."""
     T = checked_poses(T_wv, "T_wv", 3)
     for name, s in (("sigma_position", sigma_position), ("sigma_rotation", sigma_rotation)):
         if not (np.isfinite(s) and s > 0):
@@ -183,8 +185,8 @@ def calibrate_base_centre(
             report_unidentifiable(
                 "the rotations are all about one axis: r_v_bv along "
                 f"({axis[0]:+.3f}, {axis[1]:+.3f}, {axis[2]:+.3f}) in {{v}} (r_v_bv.z for a level "
-                f"model) is not determined (RMS tilt about it {rms_angle:.1e} rad); use "
-                "planar=True with a known height",
+                f"model) is not determined (RMS tilt about it {rms_angle:.1e} rad); "
+                f"{one_axis}",
                 strict,
             )
     start = centre_note(T, planar)

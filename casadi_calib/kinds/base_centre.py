@@ -35,6 +35,8 @@ CENTRE_OPTIONS = (
     common.ACTIVE_ZERO_POSE,
 )
 ZERO_POSE_FILES = ("zero_pose.yaml", "zero_pose.launch")
+ONE_AXIS = "set [options] planar = true with the known height"
+"""The advice of the centre's warning on rotations all about one axis, in keys."""
 
 
 def rotation_samples(spec: ProblemSpec) -> BaseRotationSamples:
@@ -62,7 +64,8 @@ def held_out_centre(spec: ProblemSpec, T_wv: np.ndarray, centre: BaseCentre,
             return calibrate(T_wv[held_in], planar=spec.options["planar"],
                              height=spec.options["height"], sigma_position=sp,
                              sigma_rotation=sr, loss=common.loss(spec), gate="off",
-                             covariance=None if covariance is None else covariance[held_in])
+                             covariance=None if covariance is None else covariance[held_in],
+                             one_axis=ONE_AXIS)
 
     def residual(c: BaseCentre, out: np.ndarray) -> np.ndarray:
         T = T_wv[out]
@@ -96,6 +99,7 @@ def solve_centre(spec: ProblemSpec, solved: Solved, samples: BaseRotationSamples
         gate=spec.noise["gate"],
         covariance=None if common.hand_noise(spec) else samples.cov_T_wv,
         noise_dof=samples.noise.dof,
+        one_axis=ONE_AXIS,
     )
     solved.noise["rotation"] = common.noise_record(spec, {"base": samples.noise.summary()})
     solved.samples["rotation"] = common.samples_info(samples)

@@ -39,3 +39,19 @@ def test_one_orientation_in_orientation_mode_names_the_mode_key(tmp_path: Path) 
     assert message.endswith('are not determined; set [options] mode = "tilt" (the tilt alone) '
                             "or record at several arm configurations"), message
     assert "calibrate_force" not in " ".join(solved.warnings)
+
+
+def test_a_centre_turned_about_one_axis_names_the_planar_key(tmp_path: Path) -> None:
+    """``planar = false`` on the bundled rotation recording (turns about the vertical only):
+    r_v_bv.z is not determined, and the warning's remedy is the file's ``planar`` key."""
+    text = (PROBLEMS / "base_centre.toml").read_text()
+    text = text.replace("height = -0.32", "height = -0.32\nplanar = false")
+    text = text.replace('"recordings/', f'"{PROBLEMS}/recordings/')
+    text = text.replace('"base_yaw.toml"', f'"{PROBLEMS / "base_yaw.toml"}"')
+    path = tmp_path / "base_centre.toml"
+    path.write_text(text)
+    with collecting():
+        solved = solve_problem(load_problem(path))
+    (message,) = [w for w in solved.warnings if "all about one axis" in w]
+    assert message.endswith("; set [options] planar = true with the known height"), message
+    assert "planar=True" not in " ".join(solved.warnings)
