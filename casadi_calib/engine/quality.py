@@ -89,12 +89,12 @@ CAUSES_HIGH = (
     "usual causes: joints listed in the wrong order, frames swapped or wrong (arm base and end "
     "effector, the base's zero pose, sensor_rpy), a constraint, a bound or a fixed component "
     "against the data, a wrong local minimum (try other start values), or noise sigmas set too "
-    "small (Result.scaled_std gives the 1-sigma at the scale the residuals show)"
+    "small (the result's scaled_std gives the 1-sigma at the scale the residuals show)"
 )
 CAUSES_LOW = (
     "the residuals are smaller than the noise model says: the noise sigmas are overstated (the "
-    "reported 1-sigma are then too large; Result.scaled_std = std * sqrt(chi2 / dof) rescales "
-    "them) or the samples are not independent"
+    "reported 1-sigma are then too large; the result's scaled_std = std * sqrt(chi2 / dof) "
+    "rescales them) or the samples are not independent"
 )
 CAUSES_LOW_ESTIMATED = (
     "; the noise estimated from the static windows is larger than the fit's residuals show, "

@@ -331,3 +331,7 @@ def test_suspect_messages_name_the_three_worst_and_the_causes() -> None:
     low = assess({"pose": _term("pose", 6, 0.2 * w, noise_dof=500.0)}, np.zeros(0), 6)
     assert low.message is not None and low.message.endswith(
         quality.CAUSES_LOW + quality.CAUSES_LOW_ESTIMATED)
+    # issue 30: words a problem file's user reads too (result.json's solves carry scaled_std),
+    # not the Python class's attribute
+    for causes in (quality.CAUSES_HIGH, quality.CAUSES_LOW):
+        assert "the result's scaled_std" in causes and "Result." not in causes
