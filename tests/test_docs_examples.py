@@ -1,7 +1,9 @@
-"""docs/problem-files.md's TOML examples, read from the markdown and run as written: the full
-example is problems/arm.toml (with the kinematics fragment it still validates), the Panda/TF
-and the marker examples solve the simulated layouts they describe with the default outputs,
-the snapshot fragment completes the snapshot layout's file, the plan example plans."""
+"""docs/problem-files.md's examples, read from the markdown and run as written: the full
+example is problems/arm.toml (with the kinematics fragment it still validates), the Panda/TF,
+marker and flange examples solve the simulated layouts they describe, the snapshot fragment
+completes the snapshot layout's file, the plan example plans, the Python block runs, the xacro
+block places the calibrated joints, and the `--json` field list is what `--json` prints; no
+toml block is left without a test."""
 
 from __future__ import annotations
 
@@ -9,15 +11,19 @@ import json
 import os
 import re
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pinocchio as pin
 import pytest
 import yaml
 
 from casadi_calib.cli import main
 from casadi_calib.errors import collecting
 from casadi_calib.kinds import kind_named
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate.layouts import write_layout
 
@@ -179,3 +185,36 @@ def test_every_toml_example_of_the_doc_is_run_by_a_test() -> None:
     read = {text.index("```toml\n", text.index(a)) for a in anchors}
     missing = [text[:b].count("\n") + 1 for b in blocks if b not in read]
     assert not missing, f"docs/problem-files.md: the toml blocks at lines {missing} are not tested"
+
+
+def test_the_xacro_example_places_the_calibrated_joints(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The doc's xml block run by the real xacro beside a calibration.yaml written under the
+    names it reads: the URDF's joints, through Pinocchio, are the written transforms."""
+    import xacro  # the test extra, as tests/outputs/test_files_parsed.py
+
+    text = DOC.read_text(encoding="utf-8")
+    block = re.search(r"```xml\n(.*?)```", text, re.S)
+    assert block is not None
+    rng = np.random.default_rng(30)
+    T_ba, T_et = (pin.exp6(pin.Motion(rng.normal(scale=0.5, size=6))).homogeneous
+                  for _ in range(2))
+    write_calibration_yaml(tmp_path / "calibration.yaml", {"T_ba": T_ba, "T_et": T_et},
+                           names={"T_ba": "base_to_arm_transform",
+                                  "T_et": "gripped_object_transform"})
+    (tmp_path / "robot.urdf.xacro").write_text(block.group(1))
+    monkeypatch.chdir(tmp_path)  # its default calibration.yaml, beside it
+    urdf = xacro.process_file("robot.urdf.xacro").toprettyxml(indent="  ")
+    # a fragment (the arm's own joints left out): its two joints' origins, parsed
+    joints = {j.get("name"): j for j in ET.fromstring(urdf).iter("joint")}
+    for name, parent, child, T in (("base_to_arm", "base_link", "ur10_base_link", T_ba),
+                                   ("tool_joint", "ur10_tool0", "tool", T_et)):
+        joint = joints[name]
+        assert joint.get("type") == "fixed"
+        ends, origin = (joint.find("parent"), joint.find("child")), joint.find("origin")
+        assert [e.get("link") for e in ends if e is not None] == [parent, child]
+        assert origin is not None
+        xyz = [float(v) for v in str(origin.get("xyz")).split()]
+        rpy = [float(v) for v in str(origin.get("rpy")).split()]
+        np.testing.assert_allclose(xyz, T[:3, 3], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pin.rpy.rpyToMatrix(*rpy), T[:3, :3], rtol=0, atol=1e-12)
