@@ -156,7 +156,8 @@ class PointCalibrator:
             "T_ba", np.eye(4) if T_ba is None else np.asarray(T_ba, float))
         self.blocks: list[Any] = [block, *(VectorBlock(
             name, np.zeros(3), names=_XYZ, units=("m",) * 3,
-            prior=Prior(sigma=[MARKER_PRIOR] * 3)) for name in self.offsets)]
+            prior=Prior(sigma=[MARKER_PRIOR] * 3, mark=None))  # its own: none to mark
+            for name in self.offsets)]
         self.kinematics = kinematics
         extra, self.placed = (([], []) if kinematics == "none"
                               else pk.blocks_of(model, arm_base, ee, kinematics, joints))

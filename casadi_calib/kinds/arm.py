@@ -69,7 +69,7 @@ from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.outputs.launch import write_static_transforms
 from casadi_calib.outputs.urdf import DEFAULT_ROOT, write_arm_urdfs
 from casadi_calib.robot.kinematics import pinocchio_pose
-from casadi_calib.robot.model import coordinate_names, load_urdf
+from casadi_calib.robot.model import coordinate_names, frame_names, frames_like, load_urdf
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), None,
@@ -141,7 +141,8 @@ def _block(spec: ArmSpec, name: str, nominal: np.ndarray) -> SE3Block:
     prior = None
     if p.prior_sigma:
         prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS],
-                      intended=p.prior_intended)
+                      intended=p.prior_intended,
+                      mark=f"set [parameters.{name}] prior_intended = true")
     return SE3Block(
         name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
     )
@@ -414,11 +415,12 @@ class ArmKind(Kind):
             model = load_urdf(spec.urdf)
         except CalibError as err:
             raise error("robot", "urdf", str(err)) from err
-        names = [model.frames[i].name for i in range(len(model.frames))]
+        names = frame_names(model)
         robot = spec.robot
         for key, frame in (("arm_base", robot.arm_base), ("ee", robot.ee)):
             if frame not in names:
-                raise error("robot", key, f"frame {frame!r} is not in {spec.urdf.name}")
+                raise error("robot", key, f"frame {frame!r} is not in {spec.urdf.name} "
+                            f"(its frames, nearest first: {frames_like(model, frame)})")
         for key, frame, block in (("base_frame", robot.base_frame, "T_ba"),
                                   ("tool_frame", robot.tool_frame, "T_et")):
             # a frame named on purpose gives the nominal; absent, the default name may be
@@ -430,7 +432,8 @@ class ArmKind(Kind):
             if f"robot.{key}" in spec.given and frame not in names:
                 raise error("robot", key, f"frame {frame!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
-                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
+                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy; its "
+                            f"frames, nearest first: {frames_like(model, frame)})")
         self._validate_chain(spec, model, names, error)
         coordinates = coordinate_names(model)
         fixed = spec.robot.fixed_joints

@@ -4,6 +4,7 @@ file, the key, its line and what was expected."""
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
 from casadi_calib.io.declarations import REQUIRED, ProblemSpec
 from casadi_calib.io.spec import LOSS_KEYS, find_line, parse_problem
+from casadi_calib.io.tables import File, Table
 from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import KINDS
 
@@ -140,9 +142,64 @@ def test_each_mistake_is_one_error_with_file_key_and_line(
     assert expected in message, message
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [  # issue 30: the misspelling named at its line, with the key it may stand for
+        (ARM.replace("joints_topic", "joint_topic"),
+         ":4: data.joint_topic: unknown key (did you mean joints_topic?)"),
+        (FORCE.replace("mass_kg", "mass"), ":6: options.mass: unknown key (did you mean mass_kg?)"),
+        (FORCE.replace("kind =", "knd ="), ":1: knd: unknown key (did you mean kind?)"),
+        (FORCE.replace("bags =", "bag ="), ":3: data.bag: unknown key (did you mean bags?)"),
+        (FORCE + "[noise]\nloss_scal = 2\n",
+         ":8: noise.loss_scal: unknown key (did you mean loss_scale?)"),
+        (ARM + '[[constraints]]\ntargte = "T_ba.z"\nequals = 1\n',
+         ":9: constraints.targte: unknown key (did you mean target?)"),
+        (ARM + "[parameters.T_ba]\nprior_intend = true\n",
+         ":9: parameters.T_ba.prior_intend: unknown key (did you mean prior_intended?)"),
+    ],
+)
+def test_an_unknown_key_is_named_with_the_nearest_known_key(
+        tmp_path: Path, bag: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text)
+    assert error(path) == f"{path}{expected}"
+
+
+def test_a_missing_key_is_not_blamed_on_a_declared_key_spelled_like_it() -> None:
+    """``missing`` names an unknown key only: one the table declares (read later) is not a
+    misspelling, however close."""
+    file = File(Path("p.toml"), "[t]\nrotation_bag = 1\n")
+    table = Table(file, "t", {"rotation_bag": 1})
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:2: t.rotation_bag: unknown key (did you mean rotation_bags?)")
+    table.expect(("rotation_bag", "rotation_bags"))
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:1: t.rotation_bags: missing: the bags")
+    far = Table(file, "t", {"colour": 1})
+    assert str(far.missing("rotation_bags", "the bags")).endswith("missing: the bags")
+
+
+def urdf_frames(path: Path) -> tuple[list[str], list[str]]:
+    """The links and the joints of a URDF, in the file's order (read with ElementTree)."""
+    root = ET.parse(path).getroot()
+    return ([e.attrib["name"] for e in root.iter("link")],
+            [e.attrib["name"] for e in root.iter("joint")])
+
+
 def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
+    links, joints = urdf_frames(URDF)
     path = write(tmp_path, ARM + 'ee = "flange"\n')
-    assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
+    # no frame is spelled like it: the links first, then the joints, twelve of them
+    listed = [*links, *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    # issue 30: a misspelling's frame first ("tol": one letter short of "tool")
+    path = write(tmp_path, ARM + 'ee = "tol"\n')
+    listed = ["tool", *(n for n in links if n != "tool"), *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'tol' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    assert len(listed) == 19 and "tool" in links and "universe" not in listed
     path = write(tmp_path, ARM + 'joints = ["elbow"]\n')
     assert "robot.joints: expected 6 names, one per coordinate of mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM.replace(str(URDF), "robot.urdf"))
@@ -170,7 +227,7 @@ def test_parameter_mistakes(tmp_path: Path, bag: Path) -> None:
     path = write(tmp_path, ARM + "[parameters.T_ba]\nxyz = [1, 2]\n")
     assert "parameters.T_ba.xyz: expected a list of 3 numbers" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_ab]\nfixed = []\n")
-    assert "parameters.T_ab: unknown key; known keys: T_ba, T_et" in error(path)
+    assert "parameters.T_ab: unknown key (did you mean T_ba?)" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_et]\nprior_sigma = { x = 0 }\n")
     assert "parameters.T_et.prior_sigma.x: expected a positive number, got integer 0" in error(path)
 

@@ -28,7 +28,7 @@ from casadi_calib.io.declarations import (
     Text,
     Vector,
 )
-from casadi_calib.io.spec import TABLES, settings_keys, settings_record
+from casadi_calib.io.spec import SETTINGS_TABLES, settings_keys, settings_record
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
@@ -75,8 +75,8 @@ def test_each_kinds_settings_fields_are_its_declared_keys(name: str) -> None:
     flag is typed as such: a Literal of exactly the choices, bool, float (None allowed where
     the declared default is None)."""
     kind = KINDS[name]
-    assert set(kind.settings) <= set(TABLES), kind.settings
-    for table in TABLES:
+    assert set(kind.settings) <= set(SETTINGS_TABLES), kind.settings
+    for table in SETTINGS_TABLES:
         record = settings_record(kind, table)
         fields = dataclasses.fields(record)
         assert {f.name for f in fields} == _record_names(kind, table), (name, table)
