@@ -3,8 +3,8 @@
     casadi-calib solve FILE... [--out DIR] [--jobs N] [--json] [--no-report] [--verbose]
     casadi-calib check FILE...
     casadi-calib simulate KIND --out DIR [--seed N] [--format ros1|sqlite3|mcap] [--joint-errors]
-    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|table|wrist_camera|clock_jump|
-        flange
+    casadi-calib simulate --layout tf|vicon|snapshot|repair|markers|marker_cluster|table|
+        wrist_camera|clock_jump|flange
         --out DIR [--seed N]
     casadi-calib plan FILE --out DIR [--verify [--against DIR]]
     casadi-calib verify FILE --against DIR [--out DIR] [--json]
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -36,7 +37,14 @@ from pathlib import Path
 from typing import TextIO
 
 from casadi_calib import __version__
-from casadi_calib.batch import load_batch, print_progress, run_batch, summary_table
+from casadi_calib.batch import (
+    SOLVED,
+    Outcome,
+    load_batch,
+    print_progress,
+    run_batch,
+    summary_table,
+)
 from casadi_calib.check import check_data
 from casadi_calib.demo import run_demo
 from casadi_calib.engine.memory import keep_freed_memory
@@ -137,7 +145,8 @@ def _parser() -> argparse.ArgumentParser:
         help="instead of a KIND's example: a recording laid out as labs record them "
         "(tf: poses only on /tf and /tf_static; vicon: a continuously moving arm seen by "
         "Vicon; snapshot: one JointState per pose; repair: "
-        "out-of-order stamps; markers: one unlabelled Vicon marker; table: one logged pose "
+        "out-of-order stamps; markers: one unlabelled Vicon marker; marker_cluster: four "
+        "labelled markers on the tool; table: one logged pose "
         "replayed per stop; wrist_camera: a camera on the wrist seeing a fixed target; "
         "clock_jump: Vicon stamps 0.3 s later from 18 s on; flange: the controller's flange "
         "poses and Vicon, no joints or URDF), with its problem file",
@@ -230,19 +239,45 @@ def _solve(args: argparse.Namespace) -> int:
         for name, why in o.unwritten.items():
             print(f"casadi-calib: warning: {o.file}: {o.name} solved, but {name} was not "
                   f"written: {why}", file=sys.stderr)
+    folders, index = _written(args.out, outcomes, report=not args.no_report)
     if args.json:
-        print(dumps({"ok": ok, "problems": [o.as_dict() for o in outcomes]}))
+        print(dumps({"ok": ok, "results": str(args.out) if folders else None,
+                     "index": None if index is None else str(index),
+                     "problems": [o.as_dict() for o in outcomes]}))
     else:
         print(summary_table(outcomes))
         if args.verbose:
             for o in outcomes:
                 if o.summary:
                     print(f"\n== {o.name} ({o.kind})\n{o.summary}")
+        print(_where(args.out, folders, index))
     if any(o.status == "failed" for o in outcomes):
         return EXIT_FAILED
     if any(o.unwritten for o in outcomes):
         return EXIT_NOT_WRITTEN
     return EXIT_SUSPECT if not ok else 0
+
+
+def _written(out: Path, outcomes: Sequence[Outcome], report: bool
+             ) -> tuple[list[Path], Path | None]:
+    """The result folders a batch wrote under ``out``, and its ``index.html`` when written
+    (:func:`casadi_calib.batch.run_batch` writes it when a problem solved and reports are on,
+    or names it among the files not written)."""
+    folders = [o.folder for o in outcomes if o.status in SOLVED and o.folder is not None]
+    index = out / "index.html"
+    unwritten = {name for o in outcomes for name in o.unwritten}
+    return folders, index if report and folders and str(index) not in unwritten else None
+
+
+def _where(out: Path, folders: Sequence[Path], index: Path | None) -> str:
+    """The summary's last lines: where the result folders and the batch's index are."""
+    if not folders:
+        return f"results: none written to {out}"
+    names = ", ".join(f.name for f in folders)
+    lines = [f"results: {out}{os.sep} ({names})"]
+    if index is not None:
+        lines.append(f"report:  {index}")
+    return "\n".join(lines)
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -302,7 +337,7 @@ def _plan(args: argparse.Namespace) -> int:
     if args.verify:
         old = None if args.against is None else old_sigmas(load_old(args.against,
                                                                      spec).document)
-        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify["tolerance"], old)
+        found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify.tolerance, old)
         print(describe_verification(found))
         if found.poses is None:
             last = max(found.detectable)
@@ -312,9 +347,10 @@ def _plan(args: argparse.Namespace) -> int:
                             path=spec.path, key="plan.poses")
         k = found.poses
         while k != len(plan.q):  # the set planned for k poses must detect it too
-            candidate = plan_arm(dataclasses.replace(spec, plan={**spec.plan, "poses": k}))
+            candidate = plan_arm(dataclasses.replace(
+                spec, plan=dataclasses.replace(spec.plan, poses=k)))
             if fewest_poses(candidate.labels, candidate.units, {k: candidate.std},
-                            spec.verify["tolerance"], old).poses == k:
+                            spec.verify.tolerance, old).poses == k:
                 plan = candidate
                 break
             k += 1

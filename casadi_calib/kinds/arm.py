@@ -18,11 +18,12 @@ from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
     KINEMATICS,
     JointFreedom,
+    KinematicLimits,
     moving_joints,
     placement_block,
 )
-from casadi_calib.calibrations.arm_point import PointCalibrator
-from casadi_calib.calibrations.validation import validate_arm, validate_point
+from casadi_calib.calibrations.arm_point import PointCalibrator, offset_block
+from casadi_calib.calibrations.validation import HeldOut, validate_arm, validate_point
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
 from casadi_calib.io.declarations import (
@@ -36,7 +37,6 @@ from casadi_calib.io.declarations import (
     ModelPath,
     Number,
     NumberTable,
-    ProblemSpec,
     Range,
     Strings,
     Text,
@@ -46,7 +46,7 @@ from casadi_calib.io.declarations import (
 )
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
-from casadi_calib.kinds import arm_flange, common
+from casadi_calib.kinds import arm_flange, arm_settings, common
 from casadi_calib.kinds import arm_plan as plan_keys
 from casadi_calib.kinds.arm_records import ArmArrays, ArmEstimates
 from casadi_calib.kinds.arm_samples import (
@@ -54,6 +54,7 @@ from casadi_calib.kinds.arm_samples import (
     base_poses,
     calibrate,
     hand_tool_covariance,
+    marker_names,
     pose_noise_dof,
     read_samples,
     refine_clock,
@@ -61,6 +62,7 @@ from casadi_calib.kinds.arm_samples import (
     with_clock_uncertainty,
     with_zero_pose_error,
 )
+from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.arm_verify import evaluate as evaluate_arm
 from casadi_calib.kinds.base_yaw import example_data
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
@@ -77,7 +79,7 @@ from casadi_calib.records.estimates import (
 )
 from casadi_calib.records.frames import FramePair
 from casadi_calib.robot.kinematics import pinocchio_pose
-from casadi_calib.robot.model import coordinate_names, load_urdf
+from casadi_calib.robot.model import coordinate_names, frame_names, frames_like, load_urdf
 
 ROBOT_KEYS = (
     Key("urdf", ModelPath(), None,
@@ -115,10 +117,10 @@ MAX_MODEL_ERROR = Key(
 ARM_NOISE = (*common.POSE_NOISE, MODEL_ERROR, MAX_MODEL_ERROR)
 
 
-def model_error_of(spec: ProblemSpec) -> Any:
+def model_error_of(spec: ArmSpec) -> Any:
     """``[noise] model_error`` as :meth:`ArmCalibrator.solve` takes it: "estimate", None, or
     (m, rad) sigmas (a component not given: 0)."""
-    value = spec.noise.get("model_error", "estimate")
+    value = spec.noise.model_error
     if value == "none":
         return None
     if isinstance(value, str):
@@ -126,11 +128,11 @@ def model_error_of(spec: ProblemSpec) -> Any:
     return tuple(0.0 if v is None else float(v) for v in value)
 
 
-def max_model_error_of(spec: ProblemSpec) -> tuple[float | None, float | None]:
+def max_model_error_of(spec: ArmSpec) -> tuple[float | None, float | None]:
     """``[noise] max_model_error`` (m, rad): a component not given keeps its default."""
-    given = spec.noise.get("max_model_error") or (None, None)
-    return (MAX_MODEL_POSITION if given[0] is None else given[0],
-            MAX_MODEL_ROTATION if given[1] is None else given[1])
+    given, default = spec.noise.max_model_error, MAX_MODEL_ERROR.default
+    return (default[0] if given[0] is None else given[0],
+            default[1] if given[1] is None else given[1])
 
 
 SAMPLING = ("static", "motion", "messages")
@@ -138,7 +140,7 @@ TF_TEXT = ("the pose of `frame` in `reference` composed along `/tf` and `/tf_sta
            "edges hold for the whole recording; `topics = [...]` for others)")
 
 
-def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
+def _block(spec: ArmSpec, name: str, nominal: np.ndarray) -> SE3Block:
     p = spec.parameters.get(name)
     if p is None:
         return SE3Block(name, nominal)
@@ -149,7 +151,8 @@ def _block(spec: ProblemSpec, name: str, nominal: np.ndarray) -> SE3Block:
     prior = None
     if p.prior_sigma:
         prior = Prior(sigma=[p.prior_sigma.get(c, np.inf) for c in SE3_COMPONENTS],
-                      intended=p.prior_intended)
+                      intended=p.prior_intended,
+                      mark=f"set [parameters.{name}] prior_intended = true")
     return SE3Block(
         name, nominal, fixed=p.fixed, lower=p.lower or None, upper=p.upper or None, prior=prior
     )
@@ -165,7 +168,7 @@ def _constraint(c: ConstraintSpec) -> Constraint:
     )
 
 
-def _needs_tool_nominal(spec: ProblemSpec) -> bool:
+def _needs_tool_nominal(spec: ArmSpec) -> bool:
     """Whether the solve needs the URDF's ``T_et`` (tool_frame in ee): not when the file gives
     it (``[parameters.T_et]`` xyz/rpy), nor when the closed-form start replaces a nominal that
     carries no information (no prior, bound or fixed component) of an estimated ``T_et``."""
@@ -173,18 +176,25 @@ def _needs_tool_nominal(spec: ProblemSpec) -> bool:
     if p is not None and (p.xyz is not None or p.rpy is not None):
         return False
     informative = p is not None and bool(p.fixed or p.lower or p.upper or p.prior_sigma)
-    return (informative or spec.options["start"] != "closed_form"
-            or spec.options["mode"] == "T_ba" or spec.options["measurement"] != "pose")
+    return (informative or spec.options.start != "closed_form"
+            or spec.options.mode == "T_ba" or spec.options.measurement != "pose")
 
 
-def kinematics_of(spec: ProblemSpec) -> str:
+def kinematic_limits_of(spec: ArmSpec) -> KinematicLimits:
+    """``[options] hold_sigma_position``, ``hold_sigma_rotation``, ``hold_sigma_offset``."""
+    return KinematicLimits(float(spec.options.hold_sigma_position),
+                           float(spec.options.hold_sigma_rotation),
+                           float(spec.options.hold_sigma_offset))
+
+
+def kinematics_of(spec: ArmSpec) -> str:
     """``[options] kinematics``, with ``joint_offsets = true`` its old spelling of "offsets"."""
-    if spec.options["joint_offsets"] and "options.kinematics" not in spec.given:
+    if spec.options.joint_offsets and "options.kinematics" not in spec.given:
         return "offsets"
-    return str(spec.options["kinematics"])
+    return str(spec.options.kinematics)
 
 
-def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
+def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
                    kinematics: str | None = None, model: Any = None,
                    with_model_error: bool = False) -> ArmCalibrator:
     """The arm problem of a file (robot, frames, parameters, constraints, noise), unsolved;
@@ -213,16 +223,17 @@ def arm_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = (),
     extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
         None if flange else model,
-        arm_base=robot["arm_base"],
-        ee=robot["ee"],
-        mode=spec.options["mode"],
-        T_ba=_block(spec, "T_ba", nominal(robot["arm_base"], robot["base_frame"])),
-        T_et=_block(spec, "T_et", nominal(robot["tool_frame"], robot["ee"])),
+        arm_base=robot.arm_base,
+        ee=robot.ee,
+        mode=spec.options.mode,
+        T_ba=_block(spec, "T_ba", nominal(robot.arm_base, robot.base_frame)),
+        T_et=_block(spec, "T_et", nominal(robot.tool_frame, robot.ee)),
         kinematics=chosen,  # type: ignore[arg-type]
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
         if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
-        hold_gauge=spec.options["hold_gauge"],
-        weak=(spec.options["weak_position"], spec.options["weak_rotation"]),
+        hold_gauge=spec.options.hold_gauge,
+        weak=(spec.options.weak_position, spec.options.weak_rotation),
+        limits=kinematic_limits_of(spec),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
         sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
@@ -291,6 +302,16 @@ class ArmKind(Kind):
                 "`[options] measurement = \"point\"` with `vicon_bridge/msg/Markers`: the "
                 "marker's `marker_name` (or `subject/marker`)",
                 doc_default="the only unlabelled, unoccluded marker"),
+            Key("tool_markers", Strings(), (),
+                "several markers on the tool (a rigid cluster), by name on the "
+                "`vicon_bridge/msg/Markers` `tool_topic` (`marker_name` or `subject/marker`): "
+                "one `T_ba`, one offset `r_e_<name>` in {e} per marker; a message where one is "
+                "occluded is skipped for it, one that does not list it is an error",
+                doc_default="none (one marker)"),
+            Key("tool_topics", Strings(), (),
+                "instead of `tool_topic`: several markers, one `geometry_msgs/PointStamped` "
+                "topic each (m), offsets `r_e_<topic>` (`/` and other non-word characters as "
+                "`_`, leading ones dropped: `r_e_probe_a`)", doc_default="none (one marker)"),
             *arm_flange.DATA_KEYS,
         ),
         "robot": ROBOT_KEYS,
@@ -316,6 +337,21 @@ class ArmKind(Kind):
                 "hold at nominal what the frames and the other parameters absorb exactly (the "
                 "base-parameter reduction: a pivoted QR of the whitened Jacobian at random "
                 "configurations; named in `estimates.reduction` and `estimates.dq_held`)"),
+            Key("hold_sigma_position", Number(positive=True, within=Range(1e-7, 1.0)),
+                KinematicLimits.origin_position,
+                "with `kinematics`: a retained joint-origin translation (or a prismatic "
+                "joint's offset) whose 1-sigma exceeds this is held at the URDF's value and the "
+                "problem solved again without it (named in `estimates.reduction.held_uncertain`); "
+                "one with a prior is kept and makes the status `weak`", "m",
+                doc_default="`0.001` (1 mm)"),
+            Key("hold_sigma_rotation", Number(positive=True, within=Range(1e-7, 3.2)),
+                KinematicLimits.origin_rotation,
+                "as `hold_sigma_position`, for a joint origin's rotation", "rad",
+                doc_default="`0.001745` (0.1 deg)"),
+            Key("hold_sigma_offset", Number(positive=True, within=Range(1e-7, 3.2)),
+                KinematicLimits.offset,
+                "as `hold_sigma_position`, for a revolute joint's offset `dq`", "rad",
+                doc_default="`0.001745` (0.1 deg)"),
             Key("weak_position", Number(positive=True, within=Range(1e-6, 10.0)), 0.01,
                 "a T_ba/T_et translation 1-sigma above this is a warning", "m"),
             Key("weak_rotation", Number(positive=True, within=Range(1e-6, 3.2)), math.radians(1.0),
@@ -329,6 +365,7 @@ class ArmKind(Kind):
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)
+    settings = arm_settings.SETTINGS
     outputs = ("calibration.yaml", "urdf_origins.xml", "robot_calibrated.urdf",
                "static_transforms.launch", "static_transforms.launch.py")
     verified = ("T_ba", "T_et", "r_e_me")
@@ -336,46 +373,46 @@ class ArmKind(Kind):
     joint_parameters = True
     example = Example({"bags": "arm"}, ("base",), _example)
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+    def validate(self, spec: ArmSpec, error: ErrorAt) -> None:
         data = spec.data
         if spec.bags:
-            for name in ("tool", "base"):
-                topic, tf = spec.topics.get(f"{name}_topic"), data.get(f"{name}_tf")
+            for name, tf in (("tool", data.tool_tf), ("base", data.base_tf)):
+                topic = spec.topics.get(f"{name}_topic")
                 if topic is not None and tf is not None:
                     raise error("data", f"{name}_tf", f"give {name}_topic or {name}_tf, not both")
                 if topic is not None and topic.strip("/") in ("tf", "tf_static"):
                     raise error("data", f"{name}_topic", f"{topic} is the TF tree, not a pose "
                                 f'topic: use {name}_tf = {{ frame = "...", reference = '
                                 '"world" }')
-            point = spec.options["measurement"] == "point"
-            if point and data.get("tool_tf") is not None:
+            point = spec.options.measurement == "point"
+            if point and data.tool_tf is not None:
                 raise error("data", "tool_tf", 'measurement = "point" reads a point topic: '
                             "give tool_topic")
-            if point and data.get("tool_pose", "tool") != "tool":
+            if point and data.tool_pose != "tool":
                 raise error("data", "tool_pose", 'measurement = "point" reads a point, not a '
                             "pose to invert")
-            if not point and data.get("tool_marker") is not None:
+            if not point and data.tool_marker is not None:
                 raise error("data", "tool_marker", 'needs [options] measurement = "point"')
-            if point and (spec.options["mode"] != "both" or kinematics_of(spec) != "none"):
-                key = ("mode" if spec.options["mode"] != "both" else
-                       "kinematics" if "options.kinematics" in spec.given else "joint_offsets")
-                raise error("options", key, 'not with measurement = "point" (it estimates '
+            if point and spec.options.mode != "both":
+                raise error("options", "mode", 'not with measurement = "point" (it estimates '
                             "T_ba and the marker position)")
             if point and ("T_et" in spec.parameters
                           or any(c.target.startswith("T_et.") for c in spec.constraints)):
                 raise error("parameters", "T_et", 'measurement = "point" has no T_et (the '
                             "marker is a point r_e_me in {e})")
-            if "tool_topic" not in spec.topics and data.get("tool_tf") is None:
+            self._validate_markers(spec, error, point)
+            if ("tool_topic" not in spec.topics and data.tool_tf is None
+                    and not data.tool_topics):
                 raise error("data", "tool_topic", "missing: the tool's Vicon pose topic (or "
                             "tool_tf, its TF frame)")
             if ("base" in spec.uses and "base_topic" not in spec.topics
-                    and data.get("base_tf") is None):
+                    and data.base_tf is None):
                 raise error("data", "base_topic",
                             "missing: [uses] base needs the base's Vicon topic")
         if arm_flange.uses_flange(spec):
             arm_flange.validate(spec, error, kinematics_of(spec))
-            if spec.plan:
-                raise error("plan", next(iter(spec.plan)), "a plan needs the robot model: not "
+            if spec.plan is not None:
+                raise error("plan", plan_keys.KEYS[0].name, "a plan needs the robot model: not "
                             "with the flange poses (ee_topic or ee_tf)")
             return
         if spec.urdf is None:
@@ -388,30 +425,34 @@ class ArmKind(Kind):
             model = load_urdf(spec.urdf)
         except CalibError as err:
             raise error("robot", "urdf", str(err)) from err
-        names = [model.frames[i].name for i in range(len(model.frames))]
-        for key in ("arm_base", "ee"):
-            if spec.robot[key] not in names:
-                raise error("robot", key, f"frame {spec.robot[key]!r} is not in {spec.urdf.name}")
-        for key, block in (("base_frame", "T_ba"), ("tool_frame", "T_et")):
+        names = frame_names(model)
+        robot = spec.robot
+        for key, frame in (("arm_base", robot.arm_base), ("ee", robot.ee)):
+            if frame not in names:
+                raise error("robot", key, f"frame {frame!r} is not in {spec.urdf.name} "
+                            f"(its frames, nearest first: {frames_like(model, frame)})")
+        for key, frame, block in (("base_frame", robot.base_frame, "T_ba"),
+                                  ("tool_frame", robot.tool_frame, "T_et")):
             # a frame named on purpose gives the nominal; absent, the default name may be
             # missing from the URDF and the nominal is then the identity (or [parameters]);
             # a tool frame the URDF lacks is added to the calibrated URDF under {e}
             # (<ee>_to_<tool_frame>) when the start does not need its nominal
             if key == "tool_frame" and not _needs_tool_nominal(spec):
                 continue
-            if f"robot.{key}" in spec.given and spec.robot[key] not in names:
-                raise error("robot", key, f"frame {spec.robot[key]!r} is not in "
+            if f"robot.{key}" in spec.given and frame not in names:
+                raise error("robot", key, f"frame {frame!r} is not in "
                             f"{spec.urdf.name}: it would give {block} an identity nominal "
-                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy)")
+                            f"(leave {key} out, or set [parameters.{block}] xyz/rpy; its "
+                            f"frames, nearest first: {frames_like(model, frame)})")
         self._validate_chain(spec, model, names, error)
         coordinates = coordinate_names(model)
-        fixed = spec.robot["fixed_joints"]
+        fixed = spec.robot.fixed_joints
         unknown = [name for name in fixed if name not in coordinates]
         if unknown:
             raise error("robot", "fixed_joints", f"{unknown[0]!r} is not a coordinate of "
                         f"{spec.urdf.name} ({', '.join(coordinates)})")
         free = [c for c in coordinates if c not in fixed]
-        joints = spec.robot["joints"]
+        joints = spec.robot.joints
         if joints and len(joints) != len(free):
             held = " besides fixed_joints" if fixed else ""
             rest = free[len(joints):]
@@ -421,37 +462,61 @@ class ArmKind(Kind):
                         f"coordinate of {spec.urdf.name}{held} ({', '.join(free)}), got "
                         f"{len(joints)}{hint}")
         self._validate_kinematics(spec, model, error)
-        if spec.plan:
+        if spec.plan is not None:
             plan_keys.validate_plan(spec.plan, model, list(joints) or coordinates, error)
 
-    def _validate_chain(self, spec: ProblemSpec, model: Any, names: list[str],
+    def _validate_markers(self, spec: ArmSpec, error: ErrorAt, point: bool) -> None:
+        """``tool_markers`` and ``tool_topics``: with a point measurement only, not together,
+        names distinct (as offset blocks too)."""
+        data = spec.data
+        for key in ("tool_markers", "tool_topics"):
+            names = list(getattr(data, key))
+            if not names:
+                continue
+            if not point:
+                raise error("data", key, 'needs [options] measurement = "point"')
+            if key == "tool_markers" and data.tool_marker is not None:
+                raise error("data", key, "give tool_marker (one) or tool_markers, not both")
+            if key == "tool_topics" and "tool_topic" in spec.topics:
+                raise error("data", key, "give tool_topic or tool_topics, not both")
+            if key == "tool_markers" and "tool_topic" not in spec.topics:
+                raise error("data", key, "needs tool_topic, the vicon_bridge/msg/Markers "
+                            "topic that lists them")
+            blocks = [offset_block(n) for n in names]
+            for i, name in enumerate(names):
+                if blocks.index(blocks[i]) != i:
+                    other = names[blocks.index(blocks[i])]
+                    raise error("data", key, f"{name!r} and {other!r} give the same offset "
+                                f"{blocks[i]}: name each marker once")
+
+    def _validate_chain(self, spec: ArmSpec, model: Any, names: list[str],
                         error: ErrorAt) -> None:
         """Joints move {e} relative to {a}; none moves between base_frame and arm_base, or
         between ee and tool_frame (T_ba and T_et are written into fixed origins): else the
         solve fails late, naming the URDF, or fits a chain that does not move."""
         assert spec.urdf is not None
         robot, urdf = spec.robot, spec.urdf.name
-        if not moving_joints(model, robot["arm_base"], robot["ee"]):
-            raise error("robot", "ee", f"no joint of {urdf} moves {robot['ee']!r} relative to "
-                        f"arm_base {robot['arm_base']!r}: ee is the link at the end of the arm "
+        if not moving_joints(model, robot.arm_base, robot.ee):
+            raise error("robot", "ee", f"no joint of {urdf} moves {robot.ee!r} relative to "
+                        f"arm_base {robot.arm_base!r}: ee is the link at the end of the arm "
                         "(its flange)")
-        pairs = [("arm_base", "base_frame", "T_ba")]
-        if spec.options["measurement"] != "point":  # a point measurement has no T_et
-            pairs.append(("ee", "tool_frame", "T_et"))
-        for key, other, block in pairs:
-            if robot[other] not in names:
+        pairs = [("arm_base", robot.arm_base, "base_frame", robot.base_frame, "T_ba")]
+        if spec.options.measurement != "point":  # a point measurement has no T_et
+            pairs.append(("ee", robot.ee, "tool_frame", robot.tool_frame, "T_et"))
+        for key, frame, other, other_frame, block in pairs:
+            if other_frame not in names:
                 continue  # the identity nominal (validate)
-            between = moving_joints(model, robot[key], robot[other])
+            between = moving_joints(model, frame, other_frame)
             if between:
                 raise error("robot", key, f"joint {between[0]!r} of {urdf} moves between "
-                            f"{key} {robot[key]!r} and {other} {robot[other]!r}: {block} is a "
-                            f"fixed transform (name the link {robot[other]!r} is fixed to)")
+                            f"{key} {frame!r} and {other} {other_frame!r}: {block} is a "
+                            f"fixed transform (name the link {other_frame!r} is fixed to)")
 
-    def _validate_kinematics(self, spec: ProblemSpec, model: Any, error: ErrorAt) -> None:
+    def _validate_kinematics(self, spec: ArmSpec, model: Any, error: ErrorAt) -> None:
         """``kinematics`` against ``joint_offsets``, and ``[parameters.joints.<joint>]``
         against the robot: moving joints between {a} and {e}, origins only with placements."""
         kinematics = kinematics_of(spec)
-        if (spec.options["joint_offsets"] and "options.kinematics" in spec.given
+        if (spec.options.joint_offsets and "options.kinematics" in spec.given
                 and kinematics != "offsets"):
             raise error("options", "joint_offsets", 'is the old spelling of kinematics = '
                         f'"offsets"; with kinematics = "{kinematics}" leave it out')
@@ -462,13 +527,13 @@ class ArmKind(Kind):
             raise error(f"parameters.joints.{name}", "fixed" if spec.joints[name].fixed
                         else "prior_sigma", 'needs [options] kinematics = "offsets" or '
                         '"placements"')
-        chain = moving_joints(model, spec.robot["arm_base"], spec.robot["ee"])
+        chain = moving_joints(model, spec.robot.arm_base, spec.robot.ee)
         for name, p in spec.joints.items():
             key = "fixed" if p.fixed else "prior_sigma"
             if name not in chain:
                 raise error(f"parameters.joints.{name}", key,
-                            f"{name!r} is not a moving joint between {spec.robot['arm_base']} "
-                            f"and {spec.robot['ee']} in {spec.urdf.name if spec.urdf else ''} "
+                            f"{name!r} is not a moving joint between {spec.robot.arm_base} "
+                            f"and {spec.robot.ee} in {spec.urdf.name if spec.urdf else ''} "
                             f"({', '.join(chain)})")
             origin = [c for c in (*p.fixed, *p.prior_sigma) if c != "dq"]
             if origin and kinematics != "placements":
@@ -476,7 +541,7 @@ class ArmKind(Kind):
                             'the joint\'s origin, estimated with kinematics = "placements" '
                             "only")
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: ArmSpec) -> dict[str, Any]:
         if arm_flange.uses_flange(spec):
             flange = {"arm": arm_flange.read_samples(spec)}
             if spec.bags.get("validation_bags"):
@@ -491,8 +556,8 @@ class ArmKind(Kind):
             separate_recording(spec, samples["arm"], samples["validation"])
         return samples
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
-        if spec.options["measurement"] == "point":
+    def solve(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        if spec.options.measurement == "point":
             return self._solve_point(spec, uses, constraints)
         flange = arm_flange.uses_flange(spec)
         model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
@@ -526,8 +591,8 @@ class ArmKind(Kind):
                 model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
         else:
             cal, cov_wt, cov_wb, correlation = calibrate(
-                calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
-                initial=spec.options["start"], hand=hand, motion=motion, noise_dof=noise_dof,
+                calibrator, samples, T_wb, cov_T_wb, gate=spec.noise.gate,
+                initial=spec.options.start, hand=hand, motion=motion, noise_dof=noise_dof,
                 hand_cov=given, model_error=model_error_of(spec),
                 max_model_error=max_model_error_of(spec))
         if correlation is not None:
@@ -542,7 +607,7 @@ class ArmKind(Kind):
         common.record_time_offset(solved, "arm", samples)
         solved.estimates = _estimates(cal, calibrator.kinematics != "none")
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
-        names = spec.output_options["names"]
+        names = spec.output_options.names
         offsets = None
         if cal.joint_offsets is not None:
             dq = cal.result["dq"]
@@ -559,7 +624,7 @@ class ArmKind(Kind):
             extra = (other.q_a, other.T_wt, base_poses(other, uses)[0])
             solved.samples["validation"] = common.samples_info(other)
         weights = {"cov_T_wt": cov_wt, "cov_T_wb": cov_wb}
-        start = spec.options["start"]
+        start = spec.options.start
         doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal, sigma, extra,
                            **weights, initial=start)
         if calibrator.kinematics != "none":
@@ -568,7 +633,7 @@ class ArmKind(Kind):
             with silenced():
                 frames_cal = frames.solve(
                     samples.q_a, samples.T_wt, T_wb=T_wb, gate="off",
-                    initial=spec.options["start"],
+                    initial=spec.options.start,
                     cov_T_wt=cov_wt, cov_T_wb=cov_wb, model_error=model_error_of(spec))
                 frames_only = validate_arm(frames, samples.q_a, samples.T_wt, T_wb,
                                            frames_cal, sigma, extra, **weights, initial=start)
@@ -577,7 +642,7 @@ class ArmKind(Kind):
         solved.validation = {"arm": doc}
         return solved
 
-    def _solve_point(self, spec: ProblemSpec, uses: Uses,
+    def _solve_point(self, spec: ArmSpec, uses: Uses,
                      constraints: Sequence[Constraint]) -> Solved:
         calibrator = point_calibrator(spec, constraints)
         record = ReadRecord()
@@ -594,7 +659,7 @@ class ArmKind(Kind):
         # the marker's offset to the prior; nothing to test a refinement on)
         hand = common.hand_noise(spec)
         cal, cov_wt, cov_wb, correlation = calibrate(
-            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise["gate"],
+            calibrator, samples, T_wb, cov_T_wb, gate=spec.noise.gate,
             hand=hand, motion=sampling.mode == "motion",
             noise_dof=pose_noise_dof(samples, T_wb is not None),
             model_error=model_error_of(spec), max_model_error=max_model_error_of(spec))
@@ -603,32 +668,54 @@ class ArmKind(Kind):
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.sampling["arm"] = sampling
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
+        geometry = (_geometry(cal, True, perturbation=False)
+                    if calibrator.kinematics != "none" else (None, None, None, None))
         solved.estimates = ArmEstimates(
-            TransformEstimate.of(cal.result["T_ba"].value, cal.result["T_ba"].std),
-            r_e_me=VectorEstimate.of(cal.r_e_me, cal.result["r_e_me"].std, "m",
-                                     ("x", "y", "z")))
+            TransformEstimate.of(cal.result["T_ba"].value, cal.result["T_ba"].std), None,
+            {name: VectorEstimate.of(value, cal.result[name].std, "m", ("x", "y", "z"))
+             for name, value in zip(calibrator.offsets, cal.offsets, strict=True)},
+            *geometry)
         common.record_time_offset(solved, "arm", samples)
+        offsets, origins = _point_kinematics(calibrator, cal)
         blocks = {"T_ba": cal.result["T_ba"]}
-        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(p, blocks)))
+        solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
+            p, blocks, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
         extra = None
         if other is not None:
             solved.samples["validation"] = common.samples_info(other)
             extra = (other.q_a, other.T_wt[:, :3, 3], base_poses(other, uses)[0],
                      None if hand else other.cov_T_wt[:, :3, :3])
-        solved.validation = {"arm": validate_point(
-            calibrator, samples.q_a, samples.T_wt[:, :3, 3], T_wb, cal,
-            common.pose_sigmas(spec)[0], extra,
-            cov_m=None if cov_wt is None else cov_wt[:, :3, :3], cov_T_wb=cov_wb)}
+        cov_m = None if cov_wt is None else cov_wt[:, :3, :3]
+
+        def validated(point: PointCalibrator, fitted: Any) -> HeldOut:
+            return validate_point(
+                point, samples.q_a, samples.T_wt[:, :3, 3], T_wb, fitted,
+                common.pose_sigmas(spec)[0], extra, cov_m=cov_m, cov_T_wb=cov_wb,
+                marker=samples.marker, extra_marker=None if other is None else other.marker)
+
+        doc = validated(calibrator, cal)
+        if calibrator.kinematics != "none":
+            # what the arm's geometry bought: the frames alone on the same samples and folds
+            frames = point_calibrator(spec, constraints, kinematics="none")
+            with silenced():
+                frames_cal = frames.solve(
+                    samples.q_a, samples.T_wt[:, :3, 3], T_wb=T_wb, cov_m=cov_m,
+                    cov_T_wb=cov_wb, gate="off", model_error=model_error_of(spec),
+                    marker=samples.marker)
+                frames_only = validated(frames, frames_cal)
+            frames_only.warnings = []  # a comparison, not this calibration's check
+            doc.frames_only = frames_only
+        solved.validation = {"arm": doc}
         return solved
 
-    def _frame_writers(self, spec: ProblemSpec, solved: Solved, cal: Any) -> None:
+    def _frame_writers(self, spec: ArmSpec, solved: Solved, cal: Any) -> None:
         """The calibrated URDF, its joints' origins and the static transform launch files
         (without a URDF, the flange poses' problems, the launch files only, said once)."""
         urdf, robot = spec.urdf, spec.robot
-        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], cal.T_ba)}
+        transforms = {"T_ba": (robot.base_frame, robot.arm_base, cal.T_ba)}
         if getattr(cal, "T_et", None) is not None:  # a point measurement has no T_et
-            transforms["T_et"] = (robot["ee"], robot["tool_frame"], cal.T_et)
+            transforms["T_et"] = (robot.ee, robot.tool_frame, cal.T_et)
         offsets = None
         if getattr(cal, "joint_offsets", None) is not None:
             names = cal.result["dq"].components
@@ -648,7 +735,7 @@ class ArmKind(Kind):
         for name in ("static_transforms.launch", "static_transforms.launch.py"):
             solved.writers.append((name, lambda p: write_static_transforms(p, statics)))
 
-    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+    def unwritable_outputs(self, spec: ArmSpec) -> dict[str, str]:
         """The calibrated URDF and its origins, when the URDF cannot place {a} or {t} (the
         same :func:`~casadi_calib.outputs.urdf.calibrated_urdf` at identity transforms: what
         fails does so for any value)."""
@@ -656,9 +743,9 @@ class ArmKind(Kind):
         if not names or spec.urdf is None:
             return {}
         robot = spec.robot
-        transforms = {"T_ba": (robot["base_frame"], robot["arm_base"], np.eye(4))}
-        if spec.options["measurement"] != "point":
-            transforms["T_et"] = (robot["ee"], robot["tool_frame"], np.eye(4))
+        transforms = {"T_ba": (robot.base_frame, robot.arm_base, np.eye(4))}
+        if spec.options.measurement != "point":
+            transforms["T_et"] = (robot.ee, robot.tool_frame, np.eye(4))
         try:
             urdf_output.calibrated_urdf(spec.urdf.read_text(encoding="utf-8"), transforms,
                                         source=str(spec.urdf))
@@ -666,8 +753,8 @@ class ArmKind(Kind):
             return dict.fromkeys(names, " ".join(str(err).split()))
         return {}
 
-    def engine_problem(self, spec: ProblemSpec) -> Problem:
-        if spec.options["measurement"] == "point":
+    def engine_problem(self, spec: ArmSpec) -> Problem:
+        if spec.options.measurement == "point":
             return point_calibrator(spec).problem
         return arm_calibrator(spec).problem
 
@@ -677,7 +764,22 @@ class ArmKind(Kind):
 
 def _estimates(cal: Any, kinematic: bool) -> ArmEstimates:
     """The arm's estimates from its calibration (an ``ArmCalibration``): the frames, and the
-    joint offsets, base-parameter reduction and joint origins it estimated."""
+    joint offsets, base-parameter reduction and joint origins (with their perturbation from
+    the URDF's) it estimated."""
+    result = cal.result
+    return ArmEstimates(
+        TransformEstimate.of(result["T_ba"].value, result["T_ba"].std),
+        TransformEstimate.of(result["T_et"].value, result["T_et"].std), {},
+        *_geometry(cal, kinematic, perturbation=True))
+
+
+def _geometry(cal: Any, kinematic: bool, perturbation: bool
+              ) -> tuple[VectorEstimate | None, NamesEstimate | None, ReductionEstimate | None,
+                         PlacementsEstimate | None]:
+    """The arm geometry a calibration estimated (pose or point): the joint offsets ``dq``
+    (rad) and those held at zero, the base-parameter reduction (with ``kinematic``) and the
+    joints' origins (``perturbation``: each with its right perturbation from the URDF's, as
+    the poses' result.json prints it; a point measurement's does not); None: not estimated."""
     result = cal.result
     dq = held = reduction = placements = None
     if cal.joint_offsets is not None:
@@ -685,36 +787,65 @@ def _estimates(cal: Any, kinematic: bool) -> ArmEstimates:
                                tuple(result["dq"].components))
         held = NamesEstimate(tuple(cal.held_offsets))
     if kinematic:
-        r = cal.reduction
-        reduction = ReductionEstimate(
-            tuple(r.retained), tuple(r.held), tuple(r.poor), tuple(r.held_by_data),
-            {k: {h: float(c) for h, c in v.items()} for k, v in r.combinations.items()})
+        reduction = _reduction_estimate(cal.reduction)
     if cal.placements:
         placements = PlacementsEstimate({
-            joint: TransformEstimate.of(T, result[placement_block(joint)].std, urdf_origin=True)
+            joint: TransformEstimate.of(
+                T, result[placement_block(joint)].std, urdf_origin=True,
+                perturbation=result[placement_block(joint)].perturbation() if perturbation
+                else None)
             for joint, T in cal.placements.items()})
-    return ArmEstimates(
-        TransformEstimate.of(result["T_ba"].value, result["T_ba"].std),
-        TransformEstimate.of(result["T_et"].value, result["T_et"].std),
-        dq=dq, dq_held=held, reduction=reduction, placements=placements)
+    return dq, held, reduction, placements
 
 
-def point_calibrator(spec: ProblemSpec, constraints: Sequence[Constraint] = ()
-                     ) -> PointCalibrator:
-    """The point problem of a file (``[options] measurement = "point"``), unsolved."""
+def _point_kinematics(calibrator: PointCalibrator, cal: Any
+                      ) -> tuple[dict[str, tuple[float, float | None]] | None, dict[str, Any]]:
+    """A point measurement's joint offsets (value, sigma) and origins calibration.yaml writes
+    (None, {} without ``kinematics``); its estimates are :func:`_geometry`'s."""
+    if calibrator.kinematics == "none":
+        return None, {}
+    dq = cal.result["dq"]
+    offsets = {c: (float(v), float(s) if np.isfinite(s) else None)
+               for c, v, s in zip(dq.components, np.ravel(dq.value), dq.std, strict=True)}
+    offsets.update({c: (0.0, 0.0) for c in cal.held_offsets})
+    return offsets, {joint: cal.result[placement_block(joint)] for joint in cal.placements}
+
+
+def _reduction_estimate(reduction: Any) -> ReductionEstimate:
+    """result.json's ``estimates.reduction`` of an ``identifiable`` reduction: what is
+    estimated, what is held at nominal because the others absorb it exactly, what the recorded
+    configurations leave undetermined, what was held because its 1-sigma exceeded its limit
+    (label -> that 1-sigma, m or rad), and which combination each retained parameter stands
+    for (``beta_i = theta_i + sum_h c_ih theta_h`` over the held h)."""
+    return ReductionEstimate(
+        tuple(reduction.retained), tuple(reduction.held), tuple(reduction.poor),
+        tuple(reduction.held_by_data),
+        {k: {h: float(c) for h, c in v.items()} for k, v in reduction.combinations.items()},
+        held_uncertain={k: float(v) for k, v in reduction.held_uncertain.items()})
+
+
+def point_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
+                     kinematics: str | None = None) -> PointCalibrator:
+    """The point problem of a file (``[options] measurement = "point"``), unsolved;
+    ``kinematics`` overrides the file's ("none": the frames-only comparison)."""
     if spec.urdf is None:
         raise DataError(f"{spec.path}: robot.urdf: missing")
     model = load_urdf(spec.urdf)
     robot = spec.robot
     names = {model.frames[i].name for i in range(len(model.frames))}
     nominal = np.eye(4)
-    if robot["arm_base"] in names and robot["base_frame"] in names:
-        nominal = np.asarray(pinocchio_pose(model, robot["arm_base"], np.zeros(model.nv),
-                                            base=robot["base_frame"]))
+    if robot.arm_base in names and robot.base_frame in names:
+        nominal = np.asarray(pinocchio_pose(model, robot.arm_base, np.zeros(model.nv),
+                                            base=robot.base_frame))
     return PointCalibrator(
-        model, arm_base=robot["arm_base"], ee=robot["ee"], T_ba=_block(spec, "T_ba", nominal),
+        model, arm_base=robot.arm_base, ee=robot.ee, T_ba=_block(spec, "T_ba", nominal),
         constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
         sigma=common.pose_sigmas(spec)[0], loss=common.loss(spec),
+        markers=marker_names(spec) if len(marker_names(spec)) > 1 else (),
+        kinematics=kinematics or kinematics_of(spec),  # type: ignore[arg-type]
+        joints=None if kinematics == "none" else {
+            name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()},
+        hold_gauge=spec.options.hold_gauge,
     )
 
 

@@ -3,10 +3,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
 
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.records.estimates import (
+    Estimate,
     Estimates,
     FloatArray,
     NamesEstimate,
@@ -21,28 +23,38 @@ from casadi_calib.records.solved import SolveArrays
 @dataclass(frozen=True)
 class ArmEstimates(Estimates):
     """What an arm problem estimates: the arm's mount ``T_ba`` ({a} in {b}) and, measuring
-    poses, its tool ``T_et`` ({t} in {e}), or, measuring a marker, its position ``r_e_me`` in
-    {e} (m); with its geometry calibrated the joint offsets ``dq`` (rad) and those held at
-    zero, the base-parameter reduction and the joints' calibrated URDF origins."""
+    poses, its tool ``T_et`` ({t} in {e}), or, measuring markers, each marker's position in
+    {e} (m; ``markers``: by its offset's name, ``r_e_me`` for the one marker, ``r_e_<name>``
+    for several, result.json's keys after ``T_ba``); with its geometry calibrated the joint
+    offsets ``dq`` (rad) and those held at zero, the base-parameter reduction and the joints'
+    calibrated URDF origins."""
 
     T_ba: TransformEstimate
     T_et: TransformEstimate | None = None
-    r_e_me: VectorEstimate | None = None
+    markers: Mapping[str, VectorEstimate] = field(default_factory=dict)
     dq: VectorEstimate | None = None
     dq_held: NamesEstimate | None = None
     reduction: ReductionEstimate | None = None
     placements: PlacementsEstimate | None = None
 
+    def entries(self) -> Iterator[tuple[str, Estimate]]:
+        """As :meth:`Estimates.entries`, each marker's offset under its own name."""
+        for name, value in super().entries():
+            if name == "markers":
+                yield from self.markers.items()
+            else:
+                yield name, value
+
     def headline(self) -> str:
-        """The frames' (or the marker's) positions in mm."""
+        """The frames' (or the markers') positions in mm."""
         parts = []
         for name, T in (("T_ba", self.T_ba), ("T_et", self.T_et)):
             if T is not None:
                 xyz = ", ".join(f"{1e3 * v:+.1f}" for v in T.xyz)
                 parts.append(f"{name} xyz [{xyz}] mm")
-        if self.r_e_me is not None:
-            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in self.r_e_me.value)
-            parts.append(f"marker r_e_me [{xyz}] mm")
+        for name, r in self.markers.items():
+            xyz = ", ".join(f"{1e3 * v:+.1f}" for v in r.value)
+            parts.append(f"marker {name} [{xyz}] mm")
         return "; ".join(parts)
 
 

@@ -23,9 +23,8 @@ from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.declarations import (
     SE3_COMPONENTS,
-    ProblemSpec,
 )
-from casadi_calib.io.markers import read_points
+from casadi_calib.io.markers import read_marker_set, read_points
 from casadi_calib.io.requests import TfLookup
 from casadi_calib.io.sampling import (
     message_samples,
@@ -36,6 +35,7 @@ from casadi_calib.io.sampling import (
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.kind import Uses, exports_of
 from casadi_calib.records.exports import exports_as
@@ -89,7 +89,8 @@ def pose_noise_dof(samples: ArmSamples, with_base: bool) -> float:
     estimate's, or the smaller of the tool's and the base's when the base poses are weighted
     too (:meth:`~casadi_calib.calibrations.arm.ArmCalibrator.solve`); ``inf`` for samples
     whose noise was not estimated from static windows."""
-    dofs = [samples.noise["tool"].dof] if "tool" in samples.noise else []
+    dofs = [e.dof for name, e in samples.noise.items()
+            if name == "tool" or name.startswith("marker ")]
     if with_base and "base" in samples.noise:
         dofs.append(samples.noise["base"].dof)
     return float(min(dofs)) if dofs else math.inf
@@ -99,7 +100,7 @@ SEPARATE = ("give a separate recording, or leave validation_bags out (the held-o
             "validate the training samples)")
 
 
-def separate_files(spec: ProblemSpec) -> None:
+def separate_files(spec: ArmSpec) -> None:
     """Refuse ``[data] validation_bags`` naming a file of ``bags``, or whose bags' receive
     times overlap theirs (a copy of the training bag): checked on the files' indexes, before
     any message is read."""
@@ -124,7 +125,7 @@ def separate_files(spec: ProblemSpec) -> None:
             f"recording or session, already fitted; {SEPARATE}")
 
 
-def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSamples) -> None:
+def separate_recording(spec: ArmSpec, training: ArmSamples, other: ArmSamples) -> None:
     """Refuse ``[data] validation_bags`` that are not a separate recording: a file also in
     ``bags`` (:func:`separate_files`), or samples whose stamps overlap the training samples'
     span (the same session: a copy of the training bag, or a part of it), which the
@@ -141,7 +142,7 @@ def separate_recording(spec: ProblemSpec, training: ArmSamples, other: ArmSample
             f"same recording or session, already fitted; {SEPARATE}")
 
 
-def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None,
+def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
@@ -151,26 +152,26 @@ def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None
                         f"casadi-calib plan {spec.path.name} --out DIR)")
     separate_files(spec)
     coordinates = coordinate_names(model)
-    fixed = spec.robot["fixed_joints"]
-    names = list(spec.robot["joints"]) or [c for c in coordinates if c not in fixed]
+    fixed = spec.robot.fixed_joints
+    names = list(spec.robot.joints) or [c for c in coordinates if c not in fixed]
     requests: dict[str, Any] = {"q": JointTopic(spec.topics["joints_topic"], names)}
-    point = spec.options["measurement"] == "point"
-    for name in ("base",) if point else ("tool", "base"):
-        tf = spec.data.get(f"{name}_tf")
+    point = spec.options.measurement == "point"
+    poses = (("base", spec.data.base_tf),) if point else (
+        ("tool", spec.data.tool_tf), ("base", spec.data.base_tf))
+    for name, tf in poses:
         if tf is not None:
             requests[name] = TfLookup(tf[0], tf[1], tf[2])
         elif f"{name}_topic" in spec.topics:
             requests[name] = PoseTopic(spec.topics[f"{name}_topic"])
     notes: list[str] = []
     s = common.read(spec, key, requests, notes)
-    if not point and spec.data.get("tool_pose", "tool") == "inverse":
+    if not point and spec.data.tool_pose == "inverse":
         s["tool"] = s["tool"].inverted()  # the target in the camera: the camera in the target
+    markers: list[PoseStream] = []
     if point:
         marker_notes: list[str] = []
-        with Recording(spec.bags[key]) as rec:
-            s["tool"] = read_points(
-                rec, spec.topics["tool_topic"], spec.data.get("tool_marker"),
-                stamp=spec.topics["stamp"], stamps=spec.data["stamps"], notes=marker_notes)
+        markers = marker_streams(spec, key, marker_notes)
+        s["tool"] = markers[0]
         for note in marker_notes:
             warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
@@ -192,7 +193,7 @@ def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None
         # a static TF path (/tf_static): the one pose holds for the whole recording
         T_base, base = base.matrices()[0], None
     config = common.static_config(spec)
-    mode = spec.data.get("sampling", "static")
+    mode = spec.data.sampling
     offset, std = spec.time_offset, None
     if offset == "estimate" and fk is not None and not point:
         # the turning speed of T_ae(q) against the tool's: the same signal, whatever T_ba and
@@ -221,12 +222,18 @@ def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None
             note = f"{joints.source}: topics {joints.topic} and {s['tool'].topic}: {change}"
             warn(note, CalibWarning, stacklevel=2)
             notes.append(note)
-    if mode == "motion":
-        samples = motion_samples(joints, s["tool"], base, int(offset), config)
-    elif mode == "messages":
-        samples = message_samples(joints, s["tool"], base, int(offset), config)
+
+    def sampled(tool: PoseStream) -> ArmSamples:
+        if mode == "motion":
+            return motion_samples(joints, tool, base, int(offset), config)
+        if mode == "messages":
+            return message_samples(joints, tool, base, int(offset), config)
+        return arm_samples(joints, tool, base, config=config, time_offset_ns=offset)
+
+    if len(markers) > 1:
+        samples = stacked_markers([sampled(m) for m in markers], marker_names(spec))
     else:
-        samples = arm_samples(joints, s["tool"], base, config=config, time_offset_ns=offset)
+        samples = sampled(s["tool"])
     samples = checked_samples(spec, samples, s, T_base, require_noise=not point)
     if record is not None:
         record.notes = notes
@@ -251,13 +258,69 @@ def read_samples(spec: ProblemSpec, model: Any, record: ReadRecord | None = None
     return samples
 
 
-def hand_tool_covariance(spec: ProblemSpec, samples: ArmSamples) -> np.ndarray | None:
+def marker_names(spec: ArmSpec) -> tuple[str, ...]:
+    """The markers of a point measurement: ``[data] tool_markers``, the topics of
+    ``tool_topics``, else the one marker (``tool_marker``, or ``"marker"``)."""
+    names = spec.data.tool_markers or spec.data.tool_topics
+    if names:
+        return tuple(names)
+    return (spec.data.tool_marker or "marker",)
+
+
+def marker_streams(spec: ArmSpec, key: str, notes: list[str]) -> list[PoseStream]:
+    """The point measurement's streams of recording ``key``, one per marker
+    (:func:`marker_names`): the named markers of ``tool_topic`` (Markers), each topic of
+    ``tool_topics`` (PointStamped or Markers' one unlabelled marker), or ``tool_topic``'s one
+    marker."""
+    stamp, stamps = spec.topics["stamp"], spec.data.stamps
+    with Recording(spec.bags[key]) as rec:
+        if spec.data.tool_markers:
+            return read_marker_set(rec, spec.topics["tool_topic"],
+                                   list(spec.data.tool_markers), stamp=stamp,
+                                   stamps=stamps, notes=notes)
+        if spec.data.tool_topics:
+            streams = []
+            for topic in spec.data.tool_topics:
+                try:
+                    streams.append(read_points(rec, topic, None, stamp=stamp, stamps=stamps,
+                                               notes=notes))
+                except DataError as err:
+                    raise DataError(f"data.tool_topics: {err}") from err
+            return streams
+        return [read_points(rec, spec.topics["tool_topic"], spec.data.tool_marker,
+                            stamp=stamp, stamps=stamps, notes=notes)]
+
+
+def stacked_markers(parts: list[ArmSamples], names: tuple[str, ...]) -> ArmSamples:
+    """Several markers' samples as one set, grouped by marker in ``names``' order, ``marker``
+    each sample's index; ``noise["tool"]`` is the first marker's, ``noise["marker <name>"]``
+    each marker's (:func:`pose_noise_dof` takes the smallest)."""
+    first = parts[0]
+
+    def stack(name: str) -> Any:
+        values = [getattr(p, name) for p in parts]
+        return None if values[0] is None else np.concatenate(values)
+
+    noise = {**first.noise, **{f"marker {n}": p.noise["tool"]
+                               for n, p in zip(names, parts, strict=True)}}
+    return replace(
+        first, windows=stack("windows"), q_a=stack("q_a"), q_std=stack("q_std"),
+        T_wt=stack("T_wt"), cov_wt=stack("cov_wt"), T_wb=stack("T_wb"), cov_wb=stack("cov_wb"),
+        n_joints=stack("n_joints"), n_tool=stack("n_tool"),
+        rejected=tuple(r for p in parts for r in p.rejected),
+        summary="; ".join(f"marker {n}: {p.summary}" for n, p in zip(names, parts, strict=True)),
+        cov_T_wt=stack("cov_T_wt"), cov_T_wb=stack("cov_T_wb"), cov_q=stack("cov_q"),
+        noise=noise, q_rate=stack("q_rate"),
+        marker=np.concatenate([np.full(len(p.q_a), k, np.int64) for k, p in enumerate(parts)]))
+
+
+def hand_tool_covariance(spec: ArmSpec, samples: ArmSamples) -> np.ndarray | None:
     """With ``[data] tool_pose = "inverse"``, the ``[noise]`` sigmas are those of the reported
     pose ``M = T_wt^-1`` (a camera's view of the target, right perturbation ``M exp(xi)``):
     the inverted sample ``T_wt exp(-Ad(M) xi)`` has the covariance ``Ad(M) diag(sigma^2)
     Ad(M)^T`` (N, 6, 6; m^2, m rad, rad^2), the rotation noise times the target's distance
     added to the position's. ``None`` otherwise: the calibrator's sigmas weight the samples."""
-    if spec.data.get("tool_pose", "tool") != "inverse":
+    if spec.data.tool_pose != "inverse":
         return None
     sp, sr = common.pose_sigmas(spec)
     S = np.diag([sp**2] * 3 + [sr**2] * 3)
@@ -299,7 +362,7 @@ def calibrate(
                                     cov_m=None if cov_wt is None else cov_wt[:, :3, :3],
                                     cov_T_wb=cov_wb, gate=gate, stamps=stamps,
                                     noise_dof=noise_dof, model_error=model_error,
-                                    max_model_error=max_model_error)
+                                    max_model_error=max_model_error, marker=samples.marker)
         return calibrator.solve(samples.q_a, samples.T_wt, T_wb=T_wb, initial=initial,
                                 gate=gate, cov_T_wt=cov_wt, cov_T_wb=cov_wb, stamps=stamps,
                                 noise_dof=noise_dof, model_error=model_error,
@@ -415,15 +478,14 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
     return result.with_systematic(E, S)
 
 
-def checked_samples(spec: ProblemSpec, samples: ArmSamples, streams: Mapping[str, Any],
+def checked_samples(spec: ArmSpec, samples: ArmSamples, streams: Mapping[str, Any],
                     T_base: np.ndarray | None, *, require_noise: bool = True) -> ArmSamples:
     """The tracker's windows checked for a noise estimate (constant windows name the
     ``[noise]`` keys: :func:`~casadi_calib.kinds.common.require_noise`), and a base given by
     one message (a static TF) as that pose for every sample, known exactly."""
-    for name in ("tool", "base"):
+    for name, tf in (("tool", spec.data.tool_tf), ("base", spec.data.base_tf)):
         if require_noise and name in samples.noise and name in streams:
-            key = f"data.{name}_tf" if spec.data.get(f"{name}_tf") is not None else (
-                f"data.{name}_topic")
+            key = f"data.{name}_tf" if tf is not None else f"data.{name}_topic"
             common.require_noise(spec, samples.noise[name], key, streams[name])
     if T_base is None:
         return samples

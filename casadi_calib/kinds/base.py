@@ -8,12 +8,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from casadi_calib.engine import Constraint
-from casadi_calib.io.declarations import ErrorAt, ProblemSpec
+from casadi_calib.io.declarations import AnySpec, Empty, ErrorAt, ProblemSpec
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_centre import (
     CENTRE_OPTIONS,
     ROTATION_BAGS,
     ZERO_POSE_FILES,
+    CentreOptions,
     centre_estimates,
     example_options,
     finish_base,
@@ -25,6 +26,7 @@ from casadi_calib.kinds.base_yaw import (
     DRIVE_JOINTS,
     TIME_OFFSET,
     YAW_OPTIONS,
+    YawOptions,
     check_offset,
     drive_samples,
     example_data,
@@ -58,6 +60,15 @@ class BaseEstimates(Estimates):
                          + common.headline_centre(self.r_v_bv))
 
 
+@dataclass(frozen=True)
+class BaseOptions(CentreOptions, YawOptions):
+    """``[options]`` of the base: the centre's and the yaw's."""
+
+
+BaseSpec = ProblemSpec[common.RecordingData, Empty, BaseOptions, common.PoseNoise,
+                       common.ZeroPoseOutputs, None]
+
+
 def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
     lines = [
         'kind = "base"', 'description = "simulated base calibration (casadi-calib)"',
@@ -79,6 +90,8 @@ class BaseKind(Kind):
         "noise": common.POSE_NOISE,
         "outputs": (common.output_names(("T_vb",)), *common.VICON_NAMES),
     }
+    settings = {"data": common.RecordingData, "options": BaseOptions, "noise": common.PoseNoise,
+                "outputs": common.ZeroPoseOutputs}
     provides = ("base",)
     outputs = ("calibration.yaml", *ZERO_POSE_FILES)
     verified = ("theta_vb", "r_v_bv", "zero_pose")
@@ -86,13 +99,13 @@ class BaseKind(Kind):
     example = Example({"rotation_bags": "base_rotation", "drive_bags": "base_drive"}, (),
                       _example)
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+    def validate(self, spec: AnySpec, error: ErrorAt) -> None:
         check_offset(spec, error)
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: BaseSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec), "rotation": rotation_samples(spec)}
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: BaseSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         solved = Solved(spec)
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         centre = solve_centre(spec, solved, rotation_samples(spec))

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from casadi_calib.errors import SpecError
-from casadi_calib.io.declarations import ErrorAt, Key, ProblemSpec, Use
+from casadi_calib.io.declarations import AnySpec, ErrorAt, Key, Use
 from casadi_calib.records.estimates import Estimates
 from casadi_calib.records.solved import Solved, Uses, exports_of
 
@@ -46,12 +46,20 @@ class Kind:
     ``outputs``); ``uses`` (roles of ``[uses]``); ``provides`` (roles it can fill for other
     problems); ``outputs`` (the files it can write); ``blocks`` (parameter blocks that
     ``[parameters.<block>]`` and ``[[constraints]]`` may name; none: the kind takes neither);
-    ``refused`` (keys it does not take, with the reason said when one is given)."""
+    ``refused`` (keys it does not take, with the reason said when one is given).
+
+    ``settings`` by table: the frozen dataclass the parser reads the table's keys into
+    (``ProblemSpec.data``, ``robot``, ``options``, ``noise``, ``output_options``, ``plan``),
+    one field per key of :func:`~casadi_calib.io.spec.settings_keys`, without defaults (the
+    declarations hold them); a table not named has none
+    (:class:`~casadi_calib.io.declarations.Empty`; ``noise``: the loss keys'
+    :class:`~casadi_calib.io.declarations.Noise`)."""
 
     name: str = ""
     summary: str = ""
     bags: tuple[Key, ...] = ()
     keys: Mapping[str, tuple[Key, ...]] = {}
+    settings: Mapping[str, type] = {}
     uses: tuple[Use, ...] = ()
     provides: tuple[str, ...] = ()
     outputs: tuple[str, ...] = ()
@@ -66,7 +74,7 @@ class Kind:
     verify`` compares with an earlier result (not those of the recording itself, such as where
     the base stood)."""
 
-    def can_provide(self, spec: ProblemSpec, role: str) -> bool:
+    def can_provide(self, spec: AnySpec, role: str) -> bool:
         """Whether the problem ``spec`` (of this kind) can fill ``role`` for another."""
         return role in self.provides
 
@@ -74,25 +82,25 @@ class Kind:
         """The files a problem with these ``uses`` can write, and why the others cannot."""
         return self.outputs, ""
 
-    def validate(self, spec: ProblemSpec, error: ErrorAt) -> None:
+    def validate(self, spec: AnySpec, error: ErrorAt) -> None:
         """Checks across keys, after every table was read (``error(table, key, message)``)."""
 
-    def samples(self, spec: ProblemSpec) -> dict[str, Any]:
+    def samples(self, spec: AnySpec) -> dict[str, Any]:
         """The calibration samples of each recording, by name (``"drive"``, ``"arm"``, ...), read
         and cut as :meth:`solve` reads them: what ``casadi-calib check`` counts."""
         return {}
 
-    def unwritable_outputs(self, spec: ProblemSpec) -> dict[str, str]:
+    def unwritable_outputs(self, spec: AnySpec) -> dict[str, str]:
         """Per output file of ``spec`` that :meth:`solve`'s writers will not be able to write
         whatever the estimates (the model cannot take them), why: what ``casadi-calib check``
         warns of before anything is solved."""
         return {}
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: AnySpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
         """Read the recordings, calibrate, and return the estimates, exports and writers."""
         raise NotImplementedError
 
-    def engine_problem(self, spec: ProblemSpec) -> Problem:
+    def engine_problem(self, spec: AnySpec) -> Problem:
         """The engine problem the file solves, unsolved (``casadi-calib export``)."""
         raise SpecError(
             f"{spec.path}: export covers arm and force problems, not {spec.kind} (its problem "

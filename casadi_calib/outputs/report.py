@@ -28,7 +28,7 @@ from casadi_calib.engine.result import BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
-from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.outputs.provenance import correlation, fit_quality, gimbal_note
 from casadi_calib.records.estimates import (
     FloatArray,
     ReductionEstimate,
@@ -102,6 +102,10 @@ def _estimates(solved: Solved) -> str:
         counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
         for block in result.blocks.values():
             std = dict(zip(block.components, block.std, strict=True))
+            if block.kind == "se3" and block.name.startswith("P_"):
+                rows.append([escape(solve), escape(block.name), _placement(block),
+                             _determined_by(solved, block, counts)])
+                continue
             if block.kind == "se3":
                 values = [*(block.xyz), *(block.rpy)]
                 names = ["x", "y", "z", "roll", "pitch", "yaw"]
@@ -119,10 +123,31 @@ def _estimates(solved: Solved) -> str:
                          if u == "rad" else (1.0, u or "1") for u in block.units]
             text = ", ".join(f"{n} {_num(v * s, 6)} ± {_num(sd * s, 3)} {u}"
                              for n, v, sd, (s, u) in zip(names, values, stds, units, strict=True))
+            if block.kind in ("se3", "so3"):
+                text += gimbal_note(block)
             rows.append([escape(solve), escape(block.name), text,
                          _determined_by(solved, block, counts)])
     return _table(["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
                    "determined by"], rows, left=4)
+
+
+def _placement(block: BlockEstimate) -> str:
+    """A joint placement's cell: the estimated right perturbation of its URDF origin, each
+    component with its own 1-sigma, in the joint frame it is estimated in (held components
+    say so), then the calibrated origin in its parent's frame as the URDF writes it."""
+    xi = block.perturbation()
+    deg = float(np.degrees(1.0))
+    items = []
+    for c, v, sd, unit in zip(block.components, xi, block.std, block.units, strict=True):
+        scale, shown = (1e3, "mm") if unit == "m" else (deg, "deg")
+        items.append(f"{c} held" if c in block.fixed
+                     else f"{c} {_num(v * scale, 4)} ± {_num(sd * scale, 3)} {shown}")
+    origin = ", ".join([*(f"{n} {_num(v * 1e3, 6)} mm" for n, v in zip("xyz", block.xyz,
+                                                                        strict=True)),
+                        *(f"{n} {_num(v * deg, 6)} deg" for n, v in
+                          zip(("roll", "pitch", "yaw"), block.rpy, strict=True))])
+    return escape(f"perturbation (joint frame): {', '.join(items)}; URDF origin: {origin}"
+                  + gimbal_note(block))
 
 
 def _sigmas(r: TermResiduals) -> FloatArray:
@@ -254,8 +279,7 @@ def _identifiability(solved: Solved, document: Mapping[str, object]) -> str:
 def _reduction(solved: Solved) -> str:
     """The base-parameter reduction of a kinematic calibration: what was estimated, what was
     held at the URDF's values because the others absorb it, and what each estimate stands for."""
-    reduction = next((e for _, e in solved.estimates.entries()
-                      if isinstance(e, ReductionEstimate)), None)
+    reduction = _reduction_of(solved)
     if reduction is None:
         return ""
     rows = []
@@ -265,16 +289,58 @@ def _reduction(solved: Solved) -> str:
                                                     if label in reduction.undetermined_by_data
                                                     else ""),
                      escape(" + ".join([label] + [f"{c:+.3g} {h}" for h, c in combo.items()]))])
-    rows += [[escape(label), "held at nominal" + (" (the recording cannot determine it)"
-                                                   if label in reduction.held_by_data
-                                                   else ""), "-"]
+    uncertain = reduction.held_uncertain
+
+    def why(label: str) -> str:
+        if label in uncertain:
+            metres = (_dq_unit(solved, label) == "m" if label.startswith("dq.")
+                      else label.split(".", 1)[1] in ("x", "y", "z"))
+            scale, unit = (1e3, "mm") if metres else (float(np.degrees(1.0)), "deg")
+            return (f" (its 1-sigma {_num(scale * uncertain[label], 3)} {unit} exceeded its "
+                    "limit)")
+        if label in reduction.held_by_data:
+            return " (the recording cannot determine it)"
+        return ""
+
+    rows += [[escape(label), escape("held at nominal" + why(label)), "-"]
              for label in reduction.held]
     return ("<h3>Kinematic parameters (base-parameter reduction)</h3>"
             + _table(["parameter", "", "stands for"], rows, left=3)
             + f'<p class="note">{len(reduction.retained)} parameters estimated, '
             f'{len(reduction.held)} held: a pivoted QR of the whitened Jacobian at random '
-            "configurations finds what the frames and the other parameters absorb exactly; "
+            "configurations finds what the frames and the other parameters absorb exactly, "
+            "the same at the recorded ones what the recording cannot determine, and a "
+            "parameter whose 1-sigma exceeds its limit ([options] hold_sigma_*) is held and "
+            "the problem solved again; "
             "each estimate then stands for itself plus the held ones it absorbs.</p>")
+
+
+def _reduction_of(solved: Solved) -> ReductionEstimate | None:
+    """The solve's base-parameter reduction (a kinematic calibration's), or None."""
+    return next((e for _, e in solved.estimates.entries()
+                 if isinstance(e, ReductionEstimate)), None)
+
+
+def _held_line(solved: Solved) -> str:
+    """A line below the status naming the kinematic parameters held because their 1-sigma
+    exceeded their limit (``estimates.reduction.held_uncertain``), or ``""``."""
+    reduction = _reduction_of(solved)
+    held = {} if reduction is None else reduction.held_uncertain
+    if not held:
+        return ""
+    names = ", ".join(escape(label) for label in held)
+    return (f'<p class="warn">Held at the URDF\'s values (1-sigma above the limits '
+            f"<code>hold_sigma_*</code>: the recording determines them too poorly): {names}; "
+            "see the kinematic parameters below.</p>")
+
+
+def _dq_unit(solved: Solved, label: str) -> str:
+    """The unit ("m" or "rad") of a joint offset's label, from the solve's ``dq`` block."""
+    for result in solved.results.values():
+        dq = result.blocks.get("dq")
+        if dq is not None and label[3:] in dq.components:
+            return str(dq.units[list(dq.components).index(label[3:])])
+    return "rad"
 
 
 def _chi2(solved: Solved) -> str:
@@ -369,6 +435,7 @@ def build_report(solved: Solved, document: Mapping[str, object]) -> str:
           "prediction below.</p>"
           for solve, r in solved.results.items()
           for m in r.model_error.values()],
+        _held_line(solved),
         f"<p>Output files: {files}.</p>",
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
         "<h2>Estimates</h2>", _estimates(solved),

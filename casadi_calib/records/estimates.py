@@ -10,7 +10,7 @@ parent; its 1-sigma are those of the right perturbation ``T = T_hat exp(xi)``,
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Protocol
 
 import numpy as np
@@ -55,16 +55,22 @@ class Estimate(Protocol):
 class TransformEstimate:
     """A rigid transform ``T`` (4x4; m, rotation) and the 1-sigma of its right perturbation
     (x, y, z: m; rx, ry, rz: rad; None: undetermined). ``urdf_origin``: a joint's origin in
-    the URDF (the arm's placements), which result.json marks."""
+    the URDF (the arm's placements), which result.json marks; ``perturbation``: the right
+    perturbation ``xi = log(T_nominal^-1 T)`` from the nominal it was solved about (x, y, z:
+    m; rx, ry, rz: rad; the components ``std`` is of), when result.json prints it."""
 
     T: FloatArray
     std: tuple[float | None, ...]
     urdf_origin: bool = False
+    perturbation: tuple[float, ...] | None = None
 
     @classmethod
     def of(cls, T: FloatArray, std: Sequence[float] | FloatArray,
-           urdf_origin: bool = False) -> TransformEstimate:
-        return cls(np.asarray(T, dtype=float), sigmas(std), urdf_origin)
+           urdf_origin: bool = False, perturbation: Sequence[float] | FloatArray | None = None,
+           ) -> TransformEstimate:
+        xi = None if perturbation is None else tuple(
+            float(v) for v in np.asarray(perturbation, dtype=float).ravel())
+        return cls(np.asarray(T, dtype=float), sigmas(std), urdf_origin, xi)
 
     @property
     def xyz(self) -> FloatArray:
@@ -77,7 +83,8 @@ class TransformEstimate:
 
     def to_json(self) -> JsonObject:
         """``xyz`` (m), ``rpy`` (rad), ``quat_xyzw``, ``matrix`` (4x4) and ``std`` by
-        component; ``urdf_origin: true`` for a joint's origin."""
+        component; ``urdf_origin: true`` for a joint's origin, then its ``perturbation`` by
+        component when known."""
         C = self.T[:3, :3]
         out: JsonObject = {
             "xyz": self.T[:3, 3].tolist(),
@@ -88,6 +95,8 @@ class TransformEstimate:
         }
         if self.urdf_origin:
             out["urdf_origin"] = True
+        if self.perturbation is not None:
+            out["perturbation"] = dict(zip(SE3_COMPONENTS, self.perturbation, strict=True))
         return out
 
     def units(self) -> Json:
@@ -206,19 +215,23 @@ class ReductionEstimate:
     """The base-parameter reduction of a kinematic calibration: the parameters estimated
     (``retained``), those held at nominal because the others absorb them exactly (``held``),
     the retained ones the recorded configurations leave undetermined, those held because the
-    recording cannot determine them, and per retained parameter ``beta_i`` the combination it
-    stands for, ``beta_i = theta_i + sum_h c_ih theta_h`` (held ``h`` -> ``c_ih``)."""
+    recording cannot determine them, per retained parameter ``beta_i`` the combination it
+    stands for, ``beta_i = theta_i + sum_h c_ih theta_h`` (held ``h`` -> ``c_ih``), and those
+    held because their 1-sigma exceeded their limit (``[options] hold_sigma_*``: label -> that
+    1-sigma, m or rad; result.json writes them before the combinations)."""
 
     retained: tuple[str, ...]
     held: tuple[str, ...]
     undetermined_by_data: tuple[str, ...]
     held_by_data: tuple[str, ...]
     combinations: Mapping[str, Mapping[str, float]]
+    held_uncertain: Mapping[str, float] = field(default_factory=dict)
 
     def to_json(self) -> JsonObject:
         return {"retained": list(self.retained), "held": list(self.held),
                 "undetermined_by_data": list(self.undetermined_by_data),
                 "held_by_data": list(self.held_by_data),
+                "held_uncertain": dict(self.held_uncertain),
                 "combinations": {k: dict(v) for k, v in self.combinations.items()}}
 
     def units(self) -> Json:

@@ -10,6 +10,9 @@ Markers definition in its connection header, as ``rosbag record`` writes it.
 
 Translation only: ``r_e_me`` and ``T_ba``'s translation trade along three directions, which the
 solve names; ``T_ba``'s rotation is determined.
+
+The ``marker_cluster`` layout (:func:`write_marker_cluster`): four labelled markers on a
+turning tool, the realistic lab case, one offset each.
 """
 
 from __future__ import annotations
@@ -162,4 +165,123 @@ measurement = "point"
 [outputs]
 # the URDF's root link is the arm base: no URDF joint to write T_ba into
 files = ["calibration.yaml"]
+""")
+
+
+CLUSTER = {"tool_a": (0.04, 0.0, 0.12), "tool_b": (-0.03, 0.05, 0.14),
+           "tool_c": (-0.02, -0.06, 0.10), "tool_d": (0.0, 0.01, 0.19)}
+"""m: the ``marker_cluster`` layout's markers in {e} (subject ``tool``)."""
+OCCLUDED_S = (3.0, 4.0)
+"""s: when ``tool_d`` is occluded (flagged in each message)."""
+
+
+def cluster_motion(t: np.ndarray) -> np.ndarray:
+    """Joint angles (N, 6) of the bundled UR10 about its home: sines of several frequencies,
+    faded in over 0.5-1.5 s and out over 6.5-7.5 s (still before and after)."""
+    fade = smooth_step(t, 0.5, 1.5) * (1.0 - smooth_step(t, 6.5, 7.5))
+    freq = np.array([0.23, 0.31, 0.27, 0.37, 0.41, 0.29])
+    amp = np.array([0.5, 0.3, 0.4, 0.7, 0.8, 0.9])
+    phase = np.arange(6) * 0.9
+    return np.asarray(UR10_HOME + fade[:, None] * amp * (
+        np.sin(2 * np.pi * freq * (t[:, None] - 0.5) + phase) - np.sin(phase)))
+
+
+def cluster_stops(count: int) -> Any:
+    """Joint angles (N, 6) at times t (s): ``count`` random poses about home (seed 5), each
+    held 2.5 s after a 1 s quintic move from the last."""
+    poses = UR10_HOME + np.random.default_rng(5).uniform(-0.6, 0.6, (count, 6))
+
+    def at(t: np.ndarray) -> np.ndarray:
+        i = np.minimum((t // 3.5).astype(int), count - 1)
+        u = smooth_step(t - 3.5 * i, 0.0, 1.0)[:, None]
+        return np.asarray(poses[np.maximum(i - 1, 0)] * (1 - u) + poses[i] * u)
+
+    return at
+
+
+def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
+                         start_ns: int = T0_NS, topics: bool = False, stops: int = 0) -> Path:
+    """The ``marker_cluster`` layout: a rigid cluster of four labelled markers on the bundled
+    UR10's tool (:data:`CLUSTER`, subject ``tool``), the arm turning continuously for 8 s
+    (:func:`cluster_motion`); vicon_bridge's ``/vicon/markers`` at 100 Hz (mm, noise
+    :data:`SIGMA_MARKER` per axis, white) with the cluster, a wand's marker and an unlabelled
+    one, ``tool_d`` flagged occluded over :data:`OCCLUDED_S`; joints at 125 Hz on the same
+    clock. Solved with ``tool_markers``: ``T_ba`` and the four offsets ``r_e_tool_a`` ...;
+    returns the problem file. ``topics``: each marker on its own ``geometry_msgs/PointStamped``
+    topic instead (``/vicon/tool_a``, ..., metres; tool_d's skipped while occluded), solved
+    with ``tool_topics`` (offsets ``r_e_vicon_tool_a``, ...). ``stops``: the arm stops at
+    that many poses instead (:func:`cluster_stops`), ``sampling = "static"``."""
+    rng = np.random.default_rng(seed)
+    store = _store()
+    model = load_urdf(bundled_urdf("ur10"))
+    names = coordinate_names(model)
+    data = model.createData()
+    fid, bid = model.getFrameId("ee"), model.getFrameId("base_link")
+    T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.01, -0.015, 0.6])),
+                                    np.array([0.4, -0.2, 0.3])))
+    offsets = np.array(list(CLUSTER.values()))
+    messages: list[tuple[str, str, int, Any]] = []
+    motion = cluster_stops(stops) if stops else cluster_motion
+    end = 3.5 * stops if stops else 8.0
+    for t in np.arange(0.0, end, 0.008):
+        t_ns = start_ns + round(t * 1e9)
+        messages.append(("/joint_states", "sensor_msgs/msg/JointState", t_ns + 1_000_000,
+                         joint_state(store, t_ns, names, motion(np.array([t]))[0])))
+    ts = store.types
+    Marker, Point = ts["vicon_bridge/msg/Marker"], ts["geometry_msgs/msg/Point"]
+    for i, t in enumerate(np.arange(0.0, end - 0.01, 0.01) + 0.0043):
+        pin.framesForwardKinematics(model, data, motion(np.array([t]))[0])
+        T_be = T_ba @ np.linalg.inv(data.oMf[bid].homogeneous) @ data.oMf[fid].homogeneous
+        points = 1e3 * (offsets @ T_be[:3, :3].T + T_be[:3, 3]
+                        + rng.normal(0.0, SIGMA_MARKER, offsets.shape))
+        markers = [Marker(marker_name=n, subject_name="tool", segment_name="tool",
+                          translation=Point(x=p[0], y=p[1], z=p[2]),
+                          occluded=n == "tool_d" and OCCLUDED_S[0] <= t < OCCLUDED_S[1])
+                   for n, p in zip(CLUSTER, points, strict=True)]
+        markers += [
+            Marker(marker_name="wand1", subject_name="wand", segment_name="wand",
+                   translation=Point(x=2100.0, y=-400.0, z=12.0), occluded=False),
+            Marker(marker_name="", subject_name="", segment_name="",
+                   translation=Point(x=-300.0, y=800.0, z=5.0), occluded=False),
+        ]
+        t_ns = start_ns + round(t * 1e9)
+        if topics:
+            for m in markers[:len(CLUSTER)]:
+                if not m.occluded:
+                    p = m.translation
+                    messages.append((f"/vicon/{m.marker_name}", "geometry_msgs/msg/PointStamped",
+                                     t_ns + 2_000_000, ts["geometry_msgs/msg/PointStamped"](
+                                         header=header(store, t_ns, "world"),
+                                         point=Point(x=p.x / 1e3, y=p.y / 1e3, z=p.z / 1e3))))
+            continue
+        messages.append(("/vicon/markers", "vicon_bridge/msg/Markers", t_ns + 2_000_000,
+                         ts["vicon_bridge/msg/Markers"](header=header(store, t_ns, "world"),
+                                                        frame_number=i, markers=markers)))
+    write_ros1(out / f"{name}.bag", messages, store)
+    save_truth(out / f"{name}.truth.json", {
+        "T_ba": T_ba, "sigma_marker": SIGMA_MARKER,
+        **{f"r_e_{n}": np.array(p) for n, p in CLUSTER.items()}})
+    listed = ", ".join(f'"{n}"' for n in CLUSTER)
+    what = "one PointStamped topic each, m" if topics else "vicon_bridge Markers, mm"
+    paths = ", ".join(f'"/vicon/{n}"' for n in CLUSTER)
+    tool = (f"tool_topics = [{paths}]" if topics else
+            f'tool_topic = "/vicon/markers"\ntool_markers = [{listed}]')
+    return write_problem(out / f"{name}.toml", f"""kind = "arm"
+description = "a rigid cluster of four Vicon markers on the tool ({what})"
+
+[data]
+bags = ["{name}.bag"]
+joints_topic = "/joint_states"
+{tool}
+sampling = "{'static' if stops else 'motion'}"
+# the Vicon PC and the robot share one clock (PTP)
+time_offset = 0
+
+[robot]
+urdf = "bundled:ur10"
+arm_base = "base_link"
+ee = "ee"
+
+[options]
+measurement = "point"
 """)

@@ -15,7 +15,7 @@ import pytest
 from casadi_calib.calibrations import arm_point as ap
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.engine.residuals import Loss
-from casadi_calib.errors import FitQualityWarning, IdentifiabilityWarning, InputError
+from casadi_calib.errors import FitQualityWarning, GaugeWarning, IdentifiabilityWarning, InputError
 from casadi_calib.robot.model import load_urdf_string
 
 H = 1e-6
@@ -284,3 +284,160 @@ def test_an_unmodelled_position_error_is_estimated(rotating: Any) -> None:
     assert abs(np.mean(s2) / error**2 - 1) < rel, (np.mean(s2), error**2, rel)
     lo, hi = variance_ratio_band(9 * draws)
     assert lo < nees / (9 * draws) < hi, (nees / (9 * draws), lo, hi)
+
+
+CLUSTER = np.array([[0.04, 0.0, 0.12], [-0.03, 0.05, 0.14], [-0.02, -0.06, 0.10]])
+
+
+def _cluster(model: Any, n: int, seed: int) -> tuple[np.ndarray, ...]:
+    """n configurations, each seeing the three markers of CLUSTER (noise-free), grouped by
+    marker: q (3n, nv), T_wb (3n, 4, 4), r_w (3n, 3), marker (3n,)."""
+    q, T_wb, _ = _samples(model, n, seed, True)
+    marker = np.repeat(np.arange(3), n)
+    Q, B = np.tile(q, (3, 1)), np.tile(T_wb, (3, 1, 1))
+    r_w = np.stack([(B[i] @ T_BA @ _fk(model, Q[i]) @ np.r_[CLUSTER[marker[i]], 1.0])[:3]
+                    for i in range(len(Q))])
+    return Q, B, r_w, marker
+
+
+def test_a_marker_cluster_is_exact_with_one_offset_per_marker(rotating: Any) -> None:
+    """Three markers, one T_ba: each offset recovered (to the prior's pull, 1e-9 m) and the
+    covariance Gauss-Newton's with the central-difference Jacobian of each sample's marker's
+    residual (the other markers' columns zero), the three 1 m priors added."""
+    q, T_wb, r_w, marker = _cluster(rotating, 12, 7)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee",
+                             markers=("tool/a", "b", "c"))
+    assert cal.offsets == ("r_e_tool_a", "r_e_b", "r_e_c")
+    out = _solve(cal, q, r_w, T_wb=T_wb, marker=marker)
+    np.testing.assert_allclose(out.T_ba, T_BA, atol=1e-7)
+    np.testing.assert_allclose(out.offsets, CLUSTER, atol=1e-7)
+    np.testing.assert_allclose(out.r_e_me, CLUSTER[0], atol=1e-7)
+    info = np.diag([0.0] * 6 + [1.0] * 9)
+    for i in range(len(q)):
+        k = marker[i]
+        T_ae, p = _fk(rotating, q[i]), (np.linalg.inv(T_wb[i]) @ np.r_[r_w[i], 1.0])[:3]
+
+        def r(x: np.ndarray, T_ae: np.ndarray = T_ae, p: np.ndarray = p, k: int = k
+              ) -> np.ndarray:
+            offsets = CLUSTER + x[6:].reshape(3, 3)
+            return (T_BA @ _exp(x[:6]) @ T_ae @ np.r_[offsets[k], 1.0])[:3] - p
+
+        J = np.column_stack([(r(H * e) - r(-H * e)) / (2 * H) for e in np.eye(15)])
+        info += J.T @ J / SIGMA**2
+    expected = np.linalg.inv(info)
+    labels = list(out.result.labels)
+    assert labels[6:] == [f"{b}.{c}" for b in cal.offsets for c in "xyz"]
+    np.testing.assert_allclose(out.result.covariance, expected, rtol=1e-4,
+                               atol=1e-6 * SIGMA**2)
+    # the prediction's Jacobian (the held-out validation's) is the same central difference
+    _, J_pred, names = cal.point_jacobian(out.T_ba, out.offsets, q[:4], marker[:4])
+    assert names == labels
+    T_ae = _fk(rotating, q[0])
+    columns = []
+    for e in np.eye(15):
+        def point(x: np.ndarray) -> np.ndarray:
+            return (T_BA @ _exp(x[:6]) @ T_ae @ np.r_[(CLUSTER + x[6:].reshape(3, 3))[0],
+                                                       1.0])[:3]
+        columns.append((point(H * e) - point(-H * e)) / (2 * H))
+    np.testing.assert_allclose(J_pred[0], np.column_stack(columns), atol=1e-7)
+
+
+def test_a_cluster_needs_each_samples_marker(rotating: Any) -> None:
+    q, T_wb, r_w, marker = _cluster(rotating, 4, 8)
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a", "b", "c"))
+    with pytest.raises(InputError, match=r"3 markers: give each sample's marker index"):
+        cal.solve(q, r_w, T_wb=T_wb)
+    with pytest.raises(InputError, match=r"marker must be \(N,\) = \(12,\) indices in 0\.\.2"):
+        cal.solve(q, r_w, T_wb=T_wb, marker=marker + 1)
+    with pytest.raises(InputError, match=r"same block name"):
+        ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a/b", "a_b"))
+    # motion samples: each marker's stamps one series after the other, far apart
+    stamps = np.tile(np.arange(4) * 0.01, 3)
+    np.testing.assert_allclose(ap._series(stamps, marker),
+                               np.r_[stamps[:4], 10.03 + stamps[:4], 20.06 + stamps[:4]])
+    with pytest.raises(InputError, match="group the samples by marker"):
+        ap._series(stamps, marker[::-1].copy())
+
+
+def _moved_point(model: Any, q: np.ndarray, x: np.ndarray, joints: list[str],
+                 placements: bool) -> np.ndarray:
+    """Pinocchio's marker point of a copy of the model: x = [xi_ba (6), the three CLUSTER
+    offsets' changes (9), dq (3), then per joint the right perturbation of its placement (6,
+    placements only)]; the marker k = x's ``k`` entry appended last (an index)."""
+    m = pin.Model(model)
+    if placements:
+        for j, name in enumerate(joints):
+            jid = m.getJointId(name)
+            m.jointPlacements[jid] = m.jointPlacements[jid] * pin.exp6(
+                pin.Motion(x[18 + 6 * j: 24 + 6 * j]))
+    d = m.createData()
+    pin.framesForwardKinematics(m, d, q + x[15:18])
+    T_ae = (d.oMf[m.getFrameId("base_link")].inverse() * d.oMf[m.getFrameId("ee")]).homogeneous
+    k = int(x[-1])
+    r_e = CLUSTER[k] + x[6 + 3 * k: 9 + 3 * k]
+    return np.asarray((T_BA @ _exp(x[:6]) @ T_ae @ np.r_[r_e, 1.0])[:3])
+
+
+@pytest.mark.parametrize("kinematics", ["offsets", "placements"])
+def test_point_kinematics_hold_what_the_frames_absorb(rotating: Any, kinematics: str) -> None:
+    """Points with the arm's geometry (issue 27): the reduction holds as many parameters as
+    the central-difference Jacobian of Pinocchio's marker points (three markers, 12 random
+    configurations, every T_ba, offset, dq and placement component) lacks in rank; the held
+    offsets are the hand-derived gauges (j0 turns about z at the base: T_ba.rz; j2 is the
+    last joint: the markers' offsets turn with it); the retained parameters are recovered from
+    noise-free points with a true dq.j1 of 0.01 rad, and the covariance is Gauss-Newton's."""
+    joints = ["j0", "j1", "j2"]
+    width = 18 + (18 if kinematics == "placements" else 0)
+    rng = np.random.default_rng(11)
+    Q = rng.uniform(-1.5, 1.5, (12, 3))
+    rows = []
+    for qi in Q:
+        for k in range(3):
+            def f(x: np.ndarray, qi: np.ndarray = qi, k: int = k) -> np.ndarray:
+                return _moved_point(rotating, qi, np.r_[x, k], joints,
+                                    kinematics == "placements")
+            rows.append(np.column_stack([(f(H * e) - f(-H * e)) / (2 * H)
+                                         for e in np.eye(width)]))
+    s = np.linalg.svd(np.vstack(rows), compute_uv=False)
+    rank = int(np.sum(s > 1e-6 * s[0]))
+    cal = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a", "b", "c"),
+                             kinematics=kinematics)  # type: ignore[arg-type]
+    assert len(cal.reduction.retained) == rank and len(cal.reduction.held) == width - rank
+    if kinematics == "offsets":
+        assert cal.held_offsets == ("j0", "j2")
+    n = 20
+    q = rng.uniform(-1.2, 1.2, (n, 3))
+    marker = np.repeat(np.arange(3), n)
+    Q3 = np.tile(q, (3, 1))
+    truth = np.zeros(width)
+    truth[16] = 0.01  # dq.j1
+    r_w = np.stack([_moved_point(rotating, Q3[i], np.r_[truth, marker[i]], joints,
+                                 kinematics == "placements") for i in range(len(Q3))])
+    with pytest.warns(GaugeWarning, match=r"dq\.j0, .*dq\.j2"):
+        out = _solve(cal, Q3, r_w, marker=marker, gate="off")
+    if kinematics == "offsets":
+        assert out.joint_offsets is not None
+        np.testing.assert_allclose(out.joint_offsets, [0.0, 0.01, 0.0], atol=1e-7)
+        np.testing.assert_allclose(out.T_ba, T_BA, atol=1e-7)
+        np.testing.assert_allclose(out.offsets, CLUSTER, atol=1e-7)
+    else:
+        assert set(out.placements) == set(joints)
+    # Gauss-Newton's covariance of the retained components, the Jacobian's columns by
+    # central differences of Pinocchio's points at the solution (the truth: noise-free)
+    labels = list(out.result.labels)
+    order = ([f"T_ba.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")]
+             + [f"{b}.{c}" for b in cal.offsets for c in "xyz"]
+             + [f"dq.{j}" for j in joints]
+             + [f"P_{j}.{c}" for j in joints for c in ("x", "y", "z", "rx", "ry", "rz")])
+    keep = [order.index(label) for label in labels]
+    if kinematics == "offsets":
+        info = np.zeros((len(keep), len(keep)))
+        for i in range(len(Q3)):
+            def g(x: np.ndarray, i: int = i) -> np.ndarray:
+                return _moved_point(rotating, Q3[i], np.r_[x, marker[i]], joints, False)
+            J = np.column_stack([(g(truth + H * e) - g(truth - H * e)) / (2 * H)
+                                 for e in np.eye(width)])[:, keep]
+            info += J.T @ J / SIGMA**2
+        info[6:15, 6:15] += np.eye(9)  # the markers' 1 m priors
+        np.testing.assert_allclose(out.result.covariance, np.linalg.inv(info), rtol=1e-4,
+                                   atol=1e-6 * SIGMA**2)

@@ -4,6 +4,7 @@ file, the key, its line and what was expected."""
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,10 @@ import pytest
 
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
-from casadi_calib.io.spec import find_line, parse_problem
+from casadi_calib.io.declarations import REQUIRED, ProblemSpec
+from casadi_calib.io.spec import LOSS_KEYS, find_line, parse_problem
+from casadi_calib.io.tables import File, Table
+from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import KINDS
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
@@ -138,9 +142,64 @@ def test_each_mistake_is_one_error_with_file_key_and_line(
     assert expected in message, message
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [  # issue 30: the misspelling named at its line, with the key it may stand for
+        (ARM.replace("joints_topic", "joint_topic"),
+         ":4: data.joint_topic: unknown key (did you mean joints_topic?)"),
+        (FORCE.replace("mass_kg", "mass"), ":6: options.mass: unknown key (did you mean mass_kg?)"),
+        (FORCE.replace("kind =", "knd ="), ":1: knd: unknown key (did you mean kind?)"),
+        (FORCE.replace("bags =", "bag ="), ":3: data.bag: unknown key (did you mean bags?)"),
+        (FORCE + "[noise]\nloss_scal = 2\n",
+         ":8: noise.loss_scal: unknown key (did you mean loss_scale?)"),
+        (ARM + '[[constraints]]\ntargte = "T_ba.z"\nequals = 1\n',
+         ":9: constraints.targte: unknown key (did you mean target?)"),
+        (ARM + "[parameters.T_ba]\nprior_intend = true\n",
+         ":9: parameters.T_ba.prior_intend: unknown key (did you mean prior_intended?)"),
+    ],
+)
+def test_an_unknown_key_is_named_with_the_nearest_known_key(
+        tmp_path: Path, bag: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text)
+    assert error(path) == f"{path}{expected}"
+
+
+def test_a_missing_key_is_not_blamed_on_a_declared_key_spelled_like_it() -> None:
+    """``missing`` names an unknown key only: one the table declares (read later) is not a
+    misspelling, however close."""
+    file = File(Path("p.toml"), "[t]\nrotation_bag = 1\n")
+    table = Table(file, "t", {"rotation_bag": 1})
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:2: t.rotation_bag: unknown key (did you mean rotation_bags?)")
+    table.expect(("rotation_bag", "rotation_bags"))
+    assert str(table.missing("rotation_bags", "the bags")) == (
+        "p.toml:1: t.rotation_bags: missing: the bags")
+    far = Table(file, "t", {"colour": 1})
+    assert str(far.missing("rotation_bags", "the bags")).endswith("missing: the bags")
+
+
+def urdf_frames(path: Path) -> tuple[list[str], list[str]]:
+    """The links and the joints of a URDF, in the file's order (read with ElementTree)."""
+    root = ET.parse(path).getroot()
+    return ([e.attrib["name"] for e in root.iter("link")],
+            [e.attrib["name"] for e in root.iter("joint")])
+
+
 def test_unknown_frame_and_joint_are_named(tmp_path: Path, bag: Path) -> None:
+    links, joints = urdf_frames(URDF)
     path = write(tmp_path, ARM + 'ee = "flange"\n')
-    assert f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf" in error(path)
+    # no frame is spelled like it: the links first, then the joints, twelve of them
+    listed = [*links, *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'flange' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    # issue 30: a misspelling's frame first ("tol": one letter short of "tool")
+    path = write(tmp_path, ARM + 'ee = "tol"\n')
+    listed = ["tool", *(n for n in links if n != "tool"), *joints]
+    assert error(path) == (f"{path}:8: robot.ee: frame 'tol' is not in mobile_ur10.urdf "
+                           f"(its frames, nearest first: {', '.join(listed[:12])} "
+                           f"({len(listed) - 12} more))")
+    assert len(listed) == 19 and "tool" in links and "universe" not in listed
     path = write(tmp_path, ARM + 'joints = ["elbow"]\n')
     assert "robot.joints: expected 6 names, one per coordinate of mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM.replace(str(URDF), "robot.urdf"))
@@ -168,7 +227,7 @@ def test_parameter_mistakes(tmp_path: Path, bag: Path) -> None:
     path = write(tmp_path, ARM + "[parameters.T_ba]\nxyz = [1, 2]\n")
     assert "parameters.T_ba.xyz: expected a list of 3 numbers" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_ab]\nfixed = []\n")
-    assert "parameters.T_ab: unknown key; known keys: T_ba, T_et" in error(path)
+    assert "parameters.T_ab: unknown key (did you mean T_ba?)" in error(path)
     path = write(tmp_path, ARM + "[parameters.T_et]\nprior_sigma = { x = 0 }\n")
     assert "parameters.T_et.prior_sigma.x: expected a positive number, got integer 0" in error(path)
 
@@ -306,14 +365,14 @@ def test_a_named_frame_the_urdf_lacks_is_an_error(tmp_path: Path, bag: Path) -> 
     assert f"{path}:10: robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(
         path)
     # issue 34: the closed-form start needs no nominal T_et; the calibrated URDF adds the frame
-    assert load_problem(write(tmp_path, ARM + 'tool_frame = "gripper"\n')).robot[
-        "tool_frame"] == "gripper"
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "gripper"\n')
+                        ).robot.tool_frame == "gripper"
     path = write(tmp_path, ARM + 'tool_frame = "gripper"\n[parameters.T_et]\n'
                  'prior_sigma = { x = 0.05 }\n')
     assert "robot.tool_frame: frame 'gripper' is not in mobile_ur10.urdf" in error(path)
     path = write(tmp_path, ARM + 'base_frame = "chassis"\n')
     assert "robot.base_frame: frame 'chassis' is not in mobile_ur10.urdf" in error(path)
-    assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot["tool_frame"] == (
+    assert load_problem(write(tmp_path, ARM + 'tool_frame = "tool"\n')).robot.tool_frame == (
         "tool"
     )
 
@@ -441,3 +500,63 @@ def test_model_error_mistakes_are_one_line(tmp_path: Path, bag: Path, noise: str
     path = write(tmp_path, ARM + "[noise]\n" + noise + "\n")
     message = error(path)
     assert message.startswith(f"{path}:") and expected in message, message
+
+
+def _defaults_taken(spec: ProblemSpec) -> list[str]:
+    """Each settings field whose key the file leaves out, checked to hold the key's declared
+    default (``loss_scale``'s None is the loss's own: ``test_loss_scale_defaults_to_the_loss``);
+    the keys checked."""
+    kind = KINDS[spec.kind]
+    records = {"data": spec.data, "robot": spec.robot, "options": spec.options,
+               "noise": spec.noise, "outputs": spec.output_options, "plan": spec.plan}
+    checked = []
+    for table, record in records.items():
+        if record is None:
+            continue
+        for key in (*kind.table_keys(table), *(LOSS_KEYS if table == "noise" else ())):
+            if (not hasattr(record, key.name) or f"{table}.{key.name}" in spec.given
+                    or key.default is REQUIRED or key.name == "loss_scale"):
+                continue
+            assert getattr(record, key.name) == key.default, (spec.kind, table, key.name)
+            checked.append(f"{table}.{key.name}")
+    assert spec.verify.tolerance == Tolerance()  # its keys' defaults, 0.5 mm and 0.1 deg
+    return checked
+
+
+@pytest.mark.parametrize("name", ["base_yaw", "base_centre", "base", "arm", "force",
+                                  "zero_pose"])
+def test_a_keys_declared_default_reaches_its_settings_field(name: str) -> None:
+    """Issue 26: the bundled files set few keys; every other field of the kind's settings
+    holds its key's declared default (the records have none of their own)."""
+    spec = load_problem(PROBLEMS / f"{name}.toml")
+    checked = _defaults_taken(spec)
+    expected = {"base_yaw": "options.frame", "base_centre": "options.planar",
+                "base": "options.command_direction", "arm": "robot.tool_frame",
+                "force": "options.gravity", "zero_pose": "options.active_zero_pose"}
+    assert expected[name] in checked and "noise.gate" in checked, checked
+
+
+def test_a_plans_declared_defaults_reach_its_settings(tmp_path: Path) -> None:
+    """A plan without a recording: [data]'s settings are its declared defaults too, and the
+    plan's keys not given take theirs (candidates 2000, seed 0, criterion A, no tool box)."""
+    path = write(tmp_path, 'kind = "arm"\n[robot]\nurdf = "bundled:mobile_ur10"\n[plan]\n'
+                 "poses = 4\nhome = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]\nspan = 0.5\n")
+    spec = load_problem(path)
+    checked = _defaults_taken(spec)
+    assert {"plan.candidates", "plan.seed", "plan.criterion", "plan.tool_box",
+            "data.sampling", "data.stamps"} <= set(checked), checked
+    assert (spec.plan.candidates, spec.plan.seed, spec.plan.criterion) == (2000, 0, "A")
+    assert (spec.data.sampling, spec.data.stamps, spec.data.tool_pose) == (
+        "static", "strict", "tool")
+
+
+def test_loss_scale_defaults_to_the_loss(tmp_path: Path) -> None:
+    """``loss_scale`` not given is the loss's own (docs: 1.345 huber, 2.385 cauchy); given,
+    it is the file's."""
+    path = PROBLEMS / "force.toml"
+    text = path.read_text()
+    found = []
+    for extra in ('loss = "huber"', 'loss = "cauchy"', 'loss = "huber"\nloss_scale = 3.0'):
+        spec = parse_problem(path, text.replace("[noise]\n", f"[noise]\n{extra}\n"), KINDS)
+        found.append((spec.noise.loss, spec.noise.loss_scale))
+    assert found == [("huber", 1.345), ("cauchy", 2.385), ("huber", 3.0)]

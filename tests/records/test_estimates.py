@@ -44,6 +44,13 @@ def test_a_transform_is_written_with_its_angles_quaternion_and_sigmas() -> None:
     assert T.std_of("rz") == 0.01 and T.xyz.tolist() == [0.1, -0.2, 0.3]
     origin = TransformEstimate.of(QUARTER_TURN, np.zeros(6), urdf_origin=True).to_json()
     assert list(origin)[-1] == "urdf_origin" and origin["urdf_origin"] is True
+    # a placement's right perturbation from its URDF origin (issue 34), after urdf_origin
+    xi = [4e-4, -1.3e-3, 2.5e-3, 1e-3, -3e-3, 0.0]
+    moved = TransformEstimate.of(QUARTER_TURN, np.zeros(6), urdf_origin=True,
+                                 perturbation=np.array(xi)).to_json()
+    assert list(moved)[-2:] == ["urdf_origin", "perturbation"]
+    assert moved["perturbation"] == {"x": 4e-4, "y": -1.3e-3, "z": 2.5e-3, "rx": 1e-3,
+                                     "ry": -3e-3, "rz": 0.0}
 
 
 def test_vectors_and_scalars_carry_their_unit() -> None:
@@ -70,10 +77,16 @@ def test_zero_pose_quaternion_number_names_and_reduction() -> None:
     # result.json has always given a list's unit as a quaternion's, dq_held's too
     held = NamesEstimate(("wrist_3_joint",))
     assert held.to_json() == ["wrist_3_joint"] and held.units() == "1 (quaternion x, y, z, w)"
-    reduction = ReductionEstimate(("a", "b"), ("c",), ("b",), (), {"a": {"c": -1.0}})
-    assert reduction.to_json() == {"retained": ["a", "b"], "held": ["c"],
+    reduction = ReductionEstimate(("a", "b"), ("c", "d"), ("b",), (), {"a": {"c": -1.0}},
+                                  held_uncertain={"d": 0.25})
+    assert reduction.to_json() == {"retained": ["a", "b"], "held": ["c", "d"],
                                    "undetermined_by_data": ["b"], "held_by_data": [],
+                                   "held_uncertain": {"d": 0.25},
                                    "combinations": {"a": {"c": -1.0}}}
+    # result.json's order (issue 34's held_uncertain before the combinations)
+    assert list(reduction.to_json()) == ["retained", "held", "undetermined_by_data",
+                                         "held_by_data", "held_uncertain", "combinations"]
+    assert ReductionEstimate((), (), (), (), {}).to_json()["held_uncertain"] == {}
     joint = TransformEstimate.of(np.eye(4), np.zeros(6), urdf_origin=True)
     placements = PlacementsEstimate({"elbow_joint": joint})
     assert placements.to_json() == {"elbow_joint": joint.to_json()}

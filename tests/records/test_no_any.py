@@ -1,8 +1,10 @@
 """No ``Any``-typed field in the result records (issue 26): ``Solved`` and every record it
 holds, the kinds' estimates and exports included, walked through their type hints. Not walked:
 the engine's ``Result`` (its solver statistics and block descriptions are the engine's), the
-``ProblemSpec`` a solve was given (the problem file's tables, typed on their own), and numpy's
-array shapes (``NDArray`` is ``ndarray[tuple[Any, ...], dtype]`` in numpy itself)."""
+``ProblemSpec`` a solve was given (the problem file's tables, typed on their own: ``Solved``
+holds a spec of any kind, ``AnySpec``, its type parameters ``Any`` as bare ``ProblemSpec``'s
+are), and numpy's array shapes (``NDArray`` is ``ndarray[tuple[Any, ...], dtype]`` in numpy
+itself)."""
 
 from __future__ import annotations
 
@@ -44,6 +46,8 @@ def any_fields(cls: type, seen: set[type] | None = None) -> list[str]:
 def _types(hint: object) -> list[object]:
     if typing.get_origin(hint) is np.ndarray:
         return [np.ndarray, *_types(typing.get_args(hint)[1])]  # the dtype, not the shape
+    if typing.get_origin(hint) in NOT_WALKED:
+        return [typing.get_origin(hint)]  # ProblemSpec[...]: its kind's records, not walked
     args = typing.get_args(hint)
     out: list[object] = [typing.get_origin(hint) or hint]
     for a in args:
@@ -65,10 +69,13 @@ class Inner:
 class Outer:
     inner: list[Inner] | None
     loose: typing.Any
+    spec: ProblemSpec[typing.Any, typing.Any, typing.Any, typing.Any, typing.Any, typing.Any]
+    specs: list[typing.Any]
 
 
 def test_the_walk_finds_an_any_field() -> None:
-    assert any_fields(Outer) == ["Inner.data", "Outer.loose"]
+    """Any anywhere in a hint but inside ``ProblemSpec[...]``'s parameters."""
+    assert any_fields(Outer) == ["Inner.data", "Outer.loose", "Outer.specs"]
 
 
 @pytest.mark.parametrize("name", ["Solved", "estimates", "exports", "arrays"])

@@ -16,7 +16,7 @@ import pytest
 from casadi_calib import lie
 from casadi_calib.batch import result_document
 from casadi_calib.cli import main
-from casadi_calib.errors import CalibError, DataError, SpecError
+from casadi_calib.errors import CalibError, CalibWarning, DataError, SpecError
 from casadi_calib.io import JointTopic, Recording
 from casadi_calib.io.sampling import message_samples
 from casadi_calib.io.streams import PoseStream
@@ -147,6 +147,188 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
         assert all(p in text for p in pair)
     assert "determined by the prior only" in text
     assert solved.sampling["arm"].mode == "motion"
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from casadi_calib.simulate.layouts import T0_NS
+    from casadi_calib.simulate.markers import write_marker_cluster
+
+    out = tmp_path_factory.mktemp("cluster")
+    write_layout("marker_cluster", out)
+    # the same robot an hour later, another seed: a separate recording to validate with
+    write_marker_cluster(out, seed=1, name="cluster_later", start_ns=T0_NS + 3600 * 10**9)
+    return out
+
+
+CLUSTER_BLOCKS = ["r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d"]
+
+
+def _cluster_nees(result: Any, truth: dict[str, Any], zero: tuple[str, ...] = ()
+                  ) -> tuple[float, np.ndarray]:
+    """NEES ``e^T P^-1 e`` of T_ba (log(T_true^-1 T)), the four offsets and the labels in
+    ``zero`` (true value 0), against the truth; and ``e / sigma``."""
+    xi = np.asarray(lie.se3_log(np.linalg.inv(np.asarray(truth["T_ba"]))
+                                @ np.asarray(result["T_ba"].value))).ravel()
+    e = np.concatenate([xi, *(np.asarray(result[n].value).ravel() - np.asarray(truth[n])
+                              for n in CLUSTER_BLOCKS)])
+    labels = list(result.labels)
+    rows = [labels.index(c) for c in (*labels[:6 + 12], *zero)]
+    if zero:
+        dq = result["dq"]
+        e = np.concatenate([e, [float(np.ravel(dq.value)[list(dq.components).index(
+            c.split(".", 1)[1])]) for c in zero]])
+    P = np.asarray(result.covariance)[np.ix_(rows, rows)]
+    return float(e @ np.linalg.solve(P, e)), e / np.sqrt(np.diag(P))
+
+
+@pytest.mark.slow  # ~15 s on a loaded machine: 3,100 samples, the REML, then 10 folds
+def test_a_marker_cluster_recovers_its_offsets_within_the_cramer_rao_sigma(
+        cluster: Path) -> None:
+    """Four labelled markers on a turning tool (tool_d occluded 1 s, skipped): T_ba and the
+    four offsets against the simulated truth, their joint NEES ``e^T P^-1 e`` (18 components,
+    T_ba's as log(T_true^-1 T)) below chi2(18)'s 99.9 % quantile (seed 0), each component
+    within 4 sigma, the sigmas near ``SIGMA_MARKER / sqrt(N)``-sized figures (below 0.05 mm),
+    and the held-out marker positions at the noise's sqrt(3) sigma, of the folds and of a
+    separate recording (validation_bags, each sample predicted with its own marker's
+    offset)."""
+    from tests.stats import chi2_quantile
+
+    path = _rewrite(cluster / "marker_cluster.toml", cluster / "validated.toml",
+                    'bags = ["marker_cluster.bag"]',
+                    'bags = ["marker_cluster.bag"]\nvalidation_bags = ["cluster_later.bag"]')
+    solved = solve_problem(load_problem(path))
+    truth = json.loads((cluster / "marker_cluster.truth.json").read_text())
+    result = solved.results["arm"]
+    names = CLUSTER_BLOCKS
+    assert list(result.labels) == [f"T_ba.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")] + [
+        f"{n}.{c}" for n in names for c in "xyz"]
+    nees, z = _cluster_nees(result, truth)
+    assert nees < chi2_quantile(0.999, 18), (nees, z)
+    assert np.all(np.abs(z) < 4)
+    assert np.all(np.sqrt(np.diag(result.covariance))[6:] < 5e-5)
+    assert set(solved.estimates.names()) >= {"T_ba", *names}
+    assert any("marker 'tool_d' occluded in 100 of 799 messages" in w for w in solved.warnings)
+    doc = solved.validation["arm"].to_json()
+    # 4 x 799 messages, tool_d's 100 occluded ones skipped, a few dropped (joints' ends)
+    assert 3050 < doc["samples"] == solved.sampling["arm"].samples <= 4 * 799 - 100
+    for part in (doc, doc["separate_recording"]):
+        n = part["samples"]
+        assert n > 3050 and not part["warnings"]
+        assert abs(part["position_predicted_rms_mm"] - 1e3 * np.sqrt(3) * SIGMA_MARKER) < (
+            0.05 * 1e3 * np.sqrt(3) * SIGMA_MARKER)
+        assert abs(part["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * n) + 0.05, part
+
+
+@pytest.mark.slow  # ~20 s CPU: the fit with the joint offsets, then 20 folds (with, without)
+def test_a_marker_cluster_estimates_the_joint_offsets(cluster: Path, tmp_path: Path) -> None:
+    """Points with kinematics = "offsets" (issue 27: refused before): the first and last
+    joints' offsets held as gauges (T_ba turns with shoulder_pan; the offsets in {e} with
+    wrist_3, hand-derived), the four others estimated; the NEES of T_ba, the four offsets and
+    the four dq (true 0) below chi2(22)'s 99.9 % quantile; calibration.yaml's joint offsets are
+    the estimates; held-out validation at the noise, and the frames alone's beside it."""
+    from tests.stats import chi2_quantile
+
+    for name in ("marker_cluster.bag",):
+        (tmp_path / name).symlink_to(cluster / name)
+    path = _rewrite(cluster / "marker_cluster.toml", tmp_path / "kin.toml",
+                    'measurement = "point"', 'measurement = "point"\nkinematics = "offsets"')
+    solved = solve_problem(load_problem(path))
+    truth = json.loads((cluster / "marker_cluster.truth.json").read_text())
+    result = solved.results["arm"]
+    assert solved.estimates.to_json()["dq_held"] == ["shoulder_pan_joint", "wrist_3_joint"]
+    free = ("dq.shoulder_lift_joint", "dq.elbow_joint", "dq.wrist_1_joint", "dq.wrist_2_joint")
+    assert tuple(result.labels[18:]) == free
+    nees, z = _cluster_nees(result, truth, free)
+    assert nees < chi2_quantile(0.999, 22), (nees, z)
+    assert any("dq.shoulder_pan_joint, dq.wrist_3_joint" in w for w in solved.warnings)
+    folder = tmp_path / "out"
+    folder.mkdir()
+    for name, write in solved.writers:
+        if name == "calibration.yaml":
+            write(folder / name)
+    import yaml
+
+    offsets = yaml.safe_load((folder / "calibration.yaml").read_text())["joint_offsets"]
+    dq = result["dq"]
+    for c, v in zip(dq.components, np.ravel(dq.value), strict=True):
+        assert offsets[c]["offset"] == pytest.approx(float(v), abs=1e-12)
+    doc = solved.validation["arm"].to_json()
+    assert abs(doc["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
+    # the frames alone on the same folds: the joints are exact here (dq = 0), so the same
+    frames = doc["frames_only"]
+    assert frames["method"] == doc["method"] and frames["samples"] == doc["samples"]
+    assert abs(frames["position_ratio"] - 1.0) < 3.0 / np.sqrt(2 * 3 * doc["samples"]) + 0.05
+
+
+def test_a_marker_cluster_at_stops_in_static_windows(tmp_path: Path) -> None:
+    """The cluster with the arm stopping at 8 poses (``sampling = "static"``, the default):
+    each marker's own static windows, one per stop (tool_d's occlusion a gap in one), and
+    T_ba with the four offsets within chi2(18)'s 99.9 % NEES of the truth (seed 0)."""
+    from casadi_calib.simulate.markers import write_marker_cluster
+    from tests.stats import chi2_quantile
+
+    solved = solve_problem(load_problem(write_marker_cluster(tmp_path, stops=8)))
+    record = solved.sampling["arm"]
+    # tool_d's occlusion (3-4 s) is a gap in the first stop's window (1-3.5 s): dropped
+    assert record.mode == "static" and record.samples == 4 * 8 - 1
+    parts = record.summary.split("; marker ")
+    assert [p.split(":")[0].removeprefix("marker ") for p in parts] == [
+        f"tool_{c}" for c in "abcd"]
+    assert all("8 kept" in p for p in parts[:3])
+    assert "1 dropped for gaps or missing messages; 7 kept" in parts[3]
+    truth = json.loads((tmp_path / "marker_cluster.truth.json").read_text())
+    nees, z = _cluster_nees(solved.results["arm"], truth)
+    assert nees < chi2_quantile(0.999, 18), (nees, z)
+
+
+def test_a_cluster_on_pointstamped_topics_gives_the_markers_samples(tmp_path: Path) -> None:
+    """The cluster as one PointStamped topic per marker (m) and as one Markers topic (mm):
+    the same samples, grouped by marker in the listed order, each marker's offset its own
+    block; the problem file's key errors are one line with file, line and key."""
+    from casadi_calib.kinds import KINDS
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    from casadi_calib.simulate.markers import write_marker_cluster
+
+    markers = load_problem(write_marker_cluster(tmp_path / "a"))
+    topics = load_problem(write_marker_cluster(tmp_path / "b", topics=True))
+    with pytest.warns(CalibWarning, match=r"marker 'tool_d' occluded in 100 of 799 messages"):
+        one = KINDS["arm"].samples(markers)["arm"]
+    other = KINDS["arm"].samples(topics)["arm"]
+    assert one.marker is not None and other.marker is not None
+    np.testing.assert_array_equal(one.marker, other.marker)
+    counts = np.bincount(one.marker).tolist()
+    # tool_d occluded 1 s: 699 messages, the one after its gap taken for a jump (its
+    # midpoint deviation spans the gap's motion)
+    assert counts[:3] == [799] * 3 and counts[3] == 698
+    np.testing.assert_array_equal(one.q_a, other.q_a)
+    np.testing.assert_allclose(one.T_wt[:, :3, 3], other.T_wt[:, :3, 3], rtol=0, atol=1e-12)
+    assert set(one.noise) == {"tool", *(f"marker tool_{c}" for c in "abcd")}
+    from casadi_calib.kinds.arm import point_calibrator
+
+    assert point_calibrator(topics).offsets == tuple(f"r_e_vicon_tool_{c}" for c in "abcd")
+    typo = _rewrite(tmp_path / "b" / "marker_cluster.toml", tmp_path / "b" / "typo.toml",
+                    '"/vicon/tool_b"', '"/vicon/tool_x"')
+    with pytest.raises(DataError, match=r"^data\.tool_topics: .*marker_cluster\.bag: no topic "
+                                        r"/vicon/tool_x; the recording has: "):
+        KINDS["arm"].samples(load_problem(typo))
+    path = tmp_path / "a" / "marker_cluster.toml"
+    for old, new, message in [
+        ('measurement = "point"', 'measurement = "pose"',
+         r"data.tool_markers: needs \[options\] measurement = \"point\""),
+        ('tool_markers = [', 'tool_marker = "tool_a"\ntool_markers = [',
+         r"data.tool_markers: give tool_marker \(one\) or tool_markers, not both"),
+        ('"tool_b", ', '"tool/b", "tool_b", ',
+         r"data.tool_markers: 'tool_b' and 'tool/b' give the same offset r_e_tool_b"),
+        ('tool_markers = [', 'tool_topics = ["/a"]\ntool_markers = [',
+         r"data.tool_topics: give tool_topic or tool_topics, not both"),
+    ]:
+        bad = _rewrite(path, tmp_path / "a" / "bad.toml", old, new)
+        with pytest.raises(SpecError, match=r"bad.toml:\d+: " + message) as err:
+            load_problem(bad)
+        assert "\n" not in str(err.value)
 
 
 def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
@@ -390,7 +572,7 @@ def test_bad_marker_input_is_one_line(layouts: Path, tmp_path: Path) -> None:
     ('tool_tf = { frame = "panda_hand", reference = "world" }', 'tool_tf = { reference = "w" }',
      r"tf.toml:7: data.tool_tf.frame: missing: a TF frame name"),
     ('reference = "world" }', 'reference = "world", topic = "/tf" }',
-     r"tf.toml:7: data.tool_tf.topic: unknown key; known keys: frame, reference, topics"),
+     r"tf.toml:7: data.tool_tf.topic: unknown key \(did you mean topics\?\)"),
     ("panda_finger_joint1 = 0.04", 'panda_finger_joint1 = "open"',
      r"tf.toml:\d+: robot.fixed_joints.panda_finger_joint1: expected a number, got 'open'"),
     ('sampling = "motion"', 'sampling = "moving"',

@@ -26,7 +26,6 @@ IPOPT's gradient and Hessian from separately compiled functions.
 from __future__ import annotations
 
 import atexit
-import ctypes
 import fcntl
 import hashlib
 import os
@@ -39,11 +38,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 import casadi as ca
 
-from casadi_calib.engine import maploop
+from casadi_calib.engine.native import maploop
 from casadi_calib.errors import CalibError, InputError, warn
 
 DEFAULT_FLAGS = ("-O3",)
@@ -185,7 +183,7 @@ class MapSpec:
 
     def source(self) -> str:
         """The C compiled for the map: the one-sample function's code and a plain loop over
-        the samples (:mod:`~casadi_calib.engine.maploop`: the same numbers as :meth:`build`'s
+        the samples (:mod:`~casadi_calib.engine.native.maploop`: the same numbers as :meth:`build`'s
         map without its copies), or, should CasADi's code not have the expected shape, the
         map's own code."""
         gen = ca.CodeGenerator(f"{self.name}.c")
@@ -280,6 +278,11 @@ def _verified(path: Path) -> bool:
     return len(data) == int(size) and _digest(data) == digest
 
 
+LIBRARY_ATTRIBUTE = "_casadi_calib_library"
+"""Set on a function this module loaded: its library's path, where :mod:`.entry` finds the
+``<name>_chunks`` entry."""
+
+
 def _try_load(name: str, path: Path, expected: Signature) -> ca.Function | None:
     if not _verified(path):
         return None
@@ -289,25 +292,8 @@ def _try_load(name: str, path: Path, expected: Signature) -> ca.Function | None:
         return None
     if not _matches(loaded, expected):
         return None
-    setattr(loaded, "_casadi_calib_library", str(path))  # noqa: B010  (for chunks_entry)
+    setattr(loaded, LIBRARY_ATTRIBUTE, str(path))
     return loaded
-
-
-def chunks_entry(function: ca.Function) -> Any:
-    """The ``<name>_chunks`` entry (:data:`.maploop.CHUNKS_SIGNATURE`) of a map this module
-    compiled and loaded, as a ``ctypes`` function (which releases the GIL while it runs), or
-    None (not compiled here, or its code is CasADi's map's). The library stays loaded while
-    the entry is held."""
-    path = getattr(function, "_casadi_calib_library", None)
-    if path is None:
-        return None
-    try:
-        entry = getattr(ctypes.CDLL(path), f"{function.name()}_chunks")
-    except (OSError, AttributeError):
-        return None
-    entry.restype = ctypes.c_int
-    entry.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_void_p, ctypes.c_longlong]
-    return entry
 
 
 _BUILD_AGE_S = 10.0
