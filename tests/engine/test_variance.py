@@ -119,3 +119,110 @@ def test_the_record_says_what_was_estimated() -> None:
                                np.array([1e-6]), np.zeros(1), 3, True, (0.01,))
     assert over.implausible() == ("position",)
     assert "position 20 mm above 10 mm" in (over.test() or "")
+
+
+def test_the_student_factor_has_the_closed_forms_of_its_limits() -> None:
+    """(T)'s limits by hand: 1 without an estimated share or with a known one; the variance of
+    Student's t, nu / (nu - 2), for one share of 1; two equal shares of equal dof are one
+    chi-square of their summed dof; divergent at nu <= 2 without a known part."""
+    assert variance.student_factor(1.0, np.zeros(2), np.array([5.0, 5.0])) == 1.0
+    assert variance.student_factor(0.4, np.array([0.6]), np.array([np.inf])) == 1.0
+    for nu in (2.5, 3.0, 6.0, 18.0, 200.0):
+        assert variance.student_factor(0.0, np.array([1.0]), np.array([nu])) == pytest.approx(
+            nu / (nu - 2), rel=1e-9)
+    assert variance.student_factor(0.0, np.array([0.5, 0.5]), np.array([18.0, 18.0])
+                                   ) == pytest.approx(36 / 34, rel=1e-9)
+    assert variance.student_factor(0.0, np.array([1.0]), np.array([2.0])) == np.inf
+    assert variance.student_factor(0.0, np.array([1.0]), np.array([1e7])) == pytest.approx(
+        1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize(("s", "d", "nu"), [(0.5, [0.5], [18.0]), (0.2, [0.3, 0.5], [4.0, 30.0]),
+                                            (0.9, [0.1], [0.3]), (0.1, [0.6, 0.3], [3.0, 6.0])])
+def test_the_student_factor_is_the_expected_variance_ratio(s: float, d: list[float],
+                                                           nu: list[float]) -> None:
+    """(T) against its definition ``E[1 / (s + sum d_j X_j)]``, ``X_j ~ chi2(nu_j) / nu_j``,
+    by scipy's quadrature over the gamma densities (one or two nested integrals)."""
+    from scipy import integrate, stats
+
+    X = [stats.gamma(a=n / 2, scale=2 / n) for n in nu]
+    if len(d) == 1:
+        want = X[0].expect(lambda x: 1.0 / (s + d[0] * x), epsabs=1e-12, epsrel=1e-10)
+    else:
+        def inner(x0: float) -> float:
+            return float(X[1].expect(lambda x1: 1.0 / (s + d[0] * x0 + d[1] * x1),
+                                     epsabs=1e-12, epsrel=1e-10))
+
+        want = integrate.quad(lambda x0: inner(x0) * X[0].pdf(x0), 0, np.inf,
+                              epsabs=1e-9, epsrel=1e-8, limit=200)[0]
+    got = variance.student_factor(s, np.array(d), np.array(nu))
+    assert got == pytest.approx(want, rel=1e-6)
+
+
+def test_the_variance_split_is_each_thetas_derivative() -> None:
+    """:func:`variance.inflation`'s split of a parameter's variance, ``D_kj = theta_j
+    dV_k / dtheta_j``, against central differences of the weighted least squares' covariance
+    (numpy): with the dof of theta_2 infinite (known) and theta_1's share alone estimated, the
+    factor is (T) of those shares; the shares and the sensors' part sum to V (Euler)."""
+    A, S, y = _linear(np.random.default_rng(5), 12, np.array([0.8, 0.3]))
+    theta, nu = np.array([0.8, 0.3]), np.array([9.0, np.inf])
+    cov = S + variance.added(theta, PATTERNS)
+    _, C = _fit(A, cov, y)
+    h = 1e-6
+    dV = np.column_stack([
+        (np.diag(_fit(A, S + variance.added(theta + h * e, PATTERNS), y)[1])
+         - np.diag(_fit(A, S + variance.added(theta - h * e, PATTERNS), y)[1])) / (2 * h)
+        for e in np.eye(2)])
+    D = dV * theta
+    V = np.diag(C)
+    # the sensors' part: the derivative along a common scale of S (Euler's remainder)
+    dS = (np.diag(_fit(A, (1 + h) * S + variance.added(theta, PATTERNS), y)[1])
+          - np.diag(_fit(A, (1 - h) * S + variance.added(theta, PATTERNS), y)[1])) / (2 * h)
+    np.testing.assert_allclose(dS + D.sum(1), V, rtol=1e-6)
+    want = [variance.student_factor(1 - D[k].sum() / V[k], D[k] / V[k], nu) for k in range(4)]
+    got = variance.inflation(A, cov, C, PATTERNS, theta, nu)
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    assert np.all(got > 1.0)
+    np.testing.assert_array_equal(variance.inflation(A, S, C, PATTERNS, np.zeros(2), nu),
+                                  np.ones(4))
+
+
+@pytest.mark.parametrize("sensor_share", [0.0, 0.5])
+def test_a_mean_with_its_variance_estimated_gets_an_honest_sigma(sensor_share: float) -> None:
+    """The t factor's purpose (seeded Monte Carlo): the mean of n = 12 samples whose variance
+    (a known sensor part ``s`` plus an unmodelled ``theta``) is estimated by REML. Without the
+    factor ``E[z^2]`` of ``z = (mean - mu) / sd`` is that of Student's t, 11 / 9 = 1.22 for
+    ``s = 0``; with it 1 within 4 Monte Carlo standard errors (from the draws' own variance
+    of ``z^2``); and for ``s = 0`` the factor is exactly (n - 1) / (n - 3)."""
+    n, draws = 12, 3000
+    s, theta_true = sensor_share, 1.0 - sensor_share
+    ones = np.ones((n, 1, 1))
+    patterns = np.ones((1, 1, 1))
+    rng = np.random.default_rng(28)
+    z2, z2_plain = np.empty(draws), np.empty(draws)
+    for k in range(draws):
+        y = rng.normal(size=n) * np.sqrt(s + theta_true)
+        theta = np.array([max(float(np.var(y, ddof=1)) - s, 1e-3)])  # a start away from 0
+        for _ in range(variance.MAX_ITERATIONS):
+            cov = np.full((n, 1, 1), s) + variance.added(theta, patterns)
+            r, C = _fit(ones, cov, y[:, None])
+            step = variance.reml_step(r, cov, ones, C, patterns, theta)
+            old, theta = theta, step.theta
+            if not step.moved(old):
+                break
+        cov = np.full((n, 1, 1), s) + variance.added(theta, patterns)
+        r, C = _fit(ones, cov, y[:, None])
+        found = variance.ModelError(("e",), ("m",), np.sqrt(theta), "estimated",
+                                    np.sqrt(np.diag(np.linalg.pinv(step.information))))
+        f = variance.inflation(ones, cov, C, patterns, theta, found.dof)
+        if s == 0.0:
+            assert found.dof[0] == pytest.approx(n - 1, rel=1e-3)
+            assert f[0] == pytest.approx((n - 1) / (n - 3), rel=1e-3)
+        mean = y.mean()
+        z2_plain[k] = mean**2 / C[0, 0]
+        z2[k] = mean**2 / (f[0] * C[0, 0])
+    se = z2.std(ddof=1) / np.sqrt(draws)
+    assert abs(z2.mean() - 1.0) < 4 * se, (z2.mean(), se)
+    if s == 0.0:
+        assert abs(z2_plain.mean() - 11 / 9) < 4 * z2_plain.std(ddof=1) / np.sqrt(draws)
+        assert z2_plain.mean() - 1.0 > 4 * se
