@@ -18,6 +18,10 @@ Per group of parameters it prints, over the draws that solved:
 - MC spread / reported sigma: ``sqrt(sum_c var_d(e_dc)) / sqrt(mean_d trace P_d)`` with ``P_d``
   the covariance the package reported;
 - NEES ``e^T P^-1 e`` averaged over the draws, against the chi2 95 % band of that mean;
+- for the arm with an estimated unmodelled error (issue 28), the spread over the reported
+  sigma and the NEES also without the t factor of that estimate's own uncertainty
+  (``P_kl / sqrt(f_k f_l)``, ``f`` the record's ``variance_factors``): both sides on the same
+  draws;
 - for the arm, the same errors of OpenCV's closed-form robot-world/hand-eye and hand-eye
   solutions on the same windows and inputs, and the bound with one base pose for all windows;
 - for the arm (issue 33), the share of still messages used: tool messages inside the
@@ -342,6 +346,9 @@ class Draw:
     """Arm: the bound on every message of each matched hold (all the still messages)."""
     still_share: float | None = None
     """Arm: tool messages used over those recorded while the robot stands still."""
+    plain: np.ndarray | None = None
+    """Arm: the reported covariance without the unmodelled error's t factor (issue 28)."""
+    plain_nees: float | None = None
 
 
 ARM_GIVEN = "arm, true base zero pose given"
@@ -495,6 +502,11 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     if found is not None:
         simulated = truth.get("posture_error", [0.0, 0.0])
         draw.model_error = np.array([found.sigma, found.variance_std, simulated])
+        f = getattr(found, "variance_factors", None)
+        root = np.sqrt(np.ones(len(P)) if f is None else np.asarray(f))
+        draw.plain = P / np.outer(root, root)
+        draw.plain_nees = nees_projected(e, draw.plain,
+                                         constraint_rows(spec, T_ba_hat, T_et_hat))[0]
     v = s.validation.get("arm", {})
     if v.get("position_ratio") is not None:
         draw.heldout = (float(v["position_ratio"]), float(v["rotation_ratio"]))
@@ -634,10 +646,13 @@ def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
         # of freedom is what the draws show, not the group's size)
         pick = np.random.default_rng(0).integers(0, len(draws), (2000, len(draws)))
         lo, hi = np.percentile(np.sqrt(sq[pick].mean(1) / crlb[pick].mean(1)), [2.5, 97.5])
+        plain = [d.plain for d in draws if d.plain is not None]
+        without = (f" {spread / np.sqrt(np.mean([np.trace(c[idx, idx]) for c in plain])):.3f} |"
+                   if len(plain) == len(draws) else " - |")
         rows.append(
             f"| {kind} | {group} | {1e3 * rmse:.4f} {unit} | {1e3 * bound:.4f} {unit} | "
             f"{rmse / bound:.3f} | {lo:.2f} - {hi:.2f} | {1e3 * reported:.4f} {unit} | "
-            f"{spread / reported:.3f} |")
+            f"{spread / reported:.3f} |" + without)
         if draws[0].peers:
             peer = [np.sqrt(np.mean([np.sum(d.peers[name][idx] ** 2) for d in draws]))
                     for name in draws[0].peers]
@@ -661,7 +676,10 @@ def nees_row(kind: str, draws: Sequence[Draw]) -> str:
     lo, hi = stats.chi2.ppf([0.025, 0.975], n * dof) / n
     inside = "yes" if lo <= mean <= hi else "no"
     statuses = ", ".join(f"{k} x{v}" for k, v in Counter(d.status for d in draws).items())
-    return f"| {kind} | {dof} | {n} | {mean:.2f} | {lo:.2f} - {hi:.2f} | {inside} | {statuses} |"
+    plain = [d.plain_nees for d in draws if d.plain_nees is not None]
+    without = f"{np.mean(plain):.2f}" if len(plain) == n else "-"
+    return (f"| {kind} | {dof} | {n} | {mean:.2f} | {lo:.2f} - {hi:.2f} | {inside} | {without} "
+            f"| {statuses} |")
 
 
 def model_error_rows(kind: str, draws: Sequence[Draw]) -> list[str]:
@@ -754,8 +772,8 @@ def main() -> None:
             for what in ("error", "bound", "reported", "nees")})
     print(f"\n{args.draws} draws, seeds {args.seed} + 4 i; failed: {dict(failed) or 'none'}\n")
     print("| kind | group | RMSE | sqrt(CRLB) | RMSE / sqrt(CRLB) | its 95 % interval | "
-          "mean reported sigma | MC spread / reported |")
-    print("|---|---|---:|---:|---:|---|---:|---:|")
+          "mean reported sigma | MC spread / reported | the same without the t factor |")
+    print("|---|---|---:|---:|---:|---|---:|---:|---:|")
     peer_rows: list[str] = []
     for kind in evaluated:
         if results[kind]:
@@ -781,8 +799,9 @@ def main() -> None:
                 print(f"{kind}: still messages used {100 * np.mean(shares):.1f} % (min "
                       f"{100 * np.min(shares):.1f} %, {len(shares)} draws; motion "
                       f"{arm.shape}, overshoot {arm.overshoot:g}, stops {arm.hold_s:g} s)")
-    print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | status |")
-    print("|---|---:|---:|---:|---|---|---|")
+    print("\n| kind | dof | draws | mean NEES | chi2 95 % band of the mean | inside | "
+          "without the t factor | status |")
+    print("|---|---:|---:|---:|---|---|---:|---|")
     for kind in evaluated:
         if results[kind]:
             print(nees_row(kind, results[kind]))

@@ -241,6 +241,26 @@ def _with_model_error(result: Result, term: str, found: variance.ModelError,
     return dataclasses.replace(result, status="suspect", messages=(*result.messages, message))
 
 
+def _with_own_uncertainty(result: Result, term: str, covariance: np.ndarray,
+                          jacobian: np.ndarray, patterns: np.ndarray = POSE_PATTERNS) -> Result:
+    """``result`` whose 1-sigma carry the uncertainty of its estimated unmodelled error
+    (``result.model_error[term]``): each free component's variance times
+    :func:`~casadi_calib.engine.variance.inflation`'s factor (1 when nothing was estimated
+    above 0), the factors' range in the record. ``covariance`` (N, m, m): the samples' as the
+    final fit weighted them; ``jacobian`` (N, m, p): the residuals' derivatives there."""
+    found = result.model_error.get(term)
+    if found is None or found.source != "estimated":
+        return result
+    with blas.one_thread():
+        f = variance.inflation(jacobian, covariance, result.covariance, patterns,
+                               found.sigma**2, found.dof)
+    root = np.sqrt(f)
+    found = dataclasses.replace(found, sigma_factor=(float(root.min()), float(root.max())),
+                                variance_factors=f)
+    return dataclasses.replace(result.with_variance_factors(f),
+                               model_error={**result.model_error, term: found})
+
+
 def _values_of(result: Result, blocks: Sequence[Any] | None) -> dict[str, np.ndarray]:
     """Start values from a result: every block with a free component."""
     names = None if blocks is None else {b.name for b in blocks if len(b.free)}
@@ -901,7 +921,9 @@ class ArmCalibrator:
         (``E_p``, ``E_r`` of :data:`POSE_PATTERNS`), added to every sample's covariance:
         ``None`` for none, ``(sigma_position, sigma_rotation)`` (m, rad) given, or
         ``"estimate"`` to estimate both with the fit (REML, :mod:`~casadi_calib.engine.variance`;
-        each iteration a solve from the last). Every 1-sigma then includes it; it is in
+        each iteration a solve from the last). Every 1-sigma then includes it, and an
+        estimate's own uncertainty too (each variance times the t factor of
+        :func:`~casadi_calib.engine.variance.inflation`, ``sigma_factor`` its range); it is in
         ``ArmCalibration.model_error`` and ``result.model_error["tool"]``. An estimate above
         ``max_model_error`` (m, rad; None: not checked) makes the result suspect
         (:func:`~casadi_calib.engine.quality.implausible_model_error`, a
@@ -1039,6 +1061,10 @@ class ArmCalibrator:
         result = fit(sampled, init, gate)
         if found is not None:
             result = _with_model_error(result, "tool", found, max_model_error, gate)
+            if estimate and theta is not None:
+                result = _with_own_uncertainty(
+                    result, "tool", sensors + variance.added(theta, POSE_PATTERNS),
+                    leverage(result))
             found = result.model_error["tool"]
         # joint offsets left out: none to test without joints (measured flange poses)
         if self.kinematics == "none" and gate != "off" and not self.flange:

@@ -43,6 +43,7 @@ from casadi_calib.calibrations.arm import (
     _model_error_start,
     _values_of,
     _with_model_error,
+    _with_own_uncertainty,
 )
 from casadi_calib.calibrations.hand_eye import project_rotation
 from casadi_calib.engine import variance
@@ -233,6 +234,10 @@ class PointCalibrator:
         if found is not None:
             limits = None if max_model_error is None else tuple(max_model_error)[:1]
             result = _with_model_error(result, "marker", found, limits, gate)
+            if estimate and theta is not None:
+                result = _with_own_uncertainty(
+                    result, "marker", sensors + variance.added(theta, POINT_PATTERNS),
+                    self.jacobian(result, Q), POINT_PATTERNS)
             found = result.model_error["marker"]
         return PointCalibration(result, np.asarray(result["T_ba"].value),
                                 np.asarray(result["r_e_me"].value).ravel(), found)

@@ -214,7 +214,21 @@ class Result:
         P = np.asarray(self.covariance, dtype=float)
         K = np.asarray(K, dtype=float).reshape(len(P), -1)
         extra = K @ np.asarray(S, dtype=float).reshape(K.shape[1], K.shape[1]) @ K.T
-        covariance = P + np.where(np.isfinite(P), extra, 0.0)
+        return self._with_covariance(P + np.where(np.isfinite(P), extra, 0.0))
+
+    def with_variance_factors(self, f: np.ndarray) -> Result:
+        """This result with each free component's variance multiplied by ``f`` (len(labels),
+        >= 1) and the correlations kept: the covariance ``D P D``, ``D = diag(sqrt(f))``
+        (e.g. :func:`~casadi_calib.engine.variance.inflation`, an estimated noise variance's
+        own uncertainty). Infinite variances stay infinite."""
+        P = np.asarray(self.covariance, dtype=float)
+        root = np.sqrt(np.asarray(f, dtype=float).reshape(len(P)))
+        scaled = root[:, None] * np.where(np.isfinite(P), P, 0.0) * root[None, :]
+        return self._with_covariance(np.where(np.isfinite(P), scaled, P))
+
+    def _with_covariance(self, covariance: np.ndarray) -> Result:
+        """This result with ``covariance`` (of the free components) in place of its own, in
+        the blocks' covariances too."""
         blocks = {}
         for name, b in self.blocks.items():
             rows = [self.labels.index(f"{name}.{c}") if f"{name}.{c}" in self.labels else -1

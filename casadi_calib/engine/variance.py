@@ -102,6 +102,8 @@ class ModelError:
     sigma_factor: tuple[float, float] | None = None
     """The smallest and largest ``sqrt(f_k)`` of :func:`inflation` the parameters' 1-sigma were
     multiplied by for this estimate's own uncertainty (None: not applied)."""
+    variance_factors: np.ndarray | None = field(default=None, repr=False)
+    """Those ``f_k`` (the result's free components, in its labels' order)."""
 
     def implausible(self) -> tuple[str, ...]:
         """The components estimated above their :attr:`limits`."""

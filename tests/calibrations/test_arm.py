@@ -17,6 +17,7 @@ from casadi_calib.calibrations.arm import (
 )
 from casadi_calib.calibrations.chain import planar_base
 from casadi_calib.calibrations.hand_eye import project_rotation, solve_ax_yb
+from casadi_calib.engine import variance
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Prior, SE3Block
 from casadi_calib.errors import (
@@ -624,6 +625,42 @@ def test_a_given_unmodelled_error_weights_the_samples(calibrator: ArmCalibrator)
         expected, r.raw_after.shape), rtol=1e-9)
     with pytest.raises(InputError, match="model_error"):
         calibrator.solve(q, T, q_b=q_b, model_error=(MP,))  # type: ignore[arg-type]
+
+
+def test_the_estimated_errors_own_uncertainty_widens_every_sigma(
+        calibrator: ArmCalibrator) -> None:
+    """Issue 28: on 8 samples the unmodelled error's variances rest on few degrees of freedom,
+    and every 1-sigma carries their uncertainty: each variance of the estimate-solve is that
+    of the same fit with the error given at the estimate (the same weights) times ``f_k`` of
+    the t factor (T), with the split ``theta_j dV_k / dtheta_j`` taken here by central
+    differences of the given-solves' covariances (engine/variance.py's own tests check (T)
+    against scipy); the factor's range is in the record and its text."""
+    q, q_b, T = simulate_model_error(np.random.default_rng(3), calibrator, 8)
+    c = calibrator.solve(q, T, q_b=q_b, model_error="estimate")
+    found = c.model_error
+    assert found is not None and np.all(found.sigma > 0) and found.sigma_factor is not None
+
+    def variances(sigma: np.ndarray) -> np.ndarray:
+        given = calibrator.solve(q, T, q_b=q_b, model_error=(float(sigma[0]), float(sigma[1])),
+                                 initial={"T_ba": c.T_ba, "T_et": c.T_et})
+        return np.diag(given.result.covariance)
+
+    theta = found.sigma**2
+    V = variances(found.sigma)
+    D = np.empty((len(V), 2))
+    for j in range(2):
+        h = np.zeros(2)
+        h[j] = 1e-4 * theta[j]
+        D[:, j] = theta[j] * (variances(np.sqrt(theta + h)) - variances(np.sqrt(theta - h))) / (
+            2 * h[j])
+    f = np.array([variance.student_factor(1 - D[k].sum() / V[k], D[k] / V[k], found.dof)
+                  for k in range(len(V))])
+    assert np.all(f > 1.01), f  # nu 14 and 17 here: 48 residuals, 12 parameters
+    np.testing.assert_allclose(np.diag(c.result.covariance), f * V, rtol=2e-3)
+    np.testing.assert_allclose(found.sigma_factor, (np.sqrt(f).min(), np.sqrt(f).max()),
+                               rtol=2e-3)
+    assert "its own uncertainty widens the parameters' 1-sigma x1." in found.describe()
+    assert found.as_dict()["sigma_factor"]["max"] == pytest.approx(np.sqrt(f).max(), rel=2e-3)
 
 
 @pytest.mark.parametrize("joint", [1, 2, 3, 4])
