@@ -252,7 +252,7 @@ def _with_own_uncertainty(result: Result, term: str, covariance: np.ndarray,
     if found is None or found.source != "estimated":
         return result
     with blas.one_thread():
-        f = variance.inflation(jacobian, covariance, result.covariance, patterns,
+        f = variance.inflation(jacobian, covariance, result.fit_covariance, patterns,
                                found.sigma**2, found.dof)
     root = np.sqrt(f)
     found = dataclasses.replace(found, sigma_factor=(float(root.min()), float(root.max())),
@@ -689,8 +689,8 @@ class ArmCalibrator:
             A = self.prediction(_bare(result), Q)[1]
             B = self._offset_columns(result, Q)
             names = tuple(f"dq.{c}" for c in coordinate_names(self.model))
-            stat, rank, limit, own = omitted_parameters(raw, covariance, A, result.covariance,
-                                                     B, names)
+            stat, rank, limit, own = omitted_parameters(raw, covariance, A,
+                                                     result.fit_covariance, B, names)
         if stat <= limit:
             return result
         largest = ", ".join(f"{name} ({z:.3g} sigma)" for z, name in own[:3])

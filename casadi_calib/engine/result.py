@@ -190,6 +190,10 @@ class Result:
     """Per term whose samples have stamps, the autocorrelation of its whitened residuals
     (:class:`~casadi_calib.engine.correlation.SampleCorrelation`: ``g``, ``kappa``, the lag
     window), by which the covariance allows for noise correlated in time."""
+    variance_factors: np.ndarray | None = field(default=None, repr=False)
+    """Per free component the factor its variance was multiplied by after the solve
+    (:meth:`with_variance_factors`; None: none): the covariance is then not the inverse of
+    the fit's Gauss-Newton matrix, which :attr:`fit_covariance` still is."""
 
     def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance of a systematic error added: an error ``d`` common to
@@ -200,7 +204,7 @@ class Result:
         base pose carries, into the arm's T_ba."""
         if self.information is None:
             raise ValueError("this result keeps no information matrix")
-        P = np.asarray(self.covariance, dtype=float)
+        P = self.fit_covariance  # the least squares' own gain, not a widened sigma's
         finite = np.all(np.isfinite(P), axis=1)
         K = np.zeros((len(P), np.shape(E)[1]))
         K[finite] = P[np.ix_(finite, finite)] @ self.information[finite] @ np.asarray(E)
@@ -222,9 +226,23 @@ class Result:
         (e.g. :func:`~casadi_calib.engine.variance.inflation`, an estimated noise variance's
         own uncertainty). Infinite variances stay infinite."""
         P = np.asarray(self.covariance, dtype=float)
-        root = np.sqrt(np.asarray(f, dtype=float).reshape(len(P)))
+        f = np.asarray(f, dtype=float).reshape(len(P))
+        root = np.sqrt(f)
         scaled = root[:, None] * np.where(np.isfinite(P), P, 0.0) * root[None, :]
-        return self._with_covariance(np.where(np.isfinite(P), scaled, P))
+        total = f if self.variance_factors is None else self.variance_factors * f
+        return replace(self._with_covariance(np.where(np.isfinite(P), scaled, P)),
+                       variance_factors=total)
+
+    @property
+    def fit_covariance(self) -> np.ndarray:
+        """The covariance without :attr:`variance_factors`: the inverse of the fit's
+        Gauss-Newton matrix (priors, constraints, sandwich as solved), what a score test or a
+        least-squares gain ``P H`` needs (the widened 1-sigma are for reporting)."""
+        P = np.asarray(self.covariance, dtype=float)
+        if self.variance_factors is None:
+            return P
+        root = np.sqrt(self.variance_factors)
+        return np.where(np.isfinite(P), P / np.outer(root, root), P)
 
     def _with_covariance(self, covariance: np.ndarray) -> Result:
         """This result with ``covariance`` (of the free components) in place of its own, in

@@ -647,6 +647,8 @@ def test_the_estimated_errors_own_uncertainty_widens_every_sigma(
 
     theta = found.sigma**2
     V = variances(found.sigma)
+    # the fit's own covariance (what the joints' score test and the gains use) is unwidened
+    np.testing.assert_allclose(np.diag(c.result.fit_covariance), V, rtol=2e-3)
     D = np.empty((len(V), 2))
     for j in range(2):
         h = np.zeros(2)

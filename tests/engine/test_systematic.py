@@ -64,3 +64,22 @@ def test_a_constrained_component_takes_none_of_it_and_monte_carlo_agrees() -> No
     np.testing.assert_allclose(np.diag(spread), np.diag(out["T"].covariance), rtol=0.3)
     # without the common error's share the prediction is far too small
     assert np.all(np.diag(result.covariance) < 0.5 * np.diag(spread))
+
+
+def test_a_widened_covariance_keeps_the_least_squares_gain() -> None:
+    """After the variances are widened for reporting (with_variance_factors, the t factor of
+    an estimated noise), a systematic error still moves the fit by the least squares' own gain
+    ``P H E`` with the fit's ``P`` (fit_covariance), and its covariance adds to the widened
+    one: ``D P D + S`` unconstrained (``P H = I``, by hand), correlations of ``D P D`` kept."""
+    rng = np.random.default_rng(5)
+    T = np.asarray(lie.se3_exp(np.r_[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]))
+    result = _fit().solve({"pose": _samples(rng, T, 30)})
+    P = np.asarray(result.covariance)
+    f = np.linspace(1.02, 1.2, 6)
+    wide = result.with_variance_factors(f)
+    np.testing.assert_allclose(wide.covariance, np.sqrt(np.outer(f, f)) * P, rtol=1e-12)
+    np.testing.assert_allclose(wide.fit_covariance, P, rtol=1e-12)
+    np.testing.assert_allclose(wide["T"].std, np.sqrt(f) * result["T"].std, rtol=1e-12)
+    S = np.diag([4e-6, 1e-6, 9e-6, 1e-6, 4e-6, 1e-6])
+    out = wide.with_systematic(np.eye(6), S)
+    np.testing.assert_allclose(out.covariance, wide.covariance + S, rtol=1e-9, atol=1e-18)
