@@ -84,6 +84,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "calibrations/chain": ("tests/calibrations/test_chain.py",),
     "calibrations/hand_eye": ("tests/calibrations/test_chain.py",
                               "tests/calibrations/test_arm_point.py"),
+    "calibrations/arm_point_kinematics": ("tests/calibrations/test_arm_point.py",),
     "calibrations/arm_point": ("tests/calibrations/test_arm_point.py",),
     "calibrations/arm": (
         "tests/calibrations/test_arm.py",

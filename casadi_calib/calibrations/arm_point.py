@@ -382,7 +382,7 @@ class PointCalibrator:
             if estimate and theta is not None:
                 result = _with_own_uncertainty(
                     result, "marker", sensors + variance.added(theta, POINT_PATTERNS),
-                    self.jacobian(result, Q), POINT_PATTERNS)
+                    self.jacobian(result, Q, k), POINT_PATTERNS)
             found = result.model_error["marker"]
         offsets = np.stack([np.asarray(result[name].value, dtype=float).ravel()
                             for name in self.offsets])
