@@ -57,6 +57,7 @@ from casadi_calib.calibrations.arm import (
     _values_of,
     _with_fixed,
     _with_model_error,
+    _with_own_uncertainty,
 )
 from casadi_calib.calibrations.arm_kinematics import JointFreedom, Kinematics, placement_block
 from casadi_calib.calibrations.hand_eye import project_rotation
@@ -378,6 +379,10 @@ class PointCalibrator:
         if found is not None:
             limits = None if max_model_error is None else tuple(max_model_error)[:1]
             result = _with_model_error(result, "marker", found, limits, gate)
+            if estimate and theta is not None:
+                result = _with_own_uncertainty(
+                    result, "marker", sensors + variance.added(theta, POINT_PATTERNS),
+                    self.jacobian(result, Q, k), POINT_PATTERNS)
             found = result.model_error["marker"]
         offsets = np.stack([np.asarray(result[name].value, dtype=float).ravel()
                             for name in self.offsets])
