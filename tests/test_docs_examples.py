@@ -173,7 +173,8 @@ def test_the_python_example_runs_as_written(monkeypatch: pytest.MonkeyPatch) -> 
     solved = namespace["solved"]
     assert solved.spec.name == "arm" and "base" in solved.spec.uses
     assert "T_ba" in solved.results["arm"].summary()
-    assert len(xyz) == 3 and xyz == solved.estimates["T_ba"]["xyz"]
+    assert len(xyz) == 3 and xyz == solved.estimates.to_json()["T_ba"]["xyz"]
+    np.testing.assert_array_equal(xyz, solved.estimates.T_ba.xyz)
 
 
 def test_every_toml_example_of_the_doc_is_run_by_a_test() -> None:

@@ -463,5 +463,11 @@ class ProblemSpec(Generic[DataT, RobotT, OptionsT, NoiseT, OutputsT, PlanT]):
         return files
 
 
+AnySpec = ProblemSpec[Any, Any, Any, Any, Any, Any]
+"""A problem file of any kind (what bare ``ProblemSpec`` means, written out for mypy's
+``disallow_any_generics``): its tables' records are its kind's, whose functions take their
+own ``ProblemSpec[...]`` (e.g. ``kinds/arm_settings.py``'s ``ArmSpec``)."""
+
+
 ErrorAt = Callable[[str, str, str], Exception]
 """``error(table, key, message)``: the parser's error naming the file, the key and its line."""
