@@ -24,6 +24,7 @@ no message lists, is an error naming the topic, the marker and the message.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -77,6 +78,20 @@ def _messages(rec: Recording, topic: str) -> tuple[list[Any], str]:
         raise DataError(f"{rec.source}: cannot read topic {topic}: {err}") from err
 
 
+def _decoded(rec: Recording, topic: str, messages: list[Any], kind: str,
+             stamp: str) -> Iterator[tuple[int, Any, int]]:
+    """Each message of ``topic`` decoded: its index, the message and its stamp (ns; the
+    header's, or the bag's receive time with ``stamp = "receive"``); a corrupt one is an error
+    naming the topic and index."""
+    for index, (conn, t_recv, raw) in enumerate(messages):
+        try:
+            msg: Any = rec.reader.deserialize(raw, conn.msgtype)
+        except Exception as err:  # rosbags' serde errors: corrupt bytes
+            raise DataError(f"{where(rec.source, topic, index)}: corrupt {kind} message: "
+                            f"{err}") from err
+        yield index, msg, _stamp(msg) if stamp == "header" else int(t_recv)
+
+
 def _stream(rec: Recording, topic: str, t: list[int], xyz: list[Any], frame: str, name: str,
             stamps: str, notes: list[str] | None) -> PoseStream:
     quat = np.zeros((len(t), 4))
@@ -109,13 +124,7 @@ def read_marker_set(
     listed: set[str] = set()
     missing: tuple[int, int, str, list[str]] | None = None
     frame = ""
-    for index, (conn, t_recv, raw) in enumerate(messages):
-        try:
-            msg: Any = rec.reader.deserialize(raw, conn.msgtype)
-        except Exception as err:  # rosbags' serde errors: corrupt bytes
-            raise DataError(f"{where(rec.source, topic, index)}: corrupt {kind} message: "
-                            f"{err}") from err
-        t_ns = _stamp(msg) if stamp == "header" else int(t_recv)
+    for index, msg, t_ns in _decoded(rec, topic, messages, kind, stamp):
         frame = frame or msg.header.frame_id
         here: dict[str, Any] = {}
         for m in msg.markers:
@@ -168,13 +177,7 @@ def read_points(
     t: list[int] = []
     xyz: list[tuple[float, float, float]] = []
     frame = ""
-    for index, (conn, t_recv, raw) in enumerate(messages):
-        try:
-            msg: Any = rec.reader.deserialize(raw, conn.msgtype)
-        except Exception as err:  # rosbags' serde errors: corrupt bytes
-            raise DataError(f"{where(rec.source, topic, index)}: corrupt {kind} message: "
-                            f"{err}") from err
-        t_ns = _stamp(msg) if stamp == "header" else int(t_recv)
+    for index, msg, t_ns in _decoded(rec, topic, messages, kind, stamp):
         if kind == "geometry_msgs/msg/PointStamped":
             p = (msg.point.x, msg.point.y, msg.point.z)
         else:
