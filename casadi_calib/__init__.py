@@ -17,9 +17,9 @@ from casadi_calib.engine import (
     huber,
 )
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.outputs.provenance import package_version
 from casadi_calib.pipeline import Solved, load_problem, solve, solve_problem
+from casadi_calib.problem_file.spec import ProblemSpec
 
 if TYPE_CHECKING:
     __version__: str

@@ -28,7 +28,6 @@ from typing import Any
 
 from casadi_calib.errors import CalibError
 from casadi_calib.io.paths import resolved
-from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import kind_named
 from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs.calibration_files import atomic_write
@@ -42,6 +41,7 @@ from casadi_calib.outputs.provenance import (
 )
 from casadi_calib.outputs.report import write_index, write_report
 from casadi_calib.pipeline import load_problems, solve_problem
+from casadi_calib.problem_file.spec import ProblemSpec
 from casadi_calib.records.exports import Exports
 from casadi_calib.records.solved import Solved
 

@@ -6,10 +6,10 @@ import warnings
 
 from casadi_calib.errors import CalibWarning, DataError, collecting
 from casadi_calib.io import Recording
-from casadi_calib.io.declarations import Topic
-from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import kind_named
 from casadi_calib.pipeline import naming
+from casadi_calib.problem_file.declarations import Topic
+from casadi_calib.problem_file.spec import ProblemSpec
 
 
 def check_data(spec: ProblemSpec) -> str:

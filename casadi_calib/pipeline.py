@@ -1,6 +1,6 @@
 """One problem file solved: the dispatcher over the kinds.
 
-:func:`solve_problem` takes a validated :class:`~casadi_calib.io.spec.ProblemSpec` and the
+:func:`solve_problem` takes a validated :class:`~casadi_calib.problem_file.spec.ProblemSpec` and the
 results of the problems it uses (solving them first when they are not given), asks the file's
 kind (:mod:`casadi_calib.kinds`) to read its recordings and calibrate, and returns its
 :class:`~casadi_calib.kinds.kind.Solved` with the warnings raised on the way and the time taken.
@@ -19,9 +19,9 @@ from casadi_calib.engine import solve as solve_engine
 from casadi_calib.engine.chunks import CHUNK
 from casadi_calib.engine.native.codegen import CompileError, find_compiler, no_compiler_reason
 from casadi_calib.errors import CalibError, ProblemError, collecting
-from casadi_calib.io import spec as parser
-from casadi_calib.io.spec import ProblemSpec
 from casadi_calib.kinds import KINDS, kind_named
+from casadi_calib.problem_file import spec as parser
+from casadi_calib.problem_file.spec import ProblemSpec
 from casadi_calib.records.solved import Solved, Uses, exports_of
 
 __all__ = [
@@ -37,7 +37,7 @@ __all__ = [
 
 def load_problem(path: str | Path) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses: the parser
-    (:func:`casadi_calib.io.spec.load_problem`) handed the kinds' registry."""
+    (:func:`casadi_calib.problem_file.spec.load_problem`) handed the kinds' registry."""
     return parser.load_problem(path, KINDS)
 
 

@@ -26,24 +26,6 @@ from casadi_calib.calibrations.arm_point import PointCalibrator, offset_block
 from casadi_calib.calibrations.validation import HeldOut, validate_arm, validate_point
 from casadi_calib.engine import Constraint, Prior, Problem, SE3Block
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
-from casadi_calib.io.declarations import (
-    ANGLE,
-    SE3_COMPONENTS,
-    ConstraintSpec,
-    ErrorAt,
-    ErrorSizes,
-    Flag,
-    Key,
-    ModelPath,
-    Number,
-    NumberTable,
-    Range,
-    Strings,
-    Text,
-    TfSource,
-    TimeOffset,
-    Use,
-)
 from casadi_calib.io.markers import POINT_TYPES
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.kinds import arm_flange, arm_settings, common
@@ -70,6 +52,24 @@ from casadi_calib.outputs import urdf as urdf_output
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.outputs.launch import write_static_transforms
 from casadi_calib.outputs.urdf import DEFAULT_ROOT, write_arm_urdfs
+from casadi_calib.problem_file.declarations import (
+    ANGLE,
+    SE3_COMPONENTS,
+    ConstraintSpec,
+    ErrorAt,
+    ErrorSizes,
+    Flag,
+    Key,
+    ModelPath,
+    Number,
+    NumberTable,
+    Range,
+    Strings,
+    Text,
+    TfSource,
+    TimeOffset,
+    Use,
+)
 from casadi_calib.records.estimates import (
     NamesEstimate,
     PlacementsEstimate,

@@ -14,7 +14,6 @@ import numpy as np
 
 from casadi_calib.errors import DataError, silenced
 from casadi_calib.io import PoseTopic, TfLookup
-from casadi_calib.io.declarations import ErrorAt, Key, TfSource
 from casadi_calib.io.flange import flange_covariance, flange_samples
 from casadi_calib.io.requests import POSE_TYPES
 from casadi_calib.io.samples import ArmSamples
@@ -23,6 +22,7 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_samples import ReadRecord, checked_samples
 from casadi_calib.kinds.arm_samples import calibrate as solve
 from casadi_calib.kinds.arm_settings import ArmSpec
+from casadi_calib.problem_file.declarations import ErrorAt, Key, TfSource
 from casadi_calib.records.recording import CorrelationRecord, SamplingRecord
 
 DATA_KEYS = (

@@ -8,11 +8,11 @@
     tool_box = { min = [0.2, -0.6, 0.5], max = [1.2, 0.6, 1.8] }   # m, the tool in {b}
     min_distance = 0.2                         # rad between any two poses (joint space)
 
-The keys are declared as the kinds' keys are (:class:`~casadi_calib.io.declarations.Key`), so
-the parser reads and checks them with the file's line in every error and the documentation's key
-tables list them; :func:`validate_plan` checks them against the robot model (home's length, the
-URDF's joint limits, the joints a span table names).
-"""
+The keys are declared as the kinds' keys are
+(:class:`~casadi_calib.problem_file.declarations.Key`), so the parser reads and checks them with
+the file's line in every error and the documentation's key tables list them;
+:func:`validate_plan` checks them against the robot model (home's length, the URDF's joint
+limits, the joints a span table names)."""
 
 from __future__ import annotations
 
@@ -23,8 +23,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from casadi_calib.io.declarations import ANGLE, DISTANCE, REQUIRED, ErrorAt, Key, Number, Text
-from casadi_calib.io.tables import Range, Table, describe
+from casadi_calib.problem_file.declarations import (
+    ANGLE,
+    DISTANCE,
+    REQUIRED,
+    ErrorAt,
+    Key,
+    Number,
+    Text,
+)
+from casadi_calib.problem_file.tables import Range, Table, describe
 from casadi_calib.robot.model import describe_joints
 
 

@@ -21,9 +21,6 @@ from casadi_calib.engine import Result
 from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
-from casadi_calib.io.declarations import (
-    SE3_COMPONENTS,
-)
 from casadi_calib.io.markers import read_marker_set, read_points
 from casadi_calib.io.requests import TfLookup
 from casadi_calib.io.sampling import (
@@ -38,6 +35,9 @@ from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.kind import Uses, exports_of
+from casadi_calib.problem_file.declarations import (
+    SE3_COMPONENTS,
+)
 from casadi_calib.records.exports import exports_as
 from casadi_calib.records.recording import CorrelationRecord, OffsetSegment, SamplingRecord
 from casadi_calib.robot.model import coordinate_names

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 from casadi_calib.calibrations.arm_kinematics import Kinematics
-from casadi_calib.io.declarations import ErrorSize, ProblemSpec, TfPath
 from casadi_calib.kinds.arm_plan import ArmPlan
 from casadi_calib.kinds.common import PoseNoise, RecordingData, TransformNames
+from casadi_calib.problem_file.declarations import ErrorSize, ProblemSpec, TfPath
 
 
 @dataclass(frozen=True)

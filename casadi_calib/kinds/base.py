@@ -8,7 +8,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from casadi_calib.engine import Constraint
-from casadi_calib.io.declarations import AnySpec, Empty, ErrorAt, ProblemSpec
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_centre import (
     CENTRE_OPTIONS,
@@ -36,6 +35,7 @@ from casadi_calib.kinds.base_yaw import (
     yaw_export,
 )
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.problem_file.declarations import AnySpec, Empty, ErrorAt, ProblemSpec
 from casadi_calib.records.estimates import (
     Estimates,
     ScalarEstimate,

@@ -18,16 +18,6 @@ from casadi_calib.calibrations.validation import HeldOut, chi2_per_dof, validate
 from casadi_calib.engine import Constraint
 from casadi_calib.errors import silenced
 from casadi_calib.io import BaseRotationSamples, base_rotation_samples
-from casadi_calib.io.declarations import (
-    DISTANCE,
-    AnySpec,
-    Bags,
-    Flag,
-    Key,
-    Number,
-    ProblemSpec,
-    Use,
-)
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_yaw import (
     TIME_OFFSET,
@@ -39,6 +29,16 @@ from casadi_calib.kinds.base_yaw import (
 from casadi_calib.kinds.base_yaw import yaw_from as _yaw_from
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.problem_file.declarations import (
+    DISTANCE,
+    AnySpec,
+    Bags,
+    Flag,
+    Key,
+    Number,
+    ProblemSpec,
+    Use,
+)
 from casadi_calib.records.estimates import (
     Estimates,
     FloatArray,

@@ -21,7 +21,11 @@ from casadi_calib.calibrations.validation import (
 )
 from casadi_calib.engine import Constraint, Result
 from casadi_calib.io import BaseDriveSamples, base_drive_samples
-from casadi_calib.io.declarations import (
+from casadi_calib.io.drives import drive_covariances
+from casadi_calib.kinds import common
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.problem_file.declarations import (
     ANGLE,
     AnySpec,
     Bags,
@@ -33,10 +37,6 @@ from casadi_calib.io.declarations import (
     Text,
     TimeOffset,
 )
-from casadi_calib.io.drives import drive_covariances
-from casadi_calib.kinds import common
-from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
-from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.records.estimates import Estimates, ScalarEstimate, finite
 from casadi_calib.records.exports import Exports
 from casadi_calib.records.frames import FramePair

@@ -14,7 +14,10 @@ from casadi_calib.calibrations import ZeroPose
 from casadi_calib.engine import Loss, Result
 from casadi_calib.errors import CalibWarning, DataError, warn
 from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
-from casadi_calib.io.declarations import (
+from casadi_calib.io.requests import POSE_TYPES
+from casadi_calib.outputs.calibration_files import write_vicon_zero_pose
+from casadi_calib.outputs.launch import write_vicon_zero_pose_launch
+from casadi_calib.problem_file.declarations import (
     REQUIRED,
     AnySpec,
     Bags,
@@ -28,10 +31,7 @@ from casadi_calib.io.declarations import (
     Range,
     Text,
 )
-from casadi_calib.io.declarations import Topic as TopicType
-from casadi_calib.io.requests import POSE_TYPES
-from casadi_calib.outputs.calibration_files import write_vicon_zero_pose
-from casadi_calib.outputs.launch import write_vicon_zero_pose_launch
+from casadi_calib.problem_file.declarations import Topic as TopicType
 from casadi_calib.records.estimates import (
     ScalarEstimate,
     VectorEstimate,
@@ -294,7 +294,8 @@ def record_time_offset(solved: Solved, name: str, samples: Any) -> None:
 
 
 def pose_matrix(pose: tuple[Any, Any] | None) -> np.ndarray:
-    """A declared :class:`~casadi_calib.io.declarations.Pose` value as a 4x4 (identity: none)."""
+    """A declared :class:`~casadi_calib.problem_file.declarations.Pose` value as a 4x4
+    (identity: none)."""
     if pose is None:
         return np.eye(4)
     xyz, quat_xyzw = pose

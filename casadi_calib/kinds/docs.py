@@ -16,10 +16,10 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from casadi_calib.io.declarations import REQUIRED, Key
-from casadi_calib.io.spec import LOSS_KEYS, OUTPUT_FILES, ROOT_KEYS, STAMP, STATIC_KEYS
 from casadi_calib.kinds import KINDS
 from casadi_calib.kinds.kind import Kind
+from casadi_calib.problem_file.declarations import REQUIRED, Key
+from casadi_calib.problem_file.spec import LOSS_KEYS, OUTPUT_FILES, ROOT_KEYS, STAMP, STATIC_KEYS
 
 
 def _code(names: Iterable[str]) -> str:

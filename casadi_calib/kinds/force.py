@@ -28,7 +28,11 @@ from casadi_calib.calibrations.validation import (
 from casadi_calib.engine import Constraint, Problem
 from casadi_calib.errors import silenced
 from casadi_calib.io import JointTopic, WrenchTopic, force_samples
-from casadi_calib.io.declarations import (
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_yaw import example_data
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.outputs.calibration_files import write_force_yaml
+from casadi_calib.problem_file.declarations import (
     ANGLE,
     Empty,
     ErrorAt,
@@ -41,10 +45,6 @@ from casadi_calib.io.declarations import (
     Text,
     Vector,
 )
-from casadi_calib.kinds import common
-from casadi_calib.kinds.base_yaw import example_data
-from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
-from casadi_calib.outputs.calibration_files import write_force_yaml
 from casadi_calib.records.estimates import (
     Estimates,
     NumberEstimate,

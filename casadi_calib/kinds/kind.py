@@ -1,7 +1,7 @@
 """What a problem kind is: its keys, what it reads, how it solves, what it exports and writes.
 
 A kind is one module under :mod:`casadi_calib.kinds` holding one :class:`Kind` (``KIND``): the
-parser (:mod:`casadi_calib.io.spec`) asks it for the keys of each table and its cross-key
+parser (:mod:`casadi_calib.problem_file.spec`) asks it for the keys of each table and its cross-key
 checks, the dispatcher (:mod:`casadi_calib.pipeline`) asks it to solve a validated file, and
 the solve returns a :class:`~casadi_calib.records.solved.Solved`: the engine's results, the
 kind's typed records of its estimates and of what problems that use it take from it
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from casadi_calib.errors import SpecError
-from casadi_calib.io.declarations import AnySpec, ErrorAt, Key, Use
+from casadi_calib.problem_file.declarations import AnySpec, ErrorAt, Key, Use
 from casadi_calib.records.estimates import Estimates
 from casadi_calib.records.solved import Solved, Uses, exports_of
 
@@ -50,10 +50,10 @@ class Kind:
 
     ``settings`` by table: the frozen dataclass the parser reads the table's keys into
     (``ProblemSpec.data``, ``robot``, ``options``, ``noise``, ``output_options``, ``plan``),
-    one field per key of :func:`~casadi_calib.io.spec.settings_keys`, without defaults (the
-    declarations hold them); a table not named has none
-    (:class:`~casadi_calib.io.declarations.Empty`; ``noise``: the loss keys'
-    :class:`~casadi_calib.io.declarations.Noise`)."""
+    one field per key of :func:`~casadi_calib.problem_file.spec.settings_keys`, without
+    defaults (the declarations hold them); a table not named has none
+    (:class:`~casadi_calib.problem_file.declarations.Empty`; ``noise``: the loss keys'
+    :class:`~casadi_calib.problem_file.declarations.Noise`)."""
 
     name: str = ""
     summary: str = ""

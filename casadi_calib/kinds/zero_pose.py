@@ -14,7 +14,10 @@ from casadi_calib.calibrations.validation import NotValidated
 from casadi_calib.calibrations.zero_pose import zero_pose
 from casadi_calib.engine import Constraint
 from casadi_calib.errors import ProblemError
-from casadi_calib.io.declarations import (
+from casadi_calib.kinds import common
+from casadi_calib.kinds.base_centre import BaseExports
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
+from casadi_calib.problem_file.declarations import (
     Empty,
     ErrorAt,
     Key,
@@ -24,9 +27,6 @@ from casadi_calib.io.declarations import (
     ProblemSpec,
     Use,
 )
-from casadi_calib.kinds import common
-from casadi_calib.kinds.base_centre import BaseExports
-from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.records.estimates import Estimates, ZeroPoseEstimate
 from casadi_calib.records.exports import exports_as
 

@@ -18,7 +18,6 @@ import numpy as np
 
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.io.tables import File
 from casadi_calib.kinds.arm import arm_calibrator
 from casadi_calib.kinds.arm_plan import span_vector
 from casadi_calib.kinds.arm_settings import ArmSpec
@@ -31,6 +30,7 @@ from casadi_calib.plan.design import (
     prior_information,
     select,
 )
+from casadi_calib.problem_file.tables import File
 from casadi_calib.robot.model import coordinate_names
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from casadi_calib import lie
-from casadi_calib.io.declarations import SE3_COMPONENTS
+from casadi_calib.problem_file.declarations import SE3_COMPONENTS
 from casadi_calib.records.json_types import Json, JsonObject
 
 FloatArray = npt.NDArray[np.float64]

@@ -11,7 +11,7 @@ from typing import TypeVar
 from casadi_calib.calibrations.validation import HeldOut, NotValidated
 from casadi_calib.engine import Result
 from casadi_calib.errors import CalibError
-from casadi_calib.io.declarations import AnySpec
+from casadi_calib.problem_file.declarations import AnySpec
 from casadi_calib.records.estimates import Estimates
 from casadi_calib.records.exports import Exports
 from casadi_calib.records.frames import Frame

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.io.verify_keys import Tolerance
+from casadi_calib.problem_file.verify_keys import Tolerance
 
 SIGMAS = 3.0
 """A change beyond this many combined sigma is significant."""

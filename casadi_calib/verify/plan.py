@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from casadi_calib.io.verify_keys import Tolerance
+from casadi_calib.problem_file.verify_keys import Tolerance
 from casadi_calib.verify.compare import SIGMAS
 
 BLOCKS = ("T_ba", "T_et")

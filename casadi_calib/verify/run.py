@@ -26,11 +26,11 @@ from typing import Any
 
 from casadi_calib.batch import sha256
 from casadi_calib.errors import InputError
-from casadi_calib.io.declarations import ProblemSpec
-from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs.json_data import plain
 from casadi_calib.pipeline import load_problem, solve_problem
+from casadi_calib.problem_file.declarations import ProblemSpec
+from casadi_calib.problem_file.verify_keys import Tolerance
 from casadi_calib.records.solved import Solved
 from casadi_calib.verify.compare import Change, compare
 

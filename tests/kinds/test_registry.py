@@ -19,7 +19,12 @@ from casadi_calib import kinds
 from casadi_calib.batch import run_batch
 from casadi_calib.engine import Constraint, Problem, Residual, VectorBlock
 from casadi_calib.engine import Noise as EngineNoise
-from casadi_calib.io.declarations import (
+from casadi_calib.kinds import KINDS
+from casadi_calib.kinds.docs import render
+from casadi_calib.kinds.kind import Kind, Solved, Uses
+from casadi_calib.outputs.calibration_files import atomic_write
+from casadi_calib.pipeline import load_problem
+from casadi_calib.problem_file.declarations import (
     REQUIRED,
     Flag,
     Key,
@@ -29,12 +34,7 @@ from casadi_calib.io.declarations import (
     Text,
     Vector,
 )
-from casadi_calib.io.spec import SETTINGS_TABLES, settings_keys, settings_record
-from casadi_calib.kinds import KINDS
-from casadi_calib.kinds.docs import render
-from casadi_calib.kinds.kind import Kind, Solved, Uses
-from casadi_calib.outputs.calibration_files import atomic_write
-from casadi_calib.pipeline import load_problem
+from casadi_calib.problem_file.spec import SETTINGS_TABLES, settings_keys, settings_record
 from casadi_calib.records.estimates import Estimates, ScalarEstimate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,7 +53,7 @@ def test_the_documented_key_tables_are_the_declarations() -> None:
 
 
 LOSS_NAMES = ("loss", "loss_scale", "gate")
-"""The ``[noise]`` keys every kind has (io/spec.py's LOSS_KEYS)."""
+"""The ``[noise]`` keys every kind has (problem_file/spec.py's LOSS_KEYS)."""
 
 
 def _record_names(kind: Kind, table: str) -> set[str]:

@@ -17,7 +17,7 @@ import pytest
 
 from casadi_calib import kinds
 from casadi_calib.engine import Result
-from casadi_calib.io.declarations import ProblemSpec
+from casadi_calib.problem_file.declarations import ProblemSpec
 from casadi_calib.records import estimates as estimate_records
 from casadi_calib.records.estimates import Estimates
 from casadi_calib.records.exports import Exports

@@ -18,8 +18,8 @@ import pytest
 
 from casadi_calib.batch import run_batch
 from casadi_calib.cli import main
-from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.pipeline import load_problem
+from casadi_calib.problem_file.verify_keys import Tolerance
 from casadi_calib.simulate.faults import Fault
 from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.compare import compare

@@ -39,7 +39,9 @@ from pathlib import Path
 from typing import Any
 
 from casadi_calib.errors import SpecError
-from casadi_calib.io.declarations import (
+from casadi_calib.io.paths import resolved, unreadable
+from casadi_calib.io.windows import SETTLE_TEST_S, StaticConfig
+from casadi_calib.problem_file.declarations import (
     ANGLE,
     CONSTRAINT_COMPONENTS,
     DISTANCE,
@@ -59,11 +61,9 @@ from casadi_calib.io.declarations import (
     TimeOffset,
     Topic,
 )
-from casadi_calib.io.paths import resolved, unreadable
-from casadi_calib.io.tables import File, Range, Table, describe, find_line
-from casadi_calib.io.verify_keys import KEYS as VERIFY_KEYS
-from casadi_calib.io.verify_keys import VerifySettings
-from casadi_calib.io.windows import SETTLE_TEST_S, StaticConfig
+from casadi_calib.problem_file.tables import File, Range, Table, describe, find_line
+from casadi_calib.problem_file.verify_keys import KEYS as VERIFY_KEYS
+from casadi_calib.problem_file.verify_keys import VerifySettings
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -150,8 +150,8 @@ def settings_keys(kind: Any, table: str) -> tuple[Key, ...]:
 
 def settings_record(kind: Any, table: str) -> Any:
     """The record class ``kind`` reads ``table`` into (:attr:`Kind.settings`); a table it does
-    not name: :class:`~casadi_calib.io.declarations.Empty` (``[noise]``:
-    :class:`~casadi_calib.io.declarations.Noise`, the loss keys alone)."""
+    not name: :class:`~casadi_calib.problem_file.declarations.Empty` (``[noise]``:
+    :class:`~casadi_calib.problem_file.declarations.Noise`, the loss keys alone)."""
     return kind.settings.get(table, Noise if table == "noise" else Empty)
 
 

@@ -12,11 +12,11 @@ import pytest
 
 from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
-from casadi_calib.io.declarations import REQUIRED, ProblemSpec
-from casadi_calib.io.spec import LOSS_KEYS, find_line, parse_problem
-from casadi_calib.io.tables import File, Table
-from casadi_calib.io.verify_keys import Tolerance
 from casadi_calib.kinds import KINDS
+from casadi_calib.problem_file.declarations import REQUIRED, ProblemSpec
+from casadi_calib.problem_file.spec import LOSS_KEYS, find_line, parse_problem
+from casadi_calib.problem_file.tables import File, Table
+from casadi_calib.problem_file.verify_keys import Tolerance
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 URDF = Path(__file__).resolve().parents[2] / "casadi_calib" / "data" / "mobile_ur10.urdf"

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from casadi_calib.io.declarations import Key
-from casadi_calib.io.tables import Range, Table
+from casadi_calib.problem_file.declarations import Key
+from casadi_calib.problem_file.tables import Range, Table
 
 DEFAULT_POSITION_MM = 0.5
 """Default practical tolerance on a translation (mm)."""

@@ -1,9 +1,9 @@
 """What a problem file holds: the validated :class:`ProblemSpec`, and the declarations a problem
 kind makes of its keys (:class:`Key`, one per key: name, type, default, unit, meaning).
 
-The parser (:mod:`casadi_calib.io.spec`) reads the tables every file has and asks the file's
-kind (:mod:`casadi_calib.kinds`) for the keys of each table; each key's type reads and checks
-its value from the table, and the documentation's key tables are generated from the same
+The parser (:mod:`casadi_calib.problem_file.spec`) reads the tables every file has and asks
+the file's kind (:mod:`casadi_calib.kinds`) for the keys of each table; each key's type reads
+and checks its value from the table, and the documentation's key tables are generated from the same
 declarations (:mod:`casadi_calib.kinds.docs`), so a key cannot exist without its meaning.
 """
 
@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar
 
 from casadi_calib.errors import CalibError
-from casadi_calib.io.tables import ANY, POSITIVE, Range, Table
+from casadi_calib.problem_file.tables import ANY, POSITIVE, Range, Table
 from casadi_calib.robot.model import bundled_urdf
 
 if TYPE_CHECKING:
-    from casadi_calib.io.verify_keys import VerifySettings
+    from casadi_calib.problem_file.verify_keys import VerifySettings
 
 DISTANCE = Range(-100.0, 100.0)
 """Positions and lengths in a problem file (m): a lab is smaller than this."""
@@ -399,8 +399,8 @@ class Empty:
 
 @dataclass(frozen=True)
 class Noise:
-    """``[noise]`` of every kind (:data:`casadi_calib.io.spec.LOSS_KEYS`); a kind's own noise
-    settings extend it with its keys."""
+    """``[noise]`` of every kind (:data:`casadi_calib.problem_file.spec.LOSS_KEYS`); a kind's
+    own noise settings extend it with its keys."""
 
     loss: Literal["squared", "huber", "cauchy"]
     """The robust loss of the whitened residuals."""
@@ -450,7 +450,8 @@ class ProblemSpec(Generic[DataT, RobotT, OptionsT, NoiseT, OutputsT, PlanT]):
     data: DataT
     """``[data]``'s other declared keys (``sampling``, ``stamps``, TF sources), defaults filled."""
     verify: VerifySettings
-    """``[verify]`` (:mod:`casadi_calib.io.verify_keys`): ``casadi-calib verify``'s tolerance."""
+    """``[verify]`` (:mod:`casadi_calib.problem_file.verify_keys`): ``casadi-calib verify``'s
+    tolerance."""
 
     def input_files(self) -> list[Path]:
         """The problem file, its recordings' files and the URDF: what ``result.json`` hashes."""

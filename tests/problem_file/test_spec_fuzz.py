@@ -9,8 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from casadi_calib.errors import CalibError, SpecError
-from casadi_calib.io.spec import parse_problem
 from casadi_calib.kinds import KINDS
+from casadi_calib.problem_file.spec import parse_problem
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 TEXTS = {p.name: p.read_text(encoding="utf-8") for p in sorted(PROBLEMS.glob("*.toml"))}
