@@ -31,6 +31,7 @@ from casadi_calib.kinds.kind import Example, Kind, Solved, Uses, exports_of
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.problem_file.declarations import (
     DISTANCE,
+    REQUIRED,
     AnySpec,
     Bags,
     Flag,
@@ -48,7 +49,7 @@ from casadi_calib.records.estimates import (
 from casadi_calib.records.exports import Exports, exports_as
 from casadi_calib.records.frames import FramePair
 
-ROTATION_BAGS = Key("rotation_bags", Bags(), common.REQUIRED,
+ROTATION_BAGS = Key("rotation_bags", Bags(), REQUIRED,
                     "the rotation recording's bag files (the base turned in place)",
                     missing="the recording's bag files (relative to this file)")
 CENTRE_OPTIONS = (

@@ -27,6 +27,7 @@ from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.problem_file.declarations import (
     ANGLE,
+    REQUIRED,
     AnySpec,
     Bags,
     Empty,
@@ -41,7 +42,7 @@ from casadi_calib.records.estimates import Estimates, ScalarEstimate, finite
 from casadi_calib.records.exports import Exports
 from casadi_calib.records.frames import FramePair
 
-DRIVE_BAGS = Key("drive_bags", Bags(), common.REQUIRED, "the drive recording's bag files",
+DRIVE_BAGS = Key("drive_bags", Bags(), REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")
 TIME_OFFSET = Key("time_offset", TimeOffset(), 0,
                   "mocap stamps minus joint stamps (vicon_bridge latency)", "s")

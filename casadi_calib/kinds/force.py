@@ -34,6 +34,7 @@ from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import write_force_yaml
 from casadi_calib.problem_file.declarations import (
     ANGLE,
+    REQUIRED,
     Empty,
     ErrorAt,
     Flag,
@@ -169,7 +170,7 @@ class ForceKind(Kind):
             Key("mode", Text(("tilt", "orientation")), "tilt",
                 "the note's tilt, or the full mounting rotation (several arm configurations)"),
             Key("mass_kg", Number(positive=True, within=Range(0.0, 1e4, open_low=True)),
-                common.REQUIRED, "the hanging mass", "kg", missing="the hanging mass in kg"),
+                REQUIRED, "the hanging mass", "kg", missing="the hanging mass in kg"),
             Key("gravity", Number(positive=True, within=Range(1.0, 30.0)), 9.81,
                 "gravitational acceleration", "m/s^2"),
             Key("sensor_rpy", Vector(3, ANGLE), (0.0, 0.0, 0.0),
