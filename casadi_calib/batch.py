@@ -33,13 +33,9 @@ from casadi_calib.kinds.common import residual_rms, sampling_headline
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import recover_folder, write_folder
 from casadi_calib.outputs.json_data import dumps, plain
-from casadi_calib.outputs.provenance import (
-    describe,
-    outcome_details,
-    package_version,
-    validation_warnings,
-)
+from casadi_calib.outputs.provenance import describe, package_version
 from casadi_calib.outputs.report import write_index, write_report
+from casadi_calib.outputs.summary import outcome_details, validation_warnings
 from casadi_calib.pipeline import load_problems, solve_problem
 from casadi_calib.problem_file.spec import ProblemSpec
 from casadi_calib.records.exports import Exports

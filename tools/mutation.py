@@ -58,6 +58,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                   "tests/simulate/test_joint_errors.py"),
     "outputs/svg": ("tests/outputs/test_svg.py", "tests/outputs/test_report.py"),
     "outputs/numbers": ("tests/outputs/test_numbers.py",),
+    "outputs/summary": ("tests/outputs/test_provenance.py", "tests/test_batch.py"),
     "records/__init__": ("tests/records/test_solved.py",),
     "records/estimates": ("tests/records/test_estimates.py", "tests/test_cli.py"),
     "records/exports": ("tests/records/test_solved.py", "tests/test_batch.py"),

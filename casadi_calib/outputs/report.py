@@ -28,7 +28,8 @@ from casadi_calib.engine.result import BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
-from casadi_calib.outputs.provenance import correlation, fit_quality, gimbal_note
+from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.outputs.summary import gimbal_note
 from casadi_calib.records.estimates import (
     FloatArray,
     ReductionEstimate,

@@ -64,7 +64,7 @@ def test_a_placement_prints_its_perturbation_with_its_own_sigma() -> None:
     the sigma of each, in mm and deg by hand; a held one says so; the origin after them."""
     import re
 
-    from casadi_calib.outputs.provenance import placement_line
+    from casadi_calib.outputs.summary import placement_line
 
     block, xi = _placement(0.2)
     line = placement_line("arm", block)
@@ -82,7 +82,7 @@ def test_a_placement_prints_its_perturbation_with_its_own_sigma() -> None:
 @pytest.mark.parametrize(("pitch_deg", "flagged"), [(88.0, True), (-86.0, True),
                                                      (84.0, False), (0.0, False)])
 def test_a_pitch_near_90_degrees_is_flagged(pitch_deg: float, flagged: bool) -> None:
-    from casadi_calib.outputs.provenance import _block_line, placement_line
+    from casadi_calib.outputs.summary import _block_line, placement_line
 
     block, _ = _placement(np.radians(pitch_deg))
     for line in (placement_line("arm", block),
