@@ -28,6 +28,7 @@ from casadi_calib.engine.result import BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
+from casadi_calib.outputs.numbers import with_sigma
 from casadi_calib.outputs.provenance import correlation, fit_quality
 from casadi_calib.outputs.summary import gimbal_note
 from casadi_calib.records.estimates import (
@@ -122,8 +123,13 @@ def _estimates(solved: Solved) -> str:
                 stds = list(block.std)
                 units = [(1e3, "mm") if u == "m" else (float(np.degrees(1.0)), "deg")
                          if u == "rad" else (1.0, u or "1") for u in block.units]
-            text = ", ".join(f"{n} {_num(v * s, 6)} ± {_num(sd * s, 3)} {u}"
-                             for n, v, sd, (s, u) in zip(names, values, stds, units, strict=True))
+            held = set(block.fixed)
+            fixed = [c in held for c in (("x", "y", "z", "rx", "ry", "rz") if block.kind == "se3"
+                                         else ("rx", "ry", "rz") if block.kind == "so3"
+                                         else block.components)]
+            text = ", ".join(f"{n} {with_sigma(v * s, sd * s, u, fixed=f)}"
+                             for n, v, sd, (s, u), f in zip(names, values, stds, units, fixed,
+                                                            strict=True))
             if block.kind in ("se3", "so3"):
                 text += gimbal_note(block)
             rows.append([escape(solve), escape(block.name), text,

@@ -23,6 +23,7 @@ from casadi_calib.outputs import report
 ROOT = Path(__file__).resolve().parents[2]
 DEG = 180.0 / np.pi
 ITEM = re.compile(r"^(\S+) (\S+) ± (\S+) (\S+)$")
+HELD = re.compile(r"^(\S+) (\S+) (\S+) \(fixed\)$")
 
 
 def _pose_result() -> Any:
@@ -53,8 +54,16 @@ def page() -> tuple[Any, str]:
     return solved, report.build_report(solved, document)
 
 
+def _half_step(text: str) -> float:
+    """Half a unit of the last digit printed: how far the printed number may be from the
+    one it rounds (``"0.035"``: 0.0005)."""
+    decimals = len(text.split(".")[1]) if "." in text else 0
+    return 0.5 * 10.0 ** -decimals * (1 + 1e-9)
+
+
 def _estimates(html: str) -> dict[tuple[str, str], dict[str, tuple[float, float, str]]]:
-    """(solve, block) -> component -> (value, sigma, unit) from the Estimates table."""
+    """(solve, block) -> component -> (value, sigma, unit) from the Estimates table, with the
+    half-step of the printed digits in RESOLUTION (the value to the digits of its sigma)."""
     section = html[html.index("<h2>Estimates</h2>"):html.index("<h2>Fit quality")]
     rows = re.findall(r'<tr><td class="l">([^<]*)</td><td class="l">([^<]*)</td>'
                       r'<td class="l">([^<]*)</td>', section)
@@ -62,11 +71,22 @@ def _estimates(html: str) -> dict[tuple[str, str], dict[str, tuple[float, float,
     for solve, block, text in rows:
         items = {}
         for item in text.split(", "):
+            held = HELD.match(item)
+            if held:  # a fixed component: its value, no sigma
+                items[held[1]] = (float(held[2]), 0.0, held[3])
+                RESOLUTION[(solve, block, held[1])] = _half_step(held[2])
+                FIXED.add((solve, block, held[1]))
+                continue
             m = ITEM.match(item)
             assert m, item
             items[m[1]] = (float(m[2]), float(m[3]), m[4])
+            RESOLUTION[(solve, block, m[1])] = _half_step(m[3])
         out[(solve, block)] = items
     return out
+
+
+RESOLUTION: dict[tuple[str, str, str], float] = {}
+FIXED: set[tuple[str, str, str]] = set()
 
 
 def test_estimates_are_printed_in_mm_and_deg_with_their_1_sigma(page: tuple[Any, str]) -> None:
@@ -84,8 +104,12 @@ def test_estimates_are_printed_in_mm_and_deg_with_their_1_sigma(page: tuple[Any,
         for k, c in enumerate(block.components):
             value, sd, unit = printed[c]
             assert unit == "mm"
-            assert value == pytest.approx(1e3 * float(np.ravel(block.value)[k]), rel=1e-5)
-            assert sd == pytest.approx(1e3 * float(block.std[k]), rel=5e-3, abs=1e-12)
+            step = RESOLUTION[("centre", name, c)]
+            assert value == pytest.approx(1e3 * float(np.ravel(block.value)[k]), abs=step)
+            # a fixed component says so instead of "± 0"; the others carry their sigma
+            assert (("centre", name, c) in FIXED) == (c in block.fixed), (name, c)
+            if c not in block.fixed:
+                assert sd == pytest.approx(1e3 * float(block.std[k]), abs=step)
     block = solved.results["pose"]["T"]
     T = np.asarray(block.value)
     yaw, pitch, roll = Rotation.from_matrix(T[:3, :3]).as_euler("ZYX")
@@ -99,13 +123,15 @@ def test_estimates_are_printed_in_mm_and_deg_with_their_1_sigma(page: tuple[Any,
     printed = table[("pose", "T")]
     assert list(printed) == list(expected)
     for c, (value, sd, unit) in expected.items():
+        step = RESOLUTION[("pose", "T", c)]
         assert printed[c][2] == unit
-        assert printed[c][0] == pytest.approx(value, rel=1e-5), c
-        assert printed[c][1] == pytest.approx(sd, rel=5e-3), c
+        assert printed[c][0] == pytest.approx(value, abs=step), c
+        assert printed[c][1] == pytest.approx(sd, abs=step), c
     # and the sigmas are those of 40 poses, sigma / sqrt(40) (the prior's 0.1 adds 1e-5 of it;
-    # the printed 3 digits round by up to 5e-3)
-    assert printed["x"][1] == pytest.approx(2.0 / np.sqrt(40), rel=5e-3)
-    assert printed["yaw"][1] == pytest.approx(DEG * 4e-3 / np.sqrt(40), rel=5e-3)
+    # the sigma is printed to two significant digits)
+    assert printed["x"][1] == pytest.approx(2.0 / np.sqrt(40), abs=RESOLUTION[("pose", "T", "x")])
+    assert printed["yaw"][1] == pytest.approx(DEG * 4e-3 / np.sqrt(40),
+                                              abs=RESOLUTION[("pose", "T", "yaw")])
 
 
 def test_the_error_against_the_truth_is_printed_in_mm(page: tuple[Any, str]) -> None:

@@ -104,7 +104,6 @@ TODAY = "issue 30's report content (another developer's part of the issue): "
 KNOWN: dict[tuple[str, str], str] = {
     ("zero_pose", "empty"): TODAY + "the zero_pose report's tables are headers only and its "
     "residual, histogram and correlation sections have nothing (it solves nothing)",
-    ("force", "nan"): TODAY + "the force report prints the undetermined yaw as '+- nan deg'",
 }
 """The checks that fail today, each for a reason that is the report's content, not its
 layout machinery; every other check of every page must pass."""
