@@ -213,14 +213,35 @@ class Block:
 
 
 def sqrt_information(cov: np.ndarray, what: str) -> np.ndarray:
-    """``W`` with ``W^T W = cov^-1``: the inverse of the Cholesky factor."""
-    if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-10, atol=0):
-        raise InputError(f"{what} must be finite and symmetric")
+    """``W`` with ``W^T W = cov^-1``: the inverse of the Cholesky factor ``L`` (``cov = L L^T``).
+
+    ``cov`` is one matrix (m, m) or a stack (N, m, m), factored in one call (LAPACK per matrix,
+    so each ``W`` is the one the matrix alone gives); a bad matrix of a stack is named
+    ``"<what>: sample i"``."""
+    cov = np.asarray(cov, dtype=float)
+    stack = cov if cov.ndim == 3 else cov[None]
+    finite = np.isfinite(stack).all(axis=(1, 2))
+    swapped = np.swapaxes(stack, 1, 2)
+    with np.errstate(invalid="ignore"):
+        symmetric = (np.abs(stack - swapped) <= 1e-10 * np.abs(swapped)).all(axis=(1, 2))
+    bad = np.flatnonzero(~(finite & symmetric))
+    if bad.size:
+        raise InputError(f"{_which(what, cov.ndim, int(bad[0]))} must be finite and symmetric")
     try:
-        L = np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError as err:
-        raise InputError(f"{what} is not positive definite") from err
-    return np.linalg.inv(L)
+        L = np.linalg.cholesky(stack)
+    except np.linalg.LinAlgError:
+        for i, c in enumerate(stack):
+            try:
+                np.linalg.cholesky(c)
+            except np.linalg.LinAlgError as err:
+                raise InputError(f"{_which(what, cov.ndim, i)} is not positive definite") from err
+        raise
+    W = np.linalg.inv(L)
+    return W if cov.ndim == 3 else W[0]
+
+
+def _which(what: str, ndim: int, i: int) -> str:
+    return f"{what}: sample {i} covariance" if ndim == 3 else what
 
 
 _SE3_NAMES = ("x", "y", "z", "rx", "ry", "rz")

@@ -248,9 +248,7 @@ class Observations:
                 raise InputError(
                     f"{what}: per-sample covariance has shape {cov.shape}, expected ({n}, {m}, {m})"
                 )
-            return np.stack(
-                [sqrt_information(c, f"{what}: sample {i} covariance") for i, c in enumerate(cov)]
-            )
+            return sqrt_information(cov, what)
         W = residual.noise.sqrt_information(m, what)
         return np.broadcast_to(W, (n, m, m))
 

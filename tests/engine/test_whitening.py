@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.engine.parameters import SE3Block
+from casadi_calib.errors import InputError
+from casadi_calib.engine.parameters import SE3Block, sqrt_information
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Observations, Residual
 from casadi_calib.engine.uncertainty import analyse
@@ -316,3 +317,28 @@ def test_every_component_of_an_undetermined_direction_gets_infinite_variance() -
     cov, report = analyse(LABELS, H, np.zeros((4, 4)), np.zeros((0, 4)))
     np.testing.assert_array_equal(np.isinf(np.diag(cov)), involved)
     assert set(dict(report.null_directions[0].components)) == {"a", "b", "c"}
+
+
+def test_a_stack_of_covariances_whitens_each_sample_and_names_a_bad_one() -> None:
+    """``sqrt_information`` of a stack (N, m, m): each ``W_i`` satisfies ``W_i^T W_i =
+    cov_i^-1`` (numpy's inverse) and is lower triangular's inverse; a non-symmetric or
+    indefinite member is named by its index."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(5, 4, 4))
+    cov = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(4)
+    W = sqrt_information(cov, "residual r")
+    assert W.shape == (5, 4, 4)
+    for W_i, c in zip(W, cov):
+        np.testing.assert_allclose(W_i.T @ W_i, np.linalg.inv(c), rtol=1e-9, atol=1e-12)
+        assert np.allclose(np.triu(W_i, 1), 0.0)
+    np.testing.assert_allclose(sqrt_information(cov[2], "r"), W[2], rtol=1e-14, atol=0)
+    indefinite = cov.copy()
+    indefinite[3] = -np.eye(4)
+    with pytest.raises(InputError, match=r"^residual r: sample 3 covariance is not positive"):
+        sqrt_information(indefinite, "residual r")
+    skew = cov.copy()
+    skew[1, 0, 2] += 1.0
+    with pytest.raises(InputError, match=r"^residual r: sample 1 covariance must be finite and "):
+        sqrt_information(skew, "residual r")
+    with pytest.raises(InputError, match=r"^prior must be finite"):
+        sqrt_information(np.full((3, 3), np.nan), "prior")
