@@ -252,7 +252,10 @@ class PointCalibrator:
             for j in range(count):
                 A2[k == j, :, 3 * j: 3 * j + 3] = rows[k == j]
             A2[:, :, 3 * count:] = np.eye(3)
-            sol2 = np.linalg.lstsq(A2.reshape(3 * n, -1), rhs, rcond=None)[0]
+            # the normal equations (3 K + 3 square): the same minimum-norm solution as
+            # lstsq of the tall (3 N, 3 K + 3) matrix, without its SVD (a start only)
+            M = A2.reshape(3 * n, -1)
+            sol2 = np.linalg.lstsq(M.T @ M, M.T @ rhs, rcond=None)[0]
             r_e = sol2[:3 * count].reshape(count, 3)
         r_ba = np.mean(p_b - r_ae @ C_ba.T - np.einsum("ij,njk,nk->ni", C_ba, C_ae, r_e[k]),
                        axis=0)
