@@ -1,4 +1,5 @@
-"""``casadi-calib solve | check | simulate`` as a user runs them (subprocesses).
+"""``casadi-calib solve | check | simulate`` as a user runs them (``cli.main`` in this
+process; a subprocess where only a process shows it).
 
 Statistical checks: every estimate of a bundled problem is within 4 reported sigma of the
 simulator's truth (per component of the perturbation ``xi = log(T_est^-1 T_true)`` for
@@ -7,6 +8,8 @@ transforms); the engine's sigmas come from the noise model in the problem file.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -22,13 +25,33 @@ import pytest
 import yaml
 
 from casadi_calib import lie
+from casadi_calib.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
 BUNDLED = sorted(PROBLEMS.glob("*.toml"))
 
 
-def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+def run_cli(*args: str, cwd: Path = ROOT, process: bool = False
+            ) -> subprocess.CompletedProcess[str]:
+    """``casadi-calib ARGS`` run from ``cwd``: in this process (``cli.main`` with stdout and
+    stderr captured; argparse's usage exit is its code), or with ``process`` as a subprocess of
+    this tree's package, for what only a process shows (the interpreter's own output, the
+    environment, the entry point)."""
+    if not process:
+        out, err = io.StringIO(), io.StringIO()
+        here = os.getcwd()
+        os.chdir(cwd)
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    code = main(list(args))
+                except SystemExit as exit_:
+                    code = exit_.code if isinstance(exit_.code, int) else 1
+        finally:
+            os.chdir(here)
+        return subprocess.CompletedProcess(["casadi-calib", *args], code, out.getvalue(),
+                                           err.getvalue())
     # this tree's package first, also from another cwd (not an installed copy elsewhere)
     path = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "PYTHONPATH": path}
@@ -322,6 +345,10 @@ def test_usage_errors_exit_2() -> None:
         result = run_cli(*args)
         no_traceback(result)
         assert result.returncode == 2, args
+    # and as the process a user starts (the entry point, the interpreter's own exit code)
+    result = run_cli("solve", "x.toml", "--jobs", "0", process=True)
+    no_traceback(result)
+    assert result.returncode == 2 and "--jobs" in result.stderr
 
 
 def test_simulate_then_solve(tmp_path: Path) -> None:
@@ -471,7 +498,7 @@ def test_check_reads_the_messages_as_solve_does(tmp_path: Path) -> None:
         (lines[args[0]],) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
     assert lines["check"] == lines["solve"]
     assert lines["check"].startswith(f"casadi-calib: error: {problem}: ")
-    ok = run_cli("check", str(PROBLEMS / "base.toml"))
+    ok = run_cli("check", str(PROBLEMS / "base.toml"), process=True)
     assert ok.returncode == 0 and "3 drive samples, 6 rotation samples" in ok.stdout
 
 
