@@ -18,6 +18,9 @@ from casadi_calib.kinds.arm_flange import NO_URDF_NOTE
 from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate.flange import write_flange
 
+# one worker runs this module (--dist loadgroup): its fixture solves the flange poses once
+pytestmark = pytest.mark.xdist_group("test_arm_kind_flange")
+
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:

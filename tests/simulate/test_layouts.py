@@ -24,6 +24,9 @@ from casadi_calib.pipeline import load_problem, solve_problem
 from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.markers import SIGMA_MARKER
 
+# one worker runs this module (--dist loadgroup): its fixtures write 8 layouts (~10 s) once
+pytestmark = pytest.mark.xdist_group("test_layouts")
+
 REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag")
 
 

@@ -24,6 +24,9 @@ from casadi_calib.simulate.faults import Fault
 from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.compare import compare
 
+# one worker runs this module (--dist loadgroup): its fixture solves the old calibration once
+pytestmark = pytest.mark.xdist_group("test_verify")
+
 TOOL_MM = 3.0
 ZERO_MM = 3.0
 
