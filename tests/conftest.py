@@ -1,8 +1,11 @@
-"""Suite-wide fixtures: compiled residuals go to a cache of this test session, not the user's;
-the bundled problems solved once per run for every test that only reads their outputs."""
+"""Suite-wide fixtures: compiled residuals go to a cache of this test run (shared by its xdist
+workers), not the user's; the bundled problems solved once per run, by one worker, for every
+test that only reads their outputs."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import subprocess
@@ -16,10 +19,32 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """This test run's temporary folder, one for all its xdist workers (each worker's own
+    basetemp is ``<run>/popen-gwN``), so that they share what any of them builds."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextlib.contextmanager
+def _run_lock(folder: Path, name: str) -> Iterator[None]:
+    """An exclusive ``flock`` on ``folder/name.lock``: one worker at a time builds ``name``."""
+    with open(folder / f"{name}.lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _session_compile_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Compiled residual libraries in this run's cache, shared by its workers (the cache's
+    builds are safe in parallel: each library is renamed into place), not in the user's."""
     previous = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("xdg-cache"))
+    cache = _run_folder(tmp_path_factory) / "xdg-cache"
+    cache.mkdir(exist_ok=True)
+    os.environ["XDG_CACHE_HOME"] = str(cache)
     yield
     if previous is None:
         os.environ.pop("XDG_CACHE_HOME", None)
@@ -33,13 +58,18 @@ def bundled_solved(
 ) -> tuple[Path, dict[str, Any]]:
     """``casadi-calib solve problems/*.toml --out DIR --json`` as a user runs it, once per test
     run: the result folder and the printed JSON. Tests read it and never write into it."""
-    out = tmp_path_factory.mktemp("bundled-results")
-    proc = subprocess.run(
-        [sys.executable, "-m", "casadi_calib.cli", "solve",
-         *map(str, sorted((ROOT / "problems").glob("*.toml"))), "--out", str(out), "--json"],
-        capture_output=True, text=True, timeout=300, check=False, cwd=ROOT,
-        env={**os.environ, "PYTHONWARNINGS": "ignore"},
-    )
-    assert "Traceback" not in proc.stdout + proc.stderr, proc.stderr
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return out, json.loads(proc.stdout)
+    run = _run_folder(tmp_path_factory)
+    out, printed = run / "bundled-results", run / "bundled-results.json"
+    with _run_lock(run, "bundled-results"):  # the first worker solves, the others read
+        if not printed.is_file():
+            proc = subprocess.run(
+                [sys.executable, "-m", "casadi_calib.cli", "solve",
+                 *map(str, sorted((ROOT / "problems").glob("*.toml"))), "--out", str(out),
+                 "--json"],
+                capture_output=True, text=True, timeout=300, check=False, cwd=ROOT,
+                env={**os.environ, "PYTHONWARNINGS": "ignore"},
+            )
+            assert "Traceback" not in proc.stdout + proc.stderr, proc.stderr
+            assert proc.returncode == 0, proc.stdout + proc.stderr
+            printed.write_text(proc.stdout)
+    return out, json.loads(printed.read_text())
