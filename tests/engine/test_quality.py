@@ -12,36 +12,12 @@ from scipy import stats
 
 from casadi_calib import lie
 from casadi_calib.engine.constraints import Constraint
-from casadi_calib.engine.parameters import Prior, SE3Block
+from casadi_calib.engine.parameters import Prior
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Residual, huber
 from casadi_calib.engine.solve import se3_thresholds
 from casadi_calib.errors import CalibWarning, FitQualityWarning, WeakParameterWarning
-
-SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
-
-
-def flat(T: np.ndarray) -> np.ndarray:
-    return np.asarray(T).transpose(0, 2, 1).reshape(len(T), 16)
-
-
-def noisy(rng: np.random.Generator, T: np.ndarray, n: int) -> np.ndarray:
-    return np.stack([T @ lie.se3_exp(SIGMA * rng.normal(size=6)) for _ in range(n)])
-
-
-def problem(loss: object = None, constraints: tuple = (), **block: object) -> Problem:
-    fit = Residual(
-        "pose",
-        ("T",),
-        16,
-        6,
-        lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)),
-        Noise(sigma=SIGMA),
-        components=("x", "y", "z", "rx", "ry", "rz"),
-        units=("m",) * 3 + ("rad",) * 3,
-        **({"loss": loss} if loss is not None else {}),
-    )
-    return Problem([SE3Block("T", np.eye(4), **block)], [fit], constraints)  # type: ignore[arg-type]
+from tests.engine.pose_fit import SIGMA, flat, noisy, pose_fit_problem
 
 
 def test_chi2_of_a_correctly_weighted_fit_lies_in_range_with_mean_dof() -> None:
@@ -53,7 +29,7 @@ def test_chi2_of_a_correctly_weighted_fit_lies_in_range_with_mean_dof() -> None:
     chi2 = []
     for _ in range(40):
         mean = T_true @ lie.se3_exp(prior_sigma * rng.normal(size=6))
-        p = problem(
+        p = pose_fit_problem(
             constraints=(Constraint.named("T.z", equals=float(T_true[2, 3])),),
             prior=Prior(sigma=prior_sigma, mean=mean),
         )
@@ -75,7 +51,7 @@ def test_a_constraint_against_the_truth_is_suspect() -> None:
     data = {"pose": flat(noisy(rng, T_true, 20))}
     wrong = Constraint.named("T.z", equals=float(T_true[2, 3]) + 0.01)  # 10 sigma / sqrt(20) off
     with pytest.warns(FitQualityWarning, match=r"above its 99.9 % range.*pose sample \d+ \("):
-        result = problem(constraints=(wrong,)).solve(data)
+        result = pose_fit_problem(constraints=(wrong,)).solve(data)
     assert result.status == "suspect" and result.solver_status == "Solve_Succeeded"
     assert result.chi2 > result.chi2_range[1]  # type: ignore[index]
     assert "active at the solution (check them against the data): T.z" in result.messages[0]
@@ -93,12 +69,12 @@ def test_a_component_fixed_at_a_wrong_nominal_is_suspect() -> None:
     data = {"pose": flat(noisy(rng, T_true, 20))}
     nominal = T_true @ lie.se3_exp(np.r_[0, 0, 0, 0, 0, 0.02])  # rz 4 sigma off, fixed
     with pytest.warns(FitQualityWarning):
-        result = problem(fixed=("rz",)).solve(data, nominal={"T": nominal})
+        result = pose_fit_problem(fixed=("rz",)).solve(data, nominal={"T": nominal})
     assert result.status == "suspect"
     # the same nominal free: ok
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)
-        assert problem().solve(data, nominal={"T": nominal}).status == "ok"
+        assert pose_fit_problem().solve(data, nominal={"T": nominal}).status == "ok"
 
 
 def test_noise_overstated_is_a_warning_below_and_scaled_std_rescales() -> None:
@@ -108,14 +84,14 @@ def test_noise_overstated_is_a_warning_below_and_scaled_std_rescales() -> None:
     T_true = lie.se3_exp(np.r_[0.3, -0.2, 0.5, 0.4, -1.0, 2.0])
     quiet = np.stack([T_true @ lie.se3_exp(0.1 * SIGMA * rng.normal(size=6)) for _ in range(30)])
     with pytest.warns(FitQualityWarning, match="below its 99.9 % range.*pessimistic.*overstated"):
-        result = problem().solve({"pose": flat(quiet)})
+        result = pose_fit_problem().solve({"pose": flat(quiet)})
     assert result.status == "ok"
     (message,) = [m for m in result.messages if "below" in m]
     assert f"x{np.sqrt(result.chi2_per_dof):.3g}" in message
     np.testing.assert_allclose(result.scaled_std["T"], 0.1 * result["T"].std, rtol=0.3)
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)
-        assert problem().solve({"pose": flat(quiet)}, gate="upper").status == "ok"
+        assert pose_fit_problem().solve({"pose": flat(quiet)}, gate="upper").status == "ok"
 
 
 def test_robust_loss_gate_uses_the_inliers() -> None:
@@ -125,11 +101,11 @@ def test_robust_loss_gate_uses_the_inliers() -> None:
     T[:4] = T[:4] @ lie.se3_exp(np.r_[0.05, 0, 0, 0, 0.3, 0])  # four gross outliers
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)
-        result = problem(loss=huber()).solve({"pose": flat(T)})
+        result = pose_fit_problem(loss=huber()).solve({"pose": flat(T)})
     assert result.status == "ok" and result.outliers == 4 and result.dof == 56 * 6 - 6
     assert {w.index for w in result.worst_samples[:4]} == {0, 1, 2, 3}
     with pytest.warns(FitQualityWarning):
-        assert problem().solve({"pose": flat(T)}).status == "suspect"
+        assert pose_fit_problem().solve({"pose": flat(T)}).status == "suspect"
 
 
 def test_weak_components_are_named() -> None:
@@ -137,11 +113,11 @@ def test_weak_components_are_named() -> None:
     T_true = lie.se3_exp(np.r_[0.3, -0.2, 0.5, 0.4, -1.0, 2.0])
     data = {"pose": flat(noisy(rng, T_true, 4))}  # 1-sigma 0.5 mm, 0.14 deg
     with pytest.warns(WeakParameterWarning, match=r"T\.x 1-sigma 0\.\d+ mm \(> 0\.1 mm\)"):
-        result = problem().solve(data, weak={"T": se3_thresholds(1e-4, np.radians(1))})
+        result = pose_fit_problem().solve(data, weak={"T": se3_thresholds(1e-4, np.radians(1))})
     assert result.weak == ("T.x", "T.y", "T.z")
     with warnings.catch_warnings():
         warnings.simplefilter("error", CalibWarning)
-        problem().solve(data, weak={"T": se3_thresholds(1e-2, np.radians(1))})
+        pose_fit_problem().solve(data, weak={"T": se3_thresholds(1e-2, np.radians(1))})
 
 
 def test_a_wrong_local_minimum_is_suspect() -> None:
@@ -201,7 +177,7 @@ def test_robust_loss_outlier_cut_is_bonferroni_over_the_samples() -> None:
     w = rng.normal(size=(n, size)) * 0.5  # squared norms far below either cut
     for i, s2 in zip((3, 50, 120, 199), (30.0, 34.0, 36.0, 60.0), strict=True):
         w[i] *= np.sqrt(s2 / np.sum(w[i] ** 2))
-    fit = problem(loss=huber()).residuals[0]
+    fit = pose_fit_problem(loss=huber()).residuals[0]
     term = TermSamples(fit, w * SIGMA, w, np.ones(n, dtype=bool))
     q = assess({"pose": term}, np.zeros(0), 6)
     s2 = np.sum(w**2, axis=1)
@@ -270,7 +246,7 @@ def test_gate_off_still_reports_chi2_worst_samples_and_outliers() -> None:
     rng = np.random.default_rng(6)
     w = rng.normal(size=(30, 6))
     w[11] *= 20 / np.linalg.norm(w[11])
-    fit = problem(loss=huber()).residuals[0]
+    fit = pose_fit_problem(loss=huber()).residuals[0]
     q = assess({"pose": TermSamples(fit, w * SIGMA, w, np.ones(30, dtype=bool))},
                np.zeros(0), 6, gate="off")
     s2 = np.sum(w**2, axis=1)

@@ -23,34 +23,11 @@ from casadi_calib.errors import (
     ProblemError,
     SolveFailed,
 )
-
-SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
-
-
-def flat(T: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) -> (N, 16), column-major per matrix as ca.reshape(d, 4, 4) reads it."""
-    return np.asarray(T).transpose(0, 2, 1).reshape(len(T), 16)
+from tests.engine.pose_fit import SIGMA, flat, noisy, pose_fit_problem
 
 
 def random_pose(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
     return lie.se3_exp(np.r_[scale * rng.normal(size=3), rng.uniform(-2, 2, size=3)])
-
-
-def pose_fit_problem(loss: object = None, **block: object) -> Problem:
-    fit = Residual(
-        "pose",
-        ("T",),
-        16,
-        6,
-        lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)),
-        Noise(sigma=SIGMA),
-        **({"loss": loss} if loss is not None else {}),
-    )
-    return Problem([SE3Block("T", np.eye(4), **block)], [fit])  # type: ignore[arg-type]
-
-
-def noisy(rng: np.random.Generator, T: np.ndarray, n: int) -> np.ndarray:
-    return np.stack([T @ lie.se3_exp(SIGMA * rng.normal(size=6)) for _ in range(n)])
 
 
 def test_pose_fit_within_four_sigma_and_chi2_at_truth() -> None:

@@ -3,30 +3,15 @@
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.engine.parameters import SE3Block, sqrt_information
-from casadi_calib.engine.problem import Problem
-from casadi_calib.engine.residuals import Noise, Observations, Residual
+from casadi_calib.engine.parameters import sqrt_information
+from casadi_calib.engine.residuals import Observations
 from casadi_calib.engine.uncertainty import analyse
 from casadi_calib.errors import InputError
-
-SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
-
-
-def flat(T: np.ndarray) -> np.ndarray:
-    return np.asarray(T).transpose(0, 2, 1).reshape(len(T), 16)
-
-
-def pose_fit() -> Problem:
-    fit = Residual(
-        "pose", ("T",), 16, 6,
-        lambda v, d: lie.pose_error(v["T"], ca.reshape(d, 4, 4)), Noise(sigma=SIGMA),
-    )
-    return Problem([SE3Block("T", np.eye(4))], [fit])
+from tests.engine.pose_fit import SIGMA, flat, pose_fit_problem
 
 
 def samples(rng: np.random.Generator, T: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -44,12 +29,12 @@ def test_per_sample_sigma_weights_each_sample() -> None:
     sigma[:10] *= 3.0  # the first ten samples are three times noisier
     sigma[:, 2] *= np.linspace(0.5, 2.0, n)  # and z differs per sample
     data = flat(samples(rng, T_true, sigma))
-    result = pose_fit().solve({"pose": Observations(data, sigma=sigma)})
+    result = pose_fit_problem().solve({"pose": Observations(data, sigma=sigma)})
     expected = 1.0 / np.sqrt(np.sum(1.0 / sigma**2, axis=0))
     np.testing.assert_allclose(result["T"].std, expected, rtol=0.01)
     # the same noise given as per-sample covariances
     cov = np.stack([np.diag(s**2) for s in sigma])
-    by_cov = pose_fit().solve({"pose": Observations(data, covariance=cov)})
+    by_cov = pose_fit_problem().solve({"pose": Observations(data, covariance=cov)})
     np.testing.assert_allclose(by_cov["T"].value, result["T"].value, atol=1e-10)
     np.testing.assert_allclose(by_cov["T"].covariance, result["T"].covariance, rtol=1e-8)
 
@@ -68,7 +53,7 @@ def test_per_sample_covariance_with_correlations() -> None:
     data = np.stack([
         T_true @ lie.se3_exp(np.linalg.cholesky(c) @ rng.normal(size=6)) for c in cov
     ])
-    result = pose_fit().solve({"pose": Observations(flat(data), covariance=cov)})
+    result = pose_fit_problem().solve({"pose": Observations(flat(data), covariance=cov)})
     expected = np.linalg.inv(np.sum(np.linalg.inv(cov), axis=0))
     # as correlations (entries of very different sizes), to the Jacobians' deviation from -I
     scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
@@ -84,8 +69,8 @@ def test_a_sample_with_huge_sigma_counts_for_nothing() -> None:
     data = samples(rng, T_true, sigma)
     data[5] = data[5] @ lie.se3_exp(np.full(6, 0.3))
     sigma[5] *= 1e6
-    weighted = pose_fit().solve({"pose": Observations(flat(data), sigma=sigma)})
-    dropped = pose_fit().solve({"pose": flat(np.delete(data, 5, axis=0))})
+    weighted = pose_fit_problem().solve({"pose": Observations(flat(data), sigma=sigma)})
+    dropped = pose_fit_problem().solve({"pose": flat(np.delete(data, 5, axis=0))})
     np.testing.assert_allclose(weighted["T"].value, dropped["T"].value, atol=1e-8)
 
 
