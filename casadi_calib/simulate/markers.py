@@ -143,29 +143,11 @@ def write_markers(out: Path, seed: int = 0, name: str = "markers",
     write_ros1(out / f"{name}.bag", messages, store)
     save_truth(out / f"{name}.truth.json", {"T_ba": T_ba, "r_e_me": r_e_me,
                                         "sigma_marker": SIGMA_MARKER})
-    return write_problem(out / f"{name}.toml", f"""kind = "arm"
-description = "one unlabelled Vicon marker on the tool (vicon_bridge Markers, mm), translating"
-
-[data]
-bags = ["{name}.bag"]
-joints_topic = "/joint_states"
-tool_topic = "/vicon/markers"
-sampling = "motion"
-# the Vicon PC and the robot share one clock (PTP)
-time_offset = 0
-
-[robot]
-urdf = "bundled:ur10"
-arm_base = "base_link"
-ee = "ee"
-
-[options]
-measurement = "point"
-
-[outputs]
-# the URDF's root link is the arm base: no URDF joint to write T_ba into
-files = ["calibration.yaml"]
-""")
+    return _marker_problem(
+        out, name, "one unlabelled Vicon marker on the tool (vicon_bridge Markers, mm), "
+        "translating", 'tool_topic = "/vicon/markers"', "motion",
+        '\n[outputs]\n# the URDF\'s root link is the arm base: no URDF joint to write T_ba into\n'
+        'files = ["calibration.yaml"]\n')
 
 
 CLUSTER = {"tool_a": (0.04, 0.0, 0.12), "tool_b": (-0.03, 0.05, 0.14),
@@ -266,14 +248,23 @@ def write_marker_cluster(out: Path, seed: int = 0, name: str = "marker_cluster",
     paths = ", ".join(f'"/vicon/{n}"' for n in CLUSTER)
     tool = (f"tool_topics = [{paths}]" if topics else
             f'tool_topic = "/vicon/markers"\ntool_markers = [{listed}]')
+    return _marker_problem(out, name, f"a rigid cluster of four Vicon markers on the tool ({what})",
+                           tool, "static" if stops else "motion")
+
+
+def _marker_problem(out: Path, name: str, description: str, tool: str, sampling: str,
+                    tail: str = "") -> Path:
+    """The marker layouts' problem file: the bundled UR10 (its root the arm base), joint states
+    and the tool's markers (``tool``: its data keys) in ``name.bag`` on one clock (PTP), point
+    measurements; ``tail`` appended."""
     return write_problem(out / f"{name}.toml", f"""kind = "arm"
-description = "a rigid cluster of four Vicon markers on the tool ({what})"
+description = "{description}"
 
 [data]
 bags = ["{name}.bag"]
 joints_topic = "/joint_states"
 {tool}
-sampling = "{'static' if stops else 'motion'}"
+sampling = "{sampling}"
 # the Vicon PC and the robot share one clock (PTP)
 time_offset = 0
 
@@ -284,4 +275,4 @@ ee = "ee"
 
 [options]
 measurement = "point"
-""")
+{tail}""")
