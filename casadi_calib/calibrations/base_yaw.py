@@ -66,6 +66,10 @@ from casadi_calib.errors import (
     InputError,
 )
 
+NUISANCE_BLOCKS = ("heading", "offset")
+"""The blocks estimated only to fit the drives, not results: each run's heading (rad) and
+each line's lateral offset (m)."""
+
 
 @dataclass(frozen=True)
 class BaseYaw:
@@ -127,11 +131,12 @@ def _yaw_problem(
                        perpendicular(v, d[0], d[1], d[4], b, run))
         return ca.vertcat(e, yaw(v, d[2], run)) if body else e
 
+    heading, offset = NUISANCE_BLOCKS
     blocks = [VectorBlock("theta", [0.0], names=("theta_vb",), units=("rad",))]
     if body:
-        blocks.append(VectorBlock("heading", np.zeros(runs), names=_labels("run", runs),
+        blocks.append(VectorBlock(heading, np.zeros(runs), names=_labels("run", runs),
                                   units=("rad",) * runs))
-    blocks.append(VectorBlock("offset", np.zeros(lines), names=_labels("line", lines),
+    blocks.append(VectorBlock(offset, np.zeros(lines), names=_labels("line", lines),
                               units=("m",) * lines))
     names = tuple(b.name for b in blocks)
     size = 2 if body else 1

@@ -23,6 +23,7 @@ from typing import Protocol
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.base_yaw import NUISANCE_BLOCKS
 from casadi_calib.calibrations.validation import HeldOut
 from casadi_calib.engine.result import BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
@@ -30,6 +31,7 @@ from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
 from casadi_calib.outputs.numbers import with_sigma
 from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.outputs.report_calibration import calibration_section, status_reason
 from casadi_calib.outputs.summary import gimbal_note
 from casadi_calib.records.estimates import (
     FloatArray,
@@ -98,11 +100,33 @@ def _determined_by(solved: Solved, block: BlockEstimate, term_counts: Mapping[st
     return escape("; ".join(parts))
 
 
+NUISANCE = frozenset(NUISANCE_BLOCKS)
+"""Engine blocks that are nuisance parameters (per-line yaw offsets, per-run headings), shown
+in their own collapsed section, not among the results."""
+
+
 def _estimates(solved: Solved) -> str:
+    """The engine's blocks with their 1-sigma and what determined them; the nuisance blocks
+    in a collapsed ``<details>`` after them."""
+    results = _block_rows(solved, nuisance=False)
+    nuisance = _block_rows(solved, nuisance=True)
+    header = ["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
+              "determined by"]
+    html = _table(header, results, left=4)
+    if nuisance:
+        html += (f"<details><summary>Nuisance parameters ({len(nuisance)} blocks: estimated "
+                 "to fit the recording, not results)</summary>"
+                 + _table(header, nuisance, left=4) + "</details>")
+    return html
+
+
+def _block_rows(solved: Solved, nuisance: bool) -> list[list[str]]:
     rows = []
     for solve, result in solved.results.items():
         counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
         for block in result.blocks.values():
+            if (block.name in NUISANCE) != nuisance:
+                continue
             std = dict(zip(block.components, block.std, strict=True))
             if block.kind == "se3" and block.name.startswith("P_"):
                 rows.append([escape(solve), escape(block.name), _placement(block),
@@ -134,8 +158,7 @@ def _estimates(solved: Solved) -> str:
                 text += gimbal_note(block)
             rows.append([escape(solve), escape(block.name), text,
                          _determined_by(solved, block, counts)])
-    return _table(["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
-                   "determined by"], rows, left=4)
+    return rows
 
 
 def _placement(block: BlockEstimate) -> str:
@@ -212,8 +235,8 @@ def _validation(solved: Solved) -> tuple[str, list[str]]:
     figures = []
     for solve, v in solved.validation.items():
         if v.method == "none":
-            rows.append([escape(solve), escape(v.method), "-", "-", "-",
-                         escape(v.reason or "")])
+            rows.append([escape(solve), escape(v.method), escape(v.reason or "-"), "-", "-",
+                         "-", "-"])
             continue
         for doc, label in ((v, v.method), (v.separate_recording, "separate recording"),
                            (v.frames_only, f"{v.method}, frames only")):
@@ -279,8 +302,9 @@ def _identifiability(solved: Solved, document: Mapping[str, object]) -> str:
     for name, why in _table_of(document, "outputs_not_written").items():
         warnings.append(f"{name} not written: {why}")
     items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
-    return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
-                   rows, left=1) + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>")
+    ranks = _table(["solve", "rank", "relative singular values", "undetermined directions"],
+                   rows, left=1) if rows else ""
+    return ranks + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>"
 
 
 def _reduction(solved: Solved) -> str:
@@ -422,38 +446,49 @@ def _names_of(document: Mapping[str, object], key: str, default: Sequence[str]) 
     return [str(v) for v in value] if isinstance(value, list) else list(default)
 
 
+def _solve_sections(solved: Solved) -> list[str]:
+    """The engine's estimates, the chi2 test and the residuals' figures; for a problem that
+    solves nothing (a zero pose from a given ``T_vr``) one paragraph saying so."""
+    if not solved.results:
+        return ["<h2>Solve</h2>", "<p>Nothing is solved in this problem: its result follows "
+                "from the values given in the problem file or by the problem it uses, so it "
+                "has no residuals, chi2 test or correlations.</p>"]
+    return ["<h2>Estimates</h2>", _estimates(solved),
+            "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
+            "<h2>Residuals per sample</h2>", *_residual_figures(solved),
+            "<h2>Residual histograms</h2>",
+            '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with '
+            "the right noise model they follow N(0, 1) (fewer degrees of freedom than samples "
+            "make them a little narrower).</p>", *_histograms(solved)]
+
+
 def build_report(solved: Solved, document: Mapping[str, object]) -> str:
     """The page's HTML (module docstring); ``document``: its result.json
     (:func:`casadi_calib.batch.result_document`), for what a solve does not hold (versions,
     times, the files written)."""
     spec = solved.spec
     status = str(document.get("status", solved.status))
-    weak = "".join(f"; {escape(w)}" for w in _names_of(document, "weak", solved.weakness))
     validation_table, validation_figures = _validation(solved)
     versions = ", ".join(f"{k} {v}" for k, v in _table_of(document, "versions").items())
-    files = ", ".join(escape(f) for f in _names_of(document, "outputs", ()))
     lost = ", ".join(escape(f) for f in _table_of(document, "outputs_not_written"))
+    reason = status_reason(solved, status, _names_of(document, "weak", solved.weakness))
+    outputs = _names_of(document, "outputs", ())
     sections = [
         f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
-        f'<p>Fit: <span class="{status}">{status}</span>{weak}. Problem file '
-        f"{escape(str(document.get('file_relative', spec.path)))}; created "
-        f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        f'<p>Fit: <span class="{status}">{status}</span>; {escape(reason)}.</p>',
         *[f"<p>{escape(solve)}: {escape(m.describe())}; in every 1-sigma and held-out "
           "prediction below.</p>"
           for solve, r in solved.results.items()
           for m in r.model_error.values()],
         _held_line(solved),
-        f"<p>Output files: {files}.</p>",
+        "<h2>Calibration</h2>", calibration_section(solved, outputs, _table),
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
-        "<h2>Estimates</h2>", _estimates(solved),
-        "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
-        "<h2>Residuals per sample</h2>", *_residual_figures(solved),
-        "<h2>Residual histograms</h2>",
-        '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with the '
-        "right noise model they follow N(0, 1) (fewer degrees of freedom than samples make "
-        "them a little narrower).</p>", *_histograms(solved),
+        f'<p class="note">Problem file {escape(str(document.get("file_relative", spec.path)))}'
+        f"; created {escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        *_solve_sections(solved),
         "<h2>Held-out validation</h2>", validation_table, *validation_figures,
-        "<h2>Parameter correlation</h2>", *_correlations(solved),
+        *(["<h2>Parameter correlation</h2>", *_correlations(solved)] if solved.results
+          else []),
         "<h2>Identifiability and warnings</h2>", _identifiability(solved, document),
         "<h2>Against the truth</h2>", _truth(solved),
     ]

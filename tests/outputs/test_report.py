@@ -4,9 +4,12 @@ by scipy), to the digits printed: 6 significant for an estimate, 3 for its sigma
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import re
 import warnings
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
@@ -201,3 +204,199 @@ def test_a_placement_cell_shows_its_perturbation_in_the_joint_frame() -> None:
         rpy = Rotation.from_matrix(block.value[:3, :3]).as_euler("ZYX")[::-1] * DEG
         assert f"pitch {float(f'{rpy[1]:.6g}'):.6g} deg" in cell
         assert ("ill-conditioned" in cell) is flagged
+
+
+class _Tables(HTMLParser):
+    """The tables of a piece of HTML: each a list of rows, each a list of cell texts
+    (entities decoded, tags dropped); ``details`` counts the tables inside ``<details>``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: list[list[list[str]]] = []
+        self.in_details: list[bool] = []
+        self._cell: list[str] | None = None
+        self._depth = 0
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        if tag == "details":
+            self._depth += 1
+        elif tag == "table":
+            self.tables.append([])
+            self.in_details.append(self._depth > 0)
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self._cell = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "details":
+            self._depth -= 1
+        elif tag in ("td", "th") and self._cell is not None:
+            self.tables[-1][-1].append("".join(self._cell).strip())
+            self._cell = None
+
+    def handle_data(self, data: str) -> None:
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _tables(html: str, section: str) -> _Tables:
+    """The tables of the ``<h2>`` section ``section`` (up to the next ``<h2>``)."""
+    start = html.index(f"<h2>{section}</h2>")
+    end = html.find("<h2>", start + 1)
+    parser = _Tables()
+    parser.feed(html[start:end if end > 0 else len(html)])
+    return parser
+
+
+VALUE = re.compile(r"^(\S+) ± (\S+)$")
+
+
+def _check_cell(text: str, value: float, sigma: float | None, where: str) -> None:
+    """A printed ``v ± s`` (or ``v (fixed)``, ``v (no sigma)``) against the value and sigma
+    converted by hand, within half a unit of the last printed digit."""
+    if sigma is None:
+        assert text.endswith(" (no sigma)"), (where, text)
+        printed = text.removesuffix(" (no sigma)")
+        assert float(printed) == pytest.approx(value, abs=_half_step(printed)), where
+        return
+    if sigma == 0.0:
+        assert text.endswith(" (fixed)"), (where, text)
+        printed = text.removesuffix(" (fixed)")
+        assert float(printed) == pytest.approx(value, abs=_half_step(printed)), where
+        return
+    m = VALUE.match(text)
+    assert m, (where, text)
+    step = _half_step(m[2])
+    assert float(m[1]) == pytest.approx(value, abs=step), (where, text, value)
+    assert float(m[2]) == pytest.approx(sigma, abs=step), (where, text, sigma)
+
+
+def _pose_expected(matrix: np.ndarray, std: dict[str, float | None]
+                   ) -> list[tuple[float, float | None]]:
+    """x, y, z (mm) and roll, pitch, yaw (deg, scipy's intrinsic ZYX) with the sigmas."""
+    yaw, pitch, roll = Rotation.from_matrix(matrix[:3, :3]).as_euler("ZYX")
+    values = [*(1e3 * matrix[:3, 3]), DEG * roll, DEG * pitch, DEG * yaw]
+    scales = [1e3] * 3 + [DEG] * 3
+    return [(v, None if (s := std[c]) is None else k * s)
+            for v, c, k in zip(values, ("x", "y", "z", "rx", "ry", "rz"), scales, strict=True)]
+
+
+def test_each_report_opens_with_its_transforms_in_mm_and_deg(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the Calibration section, first after the status, prints each transform of
+    result.json as x, y, z (m x 1e3) and roll, pitch, yaw (scipy's ZYX of the matrix, or of
+    the zero pose's quaternion) with its 1-sigma, "fixed" for a held component and "(no
+    sigma)" for a zero pose given without one; the yaw theta_vb in deg."""
+    out, _ = bundled_solved
+    seen = set()
+    for name in ("arm", "base", "base_centre", "base_yaw", "force", "zero_pose"):
+        html = (out / name / "report.html").read_text(encoding="utf-8")
+        doc = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+        assert html.index("<h2>Calibration</h2>") < html.index("<h2>", html.index("<h1>") + 4
+                                                               ) + 1
+        tables = _tables(html, "Calibration").tables
+        rows = {r[0]: r for t in tables for r in t[1:]}
+        for key, est in doc["estimates"].items():
+            where = f"{name}.{key}"
+            if isinstance(est, dict) and "matrix" in est:
+                expected = _pose_expected(np.asarray(est["matrix"]), est["std"])
+            elif isinstance(est, dict) and "orientation_xyzw" in est:
+                T = np.eye(4)
+                T[:3, :3] = Rotation.from_quat(est["orientation_xyzw"]).as_matrix()
+                T[:3, 3] = est["position"]
+                expected = _pose_expected(T, est["std"])
+            elif isinstance(est, dict) and est.get("unit") == "m":
+                expected = [(1e3 * est["value"][c], None if est["std"][c] is None
+                             else 1e3 * est["std"][c]) for c in est["value"]]
+            elif key == "theta_vb":
+                text = rows[key][2]
+                assert text.endswith(" deg"), text
+                _check_cell(text.removesuffix(" deg"), DEG * est["value"], DEG * est["std"],
+                            where)
+                seen.add("scalar")
+                continue
+            else:
+                continue
+            cells = [c for c in rows[key][2:] if c != "-"]
+            assert len(cells) == len(expected), (where, rows[key])
+            for k, (text, (value, sigma)) in enumerate(zip(cells, expected, strict=True)):
+                _check_cell(text, value, sigma, f"{where}[{k}]")
+                seen.add("fixed" if sigma == 0.0 else "none" if sigma is None else "sigma")
+    assert seen == {"fixed", "none", "sigma", "scalar"}  # every kind of cell was checked
+
+
+def test_nuisance_parameters_are_in_a_collapsed_section(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """The base yaw's per-run heading and per-line offset are not among the results: the
+    Estimates section's first table lacks them, a table inside ``<details>`` has them (with
+    their values from result.json, deg and mm)."""
+    out, _ = bundled_solved
+    for name in ("base", "base_yaw"):
+        html = (out / name / "report.html").read_text(encoding="utf-8")
+        doc = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+        blocks = doc["solves"]["yaw"]["blocks"]
+        parser = _tables(html, "Estimates")
+        results = [t for t, d in zip(parser.tables, parser.in_details, strict=True) if not d]
+        nuisance = [t for t, d in zip(parser.tables, parser.in_details, strict=True) if d]
+        shown = [r[1] for r in results[0][1:] if r[0] == "yaw"]
+        assert shown == ["theta"], shown
+        (table,) = nuisance
+        printed = {r[1]: r[2] for r in table[1:]}
+        assert set(printed) == {"heading", "offset"}
+        for block, scale, unit in (("heading", DEG, "deg"), ("offset", 1e3, "mm")):
+            (component,) = blocks[block]["components"]
+            m = ITEM.match(printed[block])
+            assert m and m[1] == component and m[4] == unit, printed[block]
+            value, sigma = blocks[block]["value"][component], blocks[block]["std"][component]
+            assert float(m[2]) == pytest.approx(scale * value, abs=_half_step(m[3]))
+            assert float(m[3]) == pytest.approx(scale * sigma, abs=_half_step(m[3]))
+        assert "<details>" not in html[:html.index("<h2>Estimates</h2>")]
+
+
+DESTINATION_WORDS = {
+    # the word each file's own header (or docs/problem-files.md) says it goes to
+    "calibration.yaml": "xacro", "robot_calibrated.urdf": "URDF",
+    "urdf_origins.xml": "replaces", "static_transforms.launch": "calibrated URDF, not both",
+    "static_transforms.launch.py": "calibrated URDF, not both",
+    "zero_pose.yaml": "vicon_bridge", "zero_pose.launch": "inside vicon_bridge's <node>",
+    "force.yaml": "force_sensor",
+}
+
+
+def test_each_output_file_says_where_it_goes(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Every file of result.json's ``outputs`` has a row in "Where the files go" naming the
+    destination its own header gives (or, for calibration.yaml, docs/problem-files.md)."""
+    out, _ = bundled_solved
+    docs = (ROOT / "docs" / "problem-files.md").read_text(encoding="utf-8")
+    for name in ("arm", "base", "base_centre", "base_yaw", "force", "zero_pose"):
+        html = (out / name / "report.html").read_text(encoding="utf-8")
+        doc = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+        (table,) = [t for t in _tables(html, "Calibration").tables if t[0][0] == "file"]
+        where = {r[0]: r[1] for r in table[1:]}
+        assert list(where) == doc["outputs"], name
+        for file, text in where.items():
+            word = DESTINATION_WORDS[file]
+            header = (out / name / file).read_text(encoding="utf-8")[:600]
+            source = docs if file == "calibration.yaml" else header
+            assert word.lower() in source.lower(), (file, word)
+            assert word.lower() in text.lower(), (file, text)
+
+
+def test_the_status_names_the_failed_test_or_the_weak_component(
+        page: tuple[Any, str]) -> None:
+    """ok says every test passed; a suspect solve (its chi2 set above its range) is named
+    with the side it failed on; weak names the weak components."""
+    from casadi_calib.outputs.report_calibration import status_reason
+
+    solved, _ = page
+    assert status_reason(solved, "ok", []).startswith("every solve's chi2 inside")
+    result = solved.results["pose"]
+    _, hi = result.chi2_range
+    bad = dataclasses.replace(result, chi2=2.0 * hi, status="suspect")
+    suspect = copy.copy(solved)
+    suspect.results = {**solved.results, "pose": bad}
+    reason = status_reason(suspect, "suspect", [])
+    assert reason.startswith("pose: chi2 ") and reason.endswith(": above"), reason
+    assert status_reason(solved, "weak", ["pose: T.x"]) == "pose: T.x"

@@ -100,13 +100,9 @@ CHECKS = r"""
 """
 FINDINGS = re.compile(r'<pre id="layout-check">(.*?)</pre>', re.S)
 
-TODAY = "issue 30's report content (another developer's part of the issue): "
-KNOWN: dict[tuple[str, str], str] = {
-    ("zero_pose", "empty"): TODAY + "the zero_pose report's tables are headers only and its "
-    "residual, histogram and correlation sections have nothing (it solves nothing)",
-}
+KNOWN: dict[tuple[str, str], str] = {}
 """The checks that fail today, each for a reason that is the report's content, not its
-layout machinery; every other check of every page must pass."""
+layout machinery (none since issue 30's report content); every other check must pass."""
 
 
 def render(page: Path, folder: Path) -> dict[str, Any]:
