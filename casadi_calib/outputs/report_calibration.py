@@ -147,6 +147,18 @@ def _estimate_rows(solved: Solved, name: str,
     return None  # names, the base-parameter reduction: in their own sections
 
 
+def _zero_pose_line(solved: Solved, name: str, zero: ZeroPoseEstimate) -> str:
+    """The zero pose as zero_pose.yaml writes it: position (m) and quaternion (x, y, z, w),
+    under vicon_bridge's subject and segment."""
+    frame = solved.frames.get(name)
+    under = (f" under {frame.vicon_subject}/{frame.vicon_segment}/zero_pose"
+             if isinstance(frame, ZeroPoseFrame) else "")
+    position = ", ".join(f"{v:.6f}" for v in zero.position)
+    quat = ", ".join(f"{v:.6f}" for v in zero.orientation_xyzw)
+    return (f"<p>{escape(name)} as zero_pose.yaml writes it{escape(under)}: position "
+            f"[{position}] m, orientation (x, y, z, w) [{quat}].</p>")
+
+
 def _display(unit: str) -> tuple[float, str]:
     """The display scale and unit of an SI unit (m: mm, rad: deg)."""
     if unit == "m":
@@ -193,6 +205,8 @@ def calibration_section(solved: Solved, outputs: Sequence[str], table: TableFn) 
                          if unknown else "") + "</p>")
     if others:
         parts.append(table(OTHER_HEADER, others, 3))
+    parts += [_zero_pose_line(solved, name, est) for name, est in solved.estimates.entries()
+              if isinstance(est, ZeroPoseEstimate)]
     rows = [[f"<code>{escape(f)}</code>", escape(DESTINATIONS.get(f, "-"))] for f in outputs]
     if rows:
         parts.append("<h3>Where the files go</h3>" + table(("file", "where it goes"), rows, 2))

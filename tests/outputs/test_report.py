@@ -400,3 +400,26 @@ def test_the_status_names_the_failed_test_or_the_weak_component(
     reason = status_reason(suspect, "suspect", [])
     assert reason.startswith("pose: chi2 ") and reason.endswith(": above"), reason
     assert status_reason(solved, "weak", ["pose: T.x"]) == "pose: T.x"
+
+
+def test_the_zero_pose_is_shown_as_zero_pose_yaml_writes_it(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the zero_pose, base and base_centre reports show the zero pose they write:
+    its position (m) and quaternion (x, y, z, w) against zero_pose.yaml parsed by PyYAML, to
+    the 6 decimals printed, under the file's subject and segment."""
+    import yaml
+
+    out, _ = bundled_solved
+    line = re.compile(r"<p>zero_pose as zero_pose.yaml writes it under (\w+)/(\w+)/zero_pose: "
+                      r"position \[([^\]]*)\] m, orientation \(x, y, z, w\) \[([^\]]*)\]\.</p>")
+    for name in ("base", "base_centre", "zero_pose"):
+        html = (out / name / "report.html").read_text(encoding="utf-8")
+        section = html[html.index("<h2>Calibration</h2>"):html.index("<h2>", html.index(
+            "<h2>Calibration</h2>") + 1)]
+        (m,) = line.findall(section)
+        written = yaml.safe_load((out / name / "zero_pose.yaml").read_text(encoding="utf-8"))
+        pose = written[m[0]][m[1]]["zero_pose"]
+        position = [float(v) for v in m[2].split(", ")]
+        quat = [float(v) for v in m[3].split(", ")]
+        np.testing.assert_allclose(position, [pose["position"][c] for c in "xyz"], atol=5e-7)
+        np.testing.assert_allclose(quat, [pose["orientation"][c] for c in "xyzw"], atol=5e-7)
