@@ -375,12 +375,26 @@ def _dq_unit(solved: Solved, label: str) -> str:
 
 
 def _chi2(solved: Solved) -> str:
+    """Per solve chi2, its dof, chi2/dof, the two-sided 99.9 % range it is tested against,
+    where chi2 fell (inside, or the side it failed on and what that side means) and the
+    status."""
     rows = []
     for solve, result in solved.results.items():
         q = fit_quality(result)
+        if q.range is None:
+            interval, side = "not tested", "-"
+        else:
+            lo, hi = q.range
+            interval = f"[{_num(lo)}, {_num(hi)}]"
+            side = ("above: the residuals exceed the noise model (sigmas too small, an "
+                    "outlier or an unmodelled error)" if q.chi2 > hi else
+                    "below: the noise model's sigmas are larger than the residuals"
+                    if q.chi2 < lo else "inside")
         rows.append([escape(solve), _num(q.chi2), str(q.dof), _num(q.chi2_per_dof, 3),
-                     f'<span class="{q.status}">{q.status}</span>', escape(q.test)])
-    return _table(["solve", "chi2", "dof", "chi2/dof", "status", "test"], rows, left=1)
+                     interval, escape(side), f'<span class="{q.status}">{q.status}</span>',
+                     escape(q.test)])
+    return _table(["solve", "chi2", "dof", "chi2/dof", "99.9 % range (two-sided)", "chi2 is",
+                   "status", "test"], rows, left=1)
 
 
 def _pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:

@@ -423,3 +423,34 @@ def test_the_zero_pose_is_shown_as_zero_pose_yaml_writes_it(
         quat = [float(v) for v in m[3].split(", ")]
         np.testing.assert_allclose(position, [pose["position"][c] for c in "xyz"], atol=5e-7)
         np.testing.assert_allclose(quat, [pose["orientation"][c] for c in "xyzw"], atol=5e-7)
+
+
+def test_the_chi2_table_gives_its_range_and_the_side_that_failed(
+        bundled_solved: tuple[Path, dict[str, Any]], page: tuple[Any, str]) -> None:
+    """Issue 30: each solve's row has the two-sided 99.9 % range of result.json's
+    ``chi2_range`` (4 significant digits) and where chi2 fell; a chi2 set above or below its
+    range is named "above" or "below", and the status is suspect."""
+    out, _ = bundled_solved
+    for name in ("arm", "base", "base_centre", "base_yaw", "force"):
+        html = (out / name / "report.html").read_text(encoding="utf-8")
+        doc = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+        (table,) = _tables(html, "Fit quality (chi2 test)").tables
+        assert table[0][4:6] == ["99.9 % range (two-sided)", "chi2 is"]
+        rows = {r[0]: r for r in table[1:]}
+        assert set(rows) == set(doc["solves"]), name
+        for solve, r in doc["solves"].items():
+            lo, hi = r["chi2_range"]
+            printed = [float(v) for v in rows[solve][4].strip("[]").split(", ")]
+            assert printed == pytest.approx([lo, hi], rel=5e-4), (name, solve)
+            side = "above" if r["chi2"] > hi else "below" if r["chi2"] < lo else "inside"
+            assert rows[solve][5].split(":")[0] == side, (name, solve)
+    solved, _ = page
+    result = solved.results["pose"]
+    lo, hi = result.chi2_range
+    for chi2, side in ((2.0 * hi, "above"), (0.5 * lo, "below")):
+        changed = copy.copy(solved)
+        changed.results = {"pose": dataclasses.replace(result, chi2=chi2, status="suspect")}
+        parser = _Tables()
+        parser.feed(report._chi2(changed))
+        (row,) = parser.tables[0][1:]
+        assert row[5].split(":")[0] == side and row[6] == "suspect", row
