@@ -72,6 +72,8 @@ class Outcome:
     """Per output file of a solved problem that could not be written (a full disk, a model
     the file cannot hold), why in one line: the command then exits 5; the calibration's other
     files are in ``folder``."""
+    created_utc: str = ""
+    """When its result.json was written (ISO 8601, UTC), for index.html."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -144,11 +146,13 @@ def _solve_and_write(
         solved = solve_problem(spec, uses)
         folder = out / spec.name
         unwritten: dict[str, str] = {}
+        created: list[str] = []
 
         def fill(tmp: Path) -> None:
             names, failed = solved.write(tmp)
             unwritten.update(failed)
             document = result_document(solved, names, unwritten)
+            created.append(str(document.get("created_utc", "")))
             atomic_write(tmp / "result.json", dumps(document) + "\n")
             if report:
                 try:
@@ -182,6 +186,7 @@ def _solve_and_write(
         spec.path, spec.name, spec.kind, solved.status, "", folder, solved.time_s,
         headline(solved), solved.exports, solved.warnings + validation_warnings(solved) + notes,
         *outcome_details(solved), unwritten=dict(unwritten),
+        created_utc=created[-1] if created else "",
     )
 
 

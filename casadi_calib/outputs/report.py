@@ -524,23 +524,33 @@ class IndexRow(Protocol):
     folder: Path | None
     headline: str
     error: str
+    chi2: str
+    """chi2/dof per solve with the gate's range over dof (``1.02 [0.74-1.31]``)."""
+    warnings: list[str]
+    created_utc: str
 
 
 def write_index(out: Path, outcomes: Sequence[IndexRow]) -> Path:
-    """``out/index.html``: one row per problem of the batch with its status and report link."""
+    """``out/index.html``: one row per problem of the batch with its status, chi2/dof (the
+    gate's range over dof), its number of warnings, when it was solved, its report link and
+    its headline (or, failed, why)."""
     rows = []
     for o in outcomes:
         link = "-"
         if o.status != "failed" and o.folder is not None and (o.folder / "report.html").is_file():
             link = f'<a href="{escape(o.folder.name)}/report.html">report</a>'
         cls = label = o.status
+        solved = o.status != "failed"
         rows.append([escape(o.name), escape(o.kind), f'<span class="{cls}">{escape(label)}</span>',
-                     link, escape(o.headline or o.error or "")])
+                     escape(o.chi2 or "-"), str(len(o.warnings)) if solved else "-",
+                     escape(o.created_utc or "-"), link, escape(o.headline or o.error or "")])
     page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f"<title>casadi_calib results</title><style>{STYLE}</style></head><body>"
             "<h1>casadi_calib results</h1>"
-            + _table(["problem", "kind", "status", "report", "result"], rows, left=5)
-            + "</body></html>\n")
+            + _table(["problem", "kind", "status", "chi2/dof [99.9 % range]", "warnings",
+                      "solved (UTC)", "report", "result"], rows, left=8)
+            + '<p class="note">chi2/dof per solve with its two-sided 99.9 % range over dof; '
+            "the warnings are listed in each report.</p></body></html>\n")
     path = atomic_write(out / "index.html", page)
     os.chmod(path, 0o666 & ~process_umask())  # the atomic writer's temporary file is private (0600)
     return path

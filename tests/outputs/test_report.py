@@ -454,3 +454,36 @@ def test_the_chi2_table_gives_its_range_and_the_side_that_failed(
         parser.feed(report._chi2(changed))
         (row,) = parser.tables[0][1:]
         assert row[5].split(":")[0] == side and row[6] == "suspect", row
+
+
+def test_the_index_gives_status_chi2_warnings_date_and_headline(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: index.html's row per problem: its status, each solve's chi2/dof (against
+    result.json's chi2 / dof, 3 significant digits) with the range over dof, the number of
+    warnings --json prints, result.json's created_utc and the headline."""
+    out, printed = bundled_solved
+    html = (out / "index.html").read_text(encoding="utf-8")
+    parser = _Tables()
+    parser.feed(html)
+    (table,) = parser.tables
+    assert table[0] == ["problem", "kind", "status", "chi2/dof [99.9 % range]", "warnings",
+                        "solved (UTC)", "report", "result"]
+    rows = {r[0]: r for r in table[1:]}
+    assert set(rows) == {p["name"] for p in printed["problems"]}
+    for p in printed["problems"]:
+        row = rows[p["name"]]
+        doc = json.loads((out / p["name"] / "result.json").read_text(encoding="utf-8"))
+        assert row[2] == doc["status"] == p["status"]
+        assert int(row[4]) == len(p["warnings"])
+        assert row[5] == doc["created_utc"]
+        assert row[7] == p["headline"]
+        cells = [] if row[3] == "-" else row[3].split(", ")
+        assert len(cells) == len(doc["solves"]), row
+        for text, solve in zip(cells, doc["solves"].values(), strict=True):
+            m = re.fullmatch(r"(\S+) \[(\S+)-(\S+)\]", text)
+            assert m, text
+            dof = solve["degrees_of_freedom"]
+            assert float(m[1]) == pytest.approx(solve["chi2"] / dof, rel=5e-3)
+            lo, hi = solve["chi2_range"]
+            assert float(m[2]) == pytest.approx(lo / dof, abs=0.005 + 1e-9)
+            assert float(m[3]) == pytest.approx(hi / dof, abs=0.005 + 1e-9)
