@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.records.estimates import (
     Estimate,
@@ -17,6 +19,7 @@ from casadi_calib.records.estimates import (
     TransformEstimate,
     VectorEstimate,
 )
+from casadi_calib.records.frames import Picture
 from casadi_calib.records.solved import SolveArrays
 
 
@@ -56,6 +59,25 @@ class ArmEstimates(Estimates):
             xyz = ", ".join(f"{1e3 * v:+.1f}" for v in r.value)
             parts.append(f"marker {name} [{xyz}] mm")
         return "; ".join(parts)
+
+    def picture(self, arrays: Mapping[str, object]) -> Picture | None:
+        """The frames in {b}: {b}, the mount {a} = T_ba and, with a tool, the first sample's
+        tool {t} = T_wb,0^-1 T_wt,0 as recorded and the flange {e} = T_bt,0 T_et^-1 where the
+        calibrated tool puts it; the recorded tool positions T_wb,i^-1 T_wt,i in {b} (m)."""
+        arm = arrays.get("arm")
+        if not isinstance(arm, ArmArrays):
+            return None
+        T_wt = np.asarray(arm.samples.T_wt, dtype=float)
+        if T_wt.ndim != 3 or not len(T_wt):
+            return None
+        T_bt = T_wt if arm.T_wb is None else np.linalg.inv(np.asarray(arm.T_wb, float)) @ T_wt
+        frames: list[tuple[str, FloatArray]] = [("{b}", np.eye(4)), ("{a}", self.T_ba.T)]
+        if self.T_et is not None:
+            frames += [("{e}", T_bt[0] @ np.linalg.inv(self.T_et.T)), ("{t}", T_bt[0])]
+        return Picture("{b}", tuple(frames), (("tool positions", T_bt[:, :3, 3]),),
+                       "{b} the base, {a} the calibrated mount T_ba; {t} the first sample's "
+                       "recorded tool and {e} its flange through the calibrated T_et; dots: "
+                       "every sample's recorded tool position in {b}.")
 
 
 @dataclass

@@ -2,12 +2,16 @@
 ``results/index.html`` linking a batch's reports with their status.
 
 Built from the :class:`~casadi_calib.records.solved.Solved` and its ``result.json`` document, never
-from the recordings: the estimates with 1-sigma and what determined them, residuals per sample
-before and after against the noise model, histograms of the whitened residuals per axis against
-N(0, 1), the held-out errors against their prediction, the parameters' correlation matrix,
-identifiability and every warning, the chi2 test and, for a simulated recording (a
-``<problem>.truth.json`` beside the problem file), the error against the truth. Figures are
-inline SVG (:mod:`casadi_calib.outputs.svg`); the page references nothing outside itself.
+from the recordings: first what a user pastes (:mod:`.report_calibration`: the transforms, the
+status with its reason, where each file goes), then the engine's estimates with 1-sigma and
+what determined them (nuisance parameters collapsed), the chi2 test with its range, the
+kind's picture of its frames (:meth:`~casadi_calib.records.estimates.Estimates.picture`),
+residuals per sample before and after against the noise model, the whitened residuals per
+axis against N(0, 1) (a Q-Q plot of a few, a histogram of many), the held-out errors against
+their prediction, the free parameters' correlation matrix, identifiability and every warning
+and, for a simulated recording (a ``<problem>.truth.json`` beside the problem file), the error
+against the truth. Figures are inline SVG (:mod:`casadi_calib.outputs.svg`); the page
+references nothing outside itself.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations.base_yaw import NUISANCE_BLOCKS
 from casadi_calib.calibrations.validation import HeldOut
-from casadi_calib.engine.result import BlockEstimate, TermResiduals
+from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
@@ -214,7 +218,14 @@ def _residual_figures(solved: Solved) -> list[str]:
     return figures
 
 
+QQ_BELOW = 50
+"""Fewer whitened residuals than this per component are drawn as a normal Q-Q plot (a
+histogram of a few says little), more as a histogram against N(0, 1)."""
+
+
 def _histograms(solved: Solved) -> list[str]:
+    """Per solve, term and component the whitened residuals after the solve against N(0, 1):
+    a normal Q-Q plot below :data:`QQ_BELOW` residuals, a histogram with the density above."""
     figures = []
 
     def normal(x: np.ndarray) -> np.ndarray:
@@ -224,9 +235,16 @@ def _histograms(solved: Solved) -> list[str]:
         for term, r in result.residuals.items():
             w = r.whitened_after[r.mask]
             for k, c in enumerate(r.components):
-                figures.append(_figure(svg.histogram(
-                    w[:, k], f"{solve}/{term}: whitened residual {c}", "residual / sigma",
-                    normal, "N(0, 1)"), f"{c}: whitened residuals after the solve."))
+                title = f"{solve}/{term}: whitened residual {c}"
+                if len(w) < QQ_BELOW:
+                    figures.append(_figure(svg.qq(w[:, k], title, "residual / sigma"),
+                                           f"{c}: sorted whitened residuals after the solve "
+                                           "against the normal quantiles; on the line y = x "
+                                           "they follow N(0, 1)."))
+                else:
+                    figures.append(_figure(svg.histogram(
+                        w[:, k], title, "residual / sigma", normal, "N(0, 1)"),
+                        f"{c}: whitened residuals after the solve."))
     return figures
 
 
@@ -271,13 +289,36 @@ def _validation(solved: Solved) -> tuple[str, list[str]]:
     return table, figures
 
 
+RPY_COMPONENT = {"roll": "rx", "pitch": "ry", "yaw": "rz"}
+"""A constraint's roll-pitch-yaw target's component of the perturbation it holds."""
+
+
+def _free(solved: Solved, result: Result) -> list[int]:
+    """The indices of ``result.labels`` the data estimate: not fixed (std 0), not
+    undetermined (std infinite) and not set by an equality constraint."""
+    held = set()
+    for c in solved.spec.constraints:
+        if c.lower == c.upper:
+            block, _, part = c.target.partition(".")
+            held.add(f"{block}.{RPY_COMPONENT.get(part, part)}")
+    std = np.sqrt(np.abs(np.diag(np.asarray(result.covariance, dtype=float))))
+    return [k for k, label in enumerate(result.labels)
+            if label not in held and np.isfinite(std[k]) and std[k] > 0.0]
+
+
 def _correlations(solved: Solved) -> list[str]:
+    """Per solve the correlation of its free components (:func:`_free`), labelled, with its
+    colour scale."""
     out = []
     for solve, result in solved.results.items():
         labels, R = correlation(result)
+        keep = _free(solved, result)
+        labels, R = [labels[k] for k in keep], R[np.ix_(keep, keep)]
         if len(labels) > 1:
             out.append(_figure(svg.heatmap(labels, R, f"{solve}: parameter correlation"),
-                               "Correlation of the estimated components at the solution."))
+                               "Correlation of the free components at the solution (fixed "
+                               "and equality-constrained ones left out): red positive, blue "
+                               "negative."))
     return out
 
 
@@ -460,6 +501,18 @@ def _names_of(document: Mapping[str, object], key: str, default: Sequence[str]) 
     return [str(v) for v in value] if isinstance(value, list) else list(default)
 
 
+def _pictures(solved: Solved) -> list[str]:
+    """The calibration drawn (the kind's :meth:`~casadi_calib.records.estimates.Estimates.
+    picture`): a top (x-y) and a side (x-z) view of its frames and recorded positions."""
+    picture = solved.estimates.picture(solved.arrays)
+    if picture is None:
+        return []
+    views = (("xy", "top view"), ("xz", "side view"))
+    return ["<h2>Frames</h2>", *(_figure(svg.frames_view(
+        list(picture.frames), f"{solved.spec.name}: frames in {picture.frame}, {view}", plane,
+        points=list(picture.points)), picture.caption) for plane, view in views)]
+
+
 def _solve_sections(solved: Solved) -> list[str]:
     """The engine's estimates, the chi2 test and the residuals' figures; for a problem that
     solves nothing (a zero pose from a given ``T_vr``) one paragraph saying so."""
@@ -470,7 +523,7 @@ def _solve_sections(solved: Solved) -> list[str]:
     return ["<h2>Estimates</h2>", _estimates(solved),
             "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
             "<h2>Residuals per sample</h2>", *_residual_figures(solved),
-            "<h2>Residual histograms</h2>",
+            "<h2>Residual distribution</h2>",
             '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with '
             "the right noise model they follow N(0, 1) (fewer degrees of freedom than samples "
             "make them a little narrower).</p>", *_histograms(solved)]
@@ -499,6 +552,7 @@ def build_report(solved: Solved, document: Mapping[str, object]) -> str:
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
         f'<p class="note">Problem file {escape(str(document.get("file_relative", spec.path)))}'
         f"; created {escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        *_pictures(solved),
         *_solve_sections(solved),
         "<h2>Held-out validation</h2>", validation_table, *validation_figures,
         *(["<h2>Parameter correlation</h2>", *_correlations(solved)] if solved.results

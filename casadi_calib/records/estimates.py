@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from casadi_calib import lie
 from casadi_calib.problem_file.declarations import SE3_COMPONENTS
+from casadi_calib.records.frames import Picture
 from casadi_calib.records.json_types import Json, JsonObject
 
 FloatArray = npt.NDArray[np.float64]
@@ -277,3 +278,8 @@ class Estimates:
     def headline(self) -> str:
         """The main estimates in one line (mm and deg) for the summary table."""
         return ""
+
+    def picture(self, arrays: Mapping[str, object]) -> Picture | None:
+        """What the report draws of the calibration from these estimates and the samples a
+        solve kept (``Solved.arrays``), or None (the kind draws nothing)."""
+        return None

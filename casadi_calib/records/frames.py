@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+import numpy.typing as npt
+
 from casadi_calib.records.json_types import JsonObject
 
 
@@ -32,3 +35,15 @@ class ZeroPoseFrame:
 
 
 Frame = FramePair | ZeroPoseFrame
+
+
+@dataclass(frozen=True)
+class Picture:
+    """What the report draws of a calibration (``svg.frames_view``), all in the frame
+    ``frame``: named frames as their 4x4 poses in it (m) and recorded positions, each an
+    (N, 3) array (m) with its label."""
+
+    frame: str
+    frames: tuple[tuple[str, npt.NDArray[np.float64]], ...]
+    points: tuple[tuple[str, npt.NDArray[np.float64]], ...] = ()
+    caption: str = ""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import html
 import json
 import re
 import warnings
@@ -487,3 +488,64 @@ def test_the_index_gives_status_chi2_warnings_date_and_headline(
             lo, hi = solve["chi2_range"]
             assert float(m[2]) == pytest.approx(lo / dof, abs=0.005 + 1e-9)
             assert float(m[3]) == pytest.approx(hi / dof, abs=0.005 + 1e-9)
+
+
+def _labels(svg_text: str) -> dict[str, tuple[float, float]]:
+    """A frames_view's frame names -> their origins in px (a name is written 5 px right of and
+    5 px above its origin)."""
+    return {html.unescape(name): (float(x) - 5.0, float(y) + 5.0) for x, y, name in re.findall(
+        r'<text x="([-0-9.]+)" y="([-0-9.]+)">(\{\w\})</text>', svg_text)}
+
+
+def test_the_arm_report_draws_its_frames_and_tool_positions(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the arm report's Frames section, a top (x-y) and a side (x-z) view in {b}:
+    {b}, {a}, {e}, {t} drawn, {a} where result.json's T_ba puts it (the drawing's vector
+    {b} -> {a} along (x, -y) and (x, -z) of T_ba's translation: both axes have one scale and
+    SVG's y points down), and one dot per sample (result.json's sample count)."""
+    out, _ = bundled_solved
+    page = (out / "arm" / "report.html").read_text(encoding="utf-8")
+    doc = json.loads((out / "arm" / "result.json").read_text(encoding="utf-8"))
+    section = page[page.index("<h2>Frames</h2>"):page.index("<h2>", page.index(
+        "<h2>Frames</h2>") + 1)]
+    views = re.findall(r"<svg.*?</svg>", section, re.S)
+    assert len(views) == 2 and "top view" in views[0] and "side view" in views[1]
+    x, y, z = doc["estimates"]["T_ba"]["xyz"]
+    for view, (h, v) in zip(views, ((x, y), (x, z)), strict=True):
+        origins = _labels(view)
+        assert set(origins) == {"{b}", "{a}", "{e}", "{t}"}
+        (bx, by), (ax, ay) = origins["{b}"], origins["{a}"]
+        drawn = np.array([ax - bx, -(ay - by)])
+        expected = np.array([h, v])
+        # the px coordinates are printed to 0.1 px: the direction to 0.15 px over the length
+        cos = drawn @ expected / np.linalg.norm(drawn) / np.linalg.norm(expected)
+        assert np.arccos(min(cos, 1.0)) < 0.15 / np.linalg.norm(drawn) + 1e-9, (drawn, expected)
+        assert len(re.findall(r'<circle [^>]*r="2"', view)) == doc["samples"]["arm"]["count"]
+
+
+def test_few_residuals_get_a_qq_plot_and_the_heatmap_only_free_components(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the arm's 8 whitened residuals per component are a normal Q-Q plot (8 points
+    against the standard normal quantiles), the yaw's 207 drives a histogram; the arm's
+    correlation heatmap labels every component of result.json's labels but T_ba.z (set by
+    an equality constraint in problems/arm.toml), with its colour scale from -1 to +1."""
+    out, _ = bundled_solved
+    page = (out / "arm" / "report.html").read_text(encoding="utf-8")
+    doc = json.loads((out / "arm" / "result.json").read_text(encoding="utf-8"))
+    start = page.index("<h2>Residual distribution</h2>")
+    section = page[start:page.index("<h2>", start + 1)]
+    views = re.findall(r"<svg.*?</svg>", section, re.S)
+    assert len(views) == 6  # x, y, z, rx, ry, rz of the tool term
+    for view in views:
+        assert "standard normal quantile" in view
+        assert len(re.findall(r'<circle [^>]*fill-opacity="0.7"', view)) == 8
+    yaw = (out / "base_yaw" / "report.html").read_text(encoding="utf-8")
+    start = yaw.index("<h2>Residual distribution</h2>")
+    assert "density" in yaw[start:yaw.index("<h2>", start + 1)]
+    start = page.index("<h2>Parameter correlation</h2>")
+    (heatmap,) = re.findall(r"<svg.*?</svg>", page[start:page.index("<h2>", start + 1)], re.S)
+    rows = re.findall(r'<text x="[0-9.]+" y="[0-9.]+" text-anchor="end">([^<]+)</text>',
+                      heatmap)
+    labels = doc["solves"]["arm"]["labels"]
+    assert rows == [label for label in labels if label != "T_ba.z"]
+    assert ">+1</text>" in heatmap and ">-1</text>" in heatmap
