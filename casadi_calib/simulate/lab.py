@@ -64,8 +64,13 @@ def joint_state(store: Any, t_ns: int, names: Sequence[str], q: FloatArray) -> A
 
 
 def save_truth(path: Path, truth: dict[str, Any]) -> None:
-    """The transforms (and numbers) the layout's problem should find, as JSON lists."""
-    path.write_text(dumps({k: np.asarray(v) for k, v in truth.items()}) + "\n")
+    """The transforms (and numbers) the layout's problem should find, as JSON lists, in the
+    format ``casadi-calib simulate KIND`` writes (``simulate/scenarios.py``) and the report's
+    truth table reads: ``{"problem": <layout>, "expected": {name: value}}``; the same entries
+    also at the top level, where the layouts' earlier readers take them."""
+    values = {k: np.asarray(v) for k, v in truth.items()}
+    problem = path.name.removesuffix(".truth.json")
+    path.write_text(dumps({"problem": problem, "expected": values, **values}) + "\n")
 
 
 def write_problem(path: Path, text: str) -> Path:

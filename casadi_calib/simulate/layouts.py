@@ -37,7 +37,8 @@
   and no URDF (:mod:`.flange`): ``[data] ee_topic``.
 
 Every layout writes ``<layout>.bag``, ``<layout>.toml`` and ``<layout>.truth.json`` (the
-transforms the problem should find).
+transforms the problem should find, under ``expected`` as ``casadi-calib simulate KIND`` writes
+them, so the report's truth table reads it; :func:`~.lab.save_truth`).
 The Panda's and the UR10's URDFs are arm-only, their root the arm's base: the problem files
 write the default outputs, robot_calibrated.urdf with a new root link carrying ``T_ba``.
 """

@@ -20,6 +20,7 @@ from casadi_calib.errors import CalibError, CalibWarning, DataError, SpecError
 from casadi_calib.io import JointTopic, Recording
 from casadi_calib.io.sampling import message_samples
 from casadi_calib.io.streams import PoseStream
+from casadi_calib.outputs.report import build_report
 from casadi_calib.pipeline import load_problem, solve_problem
 from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.markers import SIGMA_MARKER
@@ -341,6 +342,18 @@ def test_snapshot_bag_in_messages_mode(layouts: Path) -> None:
                                     @ np.asarray(result[name].value))).ravel()
         std = np.asarray(result[name].std)
         assert np.all(np.abs(xi) < 5 * std + 1e-9), (name, xi, std)
+    # issue 30: the report's truth table reads the layout's truth file (it said "cannot be
+    # read"): each transform's position error |r_true - r_est| (mm, numpy) to the 3
+    # significant digits printed
+    page = build_report(solved, result_document(solved, []))
+    section = page[page.index("<h2>Against the truth</h2>"):]
+    assert "cannot be read" not in section and "snapshot.truth.json" in section
+    for name in ("T_ba", "T_et"):
+        (cell,) = re.findall(rf'<td class="l">{name}</td><td class="">([^<]*) mm, ', section)
+        error = 1e3 * np.linalg.norm(np.asarray(truth[name])[:3, 3]
+                                     - np.asarray(result[name].value)[:3, 3])
+        assert float(cell) == pytest.approx(error, rel=5e-3), (name, cell, error)
+    assert truth["problem"] == "snapshot" and truth["expected"]["T_ba"] == truth["T_ba"]
 
 
 def test_folds_start_from_the_nominal_as_the_full_solve(layouts: Path,
