@@ -15,6 +15,7 @@ from casadi_calib.kinds.base_centre import (
     ZERO_POSE_FILES,
     CentreOptions,
     centre_estimates,
+    centre_picture,
     example_options,
     finish_base,
     rotation_samples,
@@ -42,6 +43,7 @@ from casadi_calib.records.estimates import (
     VectorEstimate,
     ZeroPoseEstimate,
 )
+from casadi_calib.records.frames import Picture
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,9 @@ class BaseEstimates(Estimates):
     def headline(self) -> str:
         return "; ".join(common.headline_yaw(self.theta_vb)
                          + common.headline_centre(self.r_v_bv))
+
+    def picture(self, arrays: Mapping[str, object]) -> Picture | None:
+        return centre_picture(self.r_v_bv, self.r_w_bw, arrays, self.theta_vb.value)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,8 @@ from casadi_calib.records.estimates import (
     ZeroPoseEstimate,
 )
 from casadi_calib.records.exports import Exports, exports_as
-from casadi_calib.records.frames import FramePair
+from casadi_calib.records.frames import FramePair, Picture
+from casadi_calib.records.solved import SolveArrays
 
 ROTATION_BAGS = Key("rotation_bags", Bags(), REQUIRED,
                     "the rotation recording's bag files (the base turned in place)",
@@ -144,10 +145,47 @@ def solve_centre(spec: CentreSpec, solved: Solved, samples: BaseRotationSamples)
     solved.noise["rotation"] = common.noise_record(spec, {"base": samples.noise.summary()})
     solved.samples["rotation"] = common.samples_info(samples)
     solved.results["centre"] = centre.result
+    solved.arrays["centre"] = CentreArrays(np.asarray(samples.T_wv, dtype=float))
     solved.validation["centre"] = held_out_centre(
         spec, samples.T_wv, centre, None if common.hand_noise(spec) else samples.cov_T_wv
     )
     return centre
+
+
+@dataclass
+class CentreArrays(SolveArrays):
+    """The still base poses the centre was solved on: ``T_wv`` (W, 4, 4; m), {v} in {w}."""
+
+    T_wv: FloatArray
+
+
+def centre_picture(r_v_bv: VectorEstimate, r_w_bw: VectorEstimate,
+                   arrays: Mapping[str, object], theta_vb: float | None = None
+                   ) -> Picture | None:
+    """The base turning in place, from above, in {w}: the model frame {v} at the first
+    still heading (and, with the yaw ``theta_vb``, {b} = T_wv,0 T_vb there,
+    ``T_vb = (C_z(theta_vb), r_v_bv)``), the model's origin at every still heading and the
+    circle it turns on: centre ``r_w_bw``, radius ``|r_v_bv|`` in x-y (m)."""
+    centre = arrays.get("centre")
+    if not isinstance(centre, CentreArrays) or not len(centre.T_wv):
+        return None
+    T_wv = centre.T_wv
+    origins = T_wv[:, :3, 3]
+    xy = [r_w_bw.component(c)[0] for c in ("x", "y")]
+    z = r_w_bw.component("z")[0] if "z" in r_w_bw.names else float(origins[:, 2].mean())
+    (vx, _), (vy, _) = r_v_bv.component("x"), r_v_bv.component("y")
+    frames: list[tuple[str, FloatArray]] = [("{v}", T_wv[0])]
+    if theta_vb is not None:
+        C_vb = np.asarray(lie.rpy_to_rotation(np.array([0.0, 0.0, theta_vb])), dtype=float)
+        T_vb = np.asarray(lie.transform(C_vb, np.asarray(r_v_bv.value, dtype=float)))
+        frames.append(("{b}", T_wv[0] @ T_vb))
+    return Picture(
+        "{w}", tuple(frames), (("{v} origins", origins),),
+        "From above, in {w}: the base's Vicon model {v} at its first still heading"
+        + (" and the base {b} (the calibrated T_vb)" if theta_vb is not None else "")
+        + "; dots: {v}'s origin at every still heading; dashed: the circle it turns on, "
+        "centred on the fitted r_w_bw with radius |r_v_bv| (x, y).",
+        (("rotation circle", np.array([*xy, z]), float(np.hypot(vx, vy))),), ("xy",))
 
 
 def centre_estimates(centre: BaseCentre) -> tuple[VectorEstimate, VectorEstimate]:
@@ -183,6 +221,9 @@ class BaseCentreEstimates(Estimates):
 
     def headline(self) -> str:
         return "; ".join(common.headline_centre(self.r_v_bv))
+
+    def picture(self, arrays: Mapping[str, object]) -> Picture | None:
+        return centre_picture(self.r_v_bv, self.r_w_bw, arrays)
 
 
 def finish_base(

@@ -507,10 +507,11 @@ def _pictures(solved: Solved) -> list[str]:
     picture = solved.estimates.picture(solved.arrays)
     if picture is None:
         return []
-    views = (("xy", "top view"), ("xz", "side view"))
+    names = {"xy": "top view", "xz": "side view", "yz": "side view (y-z)"}
     return ["<h2>Frames</h2>", *(_figure(svg.frames_view(
-        list(picture.frames), f"{solved.spec.name}: frames in {picture.frame}, {view}", plane,
-        points=list(picture.points)), picture.caption) for plane, view in views)]
+        list(picture.frames), f"{solved.spec.name}: frames in {picture.frame}, {names[plane]}",
+        plane, points=list(picture.points), circles=list(picture.circles)), picture.caption)
+        for plane in picture.views)]
 
 
 def _solve_sections(solved: Solved) -> list[str]:

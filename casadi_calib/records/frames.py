@@ -40,10 +40,13 @@ Frame = FramePair | ZeroPoseFrame
 @dataclass(frozen=True)
 class Picture:
     """What the report draws of a calibration (``svg.frames_view``), all in the frame
-    ``frame``: named frames as their 4x4 poses in it (m) and recorded positions, each an
-    (N, 3) array (m) with its label."""
+    ``frame``: named frames as their 4x4 poses in it (m), recorded positions, each an (N, 3)
+    array (m) with its label, circles (label, centre (3), radius; m) in the x-y plane, and
+    the views (``"xy"`` from above, ``"xz"`` from the side)."""
 
     frame: str
     frames: tuple[tuple[str, npt.NDArray[np.float64]], ...]
     points: tuple[tuple[str, npt.NDArray[np.float64]], ...] = ()
     caption: str = ""
+    circles: tuple[tuple[str, npt.NDArray[np.float64], float], ...] = ()
+    views: tuple[str, ...] = ("xy", "xz")

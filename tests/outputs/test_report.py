@@ -549,3 +549,35 @@ def test_few_residuals_get_a_qq_plot_and_the_heatmap_only_free_components(
     labels = doc["solves"]["arm"]["labels"]
     assert rows == [label for label in labels if label != "T_ba.z"]
     assert ">+1</text>" in heatmap and ">-1</text>" in heatmap
+
+
+def test_the_base_reports_draw_the_rotation_circle_on_the_fitted_centre(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the base and base_centre reports draw, from above in {w}, the circle the
+    model's origin turned on: its centre at result.json's r_w_bw and its radius |r_v_bv|
+    (x, y), both read back through the axis ticks' scale (px per m), and each still heading's
+    origin on it (the fit's residuals are ~0.02 mm, far below a px)."""
+    out, _ = bundled_solved
+    for name in ("base", "base_centre"):
+        page = (out / name / "report.html").read_text(encoding="utf-8")
+        doc = json.loads((out / name / "result.json").read_text(encoding="utf-8"))
+        start = page.index("<h2>Frames</h2>")
+        (view,) = re.findall(r"<svg.*?</svg>", page[start:page.index("<h2>", start + 1)],
+                             re.S)
+        row = report.svg.HEIGHT - report.svg.BOTTOM + 14  # the x axis's tick labels
+        ticks = [(float(px), float(v)) for px, v in re.findall(
+            rf'<text x="([0-9.]+)" y="{row}" text-anchor="middle">([-0-9.]+)</text>', view)]
+        (p0, v0), (p1, v1) = ticks[0], ticks[-1]
+        scale = (p1 - p0) / (v1 - v0)  # px per m
+        (cx, cy, r), = [tuple(map(float, m)) for m in re.findall(
+            r'<circle cx="([0-9.]+)" cy="([0-9.]+)" r="([0-9.]+)" fill="none"', view)]
+        centre = doc["estimates"]["r_w_bw"]["value"]
+        r_v_bv = doc["estimates"]["r_v_bv"]["value"]
+        px = 0.1  # coordinates are printed to 0.1 px
+        assert v0 + (cx - p0) / scale == pytest.approx(centre["x"], abs=2 * px / scale)
+        assert r == pytest.approx(np.hypot(r_v_bv["x"], r_v_bv["y"]) * scale, abs=2 * px)
+        dots = [(float(x), float(y)) for x, y in re.findall(
+            r'<circle cx="([0-9.]+)" cy="([0-9.]+)" r="2"', view)]
+        assert len(dots) == doc["samples"]["rotation"]["count"]
+        for x, y in dots:
+            assert np.hypot(x - cx, y - cy) == pytest.approx(r, abs=3 * px)
