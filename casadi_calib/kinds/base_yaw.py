@@ -38,9 +38,10 @@ from casadi_calib.problem_file.declarations import (
     Text,
     TimeOffset,
 )
-from casadi_calib.records.estimates import Estimates, ScalarEstimate, finite
+from casadi_calib.records.estimates import Estimates, FloatArray, ScalarEstimate, finite
 from casadi_calib.records.exports import Exports
-from casadi_calib.records.frames import FramePair
+from casadi_calib.records.frames import FramePair, Picture
+from casadi_calib.records.solved import SolveArrays
 
 DRIVE_BAGS = Key("drive_bags", Bags(), REQUIRED, "the drive recording's bag files",
                  missing="the recording's bag files (relative to this file)")
@@ -144,6 +145,9 @@ class BaseYawEstimates(Estimates):
     def headline(self) -> str:
         return "; ".join(common.headline_yaw(self.theta_vb))
 
+    def picture(self, arrays: Mapping[str, object]) -> Picture | None:
+        return yaw_picture(self.theta_vb.value, arrays)
+
 
 def yaw_estimate(yaw: BaseYaw) -> ScalarEstimate:
     """``theta_vb`` (rad) and its 1-sigma (None: undetermined)."""
@@ -176,7 +180,35 @@ def solve_yaw(spec: YawSpec, solved: Solved, samples: BaseDriveSamples) -> BaseY
     common.record_time_offset(solved, "drive", samples)
     solved.validation["yaw"] = held_out_yaw(spec, list(samples.drives), yaw, covariances)
     solved.results["yaw"] = yaw.result
+    solved.arrays["yaw"] = YawArrays(tuple(np.asarray(d, dtype=float) for d in samples.drives))
     return yaw
+
+
+@dataclass
+class YawArrays(SolveArrays):
+    """The drives the yaw was solved on: per drive the poses ``T_wv`` (K, 4, 4; m) in the
+    order driven."""
+
+    drives: tuple[FloatArray, ...]
+
+
+def yaw_picture(theta_vb: float, arrays: Mapping[str, object]) -> Picture | None:
+    """The drives from above, in {w}: the model's origin along every drive and, at the first
+    drive's first pose, the base's orientation ``C_wb = C_wv C_z(theta_vb)`` (drawn at {v}'s
+    origin: the yaw alone does not place {b}), whose x should run along the drives when the
+    base drove forward."""
+    yaw = arrays.get("yaw")
+    if not isinstance(yaw, YawArrays) or not yaw.drives or not len(yaw.drives[0]):
+        return None
+    first = np.array(yaw.drives[0][0], dtype=float)
+    C_vb = np.asarray(lie.rpy_to_rotation(np.array([0.0, 0.0, theta_vb])), dtype=float)
+    T_wb = first.copy()
+    T_wb[:3, :3] = first[:3, :3] @ C_vb
+    origins = np.concatenate([d[:, :3, 3] for d in yaw.drives])
+    return Picture("{w}", (("{b}", T_wb),), (("{v} origins", origins),),
+                   "From above, in {w}: {v}'s origin at every pose of every drive, and the "
+                   "base's orientation through the calibrated yaw at the first one: its x axis "
+                   "(red) runs along the drives when the base drove forward.", views=("xy",))
 
 
 def check_offset(spec: AnySpec, error: ErrorAt) -> None:

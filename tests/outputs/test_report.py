@@ -581,3 +581,30 @@ def test_the_base_reports_draw_the_rotation_circle_on_the_fitted_centre(
         assert len(dots) == doc["samples"]["rotation"]["count"]
         for x, y in dots:
             assert np.hypot(x - cx, y - cy) == pytest.approx(r, abs=3 * px)
+
+
+def test_the_yaw_report_draws_the_base_heading_along_its_drives(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """Issue 30: the base_yaw report draws, from above, {v}'s origin along the drives and
+    the base's x axis through the calibrated yaw: the axis runs along the drives' principal
+    direction (numpy's SVD of the dots) to the rounding of the printed px (0.05 px per
+    coordinate over the axis's length); without the yaw (C_wv for C_wb) it would be
+    theta_vb (-2 deg) off."""
+    out, _ = bundled_solved
+    page = (out / "base_yaw" / "report.html").read_text(encoding="utf-8")
+    doc = json.loads((out / "base_yaw" / "result.json").read_text(encoding="utf-8"))
+    start = page.index("<h2>Frames</h2>")
+    (view,) = re.findall(r"<svg.*?</svg>", page[start:page.index("<h2>", start + 1)], re.S)
+    x1, y1, x2, y2 = map(float, re.search(
+        r'<line x1="([-0-9.]+)" y1="([-0-9.]+)" x2="([-0-9.]+)" y2="([-0-9.]+)" '
+        r'stroke="#d62728" stroke-width="2"', view).groups())  # {b}'s x axis (red)
+    axis = np.array([x2 - x1, y2 - y1])
+    dots = np.array([(float(x), float(y)) for x, y in re.findall(
+        r'<circle cx="([-0-9.]+)" cy="([-0-9.]+)" r="2"', view)])
+    direction = np.linalg.svd(dots - dots.mean(axis=0))[2][0]
+    length = np.linalg.norm(axis)
+    angle = np.arccos(min(1.0, abs(axis @ direction) / length))
+    span = np.linalg.norm(np.ptp(dots, axis=0))
+    bound = 2 * np.hypot(0.05, 0.05) / length + 2 * np.hypot(0.05, 0.05) / span
+    assert angle < bound, (np.degrees(angle), np.degrees(bound))
+    assert abs(doc["estimates"]["theta_vb"]["value"]) > 5 * bound  # the test can tell
