@@ -61,11 +61,11 @@ TableFn = Callable[[Sequence[str], Sequence[Sequence[str]], int], str]
 """The report's table drawer: ``(header, rows, left) -> html``."""
 
 
-def cell(value: float, sigma: float | None) -> str:
+def cell(value: float, sigma: float | None, given: bool = False) -> str:
     """One value (already in mm or deg) with its 1-sigma (:func:`with_sigma`), "fixed" for a
-    sigma of 0; without a sigma (None: not known) the value to :data:`FIXED_DECIMALS`
-    decimals and "(no sigma)"."""
-    if sigma is None:
+    sigma of 0 and "(sigma not determined)" for None; a value ``given`` without a sigma (a
+    zero pose from a given T_vr) to :data:`FIXED_DECIMALS` decimals and "(no sigma)"."""
+    if sigma is None and given:
         return f"{value:.{FIXED_DECIMALS}f} (no sigma)"
     return with_sigma(value, sigma)
 
@@ -83,13 +83,14 @@ def _frames(solved: Solved, name: str) -> str:
     return ""
 
 
-def _pose_cells(T: np.ndarray, std: Sequence[float | None]) -> list[str]:
+def _pose_cells(T: np.ndarray, std: Sequence[float | None], given: bool = False) -> list[str]:
     """x, y, z (mm) and roll, pitch, yaw (deg) of ``T`` with the 1-sigma of ``std`` (x, y, z:
-    m; rx, ry, rz: rad)."""
+    m; rx, ry, rz: rad); ``given``: a None sigma is one not known (:func:`cell`)."""
     rpy = np.asarray(lie.rotation_to_rpy(T[:3, :3]), dtype=float).ravel()
     values = [*(1e3 * T[:3, 3]), *(DEG * rpy)]
     scales = [1e3] * 3 + [DEG] * 3
-    return [cell(float(v), _scaled(s, k)) for v, s, k in zip(values, std, scales, strict=True)]
+    return [cell(float(v), _scaled(s, k), given)
+            for v, s, k in zip(values, std, scales, strict=True)]
 
 
 def _rows(solved: Solved) -> tuple[list[list[str]], list[list[str]], bool]:
@@ -110,14 +111,14 @@ def _rows(solved: Solved) -> tuple[list[list[str]], list[list[str]], bool]:
 def _estimate_rows(solved: Solved, name: str,
                    est: Estimate) -> tuple[str, list[list[str]]] | None:
     label = escape(name)
-    where = escape(_frames(solved, name))
+    where = escape(_frames(solved, name) or "-")
     if isinstance(est, TransformEstimate):
         return "transform", [[label, where, *_pose_cells(est.T, est.std)]]
     if isinstance(est, ZeroPoseEstimate):
         T = np.asarray(lie.transform(
             lie.quat_xyzw_to_rotation(np.asarray(est.orientation_xyzw, dtype=float)),
             np.asarray(est.position, dtype=float)), dtype=float)
-        return "transform", [[label, where, *_pose_cells(T, est.std)]]
+        return "transform", [[label, where, *_pose_cells(T, est.std, given=True)]]
     if isinstance(est, PlacementsEstimate):
         return "transform", [[escape(f"{name}.{joint}"), escape(f"origin of joint {joint}"),
                               *_pose_cells(T.T, T.std)] for joint, T in est.joints.items()]
