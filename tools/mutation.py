@@ -50,6 +50,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "outputs/provenance": ("tests/engine/test_quality_estimated_noise.py", "tests/test_batch.py",
                    "tests/outputs/test_report.py"),
     "outputs/report": ("tests/outputs/test_report.py", "tests/test_cli.py"),
+    "outputs/report_calibration": ("tests/outputs/test_report.py",),
     "robot/__init__": ("tests/robot/test_kinematics.py",),
     "outputs/__init__": ("tests/outputs/test_outputs.py",),
     "robot/model": ("tests/robot/test_kinematics.py", "tests/test_readme.py",
