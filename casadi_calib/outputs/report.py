@@ -2,12 +2,16 @@
 ``results/index.html`` linking a batch's reports with their status.
 
 Built from the :class:`~casadi_calib.records.solved.Solved` and its ``result.json`` document, never
-from the recordings: the estimates with 1-sigma and what determined them, residuals per sample
-before and after against the noise model, histograms of the whitened residuals per axis against
-N(0, 1), the held-out errors against their prediction, the parameters' correlation matrix,
-identifiability and every warning, the chi2 test and, for a simulated recording (a
-``<problem>.truth.json`` beside the problem file), the error against the truth. Figures are
-inline SVG (:mod:`casadi_calib.outputs.svg`); the page references nothing outside itself.
+from the recordings: first what a user pastes (:mod:`.report_calibration`: the transforms, the
+status with its reason, where each file goes), then the engine's estimates with 1-sigma and
+what determined them (nuisance parameters collapsed), the chi2 test with its range, the
+kind's picture of its frames (:meth:`~casadi_calib.records.estimates.Estimates.picture`),
+residuals per sample before and after against the noise model, the whitened residuals per
+axis against N(0, 1) (a Q-Q plot of a few, a histogram of many), the held-out errors against
+their prediction, the free parameters' correlation matrix, identifiability and every warning
+and, for a simulated recording (a ``<problem>.truth.json`` beside the problem file), the error
+against the truth. Figures are inline SVG (:mod:`casadi_calib.outputs.svg`); the page
+references nothing outside itself.
 """
 
 from __future__ import annotations
@@ -23,13 +27,15 @@ from typing import Protocol
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.base_yaw import NUISANCE_BLOCKS
 from casadi_calib.calibrations.validation import HeldOut
-from casadi_calib.engine.result import BlockEstimate, TermResiduals
+from casadi_calib.engine.result import BlockEstimate, Result, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
 from casadi_calib.outputs.numbers import with_sigma
 from casadi_calib.outputs.provenance import correlation, fit_quality
+from casadi_calib.outputs.report_calibration import calibration_section, status_reason
 from casadi_calib.outputs.summary import gimbal_note
 from casadi_calib.records.estimates import (
     FloatArray,
@@ -98,11 +104,33 @@ def _determined_by(solved: Solved, block: BlockEstimate, term_counts: Mapping[st
     return escape("; ".join(parts))
 
 
+NUISANCE = frozenset(NUISANCE_BLOCKS)
+"""Engine blocks that are nuisance parameters (per-line yaw offsets, per-run headings), shown
+in their own collapsed section, not among the results."""
+
+
 def _estimates(solved: Solved) -> str:
+    """The engine's blocks with their 1-sigma and what determined them; the nuisance blocks
+    in a collapsed ``<details>`` after them."""
+    results = _block_rows(solved, nuisance=False)
+    nuisance = _block_rows(solved, nuisance=True)
+    header = ["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
+              "determined by"]
+    html = _table(header, results, left=4)
+    if nuisance:
+        html += (f"<details><summary>Nuisance parameters ({len(nuisance)} blocks: estimated "
+                 "to fit the recording, not results)</summary>"
+                 + _table(header, nuisance, left=4) + "</details>")
+    return html
+
+
+def _block_rows(solved: Solved, nuisance: bool) -> list[list[str]]:
     rows = []
     for solve, result in solved.results.items():
         counts = {name: int(r.mask.sum()) for name, r in result.residuals.items()}
         for block in result.blocks.values():
+            if (block.name in NUISANCE) != nuisance:
+                continue
             std = dict(zip(block.components, block.std, strict=True))
             if block.kind == "se3" and block.name.startswith("P_"):
                 rows.append([escape(solve), escape(block.name), _placement(block),
@@ -134,8 +162,7 @@ def _estimates(solved: Solved) -> str:
                 text += gimbal_note(block)
             rows.append([escape(solve), escape(block.name), text,
                          _determined_by(solved, block, counts)])
-    return _table(["solve", "block", "estimate ± 1 sigma (sigma of the right perturbation)",
-                   "determined by"], rows, left=4)
+    return rows
 
 
 def _placement(block: BlockEstimate) -> str:
@@ -191,7 +218,14 @@ def _residual_figures(solved: Solved) -> list[str]:
     return figures
 
 
+QQ_BELOW = 50
+"""Fewer whitened residuals than this per component are drawn as a normal Q-Q plot (a
+histogram of a few says little), more as a histogram against N(0, 1)."""
+
+
 def _histograms(solved: Solved) -> list[str]:
+    """Per solve, term and component the whitened residuals after the solve against N(0, 1):
+    a normal Q-Q plot below :data:`QQ_BELOW` residuals, a histogram with the density above."""
     figures = []
 
     def normal(x: np.ndarray) -> np.ndarray:
@@ -201,9 +235,16 @@ def _histograms(solved: Solved) -> list[str]:
         for term, r in result.residuals.items():
             w = r.whitened_after[r.mask]
             for k, c in enumerate(r.components):
-                figures.append(_figure(svg.histogram(
-                    w[:, k], f"{solve}/{term}: whitened residual {c}", "residual / sigma",
-                    normal, "N(0, 1)"), f"{c}: whitened residuals after the solve."))
+                title = f"{solve}/{term}: whitened residual {c}"
+                if len(w) < QQ_BELOW:
+                    figures.append(_figure(svg.qq(w[:, k], title, "residual / sigma"),
+                                           f"{c}: sorted whitened residuals after the solve "
+                                           "against the normal quantiles; on the line y = x "
+                                           "they follow N(0, 1)."))
+                else:
+                    figures.append(_figure(svg.histogram(
+                        w[:, k], title, "residual / sigma", normal, "N(0, 1)"),
+                        f"{c}: whitened residuals after the solve."))
     return figures
 
 
@@ -212,8 +253,8 @@ def _validation(solved: Solved) -> tuple[str, list[str]]:
     figures = []
     for solve, v in solved.validation.items():
         if v.method == "none":
-            rows.append([escape(solve), escape(v.method), "-", "-", "-",
-                         escape(v.reason or "")])
+            rows.append([escape(solve), escape(v.method), escape(v.reason or "-"), "-", "-",
+                         "-", "-"])
             continue
         for doc, label in ((v, v.method), (v.separate_recording, "separate recording"),
                            (v.frames_only, f"{v.method}, frames only")):
@@ -248,13 +289,36 @@ def _validation(solved: Solved) -> tuple[str, list[str]]:
     return table, figures
 
 
+RPY_COMPONENT = {"roll": "rx", "pitch": "ry", "yaw": "rz"}
+"""A constraint's roll-pitch-yaw target's component of the perturbation it holds."""
+
+
+def _free(solved: Solved, result: Result) -> list[int]:
+    """The indices of ``result.labels`` the data estimate: not fixed (std 0), not
+    undetermined (std infinite) and not set by an equality constraint."""
+    held = set()
+    for c in solved.spec.constraints:
+        if c.lower == c.upper:
+            block, _, part = c.target.partition(".")
+            held.add(f"{block}.{RPY_COMPONENT.get(part, part)}")
+    std = np.sqrt(np.abs(np.diag(np.asarray(result.covariance, dtype=float))))
+    return [k for k, label in enumerate(result.labels)
+            if label not in held and np.isfinite(std[k]) and std[k] > 0.0]
+
+
 def _correlations(solved: Solved) -> list[str]:
+    """Per solve the correlation of its free components (:func:`_free`), labelled, with its
+    colour scale."""
     out = []
     for solve, result in solved.results.items():
         labels, R = correlation(result)
+        keep = _free(solved, result)
+        labels, R = [labels[k] for k in keep], R[np.ix_(keep, keep)]
         if len(labels) > 1:
             out.append(_figure(svg.heatmap(labels, R, f"{solve}: parameter correlation"),
-                               "Correlation of the estimated components at the solution."))
+                               "Correlation of the free components at the solution (fixed "
+                               "and equality-constrained ones left out): red positive, blue "
+                               "negative."))
     return out
 
 
@@ -279,8 +343,9 @@ def _identifiability(solved: Solved, document: Mapping[str, object]) -> str:
     for name, why in _table_of(document, "outputs_not_written").items():
         warnings.append(f"{name} not written: {why}")
     items = "".join(f'<li class="warn">{escape(w)}</li>' for w in warnings) or "<li>none</li>"
-    return (_table(["solve", "rank", "relative singular values", "undetermined directions"],
-                   rows, left=1) + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>")
+    ranks = _table(["solve", "rank", "relative singular values", "undetermined directions"],
+                   rows, left=1) if rows else ""
+    return ranks + _reduction(solved) + f"<h3>Warnings</h3><ul>{items}</ul>"
 
 
 def _reduction(solved: Solved) -> str:
@@ -351,12 +416,26 @@ def _dq_unit(solved: Solved, label: str) -> str:
 
 
 def _chi2(solved: Solved) -> str:
+    """Per solve chi2, its dof, chi2/dof, the two-sided 99.9 % range it is tested against,
+    where chi2 fell (inside, or the side it failed on and what that side means) and the
+    status."""
     rows = []
     for solve, result in solved.results.items():
         q = fit_quality(result)
+        if q.range is None:
+            interval, side = "not tested", "-"
+        else:
+            lo, hi = q.range
+            interval = f"[{_num(lo)}, {_num(hi)}]"
+            side = ("above: the residuals exceed the noise model (sigmas too small, an "
+                    "outlier or an unmodelled error)" if q.chi2 > hi else
+                    "below: the noise model's sigmas are larger than the residuals"
+                    if q.chi2 < lo else "inside")
         rows.append([escape(solve), _num(q.chi2), str(q.dof), _num(q.chi2_per_dof, 3),
-                     f'<span class="{q.status}">{q.status}</span>', escape(q.test)])
-    return _table(["solve", "chi2", "dof", "chi2/dof", "status", "test"], rows, left=1)
+                     interval, escape(side), f'<span class="{q.status}">{q.status}</span>',
+                     escape(q.test)])
+    return _table(["solve", "chi2", "dof", "chi2/dof", "99.9 % range (two-sided)", "chi2 is",
+                   "status", "test"], rows, left=1)
 
 
 def _pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
@@ -422,38 +501,63 @@ def _names_of(document: Mapping[str, object], key: str, default: Sequence[str]) 
     return [str(v) for v in value] if isinstance(value, list) else list(default)
 
 
+def _pictures(solved: Solved) -> list[str]:
+    """The calibration drawn (the kind's :meth:`~casadi_calib.records.estimates.Estimates.
+    picture`): a top (x-y) and a side (x-z) view of its frames and recorded positions."""
+    picture = solved.estimates.picture(solved.arrays)
+    if picture is None:
+        return []
+    names = {"xy": "top view", "xz": "side view", "yz": "side view (y-z)"}
+    return ["<h2>Frames</h2>", *(_figure(svg.frames_view(
+        list(picture.frames), f"{solved.spec.name}: frames in {picture.frame}, {names[plane]}",
+        plane, points=list(picture.points), circles=list(picture.circles)), picture.caption)
+        for plane in picture.views)]
+
+
+def _solve_sections(solved: Solved) -> list[str]:
+    """The engine's estimates, the chi2 test and the residuals' figures; for a problem that
+    solves nothing (a zero pose from a given ``T_vr``) one paragraph saying so."""
+    if not solved.results:
+        return ["<h2>Solve</h2>", "<p>Nothing is solved in this problem: its result follows "
+                "from the values given in the problem file or by the problem it uses, so it "
+                "has no residuals, chi2 test or correlations.</p>"]
+    return ["<h2>Estimates</h2>", _estimates(solved),
+            "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
+            "<h2>Residuals per sample</h2>", *_residual_figures(solved),
+            "<h2>Residual distribution</h2>",
+            '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with '
+            "the right noise model they follow N(0, 1) (fewer degrees of freedom than samples "
+            "make them a little narrower).</p>", *_histograms(solved)]
+
+
 def build_report(solved: Solved, document: Mapping[str, object]) -> str:
     """The page's HTML (module docstring); ``document``: its result.json
     (:func:`casadi_calib.batch.result_document`), for what a solve does not hold (versions,
     times, the files written)."""
     spec = solved.spec
     status = str(document.get("status", solved.status))
-    weak = "".join(f"; {escape(w)}" for w in _names_of(document, "weak", solved.weakness))
     validation_table, validation_figures = _validation(solved)
     versions = ", ".join(f"{k} {v}" for k, v in _table_of(document, "versions").items())
-    files = ", ".join(escape(f) for f in _names_of(document, "outputs", ()))
     lost = ", ".join(escape(f) for f in _table_of(document, "outputs_not_written"))
+    reason = status_reason(solved, status, _names_of(document, "weak", solved.weakness))
+    outputs = _names_of(document, "outputs", ())
     sections = [
         f"<h1>{escape(spec.name)} <small>({escape(spec.kind)})</small></h1>",
-        f'<p>Fit: <span class="{status}">{status}</span>{weak}. Problem file '
-        f"{escape(str(document.get('file_relative', spec.path)))}; created "
-        f"{escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        f'<p>Fit: <span class="{status}">{status}</span>; {escape(reason)}.</p>',
         *[f"<p>{escape(solve)}: {escape(m.describe())}; in every 1-sigma and held-out "
           "prediction below.</p>"
           for solve, r in solved.results.items()
           for m in r.model_error.values()],
         _held_line(solved),
-        f"<p>Output files: {files}.</p>",
+        "<h2>Calibration</h2>", calibration_section(solved, outputs, _table),
         f'<p class="warn">Not written (see the warnings): {lost}.</p>' if lost else "",
-        "<h2>Estimates</h2>", _estimates(solved),
-        "<h2>Fit quality (chi2 test)</h2>", _chi2(solved),
-        "<h2>Residuals per sample</h2>", *_residual_figures(solved),
-        "<h2>Residual histograms</h2>",
-        '<p class="note">Whitened residuals (residual / noise sigma) after the solve; with the '
-        "right noise model they follow N(0, 1) (fewer degrees of freedom than samples make "
-        "them a little narrower).</p>", *_histograms(solved),
+        f'<p class="note">Problem file {escape(str(document.get("file_relative", spec.path)))}'
+        f"; created {escape(str(document.get('created_utc', '')))}; {escape(versions)}.</p>",
+        *_pictures(solved),
+        *_solve_sections(solved),
         "<h2>Held-out validation</h2>", validation_table, *validation_figures,
-        "<h2>Parameter correlation</h2>", *_correlations(solved),
+        *(["<h2>Parameter correlation</h2>", *_correlations(solved)] if solved.results
+          else []),
         "<h2>Identifiability and warnings</h2>", _identifiability(solved, document),
         "<h2>Against the truth</h2>", _truth(solved),
     ]
@@ -475,23 +579,33 @@ class IndexRow(Protocol):
     folder: Path | None
     headline: str
     error: str
+    chi2: str
+    """chi2/dof per solve with the gate's range over dof (``1.02 [0.74-1.31]``)."""
+    warnings: list[str]
+    created_utc: str
 
 
 def write_index(out: Path, outcomes: Sequence[IndexRow]) -> Path:
-    """``out/index.html``: one row per problem of the batch with its status and report link."""
+    """``out/index.html``: one row per problem of the batch with its status, chi2/dof (the
+    gate's range over dof), its number of warnings, when it was solved, its report link and
+    its headline (or, failed, why)."""
     rows = []
     for o in outcomes:
         link = "-"
         if o.status != "failed" and o.folder is not None and (o.folder / "report.html").is_file():
             link = f'<a href="{escape(o.folder.name)}/report.html">report</a>'
         cls = label = o.status
+        solved = o.status != "failed"
         rows.append([escape(o.name), escape(o.kind), f'<span class="{cls}">{escape(label)}</span>',
-                     link, escape(o.headline or o.error or "")])
+                     escape(o.chi2 or "-"), str(len(o.warnings)) if solved else "-",
+                     escape(o.created_utc or "-"), link, escape(o.headline or o.error or "")])
     page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f"<title>casadi_calib results</title><style>{STYLE}</style></head><body>"
             "<h1>casadi_calib results</h1>"
-            + _table(["problem", "kind", "status", "report", "result"], rows, left=5)
-            + "</body></html>\n")
+            + _table(["problem", "kind", "status", "chi2/dof [99.9 % range]", "warnings",
+                      "solved (UTC)", "report", "result"], rows, left=8)
+            + '<p class="note">chi2/dof per solve with its two-sided 99.9 % range over dof; '
+            "the warnings are listed in each report.</p></body></html>\n")
     path = atomic_write(out / "index.html", page)
     os.chmod(path, 0o666 & ~process_umask())  # the atomic writer's temporary file is private (0600)
     return path
