@@ -15,7 +15,8 @@ from casadi_calib.engine.evaluation import Chunked, Evaluator
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Loss, Observations
 from casadi_calib.errors import CalibError
-from tests.engine.test_solve import SIGMA, chain_problem, random_pose
+from tests.engine.pose_fit import SIGMA
+from tests.engine.test_solve import chain_problem, random_pose
 
 
 def capture_evaluators(monkeypatch: pytest.MonkeyPatch) -> list[Evaluator]:

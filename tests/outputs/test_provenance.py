@@ -12,7 +12,8 @@ import pytest
 
 from casadi_calib import lie
 from casadi_calib.outputs.provenance import fit_quality
-from tests.engine.test_quality import SIGMA, flat, noisy, problem
+from tests.engine.pose_fit import SIGMA, flat, noisy
+from tests.engine.pose_fit import pose_fit_problem as problem
 
 
 @pytest.mark.parametrize(("scale", "side", "status"),
