@@ -51,21 +51,26 @@ def solve_problem(
     uses: Uses | None = None,
     *,
     constraints: Sequence[Constraint] = (),
+    validate: bool = True,
 ) -> Solved:
     """Solve one problem. ``uses`` maps each role of ``spec.uses`` to that problem's
-    :class:`Solved` (or its ``exports``); without it, the problems used are solved first.
-    ``constraints`` are added to the file's (arm problems: any CasADi expression of the blocks
-    ``T_ba``, ``T_et``, e.g. ``Constraint("reach", lambda v: v["T_et"][2, 3], upper=0.2)``)."""
+    :class:`Solved` (or its ``exports``); without it, the problems used are solved first
+    (without their held-out validation: only their exports are used, and they are not
+    returned). ``constraints`` are added to the file's (arm problems: any CasADi expression of
+    the blocks ``T_ba``, ``T_et``, e.g. ``Constraint("reach", lambda v: v["T_et"][2, 3],
+    upper=0.2)``). ``validate``: the held-out validation (``solved.validation``, result.json's
+    ``validation``); False skips its fits (``casadi-calib verify``, which compares the
+    estimates alone: :meth:`~casadi_calib.kinds.kind.Kind.solve`)."""
     kind = kind_named(spec.kind)
     if constraints and not kind.blocks:
         raise ProblemError(f"{spec.path}: a {spec.kind} problem takes no constraints")
     uses = dict(uses or {})
     for role, path in spec.uses.items():
         if role not in uses:
-            uses[role] = solve_problem(load_problem(path))
+            uses[role] = solve_problem(load_problem(path), validate=False)
     started = time.perf_counter()
     with collecting() as caught, naming(spec):  # context-local: the host's filters untouched
-        solved = kind.solve(spec, uses, constraints)
+        solved = kind.solve(spec, uses, constraints, validate=validate)
     solved.warnings = list(dict.fromkeys(n.message for n in caught))
     for role, dep in uses.items():
         if exports_of(dep).status == "suspect":

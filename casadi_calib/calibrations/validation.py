@@ -173,7 +173,8 @@ class HeldOut:
 
 @dataclass(frozen=True)
 class NotValidated:
-    """No held-out validation, and why (one drive, no recording)."""
+    """No held-out validation, and why (one drive, no recording, not asked for:
+    :data:`NOT_ASKED`)."""
 
     reason: str
     warnings: tuple[str, ...] = ()
@@ -189,6 +190,11 @@ class NotValidated:
         if self.reason_last:
             return {"method": "none", "warnings": list(self.warnings), "reason": self.reason}
         return {"method": "none", "reason": self.reason, "warnings": list(self.warnings)}
+
+
+NOT_ASKED = ("not asked for: a solve with validate=False (casadi-calib verify's re-estimate, "
+             "which compares the estimates and holds no sample out)")
+"""The reason of a solve's :class:`NotValidated` when its held-out fits were skipped."""
 
 
 def summary(

@@ -556,21 +556,23 @@ class ArmKind(Kind):
             separate_recording(spec, samples["arm"], samples["validation"])
         return samples
 
-    def solve(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         if spec.options.measurement == "point":
-            return self._solve_point(spec, uses, constraints)
+            return self._solve_point(spec, uses, constraints, validate)
         flange = arm_flange.uses_flange(spec)
         model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
         calibrator = arm_calibrator(spec, constraints, model=model)
         record = ReadRecord()
         other = None
+        held_out = validate and bool(spec.bags.get("validation_bags"))
         if flange:
             samples = arm_flange.read_samples(spec, record)
-            if spec.bags.get("validation_bags"):
+            if held_out:
                 other = arm_flange.read_samples(spec, key="validation_bags")
         else:
             samples = read_samples(spec, calibrator.model, record, calibrator.fk_poses)
-            if spec.bags.get("validation_bags"):
+            if held_out:
                 other = read_samples(spec, calibrator.model, fk=calibrator.fk_poses,
                                      key="validation_bags")
         if other is not None:  # refused before the solve if not separate
@@ -618,6 +620,9 @@ class ArmKind(Kind):
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
             p, blocks, names=names, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
+        if not validate:
+            solved.validation = {"arm": common.not_asked()}
+            return solved
         sigma = common.pose_sigmas(spec)
         extra = None
         if other is not None:
@@ -642,14 +647,14 @@ class ArmKind(Kind):
         solved.validation = {"arm": doc}
         return solved
 
-    def _solve_point(self, spec: ArmSpec, uses: Uses,
-                     constraints: Sequence[Constraint]) -> Solved:
+    def _solve_point(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint],
+                     validate: bool = True) -> Solved:
         calibrator = point_calibrator(spec, constraints)
         record = ReadRecord()
         samples = read_samples(spec, calibrator.model, record)
         sampling = record.done()
         other = None
-        if spec.bags.get("validation_bags"):  # refused before the solve if not separate
+        if validate and spec.bags.get("validation_bags"):  # refused if not separate
             other = read_samples(spec, calibrator.model, key="validation_bags")
             separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
@@ -681,6 +686,9 @@ class ArmKind(Kind):
         solved.writers.append(("calibration.yaml", lambda p: write_calibration_yaml(
             p, blocks, joint_offsets=offsets, joint_origins=origins)))
         self._frame_writers(spec, solved, cal)
+        if not validate:
+            solved.validation = {"arm": common.not_asked()}
+            return solved
         extra = None
         if other is not None:
             solved.samples["validation"] = common.samples_info(other)

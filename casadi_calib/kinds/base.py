@@ -105,10 +105,11 @@ class BaseKind(Kind):
     def samples(self, spec: BaseSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec), "rotation": rotation_samples(spec)}
 
-    def solve(self, spec: BaseSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: BaseSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         solved = Solved(spec)
-        yaw = solve_yaw(spec, solved, drive_samples(spec))
-        centre = solve_centre(spec, solved, rotation_samples(spec))
+        yaw = solve_yaw(spec, solved, drive_samples(spec), validate)
+        centre = solve_centre(spec, solved, rotation_samples(spec), validate)
         zero, exports = finish_base(spec, solved, centre, yaw)
         exports.yaw = yaw_export(yaw)
         solved.exports = exports

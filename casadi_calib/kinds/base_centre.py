@@ -126,8 +126,10 @@ def held_out_centre(spec: CentreSpec, T_wv: np.ndarray, centre: BaseCentre,
                             chi2_per_dof(centre.result))
 
 
-def solve_centre(spec: CentreSpec, solved: Solved, samples: BaseRotationSamples) -> BaseCentre:
-    """The centre from the problem's still headings, into ``solved``."""
+def solve_centre(spec: CentreSpec, solved: Solved, samples: BaseRotationSamples,
+                 validate: bool = True) -> BaseCentre:
+    """The centre from the problem's still headings, into ``solved`` (its held-out validation
+    only with ``validate``; else :func:`common.not_asked`)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
     centre = calibrate(
         samples.T_wv,
@@ -146,7 +148,7 @@ def solve_centre(spec: CentreSpec, solved: Solved, samples: BaseRotationSamples)
     solved.results["centre"] = centre.result
     solved.validation["centre"] = held_out_centre(
         spec, samples.T_wv, centre, None if common.hand_noise(spec) else samples.cov_T_wv
-    )
+    ) if validate else common.not_asked()
     return centre
 
 
@@ -273,13 +275,14 @@ class BaseCentreKind(Kind):
     def samples(self, spec: CentreSpec) -> dict[str, Any]:
         return {"rotation": rotation_samples(spec)}
 
-    def solve(self, spec: CentreSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: CentreSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         solved = Solved(spec)
         yaw = None
         if "yaw" in uses:
             export = exports_as(exports_of(uses["yaw"]), YawExports, "yaw").yaw
             yaw = None if export is None else _yaw_from(export)
-        centre = solve_centre(spec, solved, rotation_samples(spec))
+        centre = solve_centre(spec, solved, rotation_samples(spec), validate)
         zero, solved.exports = finish_base(spec, solved, centre, yaw)
         solved.estimates = BaseCentreEstimates(*centre_estimates(centre), zero_pose=zero)
         return solved

@@ -154,10 +154,11 @@ def yaw_export(yaw: BaseYaw) -> YawExport:
     return YawExport(float(yaw.theta_vb), float(yaw.std))
 
 
-def solve_yaw(spec: YawSpec, solved: Solved, samples: BaseDriveSamples) -> BaseYaw:
+def solve_yaw(spec: YawSpec, solved: Solved, samples: BaseDriveSamples,
+              validate: bool = True) -> BaseYaw:
     """The yaw from the problem's drives, into ``solved`` (result, noise, samples, time offset,
-    validation); the caller makes its estimate and export (:func:`yaw_estimate`,
-    :func:`yaw_export`)."""
+    validation: leave-one-drive-out, or with ``validate`` False none, :func:`common.not_asked`);
+    the caller makes its estimate and export (:func:`yaw_estimate`, :func:`yaw_export`)."""
     sigma_p, sigma_r = common.pose_sigmas(spec)
     covariances = None if common.hand_noise(spec) else drive_covariances(samples)
     yaw = calibrate_base_yaw(
@@ -174,7 +175,8 @@ def solve_yaw(spec: YawSpec, solved: Solved, samples: BaseDriveSamples) -> BaseY
     solved.noise["drive"] = common.noise_record(spec, {"base": samples.static.noise.summary()})
     solved.samples["drive"] = common.samples_info(samples)
     common.record_time_offset(solved, "drive", samples)
-    solved.validation["yaw"] = held_out_yaw(spec, list(samples.drives), yaw, covariances)
+    solved.validation["yaw"] = (held_out_yaw(spec, list(samples.drives), yaw, covariances)
+                                if validate else common.not_asked())
     solved.results["yaw"] = yaw.result
     return yaw
 
@@ -242,9 +244,10 @@ class BaseYawKind(Kind):
     def samples(self, spec: BaseYawSpec) -> dict[str, Any]:
         return {"drive": drive_samples(spec)}
 
-    def solve(self, spec: BaseYawSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: BaseYawSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         solved = Solved(spec)
-        yaw = solve_yaw(spec, solved, drive_samples(spec))
+        yaw = solve_yaw(spec, solved, drive_samples(spec), validate)
         solved.estimates = BaseYawEstimates(yaw_estimate(yaw))
         solved.exports = YawExports(yaw=yaw_export(yaw))
         transforms = {"C_vb": lie.transform(yaw.C_vb, np.zeros(3))}

@@ -11,6 +11,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose
+from casadi_calib.calibrations.validation import NOT_ASKED, NotValidated
 from casadi_calib.engine import Loss, Result
 from casadi_calib.errors import CalibWarning, DataError, warn
 from casadi_calib.io import JointTopic, PoseTopic, Recording, StaticConfig
@@ -278,6 +279,12 @@ def static_config(spec: AnySpec) -> StaticConfig:
 
 def loss(spec: NoiseSpec) -> Loss:
     return Loss(spec.noise.loss, spec.noise.loss_scale)
+
+
+def not_asked() -> NotValidated:
+    """A solve's validation when its caller asked for none (``validate=False``: the held-out
+    fits, and reading ``validation_bags``, skipped)."""
+    return NotValidated(NOT_ASKED)
 
 
 def samples_info(samples: Any) -> SamplesInfo:

@@ -214,7 +214,8 @@ class ForceKind(Kind):
             gravity=o.gravity,
         )
 
-    def solve(self, spec: ForceSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ForceSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         samples = self._read(spec, "bags")
         o = spec.options
         C_nom = np.asarray(lie.rpy_to_rotation(np.asarray(o.sensor_rpy)))
@@ -244,6 +245,9 @@ class ForceKind(Kind):
             NumberEstimate(float(cal.magnitude_mismatch)))
         solved.writers.append(("force.yaml", lambda p: write_force_yaml(p, cal)))
         solved.frames["C_bf"] = FramePair("gravity-aligned base {b}", "sensor {f}")
+        if not validate:
+            solved.validation = {"force": common.not_asked()}
+            return solved
         folds = {k: v for k, v in options.items() if k not in ("covariance", "gate", "noise_dof")}
         fit = functools.partial(
             calibrate_force_tilt, mass=o.mass_kg, **folds) if o.mode == "tilt" else \

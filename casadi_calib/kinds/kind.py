@@ -96,8 +96,14 @@ class Kind:
         warns of before anything is solved."""
         return {}
 
-    def solve(self, spec: AnySpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
-        """Read the recordings, calibrate, and return the estimates, exports and writers."""
+    def solve(self, spec: AnySpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
+        """Read the recordings, calibrate, and return the estimates, exports and writers.
+        ``validate``: the held-out validation too (``solved.validation``); False skips its
+        fits (and reading ``[data] validation_bags``), ``solved.validation`` then saying so
+        (:func:`~casadi_calib.kinds.common.not_asked`): what ``casadi-calib verify``'s
+        re-estimate asks, which uses the estimates alone. The estimates, exports and status do
+        not depend on it."""
         raise NotImplementedError
 
     def engine_problem(self, spec: AnySpec) -> Problem:

@@ -105,7 +105,8 @@ class ZeroPoseKind(Kind):
             raise error("options", "active_zero_pose",
                         "with [uses] base, the base problem's own active zero pose applies")
 
-    def solve(self, spec: ZeroPoseSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ZeroPoseSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:
         """Note sec. 2: ``T_wv^0 = T_vr^-1`` (composed with the zero pose active while
         recording), from a given ``T_vr`` or from the base problem this one uses."""
         solved = Solved(spec)

@@ -3,7 +3,8 @@
 1. The old result: ``DIR/result.json`` as ``solve`` wrote it (its format, kind and estimates
    checked; a missing, unreadable or foreign folder is one clear error).
 2. The new recording re-solved as ``solve`` would (:func:`~casadi_calib.pipeline.solve_problem`,
-   the problems it uses solved from their files), its persisting estimates
+   the problems it uses solved from their files; without the held-out validation, which the
+   comparison does not use: ``validate=False``), its persisting estimates
    (:attr:`~casadi_calib.kinds.kind.Kind.verified`) compared with the old ones
    (:mod:`~casadi_calib.verify.compare`).
 3. Where the kind can (:meth:`~casadi_calib.kinds.kind.Kind.evaluate`), the new recording under
@@ -189,8 +190,9 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     started = time.perf_counter()
     old = load_old(against, spec)
     kind = kind_named(spec.kind)
-    uses = {role: solve_problem(_load(path)) for role, path in spec.uses.items()}
-    solved = solve_problem(spec, uses)
+    # the estimates alone are compared: neither solve's held-out fits are needed
+    uses = {role: solve_problem(_load(path), validate=False) for role, path in spec.uses.items()}
+    solved = solve_problem(spec, uses, validate=False)
     new_estimates = plain(solved.estimates.to_json())
     tolerance = spec.verify.tolerance
     changes = compare(kind.verified, old.estimates, new_estimates, tolerance)

@@ -132,7 +132,8 @@ class MeanKind(Kind):
     settings = {"options": MeanOptions, "noise": MeanNoise}  # noqa: RUF012  (as keys)
     outputs = ("mean.txt",)
 
-    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+    def solve(self, spec: ProblemSpec, uses: Uses, constraints: Sequence[Constraint], *,
+              validate: bool = True) -> Solved:  # no held-out validation to skip
         fit = Residual("m", ("mu",), 1, 1, lambda v, d: v["mu"] - d,
                        EngineNoise(sigma=[spec.noise.sigma]))
         problem = Problem([VectorBlock("mu", [0.0], names=["mu"])], [fit])

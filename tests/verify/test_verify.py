@@ -284,3 +284,31 @@ def test_an_old_unmodelled_error_counts_and_an_unwritable_out_loses_no_verdict(
     assert math.sqrt(3) <= ev["expected_mm"] < 1.80
     assert ev["status"] == "below"  # residuals of noise only, against a 1 mm error
     assert not missing.exists()
+
+
+def test_verify_skips_the_held_out_fits_that_solve_keeps(
+        lab: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    # solve (run_batch, the lab's old result): the arm's leave-one-window-out and the base's
+    # held-out drives and headings are in result.json
+    for problem, solves in (("arm", {"arm": "leave-one-window-out"}),
+                            ("base", {"yaw": "leave-one-drive-out",
+                                      "centre": "leave-one-window-out"})):
+        doc = json.loads((lab["results"] / problem / "result.json").read_text())["validation"]
+        for name, method in solves.items():
+            entry = doc if len(solves) == 1 else doc[name]
+            assert entry["method"] == method and entry["per_sample"], (problem, name)
+    # verify compares estimates only: none of the held-out fits runs, for the arm nor for the
+    # base it uses, and its re-estimate says why it has no validation
+    from casadi_calib.calibrations.validation import NOT_ASKED, NotValidated
+    from casadi_calib.kinds import arm, base_centre, base_yaw
+    from casadi_calib.verify.run import verify_problem
+
+    def refused(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("a held-out fit in verify")
+
+    for module, name in ((arm, "validate_arm"), (base_yaw, "held_out_yaw"),
+                         (base_centre, "held_out_centre")):
+        monkeypatch.setattr(module, name, refused)
+    v = verify_problem(load_problem(lab["same"] / "arm.toml"), lab["results"] / "arm")
+    assert v.status == "holds"
+    assert v.solved.validation == {"arm": NotValidated(NOT_ASKED)}
