@@ -769,6 +769,13 @@ class ArmKind(Kind):
     def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
         return evaluate_arm(solved, old)
 
+    def verified_in(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> tuple[str, ...]:
+        """:attr:`verified`, and each marker's offset of a cluster, ``r_e_<name>``
+        (:func:`~casadi_calib.calibrations.arm_point.offset_block`: ``[data] tool_markers``
+        or ``tool_topics``), of either result, in the order result.json lists them."""
+        markers = [n for n in (*old, *new) if n.startswith("r_e_") and n not in self.verified]
+        return (*self.verified, *dict.fromkeys(markers))
+
 
 def _estimates(cal: Any, kinematic: bool) -> ArmEstimates:
     """The arm's estimates from its calibration (an ``ArmCalibration``): the frames, and the

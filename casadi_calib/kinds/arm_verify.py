@@ -85,7 +85,8 @@ def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
     estimates = old.get("estimates", {})
     arrays = solved.arrays.get("arm")
     if not isinstance(arrays, ArmArrays):
-        return {"available": False, "reason": "(a tracked point: compared by T_ba only)"}
+        return {"available": False, "reason": "(a tracked point: compared by T_ba and the "
+                "markers' offsets only)"}
     if any(k in estimates for k in ("dq", "placements")) or not all(
             k in estimates for k in BLOCKS):
         return {"available": False, "reason": "(the old result estimated the arm's geometry "

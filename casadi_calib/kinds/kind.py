@@ -72,7 +72,7 @@ class Kind:
     verified: tuple[str, ...] = ()
     """The estimates that describe the robot and outlast the recording: what ``casadi-calib
     verify`` compares with an earlier result (not those of the recording itself, such as where
-    the base stood)."""
+    the base stood); :meth:`verified_in` adds those named by a problem's own settings."""
 
     def can_provide(self, spec: AnySpec, role: str) -> bool:
         """Whether the problem ``spec`` (of this kind) can fill ``role`` for another."""
@@ -119,6 +119,12 @@ class Kind:
         its old values (residuals, chi2, per-sample errors); None when the kind cannot (verify
         then compares the components only)."""
         return None
+
+    def verified_in(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> tuple[str, ...]:
+        """The estimates ``casadi-calib verify`` compares, given the old and the new
+        result.json's ``estimates``: :attr:`verified`, and those a kind names after the
+        problem's settings (the arm's markers of a cluster); compared where both have them."""
+        return self.verified
 
     def headline(self, estimates: Estimates) -> str:
         """The main estimates in one line (mm and deg) for the summary table: the kind's

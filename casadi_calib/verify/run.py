@@ -5,7 +5,7 @@
 2. The new recording re-solved as ``solve`` would (:func:`~casadi_calib.pipeline.solve_problem`,
    the problems it uses solved from their files; without the held-out validation, which the
    comparison does not use: ``validate=False``), its persisting estimates
-   (:attr:`~casadi_calib.kinds.kind.Kind.verified`) compared with the old ones
+   (:meth:`~casadi_calib.kinds.kind.Kind.verified_in`) compared with the old ones
    (:mod:`~casadi_calib.verify.compare`).
 3. Where the kind can (:meth:`~casadi_calib.kinds.kind.Kind.evaluate`), the new recording under
    the old calibration: residuals and chi2 with every estimated quantity held at its old value.
@@ -195,10 +195,14 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     solved = solve_problem(spec, uses, validate=False)
     new_estimates = plain(solved.estimates.to_json())
     tolerance = spec.verify.tolerance
-    changes = compare(kind.verified, old.estimates, new_estimates, tolerance)
+    names = kind.verified_in(old.estimates, new_estimates)
+    changes = compare(names, old.estimates, new_estimates, tolerance)
+    # an estimate of one result only (a marker of the cluster added or taken off) is named
+    alone = [f"{n}: in the {'old' if n in old.estimates else 'new'} result only, not compared"
+             for n in names if (n in old.estimates) != (n in new_estimates)]
     evaluation = kind.evaluate(solved, old.document)
     v = Verification(spec, old, solved, tolerance, changes,
-                     None if evaluation is None else dict(evaluation),
+                     None if evaluation is None else dict(evaluation), notes=alone,
                      shared_inputs=shared_inputs(spec, old))
     decide(v)
     v.time_s = time.perf_counter() - started

@@ -312,3 +312,60 @@ def test_verify_skips_the_held_out_fits_that_solve_keeps(
     v = verify_problem(load_problem(lab["same"] / "arm.toml"), lab["results"] / "arm")
     assert v.status == "holds"
     assert v.solved.validation == {"arm": NotValidated(NOT_ASKED)}
+
+
+CLUSTER = ("r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d")
+
+
+def test_the_arm_compares_every_marker_offset_of_either_result() -> None:
+    # the arm's verified estimates and a cluster's markers, of the old or the new result
+    from casadi_calib.kinds import kind_named
+
+    arm = kind_named("arm")
+    assert arm.verified_in({"T_ba": {}, "r_e_tool_a": {}, "r_e_me": {}},
+                           {"T_ba": {}, "r_e_tool_b": {}, "r_w_bw": {}}) == (
+        "T_ba", "T_et", "r_e_me", "r_e_tool_a", "r_e_tool_b")
+    assert kind_named("base").verified_in({"r_e_x": {}}, {}) == (
+        "theta_vb", "r_v_bv", "zero_pose")
+
+
+@pytest.mark.slow  # ~15 s on a loaded machine: the old cluster's solve (with its 10 folds)
+def test_verify_compares_each_marker_offset_of_a_cluster(tmp_path: Path, capsys: Any) -> None:
+    """A marker cluster (issue 27, ``tool_markers``) verified with a second recording of the
+    same robot: holds, with T_ba and each marker's offset ``r_e_<name>`` compared as result.json
+    states them (the change new - old of the two documents' values, the combined sigma of
+    their 1-sigma); an old offset 2 mm off along x is named as moved."""
+    from casadi_calib.simulate.layouts import T0_NS, write_layout
+    from casadi_calib.simulate.markers import write_marker_cluster
+
+    write_layout("marker_cluster", tmp_path)
+    new = write_marker_cluster(tmp_path, seed=1, name="cluster_later",
+                               start_ns=T0_NS + 3600 * 10**9)
+    (outcome,) = run_batch([tmp_path / "marker_cluster.toml"], tmp_path / "results",
+                           report=False)
+    assert outcome.status == "ok", outcome.error
+    against = tmp_path / "results" / "marker_cluster"
+    code = main(["verify", str(new), "--against", str(against), "--out", str(tmp_path)])
+    capsys.readouterr()
+    doc = json.loads((tmp_path / "verify.json").read_text())
+    assert (code, doc["status"], doc["moved"]) == (0, "holds", [])
+    old = json.loads((against / "result.json").read_text())["estimates"]
+    new_estimates = doc["new_fit"]["estimates"]
+    for name in CLUSTER:
+        got = {c["component"]: c for c in doc["changes"] if c["estimate"] == name}
+        assert list(got) == ["x", "y", "z", "translation"], name
+        for k in "xyz":
+            c = got[k]
+            assert c["unit"] == "m" and c["tolerance"] == pytest.approx(0.5e-3, rel=1e-12)
+            assert c["change"] == pytest.approx(
+                new_estimates[name]["value"][k] - old[name]["value"][k], rel=0, abs=1e-15)
+            assert c["sigma"] == pytest.approx(math.hypot(
+                old[name]["std"][k], new_estimates[name]["std"][k]), rel=1e-12)
+    # the old result's tool_b 2 mm off along x: that offset, and no other estimate, moved
+    shifted = json.loads(json.dumps(old))
+    shifted["r_e_tool_b"]["value"]["x"] -= 2e-3
+    from casadi_calib.kinds import kind_named
+
+    moved = [c.label for c in compare(kind_named("arm").verified_in(shifted, new_estimates),
+                                      shifted, new_estimates, Tolerance(0.5, 0.1)) if c.moved]
+    assert moved == ["r_e_tool_b.x", "r_e_tool_b.translation"]
