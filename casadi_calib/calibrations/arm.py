@@ -100,6 +100,7 @@ from casadi_calib.errors import (
     silenced,
     warn,
 )
+from casadi_calib.robot.gravity import GravityTorques, Payload
 from casadi_calib.robot.kinematics import fk_expression, forward_kinematics
 from casadi_calib.robot.model import coordinate_names, describe_joints, random_q
 
@@ -165,6 +166,9 @@ class ArmCalibration:
     placements: dict[str, np.ndarray] = field(default_factory=dict)
     reduction: Reduction = field(default_factory=Reduction)
     model_error: variance.ModelError | None = None
+    compliance: np.ndarray | None = None
+    """Per coordinate (rad/(N m), or m/N), with ``compliance``: ``q_model = q_measured +
+    offset + compliance * tau(q)``, 0 where held."""
 
 
 ModelErrorOption = Literal["estimate"] | tuple[float, float] | None
@@ -395,6 +399,23 @@ def _kinematics(
     return kinematics, []
 
 
+def _compliant(model: Any, arm_base: str, ee: str, compliance: bool | Sequence[str]
+               ) -> list[str]:
+    """The coordinates given a compliance: those on the chain {a} -> {e} (True), the ones
+    listed, or none (False)."""
+    if compliance is False:
+        return []
+    on_chain = chain_coordinates(model, arm_base, ee)
+    if compliance is True:
+        return on_chain
+    chosen = list(compliance)
+    unknown = [c for c in chosen if c not in on_chain]
+    if unknown:
+        raise InputError(f"compliance: {unknown} are not coordinates of the joints between "
+                         f"{arm_base!r} and {ee!r} ({', '.join(on_chain)})")
+    return chosen
+
+
 def chain_coordinates(model: Any, arm_base: str, ee: str) -> list[str]:
     """The coordinates (:func:`~casadi_calib.robot.model.coordinate_names`) of the joints between
     {a} and {e}, in the model's order."""
@@ -453,6 +474,13 @@ class ArmCalibrator:
     kinematic parameter is held at nominal and the problem solved again without it (with
     ``hold_gauge``; a component with a prior, or any with ``hold_gauge=False``, is named weak
     instead), None for no check (:class:`~.arm_kinematics.KinematicLimits`).
+    ``compliance``: True estimates a compliance ``c_j`` (rad/(N m)) per coordinate on the chain
+    {a} -> {e} (a list: those coordinates), block ``c``: the joint deflects by ``c_j tau_j(q)``,
+    ``tau`` the gravity torque of the model's links and ``payload`` (a point mass carried by
+    {e}) at each sample's recorded ``q`` (:mod:`casadi_calib.robot.gravity`, numeric, data per
+    sample), i.e. ``T_ae(q + dq + c * tau; P)``, with any ``kinematics``; the base-parameter
+    reduction holds the compliances the configurations cannot determine (a joint whose torque
+    is 0 or does not vary, e.g. the first joint's about a vertical axis).
     ``backend``, ``threads``: the engine's (:class:`~casadi_calib.engine.problem.Problem`)."""
 
     def __init__(
@@ -467,6 +495,8 @@ class ArmCalibrator:
         joint_offsets: bool | Sequence[str] = False,
         kinematics: Kinematics | None = None,
         joints: Mapping[str, JointFreedom] | None = None,
+        compliance: bool | Sequence[str] = False,
+        payload: Payload | None = None,
         constraints: Sequence[Constraint] = (),
         sigma_position: float = SIGMA_POSITION,
         sigma_rotation: float = SIGMA_ROTATION,
@@ -488,10 +518,10 @@ class ArmCalibrator:
         self.sigma_rotation = float(sigma_rotation)
         self.flange = model is None
         """No robot model: ``q`` is the measured flange pose (:func:`flange_coordinates`)."""
-        if self.flange and (kinematics not in (None, "none") or joint_offsets):
+        if self.flange and (kinematics not in (None, "none") or joint_offsets or compliance):
             raise InputError(
-                "kinematics need a robot model: with measured flange poses (model None) "
-                "only kinematics 'none'"
+                "kinematics and compliance need a robot model: with measured flange poses "
+                "(model None) only kinematics 'none'"
             )
         self.coordinates: tuple[str, ...] = (
             FLANGE_COORDINATES if self.flange else tuple(coordinate_names(model)))
@@ -518,15 +548,31 @@ class ArmCalibrator:
             ("none", []) if self.flange
             else _kinematics(model, arm_base, ee, kinematics, joint_offsets))
         self.offsets = self.kinematics != "none"
+        """The coordinates are parameters of the residual (offsets, placements or
+        compliances estimated), not only the forward kinematics' input."""
         self.placed = (
             kin.moving_joints(model, arm_base, ee) if self.kinematics == "placements" else []
         )
         dq_block, placement_blocks = (
             (None, []) if self.flange
             else kin.parameter_blocks(model, arm_base, ee, self.kinematics, chosen, joints))
+        compliant = _compliant(model, arm_base, ee, compliance) if not self.flange else []
+        self.torques: GravityTorques | None = None
+        """``tau(q)`` (N, nv) of the gravity the compliances deflect under, with
+        ``compliance``."""
+        if compliant:
+            self.torques = GravityTorques(model, ee, payload)
+            if not self.torques.mass_kg > 0:
+                raise InputError("compliance needs a gravity torque: the robot model's links "
+                                 "have no mass and no payload is given (its mass_kg > 0)")
+            self.offsets = True
+            if dq_block is None:
+                dq_block = kin.held_offsets_block(model)
         if dq_block is not None:
             self.blocks.append(dq_block)
         self.blocks.extend(placement_blocks)
+        if compliant:
+            self.blocks.append(kin.compliance_block(model, compliant))
         sigma = [sigma_position] * 3 + [sigma_rotation] * 3
         self.sigma = np.array(sigma)
         use_chain = self.offsets and kin.closed_form_supported(model, arm_base, ee)
@@ -535,15 +581,17 @@ class ArmCalibrator:
         )
         block_names = tuple(b.name for b in self.blocks)
         placed = self.placed
+        self.compliant = bool(compliant)
+        """Compliances estimated: each sample carries its gravity torques ``tau`` (nv)."""
 
         def predict(v: Mapping[str, Any], q: Any) -> Any:
-            """T_ba T_ae(q; P) T_et, ``q`` with the offsets added."""
+            """T_ba T_ae(q; P) T_et, ``q`` with the offsets and deflections added."""
             if use_chain:
                 return kin.tool_pose(model, arm_base, ee, v, q, placed)
             return ca.mtimes([v["T_ba"], fk_of(q), v["T_et"]])
 
-        def chain_columns(v: Mapping[str, Any], q: Any) -> tuple[Any, Any]:
-            return kin.columns(model, arm_base, ee, v, q, block_names, placed)
+        def chain_columns(v: Mapping[str, Any], q: Any, tau: Any = None) -> tuple[Any, Any]:
+            return kin.columns(model, arm_base, ee, v, q, block_names, placed, tau)
 
         self._predict_expression = predict
         self._prediction: ca.Function | None = None
@@ -577,18 +625,26 @@ class ArmCalibrator:
                 b.name: se3_thresholds(*weak) for b in self.blocks[:2] if len(b.free)
             }
         )
-        nv, offsets = self.nv, self.offsets
+        nv, offsets, torques = self.nv, self.offsets, self.compliant
 
         def prepare(d: Any) -> Any:
             """From the sample d = [T_wb (16, column-major), q (the model's coordinates), T_wt
-            (16, column-major)], once per solve: [A = T_wb^-1 T_wt, then T_ae(q)] (each the
-            top 3x4 rows, column-major), or [A, q] when the kinematics are estimated."""
+            (16, column-major)[, tau (nv) with compliances]], once per solve: [A = T_wb^-1 T_wt,
+            then T_ae(q)] (each the top 3x4 rows, column-major), or [A, q[, tau]] when the
+            kinematics are estimated."""
             T_wb = ca.reshape(d[0:16], 4, 4)
             q = d[16 : 16 + nv]
             T_wt = ca.reshape(d[16 + nv : 32 + nv], 4, 4)
             A = ca.mtimes(lie.se3_inverse(T_wb), T_wt)
             B = q if offsets else _top(fk_of(q))
+            if torques:
+                return ca.vertcat(_top(A), B, d[32 + nv : 32 + 2 * nv])
             return ca.vertcat(_top(A), B)
+
+        def effective(v: Mapping[str, Any], d: Any) -> Any:
+            """q + dq (+ c * tau) of a prepared sample."""
+            tau = d[12 + nv : 12 + 2 * nv] if torques else None
+            return kin.deflected(v, d[12 : 12 + nv], tau), tau
 
         def summary(d: Any, prepared: Any) -> Any:
             """Summed over the samples as they are prepared: the closed-form start's
@@ -610,7 +666,7 @@ class ArmCalibrator:
             residual [x, y, z, rx, ry, rz] in m and rad."""
             A = _pose(d[0:12])
             if offsets:
-                return lie.pose_error(predict(v, d[12 : 12 + nv] + v["dq"]), A)
+                return lie.pose_error(predict(v, effective(v, d)[0]), A)
             X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))  # as jacobian(): one log for both
             return lie.pose_error(ca.mtimes(_rigid(v["T_ba"]), X), A)
 
@@ -620,7 +676,7 @@ class ArmCalibrator:
             columns (:mod:`~casadi_calib.calibrations.arm_kinematics`), so de = -Jl^-1(e) u."""
             A = _pose(d[0:12])
             if offsets:
-                T_pred, du = chain_columns(v, d[12 : 12 + nv] + v["dq"])
+                T_pred, du = chain_columns(v, *effective(v, d))
                 _, Jl_inv = lie.pose_error_and_left_jacobian_inverse(T_pred, A)
                 return ca.mtimes(-Jl_inv, du)
             X = ca.mtimes(_pose(d[12:24]), _rigid(v["T_et"]))
@@ -639,7 +695,7 @@ class ArmCalibrator:
         term = Residual(
             "tool",
             tuple(b.name for b in self.blocks),
-            32 + nv,
+            32 + nv + (nv if torques else 0),
             6,
             residual,
             Noise(sigma=sigma),
@@ -680,7 +736,7 @@ class ArmCalibrator:
         priors = self._prior_rows(list(result.labels))
         out = {}
         for label in result.labels:
-            if label.startswith(("T_ba.", "T_et.")):
+            if label.startswith(("T_ba.", "T_et.", kin.COMPLIANCE + ".")):
                 continue
             if holdable and (label in priors or not self.hold_gauge):
                 continue
@@ -790,7 +846,9 @@ class ArmCalibrator:
         :meth:`_labels` order) at the blocks' nominal values, rows 6 per configuration."""
         assert self._nominal_jacobian is not None
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
-        J = np.asarray(self._nominal_jacobian.map(len(Q))(Q.T))  # 6 x (N * nt)
+        mapped = self._nominal_jacobian.map(len(Q))
+        J = np.asarray(mapped(Q.T, self._torques(Q).T) if self.compliant
+                       else mapped(Q.T))  # 6 x (N * nt)
         nt = J.shape[1] // len(Q)
         J = J.reshape(6, len(Q), nt).transpose(1, 0, 2).reshape(-1, nt)
         J = J / np.tile(self.sigma, len(Q))[:, None]
@@ -827,7 +885,8 @@ class ArmCalibrator:
         Q = np.stack([random_q(self.model, rng) for _ in range(CONFIGURATIONS)])
         labels = self._labels()
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
-        rank = {c: 0 if c.startswith("dq.") else 1 for c in labels}
+        rank = {c: 0 if c.startswith("dq.") else 2 if c.startswith(kin.COMPLIANCE + ".")
+                else 1 for c in labels}
         return reduce(self._whitened(Q), labels, frames, self._prior_rows(labels), rank)
 
     def poorly_determined(self, q: np.ndarray) -> tuple[str, ...]:
@@ -858,13 +917,19 @@ class ArmCalibrator:
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
         return undetermined(square_root(H), labels, frames)
 
+    def _torques(self, q: np.ndarray) -> np.ndarray:
+        """The gravity torques ``tau`` (N, nv) at coordinates ``q``; zeros without
+        compliances."""
+        Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        return self.torques(Q) if self.torques is not None else np.zeros_like(Q)
+
     def tool_poses(self, cal: ArmCalibration, q: np.ndarray) -> np.ndarray:
         """``T_bt = T_ba T_ae(q + dq; P) T_et`` (N, 4, 4) predicted by ``cal`` for
         coordinates ``q`` (N, nv): multiply by ``T_wb`` for the tool in the world."""
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
         if not self.offsets:
             return cal.T_ba @ self.fk_poses(Q) @ cal.T_et
-        names = [b.name for b in self.blocks if b.name != "dq"]
+        names = [b.name for b in self.blocks if b.name not in ("dq", kin.COMPLIANCE)]
         if self._tool_function is None:
             syms = {name: ca.SX.sym(name, 4, 4) for name in names}
             qs = ca.SX.sym("q", self.nv)
@@ -874,6 +939,8 @@ class ArmCalibrator:
         values = {"T_ba": cal.T_ba, "T_et": cal.T_et}
         values.update({n: np.asarray(cal.result[n].value) for n in names[2:]})
         dq = cal.joint_offsets if cal.joint_offsets is not None else np.zeros(self.nv)
+        if cal.compliance is not None:
+            dq = dq + cal.compliance * self._torques(Q)
         out = self._tool_function.map(len(Q))((Q + dq).T, *[values[n] for n in names])
         return np.asarray(out).reshape(4, len(Q), 4).transpose(1, 0, 2)
 
@@ -893,15 +960,16 @@ class ArmCalibrator:
             for b, w in zip(self.blocks, widths, strict=True):
                 stepped[b.name] = b.step(syms[b.name], delta[k:k + w])
                 k += w
-            dq = (lambda v: v["dq"]) if "dq" in syms else (lambda v: 0)
-            T0 = self._predict_expression(syms, qs + dq(syms))
-            T1 = self._predict_expression(stepped, qs + dq(stepped))
+            taus = ca.SX.sym("tau", self.nv)
+            T0 = self._predict_expression(syms, kin.deflected(syms, qs, taus))
+            T1 = self._predict_expression(stepped, kin.deflected(stepped, qs, taus))
             u = ca.jacobian(lie.se3_log(ca.mtimes(lie.se3_inverse(T0), T1)), delta)
             u = ca.substitute(u, delta, ca.DM.zeros(delta.shape[0]))
-            self._prediction = ca.Function("prediction", [qs, *syms.values()], [T0, u])
+            self._prediction = ca.Function("prediction", [qs, taus, *syms.values()], [T0, u])
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
         values = [np.asarray(cal.result[b.name].value, dtype=float) for b in self.blocks]
-        T0, U = self._prediction.map(len(Q))(Q.T, *[ca.DM(v) for v in values])
+        T0, U = self._prediction.map(len(Q))(Q.T, self._torques(Q).T,
+                                             *[ca.DM(v) for v in values])
         T = np.asarray(T0).reshape(4, len(Q), 4).transpose(1, 0, 2)
         J = np.asarray(U).reshape(6, len(Q), -1).transpose(1, 0, 2)
         every = [f"{b.name}.{b.names[i]}" for b in self.blocks for i in range(b.tangent_dim)]
@@ -1011,7 +1079,8 @@ class ArmCalibrator:
             raise InputError("cov_T_wb needs measured base poses T_wb")
         if T_wb is not None and q_b is not None:
             raise InputError("give the base as T_wb or as q_b, not both")
-        data = np.empty((n, 32 + self.nv))  # [T_wb, q, T_wt], the poses column-major
+        width = 32 + self.nv + (self.nv if self.compliant else 0)
+        data = np.empty((n, width))  # [T_wb, q, T_wt[, tau]], the poses column-major
         base: np.ndarray | None = None  # T_wb (N, 4, 4), made from q_b only when needed
         if T_wb is not None:
             base = lie.as_transforms(T_wb, "T_wb", n, rigid=covariances)
@@ -1021,7 +1090,9 @@ class ArmCalibrator:
         else:
             data[:, :16] = np.eye(4).ravel()
         data[:, 16 : 16 + self.nv] = Q
-        data[:, 16 + self.nv :].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
+        data[:, 16 + self.nv : 32 + self.nv].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
+        if self.compliant:
+            data[:, 32 + self.nv :] = self._torques(Q)
         samples: Any = data
         chain: np.ndarray | None = None
         if covariances:
@@ -1208,11 +1279,12 @@ class ArmCalibrator:
             result["T_ba"].value,
             result["T_et"].value,
             {k: np.asarray(v) for k, v in start.items()},
-            np.asarray(result["dq"].value).ravel() if self.offsets else None,
+            np.asarray(result["dq"].value).ravel() if self.kinematics != "none" else None,
             self.held_offsets,
             {j: np.asarray(result[kin.placement_block(j)].value) for j in self.placed},
             reduction,
             found,
+            np.asarray(result[kin.COMPLIANCE].value).ravel() if self.compliant else None,
         )
 
 

@@ -13,6 +13,10 @@ perturbation ``T_pred exp(u)``, and to first order ``de = -Jl^-1(e) u``:
   screw (``[0; axis]`` revolute, ``[axis; 0]`` prismatic), so ``u = Ad(S'_j^-1) s_j dq_j``,
   ``S'_j`` the pose of {t} in the joint's frame after its motion.
 
+- ``c_j``, joint j's compliance (rad/(N m), or m/N), deflecting it by ``c_j tau_j(q)``
+  under the gravity torque ``tau_j`` of the sample (data, :mod:`casadi_calib.robot.gravity`):
+  ``q_j + dq_j + c_j tau_j``, so ``c_j``'s column is ``dq_j``'s times ``tau_j``.
+
 ``S_j``, ``S'_j`` come from :func:`casadi_calib.robot.kinematics.chain_expression` (one
 backward pass over the chain). Which joints and components are free, and their priors, is a
 :class:`JointFreedom` per joint.
@@ -37,6 +41,8 @@ from casadi_calib.robot.model import coordinate_names, describe_joints
 Kinematics = Literal["none", "offsets", "placements"]
 KINEMATICS = ("none", "offsets", "placements")
 PLACEMENT = ("x", "y", "z", "rx", "ry", "rz")
+COMPLIANCE = "c"
+"""The block of the joints' compliances (rad/(N m)): ``q + dq + c * tau(q)``."""
 COMPONENTS = (*PLACEMENT, "dq")
 """A joint's components: its origin's right perturbation (m, rad) and its offset (rad or m)."""
 
@@ -195,10 +201,12 @@ def _placements(values: Mapping[str, Any], placed: Sequence[str]) -> dict[str, A
 
 
 def columns(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: Any,
-            blocks: Sequence[str], placed: Sequence[str]) -> tuple[Any, Any]:
+            blocks: Sequence[str], placed: Sequence[str], tau: Any = None) -> tuple[Any, Any]:
     """``T_pred`` and ``du / d delta`` (6 x the tangent dims of ``blocks``, in their order):
     the right perturbation ``u`` of the predicted tool pose per parameter perturbation (module
-    docstring); ``q`` the coordinates with the offsets added. ``de = -Jl^-1(e) du``."""
+    docstring); ``q`` the coordinates with the offsets (and deflections) added, ``tau`` the
+    gravity torques (nv; N m or N) when ``blocks`` holds the compliances ``c``.
+    ``de = -Jl^-1(e) du``."""
     chain = chain_expression(model, ee, q, arm_base, _placements(values, placed), values["T_et"])
     X = chain.T_bf
     by_joint = {j.name: j for j in chain.joints}
@@ -210,13 +218,14 @@ def columns(model: Any, arm_base: str, ee: str, values: Mapping[str, Any], q: An
             out.append(lie.se3_adjoint(lie.se3_inverse(X)))
         elif b == "T_et":
             out.append(ca.DM.eye(6))
-        elif b == "dq":
+        elif b in ("dq", COMPLIANCE):
             cols = []
-            for c in names:
-                if c in by_joint:
-                    cols.append(_screw_column(by_joint[c].T_jf_moved, specs[c]))
-                else:
+            for k, c in enumerate(names):
+                if c not in by_joint:
                     cols.append(ca.DM.zeros(6, 1))
+                    continue
+                column = _screw_column(by_joint[c].T_jf_moved, specs[c])
+                cols.append(column if b == "dq" else column * tau[k])
             out.append(ca.horzcat(*cols))
         else:
             joint = next(j for j in placed if placement_block(j) == b)
@@ -234,16 +243,30 @@ def _screw_column(S: Any, spec: Any) -> Any:
     return ca.vertcat(-ca.mtimes(Rt, ca.cross(S[0:3, 3], axis)), ca.mtimes(Rt, axis))
 
 
+def deflected(values: Mapping[str, Any], q: Any, tau: Any = None) -> Any:
+    """``q + dq + c * tau``: the coordinates with the offsets (when ``values`` has ``dq``) and
+    the compliances' deflections (when it has ``c``; ``tau`` the gravity torques) added."""
+    out = q + values["dq"] if "dq" in values else q
+    if COMPLIANCE in values:
+        out = out + values[COMPLIANCE] * tau
+    return out
+
+
 def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any | None
                      ) -> ca.Function:
-    """``(q) -> d e / d delta`` (6 x total tangent dim) of the noise-free pose error at the
-    blocks' nominal values: ``-du/d delta`` from ``closed(values, q)`` (:func:`columns`), or by
-    AD of ``log(T_pred(delta)^-1 T_pred(0))`` from ``predict(values, q + dq)`` (``T_pred``;
-    ``predict`` takes the coordinates with the offsets added, as the residual calls it)."""
+    """``(q[, tau]) -> d e / d delta`` (6 x total tangent dim) of the noise-free pose error at
+    the blocks' nominal values: ``-du/d delta`` from ``closed(values, q, tau)``
+    (:func:`columns`), or by AD of ``log(T_pred(delta)^-1 T_pred(0))`` from ``predict(values,
+    q + dq + c tau)`` (``T_pred``; ``predict`` takes the coordinates with the offsets and
+    deflections added, as the residual calls it); ``tau`` (the gravity torques) is an input
+    when the blocks hold the compliances ``c``."""
     q = ca.SX.sym("q", nv)
     values = {b.name: ca.DM(b.nominal) for b in blocks}
+    tau = ca.SX.sym("tau", nv) if COMPLIANCE in values else None
+    inputs = [q] if tau is None else [q, tau]
     if closed is not None:
-        return ca.Function("nominal_jacobian", [q], [-closed(values, q)[1]])
+        return ca.Function("nominal_jacobian", inputs,
+                           [-closed(values, deflected(values, q, tau), tau)[1]])
     widths = [b.tangent_dim for b in blocks]
     delta = ca.SX.sym("delta", int(np.sum(widths)))
     stepped = {}
@@ -251,12 +274,33 @@ def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any |
     for b, w in zip(blocks, widths, strict=True):
         stepped[b.name] = b.step(ca.DM(b.nominal), delta[k:k + w])
         k += w
-    if "dq" in stepped:
-        e = lie.pose_error(predict(stepped, q + stepped["dq"]), predict(values, q + values["dq"]))
-    else:
-        e = lie.pose_error(predict(stepped, q), predict(values, q))
+    e = lie.pose_error(predict(stepped, deflected(stepped, q, tau)),
+                       predict(values, deflected(values, q, tau)))
     J = ca.substitute(ca.jacobian(e, delta), delta, ca.DM.zeros(delta.shape[0]))
-    return ca.Function("nominal_jacobian", [q], [J])
+    return ca.Function("nominal_jacobian", inputs, [J])
+
+
+def compliance_block(model: Any, chosen: Sequence[str]) -> VectorBlock:
+    """The ``c`` block: a compliance per coordinate (rad/(N m), or m/N for a prismatic
+    joint), nominal 0, free for the coordinates in ``chosen``, the others held at 0."""
+    names = coordinate_names(model)
+    return VectorBlock(
+        COMPLIANCE,
+        np.zeros(len(names)),
+        names=names,
+        units=tuple("m/N" if k == "prismatic" else "rad/(N m)" for k in _coordinate_kinds(model)),
+        fixed=[c for c in names if c not in chosen],
+    )
+
+
+def held_offsets_block(model: Any) -> VectorBlock:
+    """A ``dq`` block with every offset held at 0: the compliances' coordinates path without
+    offsets (``kinematics = "none"``)."""
+    names = coordinate_names(model)
+    return VectorBlock("dq", np.zeros(len(names)), names=names,
+                       units=tuple("m" if k == "prismatic" else "rad"
+                                   for k in _coordinate_kinds(model)),
+                       fixed=list(names))
 
 
 def check_sample_count(samples: int, parameters: int, frames: int, kinematics: str) -> None:

@@ -441,3 +441,76 @@ def test_offsets_above_their_limit_are_held_too(panda13: Panda) -> None:
     assert all(s <= limit for s in _kinematic_sigmas(res).values())
     assert all(f"dq.{c}" not in res.reduction.held_uncertain or v == 0.0 for c, v in zip(
         res.result["dq"].components, res.joint_offsets, strict=True))
+
+
+C_TRUE = {"shoulder_lift_joint": 2e-5, "elbow_joint": 1e-5, "wrist_1_joint": 3e-5,
+          "wrist_2_joint": 2e-5}
+"""rad/(N m): each joint's compliance, with 5 kg at the flange up to ~2 mrad of deflection."""
+
+
+def _deflection(model: Any, q: np.ndarray, compliance: dict[str, float]) -> np.ndarray:
+    """The simulator's gravity deflection (its own formula, ``c J_p^T m g`` of 5 kg at the
+    flange) scaled per joint: per-joint compliances from a scalar one."""
+    from casadi_calib.robot.model import coordinate_names
+    from casadi_calib.simulate.procedures import Arm
+    arm = Arm.of(model, (0.0, 0.0, 0.1), base="base_link", arm_base="base_link", ee="ee")
+    unit = arm.deflection(q[:, list(arm.q_index)], 1.0, 5.0, 9.81)  # rad per rad/(N m)
+    names = coordinate_names(model)
+    out = np.zeros_like(q)
+    for k, i in enumerate(arm.q_index):
+        out[:, i] = compliance.get(names[i], 0.0) * unit[:, k]
+    return out
+
+
+def _compliance_draws(ur10: Any, kinematics: str, compliance: dict[str, float], draws: int,
+                      seed: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(estimate - truth, reported sigma) (draws, retained compliances) of seeded recordings of
+    30 random configurations, the truth deflected by the simulator and, with ``offsets``,
+    offset by 1 mrad per joint."""
+    from casadi_calib.robot.gravity import Payload
+    cal = ArmCalibrator(ur10, arm_base="base_link", ee="ee", kinematics=kinematics,
+                        compliance=True, payload=Payload(5.0), T_ba=T_BA, T_et=T_ET,
+                        sigma_position=SP, sigma_rotation=SR, backend="vm")
+    names = [c.split(".", 1)[1] for c in cal.reduction.retained if c.startswith("c.")]
+    q_fk = ca.SX.sym("q", ur10.nv)
+    fk = ca.Function("fk", [q_fk], [fk_expression(ur10, "ee", q_fk, base="base_link")])
+    errors, sigmas = [], []
+    for i in range(draws):
+        rng = np.random.default_rng([seed, i])
+        q = np.stack([random_q(ur10, rng, angle=2.0) for _ in range(30)])
+        dq = rng.normal(0, 1e-3, ur10.nv) if kinematics == "offsets" else np.zeros(ur10.nv)
+        q_true = q + dq + _deflection(ur10, q, compliance)
+        T = np.asarray(fk.map(len(q))(q_true.T)).reshape(4, len(q), 4).transpose(1, 0, 2)
+        noise = lie.transform(lie.so3_exp(SR * rng.normal(size=(len(q), 3))),
+                              SP * rng.normal(size=(len(q), 3)))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the gauge's notices, not under test here
+            res = cal.solve(q, T_BA @ T @ T_ET @ noise)
+        c = res.result["c"]
+        k = [list(c.components).index(n) for n in names]
+        errors.append(np.asarray(c.value)[k] - [compliance.get(n, 0.0) for n in names])
+        sigmas.append(np.asarray(c.std)[k])
+    return np.array(errors), np.array(sigmas), names
+
+
+def test_the_compliance_is_recovered_within_its_cramer_rao_sigma(ur10: Any) -> None:
+    """With offsets estimated too: the z-scores of 40 seeded draws (4 compliances each) are
+    unbiased (mean within 3.3 / sqrt(160)) and of unit variance (the chi2 band of 160 dof)."""
+    errors, sigmas, names = _compliance_draws(ur10, "offsets", C_TRUE, 40, 2800)
+    assert names == list(C_TRUE)  # the base joint (axis along gravity) and wrist 3 held
+    z = errors / sigmas
+    assert abs(z.mean()) < 3.3 / np.sqrt(z.size)
+    lo, hi = variance_ratio_band(z.size)
+    assert lo < np.mean(z**2) < hi
+    # the sigma is the bound's: each joint's Monte Carlo spread over its mean reported sigma
+    for k in range(len(names)):
+        lo, hi = variance_ratio_band(len(z))
+        assert lo < np.mean(errors[:, k] ** 2) / np.mean(sigmas[:, k] ** 2) < hi
+
+
+def test_without_compliance_in_the_truth_the_estimate_is_consistent_with_zero(ur10: Any
+                                                                             ) -> None:
+    """kinematics "none": sum of z^2 over 30 draws x 4 compliances inside chi2(120)'s 99.9 %."""
+    errors, sigmas, _ = _compliance_draws(ur10, "none", {}, 30, 2801)
+    chi2 = float(np.sum((errors / sigmas) ** 2))
+    assert chi2_quantile(5e-4, errors.size) < chi2 < chi2_quantile(1 - 5e-4, errors.size)
