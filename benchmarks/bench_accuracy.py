@@ -74,10 +74,11 @@ import pinocchio as pin
 from scipy import stats
 
 import casadi_calib
-from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
+from casadi_calib.calibrations.zero_pose import ZeroPose, apply_zero_pose, recorded_to_raw
 from casadi_calib.errors import CalibError
 from casadi_calib.io import JointTopic, PoseTopic, Recording
 from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.simulate import MotionProfile, default_model
 from casadi_calib.simulate.config import RobotTruth
 from casadi_calib.simulate.scenarios import MOTION, POSES, SMALL, write_examples
@@ -365,7 +366,7 @@ GROUPS = {
 }
 
 
-LAB: dict[str, Any] = {"name": "noise"}
+LAB: dict[str, Any] = {"name": "noise", "estimate_compliance": False}
 """The simulated lab: ``noise`` (the sensors' noise alone) or ``model-error`` (the robot's own
 error too: a pose error per posture of a size drawn per draw, and joint compliance)."""
 POSTURE_MM, POSTURE_DEG = (0.5, 3.0), (0.05, 0.3)
@@ -389,7 +390,17 @@ def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
                            motion=MOVES, poses=STOPS)
     for path in files:
         text = path.read_text()
-        path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
+        text = re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M)
+        if LAB["estimate_compliance"] and path.stem == "arm":
+            # the payload the simulator deflects the joints with (RobotTruth.payload_kg, at
+            # the flange's origin), and a compliance per joint estimated
+            mass = RobotTruth().payload_kg
+            text = re.sub(r"^\[robot\]\n", f"[robot]\npayload = {{ mass_kg = {mass} }}\n",
+                          text, count=1, flags=re.M)
+            text = text.rstrip("\n") + '\n\n[options]\ncompliance = "estimate"\n'
+            if text.count("[options]") != 1:
+                raise RuntimeError("bench: the arm example has an [options] table already")
+        path.write_text(text)
     return files
 
 
@@ -449,11 +460,10 @@ def constraint_rows(spec: Any, T_ba: np.ndarray, T_et: np.ndarray) -> np.ndarray
     return np.array(rows) if rows else None
 
 
-def true_base(root: Path) -> dict[str, Any]:
+def true_base(root: Path) -> BaseExports:
     """The exports of a perfect base calibration: the zero pose ``Z = T_vb^-1 = T_bv``."""
-    T_bv = _json(root / "recordings" / "arm.truth.json")["T_bv"]
-    return {"zero_pose": {"T": T_bv, "covariance": np.zeros((6, 6)).tolist()},
-            "active_zero_pose": np.eye(4).tolist()}
+    T_bv = np.asarray(_json(root / "recordings" / "arm.truth.json")["T_bv"], dtype=float)
+    return BaseExports(zero_pose=ZeroPose(T_bv, np.zeros((6, 6))), active_zero_pose=np.eye(4))
 
 
 def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
@@ -487,7 +497,10 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
                        samples.n_joints, prior, A, shared_base=True)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
-    P = np.asarray(result.covariance)
+    frames = [k for k, c in enumerate(result.labels) if c.startswith(("T_ba.", "T_et."))]
+    if len(frames) != 12:
+        raise RuntimeError(f"bench: {len(frames)} free components of T_ba and T_et, not 12")
+    P = np.asarray(result.covariance)[np.ix_(frames, frames)]  # without the compliances
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
     # every message of the matched holds (mocap stamps on the joints' clock)
     span = hold_bounds(holds)
@@ -503,7 +516,7 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
         simulated = truth.get("posture_error", [0.0, 0.0])
         draw.model_error = np.array([found.sigma, found.variance_std, simulated])
         f = getattr(found, "variance_factors", None)
-        root = np.sqrt(np.ones(len(P)) if f is None else np.asarray(f))
+        root = np.sqrt(np.ones(len(P)) if f is None else np.asarray(f)[frames])
         draw.plain = P / np.outer(root, root)
         draw.plain_nees = nees_projected(e, draw.plain,
                                          constraint_rows(spec, T_ba_hat, T_et_hat))[0]
@@ -513,7 +526,7 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     return draw
 
 
-def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.ndarray,
+def arm_peers(arm: ArmModel, samples: Any, base: BaseExports, T_ba: np.ndarray,
               T_et: np.ndarray, joints: Sequence[str]) -> dict[str, np.ndarray]:
     """OpenCV's closed forms on the package's windows and base poses.
 
@@ -523,9 +536,10 @@ def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.nda
     Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
     ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
     is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
-    zero = base["zero_pose"]
-    raw = recorded_to_raw(samples.T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-    T_wb = apply_zero_pose(raw, np.asarray(zero["T"]))
+    active = base.active_zero_pose
+    raw = recorded_to_raw(samples.T_wb, np.eye(4) if active is None else np.asarray(active))
+    assert base.zero_pose is not None
+    T_wb = apply_zero_pose(raw, np.asarray(base.zero_pose.T))
     names = list(samples.joint_names)
     q = samples.q_a[:, [names.index(j) for j in joints]]
     T_bt = [inv(b) @ t for b, t in zip(T_wb, samples.T_wt, strict=True)]
@@ -723,6 +737,9 @@ def main() -> None:
                         "0.05-0.3 deg per axis, drawn per draw) and compliant joints")
     parser.add_argument("--compliance", type=float, default=1e-5,
                         help="model-error lab: joint compliance, rad / (N m), 5 kg payload")
+    parser.add_argument("--estimate-compliance", action="store_true",
+                        help='the arm problem estimates a compliance per joint ([options] '
+                        'compliance = "estimate", [robot] payload the simulated 5 kg)')
     parser.add_argument("--motion", choices=("quintic", "trapezoid"), default=MOTION.shape,
                         help="the moves' profile")
     parser.add_argument("--overshoot", type=float, default=MOTION.overshoot,
@@ -731,7 +748,8 @@ def main() -> None:
                         help="each of the arm's stops (s)")
     parser.add_argument("--arm-poses", type=int, default=POSES["arm"], help="the arm's stops")
     args = parser.parse_args()
-    LAB.update(name=args.lab, compliance=args.compliance)
+    LAB.update(name=args.lab, compliance=args.compliance,
+               estimate_compliance=args.estimate_compliance)
     global TRUE
     moves = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot)
     MOVES.update({p: moves for p in POSES})

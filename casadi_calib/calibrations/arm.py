@@ -520,8 +520,8 @@ class ArmCalibrator:
         """No robot model: ``q`` is the measured flange pose (:func:`flange_coordinates`)."""
         if self.flange and (kinematics not in (None, "none") or joint_offsets or compliance):
             raise InputError(
-                "kinematics and compliance need a robot model: with measured flange poses "
-                "(model None) only kinematics 'none'"
+                "kinematics need a robot model, and so does compliance: with measured flange "
+                "poses (model None) only kinematics 'none'"
             )
         self.coordinates: tuple[str, ...] = (
             FLANGE_COORDINATES if self.flange else tuple(coordinate_names(model)))
@@ -847,7 +847,7 @@ class ArmCalibrator:
         assert self._nominal_jacobian is not None
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
         mapped = self._nominal_jacobian.map(len(Q))
-        J = np.asarray(mapped(Q.T, self._torques(Q).T) if self.compliant
+        J = np.asarray(mapped(Q.T, self.gravity_torques(Q).T) if self.compliant
                        else mapped(Q.T))  # 6 x (N * nt)
         nt = J.shape[1] // len(Q)
         J = J.reshape(6, len(Q), nt).transpose(1, 0, 2).reshape(-1, nt)
@@ -917,7 +917,7 @@ class ArmCalibrator:
         frames = [c for c in labels if c.startswith(("T_ba.", "T_et."))]
         return undetermined(square_root(H), labels, frames)
 
-    def _torques(self, q: np.ndarray) -> np.ndarray:
+    def gravity_torques(self, q: np.ndarray) -> np.ndarray:
         """The gravity torques ``tau`` (N, nv) at coordinates ``q``; zeros without
         compliances."""
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
@@ -940,7 +940,7 @@ class ArmCalibrator:
         values.update({n: np.asarray(cal.result[n].value) for n in names[2:]})
         dq = cal.joint_offsets if cal.joint_offsets is not None else np.zeros(self.nv)
         if cal.compliance is not None:
-            dq = dq + cal.compliance * self._torques(Q)
+            dq = dq + cal.compliance * self.gravity_torques(Q)
         out = self._tool_function.map(len(Q))((Q + dq).T, *[values[n] for n in names])
         return np.asarray(out).reshape(4, len(Q), 4).transpose(1, 0, 2)
 
@@ -968,7 +968,7 @@ class ArmCalibrator:
             self._prediction = ca.Function("prediction", [qs, taus, *syms.values()], [T0, u])
         Q = np.asarray(q, dtype=float).reshape(-1, self.nv)
         values = [np.asarray(cal.result[b.name].value, dtype=float) for b in self.blocks]
-        T0, U = self._prediction.map(len(Q))(Q.T, self._torques(Q).T,
+        T0, U = self._prediction.map(len(Q))(Q.T, self.gravity_torques(Q).T,
                                              *[ca.DM(v) for v in values])
         T = np.asarray(T0).reshape(4, len(Q), 4).transpose(1, 0, 2)
         J = np.asarray(U).reshape(6, len(Q), -1).transpose(1, 0, 2)
@@ -1092,7 +1092,7 @@ class ArmCalibrator:
         data[:, 16 : 16 + self.nv] = Q
         data[:, 16 + self.nv : 32 + self.nv].reshape(n, 4, 4)[:] = T_meas.transpose(0, 2, 1)
         if self.compliant:
-            data[:, 32 + self.nv :] = self._torques(Q)
+            data[:, 32 + self.nv :] = self.gravity_torques(Q)
         samples: Any = data
         chain: np.ndarray | None = None
         if covariances:

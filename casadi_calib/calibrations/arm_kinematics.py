@@ -265,8 +265,9 @@ def nominal_jacobian(blocks: Sequence[Any], nv: int, predict: Any, closed: Any |
     tau = ca.SX.sym("tau", nv) if COMPLIANCE in values else None
     inputs = [q] if tau is None else [q, tau]
     if closed is not None:
+        extra = () if tau is None else (tau,)
         return ca.Function("nominal_jacobian", inputs,
-                           [-closed(values, deflected(values, q, tau), tau)[1]])
+                           [-closed(values, deflected(values, q, tau), *extra)[1]])
     widths = [b.tangent_dim for b in blocks]
     delta = ca.SX.sym("delta", int(np.sum(widths)))
     stepped = {}

@@ -16,6 +16,7 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
 from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
 from casadi_calib.calibrations.arm_kinematics import (
+    COMPLIANCE,
     KINEMATICS,
     JointFreedom,
     KinematicLimits,
@@ -63,6 +64,7 @@ from casadi_calib.problem_file.declarations import (
     ModelPath,
     Number,
     NumberTable,
+    PayloadMass,
     Range,
     Strings,
     Text,
@@ -78,6 +80,7 @@ from casadi_calib.records.estimates import (
     VectorEstimate,
 )
 from casadi_calib.records.frames import FramePair
+from casadi_calib.robot.gravity import Payload
 from casadi_calib.robot.kinematics import pinocchio_pose
 from casadi_calib.robot.model import coordinate_names, frame_names, frames_like, load_urdf
 
@@ -101,6 +104,11 @@ ROBOT_KEYS = (
         "model coordinates held at a value, not read from the messages (e.g. "
         "`{ panda_finger_joint1 = 0.04 }`); a coordinate missing from the messages is an "
         "error otherwise", "rad (m)", doc_default="none"),
+    Key("payload", PayloadMass(), None,
+        "what {e} carries (tool, gripper, load) as a point mass: `{ mass_kg = 5.0, com_m = "
+        "[0, 0, 0.1] }`, its centre in {e}; with `[options] compliance`, its gravity torque "
+        "(and that of the URDF's link masses) deflects the joints", "kg, m",
+        doc_default="none"),
 )
 MODEL_ERROR = Key(
     "model_error", ErrorSizes(("estimate", "none")), "estimate",
@@ -229,6 +237,8 @@ def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
         T_ba=_block(spec, "T_ba", nominal(robot.arm_base, robot.base_frame)),
         T_et=_block(spec, "T_et", nominal(robot.tool_frame, robot.ee)),
         kinematics=chosen,  # type: ignore[arg-type]
+        compliance=spec.options.compliance == "estimate" and not flange,
+        payload=None if spec.robot.payload is None else Payload(*spec.robot.payload),
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
         if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
         hold_gauge=spec.options.hold_gauge,
@@ -329,6 +339,14 @@ class ArmKind(Kind):
                 "`estimates.reduction`); `[parameters.joints.<joint>]` holds or gives priors "
                 "to components"),
             Key("joint_offsets", Flag(), False, 'the old spelling of `kinematics = "offsets"`'),
+            Key("compliance", Text(("none", "estimate")), "none",
+                "`\"estimate\"`: a compliance `c` per joint between {a} and {e} (block `c`, "
+                "rad/(N m)): the joint deflects by `c tau(q)` under the gravity torque `tau` of "
+                "`[robot] payload` and the URDF's link masses at each sample's recorded joints "
+                "(Pinocchio's generalized gravity, gravity along -z of the URDF's root), "
+                "`q + dq + c tau`; with any `kinematics`. A joint whose torque the recording "
+                "does not vary (the base joint about a vertical axis, the last one with the "
+                "payload on its axis) is held at 0 and named in `estimates.reduction`"),
             Key("start", Text(("closed_form", "nominal")), "closed_form",
                 "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
                 "rotate about two axes), or the nominal values (`[parameters]` xyz/rpy, else "
@@ -516,6 +534,15 @@ class ArmKind(Kind):
         """``kinematics`` against ``joint_offsets``, and ``[parameters.joints.<joint>]``
         against the robot: moving joints between {a} and {e}, origins only with placements."""
         kinematics = kinematics_of(spec)
+        if spec.options.compliance == "estimate":
+            if spec.options.measurement == "point":
+                raise error("options", "compliance", 'not with measurement = "point" (a pose '
+                            "measurement only)")
+            if spec.robot.payload is None and not sum(i.mass for i in model.inertias) > 0:
+                raise error("robot", "payload", "missing: compliance needs a gravity torque, "
+                            f"and the links of {spec.urdf.name if spec.urdf else 'the URDF'} "
+                            "have no mass: give what {e} carries, payload = { mass_kg = .., "
+                            "com_m = [..] }")
         if (spec.options.joint_offsets and "options.kinematics" in spec.given
                 and kinematics != "offsets"):
             raise error("options", "joint_offsets", 'is the old spelling of kinematics = '
@@ -605,7 +632,8 @@ class ArmKind(Kind):
         solved.sampling["arm"] = sampling
         solved.noise["arm"] = common.noise_record(spec, samples.noise_summary())
         common.record_time_offset(solved, "arm", samples)
-        solved.estimates = _estimates(cal, calibrator.kinematics != "none")
+        solved.estimates = _estimates(cal, calibrator.kinematics != "none"
+                                      or calibrator.compliant)
         blocks = {"T_ba": cal.result["T_ba"], "T_et": cal.result["T_et"]}
         names = spec.output_options.names
         offsets = None
@@ -767,10 +795,14 @@ def _estimates(cal: Any, kinematic: bool) -> ArmEstimates:
     joint offsets, base-parameter reduction and joint origins (with their perturbation from
     the URDF's) it estimated."""
     result = cal.result
+    compliance = None
+    if getattr(cal, "compliance", None) is not None:
+        c = result[COMPLIANCE]
+        compliance = VectorEstimate.of(cal.compliance, c.std, "rad/(N m)", tuple(c.components))
     return ArmEstimates(
         TransformEstimate.of(result["T_ba"].value, result["T_ba"].std),
         TransformEstimate.of(result["T_et"].value, result["T_et"].std), {},
-        *_geometry(cal, kinematic, perturbation=True))
+        *_geometry(cal, kinematic, perturbation=True), compliance=compliance)
 
 
 def _geometry(cal: Any, kinematic: bool, perturbation: bool

@@ -75,6 +75,9 @@ def validate(spec: ArmSpec, error: ErrorAt, kinematics: str) -> None:
         key = "kinematics" if "options.kinematics" in spec.given else "joint_offsets"
         raise error("options", key, f'"{kinematics}" needs joint states and a robot model; '
                     'with flange poses (ee_topic or ee_tf) only kinematics = "none"')
+    if spec.options.compliance != "none":
+        raise error("options", "compliance", "needs joint states and a robot model (the "
+                    "gravity torques); not with flange poses (ee_topic or ee_tf)")
     if spec.options.measurement != "pose":
         raise error("options", "measurement", "flange poses (ee_topic or ee_tf) are read with "
                     'a tool pose, measurement = "pose"')

@@ -27,7 +27,8 @@ class ArmEstimates(Estimates):
     {e} (m; ``markers``: by its offset's name, ``r_e_me`` for the one marker, ``r_e_<name>``
     for several, result.json's keys after ``T_ba``); with its geometry calibrated the joint
     offsets ``dq`` (rad) and those held at zero, the base-parameter reduction and the joints'
-    calibrated URDF origins."""
+    calibrated URDF origins; with ``compliance`` each joint's compliance ``c`` (rad/(N m),
+    0 where held)."""
 
     T_ba: TransformEstimate
     T_et: TransformEstimate | None = None
@@ -36,6 +37,7 @@ class ArmEstimates(Estimates):
     dq_held: NamesEstimate | None = None
     reduction: ReductionEstimate | None = None
     placements: PlacementsEstimate | None = None
+    compliance: VectorEstimate | None = None
 
     def entries(self) -> Iterator[tuple[str, Estimate]]:
         """As :meth:`Estimates.entries`, each marker's offset under its own name."""

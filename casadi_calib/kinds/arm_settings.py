@@ -56,6 +56,8 @@ class ArmRobot:
     """The names on the joints topic in the model's coordinate order; empty: the model's."""
     fixed_joints: Mapping[str, float]
     """Model coordinates held at a value (rad, m), not read from the messages."""
+    payload: tuple[float, tuple[float, float, float]] | None
+    """What {e} carries: ``(mass_kg, com_m)``, its centre in {e} (kg, m); ``None``: nothing."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class ArmOptions:
     """The arm's own geometry estimated too: none, joint offsets, or offsets and placements."""
     joint_offsets: bool
     """The old spelling of ``kinematics = "offsets"``."""
+    compliance: Literal["none", "estimate"]
+    """A compliance per joint estimated (the deflection ``c tau(q)`` under gravity), or none."""
     start: Literal["closed_form", "nominal"]
     """Where the solve starts."""
     hold_gauge: bool

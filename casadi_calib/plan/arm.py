@@ -69,11 +69,13 @@ def tool_in_base(calibrator: ArmCalibrator, q: np.ndarray) -> np.ndarray:
 
 
 def arm_samples(calibrator: ArmCalibrator, q: np.ndarray) -> np.ndarray:
-    """The noise-free samples ``[T_wb, q, T_wt]`` (N, 32 + nv) the calibration reads at ``q``,
-    with ``T_wb = I``."""
+    """The noise-free samples ``[T_wb, q, T_wt[, tau]]`` (N, 32 + nv, or 32 + 2 nv with
+    compliances) the calibration reads at ``q``, with ``T_wb = I``."""
     n = len(q)
     T_wb = np.broadcast_to(np.eye(4), (n, 4, 4))
     T_wt = tool_in_base(calibrator, q)
+    if calibrator.compliant:  # the gravity torques the compliances deflect under
+        return np.hstack([_flat(T_wb), q, _flat(T_wt), calibrator.gravity_torques(q)])
     return np.hstack([_flat(T_wb), q, _flat(T_wt)])
 
 

@@ -167,6 +167,26 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class PayloadMass:
+    """``{ mass_kg = .., com_m = [x, y, z] }``: a point mass (kg, > 0, at most 1000) and its
+    centre (m, default the frame's origin), read as ``(mass_kg, com_m)``, or ``None`` when
+    absent."""
+
+    text: str = "table `{ mass_kg, com_m = [3] }`"
+
+    def read(self, table: Table, name: str, default: Any) -> Any:
+        if not table.has(name):
+            return default
+        t = table.table(name)
+        if not t.has("mass_kg"):
+            raise t.missing("mass_kg", "the payload's mass (kg)")
+        mass = t.number("mass_kg", 0.0, positive=True, within=Range(0.0, 1000.0, open_low=True))
+        com = t.vector("com_m", 3, DISTANCE) or (0.0, 0.0, 0.0)
+        t.finish()
+        return mass, com
+
+
+@dataclass(frozen=True)
 class NumberTable:
     """``{ name = number, ... }``: numbers by name (e.g. joint values), each in ``within``."""
 
