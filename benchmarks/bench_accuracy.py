@@ -520,7 +520,8 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
         draw.plain = P / np.outer(root, root)
         draw.plain_nees = nees_projected(e, draw.plain,
                                          constraint_rows(spec, T_ba_hat, T_et_hat))[0]
-    v = s.validation.get("arm", {})
+    held_out = s.validation.get("arm")
+    v = held_out.to_json() if held_out is not None else {}  # a HeldOut record
     if v.get("position_ratio") is not None:
         draw.heldout = (float(v["position_ratio"]), float(v["rotation_ratio"]))
     return draw

@@ -78,6 +78,21 @@ def test_the_full_example_is_problems_arm_toml_and_takes_the_kinematics_keys(
     assert spec.joints["elbow_joint"].prior_sigma == {"x": 0.0005, "dq": 0.002}
 
 
+def test_the_compliance_fragment_completes_the_full_example(tmp_path: Path) -> None:
+    block = toml_block("## A full example")
+    fragment = toml_block("## Joints that yield under gravity")
+    robot, options = fragment.split("[options]\n")
+    problems = tmp_path / "problems"
+    problems.mkdir()
+    os.symlink(ROOT / "problems" / "recordings", problems / "recordings")
+    os.symlink(ROOT / "problems" / "base.toml", problems / "base.toml")
+    text = block.replace("[robot]\n", robot, 1) + "\n[options]\n" + options
+    (problems / "arm.toml").write_text(text)
+    spec = load_problem(problems / "arm.toml")
+    assert spec.options.compliance == "estimate"
+    assert spec.robot.payload == (5.0, (0.0, 0.0, 0.08))
+
+
 def test_the_panda_tf_example_runs_as_written(tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str]) -> None:
     write_layout("tf", tmp_path)
