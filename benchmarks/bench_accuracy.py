@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import re
 import shutil
 import tempfile
@@ -366,7 +367,7 @@ GROUPS = {
 }
 
 
-LAB: dict[str, Any] = {"name": "noise", "estimate_compliance": False}
+LAB: dict[str, Any] = {"name": "noise", "estimate_compliance": False, "light": False}
 """The simulated lab: ``noise`` (the sensors' noise alone) or ``model-error`` (the robot's own
 error too: a pose error per posture of a size drawn per draw, and joint compliance)."""
 POSTURE_MM, POSTURE_DEG = (0.5, 3.0), (0.05, 0.3)
@@ -414,7 +415,7 @@ def solve_all(files: Sequence[Path]) -> dict[str, Any]:
             solved[path.stem] = None
             continue
         solved[path.stem] = _solve(spec, uses)
-        if spec.kind == "arm":
+        if spec.kind == "arm" and not LAB["light"]:
             solved["arm_given_base"] = _solve(spec, {"base": true_base(path.parent)})
     return solved
 
@@ -493,8 +494,9 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     A = constraint_rows(spec, T_ba, T_et)
     bound = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
                       samples.n_joints, prior, A)
-    shared = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
-                       samples.n_joints, prior, A, shared_base=True)
+    shared = None if LAB["light"] else arm_bound(
+        arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base, samples.n_joints, prior,
+        A, shared_base=True)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
     frames = [k for k, c in enumerate(result.labels) if c.startswith(("T_ba.", "T_et."))]
@@ -505,12 +507,14 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     # every message of the matched holds (mocap stamps on the joints' clock)
     span = hold_bounds(holds)
     base_t = pose_stream(spec.path, "bags", "base_topic").t_ns - offset
-    still = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
-                      counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
+    still = None if LAB["light"] else arm_bound(
+        arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
+        counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
     share = still_share(tool.t_ns - offset, samples.windows, hold_bounds(truth["static_poses"]))
     draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared, still_bound=still,
                 still_share=share)
-    draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
+    if not LAB["light"]:
+        draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
     found = result.model_error.get("tool")
     if found is not None:
         simulated = truth.get("posture_error", [0.0, 0.0])
@@ -738,6 +742,12 @@ def main() -> None:
                         "0.05-0.3 deg per axis, drawn per draw) and compliant joints")
     parser.add_argument("--compliance", type=float, default=1e-5,
                         help="model-error lab: joint compliance, rad / (N m), 5 kg payload")
+    parser.add_argument("--light", action="store_true",
+                        help="the arm's own rows only: no true-base solve, no closed-form peers, "
+                        "no one-base and still-message bounds (about half the time a draw)")
+    parser.add_argument("--pickle", type=Path, help="write every draw's record (to --pool)")
+    parser.add_argument("--pool", type=Path, nargs="+",
+                        help="no draws: print the tables of the --pickle files given, pooled")
     parser.add_argument("--estimate-compliance", action="store_true",
                         help='the arm problem estimates a compliance per joint ([options] '
                         'compliance = "estimate", [robot] payload the simulated 5 kg)')
@@ -750,7 +760,7 @@ def main() -> None:
     parser.add_argument("--arm-poses", type=int, default=POSES["arm"], help="the arm's stops")
     args = parser.parse_args()
     LAB.update(name=args.lab, compliance=args.compliance,
-               estimate_compliance=args.estimate_compliance)
+               estimate_compliance=args.estimate_compliance, light=args.light)
     global TRUE
     moves = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot)
     MOVES.update({p: moves for p in POSES})
@@ -763,10 +773,21 @@ def main() -> None:
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown:
         parser.error(f"unknown kinds {unknown}; expected some of {', '.join(KINDS)}")
-    evaluated = [e for k in kinds for e in ([k, ARM_GIVEN] if k == "arm" else [k])]
+    evaluated = [e for k in kinds
+                 for e in ([k, ARM_GIVEN] if k == "arm" and not args.light else [k])]
     results: dict[str, list[Draw]] = {k: [] for k in evaluated}
     failed: Counter[str] = Counter()
-    for i in range(args.draws):
+    if args.pool:
+        for path in args.pool:
+            with path.open("rb") as f:
+                chunk = pickle.load(f)
+            for kind, draws in chunk["results"].items():
+                results.setdefault(kind, []).extend(draws)
+            failed.update(chunk["failed"])
+            print(f"{path}: {chunk['what']}")
+        evaluated = list(results)
+        args.draws = max(len(d) for d in results.values())
+    for i in range(0 if args.pool else args.draws):
         seed = args.seed + SEED_STRIDE * i
         root = (args.keep / f"seed{seed}") if args.keep else Path(tempfile.mkdtemp(prefix="acc"))
         try:
@@ -784,6 +805,10 @@ def main() -> None:
                 shutil.rmtree(root, ignore_errors=True)
         print(f"draw {i + 1}/{args.draws} (seed {seed}) done", flush=True)
 
+    if args.pickle:
+        with args.pickle.open("wb") as f:
+            pickle.dump({"results": results, "failed": failed,
+                         "what": f"{args.draws} draws, seeds {args.seed} + 4 i, {LAB}"}, f)
     if args.save:
         np.savez(args.save, **{
             f"{kind}/{what}": np.array([getattr(d, what) for d in draws])
