@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.errors import InputError
 from casadi_calib.engine.parameters import SE3Block, sqrt_information
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.residuals import Noise, Observations, Residual
 from casadi_calib.engine.uncertainty import analyse
+from casadi_calib.errors import InputError
 
 SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
 
@@ -328,7 +328,7 @@ def test_a_stack_of_covariances_whitens_each_sample_and_names_a_bad_one() -> Non
     cov = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(4)
     W = sqrt_information(cov, "residual r")
     assert W.shape == (5, 4, 4)
-    for W_i, c in zip(W, cov):
+    for W_i, c in zip(W, cov, strict=True):
         np.testing.assert_allclose(W_i.T @ W_i, np.linalg.inv(c), rtol=1e-9, atol=1e-12)
         assert np.allclose(np.triu(W_i, 1), 0.0)
     np.testing.assert_allclose(sqrt_information(cov[2], "r"), W[2], rtol=1e-14, atol=0)
