@@ -410,3 +410,36 @@ def test_nominal_jacobian_of_the_frames_alone(arm: tuple[Any, str, str, str]) ->
     X = _se3(np.linalg.solve(T_ba, _pin_tool(model, base, ee, qi, {}, T_ba, T_et)))
     np.testing.assert_allclose(np.asarray(J(qi)),
                                -np.hstack([X.inverse().action, np.eye(6)]), atol=1e-12)
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_a_compliance_column_is_its_offsets_times_the_torque(arm: tuple[Any, str, str, str],
+                                                             closed: bool) -> None:
+    """``q + dq + c tau``: the compliances' block ``c`` moves the tool as the offsets times
+    each sample's torque, by the closed form and by AD (central differences of Pinocchio's
+    tool pose in ``q``, times a random torque)."""
+    from casadi_calib.calibrations.arm_kinematics import COMPLIANCE, compliance_block
+
+    model, base, ee, _ = arm
+    rng = np.random.default_rng(6)
+    chain = moving_joints(model, base, ee)
+    dq, _ = parameter_blocks(model, base, ee, "offsets", coordinate_names(model), None)
+    assert dq is not None
+    T_ba, T_et = _random_pose(rng), _random_pose(rng, 0.3)
+    c = compliance_block(model, coordinate_names(model))
+    blocks = [SE3Block("T_ba", T_ba), SE3Block("T_et", T_et), dq, c]
+    names = tuple(b.name for b in blocks)
+
+    def predict(v: Any, q: Any) -> Any:
+        return tool_pose(model, base, ee, v, q, [])
+
+    def chain_columns(v: Any, q: Any, tau: Any) -> Any:
+        return columns(model, base, ee, v, q, names, [], tau)
+
+    J = nominal_jacobian(blocks, model.nv, predict, chain_columns if closed else None)
+    qi, tau = random_q(model, rng), rng.normal(0.0, 30.0, model.nv)  # N m
+    fd = _fd_columns(model, base, ee, {"T_ba": T_ba, "T_et": T_et}, qi, [])
+    expected = -np.hstack([fd, fd[:, 12:] * tau])
+    assert c.name == COMPLIANCE
+    np.testing.assert_allclose(np.asarray(J(qi, tau)), expected, atol=2e-7 * 30.0 * 4)
+    assert chain  # the arm has joints whose compliance moves the tool
