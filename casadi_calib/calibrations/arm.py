@@ -728,17 +728,27 @@ class ArmCalibrator:
             poor = undetermined(self._whitened(Q), labels, frames)
         return tuple(c for c in poor if c not in frames)
 
-    def _limits(self, result: Result, holdable: bool) -> dict[str, float]:
-        """label -> limit (m or rad) of the kinematic components free in ``result``;
-        ``holdable``: only those the solve may hold (no prior, the gauge held)."""
+    def _limits(self, result: Result, holdable: bool,
+                torques: Mapping[str, float] | None = None) -> dict[str, float]:
+        """label -> limit (m or rad; a compliance's rad/(N m)) of the kinematic components
+        free in ``result``; ``holdable``: only those the solve may hold (no prior, the gauge
+        held). A compliance ``c_j`` is limited by its deflection: its 1-sigma times the
+        recording's largest ``|tau_j|`` (``torques``, by label) against the offsets' limit,
+        ``limit = offset / max |tau_j|``: a deflection known worse than an offset is useless."""
         if self.limits is None or not self.offsets:
             return {}
         priors = self._prior_rows(list(result.labels))
         out = {}
         for label in result.labels:
-            if label.startswith(("T_ba.", "T_et.", kin.COMPLIANCE + ".")):
+            if label.startswith(("T_ba.", "T_et.")):
                 continue
             if holdable and (label in priors or not self.hold_gauge):
+                continue
+            if label.startswith(kin.COMPLIANCE + "."):
+                largest = (torques or {}).get(label, 0.0)
+                if largest > 0:
+                    unit = "m" if self._unit(label) == "m/N" else "rad"
+                    out[label] = self.limits.of("dq." + label[2:], unit) / largest
                 continue
             out[label] = self.limits.of(label, self._unit(label))
         return out
@@ -749,32 +759,54 @@ class ArmCalibrator:
         block = next(b for b in self.blocks if b.name == name)
         return str(block.units[list(block.names).index(component)])
 
-    def _sigma_text(self, label: str, sigma: float) -> str:
-        """``label (1-sigma 3.07e+03 mm > 1 mm)``."""
+    def _sigma_text(self, label: str, sigma: float,
+                    torques: Mapping[str, float] | None = None) -> str:
+        """``label (1-sigma 3.07e+03 mm > 1 mm)``; a compliance's as the deflection at its
+        largest torque."""
+        if label.startswith(kin.COMPLIANCE + "."):
+            largest = (torques or {}).get(label, 0.0)
+            prismatic = self._unit(label) == "m/N"
+            scale, unit = (1e3, "mm") if prismatic else (math.degrees(1.0), "deg")
+            limit = (self.limits.of("dq." + label[2:], "m" if prismatic else "rad")
+                     if self.limits else math.nan)
+            return (f"{label} (1-sigma {sigma:.3g} {self._unit(label)}, a deflection of "
+                    f"{scale * sigma * largest:.3g} {unit} at its largest torque "
+                    f"{largest:.3g} {'N' if prismatic else 'N m'} > {scale * limit:.3g} {unit})")
         scale, unit = (1e3, "mm") if self._unit(label) == "m" else (math.degrees(1.0), "deg")
         limit = self.limits.of(label, self._unit(label)) if self.limits else math.nan
         return f"{label} (1-sigma {scale * sigma:.3g} {unit} > {scale * limit:.3g} {unit})"
 
-    def _to_hold(self, result: Result) -> dict[str, float]:
+    def _torque_scale(self, q: np.ndarray) -> dict[str, float]:
+        """``c.<coordinate>`` -> the largest ``|tau|`` (N m, or N) of the recording ``q``;
+        empty without compliances."""
+        if not self.compliant:
+            return {}
+        largest = np.abs(self.gravity_torques(q)).max(axis=0)
+        return {f"{kin.COMPLIANCE}.{c}": float(t)
+                for c, t in zip(self.coordinates, largest, strict=True)}
+
+    def _to_hold(self, result: Result, torques: Mapping[str, float] | None = None
+                 ) -> dict[str, float]:
         """The kinematic components to hold because their 1-sigma exceeds their limit
         (:func:`~casadi_calib.calibrations.identifiable.above_limits`, at ``result``'s
         covariance): label -> that 1-sigma."""
-        limits = self._limits(result, holdable=True)
+        limits = self._limits(result, holdable=True, torques=torques)
         if not limits:
             return {}
         return above_limits(result.covariance, result.labels, limits)
 
-    def _with_weak_kinematics(self, result: Result) -> Result:
+    def _with_weak_kinematics(self, result: Result,
+                              torques: Mapping[str, float] | None = None) -> Result:
         """``result`` weak, naming each kinematic component still above its limit (one with a
         prior, or with ``hold_gauge=False``, or after :data:`HOLD_ROUNDS`)."""
-        limits = self._limits(result, holdable=False)
+        limits = self._limits(result, holdable=False, torques=torques)
         std = np.sqrt(np.abs(np.diag(np.asarray(result.covariance, dtype=float))))
         over = [(c, float(std[k])) for k, c in enumerate(result.labels)
                 if c in limits and not std[k] <= limits[c]]
         if not over:
             return result
         message = ("kinematic parameters above their limits (weakly determined): "
-                   + ", ".join(self._sigma_text(c, s) for c, s in over)
+                   + ", ".join(self._sigma_text(c, s, torques) for c, s in over)
                    + "; record postures that move these joints further (`casadi-calib plan`), "
                    "or hold them ([parameters.joints.<joint>] fixed)")
         warn(message, WeakParameterWarning, stacklevel=3)
@@ -1223,10 +1255,11 @@ class ArmCalibrator:
         # Parameters above their limits are held and the problem solved again without them
         # (the last solve's warnings are the result's).
         uncertain: dict[str, float] = {}
+        torques = self._torque_scale(Q)
         with collecting() as notices:
             result, found = attempt(problem, sampled)
         for _ in range(HOLD_ROUNDS):
-            more = self._to_hold(result)
+            more = self._to_hold(result, torques)
             if not more:
                 break
             uncertain.update(more)
@@ -1235,15 +1268,16 @@ class ArmCalibrator:
                 result, found = attempt(problem, problem.sample({"tool": observations(theta)}))
         for notice in notices:
             warn(notice.message, notice.category, stacklevel=2)
-        result = self._with_weak_kinematics(result)
+        result = self._with_weak_kinematics(result, torques)
         with blas.one_thread():
             poor = self._undetermined(result)
         if uncertain:
             warn(
                 "kinematic parameters whose 1-sigma exceeded their limit (the recording "
                 "determines them too poorly to be used): "
-                + ", ".join(self._sigma_text(c, s) for c, s in uncertain.items())
-                + "; held at the URDF's values and solved again without them; record postures "
+                + ", ".join(self._sigma_text(c, s, torques) for c, s in uncertain.items())
+                + "; held at the URDF's values (a compliance at 0) and solved again without "
+                "them; record postures "
                 "that move these joints further (`casadi-calib plan`) to estimate them",
                 IdentifiabilityWarning,
                 stacklevel=2,

@@ -13,6 +13,9 @@ from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.uncertainty import Identifiability
 from casadi_calib.engine.variance import ModelError
 
+SMALL_UNITS = {"rad/(N m)": (1e6, "urad/(N m)"), "m/N": (1e6, "um/N")}
+"""Units whose values are small (a joint's compliance, 1e-6-1e-4 rad/(N m)), shown scaled."""
+
 
 @dataclass(frozen=True)
 class BlockEstimate:
@@ -63,6 +66,9 @@ class BlockEstimate:
                 out.append((name, float(s) * 1e3, "mm"))
             elif unit == "rad":
                 out.append((name, float(np.degrees(s)), "deg"))
+            elif unit in SMALL_UNITS:
+                scale, shown = SMALL_UNITS[unit]
+                out.append((name, float(s) * scale, shown))
             else:
                 out.append((name, float(s), unit))
         return out

@@ -24,7 +24,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations.validation import HeldOut
-from casadi_calib.engine.result import BlockEstimate, TermResiduals
+from casadi_calib.engine.result import SMALL_UNITS, BlockEstimate, TermResiduals
 from casadi_calib.outputs import svg
 from casadi_calib.outputs.calibration_files import atomic_write
 from casadi_calib.outputs.folders import process_umask
@@ -122,7 +122,8 @@ def _estimates(solved: Solved) -> str:
                 names = list(block.components)
                 stds = list(block.std)
                 units = [(1e3, "mm") if u == "m" else (float(np.degrees(1.0)), "deg")
-                         if u == "rad" else (1.0, u or "1") for u in block.units]
+                         if u == "rad" else SMALL_UNITS.get(u, (1.0, u or "1"))
+                         for u in block.units]
             held = set(block.fixed)
             fixed = [c in held for c in (("x", "y", "z", "rx", "ry", "rz") if block.kind == "se3"
                                          else ("rx", "ry", "rz") if block.kind == "so3"

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from casadi_calib.engine.result import BlockEstimate
+from casadi_calib.engine.result import SMALL_UNITS, BlockEstimate
 from casadi_calib.outputs.calibration_files import GIMBAL_MARGIN
 from casadi_calib.outputs.provenance import FitQuality, fit_quality
 from casadi_calib.records.estimates import FloatArray
@@ -56,7 +56,8 @@ def _block_line(solve: str, b: BlockEstimate) -> str:
         return f"{solve}.{b.name}: " + "; ".join(parts) + gimbal_note(b)
     items = []
     for (c, s, unit), v in zip(b.std_display(), np.asarray(b.value, float).ravel(), strict=True):
-        scale = 1e3 if unit == "mm" else float(np.degrees(1.0)) if unit == "deg" else 1.0
+        scale = (1e3 if unit == "mm" else float(np.degrees(1.0)) if unit == "deg"
+                 else next((k for k, u in SMALL_UNITS.values() if u == unit), 1.0))
         items.append(f"{c} {scale * v:+.4f} {unit} (fixed)" if c in held
                      else f"{c} {scale * v:+.4f} ± {s:.4f} {unit}")
     return f"{solve}.{b.name}: " + ", ".join(items)

@@ -514,3 +514,44 @@ def test_without_compliance_in_the_truth_the_estimate_is_consistent_with_zero(ur
     errors, sigmas, _ = _compliance_draws(ur10, "none", {}, 30, 2801)
     chi2 = float(np.sum((errors / sigmas) ** 2))
     assert chi2_quantile(5e-4, errors.size) < chi2 < chi2_quantile(1 - 5e-4, errors.size)
+
+
+def test_a_compliance_whose_deflection_is_known_worse_than_an_offset_is_held(ur10: Any
+                                                                            ) -> None:
+    """The limit of ``c_j`` is the offsets' divided by the recording's largest ``|tau_j|``
+    (the simulator's ``J_p^T m g``): with it between the largest and the second largest
+    deflection 1-sigma, that one compliance alone is held, and said."""
+    from casadi_calib.calibrations.arm_kinematics import KinematicLimits
+    from casadi_calib.errors import IdentifiabilityWarning
+    from casadi_calib.robot.gravity import Payload
+    from casadi_calib.robot.model import coordinate_names
+
+    rng = np.random.default_rng(2802)
+    q = np.stack([random_q(ur10, rng, angle=2.0) for _ in range(12)])
+    q_fk = ca.SX.sym("q", ur10.nv)
+    fk = ca.Function("fk", [q_fk], [fk_expression(ur10, "ee", q_fk, base="base_link")])
+    q_true = q + _deflection(ur10, q, C_TRUE)
+    T = np.asarray(fk.map(len(q))(q_true.T)).reshape(4, len(q), 4).transpose(1, 0, 2)
+    noise = lie.transform(lie.so3_exp(SR * rng.normal(size=(len(q), 3))),
+                          SP * rng.normal(size=(len(q), 3)))
+    T = T_BA @ T @ T_ET @ noise
+    options = dict(arm_base="base_link", ee="ee", compliance=True, payload=Payload(5.0),
+                   T_ba=T_BA, T_et=T_ET, sigma_position=SP, sigma_rotation=SR, backend="vm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        free = ArmCalibrator(ur10, limits=None, **options).solve(q, T)
+    names = coordinate_names(ur10)
+    largest = np.abs(_deflection(ur10, q, dict.fromkeys(names, 1.0))).max(axis=0)
+    c = free.result["c"]
+    deflection = {f"c.{n}": float(c.std[k]) * largest[k] for k, n in enumerate(names)
+                  if n in C_TRUE}
+    first, second = sorted(deflection.values())[-1:-3:-1]
+    limit = 0.5 * (first + second)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        held = ArmCalibrator(ur10, limits=KinematicLimits(offset=limit), **options).solve(q, T)
+    worst = max(deflection, key=lambda k: deflection[k])
+    assert set(held.reduction.held_uncertain) == {worst}
+    assert held.compliance is not None and held.compliance[names.index(worst[2:])] == 0.0
+    said = [str(w.message) for w in seen if issubclass(w.category, IdentifiabilityWarning)]
+    assert any(worst in s and "a deflection of" in s for s in said), said
