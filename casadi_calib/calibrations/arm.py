@@ -1154,7 +1154,8 @@ class ArmCalibrator:
         problem = self._problem_holding(held) if held else self.problem
         if self.offsets:  # before any solve: enough samples for the parameters retained
             kin.check_sample_count(n, len(problem.labels),
-                                   sum(len(b.free) for b in self.blocks[:2]), self.kinematics)
+                                   sum(len(b.free) for b in self.blocks[:2]), self.kinematics,
+                                   self.compliant)
         sampled = problem.sample({"tool": observations(theta)})
         # The samples prepared for the solve, with their summary (kept with sampled).
         arrays = problem.evaluator(sampled).terms["tool"][1]

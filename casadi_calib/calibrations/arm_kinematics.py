@@ -304,7 +304,8 @@ def held_offsets_block(model: Any) -> VectorBlock:
                        fixed=list(names))
 
 
-def check_sample_count(samples: int, parameters: int, frames: int, kinematics: str) -> None:
+def check_sample_count(samples: int, parameters: int, frames: int, kinematics: str,
+                       compliance: bool = False) -> None:
     """:class:`~casadi_calib.errors.DataError` before the solve unless the samples leave at
     least as many degrees of freedom as the parameters retained (frames included):
     ``6 N - p >= p``, i.e. ``N >= p / 3`` pose samples for ``p`` parameters. Fewer, and the
@@ -320,6 +321,9 @@ def check_sample_count(samples: int, parameters: int, frames: int, kinematics: s
               if kinematics == "placements" else
               "hold joints ([parameters.joints.<joint>] fixed = [\"dq\"]), or kinematics "
               '= "none"')
+    if compliance:
+        advice = ('compliance = "none"' if kinematics == "none"
+                  else advice + ', or compliance = "none"')
     raise DataError(
         f"{samples} samples give {residuals} residuals for {parameters} retained parameters "
         f"(T_ba and T_et {frames}, the arm's {parameters - frames}, kinematics "

@@ -555,3 +555,18 @@ def test_a_compliance_whose_deflection_is_known_worse_than_an_offset_is_held(ur1
     assert held.compliance is not None and held.compliance[names.index(worst[2:])] == 0.0
     said = [str(w.message) for w in seen if issubclass(w.category, IdentifiabilityWarning)]
     assert any(worst in s and "a deflection of" in s for s in said), said
+
+
+def test_too_few_postures_for_the_compliances_say_so(ur10: Any) -> None:
+    """12 frame components and 4 compliances need 6 N - 16 >= 16: 5 postures are refused, on
+    one line that names the compliances' own way out."""
+    from casadi_calib.errors import DataError
+    from casadi_calib.robot.gravity import Payload
+
+    cal = ArmCalibrator(ur10, arm_base="base_link", ee="ee", compliance=True,
+                        payload=Payload(5.0), T_ba=T_BA, T_et=T_ET, backend="vm")
+    rng = np.random.default_rng(2803)
+    q = np.stack([random_q(ur10, rng) for _ in range(5)])
+    T = T_BA @ np.stack([pinocchio_pose(ur10, "ee", qi, base="base_link") for qi in q]) @ T_ET
+    with pytest.raises(DataError, match=r'16 retained parameters.*compliance = "none"'):
+        cal.solve(q, T)
