@@ -45,6 +45,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "outputs/folders": ("tests/test_batch.py",),
     "outputs/json_data": ("tests/outputs/test_json.py", "tests/test_batch.py"),
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
+    "robot/gravity": ("tests/robot/test_gravity.py",
+                      "tests/calibrations/test_kinematic_calibration.py"),
     "pipeline": ("tests/kinds/test_registry.py", "tests/test_batch.py",
                  "tests/simulate/test_layouts.py"),
     "outputs/provenance": ("tests/engine/test_quality_estimated_noise.py", "tests/test_batch.py",
