@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import re
 import shutil
 import tempfile
@@ -74,10 +75,11 @@ import pinocchio as pin
 from scipy import stats
 
 import casadi_calib
-from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
+from casadi_calib.calibrations.zero_pose import ZeroPose, apply_zero_pose, recorded_to_raw
 from casadi_calib.errors import CalibError
 from casadi_calib.io import JointTopic, PoseTopic, Recording
 from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.simulate import MotionProfile, default_model
 from casadi_calib.simulate.config import RobotTruth
 from casadi_calib.simulate.scenarios import MOTION, POSES, SMALL, write_examples
@@ -365,7 +367,7 @@ GROUPS = {
 }
 
 
-LAB: dict[str, Any] = {"name": "noise"}
+LAB: dict[str, Any] = {"name": "noise", "estimate_compliance": False, "light": False}
 """The simulated lab: ``noise`` (the sensors' noise alone) or ``model-error`` (the robot's own
 error too: a pose error per posture of a size drawn per draw, and joint compliance)."""
 POSTURE_MM, POSTURE_DEG = (0.5, 3.0), (0.05, 0.3)
@@ -389,7 +391,17 @@ def simulate_draw(seed: int, kinds: Sequence[str], root: Path) -> list[Path]:
                            motion=MOVES, poses=STOPS)
     for path in files:
         text = path.read_text()
-        path.write_text(re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M))
+        text = re.sub(r"^\[noise\]\n(?:(?!\[)[^\n]*\n)*", "", text, flags=re.M)
+        if LAB["estimate_compliance"] and path.stem == "arm":
+            # the payload the simulator deflects the joints with (RobotTruth.payload_kg, at
+            # the flange's origin), and a compliance per joint estimated
+            mass = RobotTruth().payload_kg
+            text = re.sub(r"^\[robot\]\n", f"[robot]\npayload = {{ mass_kg = {mass} }}\n",
+                          text, count=1, flags=re.M)
+            text = text.rstrip("\n") + '\n\n[options]\ncompliance = "estimate"\n'
+            if text.count("[options]") != 1:
+                raise RuntimeError("bench: the arm example has an [options] table already")
+        path.write_text(text)
     return files
 
 
@@ -403,7 +415,7 @@ def solve_all(files: Sequence[Path]) -> dict[str, Any]:
             solved[path.stem] = None
             continue
         solved[path.stem] = _solve(spec, uses)
-        if spec.kind == "arm":
+        if spec.kind == "arm" and not LAB["light"]:
             solved["arm_given_base"] = _solve(spec, {"base": true_base(path.parent)})
     return solved
 
@@ -449,11 +461,10 @@ def constraint_rows(spec: Any, T_ba: np.ndarray, T_et: np.ndarray) -> np.ndarray
     return np.array(rows) if rows else None
 
 
-def true_base(root: Path) -> dict[str, Any]:
+def true_base(root: Path) -> BaseExports:
     """The exports of a perfect base calibration: the zero pose ``Z = T_vb^-1 = T_bv``."""
-    T_bv = _json(root / "recordings" / "arm.truth.json")["T_bv"]
-    return {"zero_pose": {"T": T_bv, "covariance": np.zeros((6, 6)).tolist()},
-            "active_zero_pose": np.eye(4).tolist()}
+    T_bv = np.asarray(_json(root / "recordings" / "arm.truth.json")["T_bv"], dtype=float)
+    return BaseExports(zero_pose=ZeroPose(T_bv, np.zeros((6, 6))), active_zero_pose=np.eye(4))
 
 
 def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
@@ -483,37 +494,44 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     A = constraint_rows(spec, T_ba, T_et)
     bound = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
                       samples.n_joints, prior, A)
-    shared = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
-                       samples.n_joints, prior, A, shared_base=True)
+    shared = None if LAB["light"] else arm_bound(
+        arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base, samples.n_joints, prior,
+        A, shared_base=True)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
-    P = np.asarray(result.covariance)
+    frames = [k for k, c in enumerate(result.labels) if c.startswith(("T_ba.", "T_et."))]
+    if len(frames) != 12:
+        raise RuntimeError(f"bench: {len(frames)} free components of T_ba and T_et, not 12")
+    P = np.asarray(result.covariance)[np.ix_(frames, frames)]  # without the compliances
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
     # every message of the matched holds (mocap stamps on the joints' clock)
     span = hold_bounds(holds)
     base_t = pose_stream(spec.path, "bags", "base_topic").t_ns - offset
-    still = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
-                      counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
+    still = None if LAB["light"] else arm_bound(
+        arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
+        counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
     share = still_share(tool.t_ns - offset, samples.windows, hold_bounds(truth["static_poses"]))
     draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared, still_bound=still,
                 still_share=share)
-    draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
+    if not LAB["light"]:
+        draw.peers = arm_peers(arm, samples, base, T_ba, T_et, joints)
     found = result.model_error.get("tool")
     if found is not None:
         simulated = truth.get("posture_error", [0.0, 0.0])
         draw.model_error = np.array([found.sigma, found.variance_std, simulated])
         f = getattr(found, "variance_factors", None)
-        root = np.sqrt(np.ones(len(P)) if f is None else np.asarray(f))
+        root = np.sqrt(np.ones(len(P)) if f is None else np.asarray(f)[frames])
         draw.plain = P / np.outer(root, root)
         draw.plain_nees = nees_projected(e, draw.plain,
                                          constraint_rows(spec, T_ba_hat, T_et_hat))[0]
-    v = s.validation.get("arm", {})
+    held_out = s.validation.get("arm")
+    v = held_out.to_json() if held_out is not None else {}  # a HeldOut record
     if v.get("position_ratio") is not None:
         draw.heldout = (float(v["position_ratio"]), float(v["rotation_ratio"]))
     return draw
 
 
-def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.ndarray,
+def arm_peers(arm: ArmModel, samples: Any, base: BaseExports, T_ba: np.ndarray,
               T_et: np.ndarray, joints: Sequence[str]) -> dict[str, np.ndarray]:
     """OpenCV's closed forms on the package's windows and base poses.
 
@@ -523,9 +541,10 @@ def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.nda
     Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
     ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
     is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
-    zero = base["zero_pose"]
-    raw = recorded_to_raw(samples.T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-    T_wb = apply_zero_pose(raw, np.asarray(zero["T"]))
+    active = base.active_zero_pose
+    raw = recorded_to_raw(samples.T_wb, np.eye(4) if active is None else np.asarray(active))
+    assert base.zero_pose is not None
+    T_wb = apply_zero_pose(raw, np.asarray(base.zero_pose.T))
     names = list(samples.joint_names)
     q = samples.q_a[:, [names.index(j) for j in joints]]
     T_bt = [inv(b) @ t for b, t in zip(T_wb, samples.T_wt, strict=True)]
@@ -723,6 +742,15 @@ def main() -> None:
                         "0.05-0.3 deg per axis, drawn per draw) and compliant joints")
     parser.add_argument("--compliance", type=float, default=1e-5,
                         help="model-error lab: joint compliance, rad / (N m), 5 kg payload")
+    parser.add_argument("--light", action="store_true",
+                        help="the arm's own rows only: no true-base solve, no closed-form peers, "
+                        "no one-base and still-message bounds (about half the time a draw)")
+    parser.add_argument("--pickle", type=Path, help="write every draw's record (to --pool)")
+    parser.add_argument("--pool", type=Path, nargs="+",
+                        help="no draws: print the tables of the --pickle files given, pooled")
+    parser.add_argument("--estimate-compliance", action="store_true",
+                        help='the arm problem estimates a compliance per joint ([options] '
+                        'compliance = "estimate", [robot] payload the simulated 5 kg)')
     parser.add_argument("--motion", choices=("quintic", "trapezoid"), default=MOTION.shape,
                         help="the moves' profile")
     parser.add_argument("--overshoot", type=float, default=MOTION.overshoot,
@@ -731,7 +759,8 @@ def main() -> None:
                         help="each of the arm's stops (s)")
     parser.add_argument("--arm-poses", type=int, default=POSES["arm"], help="the arm's stops")
     args = parser.parse_args()
-    LAB.update(name=args.lab, compliance=args.compliance)
+    LAB.update(name=args.lab, compliance=args.compliance,
+               estimate_compliance=args.estimate_compliance, light=args.light)
     global TRUE
     moves = dataclasses.replace(MOTION, shape=args.motion, overshoot=args.overshoot)
     MOVES.update({p: moves for p in POSES})
@@ -744,10 +773,21 @@ def main() -> None:
     unknown = sorted(set(kinds) - set(KINDS))
     if unknown:
         parser.error(f"unknown kinds {unknown}; expected some of {', '.join(KINDS)}")
-    evaluated = [e for k in kinds for e in ([k, ARM_GIVEN] if k == "arm" else [k])]
+    evaluated = [e for k in kinds
+                 for e in ([k, ARM_GIVEN] if k == "arm" and not args.light else [k])]
     results: dict[str, list[Draw]] = {k: [] for k in evaluated}
     failed: Counter[str] = Counter()
-    for i in range(args.draws):
+    if args.pool:
+        for path in args.pool:
+            with path.open("rb") as f:
+                chunk = pickle.load(f)
+            for kind, draws in chunk["results"].items():
+                results.setdefault(kind, []).extend(draws)
+            failed.update(chunk["failed"])
+            print(f"{path}: {chunk['what']}")
+        evaluated = list(results)
+        args.draws = max(len(d) for d in results.values())
+    for i in range(0 if args.pool else args.draws):
         seed = args.seed + SEED_STRIDE * i
         root = (args.keep / f"seed{seed}") if args.keep else Path(tempfile.mkdtemp(prefix="acc"))
         try:
@@ -765,6 +805,10 @@ def main() -> None:
                 shutil.rmtree(root, ignore_errors=True)
         print(f"draw {i + 1}/{args.draws} (seed {seed}) done", flush=True)
 
+    if args.pickle:
+        with args.pickle.open("wb") as f:
+            pickle.dump({"results": results, "failed": failed,
+                         "what": f"{args.draws} draws, seeds {args.seed} + 4 i, {LAB}"}, f)
     if args.save:
         np.savez(args.save, **{
             f"{kind}/{what}": np.array([getattr(d, what) for d in draws])
