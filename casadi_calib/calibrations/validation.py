@@ -15,7 +15,7 @@ and a prediction ``p(x)`` from parameters with held-in covariance ``P``, the err
 adjoint of the residual's right perturbations, as its closed-form Jacobian); the other kinds
 use the least-squares average ``S (1 + n_p / n_in)`` (``n_p`` free parameters, ``n_in`` held-in
 samples). :func:`summary` gives the held-out RMS and the RMS the noise model predicts; a held-out
-RMS more than :data:`WARN_RATIO` times the predicted one is a warning (the model, the noise or a
+RMS more than :func:`warn_ratio` times the predicted one is a warning (the model, the noise or a
 sample is wrong).
 
 Units in the result: the arm's position errors in mm and rotation errors in deg (a marker's,
@@ -34,13 +34,26 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations.arm_point import point_covariance
 from casadi_calib.calibrations.chain import residual_covariance
+from casadi_calib.engine.chi2 import chi2_quantile
 from casadi_calib.errors import CalibError, silenced
 
 LOO_MAX_SAMPLES = 30
 """Leave-one-window-out up to this many samples; k-fold above."""
 K_FOLDS = 10
 WARN_RATIO = 2.0
-"""Held-out RMS above this multiple of the predicted RMS is a warning."""
+"""Held-out RMS above this multiple of the predicted RMS is a warning (with enough samples:
+:func:`warn_ratio`)."""
+WARN_PROBABILITY = 0.999
+"""Few held-out samples warn only beyond this quantile of their ratio (:func:`warn_ratio`)."""
+
+
+def warn_ratio(k: int) -> float:
+    """The held-out RMS ratio above which a group of ``k`` held-out numbers (samples times the
+    group's components) warns: :data:`WARN_RATIO`, or ``sqrt(chi2_0.999(k) / k)`` when that is
+    larger, so that chance alone warns in at most 0.1 % of correct fits (``ratio^2 ~ chi2(k) /
+    k`` for independent, isotropic errors): 3.29 for k = 1, 2.63 for 2, 2.33 for 3, 2.0 from
+    about k = 6 on."""
+    return max(WARN_RATIO, float(np.sqrt(chi2_quantile(WARN_PROBABILITY, k) / k)))
 
 
 def chi2_per_dof(result: Any) -> float | None:
@@ -209,7 +222,7 @@ def summary(
 ) -> HeldOut:
     """result.json's ``validation``: per group (name -> (component indices, scale, unit)) the
     held-out RMS of the error's norm, the RMS the noise model predicts and their ratio; each
-    sample's errors; a warning when a ratio exceeds :data:`WARN_RATIO`, and one when folds
+    sample's errors; a warning when a ratio exceeds :func:`warn_ratio`, and one when folds
     were skipped (``reasons``: their errors, the first is named). With ``variance_factor``
     (the full fit's chi2/dof) also the prediction of the noise model scaled to the fit's
     residuals."""
@@ -237,7 +250,8 @@ def summary(
             # the noise model rescaled by the fit's chi2/dof: what the residuals say the noise is
             fitted = float(predicted * np.sqrt(variance_factor))
         found.append(HeldOutGroup(name, unit, rms, predicted, ratio, fitted))
-        if ratio is not None and ratio > WARN_RATIO:
+        counted = int(np.isfinite(norm).sum()) * len(ix)
+        if ratio is not None and ratio > warn_ratio(counted):
             warnings.append(
                 f"held-out {name} error {rms:.3g} {unit} RMS is {ratio:.1f} times what the noise "
                 f"model predicts ({predicted:.3g} {unit}): the model, the noise sigmas or some "

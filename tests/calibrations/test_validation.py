@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
@@ -24,6 +25,7 @@ from casadi_calib.calibrations.validation import (
     summary,
     validate_arm,
     validate_samples,
+    warn_ratio,
 )
 from casadi_calib.errors import CalibError
 from casadi_calib.robot.model import bundled_urdf, load_urdf
@@ -360,3 +362,27 @@ def test_folds_start_where_the_full_solve_starts() -> None:
     (warning,) = failed["warnings"]
     assert warning.startswith(f"no held-out validation: none of the {K_FOLDS} folds")
     assert "closed-form start" in warning
+
+
+def test_few_held_out_samples_warn_only_beyond_their_chance_range() -> None:
+    """The base_yaw bundled case: two drives, each held out once, each off by the same 2.04
+    predicted sigmas. For k held-out numbers ``ratio^2 ~ chi2(k) / k``; the warning needs
+    the ratio above ``max(2, sqrt(chi2_0.999(k) / k))`` (scipy.stats): 2.63 for k = 2, so 2.04
+    is chance (P = 1.5 %) and 2.7 warns; with 30 samples of 3 components the 2.0 floor holds."""
+    assert warn_ratio(2) == pytest.approx(np.sqrt(stats.chi2.ppf(0.999, 2) / 2), rel=1e-9)
+    assert warn_ratio(1) == pytest.approx(3.2905, abs=1e-4)
+    assert warn_ratio(90) == WARN_RATIO == 2.0
+    groups = {"direction": ([0], 1.0, "deg")}
+    covs = np.full((2, 1, 1), 1.0)
+    for ratio, warns in ((2.04, False), (2.7, True)):
+        errors = np.array([[ratio], [-ratio]])
+        doc = summary("leave-one-drive-out", errors, covs, 0, groups, ("theta",)).to_json()
+        assert doc["direction_ratio"] == pytest.approx(ratio, rel=1e-12)
+        assert bool(doc["warnings"]) is warns, doc["warnings"]
+    # many samples: 2.1 predicted sigmas warns (the floor), 1.9 does not
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(30, 1))
+    z /= np.sqrt(np.mean(z**2))
+    for ratio, warns in ((2.1, True), (1.9, False)):
+        doc = summary("x", ratio * z, np.ones((30, 1, 1)), 0, groups, ("theta",)).to_json()
+        assert bool(doc["warnings"]) is warns
