@@ -137,6 +137,50 @@ def test_linear_gaussian_matches_closed_form() -> None:
     np.testing.assert_allclose(result["x"].covariance, np.linalg.inv(info), rtol=0, atol=1e-9)
 
 
+def test_a_block_shared_by_several_terms_is_one_parameter_with_their_joint_covariance() -> None:
+    """Two recordings (terms) share the block s; each has its own block (u, w). Linear:
+    term a r = y - s0 - s1 t - u, term b (2 rows) r = z - [s0 + w; s1 t], each sigma its own.
+    The shared block is one parameter (nx = 4, not one copy per sample or term); estimate and
+    covariance against numpy's weighted linear least squares on the stacked rows."""
+    rng = np.random.default_rng(31)
+    n_a, n_b, sig_a, sig_b = 25, 40, 0.05, np.array([0.02, 0.1])
+    truth = np.array([0.7, -1.3, 0.4, -0.25])  # s0, s1, u, w
+    t_a, t_b = rng.uniform(-2, 2, n_a), rng.uniform(-2, 2, n_b)
+    y = truth[0] + truth[1] * t_a + truth[2] + sig_a * rng.normal(size=n_a)
+    z = np.column_stack([np.full(n_b, truth[0] + truth[3]), truth[1] * t_b])
+    z += sig_b * rng.normal(size=(n_b, 2))
+    a = Residual("a", ("s", "u"), 2, 1,
+                 lambda v, d: d[1] - v["s"][0] - v["s"][1] * d[0] - v["u"][0],
+                 Noise(sigma=[sig_a]))
+    b = Residual("b", ("s", "w"), 3, 2,
+                 lambda v, d: ca.vertcat(d[1] - v["s"][0] - v["w"][0], d[2] - v["s"][1] * d[0]),
+                 Noise(sigma=sig_b))
+    blocks = [VectorBlock("s", np.zeros(2), names=("s0", "s1")),
+              VectorBlock("u", np.zeros(1), names=("u",)),
+              VectorBlock("w", np.zeros(1), names=("w",))]
+    problem = Problem(blocks, [a, b], [Constraint.named("u.u", equals=truth[2])])
+    assert problem.layout.nx == 4 and problem.labels == ["s.s0", "s.s1", "u.u", "w.w"]
+    result = problem.solve({"a": np.column_stack([t_a, y]), "b": np.column_stack([t_b, z])})
+    # numpy: rows whitened, u known (the equality constraint: u's column removed, its value
+    # moved to the right-hand side); unknowns s0, s1, w
+    J = np.vstack([np.column_stack([np.ones(n_a), t_a, np.zeros(n_a)]) / sig_a,
+                   np.column_stack([np.ones(n_b), np.zeros(n_b), np.ones(n_b)]) / sig_b[0],
+                   np.column_stack([np.zeros(n_b), t_b, np.zeros(n_b)]) / sig_b[1]])
+    rhs = np.r_[(y - truth[2]) / sig_a, z[:, 0] / sig_b[0], z[:, 1] / sig_b[1]]
+    x_star = np.linalg.lstsq(J, rhs, rcond=None)[0]
+    cov = np.linalg.inv(J.T @ J)
+    got = np.r_[result["s"].value, result["w"].value]
+    np.testing.assert_allclose(got, x_star, rtol=0, atol=1e-9)
+    P = result.covariance[np.ix_([0, 1, 3], [0, 1, 3])]
+    np.testing.assert_allclose(P, cov, rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(result.covariance[2], 0.0, rtol=0, atol=1e-12)  # u held
+    # term b's rows inform s0 through w only: s0's variance is that of term a with u known
+    # and s1 shared, less than term a alone gives
+    alone = Problem(blocks[:2], [a], [Constraint.named("u.u", equals=truth[2])]).solve(
+        {"a": np.column_stack([t_a, y])})
+    assert result["s"].std[1] < alone["s"].std[1]
+
+
 def test_bounds_and_equality_constraints_hold() -> None:
     rng = np.random.default_rng(13)
     T_true = random_pose(rng)
