@@ -35,6 +35,7 @@ from casadi_calib.calibrations.planar import (
     ROTATION_SIGMAS,
     SIGMA_POSITION,
     SIGMA_ROTATION,
+    EngineFit,
     checked_poses,
     flat_poses,
     pose_covariances,
@@ -66,6 +67,8 @@ class BaseCentre:
     r_v_bv_note: np.ndarray
     yaw_span: float
     determined: bool
+    fit: EngineFit | None = None
+    """The engine problem, weighted samples and nominal values solved (None: not solved here)."""
 
     def r_b_vb(self, C_bv: np.ndarray) -> np.ndarray:
         """``r_b^vb = -C_bv r_v^bv``: the translation of the zero pose (the note's warning)."""
@@ -205,13 +208,11 @@ def calibrate_base_centre(
         cov = J @ S @ J.transpose(0, 2, 1)
     centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
     problem = _centre_problem(planar, float(height), loss or Loss())
-    result = problem.solve(
-        {"centre": Observations(flat_poses(T), covariance=np.ascontiguousarray(cov[:, :m, :m]),
-                                noise_dof=math.inf if covariance is None else noise_dof,
-                                noise_source="pose")},
-        nominal={"r_v_bv": start, "r_w_bw": centre_w},
-        gate=gate,
-    )
+    data = {"centre": Observations(flat_poses(T), covariance=np.ascontiguousarray(cov[:, :m, :m]),
+                                   noise_dof=math.inf if covariance is None else noise_dof,
+                                   noise_source="pose")}
+    nominal = {"r_v_bv": start, "r_w_bw": centre_w}
+    result = problem.solve(data, nominal=nominal, gate=gate)
     est = result["r_v_bv"]
     r = np.asarray(est.value).ravel()
     return BaseCentre(
@@ -222,4 +223,5 @@ def calibrate_base_centre(
         start,
         span,
         determined,
+        EngineFit(problem, data, nominal),
     )

@@ -51,6 +51,7 @@ from casadi_calib.calibrations.planar import (
     DRIVE_SIGMAS,
     SIGMA_POSITION,
     SIGMA_ROTATION,
+    EngineFit,
     checked_poses,
     pose_covariances,
     wrap,
@@ -78,6 +79,8 @@ class BaseYaw:
     std: float
     theta_note: float
     drive_angles: tuple[np.ndarray, ...]
+    fit: EngineFit | None = None
+    """The engine problem, weighted samples and nominal values solved (None: not solved here)."""
 
     @property
     def C_bv(self) -> np.ndarray:
@@ -378,4 +381,5 @@ def calibrate_base_yaw(
                                         noise_dof=dof, noise_source="pose")
     result = problem.solve(observed, nominal=nominal, gate=gate)
     theta = float(wrap(result["theta"].value[0]))
-    return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles)
+    return BaseYaw(result, theta, float(result["theta"].std[0]), theta0, angles,
+                   EngineFit(problem, observed, nominal))

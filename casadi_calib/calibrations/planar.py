@@ -3,11 +3,14 @@ that say a recording cannot determine the base (note sec. 3). Angles in rad, pos
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.engine.problem import Problem
 from casadi_calib.errors import (
     DataError,
     IdentifiabilityError,
@@ -15,6 +18,19 @@ from casadi_calib.errors import (
     InputError,
     warn,
 )
+
+
+@dataclass(frozen=True)
+class EngineFit:
+    """One base calibration as the engine solved it: its ``problem``, its samples per residual
+    term (``data``: arrays or Observations, each weighted as for the solve) and the blocks'
+    ``nominal`` values it was solved about: what a joint problem
+    (:mod:`~casadi_calib.calibrations.robot`) takes the base's terms from."""
+
+    problem: Problem
+    data: Mapping[str, Any]
+    nominal: Mapping[str, Any]
+
 
 SIGMA_POSITION = 5e-4
 SIGMA_ROTATION = 1e-3

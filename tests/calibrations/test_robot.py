@@ -1,0 +1,187 @@
+"""The whole robot in one solve (calibrations/robot.py): base yaw, centre and the arm's frames
+on simulated Vicon poses with known truth; the joint covariance against finite differences of
+an independent numpy/Pinocchio model of every residual."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.calibrations.base_centre import calibrate_base_centre
+from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
+from casadi_calib.calibrations.chain import residual_covariance
+from casadi_calib.calibrations.robot import RobotCalibration, calibrate_robot
+from casadi_calib.engine.parameters import SE3Block
+
+SP, SR = 5e-4, 1e-3  # m, rad: each pose's (window mean's) noise per axis
+S = np.diag([SP**2] * 3 + [SR**2] * 3)
+THETA, R_V_BV = 0.12, np.array([0.06, -0.04, -0.32])
+T_BA = pin.exp6(np.array([0.30, -0.10, 0.55, 0.02, -0.03, 1.2])).homogeneous
+T_ET = pin.exp6(np.array([0.01, 0.02, 0.15, 0.1, -0.05, 0.3])).homogeneous
+
+
+def planar(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = pin.utils.rpyToMatrix(0.0, 0.0, yaw)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+T_VB = planar(R_V_BV[0], R_V_BV[1], THETA, R_V_BV[2])
+
+
+def measure(rng: np.random.Generator, T: np.ndarray) -> np.ndarray:
+    """``T exp(n)``, ``n ~ N(0, S)`` (right perturbation, [v; w])."""
+    return np.asarray(T @ pin.exp6(rng.normal(size=6) * np.sqrt(np.diag(S))).homogeneous)
+
+
+def recordings(rng: np.random.Generator, n_arm: int = 10) -> dict[str, np.ndarray]:
+    T_bv = np.linalg.inv(T_VB)
+    yaws = np.radians(np.arange(0, 330, 40))
+    rotation = np.stack([measure(rng, planar(1.0, 2.0, psi, 0.4) @ T_bv) for psi in yaws])
+    drives = [np.stack([measure(rng, planar(x0 + s * np.cos(h), y0 + s * np.sin(h), h, 0.4)
+                                @ T_bv) for s in np.linspace(0.0, 1.0, 6)])
+              for x0, y0, h in ((0.0, 0.0, 0.3), (2.0, -1.0, 2.0))]
+    T_wb = planar(0.5, -0.2, 0.7, 0.4)
+    T_ae = np.stack([pin.exp6(np.r_[rng.uniform(-0.5, 0.5, 3), rng.uniform(-2, 2, 3)])
+                     .homogeneous for _ in range(n_arm)])
+    T_wt = np.stack([measure(rng, T_wb @ T_BA @ B @ T_ET) for B in T_ae])
+    T_wv = np.stack([measure(rng, T_wb @ T_bv) for _ in range(n_arm)])
+    return {"rotation": rotation, "drive0": drives[0], "drive1": drives[1], "T_ae": T_ae,
+            "T_wt": T_wt, "T_wv": T_wv}
+
+
+def solve(rec: dict[str, np.ndarray], rng: np.random.Generator) -> RobotCalibration:
+    drives = [rec["drive0"], rec["drive1"]]
+    yaw = calibrate_base_yaw(drives, covariances=[np.broadcast_to(S, (len(d), 6, 6))
+                                                  for d in drives])
+    centre = calibrate_base_centre(rec["rotation"], height=R_V_BV[2], covariance=S)
+    assert yaw.fit is not None and centre.fit is not None
+    cov = residual_covariance(rec["T_wv"], rec["T_wt"], S, S)
+    start = {"T_ba": T_BA @ pin.exp6(0.02 * rng.normal(size=6)).homogeneous,
+             "T_et": T_ET @ pin.exp6(0.02 * rng.normal(size=6)).homogeneous,
+             "theta": [yaw.theta_vb], "r_v_bv": centre.r_v_bv}
+    return calibrate_robot(yaw.fit, centre.fit, rec["T_wv"], rec["T_wt"], rec["T_ae"],
+                           T_ba=SE3Block("T_ba", np.eye(4)), T_et=SE3Block("T_et", np.eye(4)),
+                           start=start, cov_tool=cov)
+
+
+def errors(cal: RobotCalibration) -> np.ndarray:
+    """(theta, r_x, r_y, T_ba (6), T_et (6)) of the truth in the estimate's perturbations:
+    ``log(T_hat^-1 T_true)``, ``true - hat`` for the vectors."""
+    return np.r_[THETA - cal.theta_vb, R_V_BV[:2] - np.ravel(cal.result["r_v_bv"].value)[:2],
+                 pin.log6(np.linalg.inv(cal.T_ba) @ T_BA).vector,
+                 pin.log6(np.linalg.inv(cal.T_et) @ T_ET).vector]
+
+
+LABELS = ["theta.theta_vb", "r_v_bv.x", "r_v_bv.y", *[f"T_ba.{c}" for c in
+          ("x", "y", "z", "rx", "ry", "rz")], *[f"T_et.{c}" for c in
+                                                ("x", "y", "z", "rx", "ry", "rz")]]
+
+
+def test_the_joint_estimate_recovers_the_truth_within_its_sigma() -> None:
+    """30 seeded draws: the mean NEES of the 15 shared components (yaw, centre, T_ba, T_et)
+    against 15 within 4 sigma of its mean (sqrt(2 * 15 / 30) = 1); each component's spread
+    over its mean reported sigma within the chi2 band of 30 draws (0.6-1.5 at 4 sigma)."""
+    rng = np.random.default_rng(32)
+    errs, sigmas, nees = [], [], []
+    for _ in range(30):
+        cal = solve(recordings(rng), rng)
+        idx = [list(cal.result.labels).index(c) for c in LABELS]
+        P = cal.result.covariance[np.ix_(idx, idx)]
+        e = errors(cal)
+        errs.append(e)
+        sigmas.append(np.sqrt(np.diag(P)))
+        nees.append(float(e @ np.linalg.solve(P, e)))
+        assert cal.result.status == "ok"
+    assert abs(np.mean(nees) - 15) < 4.0, np.mean(nees)
+    ratio = np.sqrt(np.mean(np.square(errs), axis=0)) / np.mean(sigmas, axis=0)
+    assert np.all((ratio > 0.6) & (ratio < 1.5)), dict(zip(LABELS, ratio.round(2), strict=True))
+
+
+def _numpy_residuals(x: np.ndarray, cal: RobotCalibration, rec: dict[str, np.ndarray],
+                     data: dict[str, np.ndarray], W: dict[str, np.ndarray]) -> np.ndarray:
+    """Every whitened residual at the estimate moved by ``x`` (the result's free components,
+    in its labels' order), written anew with numpy and Pinocchio: the drives' perpendiculars
+    and yaws (base_yaw's module docstring), the centre's (base_centre's), the arm's pose
+    errors ``log6((T_vb T_ba T_ae T_et)^-1 T_wv^-1 T_wt)``."""
+    labels = list(cal.result.labels)
+    v = {b: np.ravel(cal.result[b].value).astype(float).copy()
+         for b in ("theta", "heading", "offset", "r_v_bv", "r_w_bw")}
+    T = {b: np.asarray(cal.result[b].value) for b in ("T_ba", "T_et")}
+    moves: dict[str, np.ndarray] = {b: np.zeros(6) for b in T}
+    for k, label in enumerate(labels):
+        block, comp = label.split(".")
+        if block in T:
+            moves[block][("x", "y", "z", "rx", "ry", "rz").index(comp)] += x[k]
+        else:
+            names = list(cal.result[block].components)
+            v[block][names.index(comp)] += x[k]
+    T = {b: T[b] @ pin.exp6(moves[b]).homogeneous for b in T}
+    out = []
+    lines, runs = len(v["offset"]), len(v["heading"])
+    for d, w in zip(data["drive"], W["drive"], strict=True):
+        line, run = int(np.argmax(d[4:4 + lines])), int(np.argmax(d[4 + lines:4 + lines + runs]))
+        phi = v["theta"][0] + d[3] + v["heading"][run]
+        dpsi = d[2] - v["heading"][run]
+        r = np.r_[-np.sin(phi) * d[0] + np.cos(phi) * d[1] - v["offset"][line],
+                  np.arctan2(np.sin(dpsi), np.cos(dpsi))]
+        out.append(w @ r)
+    for d, w in zip(data["centre"], W["centre"], strict=True):
+        P = d.reshape(4, 4, order="F")
+        out.append(w @ ((P[:3, :3] @ v["r_v_bv"] + P[:3, 3])[:2] - v["r_w_bw"]))
+    T_vb = planar(v["r_v_bv"][0], v["r_v_bv"][1], v["theta"][0], v["r_v_bv"][2])
+    for B, T_wv, T_wt, w in zip(rec["T_ae"], rec["T_wv"], rec["T_wt"], W["tool"], strict=True):
+        model = T_vb @ T["T_ba"] @ B @ T["T_et"]
+        out.append(w @ pin.log6(np.linalg.inv(model) @ np.linalg.inv(T_wv) @ T_wt).vector)
+    return np.concatenate(out)
+
+
+def test_the_joint_covariance_is_that_of_the_stacked_linearised_problem() -> None:
+    """The covariance of every block, cross terms included, against ``(J^T J)^-1`` of the
+    whitened residuals differentiated by central differences (step 1e-6: truncation ~1e-12,
+    rounding ~1e-10 of J's entries of order 1e3, so J^T J to ~1e-7 relative)."""
+    rng = np.random.default_rng(7)
+    rec = recordings(rng)
+    cal = solve(rec, rng)
+    drives = [rec["drive0"], rec["drive1"]]
+    yaw = calibrate_base_yaw(drives, covariances=[np.broadcast_to(S, (len(d), 6, 6))
+                                                  for d in drives])
+    centre = calibrate_base_centre(rec["rotation"], height=R_V_BV[2], covariance=S)
+    assert yaw.fit is not None and centre.fit is not None
+    assert "stop" not in yaw.fit.data  # two separate drives: no shared stop
+    data = {k: np.asarray(o.data) for k, o in {**yaw.fit.data, **centre.fit.data}.items()}
+
+    def whitening(cov: np.ndarray) -> np.ndarray:
+        L = np.linalg.cholesky(np.linalg.inv(cov))  # W^T W = Sigma^-1
+        return np.asarray(L.T)
+
+    W = {k: np.stack([whitening(c) for c in o.covariance])
+         for k, o in {**yaw.fit.data, **centre.fit.data}.items()}
+    W["tool"] = np.stack([whitening(c) for c in residual_covariance(rec["T_wv"], rec["T_wt"],
+                                                                    S, S)])
+    n = len(cal.result.labels)
+    h = 1e-6
+    J = np.column_stack([
+        (_numpy_residuals(h * e, cal, rec, data, W) - _numpy_residuals(-h * e, cal, rec, data, W))
+        / (2 * h) for e in np.eye(n)])
+    expected = np.linalg.inv(J.T @ J)
+    P = cal.result.covariance
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
+    np.testing.assert_allclose(P / scale, expected / scale, rtol=0, atol=1e-6)
+    # the base <-> T_ba cross-covariance is there, not zero (one NLP, not two)
+    i_theta = list(cal.result.labels).index("theta.theta_vb")
+    i_ba = [list(cal.result.labels).index(f"T_ba.{c}") for c in ("x", "y", "rz")]
+    assert np.max(np.abs(P[i_theta, i_ba] / scale[i_theta, i_ba])) > 0.3
+    # the zero pose's cross-covariance with T_ba: -Ad(Z^-1) d xi_vb / d(theta, r) P_cross
+    assert cal.cross_T_ba.shape == (6, 6) and np.max(np.abs(cal.cross_T_ba)) > 0
+
+
+@pytest.mark.parametrize("wrong", ["T_ae"])
+def test_samples_of_different_counts_are_refused(wrong: str) -> None:
+    rng = np.random.default_rng(3)
+    rec = recordings(rng)
+    rec[wrong] = rec[wrong][:-1]
+    with pytest.raises(Exception, match="T_ae"):
+        solve(rec, rng)
