@@ -74,15 +74,20 @@ import pinocchio as pin
 from scipy import stats
 
 import casadi_calib
-from casadi_calib.calibrations.zero_pose import apply_zero_pose, recorded_to_raw
+from casadi_calib.calibrations.zero_pose import (
+    ZeroPose,
+    apply_zero_pose,
+    recorded_to_raw,
+)
 from casadi_calib.errors import CalibError
 from casadi_calib.io import JointTopic, PoseTopic, Recording
 from casadi_calib.kinds import kind_named
+from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.simulate import MotionProfile, default_model
 from casadi_calib.simulate.config import RobotTruth
 from casadi_calib.simulate.scenarios import MOTION, POSES, SMALL, write_examples
 
-KINDS = ("arm", "base_centre", "base_yaw", "force")
+KINDS = ("arm", "base_centre", "base_yaw", "force", "whole_robot")
 SEED_STRIDE = 4
 """write_examples seeds its four procedures s, s + 1, s + 2, s + 3."""
 TRUE = SMALL
@@ -256,6 +261,50 @@ def arm_bound(
     return reduced_inverse(F, A_full)[:12, :12]
 
 
+def joint_bound(
+    arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
+    holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
+    n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
+    base_information: np.ndarray,
+) -> np.ndarray:
+    """CRLB (12, 12) of ``T_ba``, ``T_et`` when the base's ``theta_vb``, ``r_v_bv`` x, y are
+    unknown too: the arm's windows as :func:`arm_bound` (``T_vb = [C_z(theta), r]`` perturbed
+    by ``(dtheta, dx, dy)``), plus the base recordings' information on those three
+    (``base_information``, 3x3: ``1 / yaw CRLB`` and ``inv(centre CRLB)``: the two recordings
+    share no unknown with the arm's but these)."""
+    F = np.zeros((15, 15))
+    F[:12, :12] = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
+    F[12:, 12:] = base_information
+    sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
+    theta = float(np.arctan2(T_vb[1, 0], T_vb[0, 0]))
+
+    def base_of(d: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        c, s_ = np.cos(theta + d[0]), np.sin(theta + d[0])
+        T[:2, :2] = [[c, -s_], [s_, c]]
+        T[:3, 3] = T_vb[:3, 3] + np.r_[d[1], d[2], 0.0]
+        return T
+
+    for hold, nt, n_b, nq in zip(holds, n_tool, n_base, n_joint, strict=True):
+        q = np.array([hold["joints"][j] for j in joints])
+        T_wv = np.asarray(hold["T_wv"])
+        T_wt = T_wv @ T_vb @ T_ba @ arm.T_ae(q) @ T_et
+
+        def r(th: np.ndarray, m: np.ndarray, q: np.ndarray = q, T_wv: np.ndarray = T_wv,
+              T_wt: np.ndarray = T_wt) -> np.ndarray:
+            T_wb = with_noise(T_wv, m[6:9], m[9:12]) @ base_of(th[12:])
+            model = T_wb @ T_ba @ exp6(th[:6]) @ arm.T_ae(q + m[12:]) @ T_et @ exp6(th[6:12])
+            return log6(inv(model) @ with_noise(T_wt, m[:3], m[3:6]))
+
+        J_th = jacobian(lambda th: r(th, np.zeros(12 + len(joints))), 15)
+        J_m = jacobian(lambda m: r(np.zeros(15), m), 12 + len(joints))
+        var_m = np.r_[[sp**2 / nt] * 3, [sr**2 / nt] * 3, [sp**2 / n_b] * 3, [sr**2 / n_b] * 3,
+                      [sq**2 / nq] * len(joints)]
+        F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
+    A_full = None if A is None else np.hstack([A, np.zeros((len(A), 3))])
+    return reduced_inverse(F, A_full)[:12, :12]
+
+
 def centre_bound(T_wv: Sequence[np.ndarray], n: np.ndarray, r_v_bv: np.ndarray) -> np.ndarray:
     """CRLB (2, 2) of ``r_v_bv`` x, y; unknowns also ``r_w_bw`` and each window's rotation."""
     W = len(T_wv)
@@ -362,6 +411,7 @@ GROUPS = {
     "base_yaw": {"theta_vb": (slice(0, 1), "mrad"),
                  "theta_vb, bound of per-leg lines": (slice(1, 2), "mrad")},
     "force": {"tilt": (slice(0, 1), "mrad")},
+    "whole_robot": ARM_GROUPS,
 }
 
 
@@ -449,11 +499,10 @@ def constraint_rows(spec: Any, T_ba: np.ndarray, T_et: np.ndarray) -> np.ndarray
     return np.array(rows) if rows else None
 
 
-def true_base(root: Path) -> dict[str, Any]:
+def true_base(root: Path) -> BaseExports:
     """The exports of a perfect base calibration: the zero pose ``Z = T_vb^-1 = T_bv``."""
-    T_bv = _json(root / "recordings" / "arm.truth.json")["T_bv"]
-    return {"zero_pose": {"T": T_bv, "covariance": np.zeros((6, 6)).tolist()},
-            "active_zero_pose": np.eye(4).tolist()}
+    T_bv = np.asarray(_json(root / "recordings" / "arm.truth.json")["T_bv"])
+    return BaseExports(zero_pose=ZeroPose(T_bv, np.zeros((6, 6))), active_zero_pose=np.eye(4))
 
 
 def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
@@ -507,13 +556,14 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
         draw.plain = P / np.outer(root, root)
         draw.plain_nees = nees_projected(e, draw.plain,
                                          constraint_rows(spec, T_ba_hat, T_et_hat))[0]
-    v = s.validation.get("arm", {})
-    if v.get("position_ratio") is not None:
-        draw.heldout = (float(v["position_ratio"]), float(v["rotation_ratio"]))
+    v = s.validation.get("arm")
+    ratios = {g.name: g.ratio for g in getattr(v, "groups", ())}
+    if ratios.get("position") is not None and ratios.get("rotation") is not None:
+        draw.heldout = (float(ratios["position"]), float(ratios["rotation"]))
     return draw
 
 
-def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.ndarray,
+def arm_peers(arm: ArmModel, samples: Any, base: BaseExports, T_ba: np.ndarray,
               T_et: np.ndarray, joints: Sequence[str]) -> dict[str, np.ndarray]:
     """OpenCV's closed forms on the package's windows and base poses.
 
@@ -523,9 +573,10 @@ def arm_peers(arm: ArmModel, samples: Any, base: Mapping[str, Any], T_ba: np.nda
     Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
     ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
     is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
-    zero = base["zero_pose"]
-    raw = recorded_to_raw(samples.T_wb, np.asarray(base.get("active_zero_pose", np.eye(4))))
-    T_wb = apply_zero_pose(raw, np.asarray(zero["T"]))
+    assert base.zero_pose is not None
+    active = np.eye(4) if base.active_zero_pose is None else base.active_zero_pose
+    raw = recorded_to_raw(samples.T_wb, np.asarray(active))
+    T_wb = apply_zero_pose(raw, base.zero_pose.T)
     names = list(samples.joint_names)
     q = samples.q_a[:, [names.index(j) for j in joints]]
     T_bt = [inv(b) @ t for b, t in zip(T_wb, samples.T_wt, strict=True)]
@@ -618,9 +669,91 @@ def force_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
                 status(s.results["force"]))
 
 
+def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
+    """The whole_robot problem (base and arm in one solve) against the joint bound
+    (:func:`joint_bound`); ``heldout`` carries (joint solve s, base + arm solves s)."""
+    spec = casadi_calib.load_problem(root / "arm.toml")
+    base_path = root / "base.toml"
+    s = solved["whole_robot"]
+    result = s.results["robot"]
+    truth = _json(root / "recordings" / "arm.truth.json")
+    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
+    T_vb = inv(np.asarray(truth["T_bv"]))
+    joints = truth["arm_joints"]
+    samples = samples_of(spec.path, "arm")
+    offset = samples.time_offset_ns
+    tool = pose_stream(spec.path, "bags", "tool_topic")
+    n_base = counts(pose_stream(spec.path, "bags", "base_topic").t_ns - offset, samples.windows)
+    holds = match(samples.windows, truth["static_poses"])
+    prior = np.full(12, np.inf)
+    for k, block in enumerate(("T_ba", "T_et")):
+        p = spec.parameters.get(block)
+        for c, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            if p is not None and name in p.prior_sigma:
+                prior[6 * k + c] = p.prior_sigma[name]
+    A = constraint_rows(spec, T_ba, T_et)
+    # the base's information on (theta_vb, r_v_bv x, y): its recordings' bounds
+    rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
+    rotation = samples_of(base_path, "rotation")
+    rot_holds = match(rotation.windows, rot_truth["static_poses"])
+    centre = centre_bound([np.asarray(h["T_wv"]) for h in rot_holds], rotation.n, T_vb[:3, 3])
+    drive_truth = _json(root / "recordings" / "base_drive.truth.json")
+    drive = samples_of(base_path, "drive")
+    base = pose_stream(base_path, "drive_bags", "base_topic")
+    t = base.t_ns - drive.time_offset_ns
+    inside = (t >= drive.windows[0, 0]) & (t < drive.windows[-1, 1])
+    T_wb0 = np.asarray(drive_truth["static_poses"][0]["T_wb"])
+    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
+    yaw = yaw_bound(np.asarray(base.position)[inside, :2], heading,
+                    legs_of(t[inside], drive.windows))
+    info = np.zeros((3, 3))
+    info[0, 0] = 1.0 / yaw
+    info[1:, 1:] = np.linalg.inv(centre)
+    bound = joint_bound(ArmModel(joints), T_ba, T_et, T_vb, holds, joints,
+                        counts(tool.t_ns - offset, samples.windows), n_base, samples.n_joints,
+                        prior, A, info)
+    T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
+    e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
+    labels = list(result.labels)
+    idx = [labels.index(f"{b}.{c}") if f"{b}.{c}" in labels else -1
+           for b in ("T_ba", "T_et") for c in ("x", "y", "z", "rx", "ry", "rz")]
+    P = np.zeros((12, 12))
+    for i, a in enumerate(idx):
+        for j, b in enumerate(idx):
+            if a >= 0 and b >= 0:
+                P[i, j] = result.covariance[a, b]
+    nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
+    draw = Draw(e, P, bound, nees, dof, status(result))
+    draw.heldout = (float(s.time_s), float(solved["base"].time_s + solved["arm"].time_s))
+    # the sequential arm of the same draw against the same joint bound
+    arm_result = solved["arm"].results["arm"]
+    e_seq = np.r_[log6(inv(arm_result["T_ba"].value) @ T_ba),
+                  log6(inv(arm_result["T_et"].value) @ T_et)]
+    draw.peers = {"sequential": e_seq}
+    return draw
+
+
+def robot_rows(draws: Sequence[Draw]) -> list[str]:
+    """The sequential arm (base.toml's zero pose, with_systematic) and the joint solve against
+    the same joint bound, and the solve times."""
+    rows = []
+    for group, (idx, unit) in ARM_GROUPS.items():
+        crlb = np.sqrt(np.mean([np.trace(d.bound[idx, idx]) for d in draws]))
+        joint = np.sqrt(np.mean([np.sum(d.error[idx] ** 2) for d in draws]))
+        seq = np.sqrt(np.mean([np.sum(d.peers["sequential"][idx] ** 2) for d in draws]))
+        rows.append(f"| {group} | {1e3 * crlb:.4f} {unit} | {joint / crlb:.3f} | "
+                    f"{seq / crlb:.3f} |")
+    times = np.array([d.heldout for d in draws if d.heldout is not None])
+    rows.append(f"(whole_robot's own solve, its used problems given solved: median "
+                f"{np.median(times[:, 0]):.3f} s; base + arm solves: median "
+                f"{np.median(times[:, 1]):.3f} s; ratio of medians "
+                f"{np.median(times[:, 0]) / np.median(times[:, 1]):.2f})")
+    return rows
+
+
 EVALUATE = {"arm": arm_draw, ARM_GIVEN: lambda root, solved: arm_draw(root, solved, True),
             "base_centre": centre_draw, "base_yaw": yaw_draw,
-            "force": force_draw}
+            "force": force_draw, "whole_robot": robot_draw}
 
 
 def _json(path: Path) -> Any:
@@ -653,7 +786,7 @@ def group_rows(kind: str, draws: Sequence[Draw]) -> tuple[list[str], list[str]]:
             f"| {kind} | {group} | {1e3 * rmse:.4f} {unit} | {1e3 * bound:.4f} {unit} | "
             f"{rmse / bound:.3f} | {lo:.2f} - {hi:.2f} | {1e3 * reported:.4f} {unit} | "
             f"{spread / reported:.3f} |" + without)
-        if draws[0].peers:
+        if draws[0].peers and kind != "whole_robot":
             peer = [np.sqrt(np.mean([np.sum(d.peers[name][idx] ** 2) for d in draws]))
                     for name in draws[0].peers]
             ahead = "yes" if all(rmse < r for r in peer) else "no"
@@ -781,7 +914,8 @@ def main() -> None:
             print("\n".join(rows))
             peer_rows += peers
     if peer_rows:
-        names = list(next(r[0].peers for r in results.values() if r and r[0].peers))
+        names = list(next(r[0].peers for k, r in results.items()
+                          if r and r[0].peers and k != "whole_robot"))
         print("\n| arm | group | casadi_calib | " + " | ".join(names) + " | casadi_calib ahead | "
               "sqrt(CRLB), one T_wb | casadi_calib / it | sqrt(CRLB), all still messages | "
               "casadi_calib / it | " + " | ".join(f"{n} / it" for n in names) + " |")
@@ -805,8 +939,14 @@ def main() -> None:
     for kind in evaluated:
         if results[kind]:
             print(nees_row(kind, results[kind]))
-    rows = [r for kind in evaluated if results[kind] for r in model_error_rows(kind,
-                                                                             results[kind])]
+    if results.get("whole_robot"):
+        print("\n| whole_robot | group | sqrt(joint CRLB) | joint RMSE / it | sequential arm "
+              "(base.toml's zero pose) RMSE / it |")
+        print("|---|---|---:|---:|---:|")
+        print("\n".join(f"| whole_robot | {r[2:]}" if r.startswith("| ") else r
+                        for r in robot_rows(results["whole_robot"])))
+    rows = [r for kind in evaluated if results[kind] and kind != "whole_robot"
+            for r in model_error_rows(kind, results[kind])]
     if rows:
         print("\n| kind | unmodelled error, mean estimate | simulated (per axis) | estimate / "
               "simulated | consistent with 0 | held-out / predicted RMS (pos / rot) |")

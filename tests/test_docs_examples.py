@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -232,3 +233,20 @@ def test_the_marker_cluster_fragment_is_the_cluster_layouts(tmp_path: Path) -> N
     spec = load_problem(problem)
     assert spec.data.tool_markers == tuple(fragment["tool_markers"])
     assert spec.options.measurement == "point"
+
+
+def test_the_whole_robot_example_is_the_bundled_file_and_loads_as_written(
+        tmp_path: Path) -> None:
+    """The doc's whole_robot block, written beside copies of the bundled base and arm files,
+    loads (kind, both roles resolved to those files); its tables are those of
+    problems/whole_robot.toml (the bundled example, solved by the CLI tests)."""
+    block = toml_block("### Base and arm together: `whole_robot`")
+    for name in ("base.toml", "arm.toml"):
+        shutil.copy(ROOT / "problems" / name, tmp_path / name)
+    shutil.copytree(ROOT / "problems" / "recordings", tmp_path / "recordings")
+    (tmp_path / "whole_robot.toml").write_text(block)
+    spec = load_problem(tmp_path / "whole_robot.toml")
+    assert spec.kind == "whole_robot"
+    assert spec.uses == {"base": tmp_path / "base.toml", "arm": tmp_path / "arm.toml"}
+    bundled = tomllib.loads((ROOT / "problems" / "whole_robot.toml").read_text())
+    assert tomllib.loads(block)["uses"] == bundled["uses"]

@@ -43,8 +43,9 @@ from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Block, SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
-from casadi_calib.engine.residuals import Noise, Observations, Residual
+from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
+from casadi_calib.engine.variance import ModelError
 from casadi_calib.errors import InputError
 
 _SE3 = ("x", "y", "z", "rx", "ry", "rz")
@@ -73,7 +74,7 @@ def T_vb_expression(theta: Any, r_v_bv: Any) -> Any:
     )
 
 
-def tool_term(sigma: Sequence[float]) -> Residual:
+def tool_term(sigma: Sequence[float], loss: Loss | None = None) -> Residual:
     """The arm's residual of the joint problem, one sample ``d = [A (top 3x4 rows of
     T_wv^-1 T_wt, column-major), B (those of T_ae(q))]``:
     ``Xi(T_vb T_ba B T_et, A)`` (m, rad; module docstring)."""
@@ -86,7 +87,7 @@ def tool_term(sigma: Sequence[float]) -> Residual:
         return lie.pose_error(predicted, _pose(d[0:12]))
 
     return Residual("tool", ("theta", "r_v_bv", "T_ba", "T_et"), 24, 6, residual,
-                    Noise(sigma=list(sigma)), components=_SE3,
+                    Noise(sigma=list(sigma)), loss or Loss(), components=_SE3,
                     units=("m",) * 3 + ("rad",) * 3)
 
 
@@ -104,6 +105,9 @@ class RobotCalibration:
     zero_pose: ZeroPose
     cross_T_ba: np.ndarray
     cross_T_et: np.ndarray
+    model_error: ModelError | None = None
+    """The arm's unmodelled error per sample its samples were weighted with (its own solve's
+    estimate, or given; None: none), as :class:`.arm.ArmCalibration` carries it."""
 
     @property
     def theta_vb(self) -> float:
@@ -161,17 +165,18 @@ again, costs a solve, not a rebuild (0.3 s of symbolic construction and cache lo
 def robot_problem(yaw: EngineFit, centre: EngineFit, T_ba: SE3Block, T_et: SE3Block,
                   constraints: Sequence[Constraint] = (), sigma: Sequence[float] = (
                       5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3),
-                  backend: str = "auto") -> Problem:
+                  backend: str = "auto", loss: Loss | None = None) -> Problem:
     """The one NLP: the base's blocks and terms (as their own solves built them) and the arm's
-    :func:`tool_term`, blocks shared by name (the last :data:`KEPT_PROBLEMS` kept)."""
+    :func:`tool_term` (robust ``loss``: the arm's own), blocks shared by name (the last
+    :data:`KEPT_PROBLEMS` kept)."""
     key = (id(yaw.problem), id(centre.problem), _block_key(T_ba), _block_key(T_et),
            tuple(_constraint_key(c) for c in constraints), tuple(float(s) for s in sigma),
-           backend)
+           backend, loss or Loss())
     with _PROBLEMS_LOCK:
         if key in _PROBLEMS:
             _PROBLEMS.move_to_end(key)
             return _PROBLEMS[key]
-    residuals = [*yaw.problem.residuals, *centre.problem.residuals, tool_term(sigma)]
+    residuals = [*yaw.problem.residuals, *centre.problem.residuals, tool_term(sigma, loss)]
     problem = Problem([*_base_blocks([yaw, centre]), T_ba, T_et], residuals, constraints,
                       backend=backend)
     with _PROBLEMS_LOCK:
@@ -227,6 +232,7 @@ def calibrate_robot(
     constraints: Sequence[Constraint] = (),
     active_zero_pose: Any = None,
     gate: Gate = "two-sided",
+    loss: Loss | None = None,
     backend: str = "auto",
 ) -> RobotCalibration:
     """Base and arm in one solve (module docstring).
@@ -238,12 +244,14 @@ def calibrate_robot(
     (:func:`.chain.residual_covariance`; None: ``sigma``), estimated with ``noise_dof``.
     ``T_ba``, ``T_et``: the arm's blocks (priors, fixed components, bounds); ``start``: start
     values by block (the separate solves' estimates: ``theta``, ``r_v_bv``, ``T_ba``, ...);
-    ``active_zero_pose``: ``Z_0`` while recording (identity: raw poses)."""
+    ``active_zero_pose``: ``Z_0`` while recording (identity: raw poses); ``loss``: the arm
+    term's robust loss (the base's terms keep their own solves'); ``gate``: the engine's
+    fit-quality gate over every term."""
     T_v = lie.as_transforms(T_wv, "T_wv")
     n = len(T_v)
     T_t = lie.as_transforms(T_wt, "T_wt", n)
     T_a = lie.as_transforms(T_ae, "T_ae", n)
-    problem = robot_problem(yaw, centre, T_ba, T_et, constraints, sigma, backend)
+    problem = robot_problem(yaw, centre, T_ba, T_et, constraints, sigma, backend, loss)
     samples = arm_samples(T_v, T_t, T_a)
     tool: Any = samples if cov_tool is None else Observations(
         samples, covariance=np.ascontiguousarray(cov_tool), noise_dof=noise_dof,

@@ -8,12 +8,13 @@ with a ``KIND`` and listing it below; nothing outside this package names a kind.
 
 from __future__ import annotations
 
-from casadi_calib.kinds import arm, base, base_centre, base_yaw, force, zero_pose
+from casadi_calib.kinds import arm, base, base_centre, base_yaw, force, whole_robot, zero_pose
 from casadi_calib.kinds.kind import Kind, Solved
 
 KINDS: dict[str, Kind] = {
     k.name: k
-    for k in (base_yaw.KIND, base_centre.KIND, base.KIND, arm.KIND, force.KIND, zero_pose.KIND)
+    for k in (base_yaw.KIND, base_centre.KIND, base.KIND, arm.KIND, force.KIND, zero_pose.KIND,
+              whole_robot.KIND)
 }
 """Every kind by its name, in the order the documentation lists them."""
 

@@ -194,6 +194,29 @@ def kinematics_of(spec: ArmSpec) -> str:
     return str(spec.options.kinematics)
 
 
+def frame_blocks(spec: ArmSpec, model: Any) -> tuple[SE3Block, SE3Block]:
+    """The blocks ``T_ba``, ``T_et`` of a file: nominal values from the robot ``model`` (the
+    URDF's, at zero joints; identity without a model or where it lacks the frames) or the
+    file's ``[parameters.<block>]`` xyz/rpy, with their fixed components, bounds and priors."""
+    robot = spec.robot
+    q0 = np.zeros(0 if model is None else model.nv)
+    frame_names = (set() if model is None
+                   else {model.frames[i].name for i in range(len(model.frames))})
+
+    def nominal(frame: str, base: str) -> np.ndarray:
+        if frame in frame_names and base in frame_names:
+            return np.asarray(pinocchio_pose(model, frame, q0, base=base))
+        return np.eye(4)
+
+    return (_block(spec, "T_ba", nominal(robot.arm_base, robot.base_frame)),
+            _block(spec, "T_et", nominal(robot.tool_frame, robot.ee)))
+
+
+def frame_constraints(spec: ArmSpec) -> list[Constraint]:
+    """The file's ``[[constraints]]`` as engine constraints."""
+    return [_constraint(c) for c in spec.constraints]
+
+
 def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
                    kinematics: str | None = None, model: Any = None,
                    with_model_error: bool = False) -> ArmCalibrator:
@@ -211,14 +234,7 @@ def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
         model = load_urdf(spec.urdf)
     robot = spec.robot
     chosen = "none" if flange else kinematics_of(spec) if kinematics is None else kinematics
-    q0 = np.zeros(0 if flange else model.nv)
-    frame_names = set() if flange else {model.frames[i].name for i in range(len(model.frames))}
-
-    def nominal(frame: str, base: str) -> np.ndarray:
-        if frame in frame_names and base in frame_names:
-            return np.asarray(pinocchio_pose(model, frame, q0, base=base))
-        return np.eye(4)
-
+    T_ba, T_et = frame_blocks(spec, None if flange else model)
     given = model_error_of(spec)
     extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
     return ArmCalibrator(
@@ -226,15 +242,15 @@ def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
         arm_base=robot.arm_base,
         ee=robot.ee,
         mode=spec.options.mode,
-        T_ba=_block(spec, "T_ba", nominal(robot.arm_base, robot.base_frame)),
-        T_et=_block(spec, "T_et", nominal(robot.tool_frame, robot.ee)),
+        T_ba=T_ba,
+        T_et=T_et,
         kinematics=chosen,  # type: ignore[arg-type]
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
         if (kinematics or kinematics_of(spec)) != "none" and not flange else None,
         hold_gauge=spec.options.hold_gauge,
         weak=(spec.options.weak_position, spec.options.weak_rotation),
         limits=kinematic_limits_of(spec),
-        constraints=[*(_constraint(c) for c in spec.constraints), *constraints],
+        constraints=[*frame_constraints(spec), *constraints],
         sigma_position=float(np.hypot(common.pose_sigmas(spec)[0], extra[0])),
         sigma_rotation=float(np.hypot(common.pose_sigmas(spec)[1], extra[1])),
         loss=common.loss(spec),
@@ -362,6 +378,7 @@ class ArmKind(Kind):
         "outputs": (common.output_names(("T_ba", "T_et")),),
         "plan": plan_keys.KEYS,
     }
+    provides = ("arm",)
     uses = (Use("base", ("base", "base_centre"),
                 "the base zero pose that turns the base's Vicon poses into `T_wb`",
                 " (with [uses] yaw)"),)

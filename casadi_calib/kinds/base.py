@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from casadi_calib.calibrations.planar import EngineFit
 from casadi_calib.engine import Constraint
 from casadi_calib.kinds import common
 from casadi_calib.kinds.base_centre import (
@@ -42,6 +43,7 @@ from casadi_calib.records.estimates import (
     VectorEstimate,
     ZeroPoseEstimate,
 )
+from casadi_calib.records.solved import SolveArrays
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,16 @@ class BaseEstimates(Estimates):
     def headline(self) -> str:
         return "; ".join(common.headline_yaw(self.theta_vb)
                          + common.headline_centre(self.r_v_bv))
+
+
+@dataclass(frozen=True)
+class BaseArrays(SolveArrays):
+    """What a base problem's solves were (``solved.arrays["base"]``): the yaw's and the
+    centre's engine problems with their weighted samples and nominal values, for a joint
+    problem (:mod:`casadi_calib.kinds.robot`) to solve them again with the arm."""
+
+    yaw: EngineFit
+    centre: EngineFit
 
 
 @dataclass(frozen=True)
@@ -110,6 +122,8 @@ class BaseKind(Kind):
         yaw = solve_yaw(spec, solved, drive_samples(spec))
         centre = solve_centre(spec, solved, rotation_samples(spec))
         zero, exports = finish_base(spec, solved, centre, yaw)
+        if yaw.fit is not None and centre.fit is not None:
+            solved.arrays["base"] = BaseArrays(yaw.fit, centre.fit)
         exports.yaw = yaw_export(yaw)
         solved.exports = exports
         solved.estimates = BaseEstimates(yaw_estimate(yaw), *centre_estimates(centre),

@@ -1,0 +1,338 @@
+"""``kind = "whole_robot"``: a base problem and an arm problem solved as one NLP
+(:mod:`casadi_calib.calibrations.robot`): the base's forward direction, centre of rotation
+(its zero pose) and the arm's ``T_ba``, ``T_et`` estimated once from all their recordings.
+
+The file names the two problems in ``[uses]`` (``base``, ``arm``; the arm must use that same
+base problem): their recordings, topics, noise, robot, parameters and constraints are theirs.
+They are solved first as they stand (the start, and what the report compares with); the joint
+solve then refits every term together, each recording weighted as in its own solve (the arm's
+unmodelled error at its own solve's estimate), and writes the union of their files under the
+same names, from the joint estimates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from casadi_calib.calibrations.arm import POSE_PATTERNS
+from casadi_calib.calibrations.chain import residual_covariance
+from casadi_calib.calibrations.robot import RobotCalibration, calibrate_robot
+from casadi_calib.calibrations.validation import validate_arm
+from casadi_calib.calibrations.zero_pose import (
+    apply_zero_pose,
+    recorded_to_raw,
+    rezeroed_covariance,
+)
+from casadi_calib.engine import Constraint, variance
+from casadi_calib.errors import ProblemError, silenced
+from casadi_calib.kinds import arm, base, common
+from casadi_calib.kinds.arm_flange import uses_flange
+from casadi_calib.kinds.arm_records import ArmArrays
+from casadi_calib.kinds.base import BaseArrays
+from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
+from casadi_calib.outputs.calibration_files import write_calibration_yaml
+from casadi_calib.problem_file import spec as parser
+from casadi_calib.problem_file.declarations import SE3_COMPONENTS, AnySpec, ErrorAt, Use
+from casadi_calib.records.estimates import (
+    Estimates,
+    ScalarEstimate,
+    TransformEstimate,
+    VectorEstimate,
+    ZeroPoseEstimate,
+)
+from casadi_calib.records.json_types import Json, JsonObject
+from casadi_calib.robot.kinematics import forward_kinematics
+
+
+@dataclass(frozen=True)
+class CrossCovariance:
+    """``Cov(xi_rows, xi_columns)`` of two estimates' right perturbations (6x6: rows the first's
+    ``x, y, z, rx, ry, rz``, columns the second's; m^2, m rad, rad^2)."""
+
+    rows: str
+    columns: str
+    matrix: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def of(cls, rows: str, columns: str, matrix: np.ndarray) -> CrossCovariance:
+        return cls(rows, columns, tuple(tuple(float(v) for v in row) for row in matrix))
+
+    def to_json(self) -> JsonObject:
+        return {"rows": self.rows, "columns": self.columns,
+                "components": list(SE3_COMPONENTS), "matrix": [list(r) for r in self.matrix]}
+
+    def units(self) -> Json:
+        return "m^2, m rad, rad^2 (translation rows/columns in m, rotation in rad)"
+
+
+@dataclass(frozen=True)
+class JointCovariance:
+    """The joint solve's covariance of every free component (``labels``: ``block.component``;
+    m, rad, and the products), cross-covariances between the base's and the arm's included."""
+
+    labels: tuple[str, ...]
+    matrix: tuple[tuple[float | None, ...], ...]
+
+    @classmethod
+    def of(cls, labels: Sequence[str], matrix: np.ndarray) -> JointCovariance:
+        return cls(tuple(labels), tuple(tuple(float(v) if np.isfinite(v) else None for v in row)
+                                        for row in matrix))
+
+    def to_json(self) -> JsonObject:
+        return {"labels": list(self.labels), "matrix": [list(r) for r in self.matrix]}
+
+    def units(self) -> Json:
+        return "products of the labels' units (m, rad); null: undetermined"
+
+
+@dataclass(frozen=True)
+class RobotEstimates(Estimates):
+    """What a robot problem estimates: the base's forward direction ``theta_vb`` (rad) and
+    centre ``r_v_bv`` (m) in its Vicon model, vicon_bridge's zero pose, ``T_ba`` and ``T_et``,
+    the zero pose's cross-covariances with ``T_ba`` and ``T_et`` and the joint covariance of
+    every free component."""
+
+    theta_vb: ScalarEstimate
+    r_v_bv: VectorEstimate
+    zero_pose: ZeroPoseEstimate
+    T_ba: TransformEstimate
+    T_et: TransformEstimate
+    zero_pose_T_ba: CrossCovariance
+    zero_pose_T_et: CrossCovariance
+    covariance: JointCovariance
+
+    def headline(self) -> str:
+        return "; ".join(common.headline_yaw(self.theta_vb)
+                         + common.headline_centre(self.r_v_bv)
+                         + [f"T_ba xyz {_mm(self.T_ba.xyz)} mm",
+                            f"T_et xyz {_mm(self.T_et.xyz)} mm"])
+
+
+def _mm(xyz: Any) -> str:
+    return "(" + ", ".join(f"{1e3 * v:.2f}" for v in xyz) + ")"
+
+
+def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str) -> str:
+    return "\n".join([
+        'kind = "whole_robot"',
+        'description = "base and arm solved together: one problem over base.toml\'s and '
+        'arm.toml\'s recordings (casadi-calib)"',
+        "",
+        "[uses]",
+        'base = "base.toml"',
+        'arm = "arm.toml"',
+    ]) + "\n"
+
+
+class RobotKind(Kind):
+    name = "whole_robot"
+    summary = ("the base (yaw, centre, zero pose) and the arm (`T_ba`, `T_et`) as one problem "
+               "over a base and an arm problem's recordings")
+    uses = (
+        Use("base", ("base",), "the base problem (its rotation and drive recordings) solved "
+            "with the arm"),
+        Use("arm", ("arm",), "the arm problem (its recording, robot, parameters and "
+            "constraints; it must use the same base problem) solved with the base"),
+    )
+    outputs = ("calibration.yaml", "zero_pose.yaml", "zero_pose.launch",
+               "robot_calibrated.urdf", "urdf_origins.xml", "static_transforms.launch",
+               "static_transforms.launch.py")
+    outputs_note = ("the base's and the arm's files under their names, from the joint "
+                    "estimates: `calibration.yaml` (`T_vb`, `T_ba`, `T_et`), `zero_pose.yaml`, "
+                    "`zero_pose.launch`, the calibrated URDF, launch files")
+
+    example = Example({"rotation": "base_rotation", "drive": "base_drive", "arm": "arm"},
+                      ("base", "arm"), _example)
+    """The bundled example: the base's and the arm's (their recordings; the truth of all)."""
+
+    def validate(self, spec: AnySpec, error: ErrorAt) -> None:
+        for key in ("loss", "loss_scale"):
+            if f"noise.{key}" in spec.given:
+                raise error("noise", key, "each recording keeps its own problem's robust loss: "
+                            "set it in the base's or the arm's file")
+        for role in ("base", "arm"):
+            if role not in spec.uses:
+                raise error("uses", role, f"a robot problem names its {role} problem: "
+                            f'[uses] {role} = "{role}.toml"')
+
+    def solve(self, spec: AnySpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:
+        arm_spec = _used_spec(spec, uses, "arm")
+        if arm_spec.uses.get("base") != spec.uses["base"]:
+            raise ProblemError(
+                f"{spec.path}: uses: the arm problem {spec.uses['arm'].name} must use the base "
+                f"problem {spec.uses['base'].name} ([uses] base in the arm's file)")
+        _check_arm(spec, arm_spec)
+        base_solved = _used(spec, uses, "base", {})
+        arm_solved = _used(spec, uses, "arm", {"base": base_solved})
+        sampling = arm_solved.sampling.get("arm")
+        if sampling is not None and sampling.mode != "static":
+            raise _unfit(spec, arm_spec, f'sampling = "{sampling.mode}"')
+        fits = base_solved.arrays.get("base")
+        arrays = arm_solved.arrays.get("arm")
+        if not isinstance(fits, BaseArrays) or not isinstance(arrays, ArmArrays):
+            raise ProblemError(f"{spec.path}: the base or arm problem kept no samples to solve")
+        cal = _joint(arm_spec, base_solved, arm_solved, fits, arrays, constraints,
+                     spec.noise.gate)
+        solved = _solved(spec, base_solved, arm_solved, cal)
+        solved.validation = _validation(arm_spec, base_solved, arm_solved, cal, constraints)
+        return solved
+
+
+_KINDS = {"base": base.KIND, "arm": arm.KIND}
+"""The kinds a whole_robot problem uses, for reading their files again."""
+
+
+def _used_spec(spec: AnySpec, uses: Uses, role: str) -> AnySpec:
+    given = uses.get(role)
+    if isinstance(given, Solved):
+        return given.spec
+    return parser.load_problem(spec.uses[role], _KINDS)
+
+
+def _used(spec: AnySpec, uses: Uses, role: str, inner: Mapping[str, Solved]) -> Solved:
+    """The used problem solved here (its samples are needed, not only its exports): as given
+    when it was solved in this process, else solved again, quietly (its own result says its
+    warnings)."""
+    given = uses.get(role)
+    if isinstance(given, Solved) and given.arrays:
+        return given
+    used = _used_spec(spec, uses, role)
+    with silenced():
+        return _KINDS[used.kind].solve(used, dict(inner), ())
+
+
+def _unfit(spec: AnySpec, arm_spec: AnySpec, why: str) -> ProblemError:
+    return ProblemError(
+        f"{spec.path}: uses.arm: the joint problem takes an arm's frames from static poses "
+        f"with joints and a URDF; {arm_spec.path.name} has {why}: solve it on its own")
+
+
+def _check_arm(spec: AnySpec, arm_spec: AnySpec) -> None:
+    """What the joint problem takes of an arm: poses (not a point), joints and a URDF (not
+    flange poses), its frames only (no kinematics), both frames estimated."""
+    options = arm_spec.options
+    why = None
+    if options.measurement != "pose":
+        why = 'measurement = "point"'
+    elif uses_flange(arm_spec) or arm_spec.urdf is None:
+        why = "flange poses instead of joints and a URDF"
+    elif arm.kinematics_of(arm_spec) != "none":
+        why = f'kinematics = "{arm.kinematics_of(arm_spec)}"'
+    elif options.mode != "both":
+        why = f'mode = "{options.mode}"'
+    if why is not None:
+        raise _unfit(spec, arm_spec, why)
+
+
+def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: BaseArrays,
+           arrays: ArmArrays, constraints: Sequence[Constraint], gate: Any) -> RobotCalibration:
+    samples, model = arrays.samples, arrays.model
+    if samples.T_wb is None or arrays.T_wb is None:
+        raise ProblemError(f"{arm_spec.path}: the joint problem needs the base's poses in the "
+                           "arm's recording (data.base_topic)")
+    robot = arm_spec.robot
+    n = len(samples.q_a)
+    fk = forward_kinematics(model, robot.ee, base=robot.arm_base).map(n)
+    T_ae = np.asarray(fk(np.asarray(samples.q_a, dtype=float).T)).reshape(4, n, 4)
+    T_ae = T_ae.transpose(1, 0, 2)
+    sigma = common.pose_sigmas(arm_spec)
+    sensors = (np.broadcast_to(np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3), (n, 6, 6))
+               if arrays.cov_T_wt is None
+               else residual_covariance(arrays.T_wb, samples.T_wt, arrays.cov_T_wt,
+                                        arrays.cov_T_wb))
+    result = arm_solved.results["arm"]
+    found = result.model_error.get("tool")
+    cov = np.array(sensors)
+    if found is not None and found.source != "none":
+        cov = cov + variance.added(np.asarray(found.sigma, dtype=float) ** 2, POSE_PATTERNS)
+    T_ba, T_et = arm.frame_blocks(arm_spec, model)
+    yaw, centre = base_solved.results["yaw"], base_solved.results["centre"]
+    start = {"theta": yaw["theta"].value, "heading": yaw["heading"].value
+             if "heading" in yaw.blocks else None,
+             "offset": yaw["offset"].value, "r_v_bv": centre["r_v_bv"].value,
+             "r_w_bw": centre["r_w_bw"].value, "T_ba": result["T_ba"].value,
+             "T_et": result["T_et"].value}
+    exports = base_solved.exports
+    active = getattr(exports, "active_zero_pose", None)
+    cal = calibrate_robot(
+        fits.yaw, fits.centre, samples.T_wb, samples.T_wt, T_ae, T_ba=T_ba, T_et=T_et,
+        start={k: v for k, v in start.items() if v is not None}, cov_tool=cov,
+        sigma=[sigma[0]] * 3 + [sigma[1]] * 3, noise_dof=arrays.noise_dof,
+        constraints=[*arm.frame_constraints(arm_spec), *constraints],
+        active_zero_pose=active, gate=gate, loss=common.loss(arm_spec))
+    return dataclasses.replace(cal, model_error=found if found is not None
+                               and found.source != "none" else None)
+
+
+def _validation(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved,
+                cal: RobotCalibration, constraints: Sequence[Constraint]) -> dict[str, Any]:
+    """Per recording as their own problems validate them: the base's two recordings by the
+    folds of the base's own solves (the base problem's documents), the arm's by folds of the
+    arm's solve on base poses through the JOINT zero pose, predicting the held-out samples
+    from ``T_ba``, ``T_et`` fitted to the others."""
+    arrays = arm_solved.arrays["arm"]
+    assert isinstance(arrays, ArmArrays)
+    samples = arrays.samples
+    active = getattr(base_solved.exports, "active_zero_pose", None)
+    Z0 = np.eye(4) if active is None else np.asarray(active, dtype=float)
+    T_wb = apply_zero_pose(recorded_to_raw(samples.T_wb, Z0), cal.zero_pose)
+    cov_wb = (None if arrays.cov_T_wb is None or samples.cov_T_wb is None
+              else rezeroed_covariance(samples.cov_T_wb, cal.zero_pose, Z0))
+    calibrator = arm.arm_calibrator(arm_spec, constraints, model=arrays.model)
+    doc = validate_arm(calibrator, samples.q_a, samples.T_wt, T_wb, cal,
+                       common.pose_sigmas(arm_spec), None, cov_T_wt=arrays.cov_T_wt,
+                       cov_T_wb=cov_wb, initial=arm_spec.options.start)
+    out: dict[str, Any] = {k: v for k, v in base_solved.validation.items()}
+    out["arm"] = doc
+    return out
+
+
+def _solved(spec: AnySpec, base_solved: Solved, arm_solved: Solved,
+            cal: RobotCalibration) -> Solved:
+    solved = Solved(spec, {"robot": cal.result})
+    for part in (base_solved, arm_solved):
+        solved.samples.update(part.samples)
+        solved.noise.update(part.noise)
+        solved.sampling.update(part.sampling)
+        solved.time_offsets.update(part.time_offsets)
+    result = cal.result
+    theta = result["theta"]
+    r = result["r_v_bv"]
+    # vicon_bridge's files, named as the base problem names them
+    named = Solved(base_solved.spec)
+    zero = common.add_zero_pose(named, cal.zero_pose)
+    solved.writers.extend(named.writers)
+    solved.frames.update(named.frames)
+    arm_spec = arm_solved.spec
+    arm.KIND._frame_writers(arm_spec, solved, cal)
+    names = {**base_solved.spec.output_options.names, **arm_spec.output_options.names}
+    transforms = {"T_vb": cal.T_vb, "T_ba": result["T_ba"], "T_et": result["T_et"]}
+    solved.writers.append(("calibration.yaml",
+                           lambda p: write_calibration_yaml(p, transforms, names=names)))
+    solved.frames.update({k: v for k, v in base_solved.frames.items() if k == "T_vb"})
+    solved.estimates = RobotEstimates(
+        ScalarEstimate(float(np.ravel(theta.value)[0]), _std(theta.std[0]), "rad"),
+        VectorEstimate.of(r.value, r.std, "m", ("x", "y", "z")),
+        zero,
+        TransformEstimate.of(result["T_ba"].value, result["T_ba"].std),
+        TransformEstimate.of(result["T_et"].value, result["T_et"].std),
+        CrossCovariance.of("zero_pose", "T_ba", cal.cross_T_ba),
+        CrossCovariance.of("zero_pose", "T_et", cal.cross_T_et),
+        JointCovariance.of(result.labels, result.covariance),
+    )
+    return solved
+
+
+def _std(s: float) -> float | None:
+    return float(s) if np.isfinite(s) else None
+
+
+KIND = RobotKind()
+
+
+__all__ = ["KIND", "RobotEstimates"]

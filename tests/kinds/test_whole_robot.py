@@ -1,0 +1,126 @@
+"""``kind = "whole_robot"`` (kinds/whole_robot.py) on the bundled recordings: through
+``load_problem`` / ``solve_problem`` and the command's result folder."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.errors import CalibError
+from casadi_calib.pipeline import load_problem, solve_problem
+from casadi_calib.records.exports import Exports
+
+ROOT = Path(__file__).resolve().parents[2]
+PROBLEMS = ROOT / "problems"
+
+
+@pytest.fixture
+def doc(bundled_solved: tuple[Path, dict[str, Any]]) -> dict[str, Any]:
+    """whole_robot's result.json of the bundled problems solved by the command (conftest)."""
+    return dict(json.loads((bundled_solved[0] / "whole_robot" / "result.json").read_text()))
+
+
+def _T_vb(theta: float, r: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = pin.utils.rpyToMatrix(0.0, 0.0, theta)
+    T[:3, 3] = r
+    return T
+
+
+def _matrix(estimate: dict[str, Any]) -> np.ndarray:
+    return np.array(estimate["matrix"], dtype=float)
+
+
+def test_the_joint_estimates_are_the_truth_within_4_sigma(doc: dict[str, Any]) -> None:
+    truth = json.loads((PROBLEMS / "whole_robot.truth.json").read_text())["expected"]
+    assert doc["status"] == "ok" and doc["kind"] == "whole_robot"
+    e = doc["estimates"]
+    assert abs(e["theta_vb"]["value"] - truth["theta_vb"]) < 4 * e["theta_vb"]["std"]
+    for i, c in enumerate("xy"):
+        assert abs(e["r_v_bv"]["value"][c] - truth["r_v_bv"][i]) < 4 * e["r_v_bv"]["std"][c]
+    for name in ("T_ba", "T_et"):
+        err = pin.log6(np.linalg.inv(np.array(e[name]["matrix"])) @ np.asarray(truth[name]))
+        std = np.array([e[name]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")])
+        free = std > 0  # T_ba.z is held by the file's constraint
+        assert np.all(np.abs(err.vector[free]) < 4 * std[free]), (name, err.vector / std)
+
+
+def test_the_zero_pose_covariances_are_the_joint_covariance_carried_by_differences(
+        doc: dict[str, Any]) -> None:
+    """``Z = T_vb(theta, r)^-1`` (no zero pose active while recording): its derivative by
+    central differences of Pinocchio's log6 (step 1e-7, truncation ~1e-14), times the joint
+    covariance (result.json's ``covariance``), against the zero pose's 1-sigma and its
+    cross-covariances with T_ba and T_et (``zero_pose_T_ba``, ``zero_pose_T_et``)."""
+    e = doc["estimates"]
+    labels = e["covariance"]["labels"]
+    P = np.array([[np.nan if v is None else v for v in row]
+                  for row in e["covariance"]["matrix"]])
+    theta = e["theta_vb"]["value"]
+    r = np.array([e["r_v_bv"]["value"][c] for c in "xyz"])
+    Z = np.linalg.inv(_T_vb(theta, r))
+    h = 1e-7
+
+    def xi(d: np.ndarray) -> np.ndarray:
+        moved = np.linalg.inv(_T_vb(theta + d[0], r + np.r_[d[1], d[2], 0.0]))
+        return np.asarray(pin.log6(np.linalg.inv(Z) @ moved).vector)
+
+    G = np.column_stack([(xi(h * u) - xi(-h * u)) / (2 * h) for u in np.eye(3)])
+    base = [labels.index(c) for c in ("theta.theta_vb", "r_v_bv.x", "r_v_bv.y")]
+    zero_std = np.sqrt(np.diag(G @ P[np.ix_(base, base)] @ G.T))
+    got_std = np.array([e["zero_pose"]["std"][c] for c in ("x", "y", "z", "rx", "ry", "rz")],
+                       dtype=float)
+    np.testing.assert_allclose(got_std[zero_std > 0], zero_std[zero_std > 0], rtol=1e-6)
+    largest = 0.0
+    for name in ("T_ba", "T_et"):
+        cross = np.zeros((3, 6))
+        std = np.zeros(6)
+        for j, c in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+            if f"{name}.{c}" in labels:
+                col = labels.index(f"{name}.{c}")
+                cross[:, j], std[j] = P[base, col], np.sqrt(P[col, col])
+        expected = G @ cross
+        got = _matrix(e[f"zero_pose_{name}"])
+        assert e[f"zero_pose_{name}"]["rows"] == "zero_pose"
+        scale = np.outer(np.where(zero_std > 0, zero_std, 1.0), np.where(std > 0, std, 1.0))
+        np.testing.assert_allclose(got / scale, expected / scale, rtol=0, atol=1e-6)
+        largest = max(largest, float(np.max(np.abs(got / scale))))
+    assert largest > 0.3  # the base's error does reach the arm's frames: one NLP
+
+
+def test_its_files_are_the_union_of_the_base_and_arm_files(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    out = bundled_solved[0]
+    files = {p.name for p in (out / "whole_robot").iterdir()} - {"report.html", "result.json"}
+    assert files == ({p.name for p in (out / "base").iterdir()}
+                     | {p.name for p in (out / "arm").iterdir()}) - {"report.html",
+                                                                     "result.json"}
+    yaml = (out / "whole_robot" / "calibration.yaml").read_text()
+    assert all(f"{name}:" in yaml for name in ("T_vb", "T_ba", "T_et"))
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (('kinematics', '[options]\nkinematics = "offsets"\n'), 'has kinematics = "offsets"'),
+    (('uses', ''), "must use the base problem base.toml"),
+])
+def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
+        tmp_path: Path, edit: tuple[str, str], message: str) -> None:
+    for f in ("base.toml", "arm.toml", "whole_robot.toml"):
+        shutil.copy(PROBLEMS / f, tmp_path / f)
+    shutil.copytree(PROBLEMS / "recordings", tmp_path / "recordings")
+    arm = (tmp_path / "arm.toml").read_text()
+    if edit[0] == "kinematics":
+        arm = arm.replace("[noise]", edit[1] + "\n[noise]", 1) if "[options]" not in arm else \
+            arm.replace("[options]", edit[1].rstrip("\n"), 1)
+    else:
+        arm = arm.replace('[uses]\nbase = "base.toml"\n', "")
+    (tmp_path / "arm.toml").write_text(arm)
+    spec = load_problem(tmp_path / "whole_robot.toml")
+    with pytest.raises(CalibError, match=message) as err:
+        solve_problem(spec, uses={"base": Exports(), "arm": Exports()})
+    assert "\n" not in str(err.value)
