@@ -29,7 +29,9 @@ from casadi_calib.calibrations.zero_pose import (
     rezeroed_covariance,
 )
 from casadi_calib.engine import Constraint, variance
-from casadi_calib.errors import ProblemError, silenced
+from casadi_calib.engine.quality import gate_range
+from casadi_calib.engine.result import Result
+from casadi_calib.errors import FitQualityWarning, ProblemError, silenced, warn
 from casadi_calib.kinds import arm, base, common
 from casadi_calib.kinds.arm_flange import uses_flange
 from casadi_calib.kinds.arm_records import ArmArrays
@@ -91,6 +93,81 @@ class JointCovariance:
 
 
 @dataclass(frozen=True)
+class RecordingFit:
+    """The fit-quality gate of one recording's terms at the joint solution: ``chi2`` (their
+    squared whitened residuals, included samples), against the two-sided 99.9 % range of its
+    own solve's distribution (``dof`` and the noise's ``noise_dof``, ``correlation`` of that
+    solve: the joint fit moves the recording's parameters by a fraction of a sigma, so its
+    redundancy is that solve's to first order); ``status`` "suspect" outside."""
+
+    recording: str
+    terms: tuple[str, ...]
+    chi2: float
+    dof: int
+    chi2_range: tuple[float, float] | None
+    status: str
+
+    def to_json(self) -> JsonObject:
+        return {"recording": self.recording, "terms": list(self.terms), "chi2": self.chi2,
+                "dof": self.dof, "chi2_range": None if self.chi2_range is None
+                else list(self.chi2_range), "status": self.status}
+
+    def units(self) -> Json:
+        return "1 (chi2 of whitened residuals)"
+
+
+@dataclass(frozen=True)
+class RecordingFits:
+    """Per recording its :class:`RecordingFit`."""
+
+    fits: tuple[RecordingFit, ...]
+
+    def to_json(self) -> Json:
+        return [f.to_json() for f in self.fits]
+
+    def units(self) -> Json:
+        return "1 (chi2 of whitened residuals)"
+
+
+RECORDINGS = (("drive", ("drive", "stop"), "base", "yaw"),
+              ("rotation", ("centre",), "base", "centre"),
+              ("arm", ("tool",), "arm", "arm"))
+"""Per recording: its terms in the joint problem, and the problem and solve it comes from."""
+
+
+def recording_fits(result: Result, own: Mapping[str, Result],
+                   gate: Any) -> tuple[Result, RecordingFits]:
+    """The gate per recording (:class:`RecordingFit`; ``own``: each recording's own solve by
+    :data:`RECORDINGS`' names) and ``result`` made suspect, with a FitQualityWarning naming
+    the recording, when one of them is outside its range."""
+    fits = []
+    for recording, terms, _, solve in RECORDINGS:
+        present = tuple(t for t in terms if t in result.residuals)
+        chi2 = float(sum(np.sum(np.square(r.whitened_after[r.mask]))
+                         for r in (result.residuals[t] for t in present)))
+        base = own[solve]
+        dof = int(base.degrees_of_freedom)
+        span = None
+        status = "ok"
+        if gate != "off" and dof > 0:
+            span = gate_range(dof, noise_dof=base.gate_noise_dof,
+                              correlation=base.gate_correlation)
+            high = chi2 > span[1]
+            if high or (gate == "two-sided" and chi2 < span[0]):
+                status = "suspect" if high else "ok"
+                warn(f"the {recording} recording's residuals at the joint solution: chi2 "
+                     f"{chi2:.1f} outside its 99.9 % range {span[0]:.1f}-{span[1]:.1f} "
+                     f"(dof {dof}): " + ("the joint fit does not fit it; solve its problem on "
+                                         "its own and compare" if high else
+                                         "below the range: its noise is overstated"),
+                     FitQualityWarning, stacklevel=2)
+        fits.append(RecordingFit(recording, present, chi2, dof, span, status))
+    if any(f.status == "suspect" for f in fits):
+        result = dataclasses.replace(result, status="suspect")
+    return result, RecordingFits(tuple(fits))
+
+
+@dataclass(frozen=True)
 class RobotEstimates(Estimates):
     """What a robot problem estimates: the base's forward direction ``theta_vb`` (rad) and
     centre ``r_v_bv`` (m) in its Vicon model, vicon_bridge's zero pose, ``T_ba`` and ``T_et``,
@@ -105,6 +182,7 @@ class RobotEstimates(Estimates):
     zero_pose_T_ba: CrossCovariance
     zero_pose_T_et: CrossCovariance
     covariance: JointCovariance
+    recordings: RecordingFits
 
     def headline(self) -> str:
         return "; ".join(common.headline_yaw(self.theta_vb)
@@ -294,6 +372,9 @@ def _validation(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved,
 
 def _solved(spec: AnySpec, base_solved: Solved, arm_solved: Solved,
             cal: RobotCalibration) -> Solved:
+    result, fits = recording_fits(cal.result, {**base_solved.results, **arm_solved.results},
+                                  spec.noise.gate)
+    cal = dataclasses.replace(cal, result=result)
     solved = Solved(spec, {"robot": cal.result})
     for part in (base_solved, arm_solved):
         solved.samples.update(part.samples)
@@ -324,6 +405,7 @@ def _solved(spec: AnySpec, base_solved: Solved, arm_solved: Solved,
         CrossCovariance.of("zero_pose", "T_ba", cal.cross_T_ba),
         CrossCovariance.of("zero_pose", "T_et", cal.cross_T_et),
         JointCovariance.of(result.labels, result.covariance),
+        fits,
     )
     return solved
 

@@ -124,3 +124,20 @@ def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
     with pytest.raises(CalibError, match=message) as err:
         solve_problem(spec, uses={"base": Exports(), "arm": Exports()})
     assert "\n" not in str(err.value)
+
+
+def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
+        bundled_solved: tuple[Path, dict[str, Any]], doc: dict[str, Any]) -> None:
+    """Per recording: its chi2 at the joint solution within 1 % of its own solve's (the joint
+    fit moves the base and the arm by a fraction of their sigma here: the arm's recording does
+    not move the base), the same dof and range as that solve's result.json, status ok."""
+    out = bundled_solved[0]
+    own = {"drive": ("base", "yaw"), "rotation": ("base", "centre"), "arm": ("arm", "arm")}
+    fits = {f["recording"]: f for f in doc["estimates"]["recordings"]}
+    assert set(fits) == set(own)
+    for recording, (problem, solve) in own.items():
+        seq = json.loads((out / problem / "result.json").read_text())["solves"][solve]
+        f = fits[recording]
+        assert f["status"] == "ok" and f["dof"] == seq["degrees_of_freedom"], recording
+        assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
+        np.testing.assert_allclose(f["chi2_range"], seq["chi2_range"], rtol=1e-12)
