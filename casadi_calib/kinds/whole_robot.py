@@ -235,7 +235,7 @@ class RobotKind(Kind):
                             "set it in the base's or the arm's file")
         for role in ("base", "arm"):
             if role not in spec.uses:
-                raise error("uses", role, f"a robot problem names its {role} problem: "
+                raise error("uses", role, f"a whole_robot problem names its {role} problem: "
                             f'[uses] {role} = "{role}.toml"')
 
     def solve(self, spec: AnySpec, uses: Uses, constraints: Sequence[Constraint]) -> Solved:

@@ -141,3 +141,22 @@ def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
         assert f["status"] == "ok" and f["dof"] == seq["degrees_of_freedom"], recording
         assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
         np.testing.assert_allclose(f["chi2_range"], seq["chi2_range"], rtol=1e-12)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('[uses]\nbase = "{base}"\n',
+     ':2: uses.arm: a whole_robot problem names its arm problem: [uses] arm = "arm.toml"'),
+    ('[uses]\nbase = "{base}"\narm = "{arm}"\n[noise]\nloss = "huber"\n',
+     ":6: noise.loss: each recording keeps its own problem's robust loss"),
+    ('[uses]\nbase = "{base}"\narm = "{base}"\n',
+     ":4: uses.arm: base.toml is a base problem, expected arm"),
+])
+def test_a_file_it_cannot_read_is_one_line_naming_the_key(
+        tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "whole_robot.toml"
+    path.write_text('kind = "whole_robot"\n' + text.format(base=PROBLEMS / "base.toml",
+                                                           arm=PROBLEMS / "arm.toml"))
+    with pytest.raises(CalibError) as err:
+        load_problem(path)
+    assert str(err.value).startswith(f"{path}{message}"), str(err.value)
+    assert "\n" not in str(err.value)
