@@ -240,7 +240,7 @@ def test_the_whole_robot_example_is_the_bundled_file_and_loads_as_written(
     """The doc's whole_robot block, written beside copies of the bundled base and arm files,
     loads (kind, both roles resolved to those files); its tables are those of
     problems/whole_robot.toml (the bundled example, solved by the CLI tests)."""
-    block = toml_block("### Base and arm together: `whole_robot`")
+    block = toml_block("## Base and arm together: `whole_robot`")
     for name in ("base.toml", "arm.toml"):
         shutil.copy(ROOT / "problems" / name, tmp_path / name)
     shutil.copytree(ROOT / "problems" / "recordings", tmp_path / "recordings")

@@ -85,6 +85,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     # cheap targeted tests (no Monte Carlo, one small solve per case): seconds per mutant
     "calibrations/base": ("tests/calibrations/test_zero_pose.py",),
     "calibrations/base_centre": ("tests/calibrations/test_base_fits.py",),
+    "calibrations/robot": ("tests/calibrations/test_robot.py",),
     "calibrations/base_yaw": ("tests/calibrations/test_base_fits.py",),
     "calibrations/planar": ("tests/calibrations/test_planar.py",
                             "tests/calibrations/test_base_fits.py"),
@@ -199,6 +200,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_samples": ("tests/simulate/test_layouts.py",
                           "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
+    "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),
     "kinds/base_centre": ("tests/test_batch.py", "tests/problem_file/test_spec.py",
                           "tests/outputs/test_report.py"),
     "kinds/base_yaw": ("tests/test_batch.py", "tests/calibrations/test_base_yaw_shared_stops.py"),

@@ -11,6 +11,7 @@ import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.engine.problem import Problem
+from casadi_calib.engine.residuals import Observations
 from casadi_calib.errors import (
     DataError,
     IdentifiabilityError,
@@ -28,8 +29,8 @@ class EngineFit:
     (:mod:`~casadi_calib.calibrations.robot`) takes the base's terms from."""
 
     problem: Problem
-    data: Mapping[str, Any]
-    nominal: Mapping[str, Any]
+    data: Mapping[str, Observations | np.ndarray]
+    nominal: Mapping[str, np.ndarray | list[float]]
 
 
 SIGMA_POSITION = 5e-4

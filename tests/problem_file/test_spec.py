@@ -102,7 +102,7 @@ def error(path: Path) -> str:
         (
             lambda t: t.replace('kind = "force"', 'kind = "forse"'),
             ":1: kind: expected one of base_yaw, base_centre, base, arm, force, zero_pose, "
-            "got 'forse'",
+            "whole_robot, got 'forse'",
         ),
         (lambda t: t.replace('kind = "force"\n', ""), "kind: missing: one of base_yaw"),
         (
