@@ -249,7 +249,10 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         f'only_mutate = ["casadi_calib/{module}.py"]\n'
         'also_copy = ["problems"]\n'
         f"pytest_add_cli_args_test_selection = [{selection}]\n"
-        'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-x"]\n'
+        # "-n 0": pyproject's addopts start two xdist workers, whose coverage of the mutated
+        # functions mutmut's stats do not see (every mutant "not covered"), and one run per
+        # mutant is what --max-children parallelizes
+        'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-x", "-n", "0"]\n'
         # The package caches CasADi Functions built from its own code (lru_cache): a worker
         # forked from a process that ran the tests would evaluate the unmutated cached
         # Functions. Workers come from a server that imported only the third-party modules.
