@@ -122,5 +122,6 @@ def test_no_quantile_of_a_certainty() -> None:
             f_quantile(p, 3, 4)
     with pytest.raises(InputError, match="chi-square degrees of freedom must be finite"):
         chi2_quantile(0.5, math.inf)
-    with pytest.raises(InputError, match="coverage must be between 0 and 1, got 1"):
-        chi2_interval(3, 1.0)
+    for coverage in (0.0, 1.0):  # 0 would give the median twice, 1 infinite ends
+        with pytest.raises(InputError, match=f"coverage must be between 0 and 1, got {coverage}"):
+            chi2_interval(3, coverage)
