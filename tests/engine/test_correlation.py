@@ -4,6 +4,8 @@ the engine's covariance with and without stamps."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -109,7 +111,6 @@ def test_stamped_samples_get_the_correlated_covariance(robust: bool) -> None:
     standard error 1 / sqrt(2 (D - 1)), 1 / sqrt(12 (D - 1)) = 3.2 % for the mean over the six
     components; 3.5 of it), squared and Huber (the sandwich's outer products weighted by g_i).
     Without stamps the squared loss reports sigma / sqrt(N), sqrt(g) = 3 times too small."""
-    import warnings
 
     import casadi as ca
 
@@ -140,3 +141,75 @@ def test_stamped_samples_get_the_correlated_covariance(robust: bool) -> None:
     if not robust:
         ratio_old = np.mean(independent, axis=0) / np.asarray(errors).std(axis=0)
         assert abs(ratio_old.mean() - 1.0) > 0.5, ratio_old
+
+
+def test_the_summary_rounds_each_number_to_its_digits() -> None:
+    """result.json's numbers of rho = (1, 0.31234567, 0.1, 0, .., 0, 0.05) (10 lags) at
+    P = 4.123456 ms, by hand: g = 1 + 2 (0.31234567 + 0.1 + 0.05) = 1.92469134 (4 decimals:
+    1.9247), sqrt(g) = 1.38733245... (1.3873), kappa = 1 + 2 (0.31234567^2 + 0.01 + 0.0025) =
+    1.2201196... (1.2201), a window of 10 P = 41.23456 ms (6 decimals: 0.041235), and the
+    first 8 lags of rho to 4 decimals."""
+    rho = np.array([1.0, 0.31234567, 0.1, 0, 0, 0, 0, 0, 0, 0, 0.05])
+    got = SampleCorrelation(rho, 0.004123456, pairs=700, saturated=True).summary()
+    assert got == {
+        "inefficiency_g": 1.9247, "sigma_factor": 1.3873, "kappa": 1.2201, "lags": 10,
+        "window_s": 0.041235, "period_s": 0.004123456,
+        "rho": [0.3123, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "saturated": True}
+
+
+def test_the_period_of_fewer_than_two_stamps_is_nan_without_a_warning() -> None:
+    """No consecutive stamps, no period: NaN, and no numpy "Mean of empty slice" warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isnan(correlation.period_of([1.5]))
+        assert np.isnan(correlation.period_of([]))
+    assert correlation.period_of([0, 2, 4, 7]) == 2.0  # integer stamps: the median step
+
+
+def test_too_few_samples_or_no_period_are_white() -> None:
+    """Fewer than 4 samples, or stamps without a positive spacing, are not estimated: rho =
+    [1] and the period (0 without one). Three equal residuals of 8 components would otherwise
+    give rho_1 = 1 over 16 products, above the 3 / sqrt(16) white limit."""
+    c = correlation.estimate(np.ones((3, 8)), [0.0, 0.01, 0.02])
+    assert c.rho.tolist() == [1.0] and c.period_s == pytest.approx(0.01)
+    c = correlation.estimate(np.ones((1, 8)), [0.5])
+    assert c.rho.tolist() == [1.0] and c.period_s == 0.0
+    c = correlation.estimate(np.ones((8, 8)), [0.5] * 8)
+    assert c.rho.tolist() == [1.0] and c.period_s == 0.0
+
+
+def test_each_component_counts_at_its_own_scale() -> None:
+    """An AR(1) component (phi = 0.8, unit variance) beside a white one 10 times larger: each
+    scaled to unit mean square, rho_1 is the mean of their lag-one correlations, (0.8 + 0) / 2
+    = 0.4 (standard error sqrt((1 - phi^2) + 1) / (2 sqrt(n)) = 0.0075; 4 of them); pairs
+    counts the products behind rho_1, (n - 1) x 2 components."""
+    rng = np.random.default_rng(8)
+    n = 6000
+    a, t = _ar1(n, 1, 0.8, rng)
+    e = np.column_stack([a[:, 0], 10.0 * rng.normal(size=n)])
+    c = correlation.estimate(e, t)
+    assert abs(c.rho[1] - 0.4) < 4 * np.sqrt(1 - 0.8**2 + 1) / (2 * np.sqrt(n))
+    assert c.pairs == (n - 1) * 2
+
+
+@pytest.mark.parametrize(("period", "lags"), [(0.004, 61), (0.00396, 63)])
+def test_a_saturated_sequence_sums_every_pair_inside_the_window(period: float, lags: int) -> None:
+    """The slow sine of the saturation test keeps Geyer's pairs positive to the window's end:
+    K = floor(0.25 s / P) lags (62 at 4 ms, 63 at 3.96 ms), summed in pairs (2m, 2m + 1) while
+    2m + 1 <= K: lags 0..61 for K = 62, 0..63 for K = 63."""
+    rng = np.random.default_rng(4)
+    t = np.arange(3000) * period
+    e = rng.normal(size=(3000, 6)) + 2.0 * np.sin(2 * np.pi * 0.2 * t)[:, None]
+    c = correlation.estimate(e, t)
+    assert c.saturated and c.rho.size - 1 == lags
+
+
+def test_a_lag_with_a_single_pair_is_estimated_from_it() -> None:
+    """60 pairs of messages one period apart (each pair one value, alternately +1 and -1), then
+    a run of four +1 (one component): lag 1 has 63 products of +1, lag 2 two (the run's), lag 3
+    one (its ends), lags 4-8 none. Each lag's mean product is 1, so rho = (1, 1, 1, 1), and the
+    sequence stops at lag 4, which has no pair."""
+    stamps = [10 * k + j for k in range(60) for j in (0, 1)] + [600, 601, 602, 603]
+    values = [(-1.0) ** k for k in range(60) for _ in (0, 1)] + [1.0] * 4
+    c = correlation.estimate(np.array(values)[:, None], np.array(stamps) * 0.01)
+    assert c.rho.tolist() == [1.0, 1.0, 1.0, 1.0] and not c.saturated
