@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from casadi_calib.io.paths import resolved, unreadable
+from casadi_calib.io.paths import NUL, resolved, unreadable
 
 
 def test_a_regular_file_and_a_folder_are_readable(tmp_path: Path) -> None:
@@ -52,3 +52,13 @@ def test_resolved_is_absolute_and_a_loop_is_an_oserror(tmp_path: Path, monkeypat
     assert caught.value.errno == errno.ELOOP
     assert caught.value.strerror == os.strerror(errno.ELOOP)
     assert caught.value.filename == str(tmp_path / "loop")
+
+
+def test_a_nul_in_the_name_is_refused_without_a_value_error(tmp_path: Path) -> None:
+    """Python refuses a path holding a NUL (``ValueError: embedded null byte``) before any
+    system call: unreadable says so, resolved raises the OSError of a name refused."""
+    assert unreadable(tmp_path / "a\0b.bag") == NUL == "the name holds a NUL character"
+    with pytest.raises(OSError) as caught:
+        resolved(tmp_path / "a\0b.bag")
+    assert (caught.value.errno, caught.value.strerror) == (errno.EINVAL, NUL)
+    assert caught.value.filename == str(tmp_path / "a\0b.bag")

@@ -421,6 +421,15 @@ def test_a_name_too_long_and_a_fifo_are_refused_unopened(tmp_path: Path, bag: Pa
                                              "FIFO, not a regular file")
 
 
+def test_a_nul_in_a_path_is_named_with_its_key_and_line(tmp_path: Path, bag: Path) -> None:
+    """TOML's ``\\u0000`` in a bag's or a URDF's name: Python refuses such a path with a
+    ValueError (a traceback before); now one line naming the key."""
+    path = write(tmp_path, FORCE.replace('"rec.bag"', '"rec\\u0000.bag"'))
+    assert error(path) == f"{path}:3: data.bags: 'rec\\x00.bag': the name holds a NUL character"
+    path = write(tmp_path, ARM.replace(f'"{URDF}"', '"a\\u0000.urdf"'))
+    assert error(path) == f"{path}:7: robot.urdf: 'a\\x00.urdf': the name holds a NUL character"
+
+
 def test_a_byte_order_mark_is_named(tmp_path: Path, bag: Path) -> None:
     path = tmp_path / "p.toml"
     path.write_bytes(b"\xef\xbb\xbf" + FORCE.encode())
