@@ -173,7 +173,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "problem_file/verify_keys": ("tests/verify/test_verify.py",
                                  "tests/problem_file/test_spec.py"),
     "problem_file/__init__": ("tests/problem_file/test_spec.py",),
-    "io/progress": ("tests/io/test_bags.py",),
+    "io/progress": ("tests/io/test_progress.py", "tests/io/test_bags.py"),
     "io/requests": ("tests/io/test_requests.py", "tests/io/test_bags.py",
                     "tests/io/test_bag_errors.py"),
     "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_thresholds.py"),
