@@ -167,7 +167,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "io/drives": ("tests/io/test_drives.py",),
     "io/markers": ("tests/simulate/test_layouts.py",),
     "io/noise": ("tests/io/test_noise.py",),
-    "io/flange": ("tests/kinds/test_arm_kind_flange.py",),
+    "io/flange": ("tests/io/test_flange.py", "tests/kinds/test_arm_kind_flange.py"),
     "io/paths": ("tests/io/test_paths.py", "tests/problem_file/test_spec.py",
                  "tests/io/test_bag_errors.py"),
     "problem_file/verify_keys": ("tests/verify/test_verify.py",
