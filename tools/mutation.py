@@ -12,7 +12,7 @@ with only the tests that exercise that module.
 Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
 never modified: each module gets ``.mutation/<module>/`` (``<module>-other-tests/`` with
 ``--tests``; a copy of casadi_calib/, tests/,
-problems/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
+problems/, docs/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
 ``module: killed/total = score`` and writes the surviving mutants' diffs to
 ``.mutation/<module>/survivors.txt``.
 """
@@ -136,7 +136,8 @@ MODULES: dict[str, tuple[str, ...]] = {
                               "tests/engine/native/test_maploop.py"),
     "engine/native/__init__": ("tests/engine/native/test_switch.py",),
     "engine/native/switch": ("tests/engine/native/test_switch.py",),
-    "engine/constraints": ("tests/engine/test_solve.py", "tests/engine/test_quality.py"),
+    "engine/constraints": ("tests/engine/test_constraints.py", "tests/engine/test_solve.py",
+                           "tests/engine/test_quality.py"),
     "engine/correlation": ("tests/engine/test_correlation.py",),
     "engine/evaluation": ("tests/engine/test_evaluation.py", "tests/engine/native/test_maploop.py"),
     "engine/ipopt": ("tests/engine/test_solve.py", "tests/engine/test_quality.py"),
@@ -160,7 +161,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/uncertainty": ("tests/engine/test_solve.py", "tests/engine/test_whitening.py"),
     "engine/variance": ("tests/engine/test_variance.py",),
     "io/__init__": ("tests/io/test_bags.py",),
-    "io/averaging": ("tests/io/test_timing.py", "tests/io/test_samples.py"),
+    "io/averaging": ("tests/io/test_averaging.py", "tests/io/test_timing.py",
+                     "tests/io/test_samples.py"),
     "io/bags": ("tests/io/test_bags.py", "tests/io/test_bag_errors.py"),
     "io/collect": ("tests/io/test_bags.py", "tests/io/test_bag_errors.py"),
     "problem_file/declarations": ("tests/problem_file/test_spec.py",
@@ -169,13 +171,15 @@ MODULES: dict[str, tuple[str, ...]] = {
     "io/drives": ("tests/io/test_drives.py",),
     "io/markers": ("tests/simulate/test_layouts.py",),
     "io/noise": ("tests/io/test_noise.py",),
-    "io/flange": ("tests/kinds/test_arm_kind_flange.py",),
-    "io/paths": ("tests/problem_file/test_spec.py", "tests/io/test_bag_errors.py"),
+    "io/flange": ("tests/io/test_flange.py", "tests/kinds/test_arm_kind_flange.py"),
+    "io/paths": ("tests/io/test_paths.py", "tests/problem_file/test_spec.py",
+                 "tests/io/test_bag_errors.py"),
     "problem_file/verify_keys": ("tests/verify/test_verify.py",
                                  "tests/problem_file/test_spec.py"),
     "problem_file/__init__": ("tests/problem_file/test_spec.py",),
-    "io/progress": ("tests/io/test_bags.py",),
-    "io/requests": ("tests/io/test_bags.py", "tests/io/test_bag_errors.py"),
+    "io/progress": ("tests/io/test_progress.py", "tests/io/test_bags.py"),
+    "io/requests": ("tests/io/test_requests.py", "tests/io/test_bags.py",
+                    "tests/io/test_bag_errors.py"),
     "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_thresholds.py"),
     "io/sampling": ("tests/io/test_sampling.py", "tests/io/test_timing_clock_std.py"),
     "problem_file/spec": ("tests/problem_file/test_spec.py",
@@ -208,7 +212,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                           "tests/outputs/test_report.py"),
     "kinds/base_yaw": ("tests/test_batch.py", "tests/calibrations/test_base_yaw_shared_stops.py"),
     "kinds/common": ("tests/kinds/test_registry.py", "tests/test_batch.py"),
-    "kinds/docs": ("tests/kinds/test_registry.py",),
+    "kinds/docs": ("tests/kinds/test_docs.py", "tests/kinds/test_registry.py"),
     "kinds/force": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "kinds/kind": ("tests/kinds/test_registry.py",),
     "kinds/zero_pose": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
@@ -241,7 +245,7 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         shutil.rmtree(work)
     work.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache")
-    for name in ("casadi_calib", "tests", "problems"):
+    for name in ("casadi_calib", "tests", "problems", "docs"):
         shutil.copytree(ROOT / name, work / name, ignore=ignore)
     # tests find the shared recordings at <repo>/../shared; mutmut runs them from <work>/mutants
     shared = ROOT.parent / "shared"
@@ -252,9 +256,12 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         "\n[tool.mutmut]\n"
         'source_paths = ["casadi_calib"]\n'
         f'only_mutate = ["casadi_calib/{module}.py"]\n'
-        'also_copy = ["problems"]\n'
+        'also_copy = ["problems", "docs"]\n'
         f"pytest_add_cli_args_test_selection = [{selection}]\n"
-        'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-x"]\n'
+        # "-n 0": pyproject's addopts start two xdist workers, whose coverage of the mutated
+        # functions mutmut's stats do not see (every mutant "not covered"), and one run per
+        # mutant is what --max-children parallelizes
+        'pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-x", "-n", "0"]\n'
         # The package caches CasADi Functions built from its own code (lru_cache): a worker
         # forked from a process that ran the tests would evaluate the unmutated cached
         # Functions. Workers come from a server that imported only the third-party modules.
