@@ -55,10 +55,17 @@ def _type_checking_only(tree: ast.Module) -> set[int]:
 
 
 def _in_functions(tree: ast.Module) -> set[int]:
+    """The ids of the nodes inside a function or lambda (one walk of the tree)."""
     inside: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
-            inside.update(id(n) for n in ast.walk(node) if n is not node)
+
+    def visit(node: ast.AST, within: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if within:
+                inside.add(id(child))
+            visit(child, within or isinstance(
+                child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
+
+    visit(tree, False)
     return inside
 
 
