@@ -512,12 +512,31 @@ def true_base(root: Path) -> BaseExports:
     return BaseExports(zero_pose=ZeroPose(T_bv, np.zeros((6, 6))), active_zero_pose=np.eye(4))
 
 
-def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
-    """The arm as the files solve it, or (``given``) with the true base zero pose given."""
+@dataclass(frozen=True)
+class ArmLab:
+    """What the arm's bounds take of the lab at a root: its problem, the truth and its
+    transforms, the package's samples, the tool's and the base's message stamps on the joints'
+    clock (ns) and counts per window, the still poses matched to the windows, the priors'
+    sigmas (12: T_ba then T_et, inf where none) and the constraints' rows."""
+
+    spec: Any
+    truth: dict[str, Any]
+    T_ba: np.ndarray
+    T_et: np.ndarray
+    T_vb: np.ndarray
+    joints: list[str]
+    samples: Any
+    tool_t: np.ndarray
+    n_base: np.ndarray
+    holds: list[Any]
+    prior: np.ndarray
+    A: np.ndarray
+
+
+def arm_lab(root: Path) -> ArmLab:
+    """:class:`ArmLab` of ``root/arm.toml``; the tool's message counts per window checked
+    against the package's."""
     spec = casadi_calib.load_problem(root / "arm.toml")
-    s = solved["arm_given_base" if given else "arm"]
-    base = true_base(root) if given else solved["base"].exports
-    result = s.results["arm"]
     truth = _json(root / "recordings" / "arm.truth.json")
     T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
     T_vb = inv(np.asarray(truth["T_bv"]))
@@ -529,7 +548,6 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
         raise RuntimeError("bench: tool message counts differ from the package's")
     n_base = counts(pose_stream(spec.path, "bags", "base_topic").t_ns - offset, samples.windows)
     holds = match(samples.windows, truth["static_poses"])
-    arm = ArmModel(joints)
     prior = np.full(12, np.inf)
     for k, block in enumerate(("T_ba", "T_et")):
         p = spec.parameters.get(block)
@@ -537,6 +555,20 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
             if p is not None and name in p.prior_sigma:
                 prior[6 * k + c] = p.prior_sigma[name]
     A = constraint_rows(spec, T_ba, T_et)
+    return ArmLab(spec, truth, T_ba, T_et, T_vb, joints, samples, tool.t_ns - offset, n_base,
+                  holds, prior, A)
+
+
+def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw:
+    """The arm as the files solve it, or (``given``) with the true base zero pose given."""
+    s = solved["arm_given_base" if given else "arm"]
+    base = true_base(root) if given else solved["base"].exports
+    result = s.results["arm"]
+    lab = arm_lab(root)
+    spec, truth, T_ba, T_et, T_vb = lab.spec, lab.truth, lab.T_ba, lab.T_et, lab.T_vb
+    joints, samples, tool_t, n_base = lab.joints, lab.samples, lab.tool_t, lab.n_base
+    holds, prior, A = lab.holds, lab.prior, lab.A
+    arm = ArmModel(joints)
     bound = arm_bound(arm, T_ba, T_et, T_vb, holds, joints, samples.n_tool, n_base,
                       samples.n_joints, prior, A)
     shared = None if LAB["light"] else arm_bound(
@@ -551,11 +583,11 @@ def arm_draw(root: Path, solved: Mapping[str, Any], given: bool = False) -> Draw
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
     # every message of the matched holds (mocap stamps on the joints' clock)
     span = hold_bounds(holds)
-    base_t = pose_stream(spec.path, "bags", "base_topic").t_ns - offset
+    base_t = pose_stream(spec.path, "bags", "base_topic").t_ns - samples.time_offset_ns
     still = None if LAB["light"] else arm_bound(
-        arm, T_ba, T_et, T_vb, holds, joints, counts(tool.t_ns - offset, span),
+        arm, T_ba, T_et, T_vb, holds, joints, counts(tool_t, span),
         counts(base_t, span), counts(joint_stamps(spec.path), span), prior, A)
-    share = still_share(tool.t_ns - offset, samples.windows, hold_bounds(truth["static_poses"]))
+    share = still_share(tool_t, samples.windows, hold_bounds(truth["static_poses"]))
     draw = Draw(e, P, bound, nees, dof, status(result), shared_bound=shared, still_bound=still,
                 still_share=share)
     if not LAB["light"]:
@@ -685,26 +717,13 @@ def force_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
 def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     """The whole_robot problem (base and arm in one solve) against the joint bound
     (:func:`joint_bound`); ``heldout`` carries (joint solve s, base + arm solves s)."""
-    spec = casadi_calib.load_problem(root / "arm.toml")
     base_path = root / "base.toml"
     s = solved["whole_robot"]
     result = s.results["robot"]
-    truth = _json(root / "recordings" / "arm.truth.json")
-    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
-    T_vb = inv(np.asarray(truth["T_bv"]))
-    joints = truth["arm_joints"]
-    samples = samples_of(spec.path, "arm")
-    offset = samples.time_offset_ns
-    tool = pose_stream(spec.path, "bags", "tool_topic")
-    n_base = counts(pose_stream(spec.path, "bags", "base_topic").t_ns - offset, samples.windows)
-    holds = match(samples.windows, truth["static_poses"])
-    prior = np.full(12, np.inf)
-    for k, block in enumerate(("T_ba", "T_et")):
-        p = spec.parameters.get(block)
-        for c, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
-            if p is not None and name in p.prior_sigma:
-                prior[6 * k + c] = p.prior_sigma[name]
-    A = constraint_rows(spec, T_ba, T_et)
+    lab = arm_lab(root)
+    spec, T_ba, T_et, T_vb = lab.spec, lab.T_ba, lab.T_et, lab.T_vb
+    joints, samples, tool_t, n_base = lab.joints, lab.samples, lab.tool_t, lab.n_base
+    holds, prior, A = lab.holds, lab.prior, lab.A
     # the base's information on (theta_vb, r_v_bv x, y): its recordings' bounds
     rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
     rotation = samples_of(base_path, "rotation")
@@ -723,7 +742,7 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     info[0, 0] = 1.0 / yaw
     info[1:, 1:] = np.linalg.inv(centre)
     bound = joint_bound(ArmModel(joints), T_ba, T_et, T_vb, holds, joints,
-                        counts(tool.t_ns - offset, samples.windows), n_base, samples.n_joints,
+                        counts(tool_t, samples.windows), n_base, samples.n_joints,
                         prior, A, info)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
