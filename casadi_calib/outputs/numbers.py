@@ -36,7 +36,7 @@ def with_sigma(value: float, sigma: float | None, unit: str = "", fixed: bool = 
     if not math.isfinite(value):
         return "not determined"
     if fixed or sigma == 0.0:
-        return f"{_plain(value, FIXED_DECIMALS)}{suffix} (fixed)"
+        return held(value, "fixed", unit)
     if sigma is None or not math.isfinite(sigma) or sigma < 0:
         return f"{_plain(value, FIXED_DECIMALS)}{suffix} (sigma not determined)"
     step = _step(sigma)
@@ -44,6 +44,13 @@ def with_sigma(value: float, sigma: float | None, unit: str = "", fixed: bool = 
     v = round(value / step) * step
     s = round(sigma / step) * step
     return f"{_plain(v, d)} ± {_plain(s, d)}{suffix}"
+
+
+def held(value: float, why: str, unit: str = "") -> str:
+    """A value no data determine, ``value unit (why)``, to :data:`FIXED_DECIMALS` decimals
+    (``why``: ``fixed``, ``constraint``)."""
+    suffix = f" {unit}" if unit else ""
+    return f"{_plain(value, FIXED_DECIMALS)}{suffix} ({why})"
 
 
 def significant(value: float, digits: int = 3) -> str:

@@ -16,7 +16,7 @@ from html import escape
 import numpy as np
 
 from casadi_calib import lie
-from casadi_calib.outputs.numbers import FIXED_DECIMALS, significant, with_sigma
+from casadi_calib.outputs.numbers import FIXED_DECIMALS, held, significant, with_sigma
 from casadi_calib.outputs.provenance import fit_quality
 from casadi_calib.records.estimates import (
     Estimate,
@@ -83,14 +83,30 @@ def _frames(solved: Solved, name: str) -> str:
     return ""
 
 
-def _pose_cells(T: np.ndarray, std: Sequence[float | None], given: bool = False) -> list[str]:
+POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
+"""The columns of a transform's row, named as a constraint's target names them."""
+
+
+def _pose_cells(T: np.ndarray, std: Sequence[float | None], given: bool = False,
+                constrained: frozenset[str] = frozenset()) -> list[str]:
     """x, y, z (mm) and roll, pitch, yaw (deg) of ``T`` with the 1-sigma of ``std`` (x, y, z:
-    m; rx, ry, rz: rad); ``given``: a None sigma is one not known (:func:`cell`)."""
+    m; rx, ry, rz: rad); ``given``: a None sigma is one not known (:func:`cell`);
+    ``constrained``: the components an equality constraint sets, printed as
+    ``value (constraint)``: their sigma in the problem's frame is 0, while ``std`` is the right
+    perturbation's, along the child's axes, which the other components move (T_ba.z set:
+    0.16 um from a 0.3 deg tilt on the bundled arm)."""
     rpy = np.asarray(lie.rotation_to_rpy(T[:3, :3]), dtype=float).ravel()
     values = [*(1e3 * T[:3, 3]), *(DEG * rpy)]
     scales = [1e3] * 3 + [DEG] * 3
-    return [cell(float(v), _scaled(s, k), given)
-            for v, s, k in zip(values, std, scales, strict=True)]
+    return [held(float(v), "constraint") if c in constrained
+            else cell(float(v), _scaled(s, k), given)
+            for c, v, s, k in zip(POSE_COMPONENTS, values, std, scales, strict=True)]
+
+
+def _constrained(solved: Solved, name: str) -> frozenset[str]:
+    """The components of the block ``name`` that an equality ``[[constraints]]`` sets."""
+    return frozenset(c.target.partition(".")[2] for c in solved.spec.constraints
+                     if c.lower == c.upper and c.target.partition(".")[0] == name)
 
 
 def _rows(solved: Solved) -> tuple[list[list[str]], list[list[str]], bool]:
@@ -113,7 +129,8 @@ def _estimate_rows(solved: Solved, name: str,
     label = escape(name)
     where = escape(_frames(solved, name) or "-")
     if isinstance(est, TransformEstimate):
-        return "transform", [[label, where, *_pose_cells(est.T, est.std)]]
+        return "transform", [[label, where, *_pose_cells(est.T, est.std,
+                                                         constrained=_constrained(solved, name))]]
     if isinstance(est, ZeroPoseEstimate):
         T = np.asarray(lie.transform(
             lie.quat_xyzw_to_rotation(np.asarray(est.orientation_xyzw, dtype=float)),

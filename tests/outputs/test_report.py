@@ -9,6 +9,7 @@ import dataclasses
 import html
 import json
 import re
+import sys
 import warnings
 from html.parser import HTMLParser
 from pathlib import Path
@@ -23,6 +24,11 @@ from casadi_calib import lie, load_problem, solve_problem
 from casadi_calib.batch import result_document
 from casadi_calib.engine import Noise, Prior, Problem, Residual, SE3Block
 from casadi_calib.outputs import report
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # the package's own dependency there
+    import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
 ROOT = Path(__file__).resolve().parents[2]
 DEG = 180.0 / np.pi
@@ -321,10 +327,33 @@ def test_each_report_opens_with_its_transforms_in_mm_and_deg(
                 continue
             cells = [c for c in rows[key][2:] if c != "-"]
             assert len(cells) == len(expected), (where, rows[key])
+            set_by = _equality_constraints(name, key)
             for k, (text, (value, sigma)) in enumerate(zip(cells, expected, strict=True)):
+                if k in set_by:  # the constraint's value, from the problem file, in mm / deg
+                    assert text.endswith(" (constraint)"), (where, k, text)
+                    printed = text.removesuffix(" (constraint)")
+                    assert float(printed) == pytest.approx(set_by[k], abs=_half_step(printed))
+                    assert set_by[k] == pytest.approx(value, abs=_half_step(printed))
+                    seen.add("constraint")
+                    continue
                 _check_cell(text, value, sigma, f"{where}[{k}]")
                 seen.add("fixed" if sigma == 0.0 else "none" if sigma is None else "sigma")
-    assert seen == {"fixed", "none", "sigma", "scalar"}  # every kind of cell was checked
+    # every kind of cell was checked
+    assert seen == {"fixed", "none", "sigma", "scalar", "constraint"}
+
+
+def _equality_constraints(problem: str, block: str) -> dict[int, float]:
+    """The bundled problem file's ``[[constraints]]`` with ``equals`` on ``block``: the
+    column of the Calibration table (x, y, z, roll, pitch, yaw) and its value in mm or deg."""
+    spec = tomllib.loads((ROOT / "problems" / f"{problem}.toml").read_text(encoding="utf-8"))
+    columns = ("x", "y", "z", "roll", "pitch", "yaw")
+    out = {}
+    for c in spec.get("constraints", []):
+        owner, _, part = c["target"].partition(".")
+        if owner == block and "equals" in c and part in columns:
+            k = columns.index(part)
+            out[k] = c["equals"] * (1e3 if k < 3 else DEG)
+    return out
 
 
 def test_nuisance_parameters_are_in_a_collapsed_section(
