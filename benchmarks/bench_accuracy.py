@@ -262,17 +262,28 @@ def joint_bound(
     arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
     holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
     n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
-    base_information: np.ndarray,
+    base_information: np.ndarray, shared_base: bool = True,
 ) -> np.ndarray:
     """CRLB (12, 12) of ``T_ba``, ``T_et`` when the base's ``theta_vb``, ``r_v_bv`` x, y are
     unknown too: the arm's windows as :func:`arm_bound` (``T_vb = [C_z(theta), r]`` perturbed
     by ``(dtheta, dx, dy)``), plus the base recordings' information on those three
     (``base_information``, 3x3: ``1 / yaw CRLB`` and ``inv(centre CRLB)``: the two recordings
-    share no unknown with the arm's but these)."""
-    F = np.zeros((15, 15))
+    share no unknown with the arm's but these).
+
+    ``shared_base`` (the simulator's model: the base stands still at one true pose through the
+    arm's recording, each base message that pose with white noise): the base's Vicon pose is
+    one unknown ``T_wv exp(d)`` (the simulator's noise convention, :func:`with_noise`) for
+    every window, its messages in the windows its data (``n_base.sum() / sigma^2`` per axis),
+    each window's tool residual through it. False: each window's base mean taken as a measured
+    input whose noise enters that window's residual only (the per-window model the sequential
+    arm and issue 32's first joint solve use; a looser bound, not the generative model's)."""
+    nb = 6 if shared_base else 0
+    F = np.zeros((15 + nb, 15 + nb))
     F[:12, :12] = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
-    F[12:, 12:] = base_information
+    F[12:15, 12:15] = base_information
     sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
+    if shared_base:
+        F[15:, 15:] = np.diag([n_base.sum() / sp**2] * 3 + [n_base.sum() / sr**2] * 3)
     theta = float(np.arctan2(T_vb[1, 0], T_vb[0, 0]))
 
     def base_of(d: np.ndarray) -> np.ndarray:
@@ -297,8 +308,11 @@ def joint_bound(
         J_m = jacobian(lambda m: r(np.zeros(15), m), 12 + len(joints))
         var_m = np.r_[[sp**2 / nt] * 3, [sr**2 / nt] * 3, [sp**2 / n_b] * 3, [sr**2 / n_b] * 3,
                       [sq**2 / nq] * len(joints)]
+        if shared_base:
+            J_th = np.hstack([J_th, J_m[:, 6:12]])
+            var_m[6:12] = 0.0
         F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
-    A_full = None if A is None else np.hstack([A, np.zeros((len(A), 3))])
+    A_full = None if A is None else np.hstack([A, np.zeros((len(A), 3 + nb))])
     return reduced_inverse(F, A_full)[:12, :12]
 
 
@@ -388,6 +402,9 @@ class Draw:
     the simulated one (m, rad), rows of 2."""
     heldout: tuple[float, float] | None = None
     """Arm: held-out RMS over predicted RMS, position and rotation."""
+    per_window_bound: np.ndarray | None = None
+    """whole_robot: the joint bound with each window's base mean a measured input
+    (:func:`joint_bound`'s ``shared_base=False``), beside ``bound``, the still base's."""
     still_bound: np.ndarray | None = None
     """Arm: the bound on every message of each matched hold (all the still messages)."""
     still_share: float | None = None
@@ -741,9 +758,13 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     info = np.zeros((3, 3))
     info[0, 0] = 1.0 / yaw
     info[1:, 1:] = np.linalg.inv(centre)
-    bound = joint_bound(ArmModel(joints), T_ba, T_et, T_vb, holds, joints,
-                        counts(tool_t, samples.windows), n_base, samples.n_joints,
-                        prior, A, info)
+    still = {tuple(np.round(np.asarray(h["T_wv"], dtype=float), 9).ravel()) for h in holds}
+    if len(still) != 1:
+        raise RuntimeError(f"bench: the base is at {len(still)} poses in the arm's recording; "
+                           "the joint bound takes one still base")
+    args = (ArmModel(joints), T_ba, T_et, T_vb, holds, joints, counts(tool_t, samples.windows),
+            n_base, samples.n_joints, prior, A, info)
+    bound = joint_bound(*args)
     T_ba_hat, T_et_hat = result["T_ba"].value, result["T_et"].value
     e = np.r_[log6(inv(T_ba_hat) @ T_ba), log6(inv(T_et_hat) @ T_et)]
     labels = list(result.labels)
@@ -755,7 +776,8 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
             if a >= 0 and b >= 0:
                 P[i, j] = result.covariance[a, b]
     nees, dof = nees_projected(e, P, constraint_rows(spec, T_ba_hat, T_et_hat))
-    draw = Draw(e, P, bound, nees, dof, status(result))
+    draw = Draw(e, P, bound, nees, dof, status(result),
+                per_window_bound=joint_bound(*args, shared_base=False))
     draw.heldout = (float(s.time_s), float(solved["base"].time_s + solved["arm"].time_s))
     # the sequential arm of the same draw against the same joint bound
     arm_result = solved["arm"].results["arm"]
@@ -773,8 +795,10 @@ def robot_rows(draws: Sequence[Draw]) -> list[str]:
         crlb = np.sqrt(np.mean([np.trace(d.bound[idx, idx]) for d in draws]))
         joint = np.sqrt(np.mean([np.sum(d.error[idx] ** 2) for d in draws]))
         seq = np.sqrt(np.mean([np.sum(d.peers["sequential"][idx] ** 2) for d in draws]))
+        loose = np.sqrt(np.mean([np.trace(d.per_window_bound[idx, idx]) for d in draws
+                                 if d.per_window_bound is not None]))
         rows.append(f"| {group} | {1e3 * crlb:.4f} {unit} | {joint / crlb:.3f} | "
-                    f"{seq / crlb:.3f} |")
+                    f"{seq / crlb:.3f} | {1e3 * loose:.4f} {unit} | {joint / loose:.3f} |")
     times = np.array([d.heldout for d in draws if d.heldout is not None])
     rows.append(f"(whole_robot's own solve, its used problems given solved: median "
                 f"{np.median(times[:, 0]):.3f} s; base + arm solves: median "
@@ -997,9 +1021,10 @@ def main() -> None:
         if results[kind]:
             print(nees_row(kind, results[kind]))
     if results.get("whole_robot"):
-        print("\n| whole_robot | group | sqrt(joint CRLB) | joint RMSE / it | sequential arm "
-              "(base.toml's zero pose) RMSE / it |")
-        print("|---|---|---:|---:|---:|")
+        print("\n| whole_robot | group | sqrt(joint CRLB), still base | joint RMSE / it | "
+              "sequential arm (base.toml's zero pose) RMSE / it | sqrt(joint CRLB), "
+              "per-window base | joint RMSE / it |")
+        print("|---|---|---:|---:|---:|---:|---:|")
         print("\n".join(f"| whole_robot | {r[2:]}" if r.startswith("| ") else r
                         for r in robot_rows(results["whole_robot"])))
     rows = [r for kind in evaluated if results[kind] and kind != "whole_robot"
