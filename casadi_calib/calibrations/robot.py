@@ -18,6 +18,18 @@ covariance (every block, the cross-covariances between the base and the arm incl
 inverse of the stacked Gauss-Newton information, so the zero pose's error reaches T_ba through
 the fit itself, and the arm's samples inform the base's parameters in turn.
 
+With ``base = "still"`` (the base stands still while the arm is recorded, :mod:`.still_base`)
+the base's Vicon pose is one unknown ``T_wv`` for every arm window instead of each window's
+measured mean, the windows' means its measurements, and the arm's residual goes through it:
+
+    r_k = Xi(T_wv, T_wv,k)                                              (m, rad)
+    r_i = Xi(T_wv T_vb T_ba T_ae(q_i) T_et, T_wt,i)                     (m, rad)
+
+each weighted by its own window mean's covariance (the tool's alone: the base's noise is in
+``r_k``, where the windows average it). The base's chi2 about its weighted mean is tested
+first; above its 99.9 % range (the base moved between windows) the solve warns and keeps one
+base pose per window.
+
 The zero pose ``Z = T_vb^-1 Z_0`` and its covariance follow from ``(theta_vb, r_v^bv)`` as in
 :func:`.base.base_zero_pose`: a yaw error is the rotation ``xi_w,z``, a centre error ``dr`` in
 {v} the translation ``C_bv dr`` of ``T_vb exp(xi)``; ``Z = Z_hat exp(-Ad(Z_hat^-1) xi)``.
@@ -31,13 +43,15 @@ import threading
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.planar import EngineFit
+from casadi_calib.calibrations.still_base import StillBase, still_base
 from casadi_calib.calibrations.zero_pose import ZeroPose, adjoint
 from casadi_calib.engine.constraints import Constraint
 from casadi_calib.engine.parameters import Block, SE3Block
@@ -46,7 +60,7 @@ from casadi_calib.engine.quality import Gate
 from casadi_calib.engine.residuals import Loss, Noise, Observations, Residual
 from casadi_calib.engine.result import Result
 from casadi_calib.engine.variance import ModelError
-from casadi_calib.errors import InputError
+from casadi_calib.errors import FitQualityWarning, InputError, warn
 
 _SE3 = ("x", "y", "z", "rx", "ry", "rz")
 BASE_TERMS = {"drive": "drive", "stop": "drive", "centre": "rotation"}
@@ -91,6 +105,40 @@ def tool_term(sigma: Sequence[float], loss: Loss | None = None) -> Residual:
                     units=("m",) * 3 + ("rad",) * 3)
 
 
+def still_tool_term(sigma: Sequence[float], loss: Loss | None = None) -> Residual:
+    """The arm's residual through the still base's one pose ``T_wv``, one sample ``d = [A (top
+    3x4 rows of the measured T_wt, column-major), B (those of T_ae(q))]``:
+    ``Xi(T_wv T_vb T_ba B T_et, A)`` (m, rad; module docstring)."""
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        """Xi(T_wv T_vb T_ba T_ae(q) T_et, T_wt): the arm's pose error through the still base's
+        pose and its zero pose (m, rad)."""
+        T_vb = T_vb_expression(v["theta"][0], v["r_v_bv"])
+        predicted = ca.mtimes([v["T_wv"], T_vb, v["T_ba"], _pose(d[12:24]), v["T_et"]])
+        return lie.pose_error(predicted, _pose(d[0:12]))
+
+    return Residual("tool", ("theta", "r_v_bv", "T_wv", "T_ba", "T_et"), 24, 6, residual,
+                    Noise(sigma=list(sigma)), loss or Loss(), components=_SE3,
+                    units=("m",) * 3 + ("rad",) * 3)
+
+
+def still_base_term(sigma: Sequence[float]) -> Residual:
+    """The still base's measurements, one sample ``d`` = the top 3x4 rows (column-major) of a
+    window's mean base pose ``T_wv,k``: ``Xi(T_wv, T_wv,k)`` (m, rad; module docstring)."""
+
+    def residual(v: Mapping[str, Any], d: Any) -> Any:
+        """Xi(T_wv, T_wv,k): a window's base pose about the still base's one pose (m, rad)."""
+        return lie.pose_error(v["T_wv"], _pose(d[0:12]))
+
+    return Residual("still_base", ("T_wv",), 12, 6, residual, Noise(sigma=list(sigma)),
+                    Loss(), components=_SE3, units=("m",) * 3 + ("rad",) * 3)
+
+
+BaseModel = Literal["still", "per_window"]
+"""How the arm's recording sees the base: one still pose (:func:`still_tool_term`), or each
+window's measured pose (:func:`tool_term`)."""
+
+
 @dataclass(frozen=True)
 class RobotCalibration:
     """The joint solve: the engine's ``result`` (every block: ``theta``, ``heading``,
@@ -108,6 +156,11 @@ class RobotCalibration:
     model_error: ModelError | None = None
     """The arm's unmodelled error per sample its samples were weighted with (its own solve's
     estimate, or given; None: none), as :class:`.arm.ArmCalibration` carries it."""
+    base: BaseModel = "per_window"
+    """The base model solved with (``"per_window"`` also when ``"still"`` was asked for and
+    the base moved: ``still_base`` says by how much)."""
+    still_base: StillBase | None = None
+    """The still base's test of the arm's base poses (asked for ``"still"``; None: not)."""
 
     @property
     def theta_vb(self) -> float:
@@ -165,20 +218,26 @@ again, costs a solve, not a rebuild (0.3 s of symbolic construction and cache lo
 def robot_problem(yaw: EngineFit, centre: EngineFit, T_ba: SE3Block, T_et: SE3Block,
                   constraints: Sequence[Constraint] = (), sigma: Sequence[float] = (
                       5e-4, 5e-4, 5e-4, 1e-3, 1e-3, 1e-3),
-                  backend: str = "auto", loss: Loss | None = None) -> Problem:
+                  backend: str = "auto", loss: Loss | None = None,
+                  base: BaseModel = "per_window") -> Problem:
     """The one NLP: the base's blocks and terms (as their own solves built them) and the arm's
-    :func:`tool_term` (robust ``loss``: the arm's own), blocks shared by name (the last
-    :data:`KEPT_PROBLEMS` kept)."""
+    :func:`tool_term` (robust ``loss``: the arm's own), or with ``base = "still"`` the still
+    base's block ``T_wv``, :func:`still_base_term` and :func:`still_tool_term`; blocks shared
+    by name (the last :data:`KEPT_PROBLEMS` kept)."""
     key = (id(yaw.problem), id(centre.problem), _block_key(T_ba), _block_key(T_et),
            tuple(_constraint_key(c) for c in constraints), tuple(float(s) for s in sigma),
-           backend, loss or Loss())
+           backend, loss or Loss(), base)
     with _PROBLEMS_LOCK:
         if key in _PROBLEMS:
             _PROBLEMS.move_to_end(key)
             return _PROBLEMS[key]
-    residuals = [*yaw.problem.residuals, *centre.problem.residuals, tool_term(sigma, loss)]
-    problem = Problem([*_base_blocks([yaw, centre]), T_ba, T_et], residuals, constraints,
-                      backend=backend)
+    blocks = [*_base_blocks([yaw, centre]), T_ba, T_et]
+    arm: list[Residual] = [tool_term(sigma, loss)]
+    if base == "still":
+        blocks.append(SE3Block("T_wv"))
+        arm = [still_base_term(sigma), still_tool_term(sigma, loss)]
+    residuals = [*yaw.problem.residuals, *centre.problem.residuals, *arm]
+    problem = Problem(blocks, residuals, constraints, backend=backend)
     with _PROBLEMS_LOCK:
         # the base's problems are kept alive with the key's ids (they are cached themselves)
         _PROBLEMS[key] = problem
@@ -197,6 +256,17 @@ def arm_samples(T_wv: np.ndarray, T_wt: np.ndarray, T_ae: np.ndarray) -> np.ndar
     A = lie.se3_inverse(T_wv) @ T_wt
     return np.concatenate([A[:, :3, :].transpose(0, 2, 1).reshape(len(A), 12),
                            T_ae[:, :3, :].transpose(0, 2, 1).reshape(len(A), 12)], axis=1)
+
+
+def _top_rows(T: np.ndarray) -> np.ndarray:
+    """(N, 12): the top 3x4 rows of ``T`` (N, 4, 4), column-major."""
+    return np.ascontiguousarray(T[:, :3, :].transpose(0, 2, 1).reshape(len(T), 12))
+
+
+def still_samples(T_wt: np.ndarray, T_ae: np.ndarray) -> np.ndarray:
+    """:func:`still_tool_term`'s samples (N, 24): ``T_wt`` and ``T_ae(q)``, top rows
+    column-major."""
+    return np.concatenate([_top_rows(T_wt), _top_rows(T_ae)], axis=1)
 
 
 def _free_nominal(block: SE3Block) -> bool:
@@ -234,6 +304,9 @@ def calibrate_robot(
     gate: Gate = "two-sided",
     loss: Loss | None = None,
     backend: str = "auto",
+    cov_T_wv: Any = None,
+    base: BaseModel = "per_window",
+    base_noise_dof: float = math.inf,
 ) -> RobotCalibration:
     """Base and arm in one solve (module docstring).
 
@@ -246,20 +319,47 @@ def calibrate_robot(
     values by block (the separate solves' estimates: ``theta``, ``r_v_bv``, ``T_ba``, ...);
     ``active_zero_pose``: ``Z_0`` while recording (identity: raw poses); ``loss``: the arm
     term's robust loss (the base's terms keep their own solves'); ``gate``: the engine's
-    fit-quality gate over every term."""
+    fit-quality gate over every term.
+
+    ``cov_T_wv`` (N, 6, 6): the covariances of the base's window means (their noise estimated
+    with ``base_noise_dof``); given, ``cov_tool`` is the tool's own (the base's is added here
+    through the chain for ``base = "per_window"``), else ``cov_tool`` is the whole chain's.
+    ``base = "still"`` (needs ``cov_T_wv``): one base pose for the arm's windows (module
+    docstring), unless their chi2 about it says the base moved: then a FitQualityWarning and
+    one pose per window."""
     T_v = lie.as_transforms(T_wv, "T_wv")
     n = len(T_v)
     T_t = lie.as_transforms(T_wt, "T_wt", n)
     T_a = lie.as_transforms(T_ae, "T_ae", n)
-    problem = robot_problem(yaw, centre, T_ba, T_et, constraints, sigma, backend, loss)
-    samples = arm_samples(T_v, T_t, T_a)
-    tool: Any = samples if cov_tool is None else Observations(
-        samples, covariance=np.ascontiguousarray(cov_tool), noise_dof=noise_dof,
-        noise_source="arm")
+    still: StillBase | None = None
+    if base == "still":
+        if cov_T_wv is None:
+            raise InputError("a still base needs the covariances of the base's window means "
+                             "(cov_T_wv)")
+        still = still_base(T_v, cov_T_wv, base_noise_dof)
+        if not still.still:
+            warn(f"the base moved while the arm was recorded: {still.describe()}; solved with "
+                 "each window's own base pose (fix the base, or solve it as it is: "
+                 '[options] base = "per_window")', FitQualityWarning, stacklevel=2)
+            base = "per_window"
+    if cov_T_wv is not None and cov_tool is not None and base == "per_window":
+        cov_tool = np.asarray(cov_tool, dtype=float) + residual_covariance(
+            T_v, T_t, np.zeros((n, 6, 6)), cov_T_wv)
+    problem = robot_problem(yaw, centre, T_ba, T_et, constraints, sigma, backend, loss, base)
     data = {name: _relabelled(d, BASE_TERMS.get(name, name))
             for fit in (yaw, centre) for name, d in fit.data.items()}
-    data["tool"] = tool
     nominal: dict[str, Any] = {**yaw.nominal, **centre.nominal}
+    if still is not None and base == "still":
+        data["still_base"] = Observations(
+            _top_rows(T_v), covariance=np.ascontiguousarray(cov_T_wv, dtype=float),
+            noise_dof=base_noise_dof, noise_source="arm_base")
+        nominal["T_wv"] = still.T_wv
+        samples = still_samples(T_t, T_a)
+    else:
+        samples = arm_samples(T_v, T_t, T_a)
+    data["tool"] = samples if cov_tool is None else Observations(
+        samples, covariance=np.ascontiguousarray(cov_tool), noise_dof=noise_dof,
+        noise_source="arm")
     initial: dict[str, Any] = {}
     for name, value in start.items():
         block = {"T_ba": T_ba, "T_et": T_et}.get(name)
@@ -296,4 +396,5 @@ def calibrate_robot(
     # xi_Z = -Ad(Z^-1) xi_vb (module docstring): the cross-covariances with the arm's blocks
     cross_ba = -Ad @ J @ picked(base_rows, rows("T_ba"))
     cross_et = -Ad @ J @ picked(base_rows, rows("T_et"))
-    return RobotCalibration(result, T_vb, cov_vb, zero, cross_ba, cross_et)
+    return RobotCalibration(result, T_vb, cov_vb, zero, cross_ba, cross_et, base=base,
+                            still_base=still)

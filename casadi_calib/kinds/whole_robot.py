@@ -8,6 +8,13 @@ They are solved first as they stand (the start, and what the report compares wit
 solve then refits every term together, each recording weighted as in its own solve (the arm's
 unmodelled error at its own solve's estimate), and writes the union of their files under the
 same names, from the joint estimates.
+
+``[options] base`` says how the arm's recording sees the base: ``"still"`` (the default: the
+base stands still while the arm moves, one unknown pose measured by every window's base mean,
+:mod:`casadi_calib.calibrations.still_base`; a base that moved by more than its noise is
+detected by its windows' chi2 and solved per window, with a warning), or ``"per_window"``
+(each window's measured base pose, its noise carried into that window's arm residual, as the
+arm's own solve does).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -39,7 +46,14 @@ from casadi_calib.kinds.base import BaseArrays
 from casadi_calib.kinds.kind import Example, Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.problem_file import spec as parser
-from casadi_calib.problem_file.declarations import SE3_COMPONENTS, AnySpec, ErrorAt, Use
+from casadi_calib.problem_file.declarations import (
+    SE3_COMPONENTS,
+    AnySpec,
+    ErrorAt,
+    Key,
+    Text,
+    Use,
+)
 from casadi_calib.records.estimates import (
     Estimates,
     ScalarEstimate,
@@ -132,11 +146,32 @@ class RecordingFits:
 RECORDINGS = (("drive", ("drive", "stop"), "base", "yaw"),
               ("rotation", ("centre",), "base", "centre"),
               ("arm", ("tool",), "arm", "arm"))
-"""Per recording: its terms in the joint problem, and the problem and solve it comes from."""
+"""Per recording: its terms in the joint problem, and the problem and solve it comes from
+(the still base's term, ``still_base``, is gated on its own: :func:`still_base_fit`)."""
 
 
-def recording_fits(result: Result, own: Mapping[str, Result],
-                   gate: Any) -> tuple[Result, RecordingFits]:
+def still_base_fit(result: Result, cal: RobotCalibration, gate: Any) -> RecordingFit | None:
+    """The still base's term at the joint solution against the two-sided 99.9 % range of its
+    windows' chi2 about their mean (6 (W - 1) degrees of freedom, :mod:`.still_base`: the
+    joint fit moves the one base pose by a fraction of its sigma); None: solved per window."""
+    if cal.still_base is None or "still_base" not in result.residuals:
+        return None
+    r = result.residuals["still_base"]
+    chi2 = float(np.sum(np.square(r.whitened_after[r.mask])))
+    test = cal.still_base
+    status = "ok"
+    if gate != "off" and chi2 > test.chi2_range[1]:
+        status = "suspect"
+        warn(f"the arm's base poses at the joint solution: chi2 {chi2:.1f} above its 99.9 % "
+             f"range {test.chi2_range[0]:.1f}-{test.chi2_range[1]:.1f} (dof {test.dof}): the "
+             'base moved; solve with [options] base = "per_window"', FitQualityWarning,
+             stacklevel=2)
+    return RecordingFit("arm base", ("still_base",), chi2, test.dof,
+                        None if gate == "off" else test.chi2_range, status)
+
+
+def recording_fits(result: Result, own: Mapping[str, Result], gate: Any,
+                   cal: RobotCalibration | None = None) -> tuple[Result, RecordingFits]:
     """The gate per recording (:class:`RecordingFit`; ``own``: each recording's own solve by
     :data:`RECORDINGS`' names) and ``result`` made suspect, with a FitQualityWarning naming
     the recording, when one of them is outside its range."""
@@ -162,6 +197,9 @@ def recording_fits(result: Result, own: Mapping[str, Result],
                                          "below the range: its noise is overstated"),
                      FitQualityWarning, stacklevel=2)
         fits.append(RecordingFit(recording, present, chi2, dof, span, status))
+    still = None if cal is None else still_base_fit(result, cal, gate)
+    if still is not None:
+        fits.append(still)
     if any(f.status == "suspect" for f in fits):
         result = dataclasses.replace(result, status="suspect")
     return result, RecordingFits(tuple(fits))
@@ -207,6 +245,14 @@ def _example(bags: Mapping[str, list[str]], truth: Mapping[str, Any], urdf: str)
     ]) + "\n"
 
 
+@dataclass(frozen=True)
+class RobotOptions:
+    """``[options]`` of a whole_robot problem."""
+
+    base: Literal["still", "per_window"]
+    """How the arm's recording sees the base (module docstring)."""
+
+
 class RobotKind(Kind):
     name = "whole_robot"
     summary = ("the base (yaw, centre, zero pose) and the arm (`T_ba`, `T_et`) as one problem "
@@ -217,6 +263,15 @@ class RobotKind(Kind):
         Use("arm", ("arm",), "the arm problem (its recording, robot, parameters and "
             "constraints; it must use the same base problem) solved with the base"),
     )
+    keys = {"options": (
+        Key("base", Text(("still", "per_window")), "still",
+            "how the arm's recording sees the base: `\"still\"`, one unknown pose for all its "
+            "windows, each window's base mean a measurement of it (a base that moved more "
+            "than its noise is detected by their chi2 and solved per window, warned); "
+            "`\"per_window\"`, each window's measured pose, its noise carried into that "
+            "window's arm residual (as the arm's own solve)"),
+    )}
+    settings = {"options": RobotOptions}
     outputs = ("calibration.yaml", "zero_pose.yaml", "zero_pose.launch",
                "robot_calibrated.urdf", "urdf_origins.xml", "static_transforms.launch",
                "static_transforms.launch.py")
@@ -256,7 +311,7 @@ class RobotKind(Kind):
         if not isinstance(fits, BaseArrays) or not isinstance(arrays, ArmArrays):
             raise ProblemError(f"{spec.path}: the base or arm problem kept no samples to solve")
         cal = _joint(arm_spec, base_solved, arm_solved, fits, arrays, constraints,
-                     spec.noise.gate)
+                     spec.noise.gate, spec.options.base)
         solved = _solved(spec, base_solved, arm_solved, cal)
         solved.validation = (
             _validation(arm_spec, base_solved, arm_solved, cal, constraints) if validate
@@ -312,7 +367,8 @@ def _check_arm(spec: AnySpec, arm_spec: AnySpec) -> None:
 
 
 def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: BaseArrays,
-           arrays: ArmArrays, constraints: Sequence[Constraint], gate: Any) -> RobotCalibration:
+           arrays: ArmArrays, constraints: Sequence[Constraint], gate: Any,
+           base_model: Literal["still", "per_window"]) -> RobotCalibration:
     samples, model = arrays.samples, arrays.model
     if samples.T_wb is None or arrays.T_wb is None:
         raise ProblemError(f"{arm_spec.path}: the joint problem needs the base's poses in the "
@@ -323,10 +379,16 @@ def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: Bas
     T_ae = np.asarray(fk(np.asarray(samples.q_a, dtype=float).T)).reshape(4, n, 4)
     T_ae = T_ae.transpose(1, 0, 2)
     sigma = common.pose_sigmas(arm_spec)
-    sensors = (np.broadcast_to(np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3), (n, 6, 6))
-               if arrays.cov_T_wt is None
-               else residual_covariance(arrays.T_wb, samples.T_wt, arrays.cov_T_wt,
-                                        arrays.cov_T_wb))
+    fixed = np.diag([sigma[0] ** 2] * 3 + [sigma[1] ** 2] * 3)
+    cov_T_wv = samples.cov_T_wb
+    if arrays.cov_T_wt is None:
+        sensors: np.ndarray = np.broadcast_to(fixed, (n, 6, 6))
+        cov_T_wv = None if base_model == "per_window" else np.broadcast_to(fixed, (n, 6, 6))
+    elif cov_T_wv is None:
+        sensors = residual_covariance(arrays.T_wb, samples.T_wt, arrays.cov_T_wt,
+                                      arrays.cov_T_wb)
+    else:
+        sensors = np.asarray(arrays.cov_T_wt, dtype=float)  # the base's: calibrate_robot's
     result = arm_solved.results["arm"]
     found = result.model_error.get("tool")
     cov = np.array(sensors)
@@ -346,9 +408,16 @@ def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: Bas
         start={k: v for k, v in start.items() if v is not None}, cov_tool=cov,
         sigma=[sigma[0]] * 3 + [sigma[1]] * 3, noise_dof=arrays.noise_dof,
         constraints=[*arm.frame_constraints(arm_spec), *constraints],
-        active_zero_pose=active, gate=gate, loss=common.loss(arm_spec))
+        active_zero_pose=active, gate=gate, loss=common.loss(arm_spec), cov_T_wv=cov_T_wv,
+        base=base_model, base_noise_dof=_base_noise_dof(samples))
     return dataclasses.replace(cal, model_error=found if found is not None
                                and found.source != "none" else None)
+
+
+def _base_noise_dof(samples: Any) -> float:
+    """The degrees of freedom of the base's per-message noise estimate (inf: not estimated)."""
+    found = samples.noise.get("base")
+    return float("inf") if found is None else float(found.dof)
 
 
 def _validation(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved,
@@ -377,7 +446,7 @@ def _validation(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved,
 def _solved(spec: AnySpec, base_solved: Solved, arm_solved: Solved,
             cal: RobotCalibration) -> Solved:
     result, fits = recording_fits(cal.result, {**base_solved.results, **arm_solved.results},
-                                  spec.noise.gate)
+                                  spec.noise.gate, cal)
     cal = dataclasses.replace(cal, result=result)
     solved = Solved(spec, {"robot": cal.result})
     for part in (base_solved, arm_solved):

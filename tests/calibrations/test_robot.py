@@ -4,6 +4,8 @@ an independent numpy/Pinocchio model of every residual."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -11,8 +13,9 @@ import pytest
 from casadi_calib.calibrations.base_centre import calibrate_base_centre
 from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
 from casadi_calib.calibrations.chain import residual_covariance
-from casadi_calib.calibrations.robot import RobotCalibration, calibrate_robot
+from casadi_calib.calibrations.robot import BaseModel, RobotCalibration, calibrate_robot
 from casadi_calib.engine.parameters import SE3Block
+from casadi_calib.errors import FitQualityWarning
 
 SP, SR = 5e-4, 1e-3  # m, rad: each pose's (window mean's) noise per axis
 S = np.diag([SP**2] * 3 + [SR**2] * 3)
@@ -29,6 +32,8 @@ def planar(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
 
 
 T_VB = planar(R_V_BV[0], R_V_BV[1], THETA, R_V_BV[2])
+T_WB = planar(0.5, -0.2, 0.7, 0.4)
+"""The base, standing still while the arm is recorded."""
 
 
 def measure(rng: np.random.Generator, T: np.ndarray) -> np.ndarray:
@@ -43,7 +48,7 @@ def recordings(rng: np.random.Generator, n_arm: int = 10) -> dict[str, np.ndarra
     drives = [np.stack([measure(rng, planar(x0 + s * np.cos(h), y0 + s * np.sin(h), h, 0.4)
                                 @ T_bv) for s in np.linspace(0.0, 1.0, 6)])
               for x0, y0, h in ((0.0, 0.0, 0.3), (2.0, -1.0, 2.0))]
-    T_wb = planar(0.5, -0.2, 0.7, 0.4)
+    T_wb = T_WB
     T_ae = np.stack([pin.exp6(np.r_[rng.uniform(-0.5, 0.5, 3), rng.uniform(-2, 2, 3)])
                      .homogeneous for _ in range(n_arm)])
     T_wt = np.stack([measure(rng, T_wb @ T_BA @ B @ T_ET) for B in T_ae])
@@ -52,19 +57,24 @@ def recordings(rng: np.random.Generator, n_arm: int = 10) -> dict[str, np.ndarra
             "T_wt": T_wt, "T_wv": T_wv}
 
 
-def solve(rec: dict[str, np.ndarray], rng: np.random.Generator) -> RobotCalibration:
+def solve(rec: dict[str, np.ndarray], rng: np.random.Generator,
+          base: BaseModel = "per_window") -> RobotCalibration:
     drives = [rec["drive0"], rec["drive1"]]
     yaw = calibrate_base_yaw(drives, covariances=[np.broadcast_to(S, (len(d), 6, 6))
                                                   for d in drives])
     centre = calibrate_base_centre(rec["rotation"], height=R_V_BV[2], covariance=S)
     assert yaw.fit is not None and centre.fit is not None
-    cov = residual_covariance(rec["T_wv"], rec["T_wt"], S, S)
+    n = len(rec["T_wt"])
+    cov = (residual_covariance(rec["T_wv"], rec["T_wt"], S, S) if base == "per_window"
+           else np.broadcast_to(S, (n, 6, 6)))
     start = {"T_ba": T_BA @ pin.exp6(0.02 * rng.normal(size=6)).homogeneous,
              "T_et": T_ET @ pin.exp6(0.02 * rng.normal(size=6)).homogeneous,
              "theta": [yaw.theta_vb], "r_v_bv": centre.r_v_bv}
     return calibrate_robot(yaw.fit, centre.fit, rec["T_wv"], rec["T_wt"], rec["T_ae"],
                            T_ba=SE3Block("T_ba", np.eye(4)), T_et=SE3Block("T_et", np.eye(4)),
-                           start=start, cov_tool=cov)
+                           start=start, cov_tool=cov, base=base,
+                           cov_T_wv=None if base == "per_window"
+                           else np.broadcast_to(S, (n, 6, 6)))
 
 
 def errors(cal: RobotCalibration) -> np.ndarray:
@@ -100,6 +110,57 @@ def test_the_joint_estimate_recovers_the_truth_within_its_sigma() -> None:
     assert np.all((ratio > 0.6) & (ratio < 1.5)), dict(zip(LABELS, ratio.round(2), strict=True))
 
 
+@pytest.mark.slow
+def test_a_still_base_is_one_pose_recovered_within_its_sigma() -> None:
+    """``base = "still"``: 20 seeded draws of the still base (each window's base mean the one
+    true pose with noise S); the mean NEES of the 21 components (yaw, centre, T_ba, T_et and
+    the still base's T_wv, truth ``T_wb T_bv``) against 21 within 4 sigma of its mean
+    (sqrt(2 * 21 / 20) = 1.45: 5.8), each component's spread over its mean reported sigma
+    within 0.5-1.6 (the chi-square band of 20 draws at 4 sigma).
+
+    20 joint solves with their base fits (about 0.35 s each): a Monte Carlo is the only check
+    of the reported sigma of a model against its spread (marked slow)."""
+    rng = np.random.default_rng(320)
+    T_wv = T_WB @ np.linalg.inv(T_VB)
+    labels = [*LABELS, *[f"T_wv.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")]]
+    errs, sigmas, nees = [], [], []
+    for _ in range(20):
+        rec = recordings(rng)
+        cal = solve(rec, rng, "still")
+        assert cal.base == "still" and cal.still_base is not None and cal.still_base.still
+        idx = [list(cal.result.labels).index(c) for c in labels]
+        P = cal.result.covariance[np.ix_(idx, idx)]
+        e = np.r_[errors(cal), pin.log6(np.linalg.inv(cal.result["T_wv"].value) @ T_wv).vector]
+        errs.append(e)
+        sigmas.append(np.sqrt(np.diag(P)))
+        nees.append(float(e @ np.linalg.solve(P, e)))
+        assert cal.result.status == "ok"
+    assert abs(np.mean(nees) - 21) < 5.8, np.mean(nees)
+    ratio = np.sqrt(np.mean(np.square(errs), axis=0)) / np.mean(sigmas, axis=0)
+    assert np.all((ratio > 0.5) & (ratio < 1.6)), dict(zip(labels, ratio.round(2), strict=True))
+
+
+def test_a_base_that_moved_is_detected_and_solved_per_window() -> None:
+    """The base rocks between the arm's windows by 5 sigma of a window mean's rotation noise
+    (about each axis, drawn per window): the windows' chi2 about their mean (dof 54) is far
+    above its 99.9 % range (~5 x 54), so the still solve warns, naming the chi2, and solves
+    each window on its own base pose; the same draw without the rocking stays still."""
+    rng = np.random.default_rng(5)
+    rec = recordings(rng)
+    rocked = dict(rec)
+    rocked["T_wv"] = np.stack([T @ pin.exp6(np.r_[0, 0, 0, 5 * SR * rng.normal(size=3)])
+                               .homogeneous for T in rec["T_wv"]])
+    rocked["T_wt"] = np.stack([T_wv @ np.linalg.inv(a) @ t for T_wv, a, t in zip(
+        rocked["T_wv"], rec["T_wv"], rec["T_wt"], strict=True)])  # the tool rocks with it
+    with pytest.warns(FitQualityWarning, match=r"the base moved .* chi2 \d+"):
+        cal = solve(rocked, rng, "still")
+    assert cal.base == "per_window" and cal.still_base is not None
+    assert not cal.still_base.still and "T_wv" not in cal.result.blocks
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FitQualityWarning)
+        assert solve(rec, rng, "still").base == "still"
+
+
 def _numpy_residuals(x: np.ndarray, cal: RobotCalibration, rec: dict[str, np.ndarray],
                      data: dict[str, np.ndarray], W: dict[str, np.ndarray]) -> np.ndarray:
     """Every whitened residual at the estimate moved by ``x`` (the result's free components,
@@ -109,7 +170,8 @@ def _numpy_residuals(x: np.ndarray, cal: RobotCalibration, rec: dict[str, np.nda
     labels = list(cal.result.labels)
     v = {b: np.ravel(cal.result[b].value).astype(float).copy()
          for b in ("theta", "heading", "offset", "r_v_bv", "r_w_bw")}
-    T = {b: np.asarray(cal.result[b].value) for b in ("T_ba", "T_et")}
+    T = {b: np.asarray(cal.result[b].value) for b in ("T_ba", "T_et", "T_wv")
+         if b in cal.result.blocks}
     moves: dict[str, np.ndarray] = {b: np.zeros(6) for b in T}
     for k, label in enumerate(labels):
         block, comp = label.split(".")
@@ -132,9 +194,12 @@ def _numpy_residuals(x: np.ndarray, cal: RobotCalibration, rec: dict[str, np.nda
         P = d.reshape(4, 4, order="F")
         out.append(w @ ((P[:3, :3] @ v["r_v_bv"] + P[:3, 3])[:2] - v["r_w_bw"]))
     T_vb = planar(v["r_v_bv"][0], v["r_v_bv"][1], v["theta"][0], v["r_v_bv"][2])
+    if "T_wv" in T:  # the still base: one T_wv for every window, each window's mean measures it
+        for T_wv, w in zip(rec["T_wv"], W["still_base"], strict=True):
+            out.append(w @ pin.log6(np.linalg.inv(T["T_wv"]) @ T_wv).vector)
     for B, T_wv, T_wt, w in zip(rec["T_ae"], rec["T_wv"], rec["T_wt"], W["tool"], strict=True):
-        model = T_vb @ T["T_ba"] @ B @ T["T_et"]
-        out.append(w @ pin.log6(np.linalg.inv(model) @ np.linalg.inv(T_wv) @ T_wt).vector)
+        model = T.get("T_wv", T_wv) @ T_vb @ T["T_ba"] @ B @ T["T_et"]
+        out.append(w @ pin.log6(np.linalg.inv(model) @ T_wt).vector)
     return np.concatenate(out)
 
 
@@ -161,6 +226,24 @@ def test_the_joint_covariance_is_that_of_the_stacked_linearised_problem() -> Non
          for k, o in {**yaw.fit.data, **centre.fit.data}.items()}
     W["tool"] = np.stack([whitening(c) for c in residual_covariance(rec["T_wv"], rec["T_wt"],
                                                                     S, S)])
+    _check_covariance(cal, rec, data, W)
+    # the base <-> T_ba cross-covariance is there, not zero (one NLP, not two)
+    P = cal.result.covariance
+    i_theta = list(cal.result.labels).index("theta.theta_vb")
+    i_ba = [list(cal.result.labels).index(f"T_ba.{c}") for c in ("x", "y", "rz")]
+    scale = np.sqrt(np.outer(np.diag(P), np.diag(P)))
+    assert np.max(np.abs(P[i_theta, i_ba] / scale[i_theta, i_ba])) > 0.3
+    # the zero pose's cross-covariance with T_ba: -Ad(Z^-1) d xi_vb / d(theta, r) P_cross
+    assert cal.cross_T_ba.shape == (6, 6) and np.max(np.abs(cal.cross_T_ba)) > 0
+    # the still base: the tool whitened by its own noise, each window's base mean by S
+    still = solve(rec, rng, "still")
+    assert still.base == "still"
+    W["tool"] = W["still_base"] = np.broadcast_to(whitening(S), (len(rec["T_wt"]), 6, 6))
+    _check_covariance(still, rec, data, W)
+
+
+def _check_covariance(cal: RobotCalibration, rec: dict[str, np.ndarray],
+                      data: dict[str, np.ndarray], W: dict[str, np.ndarray]) -> None:
     n = len(cal.result.labels)
     h = 1e-6
     J = np.column_stack([
@@ -170,12 +253,6 @@ def test_the_joint_covariance_is_that_of_the_stacked_linearised_problem() -> Non
     P = cal.result.covariance
     scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
     np.testing.assert_allclose(P / scale, expected / scale, rtol=0, atol=1e-6)
-    # the base <-> T_ba cross-covariance is there, not zero (one NLP, not two)
-    i_theta = list(cal.result.labels).index("theta.theta_vb")
-    i_ba = [list(cal.result.labels).index(f"T_ba.{c}") for c in ("x", "y", "rz")]
-    assert np.max(np.abs(P[i_theta, i_ba] / scale[i_theta, i_ba])) > 0.3
-    # the zero pose's cross-covariance with T_ba: -Ad(Z^-1) d xi_vb / d(theta, r) P_cross
-    assert cal.cross_T_ba.shape == (6, 6) and np.max(np.abs(cal.cross_T_ba)) > 0
 
 
 @pytest.mark.parametrize("wrong", ["T_ae"])

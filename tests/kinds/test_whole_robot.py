@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy import stats
 
 from casadi_calib.errors import CalibError
 from casadi_calib.pipeline import load_problem, solve_problem
@@ -128,19 +129,32 @@ def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
 
 def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
         bundled_solved: tuple[Path, dict[str, Any]], doc: dict[str, Any]) -> None:
-    """Per recording: its chi2 at the joint solution within 1 % of its own solve's (the joint
-    fit moves the base and the arm by a fraction of their sigma here: the arm's recording does
-    not move the base), the same dof and range as that solve's result.json, status ok."""
+    """Per recording: the same dof and range as its own solve's result.json, status ok; the
+    base's recordings' chi2 at the joint solution within 1 % of their own solves' (the joint
+    fit moves the base by a fraction of its sigma: the arm's recording does not move it). The
+    arm's, through the still base's one pose (``[options] base = "still"``, the default) and
+    weighted by the tool's own noise, is another statistic of the same distribution: inside
+    the range; and the still base's windows about that pose are gated on their own: dof
+    ``6 (W - 1)``, the chi-square's 99.9 % range (scipy; the base noise estimated on many
+    degrees of freedom: within 2 % of it)."""
     out = bundled_solved[0]
     own = {"drive": ("base", "yaw"), "rotation": ("base", "centre"), "arm": ("arm", "arm")}
     fits = {f["recording"]: f for f in doc["estimates"]["recordings"]}
-    assert set(fits) == set(own)
+    assert set(fits) == {*own, "arm base"}
     for recording, (problem, solve) in own.items():
         seq = json.loads((out / problem / "result.json").read_text())["solves"][solve]
         f = fits[recording]
         assert f["status"] == "ok" and f["dof"] == seq["degrees_of_freedom"], recording
-        assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
+        if recording != "arm":
+            assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
         np.testing.assert_allclose(f["chi2_range"], seq["chi2_range"], rtol=1e-12)
+        assert seq["chi2_range"][0] < f["chi2"] < seq["chi2_range"][1], (recording, f)
+    windows = json.loads((out / "arm" / "result.json").read_text())["samples"]["arm"]["count"]
+    still = fits["arm base"]
+    assert still["status"] == "ok" and still["dof"] == 6 * (windows - 1)
+    np.testing.assert_allclose(still["chi2_range"], stats.chi2.ppf([5e-4, 1 - 5e-4],
+                                                                   still["dof"]), rtol=0.02)
+    assert still["chi2_range"][0] < still["chi2"] < still["chi2_range"][1]
 
 
 @pytest.mark.parametrize(("text", "message"), [
