@@ -164,6 +164,8 @@ def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
      ":6: noise.loss: each recording keeps its own problem's robust loss"),
     ('[uses]\nbase = "{base}"\narm = "{base}"\n',
      ":4: uses.arm: base.toml is a base problem, expected arm"),
+    ('[uses]\nbase = "{base}"\narm = "{arm}"\n[options]\nbase = "rocking"\n',
+     ':6: options.base: '),
 ])
 def test_a_file_it_cannot_read_is_one_line_naming_the_key(
         tmp_path: Path, text: str, message: str) -> None:
@@ -174,3 +176,14 @@ def test_a_file_it_cannot_read_is_one_line_naming_the_key(
         load_problem(path)
     assert str(err.value).startswith(f"{path}{message}"), str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_the_base_model_is_read_from_options(tmp_path: Path) -> None:
+    """``[options] base``: "still" unless the file says "per_window"."""
+    path = tmp_path / "whole_robot.toml"
+    text = (f'kind = "whole_robot"\n[uses]\nbase = "{PROBLEMS / "base.toml"}"\n'
+            f'arm = "{PROBLEMS / "arm.toml"}"\n')
+    path.write_text(text)
+    assert load_problem(path).options.base == "still"
+    path.write_text(text + '[options]\nbase = "per_window"\n')
+    assert load_problem(path).options.base == "per_window"
