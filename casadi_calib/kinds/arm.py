@@ -42,7 +42,9 @@ from casadi_calib.kinds.arm_samples import (
     read_samples,
     refine_clock,
     separate_recording,
+    still_base_poses,
     with_clock_uncertainty,
+    with_still_base_error,
     with_zero_pose_error,
 )
 from casadi_calib.kinds.arm_settings import ArmSpec
@@ -363,6 +365,15 @@ class ArmKind(Kind):
                 "`q + dq + c tau`; with any `kinematics`. A joint whose torque the recording "
                 "does not vary (the base joint about a vertical axis, the last one with the "
                 "payload on its axis) is held at 0 and named in `estimates.reduction`"),
+            Key("base", Text(("per_window", "still")), "per_window",
+                "how the arm's windows see a measured base (`base_topic`): `\"per_window\"`, "
+                "each window's mean pose, its noise carried into that window's residual; "
+                "`\"still\"`, the base stood still: one pose for every window, their weighted "
+                "mean, whose error is one error of every window (into `T_ba`'s covariance); "
+                "a base that moved more than its noise (the windows' chi2 about their mean "
+                "above its 99.9 % range) is solved per window, warned; needs every component "
+                "of `T_ba` free (`mode = \"both\"`, no constraint, bound, prior or fixed "
+                "component on it: else an error names it)"),
             Key("start", Text(("closed_form", "nominal")), "closed_form",
                 "where the solve starts: the closed-form solution (Shah 2013; needs samples that "
                 "rotate about two axes), or the nominal values (`[parameters]` xyz/rpy, else "
@@ -410,6 +421,8 @@ class ArmKind(Kind):
 
     def validate(self, spec: ArmSpec, error: ErrorAt) -> None:
         data = spec.data
+        if spec.options.base == "still":
+            self._validate_still_base(spec, error)
         if spec.bags:
             for name, tf in (("tool", data.tool_tf), ("base", data.base_tf)):
                 topic = spec.topics.get(f"{name}_topic")
@@ -600,6 +613,27 @@ class ArmKind(Kind):
             separate_recording(spec, samples["arm"], samples["validation"])
         return samples
 
+    @staticmethod
+    def _validate_still_base(spec: ArmSpec, error: ErrorAt) -> None:
+        """``base = "still"`` takes the still base's mean error as absorbed by ``T_ba`` alone
+        (exact when every component of ``T_ba`` is free); a known part of ``T_ba`` would make
+        the fit spread it over the others, which only one NLP with the base's pose as an
+        unknown answers (whole_robot)."""
+        why = None
+        p = spec.parameters.get("T_ba")
+        if spec.options.mode != "both":
+            why = f'mode = "{spec.options.mode}" (T_ba not estimated)'
+        elif spec.options.measurement != "pose":
+            why = 'measurement = "point"'
+        elif any(c.target.startswith("T_ba.") for c in spec.constraints):
+            why = "a constraint on T_ba"
+        elif p is not None and (p.fixed or p.lower or p.upper or p.prior_sigma):
+            why = "a fixed, bounded or prior component of T_ba"
+        if why is not None:
+            raise error("options", "base", f'"still" needs every component of T_ba free; this '
+                        f'file has {why}: use base = "per_window", or solve base and arm '
+                        'together (kind = "whole_robot", whose base is still by default)')
+
     def solve(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint], *,
               validate: bool = True) -> Solved:
         if spec.options.measurement == "point":
@@ -622,6 +656,7 @@ class ArmKind(Kind):
         if other is not None:  # refused before the solve if not separate
             separate_recording(spec, samples, other)
         T_wb, cov_T_wb = base_poses(samples, uses)
+        T_wb, cov_T_wb, still = still_base_poses(spec, samples, T_wb, cov_T_wb)
         # the noise of every window's mean (tool and base, carried through the chain), unless
         # the file gives sigmas by hand
         hand = common.hand_noise(spec)
@@ -646,6 +681,9 @@ class ArmKind(Kind):
         cal = with_clock_uncertainty(cal, clock, correlation, sampling)
         if T_wb is not None:  # the base's zero pose is one error in every T_wb: into T_ba
             cal = dataclasses.replace(cal, result=with_zero_pose_error(cal.result, uses, cal.T_ba))
+        if still is not None:  # the still base's mean: one error in every T_wb, into T_ba
+            cal = dataclasses.replace(cal, result=with_still_base_error(cal.result, still,
+                                                                        cal.T_ba))
         solved = Solved(spec, {"arm": cal.result}, samples={"arm": common.samples_info(samples)})
         solved.arrays["arm"] = ArmArrays(samples, T_wb, cov_wt, cov_wb, noise_dof, model)
         solved.sampling["arm"] = sampling

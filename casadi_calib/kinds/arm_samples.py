@@ -16,9 +16,17 @@ from casadi_calib import lie
 from casadi_calib.calibrations import ZeroPose, apply_zero_pose
 from casadi_calib.calibrations.arm_point import PointCalibrator
 from casadi_calib.calibrations.clock import ClockFit, refine_arm
+from casadi_calib.calibrations.still_base import StillBase, still_base
 from casadi_calib.calibrations.zero_pose import adjoint, recorded_to_raw, rezeroed_covariance
 from casadi_calib.engine import Result
-from casadi_calib.errors import CalibError, CalibWarning, DataError, silenced, warn
+from casadi_calib.errors import (
+    CalibError,
+    CalibWarning,
+    DataError,
+    FitQualityWarning,
+    silenced,
+    warn,
+)
 from casadi_calib.io import ArmSamples, JointTopic, PoseTopic, arm_samples
 from casadi_calib.io.bags import Recording
 from casadi_calib.io.markers import read_marker_set, read_points
@@ -453,6 +461,55 @@ def with_clock_uncertainty(cal: Any, clock: ClockFit | None,
     record.time_offset_std_s = float(np.sqrt(variance))
     s = np.array([clock.sensitivity.get(label, 0.0) for label in cal.result.labels])
     return replace(cal, result=cal.result.with_response(s[:, None], np.array([[variance]])))
+
+
+def still_base_poses(
+    spec: ArmSpec, samples: ArmSamples, T_wb: np.ndarray | None, cov_T_wb: np.ndarray | None,
+) -> tuple[np.ndarray | None, np.ndarray | None, StillBase | None]:
+    """``[options] base = "still"``: every window's base pose replaced by the windows' weighted
+    mean (:mod:`casadi_calib.calibrations.still_base`; its error, common to every window, is
+    added by :func:`with_still_base_error`), with no noise of its own per window; the poses as
+    given (and a FitQualityWarning) when the windows' chi2 about that mean says the base moved,
+    or when the base's noise is not known per window (no base topic, a static TF, hand
+    sigmas)."""
+    if (spec.options.base != "still" or T_wb is None or cov_T_wb is None
+            or not np.any(cov_T_wb) or common.hand_noise(spec)):
+        return T_wb, cov_T_wb, None
+    found = samples.noise.get("base")
+    return still_poses(T_wb, cov_T_wb, math.inf if found is None else float(found.dof),
+                       f"{spec.path}: ")
+
+
+def still_poses(T_wb: np.ndarray, cov_T_wb: np.ndarray, noise_dof: float = math.inf,
+                where: str = "") -> tuple[np.ndarray, np.ndarray, StillBase | None]:
+    """The base poses (N, 4, 4) of a still base, each the windows' weighted mean, with zero
+    covariances (N, 6, 6), and its :class:`StillBase`; ``T_wb``, ``cov_T_wb`` as given, None
+    and a FitQualityWarning (``where`` its prefix) when the base moved."""
+    still = still_base(T_wb, cov_T_wb, noise_dof)
+    if not still.still:
+        warn(f"{where}the base moved while the arm was recorded: {still.describe()}; "
+             "solved with each window's own base pose (fix the base, or set [options] base = "
+             '"per_window")', FitQualityWarning, stacklevel=3)
+        return T_wb, cov_T_wb, None
+    n = len(T_wb)
+    return np.broadcast_to(still.T_wv, (n, 4, 4)).copy(), np.zeros((n, 6, 6)), still
+
+
+def with_still_base_error(result: Result, still: StillBase, T_ba: np.ndarray) -> Result:
+    """The arm's result with the still base's mean error added to its covariance: every
+    ``T_wb = T_wb,true exp(e)``, ``Cov(e)`` the mean's (:class:`StillBase`), which the
+    residuals see as ``T_ba`` moved by ``exp(Ad(T_ba^-1) e)`` on its right
+    (:meth:`~casadi_calib.engine.result.Result.with_systematic`, as
+    :func:`with_zero_pose_error`). With every component of ``T_ba`` free (the kind's check)
+    the fit moves ``T_ba`` by all of it, and the estimate is the one NLP's with the base's pose
+    an unknown measured by the windows (the tool's windows tell only ``T_wb T_ba``)."""
+    J = adjoint(lie.se3_inverse(np.asarray(T_ba)))
+    E = np.zeros((len(result.labels), 6))
+    for row, component in enumerate(SE3_COMPONENTS):
+        label = f"T_ba.{component}"
+        if label in result.labels:
+            E[result.labels.index(label)] = J[row]
+    return result.with_systematic(E, still.covariance)
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:

@@ -74,6 +74,8 @@ class ArmOptions:
     """The old spelling of ``kinematics = "offsets"``."""
     compliance: Literal["none", "estimate"]
     """A compliance per joint estimated (the deflection ``c tau(q)`` under gravity), or none."""
+    base: Literal["per_window", "still"]
+    """A measured base: each window's pose, or one still pose for all (their weighted mean)."""
     start: Literal["closed_form", "nominal"]
     """Where the solve starts."""
     hold_gauge: bool
