@@ -29,6 +29,7 @@ import numpy as np
 from casadi_calib.calibrations.arm import POSE_PATTERNS
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.robot import RobotCalibration, calibrate_robot
+from casadi_calib.calibrations.still_base import still_base
 from casadi_calib.calibrations.validation import validate_arm
 from casadi_calib.calibrations.zero_pose import (
     apply_zero_pose,
@@ -391,6 +392,8 @@ def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: Bas
         sensors = np.asarray(arrays.cov_T_wt, dtype=float)  # the base's: calibrate_robot's
     result = arm_solved.results["arm"]
     found = result.model_error.get("tool")
+    if base_model == "still" and cov_T_wv is not None:
+        found = _still_model_error(arm_spec, arrays, constraints, result, found)
     cov = np.array(sensors)
     if found is not None and found.source != "none":
         cov = cov + variance.added(np.asarray(found.sigma, dtype=float) ** 2, POSE_PATTERNS)
@@ -412,6 +415,33 @@ def _joint(arm_spec: AnySpec, base_solved: Solved, arm_solved: Solved, fits: Bas
         base=base_model, base_noise_dof=_base_noise_dof(samples))
     return dataclasses.replace(cal, model_error=found if found is not None
                                and found.source != "none" else None)
+
+
+def _still_model_error(arm_spec: AnySpec, arrays: ArmArrays, constraints: Sequence[Constraint],
+                       result: Result, found: Any) -> Any:
+    """The arm's unmodelled error estimated again (REML, the arm's own) on the still base:
+    each window's tool pose about one base pose, the windows' weighted mean, weighted by the
+    tool's noise alone (:func:`.arm_samples.still_poses`). The arm's own estimate is made on
+    residuals whose noise is mostly the base's orientation noise times the lever arm, which a
+    still base averages away; carried into the still model's far smaller tool noise, its
+    spread (about that noise's size) would weigh and widen the joint fit. Unchanged when it
+    was not estimated, or the base moved (the joint solve is then per window)."""
+    if (found is None or found.source != "estimated" or arrays.T_wb is None
+            or arrays.cov_T_wb is None or arrays.cov_T_wt is None):
+        return found
+    test = still_base(arrays.T_wb, arrays.cov_T_wb, _base_noise_dof(arrays.samples))
+    if not test.still:
+        return found
+    n = len(arrays.T_wb)
+    calibrator = arm.arm_calibrator(arm_spec, constraints, model=arrays.model)
+    with silenced():
+        again = calibrator.solve(
+            arrays.samples.q_a, arrays.samples.T_wt,
+            T_wb=np.broadcast_to(test.T_wv, (n, 4, 4)), cov_T_wt=arrays.cov_T_wt,
+            cov_T_wb=np.zeros((n, 6, 6)), noise_dof=arrays.noise_dof, gate="off",
+            initial={"T_ba": result["T_ba"].value, "T_et": result["T_et"].value},
+            model_error="estimate")
+    return again.result.model_error.get("tool", found)
 
 
 def _base_noise_dof(samples: Any) -> float:
