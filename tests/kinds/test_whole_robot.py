@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy import stats
 
 from casadi_calib.errors import CalibError
 from casadi_calib.pipeline import load_problem, solve_problem
@@ -128,19 +129,32 @@ def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
 
 def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
         bundled_solved: tuple[Path, dict[str, Any]], doc: dict[str, Any]) -> None:
-    """Per recording: its chi2 at the joint solution within 1 % of its own solve's (the joint
-    fit moves the base and the arm by a fraction of their sigma here: the arm's recording does
-    not move the base), the same dof and range as that solve's result.json, status ok."""
+    """Per recording: the same dof and range as its own solve's result.json, status ok; the
+    base's recordings' chi2 at the joint solution within 1 % of their own solves' (the joint
+    fit moves the base by a fraction of its sigma: the arm's recording does not move it). The
+    arm's, through the still base's one pose (``[options] base = "still"``, the default) and
+    weighted by the tool's own noise, is another statistic of the same distribution: inside
+    the range; and the still base's windows about that pose are gated on their own: dof
+    ``6 (W - 1)``, the chi-square's 99.9 % range (scipy; the base noise estimated on many
+    degrees of freedom: within 2 % of it)."""
     out = bundled_solved[0]
     own = {"drive": ("base", "yaw"), "rotation": ("base", "centre"), "arm": ("arm", "arm")}
     fits = {f["recording"]: f for f in doc["estimates"]["recordings"]}
-    assert set(fits) == set(own)
+    assert set(fits) == {*own, "arm base"}
     for recording, (problem, solve) in own.items():
         seq = json.loads((out / problem / "result.json").read_text())["solves"][solve]
         f = fits[recording]
         assert f["status"] == "ok" and f["dof"] == seq["degrees_of_freedom"], recording
-        assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
+        if recording != "arm":
+            assert abs(f["chi2"] - seq["chi2"]) < 0.01 * seq["chi2"], (recording, f, seq["chi2"])
         np.testing.assert_allclose(f["chi2_range"], seq["chi2_range"], rtol=1e-12)
+        assert seq["chi2_range"][0] < f["chi2"] < seq["chi2_range"][1], (recording, f)
+    windows = json.loads((out / "arm" / "result.json").read_text())["samples"]["arm"]["count"]
+    still = fits["arm base"]
+    assert still["status"] == "ok" and still["dof"] == 6 * (windows - 1)
+    np.testing.assert_allclose(still["chi2_range"], stats.chi2.ppf([5e-4, 1 - 5e-4],
+                                                                   still["dof"]), rtol=0.02)
+    assert still["chi2_range"][0] < still["chi2"] < still["chi2_range"][1]
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -150,6 +164,8 @@ def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
      ":6: noise.loss: each recording keeps its own problem's robust loss"),
     ('[uses]\nbase = "{base}"\narm = "{base}"\n',
      ":4: uses.arm: base.toml is a base problem, expected arm"),
+    ('[uses]\nbase = "{base}"\narm = "{arm}"\n[options]\nbase = "rocking"\n',
+     ':6: options.base: '),
 ])
 def test_a_file_it_cannot_read_is_one_line_naming_the_key(
         tmp_path: Path, text: str, message: str) -> None:
@@ -160,3 +176,14 @@ def test_a_file_it_cannot_read_is_one_line_naming_the_key(
         load_problem(path)
     assert str(err.value).startswith(f"{path}{message}"), str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_the_base_model_is_read_from_options(tmp_path: Path) -> None:
+    """``[options] base``: "still" unless the file says "per_window"."""
+    path = tmp_path / "whole_robot.toml"
+    text = (f'kind = "whole_robot"\n[uses]\nbase = "{PROBLEMS / "base.toml"}"\n'
+            f'arm = "{PROBLEMS / "arm.toml"}"\n')
+    path.write_text(text)
+    assert load_problem(path).options.base == "still"
+    path.write_text(text + '[options]\nbase = "per_window"\n')
+    assert load_problem(path).options.base == "per_window"
