@@ -3,6 +3,7 @@ by hand (a quarter turn about z: rpy (0, 0, pi/2), quaternion (0, 0, sin 45, cos
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -109,3 +110,13 @@ def test_estimates_list_what_was_estimated_in_field_order() -> None:
     assert e.to_json() == {"theta": theta.to_json(), "zero": zero.to_json()}
     assert e.units() == {"theta": theta.units(), "zero": zero.units()}
     assert Estimates().to_json() == {} and Estimates().headline() == ""
+
+
+def test_an_integer_transform_is_kept_and_written_as_floats() -> None:
+    """``T`` is a float array whatever it was given as: an integer identity's matrix is
+    written ``1.0``/``0.0`` in result.json (as every other matrix), not ``1``/``0``."""
+    T = TransformEstimate.of(np.eye(4, dtype=np.int64), [1, 2, 3, 4, 5, 6])
+    assert T.T.dtype == np.float64
+    matrix = T.to_json()["matrix"]
+    assert json.dumps(matrix) == json.dumps(np.eye(4).tolist())
+    assert all(type(v) is float for row in matrix for v in row)
