@@ -69,7 +69,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "records/frames": ("tests/records/test_recording.py", "tests/test_cli.py"),
     "records/json_types": ("tests/records/test_estimates.py",),
     "records/recording": ("tests/records/test_recording.py", "tests/test_cli.py"),
-    "records/solved": ("tests/records/test_solved.py", "tests/test_batch.py"),
+    "records/solved": ("tests/records/test_solved.py", "tests/records/test_estimates.py"),
     "verify/__init__": ("tests/verify/test_verify.py",),
     "verify/compare": ("tests/verify/test_verify.py",),
     "verify/plan": ("tests/verify/test_verify.py",),

@@ -5,6 +5,10 @@ result.json data written out by hand."""
 from __future__ import annotations
 
 import pickle
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,9 +19,9 @@ from casadi_calib.errors import CalibError
 from casadi_calib.kinds.arm_records import ArmEstimates
 from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.base_yaw import YawExports
-from casadi_calib.records.estimates import Estimates
+from casadi_calib.records.estimates import Estimates, ScalarEstimate
 from casadi_calib.records.exports import Exports, exports_as
-from casadi_calib.records.solved import estimates_as, exports_of
+from casadi_calib.records.solved import Solved, estimates_as, exports_of
 
 
 def test_exports_survive_a_pickle_and_are_checked_by_role() -> None:
@@ -73,3 +77,49 @@ def test_held_out_validation_is_written_as_result_json_has_it() -> None:
     assert list(NotValidated("one drive").to_json()) == ["method", "reason", "warnings"]
     assert NotValidated("no recording", reason_last=True).to_json() == {
         "method": "none", "warnings": [], "reason": "no recording"}
+
+
+def _text(text: str) -> Any:
+    return lambda path: path.write_text(text, encoding="utf-8")
+
+
+def _raise(err: Exception) -> Any:
+    def writer(path: Path) -> None:
+        raise err
+    return writer
+
+
+def test_each_file_asked_for_is_written_and_a_failure_costs_that_file_only(
+        tmp_path: Path) -> None:
+    """Files the problem does not ask for are skipped (not the ones after them); bad input and
+    the file system's errors are said in one line, any other exception as an internal error."""
+    spec: Any = SimpleNamespace(outputs=("a.txt", "urdf", "gone.txt", "bug.yaml", "b.txt"))
+    solved = Solved(spec, writers=[
+        ("not_asked.txt", _text("x")), ("a.txt", _text("first")),
+        ("urdf", _raise(CalibError("cannot place\n   the frame  tool0"))),
+        ("gone.txt", lambda p: (p.parent / "missing" / p.name).write_text("y")),
+        ("bug.yaml", _raise(ValueError("no frame\n  tool0"))), ("b.txt", _text("last"))])
+    names, unwritten = solved.write(tmp_path)
+    assert names == ["a.txt", "b.txt"]
+    missing = tmp_path / "missing" / "gone.txt"
+    assert unwritten == {
+        "urdf": "cannot place the frame tool0",
+        "gone.txt": f"[Errno 2] No such file or directory: '{missing}'",
+        "bug.yaml": "internal error (please report): ValueError: no frame tool0"}
+    assert (tmp_path / "a.txt").read_text() == "first"
+    assert (tmp_path / "b.txt").read_text() == "last"
+    assert not (tmp_path / "not_asked.txt").exists()
+
+
+@dataclass(frozen=True)
+class _Angle(Estimates):
+    theta: ScalarEstimate
+
+
+def test_a_solved_problem_gives_its_estimates_as_its_kind_s_record() -> None:
+    solved = Solved(SimpleNamespace(outputs=()), estimates=_Angle(ScalarEstimate(0.1, None, "rad")),
+                    exports=Exports(status="ok"))
+    assert solved.estimates_as(_Angle) is solved.estimates
+    with pytest.raises(CalibError, match="estimates _Angle, expected ArmEstimates"):
+        solved.estimates_as(ArmEstimates)
+    assert exports_of(solved) is solved.exports
