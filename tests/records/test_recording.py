@@ -62,6 +62,8 @@ def test_sampling_adds_the_refined_clock_and_the_correlation_when_found() -> Non
     assert list(got)[len(base):] == ["time_offset_from_speeds_s", "time_offset_from_speeds_std_s",
                                      "time_offset_method", "correlation"]
     assert (got["time_offset_s"], got["time_offset_std_s"]) == (0.0025, 0.0002)
+    assert (got["time_offset_from_speeds_s"], got["time_offset_from_speeds_std_s"],
+            got["time_offset_method"]) == (0.002, 0.0005, "fit")
     assert got["correlation"] == {
         "inefficiency_g": 2.5, "sigma_factor": 1.5811, "kappa": 1.625, "lags": 2,
         "window_s": 0.02, "period_s": 0.01, "rho": [0.5, 0.25], "saturated": False,
