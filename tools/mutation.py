@@ -65,7 +65,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "records/__init__": ("tests/records/test_solved.py",),
     "records/estimates": ("tests/records/test_estimates.py", "tests/records/test_solved.py",
                           "tests/records/test_recording.py", "tests/records/test_no_any.py"),
-    "records/exports": ("tests/records/test_solved.py", "tests/test_batch.py"),
+    "records/exports": ("tests/records/test_solved.py",),
     "records/frames": ("tests/records/test_recording.py",),
     "records/json_types": ("tests/records/test_estimates.py",),
     "records/recording": ("tests/records/test_recording.py",),
