@@ -11,8 +11,8 @@ with only the tests that exercise that module.
 
 Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
 never modified: each module gets ``.mutation/<module>/`` (``<module>-other-tests/`` with
-``--tests``; a copy of casadi_calib/, tests/,
-problems/, docs/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
+``--tests``; a copy of casadi_calib/, tests/, problems/, docs/, benchmarks/ and pyproject.toml
+with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
 ``module: killed/total = score`` and writes the surviving mutants' diffs to
 ``.mutation/<module>/survivors.txt``.
 """
@@ -246,7 +246,8 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         shutil.rmtree(work)
     work.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache")
-    for name in ("casadi_calib", "tests", "problems", "docs"):
+    # benchmarks/: tests import its reference computations (bench_motion.exact_sandwich)
+    for name in ("casadi_calib", "tests", "problems", "docs", "benchmarks"):
         shutil.copytree(ROOT / name, work / name, ignore=ignore)
     # tests find the shared recordings at <repo>/../shared; mutmut runs them from <work>/mutants
     shared = ROOT.parent / "shared"
@@ -257,7 +258,7 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         "\n[tool.mutmut]\n"
         'source_paths = ["casadi_calib"]\n'
         f'only_mutate = ["casadi_calib/{module}.py"]\n'
-        'also_copy = ["problems", "docs"]\n'
+        'also_copy = ["problems", "docs", "benchmarks"]\n'
         f"pytest_add_cli_args_test_selection = [{selection}]\n"
         # "-n 0": pyproject's addopts start two xdist workers, whose coverage of the mutated
         # functions mutmut's stats do not see (every mutant "not covered"), and one run per
