@@ -211,7 +211,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/base_centre": ("tests/test_batch.py", "tests/problem_file/test_spec.py",
                           "tests/outputs/test_report.py"),
     "kinds/base_yaw": ("tests/test_batch.py", "tests/calibrations/test_base_yaw_shared_stops.py"),
-    "kinds/common": ("tests/kinds/test_registry.py", "tests/test_batch.py"),
+    "kinds/common": ("tests/kinds/test_common.py", "tests/kinds/test_registry.py"),
     "kinds/docs": ("tests/kinds/test_docs.py", "tests/kinds/test_registry.py"),
     "kinds/force": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "kinds/kind": ("tests/kinds/test_kind.py", "tests/kinds/test_registry.py"),
