@@ -35,6 +35,10 @@ def test_fixed_undetermined_and_not_a_number_are_said_in_words() -> None:
 @pytest.mark.parametrize(("value", "text"), [
     (0.000123456, "0.000123"), (1234.56, "1230"), (2.0, "2.00"), (-0.05, "-0.0500"),
     (1.5e7, "1.50e+07"), (0.0, "0"), (math.nan, "not determined"), (math.inf, "infinite"),
+    (-math.inf, "-infinite"),
+    # the exponent's bounds: 1e-4 <= |v| < 1e6 without one
+    (0.0001, "0.000100"), (1.23456e-5, "1.23e-05"), (999000.0, "999000"),
+    (1234567.0, "1.23e+06"),
 ])
 def test_significant_digits(value: float, text: str) -> None:
     assert significant(value) == text
