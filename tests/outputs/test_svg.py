@@ -120,3 +120,104 @@ def test_frames_view_draws_to_one_scale_and_turns_with_the_frame() -> None:
     dy = float(a_red.get("y2", "0")) - float(a_red.get("y1", "0"))
     assert abs(dx) < 0.2 and dy == pytest.approx(-0.1 * scale_x, rel=2e-2)
     assert all(inside_box(x, y, r) for x, y, r in circles(root))
+
+
+PLOT_W, PLOT_H = svg.WIDTH - svg.LEFT - svg.RIGHT, svg.HEIGHT - svg.TOP - svg.BOTTOM
+
+
+def _px(x: float, x0: float, x1: float) -> float:
+    return svg.LEFT + (x - x0) / (x1 - x0) * PLOT_W
+
+
+def _py(y: float, y0: float, y1: float) -> float:
+    return svg.HEIGHT - svg.BOTTOM - (y - y0) / (y1 - y0) * PLOT_H
+
+
+def test_a_histogram_s_bars_are_the_density_of_its_bins() -> None:
+    """16 values 0, 0.1, ..., 1.5: 2 sqrt(16) = 8 bins over the span widened by 2 % (-0.03 to
+    1.53), each bar's height its count / (16 width), the axis to 1.1 times the tallest; with a
+    density, the span takes in [-3, 3] and the curve is 121 points of it."""
+    v = np.arange(16) * 0.1
+    root = parse(svg.histogram(np.r_[v, np.nan], "t", "x"))
+    lo, hi = -0.03, 1.53
+    width = (hi - lo) / 8
+    counts = [sum(lo + k * width <= x < lo + (k + 1) * width for x in v) for k in range(8)]
+    assert sum(counts) == 16
+    dens = np.array(counts) / 16 / width
+    bars = [r for r in root.iter(f"{NS}rect") if r.get("fill-opacity") == "0.7"]
+    assert len(bars) == 8
+    x = [float(r.get("x", "nan")) for r in bars]
+    np.testing.assert_allclose(x, [_px(lo + k * width, lo, hi) for k in range(8)], atol=0.051)
+    heights = [float(r.get("height", "nan")) for r in bars]
+    np.testing.assert_allclose(heights, dens / (1.1 * dens.max()) * PLOT_H, atol=0.11)
+    assert "16 samples" in [t.text for t in root.iter(f"{NS}text")]
+    assert not list(root.iter(f"{NS}polyline"))
+    normal = parse(svg.histogram(v - 0.75, "t", "x", stats.norm.pdf, "N(0, 1)"))
+    (line,) = normal.iter(f"{NS}polyline")
+    points = [tuple(map(float, p.split(","))) for p in line.get("points", "").split()]
+    assert len(points) == 121
+    lo, hi = -3.12, 3.12  # [-3, 3] widened by 2 % of its 6
+    xs = np.linspace(lo, hi, 121)
+    np.testing.assert_allclose([p[0] for p in points], [_px(t, lo, hi) for t in xs], atol=0.051)
+    assert "N(0, 1)" in [t.text for t in normal.iter(f"{NS}text")]
+
+
+def test_error_bars_sit_side_by_side_in_their_category() -> None:
+    """Three categories, two series: x = i - 0.3 + 0.3 (j + 0.5) on the axis -0.5 .. 2.5; the
+    y axis spans every y +- sigma and +-limit, widened by 8 %; the limits' dashes 0.8 wide."""
+    y1, e1 = np.array([1.0, -2.0, 0.5]), np.array([0.5, 1.0, 0.25])
+    y2, e2 = np.array([0.0, 1.0, np.nan]), np.array([1.0, 0.5, 1.0])
+    limits = np.array([4.0, 3.0, np.inf])
+    root = parse(svg.errorbars(["tx", "ty", "r<z"], [("old", y1, e1), ("new", y2, e2)], "t",
+                               "mm", limits=limits))
+    texts = {t.text: t for t in root.iter(f"{NS}text")}
+    for i, label in enumerate(["tx", "ty", "r<z"]):
+        assert float(texts[label].get("x", "nan")) == pytest.approx(_px(i, -0.5, 2.5), abs=0.051)
+    span = 8.0  # -4 .. 4, the first limit
+    y0, y1_ = -4.0 - 0.08 * span, 4.0 + 0.08 * span
+    dots = [(x, y) for x, y, _ in circles(root)]
+    want = [(_px(i - 0.3 + 0.3 * (j + 0.5), -0.5, 2.5), _py(y[i], y0, y1_))
+            for j, y in enumerate((y1, y2)) for i in range(3) if np.isfinite(y[i])]
+    np.testing.assert_allclose(dots, want, atol=0.051)
+    dashes = [(float(d.get("x1", "nan")), float(d.get("x2", "nan")), float(d.get("y1", "nan")))
+              for d in root.iter(f"{NS}line") if d.get("stroke-dasharray")]
+    np.testing.assert_allclose(dashes, [
+        (_px(i - 0.4, -0.5, 2.5), _px(i + 0.4, -0.5, 2.5), _py(s * lim, y0, y1_))
+        for i, lim in enumerate(limits[:2]) for s in (-1.0, 1.0)], atol=0.051)
+
+
+def test_ticks_and_a_degenerate_axis() -> None:
+    """Round ticks upward from the first multiple of the step; an axis of zero width is
+    centred on its value (+-0.5 in x, +-1 in y); the legend starts 8 px right of the box."""
+    assert svg._ticks(0.05, 1.0) == pytest.approx([0.2, 0.4, 0.6, 0.8, 1.0])
+    ax = svg._Axes((2.0, 2.0), (3.0, 3.0), "t", "x", "y")
+    assert (ax.x0, ax.x1, ax.y0, ax.y1) == (1.5, 2.5, 2.0, 4.0)
+    ax.legend([("a", "#000")])
+    (rect,) = [p for p in ax.parts if 'fill="#000"' in p]
+    assert f'x="{svg.WIDTH - svg.RIGHT + 8}"' in rect
+
+
+def test_a_dashed_level_without_a_band_and_the_q_q_legend() -> None:
+    """Values 1, 2, 3 and the level 5 with 0: the y axis -0.4 .. 5.4 (8 % of 5 each side)."""
+    root = parse(svg.scatter([("a", np.arange(3.0), np.array([1.0, 2.0, 3.0]))], "t", "x",
+                             "mm", hline=(5.0, "limit")))
+    (dash,) = [d for d in root.iter(f"{NS}line") if d.get("stroke-dasharray") == "5,3"]
+    assert float(dash.get("y1", "nan")) == pytest.approx(_py(5.0, -0.4, 5.4), abs=0.051)
+    qq = parse(svg.qq(np.array([-1.0, 0.0, 2.0]), "t"))
+    legend = [r.get("fill") for r in qq.iter(f"{NS}rect") if r.get("width") == "10"]
+    assert legend == [svg.COLORS[0], svg.COLORS[1]]
+    assert {c.get("fill") for c in qq.iter(f"{NS}circle")} == {svg.COLORS[0]}
+
+
+def test_a_circle_in_the_frames_view_is_drawn_to_the_frames_scale() -> None:
+    """Frames 1 m apart along x and a ring of 0.25 m radius: its radius in px is a quarter of
+    the origins' distance in px."""
+    far = np.eye(4)
+    far[0, 3] = 1.0
+    root = parse(svg.frames_view([("{a}", np.eye(4)), ("{b}", far)], "t",
+                                 circles=[("ring", np.array([0.5, 0.0, 0.0]), 0.25)]))
+    origins = [(x, y) for x, y, r in circles(root) if r == svg.RADIUS]
+    ring = [r for x, y, r in circles(root) if r != svg.RADIUS]
+    assert len(origins) == 2 and len(ring) == 1
+    distance = abs(origins[1][0] - origins[0][0])
+    assert ring[0] == pytest.approx(0.25 * distance, abs=0.1)
