@@ -1,18 +1,23 @@
 """kinds/arm_samples.py's functions on arrays (no recording): several markers' samples stacked
-into one set, grouped by marker; the tracker's windows checked for noise, a static base."""
+into one set, grouped by marker; the tracker's windows checked for noise, a static base;
+the base poses through the used base's zero pose."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from casadi_calib.calibrations import ZeroPose
 from casadi_calib.errors import DataError
 from casadi_calib.io.samples import ArmSamples
-from casadi_calib.kinds.arm_samples import checked_samples, stacked_markers
+from casadi_calib.kinds.arm_samples import base_poses, checked_samples, stacked_markers
+from casadi_calib.kinds.base_centre import BaseExports
 
 
 def _part(windows: int, offset: float, noise: Any) -> ArmSamples:
@@ -63,3 +68,22 @@ def test_constant_tool_poses_are_refused_and_a_static_base_is_known_exactly() ->
     np.testing.assert_array_equal(got.T_wb, [T_base, T_base])
     np.testing.assert_array_equal(got.cov_T_wb, np.zeros((2, 6, 6)))
     assert checked_samples(spec, samples, {}, None) is samples
+
+
+def test_the_base_poses_go_through_the_used_base_s_zero_pose() -> None:
+    """Recorded under vicon_bridge's zero pose Z_0 and re-zeroed by the base problem's Z:
+    T_wb = T_recorded Z_0 Z^-1, by numpy; without a used base, as recorded."""
+    def pose(rotvec: list[float], xyz: list[float]) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), xyz
+        return T
+    samples = replace(_part(2, 0.0, None), T_wb=np.stack(
+        [pose([0.0, 0.0, 0.3], [1.0, 2.0, 0.1]), pose([0.0, 0.1, -0.4], [0.5, -1.0, 0.2])]),
+        cov_T_wb=None)
+    Z0, Z = pose([0.0, 0.0, 0.2], [0.1, 0.0, 0.0]), pose([0.01, -0.02, 0.5], [0.3, -0.2, 0.05])
+    base = BaseExports(status="ok", zero_pose=ZeroPose(Z, 1e-6 * np.eye(6)), active_zero_pose=Z0)
+    T_wb, cov = base_poses(samples, {"base": base})
+    np.testing.assert_allclose(T_wb, samples.T_wb @ Z0 @ np.linalg.inv(Z), atol=1e-14)
+    assert cov is None
+    same, _ = base_poses(samples, {})
+    assert same is samples.T_wb
