@@ -1,23 +1,33 @@
 """kinds/arm_samples.py's functions on arrays (no recording): several markers' samples stacked
 into one set, grouped by marker; the tracker's windows checked for noise, a static base;
-the base poses through the used base's zero pose."""
+the base poses through the used base's zero pose, the clock's and the zero pose's
+uncertainty added to the result."""
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
 from casadi_calib.calibrations import ZeroPose
-from casadi_calib.errors import DataError
+from casadi_calib.calibrations.clock import ClockFit
+from casadi_calib.errors import CalibError, DataError
 from casadi_calib.io.samples import ArmSamples
-from casadi_calib.kinds.arm_samples import base_poses, checked_samples, stacked_markers
+from casadi_calib.kinds.arm_samples import (
+    base_poses,
+    checked_samples,
+    stacked_markers,
+    with_clock_uncertainty,
+    with_zero_pose_error,
+)
 from casadi_calib.kinds.base_centre import BaseExports
+from casadi_calib.records.exports import Exports
 
 
 def _part(windows: int, offset: float, noise: Any) -> ArmSamples:
@@ -87,3 +97,70 @@ def test_the_base_poses_go_through_the_used_base_s_zero_pose() -> None:
     assert cov is None
     same, _ = base_poses(samples, {})
     assert same is samples.T_wb
+
+
+@dataclass(frozen=True)
+class _Response:
+    """Stands in for an engine Result: its labels and correlation, and what it was given."""
+
+    labels: tuple[str, ...]
+    correlation: dict[str, Any]
+    added: tuple[Any, ...] = ()
+
+    def with_response(self, s: np.ndarray, variance: np.ndarray) -> _Response:
+        return replace(self, added=("response", s, variance))
+
+    def with_systematic(self, E: np.ndarray, S: np.ndarray) -> _Response:
+        return replace(self, added=("systematic", E, S))
+
+
+@dataclass(frozen=True)
+class _Calibration:
+    result: _Response
+
+
+def test_the_clock_offset_s_variance_is_inflated_by_the_noise_found() -> None:
+    """Var(dtau) = std^2 f max(g, 1): std 2 ms, f = 1.5, g = 4 -> (2 ms)^2 6, sigma 4.899 ms;
+    the response per label its sensitivity (0 for a label without one)."""
+    clock = ClockFit(0.001, 0.002, {"T_ba.x": 3.0}, 4, 1.0)
+    found = SimpleNamespace(inefficiency=4.0)
+    cal = _Calibration(_Response(("T_ba.x", "T_ba.y"), {"tool": found}))
+    record = SimpleNamespace(time_offset_std_s=None)
+    correlation: Any = SimpleNamespace(noise_scale=1.5)
+    got = with_clock_uncertainty(cal, clock, correlation, record)
+    kind, s, variance = got.result.added
+    assert kind == "response"
+    np.testing.assert_array_equal(s, [[3.0], [0.0]])
+    np.testing.assert_allclose(variance, [[0.002**2 * 6.0]], rtol=1e-15)
+    assert record.time_offset_std_s == pytest.approx(0.002 * np.sqrt(6.0), rel=1e-15)
+    # no correlation found in the result: the white variance
+    white = _Calibration(_Response(("T_ba.x",), {}))
+    _, _, variance = with_clock_uncertainty(white, clock, correlation, record).result.added
+    np.testing.assert_allclose(variance, [[0.002**2]], rtol=1e-15)
+
+
+def test_the_zero_pose_error_moves_T_ba_through_its_adjoint() -> None:
+    """T_ba's rows of the systematic response are Ad(T_ba^-1 Z) (Pinocchio's action matrix,
+    (linear, angular) as xi), other labels' rows zero, the zero pose's covariance as S."""
+    rotation = Rotation.from_rotvec([0.1, 0.2, -0.3]).as_matrix()
+    Z, T_ba = np.eye(4), np.eye(4)
+    Z[:3, :3], Z[:3, 3] = rotation, [0.4, -0.1, 0.05]
+    T_ba[:3, 3] = [0.2, 0.3, 0.9]
+    S = np.diag([1e-6, 2e-6, 3e-6, 1e-5, 2e-5, 3e-5])
+    base = BaseExports(status="ok", zero_pose=ZeroPose(Z, S), active_zero_pose=None)
+    labels = ("T_et.x", "T_ba.x", "T_ba.y", "T_ba.z", "T_ba.rx", "T_ba.ry", "T_ba.rz")
+    got: Any = with_zero_pose_error(_Response(labels, {}), {"base": base}, T_ba)
+    kind, E, S_got = got.added
+    M = np.linalg.inv(T_ba) @ Z
+    Ad = pin.SE3(M[:3, :3], M[:3, 3]).action
+    np.testing.assert_allclose(E[1:], Ad, atol=1e-15)
+    np.testing.assert_array_equal(E[0], np.zeros(6))
+    np.testing.assert_array_equal(S_got, S)
+    assert kind == "systematic"
+    unknown = BaseExports(status="ok", zero_pose=ZeroPose(Z, np.full((6, 6), np.inf)))
+    plain: Any = _Response(labels, {})
+    assert with_zero_pose_error(plain, {"base": unknown}, T_ba) is plain
+    assert with_zero_pose_error(plain, {}, T_ba) is plain
+    with pytest.raises(CalibError, match=r"\[uses\] base: got the exports Exports, expected "
+                       "BaseExports"):
+        with_zero_pose_error(plain, {"base": Exports(status="ok")}, T_ba)
