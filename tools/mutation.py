@@ -11,8 +11,8 @@ with only the tests that exercise that module.
 
 Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
 never modified: each module gets ``.mutation/<module>/`` (``<module>-other-tests/`` with
-``--tests``; a copy of casadi_calib/, tests/,
-problems/, docs/ and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
+``--tests``; a copy of casadi_calib/, tests/, problems/, docs/, benchmarks/ and pyproject.toml
+with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
 ``module: killed/total = score`` and writes the surviving mutants' diffs to
 ``.mutation/<module>/survivors.txt``.
 """
@@ -63,12 +63,13 @@ MODULES: dict[str, tuple[str, ...]] = {
     "outputs/numbers": ("tests/outputs/test_numbers.py",),
     "outputs/summary": ("tests/outputs/test_provenance.py", "tests/test_batch.py"),
     "records/__init__": ("tests/records/test_solved.py",),
-    "records/estimates": ("tests/records/test_estimates.py", "tests/test_cli.py"),
-    "records/exports": ("tests/records/test_solved.py", "tests/test_batch.py"),
-    "records/frames": ("tests/records/test_recording.py", "tests/test_cli.py"),
+    "records/estimates": ("tests/records/test_estimates.py", "tests/records/test_solved.py",
+                          "tests/records/test_recording.py", "tests/records/test_no_any.py"),
+    "records/exports": ("tests/records/test_solved.py",),
+    "records/frames": ("tests/records/test_recording.py",),
     "records/json_types": ("tests/records/test_estimates.py",),
-    "records/recording": ("tests/records/test_recording.py", "tests/test_cli.py"),
-    "records/solved": ("tests/records/test_solved.py", "tests/test_batch.py"),
+    "records/recording": ("tests/records/test_recording.py",),
+    "records/solved": ("tests/records/test_solved.py", "tests/records/test_estimates.py"),
     "verify/__init__": ("tests/verify/test_verify.py",),
     "verify/compare": ("tests/verify/test_verify.py",),
     "verify/plan": ("tests/verify/test_verify.py",),
@@ -201,23 +202,21 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm": ("tests/simulate/test_layouts.py", "tests/kinds/test_arm_kind_kinematics.py",
                   "tests/kinds/test_arm_kind_validation_bags.py"),
     "kinds/arm_flange": ("tests/kinds/test_arm_kind_flange.py", "tests/calibrations/test_arm.py"),
-    "kinds/arm_records": ("tests/kinds/test_arm_records.py", "tests/records/test_no_any.py",
-                          "tests/test_batch.py", "tests/verify/test_verify.py"),
+    "kinds/arm_records": ("tests/kinds/test_arm_records.py", "tests/records/test_no_any.py"),
     "kinds/arm_plan": ("tests/plan/test_plan.py",),
     "kinds/arm_verify": ("tests/verify/test_verify.py",),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
-    "kinds/arm_samples": ("tests/simulate/test_layouts.py",
-                          "tests/kinds/test_arm_kind_motion_correlated.py",
-                          "tests/kinds/test_arm_samples.py"),
+    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py", "tests/simulate/test_layouts.py",
+                           "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),
     "kinds/base_centre": ("tests/test_batch.py", "tests/problem_file/test_spec.py",
                           "tests/outputs/test_report.py"),
     "kinds/base_yaw": ("tests/test_batch.py", "tests/calibrations/test_base_yaw_shared_stops.py"),
-    "kinds/common": ("tests/kinds/test_registry.py", "tests/test_batch.py"),
+    "kinds/common": ("tests/kinds/test_common.py", "tests/kinds/test_registry.py"),
     "kinds/docs": ("tests/kinds/test_docs.py", "tests/kinds/test_registry.py"),
     "kinds/force": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
-    "kinds/kind": ("tests/kinds/test_registry.py",),
+    "kinds/kind": ("tests/kinds/test_kind.py", "tests/kinds/test_registry.py"),
     "kinds/zero_pose": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "plan/__init__": ("tests/plan/test_plan.py",),
     "plan/arm": ("tests/plan/test_plan.py",),
@@ -248,7 +247,8 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         shutil.rmtree(work)
     work.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".pytest_cache")
-    for name in ("casadi_calib", "tests", "problems", "docs"):
+    # benchmarks/: tests import its reference computations (bench_motion.exact_sandwich)
+    for name in ("casadi_calib", "tests", "problems", "docs", "benchmarks"):
         shutil.copytree(ROOT / name, work / name, ignore=ignore)
     # tests find the shared recordings at <repo>/../shared; mutmut runs them from <work>/mutants
     shared = ROOT.parent / "shared"
@@ -259,7 +259,7 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         "\n[tool.mutmut]\n"
         'source_paths = ["casadi_calib"]\n'
         f'only_mutate = ["casadi_calib/{module}.py"]\n'
-        'also_copy = ["problems", "docs"]\n'
+        'also_copy = ["problems", "docs", "benchmarks"]\n'
         f"pytest_add_cli_args_test_selection = [{selection}]\n"
         # "-n 0": pyproject's addopts start two xdist workers, whose coverage of the mutated
         # functions mutmut's stats do not see (every mutant "not covered"), and one run per
