@@ -298,18 +298,35 @@ def rotation_offset(
     are, since ``C_bt = C_ba C_ae C_et`` with constant ends turns as ``C_ae`` does. Their
     cross-correlation (:func:`~.timing.estimate_time_offset`) is then unbiased, whether the arm
     is mostly still or mostly moving (the translation speeds, which depend on the lever arms,
-    are left out)."""
-    measured = tool
+    are left out). :func:`turning` and :func:`turning_offset` are its two steps."""
+    return turning_offset(turning(fk_ae), turning(tool, base), max_offset_s)
+
+
+def turning(poses: PoseStream, base: PoseStream | None = None) -> PoseStream:
+    """The rotations :func:`rotation_offset` correlates: ``poses`` without their positions,
+    relative to ``base`` when given (``C_bt = C_wb^-1 C_wt``, the base interpolated at the
+    poses' stamps; the messages outside the base's span left out). Each message's row is its
+    own (the base's interpolation, the product and the quaternion per message), so the
+    turning of a part of a recording is this stream's part (``between``): the clock-jump
+    check's segments cut it instead of computing it again."""
+    measured = poses
     if base is not None:
-        on_tool, ok = interpolate_poses(base, tool.t_ns)
+        on_tool, ok = interpolate_poses(base, poses.t_ns)
         if np.count_nonzero(ok) < 3:
             raise DataError(
-                f"{tool.source}: topic {tool.topic}: {np.count_nonzero(ok)} of its {len(tool)} "
-                f"messages within the base's ({base.topic}) to align clocks with (at least 3, "
-                "and motion, are needed; a recording of the arm has hundreds)")
-        T = np.asarray(lie.se3_inverse(on_tool.matrices())) @ tool.matrices()[ok]
+                f"{poses.source}: topic {poses.topic}: {np.count_nonzero(ok)} of its "
+                f"{len(poses)} messages within the base's ({base.topic}) to align clocks with "
+                "(at least 3, and motion, are needed; a recording of the arm has hundreds)")
+        T = np.asarray(lie.se3_inverse(on_tool.matrices())) @ poses.matrices()[ok]
         quat = np.asarray(lie.rotation_to_quat_xyzw(T[:, :3, :3])).reshape(-1, 4)
-        measured = replace(tool, t_ns=tool.t_ns[ok], position=T[:, :3, 3], quat_xyzw=quat)
-    turning = [replace(s, position=np.zeros_like(s.position)) for s in (fk_ae, measured)]
-    first: Any = turning[0]
-    return time_offset(first, turning[1], max_offset_s, grid_s=2e-4)
+        measured = replace(poses, t_ns=poses.t_ns[ok], position=T[:, :3, 3], quat_xyzw=quat)
+    return replace(measured, position=np.zeros_like(measured.position))
+
+
+def turning_offset(
+    fk_turning: PoseStream, tool_turning: PoseStream, max_offset_s: float = 0.5,
+) -> tuple[int, float | None]:
+    """:func:`rotation_offset` of two :func:`turning` streams: their turning speeds'
+    correlation (:func:`~.timing.time_offset` on a 0.2 ms grid)."""
+    first: Any = fk_turning
+    return time_offset(first, tool_turning, max_offset_s, grid_s=2e-4)

@@ -27,7 +27,8 @@ from casadi_calib.io.sampling import (
     message_samples,
     motion_samples,
     noise_scale,
-    rotation_offset,
+    turning,
+    turning_offset,
 )
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
@@ -202,10 +203,13 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
         fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
             lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
             topic=joints.topic, source=joints.source)
-        offset, std = rotation_offset(fk_ae, s["tool"], base)
+        # rotation_offset's two turning streams once: the segments below cut them (the same
+        # rows, so the same offsets: tests/kinds/test_arm_kind_clock.py)
+        fk_turning, tool_turning = turning(fk_ae), turning(s["tool"], base)
+        offset, std = turning_offset(fk_turning, tool_turning)
 
         def estimate(lo: int, hi: int) -> tuple[int, float | None]:
-            return rotation_offset(fk_ae.between(lo, hi), s["tool"].between(lo, hi), base)
+            return turning_offset(fk_turning.between(lo, hi), tool_turning.between(lo, hi))
     elif offset == "estimate":
         offset, std = time_offset(joints, s["tool"])
 

@@ -14,9 +14,16 @@ from casadi_calib.io.sampling import (
     message_samples,
     motion_samples,
     rotation_offset,
+    turning,
+    turning_offset,
 )
 from casadi_calib.io.streams import JointStream, PoseStream
-from casadi_calib.io.timing import estimate_time_offset, time_offset_std
+from casadi_calib.io.timing import (
+    estimate_time_offset,
+    offset_change,
+    segment_offsets,
+    time_offset_std,
+)
 
 T0 = 1_000_000_000_000
 
@@ -48,6 +55,48 @@ def test_rotation_offset_of_a_mostly_moving_arm(true_offset_ms: float) -> None:
     offset, std = rotation_offset(fk, tool)
     assert std is not None and std < 2e-3
     assert abs(offset / 1e9 - true_offset_ms / 1e3) < max(4 * std, 2e-4)
+
+
+def test_segments_cut_from_the_turning_streams_are_the_cut_streams_offsets() -> None:
+    """The clock-jump check's segments cut the whole recording's turning streams (the base
+    interpolated at the tool's stamps and ``C_bt`` computed once) instead of computing them
+    again per segment: every segment's offset and standard error, and the whole recording's,
+    are those of :func:`rotation_offset` on the streams cut to the segment, to the bit. A
+    simulated recording with a base that turns and drives, 18 moves between stills (three
+    segments) and the mocap clock jumping 40 ms half-way, so that the offsets differ."""
+    rng = np.random.default_rng(11)
+    moves = 12
+    t_j = np.arange(0.0, 1.6 * moves + 1.0, 0.008)
+    phase = sum(np.clip((t_j - 0.5 - 1.6 * k) / 0.8, 0.0, 1.0) for k in range(moves))
+    phase = phase - np.sin(2 * np.pi * phase) / (2 * np.pi)  # each move starts and stops still
+
+    def arm(p: np.ndarray) -> np.ndarray:
+        return np.stack([0.4 * np.sin(1.3 * p), 0.3 * np.cos(0.7 * p) - 0.3, 0.1 * p], axis=1)
+
+    stamps_j = T0 + np.round(t_j * 1e9).astype(np.int64)
+    joints = JointStream(stamps_j, ("j",), phase[:, None], None, "/joint_states", "sim")
+    fk = _poses(stamps_j, arm(phase), 0.0, rng)
+    t_m = np.arange(0.0, t_j[-1], 0.01) + 0.0031
+    yaw = 0.05 * t_m
+    C_wb = np.asarray(lie.so3_exp(np.stack([0 * yaw, 0 * yaw, yaw], axis=1))).reshape(-1, 3, 3)
+    C_bt = np.asarray(lie.so3_exp(arm(np.interp(t_m, t_j, phase)))).reshape(-1, 3, 3)
+    rotvec_wt = np.asarray(lie.so3_log(C_wb @ C_bt)).reshape(-1, 3)
+    late = np.where(t_m > 9.7, 0.052, 0.012)  # the mocap clock jumps 40 ms
+    stamps_m = T0 + np.round((t_m + late) * 1e9).astype(np.int64)
+    tool = _poses(stamps_m, rotvec_wt, 5e-4, rng, np.zeros((t_m.size, 3)))
+    base = _poses(T0 + np.round((t_m + 0.012) * 1e9).astype(np.int64),
+                  np.stack([0 * yaw, 0 * yaw, yaw], axis=1), 2e-4, rng,
+                  np.stack([0.2 * t_m, 0.1 * np.sin(t_m), 0 * t_m], axis=1))
+    fk_turning, tool_turning = turning(fk), turning(tool, base)
+    assert turning_offset(fk_turning, tool_turning) == rotation_offset(fk, tool, base)
+    span = (int(stamps_m[0]), int(stamps_j[-1]))
+    direct = segment_offsets(lambda lo, hi: rotation_offset(
+        fk.between(lo, hi), tool.between(lo, hi), base), joints, *span)
+    cut = segment_offsets(lambda lo, hi: turning_offset(
+        fk_turning.between(lo, hi), tool_turning.between(lo, hi)), joints, *span)
+    assert cut == direct
+    assert len(cut) == 2 and all(g.offset_ns is not None and g.std_s for g in cut), cut
+    assert offset_change(cut, T0) is not None  # the jump is seen: the equality is not vacuous
 
 
 def test_motion_check_passes_a_mostly_moving_stream() -> None:
