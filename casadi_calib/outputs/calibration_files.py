@@ -27,12 +27,15 @@ Roll-pitch-yaw has two solutions for every rotation and a continuum at pitch = +
 written is the closest to a nominal rpy (the URDF's, when given), and the quaternion is
 authoritative. The YAML is plain data written by PyYAML's safe dumper (:func:`yaml_text`: block
 maps, the innermost lists and maps in flow style, floats as ``repr`` so they read back to the
-bit, ``.inf``/``.nan``), under comment lines written here.
+bit, ``.inf``/``.nan``), under comment lines written here. PyYAML is imported at the first file
+written, not with the module (35-45 ms of imports on a 2-core machine, load 10, which
+``casadi-calib verify`` and ``check`` never write a YAML file with).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import tempfile
@@ -41,7 +44,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from casadi_calib import lie
 from casadi_calib.calibrations.force import ForceCalibration
@@ -86,19 +88,25 @@ class Quoted(str):
     reads as one string at a glance."""
 
 
-class _Dumper(yaml.SafeDumper):
-    pass
+@functools.cache
+def _yaml() -> tuple[Any, Any]:
+    """PyYAML and the safe dumper writing :class:`Quoted` in double quotes, on first use."""
+    import yaml  # at the first file written: 35-45 ms of imports (module docstring)
 
+    class Dumper(yaml.SafeDumper):
+        pass
 
-_Dumper.add_representer(
-    Quoted, lambda dumper, text: dumper.represent_scalar("tag:yaml.org,2002:str", text, style='"'))
+    Dumper.add_representer(Quoted, lambda dumper, text: dumper.represent_scalar(
+        "tag:yaml.org,2002:str", text, style='"'))
+    return yaml, Dumper
 
 
 def yaml_text(data: Mapping[str, object]) -> str:
     """``data`` (maps, lists, str, float, int, bool) as YAML: block maps, lists and maps holding
     only scalars in flow style (``xyz: [x, y, z]``), keys in the order given, one line each."""
-    return yaml.dump(dict(data), Dumper=_Dumper, sort_keys=False, default_flow_style=None,
-                     width=math.inf)
+    yaml, dumper = _yaml()
+    return str(yaml.dump(dict(data), Dumper=dumper, sort_keys=False, default_flow_style=None,
+                         width=math.inf))
 
 
 def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
