@@ -1,7 +1,7 @@
 """``casadi-calib verify`` against the issue's must-reach figures (issue 31).
 
     python benchmarks/bench_verify.py [--draws 200] [--timing-windows 30] [--repeats 5]
-    python benchmarks/bench_verify.py --skip-draws [--command-only]   # the timing alone
+    python benchmarks/bench_verify.py --skip-draws [--command-only | --in-process]   # timing
 
 The bundled example lab (``casadi-calib simulate arm``: the mobile UR10, base rotation and
 drive recordings, 8 arm windows, Vicon at 50 Hz with 0.3 mm / 1 mrad noise per message) is
@@ -17,14 +17,18 @@ simulated at seed ``k`` and verified against it (``verify_problem``, as the comm
 
 Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem with
 ``--timing-windows`` windows (old and new labs at that many windows), warm, the median of
-``--repeats`` (wall clock and CPU time: the machines are shared), two ways:
+``--repeats`` (wall clock and CPU time: the machines are shared), in two senses of warm:
 
-- the whole command, ``python -m casadi_calib.cli verify FILE --against DIR``, one process per
-  run after a first one (compiled residuals cached, the package's bytecode written: to a
-  private ``PYTHONPYCACHEPREFIX``, as an installed package has it), the process's own CPU
-  time (user + system, from ``os.wait4``) beside its wall time: the issue's figure;
-- ``verify_problem`` in this process (modules imported), with where the last run spent it
-  (``--command-only`` leaves it out).
+- (a) the whole command, ``python -m casadi_calib.cli verify FILE --against DIR``, a new
+  process per run after a first one: the compiled residual libraries are in the cache and the
+  package's bytecode is written (to a private ``PYTHONPYCACHEPREFIX``, as an installed
+  package has it), but every run starts Python and imports casadi, numpy, Pinocchio, rosbags
+  and the package again; the process's own CPU time (user + system, from ``os.wait4``)
+  beside its wall time (``--in-process`` leaves it out);
+- (b) ``verify_problem`` (the library's call) in this process after one verify of the same
+  files: modules imported, compiled libraries loaded, the calibrators kept; what a lab's
+  script or a service verifying one recording after another pays (``--command-only`` leaves
+  it out).
 """
 
 from __future__ import annotations
@@ -192,7 +196,11 @@ def main() -> None:
     parser.add_argument("--skip-timing", action="store_true")
     parser.add_argument("--command-only", action="store_true",
                         help="time the whole command only, not verify_problem in-process")
+    parser.add_argument("--in-process", action="store_true",
+                        help="time verify_problem in-process only, not the whole command")
     args = parser.parse_args()
+    if args.command_only and args.in_process:
+        parser.error("--command-only and --in-process leave nothing to time")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         if not args.skip_draws:
@@ -217,17 +225,18 @@ def main() -> None:
         if args.skip_timing:
             return
         results, files = _labs(root / "timing", args.timing_windows)
-        for label, (median, cpu, codes) in _command_timing(root, results, files,
-                                                           args.repeats).items():
-            print(f"casadi-calib verify, arm problem with {args.timing_windows} windows, {label}, "
-                  f"whole command warm: median {median:.3f} s wall, {cpu:.3f} s CPU of "
-                  f"{args.repeats} runs (exit codes {codes})", flush=True)
+        if not args.in_process:
+            for label, (median, cpu, codes) in _command_timing(root, results, files,
+                                                               args.repeats).items():
+                print(f"(a) casadi-calib verify, arm problem with {args.timing_windows} windows, "
+                      f"{label}, whole command, compile cache warm: median {median:.3f} s wall, "
+                      f"{cpu:.3f} s CPU of {args.repeats} runs (exit codes {codes})", flush=True)
         if args.command_only:
             return
         for label, (median, cpu, split) in _timing(results, files, args.repeats).items():
-            print(f"verify_problem in-process, {args.timing_windows} windows, {label}, warm: "
-                  f"median {median:.3f} s wall, {cpu:.3f} s CPU of {args.repeats} runs; of the "
-                  f"last: {split}")
+            print(f"(b) verify_problem in a process that ran one, {args.timing_windows} windows, "
+                  f"{label}: median {median:.3f} s wall, {cpu:.3f} s CPU of {args.repeats} "
+                  f"runs; of the last: {split}", flush=True)
 
 
 if __name__ == "__main__":
