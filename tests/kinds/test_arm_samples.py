@@ -33,9 +33,10 @@ def test_the_bundled_arms_clock_offsets_are_the_cut_streams() -> None:
     bit: cutting the turning streams computed once moves no offset (the reference recomputes
     the base's interpolation per segment, as the kind did before; the whole recording's
     offset is one call either way, ``tests/io/test_sampling.py`` checks it is the same).
-    Spies keep the streams and the segments and stop the read before the windows. About 1 s
-    (the recording's read and the segments twice): the kind's wiring on a real recording,
-    which the simulated streams of ``tests/io/test_sampling.py`` do not exercise."""
+    Spies keep the streams and the segments and stop the read before the windows. 1.7-2 s on
+    a 2-core machine at load 12 (the arm's forward kinematics built, the recording read, its
+    offset and the segments twice): the kind's wiring on a real recording, which the
+    simulated streams of ``tests/io/test_sampling.py`` (0.4-0.6 s) do not exercise."""
     spec: Any = load_problem(PROBLEMS / "arm.toml")
     calibrator = arm_calibrator(spec)
     streams: dict[str, Any] = {}
