@@ -58,7 +58,7 @@ from casadi_calib.io.averaging import POSE_LABELS, pose_means
 from casadi_calib.io.noise import NoiseEstimate
 from casadi_calib.io.samples import ArmSamples
 from casadi_calib.io.streams import FloatArray, IntArray, JointStream, PoseStream
-from casadi_calib.io.timing import BoolArray, bracket, interpolate_poses, time_offset
+from casadi_calib.io.timing import BoolArray, SpeedGrid, bracket, interpolate_poses, speed_grid
 from casadi_calib.io.windows import StaticConfig, Window
 
 MAX_INTERPOLATION_ERROR = 1e-4
@@ -328,5 +328,18 @@ def turning_offset(
 ) -> tuple[int, float | None]:
     """:func:`rotation_offset` of two :func:`turning` streams: their turning speeds'
     correlation (:func:`~.timing.time_offset` on a 0.2 ms grid)."""
+    return turning_grid(fk_turning, tool_turning, max_offset_s).offset()
+
+
+TURNING_GRID_S = 2e-4
+"""s: the grid of :func:`turning_offset`'s correlation."""
+
+
+def turning_grid(
+    fk_turning: PoseStream, tool_turning: PoseStream, max_offset_s: float = 0.5,
+) -> SpeedGrid:
+    """The turning speeds of :func:`turning_offset` on its :data:`TURNING_GRID_S` grid
+    (:func:`~.timing.speed_grid`): ``.offset()`` is :func:`turning_offset`, ``.part(fk,
+    tool)`` a part's offset from the same grid (the clock-jump check's segments)."""
     first: Any = fk_turning
-    return time_offset(first, tool_turning, max_offset_s, grid_s=2e-4)
+    return speed_grid(first, tool_turning, max_offset_s, grid_s=TURNING_GRID_S)

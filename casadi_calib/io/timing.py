@@ -347,9 +347,14 @@ def time_offset(
     the peak by a bias no noise-based error accounts for. With K ~ 7 moves the std has ~6
     dof; at 25 Hz joints the ringing's sampling error shares its sign across a recording's
     moves in part (benchmarks/README.md: 2-sigma coverage 84 %)."""
-    t0 = min(int(joints.t_ns[0]), int(poses.t_ns[0])) if len(joints) and len(poses) else 0
+    return speed_grid(joints, poses, max_offset_s, grid_s).offset()
+
+
+def _motion_signals(joints: JointStream | PoseStream, poses: PoseStream,
+                    t0: int) -> list[tuple[FloatArray, FloatArray]]:
+    """Each stream's :func:`motion_speed` (times in s from ``t0``, speeds); raises
+    :class:`DataError` for a stream with fewer than 3 messages or without motion."""
     signals = []
-    periods = []
     for stream in (joints, poses):
         if len(stream) < 3:  # one message of the tool (or none within the base's span)
             raise DataError(
@@ -363,7 +368,14 @@ def time_offset(
                 f"{stream.source}: topic {stream.topic}: no motion to align clocks with"
             )
         signals.append(((stream.t_ns[0] - t0) / 1e9 + t, speed))
-        periods.append(float(np.median(np.diff(stream.t_ns))) / 1e9)
+    return signals
+
+
+def _overlap(joints: JointStream | PoseStream, poses: PoseStream,
+             signals: list[tuple[FloatArray, FloatArray]],
+             max_offset_s: float) -> tuple[float, float]:
+    """The span (s from the signals' origin) both speed signals cover; raises
+    :class:`DataError` when it is shorter than ``4 max_offset_s``."""
     start = max(s[0][0] for s in signals)
     stop = min(s[0][-1] for s in signals)
     if stop - start < 4 * max_offset_s:
@@ -371,9 +383,62 @@ def time_offset(
             f"{poses.source}: topics {joints.topic} and {poses.topic} overlap for "
             f"{max(stop - start, 0):.3f} s, too short to estimate a clock offset"
         )
+    return float(start), float(stop)
+
+
+@dataclass(frozen=True)
+class SpeedGrid:
+    """The two speed signals of :func:`time_offset` on one grid: ``grid`` (s from
+    ``t0_ns``, step ``grid_s``), the joints' ``a`` and the poses' ``b`` (rad/s, or m/s plus
+    0.5 m times rad/s) at its times, the lags searched ``+-max_offset_s``. :meth:`offset` is
+    the whole recording's clock offset; :meth:`part` a part's, from the same grid's points
+    within it (the clock-jump check's segments: the interpolation done once)."""
+
+    t0_ns: int
+    grid: FloatArray
+    a: FloatArray
+    b: FloatArray
+    grid_s: float
+    max_offset_s: float
+
+    def offset(self) -> tuple[int, float | None]:
+        """:func:`time_offset` of the whole grid: offset (ns), standard error (s)."""
+        return _grid_offset(self.grid, self.a, self.b, self.max_offset_s, self.grid_s)
+
+    def part(self, joints: JointStream | PoseStream,
+             poses: PoseStream) -> tuple[int, float | None]:
+        """:func:`time_offset` of ``joints`` and ``poses`` (both streams cut to a part of
+        this grid's span, as :meth:`PoseStream.between` cuts them): the same checks (3
+        messages, motion, ``4 max_offset_s`` of overlap) and the same span (where both
+        parts' speed signals are), but this grid's points within that span instead of a grid
+        of its own. The difference from the part's own grid is the grid's phase (less than
+        ``grid_s``) and the interpolation at the part's two ends, which here uses the
+        messages beyond them."""
+        signals = _motion_signals(joints, poses, self.t0_ns)
+        start, stop = _overlap(joints, poses, signals, self.max_offset_s)
+        lo, hi = np.searchsorted(self.grid, [start, stop])
+        inside = slice(int(lo), int(hi))
+        return _grid_offset(self.grid[inside], self.a[inside], self.b[inside],
+                            self.max_offset_s, self.grid_s)
+
+
+def speed_grid(joints: JointStream | PoseStream, poses: PoseStream,
+               max_offset_s: float = 0.5, grid_s: float = 0.001) -> SpeedGrid:
+    """The speed signals of :func:`time_offset` on its grid (:class:`SpeedGrid`); raises
+    :class:`DataError` as :func:`time_offset` does."""
+    t0 = min(int(joints.t_ns[0]), int(poses.t_ns[0])) if len(joints) and len(poses) else 0
+    signals = _motion_signals(joints, poses, t0)
+    start, stop = _overlap(joints, poses, signals, max_offset_s)
     grid = np.arange(start, stop, grid_s)
     a, b = (grid_speed(stream, t0 + np.round(grid * 1e9).astype(np.int64), SPEED_SPAN_S)
             for stream in (joints, poses))
+    return SpeedGrid(t0, grid, a, b, grid_s, max_offset_s)
+
+
+def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: float,
+                 grid_s: float) -> tuple[int, float | None]:
+    """:func:`time_offset`'s correlation, refinement and standard error on the speeds ``a``
+    (joints) and ``b`` (poses) at the times ``grid`` (s)."""
     max_lag = round(max_offset_s / grid_s)
     core = slice(max_lag, grid.size - max_lag)
     m = grid.size - 2 * max_lag

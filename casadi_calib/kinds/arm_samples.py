@@ -28,7 +28,7 @@ from casadi_calib.io.sampling import (
     motion_samples,
     noise_scale,
     turning,
-    turning_offset,
+    turning_grid,
 )
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
@@ -203,13 +203,15 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
         fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.asarray(
             lie.rotation_to_quat_xyzw(fk(joints.position)[:, :3, :3])).reshape(-1, 4),
             topic=joints.topic, source=joints.source)
-        # rotation_offset's two turning streams once: the segments below cut them (the same
-        # rows, so the same offsets: tests/kinds/test_arm_kind_clock.py)
+        # rotation_offset's two turning streams and their speeds on its grid once: the
+        # segments below are cut from that grid, not interpolated again per segment
+        # (tests/kinds/test_arm_samples.py: within 0.1 of their sigma of their own grid's)
         fk_turning, tool_turning = turning(fk_ae), turning(s["tool"], base)
-        offset, std = turning_offset(fk_turning, tool_turning)
+        grid = turning_grid(fk_turning, tool_turning)
+        offset, std = grid.offset()
 
         def estimate(lo: int, hi: int) -> tuple[int, float | None]:
-            return turning_offset(fk_turning.between(lo, hi), tool_turning.between(lo, hi))
+            return grid.part(fk_turning.between(lo, hi), tool_turning.between(lo, hi))
     elif offset == "estimate":
         offset, std = time_offset(joints, s["tool"])
 

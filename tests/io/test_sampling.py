@@ -15,7 +15,7 @@ from casadi_calib.io.sampling import (
     motion_samples,
     rotation_offset,
     turning,
-    turning_offset,
+    turning_grid,
 )
 from casadi_calib.io.streams import JointStream, PoseStream
 from casadi_calib.io.timing import (
@@ -57,16 +57,27 @@ def test_rotation_offset_of_a_mostly_moving_arm(true_offset_ms: float) -> None:
     assert abs(offset / 1e9 - true_offset_ms / 1e3) < max(4 * std, 2e-4)
 
 
-def test_segments_cut_from_the_turning_streams_are_the_cut_streams_offsets() -> None:
-    """The clock-jump check's segments cut the whole recording's turning streams (the base
-    interpolated at the tool's stamps and ``C_bt`` computed once) instead of computing them
-    again per segment: every segment's offset and standard error, and the whole recording's,
-    are those of :func:`rotation_offset` on the streams cut to the segment, to the bit. A
-    simulated recording with a base that turns and drives, 18 moves between stills (three
-    segments) and the mocap clock jumping 40 ms half-way, so that the offsets differ."""
+def test_segments_cut_from_the_turning_grid_are_their_own_grids_offsets() -> None:
+    """The clock-jump check's segments are cut from the whole recording's turning speeds on
+    its 0.2 ms grid (:func:`turning_grid`: the base interpolated, ``C_bt`` computed and the
+    speeds interpolated once) instead of each segment's streams interpolated on a grid of
+    their own: the whole recording's offset is :func:`rotation_offset`'s to the bit, and each
+    segment's offset and standard error are within 0.1 of its standard error of
+    :func:`rotation_offset` on the streams cut to it. Why 0.1 sigma: the two estimates
+    differ (1) by the grid's phase, under one step ``h = 0.2 ms``, which moves the
+    parabola-refined peak of a correlation about ``W = 0.1 s`` wide (the speed span) by
+    ``~(h / W)^2 h``, nanoseconds; (2) by the speeds within half a speed span (0.05 s) of
+    the segment's two ends, which its own grid interpolates from its messages alone: a
+    fraction ``f = 0.1 s / 10 s = 1 %`` of a segment's samples, and an estimate from data
+    differing in a fraction ``f`` moves by at most ``~sqrt(f) = 0.1`` of its sigma (less: the
+    segments are cut in stills, where the speeds carry no information). The joints at 123
+    Hz and the mocap at 100.3 Hz, so that the two grids' phases differ (measured: 5 and 51
+    ns, 6e-5 and 1e-3 sigma). A simulated recording with a base that turns and drives, 12
+    moves between stills (two segments) and the mocap clock jumping 40 ms half-way: the jump
+    is still found."""
     rng = np.random.default_rng(11)
     moves = 12
-    t_j = np.arange(0.0, 1.6 * moves + 1.0, 0.008)
+    t_j = np.arange(0.0, 1.6 * moves + 1.0, 0.00813)
     phase = sum(np.clip((t_j - 0.5 - 1.6 * k) / 0.8, 0.0, 1.0) for k in range(moves))
     phase = phase - np.sin(2 * np.pi * phase) / (2 * np.pi)  # each move starts and stops still
 
@@ -76,7 +87,7 @@ def test_segments_cut_from_the_turning_streams_are_the_cut_streams_offsets() -> 
     stamps_j = T0 + np.round(t_j * 1e9).astype(np.int64)
     joints = JointStream(stamps_j, ("j",), phase[:, None], None, "/joint_states", "sim")
     fk = _poses(stamps_j, arm(phase), 0.0, rng)
-    t_m = np.arange(0.0, t_j[-1], 0.01) + 0.0031
+    t_m = np.arange(0.0, t_j[-1], 0.00997) + 0.00311
     yaw = 0.05 * t_m
     C_wb = np.asarray(lie.so3_exp(np.stack([0 * yaw, 0 * yaw, yaw], axis=1))).reshape(-1, 3, 3)
     C_bt = np.asarray(lie.so3_exp(arm(np.interp(t_m, t_j, phase)))).reshape(-1, 3, 3)
@@ -88,15 +99,22 @@ def test_segments_cut_from_the_turning_streams_are_the_cut_streams_offsets() -> 
                   np.stack([0 * yaw, 0 * yaw, yaw], axis=1), 2e-4, rng,
                   np.stack([0.2 * t_m, 0.1 * np.sin(t_m), 0 * t_m], axis=1))
     fk_turning, tool_turning = turning(fk), turning(tool, base)
-    assert turning_offset(fk_turning, tool_turning) == rotation_offset(fk, tool, base)
+    grid = turning_grid(fk_turning, tool_turning)
+    assert grid.offset() == rotation_offset(fk, tool, base)
     span = (int(stamps_m[0]), int(stamps_j[-1]))
-    direct = segment_offsets(lambda lo, hi: rotation_offset(
+    own = segment_offsets(lambda lo, hi: rotation_offset(
         fk.between(lo, hi), tool.between(lo, hi), base), joints, *span)
-    cut = segment_offsets(lambda lo, hi: turning_offset(
+    cut = segment_offsets(lambda lo, hi: grid.part(
         fk_turning.between(lo, hi), tool_turning.between(lo, hi)), joints, *span)
-    assert cut == direct
     assert len(cut) == 2 and all(g.offset_ns is not None and g.std_s for g in cut), cut
-    assert offset_change(cut, T0) is not None  # the jump is seen: the equality is not vacuous
+    for g, h in zip(cut, own, strict=True):
+        assert (g.start_ns, g.stop_ns) == (h.start_ns, h.stop_ns)
+        assert g.offset_ns is not None and h.offset_ns is not None and h.std_s is not None
+        assert g.std_s is not None
+        assert abs(g.offset_ns - h.offset_ns) / 1e9 <= 0.1 * h.std_s, (g, h)
+        assert abs(g.std_s - h.std_s) <= 0.1 * h.std_s, (g, h)
+    assert offset_change(cut, T0) is not None  # the jump is found
+    assert offset_change(own, T0) is not None
 
 
 def test_motion_check_passes_a_mostly_moving_stream() -> None:
