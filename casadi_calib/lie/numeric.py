@@ -95,11 +95,7 @@ def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
     if n == 1:
         single = _single(name, [a[0] for a in flat])
         return single[None] if batch else single
-    function = _numeric_function(name)
-    stacked = [_stack(a) for a in flat]
-    out = np.asarray(function.map(n)(*stacked) if n > 1 else function(*stacked))
-    out_shape = function.size_out(0)
-    result = _unstack(out, n, out_shape)
+    result = _batch(name, flat, n)
     return result if batch else result[0]
 
 
@@ -125,6 +121,42 @@ def _single(name: str, args: Sequence[np.ndarray]) -> np.ndarray:
     if buffer.ret():
         raise RuntimeError(f"{name}: evaluation failed")
     return out if cols == 1 else out.reshape(cols, rows).T.copy()
+
+
+MAPPED_KEPT = 64
+"""Mapped Functions with their buffers kept per thread (:func:`_batch`), one per function and
+batch size; beyond this many the kept ones are dropped and made again as needed."""
+
+
+def _batch(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
+    """The cached Function of ``name`` mapped over ``n > 1`` inputs (each ``(n, *core)``),
+    through a ``casadi.FunctionBuffer`` of ``function.map(n)`` kept per thread: the same
+    evaluation as calling the mapped Function with numpy arguments (the same numbers) without
+    its conversions to and from ``DM`` (150 poses' ``se3_log``: 0.19 instead of 0.6 ms). The
+    inputs are written in the mapped Function's column-major ``(r, n c)`` layout
+    (:func:`_stack`'s) and its output read back from it (:func:`_unstack`'s; the two are the
+    path of a call with numpy arguments, the tests' reference)."""
+    held: dict[tuple[str, int], Any] = _buffers.__dict__.setdefault("mapped", {})
+    function = _numeric_function(name)
+    if (name, n) not in held:
+        if len(held) >= MAPPED_KEPT:
+            held.clear()
+        held[name, n] = function.map(n).buffer()
+    buffer, run = held[name, n]
+    # (r, n c) column-major is (n, c, r) row-major: each sample's columns one after another
+    columns = [np.ascontiguousarray(a.transpose(0, 2, 1) if a.ndim == 3 else a).reshape(-1)
+               for a in args]
+    for i, x in enumerate(columns):
+        buffer.set_arg(i, memoryview(x))  # type: ignore[arg-type]
+    rows, cols = function.size_out(0)
+    out = np.empty(rows * n * cols)
+    buffer.set_res(0, memoryview(out))  # type: ignore[arg-type]
+    run()
+    if buffer.ret():
+        raise RuntimeError(f"{name}: evaluation failed")
+    if cols == 1:
+        return out.reshape(n, rows)
+    return out.reshape(n, cols, rows).transpose(0, 2, 1).copy()
 
 
 def _stack(a: np.ndarray) -> np.ndarray:

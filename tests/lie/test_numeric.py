@@ -108,6 +108,38 @@ def test_one_matrix_takes_the_single_path_with_the_batch_numbers_and_checks() ->
         lie.se3_inverse(bad)
 
 
+@pytest.mark.parametrize("n", [2, 7])
+def test_a_batch_through_the_kept_buffer_is_the_mapped_call(n: int) -> None:
+    """A batch is evaluated through a kept FunctionBuffer of the mapped Function: every
+    numeric function's numbers are those of the mapped Function called with its numpy
+    arguments (``_stack``, ``DM`` conversions, ``_unstack``), to the bit, for each input
+    shape; and a second call with other inputs of the same size (the buffer reused) too."""
+    from casadi_calib.lie import numeric
+
+    rng = np.random.default_rng(5)
+
+    def inputs(shape: tuple[int, int]) -> np.ndarray:
+        if shape == (3, 3):
+            return np.asarray(lie.so3_exp(rng.normal(size=3)))[None].repeat(n, 0) @ np.asarray(
+                lie.so3_exp(rng.normal(size=(n, 3))))
+        if shape == (4, 4):
+            return np.asarray(lie.se3_exp(rng.normal(size=(n, 6))))
+        if shape == (4, 1):
+            q = rng.normal(size=(n, 4))
+            return q / np.linalg.norm(q, axis=1, keepdims=True)
+        return rng.normal(size=(n, shape[0]))
+
+    for name, (_, shapes, _) in numeric._SIGNATURES.items():
+        for _ in range(2):
+            args = [inputs(shape) for shape in shapes]
+            function = numeric._numeric_function(name)
+            stacked = [numeric._stack(a) for a in args]
+            expected = numeric._unstack(np.asarray(function.map(n)(*stacked)), n,
+                                        function.size_out(0))
+            got = numeric._call_numpy(name, args)
+            assert got.shape == expected.shape and np.array_equal(got, expected), name
+
+
 def test_all_finite_from_the_sum_and_one_by_one_when_it_overflows() -> None:
     from casadi_calib.lie.numeric import all_finite
 
