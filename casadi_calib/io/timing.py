@@ -471,7 +471,10 @@ def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: f
     move = np.cumsum(starts) - 1
     since = np.arange(m) - np.flatnonzero(starts)[np.maximum(move, 0)]
     block = move * (int(since.max() * grid_s / BLOCK_S) + 1) + (since * grid_s // BLOCK_S)
-    _, piece = np.unique(block[moving], return_inverse=True)
+    # block never decreases along the grid (a move's blocks below the next move's): each
+    # piece is a run of equal values, numbered as np.unique's inverse would without its sort
+    inside = block[moving]
+    piece = np.r_[0, np.cumsum(inside[1:] != inside[:-1])] if inside.size else inside
     G = np.bincount(piece, weights=(d * n)[moving])
     information = float(np.sum(d * d))
     if G.size < 2 or not information > 0:
