@@ -38,7 +38,7 @@ def test_the_bundled_arms_segments_are_their_own_grids_offsets() -> None:
     segment's ends (about 1 % of a 40 s segment, cut in a still) by at most ``~sqrt(0.01)``
     = 0.1 of its sigma; measured on this recording: 7-116 ns, at most 1e-4 sigma. Spies
     keep the streams, the grid and the segments and stop the read before the windows.
-    1.7-2 s on a 2-core machine at load 12 (the arm's forward kinematics built, the
+    1.7-2.3 s on a 2-core machine at load 4-12 (the arm's forward kinematics built, the
     recording read, its offset and the segments twice): the kind's wiring on a real
     recording, which the simulated streams of ``tests/io/test_sampling.py`` (0.4-0.6 s) do
     not exercise."""
