@@ -148,8 +148,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/memory": ("tests/engine/test_memory.py",),
     "engine/parameters": ("tests/engine/test_parameters.py", "tests/engine/test_solve.py",
                           "tests/engine/test_whitening.py"),
-    # not test_evaluation.py: it compiles for a minute, per mutant (the solves reach it all)
-    "engine/problem": ("tests/engine/test_solve.py", "tests/engine/test_whitening.py"),
+    "engine/problem": ("tests/engine/test_solve.py", "tests/engine/test_whitening.py",
+                       "tests/engine/test_evaluation.py"),
     "engine/quality": ("tests/engine/test_quality.py",
                        "tests/engine/test_quality_estimated_noise.py"),
     "engine/residuals": ("tests/engine/test_residuals.py", "tests/engine/test_solve.py",
