@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import inspect
 import warnings
 from pathlib import Path
 
@@ -103,3 +104,32 @@ def test_no_compiler_falls_back_with_one_notice(monkeypatch: pytest.MonkeyPatch)
     with pytest.raises(CompileError) as info:
         chain("compiled").mapped_functions(((2, True, False),))
     assert isinstance(info.value, CalibError)
+
+
+def test_an_empty_or_padded_switch_is_read_as_its_value(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``CASADI_CALIB_NATIVE=`` (set, empty) is as unset; surrounding blanks are ignored
+    (``" 0 "`` is 0): what a shell's ``export VAR=`` or a quoted value gives."""
+    expected = "compiled" if codegen.find_compiler() is not None else "vm"
+    monkeypatch.setattr(switch, "_notified_vm", True)  # no notice, whichever path
+    monkeypatch.setenv(ENVIRONMENT, "")
+    assert resolve_backend("auto") == expected
+    monkeypatch.setenv(ENVIRONMENT, " 0 ")
+    assert resolve_backend("auto") == "vm"
+    monkeypatch.setenv(ENVIRONMENT, "1\n")
+    assert resolve_backend("auto") == expected
+
+
+def test_the_no_compiler_notice_points_at_the_line_that_made_the_problem(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The notice is attributed to the caller's ``Problem(...)`` line (``stacklevel`` counts
+    resolve_backend, Problem.__init__, the caller), not to the engine's own files."""
+    monkeypatch.delenv(ENVIRONMENT, raising=False)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setattr(switch, "_notified_vm", False)
+    base = chain("vm")
+    with pytest.warns(RuntimeWarning, match="/nonexistent/cc") as record:
+        line = inspect.currentframe().f_lineno + 1  # type: ignore[union-attr]
+        Problem(base.layout.blocks, base.residuals)
+    (notice,) = record
+    assert (Path(notice.filename), notice.lineno) == (Path(__file__), line)
