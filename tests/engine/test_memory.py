@@ -147,3 +147,108 @@ def test_a_library_solve_leaves_the_allocator_alone() -> None:
                              capture_output=True, text=True, timeout=300, check=True)
         assert out.stdout.split()[0] == "True", out.stdout
         assert out.stdout.split()[-1] == "False", out.stdout
+
+
+class _FakeLibc:
+    """A C library whose ``mallopt`` records its calls and answers ``result`` (glibc's 1 for
+    done, 0 for refused): the thresholds' arguments checked without touching this process's
+    allocator."""
+
+    def __init__(self, result: int = 1, glibc: bool = True) -> None:
+        self.calls: list[tuple[int, int]] = []
+        self.mallopt = _Mallopt(self.calls, result)
+        if glibc:
+            self.gnu_get_libc_version = object()
+
+
+class _Mallopt:
+    """A ctypes function's stand-in: ``argtypes`` and ``restype`` may be set on it."""
+
+    def __init__(self, calls: list[tuple[int, int]], result: int) -> None:
+        self.calls, self.result = calls, result
+
+    def __call__(self, option: int, value: int) -> int:
+        self.calls.append((option, value))
+        return self.result
+
+
+def _fresh(monkeypatch: pytest.MonkeyPatch, libc: object, **env: str) -> object:
+    """The module with no threshold set yet, the C library replaced and the environment
+    cleared of the switches it reads (then ``env`` set)."""
+    from casadi_calib.engine import memory
+
+    for name in ("CASADI_CALIB_KEEP_MEMORY", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(memory, "_state", {})
+    opened: list[str] = []
+
+    def cdll(name: str) -> object:
+        opened.append(name)
+        if isinstance(libc, Exception):
+            raise libc
+        return libc
+
+    monkeypatch.setattr(memory.ctypes, "CDLL", cdll)
+    # a name that is not glibc's usual one, so that the library opened is the one found
+    monkeypatch.setattr(memory.ctypes.util, "find_library",
+                        lambda name: "libc-found.so.6" if name == "c" else None)
+    memory.opened = opened  # type: ignore[attr-defined]
+    return memory
+
+
+def test_the_thresholds_are_glibcs_32_and_64_mib_set_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``mallopt(M_MMAP_THRESHOLD = -3, 32 MiB)`` then ``mallopt(M_TRIM_THRESHOLD = -1,
+    64 MiB)`` (glibc's malloc.h), once per process: a second call answers from the first."""
+    libc = _FakeLibc()
+    memory = _fresh(monkeypatch, libc)
+    assert memory.keep_freed_memory() is True  # type: ignore[attr-defined]
+    assert libc.calls == [(-3, 32 * 1024 * 1024), (-1, 64 * 1024 * 1024)]
+    assert libc.mallopt.argtypes == [ctypes.c_int, ctypes.c_int]  # type: ignore[attr-defined]
+    assert libc.mallopt.restype is ctypes.c_int  # type: ignore[attr-defined]
+    assert memory.keep_freed_memory() is True  # type: ignore[attr-defined]
+    assert len(libc.calls) == 2
+    assert memory.opened == ["libc-found.so.6"]  # type: ignore[attr-defined]
+
+
+def test_without_a_found_c_library_glibcs_soname_is_opened(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    memory = _fresh(monkeypatch, _FakeLibc())
+    monkeypatch.setattr(memory.ctypes.util, "find_library", lambda name: None)  # type: ignore[attr-defined]
+    assert memory.keep_freed_memory() is True  # type: ignore[attr-defined]
+    assert memory.opened == ["libc.so.6"]  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("env", [
+    {"CASADI_CALIB_KEEP_MEMORY": "0"},
+    {"MALLOC_MMAP_THRESHOLD_": "131072"},
+    {"MALLOC_TRIM_THRESHOLD_": "131072"},
+])
+def test_the_environment_keeps_the_allocator_as_it_is(monkeypatch: pytest.MonkeyPatch,
+                                                      env: dict[str, str]) -> None:
+    libc = _FakeLibc()
+    memory = _fresh(monkeypatch, libc, **env)
+    assert memory.keep_freed_memory() is False  # type: ignore[attr-defined]
+    assert libc.calls == []
+
+
+def test_keep_memory_other_than_0_sets_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    libc = _FakeLibc()
+    memory = _fresh(monkeypatch, libc, CASADI_CALIB_KEEP_MEMORY="1")
+    assert memory.keep_freed_memory() is True  # type: ignore[attr-defined]
+    assert len(libc.calls) == 2
+
+
+@pytest.mark.parametrize(("libc", "calls"), [
+    (_FakeLibc(glibc=False), 0),          # another C library: its mallopt is not glibc's
+    (OSError("no libc"), 0),              # none loadable
+    (_FakeLibc(result=0), 1),             # glibc refuses the first: the second is not tried
+])
+def test_no_glibc_or_a_refusal_is_false(monkeypatch: pytest.MonkeyPatch, libc: object,
+                                        calls: int) -> None:
+    memory = _fresh(monkeypatch, libc)
+    assert memory.keep_freed_memory() is False  # type: ignore[attr-defined]
+    if isinstance(libc, _FakeLibc):
+        assert len(libc.calls) == calls
