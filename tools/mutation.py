@@ -131,7 +131,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/__init__": ("tests/engine/test_solve.py",),
     "engine/blas": ("tests/engine/test_blas.py",),
     "engine/chi2": ("tests/engine/test_chi2.py", "tests/engine/test_quality.py"),
-    "engine/chunks": ("tests/engine/test_evaluation.py",),
+    "engine/chunks": ("tests/engine/test_chunks.py", "tests/engine/test_evaluation.py"),
     "engine/native/codegen": ("tests/engine/native/test_codegen.py",
                               "tests/engine/native/test_maploop.py"),
     "engine/native/__init__": ("tests/engine/native/test_switch.py",),
