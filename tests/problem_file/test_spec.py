@@ -14,7 +14,7 @@ from casadi_calib import load_problem
 from casadi_calib.errors import SpecError
 from casadi_calib.kinds import KINDS
 from casadi_calib.problem_file.declarations import REQUIRED, ProblemSpec
-from casadi_calib.problem_file.spec import LOSS_KEYS, find_line, parse_problem
+from casadi_calib.problem_file.spec import LOSS_KEYS, find_line, parse_problem, read_problem
 from casadi_calib.problem_file.tables import File, Table
 from casadi_calib.problem_file.verify_keys import Tolerance
 
@@ -569,3 +569,44 @@ def test_loss_scale_defaults_to_the_loss(tmp_path: Path) -> None:
         spec = parse_problem(path, text.replace("[noise]\n", f"[noise]\n{extra}\n"), KINDS)
         found.append((spec.noise.loss, spec.noise.loss_scale))
     assert found == [("huber", 1.345), ("cauchy", 2.385), ("huber", 3.0)]
+
+
+def test_the_stamp_choice_reaches_the_topics(tmp_path: Path, bag: Path) -> None:
+    assert load_problem(write(tmp_path, FORCE)).topics["stamp"] == "header"
+    path = write(tmp_path, FORCE.replace("[options]", 'stamp = "receive"\n[options]'))
+    assert load_problem(path).topics["stamp"] == "receive"
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    (FORCE + f'[robot]\nurdf = "{URDF}"\n', ": robot: a force problem takes no robot model"),
+    (ARM + "[parameters.T_ba]\nlower = { x = 0.2 }\nupper = { x = 0.1 }\n",
+     ":9: parameters.T_ba.lower: x: lower 0.2 is above upper 0.1"),
+    (ARM + '[[constraints]]\ntarget = "T_ba.z"\nlower = "low"\n',
+     ":10: constraints.lower: expected a number, got string 'low'"),
+    (ARM + '[[constraints]]\ntarget = "T_ba.z"\nlower = -200\n',
+     ":10: constraints.lower: expected a number in [-100, 100], got -200"),
+    (ARM + '[uses]\nyaw = "y.toml"\n', ":9: uses.yaw: unknown dependency; expected base"),
+])
+def test_each_table_s_own_mistake_is_named_exactly(
+        tmp_path: Path, bag: Path, text: str, expected: str) -> None:
+    path = write(tmp_path, text)
+    assert error(path) == f"{path}{expected}"
+
+
+def test_a_dependency_of_the_right_kind_that_cannot_fill_its_role(tmp_path: Path,
+                                                                  bag: Path) -> None:
+    """A base_centre without ``[uses] yaw`` has no zero pose to give an arm."""
+    write(tmp_path, 'kind = "base_centre"\n[data]\nrotation_bags = ["rec.bag"]\n'
+          'base_topic = "/b"\n', "centre.toml")
+    arm = write(tmp_path, ARM.replace(
+        "[data]", '[uses]\nbase = "centre.toml"\n[data]\nbase_topic = "/vicon/base/base"'))
+    assert error(arm) == (f"{arm}:3: uses.base: centre.toml is a base_centre problem, expected "
+                          "base or base_centre (with [uses] yaw)")
+
+
+def test_an_unreadable_problem_file_is_named_in_the_error(tmp_path: Path) -> None:
+    path = tmp_path / "a\u0000.toml"
+    with pytest.raises(SpecError) as info:
+        read_problem(path, KINDS)
+    assert str(info.value) == f"{path}: cannot read: the name holds a NUL character"
+    assert info.value.path == path
