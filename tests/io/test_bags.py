@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
+import copy
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from casadi_calib import lie
-from casadi_calib.errors import InputError
+from casadi_calib.errors import DataError, InputError
 from casadi_calib.io import (
     JointTopic,
     PoseStream,
     PoseTopic,
     Recording,
     TfLookup,
+    WrenchStream,
     WrenchTopic,
 )
 from casadi_calib.io.progress import Progress
@@ -245,3 +247,144 @@ def test_receive_time_bounds(bag: MakeBag, fmt: str) -> None:
     with Recording(path) as rec:
         part = rec.read({"v": PoseTopic("/v")}, start_ns=T0 + 30, stop_ns=T0 + 70)["v"]
     np.testing.assert_array_equal(part.t_ns, T0 + np.arange(3, 7))
+
+
+def _poses(b: Builder, stamps: Sequence[int]) -> list[Message]:
+    """One TransformStamped per header stamp, received 10 ns apart, x = its index."""
+    return [("/v", TS, T0 + 10 * i, b.transform(t, [i, 0, 0], [0, 0, 0, 1]))
+            for i, t in enumerate(stamps)]
+
+
+def test_a_topic_of_two_types_is_refused(tmp_path: Path) -> None:
+    from tests.io.conftest import write
+
+    b = Builder("ros1")
+    path = write(tmp_path / "r.bag", "ros1", [
+        ("/v", TS, T0, b.transform(T0, [0, 0, 0], [0, 0, 0, 1])),
+        ("/v", "geometry_msgs/msg/PoseStamped", T0 + 1, b.pose(T0, [0, 0, 0], [0, 0, 0, 1]))])
+    with Recording(path) as rec, pytest.raises(DataError) as info:
+        rec.poses("/v")
+    assert str(info.value) == (f"{path}: topic /v carries several types: "
+                               "geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped")
+
+
+def test_a_tf_tree_on_its_static_topic_alone_and_on_no_topic(tmp_path: Path) -> None:
+    from tests.io.conftest import write
+
+    b = Builder("ros1")
+    path = write(tmp_path / "r.bag", "ros1", [
+        ("/tf_static", "tf2_msgs/msg/TFMessage", T0,
+         b.tf([b.transform(T0, [0.1, 0.2, 0.3], [0, 0, 0, 1], "base", "arm")]))])
+    with Recording(path) as rec:
+        T = rec.transform("arm", "base")
+        np.testing.assert_array_equal(T.position, [[0.1, 0.2, 0.3]])
+        with pytest.raises(DataError) as info:
+            rec.transform("arm", "base", topics=("/tf",))
+    # no "did you mean": difflib's ratio of /tf to /tf_static is 2 * 3 / 13 = 0.46 < 0.6
+    assert str(info.value) == (f"{path}: no topic /tf; the recording has: /tf_static "
+                               "(tf2_msgs/msg/TFMessage)")
+
+
+def test_receive_time_bounds_over_several_files(tmp_path: Path) -> None:
+    from tests.io.conftest import write
+
+    b = Builder("ros1")
+    messages = _poses(b, [T0 + i for i in range(10)])
+    parts = [write(tmp_path / f"p{k}.bag", "ros1", messages[5 * k: 5 * k + 5]) for k in (0, 1)]
+    with Recording(parts) as rec:
+        part = rec.read({"v": PoseTopic("/v")}, start_ns=T0 + 30, stop_ns=T0 + 70)["v"]
+    np.testing.assert_array_equal(part.position[:, 0], [3, 4, 5, 6])
+
+
+def test_wrenches_are_read_by_their_shorthand(bag: MakeBag, fmt: str) -> None:
+    b = Builder(fmt)
+    path = bag([("/ft", "geometry_msgs/msg/WrenchStamped", T0 + 5,
+                 b.wrench(T0, [1, 2, 3], [4, 5, 6]))])
+    with Recording(path) as rec:
+        w = rec.wrenches("/ft")
+        late = rec.wrenches("/ft", stamp="receive")
+    assert isinstance(w, WrenchStream)
+    np.testing.assert_array_equal(w.force, [[1, 2, 3]])
+    np.testing.assert_array_equal(w.torque, [[4, 5, 6]])
+    assert w.t_ns.tolist() == [T0] and late.t_ns.tolist() == [T0 + 5]
+
+
+def test_repaired_stamps_of_a_pose_topic_are_noted(tmp_path: Path) -> None:
+    from tests.io.conftest import write
+
+    path = write(tmp_path / "r.bag", "ros1", _poses(Builder("ros1"), [T0, T0 + 2, T0 + 1, T0 + 3]))
+    with Recording(path) as rec:
+        poses = rec.read({"v": PoseTopic("/v")}, stamps="repair")["v"]
+        (note,) = rec.notes
+    assert poses.t_ns.tolist() == [T0, T0 + 2, T0 + 3]
+    assert note.startswith(f"{path}: topic /v: message 2 ")
+    assert note.endswith(": stamps repaired: dropped 1 of 4 messages (0 duplicate, 1 decreasing "
+                         "stamps; the first at message 2)")
+
+
+class _Failing:
+    """A reader yielding ``good`` messages of a real one, then raising ``ValueError``."""
+
+    def __init__(self, real: object, good: int) -> None:
+        self.real, self.good = real, good
+
+    def messages(self, connections: object, start: object = None,
+                 stop: object = None) -> Iterator[tuple[object, int, bytes]]:
+        for k, message in enumerate(self.real.messages(connections, start=start, stop=stop)):
+            if k == self.good:
+                raise ValueError("boom")
+            yield message
+
+
+class _Copying:
+    """A reader yielding copies of its connections (rosbags' own keep them)."""
+
+    def __init__(self, real: object) -> None:
+        self.real = real
+
+    def messages(self, connections: object, start: object = None,
+                 stop: object = None) -> Iterator[tuple[object, int, bytes]]:
+        for connection, t, raw in self.real.messages(connections, start=start, stop=stop):
+            yield copy.copy(connection), t, raw
+
+
+@pytest.mark.parametrize(("good", "after"), [(0, ""), (2, " after topic /v: message 1")])
+def test_a_reader_failing_mid_file_names_the_last_message_read(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, good: int, after: str) -> None:
+    from tests.io.conftest import write
+
+    path = write(tmp_path / "r.bag", "ros1", _poses(Builder("ros1"), [T0 + i for i in range(4)]))
+    with Recording(path) as rec:
+        monkeypatch.setattr(rec.reader, "readers", [_Failing(rec.reader.readers[0], good)])
+        with pytest.raises(DataError) as info:
+            rec.poses("/v")
+    assert str(info.value) == (f"{path}: cannot read messages (corrupt or truncated file?)"
+                               f"{after}: ValueError: boom")
+
+
+def test_copies_of_the_connections_reach_their_topic(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from tests.io.conftest import write
+
+    path = write(tmp_path / "r.bag", "ros1", _poses(Builder("ros1"), [T0 + i for i in range(4)]))
+    with Recording(path) as rec:
+        monkeypatch.setattr(rec.reader, "readers", [_Copying(rec.reader.readers[0])])
+        poses = rec.poses("/v")
+    np.testing.assert_array_equal(poses.position[:, 0], [0, 1, 2, 3])
+
+
+def test_a_batch_that_fails_to_decode_is_named_by_its_messages(tmp_path: Path) -> None:
+    class Collector:
+        topic, msgtype, flushed = "/v", "geometry_msgs/msg/PoseStamped", 5
+        pending = [(b"", 0)] * 3
+
+        def flush(self) -> None:
+            raise ValueError("bad")
+
+    (tmp_path / "r.bag").write_bytes(b"")
+    collector = Collector()
+    with pytest.raises(DataError) as info:
+        Recording(tmp_path / "r.bag")._flush(collector)  # type: ignore[arg-type]
+    assert str(info.value) == (f"{tmp_path / 'r.bag'}: topic /v: messages 5 to 7: corrupt "
+                               "geometry_msgs/msg/PoseStamped messages: ValueError: bad")
+    assert collector.pending == []
