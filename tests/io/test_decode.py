@@ -129,3 +129,33 @@ def test_wrench_and_pose_stamped_match_rosbags() -> None:
         assert decoded.ok.all()
         np.testing.assert_array_equal(decoded.values[0], [1, 2, 3, 0, 0, 0, 1])
         assert decoded.child_frame_id == "base_link"
+
+
+def test_cdr_stamps_before_1970_are_negative_seconds() -> None:
+    """CDR's ``sec`` is an int32: -2 s + 5 ns is stored as ``2**32 - 2`` and read back as -2."""
+    b = Builder("sqlite3")
+    t = -2 * 1_000_000_000 + 5
+    pose = serialize("sqlite3", b.pose(t, [1, 2, 3], [0, 0, 0, 1]),
+                     "geometry_msgs/msg/PoseStamped")
+    assert int.from_bytes(pose[4:8], "little") == 2**32 - 2  # the stored bits, by hand
+    decoded = decode.decode_fixed(decode.Batch.from_raw([pose]), "geometry_msgs/msg/PoseStamped",
+                                  True)
+    assert decoded.ok.all() and decoded.stamp_ns.tolist() == [t]
+    joints = serialize("sqlite3", b.joints(t, ["a"], [0.5]), "sensor_msgs/msg/JointState")
+    template = decode.joint_template(joints, True)
+    assert template is not None
+    stamp, position, _ = decode.decode_template(decode.Batch.from_raw([joints]), np.arange(1),
+                                                template, True)
+    assert stamp.tolist() == [t] and position.tolist() == [[0.5]]
+
+
+def test_a_template_is_matched_across_its_chunks_of_4096_messages() -> None:
+    n = 5000
+    rows = encode.joint_state(np.arange(n) + 1, ["a", "b"], np.ones((n, 2)), cdr=True)
+    other = encode.joint_state(np.array([7]), ["b", "a"], np.ones((1, 2)), cdr=True)
+    raws = [r.tobytes() for r in rows]
+    raws[4500] = other[0].tobytes()  # in the second chunk, same size, other names
+    template = decode.joint_template(raws[0], True)
+    assert template is not None
+    hit = decode.match_template(decode.Batch.from_raw(raws), np.arange(n), template)
+    assert np.flatnonzero(~hit).tolist() == [4500]
