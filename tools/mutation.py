@@ -171,7 +171,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                                   "tests/kinds/test_registry.py"),
     "io/decode": ("tests/io/test_decode.py",),
     "io/drives": ("tests/io/test_drives.py",),
-    "io/markers": ("tests/simulate/test_layouts.py",),
+    "io/markers": ("tests/io/test_markers.py", "tests/simulate/test_layouts.py"),
     "io/noise": ("tests/io/test_noise.py",),
     "io/flange": ("tests/io/test_flange.py", "tests/kinds/test_arm_kind_flange.py"),
     "io/paths": ("tests/io/test_paths.py", "tests/problem_file/test_spec.py",

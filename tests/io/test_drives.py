@@ -157,3 +157,80 @@ def test_wheels_turning_under_a_still_base_is_not_a_drive() -> None:
     moving = Track(0.0, 0.0, 0.0).hold(5).drive(1.0, 4).hold(6)
     samples = base_drive_samples(moving.stream(rng), joints)
     assert len(samples.drives) == 1 and samples.q.shape[1] == 1
+
+
+def test_drive_covariances_are_the_windows_and_the_interpolated_messages() -> None:
+    """Joint stamps (10 Hz) halfway between mocap messages (100 Hz): each moving pose is
+    interpolated at u = 1/2, whose variance is ``(1 - u)^2 + u^2 + 2 u (1 - u) rho_1 =
+    (1 + rho_1) / 2`` of a message's, times the noise's inefficiency at 0.1 s spacing; a
+    drive's ends are the windows' means with their own covariance."""
+    from casadi_calib.io import drive_covariances
+
+    rng = np.random.default_rng(95)
+    base = Track(0.0, 0.0, 0.0).hold(5).drive(1.0, 4).hold(6).stream(rng)
+    t = np.arange(0, 15, 0.1) + 0.005
+    wheel = np.clip(t - 5.0, 0.0, 4.0)  # turning while the base drives, from 5 s to 9 s
+    joints = JointStream(np.round(t * 1e9).astype(np.int64), ("wheel",), wheel[:, None],
+                         topic="/joint_states")
+    samples = base_drive_samples(base, joints)
+    np.testing.assert_allclose(samples.u, 0.5, atol=1e-6)
+    (drive,) = samples.drives
+    (cov,) = drive_covariances(samples)
+    noise = samples.static.noise
+    assert noise.rho.size > 1
+    moving = noise.cov * noise.inefficiency_at(0.1) * (1.0 + float(noise.rho[1])) / 2.0
+    assert cov.shape == (len(drive), 6, 6) == (samples.t_ns.size + 2, 6, 6)
+    np.testing.assert_allclose(cov[0], samples.static.cov_of_mean[0], rtol=1e-12)
+    np.testing.assert_allclose(cov[-1], samples.static.cov_of_mean[1], rtol=1e-12)
+    # u is 1/2 to 1e-6 (stamps rounded to ns); the factor's derivative in u is 0 there
+    np.testing.assert_allclose(cov[1:-1], np.broadcast_to(moving, (len(drive) - 2, 6, 6)),
+                               rtol=1e-9)
+
+
+def test_the_no_drive_error_says_how_far_the_base_moved() -> None:
+    rng = np.random.default_rng(92)
+    nudge = Track(0.0, 0.0, 0.0).hold(5).drive(0.008, 0.5).hold(5)  # 8 mm, quickly
+    with pytest.raises(DataError) as info:
+        base_drive_samples(nudge.stream(rng))
+    message = str(info.value)
+    assert message.endswith("less than 20 sigma of the position noise (10.0 mm); record "
+                            "straight drives of the base between stops")
+    found = re.search(r"the longest drive between stops moves ([\d.]+) mm", message)
+    assert found and 6.0 < float(found.group(1)) < 10.0, message  # 8 mm, 0.5 mm noise
+
+
+def test_the_summary_adds_the_splits_to_the_windows() -> None:
+    rng = np.random.default_rng(91)
+    track = Track(1.0, 2.0, -1.0).hold(5).drive(0.8, 3).hold(1.0).drive(0.8, 3).hold(5)
+    samples = base_drive_samples(track.stream(rng))
+    windows, splits = samples.summary.split("; 2 drives in 1 legs")
+    assert windows.startswith("3 still stretches between motions") and splits == (
+        " (1 splits at gaps or stops, 0 drives too short)")
+
+
+def test_two_short_stops_make_three_drives_of_every_sample() -> None:
+    rng = np.random.default_rng(96)
+    track = (Track(0.0, 0.0, 0.5).hold(5).drive(0.8, 3).hold(1.0).drive(0.8, 3).hold(1.0)
+             .drive(0.8, 3).hold(5))
+    samples = base_drive_samples(track.stream(rng))
+    assert len(samples.windows) == 2 and samples.drive_legs == (0, 0, 0)
+    for d in range(3):  # no sample of a drive left out: its stamps 10 ms apart throughout
+        assert set(np.diff(samples.t_ns[samples.leg == d]).tolist()) == {10_000_000}
+    for d in (0, 1):  # and each 1 s stop's still samples in none
+        gap = samples.t_ns[samples.leg == d + 1][0] - samples.t_ns[samples.leg == d][-1]
+        assert gap > 300_000_000
+
+
+def test_a_drive_too_short_is_rejected_with_its_span() -> None:
+    rng = np.random.default_rng(97)
+    track = Track(0.0, 0.0, 0.0).hold(5).drive(1.0, 4).hold(5).drive(0.008, 0.5).hold(5)
+    stream = track.stream(rng)
+    samples = base_drive_samples(stream)
+    assert len(samples.windows) == 3 and samples.drive_legs == (0,)
+    short = samples.rejected[-1]
+    assert short.reason.startswith("drive of leg 1 moves ")
+    assert short.reason.endswith(" mm (< 20 sigma = 10.0 mm)")
+    # the leg's samples, from the stop of window 1 to the start of window 2 (exclusive)
+    (_, stop_1), (start_2, _) = samples.windows[1], samples.windows[2]
+    inside = stream.t_ns[(stream.t_ns >= stop_1) & (stream.t_ns < start_2)]
+    assert (short.start_ns, short.stop_ns) == (int(inside[0]), int(inside[-1]))
