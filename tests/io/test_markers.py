@@ -88,3 +88,104 @@ def test_a_marker_always_occluded_and_a_wrong_type(tmp_path: Path) -> None:
     with Recording([path]) as rec, pytest.raises(DataError, match=r"no topic /x; the "
                                                  r"recording has: /vicon/markers"):
         read_marker_set(rec, "/x", ["a"])
+
+
+def test_read_points_takes_a_named_or_the_one_unlabelled_marker(tmp_path: Path) -> None:
+    from casadi_calib.io.markers import read_points
+
+    free_marker = ("", "", (9.0, 9.0, 9.0), False)  # unlabelled (`_frame` drops it)
+    path = _bag(tmp_path / "m.bag", [[*_frame(i, occluded="a" if i == 1 else ""), free_marker]
+                                     for i in range(3)])
+    with Recording([path]) as rec:
+        a = read_points(rec, TOPIC, "a")
+        b = read_points(rec, TOPIC, "tool/b", stamp="receive")
+        free = read_points(rec, TOPIC)
+    np.testing.assert_allclose(a.position, [[1.0, 2e-3, 3e-3], [1.002, 2e-3, 3e-3]],
+                               rtol=0, atol=1e-15)
+    assert list(a.t_ns - T0_NS) == [0, 20_000_000]  # the occluded frame skipped
+    assert (a.frame_id, a.child_frame_id, a.topic) == ("world", "a", TOPIC)
+    np.testing.assert_allclose(b.position, [[-5e-3, 0.4 + 1e-3 * i, 7.5e-3] for i in range(3)],
+                               rtol=0, atol=1e-15)
+    assert list(b.t_ns - T0_NS) == [1000, 10_001_000, 20_001_000]  # receive times
+    np.testing.assert_allclose(free.position, np.full((3, 3), 9e-3), rtol=0, atol=1e-15)
+    assert free.child_frame_id == "marker"
+    np.testing.assert_array_equal(free.quat_xyzw, np.tile([0.0, 0.0, 0.0, 1.0], (3, 1)))
+
+
+def test_read_points_refuses_two_unlabelled_markers_and_a_marker_never_seen(
+        tmp_path: Path) -> None:
+    from casadi_calib.io.markers import read_points
+
+    two = _bag(tmp_path / "two.bag", [[*_frame(0), ("", "", (1.0, 1.0, 1.0), False),
+                                       ("", "", (2.0, 1.0, 1.0), False)]])
+    with Recording([two]) as rec, pytest.raises(DataError) as err:
+        read_points(rec, TOPIC)
+    assert str(err.value) == (f"{two}: topic {TOPIC}: message 0 (stamp 1700000000.000000000 s): "
+                              "2 unlabelled, unoccluded markers; name the tool's with [data] "
+                              'tool_marker = "name"')
+    path = _bag(tmp_path / "m.bag", [_frame(i, occluded="a") for i in range(2)])
+    with Recording([path]) as rec:
+        with pytest.raises(DataError) as err:
+            read_points(rec, TOPIC, "a")
+        assert str(err.value) == f"{path}: topic {TOPIC}: no message with marker 'a'"
+        with pytest.raises(DataError) as err:
+            read_points(rec, TOPIC, "zz")
+        assert str(err.value) == f"{path}: topic {TOPIC}: no message with marker 'zz'"
+    lone = _bag(tmp_path / "lone.bag", [[("tool", "a", (1.0, 2.0, 3.0), False)]])
+    with Recording([lone]) as rec, pytest.raises(DataError) as err:
+        read_points(rec, TOPIC)
+    assert str(err.value) == (f"{lone}: topic {TOPIC}: no message with an unlabelled, "
+                              "unoccluded marker")
+
+
+def test_a_marker_set_with_receive_stamps(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i) for i in range(2)])
+    with Recording([path]) as rec:
+        (a,) = read_marker_set(rec, TOPIC, ["tool/a"], stamp="receive")
+    assert list(a.t_ns - T0_NS) == [1000, 10_001_000]
+    assert (a.frame_id, a.child_frame_id) == ("world", "tool/a")
+
+
+def test_point_stamped_topics_and_the_wrong_types(tmp_path: Path) -> None:
+    from casadi_calib.io.markers import read_points
+    from tests.io.conftest import Builder, write
+
+    b = Builder("ros1")
+    T = b.types
+    point = T["geometry_msgs/msg/PointStamped"](b.header(T0_NS, "world"),
+                                                T["geometry_msgs/msg/Point"](0.5, -1.0, 2.0))
+    path = write(tmp_path / "p.bag", "ros1", [
+        ("/p", "geometry_msgs/msg/PointStamped", T0_NS + 5, point),
+        ("/x", "geometry_msgs/msg/TransformStamped", T0_NS + 6,
+         b.transform(T0_NS, [0, 0, 0], [0, 0, 0, 1]))])
+    with Recording([path]) as rec:
+        p = read_points(rec, "/p")  # only /p's messages, not /x's
+        np.testing.assert_array_equal(p.position, [[0.5, -1.0, 2.0]])
+        assert p.t_ns.tolist() == [T0_NS] and p.frame_id == "world"
+        with pytest.raises(DataError) as err:
+            read_points(rec, "/x")
+        assert str(err.value) == (f"{path}: topic /x has type geometry_msgs/msg/"
+                                  "TransformStamped; expected geometry_msgs/msg/PointStamped or "
+                                  "vicon_bridge/msg/Markers for a point measurement")
+        with pytest.raises(DataError) as err:
+            read_marker_set(rec, "/p", ["a"])
+        assert str(err.value) == (f"{path}: topic /p has type geometry_msgs/msg/PointStamped: "
+                                  "data.tool_markers names markers of a vicon_bridge/msg/Markers "
+                                  "topic (several PointStamped topics: data.tool_topics = [...])")
+
+
+def test_a_marker_set_reads_header_stamps_past_an_occluded_marker(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [_frame(i, occluded="b" if i == 1 else "")
+                                     for i in range(3)])
+    with Recording([path]) as rec:
+        b, a = read_marker_set(rec, TOPIC, ["tool/b", "a"])
+    assert list(a.t_ns - T0_NS) == [0, 10_000_000, 20_000_000]  # header stamps, a in each
+    assert list(b.t_ns - T0_NS) == [0, 20_000_000]
+
+
+def test_a_marker_set_of_a_topic_without_labelled_markers(tmp_path: Path) -> None:
+    path = _bag(tmp_path / "m.bag", [[("", "", (1.0, 2.0, 3.0), False)]])
+    with Recording([path]) as rec, pytest.raises(DataError) as err:
+        read_marker_set(rec, TOPIC, ["a"])
+    assert str(err.value) == (f"{path}: topic {TOPIC}: no message lists marker 'a' "
+                              "(data.tool_markers); the topic's markers: no labelled marker")
