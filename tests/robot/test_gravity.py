@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casadi_calib.errors import InputError
+from casadi_calib.errors import InputError, ModelError
 from casadi_calib.robot.gravity import GravityTorques, Payload
 from casadi_calib.robot.kinematics import pinocchio_pose
 from casadi_calib.robot.model import bundled_urdf, load_urdf, random_q
@@ -64,3 +64,39 @@ def test_the_model_is_left_as_it_is_and_a_massless_one_has_no_torque() -> None:
 def test_a_bad_payload_is_named(payload: Payload) -> None:
     with pytest.raises(InputError, match="payload"):
         GravityTorques(load_urdf(bundled_urdf("ur10")), "ee", payload)
+
+
+@pytest.mark.parametrize(("payload", "message"), [
+    (Payload(-1.0), "payload mass_kg must be finite and >= 0, got -1.0"),
+    (Payload(float("nan")), "payload mass_kg must be finite and >= 0, got nan"),
+    (Payload(1.0, (0.0, float("inf"), 0.0)),
+     "payload com_m must be 3 finite numbers (m), got (0.0, inf, 0.0)"),
+    (Payload(1.0, (0.0, 0.0)),  # type: ignore[arg-type]
+     "payload com_m must be 3 finite numbers (m), got (0.0, 0.0)"),
+])
+def test_a_bad_payload_is_named_exactly(payload: Payload, message: str) -> None:
+    with pytest.raises(InputError) as info:
+        payload.check()
+    assert str(info.value) == message
+
+
+def test_a_zero_payload_adds_no_body_and_a_missing_frame_is_named() -> None:
+    model = load_urdf(bundled_urdf("ur10"))
+    torques = GravityTorques(model, "ee", Payload(0.0))
+    assert len(torques.model.inertias) == len(model.inertias) and torques.mass_kg == 0.0
+    with pytest.raises(ModelError) as info:
+        GravityTorques(model, "nope", Payload(1.0))
+    assert str(info.value) == "robot model has no frame 'nope' to carry the payload"
+
+
+def test_integer_coordinates_and_centre_are_read_as_floats() -> None:
+    """``q`` and ``com_m`` given as integers (a shoulder at 1 rad, the centre 1 m along z):
+    the torques are those of the same floats, not truncated to integers."""
+    model = load_urdf(bundled_urdf("ur10"))
+    by_int = GravityTorques(model, "ee", Payload(2.0, (0, 0, 1)))  # type: ignore[arg-type]
+    by_float = GravityTorques(model, "ee", Payload(2.0, (0.0, 0.0, 1.0)))
+    q = np.zeros((1, model.nv), dtype=int)
+    q[0, 1] = 1
+    expected = by_float(q.astype(float))
+    assert np.abs(expected).max() > 10.0 and np.any(expected % 1.0 != 0.0)
+    np.testing.assert_array_equal(by_int(q), expected)
