@@ -47,7 +47,14 @@ from casadi_calib.io.requests import (
     WrenchTopic,
     request_key,
 )
-from casadi_calib.io.streams import JointStream, PoseStream, Stream, WrenchStream, where
+from casadi_calib.io.streams import (
+    JointStream,
+    PoseStream,
+    Stream,
+    WrenchStream,
+    format_stamp,
+    where,
+)
 from casadi_calib.io.tf import lookup
 
 StampSource = Literal["header", "receive"]
@@ -177,8 +184,8 @@ class Recording:
                 return reader.deserialize(bytes(raw), msgtype)
             except Exception as err:  # whatever damaged bytes make the deserializer raise
                 raise DataError(
-                    f"{where(self.source, topic, index)} (received "
-                    f"{t_ns / 1e9:.9f} s): corrupt {msgtype} message: {_unreadable(err)}"
+                    f"{where(self.source, topic, index)} (received {format_stamp(t_ns)}): "
+                    f"corrupt {msgtype} message: {_unreadable(err)}"
                 ) from err
 
         return deserialize

@@ -20,13 +20,12 @@ JS = "sensor_msgs/msg/JointState"
 TS = "geometry_msgs/msg/TransformStamped"
 
 
-def raw_bag(path: Path, raws: list[bytes]) -> Path:
-    """A ROS1 bag of JointState messages given as bytes, received 0.5 s apart (a float64
-    holds those receive times in seconds exactly)."""
+def raw_bag(path: Path, raws: list[bytes], step_ns: int = 500_000_000) -> Path:
+    """A ROS1 bag of JointState messages given as bytes, received ``step_ns`` apart."""
     with Writer(path) as w:
         connection = w.add_connection("/js", JS, typestore=store("ros1"))
         for k, raw in enumerate(raws):
-            w.write(connection, T0 + k * 500_000_000, raw)
+            w.write(connection, T0 + k * step_ns, raw)
     return path
 
 
@@ -97,3 +96,13 @@ def test_damaged_joint_bytes_are_named_with_their_receive_time(tmp_path: Path) -
         rec.joints("/js")
     assert str(info.value).startswith(
         f"{path}: topic /js: message 1 (received 1700000000.500000000 s): corrupt {JS} message: ")
+
+
+def test_a_receive_time_is_printed_to_the_nanosecond(tmp_path: Path) -> None:
+    """1700000000.001000001 s is no float64: ``t / 1e9`` printed 1700000000.000999928 s."""
+    b = Builder("ros1")
+    good = bytes(store("ros1").serialize_ros1(b.joints(T0, ["a"], [1.0]), JS))
+    path = raw_bag(tmp_path / "r.bag", [good, good[:-12]], step_ns=1_000_001)
+    with Recording(path) as rec, pytest.raises(DataError) as info:
+        rec.joints("/js")
+    assert f"message 1 (received 1700000000.001000001 s): corrupt {JS}" in str(info.value)
