@@ -5,6 +5,8 @@ an independent numpy/Pinocchio model of every residual."""
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -95,19 +97,27 @@ def test_the_joint_estimate_recovers_the_truth_within_its_sigma() -> None:
     against 15 within 4 sigma of its mean (sqrt(2 * 15 / 30) = 1); each component's spread
     over its mean reported sigma within the chi2 band of 30 draws (0.6-1.5 at 4 sigma)."""
     rng = np.random.default_rng(32)
+    nees, ratio = _monte_carlo([solve(recordings(rng), rng) for _ in range(30)], LABELS,
+                               errors)
+    assert abs(nees - 15) < 4.0, nees
+    assert np.all((ratio > 0.6) & (ratio < 1.5)), dict(zip(LABELS, ratio.round(2), strict=True))
+
+
+def _monte_carlo(cals: list[Any], labels: list[str],
+                 error: Callable[[Any], np.ndarray]) -> tuple[float, np.ndarray]:
+    """The mean NEES of ``labels`` over the draws ``cals`` (each ``ok``, its error from the
+    truth ``error(cal)``), and each component's RMS error over its mean reported sigma."""
     errs, sigmas, nees = [], [], []
-    for _ in range(30):
-        cal = solve(recordings(rng), rng)
-        idx = [list(cal.result.labels).index(c) for c in LABELS]
+    for cal in cals:
+        assert cal.result.status == "ok"
+        idx = [list(cal.result.labels).index(c) for c in labels]
         P = cal.result.covariance[np.ix_(idx, idx)]
-        e = errors(cal)
+        e = error(cal)
         errs.append(e)
         sigmas.append(np.sqrt(np.diag(P)))
         nees.append(float(e @ np.linalg.solve(P, e)))
-        assert cal.result.status == "ok"
-    assert abs(np.mean(nees) - 15) < 4.0, np.mean(nees)
-    ratio = np.sqrt(np.mean(np.square(errs), axis=0)) / np.mean(sigmas, axis=0)
-    assert np.all((ratio > 0.6) & (ratio < 1.5)), dict(zip(LABELS, ratio.round(2), strict=True))
+    return float(np.mean(nees)), np.sqrt(np.mean(np.square(errs), axis=0)) / np.mean(sigmas,
+                                                                                     axis=0)
 
 
 @pytest.mark.slow
@@ -123,20 +133,12 @@ def test_a_still_base_is_one_pose_recovered_within_its_sigma() -> None:
     rng = np.random.default_rng(320)
     T_wv = T_WB @ np.linalg.inv(T_VB)
     labels = [*LABELS, *[f"T_wv.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")]]
-    errs, sigmas, nees = [], [], []
-    for _ in range(20):
-        rec = recordings(rng)
-        cal = solve(rec, rng, "still")
+    cals = [solve(recordings(rng), rng, "still") for _ in range(20)]
+    for cal in cals:
         assert cal.base == "still" and cal.still_base is not None and cal.still_base.still
-        idx = [list(cal.result.labels).index(c) for c in labels]
-        P = cal.result.covariance[np.ix_(idx, idx)]
-        e = np.r_[errors(cal), pin.log6(np.linalg.inv(cal.result["T_wv"].value) @ T_wv).vector]
-        errs.append(e)
-        sigmas.append(np.sqrt(np.diag(P)))
-        nees.append(float(e @ np.linalg.solve(P, e)))
-        assert cal.result.status == "ok"
-    assert abs(np.mean(nees) - 21) < 5.8, np.mean(nees)
-    ratio = np.sqrt(np.mean(np.square(errs), axis=0)) / np.mean(sigmas, axis=0)
+    nees, ratio = _monte_carlo(cals, labels, lambda cal: np.r_[
+        errors(cal), pin.log6(np.linalg.inv(cal.result["T_wv"].value) @ T_wv).vector])
+    assert abs(nees - 21) < 5.8, nees
     assert np.all((ratio > 0.5) & (ratio < 1.6)), dict(zip(labels, ratio.round(2), strict=True))
 
 
