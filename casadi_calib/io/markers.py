@@ -121,7 +121,8 @@ def read_marker_set(
     t: list[list[int]] = [[] for _ in names]
     xyz: list[list[tuple[float, float, float]]] = [[] for _ in names]
     occluded = [0] * len(names)
-    listed: set[str] = set()
+    listed: set[str] = set()  # subject/marker, for the messages
+    labels: set[str] = set()  # every name a marker answers to: marker_name, subject/marker
     missing: tuple[int, int, str, list[str]] | None = None
     frame = ""
     for index, msg, t_ns in _decoded(rec, topic, messages, kind, stamp):
@@ -131,12 +132,16 @@ def read_marker_set(
             for label in (m.marker_name, f"{m.subject_name}/{m.marker_name}"):
                 if m.marker_name:
                     here.setdefault(label, m)
-        listed.update(k for k in here if "/" in k)
+        listed.update(f"{m.subject_name}/{m.marker_name}" for m in msg.markers
+                      if m.marker_name)
+        labels.update(here)
         for k, name in enumerate(names):
             m = here.get(name)
             if m is None:
                 if missing is None:
-                    missing = (index, t_ns, name, sorted(x for x in here if "/" in x))
+                    missing = (index, t_ns, name, sorted(
+                        f"{m.subject_name}/{m.marker_name}" for m in msg.markers
+                        if m.marker_name))
                 continue
             if m.occluded:
                 occluded[k] += 1
@@ -146,7 +151,7 @@ def read_marker_set(
             xyz[k].append((MM * p.x, MM * p.y, MM * p.z))
     seen = ", ".join(sorted(listed)) or "no labelled marker"
     for k, name in enumerate(names):
-        if not any(name in (x, x.split("/", 1)[1]) for x in listed):
+        if name not in labels:
             raise DataError(f"{rec.source}: topic {topic}: no message lists marker {name!r} "
                             f"(data.tool_markers); the topic's markers: {seen}")
         if not t[k]:

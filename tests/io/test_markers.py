@@ -61,6 +61,20 @@ def test_each_named_marker_is_its_own_stream_in_metres(tmp_path: Path) -> None:
                      "(skipped)"]
 
 
+def test_a_subject_name_with_a_slash_keeps_its_marker_names(tmp_path: Path) -> None:
+    """A subject ``robot/tool`` (a name vicon_bridge passes on as given): its marker ``a`` is
+    found by ``a`` and by ``robot/tool/a``, the positions as written (mm to m by hand).
+    Splitting ``robot/tool/a`` at its first slash took ``tool/a`` for the marker's name and
+    refused ``a`` as never listed."""
+    frames = [[("robot/tool", "a", (1000.0 + i, 2.0, 3.0), False)] for i in range(4)]
+    path = _bag(tmp_path / "m.bag", frames)
+    with Recording([path]) as rec:
+        a, full = read_marker_set(rec, TOPIC, ["a", "robot/tool/a"])
+    expected = [[1.0 + 1e-3 * i, 2e-3, 3e-3] for i in range(4)]
+    np.testing.assert_allclose(a.position, expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(full.position, expected, rtol=0, atol=1e-15)
+
+
 def test_a_marker_never_listed_names_the_topics_markers(tmp_path: Path) -> None:
     path = _bag(tmp_path / "m.bag", [_frame(i) for i in range(3)])
     with Recording([path]) as rec, pytest.raises(DataError) as err:
