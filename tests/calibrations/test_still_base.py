@@ -68,3 +68,5 @@ def test_bad_input_is_one_clear_error() -> None:
         still_base(T_WV[None], np.diag(SIGMA**2)[None])
     with pytest.raises(InputError, match=r"cov_T_wv must be finite \(3, 6, 6\)"):
         still_base(np.stack([T_WV] * 3), np.diag(SIGMA**2))
+    with pytest.raises(InputError, match=r"^T_wv must have shape \(N, 4, 4\), got \(3, 3, 3\)$"):
+        still_base(np.zeros((3, 3, 3)), np.stack([np.diag(SIGMA**2)] * 3))
