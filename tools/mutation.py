@@ -197,7 +197,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "problem_file/tables": ("tests/problem_file/test_tables.py",
                             "tests/problem_file/test_spec.py",
                             "tests/problem_file/test_spec_fuzz.py"),
-    "io/tf": ("tests/io/test_bags.py", "tests/simulate/test_layouts.py"),
+    "io/tf": ("tests/io/test_tf.py", "tests/io/test_bags.py", "tests/simulate/test_layouts.py"),
     "io/timing": ("tests/io/test_timing.py", "tests/io/test_sampling.py"),
     "io/windows": (
         "tests/io/test_windows.py",
