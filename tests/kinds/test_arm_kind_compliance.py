@@ -14,24 +14,9 @@ from casadi_calib.errors import SpecError
 from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate import RobotTruth, SimConfig, simulate
 from casadi_calib.simulate.scenarios import MOTION, SMALL
+from tests.kinds.arm_problem import write_arm_problem
 
 C_TRUE = 2e-5  # rad/(N m): up to ~1.2 mrad at the shoulder with 5 kg at the flange
-PROBLEM = """kind = "arm"
-[data]
-bags = ["{bag}"]
-joints_topic = "/joint_states"
-tool_topic = "/vicon/tool/tool"
-time_offset = "estimate"
-[robot]
-urdf = "bundled:mobile_ur10"
-arm_base = "arm_base"
-ee = "ee"
-{robot}
-[options]
-compliance = "estimate"
-[outputs]
-"""
-
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -42,9 +27,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _problem(tmp_path: Path, bag: Path, robot: str) -> Path:
-    path = tmp_path / "arm.toml"
-    path.write_text(PROBLEM.format(bag=bag, robot=robot))
-    return path
+    return write_arm_problem(tmp_path, bag, robot=robot, options='compliance = "estimate"')
 
 
 @pytest.mark.slow  # a 24-posture recording solved end to end with its held-out folds: ~15 s

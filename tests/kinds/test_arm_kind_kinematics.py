@@ -22,25 +22,10 @@ from casadi_calib.errors import SpecError
 from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate import SimConfig, simulate
 from casadi_calib.simulate.scenarios import MOTION, SMALL, joint_error_truth
+from tests.kinds.arm_problem import write_arm_problem
 
 PLACED = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
           "wrist_2_joint", "wrist_3_joint")
-PROBLEM = """kind = "arm"
-[data]
-bags = ["{bag}"]
-joints_topic = "/joint_states"
-tool_topic = "/vicon/tool/tool"
-time_offset = "estimate"
-[robot]
-urdf = "bundled:mobile_ur10"
-arm_base = "arm_base"
-ee = "ee"
-[options]
-kinematics = "placements"
-{extra}
-[outputs]
-"""
-
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -52,9 +37,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _problem(tmp_path: Path, bag: Path, extra: str = "") -> Path:
-    path = tmp_path / "arm.toml"
-    path.write_text(PROBLEM.format(bag=bag, extra=extra))
-    return path
+    return write_arm_problem(tmp_path, bag, options=f'kinematics = "placements"\n{extra}')
 
 
 def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None:
