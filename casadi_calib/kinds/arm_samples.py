@@ -509,13 +509,21 @@ def with_still_base_error(result: Result, still: StillBase, T_ba: np.ndarray) ->
     :func:`with_zero_pose_error`). With every component of ``T_ba`` free (the kind's check)
     the fit moves ``T_ba`` by all of it, and the estimate is the one NLP's with the base's pose
     an unknown measured by the windows (the tool's windows tell only ``T_wb T_ba``)."""
-    J = adjoint(lie.se3_inverse(np.asarray(T_ba)))
+    return _with_T_ba_error(result, adjoint(lie.se3_inverse(np.asarray(T_ba))),
+                            still.covariance)
+
+
+def _with_T_ba_error(result: Result, J: np.ndarray, S: np.ndarray) -> Result:
+    """``result`` with an error ``d`` (covariance ``S``, 6x6) common to every base pose, which
+    the residuals see as ``T_ba`` moved by ``exp(J d)`` on its right (``J`` 6x6):
+    :meth:`~casadi_calib.engine.result.Result.with_systematic` with ``J``'s rows at T_ba's
+    free components."""
     E = np.zeros((len(result.labels), 6))
     for row, component in enumerate(SE3_COMPONENTS):
         label = f"T_ba.{component}"
         if label in result.labels:
             E[result.labels.index(label)] = J[row]
-    return result.with_systematic(E, still.covariance)
+    return result.with_systematic(E, S)
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:
@@ -532,13 +540,7 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
     S = np.asarray(zero.covariance, dtype=float)
     if not np.all(np.isfinite(S)) or not np.any(S):
         return result
-    J = adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T)
-    E = np.zeros((len(result.labels), 6))
-    for row, component in enumerate(SE3_COMPONENTS):
-        label = f"T_ba.{component}"
-        if label in result.labels:
-            E[result.labels.index(label)] = J[row]
-    return result.with_systematic(E, S)
+    return _with_T_ba_error(result, adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T), S)
 
 
 def checked_samples(spec: ArmSpec, samples: ArmSamples, streams: Mapping[str, Any],
