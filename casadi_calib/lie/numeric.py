@@ -133,9 +133,9 @@ def _batch(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
     through a ``casadi.FunctionBuffer`` of ``function.map(n)`` kept per thread: the same
     evaluation as calling the mapped Function with numpy arguments (the same numbers) without
     its conversions to and from ``DM`` (150 poses' ``se3_log``: 0.19 instead of 0.6 ms). The
-    inputs are written in the mapped Function's column-major ``(r, n c)`` layout
-    (:func:`_stack`'s) and its output read back from it (:func:`_unstack`'s; the two are the
-    path of a call with numpy arguments, the tests' reference)."""
+    inputs are written in the mapped Function's column-major ``(r, n c)`` layout (the
+    samples side by side, as ``horzcat``) and its output read back from it (the path of a call
+    with numpy arguments is the tests' reference, tests/lie/test_numeric.py)."""
     held: dict[tuple[str, int], Any] = _buffers.__dict__.setdefault("mapped", {})
     function = _numeric_function(name)
     if (name, n) not in held:
@@ -157,21 +157,6 @@ def _batch(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
     if cols == 1:
         return out.reshape(n, rows)
     return out.reshape(n, cols, rows).transpose(0, 2, 1).copy()
-
-
-def _stack(a: np.ndarray) -> np.ndarray:
-    """(N, r, c) -> (r, N c) as horzcat, (N, r) -> (r, N)."""
-    if a.ndim == 2:
-        return a.T
-    n, r, c = a.shape
-    return a.transpose(1, 0, 2).reshape(r, n * c)
-
-
-def _unstack(out: np.ndarray, n: int, shape: tuple[int, int]) -> np.ndarray:
-    r, c = shape
-    if c == 1:
-        return out.reshape(r, n).T.copy()
-    return out.reshape(r, n, c).transpose(1, 0, 2).copy()
 
 
 def all_finite(a: Any) -> bool:

@@ -108,6 +108,22 @@ def test_one_matrix_takes_the_single_path_with_the_batch_numbers_and_checks() ->
         lie.se3_inverse(bad)
 
 
+def _stack(a: np.ndarray) -> np.ndarray:
+    """(N, r, c) -> (r, N c) as horzcat, (N, r) -> (r, N): a mapped Function's input."""
+    if a.ndim == 2:
+        return a.T
+    n, r, c = a.shape
+    return a.transpose(1, 0, 2).reshape(r, n * c)
+
+
+def _unstack(out: np.ndarray, n: int, shape: tuple[int, int]) -> np.ndarray:
+    """A mapped Function's (r, N c) output -> (N, r, c), or (N, r) for c = 1."""
+    r, c = shape
+    if c == 1:
+        return out.reshape(r, n).T.copy()
+    return out.reshape(r, n, c).transpose(1, 0, 2).copy()
+
+
 @pytest.mark.parametrize("n", [2, 7])
 def test_a_batch_through_the_kept_buffer_is_the_mapped_call(n: int) -> None:
     """A batch is evaluated through a kept FunctionBuffer of the mapped Function: every
@@ -133,9 +149,8 @@ def test_a_batch_through_the_kept_buffer_is_the_mapped_call(n: int) -> None:
         for _ in range(2):
             args = [inputs(shape) for shape in shapes]
             function = numeric._numeric_function(name)
-            stacked = [numeric._stack(a) for a in args]
-            expected = numeric._unstack(np.asarray(function.map(n)(*stacked)), n,
-                                        function.size_out(0))
+            stacked = [_stack(a) for a in args]
+            expected = _unstack(np.asarray(function.map(n)(*stacked)), n, function.size_out(0))
             got = numeric._call_numpy(name, args)
             assert got.shape == expected.shape and np.array_equal(got, expected), name
 
