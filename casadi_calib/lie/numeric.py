@@ -12,7 +12,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from casadi_calib.errors import InputError
+from casadi_calib.errors import CalibError, InputError
 from casadi_calib.lie import expressions as ex
 
 UNIT_TOLERANCE = 1e-6
@@ -92,56 +92,34 @@ def _call_numpy(name: str, args: Sequence[Any]) -> np.ndarray:
     n = int(flat[0].shape[0])
     if n == 0:  # an empty batch: CasADi would evaluate once, on empty inputs
         return np.zeros((0, *_numpy_core_shape(_numeric_function(name).size_out(0))))
-    if n == 1:
-        single = _single(name, [a[0] for a in flat])
-        return single[None] if batch else single
-    result = _batch(name, flat, n)
+    result = _evaluate(name, flat, n)
     return result if batch else result[0]
 
 
 _buffers = threading.local()
 
 
-def _single(name: str, args: Sequence[np.ndarray]) -> np.ndarray:
-    """The cached Function of ``name`` on one set of inputs (each its core shape), through a
-    ``casadi.FunctionBuffer`` kept per thread: about 2 us a call instead of 50-80 us for a call
-    with numpy arguments, and the same numbers (the same evaluation)."""
-    held: dict[str, Any] = _buffers.__dict__.setdefault("held", {})
-    function = _numeric_function(name)
-    if name not in held:
-        held[name] = function.buffer()
-    buffer, run = held[name]
-    columns = [np.ascontiguousarray(a.T if a.ndim == 2 else a).reshape(-1) for a in args]
-    for i, x in enumerate(columns):
-        buffer.set_arg(i, memoryview(x))  # type: ignore[arg-type]
-    rows, cols = function.size_out(0)
-    out = np.empty(rows * cols)
-    buffer.set_res(0, memoryview(out))  # type: ignore[arg-type]
-    run()
-    if buffer.ret():
-        raise RuntimeError(f"{name}: evaluation failed")
-    return out if cols == 1 else out.reshape(cols, rows).T.copy()
-
-
 MAPPED_KEPT = 64
-"""Mapped Functions with their buffers kept per thread (:func:`_batch`), one per function and
+"""Functions with their buffers kept per thread (:func:`_evaluate`), one per function and
 batch size; beyond this many the kept ones are dropped and made again as needed."""
 
 
-def _batch(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
-    """The cached Function of ``name`` mapped over ``n > 1`` inputs (each ``(n, *core)``),
-    through a ``casadi.FunctionBuffer`` of ``function.map(n)`` kept per thread: the same
-    evaluation as calling the mapped Function with numpy arguments (the same numbers) without
-    its conversions to and from ``DM`` (150 poses' ``se3_log``: 0.19 instead of 0.6 ms). The
-    inputs are written in the mapped Function's column-major ``(r, n c)`` layout (the
-    samples side by side, as ``horzcat``) and its output read back from it (the path of a call
-    with numpy arguments is the tests' reference, tests/lie/test_numeric.py)."""
-    held: dict[tuple[str, int], Any] = _buffers.__dict__.setdefault("mapped", {})
+def _evaluate(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
+    """The cached Function of ``name`` on ``n >= 1`` inputs (each ``(n, *core)``): the Function
+    itself for one, ``function.map(n)`` for more, through a ``casadi.FunctionBuffer`` kept per
+    thread: the same evaluation as calling the Function with numpy arguments (the same numbers)
+    without its conversions to and from ``DM`` (one pose: about 2 us a call instead of
+    50-80 us; 150 poses' ``se3_log``: 0.19 instead of 0.6 ms). The inputs are written in the
+    mapped Function's column-major ``(r, n c)`` layout (the samples side by side, as
+    ``horzcat``) and its output read back from it (the path of a call with numpy arguments is
+    the tests' reference, tests/lie/test_numeric.py); the result is ``(n, *core_out)``. Raises
+    :class:`CalibError` if CasADi reports the evaluation failed (an internal error)."""
+    held: dict[tuple[str, int], Any] = _buffers.__dict__.setdefault("kept", {})
     function = _numeric_function(name)
     if (name, n) not in held:
         if len(held) >= MAPPED_KEPT:
             held.clear()
-        held[name, n] = function.map(n).buffer()
+        held[name, n] = (function if n == 1 else function.map(n)).buffer()
     buffer, run = held[name, n]
     # (r, n c) column-major is (n, c, r) row-major: each sample's columns one after another
     columns = [np.ascontiguousarray(a.transpose(0, 2, 1) if a.ndim == 3 else a).reshape(-1)
@@ -153,7 +131,8 @@ def _batch(name: str, args: Sequence[np.ndarray], n: int) -> np.ndarray:
     buffer.set_res(0, memoryview(out))  # type: ignore[arg-type]
     run()
     if buffer.ret():
-        raise RuntimeError(f"{name}: evaluation failed")
+        raise CalibError(f"{name}: CasADi's evaluation of {n} input{'s' if n > 1 else ''} failed "
+                         "(an internal error: please report it with the inputs)")
     if cols == 1:
         return out.reshape(n, rows)
     return out.reshape(n, cols, rows).transpose(0, 2, 1).copy()

@@ -124,9 +124,10 @@ def _unstack(out: np.ndarray, n: int, shape: tuple[int, int]) -> np.ndarray:
     return out.reshape(r, n, c).transpose(1, 0, 2).copy()
 
 
-@pytest.mark.parametrize("n", [2, 7])
+@pytest.mark.parametrize("n", [1, 2, 7])
 def test_a_batch_through_the_kept_buffer_is_the_mapped_call(n: int) -> None:
-    """A batch is evaluated through a kept FunctionBuffer of the mapped Function: every
+    """A batch (one input: the Function itself) is evaluated through a kept FunctionBuffer of
+    the mapped Function: every
     numeric function's numbers are those of the mapped Function called with its numpy
     arguments (``_stack``, ``DM`` conversions, ``_unstack``), to the bit, for each input
     shape; and a second call with other inputs of the same size (the buffer reused) too."""
@@ -153,6 +154,31 @@ def test_a_batch_through_the_kept_buffer_is_the_mapped_call(n: int) -> None:
             expected = _unstack(np.asarray(function.map(n)(*stacked)), n, function.size_out(0))
             got = numeric._call_numpy(name, args)
             assert got.shape == expected.shape and np.array_equal(got, expected), name
+
+
+def test_a_failed_evaluation_is_the_package_s_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CasADi's buffer reporting a failed evaluation (a non-zero ``ret()``, an internal error)
+    is a CalibError naming the function and the batch's size, not a bare RuntimeError."""
+    from casadi_calib.errors import CalibError
+    from casadi_calib.lie import numeric
+
+    class Failing:
+        def set_arg(self, i: int, x: memoryview) -> None:
+            pass
+
+        def set_res(self, i: int, x: memoryview) -> None:
+            pass
+
+        def ret(self) -> int:
+            return 1
+
+    kept = numeric._buffers.__dict__.setdefault("kept", {})
+    for n in (1, 3):
+        monkeypatch.setitem(kept, ("se3_exp", n), (Failing(), lambda: None))
+    with pytest.raises(CalibError, match=r"^se3_exp: CasADi's evaluation of 1 input failed"):
+        lie.se3_exp(np.zeros(6))
+    with pytest.raises(CalibError, match=r"^se3_exp: CasADi's evaluation of 3 inputs failed"):
+        lie.se3_exp(np.zeros((3, 6)))
 
 
 def test_all_finite_from_the_sum_and_one_by_one_when_it_overflows() -> None:
