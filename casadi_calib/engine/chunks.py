@@ -21,19 +21,23 @@ chunks of this size, so the generated code, and the cache entry, do not depend o
 
 
 STEP = 64
-"""Up to :data:`CHUNK` samples are padded to a multiple of this (fewer: to a power of two)."""
+"""Up to :data:`CHUNK` samples are padded to a multiple of this (at least one step)."""
 
 
 def padded_count(n: int) -> int:
-    """Samples after padding: the next power of two up to :data:`STEP`, the next multiple of
-    it up to :data:`CHUNK`, then multiples of that. Padding samples are masked out (mask 0).
+    """Samples after padding: :data:`STEP` up to it, the next multiple of it up to
+    :data:`CHUNK`, then multiples of that. Padding samples are masked out (mask 0).
 
     Up to :data:`CHUNK` samples are one chunk whose sums run sample by sample, so the padding
     only adds masked zeros at the end: the sums are the same to the bit at any padded size,
     and the finer step saves evaluating up to half a chunk of padding (300 samples: 320
-    evaluated, not 512), for at most 8 mapped sizes between :data:`STEP` and :data:`CHUNK`."""
+    evaluated, not 512), for at most 8 mapped sizes up to :data:`CHUNK`. Fewer samples than a
+    step are padded to one step, not to a power of two: a mapped size is a compiled library
+    (about 0.5 s of the compiler's time each), and the 56 masked samples an 8-sample problem
+    then evaluates cost microseconds a pass (a problem file's arm with 8, 16 or 30 windows
+    compiles one library instead of three)."""
     if n <= STEP:
-        return 1 << max(0, (n - 1).bit_length())
+        return STEP
     if n <= CHUNK:
         return STEP * -(-n // STEP)
     return CHUNK * -(-n // CHUNK)

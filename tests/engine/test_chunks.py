@@ -16,8 +16,8 @@ def test_the_chunk_and_its_step_are_512_and_64() -> None:
 
 
 @pytest.mark.parametrize(("n", "padded"), [
-    # powers of two up to 64
-    (1, 1), (2, 2), (3, 4), (4, 4), (5, 8), (33, 64), (63, 64), (64, 64),
+    # one step up to 64
+    (1, 64), (2, 64), (3, 64), (5, 64), (33, 64), (63, 64), (64, 64),
     # multiples of 64 up to 512
     (65, 128), (128, 128), (129, 192), (300, 320), (511, 512), (512, 512),
     # multiples of 512 beyond
@@ -47,4 +47,4 @@ def test_the_shape_of_checked_samples_per_term() -> None:
                       {"a": np.ones(3, bool), "b": np.ones(70, bool)},
                       {"a": True, "b": False}, {"a": False, "b": True})
     assert sampled.counts == (3, 70)
-    assert sampled.shape == ((4, True, False), (128, False, True))
+    assert sampled.shape == ((64, True, False), (128, False, True))

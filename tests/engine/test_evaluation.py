@@ -118,16 +118,16 @@ def test_diagonal_whitening_equals_the_full_matrix() -> None:
     the full matrix. A covariance with correlations keeps the full path."""
     rng = np.random.default_rng(33)
     problem, data, _ = chain_problem(20, rng)
-    n = 20
-    shape_full = ((32, True, False),)
-    shape_diag = ((32, True, True),)
+    n, n_pad = 20, 64  # 20 samples padded to one step (chunks.padded_count)
+    shape_full = ((n_pad, True, False),)
+    shape_diag = ((n_pad, True, True),)
     full = problem.mapped_functions(shape_full, compiled=False)["tool"].gauss_newton
     diag = problem.mapped_functions(shape_diag, compiled=False)["tool"].gauss_newton
     one_full, one_diag = problem._term("tool", False), problem._term("tool", True)
     assert one_diag.gauss_newton.n_instructions() < one_full.gauss_newton.n_instructions()
     V = np.concatenate([random_pose(rng).ravel(order="F") for _ in range(2)])
-    D = np.vstack([data["tool"], np.repeat(data["tool"][:1], 32 - n, axis=0)]).T
-    mask = np.r_[np.ones(n), np.zeros(32 - n)]
+    D = np.vstack([data["tool"], np.repeat(data["tool"][:1], n_pad - n, axis=0)]).T
+    mask = np.r_[np.ones(n), np.zeros(n_pad - n)]
     for out_f, out_d in zip(
         full(V, D, np.diag(1 / SIGMA), mask), diag(V, D, 1 / SIGMA, mask), strict=True
     ):
@@ -137,9 +137,9 @@ def test_diagonal_whitening_equals_the_full_matrix() -> None:
     cov = np.diag(SIGMA**2)
     cov[0, 1] = cov[1, 0] = 0.5 * SIGMA[0] * SIGMA[1]
     correlated = Observations(data["tool"], covariance=np.broadcast_to(cov, (n, 6, 6)))
-    assert problem.sample({"tool": correlated}).shape == ((32, False, False),)
+    assert problem.sample({"tool": correlated}).shape == ((n_pad, False, False),)
     per_sample = Observations(data["tool"], sigma=np.tile(SIGMA, (n, 1)))
-    assert problem.sample({"tool": per_sample}).shape == ((32, False, True),)
+    assert problem.sample({"tool": per_sample}).shape == ((n_pad, False, True),)
     # the three describe the same noise: the same estimate
     cov[0, 1] = cov[1, 0] = 0.0
     same = Observations(data["tool"], covariance=np.broadcast_to(cov, (n, 6, 6)))
@@ -275,7 +275,7 @@ def test_one_chunk_sums_are_the_same_to_the_bit_at_any_padded_size() -> None:
     from casadi_calib.engine.chunks import pad_rows, padded_count
 
     assert [padded_count(n) for n in (1, 3, 64, 65, 300, 512, 513)] == [
-        1, 4, 64, 128, 320, 512, 1024]
+        64, 64, 64, 128, 320, 512, 1024]
     d, m = ca.SX.sym("d", 3), ca.SX.sym("m")
     term = ca.Function("t", [d, m], [m * ca.sin(d) * ca.exp(d[0]), m * ca.mtimes(d, d.T)])
     rng = np.random.default_rng(41)

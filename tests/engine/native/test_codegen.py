@@ -117,7 +117,7 @@ def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
     assert names == ["libresiduals.so", "residuals.c", "residuals.h", "residuals.txt"], names
     text = (tmp_path / "out" / "residuals.txt").read_text()
     assert "tool_residual" in text and "tool_jacobian" in text and "T_ba.rz" in text
-    assert "tool_gauss_newton_8" in text  # 5 samples padded to a chunk of 8
+    assert "tool_gauss_newton_64" in text  # 5 samples padded to a chunk of one step, 64
     # Load in another process and compare with the virtual machine.
     rng = np.random.default_rng(2)
     x = 0.1 * rng.normal(size=12)
