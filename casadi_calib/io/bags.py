@@ -24,10 +24,13 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, TypeVar
 
+import numpy as np
+from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 
 from casadi_calib.errors import CalibError, DataError, InputError
+from casadi_calib.io import ros1
 from casadi_calib.io.collect import (
     Collector,
     EdgeSeries,
@@ -36,6 +39,7 @@ from casadi_calib.io.collect import (
     Raw,
     TfCollector,
 )
+from casadi_calib.io.decode import Batch
 from casadi_calib.io.paths import unreadable
 from casadi_calib.io.progress import Progress
 from casadi_calib.io.requests import (
@@ -58,8 +62,15 @@ from casadi_calib.io.streams import (
 from casadi_calib.io.tf import lookup
 
 StampSource = Literal["header", "receive"]
+Part = tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
+"""Messages of one topic in a buffer: the buffer, their starts, sizes and receive times."""
 _S = TypeVar("_S", PoseStream, JointStream, WrenchStream)
 PathLike = str | Path
+
+def _part(run: ros1.Run, rows: NDArray[np.int64]) -> Part:
+    """The messages ``rows`` of a ROS1 chunk's run."""
+    return run.buf, run.start[rows], run.size[rows], run.time[rows]
+
 
 def _unreadable(err: BaseException) -> str:
     """A reader's exception in one line, with its type (a damaged file gives rosbags' own
@@ -208,6 +219,28 @@ class Recording:
         the topic, and says so in :attr:`notes` (one line per topic)."""
         if stamp not in ("header", "receive"):
             raise InputError(f"stamp must be 'header' or 'receive', not {stamp!r}")
+        by_topic, tf_edges, connections = self._collectors(requests)
+        planned = None
+        if len(self.reader.readers) == 1:
+            planned = ros1.plan(self.reader.readers[0], connections, start_ns, stop_ns)
+        if planned is not None:
+            try:
+                self._pump_runs(planned, connections, by_topic)
+            except ros1.Unusual:  # read again, from the start, by rosbags (which names it)
+                by_topic, tf_edges, connections = self._collectors(requests)
+                planned = None
+        if planned is None:
+            self._pump(connections, by_topic, self._messages(connections, start_ns, stop_ns))
+        notes = self.notes if stamps == "repair" else None
+        return {
+            name: self._finish(request, by_topic, tf_edges, stamp, notes)
+            for name, request in requests.items()
+        }
+
+    def _collectors(self, requests: Mapping[str, Request]) -> tuple[
+            dict[str, Collector], dict[str, dict[tuple[str, str], EdgeSeries]], list[Connection]]:
+        """Per topic requested its collector (empty), the TF edges its TF collectors fill,
+        and the connections to read."""
         cdr = self.is_ros2
         by_topic: dict[str, Collector] = {}
         asked: dict[str, tuple[object, ...]] = {}
@@ -257,12 +290,7 @@ class Recording:
                 by_topic[request.topic] = FixedCollector(
                     request.topic, conns[0].msgtype, cdr, deserialize, capacity
                 )
-        self._pump(connections, by_topic, start_ns, stop_ns)
-        notes = self.notes if stamps == "repair" else None
-        return {
-            name: self._finish(request, by_topic, tf_edges, stamp, notes)
-            for name, request in requests.items()
-        }
+        return by_topic, tf_edges, connections
 
     def _messages(
         self, connections: list[Connection], start_ns: int | None, stop_ns: int | None
@@ -293,15 +321,15 @@ class Recording:
         self,
         connections: list[Connection],
         by_topic: dict[str, Collector],
-        start_ns: int | None,
-        stop_ns: int | None,
+        messages: Iterator[tuple[Connection, int, Raw]],
     ) -> None:
+        """Each message to its topic's collector, decoded a batch at a time."""
         total = sum(c.msgcount for c in connections)
         progress = Progress(total, f"reading {self.paths[0].name}", enabled=self.progress)
         slots = {id(c): (by_topic[c.topic].pending, by_topic[c.topic]) for c in connections}
         done = 0
         if connections:
-            for connection, t_ns, raw in self._messages(connections, start_ns, stop_ns):
+            for connection, t_ns, raw in messages:
                 try:
                     batch, sink = slots[id(connection)]
                 except KeyError:  # a reader that yields copies of its connections
@@ -318,11 +346,59 @@ class Recording:
             self._flush(collector)
         progress.close(done)
 
-    def _flush(self, collector: Collector) -> None:
-        """Decode a collector's batch; a decoder tripping on damaged bytes names the batch."""
-        first, count = collector.flushed, len(collector.pending)
+    def _pump_runs(self, planned: ros1.Plan, connections: list[Connection],
+                   by_topic: dict[str, Collector]) -> None:
+        """:meth:`_pump` of a ROS1 file's planned messages (:func:`.ros1.runs`), with no
+        Python work per message: each collector's batches end where :meth:`_pump` ends them
+        (at its ``batch`` messages) and are decoded in the same order (within a chunk's run,
+        by the place of their last message), so the same batches give the same streams and
+        the same errors."""
+        total = sum(c.msgcount for c in connections)
+        progress = Progress(total, f"reading {self.paths[0].name}", enabled=self.progress)
+        sinks = list(by_topic.values())
+        sink_of = np.array([sinks.index(by_topic[c.topic]) for c in planned.connections],
+                           dtype=np.int64)
+        waiting: list[list[Part]] = [[] for _ in sinks]
+        count = [0] * len(sinks)
+        done = 0
+        for run in ros1.runs(planned):
+            which = sink_of[run.conn]
+            rows = [np.flatnonzero(which == k) for k in range(len(sinks))]
+            taken = [0] * len(sinks)
+            while True:  # the batches that end within this run, by their last message
+                ends = [(int(r[last]), k) for k, r in enumerate(rows)
+                        if (last := taken[k] + sinks[k].batch - count[k] - 1) < r.size]
+                if not ends:
+                    break
+                k = min(ends)[1]
+                stop = taken[k] + sinks[k].batch - count[k]
+                waiting[k].append(_part(run, rows[k][taken[k]:stop]))
+                done += count[k] + stop - taken[k]
+                taken[k], count[k] = stop, 0
+                self._flush(sinks[k], waiting[k])
+                waiting[k] = []
+                progress.update(done)
+            for k, r in enumerate(rows):
+                if taken[k] < r.size:
+                    waiting[k].append(_part(run, r[taken[k]:]))
+                    count[k] += r.size - taken[k]
+        for k, sink in enumerate(sinks):
+            done += count[k]
+            if waiting[k]:
+                self._flush(sink, waiting[k])
+        progress.close(done)
+
+    def _flush(self, collector: Collector, parts: list[Part] | None = None) -> None:
+        """Decode a collector's batch (its pending messages, or ``parts``: messages in
+        buffers); a decoder tripping on damaged bytes names the batch."""
+        first = collector.flushed
+        count = len(collector.pending) if parts is None else sum(p[3].size for p in parts)
         try:
-            collector.flush()
+            if parts is None:
+                collector.flush()
+            else:
+                batch = Batch.from_parts([p[:3] for p in parts])
+                collector.feed(batch, np.concatenate([p[3] for p in parts]))
         except CalibError:
             raise
         except Exception as err:  # damaged bytes that no decoder check caught

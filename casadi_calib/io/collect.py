@@ -92,28 +92,31 @@ class Collector:
 
     The reading loop appends ``(raw, receive time)`` to ``pending`` itself and calls
     :meth:`flush` when ``len(pending) == batch``: one list append per message is all the Python
-    work a message costs before the batch is decoded with numpy."""
+    work a message costs before the batch is decoded with numpy. A reader that has the
+    messages laid out already (:mod:`.ros1`: a chunk's bytes) hands over a batch of ``batch``
+    messages to :meth:`feed` instead."""
 
     def __init__(self, topic: str, msgtype: str, cdr: bool, deserialize: Deserialize) -> None:
         self.topic, self.msgtype, self.cdr = topic, msgtype, cdr
         self.deserialize = deserialize
         self.pending: list[tuple[Raw, int]] = []
-        self.raws: list[Raw] = []
         self.batch = 4096
         self.flushed = 0
 
     def flush(self) -> None:
         if self.pending:
-            self.raws = [raw for raw, _ in self.pending]
+            raws = [raw for raw, _ in self.pending]
             recv = np.fromiter((t for _, t in self.pending), np.int64, len(self.pending))
-            batch = Batch.from_raw(self.raws)
-            self.decode(batch, recv)
-            self.flushed += len(self.raws)
-            # Later batches hold about BATCH_BYTES of raw data, at most BATCH_MESSAGES messages.
-            mean_size = max(float(batch.sizes.mean()), 1.0)
-            self.batch = int(min(BATCH_MESSAGES, max(1024, BATCH_BYTES // mean_size)))
+            self.feed(Batch.from_raw(raws), recv)
         self.pending.clear()  # the same list: the reading loop holds on to it
-        self.raws = []
+
+    def feed(self, batch: Batch, recv: IntArray) -> None:
+        """Decode a batch of this topic's next messages (receive times ``recv``)."""
+        self.decode(batch, recv)
+        self.flushed += len(batch)
+        # Later batches hold about BATCH_BYTES of raw data, at most BATCH_MESSAGES messages.
+        mean_size = max(float(batch.sizes.mean()), 1.0)
+        self.batch = int(min(BATCH_MESSAGES, max(1024, BATCH_BYTES // mean_size)))
 
     def decode(self, batch: Batch, recv: IntArray) -> None:
         raise NotImplementedError
@@ -154,7 +157,8 @@ class FixedCollector(Collector):
         if self.frame_id is None and decoded.ok[0]:
             self.frame_id, self.child_frame_id = decoded.frame_id, decoded.child_frame_id
         for i in np.flatnonzero(~decoded.ok):
-            msg = self.deserialize(self.raws[i], self.msgtype, self.flushed + i, int(recv[i]))
+            msg = self.deserialize(batch.raw(int(i)), self.msgtype, self.flushed + i,
+                                  int(recv[i]))
             stamp[i], values[i], frame, child = fixed_fields(self.msgtype, msg)
             if self.frame_id is None and i == 0:
                 self.frame_id, self.child_frame_id = frame, child
@@ -241,14 +245,14 @@ class JointCollector(Collector):
             first = int(remaining[0])
             new = None
             if len(self.templates) < MAX_TEMPLATES:
-                new = joint_template(self.raws[first], self.cdr)
+                new = joint_template(batch.raw(first), self.cdr)
             if new is not None:
                 t0 = decode_template(batch, remaining[:1], new, self.cdr)[0]
                 cols = self.columns_for(new.names, self.flushed + first, int(t0[0]))
                 self.templates.append((new, cols))
                 remaining = take(remaining, new, cols)
             if remaining.size and int(remaining[0]) == first:
-                stamp[first], pos1, vel1 = self.deserialize_one(first, int(recv[first]))
+                stamp[first], pos1, vel1 = self.deserialize_one(batch, first, int(recv[first]))
                 parts.append((remaining[:1], pos1[None], None if vel1 is None else vel1[None]))
                 remaining = remaining[1:]
         width = len(self.names or ())
@@ -285,9 +289,10 @@ class JointCollector(Collector):
         return _checked(JointStream(t, names, cols["position"], velocity, self.topic, source),
                         notes)
 
-    def deserialize_one(self, row: int, t_recv: int) -> tuple[int, FloatArray, FloatArray | None]:
+    def deserialize_one(self, batch: Batch, row: int,
+                        t_recv: int) -> tuple[int, FloatArray, FloatArray | None]:
         index = self.flushed + row
-        msg = self.deserialize(self.raws[row], self.msgtype, index, t_recv)
+        msg = self.deserialize(batch.raw(row), self.msgtype, index, t_recv)
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         present = tuple(str(name) for name in msg.name)
         position = np.asarray(msg.position, dtype=float)
@@ -328,8 +333,8 @@ class TfCollector(Collector):
 
     def decode(self, batch: Batch, recv: IntArray) -> None:
         kind = "geometry_msgs/msg/TransformStamped"
-        for i, raw in enumerate(self.raws):
-            msg = self.deserialize(raw, self.msgtype, self.flushed + i, int(recv[i]))
+        for i in range(len(batch)):
+            msg = self.deserialize(batch.raw(i), self.msgtype, self.flushed + i, int(recv[i]))
             for transform in msg.transforms:
                 stamp, values, parent, child = fixed_fields(kind, transform)
                 key = (parent.lstrip("/"), child.lstrip("/"))

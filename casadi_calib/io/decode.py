@@ -56,8 +56,30 @@ class Batch:
         buf = np.frombuffer(b"".join([*raws, bytes(_PAD)]), dtype=np.uint8)
         return cls(buf, starts, sizes)
 
+    @classmethod
+    def from_parts(cls, parts: list[tuple[NDArray[np.uint8], NDArray[np.int64],
+                                          NDArray[np.int64]]]) -> Batch:
+        """The messages at ``starts`` (of ``sizes`` bytes) of each part's buffer, in order:
+        one part's buffer itself (when it has the room of the padding), else each part's span
+        of its buffer copied end to end."""
+        if len(parts) == 1 and parts[0][0].size >= _PAD:
+            return cls(*parts[0])
+        spans, starts, offset = [], [], 0
+        for buf, start, size in parts:
+            lo, hi = int(start.min()), int((start + size).max())
+            spans.append(buf[lo:hi])
+            starts.append(start - lo + offset)
+            offset += hi - lo
+        joined = np.concatenate([*spans, np.zeros(_PAD, dtype=np.uint8)])
+        return cls(joined, np.concatenate(starts), np.concatenate([p[2] for p in parts]))
+
     def __len__(self) -> int:
         return int(self.starts.shape[0])
+
+    def raw(self, i: int) -> memoryview:
+        """Message ``i``'s bytes."""
+        start = int(self.starts[i])
+        return self.buf[start:start + int(self.sizes[i])].data
 
 
 def _gather(buf: NDArray[np.uint8], offsets: NDArray[np.int64], width: int) -> NDArray[np.uint8]:

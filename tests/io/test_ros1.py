@@ -1,0 +1,211 @@
+"""A ROS1 file's message records found by numpy (:mod:`casadi_calib.io.ros1`) against rosbags'
+own reader, which the package used alone before: the same streams to the bit (every array's
+bytes), the same notes and the same error text, on bags written by rosbags' writer in small
+and large chunks, compressed or not, with several publishers on a topic, chunks out of time
+order, batch ends within and across chunks, and damaged bytes."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rosbags.rosbag1 import Reader
+from rosbags.rosbag1 import Writer as Writer1
+
+from casadi_calib.errors import CalibError
+from casadi_calib.io import JointTopic, PoseTopic, Recording, TfLookup, WrenchTopic, ros1
+from tests.io.conftest import Builder, store
+
+T0 = 1_700_000_000_000_000_000
+TS = "geometry_msgs/msg/TransformStamped"
+JS = "sensor_msgs/msg/JointState"
+Entry = tuple[str, str, int, bytes, str]
+"""(topic, message type, receive time ns, serialized message, publisher)."""
+
+
+def _write(path: Path, entries: Sequence[Entry], chunk_bytes: int = 1 << 20,
+           compression: str = "none") -> Path:
+    writer = Writer1(path)
+    writer.chunk_threshold = chunk_bytes
+    if compression != "none":
+        writer.set_compression(Writer1.CompressionFormat[compression.upper()])
+    with writer:
+        connections: dict[tuple[str, str], Any] = {}
+        for topic, kind, t, raw, caller in entries:
+            key = (topic, caller)
+            if key not in connections:
+                connections[key] = writer.add_connection(topic, kind, typestore=store("ros1"),
+                                                         callerid=caller)
+            writer.write(connections[key], t, raw)
+    return path
+
+
+def _serialized(msg: Any, kind: str) -> bytes:
+    return bytes(store("ros1").serialize_ros1(msg, kind))
+
+
+@cache
+def _arm_entries(n: int) -> list[Entry]:
+    """``n`` tool poses at 50 Hz and joint states at 25 Hz (their names' order changing
+    half way, a velocity-less stretch: the joint decoder's templates and its rosbags rows),
+    wrenches and a TF pair: more than a batch (4096 messages) of the poses."""
+    b = Builder("ros1")
+    out: list[Entry] = []
+    for i in range(n):
+        t = T0 + i * 20_000_000
+        out.append(("/vicon/tool/tool", TS, t + 3, _serialized(
+            b.transform(t, [0.001 * i, 0.2, -0.1], [0.0, 0.0, np.sin(i / 50), np.cos(i / 50)]),
+            TS), "/vicon"))
+        if i % 2 == 0:
+            names = ["a", "b", "c"] if i < n // 2 else ["c", "a", "b"]
+            q = [0.01 * i, -0.02 * i, 0.5][:: 1 if i < n // 2 else -1]
+            v = [] if n // 4 < i < n // 3 else [0.1, 0.2, 0.3]
+            out.append(("/joint_states", JS, t + 7, _serialized(b.joints(t, names, q, v), JS),
+                        "/driver"))
+        if i % 10 == 0:
+            out.append(("/ft", "geometry_msgs/msg/WrenchStamped", t + 9, _serialized(
+                b.wrench(t, [1, 2, 3 + i], [0.1, 0.2, 0.3]), "geometry_msgs/msg/WrenchStamped"),
+                "/ft"))
+        if i % 25 == 0:
+            tf = b.tf([b.transform(t, [i, 0, 0], [0, 0, 0, 1], "odom", "base")])
+            out.append(("/tf", "tf2_msgs/msg/TFMessage", t + 11,
+                        _serialized(tf, "tf2_msgs/msg/TFMessage"), "/tf"))
+    return out
+
+
+REQUESTS = {
+    "tool": PoseTopic("/vicon/tool/tool"),
+    "q": JointTopic("/joint_states", ["a", "b", "c"]),
+    "ft": WrenchTopic("/ft"),
+    "base": TfLookup("base", "odom"),
+}
+
+
+def _outcome(path: Path, fast: bool, monkeypatch: pytest.MonkeyPatch,
+             requests: dict[str, Any] | None = None, **options: Any) -> dict[str, Any]:
+    """What reading gives (every stream's arrays as bytes and its frames, the notes) or the
+    error's text; with ``fast`` whether the runs were read and one was refused (Unusual)."""
+    seen = {"runs": 0, "unusual": 0}
+    real_runs = ros1.runs
+
+    def runs(p: ros1.Plan) -> Iterator[ros1.Run]:
+        try:
+            for run in real_runs(p):
+                seen["runs"] += 1
+                yield run
+        except ros1.Unusual:
+            seen["unusual"] += 1
+            raise
+
+    with monkeypatch.context() as patch:
+        patch.setattr(ros1, "runs", runs)
+        if not fast:
+            patch.setattr(ros1, "plan", lambda *args: None)
+        out: dict[str, Any] = {}
+        try:
+            with Recording(path, progress=False) as rec:
+                streams = rec.read(requests or REQUESTS, **options)
+                out["notes"] = list(rec.notes)
+        except CalibError as err:
+            out["error"] = str(err)
+            streams = {}
+    for name, stream in streams.items():
+        out[name] = {k: (v.dtype.str, v.shape, v.tobytes()) if isinstance(v, np.ndarray) else v
+                     for k, v in vars(stream).items()}
+    out["seen"] = seen
+    return out
+
+
+def _same(path: Path, monkeypatch: pytest.MonkeyPatch, **options: Any) -> dict[str, Any]:
+    fast = _outcome(path, True, monkeypatch, **options)
+    slow = _outcome(path, False, monkeypatch, **options)
+    assert slow["seen"] == {"runs": 0, "unusual": 0}
+    seen = fast.pop("seen")
+    slow.pop("seen")
+    assert fast == slow
+    return seen
+
+
+@pytest.mark.parametrize(("chunk_bytes", "compression"),
+                         [(1 << 20, "none"), (40_000, "none"), (40_000, "lz4")])
+def test_streams_are_rosbags_to_the_bit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        chunk_bytes: int, compression: str) -> None:
+    """Batches of 4096 poses then more (within a chunk, and across chunks of 40 kB)."""
+    path = _write(tmp_path / "arm.bag", _arm_entries(4500), chunk_bytes, compression)
+    seen = _same(path, monkeypatch)
+    assert seen["runs"] >= 1 and seen["unusual"] == 0
+    if compression == "none" and chunk_bytes < 1 << 20:  # bounds: the runs' entries cut
+        bounded = _same(path, monkeypatch, start_ns=T0 + 10**9 + 3, stop_ns=T0 + 60 * 10**9,
+                        stamp="receive")
+        assert bounded["runs"] >= 1 and bounded["unusual"] == 0
+
+
+@pytest.mark.parametrize("interleaved", [False, True])
+def test_publishers_on_one_topic_and_chunks_out_of_time_order(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, interleaved: bool) -> None:
+    """Two publishers of one topic (equal receive times: rosbags yields the first
+    connection's first) and times out of order across small chunks: the later half written
+    first (the chunk holding both halves' ends read twice), or three passes interleaved
+    (a run a message: rosbags' reader, no plan)."""
+    b = Builder("ros1")
+    entries: list[Entry] = []
+    for i in range(300):
+        if interleaved:
+            t = T0 + (i % 100) * 10_000_000 + (i // 100) * 3_000_000
+        else:
+            t = T0 + ((i + 150) % 300) * 10_000_000
+        for caller, x in (("/one", 1.0), ("/two", 2.0)):
+            entries.append(("/v", TS, t, _serialized(b.transform(t + int(x), [x, i, 0],
+                                                                 [0, 0, 0, 1]), TS), caller))
+    path = _write(tmp_path / "two.bag", entries, chunk_bytes=20_000)
+    with Reader(path) as reader:
+        chunks = len(reader.chunks)
+        planned = ros1.plan(reader, reader.connections, None, None)
+    seen = _same(path, monkeypatch, requests={"v": PoseTopic("/v")}, stamps="repair")
+    if interleaved:
+        assert planned is None and seen["runs"] == 0
+    else:
+        assert chunks > 3 and seen == {"runs": chunks + 1, "unusual": 0}
+
+
+def test_a_plan_only_for_rosbags_reader_and_its_own_messages(tmp_path: Path) -> None:
+    path = _write(tmp_path / "arm.bag", _arm_entries(20))
+    with Reader(path) as reader:
+        p = ros1.plan(reader, reader.connections, None, None)
+        assert p is not None and p.time.size == sum(len(v) for v in reader.indexes.values())
+        assert np.all(np.diff(p.time) >= 0)
+        assert ros1.plan(object(), reader.connections, None, None) is None
+        reader.messages = reader.messages  # type: ignore[method-assign]
+        assert ros1.plan(reader, reader.connections, None, None) is None
+
+
+def test_damaged_records_read_as_rosbags_reads_them(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A byte changed in a record's header length, its fields (op, conn, time), its data's
+    length and its data, and in a chunk's size: the fast reader refuses the run
+    (``Unusual``) or reads what rosbags reads, and the outcome (streams or the one-line
+    error, with its topic and message index) is rosbags' own."""
+    entries = [e for e in _arm_entries(40) if e[0] in ("/vicon/tool/tool", "/joint_states")]
+    original = _write(tmp_path / "arm.bag", entries, chunk_bytes=3_000)
+    data = original.read_bytes()
+    requests = {"tool": REQUESTS["tool"], "q": REQUESTS["q"]}
+    with Reader(original) as reader:
+        places = []
+        for entry in (reader.indexes[c.id][2] for c in reader.connections):
+            at = reader.chunks[entry.chunk_pos].datapos + entry.offset
+            header = int.from_bytes(data[at:at + 4], "little")
+            places += [at, at + 4 + 7, at + 4 + 13, at + 4 + header - 5, at + 4 + header - 1,
+                       at + 4 + header + 2, at + 8 + header + 13]
+        places.append(reader.chunks[entry.chunk_pos].datapos - 2)  # the chunk's data size
+    refused = 0
+    for k, place in enumerate(places):
+        damaged = bytearray(data)
+        damaged[place] ^= 0x5A
+        path = tmp_path / f"damaged_{k}.bag"
+        path.write_bytes(bytes(damaged))
+        refused += _same(path, monkeypatch, requests=requests)["unusual"]
+    assert refused >= len(places) // 2
