@@ -50,7 +50,8 @@ import math
 import pickle
 import threading
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -1343,8 +1344,7 @@ def calibrate_arm(
     symbolic problem, the identifiable set, the compiled functions from the cache) costs
     0.1-0.5 s, more than solving at N = 10,000. A call while another thread solves with the
     same calibrator builds its own."""
-    calibrator, lock = _calibrator(model, options)
-    try:
+    with kept_calibrator(model, **options) as calibrator:
         return calibrator.solve(
             q,
             T_wt,
@@ -1356,6 +1356,16 @@ def calibrate_arm(
             cov_T_wb=cov_T_wb,
             noise_dof=noise_dof,
         )
+
+
+@contextmanager
+def kept_calibrator(model: Any, **options: Any) -> Iterator[ArmCalibrator]:
+    """``ArmCalibrator(model, **options)`` for the block: the one kept of a model and options
+    of equal content (:func:`calibrate_arm`'s, the last :data:`KEPT_CALIBRATORS`), held by
+    this block alone; one of its own while another block holds it."""
+    calibrator, lock = _calibrator(model, options)
+    try:
+        yield calibrator
     finally:
         if lock is not None:
             lock.release()

@@ -7,14 +7,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 
 from casadi_calib import lie
 from casadi_calib.calibrations import ArmCalibrator
-from casadi_calib.calibrations.arm import MAX_MODEL_POSITION, MAX_MODEL_ROTATION
+from casadi_calib.calibrations.arm import (
+    MAX_MODEL_POSITION,
+    MAX_MODEL_ROTATION,
+    kept_calibrator,
+)
 from casadi_calib.calibrations.arm_kinematics import (
     COMPLIANCE,
     KINEMATICS,
@@ -236,6 +241,26 @@ def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
     include a given ``[noise] model_error`` (``sqrt(sigma^2 + m^2)`` per component: a plan's
     prediction, which has no samples to weight); an estimated one is not known before the
     recording and is left out."""
+    model, options = _calibrator_arguments(spec, constraints, kinematics, model,
+                                           with_model_error)
+    return ArmCalibrator(model, **options)
+
+
+@contextmanager
+def kept_arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
+                        model: Any = None) -> Iterator[ArmCalibrator]:
+    """:func:`arm_calibrator`'s for the block, kept for the next solve of a file of equal
+    content in this process (``calibrations.arm.kept_calibrator``): a verify after another
+    builds the symbolic problem and loads its compiled functions once (0.05-0.1 s)."""
+    model, options = _calibrator_arguments(spec, constraints, None, model, False)
+    with kept_calibrator(model, **options) as calibrator:
+        yield calibrator
+
+
+def _calibrator_arguments(spec: ArmSpec, constraints: Sequence[Constraint],
+                          kinematics: str | None, model: Any,
+                          with_model_error: bool) -> tuple[Any, dict[str, Any]]:
+    """The model and the options of :func:`arm_calibrator`'s ``ArmCalibrator``."""
     flange = arm_flange.uses_flange(spec)
     if spec.urdf is None and not flange:
         raise DataError(f"{spec.path}: robot.urdf: missing")
@@ -247,14 +272,13 @@ def arm_calibrator(spec: ArmSpec, constraints: Sequence[Constraint] = (),
     T_ba, T_et = frame_blocks(spec, None if flange else model)
     given = model_error_of(spec)
     extra = given if with_model_error and isinstance(given, tuple) else (0.0, 0.0)
-    return ArmCalibrator(
-        None if flange else model,
+    return None if flange else model, dict(
         arm_base=robot.arm_base,
         ee=robot.ee,
         mode=spec.options.mode,
         T_ba=T_ba,
         T_et=T_et,
-        kinematics=chosen,  # type: ignore[arg-type]
+        kinematics=chosen,
         compliance=spec.options.compliance == "estimate" and not flange,
         payload=None if spec.robot.payload is None else Payload(*spec.robot.payload),
         joints={name: JointFreedom(p.fixed, p.prior_sigma) for name, p in spec.joints.items()}
@@ -640,7 +664,12 @@ class ArmKind(Kind):
             return self._solve_point(spec, uses, constraints, validate)
         flange = arm_flange.uses_flange(spec)
         model = None if flange or spec.urdf is None else load_urdf(spec.urdf)
-        calibrator = arm_calibrator(spec, constraints, model=model)
+        with kept_arm_calibrator(spec, constraints, model=model) as calibrator:
+            return self._solve_frames(spec, uses, constraints, validate, calibrator, model)
+
+    def _solve_frames(self, spec: ArmSpec, uses: Uses, constraints: Sequence[Constraint],
+                      validate: bool, calibrator: ArmCalibrator, model: Any) -> Solved:
+        flange = arm_flange.uses_flange(spec)
         record = ReadRecord()
         other = None
         held_out = validate and bool(spec.bags.get("validation_bags"))
