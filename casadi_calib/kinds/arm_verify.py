@@ -30,6 +30,7 @@ import numpy as np
 from casadi_calib import lie
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.zero_pose import adjoint
+from casadi_calib.engine import blas
 from casadi_calib.engine.quality import gate_range
 from casadi_calib.kinds import common
 from casadi_calib.kinds.arm_records import ArmArrays
@@ -121,7 +122,8 @@ def evaluate(solved: Solved, old: Mapping[str, Any]) -> dict[str, Any]:
     for i in range(n):
         C[6 * i:6 * i + 6, 6 * i:6 * i + 6] += S[i]
     ef = e.ravel()
-    chi2 = float(ef @ np.linalg.solve(C, ef))
+    with blas.one_thread():  # 6n x 6n: OpenBLAS's threads spin-wait (engine/blas.py), ~50 ms
+        chi2 = float(ef @ np.linalg.solve(C, ef))
     dof = 6 * n
     lo, hi = gate_range(dof, noise_dof=nu)
     status = "above" if chi2 > hi else "below" if chi2 < lo else "inside"
