@@ -40,19 +40,46 @@ def se3_mean_deviations(
     T: FloatArray, max_iter: int = 20, tol: float = 1e-12
 ) -> tuple[FloatArray, FloatArray]:
     """SE(3) mean ``(4, 4)`` of poses ``(N, 4, 4)`` and each pose's ``log(mean^-1 T_i)`` (N, 6)."""
-    T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
-    if T.shape[0] == 0:
+    return se3_means_deviations([T], max_iter, tol)[0]
+
+
+def se3_means_deviations(
+    sets: Sequence[FloatArray], max_iter: int = 20, tol: float = 1e-12
+) -> list[tuple[FloatArray, FloatArray]]:
+    """:func:`se3_mean_deviations` of each set of poses: from its first pose, ``mean <- mean
+    exp(s)`` with ``s`` the mean of ``log(mean^-1 T_i)``, until ``|s| < tol`` (or
+    ``max_iter`` steps). The sets iterate together: each step is one ``se3_log`` of the poses
+    of every set still iterating and one ``se3_exp`` of their steps, a numeric batch of
+    :mod:`casadi_calib.lie` evaluating each pose on its own (the same numbers as one set at
+    a time, for two calls a step instead of two a set and step)."""
+    Ts = [np.asarray(T, dtype=float).reshape(-1, 4, 4) for T in sets]
+    if any(T.shape[0] == 0 for T in Ts):
         raise DataError("cannot average zero poses")
-    mean = T[0]
-    xi = np.zeros((T.shape[0], 6))
+    if not Ts:
+        return []
+    means = [T[0] for T in Ts]
+    active = list(range(len(Ts)))
     for _ in range(max_iter):
-        xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
-        step = xi.mean(axis=0)
-        mean = mean @ np.asarray(lie.se3_exp(step))
-        if np.linalg.norm(step) < tol:
+        if not active:
             break
-    xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
-    return mean, xi
+        xis = _deviations([Ts[k] for k in active], [means[k] for k in active])
+        steps = np.array([xi.mean(axis=0) for xi in xis]).reshape(-1, 6)
+        moves = np.asarray(lie.se3_exp(steps)).reshape(-1, 4, 4)
+        still = []
+        for k, step, move in zip(active, steps, moves, strict=True):
+            means[k] = means[k] @ move
+            if not np.linalg.norm(step) < tol:
+                still.append(k)
+        active = still
+    return list(zip(means, _deviations(Ts, means), strict=True))
+
+
+def _deviations(Ts: Sequence[FloatArray], means: Sequence[FloatArray]) -> list[FloatArray]:
+    """Each set's ``log(mean^-1 T_i)`` (N_k, 6), in one ``se3_log`` of all the sets."""
+    relative = np.concatenate([np.asarray(lie.se3_inverse(m)) @ T
+                               for m, T in zip(means, Ts, strict=True)])
+    xi = np.asarray(lie.se3_log(relative)).reshape(-1, 6)
+    return np.split(xi, np.cumsum([T.shape[0] for T in Ts])[:-1])
 
 
 @dataclass(frozen=True)
@@ -141,14 +168,15 @@ def _rows(stream: PoseStream | JointStream | WrenchStream, window: Window) -> In
 
 def pose_means(poses: PoseStream, windows: Sequence[Window]) -> PoseMeans:
     """SE(3) mean and spread of ``poses`` in each window."""
-    Ts, covs, ns, devs, stamps = [], [], [], [], []
+    Ts, covs, ns, devs, stamps, sets = [], [], [], [], [], []
     for window in windows:
         part = poses.take(_rows(poses, window))
         stamps.append(part.t_ns)
-        T, xi = se3_mean_deviations(part.matrices())
+        sets.append(part.matrices())
+        ns.append(len(part))
+    for T, xi in se3_means_deviations(sets):
         Ts.append(T)
         covs.append(xi.T @ xi / max(len(xi) - 1, 1))
-        ns.append(len(part))
         devs.append(xi)
     return PoseMeans(
         np.array(Ts).reshape(-1, 4, 4),

@@ -131,3 +131,38 @@ def test_the_mean_of_a_wide_spread_is_iterated_to_the_karcher_mean() -> None:
     logs = np.array([pin.log6(np.linalg.inv(mean) @ Ti).vector for Ti in T])
     np.testing.assert_allclose(logs.mean(axis=0), 0.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(xi, logs, rtol=0, atol=1e-12)
+
+
+def _one_set_at_a_time(T: np.ndarray, max_iter: int = 20,
+                       tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """The iteration of se3_mean_deviations written for one set (as it was before the sets
+    were iterated together)."""
+    from casadi_calib import lie
+
+    mean = T[0]
+    for _ in range(max_iter):
+        xi = np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
+        step = xi.mean(axis=0)
+        mean = mean @ np.asarray(lie.se3_exp(step))
+        if np.linalg.norm(step) < tol:
+            break
+    return mean, np.asarray(lie.se3_log(np.asarray(lie.se3_inverse(mean)) @ T)).reshape(-1, 6)
+
+
+def test_sets_iterated_together_give_each_sets_own_numbers() -> None:
+    """se3_means_deviations: sets that converge after different numbers of steps (spreads of
+    1e-6 to 0.3 rad, a set of one pose, one of identical poses) give, to the bit, what each
+    set iterated alone gives."""
+    from casadi_calib.io.averaging import se3_means_deviations
+
+    rng = np.random.default_rng(21)
+    T0 = pin.exp6(pin.Motion(np.array([0.3, -1.2, 0.5, 0.4, -0.2, 1.1]))).homogeneous
+    sets = [np.array([T0 @ pin.exp6(pin.Motion(rng.normal(0, s, 6))).homogeneous
+                      for _ in range(n)]) for s, n in ((1e-6, 40), (0.3, 25), (0.05, 1),
+                                                       (0.01, 133))]
+    sets.append(np.array([T0] * 7))
+    together = se3_means_deviations(sets)
+    assert len(together) == len(sets) and se3_means_deviations([]) == []
+    for (mean, xi), T in zip(together, sets, strict=True):
+        alone = _one_set_at_a_time(T)
+        assert np.array_equal(mean, alone[0]) and np.array_equal(xi, alone[1])
