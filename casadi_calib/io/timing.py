@@ -187,17 +187,31 @@ def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
     shifted by a whole number of its steps, as :func:`grid_speed` asks) taken from it instead
     of evaluated again: the same numbers, for about half the work."""
     n = lo_ns.size
+    shifted = _cubic_shifted(t_ns, values, lo_ns, hi_ns)
+    if shifted is not None:
+        both, m = shifted
+        return both[:n], both[m:]
     m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
     if not 0 < m < n:
         return _cubic(t_ns, values, lo_ns), _cubic(t_ns, values, hi_ns)
     same = np.zeros(n, dtype=bool)
     same[:n - m] = hi_ns[:n - m] == lo_ns[m:]
-    if same[:n - m].all():  # hi = lo[m:] and its last m
-        both = _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[n - m:]]))
-        return both[:n], both[m:]
     both = _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[~same]]))
     at = np.where(same, np.arange(n) + m, n + np.cumsum(~same) - 1)
     return both[:n], both[at]
+
+
+def _cubic_shifted(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
+                   hi_ns: IntArray) -> tuple[FloatArray, int] | None:
+    """When ``hi_ns`` is ``lo_ns`` from place ``m`` on and ``m`` more (a grid and the same
+    grid shifted by ``m`` of its steps), :func:`_cubic` at ``lo_ns`` and those ``m`` (``n +
+    m`` rows: ``lo_ns``'s the first ``n``, ``hi_ns``'s from row ``m``) and ``m``; else
+    ``None``."""
+    n = lo_ns.size
+    m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
+    if not 0 < m < n or not np.array_equal(hi_ns[:n - m], lo_ns[m:]):
+        return None
+    return _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[n - m:]])), m
 
 
 def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) -> FloatArray:
@@ -222,18 +236,30 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
     # a stream without positions (rotation_offset's turning alone) moves by exactly 0
     turning = not stream.position.any()
     values = quat if turning else np.column_stack([stream.position, quat])
-    v0, v1 = _cubic_at_both(stream.t_ns, values, lo_ns, hi_ns)
+    shifted = _cubic_shifted(stream.t_ns, values, lo_ns, hi_ns)
+    if shifted is not None:  # the rows of hi_ns are those of lo_ns m on: normalised once
+        both, m = shifted
+        v0, v1 = both[:out.size], both[m:]
+        units = _units(both[:, -4:])
+        u0, u1 = units[:out.size], units[m:]
+    else:
+        v0, v1 = _cubic_at_both(stream.t_ns, values, lo_ns, hi_ns)
+        u0, u1 = _units(v0[:, -4:]), _units(v1[:, -4:])
     for a in range(0, out.size, CUBIC_CHUNK):
         c = slice(a, a + CUBIC_CHUNK)
         move: FloatArray | float
-        if turning:
-            move, r0, r1 = 0.0, v0[c], v1[c]
-        else:
-            move = _row_norm(v1[c, :3] - v0[c, :3])
-            r0, r1 = v0[c, 3:], v1[c, 3:]
-        q0, q1 = r0 / _row_norm(r0)[:, None], r1 / _row_norm(r1)[:, None]
-        dot = np.abs(_row_dot(q0, q1))
+        move = 0.0 if turning else _row_norm(v1[c, :3] - v0[c, :3])
+        dot = np.abs(_row_dot(u0[c], u1[c]))
         out[c] = (move + 0.5 * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))) / span_s
+    return out
+
+
+def _units(r: FloatArray) -> FloatArray:
+    """Each row over its norm, :data:`CUBIC_CHUNK` rows at a time."""
+    out = np.empty_like(r)
+    for a in range(0, r.shape[0], CUBIC_CHUNK):
+        c = slice(a, a + CUBIC_CHUNK)
+        out[c] = r[c] / _row_norm(r[c])[:, None]
     return out
 
 

@@ -206,6 +206,48 @@ def test_cubic_at_both_shares_a_shifted_grid_and_equals_two_evaluations(jitter: 
     np.testing.assert_allclose(v1, _cubic(t_ns, values, hi), rtol=1e-14, atol=1e-15)
 
 
+def _speed_two_normalisations(stream: PoseStream, t_ns: np.ndarray, span_s: float) -> np.ndarray:
+    """grid_speed of a pose stream as it was written before the quaternions at ``t + span / 2``
+    were taken from those at ``t - span / 2`` (each side interpolated and normalised)."""
+    from casadi_calib.io.timing import _row_dot, _row_norm
+
+    half = round(span_s * 5e8)
+    quat = stream.quat_xyzw.copy()
+    quat[1:] *= np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0))[:, None]
+    turning = not stream.position.any()
+    values = quat if turning else np.column_stack([stream.position, quat])
+    v0, v1 = _cubic_at_both(stream.t_ns, values, t_ns - half, t_ns + half)
+    out = np.empty(len(t_ns))
+    for a in range(0, out.size, CUBIC_CHUNK):
+        c = slice(a, a + CUBIC_CHUNK)
+        move = 0.0 if turning else _row_norm(v1[c, :3] - v0[c, :3])
+        r0, r1 = v0[c, -4:], v1[c, -4:]
+        q0, q1 = r0 / _row_norm(r0)[:, None], r1 / _row_norm(r1)[:, None]
+        out[c] = (move + 0.5 * 2.0 * np.arccos(np.clip(np.abs(_row_dot(q0, q1)), 0.0, 1.0))
+                  ) / span_s
+    return out
+
+
+@pytest.mark.parametrize(("positions", "step_ns"), [(False, 200_000), (True, 200_000),
+                                                    (True, 199_999 + 2 / 3)])
+def test_grid_speed_normalises_each_quaternion_once(positions: bool, step_ns: float) -> None:
+    """The quaternions at ``t + span / 2`` are those at ``t - span / 2`` m rows on when the
+    grid's step divides the span (normalised once), else interpolated on their own: the
+    numbers of both sides normalised apart, to the bit."""
+    rng = np.random.default_rng(15)
+    t_ns = _uneven_stamps(rng, 900)
+    s = (t_ns - t_ns[0]) / 1e9
+    turn = np.cumsum(rng.normal(0, 0.02, (900, 3)), axis=0)
+    quat = np.array([lie.rotation_to_quat_xyzw(np.asarray(lie.so3_exp(w))) for w in turn])
+    quat = quat.reshape(-1, 4) * np.where(rng.random(900) < 0.3, -1.0, 1.0)[:, None]
+    position = np.column_stack([np.sin(s), 0.1 * s, 0 * s]) if positions else 0 * turn
+    stream = PoseStream(t_ns, position, quat)
+    grid = t_ns[0] + 60_000_000 + np.round(step_ns * np.arange(CUBIC_CHUNK + 3000)).astype(
+        np.int64)
+    assert np.array_equal(grid_speed(stream, grid, 0.1),
+                          _speed_two_normalisations(stream, grid, 0.1))
+
+
 def test_grid_speed_of_constant_rates_with_and_without_positions() -> None:
     # turning at 0.4 rad/s about a fixed axis, driving at 0.3 m/s: speed 0.3 + 0.5 m * 0.4
     rng = np.random.default_rng(13)
