@@ -68,8 +68,18 @@ _S = TypeVar("_S", PoseStream, JointStream, WrenchStream)
 PathLike = str | Path
 
 def _part(run: ros1.Run, rows: NDArray[np.int64]) -> Part:
-    """The messages ``rows`` of a ROS1 chunk's run."""
-    return run.buf, run.start[rows], run.size[rows], run.time[rows]
+    """The messages ``rows`` of a ROS1 chunk's run: in the chunk's bytes when they are a
+    quarter of them or more, else copied out, so that a batch waiting for a sparse topic's
+    messages never keeps whole chunks alive (a collector's batch holds about BATCH_BYTES of
+    its topic: at most four times that of chunks)."""
+    start, size = run.start[rows], run.size[rows]
+    total = int(size.sum())
+    if 4 * total >= run.buf.size:
+        return run.buf, start, size, run.time[rows]
+    offset = np.zeros(rows.size, dtype=np.int64)
+    np.cumsum(size[:-1], out=offset[1:])
+    index = np.repeat(start - offset, size) + np.arange(total)
+    return run.buf[index], offset, size, run.time[rows]
 
 
 def _unreadable(err: BaseException) -> str:

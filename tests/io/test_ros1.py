@@ -209,3 +209,19 @@ def test_damaged_records_read_as_rosbags_reads_them(tmp_path: Path,
         path.write_bytes(bytes(damaged))
         refused += _same(path, monkeypatch, requests=requests)["unusual"]
     assert refused >= len(places) // 2
+
+
+def test_a_sparse_topics_messages_are_copied_out_of_their_chunk() -> None:
+    """A run's messages that are under a quarter of its chunk are copied out (a batch
+    waiting for a sparse topic keeps no chunk alive); a dense topic's stay in the chunk."""
+    from casadi_calib.io.bags import _part
+
+    buf = np.arange(1000, dtype=np.int64).astype(np.uint8)
+    run = ros1.Run(buf, np.zeros(4, np.int64), np.arange(4, dtype=np.int64) * 7,
+                   np.array([10, 300, 620, 900]), np.array([5, 8, 150, 100]))
+    sparse = _part(run, np.array([0, 1]))
+    assert sparse[0].size == 13 and sparse[1].tolist() == [0, 5] and sparse[2].tolist() == [5, 8]
+    assert sparse[0].tobytes() == buf[10:15].tobytes() + buf[300:308].tobytes()
+    assert sparse[3].tolist() == [0, 7]
+    dense = _part(run, np.array([1, 2, 3]))
+    assert dense[0] is buf and dense[1].tolist() == [300, 620, 900]
