@@ -161,7 +161,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/native/simd": ("tests/engine/native/test_simd.py",),
     "engine/solve": ("tests/engine/test_solve.py", "tests/test_api.py",
                      "tests/engine/test_quality.py"),
-    "engine/terms": ("tests/engine/test_solve.py",),
+    "engine/terms": ("tests/engine/test_terms.py",),
     "engine/uncertainty": ("tests/engine/test_solve.py", "tests/engine/test_whitening.py"),
     "engine/variance": ("tests/engine/test_variance.py",),
     "io/__init__": ("tests/io/test_bags.py",),
