@@ -40,13 +40,6 @@ def _looped_gauss_newton(parts: ca.Function) -> ca.Function:
                        parts.name_in(), list(GAUSS_NEWTON_OUT))
 
 
-def _sum_blocks(M: Any, size: int, blocks: int) -> Any:
-    """Sum of the ``blocks`` (size x size) matrices side by side in M (size x size * blocks)."""
-    if blocks == 1:
-        return M
-    return ca.mtimes(M, ca.repmat(ca.DM.eye(size), blocks, 1))
-
-
 def _gram(J: Any) -> Any:
     """``J^T J`` with each entry of the upper triangle computed once and mirrored (CasADi's
     product computes both triangles)."""
