@@ -213,3 +213,29 @@ def test_a_lag_with_a_single_pair_is_estimated_from_it() -> None:
     values = [(-1.0) ** k for k in range(60) for _ in (0, 1)] + [1.0] * 4
     c = correlation.estimate(np.array(values)[:, None], np.array(stamps) * 0.01)
     assert c.rho.tolist() == [1.0, 1.0, 1.0, 1.0] and not c.saturated
+
+
+def test_messages_closer_than_half_a_period_pair_at_no_lag() -> None:
+    """Extra messages 0.2 periods after every 70th one (a jittered stream): the median spacing
+    stays P, each extra message's pair with its predecessor rounds to lag 0 and counts for no
+    rho_k (rho_0 = 1 is the components' own mean square). rho against every pair (i < j) summed
+    by brute force over the rounded lags 1..K (the extra messages 70 periods apart, beyond the
+    window of K = 62: no pair's index offset exceeds its lag + 1)."""
+    rng = np.random.default_rng(9)
+    period = 0.004
+    e, t = _ar1(600, 2, 0.8, rng)
+    extra = np.arange(5, 600, 70)
+    t = np.sort(np.r_[t, t[extra] + 0.2 * period])
+    e = np.insert(e, extra + 1, e[extra] + 0.1 * rng.normal(size=(extra.size, 2)), axis=0)
+    assert np.median(np.diff(t)) == pytest.approx(period)
+    c = correlation.estimate(e, t)
+    z = e / np.sqrt(np.mean(e * e, axis=0))
+    K = int(np.floor(correlation.MAX_WINDOW_S / period))
+    lag = np.rint((t[None, :] - t[:, None]) / period)
+    products = z @ z.T
+    upper = np.triu(np.ones_like(lag, dtype=bool), 1)
+    rho = [1.0] + [products[upper & (lag == k)].sum() / (2 * np.sum(upper & (lag == k)))
+                   for k in range(1, K + 1)]
+    assert c.rho.size > 3
+    np.testing.assert_allclose(c.rho, rho[: c.rho.size], rtol=1e-12)
+    assert c.pairs == 2 * np.sum(upper & (lag == 1))
