@@ -144,7 +144,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/correlation": ("tests/engine/test_correlation.py",),
     "engine/evaluation": ("tests/engine/test_evaluation.py", "tests/engine/native/test_maploop.py"),
     "engine/ipopt": ("tests/engine/test_solve.py", "tests/engine/test_quality.py"),
-    "engine/layout": ("tests/engine/test_solve.py", "tests/engine/test_evaluation.py"),
+    "engine/layout": ("tests/engine/test_layout.py",),
     "engine/native/entry": ("tests/engine/native/test_maploop.py",),
     "engine/native/maploop": ("tests/engine/native/test_maploop.py",
                               "tests/engine/native/test_codegen.py"),
