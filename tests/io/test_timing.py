@@ -60,6 +60,7 @@ def test_no_interpolation_across_a_gap() -> None:
     joints = JointStream(t, ("a",), np.arange(5.0)[:, None])
     out, valid = interpolate_joints(joints, query, max_gap_ns=50_000_000)
     np.testing.assert_allclose(out.position[:, 0], [0.5, 1.5, 3.5])
+    assert out.t_ns.tolist() == query[valid].tolist()
 
 
 def test_time_offset_recovered_from_motion() -> None:
@@ -249,3 +250,133 @@ def test_lag_correlation_is_pearsons_r_of_the_interior_per_lag(n: int) -> None:
     values = lag_correlation(a, b, max_lag)
     np.testing.assert_allclose(values, expected, rtol=1e-10, atol=1e-10)
     assert int(np.argmax(values)) - max_lag == -7
+
+
+@pytest.mark.parametrize("where", ["after", "before"])
+def test_cubic_at_both_of_grids_that_share_no_query_evaluates_each(where: str) -> None:
+    """``hi`` wholly after ``lo`` (its first query past lo's last) or starting before it: no
+    query to share, two evaluations."""
+    rng = np.random.default_rng(14)
+    t_ns = _uneven_stamps(rng, 200)
+    values = rng.normal(size=(200, 2))
+    lo = t_ns[0] + 20_000_000 + 1_000_000 * np.arange(300)
+    hi = lo + (400_000_000 if where == "after" else -7_000_000)
+    v0, v1 = _cubic_at_both(t_ns, values, lo, hi)
+    np.testing.assert_allclose(v0, _cubic(t_ns, values, lo), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(v1, _cubic(t_ns, values, hi), rtol=1e-14, atol=1e-15)
+
+
+def _moves(t: np.ndarray, peak: float, creep: float) -> np.ndarray:
+    """A joint still (or creeping at ``creep`` rad/s) but for a move of 1 s at 1-2 s and one
+    of 5 s at 3-8 s, each at ``peak`` rad/s."""
+    rate = np.where(((t >= 1) & (t < 2)) | ((t >= 3) & (t < 8)), peak, creep)
+    return np.r_[0.0, np.cumsum(rate[1:] * np.diff(t))]
+
+
+@pytest.mark.parametrize(("peak", "creep"), [(0.5, 0.0), (2.0, 0.01)])
+def test_the_pieces_are_the_moves_and_two_second_blocks(peak: float, creep: float) -> None:
+    """Speeds above 1 % of the peak are moves (a creep at 0.5 % of it is not): the 1 s move is
+    one piece, the 5 s move three equal blocks of 5/3 s (at most 2 s each), each piece within
+    its move (+- the 0.1 s span of the speed's differences)."""
+    from casadi_calib.io.timing import _pieces
+
+    t = np.arange(0.0, 9.0, 0.01)
+    joints = JointStream(T0 + np.round(t * 1e9).astype(np.int64), ("a",),
+                         _moves(t, peak, creep)[:, None])
+    pieces = [((lo - T0) / 1e9, (hi - T0) / 1e9)
+              for lo, hi in _pieces(joints, T0, T0 + 9_000_000_000)]
+    assert len(pieces) == 4, pieces
+    (a, b), *long = pieces
+    assert 0.9 <= a <= 1.1 and 1.9 <= b <= 2.1
+    assert 2.9 <= long[0][0] <= 3.1 and 7.9 <= long[-1][1] <= 8.1
+    assert long[0][1] == long[1][0] and long[1][1] == long[2][0]
+    widths = [hi - lo for lo, hi in long]
+    # the cuts are spaced in float64 on stamps of 1.7e18 ns, whose spacing is 256 ns
+    np.testing.assert_allclose(widths, widths[0], rtol=0, atol=5.2e-7)
+
+
+def test_a_part_the_estimator_refuses_has_no_offset() -> None:
+    """Two parts (four pieces, two a part), cut midway between the second and third pieces;
+    the estimator refuses the second part: its segment keeps its bounds, without offset."""
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.timing import Segment, _pieces, segment_offsets
+
+    t = np.arange(0.0, 9.0, 0.01)
+    joints = JointStream(T0 + np.round(t * 1e9).astype(np.int64), ("a",),
+                         _moves(t, 0.5, 0.0)[:, None])
+    start, stop = T0, T0 + 9_000_000_000
+    pieces = _pieces(joints, start, stop)
+    cut = (pieces[1][1] + pieces[2][0]) // 2
+
+    def estimate(lo: int, hi: int) -> tuple[int, float | None]:
+        if lo != start:
+            raise DataError("no motion")
+        return 5, 1e-3
+
+    assert segment_offsets(estimate, joints, start, stop, min_pieces=2) == [
+        Segment(start, cut, 5, 1e-3), Segment(cut, stop, None, None)]
+
+
+def test_streams_that_do_not_overlap_are_one_line() -> None:
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.timing import time_offset
+
+    def motion(t: np.ndarray) -> np.ndarray:
+        return np.where(np.sin(0.7 * t) > 0, np.sin(0.7 * t) ** 2, 0.0) * np.cos(1.3 * t)
+
+    tj, tv = np.arange(0, 20, 1 / 125), np.arange(30, 50, 1 / 200)
+    joints = JointStream(T0 + (tj * 1e9).astype(np.int64), ("a",), motion(tj)[:, None],
+                         topic="/joint_states", source="arm.bag")
+    yaw = motion(tv)
+    poses = PoseStream(T0 + (tv * 1e9).astype(np.int64), np.column_stack([yaw, 0 * yaw, 0 * yaw]),
+                       yaw_quat(yaw), topic="/mocap", source="mocap.bag")
+    with pytest.raises(DataError) as err:
+        time_offset(joints, poses)
+    assert str(err.value) == ("mocap.bag: topics /joint_states and /mocap overlap for 0.000 s, "
+                              "too short to estimate a clock offset")
+
+
+def test_the_offsets_std_sums_each_move_and_two_second_block_as_one_piece() -> None:
+    """_grid_offset's cluster-robust std, ``sqrt(K / (K - 1) sum_j G_j^2) / sum_i d_i^2`` with
+    ``G_j = sum_{i in j} d_i n_i``, at the offset it returns: the line ``a ~ beta_0 + beta_1
+    b(t + tau)`` by numpy's polyfit, ``d = a' / beta_1`` by numpy's gradient, and the pieces
+    counted by hand: three moves of 1, 5 and 1 s (speed above 1 % of the peak), the 5 s one in
+    blocks of 2, 2 and 1 s from its start: 5 pieces."""
+    from casadi_calib.io.timing import _grid_offset
+
+    rng = np.random.default_rng(15)
+    grid_s, max_offset_s = 0.001, 0.05
+    grid = np.arange(0.0, 12.0, grid_s)
+    a = np.zeros(grid.size)
+    for lo, hi in ((1.0, 2.0), (3.0, 8.0), (9.5, 10.5)):
+        inside = (grid > lo) & (grid < hi)
+        a[inside] = np.sin(np.pi * (grid[inside] - lo) / (hi - lo)) ** 2
+    b = a + 0.02 * rng.normal(size=grid.size)
+    offset_ns, std = _grid_offset(grid, a, b, max_offset_s, grid_s)
+    assert std is not None
+    tau = offset_ns / 1e9
+    assert abs(tau) < 0.01
+    L = round(max_offset_s / grid_s)
+    a_core = a[L:grid.size - L]
+    t_core = grid[L:grid.size - L]
+    b_tau = np.interp(t_core + tau, grid, b)
+    beta_1, beta_0 = np.polyfit(b_tau, a_core, 1)
+    n = b_tau - (a_core - beta_0) / beta_1
+    d = np.gradient(a_core, grid_s) / beta_1
+    moving = a_core > 0.01 * a_core.max()
+    G = []
+    i = 0
+    while i < moving.size:
+        if not moving[i]:
+            i += 1
+            continue
+        j = i
+        while j < moving.size and moving[j]:
+            j += 1
+        for block in range(i, j, 2000):  # 2 s at 1 ms
+            G.append(float(np.sum((d * n)[block:min(block + 2000, j)])))
+        i = j
+    assert len(G) == 5
+    G_arr = np.array(G)
+    expected = np.sqrt(5 / 4 * np.sum(G_arr**2)) / np.sum(d * d)
+    assert std == pytest.approx(expected, rel=1e-6)
