@@ -157,7 +157,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                        "tests/engine/test_quality_estimated_noise.py"),
     "engine/residuals": ("tests/engine/test_residuals.py", "tests/engine/test_solve.py",
                          "tests/engine/test_whitening.py", "tests/engine/test_robust_loss.py"),
-    "engine/result": ("tests/engine/test_solve.py", "tests/outputs/test_number_text.py"),
+    "engine/result": ("tests/engine/test_result.py", "tests/outputs/test_number_text.py"),
     "engine/native/simd": ("tests/engine/native/test_simd.py",),
     "engine/solve": ("tests/engine/test_solve.py", "tests/test_api.py",
                      "tests/engine/test_quality.py"),
