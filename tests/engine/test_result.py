@@ -140,7 +140,7 @@ def test_the_perturbation_is_that_of_the_nominal() -> None:
     b = replace(block_T(free_covariance()), initial=T0, value=T0 @ expm(twist(xi)))
     np.testing.assert_allclose(b.perturbation(), xi, atol=1e-12)
     k = result()["k"]
-    with pytest.raises(ValueError, match="^k is not an SE\\(3\\) block$"):
+    with pytest.raises(ValueError, match=r"^k is not an SE\(3\) block$"):
         k.perturbation()
 
 
@@ -274,7 +274,7 @@ def test_a_systematic_error_through_the_least_squares_gain() -> None:
     np.testing.assert_allclose(out.covariance,
                                widened.covariance + np.where(np.isfinite(P), K @ S @ K.T, 0.0),
                                rtol=1e-12)
-    with pytest.raises(ValueError, match="^this result keeps no information matrix$"):
+    with pytest.raises(ValueError, match=r"^this result keeps no information matrix$"):
         result().with_systematic(E, S)
 
 

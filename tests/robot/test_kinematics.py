@@ -531,3 +531,114 @@ def test_a_urdf_that_is_not_a_tree_is_refused_before_pinocchio_parses_it() -> No
     assert lines["ring"].startswith("r.urdf: joints 'j1', 'j2' form a loop through link")
     assert lines["axis"].startswith("r.urdf: joint 'j1' has axis xyz='0 0 0': expected three "
                                     "numbers, not all zero")
+
+
+# --- errors and edges, in this process (cheap: a two- or three-joint URDF) ------------------
+
+SHARED_NAME = ('<robot name="r"><link name="a"/><link name="b"/><link name="x"/>'
+               '<joint name="x" type="revolute"><parent link="a"/><child link="b"/>'
+               '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+               '<joint name="y" type="fixed"><parent link="b"/><child link="x"/>'
+               '<origin xyz="0.1 0 0"/></joint></robot>')
+
+
+def test_a_joint_and_a_link_of_one_name_at_two_poses_are_ambiguous() -> None:
+    """Joint x and link x (0.1 m from it, on the same joint): two frames named x whose poses
+    differ, so the name cannot say which."""
+    model = load_urdf_string(SHARED_NAME)
+    with pytest.raises(ModelError) as err:
+        fk_expression(model, "x", ca.SX.sym("q", 1))
+    assert str(err.value) == ("frame 'x' is ambiguous: model 'r' has several frames of that "
+                              "name at different poses")
+
+
+def test_no_deprecated_pinocchio_member_is_read() -> None:
+    import warnings
+
+    model = load_urdf_string(SHARED_NAME)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        fk_expression(model, "b", ca.SX.sym("q", 1), backend="casadi")
+
+
+def test_a_q_of_the_wrong_size_names_its_shape() -> None:
+    model = load_urdf_string(SHARED_NAME)
+    with pytest.raises(InputError) as err:
+        fk_expression(model, "b", ca.SX.sym("q", 2))
+    assert str(err.value) == "q must be an SX or MX vector of 1 coordinates (x); got (2, 1)"
+    with pytest.raises(InputError) as err:
+        fk_expression(model, "b", [0.0])
+    assert str(err.value) == "q must be an SX or MX vector of 1 coordinates (x); got list"
+
+
+TWO_JOINTS = ('<robot name="r"><link name="a"/><link name="b"/><link name="c"/><link name="d"/>'
+              '<joint name="j1" type="revolute"><parent link="a"/><child link="b"/>'
+              '<origin xyz="0.1 0.2 0.3" rpy="0 0 0.5"/><axis xyz="0 0 1"/>'
+              '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+              '<joint name="f" type="fixed"><parent link="b"/><child link="c"/>'
+              '<origin xyz="0.4 0 0" rpy="0.3 0 0"/></joint>'
+              '<joint name="j2" type="revolute"><parent link="c"/><child link="d"/>'
+              '<origin xyz="0 0.5 0" rpy="0 0.2 0"/><axis xyz="1 0 0"/>'
+              '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+
+
+def test_joint_origins_are_the_urdfs() -> None:
+    """j2 hangs from link c, a fixed joint away from j1: its origin is still its own URDF
+    origin (in c), not its placement in j1's frame."""
+    from casadi_calib.robot.kinematics import joint_origin
+
+    model = load_urdf_string(TWO_JOINTS)
+    np.testing.assert_allclose(joint_origin(model, "j1"), trans(0.1, 0.2, 0.3) @ rot("z", 0.5),
+                               atol=1e-15)
+    np.testing.assert_allclose(joint_origin(model, "j2"), trans(0, 0.5, 0) @ rot("y", 0.2),
+                               atol=1e-15)
+    with pytest.raises(ModelError) as err:
+        joint_origin(model, "f")
+    assert str(err.value) == "'f' is not a moving joint of model 'r'; joints: j1, j2"
+
+
+def test_a_chain_with_a_tool_is_the_tools_pose() -> None:
+    from casadi_calib.robot.kinematics import chain_expression
+
+    model = load_urdf_string(TWO_JOINTS)
+    tool = trans(0.01, 0.02, 0.03) @ rot("x", 0.4)
+    q = ca.SX.sym("q", 2)
+    chain = chain_expression(model, "d", q, "a", tool=ca.DM(tool))
+    q0 = np.array([0.3, -0.6])
+    T = np.asarray(ca.Function("f", [q], [chain.T_bf])(q0))
+    np.testing.assert_allclose(T, pinocchio_pose(model, "d", q0, "a") @ tool, atol=1e-14)
+    assert [j.name for j in chain.joints] == ["j1", "j2"]
+    with pytest.raises(ModelError) as err:
+        chain_expression(model, "d", q, "nope")
+    assert str(err.value).startswith("base 'nope' is not a frame of model 'r'; its frames, "
+                                     "nearest first: ")
+
+
+def test_a_free_symbol_in_the_placements_is_casadis_reason() -> None:
+    model = load_urdf_string(TWO_JOINTS)
+    s = ca.SX.sym("s")
+    T = ca.SX.eye(4)
+    T[0, 3] = s
+    with pytest.raises(InputError) as err:
+        forward_kinematics(model, "d", placements={"j2": T})
+    # CasADi's own wording after "(CasADi: " changes between its releases: only its names
+    message = str(err.value)
+    assert message.startswith(
+        "cannot build fk_d: every symbol of the placements must be one of the parameters, each "
+        "a plain SX symbol (CasADi: ")
+    assert "[s]" in message and message.endswith(")")
+
+
+def test_evaluate_pose_names_the_sizes_it_expects() -> None:
+    model = load_urdf_string(TWO_JOINTS)
+    P = ca.SX.sym("P", 4, 4)
+    fk = forward_kinematics(model, "d", placements={"j2": P}, parameters={"P": P})
+    with pytest.raises(InputError) as err:
+        evaluate_pose(fk, np.zeros(3), np.eye(4))
+    assert str(err.value) == "q has shape (3,); fk_d expects 2 coordinates (or N rows of them)"
+    with pytest.raises(InputError) as err:
+        evaluate_pose(fk, np.zeros(2), np.eye(3))
+    assert str(err.value) == "parameter 'P' has 9 entries, expected 16"
+    with pytest.raises(InputError) as err:
+        evaluate_pose(fk, np.zeros(2))
+    assert str(err.value) == "fk_d takes 1 parameters (P), got 0"
