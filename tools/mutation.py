@@ -213,7 +213,9 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_plan": ("tests/plan/test_plan.py",),
     "kinds/arm_verify": ("tests/verify/test_verify.py",),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
-    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py", "tests/simulate/test_layouts.py",
+    # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
+    # test_arm_samples.py read every path of read_samples
+    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py",
                            "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),

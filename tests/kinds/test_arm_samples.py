@@ -202,6 +202,10 @@ def test_the_base_poses_go_through_the_used_base_s_zero_pose() -> None:
     assert cov is None
     same, _ = base_poses(samples, {})
     assert same is samples.T_wb
+    # no zero pose active in vicon_bridge while recording: T_wb = T_recorded Z^-1
+    plain = BaseExports(status="ok", zero_pose=ZeroPose(Z, 1e-6 * np.eye(6)))
+    T_wb, _ = base_poses(samples, {"base": plain})
+    np.testing.assert_allclose(T_wb, samples.T_wb @ np.linalg.inv(Z), atol=1e-14)
 
 
 @dataclass(frozen=True)
@@ -331,3 +335,535 @@ def test_the_bundled_arms_segments_are_their_own_grids_offsets() -> None:
         assert h.offset_ns is not None and h.std_s is not None
         assert abs(g.offset_ns - h.offset_ns) / 1e9 <= 0.1 * h.std_s, (g, h)
         assert abs(g.std_s - h.std_s) <= 0.1 * h.std_s, (g, h)
+
+
+# --- read_samples and marker_streams on small bags written here -------------------------
+# Recording A: 11 s; the arm still at Q[k] for 3 s, moving 1 s (a quintic), three stills;
+# joints at 50 Hz on /joint_states (the six coordinates) and /joints5 (without the elbow);
+# the tool (TransformStamped, noise 0.2 mm and 1 mrad per axis) and the base (a constant
+# pose, the same noise) at 50 Hz; the base also as one /tf_static message; two probe points
+# (PointStamped, m) and the same two as labelled Markers (mm; marker b occluded in 5 single
+# messages) at 50 Hz, noise 0.2 mm. Windows average over >= 120 messages (2.42 s or more):
+# a mean's 1-sigma is <= 0.2 mm / sqrt(120) = 18 um (1 mrad: 91 urad), the bounds 6 sigma.
+
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+              "wrist_2_joint", "wrist_3_joint")
+STILL_Q = np.array([[0.0, -1.5, 1.5, -1.5, -1.5, 0.0], [0.3, -1.2, 1.4, -1.7, -1.4, 0.2],
+                    [-0.2, -1.7, 1.2, -1.3, -1.6, -0.3]])
+STILL_P = np.array([[1.0, 0.2, 0.8], [1.1, 0.0, 0.9], [0.9, 0.3, 0.7]])
+STILL_R = np.array([[0.0, 0.0, 0.1], [0.2, 0.0, 0.3], [0.0, -0.2, -0.1]])
+T_WB_STILL = lie.transform(lie.rpy_to_rotation(np.array([0.0, 0.0, 0.4])),
+                           np.array([2.0, -1.0, 0.1]))
+PROBE = {"a": np.array([0.05, 0.0, 0.0]), "b": np.array([0.0, -0.04, 0.01])}
+POSITION_BOUND, ROTATION_BOUND = 1.1e-4, 5.5e-4  # 6 sigma of a window's mean (above)
+
+
+def _stills(t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values[0]`` moved to ``values[1]`` over 3-4 s and to ``values[2]`` over 7-8 s."""
+    from casadi_calib.simulate.lab import smooth_step
+    return np.asarray(values[0] + (values[1] - values[0]) * smooth_step(t, 3, 4)[:, None]
+                      + (values[2] - values[1]) * smooth_step(t, 7, 8)[:, None])
+
+
+def _pose(rotvec: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), xyz
+    return T
+
+
+@pytest.fixture(scope="module")
+def recording_a(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from casadi_calib.simulate.lab import T0_NS, header, joint_state, tf_msg, write_ros1
+    from casadi_calib.simulate.markers import _store
+    store = _store()
+    ts = store.types
+    rng = np.random.default_rng(7)
+    out: list[tuple[str, str, int, Any]] = []
+
+    def put(topic: str, kind: str, t_s: float, msg: Any) -> None:
+        out.append((topic, kind, T0_NS + round(t_s * 1e9) + 1000, msg))
+
+    def ns(t_s: float) -> int:
+        return T0_NS + round(t_s * 1e9)
+
+    t_j = np.arange(0.0, 11.0, 0.02)
+    five = [n for n in ARM_JOINTS if n != "elbow_joint"]
+    for t, q in zip(t_j, _stills(t_j, STILL_Q), strict=True):
+        put("/joint_states", "sensor_msgs/msg/JointState", t,
+            joint_state(store, ns(t), ARM_JOINTS, q))
+        put("/joints5", "sensor_msgs/msg/JointState", t,
+            joint_state(store, ns(t), five, np.delete(q, 2)))
+    t_m = np.arange(0.0, 11.0, 0.02)
+    Point, Marker = ts["geometry_msgs/msg/Point"], ts["vicon_bridge/msg/Marker"]
+    for i, (t, p, r) in enumerate(zip(t_m, _stills(t_m, STILL_P), _stills(t_m, STILL_R),
+                                      strict=True)):
+        tool = _pose(r + rng.normal(0, 1e-3, 3), p + rng.normal(0, 2e-4, 3))
+        put("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped", t,
+            tf_msg(store, ns(t), "world", "tool", tool))
+        base = T_WB_STILL @ _pose(rng.normal(0, 1e-3, 3), rng.normal(0, 2e-4, 3))
+        put("/vicon/base/base", "geometry_msgs/msg/TransformStamped", t,
+            tf_msg(store, ns(t), "world", "base", base))
+        markers = []
+        for name, offset in PROBE.items():
+            x = p + offset + rng.normal(0, 2e-4, 3)
+            put(f"/probe/{name}", "geometry_msgs/msg/PointStamped", t,
+                ts["geometry_msgs/msg/PointStamped"](header=header(store, ns(t), "world"),
+                                                     point=Point(x=x[0], y=x[1], z=x[2])))
+            mm = 1000.0 * x
+            markers.append(Marker(marker_name=name, subject_name="probe", segment_name="probe",
+                                  translation=Point(x=mm[0], y=mm[1], z=mm[2]),
+                                  occluded=name == "b" and i % 100 == 50))
+        put("/vicon/markers", "vicon_bridge/msg/Markers", t, ts["vicon_bridge/msg/Markers"](
+            header=header(store, ns(t), "world"), frame_number=i, markers=markers))
+    put("/tf_static", "tf2_msgs/msg/TFMessage", 0.0, ts["tf2_msgs/msg/TFMessage"](
+        transforms=[tf_msg(store, ns(0.0), "world", "base_link", T_WB_STILL)]))
+    path = tmp_path_factory.mktemp("recording_a") / "a.bag"
+    write_ros1(path, out, store)
+    return path
+
+
+def _arm_spec(folder: Path, bag: Path, data: str = "", robot: str = "",
+              options: str = "", name: str = "arm.toml") -> Any:
+    bags = f'bags = ["{bag}"]\n'
+    path = folder / name
+    path.write_text(
+        f'kind = "arm"\n[data]\n{bags}{data}\n[robot]\nurdf = "bundled:mobile_ur10"\n'
+        f'arm_base = "arm_base"\nee = "ee"\n{robot}\n[options]\n{options}\n[outputs]\n')
+    return load_problem(path)
+
+
+POSE_DATA = 'joints_topic = "/joint_states"\ntool_topic = "/vicon/tool/tool"\ntime_offset = 0.002'
+
+
+@pytest.fixture(scope="module")
+def ur10() -> Any:
+    return load_urdf(bundled_urdf("mobile_ur10"))
+
+
+def test_read_samples_cuts_a_recording_into_its_still_windows(
+        recording_a: Path, tmp_path: Path, ur10: Any) -> None:
+    """Three stills: the joints as written (constant in each window: to rounding), the tool's
+    mean within 6 sigma of the written pose; result.json's sampling record: the counts of
+    messages read, the offset given in the file, no segments, the windows' summary."""
+    spec = _arm_spec(tmp_path, recording_a, POSE_DATA)
+    record = arm_samples.ReadRecord()
+    got = read_samples(spec, ur10, record)
+    np.testing.assert_allclose(got.q_a, STILL_Q, rtol=0, atol=1e-12)  # the quintic's sums
+    np.testing.assert_allclose(got.T_wt[:, :3, 3], STILL_P, rtol=0, atol=POSITION_BOUND)
+    rotvecs = Rotation.from_matrix(got.T_wt[:, :3, :3]).as_rotvec()
+    np.testing.assert_allclose(rotvecs, STILL_R, rtol=0, atol=ROTATION_BOUND)
+    assert got.T_wb is None and got.time_offset_ns == 2_000_000
+    sampling = record.done()
+    assert (sampling.mode, sampling.samples) == ("static", 3)
+    assert sampling.messages_per_source == {"joints": 550, "tool": 550}
+    assert sampling.time_offset_s == 0.002 and sampling.time_offset_std_s is None
+    assert sampling.time_offset_source == "problem file" and sampling.time_offset_segments == []
+    assert sampling.summary == got.summary and got.summary.startswith("3 still stretches")
+    assert record.notes == []
+
+
+def test_fixed_joints_are_held_in_the_model_s_order(
+        recording_a: Path, tmp_path: Path, ur10: Any) -> None:
+    """``/joints5`` lacks the elbow: ``[robot] joints`` names the five, ``fixed_joints``
+    holds the elbow at 1.25 rad; the samples' q has the model's six coordinates in order."""
+    data = POSE_DATA.replace("/joint_states", "/joints5")
+    five = ", ".join(f'"{n}"' for n in ARM_JOINTS if n != "elbow_joint")
+    spec = _arm_spec(tmp_path, recording_a, data,
+                     f"joints = [{five}]\nfixed_joints = {{ elbow_joint = 1.25 }}")
+    got = read_samples(spec, ur10)
+    want = STILL_Q.copy()
+    want[:, 2] = 1.25
+    np.testing.assert_allclose(got.q_a, want, rtol=0, atol=1e-12)
+    assert tuple(got.joint_names) == ARM_JOINTS
+
+
+def test_an_inverse_tool_pose_is_inverted_before_the_windows(
+        recording_a: Path, tmp_path: Path, ur10: Any) -> None:
+    """``tool_pose = "inverse"``: each message inverted, the windows' means the written
+    poses' inverses (positions ``-R^T p``: the rotation noise times |p| <= 1.4 m adds at
+    most 1.4 x 91 um a sigma, so 6 sigma is 0.77 mm)."""
+    spec = _arm_spec(tmp_path, recording_a, POSE_DATA + '\ntool_pose = "inverse"')
+    got = read_samples(spec, ur10)
+    want = np.linalg.inv(np.stack([_pose(r, p) for r, p in zip(STILL_R, STILL_P,
+                                                                strict=True)]))
+    np.testing.assert_allclose(got.T_wt[:, :3, 3], want[:, :3, 3], rtol=0, atol=8e-4)
+    rotvecs = Rotation.from_matrix(got.T_wt[:, :3, :3]).as_rotvec()
+    np.testing.assert_allclose(rotvecs, Rotation.from_matrix(want[:, :3, :3]).as_rotvec(),
+                               rtol=0, atol=ROTATION_BOUND)
+
+
+def test_a_base_topic_and_a_static_base_tf(recording_a: Path, tmp_path: Path,
+                                           ur10: Any) -> None:
+    """A base topic: each window's mean base pose (within 6 sigma of the written one), its
+    messages counted; a base on /tf_static (one message): that pose for every window, with
+    zero covariance."""
+    spec = _arm_spec(tmp_path, recording_a, POSE_DATA + '\nbase_topic = "/vicon/base/base"')
+    record = arm_samples.ReadRecord()
+    got = read_samples(spec, ur10, record)
+    assert got.T_wb is not None and got.cov_T_wb is not None
+    np.testing.assert_allclose(got.T_wb[:, :3, 3], np.tile(T_WB_STILL[:3, 3], (3, 1)),
+                               rtol=0, atol=POSITION_BOUND)
+    assert np.all(np.trace(got.cov_T_wb, axis1=1, axis2=2) > 0)
+    assert record.done().messages_per_source == {"joints": 550, "tool": 550, "base": 550}
+    static = _arm_spec(tmp_path, recording_a,
+                       POSE_DATA + '\nbase_tf = { frame = "base_link", reference = "world" }',
+                       name="static.toml")
+    record = arm_samples.ReadRecord()
+    got = read_samples(static, ur10, record)
+    assert got.T_wb is not None and got.cov_T_wb is not None
+    np.testing.assert_allclose(got.T_wb, np.tile(T_WB_STILL, (3, 1, 1)), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.cov_T_wb, np.zeros((3, 6, 6)))
+    assert record.done().messages_per_source == {"joints": 550, "tool": 550, "base": 1}
+
+
+def test_a_problem_without_recordings_says_how_to_plan_one(
+        recording_a: Path, tmp_path: Path, ur10: Any) -> None:
+    """A file with ``[plan]`` and no ``[data]`` has no bags (problem_file/spec.py ``_data``):
+    one line naming the plan command."""
+    spec = replace(_arm_spec(tmp_path, recording_a, POSE_DATA), bags={})
+    with pytest.raises(DataError) as err:
+        read_samples(spec, ur10)
+    assert str(err.value) == (f"{tmp_path / 'arm.toml'}: data: missing: nothing is recorded "
+                              "yet (a plan: casadi-calib plan arm.toml --out DIR)")
+
+
+POINT_DATA = 'joints_topic = "/joint_states"\ntime_offset = 0.0\n'
+
+
+def test_one_probe_point_is_the_tool_s_position(recording_a: Path, tmp_path: Path,
+                                                ur10: Any) -> None:
+    """``measurement = "point"`` on a PointStamped topic: the windows' mean points (within 6
+    sigma of the written ones), identity rotations, no noise check (points have no
+    rotation); the same marker labelled on Markers (mm) by ``tool_marker``."""
+    spec = _arm_spec(tmp_path, recording_a, POINT_DATA + 'tool_topic = "/probe/a"',
+                     options='measurement = "point"')
+    got = read_samples(spec, ur10)
+    np.testing.assert_allclose(got.T_wt[:, :3, 3], STILL_P + PROBE["a"], rtol=0,
+                               atol=POSITION_BOUND)
+    np.testing.assert_allclose(got.T_wt[:, :3, :3], np.tile(np.eye(3), (3, 1, 1)), atol=1e-12)
+    labelled = _arm_spec(tmp_path, recording_a,
+                         POINT_DATA + 'tool_topic = "/vicon/markers"\ntool_marker = "a"',
+                         options='measurement = "point"', name="labelled.toml")
+    again = read_samples(labelled, ur10)
+    np.testing.assert_allclose(again.T_wt[:, :3, 3], got.T_wt[:, :3, 3], rtol=0, atol=1e-9)
+
+
+def test_several_probe_points_are_stacked_by_marker(recording_a: Path, tmp_path: Path,
+                                                   ur10: Any) -> None:
+    """``tool_topics`` (one PointStamped topic a marker) and ``tool_markers`` (labelled on
+    Markers): three windows per marker, grouped in the listed order; the occluded messages of
+    marker b are a note of the record and a warning."""
+    spec = _arm_spec(tmp_path, recording_a,
+                     POINT_DATA + 'tool_topics = ["/probe/b", "/probe/a"]',
+                     options='measurement = "point"')
+    got = read_samples(spec, ur10)
+    np.testing.assert_array_equal(got.marker, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_allclose(got.T_wt[:, :3, 3], np.r_[STILL_P + PROBE["b"],
+                                                         STILL_P + PROBE["a"]],
+                               rtol=0, atol=POSITION_BOUND)
+    assert got.summary.startswith("marker /probe/b: 3 still stretches")
+    assert "; marker /probe/a: 3 still stretches" in got.summary
+    assert set(got.noise) >= {"marker /probe/b", "marker /probe/a"}
+    markers = _arm_spec(tmp_path, recording_a,
+                        POINT_DATA + 'tool_topic = "/vicon/markers"\ntool_markers = ["a", "b"]',
+                        options='measurement = "point"', name="markers.toml")
+    record = arm_samples.ReadRecord()
+    with pytest.warns(arm_samples.CalibWarning, match="occluded in 5 of 550") as caught:
+        got = read_samples(markers, ur10, record)
+    np.testing.assert_array_equal(got.marker, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_allclose(got.T_wt[3:, :3, 3], STILL_P + PROBE["b"], rtol=0,
+                               atol=POSITION_BOUND)
+    assert record.notes == [str(w.message) for w in caught]
+    assert record.done().messages_per_source["tool"] == 550  # the first marker's stream
+
+
+def test_a_missing_probe_topic_names_its_key(recording_a: Path, tmp_path: Path,
+                                            ur10: Any) -> None:
+    spec = _arm_spec(tmp_path, recording_a,
+                     POINT_DATA + 'tool_topics = ["/probe/a", "/probe/c"]',
+                     options='measurement = "point"')
+    with pytest.raises(DataError, match=r"^data\.tool_topics: .*/probe/c"):
+        read_samples(spec, ur10)
+
+
+def test_validation_bags_must_be_a_separate_recording(recording_a: Path, tmp_path: Path,
+                                                      ur10: Any) -> None:
+    """``validation_bags`` naming a file of ``bags``, or a copy of it (the same receive
+    times), refused before any message is read; samples whose stamps overlap the training
+    samples' refused by :func:`separate_recording`."""
+    same = _arm_spec(tmp_path, recording_a, POSE_DATA + f'\nvalidation_bags = ["{recording_a}"]')
+    with pytest.raises(DataError) as err:
+        read_samples(same, ur10)
+    assert str(err.value) == (
+        f"{tmp_path / 'arm.toml'}: data.validation_bags: {recording_a} is also in data.bags: "
+        f"a recording cannot validate its own calibration; {arm_samples.SEPARATE}")
+    copy = tmp_path / "copy.bag"
+    copy.write_bytes(recording_a.read_bytes())
+    spec = _arm_spec(tmp_path, recording_a, POSE_DATA + f'\nvalidation_bags = ["{copy}"]')
+    with pytest.raises(DataError) as err:
+        arm_samples.separate_files(spec)
+    assert str(err.value) == (
+        f"{tmp_path / 'arm.toml'}: data.validation_bags: recorded 1700000000.000-"
+        "1700000010.980 s, overlapping data.bags' 1700000000.000-1700000010.980 s (receive "
+        f"times): the same recording or session, already fitted; {arm_samples.SEPARATE}")
+    training, other = _part(3, 0.0, None), _part(2, 2.0, None)
+    with mock.patch.object(arm_samples, "separate_files", lambda spec: None):
+        with pytest.raises(DataError, match=r"its samples span 0\.000-0\.000 s, overlapping "
+                           r"the training samples' 0\.000-0\.000 s \(stamps\)"):
+            arm_samples.separate_recording(spec, training, other)
+        arm_samples.separate_recording(spec, training, _part(2, 3.0, None))
+
+
+# Recording B: 25 s, twelve 1 s moves between random configurations, 1 s stills between;
+# joints and the tool at 50 Hz; the tool noise-free at T_wa T_ae(q(t - tau)) (Pinocchio's
+# forward kinematics), tau = 20 ms for t < 12 s and 70 ms after (a clock that jumped).
+MOVES, TAU_S = 12, (0.02, 0.07)
+
+
+def _pinocchio_fk(model: Any) -> Any:
+    from casadi_calib.robot.kinematics import pinocchio_pose
+    return lambda q: np.stack([np.asarray(pinocchio_pose(model, "ee", x, base="arm_base"))
+                               for x in np.atleast_2d(q)])
+
+
+@pytest.fixture(scope="module")
+def recording_b(tmp_path_factory: pytest.TempPathFactory, ur10: Any) -> Path:
+    from casadi_calib.simulate.lab import T0_NS, joint_state, smooth_step, tf_msg, write_ros1
+    from casadi_calib.simulate.markers import _store
+    store = _store()
+    rng = np.random.default_rng(1)
+    Q = STILL_Q[0] + rng.uniform(-0.4, 0.4, (MOVES + 1, 6))
+
+    def q_at(t: np.ndarray) -> np.ndarray:
+        q = np.tile(Q[0], (len(t), 1))
+        for k in range(MOVES):
+            q += (Q[k + 1] - Q[k]) * smooth_step(t, 1 + 2 * k, 2 + 2 * k)[:, None]
+        return q
+
+    t = np.arange(0.0, 2 * MOVES + 1, 0.02)
+    T_wa = lie.transform(np.eye(3), np.array([1.0, 2.0, 0.5]))
+    tool = T_wa @ _pinocchio_fk(ur10)(q_at(t - np.where(t < MOVES, *TAU_S)))
+    out: list[tuple[str, str, int, Any]] = []
+    for t_s, q, T in zip(t, q_at(t), tool, strict=True):
+        ns = T0_NS + round(t_s * 1e9)
+        out.append(("/joint_states", "sensor_msgs/msg/JointState", ns + 1000,
+                    joint_state(store, ns, ARM_JOINTS, q)))
+        out.append(("/vicon/tool/tool", "geometry_msgs/msg/TransformStamped", ns + 1000,
+                    tf_msg(store, ns, "world", "tool", T)))
+    path = tmp_path_factory.mktemp("recording_b") / "b.bag"
+    write_ros1(path, out, store)
+    return path
+
+
+@pytest.mark.parametrize("forward", [False, True])
+def test_an_estimated_clock_offset_that_jumps_is_named(
+        recording_b: Path, tmp_path: Path, ur10: Any, forward: bool) -> None:
+    """``time_offset = "estimate"``, motion samples: the two halves' offsets (``segment_offsets``
+    of the joints' 12 moves, 6 per part) near 20 and 70 ms, a warning and a note naming the
+    jump at 12.5 s (midway between the 6th move's end, 12 s, and the 7th's start, 13 s). With
+    the forward kinematics (``fk``: the turning of ``T_ae(q)`` against the tool's, the same
+    signal here) the halves' offsets are the written ones within 0.1 ms (the grid's phase and
+    the parabola's refinement); without it (joint speed against the tool's: different shapes
+    along a move) within 3 of their standard errors. The whole recording's offset lies
+    between the two, its standard error is the record's."""
+    spec = _arm_spec(tmp_path, recording_b, POSE_DATA.replace("0.002", '"estimate"')
+                     + '\nsampling = "motion"')
+    record = arm_samples.ReadRecord()
+    with pytest.warns(arm_samples.CalibWarning, match="the clock offset changes near 12.5 s "
+                      r"into the recording \(stamp 1700000012.500000000 s\)") as caught:
+        got = read_samples(spec, ur10, record, _pinocchio_fk(ur10) if forward else None)
+    sampling = record.done()
+    halves = sampling.time_offset_segments
+    assert [(h.start_s, h.stop_s) for h in halves] == [(0.0, 12.5), (12.5, 24.98)]
+    for half, tau in zip(halves, TAU_S, strict=True):
+        assert half.offset_s is not None and half.std_s is not None
+        bound = 1e-4 if forward else 3 * half.std_s
+        assert abs(half.offset_s - tau) < bound, (half, tau)
+    assert TAU_S[0] < sampling.time_offset_s < TAU_S[1]
+    assert sampling.time_offset_s == got.time_offset_ns / 1e9
+    assert sampling.time_offset_std_s is not None and sampling.time_offset_std_s > 0
+    assert sampling.time_offset_source == "estimated" and sampling.mode == "motion"
+    message = str(caught[0].message)
+    assert message.startswith(f"{recording_b}: topics /joint_states and /vicon/tool/tool: ")
+    assert record.notes == [message]
+
+
+def test_an_inverse_tool_pose_s_given_sigmas_go_through_the_adjoint() -> None:
+    """``tool_pose = "inverse"`` with given sigmas: ``Ad(M) diag(sp^2 I, sr^2 I) Ad(M)^T``,
+    ``M = T_wt^-1`` (the reported pose), Ad by Pinocchio's action matrix; None otherwise."""
+    T = np.stack([_pose(np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.2, 1.1])),
+                  _pose(np.array([-0.3, 0.0, 0.2]), np.array([0.0, 0.9, 0.4]))])
+    samples = replace(_part(2, 0.0, None), T_wt=T)
+    spec: Any = SimpleNamespace(data=SimpleNamespace(tool_pose="inverse"),
+                                noise=SimpleNamespace(sigma_position=2e-4, sigma_rotation=3e-3))
+    got = arm_samples.hand_tool_covariance(spec, samples)
+    S = np.diag([4e-8] * 3 + [9e-6] * 3)
+    for T_k, C in zip(T, np.asarray(got), strict=True):
+        M = np.linalg.inv(T_k)
+        Ad = pin.SE3(M[:3, :3], M[:3, 3]).action
+        np.testing.assert_allclose(C, Ad @ S @ Ad.T, rtol=1e-12, atol=1e-20)
+    spec.data.tool_pose = "tool"
+    assert arm_samples.hand_tool_covariance(spec, samples) is None
+
+
+class _Solver:
+    """Stands in for a calibrator: records each solve's arguments and answers with a result
+    whose one correlation is ``found``."""
+
+    def __init__(self, found: Any) -> None:
+        self.calls: list[tuple[tuple[Any, ...], dict[str, Any]]] = []
+        self.found = found
+
+    def solve(self, *args: Any, **kwargs: Any) -> Any:
+        self.calls.append((args, kwargs))
+        return SimpleNamespace(result=SimpleNamespace(correlation={"tool": self.found}),
+                               T_ba=f"T_ba {len(self.calls)}", T_et=f"T_et {len(self.calls)}")
+
+
+def _motion_part() -> ArmSamples:
+    part = _part(3, 0.0, None)
+    return replace(part, windows=np.array([[10**9, 10**9 + 1], [3 * 10**9, 3 * 10**9 + 1],
+                                           [4 * 10**9, 4 * 10**9 + 1]]),
+                   cov_T_wt=np.stack([np.eye(6)] * 3), marker=np.array([0, 1, 1]))
+
+
+def test_calibrate_hands_the_samples_and_the_weights_to_the_solver() -> None:
+    """Static samples: one solve with the samples' q, poses, covariances and the gate; with
+    ``hand``, the given covariance and no base weights; a point calibrator the positions,
+    their 3x3 covariances and the markers."""
+    samples = _motion_part()
+    T_wb, cov_wb = np.stack([np.eye(4)] * 3), np.stack([2 * np.eye(6)] * 3)
+    solver = _Solver(None)
+    cal, cov_wt, cov_b, record = arm_samples.calibrate(solver, samples, T_wb, cov_wb,
+                                                        gate="upper", noise_dof=12.0)
+    (args, kwargs), = solver.calls
+    assert args[0] is samples.q_a and args[1] is samples.T_wt and record is None
+    assert kwargs["gate"] == "upper" and kwargs["initial"] == "closed_form"
+    assert kwargs["cov_T_wt"] is samples.cov_T_wt and kwargs["cov_T_wb"] is cov_wb
+    assert kwargs["noise_dof"] == 12.0 and kwargs["stamps"] is None and kwargs["T_wb"] is T_wb
+    assert cov_wt is samples.cov_T_wt and cov_b is cov_wb and cal.T_ba == "T_ba 1"
+    hand = np.stack([3 * np.eye(6)] * 3)
+    solver = _Solver(None)
+    _, cov_wt, cov_b, _ = arm_samples.calibrate(solver, samples, T_wb, cov_wb, hand=True,
+                                                hand_cov=hand)
+    assert cov_wt is hand and cov_b is None
+    assert solver.calls[0][1]["cov_T_wt"] is hand and solver.calls[0][1]["cov_T_wb"] is None
+
+    class _Point(_Solver):
+        pass
+
+    point = _Point(None)
+    with mock.patch.object(arm_samples, "PointCalibrator", _Point):
+        arm_samples.calibrate(point, samples, T_wb, cov_wb, gate="upper")
+    (args, kwargs), = point.calls
+    np.testing.assert_array_equal(args[0], samples.q_a)
+    np.testing.assert_array_equal(args[1], samples.T_wt[:, :3, 3])
+    np.testing.assert_array_equal(kwargs["cov_m"], samples.cov_T_wt[:, :3, :3])
+    assert kwargs["gate"] == "upper" and kwargs["marker"] is samples.marker
+    assert "initial" not in kwargs
+
+
+def test_motion_samples_are_solved_twice_with_the_noise_scale_found() -> None:
+    """``motion``: a first solve without the gate at the samples' stamps (s from the first)
+    finds rho; the covariances are scaled by ``noise_scale(rho)`` for the second, whose
+    correlation is the record's; a correlation saturated at the window keeps the white scale
+    and is a warning."""
+    from casadi_calib.io.sampling import noise_scale
+    rho = np.array([1.0, 0.5, 0.2])
+    found = SimpleNamespace(rho=rho, saturated=False, window_s=2.0)
+    samples = _motion_part()
+    solver = _Solver(found)
+    T_wb, cov_wb = np.stack([np.eye(4)] * 3), np.stack([2 * np.eye(6)] * 3)
+    cal, cov_wt, cov_b, record = arm_samples.calibrate(solver, samples, T_wb, cov_wb,
+                                                        motion=True, gate="upper")
+    (_, first), (_, second) = solver.calls
+    np.testing.assert_array_equal(first["stamps"], [0.0, 2.0, 3.0])
+    assert first["gate"] == "off" and second["gate"] == "upper"
+    f = noise_scale(rho)
+    assert f > 1.0
+    np.testing.assert_allclose(second["cov_T_wt"], f * samples.cov_T_wt, rtol=1e-15)
+    np.testing.assert_allclose(second["cov_T_wb"], f * cov_wb, rtol=1e-15)
+    assert cov_wt is second["cov_T_wt"] and cov_b is second["cov_T_wb"]
+    assert cal.T_ba == "T_ba 2"  # the second solve is the result
+    assert record is not None and record.found is found
+    assert record.noise_scale == round(f, 4) and record.source.startswith("residuals at")
+    saturated = SimpleNamespace(rho=rho, saturated=True, window_s=2.5)
+    solver = _Solver(saturated)
+    with pytest.warns(arm_samples.CalibWarning, match="correlated to the end of the 2.5 s lag"):
+        _, cov_wt, _, record = arm_samples.calibrate(solver, samples, T_wb, cov_wb,
+                                                     motion=True)
+    assert cov_wt is samples.cov_T_wt and record is not None and record.noise_scale == 1.0
+    solver = _Solver(found)
+    arm_samples.calibrate(solver, samples, T_wb, cov_wb, motion=True, hand=True,
+                          hand_cov=samples.cov_T_wt)
+    assert len(solver.calls) == 1  # the given sigmas: no first solve, no scale
+
+
+def _clock_record(**given: Any) -> Any:
+    values = {"time_offset_s": 0.03, "time_offset_std_s": 0.002,
+              "time_offset_source": "estimated", "time_offset_from_speeds_s": None,
+              "time_offset_from_speeds_std_s": None, "time_offset_method": None}
+    return SimpleNamespace(**{**values, **given})
+
+
+def test_the_clock_refined_by_the_fit_replaces_the_speeds_offset() -> None:
+    """The fit's correction delta: samples at ``q - q' delta``, the offset + delta (ns), the
+    record keeping the speeds' offset and its sigma beside the fit's; the profile's solves
+    white (gate off), from the closed form, then from the first solve's T_ba, T_et; the
+    speeds' sigma as the profile's step."""
+    samples = replace(_motion_part(), time_offset_ns=30_000_000)
+    solver = _Solver(None)
+    steps: list[float] = []
+
+    def profile(calibrator: Any, q: Any, q_rate: Any, step_s: float, solve: Any) -> ClockFit:
+        steps.append(step_s)
+        first = solve(q, None)
+        solve(q, first)
+        return ClockFit(0.004, 0.001, {}, 2, 1.0)
+
+    record = _clock_record()
+    with mock.patch.object(arm_samples, "refine_arm", profile):
+        got, clock = arm_samples.refine_clock(solver, samples, None, None, record)
+    assert steps == [0.002] and clock is not None and clock.delta_s == 0.004
+    (_, a), (_, b) = solver.calls
+    assert a["initial"] == "closed_form" and b["initial"] == {"T_ba": "T_ba 1", "T_et": "T_et 1"}
+    assert a["gate"] == b["gate"] == "off"
+    np.testing.assert_allclose(got.q_a, samples.q_a - 0.004 * samples.q_rate, rtol=1e-15)
+    assert got.time_offset_ns == 34_000_000
+    assert record.time_offset_s == 0.034 and record.time_offset_std_s == 0.001
+    assert (record.time_offset_from_speeds_s, record.time_offset_from_speeds_std_s) == (
+        0.03, 0.002)
+    assert record.time_offset_method == ("fit: the arm's cost profiled over the offset "
+                                         "(2 solves), started from the speeds' correlation")
+    flat = _clock_record()
+    with mock.patch.object(arm_samples, "refine_arm",
+                           lambda *a: ClockFit(0.004, None, {}, 3, 0.0)):
+        got, clock = arm_samples.refine_clock(solver, samples, None, None, flat)
+    assert got is samples and clock is None and flat.time_offset_s == 0.03
+    assert flat.time_offset_method == ("speeds' correlation (the fit's cost does not curve "
+                                       "with the offset: too little motion)")
+    for record in (_clock_record(time_offset_source="problem file"),
+                   _clock_record(time_offset_std_s=None)):
+        assert arm_samples.refine_clock(solver, samples, None, None, record) == (samples, None)
+    assert arm_samples.refine_clock(solver, replace(samples, q_rate=None), None, None,
+                                    _clock_record()) == (replace(samples, q_rate=None), None)
+
+
+def test_a_still_base_s_test_uses_the_base_noise_s_dof() -> None:
+    """``base = "still"``: the windows' mean for every window, with the base noise's degrees
+    of freedom in the test; the poses as given without a measured base or with hand sigmas."""
+    from casadi_calib.calibrations.still_base import still_base
+    rng = np.random.default_rng(3)
+    cov = np.stack([PER_MESSAGE / 100] * 4)
+    T_wb = _perturbed(rng, np.tile(planar_base(np.array([[1.0, 0.5, 0.2]])), (4, 1, 1)), cov)
+    samples = replace(_part(4, 0.0, None), noise={"base": SimpleNamespace(dof=40.0)})
+    spec: Any = SimpleNamespace(options=SimpleNamespace(base="still"), path=Path("arm.toml"),
+                                noise=SimpleNamespace(sigma_position=None, sigma_rotation=None))
+    T, C, still = arm_samples.still_base_poses(spec, samples, T_wb, cov)
+    want = still_base(T_wb, cov, 40.0)
+    assert still is not None and still.noise_dof == 40.0
+    np.testing.assert_allclose(T, np.tile(want.T_wv, (4, 1, 1)), atol=1e-15)
+    np.testing.assert_array_equal(C, np.zeros((4, 6, 6)))
+    assert getattr(still_poses(T_wb, cov, 25.0)[2], "noise_dof", None) == 25.0
+    spec.noise.sigma_position = 1e-3
+    assert arm_samples.still_base_poses(spec, samples, T_wb, cov)[2] is None
