@@ -93,3 +93,66 @@ def test_collectors_nest_and_are_per_thread() -> None:
     with pytest.warns(CalibWarning, match="plain") as record:
         warn("plain")
     assert record[0].filename == __file__
+
+
+def test_the_errors_say_what_kind_of_input_was_wrong() -> None:
+    """Every error derives from CalibError (the command's one catch); an argument's error is
+    also a ValueError; a problem file's carries where; the solver's its statistics."""
+    from casadi_calib import errors
+
+    for cls in (errors.InputError, errors.ModelError, errors.DataError, errors.ProblemError,
+                errors.IdentifiabilityError, errors.SolveFailed, errors.SpecError):
+        assert issubclass(cls, errors.CalibError)
+    assert issubclass(errors.InputError, ValueError)
+    assert issubclass(errors.SpecError, errors.InputError)
+    assert issubclass(errors.IdentifiabilityError, errors.ProblemError)
+    for cls in (errors.IdentifiabilityWarning, errors.FitQualityWarning,
+                errors.WeakParameterWarning, errors.PlausibilityWarning, errors.GaugeWarning,
+                errors.ChainWarning):
+        assert issubclass(cls, CalibWarning) and not issubclass(cls, errors.CalibError)
+    assert issubclass(CalibWarning, UserWarning)
+    spec = errors.SpecError("arm.toml:3: data.bags: missing", path="arm.toml", key="data.bags",
+                            line=3)
+    assert (str(spec), spec.path, spec.key, spec.line) == (
+        "arm.toml:3: data.bags: missing", "arm.toml", "data.bags", 3)
+    bare = errors.SpecError("bad")
+    assert (bare.path, bare.key, bare.line) == (None, None, None)
+    report = object()
+    weak = errors.IdentifiabilityError("T_ba.z undetermined", report)
+    assert str(weak) == "T_ba.z undetermined" and weak.report is report
+    assert errors.IdentifiabilityError("x").report is None
+    failed = errors.SolveFailed("no convergence", {"iter_count": 3000})
+    assert str(failed) == "no convergence" and failed.stats == {"iter_count": 3000}
+    assert errors.SolveFailed("no convergence").stats == {}
+
+
+def test_a_warning_is_attributed_to_the_caller_stacklevel_frames_up() -> None:
+    """Outside a collector, ``warn(stacklevel=k)`` is ``warnings.warn`` from the caller's
+    view: k = 1 the line calling warn, k = 2 the line calling that function; its category;
+    inside one, a Notice of the category whose str is the message."""
+    import inspect
+
+    from casadi_calib.errors import FitQualityWarning, Notice
+
+    def library(level: int) -> None:
+        warn("where", FitQualityWarning, stacklevel=level)
+
+    here = inspect.currentframe()
+    assert here is not None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        library(1)
+        line_2 = here.f_lineno + 1
+        library(2)
+    assert [w.category for w in caught] == [FitQualityWarning, FitQualityWarning]
+    assert caught[0].lineno == library.__code__.co_firstlineno + 1
+    assert caught[1].lineno == line_2
+    with collecting() as sink:
+        warn("kept", FitQualityWarning)
+        warn("plain")
+    assert sink == [Notice(FitQualityWarning, "kept"), Notice(CalibWarning, "plain")]
+    assert str(sink[0]) == "kept"
+    with warnings.catch_warnings(record=True) as after:
+        warnings.simplefilter("always")
+        warn("again")
+    assert len(after) == 1  # the collector is gone after its block
