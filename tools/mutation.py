@@ -247,7 +247,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/markers": ("tests/simulate/test_layouts.py",),
     "simulate/motion": ("tests/simulate/test_simulate.py",),
     "simulate/procedures": ("tests/simulate/test_simulate.py",),
-    "simulate/sensors": ("tests/simulate/test_simulate.py", "tests/io/test_noise.py"),
+    "simulate/sensors": ("tests/simulate/test_sensors.py", "tests/simulate/test_simulate.py",
+                         "tests/io/test_noise.py"),
     "simulate/write": ("tests/simulate/test_simulate.py",),
 }
 
