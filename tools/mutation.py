@@ -74,7 +74,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "verify/__init__": ("tests/verify/test_verify.py",),
     # test_verify.py solves an old calibration first (a minute a run)
     "verify/compare": ("tests/verify/test_compare.py",),
-    "verify/plan": ("tests/verify/test_verify.py",),
+    "verify/plan": ("tests/verify/test_plan.py", "tests/verify/test_verify.py"),
     "verify/run": ("tests/verify/test_verify.py",),
     "verify/write": ("tests/verify/test_verify.py",),
     "calibrations/validation": ("tests/calibrations/test_validation.py",
