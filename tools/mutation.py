@@ -245,7 +245,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/lab": ("tests/simulate/test_layouts.py",),
     "simulate/layouts": ("tests/simulate/test_layouts.py",),
     "simulate/markers": ("tests/simulate/test_layouts.py",),
-    "simulate/motion": ("tests/simulate/test_simulate.py",),
+    "simulate/motion": ("tests/simulate/test_motion.py", "tests/simulate/test_simulate.py"),
     "simulate/procedures": ("tests/simulate/test_simulate.py",),
     "simulate/sensors": ("tests/simulate/test_sensors.py", "tests/simulate/test_simulate.py",
                          "tests/io/test_noise.py"),
