@@ -42,7 +42,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "demo": ("tests/test_demo.py",),
     "errors": ("tests/test_errors.py", "tests/problem_file/test_spec.py",
                "tests/io/test_bag_errors.py", "tests/engine/test_solve.py"),
-    "outputs/folders": ("tests/test_batch.py",),
+    # test_batch.py (whole solves) left out: test_folders.py writes the folders itself
+    "outputs/folders": ("tests/outputs/test_folders.py",),
     "outputs/json_data": ("tests/outputs/test_json.py", "tests/test_batch.py"),
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
     "robot/gravity": ("tests/robot/test_gravity.py",
