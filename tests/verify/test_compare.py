@@ -220,3 +220,21 @@ def test_a_transform_s_translation_and_rotation_are_its_norms() -> None:
     one = _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
                 {"x": 1e-4, "y": None, "z": None, "rx": 1e-4, "ry": 1e-4, "rz": 1e-4})
     assert "T.translation" not in {c.label for c in compare(["T"], {"T": one}, {"T": one}, TOL)}
+
+
+def test_missing_estimates_and_undetermined_components_keep_what_is_known() -> None:
+    """An estimate missing from either result is skipped, not the ones after it; an
+    undetermined component keeps its values and the sigma that is known; a unit of its own
+    is shown unscaled."""
+    old = {"v": {"value": {"a": 1.0, "b": 2.0}, "std": {"a": None, "b": 0.1}, "unit": "m"}}
+    new = {"v": {"value": {"a": 1.5, "b": 2.5}, "std": {"a": 0.2, "b": None}, "unit": "m"}}
+    got = {c.label: c for c in compare(["absent", "v"], old, new, TOL)}
+    a, b = got["v.a"], got["v.b"]
+    assert (a.old, a.new, a.sigma_old, a.sigma_new, a.sigma) == (1.0, 1.5, None, 0.2, None)
+    assert (b.old, b.new, b.sigma_old, b.sigma_new, b.sigma) == (2.0, 2.5, 0.1, None, None)
+    assert a.change == 0.5 and not a.moved and a.too_weak
+    own = _change(unit="1", change=0.25, sigma=0.5, tolerance=0.0, threshold=1.5,
+                  detectable=1.5).as_dict()
+    assert own["shown_unit"] == "1"
+    assert own["shown"] == {"change": 0.25, "sigma": 0.5, "tolerance": 0.0, "threshold": 1.5,
+                            "detectable": 1.5}
