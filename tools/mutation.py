@@ -37,7 +37,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # tests that exercise it: its own first, cheap targeted ones where they exist
     "__init__": ("tests/test_api.py", "tests/test_batch.py"),
     "batch": ("tests/test_batch.py", "tests/outputs/test_report.py"),
-    "check": ("tests/test_cli.py",),
+    # test_cli.py (the command on whole problems, 70 s a mutant) left out
+    "check": ("tests/test_check.py",),
     "cli": ("tests/test_cli.py", "tests/plan/test_plan.py", "tests/simulate/test_layouts.py"),
     "demo": ("tests/test_demo.py",),
     "errors": ("tests/test_errors.py", "tests/problem_file/test_spec.py",
