@@ -236,7 +236,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "plan/check": ("tests/plan/test_plan.py",),
     # test_plan.py plans the bundled arm (about 40 s a mutant)
     "plan/design": ("tests/plan/test_design.py",),
-    "plan/write": ("tests/plan/test_write.py", "tests/plan/test_plan.py"),
+    "plan/write": ("tests/plan/test_write.py",),  # test_plan.py: 40 s a mutant
     "simulate/__init__": ("tests/simulate/test_simulate.py",),
     "simulate/config": ("tests/simulate/test_simulate.py",),
     "simulate/encode": ("tests/io/test_decode.py",),
