@@ -262,3 +262,57 @@ def test_the_prior_s_information_and_the_equality_constraints_jacobian() -> None
     want = [(T0 @ pin.exp6(pin.Motion(h * e)).homogeneous)[2, 3]
             - (T0 @ pin.exp6(pin.Motion(-h * e)).homogeneous)[2, 3] for e in np.eye(6)]
     np.testing.assert_allclose(G, [np.array(want) / (2 * h)], rtol=1e-6, atol=1e-9)
+
+
+def test_a_numerically_dependent_constraint_row_is_not_a_constraint() -> None:
+    """Singular values 1e6 and 1e-5: the second is below 1e-10 of the largest, so the rank is
+    1 and the null space keeps the second direction."""
+    Z = design._null_space(np.array([[1e6, 0.0], [0.0, 1e-5]]), 2)
+    assert Z.shape == (2, 1)
+    np.testing.assert_allclose(np.abs(Z[:, 0]), [0.0, 1.0], atol=1e-15)
+
+
+def test_constraints_and_priors_where_no_candidate_looks() -> None:
+    """A component no candidate sees but a prior determines, and one held by an equality
+    constraint: the selector's scales and weights stay finite, no numpy warning (a division by
+    a zero variance), finite gains, and the design picks the informative candidates."""
+    import warnings
+
+    rng = np.random.default_rng(8)
+    J = np.zeros((8, 2, 3))
+    J[:, :, :2] = rng.normal(size=(8, 2, 2))
+    J[5, :, :2] *= 10.0  # the one to take first
+    prior = np.diag([0.0, 0.0, 1.0])  # the third component: its prior only
+    info = Information(("b.x", "b.y", "b.z"), J, prior, np.zeros((0, 3)))
+    held = Information(("b.x", "b.y", "b.z"), J, np.zeros((3, 3)), np.array([[0.0, 0.0, 1.0]]))
+    for one in (info, held):
+        for criterion in ("A", "D"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                s = Selector(one, criterion)  # type: ignore[arg-type]
+                gains = s.gains(s.information([]))
+            assert np.all(np.isfinite(s.A)) and np.all(np.isfinite(s.R))
+            assert np.all(np.isfinite(gains)) and int(np.argmax(gains)) == 5
+
+
+def test_separation_below_one_unit() -> None:
+    q = np.array([[0.0], [0.3], [0.6], [2.0]])
+    np.testing.assert_array_equal(separation(q, 0.5)([0]), [False, False, True, True])
+
+
+def test_the_curve_beyond_k_grows_from_the_exchanged_set() -> None:
+    """The five candidates of the exchange test with k = 2: the best pair (3, 4), not
+    greedy's (0, 4), and the size-3 set of the curve is that pair plus one."""
+    J = np.array([[[3.0, 3.0]], [[1.0, 0.0]], [[0.0, 1.0]], [[2.9, 3.1]], [[1.0, -1.0]]])
+    info = Information(("b.x", "b.y"), J, np.zeros((2, 2)), np.zeros((0, 2)))
+    got = select(info, 2, np.zeros((5, 1)), criterion="A", up_to=3).by_count
+    assert sorted(got[2]) == [3, 4] and got[3][:2] == got[2] and len(set(got[3])) == 3
+
+
+def test_two_opt_removes_what_the_nearest_neighbour_leaves() -> None:
+    """Nearest neighbour from home by hand (Chebyshev steps): q0 (1), q2 (2), q1 (3), q3 (6) =
+    12; 2-opt reverses the first three: q1 (3), q2 (3), q0 (2), q3 (3) = 11."""
+    q = np.array([[-1.0, 0.0], [0.0, 3.0], [-3.0, 1.0], [1.0, -3.0]])
+    assert path_length(q[[0, 2, 1, 3]], np.zeros(2)) == 12.0
+    assert path_order(q, np.zeros(2)) == [1, 2, 0, 3]
+    assert path_length(q[[1, 2, 0, 3]], np.zeros(2)) == 11.0
