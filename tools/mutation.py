@@ -37,20 +37,23 @@ MODULES: dict[str, tuple[str, ...]] = {
     # tests that exercise it: its own first, cheap targeted ones where they exist
     "__init__": ("tests/test_api.py", "tests/test_batch.py"),
     "batch": ("tests/test_batch.py", "tests/outputs/test_report.py"),
-    "check": ("tests/test_cli.py",),
+    # test_cli.py (the command on whole problems, 70 s a mutant) left out
+    "check": ("tests/test_check.py",),
     "cli": ("tests/test_cli.py", "tests/plan/test_plan.py", "tests/simulate/test_layouts.py"),
     "demo": ("tests/test_demo.py",),
-    "errors": ("tests/problem_file/test_spec.py", "tests/io/test_bag_errors.py",
-               "tests/engine/test_solve.py"),
-    "outputs/folders": ("tests/test_batch.py",),
+    "errors": ("tests/test_errors.py", "tests/problem_file/test_spec.py",
+               "tests/io/test_bag_errors.py", "tests/engine/test_solve.py"),
+    # test_batch.py (whole solves) left out: test_folders.py writes the folders itself
+    "outputs/folders": ("tests/outputs/test_folders.py",),
     "outputs/json_data": ("tests/outputs/test_json.py", "tests/test_batch.py"),
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
     "robot/gravity": ("tests/robot/test_gravity.py",
                       "tests/calibrations/test_kinematic_calibration.py"),
     "pipeline": ("tests/kinds/test_registry.py", "tests/test_batch.py",
                  "tests/simulate/test_layouts.py"),
-    "outputs/provenance": ("tests/engine/test_quality_estimated_noise.py", "tests/test_batch.py",
-                   "tests/outputs/test_report.py"),
+    # test_batch.py and test_report.py (whole solves) left out: test_provenance.py's stand-ins
+    "outputs/provenance": ("tests/outputs/test_provenance.py",
+                           "tests/engine/test_quality_estimated_noise.py"),
     "outputs/report": ("tests/outputs/test_report.py", "tests/test_cli.py"),
     "outputs/report_calibration": ("tests/outputs/test_report.py",),
     "robot/__init__": ("tests/robot/test_kinematics.py",),
@@ -61,7 +64,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                   "tests/simulate/test_joint_errors.py"),
     "outputs/svg": ("tests/outputs/test_svg.py", "tests/outputs/test_report.py"),
     "outputs/numbers": ("tests/outputs/test_numbers.py",),
-    "outputs/summary": ("tests/outputs/test_provenance.py", "tests/test_batch.py"),
+    "outputs/summary": ("tests/outputs/test_summary.py", "tests/outputs/test_provenance.py"),
     "records/__init__": ("tests/records/test_solved.py",),
     "records/estimates": ("tests/records/test_estimates.py", "tests/records/test_solved.py",
                           "tests/records/test_recording.py", "tests/records/test_no_any.py"),
@@ -71,8 +74,9 @@ MODULES: dict[str, tuple[str, ...]] = {
     "records/recording": ("tests/records/test_recording.py",),
     "records/solved": ("tests/records/test_solved.py", "tests/records/test_estimates.py"),
     "verify/__init__": ("tests/verify/test_verify.py",),
-    "verify/compare": ("tests/verify/test_verify.py",),
-    "verify/plan": ("tests/verify/test_verify.py",),
+    # test_verify.py solves an old calibration first (a minute a run)
+    "verify/compare": ("tests/verify/test_compare.py",),
+    "verify/plan": ("tests/verify/test_plan.py", "tests/verify/test_verify.py"),
     "verify/run": ("tests/verify/test_verify.py",),
     "verify/write": ("tests/verify/test_verify.py",),
     "calibrations/validation": ("tests/calibrations/test_validation.py",
@@ -213,7 +217,9 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_plan": ("tests/plan/test_plan.py",),
     "kinds/arm_verify": ("tests/verify/test_verify.py",),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
-    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py", "tests/simulate/test_layouts.py",
+    # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
+    # test_arm_samples.py read every path of read_samples
+    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py",
                            "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
     "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),
@@ -228,8 +234,9 @@ MODULES: dict[str, tuple[str, ...]] = {
     "plan/__init__": ("tests/plan/test_plan.py",),
     "plan/arm": ("tests/plan/test_plan.py",),
     "plan/check": ("tests/plan/test_plan.py",),
-    "plan/design": ("tests/plan/test_plan.py",),
-    "plan/write": ("tests/plan/test_plan.py",),
+    # test_plan.py plans the bundled arm (about 40 s a mutant)
+    "plan/design": ("tests/plan/test_design.py",),
+    "plan/write": ("tests/plan/test_write.py",),  # test_plan.py: 40 s a mutant
     "simulate/__init__": ("tests/simulate/test_simulate.py",),
     "simulate/config": ("tests/simulate/test_simulate.py",),
     "simulate/encode": ("tests/io/test_decode.py",),
@@ -240,9 +247,10 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/lab": ("tests/simulate/test_layouts.py",),
     "simulate/layouts": ("tests/simulate/test_layouts.py",),
     "simulate/markers": ("tests/simulate/test_layouts.py",),
-    "simulate/motion": ("tests/simulate/test_simulate.py",),
+    "simulate/motion": ("tests/simulate/test_motion.py", "tests/simulate/test_simulate.py"),
     "simulate/procedures": ("tests/simulate/test_simulate.py",),
-    "simulate/sensors": ("tests/simulate/test_simulate.py", "tests/io/test_noise.py"),
+    "simulate/sensors": ("tests/simulate/test_sensors.py", "tests/simulate/test_simulate.py",
+                         "tests/io/test_noise.py"),
     "simulate/write": ("tests/simulate/test_simulate.py",),
 }
 
