@@ -69,7 +69,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pinocchio as pin
 from scipy import stats
@@ -635,6 +634,8 @@ def arm_peers(arm: ArmModel, samples: Any, base: BaseExports, T_ba: np.ndarray,
     Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
     ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
     is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
+    import cv2  # the [bench] extra: only the full arm rows need it (--light and --pool do not)
+
     active = base.active_zero_pose
     raw = recorded_to_raw(samples.T_wb, np.eye(4) if active is None else np.asarray(active))
     assert base.zero_pose is not None
@@ -698,15 +699,9 @@ def yaw_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     truth = _json(root / "recordings" / "base_drive.truth.json")
     T_vb = inv(np.asarray(truth["T_bv"]))
     theta_true = float(np.arctan2(T_vb[1, 0], T_vb[0, 0]))
-    samples = samples_of(spec.path, "drive")
-    base = pose_stream(spec.path, "drive_bags", "base_topic")
-    t = base.t_ns - samples.time_offset_ns
-    inside = (t >= samples.windows[0, 0]) & (t < samples.windows[-1, 1])
-    T_wb0 = np.asarray(truth["static_poses"][0]["T_wb"])
-    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
-    xy = np.asarray(base.position)[inside, :2]
+    xy, heading, t, windows = drive_messages(spec.path, truth)
     one = yaw_bound(xy, heading)
-    per_leg = yaw_bound(xy, heading, legs_of(t[inside], samples.windows))
+    per_leg = yaw_bound(xy, heading, legs_of(t, windows))
     est = result["theta"]
     e = theta_true - float(est.value[0])
     var = float(np.asarray(est.covariance)[0, 0])
@@ -731,6 +726,41 @@ def force_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
                 status(s.results["force"]))
 
 
+def drive_messages(path: Path, truth: Mapping[str, Any]) -> tuple[np.ndarray, float, np.ndarray,
+                                                                   np.ndarray]:
+    """The drive recording of the problem at ``path`` as :func:`yaw_bound` takes it: the base
+    messages' positions x, y (N, 2) from the first static window to the last, the true heading
+    (rad, ``truth``: the recording's truth), the messages' stamps on the joints' clock (ns) and
+    the package's windows."""
+    samples = samples_of(path, "drive")
+    base = pose_stream(path, "drive_bags", "base_topic")
+    t = base.t_ns - samples.time_offset_ns
+    inside = (t >= samples.windows[0, 0]) & (t < samples.windows[-1, 1])
+    T_wb0 = np.asarray(truth["static_poses"][0]["T_wb"])
+    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
+    return np.asarray(base.position)[inside, :2], heading, t[inside], samples.windows
+
+
+def base_information(base_path: Path, T_vb: np.ndarray) -> np.ndarray:
+    """The base problem's information (3x3) on ``(theta_vb, r_v_bv x, y)`` (rad^-2, m^-2):
+    ``1 / yaw_bound`` of its drive on ONE line (the simulator drives every leg along one
+    heading and one line, and the base's yaw fit makes collinear drives joined by a stop one
+    line, :mod:`casadi_calib.calibrations.base_yaw`; the per-leg lines' bound has a heading
+    and an offset per leg the fit does not estimate) and ``inv(centre_bound)`` of its
+    rotation (``T_vb`` the truth); the two recordings share no unknown."""
+    root = base_path.parent
+    rotation = samples_of(base_path, "rotation")
+    rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
+    rot_holds = match(rotation.windows, rot_truth["static_poses"])
+    centre = centre_bound([np.asarray(h["T_wv"]) for h in rot_holds], rotation.n, T_vb[:3, 3])
+    xy, heading, _, _ = drive_messages(
+        base_path, _json(root / "recordings" / "base_drive.truth.json"))
+    info = np.zeros((3, 3))
+    info[0, 0] = 1.0 / yaw_bound(xy, heading)
+    info[1:, 1:] = np.linalg.inv(centre)
+    return info
+
+
 def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     """The whole_robot problem (base and arm in one solve) against the joint bound
     (:func:`joint_bound`); ``heldout`` carries (joint solve s, base + arm solves s)."""
@@ -741,23 +771,7 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     spec, T_ba, T_et, T_vb = lab.spec, lab.T_ba, lab.T_et, lab.T_vb
     joints, samples, tool_t, n_base = lab.joints, lab.samples, lab.tool_t, lab.n_base
     holds, prior, A = lab.holds, lab.prior, lab.A
-    # the base's information on (theta_vb, r_v_bv x, y): its recordings' bounds
-    rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
-    rotation = samples_of(base_path, "rotation")
-    rot_holds = match(rotation.windows, rot_truth["static_poses"])
-    centre = centre_bound([np.asarray(h["T_wv"]) for h in rot_holds], rotation.n, T_vb[:3, 3])
-    drive_truth = _json(root / "recordings" / "base_drive.truth.json")
-    drive = samples_of(base_path, "drive")
-    base = pose_stream(base_path, "drive_bags", "base_topic")
-    t = base.t_ns - drive.time_offset_ns
-    inside = (t >= drive.windows[0, 0]) & (t < drive.windows[-1, 1])
-    T_wb0 = np.asarray(drive_truth["static_poses"][0]["T_wb"])
-    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
-    yaw = yaw_bound(np.asarray(base.position)[inside, :2], heading,
-                    legs_of(t[inside], drive.windows))
-    info = np.zeros((3, 3))
-    info[0, 0] = 1.0 / yaw
-    info[1:, 1:] = np.linalg.inv(centre)
+    info = base_information(base_path, T_vb)
     still = {tuple(np.round(np.asarray(h["T_wv"], dtype=float), 9).ravel()) for h in holds}
     if len(still) != 1:
         raise RuntimeError(f"bench: the base is at {len(still)} poses in the arm's recording; "
