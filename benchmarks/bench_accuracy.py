@@ -261,7 +261,7 @@ def joint_bound(
     arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
     holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
     n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
-    base_information: np.ndarray, shared_base: bool = True,
+    base_information: np.ndarray | None, shared_base: bool = True,
 ) -> np.ndarray:
     """CRLB (12, 12) of ``T_ba``, ``T_et`` when the base's ``theta_vb``, ``r_v_bv`` x, y are
     unknown too: the arm's windows as :func:`arm_bound` (``T_vb = [C_z(theta), r]`` perturbed
@@ -275,11 +275,14 @@ def joint_bound(
     every window, its messages in the windows its data (``n_base.sum() / sigma^2`` per axis),
     each window's tool residual through it. False: each window's base mean taken as a measured
     input whose noise enters that window's residual only (the per-window model the sequential
-    arm and issue 32's first joint solve use; a looser bound, not the generative model's)."""
+    arm and issue 32's first joint solve use; a looser bound, not the generative model's).
+    ``base_information`` None: the three base parameters known (the arm recording's part of
+    the bound: through ``T_va = T_vb T_ba``, all the arm's data see, the arm's windows and the
+    base's recordings share no unknown, so the bound is this part plus the base's)."""
     nb = 6 if shared_base else 0
     F = np.zeros((15 + nb, 15 + nb))
     F[:12, :12] = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
-    F[12:15, 12:15] = base_information
+    F[12:15, 12:15] = 0.0 if base_information is None else base_information
     sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
     if shared_base:
         F[15:, 15:] = np.diag([n_base.sum() / sp**2] * 3 + [n_base.sum() / sr**2] * 3)
@@ -312,6 +315,10 @@ def joint_bound(
             var_m[6:12] = 0.0
         F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
     A_full = None if A is None else np.hstack([A, np.zeros((len(A), 3 + nb))])
+    if base_information is None:
+        keep = np.r_[0:12, 15 : 15 + nb]
+        F = F[np.ix_(keep, keep)]
+        A_full = None if A_full is None else A_full[:, keep]
     return reduced_inverse(F, A_full)[:12, :12]
 
 
@@ -408,6 +415,9 @@ class Draw:
     """Arm: the bound on every message of each matched hold (all the still messages)."""
     still_share: float | None = None
     """Arm: tool messages used over those recorded while the robot stands still."""
+    arm_part_bound: np.ndarray | None = None
+    """whole_robot: ``bound``'s part from the arm's recording (the base's three parameters
+    known, :func:`joint_bound`); the rest is the base recordings'."""
     plain: np.ndarray | None = None
     """Arm: the reported covariance without the unmodelled error's t factor (issue 28)."""
     plain_nees: float | None = None
@@ -793,11 +803,21 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     draw = Draw(e, P, bound, nees, dof, status(result),
                 per_window_bound=joint_bound(*args, shared_base=False))
     draw.heldout = (float(s.time_s), float(solved["base"].time_s + solved["arm"].time_s))
+    # T_ba = T_vb^-1 T_va: its error through the base's estimate (T_va true) and through the
+    # arm's (T_vb true), from independent recordings, and the bound's part of each
+    theta = float(np.ravel(result["theta"].value)[0])
+    T_vb_hat = np.eye(4)
+    T_vb_hat[:2, :2] = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
+    T_vb_hat[:3, 3] = np.ravel(result["r_v_bv"].value)
+    T_va = T_vb @ T_ba
+    via_base = log6(inv(inv(T_vb_hat) @ T_va) @ T_ba)
+    via_arm = log6(inv(inv(T_vb) @ T_vb_hat @ T_ba_hat) @ T_ba)
+    draw.arm_part_bound = joint_bound(*args[:-1], None)
     # the sequential arm of the same draw against the same joint bound
     arm_result = solved["arm"].results["arm"]
     e_seq = np.r_[log6(inv(arm_result["T_ba"].value) @ T_ba),
                   log6(inv(arm_result["T_et"].value) @ T_et)]
-    draw.peers = {"sequential": e_seq}
+    draw.peers = {"sequential": e_seq, "T_ba via base": via_base, "T_ba via arm": via_arm}
     return draw
 
 
@@ -818,6 +838,38 @@ def robot_rows(draws: Sequence[Draw]) -> list[str]:
                 f"{np.median(times[:, 0]):.3f} s; base + arm solves: median "
                 f"{np.median(times[:, 1]):.3f} s; ratio of medians "
                 f"{np.median(times[:, 0]) / np.median(times[:, 1]):.2f})")
+    return rows
+
+
+def split_rows(draws: Sequence[Draw]) -> list[str]:
+    """T_ba's error split (``T_ba = T_vb^-1 T_va``): through the base's ``(theta_vb,
+    r_v_bv)`` (the base recordings) and through ``T_va`` (the arm's), each RMSE over its part
+    of the bound, with a 95 % interval from the draws resampled; their correlation
+    ``mean(e_arm . e_base) / sqrt(MSE_arm MSE_base)`` (zero in expectation: independent
+    recordings); and ``sqrt((MSE_arm + MSE_base) / CRLB)``, the RMSE / bound without that
+    cross term's Monte Carlo noise."""
+    rows = []
+    pick = np.random.default_rng(0).integers(0, len(draws), (2000, len(draws)))
+    for group in ("T_ba position", "T_ba rotation"):
+        idx, unit = ARM_GROUPS[group]
+        arm = np.array([np.trace(d.arm_part_bound[idx, idx]) for d in draws
+                        if d.arm_part_bound is not None])
+        if len(arm) != len(draws):
+            return []
+        total = np.array([np.trace(d.bound[idx, idx]) for d in draws])
+        base = total - arm
+        ea = np.array([d.peers["T_ba via arm"][idx] for d in draws])
+        eb = np.array([d.peers["T_ba via base"][idx] for d in draws])
+        sa, sb = np.sum(ea**2, 1), np.sum(eb**2, 1)
+
+        def ratio(sq: np.ndarray, crlb: np.ndarray) -> str:
+            lo, hi = np.percentile(np.sqrt(sq[pick].mean(1) / crlb[pick].mean(1)), [2.5, 97.5])
+            return f"{np.sqrt(sq.mean() / crlb.mean()):.3f} ({lo:.2f} - {hi:.2f})"
+
+        corr = np.mean(np.sum(ea * eb, 1)) / np.sqrt(sa.mean() * sb.mean())
+        rows.append(f"| {group} | {1e3 * np.sqrt(arm.mean()):.4f} {unit} | {ratio(sa, arm)} | "
+                    f"{1e3 * np.sqrt(base.mean()):.4f} {unit} | {ratio(sb, base)} | "
+                    f"{corr:+.3f} | {ratio(sa + sb, total)} |")
     return rows
 
 
@@ -1041,6 +1093,13 @@ def main() -> None:
         print("|---|---|---:|---:|---:|---:|---:|")
         print("\n".join(f"| whole_robot | {r[2:]}" if r.startswith("| ") else r
                         for r in robot_rows(results["whole_robot"])))
+        split = split_rows(results["whole_robot"])
+        if split:
+            print("\n| T_ba's error | sqrt(CRLB), arm's part | through T_va: RMSE / it | "
+                  "sqrt(CRLB), base's part | through theta_vb, r_v_bv: RMSE / it | their "
+                  "correlation | both parts' MSE / CRLB, sqrt |")
+            print("|---|---:|---:|---:|---:|---:|---:|")
+            print("\n".join(split))
     rows = [r for kind in evaluated if results[kind] and kind != "whole_robot"
             for r in model_error_rows(kind, results[kind])]
     if rows:

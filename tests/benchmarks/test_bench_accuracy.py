@@ -35,3 +35,44 @@ def test_the_joint_bound_takes_the_base_fits_information_on_its_three_parameters
     P_r = np.asarray(solved.results["centre"]["r_v_bv"].covariance)[:2, :2]
     ratios = np.linalg.eigvals(np.linalg.solve(info[1:, 1:], np.linalg.inv(P_r))).real
     assert np.all((lo < ratios) & (ratios < hi))
+
+
+def test_the_joint_bound_is_its_arm_part_plus_the_base_information_through_T_ba() -> None:
+    """``T_ba = T_vb^-1 T_va``: the arm's windows inform ``T_va`` alone (a still base), the
+    base's recordings ``T_vb``, so the joint bound of ``T_ba`` is its bound with the base known
+    plus ``G I_base^-1 G^T``, ``G`` the derivative of ``T_ba``'s right perturbation with
+    respect to ``(theta_vb, r_v_bv x, y)`` at fixed ``T_va`` (central differences here)."""
+    joints = [f"{j}_joint" for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1",
+                                     "wrist_2", "wrist_3")]
+    # poses of the bundled example's size (m, rad)
+    T_ba = bench.exp6(np.array([0.306, -0.042, 0.554, 0.004, -0.003, 1.583]))
+    T_et = bench.exp6(np.array([0.003, 0.022, 0.175, 0.01, -0.008, 0.02]))
+    T_vb = bench.exp6(np.array([-0.039, 0.026, -0.32, 0.0, 0.0, -0.035]))
+    T_wv = bench.exp6(np.array([1.5, -0.8, 0.32, 0.0, 0.0, 0.435]))
+    rng = np.random.default_rng(3)
+    holds = [{"joints": dict(zip(joints, rng.uniform(-1.2, 1.2, len(joints)), strict=True)),
+              "T_wv": T_wv} for _ in range(6)]
+    n = np.full(len(holds), 150)
+    info = np.diag([1 / 4e-5**2, 1 / 2e-5**2, 1 / 1.5e-5**2])
+    args = (bench.ArmModel(joints), T_ba, T_et, T_vb, holds, joints, n, n, n // 2,
+            np.full(12, np.inf), None)
+    total = bench.joint_bound(*args, info)
+    arm = bench.joint_bound(*args, None)
+    theta = np.arctan2(T_vb[1, 0], T_vb[0, 0])
+
+    def T_ba_of(d: np.ndarray) -> np.ndarray:
+        c, s = np.cos(theta + d[0]), np.sin(theta + d[0])
+        T = np.eye(4)
+        T[:2, :2] = [[c, -s], [s, c]]
+        T[:3, 3] = T_vb[:3, 3] + np.r_[d[1], d[2], 0.0]
+        return bench.log6(bench.inv(T_ba) @ bench.inv(T) @ T_vb @ T_ba)
+
+    G = bench.jacobian(T_ba_of, 3)
+    base = G @ np.linalg.inv(info) @ G.T
+    assert np.trace(base[:3, :3]) > 0.3 * np.trace(arm[:3, :3])  # a part of its size
+    expected = arm[:6, :6] + base
+    np.testing.assert_allclose(total[:6, :6], expected, rtol=1e-5,
+                               atol=1e-6 * np.abs(total[:6, :6]).max())
+    # T_et is seen from the tool alone: the base's information leaves it as it is
+    np.testing.assert_allclose(total[6:, 6:], arm[6:, 6:], rtol=1e-5,
+                               atol=1e-6 * np.abs(total[6:, 6:]).max())
