@@ -69,7 +69,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pinocchio as pin
 from scipy import stats
@@ -262,7 +261,7 @@ def joint_bound(
     arm: ArmModel, T_ba: np.ndarray, T_et: np.ndarray, T_vb: np.ndarray,
     holds: Sequence[Mapping[str, Any]], joints: Sequence[str], n_tool: np.ndarray,
     n_base: np.ndarray, n_joint: np.ndarray, prior_sigma: np.ndarray, A: np.ndarray | None,
-    base_information: np.ndarray, shared_base: bool = True,
+    base_information: np.ndarray | None, shared_base: bool = True,
 ) -> np.ndarray:
     """CRLB (12, 12) of ``T_ba``, ``T_et`` when the base's ``theta_vb``, ``r_v_bv`` x, y are
     unknown too: the arm's windows as :func:`arm_bound` (``T_vb = [C_z(theta), r]`` perturbed
@@ -276,11 +275,14 @@ def joint_bound(
     every window, its messages in the windows its data (``n_base.sum() / sigma^2`` per axis),
     each window's tool residual through it. False: each window's base mean taken as a measured
     input whose noise enters that window's residual only (the per-window model the sequential
-    arm and issue 32's first joint solve use; a looser bound, not the generative model's)."""
+    arm and issue 32's first joint solve use; a looser bound, not the generative model's).
+    ``base_information`` None: the three base parameters known (the arm recording's part of
+    the bound: through ``T_va = T_vb T_ba``, all the arm's data see, the arm's windows and the
+    base's recordings share no unknown, so the bound is this part plus the base's)."""
     nb = 6 if shared_base else 0
     F = np.zeros((15 + nb, 15 + nb))
     F[:12, :12] = np.diag(1.0 / np.asarray(prior_sigma) ** 2)
-    F[12:15, 12:15] = base_information
+    F[12:15, 12:15] = 0.0 if base_information is None else base_information
     sp, sr, sq = TRUE.position_noise_m, TRUE.rotation_noise_rad, TRUE.joint_noise_rad
     if shared_base:
         F[15:, 15:] = np.diag([n_base.sum() / sp**2] * 3 + [n_base.sum() / sr**2] * 3)
@@ -313,6 +315,10 @@ def joint_bound(
             var_m[6:12] = 0.0
         F += J_th.T @ np.linalg.solve(J_m @ np.diag(var_m) @ J_m.T, J_th)
     A_full = None if A is None else np.hstack([A, np.zeros((len(A), 3 + nb))])
+    if base_information is None:
+        keep = np.r_[0:12, 15 : 15 + nb]
+        F = F[np.ix_(keep, keep)]
+        A_full = None if A_full is None else A_full[:, keep]
     return reduced_inverse(F, A_full)[:12, :12]
 
 
@@ -409,6 +415,9 @@ class Draw:
     """Arm: the bound on every message of each matched hold (all the still messages)."""
     still_share: float | None = None
     """Arm: tool messages used over those recorded while the robot stands still."""
+    arm_part_bound: np.ndarray | None = None
+    """whole_robot: ``bound``'s part from the arm's recording (the base's three parameters
+    known, :func:`joint_bound`); the rest is the base recordings'."""
     plain: np.ndarray | None = None
     """Arm: the reported covariance without the unmodelled error's t factor (issue 28)."""
     plain_nees: float | None = None
@@ -635,6 +644,8 @@ def arm_peers(arm: ArmModel, samples: Any, base: BaseExports, T_ba: np.ndarray,
     Hand-eye ``AX = XB`` with target = {b} (fixed to the arm's base while the base stands):
     ``gripper2base = T_ae,i``, ``target2cam = T_tb,i``, ``cam2gripper = T_et``; then ``T_ba``
     is the SE(3) mean of ``T_bt,i T_te T_ea,i``."""
+    import cv2  # the [bench] extra: only the full arm rows need it (--light and --pool do not)
+
     active = base.active_zero_pose
     raw = recorded_to_raw(samples.T_wb, np.eye(4) if active is None else np.asarray(active))
     assert base.zero_pose is not None
@@ -698,15 +709,9 @@ def yaw_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     truth = _json(root / "recordings" / "base_drive.truth.json")
     T_vb = inv(np.asarray(truth["T_bv"]))
     theta_true = float(np.arctan2(T_vb[1, 0], T_vb[0, 0]))
-    samples = samples_of(spec.path, "drive")
-    base = pose_stream(spec.path, "drive_bags", "base_topic")
-    t = base.t_ns - samples.time_offset_ns
-    inside = (t >= samples.windows[0, 0]) & (t < samples.windows[-1, 1])
-    T_wb0 = np.asarray(truth["static_poses"][0]["T_wb"])
-    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
-    xy = np.asarray(base.position)[inside, :2]
+    xy, heading, t, windows = drive_messages(spec.path, truth)
     one = yaw_bound(xy, heading)
-    per_leg = yaw_bound(xy, heading, legs_of(t[inside], samples.windows))
+    per_leg = yaw_bound(xy, heading, legs_of(t, windows))
     est = result["theta"]
     e = theta_true - float(est.value[0])
     var = float(np.asarray(est.covariance)[0, 0])
@@ -731,6 +736,41 @@ def force_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
                 status(s.results["force"]))
 
 
+def drive_messages(path: Path, truth: Mapping[str, Any]) -> tuple[np.ndarray, float, np.ndarray,
+                                                                   np.ndarray]:
+    """The drive recording of the problem at ``path`` as :func:`yaw_bound` takes it: the base
+    messages' positions x, y (N, 2) from the first static window to the last, the true heading
+    (rad, ``truth``: the recording's truth), the messages' stamps on the joints' clock (ns) and
+    the package's windows."""
+    samples = samples_of(path, "drive")
+    base = pose_stream(path, "drive_bags", "base_topic")
+    t = base.t_ns - samples.time_offset_ns
+    inside = (t >= samples.windows[0, 0]) & (t < samples.windows[-1, 1])
+    T_wb0 = np.asarray(truth["static_poses"][0]["T_wb"])
+    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
+    return np.asarray(base.position)[inside, :2], heading, t[inside], samples.windows
+
+
+def base_information(base_path: Path, T_vb: np.ndarray) -> np.ndarray:
+    """The base problem's information (3x3) on ``(theta_vb, r_v_bv x, y)`` (rad^-2, m^-2):
+    ``1 / yaw_bound`` of its drive on ONE line (the simulator drives every leg along one
+    heading and one line, and the base's yaw fit makes collinear drives joined by a stop one
+    line, :mod:`casadi_calib.calibrations.base_yaw`; the per-leg lines' bound has a heading
+    and an offset per leg the fit does not estimate) and ``inv(centre_bound)`` of its
+    rotation (``T_vb`` the truth); the two recordings share no unknown."""
+    root = base_path.parent
+    rotation = samples_of(base_path, "rotation")
+    rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
+    rot_holds = match(rotation.windows, rot_truth["static_poses"])
+    centre = centre_bound([np.asarray(h["T_wv"]) for h in rot_holds], rotation.n, T_vb[:3, 3])
+    xy, heading, _, _ = drive_messages(
+        base_path, _json(root / "recordings" / "base_drive.truth.json"))
+    info = np.zeros((3, 3))
+    info[0, 0] = 1.0 / yaw_bound(xy, heading)
+    info[1:, 1:] = np.linalg.inv(centre)
+    return info
+
+
 def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     """The whole_robot problem (base and arm in one solve) against the joint bound
     (:func:`joint_bound`); ``heldout`` carries (joint solve s, base + arm solves s)."""
@@ -741,23 +781,7 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     spec, T_ba, T_et, T_vb = lab.spec, lab.T_ba, lab.T_et, lab.T_vb
     joints, samples, tool_t, n_base = lab.joints, lab.samples, lab.tool_t, lab.n_base
     holds, prior, A = lab.holds, lab.prior, lab.A
-    # the base's information on (theta_vb, r_v_bv x, y): its recordings' bounds
-    rot_truth = _json(root / "recordings" / "base_rotation.truth.json")
-    rotation = samples_of(base_path, "rotation")
-    rot_holds = match(rotation.windows, rot_truth["static_poses"])
-    centre = centre_bound([np.asarray(h["T_wv"]) for h in rot_holds], rotation.n, T_vb[:3, 3])
-    drive_truth = _json(root / "recordings" / "base_drive.truth.json")
-    drive = samples_of(base_path, "drive")
-    base = pose_stream(base_path, "drive_bags", "base_topic")
-    t = base.t_ns - drive.time_offset_ns
-    inside = (t >= drive.windows[0, 0]) & (t < drive.windows[-1, 1])
-    T_wb0 = np.asarray(drive_truth["static_poses"][0]["T_wb"])
-    heading = float(np.arctan2(T_wb0[1, 0], T_wb0[0, 0]))
-    yaw = yaw_bound(np.asarray(base.position)[inside, :2], heading,
-                    legs_of(t[inside], drive.windows))
-    info = np.zeros((3, 3))
-    info[0, 0] = 1.0 / yaw
-    info[1:, 1:] = np.linalg.inv(centre)
+    info = base_information(base_path, T_vb)
     still = {tuple(np.round(np.asarray(h["T_wv"], dtype=float), 9).ravel()) for h in holds}
     if len(still) != 1:
         raise RuntimeError(f"bench: the base is at {len(still)} poses in the arm's recording; "
@@ -779,11 +803,21 @@ def robot_draw(root: Path, solved: Mapping[str, Any]) -> Draw:
     draw = Draw(e, P, bound, nees, dof, status(result),
                 per_window_bound=joint_bound(*args, shared_base=False))
     draw.heldout = (float(s.time_s), float(solved["base"].time_s + solved["arm"].time_s))
+    # T_ba = T_vb^-1 T_va: its error through the base's estimate (T_va true) and through the
+    # arm's (T_vb true), from independent recordings, and the bound's part of each
+    theta = float(np.ravel(result["theta"].value)[0])
+    T_vb_hat = np.eye(4)
+    T_vb_hat[:2, :2] = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
+    T_vb_hat[:3, 3] = np.ravel(result["r_v_bv"].value)
+    T_va = T_vb @ T_ba
+    via_base = log6(inv(inv(T_vb_hat) @ T_va) @ T_ba)
+    via_arm = log6(inv(inv(T_vb) @ T_vb_hat @ T_ba_hat) @ T_ba)
+    draw.arm_part_bound = joint_bound(*args[:-1], None)
     # the sequential arm of the same draw against the same joint bound
     arm_result = solved["arm"].results["arm"]
     e_seq = np.r_[log6(inv(arm_result["T_ba"].value) @ T_ba),
                   log6(inv(arm_result["T_et"].value) @ T_et)]
-    draw.peers = {"sequential": e_seq}
+    draw.peers = {"sequential": e_seq, "T_ba via base": via_base, "T_ba via arm": via_arm}
     return draw
 
 
@@ -804,6 +838,38 @@ def robot_rows(draws: Sequence[Draw]) -> list[str]:
                 f"{np.median(times[:, 0]):.3f} s; base + arm solves: median "
                 f"{np.median(times[:, 1]):.3f} s; ratio of medians "
                 f"{np.median(times[:, 0]) / np.median(times[:, 1]):.2f})")
+    return rows
+
+
+def split_rows(draws: Sequence[Draw]) -> list[str]:
+    """T_ba's error split (``T_ba = T_vb^-1 T_va``): through the base's ``(theta_vb,
+    r_v_bv)`` (the base recordings) and through ``T_va`` (the arm's), each RMSE over its part
+    of the bound, with a 95 % interval from the draws resampled; their correlation
+    ``mean(e_arm . e_base) / sqrt(MSE_arm MSE_base)`` (zero in expectation: independent
+    recordings); and ``sqrt((MSE_arm + MSE_base) / CRLB)``, the RMSE / bound without that
+    cross term's Monte Carlo noise."""
+    rows = []
+    pick = np.random.default_rng(0).integers(0, len(draws), (2000, len(draws)))
+    for group in ("T_ba position", "T_ba rotation"):
+        idx, unit = ARM_GROUPS[group]
+        arm = np.array([np.trace(d.arm_part_bound[idx, idx]) for d in draws
+                        if d.arm_part_bound is not None])
+        if len(arm) != len(draws):
+            return []
+        total = np.array([np.trace(d.bound[idx, idx]) for d in draws])
+        base = total - arm
+        ea = np.array([d.peers["T_ba via arm"][idx] for d in draws])
+        eb = np.array([d.peers["T_ba via base"][idx] for d in draws])
+        sa, sb = np.sum(ea**2, 1), np.sum(eb**2, 1)
+
+        def ratio(sq: np.ndarray, crlb: np.ndarray) -> str:
+            lo, hi = np.percentile(np.sqrt(sq[pick].mean(1) / crlb[pick].mean(1)), [2.5, 97.5])
+            return f"{np.sqrt(sq.mean() / crlb.mean()):.3f} ({lo:.2f} - {hi:.2f})"
+
+        corr = np.mean(np.sum(ea * eb, 1)) / np.sqrt(sa.mean() * sb.mean())
+        rows.append(f"| {group} | {1e3 * np.sqrt(arm.mean()):.4f} {unit} | {ratio(sa, arm)} | "
+                    f"{1e3 * np.sqrt(base.mean()):.4f} {unit} | {ratio(sb, base)} | "
+                    f"{corr:+.3f} | {ratio(sa + sb, total)} |")
     return rows
 
 
@@ -1027,6 +1093,13 @@ def main() -> None:
         print("|---|---|---:|---:|---:|---:|---:|")
         print("\n".join(f"| whole_robot | {r[2:]}" if r.startswith("| ") else r
                         for r in robot_rows(results["whole_robot"])))
+        split = split_rows(results["whole_robot"])
+        if split:
+            print("\n| T_ba's error | sqrt(CRLB), arm's part | through T_va: RMSE / it | "
+                  "sqrt(CRLB), base's part | through theta_vb, r_v_bv: RMSE / it | their "
+                  "correlation | both parts' MSE / CRLB, sqrt |")
+            print("|---|---:|---:|---:|---:|---:|---:|")
+            print("\n".join(split))
     rows = [r for kind in evaluated if results[kind] and kind != "whole_robot"
             for r in model_error_rows(kind, results[kind])]
     if rows:
