@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import casadi_calib
@@ -143,8 +145,89 @@ def test_the_bundled_examples_are_what_the_generator_writes(tmp_path: Path) -> N
         if p.is_file() and p.name != "generate.py" and "__pycache__" not in p.parts
     )
     assert made == bundled
-    stale = [str(p) for p in made if (tmp_path / p).read_bytes() != (PROBLEMS / p).read_bytes()]
-    assert not stale, f"{stale} differ: regenerate with python problems/generate.py"
+    stale = [
+        f"{p}: {moved}" for p in made
+        if (moved := _first_difference(tmp_path / p, PROBLEMS / p)) is not None
+    ]
+    assert not stale, f"{stale}: regenerate with python problems/generate.py"
+
+
+def test_the_generated_files_are_compared_by_their_numbers(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    b.write_text('{"x": [0.3796496537842096, 2], "n": "tool"}')
+    a.write_text('{"x": [0.37964965378420973, 2], "n": "tool"}')  # the last bit: agree
+    assert _first_difference(a, b) is None
+    a.write_text('{"x": [0.3796496637842096, 2], "n": "tool"}')  # 1e-8 moved: named
+    assert _first_difference(a, b) == "number 0: 0.3796496637842096 against 0.3796496537842096"
+    a.write_text('{"x": [0.3796496537842096, 2], "n": "base"}')
+    assert _first_difference(a, b) == "the text differs (not only in numbers)"
+
+
+# Two CPUs or OpenBLAS kernels differ in the last bits of the simulator's numbers; the largest
+# such difference is a wheel's velocity, a 1 ms finite difference of a 32 rad angle: 2 ulp / 1 ms
+# = 7e-12 rad/s. 1e-9 is well above that and well below any change the generator could make
+# that a user would see (the simulated noise is 1e-4 to 1e-3; 1e-9 is 1 nm, 1 nrad).
+_RTOL = _ATOL = 1e-9
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+def _first_difference(made: Path, bundled: Path) -> str | None:
+    """The first number or text in which two generated files differ, or None when they agree."""
+    if made.suffix == ".bag":
+        return _first_difference_in_bags(made, bundled)
+    a, b = made.read_text(), bundled.read_text()
+    if _NUMBER.split(a) != _NUMBER.split(b):
+        return "the text differs (not only in numbers)"
+    return _first_difference_in_numbers(
+        [float(x) for x in _NUMBER.findall(a)], [float(x) for x in _NUMBER.findall(b)], "number"
+    )
+
+
+def _first_difference_in_numbers(a: list[float], b: list[float], what: str) -> str | None:
+    if len(a) != len(b):
+        return f"{len(a)} numbers against {len(b)}"
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        if not abs(x - y) <= _ATOL + _RTOL * abs(y):
+            return f"{what} {k}: {x!r} against {y!r}"
+    return None
+
+
+def _first_difference_in_bags(made: Path, bundled: Path) -> str | None:
+    """Topics, types, stamps and strings exactly; every float field within the tolerance."""
+    from rosbags.highlevel import AnyReader
+
+    def load(path: Path) -> list[tuple[str, str, int, list[object]]]:
+        with AnyReader([path]) as reader:
+            return [
+                (c.topic, c.msgtype, t, _leaves(reader.deserialize(raw, c.msgtype)))
+                for c, t, raw in reader.messages()
+            ]
+
+    a, b = load(made), load(bundled)
+    if len(a) != len(b):
+        return f"{len(a)} messages against {len(b)}"
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        if x[:3] != y[:3] or [v for v in x[3] if not isinstance(v, float)] != [
+            v for v in y[3] if not isinstance(v, float)
+        ]:
+            return f"message {k} ({y[0]}): topic, type, stamp or a non-float field differ"
+        floats = [[v for v in m[3] if isinstance(v, float)] for m in (x, y)]
+        moved = _first_difference_in_numbers(floats[0], floats[1], f"message {k} ({y[0]}) float")
+        if moved is not None:
+            return moved
+    return None
+
+
+def _leaves(message: object) -> list[object]:
+    """A deserialised message's fields, depth first: floats, ints, strings."""
+    if isinstance(message, np.ndarray):
+        return [float(v) if message.dtype.kind == "f" else v.item() for v in message.ravel()]
+    if isinstance(message, (list, tuple)):
+        return [leaf for item in message for leaf in _leaves(item)]
+    fields = getattr(message, "__dataclass_fields__", None)
+    if fields is None:
+        return [message]
+    return [leaf for name in fields for leaf in _leaves(getattr(message, name))]
 
 
 _KILLED_WRITER = """

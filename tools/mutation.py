@@ -76,7 +76,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "verify/__init__": ("tests/verify/test_verify.py",),
     # test_verify.py solves an old calibration first (a minute a run)
     "verify/compare": ("tests/verify/test_compare.py",),
-    "verify/plan": ("tests/verify/test_plan.py", "tests/verify/test_verify.py"),
+    "verify/plan": ("tests/verify/test_verify_plan.py", "tests/verify/test_verify.py"),
     "verify/run": ("tests/verify/test_verify.py",),
     "verify/write": ("tests/verify/test_verify.py",),
     "calibrations/validation": ("tests/calibrations/test_validation.py",
@@ -189,6 +189,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                                  "tests/verify/test_verify.py"),
     "problem_file/__init__": ("tests/problem_file/test_spec.py",),
     "io/progress": ("tests/io/test_progress.py", "tests/io/test_bags.py"),
+    "io/ros1": ("tests/io/test_ros1.py", "tests/io/test_bags.py"),
     "io/requests": ("tests/io/test_requests.py", "tests/io/test_bags.py",
                     "tests/io/test_bag_errors.py"),
     "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_thresholds.py"),
