@@ -49,6 +49,7 @@ from casadi_calib.problem_file.declarations import (
 )
 from casadi_calib.records.exports import exports_as
 from casadi_calib.records.recording import CorrelationRecord, OffsetSegment, SamplingRecord
+from casadi_calib.robot.kinematics import forward_kinematics
 from casadi_calib.robot.model import coordinate_names
 
 
@@ -151,11 +152,30 @@ def separate_recording(spec: ArmSpec, training: ArmSamples, other: ArmSamples) -
             f"same recording or session, already fitted; {SEPARATE}")
 
 
+def nominal_fk(model: Any, spec: ArmSpec) -> Callable[[np.ndarray], np.ndarray]:
+    """``T_ae(q)`` (N, 4, 4) of the model as the URDF gives it, for coordinates ``q`` (N, nv):
+    CasADi's virtual machine over the rows, nothing compiled."""
+    T_ae = forward_kinematics(model, spec.robot.ee, base=spec.robot.arm_base)
+
+    def fk(q: np.ndarray) -> np.ndarray:
+        Q = np.asarray(q, dtype=float).reshape(-1, int(model.nv))
+        out = np.asarray(T_ae.map(len(Q))(Q.T), dtype=float)
+        poses: np.ndarray = out.reshape(4, len(Q), 4).transpose(1, 0, 2)
+        return poses
+
+    return fk
+
+
 def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
-    coordinates in ``q_a``; ``record`` gets what result.json says of them."""
+    coordinates in ``q_a``; ``record`` gets what result.json says of them.
+
+    ``fk`` (``T_ae`` (N, 4, 4) of coordinates (N, nv)) aligns the clocks by the turning speed
+    (:func:`~casadi_calib.io.sampling.rotation_offset`); without it, the model's nominal forward
+    kinematics does (:func:`nominal_fk`), so that every caller (a solve, ``check``, a script's
+    ``Kind.samples``) cuts the same samples and sees the same clock-jump check."""
     if not spec.bags:
         raise DataError(f"{spec.path}: data: missing: nothing is recorded yet (a plan: "
                         f"casadi-calib plan {spec.path.name} --out DIR)")
@@ -185,6 +205,8 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
             warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
     joints = s["q"]
+    if fk is None and not point:
+        fk = nominal_fk(model, spec)
     if fixed:
         # the held coordinates join the read ones, in the model's order, standing still
         free = [c for c in coordinates if c not in fixed]

@@ -867,3 +867,44 @@ def test_a_still_base_s_test_uses_the_base_noise_s_dof() -> None:
     assert getattr(still_poses(T_wb, cov, 25.0)[2], "noise_dof", None) == 25.0
     spec.noise.sigma_position = 1e-3
     assert arm_samples.still_base_poses(spec, samples, T_wb, cov)[2] is None
+
+
+
+def test_kind_samples_align_the_clocks_as_the_solve_does() -> None:
+    """``Kind.samples`` (``check``, a lab's script) once aligned the clocks by the joints'
+    speed against the tool's, the solve by the turning speed of ``T_ae(q)``: two offsets (on
+    the bundled arm), two sets of samples, and a false clock-jump warning in 4 of 12 simulated
+    whole_robot draws. Both now give :func:`rotation_offset` of the end effector's rotations
+    by Pinocchio at the joint stamps against the tool's (relative to the base's), to the
+    nanosecond, and the same windows' means."""
+    from casadi_calib.kinds import kind_named
+    from casadi_calib.robot.model import to_pinocchio_q
+
+    spec: Any = load_problem(PROBLEMS / "arm.toml")
+    calibrator = arm_calibrator(spec)
+    model = calibrator.model
+    streams: dict[str, Any] = {}
+    read = common.read
+
+    def spy_read(*args: Any, **kwargs: Any) -> Any:
+        streams.update(out := read(*args, **kwargs))
+        return out
+
+    with mock.patch.object(arm_samples.common, "read", spy_read):
+        scripted = kind_named("arm").samples(spec)["arm"]
+    solved = read_samples(spec, model, None, calibrator.fk_poses)
+    joints = streams["q"]
+    data = model.createData()
+    ee, base = model.getFrameId(spec.robot.ee), model.getFrameId(spec.robot.arm_base)
+    quats = []
+    for q in joints.position:
+        pin.framesForwardKinematics(model, data, to_pinocchio_q(model, q))
+        quats.append(Rotation.from_matrix((data.oMf[base].inverse() * data.oMf[ee]).rotation)
+                     .as_quat())
+    fk_ae = PoseStream(joints.t_ns, np.zeros((len(joints), 3)), np.array(quats))
+    expected_ns, _ = rotation_offset(fk_ae, streams["tool"], streams["base"])
+    # the rotations agree to 1e-15 rad; the correlation's refined peak moves by nanoseconds
+    assert abs(scripted.time_offset_ns - expected_ns) <= 1000
+    assert scripted.time_offset_ns == solved.time_offset_ns
+    np.testing.assert_allclose(scripted.q_a, solved.q_a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(scripted.T_wt, solved.T_wt, rtol=0, atol=1e-12)
