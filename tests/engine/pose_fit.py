@@ -14,6 +14,15 @@ from casadi_calib.engine.residuals import Noise, Residual
 SIGMA = np.array([1e-3, 1e-3, 1e-3, 5e-3, 5e-3, 5e-3])  # m, rad
 
 
+def twist(xi: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix of the twist [v; w] (translation first): ``expm`` of it is the pose."""
+    v, w = xi[:3], xi[3:]
+    M = np.zeros((4, 4))
+    M[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+    M[:3, 3] = v
+    return M
+
+
 def flat(T: np.ndarray) -> np.ndarray:
     """(N, 4, 4) -> (N, 16), column-major per matrix as ca.reshape(d, 4, 4) reads it."""
     return np.asarray(T).transpose(0, 2, 1).reshape(len(T), 16)

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from casadi_calib.engine.layout import Layout
 from casadi_calib.engine.parameters import SE3Block, SO3Block, VectorBlock
 from casadi_calib.errors import InputError
+from tests.engine.pose_fit import twist
 
 C_NOMINAL = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
 T_NOMINAL = np.eye(4)
@@ -28,15 +29,6 @@ def layout() -> Layout:
         SO3Block("C", C_NOMINAL, axes=("rz", "rx")),
         SE3Block("T", T_NOMINAL, fixed=("z",)),
     ))
-
-
-def twist(xi: np.ndarray) -> np.ndarray:
-    """The 4x4 matrix of the twist [v; w] (translation first)."""
-    v, w = xi[:3], xi[3:]
-    M = np.zeros((4, 4))
-    M[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    M[:3, 3] = v
-    return M
 
 
 def test_slices_and_sizes_counted_by_hand() -> None:

@@ -20,18 +20,11 @@ from casadi_calib.engine.result import (
     describe_range,
 )
 from casadi_calib.engine.uncertainty import Identifiability, NullDirection
+from tests.engine.pose_fit import twist
 
 SE3 = ("x", "y", "z", "rx", "ry", "rz")
 LABELS = ("T.x", "T.y", "T.rx", "T.ry", "T.rz", "k.c")
 STD = np.array([1e-3, 2e-3, 0.01, 0.02, np.inf, 2e-6])
-
-
-def twist(xi: np.ndarray) -> np.ndarray:
-    v, w = xi[:3], xi[3:]
-    M = np.zeros((4, 4))
-    M[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    M[:3, 3] = v
-    return M
 
 
 def free_covariance() -> np.ndarray:
