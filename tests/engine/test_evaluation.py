@@ -334,7 +334,12 @@ def test_the_passes_report_the_residuals_of_the_evaluate_function_to_the_bit(
     start = {k: v @ lie.se3_exp(0.02 * np.ones(6)) for k, v in truth.items()}
     result = problem.solve(data, initial=start)
     (evaluator,) = made
-    assert evaluator.passes == result.iterations + 1 == len(values)
+    # one pass per point IPOPT asks for: each iteration's, and a trial step it rejects (how
+    # many depends on the last bits, so on the OpenBLAS kernel); the reports add none, so no
+    # point is evaluated twice
+    passes = evaluator.passes
+    assert passes == len(values) >= result.iterations + 1
+    assert len({v.tobytes() for v in values}) == passes
     one = problem._term("tool", True).evaluate.map(n)  # the virtual machine's, sample by sample
 
     def evaluated(V: np.ndarray) -> list[np.ndarray]:
@@ -353,12 +358,12 @@ def test_the_passes_report_the_residuals_of_the_evaluate_function_to_the_bit(
     assert np.any(got.weights < 1)  # the loss's weights, not all ones
     x, nominal = 0.01 * rng.normal(size=problem.layout.nx), problem.layout.nominal_vector()
     report = evaluator.report(x, nominal)["tool"]
-    assert evaluator.passes == result.iterations + 2
+    assert evaluator.passes == passes + 1
     for have, want in zip(report, evaluated(evaluator._values(x, nominal)[0]), strict=True):
         assert np.array_equal(have, want)
     evaluator.gauss_newton(x, nominal)
     evaluator.report(x, nominal)
-    assert evaluator.passes == result.iterations + 2
+    assert evaluator.passes == passes + 1
 
 
 def test_chunked_sums_only_keeps_the_sums() -> None:

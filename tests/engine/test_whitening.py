@@ -180,7 +180,11 @@ def test_rank_tolerance_on_both_sides(s_rel: float, missed: bool) -> None:
         assert bool(np.isinf(cov[0, 0])) is missed
         s_min = relative_smallest(H)
         assert (s_min < 1e-6) is missed
-        np.testing.assert_allclose(report.relative_singular_values[-1], s_min, rtol=1e-3)
+        # an eigenvalue is known to ~ n eps lambda_max, so s = sqrt(lambda_min / lambda_max)
+        # to a relative n eps / (2 s^2) on each side, n eps / s^2 for both (n = 4): 1.6e-2 at
+        # s = 2.4e-7 (Haswell's and Sandybridge's kernels differ by 1.4e-3 there), 1e-4 at 3e-6
+        rtol = 4 * np.finfo(float).eps / s_min**2
+        np.testing.assert_allclose(report.relative_singular_values[-1], s_min, rtol=rtol)
     # H_rank (noise-free samples) decides instead of H_data
     full = spd(rng)
     no_prior, no_constraint = np.zeros((4, 4)), np.zeros((0, 4))
