@@ -131,6 +131,10 @@ def test_segments_name_where_the_clock_jumps(jump_s: float) -> None:
     found = re.search(r"the clock offset changes near ([\d.]+) s into the recording", change)
     assert found, change
     assert abs(float(found.group(1)) - at_s) <= width, change
+    assert change.endswith(
+        "sigma apart); one offset cannot align both parts: a mocap clock that jumped (a "
+        "restarted driver, a time sync)? Record again, or split the recording there and solve "
+        "each part"), change
 
 
 def test_se3_mean_of_noisy_poses_is_within_its_standard_error() -> None:
@@ -422,3 +426,52 @@ def test_the_offsets_std_sums_each_move_and_two_second_block_as_one_piece() -> N
     G_arr = np.array(G)
     expected = np.sqrt(5 / 4 * np.sum(G_arr**2)) / np.sum(d * d)
     assert std == pytest.approx(expected, rel=1e-6)
+
+
+def test_one_pose_is_held_at_each_query_on_its_stamp() -> None:
+    """A stream of one pose is defined at its own stamp only: each query there (two joint
+    messages may share a stamp) gets that pose and its own stamp; the others are invalid."""
+    pose = PoseStream(np.array([T0 + 5]), np.array([[1.0, 2.0, 3.0]]), yaw_quat(np.array([0.3])))
+    out, valid = interpolate_poses(pose, np.array([T0, T0 + 5, T0 + 5, T0 + 9]))
+    np.testing.assert_array_equal(valid, [False, True, True, False])
+    np.testing.assert_array_equal(out.t_ns, [T0 + 5, T0 + 5])
+    np.testing.assert_array_equal(out.position, [[1.0, 2.0, 3.0]] * 2)
+    np.testing.assert_array_equal(out.quat_xyzw, np.repeat(pose.quat_xyzw, 2, axis=0))
+
+
+def test_three_messages_are_enough_to_be_counted() -> None:
+    """"At least 3" messages: three pass the count (the joints' three, far apart, then show
+    no motion to align with, the next check's line); two are refused by count."""
+    from casadi_calib.errors import DataError
+    from casadi_calib.io.timing import time_offset
+
+    t = T0 + (np.arange(0, 10, 0.01) * 1e9).astype(np.int64)
+    yaw = np.sin(np.arange(t.size) / 50.0)
+    poses = PoseStream(t, np.zeros((t.size, 3)), yaw_quat(yaw), topic="/tool")
+    three = JointStream(T0 + np.array([0, 4, 9]) * 10**9, ("a",), np.array([[0.0], [1.0], [0.0]]),
+                        topic="/joints")
+    with pytest.raises(DataError, match=r"topic /joints: no motion to align clocks with"):
+        time_offset(three, poses)
+    with pytest.raises(DataError, match=r"topic /joints: 2 messages to align clocks with"):
+        time_offset(three.between(T0, T0 + 5 * 10**9), poses)
+
+
+def test_the_correlation_peak_is_refined_between_grid_points() -> None:
+    """The poses' speed the joints' delayed by 3.4 grid steps (3.4 ms), both noise-free: the
+    parabola through the correlation's three points about its peak puts the offset within 0.05
+    of a step of the truth (the peak of smooth moves a second long is a parabola to far better
+    than that over +-1 step); the whole step below it would be 0.4 off."""
+    from casadi_calib.io.timing import _grid_offset
+
+    grid_s, tau = 0.001, 0.0034
+    grid = np.arange(0.0, 12.0, grid_s)
+
+    def speed(t: np.ndarray) -> np.ndarray:
+        out = np.zeros(t.size)
+        for lo, hi in ((1.0, 2.0), (3.0, 5.5), (7.0, 8.2), (9.5, 10.5)):
+            inside = (t > lo) & (t < hi)
+            out[inside] = np.sin(np.pi * (t[inside] - lo) / (hi - lo)) ** 2
+        return out
+
+    offset_ns, _ = _grid_offset(grid, speed(grid), speed(grid - tau), 0.05, grid_s)
+    assert abs(offset_ns / 1e9 - tau) < 0.05 * grid_s, offset_ns

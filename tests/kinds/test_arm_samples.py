@@ -7,6 +7,7 @@ a Monte Carlo of the per-window model on the same draws."""
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -111,8 +112,11 @@ def test_a_base_that_moved_keeps_its_own_poses(calibrator: ArmCalibrator) -> Non
     rock = np.sqrt(np.diag(PER_MESSAGE)[3:] / 60)
     moved = np.stack([T @ np.asarray(lie.se3_exp(np.r_[0, 0, 0, 5 * rock * rng.normal(size=3)]))
                       for T in _perturbed(rng, T_wb, cov_b)])
-    with pytest.warns(FitQualityWarning, match=r"arm.toml: the base moved .* chi2 \d+"):
+    with pytest.warns(FitQualityWarning, match=r"arm.toml: the base moved .* chi2 \d+") as got:
         T, cov, still = still_poses(moved, cov_b, where="arm.toml: ")
+    assert str(got[0].message).endswith(
+        '; solved with each window\'s own base pose (fix the base, or set [options] base = '
+        '"per_window")')
     assert still is None and T is moved and cov is cov_b
     with warnings.catch_warnings():
         warnings.simplefilter("error", FitQualityWarning)
@@ -159,6 +163,12 @@ def test_several_markers_samples_are_one_set_grouped_by_marker() -> None:
         np.testing.assert_array_equal(getattr(got, name), want, err_msg=name)
     np.testing.assert_array_equal(got.marker, [0, 0, 1])
     assert got.summary == "marker tip: 2 windows; marker side: 1 windows"
+    # each marker's rejected candidates (result.json's samples.rejected), in the markers' order
+    first: Any = ("tip's moving window",)
+    second: Any = ("side's few-message window", "side's moving window")
+    both = stacked_markers([replace(a, rejected=first), replace(b, rejected=second)],
+                           ("tip", "side"))
+    assert both.rejected == first + second
     assert got.noise == {"tool": a_noise, "joints": "joint noise", "marker tip": a_noise,
                          "marker side": b_noise}
     assert got.joint_names == ("j1", "j2") and got.time_offset_ns == 5
@@ -847,6 +857,18 @@ def test_the_clock_refined_by_the_fit_replaces_the_speeds_offset() -> None:
         assert arm_samples.refine_clock(solver, samples, None, None, record) == (samples, None)
     assert arm_samples.refine_clock(solver, replace(samples, q_rate=None), None, None,
                                     _clock_record()) == (replace(samples, q_rate=None), None)
+    # a measured base: its poses and their covariance weigh the profile's solves; with hand
+    # sigmas, the hand covariance of the tool alone (the base's is in it)
+    T_wb, cov_T_wb = np.tile(np.eye(4), (3, 1, 1)), np.tile(2e-8 * np.eye(6), (3, 1, 1))
+    hand_cov = np.tile(5e-7 * np.eye(6), (3, 1, 1))
+    for hand, want_wt, want_wb in ((False, samples.cov_T_wt, cov_T_wb), (True, hand_cov, None)):
+        weighed = _Solver(None)
+        with mock.patch.object(arm_samples, "refine_arm", profile):
+            arm_samples.refine_clock(weighed, samples, T_wb, cov_T_wb, _clock_record(),
+                                     hand=hand, hand_cov=hand_cov)
+        for _, kwargs in weighed.calls:
+            assert kwargs["T_wb"] is T_wb and kwargs["cov_T_wb"] is want_wb
+            assert kwargs["cov_T_wt"] is want_wt
 
 
 def test_a_still_base_s_test_uses_the_base_noise_s_dof() -> None:
@@ -908,3 +930,59 @@ def test_kind_samples_align_the_clocks_as_the_solve_does() -> None:
     assert scripted.time_offset_ns == solved.time_offset_ns
     np.testing.assert_allclose(scripted.q_a, solved.q_a, rtol=0, atol=1e-12)
     np.testing.assert_allclose(scripted.T_wt, solved.T_wt, rtol=0, atol=1e-12)
+
+
+def test_a_base_without_a_zero_pose_is_an_internal_error_and_the_noise_dof_is_the_least(
+        ) -> None:
+    """``used_zero_pose`` of a base that exports none (the registry's roles prevent it): the
+    package's internal-error line. ``pose_noise_dof``: the smallest of the tool's and each
+    marker's degrees of freedom, the base's only when its poses are weighted; inf when no
+    noise was estimated."""
+    with pytest.raises(CalibError, match=r"^internal error \(please report\): \[uses\] base: "
+                       r"the base problem exports no zero pose$"):
+        arm_samples.used_zero_pose(BaseExports(status="ok"))
+
+    def dof(value: float) -> Any:
+        return SimpleNamespace(dof=value)
+    samples: Any = SimpleNamespace(noise={"tool": dof(30.0), "marker a": dof(18.0),
+                                          "base": dof(7.0), "joints": dof(2.0)})
+    assert arm_samples.pose_noise_dof(samples, with_base=False) == 18.0
+    assert arm_samples.pose_noise_dof(samples, with_base=True) == 7.0
+    assert arm_samples.pose_noise_dof(SimpleNamespace(noise={}), with_base=True) == math.inf
+    assert arm_samples.pose_noise_dof(SimpleNamespace(noise={"base": dof(7.0)}),
+                                      with_base=False) == math.inf
+
+
+def test_messages_sampling_keeps_each_joint_message_with_still_mocap_about_it(
+        recording_a: Path, tmp_path: Path, ur10: Any) -> None:
+    """``sampling = "messages"`` with ``[data.static] dwell_s = 0.5``: one sample per
+    joint-state message whose tool poses within 0.25 s either side are still. Recording A's
+    stills are 0-3, 4-7 and 8-11 s (joints at 50 Hz from 0 to 10.98 s): every message at
+    least 0.35 s inside a still (its window 0.1 s clear of the move) is a sample, none whose
+    window reaches 0.2 s into a move (the quintic has turned the tool by 17 mrad there, far
+    above the stillness threshold) is; each sample's q is its message's (to rounding). The
+    file's dwell reaches the sampler: with the default 2 s only messages 1 s inside a still
+    could be."""
+    data = POSE_DATA + '\nsampling = "messages"\n[data.static]\ndwell_s = 0.5\nmin_messages = 10'
+    spec = _arm_spec(tmp_path, recording_a, data)
+    record = arm_samples.ReadRecord()
+    got = read_samples(spec, ur10, record)
+    t = np.arange(550) * 0.02
+    stills = [(0.0, 3.0), (4.0, 7.0), (8.0, 11.0)]
+    inside = np.zeros(550, dtype=bool)
+    for lo, hi in stills:
+        inside |= (t >= lo + 0.35) & (t <= hi - 0.35)
+    reaches_move = np.zeros(550, dtype=bool)
+    for lo, hi in [(3.0, 4.0), (7.0, 8.0)]:
+        reaches_move |= (t + 0.25 >= lo + 0.2) & (t - 0.25 <= hi - 0.2)
+    q_true = _stills(t, STILL_Q)
+    # each sample's window is its message's stamp -+ 0.25 s (stop exclusive): its index
+    from casadi_calib.simulate.lab import T0_NS
+    assert np.all(got.windows[:, 1] - got.windows[:, 0] == 500_000_001)
+    index = np.rint((got.windows[:, 0] + 250_000_000 - T0_NS) / 2e7).astype(int)
+    np.testing.assert_allclose(got.q_a, q_true[index], rtol=0, atol=1e-12)
+    assert set(np.flatnonzero(inside)) <= set(index)
+    assert not set(np.flatnonzero(reaches_move)) & set(index)
+    assert int(inside.sum()) > 300  # the default dwell's 1 s margin would leave ~150
+    sampling = record.done()
+    assert (sampling.mode, sampling.samples) == ("messages", len(got.q_a))
