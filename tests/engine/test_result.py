@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from casadi_calib.engine.correlation import SampleCorrelation
 from casadi_calib.engine.result import (
     BlockEstimate,
     Result,
@@ -187,6 +188,11 @@ def test_the_results_json() -> None:
     assert d["residuals"] == {"pose": r.residuals["pose"].as_dict()}
     assert d["identifiability"] == r.identifiability.as_dict()
     assert "model_error" not in d and "correlation" not in d
+    # a term's residual autocorrelation, by its name (rho 0.5, 0.25: g = 1 + 2 (0.75) = 2.5)
+    rho = np.array([1.0, 0.5, 0.25])
+    correlated = replace(r, correlation={"pose": SampleCorrelation(rho, 0.02, 99)}).as_dict()
+    assert correlated["correlation"]["pose"] == SampleCorrelation(rho, 0.02, 99).summary()
+    assert correlated["correlation"]["pose"]["inefficiency_g"] == pytest.approx(2.5)
     unknown = result(chi2=np.inf, chi2_range=None, gate_noise_dof=np.inf,
                      degrees_of_freedom=0).as_dict()
     assert (unknown["chi2"], unknown["chi2_range"], unknown["chi2_range_noise_dof"],

@@ -138,7 +138,28 @@ def test_a_killed_writer_s_leftovers_are_recovered(tmp_path: Path) -> None:
     recover_folder(folder)
     assert (folder / "a.txt").read_text() == "previous"
     assert ".result.k7.old" not in _siblings(folder)
+    # a .tmp holds a writer's new files, never a folder moved aside: removed, not moved back
+    (tmp_path / ".fresh.k8.tmp" / "fresh").mkdir(parents=True)
+    recover_folder(tmp_path / "fresh")
+    assert not (tmp_path / "fresh").exists() and not (tmp_path / ".fresh.k8.tmp").exists()
     recover_folder(tmp_path / "no" / "such")  # no parent: nothing to do
+
+
+def test_a_writer_fills_a_tmp_sibling_with_the_umask_s_modes(tmp_path: Path) -> None:
+    """The folder is filled as ``.result.<random>.tmp`` beside it (the name
+    :func:`recover_folder` removes when its writer was killed); its files get ``0o666 &
+    ~umask`` (0o664 for 0o002) and the folder ``0o777 & ~umask`` (0o775)."""
+    folder, seen = tmp_path / "result", []
+
+    def fill(tmp: Path) -> None:
+        seen.append(tmp)
+        (tmp / "a.txt").write_text("1")
+    with mock.patch.object(folders, "process_umask", return_value=0o002):
+        write_folder(folder, fill)  # type: ignore[arg-type]
+    (tmp,) = seen
+    assert tmp.parent == tmp_path and tmp.name.startswith(".result.") and tmp.suffix == ".tmp"
+    assert os.stat(folder / "a.txt").st_mode & 0o777 == 0o664
+    assert os.stat(folder).st_mode & 0o777 == 0o775
 
 
 def test_the_newest_old_folder_is_the_one_moved_back(tmp_path: Path) -> None:

@@ -29,7 +29,12 @@ PLAN = Plan(joints=("j1", "j2"), home=np.array([0.0, -1.5]),
 
 def test_poses_yaml_holds_the_plan_in_mm_and_deg() -> None:
     text = plan_yaml(PLAN, "arm.toml")
-    assert text.startswith("# casadi-calib plan of arm.toml\n# path_length: rad (m), ")
+    assert text.startswith(
+        "# casadi-calib plan of arm.toml\n"
+        "# path_length: rad (m), the largest joint move, summed; home and poses: rad (m),\n"
+        "# the poses in the order to visit them; predicted_std: 1-sigma after the poses,\n"
+        "# mm (positions), deg (angles); predicted_std_vs_poses: the best set of each\n"
+        "# size (larger: plan + more)\n")
     doc = yaml.safe_load(text)
     assert doc["criterion"] == "A" and doc["candidates"] == 200 and doc["path_length"] == 1.9
     assert doc["joints"] == ["j1", "j2"] and doc["home"] == [0.0, -1.5]
@@ -58,6 +63,8 @@ def _messages(path: Path) -> list[tuple[str, int, list[str], list[float], int | 
             msg = reader.deserialize(raw, connection.msgtype)
             stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
             assert stamp == t
+            # no frame, no velocities or efforts: a JointState of positions alone
+            assert (msg.header.frame_id, msg.velocity.size, msg.effort.size) == ("", 0, 0)
             out.append((connection.topic, t, list(msg.name), msg.position.tolist(),
                         getattr(msg.header, "seq", None)))
     return out
@@ -78,6 +85,7 @@ def test_the_plan_s_files_written_all_or_none(tmp_path: Path) -> None:
     assert [m[:4] for m in ros1] == want and [m[4] for m in ros1] == [0, 1, 2]
     assert [m[:4] for m in _messages(out / "poses_ros2")] == want
     assert (out / "poses.csv").read_text(encoding="utf-8") == plan_csv(PLAN)
+    assert (out / "poses.yaml").read_text(encoding="utf-8") == plan_yaml(PLAN, "arm.toml")
     shorter = Plan(**{**PLAN.__dict__, "q": PLAN.q[:1], "criterion": "D"})
     write_plan(out, shorter, "arm.toml", "/joint_states")
     assert (out / "poses.csv").read_text() == "pose,j1,j2\n1,0.1,-1.4\n"
