@@ -11,9 +11,9 @@ with only the tests that exercise that module.
 
 Needs the ``dev`` extra (``pip install -e '.[dev]'``); not part of CI. The repository itself is
 never modified: each module gets ``.mutation/<module>/`` (``<module>-other-tests/`` with
-``--tests``; a copy of casadi_calib/, tests/, problems/, docs/, benchmarks/ and pyproject.toml
-with a ``[tool.mutmut]`` section) and mutmut runs there. Prints
-``module: killed/total = score`` and writes the surviving mutants' diffs to
+``--tests``; a copy of casadi_calib/, tests/, problems/, docs/, benchmarks/, README.md,
+CONTRIBUTING.md and pyproject.toml with a ``[tool.mutmut]`` section) and mutmut runs there.
+Prints ``module: killed/total = score`` and writes the surviving mutants' diffs to
 ``.mutation/<module>/survivors.txt``.
 """
 
@@ -55,7 +55,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "outputs/provenance": ("tests/outputs/test_provenance.py",
                            "tests/engine/test_quality_estimated_noise.py"),
     "outputs/report": ("tests/outputs/test_report.py", "tests/test_cli.py"),
-    "outputs/report_calibration": ("tests/outputs/test_report.py",),
+    "outputs/report_calibration": ("tests/outputs/test_report_calibration.py",
+                                   "tests/outputs/test_report.py"),
     "robot/__init__": ("tests/robot/test_kinematics.py",),
     "outputs/__init__": ("tests/outputs/test_outputs.py",),
     "robot/model": ("tests/robot/test_model.py", "tests/robot/test_kinematics.py",
@@ -256,6 +257,10 @@ MODULES: dict[str, tuple[str, ...]] = {
 }
 
 
+TOP_FILES = ("README.md", "CONTRIBUTING.md")
+"""The repository's files outside the copied folders that tests read."""
+
+
 def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
     """A fresh scratch copy configured to mutate ``casadi_calib/<module>.py`` only."""
     work = SCRATCH / (module.replace("/", "_") + suffix)
@@ -266,6 +271,9 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
     # benchmarks/: tests import its reference computations (bench_motion.exact_sandwich)
     for name in ("casadi_calib", "tests", "problems", "docs", "benchmarks"):
         shutil.copytree(ROOT / name, work / name, ignore=ignore)
+    # tests read these (test_readme.py runs README's examples, test_layers.py CONTRIBUTING's)
+    for name in TOP_FILES:
+        shutil.copy2(ROOT / name, work / name)
     # tests find the shared recordings at <repo>/../shared; mutmut runs them from <work>/mutants
     shared = ROOT.parent / "shared"
     if shared.is_dir():
@@ -275,7 +283,7 @@ def prepare(module: str, tests: tuple[str, ...], suffix: str = "") -> Path:
         "\n[tool.mutmut]\n"
         'source_paths = ["casadi_calib"]\n'
         f'only_mutate = ["casadi_calib/{module}.py"]\n'
-        'also_copy = ["problems", "docs", "benchmarks"]\n'
+        f'also_copy = ["problems", "docs", "benchmarks", {", ".join(map(repr, TOP_FILES))}]\n'
         f"pytest_add_cli_args_test_selection = [{selection}]\n"
         # "-n 0": pyproject's addopts start two xdist workers, whose coverage of the mutated
         # functions mutmut's stats do not see (every mutant "not covered"), and one run per
