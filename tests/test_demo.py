@@ -57,5 +57,6 @@ def test_the_demo_in_process_prints_both_bases_and_fails_past_its_tolerance(
         assert demo.run_demo(2, 3) == 1
     verdict = capsys.readouterr().out.splitlines()[-1]
     assert re.fullmatch(r"FAILED: max deviation 2\.0e-12 > tolerance 1e-12", verdict), verdict
+    assert demo.run_demo(1, 3) == 0  # one configuration is enough
     with pytest.raises(InputError, match=r"^--samples must be at least 1, got 0$"):
         demo.run_demo(0, 3)

@@ -108,7 +108,7 @@ def test_a_transform_s_row_is_mm_and_deg_with_each_sigma_beside_it() -> None:
     each 1-sigma from m and rad; its frames "child in parent"; the note without "(no
     sigma)"; the table drawn with the transform header and two left-aligned columns."""
     roll, pitch, yaw = 0.031, -0.052, 1.2
-    std = (1.2e-4, 2.5e-4, 3.1e-4, 4e-4, 5e-4, 6e-4)
+    std = (9.996e-5, 2.5e-4, 3.1e-4, 4e-4, 5e-4, 6e-4)
     T = _T([0.4123, -0.0571, 0.7345], roll, pitch, yaw)
     solved = _solved(_Estimates(T_ba=TransformEstimate(T, std)),
                      frames={"T_ba": FramePair("base_link", "arm_base")})
@@ -122,6 +122,8 @@ def test_a_transform_s_row_is_mm_and_deg_with_each_sigma_beside_it() -> None:
     scale = [1e3] * 3 + [DEG] * 3
     for text, value, s, k in zip(cells, want, std, scale, strict=True):
         _near(text, value, s * k)
+    # two significant digits of the sigma: 0.09996 mm is 0.100, the value to 3 decimals
+    assert cells[0] == "412.300 ± 0.100"
     assert html.startswith('[table 1]<p class="note">Each transform is the child frame in the '
                            "parent; roll, pitch, yaw as URDF (R = Rz(yaw) Ry(pitch) Rx(roll));")
     assert "(no sigma)" not in html and html.endswith("to the digits it justifies.</p>")
