@@ -45,7 +45,7 @@ MODULES: dict[str, tuple[str, ...]] = {
                "tests/io/test_bag_errors.py", "tests/engine/test_solve.py"),
     # test_batch.py (whole solves) left out: test_folders.py writes the folders itself
     "outputs/folders": ("tests/outputs/test_folders.py",),
-    "outputs/json_data": ("tests/outputs/test_json.py", "tests/test_batch.py"),
+    "outputs/json_data": ("tests/outputs/test_json_data.py", "tests/test_batch.py"),
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
     "robot/gravity": ("tests/robot/test_gravity.py",
                       "tests/calibrations/test_kinematic_calibration.py"),
