@@ -85,7 +85,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     "lie/__init__": ("tests/lie/test_lie.py", "tests/lie/test_expressions.py",
                      "tests/lie/test_numeric.py"),
     "lie/expressions": ("tests/lie/test_expressions.py", "tests/lie/test_shared_angle.py"),
-    "lie/numeric": ("tests/lie/test_numeric.py", "tests/lie/test_expressions.py"),
+    "lie/numeric": ("tests/lie/test_numeric.py", "tests/lie/test_lie.py",
+                    "tests/lie/test_expressions.py"),
     "calibrations/__init__": ("tests/calibrations/test_arm.py",),
     "calibrations/force": (
         "tests/calibrations/test_force.py",

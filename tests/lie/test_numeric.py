@@ -203,3 +203,26 @@ def test_an_empty_batch_gives_an_empty_batch() -> None:
     assert lie.quat_xyzw_to_rotation(np.zeros((0, 4))).shape == (0, 3, 3)
     assert np.asarray(lie.rotation_to_quat_xyzw(np.zeros((0, 3, 3)))).shape == (0, 4)
     assert np.asarray(lie.se3_inverse(np.zeros((0, 4, 4)))).shape == (0, 4, 4)
+
+
+def test_a_row_stands_for_the_column_of_its_length_only() -> None:
+    """A 1x3 row is taken for so3_exp's 3x1 column (transposed: the same rotation); a 1x4
+    row is refused with both shapes named."""
+    import casadi as ca
+    import numpy as np
+
+    w = ca.SX.sym("w", 1, 3)
+    C = ca.Function("f", [w], [lie.so3_exp(w)])(np.array([[0.1, -0.2, 0.3]]))
+    np.testing.assert_allclose(np.asarray(C), lie.so3_exp(np.array([0.1, -0.2, 0.3])),
+                               atol=1e-15)
+    with pytest.raises(InputError, match=r"^so3_exp: expected a 3x1 input, got 1x4$"):
+        lie.so3_exp(ca.SX.sym("w", 1, 4))
+
+
+def test_a_number_that_is_not_finite_is_refused_by_the_function_s_name() -> None:
+    import casadi as ca
+    import numpy as np
+
+    for value in (np.array([np.nan, 0.0, 0.0]), ca.DM([np.inf, 0.0, 0.0])):
+        with pytest.raises(InputError, match=r"^so3_exp: input contains non-finite values"):
+            lie.so3_exp(value)
