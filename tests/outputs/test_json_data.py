@@ -43,5 +43,15 @@ def test_numpy_scalars_arrays_and_non_finite_numbers_become_json() -> None:
 
 
 def test_what_json_cannot_hold_is_named_with_where_it_is() -> None:
-    with pytest.raises(TypeError, match=r"sampling\.arm\[1\]: a complex is not JSON data"):
+    """The path from the document's root (keys joined by dots, list indices in brackets, an
+    array's elements as a list's), or "the document" for the root itself."""
+    with pytest.raises(TypeError, match=r"^sampling\.arm\[1\]: a complex is not JSON data$"):
         plain({"sampling": {"arm": [1.0, 2j]}})
+    with pytest.raises(TypeError, match=r"^ratio: a complex is not JSON data$"):
+        plain({"ratio": 2j})
+    with pytest.raises(TypeError, match=r"^fit\.m\[0\]: a complex is not JSON data$"):
+        plain({"fit": {"m": np.array([2j, 1.0])}})  # a complex array: its first element
+    with pytest.raises(TypeError, match=r"^the document: a complex is not JSON data$"):
+        plain(2j)
+    with pytest.raises(TypeError, match=r"^the document: a complex is not JSON data$"):
+        dumps(2j)
