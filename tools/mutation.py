@@ -79,7 +79,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "verify/compare": ("tests/verify/test_compare.py",),
     "verify/plan": ("tests/verify/test_verify_plan.py", "tests/verify/test_verify.py"),
     "verify/run": ("tests/verify/test_verify.py",),
-    "verify/write": ("tests/verify/test_write.py", "tests/verify/test_verify.py"),
+    "verify/write": ("tests/verify/test_verify_write.py", "tests/verify/test_verify.py"),
     "calibrations/validation": ("tests/calibrations/test_validation.py",
                                 "tests/calibrations/test_kinematic_calibration.py"),
     "lie/__init__": ("tests/lie/test_lie.py", "tests/lie/test_expressions.py",
