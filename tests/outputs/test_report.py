@@ -637,3 +637,36 @@ def test_the_yaw_report_draws_the_base_heading_along_its_drives(
     bound = 2 * np.hypot(0.05, 0.05) / length + 2 * np.hypot(0.05, 0.05) / span
     assert angle < bound, (np.degrees(angle), np.degrees(bound))
     assert abs(doc["estimates"]["theta_vb"]["value"]) > 5 * bound  # the test can tell
+
+
+ARM_SECTIONS = ["Calibration", "Frames", "Estimates", "Fit quality (chi2 test)",
+                "Residuals per sample", "Residual distribution", "Held-out validation",
+                "Parameter correlation", "Identifiability and warnings", "Against the truth"]
+
+
+def test_the_arm_report_s_sections_notes_and_validation_table(
+        bundled_solved: tuple[Path, dict[str, Any]]) -> None:
+    """The bundled arm's report: its sections in order, the residuals' note, the held-out
+    table's columns, a ratio of 2 or less unmarked and one above marked "(> 2)"; the index's
+    title. Every report has the identifiability section."""
+    out, _ = bundled_solved
+    arm = (out / "arm" / "report.html").read_text(encoding="utf-8")
+    assert re.findall(r"<h2>([^<]*)</h2>", arm) == ARM_SECTIONS
+    assert ('<p class="note">Whitened residuals (residual / noise sigma) after the solve; with '
+            "the right noise model") in arm
+    table = re.search(r"Held-out validation</h2>\s*(<table>.*?</table>)", arm, re.S)
+    assert table, "no held-out table"
+    header, *rows = re.findall(r"<tr>(.*?)</tr>", table.group(1))
+    assert re.findall(r"<th[^>]*>([^<]*)</th>", header) == [
+        "solve", "method", "quantity", "held-out RMS", "predicted RMS", "ratio",
+        "predicted, noise rescaled by chi2/dof"]
+    for row in rows:
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+        held_out, predicted, ratio = float(cells[3]), float(cells[4]), cells[5]
+        value = float(ratio.split()[0])
+        assert value == pytest.approx(held_out / predicted, rel=0.01)
+        assert ("(&gt; 2)" in ratio or "(> 2)" in ratio) == (value > 2.0), row
+    index = (out / "index.html").read_text(encoding="utf-8")
+    assert "<h1>casadi_calib results</h1>" in index
+    for page_path in sorted(out.glob("*/report.html")):
+        assert "<h2>Identifiability and warnings</h2>" in page_path.read_text(encoding="utf-8")
