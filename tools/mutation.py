@@ -225,7 +225,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # test_arm_samples.py read every path of read_samples
     "kinds/arm_samples": ("tests/kinds/test_arm_samples.py",
                            "tests/kinds/test_arm_kind_motion_correlated.py"),
-    "kinds/base": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
+    "kinds/base": ("tests/kinds/test_base.py", "tests/test_batch.py",
+                   "tests/problem_file/test_spec.py"),
     "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),
     "kinds/base_centre": ("tests/test_batch.py", "tests/problem_file/test_spec.py",
                           "tests/outputs/test_report.py"),
