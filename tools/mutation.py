@@ -228,9 +228,12 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/base": ("tests/kinds/test_base.py", "tests/test_batch.py",
                    "tests/problem_file/test_spec.py"),
     "kinds/whole_robot": ("tests/kinds/test_whole_robot.py",),
-    "kinds/base_centre": ("tests/test_batch.py", "tests/problem_file/test_spec.py",
-                          "tests/outputs/test_report.py"),
-    "kinds/base_yaw": ("tests/test_batch.py", "tests/calibrations/test_base_yaw_shared_stops.py"),
+    # test_base.py solves base_yaw.toml and base_centre.toml in process (test_batch.py's
+    # solves run in a subprocess, which mutmut does not see)
+    "kinds/base_centre": ("tests/kinds/test_base.py", "tests/test_batch.py",
+                          "tests/problem_file/test_spec.py", "tests/outputs/test_report.py"),
+    "kinds/base_yaw": ("tests/kinds/test_base.py", "tests/test_batch.py",
+                       "tests/calibrations/test_base_yaw_shared_stops.py"),
     "kinds/common": ("tests/kinds/test_common.py", "tests/kinds/test_registry.py"),
     "kinds/docs": ("tests/kinds/test_docs.py", "tests/kinds/test_registry.py"),
     "kinds/force": ("tests/test_batch.py", "tests/problem_file/test_spec.py"),
