@@ -19,8 +19,10 @@ from casadi_calib.pipeline import load_problem
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def solved() -> Any:
+    """The base problem solved for each test (0.5 s): mutmut attributes a module fixture's
+    calls to its first test only, and would run no other test against a mutant."""
     return base.KIND.solve(load_problem(PROBLEMS / "base.toml"), {}, [])
 
 
