@@ -232,7 +232,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # solves run in a subprocess, which mutmut does not see)
     "kinds/base_centre": ("tests/kinds/test_base.py", "tests/test_batch.py",
                           "tests/problem_file/test_spec.py", "tests/outputs/test_report.py"),
-    "kinds/base_yaw": ("tests/kinds/test_base.py", "tests/test_batch.py",
+    "kinds/base_yaw": ("tests/kinds/test_base_yaw.py", "tests/kinds/test_base.py",
+                       "tests/test_batch.py",
                        "tests/calibrations/test_base_yaw_shared_stops.py"),
     "kinds/common": ("tests/kinds/test_common.py", "tests/kinds/test_registry.py"),
     "kinds/docs": ("tests/kinds/test_docs.py", "tests/kinds/test_registry.py"),
