@@ -49,7 +49,7 @@ from casadi_calib.problem_file.declarations import (
 )
 from casadi_calib.records.exports import exports_as
 from casadi_calib.records.recording import CorrelationRecord, OffsetSegment, SamplingRecord
-from casadi_calib.robot.kinematics import forward_kinematics
+from casadi_calib.robot.kinematics import evaluate_pose, forward_kinematics
 from casadi_calib.robot.model import coordinate_names
 
 
@@ -154,16 +154,9 @@ def separate_recording(spec: ArmSpec, training: ArmSamples, other: ArmSamples) -
 
 def nominal_fk(model: Any, spec: ArmSpec) -> Callable[[np.ndarray], np.ndarray]:
     """``T_ae(q)`` (N, 4, 4) of the model as the URDF gives it, for coordinates ``q`` (N, nv):
-    CasADi's virtual machine over the rows, nothing compiled."""
+    CasADi's virtual machine over the rows (:func:`evaluate_pose`), nothing compiled."""
     T_ae = forward_kinematics(model, spec.robot.ee, base=spec.robot.arm_base)
-
-    def fk(q: np.ndarray) -> np.ndarray:
-        Q = np.asarray(q, dtype=float).reshape(-1, int(model.nv))
-        out = np.asarray(T_ae.map(len(Q))(Q.T), dtype=float)
-        poses: np.ndarray = out.reshape(4, len(Q), 4).transpose(1, 0, 2)
-        return poses
-
-    return fk
+    return lambda q: evaluate_pose(T_ae, np.asarray(q, dtype=float).reshape(-1, int(model.nv)))
 
 
 def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,

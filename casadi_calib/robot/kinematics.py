@@ -476,8 +476,12 @@ def evaluate_pose(fk: ca.Function, q: Any, *parameters: Any) -> np.ndarray:
             raise InputError(f"parameter {fk.name_in(k)!r} has {arr.size} entries, "
                              f"expected {fk.numel_in(k)}")
         args.append(arr.reshape(fk.size_in(k), order="F"))
-    poses = [np.array(fk(row, *args)) for row in Q.reshape(-1, n)]
-    return poses[0] if Q.ndim == 1 else np.stack(poses)
+    if Q.ndim == 1:
+        return np.array(fk(Q, *args))
+    # one mapped call over the rows (the parameters broadcast), not a call per row
+    rows = Q.reshape(-1, n)
+    out = np.asarray(fk.map(len(rows))(rows.T, *args), dtype=float)
+    return out.reshape(4, len(rows), 4).transpose(1, 0, 2)
 
 
 def pinocchio_pose(model: Any, frame: str, q: Any, base: str | None = None) -> np.ndarray:
