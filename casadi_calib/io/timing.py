@@ -191,6 +191,15 @@ def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
     if shifted is not None:
         both, m = shifted
         return both[:n], both[m:]
+    return _cubic_merged(t_ns, values, lo_ns, hi_ns)
+
+
+def _cubic_merged(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
+                  hi_ns: IntArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`_cubic_at_both` of queries that are not one grid shifted (:func:`_cubic_shifted`
+    said no): the queries of ``hi_ns`` equal to one ``m`` places on in ``lo_ns`` taken from
+    it, the others evaluated."""
+    n = lo_ns.size
     m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
     if not 0 < m < n:
         return _cubic(t_ns, values, lo_ns), _cubic(t_ns, values, hi_ns)
@@ -243,7 +252,7 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
         units = _units(both[:, -4:])
         u0, u1 = units[:out.size], units[m:]
     else:
-        v0, v1 = _cubic_at_both(stream.t_ns, values, lo_ns, hi_ns)
+        v0, v1 = _cubic_merged(stream.t_ns, values, lo_ns, hi_ns)
         u0, u1 = _units(v0[:, -4:]), _units(v1[:, -4:])
     for a in range(0, out.size, CUBIC_CHUNK):
         c = slice(a, a + CUBIC_CHUNK)
