@@ -49,6 +49,11 @@ def test_every_kind_in_every_format(tmp_path: Path, kind: str) -> None:
         sim = simulate(kind, tmp_path, fmt=fmt, config=SimConfig(poses=2, motion=QUICK))
         with Recording(sim.bag) as rec:
             assert rec.topics == sim.topics
+            # the messages decode in the bag's own serialisation (CDR for ROS2, ROS1's own)
+            q = rec.read({"q": JointTopic("/joint_states")})["q"]
+        assert set(q.names) == set(sim.truth["joint_names_published"])
+        assert q.t_ns.size > 10 and np.isfinite(q.position).all()
+        assert sim.kind == kind and sim.bag.name == sim.truth["bag"]
         assert sim.truth["format"] == fmt and sim.bag.exists()
         # a generated recording of this size stays far below what may be committed
         size = (
