@@ -1,14 +1,17 @@
 """The four calibration procedures as simulated recordings with their ground truth.
 
-- ``base_rotation``: the base turns in place through ``poses`` yaws spread over a full turn
-  (note, sec. 3.1); Vicon tracks the base model, ``T_wv = T_wb T_bv``.
+- ``base_rotation``: the base turns in place, counter-clockwise (yaw increasing by
+  ``2 pi / poses`` a stop), through ``poses`` yaws spread over a full turn (note, sec. 3.1);
+  Vicon tracks the base model, ``T_wv = T_wb T_bv``.
 - ``base_drive``: the base drives forward in ``poses - 1`` legs, stopping between them (sec. 3.2).
 - ``arm``: the base stands still while the arm visits ``poses`` random configurations; Vicon
   tracks base and tool, ``T_wt = T_wb T_ba T_ae(q_a) T_et`` (sec. 4, eq. 1), with ``T_ae`` from
   Pinocchio's numeric forward kinematics of the given model, or of the true robot when its joint
   geometry differs (``RobotTruth.joint_placement_xi``, ``joint_offsets``: the joint states then
   carry ``q_a - dq`` and the truth's ``static_poses`` what the encoders read, noise-free).
-- ``force``: the arm holds still and a mass is hung on the sensor ``poses`` times (sec. 5).
+- ``force``: the arm holds still and a mass is hung on the sensor ``poses`` times (sec. 5):
+  each hang and each removal takes 0.6 s, then the load swings (:mod:`.motion`'s ring: 15 %
+  overshoot at 1.5 Hz, decaying with a time constant of 0.3 s).
 
 Joint states always carry the arm joints, four wheel joints and a gripper joint, in a shuffled
 order, as a real robot's merged ``/joint_states`` would.

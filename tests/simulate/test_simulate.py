@@ -54,6 +54,9 @@ def test_every_kind_in_every_format(tmp_path: Path, kind: str) -> None:
         assert set(q.names) == set(sim.truth["joint_names_published"])
         assert q.t_ns.size > 10 and np.isfinite(q.position).all()
         assert sim.kind == kind and sim.bag.name == sim.truth["bag"]
+        if fmt != "ros1":  # the storage the format names: one .db3 or one .mcap file
+            suffix = {"sqlite3": ".db3", "mcap": ".mcap"}[fmt]
+            assert [f.suffix for f in sim.bag.iterdir() if f.suffix != ".yaml"] == [suffix]
         assert sim.truth["format"] == fmt and sim.bag.exists()
         # a generated recording of this size stays far below what may be committed
         size = (
