@@ -54,7 +54,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # test_batch.py and test_report.py (whole solves) left out: test_provenance.py's stand-ins
     "outputs/provenance": ("tests/outputs/test_provenance.py",
                            "tests/engine/test_quality_estimated_noise.py"),
-    "outputs/report": ("tests/outputs/test_report.py", "tests/test_cli.py"),
+    "outputs/report": ("tests/outputs/test_report_sections.py", "tests/outputs/test_report.py",
+                       "tests/test_cli.py"),
     "outputs/report_calibration": ("tests/outputs/test_report_calibration.py",
                                    "tests/outputs/test_report.py"),
     "robot/__init__": ("tests/robot/test_kinematics.py",),
