@@ -8,6 +8,7 @@ x 180 / pi), numpy or scipy; the page's tests on solved problems are in test_rep
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
 import math
@@ -25,6 +26,7 @@ from scipy.stats import norm
 
 from casadi_calib.calibrations.validation import HeldOut, HeldOutGroup, HeldOutSample, NotValidated
 from casadi_calib.engine.result import BlockEstimate, TermResiduals
+from casadi_calib.engine.variance import ModelError
 from casadi_calib.outputs import report
 from casadi_calib.records.estimates import (
     Estimates,
@@ -386,3 +388,30 @@ def test_the_index_lists_each_problem_with_its_report_link(tmp_path: Path) -> No
     assert base == ["base", "base", "failed", "-", "-", "-", "-", "no samples"]
     umask = report.process_umask()
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+
+
+def test_a_weak_solve_s_page_names_the_weak_component_and_the_unmodelled_error(
+        tmp_path: Path) -> None:
+    """A solved page (an SE(3) block fitted to 40 poses, test_report.py's, a tenth of a
+    second) marked weak on T.x, with a given unmodelled error of 1.5 mm / 2 mrad on its
+    term: the status line names the weak component, a line gives the unmodelled error in mm
+    and deg (x 1e3, x 180 / pi; 3 significant digits: relative 5e-3), the sections come in
+    order and the residual distribution opens with its note on N(0, 1)."""
+    from tests.outputs.test_report import _pose_result
+
+    error = ModelError(("position", "rotation"), ("m", "rad"), np.array([1.5e-3, 2e-3]),
+                       "given")
+    result = dataclasses.replace(_pose_result(), weak=("T.x",), model_error={"pose": error})
+    page = report.build_report(_solved({"pose": result}, path=tmp_path / "given.toml"), {})
+    assert '<p>Fit: <span class="weak">weak</span>; pose: T.x.</p>' in page
+    (m,) = re.findall(r"<p>pose: unmodelled error (\S+) mm / (\S+) deg per sample \(given\); "
+                      r"in every 1-sigma and held-out prediction below\.</p>", page)
+    assert float(m[0]) == pytest.approx(1e3 * 1.5e-3, rel=5e-3)
+    assert float(m[1]) == pytest.approx(DEG * 2e-3, rel=5e-3)
+    assert re.findall(r"<h2>([^<]*)</h2>", page) == [
+        "Calibration", "Estimates", "Fit quality (chi2 test)", "Residuals per sample",
+        "Residual distribution", "Held-out validation", "Parameter correlation",
+        "Identifiability and warnings", "Against the truth"]
+    assert ('<h2>Residual distribution</h2>\n<p class="note">Whitened residuals (residual / '
+            "noise sigma) after the solve; with the right noise model they follow N(0, 1)"
+            ) in page
