@@ -189,3 +189,26 @@ def test_the_example_is_the_tool_s_zero_pose_problem(tmp_path: Path) -> None:
     solved = zero_pose.KIND.solve(spec, {}, [])
     np.testing.assert_allclose(_estimate_matrix(solved.estimates.zero_pose), EXPECTED,
                                atol=EXACT)
+
+
+EXACTLY_ONE = ("options.T_vr: give the model's calibrated pose [options] T_vr = { xyz, "
+               "quat_xyzw } or [uses] base, exactly one")
+
+
+def test_t_vr_or_uses_base_exactly_one(tmp_path: Path) -> None:
+    """Neither a ``T_vr`` nor ``[uses] base``, or both: refused at ``options.T_vr`` (at its
+    line when the file has one), with the two ways to give the pose."""
+    neither = tmp_path / "none.toml"
+    neither.write_text('kind = "zero_pose"\n')
+    with pytest.raises(SpecError) as caught:
+        load_problem(neither)
+    assert str(caught.value) == f"{neither}: {EXACTLY_ONE}"
+    _uses_base(tmp_path)  # base.toml beside it
+    both = tmp_path / "both.toml"
+    text = (PROBLEMS / "zero_pose.toml").read_text() + '\n[uses]\nbase = "base.toml"\n'
+    both.write_text(text)
+    line = text.splitlines().index("[options]") + 3  # the T_vr line after the comment
+    assert text.splitlines()[line - 1].startswith("T_vr = ")
+    with pytest.raises(SpecError) as caught:
+        load_problem(both)
+    assert str(caught.value) == f"{both}:{line}: {EXACTLY_ONE}"
