@@ -210,6 +210,33 @@ def test_each_window_is_held_out_once(solved: tuple[Any, list[str]]) -> None:
     assert held.separate_recording is None  # none given
 
 
+def test_a_given_sigma_weights_every_window_equally(tmp_path: Path) -> None:
+    """``sigma_force`` given (far below the recording's noise): the fit and each fold weight
+    the windows equally, by it, not by their covariances (the independent fits, unweighted),
+    the noise model's prediction ``2 sigma^2`` per component (leverage 1 + 2 / 2), and the
+    noise record says the weights came from the problem file."""
+    sigma = 1e-3
+    path = _problem(tmp_path, replace=("# each window's", f"sigma_force = {sigma}\n#"))
+    result, _ = _solve(path)
+    held = result.validation["force"]
+    assert held.method == "leave-one-window-out" and held.skipped_folds == 0
+    # the sigma is too small for the recording: the held-out errors say so (to 3 digits)
+    (warning,) = held.warnings
+    assert warning.startswith("held-out force error ") and " N RMS is " in warning
+    assert float(warning.split()[3]) == pytest.approx(held.groups[0].rms, rel=5e-3)
+    samples = _windows(path)
+    equal = np.broadcast_to(sigma**2 * np.eye(3), samples.cov_f.shape)
+    dC, _ = _fit(samples.f_f, np.eye(3), equal)
+    np.testing.assert_allclose(
+        Rotation.from_quat(result.estimates.delta_C_quat_xyzw.xyzw).as_matrix(), dC, atol=1e-9)
+    np.testing.assert_allclose(_errors(held), _held_out_errors(samples.f_f, np.eye(3), equal),
+                               rtol=0, atol=FIT_ATOL)
+    ((group,),) = [held.groups]
+    assert group.predicted_rms == pytest.approx(math.sqrt(2 * 3) * sigma, rel=1e-12)
+    assert result.noise["force"].source == "problem file"
+    assert result.noise["force"].given == {"sigma_force": sigma}
+
+
 RPY = (0.01, -0.02, 0.3)
 """rad: a nominal sensor orientation, roll and pitch of the order of the true tilt, and a yaw
 (which the tilt cannot see)."""
