@@ -73,13 +73,15 @@ def simulate(
     ``base_link``, ``tool`` for the nominal mount and tool poses); the default is
     :func:`default_model`. ``name`` defaults to ``kind``."""
     config = SimConfig() if config is None else config
-    out = output_folder(out_dir)
     name = kind if name is None else name
-    path = bag_path(out, name, fmt)
-    if (out / f"{path.stem}.truth.json").exists():
-        raise InputError(f"{out / f'{path.stem}.truth.json'} exists already; not overwriting")
+    path = bag_path(Path(out_dir), name, fmt)
+    truth_file = Path(out_dir) / f"{path.stem}.truth.json"
+    if truth_file.exists():
+        raise InputError(f"{truth_file} exists already; not overwriting")
+    # a refused request (a joint named twice, an unknown procedure) writes nothing
     scenario = generate(kind, config, default_model() if model is None else model, fmt != "ros1")
+    output_folder(out_dir)
     truth = {**scenario.truth, "format": fmt, "bag": path.name}
     write_bag(path, fmt, scenario.topics)
-    truth_path = write_truth(out / f"{path.stem}.truth.json", truth)
+    truth_path = write_truth(truth_file, truth)
     return Simulated(kind, path, truth_path, truth, dict(truth["topics"]))

@@ -133,3 +133,34 @@ def test_cli_simulate_with_joint_errors_writes_them_into_the_truth(tmp_path: Pat
     assert joint_error_truth(3).joint_offsets != expected.joint_offsets
     with pytest.raises(SystemExit):
         main(["simulate", "--layout", "tf", "--out", str(tmp_path / "x"), "--joint-errors"])
+
+
+def test_the_refusals_name_the_key_the_joint_and_the_arm_s_joints(tmp_path: Path) -> None:
+    with pytest.raises(InputError) as raised:
+        perturbed_model(small_arm(), (("j9", (0.0,) * 6), ("j8", (0.0,) * 6)), ("j1", "j2"))
+    assert str(raised.value) == (
+        "joint_placement_xi: 'j9', 'j8' not a moving arm joint (j1, j2)")
+    with pytest.raises(InputError) as raised:
+        simulate("arm", tmp_path / "out", model=small_arm(), config=SimConfig(
+            poses=2, motion=QUICK, truth=RobotTruth(joint_offsets=(("j1", float("nan")),))))
+    assert str(raised.value) == "joint_offsets of 'j1': a finite number, got nan"
+    assert not (tmp_path / "out").exists()  # a refused request writes nothing
+
+
+def test_the_default_errors_are_0_3_mm_0_5_mrad_and_1_mrad_or_0_6_mm_for_a_slide() -> None:
+    """The defaults the doc gives (a few tenths of a mm and mrad): ``v ~ N(0, (3e-4 m)^2 I)``,
+    ``w ~ N(0, (5e-4 rad)^2 I)``, ``dq ~ N(0, (1e-3 rad)^2)``, a prismatic joint's ``dq`` scaled
+    by ``3e-4 / 5e-4`` (so ``(6e-4 m)^2``); each mean square against its sigma^2 in the
+    chi2 band of its count (zero mean known)."""
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "turn")
+    model.addJoint(j1, pin.JointModelPZ(), pin.SE3.Identity(), "slide")
+    rng = np.random.default_rng(5)
+    draws = [random_joint_errors(model, ["turn", "slide"], rng) for _ in range(300)]
+    xi = np.array([v for placements, _ in draws for _, v in placements])
+    dq = np.array([[d for _, d in offsets] for _, offsets in draws])
+    for values, sigma in ((xi[:, :3], 3e-4), (xi[:, 3:], 5e-4), (dq[:, 0], 1e-3),
+                          (dq[:, 1], 1e-3 * 3e-4 / 5e-4)):
+        lo, hi = variance_ratio_band(values.size, 1e-4)
+        ratio = float(np.mean(np.square(values))) / sigma**2
+        assert lo < ratio < hi, (sigma, ratio)
