@@ -19,7 +19,7 @@ from casadi_calib import kinds
 from casadi_calib.batch import run_batch
 from casadi_calib.engine import Constraint, Problem, Residual, VectorBlock
 from casadi_calib.engine import Noise as EngineNoise
-from casadi_calib.kinds import KINDS
+from casadi_calib.kinds import KINDS, kind_named
 from casadi_calib.kinds.docs import render
 from casadi_calib.kinds.kind import Kind, Solved, Uses
 from casadi_calib.outputs.calibration_files import atomic_write
@@ -153,6 +153,13 @@ class MeanEstimates(Estimates):
 
     def headline(self) -> str:
         return f"mu {1e3 * self.mu.value:+.2f} mm"
+
+
+def test_each_kind_is_found_by_its_name() -> None:
+    for name, kind in KINDS.items():
+        assert kind_named(name) is kind and kind.name == name
+    with pytest.raises(KeyError):
+        kind_named("nope")
 
 
 def test_a_new_kind_is_one_module_and_a_registry_entry(
