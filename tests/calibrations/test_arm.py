@@ -570,12 +570,17 @@ def _nees(c: Any) -> float:
 
 
 @pytest.mark.slow  # 80 recordings, each solved 4-6 times by the REML iteration: 4-13 s
-def test_an_unmodelled_error_is_estimated_and_in_every_sigma(calibrator: ArmCalibrator) -> None:
+def test_an_unmodelled_error_is_estimated_and_in_every_sigma(
+    calibrator: ArmCalibrator, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Issue 28: a per-sample pose error the sensors' noise does not carry (2 mm / 0.2 deg per
     axis, 4x / 3.5x the mocap's) is estimated by REML within its Monte Carlo error, and the
     1-sigma include it: NEES of T_ba and T_et over 80 seeded recordings of 30 samples inside
     chi-square(12 x 80)'s two-sided 99.9 % band (the weights alone, model_error None, put it
     at about 17x)."""
+    # CasADi's virtual machine: compiling this test's own functions to C would be most of its
+    # time; the compiled path is tested against the VM to 1e-12 (tests/engine/native/)
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
     draws, n = 80, 30
     sigmas, nees = [], 0.0
     for seed in range(draws):

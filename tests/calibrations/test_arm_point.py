@@ -379,13 +379,18 @@ def _moved_point(model: Any, q: np.ndarray, x: np.ndarray, joints: list[str],
 
 
 @pytest.mark.parametrize("kinematics", ["offsets", "placements"])
-def test_point_kinematics_hold_what_the_frames_absorb(rotating: Any, kinematics: str) -> None:
+def test_point_kinematics_hold_what_the_frames_absorb(
+    rotating: Any, kinematics: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Points with the arm's geometry (issue 27): the reduction holds as many parameters as
     the central-difference Jacobian of Pinocchio's marker points (three markers, 12 random
     configurations, every T_ba, offset, dq and placement component) lacks in rank; the held
     offsets are the hand-derived gauges (j0 turns about z at the base: T_ba.rz; j2 is the
     last joint: the markers' offsets turn with it); the retained parameters are recovered from
     noise-free points with a true dq.j1 of 0.01 rad, and the covariance is Gauss-Newton's."""
+    # CasADi's virtual machine: compiling this test's own functions to C would be most of its
+    # time; the compiled path is tested against the VM to 1e-12 (tests/engine/native/)
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
     joints = ["j0", "j1", "j2"]
     width = 18 + (18 if kinematics == "placements" else 0)
     rng = np.random.default_rng(11)

@@ -118,9 +118,14 @@ def test_origin_components_need_placements(recording: Path, tmp_path: Path) -> N
     assert load_problem(path).joints["elbow_joint"].fixed == ("dq",)
 
 
-def test_plan_covers_the_kinematic_parameters(recording: Path, tmp_path: Path) -> None:
+def test_plan_covers_the_kinematic_parameters(
+    recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """``casadi-calib plan`` uses the problem's information, joint geometry included: every
     retained parameter gets a finite predicted sigma, and more poses never predict worse."""
+    # CasADi's virtual machine: compiling this test's own functions to C would be most of its
+    # time; the compiled path is tested against the VM to 1e-12 (tests/engine/native/)
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
     import numpy as np
 
     from casadi_calib.plan.arm import plan_arm
