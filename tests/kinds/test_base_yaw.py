@@ -23,12 +23,15 @@ from scipy.spatial.transform import Rotation
 from casadi_calib.calibrations import BaseYaw, calibrate_base_yaw
 from casadi_calib.calibrations.validation import HeldOut
 from casadi_calib.engine.residuals import Loss
-from casadi_calib.errors import FitQualityWarning, SpecError
+from casadi_calib.errors import DataError, FitQualityWarning, SpecError
 from casadi_calib.io.drives import drive_covariances
 from casadi_calib.kinds import base_yaw
 from casadi_calib.pipeline import load_problem
 from casadi_calib.records.frames import FramePair
 from casadi_calib.records.recording import TimeOffsetRecord
+from casadi_calib.simulate.encode import transform_stamped
+from casadi_calib.simulate.sensors import Recorded
+from casadi_calib.simulate.write import write_bag
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -200,6 +203,29 @@ def test_the_file_s_static_config_finds_the_stops(tmp_path: Path) -> None:
     durations = np.diff(np.asarray(samples.windows, dtype=np.int64), axis=1)[:, 0] / 1e9
     assert len(durations) == 2 and np.all(durations >= 3.0), durations
     assert "1 shorter than dwell 3 s after settling" in str(samples.summary)
+
+
+def test_a_drive_recording_without_noise_is_refused_naming_the_topic_key(
+        tmp_path: Path) -> None:
+    """A mocap driver repeating its last pose: 3 s still, 1 s straight at 0.3 m/s, 3 s still
+    at 50 Hz, every still message the same. No noise to weight the drive with: the error
+    names the file, data.base_topic, the topic and the bag."""
+    t = np.arange(350) * 0.02
+    position = np.zeros((t.size, 3))
+    position[:, 0] = np.clip(0.3 * (t - 3.0), 0.0, 0.3)
+    stamps = (1_700_000_000_000_000_000 + np.round(t * 1e9)).astype(np.int64)
+    rows = transform_stamped(stamps, position, np.tile([0.0, 0.0, 0.0, 1.0], (t.size, 1)),
+                             "world", "base", False)
+    bag = write_bag(tmp_path / "still.bag", "ros1", [Recorded(
+        "/vicon/base/base", "geometry_msgs/msg/TransformStamped", stamps, stamps, rows)])
+    problem = tmp_path / "still.toml"
+    problem.write_text(f'kind = "base_yaw"\n[data]\ndrive_bags = [{json.dumps(str(bag))}]\n'
+                       'base_topic = "/vicon/base/base"\n')
+    with pytest.raises(DataError) as raised:
+        base_yaw.KIND.samples(load_problem(problem))
+    message = str(raised.value)
+    assert message.startswith(f"{problem}: data.base_topic: topic /vicon/base/base in {bag}: ")
+    assert "(its x, y, z, rx, ry, rz never change)" in message
 
 
 def test_an_estimated_offset_without_joints_is_refused_with_the_key(tmp_path: Path) -> None:
