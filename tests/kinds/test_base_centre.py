@@ -65,6 +65,7 @@ def _check_folds(held: Any, T_wv: np.ndarray, fit: dict[str, Any], full: BaseCen
     chi2/dof for ``predicted_rms_fitted_noise``. The same fits of the same inputs: rel 1e-9."""
     assert isinstance(held, HeldOut) and held.method == "leave-one-window-out"
     n, m = len(T_wv), len(full.r_w_bw)
+    fit = dict(fit)
     cov = fit.pop("covariance", None)
     errors, variances = [], []
     for i in range(n):
@@ -159,7 +160,8 @@ def test_the_used_yaw_gives_t_vb_and_the_zero_pose(solved: Any, tmp_path: Path) 
 def given(tmp_path: Path) -> Any:
     """The rotation recording with the file's sigmas (a window mean's noise), planar = false
     (r_v_bv.z undetermined: the one-axis warning) and r_v_bv renamed, without [uses] yaw;
-    solved for each test (0.2 s)."""
+    solved for each test (0.1 s; the non-planar fit compiled once per run, as for
+    test_warning_words.py)."""
     problem = tmp_path / "given.toml"
     problem.write_text(
         f'kind = "base_centre"\n[data]\nrotation_bags = [{json.dumps(str(ROTATION_BAG))}]\n'

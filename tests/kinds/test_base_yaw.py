@@ -151,7 +151,7 @@ def test_the_estimated_noise_weights_the_fit_and_each_fold(solved: Any, tmp_path
 def given(tmp_path: Path) -> Any:
     """base_yaw.toml with the file's sigmas (10x below the recording's noise, so a gated fit
     would be suspect), the gate off, a commanded direction of 0.1 rad and C_vb renamed; solved
-    for each test (0.2 s)."""
+    for each test (0.2 s, and 1 s once per run to compile the sigma-weighted drive fit)."""
     problem = tmp_path / "given.toml"
     problem.write_text(
         f'kind = "base_yaw"\n[data]\ndrive_bags = [{json.dumps(str(DRIVE_BAG))}]\n'
