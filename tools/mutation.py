@@ -152,7 +152,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/evaluation": ("tests/engine/test_evaluation_hessian.py",
                           "tests/engine/test_evaluation.py",
                           "tests/engine/native/test_maploop.py"),
-    "engine/ipopt": ("tests/engine/test_ipopt_options.py", "tests/engine/test_solve.py",
+    "engine/ipopt": ("tests/engine/test_ipopt.py", "tests/engine/test_solve.py",
                      "tests/engine/test_quality.py"),
     "engine/layout": ("tests/engine/test_layout.py",),
     "engine/native/entry": ("tests/engine/native/test_entry.py",
