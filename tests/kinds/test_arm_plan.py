@@ -8,6 +8,7 @@ from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from casadi_calib.errors import CalibError
@@ -65,7 +66,7 @@ def test_home_plus_span_may_reach_a_limit_exactly(tmp_path: Path) -> None:
     assert spec.kind == "arm"
 
 
-def test_the_limits_are_the_urdf_s_and_infinite_for_the_planar_base() -> None:
+def test_the_limits_are_the_urdf_s() -> None:
     urdf = ET.parse(str(files("casadi_calib") / "data" / "mobile_ur10.urdf"))
     limits = {j.get("name"): (float(lim.get("lower")), float(lim.get("upper")))
               for j in urdf.iter("joint") if (lim := j.find("limit")) is not None
@@ -73,12 +74,17 @@ def test_the_limits_are_the_urdf_s_and_infinite_for_the_planar_base() -> None:
     model = default_model()
     lower, upper = coordinate_limits(model)
     assert lower.shape == upper.shape == (model.nv,)
-    seen = set()
-    for spec in describe_joints(model):
-        cols = slice(spec.idx_v, spec.idx_v + spec.nv)
-        if spec.name in limits:
-            assert (lower[cols][0], upper[cols][0]) == limits[spec.name]
-            seen.add(spec.name)
-        else:  # the planar base (nq 4, nv 3) and any continuous joint: no limit
-            assert np.all(lower[cols] == -np.inf) and np.all(upper[cols] == np.inf), spec.name
-    assert seen == set(limits) and len(seen) >= 6
+    got = {s.name: (lower[s.idx_v], upper[s.idx_v]) for s in describe_joints(model)}
+    assert got == limits and len(got) == 6
+
+
+def test_a_continuous_joint_and_a_planar_joint_have_no_limits() -> None:
+    """A continuous joint (nq 2, nv 1) and a planar one (nq 4, nv 3) beside a limited one."""
+    model = pin.Model()
+    j = model.addJoint(0, pin.JointModelRUBZ(), pin.SE3.Identity(), "spin")
+    j = model.addJoint(j, pin.JointModelRY(), pin.SE3.Identity(), "lift")
+    model.addJoint(j, pin.JointModelPlanar(), pin.SE3.Identity(), "base")
+    model.lowerPositionLimit[2], model.upperPositionLimit[2] = -1.5, 0.5  # lift's q index
+    lower, upper = coordinate_limits(model)
+    np.testing.assert_array_equal(lower, [-np.inf, -1.5, -np.inf, -np.inf, -np.inf])
+    np.testing.assert_array_equal(upper, [np.inf, 0.5, np.inf, np.inf, np.inf])
