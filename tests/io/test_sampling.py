@@ -10,9 +10,12 @@ from casadi_calib import lie
 from casadi_calib.errors import DataError
 from casadi_calib.io.sampling import (
     MAX_INTERPOLATION_ERROR,
+    Dropped,
     message_noise,
     message_samples,
+    midpoint_deviation,
     motion_samples,
+    noise_scale,
     rotation_offset,
     turning,
     turning_grid,
@@ -211,3 +214,131 @@ def test_message_samples_move_the_mocap_to_the_joints_clock() -> None:
     samples = message_samples(joints, tool, None, offset_ns)
     np.testing.assert_allclose(samples.T_wt[:, 0, 3], samples.q_a[:, 0], atol=1e-5)
     np.testing.assert_allclose(samples.q_a[:, 0], 0.3 * np.arange(5))
+
+
+def _translations(t_ns: np.ndarray, position: np.ndarray) -> PoseStream:
+    """Poses without rotation: ``log(T_k^-1 T_j)`` is ``(p_j - p_k, 0)`` exactly."""
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (len(t_ns), 1))
+    return PoseStream(t_ns, position, quat, "w", "t", "/mocap", "sim")
+
+
+def test_dropped_names_its_rules_in_words() -> None:
+    """The drop summary spells each rule's field name with spaces, and says so when none
+    dropped (text, compared as text)."""
+    assert Dropped(no_joints=2, few_messages=1).text() == "2 no joints, 1 few messages"
+    assert Dropped().text() == "none"
+
+
+def test_message_noise_of_a_short_stream_and_a_single_jump() -> None:
+    """Positions only (the module docstring's ``d_k`` is then ``(p_k-1 + p_k+1) / 2 - p_k``,
+    written out here with numpy). Five messages (one fourth difference, too few for its
+    RMS): the sigma is the robust spread of the three inner ``d``, ``1.4826 MAD / sqrt(1.5)``
+    (``Var(d) = 1.5 s^2`` for white noise). 300 messages of 0.2 mm noise and one 20 mm jump:
+    ``d``'s robust sigma is ~0.24 mm, so only the jump (100 sigma, its neighbours at half of
+    it are no peaks) passes 8 of them; the absolute JUMP_FLOOR alone (0.1 mm) would flag
+    every other message."""
+    rng = np.random.default_rng(21)
+    p = rng.normal(0.0, 1e-3, (5, 3))
+    stamps = T0 + np.arange(5) * 10_000_000
+    stream = _translations(stamps, p)
+    d = np.zeros((5, 6))
+    d[1:-1, :3] = 0.5 * (p[:-2] + p[2:]) - p[1:-1]
+    np.testing.assert_allclose(midpoint_deviation(stream), d, rtol=1e-12, atol=1e-15)
+    inner = d[1:-1]
+    mad = 1.4826 * np.median(np.abs(inner - np.median(inner, axis=0)), axis=0)
+    sigma, _ = message_noise(stream)
+    # straight arithmetic: 1e-9 relative covers the log's rounding of 1e-3 m steps
+    np.testing.assert_allclose(sigma, np.maximum(mad / np.sqrt(1.5), 1e-6), rtol=1e-9)
+    p = rng.normal(0.0, 2e-4, (300, 3))
+    p[100] += 0.02
+    _, jumps = message_noise(_translations(T0 + np.arange(300) * 10_000_000, p))
+    assert np.flatnonzero(jumps).tolist() == [100]
+
+
+def test_a_marker_displaced_for_two_messages_drops_both() -> None:
+    """Noise-free, messages 10 and 11 displaced by 10 mm: ``d`` is +5, -5, -5, +5 mm at
+    messages 9-12 (by hand: ``(p_k-1 + p_k+1) / 2 - p_k``), all above JUMP_FLOOR and ties
+    with their equal neighbours, so each is a peak (at least its neighbours') and all four
+    are jumps: neither displaced message is kept."""
+    p = np.zeros((30, 3))
+    p[10:12, 0] = 0.01
+    _, jumps = message_noise(_translations(T0 + np.arange(30) * 10_000_000, p))
+    assert np.flatnonzero(jumps).tolist() == [9, 10, 11, 12]
+
+
+def test_noise_scale_of_hand_summed_stencils() -> None:
+    """``c^T c / c^T R c`` summed by hand over the stencil c = (-1/4, 1, -3/2, 1, -1/4):
+    ``c^T c = 4.375``; the lag sums ``sum c_i c_i+1 = -3.5``, ``sum c_i c_i+2 = 1.75``, so
+    ``c^T R c = 4.375 + 2 (-3.5 rho_1 + 1.75 rho_2)``; rho_1 = 0.625 makes it 0 and the
+    factor the cap 1000 (straight arithmetic: 1e-12 relative)."""
+    assert noise_scale(np.array([1.0])) == pytest.approx(1.0, rel=1e-12)
+    assert noise_scale(np.array([1.0, 0.1, 0.2])) == pytest.approx(
+        4.375 / (4.375 + 2 * (-3.5 * 0.1 + 1.75 * 0.2)), rel=1e-12)
+    assert noise_scale(np.array([1.0, 0.625])) == pytest.approx(1000.0, rel=1e-12)
+
+
+def test_motion_samples_with_a_base_keep_only_messages_with_joints() -> None:
+    """The joints stop at 3 s, the tool and base run to 3.5 s (both at 100 Hz): the messages
+    past the joints' end are dropped though the base has them. The joints' rate is the slope
+    of the two messages each sample lies between (sin at 250 Hz, numpy), each sample's base
+    covariance the base's per-message sigma squared, the noise's period the 10 ms spacing
+    (straight arithmetic: 1e-12 relative)."""
+    rng = np.random.default_rng(6)
+    t_j = np.arange(0.0, 3.0, 0.004)
+    stamps_j = T0 + np.round(t_j * 1e9).astype(np.int64)
+    joints = JointStream(stamps_j, ("j",), np.sin(t_j)[:, None], None, "/joint_states", "sim")
+    t_m = np.arange(0.2, 3.5, 0.01)
+    stamps = T0 + np.round(t_m * 1e9).astype(np.int64)
+    tool = _poses(stamps, np.zeros((t_m.size, 3)), 1e-4, rng, np.zeros((t_m.size, 3)))
+    base = _poses(stamps, np.zeros((t_m.size, 3)), 1e-4, rng, np.zeros((t_m.size, 3)))
+    samples = motion_samples(joints, tool, base, 0)
+    expected = stamps[stamps <= stamps_j[-1]]
+    np.testing.assert_array_equal(samples.windows[:, 0], expected)
+    k = np.searchsorted(stamps_j, expected, side="right") - 1
+    k = np.minimum(k, len(t_j) - 2)
+    slope = (np.sin(t_j[k + 1]) - np.sin(t_j[k])) / ((stamps_j[k + 1] - stamps_j[k]) / 1e9)
+    assert samples.q_rate is not None
+    np.testing.assert_allclose(samples.q_rate[:, 0], slope, rtol=1e-9)
+    sigma_b, _ = message_noise(base)
+    assert samples.cov_wb is not None
+    np.testing.assert_allclose(samples.cov_wb, np.broadcast_to(np.diag(sigma_b**2),
+                                                               (len(expected), 6, 6)))
+    assert samples.noise["tool"].period_s == pytest.approx(0.01, rel=1e-12)
+
+
+def _ramps(t_s: np.ndarray, centres: np.ndarray, amounts: np.ndarray) -> np.ndarray:
+    """A value that ramps by ``amounts[k]`` across the 2 s about ``centres[k]``, constant
+    between."""
+    return np.sum([a * np.clip((t_s - (c - 1.0)) / 2.0, 0.0, 1.0)
+                   for c, a in zip(centres, amounts, strict=True)], axis=0)
+
+
+def test_message_samples_drop_moving_and_sparse_snapshots() -> None:
+    """Five joint-state messages at 2, 6, 10, 14, 18 s, the default dwell 2 s (windows of
+    +-1 s), the thresholds ``linear_speed_max * dwell_s = 20 mm`` and ``angular_speed_max *
+    dwell_s = 0.04 rad``: across its window the tool drifts 15 mm (kept), turns 0.015 rad
+    about z (kept), drifts 25 mm (moving), turns 0.05 rad (moving), and is not seen after
+    17 s (few messages). With a base that drifts 25 mm across the second window, that one is
+    moving too (each stream is checked)."""
+    t_q = 2.0 + 4.0 * np.arange(5)
+    joints = JointStream(T0 + np.round(t_q * 1e9).astype(np.int64), ("j",),
+                         np.arange(5.0)[:, None], None, "/joint_states", "sim")
+    t_m = np.arange(0.0, 17.0, 0.01)
+    stamps = T0 + np.round(t_m * 1e9).astype(np.int64)
+    x = _ramps(t_m, t_q[[0, 2]], np.array([0.015, 0.025]))
+    yaw = _ramps(t_m, t_q[[1, 3]], np.array([0.015, 0.05]))
+    quat = np.column_stack([0 * yaw, 0 * yaw, np.sin(yaw / 2), np.cos(yaw / 2)])
+    tool = PoseStream(stamps, np.column_stack([x, 0 * x, 0 * x]), quat, "w", "t", "/mocap",
+                      "sim")
+    samples = message_samples(joints, tool, None, 0)
+    np.testing.assert_array_equal(samples.q_a[:, 0], [0.0, 1.0])
+    centre = T0 + np.round(t_q[:2] * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(samples.windows,
+                                  np.column_stack([centre - 10**9, centre + 10**9 + 1]))
+    assert samples.summary.endswith("(dropped: 2 moving, 1 few messages)")
+    drift = _ramps(t_m, t_q[[1]], np.array([0.025]))
+    base = _translations(stamps, np.column_stack([drift, 0 * drift, 0 * drift]))
+    with_base = message_samples(joints, tool, base, 0)
+    np.testing.assert_array_equal(with_base.q_a[:, 0], [0.0])
+    assert with_base.T_wb is not None
+    np.testing.assert_allclose(with_base.T_wb[0], np.eye(4), atol=1e-12)
