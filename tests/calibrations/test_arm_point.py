@@ -13,7 +13,9 @@ import pinocchio as pin
 import pytest
 
 from casadi_calib.calibrations import arm_point as ap
-from casadi_calib.engine.parameters import Prior, SE3Block
+from casadi_calib.calibrations import arm_point_kinematics as pk
+from casadi_calib.calibrations.arm_kinematics import JointFreedom
+from casadi_calib.engine.parameters import Prior, SE3Block, VectorBlock
 from casadi_calib.engine.residuals import Loss
 from casadi_calib.errors import FitQualityWarning, GaugeWarning, IdentifiabilityWarning, InputError
 from casadi_calib.robot.model import load_urdf_string
@@ -446,3 +448,48 @@ def test_point_kinematics_hold_what_the_frames_absorb(
         info[6:15, 6:15] += np.eye(9)  # the markers' 1 m priors
         np.testing.assert_allclose(out.result.covariance, np.linalg.inv(info), rtol=1e-4,
                                    atol=1e-6 * SIGMA**2)
+
+
+@pytest.mark.parametrize("arm_base, ee", [("base_link", "ee"), ("ee", "base_link")])
+def test_point_function_is_pinocchios_point_and_its_central_difference(
+    rotating: Any, arm_base: str, ee: str
+) -> None:
+    """``point_function`` (with ``evaluate``) against Pinocchio: the point ``T_ba exp(xi)
+    T_ae(q + dq) [r_e + dr; 1]`` with ``T_ae = oMf(a)^-1 oMf(e)`` at offsets dq, and its
+    derivative by ``(xi, dr, dq)`` by central differences (step 1e-6: truncation ~1e-12,
+    rounding ~1e-10, so 1e-8 absolute). The arm upside down ({a} = ee, {e} = base_link) has
+    every joint on {a}'s side, so it takes the model's forward kinematics instead of the
+    closed-form chain."""
+    blocks = [SE3Block("T_ba", T_BA), VectorBlock("r_e_me", np.zeros(3), names=("x", "y", "z")),
+              *pk.blocks_of(rotating, arm_base, ee, "offsets", None)[0]]
+    assert [b.name for b in blocks] == ["T_ba", "r_e_me", "dq"]
+    function = pk.point_function(rotating, arm_base, ee, blocks, ["r_e_me"], [])
+    dq = np.array([0.01, -0.02, 0.03])
+    Q = np.array([[0.1, -0.5, 0.9], [1.0, 0.2, -0.3]])
+    p, J = pk.evaluate(function, blocks, {"T_ba": T_BA, "r_e_me": R_E_ME, "dq": dq}, Q,
+                       np.zeros(2, int), 1)
+    assert pk.full_labels(blocks)[-3:] == ["dq.j0", "dq.j1", "dq.j2"]
+
+    def point(q: np.ndarray, x: np.ndarray) -> np.ndarray:
+        data = rotating.createData()
+        pin.framesForwardKinematics(rotating, data, q + dq + x[9:12])
+        T_ae = (data.oMf[rotating.getFrameId(arm_base)].inverse()
+                * data.oMf[rotating.getFrameId(ee)]).homogeneous
+        return np.asarray((T_BA @ _exp(x[:6]) @ T_ae @ np.r_[R_E_ME + x[6:9], 1.0])[:3])
+
+    for i, q in enumerate(Q):
+        np.testing.assert_allclose(p[i], point(q, np.zeros(12)), atol=1e-12)
+        columns = [(point(q, H * e) - point(q, -H * e)) / (2 * H) for e in np.eye(12)]
+        np.testing.assert_allclose(J[i], np.column_stack(columns), atol=1e-8)
+
+
+def test_a_joint_prior_keeps_its_offset_from_the_gauges(rotating: Any) -> None:
+    """``[parameters.joints]`` priors: j0's offset is a gauge of the points (it turns about z
+    at the base, as T_ba.rz does) unless a prior keeps it; j1 and j2 have none, so j2 (the
+    last joint, the markers turn with it) is still held and j1 (identifiable) is not."""
+    # without the prior, j0 and j2 are held (test_point_kinematics_hold_what_the_frames_absorb)
+    kept = ap.PointCalibrator(rotating, arm_base="base_link", ee="ee", markers=("a", "b", "c"),
+                              kinematics="offsets",
+                              joints={"j0": JointFreedom(prior_sigma={"dq": 0.01})})
+    assert kept.held_offsets == ("j2",)
+    assert "dq.j0" in kept.reduction.retained and "dq.j1" in kept.reduction.retained
