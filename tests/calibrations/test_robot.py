@@ -16,8 +16,8 @@ from casadi_calib.calibrations.base_centre import calibrate_base_centre
 from casadi_calib.calibrations.base_yaw import calibrate_base_yaw
 from casadi_calib.calibrations.chain import residual_covariance
 from casadi_calib.calibrations.robot import BaseModel, RobotCalibration, calibrate_robot
-from casadi_calib.engine.parameters import SE3Block
-from casadi_calib.errors import FitQualityWarning
+from casadi_calib.engine.parameters import Prior, SE3Block
+from casadi_calib.errors import FitQualityWarning, InputError
 
 SP, SR = 5e-4, 1e-3  # m, rad: each pose's (window mean's) noise per axis
 S = np.diag([SP**2] * 3 + [SR**2] * 3)
@@ -60,7 +60,8 @@ def recordings(rng: np.random.Generator, n_arm: int = 10) -> dict[str, np.ndarra
 
 
 def solve(rec: dict[str, np.ndarray], rng: np.random.Generator,
-          base: BaseModel = "per_window") -> RobotCalibration:
+          base: BaseModel = "per_window", zero: np.ndarray | None = None,
+          T_ba: SE3Block | None = None) -> RobotCalibration:
     drives = [rec["drive0"], rec["drive1"]]
     yaw = calibrate_base_yaw(drives, covariances=[np.broadcast_to(S, (len(d), 6, 6))
                                                   for d in drives])
@@ -73,8 +74,9 @@ def solve(rec: dict[str, np.ndarray], rng: np.random.Generator,
              "T_et": T_ET @ pin.exp6(0.02 * rng.normal(size=6)).homogeneous,
              "theta": [yaw.theta_vb], "r_v_bv": centre.r_v_bv}
     return calibrate_robot(yaw.fit, centre.fit, rec["T_wv"], rec["T_wt"], rec["T_ae"],
-                           T_ba=SE3Block("T_ba", np.eye(4)), T_et=SE3Block("T_et", np.eye(4)),
-                           start=start, cov_tool=cov, base=base,
+                           T_ba=T_ba or SE3Block("T_ba", np.eye(4)),
+                           T_et=SE3Block("T_et", np.eye(4)),
+                           start=start, cov_tool=cov, base=base, active_zero_pose=zero,
                            cov_T_wv=None if base == "per_window"
                            else np.broadcast_to(S, (n, 6, 6)))
 
@@ -154,10 +156,19 @@ def test_a_base_that_moved_is_detected_and_solved_per_window() -> None:
                                .homogeneous for T in rec["T_wv"]])
     rocked["T_wt"] = np.stack([T_wv @ np.linalg.inv(a) @ t for T_wv, a, t in zip(
         rocked["T_wv"], rec["T_wv"], rec["T_wt"], strict=True)])  # the tool rocks with it
-    with pytest.warns(FitQualityWarning, match=r"the base moved .* chi2 \d+"):
+    with pytest.warns(FitQualityWarning, match=r"the base moved .* chi2 \d+.*; solved with "
+                      r"each window's own base pose \(fix the base, or solve it as it is: "
+                      r'\[options\] base = "per_window"\)$'):
         cal = solve(rocked, rng, "still")
     assert cal.base == "per_window" and cal.still_base is not None
     assert not cal.still_base.still and "T_wv" not in cal.result.blocks
+    # solved per window, each arm residual weighs the tool's S and the base's S through the
+    # chain, as the per-window solve given their sum (whose covariance
+    # test_the_joint_covariance_is_that_of_the_stacked_linearised_problem checks against
+    # numpy): the same covariance, to the two solves' convergence (1e-6 of each sigma)
+    P, Q = cal.result.covariance, solve(rocked, rng).result.covariance
+    scale = np.sqrt(np.outer(np.diag(Q), np.diag(Q)))
+    np.testing.assert_allclose(P / scale, Q / scale, rtol=0, atol=1e-6)
     with warnings.catch_warnings():
         warnings.simplefilter("error", FitQualityWarning)
         assert solve(rec, rng, "still").base == "still"
@@ -211,7 +222,8 @@ def test_the_joint_covariance_is_that_of_the_stacked_linearised_problem() -> Non
     rounding ~1e-10 of J's entries of order 1e3, so J^T J to ~1e-7 relative)."""
     rng = np.random.default_rng(7)
     rec = recordings(rng)
-    cal = solve(rec, rng)
+    Z0 = pin.exp6(np.array([0.2, -0.1, 0.05, 0.01, 0.02, 0.4])).homogeneous
+    cal = solve(rec, rng, zero=Z0)
     drives = [rec["drive0"], rec["drive1"]]
     yaw = calibrate_base_yaw(drives, covariances=[np.broadcast_to(S, (len(d), 6, 6))
                                                   for d in drives])
@@ -237,11 +249,20 @@ def test_the_joint_covariance_is_that_of_the_stacked_linearised_problem() -> Non
     assert np.max(np.abs(P[i_theta, i_ba] / scale[i_theta, i_ba])) > 0.3
     # the zero pose's cross-covariance with T_ba: -Ad(Z^-1) d xi_vb / d(theta, r) P_cross
     assert cal.cross_T_ba.shape == (6, 6) and np.max(np.abs(cal.cross_T_ba)) > 0
+    _check_zero_pose(cal, Z0)
     # the still base: the tool whitened by its own noise, each window's base mean by S
     still = solve(rec, rng, "still")
     assert still.base == "still"
     W["tool"] = W["still_base"] = np.broadcast_to(whitening(S), (len(rec["T_wt"]), 6, 6))
     _check_covariance(still, rec, data, W)
+    # the arm's and the still base's pose errors are in m and rad (their worst samples say so:
+    # this draw's worst include both terms of either model)
+    worst = [*cal.result.worst_samples, *still.result.worst_samples]
+    assert {w.term for w in cal.result.worst_samples} >= {"tool"}
+    assert {w.term for w in still.result.worst_samples} >= {"tool", "still_base"}
+    for w in worst:
+        if w.term in ("tool", "still_base"):
+            assert w.units == ("m",) * 3 + ("rad",) * 3, w
 
 
 def _check_covariance(cal: RobotCalibration, rec: dict[str, np.ndarray],
@@ -257,6 +278,34 @@ def _check_covariance(cal: RobotCalibration, rec: dict[str, np.ndarray],
     np.testing.assert_allclose(P / scale, expected / scale, rtol=0, atol=1e-6)
 
 
+def test_a_prior_of_another_sigma_is_another_problem(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The joint problems are kept by content: a T_ba prior of 1 um solved first, then one of
+    1 km about the same mean. A posterior std is at most its prior's (information only adds),
+    and with the weak prior the data's (~1e-4 m and rad from 10 poses at 0.5 mm and 1 mrad),
+    not the first prior's: the second solve did not reuse the first's problem."""
+    # CasADi's virtual machine: the estimates are the point, not the compiled backend
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
+    rng = np.random.default_rng(11)
+    rec = recordings(rng)
+    tight = solve(rec, rng, T_ba=SE3Block("T_ba", T_BA, prior=Prior(sigma=[1e-6] * 6)))
+    weak = solve(rec, rng, T_ba=SE3Block("T_ba", T_BA, prior=Prior(sigma=[1e3] * 6)))
+    assert np.all(tight.result["T_ba"].std <= 1e-6)
+    # the prior's mean is its block's nominal (the truth), not the start 0.02 away: within
+    # 6 of its sigmas (the data pull by at most their 1e-4 against the prior's 1e-6)
+    np.testing.assert_allclose(pin.log6(np.linalg.inv(T_BA) @ tight.T_ba).vector, 0.0,
+                               atol=6e-6)
+    assert np.all(weak.result["T_ba"].std > 1e-5)
+
+
+def test_a_malformed_base_pose_is_named() -> None:
+    """Poses that are not (N, 4, 4) are refused before anything is built, naming the input
+    (text, compared as text)."""
+    none: Any = None
+    with pytest.raises(InputError, match=r"^T_wv must have shape \(N, 4, 4\), got \(3, 3\)$"):
+        calibrate_robot(none, none, np.eye(3), np.eye(3), np.eye(3), T_ba=SE3Block("T_ba"),
+                        T_et=SE3Block("T_et"), start={})
+
+
 @pytest.mark.parametrize("wrong", ["T_ae"])
 def test_samples_of_different_counts_are_refused(wrong: str) -> None:
     rng = np.random.default_rng(3)
@@ -264,3 +313,44 @@ def test_samples_of_different_counts_are_refused(wrong: str) -> None:
     rec[wrong] = rec[wrong][:-1]
     with pytest.raises(Exception, match="T_ae"):
         solve(rec, rng)
+
+
+def _check_zero_pose(cal: RobotCalibration, Z0: np.ndarray) -> None:
+    """T_vb, the zero pose ``Z = T_vb^-1 Z0`` and their covariances against the result's
+    covariance of (theta_vb, r_v^bv) carried by central differences of the right
+    perturbations ``log6(T_hat^-1 T(theta, r))`` (step 1e-6: truncation ~1e-12, rounding
+    ~1e-10 of entries of order 1), the cross-covariances with T_ba and T_et likewise."""
+    labels = list(cal.result.labels)
+    base = [k for k, c in enumerate(labels) if c.split(".")[0] in ("theta", "r_v_bv")]
+    theta, r = cal.theta_vb, np.ravel(cal.result["r_v_bv"].value).astype(float)
+    T_vb = planar(r[0], r[1], theta, r[2])
+    np.testing.assert_allclose(cal.T_vb, T_vb, atol=1e-15)
+    Z = np.linalg.inv(T_vb) @ Z0
+    np.testing.assert_allclose(cal.zero_pose.T, Z, atol=1e-12)
+
+    def moved(k: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+        block, comp = labels[k].split(".")
+        t, v = theta, r.copy()
+        if block == "theta":
+            t += h
+        else:
+            v["xyz".index(comp)] += h
+        T = planar(v[0], v[1], t, v[2])
+        return (pin.log6(np.linalg.inv(T_vb) @ T).vector,
+                pin.log6(np.linalg.inv(Z) @ np.linalg.inv(T) @ Z0).vector)
+
+    h = 1e-6
+    J_vb = np.column_stack([(moved(k, h)[0] - moved(k, -h)[0]) / (2 * h) for k in base])
+    J_z = np.column_stack([(moved(k, h)[1] - moved(k, -h)[1]) / (2 * h) for k in base])
+    P = cal.result.covariance
+
+    def rows(block: str) -> list[int]:
+        return [labels.index(f"{block}.{c}") for c in ("x", "y", "z", "rx", "ry", "rz")]
+
+    P_bb = P[np.ix_(base, base)]
+    for got, want in ((cal.cov_T_vb, J_vb @ P_bb @ J_vb.T),
+                      (cal.zero_pose.covariance, J_z @ P_bb @ J_z.T),
+                      (cal.cross_T_ba, J_z @ P[np.ix_(base, rows("T_ba"))]),
+                      (cal.cross_T_et, J_z @ P[np.ix_(base, rows("T_et"))])):
+        scale = np.max(np.abs(want))
+        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-7)
