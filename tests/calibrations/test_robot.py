@@ -295,6 +295,13 @@ def test_a_prior_of_another_sigma_is_another_problem(monkeypatch: pytest.MonkeyP
     np.testing.assert_allclose(pin.log6(np.linalg.inv(T_BA) @ tight.T_ba).vector, 0.0,
                                atol=6e-6)
     assert np.all(weak.result["T_ba"].std > 1e-5)
+    # each block is solved about (Result's ``initial``, what ``perturbation()`` is from) its
+    # own nominal when a prior refers to it (T_ba: the truth), the start otherwise (T_et: the
+    # truth moved by 0.02 N(0, 1) per component, ~0.05 away, where its identity nominal is
+    # 0.35 away)
+    np.testing.assert_allclose(tight.result["T_ba"].initial, T_BA, atol=1e-15)
+    assert np.linalg.norm(pin.log6(np.linalg.inv(T_ET) @ tight.result["T_et"].initial)
+                          .vector) < 0.15
 
 
 def test_a_malformed_base_pose_is_named() -> None:
