@@ -68,10 +68,6 @@ BASE_TERMS = {"drive": "drive", "stop": "drive", "centre": "rotation"}
 that recording's: one noise source per recording)."""
 
 
-def _top(T: Any) -> Any:
-    return ca.reshape(T[0:3, 0:4], 12, 1)
-
-
 def _pose(v: Any) -> Any:
     T = ca.reshape(v, 3, 4)
     return ca.vertcat(T, ca.horzcat(ca.DM.zeros(1, 3), ca.DM.ones(1, 1)))
