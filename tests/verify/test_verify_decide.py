@@ -1,0 +1,105 @@
+"""verify/run.py without a solve: ``decide`` on hand-built Verifications (each status's reasons
+and notes, whole, their numbers from the changes by hand), ``load_old``'s refusals of a
+result.json that is not an arm result, and ``shared_inputs`` of a ROS2 bag folder."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from casadi_calib.errors import InputError
+from casadi_calib.records.estimates import Estimates
+from casadi_calib.records.solved import Solved
+from casadi_calib.verify.run import OldResult, decide, load_old, shared_inputs
+from tests.verify.test_verify_write import CHANGES, _verification
+
+DEG = 180.0 / math.pi
+WEAK = ("too weak to detect the tolerance: T_et.rz (smallest change detectable at 3 sigma "
+        f"{3 * math.hypot(4e-4, 5e-4) * DEG:.4g} deg, tolerance {1.745e-3 * DEG:.4g} deg)")
+"""The rz change of CHANGES: 3 sqrt(0.4^2 + 0.5^2) mrad against 1.745 mrad, in deg."""
+
+
+def _fresh(**kwargs: Any) -> Any:
+    v = _verification(status="", **kwargs)
+    v.reasons.clear(), v.notes.clear(), v.replace.clear()
+    return v
+
+
+def test_a_moved_component_says_what_to_replace_or_its_outputs() -> None:
+    v = decide(_fresh())
+    assert v.status == "drifted"
+    assert v.reasons[-1] == ("T_et changed: solve arm_new.toml and replace its outputs from "
+                             "results/arm")
+    assert WEAK in v.notes
+    listed = decide(_fresh(old={"outputs": ["calibration.yaml", "urdf_origins.xml"]}))
+    assert listed.replace == ["calibration.yaml", "urdf_origins.xml"]
+    assert listed.reasons[-1] == ("T_et changed: solve arm_new.toml and replace "
+                                  "calibration.yaml, urdf_origins.xml from results/arm")
+
+
+@pytest.mark.parametrize("where", ["above", "below"])
+def test_a_holding_calibration_names_a_chi2_outside_its_range(where: str) -> None:
+    v = _fresh(evaluation={"chi2": 45.678, "range": [2.0, 29.5], "status": where})
+    v.changes = [c for c in CHANGES if not c.moved]
+    decide(v)
+    assert v.status == "holds"
+    assert v.notes[-1] == (f"under the old calibration the new recording's chi2 45.68 is {where} "
+                           "its range [2, 29.5]: the changes are significant but within the "
+                           "tolerance")
+    quiet = _fresh(evaluation={"chi2": 12.0, "range": [2.0, 29.5], "status": "ok"})
+    quiet.changes = v.changes
+    assert not any("under the old calibration" in n for n in decide(quiet).notes)
+
+
+def test_a_doubtful_new_fit_is_suspect_with_its_first_two_warnings() -> None:
+    v = _fresh()
+    v.solved = Solved(spec=v.spec, estimates=Estimates(), warnings=["w1", "w2", "w3"],
+                      uses_suspect=True)
+    assert decide(v).status == "suspect"
+    assert v.reasons == ["the new recording's own fit is doubtful (its fit-quality gate: w1; w2)"]
+    bare = _fresh()
+    bare.solved = Solved(spec=bare.spec, estimates=Estimates(), uses_suspect=True)
+    assert decide(bare).reasons == [
+        "the new recording's own fit is doubtful (its fit-quality gate: suspect)"]
+
+
+def _result(tmp_path: Path, document: Any) -> Path:
+    folder = tmp_path / "old"
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps(document))
+    return folder
+
+
+def test_a_result_json_that_is_not_an_arm_result_is_one_line(tmp_path: Path) -> None:
+    spec: Any = SimpleNamespace(kind="arm", path=Path("arm.toml"))
+    folder = _result(tmp_path, [1, 2])
+    with pytest.raises(InputError) as raised:
+        load_old(folder, spec)
+    assert str(raised.value) == (f"verify: {folder / 'result.json'}: format 'list', expected "
+                                 "'casadi_calib.result/1' (a result.json of casadi-calib solve)")
+    other = _result(tmp_path / "b", {"format": "casadi_calib.result/1", "kind": "arm",
+                                     "estimates": {"C_bf": {}}})
+    with pytest.raises(InputError) as raised:
+        load_old(other, spec)
+    assert str(raised.value) == (f"verify: {other / 'result.json'}: key 'estimates' has none of "
+                                 "T_ba, T_et, r_e_me (a result of another problem?)")
+
+
+def test_a_ros2_bag_folder_read_by_both_is_shared(tmp_path: Path) -> None:
+    bag = tmp_path / "arm_mcap"
+    bag.mkdir()
+    (bag / "arm_mcap_0.mcap").write_bytes(b"messages")
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    other = tmp_path / "other.bag"
+    other.write_bytes(b"other messages")
+    digest = hashlib.sha256(b"messages").hexdigest()
+    spec: Any = SimpleNamespace(bags={"bags": [bag, other]})
+    old = OldResult(tmp_path, {"inputs": [{"path": "recordings/arm_mcap/arm_mcap_0.mcap",
+                                           "sha256": digest}]})
+    assert shared_inputs(spec, old) == [str(bag)]
