@@ -39,6 +39,10 @@ def _matrix(estimate: dict[str, Any]) -> np.ndarray:
 
 
 def test_the_joint_estimates_are_the_truth_within_4_sigma(doc: dict[str, Any]) -> None:
+    _truth_within_4_sigma(doc)
+
+
+def _truth_within_4_sigma(doc: dict[str, Any]) -> None:
     truth = json.loads((PROBLEMS / "whole_robot.truth.json").read_text())["expected"]
     assert doc["status"] == "ok" and doc["kind"] == "whole_robot"
     e = doc["estimates"]
@@ -54,6 +58,10 @@ def test_the_joint_estimates_are_the_truth_within_4_sigma(doc: dict[str, Any]) -
 
 def test_the_zero_pose_covariances_are_the_joint_covariance_carried_by_differences(
         doc: dict[str, Any]) -> None:
+    _zero_pose_by_differences(doc)
+
+
+def _zero_pose_by_differences(doc: dict[str, Any]) -> None:
     """``Z = T_vb(theta, r)^-1`` (no zero pose active while recording): its derivative by
     central differences of Pinocchio's log6 (step 1e-7, truncation ~1e-14), times the joint
     covariance (result.json's ``covariance``), against the zero pose's 1-sigma and its
@@ -129,6 +137,10 @@ def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
 
 def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
         bundled_solved: tuple[Path, dict[str, Any]], doc: dict[str, Any]) -> None:
+    _gated_as_in_own_solves(bundled_solved[0], doc)
+
+
+def _gated_as_in_own_solves(out: Path, doc: dict[str, Any]) -> None:
     """Per recording: the same dof and range as its own solve's result.json, status ok; the
     base's recordings' chi2 at the joint solution within 1 % of their own solves' (the joint
     fit moves the base by a fraction of its sigma: the arm's recording does not move it). The
@@ -137,7 +149,6 @@ def test_each_recording_is_gated_at_the_joint_solution_as_in_its_own_solve(
     the range; and the still base's windows about that pose are gated on their own: dof
     ``6 (W - 1)``, the chi-square's 99.9 % range (scipy; the base noise estimated on many
     degrees of freedom: within 2 % of it)."""
-    out = bundled_solved[0]
     own = {"drive": ("base", "yaw"), "rotation": ("base", "centre"), "arm": ("arm", "arm")}
     fits = {f["recording"]: f for f in doc["estimates"]["recordings"]}
     assert set(fits) == {*own, "arm base"}
@@ -187,3 +198,4 @@ def test_the_base_model_is_read_from_options(tmp_path: Path) -> None:
     assert load_problem(path).options.base == "still"
     path.write_text(text + '[options]\nbase = "per_window"\n')
     assert load_problem(path).options.base == "per_window"
+
