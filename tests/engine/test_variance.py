@@ -226,3 +226,65 @@ def test_a_mean_with_its_variance_estimated_gets_an_honest_sigma(sensor_share: f
     if s == 0.0:
         assert abs(z2_plain.mean() - 11 / 9) < 4 * z2_plain.std(ddof=1) / np.sqrt(draws)
         assert z2_plain.mean() - 1.0 > 4 * se
+
+
+def test_the_records_text_and_json_name_every_field() -> None:
+    """The record's plausibility text, description and result.json entries, written out by
+    hand: a component without a limit shows "-" as its limit; a factor range of one value is
+    shown once; the json names its units, limits (mm, deg: 0.01 m and 1 deg), method and the
+    factors' range."""
+    found = variance.ModelError(("position", "rotation"), ("m", "rad"),
+                                np.array([2.9e-3, 0.0]), "estimated",
+                                np.array([(2 * 2.9e-3 * 0.2e-3), 1e-8]), np.zeros(2), 4, True,
+                                (0.01, None), sigma_factor=(1.1, 1.1))
+    assert found.test() == ("unmodelled error per sample against max_model_error: position "
+                            "2.9 mm within 10 mm, rotation 0 deg within - deg: plausible")
+    assert found.describe().endswith("; its own uncertainty widens the parameters' 1-sigma "
+                                     "x1.100")
+    doc = found.as_dict()
+    assert doc["units"] == {"position": "mm", "rotation": "deg"}
+    assert doc["max"]["rotation"] is None
+    assert doc["max"]["position"] == pytest.approx(10.0, rel=1e-12)  # 1e3 * 0.01: arithmetic
+    assert doc["method"] == ("REML (Patterson & Thompson 1971) by Fisher scoring, alternating "
+                             "with the fit")
+    assert doc["sigma_factor"] == {"min": 1.1, "max": 1.1}
+    ranged = variance.ModelError(("position",), ("m",), np.array([2.9e-3]), "estimated",
+                                 np.array([1e-6]), sigma_factor=(1.05, 1.2))
+    assert ranged.describe().endswith("x1.050-1.200")
+
+
+def test_a_component_without_information_is_judged_by_its_own_size() -> None:
+    """A pattern the residuals cannot show (all zeros) gives a singular information: its
+    row and column are 0, the other entry is 1/2 tr(R E R E) of the whole R = P - P A C A^T P
+    (numpy on the stacked, block-diagonal matrices: an independent computation of the sums);
+    the step leaves that theta where it is, and whether the iteration moved is still
+    answered, by the theta's own size where it has no 1-sigma."""
+    from scipy.linalg import block_diag
+
+    A, S, y = _linear(np.random.default_rng(3), 10, np.array([0.8, 0.3]))
+    patterns = np.stack([np.diag([1.0, 1.0, 0.0]), np.zeros((3, 3))])
+    theta = np.array([0.5, 0.0])
+    cov = S + variance.added(theta, patterns)
+    r, C = _fit(A, cov, y)
+    step = variance.reml_step(r, cov, A, C, patterns, theta)
+    P = block_diag(*np.linalg.inv(cov))
+    PA = P @ A.reshape(-1, 4)
+    R = P - PA @ C @ PA.T
+    E = block_diag(*[patterns[0]] * len(A))
+    want = 0.5 * np.trace(R @ E @ R @ E)
+    assert step.information[0, 0] == pytest.approx(want, rel=1e-12)  # same sums, reordered
+    np.testing.assert_array_equal(step.information[1], [0.0, 0.0])
+    assert step.theta[1] == 0.0
+    assert not step.moved(step.theta.copy())
+    # theta_2 moved by 1e-3 of its own size 1e-3 ... 1 with no 1-sigma to compare with
+    assert step.moved(step.theta + np.array([0.0, 1e-3]))
+
+
+def test_the_student_factor_keeps_the_part_below_its_grid() -> None:
+    """(T) for one share of 1 is nu / (nu - 2) (Student's t); at nu = 6 and 18 the
+    quadrature, with the integral below t = e^-30 (about e^-30 = 9e-14, the integrand is 1
+    there) added, is exact to the rounding of its pairwise sum of about 1400 terms
+    (log2(1400) eps ~ 1.2e-15): 1e-14 relative."""
+    for nu in (6.0, 18.0):
+        got = variance.student_factor(0.0, np.array([1.0]), np.array([nu]))
+        assert got == pytest.approx(nu / (nu - 2), rel=1e-14, abs=0.0)
