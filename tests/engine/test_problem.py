@@ -81,3 +81,17 @@ def test_the_problem_keeps_the_backend_asked_for(monkeypatch: pytest.MonkeyPatch
     assert Problem([block], [term], backend="compiled").backend == "compiled"
     assert Problem([block], [term], backend="vm").backend == "vm"
     assert Problem([block], [term]).backend == "vm"
+
+
+def test_a_constraint_on_fixed_components_alone_names_no_free_ones() -> None:
+    """A constraint on a block whose every component is fixed is refused when the problem is
+    built, and the message says there is no free component at all."""
+    from casadi_calib.engine.constraints import Constraint
+    from casadi_calib.errors import ProblemError
+
+    term = Residual("lin", ("p",), 2, 2, _residual, Noise(sigma=SIGMA))
+    block = VectorBlock("p", np.zeros(2), names=("a", "b"), fixed=("a", "b"))
+    with pytest.raises(ProblemError) as info:
+        Problem([block], [term], [Constraint.named("p.a", equals=1.0)], backend="vm")
+    assert str(info.value).endswith("involves only fixed components (free components are "
+                                    "none)")
