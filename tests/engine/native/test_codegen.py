@@ -119,6 +119,8 @@ def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
     text = (tmp_path / "out" / "residuals.txt").read_text()
     assert "tool_residual" in text and "tool_jacobian" in text and "T_ba.rz" in text
     assert "tool_gauss_newton_64" in text  # 5 samples padded to a chunk of one step, 64
+    # the mapped functions' note says how their J^T J output is laid out
+    assert "at V; J^T J is given as its upper triangle (the matrix is symmetric)" in text
     # Load in another process and compare with the virtual machine.
     rng = np.random.default_rng(2)
     x = 0.1 * rng.normal(size=12)
