@@ -547,3 +547,32 @@ def test_many_columns_give_the_same_gauss_newton_sums_through_the_looped_product
                 a, b = np.triu(a), np.triu(b)
                 assert unrolled.sparsity_out(2).is_triu()
             assert np.allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
+def test_a_stalled_ipopt_counts_as_converged_only_at_the_optimum() -> None:
+    """IPOPT's "search direction too small" is accepted (solve.py ``_stalled_at_optimum``) where
+    the constraints hold to 1e-8 (1 + |bound|) and the Gauss-Newton step within the active
+    constraints predicts a decrease 1/2 g^T Z (Z^T H Z)^+ Z^T g below 1e-9, Z the null space
+    of their Jacobian. Hand cases on p = (a, b), g(p) = a = 1000 (so |bound| = 1000 and the
+    constraint holds to 1.0001e-5), H = I: a gradient the constraint holds (along a) predicts
+    nothing; along b it predicts g_b^2 / 2; a second active row of relative size 1e-15 is
+    numerically no constraint (relative rank tolerance 1e-12)."""
+    from casadi_calib.engine.solve import _stalled_at_optimum
+
+    term = Residual("lin", ("p",), 2, 2, lambda v, d: v["p"] - d, Noise(sigma=[1.0, 1.0]))
+    problem = Problem([VectorBlock("p", np.zeros(2), names=("a", "b"))], [term],
+                      [Constraint.named("p.a", equals=1000.0)], backend="vm")
+    stalled = "Search_Direction_Becomes_Too_Small"
+    H, G, nominal = np.eye(2), np.array([[1.0, 0.0]]), np.zeros(2)
+
+    def accepted(a: float, grad: list[float], G: np.ndarray = G, status: str = stalled) -> bool:
+        return _stalled_at_optimum(status, np.array(grad), H, G, problem,
+                                   np.array([a, 0.0]), nominal)
+
+    assert accepted(1000.0 + 1e-6, [5.0, 0.0])  # within 1e-8 (1 + 1000) of the bound
+    assert not accepted(1000.0 + 1e-4, [5.0, 0.0])  # the constraint does not hold
+    assert not accepted(1000.0, [5.0, 0.0], status="Maximum_Iterations_Exceeded")
+    assert accepted(1000.0, [5.0, 1e-5])  # decrease 5e-11
+    assert not accepted(1000.0, [5.0, 1e-4])  # decrease 5e-9
+    weak = np.array([[1e6, 0.0], [0.0, 1e-9]])  # singular values 1e6 and 1e-9: rank 1
+    assert not accepted(1000.0, [0.0, 1.0], weak)  # decrease 1/2 along b
