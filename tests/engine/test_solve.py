@@ -576,3 +576,27 @@ def test_a_stalled_ipopt_counts_as_converged_only_at_the_optimum() -> None:
     assert not accepted(1000.0, [5.0, 1e-4])  # decrease 5e-9
     weak = np.array([[1e6, 0.0], [0.0, 1e-9]])  # singular values 1e6 and 1e-9: rank 1
     assert not accepted(1000.0, [0.0, 1.0], weak)  # decrease 1/2 along b
+
+
+def test_the_robust_curvature_is_kept_where_the_priors_make_it_positive_definite() -> None:
+    """solve.py ``_robust_sandwich``'s rule (its doc): A = H_data + curvature unless A plus the
+    priors' H is not positive definite, where the robust-weighted J^T J (H_data) stands for
+    it; B = H_data + the outer products. Hand cases with diagonal 2 x 2 pieces: curvature
+    -1/2 I is kept with a prior of 2 I (A + H_prior = 2.5 I), replaced without one at
+    curvature -2 I (A = -I). Exact arithmetic on small integers and halves."""
+    from casadi_calib.engine.solve import _robust_sandwich
+
+    class Pieces:
+        def __init__(self, curvature: np.ndarray) -> None:
+            self.curvature = curvature
+
+        def sandwich(self, x: object, nominal: object, inflation: object
+                     ) -> tuple[np.ndarray, np.ndarray]:
+            return self.curvature, 3.0 * np.eye(2)
+
+    H, x = np.eye(2), np.zeros(2)
+    A, B = _robust_sandwich(Pieces(-0.5 * np.eye(2)), x, x, H, 2.0 * np.eye(2))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(A, 0.5 * np.eye(2))
+    np.testing.assert_array_equal(B, 4.0 * np.eye(2))
+    A, _ = _robust_sandwich(Pieces(-2.0 * np.eye(2)), x, x, H, np.zeros((2, 2)))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(A, H)
