@@ -408,6 +408,18 @@ def _bad_inputs() -> list[tuple[object, type[CalibError], str]]:
     ]
 
 
+def test_weak_thresholds_are_checked_before_the_solve() -> None:
+    """``weak=`` naming a component the block does not have, or a threshold not above 0, is
+    refused with the block's components or the value named (before any sample is read)."""
+    good = {"pose": flat(np.stack([np.eye(4)] * 5))}
+    with pytest.raises(InputError) as info:
+        pose_fit_problem().solve(good, weak={"T": {"q": 1.0}})
+    assert str(info.value) == ("weak: block T has components ['x', 'y', 'z', 'rx', 'ry', "
+                               "'rz'], not 'q'")
+    with pytest.raises(InputError, match=r"weak: T\.x threshold must be > 0, got 0"):
+        pose_fit_problem().solve(good, weak={"T": {"x": 0.0}})
+
+
 @pytest.mark.parametrize(("call", "kind", "message"), _bad_inputs())
 def test_bad_input_raises_one_clear_error(call: object, kind: type, message: str) -> None:
     with pytest.raises(kind, match=message):
