@@ -612,3 +612,20 @@ def test_the_robust_curvature_is_kept_where_the_priors_make_it_positive_definite
     np.testing.assert_array_equal(B, 4.0 * np.eye(2))
     A, _ = _robust_sandwich(Pieces(-2.0 * np.eye(2)), x, x, H, np.zeros((2, 2)))  # type: ignore[arg-type]
     np.testing.assert_array_equal(A, H)
+
+
+def test_a_stamped_term_gets_its_residuals_autocorrelation(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Samples with stamps (every 10 ms) get the autocorrelation of their residuals in the
+    result (:mod:`.correlation`), at lags of the stamps' period, rho[0] = 1. The period is the
+    stamps' spacing: 1e-9 relative (differences of multiples of 0.01). On CasADi's VM: the
+    test is about the result's record, not the backend (no compile)."""
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
+    rng = np.random.default_rng(40)
+    n = 30
+    data = flat(noisy(rng, random_pose(rng), n))
+    result = pose_fit_problem().solve({"pose": Observations(data, stamps=0.01 * np.arange(n))},
+                                      gate="off")
+    found = result.correlation["pose"]
+    assert found.period_s == pytest.approx(0.01, rel=1e-9)
+    assert found.rho[0] == 1.0
