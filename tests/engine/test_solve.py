@@ -408,6 +408,18 @@ def _bad_inputs() -> list[tuple[object, type[CalibError], str]]:
     ]
 
 
+def test_weak_thresholds_are_checked_before_the_solve() -> None:
+    """``weak=`` naming a component the block does not have, or a threshold not above 0, is
+    refused with the block's components or the value named (before any sample is read)."""
+    good = {"pose": flat(np.stack([np.eye(4)] * 5))}
+    with pytest.raises(InputError) as info:
+        pose_fit_problem().solve(good, weak={"T": {"q": 1.0}})
+    assert str(info.value) == ("weak: block T has components ['x', 'y', 'z', 'rx', 'ry', "
+                               "'rz'], not 'q'")
+    with pytest.raises(InputError, match=r"weak: T\.x threshold must be > 0, got 0"):
+        pose_fit_problem().solve(good, weak={"T": {"x": 0.0}})
+
+
 @pytest.mark.parametrize(("call", "kind", "message"), _bad_inputs())
 def test_bad_input_raises_one_clear_error(call: object, kind: type, message: str) -> None:
     with pytest.raises(kind, match=message):
@@ -547,3 +559,73 @@ def test_many_columns_give_the_same_gauss_newton_sums_through_the_looped_product
                 a, b = np.triu(a), np.triu(b)
                 assert unrolled.sparsity_out(2).is_triu()
             assert np.allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
+def test_a_stalled_ipopt_counts_as_converged_only_at_the_optimum() -> None:
+    """IPOPT's "search direction too small" is accepted (solve.py ``_stalled_at_optimum``) where
+    the constraints hold to 1e-8 (1 + |bound|) and the Gauss-Newton step within the active
+    constraints predicts a decrease 1/2 g^T Z (Z^T H Z)^+ Z^T g below 1e-9, Z the null space
+    of their Jacobian. Hand cases on p = (a, b), g(p) = a = 1000 (so |bound| = 1000 and the
+    constraint holds to 1.0001e-5), H = I: a gradient the constraint holds (along a) predicts
+    nothing; along b it predicts g_b^2 / 2; a second active row of relative size 1e-15 is
+    numerically no constraint (relative rank tolerance 1e-12)."""
+    from casadi_calib.engine.solve import _stalled_at_optimum
+
+    term = Residual("lin", ("p",), 2, 2, lambda v, d: v["p"] - d, Noise(sigma=[1.0, 1.0]))
+    problem = Problem([VectorBlock("p", np.zeros(2), names=("a", "b"))], [term],
+                      [Constraint.named("p.a", equals=1000.0)], backend="vm")
+    stalled = "Search_Direction_Becomes_Too_Small"
+    H, G, nominal = np.eye(2), np.array([[1.0, 0.0]]), np.zeros(2)
+
+    def accepted(a: float, grad: list[float], G: np.ndarray = G, status: str = stalled) -> bool:
+        return _stalled_at_optimum(status, np.array(grad), H, G, problem,
+                                   np.array([a, 0.0]), nominal)
+
+    assert accepted(1000.0 + 1e-6, [5.0, 0.0])  # within 1e-8 (1 + 1000) of the bound
+    assert not accepted(1000.0 + 1e-4, [5.0, 0.0])  # the constraint does not hold
+    assert not accepted(1000.0, [5.0, 0.0], status="Maximum_Iterations_Exceeded")
+    assert accepted(1000.0, [5.0, 1e-5])  # decrease 5e-11
+    assert not accepted(1000.0, [5.0, 1e-4])  # decrease 5e-9
+    weak = np.array([[1e6, 0.0], [0.0, 1e-9]])  # singular values 1e6 and 1e-9: rank 1
+    assert not accepted(1000.0, [0.0, 1.0], weak)  # decrease 1/2 along b
+
+
+def test_the_robust_curvature_is_kept_where_the_priors_make_it_positive_definite() -> None:
+    """solve.py ``_robust_sandwich``'s rule (its doc): A = H_data + curvature unless A plus the
+    priors' H is not positive definite, where the robust-weighted J^T J (H_data) stands for
+    it; B = H_data + the outer products. Hand cases with diagonal 2 x 2 pieces: curvature
+    -1/2 I is kept with a prior of 2 I (A + H_prior = 2.5 I), replaced without one at
+    curvature -2 I (A = -I). Exact arithmetic on small integers and halves."""
+    from casadi_calib.engine.solve import _robust_sandwich
+
+    class Pieces:
+        def __init__(self, curvature: np.ndarray) -> None:
+            self.curvature = curvature
+
+        def sandwich(self, x: object, nominal: object, inflation: object
+                     ) -> tuple[np.ndarray, np.ndarray]:
+            return self.curvature, 3.0 * np.eye(2)
+
+    H, x = np.eye(2), np.zeros(2)
+    A, B = _robust_sandwich(Pieces(-0.5 * np.eye(2)), x, x, H, 2.0 * np.eye(2))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(A, 0.5 * np.eye(2))
+    np.testing.assert_array_equal(B, 4.0 * np.eye(2))
+    A, _ = _robust_sandwich(Pieces(-2.0 * np.eye(2)), x, x, H, np.zeros((2, 2)))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(A, H)
+
+
+def test_a_stamped_term_gets_its_residuals_autocorrelation(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Samples with stamps (every 10 ms) get the autocorrelation of their residuals in the
+    result (:mod:`.correlation`), at lags of the stamps' period, rho[0] = 1. The period is the
+    stamps' spacing: 1e-9 relative (differences of multiples of 0.01). On CasADi's VM: the
+    test is about the result's record, not the backend (no compile)."""
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
+    rng = np.random.default_rng(40)
+    n = 30
+    data = flat(noisy(rng, random_pose(rng), n))
+    result = pose_fit_problem().solve({"pose": Observations(data, stamps=0.01 * np.arange(n))},
+                                      gate="off")
+    found = result.correlation["pose"]
+    assert found.period_s == pytest.approx(0.01, rel=1e-9)
+    assert found.rho[0] == 1.0
