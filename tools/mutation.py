@@ -220,7 +220,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_flange": ("tests/kinds/test_arm_kind_flange.py", "tests/calibrations/test_arm.py"),
     "kinds/arm_records": ("tests/kinds/test_arm_records.py", "tests/records/test_no_any.py"),
     "kinds/arm_plan": ("tests/plan/test_plan.py",),
-    "kinds/arm_verify": ("tests/verify/test_verify.py",),
+    "kinds/arm_verify": ("tests/kinds/test_arm_verify.py", "tests/verify/test_verify.py"),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
     # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
     # test_arm_samples.py read every path of read_samples
