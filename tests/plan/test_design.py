@@ -316,3 +316,18 @@ def test_two_opt_removes_what_the_nearest_neighbour_leaves() -> None:
     assert path_length(q[[0, 2, 1, 3]], np.zeros(2)) == 12.0
     assert path_order(q, np.zeros(2)) == [1, 2, 0, 3]
     assert path_length(q[[1, 2, 0, 3]], np.zeros(2)) == 11.0
+
+
+def test_exchange_keeps_a_pose_whose_only_swap_is_an_equal_twin() -> None:
+    """Candidates 0 and 1 are the same row (e_x), 2 and 3 see y and z: swapping the chosen 1
+    for its twin 0 leaves the criterion the same (to rounding), and swapping 2 or 3 for 0
+    loses a direction, so the set [1, 2, 3] has no better swap and exchange keeps it (a swap
+    must lower the criterion by more than 1e-9 of it), for A and D."""
+    J = np.array([[[1.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]], [[0.0, 2.0, 0.0]], [[0.0, 0.0, 0.5]]])
+    info = Information(("b.x", "b.y", "b.z"), J, np.zeros((3, 3)), np.zeros((0, 3)))
+    allowed = separation(np.zeros((4, 1)), 0.0)
+    for criterion in ("A", "D"):
+        s = Selector(info, criterion)  # type: ignore[arg-type]
+        twin = s.value(s.information([0, 2, 3]))
+        assert twin == pytest.approx(s.value(s.information([1, 2, 3])), rel=1e-12)
+        assert s.exchange([1, 2, 3], allowed) == [1, 2, 3]
