@@ -143,6 +143,8 @@ def test_the_file_s_sigmas_weight_the_errors_under_the_old_calibration(ur10: Any
         assert got["range"] == pytest.approx([lo, hi], rel=1e-6)
         status = "above" if chi2 > hi else "below" if chi2 < lo else "inside"
         assert got["status"] == status and got["available"] is True
+        assert got["method"] == ("the new samples predicted by the old T_ba, T_et "
+                                 "(kinds/arm_verify.py)")
         seen.add(status)
         pos, rot = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
         np.testing.assert_allclose(got["per_sample"]["position_mm"], 1e3 * pos, rtol=1e-9)
@@ -192,8 +194,11 @@ def test_the_old_unmodelled_error_and_covariance_as_result_json_gives_them() -> 
     their cross-covariance (and its transpose), zeros where result.json has none."""
     assert arm_verify.model_error({"solves": {"arm": {"model_error": {"tool": {
         "sigma": [1e-3, 2e-3]}}}}}) == (1e-3, 2e-3)
+    # a sigma without a unit is not used, nor is a missing one an error
     assert arm_verify.model_error({"solves": {"arm": {"model_error": {"tool": {
-        "units": ["m"], "sigma": [1e-3]}}}}}) == (1e-3, 0.0)
+        "units": ["m"], "sigma": [1e-3, 5e-3]}}}}}) == (1e-3, 0.0)
+    assert arm_verify.model_error({"solves": {"arm": {"model_error": {"tool": {
+        "units": ["rad", "m"], "sigma": [2e-3]}}}}}) == (0.0, 2e-3)
     assert arm_verify.model_error({"solves": {"arm": {"model_error": {"tool": {
         "units": ["m", "rad"]}}}}}) is None
     assert arm_verify.model_error({"solves": {"arm": {"model_error": {"tool": 1.0}}}}) is None
