@@ -1,0 +1,85 @@
+"""kinds/arm.py's problem of a file without a solve: the nominal frames a file's
+``[parameters.<block>]`` xyz/rpy give (scipy's URDF rotation ``Rz(yaw) Ry(pitch) Rx(roll)``),
+when the solve needs the URDF's tool frame, the weak thresholds ``[options]`` gives the
+calibration, and the example problem file the simulator writes (read back with tomllib)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from casadi_calib.kinds import arm
+from casadi_calib.pipeline import load_problem
+from casadi_calib.robot.model import bundled_urdf, load_urdf
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
+
+HEAD = ('kind = "arm"\n[data]\nbags = ["a.bag"]\njoints_topic = "/joint_states"\n'
+        'tool_topic = "/vicon/tool/tool"\n[robot]\nurdf = "bundled:mobile_ur10"\n'
+        'arm_base = "arm_base"\nee = "ee"\n')
+
+
+def _spec(tmp_path: Path, extra: str, name: str = "arm.toml") -> Any:
+    (tmp_path / "a.bag").write_bytes(b"")  # never read: no solve
+    path = tmp_path / name
+    path.write_text(HEAD + extra)
+    return load_problem(path)
+
+
+def test_the_file_s_xyz_and_rpy_set_the_nominal_frames(tmp_path: Path) -> None:
+    """T_ba from xyz and rpy (scipy's extrinsic x-y-z Euler angles, URDF's convention); T_et
+    from xyz alone keeps the URDF's rotation of tool in ee (to rounding, 1e-12)."""
+    spec = _spec(tmp_path, "[parameters.T_ba]\nxyz = [0.1, 0.2, 0.3]\nrpy = [0.1, -0.2, 0.3]\n"
+                 "[parameters.T_et]\nxyz = [0.01, -0.02, 0.15]\n")
+    model = load_urdf(bundled_urdf("mobile_ur10"))
+    urdf_et = arm.frame_blocks(_spec(tmp_path, "", "plain.toml"), model)[1].nominal
+    T_ba, T_et = (b.nominal for b in arm.frame_blocks(spec, model))
+    want = np.eye(4)
+    want[:3, :3] = Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix()
+    want[:3, 3] = [0.1, 0.2, 0.3]
+    np.testing.assert_allclose(T_ba, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T_et[:3, :3], urdf_et[:3, :3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T_et[:3, 3], [0.01, -0.02, 0.15], rtol=0, atol=1e-15)
+
+
+def test_the_solve_needs_the_urdf_s_tool_frame_only_where_it_informs(tmp_path: Path) -> None:
+    """Not with the closed-form start of an estimated T_et without prior, bound or fixed
+    component, nor when the file gives T_et; with a prior on T_et, with mode "T_ba" (T_et
+    held) or with the start "nominal"."""
+    needs = {extra: arm._needs_tool_nominal(_spec(tmp_path, extra, f"f{k}.toml"))
+             for k, extra in enumerate((
+                 "", "[parameters.T_et]\nprior_sigma = { x = 0.05 }\n",
+                 '[options]\nmode = "T_ba"\n', '[options]\nstart = "nominal"\n',
+                 '[options]\nstart = "nominal"\n[parameters.T_et]\nxyz = [0.0, 0.0, 0.1]\n'))}
+    assert list(needs.values()) == [False, True, True, True, False]
+
+
+def test_the_file_s_weak_thresholds_reach_the_calibration(tmp_path: Path) -> None:
+    """``[options] weak_position``, ``weak_rotation`` (not the defaults 10 mm and 1 deg) are
+    the thresholds on each component of T_ba and T_et."""
+    spec = _spec(tmp_path, "[options]\nweak_position = 0.02\nweak_rotation = 0.05\n")
+    weak = arm.arm_calibrator(spec).weak
+    want = dict.fromkeys(("x", "y", "z"), 0.02) | dict.fromkeys(("rx", "ry", "rz"), 0.05)
+    assert weak == {"T_ba": want, "T_et": want}
+
+
+def test_the_example_file_holds_the_mount_height_of_the_truth() -> None:
+    """The simulator's example: the constraint on T_ba.z at the truth's height (rounded to
+    1e-9 m), the base problem it uses, its topics and bags."""
+    truth = {"T_ba": [[1, 0, 0, 0.3], [0, 1, 0, 0.0], [0, 0, 1, 0.5540000833326292],
+                      [0, 0, 0, 1]]}
+    text = arm._example({"bags": ["recordings/arm.bag"]}, truth, "bundled:mobile_ur10")
+    doc = tomllib.loads(text)
+    assert doc["kind"] == "arm" and doc["uses"] == {"base": "base.toml"}
+    assert doc["constraints"] == [{"target": "T_ba.z", "equals": 0.554000083}]
+    assert doc["robot"] == {"urdf": "bundled:mobile_ur10", "arm_base": "arm_base", "ee": "ee"}
+    assert doc["parameters"] == {"T_et": {"prior_sigma": {"x": 0.05, "y": 0.05, "z": 0.05}}}
+    assert doc["data"]["bags"] == ["recordings/arm.bag"]
+    assert doc["data"]["time_offset"] == "estimate"
