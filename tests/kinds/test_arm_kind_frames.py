@@ -1,7 +1,8 @@
 """kinds/arm.py's problem of a file without a solve: the nominal frames a file's
 ``[parameters.<block>]`` xyz/rpy give (scipy's URDF rotation ``Rz(yaw) Ry(pitch) Rx(roll)``),
 when the solve needs the URDF's tool frame, the weak thresholds ``[options]`` gives the
-calibration, and the example problem file the simulator writes (read back with tomllib)."""
+calibration, the example problem file the simulator writes (read back with tomllib), and
+the one-line refusals of bad files (their texts)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
+from casadi_calib.errors import SpecError
 from casadi_calib.kinds import arm
 from casadi_calib.pipeline import load_problem
 from casadi_calib.robot.model import bundled_urdf, load_urdf
@@ -21,6 +24,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
 
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 HEAD = ('kind = "arm"\n[data]\nbags = ["a.bag"]\njoints_topic = "/joint_states"\n'
         'tool_topic = "/vicon/tool/tool"\n[robot]\nurdf = "bundled:mobile_ur10"\n'
         'arm_base = "arm_base"\nee = "ee"\n')
@@ -83,3 +87,66 @@ def test_the_example_file_holds_the_mount_height_of_the_truth() -> None:
     assert doc["parameters"] == {"T_et": {"prior_sigma": {"x": 0.05, "y": 0.05, "z": 0.05}}}
     assert doc["data"]["bags"] == ["recordings/arm.bag"]
     assert doc["data"]["time_offset"] == "estimate"
+
+
+POINT = '[options]\nmeasurement = "point"\n'
+
+
+@pytest.mark.parametrize(("data", "robot", "rest", "message"), [
+    ('tool_topic = "/tf"', "", "", r"data.tool_topic: /tf is the TF tree, not a pose topic: "
+     r'use tool_tf = \{ frame = "...", reference = "world" \}'),
+    ('tool_tf = { frame = "tool", reference = "world" }', "", POINT,
+     r'data.tool_tf: measurement = "point" reads a point topic: give tool_topic'),
+    ('tool_topic = "/m"\ntool_pose = "inverse"', "", POINT,
+     r'data.tool_pose: measurement = "point" reads a point, not a pose to invert'),
+    ('tool_topic = "/m"', "", POINT + '[[constraints]]\ntarget = "T_et.x"\nequals = 0.0\n',
+     r'parameters.T_et: measurement = "point" has no T_et \(the marker is a point r_e_me in '
+     r"\{e\}\)"),
+    ('tool_topic = "/m"\ntool_marker = "a"\ntool_markers = ["a", "b"]', "", POINT,
+     r"data.tool_markers: give tool_marker \(one\) or tool_markers, not both"),
+    ('tool_topic = "/m"\ntool_topics = ["/a", "/b"]', "", POINT,
+     r"data.tool_topics: give tool_topic or tool_topics, not both"),
+    ('tool_topic = "/v"', 'ee = "nope"', "",
+     r"robot.ee: frame 'nope' is not in mobile_ur10.urdf \(its frames, nearest first: "),
+    ('tool_topic = "/v"', 'ee = "ee"\nbase_frame = "nope"', "",
+     r"robot.base_frame: frame 'nope' is not in mobile_ur10.urdf: it would give T_ba an "
+     r"identity nominal \(leave base_frame out, or set \[parameters.T_ba\] xyz/rpy; its "
+     r"frames, nearest first: "),
+    ('tool_topic = "/v"', 'ee = "ee"\ntool_frame = "arm_base"', "",
+     r"robot.ee: joint '\w+' of mobile_ur10.urdf moves between ee 'ee' and tool_frame "
+     r"'arm_base': T_et is a fixed transform \(name the link 'arm_base' is fixed to\)"),
+    ('tool_topic = "/v"', 'ee = "ee"', '[options]\njoint_offsets = true\n'
+     'kinematics = "placements"\n',
+     r'options.joint_offsets: is the old spelling of kinematics = "offsets"; with '
+     r'kinematics = "placements" leave it out'),
+    ('tool_topic = "/v"', 'ee = "ee"', '[options]\nbase = "still"\n[[constraints]]\n'
+     'target = "T_ba.z"\nequals = 0.5\n',
+     r'options.base: "still" needs every component of T_ba free; this file has a constraint '
+     r'on T_ba: use base = "per_window"'),
+])
+def test_a_bad_arm_file_is_one_line_naming_its_key(tmp_path: Path, data: str, robot: str,
+                                                   rest: str, message: str) -> None:
+    """Each refusal of the arm kind's checks names the file, its section.key and why, in one
+    line (the texts users read)."""
+    (tmp_path / "a.bag").write_bytes(b"")
+    path = tmp_path / "bad.toml"
+    robot = robot or 'ee = "ee"'
+    path.write_text(f'kind = "arm"\n[data]\nbags = ["a.bag"]\njoints_topic = "/joint_states"\n'
+                    f'{data}\n[robot]\nurdf = "bundled:mobile_ur10"\narm_base = "arm_base"\n'
+                    f'{robot}\n{rest}')
+    with pytest.raises(SpecError, match=r"bad.toml(:\d+)?: " + message) as err:
+        load_problem(path)
+    assert "\n" not in str(err.value)
+
+
+def test_joint_states_are_needed_and_the_bundled_arm_file_loads(tmp_path: Path) -> None:
+    """Without joints_topic (and no flange poses): refused naming it; the bundled arm.toml,
+    which uses the base problem with its base_topic, loads."""
+    (tmp_path / "a.bag").write_bytes(b"")
+    path = tmp_path / "bad.toml"
+    path.write_text(HEAD.replace('joints_topic = "/joint_states"\n', ""))
+    with pytest.raises(SpecError, match=r"bad.toml(:\d+)?: data.joints_topic: missing: the "
+                       r"joint states \(sensor_msgs/JointState\), or the flange poses"):
+        load_problem(path)
+    spec = load_problem(PROBLEMS / "arm.toml")
+    assert "base" in spec.uses and "base_topic" in spec.topics
