@@ -150,3 +150,39 @@ def test_joint_states_are_needed_and_the_bundled_arm_file_loads(tmp_path: Path) 
         load_problem(path)
     spec = load_problem(PROBLEMS / "arm.toml")
     assert "base" in spec.uses and "base_topic" in spec.topics
+
+
+def test_a_point_file_s_markers_offsets_and_held_joints_are_its_problem(tmp_path: Path) -> None:
+    """``measurement = "point"`` with two markers, ``kinematics = "offsets"`` and the elbow's
+    offset fixed: the problem estimates T_ba, each marker's offset r_e_<name> and the offsets
+    of the joints the file leaves free (shoulder_pan and wrist_3 are the gauge's, the elbow
+    the file's held one)."""
+    (tmp_path / "a.bag").write_bytes(b"")
+    path = tmp_path / "point.toml"
+    path.write_text(HEAD.replace('tool_topic = "/vicon/tool/tool"\n',
+                                 'tool_topic = "/m"\ntool_markers = ["a", "b"]\n')
+                    + '[options]\nmeasurement = "point"\nkinematics = "offsets"\n'
+                    '[parameters.joints.elbow_joint]\nfixed = ["dq"]\n')
+    labels = arm.point_calibrator(load_problem(path)).problem.labels
+    xyz = ("x", "y", "z")
+    assert list(labels) == [*(f"T_ba.{c}" for c in (*xyz, "rx", "ry", "rz")),
+                            *(f"r_e_{m}.{c}" for m in "ab" for c in xyz),
+                            "dq.shoulder_lift_joint", "dq.wrist_1_joint", "dq.wrist_2_joint"]
+
+
+def test_verify_compares_the_frames_and_every_marker_of_either_result() -> None:
+    """T_ba, T_et, r_e_me, then each other marker offset of the old and the new result once,
+    in the order they come; other estimates not."""
+    old = {"T_ba": 1, "r_e_b": 1, "r_e_me": 1, "theta_vb": 1}
+    assert arm.KIND.verified_in(old, {"r_e_a": 1, "r_e_b": 1}) == (
+        "T_ba", "T_et", "r_e_me", "r_e_b", "r_e_a")
+
+
+def test_a_plan_of_flange_poses_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "a.bag").write_bytes(b"")
+    path = tmp_path / "flange.toml"
+    path.write_text('kind = "arm"\n[data]\nbags = ["a.bag"]\nee_topic = "/ee"\n'
+                    'tool_topic = "/v"\n[plan]\nposes = 4\nhome = [0.0]\nspan = 0.5\n')
+    with pytest.raises(SpecError, match=r"flange.toml:\d+: plan.poses: a plan needs the robot "
+                       r"model: not with the flange poses \(ee_topic or ee_tf\)$"):
+        load_problem(path)
