@@ -186,3 +186,16 @@ def test_a_plan_of_flange_poses_is_refused(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match=r"flange.toml:\d+: plan.poses: a plan needs the robot "
                        r"model: not with the flange poses \(ee_topic or ee_tf\)$"):
         load_problem(path)
+
+
+def test_flange_poses_need_no_robot_model(tmp_path: Path) -> None:
+    """A file of flange poses (ee_topic) and no URDF: the problem of T_ba and T_et alone,
+    without a model."""
+    (tmp_path / "a.bag").write_bytes(b"")
+    path = tmp_path / "flange.toml"
+    path.write_text('kind = "arm"\n[data]\nbags = ["a.bag"]\nee_topic = "/ee"\n'
+                    'tool_topic = "/v"\n')
+    calibrator = arm.arm_calibrator(load_problem(path))
+    assert calibrator.model is None
+    assert list(calibrator.problem.labels) == [f"{b}.{c}" for b in ("T_ba", "T_et")
+                                               for c in ("x", "y", "z", "rx", "ry", "rz")]
