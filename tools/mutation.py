@@ -246,7 +246,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/zero_pose": ("tests/kinds/test_zero_pose_kind.py", "tests/test_batch.py",
                         "tests/problem_file/test_spec.py"),
     "plan/__init__": ("tests/plan/test_plan.py",),
-    "plan/arm": ("tests/plan/test_plan.py",),
+    "plan/arm": ("tests/plan/test_plan_arm.py", "tests/plan/test_plan.py"),
     "plan/check": ("tests/plan/test_plan.py",),
     # test_plan.py plans the bundled arm (about 40 s a mutant)
     "plan/design": ("tests/plan/test_design.py",),
