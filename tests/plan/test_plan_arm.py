@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +16,11 @@ import pytest
 
 from casadi_calib.calibrations.arm import ArmCalibrator
 from casadi_calib.errors import SpecError
+from casadi_calib.kinds.arm import arm_calibrator
 from casadi_calib.pipeline import load_problem
 from casadi_calib.plan.arm import Plan, arm_samples, describe, plan_arm, summary_rows
 from casadi_calib.robot.gravity import Payload
+from casadi_calib.robot.kinematics import pinocchio_pose
 from casadi_calib.robot.model import bundled_urdf, load_urdf
 
 Q = np.array([[0.0, -1.57, 1.57, -1.57, -1.57, 0.0], [0.3, -1.0, 1.2, -1.0, -1.5, 0.4]])
@@ -92,3 +95,50 @@ def test_a_file_without_a_plan_table_names_the_plan_key(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match=r"plan: missing: a \[plan\] table") as err:
         plan_arm(dataclasses.replace(spec, plan=None))
     assert err.value.key == "plan" and err.value.path == spec.path
+
+
+HOME = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
+
+
+def _file(tmp_path: Path, plan: str) -> Path:
+    path = tmp_path / "plan.toml"
+    path.write_text('kind = "arm"\n[robot]\nurdf = "bundled:mobile_ur10"\n[noise]\n'
+                    "sigma_position = 0.0005\nsigma_rotation = 0.001\n[plan]\n"
+                    f"home = {HOME}\nspan = 0.5\n{plan}")
+    return path
+
+
+def test_a_box_no_candidate_reaches_says_where_they_reach(tmp_path: Path) -> None:
+    """The candidates as documented (``home + span U(-1, 1)``, numpy's generator of seed 0),
+    their tool positions in {b} by Pinocchio at the nominal frames: the message gives each
+    axis' range (parsed back: printed to 1e-3 m)."""
+    spec = load_problem(_file(tmp_path, "poses = 4\ncandidates = 50\n"
+                              "tool_box = { min = [10.0, 10.0, 10.0], max = [11.0, 11.0, 11.0] }"
+                              "\n"))
+    cal = arm_calibrator(spec)
+    T_ba, T_et = cal.blocks[0].nominal, cal.blocks[1].nominal
+    q = np.array(HOME) + 0.5 * np.random.default_rng(0).uniform(-1.0, 1.0, (50, 6))
+    r = np.array([(T_ba @ pinocchio_pose(cal.model, "ee", qi, base="arm_base") @ T_et)[:3, 3]
+                  for qi in q])
+    with pytest.raises(SpecError, match=r"plan.tool_box: no candidate puts the tool inside the "
+                       r"box \(the candidates reach x \S+, y \S+, z \S+ m in \{b\}\)") as err:
+        plan_arm(spec, cal)
+    found = re.findall(r"([xyz]) (-?\d+\.\d+)\.\.(-?\d+\.\d+)", str(err.value))
+    assert [a for a, _, _ in found] == ["x", "y", "z"]
+    got = np.array([[float(lo), float(hi)] for _, lo, hi in found])
+    np.testing.assert_allclose(got, np.stack([r.min(axis=0), r.max(axis=0)], axis=1),
+                               rtol=0, atol=5e-4 + 1e-12)
+
+
+def test_as_many_candidates_as_poses_plan_and_fewer_are_refused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """10 candidates (the fewest a file may ask for) for 10 poses: all of them, each once; for
+    11 poses: refused naming the candidates."""
+    # CasADi's VM: the test is about the count, not the compiled Jacobians (seconds of compiler)
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
+    plan = plan_arm(load_problem(_file(tmp_path, "poses = 10\ncandidates = 10\n")))
+    q = np.array(HOME) + 0.5 * np.random.default_rng(0).uniform(-1.0, 1.0, (10, 6))
+    assert plan.candidates == 10 and plan.q.shape == (10, 6)
+    assert sorted(map(tuple, plan.q)) == sorted(map(tuple, q))
+    with pytest.raises(SpecError, match=r"plan.candidates: only 10 candidates for 11 poses$"):
+        plan_arm(load_problem(_file(tmp_path, "poses = 11\ncandidates = 10\n")))
