@@ -142,3 +142,16 @@ def test_as_many_candidates_as_poses_plan_and_fewer_are_refused(
     assert sorted(map(tuple, plan.q)) == sorted(map(tuple, q))
     with pytest.raises(SpecError, match=r"plan.candidates: only 10 candidates for 11 poses$"):
         plan_arm(load_problem(_file(tmp_path, "poses = 11\ncandidates = 10\n")))
+
+
+def test_candidates_that_cannot_determine_the_frames_name_the_span(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only the wrist_3 joint moves (a span of that joint alone): the rotations about its axis
+    leave directions of T_ba and T_et undetermined, refused naming plan.span and what to do."""
+    # CasADi's VM: the test is about the refusal, not the compiled Jacobians
+    monkeypatch.setenv("CASADI_CALIB_NATIVE", "0")
+    path = _file(tmp_path, "poses = 4\ncandidates = 10\n")
+    path.write_text(path.read_text().replace("span = 0.5", "span = { wrist_3_joint = 0.5 }"))
+    with pytest.raises(SpecError, match=r"plan.span: the candidates cannot determine .*: "
+                       r"widen the span or the box, or add priors or constraints$"):
+        plan_arm(load_problem(path))
