@@ -220,12 +220,13 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/io/test_windows_streams.py",
     ),
     "kinds/__init__": ("tests/kinds/test_registry.py",),
-    "kinds/arm": ("tests/simulate/test_layouts.py", "tests/kinds/test_arm_kind_kinematics.py",
+    "kinds/arm": ("tests/kinds/test_arm_kind_frames.py", "tests/simulate/test_layouts.py",
+                  "tests/kinds/test_arm_kind_kinematics.py",
                   "tests/kinds/test_arm_kind_validation_bags.py"),
     "kinds/arm_flange": ("tests/kinds/test_arm_kind_flange.py", "tests/calibrations/test_arm.py"),
     "kinds/arm_records": ("tests/kinds/test_arm_records.py", "tests/records/test_no_any.py"),
     "kinds/arm_plan": ("tests/kinds/test_arm_plan.py", "tests/plan/test_plan.py"),
-    "kinds/arm_verify": ("tests/verify/test_verify.py",),
+    "kinds/arm_verify": ("tests/kinds/test_arm_verify.py", "tests/verify/test_verify.py"),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
     # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
     # test_arm_samples.py read every path of read_samples
@@ -251,7 +252,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/zero_pose": ("tests/kinds/test_zero_pose_kind.py", "tests/test_batch.py",
                         "tests/problem_file/test_spec.py"),
     "plan/__init__": ("tests/plan/test_plan.py",),
-    "plan/arm": ("tests/plan/test_plan.py",),
+    "plan/arm": ("tests/plan/test_plan_arm.py", "tests/plan/test_plan.py"),
     "plan/check": ("tests/plan/test_plan.py",),
     # test_plan.py plans the bundled arm (about 40 s a mutant)
     "plan/design": ("tests/plan/test_design.py",),
