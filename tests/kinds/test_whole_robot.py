@@ -115,6 +115,9 @@ def test_its_files_are_the_union_of_the_base_and_arm_files(
 
 @pytest.mark.parametrize(("edit", "message"), [
     (('kinematics', '[options]\nkinematics = "offsets"\n'), 'has kinematics = "offsets"'),
+    (('kinematics', '[options]\nmode = "T_et"\n'),
+     ': uses.arm: the joint problem takes an arm\'s frames from static poses with joints and a '
+     'URDF; arm.toml has mode = "T_et": solve it on its own$'),
     (('uses', ''), "must use the base problem base.toml"),
 ])
 def test_an_arm_it_cannot_take_is_one_clear_error_before_any_solve(
@@ -168,15 +171,22 @@ def _gated_as_in_own_solves(out: Path, doc: dict[str, Any]) -> None:
     assert still["chi2_range"][0] < still["chi2"] < still["chi2_range"][1]
 
 
+LOSS = "each recording keeps its own problem's robust loss: set it in the base's or the arm's file"
+
+
 @pytest.mark.parametrize(("text", "message"), [
     ('[uses]\nbase = "{base}"\n',
      ':2: uses.arm: a whole_robot problem names its arm problem: [uses] arm = "arm.toml"'),
+    ('[uses]\narm = "{arm}"\n',
+     ':2: uses.base: a whole_robot problem names its base problem: [uses] base = "base.toml"'),
     ('[uses]\nbase = "{base}"\narm = "{arm}"\n[noise]\nloss = "huber"\n',
-     ":6: noise.loss: each recording keeps its own problem's robust loss"),
+     f":6: noise.loss: {LOSS}"),
+    ('[uses]\nbase = "{base}"\narm = "{arm}"\n[noise]\nloss_scale = 2.0\n',
+     f":6: noise.loss_scale: {LOSS}"),
     ('[uses]\nbase = "{base}"\narm = "{base}"\n',
      ":4: uses.arm: base.toml is a base problem, expected arm"),
     ('[uses]\nbase = "{base}"\narm = "{arm}"\n[options]\nbase = "rocking"\n',
-     ':6: options.base: '),
+     ":6: options.base: expected one of still, per_window, got 'rocking'"),
 ])
 def test_a_file_it_cannot_read_is_one_line_naming_the_key(
         tmp_path: Path, text: str, message: str) -> None:
@@ -185,8 +195,7 @@ def test_a_file_it_cannot_read_is_one_line_naming_the_key(
                                                            arm=PROBLEMS / "arm.toml"))
     with pytest.raises(CalibError) as err:
         load_problem(path)
-    assert str(err.value).startswith(f"{path}{message}"), str(err.value)
-    assert "\n" not in str(err.value)
+    assert str(err.value) == f"{path}{message}"
 
 
 def test_the_base_model_is_read_from_options(tmp_path: Path) -> None:
