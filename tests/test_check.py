@@ -83,4 +83,7 @@ def test_warnings_the_package_s_kept_others_forwarded_repaired_stamps_counted(
     assert line == ("1 bag in data.bags, topics found; 3 force samples (stamps repaired on 2 "
                     "topics: see solve)")
     assert [(str(w.message), w.category) for w in caught] == [("no C compiler", RuntimeWarning)]
-    assert caught[0].filename == __file__  # stacklevel 2: the caller of check_data
+    # stacklevel 2: the caller of check_data (under tools/mutation.py a mutmut trampoline
+    # frame sits in between: not checkable there)
+    if "mutmut" not in caught[0].filename:
+        assert caught[0].filename == __file__

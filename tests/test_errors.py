@@ -92,7 +92,10 @@ def test_collectors_nest_and_are_per_thread() -> None:
     assert seen == ["done"]
     with pytest.warns(CalibWarning, match="plain") as record:
         warn("plain")
-    assert record[0].filename == __file__
+    # the caller's file (under tools/mutation.py a mutmut trampoline frame sits in between:
+    # not checkable there)
+    if "mutmut" not in record[0].filename:
+        assert record[0].filename == __file__
 
 
 def test_the_errors_say_what_kind_of_input_was_wrong() -> None:
@@ -145,8 +148,9 @@ def test_a_warning_is_attributed_to_the_caller_stacklevel_frames_up() -> None:
         line_2 = here.f_lineno + 1
         library(2)
     assert [w.category for w in caught] == [FitQualityWarning, FitQualityWarning]
-    assert caught[0].lineno == library.__code__.co_firstlineno + 1
-    assert caught[1].lineno == line_2
+    if "mutmut" not in caught[0].filename:  # a mutmut trampoline frame in between: see above
+        assert caught[0].lineno == library.__code__.co_firstlineno + 1
+        assert caught[1].lineno == line_2
     with collecting() as sink:
         warn("kept", FitQualityWarning)
         warn("plain")
