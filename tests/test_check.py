@@ -87,3 +87,52 @@ def test_warnings_the_package_s_kept_others_forwarded_repaired_stamps_counted(
     # frame sits in between: not checkable there)
     if "mutmut" not in caught[0].filename:
         assert caught[0].filename == __file__
+
+
+def _samples_of(spec: Any, samples: Any) -> Any:
+    """``kind_named`` answering with the real kind's keys and a ``samples`` stand-in."""
+    from casadi_calib.kinds import kind_named
+    real = kind_named(spec.kind)
+    return lambda name: SimpleNamespace(table_keys=real.table_keys, samples=samples)
+
+
+def test_every_type_a_role_accepts_is_named(tmp_path: Path) -> None:
+    """A role that accepts several message types (the arm's tool: any pose message, a point or
+    markers) names every one of them, " or " between, in the order the kind declares them
+    (kinds/arm: the pose types of io, then a point, then Vicon's markers); the file's roles
+    are the arm's, the bag the force recording's, whose wrench topic no pose role accepts."""
+    text = (PROBLEMS / "arm.toml").read_text().replace(
+        '"recordings/arm.bag"', f'"{BAG}"').replace('"/vicon/tool/tool"', '"/ft_sensor/wrench"')
+    path = tmp_path / "arm.toml"
+    path.write_text(text.replace('base = "base.toml"', f'base = "{PROBLEMS}/base.toml"'))
+    spec = load_problem(path)
+    with pytest.raises(DataError) as err:
+        check_data(spec)
+    assert str(err.value) == (
+        f"{spec.path}: data.tool_topic: topic /ft_sensor/wrench in {BAG} has type "
+        "geometry_msgs/msg/WrenchStamped, expected geometry_msgs/msg/TransformStamped or "
+        "geometry_msgs/msg/PoseStamped or geometry_msgs/msg/PoseWithCovarianceStamped or "
+        "nav_msgs/msg/Odometry or geometry_msgs/msg/PointStamped or vicon_bridge/msg/Markers")
+
+
+def test_each_sample_set_counted_and_a_samples_error_named_with_the_file(
+        tmp_path: Path) -> None:
+    """Two sample sets (a kind with two stages): each counted, ", " between; an error raised
+    while cutting samples that does not name the file is given the file first (as solve's)."""
+    spec = _force(tmp_path)
+
+    def two(spec: Any) -> dict[str, Any]:
+        return {"force": SimpleNamespace(windows=[1, 2, 3]),
+                "joint": SimpleNamespace(windows=[1, 2])}
+
+    with mock.patch.object(check, "kind_named", _samples_of(spec, two)):
+        assert check_data(spec) == (
+            "1 bag in data.bags, topics found; 3 force samples, 2 joint samples")
+
+    def too_few(spec: Any) -> dict[str, Any]:
+        raise DataError("2 static windows, 3 needed")
+
+    with mock.patch.object(check, "kind_named", _samples_of(spec, too_few)), \
+            pytest.raises(DataError) as err:
+        check_data(spec)
+    assert str(err.value) == f"{spec.path}: 2 static windows, 3 needed"
