@@ -79,5 +79,11 @@ def test_the_version_is_pyprojects_and_result_json_states_it(
 
     monkeypatch.setattr(metadata, "version", not_installed)
     assert cc.__version__ == provenance.UNKNOWN_VERSION == "0+unknown"
-    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+    with pytest.raises(AttributeError) as err:
         cc.nonexistent  # noqa: B018  (the attribute access is the test)
+    # whole, and the message Python itself gives for a plain module's missing attribute
+    import types
+    with pytest.raises(AttributeError) as plain:
+        types.ModuleType("casadi_calib").nonexistent  # noqa: B018
+    assert str(err.value) == str(plain.value) == (
+        "module 'casadi_calib' has no attribute 'nonexistent'")
