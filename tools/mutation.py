@@ -49,7 +49,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
     "robot/gravity": ("tests/robot/test_gravity.py",
                       "tests/calibrations/test_kinematic_calibration.py"),
-    "pipeline": ("tests/kinds/test_registry.py", "tests/test_batch.py",
+    "pipeline": ("tests/test_pipeline.py", "tests/kinds/test_registry.py", "tests/test_batch.py",
                  "tests/simulate/test_layouts.py"),
     # test_batch.py and test_report.py (whole solves) left out: test_provenance.py's stand-ins
     "outputs/provenance": ("tests/outputs/test_provenance.py",
