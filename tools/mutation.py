@@ -36,7 +36,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # every module of the package (``tests/test_mutation_modules.py`` checks it), each with the
     # tests that exercise it: its own first, cheap targeted ones where they exist
     "__init__": ("tests/test_api.py", "tests/test_batch.py"),
-    "batch": ("tests/test_batch.py", "tests/outputs/test_report.py"),
+    "batch": ("tests/test_batch_summary.py", "tests/test_batch.py",
+              "tests/outputs/test_report.py"),
     # test_cli.py (the command on whole problems, 70 s a mutant) left out
     "check": ("tests/test_check.py",),
     "cli": ("tests/test_cli.py", "tests/plan/test_plan.py", "tests/simulate/test_layouts.py"),
