@@ -76,7 +76,9 @@ def test_an_outcome_as_json() -> None:
 def test_result_json_opens_with_the_documented_entries(tmp_path: Path) -> None:
     """result.json's first entries as docs/problem-files.md names them, for the bundled
     zero-pose problem (no recording: the one solve here, milliseconds): its format, name,
-    kind, file, status and an empty ``weak``."""
+    kind, file, status and an empty ``weak``; every key the documentation's table names; the
+    input's size and hash."""
+    import hashlib
     import json
 
     from casadi_calib.batch import run_batch
@@ -90,3 +92,74 @@ def test_result_json_opens_with_the_documented_entries(tmp_path: Path) -> None:
         "format": "casadi_calib.result/1", "problem": "zero_pose", "kind": "zero_pose",
         "file": str(problem), "status": "ok", "weak": []}
     assert outcome.status == "ok"
+    # the table of docs/problem-files.md ("result.json"), its keys written out
+    documented = {"format", "casadi_calib", "problem", "kind", "file", "status", "weak",
+                  "inputs", "uses", "samples", "noise", "estimates", "solves", "sampling",
+                  "warnings", "outputs", "outputs_not_written", "time_s", "created_utc",
+                  "versions", "file_relative", "units", "frames", "time_offsets",
+                  "cross_covariance", "fit_quality", "validation"}
+    assert documented <= set(document), documented - set(document)
+    data = problem.read_bytes()  # its one input, the file itself: size and hash by hashlib
+    assert document["inputs"] == [{"path": str(problem), "bytes": len(data),
+                                   "sha256": hashlib.sha256(data).hexdigest()}]
+
+
+PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
+
+
+def test_the_progress_of_a_batch_and_its_refusals_in_one_line(tmp_path: Path) -> None:
+    """run_batch's progress: the count, name, kind and file before the solve, the status line
+    after; a file whose path loops is "cannot read" with the system's reason (os.strerror);
+    two files of one name: the second refused, naming the first."""
+    import errno
+    import os
+    import re
+
+    from casadi_calib.batch import load_batch, run_batch
+
+    said: list[str] = []
+    run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out", progress=said.append,
+              report=False)
+    assert said[0] == "[1/1] solving zero_pose (zero_pose, zero_pose.toml)"
+    assert re.fullmatch(r" {6}zero_pose: ok in [0-9]+\.[0-9] s", said[1]) and len(said) == 2
+    loop = tmp_path / "loop.toml"
+    loop.symlink_to(loop)
+    _, (failed,) = load_batch([loop])
+    assert (failed.name, failed.kind, failed.status) == ("loop", "?", "failed")
+    assert failed.error == f"{loop}: cannot read: {os.strerror(errno.ELOOP)}"
+    (tmp_path / "a").mkdir()
+    again = tmp_path / "a" / "zero_pose.toml"
+    again.write_text((PROBLEMS / "zero_pose.toml").read_text())
+    specs, (twice,) = load_batch([PROBLEMS / "zero_pose.toml", again])
+    assert [s.path for s in specs] == [PROBLEMS / "zero_pose.toml"]
+    assert twice.error == (f"{again}: name 'zero_pose' is also the name of "
+                           f"{PROBLEMS / 'zero_pose.toml'}: their result folders would collide")
+
+
+@pytest.mark.parametrize(("raised", "error"), [
+    ("data", "{path}: too few windows"),
+    ("os", "{path}: [Errno 2] No such file or directory: 'x.bag'"),
+    ("bug", "internal error (please report): KeyError: 'T_ba'"),
+])
+def test_a_failed_solve_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                    raised: str, error: str) -> None:
+    """The solve stood in by one raising: the package's error as its message on one line (its
+    line break and indent one space); a
+    file the system cannot read, the problem file first; anything else, an internal error
+    with the exception's type. The status failed, no folder."""
+    from casadi_calib import batch
+    from casadi_calib.errors import DataError
+    from casadi_calib.pipeline import load_problem
+
+    spec = load_problem(PROBLEMS / "zero_pose.toml")
+    errors = {"data": DataError(f"{spec.path}: too few\n  windows"),
+              "os": FileNotFoundError(2, "No such file or directory", "x.bag"),
+              "bug": KeyError("T_ba")}
+
+    def solve(*args: object) -> None:
+        raise errors[raised]
+
+    monkeypatch.setattr(batch, "solve_problem", solve)
+    outcome = batch._solve_and_write(spec, {}, tmp_path)
+    assert (outcome.status, outcome.folder, outcome.name) == ("failed", None, "zero_pose")
+    assert outcome.error == error.format(path=spec.path)
