@@ -163,3 +163,61 @@ def test_a_failed_solve_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     outcome = batch._solve_and_write(spec, {}, tmp_path)
     assert (outcome.status, outcome.folder, outcome.name) == ("failed", None, "zero_pose")
     assert outcome.error == error.format(path=spec.path)
+
+
+def test_a_serial_batch_solves_each_in_turn(tmp_path: Path) -> None:
+    """One job, two files: each one's progress then its status line before the next starts
+    (solved here, in turn: no worker pool, whose lines would come out of order)."""
+    import re
+    import shutil
+
+    from casadi_calib.batch import run_batch
+
+    shutil.copy(PROBLEMS / "zero_pose.toml", tmp_path / "second.toml")
+    said: list[str] = []
+    run_batch([PROBLEMS / "zero_pose.toml", tmp_path / "second.toml"], tmp_path / "out",
+              progress=said.append, report=False)
+    assert [re.sub(r"[0-9]+\.[0-9] s$", "T s", line) for line in said] == [
+        "[1/2] solving zero_pose (zero_pose, zero_pose.toml)", "      zero_pose: ok in T s",
+        "[2/2] solving second (zero_pose, second.toml)", "      second: ok in T s"]
+
+
+def test_what_could_not_be_written_is_in_result_json_and_the_outcome(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An output file the disk refused (Solved.write stood in to report one): named with why
+    in result.json's ``outputs_not_written`` and the outcome's ``unwritten``, the others
+    written. A result folder that cannot be written at all: failed, one line saying so, no
+    folder, the solve's time and headline kept for the table (zero pose: the inverse of the
+    file's T_vr = (Rz(90 deg), [12, -4, 153] mm) is -Rz(-90 deg) t = [+4, +12, -153] mm)."""
+    import json
+
+    from casadi_calib import batch
+    from casadi_calib.records.solved import Solved
+
+    original = Solved.write
+
+    def refusing(self: Solved, tmp: Path) -> tuple[list[str], dict[str, str]]:
+        names, failed = original(self, tmp)
+        (tmp / "zero_pose.yaml").unlink()
+        return [n for n in names if n != "zero_pose.yaml"], {
+            **failed, "zero_pose.yaml": "No space left on device"}
+
+    monkeypatch.setattr(Solved, "write", refusing)
+    (outcome,) = batch.run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "out", report=False)
+    document = json.loads((tmp_path / "out" / "zero_pose" / "result.json").read_text())
+    assert document["outputs_not_written"] == {"zero_pose.yaml": "No space left on device"}
+    assert outcome.unwritten == {"zero_pose.yaml": "No space left on device"}
+    folder = tmp_path / "ro" / "zero_pose"
+
+    def cannot(target: Path, fill: object, ours: object) -> None:
+        raise PermissionError(13, "Permission denied", str(target))
+
+    monkeypatch.setattr(batch, "write_folder", cannot)
+    (outcome,) = batch.run_batch([PROBLEMS / "zero_pose.toml"], tmp_path / "ro", report=False)
+    assert outcome.error == (
+        f"{PROBLEMS / 'zero_pose.toml'}: cannot write the result folder {folder}: [Errno 13] "
+        f"Permission denied: '{folder}' (the problem solved: its estimates are in the summary, "
+        "nothing was saved)")
+    assert (outcome.status, outcome.folder) == ("failed", None)
+    assert isinstance(outcome.time_s, float) and outcome.time_s >= 0.0
+    assert outcome.headline == "zero pose xyz [+4.0, +12.0, -153.0] mm"
