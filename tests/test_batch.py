@@ -48,6 +48,7 @@ def test_dependencies_come_first_and_a_failed_one_stops_its_dependents(tmp_path:
     assert by_name["arm"].error == (
         f"{tmp_path / 'arm.toml'}: not solved: it uses base, which failed"
     )
+    assert (by_name["arm"].status, by_name["arm"].folder) == ("failed", None)
 
 
 def test_parallel_jobs_give_the_same_results(tmp_path: Path) -> None:
