@@ -221,3 +221,57 @@ def test_what_could_not_be_written_is_in_result_json_and_the_outcome(
     assert (outcome.status, outcome.folder) == ("failed", None)
     assert isinstance(outcome.time_s, float) and outcome.time_s >= 0.0
     assert outcome.headline == "zero pose xyz [+4.0, +12.0, -153.0] mm"
+
+
+def test_a_file_that_fails_validation_is_a_failed_outcome_of_its_own(tmp_path: Path) -> None:
+    """load_batch: a file the parser refuses (no such file; a key of the wrong type) is a
+    failed outcome for that file, named by its stem, kind unknown, the parser's one line."""
+    from casadi_calib.batch import load_batch
+
+    missing, wrong = tmp_path / "missing.toml", tmp_path / "wrong.toml"
+    wrong.write_text('kind = "force"\ndescription = 3\n')
+    specs, failed = load_batch([missing, wrong])
+    assert specs == []
+    assert [(o.file, o.name, o.kind, o.status, o.error) for o in failed] == [
+        (missing, "missing", "?", "failed", f"{missing}: no such problem file"),
+        (wrong, "wrong", "?", "failed",
+         f"{wrong}:2: description: expected a string, got integer 3")]
+
+
+def test_a_worker_that_died_fails_its_problem_only(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two jobs, two files; the pool stood in by one whose first worker dies (a pool's
+    BrokenProcessPool, as when the system kills it for memory): that problem fails with one
+    line naming it, the other is solved here (a real pool is seconds of process starts)."""
+    import concurrent.futures
+    import shutil
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+    from typing import Any
+
+    from casadi_calib.batch import run_batch
+
+    class Pool:
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            self.calls = 0
+
+        def submit(self, fn: Any, *args: Any) -> Future[Any]:
+            future: Future[Any] = Future()
+            self.calls += 1
+            if self.calls == 1:
+                future.set_exception(BrokenProcessPool("a worker was killed"))
+            else:
+                future.set_result(fn(*args))
+            return future
+
+        def shutdown(self, cancel_futures: bool = False) -> None:
+            pass
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Pool)
+    shutil.copy(PROBLEMS / "zero_pose.toml", tmp_path / "second.toml")
+    outcomes = run_batch([PROBLEMS / "zero_pose.toml", tmp_path / "second.toml"],
+                         tmp_path / "out", jobs=2, report=False)
+    by_name = {o.name: o for o in outcomes}
+    assert (by_name["zero_pose"].status, by_name["zero_pose"].error) == (
+        "failed", f"{PROBLEMS / 'zero_pose.toml'}: worker failed: a worker was killed")
+    assert by_name["second"].status == "ok" and len(outcomes) == 2
