@@ -758,3 +758,14 @@ def test_a_weak_calibration_says_so_and_exits_0(tmp_path: Path) -> None:
     assert doc["status"] == "weak" and "arm: T_ba.x" in doc["weak"], doc["weak"]
     page = (tmp_path / "o" / "arm" / "report.html").read_text()
     assert '<p>Fit: <span class="weak">weak</span>; arm: T_ba.x' in page
+
+
+def test_version_prints_pyproject_s_version() -> None:
+    """``casadi-calib --version``: the command's name and pyproject.toml's version (read from
+    the file here, not from the package), exit 0."""
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    (declared,) = [line.split("=", 1)[1].strip().strip('"') for line in text.splitlines()
+                   if line.startswith("version =")]
+    result = run_cli("--version")
+    assert (result.returncode, result.stdout, result.stderr) == (
+        0, f"casadi-calib {declared}\n", "")
