@@ -769,3 +769,12 @@ def test_version_prints_pyproject_s_version() -> None:
     result = run_cli("--version")
     assert (result.returncode, result.stdout, result.stderr) == (
         0, f"casadi-calib {declared}\n", "")
+
+
+def test_solve_writes_to_results_by_default(tmp_path: Path) -> None:
+    """Without ``--out``, the result folders go under ``results/`` of the working folder (the
+    default --help states), here for the zero-pose problem (no recording: milliseconds)."""
+    result = run_cli("solve", str(PROBLEMS / "zero_pose.toml"), "--no-report", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
+    assert (tmp_path / "results" / "zero_pose" / "result.json").is_file()
