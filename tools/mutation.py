@@ -36,7 +36,8 @@ MODULES: dict[str, tuple[str, ...]] = {
     # every module of the package (``tests/test_mutation_modules.py`` checks it), each with the
     # tests that exercise it: its own first, cheap targeted ones where they exist
     "__init__": ("tests/test_api.py", "tests/test_batch.py"),
-    "batch": ("tests/test_batch.py", "tests/outputs/test_report.py"),
+    "batch": ("tests/test_batch_summary.py", "tests/test_batch.py",
+              "tests/outputs/test_report.py"),
     # test_cli.py (the command on whole problems, 70 s a mutant) left out
     "check": ("tests/test_check.py",),
     "cli": ("tests/test_cli.py", "tests/plan/test_plan.py", "tests/simulate/test_layouts.py"),
@@ -49,7 +50,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "robot/kinematics": ("tests/robot/test_kinematics.py", "tests/test_readme.py"),
     "robot/gravity": ("tests/robot/test_gravity.py",
                       "tests/calibrations/test_kinematic_calibration.py"),
-    "pipeline": ("tests/kinds/test_registry.py", "tests/test_batch.py",
+    "pipeline": ("tests/test_pipeline.py", "tests/kinds/test_registry.py", "tests/test_batch.py",
                  "tests/simulate/test_layouts.py"),
     # test_batch.py and test_report.py (whole solves) left out: test_provenance.py's stand-ins
     "outputs/provenance": ("tests/outputs/test_provenance.py",
