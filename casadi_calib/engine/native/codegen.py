@@ -16,8 +16,11 @@ building the same entry concurrently never see a half-written file. Its size and
 library or one with flipped bytes would crash the process in the dynamic loader, so it is rebuilt
 instead, like an entry that fails to load or whose signature does not match. Functions are compiled
 in parallel, one process each, in ``build-*`` folders locked while in use; those of killed builds
-are removed by the next build. A cache folder that cannot be written (a file, no permission) is
-replaced by a private temporary one for the process, with a one-line notice.
+are removed by the next build. An entry is built by one process at a time (a ``flock`` on
+``.<entry>.lock`` beside it, removed once the library is in place): parallel solves of one
+problem compile each function once, the others waiting and loading it. A cache folder that
+cannot be written (a file, no permission) is replaced by a private temporary one for the process,
+with a one-line notice.
 
 A loaded external has no derivatives: the engine only ever asks it for values, and supplies
 IPOPT's gradient and Hessian from separately compiled functions.
@@ -35,6 +38,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Sequence
+from contextlib import suppress
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -379,8 +383,10 @@ def compile_functions(
     build: Path | None = None  # where to compile, once something must be
     report = BuildReport()
     jobs: list[_Job] = []
+    waiting: list[int] = []  # the indices another process was building
+    locks: dict[int, int] = {}  # index -> its entry lock's descriptor, until released
     results: list[ca.Function | None] = [None] * len(functions)
-    failures = []
+    failures: list[str] = []
     try:
         for i, fn in enumerate(functions):
             name, expected = _name(fn), _signature(fn)
@@ -405,28 +411,39 @@ def compile_functions(
             if build is None:
                 build = _writable_cache(folder)
                 _clean_killed_builds(build)
+            report.libraries[name] = build / entry
+            locks[i] = _entry_lock(build / entry)
+            if not _try_flock(locks[i]):
+                waiting.append(i)  # another process compiles it now: waited for below
+                continue
+            loaded = _try_load(name, build / entry, expected)  # built since the first look
+            if loaded is not None:
+                results[i] = loaded
+                report.loaded_from_cache.append(name)
+                _release_entry(build / entry, locks.pop(i), in_place=True)
+                continue
             if (build / entry).is_dir() and not (build / entry).is_symlink():
                 shutil.rmtree(build / entry, ignore_errors=True)  # not a library: rebuilt
             if source is None:
                 source = fn.source()  # type: ignore[union-attr]
             fn_flags = flags_for(source) if flags is None else tuple(flags)
-            report.libraries[name] = build / entry
             jobs.append(_Job.start(i, source, compiler, fn_flags, build / entry))
-        for job in jobs:
-            output, _ = job.proc.communicate()
-            name = _name(functions[job.index])
-            if job.proc.returncode == 0:
-                _seal(job.tmp_lib, job.lib.with_name(job.lib.name + ".sum"))
-                os.replace(job.tmp_lib, job.lib)
-                loaded = _try_load(name, job.lib, _signature(functions[job.index]))
-                if loaded is None:
-                    failures.append(f"{name}: compiled library does not load")
-                results[job.index] = loaded
-                report.compiled.append(name)
-            elif job.retry is not None:  # a compiler that does not take ISA_FLAGS
-                jobs.append(_Job.start(job.index, job.retry[0], compiler, job.retry[1], job.lib))
-            else:
-                failures.append(f"{name}: {output.strip()[-2000:]}")
+        _finish(jobs, functions, results, report, failures, locks)
+        # only now, holding no entry's lock (two processes waiting on each other's would
+        # never finish), wait for the others' builds, and build what they could not
+        for i in waiting:
+            fn, lib = functions[i], report.libraries[_name(functions[i])]
+            fcntl.flock(locks[i], fcntl.LOCK_EX)
+            loaded = _try_load(_name(fn), lib, _signature(fn))
+            if loaded is not None:
+                results[i] = loaded
+                report.loaded_from_cache.append(_name(fn))
+                _release_entry(lib, locks.pop(i), in_place=True)
+                continue
+            source = fn.source() if isinstance(fn, MapSpec) else generate_c(fn)[0]
+            fn_flags = flags_for(source) if flags is None else tuple(flags)
+            jobs.append(_Job.start(i, source, compiler, fn_flags, lib))
+            _finish(jobs, functions, results, report, failures, locks)
     except OSError as err:  # the cache's problem (a full disk, ...), not the caller's
         if build is None or build == _fallback_cache:
             raise CompileError(
@@ -438,6 +455,8 @@ def compile_functions(
     finally:
         for job in jobs:
             job.close()
+        for lock in locks.values():  # builds that failed or were interrupted
+            os.close(lock)
     if retry_in is not None:
         return compile_functions(functions, compiler=compiler, flags=flags, directory=retry_in)
     LAST_BUILD.compiled, LAST_BUILD.loaded_from_cache = report.compiled, report.loaded_from_cache
@@ -445,6 +464,63 @@ def compile_functions(
     if failures:
         raise CompileError("C compilation failed: " + "; ".join(failures))
     return [r for r in results if r is not None]
+
+
+def _finish(jobs: list[_Job], functions: Sequence[ca.Function | MapSpec],
+            results: list[ca.Function | None], report: BuildReport, failures: list[str],
+            locks: dict[int, int]) -> None:
+    """Wait for each of ``jobs`` not yet waited for (a compiler that does not take
+    :data:`ISA_FLAGS` run again without them), seal, rename into place and load what they
+    built, and release each entry's lock (``locks``) once its library is in place; the jobs
+    stay in ``jobs`` (closed by the caller)."""
+    for job in jobs:
+        if job.done:
+            continue
+        job.done = True
+        output, _ = job.proc.communicate()
+        name = _name(functions[job.index])
+        if job.proc.returncode == 0:
+            _seal(job.tmp_lib, job.lib.with_name(job.lib.name + ".sum"))
+            os.replace(job.tmp_lib, job.lib)
+            loaded = _try_load(name, job.lib, _signature(functions[job.index]))
+            if loaded is None:
+                failures.append(f"{name}: compiled library does not load")
+            results[job.index] = loaded
+            report.compiled.append(name)
+        elif job.retry is not None:  # a compiler that does not take ISA_FLAGS
+            jobs.append(_Job.start(job.index, job.retry[0], job.compiler, job.retry[1], job.lib))
+            continue
+        else:
+            failures.append(f"{name}: {output.strip()[-2000:]}")
+        lock = locks.pop(job.index, None)
+        if lock is not None:
+            _release_entry(job.lib, lock, in_place=results[job.index] is not None)
+
+
+def _entry_lock(lib: Path) -> int:
+    """A descriptor of ``.<entry>.lock`` beside ``lib``, the lock of its build: one process at
+    a time compiles an entry, the others wait and load it (two parallel solves of one problem
+    compile each of its functions once)."""
+    return os.open(lib.with_name(f".{lib.name}.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+
+
+def _try_flock(fd: int) -> bool:
+    """Whether an exclusive ``flock`` on ``fd`` was taken without waiting."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+def _release_entry(lib: Path, lock: int, *, in_place: bool) -> None:
+    """Release an entry's build lock; once its library is in place the lock file is removed
+    (a process that opened it before waits on it and then loads the library; one that comes
+    later finds the library)."""
+    if in_place:
+        with suppress(OSError):
+            os.unlink(lib.with_name(f".{lib.name}.lock"))
+    os.close(lock)
 
 
 @dataclass
@@ -457,7 +533,9 @@ class _Job:
     lock: int
     tmp_lib: Path
     lib: Path
+    compiler: str
     retry: tuple[str, tuple[str, ...]] | None = None  # (source, flags) without ISA_FLAGS
+    done: bool = False  # waited for (:func:`_finish`)
 
     @classmethod
     def start(cls, index: int, source: str, compiler: str, flags: Sequence[str], lib: Path) -> _Job:
@@ -480,7 +558,7 @@ class _Job:
             raise
         isa = tuple(flags[-len(ISA_FLAGS):]) == ISA_FLAGS
         retry = (source, tuple(flags[: -len(ISA_FLAGS)])) if isa else None
-        return cls(index, proc, folder, lock, tmp_lib, lib, retry)
+        return cls(index, proc, folder, lock, tmp_lib, lib, compiler, retry)
 
     def close(self) -> None:
         """Stop the compiler if it still runs, remove the folder, release the lock."""

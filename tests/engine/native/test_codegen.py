@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import time
 import warnings
 from pathlib import Path
 
@@ -89,26 +90,42 @@ def test_corrupt_cache_entry_is_rebuilt() -> None:
 
 
 def test_concurrent_builds_of_one_entry(tmp_path: Path) -> None:
+    """Four processes asking for one entry at once: one compiles it, the three others wait for
+    its lock and load its library (each prints what its build report says), and nothing but
+    the library and its seal is left in the cache."""
     script = textwrap.dedent("""
-        import sys, casadi as ca
+        import sys, time, casadi as ca
         from pathlib import Path
-        from casadi_calib.engine.native.codegen import compile_functions
+        from casadi_calib.engine.native.codegen import LAST_BUILD, compile_functions
         x = ca.SX.sym("x", 3)
         f = ca.Function("concurrent_probe", [x], [ca.sin(x).T @ ca.exp(x)])
-        (g,) = compile_functions([f], directory=Path(sys.argv[1]))
-        print(float(g([0.1, 0.2, 0.3])))
+        cache, ready, go = map(Path, sys.argv[1:])
+        ready.touch()
+        while not go.exists():  # the four ask together
+            time.sleep(0.001)
+        (g,) = compile_functions([f], directory=cache)
+        print(float(g([0.1, 0.2, 0.3])), len(LAST_BUILD.compiled),
+              len(LAST_BUILD.loaded_from_cache))
     """)
+    cache, go = tmp_path / "cache", tmp_path / "go"
+    ready = [tmp_path / f"ready{i}" for i in range(4)]
     procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", script, str(tmp_path)], stdout=subprocess.PIPE, text=True
-        )
-        for _ in range(4)
+        subprocess.Popen([sys.executable, "-c", script, str(cache), str(r), str(go)],
+                         stdout=subprocess.PIPE, text=True)
+        for r in ready
     ]
-    outputs = [p.communicate()[0].strip() for p in procs]
+    deadline = time.monotonic() + 120
+    while not all(r.exists() for r in ready) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    go.touch()
+    outputs = [p.communicate()[0].split() for p in procs]
     assert all(p.returncode == 0 for p in procs)
-    assert len(set(outputs)) == 1
-    assert len(list(tmp_path.glob("concurrent_probe-*.so"))) == 1
-    assert not list(tmp_path.glob("build-*"))  # no temporary folders left behind
+    x = np.array([0.1, 0.2, 0.3])
+    expected = float(np.sin(x) @ np.exp(x))  # by numpy
+    assert all(float(value) == pytest.approx(expected, rel=1e-12) for value, _, _ in outputs)
+    assert sorted((int(c), int(k)) for _, c, k in outputs) == [(0, 1)] * 3 + [(1, 0)]
+    assert sorted(p.name.split("-")[0] + p.suffix for p in cache.iterdir()) == [
+        "concurrent_probe.so", "concurrent_probe.sum"]  # no build folder nor lock left
 
 
 def test_export_writes_code_library_and_description(tmp_path: Path) -> None:
