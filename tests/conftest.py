@@ -37,6 +37,22 @@ def _run_lock(folder: Path, name: str) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The tests reading the bundled problems' results (:func:`bundled_solved`) run on one
+    xdist worker (one ``xdist_group``): its first one solves them in a subprocess of one core
+    while the other worker goes on with other tests, instead of waiting on the lock. The same
+    for the simulated layouts (:func:`simulated_layouts`)."""
+    for item in items:
+        for fixture in ("bundled_solved", "simulated_layouts"):
+            if fixture in getattr(item, "fixturenames", ()):
+                item.add_marker(pytest.mark.xdist_group(GROUPS[fixture]))
+
+
+GROUPS = {"bundled_solved": "bundled_solved", "simulated_layouts": "layouts"}
+"""The ``xdist_group`` of the tests that use each run-wide fixture (tests/simulate/
+test_layouts.py is in "layouts" as a whole: its module fixtures too run once)."""
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _session_compile_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """Compiled residual libraries in this run's cache, shared by its workers (the cache's
@@ -73,3 +89,21 @@ def bundled_solved(
             assert proc.returncode == 0, proc.stdout + proc.stderr
             printed.write_text(proc.stdout)
     return out, json.loads(printed.read_text())
+
+
+@pytest.fixture(scope="session")
+def simulated_layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Every layout of ``simulate/layouts.py`` (``write_layout``: ``NAME.toml``, its bags and
+    ``NAME.truth.json``) written once per test run, by one worker, into one folder. Tests read
+    the files and may add their own beside them under names of their own."""
+    from casadi_calib.simulate.layouts import LAYOUTS, write_layout
+
+    run = _run_folder(tmp_path_factory)
+    out = run / "layouts"
+    with _run_lock(run, "layouts"):
+        if not (out / "written").is_file():
+            out.mkdir(exist_ok=True)
+            for name in LAYOUTS:
+                write_layout(name, out)
+            (out / "written").touch()
+    return out

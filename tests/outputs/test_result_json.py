@@ -14,20 +14,27 @@ from casadi_calib.cli import _simulated_kinds, main
 from casadi_calib.simulate.layouts import LAYOUTS
 from tests.outputs.test_json_data import strict_json
 
-CASES = [("layout", name) for name in LAYOUTS] + [("kind", k) for k in _simulated_kinds()]
+# the layouts' cases run on the worker that has the run's layouts (conftest's GROUPS)
+CASES = [pytest.param("layout", name, id=f"layout-{name}",
+                      marks=pytest.mark.xdist_group("layouts")) for name in LAYOUTS] + [
+    pytest.param("kind", k, id=f"kind-{k}") for k in _simulated_kinds()]
 
 
-@pytest.mark.parametrize(("how", "name"), CASES, ids=[f"{h}-{n}" for h, n in CASES])
+@pytest.mark.parametrize(("how", "name"), CASES)
 def test_every_simulated_recording_writes_standard_result_json(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str], how: str, name: str) -> None:
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], request: pytest.FixtureRequest,
+        how: str, name: str) -> None:
     """``simulate --layout NAME`` / ``simulate KIND`` then ``solve``: exit 0 (3 where the fit
     is doubtful), solved (ok, weak or suspect), result.json for every problem, standard JSON
     (no NaN), and ``--json`` too.
     The ``tf`` layout is noise-free (its TF is the joints' own FK): its residuals stay
     correlated to the end of the lag window (``saturated``), as the real Franka bag's do."""
-    args = ["--layout", name] if how == "layout" else [name]
-    assert main(["simulate", *args, "--out", str(tmp_path / "sim")]) == 0
-    problem = Path(capsys.readouterr().out.split("solve with: casadi-calib solve ")[1].strip())
+    if how == "layout":  # the run's layouts (conftest), as `simulate --layout NAME` writes
+        problem = request.getfixturevalue("simulated_layouts") / f"{name}.toml"
+    else:
+        assert main(["simulate", name, "--out", str(tmp_path / "sim")]) == 0
+        problem = Path(capsys.readouterr().out.split("solve with: casadi-calib solve ")[1]
+                       .strip())
     code = main(["solve", str(problem), "--out", str(tmp_path / "out"), "--json"])
     out = capsys.readouterr()
     assert code in (0, 3), out.err

@@ -25,19 +25,18 @@ from casadi_calib.pipeline import load_problem, solve_problem
 from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.markers import SIGMA_MARKER
 
-# one worker runs this module (--dist loadgroup): its fixtures write 8 layouts (~10 s) once
-pytestmark = pytest.mark.xdist_group("test_layouts")
+# one worker runs this module (--dist loadgroup), with tests/outputs/test_result_json.py's
+# layouts: the run's layouts (conftest's simulated_layouts, ~10 s) and this module's fixtures
+# are written once
+pytestmark = pytest.mark.xdist_group("layouts")
 
 REAL_BAG = Path("/work/shared/data/robot_calibration/ubr1_calibration_poses.bag")
 
 
 @pytest.fixture(scope="module")
-def layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("layouts")
-    for name in ("tf", "vicon", "snapshot", "repair", "markers", "table", "wrist_camera",
-                 "clock_jump"):
-        write_layout(name, out)
-    return out
+def layouts(simulated_layouts: Path) -> Path:
+    """The run's simulated layouts (conftest); this module's rewrites go beside them."""
+    return simulated_layouts
 
 
 def _errors(result: Any, truth: dict[str, Any], name: str) -> tuple[float, float]:
