@@ -235,7 +235,8 @@ MODULES: dict[str, tuple[str, ...]] = {
                            "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/kinds/test_base.py", "tests/test_batch.py",
                    "tests/problem_file/test_spec.py"),
-    "kinds/whole_robot": ("tests/kinds/test_whole_robot_kind.py",
+    "kinds/whole_robot": ("tests/kinds/test_whole_robot_gate.py",
+                          "tests/kinds/test_whole_robot_kind.py",
                           "tests/kinds/test_whole_robot.py"),
     # test_base.py solves base_yaw.toml and base_centre.toml in process (test_batch.py's
     # solves run in a subprocess, which mutmut does not see)
