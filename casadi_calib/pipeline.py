@@ -55,7 +55,8 @@ def solve_problem(
 ) -> Solved:
     """Solve one problem. ``uses`` maps each role of ``spec.uses`` to that problem's
     :class:`Solved` (or its ``exports``); without it, the problems used are solved first
-    (without their held-out validation: only their exports are used, and they are not
+    (without their held-out validation, as only their exports are used, but for the kind's
+    ``validated_uses``: whole_robot's base, whose validation is its own; they are not
     returned). ``constraints`` are added to the file's (arm problems: any CasADi expression of
     the blocks ``T_ba``, ``T_et``, e.g. ``Constraint("reach", lambda v: v["T_et"][2, 3],
     upper=0.2)``). ``validate``: the held-out validation (``solved.validation``, result.json's
@@ -67,7 +68,8 @@ def solve_problem(
     uses = dict(uses or {})
     for role, path in spec.uses.items():
         if role not in uses:
-            uses[role] = solve_problem(load_problem(path), validate=False)
+            uses[role] = solve_problem(load_problem(path),
+                                       validate=validate and role in kind.validated_uses)
     started = time.perf_counter()
     with collecting() as caught, naming(spec):  # context-local: the host's filters untouched
         solved = kind.solve(spec, uses, constraints, validate=validate)

@@ -125,3 +125,36 @@ def test_the_exported_problem_is_the_file_s(tmp_path: Path) -> None:
                    d=np.concatenate([f, C.ravel(order="F")]), W=np.eye(3))
     want = Rotation.from_rotvec([*w, 0.0]).as_matrix() @ C @ f - 2.0 * np.array([0, 0, -9.5])
     np.testing.assert_allclose(np.asarray(out["r"]).ravel(), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("validate", [True, False])
+def test_a_whole_robot_solves_its_base_validated_when_it_is(
+        monkeypatch: pytest.MonkeyPatch, validate: bool) -> None:
+    """whole_robot.toml without ``uses``: the problems it uses are solved first, the base with
+    its held-out validation when the whole robot's is asked for (the base's recordings' fits
+    are the whole robot's validation, as the command's re-solve of the base gives them), the
+    arm without (its fits are computed at the joint solution). The used solves and the kind's
+    are stood in: only what ``solve_problem`` asks of them is recorded."""
+    asked: list[tuple[str, bool]] = []
+    solve = pipeline.solve_problem
+
+    class Stop(Exception):
+        """The kind's solve, reached with every used problem solved."""
+
+    def used(spec: Any, uses: Any = None, *, constraints: Any = (),
+             validate: bool = True) -> object:
+        asked.append((spec.path.name, validate))
+        return object()
+
+    class Kind:
+        blocks = ("T_ba", "T_et")
+        validated_uses = pipeline.kind_named("whole_robot").validated_uses
+
+        def solve(self, *args: Any, **kwargs: Any) -> None:
+            raise Stop
+
+    monkeypatch.setattr(pipeline, "solve_problem", used)
+    monkeypatch.setattr(pipeline, "kind_named", lambda name: Kind())
+    with pytest.raises(Stop):
+        solve(load_problem(PROBLEMS / "whole_robot.toml"), validate=validate)
+    assert asked == [("base.toml", validate), ("arm.toml", False)]

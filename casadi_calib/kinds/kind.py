@@ -67,6 +67,10 @@ class Kind:
     blocks: tuple[str, ...] = ()
     joint_parameters: bool = False
     """Whether ``[parameters.joints.<joint>]`` configures the robot's joints (the arm)."""
+    validated_uses: tuple[str, ...] = ()
+    """The roles of ``uses`` whose held-out validation is part of this kind's own (whole_robot:
+    the base's recordings): :func:`~casadi_calib.pipeline.solve_problem` solves those used
+    problems with their validation when it validates this one (the others without)."""
     refused: Mapping[tuple[str, str], str] = {}
     example: Example | None = None
     verified: tuple[str, ...] = ()

@@ -283,6 +283,9 @@ class RobotKind(Kind):
     example = Example({"rotation": "base_rotation", "drive": "base_drive", "arm": "arm"},
                       ("base", "arm"), _example)
     """The bundled example: the base's and the arm's (their recordings; the truth of all)."""
+    validated_uses = ("base",)
+    """The base's held-out fits are this problem's validation of its recordings (the arm's
+    are computed at the joint solution: :func:`_validation`)."""
 
     def validate(self, spec: AnySpec, error: ErrorAt) -> None:
         for key in ("loss", "loss_scale"):
