@@ -40,7 +40,8 @@ MODULES: dict[str, tuple[str, ...]] = {
               "tests/outputs/test_report.py"),
     # test_cli.py (the command on whole problems, 70 s a mutant) left out
     "check": ("tests/test_check.py",),
-    "cli": ("tests/test_cli.py", "tests/plan/test_plan.py", "tests/simulate/test_layouts.py"),
+    "cli": ("tests/test_cli_parser.py", "tests/test_cli.py", "tests/plan/test_plan.py",
+            "tests/simulate/test_layouts.py"),
     "demo": ("tests/test_demo.py",),
     "errors": ("tests/test_errors.py", "tests/problem_file/test_spec.py",
                "tests/io/test_bag_errors.py", "tests/engine/test_solve.py"),
