@@ -166,9 +166,9 @@ def _parser() -> argparse.ArgumentParser:
         "--fault-mm / --fault-deg, its direction drawn from --seed; in the truth files)",
     )
     simulate.add_argument("--fault-mm", type=float, default=None, metavar="MM",
-                          help="the fault's translation (mm; default 1, a zero pose 2)")
+                          help="the fault's translation (mm; default 1, vicon_model_recreated 2)")
     simulate.add_argument("--fault-deg", type=float, default=None, metavar="DEG",
-                          help="the fault's rotation (deg; default 0, a base yaw 0.2)")
+                          help="the fault's rotation (deg; default 0, base_yaw_changed 0.2)")
     simulate.add_argument(
         "--format",
         default="ros1",
@@ -221,8 +221,9 @@ def _parser() -> argparse.ArgumentParser:
         "demo",
         help="build forward kinematics of the bundled robot and check it against Pinocchio",
     )
-    demo.add_argument("--samples", type=int, default=100, help="random configurations to check")
-    demo.add_argument("--seed", type=int, default=0, help="random seed")
+    demo.add_argument("--samples", type=int, default=100,
+                      help="random configurations to check (default 100)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     return parser
 
 

@@ -139,8 +139,8 @@ def test_simulate_help(capsys: pytest.CaptureFixture[str],
         "--fault NAME the robot after a fault verify is for: tool_remounted, mount_shifted, "
         "vicon_model_recreated, base_yaw_changed (its size --fault-mm / --fault-deg, its "
         "direction drawn from --seed; in the truth files)",
-        "--fault-mm MM the fault's translation (mm; default 1, a zero pose 2)",
-        "--fault-deg DEG the fault's rotation (deg; default 0, a base yaw 0.2)",
+        "--fault-mm MM the fault's translation (mm; default 1, vicon_model_recreated 2)",
+        "--fault-deg DEG the fault's rotation (deg; default 0, base_yaw_changed 0.2)",
         "--format {ros1,sqlite3,mcap}",
         "bag format (default ros1)",
     ])
@@ -177,6 +177,28 @@ def test_plan_and_verify_help(capsys: pytest.CaptureFixture[str],
         "its report)",
         "--json print verify.json instead of the table",
     ])
+
+
+def test_demo_help_and_its_defaults(capsys: pytest.CaptureFixture[str],
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """``demo --help`` states its defaults (100 configurations, seed 0), and ``demo`` alone
+    checks that many with that seed (the check itself, a stand-in here, is
+    tests/test_demo.py's)."""
+    assert_has_lines(help_lines(capsys, monkeypatch, "demo"), [
+        "usage: casadi-calib demo [-h] [--samples SAMPLES] [--seed SEED]",
+        "--samples SAMPLES random configurations to check (default 100)",
+        "--seed SEED random seed (default 0)",
+    ])
+    calls: list[tuple[int, int]] = []
+
+    def run_demo(samples: int, seed: int) -> int:
+        calls.append((samples, seed))
+        return 0
+
+    monkeypatch.setattr(cli, "run_demo", run_demo)
+    assert cli.main(["demo"]) == 0
+    assert cli.main(["demo", "--samples", "7", "--seed", "2"]) == 0
+    assert calls == [(100, 0), (7, 2)]
 
 
 @pytest.mark.parametrize(("args", "message"), [
