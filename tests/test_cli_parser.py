@@ -399,17 +399,19 @@ def test_plan_verify_against_an_old_result_uses_its_sigmas(
 def _verify_stand_in(monkeypatch: pytest.MonkeyPatch, exit_code: int,
                      fail: Exception | None = None) -> list[tuple[str, Any]]:
     """``verify_problem``, ``write``, ``table`` and ``document`` replaced: the verification
-    is a record with ``exit_code``; the writer records its folder (or raises ``fail``).
-    Returns the calls."""
+    is a record with ``exit_code``; the writer records its folder (or raises ``fail``); each
+    takes a folder as the real ones do (``Path(folder)``: a str and a Path are alike to a
+    user). Returns the calls."""
     calls: list[tuple[str, Any]] = []
     v = types.SimpleNamespace(exit_code=exit_code)
 
     def verify_problem(spec: Any, against: Path) -> Any:
-        calls.append(("verify", (spec.path, against)))
+        calls.append(("verify", (spec.path, Path(against))))  # as load_old reads it
         return v
 
     def write(verification: Any, out: Path) -> list[Path]:
         assert verification is v
+        out = Path(out)  # as verify.write reads its folder
         calls.append(("write", out))
         if fail is not None:
             raise fail
