@@ -31,6 +31,9 @@ from casadi_calib.simulate.flange import (
 from casadi_calib.simulate.lab import T0_NS, fk_of, ros1_typestore, tf_msg, write_ros1
 from casadi_calib.simulate.panda import PANDA_HOME, panda_urdf
 
+# one worker runs this module (--dist loadgroup): its fixture writes the recording once
+pytestmark = pytest.mark.xdist_group("test_arm_kind_flange_small")
+
 STOPS, DWELL_S, TRAVEL_S = 5, 1.4, 0.2
 EE_SIGMA = (5 * VICON_SIGMA[0], 5 * VICON_SIGMA[1])
 """m, rad per message: the controller's flange poses, five times the tracker's noise."""
