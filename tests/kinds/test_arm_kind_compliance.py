@@ -36,7 +36,7 @@ def test_the_compliance_from_a_problem_file(recording: Path, tmp_path: Path) -> 
 
     path = _problem(tmp_path, recording, "payload = { mass_kg = 5.0 }")
     outcomes = run_batch([path], tmp_path / "results")
-    assert [o.status for o in outcomes] == ["ok"], [o.message for o in outcomes]
+    assert [o.status for o in outcomes] == ["ok"], [o.error for o in outcomes]
     doc = json.loads((tmp_path / "results" / "arm" / "result.json").read_text())
     c = doc["estimates"]["compliance"]
     held = [n for n in doc["estimates"]["reduction"]["held"] if n.startswith("c.")]

@@ -45,7 +45,7 @@ def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None
 
     path = _problem(tmp_path, recording)
     outcomes = run_batch([path], tmp_path / "results")
-    assert [o.status for o in outcomes] == ["ok"], [o.message for o in outcomes]
+    assert [o.status for o in outcomes] == ["ok"], [o.error for o in outcomes]
     folder = tmp_path / "results" / "arm"
     doc = json.loads((folder / "result.json").read_text())
     reduction = doc["estimates"]["reduction"]
