@@ -63,6 +63,37 @@ def test_placements_from_a_problem_file(recording: Path, tmp_path: Path) -> None
     assert (v["frames_only"]["position_predicted_rms_mm"]
             > 2.0 * v["position_predicted_rms_mm"])
     _yaml_origins_match_the_urdf(folder)
+    _perturbations_from_the_urdf(doc)
+
+
+def _perturbations_from_the_urdf(doc: dict[str, Any]) -> None:
+    """result.json's ``perturbation`` of each joint origin is the right perturbation from the
+    bundled URDF's origin, ``log(P_urdf^-1 P)``: the URDF's <origin> read with ElementTree and
+    scipy (R = Rz Ry Rx), the SE(3) log by hand (scipy's rotation vector w, the translation
+    ``V(w)^-1 R_urdf^T (t - t_urdf)``); straight arithmetic, to 1e-12."""
+    import xml.etree.ElementTree as ET
+
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from casadi_calib.robot.model import bundled_urdf
+
+    joints = {j.get("name"): j for j in ET.parse(bundled_urdf("mobile_ur10")).iter("joint")}
+    for joint in PLACED:
+        origin = joints[joint].find("origin")
+        assert origin is not None
+        t0 = np.array([float(v) for v in origin.get("xyz", "").split()])
+        R0 = Rotation.from_euler("xyz", [float(v) for v in origin.get("rpy", "").split()])
+        placement = doc["estimates"]["placements"][joint]
+        P = np.asarray(placement["matrix"])
+        w = (R0.inv() * Rotation.from_matrix(P[:3, :3])).as_rotvec()
+        theta = float(np.linalg.norm(w))
+        W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        V = (np.eye(3) + (1 - np.cos(theta)) / theta**2 * W
+             + (theta - np.sin(theta)) / theta**3 * W @ W)
+        v = np.linalg.solve(V, R0.as_matrix().T @ (P[:3, 3] - t0))
+        got = [placement["perturbation"][c] for c in ("x", "y", "z", "rx", "ry", "rz")]
+        np.testing.assert_allclose(got, np.r_[v, w], rtol=0, atol=1e-12)
 
 
 def _yaml_origins_match_the_urdf(folder: Path) -> None:

@@ -151,6 +151,14 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
         assert all(p in text for p in pair)
     assert "determined by the prior only" in text
     assert solved.sampling["arm"].mode == "motion"
+    # motion samples are solved with their stamps: the residuals' autocorrelation is found at
+    # the solution (the simulator's marker noise is white: g near 1)
+    correlation = solved.sampling["arm"].correlation
+    assert correlation is not None
+    assert correlation.source == "residuals at the solution, in time order"
+    assert abs(correlation.inefficiency_g - 1.0) < 0.1
+    # the frames alone are the fit: no frames-only comparison with themselves
+    assert "frames_only" not in validation
 
 
 @pytest.fixture(scope="module")
