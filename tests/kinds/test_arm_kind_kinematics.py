@@ -70,7 +70,8 @@ def _perturbations_from_the_urdf(doc: dict[str, Any]) -> None:
     """result.json's ``perturbation`` of each joint origin is the right perturbation from the
     bundled URDF's origin, ``log(P_urdf^-1 P)``: the URDF's <origin> read with ElementTree and
     scipy (R = Rz Ry Rx), the SE(3) log by hand (scipy's rotation vector w, the translation
-    ``V(w)^-1 R_urdf^T (t - t_urdf)``); straight arithmetic, to 1e-12."""
+    ``V(w)^-1 R_urdf^T (t - t_urdf)``); straight arithmetic, to 1e-12 (at theta < 1e-6 the
+    series' next terms are below 1e-13 of it)."""
     import xml.etree.ElementTree as ET
 
     import numpy as np
@@ -89,8 +90,10 @@ def _perturbations_from_the_urdf(doc: dict[str, Any]) -> None:
         w = (R0.inv() * Rotation.from_matrix(P[:3, :3])).as_rotvec()
         theta = float(np.linalg.norm(w))
         W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-        V = (np.eye(3) + (1 - np.cos(theta)) / theta**2 * W
-             + (theta - np.sin(theta)) / theta**3 * W @ W)
+        # (a held joint's origin is the URDF's: theta = 0, V = I + W/2 + W^2/6 to O(theta^3))
+        a, b = ((1 - np.cos(theta)) / theta**2, (theta - np.sin(theta)) / theta**3) \
+            if theta > 1e-6 else (0.5, 1 / 6)
+        V = np.eye(3) + a * W + b * W @ W
         v = np.linalg.solve(V, R0.as_matrix().T @ (P[:3, 3] - t0))
         got = [placement["perturbation"][c] for c in ("x", "y", "z", "rx", "ry", "rz")]
         np.testing.assert_allclose(got, np.r_[v, w], rtol=0, atol=1e-12)
