@@ -62,8 +62,8 @@ def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """simulate/flange.py's layout (its Panda, T_ba and T_et, stops moved to linearly in joint
     space) with a still base tracked too: ``T_wt = T_wb T_ba T_ae T_et exp(n)`` and the base
     ``T_wb exp(n_b)``, both with the tracker's noise, the flange poses ``T_ae exp(n_e)``
-    with ``EE_SIGMA``, at 100 Hz on one clock; about 0.8 s to write, shared: the solves are
-    the tests'."""
+    with ``EE_SIGMA``, at 100 Hz on one clock (``exact.bag``: the same, the flange poses
+    without noise); about 0.7 s to write, shared: the solves are the tests'."""
     out = tmp_path_factory.mktemp("flange_small")
     rng = np.random.default_rng(3)
     store = ros1_typestore()
@@ -71,6 +71,7 @@ def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
     postures = PANDA_HOME + rng.uniform(-0.6, 0.6, (STOPS, 7))
     period = DWELL_S + TRAVEL_S
     messages: list[tuple[str, str, int, Any]] = []
+    exact: list[tuple[str, str, int, Any]] = []  # the same, the flange poses without noise
 
     def noise(sigma: tuple[float, float]) -> np.ndarray:
         xi = np.r_[rng.normal(0, sigma[0], 3), rng.normal(0, sigma[1], 3)]
@@ -85,13 +86,17 @@ def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
         t_ns = T0_NS + 10_000_000 * k
         messages.append((EE_TOPIC, "geometry_msgs/msg/PoseStamped", t_ns + 1_000_000,
                          _pose_stamped(store, t_ns, "panda_link0", T_ae @ noise(EE_SIGMA))))
+        exact.append((EE_TOPIC, "geometry_msgs/msg/PoseStamped", t_ns + 1_000_000,
+                      _pose_stamped(store, t_ns, "panda_link0", T_ae)))
         T_wt = T_WB @ T_BA @ T_ae @ T_ET @ noise(VICON_SIGMA)
         messages.append(("/vicon/hand/hand", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, tf_msg(store, t_ns, "world", "vicon/hand/hand", T_wt)))
         messages.append(("/vicon/base/base", "geometry_msgs/msg/TransformStamped",
                          t_ns + 3_000_000, tf_msg(store, t_ns, "world", "vicon/base/base",
                                                   T_WB @ noise(VICON_SIGMA))))
+        exact += messages[-2:]
     write_ros1(out / "flange.bag", messages, store)
+    write_ros1(out / "exact.bag", exact, store)
     (out / "flange.toml").write_text(PROBLEM)
     return out
 
@@ -252,3 +257,26 @@ def test_flange_poses_from_tf_load(small: Path, tmp_path: Path) -> None:
     spec = load_problem(path)
     assert "ee_topic" not in spec.topics
     assert spec.data.ee_tf[:2] == ("panda_link8", "panda_link0")
+
+
+def test_noise_free_flange_poses_weigh_by_the_given_sigmas(small: Path, tmp_path: Path) -> None:
+    """Flange poses without noise (a controller's FK, float rounding only: no flange term)
+    and ``[noise] sigma_position``, ``sigma_rotation`` given a third of the tracker's
+    per-sample noise (2e-4 / sqrt(118) m, 5e-4 / sqrt(118) rad: see above): the given sigmas
+    weigh (and the base's poses, whose noise they leave out, are not weighted), so chi2 is
+    about 2 x 9 times its dof, far above the gate's range: suspect. The truth within 4 true
+    sigma, 12 of the understated ones, with the base's poses through the fit."""
+    n = 118.0
+    path = tmp_path / "flange.toml"
+    path.write_text(PROBLEM.replace('"flange.bag"', '"exact.bag"')
+                    + f'[noise]\nmodel_error = "none"\n'
+                    f"sigma_position = {VICON_SIGMA[0] / math.sqrt(n) / 3:.3g}\n"
+                    f"sigma_rotation = {VICON_SIGMA[1] / math.sqrt(n) / 3:.3g}\n")
+    (tmp_path / "exact.bag").symlink_to(small / "exact.bag")
+    solved = solve_problem(load_problem(path))
+    result = solved.results["arm"]
+    assert result.chi2 > result.chi2_range[1]
+    assert solved.status == "suspect"
+    for name, truth in (("T_ba", T_BA), ("T_et", T_ET)):
+        z = np.asarray(lie.pose_error(result[name].value, truth)).ravel()
+        assert np.all(np.abs(z) < 12 * result[name].std), (name, z / result[name].std)
