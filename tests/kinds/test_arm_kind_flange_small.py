@@ -162,10 +162,8 @@ def test_given_tracker_sigmas_and_an_estimated_clock_offset(small: Path, tmp_pat
     5e-4 / sqrt(118) rad) with the flange's scatter added: the fit within its gate (a
     rotation variance mistaken by orders of magnitude would put its chi2 outside) and the
     truth within 4 sigma. ``time_offset = "estimate"`` too: the simulator stamps every stream
-    on one clock, so the estimate is 0 within a tenth of the 10 ms message period (the
-    turning speeds' cross-correlation resolves a fraction of a period), with a positive,
-    finite sigma, and result.json says it was estimated. (Not within 4 of its own sigma: with
-    flange poses this noisy it lands 0.1 ms off, 4.5 sigma; at the tracker's noise 1.2.)"""
+    on one clock, so the estimate is 0 within 4 of its sigma (positive, below the 10 ms
+    message period), and result.json says it was estimated."""
     n = 118.0
     solved = _solve(small, tmp_path, f'[noise]\nmodel_error = "none"\n'
                     f"sigma_position = {VICON_SIGMA[0] / math.sqrt(n):.3g}\n"
@@ -180,14 +178,14 @@ def test_given_tracker_sigmas_and_an_estimated_clock_offset(small: Path, tmp_pat
     assert sampling.time_offset_source == "estimated"
     std = sampling.time_offset_std_s
     assert std is not None and 0.0 < std < 0.01
-    assert abs(sampling.time_offset_s) < 1e-3
+    assert abs(sampling.time_offset_s) < 4 * std
 
 
 def test_a_copy_of_the_recording_cannot_validate_it(small: Path, tmp_path: Path) -> None:
     """``validation_bags`` naming a copy of the training bag: refused naming the key, since
     its receive times overlap the training bag's (the simulator's: the flange poses received
-    1 ms after T0, the last tracker message 3 ms after the last tick at 7.99 s), both when
-    ``check`` reads the samples and when the solve does."""
+    1 ms after T0, the last tracker message 3 ms after the last tick at 7.99 s), when
+    ``check`` reads the samples (the solve reads them alike)."""
     import re
     import shutil
 
