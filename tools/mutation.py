@@ -269,7 +269,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/joint_errors": ("tests/simulate/test_joint_errors.py",),
     "simulate/lab": ("tests/simulate/test_layouts.py",),
     "simulate/layouts": ("tests/simulate/test_layouts.py",),
-    "simulate/markers": ("tests/simulate/test_layouts.py",),
+    "simulate/markers": ("tests/simulate/test_markers.py", "tests/simulate/test_layouts.py"),
     "simulate/motion": ("tests/simulate/test_motion.py", "tests/simulate/test_simulate.py"),
     "simulate/procedures": ("tests/simulate/test_procedures.py", "tests/simulate/test_simulate.py",
                             "tests/simulate/test_joint_errors.py"),
