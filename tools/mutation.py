@@ -268,7 +268,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "simulate/faults": ("tests/simulate/test_faults.py", "tests/simulate/test_simulate.py",
                         "tests/verify/test_verify.py"),
     "simulate/joint_errors": ("tests/simulate/test_joint_errors.py",),
-    "simulate/lab": ("tests/simulate/test_layouts.py",),
+    "simulate/lab": ("tests/simulate/test_lab.py", "tests/simulate/test_layouts.py"),
     "simulate/layouts": ("tests/simulate/test_layouts.py",),
     "simulate/markers": ("tests/simulate/test_markers.py", "tests/simulate/test_layouts.py"),
     "simulate/motion": ("tests/simulate/test_motion.py", "tests/simulate/test_simulate.py"),
