@@ -1,0 +1,308 @@
+"""The lab layouts' recordings (simulate/layouts.py) written small and read back from their
+bags: each pose where Pinocchio's framesForwardKinematics of the recorded joints (on the same
+URDF, not the package's model code) and the truth file's transforms put it, with the documented
+noise (k-sigma), stamps, repaired stamps and replayed poses as the module docstring describes
+them; write_layout's names. test_layouts.py solves the full-size recordings."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from casadi_calib.errors import InputError
+from casadi_calib.simulate import layouts
+from casadi_calib.simulate.lab import T0_NS, UR10_HOME
+from casadi_calib.simulate.layouts import panda_motion, write_layout
+from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
+from tests.simulate.ros1_reference import Message, pose_matrix, read_bag, stamp_ns
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib  # type: ignore[import-not-found]  # not installed on 3.11+
+
+UR10_URDF = Path(__file__).resolve().parents[2] / "casadi_calib" / "data" / "ur10.urdf"
+VICON_SIGMA = (2e-4, 5e-4)
+"""m, rad: the Vicon noise the module docstring gives (0.2 mm, 0.5 mrad)."""
+
+
+def _of(messages: list[Message], topic: str) -> list[Message]:
+    return [m for m in messages if m.topic == topic]
+
+
+class _FK:
+    """Pinocchio's framesForwardKinematics of a URDF: ``frame`` in ``base``."""
+
+    def __init__(self, model: Any) -> None:
+        self.model, self.data = model, model.createData()
+
+    def __call__(self, q: np.ndarray, frame: str, base: str) -> np.ndarray:
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        oMf = self.data.oMf
+        return np.asarray(np.linalg.inv(oMf[self.model.getFrameId(base)].homogeneous)
+                          @ oMf[self.model.getFrameId(frame)].homogeneous)
+
+
+def _log6(T: np.ndarray) -> np.ndarray:
+    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
+
+
+def _within_sigma(xi: np.ndarray, sigma: tuple[float, float]) -> None:
+    """xi (N, 6) ~ N(0, diag(sigma_p^2 I3, sigma_r^2 I3)): each half's mean within 4 of its
+    sigmas, its standard deviation within 4 of its sigmas 1/sqrt(2 n) of 1 (k-sigma bounds)."""
+    for part, s in ((xi[:, :3], sigma[0]), (xi[:, 3:], sigma[1])):
+        z = part / s
+        assert abs(z.mean()) < 4 / np.sqrt(z.size), z.mean()
+        assert abs(z.std() - 1.0) < 4 / np.sqrt(2 * z.size), z.std()
+
+
+def _stamps(messages: list[Message]) -> np.ndarray:
+    return np.array([stamp_ns(m.msg) for m in messages])
+
+
+def _problem(path: Path) -> dict[str, Any]:
+    return tomllib.loads(path.read_text())
+
+
+def test_panda_motion_is_still_at_home_outside_its_fades() -> None:
+    """panda_motion's docstring: home before 1 s and after 11 s (the fade's sines cancel
+    there: rounding only), moving between."""
+    t = np.array([0.0, 0.5, 1.0, 11.0, 11.5, 20.0])
+    np.testing.assert_allclose(panda_motion(t), np.broadcast_to(PANDA_HOME, (6, 7)),
+                               rtol=0, atol=1e-12)
+    assert np.all(np.abs(panda_motion(np.array([4.0, 7.0])) - PANDA_HOME).max(axis=1) > 0.05)
+
+
+def test_tf_layout_poses_are_the_urdf_fk(tmp_path: Path) -> None:
+    """The ``tf`` layout: joints at 100 Hz for 12 s (panda_motion, fingers at 0.04) received
+    2 ms after their stamp; on /tf the hand in the world at each joint stamp, the world ->
+    panda_link0 of /tf_static times Pinocchio's FK (rounding: absolute 1e-12); /tf_static once,
+    latched 420 s before the recording, from "/world"; the truth's T_et the URDF's link8 ->
+    hand, T_ba the identity; the problem file's keys."""
+    problem = layouts.write_tf(tmp_path)
+    assert problem == tmp_path / "tf.toml"
+    assert (tmp_path / "panda.urdf").read_text() == panda_urdf()
+    fk = _FK(pin.buildModelFromXML(panda_urdf()))
+    messages = read_bag(tmp_path / "tf.bag")
+    t = np.arange(1200) * 0.01
+    stamps = T0_NS + np.round(t * 1e9).astype(np.int64)
+    joints = _of(messages, "/joint_states")
+    np.testing.assert_array_equal(_stamps(joints), stamps)
+    np.testing.assert_array_equal([m.recv_ns for m in joints], stamps + 2_000_000)
+    assert all(tuple(m.msg.name) == (*PANDA_ARM, *PANDA_FINGERS) for m in joints)
+    q = np.array([m.msg.position for m in joints])
+    np.testing.assert_allclose(q[:, :7], panda_motion(t), rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(q[:, 7:], 0.04)
+    (static,) = _of(messages, "/tf_static")
+    assert static.recv_ns == T0_NS
+    (wb,) = static.msg.transforms
+    assert (wb.header.frame_id, wb.child_frame_id) == ("/world", "panda_link0")
+    assert stamp_ns(wb) == T0_NS - 420 * 10**9
+    T_wb = pose_matrix(wb.transform.rotation, wb.transform.translation)
+    truth = json.loads((tmp_path / "tf.truth.json").read_text())
+    np.testing.assert_allclose(truth["T_wb"], T_wb, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(truth["T_ba"], np.eye(4))
+    home = np.r_[PANDA_HOME, 0.04, 0.04]
+    np.testing.assert_allclose(truth["T_et"], fk(home, "panda_hand", "panda_link8"),
+                               rtol=0, atol=1e-12)
+    assert truth["problem"] == "tf" and set(truth["expected"]) == {"T_ba", "T_et", "T_wb"}
+    tf = _of(messages, "/tf")
+    np.testing.assert_array_equal([m.recv_ns for m in tf], stamps + 2_001_000)
+    for m, qk in list(zip(tf, q, strict=True))[::7]:
+        (wt,) = m.msg.transforms
+        assert (wt.header.frame_id, wt.child_frame_id) == ("world", "panda_hand")
+        np.testing.assert_allclose(pose_matrix(wt.transform.rotation, wt.transform.translation),
+                                   T_wb @ fk(qk, "panda_hand", "panda_link0"),
+                                   rtol=0, atol=1e-12)
+    np.testing.assert_array_equal([stamp_ns(m.msg.transforms[0]) for m in tf], stamps)
+    spec = _problem(problem)
+    assert spec["data"] == {
+        "bags": ["tf.bag"], "joints_topic": "/joint_states",
+        "tool_tf": {"frame": "panda_hand", "reference": "world"},
+        "base_tf": {"frame": "panda_link0", "reference": "/world"},
+        "sampling": "motion", "time_offset": 0}
+    assert spec["robot"] == {
+        "urdf": "panda.urdf", "arm_base": "panda_link0", "base_frame": "panda_link0",
+        "ee": "panda_link8", "tool_frame": "panda_hand", "joints": list(PANDA_ARM),
+        "fixed_joints": dict.fromkeys(PANDA_FINGERS, 0.04)}
+    assert spec["noise"] == {"gate": "upper"} and spec["kind"] == "arm"
+
+
+def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
+    """write_vicon with a jump at 6 s: joints at 250 Hz (panda_motion) received 1 ms late;
+    Vicon at 100 Hz from 1.7 ms, stamped VICON_LATENCY_S (12.3 ms) later than the instant it
+    saw and 0.3 s later still from 6 s on, received 3 ms after its stamp; its poses
+    T_ba FK(q) T_et exp(n) of the joints at the instant seen (Pinocchio), n N(0, (0.2 mm,
+    0.5 mrad)); the truth holds the offset and the jump."""
+    problem = layouts.write_vicon(tmp_path, seed=2, name="jumpy", jump=(6.0, 0.3))
+    assert problem == tmp_path / "jumpy.toml"
+    fk = _FK(pin.buildModelFromXML(panda_urdf()))
+    messages = read_bag(tmp_path / "jumpy.bag")
+    tj = np.arange(3000) * 0.004
+    joints = _of(messages, "/joint_states")
+    stamps = T0_NS + np.round(tj * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(_stamps(joints), stamps)
+    np.testing.assert_array_equal([m.recv_ns for m in joints], stamps + 1_000_000)
+    q = np.array([m.msg.position for m in joints])
+    np.testing.assert_allclose(q[:, :7], panda_motion(tj), rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(q[:, 7:], 0.04)
+    truth = json.loads((tmp_path / "jumpy.truth.json").read_text())
+    assert truth["problem"] == "jumpy"
+    assert (truth["time_offset_s"], truth["jump_at_s"], truth["jump_s"]) == (0.0123, 6.0, 0.3)
+    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
+    vicon = _of(messages, "/vicon/hand/hand")
+    tv = np.arange(1200) * 0.01 + 0.0017
+    late = 0.0123 + np.where(tv >= 6.0, 0.3, 0.0)
+    vstamps = T0_NS + np.round((tv + late) * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(_stamps(vicon), vstamps)
+    np.testing.assert_array_equal([m.recv_ns for m in vicon], vstamps + 3_000_000)
+    xi = []
+    for ti, m in list(zip(tv, vicon, strict=True))[::3]:
+        assert (m.msg.header.frame_id, m.msg.child_frame_id) == ("world", "vicon/hand/hand")
+        T = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
+        qi = np.r_[panda_motion(np.array([ti]))[0], 0.04, 0.04]
+        xi.append(_log6(np.linalg.inv(T_ba @ fk(qi, "panda_link8", "panda_link0") @ T_et) @ T))
+    _within_sigma(np.array(xi), VICON_SIGMA)
+    spec = _problem(problem)
+    assert spec["data"] == {"bags": ["jumpy.bag"], "joints_topic": "/joint_states",
+                            "tool_topic": "/vicon/hand/hand", "sampling": "motion",
+                            "time_offset": "estimate"}
+    assert spec["robot"]["tool_frame"] == "panda_link8"
+    assert spec["robot"]["fixed_joints"] == dict.fromkeys(PANDA_FINGERS, 0.04)
+
+
+def _few_poses(monkeypatch: pytest.MonkeyPatch, count: int) -> None:
+    """The snapshot layouts at ``count`` poses (5 s each) instead of 12: the same draws,
+    fewer."""
+    original = layouts.snapshot_poses
+    monkeypatch.setattr(layouts, "snapshot_poses", lambda _, rng: original(count, rng))
+
+
+def _snapshot(out: Path, name: str, count: int) -> tuple[
+        np.ndarray, list[Message], list[Message], dict[str, Any], _FK]:
+    """The snapshot recording's poses, joint and Vicon messages, truth and the UR10's FK:
+    one JointState per pose, stamped mid-dwell (2 s travel, then 3 s still) and received at
+    its stamp, each pose within 0.8 rad of home; Vicon every 10 ms, received 3 ms late."""
+    fk = _FK(pin.buildModelFromUrdf(str(UR10_URDF)))
+    messages = read_bag(out / f"{name}.bag")
+    joints = _of(messages, "/calibration_joint_states")
+    stamps = T0_NS + np.array([int((5.0 * i + 3.5) * 1e9) for i in range(count)])
+    np.testing.assert_array_equal(_stamps(joints), stamps)
+    np.testing.assert_array_equal([m.recv_ns for m in joints], stamps)
+    assert all(list(m.msg.name) == list(fk.model.names[1:]) for m in joints)
+    poses = np.array([m.msg.position for m in joints])
+    assert np.all(np.abs(poses - UR10_HOME) <= 0.8)
+    assert np.all(np.abs(np.diff(poses, axis=0)).max(axis=1) > 0.1)
+    vicon = _of(messages, "/vicon/tool/tool")
+    assert len(vicon) == 500 * count
+    assert {(m.msg.header.frame_id, m.msg.child_frame_id) for m in vicon} == {
+        ("world", "vicon/tool/tool")}
+    truth = json.loads((out / f"{name}.truth.json").read_text())
+    assert truth["problem"] == name and set(truth["expected"]) == {"T_ba", "T_et"}
+    return poses, joints, vicon, truth, fk
+
+
+def _snapshot_noise(poses: np.ndarray, vicon: list[Message], truth: dict[str, Any],
+                    fk: _FK) -> np.ndarray:
+    """Each Vicon message's noise exp(n) = (T_ba FK(q(t)) T_et)^-1 T, q(t) the poses' linear
+    interpolation over each 2 s travel (by hand), held after."""
+    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
+    xi = []
+    for k, m in enumerate(vicon):
+        i, u = divmod(k, 500)
+        s = min(u / 200, 1.0)
+        q = poses[max(i - 1, 0)] * (1 - s) + poses[i] * s
+        T = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
+        xi.append(_log6(np.linalg.inv(T_ba @ fk(q, "ee", "base_link") @ T_et) @ T))
+    return np.array(xi)
+
+
+def test_snapshot_layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ``snapshot`` layout at 1 pose (5 s): the Vicon poses T_ba FK T_et exp(n) of the
+    joints, fresh noise n N(0, (0.2 mm, 0.5 mrad)) in every message, stamped every 10 ms
+    from the start; ``sampling = "messages"``, no repaired stamps, no noise given."""
+    _few_poses(monkeypatch, 1)
+    problem = layouts.write_snapshot(tmp_path, seed=1)
+    assert problem == tmp_path / "snapshot.toml"
+    poses, _, vicon, truth, fk = _snapshot(tmp_path, "snapshot", 1)
+    stamps = T0_NS + np.round(np.arange(500) * 0.01 * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(_stamps(vicon), stamps)
+    np.testing.assert_array_equal([m.recv_ns for m in vicon], stamps + 3_000_000)
+    _within_sigma(_snapshot_noise(poses, vicon, truth, fk), VICON_SIGMA)
+    spec = _problem(problem)
+    assert spec["data"] == {"bags": ["snapshot.bag"],
+                            "joints_topic": "/calibration_joint_states",
+                            "tool_topic": "/vicon/tool/tool", "sampling": "messages",
+                            "time_offset": 0}
+    assert spec["robot"] == {"urdf": "bundled:ur10", "arm_base": "base_link", "ee": "ee"}
+    assert set(spec) == {"kind", "description", "data", "robot"}
+
+
+def test_repaired_and_replayed_snapshot(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``repair`` and ``table`` at once, at 2 poses: the Vicon stamps of messages 50, 147,
+    ... (every 97th) the previous one's and the one before's in turn; while the arm stands
+    every message of a window the same pose (one logged value, its noise N(0, sigma) across
+    the two windows' values at most, so only checked to be the same), while it moves fresh
+    noise N(0, (0.2 mm, 0.5 mrad)); the problem file asks for the repair and gives the
+    noise of one logged pose (2e-4 m, 5e-4 rad)."""
+    _few_poses(monkeypatch, 2)
+    problem = layouts.write_snapshot(tmp_path, "both", repair=True, table=True)
+    poses, _, vicon, truth, fk = _snapshot(tmp_path, "both", 2)
+    stamps = T0_NS + np.round(np.arange(1000) * 0.01 * 1e9).astype(np.int64)
+    np.testing.assert_array_equal([m.recv_ns for m in vicon], stamps + 3_000_000)
+    repaired = stamps.copy()
+    for j, k in enumerate(range(50, 1000, 97)):
+        repaired[k] = stamps[k - 1 - j % 2]
+    np.testing.assert_array_equal(_stamps(vicon), repaired)
+    xi = _snapshot_noise(poses, vicon, truth, fk)
+    standing = (np.arange(1000) % 500) >= 200
+    for window in (slice(200, 500), slice(700, 1000)):
+        np.testing.assert_allclose(xi[window], np.broadcast_to(xi[window][0], (300, 6)),
+                                   rtol=0, atol=1e-9)  # one pose replayed: FK rounding only
+    assert np.abs(xi[200] - xi[700]).max() > 1e-6
+    _within_sigma(xi[~standing], VICON_SIGMA)
+    spec = _problem(problem)
+    assert spec["data"]["stamps"] == "repair"
+    assert spec["noise"] == {"sigma_position": 2e-4, "sigma_rotation": 5e-4}
+
+
+def test_write_layout_names_each_layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """write_layout: an unknown name refused before the folder is made, naming the layouts;
+    each layout name writes that layout's files (the writers stood in for by recorders of
+    their arguments: the full-size recordings are test_layouts.py's), clock_jump as three
+    vicon motions with CLOCK_JUMP."""
+    with pytest.raises(InputError, match=r"unknown layout 'tff'; expected one of tf, vicon, "
+                                         r"snapshot, repair, markers, table, wrist_camera, "
+                                         r"clock_jump, flange, marker_cluster"):
+        write_layout("tff", tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+    calls: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+    for writer in ("write_tf", "write_vicon", "write_snapshot", "write_wrist_camera",
+                   "write_markers", "write_flange", "write_marker_cluster"):
+        def record(*args: Any, _name: str = writer, **kwargs: Any) -> Path:
+            calls.append((_name, args, kwargs))
+            return Path(args[0]) / "x.toml"
+        monkeypatch.setattr(layouts, writer, record)
+    out = tmp_path / "out"
+    for name in layouts.LAYOUTS:
+        assert write_layout(name, out, seed=7) == out / "x.toml"
+    assert out.is_dir()
+    assert calls == [
+        ("write_tf", (out,), {}),
+        ("write_vicon", (out,), {"seed": 7}),
+        ("write_snapshot", (out,), {"seed": 7}),
+        ("write_snapshot", (out, "repair"), {"repair": True, "seed": 7}),
+        ("write_markers", (out,), {"seed": 7}),
+        ("write_snapshot", (out, "table"), {"table": True, "seed": 7}),
+        ("write_wrist_camera", (out,), {"seed": 7}),
+        ("write_vicon", (out,), {"seed": 7, "name": "clock_jump", "jump": (18.0, 0.3),
+                                 "motions": 3}),
+        ("write_flange", (out,), {"seed": 7}),
+        ("write_marker_cluster", (out,), {"seed": 7}),
+    ]
