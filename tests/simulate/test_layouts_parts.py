@@ -306,3 +306,78 @@ def test_write_layout_names_each_layout(tmp_path: Path, monkeypatch: pytest.Monk
         ("write_flange", (out,), {"seed": 7}),
         ("write_marker_cluster", (out,), {"seed": 7}),
     ]
+
+
+class _TwoStops:
+    """A numpy Generator drawing as ``np.random.default_rng(seed)`` does, whose (15, 6) uniform
+    draw (the wrist camera's stops) keeps its first 2 rows: the layout at 2 stops (12 s)."""
+
+    def __init__(self, seed: int) -> None:
+        self._rng = _DEFAULT_RNG(seed)
+
+    def uniform(self, low: float, high: float, size: tuple[int, int]) -> np.ndarray:
+        drawn = self._rng.uniform(low, high, size)
+        return drawn[:2] if size == (15, 6) else drawn
+
+    def normal(self, *args: Any) -> Any:
+        return self._rng.normal(*args)
+
+
+_DEFAULT_RNG = np.random.default_rng
+CAMERA_SIGMA = (2e-4, 1e-3)
+"""m, rad: the wrist camera's noise of one reported target pose (the module's CAMERA_SIGMA)."""
+
+
+def test_wrist_camera_reports_the_target_in_the_camera(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ``wrist_camera`` layout at 2 stops: joints every 20 ms (received 1 ms late), 4 s
+    still at each stop after a 2 s linear move (by hand); at 30 Hz the target in the camera
+    on /camera/target_pose and the same on /tf (camera -> target, received 5 ms late), the
+    inverse of T_ba FK(q) T_et (Pinocchio on the bundled UR10, the truth's transforms) times
+    exp(n), n N(0, (0.2 mm, 1 mrad)); the problem reads it with ``tool_pose = "inverse"``."""
+    monkeypatch.setattr(np.random, "default_rng", _TwoStops)
+    problem = layouts.write_wrist_camera(tmp_path, seed=3)
+    monkeypatch.undo()
+    assert problem == tmp_path / "wrist_camera.toml"
+    fk = _FK(pin.buildModelFromUrdf(str(UR10_URDF)))
+    messages = read_bag(tmp_path / "wrist_camera.bag")
+    tj = np.arange(600) * 0.02
+    joints = _of(messages, "/joint_states")
+    stamps = T0_NS + np.round(tj * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(_stamps(joints), stamps)
+    np.testing.assert_array_equal([m.recv_ns for m in joints], stamps + 1_000_000)
+    q = np.array([m.msg.position for m in joints])
+    first, second = q[0], q[-1]
+    u = np.clip((tj - 6.0) / 2.0, 0.0, 1.0)[:, None]
+    np.testing.assert_allclose(q, first * (1 - u) + second * u, rtol=1e-12, atol=1e-15)
+    start = np.array([0.0, -1.9, 1.9, -1.6, -1.57, 0.0])
+    assert np.all(np.abs(np.array([first, second]) - start) <= 0.35)
+    truth = json.loads((tmp_path / "wrist_camera.truth.json").read_text())
+    assert truth["problem"] == "wrist_camera" and set(truth["expected"]) == {"T_ba", "T_et"}
+    T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
+    tc = np.arange(0.0, 12.0, 1.0 / 30.0)
+    cstamps = T0_NS + np.round(tc * 1e9).astype(np.int64)
+    pose, tf = _of(messages, "/camera/target_pose"), _of(messages, "/tf")
+    np.testing.assert_array_equal(_stamps(pose), cstamps)
+    np.testing.assert_array_equal([m.recv_ns for m in pose], cstamps + 5_000_000)
+    np.testing.assert_array_equal([m.recv_ns for m in tf], cstamps + 5_000_001)
+    xi = []
+    for ti, m, n in zip(tc, pose, tf, strict=True):
+        (same,) = n.msg.transforms
+        for msg in (m.msg, same):
+            assert (msg.header.frame_id, msg.child_frame_id) == ("camera", "target")
+        assert stamp_ns(same) == stamp_ns(m.msg)
+        T_ct = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
+        np.testing.assert_allclose(
+            pose_matrix(same.transform.rotation, same.transform.translation), T_ct,
+            rtol=0, atol=1e-15)
+        s = min(max((ti - 6.0) / 2.0, 0.0), 1.0)
+        T_tc = T_ba @ fk(first * (1 - s) + second * s, "ee", "base_link") @ T_et
+        xi.append(_log6(T_tc @ T_ct))
+    _within_sigma(np.array(xi), CAMERA_SIGMA)
+    spec = _problem(problem)
+    assert spec["data"] == {"bags": ["wrist_camera.bag"], "joints_topic": "/joint_states",
+                            "tool_topic": "/camera/target_pose", "tool_pose": "inverse",
+                            "time_offset": 0}
+    assert spec["robot"] == {"urdf": "bundled:ur10", "arm_base": "base_link", "ee": "ee"}
+    assert spec["outputs"] == {"files": ["calibration.yaml"]}
