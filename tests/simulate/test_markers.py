@@ -88,16 +88,20 @@ def test_cluster_motion_is_still_at_home_outside_its_fades() -> None:
 
 
 def test_cluster_markers_are_the_cluster_on_the_tool(tmp_path: Path) -> None:
-    """write_marker_cluster's recording: joints at 125 Hz (cluster_motion's angles), the four
-    labelled markers where Pinocchio's FK of those joints and the truth's T_ba put CLUSTER's
-    offsets, the residuals N(0, 0.2 mm) per axis; the wand's and the unlabelled marker fixed;
-    tool_d flagged occluded in [3, 4) s only; the truth and problem files as documented."""
+    """write_marker_cluster's recording: joints at 125 Hz (cluster_motion's angles, within
+    the URDF's velocity limits), the four labelled markers where Pinocchio's FK of those
+    joints and the truth's T_ba put CLUSTER's offsets, the residuals N(0, 0.2 mm) per axis;
+    the wand's and the unlabelled marker fixed; tool_d flagged occluded in [3, 4) s only;
+    the truth and problem files as documented."""
     model, data = _ur10()
     problem = write_marker_cluster(tmp_path)
     assert problem == tmp_path / "marker_cluster.toml"
     messages = read_bag(tmp_path / "marker_cluster.bag")
     q = _joints(messages, T0_NS, 0.008, 1000, model)
     np.testing.assert_allclose(q, cluster_motion(np.arange(1000) * 0.008), rtol=1e-12, atol=0)
+    # a motion the UR10 can make: each joint's speed (finite differences, which only
+    # underestimate a sine's peak by (w h)^2 / 24 < 1e-3) within the URDF's velocity limit
+    assert np.all(np.abs(np.diff(q, axis=0)).max(axis=0) / 0.008 <= model.velocityLimit)
     truth = json.loads((tmp_path / "marker_cluster.truth.json").read_text())
     assert truth["problem"] == "marker_cluster"
     expected = {"T_ba", "sigma_marker", "r_e_tool_a", "r_e_tool_b", "r_e_tool_c", "r_e_tool_d"}
@@ -228,7 +232,8 @@ def test_one_marker_translating_at_a_constant_orientation(tmp_path: Path) -> Non
     z = []
     for i, (ti, m) in enumerate(zip(tv, vicon, strict=True)):
         first, wand, hidden = m.msg.markers
-        assert (first.marker_name, first.subject_name, first.occluded) == ("", "", False)
+        assert (first.marker_name, first.subject_name, first.segment_name,
+                first.occluded) == ("", "", "", False)
         assert (wand.marker_name, wand.subject_name, wand.segment_name) == ("wand1", "wand",
                                                                            "wand")
         assert [wand.translation.x, wand.translation.y, wand.translation.z] == [2100.0, -400.0,
