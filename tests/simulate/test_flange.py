@@ -131,7 +131,8 @@ def test_flange_poses_are_the_urdf_fk_of_the_joints(tmp_path: Path) -> None:
 def test_flange_noise_is_a_right_perturbation_and_the_spread_per_joint(tmp_path: Path) -> None:
     """``ee_sigma``: each flange pose is FK(q) exp(n_e), n_e N(0, ee_sigma) in the flange's
     frame (k-sigma on 150 draws a half); ``spread`` one per joint bounds each joint's
-    distance from home; another seed draws other postures."""
+    distance from home; another seed draws other postures, the same seed the same
+    recording."""
     model = pin.buildModelFromXML(panda_urdf())
     data = model.createData()
     spread = np.array([0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
@@ -146,11 +147,19 @@ def test_flange_noise_is_a_right_perturbation_and_the_spread_per_joint(tmp_path:
                 @ pose_matrix(m.msg.pose.orientation, m.msg.pose.position))
           for m, qk in zip(flange, q, strict=True)]
     _within_sigma(np.array(xi), (1e-3, 2e-3))
-    other = tmp_path / "other"
-    other.mkdir()
-    write_flange(other, seed=5, stops=1, dwell_s=0.02, travel_s=0.01)
-    _, none, flange5, _ = _recording(other, 1, 0.03, joints=False)
+    other, again = tmp_path / "other", tmp_path / "again"
+    for folder in (other, again):
+        folder.mkdir()
+        write_flange(folder, seed=5, stops=1, dwell_s=0.02, travel_s=0.01)
+    _, none, flange5, vicon5 = _recording(other, 1, 0.03, joints=False)
     assert not none and not (other / "flange_joints.toml").exists()
+    _, _, flange5_again, vicon5_again = _recording(again, 1, 0.03, joints=False)
+    for a, b in ((flange5, flange5_again), (vicon5, vicon5_again)):  # the seed's recording
+        np.testing.assert_array_equal(  # the same arithmetic on the same draws: equal numbers
+            [pose_matrix(m.msg.pose.orientation, m.msg.pose.position) if m.topic == EE_TOPIC
+             else pose_matrix(m.msg.transform.rotation, m.msg.transform.translation) for m in a],
+            [pose_matrix(m.msg.pose.orientation, m.msg.pose.position) if m.topic == EE_TOPIC
+             else pose_matrix(m.msg.transform.rotation, m.msg.transform.translation) for m in b])
     T0 = pose_matrix(flange[0].msg.pose.orientation, flange[0].msg.pose.position)
     T5 = pose_matrix(flange5[0].msg.pose.orientation, flange5[0].msg.pose.position)
     assert np.abs(T0 - T5).max() > 1e-3  # seed 4's first posture is not seed 5's
