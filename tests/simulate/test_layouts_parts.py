@@ -132,6 +132,8 @@ def test_tf_layout_poses_are_the_urdf_fk(tmp_path: Path) -> None:
         "ee": "panda_link8", "tool_frame": "panda_hand", "joints": list(PANDA_ARM),
         "fixed_joints": dict.fromkeys(PANDA_FINGERS, 0.04)}
     assert spec["noise"] == {"gate": "upper"} and spec["kind"] == "arm"
+    assert spec["description"] == ("Panda recorded with rosbag record: poses on /tf and "
+                                   "/tf_static only")
 
 
 def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
@@ -173,8 +175,11 @@ def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
     assert spec["data"] == {"bags": ["jumpy.bag"], "joints_topic": "/joint_states",
                             "tool_topic": "/vicon/hand/hand", "sampling": "motion",
                             "time_offset": "estimate"}
-    assert spec["robot"]["tool_frame"] == "panda_link8"
-    assert spec["robot"]["fixed_joints"] == dict.fromkeys(PANDA_FINGERS, 0.04)
+    assert spec["robot"] == {
+        "urdf": "panda.urdf", "arm_base": "panda_link0", "base_frame": "panda_link0",
+        "ee": "panda_link8", "tool_frame": "panda_link8", "joints": list(PANDA_ARM),
+        "fixed_joints": dict.fromkeys(PANDA_FINGERS, 0.04)}
+    assert spec["description"] == "Panda moving continuously, its hand tracked by Vicon"
 
 
 def _few_poses(monkeypatch: pytest.MonkeyPatch, count: int) -> None:
@@ -241,7 +246,9 @@ def test_snapshot_layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
                             "tool_topic": "/vicon/tool/tool", "sampling": "messages",
                             "time_offset": 0}
     assert spec["robot"] == {"urdf": "bundled:ur10", "arm_base": "base_link", "ee": "ee"}
-    assert set(spec) == {"kind", "description", "data", "robot"}
+    assert set(spec) == {"kind", "description", "data", "robot"} and spec["kind"] == "arm"
+    assert spec["description"] == ("one JointState message per pose (a snapshot bag), Vicon "
+                                   "throughout")
 
 
 def test_repaired_and_replayed_snapshot(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -381,3 +388,5 @@ def test_wrist_camera_reports_the_target_in_the_camera(tmp_path: Path,
                             "time_offset": 0}
     assert spec["robot"] == {"urdf": "bundled:ur10", "arm_base": "base_link", "ee": "ee"}
     assert spec["outputs"] == {"files": ["calibration.yaml"]}
+    assert spec["description"] == ("a camera on the wrist reporting a fixed target (the target "
+                                   "in the camera)")
