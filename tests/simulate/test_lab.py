@@ -40,7 +40,8 @@ def test_smooth_step_is_the_quintic_between_its_times() -> None:
 
 
 def test_lab_messages_in_a_bag_read_back(tmp_path: Path) -> None:
-    """write_ros1 writes each topic's messages by receive time whatever their order given;
+    """write_ros1 writes each topic's messages by receive time whatever their order given
+    (those received at the same time in the order given);
     header splits the stamp into seconds and nanoseconds, joint_state holds the names and
     positions only, tf_msg the pose (its quaternion's matrix, the textbook formula, equal to
     rounding: absolute 1e-12) and both frames; ros1_typestore knows tf2_msgs/TFMessage; a
@@ -56,19 +57,22 @@ def test_lab_messages_in_a_bag_read_back(tmp_path: Path) -> None:
          joint_state(store, t_ns + 5, ("a", "b"), np.array([0.5, -1.25]))),
         ("/joint_states", "sensor_msgs/msg/JointState", 20,
          joint_state(store, t_ns + 7, ("a", "b"), [1, 2])),
+        ("/joint_states", "sensor_msgs/msg/JointState", 20,  # received at the same time
+         joint_state(store, t_ns + 8, ("a", "b"), [3, 4])),
     ]
     path = tmp_path / "lab.bag"
     write_ros1(path, messages, store)
     got = read_bag(path)
     assert [(m.topic, m.recv_ns) for m in got] == [("/joint_states", 10), ("/joint_states", 20),
-                                                   ("/tf", 30)]
+                                                   ("/joint_states", 20), ("/tf", 30)]
+    assert [stamp_ns(m.msg) - t_ns for m in got[1:3]] == [7, 8]  # in the order given
     first, second = got[0].msg, got[1].msg
     assert (first.header.stamp.sec, first.header.stamp.nanosec) == (1_700_000_123, 456_789_017)
     assert stamp_ns(second) == t_ns + 7 and first.header.frame_id == ""
     assert list(first.name) == ["a", "b"] and list(first.position) == [0.5, -1.25]
     assert list(second.position) == [1.0, 2.0]
     assert len(first.velocity) == len(first.effort) == 0
-    (tf,) = got[2].msg.transforms
+    (tf,) = got[3].msg.transforms
     assert (tf.header.frame_id, tf.child_frame_id, stamp_ns(tf)) == ("world", "hand", t_ns)
     np.testing.assert_allclose(pose_matrix(tf.transform.rotation, tf.transform.translation), T,
                                rtol=0, atol=1e-12)
