@@ -6,6 +6,7 @@ them; write_layout's names. test_layouts.py solves the full-size recordings."""
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -283,23 +284,34 @@ def test_write_layout_names_each_layout(tmp_path: Path, monkeypatch: pytest.Monk
     """write_layout: an unknown name refused before the folder is made, naming the layouts;
     each layout name writes that layout's files (the writers stood in for by recorders of
     their arguments: the full-size recordings are test_layouts.py's), clock_jump as three
-    vicon motions with CLOCK_JUMP."""
+    vicon motions with CLOCK_JUMP, each writer given (or defaulting to) the layout's name."""
     with pytest.raises(InputError, match=r"unknown layout 'tff'; expected one of tf, vicon, "
                                          r"snapshot, repair, markers, table, wrist_camera, "
                                          r"clock_jump, flange, marker_cluster"):
         write_layout("tff", tmp_path / "never")
     assert not (tmp_path / "never").exists()
     calls: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+    named: list[str] = []
     for writer in ("write_tf", "write_vicon", "write_snapshot", "write_wrist_camera",
                    "write_markers", "write_flange", "write_marker_cluster"):
-        def record(*args: Any, _name: str = writer, **kwargs: Any) -> Path:
+        signature = inspect.signature(getattr(layouts, writer))
+
+        def record(*args: Any, _name: str = writer, _signature: inspect.Signature = signature,
+                   **kwargs: Any) -> Path:
             calls.append((_name, args, kwargs))
+            bound = _signature.bind(*args, **kwargs)
+            bound.apply_defaults()  # the files' name the real writer would be given
+            named.append(bound.arguments.get("name", ""))
             return Path(args[0]) / "x.toml"
         monkeypatch.setattr(layouts, writer, record)
     out = tmp_path / "out"
     for name in layouts.LAYOUTS:
         assert write_layout(name, out, seed=7) == out / "x.toml"
     assert out.is_dir()
+    # <layout>.bag, .toml, .truth.json: the writers with a name write those of the layout's
+    # (write_tf, write_wrist_camera and write_flange name theirs: test_layouts.py reads them)
+    assert named == [n if n not in ("tf", "wrist_camera", "flange") else ""
+                     for n in layouts.LAYOUTS]
     assert calls == [
         ("write_tf", (out,), {}),
         ("write_vicon", (out,), {"seed": 7}),
