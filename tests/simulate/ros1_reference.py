@@ -4,6 +4,7 @@ not the simulator's: the tests' independent view of what a recording holds."""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -26,7 +27,9 @@ class Message(NamedTuple):
     msg: Any
 
 
+@lru_cache(maxsize=1)
 def reference_store() -> Any:
+    """Built once: read_bag only deserializes with it."""
     store = get_typestore(Stores.ROS1_NOETIC)
     types = get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
                                "tf2_msgs/msg/TFMessage")
@@ -36,12 +39,20 @@ def reference_store() -> Any:
     return store
 
 
-def read_bag(path: Path) -> list[Message]:
-    """Every message of the bag in the order stored (by receive time)."""
+def read_bag(path: Path, thin: dict[str, int] | None = None) -> list[Message]:
+    """Every message of the bag in the order stored (by receive time); of a topic in ``thin``
+    only every n-th message deserialized (the others' ``msg`` None): a test's time."""
     store = reference_store()
+    every = thin or {}
+    seen: dict[str, int] = {}
+    out = []
     with Reader(path) as reader:
-        return [Message(c.topic, c.msgtype, t, store.deserialize_ros1(raw, c.msgtype))
-                for c, t, raw in reader.messages()]
+        for c, t, raw in reader.messages():
+            k = seen[c.topic] = seen.get(c.topic, -1) + 1
+            keep = k % every.get(c.topic, 1) == 0
+            out.append(Message(c.topic, c.msgtype, t,
+                               store.deserialize_ros1(raw, c.msgtype) if keep else None))
+    return out
 
 
 def stamp_ns(msg: Any) -> int:

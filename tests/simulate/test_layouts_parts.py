@@ -50,6 +50,18 @@ class _FK:
                           @ oMf[self.model.getFrameId(frame)].homogeneous)
 
 
+@pytest.fixture(autouse=True)
+def _direct_fk(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The writers' ``fk_of`` (lab.py: the package's pinocchio_pose, 0.4 ms a pose, which
+    test_lab.py checks against Pinocchio) stood in for by Pinocchio's FK called directly on
+    the same model (20 us): the same poses for these models (their q is Pinocchio's q), a
+    quarter of the test's time."""
+    def fk_of(model: Any, frame: str, base: str) -> Any:
+        fk = _FK(model)
+        return lambda q: fk(q, frame, base)
+    monkeypatch.setattr(layouts, "fk_of", fk_of)
+
+
 def _log6(T: np.ndarray) -> np.ndarray:
     return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
 
@@ -81,21 +93,22 @@ def test_panda_motion_is_still_at_home_outside_its_fades() -> None:
 
 
 def test_tf_layout_poses_are_the_urdf_fk(tmp_path: Path) -> None:
-    """The ``tf`` layout: joints at 100 Hz for 12 s (panda_motion, fingers at 0.04) received
-    2 ms after their stamp; on /tf the hand in the world at each joint stamp, the world ->
-    panda_link0 of /tf_static times Pinocchio's FK (rounding: absolute 1e-12); /tf_static once,
-    latched 420 s before the recording, from "/world"; the truth's T_et the URDF's link8 ->
-    hand, T_ba the identity; the problem file's keys."""
+    """The ``tf`` layout (every 7th message read): joints at 100 Hz for 12 s (panda_motion,
+    fingers at 0.04) received 2 ms after their stamp; on /tf the hand in the world at each
+    joint stamp, the world -> panda_link0 of /tf_static times Pinocchio's FK (rounding:
+    absolute 1e-12); /tf_static once, latched 420 s before the recording, from "/world"; the
+    truth's T_et the URDF's link8 -> hand, T_ba the identity; the problem file's keys."""
     problem = layouts.write_tf(tmp_path)
     assert problem == tmp_path / "tf.toml"
     assert (tmp_path / "panda.urdf").read_text() == panda_urdf()
     fk = _FK(pin.buildModelFromXML(panda_urdf()))
-    messages = read_bag(tmp_path / "tf.bag")
+    messages = read_bag(tmp_path / "tf.bag", thin={"/joint_states": 7, "/tf": 7})
     t = np.arange(1200) * 0.01
     stamps = T0_NS + np.round(t * 1e9).astype(np.int64)
     joints = _of(messages, "/joint_states")
-    np.testing.assert_array_equal(_stamps(joints), stamps)
     np.testing.assert_array_equal([m.recv_ns for m in joints], stamps + 2_000_000)
+    joints, t, every7 = joints[::7], t[::7], stamps[::7]  # every 7th read
+    np.testing.assert_array_equal(_stamps(joints), every7)
     assert all(tuple(m.msg.name) == (*PANDA_ARM, *PANDA_FINGERS) for m in joints)
     q = np.array([m.msg.position for m in joints])
     np.testing.assert_allclose(q[:, :7], panda_motion(t), rtol=1e-12, atol=0)
@@ -115,13 +128,14 @@ def test_tf_layout_poses_are_the_urdf_fk(tmp_path: Path) -> None:
     assert truth["problem"] == "tf" and set(truth["expected"]) == {"T_ba", "T_et", "T_wb"}
     tf = _of(messages, "/tf")
     np.testing.assert_array_equal([m.recv_ns for m in tf], stamps + 2_001_000)
-    for m, qk in list(zip(tf, q, strict=True))[::7]:
+    tf = tf[::7]
+    for m, qk in zip(tf, q, strict=True):
         (wt,) = m.msg.transforms
         assert (wt.header.frame_id, wt.child_frame_id) == ("world", "panda_hand")
         np.testing.assert_allclose(pose_matrix(wt.transform.rotation, wt.transform.translation),
                                    T_wb @ fk(qk, "panda_hand", "panda_link0"),
                                    rtol=0, atol=1e-12)
-    np.testing.assert_array_equal([stamp_ns(m.msg.transforms[0]) for m in tf], stamps)
+    np.testing.assert_array_equal([stamp_ns(m.msg.transforms[0]) for m in tf], every7)
     spec = _problem(problem)
     assert spec["data"] == {
         "bags": ["tf.bag"], "joints_topic": "/joint_states",
@@ -138,22 +152,23 @@ def test_tf_layout_poses_are_the_urdf_fk(tmp_path: Path) -> None:
 
 
 def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
-    """write_vicon with a jump at 6 s: joints at 250 Hz (panda_motion) received 1 ms late;
-    Vicon at 100 Hz from 1.7 ms, stamped VICON_LATENCY_S (12.3 ms) later than the instant it
-    saw and 0.3 s later still from 6 s on, received 3 ms after its stamp; its poses
-    T_ba FK(q) T_et exp(n) of the joints at the instant seen (Pinocchio), n N(0, (0.2 mm,
-    0.5 mrad)); the truth holds the offset and the jump."""
+    """write_vicon with a jump at 6 s: joints at 250 Hz (panda_motion, every 10th read)
+    received 1 ms late; Vicon at 100 Hz from 1.7 ms, stamped VICON_LATENCY_S (12.3 ms) later
+    than the instant it saw and 0.3 s later still from 6 s on, received 3 ms after its
+    stamp; its poses T_ba FK(q) T_et exp(n) of the joints at the instant seen (Pinocchio),
+    n N(0, (0.2 mm, 0.5 mrad)); the truth holds the offset and the jump."""
     problem = layouts.write_vicon(tmp_path, seed=2, name="jumpy", jump=(6.0, 0.3))
     assert problem == tmp_path / "jumpy.toml"
     fk = _FK(pin.buildModelFromXML(panda_urdf()))
-    messages = read_bag(tmp_path / "jumpy.bag")
+    messages = read_bag(tmp_path / "jumpy.bag", thin={"/joint_states": 10})
     tj = np.arange(3000) * 0.004
     joints = _of(messages, "/joint_states")
     stamps = T0_NS + np.round(tj * 1e9).astype(np.int64)
-    np.testing.assert_array_equal(_stamps(joints), stamps)
     np.testing.assert_array_equal([m.recv_ns for m in joints], stamps + 1_000_000)
+    joints = joints[::10]  # every 10th read
+    np.testing.assert_array_equal(_stamps(joints), stamps[::10])
     q = np.array([m.msg.position for m in joints])
-    np.testing.assert_allclose(q[:, :7], panda_motion(tj), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(q[:, :7], panda_motion(tj[::10]), rtol=1e-12, atol=0)
     np.testing.assert_array_equal(q[:, 7:], 0.04)
     truth = json.loads((tmp_path / "jumpy.truth.json").read_text())
     assert truth["problem"] == "jumpy"
