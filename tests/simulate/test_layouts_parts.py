@@ -157,10 +157,10 @@ def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
     than the instant it saw and 0.3 s later still from 6 s on, received 3 ms after its
     stamp; its poses T_ba FK(q) T_et exp(n) of the joints at the instant seen (Pinocchio),
     n N(0, (0.2 mm, 0.5 mrad)); the truth holds the offset and the jump."""
-    problem = layouts.write_vicon(tmp_path, seed=2, name="jumpy", jump=(6.0, 0.3))
-    assert problem == tmp_path / "jumpy.toml"
+    problem = layouts.write_vicon(tmp_path, seed=2, jump=(6.0, 0.3))
+    assert problem == tmp_path / "vicon.toml"  # the default name: the layout's
     fk = _FK(pin.buildModelFromXML(panda_urdf()))
-    messages = read_bag(tmp_path / "jumpy.bag", thin={"/joint_states": 10})
+    messages = read_bag(tmp_path / "vicon.bag", thin={"/joint_states": 10})
     tj = np.arange(3000) * 0.004
     joints = _of(messages, "/joint_states")
     stamps = T0_NS + np.round(tj * 1e9).astype(np.int64)
@@ -170,8 +170,8 @@ def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
     q = np.array([m.msg.position for m in joints])
     np.testing.assert_allclose(q[:, :7], panda_motion(tj[::10]), rtol=1e-12, atol=0)
     np.testing.assert_array_equal(q[:, 7:], 0.04)
-    truth = json.loads((tmp_path / "jumpy.truth.json").read_text())
-    assert truth["problem"] == "jumpy"
+    truth = json.loads((tmp_path / "vicon.truth.json").read_text())
+    assert truth["problem"] == "vicon"
     assert (truth["time_offset_s"], truth["jump_at_s"], truth["jump_s"]) == (0.0123, 6.0, 0.3)
     T_ba, T_et = np.asarray(truth["T_ba"]), np.asarray(truth["T_et"])
     vicon = _of(messages, "/vicon/hand/hand")
@@ -188,7 +188,7 @@ def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
         xi.append(_log6(np.linalg.inv(T_ba @ fk(qi, "panda_link8", "panda_link0") @ T_et) @ T))
     _within_sigma(np.array(xi), VICON_SIGMA)
     spec = _problem(problem)
-    assert spec["data"] == {"bags": ["jumpy.bag"], "joints_topic": "/joint_states",
+    assert spec["data"] == {"bags": ["vicon.bag"], "joints_topic": "/joint_states",
                             "tool_topic": "/vicon/hand/hand", "sampling": "motion",
                             "time_offset": "estimate"}
     assert spec["robot"] == {
