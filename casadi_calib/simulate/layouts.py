@@ -29,7 +29,7 @@
 
 - ``wrist_camera``: the bundled UR10 with a camera on its wrist reporting a fixed target's
   pose in the camera frame (``/camera/target_pose`` at 30 Hz and the same on ``/tf``, camera ->
-  target; noise ``CAMERA_SIGMA`` in the camera frame), 15 stops of 4 s, joints at 50 Hz:
+  target; noise ``CAMERA_SIGMA`` in the target's frame), 15 stops of 4 s, joints at 50 Hz:
   ``tool_pose = "inverse"``; the world is the target, ``T_ba`` the arm base in the target's
   frame and ``T_et`` the camera on the flange.
 
@@ -278,7 +278,9 @@ ee = "{ee}"
 
 
 CAMERA_SIGMA = (2e-4, 1e-3)
-"""m, rad: the wrist camera's noise of one reported target pose, in the camera's frame."""
+"""m, rad: the wrist camera's noise of one reported target pose ``T_ct``, a right perturbation
+``T_ct exp(xi)`` (in the target's frame: the rotation's noise turns the target about its own
+origin and does not move it; 0.2 mm of position noise per axis whatever the distance)."""
 
 
 def write_wrist_camera(out: Path, seed: int = 0) -> Path:
@@ -288,7 +290,7 @@ def write_wrist_camera(out: Path, seed: int = 0) -> Path:
     model = load_urdf(bundled_urdf("ur10"))
     names = coordinate_names(model)
     fk = fk_of(model, "ee", "base_link")
-    # the arm's base in the target's frame, the target 0.5-0.9 m in front of the camera
+    # the arm's base in the target's frame (seed 0's stops see the target 1.15-1.57 m away)
     T_ba = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([3.1, 0.05, 1.2])),
                                     np.array([0.2, -0.9, 0.6])))
     T_et = np.asarray(lie.transform(lie.rpy_to_rotation(np.array([0.02, -0.03, 1.57])),
