@@ -17,6 +17,7 @@ import pinocchio as pin
 from casadi_calib.simulate.flange import EE_TOPIC, write_flange
 from casadi_calib.simulate.lab import T0_NS
 from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
+from tests.simulate.noise_reference import log6, within_sigma
 from tests.simulate.ros1_reference import Message, pose_matrix, read_bag, stamp_ns
 
 if sys.version_info >= (3, 11):
@@ -36,19 +37,6 @@ def _flange_in_link0(model: Any, data: Any, q: np.ndarray) -> np.ndarray:
     pin.framesForwardKinematics(model, data, np.asarray(q, float))
     base = data.oMf[model.getFrameId("panda_link0")].homogeneous
     return np.asarray(np.linalg.inv(base) @ data.oMf[model.getFrameId("panda_link8")].homogeneous)
-
-
-def _log6(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
-
-
-def _within_sigma(xi: np.ndarray, sigma: tuple[float, float]) -> None:
-    """xi (N, 6) ~ N(0, diag(sigma_p^2 I3, sigma_r^2 I3)): each half's mean within 4 of its
-    sigmas, its standard deviation within 4 of its sigmas 1/sqrt(2 n) of 1 (k-sigma bounds)."""
-    for part, s in ((xi[:, :3], sigma[0]), (xi[:, 3:], sigma[1])):
-        z = part / s
-        assert abs(z.mean()) < 4 / np.sqrt(z.size), z.mean()
-        assert abs(z.std() - 1.0) < 4 / np.sqrt(2 * z.size), z.std()
 
 
 def _recording(out: Path, stops: int, period: float, joints: bool = True) -> tuple[
@@ -109,8 +97,8 @@ def test_flange_poses_are_the_urdf_fk_of_the_joints(tmp_path: Path) -> None:
     for m, qk in zip(vicon, q, strict=True):
         assert (m.msg.header.frame_id, m.msg.child_frame_id) == ("world", "vicon/hand/hand")
         T_wt = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
-        xi.append(_log6(np.linalg.inv(T_ba @ _flange_in_link0(model, data, qk) @ T_et) @ T_wt))
-    _within_sigma(np.array(xi), VICON_SIGMA)
+        xi.append(log6(np.linalg.inv(T_ba @ _flange_in_link0(model, data, qk) @ T_et) @ T_wt))
+    within_sigma(np.array(xi), VICON_SIGMA)
 
     spec = tomllib.loads(problem.read_text())
     assert spec["data"] == {"bags": ["flange.bag"], "ee_topic": EE_TOPIC,
@@ -143,10 +131,10 @@ def test_flange_noise_is_a_right_perturbation_and_the_spread_per_joint(tmp_path:
     assert np.all(np.abs(q[:, :7] - PANDA_HOME) <= spread)
     postures = q[9::10, :7]  # each period's last sample: its posture, dwelled
     assert len(postures) == 5 and np.all(np.abs(np.diff(postures, axis=0)).max(axis=1) > 0)
-    xi = [_log6(np.linalg.inv(_flange_in_link0(model, data, qk))
+    xi = [log6(np.linalg.inv(_flange_in_link0(model, data, qk))
                 @ pose_matrix(m.msg.pose.orientation, m.msg.pose.position))
           for m, qk in zip(flange, q, strict=True)]
-    _within_sigma(np.array(xi), (1e-3, 2e-3))
+    within_sigma(np.array(xi), (1e-3, 2e-3))
     other, again = tmp_path / "other", tmp_path / "again"
     for folder in (other, again):
         folder.mkdir()

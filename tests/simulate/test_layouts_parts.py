@@ -21,6 +21,7 @@ from casadi_calib.simulate import layouts
 from casadi_calib.simulate.lab import T0_NS, UR10_HOME
 from casadi_calib.simulate.layouts import panda_motion, write_layout
 from casadi_calib.simulate.panda import PANDA_ARM, PANDA_FINGERS, PANDA_HOME, panda_urdf
+from tests.simulate.noise_reference import log6, within_sigma
 from tests.simulate.ros1_reference import Message, pose_matrix, read_bag, stamp_ns
 
 if sys.version_info >= (3, 11):
@@ -60,19 +61,6 @@ def _direct_fk(monkeypatch: pytest.MonkeyPatch) -> None:
         fk = _FK(model)
         return lambda q: fk(q, frame, base)
     monkeypatch.setattr(layouts, "fk_of", fk_of)
-
-
-def _log6(T: np.ndarray) -> np.ndarray:
-    return np.asarray(pin.log6(pin.SE3(T[:3, :3], T[:3, 3])).vector)
-
-
-def _within_sigma(xi: np.ndarray, sigma: tuple[float, float]) -> None:
-    """xi (N, 6) ~ N(0, diag(sigma_p^2 I3, sigma_r^2 I3)): each half's mean within 4 of its
-    sigmas, its standard deviation within 4 of its sigmas 1/sqrt(2 n) of 1 (k-sigma bounds)."""
-    for part, s in ((xi[:, :3], sigma[0]), (xi[:, 3:], sigma[1])):
-        z = part / s
-        assert abs(z.mean()) < 4 / np.sqrt(z.size), z.mean()
-        assert abs(z.std() - 1.0) < 4 / np.sqrt(2 * z.size), z.std()
 
 
 def _stamps(messages: list[Message]) -> np.ndarray:
@@ -185,8 +173,8 @@ def test_vicon_layout_with_a_clock_jump(tmp_path: Path) -> None:
         assert (m.msg.header.frame_id, m.msg.child_frame_id) == ("world", "vicon/hand/hand")
         T = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
         qi = np.r_[panda_motion(np.array([ti]))[0], 0.04, 0.04]
-        xi.append(_log6(np.linalg.inv(T_ba @ fk(qi, "panda_link8", "panda_link0") @ T_et) @ T))
-    _within_sigma(np.array(xi), VICON_SIGMA)
+        xi.append(log6(np.linalg.inv(T_ba @ fk(qi, "panda_link8", "panda_link0") @ T_et) @ T))
+    within_sigma(np.array(xi), VICON_SIGMA)
     spec = _problem(problem)
     assert spec["data"] == {"bags": ["vicon.bag"], "joints_topic": "/joint_states",
                             "tool_topic": "/vicon/hand/hand", "sampling": "motion",
@@ -240,7 +228,7 @@ def _snapshot_noise(poses: np.ndarray, vicon: list[Message], truth: dict[str, An
         s = min(u / 200, 1.0)
         q = poses[max(i - 1, 0)] * (1 - s) + poses[i] * s
         T = pose_matrix(m.msg.transform.rotation, m.msg.transform.translation)
-        xi.append(_log6(np.linalg.inv(T_ba @ fk(q, "ee", "base_link") @ T_et) @ T))
+        xi.append(log6(np.linalg.inv(T_ba @ fk(q, "ee", "base_link") @ T_et) @ T))
     return np.array(xi)
 
 
@@ -255,7 +243,7 @@ def test_snapshot_layout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     stamps = T0_NS + np.round(np.arange(500) * 0.01 * 1e9).astype(np.int64)
     np.testing.assert_array_equal(_stamps(vicon), stamps)
     np.testing.assert_array_equal([m.recv_ns for m in vicon], stamps + 3_000_000)
-    _within_sigma(_snapshot_noise(poses, vicon, truth, fk), VICON_SIGMA)
+    within_sigma(_snapshot_noise(poses, vicon, truth, fk), VICON_SIGMA)
     spec = _problem(problem)
     assert spec["data"] == {"bags": ["snapshot.bag"],
                             "joints_topic": "/calibration_joint_states",
@@ -289,7 +277,7 @@ def test_repaired_and_replayed_snapshot(tmp_path: Path, monkeypatch: pytest.Monk
         np.testing.assert_allclose(xi[window], np.broadcast_to(xi[window][0], (300, 6)),
                                    rtol=0, atol=1e-9)  # one pose replayed: FK rounding only
     assert np.abs(xi[200] - xi[700]).max() > 1e-6
-    _within_sigma(xi[~standing], VICON_SIGMA)
+    within_sigma(xi[~standing], VICON_SIGMA)
     spec = _problem(problem)
     assert spec["data"]["stamps"] == "repair"
     assert spec["noise"] == {"sigma_position": 2e-4, "sigma_rotation": 5e-4}
@@ -407,8 +395,8 @@ def test_wrist_camera_reports_the_target_in_the_camera(tmp_path: Path,
             rtol=0, atol=1e-15)
         s = min(max((ti - 6.0) / 2.0, 0.0), 1.0)
         T_tc = T_ba @ fk(first * (1 - s) + second * s, "ee", "base_link") @ T_et
-        xi.append(_log6(T_tc @ T_ct))
-    _within_sigma(np.array(xi), CAMERA_SIGMA)
+        xi.append(log6(T_tc @ T_ct))
+    within_sigma(np.array(xi), CAMERA_SIGMA)
     spec = _problem(problem)
     assert spec["data"] == {"bags": ["wrist_camera.bag"], "joints_topic": "/joint_states",
                             "tool_topic": "/camera/target_pose", "tool_pose": "inverse",
