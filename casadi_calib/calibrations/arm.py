@@ -83,6 +83,7 @@ from casadi_calib.calibrations.identifiable import (
 )
 from casadi_calib.engine import blas, variance
 from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.native.switch import resolve_backend
 from casadi_calib.engine.parameters import SE3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate, implausible_model_error, omitted_parameters
@@ -1382,8 +1383,10 @@ def _calibrator(model: Any, options: dict[str, Any]) -> tuple[ArmCalibrator, thr
     """A calibrator for ``model`` and ``options`` and the lock the caller holds while solving
     with it (None: a calibrator of its own, not kept)."""
     try:
+        # "auto" kept by the backend the environment chooses now (resolve_backend)
+        backend = resolve_backend(options.get("backend", "auto"))
         key = hashlib.blake2b(
-            pickle.dumps((model, sorted(options.items())), protocol=5), digest_size=32
+            pickle.dumps((model, sorted(options.items()), backend), protocol=5), digest_size=32
         ).digest()
     except Exception:  # an option that cannot be pickled: nothing to key on
         return ArmCalibrator(model, **options), None

@@ -43,6 +43,7 @@ from casadi_calib.calibrations.planar import (
     yaw_of,
     yaw_span,
 )
+from casadi_calib.engine.native.switch import Backend, resolve_backend
 from casadi_calib.engine.parameters import VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
@@ -102,7 +103,9 @@ def centre_note(T_wv: np.ndarray, planar: bool = True) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _centre_problem(planar: bool, height: float, loss: Loss) -> Problem:
+def _centre_problem(planar: bool, height: float, loss: Loss, backend: Backend) -> Problem:
+    """The centre's problem, kept (by its arguments and the backend the environment chose:
+    :func:`~casadi_calib.engine.native.switch.resolve_backend`)."""
     m = 2 if planar else 3
 
     def residual(v: Mapping[str, Any], d: Any) -> Any:
@@ -131,7 +134,7 @@ def _centre_problem(planar: bool, height: float, loss: Loss) -> Problem:
         ),
         VectorBlock("r_w_bw", np.zeros(m), names=names[:m], units=("m",) * m),
     ]
-    return Problem(blocks, [term])
+    return Problem(blocks, [term], backend=backend)
 
 
 def calibrate_base_centre(
@@ -207,7 +210,7 @@ def calibrate_base_centre(
         S = pose_covariances(covariance, len(T))
         cov = J @ S @ J.transpose(0, 2, 1)
     centre_w = np.mean(C @ start + T[:, :3, 3], axis=0)[:m]
-    problem = _centre_problem(planar, float(height), loss or Loss())
+    problem = _centre_problem(planar, float(height), loss or Loss(), resolve_backend("auto"))
     data = {"centre": Observations(flat_poses(T), covariance=np.ascontiguousarray(cov[:, :m, :m]),
                                    noise_dof=math.inf if covariance is None else noise_dof,
                                    noise_source="pose")}

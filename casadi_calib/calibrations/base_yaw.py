@@ -57,6 +57,7 @@ from casadi_calib.calibrations.planar import (
     wrap,
     yaw_of,
 )
+from casadi_calib.engine.native.switch import Backend, resolve_backend
 from casadi_calib.engine.parameters import VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
@@ -104,11 +105,12 @@ def _one_hot(k: int, n: int) -> np.ndarray:
 @lru_cache(maxsize=16)
 def _yaw_problem(
     lines: int, runs: int, junctions: bool, frame: str, sigma_position: float,
-    sigma_rotation: float, loss: Loss,
+    sigma_rotation: float, loss: Loss, backend: Backend,
 ) -> Problem:
     """Rows of a pose on line ``l`` of run ``r`` (data ``[x, y, psi, alpha_l, onehot_l,
     onehot_r]``) and, with ``junctions``, of a stop where two lines meet (data ``[x, y, psi,
-    alpha_a, alpha_b, onehot_a, onehot_b, onehot_r]``: both perpendiculars, then the yaw)."""
+    alpha_a, alpha_b, onehot_a, onehot_b, onehot_r]``: both perpendiculars, then the yaw);
+    kept by its arguments and the backend the environment chose (``resolve_backend``)."""
     body = frame == "body"
 
     def perpendicular(v: Mapping[str, Any], x: Any, y: Any, alpha: Any, line: Any,
@@ -151,7 +153,7 @@ def _yaw_problem(
             "stop", names, 5 + 2 * lines + runs, size + 1, at_junction,
             Noise(sigma=[sigma_position, sigma_position, sigma_rotation][: size + 1]), loss,
             ("perpendicular_before", "perpendicular_after", "yaw")[: size + 1]))
-    return Problem(blocks, terms)
+    return Problem(blocks, terms, backend=backend)
 
 
 def _labels(what: str, n: int) -> tuple[str, ...]:
@@ -368,7 +370,7 @@ def calibrate_base_yaw(
         J = _rows_jacobian(T_s[None], [float(phis[a]), float(phis[b])], body)[0]
         stop_cov.append(J @ S[k][i] @ J.T)
     problem = _yaw_problem(L, R, bool(stop_rows), frame, float(sigma_position),
-                           float(sigma_rotation), loss or Loss())
+                           float(sigma_rotation), loss or Loss(), resolve_backend("auto"))
     nominal: dict[str, Any] = {"theta": [theta0], "offset": offsets}
     if body:
         nominal["heading"] = headings

@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_calib import lie
+from casadi_calib.engine.native.switch import Backend, resolve_backend
 from casadi_calib.engine.parameters import SO3Block, VectorBlock
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
@@ -197,9 +198,16 @@ def _force_term(blocks: tuple[str, ...], residual: Any, sigma: float, loss: Loss
                     ("fx", "fy", "fz"), units=("N",) * 3)
 
 
-@lru_cache(maxsize=8)
 def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) -> Problem:
-    """The tilt problem, kept so that repeated calibrations do not rebuild the solver."""
+    """The tilt problem, kept so that repeated calibrations do not rebuild the solver (by its
+    arguments and the backend the environment chooses now:
+    :func:`~casadi_calib.engine.native.switch.resolve_backend`)."""
+    return _tilt_problem(mass, g, sigma, loss, resolve_backend("auto"))
+
+
+@lru_cache(maxsize=8)
+def _tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss,
+                  backend: Backend) -> Problem:
     weight_vec = ca.DM(mass * np.asarray(g))
 
     def residual(v: Mapping[str, Any], d: Any) -> Any:
@@ -207,7 +215,8 @@ def tilt_problem(mass: float, g: tuple[float, ...], sigma: float, loss: Loss) ->
         return ca.mtimes([v["dC"], C_nom, d[0:3]]) - weight_vec
 
     term = _force_term(("dC",), residual, sigma, loss)
-    return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term])
+    return Problem([SO3Block("dC", np.eye(3), axes=("rx", "ry"), side="left")], [term],
+                   backend=backend)
 
 
 def _yaw_spread(C: np.ndarray, g: np.ndarray) -> float:
@@ -258,11 +267,19 @@ def calibrate_force_tilt(
     return ForceCalibration(result, dC, dC @ C[0], tilt, tilt_std, ratio, "tilt")
 
 
-@lru_cache(maxsize=8)
 def orientation_problem(
     mass: float, g: tuple[float, ...], sigma: float, bias: bool, scale: bool, loss: Loss
 ) -> Problem:
-    """The multi-orientation problem, kept so that repeated calibrations reuse the solver."""
+    """The multi-orientation problem, kept so that repeated calibrations reuse the solver (by
+    its arguments and the backend the environment chooses now)."""
+    return _orientation_problem(mass, g, sigma, bias, scale, loss, resolve_backend("auto"))
+
+
+@lru_cache(maxsize=8)
+def _orientation_problem(
+    mass: float, g: tuple[float, ...], sigma: float, bias: bool, scale: bool, loss: Loss,
+    backend: Backend,
+) -> Problem:
     weight_vec = ca.DM(mass * np.asarray(g))
     names = ["dC"] + (["bias"] if bias else []) + (["scale"] if scale else [])
 
@@ -278,7 +295,7 @@ def orientation_problem(
         blocks.append(VectorBlock("bias", np.zeros(3), names=("fx", "fy", "fz"), units=("N",) * 3))
     if scale:
         blocks.append(VectorBlock("scale", [1.0], names=("s",), units=("",)))
-    return Problem(blocks, [term])
+    return Problem(blocks, [term], backend=backend)
 
 
 def calibrate_force_orientation(

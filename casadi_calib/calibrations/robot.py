@@ -54,6 +54,7 @@ from casadi_calib.calibrations.planar import EngineFit
 from casadi_calib.calibrations.still_base import StillBase, still_base
 from casadi_calib.calibrations.zero_pose import ZeroPose, adjoint
 from casadi_calib.engine.constraints import Constraint
+from casadi_calib.engine.native.switch import resolve_backend
 from casadi_calib.engine.parameters import Block, SE3Block
 from casadi_calib.engine.problem import Problem
 from casadi_calib.engine.quality import Gate
@@ -220,6 +221,7 @@ def robot_problem(yaw: EngineFit, centre: EngineFit, T_ba: SE3Block, T_et: SE3Bl
     :func:`tool_term` (robust ``loss``: the arm's own), or with ``base = "still"`` the still
     base's block ``T_wv``, :func:`still_base_term` and :func:`still_tool_term`; blocks shared
     by name (the last :data:`KEPT_PROBLEMS` kept)."""
+    backend = resolve_backend(backend)  # "auto" kept by what the environment chooses now
     key = (id(yaw.problem), id(centre.problem), _block_key(T_ba), _block_key(T_et),
            tuple(_constraint_key(c) for c in constraints), tuple(float(s) for s in sigma),
            backend, loss or Loss(), base)

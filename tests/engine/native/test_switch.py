@@ -133,3 +133,34 @@ def test_the_no_compiler_notice_points_at_the_line_that_made_the_problem(
         Problem(base.layout.blocks, base.residuals)
     (notice,) = record
     assert (Path(notice.filename), notice.lineno) == (Path(__file__), line)
+
+
+@needs_compiler
+@pytest.mark.parametrize("problem", ["base_centre", "force"])
+def test_a_problem_a_calibration_keeps_follows_the_environment_of_each_solve(
+        monkeypatch: pytest.MonkeyPatch, problem: str) -> None:
+    """The calibrations keep their problems between solves of equal settings. One kept while
+    ``CASADI_CALIB_NATIVE=0`` must not serve a later solve without it: that solve runs on the
+    native path (its libraries loaded or compiled, ``LAST_BUILD``), as a new process would,
+    and the first stays on CasADi's (nothing loaded). Before, the first solve's problem was
+    reused, and a batch solved in this process differed in its last bits from the same
+    batch solved by workers (tests/test_batch.py's serial against parallel jobs)."""
+    from casadi_calib.kinds.base_yaw import YawExport, YawExports
+    from casadi_calib.pipeline import load_problem, solve_problem
+
+    root = Path(__file__).resolve().parents[3] / "problems"
+    spec = load_problem(root / f"{problem}.toml")
+    yaw = YawExports(status="ok", yaw=YawExport(-0.035, 1e-4))  # base_centre's, as given
+    uses = {"yaw": yaw} if problem == "base_centre" else {}
+
+    def libraries_of_a_solve() -> dict[str, Path]:
+        codegen.LAST_BUILD.libraries = {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            solve_problem(spec, dict(uses), validate=False)
+        return dict(codegen.LAST_BUILD.libraries)
+
+    monkeypatch.setenv(ENVIRONMENT, "0")
+    assert libraries_of_a_solve() == {}
+    monkeypatch.delenv(ENVIRONMENT)
+    assert libraries_of_a_solve() != {}
