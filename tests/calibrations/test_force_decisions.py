@@ -79,3 +79,49 @@ def test_an_undetermined_yaw_gives_an_infinite_tilt_sigma_not_nan() -> None:
         cal = calibrate_force_orientation(f, C, MASS, sigma=SIGMA)
     assert not cal.yaw_determined
     assert not np.isnan(cal.tilt_std) and cal.tilt_std == np.inf
+
+
+def test_a_force_that_is_not_finite_is_named_by_its_sample() -> None:
+    """The first non-finite sample is named by its index (a NaN in sample 3's fy)."""
+    from casadi_calib.calibrations.force import calibrate_force_tilt
+    from casadi_calib.errors import InputError
+
+    f, C = two_orientations(0.0, 4)
+    f[3, 1] = np.nan
+    with pytest.raises(InputError) as caught:
+        calibrate_force_tilt(f, C, MASS)
+    assert str(caught.value) == "forces_f: sample 3 is not finite"
+
+
+def test_a_correction_beyond_its_limit_says_what_to_check() -> None:
+    """A nominal orientation wrong by 0.8 rad about y (noise-free forces of a level sensor):
+    one warning, whole, its angle the tilt by hand (45.8 deg) and its limit MAX_CORRECTION."""
+    from casadi_calib.calibrations.force import MAX_CORRECTION, calibrate_force_tilt
+    from casadi_calib.errors import PlausibilityWarning
+
+    f, C = two_orientations(0.0)
+    wrong = lie.so3_exp(np.array([0.0, 0.8, 0.0]))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        calibrate_force_tilt(f, np.asarray(C) @ wrong, MASS)
+    plausibility = [str(w.message) for w in caught if issubclass(w.category, PlausibilityWarning)]
+    assert plausibility == [
+        f"the force sensor's tilt from its nominal orientation is {np.degrees(0.8):.1f} deg "
+        f"(more than {np.degrees(MAX_CORRECTION):.0f} deg): is sensor_rpy right? The nominal "
+        "orientation C_bf (the sensor's frame in the robot model, or sensor_rpy) is likely "
+        "missing or wrong; the correction is not a mounting tolerance"]
+
+
+def test_an_orientation_fit_weighed_by_covariances_is_the_fit_by_their_sigma() -> None:
+    """Each sample's covariance sigma^2 I given instead of sigma: the same estimate and 1-sigma
+    (relative 1e-9: the same weights, another path), and the force term's residuals in N."""
+    rng = np.random.default_rng(4)
+    f, C = two_orientations(0.8)
+    f = f + SIGMA * rng.normal(size=f.shape)
+    by_sigma = calibrate_force_orientation(f, C, MASS, sigma=SIGMA)
+    by_cov = calibrate_force_orientation(
+        f, C, MASS, covariance=np.broadcast_to(SIGMA**2 * np.eye(3), (len(f), 3, 3)))
+    np.testing.assert_allclose(by_cov.delta_C, by_sigma.delta_C, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(by_cov.result.covariance, by_sigma.result.covariance, rtol=1e-9)
+    assert by_cov.result.worst_samples
+    assert all(w.units == ("N",) * 3 for w in by_cov.result.worst_samples)
