@@ -136,13 +136,14 @@ def test_the_no_compiler_notice_points_at_the_line_that_made_the_problem(
 
 
 @needs_compiler
-@pytest.mark.parametrize("problem", ["base_centre", "force"])
+@pytest.mark.parametrize("problem", ["base_centre", "force", "arm"])
 def test_a_problem_a_calibration_keeps_follows_the_environment_of_each_solve(
         monkeypatch: pytest.MonkeyPatch, problem: str) -> None:
     """The calibrations keep their problems between solves of equal settings. One kept while
     ``CASADI_CALIB_NATIVE=0`` must not serve a later solve without it: that solve runs on the
-    native path (its libraries loaded or compiled, ``LAST_BUILD``), as a new process would,
-    and the first stays on CasADi's (nothing loaded). Before, the first solve's problem was
+    native path (its term's libraries loaded or compiled, ``LAST_BUILD``), as a new process would,
+    and the first stays on CasADi's (nothing loaded); arm.toml's kept ArmCalibrator and the
+    base problems it uses, solved first, likewise. Before, the first solve's problem was
     reused, and a batch solved in this process differed in its last bits from the same
     batch solved by workers (tests/test_batch.py's serial against parallel jobs)."""
     from casadi_calib.kinds.base_yaw import YawExport, YawExports
@@ -160,7 +161,8 @@ def test_a_problem_a_calibration_keeps_follows_the_environment_of_each_solve(
             solve_problem(spec, dict(uses), validate=False)
         return dict(codegen.LAST_BUILD.libraries)
 
+    term = {"base_centre": "centre", "force": "force", "arm": "tool"}[problem]
     monkeypatch.setenv(ENVIRONMENT, "0")
     assert libraries_of_a_solve() == {}
     monkeypatch.delenv(ENVIRONMENT)
-    assert libraries_of_a_solve() != {}
+    assert any(name.startswith(f"{term}_") for name in libraries_of_a_solve())
