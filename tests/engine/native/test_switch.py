@@ -140,10 +140,10 @@ def test_the_no_compiler_notice_points_at_the_line_that_made_the_problem(
 def test_a_problem_a_calibration_keeps_follows_the_environment_of_each_solve(
         monkeypatch: pytest.MonkeyPatch, problem: str) -> None:
     """The calibrations keep their problems between solves of equal settings. One kept while
-    ``CASADI_CALIB_NATIVE=0`` must not serve a later solve without it: that solve runs on the
-    native path (its term's libraries loaded or compiled, ``LAST_BUILD``), as a new process would,
-    and the first stays on CasADi's (nothing loaded); arm.toml's kept ArmCalibrator and the
-    base problems it uses, solved first, likewise. Before, the first solve's problem was
+    ``CASADI_CALIB_NATIVE=0`` must not serve a later solve without it: every problem that
+    solve solves is on the native path (``Problem.backend`` "compiled", as a new process's
+    would be), every one of the first on CasADi's ("vm"); arm.toml's kept ArmCalibrator and
+    the base problems it uses, solved first, likewise. Before, the first solve's problem was
     reused, and a batch solved in this process differed in its last bits from the same
     batch solved by workers (tests/test_batch.py's serial against parallel jobs)."""
     from casadi_calib.kinds.base_yaw import YawExport, YawExports
@@ -153,16 +153,23 @@ def test_a_problem_a_calibration_keeps_follows_the_environment_of_each_solve(
     spec = load_problem(root / f"{problem}.toml")
     yaw = YawExports(status="ok", yaw=YawExport(-0.035, 1e-4))  # base_centre's, as given
     uses = {"yaw": yaw} if problem == "base_centre" else {}
+    solved: list[str] = []
+    real_solve = Problem.solve
 
-    def libraries_of_a_solve() -> dict[str, Path]:
-        codegen.LAST_BUILD.libraries = {}
+    def solve(self: Problem, *args: object, **kwargs: object) -> object:
+        solved.append(self.backend)
+        return real_solve(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(Problem, "solve", solve)
+
+    def backends_of_a_solve() -> set[str]:
+        solved.clear()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             solve_problem(spec, dict(uses), validate=False)
-        return dict(codegen.LAST_BUILD.libraries)
+        return set(solved)
 
-    term = {"base_centre": "centre", "force": "force", "arm": "tool"}[problem]
     monkeypatch.setenv(ENVIRONMENT, "0")
-    assert libraries_of_a_solve() == {}
+    assert backends_of_a_solve() == {"vm"}
     monkeypatch.delenv(ENVIRONMENT)
-    assert any(name.startswith(f"{term}_") for name in libraries_of_a_solve())
+    assert backends_of_a_solve() == {"compiled"}
