@@ -361,3 +361,20 @@ def _check_zero_pose(cal: RobotCalibration, Z0: np.ndarray) -> None:
                       (cal.cross_T_et, J_z @ P[np.ix_(base, rows("T_et"))])):
         scale = np.max(np.abs(want))
         np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize(("count", "base", "expected"), [
+    (4, "per_window", "T_wt must have shape (3, 4, 4), got (4, 4, 4)"),
+    (3, "still", "a still base needs the covariances of the base's window means (cov_T_wv)"),
+])
+def test_inputs_it_cannot_take_are_one_line_before_the_solve(
+        count: int, base: BaseModel, expected: str) -> None:
+    """Three base poses and ``count`` tool poses: the tool's count must be the base's (the
+    message names T_wt and both shapes); a still base without its windows' covariances is
+    refused, whole. Both before the base's fits are read (none given)."""
+    I4 = np.eye(4)
+    with pytest.raises(InputError) as caught:
+        calibrate_robot(None, None, np.stack([I4] * 3), np.stack([I4] * count),  # type: ignore[arg-type]
+                        np.stack([I4] * 3), T_ba=SE3Block("T_ba"), T_et=SE3Block("T_et"),
+                        start={}, base=base)
+    assert str(caught.value) == expected
