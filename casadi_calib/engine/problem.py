@@ -115,6 +115,10 @@ class Problem(TermBuilder, IpoptSolvers):
     engine's C loop, compiled and cached), "vm" (CasADi's own ``Function.map`` and virtual
     machine) or "auto" (the environment's ``CASADI_CALIB_NATIVE``, 0 for "vm"; else compiled
     when a C compiler is found); an explicit "compiled" or "vm" wins over the environment.
+    "auto" is read once, when the problem is built: a problem keeps the path its functions
+    were built for (``self.backend``), and setting the variable later changes the problems
+    built after it. The calibrations that keep problems between calls key them by the path
+    the environment chooses at each call, so they follow the variable.
     ``threads``: how many chunks of samples are evaluated side by
     side (default: every core this process may use); results do not depend on it.
     """

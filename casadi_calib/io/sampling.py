@@ -327,12 +327,18 @@ def turning_offset(
     fk_turning: PoseStream, tool_turning: PoseStream, max_offset_s: float = 0.5,
 ) -> tuple[int, float | None]:
     """:func:`rotation_offset` of two :func:`turning` streams: their turning speeds'
-    correlation (:func:`~.timing.time_offset` on a 0.2 ms grid)."""
+    correlation (:func:`~.timing.time_offset` on a :data:`TURNING_GRID_S` grid)."""
     return turning_grid(fk_turning, tool_turning, max_offset_s).offset()
 
 
-TURNING_GRID_S = 2e-4
-"""s: the grid of :func:`turning_offset`'s correlation."""
+TURNING_GRID_S = 5e-4
+"""s: the grid of :func:`turning_offset`'s correlation. The peak's parabola refines it to
+well below a step: over 60 simulated arm recordings (joints at 25 Hz, Vicon at 50 Hz) the
+offset on this grid is within 0.0025 of its sigma of the offset on a 0.2 ms grid, its sigma
+0.3-1.0 % larger, for 0.4 of the time (the grid's interpolation and correlations scale with
+its points: 526,000 for a 263 s recording). At 1 ms the offset still agrees (0.01 sigma) but
+the sigma moves by -52 % to +13 %: the pieces' sums (:func:`~.timing.time_offset`) are
+sampled too coarsely for the servo's ringing."""
 
 
 def turning_grid(

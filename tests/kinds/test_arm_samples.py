@@ -296,7 +296,7 @@ def test_the_bundled_arms_segments_are_their_own_grids_offsets() -> None:
     clock-jump check's 6 segments, cut from that computation's grid, is within 0.1 of its
     standard error of :func:`rotation_offset` on the streams cut to the segment (the base
     interpolated again and a grid of its own: what the kind computed before). The bound as
-    in ``tests/io/test_sampling.py``'s segments test: the grids' phase (under the 0.2 ms
+    in ``tests/io/test_sampling.py``'s segments test: the grids' phase (under the 0.5 ms
     step) moves the refined peak by nanoseconds, and the speeds within 0.05 s of a
     segment's ends (about 1 % of a 40 s segment, cut in a still) by at most ``~sqrt(0.01)``
     = 0.1 of its sigma; measured on this recording: 7-116 ns, at most 1e-4 sigma. Spies

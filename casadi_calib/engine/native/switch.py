@@ -15,6 +15,10 @@ default, reads the environment variable :data:`ENVIRONMENT` here and nowhere els
 compiler is found (else CasADi's, with a one-line notice). An explicit argument wins over the
 environment, so a program that asks for one path gets it; the environment turns the native
 path off for everything that leaves the choice to the engine (the command, the calibrations).
+``"auto"`` is resolved when a :class:`~casadi_calib.engine.problem.Problem` is built, and the
+problem keeps that path; the calibrations' kept problems are keyed by the path resolved at each
+call (``resolve_backend("auto")``), so a calibration called after the variable changed solves
+on the path it names.
 """
 
 from __future__ import annotations
