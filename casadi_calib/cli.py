@@ -151,7 +151,9 @@ def _parser() -> argparse.ArgumentParser:
         "clock_jump: Vicon stamps 0.3 s later from 18 s on; flange: the controller's flange "
         "poses and Vicon, no joints or URDF), with its problem file",
     )
-    simulate.add_argument("--out", type=Path, required=True, metavar="DIR")
+    simulate.add_argument("--out", type=Path, required=True, metavar="DIR",
+                          help="folder for the recordings, problem file and truth files "
+                          "(created if missing)")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument(
         "--joint-errors", action="store_true",
@@ -182,7 +184,9 @@ def _parser() -> argparse.ArgumentParser:
         "mapped over a chunk of samples) into DIR: NAME.c, NAME.h, libNAME.so, NAME.txt.",
     )
     export.add_argument("file", metavar="FILE", help="problem file (.toml), arm or force kind")
-    export.add_argument("--out", type=Path, required=True, metavar="DIR")
+    export.add_argument("--out", type=Path, required=True, metavar="DIR",
+                        help="folder for NAME.c, NAME.h, libNAME.so and NAME.txt (created if "
+                        "missing)")
     plan = sub.add_parser(
         "plan",
         help="choose the configurations to record for a problem file's [plan]",
@@ -192,7 +196,9 @@ def _parser() -> argparse.ArgumentParser:
         "sensor_msgs/JointState messages in poses.bag (ROS1) and poses_ros2/ (ROS2).",
     )
     plan.add_argument("file", metavar="FILE", help="problem file (.toml) with a [plan] table")
-    plan.add_argument("--out", type=Path, required=True, metavar="DIR")
+    plan.add_argument("--out", type=Path, required=True, metavar="DIR",
+                      help="folder for poses.yaml, poses.csv, poses.bag and poses_ros2/ "
+                      "(created if missing)")
     plan.add_argument("--verify", action="store_true",
                       help="plan a verification recording: the fewest poses (up to twice "
                       "[plan] poses) whose re-estimate detects the file's [verify] tolerance "

@@ -109,14 +109,18 @@ def _joint_state(store: object, t: int, names: Sequence[str], q: np.ndarray,
 
 
 def write_plan(out: Path, plan: Plan, source: str, topic: str) -> list[Path]:
-    """Write the plan's files into ``out`` (created; files of an earlier plan replaced), all
-    or none; returns their paths."""
+    """Write the plan's files into ``out`` (created with its missing parents, as ``solve``,
+    ``simulate`` and ``export`` create theirs; files of an earlier plan replaced), all or
+    none; returns their paths."""
     out = Path(out)
     parent = out.parent
-    if not parent.is_dir():
-        raise InputError(f"cannot write {out}: directory {parent} does not exist")
     if out.exists() and not out.is_dir():
         raise InputError(f"cannot write into {out}: it is a file")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # a file where a folder should be, no permission
+        raise InputError(f"cannot write {out}: cannot create the folder {parent}: "
+                         f"{err.strerror or err}") from err
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
     os.chmod(tmp, 0o777 & ~process_umask())  # mkdtemp's 0700 would outlive the rename
     try:

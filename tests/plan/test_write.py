@@ -104,7 +104,19 @@ def test_a_plan_is_not_written_over_a_file_or_into_nowhere(tmp_path: Path) -> No
     with pytest.raises(InputError) as err:
         write_plan(file, PLAN, "arm.toml", "/joint_states")
     assert str(err.value) == f"cannot write into {file}: it is a file"
-    nowhere = tmp_path / "no" / "plan"
+    under_file = file / "plan"
     with pytest.raises(InputError) as err:
-        write_plan(nowhere, PLAN, "arm.toml", "/joint_states")
-    assert str(err.value) == f"cannot write {nowhere}: directory {nowhere.parent} does not exist"
+        write_plan(under_file, PLAN, "arm.toml", "/joint_states")
+    assert str(err.value).startswith(f"cannot write {under_file}: cannot create the folder "
+                                     f"{file}: ")
+
+
+def test_a_plan_into_a_folder_not_made_yet_makes_it(tmp_path: Path) -> None:
+    """``--out a/b/plan`` with neither ``a`` nor ``b`` there: both made, as ``solve``,
+    ``simulate`` and ``export`` make theirs, and the plan's files written into it."""
+    out = tmp_path / "a" / "b" / "plan"
+    written = write_plan(out, PLAN, "arm.toml", "/joint_states")
+    assert sorted(p.name for p in written) == ["poses.bag", "poses.csv", "poses.yaml", "poses_ros2"]
+    assert all(p.exists() for p in written)
+    rows = (out / "poses.csv").read_text().splitlines()
+    assert rows[0] == "pose,j1,j2" and len(rows) == 1 + len(PLAN.q)
