@@ -177,11 +177,18 @@ def decide(v: Verification) -> Verification:
     v.status = "holds"
     v.reasons.append(f"no component moved beyond max(3 combined sigma, tolerance "
                      f"{v.tolerance.position_mm:g} mm / {v.tolerance.rotation_deg:g} deg)")
-    if ev is not None and ev.get("status") in ("above", "below"):
+    gate = v.spec.noise.gate
+    side = None if ev is None else ev.get("status")
+    if ev is not None and ((side == "above" and gate != "off")
+                           or (side == "below" and gate == "two-sided")):
+        # the file's [noise] gate says which side of the range counts, as in its solve
+        meaning = ("the changes are significant but within the tolerance" if side == "above"
+                   else "it fits better than its noise model predicts (is the [noise] too "
+                   'pessimistic, or the poses noise-free? gate = "upper" leaves this side '
+                   "out)")
         v.notes.append(f"under the old calibration the new recording's chi2 "
-                       f"{ev['chi2']:.4g} is {ev['status']} its range [{ev['range'][0]:.4g}, "
-                       f"{ev['range'][1]:.4g}]: the changes are significant but within the "
-                       "tolerance")
+                       f"{ev['chi2']:.4g} is {side} its range [{ev['range'][0]:.4g}, "
+                       f"{ev['range'][1]:.4g}]: {meaning}")
     return v
 
 

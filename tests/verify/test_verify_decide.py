@@ -43,15 +43,30 @@ def test_a_moved_component_says_what_to_replace_or_its_outputs() -> None:
                                   "calibration.yaml, urdf_origins.xml from results/arm")
 
 
-@pytest.mark.parametrize("where", ["above", "below"])
-def test_a_holding_calibration_names_a_chi2_outside_its_range(where: str) -> None:
+ABOVE = "the changes are significant but within the tolerance"
+BELOW = ("it fits better than its noise model predicts (is the [noise] too pessimistic, or the "
+         'poses noise-free? gate = "upper" leaves this side out)')
+
+
+@pytest.mark.parametrize(("where", "gate", "meaning"), [
+    ("above", "two-sided", ABOVE), ("below", "two-sided", BELOW), ("above", "upper", ABOVE),
+    ("below", "upper", None), ("above", "off", None), ("below", "off", None)])
+def test_a_holding_calibration_names_a_chi2_outside_its_range(where: str, gate: str,
+                                                              meaning: str | None) -> None:
+    """The note on a chi2 outside its range under the old calibration follows the file's
+    ``[noise] gate``, as its solve's gate does: ``"upper"`` names only a chi2 above the
+    range (noise-free poses fit far better than their noise), ``"off"`` neither side."""
     v = _fresh(evaluation={"chi2": 45.678, "range": [2.0, 29.5], "status": where})
+    v.spec.noise.gate = gate
     v.changes = [c for c in CHANGES if not c.moved]
     decide(v)
     assert v.status == "holds"
-    assert v.notes[-1] == (f"under the old calibration the new recording's chi2 45.68 is {where} "
-                           "its range [2, 29.5]: the changes are significant but within the "
-                           "tolerance")
+    notes = [n for n in v.notes if "under the old calibration" in n]
+    if meaning is None:
+        assert notes == []
+    else:
+        assert notes == [f"under the old calibration the new recording's chi2 45.68 is {where} "
+                         f"its range [2, 29.5]: {meaning}"]
     quiet = _fresh(evaluation={"chi2": 12.0, "range": [2.0, 29.5], "status": "ok"})
     quiet.changes = v.changes
     assert not any("under the old calibration" in n for n in decide(quiet).notes)

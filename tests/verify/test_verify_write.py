@@ -56,7 +56,8 @@ OLD = {"file": "arm.toml", "status": "ok", "created_utc": "2026-12-24T10:00:00Z"
 
 def _verification(status: str = "drifted", evaluation: Any = EVALUATION,
                   old: dict[str, Any] = OLD) -> Verification:
-    spec: Any = SimpleNamespace(name="arm", kind="arm", path=Path("labs/arm_new.toml"))
+    spec: Any = SimpleNamespace(name="arm", kind="arm", path=Path("labs/arm_new.toml"),
+                                noise=SimpleNamespace(gate="two-sided"))
     solved = Solved(spec=spec, estimates=Estimates(), warnings=["a new-fit warning"])
     return Verification(spec, OldResult(Path("results/arm"), old), solved,
                         Tolerance(0.5, 0.1), list(CHANGES), evaluation, status,
