@@ -211,6 +211,10 @@ class Result:
     """Per free component the factor its variance was multiplied by after the solve
     (:meth:`with_variance_factors`; None: none): the covariance is then not the inverse of
     the fit's Gauss-Newton matrix, which :attr:`fit_covariance` still is."""
+    responses_from: np.ndarray | None = field(default=None, repr=False)
+    """The fit's own covariance (:attr:`fit_covariance`) when the first error it was not
+    fitted to was added (:meth:`with_response`; None: none added): the gain ``P H`` of a
+    later :meth:`with_systematic` is the fit's, not widened by the errors added before it."""
 
     def with_systematic(self, E: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance of a systematic error added: an error ``d`` common to
@@ -219,13 +223,19 @@ class Result:
         ``dx = P H E d`` (``P`` the covariance, ``H`` the data's information), so the
         covariance becomes ``P + (P H E) S (P H E)^T``. E.g. a zero pose's error, which every
         base pose carries, into the arm's T_ba."""
+        return self.with_response(self.systematic_gain(E), S)
+
+    def systematic_gain(self, E: np.ndarray) -> np.ndarray:
+        """``K = P H E`` (len(labels) x k) of :meth:`with_systematic`: how the estimates
+        answer a systematic error ``d`` that shifts the residuals as ``E d`` would; zero rows
+        for the components without a finite variance."""
         if self.information is None:
             raise ValueError("this result keeps no information matrix")
         P = self.fit_covariance  # the least squares' own gain, not a widened sigma's
         finite = np.all(np.isfinite(P), axis=1)
         K = np.zeros((len(P), np.shape(E)[1]))
         K[finite] = P[np.ix_(finite, finite)] @ self.information[finite] @ np.asarray(E)
-        return self.with_response(K, S)
+        return K
 
     def with_response(self, K: np.ndarray, S: np.ndarray) -> Result:
         """This result with the covariance ``K S K^T`` added: the estimates answer an error
@@ -235,7 +245,9 @@ class Result:
         P = np.asarray(self.covariance, dtype=float)
         K = np.asarray(K, dtype=float).reshape(len(P), -1)
         extra = K @ np.asarray(S, dtype=float).reshape(K.shape[1], K.shape[1]) @ K.T
-        return self._with_covariance(P + np.where(np.isfinite(P), extra, 0.0))
+        fit = self.fit_covariance
+        return replace(self._with_covariance(P + np.where(np.isfinite(P), extra, 0.0)),
+                       responses_from=fit)
 
     def with_variance_factors(self, f: np.ndarray) -> Result:
         """This result with each free component's variance multiplied by ``f`` (len(labels),
@@ -254,7 +266,10 @@ class Result:
     def fit_covariance(self) -> np.ndarray:
         """The covariance without :attr:`variance_factors`: the inverse of the fit's
         Gauss-Newton matrix (priors, constraints, sandwich as solved), what a score test or a
-        least-squares gain ``P H`` needs (the widened 1-sigma are for reporting)."""
+        least-squares gain ``P H`` needs (the widened 1-sigma are for reporting); without the
+        errors :meth:`with_response` added (:attr:`responses_from`)."""
+        if self.responses_from is not None:
+            return self.responses_from
         P = np.asarray(self.covariance, dtype=float)
         if self.variance_factors is None:
             return P

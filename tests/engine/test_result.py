@@ -277,6 +277,33 @@ def test_a_systematic_error_through_the_least_squares_gain() -> None:
         result().with_systematic(E, S)
 
 
+def test_a_systematic_error_after_a_response_uses_the_fits_own_gain() -> None:
+    """An error added first (a clock offset's response, or a zero pose's) widens the
+    covariance, not the least squares' gain: a later systematic error's ``K = P H E`` is the
+    fit's own ``P`` (by hand, as in the test above), so the two errors add
+    ``K_1 S_1 K_1^T + K S K^T`` whatever their order; ``systematic_gain`` is that ``K``."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    H = A @ A.T
+    E = rng.normal(size=(6, 2))
+    S = np.array([[2.0, 0.3], [0.3, 1.0]])
+    K1 = rng.normal(size=(6, 1)) * 1e-3
+    S1 = np.array([[3.0]])
+    r = result(information=H)
+    P = free_covariance()
+    finite = [0, 1, 2, 3, 5]
+    K = np.zeros((6, 2))
+    K[finite] = P[np.ix_(finite, finite)] @ H[finite] @ E
+    first = r.with_response(K1, S1)
+    np.testing.assert_allclose(first.fit_covariance, P, rtol=1e-14)
+    np.testing.assert_allclose(first.systematic_gain(E), K, rtol=1e-12)
+    both = first.with_systematic(E, S)
+    added = np.where(np.isfinite(P), K1 @ S1 @ K1.T + K @ S @ K.T, 0.0)
+    np.testing.assert_allclose(both.covariance, P + added, rtol=1e-12)
+    other_order = r.with_systematic(E, S).with_response(K1, S1)
+    np.testing.assert_allclose(other_order.covariance, both.covariance, rtol=1e-12)
+
+
 def test_the_results_small_accessors() -> None:
     r = result(weak=("T.x above 1 mm",), prior_only=("T.y (+1.00)",))
     assert r.weakness == ("T.x above 1 mm", "only a prior determines T.y (+1.00)")
