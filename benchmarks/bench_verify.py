@@ -9,11 +9,18 @@ solved once at seed 0: the old calibration. Then, per draw ``k = 1 .. draws``, a
 simulated at seed ``k`` and verified against it (``verify_problem``, as the command does):
 
 - ``same``: the same robot; verify of the arm and of the base must hold;
+- ``same, base shared``: the new arm recording with the old lab's base recordings (its
+  ``[uses] base`` the old ``base.toml``): verify of the arm must hold, with the base's
+  zero-pose error, common to the old and the new T_ba, left out of the combined sigma;
 - ``tool 1 mm``: the tool remounted by 1 mm (a direction drawn from the seed); the arm must
   be ``drifted`` with a ``T_et`` component among those moved (and no ``T_ba`` one);
 - ``tool 0.2 deg``: the tool remounted by 0.2 deg; the same;
 - ``zero 2 mm``: the base's Vicon model re-created 2 mm off; the base must be ``drifted``
   with ``zero_pose`` moved.
+
+For ``same`` and ``same, base shared``, per T_ba and T_et component, the spread of the
+change over the draws against the new result's 1-sigma without the error it shares with the
+old one (``_spread``): 1 when the combined sigma's new part is honest.
 
 Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem with
 ``--timing-windows`` windows (old and new labs at that many windows), warm, the median of
@@ -34,6 +41,7 @@ Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import statistics
@@ -50,10 +58,12 @@ from casadi_calib.pipeline import load_problem
 from casadi_calib.simulate import scenarios
 from casadi_calib.simulate.faults import Fault
 from casadi_calib.simulate.scenarios import write_examples
-from casadi_calib.verify.run import verify_problem
+from casadi_calib.verify.compare import SE3_COMPONENTS
+from casadi_calib.verify.run import Verification, verify_problem
 
 SCENARIOS = {
     "same": None,
+    "same, base shared": None,
     "tool 1 mm": ("tool_remounted", 1e-3, 0.0),
     "tool 0.2 deg": ("tool_remounted", 0.0, 0.0034906585039886592),
     "zero 2 mm": ("vicon_model_recreated", 2e-3, 0.0),
@@ -85,11 +95,36 @@ def _draw(root: Path, results: Path, name: str, seed: int) -> bool | None:
         shutil.rmtree(lab, ignore_errors=True)
 
 
+Z: dict[str, list[dict[str, tuple[float, float]]]] = {}
+"""Per scenario, per draw, each T_ba / T_et component's change and the new result's 1-sigma
+without the error it shares with the old one (``sqrt(sigma_new^2 - common)``)."""
+
+
+def _z(name: str, v: Verification) -> None:
+    Z.setdefault(name, []).append({
+        c.label: (c.change, math.sqrt(max((c.sigma_new or 0.0) ** 2 - c.common, 0.0)))
+        for c in v.changes if c.sigma and c.component in SE3_COMPONENTS})
+
+
 def _decide(lab: Path, results: Path, name: str, seed: int) -> bool:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        if name == "same, base shared":
+            # the new arm recording with the old lab's base recordings: one base solve, its
+            # zero pose's error common to the old and the new T_ba
+            arm = lab / "arm_shared.toml"
+            arm.write_text((lab / "arm.toml").read_text().replace(
+                'base = "base.toml"', f'base = "{results.parent / "old" / "base.toml"}"'))
+            a = verify_problem(load_problem(arm), results / "arm")
+            _z(name, a)
+            ok = a.status == "holds" and a.shared_uses == {"base": True}
+            if not ok:
+                print(f"    {name} seed {seed}: arm {a.status} {a.reasons[:1]}, shared "
+                      f"{a.shared_uses}")
+            return ok
         if name == "same":
             a = verify_problem(load_problem(lab / "arm.toml"), results / "arm")
+            _z(name, a)
             b = verify_problem(load_problem(lab / "base.toml"), results / "base")
             ok = a.status == "holds" and b.status == "holds"
             if not ok:
@@ -108,6 +143,26 @@ def _decide(lab: Path, results: Path, name: str, seed: int) -> bool:
         if not ok:
             print(f"    {name} seed {seed}: {v.status}, moved {moved}, {v.reasons[:1]}")
         return ok
+
+
+def _spread() -> None:
+    """Per scenario that holds, each component's spread of the change over the draws against
+    the new result's 1-sigma without the error in common (root mean square over the draws):
+    with the old calibration one fixed draw, the change varies by the new result's own error
+    alone, so the ratio is 1 when that part of the combined sigma is honest (0.90-1.10 is the
+    95 % interval of a standard deviation from 200 draws, chi-square with 199 dof; 0.80-1.20
+    from 50). Without the common error left out, ``same, base shared`` would give
+    ``sqrt(sigma_new^2 - c) / sigma_new`` instead (T_ba.rz: about 0.45)."""
+    for name, rows in Z.items():
+        labels = [label for label in rows[0] if all(label in r for r in rows)]
+        if len(rows) < 2 or not labels:
+            continue
+        ratio = {label: statistics.stdev(r[label][0] for r in rows)
+                 / math.sqrt(statistics.fmean(r[label][1] ** 2 for r in rows))
+                 for label in labels}
+        print(f"{name}: spread of the change / the new 1-sigma without the common error, "
+              f"{len(rows)} draws: " + ", ".join(f"{label} {value:.2f}"
+                                                 for label, value in ratio.items()))
 
 
 CHECKOUT = Path(__file__).resolve().parent.parent
@@ -217,11 +272,12 @@ def main() -> None:
                 passed = sum(o is True for o in outcomes)
                 decided = sum(o is not None for o in outcomes)
                 per = (time.perf_counter() - t) / args.draws
-                must = "holds (arm, base)" if name == "same" else (
-                    "drifted, T_et" if name.startswith("tool") else "drifted, zero_pose")
+                must = {"same": "holds (arm, base)", "same, base shared": "holds (arm)"}.get(
+                    name, "drifted, T_et" if name.startswith("tool") else "drifted, zero_pose")
                 print(f"| {name} | {must} | {passed}/{decided} | "
                       f"{100 * passed / max(decided, 1):.1f} % | {args.draws - decided} | "
                       f"{per:.2f} s |", flush=True)
+            _spread()
         if args.skip_timing:
             return
         results, files = _labs(root / "timing", args.timing_windows)

@@ -36,7 +36,7 @@ from casadi_calib.outputs.json_data import dumps, plain
 from casadi_calib.outputs.provenance import describe, package_version
 from casadi_calib.outputs.report import write_index, write_report
 from casadi_calib.outputs.summary import outcome_details, validation_warnings
-from casadi_calib.pipeline import load_problems, solve_problem
+from casadi_calib.pipeline import load_problems, solve_problem, used_input_files
 from casadi_calib.problem_file.spec import ProblemSpec
 from casadi_calib.records.exports import Exports
 from casadi_calib.records.solved import Solved
@@ -99,6 +99,11 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _input(path: Path) -> dict[str, Any]:
+    """An input file as result.json lists it: ``path``, ``bytes``, ``sha256``."""
+    return {"path": str(path), "bytes": path.stat().st_size, "sha256": sha256(path)}
+
+
 def result_document(solved: Solved, outputs: Sequence[str],
                     unwritten: Mapping[str, str] | None = None) -> dict[str, Any]:
     """``result.json``, as plain JSON data (:func:`casadi_calib.outputs.json_data.plain`): see
@@ -113,11 +118,10 @@ def result_document(solved: Solved, outputs: Sequence[str],
         "file": str(spec.path),
         "status": solved.status,
         "weak": solved.weakness,
-        "inputs": [
-            {"path": str(p), "bytes": p.stat().st_size, "sha256": sha256(p)}
-            for p in spec.input_files()
-        ],
+        "inputs": [_input(p) for p in spec.input_files()],
         "uses": {role: str(p) for role, p in spec.uses.items()},
+        "uses_inputs": {role: [_input(p) for p in files]
+                        for role, files in used_input_files(spec).items()},
         "samples": {name: info.to_json() for name, info in solved.samples.items()},
         "noise": {name: noise.to_json() for name, noise in solved.noise.items()},
         "sampling": {name: record.to_json() for name, record in solved.sampling.items()},

@@ -220,7 +220,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="the old result folder (holding its result.json)")
     verify.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="where verify.json and verify.html go (default: the --against "
-                        "folder, beside its report)")
+                        "folder, beside its report; made if missing)")
     verify.add_argument("--json", action="store_true",
                         help="print verify.json instead of the table")
     demo = sub.add_parser(

@@ -32,6 +32,7 @@ __all__ = [
     "load_problems",
     "solve",
     "solve_problem",
+    "used_input_files",
 ]
 
 
@@ -39,6 +40,20 @@ def load_problem(path: str | Path) -> ProblemSpec:
     """Read and validate one problem file and, recursively, the problems it uses: the parser
     (:func:`casadi_calib.problem_file.spec.load_problem`) handed the kinds' registry."""
     return parser.load_problem(path, KINDS)
+
+
+def used_input_files(spec: ProblemSpec) -> dict[str, list[Path]]:
+    """Per role of ``[uses]``, the input files (:meth:`ProblemSpec.input_files`) of the
+    problem used and, recursively, of the problems it uses: what that role's estimates were
+    solved from (``result.json``'s ``uses_inputs``; ``casadi-calib verify`` compares them)."""
+    out: dict[str, list[Path]] = {}
+    for role, path in spec.uses.items():
+        used = load_problem(path)
+        files = list(used.input_files())
+        for more in used_input_files(used).values():
+            files.extend(f for f in more if f not in files)
+        out[role] = files
+    return out
 
 
 def load_problems(paths: list[str | Path] | list[Path]) -> dict[Path, ProblemSpec]:

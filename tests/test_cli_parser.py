@@ -174,7 +174,7 @@ def test_plan_and_verify_help(capsys: pytest.CaptureFixture[str],
         "FILE problem file (.toml) of the new recording",
         "--against DIR the old result folder (holding its result.json)",
         "--out DIR where verify.json and verify.html go (default: the --against folder, beside "
-        "its report)",
+        "its report; made if missing)",
         "--json print verify.json instead of the table",
     ])
 

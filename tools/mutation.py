@@ -236,7 +236,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
     # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
     # test_arm_samples.py read every path of read_samples
-    "kinds/arm_samples": ("tests/kinds/test_arm_samples.py",
+    "kinds/arm_samples": ("tests/kinds/test_arm_shared_base.py", "tests/kinds/test_arm_samples.py",
                            "tests/kinds/test_arm_kind_motion_correlated.py"),
     "kinds/base": ("tests/kinds/test_base.py", "tests/test_batch.py",
                    "tests/problem_file/test_spec.py"),

@@ -51,6 +51,7 @@ from casadi_calib.kinds.arm_samples import (
     with_clock_uncertainty,
     with_still_base_error,
     with_zero_pose_error,
+    zero_pose_variances,
 )
 from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.arm_verify import evaluate as evaluate_arm
@@ -880,6 +881,17 @@ class ArmKind(Kind):
 
     def evaluate(self, solved: Solved, old: Mapping[str, Any]) -> Mapping[str, Any] | None:
         return evaluate_arm(solved, old)
+
+    def shared_variances(self, solved: Solved, uses: Uses) -> dict[str, dict[str, float]]:
+        """The used base's zero-pose error in the estimates (:func:`~casadi_calib.kinds.
+        arm_samples.zero_pose_variances`), when the solve turned the base's Vicon poses into
+        ``T_wb`` through it (the error every base pose carries, added to T_ba's covariance)."""
+        arrays = solved.arrays.get("arm")
+        if not isinstance(arrays, ArmArrays) or arrays.T_wb is None or "arm" not in solved.results:
+            return {}
+        result = solved.results["arm"]
+        variances = zero_pose_variances(result, uses, result["T_ba"].value)
+        return {"base": variances} if variances else {}
 
     def verified_in(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> tuple[str, ...]:
         """:attr:`verified`, and each marker's offset of a cluster, ``r_e_<name>``

@@ -533,12 +533,38 @@ def _with_T_ba_error(result: Result, J: np.ndarray, S: np.ndarray) -> Result:
     the residuals see as ``T_ba`` moved by ``exp(J d)`` on its right (``J`` 6x6):
     :meth:`~casadi_calib.engine.result.Result.with_systematic` with ``J``'s rows at T_ba's
     free components."""
+    return result.with_systematic(_T_ba_rows(result, J), S)
+
+
+def _T_ba_rows(result: Result, J: np.ndarray) -> np.ndarray:
+    """``E`` (len(labels) x 6) of :func:`_with_T_ba_error`: ``J``'s rows at T_ba's free
+    components, zero elsewhere."""
     E = np.zeros((len(result.labels), 6))
     for row, component in enumerate(SE3_COMPONENTS):
         label = f"T_ba.{component}"
         if label in result.labels:
             E[result.labels.index(label)] = J[row]
-    return result.with_systematic(E, S)
+    return E
+
+
+def zero_pose_variances(result: Result, uses: Uses, T_ba: np.ndarray) -> dict[str, float]:
+    """Per component of ``result`` (its labels, ``"T_ba.x"``), the variance that the used
+    base's zero-pose error adds to it (:func:`with_zero_pose_error`): the diagonal of
+    ``K S K^T``, ``K = P H E`` (:meth:`~casadi_calib.engine.result.Result.systematic_gain`),
+    ``E`` the zero pose's ``Ad(T_ba^-1 Z)`` at T_ba's components, ``S`` its covariance.
+    Two arm results that used one solve of the same base recordings carry this error in
+    common (``casadi-calib verify`` leaves it out of their difference's sigma); empty
+    without a used base or a zero-pose covariance."""
+    if "base" not in uses or result.information is None:
+        return {}
+    zero = used_zero_pose(exports_as(exports_of(uses["base"]), BaseExports, "base"))
+    S = np.asarray(zero.covariance, dtype=float)
+    if not np.all(np.isfinite(S)) or not np.any(S):
+        return {}
+    J = adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T)
+    K = result.systematic_gain(_T_ba_rows(result, J))
+    variance = np.einsum("ij,jk,ik->i", K, S, K)
+    return {label: float(v) for label, v in zip(result.labels, variance, strict=True)}
 
 
 def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result:

@@ -124,6 +124,15 @@ class Kind:
         then compares the components only)."""
         return None
 
+    def shared_variances(self, solved: Solved, uses: Uses) -> dict[str, dict[str, float]]:
+        """``casadi-calib verify``: per role of ``uses``, the variance (per component label,
+        ``"T_ba.x"``, in the units of result.json's 1-sigma squared) that the used problem's
+        estimate adds to the estimates of ``solved``. When the old and the new result used one
+        solve of the same recordings for that role, this error is common to both and is left
+        out of their difference's sigma; none by default (the comparison then takes the two
+        results as independent)."""
+        return {}
+
     def verified_in(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> tuple[str, ...]:
         """The estimates ``casadi-calib verify`` compares, given the old and the new
         result.json's ``estimates``: :attr:`verified`, and those a kind names after the

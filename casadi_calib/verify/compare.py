@@ -5,7 +5,12 @@ old value that gives the new one, ``d = log(T_old^-1 T_new) = [v; w]`` (m, rad),
 in which both results state their 1-sigma; for a scalar or a vector (``theta_vb``,
 ``r_v_bv``, ``tilt``) it is ``new - old``. Per component:
 
-- combined 1-sigma ``s = sqrt(s_old^2 + s_new^2)`` (independent recordings),
+- combined 1-sigma ``s = sqrt(s_old^2 + s_new^2)`` (independent recordings); when both
+  results carry an error in common of variance ``c`` (both used one solve of the same
+  recordings, e.g. the base's zero pose in T_ba: ``common``), it cancels in their
+  difference, ``s = sqrt(max(s_old^2 - c, 0) + max(s_new^2 - c, 0))``, with ``c`` the new
+  result's (the old result.json does not split its variances; the two are equal to first
+  order, the same error seen through the same frames),
 - ``n_sigma = |d| / s``,
 - threshold ``max(3 s, tol)`` with ``tol`` the practical tolerance of the component's unit
   (``[verify] tolerance``: ``position_mm`` for m, ``rotation_deg`` for rad; none otherwise),
@@ -18,9 +23,10 @@ compared with its tolerance alone.
 The tolerance is a distance and an angle, so each estimate with several translation (or
 rotation) components also gets a ``translation`` (``rotation``) row: the norm ``|d|`` of those
 components' change, with the 1-sigma along its direction ``u = d / |d|``,
-``s_u = sqrt(sum_k u_k^2 s_k^2)`` (the components' combined variances; result.json's
-estimates carry no correlations), and the same threshold ``max(3 s_u, tol)``. A 1 mm tool
-remount along a diagonal moves each component by 0.58 mm but the translation by 1 mm.
+``s_u = sqrt(sum_k u_k^2 s_k^2)`` (the components' combined variances, ``s_k`` as above;
+result.json's estimates carry no correlations), and the same threshold ``max(3 s_u, tol)``.
+A 1 mm tool remount along a diagonal moves each component by 0.58 mm but the translation by
+1 mm.
 """
 
 from __future__ import annotations
@@ -65,6 +71,8 @@ class Change:
     """The smallest change detectable at 3 sigma, ``3 s``."""
     too_weak: bool
     """``3 s`` exceeds the tolerance: a change of the tolerance could go unseen."""
+    common: float = 0.0
+    """The variance of an error both results carry, left out of ``sigma`` (module doc)."""
 
     @property
     def label(self) -> str:
@@ -137,10 +145,13 @@ def _sigma(value: Any) -> float | None:
 
 
 def compare(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any],
-            tolerance: Tolerance) -> list[Change]:
+            tolerance: Tolerance, common: Mapping[str, float] | None = None) -> list[Change]:
     """The changes of the estimates ``names`` found in both ``old`` and ``new`` (result.json's
-    ``estimates``), component by component (module doc)."""
+    ``estimates``), component by component (module doc); ``common``: per component label
+    (``"T_ba.x"``) the variance of an error both results carry (module doc; none: the two
+    are independent)."""
     tol = {"m": tolerance.position_m, "rad": tolerance.rotation_rad}
+    shared = dict(common or {})
     out = []
     for name in names:
         if name not in old or name not in new:
@@ -152,12 +163,13 @@ def compare(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any]
                 out.append(Change(name, c, unit, vo, vn, d, so, sn, None, None, t, None, False,
                                   None, True))
                 continue
-            s = math.hypot(so, sn)
+            v = shared.get(f"{name}.{c}", 0.0)
+            s = math.sqrt(max(so * so - v, 0.0) + max(sn * sn - v, 0.0))
             threshold = max(SIGMAS * s, t)
             n_sigma = abs(d) / s if s > 0 else (0.0 if d == 0 else math.inf)
             moved = abs(d) > threshold if threshold > 0 else False
             out.append(Change(name, c, unit, vo, vn, d, so, sn, s, n_sigma, t, threshold, moved,
-                              SIGMAS * s, t > 0 and SIGMAS * s > t))
+                              SIGMAS * s, t > 0 and SIGMAS * s > t, v))
         out += _norms(name, [c for c in out if c.estimate == name], tol)
     return out
 
@@ -172,13 +184,15 @@ def _norms(name: str, changes: list[Change], tol: Mapping[str, float]) -> list[C
         d = np.array([c.change for c in group])
         var_old = np.array([c.sigma_old or 0.0 for c in group]) ** 2
         var_new = np.array([c.sigma_new or 0.0 for c in group]) ** 2
+        var = np.array([c.sigma or 0.0 for c in group]) ** 2  # of the difference
+        common = np.array([c.common for c in group])
         size = float(np.linalg.norm(d))
         u = d / size if size > 0 else np.full(len(d), 1.0 / math.sqrt(len(d)))
         so, sn = float(np.sqrt(u**2 @ var_old)), float(np.sqrt(u**2 @ var_new))
-        s = math.hypot(so, sn)
+        s = float(np.sqrt(u**2 @ var))
         t = tol[unit]
         threshold = max(SIGMAS * s, t)
         n_sigma = size / s if s > 0 else (0.0 if size == 0 else math.inf)
         out.append(Change(name, label, unit, None, None, size, so, sn, s, n_sigma, t, threshold,
-                          size > threshold, SIGMAS * s, SIGMAS * s > t))
+                          size > threshold, SIGMAS * s, SIGMAS * s > t, float(u**2 @ common)))
     return out

@@ -29,7 +29,7 @@ from casadi_calib.batch import sha256
 from casadi_calib.errors import InputError
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs.json_data import plain
-from casadi_calib.pipeline import load_problem, solve_problem
+from casadi_calib.pipeline import load_problem, solve_problem, used_input_files
 from casadi_calib.problem_file.declarations import ProblemSpec
 from casadi_calib.problem_file.verify_keys import Tolerance
 from casadi_calib.records.solved import Solved
@@ -77,6 +77,10 @@ class Verification:
     replace: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     shared_inputs: list[str] = field(default_factory=list)
+    shared_uses: dict[str, bool] = field(default_factory=dict)
+    """Per role of ``[uses]`` solved from the same files as the old result's
+    (:func:`shared_uses`), whether its error in common was left out of the combined sigma
+    (the kind says how much it adds: :meth:`~casadi_calib.kinds.kind.Kind.shared_variances`)."""
     time_s: float = 0.0
 
     @property
@@ -129,6 +133,25 @@ def load_old(folder: Path, spec: ProblemSpec) -> OldResult:
     return OldResult(Path(folder), document)
 
 
+def shared_uses(spec: ProblemSpec, old: OldResult) -> list[str]:
+    """The roles of ``[uses]`` whose problem the new file solves from the same files (by
+    sha256, wherever they lie) as the old result's did (its ``uses_inputs``): both results
+    then hold one estimate of that role, and its error in common. None for an old result
+    without ``uses_inputs`` (written before it was recorded)."""
+    recorded = old.document.get("uses_inputs")
+    if not isinstance(recorded, Mapping):
+        return []
+    roles = []
+    for role, files in used_input_files(spec).items():
+        before = recorded.get(role)
+        if not isinstance(before, list):
+            continue
+        hashes = sorted(str(i.get("sha256")) for i in before if isinstance(i, Mapping))
+        if hashes and hashes == sorted(sha256(f) for f in files):
+            roles.append(role)
+    return roles
+
+
 def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
     """The new problem's recordings that the old result read too (same sha256)."""
     old_hashes = set(old.inputs.values())
@@ -141,6 +164,12 @@ def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
     return shared
 
 
+def _use_name(v: Verification, role: str) -> str:
+    """The file name of the problem the new file uses as ``role``."""
+    path = getattr(v.spec, "uses", {}).get(role)
+    return Path(path).name if path is not None else role
+
+
 def decide(v: Verification) -> Verification:
     """Fill ``status``, ``reasons``, ``replace`` and ``notes`` (module doc, step 4)."""
     old_status = v.old.document.get("status")
@@ -150,6 +179,13 @@ def decide(v: Verification) -> Verification:
         v.notes.append(f"the new problem reads recordings the old result read too "
                        f"({', '.join(v.shared_inputs)}): the comparison takes them as "
                        "independent, so its combined sigma is too large")
+    for role, removed in v.shared_uses.items():
+        what = _use_name(v, role)
+        v.notes.append(
+            f"[uses] {role} ({what}) was solved from the same files as the old result's: "
+            + ("its error, common to both results, is left out of the combined sigma"
+               if removed else "the comparison takes the two results as independent, so its "
+               "combined sigma is too large"))
     for c in v.changes:
         if c.sigma is None:
             v.notes.append(f"{c.label}: undetermined in the old or the new result, not compared")
@@ -203,14 +239,21 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     new_estimates = plain(solved.estimates.to_json())
     tolerance = spec.verify.tolerance
     names = kind.verified_in(old.estimates, new_estimates)
-    changes = compare(names, old.estimates, new_estimates, tolerance)
+    roles = shared_uses(spec, old)
+    parts = kind.shared_variances(solved, uses)
+    common: dict[str, float] = {}
+    for role in roles:
+        for label, variance in parts.get(role, {}).items():
+            common[label] = common.get(label, 0.0) + variance
+    changes = compare(names, old.estimates, new_estimates, tolerance, common)
     # an estimate of one result only (a marker of the cluster added or taken off) is named
     alone = [f"{n}: in the {'old' if n in old.estimates else 'new'} result only, not compared"
              for n in names if (n in old.estimates) != (n in new_estimates)]
     evaluation = kind.evaluate(solved, old.document)
     v = Verification(spec, old, solved, tolerance, changes,
                      None if evaluation is None else dict(evaluation), notes=alone,
-                     shared_inputs=shared_inputs(spec, old))
+                     shared_inputs=shared_inputs(spec, old),
+                     shared_uses={role: role in parts for role in roles})
     decide(v)
     v.time_s = time.perf_counter() - started
     return v

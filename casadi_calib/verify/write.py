@@ -74,6 +74,7 @@ def document(v: Verification) -> dict[str, Any]:
                 "status": old.get("status"), "created_utc": old.get("created_utc"),
                 "model_error": _model_error(old) or None},
         "shared_inputs": v.shared_inputs,
+        "shared_uses": v.shared_uses,
         "units": "SI (m, rad) in change, sigma_*, tolerance, threshold, detectable; mm, deg in "
                  "shown",
         "created_utc": utc_now(),
@@ -187,7 +188,9 @@ def html(v: Verification) -> str:
 
 
 def write(v: Verification, out: Path) -> list[Path]:
-    """verify.json and verify.html into ``out`` (each written whole or not at all)."""
+    """verify.json and verify.html into ``out``, made with its missing parents as ``solve``
+    makes its folder (each file written whole or not at all)."""
     text = json.dumps(document(v), indent=1, allow_nan=False) + "\n"
+    Path(out).mkdir(parents=True, exist_ok=True)
     return [atomic_write(Path(out) / "verify.json", text),
             atomic_write(Path(out) / "verify.html", html(v))]

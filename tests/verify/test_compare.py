@@ -222,6 +222,36 @@ def test_a_transform_s_translation_and_rotation_are_its_norms() -> None:
     assert "T.translation" not in {c.label for c in compare(["T"], {"T": one}, {"T": one}, TOL)}
 
 
+def test_an_error_both_results_carry_is_left_out_of_the_combined_sigma() -> None:
+    """``common`` (per label, the variance both results carry, e.g. one base zero pose's in
+    T_ba): ``s = sqrt(max(s_old^2 - c, 0) + max(s_new^2 - c, 0))`` per component (by hand),
+    a ``c`` above a result's own variance floored at 0 for that result; a component without
+    ``c`` as before; the translation row's ``s_u`` from the components' new ``s`` and its
+    ``common`` ``sum_k u_k^2 c_k``."""
+    old = _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+                {"x": 2e-4, "y": 2e-4, "z": 1e-4, "rx": 1e-4, "ry": 1e-4, "rz": 3e-4})
+    new = _pose([3e-4, 4e-4, 0.0], [0.0, 0.0, 1e-4],
+                {"x": 2e-4, "y": 1e-4, "z": 1e-4, "rx": 1e-4, "ry": 1e-4, "rz": 4e-4})
+    common = {"T.x": 3e-8, "T.y": 2e-8, "T.rz": 5e-8}
+    got = {c.label: c for c in compare(["T"], {"T": old}, {"T": new}, TOL, common)}
+    assert got["T.x"].sigma == pytest.approx(math.sqrt(2 * (4e-8 - 3e-8)), rel=1e-12)
+    assert got["T.y"].sigma == pytest.approx(math.sqrt((4e-8 - 2e-8) + 0.0), rel=1e-12)
+    assert got["T.z"].sigma == pytest.approx(math.hypot(1e-4, 1e-4), rel=1e-12)
+    assert got["T.rz"].sigma == pytest.approx(math.sqrt(9e-8 - 5e-8 + 16e-8 - 5e-8), rel=1e-12)
+    assert (got["T.x"].sigma_old, got["T.x"].sigma_new) == (2e-4, 2e-4)  # as the results say
+    assert (got["T.x"].common, got["T.z"].common) == (3e-8, 0.0)
+    assert got["T.x"].n_sigma == pytest.approx(
+        abs(got["T.x"].change) / math.sqrt(2e-8), rel=1e-12)
+    t = got["T.translation"]
+    d = np.array([got[f"T.{c}"].change for c in ("x", "y", "z")])
+    u = d / np.linalg.norm(d)
+    var = np.array([2e-8, 2e-8, 2e-8])  # the three components' s^2 above
+    assert t.sigma == pytest.approx(math.sqrt(u**2 @ var), rel=1e-9)
+    assert t.common == pytest.approx(u[0] ** 2 * 3e-8 + u[1] ** 2 * 2e-8, rel=1e-9)
+    plain = {c.label: c for c in compare(["T"], {"T": old}, {"T": new}, TOL)}
+    assert plain["T.x"].sigma == pytest.approx(math.hypot(2e-4, 2e-4), rel=1e-12)
+
+
 def test_missing_estimates_and_undetermined_components_keep_what_is_known() -> None:
     """An estimate missing from either result is skipped, not the ones after it; an
     undetermined component keeps its values and the sigma that is known; a unit of its own

@@ -106,6 +106,39 @@ def test_the_old_recording_under_its_own_calibration_gives_its_residuals(
     assert all(abs(c["change"]) < 1e-9 for c in doc["changes"])
 
 
+def test_a_base_solved_from_the_old_recordings_leaves_its_error_out(
+        lab: dict[str, Path], capsys: Any) -> None:
+    """The same robot's new arm recording with the old lab's base recordings (``[uses] base``
+    the old base.toml): both results carry one zero-pose error, which cancels in T_ba's
+    change. Its variance (the change's ``common``) is the base's own zero-pose variance seen
+    through T_ba: for rz, the base's zero-pose rz variance from its result.json (the yaw
+    turns T_ba's rz one to one; the tilt between the frames, a few mrad, and the known base
+    height change it by far less than 1 %); the combined sigma is ``sqrt(s_old^2 - c +
+    s_new^2 - c)``; T_et carries none of it."""
+    arm = lab["same"] / "arm_shared_base.toml"
+    arm.write_text((lab["same"] / "arm.toml").read_text().replace(
+        'base = "base.toml"', f'base = "{lab["old"] / "base.toml"}"'))
+    code = main(["verify", str(arm), "--against", str(lab["results"] / "arm"), "--out",
+                 str(lab["same"] / "shared")])  # a folder verify makes
+    capsys.readouterr()
+    doc = json.loads((lab["same"] / "shared" / "verify.json").read_text())
+    assert (code, doc["status"], doc["shared_uses"]) == (0, "holds", {"base": True})
+    assert any(n.startswith("[uses] base (base.toml) was solved from the same files as the "
+                            "old result's: its error") for n in doc["notes"])
+    base = json.loads((lab["results"] / "base" / "result.json").read_text())
+    changes = {c["estimate"] + "." + c["component"]: c for c in doc["changes"]}
+    assert changes["T_ba.rz"]["common"] == pytest.approx(
+        base["estimates"]["zero_pose"]["std"]["rz"] ** 2, rel=0.01)
+    for label, c in changes.items():
+        if c["sigma"] is None or c["component"] not in ("x", "y", "z", "rx", "ry", "rz"):
+            continue
+        expected = math.sqrt(max(c["sigma_old"] ** 2 - c["common"], 0.0)
+                             + max(c["sigma_new"] ** 2 - c["common"], 0.0))
+        assert c["sigma"] == pytest.approx(expected, rel=1e-12)
+        if label.startswith("T_et"):  # none of it: the fit's gain P H E is 0 there
+            assert c["common"] <= 1e-12 * c["sigma_new"] ** 2
+
+
 def test_a_remounted_tool_drifts_naming_T_et(lab: dict[str, Path], capsys: Any) -> None:
     code, doc = _verify(lab, "tool", "arm", capsys)
     assert (code, doc["status"]) == (4, "drifted")
@@ -273,7 +306,9 @@ def test_an_old_unmodelled_error_counts_and_an_unwritable_out_loses_no_verdict(
         "names": ["position", "rotation"], "units": ["m", "rad"],
         "sigma": [1e-3, math.radians(0.1)], "source": "estimated"}}
     (old / "result.json").write_text(json.dumps(doc))
-    missing = tmp_path / "no" / "such"
+    blocker = tmp_path / "no"
+    blocker.write_text("a file where --out's parent would be")
+    missing = blocker / "such"
     code = main(["verify", str(lab["same"] / "arm.toml"), "--against", str(old), "--out",
                  str(missing), "--json"])
     captured = capsys.readouterr()
