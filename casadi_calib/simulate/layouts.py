@@ -78,10 +78,18 @@ VICON_LATENCY_S = 0.0123
 
 def panda_motion(t: FloatArray) -> FloatArray:
     """Joint angles (N, 7) of the continuous motion: sines of several frequencies about home,
-    faded in over 1-2 s and out over 10-11 s (still before 1 s and after 11 s)."""
+    faded in over 1-2 s and out over 10-11 s (still before 1 s and after 11 s),
+
+        q_j(t) = home_j + a_j f(t) (sin(2 pi nu_j (t - 1) + phi_j) - sin(phi_j)),   phi_j = 0.7 j.
+
+    A motion a real Panda can make: every joint stays 0.1 rad or more inside the position
+    limits of :func:`~.panda.panda_urdf` and of Franka's own URDF (joint 4 in [-3.0, -0.0698]
+    rad: it reaches -2.878), and below 90 % of both's velocity limits (2.175 rad/s joints 1-4,
+    2.6 rad/s joints 5-7); the speed's peaks are the fade-out's ``f' (sin - sin phi)`` term
+    (``f'`` up to 1.875 /s), which sets joint 7's amplitude (peak 2.24 rad/s)."""
     fade = smooth_step(t, 1.0, 2.0) * (1.0 - smooth_step(t, 10.0, 11.0))
     freq = np.array([0.31, 0.23, 0.37, 0.29, 0.41, 0.33, 0.27])
-    amp = np.array([0.6, 0.4, 0.6, 0.5, 0.8, 0.5, 0.9])
+    amp = np.array([0.6, 0.4, 0.5, 0.28, 0.75, 0.5, 0.65])
     phase = np.arange(7) * 0.7
     return np.asarray(PANDA_HOME + fade[:, None] * amp * np.sin(
         2 * np.pi * freq * (t[:, None] - 1.0) + phase) - fade[:, None] * amp * np.sin(phase))
