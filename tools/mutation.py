@@ -234,6 +234,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_plan": ("tests/kinds/test_arm_plan.py", "tests/plan/test_plan.py"),
     "kinds/arm_verify": ("tests/kinds/test_arm_verify.py", "tests/verify/test_verify.py"),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
+    "kinds/arm_limits": ("tests/kinds/test_arm_limits.py", "tests/kinds/test_arm_samples.py"),
     # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
     # test_arm_samples.py read every path of read_samples
     "kinds/arm_samples": ("tests/kinds/test_arm_samples.py",

@@ -41,6 +41,7 @@ from casadi_calib.io.sampling import (
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.io.timing import Segment, offset_change, segment_offsets, time_offset
 from casadi_calib.kinds import common
+from casadi_calib.kinds.arm_limits import check_joint_limits
 from casadi_calib.kinds.arm_settings import ArmSpec
 from casadi_calib.kinds.base_centre import BaseExports
 from casadi_calib.kinds.kind import Uses, exports_of
@@ -163,7 +164,8 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
                  fk: Callable[[np.ndarray], np.ndarray] | None = None,
                  key: str = "bags") -> ArmSamples:
     """The file's samples (``[data] sampling``) of recording ``key``, the model's full
-    coordinates in ``q_a``; ``record`` gets what result.json says of them.
+    coordinates in ``q_a``; ``record`` gets what result.json says of them. A recorded joint
+    beyond its URDF position limit is a warning (:mod:`~casadi_calib.kinds.arm_limits`).
 
     ``fk`` (``T_ae`` (N, 4, 4) of coordinates (N, nv)) aligns the clocks by the turning speed
     (:func:`~casadi_calib.io.sampling.rotation_offset`); without it, the model's nominal forward
@@ -198,6 +200,9 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
             warn(note, CalibWarning, stacklevel=2)
         notes += marker_notes
     joints = s["q"]
+    for note in check_joint_limits(joints, model):  # the URDF, the joint names, the units
+        warn(note, CalibWarning, stacklevel=2)
+        notes.append(note)
     if fk is None and not point:
         fk = nominal_fk(model, spec)
     if fixed:

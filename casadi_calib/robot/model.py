@@ -225,6 +225,44 @@ def random_q(model: Any, rng: np.random.Generator, angle: float = np.pi,
     return rng.uniform(-1.0, 1.0, scale.size) * scale
 
 
+@dataclass(frozen=True)
+class PositionLimit:
+    """A coordinate's position limits from the URDF's ``<limit lower upper>``: ``lower``,
+    ``upper`` in rad (revolute) or m (prismatic, ``kind``)."""
+
+    lower: float
+    upper: float
+    kind: JointKind
+
+    @property
+    def range(self) -> float:
+        """``upper - lower`` (rad or m)."""
+        return self.upper - self.lower
+
+
+def position_limits(model: Any) -> dict[str, PositionLimit]:
+    """The coordinates (:func:`coordinate_names`) whose URDF joint limits bound them: the
+    revolute and prismatic joints with ``lower < upper``, both finite, as Pinocchio read them
+    (``model.lowerPositionLimit``, ``upperPositionLimit`` at the joint's ``idx_q``).
+
+    Left out, as having no limits: continuous joints (Pinocchio stores ``(cos, sin)`` and
+    bounds those by +-1.01, not the angle), planar and composite joints (a mobile base's root
+    joint: Pinocchio gives +-1.797e308, the largest double, for its coordinates), a limit
+    that is infinite or the largest double, and ``lower = upper`` (``<limit>`` without
+    ``lower``/``upper``: urdfdom's default 0, 0, the placeholder a URDF writes for "no
+    limits" on a joint whose type requires the tag)."""
+    big = np.finfo(np.float64).max
+    out: dict[str, PositionLimit] = {}
+    for spec in describe_joints(model):
+        if spec.kind not in ("revolute", "prismatic") or spec.unbounded:
+            continue
+        lower = float(model.lowerPositionLimit[spec.idx_q])
+        upper = float(model.upperPositionLimit[spec.idx_q])
+        if all(np.isfinite(v) and abs(v) < big for v in (lower, upper)) and lower < upper:
+            out[spec.name] = PositionLimit(lower, upper, spec.kind)
+    return out
+
+
 def frame_names(model: Any) -> list[str]:
     """The model's frame names (links, joints, Pinocchio's ``universe``), in its order, each
     once."""

@@ -77,6 +77,24 @@ def test_random_q_scales_angles_and_distances() -> None:
     np.testing.assert_array_equal(q, expected)
 
 
+@pytest.mark.parametrize("root_joint", ["planar", "xy_yaw", None])
+def test_position_limits_are_the_bounded_revolute_and_prismatic_joints(
+        root_joint: str | None) -> None:
+    """The arm's j1 (revolute, -1..1 rad) and j3 (prismatic, -1..1 m) as the URDF writes
+    them; not the continuous j2, not a revolute j4 whose ``<limit>`` has no lower/upper
+    (urdfdom's 0, 0), nor the root joint's coordinates (Pinocchio: +-1.797e308)."""
+    no_bounds = ('<joint name="j4" type="revolute"><parent link="d"/><child link="e"/>'
+                 '<axis xyz="0 0 1"/><limit effort="1" velocity="1"/></joint>')
+    xml = robot(joint("j1", "a", "b", "revolute", "0 0 1"),
+                joint("j2", "b", "c", "continuous", "1 0 0"),
+                joint("j3", "c", "d", "prismatic", "0 1 0"), no_bounds)
+    model = rm.load_urdf_string(xml.replace(LINKS, LINKS + '<link name="e"/>'),
+                                root_joint=root_joint)
+    assert rm.position_limits(model) == {"j1": rm.PositionLimit(-1.0, 1.0, "revolute"),
+                                         "j3": rm.PositionLimit(-1.0, 1.0, "prismatic")}
+    assert rm.position_limits(model)["j1"].range == 2.0
+
+
 def test_frames_like_adds_how_many_more_only_when_some_are_left_out() -> None:
     model = arm(None)
     names = [n for n in rm.frame_names(model) if n != "universe"]
