@@ -18,13 +18,15 @@ move the held value carries the damped oscillation
 
     x(t) = x_i+1 + overshoot (x_i+1 - x_i) exp(-t' / ring_decay_s) sin(2 pi ring_hz t'),
 
-``t'`` the time since arrival, so a static window must start some settle time after the motion.
+``t'`` the time since arrival, so a static window must start some settle time after the motion;
+:meth:`Plan.within` scales a ring down where it would leave a joint's position limits or exceed
+its velocity limit (the ring's speed at arrival is ``overshoot |x_i+1 - x_i| 2 pi ring_hz``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,6 +76,9 @@ class Plan:
     targets: FloatArray
     move_s: FloatArray
     profile: MotionProfile
+    ring_gain: FloatArray | None = None
+    """``(K - 1, d)``: the ring after arriving at target ``i + 1`` scaled by row ``i``, per
+    coordinate (``None``: every ring the profile's); :meth:`within` sets it."""
 
     @classmethod
     def through(
@@ -92,6 +97,35 @@ class Plan:
         if speed is not None:
             move = np.maximum(move, profile.peak_rate * steps / speed)
         return cls(x, move, profile)
+
+    def within(self, lower: FloatArray, upper: FloatArray, rate: FloatArray) -> Plan:
+        """The plan with each arrival's ring scaled down, per coordinate, where it would leave
+        ``[lower, upper]`` or move faster than ``rate`` (units/s; ``inf``: no limit). The ring
+
+            r(t') = o d exp(-t' / T) sin(w t'),   d = x_i+1 - x_i,   w = 2 pi ring_hz,
+
+        has its peak speed ``o |d| w`` at arrival, and its peak beyond the target ``o |d| P``
+        at its first maximum (the largest: the envelope decays), ``t* = atan(w T) / w``, ``P =
+        exp(-t* / T) sin(w t*)``; its dips back towards ``x_i`` stay between the targets. So
+        row ``i`` of the gain is ``min(1, rate / (o |d| w), room / (o |d| P))``, ``room`` the
+        distance from ``x_i+1`` to the limit ``d`` points at. A plan whose rings are within
+        the limits keeps every gain 1 (its values to the bit); the moves themselves (between
+        targets within the limits, at :meth:`through`'s ``speed``) are not changed."""
+        p = self.profile
+        d = np.diff(self.targets, axis=0)
+        if p.overshoot == 0.0 or p.ring_hz <= 0.0 or p.ring_decay_s <= 0.0 or not len(d):
+            return self
+        w = 2 * np.pi * p.ring_hz
+        t_peak = np.arctan(w * p.ring_decay_s) / w
+        peak = np.exp(-t_peak / p.ring_decay_s) * np.sin(w * t_peak)
+        size = p.overshoot * np.abs(d)
+        room = np.where(d > 0, np.asarray(upper) - self.targets[1:],
+                        self.targets[1:] - np.asarray(lower))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # no limit: inf
+            gain = np.minimum.reduce([np.ones_like(d), np.asarray(rate) / (size * w),
+                                      np.maximum(room, 0.0) / (size * peak)])
+        gain = np.where(size > 0, gain, 1.0)
+        return self if np.all(gain == 1.0) else replace(self, ring_gain=gain)
 
     @property
     def duration_s(self) -> float:
@@ -117,7 +151,10 @@ class Plan:
             if i > 0:
                 since = t[inside] - start
                 ring = np.exp(-since / p.ring_decay_s) * np.sin(2 * np.pi * p.ring_hz * since)
-                out[inside] += p.overshoot * (x[i] - x[i - 1]) * ring[:, None]
+                step = p.overshoot * (x[i] - x[i - 1])
+                if self.ring_gain is not None:
+                    step = step * self.ring_gain[i - 1]
+                out[inside] += step * ring[:, None]
             if i < len(x) - 1:
                 moving = (t >= end) & (t < end + self.move_s[i])
                 u = (t[moving] - end) / self.move_s[i]

@@ -4,11 +4,13 @@
   ``2 pi / poses`` a stop), through ``poses`` yaws spread over a full turn (note, sec. 3.1);
   Vicon tracks the base model, ``T_wv = T_wb T_bv``.
 - ``base_drive``: the base drives forward in ``poses - 1`` legs, stopping between them (sec. 3.2).
-- ``arm``: the base stands still while the arm visits ``poses`` random configurations; Vicon
-  tracks base and tool, ``T_wt = T_wb T_ba T_ae(q_a) T_et`` (sec. 4, eq. 1), with ``T_ae`` from
-  Pinocchio's numeric forward kinematics of the given model, or of the true robot when its joint
-  geometry differs (``RobotTruth.joint_placement_xi``, ``joint_offsets``: the joint states then
-  carry ``q_a - dq`` and the truth's ``static_poses`` what the encoders read, noise-free).
+- ``arm``: the base stands still while the arm visits ``poses`` random configurations (its
+  ringing on arrival kept within the URDF's position and velocity limits:
+  :meth:`.motion.Plan.within`); Vicon tracks base and tool, ``T_wt = T_wb T_ba T_ae(q_a)
+  T_et`` (sec. 4, eq. 1), with ``T_ae`` from Pinocchio's numeric forward kinematics of the
+  given model, or of the true robot when its joint geometry differs
+  (``RobotTruth.joint_placement_xi``, ``joint_offsets``: the joint states then carry ``q_a -
+  dq`` and the truth's ``static_poses`` what the encoders read, noise-free).
 - ``force``: the arm holds still and a mass is hung on the sensor ``poses`` times (sec. 5):
   each hang and each removal takes 0.6 s, then the load swings (:mod:`.motion`'s ring: 15 %
   overshoot at 1.5 Hz, decaying with a time constant of 0.3 s).
@@ -54,6 +56,8 @@ class Arm:
     T_et_nominal: FloatArray
     arm_base: int
     ee: int
+    rate: FloatArray
+    """Velocity limits of the chain joints (rad/s, m/s; ``inf`` where the URDF gives none)."""
 
     @classmethod
     def of(
@@ -97,6 +101,7 @@ class Arm:
         upper = np.array([model.upperPositionLimit[i] for i in q_index])
         lower = np.where(np.isfinite(lower), lower, -np.pi)
         upper = np.where(np.isfinite(upper), upper, np.pi)
+        rate = np.array([model.velocityLimit[model.joints[j].idx_v] for j in joints], float)
         return cls(
             model,
             tuple(model.names[j] for j in joints),
@@ -107,6 +112,7 @@ class Arm:
             np.asarray(T_et),
             fa,
             fe,
+            np.where(np.isfinite(rate) & (rate > 0), rate, np.inf),
         )
 
     def deflection(self, q_arm: FloatArray, compliance: float, payload_kg: float,
@@ -218,7 +224,9 @@ def generate(kind: str, config: SimConfig, model: Any, cdr: bool) -> Scenario:
         lo = np.maximum(arm.lower, home - config.arm_range_rad)
         hi = np.minimum(arm.upper, home + config.arm_range_rad)
         targets = rng.uniform(lo, hi, (n, len(arm.names)))
-        arm_plan = Plan.through(targets, profile, config.arm_speed)
+        # the servos' ringing within the URDF's position and speed limits
+        arm_plan = Plan.through(targets, profile, config.arm_speed).within(
+            arm.lower, arm.upper, arm.rate)
         plan = arm_plan
     else:
         hang = replace(profile, move_s=0.6, overshoot=0.15, ring_hz=1.5, ring_decay_s=0.3)

@@ -82,6 +82,35 @@ def test_a_plan_holds_moves_rings_and_clamps() -> None:
     assert np.abs(got[7] - x1).max() > 1e-3  # ringing 0.1 s after arrival
 
 
+def test_within_scales_a_ring_to_its_speed_and_position_limits() -> None:
+    """A 2.4 rad step (and a 0.1 one) with 5 % overshoot at 3 Hz, decay 0.1 s: the ring's
+    speed at arrival is ``0.05 * 2.4 * 2 pi 3`` = 2.26 rad/s and its first peak ``0.05 * 2.4
+    * P`` beyond the target, ``P`` the largest value of ``exp(-t/0.1) sin(2 pi 3 t)`` (found
+    here on a 1 us grid, 0.497). A speed limit of 1.5 rad/s scales coordinate 0's ring by
+    1.5 / 2.26; an upper limit 0.02 rad beyond the target by 0.02 / (0.12 P); the sampled plan
+    (0.1 ms) then stays within both (the finite differences never exceed the true speed). The
+    small step, within its limits, keeps its ring to the bit; so does a plan within all.
+    (The moves are ``through``'s: at most 1 rad/s here.)"""
+    profile = MotionProfile(hold_s=1.0, move_s=2.0, overshoot=0.05, ring_hz=3.0,
+                            ring_decay_s=0.1)
+    plan = Plan.through([[0.0, 0.0], [2.4, 0.1]], profile, speed=1.0)  # moves at 1 rad/s
+    tg = np.arange(0.0, 1.0, 1e-6)
+    P = float((np.exp(-tg / 0.1) * np.sin(6 * np.pi * tg)).max())
+    assert abs(P - 0.497) < 1e-3
+    t = np.arange(0.0, plan.duration_s, 1e-4)
+    wide = (np.array([-5.0, -5.0]), np.array([5.0, 5.0]))
+    assert plan.within(*wide, np.array([np.inf, np.inf])) is plan
+    for upper0, rate0, gain in ((5.0, 1.5, 1.5 / (0.05 * 2.4 * 6 * np.pi)),
+                                (2.42, np.inf, 0.02 / (0.05 * 2.4 * P))):
+        limited = plan.within(wide[0], np.array([upper0, 5.0]), np.array([rate0, np.inf]))
+        assert limited.ring_gain is not None
+        np.testing.assert_allclose(limited.ring_gain, [[gain, 1.0]], rtol=1e-6)
+        q, q_free = limited(t), plan(t)
+        speed = np.abs(np.diff(q[:, 0])) / 1e-4
+        assert speed.max() <= rate0 and q[:, 0].max() <= upper0 + 1e-9
+        assert q[:, 0].max() > 2.4 and np.array_equal(q[:, 1], q_free[:, 1])
+
+
 def test_sample_times_jitter_less_than_a_quarter_period() -> None:
     t = sample_times(1.0, 100.0, 0.0, np.random.default_rng(0))
     np.testing.assert_allclose(t, np.arange(100) / 100.0, atol=1e-15)

@@ -17,7 +17,7 @@ the simulated Panda moves as a real one can."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -40,8 +40,26 @@ SIGMA_Q = SimConfig().sensors.joint_noise_rad
 """rad: the procedures' encoder noise (1e-5 rad); the layouts' joints are noise-free."""
 
 
-def _joint_states(bag: Path) -> list[tuple[str, np.ndarray, list[str], np.ndarray]]:
-    """Each JointState topic of a ROS1 bag: (topic, stamps s, names, positions (N, n))."""
+class States(NamedTuple):
+    """One JointState topic: stamps (s from its first), names, positions (N, n) and the
+    velocity fields (N, n; None where the messages carry none)."""
+
+    t_s: np.ndarray
+    names: list[str]
+    q: np.ndarray
+    v: np.ndarray | None
+
+
+def _states(msgs: list[Any], stamps_ns: np.ndarray) -> States:
+    names = list(msgs[0].name)
+    assert all(list(m.name) == names for m in msgs)
+    v = np.array([m.velocity for m in msgs]) if len(msgs[0].velocity) else None
+    return States((stamps_ns - stamps_ns[0]) * 1e-9, names,
+                  np.array([m.position for m in msgs]), v)
+
+
+def _joint_states(bag: Path) -> list[States]:
+    """Each JointState topic of a ROS1 bag."""
     store = reference_store()
     rows: dict[str, list[Any]] = {}
     with Reader(bag) as reader:
@@ -49,20 +67,17 @@ def _joint_states(bag: Path) -> list[tuple[str, np.ndarray, list[str], np.ndarra
         # (rosbags reads every message for an empty list of connections)
         for c, _, raw in reader.messages(connections=connections) if connections else ():
             rows.setdefault(c.topic, []).append(store.deserialize_ros1(raw, JOINT_STATE))
-    out = []
-    for topic, msgs in rows.items():
-        names = list(msgs[0].name)
-        assert all(list(m.name) == names for m in msgs), topic
-        t = np.array([stamp_ns(m) for m in msgs], dtype=np.int64)
-        out.append((topic, (t - t[0]) * 1e-9, names, np.array([m.position for m in msgs])))
-    return out
+    return [_states(msgs, np.array([stamp_ns(m) for m in msgs], dtype=np.int64))
+            for msgs in rows.values()]
 
 
-def _assert_within(what: str, t_s: np.ndarray, names: list[str], q: np.ndarray, urdf: Path,
-                   sigma_q: float = 0.0) -> int:
+def _assert_within(what: str, states: States, urdf: Path, sigma_q: float = 0.0) -> int:
     """Each column named as a 1-coordinate joint of the URDF (revolute with limits,
     prismatic) within its limits and speed limit, with the noise allowance of the module
-    docstring; returns how many joints were checked."""
+    docstring, and its velocity field (the simulator's: noise-free central differences over
+    1 ms, a mean speed, which never exceeds the peak) within the speed limit; returns how
+    many joints were checked."""
+    t_s, names, q, v = states
     model = pin.buildModelFromUrdf(str(urdf))
     assert len(t_s) > 1 and np.all(np.diff(t_s) > 0), what
     dt_min = float(np.diff(t_s).min())
@@ -80,6 +95,8 @@ def _assert_within(what: str, t_s: np.ndarray, names: list[str], q: np.ndarray, 
             what, name, values.min(), values.max(), lower, upper)
         speed = np.abs(np.diff(values) / np.diff(t_s)).max()
         assert speed <= v_max + 12 * sigma_q / dt_min, (what, name, speed, v_max)
+        if v is not None:
+            assert np.abs(v[:, k]).max() <= v_max, (what, name, np.abs(v[:, k]).max(), v_max)
         checked += 1
     return checked
 
@@ -91,12 +108,10 @@ def test_every_layout_s_joints_are_within_their_urdf_s_limits(simulated_layouts:
     panda = {"tf", "vicon", "clock_jump"}
     ur10 = {"snapshot", "repair", "table", "wrist_camera", "markers", "marker_cluster"}
     for name in sorted(panda | ur10):
-        (topic_states,) = _joint_states(simulated_layouts / f"{name}.bag")
-        _, t_s, names, q = topic_states
+        (states,) = _joint_states(simulated_layouts / f"{name}.bag")
         urdfs = [simulated_layouts / "panda.urdf", FRANKA] if name in panda else [UR10]
         for urdf in urdfs:
-            assert _assert_within(f"{name} {urdf}", t_s, names, q, urdf) == (
-                9 if name in panda else 6)
+            assert _assert_within(f"{name} {urdf}", states, urdf) == (9 if name in panda else 6)
     assert _joint_states(simulated_layouts / "flange.bag") == []
 
 
@@ -105,9 +120,9 @@ def test_the_flange_layout_s_joints_are_within_the_panda_s_limits(tmp_path: Path
     to 0.06 s: the same postures, drawn first, and the same linear moves between them, so the
     same range and speeds in a 20th of the messages)."""
     write_flange(tmp_path, joints=True, dwell_s=0.06)
-    ((_, t_s, names, q),) = _joint_states(tmp_path / "flange.bag")
+    (states,) = _joint_states(tmp_path / "flange.bag")
     for urdf in (tmp_path / "panda.urdf", FRANKA):
-        assert _assert_within(f"flange {urdf}", t_s, names, q, urdf) == 9
+        assert _assert_within(f"flange {urdf}", states, urdf) == 9
 
 
 def test_the_motion_generators_stay_within_their_robots_limits() -> None:
@@ -117,9 +132,11 @@ def test_the_motion_generators_stay_within_their_robots_limits() -> None:
     names = [f"{j}_joint" for j in ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1",
                                     "wrist_2", "wrist_3")]
     t = np.arange(0.0, 8.0, 0.008)
-    assert _assert_within("cluster_motion", t, names, cluster_motion(t), UR10) == 6
+    assert _assert_within("cluster_motion", States(t, names, cluster_motion(t), None),
+                          UR10) == 6
     t = np.arange(0.0, 3.5 * 8, 0.008)
-    assert _assert_within("cluster_stops", t, names, cluster_stops(8)(t), UR10) == 6
+    assert _assert_within("cluster_stops", States(t, names, cluster_stops(8)(t), None),
+                          UR10) == 6
 
 
 def test_panda_motion_keeps_its_documented_margins() -> None:
@@ -143,14 +160,17 @@ def test_the_procedures_recordings_are_within_the_default_model_s_limits() -> No
     motion, kept current by tests/test_batch.py) and the default configuration's arm
     procedure (simulate()'s, decoded from the rows it would write) on the default model
     (mobile_ur10.urdf): the arm joints within its limits (the wheels and the gripper are not
-    in it), with the encoder noise's allowance."""
+    in it), with the encoder noise's allowance, and the velocities the messages carry. Seed
+    132: of seeds 0-199 the one whose servos' ringing was fastest before Plan.within kept it
+    within the limits (at arrival 2.19 rad/s on a shoulder joint, limit 2.094: its velocity
+    fields read up to 2.113; 125 Hz differences average the ring's first 8 ms, below it)."""
     for bag in sorted((ROOT / "problems" / "recordings").glob("*.bag")):
-        ((_, t_s, names, q),) = _joint_states(bag)
-        assert _assert_within(bag.name, t_s, names, q, MOBILE_UR10, SIGMA_Q) == 6
-    scenario = generate("arm", SimConfig(), default_model(), cdr=False)
+        (states,) = _joint_states(bag)
+        assert _assert_within(bag.name, states, MOBILE_UR10, SIGMA_Q) == 6
+    scenario = generate("arm", SimConfig(seed=132), default_model(), cdr=False)
     (joints,) = [r for r in scenario.topics if r.msgtype == JOINT_STATE]
     store = reference_store()
     msgs = [store.deserialize_ros1(row.tobytes(), JOINT_STATE) for row in joints.rows]
-    t_s = (joints.stamp_ns - joints.stamp_ns[0]) * 1e-9
-    q = np.array([m.position for m in msgs])
-    assert _assert_within("arm", t_s, list(msgs[0].name), q, MOBILE_UR10, SIGMA_Q) == 6
+    states = _states(msgs, joints.stamp_ns)
+    assert states.v is not None  # simulate() writes the joints' velocities
+    assert _assert_within("arm seed 132", states, MOBILE_UR10, SIGMA_Q) == 6
