@@ -37,7 +37,7 @@ def draw(seed: int) -> dict[str, object]:
             warnings.simplefilter("ignore")
             solved = casadi_calib.solve_problem(casadi_calib.load_problem(problem))
     result = solved.results["arm"]
-    sampling = solved.sampling["arm"]
+    sampling = solved.sampling["arm"].to_json()
     row: dict[str, object] = {
         "tau": sampling["time_offset_s"], "std": sampling["time_offset_std_s"],
         "tau0": sampling.get("time_offset_from_speeds_s", sampling["time_offset_s"]),
