@@ -106,7 +106,8 @@ def run(arm: ArmCalibrator, seeds: int, seconds: float, first: int = 0) -> None:
                 after, record = before, None
                 if calibrate is not None:
                     after, _, _, record = calibrate(arm, s, None, None, motion=True)
-            for name, cal, rec in (("before", before, None), ("after", after, record)):
+            found = None if record is None else record.to_json()  # a CorrelationRecord
+            for name, cal, rec in (("before", before, None), ("after", after, found)):
                 r = cal.result
                 e = error(cal)
                 kappa = 1.0 if rec is None else rec["kappa"]
