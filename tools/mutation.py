@@ -234,6 +234,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "kinds/arm_plan": ("tests/kinds/test_arm_plan.py", "tests/plan/test_plan.py"),
     "kinds/arm_verify": ("tests/kinds/test_arm_verify.py", "tests/verify/test_verify.py"),
     "kinds/arm_settings": ("tests/kinds/test_registry.py", "tests/problem_file/test_spec.py"),
+    "kinds/arm_limits": ("tests/kinds/test_arm_limits.py", "tests/kinds/test_arm_samples.py"),
     # test_layouts.py (the pipeline on simulated labs, 2 min a run) left out: the small bags of
     # test_arm_samples.py read every path of read_samples
     "kinds/arm_samples": ("tests/kinds/test_arm_shared_base.py", "tests/kinds/test_arm_samples.py",
@@ -275,7 +276,8 @@ MODULES: dict[str, tuple[str, ...]] = {
                         "tests/verify/test_verify.py"),
     "simulate/joint_errors": ("tests/simulate/test_joint_errors.py",),
     "simulate/lab": ("tests/simulate/test_lab.py", "tests/simulate/test_layouts.py"),
-    "simulate/layouts": ("tests/simulate/test_layouts_parts.py",
+    "simulate/layouts": ("tests/simulate/test_sim_joint_limits.py",
+                         "tests/simulate/test_layouts_parts.py",
                          "tests/simulate/test_layouts.py"),
     "simulate/markers": ("tests/simulate/test_marker_layouts.py", "tests/simulate/test_layouts.py"),
     "simulate/motion": ("tests/simulate/test_motion.py", "tests/simulate/test_simulate.py"),
