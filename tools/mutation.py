@@ -216,7 +216,8 @@ MODULES: dict[str, tuple[str, ...]] = {
                             "tests/problem_file/test_spec.py",
                             "tests/problem_file/test_spec_fuzz.py"),
     "io/tf": ("tests/io/test_tf.py", "tests/io/test_bags.py", "tests/simulate/test_layouts.py"),
-    "io/timing": ("tests/io/test_timing.py", "tests/io/test_sampling.py"),
+    "io/timing": ("tests/io/test_timing_clock_jump.py", "tests/io/test_timing.py",
+                  "tests/io/test_sampling.py"),
     "io/windows": (
         "tests/io/test_windows.py",
         "tests/io/test_windows_thresholds.py",

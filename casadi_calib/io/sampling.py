@@ -289,7 +289,7 @@ def _shifted(stream: PoseStream, offset_ns: int) -> PoseStream:
 
 def rotation_offset(
     fk_ae: PoseStream, tool: PoseStream, base: PoseStream | None = None,
-    max_offset_s: float = 0.5,
+    max_offset_s: float = 0.5, *, leverage: bool = False,
 ) -> tuple[int, float | None]:
     """Clock offset (ns, mocap minus joints) and its standard error (s) for a moving arm,
     from the turning speed alone: the end effector's ``|w|`` from the forward kinematics of
@@ -298,8 +298,10 @@ def rotation_offset(
     are, since ``C_bt = C_ba C_ae C_et`` with constant ends turns as ``C_ae`` does. Their
     cross-correlation (:func:`~.timing.estimate_time_offset`) is then unbiased, whether the arm
     is mostly still or mostly moving (the translation speeds, which depend on the lever arms,
-    are left out). :func:`turning` and :func:`turning_offset` are its two steps."""
-    return turning_offset(turning(fk_ae), turning(tool, base), max_offset_s)
+    are left out). :func:`turning` and :func:`turning_offset` are its two steps;
+    ``leverage``: a part's standard error (:func:`~.timing.time_offset`'s)."""
+    return turning_offset(turning(fk_ae), turning(tool, base), max_offset_s,
+                          leverage=leverage)
 
 
 def turning(poses: PoseStream, base: PoseStream | None = None) -> PoseStream:
@@ -324,11 +326,13 @@ def turning(poses: PoseStream, base: PoseStream | None = None) -> PoseStream:
 
 
 def turning_offset(
-    fk_turning: PoseStream, tool_turning: PoseStream, max_offset_s: float = 0.5,
+    fk_turning: PoseStream, tool_turning: PoseStream, max_offset_s: float = 0.5, *,
+    leverage: bool = False,
 ) -> tuple[int, float | None]:
     """:func:`rotation_offset` of two :func:`turning` streams: their turning speeds'
-    correlation (:func:`~.timing.time_offset` on a 0.2 ms grid)."""
-    return turning_grid(fk_turning, tool_turning, max_offset_s).offset()
+    correlation (:func:`~.timing.time_offset` on a 0.2 ms grid; ``leverage``: a part's
+    standard error)."""
+    return turning_grid(fk_turning, tool_turning, max_offset_s).offset(leverage)
 
 
 TURNING_GRID_S = 2e-4

@@ -352,6 +352,8 @@ def time_offset(
     poses: PoseStream,
     max_offset_s: float = 0.5,
     grid_s: float = 0.001,
+    *,
+    leverage: bool = False,
 ) -> tuple[int, float | None]:
     """Constant offset (ns) of the mocap clock, ``t_pose - offset ~ t_joint`` for one instant,
     and its standard error (s; ``None`` without enough motion to say).
@@ -381,8 +383,26 @@ def time_offset(
     joint speed against a tool's translation speed differ in shape along a move, which moves
     the peak by a bias no noise-based error accounts for. With K ~ 7 moves the std has ~6
     dof; at 25 Hz joints the ringing's sampling error shares its sign across a recording's
-    moves in part (benchmarks/README.md: 2-sigma coverage 84 %)."""
-    return speed_grid(joints, poses, max_offset_s, grid_s).offset()
+    moves in part (benchmarks/README.md: 2-sigma coverage 84 %).
+
+    ``leverage``: the standard error of a part of a recording (the clock-jump check's,
+    :func:`segment_offsets`), each piece's score corrected for its leverage ``h_j = I_j /
+    I`` (its share ``I_j = sum_{i in j} d_i^2`` of the information ``I``):
+
+        Var(tau) = sum_j (G_j / (1 - h_j))^2 / I^2,
+
+    the jackknife's (leave one piece out: ``tau_(j) - tau = G_j / (I (1 - h_j))``; CR3 of
+    the cluster-robust variances). The residual score of a piece that carries much of the
+    information is small because the piece itself placed ``tau``: ``E G_j^2 = (1 - h_j)^2
+    V_j + h_j^2 sum_{k != j} V_k`` for independent pieces of variance ``V_k``, where the
+    ``K / (K - 1)`` above assumes ``h_j = 1 / K``. A part of a recording of arrivals that
+    ring holds one or two of them, and a ring's two or three half-periods (pieces between
+    the speed's zeros) carry almost all its information: ``h_j`` of 0.3-0.6, the residual
+    scores a fraction of the errors, and the parts' offsets 5 of their cluster-robust sigmas
+    apart in 2.5 % of constant-offset recordings (benchmarks/bench_clock_jump.py). ``None``
+    also when one piece holds all the information (``h_j = 1``: nothing to check it by).
+    The whole recording's error (``leverage`` false) is the cluster-robust one above."""
+    return speed_grid(joints, poses, max_offset_s, grid_s).offset(leverage=leverage)
 
 
 def _motion_signals(joints: JointStream | PoseStream, poses: PoseStream,
@@ -436,25 +456,28 @@ class SpeedGrid:
     grid_s: float
     max_offset_s: float
 
-    def offset(self) -> tuple[int, float | None]:
-        """:func:`time_offset` of the whole grid: offset (ns), standard error (s)."""
-        return _grid_offset(self.grid, self.a, self.b, self.max_offset_s, self.grid_s)
+    def offset(self, leverage: bool = False) -> tuple[int, float | None]:
+        """:func:`time_offset` of the whole grid: offset (ns), standard error (s; with each
+        piece's ``leverage``, :func:`time_offset`'s, when true)."""
+        return _grid_offset(self.grid, self.a, self.b, self.max_offset_s, self.grid_s,
+                            leverage)
 
-    def part(self, joints: JointStream | PoseStream,
-             poses: PoseStream) -> tuple[int, float | None]:
+    def part(self, joints: JointStream | PoseStream, poses: PoseStream,
+             leverage: bool = True) -> tuple[int, float | None]:
         """:func:`time_offset` of ``joints`` and ``poses`` (both streams cut to a part of
         this grid's span, as :meth:`PoseStream.between` cuts them): the same checks (3
         messages, motion, ``4 max_offset_s`` of overlap) and the same span (where both
         parts' speed signals are), but this grid's points within that span instead of a grid
         of its own. The difference from the part's own grid is the grid's phase (less than
         ``grid_s``) and the interpolation at the part's two ends, which here uses the
-        messages beyond them."""
+        messages beyond them. The standard error is a part's: :func:`time_offset`'s with
+        ``leverage`` (false: the whole recording's kind, for comparison)."""
         signals = _motion_signals(joints, poses, self.t0_ns)
         start, stop = _overlap(joints, poses, signals, self.max_offset_s)
         lo, hi = np.searchsorted(self.grid, [start, stop])
         inside = slice(int(lo), int(hi))
         return _grid_offset(self.grid[inside], self.a[inside], self.b[inside],
-                            self.max_offset_s, self.grid_s)
+                            self.max_offset_s, self.grid_s, leverage)
 
 
 def speed_grid(joints: JointStream | PoseStream, poses: PoseStream,
@@ -471,9 +494,10 @@ def speed_grid(joints: JointStream | PoseStream, poses: PoseStream,
 
 
 def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: float,
-                 grid_s: float) -> tuple[int, float | None]:
-    """:func:`time_offset`'s correlation, refinement and standard error on the speeds ``a``
-    (joints) and ``b`` (poses) at the times ``grid`` (s)."""
+                 grid_s: float, leverage: bool = False) -> tuple[int, float | None]:
+    """:func:`time_offset`'s correlation, refinement and standard error (with each piece's
+    ``leverage`` when true) on the speeds ``a`` (joints) and ``b`` (poses) at the times
+    ``grid`` (s)."""
     max_lag = round(max_offset_s / grid_s)
     core = slice(max_lag, grid.size - max_lag)
     m = grid.size - 2 * max_lag
@@ -514,6 +538,12 @@ def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: f
     information = float(np.sum(d * d))
     if G.size < 2 or not information > 0:
         return round(tau * 1e9), None
+    if leverage:
+        # CR3: each piece's residual score over (1 - h_j), h_j its share of the information
+        remaining = 1.0 - np.bincount(piece, weights=(d * d)[moving]) / information
+        if not remaining.min() > 1e-12:
+            return round(tau * 1e9), None
+        return round(tau * 1e9), float(np.sqrt(np.sum((G / remaining) ** 2)) / information)
     return round(tau * 1e9), float(np.sqrt(G.size / (G.size - 1) * np.sum(G**2)) / information)
 
 
@@ -541,13 +571,18 @@ def time_offset_std(
 MIN_PIECES = 6
 """Moves (or :data:`BLOCK_S` blocks of a long move) per part of a recording whose clock offset
 is estimated on its own (:func:`segment_offsets`): the offset's standard error is
-cluster-robust over them, with ``pieces - 1`` degrees of freedom."""
+cluster-robust over them, each corrected for its leverage (:func:`time_offset`'s
+``leverage``: a part's information is often one or two arrivals' rings)."""
 MAX_SEGMENTS = 8
 CHANGE_SIGMAS = 5.0
 """Consecutive parts whose offsets differ by more than this many standard errors of the
 difference (and :data:`CHANGE_FLOOR_S`) disagree: the clock changes between them. Five, as
-each part's standard error has only ``MIN_PIECES - 1`` or more degrees of freedom (Student's t
-with 10: 5 sigma or more in 0.05 % of the pairs)."""
+each part's standard error has few degrees of freedom (Student's t with 10: 5 sigma or more
+in 0.05 % of the pairs). On the example arm recording (one clock, 25 Hz joints; the 400
+draws of benchmarks/bench_accuracy.py's whole_robot) the leverage-corrected errors give the
+parts' differences a z of std 0.94 (``|z|`` p99 3.2) and a warning in 2 recordings (0.5 %),
+where the plain cluster-robust ones gave std 1.39 (p99 4.6) and warned in 10 (2.5 %);
+benchmarks/bench_clock_jump.py."""
 CHANGE_FLOOR_S = 0.001
 """s: differences below this are never a change (the correlation's grid and a noise-free
 recording's tiny standard error; far below a mocap frame)."""
@@ -594,7 +629,8 @@ def segment_offsets(
     ``[start_ns, stop_ns)`` (none when ``K < 2``), the joints' pieces (:func:`_pieces`) shared
     out evenly and the parts cut midway between two pieces, by ``estimate(lo_ns, hi_ns) ->
     (offset ns, std s)`` on the streams cut to that part (:func:`time_offset`, or
-    :func:`~.sampling.rotation_offset`); a part the estimator refuses has no offset."""
+    :func:`~.sampling.rotation_offset`, with ``leverage``: a part's standard error); a part
+    the estimator refuses has no offset."""
     pieces = _pieces(joints, start_ns, stop_ns)
     count = min(max_segments, len(pieces) // max(min_pieces, 1))
     if count < 2:

@@ -239,7 +239,8 @@ def read_samples(spec: ArmSpec, model: Any, record: ReadRecord | None = None,
         offset, std = time_offset(joints, s["tool"])
 
         def estimate(lo: int, hi: int) -> tuple[int, float | None]:
-            return time_offset(joints.between(lo, hi), s["tool"].between(lo, hi))
+            return time_offset(joints.between(lo, hi), s["tool"].between(lo, hi),
+                               leverage=True)
     segments: list[Segment] = []
     if spec.time_offset == "estimate":
         # the offset of each part too: a clock that jumps mid-recording is named, not averaged

@@ -61,23 +61,22 @@ def test_rotation_offset_of_a_mostly_moving_arm(true_offset_ms: float) -> None:
 
 
 def test_segments_cut_from_the_turning_grid_are_their_own_grids_offsets() -> None:
-    """The clock-jump check's segments are cut from the whole recording's turning speeds on
-    its 0.2 ms grid (:func:`turning_grid`: the base interpolated, ``C_bt`` computed and the
-    speeds interpolated once) instead of each segment's streams interpolated on a grid of
-    their own: the whole recording's offset is :func:`rotation_offset`'s to the bit, and each
-    segment's offset and standard error are within 0.1 of its standard error of
-    :func:`rotation_offset` on the streams cut to it. Why 0.1 sigma: the two estimates
+    """The clock-jump check's segments are cut from the whole recording's turning speeds on its
+    0.2 ms grid (:func:`turning_grid`: the base interpolated, ``C_bt`` computed and the speeds
+    interpolated once) instead of each segment's streams interpolated on a grid of their own:
+    the whole recording's offset is :func:`rotation_offset`'s to the bit, and each segment's
+    offset and standard error are within 0.1 of its standard error of :func:`rotation_offset` on
+    the streams cut to it (both a part's error, ``leverage``). Why 0.1 sigma: the two estimates
     differ (1) by the grid's phase, under one step ``h = 0.2 ms``, which moves the
-    parabola-refined peak of a correlation about ``W = 0.1 s`` wide (the speed span) by
-    ``~(h / W)^2 h``, nanoseconds; (2) by the speeds within half a speed span (0.05 s) of
-    the segment's two ends, which its own grid interpolates from its messages alone: a
-    fraction ``f = 0.1 s / 10 s = 1 %`` of a segment's samples, and an estimate from data
-    differing in a fraction ``f`` moves by at most ``~sqrt(f) = 0.1`` of its sigma (less: the
-    segments are cut in stills, where the speeds carry no information). The joints at 123
-    Hz and the mocap at 100.3 Hz, so that the two grids' phases differ (measured: 5 and 51
-    ns, 6e-5 and 1e-3 sigma). A simulated recording with a base that turns and drives, 12
-    moves between stills (two segments) and the mocap clock jumping 40 ms half-way: the jump
-    is still found."""
+    parabola-refined peak of a correlation about ``W = 0.1 s`` wide (the speed span) by ``~(h /
+    W)^2 h``, nanoseconds; (2) by the speeds within half a speed span (0.05 s) of the segment's
+    two ends, which its own grid interpolates from its messages alone: a fraction ``f = 0.1 s /
+    10 s = 1 %`` of a segment's samples, and an estimate from data differing in a fraction ``f``
+    moves by at most ``~sqrt(f) = 0.1`` of its sigma (less: the segments are cut in stills,
+    where the speeds carry no information). The joints at 123 Hz and the mocap at 100.3 Hz, so
+    that the two grids' phases differ (measured: 5 and 51 ns, 6e-5 and 1e-3 sigma). A simulated
+    recording with a base that turns and drives, 12 moves between stills (two segments) and the
+    mocap clock jumping 40 ms half-way: the jump is still found."""
     rng = np.random.default_rng(11)
     moves = 12
     t_j = np.arange(0.0, 1.6 * moves + 1.0, 0.00813)
@@ -106,7 +105,7 @@ def test_segments_cut_from_the_turning_grid_are_their_own_grids_offsets() -> Non
     assert grid.offset() == rotation_offset(fk, tool, base)
     span = (int(stamps_m[0]), int(stamps_j[-1]))
     own = segment_offsets(lambda lo, hi: rotation_offset(
-        fk.between(lo, hi), tool.between(lo, hi), base), joints, *span)
+        fk.between(lo, hi), tool.between(lo, hi), base, leverage=True), joints, *span)
     cut = segment_offsets(lambda lo, hi: grid.part(
         fk_turning.between(lo, hi), tool_turning.between(lo, hi)), joints, *span)
     assert len(cut) == 2 and all(g.offset_ns is not None and g.std_s for g in cut), cut

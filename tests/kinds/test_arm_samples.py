@@ -295,7 +295,8 @@ def test_the_bundled_arms_segments_are_their_own_grids_offsets() -> None:
     ``T_ae(q)``'s turning and the tool's (relative to the base), to the bit; each of the
     clock-jump check's 6 segments, cut from that computation's grid, is within 0.1 of its
     standard error of :func:`rotation_offset` on the streams cut to the segment (the base
-    interpolated again and a grid of its own: what the kind computed before). The bound as
+    interpolated again and a grid of its own: what the kind computed before; both with a
+    part's standard error, ``leverage``). The bound as
     in ``tests/io/test_sampling.py``'s segments test: the grids' phase (under the 0.2 ms
     step) moves the refined peak by nanoseconds, and the speeds within 0.05 s of a
     segment's ends (about 1 % of a 40 s segment, cut in a still) by at most ``~sqrt(0.01)``
@@ -335,7 +336,8 @@ def test_the_bundled_arms_segments_are_their_own_grids_offsets() -> None:
         lie.rotation_to_quat_xyzw(C_ae)).reshape(-1, 4), topic=joints.topic)
     assert len(grids) == 1 and grids[0].offset() == rotation_offset(fk_ae, tool, base)
     own = segment_offsets(
-        lambda lo, hi: rotation_offset(fk_ae.between(lo, hi), tool.between(lo, hi), base),
+        lambda lo, hi: rotation_offset(fk_ae.between(lo, hi), tool.between(lo, hi), base,
+                                       leverage=True),
         joints, max(int(joints.t_ns[0]), int(tool.t_ns[0])),
         min(int(joints.t_ns[-1]), int(tool.t_ns[-1])))
     assert len(segments) == 6 and all(g.offset_ns is not None and g.std_s for g in segments)
