@@ -74,7 +74,7 @@ def test_segments_cut_from_the_turning_grid_are_their_own_grids_offsets() -> Non
     10 s = 1 %`` of a segment's samples, and an estimate from data differing in a fraction ``f``
     moves by at most ``~sqrt(f) = 0.1`` of its sigma (less: the segments are cut in stills,
     where the speeds carry no information). The joints at 123 Hz and the mocap at 100.3 Hz, so
-    that the two grids' phases differ (measured: 5 and 51 ns, 6e-5 and 1e-3 sigma). A simulated
+    that the two grids' phases differ (measured: 5 and 51 ns, 5e-5 and 1e-3 sigma). A simulated
     recording with a base that turns and drives, 12 moves between stills (two segments) and the
     mocap clock jumping 40 ms half-way: the jump is still found."""
     rng = np.random.default_rng(11)
