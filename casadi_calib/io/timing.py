@@ -582,7 +582,10 @@ in 0.05 % of the pairs). On the example arm recording (one clock, 25 Hz joints; 
 draws of benchmarks/bench_accuracy.py's whole_robot) the leverage-corrected errors give the
 parts' differences a z of std 0.94 (``|z|`` p99 3.2) and a warning in 2 recordings (0.5 %),
 where the plain cluster-robust ones gave std 1.39 (p99 4.6) and warned in 10 (2.5 %);
-benchmarks/bench_clock_jump.py."""
+benchmarks/bench_clock_jump.py's 200 (seeds 5000 + 4 i): std 0.94 and 2 warned (1.0 %),
+before 1.41 and 3 (1.5 %). The warnings left are parts whose information is one arrival's
+ring, whose sampling error (a function of where the arrival falls between two 25 Hz joint
+messages) no piece of the part reveals, or a mocap occlusion during a ring."""
 CHANGE_FLOOR_S = 0.001
 """s: differences below this are never a change (the correlation's grid and a noise-free
 recording's tiny standard error; far below a mocap frame)."""
