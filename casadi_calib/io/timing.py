@@ -399,7 +399,8 @@ def time_offset(
     ring holds one or two of them, and a ring's two or three half-periods (pieces between
     the speed's zeros) carry almost all its information: ``h_j`` of 0.3-0.6, the residual
     scores a fraction of the errors, and the parts' offsets 5 of their cluster-robust sigmas
-    apart in 2.5 % of constant-offset recordings (benchmarks/bench_clock_jump.py). ``None``
+    apart in 2.5 % of bench_accuracy's constant-offset whole_robot draws (measured in
+    benchmarks/bench_clock_jump.py: :data:`CHANGE_SIGMAS`). ``None``
     also when one piece holds all the information (``h_j = 1``: nothing to check it by).
     The whole recording's error (``leverage`` false) is the cluster-robust one above."""
     return speed_grid(joints, poses, max_offset_s, grid_s).offset(leverage=leverage)
