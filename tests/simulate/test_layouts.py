@@ -501,7 +501,7 @@ def test_wrist_camera_seeing_a_fixed_target(layouts: Path, variant: str,
 def test_a_clock_that_jumps_is_named(layouts: Path) -> None:
     """The clock_jump layout's Vicon stamps are 0.3 s later from 18 s on (of 36): one offset
     was estimated (the issue's 309.8 +- 1.1 ms) without a word. Each part's offset is its own
-    (12.3 and 312.3 ms within 5 sigma and the 0.2 ms grid, but the part holding the jump), a
+    (12.3 and 312.3 ms within 5 sigma plus 0.2 ms, but the part holding the jump), a
     warning names the time within one part of 18 s; the vicon layout (one clock, too short
     for two parts of 6 moves) and the bundled arm (one clock, 6 parts) have no such warning.
     Read as the solve reads (the arm's forward kinematics for the offset), without the solve."""
