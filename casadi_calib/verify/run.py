@@ -6,14 +6,18 @@
    the problems it uses solved from their files; without the held-out validation, which the
    comparison does not use: ``validate=False``), its persisting estimates
    (:meth:`~casadi_calib.kinds.kind.Kind.verified_in`) compared with the old ones
-   (:mod:`~casadi_calib.verify.compare`).
+   (:mod:`~casadi_calib.verify.compare`); a problem it uses that is solved from the same files
+   as the old result's (:func:`shared_uses`) puts one error in both, which the comparison
+   leaves out where the kind says how much it is
+   (:meth:`~casadi_calib.kinds.kind.Kind.shared_variances`).
 3. Where the kind can (:meth:`~casadi_calib.kinds.kind.Kind.evaluate`), the new recording under
    the old calibration: residuals and chi2 with every estimated quantity held at its old value.
 4. The decision (:func:`decide`): ``suspect`` when the new fit fails its own fit-quality gate
    (its estimates cannot be trusted to judge the old ones); ``drifted`` when a component moved
    beyond its threshold (named, with the output files to replace); ``holds`` otherwise (a
    chi2 under the old calibration outside its range, with every change within tolerance, is
-   a warning: the changes are significant but small).
+   a note, on the sides the file's ``[noise] gate`` tests: above, the changes are significant
+   but small; below, the noise model is pessimistic).
 """
 
 from __future__ import annotations
