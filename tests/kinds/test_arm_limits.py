@@ -146,6 +146,21 @@ def test_degrees_are_named_and_the_most_extreme_message_is_the_one_named() -> No
     assert (TOLERANCE_RAD, TOLERANCE_M) == (0.01, 0.001)
 
 
+def test_degrees_of_a_joint_limited_away_from_zero_are_named_to_its_ends() -> None:
+    """A joint limited to [2, 3] rad recorded in degrees at both ends (114.59 and 171.89 deg,
+    ``180 / pi`` times its limits, written out): read as degrees its values lie within the
+    limits to the rounding, so the degrees are named; a conversion a little off (``pi /
+    181``: 1.989 rad, more than the 0.01 rad tolerance below 2) would not be."""
+    model = load_urdf_string(URDF.replace('lower="-1" upper="1"', 'lower="2" upper="3"'))
+    from casadi_calib.io.streams import JointStream
+    q = np.tile([2.5, 0.0, 0.0, 0.05], (2, 1))
+    q[:, 0] = [2.0 * 180.0 / math.pi, 3.0 * 180.0 / math.pi]
+    stream = JointStream(np.array([1, 2], dtype=np.int64) * 10**9, NAMES, q,
+                         topic="/joint_states", source="deg.bag")
+    (note,) = check_joint_limits(stream, model)
+    assert "joint limited reads 171.887 rad" in note and "is the recording in degrees?" in note
+
+
 @pytest.mark.skipif(not FRANKA_BAG.exists(), reason=f"the real Panda bag is not at {FRANKA_BAG}")
 def test_the_real_panda_recording_is_within_its_urdf_s_limits() -> None:
     """The real Panda's /joint_states (110 messages) against Franka's URDF: no line. Its
