@@ -561,13 +561,10 @@ def zero_pose_variances(result: Result, uses: Uses, T_ba: np.ndarray) -> dict[st
     Two arm results that used one solve of the same base recordings carry this error in
     common (``casadi-calib verify`` leaves it out of their difference's sigma); empty
     without a used base or a zero-pose covariance."""
-    if "base" not in uses or result.information is None:
+    error = _zero_pose_error(uses, T_ba)
+    if error is None or result.information is None:
         return {}
-    zero = used_zero_pose(exports_as(exports_of(uses["base"]), BaseExports, "base"))
-    S = np.asarray(zero.covariance, dtype=float)
-    if not np.all(np.isfinite(S)) or not np.any(S):
-        return {}
-    J = adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T)
+    J, S = error
     K = result.systematic_gain(_T_ba_rows(result, J))
     variance = np.einsum("ij,jk,ik->i", K, S, K)
     return {label: float(v) for label, v in zip(result.labels, variance, strict=True)}
@@ -581,13 +578,21 @@ def with_zero_pose_error(result: Result, uses: Uses, T_ba: np.ndarray) -> Result
     into ``T_ba`` when ``T_ba`` is free, less along a constrained component) is added
     (:meth:`~casadi_calib.engine.result.Result.with_systematic`). Unchanged without a used
     base or when the zero pose's covariance is unknown."""
+    error = _zero_pose_error(uses, T_ba)
+    return result if error is None else _with_T_ba_error(result, *error)
+
+
+def _zero_pose_error(uses: Uses, T_ba: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The used base's zero-pose error as ``T_ba`` sees it (:func:`with_zero_pose_error`):
+    ``J = Ad(T_ba^-1 Z)`` and the zero pose's covariance ``S`` (6x6 each); None without a
+    used base or when the covariance is unknown (not finite) or zero."""
     if "base" not in uses:
-        return result
+        return None
     zero = used_zero_pose(exports_as(exports_of(uses["base"]), BaseExports, "base"))
     S = np.asarray(zero.covariance, dtype=float)
     if not np.all(np.isfinite(S)) or not np.any(S):
-        return result
-    return _with_T_ba_error(result, adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T), S)
+        return None
+    return adjoint(lie.se3_inverse(np.asarray(T_ba)) @ zero.T), S
 
 
 def checked_samples(spec: ArmSpec, samples: ArmSamples, streams: Mapping[str, Any],

@@ -170,8 +170,8 @@ def shared_inputs(spec: ProblemSpec, old: OldResult) -> list[str]:
 
 def _use_name(v: Verification, role: str) -> str:
     """The file name of the problem the new file uses as ``role``."""
-    path = getattr(v.spec, "uses", {}).get(role)
-    return Path(path).name if path is not None else role
+    path = v.spec.uses.get(role)
+    return role if path is None else Path(path).name
 
 
 def decide(v: Verification) -> Verification:
