@@ -91,12 +91,23 @@ class Outcome:
         }
 
 
+_HASHED: dict[tuple[str, int, int, int], str] = {}
+"""sha256 of the files this process hashed, by (path, inode, size, modification time in ns):
+a batch's result.json lists a used problem's recordings again in each problem that uses it
+(``uses_inputs``), and verify hashes them once more; a file written since hashes anew."""
+
+
 def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
+    """The file's SHA-256 (hex), read once per process while it stays unchanged."""
+    info = path.stat()
+    key = (str(path.resolve()), info.st_ino, info.st_size, info.st_mtime_ns)
+    if key not in _HASHED:
+        digest = hashlib.sha256()
+        with path.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+        _HASHED[key] = digest.hexdigest()
+    return _HASHED[key]
 
 
 def _input(path: Path) -> dict[str, Any]:

@@ -6,11 +6,12 @@ result.json's first entries, of the bundled zero-pose problem (no recording to s
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import pytest
 
-from casadi_calib.batch import Outcome, _status_line, print_progress, summary_table
+from casadi_calib.batch import Outcome, _status_line, print_progress, sha256, summary_table
 
 
 def _outcomes() -> list[Outcome]:
@@ -78,7 +79,6 @@ def test_result_json_opens_with_the_documented_entries(tmp_path: Path) -> None:
     zero-pose problem (no recording: the one solve here, milliseconds): its format, name,
     kind, file, status and an empty ``weak``; every key the documentation's table names; the
     input's size and hash."""
-    import hashlib
     import json
 
     from casadi_calib.batch import run_batch
@@ -275,3 +275,15 @@ def test_a_worker_that_died_fails_its_problem_only(tmp_path: Path,
     assert (by_name["zero_pose"].status, by_name["zero_pose"].error) == (
         "failed", f"{PROBLEMS / 'zero_pose.toml'}: worker failed: a worker was killed")
     assert by_name["second"].status == "ok" and len(outcomes) == 2
+
+
+def test_a_file_rewritten_since_it_was_hashed_hashes_anew(tmp_path: Path) -> None:
+    """``batch.sha256`` keeps what it read per file while the file is unchanged; a file
+    rewritten (another size and modification time) is read again: hashlib's digest of each
+    content, never the first one's."""
+    f = tmp_path / "rec.bag"
+    f.write_bytes(b"first")
+    assert sha256(f) == hashlib.sha256(b"first").hexdigest()
+    assert sha256(f) == hashlib.sha256(b"first").hexdigest()
+    f.write_bytes(b"second, longer")
+    assert sha256(f) == hashlib.sha256(b"second, longer").hexdigest()
