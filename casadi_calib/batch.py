@@ -133,6 +133,7 @@ def result_document(solved: Solved, outputs: Sequence[str],
         "uses": {role: str(p) for role, p in spec.uses.items()},
         "uses_inputs": {role: [_input(p) for p in files]
                         for role, files in used_input_files(spec).items()},
+        "uses_variances": solved.uses_variances,
         "samples": {name: info.to_json() for name, info in solved.samples.items()},
         "noise": {name: noise.to_json() for name, noise in solved.noise.items()},
         "sampling": {name: record.to_json() for name, record in solved.sampling.items()},

@@ -59,7 +59,7 @@ from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.scenarios import write_examples
 from casadi_calib.verify.plan import describe as describe_verification
 from casadi_calib.verify.plan import fewest_poses, old_sigmas
-from casadi_calib.verify.run import load_old, verify_problem
+from casadi_calib.verify.run import load_old, shared_uses, verify_problem
 from casadi_calib.verify.write import document, table, write
 
 EXIT_FAILED = 1
@@ -342,8 +342,10 @@ def _plan(args: argparse.Namespace) -> int:
         raise SpecError(f"{spec.path}: plan: --against needs --verify", path=spec.path)
     plan = plan_arm(spec)
     if args.verify:
-        old = None if args.against is None else old_sigmas(load_old(args.against,
-                                                                     spec).document)
+        old = None
+        if args.against is not None:
+            against = load_old(args.against, spec)
+            old = old_sigmas(against.document, spec.uses, shared_uses(spec, against))
         found = fewest_poses(plan.labels, plan.units, plan.curve, spec.verify.tolerance, old)
         print(describe_verification(found))
         if found.poses is None:

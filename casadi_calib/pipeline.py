@@ -89,6 +89,7 @@ def solve_problem(
     with collecting() as caught, naming(spec):  # context-local: the host's filters untouched
         solved = kind.solve(spec, uses, constraints, validate=validate)
     solved.warnings = list(dict.fromkeys(n.message for n in caught))
+    solved.uses_variances = kind.shared_variances(solved, uses)
     for role, dep in uses.items():
         if exports_of(dep).status == "suspect":
             solved.uses_suspect = True

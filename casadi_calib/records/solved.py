@@ -62,6 +62,11 @@ class Solved:
     """Per recording: where the samples' weights came from and the noise estimated from it."""
     sampling: dict[str, SamplingRecord] = field(default_factory=dict)
     """Per recording: the sampling mode, messages per source, samples and the time offset."""
+    uses_variances: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per role of ``[uses]``, the variance (per component label, ``"T_ba.x"``; result.json's
+    1-sigma units squared) that the used problem's error adds to these estimates
+    (:meth:`~casadi_calib.kinds.kind.Kind.shared_variances`; result.json's
+    ``uses_variances``): what two results of one solve of that role carry in common."""
     arrays: dict[str, SolveArrays] = field(default_factory=dict, repr=False)
     """Per solve the samples it was solved on (not written to result.json), for
     :meth:`~casadi_calib.kinds.kind.Kind.evaluate` (``casadi-calib verify``) to reuse instead

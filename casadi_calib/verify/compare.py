@@ -6,11 +6,16 @@ in which both results state their 1-sigma; for a scalar or a vector (``theta_vb`
 ``r_v_bv``, ``tilt``) it is ``new - old``. Per component:
 
 - combined 1-sigma ``s = sqrt(s_old^2 + s_new^2)`` (independent recordings); when both
-  results carry an error in common of variance ``c`` (both used one solve of the same
-  recordings, e.g. the base's zero pose in T_ba: ``common``), it cancels in their
-  difference, ``s = sqrt(max(s_old^2 - c, 0) + max(s_new^2 - c, 0))``, with ``c`` the new
-  result's (the old result.json does not split its variances; the two are equal to first
-  order, the same error seen through the same frames),
+  results carry one error ``e`` (both used one solve of the same recordings, e.g. the base's
+  zero pose in T_ba: ``common``), seen as ``g_old e`` in the old and ``g_new e`` in the new
+  result (variances ``c_old = g_old S g_old^T`` and ``c_new``, each result's own, from
+  result.json's ``uses_variances``), it cancels in their difference up to their covariance
+  ``g_old S g_new^T``, at most ``sqrt(c_old c_new)`` (Cauchy-Schwarz) and equal to it when the
+  two gains are parallel, as the zero pose's ``Ad(T_ba^-1 Z)`` of two T_ba a few mm apart are
+  to first order: ``s^2 = max(s_old^2 - c_old, 0) + max(s_new^2 - c_new, 0) + (sqrt(c_old) -
+  sqrt(c_new))^2``, which is ``s_old^2 + s_new^2 - 2 sqrt(c_old c_new)`` where neither
+  ``max`` binds (a ``c`` above its result's variance, which a first-order gain can give, is
+  floored there),
 - ``n_sigma = |d| / s``,
 - threshold ``max(3 s, tol)`` with ``tol`` the practical tolerance of the component's unit
   (``[verify] tolerance``: ``position_mm`` for m, ``rotation_deg`` for rad; none otherwise),
@@ -72,7 +77,8 @@ class Change:
     too_weak: bool
     """``3 s`` exceeds the tolerance: a change of the tolerance could go unseen."""
     common: float = 0.0
-    """The variance of an error both results carry, left out of ``sigma`` (module doc)."""
+    """The covariance of the error both results carry, ``sqrt(c_old c_new)``: twice it is
+    left out of ``sigma`` (module doc)."""
 
     @property
     def label(self) -> str:
@@ -145,11 +151,12 @@ def _sigma(value: Any) -> float | None:
 
 
 def compare(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any],
-            tolerance: Tolerance, common: Mapping[str, float] | None = None) -> list[Change]:
+            tolerance: Tolerance, common: Mapping[str, tuple[float, float]] | None = None
+            ) -> list[Change]:
     """The changes of the estimates ``names`` found in both ``old`` and ``new`` (result.json's
     ``estimates``), component by component (module doc); ``common``: per component label
-    (``"T_ba.x"``) the variance of an error both results carry (module doc; none: the two
-    are independent)."""
+    (``"T_ba.x"``) the variances ``(c_old, c_new)`` of an error both results carry (module
+    doc; none: the two are independent)."""
     tol = {"m": tolerance.position_m, "rad": tolerance.rotation_rad}
     shared = dict(common or {})
     out = []
@@ -163,8 +170,10 @@ def compare(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any]
                 out.append(Change(name, c, unit, vo, vn, d, so, sn, None, None, t, None, False,
                                   None, True))
                 continue
-            v = shared.get(f"{name}.{c}", 0.0)
-            s = math.sqrt(max(so * so - v, 0.0) + max(sn * sn - v, 0.0))
+            c_old, c_new = (max(v, 0.0) for v in shared.get(f"{name}.{c}", (0.0, 0.0)))
+            s = math.sqrt(max(so * so - c_old, 0.0) + max(sn * sn - c_new, 0.0)
+                          + (math.sqrt(c_old) - math.sqrt(c_new)) ** 2)
+            v = math.sqrt(c_old * c_new)
             threshold = max(SIGMAS * s, t)
             n_sigma = abs(d) / s if s > 0 else (0.0 if d == 0 else math.inf)
             moved = abs(d) > threshold if threshold > 0 else False

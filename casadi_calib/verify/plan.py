@@ -7,18 +7,29 @@ detects a change of a component at 3 combined sigma, ``3 sqrt(s_old^2 + s_new(k)
 which that is within the tolerance (``[verify] tolerance``) for every component of ``T_ba`` and
 ``T_et``. ``s_old`` is the old result's 1-sigma (``--against DIR``), or, without one, taken
 equal to ``s_new(k)`` (an old calibration no better than the verification).
+
+The planned ``s_new(k)`` is the arm's own: it leaves out the error of the problems it uses
+(the base's zero pose in T_ba), which the old result recorded per role and component
+(result.json's ``uses_variances``, ``c``). Against such a result, per component
+``s^2 = s_old^2 + s_new(k)^2 + c`` for a role the verification solves from other files (its
+new error taken as large as the old one's) and ``s^2 = s_old^2 - c + s_new(k)^2`` for one it
+shares with the old result (the same files by sha256: the same error in both, which cancels;
+floored at ``s_new(k)^2``), as verify's comparison then finds (:mod:`~casadi_calib.verify.
+compare`): :func:`old_sigmas` folds ``c`` into the old side.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from casadi_calib.problem_file.verify_keys import Tolerance
 from casadi_calib.verify.compare import SIGMAS
+from casadi_calib.verify.run import recorded_uses_variances
 
 BLOCKS = ("T_ba", "T_et")
 
@@ -68,9 +79,14 @@ def _finite(value: float | None) -> float:
     return math.inf if value is None or not math.isfinite(value) else float(value)
 
 
-def old_sigmas(document: Mapping[str, object]) -> dict[str, float | None]:
-    """``T_ba.x`` ... ``T_et.rz`` 1-sigma of an old result.json's estimates."""
+def old_sigmas(document: Mapping[str, Any], used: Collection[str] = (),
+               shared: Collection[str] = ()) -> dict[str, float | None]:
+    """``T_ba.x`` ... ``T_et.rz`` 1-sigma of an old result.json's estimates, with the error of
+    each role of the verification's ``used`` problems folded in (module doc): its recorded
+    variance (``uses_variances``) added, or taken off for a role in ``shared`` (solved from
+    the old result's files)."""
     estimates = document.get("estimates", {})
+    recorded = recorded_uses_variances(document)
     out: dict[str, float | None] = {}
     if isinstance(estimates, Mapping):
         for block in BLOCKS:
@@ -78,6 +94,12 @@ def old_sigmas(document: Mapping[str, object]) -> dict[str, float | None]:
             if isinstance(entry, Mapping) and isinstance(entry.get("std"), Mapping):
                 for c, s in entry["std"].items():
                     out[f"{block}.{c}"] = s
+    for role in used:
+        sign = -1.0 if role in shared else 1.0
+        for label, c in recorded.get(role, {}).items():
+            s = out.get(label)
+            if isinstance(s, (int, float)) and math.isfinite(s):
+                out[label] = math.sqrt(max(s * s + sign * c, 0.0))
     return out
 
 

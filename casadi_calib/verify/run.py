@@ -23,8 +23,9 @@
 from __future__ import annotations
 
 import json
+import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -244,11 +245,8 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     tolerance = spec.verify.tolerance
     names = kind.verified_in(old.estimates, new_estimates)
     roles = shared_uses(spec, old)
-    parts = kind.shared_variances(solved, uses)
-    common: dict[str, float] = {}
-    for role in roles:
-        for label, variance in parts.get(role, {}).items():
-            common[label] = common.get(label, 0.0) + variance
+    parts = solved.uses_variances
+    common = shared_variances(roles, recorded_uses_variances(old.document), parts)
     changes = compare(names, old.estimates, new_estimates, tolerance, common)
     # an estimate of one result only (a marker of the cluster added or taken off) is named
     alone = [f"{n}: in the {'old' if n in old.estimates else 'new'} result only, not compared"
@@ -257,10 +255,42 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     v = Verification(spec, old, solved, tolerance, changes,
                      None if evaluation is None else dict(evaluation), notes=alone,
                      shared_inputs=shared_inputs(spec, old),
-                     shared_uses={role: role in parts for role in roles})
+                     shared_uses={role: bool(parts.get(role)) for role in roles})
     decide(v)
     v.time_s = time.perf_counter() - started
     return v
+
+
+def recorded_uses_variances(document: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """A result.json's ``uses_variances`` (per role and component label, a variance), what of
+    it is readable: empty for a result written before it was recorded."""
+    recorded = document.get("uses_variances")
+    out: dict[str, dict[str, float]] = {}
+    if isinstance(recorded, Mapping):
+        for role, parts in recorded.items():
+            if isinstance(parts, Mapping):
+                out[str(role)] = {str(k): float(v) for k, v in parts.items()
+                                  if isinstance(v, (int, float)) and not isinstance(v, bool)
+                                  and math.isfinite(v) and v >= 0}
+    return out
+
+
+def shared_variances(roles: Sequence[str], old: Mapping[str, Mapping[str, float]],
+                     new: Mapping[str, Mapping[str, float]]) -> dict[str, tuple[float, float]]:
+    """Per component label, the variances ``(c_old, c_new)`` of the error the shared
+    ``roles`` put in the old and the new estimates (summed over the roles): the new result's
+    own (``new``, :attr:`Solved.uses_variances`), the old result's recorded one (``old``,
+    its result.json's ``uses_variances``), or the new one for both when the old result did
+    not record it. A role the new kind gives no variance for adds nothing (independent)."""
+    out: dict[str, tuple[float, float]] = {}
+    for role in roles:
+        mine = new.get(role, {})
+        theirs = old.get(role, {})
+        for label, c_new in mine.items():
+            c_old = theirs.get(label, c_new) if theirs else c_new
+            before = out.get(label, (0.0, 0.0))
+            out[label] = (before[0] + c_old, before[1] + c_new)
+    return out
 
 
 def _load(path: Path) -> ProblemSpec:

@@ -224,15 +224,15 @@ def test_a_transform_s_translation_and_rotation_are_its_norms() -> None:
 
 def test_an_error_both_results_carry_is_left_out_of_the_combined_sigma() -> None:
     """``common`` (per label, the variance both results carry, e.g. one base zero pose's in
-    T_ba): ``s = sqrt(max(s_old^2 - c, 0) + max(s_new^2 - c, 0))`` per component (by hand),
-    a ``c`` above a result's own variance floored at 0 for that result; a component without
-    ``c`` as before; the translation row's ``s_u`` from the components' new ``s`` and its
-    ``common`` ``sum_k u_k^2 c_k``."""
+    T_ba, the same in both here): ``s = sqrt(max(s_old^2 - c, 0) + max(s_new^2 - c, 0))``
+    per component (by hand), a ``c`` above a result's own variance floored at 0 for that
+    result; a component without ``c`` as before; the translation row's ``s_u`` from the
+    components' new ``s`` and its ``common`` ``sum_k u_k^2 c_k``."""
     old = _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
                 {"x": 2e-4, "y": 2e-4, "z": 1e-4, "rx": 1e-4, "ry": 1e-4, "rz": 3e-4})
     new = _pose([3e-4, 4e-4, 0.0], [0.0, 0.0, 1e-4],
                 {"x": 2e-4, "y": 1e-4, "z": 1e-4, "rx": 1e-4, "ry": 1e-4, "rz": 4e-4})
-    common = {"T.x": 3e-8, "T.y": 2e-8, "T.rz": 5e-8}
+    common = {"T.x": (3e-8, 3e-8), "T.y": (2e-8, 2e-8), "T.rz": (5e-8, 5e-8)}
     got = {c.label: c for c in compare(["T"], {"T": old}, {"T": new}, TOL, common)}
     assert got["T.x"].sigma == pytest.approx(math.sqrt(2 * (4e-8 - 3e-8)), rel=1e-12)
     assert got["T.y"].sigma == pytest.approx(math.sqrt((4e-8 - 2e-8) + 0.0), rel=1e-12)
@@ -250,6 +250,24 @@ def test_an_error_both_results_carry_is_left_out_of_the_combined_sigma() -> None
     assert t.common == pytest.approx(u[0] ** 2 * 3e-8 + u[1] ** 2 * 2e-8, rel=1e-9)
     plain = {c.label: c for c in compare(["T"], {"T": old}, {"T": new}, TOL)}
     assert plain["T.x"].sigma == pytest.approx(math.hypot(2e-4, 2e-4), rel=1e-12)
+
+
+def test_an_error_seen_through_two_gains_cancels_up_to_their_covariance() -> None:
+    """The old result carries ``a e`` and the new one ``b e`` of one error ``e`` (variance 1),
+    each with an independent part of variance ``u_old``, ``u_new``: their difference's
+    variance is ``u_old + u_new + (a - b)^2`` (by hand), which ``compare`` gets from the
+    results' variances ``u + a^2``, ``u + b^2`` and the shared ``(a^2, b^2)``; its
+    ``common`` is the covariance ``a b``."""
+    a, b, u_old, u_new = 1.5e-4, 1.2e-4, 1e-8, 4e-8
+    old = _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {c: 1e-4 for c in SE3})
+    new = _pose([1e-4, 0.0, 0.0], [0.0, 0.0, 0.0], {c: 1e-4 for c in SE3})
+    old["std"]["x"], new["std"]["x"] = math.sqrt(u_old + a * a), math.sqrt(u_new + b * b)
+    got = {c.label: c for c in compare(["T"], {"T": old}, {"T": new}, TOL,
+                                       {"T.x": (a * a, b * b)})}
+    assert got["T.x"].sigma == pytest.approx(math.sqrt(u_old + u_new + (a - b) ** 2),
+                                             rel=1e-12)
+    assert got["T.x"].common == pytest.approx(a * b, rel=1e-12)
+    assert got["T.y"].sigma == pytest.approx(math.hypot(1e-4, 1e-4), rel=1e-12)
 
 
 def test_missing_estimates_and_undetermined_components_keep_what_is_known() -> None:

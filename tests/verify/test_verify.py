@@ -113,8 +113,10 @@ def test_a_base_solved_from_the_old_recordings_leaves_its_error_out(
     change. Its variance (the change's ``common``) is the base's own zero-pose variance seen
     through T_ba: for rz, the base's zero-pose rz variance from its result.json (the yaw
     turns T_ba's rz one to one; the tilt between the frames, a few mrad, and the known base
-    height change it by far less than 1 %); the combined sigma is ``sqrt(s_old^2 - c +
-    s_new^2 - c)``; T_et carries none of it."""
+    height change it by far less than 1 %), in the old result (its result.json's
+    ``uses_variances``) and in the new (the change's ``common``, ``sqrt(c_old c_new)``);
+    the combined sigma is ``sqrt(s_old^2 - c_old + s_new^2 - c_new + (sqrt(c_old) -
+    sqrt(c_new))^2)``; T_et carries none of it."""
     arm = lab["same"] / "arm_shared_base.toml"
     arm.write_text((lab["same"] / "arm.toml").read_text().replace(
         'base = "base.toml"', f'base = "{lab["old"] / "base.toml"}"'))
@@ -126,17 +128,25 @@ def test_a_base_solved_from_the_old_recordings_leaves_its_error_out(
     assert any(n.startswith("[uses] base (base.toml) was solved from the same files as the "
                             "old result's: its error") for n in doc["notes"])
     base = json.loads((lab["results"] / "base" / "result.json").read_text())
+    recorded = json.loads((lab["results"] / "arm" / "result.json").read_text())
+    c_old = recorded["uses_variances"]["base"]
     changes = {c["estimate"] + "." + c["component"]: c for c in doc["changes"]}
-    assert changes["T_ba.rz"]["common"] == pytest.approx(
-        base["estimates"]["zero_pose"]["std"]["rz"] ** 2, rel=0.01)
+    zero_rz = base["estimates"]["zero_pose"]["std"]["rz"] ** 2
+    assert c_old["T_ba.rz"] == pytest.approx(zero_rz, rel=0.01)
+    assert changes["T_ba.rz"]["common"] == pytest.approx(zero_rz, rel=0.01)
     for label, c in changes.items():
         if c["sigma"] is None or c["component"] not in ("x", "y", "z", "rx", "ry", "rz"):
             continue
-        expected = math.sqrt(max(c["sigma_old"] ** 2 - c["common"], 0.0)
-                             + max(c["sigma_new"] ** 2 - c["common"], 0.0))
-        assert c["sigma"] == pytest.approx(expected, rel=1e-12)
         if label.startswith("T_et"):  # none of it: the fit's gain P H E is 0 there
             assert c["common"] <= 1e-12 * c["sigma_new"] ** 2
+            assert c_old[label] <= 1e-12 * c["sigma_old"] ** 2
+            continue
+        co = c_old[label]
+        cn = c["common"] ** 2 / co  # the new result's, from their covariance sqrt(co cn)
+        expected = math.sqrt(max(c["sigma_old"] ** 2 - co, 0.0)
+                             + max(c["sigma_new"] ** 2 - cn, 0.0)
+                             + (math.sqrt(co) - math.sqrt(cn)) ** 2)
+        assert c["sigma"] == pytest.approx(expected, rel=1e-9)
 
 
 def test_a_remounted_tool_drifts_naming_T_et(lab: dict[str, Path], capsys: Any) -> None:
@@ -291,6 +301,50 @@ def test_plan_verify_writes_the_fewest_poses(tmp_path: Path, capsys: Any) -> Non
         if label.startswith(("T_ba", "T_et")):
             limit = 0.25 if entry["unit"] == "mm" else 0.1
             assert 3 * math.sqrt(2) * entry["value"] <= limit + 1e-9, label
+
+
+def test_plan_verify_folds_in_the_old_result_s_base_error(
+        lab: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: Any) -> None:
+    """``plan --verify --against``: the planned arm sigmas leave out the base's zero-pose
+    error, which the old result recorded (result.json's ``uses_variances``, ``c``). A plan
+    that uses the old base's files (the same sha256) cancels it, ``s_old^2 - c``; one that
+    uses a base solved from other recordings adds a new one as large, ``s_old^2 + c`` (the
+    old result's numbers, by hand)."""
+    import casadi_calib.cli as cli
+
+    seen: list[dict[str, Any]] = []
+    real = cli.fewest_poses
+
+    def spy(*args: Any) -> Any:
+        seen.append(dict(args[4]))
+        return real(*args)
+
+    monkeypatch.setattr(cli, "fewest_poses", spy)
+    for name, base in (("shared", lab["old"] / "base.toml"), ("apart", lab["same"] / "base.toml")):
+        path = tmp_path / f"plan_{name}.toml"
+        path.write_text(f'kind = "arm"\n[uses]\nbase = "{base}"\n[robot]\n'
+                        'urdf = "bundled:mobile_ur10"\n[noise]\nsigma_position = 0.0003\n'
+                        "sigma_rotation = 0.001\n[verify]\ntolerance = { position_mm = 50, "
+                        "rotation_deg = 5 }\n[plan]\nposes = 2\n"
+                        "home = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]\nspan = 0.5\n"
+                        "candidates = 40\n")
+        assert main(["plan", str(path), "--out", str(tmp_path / name), "--verify",
+                     "--against", str(lab["results"] / "arm")]) == 0
+    capsys.readouterr()
+    old = json.loads((lab["results"] / "arm" / "result.json").read_text())
+    c = old["uses_variances"]["base"]
+    shared, apart = seen[0], seen[-1]
+    for block in ("T_ba", "T_et"):
+        for comp, s in old["estimates"][block]["std"].items():
+            label = f"{block}.{comp}"
+            assert shared[label] == pytest.approx(math.sqrt(max(s * s - c[label], 0.0)),
+                                                  rel=1e-12, abs=1e-15)
+            assert apart[label] == pytest.approx(math.sqrt(s * s + c[label]), rel=1e-12)
+    # c is the base's zero-pose variance seen through T_ba (rz: its own, one to one)
+    base = json.loads((lab["results"] / "base" / "result.json").read_text())
+    assert c["T_ba.rz"] == pytest.approx(base["estimates"]["zero_pose"]["std"]["rz"] ** 2,
+                                         rel=0.01)
 
 
 def test_an_old_unmodelled_error_counts_and_an_unwritable_out_loses_no_verdict(

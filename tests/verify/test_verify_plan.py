@@ -61,6 +61,34 @@ def test_the_old_sigmas_of_a_result_json() -> None:
     assert old_sigmas({"estimates": {"T_ba": []}}) == {}
 
 
+def test_a_used_problem_s_recorded_error_is_added_or_cancelled() -> None:
+    """result.json's ``uses_variances`` (base: ``c``): a verification that uses a base solved
+    from other files carries a new zero-pose error, taken as large as the old one's
+    (``s_old^2 + c``, by hand); one that shares the old base's files cancels it (``s_old^2 -
+    c``, floored at 0); a role the verification does not use, or an undetermined sigma,
+    changes nothing."""
+    document = {"estimates": {"T_ba": {"std": {"x": 3e-4, "rz": 2e-4, "ry": None}},
+                              "T_et": {"std": {"y": 1e-4}}},
+                "uses_variances": {"base": {"T_ba.x": 8e-8, "T_ba.rz": 9e-8,
+                                            "T_ba.ry": 1e-8, "T_et.y": 0.0}}}
+    assert old_sigmas(document) == old_sigmas(document, ["other"]) == {
+        "T_ba.x": 3e-4, "T_ba.rz": 2e-4, "T_ba.ry": None, "T_et.y": 1e-4}
+    apart = old_sigmas(document, ["base"])
+    assert apart["T_ba.x"] == pytest.approx(math.sqrt(9e-8 + 8e-8), rel=1e-12)
+    assert apart["T_ba.rz"] == pytest.approx(math.sqrt(4e-8 + 9e-8), rel=1e-12)
+    assert (apart["T_ba.ry"], apart["T_et.y"]) == (None, 1e-4)
+    shared = old_sigmas(document, ["base"], ["base"])
+    assert shared["T_ba.x"] == pytest.approx(math.sqrt(9e-8 - 8e-8), rel=1e-12)
+    assert shared["T_ba.rz"] == 0.0 and shared["T_et.y"] == 1e-4
+    # s_new(k) = 0.36 mm / sqrt(k) in x: shared, 9 (1e-8 + 0.36^2 / k 1e-6) <= 0.5^2 1e-6
+    # from k = 8 (2.62e-8 <= 2.78e-8; k = 7: 2.85e-8); apart, 1.7e-7 alone is over it
+    curve = {k: np.array([3.6e-4 / math.sqrt(k), 1e-4, 1e-4 / math.sqrt(k)])
+             for k in range(1, 30)}
+    labels, units = ("T_ba.x", "T_ba.rz", "T_et.y"), ("m", "rad", "m")
+    fewest = [fewest_poses(labels, units, curve, TOL, o).poses for o in (shared, apart)]
+    assert fewest == [8, None]
+
+
 def test_the_table_in_mm_and_deg_marks_the_fewest() -> None:
     v = fewest_poses(LABELS, UNITS, CURVE, TOL)
     lines = describe(v).split("\n")
