@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree
@@ -107,7 +108,7 @@ def test_the_old_recording_under_its_own_calibration_gives_its_residuals(
 
 
 def test_a_base_solved_from_the_old_recordings_leaves_its_error_out(
-        lab: dict[str, Path], capsys: Any) -> None:
+        lab: dict[str, Path], tmp_path: Path, capsys: Any) -> None:
     """The same robot's new arm recording with the old lab's base recordings (``[uses] base``
     the old base.toml): both results carry one zero-pose error, which cancels in T_ba's
     change. Its variance (the change's ``common``) is the base's own zero-pose variance seen
@@ -147,6 +148,22 @@ def test_a_base_solved_from_the_old_recordings_leaves_its_error_out(
                              + max(c["sigma_new"] ** 2 - cn, 0.0)
                              + (math.sqrt(co) - math.sqrt(cn)) ** 2)
         assert c["sigma"] == pytest.approx(expected, rel=1e-9)
+    # the old result's own record is what is used: 1.21 times it makes each covariance
+    # sqrt(c_old c_new) 1.1 times as large, and takes twice the increase off s^2
+    edited = tmp_path / "arm"
+    shutil.copytree(lab["results"] / "arm", edited)
+    recorded["uses_variances"]["base"] = {k: 1.21 * v for k, v in c_old.items()}
+    (edited / "result.json").write_text(json.dumps(recorded))
+    assert main(["verify", str(arm), "--against", str(edited), "--out",
+                 str(tmp_path / "edited")]) == 0
+    capsys.readouterr()
+    again = {c["estimate"] + "." + c["component"]: c for c in json.loads(
+        (tmp_path / "edited" / "verify.json").read_text())["changes"]}
+    for label in ("T_ba.x", "T_ba.y", "T_ba.rz"):
+        one, two = changes[label], again[label]
+        assert two["common"] == pytest.approx(1.1 * one["common"], rel=1e-9)
+        assert two["sigma"] ** 2 == pytest.approx(
+            one["sigma"] ** 2 - 2 * (two["common"] - one["common"]), rel=1e-9)
 
 
 def test_a_remounted_tool_drifts_naming_T_et(lab: dict[str, Path], capsys: Any) -> None:
@@ -351,7 +368,6 @@ def test_an_old_unmodelled_error_counts_and_an_unwritable_out_loses_no_verdict(
         lab: dict[str, Path], tmp_path: Path, capsys: Any) -> None:
     # an old result with an unmodelled error of 1 mm / 0.1 deg per sample (result.json's
     # solves.arm.model_error, as the arm writes it when it estimates one)
-    import shutil
 
     old = tmp_path / "arm"
     shutil.copytree(lab["results"] / "arm", old)
