@@ -219,7 +219,8 @@ def test_a_transform_s_translation_and_rotation_are_its_norms() -> None:
     # one determined translation component: no translation row
     one = _pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
                 {"x": 1e-4, "y": None, "z": None, "rx": 1e-4, "ry": 1e-4, "rz": 1e-4})
-    assert "T.translation" not in {c.label for c in compare(["T"], {"T": one}, {"T": one}, TOL)}
+    labels = {c.label for c in compare(["T"], {"T": one}, {"T": one}, TOL)}
+    assert "T.translation" not in labels and "T.rotation" in labels  # the rotation's still
 
 
 def test_an_error_both_results_carry_is_left_out_of_the_combined_sigma() -> None:
@@ -280,7 +281,11 @@ def test_missing_estimates_and_undetermined_components_keep_what_is_known() -> N
     a, b = got["v.a"], got["v.b"]
     assert (a.old, a.new, a.sigma_old, a.sigma_new, a.sigma) == (1.0, 1.5, None, 0.2, None)
     assert (b.old, b.new, b.sigma_old, b.sigma_new, b.sigma) == (2.0, 2.5, 0.1, None, None)
-    assert a.change == 0.5 and not a.moved and a.too_weak
+    assert a.change == 0.5 and a.moved is False and a.too_weak  # verify.json's false
+    # a vector whose std is one number, not per component: no component's sigma is known
+    whole = {"v": {"value": {"a": 1.0}, "std": 0.1, "unit": "m"}}
+    (c,) = compare(["v"], whole, new, TOL)
+    assert (c.sigma_old, c.sigma_new, c.sigma) == (None, 0.2, None)
     own = _change(unit="1", change=0.25, sigma=0.5, tolerance=0.0, threshold=1.5,
                   detectable=1.5).as_dict()
     assert own["shown_unit"] == "1"
