@@ -1,21 +1,27 @@
-"""engine/chi2: the wrappers of scipy's quantiles against hand values (closed forms of the
+"""engine/chi2: the quantiles against hand values (closed forms of the
 chi-square and F distributions with 1, 2 or an even number of degrees of freedom, the normal
 distribution through math.erfc), their limits (infinite and very large dof) and their refusal
-of what has no quantile (dof 0, probabilities 0 and 1)."""
+of what has no quantile (dof 0, probabilities 0 and 1); and issue 31's grid against scipy's
+inverses (a test dependency), with the package importing no scipy."""
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
+from scipy import special
 
 from casadi_calib.engine.chi2 import chi2_interval, chi2_quantile, f_quantile, normal_quantile
 from casadi_calib.errors import InputError
 
 P = (1e-6, 5e-4, 0.05, 0.5, 0.95, 1 - 5e-4, 1 - 1e-6)
 REL = 1e-12
-"""scipy's inverses gammaincinv and ndtri are accurate to a few units in the last place (about
-1e-15, scipy 1.10.1 and 1.17.1 alike); 1e-12 leaves room for the hand formulas' rounding."""
+"""The quantiles are accurate to a few units in the last place (about 1e-15, as scipy's
+gammaincinv and ndtri); 1e-12 leaves room for the hand formulas' rounding."""
 REL_F = 1e-9
 """fdtri: 1e-15 in scipy 1.17.1, but the floor's (1.10.1, pyproject.toml) is off by up to 6e-10
 in these cases (F(2, 300) at p = 1 - 1e-6: 2e-10; F(2, 1e6): 6e-10), far below what a 99.9 %
@@ -125,3 +131,98 @@ def test_no_quantile_of_a_certainty() -> None:
     for coverage in (0.0, 1.0):  # 0 would give the median twice, 1 infinite ends
         with pytest.raises(InputError, match=f"coverage must be between 0 and 1, got {coverage}"):
             chi2_interval(3, coverage)
+
+
+# The grid of issue 31 against scipy (a test dependency: an independent implementation, Boost's
+# and Cephes' inverses in C), and the package's own import without it.
+
+GRID_P = (1e-12, 1e-9, 1e-6, 5e-4, 0.01, 0.05, 0.3, 0.5, 0.7, 0.95, 0.99, 1 - 5e-4, 1 - 1e-6,
+          1 - 1e-9)
+GRID_DOF = (0.1, 0.5, 1, 1.5, 2, 3, 5.5, 10, 30, 100, 300, 1000, 3000, 1e4, 1e5, 1e6)
+REL_GRID = 1e-10
+"""Issue 31's bound on the difference from scipy. Measured: 3e-14 (chi-square), 6e-13 (F, dof up
+to 1e4), 4e-11 (F(1e6, 0.1): the continued fraction of I_(1-y)(5e5, 0.05) near 1)."""
+
+
+@pytest.mark.parametrize("p", GRID_P)
+def test_normal_quantile_is_scipys_ndtri(p: float) -> None:
+    """AS241 and scipy's ndtri are both good to a few units in the last place."""
+    assert normal_quantile(p) == pytest.approx(float(special.ndtri(p)), rel=1e-14, abs=1e-300)
+
+
+@pytest.mark.parametrize("k", GRID_DOF)
+def test_chi2_quantile_is_scipys_gammaincinv_on_the_grid(k: float) -> None:
+    for p in GRID_P:
+        expected = 2.0 * float(special.gammaincinv(0.5 * k, p))
+        assert chi2_quantile(p, k) == pytest.approx(expected, rel=REL_GRID), (p, k)
+
+
+def _cornish_fisher(p: float, k: float) -> float:
+    """The chi-square quantile's Cornish-Fisher expansion (Abramowitz & Stegun 26.4.18):
+    ``k + s z + 2/3 (z^2 - 1) + (z^3 - 7z) / (9 s) - (6z^4 + 14z^2 - 32) / (405 k) + (9z^5 +
+    256z^3 - 433z) / (4860 k s)``, ``s = sqrt(2k)``, z the normal quantile; its error relative to
+    the quantile falls as k^-3 (5e-8 at k = 1e3, 4e-11 at 1e4, 3e-14 at 1e5 against scipy), so
+    from k = 1e7 on it is the quantile to rounding."""
+    z = normal_quantile(p)
+    s = math.sqrt(2.0 * k)
+    return (k + s * z + 2 / 3 * (z * z - 1) + (z**3 - 7 * z) / (9 * s)
+            - (6 * z**4 + 14 * z * z - 32) / (405 * k)
+            + (9 * z**5 + 256 * z**3 - 433 * z) / (4860 * k * s))
+
+
+@pytest.mark.parametrize("k", [1e7, 1e8, 1e9])
+def test_chi2_quantile_of_1e7_to_1e9_dof_is_the_cornish_fisher_expansion(k: float) -> None:
+    """Not scipy here: its gammaincinv (and gammainc) lose accuracy past k = 1e6 (8e-6 relative
+    at k = 1e8, p = 1e-6, 1.17.1), the expansion is exact to rounding (1e-13: sums of terms up to
+    1e9 in double precision)."""
+    for p in GRID_P:
+        assert chi2_quantile(p, k) == pytest.approx(_cornish_fisher(p, k), rel=1e-13), (p, k)
+
+
+def test_cornish_fisher_expansion_is_scipys_quantile_where_both_hold() -> None:
+    """The expansion itself, against scipy where scipy is exact (to 1e-14 below k = 1e6): its
+    truncation, 4e-11 at k = 1e4, 3e-14 at k = 1e5."""
+    for k, rel in ((1e4, 1e-10), (1e5, 1e-13)):
+        for p in GRID_P:
+            expected = 2.0 * float(special.gammaincinv(0.5 * k, p))
+            assert _cornish_fisher(p, k) == pytest.approx(expected, rel=rel), (p, k)
+
+
+def _log_beta_density(x: float, a: float, b: float) -> float:
+    return ((a - 1) * math.log(x) + (b - 1) * math.log1p(-x) - math.lgamma(a) - math.lgamma(b)
+            + math.lgamma(a + b))
+
+
+@pytest.mark.parametrize("d1", GRID_DOF)
+def test_f_quantile_is_scipys_fdtri_on_the_grid(d1: float) -> None:
+    """Every pair (d1, d2) of the grid at every p. Where scipy's own fdtri is off by more than
+    the bound (up to 6e-10 in scipy 1.10.1: note on REL_F), the quantile f is checked by the
+    forward function instead: the relative error of f implied by ``I_x(d1/2, d2/2) - p``
+    (scipy's betainc; for the upper tail ``I_(1-x)(d2/2, d1/2)``), ``(I_x - p) / (density(x) x
+    (1-x))`` with ``x = d1 f / (d1 f + d2)`` (``d log f / dx = 1 / (x (1-x))``)."""
+    for d2 in GRID_DOF:
+        a, b = 0.5 * d1, 0.5 * d2
+        for p in GRID_P:
+            f = f_quantile(p, d1, d2)
+            expected = float(special.fdtri(d1, d2, p))
+            if abs(f - expected) <= REL_GRID * expected:
+                continue
+            x, y = d1 * f / (d1 * f + d2), d2 / (d1 * f + d2)
+            if p < 0.5:
+                miss = float(special.betainc(a, b, x)) - p
+            else:
+                miss = (1.0 - p) - float(special.betainc(b, a, y))
+            implied = abs(miss) / math.exp(_log_beta_density(x, a, b) + math.log(x) + math.log(y))
+            assert implied <= REL_GRID, (p, d1, d2, f, expected)
+
+
+def test_the_package_and_its_quantiles_do_not_import_scipy() -> None:
+    """Issue 31: importing scipy.special costs 0.2 s of the command's start-up."""
+    code = ("import casadi_calib.cli, sys; from casadi_calib.engine.chi2 import chi2_quantile, "
+            "f_quantile, normal_quantile; chi2_quantile(0.5, 3); f_quantile(0.9, 3, 7); "
+            "normal_quantile(0.9); print('scipy' in sys.modules)")
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60, env=env, cwd=root)
+    assert run.stdout.strip() == "False"
