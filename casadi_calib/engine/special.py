@@ -59,14 +59,14 @@ BETA_QUADRATURE_FROM = 40.0
 
 
 def log1pmx(u: float) -> float:
-    """``log(1 + u) - u`` (u > -1) without the cancellation of the two terms near 0: with
-    ``s = u / (2 + u)``, ``log(1 + u) = 2 atanh(s)`` and ``u - 2s = s u``, so the value is
-    ``-s u + 2 s^3 (1/3 + s^2/5 + s^4/7 + ...)`` (|u| <= 0.4: s^2 < 0.03, 9 terms)."""
-    if -0.3 < u < 0.4:
+    """``log(1 + u) - u`` (u > -1) without the cancellation of the two terms near 0: for |u| <
+    0.05, with ``s = u / (2 + u)``, ``log(1 + u) = 2 atanh(s)`` and ``u - 2s = s u``, so the
+    value is ``-s u + 2 s^3 (1/3 + s^2/5 + s^4/7 + ...)`` (s^2 < 7e-4: 5 terms); beyond,
+    ``math.log1p(u) - u`` loses at most a factor 40 (below 5e-15 relative)."""
+    if -0.05 < u < 0.05:
         s = u / (2.0 + u)
         s2 = s * s
-        series = (1 / 3 + s2 * (1 / 5 + s2 * (1 / 7 + s2 * (1 / 9 + s2 * (
-            1 / 11 + s2 * (1 / 13 + s2 * (1 / 15 + s2 * (1 / 17 + s2 * (1 / 19)))))))))
+        series = 1 / 3 + s2 * (1 / 5 + s2 * (1 / 7 + s2 * (1 / 9 + s2 / 11)))
         return -s * u + 2.0 * s * s2 * series
     return math.log1p(u) - u
 
@@ -262,8 +262,10 @@ def _beta_quadrature(a: float, b: float, x: float) -> float:
     total = 0.0
     for y, w in zip(_GL_NODES, _GL_WEIGHTS, strict=True):
         t = x + h * y
-        if 0.0 < t < 1.0:
-            total += w * math.exp(_beta_exponent(a, b, t)) / (t * (1.0 - t))
+        if not 0.0 < t < 1.0:
+            continue
+        e = _beta_exponent(a, b, t)
+        total += w * math.exp(e) / (t * (1.0 - t))
     return abs(h) * total * math.sqrt(a * b / (2.0 * math.pi * n)) * math.exp(
         log_gamma_correction(n) - log_gamma_correction(a) - log_gamma_correction(b))
 
