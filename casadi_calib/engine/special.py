@@ -248,6 +248,23 @@ def _beta_fraction(a: float, b: float, x: float) -> float:
     return h
 
 
+def _beta_series(a: float, b: float, x: float) -> float:
+    """``F(a+b, 1; a+1; x) = sum_n (a+b)_n / (a+1)_n x^n``, with ``I_x(a, b) = x^a (1-x)^b F /
+    (a B(a, b))`` (DLMF 8.17.8): positive terms, about ``(a+b) x + 8 sqrt((a+b) x) + 40`` of
+    them; where x is past (a+1)/(a+b+2) but (a+b) x is small, far cheaper than the continued
+    fraction of I_(1-x)(b, a) (hundreds of terms, and its value cancels to 4e-11 for a < 1,
+    b = 1e5)."""
+    term = total = 1.0
+    n = 0.0
+    for _ in range(_MAX_TERMS):
+        term *= x * (a + b + n) / (a + 1.0 + n)
+        total += term
+        n += 1.0
+        if term < total * _EPS and x * (a + b + n) < a + 1.0 + n:
+            break
+    return total
+
+
 def _beta_quadrature(a: float, b: float, x: float) -> float:
     """The tail of Beta(a, b) beyond x away from the mean, by 24-point Gauss-Legendre (module
     docstring; NR 3rd ed. ``betaiapprox``); positive."""
@@ -281,5 +298,9 @@ def beta_tails(a: float, b: float, x: float) -> tuple[float, float, float]:
     if x < (a + 1.0) / (a + b + 2.0):
         lower = prefix * _beta_fraction(a, b, x) / a
         return lower, 1.0 - lower, density
+    if (a + b) * x < 200.0 and x < 0.5:
+        lower = prefix * _beta_series(a, b, x) / a
+        if lower < 0.999:  # else the upper tail, below 1e-3, by its own fraction
+            return lower, 1.0 - lower, density
     upper = prefix * _beta_fraction(b, a, 1.0 - x) / b
     return 1.0 - upper, upper, density
