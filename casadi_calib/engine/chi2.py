@@ -10,22 +10,30 @@ instead of a NaN) and compute what ``scipy.stats`` computes:
 - ``f.ppf(p, d1, d2) = d2 x / (d1 (1 - x))``, ``x = I^-1_p(d1/2, d2/2)`` the inverse of the
   regularized incomplete beta function; solved for ``1 - x = I^-1_(1-p)(d2/2, d1/2)`` instead
   where x passes 1/2, so that ``1 - x`` keeps its relative accuracy.
-The inverses by Halley's method (NR 3rd ed., 2007, ``Gamma::invgammp``, ``Beta::invbetai``) on
-the logarithm of the tail that p or 1 - p is on, ``g(x) = log T(x) - log t``: with
-``g' = +-density / T`` and ``g''/g' = (log density)' - g'``, the step is ``-(g/g') / (1 - g
-g''/(2 g'^2))``, kept inside the bracket that the signs of g so far give (bisection, geometric
-for the gamma's half-line, where a Halley step leaves it). Starts: Wilson-Hilferty ``a (1 -
-1/(9a) + z/(3 sqrt a))^3`` (z the normal quantile), raised to the lower-tail bound ``(p
-Gamma(a+1))^(1/a)``; the beta's of NR (Abramowitz & Stegun 26.5.22). The tails and densities
-come from engine/special.py (series, Lentz's continued fractions, Gauss-Legendre quadrature
-for large shapes).
+The inverses by Halley's method (NR 3rd ed., 2007, ``Gamma::invgammp``, ``Beta::invbetai``) in
+``u = log x`` on the logarithm of the tail that p or 1 - p is on, ``g = log T(x) - log t``:
+with ``dg/du = +-x density / T`` and ``d2g/du2 / (dg/du) = 1 + x ((log density)' - g')``, the
+step is ``-(g/g_u) / (1 - g g_uu / (2 g_u^2))`` (exact in one step for a power-law tail), kept
+inside the bracket that the signs of g so far give (bisected, in log x, where a step leaves
+it); it stops after a step below ``1e-6 / n^(1/3)`` (n the sum of the shapes: the error left
+is cubic). Starts: Wilson-Hilferty ``a (1 - 1/(9a) + z/(3 sqrt a))^3`` (z the normal
+quantile), raised to the lower-tail bound ``(p Gamma(a+1))^(1/a)``; for the beta NR's
+(Abramowitz & Stegun 26.5.22, the power laws of both tails for shapes below 1), or for one
+shape ten times the other (and >= 10) the gamma limit ``-(b + (a-1)/2) log(1 - x) ~ Gamma(a)``.
+Two to three evaluations of the tails each. The tails and densities come from
+engine/special.py (series, Lentz's continued fractions, Gauss-Legendre quadrature for shapes
+above 40).
 
-Measured (tests/engine/test_chi2.py, a grid of p from 1e-12 to 1 - 1e-9 and dof from 0.1 to
-1e6, chi-square to 1e9): within 1e-10 relative of scipy 1.17.1's ``gammaincinv``, ``fdtri`` and
-``ndtri`` (the largest differences: see the tests); a call about 5-20 us (dof up to 1e4) and
-at most about 60 us, against scipy's 1-3 us. Not scipy: importing ``scipy.special`` costs
-0.20 s of the command's start-up (it imports scipy._lib.array_api_compat, numpy.f2py,
-numpy.testing), a tenth of a second more than the 100 or so quantiles a solve asks for.
+Measured against scipy 1.17.1 (tests/engine/test_chi2.py: p from 1e-12 to 1 - 1e-9, dof from
+0.1 to 1e6, every pair for F): ``ndtri`` to 4e-16 relative, ``2 gammaincinv(k/2, p)`` to 3e-14,
+``fdtri`` to 6e-13 (dof up to 1e4) and 1e-11 (F(10, 1e6)); for 1e7 to 1e9 dof, where scipy's
+gammaincinv is off by up to 8e-6, the Cornish-Fisher expansion to 4e-16. A call (timeit, the
+2-core machine at load 3; scipy's 1-2 us): the normal quantile 0.5 us; chi-square 6-9 us for
+k <= 80, 17 us for k in 100..1e4 (median; at most 36 us); F 8 us (both dof <= 80), 14 us (one
+<= 80, the other up to 1e4), 33 us (both in 100..1e4), at most 120 us (dof 1e5, 1e6). Not
+scipy: importing ``scipy.special`` at the first quantile cost the command 0.20 s (it imports
+scipy._lib.array_api_compat, numpy.f2py, numpy.testing), against about 2 ms for the hundred
+or so quantiles a solve asks for.
 
 The F distribution's limits: ``F(d1, inf) = chi-square(d1) / d1`` (a variance known exactly)
 and ``F(inf, d2) = d2 / chi-square(d2)``.

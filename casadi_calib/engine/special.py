@@ -12,16 +12,17 @@ Methods (Numerical Recipes, 3rd ed., 2007, sections 6.2 and 6.4; Temme, "Special
   from the mean, no cancellation) once the shapes pass 10; below, by ``math.lgamma`` directly.
 - Small and moderate shapes: the series ``P = x^a e^-x / Gamma(a + 1) sum_n x^n / ((a+1)...(a+n))``
   for ``x < a + 1``, else Lentz's continued fraction for Q; ``I_x(a, b)`` by its continued
-  fraction (NR ``betacf``) on the side where it converges (``x < (a+1)/(a+b+2)``).
+  fraction (NR ``betacf``) on the side where it converges (``x < (a+1)/(a+b+2)``), or past the
+  mean, while ``(a+b) x < 200``, by the series ``F(a+b, 1; a+1; x)`` of positive terms (DLMF
+  8.17.8; the fraction of ``I_(1-x)(b, a)`` takes hundreds of terms there, which cancel).
 - Large shapes (a > 40, or a, b > 40: the series and fractions need about 9 sqrt(a) terms):
   the tail integral itself by 24-point Gauss-Legendre quadrature from x to 11.5 standard
   deviations past the mean or 10 past x, whichever is farther (8 and 7.5 on the gamma's light
   lower side), the integrand in the same log1pmx form (NR ``gammpapprox``, ``betaiapprox``,
   which take 18 points and spans of 5-6 standard deviations past x: 1e-9 from the truncation
   alone at a = 40, and 3e-10 from the rule at a = 1e4).
-Measured against scipy (tests/engine/test_special.py, mpmath for a few): the smaller tail to
-about 1e-13 relative, 1e-12 in the far tails of very large shapes; the continued fraction of
-``I_x(a, b)`` for a below 1 and b of 1e5 or more, near x = 1, to 4e-11 (its terms cancel).
+Measured against scipy (tests/engine/test_special.py; mpmath by hand for a few): the smaller
+tail to about 1e-13 relative, 1e-12 in the far tails (1e-19) of shapes of 1e5 and more.
 """
 
 from __future__ import annotations
