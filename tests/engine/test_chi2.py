@@ -22,10 +22,13 @@ P = (1e-6, 5e-4, 0.05, 0.5, 0.95, 1 - 5e-4, 1 - 1e-6)
 REL = 1e-12
 """The quantiles are accurate to a few units in the last place (about 1e-15, as scipy's
 gammaincinv and ndtri); 1e-12 leaves room for the hand formulas' rounding."""
-REL_F = 1e-9
-"""fdtri: 1e-15 in scipy 1.17.1, but the floor's (1.10.1, pyproject.toml) is off by up to 6e-10
-in these cases (F(2, 300) at p = 1 - 1e-6: 2e-10; F(2, 1e6): 6e-10), far below what a 99.9 %
-range needs."""
+REL_F = 1e-11
+"""The F quantile against its closed forms: 4e-13 measured (the quantile of 2 or 9 dof over a
+few thousand rounding steps of the inverse); 1e-9 while these tests went through scipy, whose
+floor (1.10.1, pyproject.toml) has fdtri off by up to 6e-10 here (F(2, 300) at p = 1 - 1e-6:
+2e-10; F(2, 1e6): 6e-10): that case is now test_f_quantile_is_scipys_fdtri_on_the_grid's."""
+REL_F_EXPANSION = 1e-9
+"""The two-term expansion ``L + L^2 / d2`` of F(2, 1e6): its truncation, below 2e-10 of L."""
 
 
 def _chi2_sf_even(x: float, k: int) -> float:
@@ -100,7 +103,7 @@ def test_f_quantile_with_infinite_noise_dof_is_chi2_over_dof(p: float) -> None:
     expansion: the next term, ``2/3 L^3 / d2^2``, is below 2e-10 of L here)."""
     limit = -math.log1p(-p)
     assert f_quantile(p, 2, math.inf) == pytest.approx(limit, rel=REL)
-    assert f_quantile(p, 2, 1e6) == pytest.approx(limit + limit**2 / 1e6, rel=REL_F)
+    assert f_quantile(p, 2, 1e6) == pytest.approx(limit + limit**2 / 1e6, rel=REL_F_EXPANSION)
     assert f_quantile(p, 7, math.inf) == pytest.approx(chi2_quantile(p, 7) / 7, rel=REL)
     assert f_quantile(p, math.inf, 2) == pytest.approx(-1.0 / math.log(p), rel=REL)
     assert f_quantile(p, math.inf, math.inf) == 1.0
