@@ -25,15 +25,16 @@ engine/special.py (series, Lentz's continued fractions, Gauss-Legendre quadratur
 above 40).
 
 Measured against scipy 1.17.1 (tests/engine/test_chi2.py: p from 1e-12 to 1 - 1e-9, dof from
-0.1 to 1e6, every pair for F): ``ndtri`` to 4e-16 relative, ``2 gammaincinv(k/2, p)`` to 3e-14,
-``fdtri`` to 6e-13 (dof up to 1e4) and 1e-11 (F(10, 1e6)); for 1e7 to 1e9 dof, where scipy's
-gammaincinv is off by up to 8e-6, the Cornish-Fisher expansion to 4e-16. A call (timeit, the
-2-core machine at load 3; scipy's 1-2 us): the normal quantile 0.5 us; chi-square 6-9 us for
-k <= 80, 17 us for k in 100..1e4 (median; at most 36 us); F 8 us (both dof <= 80), 14 us (one
-<= 80, the other up to 1e4), 33 us (both in 100..1e4), at most 120 us (dof 1e5, 1e6). Not
-scipy: importing ``scipy.special`` at the first quantile cost the command 0.20 s (it imports
-scipy._lib.array_api_compat, numpy.f2py, numpy.testing), against about 2 ms for the hundred
-or so quantiles a solve asks for.
+0.1 to 1e6, every pair for F): ``ndtri`` to 4e-16 relative, ``2 gammaincinv(k/2, p)`` to 3e-14
+(k up to 1e5; 5e-12 at k = 1e6, scipy's own error: the Cornish-Fisher expansion meets ours to
+2e-16 there), ``fdtri`` to 6e-13 (dof up to 1e4) and 1e-11 (F(10, 1e6)); for 1e7 to 1e9 dof,
+where scipy's gammaincinv is off by up to 8e-6, the Cornish-Fisher expansion to 4e-16.
+A call (timeit, the 2-core machine at load 3; scipy's 1-2 us): the normal quantile 0.5 us;
+chi-square 6-9 us for k <= 80, 17 us for k in 100..1e4 (median; at most 36 us); F 8 us (both
+dof <= 80), 14 us (one <= 80, the other up to 1e4), 33 us (both in 100..1e4), at most 120 us
+(dof 1e5, 1e6). Not scipy: importing ``scipy.special`` at the first quantile cost the command
+0.20 s (it imports scipy._lib.array_api_compat, numpy.f2py, numpy.testing), against about 2 ms
+for the hundred or so quantiles a solve asks for.
 
 The F distribution's limits: ``F(d1, inf) = chi-square(d1) / d1`` (a variance known exactly)
 and ``F(inf, d2) = d2 / chi-square(d2)``.

@@ -143,8 +143,8 @@ GRID_P = (1e-12, 1e-9, 1e-6, 5e-4, 0.01, 0.05, 0.3, 0.5, 0.7, 0.95, 0.99, 1 - 5e
           1 - 1e-9)
 GRID_DOF = (0.1, 0.5, 1, 1.5, 2, 3, 5.5, 10, 30, 100, 300, 1000, 3000, 1e4, 1e5, 1e6)
 REL_GRID = 1e-10
-"""Issue 31's bound on the difference from scipy. Measured: 3e-14 (chi-square), 6e-13 (F, dof up
-to 1e4), 4e-11 (F(1e6, 0.1): the continued fraction of I_(1-y)(5e5, 0.05) near 1)."""
+"""Issue 31's bound on the difference from scipy. Measured: 3e-14 (chi-square up to 1e5 dof; 5e-12
+at 1e6, scipy's gammaincinv drifting), 6e-13 (F, dof up to 1e4), 1e-11 (F(10, 1e6))."""
 
 
 @pytest.mark.parametrize("p", GRID_P)
