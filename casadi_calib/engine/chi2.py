@@ -210,7 +210,7 @@ def f_quantile(p: float, d1: float, d2: float) -> float:
         return d2 / chi2_quantile(1.0 - p, d2)
     a, b = 0.5 * float(d1), 0.5 * float(d2)
     x, y = _beta_quantile(a, b, float(p))
-    return d2 * x / (d1 * y)
+    return float(d2) * x / (float(d1) * y)
 
 
 def _beta_start(a: float, b: float, p: float) -> tuple[float, float]:
