@@ -146,6 +146,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "engine/__init__": ("tests/engine/test_solve.py",),
     "engine/blas": ("tests/engine/test_blas.py",),
     "engine/chi2": ("tests/engine/test_chi2.py", "tests/engine/test_quality.py"),
+    "engine/special": ("tests/engine/test_special.py", "tests/engine/test_chi2.py"),
     "engine/chunks": ("tests/engine/test_chunks.py", "tests/engine/test_evaluation.py"),
     "engine/native/codegen": ("tests/engine/native/test_codegen_cache.py",
                               "tests/engine/native/test_codegen.py",
