@@ -13,12 +13,19 @@ from __future__ import annotations
 import ast
 import re
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "casadi_calib"
 CONTRIBUTING = ROOT / "CONTRIBUTING.md"
 TABLE_HEADING = "What may import what"
+
+# one worker runs this module (--dist loadgroup): the package's files are parsed and its
+# import graph computed once (:func:`_parsed`, :func:`edges`), not once per test and worker
+pytestmark = pytest.mark.xdist_group("test_layers")
 
 
 @dataclass(frozen=True)
@@ -69,15 +76,26 @@ def _in_functions(tree: ast.Module) -> set[int]:
     return inside
 
 
-def edges(package: Path = PACKAGE) -> list[Edge]:
+@cache
+def _parsed(path: Path) -> tuple[str, ast.Module, set[int]]:
+    """A module's text, its tree and :func:`_in_functions` of it, read once per test process
+    (the files do not change while the tests run; the trees are only read)."""
+    text = path.read_text(encoding="utf-8")
+    tree = ast.parse(text)
+    return text, tree, _in_functions(tree)
+
+
+@cache
+def edges(package: Path = PACKAGE) -> tuple[Edge, ...]:
     """Every run-time import of one module of ``package`` by another (module top and
-    functions)."""
+    functions), computed once per package and test process."""
     known = modules(package)
     top = package.name
-    out = []
+    out: list[Edge] = []
+    seen: set[Edge] = set()
     for name, path in known.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        skip, inside = _type_checking_only(tree), _in_functions(tree)
+        _, tree, inside = _parsed(path)
+        skip = _type_checking_only(tree)
         here = name if path.name == "__init__.py" else name.rpartition(".")[0]
         for node in ast.walk(tree):
             if id(node) in skip:
@@ -99,9 +117,10 @@ def edges(package: Path = PACKAGE) -> list[Edge]:
                     target = target.rpartition(".")[0]
                 edge = Edge(name, target, path.relative_to(package.parent), node.lineno,
                             id(node) in inside)
-                if target != name and edge not in out:
+                if target != name and edge not in seen:
+                    seen.add(edge)
                     out.append(edge)
-    return out
+    return tuple(out)
 
 
 def layers() -> list[list[tuple[str, ...]]]:
@@ -239,10 +258,8 @@ def test_an_import_inside_a_function_says_why_on_its_line() -> None:
     measured start-up cost) says why in a comment on its line. None of the package's own."""
     unexplained = []
     for path in modules().values():
-        text = path.read_text(encoding="utf-8")
+        text, tree, inside = _parsed(path)
         lines = text.splitlines()
-        tree = ast.parse(text)
-        inside = _in_functions(tree)
         for node in ast.walk(tree):
             if (isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) in inside
                     and "#" not in lines[node.lineno - 1]):
