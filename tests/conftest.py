@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import json
 import os
+import shutil
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -95,15 +97,52 @@ def bundled_solved(
 def simulated_layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Every layout of ``simulate/layouts.py`` (``write_layout``: ``NAME.toml``, its bags and
     ``NAME.truth.json``) written once per test run, by one worker, into one folder. Tests read
-    the files and may add their own beside them under names of their own."""
+    the files and may add their own beside them under names of their own.
+
+    Each layout is written into an empty folder of its own first (``layout-parts/NAME``, what
+    ``write_layout(NAME, empty_folder)`` writes: :func:`copy_layout` hands a test a copy of it)
+    and then copied into the shared folder in the order of ``LAYOUTS``, as writing them there
+    one after the other did (the files they share, such as ``panda.urdf``, are the same bytes;
+    the layouts' writers are seeded and write no path)."""
     from casadi_calib.simulate.layouts import LAYOUTS, write_layout
 
     run = _run_folder(tmp_path_factory)
-    out = run / "layouts"
+    out, parts = run / "layouts", run / "layout-parts"
     with _run_lock(run, "layouts"):
         if not (out / "written").is_file():
             out.mkdir(exist_ok=True)
+            problems = {}
             for name in LAYOUTS:
-                write_layout(name, out)
+                problems[name] = write_layout(name, parts / name).name
+                _copy_folder(parts / name, out)
+            (parts / "problems.json").write_text(json.dumps(problems))
             (out / "written").touch()
     return out
+
+
+def _copy_folder(src: Path, dst: Path) -> None:
+    """Every file and folder in ``src`` into ``dst`` (a ROS 2 bag is a folder), replacing
+    what is there of the same name."""
+    for entry in sorted(src.iterdir()):
+        if entry.is_dir():
+            shutil.copytree(entry, dst / entry.name, dirs_exist_ok=True)
+        else:
+            shutil.copy2(entry, dst / entry.name)
+
+
+def copy_layout(layouts: Path, name: str, out: Path) -> Path:
+    """``write_layout(name, out)`` for a test, from :func:`simulated_layouts` (``layouts``, the
+    fixture's value): the same files (a copy of what the layout's writer wrote into an empty
+    folder, once per run), into ``out``; the problem file, as ``write_layout`` returns it."""
+    parts = layouts.parent / "layout-parts"
+    problem = json.loads((parts / "problems.json").read_text())[name]
+    out.mkdir(parents=True, exist_ok=True)
+    _copy_folder(parts / name, out)
+    return out / problem
+
+
+@pytest.fixture(scope="session")
+def copy_simulated_layout(simulated_layouts: Path) -> Callable[[str, Path], Path]:
+    """:func:`copy_layout` of the run's layouts: ``copy_simulated_layout(name, out)`` in place
+    of ``write_layout(name, out)``, the same files without simulating them again."""
+    return functools.partial(copy_layout, simulated_layouts)

@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -668,8 +669,8 @@ def test_the_command_prints_a_warning_as_one_line(monkeypatch: pytest.MonkeyPatc
 
 
 def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
     """Issue 27: a URDF that cannot hold the calibrated transforms (the writer refuses it:
     every such case a problem file can name is now refused by the parser, issue 29, so the
     writer's refusal is planted here): robot_calibrated.urdf and urdf_origins.xml are each a
@@ -678,9 +679,8 @@ def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(
     from casadi_calib import cli
     from casadi_calib.errors import InputError
     from casadi_calib.outputs import urdf as urdf_output
-    from casadi_calib.simulate.layouts import write_layout
 
-    problem = write_layout("tf", tmp_path)
+    problem = copy_simulated_layout("tf", tmp_path)  # write_layout("tf", tmp_path)
     assert cli.main(["check", str(problem)]) == 0
     capsys.readouterr()
     why = "link 'panda_link9' cannot carry T_ba (planted)"
@@ -714,20 +714,19 @@ def test_a_solved_calibration_is_never_lost_to_an_output_it_cannot_write(
 
 
 def test_an_output_the_disk_refuses_is_a_warning_and_exit_5(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
     """An OSError from one writer (a full disk) costs that file only; --json names it."""
     import errno
 
     from casadi_calib import cli
     from casadi_calib.kinds import arm
-    from casadi_calib.simulate.layouts import write_layout
 
     def full(path: Path, statics: Any) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
     monkeypatch.setattr(arm, "write_static_transforms", full)
-    problem = write_layout("snapshot", tmp_path)
+    problem = copy_simulated_layout("snapshot", tmp_path)  # as write_layout writes it
     code = cli.main(["solve", str(problem), "--out", str(tmp_path / "o"), "--json",
                      "--no-report"])
     out = capsys.readouterr()

@@ -13,6 +13,7 @@ import re
 import shutil
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,6 @@ from casadi_calib.errors import collecting
 from casadi_calib.kinds import kind_named
 from casadi_calib.outputs.calibration_files import write_calibration_yaml
 from casadi_calib.pipeline import load_problem
-from casadi_calib.simulate.layouts import write_layout
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -94,18 +94,20 @@ def test_the_compliance_fragment_completes_the_full_example(tmp_path: Path) -> N
     assert spec.robot.payload == (5.0, (0.0, 0.0, 0.08))
 
 
-def test_the_panda_tf_example_runs_as_written(tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
-    write_layout("tf", tmp_path)
+def test_the_panda_tf_example_runs_as_written(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
+    copy_simulated_layout("tf", tmp_path)  # write_layout("tf", tmp_path)
     block = toml_block("A Panda recorded with `rosbag record`")
     assert 'bags = ["tf.bag"]' in block and 'urdf = "panda.urdf"' in block
     doc = solve_as_written(block, tmp_path, capsys)
     assert doc["sampling"]["arm"]["mode"] == "motion"
 
 
-def test_the_marker_example_runs_as_written(tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
-    write_layout("markers", tmp_path)
+def test_the_marker_example_runs_as_written(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
+    copy_simulated_layout("markers", tmp_path)  # write_layout("markers", tmp_path)
     block = toml_block("An arm with one unlabelled marker on its probe")
     assert 'bags = ["markers.bag"]' in block and 'measurement = "point"' in block
     # weak, as the doc says of it: the marker's recording only translates the tool, so
@@ -119,10 +121,11 @@ def test_the_marker_example_runs_as_written(tmp_path: Path,
 
 
 def test_the_snapshot_fragment_completes_the_snapshot_layout(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
     """The fragment is a [data] table: with the layout's own kind and [robot] (read from the
     problem file the layout writes) it solves."""
-    layout = tomllib.loads(write_layout("snapshot", tmp_path).read_text())
+    layout = tomllib.loads(copy_simulated_layout("snapshot", tmp_path).read_text())
     block = toml_block("A snapshot bag (one JointState per pose")
     robot = "".join(f"{k} = {json.dumps(v)}\n" for k, v in layout["robot"].items())
     solve_as_written(f'kind = "{layout["kind"]}"\n' + block + "[robot]\n" + robot, tmp_path,
@@ -156,11 +159,12 @@ def test_the_documented_json_fields_are_what_json_prints(
 
 
 @pytest.mark.slow  # the layout's recording (16k messages) and its two solves: 10-16 s
-def test_the_flange_example_runs_as_written(tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_flange_example_runs_as_written(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        copy_simulated_layout: Callable[[str, Path], Path]) -> None:
     """Robots without a URDF: the example beside the flange layout's recording solves, and
     writes calibration.yaml and the launch files, not the URDF's (as the doc says)."""
-    write_layout("flange", tmp_path)
+    copy_simulated_layout("flange", tmp_path)  # write_layout("flange", tmp_path)
     block = toml_block("## Robots without a URDF at hand")
     assert 'bags = ["flange.bag"]' in block and "urdf" not in block.replace("no urdf", "")
     path = tmp_path / "doc_example.toml"
@@ -237,12 +241,13 @@ def test_the_xacro_example_places_the_calibrated_joints(tmp_path: Path,
         np.testing.assert_allclose(pin.rpy.rpyToMatrix(*rpy), T[:3, :3], rtol=0, atol=1e-12)
 
 
-def test_the_marker_cluster_fragment_is_the_cluster_layouts(tmp_path: Path) -> None:
+def test_the_marker_cluster_fragment_is_the_cluster_layouts(
+        tmp_path: Path, copy_simulated_layout: Callable[[str, Path], Path]) -> None:
     """The cluster's [data] fragment names the topic and markers of the marker_cluster
     layout's recording, and the layout's problem file with those keys reads them as the
     cluster's markers (parsed here; tests/simulate/test_layouts.py solves it)."""
     fragment = tomllib.loads(toml_block("Several markers on the tool (a rigid cluster"))["data"]
-    problem = write_layout("marker_cluster", tmp_path)
+    problem = copy_simulated_layout("marker_cluster", tmp_path)
     own = tomllib.loads(problem.read_text())["data"]
     assert {k: own[k] for k in ("tool_topic", "tool_markers")} == fragment
     spec = load_problem(problem)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,6 @@ from casadi_calib.io.sampling import message_samples
 from casadi_calib.io.streams import PoseStream
 from casadi_calib.outputs.report import build_report
 from casadi_calib.pipeline import load_problem, solve_problem
-from casadi_calib.simulate.layouts import write_layout
 from casadi_calib.simulate.markers import SIGMA_MARKER
 
 # one worker runs this module (--dist loadgroup), with tests/outputs/test_result_json.py's
@@ -161,12 +161,13 @@ def test_markers_only_recording_fits_at_the_marker_noise(layouts: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def cluster(tmp_path_factory: pytest.TempPathFactory,
+            copy_simulated_layout: Callable[[str, Path], Path]) -> Path:
     from casadi_calib.simulate.layouts import T0_NS
     from casadi_calib.simulate.markers import write_marker_cluster
 
     out = tmp_path_factory.mktemp("cluster")
-    write_layout("marker_cluster", out)
+    copy_simulated_layout("marker_cluster", out)  # write_layout("marker_cluster", out)
     # the same robot an hour later, another seed: a separate recording to validate with
     write_marker_cluster(out, seed=1, name="cluster_later", start_ns=T0_NS + 3600 * 10**9)
     return out
