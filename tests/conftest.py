@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import functools
 import json
 import os
 import shutil
@@ -99,25 +98,36 @@ def simulated_layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ``NAME.truth.json``) written once per test run, by one worker, into one folder. Tests read
     the files and may add their own beside them under names of their own.
 
-    Each layout is written into an empty folder of its own first (``layout-parts/NAME``, what
-    ``write_layout(NAME, empty_folder)`` writes: :func:`copy_layout` hands a test a copy of it)
-    and then copied into the shared folder in the order of ``LAYOUTS``, as writing them there
-    one after the other did (the files they share, such as ``panda.urdf``, are the same bytes;
-    the layouts' writers are seeded and write no path)."""
-    from casadi_calib.simulate.layouts import LAYOUTS, write_layout
+    Each layout is the run's :func:`_layout_part` (what ``write_layout(NAME, empty_folder)``
+    writes, also what :func:`copy_simulated_layout` copies), copied into the shared folder in
+    the order of ``LAYOUTS``, as writing them there one after the other did (the files they
+    share, such as ``panda.urdf``, are the same bytes: the writers are seeded and write no
+    path)."""
+    from casadi_calib.simulate.layouts import LAYOUTS
 
     run = _run_folder(tmp_path_factory)
-    out, parts = run / "layouts", run / "layout-parts"
+    out = run / "layouts"
     with _run_lock(run, "layouts"):
         if not (out / "written").is_file():
             out.mkdir(exist_ok=True)
-            problems = {}
             for name in LAYOUTS:
-                problems[name] = write_layout(name, parts / name).name
-                _copy_folder(parts / name, out)
-            (parts / "problems.json").write_text(json.dumps(problems))
+                _copy_folder(_layout_part(run, name)[0], out)
             (out / "written").touch()
     return out
+
+
+def _layout_part(run: Path, name: str) -> tuple[Path, str]:
+    """``write_layout(name, run/layout-parts/name)``, once per test run (the first worker to
+    ask writes it, under a lock of its own): the folder and the problem file's name."""
+    from casadi_calib.simulate.layouts import write_layout
+
+    folder, done = run / "layout-parts" / name, run / "layout-parts" / f"{name}.written"
+    with _run_lock(run, f"layout-{name}"):
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            problem = write_layout(name, folder)
+            done.write_text(problem.name)
+    return folder, done.read_text()
 
 
 def _copy_folder(src: Path, dst: Path) -> None:
@@ -130,19 +140,19 @@ def _copy_folder(src: Path, dst: Path) -> None:
             shutil.copy2(entry, dst / entry.name)
 
 
-def copy_layout(layouts: Path, name: str, out: Path) -> Path:
-    """``write_layout(name, out)`` for a test, from :func:`simulated_layouts` (``layouts``, the
-    fixture's value): the same files (a copy of what the layout's writer wrote into an empty
-    folder, once per run), into ``out``; the problem file, as ``write_layout`` returns it."""
-    parts = layouts.parent / "layout-parts"
-    problem = json.loads((parts / "problems.json").read_text())[name]
-    out.mkdir(parents=True, exist_ok=True)
-    _copy_folder(parts / name, out)
-    return out / problem
-
-
 @pytest.fixture(scope="session")
-def copy_simulated_layout(simulated_layouts: Path) -> Callable[[str, Path], Path]:
-    """:func:`copy_layout` of the run's layouts: ``copy_simulated_layout(name, out)`` in place
-    of ``write_layout(name, out)``, the same files without simulating them again."""
-    return functools.partial(copy_layout, simulated_layouts)
+def copy_simulated_layout(tmp_path_factory: pytest.TempPathFactory
+                          ) -> Callable[[str, Path], Path]:
+    """``copy_simulated_layout(name, out)`` in place of ``write_layout(name, out)``: the same
+    files (a copy of what the layout's writer wrote into an empty folder, once per run: the
+    run's :func:`_layout_part`, shared with :func:`simulated_layouts`), into ``out``; the
+    problem file, as ``write_layout`` returns it. Only the layout asked for is simulated."""
+    run = _run_folder(tmp_path_factory)
+
+    def copy(name: str, out: Path) -> Path:
+        folder, problem = _layout_part(run, name)
+        out.mkdir(parents=True, exist_ok=True)
+        _copy_folder(folder, out)
+        return out / problem
+
+    return copy
