@@ -8,9 +8,10 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -95,8 +96,14 @@ def bundled_solved(
 def simulated_layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Every layout of ``simulate/layouts.py`` (``write_layout``: ``NAME.toml``, its bags and
     ``NAME.truth.json``) written once per test run, by one worker, into one folder. Tests read
-    the files and may add their own beside them under names of their own."""
-    from casadi_calib.simulate.layouts import LAYOUTS, write_layout
+    the files and may add their own beside them under names of their own.
+
+    Each layout is the run's :func:`_layout_part` (what ``write_layout(NAME, empty_folder)``
+    writes, also what :func:`copy_simulated_layout` copies), copied into the shared folder in
+    the order of ``LAYOUTS``, as writing them there one after the other did (the files they
+    share, such as ``panda.urdf``, are the same bytes: the writers are seeded and write no
+    path)."""
+    from casadi_calib.simulate.layouts import LAYOUTS
 
     run = _run_folder(tmp_path_factory)
     out = run / "layouts"
@@ -104,6 +111,48 @@ def simulated_layouts(tmp_path_factory: pytest.TempPathFactory) -> Path:
         if not (out / "written").is_file():
             out.mkdir(exist_ok=True)
             for name in LAYOUTS:
-                write_layout(name, out)
+                _copy_folder(_layout_part(run, name)[0], out)
             (out / "written").touch()
     return out
+
+
+def _layout_part(run: Path, name: str) -> tuple[Path, str]:
+    """``write_layout(name, run/layout-parts/name)``, once per test run (the first worker to
+    ask writes it, under a lock of its own): the folder and the problem file's name."""
+    from casadi_calib.simulate.layouts import write_layout
+
+    folder, done = run / "layout-parts" / name, run / "layout-parts" / f"{name}.written"
+    with _run_lock(run, f"layout-{name}"):
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            problem = write_layout(name, folder)
+            done.write_text(problem.name)
+    return folder, done.read_text()
+
+
+def _copy_folder(src: Path, dst: Path) -> None:
+    """Every file and folder in ``src`` into ``dst`` (a ROS 2 bag is a folder), replacing
+    what is there of the same name."""
+    for entry in sorted(src.iterdir()):
+        if entry.is_dir():
+            shutil.copytree(entry, dst / entry.name, dirs_exist_ok=True)
+        else:
+            shutil.copy2(entry, dst / entry.name)
+
+
+@pytest.fixture(scope="session")
+def copy_simulated_layout(tmp_path_factory: pytest.TempPathFactory
+                          ) -> Callable[[str, Path], Path]:
+    """``copy_simulated_layout(name, out)`` in place of ``write_layout(name, out)``: the same
+    files (a copy of what the layout's writer wrote into an empty folder, once per run: the
+    run's :func:`_layout_part`, shared with :func:`simulated_layouts`), into ``out``; the
+    problem file, as ``write_layout`` returns it. Only the layout asked for is simulated."""
+    run = _run_folder(tmp_path_factory)
+
+    def copy(name: str, out: Path) -> Path:
+        folder, problem = _layout_part(run, name)
+        out.mkdir(parents=True, exist_ok=True)
+        _copy_folder(folder, out)
+        return out / problem
+
+    return copy
