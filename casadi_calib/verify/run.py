@@ -223,10 +223,15 @@ def decide(v: Verification) -> Verification:
     if ev is not None and ((side == "above" and gate != "off")
                            or (side == "below" and gate == "two-sided")):
         # the file's [noise] gate says which side of the range counts, as in its solve
-        meaning = ("the changes are significant but within the tolerance" if side == "above"
-                   else "it fits better than its noise model predicts (is the [noise] too "
-                   'pessimistic, or the poses noise-free? gate = "upper" leaves this side '
-                   "out)")
+        if side == "above":
+            meaning = "the changes are significant but within the tolerance"
+        elif v.shared_inputs:  # the old fit's own residuals: 6 N - p dof, not the range's 6 N
+            meaning = ("as expected of recordings the old calibration was fitted to (their "
+                       "residuals have fewer degrees of freedom than the range assumes)")
+        else:
+            meaning = ("it fits better than its noise model predicts (is the [noise] too "
+                       'pessimistic, or the poses noise-free? gate = "upper" leaves this side '
+                       "out)")
         v.notes.append(f"under the old calibration the new recording's chi2 "
                        f"{ev['chi2']:.4g} is {side} its range [{ev['range'][0]:.4g}, "
                        f"{ev['range'][1]:.4g}]: {meaning}")

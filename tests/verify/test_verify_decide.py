@@ -67,6 +67,14 @@ def test_a_holding_calibration_names_a_chi2_outside_its_range(where: str, gate: 
     else:
         assert notes == [f"under the old calibration the new recording's chi2 45.68 is {where} "
                          f"its range [2, 29.5]: {meaning}"]
+    if where == "below" and meaning is not None:
+        # the new problem reads the old fit's own recordings: below its range as expected
+        own = _fresh(evaluation={"chi2": 1.5, "range": [2.0, 29.5], "status": where})
+        own.spec.noise.gate, own.changes, own.shared_inputs = gate, v.changes, ["arm.bag"]
+        assert [n for n in decide(own).notes if "under the old calibration" in n] == [
+            "under the old calibration the new recording's chi2 1.5 is below its range [2, "
+            "29.5]: as expected of recordings the old calibration was fitted to (their "
+            "residuals have fewer degrees of freedom than the range assumes)"]
     quiet = _fresh(evaluation={"chi2": 12.0, "range": [2.0, 29.5], "status": "ok"})
     quiet.changes = v.changes
     assert not any("under the old calibration" in n for n in decide(quiet).notes)
