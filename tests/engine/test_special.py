@@ -81,3 +81,30 @@ def test_beta_tails_are_scipys(a: float, b: float) -> None:
         log_density = ((a - 1.0) * math.log(x) + (b - 1.0) * math.log1p(-x) - math.lgamma(a)
                        - math.lgamma(b) + math.lgamma(n))
         assert density == pytest.approx(math.exp(log_density), rel=1e-9)
+
+
+@pytest.mark.parametrize("a", [0.05, 0.5, 1.0, 3.7, 9.99, 10.0, 25.0, 1e4])
+def test_stirlings_remainder_by_its_recurrence(a: float) -> None:
+    """``log Gamma*(a) - log Gamma*(a + 1) = (a + 1/2) log1p(1/a) - 1`` (from ``Gamma(a + 1) =
+    a Gamma(a)``, by hand): below 10 the lgamma form, carried up to the series past 10."""
+    k = max(0, math.ceil(10.0 - a))
+    expected = special.log_gamma_correction(a + k) + sum(
+        (a + j + 0.5) * math.log1p(1.0 / (a + j)) - 1.0 for j in range(k))
+    assert special.log_gamma_correction(a) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize(("a", "b"), [(0.5, 3.0), (3.0, 9.5), (2.5, 40.0), (40.0, 2.5),
+                                      (12.0, 15.0), (300.0, 5000.0), (1e5, 1e6)])
+def test_log_beta_is_scipys_betaln(a: float, b: float) -> None:
+    """All three forms (both shapes below 10, one, neither) against scipy's betaln, to 1e-13
+    relative."""
+    assert special.log_beta_function(a, b) == pytest.approx(float(sc.betaln(a, b)), rel=1e-13)
+
+
+def test_log_beta_of_a_small_and_a_huge_shape() -> None:
+    """``log B(a, b) = lgamma(a) - a log b - a (a - 1) / (2 b) + O(a^3 / b^2)`` for b >> a (by
+    hand, from Stirling's ``lgamma(b) - lgamma(a + b)``): at a = 0.1, b = 1e6 the remainder is
+    6e-15. (scipy 1.17.1's betaln is off by 1.4e-9 there: 0.87116163969 for 0.87116164094.)"""
+    a, b = 0.1, 1e6
+    expected = math.lgamma(a) - a * math.log(b) - a * (a - 1.0) / (2.0 * b)
+    assert special.log_beta_function(a, b) == pytest.approx(expected, rel=1e-13)
