@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from scipy import special
@@ -147,9 +148,10 @@ REL_GRID = 1e-10
 at 1e6, scipy's gammaincinv drifting), 6e-13 (F, dof up to 1e4), 1e-11 (F(10, 1e6))."""
 
 
-@pytest.mark.parametrize("p", GRID_P)
+@pytest.mark.parametrize("p", (*GRID_P, 1e-14, 1e-15, 1e-20, 1 - 1e-14))
 def test_normal_quantile_is_scipys_ndtri(p: float) -> None:
-    """AS241 and scipy's ndtri are both good to a few units in the last place."""
+    """AS241 and scipy's ndtri are both good to a few units in the last place (AS241's
+    tail forms split at r = sqrt(-log p) = 5, p = 1.4e-11: 1e-14 and 1e-15 are beyond it)."""
     assert normal_quantile(p) == pytest.approx(float(special.ndtri(p)), rel=1e-14, abs=1e-300)
 
 
@@ -217,6 +219,36 @@ def test_f_quantile_is_scipys_fdtri_on_the_grid(d1: float) -> None:
                 miss = (1.0 - p) - float(special.betainc(b, a, y))
             implied = abs(miss) / math.exp(_log_beta_density(x, a, b) + math.log(x) + math.log(y))
             assert implied <= REL_GRID, (p, d1, d2, f, expected)
+
+
+def test_the_inverses_take_at_most_four_evaluations_of_the_tails(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """engine/chi2's docstring: from its starts, Halley's steps need two to three evaluations of
+    the tails (four for a few F far out) over the whole grid: what keeps a quantile at tens of
+    us. Counted, not timed."""
+    from casadi_calib.engine import chi2
+
+    calls = [0]
+
+    def counted(tails: Any) -> Any:
+        def wrapped(*args: float) -> Any:
+            calls[0] += 1
+            return tails(*args)
+        return wrapped
+
+    monkeypatch.setattr(chi2, "gamma_tails", counted(chi2.gamma_tails))
+    monkeypatch.setattr(chi2, "beta_tails", counted(chi2.beta_tails))
+    most = {"chi-square": 0, "F": 0}
+    for p in GRID_P:
+        for k in GRID_DOF:
+            calls[0] = 0
+            chi2_quantile(p, k)
+            most["chi-square"] = max(most["chi-square"], calls[0])
+            for d2 in GRID_DOF:
+                calls[0] = 0
+                f_quantile(p, k, d2)
+                most["F"] = max(most["F"], calls[0])
+    assert most["chi-square"] <= 3 and most["F"] <= 4, most
 
 
 def test_the_package_and_its_quantiles_do_not_import_scipy() -> None:
