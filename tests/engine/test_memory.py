@@ -93,24 +93,20 @@ libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
 assert libc.mallopt(-3, 128 * 1024) == 1 and libc.mallopt(-1, 128 * 1024) == 1
 
 
-class MallInfo2(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in (
-        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
-        "fordblks", "keepcost")]
-
-
-libc.mallinfo2.restype = MallInfo2
 libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
 
 
 def mapped(size):
-    # whether a block of size bytes is mapped on its own (above M_MMAP_THRESHOLD)
-    before = libc.mallinfo2().hblks
+    # whether a block of size bytes is mapped on its own (above M_MMAP_THRESHOLD): glibc's
+    # chunk header, the size word before the block, has its IS_MMAPPED bit (2) set. (Counting
+    # mallinfo2's hblks before and after also counts any other mapped block freed in between,
+    # by a garbage collection the ctypes calls set off or by another thread: a loaded CI run
+    # saw the count unchanged for a mapped block.)
     block = libc.malloc(size)
-    now = libc.mallinfo2().hblks
+    flags = ctypes.c_size_t.from_address(block - ctypes.sizeof(ctypes.c_size_t)).value
     libc.free(block)
-    return now > before
+    return bool(flags & 2)
 
 
 import numpy as np
