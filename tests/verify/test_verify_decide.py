@@ -16,7 +16,14 @@ import pytest
 from casadi_calib.errors import InputError
 from casadi_calib.records.estimates import Estimates
 from casadi_calib.records.solved import Solved
-from casadi_calib.verify.run import OldResult, decide, load_old, shared_inputs
+from casadi_calib.verify.run import (
+    OldResult,
+    decide,
+    load_old,
+    recorded_uses_variances,
+    shared_inputs,
+    shared_variances,
+)
 from tests.verify.test_verify_write import CHANGES, _verification
 
 DEG = 180.0 / math.pi
@@ -126,3 +133,24 @@ def test_a_ros2_bag_folder_read_by_both_is_shared(tmp_path: Path) -> None:
     old = OldResult(tmp_path, {"inputs": [{"path": "recordings/arm_mcap/arm_mcap_0.mcap",
                                            "sha256": digest}]})
     assert shared_inputs(spec, old) == [str(bag)]
+
+
+def test_each_result_s_shared_variance_or_the_new_one_for_an_old_result_without_it() -> None:
+    """Per label ``(c_old, c_new)`` over the shared roles: the old result.json's
+    ``uses_variances`` where it has them, the new result's for both where it does not (a
+    result written before they were recorded), nothing for a role not shared; what of the
+    record is not a finite variance is not read."""
+    new = {"base": {"T_ba.x": 4e-8, "T_ba.rz": 9e-8}, "other": {"T_ba.x": 1e-8}}
+    document = {"uses_variances": {"base": {"T_ba.x": 5e-8, "T_ba.rz": "?", "T_ba.y": -1.0,
+                                            "T_ba.z": float("nan"), "T_et.x": True},
+                                   "bad": [1.0]}}
+    old = recorded_uses_variances(document)
+    assert old == {"base": {"T_ba.x": 5e-8}}
+    assert shared_variances(["base"], old, new) == {"T_ba.x": (5e-8, 4e-8),
+                                                    "T_ba.rz": (9e-8, 9e-8)}
+    assert shared_variances(["base"], {}, new) == {"T_ba.x": (4e-8, 4e-8),
+                                                   "T_ba.rz": (9e-8, 9e-8)}
+    assert shared_variances(["base", "other"], {}, new)["T_ba.x"] == pytest.approx(
+        (5e-8, 5e-8), rel=1e-15)
+    assert shared_variances([], old, new) == {}
+    assert recorded_uses_variances({}) == {} == recorded_uses_variances({"uses_variances": 3})
