@@ -253,9 +253,7 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     parts = solved.uses_variances
     common = shared_variances(roles, recorded_uses_variances(old.document), parts)
     changes = compare(names, old.estimates, new_estimates, tolerance, common)
-    # an estimate of one result only (a marker of the cluster added or taken off) is named
-    alone = [f"{n}: in the {'old' if n in old.estimates else 'new'} result only, not compared"
-             for n in names if (n in old.estimates) != (n in new_estimates)]
+    alone = one_sided(names, old.estimates, new_estimates)
     evaluation = kind.evaluate(solved, old.document)
     v = Verification(spec, old, solved, tolerance, changes,
                      None if evaluation is None else dict(evaluation), notes=alone,
@@ -264,6 +262,14 @@ def verify_problem(spec: ProblemSpec, against: Path) -> Verification:
     decide(v)
     v.time_s = time.perf_counter() - started
     return v
+
+
+def one_sided(names: Sequence[str], old: Mapping[str, Any], new: Mapping[str, Any]
+              ) -> list[str]:
+    """A note per estimate of ``names`` in one of the two results only (a marker of the
+    cluster added or taken off), which is not compared."""
+    return [f"{n}: in the {'old' if n in old else 'new'} result only, not compared"
+            for n in names if (n in old) != (n in new)]
 
 
 def recorded_uses_variances(document: Mapping[str, Any]) -> dict[str, dict[str, float]]:

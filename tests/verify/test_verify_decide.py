@@ -20,6 +20,7 @@ from casadi_calib.verify.run import (
     OldResult,
     decide,
     load_old,
+    one_sided,
     recorded_uses_variances,
     shared_inputs,
     shared_variances,
@@ -154,3 +155,19 @@ def test_each_result_s_shared_variance_or_the_new_one_for_an_old_result_without_
         (5e-8, 5e-8), rel=1e-15)
     assert shared_variances([], old, new) == {}
     assert recorded_uses_variances({}) == {} == recorded_uses_variances({"uses_variances": 3})
+
+
+def test_an_estimate_of_one_result_only_is_named_not_compared() -> None:
+    old = {"T_ba": {}, "r_e_a": {}, "r_e_b": {}}
+    new = {"T_ba": {}, "r_e_b": {}, "r_e_c": {}}
+    assert one_sided(["T_ba", "r_e_a", "r_e_b", "r_e_c", "T_et"], old, new) == [
+        "r_e_a: in the old result only, not compared",
+        "r_e_c: in the new result only, not compared"]
+
+
+@pytest.mark.parametrize(("status", "noted"), [("ok", False), (None, False), ("weak", True),
+                                                ("suspect", True)])
+def test_an_old_result_that_was_not_ok_is_noted(status: str | None, noted: bool) -> None:
+    v = _fresh(old={"status": status} if status is not None else {})
+    note = f"the old result was itself {status}"
+    assert (note in decide(v).notes) == noted
