@@ -89,7 +89,7 @@ def test_the_environment_or_the_opt_out_leaves_malloc_alone() -> None:
 MAPPED = r"""
 import ctypes, ctypes.util, sys
 libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-# glibc's starting thresholds, pinned (a mallopt call ends its dynamic rule): 1 MiB is mapped
+# glibc's starting thresholds, pinned (a mallopt call ends its dynamic rule): 4 MiB is mapped
 assert libc.mallopt(-3, 128 * 1024) == 1 and libc.mallopt(-1, 128 * 1024) == 1
 
 
@@ -97,16 +97,20 @@ libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
 
 
-def mapped(size):
-    # whether a block of size bytes is mapped on its own (above M_MMAP_THRESHOLD): glibc's
-    # chunk header, the size word before the block, has its IS_MMAPPED bit (2) set. (Counting
-    # mallinfo2's hblks before and after also counts any other mapped block freed in between,
-    # by a garbage collection the ctypes calls set off or by another thread: a loaded CI run
-    # saw the count unchanged for a mapped block.)
-    block = libc.malloc(size)
-    flags = ctypes.c_size_t.from_address(block - ctypes.sizeof(ctypes.c_size_t)).value
-    libc.free(block)
-    return bool(flags & 2)
+def mapped(size=4 << 20, count=8):
+    # whether blocks of size bytes are mapped on their own (size above M_MMAP_THRESHOLD):
+    # glibc's chunk header, the size word before a block, has its IS_MMAPPED bit (2) set. A
+    # request above the threshold is still served from the heap when a free chunk there is
+    # large enough (the threshold only decides how the heap grows), so `count` blocks are held
+    # at once: under the pinned 128 KiB all eight coming from free heap chunks would take 32 MiB
+    # of them; under keep_freed_memory's 32 MiB none is mapped. (One 1 MiB block, counted by
+    # mallinfo2's hblks, was seen unmapped after a solve in two loaded CI runs.)
+    blocks = [libc.malloc(size) for _ in range(count)]
+    word = ctypes.sizeof(ctypes.c_size_t)
+    flags = [ctypes.c_size_t.from_address(b - word).value for b in blocks]
+    for b in blocks:
+        libc.free(b)
+    return any(f & 2 for f in flags)
 
 
 import numpy as np
@@ -116,13 +120,13 @@ fit = casadi_calib.Residual("x", ("x",), data_size=1, size=1, function=lambda v,
                             noise=casadi_calib.Noise(sigma=[0.1]))
 problem = casadi_calib.Problem([casadi_calib.VectorBlock("x", [0.0])], [fit], backend="vm")
 problem.solve({"x": np.random.default_rng(0).normal(1.0, 0.1, (20, 1))})
-print(mapped(1 << 20), end=" ")
+print(mapped(), end=" ")
 if sys.argv[1:] == ["cli"]:
     from casadi_calib.cli import main
     main(["check", "/nonexistent/problem.toml"])  # any command: it tunes malloc first
 else:
     keep_freed_memory()
-print(mapped(1 << 20))
+print(mapped())
 """
 
 
@@ -133,9 +137,9 @@ def _has_mallinfo2() -> bool:
 
 @pytest.mark.skipif(not _glibc() or not _has_mallinfo2(), reason="glibc >= 2.33's malloc only")
 def test_a_library_solve_leaves_the_allocator_alone() -> None:
-    """A Problem built and solved leaves glibc's thresholds as the host set them (a 1 MiB block
-    still mapped on its own); ``keep_freed_memory``, the application's call (the command makes
-    it at its start), raises them (the block then comes from the heap)."""
+    """A Problem built and solved leaves glibc's thresholds as the host set them (4 MiB blocks
+    still mapped on their own); ``keep_freed_memory``, the application's call (the command
+    makes it at its start), raises them (the blocks then come from the heap)."""
     environ = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
     environ.pop("CASADI_CALIB_KEEP_MEMORY", None)
     for how in ("call", "cli"):
