@@ -298,7 +298,7 @@ def shared_variances(roles: Sequence[str], old: Mapping[str, Mapping[str, float]
         mine = new.get(role, {})
         theirs = old.get(role, {})
         for label, c_new in mine.items():
-            c_old = theirs.get(label, c_new) if theirs else c_new
+            c_old = theirs.get(label, c_new)
             before = out.get(label, (0.0, 0.0))
             out[label] = (before[0] + c_old, before[1] + c_new)
     return out
