@@ -34,33 +34,24 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from casadi_calib import __version__
-from casadi_calib.batch import (
-    SOLVED,
-    Outcome,
-    load_batch,
-    print_progress,
-    run_batch,
-    summary_table,
-)
-from casadi_calib.check import check_data
-from casadi_calib.demo import run_demo
 from casadi_calib.engine.memory import keep_freed_memory
 from casadi_calib.errors import CalibError, SpecError
 from casadi_calib.kinds import KINDS, kind_named
 from casadi_calib.outputs.json_data import dumps
 from casadi_calib.pipeline import export_problem, load_problem
-from casadi_calib.plan.arm import describe, plan_arm
-from casadi_calib.plan.write import write_plan
-from casadi_calib.simulate.faults import fault as make_fault
-from casadi_calib.simulate.layouts import write_layout
-from casadi_calib.simulate.scenarios import write_examples
-from casadi_calib.verify.plan import describe as describe_verification
-from casadi_calib.verify.plan import fewest_poses, old_sigmas
 from casadi_calib.verify.run import load_old, shared_uses, verify_problem
 from casadi_calib.verify.write import document, table, write
+
+if TYPE_CHECKING:
+    from casadi_calib.batch import Outcome
+
+# The imports in functions ("see top"): the other commands' modules (batch, check, demo, plan,
+# simulate, verify.plan) are imported in their handlers. A command imports what it runs, and
+# verify, the command a lab runs after every recording, does not pay for the simulator's and
+# planner's imports (about 25 ms), nor for the package's version (importlib.metadata, 12-22
+# ms) unless --version is asked.
 
 EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""
@@ -88,12 +79,24 @@ def _jobs(text: str) -> int:
     return value
 
 
+class _Version(argparse.Action):
+    """``--version``: the package's version, read from its metadata when asked."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        from casadi_calib import __version__  # see top
+
+        print(f"casadi-calib {__version__}")  # on stdout, as argparse's own "version" action
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="casadi-calib",
         description="Calibrate a mobile manipulator tracked by motion capture.",
     )
-    parser.add_argument("--version", action="version", version=f"casadi-calib {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="show the program's version number and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     solve = sub.add_parser(
         "solve",
@@ -234,6 +237,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _solve(args: argparse.Namespace) -> int:
+    from casadi_calib.batch import print_progress, run_batch, summary_table  # see top
+
     outcomes = run_batch(args.files, args.out, jobs=args.jobs, progress=print_progress,
                          report=not args.no_report)
     ok = all(o.status in ("ok", "weak") and not o.unwritten for o in outcomes)
@@ -270,6 +275,8 @@ def _written(out: Path, outcomes: Sequence[Outcome], report: bool
     """The result folders a batch wrote under ``out``, and its ``index.html`` when written
     (:func:`casadi_calib.batch.run_batch` writes it when a problem solved and reports are on,
     or names it among the files not written)."""
+    from casadi_calib.batch import SOLVED  # see top
+
     folders = [o.folder for o in outcomes if o.status in SOLVED and o.folder is not None]
     index = out / "index.html"
     unwritten = {name for o in outcomes for name in o.unwritten}
@@ -288,6 +295,9 @@ def _where(out: Path, folders: Sequence[Path], index: Path | None) -> str:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from casadi_calib.batch import load_batch  # see top
+    from casadi_calib.check import check_data  # see top
+
     specs, failed = load_batch(args.files)
     for outcome in failed:
         print(f"casadi-calib: error: {outcome.error}", file=sys.stderr)
@@ -308,6 +318,10 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from casadi_calib.simulate.faults import fault as make_fault  # see top
+    from casadi_calib.simulate.layouts import write_layout  # see top
+    from casadi_calib.simulate.scenarios import write_examples  # see top
+
     if args.layout is not None:
         problem = write_layout(args.layout, args.out, seed=args.seed)
         print(problem)
@@ -333,6 +347,11 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace) -> int:
+    from casadi_calib.plan.arm import describe, plan_arm  # see top
+    from casadi_calib.plan.write import write_plan  # see top
+    from casadi_calib.verify.plan import describe as describe_verification  # see top
+    from casadi_calib.verify.plan import fewest_poses, old_sigmas  # see top
+
     spec = load_problem(args.file)
     planners = [name for name, kind in KINDS.items() if kind.table_keys("plan")]
     if spec.kind not in planners:
@@ -439,6 +458,8 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if args.command == "verify":
             return _verify(args)
         if args.command == "demo":
+            from casadi_calib.demo import run_demo  # see top
+
             return run_demo(samples=args.samples, seed=args.seed)
     except CalibError as err:
         print(f"casadi-calib: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -195,7 +195,7 @@ def test_demo_help_and_its_defaults(capsys: pytest.CaptureFixture[str],
         calls.append((samples, seed))
         return 0
 
-    monkeypatch.setattr(cli, "run_demo", run_demo)
+    monkeypatch.setattr("casadi_calib.demo.run_demo", run_demo)
     assert cli.main(["demo"]) == 0
     assert cli.main(["demo", "--samples", "7", "--seed", "2"]) == 0
     assert calls == [(100, 0), (7, 2)]
@@ -246,7 +246,7 @@ def test_simulate_hands_the_fault_seed_and_format_to_the_simulator(
         calls.append({"kinds": kinds, "out": out, **kwargs})
         return [out / "base.toml", out / "arm.toml"]
 
-    monkeypatch.setattr(cli, "write_examples", write_examples)
+    monkeypatch.setattr("casadi_calib.simulate.scenarios.write_examples", write_examples)
     out = tmp_path / "sim"
     assert cli.main(["simulate", "arm", "--out", str(out), "--fault", "tool_remounted",
                      "--fault-mm", "2.5", "--fault-deg", "0.25", "--seed", "3", "--format",
@@ -288,8 +288,8 @@ def _plan_stand_in(monkeypatch: pytest.MonkeyPatch) -> tuple[list[int], list[tup
         writes.append((out, plan, source, topic))
         return [out / "poses.yaml", out / "poses.csv"]
 
-    monkeypatch.setattr(cli, "plan_arm", plan_arm)
-    monkeypatch.setattr(cli, "write_plan", write_plan)
+    monkeypatch.setattr("casadi_calib.plan.arm.plan_arm", plan_arm)
+    monkeypatch.setattr("casadi_calib.plan.write.write_plan", write_plan)
     return planned, writes
 
 

@@ -255,7 +255,9 @@ def test_the_graph_reader_on_a_package_written_for_it(tmp_path: Path) -> None:
 
 def test_an_import_inside_a_function_says_why_on_its_line() -> None:
     """Imports are written at module top; one kept in a function (an optional dependency, a
-    measured start-up cost) says why in a comment on its line. None of the package's own."""
+    measured start-up cost) says why in a comment on its line. None of the package's own,
+    except the command line's: each command's handler imports the modules it runs, so that
+    ``casadi-calib verify`` does not import the simulator and the planner (cli.py's note)."""
     unexplained = []
     for path in modules().values():
         text, tree, inside = _parsed(path)
@@ -265,7 +267,7 @@ def test_an_import_inside_a_function_says_why_on_its_line() -> None:
                     and "#" not in lines[node.lineno - 1]):
                 unexplained.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert unexplained == [], "imports in functions without a comment saying why"
-    assert [e.where() for e in edges() if e.inside] == []
+    assert [e.where() for e in edges() if e.inside and e.source != "casadi_calib.cli"] == []
 
 
 def test_the_documented_tree_is_the_tree() -> None:

@@ -328,16 +328,16 @@ def test_plan_verify_folds_in_the_old_result_s_base_error(
     that uses the old base's files (the same sha256) cancels it, ``s_old^2 - c``; one that
     uses a base solved from other recordings adds a new one as large, ``s_old^2 + c`` (the
     old result's numbers, by hand)."""
-    import casadi_calib.cli as cli
+    import casadi_calib.verify.plan as verify_plan
 
     seen: list[dict[str, Any]] = []
-    real = cli.fewest_poses
+    real = verify_plan.fewest_poses
 
     def spy(*args: Any) -> Any:
         seen.append(dict(args[4]))
         return real(*args)
 
-    monkeypatch.setattr(cli, "fewest_poses", spy)
+    monkeypatch.setattr(verify_plan, "fewest_poses", spy)
     for name, base in (("shared", lab["old"] / "base.toml"), ("apart", lab["same"] / "base.toml")):
         path = tmp_path / f"plan_{name}.toml"
         path.write_text(f'kind = "arm"\n[uses]\nbase = "{base}"\n[robot]\n'
