@@ -18,6 +18,12 @@ beyond the chunk, a chunk that does not decompress), :class:`Unusual` is raised 
 run is handed over, and the caller reads the recording again with rosbags' reader, which
 names the damage as it always has. The messages are the same bytes, in the same order.
 
+The index. rosbags' ``Reader.open`` reads each chunk's index records into one ``IndexData``
+tuple a message (about 1.2 us each: 40 ms of the 33,000 messages of a 263 s arm recording,
+at every open). :class:`IndexedReader` is rosbags' reader with the index records' bytes kept
+at open and read with numpy instead (:meth:`IndexedReader.entries`); rosbags' own
+``messages`` gets its ``IndexData`` lists, made on first use per connection.
+
 Order: rosbags' ``Reader.messages`` merges the connections' indexes (each sorted by time
 alone) with ``heapq.merge``, which yields equal times in the order of the connections: the
 entries of all connections in the connections' order, stably sorted by time, are that order.
@@ -33,7 +39,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.interfaces import Connection
-from rosbags.rosbag1 import Reader
+from rosbags.rosbag1 import Reader, ReaderError
+from rosbags.rosbag1.reader import IndexData
 
 IntArray = NDArray[np.int64]
 
@@ -45,6 +52,111 @@ a message."""
 
 class Unusual(Exception):
     """A record this reader does not vouch for: read the recording with rosbags' reader."""
+
+
+INDEX_ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
+"""An index data record's entry (ROS bag format 2.0): the message's time, seconds and
+nanoseconds, and its record's offset in the chunk's uncompressed bytes."""
+
+Entries = tuple[IntArray, IntArray, IntArray]
+"""A connection's index: per message its time (ns), its chunk's position in the file and its
+offset in the chunk, sorted by time (stably: equal times in the order of the records)."""
+
+
+class IndexedReader(Reader):
+    """rosbags' ROS1 ``Reader``, its index read with numpy.
+
+    ``Reader.open`` calls :meth:`read_index_data` once per chunk and connection (the same
+    signature in rosbags 0.10 and 0.11); this one keeps the record's entries as bytes, and
+    :meth:`open` turns them into :data:`Entries` per connection, as rosbags would sort its
+    ``IndexData`` (by time alone, stably). ``indexes`` (what rosbags' ``messages`` reads) and
+    the connections' message counts are then as rosbags' reader makes them."""
+
+    def __init__(self, path: Any) -> None:
+        super().__init__(path)
+        self._records: dict[int, list[tuple[int, bytes]]] = {}
+        self._entries: dict[int, Entries] = {}
+
+    def open(self) -> None:
+        self._records = {}
+        super().open()
+        unknown = set(self._records) - {c.id for c in self.connections}
+        if unknown:  # rosbags files them under a connection no topic has: messages lost
+            self.close()
+            raise ReaderError(f"index data of connection {min(unknown)}, which the bag does "
+                              "not declare")
+        entries = {c.id: self._sorted(c.id) for c in self.connections}
+        self._records = {}
+        self._entries = entries
+        self.indexes = _IndexLists(entries)
+        self.connections = [c._replace(msgcount=int(entries[c.id][0].size))
+                            for c in self.connections]
+
+    def entries(self, conn_id: int) -> Entries:
+        """The connection's index (:data:`Entries`)."""
+        return self._entries[conn_id]
+
+    def read_index_data(self, pos: int, indexes: Any) -> None:
+        """Read the index data record at the file's position (of the chunk at ``pos``): its
+        header's fields ``op`` (4), ``ver`` (1), ``conn`` and ``count``, then ``count``
+        entries of :data:`INDEX_ENTRY`, kept for :meth:`open`. ``ReaderError`` when the
+        record is not one (rosbags asserts instead)."""
+        bio = self.bio
+        assert bio is not None
+        head = bio.read(4)
+        size = int.from_bytes(head, "little")
+        header = bio.read(size)
+        if len(head) != 4 or len(header) != size:
+            raise ReaderError("an index data record beyond the end of the file")
+        fields: dict[bytes, bytes] = {}
+        at = 0
+        while at + 4 <= size:
+            length = int.from_bytes(header[at:at + 4], "little")
+            name, sep, value = header[at + 4:at + 4 + length].partition(b"=")
+            if not sep or at + 4 + length > size:
+                raise ReaderError("an index data record's header does not parse")
+            fields[name] = value
+            at += 4 + length
+        op, ver, conn, count = (fields.get(k, b"") for k in (b"op", b"ver", b"conn", b"count"))
+        if op != b"\x04" or len(ver) != 4 or len(conn) != 4 or len(count) != 4:
+            raise ReaderError("not an index data record where the chunk's index lies")
+        if int.from_bytes(ver, "little") != 1:
+            raise ReaderError(f"IDXDATA version {int.from_bytes(ver, 'little')} is not "
+                              "supported.")
+        n = int.from_bytes(count, "little")
+        length_bytes = bio.read(4)
+        data = bio.read(int.from_bytes(length_bytes, "little"))
+        if len(length_bytes) != 4 or len(data) != n * INDEX_ENTRY.itemsize:
+            raise ReaderError(f"an index data record of {n} entries holds {len(data)} bytes")
+        self._records.setdefault(int.from_bytes(conn, "little"), []).append((pos, data))
+
+    def _sorted(self, conn_id: int) -> Entries:
+        records = self._records.get(conn_id, [])
+        table = np.frombuffer(b"".join(data for _, data in records), dtype=INDEX_ENTRY)
+        time = table["sec"].astype(np.int64) * 1_000_000_000 + table["nsec"]
+        chunk = np.repeat(np.array([pos for pos, _ in records], dtype=np.int64),
+                          [len(data) // INDEX_ENTRY.itemsize for _, data in records])
+        order = np.argsort(time, kind="stable")
+        return time[order], chunk[order], table["offset"].astype(np.int64)[order]
+
+
+class _IndexLists(dict[int, list[Any]]):
+    """``Reader.indexes`` of an :class:`IndexedReader`: per connection id the sorted list of
+    ``IndexData`` rosbags' ``messages`` reads, made from the numpy index when first asked."""
+
+    def __init__(self, entries: dict[int, Entries]) -> None:
+        super().__init__()
+        self._from = entries
+
+    def __missing__(self, conn_id: int) -> list[Any]:
+        time, chunk, offset = self._from[conn_id]
+        made = [IndexData(*row) for row in zip(time.tolist(), chunk.tolist(),
+                                               offset.tolist(), strict=True)]
+        self[conn_id] = made
+        return made
+
+    def values(self) -> Any:  # rosbags' messages() of every connection
+        return [self[c] for c in self._from]
 
 
 @dataclass(frozen=True)
@@ -80,15 +192,21 @@ def plan(reader: Any, connections: Sequence[Connection], start_ns: int | None,
     bounds) in a rosbags ROS1 ``Reader``; ``None`` when ``reader`` is not one, or not one
     whose ``messages`` is rosbags' own (what :func:`runs` stands in for), or its chunks
     interleave in time (:data:`MAX_RUNS_PER_MESSAGE`): ``reader.messages`` then."""
-    if type(reader) is not Reader or "messages" in vars(reader):
+    if type(reader) not in (Reader, IndexedReader) or "messages" in vars(reader):
         return None
-    try:
-        lists = [reader.indexes[c.id] for c in connections]
-        counts = [len(entries) for entries in lists]
-        flat = np.fromiter(itertools.chain.from_iterable(
-            itertools.chain.from_iterable(lists)), np.int64, 3 * sum(counts)).reshape(-1, 3)
-    except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
-        return None
+    if isinstance(reader, IndexedReader):
+        parts = [reader.entries(c.id) for c in connections]
+        flat = np.stack([np.concatenate([p[k] for p in parts]) if parts else
+                         np.zeros(0, np.int64) for k in range(3)], axis=1)
+        counts = [p[0].size for p in parts]
+    else:
+        try:
+            lists = [reader.indexes[c.id] for c in connections]
+            counts = [len(entries) for entries in lists]
+            flat = np.fromiter(itertools.chain.from_iterable(
+                itertools.chain.from_iterable(lists)), np.int64, 3 * sum(counts)).reshape(-1, 3)
+        except (AttributeError, KeyError, TypeError, ValueError, OverflowError):
+            return None
     conn = np.repeat(np.arange(len(connections), dtype=np.int64), counts)
     order = np.argsort(flat[:, 0], kind="stable")
     time = flat[order, 0]

@@ -225,3 +225,100 @@ def test_a_sparse_topics_messages_are_copied_out_of_their_chunk() -> None:
     assert sparse[3].tolist() == [0, 7]
     dense = _part(run, np.array([1, 2, 3]))
     assert dense[0] is buf and dense[1].tolist() == [300, 620, 900]
+
+
+def _rosbags_index(path: Path) -> dict[str, Any]:
+    """rosbags' own reader: its connections (id to message count), index and messages, or
+    the error it raises (its type)."""
+    try:
+        with Reader(path) as reader:
+            return {"connections": [c[:6] for c in reader.connections],
+                    "indexes": {c.id: list(reader.indexes[c.id]) for c in reader.connections},
+                    "messages": [(c.id, t, bytes(raw)) for c, t, raw in reader.messages()]}
+    except Exception as err:
+        return {"error": type(err).__name__}
+
+
+def _indexed(path: Path) -> dict[str, Any]:
+    """:func:`_rosbags_index` read through :class:`ros1.IndexedReader`."""
+    try:
+        with ros1.IndexedReader(path) as reader:
+            return {"connections": [c[:6] for c in reader.connections],
+                    "indexes": {c.id: list(reader.indexes[c.id]) for c in reader.connections},
+                    "messages": [(c.id, t, bytes(raw)) for c, t, raw in reader.messages()]}
+    except Exception as err:
+        return {"error": type(err).__name__}
+
+
+@pytest.mark.parametrize(("chunk_bytes", "compression"),
+                         [(1 << 20, "none"), (3_000, "none"), (3_000, "lz4")])
+def test_the_numpy_index_is_rosbags_index(tmp_path: Path, chunk_bytes: int,
+                                          compression: str) -> None:
+    """:class:`ros1.IndexedReader` against rosbags' reader on one chunk and on many, with
+    equal times on two publishers of a topic and chunks out of time order: the same
+    connections and message counts, the same ``IndexData`` lists (what rosbags' ``messages``
+    reads), the same messages, and the same plan (times, chunks, offsets, connections,
+    runs) from :meth:`~ros1.IndexedReader.entries` as from rosbags' lists."""
+    b = Builder("ros1")
+    entries = [e for e in _arm_entries(300) if e[0] != "/tf"]
+    for i in range(200):
+        t = T0 + ((i + 100) % 200) * 10_000_000
+        for caller in ("/one", "/two"):
+            entries.append(("/v", TS, t, _serialized(b.transform(t, [i, 0, 0], [0, 0, 0, 1]),
+                                                     TS), caller))
+    path = _write(tmp_path / "many.bag", entries, chunk_bytes, compression)
+    expected = _rosbags_index(path)
+    assert "error" not in expected and len(expected["messages"]) == len(entries)
+    assert _indexed(path) == expected
+    with Reader(path) as theirs, ros1.IndexedReader(path) as ours:
+        assert (len(theirs.chunks) > 10) == (chunk_bytes < 1 << 20)
+        for connections, start, stop in ((theirs.connections, None, None),
+                                         (theirs.connections[1:3], T0 + 10**9, T0 + 3 * 10**9)):
+            mine = [c for c in ours.connections if c.id in {x.id for x in connections}]
+            want = ros1.plan(theirs, connections, start, stop)
+            got = ros1.plan(ours, mine, start, stop)
+            if want is None:  # chunks out of time order: a run a few messages
+                assert got is None and chunk_bytes < 1 << 20
+                continue
+            assert got is not None and got.runs == want.runs
+            for name in ("time", "chunk", "offset", "conn"):
+                assert np.array_equal(getattr(got, name), getattr(want, name)), name
+
+
+def test_a_damaged_index_record_is_refused_or_read_as_rosbags_reads_it(tmp_path: Path) -> None:
+    """Each byte of the second chunk's first index data record changed in turn (its header
+    length, fields, data length and first entries): where rosbags' reader refuses the file,
+    the numpy index refuses it too; where rosbags reads it, the numpy index reads the same
+    or refuses it. rosbags reads the fields' places in the first record's header and reads
+    every later header at those places, so a damaged length, name or ``op`` there goes
+    unseen, and a ``conn`` changed files the entries under a connection the bag does not
+    declare (its messages lost); the numpy index parses each header and refuses both
+    (``ReaderError``)."""
+    entries = [e for e in _arm_entries(30) if e[0] in ("/vicon/tool/tool", "/joint_states")]
+    original = _write(tmp_path / "arm.bag", entries, chunk_bytes=2_000)
+    data = original.read_bytes()
+    with Reader(original) as reader:
+        chunk = reader.chunk_infos[1]
+        start = chunk.pos
+        reader.bio.seek(start)
+        reader.read_chunk()
+        index_at = reader.bio.tell()
+    size = int.from_bytes(data[index_at:index_at + 4], "little")
+    entries_size = int.from_bytes(data[index_at + 4 + size:index_at + 8 + size], "little")
+    refused = same = stricter = 0
+    for place in range(index_at, index_at + 8 + size + min(entries_size, 36)):
+        damaged = bytearray(data)
+        damaged[place] ^= 0x5A
+        path = tmp_path / "damaged.bag"
+        path.write_bytes(bytes(damaged))
+        theirs, ours = _rosbags_index(path), _indexed(path)
+        if "error" in theirs:
+            assert "error" in ours, place
+            refused += 1
+        elif "error" in ours:
+            assert ours["error"] == "ReaderError" and place < index_at + 4 + size, place
+            stricter += 1
+        else:
+            assert ours == theirs, place
+            same += 1
+    assert refused > 10 and stricter > 10 and refused + stricter + same == 8 + size + 36
