@@ -204,6 +204,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "problem_file/__init__": ("tests/problem_file/test_spec.py",),
     "io/progress": ("tests/io/test_progress.py", "tests/io/test_bags.py"),
     "io/ros1": ("tests/io/test_ros1.py", "tests/io/test_bags.py"),
+    "io/ros1_reader": ("tests/io/test_ros1_reader.py", "tests/io/test_bag_errors.py"),
     "io/requests": ("tests/io/test_requests.py", "tests/io/test_bags.py",
                     "tests/io/test_bag_errors.py"),
     "io/samples": ("tests/io/test_samples.py", "tests/io/test_samples_thresholds.py"),

@@ -6,6 +6,11 @@ requested topics are read, in one pass, a bounded batch at a time (:mod:`.collec
 int64 nanoseconds: the header stamp by default (when the sensor saw the world), or the bag's
 receive time (``stamp="receive"``).
 
+ROS1 files are opened by :class:`~casadi_calib.io.ros1_reader.Ros1Reader` (what rosbags'
+``AnyReader`` does for them, without importing ``rosbags.highlevel`` and so ``rosbags.rosbag2``:
+this module's import 25 ms instead of 46); ROS2 bags by ``AnyReader``, imported when one is
+opened.
+
 Every problem with the input raises :class:`~casadi_calib.errors.DataError` with a one-line
 message naming the file, the topic and, where it applies, the message. Whatever the readers raise
 on a damaged file (rosbags' own errors, but also ``struct.error``, ``OverflowError``,
@@ -22,11 +27,10 @@ from collections.abc import Iterator, Mapping, Sequence
 from difflib import get_close_matches
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 
 from casadi_calib.errors import CalibError, DataError, InputError
@@ -51,6 +55,7 @@ from casadi_calib.io.requests import (
     WrenchTopic,
     request_key,
 )
+from casadi_calib.io.ros1_reader import Ros1Reader
 from casadi_calib.io.streams import (
     JointStream,
     PoseStream,
@@ -60,6 +65,9 @@ from casadi_calib.io.streams import (
     where,
 )
 from casadi_calib.io.tf import lookup
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
 
 StampSource = Literal["header", "receive"]
 Part = tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
@@ -89,6 +97,14 @@ def _unreadable(err: BaseException) -> str:
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
+def _ros2_reader(paths: Sequence[Path]) -> AnyReader:
+    """rosbags' ``AnyReader`` of ROS2 bags, imported here: ``rosbags.highlevel`` imports
+    ``rosbags.rosbag2`` (sqlite3, ruamel.yaml, mcap), which a ROS1 recording never needs."""
+    from rosbags.highlevel import AnyReader  # ROS2 only: see above
+
+    return AnyReader(paths)
+
+
 def _as_paths(paths: PathLike | Sequence[PathLike]) -> list[Path]:
     if isinstance(paths, (str, Path)):
         return [Path(paths)]
@@ -104,7 +120,7 @@ class Recording:
         self.paths = _as_paths(paths)
         self.source = ", ".join(str(p) for p in self.paths) or "(no files)"
         self.progress = progress
-        self._reader: AnyReader | None = None
+        self._reader: Ros1Reader | AnyReader | None = None
         self.notes: list[str] = []
         """What ``read(..., stamps="repair")`` dropped, one line per topic or TF edge."""
         if not self.paths:
@@ -134,7 +150,8 @@ class Recording:
     def open(self) -> None:
         """Open the files and read their indexes; a corrupt or truncated file raises here."""
         try:
-            reader = AnyReader(self.paths)
+            is_ros1 = self.paths[0].suffix == ".bag"  # all are, or none (__init__)
+            reader = Ros1Reader(self.paths) if is_ros1 else _ros2_reader(self.paths)
             reader.open()
         except CalibError:
             raise
@@ -156,7 +173,9 @@ class Recording:
                 ) from err
 
     @property
-    def reader(self) -> AnyReader:
+    def reader(self) -> Ros1Reader | AnyReader:
+        """The open recording's reader: :class:`Ros1Reader` for ROS1 files, ``AnyReader``
+        for ROS2 bags."""
         if self._reader is None:
             raise DataError(f"{self.source}: the recording is not open (use 'with Recording')")
         return self._reader
