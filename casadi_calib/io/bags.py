@@ -8,8 +8,9 @@ receive time (``stamp="receive"``).
 
 ROS1 files are opened by :class:`~casadi_calib.io.ros1_reader.Ros1Reader` (what rosbags'
 ``AnyReader`` does for them, without importing ``rosbags.highlevel`` and so ``rosbags.rosbag2``:
-this module's import 25 ms instead of 46); ROS2 bags by ``AnyReader``, imported when one is
-opened.
+this module's import 25 ms instead of 46), each file's index read with numpy
+(:class:`~casadi_calib.io.ros1.IndexedReader`: 1 ms instead of rosbags' 43 ms for a 263 s arm
+recording); ROS2 bags by ``AnyReader``, imported when one is opened.
 
 Every problem with the input raises :class:`~casadi_calib.errors.DataError` with a one-line
 message naming the file, the topic and, where it applies, the message. Whatever the readers raise
@@ -151,7 +152,8 @@ class Recording:
         """Open the files and read their indexes; a corrupt or truncated file raises here."""
         try:
             is_ros1 = self.paths[0].suffix == ".bag"  # all are, or none (__init__)
-            reader = Ros1Reader(self.paths) if is_ros1 else _ros2_reader(self.paths)
+            reader = (Ros1Reader(self.paths, ros1.IndexedReader) if is_ros1
+                      else _ros2_reader(self.paths))
             reader.open()
         except CalibError:
             raise

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -55,13 +56,20 @@ def _messages(fmt: str, times: range) -> list[Message]:
     return out
 
 
+INDEX_REFUSED = re.compile(r"^[^\n]*: cannot read the recording \(corrupt, truncated or not a "
+                           r"bag\?\): AnyReaderError: [^\n]*(index data|IDXDATA)[^\n]*$")
+"""The one line of a recording whose index data record :class:`~casadi_calib.io.ros1.
+IndexedReader` refuses (rosbags' own error, raised at open, under AnyReader's name)."""
+
+
 def _outcome(paths: list[Path], monkeypatch: pytest.MonkeyPatch,
              anyreader: bool) -> tuple[str | None, dict[str, Any] | None]:
     """Reading ``REQUESTS`` through Recording: the error's text, or the streams; with
-    ``anyreader`` by rosbags' AnyReader as Recording opened ROS1 files before."""
+    ``anyreader`` by rosbags' AnyReader (and its rosbags ``Reader`` per file, not
+    :class:`~casadi_calib.io.ros1.IndexedReader`) as Recording opened ROS1 files before."""
     with monkeypatch.context() as patch:
         if anyreader:
-            patch.setattr(bags, "Ros1Reader", AnyReader)
+            patch.setattr(bags, "Ros1Reader", lambda paths, reader: AnyReader(paths))
         try:
             with Recording(paths, progress=False) as rec:
                 return None, rec.read(REQUESTS)
@@ -74,6 +82,11 @@ def _same_outcome(paths: list[Path], monkeypatch: pytest.MonkeyPatch) -> str | N
     same times and values (the same bytes decoded: equal, not close)."""
     error, streams = _outcome(paths, monkeypatch, anyreader=False)
     expected_error, expected = _outcome(paths, monkeypatch, anyreader=True)
+    if error != expected_error and error is not None and INDEX_REFUSED.search(error):
+        # IndexedReader parses every index data record's header; rosbags reads each at the
+        # first record's places, so it reads on (or fails later) where the numpy index
+        # refuses the file (tests/io/test_ros1.py flips each byte of a record)
+        return error
     assert error == expected_error
     if expected is not None:
         assert streams is not None and streams.keys() == expected.keys()
