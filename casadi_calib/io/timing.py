@@ -13,7 +13,7 @@ with ``q_k+1`` negated when ``q_k . q_k+1 < 0`` (the shorter arc).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -142,8 +142,81 @@ def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
 
 
 CUBIC_CHUNK = 1 << 14
-"""Queries per pass of :func:`_cubic`: its temporaries (a few arrays of this many rows) stay
-in the processor's cache instead of streaming a 100 MB array per operation through memory."""
+"""Queries per pass of :func:`_cubic` and :func:`grid_speed`: their temporaries (a few arrays
+of this many rows) stay in the processor's cache instead of streaming a 100 MB array per
+operation through memory, and are reused instead of arrays of every query whose pages a new
+process faults in (about 3 ms per 4 MB here). :func:`grid_speed` of both streams of a 263 s
+turning grid at 0.5 ms (526,000 points) took 49, 38, 35, 41 and 62 ms at 2^12 .. 2^16."""
+
+
+@dataclass(frozen=True)
+class _Hermite:
+    """The cubic Hermite interpolant of :func:`_cubic` as a table of one column per interval
+    ``k`` (rows ``t_k``, its width ``h``, the values ``v_k`` and ``v_k+1`` and the tangents
+    ``s_k`` and ``s_k+1``, ``d`` rows each), evaluated in the Hermite form
+
+        p(u) = h00 v_k + h10 h s_k + h01 v_k+1 + h11 h s_k+1,   u = (x - t_k) / h,
+
+    summed in that order: the operations of the gathers per query it replaces, to the bit.
+    Not Horner's form of the same cubic, which would save another 4 ms of the 263 s turning
+    grid's 13: its other rounding of the quaternions moves the turning speeds where the arm
+    stands still (``arccos`` near 1 turns 1e-16 into 1e-9 rad/s) and with them a part's
+    leverage-corrected sigma by up to 5e-9 of itself (40 bench_clock_offset recordings)."""
+
+    t0_ns: int
+    t: FloatArray
+    values: FloatArray
+    table: FloatArray
+
+    @staticmethod
+    def of(t_ns: IntArray, values: FloatArray) -> _Hermite:
+        """The table of the stamps ``t_ns`` (N,) and ``values`` (N, d)."""
+        t = (t_ns - t_ns[0]) / 1e9
+        if t.size < 3:
+            return _Hermite(int(t_ns[0]), t, values, np.empty((0, 0)))
+        slope = np.empty_like(values)
+        slope[1:-1] = (values[2:] - values[:-2]) / (t[2:] - t[:-2])[:, None]
+        slope[0] = (values[1] - values[0]) / (t[1] - t[0])
+        slope[-1] = (values[-1] - values[-2]) / (t[-1] - t[-2])
+        width = t[1:] - t[:-1]
+        table = np.concatenate([t[:-1, None], width[:, None], values[:-1], values[1:],
+                                slope[:-1], slope[1:]], axis=1).T.copy()
+        return _Hermite(int(t_ns[0]), t, values, table)
+
+    def at(self, query_ns: IntArray) -> FloatArray:
+        """The interpolant at ``query_ns`` (a few thousand: one pass), (d, Q): a row per
+        column of the values. Sorted queries (a grid) fill each interval in one run, so
+        their intervals' columns are repeated run by run (``np.repeat``) instead of searched
+        and gathered query by query: the same columns, hence the same numbers, and
+        :func:`_cubic` of the 525,956 queries of 4 columns of a 263 s turning grid in 13 ms
+        instead of 23 (a binary search and four gathers of rows per query)."""
+        t = self.t
+        x = np.clip((query_ns - self.t0_ns) / 1e9, 0.0, t[-1])
+        if t.size < 3:
+            return np.stack([np.interp(x, t, v) for v in self.values.T])
+        last = t.size - 2
+        if x.size and bool(np.all(x[1:] >= x[:-1])):
+            # k_i = clip(searchsorted(t, x_i, "right") - 1, 0, N - 2): interval j > first
+            # starts at the first query >= t_j
+            lo, hi = np.clip(np.searchsorted(t, x[[0, -1]], side="right") - 1, 0, last)
+            starts = np.searchsorted(x, t[lo + 1:hi + 1], side="left")
+            runs = np.diff(np.r_[0, starts, x.size])
+            block = np.repeat(self.table[:, lo:hi + 1], runs, axis=1)
+        else:
+            k = np.clip(np.searchsorted(t, x, side="right") - 1, 0, last)
+            block = self.table.take(k, axis=1)
+        d = self.values.shape[1]
+        h = block[1]
+        u = (x - block[0]) / h
+        u2, u3 = u**2, u**3
+        h00, h10 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u
+        h01, h11 = -2 * u3 + 3 * u2, u3 - u2
+        v0, v1, s0, s1 = (block[2 + i * d:2 + (i + 1) * d] for i in range(4))
+        r = h00 * v0
+        r += h10 * h * s0
+        r += h01 * v1
+        r += h11 * h * s1
+        return r
 
 
 def _cubic(t_ns: IntArray, values: FloatArray, query_ns: IntArray) -> FloatArray:
@@ -151,33 +224,44 @@ def _cubic(t_ns: IntArray, values: FloatArray, query_ns: IntArray) -> FloatArray
     differences (Catmull-Rom on uneven stamps): exact for quadratics, so that a servo's ringing
     sampled at a few tens of Hz keeps its shape (linear interpolation flattens its peaks by
     ``(omega dt)^2 / 8``). Queries outside are held at the ends. Each query's value depends on
-    it alone (the same operations, in :data:`CUBIC_CHUNK` passes)."""
-    t = (t_ns - t_ns[0]) / 1e9
-    x = np.clip((query_ns - t_ns[0]) / 1e9, 0.0, t[-1])
-    if t.size < 3:
-        return np.stack([np.interp(x, t, v) for v in values.T], axis=1)
-    k_all = np.clip(np.searchsorted(t, x, side="right") - 1, 0, t.size - 2)
-    slope = np.empty_like(values)
-    slope[1:-1] = (values[2:] - values[:-2]) / (t[2:] - t[:-2])[:, None]
-    slope[0] = (values[1] - values[0]) / (t[1] - t[0])
-    slope[-1] = (values[-1] - values[-2]) / (t[-1] - t[-2])
-    width = (t[1:] - t[:-1])[:, None]
-    v0, v1, s0, s1 = values[:-1], values[1:], slope[:-1], slope[1:]
-    out = np.empty((x.size, values.shape[1]))
-    for lo in range(0, x.size, CUBIC_CHUNK):
-        k = k_all[lo:lo + CUBIC_CHUNK]
-        h = width[k]
-        u = (x[lo:lo + CUBIC_CHUNK] - t[k])[:, None] / h
-        u2, u3 = u**2, u**3
-        h00, h10 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u
-        h01, h11 = -2 * u3 + 3 * u2, u3 - u2
-        # h00 v_k + h10 h s_k + h01 v_k+1 + h11 h s_k+1, summed in that order
-        r = out[lo:lo + CUBIC_CHUNK]
-        np.multiply(h00, v0.take(k, axis=0), out=r)
-        r += h10 * h * s0.take(k, axis=0)
-        r += h01 * v1.take(k, axis=0)
-        r += h11 * h * s1.take(k, axis=0)
-    return out
+    it alone (the same operations, :class:`_Hermite`'s, in :data:`CUBIC_CHUNK` passes). The
+    result is column-major (a transposed (d, Q) array)."""
+    spline = _Hermite.of(t_ns, values)
+    out = np.empty((values.shape[1], query_ns.size))
+    for lo in range(0, query_ns.size, CUBIC_CHUNK):
+        c = slice(lo, lo + CUBIC_CHUNK)
+        out[:, c] = spline.at(query_ns[c])
+    return out.T
+
+
+def _cubic_pairs(
+    spline: _Hermite, t_ns: IntArray, lo_ns: int, hi_ns: int,
+    prepare: Callable[[FloatArray], None] | None = None,
+) -> Iterator[tuple[slice, FloatArray, FloatArray]]:
+    """Per :data:`CUBIC_CHUNK` rows ``c`` of the sorted times ``t_ns``, ``spline`` at
+    ``t_ns[c] + lo_ns`` and at ``t_ns[c] + hi_ns`` ((d, rows) each), every evaluated block
+    first passed to ``prepare`` (in place). When the grid's step divides ``hi_ns - lo_ns``,
+    the queries at ``+ hi_ns`` are those at ``+ lo_ns`` ``m`` rows on: the block of a chunk
+    is then one evaluation of its rows and ``m`` more (for 16,384 rows and ``m = 200``, 1.2 %
+    over half the work of two), its two results views of it; else two evaluations. Each
+    query's value is its own either way (:func:`_cubic`'s)."""
+    n = t_ns.size
+    for a in range(0, n, CUBIC_CHUNK):
+        c = slice(a, min(a + CUBIC_CHUNK, n))
+        lo, hi = t_ns[c] + lo_ns, t_ns[c] + hi_ns
+        rows = lo.size
+        m = int(np.searchsorted(lo, hi[0]))
+        if 0 < m < rows and np.array_equal(hi[:rows - m], lo[m:]):
+            both = spline.at(np.concatenate([lo, hi[rows - m:]]))
+            if prepare is not None:
+                prepare(both)
+            yield c, both[:, :rows], both[:, m:]
+            continue
+        v0, v1 = spline.at(lo), spline.at(hi)
+        if prepare is not None:
+            prepare(v0)
+            prepare(v1)
+        yield c, v0, v1
 
 
 def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
@@ -185,42 +269,16 @@ def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
     """:func:`_cubic` at the sorted queries ``lo_ns`` and ``hi_ns``, each query of ``hi_ns``
     that equals one of ``lo_ns`` a fixed number ``m`` of places on (a grid and the same grid
     shifted by a whole number of its steps, as :func:`grid_speed` asks) taken from it instead
-    of evaluated again: the same numbers, for about half the work."""
-    n = lo_ns.size
-    shifted = _cubic_shifted(t_ns, values, lo_ns, hi_ns)
-    if shifted is not None:
-        both, m = shifted
-        return both[:n], both[m:]
-    return _cubic_merged(t_ns, values, lo_ns, hi_ns)
-
-
-def _cubic_merged(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
-                  hi_ns: IntArray) -> tuple[FloatArray, FloatArray]:
-    """:func:`_cubic_at_both` of queries that are not one grid shifted (:func:`_cubic_shifted`
-    said no): the queries of ``hi_ns`` equal to one ``m`` places on in ``lo_ns`` taken from
-    it, the others evaluated."""
-    n = lo_ns.size
-    m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
-    if not 0 < m < n:
+    of evaluated again (:func:`_cubic_pairs`, when ``hi_ns - lo_ns`` is one constant): the
+    same numbers, for about half the work."""
+    gap = hi_ns - lo_ns
+    if lo_ns.size == 0 or not np.all(gap == gap[0]):
         return _cubic(t_ns, values, lo_ns), _cubic(t_ns, values, hi_ns)
-    same = np.zeros(n, dtype=bool)
-    same[:n - m] = hi_ns[:n - m] == lo_ns[m:]
-    both = _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[~same]]))
-    at = np.where(same, np.arange(n) + m, n + np.cumsum(~same) - 1)
-    return both[:n], both[at]
-
-
-def _cubic_shifted(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
-                   hi_ns: IntArray) -> tuple[FloatArray, int] | None:
-    """When ``hi_ns`` is ``lo_ns`` from place ``m`` on and ``m`` more (a grid and the same
-    grid shifted by ``m`` of its steps), :func:`_cubic` at ``lo_ns`` and those ``m`` (``n +
-    m`` rows: ``lo_ns``'s the first ``n``, ``hi_ns``'s from row ``m``) and ``m``; else
-    ``None``."""
-    n = lo_ns.size
-    m = int(np.searchsorted(lo_ns, hi_ns[0])) if n else 0
-    if not 0 < m < n or not np.array_equal(hi_ns[:n - m], lo_ns[m:]):
-        return None
-    return _cubic(t_ns, values, np.concatenate([lo_ns, hi_ns[n - m:]])), m
+    v0 = np.empty((values.shape[1], lo_ns.size))
+    v1 = np.empty_like(v0)
+    for c, r0, r1 in _cubic_pairs(_Hermite.of(t_ns, values), lo_ns, 0, int(gap[0])):
+        v0[:, c], v1[:, c] = r0, r1
+    return v0.T, v1.T
 
 
 def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) -> FloatArray:
@@ -229,15 +287,20 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
     difference in time for every stream whatever its rate, so that two streams of one motion
     give one signal (differences over a number of messages are spans of different lengths
     at different rates, which weight a servo's ringing after a move differently and move a
-    correlation's peak by ms)."""
+    correlation's peak by ms).
+
+    Chunk by chunk (:func:`_cubic_pairs`): the interpolation, the normalisation and the
+    speed of :data:`CUBIC_CHUNK` rows at a time, so that no array of every query but the
+    speeds is made: on the 263 s turning grid of 526,000 points at 0.5 ms, 18 ms per stream
+    instead of 40 (whole arrays of the queries' values and units: 2,700 page faults more
+    per stream)."""
     half = round(span_s * 5e8)
-    lo_ns, hi_ns = t_ns - half, t_ns + half
-    out = np.empty(len(t_ns))
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    out = np.empty(t_ns.size)
     if isinstance(stream, JointStream):
-        q0, q1 = _cubic_at_both(stream.t_ns, stream.position, lo_ns, hi_ns)
-        for a in range(0, out.size, CUBIC_CHUNK):
-            c = slice(a, a + CUBIC_CHUNK)
-            out[c] = _row_norm(q1[c] - q0[c]) / span_s
+        for c, q0, q1 in _cubic_pairs(_Hermite.of(stream.t_ns, stream.position), t_ns,
+                                      -half, half):
+            out[c] = _row_norm((q1 - q0).T) / span_s
         return out
     quat = stream.quat_xyzw.copy()
     flip = np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0))
@@ -245,30 +308,17 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
     # a stream without positions (rotation_offset's turning alone) moves by exactly 0
     turning = not stream.position.any()
     values = quat if turning else np.column_stack([stream.position, quat])
-    shifted = _cubic_shifted(stream.t_ns, values, lo_ns, hi_ns)
-    if shifted is not None:  # the rows of hi_ns are those of lo_ns m on: normalised once
-        both, m = shifted
-        v0, v1 = both[:out.size], both[m:]
-        units = _units(both[:, -4:])
-        u0, u1 = units[:out.size], units[m:]
-    else:
-        v0, v1 = _cubic_merged(stream.t_ns, values, lo_ns, hi_ns)
-        u0, u1 = _units(v0[:, -4:]), _units(v1[:, -4:])
-    for a in range(0, out.size, CUBIC_CHUNK):
-        c = slice(a, a + CUBIC_CHUNK)
+
+    def normalise(block: FloatArray) -> None:  # each query's quaternion over its norm, once
+        r = block[-4:]
+        np.divide(r, _row_norm(r.T), out=r)
+
+    for c, v0, v1 in _cubic_pairs(_Hermite.of(stream.t_ns, values), t_ns, -half, half,
+                                  normalise):
         move: FloatArray | float
-        move = 0.0 if turning else _row_norm(v1[c, :3] - v0[c, :3])
-        dot = np.abs(_row_dot(u0[c], u1[c]))
+        move = 0.0 if turning else _row_norm((v1[:3] - v0[:3]).T)
+        dot = np.abs(_row_dot(v0[-4:].T, v1[-4:].T))
         out[c] = (move + 0.5 * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))) / span_s
-    return out
-
-
-def _units(r: FloatArray) -> FloatArray:
-    """Each row over its norm, :data:`CUBIC_CHUNK` rows at a time."""
-    out = np.empty_like(r)
-    for a in range(0, r.shape[0], CUBIC_CHUNK):
-        c = slice(a, a + CUBIC_CHUNK)
-        out[c] = r[c] / _row_norm(r[c])[:, None]
     return out
 
 
@@ -331,20 +381,51 @@ def lag_correlation(a: FloatArray, b: FloatArray, max_lag: int) -> FloatArray:
 
     The sums over the ``n - 2L`` products for all lags at once by FFT: a circular correlation
     of any length ``>= n`` (:func:`fft_size`), since the interior shifted by at most ``L``
-    stays within ``0 .. n-1`` and never wraps; the spreads by cumulative sums."""
+    stays within ``0 .. n-1`` and never wraps; the spreads by cumulative sums
+    (:func:`_prefix_sums`). The spectra are multiplied in place, the inverse written over
+    the interior: three arrays of ``n`` fewer (no faster when warm; each new 4 MB array
+    costs a new process about 3 ms of page faults here)."""
     n = a.size
     core = slice(max_lag, n - max_lag)
     m = n - 2 * max_lag
-    inner = np.zeros_like(a)
-    inner[core] = a[core] - a[core].mean()
     size = fft_size(n)
-    corr = np.fft.irfft(np.fft.rfft(b, size) * np.conj(np.fft.rfft(inner, size)), size)
+    inner = np.zeros(size)
+    np.subtract(a[core], a[core].mean(), out=inner[core])
+    spectrum = np.fft.rfft(b, size)
+    other = np.fft.rfft(inner, size)
+    spectrum *= np.conjugate(other, out=other)
+    del other
+    corr = np.fft.irfft(spectrum, size, out=inner)  # inner's values are in the spectrum
     lags = np.arange(-max_lag, max_lag + 1)
-    c1, c2 = np.r_[0.0, np.cumsum(b)], np.r_[0.0, np.cumsum(b * b)]
     lo, hi = max_lag + lags, max_lag + lags + m
-    s1, s2 = c1[hi] - c1[lo], c2[hi] - c2[lo]
+    (c1_lo, c1_hi), (c2_lo, c2_hi) = _prefix_sums(b, [lo, hi])
+    s1, s2 = c1_hi - c1_lo, c2_hi - c2_lo
     spread = np.sqrt(np.maximum(s2 - s1 * s1 / m, 1e-300))
     return np.asarray(corr[lags % size] / spread)
+
+
+def _prefix_sums(x: FloatArray, at: Sequence[IntArray]) -> tuple[list[FloatArray],
+                                                                    list[FloatArray]]:
+    """``c1 = [0, cumsum(x)]`` and ``c2 = [0, cumsum(x * x)]`` at each index array of ``at``
+    (``c1[j]`` the sum of ``x[:j]``), without the arrays of every prefix: the cumulative sums
+    :data:`CUBIC_CHUNK` values at a time, each chunk's first value plus the sum so far (the
+    same additions in the same order as one ``cumsum``, hence the same numbers)."""
+    wanted = np.concatenate(at)
+    c1, c2 = np.zeros(wanted.size), np.zeros(wanted.size)
+    carry1 = carry2 = 0.0
+    for a in range(0, x.size, CUBIC_CHUNK):
+        chunk = x[a:a + CUBIC_CHUNK]
+        sums, squares = chunk.copy(), chunk * chunk
+        sums[0] += carry1
+        squares[0] += carry2
+        np.cumsum(sums, out=sums)
+        np.cumsum(squares, out=squares)
+        carry1, carry2 = float(sums[-1]), float(squares[-1])
+        here = (wanted > a) & (wanted <= a + chunk.size)
+        c1[here] = sums[wanted[here] - a - 1]
+        c2[here] = squares[wanted[here] - a - 1]
+    cuts = np.cumsum([len(i) for i in at])[:-1]
+    return np.split(c1, cuts), np.split(c2, cuts)
 
 
 def time_offset(
@@ -489,8 +570,11 @@ def speed_grid(joints: JointStream | PoseStream, poses: PoseStream,
     signals = _motion_signals(joints, poses, t0)
     start, stop = _overlap(joints, poses, signals, max_offset_s)
     grid = np.arange(start, stop, grid_s)
-    a, b = (grid_speed(stream, t0 + np.round(grid * 1e9).astype(np.int64), SPEED_SPAN_S)
-            for stream in (joints, poses))
+    stamps = np.multiply(grid, 1e9)
+    t_ns = np.round(stamps, out=stamps).astype(np.int64)
+    del stamps
+    t_ns += t0
+    a, b = (grid_speed(stream, t_ns, SPEED_SPAN_S) for stream in (joints, poses))
     return SpeedGrid(t0, grid, a, b, grid_s, max_offset_s)
 
 
@@ -498,7 +582,9 @@ def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: f
                  grid_s: float, leverage: bool = False) -> tuple[int, float | None]:
     """:func:`time_offset`'s correlation, refinement and standard error (with each piece's
     ``leverage`` when true) on the speeds ``a`` (joints) and ``b`` (poses) at the times
-    ``grid`` (s)."""
+    ``grid`` (s). The grid's arrays are computed in place, two of them at once, rather than
+    a new one per operation: on a 263 s grid at 0.5 ms 38 ms instead of 55 (side by side,
+    4,100 page faults instead of 6,000)."""
     max_lag = round(max_offset_s / grid_s)
     core = slice(max_lag, grid.size - max_lag)
     m = grid.size - 2 * max_lag
@@ -513,39 +599,80 @@ def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: f
     tau = (lags[i] + refine) * grid_s
     # the standard error at tau (module docstring of this function)
     a_core = a[core]
-    b_tau = np.interp(grid[core] + tau, grid, b)
+    b_tau = np.empty(m)
+    inside_grid = grid[core]
+    for lo in range(0, m, CUBIC_CHUNK):  # np.interp per value: the same numbers by chunk
+        c = slice(lo, lo + CUBIC_CHUNK)
+        b_tau[c] = np.interp(inside_grid[c] + tau, grid, b)
     # the straight line a ~ beta_0 + beta_1 b in closed form (centred sums: polyfit's SVD of a
     # million rows for the same two numbers costs more than the rest of this step)
     b_mean, a_mean = float(b_tau.mean()), float(a_core.mean())
-    b_dev = b_tau - b_mean
-    b_var = float(np.sum(b_dev * b_dev))
-    beta_1 = float(np.sum(b_dev * (a_core - a_mean))) / b_var if b_var > 0 else 0.0
+    work = np.subtract(b_tau, b_mean)  # the deviations b_tau - b_mean, squared
+    work *= work
+    b_var = float(np.sum(work))
+    for lo in range(0, m, CUBIC_CHUNK):  # (b_tau - b_mean) (a_core - a_mean)
+        c = slice(lo, lo + CUBIC_CHUNK)
+        np.multiply(b_tau[c] - b_mean, a_core[c] - a_mean, out=work[c])
+    beta_1 = float(np.sum(work)) / b_var if b_var > 0 else 0.0
     beta_0 = a_mean - beta_1 * b_mean
     if not beta_1 > 0:
         return round(tau * 1e9), None
-    n = b_tau - (a_core - beta_0) / beta_1
-    d = np.gradient(a_core, grid_s) / beta_1
+    n = work  # b_tau - (a_core - beta_0) / beta_1
+    np.subtract(a_core, beta_0, out=n)
+    n /= beta_1
+    np.subtract(b_tau, n, out=n)
+    d = _gradient(a_core, grid_s, out=b_tau)
+    d /= beta_1
     moving = a_core > STILL_FRACTION * float(a_core.max())
-    # pieces: each move from rest to rest, in blocks of at most BLOCK_S (a mostly moving arm)
-    starts = np.r_[moving[0], moving[1:] & ~moving[:-1]]
-    move = np.cumsum(starts) - 1
-    since = np.arange(m) - np.flatnonzero(starts)[np.maximum(move, 0)]
-    block = move * (int(since.max() * grid_s / BLOCK_S) + 1) + (since * grid_s // BLOCK_S)
-    # block never decreases along the grid (a move's blocks below the next move's): each
-    # piece is a run of equal values, numbered as np.unique's inverse would without its sort
-    inside = block[moving]
-    piece = np.r_[0, np.cumsum(inside[1:] != inside[:-1])] if inside.size else inside
-    G = np.bincount(piece, weights=(d * n)[moving])
-    information = float(np.sum(d * d))
+    piece = _piece_labels(moving, grid_s)
+    n *= d
+    G = np.bincount(piece, weights=n[moving])
+    dd = np.multiply(d, d, out=d)
+    information = float(np.sum(dd))
     if G.size < 2 or not information > 0:
         return round(tau * 1e9), None
     if leverage:
         # CR3: each piece's residual score over (1 - h_j), h_j its share of the information
-        remaining = 1.0 - np.bincount(piece, weights=(d * d)[moving]) / information
+        remaining = 1.0 - np.bincount(piece, weights=dd[moving]) / information
         if not remaining.min() > 1e-12:
             return round(tau * 1e9), None
         return round(tau * 1e9), float(np.sqrt(np.sum((G / remaining) ** 2)) / information)
     return round(tau * 1e9), float(np.sqrt(G.size / (G.size - 1) * np.sum(G**2)) / information)
+
+
+def _gradient(f: FloatArray, step: float, out: FloatArray) -> FloatArray:
+    """``np.gradient(f, step)`` (central differences, one-sided at the ends) into ``out``:
+    its operations, without its temporaries."""
+    if f.size < 2:
+        out[...] = np.gradient(f, step)  # np.gradient's error for too short an array
+        return out
+    np.subtract(f[2:], f[:-2], out=out[1:-1])
+    out[1:-1] /= 2.0 * step
+    out[0] = (f[1] - f[0]) / step
+    out[-1] = (f[-1] - f[-2]) / step
+    return out
+
+
+def _piece_labels(moving: BoolArray, grid_s: float) -> IntArray:
+    """The piece (0, 1, ...) of each moving point of the grid (``moving`` true), in grid
+    order: each run of moving points (a move from rest to rest) cut into blocks of
+    :data:`BLOCK_S`, a block's ``i``-th point from its run's start in block ``i grid_s //
+    BLOCK_S`` (:func:`time_offset`'s pieces). The blocks' starts come from the longest run's
+    table of those numbers, the labels from one cumulative sum over the moving points."""
+    edges = np.flatnonzero(np.diff(np.r_[0, moving.view(np.int8), 0]))
+    lengths = edges[1::2] - edges[::2]
+    if not lengths.size:
+        return np.zeros(0, np.int64)
+    since = np.arange(int(lengths.max())) * grid_s // BLOCK_S
+    cuts = np.r_[0, np.flatnonzero(since[1:] != since[:-1]) + 1]
+    # each run's first point and each block's within it, as places among the moving points
+    first = np.cumsum(np.r_[0, lengths[:-1]])
+    new = (first[:, None] + cuts[None, :])[cuts[None, :] < lengths[:, None]]
+    flags = np.zeros(int(lengths.sum()), np.int64)
+    flags[new] = 1
+    labels = np.cumsum(flags, out=flags)
+    labels -= 1
+    return labels
 
 
 def estimate_time_offset(
