@@ -295,7 +295,7 @@ def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) 
     instead of 40 (whole arrays of the queries' values and units: 2,700 page faults more
     per stream)."""
     half = round(span_s * 5e8)
-    t_ns = np.asarray(t_ns, dtype=np.int64)
+    t_ns = np.asarray(t_ns)
     out = np.empty(t_ns.size)
     if isinstance(stream, JointStream):
         for c, q0, q1 in _cubic_pairs(_Hermite.of(stream.t_ns, stream.position), t_ns,

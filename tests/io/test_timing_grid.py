@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicHermiteSpline
 
+from casadi_calib.io.streams import JointStream
 from casadi_calib.io.timing import (
     BLOCK_S,
     CUBIC_CHUNK,
@@ -19,6 +20,7 @@ from casadi_calib.io.timing import (
     _Hermite,
     _piece_labels,
     _prefix_sums,
+    grid_speed,
     lag_correlation,
 )
 
@@ -68,6 +70,25 @@ def test_hermite_table_of_two_stamps_is_linear() -> None:
     table = _Hermite.of(t_ns, np.array([[1.0, -2.0], [3.0, 2.0]]))
     got = table.at(T0 + np.array([-5, 250_000_000, 2_000_000_000]))
     np.testing.assert_allclose(got, [[1.0, 1.5, 3.0], [-2.0, -1.0, 2.0]], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("step_ns", [500_000, 499_999])
+def test_grid_speed_of_joints_is_the_splines_difference_over_the_span(step_ns: int) -> None:
+    # a 0.5 ms grid (its steps divide the span: values shared) and one that does not, each
+    # over several chunks
+    rng = np.random.default_rng(25)
+    t_ns = _stamps(rng, 2000)
+    position = np.cumsum(rng.normal(0.0, 0.01, (2000, 6)), axis=0)
+    grid = t_ns[0] + 100_000_000 + step_ns * np.arange(2 * CUBIC_CHUNK + 77)
+    spline, last = _scipy_spline(t_ns, position)
+
+    def at(query: np.ndarray) -> np.ndarray:
+        return np.asarray(spline(np.clip((query - t_ns[0]) / 1e9, 0.0, last)))
+
+    expected = np.linalg.norm(at(grid + 50_000_000) - at(grid - 50_000_000), axis=1) / 0.1
+    got = grid_speed(JointStream(t_ns, tuple("abcdef"), position), grid, 0.1)
+    # positions of ~0.1 rad, each spline rounding by ~1e-16 of it: 1e-12 rad / 0.1 s margin
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11)
 
 
 def test_prefix_sums_are_the_cumulative_sums_across_chunks() -> None:
