@@ -583,8 +583,8 @@ def _grid_offset(grid: FloatArray, a: FloatArray, b: FloatArray, max_offset_s: f
     """:func:`time_offset`'s correlation, refinement and standard error (with each piece's
     ``leverage`` when true) on the speeds ``a`` (joints) and ``b`` (poses) at the times
     ``grid`` (s). The grid's arrays are computed in place, two of them at once, rather than
-    a new one per operation: on a 263 s grid at 0.5 ms 38 ms instead of 55 (side by side,
-    4,100 page faults instead of 6,000)."""
+    a new one per operation: on a 263 s grid at 0.5 ms, warm and side by side, 38 ms instead
+    of 55 (4,100 page faults instead of 6,000, most of those left the FFTs' own buffers)."""
     max_lag = round(max_offset_s / grid_s)
     core = slice(max_lag, grid.size - max_lag)
     m = grid.size - 2 * max_lag
