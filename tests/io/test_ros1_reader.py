@@ -306,7 +306,8 @@ def test_a_wrong_md5_is_a_hash_mismatch(tmp_path: Path, monkeypatch: pytest.Monk
     text, real = ts.generate_msgdef(TS)  # the Noetic definition and its md5 (rosbags')
     raw = bytes(ts.serialize_ros1(Builder("ros1").transform(T0, [0, 0, 0], [0, 0, 0, 1]), TS))
     path = _one_connection(tmp_path / "md5.bag", TS, text, "0" * 32, raw)
-    error = _same_outcome([path], monkeypatch)
+    # AnyReader's text of rosbags 0.11, written out: 0.10's AnyReader checked no md5
+    error, _ = _outcome([path], monkeypatch, anyreader=False)
     assert error == (f"{path}: cannot read the recording (corrupt, truncated or not a bag?): "
                      f"AnyReaderError: Message type {TS!r} hash mismatch {real} != {'0' * 32}")
 
@@ -314,10 +315,14 @@ def test_a_wrong_md5_is_a_hash_mismatch(tmp_path: Path, monkeypatch: pytest.Monk
 def test_a_malformed_definition_is_one_line(tmp_path: Path,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
     path = _one_connection(tmp_path / "def.bag", "pkg/msg/C", "int32[ x", "1" * 32, b"")
-    error = _same_outcome([path], monkeypatch)
-    # rosbags' TypesysError over three lines (the text's repr, the column, the line) in one
-    assert error == (f"{path}: cannot read the recording (corrupt, truncated or not a bag?): "
-                     "AnyReaderError: Could not parse: 'MSG: pkg/msg/C\\nint32[ x' 15 int32[ x")
+    # AnyReader's text of rosbags 0.11, written out: 0.10's let the TypesysError through
+    error, _ = _outcome([path], monkeypatch, anyreader=False)
+    # rosbags' TypesysError over three lines (the text's repr, the column, the line) in one;
+    # 0.10 gives the text's repr alone
+    assert error is not None and "\n" not in error and error.startswith(
+        f"{path}: cannot read the recording (corrupt, truncated or not a bag?): "
+        "AnyReaderError: Could not parse: 'MSG: pkg/msg/C\\nint32[ x'")
+    assert error.endswith(("' 15 int32[ x", "int32[ x'"))
 
 
 def test_an_empty_bag(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
