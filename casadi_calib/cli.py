@@ -50,8 +50,8 @@ if TYPE_CHECKING:
 # The imports in functions ("see top"): the other commands' modules (batch, check, demo, plan,
 # simulate, verify.plan) are imported in their handlers. A command imports what it runs, and
 # verify, the command a lab runs after every recording, does not pay for the simulator's and
-# planner's imports (about 25 ms), nor for the package's version (importlib.metadata, 12-22
-# ms) unless --version is asked.
+# planner's imports (about 25 ms); the package's version is looked up in its metadata when
+# --version asks, not for every parser built.
 
 EXIT_FAILED = 1
 """A problem failed (bad input, bad data, no convergence)."""

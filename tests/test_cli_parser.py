@@ -468,3 +468,21 @@ def test_verify_that_cannot_write_is_one_line_and_exit_1(
     assert captured.out == "the components' table\n"
     assert captured.err == (f"casadi-calib: error: verify.json and verify.html not written to "
                             f"{new}: disk full\n")
+
+
+def test_the_verify_command_imports_no_other_command_s_modules() -> None:
+    """A new process importing the command line, as ``casadi-calib verify`` does before it
+    runs: none of the other commands' modules (simulate, plan, check, demo, verify.plan) is
+    imported (cli.py's note: about 25 ms of every verify)."""
+    import subprocess
+    import sys
+
+    others = ("casadi_calib.simulate", "casadi_calib.plan", "casadi_calib.check",
+              "casadi_calib.demo", "casadi_calib.verify.plan")
+    code = ("import sys, casadi_calib.cli\n"
+            f"print(sorted(m for m in sys.modules if m.startswith({others!r})))\n"
+            "print('casadi_calib.verify.run' in sys.modules)")
+    root = Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60, cwd=root)
+    assert run.stdout.split("\n")[:2] == ["[]", "True"]

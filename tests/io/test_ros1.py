@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.rosbag1 import Reader
+from rosbags.rosbag1 import Reader, ReaderError
 from rosbags.rosbag1 import Writer as Writer1
 
 from casadi_calib.errors import CalibError
@@ -255,7 +255,8 @@ def _indexed(path: Path) -> dict[str, Any]:
 def test_the_numpy_index_is_rosbags_index(tmp_path: Path, chunk_bytes: int,
                                           compression: str) -> None:
     """:class:`ros1.IndexedReader` against rosbags' reader on one chunk and on many, with
-    equal times on two publishers of a topic and chunks out of time order: the same
+    equal times on two publishers of a topic and within one connection, and chunks out of
+    time order: the same
     connections and message counts, the same ``IndexData`` lists (what rosbags' ``messages``
     reads), the same messages, and the same plan (times, chunks, offsets, connections,
     runs) from :meth:`~ros1.IndexedReader.entries` as from rosbags' lists."""
@@ -266,6 +267,9 @@ def test_the_numpy_index_is_rosbags_index(tmp_path: Path, chunk_bytes: int,
         for caller in ("/one", "/two"):
             entries.append(("/v", TS, t, _serialized(b.transform(t, [i, 0, 0], [0, 0, 0, 1]),
                                                      TS), caller))
+        for k in range(2):  # equal times within one connection: kept in the records' order
+            entries.append(("/w", TS, t, _serialized(b.transform(t, [i, k, 0], [0, 0, 0, 1]),
+                                                     TS), "/w"))
     path = _write(tmp_path / "many.bag", entries, chunk_bytes, compression)
     expected = _rosbags_index(path)
     assert "error" not in expected and len(expected["messages"]) == len(entries)
@@ -322,3 +326,29 @@ def test_a_damaged_index_record_is_refused_or_read_as_rosbags_reads_it(tmp_path:
             assert ours == theirs, place
             same += 1
     assert refused > 10 and stricter > 10 and refused + stricter + same == 8 + size + 36
+
+
+def test_index_data_of_an_undeclared_connection_is_refused(tmp_path: Path) -> None:
+    """An index data record whose ``conn`` names no connection of the bag: rosbags files its
+    entries under that id and reads the bag without those messages; the numpy index refuses
+    it, naming the id."""
+    entries = [e for e in _arm_entries(30) if e[0] in ("/vicon/tool/tool", "/joint_states")]
+    original = _write(tmp_path / "arm.bag", entries, chunk_bytes=2_000)
+    data = bytearray(original.read_bytes())
+    with Reader(original) as reader:
+        reader.bio.seek(reader.chunk_infos[1].pos)
+        reader.read_chunk()
+        index_at = reader.bio.tell()
+        declared = len(reader.connections)
+    size = int.from_bytes(data[index_at:index_at + 4], "little")
+    header = bytes(data[index_at + 4:index_at + 4 + size])
+    at = header.index(b"conn=") + 5
+    data[index_at + 4 + at:index_at + 4 + at + 4] = (declared + 7).to_bytes(4, "little")
+    path = tmp_path / "undeclared.bag"
+    path.write_bytes(bytes(data))
+    theirs = _rosbags_index(path)
+    assert "error" not in theirs and len(theirs["messages"]) < len(entries)
+    with pytest.raises(ReaderError) as info:
+        ros1.IndexedReader(path).open()
+    assert str(info.value) == (f"index data of connection {declared + 7}, which the bag does "
+                               "not declare")
