@@ -328,10 +328,17 @@ def test_a_damaged_index_record_is_refused_or_read_as_rosbags_reads_it(tmp_path:
     assert refused > 10 and stricter > 10 and refused + stricter + same == 8 + size + 36
 
 
-def test_index_data_of_an_undeclared_connection_is_refused(tmp_path: Path) -> None:
-    """An index data record whose ``conn`` names no connection of the bag: rosbags files its
-    entries under that id and reads the bag without those messages; the numpy index refuses
-    it, naming the id."""
+@pytest.mark.parametrize(("field", "value", "message"), [
+    (b"conn=", 7, "index data of connection {}, which the bag does not declare"),
+    (b"ver=", 2, "IDXDATA version 2 is not supported."),
+])
+def test_an_index_record_rosbags_reads_on_trust_is_refused(
+        tmp_path: Path, field: bytes, value: int, message: str) -> None:
+    """The second chunk's first index data record naming a connection the bag does not
+    declare, or of another version: rosbags reads the fields of every record after the first
+    at the first one's places and takes them on trust (an undeclared connection's entries are
+    filed away, its messages lost; a version is checked once, in the first record), and reads
+    the bag; the numpy index refuses it, naming what is wrong."""
     entries = [e for e in _arm_entries(30) if e[0] in ("/vicon/tool/tool", "/joint_states")]
     original = _write(tmp_path / "arm.bag", entries, chunk_bytes=2_000)
     data = bytearray(original.read_bytes())
@@ -342,13 +349,15 @@ def test_index_data_of_an_undeclared_connection_is_refused(tmp_path: Path) -> No
         declared = len(reader.connections)
     size = int.from_bytes(data[index_at:index_at + 4], "little")
     header = bytes(data[index_at + 4:index_at + 4 + size])
-    at = header.index(b"conn=") + 5
-    data[index_at + 4 + at:index_at + 4 + at + 4] = (declared + 7).to_bytes(4, "little")
-    path = tmp_path / "undeclared.bag"
+    at = index_at + 4 + header.index(field) + len(field)
+    number = declared + value if field == b"conn=" else value
+    data[at:at + 4] = number.to_bytes(4, "little")
+    path = tmp_path / "trusted.bag"
     path.write_bytes(bytes(data))
     theirs = _rosbags_index(path)
-    assert "error" not in theirs and len(theirs["messages"]) < len(entries)
+    assert "error" not in theirs
+    if field == b"conn=":
+        assert len(theirs["messages"]) < len(entries)
     with pytest.raises(ReaderError) as info:
         ros1.IndexedReader(path).open()
-    assert str(info.value) == (f"index data of connection {declared + 7}, which the bag does "
-                               "not declare")
+    assert str(info.value) == message.format(number)
