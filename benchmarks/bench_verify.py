@@ -2,6 +2,7 @@
 
     python benchmarks/bench_verify.py [--draws 200] [--timing-windows 30] [--repeats 5]
     python benchmarks/bench_verify.py --skip-draws [--command-only | --in-process]   # timing
+    python benchmarks/bench_verify.py --skip-draws --pairs 20 --against-tree OTHER_CHECKOUT
 
 The bundled example lab (``casadi-calib simulate arm``: the mobile UR10, base rotation and
 drive recordings, 8 arm windows, Vicon at 50 Hz with 0.3 mm / 1 mrad noise per message) is
@@ -36,6 +37,12 @@ Default tolerance (0.5 mm, 0.1 deg). Then the time of a verify of an arm problem
   files: modules imported, compiled libraries loaded, the calibrators kept; what a lab's
   script or a service verifying one recording after another pays (``--command-only`` leaves
   it out).
+
+``--against-tree OTHER_CHECKOUT --pairs N``: instead, the whole command of this checkout and
+of another (a worktree of an earlier commit), on the same files, ``N`` times each in turn
+(A B B A ...: each pair's order alternates), after one run of each: per tree the median and
+the least wall time, and the pairs' ratio this / other (median and range) of wall and CPU
+time; the host's speed drifts within minutes, and a pair's two runs see the same host.
 """
 
 from __future__ import annotations
@@ -188,12 +195,14 @@ def _labs(root: Path, windows: int) -> tuple[Path, dict[str, Path]]:
                      "time_offset = 0.012 given": given}
 
 
-def _command(path: Path, against: Path, env: dict[str, str]) -> tuple[float, float, int]:
-    """One run of the whole command: wall s, CPU s (user + system of the process), exit."""
+def _command(path: Path, against: Path, env: dict[str, str],
+             cwd: Path = CHECKOUT) -> tuple[float, float, int]:
+    """One run of the whole command: wall s, CPU s (user + system of the process), exit.
+    ``cwd`` is the checkout whose package runs (``python -m`` puts it first on the path)."""
     started = time.perf_counter()
     child = subprocess.Popen(
         [sys.executable, "-m", "casadi_calib.cli", "verify", str(path), "--against",
-         str(against)], cwd=CHECKOUT, env=env, stdout=subprocess.DEVNULL,
+         str(against)], cwd=cwd, env=env, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
     _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - started
@@ -215,6 +224,34 @@ def _command_timing(root: Path, results: Path, files: dict[str, Path],
         out[label] = (statistics.median(r[0] for r in runs),
                       statistics.median(r[1] for r in runs), [r[2] for r in runs])
     return out
+
+
+def _paired(root: Path, results: Path, files: dict[str, Path], other: Path,
+            pairs: int) -> None:
+    """Per variant, the whole command of this checkout against ``other``'s, ``pairs`` runs of
+    each in turn (module doc); prints the medians, the least and the paired ratios."""
+    base = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    base["PYTHONPYCACHEPREFIX"] = str(root / "pycache")
+    trees = {"this": CHECKOUT, "other": other.resolve()}
+    for label, path in files.items():
+        runs: dict[str, list[tuple[float, float, int]]] = {name: [] for name in trees}
+        for i in range(pairs + 1):
+            order = list(trees) if i % 2 == 0 else list(reversed(trees))
+            for name in order:
+                env = dict(base, PYTHONPATH=str(trees[name]))
+                run = _command(path, results / "arm", env, cwd=trees[name])
+                if i:  # the first pair writes the bytecode
+                    runs[name].append(run)
+        wall = [a[0] / b[0] for a, b in zip(runs["this"], runs["other"], strict=True)]
+        cpu = [a[1] / b[1] for a, b in zip(runs["this"], runs["other"], strict=True)]
+        print(f"(a) {label}, {pairs} pairs, whole command: this "
+              f"{statistics.median(r[0] for r in runs['this']):.3f} s median "
+              f"({min(r[0] for r in runs['this']):.3f} least), {other} "
+              f"{statistics.median(r[0] for r in runs['other']):.3f} s "
+              f"({min(r[0] for r in runs['other']):.3f}); paired this / other: wall "
+              f"{statistics.median(wall):.3f} ({min(wall):.2f}-{max(wall):.2f}), CPU "
+              f"{statistics.median(cpu):.3f}; exit codes "
+              f"{sorted({r[2] for rs in runs.values() for r in rs})}", flush=True)
 
 
 def _timing(results: Path, files: dict[str, Path],
@@ -251,6 +288,10 @@ def main() -> None:
     parser.add_argument("--skip-timing", action="store_true")
     parser.add_argument("--command-only", action="store_true",
                         help="time the whole command only, not verify_problem in-process")
+    parser.add_argument("--against-tree", type=Path, default=None, metavar="CHECKOUT",
+                        help="time the whole command against another checkout's, in pairs")
+    parser.add_argument("--pairs", type=int, default=20,
+                        help="with --against-tree: runs of each (default 20)")
     parser.add_argument("--in-process", action="store_true",
                         help="time verify_problem in-process only, not the whole command")
     args = parser.parse_args()
@@ -281,6 +322,9 @@ def main() -> None:
         if args.skip_timing:
             return
         results, files = _labs(root / "timing", args.timing_windows)
+        if args.against_tree is not None:
+            _paired(root, results, files, args.against_tree, args.pairs)
+            return
         if not args.in_process:
             for label, (median, cpu, codes) in _command_timing(root, results, files,
                                                                args.repeats).items():
