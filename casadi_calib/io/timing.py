@@ -142,7 +142,7 @@ def noise_speed(stream: JointStream | PoseStream, span_s: float = 0.1) -> float:
 
 
 CUBIC_CHUNK = 1 << 14
-"""Queries per pass of :func:`_cubic` and :func:`grid_speed`: their temporaries (a few arrays
+"""Queries per pass of :func:`_cubic_pairs` and :func:`grid_speed`: their temporaries (a few arrays
 of this many rows) stay in the processor's cache instead of streaming a 100 MB array per
 operation through memory, and are reused instead of arrays of every query whose pages a new
 process faults in (about 3 ms per 4 MB here). :func:`grid_speed` of both streams of a 263 s
@@ -151,7 +151,11 @@ turning grid at 0.5 ms (526,000 points) took 49, 38, 35, 41 and 62 ms at 2^12 ..
 
 @dataclass(frozen=True)
 class _Hermite:
-    """The cubic Hermite interpolant of :func:`_cubic` as a table of one column per interval
+    """Cubic Hermite interpolation (N, d) -> (d, Q) with the tangents of the neighbours'
+    differences (Catmull-Rom on uneven stamps): exact for quadratics, so that a servo's ringing
+    sampled at a few tens of Hz keeps its shape (linear interpolation flattens its peaks by
+    ``(omega dt)^2 / 8``); queries outside are held at the ends, and each query's value
+    depends on it alone. It is a table of one column per interval
     ``k`` (rows ``t_k``, its width ``h``, the values ``v_k`` and ``v_k+1`` and the tangents
     ``s_k`` and ``s_k+1``, ``d`` rows each), evaluated in the Hermite form
 
@@ -188,7 +192,7 @@ class _Hermite:
         column of the values. Sorted queries (a grid) fill each interval in one run, so
         their intervals' columns are repeated run by run (``np.repeat``) instead of searched
         and gathered query by query: the same columns, hence the same numbers, and
-        :func:`_cubic` of the 525,956 queries of 4 columns of a 263 s turning grid in 13 ms
+        the 525,956 queries of 4 columns of a 263 s turning grid in 13 ms
         instead of 23 (a binary search and four gathers of rows per query)."""
         t = self.t
         x = np.clip((query_ns - self.t0_ns) / 1e9, 0.0, t[-1])
@@ -219,21 +223,6 @@ class _Hermite:
         return r
 
 
-def _cubic(t_ns: IntArray, values: FloatArray, query_ns: IntArray) -> FloatArray:
-    """Cubic Hermite interpolation (N, d) -> (Q, d) with the tangents of the neighbours'
-    differences (Catmull-Rom on uneven stamps): exact for quadratics, so that a servo's ringing
-    sampled at a few tens of Hz keeps its shape (linear interpolation flattens its peaks by
-    ``(omega dt)^2 / 8``). Queries outside are held at the ends. Each query's value depends on
-    it alone (the same operations, :class:`_Hermite`'s, in :data:`CUBIC_CHUNK` passes). The
-    result is column-major (a transposed (d, Q) array)."""
-    spline = _Hermite.of(t_ns, values)
-    out = np.empty((values.shape[1], query_ns.size))
-    for lo in range(0, query_ns.size, CUBIC_CHUNK):
-        c = slice(lo, lo + CUBIC_CHUNK)
-        out[:, c] = spline.at(query_ns[c])
-    return out.T
-
-
 def _cubic_pairs(
     spline: _Hermite, t_ns: IntArray, lo_ns: int, hi_ns: int,
     prepare: Callable[[FloatArray], None] | None = None,
@@ -244,7 +233,7 @@ def _cubic_pairs(
     the queries at ``+ hi_ns`` are those at ``+ lo_ns`` ``m`` rows on: the block of a chunk
     is then one evaluation of its rows and ``m`` more (for 16,384 rows and ``m = 200``, 1.2 %
     over half the work of two), its two results views of it; else two evaluations. Each
-    query's value is its own either way (:func:`_cubic`'s)."""
+    query's value is its own either way (:meth:`_Hermite.at`'s)."""
     n = t_ns.size
     for a in range(0, n, CUBIC_CHUNK):
         c = slice(a, min(a + CUBIC_CHUNK, n))
@@ -264,26 +253,9 @@ def _cubic_pairs(
         yield c, v0, v1
 
 
-def _cubic_at_both(t_ns: IntArray, values: FloatArray, lo_ns: IntArray,
-                   hi_ns: IntArray) -> tuple[FloatArray, FloatArray]:
-    """:func:`_cubic` at the sorted queries ``lo_ns`` and ``hi_ns``, each query of ``hi_ns``
-    that equals one of ``lo_ns`` a fixed number ``m`` of places on (a grid and the same grid
-    shifted by a whole number of its steps, as :func:`grid_speed` asks) taken from it instead
-    of evaluated again (:func:`_cubic_pairs`, when ``hi_ns - lo_ns`` is one constant): the
-    same numbers, for about half the work."""
-    gap = hi_ns - lo_ns
-    if lo_ns.size == 0 or not np.all(gap == gap[0]):
-        return _cubic(t_ns, values, lo_ns), _cubic(t_ns, values, hi_ns)
-    v0 = np.empty((values.shape[1], lo_ns.size))
-    v1 = np.empty_like(v0)
-    for c, r0, r1 in _cubic_pairs(_Hermite.of(t_ns, values), lo_ns, 0, int(gap[0])):
-        v0[:, c], v1[:, c] = r0, r1
-    return v0.T, v1.T
-
-
 def grid_speed(stream: JointStream | PoseStream, t_ns: IntArray, span_s: float) -> FloatArray:
     """:func:`motion_speed`'s speed at the times ``t_ns``, from the stream interpolated
-    (:func:`_cubic`; quaternions on one hemisphere, normalised) at ``t -+ span_s / 2``: the same
+    (:class:`_Hermite`; quaternions on one hemisphere, normalised) at ``t -+ span_s / 2``: the same
     difference in time for every stream whatever its rate, so that two streams of one motion
     give one signal (differences over a number of messages are spans of different lengths
     at different rates, which weight a servo's ringing after a move differently and move a

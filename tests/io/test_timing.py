@@ -16,8 +16,8 @@ from casadi_calib.io import (
 )
 from casadi_calib.io.timing import (
     CUBIC_CHUNK,
-    _cubic,
-    _cubic_at_both,
+    _cubic_pairs,
+    _Hermite,
     fft_size,
     grid_speed,
     lag_correlation,
@@ -176,7 +176,7 @@ def _uneven_stamps(rng: np.random.Generator, count: int) -> np.ndarray:
     return T0 + np.cumsum(rng.integers(7_000_000, 13_000_000, count))
 
 
-def test_cubic_is_the_catmull_rom_hermite_spline_across_its_chunks() -> None:
+def test_the_interpolant_is_the_catmull_rom_hermite_spline() -> None:
     from scipy.interpolate import CubicHermiteSpline
 
     rng = np.random.default_rng(11)
@@ -191,11 +191,12 @@ def test_cubic_is_the_catmull_rom_hermite_spline_across_its_chunks() -> None:
     query = np.sort(rng.integers(int(t_ns[0]) - 50_000_000, int(t_ns[-1]) + 50_000_000,
                                  3 * CUBIC_CHUNK + 17))
     expected = spline(np.clip((query - t_ns[0]) / 1e9, 0.0, t[-1]))
-    np.testing.assert_allclose(_cubic(t_ns, values, query), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(_Hermite.of(t_ns, values).at(query).T, expected, rtol=0,
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("jitter", ["uniform", "one uneven step", "not a shift"])
-def test_cubic_at_both_shares_a_shifted_grid_and_equals_two_evaluations(jitter: str) -> None:
+def test_cubic_pairs_share_a_shifted_grid_and_equal_two_evaluations(jitter: str) -> None:
     rng = np.random.default_rng(12)
     t_ns = _uneven_stamps(rng, 400)
     values = rng.normal(size=(400, 4))
@@ -203,12 +204,23 @@ def test_cubic_at_both_shares_a_shifted_grid_and_equals_two_evaluations(jitter: 
     if jitter == "one uneven step":  # a float grid's rounding: one step 1 ns short
         grid[3000:] -= 1
     half = 50_000_000 if jitter != "not a shift" else 50_000_037
-    lo, hi = grid - half, grid + half
-    v0, v1 = _cubic_at_both(t_ns, values, lo, hi)
+    v0, v1 = _pairs(t_ns, values, grid, -half, half)
     # the same operations on the same numbers per query: equal to the last bits (a libm's
     # vector and scalar paths of u**3 may differ by one)
-    np.testing.assert_allclose(v0, _cubic(t_ns, values, lo), rtol=1e-14, atol=1e-15)
-    np.testing.assert_allclose(v1, _cubic(t_ns, values, hi), rtol=1e-14, atol=1e-15)
+    spline = _Hermite.of(t_ns, values)
+    np.testing.assert_allclose(v0, spline.at(grid - half), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(v1, spline.at(grid + half), rtol=1e-14, atol=1e-15)
+
+
+def _pairs(t_ns: np.ndarray, values: np.ndarray, grid: np.ndarray, lo_ns: int,
+           hi_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cubic_pairs`' blocks at ``grid + lo_ns`` and ``grid + hi_ns``, put together
+    ((d, Q) each)."""
+    v0 = np.empty((values.shape[1], grid.size))
+    v1 = np.empty_like(v0)
+    for c, r0, r1 in _cubic_pairs(_Hermite.of(t_ns, values), grid, lo_ns, hi_ns):
+        v0[:, c], v1[:, c] = r0, r1
+    return v0, v1
 
 
 def _speed_two_normalisations(stream: PoseStream, t_ns: np.ndarray, span_s: float) -> np.ndarray:
@@ -221,7 +233,8 @@ def _speed_two_normalisations(stream: PoseStream, t_ns: np.ndarray, span_s: floa
     quat[1:] *= np.cumprod(np.where(np.sum(quat[1:] * quat[:-1], axis=1) < 0, -1.0, 1.0))[:, None]
     turning = not stream.position.any()
     values = quat if turning else np.column_stack([stream.position, quat])
-    v0, v1 = _cubic_at_both(stream.t_ns, values, t_ns - half, t_ns + half)
+    spline = _Hermite.of(stream.t_ns, values)  # each side evaluated on its own
+    v0, v1 = spline.at(t_ns - half).T, spline.at(t_ns + half).T
     out = np.empty(len(t_ns))
     for a in range(0, out.size, CUBIC_CHUNK):
         c = slice(a, a + CUBIC_CHUNK)
@@ -299,17 +312,18 @@ def test_lag_correlation_is_pearsons_r_of_the_interior_per_lag(n: int) -> None:
 
 
 @pytest.mark.parametrize("where", ["after", "before"])
-def test_cubic_at_both_of_grids_that_share_no_query_evaluates_each(where: str) -> None:
+def test_cubic_pairs_of_grids_that_share_no_query_evaluate_each(where: str) -> None:
     """``hi`` wholly after ``lo`` (its first query past lo's last) or starting before it: no
     query to share, two evaluations."""
     rng = np.random.default_rng(14)
     t_ns = _uneven_stamps(rng, 200)
     values = rng.normal(size=(200, 2))
     lo = t_ns[0] + 20_000_000 + 1_000_000 * np.arange(300)
-    hi = lo + (400_000_000 if where == "after" else -7_000_000)
-    v0, v1 = _cubic_at_both(t_ns, values, lo, hi)
-    np.testing.assert_allclose(v0, _cubic(t_ns, values, lo), rtol=1e-14, atol=1e-15)
-    np.testing.assert_allclose(v1, _cubic(t_ns, values, hi), rtol=1e-14, atol=1e-15)
+    shift = 400_000_000 if where == "after" else -7_000_000
+    v0, v1 = _pairs(t_ns, values, lo, 0, shift)
+    spline = _Hermite.of(t_ns, values)
+    np.testing.assert_allclose(v0, spline.at(lo), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(v1, spline.at(lo + shift), rtol=1e-14, atol=1e-15)
 
 
 def _moves(t: np.ndarray, peak: float, creep: float) -> np.ndarray:
